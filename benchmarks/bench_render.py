@@ -3,7 +3,8 @@
 Baseline (raw): MuJoCo's own pipeline on the same kind of offscreen context, same size and same
 camera (the video's automatic framing), for a fixed pose — ``mjv_updateScene`` + ``mjr_render`` +
 ``mjr_readPixels``, nothing else.
-Measured (video): :func:`twin.render.render_run` writing an MP4 of a coupled ellipse run, with
+Measured (video): :func:`twin.visual.render.render_run` writing an MP4 of a coupled ellipse run,
+with
 posing (loop closed per frame), the reference path and the trail drawn, the time label and the
 ffmpeg encoding; steady rate between the first and last frame, and overall rate of the whole call
 (GL context, path precomputation, ffmpeg start and final flush included).  Medians over repeats,
@@ -26,7 +27,7 @@ from twin.control_utils import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.references import EllipseReference
-from twin.render import OffscreenRenderer, RecordTrack, VideoOptions, frame_paths, render_run
+from twin.visual.render import OffscreenRenderer, RecordTrack, VideoOptions, frame_paths, render_run
 
 
 def raw_fps(plant: MujocoPlant, record, width: int, height: int, frames: int) -> float:

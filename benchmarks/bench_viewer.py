@@ -1,6 +1,6 @@
 """Pose frames/s delivered to a connected headless browser, against the frames/s pushed.
 
-A :class:`twin.viewer.TwinViewer` replays a coupled ellipse run; headless Chromium (Debian
+A :class:`twin.visual.viewer.TwinViewer` replays a coupled ellipse run; headless Chromium (Debian
 ``chromium``, software WebGL) connects and the replay plays.  Playwright hands every WebSocket
 frame the browser received to Python (stamped on arrival, dispatched every 20 ms), where it is
 decoded (zstd + msgpack, Viser's wire format) to keep those carrying a pose update of the robot
@@ -29,7 +29,7 @@ from twin.control_utils import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.references import EllipseReference
-from twin.viewer import TwinViewer
+from twin.visual.viewer import TwinViewer
 
 COUNT_REPAINTS = """
 window.__raf = [];

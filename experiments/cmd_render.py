@@ -173,7 +173,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from twin.render import VideoOptions, render_run
+    from twin.visual.render import VideoOptions, render_run
 
     run_path = resolve_run(args.run)
     record = RunRecord.load(run_path)

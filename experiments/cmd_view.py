@@ -124,7 +124,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from twin.viewer import SPEEDS, TwinViewer
+    from twin.visual.viewer import SPEEDS, TwinViewer
 
     paths = [resolve_run(p) for p in args.runs]
     ghost_path = resolve_run(args.ghost) if args.ghost else None

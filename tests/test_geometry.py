@@ -1,6 +1,7 @@
 """Geom -> mesh conversion checked against MuJoCo's own geometry.
 
-Expected values come from MuJoCo, not from :mod:`twin.geometry`: ray distances from ``mj_ray`` /
+Expected values come from MuJoCo, not from :mod:`twin.visual.geometry`: ray distances from
+``mj_ray`` /
 ``mju_rayGeom``, volumes from the body masses MuJoCo derives from geom volumes and a density,
 bounding boxes from ``geom_aabb``.
 """
@@ -11,7 +12,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from twin.geometry import SUPPORTED_GEOM_TYPES, TriMesh, body_visuals, geom_to_mesh, model_geom_mesh
+from twin.visual.geometry import (
+    SUPPORTED_GEOM_TYPES,
+    TriMesh,
+    body_visuals,
+    geom_to_mesh,
+    model_geom_mesh,
+)
 
 DENSITY = 1000.0
 RES = 32

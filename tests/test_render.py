@@ -11,7 +11,7 @@ from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.record import RunRecord
 from twin.references import EllipseReference
-from twin.render import (
+from twin.visual.render import (
     OffscreenRenderer,
     RecordTrack,
     RenderError,

@@ -19,7 +19,7 @@ from twin.control_utils import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.references import EllipseReference
-from twin.viewer import LiveSession, TwinViewer, ViserRobot
+from twin.visual.viewer import LiveSession, TwinViewer, ViserRobot
 
 TS = 0.05
 

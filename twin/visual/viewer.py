@@ -1,7 +1,8 @@
 """A Viser web viewer of the twin: replay of saved runs, live simulation, manual posing.
 
 The robot is built from the MJCF: every visible geom is converted to a mesh by
-:func:`twin.geometry.geom_to_mesh` and attached under one scene node per body, so a pose update
+:func:`twin.visual.geometry.geom_to_mesh` and attached under one scene node per body, so a pose
+update
 moves one node per moving body (mjlab-style :class:`SceneSink`: ``setup`` / ``sync`` / ``close``).
 Each frame's updates (robot, ghost, lines, time slider) are batched inside ``server.atomic()`` and
 flushed at the frame rate (30 frames/s by default).
@@ -38,14 +39,14 @@ import viser
 from numpy.typing import NDArray
 
 from twin.constants import ARTICLE_TS_ASSUMED_S
-from twin.geometry import body_visuals
 from twin.loop import steps_per_tick
 from twin.metrics import summary
 from twin.plant import MujocoPlant, SimulationError
 from twin.protocols import Controller, Plant
 from twin.record import RunRecord
-from twin.render import RecordTrack
 from twin.units import deg_to_rad, rad_to_deg
+from twin.visual.geometry import body_visuals
+from twin.visual.render import RecordTrack
 
 __all__ = [
     "ControllerFactory",
@@ -103,7 +104,7 @@ class ViserRobot:
     moving_only : bool
         Skip the static bodies (world and welded to it), e.g. for a ghost.
     resolution : int
-        Tessellation of curved geoms (see :func:`twin.geometry.geom_to_mesh`).
+        Tessellation of curved geoms (see :func:`twin.visual.geometry.geom_to_mesh`).
     """
 
     def __init__(
