@@ -1,44 +1,292 @@
 """The ``rehabtwin`` command line (also ``python -m experiments``).
 
 Each stage lives in its own module ``experiments/cmd_<name>.py`` exposing
-``register(subparsers) -> None``; this file discovers them, so adding a stage never edits it.
+``register(subparsers) -> None``; this file discovers them without importing them (the one-line
+help is the first line of the module's docstring), so adding a stage never edits it and
+``rehabtwin --help`` imports no command.  Only the command being run is imported, and a command
+module imports nothing heavy (MuJoCo, python-control, SciPy's signal, Matplotlib) until it runs.
+
+Failure contract: every expected failure (:class:`twin.errors.RehabTwinError`, and ``OSError`` on
+files) ends as one line ``rehabtwin CMD: error: ...`` on stderr and exit status 2; a run that
+fails or is invalid exits with 1 after writing its status and partial record.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
-import pkgutil
+import ast
+import math
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
-import experiments
+__all__ = [
+    "CONTROLLER_NAMES",
+    "DEFAULT_DURATION_S",
+    "DEFAULT_TS_S",
+    "PLANT_NAMES",
+    "HelpFormatter",
+    "add_reference_args",
+    "add_twin_args",
+    "build_parser",
+    "expected_errors",
+    "main",
+    "reference_from_args",
+    "twin_from_args",
+]
+
+#: Names of :data:`experiments.registry.CONTROLLERS` and ``PLANTS`` for ``--help`` without
+#: importing the registry (a test checks they agree).
+CONTROLLER_NAMES: tuple[str, ...] = ("pdc", "pdc-article", "pid")
+PLANT_NAMES: tuple[str, ...] = ("bench", "coupled", "ts")
+#: The article's control period (assumed, ``twin.constants.ARTICLE_TS_ASSUMED_S``) and two laps.
+DEFAULT_TS_S: float = 0.05
+DEFAULT_DURATION_S: float = 4 * math.pi
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Build the argument parser with every discovered subcommand."""
+class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Keeps the description's line breaks and adds ``(default: X)`` unless the default is None
+    or False (those options say in their help what leaving them out means)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if action.default in (None, False, argparse.SUPPRESS) or "%(default)" in text:
+            return text
+        return super()._get_help_string(action) or text
+
+
+# ------------------------------------------------------------------------------ discovery
+def _commands() -> dict[str, tuple[str, str]]:
+    """``{command: (module, one-line help)}`` from ``experiments/cmd_*.py`` without importing."""
+    here = Path(__file__).resolve().parent
+    out = {}
+    for path in sorted(here.glob("cmd_*.py")):
+        name = path.stem[4:]
+        try:
+            doc = ast.get_docstring(ast.parse(path.read_text(encoding="utf-8"))) or ""
+        except (OSError, SyntaxError):
+            doc = ""
+        line = doc.strip().splitlines()[0] if doc.strip() else ""
+        if line.startswith("``") and ":" in line:  # "``rehabtwin x``: what it does"
+            line = line.split(":", 1)[1].strip()
+        out[name] = (f"experiments.{path.stem}", line.replace("``", ""))
+    return out
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser; with ``only`` the other commands get a placeholder parser (cheap)."""
+    import importlib
+
     parser = argparse.ArgumentParser(
         prog="rehabtwin",
         description="Digital twin of a parallelogram rehabilitation robot (MuJoCo).",
+        formatter_class=HelpFormatter,
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for info in sorted(pkgutil.iter_modules(experiments.__path__), key=lambda i: i.name):
-        if info.name.startswith("cmd_"):
-            module = importlib.import_module(f"experiments.{info.name}")
-            module.register(sub)
+    for name, (module, line) in _commands().items():
+        if only is None or name == only:
+            importlib.import_module(module).register(sub)
+        else:
+            sub.add_parser(name, help=line, add_help=False)
     return parser
+
+
+def expected_errors() -> tuple[type[BaseException], ...]:
+    """What the CLI reports as one line: the project's root error and file errors."""
+    try:
+        from twin.errors import RehabTwinError
+    except ImportError:  # before twin.errors: the error classes of the time
+        from identification.ts_model import TSModelError
+        from twin.config import ConfigError
+        from twin.loop import TimingError
+        from twin.plant import ModelError, SimulationError
+        from twin.record import RecordError
+
+        return (
+            ConfigError,
+            TimingError,
+            ModelError,
+            SimulationError,
+            RecordError,
+            TSModelError,
+            OSError,
+        )
+    return (RehabTwinError, OSError)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the process exit status."""
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    commands = _commands()
+    chosen = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(only=chosen if chosen in commands else "")
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, KeyError) as exc:
-        print(f"rehabtwin {args.command}: error: {exc}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print(f"rehabtwin {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except expected_errors() as exc:
+        message = " ".join(str(exc).split()) or type(exc).__name__
+        if isinstance(exc, OSError) and exc.filename:
+            message = f"{exc.strerror or exc}: {exc.filename}"
+        print(f"rehabtwin {args.command}: error: {message}", file=sys.stderr)
         return 2
+
+
+# ------------------------------------------------------------------------------ shared options
+def add_twin_args(p: argparse.ArgumentParser) -> None:
+    """``--config FILE`` and ``--set KEY=VALUE`` (dotted twin parameters)."""
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help='twin configuration file, JSON or TOML, nested sections (e.g. {"payload": '
+        '{"mass": 2.0}}); missing keys keep the twin\'s defaults. Explicit values in it win '
+        "over every flag left at its default",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="dotted twin parameter, repeatable, applied after --config (e.g. --set "
+        "payload.mass=2 --set friction.enabled=false); units are the config's SI units",
+    )
+
+
+def add_reference_args(p: argparse.ArgumentParser) -> None:
+    """The ellipse of the article's Eq. 40 (each flag left out keeps the article's value)."""
+    g = p.add_argument_group("ellipse (article Eq. 40: x = xc + a cos(omega t), y = yc + b sin)")
+    g.add_argument(
+        "--ellipse-a",
+        type=float,
+        default=None,
+        metavar="M",
+        help="semi-axis along x, m (default: 0.058)",
+    )
+    g.add_argument(
+        "--ellipse-b",
+        type=float,
+        default=None,
+        metavar="M",
+        help="semi-axis along y, m (default: 0.11)",
+    )
+    g.add_argument(
+        "--ellipse-xc",
+        type=float,
+        default=None,
+        metavar="M",
+        help="centre x from the motor axes, m (default: 0.1)",
+    )
+    g.add_argument(
+        "--ellipse-yc",
+        type=float,
+        default=None,
+        metavar="M",
+        help="centre y from the motor axes, m (default: 0.32)",
+    )
+    g.add_argument(
+        "--omega",
+        type=float,
+        default=None,
+        metavar="RAD_S",
+        help="angular rate of the path parameter, rad/s (default: 1.0, one lap per 2 pi s)",
+    )
+
+
+def reference_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The reference dict of a run spec from the ellipse flags (only those given)."""
+    ref: dict[str, Any] = {"kind": "ellipse"}
+    for flag, key in (
+        ("ellipse_a", "a"),
+        ("ellipse_b", "b"),
+        ("ellipse_xc", "xc"),
+        ("ellipse_yc", "yc"),
+        ("omega", "omega"),
+    ):
+        value = getattr(args, flag, None)
+        if value is not None:
+            ref[key] = value
+    return ref
+
+
+def load_twin_file(path: Path) -> dict[str, Any]:
+    """A twin config file (JSON or TOML) as a full nested dict (types checked)."""
+    from twin.config import TwinConfig
+
+    load = getattr(TwinConfig, "load", None)
+    if callable(load):
+        return load(path).to_dict()
+    import json
+    import tomllib
+
+    text = path.read_text(encoding="utf-8")
+    try:
+        data = tomllib.loads(text) if path.suffix == ".toml" else json.loads(text)
+    except (ValueError, tomllib.TOMLDecodeError) as exc:
+        from twin.config import ConfigError
+
+        raise ConfigError(f"{path}: not valid {path.suffix[1:] or 'JSON'}: {exc}") from None
+    return TwinConfig.from_dict(data).to_dict()
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``"payload.mass=2"`` -> ``("payload.mass", 2.0)`` (twin.config's parser when present)."""
+    try:
+        from twin.config import parse_override
+    except ImportError:
+        parse_override = None
+    if parse_override is not None:
+        return parse_override(text)
+    import json
+
+    from twin.config import ConfigError
+
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"expected KEY=VALUE (e.g. payload.mass=2), got {text!r}")
+    try:
+        value = json.loads(raw)
+    except ValueError:
+        value = raw
+    return key.strip(), value
+
+
+def apply_overrides(twin: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """Dotted overrides on a full twin dict, checked by :class:`twin.config.TwinConfig`."""
+    from twin.config import ConfigError, TwinConfig
+
+    if not overrides:
+        return twin
+    cfg = TwinConfig.from_dict(twin)
+    with_overrides = getattr(cfg, "with_overrides", None)
+    if callable(with_overrides):
+        return with_overrides(overrides).to_dict()
+    out = {s: dict(v) for s, v in twin.items()}
+    for key, value in overrides.items():
+        section, _, name = key.partition(".")
+        if section not in out or not name:
+            raise ConfigError(
+                f"unknown twin parameter {key!r}; valid sections: {sorted(out)} (as section.key)"
+            )
+        out[section][name] = value
+    return TwinConfig.from_dict(out).to_dict()
+
+
+def twin_from_args(args: argparse.Namespace, **flags: Any) -> dict[str, Any]:
+    """Twin dict: defaults < ``--config`` < ``--set`` < explicit flags (``flags`` given as
+    dotted keys; a None value means the flag was not given and overrides nothing)."""
+    from twin.config import TwinConfig
+
+    twin = load_twin_file(args.config) if args.config is not None else TwinConfig().to_dict()
+    overrides = dict(parse_assignment(s) for s in args.overrides)
+    overrides |= {k: v for k, v in flags.items() if v is not None}
+    return apply_overrides(twin, overrides)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,90 +1,38 @@
 """``rehabtwin ellipse``: the main job — the coupled twin along the article's ellipse (Eq. 40).
 
-The default controller is the article's fuzzy PDC (``--controller pdc``); ``pid`` is the
-twin-side baseline.
-
-Writes a report folder: ``config.json`` (everything needed to re-run), ``metrics.json`` (joint
-RMSE in degrees, handle error in mm, loop gap, peak current, ...), ``record.npz`` and
-``tracking.png``.
+Builds one run spec (experiments.spec.RunSpec), runs it through the one loop and writes a run
+folder (experiments.store.RunFolder): config.json (the spec: everything needed to re-run),
+status.json, metrics.json (joint RMSE in deg, handle error in mm, peak current, safety
+violations, all over one scoring window: the second lap), record.npz (partial if the run failed)
+and tracking.png.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from experiments.cli import (
+    CONTROLLER_NAMES,
+    DEFAULT_DURATION_S,
+    DEFAULT_TS_S,
+    HelpFormatter,
+    add_reference_args,
+    add_twin_args,
+)
 
-from experiments.controllers_registry import CONTROLLERS, make_controller
-from experiments.reports import metric_start, plot_tracking, write_json
-from twin.config import TwinConfig
-from twin.constants import ARTICLE_TS_ASSUMED_S
-from twin.loop import run_closed_loop
-from twin.metrics import summary
-from twin.plant import MujocoPlant
-from twin.references import EllipseReference
+DESCRIPTION = """\
+The main job: the coupled closed-chain twin (both motors, the parallelogram, the payload) tracks
+the article's ellipse (Eq. 40) with the article's fuzzy PDC (default) or the joint PID.
 
-DEFAULT_TS = ARTICLE_TS_ASSUMED_S
+Writes OUT/config.json (the run spec), OUT/status.json (running / ok / failed / invalid, with the
+reason), OUT/metrics.json (every metric and safety check over ONE window: the second lap),
+OUT/record.npz (partial if the run failed) and OUT/tracking.png.  Files of an earlier run in OUT
+are removed first.  Exit status: 0 ok, 1 the run failed or is invalid, 2 bad input.
 
-
-def run_ellipse(
-    out: Path,
-    *,
-    controller: str = "pdc",
-    duration: float = 4 * np.pi,
-    Ts: float = DEFAULT_TS,
-    payload: float = 0.0,
-    config_overrides: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """Run the coupled ellipse job and write its report folder; returns the metrics.
-
-    Parameters
-    ----------
-    out : Path
-        Report folder (created).
-    controller : str
-        Name from :data:`experiments.controllers_registry.CONTROLLERS`.
-    duration : float
-        Run length (s); the default is two laps of the ellipse (2 x 2 pi s).
-    Ts : float
-        Control period (s).
-    payload : float
-        Extra mass at the handle (kg).
-    config_overrides : dict, optional
-        Nested overrides of :class:`twin.config.TwinConfig` (unknown keys are refused).
-    """
-    cfg_dict = TwinConfig().to_dict()
-    for section, values in (config_overrides or {}).items():
-        if section not in cfg_dict or not isinstance(values, dict):
-            TwinConfig.from_dict({section: values})  # raises the precise error
-        cfg_dict[section].update(values)
-    cfg_dict["payload"]["mass"] = payload
-    config = TwinConfig.from_dict(cfg_dict)
-    plant = MujocoPlant.from_scene("coupled", config=config)
-    reference = EllipseReference()
-    ctrl = make_controller(controller, Ts=Ts, joint_names=plant.joint_names, reference=reference)
-    job = {
-        "job": "ellipse",
-        "controller": controller,
-        "duration_s": duration,
-        "Ts_s": Ts,
-        "reference": asdict(reference) | {"geometry": asdict(reference.geometry)},
-        "twin_config": config.to_dict(),
-    }
-    record = run_closed_loop(plant, ctrl, reference, duration=duration, Ts=Ts, meta={"job": job})
-    metrics = {
-        "all": summary(record),
-        "after_first_lap": summary(record, start=metric_start(duration)),
-    }
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "config.json", job)
-    write_json(out / "metrics.json", metrics)
-    record.save(out / "record.npz")
-    plot_tracking(record, out / "tracking.png", title=f"coupled twin, ellipse, {controller}")
-    return metrics
+Precedence of twin parameters: defaults < --config FILE < --set KEY=VALUE < --payload.
+"""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -92,33 +40,98 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "ellipse",
         help="coupled twin along the article's ellipse (the main job)",
-        description=__doc__,
+        description=DESCRIPTION,
+        formatter_class=HelpFormatter,
     )
-    p.add_argument("--out", type=Path, default=Path("reports/ellipse"), help="report folder")
-    p.add_argument("--controller", default="pdc", choices=sorted(CONTROLLERS))
-    p.add_argument("--duration", type=float, default=4 * np.pi, help="s (default: two laps)")
-    p.add_argument("--Ts", type=float, default=DEFAULT_TS, help="control period, s")
-    p.add_argument("--payload", type=float, default=0.0, help="extra handle mass, kg")
+    p.add_argument("--out", type=Path, default=Path("reports/ellipse"), help="run folder")
     p.add_argument(
-        "--config", type=Path, default=None, help="JSON file of TwinConfig overrides (nested)"
+        "--controller",
+        default="pdc",
+        help=f"controller registry name, one of {', '.join(CONTROLLER_NAMES)}",
     )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=DEFAULT_DURATION_S,
+        help="run length, s (default: two laps, 4 pi = 12.566 s)",
+    )
+    p.add_argument("--Ts", type=float, default=DEFAULT_TS_S, help="control period, s")
+    p.add_argument(
+        "--payload",
+        type=float,
+        default=None,
+        metavar="KG",
+        help="extra handle mass, kg (default: the config's payload.mass, else 0)",
+    )
+    add_twin_args(p)
+    add_reference_args(p)
     p.set_defaults(func=_main)
 
 
-def _main(args: argparse.Namespace) -> int:
-    overrides = json.loads(args.config.read_text()) if args.config else None
-    metrics = run_ellipse(
-        args.out,
+def run_ellipse(out: Path, spec: Any) -> Any:
+    """Run ``spec`` into the run folder ``out`` and return its :class:`RunResult`."""
+    from experiments.store import RunFolder
+
+    folder = RunFolder(out)
+    folder.begin(spec)
+    try:
+        result = spec.run()
+    except BaseException as exc:
+        folder.status(
+            "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed",
+            f"{type(exc).__name__}: {exc}",
+        )
+        raise
+    folder.finish(result)
+    if result.record is not None and len(result.record) > 1:
+        from experiments.reports import tracking_figure
+
+        tracking_figure(
+            result.record, out / "tracking.png", title=f"coupled twin, ellipse, {spec.controller}"
+        )
+    return result
+
+
+def spec_from_args(args: argparse.Namespace) -> Any:
+    """The run spec of the ``ellipse`` flags."""
+    from experiments.cli import reference_from_args, twin_from_args
+    from experiments.spec import RunSpec
+
+    return RunSpec(
+        plant="coupled",
+        twin=twin_from_args(args, **{"payload.mass": args.payload}),
+        reference=reference_from_args(args),
         controller=args.controller,
-        duration=args.duration,
         Ts=args.Ts,
-        payload=args.payload,
-        config_overrides=overrides,
+        duration=args.duration,
     )
-    lap2 = metrics["after_first_lap"]
-    rmse = ", ".join(f"{k} {v:.4f} deg" for k, v in lap2["joint_rmse_deg"].items())
+
+
+def _main(args: argparse.Namespace) -> int:
+    from experiments.store import RunFolder
+
+    try:
+        spec = spec_from_args(args)
+    except BaseException as exc:  # a bad input must not leave an earlier run looking current
+        RunFolder(args.out).abort(f"{type(exc).__name__}: {exc}")
+        raise
+    result = run_ellipse(args.out, spec)
+    if not result.ok:
+        print(
+            f"rehabtwin ellipse: run {result.status}: {result.reason}; partial record and "
+            f"status in {args.out}/"
+        )
+        return 1
+    m = result.metrics
+    rmse = ", ".join(f"{k} {v:.4f} deg" for k, v in m["joint_rmse_deg"].items())
+    a, b = result.window
+    flags = ""
+    if result.safety is not None:
+        names = sorted({v["name"] for v in result.safety.get("violations", [])})
+        flags = f"; safety flags: {', '.join(names) or 'none'}"
     print(
-        f"ellipse ({args.controller}): joint RMSE {rmse}; handle RMS error "
-        f"{lap2['handle_error_mm']['rms_mm']:.3f} mm (second lap); report in {args.out}/"
+        f"ellipse ({spec.controller}): joint RMSE {rmse}; handle RMS error "
+        f"{m['handle_error_mm']['rms_mm']:.3f} mm (window {a:.3f}-{b:.3f} s){flags}; "
+        f"report in {args.out}/"
     )
     return 0

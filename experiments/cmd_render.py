@@ -58,7 +58,7 @@ def decoupled_run(
     controller : str, optional
         Registry name; default the run's own (:func:`run_controller_name`).
     """
-    from experiments.controllers_registry import make_controller
+    from experiments.registry import make_controller
     from twin.loop import run_closed_loop
     from twin.references import ArrayReference
 

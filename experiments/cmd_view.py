@@ -67,7 +67,7 @@ def headless_chromium(width: int, height: int) -> Iterator[Any]:
 
 def controller_factories() -> dict[str, Any]:
     """The experiments' named controllers as viewer factories ``f(Ts, plant, reference)``."""
-    from experiments.controllers_registry import CONTROLLERS, make_controller
+    from experiments.registry import CONTROLLERS, make_controller
 
     def factory(name: str) -> Any:
         def build(Ts: float, plant: Any, reference: Any) -> Any:

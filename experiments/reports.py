@@ -100,6 +100,18 @@ def plot_tracking(record: RunRecord, path: Path, *, title: str = "") -> None:
     plt.close(fig)
 
 
+def tracking_figure(record: RunRecord, path: Path, *, title: str = "") -> None:
+    """The tracking figure of a record: :func:`experiments.plots.plot_tracking` when present."""
+    try:
+        from experiments import plots
+    except ImportError:
+        plot_tracking(record, path, title=title)
+        return
+    import matplotlib.pyplot as plt
+
+    plt.close(plots.plot_tracking(record, path))
+
+
 def metric_start(duration: float) -> float:
     """Start (s) of the scored window of an ellipse run: the second lap (2 pi s on), or the second
     half of a run shorter than two laps."""

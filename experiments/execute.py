@@ -1,0 +1,196 @@
+"""One executor for many run specs: ``execute(specs, backend=...)`` yields results as they finish.
+
+Backends
+--------
+``inline``
+    One after the other in this process.
+``processes``
+    A local pool of spawned processes (``concurrent.futures``); results stream back as each case
+    finishes.
+``batch``
+    Specs that share the plant scene, the model structure (:meth:`twin.config.TwinConfig.
+    structure_key`), Ts, duration, reference and one batchable controller (see
+    :attr:`experiments.spec.RunSpec.batch_key`) run as the twins of ONE
+    :class:`twin.batch.BatchedPlant` (``mujoco.batch`` on C threads); everything else runs inline.
+    MuJoCo's batch is bit-identical to one ``MjData`` per twin, so the rows equal the inline rows;
+    a group in which any twin fails is re-run inline, so each case gets its own status and record.
+``dask``
+    A Dask distributed cluster: ``scheduler`` is a scheduler address (``tcp://host:8786``), a
+    ``distributed.Client`` or a started ``LocalCluster``.  Workers need this package installed.
+
+Every backend gives the same rows (tested); a result's ``wall_s`` is the time of its case (for a
+batched group, the group's time divided among its twins).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterable, Iterator
+from typing import Any
+
+from experiments.spec import FAILURES, RunResult, RunSpec, evaluate, failed_result
+
+__all__ = ["BACKENDS", "execute", "run_one"]
+
+#: Valid backend names.
+BACKENDS: tuple[str, ...] = ("inline", "processes", "batch", "dask")
+
+
+def _build_errors() -> tuple[type[BaseException], ...]:
+    try:
+        from twin.errors import RehabTwinError
+    except ImportError:
+        return (ValueError, RuntimeError)
+    return (RehabTwinError, FloatingPointError)
+
+
+def run_one(spec: RunSpec) -> RunResult:
+    """Run one spec; every expected failure (also while building) becomes a ``failed`` result."""
+    t0 = time.perf_counter()
+    try:
+        plant, controller, reference = spec.build()
+    except _build_errors() as exc:
+        return failed_result(spec, exc, time.perf_counter() - t0)
+    return spec._drive(plant, controller, reference, t0)
+
+
+def execute(
+    specs: Iterable[RunSpec],
+    *,
+    backend: str = "inline",
+    workers: int | None = None,
+    nthread: int = 0,
+    scheduler: Any = None,
+) -> Iterator[RunResult]:
+    """Run every spec on ``backend`` and yield each :class:`RunResult` as it finishes.
+
+    Parameters
+    ----------
+    specs : iterable of RunSpec
+    backend : {"inline", "processes", "batch", "dask"}
+    workers : int, optional
+        Processes of the ``processes`` backend (default: one per CPU).
+    nthread : int
+        C threads of a batched plant (0: one per CPU).
+    scheduler : str or distributed.Client or distributed.LocalCluster, optional
+        The Dask cluster (``dask`` backend only).
+
+    Raises
+    ------
+    ConfigError
+        On an unknown backend, or a scheduler given to another backend.
+    """
+    from twin.config import ConfigError
+
+    specs = list(specs)
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; valid backends: {list(BACKENDS)}")
+    if scheduler is not None and backend != "dask":
+        raise ConfigError(f"a scheduler is for the dask backend, not {backend!r}")
+    if workers is not None and (int(workers) != workers or workers < 1):
+        raise ConfigError(f"workers must be a positive integer, got {workers!r}")
+    if backend == "inline":
+        return (run_one(s) for s in specs)
+    if backend == "processes":
+        return _processes(specs, workers)
+    if backend == "batch":
+        return _batched(specs, nthread)
+    if scheduler is None:
+        raise ConfigError("the dask backend needs a scheduler address (tcp://host:port)")
+    return _dask(specs, scheduler)
+
+
+# ------------------------------------------------------------------------------ processes
+def _processes(specs: list[RunSpec], workers: int | None) -> Iterator[RunResult]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    if not specs:
+        return
+    n = min(workers or os.cpu_count() or 1, len(specs))
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        futures = [pool.submit(run_one, s) for s in specs]
+        for fut in as_completed(futures):
+            yield fut.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+# ------------------------------------------------------------------------------ batch
+def _groups(specs: list[RunSpec]) -> tuple[list[list[RunSpec]], list[RunSpec]]:
+    groups: dict[Any, list[RunSpec]] = {}
+    alone: list[RunSpec] = []
+    for s in specs:
+        key = s.batch_key
+        if key is None:
+            alone.append(s)
+        else:
+            groups.setdefault(key, []).append(s)
+    batched = [g for g in groups.values() if len(g) > 1]
+    alone += [g[0] for g in groups.values() if len(g) == 1]
+    return batched, alone
+
+
+def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
+    """Run specs of one batch group as the twins of one :class:`twin.batch.BatchedPlant`.
+
+    A failure of any twin (a MuJoCo warning, a non-finite state) re-runs the group inline.
+    """
+    from experiments.registry import PLANTS, NamedJoint, make_controller
+    from twin.batch import BatchedPlant, split_record
+    from twin.loop import run_closed_loop
+
+    t0 = time.perf_counter()
+    first = specs[0]
+    entry = PLANTS[first.plant]
+    try:
+        plant: Any = BatchedPlant(entry.scene, [s.twin_config() for s in specs], nthread=nthread)
+        if entry.single_joint:
+            plant = NamedJoint(plant, first.joint)
+        reference = first.build_reference()
+        controller = make_controller(
+            first.controller,
+            Ts=first.Ts,
+            joint_names=tuple(plant.joint_names),
+            reference=reference,
+            plant=first.plant,
+            **dict(first.controller_params),
+        )
+        record = run_closed_loop(plant, controller, reference, duration=first.duration, Ts=first.Ts)
+    except FAILURES:
+        return [run_one(s) for s in specs]
+    records = split_record(record, len(specs))
+    wall = (time.perf_counter() - t0) / len(specs)
+    out = []
+    for s, rec in zip(specs, records, strict=True):
+        rec.meta.pop("batch_size", None)
+        out.append(evaluate(s, rec, wall_s=wall))
+    return out
+
+
+def _batched(specs: list[RunSpec], nthread: int) -> Iterator[RunResult]:
+    batched, alone = _groups(specs)
+    for group in batched:
+        yield from run_batch(group, nthread=nthread)
+    for s in alone:
+        yield run_one(s)
+
+
+# ------------------------------------------------------------------------------ dask
+def _dask(specs: list[RunSpec], scheduler: Any) -> Iterator[RunResult]:
+    from distributed import Client, as_completed
+
+    own = not isinstance(scheduler, Client)
+    client = Client(scheduler) if own else scheduler
+    futures = []
+    try:
+        futures = client.map(run_one, specs, pure=False)
+        for fut in as_completed(futures):
+            yield fut.result()
+    finally:
+        for fut in futures:
+            fut.cancel()
+        if own:
+            client.close()

@@ -1,0 +1,403 @@
+"""The ONE controller registry and the ONE plant registry of the experiments.
+
+Every command (``ellipse``, ``compare``, ``sweep``, the tuning campaigns, the viewer) names its
+controller and its plant through these two tables, so one name means one thing everywhere.
+
+Controllers
+-----------
+A :class:`ControllerEntry` holds a factory called as
+``f(*, Ts, joint_names, reference, twin_config, **params)`` (``Ts`` in s, ``joint_names`` the
+plant's joints, ``reference`` the reference the plant tracks, ``twin_config`` the plant's
+:class:`twin.config.TwinConfig` or None for the TS model) returning a fresh controller, the plants
+it supports, whether its ``compute()`` broadcasts over a leading twin axis (``batchable``: one
+controller object can drive a :class:`twin.batch.BatchedPlant`) and the RMSE bound (deg) the
+parametrised registry test holds it to on each supported plant (a short run, see
+:data:`RMSE_TEST_DURATION_S`).
+
+Plants
+------
+A :class:`PlantEntry` holds a factory ``f(*, twin_config, joint)``: ``"ts"`` the article's TS fuzzy
+model of one actuator (what the article simulated; it takes no twin parameters), ``"bench"`` the
+single-actuator bench twin, ``"coupled"`` the closed-chain twin (both motors, the parallelogram,
+the payload).  The single-joint plants (``ts``, ``bench``) track ONE joint of the two-joint
+reference, named by ``joint`` (``"q1"`` or ``"q12"``); the plant carries that name, so the loop
+refuses a reference column of the other joint.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from twin.config import ConfigError, TwinConfig
+from twin.protocols import Controller, Plant
+
+__all__ = [
+    "ARTICLE_POLES",
+    "CONTROLLERS",
+    "JOINTS",
+    "PLANTS",
+    "RMSE_TEST_DURATION_S",
+    "ControllerEntry",
+    "NamedJoint",
+    "PlantEntry",
+    "RegistryError",
+    "article_gains",
+    "controller_entry",
+    "make_controller",
+    "make_plant",
+    "plant_entry",
+]
+
+#: Joints of the two-joint reference (ellipse through IK): crank angle q1 and coupler angle q12.
+JOINTS: tuple[str, str] = ("q1", "q12")
+
+#: Duration (s) of the registry test's runs, scored over their second half.
+RMSE_TEST_DURATION_S: float = 3.0
+
+
+class RegistryError(ConfigError):
+    """An unknown controller or plant name, or a controller on a plant it does not support."""
+
+
+#: Pole set behind the article's printed per-joint gain blocks of §4.2 ("the per-joint gains above
+#: were used in the two-actuator experiments"): the q1 block is reproduced by Table 6's poles and
+#: the q2 block by Table 8's q2 column; Table 8's q1 column reproduces no printed block
+#: (docs/ts_reconstruction.md).
+ARTICLE_POLES: dict[str, str] = {"q1": "table6", "q12": "table8_q2"}
+
+
+def article_gains(joint_names: tuple[str, ...]) -> NDArray[np.float64]:
+    """Ackermann gains of the article's per-joint gain blocks, shape (n_joints, 8, 2).
+
+    Raises
+    ------
+    RegistryError
+        For a joint without article poles (valid: ``q1``, ``q12``).
+    """
+    from controllers.ackermann import rule_gains
+    from controllers.pdc import ts_arrays
+    from identification.reconstruction import load_printed
+    from identification.ts_model import TSModel
+
+    try:
+        sets = [ARTICLE_POLES[name] for name in joint_names]
+    except KeyError as exc:
+        raise RegistryError(
+            f"no article poles for joint {exc}; valid joints: {sorted(ARTICLE_POLES)}"
+        ) from None
+    ts = ts_arrays(TSModel.article())
+    poles = load_printed()["poles"]
+    return np.stack([rule_gains(ts.A, ts.B, np.asarray(poles[s], dtype=float)) for s in sets])
+
+
+# ---------------------------------------------------------------------------------- controllers
+@dataclass(frozen=True, kw_only=True)
+class ControllerEntry:
+    """One named controller.
+
+    Attributes
+    ----------
+    name : str
+    factory : callable
+        ``f(*, Ts, joint_names, reference, twin_config, **params) -> Controller``.
+    plants : frozenset of str
+        Plant names it supports.
+    batchable : bool
+        True when ``compute()`` broadcasts over a leading twin axis (measurement and reference
+        of shape (nsim, n_joints)), so one instance drives a batched plant.
+    rmse_bound_deg : mapping of str to float
+        Per supported plant: the largest joint RMSE (deg) the registry test accepts over the
+        second half of a :data:`RMSE_TEST_DURATION_S` run along the article's ellipse (measured
+        values with a margin; see ``tests/test_registry.py``).
+    params : tuple of str
+        Keyword parameters the factory accepts (anything else is refused).
+    doc : str
+        One line for ``--help``.
+    """
+
+    name: str
+    factory: Callable[..., Controller]
+    plants: frozenset[str]
+    batchable: bool
+    rmse_bound_deg: Mapping[str, float]
+    params: tuple[str, ...] = ()
+    doc: str = ""
+
+    def __post_init__(self) -> None:
+        if set(self.rmse_bound_deg) != set(self.plants):
+            raise RegistryError(f"controller {self.name!r}: one RMSE bound per supported plant")
+
+
+def _pid(
+    *,
+    Ts: float,
+    joint_names: tuple[str, ...],
+    reference: Any = None,
+    twin_config: TwinConfig | None = None,
+    **params: float,
+) -> Controller:
+    from twin.control_utils import JointPID
+
+    return JointPID(Ts=Ts, n_joints=len(joint_names), **params)
+
+
+def _pdc(law: str) -> Callable[..., Controller]:
+    def factory(
+        *,
+        Ts: float,
+        joint_names: tuple[str, ...],
+        reference: Any = None,
+        twin_config: TwinConfig | None = None,
+        **params: Any,
+    ) -> Controller:
+        from controllers.pdc import PDCController
+        from identification.ts_model import TSModel
+
+        return PDCController(
+            TSModel.article(),
+            article_gains(joint_names),
+            law=law,  # type: ignore[arg-type]
+            Ts=Ts,
+            preview=reference,
+            **params,
+        )
+
+    return factory
+
+
+_ALL_PLANTS = frozenset({"ts", "bench", "coupled"})
+
+#: Controllers by name.  ``pid``: the twin's joint PID (documented gains in
+#: :class:`twin.control_utils.JointPID`); ``pdc``: the article's fuzzy PDC (TS model of §4.1, the
+#: printed per-joint gains, :data:`ARTICLE_POLES`) with the model-inverse feed-forward;
+#: ``pdc-article``: the same gains with the article's law on the tracking error alone.
+CONTROLLERS: dict[str, ControllerEntry] = {
+    e.name: e
+    for e in (
+        ControllerEntry(
+            name="pid",
+            factory=_pid,
+            plants=_ALL_PLANTS,
+            batchable=True,
+            rmse_bound_deg={"ts": 0.5, "bench": 1.0, "coupled": 1.0},  # measured 0.22/0.49/0.61
+            params=("kp", "ki", "kd", "u_max"),
+            doc="twin-side joint PID, PWM out (kp 1000 counts/rad, ki 4000, kd 10)",
+        ),
+        ControllerEntry(
+            name="pdc",
+            factory=_pdc("feedforward"),
+            plants=_ALL_PLANTS,
+            batchable=False,
+            rmse_bound_deg={"ts": 0.15, "bench": 3.0, "coupled": 3.0},  # 0.06/2.0/2.0
+            params=("premise_u", "n_fixed_point", "b_min", "pwm_limit"),
+            doc="article's fuzzy PDC (printed gains) + model-inverse feed-forward",
+        ),
+        ControllerEntry(
+            name="pdc-article",
+            factory=_pdc("article"),
+            plants=_ALL_PLANTS,
+            batchable=False,
+            # the affine terms and the moving reference are not compensated: q12 lags by tens of deg
+            rmse_bound_deg={"ts": 100.0, "bench": 100.0, "coupled": 100.0},  # 76/66/64
+            params=("premise_u", "n_fixed_point", "pwm_limit"),
+            doc="article's fuzzy PDC (printed gains), the article's law on the error alone",
+        ),
+    )
+}
+
+
+def controller_entry(name: str) -> ControllerEntry:
+    """The registry entry of controller ``name``; unknown names list the valid ones."""
+    try:
+        return CONTROLLERS[name]
+    except (KeyError, TypeError):
+        raise RegistryError(
+            f"unknown controller {name!r}; valid controllers: {sorted(CONTROLLERS)}"
+        ) from None
+
+
+def make_controller(
+    name: str,
+    *,
+    Ts: float,
+    joint_names: tuple[str, ...],
+    reference: Any = None,
+    twin_config: TwinConfig | None = None,
+    plant: str | None = None,
+    **params: Any,
+) -> Controller:
+    """Build controller ``name`` for ``joint_names`` (checks plant support and parameter names)."""
+    entry = controller_entry(name)
+    if plant is not None and plant not in entry.plants:
+        raise RegistryError(
+            f"controller {name!r} does not support plant {plant!r}; it supports "
+            f"{sorted(entry.plants)}"
+        )
+    unknown = sorted(set(params) - set(entry.params))
+    if unknown:
+        raise RegistryError(
+            f"controller {name!r} takes no parameter(s) {unknown}; valid: {list(entry.params)}"
+        )
+    return entry.factory(
+        Ts=Ts,
+        joint_names=tuple(joint_names),
+        reference=reference,
+        twin_config=twin_config,
+        **params,
+    )
+
+
+# ---------------------------------------------------------------------------------- plants
+class NamedJoint:
+    """A single-joint plant relabelled as joint ``name`` of the robot (everything else forwarded).
+
+    The bench scene's only joint is called ``q1`` in its MJCF; tracking the coupler's reference
+    on it makes it the ``q12`` drive, and the record must say so.
+    """
+
+    def __init__(self, plant: Any, name: str) -> None:
+        if len(plant.joint_names) != 1:
+            raise RegistryError(f"NamedJoint wraps a single-joint plant, got {plant.joint_names}")
+        self._plant = plant
+        self.joint_names: tuple[str, ...] = (name,)
+
+    def __getattr__(self, attr: str) -> Any:
+        return getattr(self._plant, attr)
+
+    @property
+    def inner(self) -> Any:
+        """The wrapped plant."""
+        return self._plant
+
+    @property
+    def timestep(self) -> float:
+        """Physics step (s)."""
+        return float(self._plant.timestep)
+
+    def reset(self, q0: ArrayLike | None = None) -> None:
+        """Reset the wrapped plant."""
+        self._plant.reset(q0)
+
+    def measure(self) -> NDArray[np.float64]:
+        """Measured angle (rad)."""
+        return self._plant.measure()
+
+    def apply(self, pwm: ArrayLike) -> None:
+        """Latch the PWM command (counts)."""
+        self._plant.apply(pwm)
+
+    def advance(self, nstep: int) -> None:
+        """Advance ``nstep`` internal steps."""
+        self._plant.advance(nstep)
+
+    def readouts(self) -> dict[str, NDArray[np.float64]]:
+        """The wrapped plant's channels."""
+        return self._plant.readouts()
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlantEntry:
+    """One named plant.
+
+    Attributes
+    ----------
+    name : str
+    factory : callable
+        ``f(*, twin_config, joint) -> Plant``.
+    scene : str or None
+        MuJoCo scene (``twin.batch.BatchedPlant`` can batch it) or None (not MuJoCo).
+    single_joint : bool
+        True when the plant is one actuator tracking one joint of the reference.
+    uses_twin_config : bool
+        False for the TS model: it has no twin parameters, a spec that sets any is refused.
+    doc : str
+    """
+
+    name: str
+    factory: Callable[..., Plant]
+    scene: str | None
+    single_joint: bool
+    uses_twin_config: bool
+    doc: str = ""
+    joints: tuple[str, ...] = field(default=JOINTS)
+
+
+def _ts(*, twin_config: TwinConfig | None = None, joint: str | None = None) -> Plant:
+    from identification.ts_plant import TSPlant
+
+    return TSPlant(joint_name=_single(joint))
+
+
+def _bench(*, twin_config: TwinConfig | None = None, joint: str | None = None) -> Plant:
+    from twin.plant import MujocoPlant
+
+    return NamedJoint(MujocoPlant.from_scene("bench", twin_config), _single(joint))  # type: ignore[return-value]
+
+
+def _coupled(*, twin_config: TwinConfig | None = None, joint: str | None = None) -> Plant:
+    from twin.plant import MujocoPlant
+
+    if joint is not None:
+        raise RegistryError(f"the coupled twin drives both joints {JOINTS}; joint must be None")
+    return MujocoPlant.from_scene("coupled", twin_config)
+
+
+def _single(joint: str | None) -> str:
+    if joint not in JOINTS:
+        raise RegistryError(
+            f"a single-joint plant tracks one joint of the reference: joint must be one of "
+            f"{list(JOINTS)}, got {joint!r}"
+        )
+    return joint
+
+
+#: Plants by name (see the module docstring).
+PLANTS: dict[str, PlantEntry] = {
+    e.name: e
+    for e in (
+        PlantEntry(
+            name="ts",
+            factory=_ts,
+            scene=None,
+            single_joint=True,
+            uses_twin_config=False,
+            doc="the article's TS fuzzy model of one actuator (deg/PWM), one joint",
+        ),
+        PlantEntry(
+            name="bench",
+            factory=_bench,
+            scene="bench",
+            single_joint=True,
+            uses_twin_config=True,
+            doc="single-actuator bench twin (motor, gearbox, crank), one joint",
+        ),
+        PlantEntry(
+            name="coupled",
+            factory=_coupled,
+            scene="coupled",
+            single_joint=False,
+            uses_twin_config=True,
+            doc="closed-chain twin: both motors, the parallelogram, the payload",
+        ),
+    )
+}
+
+
+def plant_entry(name: str) -> PlantEntry:
+    """The registry entry of plant ``name``; unknown names list the valid ones."""
+    try:
+        return PLANTS[name]
+    except (KeyError, TypeError):
+        raise RegistryError(f"unknown plant {name!r}; valid plants: {sorted(PLANTS)}") from None
+
+
+def make_plant(
+    name: str, *, twin_config: TwinConfig | None = None, joint: str | None = None
+) -> Plant:
+    """Build plant ``name`` (``joint`` names the tracked joint of a single-joint plant)."""
+    return plant_entry(name).factory(twin_config=twin_config, joint=joint)

@@ -1,0 +1,653 @@
+"""A run is a value: :class:`RunSpec` says everything a closed-loop run needs, :class:`RunResult`
+is what came of it.
+
+A spec is frozen, round-trips through JSON (:meth:`RunSpec.to_dict` / :meth:`RunSpec.from_dict`)
+and has a content hash (:attr:`RunSpec.hash`, 16 hex digits of SHA-256 of its canonical JSON), so
+a results store can key rows by it and skip what it already computed.  :meth:`RunSpec.build`
+turns it into ``(plant, controller, reference)`` through the registries of
+:mod:`experiments.registry`; :meth:`RunSpec.run` drives them through the one loop of
+:mod:`twin.loop` and scores the record over ONE window (every metric and every safety check).
+
+Reference
+---------
+``{"kind": "ellipse", "a", "b", "xc", "yc" (m), "omega" (rad/s)}`` (the article's Eq. 40, through
+inverse kinematics to the joints) or ``{"kind": "sine", "amplitude" (rad), "frequency" (Hz),
+"offset", "phase" (rad)}`` (article §4.3, the same angle on every joint).  Missing keys take the
+article's values.
+
+Joint of a single-joint plant
+-----------------------------
+The ``ts`` and ``bench`` plants are one actuator; ``joint`` (``"q1"`` or ``"q12"``) says which
+joint of the two-joint reference it tracks.  The plant is built carrying that joint's name and the
+reference column is selected BY NAME (:class:`JointOf`), so tracking q1's reference on the q12
+drive cannot happen by accident: the loop refuses mismatched names.
+
+Scoring window
+--------------
+``score_start`` None: the second lap of the ellipse (``2 pi / |omega|`` s on) or the second period
+of the sine, or the second half of a shorter run; ``score_stop`` None: the end of the run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from experiments.registry import (
+    JOINTS,
+    PLANTS,
+    RegistryError,
+    controller_entry,
+    make_controller,
+    make_plant,
+    plant_entry,
+)
+from twin import constants as C
+from twin.config import ConfigError, TwinConfig
+from twin.record import RunRecord
+
+__all__ = [
+    "REFERENCE_DEFAULTS",
+    "STATUSES",
+    "JointOf",
+    "RunResult",
+    "RunSpec",
+    "SpecError",
+    "default_score_start",
+]
+
+#: Outcomes of a run: ``ok`` (metrics valid), ``failed`` (the run raised; partial record kept),
+#: ``invalid`` (it ran but violated a physics-validity bound: no metric is reported).
+STATUSES: tuple[str, ...] = ("ok", "failed", "invalid")
+
+#: Default parameters of each reference kind (the article's values; SI units).
+REFERENCE_DEFAULTS: dict[str, dict[str, float]] = {
+    "ellipse": {
+        "a": C.ELLIPSE_A,
+        "b": C.ELLIPSE_B,
+        "xc": C.ELLIPSE_XC,
+        "yc": C.ELLIPSE_YC,
+        "omega": 1.0,
+    },
+    "sine": {
+        "amplitude": math.radians(C.SINE_AMPLITUDE_DEG),
+        "frequency": C.SINE_FREQUENCY_HZ,
+        "offset": 0.0,
+        "phase": 0.0,
+    },
+}
+
+
+class SpecError(ConfigError):
+    """A run spec that cannot mean a run (the message names the field and what is valid)."""
+
+
+# ------------------------------------------------------------------------------ helpers
+def _freeze(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return MappingProxyType({k: _freeze(v) for k, v in value.items()})
+    if isinstance(value, list | tuple):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+def _thaw(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {k: _thaw(v) for k, v in value.items()}
+    if isinstance(value, tuple):
+        return [_thaw(v) for v in value]
+    return value
+
+
+def _number(where: str, value: Any, *, positive: bool = False, allow_none: bool = False) -> Any:
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise SpecError(f"{where} must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or (positive and v <= 0):
+        raise SpecError(
+            f"{where} must be a finite{' positive' if positive else ''} number, got {v}"
+        )
+    return v
+
+
+def _like_defaults(data: Any, template: Any) -> Any:
+    """Integers where the default is a float become floats (``0`` and ``0.0`` hash alike)."""
+    if isinstance(data, dict) and isinstance(template, dict):
+        return {k: _like_defaults(v, template.get(k)) for k, v in data.items()}
+    if isinstance(template, float) and isinstance(data, int) and not isinstance(data, bool):
+        return float(data)
+    return data
+
+
+def canonical_json(data: Any) -> str:
+    """Sorted-key compact JSON (no NaN): the text a spec's hash is taken of."""
+    return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def default_score_start(reference: Mapping[str, Any], duration: float) -> float:
+    """Start (s) of the default scoring window: the second lap / period, or the second half."""
+    if reference["kind"] == "ellipse":
+        period = 2 * math.pi / abs(reference["omega"])
+    else:
+        period = 1.0 / abs(reference["frequency"])
+    return min(period, duration / 2)
+
+
+def _reference(data: Mapping[str, Any] | None) -> dict[str, Any]:
+    data = dict(data or {"kind": "ellipse"})
+    kind = data.pop("kind", "ellipse")
+    if kind not in REFERENCE_DEFAULTS:
+        raise SpecError(
+            f"unknown reference kind {kind!r}; valid kinds: {sorted(REFERENCE_DEFAULTS)}"
+        )
+    defaults = REFERENCE_DEFAULTS[kind]
+    unknown = sorted(set(data) - set(defaults))
+    if unknown:
+        raise SpecError(
+            f"unknown key(s) {unknown} of the {kind} reference; valid keys: {sorted(defaults)}"
+        )
+    out: dict[str, Any] = {"kind": kind}
+    for key, default in defaults.items():
+        out[key] = _number(f"reference.{key}", data.get(key, default))
+    if kind == "ellipse":
+        for key in ("a", "b", "omega"):
+            if out[key] == 0:
+                raise SpecError(f"reference.{key} must be non-zero for an ellipse")
+    elif out["frequency"] == 0:
+        raise SpecError("reference.frequency must be non-zero (Hz)")
+    return out
+
+
+# ------------------------------------------------------------------------------ references
+@dataclass(frozen=True)
+class JointOf:
+    """Column ``column`` (selected by NAME) of a multi-joint reference, as a one-joint reference.
+
+    Attributes
+    ----------
+    reference : object
+        A reference with ``joint_names`` and ``joint(t)`` (rad).
+    column : str
+        The joint whose angles this reference gives; it is also its only joint name, so the loop
+        refuses it for a plant carrying another joint's name.
+    """
+
+    reference: Any
+    column: str
+
+    def __post_init__(self) -> None:
+        if self.column not in tuple(self.reference.joint_names):
+            raise SpecError(
+                f"reference has joints {tuple(self.reference.joint_names)}, not {self.column!r}"
+            )
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The one joint."""
+        return (self.column,)
+
+    def joint(self, t: ArrayLike) -> NDArray[np.float64]:
+        """Angles (rad) of the named joint, shape (n, 1)."""
+        j = tuple(self.reference.joint_names).index(self.column)
+        return np.asarray(self.reference.joint(t), dtype=float)[:, j : j + 1]
+
+
+def build_reference(reference: Mapping[str, Any]) -> Any:
+    """The two-joint reference object ``(q1, q12)`` of a normalised reference dict."""
+    from twin.references import EllipseReference, SinusoidReference
+
+    params = {k: v for k, v in reference.items() if k != "kind"}
+    try:
+        if reference["kind"] == "ellipse":
+            return EllipseReference(**params)
+        return SinusoidReference(**params, joint_names=JOINTS)
+    except ValueError as exc:
+        raise SpecError(f"reference {dict(reference)}: {exc}") from exc
+
+
+# ------------------------------------------------------------------------------ the spec
+@dataclass(frozen=True, kw_only=True)
+class RunSpec:
+    """Everything one closed-loop run needs (frozen; JSON; content hash).
+
+    Attributes
+    ----------
+    plant : {"ts", "bench", "coupled"}
+        Plant registry name (:data:`experiments.registry.PLANTS`).
+    twin : mapping
+        Full :class:`twin.config.TwinConfig` as nested dicts (missing keys: defaults); must be
+        the defaults for the ``ts`` plant, which has no twin parameters.
+    reference : mapping
+        Reference parameters (module docstring), default the article's ellipse.
+    controller : str
+        Controller registry name (:data:`experiments.registry.CONTROLLERS`).
+    controller_params : mapping
+        Keyword parameters of the controller factory (names checked against the entry).
+    Ts : float
+        Control period (s).
+    duration : float
+        Run length (s).
+    score_start, score_stop : float or None
+        Scoring window (s); None: the default window (module docstring).
+    joint : {"q1", "q12"} or None
+        The joint a single-joint plant tracks; None for the coupled twin.
+    seed : int
+        Seed of anything random in the run (Monte-Carlo draws record theirs here).
+    limits : mapping or None
+        Overrides of :class:`twin.safety.SafetyLimits` (None: the documented defaults).
+    """
+
+    plant: str = "coupled"
+    twin: Mapping[str, Any] = field(default_factory=dict)
+    reference: Mapping[str, Any] = field(default_factory=lambda: {"kind": "ellipse"})
+    controller: str = "pdc"
+    controller_params: Mapping[str, Any] = field(default_factory=dict)
+    Ts: float = C.ARTICLE_TS_ASSUMED_S
+    duration: float = 4 * math.pi
+    score_start: float | None = None
+    score_stop: float | None = None
+    joint: Literal["q1", "q12"] | None = None
+    seed: int = 0
+    limits: Mapping[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        entry = plant_entry(self.plant)
+        ctrl = controller_entry(self.controller)
+        if self.plant not in ctrl.plants:
+            raise RegistryError(
+                f"controller {self.controller!r} does not support plant {self.plant!r}; it "
+                f"supports {sorted(ctrl.plants)}"
+            )
+        if entry.single_joint and self.joint not in JOINTS:
+            raise SpecError(
+                f"plant {self.plant!r} is one actuator: joint must name the reference joint it "
+                f"tracks, one of {list(JOINTS)}, got {self.joint!r}"
+            )
+        if not entry.single_joint and self.joint is not None:
+            raise SpecError(
+                f"plant {self.plant!r} drives both joints {list(JOINTS)}; joint must be None, "
+                f"got {self.joint!r}"
+            )
+        if not isinstance(self.twin, Mapping):
+            raise SpecError(f"twin must be a mapping of config sections, got {self.twin!r}")
+        template = TwinConfig().to_dict()
+        twin = _like_defaults(_thaw(self.twin), template)
+        config = TwinConfig.from_dict(twin)
+        config.validate()
+        twin = _like_defaults(config.to_dict(), template)
+        if not entry.uses_twin_config and twin != template:
+            changed = sorted(
+                f"{s}.{k}" for s, sec in twin.items() for k, v in sec.items() if template[s][k] != v
+            )
+            raise SpecError(
+                f"plant {self.plant!r} is the article's identified TS model; it takes no twin "
+                f"parameters, got {changed}"
+            )
+        if not isinstance(self.controller_params, Mapping):
+            raise SpecError("controller_params must be a mapping")
+        unknown = sorted(set(self.controller_params) - set(ctrl.params))
+        if unknown:
+            raise SpecError(
+                f"controller {self.controller!r} takes no parameter(s) {unknown}; valid: "
+                f"{list(ctrl.params)}"
+            )
+        Ts = _number("Ts", self.Ts, positive=True)
+        duration = _number("duration", self.duration, positive=True)
+        if duration < Ts:
+            raise SpecError(f"duration ({duration} s) must be at least one period Ts ({Ts} s)")
+        start = _number("score_start", self.score_start, allow_none=True)
+        stop = _number("score_stop", self.score_stop, allow_none=True)
+        lo = 0.0 if start is None else start
+        hi = duration if stop is None else stop
+        if not (0.0 <= lo < hi <= duration + 1e-12):
+            raise SpecError(
+                f"scoring window [{start}, {stop}] s must satisfy 0 <= start < stop <= duration "
+                f"({duration} s)"
+            )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer):
+            raise SpecError(f"seed must be an integer, got {self.seed!r}")
+        limits = self.limits
+        if limits is not None:
+            limits = _normalise_limits(_thaw(limits))
+        setter = object.__setattr__
+        setter(self, "twin", _freeze(twin))
+        setter(self, "reference", _freeze(_reference(_thaw(self.reference))))
+        setter(self, "controller_params", _freeze(_thaw(self.controller_params)))
+        setter(self, "limits", None if limits is None else _freeze(limits))
+        setter(self, "Ts", Ts)
+        setter(self, "duration", duration)
+        setter(self, "score_start", start)
+        setter(self, "score_stop", stop)
+        setter(self, "seed", int(self.seed))
+
+    # -------------------------------------------------------------- value semantics
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready dict (every field)."""
+        return {f.name: _thaw(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
+        """Inverse of :meth:`to_dict`; unknown keys are refused, naming the valid ones."""
+        if not isinstance(data, Mapping):
+            raise SpecError(f"a run spec must be a mapping, got {type(data).__name__}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise SpecError(f"unknown run-spec key(s) {unknown}; valid keys: {sorted(names)}")
+        return cls(**dict(data))
+
+    def to_json(self) -> str:
+        """Canonical JSON text (sorted keys)."""
+        return canonical_json(self.to_dict())
+
+    @classmethod
+    def from_json(cls, text: str) -> RunSpec:
+        """Inverse of :meth:`to_json`."""
+        return cls.from_dict(json.loads(text))
+
+    @property
+    def hash(self) -> str:
+        """16 hex digits of SHA-256 of the canonical JSON: equal specs, equal hashes."""
+        return hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
+
+    def __hash__(self) -> int:
+        return hash(self.to_json())
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, RunSpec) and self.to_json() == other.to_json()
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # read-only mappings do not pickle: a spec travels (processes, Dask) as its dict
+        return (RunSpec.from_dict, (self.to_dict(),))
+
+    def replace(self, **changes: Any) -> RunSpec:
+        """A copy with fields changed (validated again)."""
+        return RunSpec.from_dict(self.to_dict() | changes)
+
+    def twin_config(self) -> TwinConfig:
+        """The twin configuration as a :class:`twin.config.TwinConfig`."""
+        return TwinConfig.from_dict(_thaw(self.twin))
+
+    def window(self) -> tuple[float, float]:
+        """The scoring window ``(start, stop)`` in s."""
+        start = (
+            default_score_start(self.reference, self.duration)
+            if self.score_start is None
+            else self.score_start
+        )
+        stop = self.duration if self.score_stop is None else self.score_stop
+        return float(start), float(stop)
+
+    @property
+    def batch_key(self) -> tuple[Any, ...] | None:
+        """Specs with equal keys can share one :class:`twin.batch.BatchedPlant` (None: never)."""
+        entry = PLANTS[self.plant]
+        if entry.scene is None or not controller_entry(self.controller).batchable:
+            return None
+        cfg = self.twin_config()
+        return (
+            entry.scene,
+            _structure_key(cfg),
+            self.Ts,
+            self.duration,
+            canonical_json(_thaw(self.reference)),
+            self.controller,
+            canonical_json(_thaw(self.controller_params)),
+            self.joint,
+        )
+
+    # -------------------------------------------------------------- running
+    def build_reference(self) -> Any:
+        """The reference the plant tracks (one named column for a single-joint plant)."""
+        ref = build_reference(self.reference)
+        return JointOf(ref, self.joint) if self.joint is not None else ref
+
+    def build(self) -> tuple[Any, Any, Any]:
+        """``(plant, controller, reference)`` from the registries.
+
+        Raises
+        ------
+        RehabTwinError
+            A config, model or timing error (Ts not a whole multiple of the plant's step).
+        """
+        from twin.loop import steps_per_tick
+
+        entry = PLANTS[self.plant]
+        cfg = self.twin_config() if entry.uses_twin_config else None
+        plant = make_plant(self.plant, twin_config=cfg, joint=self.joint)
+        steps_per_tick(self.Ts, plant.timestep)
+        reference = self.build_reference()
+        controller = make_controller(
+            self.controller,
+            Ts=self.Ts,
+            joint_names=tuple(plant.joint_names),
+            reference=reference,
+            twin_config=cfg,
+            plant=self.plant,
+            **_thaw(self.controller_params),
+        )
+        return plant, controller, reference
+
+    def record_meta(self) -> dict[str, Any]:
+        """What a record of this spec carries in its meta."""
+        start, stop = self.window()
+        return {"spec": self.to_dict(), "spec_hash": self.hash, "score_window_s": [start, stop]}
+
+    def run(self) -> RunResult:
+        """Build, run the one loop, score: a :class:`RunResult` (failures keep their record).
+
+        Raises
+        ------
+        RehabTwinError
+            When the spec cannot be built (bad config, timing); a run that fails while running
+            is a ``failed`` result instead.
+        """
+        t0 = time.perf_counter()
+        plant, controller, reference = self.build()
+        return self._drive(plant, controller, reference, t0)
+
+    def _drive(self, plant: Any, controller: Any, reference: Any, t0: float) -> RunResult:
+        from twin.loop import run_closed_loop
+
+        try:
+            record = run_closed_loop(
+                plant,
+                controller,
+                reference,
+                duration=self.duration,
+                Ts=self.Ts,
+                meta=self.record_meta(),
+            )
+        except FAILURES as exc:
+            return failed_result(self, exc, time.perf_counter() - t0)
+        return evaluate(self, record, wall_s=time.perf_counter() - t0)
+
+
+def _normalise_limits(limits: Any) -> dict[str, Any]:
+    if not isinstance(limits, Mapping):
+        raise SpecError(f"limits must be a mapping of SafetyLimits fields, got {limits!r}")
+    try:
+        from twin.safety import SafetyLimits
+    except ImportError:  # twin.safety not merged yet: keep the mapping as given
+        return dict(limits)
+    names = {f.name for f in dataclasses.fields(SafetyLimits)}
+    unknown = sorted(set(limits) - names)
+    if unknown:
+        raise SpecError(f"unknown safety limit(s) {unknown}; valid: {sorted(names)}")
+    obj = SafetyLimits(**limits)
+    obj.validate()
+    return dict(limits)
+
+
+def _structure_key(cfg: TwinConfig) -> Any:
+    key = getattr(cfg, "structure_key", None)
+    if callable(key):
+        return key()
+    m, f = cfg.motor, cfg.friction
+    return (
+        bool(f.enabled and f.coulomb > 0),
+        m.thermal_resistance > 0,
+        m.inductance > 0,
+        cfg.physics.timestep,
+    )
+
+
+# ------------------------------------------------------------------------------ results
+def _failure_types() -> tuple[type[BaseException], ...]:
+    from identification.ts_model import TSModelError
+    from twin.plant import SimulationError
+
+    try:
+        from twin.errors import RehabTwinError
+    except ImportError:
+        return (SimulationError, TSModelError, FloatingPointError)
+    return (RehabTwinError, FloatingPointError)
+
+
+FAILURES: tuple[type[BaseException], ...] = _failure_types()
+
+
+@dataclass(kw_only=True)
+class RunResult:
+    """What came of a run.
+
+    Attributes
+    ----------
+    spec : RunSpec
+    status : {"ok", "failed", "invalid"}
+    reason : str or None
+        Why it failed or is invalid.
+    record : RunRecord or None
+        The ticks recorded (partial for a failed run; None if it failed before the first tick).
+    metrics : dict or None
+        :func:`twin.metrics.summary` over :meth:`RunSpec.window` (None unless ``ok``).
+    safety : dict or None
+        :func:`twin.safety.assess` over the same window.
+    window : tuple of float
+        Scoring window (s).
+    wall_s : float
+        Wall time of build + run + scoring (s).
+    """
+
+    spec: RunSpec
+    status: str
+    reason: str | None
+    record: RunRecord | None
+    metrics: dict[str, Any] | None
+    safety: dict[str, Any] | None
+    window: tuple[float, float]
+    wall_s: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        """True when the run is scored."""
+        return self.status == "ok"
+
+    def row(self, *, case: Mapping[str, Any] | None = None, record: str | None = None) -> dict:
+        """One results-store row (see :mod:`experiments.store`)."""
+        return {
+            "hash": self.spec.hash,
+            "status": self.status,
+            "error": self.reason,
+            "case": dict(case) if case is not None else default_case(self.spec),
+            "spec": self.spec.to_dict(),
+            "window_s": list(self.window),
+            "metrics": self.metrics,
+            "safety": self.safety,
+            "record": record,
+            "wall_s": self.wall_s,
+        }
+
+
+def default_case(spec: RunSpec) -> dict[str, Any]:
+    """The identifying columns of a spec: controller, plant, joint."""
+    return {"controller": spec.controller, "plant": spec.plant, "joint": spec.joint}
+
+
+def failed_result(spec: RunSpec, exc: BaseException, wall_s: float) -> RunResult:
+    """A ``failed`` (or ``invalid``, for a physics-validity error) result keeping the record."""
+    record = getattr(exc, "record", None)
+    if record is not None:
+        record.meta.update(spec.record_meta())
+    invalid = type(exc).__name__ == "PhysicsInvalidError"
+    return RunResult(
+        spec=spec,
+        status="invalid" if invalid else "failed",
+        reason=f"{type(exc).__name__}: {exc}",
+        record=record,
+        metrics=None,
+        safety=None,
+        window=spec.window(),
+        wall_s=wall_s,
+    )
+
+
+def _summary(record: RunRecord, start: float, stop: float) -> dict[str, Any]:
+    import inspect
+
+    from twin.metrics import summary
+
+    if "stop" in inspect.signature(summary).parameters:
+        return summary(record, start=start, stop=stop)
+    sel = record.t < stop - 1e-12  # twin.metrics without a stop: cut the record at stop
+    cut = record.truncated(int(np.count_nonzero(sel)))
+    return summary(cut, start=start)
+
+
+def _assess(record: RunRecord, limits: Mapping[str, Any] | None, start: float, stop: float):
+    try:
+        from twin.safety import SafetyLimits, assess
+    except ImportError:
+        return None
+    lim = SafetyLimits(**_thaw(limits)) if limits else SafetyLimits()
+    return assess(record, lim, start=start, stop=stop)
+
+
+def _finite(obj: Any) -> bool:
+    if isinstance(obj, dict):
+        return all(_finite(v) for v in obj.values())
+    if isinstance(obj, list | tuple):
+        return all(_finite(v) for v in obj)
+    if isinstance(obj, float):
+        return math.isfinite(obj)
+    return True
+
+
+def evaluate(spec: RunSpec, record: RunRecord, *, wall_s: float = 0.0) -> RunResult:
+    """Score a finished record of ``spec``: metrics and safety over one window, and the status."""
+    record.meta.update(spec.record_meta())
+    start, stop = spec.window()
+    safety = _assess(record, spec.limits, start, stop)
+    metrics = _summary(record, start, stop)
+    status, reason = "ok", None
+    if safety is not None and not safety.get("valid", True):
+        bad = [v for v in safety.get("violations", []) if v.get("validity", True)]
+        names = ", ".join(
+            f"{v['name']} {v['worst']:.4g} > {v['limit']:.4g} {v.get('unit', '')}".strip()
+            for v in bad
+        )
+        status, reason, metrics = "invalid", f"physics-validity bound violated: {names}", None
+    elif not _finite(metrics):
+        status, reason, metrics = "failed", "non-finite metric", None
+    return RunResult(
+        spec=spec,
+        status=status,
+        reason=reason,
+        record=record,
+        metrics=metrics,
+        safety=safety,
+        window=(start, stop),
+        wall_s=wall_s,
+    )
