@@ -1,98 +1,387 @@
-"""``rehabtwin sweep``: the coupled ellipse task over handle payloads, many twins at once.
+"""``rehabtwin sweep``: the ellipse task over a grid of any twin parameters, Monte-Carlo draws and
+controllers, into a results store that resumes.
 
-Every payload is one twin of a :class:`twin.batch.BatchedPlant` (``mujoco.batch`` on C threads)
-when the controller broadcasts over twins (``pid``); other controllers run the same loop once per
-payload.  Metrics over the second lap, like the main job.
+See DESCRIPTION below (printed by ``rehabtwin sweep --help``).
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from experiments.cli import (
+    CONTROLLER_NAMES,
+    DEFAULT_DURATION_S,
+    DEFAULT_TS_S,
+    PLANT_NAMES,
+    HelpFormatter,
+    add_reference_args,
+    add_twin_args,
+)
 
-from experiments.controllers_registry import CONTROLLERS, make_controller
-from experiments.reports import markdown_table, metric_start, write_json
-from twin.batch import BatchedPlant, split_record
-from twin.config import PayloadConfig, TwinConfig
-from twin.constants import ARTICLE_TS_ASSUMED_S
-from twin.loop import run_closed_loop
-from twin.metrics import summary
-from twin.plant import MujocoPlant
-from twin.record import atomic_write_text
-from twin.references import EllipseReference
+BACKEND_NAMES = ("inline", "processes", "batch", "dask")
 
-#: Controllers whose compute() broadcasts over a leading twin axis.
-BATCHABLE: frozenset[str] = frozenset({"pid"})
+DESCRIPTION = f"""\
+Runs every case of a sweep and stores one row per case in OUT/results.jsonl, keyed by the
+case's run-spec hash.  Re-running the same command resumes: cases already stored are not
+computed again (--fresh discards them).  Ctrl-C keeps every finished row and writes
+OUT/status.json with status "interrupted".
 
+Cases = grid x Monte-Carlo draws x plants x joints (single-joint plants) x controllers.
+Dimensions (for --grid and --draw):
+  section.key        any twin parameter in SI units: payload.mass (kg), friction.coulomb (N m),
+                     friction.enabled (true/false), driver.deadzone (counts),
+                     motor.motor_constant (N m/A), encoder.counts_per_rev, ...
+  Ts                 control period, s
+  omega              ellipse rate, rad/s (trajectory speed); also reference.a|b|xc|yc, m
+Distributions for --draw KEY=DIST:P1,P2, drawn with numpy.random.default_rng(SEED):
+  uniform:LOW,HIGH   normal:MEAN,SD   lognormal:MU,SIGMA (of the underlying normal)
 
-def sweep_payload(
-    payloads: list[float],
-    *,
-    controller: str = "pid",
-    duration: float = 4 * np.pi,
-    Ts: float = ARTICLE_TS_ASSUMED_S,
-    nthread: int = 0,
-) -> list[dict[str, Any]]:
-    """Run the ellipse on the coupled twin for each payload (kg); one metrics row per payload."""
-    if not payloads or any(not (np.isfinite(m) and m >= 0) for m in payloads):
-        raise ValueError(f"payloads must be a non-empty list of masses >= 0 kg, got {payloads}")
-    ref = EllipseReference()
-    configs = [TwinConfig(payload=PayloadConfig(mass=float(m))) for m in payloads]
-    if controller in BATCHABLE:
-        plant = BatchedPlant("coupled", configs, nthread=nthread)
-        ctrl = make_controller(controller, Ts=Ts, joint_names=plant.joint_names, reference=ref)
-        rec = run_closed_loop(plant, ctrl, ref, duration=duration, Ts=Ts)
-        records = split_record(rec, len(payloads))
-    else:
-        records = []
-        for cfg in configs:
-            single = MujocoPlant.from_scene("coupled", cfg)
-            ctrl = make_controller(controller, Ts=Ts, joint_names=single.joint_names, reference=ref)
-            records.append(run_closed_loop(single, ctrl, ref, duration=duration, Ts=Ts))
-    start = metric_start(duration)
-    rows = []
-    for m, r in zip(payloads, records, strict=True):
-        s = summary(r, start=start)
-        rows.append({"payload_kg": float(m), "controller": controller} | s)
-    return rows
+Outputs: OUT/sweep.json (the definition), OUT/results.jsonl, OUT/records/HASH.npz (--records),
+OUT/summary.md and OUT/summary.csv (case parameters, metrics over the scoring window (the second
+lap), safety flags), OUT/figures/*.png (handle RMSE vs the first parameter per controller; a heat
+map for two parameters), OUT/status.json.  Exit status: 0 all cases ok, 1 some failed or are
+invalid, 2 bad input, 130 interrupted.
 
+Sweep file (--file sweep.toml); flags given on the command line win over the file:
+  controllers = ["pid", "pdc"]
+  plants = ["coupled"]
+  duration = 6.283
+  Ts = 0.05
+  config = "twin.json"              # base twin config
+  [grid]
+  "payload.mass" = [0, 1.5, 3]
+  [mc]
+  n = 16
+  seed = 1
+  draw = {{"motor.motor_constant" = "normal:0.0267,0.001"}}
+  [set]
+  "friction.coulomb" = 0.5
+  [reference]
+  omega = 1.0
 
-def markdown(rows: list[dict[str, Any]]) -> str:
-    """The sweep as a Markdown table."""
-    header = ["payload (kg)", "controller", "RMSE q1 (deg)", "RMSE q12 (deg)", "handle RMS (mm)",
-              "peak current (A)"]  # fmt: skip
-    cells = []
-    for r in rows:
-        e = r["joint_rmse_deg"]
-        cells.append([
-            f"{r['payload_kg']:g}", r["controller"], f"{e['q1']:.4f}", f"{e['q12']:.4f}",
-            f"{r['handle_error_mm']['rms_mm']:.2f}", f"{r['peak_current_a']:.2f}",
-        ])  # fmt: skip
-    return markdown_table(header, cells)
+Valid controllers: {", ".join(CONTROLLER_NAMES)}; plants: {", ".join(PLANT_NAMES)};
+backends: {", ".join(BACKEND_NAMES)}.
+"""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``sweep`` subcommand."""
-    p = sub.add_parser("sweep", help="coupled ellipse over handle payloads (batched twins)",
-                       description=__doc__)  # fmt: skip
-    p.add_argument("--out", type=Path, default=Path("reports/sweep"))
-    p.add_argument("--payload", type=float, nargs="+", default=[0.0, 0.5, 1.0, 2.0, 3.0, 5.0])
-    p.add_argument("--controller", default="pid", choices=sorted(CONTROLLERS))
-    p.add_argument("--duration", type=float, default=4 * np.pi)
-    p.add_argument("--Ts", type=float, default=ARTICLE_TS_ASSUMED_S)
+    p = sub.add_parser(
+        "sweep",
+        help="grid / Monte-Carlo sweep over any twin parameter x controllers (resumes)",
+        description=DESCRIPTION,
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("--out", type=Path, default=Path("reports/sweep"), help="results folder")
+    p.add_argument(
+        "--file",
+        type=Path,
+        default=None,
+        metavar="TOML",
+        help="sweep definition file (format above)",
+    )
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="grid dimension, repeatable (default: payload.mass=0,0.5,1,2,3,5 when "
+        "neither --grid, --payload, --mc nor --file gives one)",
+    )
+    p.add_argument(
+        "--payload",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="KG",
+        help="shorthand for --grid payload.mass=...",
+    )
+    p.add_argument(
+        "--mc",
+        type=int,
+        default=None,
+        metavar="N",
+        help="number of Monte-Carlo draws (default: none)",
+    )
+    p.add_argument("--seed", type=int, default=None, help="seed of the draws (default: 0)")
+    p.add_argument(
+        "--draw",
+        action="append",
+        default=[],
+        metavar="KEY=DIST:P1,P2",
+        help="drawn dimension, repeatable (distributions above)",
+    )
+    p.add_argument(
+        "--controller", action="append", default=None, help="controller, repeatable (default: pid)"
+    )
+    p.add_argument(
+        "--plant", action="append", default=None, help="plant, repeatable (default: coupled)"
+    )
+    p.add_argument(
+        "--joint",
+        action="append",
+        default=None,
+        choices=("q1", "q12"),
+        help="joint a single-joint plant tracks, repeatable (default: both)",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help=f"run length, s (default: two laps, {DEFAULT_DURATION_S:.3f} s)",
+    )
+    p.add_argument(
+        "--Ts",
+        type=float,
+        default=None,
+        metavar="S",
+        help=f"control period, s (default: {DEFAULT_TS_S})",
+    )
+    p.add_argument(
+        "--backend",
+        default=None,
+        choices=BACKEND_NAMES,
+        help="where cases run (default: batch; dask when --scheduler is given)",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="Dask scheduler address, e.g. tcp://10.0.0.5:8786 (dask backend)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes of the processes backend (default: one per CPU)",
+    )
+    p.add_argument(
+        "--nthread", type=int, default=0, help="C threads of a batched plant (0: one per CPU)"
+    )
+    p.add_argument(
+        "--records",
+        action="store_true",
+        default=None,
+        help="store each case's record in OUT/records/HASH.npz",
+    )
+    p.add_argument("--fresh", action="store_true", help="discard stored rows instead of resuming")
+    p.add_argument(
+        "--no-progress",
+        dest="progress",
+        action="store_false",
+        help="no progress bar (cases done / total, ETA) on stderr",
+    )
+    add_twin_args(p)
+    add_reference_args(p)
     p.set_defaults(func=_main)
 
 
-def _main(args: argparse.Namespace) -> int:
-    rows = sweep_payload(
-        list(args.payload), controller=args.controller, duration=args.duration, Ts=args.Ts
+def definition_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
+    """``(SweepDefinition, options)`` from a sweep file and the flags (flags win)."""
+    from experiments.cli import apply_overrides, load_twin_file, parse_assignment
+    from experiments.sweep_def import SweepDefinition, load_sweep_file, parse_grid
+    from twin.config import TwinConfig
+
+    data = load_sweep_file(args.file) if args.file is not None else {}
+    base = args.file.parent if args.file is not None else Path(".")
+    config = args.config if args.config is not None else data.get("config")
+    if config is not None:
+        config = Path(config) if args.config is not None else base / config
+        twin = load_twin_file(config)
+    else:
+        twin = TwinConfig().to_dict()
+    overrides = dict(data.get("set", {}))
+    overrides |= dict(parse_assignment(s) for s in args.overrides)
+    twin = apply_overrides(twin, overrides)
+    grid = {k: list(v) if isinstance(v, list) else [v] for k, v in data.get("grid", {}).items()}
+    for text in args.grid:
+        key, values = parse_grid(text)
+        grid[key] = values
+    if args.payload is not None:
+        grid["payload.mass"] = list(args.payload)
+    mc = dict(data.get("mc", {}))
+    draws = dict(mc.get("draw", {}))
+    for text in args.draw:
+        key, _, dist = text.partition("=")
+        draws[key.strip()] = dist
+    n_mc = args.mc if args.mc is not None else mc.get("n", 0)
+    seed = args.seed if args.seed is not None else mc.get("seed", 0)
+    if not grid and not n_mc:
+        grid = {"payload.mass": [0.0, 0.5, 1.0, 2.0, 3.0, 5.0]}
+    ref = {"kind": "ellipse"} | dict(data.get("reference", {}))
+    from experiments.cli import reference_from_args
+
+    ref |= reference_from_args(args)
+    definition = SweepDefinition(
+        grid=grid,
+        controllers=args.controller or data.get("controllers", ["pid"]),
+        plants=args.plant or data.get("plants", ["coupled"]),
+        joints=args.joint or data.get("joints", ["q1", "q12"]),
+        mc=n_mc,
+        seed=seed,
+        draws=draws,
+        twin=twin,
+        reference=ref,
+        Ts=args.Ts if args.Ts is not None else data.get("Ts", DEFAULT_TS_S),
+        duration=args.duration
+        if args.duration is not None
+        else data.get("duration", DEFAULT_DURATION_S),
     )
-    args.out.mkdir(parents=True, exist_ok=True)
-    write_json(args.out / "sweep.json", rows)
-    table = markdown(rows)
-    atomic_write_text(args.out / "sweep.md", table)
-    print(table, end="")
-    return 0
+    scheduler = args.scheduler or data.get("scheduler")
+    backend = args.backend or data.get("backend") or ("dask" if scheduler else "batch")
+    records = args.records if args.records is not None else bool(data.get("records", False))
+    options = {"backend": backend, "scheduler": scheduler, "records": records}
+    return definition, options
+
+
+def write_summary(out: Path, rows: list[dict[str, Any]], parameters: list[str]) -> list[Path]:
+    """``summary.md``, ``summary.csv`` and the summary figures; returns the figure paths."""
+    from experiments.reports import csv_table, flat_row, markdown_table, summary_table
+    from twin.record import atomic_write_text
+
+    header, cells, raw = summary_table(rows, parameters)
+    atomic_write_text(out / "summary.md", markdown_table(header, cells))
+    atomic_write_text(out / "summary.csv", csv_table(header, raw))
+    figures: list[Path] = []
+    try:
+        from experiments import plots
+    except ImportError:  # the plotting module is optional here
+        return figures
+    import matplotlib.pyplot as plt
+
+    flat = [flat_row(r) for r in rows if r["status"] == "ok"]
+    if not flat or not parameters:
+        return figures
+    coupled = any(f.get("handle_rms_mm") is not None for f in flat)
+    y = "handle_rms_mm" if coupled else "rmse_q1_deg"
+    fig_dir = out / "figures"
+    x = parameters[0]
+    path = fig_dir / "sweep.png"
+    plt.close(plots.plot_sweep(flat, x=x, y=y, group="controller", path=path))
+    figures.append(path)
+    if len(parameters) >= 2:
+        for ctrl in sorted({f["controller"] for f in flat}):
+            sel = [f for f in flat if f["controller"] == ctrl]
+            path = fig_dir / f"heatmap_{ctrl}.png"
+            plt.close(plots.plot_heatmap(sel, x=x, y=parameters[1], z=y, path=path))
+            figures.append(path)
+    return figures
+
+
+def run_sweep(
+    out: Path,
+    definition: Any,
+    *,
+    backend: str = "batch",
+    scheduler: Any = None,
+    records: bool = False,
+    fresh: bool = False,
+    progress: bool = True,
+    workers: int | None = None,
+    nthread: int = 0,
+) -> dict[str, Any]:
+    """Run (or resume) a sweep into ``out``; returns ``{"rows", "computed", "skipped"}``.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        After writing ``status.json`` = interrupted (finished rows are kept).
+    """
+    from experiments.execute import execute
+    from experiments.reports import write_json
+    from experiments.store import ResultStore, now_iso
+
+    cases = definition.cases()
+    by_hash = {spec.hash: case for case, spec in cases}
+    order = list(dict.fromkeys(spec.hash for _, spec in cases))
+    store = ResultStore(out, records=records)
+    if fresh:
+        store.clear()
+    for stale in ("summary.md", "summary.csv"):
+        (out / stale).unlink(missing_ok=True)
+    for stale in (out / "figures").glob("*.png") if (out / "figures").is_dir() else ():
+        stale.unlink()
+    write_json(
+        out / "sweep.json", definition.to_dict() | {"backend": backend, "n_cases": len(order)}
+    )
+    todo = [spec for _, spec in cases if spec.hash not in store]
+    todo = list({s.hash: s for s in todo}.values())
+    skipped = len(order) - len(todo)
+    started = now_iso()
+    store.write_status("running", total=len(order), done=skipped, started=started)
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=len(order),
+        initial=skipped,
+        unit="case",
+        disable=not progress,
+        desc="sweep",
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
+    computed = 0
+    results = execute(todo, backend=backend, scheduler=scheduler, workers=workers, nthread=nthread)
+    t0 = time.perf_counter()
+    try:
+        for result in results:
+            store.add(result, case=by_hash[result.spec.hash])
+            computed += 1
+            bar.update(1)
+    except BaseException as exc:
+        interrupted = isinstance(exc, KeyboardInterrupt)
+        store.write_status(
+            "interrupted" if interrupted else "failed",
+            reason=None if interrupted else f"{type(exc).__name__}: {exc}",
+            total=len(order),
+            done=skipped + computed,
+            started=started,
+        )
+        raise
+    finally:
+        close = getattr(results, "close", None)
+        if close is not None:
+            close()
+        bar.close()
+    rows = store.rows(order)
+    bad = [r for r in rows if r["status"] != "ok"]
+    write_summary(out, rows, definition.parameters)
+    store.write_status(
+        "ok" if not bad else "failed",
+        reason=f"{len(bad)} of {len(rows)} cases failed or are invalid" if bad else None,
+        total=len(order),
+        done=len(rows),
+        computed=computed,
+        skipped=skipped,
+        started=started,
+        wall_s=time.perf_counter() - t0,
+    )
+    return {"rows": rows, "computed": computed, "skipped": skipped}
+
+
+def _main(args: argparse.Namespace) -> int:
+    definition, options = definition_from_args(args)
+    result = run_sweep(
+        args.out,
+        definition,
+        backend=options["backend"],
+        scheduler=options["scheduler"],
+        records=options["records"],
+        fresh=args.fresh,
+        progress=args.progress,
+        workers=args.workers,
+        nthread=args.nthread,
+    )
+    rows = result["rows"]
+    bad = [r for r in rows if r["status"] != "ok"]
+    print((args.out / "summary.md").read_text(encoding="utf-8"), end="")
+    print(
+        f"sweep: {len(rows)} cases ({result['computed']} computed, {result['skipped']} from "
+        f"the store), {len(bad)} failed or invalid; results in {args.out}/"
+    )
+    return 1 if bad else 0

@@ -116,3 +116,76 @@ def metric_start(duration: float) -> float:
     """Start (s) of the scored window of an ellipse run: the second lap (2 pi s on), or the second
     half of a run shorter than two laps."""
     return min(2 * np.pi, duration / 2)
+
+
+# ------------------------------------------------------------------------------ result tables
+def _fmt(value: Any, spec: str) -> str:
+    if value is None:
+        return "—"
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return str(value)
+    if isinstance(value, float) and not np.isfinite(value):
+        return str(value)
+    return format(value, spec)
+
+
+def flat_row(row: dict[str, Any]) -> dict[str, Any]:
+    """A results-store row flattened for tables and figures: the case columns, then
+    ``status``, ``rmse_<joint>_deg``, ``handle_rms_mm``, ``peak_current_a``, ``max_abs_pwm``,
+    ``saturated_fraction``, ``max_loop_gap_mm``, ``safety_valid`` and ``violations``."""
+    m = row.get("metrics") or {}
+    out: dict[str, Any] = dict(row.get("case") or {}) | {"hash": row["hash"]}
+    out["status"] = row["status"]
+    for joint, v in (m.get("joint_rmse_deg") or {}).items():
+        out[f"rmse_{joint}_deg"] = v
+    out["handle_rms_mm"] = (m.get("handle_error_mm") or {}).get("rms_mm")
+    out["peak_current_a"] = m.get("peak_current_a")
+    out["max_abs_pwm"] = m.get("max_abs_pwm")
+    out["saturated_fraction"] = m.get("saturated_fraction")
+    gap = m.get("max_loop_gap_m")
+    out["max_loop_gap_mm"] = None if gap is None else gap * 1e3
+    safety = row.get("safety") or {}
+    out["safety_valid"] = safety.get("valid")
+    out["violations"] = sorted({v["name"] for v in safety.get("violations", [])})
+    out["error"] = row.get("error")
+    return out
+
+
+#: Columns of a results summary after the case parameters: (flat key, header, format).
+SUMMARY_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("status", "status", "s"),
+    ("rmse_q1_deg", "RMSE q1 (deg)", ".4f"),
+    ("rmse_q12_deg", "RMSE q12 (deg)", ".4f"),
+    ("handle_rms_mm", "handle RMS (mm)", ".2f"),
+    ("peak_current_a", "peak current (A)", ".2f"),
+    ("max_abs_pwm", "max abs PWM (counts)", ".0f"),
+    ("saturated_fraction", "saturated (fraction)", ".3f"),
+    ("max_loop_gap_mm", "max loop gap (mm)", ".3g"),
+)
+
+
+def summary_table(
+    rows: list[dict[str, Any]], parameters: list[str]
+) -> tuple[list[str], list[list[str]], list[list[Any]]]:
+    """Header, Markdown cells and raw CSV values of a results summary.
+
+    One line per case: the swept ``parameters``, controller, plant, joint, then
+    :data:`SUMMARY_COLUMNS` and the safety flags (violation names, or the error of a failed
+    case).
+    """
+    ids = [*parameters, *(["draw"] if any("draw" in (r.get("case") or {}) for r in rows) else [])]
+    ids += ["controller", "plant", "joint"]
+    header = ids + [h for _, h, _ in SUMMARY_COLUMNS] + ["safety flags"]
+    cells, raw = [], []
+    for row in rows:
+        f = flat_row(row)
+        flags = ", ".join(f["violations"]) or ("—" if f["status"] == "ok" else "")
+        if f["status"] != "ok":
+            flags = f"{flags} {f['error'] or ''}".strip()
+        cells.append(
+            [_fmt(f.get(k), "g") if k != "joint" else (f.get(k) or "both") for k in ids]
+            + [_fmt(f.get(k), spec) for k, _, spec in SUMMARY_COLUMNS]
+            + [flags]
+        )
+        raw.append([f.get(k) for k in ids] + [f.get(k) for k, _, _ in SUMMARY_COLUMNS] + [flags])
+    return header, cells, raw

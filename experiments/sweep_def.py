@@ -1,0 +1,302 @@
+"""Sweep definitions: a grid over dotted parameters, Monte-Carlo draws, controllers and plants,
+expanded into run specs (one per case).
+
+Dimensions
+----------
+``section.key``
+    Any twin parameter (:class:`twin.config.TwinConfig`, SI units), e.g. ``payload.mass``,
+    ``friction.coulomb``, ``driver.deadzone``, ``motor.motor_constant``,
+    ``encoder.counts_per_rev``.
+``Ts``
+    The control period (s).
+``omega`` (or ``reference.omega``) and ``reference.a|b|xc|yc``
+    The ellipse's angular rate (rad/s, the trajectory speed) and shape (m).
+
+Monte-Carlo draws (``--mc N --seed S --draw KEY=DIST:P1,P2``), one value per draw and key from
+``numpy.random.default_rng(S)`` in the order the draws are given:
+``uniform:LOW,HIGH`` (uniform on [LOW, HIGH)), ``normal:MEAN,SD`` (Gaussian),
+``lognormal:MU,SIGMA`` (exp of a Gaussian of mean MU and standard deviation SIGMA: the
+parameters of the underlying normal, numpy's convention).
+
+Cases are the product grid x draws x plants x joints (single-joint plants) x controllers.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiments.registry import JOINTS, PLANTS
+from experiments.spec import RunSpec, SpecError
+from twin.config import ConfigError, TwinConfig
+
+__all__ = ["DISTRIBUTIONS", "SweepDefinition", "draw_values", "parse_distribution", "parse_grid"]
+
+#: Distributions of the Monte-Carlo draws and their two parameters.
+DISTRIBUTIONS: dict[str, tuple[str, str]] = {
+    "uniform": ("low", "high"),
+    "normal": ("mean", "sd"),
+    "lognormal": ("mu", "sigma"),
+}
+_REFERENCE_KEYS = ("a", "b", "xc", "yc", "omega")
+
+
+def _value(text: str) -> Any:
+    text = text.strip()
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        v = float(text)
+    except ValueError:
+        return text
+    return v
+
+
+def parse_grid(text: str) -> tuple[str, list[Any]]:
+    """``"payload.mass=0,1.5,3"`` -> ``("payload.mass", [0, 1.5, 3])``."""
+    key, sep, raw = text.partition("=")
+    values = [_value(v) for v in raw.split(",") if v.strip()]
+    if not sep or not key.strip() or not values:
+        raise SpecError(
+            f"a grid dimension is KEY=V1,V2,... (e.g. payload.mass=0,1.5,3), got {text!r}"
+        )
+    return key.strip(), values
+
+
+def parse_distribution(key: str, text: Any) -> dict[str, Any]:
+    """``"normal:0.0267,0.001"`` (or a mapping ``{"dist", p1, p2}``) -> a checked mapping."""
+    if isinstance(text, Mapping):
+        data = dict(text)
+        dist = data.pop("dist", None)
+        if dist not in DISTRIBUTIONS:
+            raise SpecError(
+                f"draw {key}: dist must be one of {sorted(DISTRIBUTIONS)}, got {dist!r}"
+            )
+        names = DISTRIBUTIONS[dist]
+        if set(data) != set(names):
+            raise SpecError(f"draw {key}: a {dist} draw takes {list(names)}, got {sorted(data)}")
+        params = [data[n] for n in names]
+    else:
+        dist, sep, raw = str(text).partition(":")
+        if dist not in DISTRIBUTIONS or not sep:
+            raise SpecError(
+                f"draw {key}: expected DIST:P1,P2 with DIST one of {sorted(DISTRIBUTIONS)} "
+                f"(e.g. normal:0.0267,0.001), got {text!r}"
+            )
+        names = DISTRIBUTIONS[dist]
+        parts = raw.split(",")
+        if len(parts) != 2:
+            raise SpecError(f"draw {key}: a {dist} draw takes two numbers {list(names)}")
+        try:
+            params = [float(p) for p in parts]
+        except ValueError:
+            raise SpecError(f"draw {key}: parameters must be numbers, got {raw!r}") from None
+    for n, p in zip(names, params, strict=True):
+        if isinstance(p, bool) or not isinstance(p, int | float) or not math.isfinite(p):
+            raise SpecError(f"draw {key}: {n} must be a finite number, got {p!r}")
+    a, b = (float(p) for p in params)
+    if dist == "uniform" and not b > a:
+        raise SpecError(f"draw {key}: uniform needs high > low, got [{a}, {b}]")
+    if dist in ("normal", "lognormal") and not b > 0:
+        raise SpecError(f"draw {key}: {names[1]} must be > 0, got {b}")
+    return {"dist": dist, names[0]: a, names[1]: b}
+
+
+def draw_values(
+    draws: Mapping[str, Mapping[str, Any]], n: int, seed: int
+) -> list[dict[str, float]]:
+    """``n`` Monte-Carlo draws: one dict of values per draw (module docstring)."""
+    rng = np.random.default_rng(seed)
+    columns = {}
+    for key, d in draws.items():
+        if d["dist"] == "uniform":
+            columns[key] = rng.uniform(d["low"], d["high"], size=n)
+        elif d["dist"] == "normal":
+            columns[key] = rng.normal(d["mean"], d["sd"], size=n)
+        else:
+            columns[key] = rng.lognormal(d["mu"], d["sigma"], size=n)
+    return [{k: float(v[i]) for k, v in columns.items()} for i in range(n)]
+
+
+def _split(params: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any], float | None]:
+    """Case parameters -> (twin overrides, reference overrides, Ts)."""
+    twin, ref, Ts = {}, {}, None
+    for key, value in params.items():
+        if key == "Ts":
+            Ts = value
+        elif key == "omega" or key.startswith("reference."):
+            name = key.split(".", 1)[1] if "." in key else key
+            if name not in _REFERENCE_KEYS:
+                raise SpecError(
+                    f"unknown reference dimension {key!r}; valid: "
+                    f"{['reference.' + k for k in _REFERENCE_KEYS]} (omega = reference.omega)"
+                )
+            ref[name] = value
+        elif "." in key:
+            twin[key] = value
+        else:
+            raise SpecError(
+                f"unknown sweep dimension {key!r}; valid: twin parameters as section.key (e.g. "
+                "payload.mass), Ts, omega, reference.a|b|xc|yc"
+            )
+    return twin, ref, Ts
+
+
+class SweepDefinition:
+    """What a sweep runs (JSON: :meth:`to_dict`, written to ``sweep.json``).
+
+    Parameters
+    ----------
+    grid : mapping of str to list
+        Dimension -> values (module docstring).
+    controllers, plants : sequence of str
+        Registry names.
+    joints : sequence of str
+        Joints the single-joint plants track (each is a case).
+    mc : int
+        Number of Monte-Carlo draws (0: none).
+    seed : int
+        Seed of the draws.
+    draws : mapping of str to distribution
+        Dimension -> ``"dist:p1,p2"`` or mapping.
+    twin : mapping
+        Base twin config (full nested dict) every case starts from.
+    reference : mapping
+        Base reference of every case.
+    Ts, duration : float
+        Base control period and run length (s).
+    """
+
+    def __init__(
+        self,
+        *,
+        grid: Mapping[str, list[Any]] | None = None,
+        controllers: list[str] | tuple[str, ...] = ("pid",),
+        plants: list[str] | tuple[str, ...] = ("coupled",),
+        joints: list[str] | tuple[str, ...] = JOINTS,
+        mc: int = 0,
+        seed: int = 0,
+        draws: Mapping[str, Any] | None = None,
+        twin: Mapping[str, Any] | None = None,
+        reference: Mapping[str, Any] | None = None,
+        Ts: float = 0.05,
+        duration: float = 4 * math.pi,
+    ) -> None:
+        self.grid = {str(k): list(v) for k, v in (grid or {}).items()}
+        for k, v in self.grid.items():
+            if not v:
+                raise SpecError(f"grid dimension {k!r} has no values")
+        self.controllers = list(controllers)
+        self.plants = list(plants)
+        self.joints = list(joints)
+        if not self.controllers or not self.plants:
+            raise SpecError("a sweep needs at least one controller and one plant")
+        for j in self.joints:
+            if j not in JOINTS:
+                raise SpecError(f"unknown joint {j!r}; valid joints: {list(JOINTS)}")
+        if isinstance(mc, bool) or int(mc) != mc or mc < 0:
+            raise SpecError(f"mc (number of draws) must be an integer >= 0, got {mc!r}")
+        self.mc = int(mc)
+        self.seed = int(seed)
+        self.draws = {k: parse_distribution(k, v) for k, v in (draws or {}).items()}
+        if self.draws and self.mc == 0:
+            raise SpecError("--draw needs --mc N (the number of draws)")
+        if self.mc and not self.draws:
+            raise SpecError("--mc N needs at least one --draw KEY=DIST:P1,P2")
+        both = sorted(set(self.draws) & set(self.grid))
+        if both:
+            raise SpecError(f"{both} is both a grid dimension and a draw")
+        self.twin = dict(twin) if twin is not None else TwinConfig().to_dict()
+        self.reference = dict(reference or {"kind": "ellipse"})
+        self.Ts = Ts
+        self.duration = duration
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready definition."""
+        return {
+            "grid": self.grid,
+            "controllers": self.controllers,
+            "plants": self.plants,
+            "joints": self.joints,
+            "mc": self.mc,
+            "seed": self.seed,
+            "draws": self.draws,
+            "twin": self.twin,
+            "reference": self.reference,
+            "Ts": self.Ts,
+            "duration": self.duration,
+        }
+
+    @property
+    def parameters(self) -> list[str]:
+        """The swept dimensions, grid first, then the drawn ones."""
+        return [*self.grid, *self.draws]
+
+    def cases(self) -> list[tuple[dict[str, Any], RunSpec]]:
+        """``(case, spec)`` per case; every spec validated (a bad one raises, naming its case)."""
+        from experiments.cli import apply_overrides
+
+        keys = list(self.grid)
+        draws = draw_values(self.draws, self.mc, self.seed) if self.mc else [None]
+        out = []
+        for combo in itertools.product(*(self.grid[k] for k in keys)):
+            for d, drawn in enumerate(draws):
+                params = dict(zip(keys, combo, strict=True)) | (drawn or {})
+                twin_over, ref_over, Ts = _split(params)
+                for plant in self.plants:
+                    entry = PLANTS.get(plant)
+                    joints = self.joints if entry is not None and entry.single_joint else [None]
+                    for joint in joints:
+                        for ctrl in self.controllers:
+                            case = dict(params)
+                            if drawn is not None:
+                                case["draw"] = d
+                            case |= {"controller": ctrl, "plant": plant, "joint": joint}
+                            if entry is not None and not entry.uses_twin_config and twin_over:
+                                raise SpecError(
+                                    f"plant {plant!r} (the identified TS model) has no twin "
+                                    f"parameters to sweep, got {sorted(twin_over)}"
+                                )
+                            try:
+                                spec = RunSpec(
+                                    plant=plant,
+                                    twin=apply_overrides(self.twin, twin_over)
+                                    if entry is None or entry.uses_twin_config
+                                    else {},
+                                    reference=self.reference | ref_over,
+                                    controller=ctrl,
+                                    Ts=self.Ts if Ts is None else Ts,
+                                    duration=self.duration,
+                                    joint=joint,
+                                    seed=self.seed,
+                                )
+                            except ConfigError as exc:
+                                raise SpecError(f"case {case}: {exc}") from exc
+                            out.append((case, spec))
+        return out
+
+
+def load_sweep_file(path: Path) -> dict[str, Any]:
+    """Read a sweep TOML file (see ``rehabtwin sweep --help``)."""
+    import tomllib
+
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: not valid TOML: {exc}") from None
+    valid = {"grid", "controllers", "plants", "joints", "mc", "set", "reference", "Ts",
+             "duration", "config", "backend", "scheduler", "records"}  # fmt: skip
+    unknown = sorted(set(data) - valid)
+    if unknown:
+        raise SpecError(f"{path}: unknown key(s) {unknown}; valid keys: {sorted(valid)}")
+    return data
