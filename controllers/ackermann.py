@@ -26,6 +26,8 @@ import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from twin.errors import RehabTwinError
+
 __all__ = [
     "PolePlacementError",
     "acker_gain",
@@ -39,7 +41,7 @@ __all__ = [
 CONTROLLABILITY_RTOL: float = 1e-12
 
 
-class PolePlacementError(ValueError):
+class PolePlacementError(RehabTwinError, ValueError):
     """Requested poles are invalid, or the system cannot be pole-placed."""
 
 

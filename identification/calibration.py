@@ -51,6 +51,7 @@ from models import scene_path
 from twin.config import DriverConfig, TwinConfig
 from twin.control_utils import PlaybackController
 from twin.driver import pwm_to_voltage
+from twin.errors import RehabTwinError
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.record import atomic_write_text
@@ -74,7 +75,7 @@ __all__ = [
 ]
 
 
-class CalibrationError(ValueError):
+class CalibrationError(RehabTwinError, ValueError):
     """Bad calibration request (unknown parameter, unusable data, sysid missing)."""
 
 

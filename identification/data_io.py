@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from twin.errors import RehabTwinError
 from twin.units import deg_to_rad, rad_to_deg
 
 __all__ = ["DataError", "IOData", "load_io_csv", "save_io_csv"]
@@ -29,7 +30,7 @@ __all__ = ["DataError", "IOData", "load_io_csv", "save_io_csv"]
 REGULARITY_TOL = 1e-3
 
 
-class DataError(ValueError):
+class DataError(RehabTwinError, ValueError):
     """An input–output data set is unusable (message says what and what is valid)."""
 
 

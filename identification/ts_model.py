@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from twin.errors import RehabTwinError
 from twin.record import atomic_write_text
 
 __all__ = ["TSModel", "TSModelError", "parse_regressor", "rule_indices"]
@@ -56,7 +57,7 @@ FORMAT = "rehabtwin.ts_model/1"
 _REGRESSOR_RE = re.compile(r"^(?P<sig>[A-Za-z][A-Za-z0-9]*)_k(?:m(?P<lag>[0-9]+))?$")
 
 
-class TSModelError(ValueError):
+class TSModelError(RehabTwinError, ValueError):
     """A TS model is malformed, or it was asked for something its structure does not support."""
 
 

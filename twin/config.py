@@ -1,28 +1,70 @@
-"""Configuration of the twin: nested ``kw_only`` dataclasses that apply themselves to a model spec.
+"""Configuration of the twin: one ``kw_only`` dataclass per section, each validating its own fields
+and writing itself into a model spec (the mjlab ``validate`` / ``edit_spec`` pattern).
 
 Every default comes from :mod:`twin.constants` (which cites its sources).  Output-side (gearbox)
 friction values are converted to the motor shaft, where MuJoCo's ``dcmotor`` works, here and only
-here.  A config round-trips through plain dicts (``to_dict`` / ``from_dict``); unknown keys raise
-:class:`ConfigError` naming the valid ones.
+here.  A new model parameter is one new :class:`Section` subclass and one field of
+:class:`TwinConfig`.
+
+Loading refuses what a config cannot mean, naming the source, the section and the key:
+unknown keys (the valid ones are listed), a bool that is not a bool (``"no"``), a number that is a
+string, NaN or infinite, an integer field given ``2.5``, and non-physical values (each section's
+:meth:`Section.validate`).  A config round-trips through plain dicts (``to_dict`` / ``from_dict``),
+JSON and TOML files (:meth:`TwinConfig.load`) and dotted overrides (``"payload.mass=2"``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import numbers
+import os
+import tomllib
+import typing
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, TypeVar
 
 import mujoco
 
 from twin import constants as C
+from twin.errors import ConfigError
 
-
-class ConfigError(ValueError):
-    """A configuration value or key is invalid."""
-
+__all__ = [
+    "MAX_STABLE_TIMESTEP",
+    "ConfigError",
+    "DriverConfig",
+    "EncoderConfig",
+    "FrictionConfig",
+    "MotorConfig",
+    "PayloadConfig",
+    "PhysicsConfig",
+    "Section",
+    "TwinConfig",
+    "parse_override",
+]
 
 T = TypeVar("T")
+
+#: Largest physics timestep (s) accepted by :class:`PhysicsConfig`.  Measured on the coupled twin
+#: (article's ellipse, ``JointPID``, Ts = 0.05 s, 4 pi s; largest loop-closure gap over the ticks):
+#:
+#: ========  ==========  ==========  ==========
+#: timestep  no payload  5 kg        1000 kg
+#: ========  ==========  ==========  ==========
+#: 0.5 ms    9.8e-8 m    2.9e-7 m    1.9e-7 m
+#: 1 ms      8.7e-7 m    2.6e-6 m    1.1e-6 m
+#: 1.25 ms   1.4e-6 m    5.3e-6 m    2.0e-6 m
+#: 2 ms      6.1e-6 m    2.0e-5 m    8.7e-6 m
+#: 2.5 ms    1.3e-5 m    3.8e-5 m    1.2e-5 m
+#: 50 ms     0.16 m (the chain opens)
+#: ========  ==========  ==========  ==========
+#:
+#: The gap grows about as timestep**3; the loop-gap validity bound of :mod:`twin.safety` is
+#: 1e-5 m, so 1 ms keeps a factor 4 of margin on the 5 kg case (2 ms already fails it).  The same
+#: bound holds for the bench (no loop) to keep one config meaning for every scene.
+MAX_STABLE_TIMESTEP: float = 0.001
 
 
 def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
@@ -32,8 +74,68 @@ def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
         raise ConfigError(f"{name} must be finite and {bound}, got {value!r}")
 
 
+def _check_value(where: str, kind: type, value: Any) -> Any:
+    """Return ``value`` converted to ``kind`` (float, int, bool) or raise :class:`ConfigError`."""
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"{where} must be a bool (true or false), got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        what = "an integer" if kind is int else "a finite real number"
+        raise ConfigError(f"{where} must be {what}, got {value!r} ({type(value).__name__})")
+    if kind is int:
+        if not isinstance(value, numbers.Integral):
+            raise ConfigError(f"{where} must be an integer, got {value!r}")
+        return int(value)
+    if not math.isfinite(float(value)):
+        raise ConfigError(f"{where} must be a finite real number, got {value!r}")
+    return float(value)
+
+
+class Section:
+    """Base of every config section (a ``kw_only`` dataclass of bool, int and float fields).
+
+    Subclasses override :meth:`validate` (calling ``super().validate()`` first),
+    :meth:`edit_spec` and, where a value changes the compiled model's state sizes,
+    :meth:`structure_key`.
+    """
+
+    #: Name of the section in :class:`TwinConfig` (used in error messages).
+    name: typing.ClassVar[str] = ""
+
+    @classmethod
+    def field_types(cls) -> dict[str, type]:
+        """Type (bool, int or float) of every field."""
+        hints = typing.get_type_hints(cls)
+        return {f.name: hints[f.name] for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` on a value of the wrong type (bool, int, finite float)."""
+        for key, kind in self.field_types().items():
+            _check_value(f"{self.name}.{key}", kind, getattr(self, key))
+
+    def edit_spec(self, spec: mujoco.MjSpec) -> None:
+        """Write this section into a model spec (before compilation); default: nothing."""
+
+    def structure_key(self) -> tuple[Any, ...]:
+        """Values of this section that change the compiled model's structure (default none)."""
+        return ()
+
+
+def _dcmotors(spec: mujoco.MjSpec) -> list[Any]:
+    acts = [a for a in spec.actuators if a.dyntype == mujoco.mjtDyn.mjDYN_DCMOTOR]
+    if not acts:
+        raise ConfigError("the model has no dcmotor actuator to configure")
+    return acts
+
+
+def _set_actdim(act: Any) -> None:
+    """Activation count of a dcmotor: one state each for temperature, LuGre bristle, current."""
+    act.actdim = int(act.dynprm[2] > 0) + int(act.dynprm[5] > 0) + int(act.dynprm[0] > 0)
+
+
 @dataclass(kw_only=True)
-class MotorConfig:
+class MotorConfig(Section):
     """Geared DC motor (values on the motor shaft unless stated).
 
     Attributes
@@ -47,9 +149,9 @@ class MotorConfig:
     rotor_inertia : float
         Rotor inertia (kg·m²); reflected to the joint as ``gear_ratio**2 * rotor_inertia``.
     inductance : float
-        Winding inductance (H); 0 disables the electrical dynamics.
+        Winding inductance (H); 0 disables the electrical dynamics (one state less).
     thermal_resistance : float
-        Winding-to-ambient thermal resistance (K/W); 0 disables the thermal model.
+        Winding-to-ambient thermal resistance (K/W); 0 disables the thermal model (one state less).
     thermal_timeconst : float
         Thermal time constant (s).
     tempcoef : float
@@ -57,6 +159,8 @@ class MotorConfig:
     reference_temperature, ambient_temperature : float
         Temperatures (°C).
     """
+
+    name: typing.ClassVar[str] = "motor"
 
     resistance: float = C.RESISTANCE
     motor_constant: float = C.K_MOTOR
@@ -71,12 +175,50 @@ class MotorConfig:
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on a non-physical value."""
+        super().validate()
         for name in ("resistance", "motor_constant", "gear_ratio"):
             _positive(f"motor.{name}", getattr(self, name))
         for name in ("rotor_inertia", "inductance", "thermal_resistance", "tempcoef"):
             _positive(f"motor.{name}", getattr(self, name), allow_zero=True)
         if self.thermal_resistance > 0:
             _positive("motor.thermal_timeconst", self.thermal_timeconst)
+        for name in ("reference_temperature", "ambient_temperature"):
+            if getattr(self, name) <= -273.15:
+                raise ConfigError(
+                    f"motor.{name} must lie above -273.15 °C, got {getattr(self, name)}"
+                )
+
+    def edit_spec(self, spec: mujoco.MjSpec) -> None:
+        """Motor constant, resistance, inductance, thermal model, gear and rotor inertia of every
+        ``dcmotor`` (the LuGre parameters already in the spec are kept for :class:`FrictionConfig`).
+        """
+        thermal = (
+            [
+                self.thermal_resistance,
+                0.0,
+                self.thermal_timeconst,
+                self.tempcoef,
+                self.reference_temperature,
+                self.ambient_temperature,
+            ]
+            if self.thermal_resistance > 0
+            else [0.0] * 6
+        )
+        for act in _dcmotors(spec):
+            lugre = [act.dynprm[5], act.dynprm[6], act.biasprm[3], act.biasprm[4], act.biasprm[5]]
+            act.set_to_dcmotor(
+                motorconst=[self.motor_constant, self.motor_constant],
+                resistance=self.resistance,
+                inductance=[self.inductance, 0.0],
+                thermal=thermal,
+                lugre=lugre,
+            )
+            act.gear = [self.gear_ratio, 0, 0, 0, 0, 0]
+            act.armature = self.rotor_inertia
+
+    def structure_key(self) -> tuple[Any, ...]:
+        """Whether the thermal and the current states exist."""
+        return ("thermal", self.thermal_resistance > 0, "current", self.inductance > 0)
 
     @property
     def output_constant(self) -> float:
@@ -85,7 +227,7 @@ class MotorConfig:
 
 
 @dataclass(kw_only=True)
-class FrictionConfig:
+class FrictionConfig(Section):
     """Gearbox friction at the OUTPUT shaft (LuGre + viscous).
 
     Attributes
@@ -93,7 +235,7 @@ class FrictionConfig:
     enabled : bool
         False removes all gearbox friction (the ideal motor of the ratings).
     coulomb, static : float
-        Coulomb and breakaway torques (N·m).
+        Coulomb and breakaway torques (N·m); ``coulomb = 0`` removes the LuGre state.
     stribeck : float
         Stribeck velocity (rad/s).
     viscous : float
@@ -101,6 +243,8 @@ class FrictionConfig:
     bristle_stiffness, bristle_damping : float
         LuGre sigma0 (N·m/rad) and sigma1 (N·m·s/rad).
     """
+
+    name: typing.ClassVar[str] = "friction"
 
     enabled: bool = True
     coulomb: float = C.FRICTION_COULOMB
@@ -112,9 +256,10 @@ class FrictionConfig:
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on a non-physical value."""
+        super().validate()
         for name in ("coulomb", "static", "viscous", "bristle_damping"):
             _positive(f"friction.{name}", getattr(self, name), allow_zero=True)
-        if self.enabled and self.coulomb > 0:
+        if self.lugre:
             _positive("friction.bristle_stiffness", self.bristle_stiffness)
             _positive("friction.stribeck", self.stribeck)
             if self.static < self.coulomb:
@@ -122,13 +267,46 @@ class FrictionConfig:
                     f"friction.static ({self.static}) must be >= friction.coulomb ({self.coulomb})"
                 )
 
+    @property
+    def lugre(self) -> bool:
+        """True when the LuGre (bristle) state exists."""
+        return self.enabled and self.coulomb > 0
+
+    def edit_spec(self, spec: mujoco.MjSpec) -> None:
+        """LuGre and viscous parameters of every ``dcmotor``, converted to the motor shaft with the
+        actuator's gear (written by :class:`MotorConfig`, which :meth:`TwinConfig.apply` runs
+        first): stiffness and damping / N², torques / N, Stribeck velocity × N, viscous / N².
+        """
+        for act in _dcmotors(spec):
+            N = float(act.gear[0])
+            if self.lugre:
+                lugre = [
+                    self.bristle_stiffness / N**2,
+                    self.bristle_damping / N**2,
+                    self.coulomb / N,
+                    self.static / N,
+                    self.stribeck * N,
+                ]
+            else:
+                lugre = [0.0] * 5
+            act.dynprm[5], act.dynprm[6] = lugre[0], lugre[1]
+            act.biasprm[3], act.biasprm[4], act.biasprm[5] = lugre[2], lugre[3], lugre[4]
+            act.damping = [self.viscous / N**2 if self.enabled else 0.0, 0.0, 0.0]
+            _set_actdim(act)
+
+    def structure_key(self) -> tuple[Any, ...]:
+        """Whether the LuGre state exists."""
+        return ("lugre", self.lugre)
+
 
 @dataclass(kw_only=True)
-class DriverConfig:
+class DriverConfig(Section):
     """PWM H-bridge driver: counts -> terminal voltage.
 
     ``V = supply * sign(u) * max(|u| - deadzone, 0) / (pwm_max - deadzone)`` after clipping ``u`` to
-    ``[-pwm_max, pwm_max]``: zero output inside the dead zone, full supply at full scale.
+    ``[-pwm_max, pwm_max]``: zero output inside the dead zone, full supply at full scale.  The
+    driver counts a tick as saturated when ``|u| >= pwm_max`` at its input, whichever layer
+    (controller or driver) clipped the command (:func:`twin.driver.is_saturated`).
 
     Attributes
     ----------
@@ -140,12 +318,15 @@ class DriverConfig:
         Dead zone (counts), ``0 <= deadzone < pwm_max``.
     """
 
+    name: typing.ClassVar[str] = "driver"
+
     supply_voltage: float = C.V_NOMINAL
     pwm_max: float = 255.0
     deadzone: float = C.PWM_DEADZONE
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on an invalid value."""
+        super().validate()
         _positive("driver.supply_voltage", self.supply_voltage)
         _positive("driver.pwm_max", self.pwm_max)
         if not (math.isfinite(self.deadzone) and 0.0 <= self.deadzone < self.pwm_max):
@@ -153,10 +334,15 @@ class DriverConfig:
                 f"driver.deadzone must lie in [0, pwm_max={self.pwm_max}), got {self.deadzone!r}"
             )
 
+    def edit_spec(self, spec: mujoco.MjSpec) -> None:
+        """Control range of every ``dcmotor``: ``[-supply_voltage, supply_voltage]`` (V)."""
+        for act in _dcmotors(spec):
+            act.ctrlrange = [-self.supply_voltage, self.supply_voltage]
+
 
 @dataclass(kw_only=True)
-class EncoderConfig:
-    """Incremental encoder at the output shaft.
+class EncoderConfig(Section):
+    """Incremental encoder at the output shaft (measurement side: no spec edit).
 
     Attributes
     ----------
@@ -164,11 +350,14 @@ class EncoderConfig:
         Counts per output revolution (after quadrature); 0 disables quantisation.
     """
 
+    name: typing.ClassVar[str] = "encoder"
+
     counts_per_rev: int = C.ENCODER_CPR
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on an invalid value."""
-        if int(self.counts_per_rev) != self.counts_per_rev or self.counts_per_rev < 0:
+        super().validate()
+        if self.counts_per_rev < 0:
             raise ConfigError(
                 "encoder.counts_per_rev must be a non-negative integer, "
                 f"got {self.counts_per_rev!r}"
@@ -176,42 +365,75 @@ class EncoderConfig:
 
 
 @dataclass(kw_only=True)
-class PayloadConfig:
+class PayloadConfig(Section):
     """Extra mass at the handle (a patient's arm, a test weight).
 
     Attributes
     ----------
     mass : float
-        Point mass added at the handle grip (kg).
+        Mass added to the handle body (kg), at the handle's centre of mass; the handle's
+        inertia tensor is kept.  Scenes without a handle body (the bench) ignore it.
     """
+
+    name: typing.ClassVar[str] = "payload"
 
     mass: float = 0.0
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on an invalid value."""
+        super().validate()
         _positive("payload.mass", self.mass, allow_zero=True)
+
+    def edit_spec(self, spec: mujoco.MjSpec) -> None:
+        """Add :attr:`mass` to the ``handle`` body (if the scene has one)."""
+        handle = spec.body("handle")
+        if handle is not None and self.mass > 0:
+            handle.mass = handle.mass + self.mass
 
 
 @dataclass(kw_only=True)
-class PhysicsConfig:
+class PhysicsConfig(Section):
     """Physics integration settings.
 
     Attributes
     ----------
     timestep : float
-        Physics step (s).
+        Physics step (s), ``0 < timestep <=`` :data:`MAX_STABLE_TIMESTEP` (1 ms): above it the
+        stiff loop closure of the coupled twin opens (its gap exceeds the 1e-5 m validity bound).
     """
+
+    name: typing.ClassVar[str] = "physics"
 
     timestep: float = C.PHYSICS_TIMESTEP
 
     def validate(self) -> None:
-        """Raise :class:`ConfigError` on an invalid value."""
+        """Raise :class:`ConfigError` on a timestep that is not positive or above the bound."""
+        super().validate()
         _positive("physics.timestep", self.timestep)
+        if self.timestep > MAX_STABLE_TIMESTEP:
+            raise ConfigError(
+                f"physics.timestep = {self.timestep!r} s exceeds the stable bound "
+                f"{MAX_STABLE_TIMESTEP} s: above it the closed chain's loop gap exceeds 1e-5 m "
+                "(see twin.config.MAX_STABLE_TIMESTEP); valid: 0 < timestep <= "
+                f"{MAX_STABLE_TIMESTEP} s"
+            )
+
+    def edit_spec(self, spec: mujoco.MjSpec) -> None:
+        """The option's timestep."""
+        spec.option.timestep = self.timestep
+
+    def structure_key(self) -> tuple[Any, ...]:
+        """The timestep: a batch steps every twin with one timestep."""
+        return ("timestep", self.timestep)
 
 
 @dataclass(kw_only=True)
 class TwinConfig:
-    """Complete configuration of a twin scene."""
+    """Complete configuration of a twin scene: one field per :class:`Section`.
+
+    :meth:`apply` runs the sections' :meth:`Section.edit_spec` in field order (motor before
+    friction: friction converts with the gear the motor section wrote).
+    """
 
     motor: MotorConfig = field(default_factory=MotorConfig)
     friction: FrictionConfig = field(default_factory=FrictionConfig)
@@ -220,97 +442,189 @@ class TwinConfig:
     payload: PayloadConfig = field(default_factory=PayloadConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
-    def validate(self) -> None:
-        """Validate every section."""
-        for f in dataclasses.fields(self):
-            getattr(self, f.name).validate()
+    # ------------------------------------------------------------------ sections
+    @classmethod
+    def section_types(cls) -> dict[str, type[Section]]:
+        """Section name -> section class, in application order."""
+        hints = typing.get_type_hints(cls)
+        return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
 
+    def sections(self) -> list[Section]:
+        """The section objects, in application order."""
+        return [getattr(self, name) for name in self.section_types()]
+
+    @classmethod
+    def valid_keys(cls) -> list[str]:
+        """Every dotted key ``section.field`` a config accepts."""
+        return [
+            f"{name}.{key}"
+            for name, sec in cls.section_types().items()
+            for key in sec.field_types()
+        ]
+
+    def validate(self) -> None:
+        """Validate every section (types first, then physical meaning)."""
+        for name, kind in self.section_types().items():
+            sec = getattr(self, name)
+            if not isinstance(sec, kind):
+                raise ConfigError(f"section {name!r} must be a {kind.__name__}, got {sec!r}")
+            sec.validate()
+
+    # ------------------------------------------------------------------ (de)serialisation
     def to_dict(self) -> dict[str, Any]:
         """Return the config as nested plain dicts."""
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> TwinConfig:
+    def from_dict(cls, data: dict[str, Any], *, source: str = "<config>") -> TwinConfig:
         """Build a config from nested dicts; missing keys keep their defaults.
+
+        Parameters
+        ----------
+        data : dict
+            ``{section: {key: value}}``.
+        source : str
+            Where the data came from (a file name), named in every error.
 
         Raises
         ------
         ConfigError
-            On an unknown section or key (the message lists the valid ones).
+            On an unknown section or key (the message lists the valid ones), a value of the wrong
+            type (a bool that is not a bool, a non-numeric or non-finite number, a non-integer
+            for an integer field) or a non-physical value; the message names source, section
+            and key.
         """
-        return _from_dict(cls, data, "")
+        types = cls.section_types()
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: a config must be a mapping of sections, got {data!r}")
+        unknown = sorted(set(data) - set(types))
+        if unknown:
+            raise ConfigError(
+                f"{source}: unknown section(s) {unknown} in the config; valid keys: {sorted(types)}"
+            )
+        kwargs: dict[str, Any] = {}
+        for name, values in data.items():
+            sec_cls = types[name]
+            if not isinstance(values, dict):
+                raise ConfigError(
+                    f"{source}: section {name!r} must be a mapping of keys, got {values!r}"
+                )
+            ftypes = sec_cls.field_types()
+            bad = sorted(set(values) - set(ftypes))
+            if bad:
+                raise ConfigError(
+                    f"{source}: unknown key(s) {bad} in section {name!r}; valid keys: "
+                    f"{sorted(ftypes)}"
+                )
+            try:
+                checked = {k: _check_value(f"{name}.{k}", ftypes[k], v) for k, v in values.items()}
+            except ConfigError as exc:
+                raise ConfigError(f"{source}: {exc}") from None
+            kwargs[name] = sec_cls(**checked)
+        cfg = cls(**kwargs)
+        try:
+            cfg.validate()
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
+        return cfg
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> TwinConfig:
+        """Read a config file: JSON (``.json``) or TOML (``.toml``), ``{section: {key: value}}``.
+
+        Raises
+        ------
+        ConfigError
+            If the file is missing or unreadable, not valid JSON/TOML, or has a bad entry (see
+            :meth:`from_dict`; the message names the file).
+        """
+        path = Path(path)
+        suffix = path.suffix.lower()
+        if suffix not in (".json", ".toml"):
+            raise ConfigError(f"{str(path)!r}: config files are .json or .toml, got {suffix!r}")
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"cannot read config file {str(path)!r}: {exc}") from None
+        try:
+            data = tomllib.loads(text) if suffix == ".toml" else json.loads(text)
+        except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
+            raise ConfigError(f"{str(path)!r} is not valid {suffix[1:].upper()}: {exc}") from None
+        return cls.from_dict(data, source=str(path))
+
+    def with_overrides(
+        self, overrides: dict[str, Any], *, source: str = "<overrides>"
+    ) -> TwinConfig:
+        """A new config with dotted keys replaced: ``cfg.with_overrides({"payload.mass": 2.0})``.
+
+        Raises
+        ------
+        ConfigError
+            On an unknown dotted key (the valid ones are listed) or a bad value (as
+            :meth:`from_dict`).
+        """
+        data = self.to_dict()
+        for key, value in overrides.items():
+            section, name = _split_key(key, self.valid_keys())
+            data[section][name] = value
+        return type(self).from_dict(data, source=source)
+
+    def structure_key(self) -> tuple[Any, ...]:
+        """Hashable key of what changes the compiled model's structure (its state sizes) or must
+        be shared by twins stepped together (the timestep): configs with equal keys compile, for
+        one scene, to models that differ only in values, so one ``mujoco.batch`` can step them.
+        """
+        return tuple(
+            (name, sec.structure_key())
+            for name, sec in zip(self.section_types(), self.sections(), strict=True)
+            if sec.structure_key()
+        )
 
     def apply(self, spec: mujoco.MjSpec) -> None:
-        """Write this configuration into a model spec (before compilation).
+        """Validate, then write every section into a model spec (before compilation).
 
-        Every ``dcmotor`` actuator gets the motor, friction and thermal parameters; the handle body
-        (if any) gets the payload; the option gets the timestep.
+        Raises
+        ------
+        ConfigError
+            On an invalid value, or a model without a ``dcmotor`` actuator.
         """
         self.validate()
-        mc, fc = self.motor, self.friction
-        N = mc.gear_ratio
-        if fc.enabled and fc.coulomb > 0:
-            lugre = [
-                fc.bristle_stiffness / N**2,
-                fc.bristle_damping / N**2,
-                fc.coulomb / N,
-                fc.static / N,
-                fc.stribeck * N,
-            ]
-        else:
-            lugre = [0.0] * 5
-        viscous = fc.viscous / N**2 if fc.enabled else 0.0
-        thermal = (
-            [
-                mc.thermal_resistance,
-                0.0,
-                mc.thermal_timeconst,
-                mc.tempcoef,
-                mc.reference_temperature,
-                mc.ambient_temperature,
-            ]
-            if mc.thermal_resistance > 0
-            else [0.0] * 6
+        for sec in self.sections():
+            sec.edit_spec(spec)
+
+
+def _split_key(key: Any, valid: list[str]) -> tuple[str, str]:
+    if not isinstance(key, str) or key not in valid:
+        raise ConfigError(f"unknown config key {key!r}; valid keys: {', '.join(valid)}")
+    section, name = key.split(".", 1)
+    return section, name
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse ``"section.key=value"`` (the value a JSON literal) into ``(key, value)``.
+
+    ``parse_override("payload.mass=2")`` gives ``("payload.mass", 2.0)``: the value is converted to
+    the field's type (a float field takes ``2``, an integer field refuses ``2.5``, a bool takes
+    only ``true`` / ``false``).
+
+    Raises
+    ------
+    ConfigError
+        Without ``=``, for an unknown key (the valid keys are listed), or a value that is not a
+        JSON literal of the field's type.
+    """
+    valid = TwinConfig.valid_keys()
+    if not isinstance(text, str) or "=" not in text:
+        raise ConfigError(
+            f"override {text!r} must read 'section.key=value'; valid keys: {', '.join(valid)}"
         )
-        n_motor = 0
-        for act in spec.actuators:
-            if act.dyntype != mujoco.mjtDyn.mjDYN_DCMOTOR:
-                continue
-            n_motor += 1
-            act.set_to_dcmotor(
-                motorconst=[mc.motor_constant, mc.motor_constant],
-                resistance=mc.resistance,
-                inductance=[mc.inductance, 0.0],
-                thermal=thermal,
-                lugre=lugre,
-            )
-            act.gear = [N, 0, 0, 0, 0, 0]
-            act.armature = mc.rotor_inertia
-            act.damping = [viscous, 0.0, 0.0]
-            limit = self.driver.supply_voltage
-            act.ctrlrange = [-limit, limit]
-        if n_motor == 0:
-            raise ConfigError("the model has no dcmotor actuator to configure")
-        handle = spec.body("handle")
-        if handle is not None and self.payload.mass > 0:
-            handle.mass = handle.mass + self.payload.mass
-        spec.option.timestep = self.physics.timestep
-
-
-def _from_dict(cls: type[T], data: Any, prefix: str) -> T:
-    if not isinstance(data, dict):
-        raise ConfigError(f"config section {prefix or '<root>'!r} must be a mapping, got {data!r}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        where = f"section {prefix!r}" if prefix else "the config"
-        raise ConfigError(f"unknown key(s) {unknown} in {where}; valid keys: {sorted(fields)}")
-    kwargs: dict[str, Any] = {}
-    for name, value in data.items():
-        f = fields[name]
-        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
-        if dataclasses.is_dataclass(default):
-            kwargs[name] = _from_dict(type(default), value, f"{prefix}{name}.".rstrip("."))
-        else:
-            kwargs[name] = value
-    return cls(**kwargs)
+    key, raw = (s.strip() for s in text.split("=", 1))
+    section, name = _split_key(key, valid)
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        raise ConfigError(
+            f"override {text!r}: value {raw!r} is not a JSON literal (a number, true or false)"
+        ) from None
+    kind = TwinConfig.section_types()[section].field_types()[name]
+    return key, _check_value(key, kind, value)

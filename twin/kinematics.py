@@ -19,9 +19,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from twin import constants as C
+from twin.errors import RehabTwinError
 
 
-class UnreachableError(ValueError):
+class UnreachableError(RehabTwinError, ValueError):
     """A Cartesian point lies outside the robot's reachable region."""
 
 

@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twin.plant import SimulationError
+from twin.errors import SimulationError, TimingError
 from twin.protocols import Controller, Plant
 from twin.record import RunRecord
 
@@ -27,10 +27,6 @@ class Reference(Protocol):
     def joint(self, t: ArrayLike) -> NDArray[np.float64]:
         """Joint angles (rad), shape (n, n_joints)."""
         ...
-
-
-class TimingError(ValueError):
-    """A control period or duration the loop cannot honour."""
 
 
 def steps_per_tick(Ts: float, timestep: float) -> int:

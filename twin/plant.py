@@ -19,25 +19,10 @@ from models import scene_path
 from twin.config import TwinConfig
 from twin.driver import is_saturated, pwm_to_voltage
 from twin.encoder import quantize
+from twin.errors import ModelError, SimulationError
 from twin.kinematics import Geometry, passive_angles
 
-
-class SimulationError(RuntimeError):
-    """MuJoCo reported a warning or the state became non-finite.
-
-    Attributes
-    ----------
-    record : twin.record.RunRecord or None
-        The run up to the failing tick (set by the loop).
-    """
-
-    def __init__(self, message: str, record: object | None = None) -> None:
-        super().__init__(message)
-        self.record = record
-
-
-class ModelError(ValueError):
-    """A model file is missing, malformed or lacks what the twin needs."""
+__all__ = ["ModelError", "MujocoPlant", "SimulationError"]
 
 
 @dataclass(frozen=True)

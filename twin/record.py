@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from twin.errors import RehabTwinError
+
 #: Known channels, their units and meaning.  Per-joint channels have shape (n, n_joints).
 CHANNELS: dict[str, str] = {
     "q_ref": "rad, reference joint angle",
@@ -36,7 +38,7 @@ CHANNELS: dict[str, str] = {
 }
 
 
-class RecordError(ValueError):
+class RecordError(RehabTwinError, ValueError):
     """A run record is malformed, or a file is not a run record."""
 
 
