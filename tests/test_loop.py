@@ -150,3 +150,66 @@ def test_non_finite_command_raises_with_partial_record():
         run_closed_loop(plant, _NaNController(), StepReference(), duration=1.0, Ts=0.05)
     rec = info.value.record
     assert len(rec) == 2 and np.all(rec["pwm"] == 10.0)
+
+
+# ---------------------------------------------------------------------- the stepper
+
+
+def _coupled_pid(mass: float = 0.0):
+    cfg = TwinConfig().with_overrides({"payload.mass": mass})
+    return MujocoPlant.from_scene("coupled", cfg), JointPID(Ts=0.05), EllipseReference()
+
+
+def test_stepping_by_hand_equals_run_closed_loop_bit_for_bit():
+    from twin.loop import ClosedLoop
+
+    full = run_closed_loop(*_coupled_pid(1.0), duration=1.5, Ts=0.05)
+    loop = ClosedLoop(*_coupled_pid(1.0), Ts=0.05, duration=1.5)
+    loop.reset()
+    assert (loop.k, loop.t, loop.done) == (0, 0.0, False)
+    values = []
+    while not loop.done:
+        values.append(loop.step())
+        if loop.k == 10:  # a record mid-run is the prefix of the full one
+            part = loop.record()
+            assert len(part) == 10
+            for name in full.channels:
+                np.testing.assert_array_equal(part[name], full[name][:10])
+    assert loop.k == 30 and loop.t == pytest.approx(1.5) and len(values) == 30
+    assert loop.plant.data.time == pytest.approx(1.5)
+    rec = loop.record()
+    assert rec.channels.keys() == full.channels.keys() and rec.meta == full.meta
+    for name in full.channels:
+        np.testing.assert_array_equal(rec[name], full[name], err_msg=name)
+    np.testing.assert_array_equal(values[7]["current"], full["current"][7])
+    with pytest.raises(RuntimeError, match="reset"):
+        loop.step()
+    loop.reset()  # a second run is the same run
+    while not loop.done:
+        loop.step()
+    np.testing.assert_array_equal(loop.record()["q"], full["q"])
+
+
+def test_loop_gap_above_bound_raises_physics_invalid_with_partial_record():
+    from twin.errors import PhysicsInvalidError
+    from twin.safety import SafetyLimits
+
+    plant, ctrl, ref = _coupled_pid()
+    # the config refuses a 50 ms step (test_config); forced into the compiled model, the run-time
+    # monitor must still catch the opened chain
+    plant.model.opt.timestep = 0.05
+    with pytest.raises(PhysicsInvalidError, match="loop-closure gap") as info:
+        run_closed_loop(plant, ctrl, ref, duration=4.0, Ts=0.05)
+    rec = info.value.record
+    gap = rec["loop_gap"]
+    assert gap[-1] > 1e-5 and np.all(gap[:-1] <= 1e-5)  # stops at the first offending tick
+    assert "failed" in rec.meta
+    # a tight bound on the default physics: the same error, at the first tick above it
+    plant, ctrl, ref = _coupled_pid()
+    with pytest.raises(PhysicsInvalidError) as info:
+        run_closed_loop(
+            plant, ctrl, ref, duration=2.0, Ts=0.05, limits=SafetyLimits(loop_gap_max=2e-8)
+        )
+    gap = info.value.record["loop_gap"]
+    assert gap[-1] > 2e-8 and np.all(gap[:-1] <= 2e-8)
+    assert isinstance(info.value, SimulationError)

@@ -37,5 +37,10 @@ def pwm_to_voltage(pwm: ArrayLike, driver: DriverConfig) -> NDArray[np.float64]:
 
 
 def is_saturated(pwm: ArrayLike, driver: DriverConfig) -> NDArray[np.bool_]:
-    """True where the command exceeds the driver's full scale (it is clipped)."""
-    return np.abs(np.asarray(pwm, dtype=float)) > driver.pwm_max
+    """True where the command reaches the driver's full scale, ``|u| >= pwm_max``.
+
+    Counted at the driver's input, whichever layer clipped: a controller that clips its output at
+    ``pwm_max`` itself delivers exactly ``pwm_max``, and the driver can give no more, so the tick
+    is saturated (a strict ``>`` would never see it).
+    """
+    return np.abs(np.asarray(pwm, dtype=float)) >= driver.pwm_max

@@ -30,6 +30,10 @@ class TimingError(RehabTwinError, ValueError):
     """A control period or duration the loop cannot honour."""
 
 
+class MetricsError(RehabTwinError, ValueError):
+    """A metric or safety assessment cannot be computed (empty window, missing channel)."""
+
+
 class SimulationError(RehabTwinError, RuntimeError):
     """MuJoCo reported a warning, the state became non-finite, or a command was non-finite.
 

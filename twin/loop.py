@@ -1,7 +1,12 @@
 """The one simulation loop: physics at its step, controller every Ts, zero-order hold.
 
 Per tick ``k`` (``t_k = k Ts``): measure, compute the command from the reference, latch it, read
-the plant's channels, then advance the physics by ``Ts / timestep`` steps with the command held.
+the plant's channels, check the physics validity (loop-closure gap), then advance the physics by
+``Ts / timestep`` steps with the command held.
+
+:class:`ClosedLoop` is the stepper (dm_control's Environment shape: ``reset()`` / ``step()`` one
+tick, ``done``, ``record()``); :func:`run_closed_loop` drives it to the end, and so does every
+other caller (the live viewer steps it in real time).  There is no other tick loop.
 """
 
 from __future__ import annotations
@@ -14,9 +19,12 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twin.errors import SimulationError, TimingError
+from twin.errors import PhysicsInvalidError, SimulationError, TimingError
 from twin.protocols import Controller, Plant
 from twin.record import RunRecord
+from twin.safety import SafetyLimits
+
+__all__ = ["ClosedLoop", "Reference", "TimingError", "run_closed_loop", "steps_per_tick"]
 
 
 class Reference(Protocol):
@@ -50,6 +58,229 @@ def steps_per_tick(Ts: float, timestep: float) -> int:
     return int(n)
 
 
+class ClosedLoop:
+    """A closed-loop run, one control tick per :meth:`step`.
+
+    Parameters
+    ----------
+    plant : Plant
+        Any plant (TS model, bench twin, coupled twin, batched twins).
+    controller : Controller
+        Called once per tick with the measured and reference joint angles (rad).
+    reference : Reference
+        Sampled at ``t_k = k Ts``, ``k = 0 .. round(duration / Ts) - 1``.
+    Ts : float
+        Control period (s), a whole multiple of ``plant.timestep``.
+    duration : float
+        Run length (s), at least one period.
+    q0 : array_like, optional
+        Initial joint angles (rad); default the reference at ``t = 0``.
+    meta : dict, optional
+        Extra metadata merged into the record's (config, seed, ...).
+    limits : SafetyLimits, optional
+        Only the validity bound is enforced while stepping: a loop-closure gap above
+        ``limits.loop_gap_max`` raises :class:`~twin.errors.PhysicsInvalidError`.  Default
+        :class:`SafetyLimits()`.
+
+    Raises
+    ------
+    TimingError
+        On a bad ``Ts`` or ``duration``.
+    ValueError
+        If the reference's joints or shape do not match the plant's.
+
+    Examples
+    --------
+    >>> loop = ClosedLoop(plant, controller, reference, Ts=0.05, duration=2.0)  # doctest: +SKIP
+    >>> loop.reset()
+    >>> while not loop.done:
+    ...     values = loop.step()
+    >>> record = loop.record()
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        controller: Controller,
+        reference: Reference,
+        *,
+        Ts: float,
+        duration: float,
+        q0: ArrayLike | None = None,
+        meta: dict[str, Any] | None = None,
+        limits: SafetyLimits | None = None,
+    ) -> None:
+        self.nstep = steps_per_tick(Ts, plant.timestep)
+        if not (math.isfinite(duration) and duration >= Ts):
+            raise TimingError(
+                f"duration must be at least one control period ({Ts} s), got {duration!r}"
+            )
+        if tuple(reference.joint_names) != tuple(plant.joint_names):
+            raise ValueError(
+                f"reference joints {tuple(reference.joint_names)} do not match the plant's "
+                f"{tuple(plant.joint_names)}"
+            )
+        self.plant, self.controller, self.reference = plant, controller, reference
+        self.Ts = Ts
+        self.limits = limits if limits is not None else SafetyLimits()
+        self.limits.validate()
+        n = self.n = round(duration / Ts)
+        self.times = np.arange(n) * Ts
+        q_ref = np.asarray(reference.joint(self.times), dtype=float)
+        nj = len(plant.joint_names)
+        if q_ref.shape != (n, nj):
+            raise ValueError(f"reference returned shape {q_ref.shape}, expected {(n, nj)}")
+        self.q_ref = q_ref
+        handle_fn = getattr(reference, "handle", None)
+        self.handle_ref = (
+            np.asarray(handle_fn(self.times), dtype=float) if callable(handle_fn) else None
+        )
+        self.q0 = q0
+        record_meta: dict[str, Any] = {
+            "Ts": Ts,
+            "timestep": plant.timestep,
+            "steps_per_tick": self.nstep,
+            "duration": n * Ts,
+            "joint_names": list(plant.joint_names),
+            "plant": type(plant).__name__,
+            "controller": type(controller).__name__,
+            "reference": type(reference).__name__,
+            "scene": getattr(plant, "scene", None),
+            "model_hash": getattr(plant, "model_hash", None),
+            "versions": {
+                "mujoco": mujoco.__version__,
+                "numpy": np.__version__,
+                "python": platform.python_version(),
+            },
+        }
+        config = getattr(plant, "config", None)
+        if config is not None and hasattr(config, "to_dict"):
+            record_meta["plant_config"] = config.to_dict()
+        configs = getattr(plant, "configs", None)  # a batched plant: one config per twin
+        if configs is not None:
+            record_meta["plant_configs"] = [c.to_dict() for c in configs]
+        record_meta.update(meta or {})
+        self.meta = record_meta
+        self._k = 0
+        self._started = False
+        self._failed: str | None = None
+        self._buffers: dict[str, NDArray[Any]] = {}
+        self._q_meas: NDArray[np.float64] | None = None
+
+    # ------------------------------------------------------------------ state
+    @property
+    def k(self) -> int:
+        """Number of ticks done (the index of the next tick)."""
+        return self._k
+
+    @property
+    def t(self) -> float:
+        """Time of the next tick (s): ``k * Ts``; the plant's time after the last step."""
+        return self._k * self.Ts
+
+    @property
+    def done(self) -> bool:
+        """True when every tick of the duration has run (or the run failed)."""
+        return self._k >= self.n or self._failed is not None
+
+    # ------------------------------------------------------------------ stepping
+    def reset(self) -> None:
+        """Put plant and controller in their initial state and clear the record."""
+        self.plant.reset(self.q_ref[0] if self.q0 is None else self.q0)
+        self.controller.reset()
+        self._k = 0
+        self._buffers = {}
+        self._q_meas = None
+        self._failed = None
+        self._started = True
+
+    def step(self) -> dict[str, NDArray[Any]]:
+        """Run one control tick and return its recorded values (channel -> value at ``t_k``).
+
+        Raises
+        ------
+        SimulationError
+            On a MuJoCo warning, a non-finite state or a non-finite controller command;
+            ``exc.record`` holds the ticks recorded so far.
+        PhysicsInvalidError
+            If the loop-closure gap exceeds ``limits.loop_gap_max``; ``exc.record`` holds the
+            ticks so far, the offending one included.
+        RuntimeError
+            If the run is over (call :meth:`reset` to run again).
+        """
+        if not self._started:
+            self.reset()
+        if self.done:
+            raise RuntimeError(
+                "the run is over (done); call reset() to start again"
+                + (f" (it failed: {self._failed})" if self._failed else "")
+            )
+        k, plant = self._k, self.plant
+        tk = float(self.times[k])
+        stored = k  # ticks whose values are stored
+        try:
+            y = plant.measure()
+            if self._q_meas is None:  # (n, n_joints), or (n, nsim, n_joints) for a batched plant
+                self._q_meas = np.empty((self.n, *np.shape(y)))
+            self._q_meas[k] = y
+            u = self.controller.compute(tk, y, self.q_ref[k])
+            if not np.all(np.isfinite(u)):
+                raise SimulationError(f"controller returned a non-finite command {u} at t = {tk} s")
+            plant.apply(u)
+            values = plant.readouts()
+            if k == 0:
+                for name, v in values.items():
+                    v = np.asarray(v)
+                    self._buffers[name] = np.empty((self.n, *v.shape), dtype=v.dtype)
+            for name, v in values.items():
+                self._buffers[name][k] = v
+            stored = k + 1
+            gap = values.get("loop_gap")
+            if gap is not None:
+                self._check_gap(tk, gap)
+            plant.advance(self.nstep)
+        except SimulationError as exc:
+            self._failed = str(exc)
+            self._k = stored
+            record = self.record()
+            record.meta["failed"] = str(exc)
+            exc.record = record
+            raise
+        self._k = k + 1
+        out = {name: buf[k] for name, buf in self._buffers.items()}
+        out["q_meas"] = self._q_meas[k]
+        return out
+
+    def _check_gap(self, tk: float, gap: Any) -> None:
+        """Raise :class:`PhysicsInvalidError` if any loop gap exceeds the bound (NaN included)."""
+        bound = self.limits.loop_gap_max
+        g = np.asarray(gap)
+        if not np.all(g <= bound):
+            worst = float(np.nanmax(g)) if np.any(np.isfinite(g)) else float("nan")
+            where = f" in twins {np.flatnonzero(~(g <= bound)).tolist()}" if g.ndim else ""
+            raise PhysicsInvalidError(
+                f"loop-closure gap {worst:.3g} m exceeds the validity bound {bound:.3g} m at "
+                f"t = {tk:.6g} s{where}: the closed chain has opened and the run is invalid "
+                "(a smaller physics.timestep or a lighter load keeps it closed)"
+            )
+
+    # ------------------------------------------------------------------ results
+    def record(self) -> RunRecord:
+        """The :class:`RunRecord` of the ticks run so far (copies; the full run once done)."""
+        channels: dict[str, NDArray[Any]] = {"q_ref": self.q_ref}
+        if self.handle_ref is not None:
+            channels["handle_ref_xy"] = self.handle_ref
+        if self._q_meas is not None and self._buffers:
+            channels["q_meas"] = self._q_meas
+            channels.update(self._buffers)
+        n = self._k
+        return RunRecord(
+            t=self.times[:n].copy(),
+            channels={c: v[:n].copy() for c, v in channels.items()},
+            meta=dict(self.meta),
+        )
+
+
 def run_closed_loop(
     plant: Plant,
     controller: Controller,
@@ -59,8 +290,11 @@ def run_closed_loop(
     Ts: float,
     q0: ArrayLike | None = None,
     meta: dict[str, Any] | None = None,
+    limits: SafetyLimits | None = None,
 ) -> RunRecord:
     """Run ``controller`` on ``plant`` along ``reference`` and return the record.
+
+    Drives a :class:`ClosedLoop` from :meth:`~ClosedLoop.reset` to :attr:`~ClosedLoop.done`.
 
     Parameters
     ----------
@@ -78,6 +312,9 @@ def run_closed_loop(
         Initial joint angles (rad); default the reference at ``t = 0``.
     meta : dict, optional
         Extra metadata merged into the record's (config, seed, ...).
+    limits : SafetyLimits, optional
+        Validity bound enforced while running (the loop-closure gap); default
+        :class:`SafetyLimits()`.
 
     Returns
     -------
@@ -90,90 +327,13 @@ def run_closed_loop(
     SimulationError
         On a MuJoCo warning, a non-finite state or a non-finite controller command;
         ``exc.record`` holds the ticks recorded so far.
+    PhysicsInvalidError
+        When the loop-closure gap exceeds its bound (``exc.record`` as above).
     """
-    nstep = steps_per_tick(Ts, plant.timestep)
-    if not (math.isfinite(duration) and duration >= Ts):
-        raise TimingError(
-            f"duration must be at least one control period ({Ts} s), got {duration!r}"
-        )
-    if tuple(reference.joint_names) != tuple(plant.joint_names):
-        raise ValueError(
-            f"reference joints {tuple(reference.joint_names)} do not match the plant's "
-            f"{tuple(plant.joint_names)}"
-        )
-    n = round(duration / Ts)
-    t = np.arange(n) * Ts
-    q_ref = np.asarray(reference.joint(t), dtype=float)
-    nj = len(plant.joint_names)
-    if q_ref.shape != (n, nj):
-        raise ValueError(f"reference returned shape {q_ref.shape}, expected {(n, nj)}")
-    handle_fn = getattr(reference, "handle", None)
-    handle_ref = np.asarray(handle_fn(t), dtype=float) if callable(handle_fn) else None
-
-    plant.reset(q_ref[0] if q0 is None else q0)
-    controller.reset()
-
-    buffers: dict[str, NDArray[Any]] = {}
-    channels: dict[str, NDArray[Any]] = {"q_ref": q_ref}
-    if handle_ref is not None:
-        channels["handle_ref_xy"] = handle_ref
-    q_meas: NDArray[np.float64] | None = None
-    record_meta = {
-        "Ts": Ts,
-        "timestep": plant.timestep,
-        "steps_per_tick": nstep,
-        "duration": n * Ts,
-        "joint_names": list(plant.joint_names),
-        "plant": type(plant).__name__,
-        "controller": type(controller).__name__,
-        "reference": type(reference).__name__,
-        "scene": getattr(plant, "scene", None),
-        "model_hash": getattr(plant, "model_hash", None),
-        "versions": {
-            "mujoco": mujoco.__version__,
-            "numpy": np.__version__,
-            "python": platform.python_version(),
-        },
-    }
-    config = getattr(plant, "config", None)
-    if config is not None and hasattr(config, "to_dict"):
-        record_meta["plant_config"] = config.to_dict()
-    configs = getattr(plant, "configs", None)  # a batched plant: one config per twin
-    if configs is not None:
-        record_meta["plant_configs"] = [c.to_dict() for c in configs]
-    record_meta.update(meta or {})
-
-    k = 0
-    done = 0  # ticks fully recorded
-    try:
-        for k in range(n):
-            y = plant.measure()
-            if q_meas is None:  # (n, n_joints), or (n, nsim, n_joints) for a batched plant
-                q_meas = channels["q_meas"] = np.empty((n, *np.shape(y)))
-            q_meas[k] = y
-            u = controller.compute(float(t[k]), y, q_ref[k])
-            if not np.all(np.isfinite(u)):
-                raise SimulationError(
-                    f"controller returned a non-finite command {u} at t = {t[k]} s"
-                )
-            plant.apply(u)
-            values = plant.readouts()
-            if k == 0:
-                for name, v in values.items():
-                    v = np.asarray(v)
-                    buffers[name] = np.empty((n, *v.shape), dtype=v.dtype)
-            for name, v in values.items():
-                buffers[name][k] = v
-            done = k + 1
-            plant.advance(nstep)
-    except SimulationError as exc:
-        channels.update(buffers)
-        if q_meas is None or not buffers:  # failed before the first tick was recorded
-            channels.pop("q_meas", None)
-            channels = {c: v for c, v in channels.items() if c in ("q_ref", "handle_ref_xy")}
-        record = RunRecord(t=t, channels=channels, meta=record_meta).truncated(done)
-        record.meta["failed"] = str(exc)
-        exc.record = record
-        raise
-    channels.update(buffers)
-    return RunRecord(t=t, channels=channels, meta=record_meta)
+    loop = ClosedLoop(
+        plant, controller, reference, Ts=Ts, duration=duration, q0=q0, meta=meta, limits=limits
+    )
+    loop.reset()
+    while not loop.done:
+        loop.step()
+    return loop.record()

@@ -34,7 +34,7 @@ CHANNELS: dict[str, str] = {
     "handle_xy": "m, handle position in the base frame",
     "handle_ref_xy": "m, reference handle position",
     "loop_gap": "m, distance between the two halves of the loop-closure pin",
-    "saturated": "bool, PWM command clipped at the driver limit",
+    "saturated": "bool, PWM command at or beyond the driver full scale (|u| >= pwm_max)",
 }
 
 

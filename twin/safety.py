@@ -1,0 +1,382 @@
+"""Safety monitor: limits with documented defaults, checked on a run record over a time window.
+
+:func:`assess` compares a record with :class:`SafetyLimits` and returns a JSON-ready dict with one
+entry per violated limit (name, first time, worst value, limit, unit).  All limits but one are
+safety flags: the run's numbers stay meaningful, but the robot would have done something it must
+not.  The loop-closure gap is a physics-validity bound: a run that exceeds it is INVALID (its
+RMSE means nothing); :class:`twin.loop.ClosedLoop` raises
+:class:`~twin.errors.PhysicsInvalidError` as soon as it happens, and :func:`assess` reports
+``"valid": false`` for a record that contains it.
+
+Default limits and their sources
+--------------------------------
+workspace_radii
+    The handle stays inside the annulus that inverse kinematics accepts,
+    :meth:`twin.kinematics.Geometry.reachable_radii` of the default links with the IK singularity
+    margin ``cos(q2) >= 0.05`` (0.1416 m .. 0.5396 m): outside it the parallelogram is at or near
+    a flattened (singular) configuration.
+coupler_angle_max
+    ``|q12 - q1| <= 1.4 rad``: the range of the coupler pin in ``models/parallelogram/robot.xml``
+    (the mechanism is singular at pi/2).
+joint_range
+    Per actuated joint ``(low, high)`` in rad; none by default (the article states no joint
+    limits), set it for a physical robot's end stops.
+handle_speed_max
+    0.25 m/s: the "reduced speed" of ISO 10218-1:2011 §5.6 for a robot near a person (the
+    article's ellipse needs at most 0.11 m/s).
+current_peak_max
+    10.4 A, the rated current of the article's motor (§3.1, :data:`twin.constants.I_STALL`): the
+    stall current at 24 V, the largest the supply drives through a standing motor.  Compared with
+    the PEAK ``|i|``: a larger current only flows when the motor is driven against its own
+    back-EMF (plugging, or a load forcing it backwards).  Continuous (RMS, thermal) loading is
+    judged by the winding temperature, which integrates ``i² R`` through the thermal model; the
+    article gives no continuous current rating.
+winding_temperature_max
+    100 °C: the motor's insulation class is not given, so the lowest common class is assumed,
+    class A (105 °C, IEC 60085), at the average-winding (resistance method) limit IEC 60034-1
+    allows it, 40 °C ambient + 60 K rise = 100 °C.  The twin's thermal model gives that average
+    winding temperature.
+saturation_fraction_max
+    0.05 [S]: more than 5 % of the ticks with a joint at full-scale PWM means the controller's
+    linear design no longer describes the loop.  A tick is saturated when ``|u| >= pwm_max`` at
+    the driver's input (the ``saturated`` channel, :func:`twin.driver.is_saturated`), whichever
+    layer clipped: a controller that clips at 255 itself still shows saturation.
+loop_gap_max
+    1e-5 m (validity): the loop-closure constraint of the coupled twin holds its pin to < 1e-6 m
+    at the default 0.5 ms step on the ellipse (2.9e-7 m with a 5 kg payload); ten times the
+    worst tolerated value is far below any geometric error worth reporting, and far above the
+    solver's noise.  See :data:`twin.config.MAX_STABLE_TIMESTEP`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twin import constants as C
+from twin.errors import ConfigError, MetricsError
+from twin.kinematics import DEFAULT_GEOMETRY, jacobian
+from twin.record import RunRecord
+from twin.units import PWM_MAX
+
+__all__ = ["SafetyLimits", "assess", "saturation_mask", "window_mask"]
+
+_R_MIN, _R_MAX = DEFAULT_GEOMETRY.reachable_radii()
+
+
+@dataclass(kw_only=True)
+class SafetyLimits:
+    """Limits a run must respect (SI units; ``None`` disables a check).
+
+    Attributes
+    ----------
+    workspace_radii : tuple of float or None
+        ``(r_min, r_max)`` of the handle's distance from the motor axes (m).
+    coupler_angle_max : float or None
+        Largest ``|q12 - q1|`` (rad).
+    joint_range : dict of str to (float, float)
+        ``{joint: (low, high)}`` of the true joint angles (rad); empty: no check.
+    handle_speed_max : float or None
+        Largest handle speed (m/s).
+    current_peak_max : float or None
+        Largest ``|i|`` of any motor (A).
+    winding_temperature_max : float or None
+        Largest winding temperature (°C).
+    saturation_fraction_max : float or None
+        Largest fraction of ticks with a joint saturated at the driver (1).
+    loop_gap_max : float
+        Validity bound of the loop-closure gap (m); exceeding it makes the run invalid.
+    """
+
+    workspace_radii: tuple[float, float] | None = (_R_MIN, _R_MAX)
+    coupler_angle_max: float | None = 1.4
+    joint_range: dict[str, tuple[float, float]] = field(default_factory=dict)
+    handle_speed_max: float | None = 0.25
+    current_peak_max: float | None = C.I_STALL
+    winding_temperature_max: float | None = 100.0
+    saturation_fraction_max: float | None = 0.05
+    loop_gap_max: float = 1e-5
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` on a limit that is not a finite positive number."""
+
+        def number(name: str, v: Any, *, allow_zero: bool = False) -> None:
+            ok = (
+                isinstance(v, int | float)
+                and not isinstance(v, bool)
+                and math.isfinite(v)
+                and (v >= 0 if allow_zero else v > 0)
+            )
+            if not ok:
+                bound = ">= 0" if allow_zero else "> 0"
+                raise ConfigError(f"limits.{name} must be a finite number {bound}, got {v!r}")
+
+        for name in ("coupler_angle_max", "handle_speed_max", "current_peak_max"):
+            if getattr(self, name) is not None:
+                number(name, getattr(self, name))
+        if self.winding_temperature_max is not None:
+            v = self.winding_temperature_max
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ConfigError(f"limits.winding_temperature_max must be finite, got {v!r}")
+        if self.saturation_fraction_max is not None:
+            number("saturation_fraction_max", self.saturation_fraction_max, allow_zero=True)
+        number("loop_gap_max", self.loop_gap_max)
+        if self.workspace_radii is not None:
+            r = tuple(self.workspace_radii)
+            if len(r) != 2:
+                raise ConfigError(f"limits.workspace_radii must be (r_min, r_max) m, got {r!r}")
+            number("workspace_radii[0]", r[0], allow_zero=True)
+            number("workspace_radii[1]", r[1])
+            if not r[0] < r[1]:
+                raise ConfigError(f"limits.workspace_radii needs r_min < r_max, got {r!r}")
+        if not isinstance(self.joint_range, dict):
+            raise ConfigError(
+                f"limits.joint_range must map joint -> (low, high), got {self.joint_range!r}"
+            )
+        for joint, rng in self.joint_range.items():
+            lo_hi = tuple(rng)
+            if (
+                len(lo_hi) != 2
+                or not all(
+                    isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                    for v in lo_hi
+                )
+                or not lo_hi[0] < lo_hi[1]
+            ):
+                raise ConfigError(
+                    f"limits.joint_range[{joint!r}] must be (low, high) rad with low < high, "
+                    f"got {rng!r}"
+                )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (tuples as lists)."""
+        d = dataclasses.asdict(self)
+        if d["workspace_radii"] is not None:
+            d["workspace_radii"] = list(d["workspace_radii"])
+        d["joint_range"] = {j: list(r) for j, r in d["joint_range"].items()}
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], *, source: str = "<limits>") -> SafetyLimits:
+        """Limits from a dict (missing keys keep their defaults), validated.
+
+        Raises
+        ------
+        ConfigError
+            On an unknown key (the valid ones are listed) or an invalid value.
+        """
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: limits must be a mapping, got {data!r}")
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(data) - set(names))
+        if unknown:
+            raise ConfigError(f"{source}: unknown limit(s) {unknown}; valid keys: {names}")
+        kwargs = dict(data)
+        if kwargs.get("workspace_radii") is not None:
+            kwargs["workspace_radii"] = tuple(kwargs["workspace_radii"])
+        if "joint_range" in kwargs and isinstance(kwargs["joint_range"], dict):
+            kwargs["joint_range"] = {j: tuple(r) for j, r in kwargs["joint_range"].items()}
+        out = cls(**kwargs)
+        try:
+            out.validate()
+        except (ConfigError, TypeError) as exc:
+            raise ConfigError(f"{source}: {exc}") from None
+        return out
+
+
+# ---------------------------------------------------------------------- windows and channels
+
+
+def window_mask(
+    record: RunRecord, start: float = 0.0, stop: float | None = None
+) -> NDArray[np.bool_]:
+    """Ticks ``t`` with ``start <= t < stop`` (s; ``stop=None``: to the end).
+
+    Raises
+    ------
+    MetricsError
+        If the bounds are not finite, ``stop <= start``, or the window holds no tick.
+    """
+    if not math.isfinite(start) or (stop is not None and not math.isfinite(stop)):
+        raise MetricsError(
+            f"window bounds must be finite seconds, got start={start!r}, stop={stop!r}"
+        )
+    if stop is not None and stop <= start:
+        raise MetricsError(f"window needs start < stop, got [{start}, {stop}) s")
+    sel = record.t >= start
+    if stop is not None:
+        sel &= record.t < stop
+    if not sel.any():
+        span = f"[{record.t[0]:.6g}, {record.t[-1]:.6g}] s" if len(record) else "no ticks"
+        raise MetricsError(
+            f"window [{start}, {'end' if stop is None else stop}) s holds no tick of the record "
+            f"({span})"
+        )
+    return sel
+
+
+def saturation_mask(record: RunRecord) -> NDArray[np.bool_] | None:
+    """Per tick and joint: ``|u| >= pwm_max`` at the driver input (None without a ``pwm``).
+
+    Uses the record's ``saturated`` channel (the plant's driver) when present, else the ``pwm``
+    channel against the config's ``driver.pwm_max`` (the article's 255 without a config).
+    """
+    if "saturated" in record:
+        return np.asarray(record["saturated"], dtype=bool)
+    if "pwm" not in record:
+        return None
+    cfg = record.meta.get("plant_config") or {}
+    pwm_max = float(cfg.get("driver", {}).get("pwm_max", PWM_MAX))
+    return np.abs(record["pwm"]) >= pwm_max
+
+
+def handle_speed(record: RunRecord) -> NDArray[np.float64] | None:
+    """Handle speed (m/s) per tick, ``|J(q) qd|`` from the true joint channels (coupled only)."""
+    if not ("q" in record and "qd" in record and "handle_xy" in record):
+        return None
+    names = record.joint_names
+    if "q1" not in names or "q12" not in names:
+        return None
+    i1, i12 = names.index("q1"), names.index("q12")
+    q, qd = record["q"], record["qd"]
+    J = jacobian(q[..., i1], q[..., i12])
+    v = J @ np.stack([qd[..., i1], qd[..., i12]], axis=-1)[..., None]
+    return np.linalg.norm(v[..., 0], axis=-1)
+
+
+def _per_tick(x: NDArray[Any], reduce: str) -> NDArray[Any]:
+    x = np.asarray(x, dtype=float).reshape(len(x), -1)
+    return x.max(axis=1) if reduce == "max" else x.min(axis=1)
+
+
+def _violation(
+    name: str,
+    t: NDArray[np.float64],
+    value: NDArray[np.float64],
+    limit: float,
+    unit: str,
+    *,
+    upper: bool = True,
+) -> tuple[dict[str, Any] | None, float]:
+    """``value`` per tick (already reduced); a violation dict or None, and the worst value."""
+    worst = float(np.nanmax(value)) if upper else float(np.nanmin(value))
+    bad = ~(value <= limit) if upper else ~(value >= limit)
+    if not bad.any():
+        return None, worst
+    if np.isnan(value).any():
+        worst = float("nan")
+    return {
+        "name": name,
+        "first_time_s": float(t[np.flatnonzero(bad)[0]]),
+        "worst": worst,
+        "limit": float(limit),
+        "unit": unit,
+    }, worst
+
+
+def assess(
+    record: RunRecord,
+    limits: SafetyLimits | None = None,
+    *,
+    start: float = 0.0,
+    stop: float | None = None,
+) -> dict[str, Any]:
+    """Check a record against safety limits over the window ``[start, stop)`` (s).
+
+    A check runs only where the record has its channels (the TS model has no current, the bench
+    no handle); ``checked`` lists the ones that ran, ``observed`` their worst values.
+
+    Parameters
+    ----------
+    record : RunRecord
+        One twin's record (split a batched record first: :func:`twin.batch.split_record`).
+    limits : SafetyLimits, optional
+        Default :class:`SafetyLimits()`.
+    start, stop : float
+        Window (s), the same as the metrics' (:func:`twin.metrics.summary`).
+
+    Returns
+    -------
+    dict
+        ``{"valid": bool, "violations": [{"name", "first_time_s", "worst", "limit", "unit"}],
+        "checked": [...], "observed": {name: worst}, "window": {"start_s", "stop_s"},
+        "limits": {...}}``; ``valid`` is False when the loop-gap bound is exceeded (or the
+        record's run failed as physically invalid).
+    """
+    limits = limits if limits is not None else SafetyLimits()
+    limits.validate()
+    sel = window_mask(record, start, stop)
+    t = record.t[sel]
+    violations: list[dict[str, Any]] = []
+    observed: dict[str, float] = {}
+    checked: list[str] = []
+    valid = True
+
+    def check(name: str, value: NDArray[Any], limit: float, unit: str, upper: bool = True) -> bool:
+        v, worst = _violation(name, t, value, limit, unit, upper=upper)
+        checked.append(name)
+        observed[name] = worst
+        if v is not None:
+            violations.append(v)
+        return v is None
+
+    if "loop_gap" in record:
+        valid = check(
+            "loop_gap", _per_tick(record["loop_gap"][sel], "max"), limits.loop_gap_max, "m"
+        )
+    if limits.workspace_radii is not None and "handle_xy" in record:
+        r = np.linalg.norm(np.asarray(record["handle_xy"][sel]), axis=-1)
+        check(
+            "workspace_radius_min", _per_tick(r, "min"), limits.workspace_radii[0], "m", upper=False
+        )
+        check("workspace_radius_max", _per_tick(r, "max"), limits.workspace_radii[1], "m")
+    names = record.joint_names
+    q = record["q"] if "q" in record else (record["q_meas"] if "q_meas" in record else None)
+    if limits.coupler_angle_max is not None and q is not None and {"q1", "q12"} <= set(names):
+        rel = np.abs(q[sel][..., names.index("q12")] - q[sel][..., names.index("q1")])
+        check("coupler_angle", _per_tick(rel, "max"), limits.coupler_angle_max, "rad")
+    for joint, (lo, hi) in limits.joint_range.items():
+        if q is None or joint not in names:
+            continue
+        qj = q[sel][..., names.index(joint)]
+        check(f"joint_range_low:{joint}", _per_tick(qj, "min"), lo, "rad", upper=False)
+        check(f"joint_range_high:{joint}", _per_tick(qj, "max"), hi, "rad")
+    speed = handle_speed(record)
+    if limits.handle_speed_max is not None and speed is not None:
+        check("handle_speed", _per_tick(speed[sel], "max"), limits.handle_speed_max, "m/s")
+    if limits.current_peak_max is not None and "current" in record:
+        i = np.abs(record["current"][sel])
+        check("current_peak", _per_tick(i, "max"), limits.current_peak_max, "A")
+    if limits.winding_temperature_max is not None and "temperature" in record:
+        temp = _per_tick(record["temperature"][sel], "max")
+        check("winding_temperature", temp, limits.winding_temperature_max, "degC")
+    sat = saturation_mask(record)
+    if limits.saturation_fraction_max is not None and sat is not None:
+        s = sat[sel].reshape(int(sel.sum()), -1)
+        frac = float(s.mean(axis=0).max())
+        checked.append("pwm_saturation_fraction")
+        observed["pwm_saturation_fraction"] = frac
+        if frac > limits.saturation_fraction_max:
+            first = np.flatnonzero(s.any(axis=1))[0]  # the first saturated tick
+            violations.append({
+                "name": "pwm_saturation_fraction",
+                "first_time_s": float(t[first]),
+                "worst": frac,
+                "limit": float(limits.saturation_fraction_max),
+                "unit": "1",
+            })  # fmt: skip
+    if "failed" in record.meta and "loop-closure gap" in str(record.meta["failed"]):
+        valid = False
+    return {
+        "valid": bool(valid),
+        "violations": violations,
+        "checked": checked,
+        "observed": observed,
+        "window": {"start_s": float(start), "stop_s": None if stop is None else float(stop)},
+        "limits": limits.to_dict(),
+    }
