@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from twin.errors import RehabTwinError
+
 #: Known channels, their units and meaning.  Per-joint channels have shape (n, n_joints).
 CHANNELS: dict[str, str] = {
     "q_ref": "rad, reference joint angle",
@@ -32,11 +34,11 @@ CHANNELS: dict[str, str] = {
     "handle_xy": "m, handle position in the base frame",
     "handle_ref_xy": "m, reference handle position",
     "loop_gap": "m, distance between the two halves of the loop-closure pin",
-    "saturated": "bool, PWM command clipped at the driver limit",
+    "saturated": "bool, PWM command at or beyond the driver full scale (|u| >= pwm_max)",
 }
 
 
-class RecordError(ValueError):
+class RecordError(RehabTwinError, ValueError):
     """A run record is malformed, or a file is not a run record."""
 
 
