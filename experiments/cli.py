@@ -21,6 +21,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from twin import constants as C
+
 __all__ = [
     "CONTROLLER_NAMES",
     "DEFAULT_DURATION_S",
@@ -40,8 +42,8 @@ __all__ = [
 #: importing the registry (a test checks they agree).
 CONTROLLER_NAMES: tuple[str, ...] = ("pdc", "pdc-article", "pid")
 PLANT_NAMES: tuple[str, ...] = ("bench", "coupled", "ts")
-#: The article's control period (assumed, ``twin.constants.ARTICLE_TS_ASSUMED_S``) and two laps.
-DEFAULT_TS_S: float = 0.05
+#: The article's control period (``twin.constants.ARTICLE_TS_ASSUMED_S``) and two laps.
+DEFAULT_TS_S: float = C.ARTICLE_TS_ASSUMED_S
 DEFAULT_DURATION_S: float = 4 * math.pi
 
 
@@ -95,24 +97,8 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 def expected_errors() -> tuple[type[BaseException], ...]:
     """What the CLI reports as one line: the project's root error and file errors."""
-    try:
-        from twin.errors import RehabTwinError
-    except ImportError:  # before twin.errors: the error classes of the time
-        from identification.ts_model import TSModelError
-        from twin.config import ConfigError
-        from twin.loop import TimingError
-        from twin.plant import ModelError, SimulationError
-        from twin.record import RecordError
+    from twin.errors import RehabTwinError
 
-        return (
-            ConfigError,
-            TimingError,
-            ModelError,
-            SimulationError,
-            RecordError,
-            TSModelError,
-            OSError,
-        )
     return (RehabTwinError, OSError)
 
 
@@ -219,63 +205,23 @@ def load_twin_file(path: Path) -> dict[str, Any]:
     """A twin config file (JSON or TOML) as a full nested dict (types checked)."""
     from twin.config import TwinConfig
 
-    load = getattr(TwinConfig, "load", None)
-    if callable(load):
-        return load(path).to_dict()
-    import json
-    import tomllib
-
-    text = path.read_text(encoding="utf-8")
-    try:
-        data = tomllib.loads(text) if path.suffix == ".toml" else json.loads(text)
-    except (ValueError, tomllib.TOMLDecodeError) as exc:
-        from twin.config import ConfigError
-
-        raise ConfigError(f"{path}: not valid {path.suffix[1:] or 'JSON'}: {exc}") from None
-    return TwinConfig.from_dict(data).to_dict()
+    return TwinConfig.load(path).to_dict()
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:
-    """``"payload.mass=2"`` -> ``("payload.mass", 2.0)`` (twin.config's parser when present)."""
-    try:
-        from twin.config import parse_override
-    except ImportError:
-        parse_override = None
-    if parse_override is not None:
-        return parse_override(text)
-    import json
+    """``"payload.mass=2"`` -> ``("payload.mass", 2.0)`` (:func:`twin.config.parse_override`)."""
+    from twin.config import parse_override
 
-    from twin.config import ConfigError
-
-    key, sep, raw = text.partition("=")
-    if not sep or not key.strip():
-        raise ConfigError(f"expected KEY=VALUE (e.g. payload.mass=2), got {text!r}")
-    try:
-        value = json.loads(raw)
-    except ValueError:
-        value = raw
-    return key.strip(), value
+    return parse_override(text)
 
 
 def apply_overrides(twin: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
-    """Dotted overrides on a full twin dict, checked by :class:`twin.config.TwinConfig`."""
-    from twin.config import ConfigError, TwinConfig
+    """Dotted overrides on a full twin dict (:meth:`twin.config.TwinConfig.with_overrides`)."""
+    from twin.config import TwinConfig
 
     if not overrides:
         return twin
-    cfg = TwinConfig.from_dict(twin)
-    with_overrides = getattr(cfg, "with_overrides", None)
-    if callable(with_overrides):
-        return with_overrides(overrides).to_dict()
-    out = {s: dict(v) for s, v in twin.items()}
-    for key, value in overrides.items():
-        section, _, name = key.partition(".")
-        if section not in out or not name:
-            raise ConfigError(
-                f"unknown twin parameter {key!r}; valid sections: {sorted(out)} (as section.key)"
-            )
-        out[section][name] = value
-    return TwinConfig.from_dict(out).to_dict()
+    return TwinConfig.from_dict(twin).with_overrides(overrides).to_dict()
 
 
 def twin_from_args(args: argparse.Namespace, **flags: Any) -> dict[str, Any]:

@@ -30,6 +30,7 @@ from collections.abc import Iterable, Iterator
 from typing import Any
 
 from experiments.spec import FAILURES, RunResult, RunSpec, evaluate, failed_result
+from twin.errors import RehabTwinError
 
 __all__ = ["BACKENDS", "execute", "run_one"]
 
@@ -37,20 +38,12 @@ __all__ = ["BACKENDS", "execute", "run_one"]
 BACKENDS: tuple[str, ...] = ("inline", "processes", "batch", "dask")
 
 
-def _build_errors() -> tuple[type[BaseException], ...]:
-    try:
-        from twin.errors import RehabTwinError
-    except ImportError:
-        return (ValueError, RuntimeError)
-    return (RehabTwinError, FloatingPointError)
-
-
 def run_one(spec: RunSpec) -> RunResult:
     """Run one spec; every expected failure (also while building) becomes a ``failed`` result."""
     t0 = time.perf_counter()
     try:
         plant, controller, reference = spec.build()
-    except _build_errors() as exc:
+    except (RehabTwinError, FloatingPointError) as exc:
         return failed_result(spec, exc, time.perf_counter() - t0)
     return spec._drive(plant, controller, reference, t0)
 
@@ -139,6 +132,7 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
     A failure of any twin (a MuJoCo warning, a non-finite state) re-runs the group inline.
     """
     from experiments.registry import PLANTS, NamedJoint, make_controller
+    from experiments.spec import _limits
     from twin.batch import BatchedPlant, split_record
     from twin.loop import run_closed_loop
 
@@ -158,7 +152,14 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
             plant=first.plant,
             **dict(first.controller_params),
         )
-        record = run_closed_loop(plant, controller, reference, duration=first.duration, Ts=first.Ts)
+        record = run_closed_loop(
+            plant,
+            controller,
+            reference,
+            duration=first.duration,
+            Ts=first.Ts,
+            limits=_limits(first.limits),
+        )
     except FAILURES:
         return [run_one(s) for s in specs]
     records = split_record(record, len(specs))

@@ -54,6 +54,7 @@ from experiments.registry import (
 )
 from twin import constants as C
 from twin.config import ConfigError, TwinConfig
+from twin.errors import PhysicsInvalidError, RehabTwinError
 from twin.record import RunRecord
 
 __all__ = [
@@ -406,6 +407,7 @@ class RunSpec:
             self.controller,
             canonical_json(_thaw(self.controller_params)),
             self.joint,
+            canonical_json(_thaw(self.limits)),
         )
 
     # -------------------------------------------------------------- running
@@ -476,47 +478,26 @@ class RunSpec:
 
 
 def _normalise_limits(limits: Any) -> dict[str, Any]:
+    from twin.safety import SafetyLimits
+
     if not isinstance(limits, Mapping):
         raise SpecError(f"limits must be a mapping of SafetyLimits fields, got {limits!r}")
-    try:
-        from twin.safety import SafetyLimits
-    except ImportError:  # twin.safety not merged yet: keep the mapping as given
-        return dict(limits)
-    names = {f.name for f in dataclasses.fields(SafetyLimits)}
-    unknown = sorted(set(limits) - names)
-    if unknown:
-        raise SpecError(f"unknown safety limit(s) {unknown}; valid: {sorted(names)}")
-    obj = SafetyLimits(**limits)
-    obj.validate()
-    return dict(limits)
+    return SafetyLimits.from_dict(dict(limits), source="run spec limits").to_dict()
+
+
+def _limits(limits: Mapping[str, Any] | None) -> Any:
+    from twin.safety import SafetyLimits
+
+    return SafetyLimits() if limits is None else SafetyLimits.from_dict(_thaw(limits))
 
 
 def _structure_key(cfg: TwinConfig) -> Any:
-    key = getattr(cfg, "structure_key", None)
-    if callable(key):
-        return key()
-    m, f = cfg.motor, cfg.friction
-    return (
-        bool(f.enabled and f.coulomb > 0),
-        m.thermal_resistance > 0,
-        m.inductance > 0,
-        cfg.physics.timestep,
-    )
+    return cfg.structure_key()
 
 
 # ------------------------------------------------------------------------------ results
-def _failure_types() -> tuple[type[BaseException], ...]:
-    from identification.ts_model import TSModelError
-    from twin.plant import SimulationError
-
-    try:
-        from twin.errors import RehabTwinError
-    except ImportError:
-        return (SimulationError, TSModelError, FloatingPointError)
-    return (RehabTwinError, FloatingPointError)
-
-
-FAILURES: tuple[type[BaseException], ...] = _failure_types()
+#: What a run may raise while running and still be a result (``failed`` / ``invalid``).
+FAILURES: tuple[type[BaseException], ...] = (RehabTwinError, FloatingPointError)
 
 
 @dataclass(kw_only=True)
@@ -581,7 +562,7 @@ def failed_result(spec: RunSpec, exc: BaseException, wall_s: float) -> RunResult
     record = getattr(exc, "record", None)
     if record is not None:
         record.meta.update(spec.record_meta())
-    invalid = type(exc).__name__ == "PhysicsInvalidError"
+    invalid = isinstance(exc, PhysicsInvalidError)
     return RunResult(
         spec=spec,
         status="invalid" if invalid else "failed",
@@ -606,13 +587,12 @@ def _summary(record: RunRecord, start: float, stop: float) -> dict[str, Any]:
     return summary(cut, start=start)
 
 
-def _assess(record: RunRecord, limits: Mapping[str, Any] | None, start: float, stop: float):
-    try:
-        from twin.safety import SafetyLimits, assess
-    except ImportError:
-        return None
-    lim = SafetyLimits(**_thaw(limits)) if limits else SafetyLimits()
-    return assess(record, lim, start=start, stop=stop)
+def _assess(
+    record: RunRecord, limits: Mapping[str, Any] | None, start: float, stop: float
+) -> dict[str, Any]:
+    from twin.safety import assess
+
+    return assess(record, _limits(limits), start=start, stop=stop)
 
 
 def _finite(obj: Any) -> bool:
@@ -632,8 +612,8 @@ def evaluate(spec: RunSpec, record: RunRecord, *, wall_s: float = 0.0) -> RunRes
     safety = _assess(record, spec.limits, start, stop)
     metrics = _summary(record, start, stop)
     status, reason = "ok", None
-    if safety is not None and not safety.get("valid", True):
-        bad = [v for v in safety.get("violations", []) if v.get("validity", True)]
+    if not safety["valid"]:
+        bad = [v for v in safety["violations"] if v["name"] == "loop_gap"]
         names = ", ".join(
             f"{v['name']} {v['worst']:.4g} > {v['limit']:.4g} {v.get('unit', '')}".strip()
             for v in bad
