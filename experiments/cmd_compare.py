@@ -1,14 +1,6 @@
 """``rehabtwin compare``: coupled vs decoupled — one controller, one reference, three plants.
 
-The article validated its controller only decoupled: each joint's reference (the ellipse of
-Eq. 40 through IK) tracked by one actuator alone, on its TS model.  This command runs the same
-controller and the same joint references on
-
-1. ``ts``      — the TS fuzzy model of each joint (what the article simulated), one joint at once;
-2. ``bench``   — the single-actuator bench twin (motor, gearbox, crank), one joint at once;
-3. ``coupled`` — the closed-chain twin: both motors together, the parallelogram, the payload,
-
-and tabulates joint RMSE (deg, second lap) and, for the coupled twin, the handle error (mm).
+See DESCRIPTION below (printed by ``rehabtwin compare --help``).
 """
 
 from __future__ import annotations
@@ -17,77 +9,138 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from experiments.controllers_registry import CONTROLLERS, make_controller
-from experiments.reports import markdown_table, metric_start, write_json
-from identification.ts_plant import TSPlant
-from twin.config import PayloadConfig, TwinConfig
-from twin.constants import ARTICLE_TS_ASSUMED_S
-from twin.loop import run_closed_loop
-from twin.metrics import handle_error_mm, joint_rmse_deg
-from twin.plant import MujocoPlant, SimulationError
-from twin.record import atomic_write_text
-from twin.references import ArrayReference, EllipseReference
+from experiments.cli import (
+    CONTROLLER_NAMES,
+    DEFAULT_DURATION_S,
+    DEFAULT_TS_S,
+    HelpFormatter,
+    add_reference_args,
+    add_twin_args,
+)
 
 PLANTS: tuple[str, ...] = ("ts", "bench", "coupled")
-DEFAULT_TS = ARTICLE_TS_ASSUMED_S
+
+DESCRIPTION = f"""\
+Coupled vs decoupled.  The article validated its controller only decoupled: each joint's
+reference (the ellipse of Eq. 40 through inverse kinematics) tracked by one actuator alone, on
+its TS model.  This command runs the same controller and the same joint references on
+
+  ts       the TS fuzzy model of one actuator (what the article simulated), each joint alone;
+  bench    the single-actuator bench twin (motor, gearbox, crank), each joint alone;
+  coupled  the closed-chain twin: both motors together, the parallelogram, the payload,
+
+and tabulates joint RMSE (deg) and, for the coupled twin, the handle error (mm), all over one
+scoring window (the second lap).  The twin parameters (--config, --set, --payload) apply to the
+bench and coupled twins (the payload to the coupled twin only: the bench has no handle); the TS
+model has none.
+
+Writes OUT/compare.md and OUT/compare.json (the table), OUT/summary.md / .csv (every case with
+its safety flags), OUT/results.jsonl (one row per run), OUT/records/HASH.npz (every record),
+OUT/figures/*.png and OUT/status.json.  Files of an earlier run in OUT are removed first.
+Exit status: 0 all runs ok, 1 some failed or are invalid, 2 bad input.
+
+Valid controllers: {", ".join(CONTROLLER_NAMES)}.
+"""
 
 
-def _single_joint_reference(ref: EllipseReference, j: int, duration: float, Ts: float):
-    t = np.arange(0.0, duration + 3 * Ts, Ts / 10)
-    return ArrayReference(t=t, q=ref.joint(t)[:, j], joint_names=("q1",))
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``compare`` subcommand."""
+    p = sub.add_parser(
+        "compare",
+        help="coupled vs decoupled: one controller, three plants",
+        description=DESCRIPTION,
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("--out", type=Path, default=Path("reports/compare"), help="report folder")
+    p.add_argument(
+        "--controller",
+        action="append",
+        default=None,
+        help="controller, repeatable (default: pid and pdc)",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=DEFAULT_DURATION_S,
+        help="run length, s (default: two laps, 4 pi = 12.566 s)",
+    )
+    p.add_argument("--Ts", type=float, default=DEFAULT_TS_S, help="control period, s")
+    p.add_argument(
+        "--payload",
+        type=float,
+        default=None,
+        metavar="KG",
+        help="handle payload of the coupled twin, kg (default: the config's payload.mass, else 0)",
+    )
+    p.add_argument(
+        "--backend",
+        default="inline",
+        choices=("inline", "processes", "batch"),
+        help="where the runs execute",
+    )
+    add_twin_args(p)
+    add_reference_args(p)
+    p.set_defaults(func=_main)
 
 
-def compare(
+def compare_specs(
     *,
-    controllers: tuple[str, ...] = ("pid", "pdc"),
-    duration: float = 4 * np.pi,
-    Ts: float = DEFAULT_TS,
-    payload: float = 0.0,
-) -> dict[str, Any]:
-    """Run every controller on every plant along the ellipse's joint references.
+    controllers: tuple[str, ...],
+    twin: dict[str, Any],
+    reference: dict[str, Any],
+    Ts: float,
+    duration: float,
+) -> list[tuple[dict[str, Any], Any]]:
+    """``(case, spec)`` for every controller x plant (x joint for the single-joint plants)."""
+    from experiments.registry import JOINTS
+    from experiments.spec import RunSpec
+    from twin.config import TwinConfig
 
-    Returns
-    -------
-    dict
-        ``rows``: one dict per (controller, plant) with ``rmse_deg`` per joint (second lap),
-        ``handle_rms_mm`` (coupled only) and ``failed`` (the error text of an aborted run).
-    """
-    ref = EllipseReference()
-    start = metric_start(duration)
-    rows = []
-    for name in controllers:
-        for plant_name in PLANTS:
-            row: dict[str, Any] = {"controller": name, "plant": plant_name, "failed": None}
-            try:
-                if plant_name == "coupled":
-                    plant = MujocoPlant.from_scene(
-                        "coupled", TwinConfig(payload=PayloadConfig(mass=payload))
-                    )
-                    ctrl = make_controller(
-                        name, Ts=Ts, joint_names=plant.joint_names, reference=ref
-                    )
-                    rec = run_closed_loop(plant, ctrl, ref, duration=duration, Ts=Ts)
-                    row["rmse_deg"] = joint_rmse_deg(rec, start=start)
-                    row["handle_rms_mm"] = handle_error_mm(rec, start=start)["rms_mm"]
-                else:
-                    row["rmse_deg"] = {}
-                    for j, joint in enumerate(ref.joint_names):
-                        single = _single_joint_reference(ref, j, duration, Ts)
-                        plant = TSPlant() if plant_name == "ts" else MujocoPlant.from_scene("bench")
-                        ctrl = make_controller(name, Ts=Ts, joint_names=(joint,), reference=single)
-                        rec = run_closed_loop(plant, ctrl, single, duration=duration, Ts=Ts)
-                        row["rmse_deg"][joint] = joint_rmse_deg(rec, start=start)["q1"]
-            except (SimulationError, FloatingPointError) as exc:
-                row["failed"] = str(exc)
-            rows.append(row)
-    return {"Ts_s": Ts, "duration_s": duration, "metric_from_s": start, "payload_kg": payload,
-            "rows": rows}  # fmt: skip
+    bench_twin = {s: dict(v) for s, v in twin.items()}
+    bench_twin["payload"] = TwinConfig().to_dict()["payload"]  # no handle on the bench
+    out = []
+    for ctrl in controllers:
+        for plant in PLANTS:
+            joints = JOINTS if plant != "coupled" else (None,)
+            for joint in joints:
+                spec = RunSpec(
+                    plant=plant,
+                    twin={} if plant == "ts" else bench_twin if plant == "bench" else twin,
+                    reference=reference,
+                    controller=ctrl,
+                    Ts=Ts,
+                    duration=duration,
+                    joint=joint,
+                )
+                out.append(({"controller": ctrl, "plant": plant, "joint": joint}, spec))
+    return out
+
+
+def compare_table(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """One line per (controller, plant): per-joint RMSE (deg), handle RMS (mm), failure text."""
+    table: dict[tuple[str, str], dict[str, Any]] = {}
+    for row in rows:
+        c = row["case"]
+        line = table.setdefault(
+            (c["controller"], c["plant"]),
+            {"controller": c["controller"], "plant": c["plant"], "failed": None, "rmse_deg": {}},
+        )
+        if row["status"] != "ok":
+            line["failed"] = f"{row['status']}: {row['error']}"
+            continue
+        m = row["metrics"]
+        if c["joint"] is None:
+            line["rmse_deg"].update(m["joint_rmse_deg"])
+            line["handle_rms_mm"] = m["handle_error_mm"]["rms_mm"]
+        else:
+            line["rmse_deg"][c["joint"]] = m["joint_rmse_deg"][c["joint"]]
+    return {"rows": list(table.values())}
 
 
 def markdown(result: dict[str, Any]) -> str:
     """The comparison as a Markdown table."""
+    from experiments.reports import markdown_table
+
     header = ["controller", "plant", "RMSE q1 (deg)", "RMSE q12 (deg)", "handle RMS (mm)"]
     rows = []
     for r in result["rows"]:
@@ -100,35 +153,104 @@ def markdown(result: dict[str, Any]) -> str:
     return markdown_table(header, rows)
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``compare`` subcommand."""
-    p = sub.add_parser(
-        "compare",
-        help="coupled vs decoupled: one controller, three plants",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("--out", type=Path, default=Path("reports/compare"))
-    p.add_argument("--controller", action="append", choices=sorted(CONTROLLERS),
-                   help="repeatable; default pid and pdc")  # fmt: skip
-    p.add_argument("--duration", type=float, default=4 * np.pi, help="s (default two laps)")
-    p.add_argument("--Ts", type=float, default=DEFAULT_TS)
-    p.add_argument(
-        "--payload", type=float, default=0.0, help="handle payload on the coupled twin, kg"
-    )
-    p.set_defaults(func=_main)
+def _figures(out: Path, rows: list[dict[str, Any]]) -> None:
+    from twin.record import RunRecord
+
+    fig_dir = out / "figures"
+    records: dict[str, dict[str, Any]] = {}
+    for row in rows:
+        if row["record"] is None:
+            continue
+        c = row["case"]
+        level = records.setdefault(c["controller"], {})
+        rec = RunRecord.load(out / row["record"])
+        if c["joint"] is None:
+            level[c["plant"]] = rec
+        else:
+            level.setdefault(c["plant"], {})[c["joint"]] = rec
+    try:
+        from experiments import plots
+    except ImportError:
+        plots = None
+    from experiments.reports import tracking_figure
+
+    for ctrl, levels in records.items():
+        if "coupled" in levels:
+            tracking_figure(
+                levels["coupled"],
+                fig_dir / f"tracking_{ctrl}_coupled.png",
+                title=f"coupled twin, ellipse, {ctrl}",
+            )
+        if plots is not None and hasattr(plots, "plot_coupled_vs_decoupled"):
+            import matplotlib.pyplot as plt
+
+            fig = plots.plot_coupled_vs_decoupled(levels, fig_dir / f"levels_{ctrl}.png")
+            plt.close(fig)
 
 
 def _main(args: argparse.Namespace) -> int:
-    result = compare(
-        controllers=tuple(args.controller or ("pid", "pdc")),
-        duration=args.duration,
-        Ts=args.Ts,
-        payload=args.payload,
+    from experiments.cli import reference_from_args, twin_from_args
+    from experiments.cmd_sweep import write_summary
+    from experiments.execute import execute
+    from experiments.reports import write_json
+    from experiments.store import ResultStore, now_iso
+    from twin.record import atomic_write_text
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    store = ResultStore(out, records=True)
+    store.clear()  # a comparison is computed afresh: nothing of an earlier one stays
+    for stale in ("compare.md", "compare.json", "summary.md", "summary.csv"):
+        (out / stale).unlink(missing_ok=True)
+    if (out / "figures").is_dir():
+        for p in (out / "figures").glob("*.png"):
+            p.unlink()
+    started = now_iso()
+    try:
+        cases = compare_specs(
+            controllers=tuple(args.controller or ("pid", "pdc")),
+            twin=twin_from_args(args, **{"payload.mass": args.payload}),
+            reference=reference_from_args(args),
+            Ts=args.Ts,
+            duration=args.duration,
+        )
+    except BaseException as exc:
+        store.write_status("failed", reason=f"{type(exc).__name__}: {exc}", started=started)
+        raise
+    by_hash = {spec.hash: case for case, spec in cases}
+    write_json(
+        out / "sweep.json",
+        {
+            "command": "compare",
+            "cases": list(by_hash.values()),
+            "specs": [s.to_dict() for _, s in cases],
+        },
     )
-    args.out.mkdir(parents=True, exist_ok=True)
-    write_json(args.out / "compare.json", result)
+    store.write_status("running", total=len(cases), done=0, started=started)
+    try:
+        for result in execute([s for _, s in cases], backend=args.backend):
+            store.add(result, case=by_hash[result.spec.hash])
+    except KeyboardInterrupt:
+        store.write_status("interrupted", total=len(cases), done=len(store), started=started)
+        raise
+    rows = store.rows([s.hash for _, s in cases])
+    result = compare_table(rows) | {
+        "Ts_s": args.Ts,
+        "duration_s": args.duration,
+        "window_s": rows[0]["window_s"] if rows else None,
+    }
+    write_json(out / "compare.json", result)
     table = markdown(result)
-    atomic_write_text(args.out / "compare.md", table)
+    atomic_write_text(out / "compare.md", table)
+    write_summary(out, rows, [])
+    _figures(out, rows)
+    bad = [r for r in rows if r["status"] != "ok"]
+    store.write_status(
+        "ok" if not bad else "failed",
+        reason=f"{len(bad)} of {len(rows)} runs failed or are invalid" if bad else None,
+        total=len(rows),
+        done=len(rows),
+        started=started,
+    )
     print(table, end="")
-    return 0
+    return 1 if bad else 0

@@ -294,8 +294,21 @@ def load_sweep_file(path: Path) -> dict[str, Any]:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML: {exc}") from None
-    valid = {"grid", "controllers", "plants", "joints", "mc", "set", "reference", "Ts",
-             "duration", "config", "backend", "scheduler", "records"}  # fmt: skip
+    valid = {
+        "grid",
+        "controllers",
+        "plants",
+        "joints",
+        "mc",
+        "set",
+        "reference",
+        "Ts",
+        "duration",
+        "config",
+        "backend",
+        "scheduler",
+        "records",
+    }
     unknown = sorted(set(data) - valid)
     if unknown:
         raise SpecError(f"{path}: unknown key(s) {unknown}; valid keys: {sorted(valid)}")

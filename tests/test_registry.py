@@ -1,0 +1,87 @@
+"""One parametrised test over every registry entry: each controller on each plant it supports."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from experiments.cli import CONTROLLER_NAMES, PLANT_NAMES
+from experiments.registry import (
+    CONTROLLERS,
+    JOINTS,
+    PLANTS,
+    RMSE_TEST_DURATION_S,
+    RegistryError,
+    make_controller,
+    make_plant,
+)
+from experiments.spec import RunSpec
+from twin.protocols import Controller, Plant
+
+
+def _cases():
+    for name, entry in sorted(CONTROLLERS.items()):
+        for plant in sorted(entry.plants):
+            joints = JOINTS if PLANTS[plant].single_joint else (None,)
+            for joint in joints:
+                yield pytest.param(name, plant, joint, id=f"{name}-{plant}-{joint or 'both'}")
+
+
+@pytest.mark.parametrize(("controller", "plant", "joint"), list(_cases()))
+def test_every_controller_on_every_plant_it_supports(controller, plant, joint):
+    spec = RunSpec(
+        plant=plant, joint=joint, controller=controller, duration=RMSE_TEST_DURATION_S
+    )
+    first, second = spec.run(), spec.run()
+    assert first.status == "ok", first.reason
+    # deterministic: two runs give the same record, bit for bit
+    assert set(first.record.channels) == set(second.record.channels)
+    for name, arr in first.record.channels.items():
+        np.testing.assert_array_equal(arr, second.record[name], err_msg=name)
+    # finite
+    for name, arr in first.record.channels.items():
+        if arr.dtype.kind == "f":
+            assert np.all(np.isfinite(arr)), name
+    # within the bound documented beside the entry
+    bound = CONTROLLERS[controller].rmse_bound_deg[plant]
+    rmse = first.metrics["joint_rmse_deg"]
+    assert set(rmse) == ({joint} if joint else set(JOINTS))
+    assert max(rmse.values()) <= bound, (rmse, bound)
+
+
+def test_entries_build_protocol_objects_and_batchable_ones_broadcast():
+    for name, entry in CONTROLLERS.items():
+        assert entry.doc and set(entry.rmse_bound_deg) == set(entry.plants)
+        ctrl = make_controller(name, Ts=0.05, joint_names=JOINTS)
+        assert isinstance(ctrl, Controller)
+        if entry.batchable:  # compute() over a leading twin axis = per-twin compute()
+            y = np.array([[0.1, 0.9], [0.2, 0.8], [0.0, 1.0]])
+            r = np.array([0.15, 0.85])
+            batched = [make_controller(name, Ts=0.05, joint_names=JOINTS) for _ in range(2)]
+            u = batched[0].compute(0.0, y, np.broadcast_to(r, y.shape))
+            u2 = batched[0].compute(0.05, y * 1.01, np.broadcast_to(r, y.shape))
+            for i in range(3):
+                single = make_controller(name, Ts=0.05, joint_names=JOINTS)
+                np.testing.assert_allclose(single.compute(0.0, y[i], r), u[i])
+                np.testing.assert_allclose(single.compute(0.05, y[i] * 1.01, r), u2[i])
+    for name in PLANTS:
+        joint = "q12" if PLANTS[name].single_joint else None
+        plant = make_plant(name, joint=joint)
+        assert isinstance(plant, Plant)
+        assert plant.joint_names == ((joint,) if joint else JOINTS)
+
+
+def test_cli_names_match_the_registries():
+    assert tuple(sorted(CONTROLLERS)) == CONTROLLER_NAMES
+    assert tuple(sorted(PLANTS)) == PLANT_NAMES
+
+
+def test_unknown_names_and_parameters_are_refused():
+    with pytest.raises(RegistryError, match="valid controllers"):
+        make_controller("nope", Ts=0.05, joint_names=JOINTS)
+    with pytest.raises(RegistryError, match="valid plants"):
+        make_plant("nope")
+    with pytest.raises(RegistryError, match="valid"):
+        make_controller("pid", Ts=0.05, joint_names=JOINTS, gain=3.0)
+    with pytest.raises(RegistryError, match="joint must be one of"):
+        make_plant("bench", joint="q2")
