@@ -1,0 +1,82 @@
+"""One executor, several backends: the same rows from each."""
+
+from __future__ import annotations
+
+import pytest
+
+from experiments.execute import execute, run_one
+from experiments.spec import RunSpec
+from twin.errors import ConfigError
+
+
+def _specs():
+    coupled = [
+        RunSpec(controller="pid", duration=1.5, twin={"payload": {"mass": m}})
+        for m in (0.0, 1.5, 3.0)
+    ]
+    bench = [RunSpec(plant="bench", joint=j, controller="pid", duration=1.5) for j in ("q1", "q12")]
+    return [
+        *coupled,
+        *bench,
+        RunSpec(plant="ts", joint="q12", controller="pdc", duration=1.5),
+        RunSpec(controller="pdc", duration=1.0),
+    ]
+
+
+def _rows(results):
+    out = {}
+    for r in results:
+        row = r.row()
+        row.pop("wall_s")
+        out[row["hash"]] = row
+    return out
+
+
+@pytest.fixture(scope="module")
+def inline_rows():
+    return _rows(execute(_specs(), backend="inline"))
+
+
+def test_inline_rows_are_complete(inline_rows):
+    assert len(inline_rows) == len(_specs())
+    assert all(r["status"] == "ok" for r in inline_rows.values())
+
+
+def test_batch_backend_gives_the_inline_rows(inline_rows):
+    specs = _specs()
+    keys = {s.batch_key for s in specs if s.batch_key is not None}
+    assert len(keys) == 3  # coupled pid x3 (one BatchedPlant), bench q1, bench q12
+    assert _rows(execute(specs, backend="batch")) == inline_rows
+
+
+def test_process_backend_gives_the_inline_rows(inline_rows):
+    assert _rows(execute(_specs(), backend="processes", workers=2)) == inline_rows
+
+
+@pytest.mark.slow
+def test_dask_local_cluster_gives_the_inline_rows(inline_rows):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        host="127.0.0.1",
+        dashboard_address=None,
+        processes=True,
+    ) as cluster:
+        assert _rows(execute(_specs(), backend="dask", scheduler=cluster)) == inline_rows
+        with distributed.Client(cluster) as client:  # a started client is accepted too
+            specs = _specs()[:2]
+            assert _rows(execute(specs, backend="dask", scheduler=client)) == {
+                s.hash: inline_rows[s.hash] for s in specs
+            }
+
+
+def test_build_failure_is_a_failed_row_and_bad_backends_are_refused():
+    bad = RunSpec(controller="pid", Ts=0.0123, duration=1.0)  # not a multiple of 0.5 ms
+    result = run_one(bad)
+    assert result.status == "failed" and "whole multiple" in result.reason
+    assert result.record is None
+    with pytest.raises(ConfigError, match="valid backends"):
+        list(execute([bad], backend="gpu"))
+    with pytest.raises(ConfigError, match="scheduler"):
+        list(execute([bad], backend="dask"))
