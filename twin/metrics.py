@@ -1,54 +1,99 @@
-"""Metrics as pure functions of a run record (the article's units at this boundary)."""
+"""Metrics as pure functions of a run record (the article's units at this boundary).
+
+Every metric is computed over one window of ticks ``start <= t < stop`` (s; ``stop=None``: to
+the end), the same window for all of them (:func:`summary`): a "second lap" table row has its
+RMSE, peak current, saturation, loop gap and temperature all from the second lap.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from twin.record import RunRecord
+from twin.safety import handle_speed, saturation_mask, window_mask
 from twin.units import rad_to_deg
 
+__all__ = [
+    "handle_error_mm",
+    "joint_max_error_deg",
+    "joint_rmse_deg",
+    "summary",
+    "window_mask",
+]
 
-def joint_rmse_deg(record: RunRecord, *, start: float = 0.0) -> dict[str, float]:
-    """RMSE of ``q_ref - q_meas`` per joint in degrees (article Eq. 39), from time ``start`` (s)."""
-    sel = record.t >= start
+
+def joint_rmse_deg(
+    record: RunRecord, *, start: float = 0.0, stop: float | None = None
+) -> dict[str, float]:
+    """RMSE of ``q_ref - q_meas`` per joint in degrees (article Eq. 39) over ``[start, stop)`` s."""
+    sel = window_mask(record, start, stop)
     err = rad_to_deg(record["q_ref"][sel] - record["q_meas"][sel])
     rmse = np.sqrt(np.mean(err**2, axis=0))
     return {name: float(v) for name, v in zip(record.joint_names, rmse, strict=True)}
 
 
-def joint_max_error_deg(record: RunRecord, *, start: float = 0.0) -> dict[str, float]:
-    """Largest absolute joint error per joint in degrees, from time ``start`` (s)."""
-    sel = record.t >= start
+def joint_max_error_deg(
+    record: RunRecord, *, start: float = 0.0, stop: float | None = None
+) -> dict[str, float]:
+    """Largest absolute joint error per joint in degrees over ``[start, stop)`` s."""
+    sel = window_mask(record, start, stop)
     err = np.abs(rad_to_deg(record["q_ref"][sel] - record["q_meas"][sel]))
     return {name: float(v) for name, v in zip(record.joint_names, err.max(axis=0), strict=True)}
 
 
-def handle_error_mm(record: RunRecord, *, start: float = 0.0) -> dict[str, float]:
-    """RMS and maximum Euclidean handle error in mm (needs ``handle_xy`` and ``handle_ref_xy``)."""
-    sel = record.t >= start
+def handle_error_mm(
+    record: RunRecord, *, start: float = 0.0, stop: float | None = None
+) -> dict[str, float]:
+    """RMS and maximum Euclidean handle error in mm over ``[start, stop)`` s (needs
+    ``handle_xy`` and ``handle_ref_xy``)."""
+    sel = window_mask(record, start, stop)
     e = np.linalg.norm(record["handle_xy"][sel] - record["handle_ref_xy"][sel], axis=1) * 1e3
     return {"rms_mm": float(np.sqrt(np.mean(e**2))), "max_mm": float(e.max())}
 
 
-def summary(record: RunRecord, *, start: float = 0.0) -> dict[str, object]:
-    """All applicable metrics of a record as a JSON-ready dict."""
+def summary(
+    record: RunRecord, *, start: float = 0.0, stop: float | None = None
+) -> dict[str, object]:
+    """All applicable metrics of a record over the window ``[start, stop)`` s, JSON-ready.
+
+    Keys: ``joint_rmse_deg``, ``joint_max_error_deg``, ``start_s``, ``stop_s`` (None: the end),
+    ``duration_s`` (ticks in the window x Ts), and where the record has the channels
+    ``handle_error_mm``, ``max_loop_gap_m``, ``max_abs_pwm``, ``saturated_fraction`` (ticks with
+    ``|u| >= pwm_max`` at the driver input, per joint, the largest joint's),
+    ``peak_current_a`` (largest ``|i|``), ``rms_current_a`` (per motor), ``max_temperature_c``,
+    ``final_temperature_c`` (per motor, at the window's last tick) and ``max_handle_speed_m_s``.
+
+    Raises
+    ------
+    MetricsError
+        If the window holds no tick or its bounds are invalid.
+    """
+    sel = window_mask(record, start, stop)
     out: dict[str, object] = {
-        "joint_rmse_deg": joint_rmse_deg(record, start=start),
-        "joint_max_error_deg": joint_max_error_deg(record, start=start),
-        "duration_s": float(np.count_nonzero(record.t >= start) * record.Ts),
+        "joint_rmse_deg": joint_rmse_deg(record, start=start, stop=stop),
+        "joint_max_error_deg": joint_max_error_deg(record, start=start, stop=stop),
+        "duration_s": float(np.count_nonzero(sel) * record.Ts),
         "start_s": start,
+        "stop_s": stop,
     }
     if "handle_xy" in record and "handle_ref_xy" in record:
-        out["handle_error_mm"] = handle_error_mm(record, start=start)
+        out["handle_error_mm"] = handle_error_mm(record, start=start, stop=stop)
     if "loop_gap" in record:
-        out["max_loop_gap_m"] = float(np.nanmax(record["loop_gap"]))
+        out["max_loop_gap_m"] = float(np.nanmax(record["loop_gap"][sel]))
     if "pwm" in record:
-        out["max_abs_pwm"] = float(np.abs(record["pwm"]).max())
-        out["saturated_fraction"] = (
-            float(np.mean(record["saturated"])) if "saturated" in record else 0.0
-        )
+        out["max_abs_pwm"] = float(np.abs(record["pwm"][sel]).max())
+        sat = saturation_mask(record)
+        assert sat is not None  # a record with pwm has a saturation mask
+        out["saturated_fraction"] = float(sat[sel].reshape(int(sel.sum()), -1).mean(axis=0).max())
     if "current" in record:
-        out["peak_current_a"] = float(np.abs(record["current"]).max())
+        i = record["current"][sel]
+        out["peak_current_a"] = float(np.abs(i).max())
+        out["rms_current_a"] = [float(v) for v in np.sqrt(np.mean(i**2, axis=0)).reshape(-1)]
     if "temperature" in record:
-        out["final_temperature_c"] = [float(v) for v in record["temperature"][-1]]
+        temp = record["temperature"][sel]
+        out["max_temperature_c"] = float(temp.max())
+        out["final_temperature_c"] = [float(v) for v in temp[-1].reshape(-1)]
+    speed = handle_speed(record)
+    if speed is not None:
+        out["max_handle_speed_m_s"] = float(speed[sel].max())
     return out
