@@ -21,7 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from experiments.reports import markdown_table, save_png
+from experiments import plots
+from experiments.reports import markdown_table
 from identification.anfis import AnfisOptions, train_anfis
 from identification.arx import fit_percent, identify_arx, narx_k_step, narx_regressors, rmse
 from identification.calibration import DEFAULT_FIT, calibrate, simulate_bench
@@ -230,58 +231,13 @@ def table3_csv(rows: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def _savefig(fig: Any, path: Path) -> None:
-    save_png(fig, path, dpi=120, bbox_inches="tight")
-
-
 def _plot_table3(out: Path, trn: IOData, model: TSModel) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    # Fig. 12: input and output learning data
-    fig, ax = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
-    ax[0].step(trn.t, trn.u, where="post", lw=0.8)
-    ax[0].set_ylabel("PWM (counts)")
-    ax[1].plot(trn.t, trn.y_deg, lw=0.8)
-    ax[1].set_ylabel("θ (deg)")
-    ax[1].set_xlabel("t (s)")
-    ax[0].set_title("Identification data (cf. Fig. 12)")
-    _savefig(fig, out / "fig12_learning_data.png")
-    plt.close(fig)
-    # membership functions (cf. Table 4 / Fig. 13)
-    X, _ = _regressors(trn, model.input_names)
-    fig, ax = plt.subplots(1, model.n_inputs, figsize=(4 * model.n_inputs, 3))
-    for i, name in enumerate(model.input_names):
-        xs = np.linspace(X[:, i].min(), X[:, i].max(), 300)
-        assert model.n_mf is not None and model.mf_names is not None
-        for j in range(model.n_mf[i]):
-            c, s = model.centers[i, j], model.sigmas[i, j]
-            ax[i].plot(xs, np.exp(-((xs - c) ** 2) / (2 * s * s)), label=model.mf_names[i][j])
-        ax[i].set_xlabel(name)
-        ax[i].legend(fontsize=8)
-    ax[0].set_ylabel("membership")
-    _savefig(fig, out / "membership_functions.png")
-    plt.close(fig)
-    # Fig. 14: two input-output surfaces, the third input at mid-range (MATLAB's surfview)
-    mid = 0.5 * (X.min(axis=0) + X.max(axis=0))
-    fig = plt.figure(figsize=(11, 4.5))
-    for k, (a, b) in enumerate(((0, 1), (0, 2))):
-        ga = np.linspace(X[:, a].min(), X[:, a].max(), 40)
-        gb = np.linspace(X[:, b].min(), X[:, b].max(), 40)
-        A, B = np.meshgrid(ga, gb)
-        G = np.tile(mid, (A.size, 1))
-        G[:, a], G[:, b] = A.ravel(), B.ravel()
-        Z = model.predict(G).reshape(A.shape)
-        axk = fig.add_subplot(1, 2, k + 1, projection="3d")
-        axk.plot_surface(A, B, Z, cmap="viridis", lw=0)
-        axk.set_xlabel(model.input_names[a])
-        axk.set_ylabel(model.input_names[b])
-        axk.set_zlabel("θ(k+1) (deg)")
-    fig.suptitle("ANFIS surfaces, 3 inputs x 2 MFs (cf. Fig. 14); other input at mid-range")
-    _savefig(fig, out / "fig14_surfaces.png")
-    plt.close(fig)
+    """Fig. 12 (learning data), the memberships (Table 4) and Fig. 14 (surfaces) of ``model``."""
+    plots.plot_learning_data(trn, out / "fig12_learning_data.png")
+    plots.plot_memberships(model, out / "membership_functions.png", data=trn,
+                           title="ANFIS memberships, 3 inputs × 2 MFs (cf. Table 4)")  # fmt: skip
+    plots.plot_surfaces(model, trn, out / "fig14_surfaces.png",
+                        title="ANFIS surfaces, 3 inputs × 2 MFs (cf. Fig. 14)")  # fmt: skip
 
 
 def run_calibration(
@@ -369,21 +325,5 @@ def calibration_markdown(report: dict[str, Any]) -> str:
 
 
 def _plot_calibration(out: Path, data: IOData, res: Any) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    k = np.arange(len(data))
-    fig, ax = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
-    ax[0].step(k, data.u, where="post", lw=0.8)
-    ax[0].set_ylabel("PWM (counts)")
-    ax[1].plot(k, data.y_deg, lw=1.0, label="record")
-    ax[1].plot(
-        k, res.y_fit_deg, lw=0.8, ls="--", label=f"calibrated twin ({res.fit_percent:.1f} %)"
-    )
-    ax[1].set_ylabel("θ (deg)")
-    ax[1].set_xlabel(f"sample (Ts = {res.Ts:.4g} s)")
-    ax[1].legend()
-    _savefig(fig, out / "calibration_fit.png")
-    plt.close(fig)
+    plots.plot_calibration_fit(data, res.y_fit_deg, out / "calibration_fit.png",
+                               fit_percent=res.fit_percent, Ts=res.Ts)  # fmt: skip

@@ -1,5 +1,5 @@
-"""Report folders: config, metrics, record and plots of a run, written atomically; the
-Markdown, CSV and JSON forms every report table is written in."""
+"""Report folders: config, metrics and record of a run, written atomically; the Markdown, CSV
+and JSON forms every report table is written in.  Figures are in :mod:`experiments.plots`."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from typing import Any
 import numpy as np
 
 from twin.record import RunRecord, atomic_write_bytes, atomic_write_text
-from twin.units import rad_to_deg
 
 
 def write_json(path: Path, data: Any) -> None:
@@ -55,49 +54,12 @@ def save_png(fig: Any, path: Path, *, dpi: int, **savefig_kw: Any) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def plot_tracking(record: RunRecord, path: Path, *, title: str = "") -> None:
-    """Plot joint tracking, errors, PWM and (if present) the handle path to a PNG, atomically."""
-    import matplotlib
+def plot_tracking(record: RunRecord, path: Path, *, title: str = "") -> Any:
+    """Tracking figure of a run; moved to :func:`experiments.plots.plot_tracking` (kept here so
+    existing callers work; new code imports it from :mod:`experiments.plots`)."""
+    from experiments.plots import plot_tracking as _plot_tracking
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = record.joint_names
-    has_xy = "handle_xy" in record and "handle_ref_xy" in record
-    ncols = 2 if has_xy else 1
-    fig = plt.figure(figsize=(6.5 * ncols, 8.0), constrained_layout=True)
-    grid = fig.add_gridspec(3, ncols)
-    t = record.t
-    ax = fig.add_subplot(grid[0, 0])
-    for j, n in enumerate(names):
-        ax.plot(t, rad_to_deg(record["q_ref"][:, j]), "--", lw=1, label=f"{n} ref")
-        ax.plot(t, rad_to_deg(record["q_meas"][:, j]), lw=1, label=f"{n} meas")
-    ax.set_ylabel("angle (deg)")
-    ax.legend(fontsize=7, ncol=2)
-    ax = fig.add_subplot(grid[1, 0])
-    for j, n in enumerate(names):
-        ax.plot(t, rad_to_deg(record["q_ref"][:, j] - record["q_meas"][:, j]), lw=1, label=n)
-    ax.set_ylabel("error (deg)")
-    ax.legend(fontsize=7)
-    ax = fig.add_subplot(grid[2, 0])
-    if "pwm" in record:
-        for j, n in enumerate(names):
-            ax.step(t, record["pwm"][:, j], where="post", lw=1, label=n)
-    ax.set_ylabel("PWM (counts)")
-    ax.set_xlabel("time (s)")
-    ax.legend(fontsize=7)
-    if has_xy:
-        ax = fig.add_subplot(grid[:, 1])
-        ax.plot(*record["handle_ref_xy"].T * 1e3, "k--", lw=1, label="reference")
-        ax.plot(*record["handle_xy"].T * 1e3, lw=1, label="handle")
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (mm)")
-        ax.set_ylabel("y (mm)")
-        ax.legend(fontsize=7)
-    if title:
-        fig.suptitle(title)
-    save_png(fig, path, dpi=110)
-    plt.close(fig)
+    return _plot_tracking(record, path, title=title or None)
 
 
 def metric_start(duration: float) -> float:
