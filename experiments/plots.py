@@ -93,8 +93,8 @@ CONTROLLER_COLORS: dict[str, str] = {
     "pdc-ff": "#aa3377",
 }
 _SPARE_COLORS: tuple[str, ...] = ("#ccbb44", "#66ccee", "#997700", "#bb5566", "#004488", "#777777")
-#: The reference (desired) signal: thin black dashes.
-REFERENCE_STYLE: dict[str, Any] = {"color": "black", "ls": "--", "lw": 1.0}
+#: The reference (desired) signal: thin black dashes, drawn over the measured lines.
+REFERENCE_STYLE: dict[str, Any] = {"color": "black", "ls": "--", "lw": 1.0, "zorder": 3}
 #: A measured (plant) signal: solid, a little heavier than the reference.
 MEASURED_STYLE: dict[str, Any] = {"ls": "-", "lw": 1.3}
 #: Shade of the scoring window on time axes.
