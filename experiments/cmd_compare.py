@@ -168,10 +168,9 @@ def _figures(out: Path, rows: list[dict[str, Any]]) -> None:
             level[c["plant"]] = rec
         else:
             level.setdefault(c["plant"], {})[c["joint"]] = rec
-    try:
-        from experiments import plots
-    except ImportError:
-        plots = None
+    import matplotlib.pyplot as plt
+
+    from experiments import plots
     from experiments.reports import tracking_figure
 
     for ctrl, levels in records.items():
@@ -181,10 +180,12 @@ def _figures(out: Path, rows: list[dict[str, Any]]) -> None:
                 fig_dir / f"tracking_{ctrl}_coupled.png",
                 title=f"coupled twin, ellipse, {ctrl}",
             )
-        if plots is not None and hasattr(plots, "plot_coupled_vs_decoupled"):
-            import matplotlib.pyplot as plt
-
-            fig = plots.plot_coupled_vs_decoupled(levels, fig_dir / f"levels_{ctrl}.png")
+        if len(levels) > 1:
+            fig = plots.plot_coupled_vs_decoupled(
+                levels,
+                fig_dir / f"coupled_vs_decoupled_{ctrl}.png",
+                title=f"coupled vs decoupled, {ctrl}",
+            )
             plt.close(fig)
 
 

@@ -239,36 +239,50 @@ def definition_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]
     return definition, options
 
 
-def write_summary(out: Path, rows: list[dict[str, Any]], parameters: list[str]) -> list[Path]:
-    """``summary.md``, ``summary.csv`` and the summary figures; returns the figure paths."""
-    from experiments.reports import csv_table, flat_row, markdown_table, summary_table
+def write_summary(
+    out: Path, rows: list[dict[str, Any]], parameters: list[str], *, mc: bool = False
+) -> list[Path]:
+    """``summary.md``, ``summary.csv`` and the summary figures; returns the figure paths.
+
+    Figures (``figures/``), one set per plant (and joint of a single-joint plant): with one swept
+    parameter, the handle RMS error (coupled) or the joint RMSE (single joint) against it, one
+    line per controller (``sweep_<plant>.png``); with two, a heat map per controller
+    (``heatmap_<plant>_<controller>.png``).  Monte-Carlo sweeps and more than two parameters get
+    the table only.
+    """
+    import matplotlib.pyplot as plt
+
+    from experiments import plots
+    from experiments.reports import csv_table, markdown_table, summary_table
     from twin.record import atomic_write_text
 
     header, cells, raw = summary_table(rows, parameters)
     atomic_write_text(out / "summary.md", markdown_table(header, cells))
     atomic_write_text(out / "summary.csv", csv_table(header, raw))
     figures: list[Path] = []
-    try:
-        from experiments import plots
-    except ImportError:  # the plotting module is optional here
+    if not rows or not parameters or mc or len(parameters) > 2:
         return figures
-    import matplotlib.pyplot as plt
-
-    flat = [flat_row(r) for r in rows if r["status"] == "ok"]
-    if not flat or not parameters:
-        return figures
-    coupled = any(f.get("handle_rms_mm") is not None for f in flat)
-    y = "handle_rms_mm" if coupled else "rmse_q1_deg"
+    series: dict[tuple[str, str | None], list[dict[str, Any]]] = {}
+    for r in rows:
+        series.setdefault((r["case"]["plant"], r["case"]["joint"]), []).append(r)
     fig_dir = out / "figures"
-    x = parameters[0]
-    path = fig_dir / "sweep.png"
-    plt.close(plots.plot_sweep(flat, x=x, y=y, group="controller", path=path))
-    figures.append(path)
-    if len(parameters) >= 2:
-        for ctrl in sorted({f["controller"] for f in flat}):
-            sel = [f for f in flat if f["controller"] == ctrl]
-            path = fig_dir / f"heatmap_{ctrl}.png"
-            plt.close(plots.plot_heatmap(sel, x=x, y=parameters[1], z=y, path=path))
+    for (plant, joint), sel in series.items():
+        if not any(r["status"] == "ok" for r in sel):
+            continue
+        tag = plant if joint is None else f"{plant}_{joint}"
+        y = "metrics.handle_error_mm.rms_mm" if joint is None else f"metrics.joint_rmse_deg.{joint}"
+        if plant != "coupled" and joint is None:
+            continue
+        if len(parameters) == 1:
+            path = fig_dir / f"sweep_{tag}.png"
+            plt.close(plots.plot_sweep(sel, x=parameters[0], y=y, group="controller", path=path))
+            figures.append(path)
+            continue
+        for ctrl in sorted({r["case"]["controller"] for r in sel}):
+            mine = [r for r in sel if r["case"]["controller"] == ctrl]
+            path = fig_dir / f"heatmap_{tag}_{ctrl}.png"
+            fig = plots.plot_heatmap(mine, x=parameters[0], y=parameters[1], z=y, path=path)
+            plt.close(fig)
             figures.append(path)
     return figures
 
@@ -350,7 +364,7 @@ def run_sweep(
         bar.close()
     rows = store.rows(order)
     bad = [r for r in rows if r["status"] != "ok"]
-    write_summary(out, rows, definition.parameters)
+    figures = write_summary(out, rows, definition.parameters, mc=bool(definition.mc))
     store.write_status(
         "ok" if not bad else "failed",
         reason=f"{len(bad)} of {len(rows)} cases failed or are invalid" if bad else None,
@@ -360,6 +374,7 @@ def run_sweep(
         skipped=skipped,
         started=started,
         wall_s=time.perf_counter() - t0,
+        figures=[str(p.relative_to(out)) for p in figures],
     )
     return {"rows": rows, "computed": computed, "skipped": skipped}
 

@@ -63,15 +63,12 @@ def plot_tracking(record: RunRecord, path: Path, *, title: str = "") -> Any:
 
 
 def tracking_figure(record: RunRecord, path: Path, *, title: str = "") -> None:
-    """The tracking figure of a record: :func:`experiments.plots.plot_tracking` when present."""
-    try:
-        from experiments import plots
-    except ImportError:
-        plot_tracking(record, path, title=title)
-        return
+    """The tracking figure of a record (:func:`experiments.plots.plot_tracking`), closed."""
     import matplotlib.pyplot as plt
 
-    plt.close(plots.plot_tracking(record, path))
+    from experiments.plots import plot_tracking as _plot_tracking
+
+    plt.close(_plot_tracking(record, path, title=title or None))
 
 
 def metric_start(duration: float) -> float:

@@ -576,15 +576,9 @@ def failed_result(spec: RunSpec, exc: BaseException, wall_s: float) -> RunResult
 
 
 def _summary(record: RunRecord, start: float, stop: float) -> dict[str, Any]:
-    import inspect
-
     from twin.metrics import summary
 
-    if "stop" in inspect.signature(summary).parameters:
-        return summary(record, start=start, stop=stop)
-    sel = record.t < stop - 1e-12  # twin.metrics without a stop: cut the record at stop
-    cut = record.truncated(int(np.count_nonzero(sel)))
-    return summary(cut, start=start)
+    return summary(record, start=start, stop=stop)
 
 
 def _assess(
