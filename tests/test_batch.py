@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from twin import batch as batch_module
 from twin.batch import BatchedPlant, split_record
-from twin.config import FrictionConfig, PayloadConfig, TwinConfig
+from twin.config import ConfigError, FrictionConfig, PayloadConfig, TwinConfig
 from twin.control_utils import JointPID
+from twin.errors import ModelError
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.references import EllipseReference
@@ -45,3 +47,61 @@ def test_split_records_carry_their_own_config():
     parts = split_record(rec, 2)
     assert [p.meta["plant_config"]["payload"]["mass"] for p in parts] == [0.0, 2.0]
     assert parts[1]["q"].shape == (4, 2)
+
+
+VARIANTS = [
+    {},
+    {"payload.mass": 2.5},
+    {"motor.resistance": 3.0, "motor.gear_ratio": 40.0, "motor.rotor_inertia": 7e-5,
+     "motor.motor_constant": 0.05, "motor.inductance": 4e-4, "motor.thermal_resistance": 3.0,
+     "motor.thermal_timeconst": 40.0, "motor.tempcoef": 0.004, "motor.ambient_temperature": 35.0},
+    {"friction.coulomb": 0.4, "friction.static": 0.5, "friction.stribeck": 0.2,
+     "friction.viscous": 0.2, "friction.bristle_stiffness": 900.0, "friction.bristle_damping": 2.0},
+    {"driver.supply_voltage": 12.0, "driver.deadzone": 20.0, "encoder.counts_per_rev": 1000},
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("scene", ["coupled", "bench"])
+def test_twin_models_equal_a_full_compilation_of_their_config(scene):
+    configs = [TwinConfig().with_overrides(v) for v in VARIANTS]
+    plant = BatchedPlant(scene, configs)
+    for cfg, model in zip(configs, plant.models, strict=True):
+        ref = batch_module._physics_spec(scene, cfg).compile()
+        assert batch_module._differences(model, ref) == [], cfg
+    assert plant.models[0] is not plant.models[2]  # values written on copies
+    assert len(set(plant.model_hash.split(","))) == len(configs)
+
+
+def test_every_section_varied_batched_equals_sequential_bit_for_bit():
+    configs = [TwinConfig().with_overrides(v) for v in VARIANTS]
+    ref = EllipseReference()
+    batched = run_closed_loop(BatchedPlant("coupled", configs), JointPID(Ts=0.05), ref,
+                              duration=1.0, Ts=0.05)  # fmt: skip
+    for cfg, rec in zip(configs, split_record(batched, len(configs)), strict=True):
+        seq = run_closed_loop(MujocoPlant.from_scene("coupled", cfg), JointPID(Ts=0.05), ref,
+                              duration=1.0, Ts=0.05)  # fmt: skip
+        for name in seq.channels:
+            if name == "loop_gap":
+                np.testing.assert_allclose(rec[name], seq[name], rtol=0, atol=1e-18)
+            else:
+                np.testing.assert_array_equal(rec[name], seq[name], err_msg=name)
+
+
+def test_a_section_editing_an_untransferred_field_is_caught(monkeypatch):
+    monkeypatch.setattr(batch_module, "_TEMPLATES", {})
+    original = PayloadConfig.edit_spec
+
+    def edit_spec(self, spec):  # moves the handle with the payload: not a transferred field
+        original(self, spec)
+        spec.body("handle").pos = [0.3, 0.0, 0.01 * self.mass]
+
+    monkeypatch.setattr(PayloadConfig, "edit_spec", edit_spec)
+    configs = [TwinConfig(payload=PayloadConfig(mass=m)) for m in (0.0, 1.0)]
+    with pytest.raises(ModelError, match="does not reproduce compilation"):
+        BatchedPlant("coupled", configs)
+
+
+def test_structure_error_names_the_config():
+    configs = [TwinConfig(), TwinConfig().with_overrides({"motor.inductance": 0.0})]
+    with pytest.raises(ConfigError, match="config 1 changes the model structure"):
+        BatchedPlant("coupled", configs)

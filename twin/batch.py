@@ -8,70 +8,280 @@ drives it unchanged with any controller that broadcasts over a leading axis (the
 MuJoCo's batch is bit-identical to a loop over one ``MjData`` per simulation, so a batched sweep
 gives exactly the numbers of sequential runs (tested).
 
-Each twin may have its own :class:`~twin.config.TwinConfig` (payload, motor, friction values) as
-long as all compile to models of the same structure (the same state sizes).
+Each twin may have its own :class:`~twin.config.TwinConfig` (payload, motor, friction, driver,
+encoder values) as long as all share one :meth:`~twin.config.TwinConfig.structure_key` (the same
+state sizes and timestep).  The scene is compiled once per structure; the twins' parameters are
+written into copies of that model (no parse-and-compile per twin): 256 twins build in about 1 s
+instead of 17.5 s, with 39 MB instead of 1.4 GB (``benchmarks/bench_batch.py``).
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import hashlib
+import json
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 from numpy.typing import ArrayLike, NDArray
 
+from models import scene_path
 from twin.config import TwinConfig
 from twin.driver import is_saturated, pwm_to_voltage
 from twin.encoder import quantize
+from twin.errors import ConfigError, ModelError, SimulationError
 from twin.kinematics import passive_angles
-from twin.plant import MotorArrays, MujocoPlant, SimulationError, read_channels
+from twin.plant import MotorArrays, MujocoPlant, drive_gears, drive_inertias, read_channels
 from twin.record import RunRecord
 
-_STRUCTURE = ("nq", "nv", "na", "nu", "nbody", "njnt", "nsite", "neq")
+__all__ = ["BatchedPlant", "split_record"]
+
+# Spec fields a config section may write, and the model arrays the compiler copies them to
+# verbatim (spec element attribute, model array, how the element is found in the model).  Each
+# twin's values are read from its configured spec and written into its copy of the compiled model
+# where they differ from the template's; mj_setConst then recomputes the derived constants
+# (subtree masses, invweight0, dof_M0, actuator_acc0, ...).  A section that writes anything else
+# is caught by the one-off verification against a full compilation (ModelError).
+_TRANSFER: dict[str, tuple[tuple[str, str], ...]] = {
+    "bodies": (
+        ("mass", "body_mass"),
+        ("inertia", "body_inertia"),
+        ("ipos", "body_ipos"),
+        ("iquat", "body_iquat"),
+        ("gravcomp", "body_gravcomp"),
+    ),
+    "actuators": (
+        ("gear", "actuator_gear"),
+        ("dynprm", "actuator_dynprm"),
+        ("gainprm", "actuator_gainprm"),
+        ("biasprm", "actuator_biasprm"),
+        ("ctrlrange", "actuator_ctrlrange"),
+        ("forcerange", "actuator_forcerange"),
+        ("armature", "actuator_armature"),
+        ("damping", "actuator_damping"),
+    ),
+    "joints": (
+        ("damping", "dof_damping"),
+        ("armature", "dof_armature"),
+        ("frictionloss", "dof_frictionloss"),
+        ("stiffness", "jnt_stiffness"),
+    ),
+}
+_OPTION = ("timestep", "gravity", "wind", "density", "viscosity")
+_OBJ = {
+    "bodies": mujoco.mjtObj.mjOBJ_BODY,
+    "actuators": mujoco.mjtObj.mjOBJ_ACTUATOR,
+    "joints": mujoco.mjtObj.mjOBJ_JOINT,
+}
+
+
+def _physics_spec(scene: str, config: TwinConfig) -> mujoco.MjSpec:
+    """The scene's spec with ``config`` applied and its textures removed.
+
+    Textures are visual only (a batched twin is never rendered) but dominate both the compile
+    time (the builtin skybox: ~0.1 s) and the model's size (5 MB of 5.02 MB).
+    """
+    spec = mujoco.MjSpec.from_file(str(scene_path(scene)))
+    config.apply(spec)
+    for tex in list(spec.textures):
+        spec.delete(tex)
+    for mat in spec.materials:
+        mat.textures = [""] * len(mat.textures)
+    return spec
+
+
+def _spec_values(spec: mujoco.MjSpec) -> dict[tuple[str, str, str], NDArray[np.float64]]:
+    """The transferable values of a configured spec, keyed (collection, element, attribute)."""
+    out: dict[tuple[str, str, str], NDArray[np.float64]] = {}
+    for coll, attrs in _TRANSFER.items():
+        for el in getattr(spec, coll):
+            for attr, _ in attrs:
+                out[(coll, el.name, attr)] = np.array(getattr(el, attr), dtype=float).reshape(-1)
+    for attr in _OPTION:
+        out[("option", "", attr)] = np.array(getattr(spec.option, attr), dtype=float).reshape(-1)
+    return out
+
+
+def _write(model: mujoco.MjModel, key: tuple[str, str, str], value: NDArray[np.float64]) -> None:
+    coll, name, attr = key
+    if coll == "option":
+        arr = np.asarray(getattr(model.opt, attr))
+        if arr.ndim == 0:
+            setattr(model.opt, attr, float(value[0]))
+        else:
+            arr[:] = value[: arr.size].reshape(arr.shape)
+        return
+    target = dict(_TRANSFER[coll])[attr]
+    i = mujoco.mj_name2id(model, _OBJ[coll], name) if name else -1
+    if i < 0:
+        raise ModelError(
+            f"cannot transfer {coll[:-1]} {attr!r} of an unnamed element to a batched twin"
+        )
+    if coll == "joints" and target.startswith("dof_"):
+        i = int(model.jnt_dofadr[i])
+    row = getattr(model, target)[i]
+    row = np.atleast_1d(row)
+    getattr(model, target)[i] = value[: row.size].reshape(np.shape(getattr(model, target)[i]))
+
+
+def _model_arrays(model: mujoco.MjModel) -> dict[str, NDArray[Any]]:
+    out = {}
+    for name in dir(model):
+        if name.startswith("_") or name.startswith("tex_"):
+            continue
+        value = getattr(model, name, None)
+        if isinstance(value, np.ndarray):
+            out[name] = value
+    for name in dir(model.opt):
+        if not name.startswith("_"):
+            value = getattr(model.opt, name)
+            if isinstance(value, int | float | np.ndarray):
+                out[f"opt.{name}"] = np.asarray(value)
+    return out
+
+
+def _differences(a: mujoco.MjModel, b: mujoco.MjModel) -> list[str]:
+    """Names of the model arrays in which ``a`` and ``b`` differ (NaN equal to NaN)."""
+    fa, fb = _model_arrays(a), _model_arrays(b)
+    return sorted(
+        n
+        for n in fa
+        if fa[n].shape != fb[n].shape or not np.array_equal(fa[n], fb[n], equal_nan=True)
+    )
+
+
+@dataclass
+class _Template:
+    """One compiled model per (scene, structure key), with the spec values it was compiled from."""
+
+    plant: MujocoPlant
+    values: dict[tuple[str, str, str], NDArray[np.float64]]
+    xml_hash: str
+    scratch: mujoco.MjData
+    verified: set[frozenset[tuple[str, str, str]]]
+
+
+#: Compiled templates, keyed (scene, structure key); bounded (oldest dropped beyond 16).
+_TEMPLATES: dict[tuple[str, Any], _Template] = {}
+
+
+def _template(scene: str, config: TwinConfig) -> _Template:
+    key = (scene, config.structure_key())
+    tpl = _TEMPLATES.get(key)
+    if tpl is None:
+        spec = _physics_spec(scene, config)
+        try:
+            model = spec.compile()
+        except Exception as exc:
+            raise ModelError(f"cannot compile scene {scene!r}: {exc}") from exc
+        xml_hash = hashlib.sha256(spec.to_xml().encode()).hexdigest()
+        plant = MujocoPlant.from_model(
+            model, config=config, scene=scene, path=scene_path(scene), model_hash=xml_hash[:16]
+        )
+        tpl = _Template(plant, _spec_values(spec), xml_hash, mujoco.MjData(model), set())
+        if len(_TEMPLATES) >= 16:
+            _TEMPLATES.pop(next(iter(_TEMPLATES)))
+        _TEMPLATES[key] = tpl
+    return tpl
+
+
+def _twin_model(
+    scene: str, config: TwinConfig, tpl: _Template
+) -> tuple[mujoco.MjModel, frozenset[tuple[str, str, str]]]:
+    """The template's model with ``config``'s values written in (no compilation)."""
+    values = _spec_values(_physics_spec(scene, config))
+    changed = frozenset(
+        k for k, v in values.items() if not np.array_equal(v, tpl.values[k], equal_nan=True)
+    )
+    if not changed:
+        return tpl.plant.model, changed
+    model = copy.copy(tpl.plant.model)
+    for k in changed:
+        _write(model, k, values[k])
+    mujoco.mj_setConst(model, tpl.scratch)
+    return model, changed
 
 
 class BatchedPlant:
     """N twins of one scene, stepped together by ``mujoco.batch``.
+
+    The scene is compiled once per model structure (:meth:`TwinConfig.structure_key`; cached
+    across plants); each twin gets a copy of that compiled model with its own parameter values
+    (payload, motor, friction, driver, ...) written into the model's arrays, followed by
+    ``mj_setConst``.  The first time a given set of parameters is changed this way, the result is
+    checked array by array against a full compilation of that twin's spec (:class:`ModelError`
+    if a config section writes a spec field the transfer does not know).  The batch's models
+    carry no textures (visual only).
 
     Parameters
     ----------
     scene : str
         ``"coupled"`` or ``"bench"``.
     configs : sequence of TwinConfig
-        One configuration per twin (its length is ``nsim``).
+        One configuration per twin (its length is ``nsim``), all of one structure key.
     nthread : int
         Worker threads (0: one per CPU).
 
+    Attributes
+    ----------
+    models : list of MjModel
+        The model of each twin (twins without a changed value share the template's).
+    model_hash : str
+        Comma-separated per-twin hashes (16 hex) of the template's physics MJCF and the twin's
+        config (not the same digest as :attr:`MujocoPlant.model_hash`, which covers textures).
+
     Raises
     ------
-    ValueError
-        If the configurations compile to models of different structure.
+    ConfigError
+        If the configurations differ in model structure (the message names the first that does).
     """
 
     def __init__(self, scene: str, configs: Sequence[TwinConfig], *, nthread: int = 0) -> None:
         if len(configs) == 0:
-            raise ValueError("BatchedPlant needs at least one TwinConfig")
-        self.plants = [MujocoPlant.from_scene(scene, c) for c in configs]
-        first = self.plants[0]
-        for k, p in enumerate(self.plants[1:], start=1):
-            diff = [f for f in _STRUCTURE if getattr(p.model, f) != getattr(first.model, f)]
-            if diff or p._layouts != first._layouts or p.index.loop != first.index.loop:
-                raise ValueError(
-                    f"config {k} changes the model structure ({diff or 'motor state layout'}); "
+            raise ConfigError("BatchedPlant needs at least one TwinConfig")
+        configs = list(configs)
+        key0 = configs[0].structure_key()
+        for k, c in enumerate(configs[1:], start=1):
+            if c.structure_key() != key0:
+                raise ConfigError(
+                    f"config {k} changes the model structure ({c.structure_key()} vs {key0}); "
                     "a batch needs configs that differ only in values (e.g. payload, "
-                    "friction values with friction enabled in all)"
+                    "friction values with friction enabled in all, one physics timestep)"
                 )
-        ts = {p.timestep for p in self.plants}
-        if len(ts) != 1:
-            raise ValueError(f"all twins of a batch need one physics timestep, got {sorted(ts)}")
+        tpl = _template(scene, configs[0])
+        first = tpl.plant
+        self.models: list[mujoco.MjModel] = []
+        for c in configs:
+            model, changed = _twin_model(scene, c, tpl)
+            if changed and changed not in tpl.verified:
+                ref = _physics_spec(scene, c).compile()
+                diff = _differences(model, ref)
+                if diff:
+                    raise ModelError(
+                        f"writing {sorted({k[2] for k in changed})} into a copy of the compiled "
+                        f"model does not reproduce compilation (arrays {diff}); a config "
+                        "section edits a spec field twin.batch._TRANSFER does not know"
+                    )
+                tpl.verified.add(changed)
+            self.models.append(model)
+        self._template = tpl
         self.scene = scene
-        self.configs = list(configs)
-        self.nsim = len(self.plants)
+        self.configs = configs
+        self.nsim = len(configs)
         self.joint_names = first.joint_names
-        self.model_hash = ",".join(p.model_hash for p in self.plants)
+        self.model_hash = ",".join(
+            hashlib.sha256(
+                (tpl.xml_hash + json.dumps(c.to_dict(), sort_keys=True)).encode()
+            ).hexdigest()[:16]
+            for c in configs
+        )
         self._batch = mjbatch.Batch(first.model, nsim=self.nsim, nthread=nthread)
-        self._batch.set_models([p.model for p in self.plants])
+        self._batch.set_models(self.models)
         b = self._batch
         self._qpos, self._qvel, self._act, self._ctrl = (
             b.bind("qpos"), b.bind("qvel"), b.bind("act"), b.bind("ctrl"),
@@ -79,27 +289,33 @@ class BatchedPlant:
         self._qacc, self._qfrc_act, self._qfrc_pas, self._site_xpos = (
             b.bind("qacc"), b.bind("qfrc_actuator"), b.bind("qfrc_passive"), b.bind("site_xpos"),
         )  # fmt: skip
-        self.index = first.index
+        # gear and drive inertia are values: per twin, shape (nsim, n_motors)
+        self.index = dataclasses.replace(
+            first.index,
+            gear=np.stack([drive_gears(m, first._layouts) for m in self.models]),
+            own_inertia=np.stack([drive_inertias(m, first._layouts) for m in self.models]),
+        )
         self._motor = MotorArrays.of(self.configs)
         self._cpr = [int(c.encoder.counts_per_rev) for c in self.configs]
         self._pwm = np.zeros((self.nsim, len(self.joint_names)))
-        self._seen = np.zeros(self.nsim * len(first.data.warning.number), dtype=np.int64)
+        self._nwarn = len(first.data.warning.number)
+        self._seen = np.zeros(self.nsim * self._nwarn, dtype=np.int64)
         self.reset()
 
     # ------------------------------------------------------------------ Plant protocol
     @property
     def timestep(self) -> float:
         """Physics step (s)."""
-        return self.plants[0].timestep
+        return self._template.plant.timestep
 
     @property
     def is_coupled(self) -> bool:
         """True for the closed-chain robot."""
-        return self.plants[0].is_coupled
+        return self._template.plant.is_coupled
 
     def reset(self, q0: ArrayLike | None = None) -> None:
         """Reset every twin to ``home`` or to angles ``q0``: (n_joints,) or (nsim, n_joints) rad."""
-        p0 = self.plants[0]
+        p0 = self._template.plant
         key = mujoco.mj_name2id(p0.model, mujoco.mjtObj.mjOBJ_KEY, "home")
         self._batch.reset(keyframe=key, stage=mujoco.mjtStage.mjSTAGE_NONE)
         self._act[:] = 0.0
@@ -143,8 +359,7 @@ class BatchedPlant:
         grew = np.flatnonzero(counts > self._seen)
         self._seen[:] = counts
         if grew.size:
-            nwarn = len(self.plants[0].data.warning.number)
-            sims = sorted({int(i) // nwarn for i in grew})
+            sims = sorted({int(i) // self._nwarn for i in grew})
             raise SimulationError(f"MuJoCo warning in twins {sims}")
         if not np.all(np.isfinite(self._qpos)):
             raise SimulationError("non-finite state")

@@ -25,6 +25,37 @@ from twin.kinematics import Geometry, passive_angles
 __all__ = ["ModelError", "MujocoPlant", "SimulationError"]
 
 
+def axis_inertia(m: mujoco.MjModel, joint: int) -> float:
+    """Inertia (kg·m²) of the joint's own body about the joint axis (children excluded)."""
+    b = int(m.jnt_bodyid[joint])
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, m.body_iquat[b])
+    R = R.reshape(3, 3)
+    axis = m.jnt_axis[joint]
+    inertia = R @ np.diag(m.body_inertia[b]) @ R.T
+    d = m.body_ipos[b] - m.jnt_pos[joint]
+    perp = d - axis * (d @ axis)
+    return float(axis @ inertia @ axis + m.body_mass[b] * (perp @ perp))
+
+
+def drive_gears(m: mujoco.MjModel, layouts: list[_MotorLayout]) -> NDArray[np.float64]:
+    """Gear ratio of each drive of a compiled model."""
+    return np.array([m.actuator_gear[lay.actuator, 0] for lay in layouts])
+
+
+def drive_inertias(m: mujoco.MjModel, layouts: list[_MotorLayout]) -> NDArray[np.float64]:
+    """Inertia of each drive about its axis (kg·m²): crank body + dof armature + reflected rotor
+    (``gear**2 * J_rotor``)."""
+    return np.array(
+        [
+            axis_inertia(m, lay.joint)
+            + m.dof_armature[lay.dadr]
+            + m.actuator_gear[lay.actuator, 0] ** 2 * m.actuator_armature[lay.actuator]
+            for lay in layouts
+        ]
+    )
+
+
 @dataclass(frozen=True)
 class _MotorLayout:
     """Where one dcmotor keeps its activation states."""
@@ -82,16 +113,47 @@ class MujocoPlant:
             spec = mujoco.MjSpec.from_file(str(path))
         except Exception as exc:  # mujoco raises ValueError with the parser message
             raise ModelError(f"cannot parse MJCF {str(path)!r}: {exc}") from exc
-        self.config = config if config is not None else TwinConfig()
-        self.config.apply(spec)
+        config = config if config is not None else TwinConfig()
+        config.apply(spec)
         try:
-            self.model: mujoco.MjModel = spec.compile()
+            model = spec.compile()
         except Exception as exc:
             raise ModelError(f"cannot compile MJCF {str(path)!r}: {exc}") from exc
+        model_hash = hashlib.sha256(spec.to_xml().encode()).hexdigest()[:16]
+        self._setup(model, config, scene or path.stem, path, model_hash)
+
+    @classmethod
+    def from_model(
+        cls,
+        model: mujoco.MjModel,
+        *,
+        config: TwinConfig,
+        scene: str,
+        path: str | os.PathLike[str],
+        model_hash: str,
+    ) -> MujocoPlant:
+        """A plant on an already compiled model (``config`` must be the one it was built with).
+
+        Used by :class:`twin.batch.BatchedPlant` for its template; the model is not copied.
+        """
+        self = cls.__new__(cls)
+        self._setup(model, config, scene, Path(path), model_hash)
+        return self
+
+    def _setup(
+        self,
+        model: mujoco.MjModel,
+        config: TwinConfig,
+        scene: str,
+        path: Path,
+        model_hash: str,
+    ) -> None:
+        self.config = config
+        self.model: mujoco.MjModel = model
         self.data = mujoco.MjData(self.model)
-        self.scene = scene or path.stem
+        self.scene = scene
         self.path = path
-        self.model_hash = hashlib.sha256(spec.to_xml().encode()).hexdigest()[:16]
+        self.model_hash = model_hash
         self.geometry = Geometry()
         self._layouts = self._motor_layouts()
         self.joint_names: tuple[str, ...] = tuple(
@@ -113,16 +175,9 @@ class MujocoPlant:
             actuators=np.array([lay.actuator for lay in self._layouts]),
             temp=None if lay0.temp is None else np.array([x.temp for x in self._layouts]),
             current=None if lay0.current is None else np.array([x.current for x in self._layouts]),
-            gear=np.array([m.actuator_gear[lay.actuator, 0] for lay in self._layouts]),
+            gear=drive_gears(m, self._layouts),
             # crank body + reflected rotor (gear^2 J_rotor) about each drive's axis
-            own_inertia=np.array(
-                [
-                    self._axis_inertia(lay.joint)
-                    + m.dof_armature[lay.dadr]
-                    + m.actuator_gear[lay.actuator, 0] ** 2 * m.actuator_armature[lay.actuator]
-                    for lay in self._layouts
-                ]
-            ),
+            own_inertia=drive_inertias(m, self._layouts),
             handle=int(handle),
             loop=(int(m.eq_obj1id[eq]), int(m.eq_obj2id[eq])) if eq >= 0 else None,
         )
@@ -170,19 +225,6 @@ class MujocoPlant:
         if not layouts:
             raise ModelError("the model has no dcmotor actuator")
         return layouts
-
-    def _axis_inertia(self, joint: int) -> float:
-        """Inertia (kg·m²) of the joint's own body about the joint axis (children excluded)."""
-        m = self.model
-        b = int(m.jnt_bodyid[joint])
-        R = np.zeros(9)
-        mujoco.mju_quat2Mat(R, m.body_iquat[b])
-        R = R.reshape(3, 3)
-        axis = m.jnt_axis[joint]
-        inertia = R @ np.diag(m.body_inertia[b]) @ R.T
-        d = m.body_ipos[b] - m.jnt_pos[joint]
-        perp = d - axis * (d @ axis)
-        return float(axis @ inertia @ axis + m.body_mass[b] * (perp @ perp))
 
     # ------------------------------------------------------------------ Plant protocol
     @property
