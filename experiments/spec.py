@@ -30,6 +30,7 @@ of the sine, or the second half of a shorter run; ``score_stop`` None: the end o
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import json
@@ -323,6 +324,7 @@ class RunSpec:
         if limits is not None:
             limits = _normalise_limits(_thaw(limits))
         setter = object.__setattr__
+        setter(self, "_config", config)  # the validated config, copied out by twin_config()
         setter(self, "twin", _freeze(twin))
         setter(self, "reference", _freeze(_reference(_thaw(self.reference))))
         setter(self, "controller_params", _freeze(_thaw(self.controller_params)))
@@ -378,8 +380,8 @@ class RunSpec:
         return RunSpec.from_dict(self.to_dict() | changes)
 
     def twin_config(self) -> TwinConfig:
-        """The twin configuration as a :class:`twin.config.TwinConfig`."""
-        return TwinConfig.from_dict(_thaw(self.twin))
+        """The twin configuration as a :class:`twin.config.TwinConfig` (a fresh copy)."""
+        return copy.deepcopy(self.__dict__["_config"])
 
     def window(self) -> tuple[float, float]:
         """The scoring window ``(start, stop)`` in s."""
