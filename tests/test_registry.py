@@ -29,9 +29,7 @@ def _cases():
 
 @pytest.mark.parametrize(("controller", "plant", "joint"), list(_cases()))
 def test_every_controller_on_every_plant_it_supports(controller, plant, joint):
-    spec = RunSpec(
-        plant=plant, joint=joint, controller=controller, duration=RMSE_TEST_DURATION_S
-    )
+    spec = RunSpec(plant=plant, joint=joint, controller=controller, duration=RMSE_TEST_DURATION_S)
     first, second = spec.run(), spec.run()
     assert first.status == "ok", first.reason
     # deterministic: two runs give the same record, bit for bit

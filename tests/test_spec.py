@@ -21,9 +21,10 @@ def test_json_round_trip_and_hash():
     assert back == spec and back.hash == spec.hash and len(spec.hash) == 16
     assert RunSpec.from_dict(json.loads(json.dumps(spec.to_dict()))).hash == spec.hash
     # an integer where the twin has a float means the same run
-    assert RunSpec(controller="pid", duration=2, twin={"payload": {"mass": 0}}).hash == RunSpec(
-        controller="pid", duration=2.0
-    ).hash
+    assert (
+        RunSpec(controller="pid", duration=2, twin={"payload": {"mass": 0}}).hash
+        == RunSpec(controller="pid", duration=2.0).hash
+    )
     # every field enters the hash
     changed = [
         spec.replace(Ts=0.01),
