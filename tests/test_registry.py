@@ -83,3 +83,16 @@ def test_unknown_names_and_parameters_are_refused():
         make_controller("pid", Ts=0.05, joint_names=JOINTS, gain=3.0)
     with pytest.raises(RegistryError, match="joint must be one of"):
         make_plant("bench", joint="q2")
+
+
+def test_pdc_gains_are_the_article_printed_blocks():
+    """q1: the first printed block of §4.2, q12: the second (magnitudes, 3 decimals)."""
+    from experiments.registry import article_gains
+    from identification.reconstruction import load_printed
+
+    blocks = load_printed()["gain_blocks"]
+    K = article_gains(("q1", "q12"))
+    np.testing.assert_allclose(np.abs(K[0]).ravel(), np.ravel(blocks["sec42_first"]), rtol=2e-3)
+    np.testing.assert_allclose(np.abs(K[1]).ravel(), np.ravel(blocks["sec42_second"]), rtol=2e-3)
+    ctrl = make_controller("pdc", Ts=0.05, joint_names=JOINTS)
+    np.testing.assert_array_equal(ctrl.K, K)
