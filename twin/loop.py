@@ -194,20 +194,8 @@ class ClosedLoop:
         self._failed = None
         self._started = True
 
-    def step(self) -> dict[str, NDArray[Any]]:
-        """Run one control tick and return its recorded values (channel -> value at ``t_k``).
-
-        Raises
-        ------
-        SimulationError
-            On a MuJoCo warning, a non-finite state or a non-finite controller command;
-            ``exc.record`` holds the ticks recorded so far.
-        PhysicsInvalidError
-            If the loop-closure gap exceeds ``limits.loop_gap_max``; ``exc.record`` holds the
-            ticks so far, the offending one included.
-        RuntimeError
-            If the run is over (call :meth:`reset` to run again).
-        """
+    def _tick(self) -> int:
+        """One control tick (see :meth:`step`); returns its index."""
         if not self._started:
             self.reset()
         if self.done:
@@ -247,6 +235,23 @@ class ClosedLoop:
             exc.record = record
             raise
         self._k = k + 1
+        return k
+
+    def step(self) -> dict[str, NDArray[Any]]:
+        """Run one control tick and return its recorded values (channel -> value at ``t_k``).
+
+        Raises
+        ------
+        SimulationError
+            On a MuJoCo warning, a non-finite state or a non-finite controller command;
+            ``exc.record`` holds the ticks recorded so far.
+        PhysicsInvalidError
+            If the loop-closure gap exceeds ``limits.loop_gap_max``; ``exc.record`` holds the
+            ticks so far, the offending one included.
+        RuntimeError
+            If the run is over (call :meth:`reset` to run again).
+        """
+        k = self._tick()
         out = {name: buf[k] for name, buf in self._buffers.items()}
         out["q_meas"] = self._q_meas[k]
         return out
@@ -334,6 +339,6 @@ def run_closed_loop(
         plant, controller, reference, Ts=Ts, duration=duration, q0=q0, meta=meta, limits=limits
     )
     loop.reset()
-    while not loop.done:
-        loop.step()
+    for _ in range(loop.n):
+        loop._tick()
     return loop.record()
