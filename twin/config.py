@@ -16,6 +16,7 @@ JSON and TOML files (:meth:`TwinConfig.load`) and dotted overrides (``"payload.m
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import numbers
@@ -92,6 +93,20 @@ def _check_value(where: str, kind: type, value: Any) -> Any:
     return float(value)
 
 
+@functools.cache
+def _field_types(cls: type) -> dict[str, type]:
+    """Field name -> resolved type of a dataclass (cached: ``get_type_hints`` is slow)."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
+
+
+@functools.cache
+def _valid_keys(cls: type) -> tuple[str, ...]:
+    return tuple(
+        f"{name}.{key}" for name, sec in _field_types(cls).items() for key in _field_types(sec)
+    )
+
+
 class Section:
     """Base of every config section (a ``kw_only`` dataclass of bool, int and float fields).
 
@@ -105,9 +120,8 @@ class Section:
 
     @classmethod
     def field_types(cls) -> dict[str, type]:
-        """Type (bool, int or float) of every field."""
-        hints = typing.get_type_hints(cls)
-        return {f.name: hints[f.name] for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        """Type (bool, int or float) of every field (computed once per class)."""
+        return _field_types(cls)
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on a value of the wrong type (bool, int, finite float)."""
@@ -445,22 +459,17 @@ class TwinConfig:
     # ------------------------------------------------------------------ sections
     @classmethod
     def section_types(cls) -> dict[str, type[Section]]:
-        """Section name -> section class, in application order."""
-        hints = typing.get_type_hints(cls)
-        return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
-
-    def sections(self) -> list[Section]:
-        """The section objects, in application order."""
-        return [getattr(self, name) for name in self.section_types()]
+        """Section name -> section class, in application order (computed once per class)."""
+        return _field_types(cls)  # type: ignore[return-value]
 
     @classmethod
     def valid_keys(cls) -> list[str]:
         """Every dotted key ``section.field`` a config accepts."""
-        return [
-            f"{name}.{key}"
-            for name, sec in cls.section_types().items()
-            for key in sec.field_types()
-        ]
+        return list(_valid_keys(cls))
+
+    def sections(self) -> list[Section]:
+        """The section objects, in application order."""
+        return [getattr(self, name) for name in self.section_types()]
 
     def validate(self) -> None:
         """Validate every section (types first, then physical meaning)."""
