@@ -9,7 +9,6 @@ from twin import batch as batch_module
 from twin.batch import BatchedPlant, split_record
 from twin.config import ConfigError, FrictionConfig, PayloadConfig, TwinConfig
 from twin.control_utils import JointPID
-from twin.errors import ModelError
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.references import EllipseReference
@@ -87,18 +86,29 @@ def test_every_section_varied_batched_equals_sequential_bit_for_bit():
                 np.testing.assert_array_equal(rec[name], seq[name], err_msg=name)
 
 
-def test_a_section_editing_an_untransferred_field_is_caught(monkeypatch):
+def test_a_section_editing_an_untransferred_field_is_compiled_in_full(monkeypatch):
     monkeypatch.setattr(batch_module, "_TEMPLATES", {})
     original = PayloadConfig.edit_spec
 
-    def edit_spec(self, spec):  # moves the handle with the payload: not a transferred field
+    def edit_spec(self, spec):  # also resizes the grip with the payload: not a transferred field
         original(self, spec)
-        spec.body("handle").pos = [0.3, 0.0, 0.01 * self.mass]
+        spec.geom("handle_visual").size = [0.018 + 0.001 * self.mass, 0.04, 0]
 
     monkeypatch.setattr(PayloadConfig, "edit_spec", edit_spec)
-    configs = [TwinConfig(payload=PayloadConfig(mass=m)) for m in (0.0, 1.0)]
-    with pytest.raises(ModelError, match="does not reproduce compilation"):
-        BatchedPlant("coupled", configs)
+    configs = [TwinConfig(payload=PayloadConfig(mass=m)) for m in (0.0, 1.0, 2.0)]
+    plant = BatchedPlant("coupled", configs)
+    assert plant.compiled == 2  # the verification found the copy wrong: both twins compiled
+    for cfg, model in zip(configs, plant.models, strict=True):
+        ref = batch_module._physics_spec("coupled", cfg).compile()
+        assert batch_module._differences(model, ref) == []
+    assert BatchedPlant("coupled", configs[:2]).compiled == 1  # remembered: no second check
+    assert BatchedPlant("coupled", [TwinConfig(), TwinConfig(payload=PayloadConfig(mass=3.0))]
+                        ).compiled == 1  # fmt: skip
+
+
+def test_shipped_sections_need_no_compilation_per_twin():
+    configs = [TwinConfig().with_overrides(v) for v in VARIANTS]
+    assert BatchedPlant("coupled", configs).compiled == 0
 
 
 def test_structure_error_names_the_config():

@@ -46,9 +46,11 @@ __all__ = ["BatchedPlant", "split_record"]
 # twin's values are read from its configured spec and written into its copy of the compiled model
 # where they differ from the template's; mj_setConst then recomputes the derived constants
 # (subtree masses, invweight0, dof_M0, actuator_acc0, ...).  A section that writes anything else
-# is caught by the one-off verification against a full compilation (ModelError).
+# is caught by the one-off verification against a full compilation (those twins are then
+# compiled in full).
 _TRANSFER: dict[str, tuple[tuple[str, str], ...]] = {
     "bodies": (
+        ("pos", "body_pos"),
         ("mass", "body_mass"),
         ("inertia", "body_inertia"),
         ("ipos", "body_ipos"),
@@ -99,12 +101,17 @@ def _spec_values(spec: mujoco.MjSpec) -> dict[tuple[str, str, str], NDArray[np.f
     """The transferable values of a configured spec, keyed (collection, element, attribute)."""
     out: dict[tuple[str, str, str], NDArray[np.float64]] = {}
     for coll, attrs in _TRANSFER.items():
-        for el in getattr(spec, coll):
+        for i, el in enumerate(getattr(spec, coll)):
+            name = el.name or f"#{i}"  # unnamed: cannot be found in the model, see _write
             for attr, _ in attrs:
-                out[(coll, el.name, attr)] = np.array(getattr(el, attr), dtype=float).reshape(-1)
+                out[(coll, name, attr)] = np.array(getattr(el, attr), dtype=float).reshape(-1)
     for attr in _OPTION:
         out[("option", "", attr)] = np.array(getattr(spec.option, attr), dtype=float).reshape(-1)
     return out
+
+
+class _Untransferable(Exception):
+    """A changed value whose element cannot be found by name in the model."""
 
 
 def _write(model: mujoco.MjModel, key: tuple[str, str, str], value: NDArray[np.float64]) -> None:
@@ -117,11 +124,9 @@ def _write(model: mujoco.MjModel, key: tuple[str, str, str], value: NDArray[np.f
             arr[:] = value[: arr.size].reshape(arr.shape)
         return
     target = dict(_TRANSFER[coll])[attr]
-    i = mujoco.mj_name2id(model, _OBJ[coll], name) if name else -1
+    i = -1 if name.startswith("#") else mujoco.mj_name2id(model, _OBJ[coll], name)
     if i < 0:
-        raise ModelError(
-            f"cannot transfer {coll[:-1]} {attr!r} of an unnamed element to a batched twin"
-        )
+        raise _Untransferable(f"{coll} {name!r}")
     if coll == "joints" and target.startswith("dof_"):
         i = int(model.jnt_dofadr[i])
     row = getattr(model, target)[i]
@@ -163,7 +168,8 @@ class _Template:
     values: dict[tuple[str, str, str], NDArray[np.float64]]
     xml_hash: str
     scratch: mujoco.MjData
-    verified: set[frozenset[tuple[str, str, str]]]
+    verified: set[Any]
+    compile_needed: set[Any]
 
 
 #: Compiled templates, keyed (scene, structure key); bounded (oldest dropped beyond 16).
@@ -183,11 +189,15 @@ def _template(scene: str, config: TwinConfig) -> _Template:
         plant = MujocoPlant.from_model(
             model, config=config, scene=scene, path=scene_path(scene), model_hash=xml_hash[:16]
         )
-        tpl = _Template(plant, _spec_values(spec), xml_hash, mujoco.MjData(model), set())
+        tpl = _Template(plant, _spec_values(spec), xml_hash, mujoco.MjData(model), set(), set())
         if len(_TEMPLATES) >= 16:
             _TEMPLATES.pop(next(iter(_TEMPLATES)))
         _TEMPLATES[key] = tpl
     return tpl
+
+
+def _flat(config: TwinConfig) -> dict[str, Any]:
+    return {f"{sec}.{k}": v for sec, vals in config.to_dict().items() for k, v in vals.items()}
 
 
 def _twin_model(
@@ -213,10 +223,11 @@ class BatchedPlant:
     The scene is compiled once per model structure (:meth:`TwinConfig.structure_key`; cached
     across plants); each twin gets a copy of that compiled model with its own parameter values
     (payload, motor, friction, driver, ...) written into the model's arrays, followed by
-    ``mj_setConst``.  The first time a given set of parameters is changed this way, the result is
-    checked array by array against a full compilation of that twin's spec (:class:`ModelError`
-    if a config section writes a spec field the transfer does not know).  The batch's models
-    carry no textures (visual only).
+    ``mj_setConst``.  The first time a given set of config keys differs from the template's, the
+    copy is checked array by array against a full compilation of that twin's spec; should a
+    config section edit a spec field the transfer does not know (``_TRANSFER``), twins with that
+    set of keys are compiled in full instead (counted in :attr:`compiled`), so the result is
+    never wrong, only slower.  The batch's models carry no textures (visual only).
 
     Parameters
     ----------
@@ -255,19 +266,31 @@ class BatchedPlant:
                 )
         tpl = _template(scene, configs[0])
         first = tpl.plant
+        base = _flat(first.config)
         self.models: list[mujoco.MjModel] = []
+        #: Twins whose model had to be compiled in full (a section edits a field the transfer
+        #: does not know); 0 for the shipped sections.
+        self.compiled = 0
         for c in configs:
-            model, changed = _twin_model(scene, c, tpl)
-            if changed and changed not in tpl.verified:
+            try:
+                model, changed = _twin_model(scene, c, tpl)
+            except _Untransferable:
+                self.models.append(_physics_spec(scene, c).compile())
+                self.compiled += 1
+                continue
+            flat = _flat(c)
+            vkey = (changed, frozenset(k for k, v in flat.items() if base.get(k) != v))
+            if vkey in tpl.compile_needed:
+                model = _physics_spec(scene, c).compile()
+                self.compiled += 1
+            elif vkey[1] and vkey not in tpl.verified:
                 ref = _physics_spec(scene, c).compile()
-                diff = _differences(model, ref)
-                if diff:
-                    raise ModelError(
-                        f"writing {sorted({k[2] for k in changed})} into a copy of the compiled "
-                        f"model does not reproduce compilation (arrays {diff}); a config "
-                        "section edits a spec field twin.batch._TRANSFER does not know"
-                    )
-                tpl.verified.add(changed)
+                if _differences(model, ref):
+                    tpl.compile_needed.add(vkey)
+                    model = ref
+                    self.compiled += 1
+                else:
+                    tpl.verified.add(vkey)
             self.models.append(model)
         self._template = tpl
         self.scene = scene
