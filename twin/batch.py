@@ -82,7 +82,7 @@ _OBJ = {
 }
 
 
-def _physics_spec(scene: str, config: TwinConfig) -> mujoco.MjSpec:
+def _physics_spec(scene: str, config: TwinConfig, *, strip: bool = True) -> mujoco.MjSpec:
     """The scene's spec with ``config`` applied and its textures removed.
 
     Textures are visual only (a batched twin is never rendered) but dominate both the compile
@@ -90,6 +90,8 @@ def _physics_spec(scene: str, config: TwinConfig) -> mujoco.MjSpec:
     """
     spec = mujoco.MjSpec.from_file(str(scene_path(scene)))
     config.apply(spec)
+    if not strip:
+        return spec
     for tex in list(spec.textures):
         spec.delete(tex)
     for mat in spec.materials:
@@ -204,10 +206,8 @@ def _twin_model(
     scene: str, config: TwinConfig, tpl: _Template
 ) -> tuple[mujoco.MjModel, frozenset[tuple[str, str, str]]]:
     """The template's model with ``config``'s values written in (no compilation)."""
-    values = _spec_values(_physics_spec(scene, config))
-    changed = frozenset(
-        k for k, v in values.items() if not np.array_equal(v, tpl.values[k], equal_nan=True)
-    )
+    values = _spec_values(_physics_spec(scene, config, strip=False))  # textures: no values
+    changed = frozenset(k for k, v in values.items() if v.tobytes() != tpl.values[k].tobytes())
     if not changed:
         return tpl.plant.model, changed
     model = copy.copy(tpl.plant.model)
