@@ -54,21 +54,46 @@ def test_process_backend_gives_the_inline_rows(inline_rows):
 
 
 @pytest.mark.slow
-def test_dask_local_cluster_gives_the_inline_rows(inline_rows):
+def test_dask_local_cluster_gives_the_inline_rows(inline_rows, tmp_path):
     distributed = pytest.importorskip("distributed")
+    import json
+
+    from experiments.cli import main
+
     with distributed.LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        host="127.0.0.1",
-        dashboard_address=None,
-        processes=True,
+        n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
     ) as cluster:
-        assert _rows(execute(_specs(), backend="dask", scheduler=cluster)) == inline_rows
+        address = cluster.scheduler_address
+        assert address.startswith("tcp://127.0.0.1:")
+        assert _rows(execute(_specs(), backend="dask", scheduler=address)) == inline_rows
+        specs = _specs()[:2]
         with distributed.Client(cluster) as client:  # a started client is accepted too
-            specs = _specs()[:2]
             assert _rows(execute(specs, backend="dask", scheduler=client)) == {
                 s.hash: inline_rows[s.hash] for s in specs
             }
+        # the CLI: --scheduler selects the dask backend; same rows as --backend inline
+        rows = {}
+        for name, extra in (
+            ("dask", ["--scheduler", address]),
+            ("inline", ["--backend", "inline"]),
+        ):
+            out = tmp_path / name
+            argv = [
+                "sweep",
+                "--out",
+                str(out),
+                "--grid",
+                "payload.mass=0,1.5,3",
+                "--duration",
+                "1.5",
+                "--no-progress",
+                *extra,
+            ]
+            assert main(argv) == 0
+            lines = (out / "results.jsonl").read_text().splitlines()
+            rows[name] = {r["hash"]: r | {"wall_s": None} for r in map(json.loads, lines)}
+            assert json.loads((out / "sweep.json").read_text())["backend"] == name
+        assert rows["dask"] == rows["inline"]
 
 
 def test_build_failure_is_a_failed_row_and_bad_backends_are_refused():
