@@ -11,12 +11,14 @@ PID along the article's ellipse, N different payloads), in the same run:
            alone.  Build included (MJCF parse + config + compile + Batch).
 * batch    ``execute(specs, backend="batch")``: one BatchedPlant for the N twins, the joint PID,
            the one loop, split records, metrics and the safety monitor per case.  Build included.
-* processes ``execute(specs, backend="processes")``: a spawned process pool (one per CPU), one
-           case after another in each worker.  Pool start included.
+* processes ``execute(specs, backend="processes")``: a spawned process pool (one per CPU); each
+           worker runs chunks of the batch group as batched plants on one C thread.  Pool start
+           (spawn, imports) included.
 
 Throughput is given in cases/s and in physics steps/s (N x ticks x steps per tick / wall), and
-each backend as a fraction of raw (cases/s ratio).  Medians over ``--repeats`` (the process
-backend and N = 256 are run fewer times to stay inside ~2 minutes; the line says how many).
+each backend as a fraction of raw (cases/s ratio).  Medians over ``--repeats``, the variants
+interleaved (the process backend and N = 256 are run fewer times to stay inside ~2 minutes; the
+line says how many).
 
 Dask: overhead per case of a ``distributed.LocalCluster`` (1 worker, 1 thread, 127.0.0.1) over
 running the same cases inline, ``(dask wall - inline wall) / cases``; the cluster start is
@@ -135,17 +137,24 @@ def main() -> None:
     run_backend(specs(2, 0.1), "batch")  # warm caches (TS model, imports)
     for n in args.cases:
         cases = specs(n, args.duration)
-        reps = args.repeats if n <= 32 else max(1, args.repeats - 2)
+        reps = args.repeats if n <= 32 else max(1, args.repeats - 1)
         steps = n * ticks * steps_per_tick(TS, TwinConfig().physics.timestep)
-        t_raw = timed(lambda n=n: raw(n, args.duration, nthread), reps)
-        t_batch = timed(lambda c=cases: run_backend(c, "batch", nthread=nthread), reps)
-        t_proc = timed(lambda c=cases: run_backend(c, "processes"), max(1, reps - 1))
-        print(f"  {n} cases ({reps} repeats; processes {max(1, reps - 1)}):")
-        for name, wall in (
-            ("raw mujoco.batch", t_raw),
-            ("batch backend", t_batch),
-            ("process backend", t_proc),
+        walls: dict[str, list[float]] = {"raw": [], "batch": [], "processes": []}
+        for rep in range(reps):  # interleaved, so a change of machine load hits all alike
+            walls["raw"].append(timed(lambda n=n: raw(n, args.duration, nthread), 1))
+            walls["batch"].append(
+                timed(lambda c=cases: run_backend(c, "batch", nthread=nthread), 1)
+            )
+            if rep < max(1, reps - 1):
+                walls["processes"].append(timed(lambda c=cases: run_backend(c, "processes"), 1))
+        t_raw = statistics.median(walls["raw"])
+        print(f"  {n} cases ({reps} repeats; processes {len(walls['processes'])}):")
+        for name, key in (
+            ("raw mujoco.batch", "raw"),
+            ("batch backend", "batch"),
+            ("process backend", "processes"),
         ):
+            wall = statistics.median(walls[key])
             print(
                 f"    {name:17s} {wall:8.3f} s  {n / wall:9.1f} cases/s  "
                 f"{steps / wall / 1e6:7.3f} M steps/s  {t_raw / wall:6.1%} of raw"

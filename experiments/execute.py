@@ -5,8 +5,9 @@ Backends
 ``inline``
     One after the other in this process.
 ``processes``
-    A local pool of spawned processes (``concurrent.futures``); results stream back as each case
-    finishes.
+    A local pool of spawned processes (``concurrent.futures``); results stream back as each task
+    finishes.  A task is one spec, or a chunk of a batch group (about four chunks per worker),
+    which the worker runs as one batched plant on one C thread.
 ``batch``
     Specs that share the plant scene, the model structure (:meth:`twin.config.TwinConfig.
     structure_key`), Ts, duration, reference and one batchable controller (see
@@ -95,6 +96,24 @@ def execute(
 
 
 # ------------------------------------------------------------------------------ processes
+def _chunks(specs: list[RunSpec], n_workers: int) -> list[list[RunSpec]]:
+    """Tasks for the pool: batch groups cut into chunks (about four per worker, at least four
+    specs each, so results still stream), every other spec alone."""
+    batched, alone = _groups(specs)
+    tasks: list[list[RunSpec]] = [[s] for s in alone]
+    for group in batched:
+        size = max(4, -(-len(group) // (4 * n_workers)))
+        tasks += [group[i : i + size] for i in range(0, len(group), size)]
+    return tasks
+
+
+def run_chunk(specs: list[RunSpec], nthread: int = 1) -> list[RunResult]:
+    """Run a task of the process pool: one spec, or a chunk of one batch group."""
+    if len(specs) == 1:
+        return [run_one(specs[0])]
+    return run_batch(specs, nthread=nthread)
+
+
 def _processes(specs: list[RunSpec], workers: int | None) -> Iterator[RunResult]:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -104,9 +123,9 @@ def _processes(specs: list[RunSpec], workers: int | None) -> Iterator[RunResult]
     n = min(workers or os.cpu_count() or 1, len(specs))
     pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
     try:
-        futures = [pool.submit(run_one, s) for s in specs]
+        futures = [pool.submit(run_chunk, task, 1) for task in _chunks(specs, n)]
         for fut in as_completed(futures):
-            yield fut.result()
+            yield from fut.result()
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
