@@ -8,7 +8,7 @@ ellipse (Eq. 40, two laps at Ts = 0.05 s, scored over the second lap) with one c
 * the coupled twin (both joints, the parallelogram),
 
 and the coupled twin over handle payloads of 0 / 0.5 / 1 / 2 / 3 / 5 kg
-(:func:`experiments.cmd_sweep.sweep_payload`), then writes, per controller ``C`` (default the
+(``rehabtwin sweep``'s definition, batch backend), then writes, per controller ``C`` (default the
 main job's ``pdc`` and ``pid``), ``tracking_coupled_C.png``, ``levels_C.png`` and
 ``coupled_vs_decoupled_C.png``; ``sweep_payload.png`` (one line per controller); and the article
 TS model's ``memberships.png`` and ``surfaces.png`` (its own staircase response as data).
@@ -23,89 +23,62 @@ from typing import Any
 import numpy as np
 
 from experiments import plots
-from experiments.controllers_registry import CONTROLLERS, make_controller
-from experiments.reports import metric_start
-from identification.ts_plant import TSPlant
+from experiments.registry import CONTROLLERS
+from experiments.spec import RunSpec
 from twin.constants import ARTICLE_TS_ASSUMED_S
-from twin.loop import run_closed_loop
-from twin.plant import MujocoPlant
-from twin.references import ArrayReference, EllipseReference
 
 PAYLOADS: tuple[float, ...] = (0.0, 0.5, 1.0, 2.0, 3.0, 5.0)
-
-
-def _single_joint_reference(ref: EllipseReference, j: int, duration: float, Ts: float):
-    t = np.arange(0.0, duration + 3 * Ts, Ts / 10)
-    return ArrayReference(t=t, q=ref.joint(t)[:, j], joint_names=("q1",))
 
 
 def level_records(
     controller: str = "pid", *, duration: float = 4 * np.pi, Ts: float = ARTICLE_TS_ASSUMED_S
 ) -> dict[str, Any]:
-    """Run ``controller`` along the ellipse on the three plant levels.
+    """Run ``controller`` along the ellipse on the three plant levels (run specs, one loop).
 
     Returns
     -------
     dict
         ``{"ts": {"q1": rec, "q12": rec}, "bench": {...}, "coupled": rec}``; every record's meta
-        names the controller, the level, the joint and the scoring window (second lap).
+        carries its spec (controller, plant, joint, scoring window: the second lap).
     """
-    ref = EllipseReference()
-    start = metric_start(duration)
     out: dict[str, Any] = {}
     for level in ("ts", "bench"):
         out[level] = {}
-        for j, joint in enumerate(ref.joint_names):
-            single = _single_joint_reference(ref, j, duration, Ts)
-            plant = TSPlant() if level == "ts" else MujocoPlant.from_scene("bench")
-            ctrl = make_controller(controller, Ts=Ts, joint_names=(joint,), reference=single)
-            meta = {
-                "controller": controller,
-                "plant": level,
-                "joint": joint,
-                "score_start": start,
-                "score_stop": None,
-            }
-            out[level][joint] = run_closed_loop(
-                plant, ctrl, single, duration=duration, Ts=Ts, meta=meta
+        for joint in ("q1", "q12"):
+            spec = RunSpec(
+                plant=level, joint=joint, controller=controller, Ts=Ts, duration=duration
             )
-    plant = MujocoPlant.from_scene("coupled")
-    ctrl = make_controller(controller, Ts=Ts, joint_names=plant.joint_names, reference=ref)
-    meta = {"controller": controller, "plant": "coupled", "score_start": start, "score_stop": None}
-    out["coupled"] = run_closed_loop(plant, ctrl, ref, duration=duration, Ts=Ts, meta=meta)
+            out[level][joint] = _record(spec)
+    out["coupled"] = _record(RunSpec(controller=controller, Ts=Ts, duration=duration))
     return out
+
+
+def _record(spec: RunSpec) -> Any:
+    result = spec.run()
+    if not result.ok:
+        raise SystemExit(f"{spec.plant} / {spec.controller}: run {result.status}: {result.reason}")
+    return result.record
 
 
 def payload_rows(
     controllers: tuple[str, ...] = ("pid", "pdc"), *, duration: float = 4 * np.pi
 ) -> list[dict[str, Any]]:
-    """Payload sweep rows (``case`` / ``metrics`` / ``status``, as in ``results.jsonl``)."""
-    from experiments.cmd_sweep import sweep_payload
+    """Payload sweep rows, as in ``results.jsonl`` (``experiments.execute``, batch backend)."""
+    from experiments.execute import execute
+    from experiments.sweep_def import SweepDefinition
 
-    rows = []
-    for name in controllers:
-        for r in sweep_payload(list(PAYLOADS), controller=name, duration=duration):
-            rows.append(
-                {
-                    "status": "ok",
-                    "case": {
-                        "controller": name,
-                        "plant": "coupled",
-                        "payload.mass": r["payload_kg"],
-                    },
-                    "spec": {
-                        "plant": "coupled",
-                        "Ts": ARTICLE_TS_ASSUMED_S,
-                        "duration": duration,
-                        "score_start": r["start_s"],
-                        "score_stop": None,
-                    },
-                    "metrics": {
-                        k: v for k, v in r.items() if k not in ("payload_kg", "controller")
-                    },
-                }
-            )
-    return rows
+    definition = SweepDefinition(
+        grid={"payload.mass": list(PAYLOADS)},
+        controllers=list(controllers),
+        duration=duration,
+        Ts=ARTICLE_TS_ASSUMED_S,
+    )
+    cases = definition.cases()
+    by_hash = {spec.hash: case for case, spec in cases}
+    rows = [
+        r.row(case=by_hash[r.spec.hash]) for r in execute([s for _, s in cases], backend="batch")
+    ]
+    return sorted(rows, key=lambda r: (r["case"]["controller"], r["case"]["payload.mass"]))
 
 
 def article_model_data(n: int = 1275, seed: int = 0):
