@@ -1,0 +1,456 @@
+"""A tracking fuzzy PDC: TS-model inverse feed-forward, integral PDC feedback, compensations.
+
+Per joint and control tick ``k`` (deg and PWM counts inside, rad at the boundary), with the
+reference ``r`` and the measured angle ``θ``:
+
+1. **Feed-forward, the full TS map inverted** (:func:`controllers.ts_inverse.invert_input`):
+   ``u_ff`` solves ``f_TS(s(k), s(k−1), u_ff) = r(k+1)`` over ``u_ff ∈ [−255, 255]``, the
+   premise's dependence on ``u`` included, where the state ``s`` is
+
+   * ``ff_state="reference"`` (default): the reference itself, ``s = r`` — the command that keeps
+     the TS model on the reference; around it the error obeys the PDC closed loop (Eq. 32);
+   * ``ff_state="measured"``: the measured angles, ``s = θ`` — the one-step model inverse
+     (on the TS model alone a dead-beat tracker);
+   * ``ff_state="none"``: no feed-forward (``u_ff = 0``), the article's regulation law on the
+     tracking error.
+
+   Where the map is not invertible the fallback of :func:`~controllers.ts_inverse.invert_input`
+   (the ``u`` minimising ``|f − r(k+1)|`` on the bracket) is used; :attr:`TrackingPDC.fallback`
+   counts those ticks.  ``ff_scale`` multiplies ``u_ff`` (1 = the model's own inverse; a value
+   tuned on the twin measures the model-to-twin input-gain mismatch).
+2. **Integral PDC feedback** on the augmented error state ``x_a(k) = [e(k), e(k−1), z(k)]``,
+   ``e = θ − r`` (deg), ``z(k) = Σ_{m<k} e(m)`` (deg·ticks):
+   ``v(k) = −Σ_j h_j(θ(k), θ(k−1), u(k−1)) K_j x_a(k)``, with per-rule gains ``K_j`` placed by
+   Ackermann on the augmented local model of rule ``j`` (:func:`augmented_gains`):
+
+       A_a = [[a₁, a₂, 0], [1, 0, 0], [1, 0, 1]],   B_a = [b, 0, 0]ᵀ,
+       eig(A_a − B_a K_j) = the three requested poles.
+
+   The pair is controllable iff ``b ≠ 0`` (``det [B, AB, A²B] = b³``); uncontrollable rules are
+   refused.  ``integral=False`` drops ``z`` (2-state gains, the article's Eq. 34–35).  The
+   integrator is frozen (conditional integration) while the command is saturated in the
+   direction the error pushes: no wind-up.
+3. **Compensations** (counts, added before saturation):
+
+   * dead zone: the exact inverse of the driver's dead zone of width ``deadzone`` (twin.driver:
+     ``V ∝ (|u| − d)/(255 − d)`` above ``d``): ``u ← u (1 − d/255) + d · clip(u / w, −1, 1)``
+     with a linear blend of width ``w = deadzone_width`` counts around zero (no chattering);
+   * Coulomb friction: ``+ coulomb · tanh(ṙ / v_c)`` with the reference velocity ``ṙ`` (deg/s,
+     central difference of the preview reference) and ``v_c = coulomb_velocity`` (deg/s).
+
+4. ``u = clip(u_ff · ff_scale + v + compensations, ±pwm_limit)``.
+
+Broadcasting: every parameter and state has a leading batch shape allowed in front of the joint
+axis, so one controller drives ``nsim`` twins of a :class:`twin.batch.BatchedPlant` (measurement
+``(nsim, n_joints)``), each with its own gains (a GWO pack scored in one batch).
+
+The TS model carries its sampling period; a controller run at another period is refused (the
+consequents are per-sample coefficients).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from controllers.ackermann import CONTROLLABILITY_RTOL, PolePlacementError, check_poles
+from controllers.ts_inverse import TSMap, invert_input
+from identification.ts_model import TSModel
+from twin.units import PWM_MAX, rad_to_deg
+
+__all__ = [
+    "BLENDS",
+    "FF_STATES",
+    "TUNED_PDC_FILE",
+    "TrackingPDC",
+    "augmented_gains",
+    "augmented_models",
+    "load_tuned_pdc",
+    "tuned_pdc",
+]
+
+FFState = Literal["reference", "measured", "none"]
+FF_STATES: tuple[str, ...] = ("reference", "measured", "none")
+Blend = Literal["input", "pdc"]
+BLENDS: tuple[str, ...] = ("input", "pdc")
+#: The shipped tuned parameters (``controllers/data/tuned_pdc.json``).
+TUNED_PDC_FILE = "data/tuned_pdc.json"
+
+
+class _Preview(Protocol):
+    joint_names: tuple[str, ...]
+
+    def joint(self, t: NDArray[np.float64]) -> NDArray[np.float64]: ...
+
+
+def augmented_models(
+    coef: ArrayLike, *, integral: bool = True
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Local (augmented) error models of every rule.
+
+    Parameters
+    ----------
+    coef : array_like, shape (..., 4)
+        ``(a₁, a₂, b, c)`` per rule (deg/deg, deg/count).
+    integral : bool
+        Add the integrator state ``z(k+1) = z(k) + e(k)``.
+
+    Returns
+    -------
+    A : ndarray, shape (..., n, n)
+    B : ndarray, shape (..., n)
+        ``n = 3`` with the integrator, 2 without.
+    """
+    coef = np.asarray(coef, dtype=float)
+    a1, a2, b = coef[..., 0], coef[..., 1], coef[..., 2]
+    n = 3 if integral else 2
+    A = np.zeros((*a1.shape, n, n))
+    A[..., 0, 0], A[..., 0, 1], A[..., 1, 0] = a1, a2, 1.0
+    if integral:
+        A[..., 2, 0] = A[..., 2, 2] = 1.0
+    B = np.zeros((*a1.shape, n))
+    B[..., 0] = b
+    return A, B
+
+
+def augmented_gains(coef: ArrayLike, poles: ArrayLike, *, integral: bool = True) -> NDArray:
+    """Ackermann gains of the (augmented) local models: ``eig(A − B K) = poles``.
+
+    ``K = [0 … 0 1] C⁻¹ α(A)``, ``C = [B, AB, …]``, ``α(z) = Π (z − pₖ)`` (batched
+    ``numpy.linalg.solve``).
+
+    Parameters
+    ----------
+    coef : array_like, shape (..., r, 4)
+        Rule coefficients ``(a₁, a₂, b, c)``.
+    poles : array_like, shape (..., r, n) or broadcastable
+        ``n = 3`` poles per rule with the integrator (2 without), inside the open unit disc,
+        complex ones in conjugate pairs.
+    integral : bool
+
+    Returns
+    -------
+    ndarray, shape (..., r, n)
+        Gains (counts per deg; the integral gain per deg·tick), law ``v = −K x_a``.
+
+    Raises
+    ------
+    PolePlacementError
+        Invalid poles, or a rule with ``b = 0`` (uncontrollable).
+    """
+    A, B = augmented_models(coef, integral=integral)
+    n = A.shape[-1]
+    p = check_poles(poles, n=n)
+    shape = np.broadcast_shapes(A.shape[:-2], p.shape[:-1])
+    A = np.broadcast_to(A, (*shape, n, n))
+    B = np.broadcast_to(B, (*shape, n))
+    p = np.broadcast_to(p, (*shape, n))
+    cols = [B]
+    for _ in range(n - 1):
+        cols.append(np.einsum("...ij,...j->...i", A, cols[-1]))
+    C = np.stack(cols, axis=-1)
+    det = np.linalg.det(C)
+    scale = np.prod([np.linalg.norm(c, axis=-1) for c in cols], axis=0)
+    if np.any(~(np.abs(det) > CONTROLLABILITY_RTOL * scale)):
+        raise PolePlacementError(
+            "a rule's augmented model is not controllable (det [B, AB, A²B] = b³ = 0)"
+        )
+    coeffs = np.real(_poly(p))  # (..., n+1), leading 1
+    # Horner on matrices: alpha = ((A + c1 I) A + c2 I) A + c3 I
+    alpha = np.broadcast_to(np.eye(n), (*shape, n, n)) * 1.0
+    for k in range(1, n + 1):
+        alpha = alpha @ A + coeffs[..., k, None, None] * np.eye(n)
+    X = np.linalg.solve(C, alpha)  # C^{-1} alpha(A)
+    return np.ascontiguousarray(X[..., -1, :])
+
+
+def _poly(p: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """Monic polynomial coefficients of the roots on the last axis, shape (..., n + 1)."""
+    out = np.ones((*p.shape[:-1], 1), dtype=complex)
+    for k in range(p.shape[-1]):
+        nxt = np.zeros((*p.shape[:-1], out.shape[-1] + 1), dtype=complex)
+        nxt[..., :-1] += out
+        nxt[..., 1:] -= out * p[..., k, None]
+        out = nxt
+    return out
+
+
+class TrackingPDC:
+    """Tracking fuzzy PDC for one or more joints, batchable over twins (module docstring).
+
+    Parameters
+    ----------
+    model : TSModel or sequence of TSModel
+        Actuator TS model per joint (deg, counts); one model may be shared.
+    poles : array_like
+        Per-rule poles, broadcast to ``(..., n_joints, r, n)`` (``n = 3`` with ``integral``):
+        e.g. ``(3,)`` = the same three poles for every rule and joint, ``(n_joints, 3)`` per
+        joint, ``(nsim, n_joints, 3)`` per twin.  Alternatively ``gains`` (not both).
+    gains : array_like, optional
+        Gains ``(..., n_joints, r, n)`` directly (counts per deg).
+    n_joints : int
+        Number of joints (default 2: q1, q12).
+    Ts : float
+        Control period (s); must equal the model's ``Ts`` when the model states one.
+    reference : object with ``joint(t) -> (n, n_joints)`` rad
+        Preview of the reference for ``r(k+1)`` and ``ṙ``; without it ``r(k+1) = 2r(k) − r(k−1)``
+        and ``ṙ = (r(k) − r(k−1))/Ts``.
+    integral : bool
+        Integral action (augmented state).
+    ff_state : {"reference", "measured", "none"}
+    ff_scale, deadzone, coulomb : array_like
+        Feed-forward scale (1), dead-zone compensation (counts) and Coulomb compensation
+        (counts), broadcast to ``(..., n_joints)``.
+    deadzone_width, coulomb_velocity : float
+        Blend width around zero (counts) and velocity scale of the Coulomb term (deg/s).
+    pwm_limit : float
+        Saturation (counts).
+    joint : sequence of int, optional
+        Which columns of the preview reference are this controller's joints (default all).
+    """
+
+    def __init__(
+        self,
+        model: TSModel | Sequence[TSModel],
+        poles: ArrayLike | None = None,
+        *,
+        gains: ArrayLike | None = None,
+        n_joints: int = 2,
+        Ts: float,
+        reference: _Preview | None = None,
+        integral: bool = True,
+        ff_state: FFState = "reference",
+        ff_scale: ArrayLike = 1.0,
+        deadzone: ArrayLike = 0.0,
+        coulomb: ArrayLike = 0.0,
+        deadzone_width: float = 1.0,
+        coulomb_velocity: float = 2.0,
+        pwm_limit: float = PWM_MAX,
+        joint: Sequence[int] | None = None,
+        blend: Blend = "input",
+        b_min: float = 1e-3,
+    ) -> None:
+        if blend not in BLENDS:
+            raise ValueError(f"unknown blend {blend!r}; valid: {BLENDS}")
+        if not (np.isfinite(b_min) and b_min > 0):
+            raise ValueError(f"b_min must be positive (deg per count), got {b_min}")
+        self.blend: str = blend
+        self.b_min = float(b_min)
+        if ff_state not in FF_STATES:
+            raise ValueError(f"unknown ff_state {ff_state!r}; valid: {FF_STATES}")
+        if not (np.isfinite(Ts) and Ts > 0):
+            raise ValueError(f"Ts must be a positive number of seconds, got {Ts}")
+        self.tsmap = TSMap(model, n_joints=n_joints)
+        for m in self.tsmap.models:
+            if m.Ts is not None and abs(m.Ts - Ts) > 1e-9 * Ts:
+                raise ValueError(
+                    f"the TS model {m.name!r} was identified at Ts = {m.Ts} s but the controller "
+                    f"runs at Ts = {Ts} s: its per-sample coefficients do not apply; re-identify "
+                    "or resample the model at the run's period"
+                )
+        for name, v in (("deadzone_width", deadzone_width), ("coulomb_velocity", coulomb_velocity),
+                        ("pwm_limit", pwm_limit)):  # fmt: skip
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be positive, got {v}")
+        self.n_joints = int(n_joints)
+        self.Ts = float(Ts)
+        self.integral = bool(integral)
+        n = 3 if integral else 2
+        coef = self.tsmap.coef  # (nj, r, 4)
+        if (poles is None) == (gains is None):
+            raise ValueError("give either poles or gains")
+        if gains is None:
+            p = np.asarray(poles)
+            if p.shape[-1] != n:
+                raise ValueError(f"{n} poles per rule expected (integral={integral}), got {p.shape}")
+            if p.ndim == 1:
+                p = p[None, None, :]
+            elif p.ndim >= 2 and p.shape[-2] != self.tsmap.n_rules:
+                p = p[..., None, :]  # same poles for every rule
+            K = augmented_gains(coef, p, integral=integral)
+        else:
+            K = np.asarray(gains, dtype=float)
+            if K.shape[-2:] != (self.tsmap.n_rules, n):
+                raise ValueError(f"gains must end with ({self.tsmap.n_rules}, {n}), got {K.shape}")
+        if not np.all(np.isfinite(K)):
+            raise ValueError("gains must be finite")
+        self.K = np.broadcast_to(K, (*K.shape[:-3], self.n_joints, self.tsmap.n_rules, n))
+        self.ff_state: str = ff_state
+        self.ff_scale = np.asarray(ff_scale, dtype=float)
+        self.deadzone = np.asarray(deadzone, dtype=float)
+        self.coulomb = np.asarray(coulomb, dtype=float)
+        if np.any(self.deadzone < 0) or np.any(self.deadzone >= pwm_limit):
+            raise ValueError(f"deadzone compensation must be in [0, {pwm_limit}) counts")
+        self.deadzone_width = float(deadzone_width)
+        self.coulomb_velocity = float(coulomb_velocity)
+        self.pwm_limit = float(pwm_limit)
+        self.reference = reference
+        self.joint = None if joint is None else np.asarray(joint, dtype=int)
+        self.reset()
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self) -> None:
+        """Forget the past: ``θ(k−1) = θ(k)``, ``r(k−1) = r(k)``, ``u(k−1) = 0``, ``z = 0``."""
+        self._th1: NDArray[np.float64] | None = None
+        self._r1: NDArray[np.float64] | None = None
+        self._u1: NDArray[np.float64] | None = None
+        self._z: NDArray[np.float64] | None = None
+        self.fallback = 0  # ticks x joints x twins where the TS map was not invertible
+        self.ticks = 0
+
+    def _preview(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        if self.reference is None:
+            return None
+        h = self.Ts
+        q = rad_to_deg(np.asarray(self.reference.joint(np.array([t - h, t + h])), dtype=float))
+        if self.joint is not None:
+            q = q[:, self.joint]
+        return q[1], (q[1] - q[0]) / (2 * h)  # r(k+1) (deg), r'(k) (deg/s)
+
+    def compute(
+        self, t: float, measurement: NDArray[np.float64], reference: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """PWM counts, shape of ``measurement``: ``(n_joints,)`` or ``(nsim, n_joints)``.
+
+        Parameters
+        ----------
+        t : float
+            Tick time (s).
+        measurement : ndarray, shape (..., n_joints)
+            Measured angles (rad).
+        reference : ndarray, shape (n_joints,) or (..., n_joints)
+            Reference angles (rad).
+        """
+        th = rad_to_deg(np.asarray(measurement, dtype=float))
+        if th.shape[-1] != self.n_joints:
+            raise ValueError(f"measurement must end with {self.n_joints} joints, got {th.shape}")
+        r = np.broadcast_to(rad_to_deg(np.asarray(reference, dtype=float)), th.shape)
+        th1 = th if self._th1 is None else self._th1
+        r1 = r if self._r1 is None else self._r1
+        u1 = np.zeros_like(th) if self._u1 is None else self._u1
+        z = np.zeros_like(th) if self._z is None else self._z
+        pv = self._preview(t)
+        if pv is None:
+            rn, rdot = 2.0 * r - r1, (r - r1) / self.Ts
+        else:
+            rn, rdot = np.broadcast_to(pv[0], th.shape), np.broadcast_to(pv[1], th.shape)
+        # 1. feed-forward
+        if self.ff_state == "none":
+            uff = np.zeros_like(th)
+        else:
+            s, s1 = (r, r1) if self.ff_state == "reference" else (th, th1)
+            inv = invert_input(self.tsmap, s, s1, rn, u_hint=u1,
+                               lower=-self.pwm_limit, upper=self.pwm_limit)  # fmt: skip
+            uff = inv.u
+            self.fallback += int(np.count_nonzero(~inv.invertible))
+        # 2. PDC feedback on [e, e1, z]
+        e, e1 = th - r, th1 - r1
+        h = self.tsmap.firing(th, th1, u1)  # (..., nj, r)
+        Kf = np.broadcast_to(self.K, (*h.shape, self.K.shape[-1]))
+        if self.blend == "pdc":
+            Kb = np.einsum("...r,...rn->...n", h, Kf)
+        else:  # blend the rules' input actions b_j K_j, divide by the blended input gain
+            b = self.tsmap.coef[..., 2]
+            bbar = np.sum(h * b, -1)
+            bbar = np.where(np.abs(bbar) < self.b_min, np.where(bbar < 0, -1.0, 1.0) * self.b_min,
+                            bbar)  # fmt: skip
+            Kb = np.einsum("...r,...rn->...n", h * b, Kf) / bbar[..., None]
+        v = -(Kb[..., 0] * e + Kb[..., 1] * e1)
+        if self.integral:
+            v = v - Kb[..., 2] * z
+        u = uff * self.ff_scale + v
+        # 3. compensations
+        d = self.deadzone
+        u = u * (1.0 - d / self.pwm_limit) + d * np.clip(u / self.deadzone_width, -1.0, 1.0)
+        u = u + self.coulomb * np.tanh(rdot / self.coulomb_velocity)
+        u_sat = np.clip(u, -self.pwm_limit, self.pwm_limit)
+        if self.integral:  # conditional integration: freeze where saturated and e pushes further
+            # v = -k3 z ...: integrating e moves u by -k3 e; freeze if that deepens saturation
+            push = -Kb[..., 2] * e
+            frozen = (u != u_sat) & (np.sign(push) == np.sign(u))
+            self._z = np.where(frozen, z, z + e)
+        self._th1, self._r1, self._u1 = th.copy(), np.array(r), u_sat.copy()
+        self.ticks += 1
+        return u_sat
+
+
+# ---------------------------------------------------------------------------- shipped tuning
+def load_tuned_pdc(path: str | Path | None = None) -> dict[str, Any]:
+    """The tuned PDC parameters (JSON written by ``rehabtwin tune coupled``).
+
+    Parameters
+    ----------
+    path : path, optional
+        Default the shipped ``controllers/data/tuned_pdc.json``.
+    """
+    if path is None:
+        text = resources.files("controllers").joinpath(TUNED_PDC_FILE).read_text(encoding="utf-8")
+    else:
+        text = Path(path).read_text(encoding="utf-8")
+    data = json.loads(text)
+    if data.get("format") != "rehabtwin.tuned_pdc/1":
+        raise ValueError(f"not a tuned-PDC file (format {data.get('format')!r})")
+    return data
+
+
+def tuned_pdc(
+    *,
+    Ts: float,
+    reference: _Preview | None = None,
+    joint_names: Sequence[str] = ("q1", "q12"),
+    model: TSModel | None = None,
+    path: str | Path | None = None,
+    **overrides: Any,
+) -> TrackingPDC:
+    """The tracking PDC with the parameters tuned on the coupled twin (shipped data).
+
+    Parameters
+    ----------
+    Ts : float
+        Control period (s); must equal the period the data was tuned at.
+    reference : object, optional
+        Preview reference (rad).
+    joint_names : sequence of str
+        Joints to control (``("q1", "q12")``, or one of them).
+    model : TSModel, optional
+        Default the article's TS model.
+    path : path, optional
+        Another tuned-PDC JSON file.
+    **overrides
+        Constructor arguments that replace the shipped ones.
+    """
+    data = load_tuned_pdc(path)
+    if abs(float(data["Ts"]) - Ts) > 1e-9 * Ts:
+        raise ValueError(
+            f"the tuned PDC was tuned at Ts = {data['Ts']} s, not {Ts} s; re-run "
+            f"`{data.get('command', 'rehabtwin tune coupled')}` at this period"
+        )
+    params = data["params"]
+    names = list(data["joint_names"])
+    try:
+        cols = [names.index(j) for j in joint_names]
+    except ValueError:
+        raise ValueError(f"tuned PDC covers joints {names}, asked for {list(joint_names)}") from None
+
+    def per_joint(key: str) -> NDArray[np.float64]:
+        return np.asarray(params[key], dtype=float)[cols]
+
+    kwargs: dict[str, Any] = dict(
+        poles=per_joint("poles"), n_joints=len(cols), Ts=Ts, reference=reference,
+        integral=bool(params["integral"]), ff_state=params["ff_state"],
+        ff_scale=per_joint("ff_scale"), deadzone=per_joint("deadzone"),
+        coulomb=per_joint("coulomb"), deadzone_width=float(params["deadzone_width"]),
+        coulomb_velocity=float(params["coulomb_velocity"]),
+    )  # fmt: skip
+    if reference is not None and tuple(getattr(reference, "joint_names", ())) != tuple(joint_names):
+        ref_names = list(getattr(reference, "joint_names", ()))
+        kwargs["joint"] = [ref_names.index(j) for j in joint_names]
+    kwargs.update(overrides)
+    m = TSModel.article() if model is None else model
+    return TrackingPDC(m, **kwargs)
