@@ -15,8 +15,10 @@ from twin.plant import MujocoPlant
 from twin.units import rad_s_to_rpm
 
 
-def _bench(friction: bool, *, locked: bool = False) -> MujocoPlant:
+def _bench(friction: bool, *, locked: bool = False, thermal: bool = True) -> MujocoPlant:
     cfg = TwinConfig(friction=FrictionConfig(enabled=friction), driver=DriverConfig(deadzone=0))
+    if not thermal:  # constant winding resistance (the closed forms' R)
+        cfg.motor.thermal_resistance = 0.0
     plant = MujocoPlant.from_scene("bench", config=cfg)
     if locked:  # stall: pin the output shaft with a tight joint limit
         spec = mujoco.MjSpec.from_file(str(scene_path("bench")))
@@ -34,39 +36,81 @@ def _no_load_speed(plant: MujocoPlant) -> float:
     return float(plant.data.qvel[0])
 
 
-def test_no_load_speed_at_24v_without_friction_is_120_rpm_within_5_percent():
-    rpm = rad_s_to_rpm(_no_load_speed(_bench(False)))
-    assert rpm == pytest.approx(C.NO_LOAD_SPEED_RPM, rel=0.05)
+# Ratings [A] §3.1, written here independently of twin.constants
+RATED_RPM, RATED_STALL_NM, RATED_STALL_A, SUPPLY_V = 120.0, 20.0, 10.4, 24.0
 
 
-def test_stall_torque_at_24v_without_friction_is_20_nm_within_5_percent():
-    plant = _bench(False, locked=True)
+def test_no_load_output_speed_at_24v_with_gearbox_friction_is_the_rated_120_rpm():
+    """A gearmotor's no-load rating is measured through its gearbox: friction on, +-2 %."""
+    rpm = rad_s_to_rpm(_no_load_speed(_bench(True)))
+    assert rpm == pytest.approx(RATED_RPM, rel=0.02)
+
+
+def test_no_load_speed_matches_the_closed_form_with_and_without_friction():
+    """K i = tau_c + b w and V = R i + K w, so w = (K V / R - tau_c) / (K^2 / R + b)."""
+    mc = TwinConfig().motor
+    K, R = mc.motor_constant * mc.gear_ratio, mc.resistance
+    fc = TwinConfig().friction
+    with_friction = (K * SUPPLY_V / R - fc.coulomb) / (K * K / R + fc.viscous)
+    assert _no_load_speed(_bench(True)) == pytest.approx(with_friction, rel=2e-3)
+    # friction off: the ideal motor, w = V / K (faster than the rating by the friction's share)
+    assert _no_load_speed(_bench(False)) == pytest.approx(SUPPLY_V / K, rel=2e-3)
+    assert SUPPLY_V / K > with_friction
+
+
+def _stall(friction: bool) -> tuple[MujocoPlant, float, float]:
+    plant = _bench(friction, locked=True, thermal=False)
     plant.data.ctrl[0] = 24.0
     mujoco.mj_step(plant.model, plant.data, 400)  # 0.2 s >> L/R
     mujoco.mj_forward(plant.model, plant.data)
-    torque = float(plant.data.qfrc_actuator[0])
-    assert torque == pytest.approx(C.STALL_TORQUE, rel=0.05)
-    assert plant.motor_state()["current"][0] == pytest.approx(C.I_STALL, rel=0.05)
+    return plant, float(plant.data.qfrc_actuator[0]), float(plant.motor_state()["current"][0])
 
 
-def test_friction_reduces_no_load_speed_as_the_closed_form_says():
-    """K i = tau_c + b w and V = R i + K w, so w = (K V / R - tau_c) / (K^2 / R + b)."""
-    w = _no_load_speed(_bench(True))
-    K, R = C.K_OUTPUT, C.RESISTANCE
-    expected = (K * C.V_NOMINAL / R - C.FRICTION_COULOMB) / (K * K / R + C.FRICTION_VISCOUS)
-    assert w == pytest.approx(expected, rel=2e-3)
-    # the reduction the README states (~6 %)
-    assert 1 - w / C.NO_LOAD_SPEED == pytest.approx(0.06, abs=0.01)
+def test_stall_torque_and_current_at_24v_within_5_percent_of_the_ratings():
+    plant, torque, current = _stall(False)
+    assert torque == pytest.approx(RATED_STALL_NM, rel=0.05)
+    assert current == pytest.approx(RATED_STALL_A, rel=0.05)
+    # closed forms of the stall point: i = V / R, tau = K V / R
+    mc = plant.config.motor
+    assert current == pytest.approx(SUPPLY_V / mc.resistance, rel=2e-3)
+    assert torque == pytest.approx(mc.output_constant * SUPPLY_V / mc.resistance, rel=2e-3)
+
+
+def test_locked_output_with_friction_loses_the_breakaway_torque():
+    """LuGre at a locked output: the bristles hold up to the static torque: K V / R - tau_s."""
+    plant, torque, current = _stall(True)
+    mc, fc = plant.config.motor, plant.config.friction
+    assert current == pytest.approx(SUPPLY_V / mc.resistance, rel=2e-3)
+    expected = mc.output_constant * SUPPLY_V / mc.resistance - fc.static
+    assert torque == pytest.approx(expected, rel=5e-3)
+
+
+def test_no_load_current_is_the_friction_torque_over_k():
+    plant = _bench(True)
+    _no_load_speed(plant)
+    mc, fc = plant.config.motor, plant.config.friction
+    w = float(plant.data.qvel[0])
+    expected = (fc.coulomb + fc.viscous * w) / mc.output_constant
+    assert plant.motor_state()["current"][0] == pytest.approx(expected, rel=5e-3)
+    assert expected == pytest.approx(C.NO_LOAD_CURRENT, rel=5e-3)
 
 
 def test_winding_heats_at_stall_as_i2r_over_capacitance():
+    """dT/dt = V^2 / (R0 (1 + a T) C) - T / tau at stall (i = V / R(T)), integrated by scipy."""
+    from scipy.integrate import solve_ivp
+
     plant = _bench(False, locked=True)
     plant.data.ctrl[0] = 24.0
     mujoco.mj_step(plant.model, plant.data, 2000)  # 1 s << thermal time constant
     rise = plant.motor_state()["temperature"][0] - C.AMBIENT_TEMPERATURE
     capacitance = C.THERMAL_TIMECONST / C.THERMAL_RESISTANCE
-    # P = i^2 R with R growing by tempcoef; first-order estimate over 1 s (within 3 %)
-    assert rise == pytest.approx(C.I_STALL**2 * C.RESISTANCE * 1.0 / capacitance, rel=0.03)
+    r0, alpha = C.RESISTANCE, C.COPPER_TEMPCOEF
+
+    def rhs(_t, T):
+        return [SUPPLY_V**2 / (r0 * (1 + alpha * T[0])) / capacitance - T[0] / C.THERMAL_TIMECONST]
+
+    expected = solve_ivp(rhs, (0.0, 1.0), [0.0], rtol=1e-10, atol=1e-12).y[0, -1]
+    assert rise == pytest.approx(expected, rel=0.01)
 
 
 def test_driver_deadzone_and_saturation():

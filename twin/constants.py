@@ -10,8 +10,9 @@ Sources
     (``rehabtwin identify calibrate``) refits the motor, driver and friction assumptions.
 
 Interpretation of the ratings [A]: "24 V DC, 10.4 A, 120 rpm, gearbox rated to deliver 20 N·m" is
-read as a linear DC-motor characteristic at the gearbox output: 120 rpm is the no-load speed and
-20 N·m with 10.4 A the stall point at 24 V.
+read as a linear DC-motor characteristic at the gearbox output: 120 rpm is the no-load speed
+measured through the gearbox (its friction included) and 20 N·m with 10.4 A the stall point at
+24 V (see "derived electrical" for how the three are met).
 """
 
 from __future__ import annotations
@@ -31,16 +32,66 @@ STALL_TORQUE: float = 20.0
 #: No-load output speed (rad/s).
 NO_LOAD_SPEED: float = NO_LOAD_SPEED_RPM * 2.0 * math.pi / 60.0
 
+# --------------------------------------------------------------------------- gearbox friction [S]
+# Gearbox friction at the OUTPUT shaft [S] (LuGre; converted to the motor side in twin.config).
+#: Coulomb friction torque (N·m): 3 % of the stall torque, a typical spur/planetary gearbox loss.
+FRICTION_COULOMB: float = 0.6
+#: Static (breakaway) friction torque (N·m).
+FRICTION_STATIC: float = 0.8
+#: Stribeck velocity (rad/s).
+FRICTION_STRIBECK: float = 0.1
+#: Viscous friction (N·m·s/rad).
+FRICTION_VISCOUS: float = 0.05
+#: LuGre bristle stiffness (N·m/rad) and damping (N·m·s/rad).
+FRICTION_BRISTLE_STIFFNESS: float = 2.0e3
+FRICTION_BRISTLE_DAMPING: float = 5.0
+
 # --------------------------------------------------------------------------- derived electrical
-#: Terminal resistance (ohm) = V / I_stall.
-RESISTANCE: float = V_NOMINAL / I_STALL
-#: Output-side torque constant from the stall point (N·m/A) = tau_stall / I_stall.
-KT_OUTPUT_FROM_STALL: float = STALL_TORQUE / I_STALL
-#: Output-side back-EMF constant from the no-load point (V·s/rad) = V / omega_nl.
-KE_OUTPUT_FROM_NO_LOAD: float = V_NOMINAL / NO_LOAD_SPEED
-#: Output-side motor constant used by the twin (N·m/A = V·s/rad): the geometric mean of the two,
-#: so that Kt = Ke (energy-consistent motor); both ratings are then met within 0.4 %.
-K_OUTPUT: float = math.sqrt(KT_OUTPUT_FROM_STALL * KE_OUTPUT_FROM_NO_LOAD)
+# A gearmotor's ratings are measured at the gearbox OUTPUT, through its friction: the 120 rpm
+# no-load speed is the speed at which the motor torque K i equals the gearbox friction
+# tau_c + b w, and the stall point (w = 0, no friction torque transmitted) gives tau = K V / R,
+# i = V / R.  With Kt = Ke = K (energy-consistent motor) the three ratings over-determine K and
+# R: a friction-free reading (K from the stall point) reaches only 112 rpm, and R = V / I_stall
+# with the no-load speed met exactly leaves the stall torque 7.3 % low.  The twin splits the
+# misfit evenly: stall torque 20 (1 - x), stall current 10.4 (1 + x), with x fixed by
+#     w_nl = (K V / R - tau_c) / (K^2 / R + b)   (steady state of V = R i + K w, K i = tau_c + b w)
+# at the rated w_nl (x = 3.6 %: 19.27 N·m, 10.78 A, 120.0 rpm with friction).
+
+
+def _rating_split(
+    v: float, w: float, tau_stall: float, i_stall: float, tc: float, b: float
+) -> float:
+    """Relative misfit ``x`` (tau = tau_stall (1 - x), i = i_stall (1 + x)) meeting ``w`` exactly.
+
+    Bisection of ``(tau - tc) i v - w tau**2 - b w i v = 0`` on ``x`` in [0, 0.5] (monotone).
+    """
+
+    def g(x: float) -> float:
+        tau, i = tau_stall * (1.0 - x), i_stall * (1.0 + x)
+        return (tau - tc) * i * v - w * tau * tau - b * w * i * v
+
+    lo, hi = 0.0, 0.5
+    if g(lo) >= 0.0:  # the ratings are consistent with less friction: no misfit needed
+        return 0.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if g(mid) < 0.0 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+#: Relative misfit of the stall point (torque low, current high) that the friction forces.
+RATING_MISFIT: float = _rating_split(
+    V_NOMINAL, NO_LOAD_SPEED, STALL_TORQUE, I_STALL, FRICTION_COULOMB, FRICTION_VISCOUS
+)
+#: Stall torque (N·m) and current (A) of the twin's motor at 24 V (within 5 % of the ratings).
+TWIN_STALL_TORQUE: float = STALL_TORQUE * (1.0 - RATING_MISFIT)
+TWIN_STALL_CURRENT: float = I_STALL * (1.0 + RATING_MISFIT)
+#: Terminal resistance (ohm) = V / i_stall.
+RESISTANCE: float = V_NOMINAL / TWIN_STALL_CURRENT
+#: Output-side motor constant Kt = Ke (N·m/A = V·s/rad) = tau_stall / i_stall.
+K_OUTPUT: float = TWIN_STALL_TORQUE / TWIN_STALL_CURRENT
+#: Current at the 24 V no-load point (A): the gearbox friction torque over K.
+NO_LOAD_CURRENT: float = (FRICTION_COULOMB + FRICTION_VISCOUS * NO_LOAD_SPEED) / K_OUTPUT
 
 # --------------------------------------------------------------------------- assumptions [S]
 #: Gearbox reduction ratio [S]: a 3600 rpm, 24 V, ~250 W brushed motor behind a 30:1 gearbox gives
@@ -61,19 +112,6 @@ COPPER_TEMPCOEF: float = 0.00393
 #: Reference temperature of RESISTANCE and ambient temperature (°C) [S].
 REFERENCE_TEMPERATURE: float = 25.0
 AMBIENT_TEMPERATURE: float = 25.0
-
-# Gearbox friction at the OUTPUT shaft [S] (LuGre; converted to the motor side in twin.config).
-#: Coulomb friction torque (N·m): 3 % of the stall torque, a typical spur/planetary gearbox loss.
-FRICTION_COULOMB: float = 0.6
-#: Static (breakaway) friction torque (N·m).
-FRICTION_STATIC: float = 0.8
-#: Stribeck velocity (rad/s).
-FRICTION_STRIBECK: float = 0.1
-#: Viscous friction (N·m·s/rad).
-FRICTION_VISCOUS: float = 0.05
-#: LuGre bristle stiffness (N·m/rad) and damping (N·m·s/rad).
-FRICTION_BRISTLE_STIFFNESS: float = 2.0e3
-FRICTION_BRISTLE_DAMPING: float = 5.0
 
 # Driver [S].
 #: PWM dead zone (counts): below it the H-bridge does not switch the motor on.

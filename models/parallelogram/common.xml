@@ -21,10 +21,10 @@
       </default>
       <default class="motor">
         <!-- 24 V geared DC motor, parameters on the motor shaft (gear 30):
-             R = 24 V / 10.4 A, K = sqrt(Kt Ke) from the 20 N.m stall and 120 rpm no-load ratings / 30,
+             R and K (/ 30) from twin/constants.py: 120 rpm no-load WITH gearbox friction, stall 19.27 N.m / 10.78 A,
              armature = rotor inertia, damping = gearbox viscous friction / 30^2,
              LuGre = gearbox Coulomb/static friction / 30 (stiffness, damping / 30^2, Stribeck x 30). -->
-        <dcmotor gear="30" resistance="2.307692307692" motorconst="0.06388189083547 0.06388189083547"
+        <dcmotor gear="30" resistance="2.226728810843" motorconst="0.05960459205537 0.05960459205537"
                  inductance="0.0006 0" thermal="2.5 0 60 0.00393 25 25"
                  lugre="2.222222222222 0.005555555556 0.02 0.02666666666667 3"
                  armature="5e-05" damping="5.555555555556e-05" ctrlrange="-24 24"/>
