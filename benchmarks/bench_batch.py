@@ -12,9 +12,9 @@ import os
 import statistics
 import time
 
+from controllers.pid import JointPID
 from twin.batch import BatchedPlant
 from twin.config import PayloadConfig, TwinConfig
-from twin.control_utils import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.references import EllipseReference

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from twin.control_utils import JointPID
+from controllers.pid import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.references import EllipseReference

@@ -24,8 +24,8 @@ from pathlib import Path
 import msgspec
 import zstandard
 
+from controllers.pid import JointPID
 from experiments.cmd_view import CHROMIUM, headless_chromium
-from twin.control_utils import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.references import EllipseReference

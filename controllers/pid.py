@@ -1,4 +1,20 @@
-"""Baseline: a discrete PID per joint with anti-windup, tuned by pole placement on the motor model.
+"""PID controllers: the strong baseline ``pid`` (:class:`PID`), the model-tuned :class:`DiscretePID`
+and the twin's simple :class:`JointPID`.
+
+One name, one controller: ``pid`` in every registry and table is :class:`PID` with the gains
+tuned on the coupled-twin scenario set (:func:`tuned_pid`, ``controllers/data/tuned_pid.json``).
+
+The strong baseline (:class:`PID`), per joint, tick ``k``, error ``e = r − y`` (rad), reference
+velocity ``ṙ`` (rad/s, central difference of the preview reference):
+
+    u_ff = kv ṙ + kc tanh(ṙ / v_c)                        velocity and Coulomb feed-forward
+    D(k) = (Tf D(k−1) − kd (y(k) − y(k−1))) / (Tf + Ts)    filtered measurement derivative
+    v = kp e + I + D + u_ff,  dead-zone inverse,  u = clip(v, ±u_max)
+    I ← I + Ts (ki e + kaw (u − v))                        back-calculation anti-windup
+
+Gains broadcast over a leading twin axis (a GWO pack is scored on a batch of twins).
+
+The model-tuned baseline (:class:`DiscretePID`) below:
 
 Controller (:class:`DiscretePID`), per joint, tick ``k`` (period ``Ts``), error ``e = r − y`` (rad):
 
@@ -33,23 +49,33 @@ For the twin's bench joint at ``Ts`` = 0.05 s that is ω ≈ 12 rad/s (radius �
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Protocol
 
 import control
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from twin.units import PWM_MAX
 
 __all__ = [
+    "PID",
+    "TUNED_PID_FILE",
     "DiscretePID",
+    "JointPID",
     "MotorModel",
     "PIDGains",
     "best_omega",
     "discrete_closed_loop_poles",
+    "load_tuned_pid",
     "motor_model",
     "motor_model_of_plant",
     "tune_pid",
+    "tuned_pid",
 ]
 
 
@@ -329,3 +355,261 @@ def best_omega(model: MotorModel, *, Ts: float, tf_ratio: float = 0.5, n: int = 
         g = tune_pid(model, Ts=Ts, omega=w, tf_ratio=tf_ratio)
         radius.append(float(np.abs(_poles(num, den, g, Ts)).max()))
     return float(grid[int(np.argmin(radius))])
+
+
+# ---------------------------------------------------------------------------- the strong PID
+#: The shipped tuned gains of :class:`PID` (``controllers/data/tuned_pid.json``).
+TUNED_PID_FILE = "data/tuned_pid.json"
+
+
+class _Preview(Protocol):
+    joint_names: tuple[str, ...]
+
+    def joint(self, t: NDArray[np.float64]) -> NDArray[np.float64]: ...
+
+
+class PID:
+    """Discrete PID with anti-windup, velocity feed-forward and Coulomb compensation (module doc).
+
+    Parameters
+    ----------
+    Ts : float
+        Control period (s).
+    kp, ki, kd : array_like
+        Gains in counts/rad, counts/(rad·s), counts·s/rad; broadcast to ``(..., n_joints)``.
+    kv : array_like
+        Velocity feed-forward, counts per rad/s.
+    kc : array_like
+        Coulomb feed-forward amplitude (counts).
+    deadzone : array_like
+        Dead-zone compensation (counts): the inverse of twin.driver's dead zone, blended linearly
+        over ``deadzone_width`` counts around zero.
+    tf : float
+        Derivative filter time constant (s); default ``Ts / 2``.
+    kaw : array_like
+        Back-calculation gain (1/s); default ``ki / kp`` (the integral time's inverse).
+    coulomb_velocity : float
+        Velocity scale of the Coulomb term (rad/s).
+    n_joints : int
+    u_max : float
+        Saturation (counts).
+    reference : object with ``joint(t)`` (rad), optional
+        Preview reference for ``ṙ``; without it ``ṙ = (r(k) − r(k−1)) / Ts``.
+    joint : sequence of int, optional
+        Columns of the preview reference that are this controller's joints.
+    """
+
+    def __init__(
+        self,
+        *,
+        Ts: float,
+        kp: ArrayLike,
+        ki: ArrayLike = 0.0,
+        kd: ArrayLike = 0.0,
+        kv: ArrayLike = 0.0,
+        kc: ArrayLike = 0.0,
+        deadzone: ArrayLike = 0.0,
+        tf: float | None = None,
+        kaw: ArrayLike | None = None,
+        coulomb_velocity: float = 0.03,
+        deadzone_width: float = 1.0,
+        n_joints: int = 2,
+        u_max: float = PWM_MAX,
+        reference: _Preview | None = None,
+        joint: Sequence[int] | None = None,
+    ) -> None:
+        if not (np.isfinite(Ts) and Ts > 0):
+            raise ValueError(f"Ts must be a positive number of seconds, got {Ts}")
+        for name, v in (("coulomb_velocity", coulomb_velocity), ("deadzone_width", deadzone_width),
+                        ("u_max", u_max)):  # fmt: skip
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be positive, got {v}")
+        arrs = {}
+        for name, v in (("kp", kp), ("ki", ki), ("kd", kd), ("kv", kv), ("kc", kc),
+                        ("deadzone", deadzone)):  # fmt: skip
+            a = np.asarray(v, dtype=float)
+            if not np.all(np.isfinite(a)) or np.any(a < 0):
+                raise ValueError(f"PID {name} must be finite and >= 0, got {v}")
+            arrs[name] = a
+        if np.any(arrs["deadzone"] >= u_max):
+            raise ValueError(f"deadzone compensation must be below u_max = {u_max} counts")
+        self.Ts = float(Ts)
+        self.kp, self.ki, self.kd = arrs["kp"], arrs["ki"], arrs["kd"]
+        self.kv, self.kc, self.deadzone = arrs["kv"], arrs["kc"], arrs["deadzone"]
+        self.tf = 0.5 * self.Ts if tf is None else float(tf)
+        if not (np.isfinite(self.tf) and self.tf >= 0):
+            raise ValueError(f"tf must be >= 0 s, got {tf}")
+        if kaw is None:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                self.kaw = np.where(self.kp > 0, self.ki / np.where(self.kp > 0, self.kp, 1), 0.0)
+        else:
+            self.kaw = np.asarray(kaw, dtype=float)
+        self.coulomb_velocity = float(coulomb_velocity)
+        self.deadzone_width = float(deadzone_width)
+        self.n_joints = int(n_joints)
+        self.u_max = float(u_max)
+        self.reference = reference
+        self.joint = None if joint is None else np.asarray(joint, dtype=int)
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero the integrator and the derivative filter; forget the past samples."""
+        self._i: NDArray[np.float64] | float = 0.0
+        self._d: NDArray[np.float64] | float = 0.0
+        self._y1: NDArray[np.float64] | None = None
+        self._r1: NDArray[np.float64] | None = None
+
+    def compute(
+        self, t: float, measurement: NDArray[np.float64], reference: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """PWM counts, shape of ``measurement`` ``(..., n_joints)``; angles in rad."""
+        y = np.asarray(measurement, dtype=float)
+        if y.shape[-1] != self.n_joints:
+            raise ValueError(f"measurement must end with {self.n_joints} joints, got {y.shape}")
+        r = np.broadcast_to(np.asarray(reference, dtype=float), y.shape)
+        if self.reference is not None:
+            h = self.Ts
+            q = np.asarray(self.reference.joint(np.array([t - h, t + h])), dtype=float)
+            if self.joint is not None:
+                q = q[:, self.joint]
+            rdot = np.broadcast_to((q[1] - q[0]) / (2 * h), y.shape)
+        else:
+            rdot = np.zeros_like(y) if self._r1 is None else (r - self._r1) / self.Ts
+        e = r - y
+        dy = np.zeros_like(y) if self._y1 is None else y - self._y1
+        self._y1, self._r1 = y.copy(), np.array(r)
+        self._d = (self.tf * self._d - self.kd * dy) / (self.tf + self.Ts)
+        v = self.kp * e + self._i + self._d
+        v = v + self.kv * rdot + self.kc * np.tanh(rdot / self.coulomb_velocity)
+        d = self.deadzone
+        v = v * (1.0 - d / self.u_max) + d * np.clip(v / self.deadzone_width, -1.0, 1.0)
+        u = np.clip(v, -self.u_max, self.u_max)
+        self._i = self._i + self.Ts * (self.ki * e + self.kaw * (u - v))
+        return u
+
+
+def load_tuned_pid(path: str | Path | None = None) -> dict[str, Any]:
+    """The tuned gains of :class:`PID` (JSON written by ``rehabtwin tune coupled``)."""
+    if path is None:
+        text = resources.files("controllers").joinpath(TUNED_PID_FILE).read_text(encoding="utf-8")
+    else:
+        text = Path(path).read_text(encoding="utf-8")
+    data = json.loads(text)
+    if data.get("format") != "rehabtwin.tuned_pid/1":
+        raise ValueError(f"not a tuned-PID file (format {data.get('format')!r})")
+    return data
+
+
+def tuned_pid(
+    *,
+    Ts: float,
+    reference: _Preview | None = None,
+    joint_names: Sequence[str] = ("q1", "q12"),
+    path: str | Path | None = None,
+    **overrides: Any,
+) -> PID:
+    """The strong baseline ``pid``: :class:`PID` with the gains tuned on the coupled twin.
+
+    Parameters
+    ----------
+    Ts : float
+        Control period (s); must equal the period of the shipped tuning.
+    reference : object, optional
+        Preview reference (rad) for the velocity feed-forward.
+    joint_names : sequence of str
+        Joints to control.
+    path : path, optional
+        Another tuned-PID JSON file.
+    **overrides
+        :class:`PID` arguments replacing the shipped ones.
+    """
+    data = load_tuned_pid(path)
+    if abs(float(data["Ts"]) - Ts) > 1e-9 * Ts:
+        raise ValueError(
+            f"the PID was tuned at Ts = {data['Ts']} s, not {Ts} s; re-run "
+            f"`{data.get('command', 'rehabtwin tune coupled')}` at this period"
+        )
+    names = list(data["joint_names"])
+    try:
+        cols = [names.index(j) for j in joint_names]
+    except ValueError:
+        raise ValueError(
+            f"tuned PID covers joints {names}, asked for {list(joint_names)}"
+        ) from None
+    g = data["params"]
+    kwargs: dict[str, Any] = {k: np.asarray(g[k], dtype=float)[cols]
+                              for k in ("kp", "ki", "kd", "kv", "kc", "deadzone")}  # fmt: skip
+    kwargs["coulomb_velocity"] = float(g["coulomb_velocity"])
+    if reference is not None and tuple(getattr(reference, "joint_names", ())) != tuple(joint_names):
+        ref_names = list(getattr(reference, "joint_names", ()))
+        kwargs["joint"] = [ref_names.index(j) for j in joint_names]
+    kwargs.update(overrides)
+    return PID(Ts=Ts, n_joints=len(cols), reference=reference, **kwargs)
+
+
+# ---------------------------------------------------------------------------- the twin's PID
+@dataclass(kw_only=True)
+class JointPID:
+    """Discrete PID per joint, PWM output, with clamping anti-windup.
+
+    ``u = kp e + ki Ts sum(e) + kd (e_k - e_{k-1}) / Ts`` on the angle error ``e`` (rad), then
+    clipped to ``[-u_max, u_max]``; the integrator only accumulates while the output is not pushed
+    further into saturation (conditional integration).
+
+    Not the ``pid`` of the registries (that is :class:`PID`); kept for the twin's own tests and
+    the viewer.  Default gains: the best worst case of a grid (kp in {400, 700, 1000, 1500},
+    ki in {500, 1000, 2000, 4000}, kd in {0, 5, 10}) on three coupled twins (nominal, +2 kg payload,
+    friction off)
+    along the article's ellipse at Ts = 0.05 s, scored by the larger joint RMSE over the second lap
+    (0.52 / 0.70 / 0.34 deg).  The nominal-only optimum (kp 1500, ki 4000, kd 5: 0.54 deg)
+    limit-cycles at 11 deg with the payload, so it was not taken.
+
+    Attributes
+    ----------
+    Ts : float
+        Control period (s).
+    kp : float
+        PWM counts per rad.
+    ki : float
+        PWM counts per (rad·s).
+    kd : float
+        PWM counts per (rad/s).
+    n_joints : int
+    u_max : float
+        Output limit (counts).
+    """
+
+    Ts: float
+    kp: float = 1000.0
+    ki: float = 4000.0
+    kd: float = 10.0
+    n_joints: int = 2
+    u_max: float = float(PWM_MAX)
+    _integral: NDArray[np.float64] = field(init=False, repr=False)
+    _prev: NDArray[np.float64] | None = field(init=False, repr=False, default=None)
+
+    def __post_init__(self) -> None:
+        if not self.Ts > 0:
+            raise ValueError(f"Ts must be > 0 s, got {self.Ts}")
+        self.reset()
+
+    def reset(self) -> None:
+        """Clear the integrator and the derivative memory."""
+        self._integral = np.zeros(self.n_joints)
+        self._prev = None
+
+    def compute(
+        self, t: float, measurement: NDArray[np.float64], reference: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """PWM counts for the angle error ``reference - measurement`` (rad)."""
+        e = np.asarray(reference, dtype=float) - np.asarray(measurement, dtype=float)
+        de = np.zeros_like(e) if self._prev is None else (e - self._prev) / self.Ts
+        self._prev = e
+        trial = self._integral + e * self.Ts
+        u = self.kp * e + self.ki * trial + self.kd * de
+        clipped = np.clip(u, -self.u_max, self.u_max)
+        # conditional integration: keep the new integral only where it does not deepen saturation
+        ok = (u == clipped) | (np.sign(e) != np.sign(u))
+        self._integral = np.where(ok, trial, self._integral)
+        u = self.kp * e + self.ki * self._integral + self.kd * de
+        return np.clip(u, -self.u_max, self.u_max)

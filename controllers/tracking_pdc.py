@@ -268,7 +268,9 @@ class TrackingPDC:
         if gains is None:
             p = np.asarray(poles)
             if p.shape[-1] != n:
-                raise ValueError(f"{n} poles per rule expected (integral={integral}), got {p.shape}")
+                raise ValueError(
+                    f"{n} poles per rule expected (integral={integral}), got {p.shape}"
+                )
             if p.ndim == 1:
                 p = p[None, None, :]
             elif p.ndim >= 2 and p.shape[-2] != self.tsmap.n_rules:
@@ -436,7 +438,9 @@ def tuned_pdc(
     try:
         cols = [names.index(j) for j in joint_names]
     except ValueError:
-        raise ValueError(f"tuned PDC covers joints {names}, asked for {list(joint_names)}") from None
+        raise ValueError(
+            f"tuned PDC covers joints {names}, asked for {list(joint_names)}"
+        ) from None
 
     def per_joint(key: str) -> NDArray[np.float64]:
         return np.asarray(params[key], dtype=float)[cols]

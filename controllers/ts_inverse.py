@@ -188,9 +188,7 @@ def invert_input(
         raise ValueError(f"bracket must be finite with lower < upper, got [{lower}, {upper}]")
     if n_grid < 2:
         raise ValueError(f"n_grid must be >= 2, got {n_grid}")
-    th, th1, y = np.broadcast_arrays(
-        *(np.asarray(x, dtype=float) for x in (theta, theta1, target))
-    )
+    th, th1, y = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (theta, theta1, target)))
     shape = np.broadcast_shapes(th.shape, (tsmap.n_joints,))
     th, th1, y = (np.broadcast_to(x, shape) for x in (th, th1, y))
     hint = np.broadcast_to(np.asarray(u_hint, dtype=float), shape)

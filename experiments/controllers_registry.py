@@ -13,9 +13,9 @@ import numpy as np
 
 from controllers.ackermann import rule_gains
 from controllers.pdc import PDCController, ts_arrays
+from controllers.pid import JointPID
 from identification.reconstruction import load_printed
 from identification.ts_model import TSModel
-from twin.control_utils import JointPID
 from twin.protocols import Controller
 
 #: Pole set behind the article's printed per-joint gain blocks of §4.2 ("the per-joint gains above

@@ -22,10 +22,10 @@ from dataclasses import dataclass
 from importlib import resources
 from typing import Any
 
+import control
 import numpy as np
 from numpy.typing import NDArray
 
-from controllers.ackermann import acker_gain
 from twin.units import PWM_MAX
 
 __all__ = [
@@ -71,12 +71,15 @@ def operator_signs(printed: dict[str, Any] | None = None) -> NDArray[np.float64]
 def ackermann_gains(a1: float, a2: float, b: float, poles: NDArray[np.float64]) -> NDArray:
     """State-feedback gain ``K`` (shape (2,)) placing ``eig(A - B K)`` at ``poles`` (Ackermann).
 
-    :func:`controllers.ackermann.acker_gain` (``control.acker``) on the companion-form local
-    model of one rule.
+    ``control.acker`` (python-control) on the companion-form local model of one rule; called
+    directly so that ``identification`` imports nothing from ``controllers`` (imports point one
+    way: controllers -> identification).  A rule with ``b = 0`` is not controllable and refused.
     """
+    if not (np.isfinite(b) and b != 0.0):
+        raise ValueError(f"rule not controllable: b = {b} (companion form needs b != 0)")
     A = np.array([[a1, a2], [1.0, 0.0]])
     B = np.array([[b], [0.0]])
-    return acker_gain(A, B, np.asarray(poles, dtype=float)).ravel()
+    return np.asarray(control.acker(A, B, np.asarray(poles, dtype=float)), dtype=float).ravel()
 
 
 def block_match_errors(

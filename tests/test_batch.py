@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controllers.pid import JointPID
 from twin.batch import BatchedPlant, split_record
 from twin.config import FrictionConfig, PayloadConfig, TwinConfig
-from twin.control_utils import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.references import EllipseReference

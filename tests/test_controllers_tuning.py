@@ -24,20 +24,29 @@ from experiments.tuning import (
     simulate_on_twin,
 )
 from identification.ts_model import TSModel
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 
-TINY = TuningProtocol(n_e1=60, n_e2=40, settings=((2, 4), (3, 5)))
+TINY = TuningProtocol(e1_duration=60 * TS, e2_duration=40 * TS, settings=((2, 4), (3, 5)))
 
 
 def test_protocol_defaults_state_the_article_protocol() -> None:
     p = TuningProtocol()
-    assert p.Ts == 0.05 and p.n_e1 * p.Ts == pytest.approx(200.0)  # one 0.005 Hz period
+    assert p.Ts == TS and p.n_e1 * p.Ts == pytest.approx(200.0)  # one 0.005 Hz period
     assert p.n_e2 == round(4 * np.pi / p.Ts)  # two laps of the ellipse
+
+
+@pytest.mark.parametrize("Ts", [0.02, 0.05, 0.1])
+def test_horizons_are_seconds_at_any_Ts(Ts: float) -> None:
+    """Another Ts keeps the experiment: one sine period (200 s) and two laps (4 pi s)."""
+    p = TuningProtocol(Ts=Ts)
+    assert p.n_e1 * Ts == pytest.approx(200.0, abs=Ts / 2)
+    assert p.n_e2 * Ts == pytest.approx(4 * np.pi, abs=Ts / 2)
     assert p.settings == ((5, 10), (15, 15), (30, 15), (50, 50), (100, 100))
     assert p.bounds == (0.04, 0.98)
 
 
 @pytest.mark.parametrize(
-    "kw", [dict(Ts=0.0), dict(n_e1=1), dict(bounds=(0.5, 0.2)), dict(bounds=(0.1, 1.0))]
+    "kw", [dict(Ts=0.0), dict(e1_duration=1 * TS), dict(bounds=(0.5, 0.2)), dict(bounds=(0.1, 1.0))]
 )
 def test_bad_protocol_refused(kw: dict) -> None:
     with pytest.raises(ValueError):
@@ -73,14 +82,18 @@ def test_table5_tiny_writes_tables(tmp_path: Path) -> None:
     assert "RMS1_SIMU" in (tmp_path / "table5.md").read_text()
     assert (tmp_path / "table5_convergence.png").stat().st_size > 1000
     saved = json.loads((tmp_path / "table5.json").read_text())
-    assert saved["protocol"]["n_e1"] == 60
+    assert saved["protocol"]["e1_duration"] == pytest.approx(60 * TS)
     # same seed -> same result
     again = run_table5(None, TINY, workers=1)
     assert [r["rms_gwo"] for r in again["rows"]] == [r["rms_gwo"] for r in data["rows"]]
 
 
 def test_table7_tiny_runs_coupled_twin(tmp_path: Path) -> None:
-    data = run_table7(tmp_path, TuningProtocol(n_e1=60, n_e2=20, settings=((1, 3),)), workers=1)
+    data = run_table7(
+        tmp_path,
+        TuningProtocol(e1_duration=60 * TS, e2_duration=20 * TS, settings=((1, 3),)),
+        workers=1,
+    )
     row = data["rows"][0]
     assert np.isfinite(row["rms1_gwo"]) and np.isfinite(row["rms2_gwo"])
     assert np.asarray(row["gains"]).shape == (2, 8, 2)
@@ -88,7 +101,9 @@ def test_table7_tiny_runs_coupled_twin(tmp_path: Path) -> None:
 
 
 def test_article_poles_reproduce_printed_blocks() -> None:
-    data = run_article_poles(None, TuningProtocol(n_e1=20, n_e2=20), workers=1)
+    data = run_article_poles(
+        None, TuningProtocol(e1_duration=20 * TS, e2_duration=20 * TS), workers=1
+    )
     g = data["gains"]
     assert g["table6"]["best_block"] == "sec42_first"
     assert g["table6"]["block_max_abs_diff"]["sec42_first"] < 0.01
@@ -108,7 +123,7 @@ def test_cli_has_tune_commands() -> None:
 
 
 def test_campaign_equals_separate_tables_with_a_pool(tmp_path: Path) -> None:
-    proto = TuningProtocol(n_e1=40, n_e2=20, settings=((2, 3),))
+    proto = TuningProtocol(e1_duration=40 * TS, e2_duration=20 * TS, settings=((2, 3),))
     both = run_campaign(tmp_path, proto, workers=2)
     alone = run_table5(None, proto, workers=1)
     assert both["table5"]["rows"][0]["rms_gwo"] == alone["rows"][0]["rms_gwo"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from twin.control_utils import JointPID
+from controllers.pid import JointPID
 from twin.kinematics import DEFAULT_GEOMETRY, UnreachableError, forward, inverse, jacobian
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant

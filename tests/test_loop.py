@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controllers.pid import JointPID
 from twin.config import ConfigError, TwinConfig
-from twin.control_utils import JointPID, PlaybackController
+from twin.control_utils import PlaybackController
 from twin.loop import TimingError, run_closed_loop, steps_per_tick
 from twin.plant import ModelError, MujocoPlant, SimulationError
 from twin.record import RecordError, RunRecord

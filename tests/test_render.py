@@ -6,7 +6,7 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from twin.control_utils import JointPID
+from controllers.pid import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.record import RunRecord

@@ -14,8 +14,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from controllers.pid import JointPID
 from experiments.cmd_view import CHROMIUM, headless_chromium
-from twin.control_utils import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.references import EllipseReference

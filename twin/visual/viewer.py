@@ -370,7 +370,7 @@ class TwinViewer:
         self.Ts = float(Ts)
         self.controllers: dict[str, ControllerFactory] = dict(controllers or {})
         if not self.controllers:
-            from twin.control_utils import JointPID
+            from controllers.pid import JointPID
 
             self.controllers["pid"] = lambda Ts, plant, reference: JointPID(
                 Ts=Ts, n_joints=len(plant.joint_names)

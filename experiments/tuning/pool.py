@@ -1,0 +1,146 @@
+"""Twin runs of a gain set and the process pool that overlaps them with the GWO work."""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
+from multiprocessing import get_context
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers.pdc import PDCController
+from experiments.tuning.protocol import TuningProtocol
+from identification.ts_model import TSModel
+from identification.ts_plant import TSPlant
+from twin.loop import run_closed_loop
+from twin.metrics import joint_rmse_deg
+from twin.plant import MujocoPlant, SimulationError
+
+
+# ---------------------------------------------------------------------------- twin runs
+def simulate_on_twin(
+    scene: str,
+    gains: NDArray[np.float64],
+    protocol: TuningProtocol,
+    model: TSModel | None = None,
+    *,
+    law: str | None = None,
+) -> dict[str, Any]:
+    """Run the PDC with ``gains`` on a plant and return per-joint RMSE (deg).
+
+    Parameters
+    ----------
+    scene : {"bench", "coupled", "ts"}
+        ``"bench"``: E1 protocol on the single-actuator twin; ``"coupled"``: E2 protocol on the
+        closed-chain twin; ``"ts"``: E1 protocol on :class:`identification.ts_plant.TSPlant`.
+    gains : ndarray, shape (r, 2) or (n_joints, r, 2)
+    protocol : TuningProtocol
+    model : TSModel, optional
+        Default the article's.
+    law : str, optional
+        Override of ``protocol.law``.
+
+    Returns
+    -------
+    dict
+        ``{"rmse_deg": {joint: value}, "failed": str | None, "wall_s": float, ...}``;
+        a run the twin aborts (MuJoCo warning, non-finite state) is reported with NaN RMSE.
+    """
+    model = TSModel.article() if model is None else model
+    law = protocol.law if law is None else law
+    ref, n = protocol.task(scene)
+    plant = TSPlant(model) if scene == "ts" else MujocoPlant.from_scene(scene)
+    ctrl = PDCController(
+        model, gains, n_joints=len(plant.joint_names), law=law,  # type: ignore[arg-type]
+        premise_u=protocol.premise_u,  # type: ignore[arg-type]
+        Ts=protocol.Ts, preview=ref,
+    )  # fmt: skip
+    return {"scene": scene, "law": law} | _measured_run(plant, ctrl, ref, n, protocol.Ts)
+
+
+def _measured_run(plant: Any, ctrl: Any, ref: Any, n: int, Ts: float) -> dict[str, Any]:
+    """``n`` ticks of ``ctrl`` on ``plant``: per-joint RMSE (deg), peak |PWM|, failure, wall time.
+
+    A run the twin aborts (MuJoCo warning, non-finite state) is reported with NaN RMSE and peak.
+    """
+    t0 = time.perf_counter()
+    failed = None
+    try:
+        rec = run_closed_loop(plant, ctrl, ref, duration=n * Ts, Ts=Ts)
+        rmse = joint_rmse_deg(rec)
+        peak = float(np.abs(rec["pwm"]).max())
+    except (SimulationError, FloatingPointError) as exc:
+        failed = str(exc)
+        rmse = {name: float("nan") for name in plant.joint_names}
+        peak = float("nan")
+    return {"rmse_deg": rmse, "peak_pwm": peak, "failed": failed,
+            "wall_s": time.perf_counter() - t0}  # fmt: skip
+
+
+def _twin_job(args: tuple[str, list, dict, str | None]) -> dict[str, Any]:
+    scene, gains, proto, law = args
+    return simulate_on_twin(scene, np.asarray(gains), TuningProtocol.from_dict(proto), law=law)
+
+
+def _payload(job: tuple[str, Any, TuningProtocol, str | None]) -> tuple[str, list, dict, Any]:
+    scene, gains, protocol, law = job
+    return scene, np.asarray(gains).tolist(), asdict(protocol), law
+
+
+class _TwinRunner:
+    """Runs twin jobs in a process pool started at once (``workers > 1``), else inline.
+
+    The pool uses the ``spawn`` start method: numba's worker threads may already run in this
+    process, and forking a threaded process is not safe.  Jobs are submitted as soon as their
+    gains exist, so twin runs overlap the remaining GWO work.
+    """
+
+    def __init__(self, workers: int) -> None:
+        self.pool = (
+            ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+            if workers > 1
+            else None
+        )
+
+    def submit(self, job: tuple[str, Any, TuningProtocol, str | None]):
+        """Start a twin run (:func:`simulate_on_twin` arguments); returns its ``result()``."""
+        return self.call(_twin_job, _payload(job))
+
+    def call(self, fn, payload):
+        """Start ``fn(payload)`` (a picklable module-level function); returns its ``result()``."""
+        if self.pool is None:
+            return lambda: fn(payload)
+        return self.pool.submit(fn, payload).result
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
+
+    def __enter__(self) -> _TwinRunner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _run_twin_jobs(jobs: list[tuple[str, Any, TuningProtocol, str | None]], workers: int):
+    return _run_jobs(_twin_job, [_payload(j) for j in jobs], workers)
+
+
+def _run_jobs(fn, payloads: list, workers: int) -> list:
+    """``[fn(p) for p in payloads]``, in a :class:`_TwinRunner` pool when worth it."""
+    with _TwinRunner(workers if len(payloads) > 1 else 1) as runner:
+        pending = [runner.call(fn, p) for p in payloads]
+        return [p() for p in pending]
+
+
+def _workers(workers: int | None) -> int:
+    if workers is None:
+        return max(1, min(2, os.cpu_count() or 1))
+    if int(workers) != workers or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers}")
+    return int(workers)

@@ -1,0 +1,83 @@
+"""Formatting of the tuning tables: Markdown/CSV/JSON output, convergence plot, protocol text."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from experiments.reports import csv_table, jsonable, markdown_table, save_png
+from experiments.tuning.protocol import TuningProtocol
+from twin.record import atomic_write_text
+
+
+# ---------------------------------------------------------------------------- output
+def _article_row(table: tuple[tuple[float, ...], ...], i: int, n: int) -> tuple[float, ...]:
+    return table[i - 1] if 1 <= i <= len(table) else (float("nan"),) * n
+
+
+def _lyap_text(res: Any) -> str:
+    if res.proven:
+        return "proven"
+    return f"none (max radius G_ij {res.max_pair_radius:.3g})"
+
+
+def _simu(sim: dict[str, Any], joint: str) -> str:
+    if sim.get("failed"):
+        return "twin run failed"
+    return _fmt(sim["rmse_deg"][joint])
+
+
+def _lyap_detail(res: Any) -> dict[str, Any]:
+    return {"proven": res.proven, "status": res.status, "max_pair_radius": res.max_pair_radius}
+
+
+def _fmt(x: float) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{x:.4f}"
+
+
+def _write(out: Path | None, stem: str, header: list[str], rows: list[list], data: dict) -> str:
+    """The table as Markdown; written with its CSV and ``data`` as JSON into ``out`` if given."""
+    md = markdown_table(header, rows)
+    if out is None:
+        return md
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / f"{stem}.md", md)
+    atomic_write_text(out / f"{stem}.csv", csv_table(header, rows))
+    atomic_write_text(out / f"{stem}.json", json.dumps(data, indent=2, default=jsonable))
+    return md
+
+
+def plot_convergence(rows: list[dict[str, Any]], path: Path, *, title: str) -> None:
+    """GWO convergence (best cost per iteration) of every setting, to a PNG, atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for r in rows:
+        h = np.asarray(r["history"], dtype=float)
+        ax.plot(np.arange(1, h.size + 1), h, marker="." if h.size < 20 else None,
+                label=f"test {r['test']}: {r['iterations']} it x {r['agents']} agents")  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("best cost (RMSE, deg)")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    save_png(fig, path, dpi=120)
+    plt.close(fig)
+
+
+def _protocol_text(p: TuningProtocol) -> str:
+    return (
+        f"Protocol: Ts = {p.Ts} s; E1 sinusoid 45 deg / 0.005 Hz, N = {p.n_e1} ticks "
+        f"({p.n_e1 * p.Ts:g} s); E2 ellipse Eq. 40 via IK, N = {p.n_e2} ticks "
+        f"({p.n_e2 * p.Ts:g} s); start at rest on the reference; law = {p.law}, premise "
+        f"u = {p.premise_u}; bounds {list(p.bounds)}; seed of setting i = {p.seed} + i.\n"
+    )
