@@ -3,10 +3,24 @@
 The pack of ``S`` wolves is a ``(S, d)`` array and the cost is vectorised over it: one call of
 ``cost(X)`` evaluates the whole pack (a compiled kernel, a process pool, or a plain loop).
 
-Each iteration ``l = 0 … T−1`` follows the reference implementation:
+Each iteration ``l = 0 … T−1``:
 
-1. evaluate the pack, update the three leaders α, β, δ (the best three positions seen so far —
-   previous leaders compete with the pack, so the best cost never increases);
+1. evaluate the pack, update the three leaders α, β, δ by one of two rules (``leaders=``):
+
+   * ``"elitist"`` (default, this project's rule): the best three of the previous leaders and the
+     current pack together (stable sort, so a previous leader wins ties); a new best demotes the
+     old α to β (and β to δ).  The best cost never increases and β, δ are the 2nd and 3rd best
+     positions seen so far.
+   * ``"reference"``: the rule of the authors' reference code (Mirjalili's ``GWO.m``): the
+     scores start at +inf once, then every wolf of the pack, in order, is compared with the
+     current leaders: ``f < f_α`` → α = wolf; else-if ``f_α < f < f_β`` → β = wolf; else-if
+     ``f_β < f < f_δ`` → δ = wolf (written as three independent ``if`` statements whose
+     conditions exclude each other).  A new α does NOT demote the old α to β: the old α is
+     simply lost, and β, δ only change when a wolf beats them directly.  Leaders persist across
+     iterations (the scores are not reset), so the α cost never increases either, but β and δ
+     may be worse than positions already seen.  Leader positions start at zeros, as in the
+     MATLAB code (they are replaced by the first finite costs).
+
 2. ``a = 2 − 2 l / T`` (linear from 2 towards 0);
 3. for every wolf, every dimension and each leader L ∈ {α, β, δ}:
    ``A = 2 a r₁ − a``, ``C = 2 r₂`` (r₁, r₂ ~ U[0, 1)), ``D = |C·X_L − X|``, ``X_L' = X_L − A·D``;
@@ -25,7 +39,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["GWOResult", "grey_wolf", "sphere"]
+__all__ = [
+    "LEADER_RULES",
+    "GWOResult",
+    "grey_wolf",
+    "sphere",
+    "update_leaders_elitist",
+    "update_leaders_reference",
+]
+
+#: Leader update rules of :func:`grey_wolf`.
+LEADER_RULES: tuple[str, ...] = ("elitist", "reference")
 
 CostFn = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
@@ -67,6 +91,38 @@ def sphere(X: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.einsum("ij,ij->i", X, X)
 
 
+def update_leaders_elitist(
+    lead_x: NDArray[np.float64], lead_f: NDArray[np.float64], X: NDArray[np.float64], f: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """This project's rule: the best three of (previous leaders ∪ pack), old ones first on ties.
+
+    ``lead_x`` may have 0 rows (first iteration).  Returns ``(leaders (3, d), costs (3,))``.
+    """
+    pool_x = np.vstack([lead_x, X])
+    pool_f = np.concatenate([np.asarray(lead_f, dtype=float), np.asarray(f, dtype=float)])
+    order = np.argsort(pool_f, kind="stable")[:3]
+    return pool_x[order].copy(), pool_f[order].copy()
+
+
+def update_leaders_reference(
+    lead_x: NDArray[np.float64], lead_f: NDArray[np.float64], X: NDArray[np.float64], f: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The authors' reference-code rule (``GWO.m``): wolves in order, no demotion (module doc).
+
+    ``lead_x`` (3, d) and ``lead_f`` (3,) are α, β, δ (start: zeros and +inf).
+    """
+    lx = np.array(lead_x, dtype=float, copy=True)
+    lf = np.array(lead_f, dtype=float, copy=True)
+    for x, fi in zip(X, np.asarray(f, dtype=float), strict=True):
+        if fi < lf[0]:
+            lf[0], lx[0] = fi, x
+        if lf[0] < fi < lf[1]:
+            lf[1], lx[1] = fi, x
+        if lf[0] < fi and lf[1] < fi < lf[2]:
+            lf[2], lx[2] = fi, x
+    return lx, lf
+
+
 def _bounds(lower: ArrayLike, upper: ArrayLike, dim: int) -> tuple[np.ndarray, np.ndarray]:
     lo = np.broadcast_to(np.asarray(lower, dtype=float), (dim,)).copy()
     hi = np.broadcast_to(np.asarray(upper, dtype=float), (dim,)).copy()
@@ -88,6 +144,7 @@ def grey_wolf(
     seed: int,
     progress: bool = False,
     desc: str = "GWO",
+    leaders: str = "elitist",
 ) -> GWOResult:
     """Minimise ``cost`` over a box with the classical Grey Wolf Optimizer.
 
@@ -110,6 +167,9 @@ def grey_wolf(
         Show a tqdm progress bar.
     desc : str
         Label of the progress bar.
+    leaders : {"elitist", "reference"}
+        Leader update rule (module docstring): this project's elitist best-three, or the
+        authors' reference code.
 
     Returns
     -------
@@ -121,13 +181,19 @@ def grey_wolf(
         raise ValueError(f"n_agents must be an integer >= 3 (alpha, beta, delta), got {n_agents!r}")
     if int(n_iter) != n_iter or n_iter < 1:
         raise ValueError(f"n_iter must be a positive integer, got {n_iter!r}")
+    if leaders not in LEADER_RULES:
+        raise ValueError(f"unknown leaders rule {leaders!r}; valid: {LEADER_RULES}")
     dim, n_agents, n_iter = int(dim), int(n_agents), int(n_iter)
     lo, hi = _bounds(lower, upper, dim)
     rng = np.random.default_rng(seed)
     X = lo + (hi - lo) * rng.random((n_agents, dim))
 
-    lead_x = np.empty((0, dim))
-    lead_f = np.empty(0)
+    if leaders == "elitist":
+        lead_x = np.empty((0, dim))
+        lead_f = np.empty(0)
+    else:
+        lead_x = np.zeros((3, dim))
+        lead_f = np.full(3, np.inf)
     history = np.empty(n_iter)
     a_hist = np.empty(n_iter)
 
@@ -142,12 +208,10 @@ def grey_wolf(
             if f.shape != (n_agents,):
                 raise ValueError(f"cost returned shape {f.shape}, expected ({n_agents},)")
             f = np.where(np.isfinite(f), f, np.inf)
-            # leaders: best three of (previous leaders U current pack); stable sort keeps the
-            # previous leader on ties
-            pool_x = np.vstack([lead_x, X])
-            pool_f = np.concatenate([lead_f, f])
-            order = np.argsort(pool_f, kind="stable")[:3]
-            lead_x, lead_f = pool_x[order].copy(), pool_f[order].copy()
+            if leaders == "elitist":
+                lead_x, lead_f = update_leaders_elitist(lead_x, lead_f, X, f)
+            else:
+                lead_x, lead_f = update_leaders_reference(lead_x, lead_f, X, f)
             history[it] = lead_f[0]
 
             a = 2.0 - it * (2.0 / n_iter)

@@ -97,3 +97,67 @@ def test_bad_arguments_are_refused(kw: dict, match: str) -> None:
 def test_cost_with_wrong_shape_is_refused() -> None:
     with pytest.raises(ValueError, match="cost returned shape"):
         grey_wolf(lambda X: np.zeros(2), dim=2, lower=-1, upper=1, n_agents=5, n_iter=3, seed=0)
+
+
+# ---------------------------------------------------------------------------- leader rules
+def test_elitist_rule_demotes_the_old_alpha() -> None:
+    """Hand-worked: leaders (1.0, 2.0, 3.0), pack costs (0.5, 0.8) -> (0.5, 0.8, 1.0)."""
+    from controllers.gwo import update_leaders_elitist
+
+    lx = np.array([[1.0], [2.0], [3.0]])
+    X = np.array([[10.0], [20.0]])
+    x, f = update_leaders_elitist(lx, np.array([1.0, 2.0, 3.0]), X, np.array([0.5, 0.8]))
+    np.testing.assert_array_equal(f, [0.5, 0.8, 1.0])
+    np.testing.assert_array_equal(x[:, 0], [10.0, 20.0, 1.0])
+
+
+def test_reference_rule_loses_the_old_alpha_and_keeps_beta_delta() -> None:
+    """Mirjalili's GWO.m, by hand: leaders (1.0, 2.0, 3.0), pack (0.5, 0.8).
+
+    wolf 0 (0.5): 0.5 < f_alpha -> alpha = wolf 0; not > f_alpha, so beta/delta untouched.
+    wolf 1 (0.8): not < 0.5; 0.5 < 0.8 < 2.0 -> beta = wolf 1; delta: 0.8 > beta(0.8)? no.
+    Result (0.5, 0.8, 3.0): the old alpha (1.0) is not demoted, delta stays 3.0.
+    """
+    from controllers.gwo import update_leaders_reference
+
+    lx = np.array([[1.0], [2.0], [3.0]])
+    X = np.array([[10.0], [20.0]])
+    x, f = update_leaders_reference(lx, np.array([1.0, 2.0, 3.0]), X, np.array([0.5, 0.8]))
+    np.testing.assert_array_equal(f, [0.5, 0.8, 3.0])
+    np.testing.assert_array_equal(x[:, 0], [10.0, 20.0, 3.0])
+
+
+def test_reference_rule_from_scratch_takes_pack_order() -> None:
+    """Start (zeros, +inf): pack (3, 1, 2) -> alpha 1 (wolf 1), beta 3 (wolf 0), delta inf.
+
+    wolf 0 (3): alpha = 3.  wolf 1 (1): alpha = 1 (3 is lost, not demoted).  wolf 2 (2):
+    1 < 2 < inf -> beta = 2.  Delta never set: a wolf must exceed beta (2) to become delta.
+    """
+    from controllers.gwo import update_leaders_reference
+
+    X = np.array([[3.0], [1.0], [2.0]])
+    x, f = update_leaders_reference(np.zeros((3, 1)), np.full(3, np.inf), X, [3.0, 1.0, 2.0])
+    np.testing.assert_array_equal(f, [1.0, 2.0, np.inf])
+    np.testing.assert_array_equal(x[:, 0], [1.0, 2.0, 0.0])
+
+
+@pytest.mark.parametrize("rule", ["elitist", "reference"])
+def test_both_rules_solve_the_sphere_and_keep_alpha_monotone(rule: str) -> None:
+    res = grey_wolf(
+        sphere, dim=10, lower=-100, upper=100, n_agents=20, n_iter=300, seed=3, leaders=rule
+    )
+    assert res.cost < 1e-10
+    assert np.all(np.diff(res.history) <= 0)
+
+
+def test_rules_differ_and_unknown_rule_refused() -> None:
+    kw = dict(dim=5, lower=-5, upper=5, n_agents=6, n_iter=30, seed=0)
+
+    def rastrigin(X: np.ndarray) -> np.ndarray:
+        return np.sum(X**2 - 10 * np.cos(2 * np.pi * X) + 10, axis=1)
+
+    a = grey_wolf(rastrigin, leaders="elitist", **kw)
+    b = grey_wolf(rastrigin, leaders="reference", **kw)
+    assert not np.array_equal(a.history, b.history)
+    with pytest.raises(ValueError, match="leaders"):
+        grey_wolf(sphere, leaders="best", **kw)
