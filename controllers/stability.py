@@ -39,11 +39,17 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "LyapunovResult",
+    "PairObstruction",
+    "blended_closed_loop",
     "closed_loop_matrices",
     "common_lyapunov",
+    "linearised_closed_loop",
+    "lti_certificate",
     "lyapunov_decay_rate",
+    "no_common_lyapunov_pairs",
     "pair_eigenvalues",
     "pdc_synthesis",
+    "symmetrised_det_range",
 ]
 
 
@@ -351,3 +357,207 @@ def pdc_synthesis(
     if not common_lyapunov(A, B, K).proven:
         return status + " (re-check failed)", None
     return status, K
+
+
+# ---------------------------------------------------------------------------- exact statements
+@dataclass(frozen=True, kw_only=True)
+class PairObstruction:
+    """A pair of rules for which NO common quadratic Lyapunov function exists.
+
+    Attributes
+    ----------
+    i, j : int
+        Rule indices (0-based; the article numbers rules from 1).
+    det_range : tuple of float
+        Range of ``det((G_ij + G_ji)/2)`` over the admissible pole products (both signs of the
+        affine function's corner values; ``|det| > 1`` on the whole range).
+    """
+
+    i: int
+    j: int
+    det_range: tuple[float, float]
+
+
+def symmetrised_det_range(
+    A: ArrayLike, B: ArrayLike, i: int, j: int, q_range: tuple[float, float] = (-1.0, 1.0)
+) -> tuple[float, float]:
+    """Range of ``det((G_ij + G_ji)/2)`` over every admissible pole choice of rules i and j.
+
+    For companion-form rules ``A_r = [[a₁, a₂], [1, 0]]``, ``B_r = [b, 0]ᵀ`` (and their
+    integral augmentation ``[[a₁, a₂, 0], [1, 0, 0], [1, 0, 1]]``) with Ackermann gains, the
+    determinant of ``M = (G_ij + G_ji)/2`` depends on the poles only through the product ``Q_r``
+    of each rule's poles (proof in :func:`no_common_lyapunov_pairs`) and is affine in
+    ``(Q_i, Q_j)``, so its range over the box ``q_range²`` is spanned by the four corners.
+
+    Parameters
+    ----------
+    A : array_like, shape (r, 2, 2)
+        Local state matrices of the TS model (companion form).
+    B : array_like, shape (r, 2, 1)
+    i, j : int
+        The two rules.
+    q_range : (float, float)
+        Admissible products of a rule's poles: ``(−1, 1)`` for any poles in the open unit disc
+        (``|Q| = Π|p| < 1``); ``(lo**n, hi**n)`` for ``n`` real poles in a box ``[lo, hi]``.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
+    a2 = A[:, 0, 1]
+    b = B[:, 0]
+    if b[i] == 0 or b[j] == 0:
+        raise ValueError("rules with b = 0 are not controllable")
+    vals = []
+    for qi in q_range:
+        for qj in q_range:
+            y_ij = a2[i] - b[i] / b[j] * (a2[j] + qj)
+            y_ji = a2[j] - b[j] / b[i] * (a2[i] + qi)
+            vals.append(-0.5 * (y_ij + y_ji))
+    return float(min(vals)), float(max(vals))
+
+
+def no_common_lyapunov_pairs(
+    A: ArrayLike, B: ArrayLike, q_range: tuple[float, float] = (-1.0, 1.0)
+) -> list[PairObstruction]:
+    """Pairs of rules for which no PDC gain set has a common quadratic Lyapunov function.
+
+    Statement.  Let ``G_ij = A_i − B_i K_j`` with per-rule Ackermann gains ``K_j`` for ANY
+    admissible poles (products ``Q_j ∈ q_range``).  If ``|det((G_ij + G_ji)/2)| > 1`` for every
+    admissible ``(Q_i, Q_j)``, no ``P ≻ 0`` satisfies the pair condition
+    ``((G_ij + G_ji)/2)ᵀ P ((G_ij + G_ji)/2) − P ⪯ 0`` of :func:`common_lyapunov` (even
+    non-strictly), whatever the poles: the quadratic-stability certificate of Tanaka & Wang
+    cannot exist for this TS model and this control law.
+
+    Proof.  (1) If ``MᵀPM ⪯ P`` with ``P ≻ 0``, then ``det(MᵀPM) ≤ det P`` (for
+    ``0 ⪯ X ⪯ Y``, ``det X ≤ det Y``: ``Y^{-1/2} X Y^{-1/2} ⪯ I`` has eigenvalues in [0, 1]), so
+    ``det(M)² det P ≤ det P`` and ``|det M| ≤ 1``.  (2) In companion form
+    ``G_ij = [[x_ij, y_ij], [1, 0]]`` with ``y_ij = a₂ᵢ − bᵢ k₂ⱼ``; Ackermann on rule j gives
+    ``k₂ⱼ = (a₂ⱼ + Q_j)/bⱼ`` (the constant coefficient of ``det(zI − G_jj) = Π(z − p)``), so
+    ``y_ij = a₂ᵢ − (bᵢ/bⱼ)(a₂ⱼ + Q_j)``.  ``M = (G_ij + G_ji)/2`` has the same companion
+    structure and ``det M = −(y_ij + y_ji)/2``: affine in ``(Q_i, Q_j)``, independent of the first
+    gains.  The same holds for the integral augmentation (``det [[x, y, w], [1, 0, 0],
+    [1, 0, 1]] = −y``, ``Q`` = product of the three poles).  (3) An affine function exceeds 1 in
+    magnitude on a box iff all four corner values lie on the same side beyond ±1.  ∎
+
+    Returns
+    -------
+    list of PairObstruction
+        The obstructed pairs ``i < j``.
+    """
+    A = np.asarray(A, dtype=float)
+    r = A.shape[0]
+    out = []
+    for i in range(r):
+        for j in range(i + 1, r):
+            lo, hi = symmetrised_det_range(A, B, i, j, q_range)
+            if lo > 1.0 or hi < -1.0:
+                out.append(PairObstruction(i=i, j=j, det_range=(lo, hi)))
+    return out
+
+
+def blended_closed_loop(
+    A: ArrayLike, B: ArrayLike, K: ArrayLike, h: ArrayLike, *, blend: str = "pdc"
+) -> NDArray[np.float64]:
+    """The PDC closed loop at firing strengths ``h``: ``Σ_i Σ_j h_i h_j G_ij`` (``blend="pdc"``,
+    Eq. 32) or, for the input-normalised blend of :class:`controllers.tracking_pdc.TrackingPDC`,
+    ``A(h) − B(h) (Σ_j h_j b_j K_j) / Σ_j h_j b_j = Σ_j h_j G_jj`` (the cross terms vanish).
+
+    Parameters
+    ----------
+    A : (r, n, n), B : (r, n, 1) or (r, n), K : (r, n), h : (..., r)
+
+    Returns
+    -------
+    ndarray, shape (..., n, n)
+    """
+    A = np.asarray(A, dtype=float)
+    r, n = A.shape[0], A.shape[1]
+    B = np.asarray(B, dtype=float).reshape(r, n)
+    K = np.asarray(K, dtype=float).reshape(r, n)
+    h = np.asarray(h, dtype=float)
+    Ah = np.einsum("...i,ikl->...kl", h, A)
+    Bh = np.einsum("...i,ik->...k", h, B)
+    if blend == "pdc":
+        Kh = np.einsum("...j,jl->...l", h, K)
+    elif blend == "input":
+        b = B[:, 0]
+        Kh = np.einsum("...j,jl->...l", h * b, K) / np.einsum("...j,j->...", h, b)[..., None]
+    else:
+        raise ValueError(f"unknown blend {blend!r}; valid: 'pdc', 'input'")
+    return Ah - Bh[..., :, None] * Kh[..., None, :]
+
+
+def lti_certificate(G: ArrayLike) -> NDArray[np.float64]:
+    """A Lyapunov matrix ``P ≻ 0`` with ``Gᵀ P G − P = −I`` for a Schur matrix ``G``.
+
+    Solved with ``scipy.linalg.solve_discrete_lyapunov`` and re-checked (``P`` symmetric positive
+    definite, residual ≤ 1e-8 relative).  Raises ``ValueError`` when ``G`` is not Schur.
+
+    This is the certificate of the input-blended tracking PDC on its TS model: with the same
+    poles for every rule, every ``G_jj`` equals one matrix (the companion form is fixed by its
+    characteristic polynomial), so the closed loop ``Σ_j h_j G_jj`` (:func:`blended_closed_loop`,
+    premise evaluated consistently) is that one LTI matrix for every ``h``; a quadratic Lyapunov
+    function then exists for all premises at once.
+    """
+    from scipy.linalg import solve_discrete_lyapunov
+
+    G = np.asarray(G, dtype=float)
+    rho = float(np.abs(np.linalg.eigvals(G)).max())
+    if rho >= 1.0:
+        raise ValueError(f"G is not Schur (spectral radius {rho:.6g} >= 1): no certificate")
+    n = G.shape[0]
+    P = solve_discrete_lyapunov(G.T, np.eye(n))
+    P = 0.5 * (P + P.T)
+    res = G.T @ P @ G - P + np.eye(n)
+    if np.linalg.eigvalsh(P)[0] <= 0 or np.abs(res).max() > 1e-8 * max(1.0, np.abs(P).max()):
+        raise ValueError("discrete Lyapunov solution failed its re-check")
+    return P
+
+
+def linearised_closed_loop(
+    tsmap: Any, K: ArrayLike, theta: ArrayLike, theta1: ArrayLike, u: ArrayLike, *,
+    step: float = 1e-4,
+) -> NDArray[np.float64]:  # fmt: skip
+    """Closed loop of the blended PDC law on the JACOBIAN of the full TS map (one joint).
+
+    The TS map ``θ(k+1) = f(θ, θ₁, u)`` linearised at a premise point, the firing strengths'
+    own dependence on ``θ``, ``θ₁`` and ``u`` included: ``f_θ``, ``f_θ₁`` (central differences
+    of step ``step`` deg) and ``f_u`` (:meth:`controllers.ts_inverse.TSMap.dfdu`), with the
+    article's law ``u = −K(h) e``, ``K(h) = Σ_j h_j K_j``:
+
+        G = [[f_θ − f_u k₁(h), f_θ₁ − f_u k₂(h)], [1, 0]].
+
+    Unlike Eq. 32's ``Σ h_i h_j G_ij`` (which freezes ``h`` and so uses the local consequents
+    ``a₁ᵢ, a₂ᵢ, bᵢ`` as if they were the model's slopes), this is the loop the model actually
+    runs near that point.  On the article's model along the ellipse at Ts = 0.02 s the Table 8
+    q2 gains give a spectral radius of 1.048–1.062 (unstable: the drift of ``pdc-article`` on
+    q12), the Table 6 gains 0.959–0.962 (stable), while Eq. 32's frozen blend reports 0.70–0.74
+    for both.
+
+    Parameters
+    ----------
+    tsmap : controllers.ts_inverse.TSMap
+        One-joint TS map.
+    K : array_like, shape (r, 2)
+        PDC gains (counts per deg).
+    theta, theta1, u : array_like, shape (N,)
+        Premise points (deg, counts).
+    step : float
+        Finite-difference step (deg).
+
+    Returns
+    -------
+    ndarray, shape (N, 2, 2)
+    """
+    th = np.asarray(theta, dtype=float).reshape(-1, 1)
+    th1 = np.asarray(theta1, dtype=float).reshape(-1, 1)
+    uu = np.broadcast_to(np.asarray(u, dtype=float).reshape(-1, 1), th.shape)
+    K = np.asarray(K, dtype=float)
+    f1 = (tsmap(th + step, th1, uu) - tsmap(th - step, th1, uu))[:, 0] / (2 * step)
+    f2 = (tsmap(th, th1 + step, uu) - tsmap(th, th1 - step, uu))[:, 0] / (2 * step)
+    fu = tsmap.dfdu(th, th1, uu)[:, 0]
+    Kh = tsmap.firing(th, th1, uu)[:, 0] @ K
+    G = np.zeros((th.shape[0], 2, 2))
+    G[:, 0, 0] = f1 - fu * Kh[:, 0]
+    G[:, 0, 1] = f2 - fu * Kh[:, 1]
+    G[:, 1, 0] = 1.0
+    return G

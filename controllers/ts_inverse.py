@@ -161,8 +161,8 @@ def invert_input(
     u_hint: ArrayLike = 0.0,
     lower: float = -255.0,
     upper: float = 255.0,
-    n_grid: int = 65,
-    n_bisect: int = 24,
+    n_grid: int = 33,
+    n_bisect: int = 16,
     n_newton: int = 4,
     n_golden: int = 40,
 ) -> InverseResult:

@@ -1,0 +1,475 @@
+"""Tuning on the coupled twin itself: GWO over a scenario set of batched twins, worst case.
+
+Every candidate of a GWO pack is scored on the same set of coupled twins (:data:`SCENARIOS`:
+nominal = the main job's 1.5 kg payload, payload 0 and 3 kg, gearbox friction −30 % / +30 %, PWM
+dead zone 0 and 10 counts), all of them stepped together: one :class:`twin.batch.BatchedPlant`
+holds ``agents × scenarios`` twins and one controller with per-twin parameters drives them
+through the one loop (:func:`twin.loop.run_closed_loop`).  The cost of a candidate is the worst
+case over its scenarios of the larger joint RMSE (deg) over the second lap of the article's
+ellipse; a failed twin (MuJoCo warning, non-finite state) scores +inf.  The winner is then
+validated on held-out twins outside the set (:data:`HELD_OUT`).
+
+Two controllers are tuned on the same set, the same way:
+
+* ``pdc`` — :class:`controllers.tracking_pdc.TrackingPDC` (article's TS model, full-map inverse
+  feed-forward, integral PDC, compensations); decision vector :data:`PDC_SPACE`.
+* ``pid`` — :class:`controllers.pid.PID` (anti-windup, velocity feed-forward, Coulomb and
+  dead-zone compensation); decision vector :data:`PID_SPACE`.
+
+The shipped results are ``controllers/data/tuned_pdc.json`` and ``tuned_pid.json``
+(``rehabtwin tune coupled --ship``); each records the command, seed, budget, Ts and cost.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controllers.gwo import grey_wolf
+from controllers.pid import PID
+from controllers.tracking_pdc import TrackingPDC
+from identification.ts_model import TSModel
+from twin.batch import BatchedPlant
+from twin.config import TwinConfig
+from twin.constants import ARTICLE_TS_ASSUMED_S
+from twin.loop import run_closed_loop
+from twin.plant import MujocoPlant, SimulationError
+from twin.record import atomic_write_text
+from twin.references import EllipseReference
+
+__all__ = [
+    "HELD_OUT",
+    "PDC_SPACE",
+    "PID_SPACE",
+    "SCENARIOS",
+    "CoupledScorer",
+    "ParamSpace",
+    "scenario_config",
+    "tune_coupled",
+]
+
+#: Friction fields scaled by a friction factor.
+_FRICTION_KEYS = ("coulomb", "static", "viscous")
+
+#: The tuning set: name -> (payload kg, friction factor, dead zone counts).
+SCENARIOS: dict[str, tuple[float, float, float]] = {
+    "nominal (1.5 kg)": (1.5, 1.0, 6.0),
+    "payload 0 kg": (0.0, 1.0, 6.0),
+    "payload 3 kg": (3.0, 1.0, 6.0),
+    "friction -30 %": (1.5, 0.7, 6.0),
+    "friction +30 %": (1.5, 1.3, 6.0),
+    "dead zone 0": (1.5, 1.0, 0.0),
+    "dead zone 10": (1.5, 1.0, 10.0),
+}
+#: Held-out twins, none of them in the tuning set (two inside its ranges, two outside).
+HELD_OUT: dict[str, tuple[float, float, float]] = {
+    "2.25 kg, friction +15 %, dead zone 8": (2.25, 1.15, 8.0),
+    "0.75 kg, friction -15 %, dead zone 3": (0.75, 0.85, 3.0),
+    "4 kg (beyond the set)": (4.0, 1.0, 6.0),
+    "1.5 kg, friction +45 %, dead zone 12 (beyond)": (1.5, 1.45, 12.0),
+}
+
+
+def scenario_config(
+    payload: float, friction: float, deadzone: float, base: TwinConfig | None = None
+) -> TwinConfig:
+    """The twin of a scenario: ``base`` (default twin) with payload (kg), friction × factor and
+    dead zone (counts)."""
+    base = TwinConfig() if base is None else base
+    d = base.to_dict()
+    d["payload"]["mass"] = float(payload)
+    for k in _FRICTION_KEYS:
+        d["friction"][k] = float(d["friction"][k]) * float(friction)
+    d["driver"]["deadzone"] = float(deadzone)
+    return TwinConfig.from_dict(d)
+
+
+@dataclass(frozen=True)
+class ParamSpace:
+    """A box of named parameters and how a row of the GWO pack maps onto them.
+
+    Attributes
+    ----------
+    names : tuple of str
+        One name per dimension.
+    lower, upper : tuple of float
+        Box bounds.
+    """
+
+    names: tuple[str, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+
+    @property
+    def dim(self) -> int:
+        """Number of dimensions."""
+        return len(self.names)
+
+    def as_dict(self, x: NDArray[np.float64]) -> dict[str, float]:
+        """One candidate as ``{name: value}``."""
+        return {n: float(v) for n, v in zip(self.names, np.asarray(x).ravel(), strict=True)}
+
+
+#: PDC: three real augmented poles per joint, feed-forward scale, dead-zone compensation
+#: (counts, shared), Coulomb compensation (counts, per joint).
+PDC_SPACE = ParamSpace(
+    names=("q1_p1", "q1_p2", "q1_p3", "q12_p1", "q12_p2", "q12_p3", "ff_scale", "deadzone",
+           "q1_coulomb", "q12_coulomb"),
+    lower=(0.05,) * 6 + (0.5, 0.0, 0.0, 0.0),
+    upper=(0.95,) * 6 + (1.5, 12.0, 40.0, 40.0),
+)  # fmt: skip
+#: PID (shared by both joints): kp counts/rad, ki counts/(rad s), kd counts s/rad, kv counts per
+#: rad/s, kc counts, dead zone counts.
+PID_SPACE = ParamSpace(
+    names=("kp", "ki", "kd", "kv", "kc", "deadzone"),
+    lower=(100.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+    upper=(4000.0, 40000.0, 60.0, 60.0, 40.0, 12.0),
+)
+#: Fixed PDC settings (not tuned).
+PDC_FIXED: dict[str, Any] = {"integral": True, "ff_state": "measured", "blend": "input",
+                             "deadzone_width": 1.0, "coulomb_velocity": 2.0}  # fmt: skip
+#: Fixed PID settings.
+PID_FIXED: dict[str, Any] = {"coulomb_velocity": 0.03}
+
+
+def pdc_kwargs(X: NDArray[np.float64]) -> dict[str, Any]:
+    """TrackingPDC arguments of a pack ``X (S, 10)`` (leading axis = twin)."""
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    poles = np.stack([X[:, 0:3], X[:, 3:6]], axis=1)  # (S, 2, 3)
+    return {
+        "poles": poles,
+        "ff_scale": X[:, 6:7],
+        "deadzone": X[:, 7:8],
+        "coulomb": X[:, 8:10],
+        **PDC_FIXED,
+    }
+
+
+def pid_kwargs(X: NDArray[np.float64]) -> dict[str, Any]:
+    """PID arguments of a pack ``X (S, 6)``."""
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    keys = ("kp", "ki", "kd", "kv", "kc", "deadzone")
+    return {k: X[:, i : i + 1] for i, k in enumerate(keys)} | PID_FIXED
+
+
+def make_controller(
+    kind: str, X: NDArray[np.float64], *, Ts: float, reference: Any, model: TSModel | None = None
+) -> Any:
+    """The controller of ``kind`` ("pdc" or "pid") for a pack ``X`` (per-twin parameters)."""
+    if kind == "pdc":
+        m = TSModel.article() if model is None else model
+        return TrackingPDC(m, Ts=Ts, reference=reference, **pdc_kwargs(X))
+    if kind == "pid":
+        return PID(Ts=Ts, reference=reference, **pid_kwargs(X))
+    raise ValueError(f"unknown controller kind {kind!r}; valid: 'pdc', 'pid'")
+
+
+def _second_lap_rmse(q_ref: NDArray, q_meas: NDArray, t: NDArray, start: float) -> NDArray:
+    """RMSE (deg) per twin and joint over ``t >= start``: q_meas (n, nsim, nj), q_ref (n, nj)."""
+    sel = t >= start
+    err = np.degrees(q_meas[sel] - q_ref[sel][:, None, :])
+    return np.sqrt(np.mean(err**2, axis=0))
+
+
+class CoupledScorer:
+    """Scores packs of candidates on batched coupled twins (module docstring).
+
+    Parameters
+    ----------
+    kind : {"pdc", "pid"}
+    scenarios : dict name -> (payload, friction factor, dead zone)
+    n_agents : int
+        Pack size scored per call (the batch holds ``n_agents × len(scenarios)`` twins).
+    Ts : float
+        Control period (s).
+    laps : float
+        Run length in laps of the ellipse (2: score the second).
+    base : TwinConfig, optional
+        Twin that the scenarios modify.
+    model : TSModel, optional
+        TS model of the PDC (default the article's).
+    nthread : int
+        Threads of the batch (0: one per CPU).
+    """
+
+    def __init__(
+        self,
+        kind: str,
+        scenarios: dict[str, tuple[float, float, float]],
+        *,
+        n_agents: int,
+        Ts: float = ARTICLE_TS_ASSUMED_S,
+        laps: float = 2.0,
+        base: TwinConfig | None = None,
+        model: TSModel | None = None,
+        nthread: int = 2,
+    ) -> None:
+        if kind not in ("pdc", "pid"):
+            raise ValueError(f"unknown controller kind {kind!r}; valid: 'pdc', 'pid'")
+        if int(n_agents) != n_agents or n_agents < 1:
+            raise ValueError(f"n_agents must be a positive integer, got {n_agents}")
+        if not scenarios:
+            raise ValueError("the scenario set is empty")
+        self.kind = kind
+        self.scenarios = dict(scenarios)
+        self.n_agents = int(n_agents)
+        self.Ts = float(Ts)
+        self.reference = EllipseReference()
+        self.period = 2 * math.pi / self.reference.omega
+        self.duration = laps * self.period
+        self.start = (laps - 1.0) * self.period
+        self.model = model
+        self.configs = [scenario_config(*v, base=base) for v in self.scenarios.values()]
+        self.plant = BatchedPlant("coupled", self.configs * self.n_agents, nthread=nthread)
+
+    @property
+    def n_scenarios(self) -> int:
+        """Number of scenarios."""
+        return len(self.configs)
+
+    def rmse(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Second-lap RMSE (deg), shape ``(S, n_scenarios, 2)``; ``inf`` for a failed batch run.
+
+        A failing twin aborts the batched run; the pack is then re-scored in halves so that only
+        the failing candidates get ``inf``.
+        """
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        if X.shape[0] != self.n_agents:
+            return np.concatenate([self._rmse_sub(X[i : i + 1]) for i in range(X.shape[0])])
+        return self._rmse_batch(X, self.plant)
+
+    def _rmse_batch(self, X: NDArray[np.float64], plant: Any) -> NDArray[np.float64]:
+        S, n = X.shape[0], self.n_scenarios
+        Xt = np.repeat(X, n, axis=0)  # twin index = agent * n + scenario
+        ctrl = make_controller(self.kind, Xt, Ts=self.Ts, reference=self.reference,
+                               model=self.model)  # fmt: skip
+        try:
+            rec = run_closed_loop(plant, ctrl, self.reference, duration=self.duration, Ts=self.Ts)
+        except (SimulationError, FloatingPointError):
+            if S == 1:
+                return np.full((1, n, 2), np.inf)
+            return np.concatenate([self._rmse_sub(X[i : i + 1]) for i in range(S)])
+        r = _second_lap_rmse(rec["q_ref"], rec["q_meas"], rec.t, self.start)
+        r = np.where(np.isfinite(r), r, np.inf)
+        return r.reshape(S, n, 2)
+
+    def _rmse_sub(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        plant = BatchedPlant("coupled", self.configs, nthread=1)
+        return self._rmse_batch(X, plant)
+
+    def __call__(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        """GWO cost: worst case over scenarios and joints of the second-lap RMSE (deg)."""
+        return self.rmse(X).max(axis=(1, 2))
+
+
+def score_one_at_a_time(
+    kind: str,
+    X: NDArray[np.float64],
+    scenarios: dict[str, tuple[float, float, float]],
+    *,
+    Ts: float = ARTICLE_TS_ASSUMED_S,
+    model: TSModel | None = None,
+) -> NDArray[np.float64]:
+    """The same cost as :class:`CoupledScorer`, one twin (``MujocoPlant``) at a time."""
+    ref = EllipseReference()
+    period = 2 * math.pi / ref.omega
+    out = np.empty(len(X))
+    for i, x in enumerate(np.atleast_2d(X)):
+        worst = 0.0
+        for v in scenarios.values():
+            plant = MujocoPlant.from_scene("coupled", scenario_config(*v))
+            ctrl = make_controller(kind, x[None], Ts=Ts, reference=ref, model=model)
+            try:
+                rec = run_closed_loop(plant, ctrl, ref, duration=2 * period, Ts=Ts)
+            except SimulationError:
+                worst = np.inf
+                break
+            q_meas = rec["q_meas"].reshape(len(rec.t), 1, -1)
+            worst = max(worst, float(_second_lap_rmse(rec["q_ref"], q_meas, rec.t, period).max()))
+        out[i] = worst
+    return out
+
+
+# ---------------------------------------------------------------------------- campaign
+@dataclass(frozen=True, kw_only=True)
+class CoupledBudget:
+    """GWO budget per controller: iterations, agents, seed, leader rule."""
+
+    iterations: int = 12
+    agents: int = 10
+    seed: int = 2025
+    leaders: str = "elitist"
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _gwo(kind: str, space: ParamSpace, budget: CoupledBudget, Ts: float, progress: bool,
+         nthread: int, init: Sequence[float] | None = None) -> dict[str, Any]:  # fmt: skip
+    scorer = CoupledScorer(kind, SCENARIOS, n_agents=budget.agents, Ts=Ts, nthread=nthread)
+    t0 = time.perf_counter()
+    res = grey_wolf(scorer, dim=space.dim, lower=space.lower, upper=space.upper,
+                    n_agents=budget.agents, n_iter=budget.iterations, seed=budget.seed,
+                    progress=progress, desc=f"GWO {kind}", leaders=budget.leaders)  # fmt: skip
+    wall = time.perf_counter() - t0
+    return {"x": res.x, "cost": res.cost, "history": res.history.tolist(), "wall_s": wall,
+            "n_evals": res.n_evals, "params": space.as_dict(res.x)}  # fmt: skip
+
+
+def _evaluate(
+    controllers: dict[str, Callable[[], Any]], twins: dict[str, tuple[float, float, float]],
+    Ts: float,
+) -> dict[str, dict[str, dict[str, float]]]:  # fmt: skip
+    """Second-lap RMSE of every named controller factory on every twin (one at a time)."""
+    ref = EllipseReference()
+    period = 2 * math.pi / ref.omega
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for cname, factory in controllers.items():
+        out[cname] = {}
+        for tname, v in twins.items():
+            plant = MujocoPlant.from_scene("coupled", scenario_config(*v))
+            try:
+                rec = run_closed_loop(plant, factory(), ref, duration=2 * period, Ts=Ts)
+                q = rec["q_meas"].reshape(len(rec.t), 1, -1)
+                r = _second_lap_rmse(rec["q_ref"], q, rec.t, period)[0]
+                out[cname][tname] = {"q1": float(r[0]), "q12": float(r[1]),
+                                     "peak_pwm": float(np.abs(rec["pwm"]).max())}  # fmt: skip
+            except SimulationError as exc:
+                out[cname][tname] = {"q1": math.inf, "q12": math.inf, "failed": str(exc)}
+    return out
+
+
+def tuned_data(kind: str, result: dict[str, Any], *, Ts: float, budget: CoupledBudget,
+               command: str) -> dict[str, Any]:  # fmt: skip
+    """The JSON document of a tuned controller (``controllers/data/tuned_*.json``)."""
+    p = result["params"]
+    common = {
+        "Ts": Ts, "joint_names": ["q1", "q12"], "command": command, "seed": budget.seed,
+        "budget": {"iterations": budget.iterations, "agents": budget.agents,
+                   "leaders": budget.leaders},
+        "cost_deg": result["cost"], "scenarios": {k: list(v) for k, v in SCENARIOS.items()},
+        "cost": "worst case over the scenarios of the larger joint RMSE, second ellipse lap",
+    }  # fmt: skip
+    if kind == "pdc":
+        params = {
+            "poles": [[p["q1_p1"], p["q1_p2"], p["q1_p3"]],
+                      [p["q12_p1"], p["q12_p2"], p["q12_p3"]]],
+            "ff_scale": [p["ff_scale"]] * 2, "deadzone": [p["deadzone"]] * 2,
+            "coulomb": [p["q1_coulomb"], p["q12_coulomb"]], **PDC_FIXED,
+        }  # fmt: skip
+        return {"format": "rehabtwin.tuned_pdc/1", **common, "params": params}
+    params = {k: [p[k]] * 2 for k in ("kp", "ki", "kd", "kv", "kc", "deadzone")} | PID_FIXED
+    return {"format": "rehabtwin.tuned_pid/1", **common, "params": params}
+
+
+def tune_coupled(
+    out: Path | None,
+    *,
+    Ts: float = ARTICLE_TS_ASSUMED_S,
+    pdc_budget: CoupledBudget | None = None,
+    pid_budget: CoupledBudget | None = None,
+    ship: bool = False,
+    progress: bool = False,
+    nthread: int = 2,
+    command: str = "rehabtwin tune coupled --ship",
+) -> dict[str, Any]:
+    """Tune the tracking PDC and the strong PID on the scenario set, validate on held-out twins.
+
+    Parameters
+    ----------
+    out : path, optional
+        Folder for ``coupled.{md,json}`` (and the tuned JSON files).
+    Ts : float
+        Control period (s).
+    pdc_budget, pid_budget : CoupledBudget
+        GWO budgets.
+    ship : bool
+        Also write the tuned parameters into ``controllers/data/`` (the shipped defaults).
+    progress : bool
+        GWO progress bars.
+    nthread : int
+        Threads of each batch.
+    command : str
+        The command line recorded in the tuned files.
+
+    Returns
+    -------
+    dict
+        ``{"pdc": ..., "pid": ..., "validation": ..., "markdown": ...}``.
+    """
+    from controllers.pdc import PDCController
+    from controllers.pid import tuned_pid  # noqa: F401  (documented constructor)
+
+    pdc_budget = CoupledBudget() if pdc_budget is None else pdc_budget
+    pid_budget = CoupledBudget() if pid_budget is None else pid_budget
+    res_pdc = _gwo("pdc", PDC_SPACE, pdc_budget, Ts, progress, nthread)
+    res_pid = _gwo("pid", PID_SPACE, pid_budget, Ts, progress, nthread)
+    d_pdc = tuned_data("pdc", res_pdc, Ts=Ts, budget=pdc_budget, command=command)
+    d_pid = tuned_data("pid", res_pid, Ts=Ts, budget=pid_budget, command=command)
+    ref = EllipseReference()
+    model = TSModel.article()
+
+    def article_pdc() -> Any:
+        from experiments.controllers_registry import article_gains
+
+        return PDCController(model, article_gains(("q1", "q12")), law="article", Ts=Ts,
+                             preview=ref)  # fmt: skip
+
+    factories = {
+        "tuned PDC": lambda: make_controller("pdc", res_pdc["x"][None], Ts=Ts, reference=ref),
+        "article PDC (pdc-article)": article_pdc,
+        "strong PID (pid)": lambda: make_controller("pid", res_pid["x"][None], Ts=Ts,
+                                                    reference=ref),
+    }  # fmt: skip
+    twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
+        f"held-out: {k}": v for k, v in HELD_OUT.items()
+    }
+    validation = _evaluate(factories, twins, Ts)
+    md = validation_markdown(validation, Ts)
+    data = {"Ts": Ts, "pdc": d_pdc | {"gwo": res_pdc}, "pid": d_pid | {"gwo": res_pid},
+            "validation": validation, "markdown": md}  # fmt: skip
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "coupled.md", md)
+        atomic_write_text(out / "coupled.json", json.dumps(data, indent=2, default=_jsonable))
+        atomic_write_text(out / "tuned_pdc.json", json.dumps(d_pdc, indent=2) + "\n")
+        atomic_write_text(out / "tuned_pid.json", json.dumps(d_pid, indent=2) + "\n")
+    if ship:
+        root = Path(str(resources.files("controllers"))) / "data"
+        root.mkdir(exist_ok=True)
+        atomic_write_text(root / "tuned_pdc.json", json.dumps(d_pdc, indent=2) + "\n")
+        atomic_write_text(root / "tuned_pid.json", json.dumps(d_pid, indent=2) + "\n")
+    return data
+
+
+def validation_markdown(validation: dict[str, dict[str, dict[str, float]]], Ts: float) -> str:
+    """README-ready table: controller × twin, second-lap RMSE q1 / q12 (deg)."""
+    twins = list(next(iter(validation.values())))
+    head = "| controller | " + " | ".join(twins) + " |"
+    sep = "|---|" + "---|" * len(twins)
+    rows = []
+    for c, per in validation.items():
+        cells = []
+        for t in twins:
+            v = per[t]
+            cells.append("failed" if "failed" in v else f"{v['q1']:.3f} / {v['q12']:.3f}")
+        rows.append(f"| {c} | " + " | ".join(cells) + " |")
+    note = (f"\nSecond lap of the article's ellipse on the coupled twin, Ts = {Ts} s; "
+            "joint RMSE q1 / q12 in degrees.\n")  # fmt: skip
+    return "\n".join([head, sep, *rows]) + "\n" + note
+
+
+def _jsonable(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
