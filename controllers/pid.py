@@ -481,8 +481,9 @@ class PID:
         self._d = (self.tf * self._d - self.kd * dy) / (self.tf + self.Ts)
         v = self.kp * e + self._i + self._d
         v = v + self.kv * rdot + self.kc * np.tanh(rdot / self.coulomb_velocity)
-        d = self.deadzone
-        v = v * (1.0 - d / self.u_max) + d * np.clip(v / self.deadzone_width, -1.0, 1.0)
+        from controllers.tracking_pdc import deadzone_inverse
+
+        v = deadzone_inverse(v, self.deadzone, self.deadzone_width, self.u_max)
         u = np.clip(v, -self.u_max, self.u_max)
         self._i = self._i + self.Ts * (self.ki * e + self.kaw * (u - v))
         return u

@@ -7,10 +7,21 @@ reference ``r`` and the measured angle ``θ``:
    ``u_ff`` solves ``f_TS(s(k), s(k−1), u_ff) = r(k+1)`` over ``u_ff ∈ [−255, 255]``, the
    premise's dependence on ``u`` included, where the state ``s`` is
 
-   * ``ff_state="reference"`` (default): the reference itself, ``s = r`` — the command that keeps
+   * ``ff_state="inverse"``: no separate feedback term: ``u`` solves
+     ``f_TS(θ(k), θ(k−1), u) = r(k+1) + Σ_j h_j g_j x_a(k)`` with ``g_j`` the first row of rule
+     j's designed closed loop ``A_a,j − B_a,j K_j`` (per-rule Ackermann gains below).  On the TS
+     model the tracking error then obeys EXACTLY ``e(k+1) = Σ_j h_j g_j x_a(k)`` wherever the
+     map is invertible and the command unsaturated — no frozen-premise approximation, no cross
+     terms ``G_ij``; with the same poles for every rule all ``g_j`` coincide and the error
+     dynamics are one LTI system with the placed poles (certificate:
+     :func:`controllers.stability.lti_certificate`);
+   * ``ff_state="reference"``: the reference itself, ``s = r`` — the command that keeps
      the TS model on the reference; around it the error obeys the PDC closed loop (Eq. 32);
    * ``ff_state="measured"``: the measured angles, ``s = θ`` — the one-step model inverse
-     (on the TS model alone a dead-beat tracker);
+     (on the TS model alone a dead-beat tracker); the issue's literal reading.  Adding the PDC
+     feedback on top of it double-counts the model: on the TS model the error then obeys
+     ``e(k+1) ≈ −(Σ h b K) x_a``, which is unstable for the usual poles (round-off grows ~2× per
+     tick; tested) — use ``"inverse"``;
    * ``ff_state="none"``: no feed-forward (``u_ff = 0``), the article's regulation law on the
      tracking error.
 
@@ -71,12 +82,13 @@ __all__ = [
     "TrackingPDC",
     "augmented_gains",
     "augmented_models",
+    "deadzone_inverse",
     "load_tuned_pdc",
     "tuned_pdc",
 ]
 
-FFState = Literal["reference", "measured", "none"]
-FF_STATES: tuple[str, ...] = ("reference", "measured", "none")
+FFState = Literal["inverse", "reference", "measured", "none"]
+FF_STATES: tuple[str, ...] = ("inverse", "reference", "measured", "none")
 Blend = Literal["input", "pdc"]
 BLENDS: tuple[str, ...] = ("input", "pdc")
 #: The shipped tuned parameters (``controllers/data/tuned_pdc.json``).
@@ -87,6 +99,21 @@ class _Preview(Protocol):
     joint_names: tuple[str, ...]
 
     def joint(self, t: NDArray[np.float64]) -> NDArray[np.float64]: ...
+
+
+def deadzone_inverse(
+    u: ArrayLike, deadzone: ArrayLike, width: float, pwm_max: float = PWM_MAX
+) -> NDArray[np.float64]:
+    """Pre-compensation of the driver's PWM dead zone (counts).
+
+    twin.driver maps ``|u| > d`` to ``V ∝ (|u| − d)/(pwm_max − d)``; the inverse of that map for a
+    wanted dead-zone-free ``u`` is ``sign(u) (d + |u| (pwm_max − d)/pwm_max)``, written as
+    ``u (1 − d/pwm_max) + d · clip(u / width, −1, 1)``: exact for ``|u| ≥ width``, linear through
+    zero inside (no chattering at ``u = 0``).
+    """
+    u = np.asarray(u, dtype=float)
+    d = np.asarray(deadzone, dtype=float)
+    return u * (1.0 - d / pwm_max) + d * np.clip(u / width, -1.0, 1.0)
 
 
 def augmented_models(
@@ -203,7 +230,7 @@ class TrackingPDC:
         and ``ṙ = (r(k) − r(k−1))/Ts``.
     integral : bool
         Integral action (augmented state).
-    ff_state : {"reference", "measured", "none"}
+    ff_state : {"inverse", "reference", "measured", "none"}
     ff_scale, deadzone, coulomb : array_like
         Feed-forward scale (1), dead-zone compensation (counts) and Coulomb compensation
         (counts), broadcast to ``(..., n_joints)``.
@@ -225,7 +252,7 @@ class TrackingPDC:
         Ts: float,
         reference: _Preview | None = None,
         integral: bool = True,
-        ff_state: FFState = "reference",
+        ff_state: FFState = "inverse",
         ff_scale: ArrayLike = 1.0,
         deadzone: ArrayLike = 0.0,
         coulomb: ArrayLike = 0.0,
@@ -283,6 +310,9 @@ class TrackingPDC:
         if not np.all(np.isfinite(K)):
             raise ValueError("gains must be finite")
         self.K = np.broadcast_to(K, (*K.shape[:-3], self.n_joints, self.tsmap.n_rules, n))
+        # first rows of the rules' designed closed loops A_a - B_a K (for ff_state="inverse")
+        A_a, _ = augmented_models(coef, integral=integral)
+        self._rows = A_a[..., 0, :] - coef[..., 2:3] * self.K
         self.ff_state: str = ff_state
         self.ff_scale = np.asarray(ff_scale, dtype=float)
         self.deadzone = np.asarray(deadzone, dtype=float)
@@ -342,6 +372,20 @@ class TrackingPDC:
             rn, rdot = 2.0 * r - r1, (r - r1) / self.Ts
         else:
             rn, rdot = np.broadcast_to(pv[0], th.shape), np.broadcast_to(pv[1], th.shape)
+        e, e1 = th - r, th1 - r1
+        if self.ff_state == "inverse":
+            h = self.tsmap.firing(th, th1, u1)
+            rows = np.broadcast_to(self._rows, (*h.shape, self._rows.shape[-1]))
+            g = np.einsum("...r,...rn->...n", h, rows)
+            target = rn + g[..., 0] * e + g[..., 1] * e1
+            if self.integral:
+                target = target + g[..., 2] * z
+            inv = invert_input(self.tsmap, th, th1, target, u_hint=u1,
+                               lower=-self.pwm_limit, upper=self.pwm_limit)  # fmt: skip
+            self.fallback += int(np.count_nonzero(~inv.invertible))
+            # z enters the target as +g3 z, hence u as about (g3 / f_u) z
+            k_int = -g[..., 2] * np.sign(self.tsmap.dfdu(th, th1, inv.u)) if self.integral else 0
+            return self._finish(inv.u * self.ff_scale, th, r, e, z, rdot, k_int)
         # 1. feed-forward
         if self.ff_state == "none":
             uff = np.zeros_like(th)
@@ -352,7 +396,6 @@ class TrackingPDC:
             uff = inv.u
             self.fallback += int(np.count_nonzero(~inv.invertible))
         # 2. PDC feedback on [e, e1, z]
-        e, e1 = th - r, th1 - r1
         h = self.tsmap.firing(th, th1, u1)  # (..., nj, r)
         Kf = np.broadcast_to(self.K, (*h.shape, self.K.shape[-1]))
         if self.blend == "pdc":
@@ -367,14 +410,20 @@ class TrackingPDC:
         if self.integral:
             v = v - Kb[..., 2] * z
         u = uff * self.ff_scale + v
+        return self._finish(u, th, r, e, z, rdot, Kb[..., 2] if self.integral else 0.0)
+
+    def _finish(self, u, th, r, e, z, rdot, k_int):
+        """Compensations, saturation, conditional integration, memory; returns the command.
+
+        ``k_int``: how the integral state enters ``u`` (``u ∋ −k_int z``).
+        """
         # 3. compensations
-        d = self.deadzone
-        u = u * (1.0 - d / self.pwm_limit) + d * np.clip(u / self.deadzone_width, -1.0, 1.0)
+        u = deadzone_inverse(u, self.deadzone, self.deadzone_width, self.pwm_limit)
         u = u + self.coulomb * np.tanh(rdot / self.coulomb_velocity)
         u_sat = np.clip(u, -self.pwm_limit, self.pwm_limit)
         if self.integral:  # conditional integration: freeze where saturated and e pushes further
             # v = -k3 z ...: integrating e moves u by -k3 e; freeze if that deepens saturation
-            push = -Kb[..., 2] * e
+            push = -k_int * e
             frozen = (u != u_sat) & (np.sign(push) == np.sign(u))
             self._z = np.where(frozen, z, z + e)
         self._th1, self._r1, self._u1 = th.copy(), np.array(r), u_sat.copy()

@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -134,14 +134,16 @@ PID_SPACE = ParamSpace(
     lower=(100.0, 0.0, 0.0, 0.0, 0.0, 0.0),
     upper=(4000.0, 40000.0, 60.0, 60.0, 40.0, 12.0),
 )
-#: Fixed PDC settings (not tuned).
-PDC_FIXED: dict[str, Any] = {"integral": True, "ff_state": "measured", "blend": "input",
-                             "deadzone_width": 1.0, "coulomb_velocity": 2.0}  # fmt: skip
+#: Fixed PDC settings (not tuned; ``ff_state`` is chosen among :data:`PDC_MODES`).
+PDC_FIXED: dict[str, Any] = {"integral": True, "blend": "input", "deadzone_width": 1.0,
+                             "coulomb_velocity": 2.0}  # fmt: skip
+#: Feed-forward structures compared by :func:`tune_coupled` (one GWO each, the best is shipped).
+PDC_MODES: tuple[str, ...] = ("inverse", "measured")
 #: Fixed PID settings.
 PID_FIXED: dict[str, Any] = {"coulomb_velocity": 0.03}
 
 
-def pdc_kwargs(X: NDArray[np.float64]) -> dict[str, Any]:
+def pdc_kwargs(X: NDArray[np.float64], ff_state: str = "inverse") -> dict[str, Any]:
     """TrackingPDC arguments of a pack ``X (S, 10)`` (leading axis = twin)."""
     X = np.atleast_2d(np.asarray(X, dtype=float))
     poles = np.stack([X[:, 0:3], X[:, 3:6]], axis=1)  # (S, 2, 3)
@@ -150,6 +152,7 @@ def pdc_kwargs(X: NDArray[np.float64]) -> dict[str, Any]:
         "ff_scale": X[:, 6:7],
         "deadzone": X[:, 7:8],
         "coulomb": X[:, 8:10],
+        "ff_state": ff_state,
         **PDC_FIXED,
     }
 
@@ -162,12 +165,13 @@ def pid_kwargs(X: NDArray[np.float64]) -> dict[str, Any]:
 
 
 def make_controller(
-    kind: str, X: NDArray[np.float64], *, Ts: float, reference: Any, model: TSModel | None = None
-) -> Any:
+    kind: str, X: NDArray[np.float64], *, Ts: float, reference: Any, model: TSModel | None = None,
+    ff_state: str = "inverse",
+) -> Any:  # fmt: skip
     """The controller of ``kind`` ("pdc" or "pid") for a pack ``X`` (per-twin parameters)."""
     if kind == "pdc":
         m = TSModel.article() if model is None else model
-        return TrackingPDC(m, Ts=Ts, reference=reference, **pdc_kwargs(X))
+        return TrackingPDC(m, Ts=Ts, reference=reference, **pdc_kwargs(X, ff_state))
     if kind == "pid":
         return PID(Ts=Ts, reference=reference, **pid_kwargs(X))
     raise ValueError(f"unknown controller kind {kind!r}; valid: 'pdc', 'pid'")
@@ -199,6 +203,8 @@ class CoupledScorer:
         TS model of the PDC (default the article's).
     nthread : int
         Threads of the batch (0: one per CPU).
+    ff_state : str
+        Feed-forward structure of the PDC (:class:`~controllers.tracking_pdc.TrackingPDC`).
     """
 
     def __init__(
@@ -212,6 +218,7 @@ class CoupledScorer:
         base: TwinConfig | None = None,
         model: TSModel | None = None,
         nthread: int = 2,
+        ff_state: str = "inverse",
     ) -> None:
         if kind not in ("pdc", "pid"):
             raise ValueError(f"unknown controller kind {kind!r}; valid: 'pdc', 'pid'")
@@ -228,6 +235,7 @@ class CoupledScorer:
         self.duration = laps * self.period
         self.start = (laps - 1.0) * self.period
         self.model = model
+        self.ff_state = ff_state
         self.configs = [scenario_config(*v, base=base) for v in self.scenarios.values()]
         self.plant = BatchedPlant("coupled", self.configs * self.n_agents, nthread=nthread)
 
@@ -251,7 +259,7 @@ class CoupledScorer:
         S, n = X.shape[0], self.n_scenarios
         Xt = np.repeat(X, n, axis=0)  # twin index = agent * n + scenario
         ctrl = make_controller(self.kind, Xt, Ts=self.Ts, reference=self.reference,
-                               model=self.model)  # fmt: skip
+                               model=self.model, ff_state=self.ff_state)  # fmt: skip
         try:
             rec = run_closed_loop(plant, ctrl, self.reference, duration=self.duration, Ts=self.Ts)
         except (SimulationError, FloatingPointError):
@@ -278,6 +286,7 @@ def score_one_at_a_time(
     *,
     Ts: float = ARTICLE_TS_ASSUMED_S,
     model: TSModel | None = None,
+    ff_state: str = "inverse",
 ) -> NDArray[np.float64]:
     """The same cost as :class:`CoupledScorer`, one twin (``MujocoPlant``) at a time."""
     ref = EllipseReference()
@@ -287,7 +296,9 @@ def score_one_at_a_time(
         worst = 0.0
         for v in scenarios.values():
             plant = MujocoPlant.from_scene("coupled", scenario_config(*v))
-            ctrl = make_controller(kind, x[None], Ts=Ts, reference=ref, model=model)
+            ctrl = make_controller(
+                kind, x[None], Ts=Ts, reference=ref, model=model, ff_state=ff_state
+            )
             try:
                 rec = run_closed_loop(plant, ctrl, ref, duration=2 * period, Ts=Ts)
             except SimulationError:
@@ -312,15 +323,18 @@ class CoupledBudget:
 
 
 def _gwo(kind: str, space: ParamSpace, budget: CoupledBudget, Ts: float, progress: bool,
-         nthread: int, init: Sequence[float] | None = None) -> dict[str, Any]:  # fmt: skip
-    scorer = CoupledScorer(kind, SCENARIOS, n_agents=budget.agents, Ts=Ts, nthread=nthread)
+         nthread: int, model: TSModel | None,
+         ff_state: str = "inverse") -> dict[str, Any]:  # fmt: skip
+    scorer = CoupledScorer(kind, SCENARIOS, n_agents=budget.agents, Ts=Ts, nthread=nthread,
+                           model=model, ff_state=ff_state)  # fmt: skip
     t0 = time.perf_counter()
     res = grey_wolf(scorer, dim=space.dim, lower=space.lower, upper=space.upper,
                     n_agents=budget.agents, n_iter=budget.iterations, seed=budget.seed,
                     progress=progress, desc=f"GWO {kind}", leaders=budget.leaders)  # fmt: skip
     wall = time.perf_counter() - t0
     return {"x": res.x, "cost": res.cost, "history": res.history.tolist(), "wall_s": wall,
-            "n_evals": res.n_evals, "params": space.as_dict(res.x)}  # fmt: skip
+            "n_evals": res.n_evals, "params": space.as_dict(res.x), "ff_state": ff_state,
+            "candidates_per_s": res.n_evals / wall}  # fmt: skip
 
 
 def _evaluate(
@@ -362,7 +376,8 @@ def tuned_data(kind: str, result: dict[str, Any], *, Ts: float, budget: CoupledB
             "poles": [[p["q1_p1"], p["q1_p2"], p["q1_p3"]],
                       [p["q12_p1"], p["q12_p2"], p["q12_p3"]]],
             "ff_scale": [p["ff_scale"]] * 2, "deadzone": [p["deadzone"]] * 2,
-            "coulomb": [p["q1_coulomb"], p["q12_coulomb"]], **PDC_FIXED,
+            "coulomb": [p["q1_coulomb"], p["q12_coulomb"]], "ff_state": result["ff_state"],
+            **PDC_FIXED,
         }  # fmt: skip
         return {"format": "rehabtwin.tuned_pdc/1", **common, "params": params}
     params = {k: [p[k]] * 2 for k in ("kp", "ki", "kd", "kv", "kc", "deadzone")} | PID_FIXED
@@ -379,6 +394,7 @@ def tune_coupled(
     progress: bool = False,
     nthread: int = 2,
     command: str = "rehabtwin tune coupled --ship",
+    model: TSModel | None = None,
 ) -> dict[str, Any]:
     """Tune the tracking PDC and the strong PID on the scenario set, validate on held-out twins.
 
@@ -398,6 +414,8 @@ def tune_coupled(
         Threads of each batch.
     command : str
         The command line recorded in the tuned files.
+    model : TSModel, optional
+        The PDC's TS model (default the article's).
 
     Returns
     -------
@@ -405,16 +423,17 @@ def tune_coupled(
         ``{"pdc": ..., "pid": ..., "validation": ..., "markdown": ...}``.
     """
     from controllers.pdc import PDCController
-    from controllers.pid import tuned_pid  # noqa: F401  (documented constructor)
 
     pdc_budget = CoupledBudget() if pdc_budget is None else pdc_budget
     pid_budget = CoupledBudget() if pid_budget is None else pid_budget
-    res_pdc = _gwo("pdc", PDC_SPACE, pdc_budget, Ts, progress, nthread)
-    res_pid = _gwo("pid", PID_SPACE, pid_budget, Ts, progress, nthread)
+    model = TSModel.article() if model is None else model
+    modes = {m: _gwo("pdc", PDC_SPACE, pdc_budget, Ts, progress, nthread, model, m)
+             for m in PDC_MODES}  # fmt: skip
+    res_pdc = min(modes.values(), key=lambda r: r["cost"])
+    res_pid = _gwo("pid", PID_SPACE, pid_budget, Ts, progress, nthread, None)
     d_pdc = tuned_data("pdc", res_pdc, Ts=Ts, budget=pdc_budget, command=command)
     d_pid = tuned_data("pid", res_pid, Ts=Ts, budget=pid_budget, command=command)
     ref = EllipseReference()
-    model = TSModel.article()
 
     def article_pdc() -> Any:
         from experiments.controllers_registry import article_gains
@@ -423,7 +442,8 @@ def tune_coupled(
                              preview=ref)  # fmt: skip
 
     factories = {
-        "tuned PDC": lambda: make_controller("pdc", res_pdc["x"][None], Ts=Ts, reference=ref),
+        "tuned PDC": lambda: make_controller("pdc", res_pdc["x"][None], Ts=Ts, reference=ref,
+                                             model=model, ff_state=res_pdc["ff_state"]),
         "article PDC (pdc-article)": article_pdc,
         "strong PID (pid)": lambda: make_controller("pid", res_pid["x"][None], Ts=Ts,
                                                     reference=ref),
@@ -433,7 +453,8 @@ def tune_coupled(
     }
     validation = _evaluate(factories, twins, Ts)
     md = validation_markdown(validation, Ts)
-    data = {"Ts": Ts, "pdc": d_pdc | {"gwo": res_pdc}, "pid": d_pid | {"gwo": res_pid},
+    data = {"Ts": Ts, "pdc": d_pdc | {"gwo": res_pdc, "modes": modes},
+            "pid": d_pid | {"gwo": res_pid},
             "validation": validation, "markdown": md}  # fmt: skip
     if out is not None:
         out = Path(out)
