@@ -131,3 +131,75 @@ def test_negative_gain_refused() -> None:
         PIDGains(kp=-1.0, ki=0.0, kd=0.0)
     with pytest.raises(ValueError, match="tau"):
         MotorModel(k=1.0, tau=0.0)
+
+
+# ---------------------------------------------------------------------------- the strong PID
+class _Ramp:
+    """r(t) = r0 + v t for two joints (rad), with a preview."""
+
+    joint_names = ("q1", "q12")
+
+    def __init__(self, v: float = 0.3) -> None:
+        self.v = v
+
+    def joint(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float).reshape(-1, 1)
+        return 0.1 + self.v * np.hstack([t, 2 * t])
+
+
+def test_strong_pid_feedforward_terms_by_hand() -> None:
+    """With kp = ki = kd = 0 on a ramp, u = kv r' + kc tanh(r' / v_c) exactly (closed form)."""
+    from controllers.pid import PID
+
+    ref = _Ramp(0.3)
+    pid = PID(Ts=0.02, kp=0.0, kv=20, kc=5, coulomb_velocity=0.1, reference=ref)
+    rdot = np.array([0.3, 0.6])
+    for k in range(5):
+        t = 0.02 * k
+        r = ref.joint([t])[0]
+        u = pid.compute(t, r - 0.01, r)
+        np.testing.assert_allclose(u, 20 * rdot + 5 * np.tanh(rdot / 0.1), rtol=1e-9)
+
+
+def test_strong_pid_back_calculation_bounds_the_integrator() -> None:
+    """Saturated by a constant error: without kaw the integrator grows linearly, with it it
+    settles where ki e + kaw (u_max - v) = 0, i.e. I = u_max - kp e + ki e / kaw."""
+    from controllers.pid import PID
+
+    e = 1.0
+    kp, ki, kaw = 100.0, 400.0, 4.0
+    free = PID(Ts=0.01, kp=kp, ki=ki, kaw=0.0, n_joints=1)
+    aw = PID(Ts=0.01, kp=kp, ki=ki, kaw=kaw, n_joints=1)
+    for k in range(3000):
+        free.compute(0.01 * k, np.zeros(1), np.full(1, e))
+        aw.compute(0.01 * k, np.zeros(1), np.full(1, e))
+    assert free._i[0] == pytest.approx(ki * e * 0.01 * 3000, rel=1e-9)
+    assert aw._i[0] == pytest.approx(255.0 - kp * e + ki * e / kaw, rel=1e-6)
+
+
+def test_strong_pid_batched_equals_one_per_twin() -> None:
+    from controllers.pid import PID
+
+    ref = _Ramp(0.2)
+    rng = np.random.default_rng(0)
+    g = dict(kp=[[400.0], [800.0]], ki=[[1000.0], [50.0]], kd=[[3.0], [0.0]], kv=[[10.0], [25.0]],
+             kc=[[2.0], [0.0]], deadzone=[[0.0], [6.0]])  # fmt: skip
+    batch = PID(Ts=0.02, reference=ref, **g)
+    one = [PID(Ts=0.02, reference=ref, **{k: v[i][0] for k, v in g.items()}) for i in range(2)]
+    for k in range(40):
+        t = 0.02 * k
+        y = ref.joint([t])[0] + rng.normal(0, 0.01, (2, 2))
+        ub = batch.compute(t, y, ref.joint([t])[0])
+        for i in range(2):
+            np.testing.assert_allclose(ub[i], one[i].compute(t, y[i], ref.joint([t])[0]),
+                                       rtol=1e-12, atol=1e-12)  # fmt: skip
+
+
+@pytest.mark.parametrize("kw", [dict(kp=-1.0), dict(kv=np.nan), dict(deadzone=300.0),
+                                dict(coulomb_velocity=0.0)])  # fmt: skip
+def test_strong_pid_bad_arguments_refused(kw: dict) -> None:
+    from controllers.pid import PID
+
+    args = dict(Ts=0.02, kp=100.0) | kw
+    with pytest.raises(ValueError):
+        PID(**args)

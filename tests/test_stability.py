@@ -14,6 +14,7 @@ from controllers.stability import (
     pair_eigenvalues,
     pdc_synthesis,
 )
+from identification.ts_model import TSModel
 
 
 def _companion(a1: np.ndarray, a2: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -137,3 +138,92 @@ def test_pdc_synthesis_infeasible_on_article_theta_neg_rules() -> None:
     A, B = _companion(a1, a2, b)
     status, K = pdc_synthesis(A, B)
     assert K is None and status.startswith("infeasible"), status
+
+
+# ---------------------------------------------------------------------------- exact statements
+def test_det_bound_excludes_any_lyapunov_matrix() -> None:
+    """|det M| > 1 => no P > 0 with M^T P M <= P; the LMI search agrees (hand-worked example).
+
+    Rules a1 = 1, a2 = -1.25, b = (1, -1), both placed with pole product q = 0.25:
+    k2_j = (a2 + q) / b_j, y_ij = a2 - (b_i / b_j)(a2 + q) = -1.25 + (-1.25 + 0.25) = -2.25,
+    det((G_12 + G_21)/2) = -(y_12 + y_21)/2 = 2.25.
+    """
+    from controllers.stability import closed_loop_matrices, common_lyapunov, symmetrised_det_range
+
+    A = np.array([[[1.0, -1.25], [1.0, 0.0]], [[1.0, -1.25], [1.0, 0.0]]])
+    B = np.array([[[1.0], [0.0]], [[-1.0], [0.0]]])
+    q = 0.25
+    K = np.array([[0.0, -1.25 + q], [0.0, 1.25 - q]])
+    G = closed_loop_matrices(A, B, K)
+    assert np.linalg.det(0.5 * (G[0, 1] + G[1, 0])) == pytest.approx(2.25)
+    lo, hi = symmetrised_det_range(A, B, 0, 1, (q, q))
+    assert lo == pytest.approx(2.25) and hi == pytest.approx(2.25)
+    assert not common_lyapunov(A, B, K).proven
+
+
+def test_no_common_lyapunov_pairs_of_the_article_model() -> None:
+    """The article's model: 10 rule pairs are obstructed for ANY poles in the unit disc."""
+    from controllers.stability import closed_loop_matrices, no_common_lyapunov_pairs
+
+    m = TSModel.article()
+    A, B, _ = m.local_models()
+    obs = no_common_lyapunov_pairs(A, B)
+    pairs = {(o.i + 1, o.j + 1) for o in obs}
+    assert pairs == {(2, 3), (2, 5), (2, 7), (3, 4), (3, 6), (4, 5), (4, 6), (4, 7), (5, 6),
+                     (6, 7)}  # fmt: skip
+    # independent check: random admissible poles (complex too), det of the actual matrices
+    rng = np.random.default_rng(0)
+    from controllers.ackermann import rule_gains
+
+    for _ in range(50):
+        rad, ang = rng.uniform(0, 0.999, 8), rng.uniform(0, np.pi, 8)
+        P = np.stack([rad * np.exp(1j * ang), rad * np.exp(-1j * ang)], axis=1)
+        real = rng.random(8) < 0.5
+        P[real] = rng.uniform(-0.999, 0.999, (int(real.sum()), 2))
+        G = closed_loop_matrices(A, B, rule_gains(A, B, P))
+        for o in obs:
+            assert abs(np.linalg.det(0.5 * (G[o.i, o.j] + G[o.j, o.i]))) > 1.0
+
+
+def test_table8_q2_gains_unstable_on_the_linearised_ts_map() -> None:
+    """Jacobian of the full TS map along the q12 ellipse at Ts = 0.02 s: radius about 1.054
+    with Table 8 q2 gains, 0.96 with Table 6 (the issue's figures)."""
+    from controllers.ackermann import rule_gains
+    from controllers.stability import linearised_closed_loop
+    from controllers.ts_inverse import TSMap
+    from identification.reconstruction import load_printed
+    from twin.references import EllipseReference
+
+    m = TSModel.article()
+    A, B, _ = m.local_models()
+    poles = load_printed()["poles"]
+    r = np.degrees(EllipseReference().joint(np.arange(629) * 0.02))[:, 1]
+    tm = TSMap(m)
+    rad = {}
+    for key in ("table6", "table8_q2"):
+        K = rule_gains(A, B, np.asarray(poles[key]))
+        G = linearised_closed_loop(tm, K, r[1:], r[:-1], 0.0)
+        rad[key] = np.abs(np.linalg.eigvals(G)).max(axis=-1)
+    assert 1.04 < rad["table8_q2"].min() and rad["table8_q2"].max() < 1.07
+    assert 0.95 < rad["table6"].min() and rad["table6"].max() < 0.97
+
+
+def test_input_blend_removes_cross_terms_and_is_certified() -> None:
+    """Input-normalised blend: A(h) - B(h) Sum h_j b_j K_j / Sum h_j b_j = Sum_j h_j G_jj; with
+    shared poles all G_jj are one matrix, so one P certifies every premise."""
+    from controllers.ackermann import rule_gains
+    from controllers.stability import blended_closed_loop, closed_loop_matrices, lti_certificate
+
+    m = TSModel.article()
+    A, B, _ = m.local_models()
+    K = rule_gains(A, B, np.tile([0.5, 0.7], (8, 1)))
+    h = np.random.default_rng(1).dirichlet(np.ones(8), 20)
+    G = closed_loop_matrices(A, B, K)
+    Gb = blended_closed_loop(A, B, K, h, blend="input")
+    expect = np.einsum("nj,jkl->nkl", h, G[np.arange(8), np.arange(8)])
+    np.testing.assert_allclose(Gb, expect, atol=1e-9)
+    P = lti_certificate(G[0, 0])
+    for M in Gb:
+        assert np.linalg.eigvalsh(M.T @ P @ M - P).max() < 0
+    with pytest.raises(ValueError, match="Schur"):
+        lti_certificate(np.array([[1.1, 0.0], [0.0, 0.2]]))
