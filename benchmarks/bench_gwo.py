@@ -1,20 +1,21 @@
-"""Benchmark: Table 5 setting 5 (100 agents x 100 iterations, internal-model cost).
+"""Benchmark: the GWO's internal-model cost (Table 5, E1) — compiled kernel vs numpy over agents.
 
-Compares, in the same run,
+Compares, in the same run and on the same packs,
 
-* **kernel** — the GWO with the vectorised cost: closed-form Ackermann for the whole pack and the
-  compiled batch kernel :func:`controllers.pdc_kernel.pdc_rmse_batch` (numba, ``prange`` over the
-  agents);
-* **python** — evaluating agents one by one in Python: per agent, ``control.acker`` rule by rule,
-  a :class:`controllers.pdc.PDCController` and a :class:`identification.ts_plant.TSPlant` driven
-  by :func:`twin.loop.run_closed_loop` (the generic path every twin run takes).
+* **kernel** — :func:`controllers.pdc_kernel.pdc_rmse_batch` (numba, ``prange`` over agents);
+* **numpy** — the best alternative without a compiler: the same closed loop (PDC law, premise
+  with ``u(k−1)``, saturation, TS model as plant) vectorised over the agents with numpy, one
+  array step per tick (:func:`numpy_rmse_batch`).
 
-The one-by-one path costs ~0.5-1 s per agent, so it is timed on ``--python-agents`` agents and
-its per-evaluation time is projected to the 10 000 evaluations of the setting.  Prints medians
-and the ratio; also prints the wall time of the full Table 5 + Table 7 campaign (GWO and twin
-runs) when ``--campaign`` is given.
+Both score the same packs of 100 agents (Table 5 setting 5's pack size) at the protocol's Ts and
+horizon (200 s); medians over ``--repeats`` pack evaluations.  Agreement is checked robustly: the
+two implementations round differently, and a saturated agent of this model can be chaotic
+(round-off grows), so the check asks the MEDIAN relative difference over finite agents to be
+below 1e-9 and reports the largest one, instead of demanding equality on every agent.  Then one
+full Table 5 setting-5 GWO (100 iterations × 100 agents) runs on the kernel, and its time is set
+against the numpy per-pack time × 100.
 
-Run: ``.venv/bin/python benchmarks/bench_gwo.py [--repeats 3] [--python-agents 8] [--campaign]``
+Run: ``.venv/bin/python benchmarks/bench_gwo.py [--repeats 3] [--iterations 100]``
 """
 
 from __future__ import annotations
@@ -25,68 +26,108 @@ import time
 
 import numpy as np
 
-from controllers.ackermann import rule_gains
+from controllers.ackermann import acker_gain_2x2
 from controllers.gwo import grey_wolf
-from controllers.pdc import ts_arrays
-from experiments.tuning import TuningProtocol, e1_cost, run_campaign, simulate_on_twin
+from controllers.pdc import TSArrays, ts_arrays
+from controllers.pdc_kernel import pdc_rmse_batch
+from experiments.tuning import TuningProtocol, e1_cost
 from identification.ts_model import TSModel
 
 
-def python_cost_one(model: TSModel, x: np.ndarray, protocol: TuningProtocol) -> float:
-    """RMS_GWO of one agent through the generic Python path (deg): the twin-run code on the
-    TS model as plant (:func:`experiments.tuning.simulate_on_twin`, scene ``"ts"``)."""
-    ts = ts_arrays(model)
-    K = rule_gains(ts.A, ts.B, x, method="control")
-    return simulate_on_twin("ts", K, protocol, model)["rmse_deg"]["q1"]
+def numpy_rmse_batch(
+    ts: TSArrays, K: np.ndarray, ref: np.ndarray, *, law: str = "article", b_min: float = 1e-2,
+    umax: float = 255.0,
+) -> np.ndarray:  # fmt: skip
+    """RMSE (deg) of the PDC on its TS model for a pack ``K (S, r, 2)``, numpy over agents.
+
+    The same recursion as :func:`controllers.pdc_kernel.pdc_rmse_batch` (premise ``u(k−1)``,
+    ``r(k+1)`` = the next reference sample for the feed-forward law).
+    """
+    S = K.shape[0]
+    n = ref.size - 1
+    cen, sig, rules = ts.centers, ts.sigmas, ts.rules
+    th = np.full(S, ref[0])
+    th1 = th.copy()
+    u_prev = np.zeros(S)
+    r1 = ref[0]
+    sse = np.zeros(S)
+
+    def logm(i: int, x: np.ndarray) -> np.ndarray:  # (S, n_mf), max-normalised like the kernel
+        z = (x[:, None] - cen[i]) / sig[i]
+        lm = -0.5 * z * z
+        return lm - lm.max(axis=1, keepdims=True)
+
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(n):
+            r = ref[k]
+            e0, e1 = th - r, th1 - r1
+            m0, m1 = logm(0, th), logm(1, th1)
+            lw01 = m0[:, rules[:, 0]] + m1[:, rules[:, 1]]
+            w = np.exp(lw01 + logm(2, u_prev)[:, rules[:, 2]])
+            h = w / w.sum(axis=1, keepdims=True)
+            u = -(np.einsum("sr,sr->s", h, K[:, :, 0]) * e0 + np.einsum("sr,sr->s", h, K[:, :, 1])
+                  * e1)  # fmt: skip
+            if law == "feedforward":
+                bbar = h @ ts.b
+                bbar = np.where(np.abs(bbar) < b_min, np.where(bbar >= 0, b_min, -b_min), bbar)
+                u = u + (ref[k + 1] - h @ (ts.a1 * r + ts.a2 * r1 + ts.c)) / bbar
+            u = np.clip(u, -umax, umax)
+            w = np.exp(lw01 + logm(2, u)[:, rules[:, 2]])
+            h = w / w.sum(axis=1, keepdims=True)
+            y = np.einsum("sr,sr->s", h, ts.a1 * th[:, None] + ts.a2 * th1[:, None]
+                          + ts.b * u[:, None] + ts.c)  # fmt: skip
+            sse += (th - r) ** 2
+            th1, th, r1, u_prev = th, y, r, u
+    out = np.sqrt(sse / n)
+    return np.where(np.isfinite(out) & (np.abs(th) < 1e6), out, np.inf)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--python-agents", type=int, default=8)
-    ap.add_argument("--campaign", action="store_true", help="also time Table 5 + Table 7")
+    ap.add_argument("--repeats", type=int, default=3, help="pack evaluations timed (median)")
+    ap.add_argument("--iterations", type=int, default=100, help="GWO iterations of the full run")
     args = ap.parse_args()
 
     model = TSModel.article()
     protocol = TuningProtocol()
-    cost = e1_cost(model, protocol)
-    agents, iters = 100, 100
-    cost(np.full((3, 16), 0.5))  # JIT / cache load outside the timing
-
-    kernel_times = []
-    for rep in range(args.repeats):
-        t0 = time.perf_counter()
-        res = grey_wolf(cost, dim=16, lower=protocol.bounds[0], upper=protocol.bounds[1],
-                        n_agents=agents, n_iter=iters, seed=protocol.seed + 5)  # fmt: skip
-        kernel_times.append(time.perf_counter() - t0)
-        print(f"kernel run {rep + 1}: {kernel_times[-1]:.2f} s, best RMS1_GWO {res.cost:.4f}")
-    t_kernel = statistics.median(kernel_times)
-
+    ts = ts_arrays(model)
+    ref = protocol.samples_deg(protocol.e1_reference(), protocol.n_e1)[:, 0]
+    ref = np.ascontiguousarray(ref)
+    agents = 100
     rng = np.random.default_rng(0)
-    X = rng.uniform(*protocol.bounds, (args.python_agents, 16))
-    per_agent = []
-    check = cost(X)
-    for i, x in enumerate(X):
-        t0 = time.perf_counter()
-        f = python_cost_one(model, x, protocol)
-        per_agent.append(time.perf_counter() - t0)
-        if not np.isclose(f, check[i], rtol=1e-9, atol=1e-12):
-            raise SystemExit(f"python and kernel costs differ for agent {i}: {f} vs {check[i]}")
-    t_py_eval = statistics.median(per_agent)
-    t_py = t_py_eval * agents * iters
-    print(f"\nTable 5 setting 5 ({iters} iterations x {agents} agents = {agents * iters} evals)")
-    print(f"  kernel (vectorised GWO, numba batch):     median {t_kernel:8.2f} s")
-    print(f"  python one by one (median {t_py_eval * 1e3:.0f} ms/agent over {len(per_agent)}): "
-          f"projected {t_py:8.1f} s")  # fmt: skip
-    print(f"  ratio python / kernel: {t_py / t_kernel:.0f}x  (per evaluation "
-          f"{t_py_eval / (t_kernel / (agents * iters)):.0f}x)")  # fmt: skip
+    packs = [rng.uniform(*protocol.bounds, (agents, 8, 2)) for _ in range(args.repeats)]
+    gains = [acker_gain_2x2(ts.A[None], ts.B[None], P) for P in packs]
+    pdc_rmse_batch(ts, gains[0][:3], ref[:10], theta0_deg=float(ref[0]))  # JIT outside timing
 
-    if args.campaign:
-        data = run_campaign(None, protocol)
-        d5, d7 = data["table5"], data["table7"]
-        print(f"\nTable 5 + Table 7 campaign (GWO {d5['gwo_wall_s']:.1f} s + "
-              f"{d7['gwo_wall_s']:.1f} s, twin runs overlapped): {data['wall_s']:.1f} s, "
-              "target 60 s")  # fmt: skip
+    t_k, t_n, diffs = [], [], []
+    for K in gains:
+        t0 = time.perf_counter()
+        fk = pdc_rmse_batch(ts, K, ref, theta0_deg=float(ref[0]), law=protocol.law)
+        t_k.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        fn = numpy_rmse_batch(ts, K, ref, law=protocol.law)
+        t_n.append(time.perf_counter() - t0)
+        ok = np.isfinite(fk) & np.isfinite(fn)
+        diffs.append(np.abs(fk[ok] - fn[ok]) / np.maximum(1.0, np.abs(fk[ok])))
+    d = np.concatenate(diffs)
+    med_k, med_n = statistics.median(t_k), statistics.median(t_n)
+    print(f"E1 cost at Ts = {protocol.Ts} s, {protocol.n_e1} ticks, packs of {agents} agents")
+    print(f"  kernel (numba prange):       median {med_k * 1e3:9.1f} ms per pack")
+    print(f"  numpy vectorised over agents: median {med_n * 1e3:9.1f} ms per pack")
+    print(f"  ratio numpy / kernel: {med_n / med_k:.1f}x")
+    print(f"  agreement: median rel. diff {np.median(d):.1e}, max {d.max():.1e} "
+          f"({d.size} finite agents; saturated agents may be chaotic)")  # fmt: skip
+    if not np.median(d) < 1e-9:
+        raise SystemExit("kernel and numpy costs disagree in the median: a bug, not round-off")
+
+    cost = e1_cost(model, protocol)
+    t0 = time.perf_counter()
+    res = grey_wolf(cost, dim=16, lower=protocol.bounds[0], upper=protocol.bounds[1],
+                    n_agents=agents, n_iter=args.iterations, seed=protocol.seed + 5)  # fmt: skip
+    t_gwo = time.perf_counter() - t0
+    print(f"\nTable 5 setting 5 GWO ({args.iterations} it x {agents} agents) on the kernel: "
+          f"{t_gwo:.1f} s (best RMS1_GWO {res.cost:.4f}); numpy would take about "
+          f"{med_n * args.iterations:.0f} s")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@
     rehabtwin tune campaign --out reports/tune      # both tables, twin runs overlapped
     rehabtwin tune article-poles --out reports/tune # gains of Tables 6/8 vs the printed blocks
     rehabtwin tune baselines --out reports/tune     # PID / PDC / PDC + coupling feed-forward
+    rehabtwin tune coupled --out reports/coupled    # tracking PDC and PID on batched coupled twins
 
 The protocol (Ts, horizons, initial state, law) is :class:`experiments.tuning.TuningProtocol`.
 """
@@ -23,7 +24,28 @@ from pathlib import Path
 def _protocol(args: argparse.Namespace):  # -> experiments.tuning.TuningProtocol
     from experiments.tuning import TuningProtocol
 
-    return TuningProtocol(law=args.law, premise_u=args.premise, seed=args.seed)
+    kw = {}
+    if args.Ts is not None:
+        kw["Ts"] = args.Ts
+    if args.settings is not None:
+        kw["settings"] = _settings(args.settings)
+    return TuningProtocol(law=args.law, premise_u=args.premise, seed=args.seed, **kw)
+
+
+def _settings(text: str) -> tuple[tuple[int, int], ...]:
+    """``"5x10,15x15"`` -> ((5, 10), (15, 15)) (iterations x agents)."""
+    out = []
+    for part in text.split(","):
+        try:
+            it, ag = (int(v) for v in part.lower().split("x"))
+        except ValueError:
+            raise SystemExit(
+                f"--settings: {part!r} is not ITERATIONSxAGENTS (e.g. 5x10,15x15)"
+            ) from None
+        if it < 1 or ag < 3:
+            raise SystemExit(f"--settings: {part!r} needs iterations >= 1 and agents >= 3")
+        out.append((it, ag))
+    return tuple(out)
 
 
 def _table5(args: argparse.Namespace) -> int:
@@ -73,6 +95,26 @@ def _baselines(args: argparse.Namespace) -> int:
     return 0
 
 
+def _coupled(args: argparse.Namespace) -> int:
+    from experiments.tuning.coupled import CoupledBudget, tune_coupled
+    from twin.constants import ARTICLE_TS_ASSUMED_S
+
+    if args.iterations < 1 or args.agents < 3:
+        raise SystemExit("--iterations must be >= 1 and --agents >= 3")
+    Ts = ARTICLE_TS_ASSUMED_S if args.Ts is None else args.Ts
+    budget = CoupledBudget(iterations=args.iterations, agents=args.agents, seed=args.seed,
+                           leaders=args.leaders)  # fmt: skip
+    command = (f"rehabtwin tune coupled --Ts {Ts} --iterations {args.iterations} "
+               f"--agents {args.agents} --seed {args.seed} --leaders {args.leaders} "
+               "--ship")  # fmt: skip
+    data = tune_coupled(Path(args.out), Ts=Ts, pdc_budget=budget, pid_budget=budget,
+                        ship=args.ship, progress=not args.quiet, nthread=args.threads,
+                        command=command)  # fmt: skip
+    print(data["markdown"])
+    print(f"-> {args.out}" + (" (shipped into controllers/data/)" if args.ship else ""))
+    return 0
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``tune`` and its sub-commands."""
     p = subparsers.add_parser("tune", help="GWO pole tuning of the fuzzy PDC (Tables 5-8)")
@@ -98,4 +140,45 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         q.add_argument("--seed", type=int, default=2025, help="base seed (setting i: seed + i)")
         q.add_argument("--workers", type=int, default=None, help="processes for twin runs")
         q.add_argument("--progress", action="store_true", help="show GWO progress bars")
-        q.set_defaults(func=func)
+        q.add_argument(
+            "--Ts",
+            type=float,
+            default=None,
+            help="control period in s (default twin.constants.ARTICLE_TS_ASSUMED_S)",
+        )
+        q.add_argument(
+            "--settings",
+            default=None,
+            metavar="ITxAG,...",
+            help="GWO budgets instead of the article's five, e.g. 5x10,15x15",
+        )
+        q.set_defaults(func=func)  # fmt: skip
+    q = sub.add_parser(
+        "coupled",
+        help="GWO of the tracking PDC and the strong PID on batched coupled twins (worst case "
+        "over payload 0/1.5/3 kg, friction +-30 %%, dead zone 0-10), held-out validation",
+    )
+    q.add_argument("--out", required=True, help="output folder (created)")
+    q.add_argument(
+        "--Ts",
+        type=float,
+        default=None,
+        help="control period in s (default twin.constants.ARTICLE_TS_ASSUMED_S)",
+    )
+    q.add_argument("--iterations", type=int, default=10, help="GWO iterations (default 10)")
+    q.add_argument("--agents", type=int, default=10, help="GWO pack size (default 10)")
+    q.add_argument("--seed", type=int, default=2025, help="GWO seed (default 2025)")
+    q.add_argument(
+        "--leaders",
+        choices=("elitist", "reference"),
+        default="elitist",
+        help="GWO leader rule (default elitist; 'reference' = the authors' code)",
+    )
+    q.add_argument("--threads", type=int, default=2, help="threads of each batch (default 2)")
+    q.add_argument(
+        "--ship",
+        action="store_true",
+        help="write the tuned parameters into controllers/data/ (shipped defaults)",
+    )
+    q.add_argument("--quiet", action="store_true", help="no progress bars")
+    q.set_defaults(func=_coupled)  # fmt: skip
