@@ -507,6 +507,7 @@ def tuned_pid(
     reference: _Preview | None = None,
     joint_names: Sequence[str] = ("q1", "q12"),
     path: str | Path | None = None,
+    twin_config: Any = None,
     **overrides: Any,
 ) -> PID:
     """The strong baseline ``pid``: :class:`PID` with the gains tuned on the coupled twin.
@@ -521,6 +522,8 @@ def tuned_pid(
         Joints to control.
     path : path, optional
         Another tuned-PID JSON file.
+    twin_config : TwinConfig, optional
+        Accepted for the registry's factory signature; not used.
     **overrides
         :class:`PID` arguments replacing the shipped ones.
     """

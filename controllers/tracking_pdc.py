@@ -76,10 +76,12 @@ from identification.ts_model import TSModel
 from twin.units import PWM_MAX, rad_to_deg
 
 __all__ = [
+    "ARTICLE_POLES",
     "BLENDS",
     "FF_STATES",
     "TUNED_PDC_FILE",
     "TrackingPDC",
+    "article_pdc",
     "augmented_gains",
     "augmented_models",
     "deadzone_inverse",
@@ -450,6 +452,56 @@ def load_tuned_pdc(path: str | Path | None = None) -> dict[str, Any]:
     return data
 
 
+#: Pole sets behind the article's printed per-joint gain blocks (§4.2): q1 = Table 6, q12 = Table 8
+#: q2 (docs/ts_reconstruction.md).
+ARTICLE_POLES: dict[str, str] = {"q1": "table6", "q12": "table8_q2"}
+
+
+def _joint_columns(reference: Any, joint_names: Sequence[str]) -> list[int] | None:
+    if reference is None or tuple(getattr(reference, "joint_names", ())) == tuple(joint_names):
+        return None
+    ref_names = list(getattr(reference, "joint_names", ()))
+    try:
+        return [ref_names.index(j) for j in joint_names]
+    except ValueError:
+        raise ValueError(f"reference joints {ref_names} lack some of {list(joint_names)}") from None
+
+
+def article_pdc(
+    *,
+    Ts: float,
+    reference: _Preview | None = None,
+    joint_names: Sequence[str] = ("q1", "q12"),
+    model: TSModel | None = None,
+    twin_config: Any = None,
+) -> TrackingPDC:
+    """The article's PDC (``pdc-article``), batchable: Eq. 29 on the tracking error.
+
+    ``u = −Σ_j h_j(θ(k), θ(k−1), u(k−1)) K_j [e(k), e(k−1)]`` with the article's per-joint gain
+    blocks (:data:`ARTICLE_POLES`), no feed-forward, no integrator, Eq. 29's blend — the same law
+    as ``PDCController(law="article")`` (tested equal), on :class:`TrackingPDC` so that it
+    broadcasts over twins.  Unstable on q12: the Table 8 q2 gains give the linearised TS map a
+    spectral radius of about 1.05 along the ellipse (:mod:`controllers.stability`).
+    ``twin_config`` is accepted for the registry's factory signature and not used.
+    """
+    from controllers.ackermann import rule_gains
+    from identification.reconstruction import load_printed
+
+    m = TSModel.article() if model is None else model
+    A, B, _ = m.local_models()
+    poles = load_printed()["poles"]
+    try:
+        K = np.stack([rule_gains(A, B, np.asarray(poles[ARTICLE_POLES[j]], dtype=float))
+                      for j in joint_names])  # fmt: skip
+    except KeyError as exc:
+        raise ValueError(
+            f"no article poles for joint {exc}; valid: {sorted(ARTICLE_POLES)}"
+        ) from None
+    return TrackingPDC(m, gains=K, n_joints=len(joint_names), Ts=Ts, reference=reference,
+                       integral=False, ff_state="none", blend="pdc",
+                       joint=_joint_columns(reference, joint_names))  # fmt: skip
+
+
 def tuned_pdc(
     *,
     Ts: float,
@@ -457,6 +509,7 @@ def tuned_pdc(
     joint_names: Sequence[str] = ("q1", "q12"),
     model: TSModel | None = None,
     path: str | Path | None = None,
+    twin_config: Any = None,
     **overrides: Any,
 ) -> TrackingPDC:
     """The tracking PDC with the parameters tuned on the coupled twin (shipped data).
@@ -473,6 +526,9 @@ def tuned_pdc(
         Default the article's TS model.
     path : path, optional
         Another tuned-PDC JSON file.
+    twin_config : TwinConfig, optional
+        Accepted for the registry's factory signature; not used (one tuning for the whole
+        scenario set).
     **overrides
         Constructor arguments that replace the shipped ones.
     """
@@ -501,9 +557,7 @@ def tuned_pdc(
         coulomb=per_joint("coulomb"), deadzone_width=float(params["deadzone_width"]),
         coulomb_velocity=float(params["coulomb_velocity"]),
     )  # fmt: skip
-    if reference is not None and tuple(getattr(reference, "joint_names", ())) != tuple(joint_names):
-        ref_names = list(getattr(reference, "joint_names", ()))
-        kwargs["joint"] = [ref_names.index(j) for j in joint_names]
+    kwargs["joint"] = _joint_columns(reference, joint_names)
     kwargs.update(overrides)
     m = TSModel.article() if model is None else model
     return TrackingPDC(m, **kwargs)

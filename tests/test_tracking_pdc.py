@@ -209,3 +209,20 @@ def test_model_period_must_match_the_run() -> None:
 def test_bad_settings_refused(model: TSModel, kw: dict) -> None:
     with pytest.raises(ValueError):
         TrackingPDC(model, [0.5, 0.6, 0.7], Ts=0.02, **kw)
+
+
+def test_batchable_article_pdc_equals_pdc_controller_article_law(model: TSModel) -> None:
+    """Two implementations of Eq. 29 on the tracking error (premise u(k-1)) agree tick by tick."""
+    from controllers.pdc import PDCController
+    from controllers.tracking_pdc import article_pdc
+
+    ref = EllipseReference()
+    new = article_pdc(Ts=0.02, reference=ref, model=model)
+    old = PDCController(model, new.K, law="article", Ts=0.02, preview=ref)
+    rng = np.random.default_rng(7)
+    for k in range(40):
+        t = 0.02 * k
+        r = ref.joint([t])[0]
+        y = r + rng.normal(0, 0.02, 2)
+        np.testing.assert_allclose(new.compute(t, y, r), old.compute(t, y, r), rtol=1e-10,
+                                   atol=1e-9)  # fmt: skip
