@@ -115,9 +115,18 @@ def test_article_poles_reproduce_printed_blocks() -> None:
 
 def test_cli_has_tune_commands() -> None:
     parser = build_parser()
-    for what in ("table5", "table7", "campaign", "article-poles", "baselines"):
+    for what in ("table5", "table7", "campaign", "article-poles", "baselines", "coupled"):
         args = parser.parse_args(["tune", what, "--out", "x"])
         assert callable(args.func)
+    args = parser.parse_args(
+        ["tune", "table5", "--out", "x", "--settings", "2x5,3x4", "--Ts", "0.02"]
+    )
+    from experiments.cmd_tune import _protocol
+
+    p = _protocol(args)
+    assert p.settings == ((2, 5), (3, 4)) and p.Ts == 0.02 and p.n_e1 == 10000
+    with pytest.raises(SystemExit, match="ITERATIONSxAGENTS"):
+        _protocol(parser.parse_args(["tune", "table5", "--out", "x", "--settings", "five"]))
     with pytest.raises(SystemExit):
         parser.parse_args(["tune", "table5", "--out", "x", "--law", "magic"])
 

@@ -21,7 +21,8 @@ from twin.plant import MujocoPlant
 #: Controllers compared by :func:`run_baselines`; ``+coupling`` adds the inverse-dynamics
 #: feed-forward (coupled scene only).
 BASELINES: tuple[str, ...] = (
-    "pid", "pdc_article", "pdc_feedforward", "pdc_article+coupling", "pdc_feedforward+coupling",
+    "pid", "pid-model", "pdc_article", "pdc_feedforward", "pdc_article+coupling",
+    "pdc_feedforward+coupling",
 )  # fmt: skip
 
 
@@ -29,20 +30,24 @@ def baseline_controller(name: str, plant: Any, ref: Any, protocol: TuningProtoco
                         model: TSModel | None = None) -> Any:  # fmt: skip
     """Build a baseline controller for ``plant`` (names in :data:`BASELINES`).
 
-    PID: :func:`controllers.pid.tune_pid` on each joint's motor model (twin constants and MuJoCo
+    ``pid``: the one strong PID (:func:`controllers.pid.tuned_pid`, the shipped coupled-twin
+    tuning; refused at another Ts).  ``pid-model``: :class:`controllers.pid.DiscretePID` with
+    :func:`controllers.pid.tune_pid` on each joint's motor model (twin constants and MuJoCo
     inertia).  PDC: the article's poles, Table 6 on the bench (one joint), Table 8 (q1, q12) on the
     coupled twin.
     """
     from controllers.feedforward import CouplingFeedforward
-    from controllers.pid import DiscretePID, motor_model_of_plant, tune_pid
+    from controllers.pid import DiscretePID, motor_model_of_plant, tune_pid, tuned_pid
 
     if name not in BASELINES:
         raise ValueError(f"unknown baseline {name!r}; valid: {BASELINES}")
     nj = len(plant.joint_names)
     base_name, _, extra = name.partition("+")
     if base_name == "pid":
+        ctrl: Any = tuned_pid(Ts=protocol.Ts, reference=ref, joint_names=tuple(plant.joint_names))
+    elif base_name == "pid-model":
         gains = [tune_pid(motor_model_of_plant(plant, j), Ts=protocol.Ts) for j in range(nj)]
-        ctrl: Any = DiscretePID(gains, Ts=protocol.Ts, n_joints=nj)
+        ctrl = DiscretePID(gains, Ts=protocol.Ts, n_joints=nj)
     else:
         model = TSModel.article() if model is None else model
         ts = ts_arrays(model)

@@ -1,0 +1,77 @@
+"""Tuning on the coupled twin: scenarios, batched scoring = one twin at a time, shipped data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.pid import load_tuned_pid, tuned_pid
+from controllers.tracking_pdc import load_tuned_pdc, tuned_pdc
+from experiments.tuning.coupled import (
+    HELD_OUT,
+    PDC_SPACE,
+    PID_SPACE,
+    SCENARIOS,
+    CoupledScorer,
+    scenario_config,
+    score_one_at_a_time,
+)
+from twin.config import TwinConfig
+from twin.references import EllipseReference
+
+
+def test_scenarios_cover_the_issue_set_and_held_out_twins_are_outside() -> None:
+    vals = set(SCENARIOS.values())
+    assert {p for p, _, _ in vals} == {0.0, 1.5, 3.0}
+    assert {f for _, f, _ in vals} == {0.7, 1.0, 1.3}
+    assert {d for _, _, d in vals} == {0.0, 6.0, 10.0}
+    assert not vals & set(HELD_OUT.values())
+
+
+def test_scenario_config_edits_payload_friction_and_dead_zone() -> None:
+    base = TwinConfig()
+    c = scenario_config(2.0, 1.3, 9.0)
+    assert c.payload.mass == 2.0 and c.driver.deadzone == 9.0
+    for k in ("coulomb", "static", "viscous"):
+        assert getattr(c.friction, k) == pytest.approx(1.3 * getattr(base.friction, k))
+    assert c.friction.stribeck == base.friction.stribeck
+
+
+def test_batched_scoring_equals_one_twin_at_a_time() -> None:
+    """Two PID candidates on two scenarios: the batch of 4 twins gives the sequential costs."""
+    scen = {k: SCENARIOS[k] for k in ("payload 0 kg", "dead zone 10")}
+    X = np.array([[800.0, 4000.0, 5.0, 20.0, 5.0, 6.0], [400.0, 1000.0, 0.0, 10.0, 0.0, 0.0]])
+    batched = CoupledScorer("pid", scen, n_agents=2, Ts=0.02, nthread=1)(X)
+    seq = score_one_at_a_time("pid", X, scen, Ts=0.02)
+    np.testing.assert_allclose(batched, seq, rtol=1e-9)
+    assert np.all(np.isfinite(batched)) and np.all(batched > 0)
+
+
+def test_spaces_are_boxes() -> None:
+    for space in (PDC_SPACE, PID_SPACE):
+        assert space.dim == len(space.lower) == len(space.upper)
+        assert all(lo < hi for lo, hi in zip(space.lower, space.upper, strict=True))
+
+
+def test_shipped_tuning_loads_with_its_command_and_refuses_another_Ts() -> None:
+    d = load_tuned_pdc()
+    assert "rehabtwin tune coupled" in d["command"] and isinstance(d["seed"], int)
+    Ts = float(d["Ts"])
+    ref = EllipseReference()
+    ctrl = tuned_pdc(Ts=Ts, reference=ref)
+    assert ctrl.K.shape[-3:] == (2, 8, 3)
+    poles = np.asarray(d["params"]["poles"])
+    assert np.all((poles > 0) & (poles < 1))
+    with pytest.raises(ValueError, match="tuned at Ts"):
+        tuned_pdc(Ts=2 * Ts, reference=ref)
+    p = load_tuned_pid()
+    pid = tuned_pid(Ts=float(p["Ts"]), reference=ref)
+    assert pid.kp.shape == (2,)
+    with pytest.raises(ValueError, match="tuned at Ts"):
+        tuned_pid(Ts=2 * float(p["Ts"]))
+
+
+def test_tuned_pdc_on_one_joint_of_a_two_joint_reference() -> None:
+    d = load_tuned_pdc()
+    ctrl = tuned_pdc(Ts=float(d["Ts"]), reference=EllipseReference(), joint_names=("q12",))
+    assert ctrl.n_joints == 1 and list(ctrl.joint) == [1]
