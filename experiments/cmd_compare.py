@@ -75,7 +75,11 @@ def compare(
                     row["rmse_deg"] = {}
                     for j, joint in enumerate(ref.joint_names):
                         single = _single_joint_reference(ref, j, duration, Ts)
-                        plant = TSPlant() if plant_name == "ts" else MujocoPlant.from_scene("bench")
+                        plant = (
+                            TSPlant(Ts=Ts)
+                            if plant_name == "ts"
+                            else MujocoPlant.from_scene("bench")
+                        )
                         ctrl = make_controller(name, Ts=Ts, joint_names=(joint,), reference=single)
                         rec = run_closed_loop(plant, ctrl, single, duration=duration, Ts=Ts)
                         row["rmse_deg"][joint] = joint_rmse_deg(rec, start=start)["q1"]

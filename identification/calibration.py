@@ -138,14 +138,16 @@ def simulate_bench(
     config: TwinConfig | None = None,
     q0: float = 0.0,
     name: str = "bench",
+    scene: str = "bench",
 ) -> IOData:
     """Drive the bench twin open loop with ``pwm`` (counts, one per tick) and record the encoder.
 
     Returns an :class:`IOData` with ``y[k]`` the encoder angle (rad) measured at tick ``k``,
-    before ``pwm[k]`` is applied (so ``y[k+1]`` responds to ``u[k]``).
+    before ``pwm[k]`` is applied (so ``y[k+1]`` responds to ``u[k]``).  ``scene`` names a
+    single-actuator scene of :data:`models.SCENES`.
     """
     pwm = np.asarray(pwm, dtype=float).reshape(-1)
-    plant = MujocoPlant.from_scene("bench", config=config)
+    plant = MujocoPlant.from_scene(scene, config=config)
     n = pwm.size
     t = np.arange(n) * Ts
     ref = ArrayReference(t=t, q=np.full((n, 1), q0), joint_names=plant.joint_names)

@@ -425,8 +425,9 @@ class TSModel:
     def article(cls) -> TSModel:
         """The article's model: Table 4 MFs and the 8 consequents of §4.1, signs reconstructed.
 
-        Units: deg and PWM counts; ``Ts`` = 0.05 s (assumed, the article does not state it).  The
-        reconstruction and its evidence are in ``docs/ts_reconstruction.md``.
+        Units: deg and PWM counts; ``Ts`` = 0.02 s (estimated, the article does not state it:
+        ``docs/sampling_period.md``).  The reconstruction and its evidence are in
+        ``docs/ts_reconstruction.md``.
         """
         text = resources.files("identification").joinpath("data/article_ts_model.json")
         return cls.from_dict(json.loads(text.read_text(encoding="utf-8")))

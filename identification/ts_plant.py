@@ -2,8 +2,13 @@
 
 The model works in the article's units (deg, PWM counts); this adapter converts at the boundary:
 :meth:`TSPlant.measure` returns rad, :meth:`TSPlant.apply` takes PWM counts and saturates them at
-``+-PWM_MAX``.  One internal step is one model sample, so :attr:`TSPlant.timestep` is the model's
-sampling period.
+``+-PWM_MAX``.
+
+A discrete-time model holds at the period it was identified at, and only there.  The plant's
+:attr:`TSPlant.timestep` is that period; one control tick is one model sample.  A run at another
+period is refused, twice over: the constructor refuses a ``Ts`` other than the model's, and
+:meth:`TSPlant.advance` refuses more than one sample per call (a loop at ``k * Ts`` would
+otherwise step the model ``k`` samples per tick, silently running a different experiment).
 """
 
 from __future__ import annotations
@@ -17,7 +22,31 @@ from identification.ts_model import TSModel, TSModelError
 from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.units import PWM_MAX, deg_to_rad, rad_to_deg
 
-__all__ = ["TSPlant"]
+__all__ = ["TSPlant", "check_period"]
+
+#: Relative tolerance when comparing two sampling periods.
+PERIOD_RTOL: float = 1e-9
+
+
+def check_period(model: TSModel, Ts: float) -> None:
+    """Refuse to run ``model`` at a period ``Ts`` (s) other than the one it was identified at.
+
+    A model without ``Ts`` (unknown period) accepts any.
+
+    Raises
+    ------
+    TSModelError
+        Naming both periods and what to do instead.
+    """
+    if model.Ts is None:
+        return
+    if abs(float(Ts) - model.Ts) > PERIOD_RTOL * model.Ts:
+        raise TSModelError(
+            f"TS model {model.name or '<unnamed>'!r} was identified at Ts = {model.Ts:g} s; this "
+            f"run asks for Ts = {float(Ts):g} s. Its coefficients (poles, per-sample gains) hold "
+            f"at {model.Ts:g} s only: run at Ts = {model.Ts:g} s, or identify a TS model at "
+            f"{float(Ts):g} s (rehabtwin identify table3 --ts {float(Ts):g})"
+        )
 
 
 class TSPlant:
@@ -28,8 +57,9 @@ class TSPlant:
     model : TSModel, optional
         A NARX model in deg / PWM counts; default :meth:`TSModel.article`.
     Ts : float, optional
-        Sampling period in s; default the model's ``Ts``, else
-        ``twin.constants.ARTICLE_TS_ASSUMED_S`` (0.05 s, assumed).
+        The run's control period in s.  It must equal the model's ``Ts`` when the model has one;
+        a model without ``Ts`` takes it.  Default: the model's ``Ts``, else
+        ``twin.constants.ARTICLE_TS_ASSUMED_S`` (the article's estimated 0.02 s).
     joint_name : str
         Name of the joint (default ``"q1"``).
     pwm_limit : float
@@ -37,6 +67,8 @@ class TSPlant:
 
     Notes
     -----
+    Raises :class:`TSModelError` when ``Ts`` differs from the model's period.
+
     The state is the model's output history in deg.  Before the first command the input history
     is zero (motor off).  The measured angle equals the model output (no encoder model: the TS
     model was identified from encoder data already).
@@ -56,6 +88,7 @@ class TSPlant:
         ts = ARTICLE_TS_ASSUMED_S if ts is None else float(ts)
         if not (math.isfinite(ts) and ts > 0):
             raise TSModelError(f"Ts must be a positive number of seconds, got {ts}")
+        check_period(self.model, ts)
         if not (math.isfinite(pwm_limit) and pwm_limit > 0):
             raise TSModelError(f"pwm_limit must be a positive count, got {pwm_limit}")
         self.timestep: float = ts
@@ -87,9 +120,24 @@ class TSPlant:
         self._u[-1] = self._pwm
 
     def advance(self, nstep: int) -> None:
-        """Advance ``nstep`` model samples with the latched command held."""
+        """Advance one model sample (``nstep = 1``; 0 does nothing) with the latched command held.
+
+        Raises
+        ------
+        TSModelError
+            For ``nstep > 1``: the control loop runs at ``nstep`` times the model's period, and
+            stepping the model several samples per tick would run another experiment silently.
+        """
         if int(nstep) != nstep or nstep < 0:
             raise TSModelError(f"nstep must be a non-negative integer, got {nstep}")
+        if nstep > 1:
+            raise TSModelError(
+                f"TS model {self.model.name or '<unnamed>'!r} runs one sample "
+                f"({self.timestep:g} s) per control tick; the loop asked for {int(nstep)} "
+                f"samples per tick (Ts = {int(nstep) * self.timestep:g} s). A discrete-time "
+                f"model holds at its own period only: run at Ts = {self.timestep:g} s or use a "
+                "model identified at the run's period"
+            )
         x = np.empty((1, self.model.n_inputs))
         for _ in range(int(nstep)):
             for i, (sig, lag) in enumerate(self._regs):

@@ -68,7 +68,7 @@ def test_article_structure_and_rule_order():
     # The article's third rule: theta(k) Neg, theta(k-1) Pos, u(k) Neg.
     assert m.rule_labels()[2] == "theta_k is Neg and theta_km1 is Pos and u_k is Neg"
     np.testing.assert_array_equal(rule_indices((2, 3))[:4], [[0, 0], [0, 1], [0, 2], [1, 0]])
-    assert m.Ts == pytest.approx(0.05)
+    assert m.Ts == pytest.approx(0.02)
 
 
 def test_firing_is_convex_and_finite_far_outside():
@@ -162,7 +162,7 @@ def test_parse_regressor():
 def test_ts_plant_protocol_units_and_saturation():
     plant = TSPlant()
     assert isinstance(plant, Plant)
-    assert plant.timestep == pytest.approx(0.05)
+    assert plant.timestep == pytest.approx(0.02)
     plant.reset(np.array([math.radians(10.0)]))
     plant.apply(np.array([1000.0]))  # saturates at 255
     plant.advance(1)
@@ -180,9 +180,9 @@ def test_ts_plant_in_the_twin_loop_equals_free_run():
     from twin.references import ArrayReference
 
     u = np.linspace(-100.0, 150.0, 20)
-    ref = ArrayReference(t=np.arange(20) * 0.05, q=np.zeros((20, 1)))
+    ref = ArrayReference(t=np.arange(20) * 0.02, q=np.zeros((20, 1)))
     rec = run_closed_loop(
-        TSPlant(), PlaybackController(u), ref, duration=1.0, Ts=0.05, q0=np.zeros(1)
+        TSPlant(), PlaybackController(u), ref, duration=0.4, Ts=0.02, q0=np.zeros(1)
     )
     y = TSModel.article().simulate(u, 0.0)
     np.testing.assert_allclose(np.degrees(rec["q_meas"][:, 0]), y[:-1], atol=1e-9)

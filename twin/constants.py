@@ -139,14 +139,20 @@ ELLIPSE_YC: float = 0.32
 SINE_AMPLITUDE_DEG: float = 45.0
 SINE_FREQUENCY_HZ: float = 0.005
 
-#: Sampling period of the article's TS model and controller (s) [S]: never stated in the article.
-#: Estimated from the model itself: rule 1 (theta<0, u<0 region) has an integrating pole and a
-#: mechanical pole p = 0.313, so its steady speed is b/(1 - p) = 0.135 deg per sample per PWM count,
-#: i.e. 34.5 deg per sample at full PWM; the rated 120 rpm = 720 deg/s then gives Ts = 0.048 s.
-#: Counter-evidence, kept open: the whole model never moves more than 17 deg per sample (a lower
-#: bound of 0.013-0.023 s), and calibrating the bench twin to the model
-#: (``rehabtwin identify calibrate --from-article``) finds a flat optimum for Ts in 0.020-0.034 s
-#: (docs/ts_reconstruction.md, docs/identification.md).
-ARTICLE_TS_ASSUMED_S: float = 0.05
+#: Sampling period of the article's TS model and controller (s) [S]: never stated in the article,
+#: estimated from the evidence (docs/sampling_period.md, ``identification.sampling.estimate_ts``):
+#: (A) blended over its rules along its own response to the identification staircase, the TS
+#: model is an integrator with a mechanical pole p = 0.61 and a gain b = 0.0218 deg/sample/count,
+#: so at full PWM it moves b 255 / (1 - p) = 14.3 deg/sample; the rated 120 rpm = 720 deg/s then
+#: gives Ts = 0.0199 s (0.0191-0.0205 s over 12 staircases).  (B) The twin's bench has the TS
+#: model's pole at 0.027 s and its per-sample gain at 0.023 s (closed-form time constant:
+#: 0.016 s); (C) calibrating the bench twin to the model with Ts free found its optimum at
+#: 0.021 s (flat to 0.034 s); (D) the printed RMSE tables do not depend on Ts enough to pin it.
+#: Rule 1 alone (b 255 / (1 + a2) = 35 deg/sample) gave the former 0.05 s, but the blended model
+#: never moves that fast.  A whole multiple of PHYSICS_TIMESTEP.
+ARTICLE_TS_ASSUMED_S: float = 0.02
+#: Interval of that estimate (s): (A)'s spread widened by the +-10 % tolerance of a rated
+#: no-load speed, on the physics-step grid.
+ARTICLE_TS_INTERVAL_S: tuple[float, float] = (0.017, 0.0225)
 #: Physics timestep of the twin (s) [S]; the control period must be a whole multiple of it.
 PHYSICS_TIMESTEP: float = 0.0005

@@ -1,0 +1,318 @@
+"""The article's sampling period Ts, estimated from the evidence the project has.
+
+The article never states Ts.  Its TS model (:meth:`identification.ts_model.TSModel.article`) is a
+discrete-time model, so two of its numbers carry a time scale once a physical quantity is put
+beside them:
+
+A. **Rated speed** (independent of every twin assumption).  Blended over its rules along its own
+   response to an identification staircase, the model is an integrator with one mechanical pole:
+   a least-squares fit of the per-sample velocity ``v(k) = theta(k) - theta(k-1)``,
+   ``v(k+1) = p v(k) + b u(k) + c``, gives ``p`` ~ 0.61 and ``b`` ~ 0.021 deg/sample/count.  Its
+   steady speed at full PWM is ``b * 255 / (1 - p)`` deg/sample; equating it with the rated
+   120 rpm = 720 deg/s (a gearmotor's no-load rating is measured through its gearbox, and at
+   steady speed the link's inertia does not load the motor) gives ``Ts = b 255 / ((1 - p) 720)``.
+B. **Electromechanical time constant** (depends on the twin's assumed rotor inertia).  The twin's
+   bench, simulated at a candidate Ts and fitted the same way, has a pole ``p_twin(Ts)`` that falls
+   with Ts (``~ exp(-Ts / tau)``, ``tau = J / (K^2 / R + b)``) and a per-sample gain
+   ``b_twin(Ts)`` that grows with it; the Ts where each equals the TS model's is an estimate.
+
+Two more pieces of evidence are not recomputed here (they are slow or need ``controllers``):
+
+C. the calibration of the bench twin to the TS model with Ts free
+   (``rehabtwin identify calibrate --from-article``, ``docs/identification.md``), and
+D. the article's printed RMSE tables (5 and 7) evaluated at candidate periods
+   (``rehabtwin identify ts --tables``; :mod:`experiments.sampling_runs`).
+
+``docs/sampling_period.md`` collects the four and the settled value
+(:data:`twin.constants.ARTICLE_TS_ASSUMED_S`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from identification.calibration import simulate_bench
+from identification.excitation import staircase
+from identification.ts_model import TSModel
+from twin import constants as C
+from twin.config import TwinConfig
+from twin.units import PWM_MAX
+
+__all__ = [
+    "TsEstimate",
+    "bench_velocity_arx",
+    "estimate_ts",
+    "rated_speed_evidence",
+    "time_constant_evidence",
+    "velocity_arx",
+]
+
+#: Rated no-load output speed (deg/s) [A] §3.1: 120 rpm.
+RATED_SPEED_DEG_S: float = C.NO_LOAD_SPEED_RPM * 6.0
+#: Relative tolerance of a gearmotor's rated no-load speed (data sheets: +-10 %), which widens
+#: the rated-speed estimate into its interval.
+RATED_SPEED_TOLERANCE: float = 0.10
+
+
+def velocity_arx(theta: ArrayLike, u: ArrayLike) -> tuple[float, float, float]:
+    """Least-squares per-sample velocity model ``v(k+1) = p v(k) + b u(k) + c``.
+
+    Parameters
+    ----------
+    theta : array_like, shape (N + 1,)
+        Angles ``theta(0) … theta(N)`` (deg), ``theta(k+1)`` responding to ``u(k)``.
+    u : array_like, shape (N,)
+        Inputs (PWM counts).
+
+    Returns
+    -------
+    p : float
+        Mechanical pole (per sample).
+    b : float
+        Input gain (deg per sample per count).
+    c : float
+        Drift (deg per sample).
+    """
+    y = np.asarray(theta, dtype=float).reshape(-1)
+    uu = np.asarray(u, dtype=float).reshape(-1)
+    if y.size != uu.size + 1 or uu.size < 10:
+        raise ValueError(f"need theta of N + 1 and u of N >= 10 samples, got {y.size}, {uu.size}")
+    v = np.diff(y)  # v[k] = theta(k+1) - theta(k), responds to u(k)
+    Phi = np.column_stack([v[:-1], uu[1:], np.ones(v.size - 1)])
+    coef, *_ = np.linalg.lstsq(Phi, v[1:], rcond=None)
+    return float(coef[0]), float(coef[1]), float(coef[2])
+
+
+def rated_speed_evidence(
+    model: TSModel | None = None,
+    *,
+    excitation_ts: tuple[float, ...] = (0.01, 0.02, 0.03, 0.05),
+    seeds: tuple[int, ...] = (0, 1, 2),
+    n: int = 1275,
+    speed_deg_s: float = RATED_SPEED_DEG_S,
+) -> dict[str, Any]:
+    """Evidence A: Ts from the blended model's full-PWM speed and the rated 120 rpm.
+
+    The "operating range" is the model's own response to the identification staircase
+    (:func:`identification.excitation.staircase`, 1 275 samples as in the article); the staircase
+    is sized for a period (``excitation_ts``) and a seed, so every combination is one variant.
+
+    Returns
+    -------
+    dict
+        ``variants`` (one row per excitation: Ts used to size it, seed, p, b, c, Ts estimate),
+        ``Ts`` (median, s), ``spread`` (min, max over the variants, s), ``p`` and ``b`` (medians).
+    """
+    model = TSModel.article() if model is None else model
+    rows = []
+    for ts_x in excitation_ts:
+        for seed in seeds:
+            u = staircase(n, ts_x, seed=seed)
+            y = model.simulate(u, 0.0)
+            if not np.isfinite(y).all():
+                raise ValueError(f"the model diverged on the staircase (Ts {ts_x}, seed {seed})")
+            p, b, c = velocity_arx(y, u)
+            rows.append(
+                {
+                    "excitation_ts": ts_x,
+                    "seed": seed,
+                    "p": p,
+                    "b": b,
+                    "c": c,
+                    "Ts": b * PWM_MAX / ((1.0 - p) * speed_deg_s),
+                }
+            )
+    ts = np.array([r["Ts"] for r in rows])
+    return {
+        "variants": rows,
+        "Ts": float(np.median(ts)),
+        "spread": (float(ts.min()), float(ts.max())),
+        "p": float(np.median([r["p"] for r in rows])),
+        "b": float(np.median([r["b"] for r in rows])),
+    }
+
+
+def bench_velocity_arx(
+    Ts: float,
+    *,
+    config: TwinConfig | None = None,
+    n: int = 600,
+    seed: int = 0,
+    scene: str = "bench",
+) -> tuple[float, float, float]:
+    """The bench twin at period ``Ts`` on a staircase, fitted by :func:`velocity_arx` (deg)."""
+    u = staircase(n, Ts, seed=seed)
+    data = simulate_bench(u, Ts, config=config, scene=scene)
+    th = np.append(data.y_deg, np.nan)[: n + 1]
+    # y[k] is measured before u[k]: theta(0..n-1) respond to u(0..n-2)
+    return velocity_arx(th[:n], u[: n - 1])
+
+
+def _crossing(x: NDArray[np.float64], f: NDArray[np.float64], target: float) -> float:
+    """First ``x`` where ``f`` crosses ``target`` (linear interpolation); NaN if it never does."""
+    d = f - target
+    for i in range(len(x) - 1):
+        if d[i] == 0.0:
+            return float(x[i])
+        if d[i] * d[i + 1] < 0.0:
+            return float(x[i] + (x[i + 1] - x[i]) * d[i] / (d[i] - d[i + 1]))
+    return float("nan")
+
+
+def time_constant_evidence(
+    p_ts: float,
+    b_ts: float,
+    *,
+    config: TwinConfig | None = None,
+    grid: tuple[float, ...] = (0.010, 0.015, 0.020, 0.025, 0.030, 0.040, 0.050),
+    scene: str = "bench",
+) -> dict[str, Any]:
+    """Evidence B: the Ts at which the bench twin's pole and gain equal the TS model's.
+
+    Parameters
+    ----------
+    p_ts, b_ts : float
+        The TS model's blended pole and gain (deg/sample/count), from
+        :func:`rated_speed_evidence`.
+    config : TwinConfig, optional
+        The twin (default ``TwinConfig()``: the assumed rotor inertia, the rated motor).
+    grid : tuple of float
+        Candidate periods (s), each a whole multiple of the physics step.
+    scene : str
+        Bench scene to simulate.
+
+    Returns
+    -------
+    dict
+        ``grid`` rows (Ts, p_twin, b_twin), ``Ts_pole`` and ``Ts_gain`` (s, NaN when the grid
+        does not bracket the TS model's value), ``tau`` (closed-form electromechanical time
+        constant J / (K^2 / R + b_visc) of the scene, s) and ``Ts_pole_closed_form`` =
+        ``-tau ln p_ts``.
+    """
+    from twin.plant import MujocoPlant
+
+    cfg = TwinConfig() if config is None else config
+    rows = []
+    for ts in grid:
+        p, b, _ = bench_velocity_arx(ts, config=cfg, scene=scene)
+        rows.append({"Ts": ts, "p_twin": p, "b_twin": b})
+    x = np.array(grid, dtype=float)
+    plant = MujocoPlant.from_scene(scene, config=cfg)
+    J = float(plant.index.own_inertia[0])
+    K, R = cfg.motor.output_constant, cfg.motor.resistance
+    visc = cfg.friction.viscous if cfg.friction.enabled else 0.0
+    tau = J / (K * K / R + visc)
+    return {
+        "grid": rows,
+        "Ts_pole": _crossing(x, np.array([r["p_twin"] for r in rows]), p_ts),
+        "Ts_gain": _crossing(x, np.array([r["b_twin"] for r in rows]), b_ts),
+        "inertia": J,
+        "tau": tau,
+        "Ts_pole_closed_form": -tau * math.log(p_ts),
+    }
+
+
+@dataclass
+class TsEstimate:
+    """The settled sampling period and its evidence.
+
+    Attributes
+    ----------
+    Ts : float
+        Estimate (s), rounded to a whole multiple of the physics step.
+    interval : (float, float)
+        Interval (s): the rated-speed variants widened by the rated-speed tolerance.
+    evidence : list of dict
+        One row per piece of evidence: ``name``, ``Ts`` (s), ``interval`` (s or None), ``note``.
+    detail : dict
+        The raw outputs of :func:`rated_speed_evidence` and :func:`time_constant_evidence`.
+    """
+
+    Ts: float
+    interval: tuple[float, float]
+    evidence: list[dict[str, Any]] = field(default_factory=list)
+    detail: dict[str, Any] = field(default_factory=dict)
+
+    def markdown(self) -> str:
+        """The evidence as a Markdown table."""
+        lines = ["| evidence | Ts (s) | interval (s) | note |", "|---|---|---|---|"]
+        for e in self.evidence:
+            iv = e.get("interval")
+            ivs = f"{iv[0]:.4f} – {iv[1]:.4f}" if iv else "—"
+            ts = "—" if not math.isfinite(e["Ts"]) else f"{e['Ts']:.4f}"
+            lines.append(f"| {e['name']} | {ts} | {ivs} | {e['note']} |")
+        lines.append(
+            f"| **settled** | **{self.Ts:.4f}** | {self.interval[0]:.4f} – "
+            f"{self.interval[1]:.4f} | rated-speed evidence, on the {C.PHYSICS_TIMESTEP} s grid |"
+        )
+        return "\n".join(lines)
+
+
+def _snap(ts: float, dt: float) -> float:
+    return round(ts / dt) * dt
+
+
+def estimate_ts(
+    model: TSModel | None = None,
+    *,
+    config: TwinConfig | None = None,
+    with_twin: bool = True,
+    grid: tuple[float, ...] = (0.010, 0.015, 0.020, 0.025, 0.030, 0.040, 0.050),
+) -> TsEstimate:
+    """Estimate the article's Ts (evidence A, and B unless ``with_twin`` is False).
+
+    The settled value is evidence A's median on the physics-step grid: A uses only the article's
+    model and its motor rating.  B depends on the twin's assumed inertia and is reported beside
+    it, for the bench scene (the link's crank) and, when present, the coupled robot's effective
+    inertia (scene ``bench_q1``).
+
+    Returns
+    -------
+    TsEstimate
+    """
+    dt = C.PHYSICS_TIMESTEP
+    a = rated_speed_evidence(model)
+    lo, hi = a["spread"]
+    interval = (
+        _snap(lo * (1.0 - RATED_SPEED_TOLERANCE), dt),
+        _snap(hi * (1.0 + RATED_SPEED_TOLERANCE), dt),
+    )
+    ev = [
+        {
+            "name": "A: blended TS model at full PWM = rated 120 rpm",
+            "Ts": a["Ts"],
+            "interval": a["spread"],
+            "note": f"p = {a['p']:.3f}, b = {a['b']:.4f} deg/sample/count; "
+            f"{len(a['variants'])} staircases",
+        }
+    ]
+    detail: dict[str, Any] = {"rated_speed": a}
+    if with_twin:
+        from models import SCENES
+
+        for scene in [s for s in ("bench", "bench_q1") if s in SCENES]:
+            b = time_constant_evidence(a["p"], a["b"], config=config, grid=grid, scene=scene)
+            detail[f"time_constant_{scene}"] = b
+            ev.append(
+                {
+                    "name": f"B: twin pole = TS pole ({scene}, J = {b['inertia']:.4f} kg·m²)",
+                    "Ts": b["Ts_pole"],
+                    "interval": None,
+                    "note": f"closed form -tau ln p = {b['Ts_pole_closed_form']:.4f} s "
+                    f"(tau = {b['tau'] * 1e3:.1f} ms)",
+                }
+            )
+            ev.append(
+                {
+                    "name": f"B: twin gain = TS gain ({scene})",
+                    "Ts": b["Ts_gain"],
+                    "interval": None,
+                    "note": "per-sample deg/count of the velocity fit",
+                }
+            )
+    return TsEstimate(Ts=_snap(a["Ts"], dt), interval=interval, evidence=ev, detail=detail)

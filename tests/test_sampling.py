@@ -1,0 +1,95 @@
+"""Sampling-period evidence: closed forms on synthetic models, and the settled constant."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from identification.calibration import simulate_bench
+from identification.excitation import staircase
+from identification.sampling import (
+    estimate_ts,
+    rated_speed_evidence,
+    time_constant_evidence,
+    velocity_arx,
+)
+from identification.ts_model import TSModel
+from twin import constants as C
+from twin.config import DriverConfig, EncoderConfig, FrictionConfig, MotorConfig, TwinConfig
+
+
+def test_velocity_arx_recovers_a_known_velocity_model():
+    rng = np.random.default_rng(3)
+    u = rng.uniform(-255, 255, 400)
+    p, b, c = 0.55, 0.03, -0.2
+    v, th = 0.0, [0.0]
+    for k in range(u.size):
+        v = p * v + b * u[k] + c if k else b * u[k] + c
+        th.append(th[-1] + v)
+    assert velocity_arx(np.array(th), u) == pytest.approx((p, b, c), abs=1e-9)
+
+
+def _one_rule_integrator(p: float, b: float) -> TSModel:
+    """theta(k+1) = (1 + p) theta(k) - p theta(k-1) + b u(k): an integrator with pole p."""
+    return TSModel(
+        input_names=("theta_k", "theta_km1", "u_k"),
+        centers=[[0.0], [0.0], [0.0]],
+        sigmas=[[100.0], [100.0], [100.0]],
+        consequents=[[1.0 + p, -p, b, 0.0]],
+        Ts=None,
+    )
+
+
+def test_rated_speed_estimate_is_the_closed_form_on_a_linear_model():
+    p = 0.6
+    ts_true = 0.025  # full PWM must move 720 deg/s * Ts = 18 deg per sample
+    b = 720.0 * ts_true * (1 - p) / 255.0
+    a = rated_speed_evidence(_one_rule_integrator(p, b), excitation_ts=(0.02,), seeds=(0,))
+    assert a["Ts"] == pytest.approx(ts_true, rel=1e-9)
+    assert a["p"] == pytest.approx(p, abs=1e-9)
+
+
+def test_settled_constant_is_the_article_models_estimate_on_the_physics_grid():
+    e = estimate_ts(with_twin=False)
+    assert e.Ts == pytest.approx(C.ARTICLE_TS_ASSUMED_S, abs=1e-12)
+    assert e.interval == pytest.approx(C.ARTICLE_TS_INTERVAL_S, abs=1e-12)
+    assert e.interval[0] < e.Ts < e.interval[1]
+    steps = C.ARTICLE_TS_ASSUMED_S / C.PHYSICS_TIMESTEP
+    assert steps == pytest.approx(round(steps), abs=1e-9)
+    lo, hi = e.detail["rated_speed"]["spread"]
+    assert 0.018 < lo < hi < 0.022  # rule 1 alone gave 0.048 s: the blended model is 2.4x slower
+    assert "settled" in e.markdown()
+
+
+def test_linear_bench_is_the_zoh_discretisation_of_its_electromechanical_time_constant():
+    """Friction, dead zone, quantisation, inductance off: theta'' = (g V - theta') / tau with
+    tau = J R / K^2, g = 1 / K; ZOH at Ts: v(k+1) = p v(k) + b0 u(k) + b1 u(k-1), p = e^(-Ts/tau),
+    b0 + b1 = g' Ts (1 - p) (g' = g * 24 V / 255 counts, in deg/s/count)."""
+    cfg = TwinConfig(
+        motor=MotorConfig(inductance=0.0, thermal_resistance=0.0),
+        friction=FrictionConfig(enabled=False),
+        driver=DriverConfig(deadzone=0.0),
+        encoder=EncoderConfig(counts_per_rev=0),
+    )
+    Ts = 0.02
+    ev = time_constant_evidence(0.5, 0.02, config=cfg, grid=(Ts,))
+    K, R = cfg.motor.output_constant, cfg.motor.resistance
+    tau = ev["inertia"] * R / K**2
+    assert ev["tau"] == pytest.approx(tau, rel=1e-12)
+    assert ev["Ts_pole_closed_form"] == pytest.approx(-tau * math.log(0.5), rel=1e-12)
+    u = staircase(400, Ts, seed=0)
+    th = simulate_bench(u, Ts, config=cfg).y_deg  # th[k] measured before u[k]
+    v = np.diff(th)  # v[k] responds to u[k]
+    Phi = np.column_stack([v[1:-1], u[2:-1], u[1:-2]])
+    (p, b0, b1), *_ = np.linalg.lstsq(Phi, v[2:], rcond=None)
+    p_true = math.exp(-Ts / tau)
+    assert p == pytest.approx(p_true, abs=3e-3)
+    # the integrator's exact number: implicit Euler per 0.5 ms step, (1 + dt / tau)^(-Ts / dt)
+    dt = cfg.physics.timestep
+    assert p == pytest.approx((1 + dt / tau) ** (-round(Ts / dt)), abs=5e-4)
+    g = math.degrees(24.0 / 255.0 / K)
+    assert b0 + b1 == pytest.approx(g * Ts * (1 - p_true), rel=1e-2)
+    # the article's structure (no u(k-1)) sees a slower pole: evidence B fits the twin that way
+    assert ev["grid"][0]["p_twin"] > p_true
