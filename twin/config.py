@@ -441,6 +441,8 @@ class TwinConfig:
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     payload: PayloadConfig = field(default_factory=PayloadConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    counterweight: CounterweightConfig = field(default_factory=lambda: CounterweightConfig())
+    tilt: TiltConfig = field(default_factory=lambda: TiltConfig())
 
     # ------------------------------------------------------------------ sections
     @classmethod
@@ -628,3 +630,183 @@ def parse_override(text: str) -> tuple[str, Any]:
         ) from None
     kind = TwinConfig.section_types()[section].field_types()[name]
     return key, _check_value(key, kind, value)
+
+
+# ---------------------------------------------------------------------------- [phys] sections
+#: Density of the counterweight (kg/m³): steel.
+COUNTERWEIGHT_DENSITY: float = 7850.0
+#: Height of the counterweight's cylinder (m); its radius follows from mass and density.
+COUNTERWEIGHT_HEIGHT: float = 0.03
+
+
+def _counterweight_radius(mass: float) -> float:
+    return math.sqrt(mass / (COUNTERWEIGHT_DENSITY * math.pi * COUNTERWEIGHT_HEIGHT))
+
+
+@dataclass(kw_only=True)
+class CounterweightConfig(Section):
+    """A counterweight on the coupler, behind the elbow (the coupler pin at the tip of crank l1).
+
+    The coupler carries the handle ahead of the elbow; a mass ``m`` at ``distance`` ``s`` behind
+    it, on the coupler's axis, lowers the off-diagonal term of the parallelogram's mass matrix,
+    ``d12 = (k0 - m s l1) sin(q12 - q1)``, and cancels it at the balanced mass
+    ``m s = k0 / l1`` (:func:`balancing_mass`; ``models/parallelogram/README.md``).  The diagonal
+    terms grow by ``m l1²`` (d11) and ``m s² + I_cw`` (d22).
+
+    On the coupled robot :meth:`edit_spec` adds a body ``counterweight`` (a steel cylinder) to
+    the coupler.  On a bench it adds what that joint sees of it to the joint's armature (q1:
+    ``m l1²``; q12: ``m s² + I_cw``), so a bench keeps the coupled robot's d11 / d22.
+
+    Attributes
+    ----------
+    mass : float
+        Counterweight mass (kg), >= 0; 0 means none.
+    distance : float
+        Distance behind the elbow along the coupler (m), > 0.
+    """
+
+    name: typing.ClassVar[str] = "counterweight"
+
+    mass: float = 0.0
+    distance: float = 0.1
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` on a negative mass or a non-positive distance."""
+        super().validate()
+        _positive("counterweight.mass", self.mass, allow_zero=True)
+        _positive("counterweight.distance", self.distance)
+        if self.distance > 0.5:
+            raise ConfigError(
+                f"counterweight.distance = {self.distance} m is longer than the robot "
+                "(valid: 0 < distance <= 0.5 m)"
+            )
+
+    @property
+    def own_inertia(self) -> float:
+        """Inertia of the cylinder about its own vertical axis (kg·m²): ``m r² / 2``."""
+        return 0.5 * self.mass * _counterweight_radius(self.mass) ** 2 if self.mass > 0 else 0.0
+
+    def edit_spec(self, spec: mujoco.MjSpec) -> None:
+        """Add the counterweight body to the coupler, or its share of inertia to a bench joint."""
+        if self.mass <= 0:
+            return
+        coupler = spec.body("coupler")
+        if coupler is not None:
+            r = _counterweight_radius(self.mass)
+            h = COUNTERWEIGHT_HEIGHT
+            body = coupler.add_body(name="counterweight", pos=[-self.distance, 0.0, 0.0])
+            body.mass = self.mass
+            body.ipos = [0.0, 0.0, 0.0]
+            body.iquat = [1.0, 0.0, 0.0, 0.0]
+            ixx = self.mass * (3 * r * r + h * h) / 12.0
+            body.inertia = [ixx, ixx, self.own_inertia]
+            body.explicitinertial = True
+            body.add_geom(
+                name="counterweight_visual",
+                type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                size=[r, h / 2, 0],
+                contype=0,
+                conaffinity=0,
+                group=2,
+                density=0,
+                rgba=[0.25, 0.25, 0.28, 1],
+            )
+            return
+        names = {j.name for j in spec.joints}
+        if "q1" in names:
+            spec.joint("q1").armature += self.mass * C.L1**2
+        elif "q12" in names:
+            spec.joint("q12").armature += self.mass * self.distance**2 + self.own_inertia
+
+    def structure_key(self) -> tuple[Any, ...]:
+        """A counterweight body changes the body count of the coupled robot."""
+        return ("counterweight", self.mass > 0)
+
+
+def balancing_mass(distance: float, *, payload: float = 0.0) -> float:
+    """Counterweight mass (kg) at ``distance`` m behind the elbow that makes d12 vanish.
+
+    ``d12 = k0 sin(q12 - q1)`` with ``k0 = l1 (m_c a_c + (m_h + m_p) L_h) + l2 m_cl a_cl``
+    (coupler of mass m_c, centre a_c ahead of the elbow; handle m_h plus payload m_p at L_h;
+    closing link m_cl with centre a_cl along it, pinned at l2 on crank l2); the counterweight
+    adds ``-m s l1 sin(q12 - q1)``, so ``m = k0 / (s l1)``.  ``k0`` is read off the compiled
+    coupled robot (its reduced mass matrix at one configuration), so it follows the MJCF.
+
+    Parameters
+    ----------
+    distance : float
+        Counterweight distance ``s`` behind the elbow (m), > 0.
+    payload : float
+        Payload at the handle (kg), >= 0.
+
+    Returns
+    -------
+    float
+        The balancing mass (kg).
+    """
+    CounterweightConfig(mass=0.0, distance=distance).validate()
+    _positive("payload", payload, allow_zero=True)
+    return off_diagonal_coefficient(payload=payload) / (distance * C.L1)
+
+
+def off_diagonal_coefficient(*, payload: float = 0.0, counterweight: float = 0.0,
+                             distance: float = 0.1) -> float:  # fmt: skip
+    """``k`` in ``d12 = k sin(q12 - q1)`` of the coupled robot (kg·m²), from ``mj_fullM``."""
+    import numpy as np
+
+    from models import scene_path
+
+    cfg = TwinConfig(
+        payload=PayloadConfig(mass=payload),
+        counterweight=CounterweightConfig(mass=counterweight, distance=distance),
+    )
+    spec = mujoco.MjSpec.from_file(str(scene_path("coupled")))
+    cfg.apply(spec)
+    m = spec.compile()
+    d = mujoco.MjData(m)
+    q1, q12 = 1.0, 0.5
+    qpos = {"q1": q1, "q12": q12, "coupler_pin": q12 - q1, "closing_pin": q1 - q12}
+    T = np.zeros((m.nv, 2))
+    cols = {"q1": [1, 0], "q12": [0, 1], "coupler_pin": [-1, 1], "closing_pin": [1, -1]}
+    for name, row in cols.items():
+        j = m.joint(name).id
+        d.qpos[m.jnt_qposadr[j]] = qpos[name]
+        T[m.jnt_dofadr[j]] = row
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    return float((T.T @ M @ T)[0, 1] / math.sin(q12 - q1))
+
+
+@dataclass(kw_only=True)
+class TiltConfig(Section):
+    """Tilt of the robot's plane about the base x axis, so gravity loads the joints.
+
+    The robot moves in its base xy plane (vertical joint axes).  Tilting that plane by ``angle``
+    about the horizontal x axis (a patient-side mounting angle; +y side raised for a positive
+    angle) is, in the robot's frame, gravity ``g (0, -sin a, -cos a)``; :meth:`edit_spec` sets
+    that vector (magnitude kept from the model).  0 is the horizontal table of the article.
+
+    Attributes
+    ----------
+    angle : float
+        Tilt angle (rad), ``|angle| <= pi/2``.
+    """
+
+    name: typing.ClassVar[str] = "tilt"
+
+    angle: float = 0.0
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` outside [-pi/2, pi/2]."""
+        super().validate()
+        if not abs(self.angle) <= math.pi / 2:
+            raise ConfigError(
+                f"tilt.angle must lie in [-pi/2, pi/2] rad, got {self.angle!r} (a vertical plane "
+                "is pi/2)"
+            )
+
+    def edit_spec(self, spec: mujoco.MjSpec) -> None:
+        """Rotate the gravity vector into the tilted plane's frame."""
+        g = math.sqrt(sum(float(v) ** 2 for v in spec.option.gravity))
+        spec.option.gravity = [0.0, -g * math.sin(self.angle), -g * math.cos(self.angle)]
