@@ -70,6 +70,7 @@ __all__ = [
     "CalibrationResult",
     "calibrate",
     "config_with",
+    "k_step_fit",
     "load_calibrated_config",
     "simulate_bench",
 ]
@@ -156,6 +157,63 @@ def simulate_bench(
         plant, PlaybackController(pwm), ref, duration=n * Ts, Ts=Ts, q0=np.array([q0])
     )
     return IOData(rec.t, rec["pwm"][:, 0], rec["q_meas"][:, 0], name=name)
+
+
+def k_step_fit(
+    data: IOData,
+    Ts: float,
+    *,
+    k: int = 20,
+    config: TwinConfig | None = None,
+    scene: str = "bench",
+) -> tuple[float, float]:
+    """k-step-ahead fit of the bench twin against a record (MATLAB ``compare(data, model, k)``).
+
+    The record is cut into consecutive windows of ``k`` ticks.  Each window starts the twin at the
+    recorded angle, with the last interval's mean speed (at rest at the record's start), drives
+    it with the recorded PWM and predicts the next ``k`` angles.
+
+    Parameters
+    ----------
+    data : IOData
+        PWM (counts) and angle (rad); ``y[k]`` measured before ``u[k]``.
+    Ts : float
+        Sampling period (s), a whole multiple of the physics step.
+    k : int
+        Horizon (ticks), >= 1.
+    config : TwinConfig, optional
+        The twin (default ``TwinConfig()``).
+    scene : str
+        Single-actuator scene.
+
+    Returns
+    -------
+    fit_percent : float
+        NRMSE fit (%) of the predicted angles over all windows.
+    rmse_deg : float
+        Their RMSE (deg).
+    """
+    from twin.loop import steps_per_tick
+
+    if int(k) != k or k < 1:
+        raise CalibrationError(f"k must be a positive number of ticks, got {k}")
+    plant = MujocoPlant.from_scene(scene, config=config)
+    nstep = steps_per_tick(Ts, plant.timestep)
+    dadr = int(plant.index.dadr[0])
+    y, u = data.y, data.u
+    pred, meas = [], []
+    for s0 in range(0, len(data) - 1, int(k)):
+        s1 = min(s0 + int(k), len(data) - 1)
+        plant.reset(np.array([y[s0]]))
+        plant.data.qvel[dadr] = 0.0 if s0 == 0 else (y[s0] - y[s0 - 1]) / Ts
+        mujoco.mj_forward(plant.model, plant.data)
+        for i in range(s0, s1):
+            plant.apply(np.array([u[i]]))
+            plant.advance(nstep)
+            pred.append(float(plant.measure()[0]))
+            meas.append(float(y[i + 1]))
+    yp, ym = rad_to_deg(np.array(pred)), rad_to_deg(np.array(meas))
+    return fit_percent(ym, yp), rmse(ym, yp)
 
 
 @dataclass
