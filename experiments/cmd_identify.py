@@ -1,7 +1,9 @@
-"""``rehabtwin identify``: Table 3 on the twin, and calibration of the twin.
+"""``rehabtwin identify``: Table 3 on the twin, calibration of the twin, the article's Ts.
 
 rehabtwin identify table3 --out DIR [--plant bench|article] [--epochs 10000] [--seed 0]
 rehabtwin identify calibrate (--csv LOG.csv | --from-article) --out DIR [--ts S | --ts-search LO HI]
+                             [--preset-out FILE.json]
+rehabtwin identify ts [--out DIR] [--no-tables]
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t3.add_argument("--samples", type=int, default=1275, help="staircase length (article: 1275)")
     t3.add_argument(
         "--ts", type=float, default=None,
-        help=f"sampling period in s (default {ARTICLE_TS_ASSUMED_S}, assumed)",
+        help=f"sampling period in s (default {ARTICLE_TS_ASSUMED_S}, the article's estimated Ts)",
     )  # fmt: skip
     t3.add_argument("--seed", type=int, default=0, help="staircase seed (checking data: seed+1)")
     t3.add_argument("--no-plots", action="store_true", help="skip the figures")
@@ -53,7 +55,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=float,
         nargs=2,
         metavar=("LO", "HI"),
-        help="search Ts in [LO, HI] s (default for --from-article: 0.005 0.08)",
+        help="search Ts in [LO, HI] s instead (--from-article default: the settled "
+        f"{ARTICLE_TS_ASSUMED_S} s)",
     )
     cal.add_argument(
         "--fit",
@@ -71,7 +74,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=20,
         help="multiple-shooting window in ticks (0: one free run over the record)",
     )
+    cal.add_argument(
+        "--preset-out",
+        type=Path,
+        default=None,
+        help="also write the result as a twin preset file (twin/presets/<name>.json layout)",
+    )
     cal.set_defaults(func=_calibrate)
+
+    tsp = sub.add_parser("ts", help="the evidence for the article's sampling period")
+    tsp.add_argument("--out", type=Path, default=None, help="write sampling_period.{md,json} here")
+    tsp.add_argument(
+        "--no-tables", action="store_true", help="skip the printed-table evidence (needs no GWO)"
+    )
+    tsp.set_defaults(func=_ts)
 
 
 def _table3(args: argparse.Namespace) -> int:
@@ -96,10 +112,23 @@ def _table3(args: argparse.Namespace) -> int:
     return 0
 
 
-def _calibrate(args: argparse.Namespace) -> int:
-    from experiments.identification_runs import run_calibration
+def _ts(args: argparse.Namespace) -> int:
+    from experiments.sampling_runs import run_ts_report
 
-    run_calibration(
+    run_ts_report(args.out, tables=not args.no_tables)
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    import json
+    import shlex
+    import sys
+
+    from experiments.identification_runs import run_calibration
+    from twin.presets import FORMAT
+    from twin.record import atomic_write_text
+
+    report = run_calibration(
         args.out,
         csv=args.csv,
         from_article=args.from_article,
@@ -112,4 +141,45 @@ def _calibrate(args: argparse.Namespace) -> int:
         chunk=args.chunk,
     )
     print(f"written to {args.out}/ (calibration.md, calibration.json, calibrated_config.json)")
+    if args.preset_out is not None:
+        preset = {
+            "format": FORMAT,
+            "name": args.preset_out.stem,
+            "description": f"Bench twin calibrated to: {report['source']} at Ts = "
+            f"{report['Ts']:g} s; fitted {', '.join(report['values'])} with mujoco.sysid over "
+            f"{report['chunk']}-tick windows. Fitted values below 1e-9 are written as 0.",
+            "command": "rehabtwin " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+            "fit": {
+                k: report[k]
+                for k in (
+                    "Ts",
+                    "chunk",
+                    "values",
+                    "ci95",
+                    "fit_percent_windows",
+                    "rmse_deg_windows",
+                    "fit_percent",
+                    "rmse_deg",
+                    "fit_percent_nominal",
+                )
+            },
+            "config": _changed_sections(report["config"]),
+        }
+        atomic_write_text(args.preset_out, json.dumps(preset, indent=2) + "\n")
+        print(f"preset written to {args.preset_out}")
     return 0
+
+
+def _changed_sections(config: dict) -> dict:
+    """The keys of a TwinConfig dict that differ from the defaults (tiny values written as 0)."""
+    from twin.config import TwinConfig
+
+    default = TwinConfig().to_dict()
+    out: dict = {}
+    for sec, values in config.items():
+        for key, v in values.items():
+            if v != default[sec][key]:
+                if isinstance(v, float) and abs(v) < 1e-9:
+                    v = 0.0
+                out.setdefault(sec, {})[key] = v
+    return out

@@ -312,7 +312,7 @@ def run_calibration(
         data = excite("article", u, ts_nominal, f"seed{seed}")
         source = "article TS model (Section 4.1) driven by the staircase"
         if Ts is None and ts_bounds is None:
-            ts_bounds = (0.005, 0.08)  # the article never states Ts
+            Ts = ARTICLE_TS_ASSUMED_S  # the settled estimate (docs/sampling_period.md)
     save_io_csv(out / "calibration_record.csv", data)
     t0 = time.perf_counter()
     res = calibrate(

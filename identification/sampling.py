@@ -267,9 +267,9 @@ def estimate_ts(
     """Estimate the article's Ts (evidence A, and B unless ``with_twin`` is False).
 
     The settled value is evidence A's median on the physics-step grid: A uses only the article's
-    model and its motor rating.  B depends on the twin's assumed inertia and is reported beside
-    it, for the bench scene (the link's crank) and, when present, the coupled robot's effective
-    inertia (scene ``bench_q1``).
+    model and its motor rating.  B depends on the twin's assumed inertia (the reflected rotor is
+    58 % of it) and is reported beside it for both benches (``bench_q1``, ``bench_q12``: the
+    joint inertias d11, d22 of the coupled robot).
 
     Returns
     -------
@@ -295,7 +295,7 @@ def estimate_ts(
     if with_twin:
         from models import SCENES
 
-        for scene in [s for s in ("bench", "bench_q1") if s in SCENES]:
+        for scene in [s for s in ("bench_q1", "bench_q12") if s in SCENES]:
             b = time_constant_evidence(a["p"], a["b"], config=config, grid=grid, scene=scene)
             detail[f"time_constant_{scene}"] = b
             ev.append(
