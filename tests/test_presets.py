@@ -26,7 +26,8 @@ def test_nominal_is_the_default_config_and_article_differs_in_the_fitted_keys():
     assert presets.load("nominal") == TwinConfig()
     art = presets.load("article")
     d = presets.describe("article")
-    assert d["fit"]["Ts_s"] == pytest.approx(ARTICLE_TS_ASSUMED_S)
+    assert d["fit"]["Ts"] == pytest.approx(ARTICLE_TS_ASSUMED_S)
+    assert "--preset-out" in d["command"]
     assert art.motor.motor_constant == pytest.approx(
         d["fit"]["values"]["motor.motor_constant"], rel=1e-5
     )
