@@ -1,15 +1,32 @@
-"""Benchmark: vectorised ANFIS hybrid epochs against a straightforward per-sample implementation.
+"""Benchmark: the project's ANFIS trainer against a plain numpy implementation of the same epochs.
 
 Problem: 1 275 samples, 3 inputs, 2 Gaussian MFs each (8 rules): the article's Table 3 selected
-configuration.  The vectorised trainer runs the full 10 000 epochs (the article's count); the
-per-sample baseline (Python loops over samples and rules, the same maths) runs a few epochs and its
-per-epoch median is extrapolated.  Both start from the same initial model; their first epochs'
-errors are compared so the ratio compares equal work.
+configuration, 10 000 epochs (the article's count).
 
-Run: ``.venv/bin/python benchmarks/bench_anfis.py [--epochs 10000] [--baseline-epochs 5]``
+Baseline (the best alternative a user would write, :func:`plain_numpy_train`): the same hybrid
+rule vectorised with numpy in the natural layout, samples along the first axis: memberships
+``exp(-z^2/2)`` per input, the rule product by fancy indexing, the design matrix by broadcasting,
+the consequents by ``np.linalg.solve`` on the ridge normal equations (the same end point as
+MATLAB's sequential LSE; ``np.linalg.lstsq`` on the augmented system is 10x slower), the premise
+gradient by
+``einsum`` and ``np.add.at``, MATLAB's step-size rule.  What the project's trainer adds: a
+transposed (inputs x samples) layout so that reductions run along contiguous rows, one-hot
+products instead of scatter-adds, log-domain firing, the ridge normal equations by LAPACK
+Cholesky (``potrf``/``potrs``) instead of a general LU solve, and in-place updates.  Both run
+the full epoch count from the same initial model; their RMSE curves are compared so the ratio
+compares equal work.  ``--per-sample N`` adds the pure-Python per-sample loop for N epochs.
+
+Run: ``.venv/bin/python benchmarks/bench_anfis.py [--epochs 10000] [--repeats 3]``
 """
 
 from __future__ import annotations
+
+import os
+
+# One BLAS thread unless told otherwise: on a small shared machine threaded BLAS on 32 x 32
+# systems only adds contention (lstsq ran 50x slower with the default threads under load).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
 import math
@@ -18,7 +35,7 @@ import time
 
 import numpy as np
 
-from identification.anfis import AnfisOptions, grid_initial_model, train_anfis
+from identification.anfis import LSE_GAMMA, AnfisOptions, grid_initial_model, train_anfis
 
 
 def make_data(n: int = 1275, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -93,49 +110,103 @@ def per_sample_epoch(model, X, y, step):
     return math.sqrt(sse / X.shape[0])
 
 
+def plain_numpy_train(model, X, y, epochs: int, step: float = 0.01) -> np.ndarray:
+    """The hybrid rule in plain vectorised numpy (samples first); returns the RMSE per epoch."""
+    rules = model.rules  # (R, d)
+    R, d = rules.shape
+    N = X.shape[0]
+    c = model.centers.copy()  # (d, m)
+    s = model.sigmas.copy()
+    Xa = np.hstack([X, np.ones((N, 1))])  # (N, d+1)
+    ridge = np.eye(R * (d + 1)) / LSE_GAMMA
+    errs: list[float] = []
+    last_inc = last_dec = 0
+    for ep in range(epochs):
+        z = (X[:, :, None] - c[None]) / s[None]  # (N, d, m)
+        mu = np.exp(-0.5 * z**2)
+        w = np.prod(mu[:, np.arange(d), rules], axis=2)  # (N, R)
+        h = w / w.sum(axis=1, keepdims=True)
+        Phi = (h[:, :, None] * Xa[:, None, :]).reshape(N, -1)  # (N, R (d+1))
+        theta = np.linalg.solve(Phi.T @ Phi + ridge, Phi.T @ y)  # the ridge normal equations
+        yhat = Phi @ theta
+        e = y - yhat
+        errs.append(float(np.sqrt(np.mean(e**2))))
+        if ep == epochs - 1:
+            break
+        f = Xa @ theta.reshape(R, d + 1).T  # (N, R)
+        G = -2.0 * e[:, None] * h * (f - yhat[:, None])  # dE / dlog w, (N, R)
+        zr = z[:, np.arange(d), rules]  # (N, R, d)
+        gc = np.zeros_like(c)
+        gs = np.zeros_like(s)
+        sr = s[np.arange(d), rules]  # (R, d)
+        where = (np.broadcast_to(np.arange(d), (R, d)), rules)  # (input, MF) of every (rule, input)
+        np.add.at(gc, where, np.einsum("nr,nrd->rd", G, zr) / sr)
+        np.add.at(gs, where, np.einsum("nr,nrd->rd", G, zr**2) / sr)
+        norm = np.sqrt((gc**2).sum() + (gs**2).sum())
+        c -= step * gc / norm
+        s -= step * gs / norm
+        if ep >= 4:
+            if (
+                ep - last_dec >= 4
+                and errs[ep] < errs[ep - 1] > errs[ep - 2] < errs[ep - 3] > errs[ep - 4]
+            ):
+                step *= 0.9
+                last_dec = ep
+            elif (
+                ep - last_inc >= 4
+                and errs[ep] < errs[ep - 1] < errs[ep - 2] < errs[ep - 3] < errs[ep - 4]
+            ):
+                step *= 1.1
+                last_inc = ep
+    return np.asarray(errs)
+
+
 def main() -> int:
     """Run the benchmark and print medians and the speed-up."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--epochs", type=int, default=10_000)
-    ap.add_argument("--baseline-epochs", type=int, default=5)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--per-sample", type=int, default=0, help="also time N per-sample epochs")
     args = ap.parse_args()
     X, y = make_data()
-    print(f"ANFIS hybrid epochs: N={X.shape[0]}, 3 inputs x 2 MFs = 8 rules")
+    print(f"ANFIS hybrid epochs: N={X.shape[0]}, 3 inputs x 2 MFs = 8 rules, {args.epochs} epochs")
 
-    base_times, base_first = [], None
-    model = grid_initial_model(X, 2)
-    for k in range(args.baseline_epochs):
-        t0 = time.perf_counter()
-        err = per_sample_epoch(model, X, y, 0.01)
-        base_times.append(time.perf_counter() - t0)
-        if k == 0:
-            base_first = err
-    base_epoch = statistics.median(base_times)
-
-    vec_runs, res = [], None
-    for _ in range(args.repeats):
+    vec_runs, plain_runs, res, plain = [], [], None, None
+    for _ in range(args.repeats):  # interleaved, so both see the same machine load
         t0 = time.perf_counter()
         res = train_anfis(X, y, 2, options=AnfisOptions(epochs=args.epochs))
         vec_runs.append(time.perf_counter() - t0)
-    assert res is not None
-    vec_total = statistics.median(vec_runs)
-    vec_epoch = vec_total / len(res.train_rmse)
-    agree = abs(res.train_rmse[0] - base_first) / base_first
+        t0 = time.perf_counter()
+        plain = plain_numpy_train(grid_initial_model(X, 2), X, y, args.epochs)
+        plain_runs.append(time.perf_counter() - t0)
+    assert res is not None and plain is not None
+    vec_total, plain_total = statistics.median(vec_runs), statistics.median(plain_runs)
+    n = min(len(res.train_rmse), len(plain))
+    agree = float(np.max(np.abs(res.train_rmse[:n] - plain[:n]) / plain[:n]))
     print(
-        f"first-epoch RMSE: vectorised {res.train_rmse[0]:.6g}, per-sample {base_first:.6g} "
-        f"(relative difference {agree:.1e})"
+        f"RMSE curves: project {res.train_rmse[-1]:.6g}, plain numpy {plain[-1]:.6g} after "
+        f"{n} epochs (max relative difference over all epochs {agree:.1e})"
     )
     print(
-        f"vectorised: {len(res.train_rmse)} epochs in {vec_total:.2f} s (median of "
-        f"{args.repeats}), {vec_epoch * 1e3:.3f} ms/epoch, final RMSE {res.train_rmse[-1]:.4g}"
+        f"project trainer: {vec_total:.2f} s (median of {args.repeats}), "
+        f"{vec_total / len(res.train_rmse) * 1e3:.3f} ms/epoch"
     )
     print(
-        f"per-sample baseline: {base_epoch * 1e3:.1f} ms/epoch (median of "
-        f"{args.baseline_epochs}); {args.epochs} epochs would take "
-        f"{base_epoch * args.epochs:.0f} s"
+        f"plain numpy:     {plain_total:.2f} s (median of {args.repeats}), "
+        f"{plain_total / len(plain) * 1e3:.3f} ms/epoch"
     )
-    print(f"speed-up: {base_epoch / vec_epoch:.0f}x")
+    print(f"speed-up over plain numpy: {plain_total / vec_total:.2f}x")
+    if args.per_sample > 0:
+        model, times = grid_initial_model(X, 2), []
+        for _ in range(args.per_sample):
+            t0 = time.perf_counter()
+            per_sample_epoch(model, X, y, 0.01)
+            times.append(time.perf_counter() - t0)
+        ps = statistics.median(times)
+        print(
+            f"per-sample Python loop: {ps * 1e3:.1f} ms/epoch (median of {args.per_sample}), "
+            f"{ps / (vec_total / len(res.train_rmse)):.0f}x slower than the project's trainer"
+        )
     return 0
 
 
