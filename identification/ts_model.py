@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from twin.errors import RehabTwinError
 from twin.record import atomic_write_text
 
 __all__ = ["TSModel", "TSModelError", "parse_regressor", "rule_indices"]
@@ -56,7 +57,7 @@ FORMAT = "rehabtwin.ts_model/1"
 _REGRESSOR_RE = re.compile(r"^(?P<sig>[A-Za-z][A-Za-z0-9]*)_k(?:m(?P<lag>[0-9]+))?$")
 
 
-class TSModelError(ValueError):
+class TSModelError(RehabTwinError, ValueError):
     """A TS model is malformed, or it was asked for something its structure does not support."""
 
 
@@ -425,8 +426,9 @@ class TSModel:
     def article(cls) -> TSModel:
         """The article's model: Table 4 MFs and the 8 consequents of §4.1, signs reconstructed.
 
-        Units: deg and PWM counts; ``Ts`` = 0.05 s (assumed, the article does not state it).  The
-        reconstruction and its evidence are in ``docs/ts_reconstruction.md``.
+        Units: deg and PWM counts; ``Ts`` = 0.02 s (estimated, the article does not state it:
+        ``docs/sampling_period.md``).  The reconstruction and its evidence are in
+        ``docs/ts_reconstruction.md``.
         """
         text = resources.files("identification").joinpath("data/article_ts_model.json")
         return cls.from_dict(json.loads(text.read_text(encoding="utf-8")))
