@@ -22,19 +22,24 @@ from twin.references import EllipseReference
 
 def test_scenarios_cover_the_issue_set_and_held_out_twins_are_outside() -> None:
     vals = set(SCENARIOS.values())
-    assert {p for p, _, _ in vals} == {0.0, 1.5, 3.0}
-    assert {f for _, f, _ in vals} == {0.7, 1.0, 1.3}
-    assert {d for _, _, d in vals} == {0.0, 6.0, 10.0}
+    assert {p for p, _, _, _ in vals} == {0.0, 1.5, 3.0}
+    assert {f for _, f, _, _ in vals} == {0.7, 1.0, 1.3}
+    assert {d for _, _, d, _ in vals} == {0.0, 6.0, 10.0, None}
+    assert {s for _, _, _, s in vals} == {"nominal", "article"}  # the calibrated twin included
     assert not vals & set(HELD_OUT.values())
 
 
 def test_scenario_config_edits_payload_friction_and_dead_zone() -> None:
     base = TwinConfig()
-    c = scenario_config(2.0, 1.3, 9.0)
+    c = scenario_config(2.0, 1.3, 9.0, "nominal")
     assert c.payload.mass == 2.0 and c.driver.deadzone == 9.0
     for k in ("coulomb", "static", "viscous"):
         assert getattr(c.friction, k) == pytest.approx(1.3 * getattr(base.friction, k))
     assert c.friction.stribeck == base.friction.stribeck
+    from twin.presets import load
+
+    a = scenario_config(1.5, 1.0, None, "article")
+    assert a.driver.deadzone == load("article").driver.deadzone and a.payload.mass == 1.5
 
 
 def test_batched_scoring_equals_one_twin_at_a_time() -> None:

@@ -2,7 +2,8 @@
 
 Every candidate of a GWO pack is scored on the same set of coupled twins (:data:`SCENARIOS`:
 nominal = the main job's 1.5 kg payload, payload 0 and 3 kg, gearbox friction −30 % / +30 %, PWM
-dead zone 0 and 10 counts), all of them stepped together: one :class:`twin.batch.BatchedPlant`
+dead zone 0 and 10 counts, and the twin calibrated to the article's TS model — ``twin.presets``
+``"article"`` — with 1.5 kg), all of them stepped together: one :class:`twin.batch.BatchedPlant`
 holds ``agents × scenarios`` twins and one controller with per-twin parameters drives them
 through the one loop (:func:`twin.loop.run_closed_loop`).  The cost of a candidate is the worst
 case over its scenarios of the larger joint RMSE (deg) over the second lap of the article's
@@ -60,36 +61,49 @@ __all__ = [
 #: Friction fields scaled by a friction factor.
 _FRICTION_KEYS = ("coulomb", "static", "viscous")
 
-#: The tuning set: name -> (payload kg, friction factor, dead zone counts).
-SCENARIOS: dict[str, tuple[float, float, float]] = {
-    "nominal (1.5 kg)": (1.5, 1.0, 6.0),
-    "payload 0 kg": (0.0, 1.0, 6.0),
-    "payload 3 kg": (3.0, 1.0, 6.0),
-    "friction -30 %": (1.5, 0.7, 6.0),
-    "friction +30 %": (1.5, 1.3, 6.0),
-    "dead zone 0": (1.5, 1.0, 0.0),
-    "dead zone 10": (1.5, 1.0, 10.0),
+Scenario = tuple[float, float, float | None, str]
+
+#: The tuning set: name -> (payload kg, friction factor, dead zone counts or None = the preset's,
+#: twin preset).  ``nominal`` is the default twin (rated motor, friction on, dead zone 6);
+#: ``article`` is phys's bench twin calibrated to the article's TS model (``twin.presets``).
+SCENARIOS: dict[str, Scenario] = {
+    "nominal (1.5 kg)": (1.5, 1.0, 6.0, "nominal"),
+    "payload 0 kg": (0.0, 1.0, 6.0, "nominal"),
+    "payload 3 kg": (3.0, 1.0, 6.0, "nominal"),
+    "friction -30 %": (1.5, 0.7, 6.0, "nominal"),
+    "friction +30 %": (1.5, 1.3, 6.0, "nominal"),
+    "dead zone 0": (1.5, 1.0, 0.0, "nominal"),
+    "dead zone 10": (1.5, 1.0, 10.0, "nominal"),
+    "calibrated twin (article preset), 1.5 kg": (1.5, 1.0, None, "article"),
 }
-#: Held-out twins, none of them in the tuning set (two inside its ranges, two outside).
-HELD_OUT: dict[str, tuple[float, float, float]] = {
-    "2.25 kg, friction +15 %, dead zone 8": (2.25, 1.15, 8.0),
-    "0.75 kg, friction -15 %, dead zone 3": (0.75, 0.85, 3.0),
-    "4 kg (beyond the set)": (4.0, 1.0, 6.0),
-    "1.5 kg, friction +45 %, dead zone 12 (beyond)": (1.5, 1.45, 12.0),
+#: Held-out twins, none of them in the tuning set (three inside its ranges, two outside).
+HELD_OUT: dict[str, Scenario] = {
+    "2.25 kg, friction +15 %, dead zone 8": (2.25, 1.15, 8.0, "nominal"),
+    "0.75 kg, friction -15 %, dead zone 3": (0.75, 0.85, 3.0, "nominal"),
+    "calibrated twin, 0.75 kg, dead zone 4": (0.75, 1.0, 4.0, "article"),
+    "4 kg (beyond the set)": (4.0, 1.0, 6.0, "nominal"),
+    "1.5 kg, friction +45 %, dead zone 12 (beyond)": (1.5, 1.45, 12.0, "nominal"),
 }
 
 
 def scenario_config(
-    payload: float, friction: float, deadzone: float, base: TwinConfig | None = None
+    payload: float,
+    friction: float,
+    deadzone: float | None = None,
+    preset: str = "nominal",
+    base: TwinConfig | None = None,
 ) -> TwinConfig:
-    """The twin of a scenario: ``base`` (default twin) with payload (kg), friction × factor and
-    dead zone (counts)."""
-    base = TwinConfig() if base is None else base
+    """The twin of a scenario: the preset (or ``base``) with payload (kg), friction × factor and
+    dead zone (counts; ``None`` keeps the preset's)."""
+    from twin.presets import load
+
+    base = load(preset) if base is None else base
     d = base.to_dict()
     d["payload"]["mass"] = float(payload)
     for k in _FRICTION_KEYS:
         d["friction"][k] = float(d["friction"][k]) * float(friction)
-    d["driver"]["deadzone"] = float(deadzone)
+    if deadzone is not None:
+        d["driver"]["deadzone"] = float(deadzone)
     return TwinConfig.from_dict(d)
 
 
@@ -198,7 +212,7 @@ class CoupledScorer:
     laps : float
         Run length in laps of the ellipse (2: score the second).
     base : TwinConfig, optional
-        Twin that the scenarios modify.
+        Twin that every scenario modifies instead of its preset.
     model : TSModel, optional
         TS model of the PDC (default the article's).
     nthread : int
@@ -210,7 +224,7 @@ class CoupledScorer:
     def __init__(
         self,
         kind: str,
-        scenarios: dict[str, tuple[float, float, float]],
+        scenarios: dict[str, Scenario],
         *,
         n_agents: int,
         Ts: float = ARTICLE_TS_ASSUMED_S,
@@ -237,7 +251,16 @@ class CoupledScorer:
         self.model = model
         self.ff_state = ff_state
         self.configs = [scenario_config(*v, base=base) for v in self.scenarios.values()]
-        self.plant = BatchedPlant("coupled", self.configs * self.n_agents, nthread=nthread)
+        self.nthread = nthread
+        # one batch per model structure (e.g. the calibrated twin has no LuGre state)
+        groups: dict[Any, list[int]] = {}
+        for i, c in enumerate(self.configs):
+            groups.setdefault(c.structure_key(), []).append(i)
+        self.groups = list(groups.values())
+        self.plants = [
+            BatchedPlant("coupled", [self.configs[i] for i in g] * self.n_agents, nthread=nthread)
+            for g in self.groups
+        ]
 
     @property
     def n_scenarios(self) -> int:
@@ -253,11 +276,14 @@ class CoupledScorer:
         X = np.atleast_2d(np.asarray(X, dtype=float))
         if X.shape[0] != self.n_agents:
             return np.concatenate([self._rmse_sub(X[i : i + 1]) for i in range(X.shape[0])])
-        return self._rmse_batch(X, self.plant)
+        out = np.empty((X.shape[0], self.n_scenarios, 2))
+        for g, plant in zip(self.groups, self.plants, strict=True):
+            out[:, g] = self._rmse_batch(X, plant, g)
+        return out
 
-    def _rmse_batch(self, X: NDArray[np.float64], plant: Any) -> NDArray[np.float64]:
-        S, n = X.shape[0], self.n_scenarios
-        Xt = np.repeat(X, n, axis=0)  # twin index = agent * n + scenario
+    def _rmse_batch(self, X: NDArray[np.float64], plant: Any, group: list[int]) -> NDArray:
+        S, n = X.shape[0], len(group)
+        Xt = np.repeat(X, n, axis=0)  # twin index = agent * n + scenario of the group
         ctrl = make_controller(self.kind, Xt, Ts=self.Ts, reference=self.reference,
                                model=self.model, ff_state=self.ff_state)  # fmt: skip
         try:
@@ -265,14 +291,19 @@ class CoupledScorer:
         except (SimulationError, FloatingPointError):
             if S == 1:
                 return np.full((1, n, 2), np.inf)
-            return np.concatenate([self._rmse_sub(X[i : i + 1]) for i in range(S)])
+            return np.concatenate([self._rmse_sub(X[i : i + 1], group) for i in range(S)])
         r = _second_lap_rmse(rec["q_ref"], rec["q_meas"], rec.t, self.start)
         r = np.where(np.isfinite(r), r, np.inf)
         return r.reshape(S, n, 2)
 
-    def _rmse_sub(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
-        plant = BatchedPlant("coupled", self.configs, nthread=1)
-        return self._rmse_batch(X, plant)
+    def _rmse_sub(self, X: NDArray[np.float64], group: list[int] | None = None) -> NDArray:
+        """One candidate on its own batches (all groups, or one)."""
+        groups = self.groups if group is None else [group]
+        out = np.empty((1, self.n_scenarios, 2))
+        for g in groups:
+            plant = BatchedPlant("coupled", [self.configs[i] for i in g], nthread=self.nthread)
+            out[:, g] = self._rmse_batch(X, plant, g)
+        return out if group is None else out[:, group]
 
     def __call__(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
         """GWO cost: worst case over scenarios and joints of the second-lap RMSE (deg)."""
@@ -282,7 +313,7 @@ class CoupledScorer:
 def score_one_at_a_time(
     kind: str,
     X: NDArray[np.float64],
-    scenarios: dict[str, tuple[float, float, float]],
+    scenarios: dict[str, Scenario],
     *,
     Ts: float = ARTICLE_TS_ASSUMED_S,
     model: TSModel | None = None,
@@ -338,7 +369,7 @@ def _gwo(kind: str, space: ParamSpace, budget: CoupledBudget, Ts: float, progres
 
 
 def _evaluate(
-    controllers: dict[str, Callable[[], Any]], twins: dict[str, tuple[float, float, float]],
+    controllers: dict[str, Callable[[], Any]], twins: dict[str, Scenario],
     Ts: float,
 ) -> dict[str, dict[str, dict[str, float]]]:  # fmt: skip
     """Second-lap RMSE of every named controller factory on every twin (one at a time)."""
@@ -368,7 +399,9 @@ def tuned_data(kind: str, result: dict[str, Any], *, Ts: float, budget: CoupledB
         "Ts": Ts, "joint_names": ["q1", "q12"], "command": command, "seed": budget.seed,
         "budget": {"iterations": budget.iterations, "agents": budget.agents,
                    "leaders": budget.leaders},
-        "cost_deg": result["cost"], "scenarios": {k: list(v) for k, v in SCENARIOS.items()},
+        "cost_deg": result["cost"],
+        "scenarios": {k: dict(zip(("payload_kg", "friction_factor", "deadzone", "preset"), v,
+                                  strict=True)) for k, v in SCENARIOS.items()},
         "cost": "worst case over the scenarios of the larger joint RMSE, second ellipse lap",
     }  # fmt: skip
     if kind == "pdc":
