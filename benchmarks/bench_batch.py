@@ -32,10 +32,10 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
+from controllers.pid import JointPID
 from models import scene_path
 from twin.batch import BatchedPlant
 from twin.config import TwinConfig
-from twin.control_utils import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.references import EllipseReference

@@ -150,7 +150,7 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
 
     A failure of any twin (a MuJoCo warning, a non-finite state) re-runs the group inline.
     """
-    from experiments.registry import PLANTS, NamedJoint, make_controller
+    from experiments.registry import PLANTS, NamedJoint, make_controller, plant_scene
     from experiments.spec import _limits
     from twin.batch import BatchedPlant, split_record
     from twin.loop import run_closed_loop
@@ -159,7 +159,8 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
     first = specs[0]
     entry = PLANTS[first.plant]
     try:
-        plant: Any = BatchedPlant(entry.scene, [s.twin_config() for s in specs], nthread=nthread)
+        scene = plant_scene(first.plant, first.joint)
+        plant: Any = BatchedPlant(scene, [s.twin_config() for s in specs], nthread=nthread)
         if entry.single_joint:
             plant = NamedJoint(plant, first.joint)
         reference = first.build_reference()

@@ -52,6 +52,7 @@ from experiments.registry import (
     make_controller,
     make_plant,
     plant_entry,
+    plant_scene,
 )
 from twin import constants as C
 from twin.config import ConfigError, TwinConfig
@@ -401,7 +402,7 @@ class RunSpec:
             return None
         cfg = self.twin_config()
         return (
-            entry.scene,
+            plant_scene(self.plant, self.joint),
             _structure_key(cfg),
             self.Ts,
             self.duration,
@@ -430,7 +431,7 @@ class RunSpec:
 
         entry = PLANTS[self.plant]
         cfg = self.twin_config() if entry.uses_twin_config else None
-        plant = make_plant(self.plant, twin_config=cfg, joint=self.joint)
+        plant = make_plant(self.plant, twin_config=cfg, joint=self.joint, Ts=self.Ts)
         steps_per_tick(self.Ts, plant.timestep)
         reference = self.build_reference()
         controller = make_controller(
