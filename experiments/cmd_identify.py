@@ -13,6 +13,7 @@ from pathlib import Path
 
 from identification.calibration import DEFAULT_FIT, FITTABLE
 from twin.constants import ARTICLE_TS_ASSUMED_S
+from twin.errors import ConfigError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -94,9 +95,9 @@ def _table3(args: argparse.Namespace) -> int:
     from experiments.identification_runs import run_table3, table3_markdown
 
     if args.epochs < 1 or args.samples < 50:
-        raise ValueError("--epochs must be >= 1 and --samples >= 50")
+        raise ConfigError("--epochs must be >= 1 and --samples >= 50")
     if args.ts is not None and not args.ts > 0:
-        raise ValueError(f"--ts must be a positive sampling period in s, got {args.ts}")
+        raise ConfigError(f"--ts must be a positive sampling period in s, got {args.ts}")
     print(f"identify table3: plant={args.plant}, {args.samples} samples, {args.epochs} epochs")
     summary = run_table3(
         args.out,

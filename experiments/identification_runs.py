@@ -30,6 +30,7 @@ from identification.data_io import IOData, load_io_csv, save_io_csv
 from identification.excitation import staircase
 from identification.ts_model import TSModel
 from twin.constants import ARTICLE_TS_ASSUMED_S
+from twin.errors import ConfigError
 from twin.record import atomic_write_text
 
 
@@ -72,7 +73,7 @@ def excite(plant: str, u: np.ndarray, Ts: float, seed_name: str) -> IOData:
     if plant == "article":
         theta = TSModel.article().simulate(u, 0.0)[:-1]  # theta(k) before u(k)
         return IOData.from_article_units(np.arange(u.size) * Ts, u, theta, f"article:{seed_name}")
-    raise ValueError(f"unknown plant {plant!r}; valid: 'bench', 'article'")
+    raise ConfigError(f"unknown plant {plant!r}; valid: 'bench', 'article'")
 
 
 def _regressors(data: IOData, inputs: tuple[str, ...]):
@@ -258,7 +259,7 @@ def run_calibration(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if (csv is None) == (not from_article):
-        raise ValueError("give exactly one of a CSV log or from_article=True")
+        raise ConfigError("give exactly one of a CSV log or from_article=True")
     if csv is not None:
         data = load_io_csv(csv)
         source = str(csv)
