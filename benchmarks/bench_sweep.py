@@ -41,9 +41,10 @@ from experiments.execute import execute
 from experiments.spec import RunSpec
 from models import scene_path
 from twin.config import TwinConfig
+from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.loop import steps_per_tick
 
-TS = 0.05
+TS = ARTICLE_TS_ASSUMED_S  # the article's control period (0.02 s)
 
 
 def specs(n: int, duration: float) -> list[RunSpec]:
