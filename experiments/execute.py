@@ -160,7 +160,8 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
     entry = PLANTS[first.plant]
     try:
         scene = plant_scene(first.plant, first.joint)
-        plant: Any = BatchedPlant(scene, [s.twin_config() for s in specs], nthread=nthread)
+        configs = [s.__dict__["_config"] for s in specs]  # read only: no copy
+        plant: Any = BatchedPlant(scene, configs, nthread=nthread)
         if entry.single_joint:
             plant = NamedJoint(plant, first.joint)
         reference = first.build_reference()

@@ -353,8 +353,12 @@ class RunSpec:
         return cls(**dict(data))
 
     def to_json(self) -> str:
-        """Canonical JSON text (sorted keys)."""
-        return canonical_json(self.to_dict())
+        """Canonical JSON text (sorted keys; computed once, the spec is frozen)."""
+        text = self.__dict__.get("_json")
+        if text is None:
+            text = canonical_json(self.to_dict())
+            object.__setattr__(self, "_json", text)
+        return text
 
     @classmethod
     def from_json(cls, text: str) -> RunSpec:
@@ -364,7 +368,11 @@ class RunSpec:
     @property
     def hash(self) -> str:
         """16 hex digits of SHA-256 of the canonical JSON: equal specs, equal hashes."""
-        return hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
+        h = self.__dict__.get("_hash")
+        if h is None:
+            h = hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
+            object.__setattr__(self, "_hash", h)
+        return h
 
     def __hash__(self) -> int:
         return hash(self.to_json())
