@@ -120,6 +120,7 @@ def _sweep_cmd(out: Path) -> list[str]:
     ]
 
 
+@pytest.mark.slow
 def test_sigint_keeps_rows_and_rerun_computes_only_the_missing(tmp_path):
     out = tmp_path / "interrupted"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
