@@ -319,7 +319,9 @@ class BatchedPlant:
             own_inertia=np.stack([drive_inertias(m, first._layouts) for m in self.models]),
         )
         self._motor = MotorArrays.of(self.configs)
-        self._cpr = [int(c.encoder.counts_per_rev) for c in self.configs]
+        # twins grouped by encoder resolution and by driver, so each group is one numpy call
+        self._cpr_groups = _groups([int(c.encoder.counts_per_rev) for c in self.configs])
+        self._driver_groups = _groups([c.driver for c in self.configs])
         self._pwm = np.zeros((self.nsim, len(self.joint_names)))
         self._nwarn = len(first.data.warning.number)
         self._seen = np.zeros(self.nsim * self._nwarn, dtype=np.int64)
@@ -359,7 +361,10 @@ class BatchedPlant:
     def measure(self) -> NDArray[np.float64]:
         """Encoder angles (rad), shape (nsim, n_joints)."""
         q = self._qpos[:, self.index.qadr]
-        return np.stack([quantize(q[i], self._cpr[i]) for i in range(self.nsim)])
+        out = np.empty_like(q)
+        for cpr, rows in self._cpr_groups:
+            out[rows] = quantize(q[rows], cpr)
+        return out
 
     def apply(self, pwm: ArrayLike) -> None:
         """Latch PWM commands (counts), shape (nsim, n_joints) or (n_joints,) for all twins."""
@@ -367,8 +372,10 @@ class BatchedPlant:
         if not np.all(np.isfinite(u)):
             raise ValueError("PWM command must be finite")
         self._pwm[:] = u
-        volts = np.stack([pwm_to_voltage(u[i], c.driver) for i, c in enumerate(self.configs)])
         ctrl = self._ctrl.copy()
+        volts = np.empty_like(self._pwm)
+        for driver, rows in self._driver_groups:
+            volts[rows] = pwm_to_voltage(u[rows], driver)
         ctrl[:, self.index.actuators] = volts
         self._ctrl[:] = ctrl
 
@@ -390,9 +397,9 @@ class BatchedPlant:
     def readouts(self) -> dict[str, NDArray[np.float64]]:
         """Record channels of every twin, shape (nsim, ...), at the current state."""
         self._batch.forward()
-        saturated = np.stack(
-            [is_saturated(self._pwm[i], c.driver) for i, c in enumerate(self.configs)]
-        )
+        saturated = np.empty(self._pwm.shape, dtype=bool)
+        for driver, rows in self._driver_groups:
+            saturated[rows] = is_saturated(self._pwm[rows], driver)
         return read_channels(
             self.index,
             self._motor,
@@ -407,6 +414,21 @@ class BatchedPlant:
             qfrc_passive=self._qfrc_pas,
             site_xpos=self._site_xpos.reshape(self.nsim, -1, 3),
         )
+
+
+def _groups(values: list[Any]) -> list[tuple[Any, NDArray[np.intp] | slice]]:
+    """``[(value, rows)]`` of equal values (a slice over all rows when they are all equal)."""
+    if all(v == values[0] for v in values):
+        return [(values[0], slice(None))]
+    out: list[tuple[Any, list[int]]] = []
+    for i, v in enumerate(values):
+        for value, rows in out:
+            if value == v:
+                rows.append(i)
+                break
+        else:
+            out.append((v, [i]))
+    return [(v, np.array(rows)) for v, rows in out]
 
 
 def split_record(record: RunRecord, nsim: int) -> list[RunRecord]:
