@@ -203,7 +203,10 @@ def test_loop_gap_above_bound_raises_physics_invalid_with_partial_record():
     rec = info.value.record
     gap = rec["loop_gap"]
     assert gap[-1] > 1e-5 and np.all(gap[:-1] <= 1e-5)  # stops at the first offending tick
-    assert "failed" in rec.meta
+    assert "failed" in rec.meta and rec.meta["invalid"] is True
+    from twin.safety import assess
+
+    assert assess(rec)["valid"] is False
     # a tight bound on the default physics: the same error, at the first tick above it
     plant, ctrl, ref = _coupled_pid()
     with pytest.raises(PhysicsInvalidError) as info:

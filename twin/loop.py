@@ -232,6 +232,8 @@ class ClosedLoop:
             self._k = stored
             record = self.record()
             record.meta["failed"] = str(exc)
+            if isinstance(exc, PhysicsInvalidError):
+                record.meta["invalid"] = True  # twin.safety.assess reports it as not valid
             exc.record = record
             raise
         self._k = k + 1

@@ -370,7 +370,7 @@ def assess(
                 "limit": float(limits.saturation_fraction_max),
                 "unit": "1",
             })  # fmt: skip
-    if "failed" in record.meta and "loop-closure gap" in str(record.meta["failed"]):
+    if record.meta.get("invalid"):  # the run stopped on the validity bound (twin.loop)
         valid = False
     return {
         "valid": bool(valid),
