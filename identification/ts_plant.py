@@ -98,6 +98,23 @@ class TSPlant:
         self._nu = max(self.model.input_order, 1)
         self.reset()
 
+    def check_control_period(self, Ts: float) -> None:
+        """Refuse a control period other than the model's (called by :class:`twin.loop.ClosedLoop`).
+
+        Raises
+        ------
+        TSModelError
+            Naming both periods (instead of the loop's generic "not a whole multiple").
+        """
+        if abs(float(Ts) - self.timestep) > PERIOD_RTOL * self.timestep:
+            name = self.model.name or "<unnamed>"
+            raise TSModelError(
+                f"TS model {name!r} runs at Ts = {self.timestep:g} s (one model sample per "
+                f"control tick); this run asks for Ts = {float(Ts):g} s. A discrete-time model "
+                f"holds at its own period only: run at Ts = {self.timestep:g} s, or identify a "
+                f"TS model at {float(Ts):g} s (rehabtwin identify table3 --ts {float(Ts):g})"
+            )
+
     def reset(self, q0: NDArray[np.float64] | None = None) -> None:
         """Rest at ``q0`` (rad; default 0) with zero input history."""
         th = 0.0 if q0 is None else float(rad_to_deg(np.asarray(q0, dtype=float).reshape(-1)[0]))

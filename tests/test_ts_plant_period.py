@@ -31,12 +31,20 @@ def test_plant_at_another_period_is_refused_naming_both(Ts: float):
         check_period(TSModel.article(), Ts)
 
 
-def test_loop_at_a_multiple_of_the_model_period_is_refused_not_substepped():
-    """Ts = 0.1 s on a 0.02 s model: the loop would step 5 samples per tick; refused."""
-    n = 10
+def test_a_multiple_of_the_model_period_is_refused_not_substepped():
+    """Ts = 0.1 s on a 0.02 s model would step 5 samples per tick: advance refuses it too."""
+    p = TSPlant()
     with pytest.raises(TSModelError, match=r"5 samples per tick \(Ts = 0.1 s\)"):
+        p.advance(5)
+
+
+@pytest.mark.parametrize("Ts", [0.01, 0.05, 0.1])
+def test_loop_at_another_period_names_the_models_period(Ts: float):
+    """Not the generic "not a whole multiple of the physics timestep" of other plants."""
+    n = 10
+    with pytest.raises(TSModelError, match=rf"runs at Ts = 0.02 s.*asks for Ts = {Ts:g} s"):
         run_closed_loop(
-            TSPlant(), PlaybackController(np.full(n, 50.0)), _ref(n, 0.1), duration=1.0, Ts=0.1
+            TSPlant(), PlaybackController(np.full(n, 50.0)), _ref(n, Ts), duration=n * Ts, Ts=Ts
         )
 
 

@@ -110,6 +110,9 @@ class ClosedLoop:
         meta: dict[str, Any] | None = None,
         limits: SafetyLimits | None = None,
     ) -> None:
+        check = getattr(plant, "check_control_period", None)  # e.g. a TS model's own period
+        if check is not None:
+            check(Ts)
         self.nstep = steps_per_tick(Ts, plant.timestep)
         if not (math.isfinite(duration) and duration >= Ts):
             raise TimingError(
