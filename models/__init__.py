@@ -32,7 +32,9 @@ def bench_scene(joint: str) -> str:
     try:
         return BENCH_FOR_JOINT[joint]
     except KeyError:
-        raise KeyError(f"no bench for joint {joint!r}; valid joints: {sorted(BENCH_FOR_JOINT)}") from None
+        raise KeyError(
+            f"no bench for joint {joint!r}; valid joints: {sorted(BENCH_FOR_JOINT)}"
+        ) from None
 
 
 def scene_path(name: str) -> Path:
