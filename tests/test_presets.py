@@ -9,6 +9,7 @@ from identification.arx import fit_percent
 from identification.calibration import k_step_fit, simulate_bench
 from identification.data_io import IOData
 from identification.excitation import staircase
+from identification.sampling import bench_velocity_arx, rated_speed_evidence
 from identification.ts_model import TSModel
 from twin import presets
 from twin.config import ConfigError, TwinConfig
@@ -47,8 +48,18 @@ def test_article_preset_predicts_the_ts_model_20_steps_ahead_better_than_nominal
     data = _article_record(1275, seed=1)
     fit_art, rmse_art = k_step_fit(data, ARTICLE_TS_ASSUMED_S, k=20, config=presets.load("article"))
     fit_nom, _ = k_step_fit(data, ARTICLE_TS_ASSUMED_S, k=20, config=TwinConfig())
-    assert fit_art > 90.0 and fit_art > fit_nom + 2.0
-    assert rmse_art < 6.0  # deg (nominal: 7.6)
+    assert fit_art > 93.0 and fit_art > fit_nom + 3.0  # nominal: 90.5 %
+    assert rmse_art < 4.5  # deg (nominal: 7.6)
+
+
+def test_article_preset_has_the_ts_models_pole_and_gain_at_the_settled_period():
+    """The velocity fit v(k+1) = p v(k) + b u(k) + c of twin and TS model, at Ts = 0.02 s."""
+    ts = rated_speed_evidence(excitation_ts=(ARTICLE_TS_ASSUMED_S,), seeds=(0,))
+    p, b, _ = bench_velocity_arx(ARTICLE_TS_ASSUMED_S, config=presets.load("article"), n=1275)
+    assert abs(p - ts["p"]) < 0.05  # 0.64 vs 0.61 (nominal twin: 0.76)
+    assert b == pytest.approx(ts["b"], rel=0.10)  # 0.0202 vs 0.0217 (nominal: 0.0132)
+    # steady speed per count, what sets the feed-forward gain
+    assert b / (1 - p) == pytest.approx(ts["b"] / (1 - ts["p"]), rel=0.05)
 
 
 def test_k_step_fit_of_the_twin_on_its_own_record_is_perfect():
