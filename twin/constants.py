@@ -146,8 +146,10 @@ SINE_FREQUENCY_HZ: float = 0.005
 #: so at full PWM it moves b 255 / (1 - p) = 14.3 deg/sample; the rated 120 rpm = 720 deg/s then
 #: gives Ts = 0.0199 s (0.0191-0.0205 s over 12 staircases).  (B) The twin's bench has the TS
 #: model's pole at 0.027 s and its per-sample gain at 0.023 s (closed-form time constant:
-#: 0.016 s); (C) calibrating the bench twin to the model with Ts free found its optimum at
-#: 0.021 s (flat to 0.034 s); (D) the printed RMSE tables do not depend on Ts enough to pin it.
+#: 0.016 s) with the crank-only bench, 0.044 / 0.027 / 0.026 s with the d11 bench: B scales with
+#: the assumed rotor inertia; (C) calibrating the bench twin to the model with Ts free is flat
+#: from 0.023 to 0.0345 s (a longer Ts trades against a slower motor while the inertia is held);
+#: (D) the printed RMSE tables do not depend on Ts enough to pin it.
 #: Rule 1 alone (b 255 / (1 + a2) = 35 deg/sample) gave the former 0.05 s, but the blended model
 #: never moves that fast.  A whole multiple of PHYSICS_TIMESTEP.
 ARTICLE_TS_ASSUMED_S: float = 0.02
