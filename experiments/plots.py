@@ -328,6 +328,8 @@ def run_caption(
     end = float(record.t[-1] + (ts or 0.0)) if len(record.t) else None
     if win is not None:
         parts.append(_window_text(win, end))
+    if meta.get("failed"):
+        parts.append(f"ABORTED at t = {end:.3g} s" if end is not None else "ABORTED")
     return " · ".join(parts)
 
 
@@ -914,7 +916,7 @@ def plot_sweep(
         fig = _figure((6.4, 4.2))
         ax = fig.add_subplot()
         for g in sorted(set(groups) | set(bad)):
-            color = controller_color(g)
+            color = _group_color(group, g)
             pts = sorted(groups.get(g, []))
             if pts:
                 xs, ys = np.array(pts).T
@@ -941,6 +943,13 @@ def plot_sweep(
         ax.legend(loc="best")
         fig.suptitle(_two_lines(title, _rows_caption(rows, exclude=(x, group))))
         return _save(fig, path)
+
+
+def _group_color(group: str, value: str) -> str:
+    """A plant level keeps its level colour; anything else is coloured as a controller name."""
+    if group.split(".")[-1] == "plant" and value in LEVEL_COLORS:
+        return LEVEL_COLORS[value]
+    return controller_color(value)
 
 
 def _refuse_repeated_x(rows: Sequence[Mapping[str, Any]], x: str, group: str) -> None:

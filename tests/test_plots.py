@@ -376,3 +376,28 @@ def test_learning_data_calibration_and_convergence(tmp_path, article_data):
         _png_ok(tmp_path / name)
         _assert_units(f)
     assert f3.get_suptitle() == "E1 on the TS model"
+
+
+def test_aborted_run_says_so_and_import_is_light(tmp_path):
+    import subprocess
+    import sys
+
+    rec = _record(meta_extra={"failed": "MuJoCo warning: nan in qacc"}, duration=1.0)
+    fig = plots.plot_tracking(rec, tmp_path / "f.png")
+    assert "ABORTED at t = 1 s" in fig.get_suptitle()
+    code = "import sys, experiments.plots; print('matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_sweep_grouped_by_plant_uses_level_colours(tmp_path):
+    rows = [
+        {"case": {"plant": lvl, "Ts": ts}, "metrics": {"joint_rmse_deg": {"q1": ts * k}}}
+        for k, lvl in enumerate(plots.LEVELS, start=1)
+        for ts in (0.01, 0.02, 0.05)
+    ]
+    fig = plots.plot_sweep(rows, x="Ts", y="metrics.joint_rmse_deg.q1", group="plant",
+                           path=tmp_path / "p.png")  # fmt: skip
+    for lvl in plots.LEVELS:
+        assert _line_colors(fig, f"^plant {lvl}$") == {plots.LEVEL_COLORS[lvl]}
+    assert fig.axes[0].get_xlabel() == "Ts (s)"
