@@ -34,9 +34,20 @@ from twin.references import ArrayReference, EllipseReference
 PAYLOADS: tuple[float, ...] = (0.0, 0.5, 1.0, 2.0, 3.0, 5.0)
 
 
-def _single_joint_reference(ref: EllipseReference, j: int, duration: float, Ts: float):
+def _single_joint_reference(
+    ref: EllipseReference, j: int, duration: float, Ts: float, name: str
+) -> ArrayReference:
     t = np.arange(0.0, duration + 3 * Ts, Ts / 10)
-    return ArrayReference(t=t, q=ref.joint(t)[:, j], joint_names=("q1",))
+    return ArrayReference(t=t, q=ref.joint(t)[:, j], joint_names=(name,))
+
+
+def _bench(joint: str) -> MujocoPlant:
+    """The bench twin of ``joint``: its own scene where the models package has one per joint."""
+    try:
+        from models import bench_scene
+    except ImportError:  # one bench for both joints
+        return MujocoPlant.from_scene("bench")
+    return MujocoPlant.from_scene(bench_scene(joint))
 
 
 def level_records(
@@ -56,8 +67,8 @@ def level_records(
     for level in ("ts", "bench"):
         out[level] = {}
         for j, joint in enumerate(ref.joint_names):
-            single = _single_joint_reference(ref, j, duration, Ts)
-            plant = TSPlant() if level == "ts" else MujocoPlant.from_scene("bench")
+            plant = TSPlant(joint_name=joint) if level == "ts" else _bench(joint)
+            single = _single_joint_reference(ref, j, duration, Ts, plant.joint_names[0])
             ctrl = make_controller(controller, Ts=Ts, joint_names=(joint,), reference=single)
             meta = {
                 "controller": controller,

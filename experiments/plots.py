@@ -399,6 +399,8 @@ def _single_joint_name(record: RunRecord, fallback: str) -> str:
         return str(spec_joint)
     if record.meta.get("joint") is not None:
         return str(record.meta["joint"])
+    if len(record.joint_names) == 1 and record.joint_names[0] in JOINT_LABELS:
+        return record.joint_names[0]
     return fallback
 
 
@@ -416,11 +418,12 @@ def _level_joints(value: Any, joint_names: Sequence[str]) -> dict[str, tuple[Run
     if isinstance(value, Mapping):
         return {str(n): (rec, 0) for n, rec in value.items()}
     if isinstance(value, Iterable):
-        out = {}
-        for k, rec in enumerate(value):
-            name = _single_joint_name(rec, joint_names[k] if k < len(joint_names) else f"j{k}")
-            out[name] = (rec, 0)
-        return out
+        recs = list(value)
+        positional = [joint_names[k] if k < len(joint_names) else f"j{k}" for k in range(len(recs))]
+        names = [_single_joint_name(r, p) for r, p in zip(recs, positional, strict=True)]
+        if len(set(names)) < len(names):  # records that all call their joint "q1": by position
+            names = positional
+        return {n: (r, 0) for n, r in zip(names, recs, strict=True)}
     raise TypeError(f"a plant level must be a RunRecord, a list or a dict of them, got {value!r}")
 
 

@@ -401,3 +401,16 @@ def test_sweep_grouped_by_plant_uses_level_colours(tmp_path):
     for lvl in plots.LEVELS:
         assert _line_colors(fig, f"^plant {lvl}$") == {plots.LEVEL_COLORS[lvl]}
     assert fig.axes[0].get_xlabel() == "Ts (s)"
+
+
+def test_level_joints_by_meta_own_name_or_position():
+    def one(name, meta=None):
+        return _record((name,), handle=False, meta_extra=meta or {})
+
+    by_meta = plots._level_joints([one("q1", {"joint": "q12"}), one("q1", {"joint": "q1"})],
+                                  ["q1", "q12"])  # fmt: skip
+    assert list(by_meta) == ["q12", "q1"]
+    by_name = plots._level_joints([one("q12"), one("q1")], ["q1", "q12"])
+    assert list(by_name) == ["q12", "q1"]
+    by_position = plots._level_joints([one("q1"), one("q1")], ["q1", "q12"])  # old benches
+    assert list(by_position) == ["q1", "q12"]
