@@ -1,17 +1,19 @@
 """Example figures for the README (``docs/img/``), from real runs of the three plant levels.
 
-``python -m experiments.doc_figures [--out docs/img] [--controller pid]`` runs the article's
-ellipse (Eq. 40, two laps at Ts = 0.05 s, scored over the second lap) with one controller on
+``python -m experiments.doc_figures [--out docs/img] [--controller NAME ...]`` runs, per
+controller (default the main job's ``pdc`` and ``pid``), the article's ellipse as
+:class:`experiments.spec.RunSpec` defaults (Eq. 40, two laps, the default Ts, the default
+scoring window: the second lap) on
 
-* the TS model of each joint (:class:`identification.ts_plant.TSPlant`), one joint at a time,
-* the bench twin of each joint (``MujocoPlant.from_scene("bench")``), one joint at a time,
+* the TS model of each joint (``plant="ts"``), one joint at a time,
+* the bench twin of each joint (``plant="bench"``), one joint at a time,
 * the coupled twin (both joints, the parallelogram),
 
 and the coupled twin over handle payloads of 0 / 0.5 / 1 / 2 / 3 / 5 kg
-(:func:`experiments.cmd_sweep.sweep_payload`), then writes, per controller ``C`` (default the
-main job's ``pdc`` and ``pid``), ``tracking_coupled_C.png``, ``levels_C.png`` and
-``coupled_vs_decoupled_C.png``; ``sweep_payload.png`` (one line per controller); and the article
-TS model's ``memberships.png`` and ``surfaces.png`` (its own staircase response as data).
+(:func:`experiments.execute.execute`, batched backend), then writes per controller ``C``
+``tracking_coupled_C.png``, ``levels_C.png`` and ``coupled_vs_decoupled_C.png``;
+``sweep_payload.png`` (one line per controller); and the article TS model's
+``memberships.png`` and ``surfaces.png`` (its own staircase response as data).
 """
 
 from __future__ import annotations
@@ -20,103 +22,50 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from experiments import plots
-from experiments.controllers_registry import CONTROLLERS, make_controller
-from experiments.reports import metric_start
-from identification.ts_plant import TSPlant
-from twin.constants import ARTICLE_TS_ASSUMED_S
-from twin.loop import run_closed_loop
-from twin.plant import MujocoPlant
-from twin.references import ArrayReference, EllipseReference
+from experiments.registry import CONTROLLERS
+from experiments.spec import RunSpec
 
 PAYLOADS: tuple[float, ...] = (0.0, 0.5, 1.0, 2.0, 3.0, 5.0)
+JOINTS: tuple[str, ...] = ("q1", "q12")
 
 
-def _single_joint_reference(
-    ref: EllipseReference, j: int, duration: float, Ts: float, name: str
-) -> ArrayReference:
-    t = np.arange(0.0, duration + 3 * Ts, Ts / 10)
-    return ArrayReference(t=t, q=ref.joint(t)[:, j], joint_names=(name,))
+def _record(spec: RunSpec):
+    result = spec.run()
+    if result.record is None:
+        raise RuntimeError(f"{spec.plant} run of {spec.controller} failed: {result.reason}")
+    return result.record
 
 
-def _bench(joint: str) -> MujocoPlant:
-    """The bench twin of ``joint``: its own scene where the models package has one per joint."""
-    try:
-        from models import bench_scene
-    except ImportError:  # one bench for both joints
-        return MujocoPlant.from_scene("bench")
-    return MujocoPlant.from_scene(bench_scene(joint))
-
-
-def level_records(
-    controller: str = "pid", *, duration: float = 4 * np.pi, Ts: float = ARTICLE_TS_ASSUMED_S
-) -> dict[str, Any]:
-    """Run ``controller`` along the ellipse on the three plant levels.
+def level_records(controller: str = "pdc") -> dict[str, Any]:
+    """Run ``controller`` along the article's ellipse (the spec's defaults) on the three levels.
 
     Returns
     -------
     dict
         ``{"ts": {"q1": rec, "q12": rec}, "bench": {...}, "coupled": rec}``; every record's meta
-        names the controller, the level, the joint and the scoring window (second lap).
+        carries its :class:`experiments.spec.RunSpec` and scoring window.
     """
-    ref = EllipseReference()
-    start = metric_start(duration)
     out: dict[str, Any] = {}
     for level in ("ts", "bench"):
-        out[level] = {}
-        for j, joint in enumerate(ref.joint_names):
-            plant = TSPlant(joint_name=joint) if level == "ts" else _bench(joint)
-            single = _single_joint_reference(ref, j, duration, Ts, plant.joint_names[0])
-            ctrl = make_controller(controller, Ts=Ts, joint_names=(joint,), reference=single)
-            meta = {
-                "controller": controller,
-                "plant": level,
-                "joint": joint,
-                "score_start": start,
-                "score_stop": None,
-            }
-            out[level][joint] = run_closed_loop(
-                plant, ctrl, single, duration=duration, Ts=Ts, meta=meta
-            )
-    plant = MujocoPlant.from_scene("coupled")
-    ctrl = make_controller(controller, Ts=Ts, joint_names=plant.joint_names, reference=ref)
-    meta = {"controller": controller, "plant": "coupled", "score_start": start, "score_stop": None}
-    out["coupled"] = run_closed_loop(plant, ctrl, ref, duration=duration, Ts=Ts, meta=meta)
+        out[level] = {
+            j: _record(RunSpec(plant=level, controller=controller, joint=j)) for j in JOINTS
+        }
+    out["coupled"] = _record(RunSpec(plant="coupled", controller=controller))
     return out
 
 
-def payload_rows(
-    controllers: tuple[str, ...] = ("pid", "pdc"), *, duration: float = 4 * np.pi
-) -> list[dict[str, Any]]:
-    """Payload sweep rows (``case`` / ``metrics`` / ``status``, as in ``results.jsonl``)."""
-    from experiments.cmd_sweep import sweep_payload
+def payload_rows(controllers: tuple[str, ...] = ("pdc", "pid")) -> list[dict[str, Any]]:
+    """Coupled-twin rows over :data:`PAYLOADS` per controller (``results.jsonl`` rows)."""
+    from experiments.execute import execute
 
-    rows = []
+    specs, cases = [], {}
     for name in controllers:
-        for r in sweep_payload(list(PAYLOADS), controller=name, duration=duration):
-            rows.append(
-                {
-                    "status": "ok",
-                    "case": {
-                        "controller": name,
-                        "plant": "coupled",
-                        "payload.mass": r["payload_kg"],
-                    },
-                    "spec": {
-                        "plant": "coupled",
-                        "Ts": ARTICLE_TS_ASSUMED_S,
-                        "duration": duration,
-                        "score_start": r["start_s"],
-                        "score_stop": None,
-                    },
-                    "metrics": {
-                        k: v for k, v in r.items() if k not in ("payload_kg", "controller")
-                    },
-                }
-            )
-    return rows
+        for m in PAYLOADS:
+            spec = RunSpec(plant="coupled", controller=name, twin={"payload": {"mass": m}})
+            specs.append(spec)
+            cases[spec.hash] = {"controller": name, "plant": "coupled", "payload.mass": m}
+    return [r.row(case=cases[r.spec.hash]) for r in execute(specs, backend="batch")]
 
 
 def article_model_data(n: int = 1275, seed: int = 0):
@@ -125,12 +74,9 @@ def article_model_data(n: int = 1275, seed: int = 0):
     from identification.excitation import staircase
     from identification.ts_model import TSModel
 
-    return TSModel.article(), excite(
-        "article",
-        staircase(n, ARTICLE_TS_ASSUMED_S, seed=seed),
-        ARTICLE_TS_ASSUMED_S,
-        f"seed{seed}",
-    )
+    model = TSModel.article()
+    Ts = float(model.Ts) if model.Ts else 0.05
+    return model, excite("article", staircase(n, Ts, seed=seed), Ts, f"seed{seed}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -150,20 +96,20 @@ def main(argv: list[str] | None = None) -> int:
     written: list[Path] = []
     for name in controllers:
         levels = level_records(name)
-        figs = {
-            f"tracking_coupled_{name}.png": lambda f, lv=levels: plots.plot_tracking(
-                lv["coupled"], f, title="Ellipse (Eq. 40) on the coupled twin (cf. Figs 22-26)"
-            ),
-            f"levels_{name}.png": lambda f, lv=levels: plots.plot_levels(
-                lv, f, title="The ellipse's joint references on the three plant levels"
-            ),
-            f"coupled_vs_decoupled_{name}.png": lambda f, lv=levels: (
-                plots.plot_coupled_vs_decoupled(lv, f)
-            ),
-        }
-        for fname, make in figs.items():
-            make(out / fname)
-            written.append(out / fname)
+        paths = [
+            out / f"{stem}_{name}.png"
+            for stem in ("tracking_coupled", "levels", "coupled_vs_decoupled")
+        ]
+        plots.plot_tracking(
+            levels["coupled"],
+            paths[0],
+            title="Ellipse (Eq. 40) on the coupled twin (cf. Figs 22-26)",
+        )
+        plots.plot_levels(
+            levels, paths[1], title="The ellipse's joint references on the three plant levels"
+        )
+        plots.plot_coupled_vs_decoupled(levels, paths[2])
+        written += paths
     model, data = article_model_data()
     plots.plot_memberships(
         model, out / "memberships.png", data=data, title="Article TS model (Table 4): memberships"

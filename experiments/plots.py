@@ -280,9 +280,13 @@ def _Ts(meta: Mapping[str, Any]) -> float | None:
 def scoring_window(record: RunRecord) -> tuple[float, float | None] | None:
     """The scoring window ``(start, stop)`` in s of a record (``stop`` None = to the end).
 
-    From ``meta["spec"]["score_start"/"score_stop"]``, else ``meta["score_start"/"score_stop"]``;
+    From ``meta["score_window_s"]`` (the resolved window a run spec writes), else
+    ``meta["spec"]["score_start"/"score_stop"]``, else ``meta["score_start"/"score_stop"]``;
     ``None`` when the record does not say.
     """
+    resolved = record.meta.get("score_window_s")
+    if isinstance(resolved, Sequence) and len(resolved) == 2 and resolved[0] is not None:
+        return float(resolved[0]), (float(resolved[1]) if resolved[1] is not None else None)
     for src in (_spec(record.meta), record.meta):
         if src.get("score_start") is not None:
             stop = src.get("score_stop")
@@ -896,12 +900,15 @@ def plot_sweep(
 
     Rows whose status is not ``"ok"`` (a failed run, or ``"invalid"``: a physics-validity bound
     violated) carry no metric to plot: they are marked as crosses on the x axis and counted in
-    the legend, never drawn as a value.
+    the legend, never drawn as a value.  A scored run that exceeded a safety limit
+    (``row["safety"]["violations"]``) is ringed in red, the limits named in the legend.
     """
     if not rows:
         raise ValueError("no rows to plot")
     groups: dict[str, list[tuple[float, float]]] = {}
     bad: dict[str, list[tuple[float, str]]] = {}
+    flagged: list[tuple[float, float]] = []
+    flag_names: set[str] = set()
     for row in rows:
         xv = _number(_lookup(row, x))
         if xv is None:
@@ -912,6 +919,10 @@ def plot_sweep(
             bad.setdefault(g, []).append((xv, str(row.get("status", "no value"))))
         else:
             groups.setdefault(g, []).append((xv, yv))
+            names = _violations(row)
+            if names:
+                flagged.append((xv, yv))
+                flag_names.update(names)
     if not groups:
         raise ValueError(f"no row has a numeric {y!r} with status 'ok'")
     _refuse_repeated_x(rows, x, group)
@@ -938,6 +949,10 @@ def plot_sweep(
                     transform=ax.get_xaxis_transform(),
                     label=f"{group} {g}: {len(xs)} {'/'.join(statuses)} (no metric)",
                 )
+        if flagged:
+            fx, fy = np.array(flagged).T
+            ax.plot(fx, fy, "o", ms=11, mfc="none", mec="#cc0000", mew=1.4, zorder=4,
+                    label=f"safety limit exceeded: {', '.join(sorted(flag_names))}")  # fmt: skip
         if logy:
             ax.set_yscale("log")
         ax.margins(x=0.04)
@@ -946,6 +961,16 @@ def plot_sweep(
         ax.legend(loc="best")
         fig.suptitle(_two_lines(title, _rows_caption(rows, exclude=(x, group))))
         return _save(fig, path)
+
+
+def _violations(row: Mapping[str, Any]) -> list[str]:
+    """Names of the safety limits a result row's run exceeded (``row["safety"]["violations"]``)."""
+    safety = row.get("safety")
+    if not isinstance(safety, Mapping):
+        return []
+    return [
+        str(v.get("name", "?")) for v in safety.get("violations") or [] if isinstance(v, Mapping)
+    ]
 
 
 def _group_color(group: str, value: str) -> str:
@@ -982,7 +1007,13 @@ def _rows_caption(rows: Sequence[Mapping[str, Any]], exclude: Iterable[str]) -> 
         if len(vals) == 1 and None not in vals:
             v = vals.pop()
             parts.append(LEVEL_LABELS.get(v, fmt.format(v)) if key == "plant" else fmt.format(v))
-    wins = {(s.get("score_start"), s.get("score_stop")) for s in specs}
+    wins = {
+        tuple(r["window_s"])
+        if isinstance(r.get("window_s"), Sequence) and len(r["window_s"]) == 2
+        else (r["spec"].get("score_start"), r["spec"].get("score_stop"))
+        for r in rows
+        if isinstance(r.get("spec"), Mapping) or r.get("window_s") is not None
+    }
     if len(wins) == 1:
         start, stop = wins.pop()
         if start is not None:

@@ -228,6 +228,8 @@ def _rows():
                 "case": {"controller": ctrl, "plant": "coupled", "payload.mass": m},
                 "spec": {"plant": "coupled", "Ts": TS, "score_start": 6.0, "score_stop": None},
                 "metrics": {"handle_error_mm": {"rms_mm": gain + m}},
+                "safety": {"valid": True, "violations": [{"name": "handle_speed"}] if m == 5.0
+                           else []},
             })  # fmt: skip
     return rows
 
@@ -248,6 +250,9 @@ def test_sweep_one_line_per_controller_units_and_values(tmp_path):
     np.testing.assert_array_equal(pid.get_xdata(), [0.0, 1.0, 2.0])
     np.testing.assert_array_equal(pid.get_ydata(), [1.0, 2.0, 3.0])
     assert "controller pid: 1 invalid (no metric)" in lines
+    ring = lines["safety limit exceeded: handle_speed"]  # pdc's 5 kg point, the one flagged
+    np.testing.assert_array_equal(ring.get_xdata(), [5.0])
+    np.testing.assert_array_equal(ring.get_ydata(), [8.0])
     np.testing.assert_array_equal(lines["controller pdc"].get_ydata(), [3.0, 4.0, 5.0, 8.0])
     assert "Ts = 0.05 s" in fig.get_suptitle() and "scored from 6 s" in fig.get_suptitle()
 
