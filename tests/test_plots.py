@@ -228,6 +228,8 @@ def _rows():
                 "case": {"controller": ctrl, "plant": "coupled", "payload.mass": m},
                 "spec": {"plant": "coupled", "Ts": TS, "score_start": 6.0, "score_stop": None},
                 "metrics": {"handle_error_mm": {"rms_mm": gain + m}},
+                "safety": {"valid": True, "violations": [{"name": "handle_speed"}] if m == 5.0
+                           else []},
             })  # fmt: skip
     return rows
 
@@ -248,6 +250,9 @@ def test_sweep_one_line_per_controller_units_and_values(tmp_path):
     np.testing.assert_array_equal(pid.get_xdata(), [0.0, 1.0, 2.0])
     np.testing.assert_array_equal(pid.get_ydata(), [1.0, 2.0, 3.0])
     assert "controller pid: 1 invalid (no metric)" in lines
+    ring = lines["safety limit exceeded: handle_speed"]  # pdc's 5 kg point, the one flagged
+    np.testing.assert_array_equal(ring.get_xdata(), [5.0])
+    np.testing.assert_array_equal(ring.get_ydata(), [8.0])
     np.testing.assert_array_equal(lines["controller pdc"].get_ydata(), [3.0, 4.0, 5.0, 8.0])
     assert "Ts = 0.05 s" in fig.get_suptitle() and "scored from 6 s" in fig.get_suptitle()
 
@@ -376,3 +381,41 @@ def test_learning_data_calibration_and_convergence(tmp_path, article_data):
         _png_ok(tmp_path / name)
         _assert_units(f)
     assert f3.get_suptitle() == "E1 on the TS model"
+
+
+def test_aborted_run_says_so_and_import_is_light(tmp_path):
+    import subprocess
+    import sys
+
+    rec = _record(meta_extra={"failed": "MuJoCo warning: nan in qacc"}, duration=1.0)
+    fig = plots.plot_tracking(rec, tmp_path / "f.png")
+    assert "ABORTED at t = 1 s" in fig.get_suptitle()
+    code = "import sys, experiments.plots; print('matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_sweep_grouped_by_plant_uses_level_colours(tmp_path):
+    rows = [
+        {"case": {"plant": lvl, "Ts": ts}, "metrics": {"joint_rmse_deg": {"q1": ts * k}}}
+        for k, lvl in enumerate(plots.LEVELS, start=1)
+        for ts in (0.01, 0.02, 0.05)
+    ]
+    fig = plots.plot_sweep(rows, x="Ts", y="metrics.joint_rmse_deg.q1", group="plant",
+                           path=tmp_path / "p.png")  # fmt: skip
+    for lvl in plots.LEVELS:
+        assert _line_colors(fig, f"^plant {lvl}$") == {plots.LEVEL_COLORS[lvl]}
+    assert fig.axes[0].get_xlabel() == "Ts (s)"
+
+
+def test_level_joints_by_meta_own_name_or_position():
+    def one(name, meta=None):
+        return _record((name,), handle=False, meta_extra=meta or {})
+
+    by_meta = plots._level_joints([one("q1", {"joint": "q12"}), one("q1", {"joint": "q1"})],
+                                  ["q1", "q12"])  # fmt: skip
+    assert list(by_meta) == ["q12", "q1"]
+    by_name = plots._level_joints([one("q12"), one("q1")], ["q1", "q12"])
+    assert list(by_name) == ["q12", "q1"]
+    by_position = plots._level_joints([one("q1"), one("q1")], ["q1", "q12"])  # old benches
+    assert list(by_position) == ["q1", "q12"]
