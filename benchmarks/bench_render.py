@@ -1,16 +1,24 @@
-"""Video frames/s of ``render_run`` against the renderer's raw frames/s, in the same run.
+"""Video frames/s per quality preset, against MuJoCo's raw renderer at the same settings.
 
-Baseline (raw): MuJoCo's own pipeline on the same kind of offscreen context, same size and same
-camera (the video's automatic framing), for a fixed pose — ``mjv_updateScene`` + ``mjr_render`` +
-``mjr_readPixels``, nothing else.
-Measured (video): :func:`twin.visual.render.render_run` writing an MP4 of a coupled ellipse run,
-with
-posing (loop closed per frame), the reference path and the trail drawn, the time label and the
-ffmpeg encoding; steady rate between the first and last frame, and overall rate of the whole call
-(GL context, path precomputation, ffmpeg start and final flush included).  Medians over repeats,
-raw and video back to back in each (the machine's load drifts); ratio = video / raw (aim >= 0.9).
+For each preset of :data:`twin.visual.offscreen.QUALITY_PRESETS` (``fast``: shadow map 1024, no
+MSAA, no reflection; ``high``: the model's own 4096 shadow map and 4x MSAA, with the floor
+reflection — the heavy settings every video used before the presets):
+
+* raw: MuJoCo's own pipeline on an offscreen context of the same size, with the preset's shadow
+  map, MSAA and scene flags and the video's camera, for a fixed pose: ``mjv_updateScene`` +
+  ``mjr_render`` + ``mjr_readPixels``, nothing else;
+* video: :func:`twin.visual.render.render_run` writing an MP4 of a coupled ellipse run with that
+  preset: posing (loop closed per frame), the paths, key and read-out drawn, ffmpeg encoding;
+  steady rate between the first and last frame, and overall rate of the whole call (GL context,
+  path precomputation, ffmpeg start and final flush included).
+
+Medians over repeats, every variant once per repeat, back to back (the machine's load drifts).
+Printed ratios: video / raw at the same settings (the cost of what the video adds), and fast /
+high for the raw renderer and for the video (what the preset saves), plus the wall time a 12 s,
+30 frames/s video takes at the overall rate.
 
 Run: ``MUJOCO_GL=egl .venv/bin/python benchmarks/bench_render.py [--width 640 --height 480]``
+(about 30 s on a 2-core software-rendered machine).
 """
 
 from __future__ import annotations
@@ -26,17 +34,34 @@ import numpy as np
 from twin.control_utils import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
+from twin.record import RunRecord
 from twin.references import EllipseReference
-from twin.visual.render import OffscreenRenderer, RecordTrack, VideoOptions, frame_paths, render_run
+from twin.visual.offscreen import QUALITY_PRESETS, OffscreenRenderer
+from twin.visual.render import RecordTrack, VideoOptions, render_run, robot_top, video_camera
+
+PRESETS: tuple[str, ...] = ("fast", "high")
 
 
-def raw_fps(plant: MujocoPlant, record, width: int, height: int, frames: int) -> float:
-    """Frames/s of update + render + read-back alone (fixed pose, the video's camera)."""
+def raw_fps(
+    plant: MujocoPlant, record: RunRecord, preset: str, width: int, height: int, frames: int
+) -> float:
+    """Frames/s of update + render + read-back alone (fixed pose, the video's camera, preset)."""
+    q = QUALITY_PRESETS[preset]
     track = RecordTrack(record, plant)
-    lookat, distance = frame_paths(plant.model, track)
+    opts = VideoOptions(width=width, height=height, quality=preset)
+    cam = video_camera(opts, [track], robot_top(plant) + 0.003)
     track.pose(track.t0)
-    with OffscreenRenderer(plant.model, width, height) as r:
-        r.set_camera(None, lookat=lookat, distance=distance)
+    with OffscreenRenderer(
+        plant.model, width, height, shadowsize=max(q.shadowsize, 1), msaa=q.msaa
+    ) as r:
+        r.set_camera(
+            cam.name,
+            azimuth=cam.azimuth,
+            elevation=cam.elevation,
+            distance=cam.distance,
+            lookat=cam.lookat,
+        )
+        r.set_flags(shadow=q.shadowsize > 0, reflection=q.reflection)
         r.update(plant.data)
         r.render()  # warm-up (shader compilation, texture upload)
         out = np.empty((height, width, 3), np.uint8)
@@ -47,14 +72,16 @@ def raw_fps(plant: MujocoPlant, record, width: int, height: int, frames: int) ->
         return frames / (time.perf_counter() - t0)
 
 
-def video_fps(record, width: int, height: int, frames: int, out: Path) -> tuple[float, float]:
-    """(steady frames/s, overall frames/s) of render_run to an MP4.
+def video_fps(
+    record: RunRecord, preset: str, width: int, height: int, frames: int, out: Path
+) -> tuple[float, float]:
+    """(steady frames/s, overall frames/s) of render_run to an MP4 with a preset.
 
     Steady: between the first and the last frame handed to the encoder; overall: the whole call,
     including GL context creation, path precomputation, ffmpeg start-up and its final flush.
     """
     fps = 30.0
-    opts = VideoOptions(width=width, height=height, fps=fps, end=(frames - 1) / fps)
+    opts = VideoOptions(width=width, height=height, fps=fps, end=(frames - 1) / fps, quality=preset)
     stamps: list[float] = []
     res = render_run(
         record,
@@ -63,44 +90,67 @@ def video_fps(record, width: int, height: int, frames: int, out: Path) -> tuple[
         progress=False,
         on_frame=lambda k, f: stamps.append(time.perf_counter()),
     )
-    assert res.frames == frames, res.frames
+    if res.frames != frames:
+        raise RuntimeError(f"render_run wrote {res.frames} frames, expected {frames}")
     return (len(stamps) - 1) / (stamps[-1] - stamps[0]), res.frames / res.wall_s
 
 
 def main() -> None:
-    """Print medians and the ratio."""
+    """Print medians and ratios."""
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
-    ap.add_argument("--frames", type=int, default=45)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
 
     plant = MujocoPlant.from_scene("coupled")
     record = run_closed_loop(plant, JointPID(Ts=0.05), EllipseReference(), duration=4.0, Ts=0.05)
-    raw, video, overall = [], [], []
+    raw: dict[str, list[float]] = {p: [] for p in PRESETS}
+    steady: dict[str, list[float]] = {p: [] for p in PRESETS}
+    overall: dict[str, list[float]] = {p: [] for p in PRESETS}
+    t_start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        for i in range(args.repeats):  # back to back, so load changes hit both alike
-            raw.append(raw_fps(plant, record, args.width, args.height, args.frames))
-            v, o = video_fps(record, args.width, args.height, args.frames, Path(tmp) / f"{i}.mp4")
-            video.append(v)
-            overall.append(o)
-    r, v, o = (statistics.median(x) for x in (raw, video, overall))
-    paired = statistics.median(vi / ri for vi, ri in zip(video, raw, strict=True))
-    print(f"bench_render: {args.width}x{args.height}, {args.frames} frames, {args.repeats} repeats")
-    print(f"  raw renderer (update+render+readback)  : median {r:6.2f} frames/s  {_fmt(raw)}")
+        for i in range(args.repeats):  # back to back, so load changes hit every variant alike
+            for p in PRESETS:
+                raw[p].append(raw_fps(plant, record, p, args.width, args.height, args.frames))
+                s, o = video_fps(
+                    record, p, args.width, args.height, args.frames, Path(tmp) / f"{p}{i}.mp4"
+                )
+                steady[p].append(s)
+                overall[p].append(o)
+    med = statistics.median
     print(
-        f"  render_run MP4, steady (pose+overlays+encode): median {v:6.2f} frames/s  {_fmt(video)}"
+        f"bench_render: {args.width}x{args.height}, {args.frames} frames, {args.repeats} repeats "
+        f"({time.perf_counter() - t_start:.0f} s)"
     )
+    print(f"{'preset':<6} {'settings':<38} {'raw':>7} {'video':>7} {'overall':>8}  video/raw")
+    for p in PRESETS:
+        q = QUALITY_PRESETS[p]
+        settings = (
+            f"shadow {q.shadowsize or 'off'}, MSAA {q.msaa or 'off'}, "
+            f"reflection {'on' if q.reflection else 'off'}"
+        )
+        paired = med(s / r for s, r in zip(steady[p], raw[p], strict=True))
+        print(
+            f"{p:<6} {settings:<38} {med(raw[p]):7.2f} {med(steady[p]):7.2f} "
+            f"{med(overall[p]):8.2f}  {paired:.3f} steady, "
+            f"{med(o / r for o, r in zip(overall[p], raw[p], strict=True)):.3f} overall"
+        )
+    print("  (frames/s, medians; video/raw: medians of per-repeat ratios at the same settings)")
+    for name, xs in (("raw renderer", raw), ("video steady", steady), ("video overall", overall)):
+        ratio = med(f / h for f, h in zip(xs["fast"], xs["high"], strict=True))
+        print(f"  fast / high (heavy settings), {name:<13}: {ratio:.2f}x")
+    for p in PRESETS:
+        print(f"  12 s at 30 frames/s (361 frames), {p}: {361 / med(overall[p]):.0f} s")
     print(
-        f"  render_run MP4, overall incl. set-up/flush  : median {o:6.2f} frames/s  {_fmt(overall)}"
+        "  per-repeat frames/s: "
+        + "; ".join(f"{p} raw {_fmt(raw[p])} video {_fmt(steady[p])}" for p in PRESETS)
     )
-    print(f"  ratio video / raw = {v / r:.3f} steady, {o / r:.3f} overall")
-    print(f"  median of per-repeat ratios (raw and video back to back) = {paired:.3f} steady")
 
 
 def _fmt(xs: list[float]) -> str:
-    return "[" + ", ".join(f"{x:.2f}" for x in xs) + "]"
+    return "[" + ", ".join(f"{x:.1f}" for x in xs) + "]"
 
 
 if __name__ == "__main__":

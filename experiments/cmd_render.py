@@ -2,9 +2,12 @@
 
 ``RUN`` is a run record (``.npz``) or a report folder holding ``record.npz`` (as written by
 ``rehabtwin ellipse``).  The reference handle path and the handle trail are drawn into the scene;
-``--ghost RUN2`` overlays a second run as a translucent robot (e.g. the decoupled prediction on
-the coupled run).  ``--speed 10`` is a 10x time-lapse.  Rendering is offscreen (EGL, or OSMesa
-where installed; ``MUJOCO_GL`` chooses).
+``--ghost RUN2`` overlays a second run as a tinted translucent robot (e.g. the decoupled
+prediction on the coupled run).  ``--speed 10`` is a 10x time-lapse.  Every frame carries a colour
+key (top right) and a read-out (top left: run time, joint errors in deg, handle error in mm, the
+safety state when the record has one).  ``--quality fast`` (default) suits software rendering,
+``--quality high`` is the model's own shadow / anti-aliasing setting with the floor reflection.
+Rendering is offscreen (EGL, or OSMesa where installed; ``MUJOCO_GL`` chooses).
 """
 
 from __future__ import annotations
@@ -161,11 +164,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--azimuth", type=float, default=None, help="free camera azimuth, deg")
     p.add_argument("--elevation", type=float, default=None, help="free camera elevation, deg")
     p.add_argument("--distance", type=float, default=None, help="free camera distance, m")
+    p.add_argument(
+        "--quality",
+        choices=("fast", "high"),
+        default="fast",
+        help="fast (default): shadow map 1024, no MSAA, no reflection, fitted to software "
+        "rendering; high: shadow map 4096, 4x MSAA, floor reflection",
+    )
+    p.add_argument("--no-shadow", action="store_true", help="no shadows (fastest)")
+    p.add_argument("--no-reflection", action="store_true", help="no floor reflection")
     p.add_argument("--no-reference", action="store_true", help="do not draw the reference path")
     p.add_argument("--no-trail", action="store_true", help="do not draw the handle trail")
-    p.add_argument("--no-label", action="store_true", help="no time label")
-    p.add_argument("--no-reflection", action="store_true", help="no floor reflection")
-    p.add_argument("--quality", type=int, default=7, help="MP4 quality 1-10")
+    p.add_argument("--no-label", action="store_true", help="no time / error read-out")
+    p.add_argument("--no-key", action="store_true", help="no colour key")
+    p.add_argument(
+        "--at-handle",
+        action="store_true",
+        help="draw the paths at the handle's height (default: above the robot, never hidden)",
+    )
+    p.add_argument("--mp4-quality", type=int, default=7, help="MP4 quality 1-10")
     p.add_argument("--backend", choices=("egl", "osmesa", "glfw"), default=None)
     p.add_argument("--still", type=Path, default=None, help="also save the last frame as PNG")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -178,8 +195,10 @@ def _main(args: argparse.Namespace) -> int:
     run_path = resolve_run(args.run)
     record = RunRecord.load(run_path)
     ghost = RunRecord.load(resolve_run(args.ghost)) if args.ghost else None
+    ghost_label = f"ghost: {args.ghost.name}" if args.ghost else "ghost run"
     if args.ghost_decoupled:
         ghost = decoupled_run(record, args.ghost_decoupled, args.controller)
+        ghost_label = f"decoupled ({args.ghost_decoupled})"
     out = args.out or run_path.with_name(run_path.stem + ".mp4")
     opts = VideoOptions(
         width=args.width,
@@ -192,11 +211,16 @@ def _main(args: argparse.Namespace) -> int:
         azimuth=args.azimuth,
         elevation=args.elevation,
         distance=args.distance,
+        quality=args.quality,
+        shadow=False if args.no_shadow else None,
+        reflection=False if args.no_reflection else None,
         reference=not args.no_reference,
         trail=not args.no_trail,
         label=not args.no_label,
-        reflection=not args.no_reflection,
-        quality=args.quality,
+        key=not args.no_key,
+        lift_paths=not args.at_handle,
+        ghost_label=ghost_label,
+        mp4_quality=args.mp4_quality,
         backend=args.backend,
     )
     last: dict[str, object] = {}
@@ -220,6 +244,7 @@ def _main(args: argparse.Namespace) -> int:
         atomic_write_bytes(args.still, buf.getvalue())
     print(
         f"render: {res.frames} frames ({res.span[0]:.2f}-{res.span[1]:.2f} s of the run at "
-        f"x{opts.speed:g}) -> {res.path}; {res.frames / res.wall_s:.1f} frames/s"
+        f"x{opts.speed:g}, quality {opts.quality}) -> {res.path}; "
+        f"{res.frames / res.wall_s:.1f} frames/s"
     )
     return 0

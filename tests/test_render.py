@@ -1,6 +1,9 @@
-"""Offscreen video of a recorded run: frame count, robot visible, overlays, ghost, errors."""
+"""Offscreen video of a recorded run: frame count, robot visible, presets, key, read-out, paths,
+ghost, reflections, determinism, errors."""
 
 from __future__ import annotations
+
+import itertools
 
 import imageio.v3 as iio
 import numpy as np
@@ -51,7 +54,7 @@ def test_frame_times_closed_form():
 
 def test_mp4_frame_count_and_robot_visible(tmp_path, run, gl_ok):
     out = tmp_path / "run.mp4"
-    opts = VideoOptions(width=W, height=H, fps=10, camera="top", label=False)
+    opts = VideoOptions(width=W, height=H, fps=10, camera="top", label=False, key=False)
     stills: dict[int, np.ndarray] = {}
     res = render_run(
         run, out, options=opts, progress=False, on_frame=lambda k, f: stills.setdefault(k, f.copy())
@@ -93,7 +96,7 @@ def test_gif_timelapse_with_ghost_and_paths(tmp_path, run, gl_ok):
         meta=dict(run.meta),
     )
     out = tmp_path / "run.gif"
-    opts = VideoOptions(width=W, height=H, fps=10, speed=2.0, camera="top", label=False)
+    opts = VideoOptions(width=W, height=H, fps=10, speed=2.0, camera="top", label=False, key=False)
     with_ghost: dict[int, np.ndarray] = {}
     res = render_run(
         run,
@@ -114,6 +117,7 @@ def test_gif_timelapse_with_ghost_and_paths(tmp_path, run, gl_ok):
         speed=2.0,
         camera="top",
         label=False,
+        key=False,
         trail=False,
         reference=False,
     )
@@ -194,3 +198,236 @@ def test_decoupled_ghost_is_joint_by_joint(run):
         decoupled_run(other, "ts")
     with pytest.raises(ValueError, match="valid: \\('bench', 'ts'\\)"):
         decoupled_run(run, "nope", controller="pid")
+
+
+# ---------------------------------------------------------------------------------------------
+# presets, key, read-out, paths, ghost, reflections
+
+
+def _frames(run, options, ghost=None, tmp=None) -> list[np.ndarray]:
+    import tempfile
+    from pathlib import Path
+
+    out: list[np.ndarray] = []
+    with tempfile.TemporaryDirectory() as d:
+        render_run(
+            run,
+            Path(tmp or d) / "v.gif",
+            ghost=ghost,
+            options=options,
+            progress=False,
+            on_frame=lambda k, f: out.append(f.copy()),
+        )
+    return out
+
+
+def _near(img: np.ndarray, rgb, tol: int = 40) -> np.ndarray:
+    """Pixels within ``tol`` (each channel, 0-255) of ``rgb`` in [0, 1]."""
+    target = np.round(255 * np.asarray(rgb[:3], float))
+    return np.all(np.abs(img.astype(int) - target) <= tol, axis=-1)
+
+
+def _delayed(run: RunRecord, delay_s: float) -> RunRecord:
+    q = run["q"]
+    shift = round(delay_s / TS)
+    q = np.vstack([np.repeat(q[:1], shift, axis=0), q[:-shift]])
+    return RunRecord(t=run.t, channels={"q": q, "q_ref": run["q_ref"]}, meta=dict(run.meta))
+
+
+def test_quality_presets_reach_mujoco_and_differ(run, gl_ok):
+    from twin.visual.render import QUALITY_PRESETS
+
+    assert QUALITY_PRESETS["fast"].shadowsize == 1024 and QUALITY_PRESETS["fast"].msaa == 0
+    assert not QUALITY_PRESETS["fast"].reflection
+    assert QUALITY_PRESETS["high"].shadowsize == 4096 and QUALITY_PRESETS["high"].msaa == 4
+    plant = MujocoPlant.from_scene("coupled")
+    before = (plant.model.vis.quality.shadowsize, plant.model.vis.quality.offsamples)
+    # MuJoCo's own context reports the shadow map and sample count it was made with
+    with OffscreenRenderer(plant.model, 32, 32, shadowsize=1024, msaa=0) as r:
+        assert (r._ctx.shadowSize, r._ctx.offSamples) == (1024, 0)
+    with OffscreenRenderer(plant.model, 32, 32, shadowsize=4096, msaa=4) as r:
+        assert (r._ctx.shadowSize, r._ctx.offSamples) == (4096, 4)
+    assert (plant.model.vis.quality.shadowsize, plant.model.vis.quality.offsamples) == before
+    frames = {}
+    for q in ("fast", "high"):
+        opts = VideoOptions(width=W, height=H, fps=10, end=0.0, quality=q, key=False, label=False)
+        (frames[q],) = _frames(run, opts)
+        assert frames[q].std() > 10  # a picture, not a blank frame
+    diff = np.abs(frames["fast"].astype(int) - frames["high"].astype(int)).max(axis=2)
+    assert (diff > 20).mean() > 0.01  # anti-aliased edges, reflection, finer shadow
+    with pytest.raises(ValueError, match=r"valid: \('fast', 'high'\)"):
+        VideoOptions(quality="ultra").validate()
+
+
+def test_key_and_readout_in_the_corners(run, gl_ok):
+    from twin.visual.render import GHOST_RGBA, REFERENCE_RGBA, TRAIL_RGBA, VIOLATION_RGBA
+
+    rec = RunRecord(t=run.t, channels=dict(run.channels), meta=dict(run.meta))
+    rec.meta["safety"] = {"violations": [{"name": "q12 speed", "first_time_s": 0.5}]}
+    w, h = 320, 240
+    opts = VideoOptions(width=w, height=h, fps=4, camera="top")
+    frames = _frames(rec, opts, ghost=_delayed(run, 0.3))  # t = 0, 0.25, 0.5, 0.75
+    bare = _frames(
+        rec, VideoOptions(width=w, height=h, fps=4, camera="top", key=False, label=False)
+    )
+    key = (slice(0, h // 3), slice(w // 2, w))  # top-right corner
+    readout = (slice(0, h // 3), slice(0, w // 2))  # top-left corner
+    last = frames[-1]
+    for rgba in (REFERENCE_RGBA, TRAIL_RGBA, GHOST_RGBA, VIOLATION_RGBA):
+        assert _near(last[key], rgba, 30).sum() >= 10, rgba  # a swatch of every colour
+    for f in frames:  # white text on a dark panel in the read-out corner, every frame
+        assert _near(f[readout], (1, 1, 1), 40).sum() > 30
+    # the panels darken their corners compared with the bare scene
+    for corner in ((slice(5, 12), slice(5, 40)), (slice(5, 12), slice(w - 40, w - 5))):
+        assert np.median(last[corner]) < 0.6 * np.median(bare[-1][corner])
+    # the violation is reported in red from its first time on, not before
+    red = [_near(f[readout], VIOLATION_RGBA, 45).sum() for f in frames]
+    assert red[0] == 0 and red[1] == 0 and red[2] > 20 and red[3] > 20, red
+
+
+def test_readout_errors_match_forward_kinematics(run):
+    from twin.kinematics import forward
+    from twin.visual.render import _Readout
+
+    readout = _Readout(RecordTrack(run, MujocoPlant.from_scene("coupled")))
+    for k in (3, 11, 19):
+        t = float(run.t[k])
+        e = readout.joint_error(t)
+        np.testing.assert_allclose(e, run["q_ref"][k] - run["q"][k], atol=1e-12)
+        # handle error from the article's forward kinematics, not from the record's channels
+        xy, xy_ref = forward(*run["q"][k]), forward(*run["q_ref"][k])
+        assert readout.handle_error(t) == pytest.approx(np.linalg.norm(xy - xy_ref), abs=2e-4)
+
+
+def test_violations_are_read_tolerantly():
+    from twin.visual.render import record_violations
+
+    t = np.arange(3) * TS
+    rec = RunRecord(t=t, channels={"q": np.zeros((3, 2))}, meta={"joint_names": ["q1", "q12"]})
+    assert record_violations(rec) == ([], False)
+    rec.meta["safety"] = {"violations": []}
+    assert record_violations(rec) == ([], True)
+    rec.meta["safety"] = {
+        "violations": [
+            {"name": "b", "first_time_s": 2.0, "max": 3},
+            {"name": "a", "first_time_s": 1.0},
+            {"name": "no time"},
+            {"first_time_s": 0.1},
+            "junk",
+        ]
+    }
+    got, has = record_violations(rec)
+    assert has and [(v.name, v.first_time_s) for v in got] == [("a", 1.0), ("b", 2.0)]
+
+
+def test_paths_drawn_where_mujoco_draws_them_and_never_hidden(run, gl_ok):
+    """The 2-D paths lie on MuJoCo's own 3-D rendering of the same lifted points, in view."""
+    from PIL import Image, ImageDraw
+
+    from twin.visual.overlay import draw_polyline
+    from twin.visual.render import robot_top, video_camera
+
+    w, h = 240, 180
+    plant = MujocoPlant.from_scene("coupled")
+    track = RecordTrack(run, plant)
+    top = robot_top(plant)
+    # the grip is the highest part: handle site z + 0.05 (offset) + 0.04 (half length) + 0.018
+    handle_z = plant.data.site_xpos[mujoco_site(plant, "handle")][2]
+    assert top == pytest.approx(handle_z + 0.108, abs=1e-9)
+    lifted = track.reference.copy()
+    lifted[:, 2] = top + 0.003
+    opts = VideoOptions(width=w, height=h)
+    cam = video_camera(opts, [track], top + 0.003)
+    track.pose(0.5)
+    with OffscreenRenderer(plant.model, w, h, shadowsize=1024, msaa=0) as r:
+        r.set_camera(None, azimuth=cam.azimuth, elevation=cam.elevation,
+                     distance=cam.distance, lookat=cam.lookat)  # fmt: skip
+        r.set_flags(shadow=False, reflection=False)
+        r.update(plant.data)
+        r.add_polyline(lifted, (0.0, 0.3, 0.0, 1.0), 1.0)  # MuJoCo draws the same points
+        mj = r.render()
+        r.update(plant.data)
+        xy = r.project(lifted)
+        plain = r.render()
+    assert np.all((xy > 0) & (xy < [w, h]))  # the whole path is in the frame
+    mask = np.abs(mj.astype(int) - plain.astype(int)).max(axis=2) > 30  # MuJoCo's line pixels
+    ys, xs = np.nonzero(mask)
+    assert len(xs) > 15  # a 1 s arc of the ellipse
+    # every MuJoCo line pixel is within 1.5 px of the projected polyline's points/segments
+    dense = np.concatenate([np.linspace(a, b, 8) for a, b in itertools.pairwise(xy)])
+    dist = np.min(
+        np.hypot(xs[:, None] - dense[None, :, 0] - 0.5, ys[:, None] - dense[None, :, 1] - 0.5),
+        axis=1,
+    )
+    assert np.quantile(dist, 0.95) < 1.5, np.quantile(dist, 0.95)
+    # drawn in 2-D after the scene, nothing covers it: every sampled point has the path colour
+    img = Image.fromarray(plain)
+    draw_polyline(ImageDraw.Draw(img), xy, (0.0, 0.9, 0.0, 1.0), 2)
+    arr = np.asarray(img)
+    pix = np.clip(np.round(xy).astype(int), 0, [w - 1, h - 1])
+    hit = [
+        _near(arr[max(y - 1, 0) : y + 2, max(x - 1, 0) : x + 2], (0, 0.9, 0), 5).any()
+        for x, y in pix
+    ]
+    assert all(hit)
+
+
+def mujoco_site(plant, name: str) -> int:
+    import mujoco
+
+    return mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_SITE, name)
+
+
+def _components(mask: np.ndarray, min_px: int = 4) -> int:
+    from scipy import ndimage
+
+    lab, n = ndimage.label(mask, structure=np.ones((3, 3)))
+    sizes = ndimage.sum(mask, lab, range(1, n + 1))
+    return int(np.sum(np.asarray(sizes) >= min_px))
+
+
+def test_top_camera_shows_the_path_once_even_with_reflection(run, gl_ok):
+    w, h = 240, 180
+    green = (0.15, 0.85, 0.25, 1.0)
+    opts = VideoOptions(width=w, height=h, fps=1, end=0.0, camera="top", quality="high",
+                        trail=False, key=False, label=False, reference_rgba=green)  # fmt: skip
+    (frame,) = _frames(run, opts)
+    assert _components(_near(frame, green, 40)) == 1
+    # the check can see a doubled path: MuJoCo's own line geoms are reflected by the floor
+    plant = MujocoPlant.from_scene("coupled")
+    track = RecordTrack(run, plant)
+    track.pose(0.0)
+    with OffscreenRenderer(plant.model, w, h, shadowsize=4096, msaa=4) as r:
+        r.set_camera("top")
+        r.set_flags(shadow=True, reflection=True)
+        r.update(plant.data)
+        plain = r.render()
+        lifted = track.reference.copy()
+        lifted[:, 2] += 0.11
+        r.add_polyline(lifted, (0.05, 0.28, 0.08, 1.0), 2.0)
+        doubled = r.render()
+    assert _components(np.abs(doubled.astype(int) - plain.astype(int)).max(axis=2) > 10) >= 2
+
+
+def test_ghost_clearly_visible_and_frames_deterministic(run, gl_ok):
+    from twin.visual.render import GHOST_RGBA
+
+    w, h = 200, 150
+    opts = VideoOptions(width=w, height=h, fps=2, camera="top", key=False, label=False)
+    # another path: q12 turned by 0.25 rad
+    q = run["q"] + np.array([0.0, 0.25])
+    ghost = RunRecord(t=run.t, channels={"q": q}, meta=dict(run.meta))
+    a = _frames(run, opts, ghost=ghost)
+    b = _frames(run, opts, ghost=ghost)
+    assert len(a) == len(b) == 2
+    for fa, fb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(fa, fb)  # same input, same pixels
+    plain = _frames(run, opts)
+    last, base = a[-1].astype(int), plain[-1].astype(int)
+    # the ghost robot: tinted towards its violet, a visible share of the frame
+    r, g, bl = (last[..., i] for i in range(3))
+    violet = (r - g > 60) & (bl - g > 80)
+    r0, g0, b0 = (base[..., i] for i in range(3))
+    assert violet.mean() > 0.01 and ((r0 - g0 > 60) & (b0 - g0 > 80)).mean() < 0.002
+    # its trail in its exact colour
+    assert _near(a[-1], GHOST_RGBA, 12).sum() > 10

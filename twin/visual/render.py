@@ -1,24 +1,31 @@
-"""Offscreen video of recorded runs: MP4 (imageio-ffmpeg) or GIF, EGL or OSMesa.
+"""Offscreen video of recorded runs, MP4 or GIF, that explains itself.
 
 A recorded run (:class:`twin.record.RunRecord`) is replayed pose by pose — the actuated joint
 angles of channel ``q`` are set and the closed loop is solved analytically
-(:meth:`twin.plant.MujocoPlant.set_joint_angles`) — and drawn with MuJoCo's own renderer.  The
-reference handle path (from ``q_ref``, through the same forward kinematics as the robot) and the
-handle trail (from ``q``) are drawn into the scene as line geoms; a second run can be overlaid as a
-translucent ghost (its robot drawn from a second ``MjData`` with ``mjv_addGeoms``).
+(:meth:`twin.plant.MujocoPlant.set_joint_angles`) — and drawn with MuJoCo's own renderer
+(:class:`twin.visual.offscreen.OffscreenRenderer`).  A second run can be overlaid as a tinted
+translucent ghost (its robot drawn from a second ``MjData`` with ``mjv_addGeoms``), e.g. the
+decoupled prediction of a coupled run.
+
+On every frame, after the 3-D scene (:mod:`twin.visual.overlay`):
+
+* the reference handle path (from ``q_ref``) and the handle trail (from ``q``), through the same
+  forward kinematics as the robot, projected with MuJoCo's own camera and drawn in the horizontal
+  plane through the top of the robot — no link or grip hides them, and the floor never reflects
+  them (they are not scene geoms);
+* the colour key (top right) and the read-out (top left): run time, joint errors (deg), handle
+  error (mm) and, when the record carries ``meta['safety']``, its first violation from the time it
+  happened on (also ringed on the trail).
 
 Video time and run time are related by ``speed`` (run seconds per video second): ``speed = 10``
 plays a 200 s run in 20 s (time-lapse).  Frame ``k`` shows the run at ``start + k speed / fps``.
-
-The OpenGL backend is chosen here, not by MuJoCo's import-time ``MUJOCO_GL`` switch: ``MUJOCO_GL``
-if it names ``egl``, ``osmesa`` or ``glfw``, otherwise EGL and then OSMesa, whichever loads.
+Quality presets (:data:`twin.visual.offscreen.QUALITY_PRESETS`): ``fast`` (default) for software
+rendering, ``high`` with the model's shadow and anti-aliasing settings and the floor reflection.
 """
 
 from __future__ import annotations
 
-import importlib
 import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,18 +36,41 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twin.record import RunRecord, usual_file_mode
+from twin.record import RunRecord
+from twin.visual.offscreen import (
+    QUALITY_PRESETS,
+    OffscreenRenderer,
+    RenderError,
+    RenderQuality,
+    fit_free_camera,
+)
+from twin.visual.overlay import Violation, draw_polyline, record_violations
+from twin.visual.writers import VIDEO_FORMATS, check_format, open_writer
 
 __all__ = [
+    "DEFAULT_ELEVATION",
+    "GHOST_RGBA",
+    "QUALITY_PRESETS",
+    "REFERENCE_RGBA",
+    "TRAIL_RGBA",
+    "VIDEO_FORMATS",
+    "VIOLATION_RGBA",
     "OffscreenRenderer",
     "Poser",
     "RecordTrack",
     "RenderError",
+    "RenderQuality",
     "RenderResult",
+    "VideoCamera",
     "VideoOptions",
+    "Violation",
+    "fit_free_camera",
     "frame_times",
     "poser_for",
+    "record_violations",
     "render_run",
+    "robot_top",
+    "video_camera",
 ]
 
 #: Run channels used to pose the robot, in order of preference (true angles, then encoder).
@@ -48,10 +78,6 @@ POSE_CHANNELS: tuple[str, ...] = ("q", "q_meas")
 
 #: Site whose trajectory is drawn (the handle of the coupled robot; the crank tip on the bench).
 TRACE_SITES: tuple[str, ...] = ("handle", "link1_tip")
-
-
-class RenderError(RuntimeError):
-    """Offscreen rendering is unavailable or a video cannot be written."""
 
 
 class Poser(Protocol):
@@ -191,35 +217,18 @@ class RecordTrack:
         return np.vstack([self.trail[:k], self.poser.data.site_xpos[self.site][None]])
 
 
-# ---------------------------------------------------------------------------------------------
-# OpenGL context and MuJoCo's renderer
+RGBA = tuple[float, float, float, float]
 
-
-def _gl_context_class(backend: str | None) -> tuple[str, Any]:
-    env = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if backend is not None:
-        candidates = [backend]
-    elif env in ("egl", "osmesa", "glfw"):
-        candidates = [env]
-    else:
-        candidates = ["egl", "osmesa"]
-    errors = []
-    for name in candidates:
-        if name not in ("egl", "osmesa", "glfw"):
-            raise ValueError(f"unknown GL backend {name!r}; valid: 'egl', 'osmesa', 'glfw'")
-        try:
-            return name, importlib.import_module(f"mujoco.{name}").GLContext
-        except Exception as exc:  # ImportError, OSError, RuntimeError from the GL loaders
-            errors.append(f"{name}: {exc}")
-    raise RenderError(
-        "no offscreen OpenGL backend could be loaded (" + "; ".join(errors) + "). Install EGL "
-        "(libegl1) or OSMesa (libosmesa6), or set MUJOCO_GL to one that is installed."
-    )
+#: Colours of the key (RGBA in [0, 1]): one per drawn thing, the same in every video.
+REFERENCE_RGBA: RGBA = (0.15, 0.85, 0.25, 1.0)
+TRAIL_RGBA: RGBA = (1.0, 0.5, 0.05, 1.0)
+GHOST_RGBA: RGBA = (0.78, 0.3, 1.0, 0.45)
+VIOLATION_RGBA: RGBA = (1.0, 0.12, 0.12, 1.0)
 
 
 @dataclass(kw_only=True)
 class VideoOptions:
-    """What a video shows and how it is encoded.
+    """What a video shows and how it is drawn and encoded.
 
     Attributes
     ----------
@@ -233,19 +242,32 @@ class VideoOptions:
         Run time span to show (s); ``None`` for the record's first / last sample.
     camera : str or None
         A camera named in the model (e.g. ``"top"``, ``"perspective"``), or ``None`` for the free
-        camera, set by ``azimuth``, ``elevation`` (deg), ``distance`` (m) and ``lookat`` (m),
-        each defaulting to the model's ``visual/global`` and ``statistic``.
+        camera, set by ``azimuth`` and ``elevation`` (deg; default the model's azimuth and
+        :data:`DEFAULT_ELEVATION`), ``distance`` (m) and ``lookat`` (m); the distance and look-at
+        point default to a framing that keeps the robot and every drawn path inside the frame
+        (:func:`fit_free_camera`).
+    quality : str
+        A preset of :data:`QUALITY_PRESETS` (``"fast"`` or ``"high"``).
+    shadow, reflection : bool or None
+        Override the preset's shadows / floor reflection; ``None`` keeps the preset's.
     reference, trail : bool
         Draw the reference handle path / the handle trail.
-    ghost_rgba, reference_rgba, trail_rgba : tuple of 4 floats
-        Colours in [0, 1].
+    key : bool
+        Draw the colour key (top right).
+    label : bool
+        Draw the read-out (top left): run time, joint errors (deg), handle error (mm) and the
+        safety state when the record carries it.
+    ghost_label : str
+        Name of the ghost in the key.
+    ghost_rgba, reference_rgba, trail_rgba, violation_rgba : tuple of 4 floats
+        Colours in [0, 1] (the ghost's alpha is its robot's opacity).
     line_width : float
         Width of the drawn paths in pixels.
-    label : bool
-        Print the run time in the top-left corner.
-    reflection, shadow : bool
-        MuJoCo's floor reflection and shadows (off: smaller GIFs).
-    quality : int
+    lift_paths : bool
+        Draw the paths in the horizontal plane through the top of the robot (their x, y are the
+        handle's), so no part of the robot hides them; ``False`` draws them at the handle site's
+        height, where the grip and the links hide parts of them.
+    mp4_quality : int
         MP4 quality 1-10 (imageio-ffmpeg's scale).
     backend : str or None
         ``"egl"``, ``"osmesa"`` or ``"glfw"``; ``None`` chooses (see the module docstring).
@@ -262,16 +284,21 @@ class VideoOptions:
     elevation: float | None = None
     distance: float | None = None
     lookat: tuple[float, float, float] | None = None
+    quality: str = "fast"
+    shadow: bool | None = None
+    reflection: bool | None = None
     reference: bool = True
     trail: bool = True
-    ghost_rgba: tuple[float, float, float, float] = (0.3, 0.6, 1.0, 0.25)
-    reference_rgba: tuple[float, float, float, float] = (0.2, 0.9, 0.3, 1.0)
-    trail_rgba: tuple[float, float, float, float] = (1.0, 0.35, 0.1, 1.0)
-    line_width: float = 3.0
+    key: bool = True
     label: bool = True
-    reflection: bool = True
-    shadow: bool = True
-    quality: int = 7
+    ghost_label: str = "ghost run"
+    ghost_rgba: RGBA = GHOST_RGBA
+    reference_rgba: RGBA = REFERENCE_RGBA
+    trail_rgba: RGBA = TRAIL_RGBA
+    violation_rgba: RGBA = VIOLATION_RGBA
+    line_width: float = 2.0
+    lift_paths: bool = True
+    mp4_quality: int = 7
     backend: str | None = None
 
     def validate(self) -> None:
@@ -284,38 +311,118 @@ class VideoOptions:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
-        if not 1 <= self.quality <= 10:
-            raise ValueError(f"quality must be in [1, 10], got {self.quality!r}")
-        for name in ("ghost_rgba", "reference_rgba", "trail_rgba"):
+        if not 1 <= self.mp4_quality <= 10:
+            raise ValueError(f"mp4_quality must be in [1, 10], got {self.mp4_quality!r}")
+        if self.quality not in QUALITY_PRESETS:
+            raise ValueError(
+                f"unknown quality preset {self.quality!r}; valid: {tuple(QUALITY_PRESETS)}"
+            )
+        for name in ("ghost_rgba", "reference_rgba", "trail_rgba", "violation_rgba"):
             v = np.asarray(getattr(self, name), dtype=float)
             if v.shape != (4,) or np.any(v < 0) or np.any(v > 1):
                 raise ValueError(f"{name} must be 4 values in [0, 1], got {getattr(self, name)!r}")
 
+    def render_quality(self) -> RenderQuality:
+        """The preset with this video's ``shadow`` / ``reflection`` overrides applied."""
+        q = QUALITY_PRESETS[self.quality]
+        shadowsize = q.shadowsize if self.shadow in (None, True) else 0
+        if self.shadow and shadowsize == 0:
+            shadowsize = 1024
+        reflection = q.reflection if self.reflection is None else bool(self.reflection)
+        return RenderQuality(q.name, shadowsize, q.msaa, reflection)
 
-def frame_paths(
-    model: mujoco.MjModel, *tracks: RecordTrack | None
-) -> tuple[NDArray[np.float64], float]:
-    """Free-camera ``lookat`` (m) and ``distance`` (m) that frame the robot base and the paths.
 
-    The look-at point is the centre of the bounding box of the body origins (at the current
-    pose) and every drawn path point; the distance is 2.6 times the box's half-diagonal, at
-    least the model's extent.
+#: Free-camera elevation (deg) of a video when none is given: steep enough that the ellipse of
+#: the article reads as an ellipse, low enough that the links' heights stay visible.
+DEFAULT_ELEVATION: float = -55.0
+
+
+def robot_top(poser: Poser) -> float:
+    """Height (m, world z) of the highest point of the model's visible non-plane geoms.
+
+    Computed from each geom's axis-aligned box in its own frame (``geom_aabb``) at the current
+    pose; the robot moves in the horizontal plane, so the value holds at every pose.
     """
-    points = []
-    for tr in tracks:
-        if tr is None:
+    m, d = poser.model, poser.data
+    mujoco.mj_kinematics(m, d)
+    top = -np.inf
+    for g in range(m.ngeom):
+        if m.geom_type[g] in (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_HFIELD):
             continue
-        points.append(tr.trail)
-        if tr.reference is not None:
-            points.append(tr.reference)
-        mujoco.mj_kinematics(tr.poser.model, tr.poser.data)
-        points.append(tr.poser.data.xpos[1:])
-    pts = np.concatenate([p for p in points if len(p)]) if points else np.zeros((0, 3))
-    if len(pts) == 0:
-        return np.asarray(model.stat.center, dtype=float).copy(), float(1.5 * model.stat.extent)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    half = 0.5 * float(np.linalg.norm(hi - lo))
-    return 0.5 * (lo + hi), max(2.6 * half, float(model.stat.extent))
+        if m.geom_group[g] > 2 or m.geom_rgba[g, 3] == 0:
+            continue
+        R = d.geom_xmat[g].reshape(3, 3)
+        c, h = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+        top = max(top, float(d.geom_xpos[g, 2] + R[2] @ c + np.abs(R[2]) @ h))
+    return float(top) if np.isfinite(top) else 0.0
+
+
+@dataclass(frozen=True)
+class VideoCamera:
+    """The camera a video is drawn from: a model camera (``name``) or the free camera.
+
+    Angles in degrees, lengths in metres; the free camera's values are ``None`` for a named one.
+    """
+
+    name: str | None
+    azimuth: float | None
+    elevation: float | None
+    distance: float | None
+    lookat: tuple[float, float, float] | None
+
+
+def _fit_points(tracks: list[RecordTrack], lift: float | None, samples: int = 12) -> tuple:
+    """Points (m) and radii (m) the free camera must keep in view: drawn paths and robot geoms."""
+    pts, radii = [], []
+    for tr in tracks:
+        for path in (tr.trail, tr.reference):
+            if path is not None and len(path):
+                p = path.copy()
+                if lift is not None:
+                    p[:, 2] = lift
+                pts.append(p)
+                radii.append(np.zeros(len(p)))
+        m, d = tr.poser.model, tr.poser.data
+        keep = [
+            g
+            for g in range(m.ngeom)
+            if m.geom_type[g] not in (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_HFIELD)
+            and m.geom_group[g] <= 2
+            and m.geom_rgba[g, 3] > 0
+        ]
+        for t in np.linspace(tr.t0, tr.t1, samples):
+            tr.pose(float(t))
+            pts.append(d.geom_xpos[keep].copy())
+            radii.append(m.geom_rbound[keep].copy())
+    return np.concatenate(pts), np.concatenate(radii)
+
+
+def video_camera(
+    opts: VideoOptions, tracks: list[RecordTrack], lift: float | None = None
+) -> VideoCamera:
+    """The camera of a video: ``opts.camera``, or the free camera with the options' angles and,
+    unless given, the look-at point and distance of :func:`fit_free_camera` for the robot's geoms
+    (at 12 poses over each track) and every drawn path (at height ``lift``, m, if given).
+    """
+    if opts.camera is not None:
+        return VideoCamera(opts.camera, None, None, None, None)
+    model = tracks[0].poser.model
+    azimuth = float(model.vis.global_.azimuth) if opts.azimuth is None else float(opts.azimuth)
+    elevation = DEFAULT_ELEVATION if opts.elevation is None else float(opts.elevation)
+    lookat, distance = opts.lookat, opts.distance
+    if lookat is None or distance is None:
+        pts, radii = _fit_points(tracks, lift)
+        auto_lookat, auto_distance = fit_free_camera(
+            pts,
+            radii,
+            azimuth=azimuth,
+            elevation=elevation,
+            fovy=float(model.vis.global_.fovy),
+            aspect=opts.width / opts.height,
+        )
+        lookat = tuple(auto_lookat) if lookat is None else lookat
+        distance = auto_distance if distance is None else distance
+    return VideoCamera(None, azimuth, elevation, float(distance), tuple(map(float, lookat)))
 
 
 def frame_times(t0: float, t1: float, fps: float, speed: float) -> NDArray[np.float64]:
@@ -327,340 +434,6 @@ def frame_times(t0: float, t1: float, fps: float, speed: float) -> NDArray[np.fl
         raise ValueError(f"end time {t1} s is before start time {t0} s")
     n = int(np.floor((t1 - t0) * fps / speed + 1e-9)) + 1
     return t0 + np.arange(n) * (speed / fps)
-
-
-class OffscreenRenderer:
-    """MuJoCo's renderer on an offscreen OpenGL context, with overlays.
-
-    Parameters
-    ----------
-    model : mujoco.MjModel
-        The model drawn.  Its offscreen buffer is enlarged to ``width`` x ``height`` if needed.
-    width, height : int
-        Image size in pixels.
-    backend : str or None
-        GL backend (see the module docstring).
-    max_geom : int
-        Capacity of the scene (model geoms, ghost geoms and path segments).
-    """
-
-    def __init__(
-        self,
-        model: mujoco.MjModel,
-        width: int = 640,
-        height: int = 480,
-        *,
-        backend: str | None = None,
-        max_geom: int = 4000,
-    ) -> None:
-        self.model = model
-        self.width, self.height = int(width), int(height)
-        g = model.vis.global_
-        g.offwidth = max(int(g.offwidth), self.width)
-        g.offheight = max(int(g.offheight), self.height)
-        self.backend, cls = _gl_context_class(backend)
-        try:
-            self._gl = cls(self.width, self.height)
-            self._gl.make_current()
-            self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
-        except Exception as exc:
-            raise RenderError(f"cannot create a {self.backend} OpenGL context: {exc}") from exc
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
-        self.scene = mujoco.MjvScene(model, maxgeom=max_geom)
-        self.option = mujoco.MjvOption()
-        self.camera = mujoco.MjvCamera()
-        mujoco.mjv_defaultFreeCamera(model, self.camera)
-        self._perturb = mujoco.MjvPerturb()
-        self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
-        self._closed = False
-
-    # -- camera
-    def set_camera(
-        self,
-        name: str | None = None,
-        *,
-        azimuth: float | None = None,
-        elevation: float | None = None,
-        distance: float | None = None,
-        lookat: ArrayLike | None = None,
-    ) -> None:
-        """Use a named model camera, or the free camera with the given overrides (deg, m)."""
-        cam = mujoco.MjvCamera()
-        if name is not None:
-            cid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
-            if cid < 0:
-                names = [self.model.camera(i).name for i in range(self.model.ncam)]
-                raise ValueError(f"the model has no camera {name!r}; valid cameras: {names}")
-            cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
-            cam.fixedcamid = cid
-        else:
-            mujoco.mjv_defaultFreeCamera(self.model, cam)
-            if azimuth is not None:
-                cam.azimuth = azimuth
-            if elevation is not None:
-                cam.elevation = elevation
-            if distance is not None:
-                cam.distance = distance
-            if lookat is not None:
-                cam.lookat[:] = np.asarray(lookat, dtype=float).reshape(3)
-        self.camera = cam
-
-    # -- scene building
-    def update(self, data: mujoco.MjData) -> None:
-        """Rebuild the scene from ``data`` (all geom categories)."""
-        mujoco.mjv_updateScene(
-            self.model,
-            data,
-            self.option,
-            None,
-            self.camera,
-            mujoco.mjtCatBit.mjCAT_ALL,
-            self.scene,
-        )
-
-    def add_ghost(self, data: mujoco.MjData, rgba: ArrayLike) -> None:
-        """Add the moving geoms of ``data`` (same model) tinted with ``rgba`` (translucent)."""
-        start = self.scene.ngeom
-        mujoco.mjv_addGeoms(
-            self.model,
-            data,
-            self.option,
-            self._perturb,
-            int(mujoco.mjtCatBit.mjCAT_DYNAMIC),
-            self.scene,
-        )
-        colour = np.asarray(rgba, dtype=np.float32)
-        for i in range(start, self.scene.ngeom):
-            geom = self.scene.geoms[i]
-            geom.rgba[:] = colour
-            geom.matid = -1  # drop material textures so the tint shows
-            geom.segid = -1
-
-    def add_polyline(self, points: NDArray[np.float64], rgba: ArrayLike, width: float) -> int:
-        """Add a polyline of line geoms (width in pixels); returns the number of segments added.
-
-        Segments beyond the scene's capacity are dropped.
-        """
-        pts = np.asarray(points, dtype=float)
-        if len(pts) < 2:
-            return 0
-        colour = np.asarray(rgba, dtype=np.float32)
-        room = self.scene.maxgeom - self.scene.ngeom
-        nseg = min(len(pts) - 1, room)
-        mat = np.eye(3).ravel()
-        zero = np.zeros(3)
-        for i in range(nseg):
-            geom = self.scene.geoms[self.scene.ngeom]
-            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_LINE, zero, zero, mat, colour)
-            mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, width, pts[i], pts[i + 1])
-            geom.category = mujoco.mjtCatBit.mjCAT_DECOR
-            self.scene.ngeom += 1
-        return nseg
-
-    # -- pixels
-    def render(self, *, out: NDArray[np.uint8] | None = None, text: str | None = None) -> Any:
-        """Draw the scene; return RGB pixels, shape (height, width, 3), uint8, top row first."""
-        if self._closed:
-            raise RenderError("render called after close()")
-        self._gl.make_current()
-        mujoco.mjr_render(self._rect, self.scene, self._ctx)
-        if text:
-            mujoco.mjr_overlay(
-                mujoco.mjtFont.mjFONT_NORMAL,
-                mujoco.mjtGridPos.mjGRID_TOPLEFT,
-                self._rect,
-                text,
-                "",
-                self._ctx,
-            )
-        buf = np.empty((self.height, self.width, 3), dtype=np.uint8)
-        mujoco.mjr_readPixels(buf, None, self._rect, self._ctx)
-        img = buf[::-1]
-        if out is not None:
-            out[:] = img
-            return out
-        return np.ascontiguousarray(img)
-
-    def segmentation(self) -> NDArray[np.int32]:
-        """Render MuJoCo's segmentation of the current scene: geom id per pixel (-1: none).
-
-        Only model geoms (``objtype == mjOBJ_GEOM``) are reported; overlays and ghosts are -1.
-        """
-        self._gl.make_current()
-        flags = self.scene.flags
-        old = flags.copy()
-        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = 1
-        flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 1
-        try:
-            mujoco.mjr_render(self._rect, self.scene, self._ctx)
-            buf = np.empty((self.height, self.width, 3), dtype=np.uint8)
-            mujoco.mjr_readPixels(buf, None, self._rect, self._ctx)
-        finally:
-            flags[:] = old
-        seg = buf[::-1].astype(np.int64)
-        segid = seg[..., 0] + seg[..., 1] * 256 + seg[..., 2] * 65536 - 1
-        lut = np.full(self.scene.ngeom + 2, -1, dtype=np.int32)
-        for i in range(self.scene.ngeom):
-            g = self.scene.geoms[i]
-            if g.segid >= 0 and g.objtype == mujoco.mjtObj.mjOBJ_GEOM:
-                lut[g.segid] = g.objid
-        return lut[np.clip(segid, -1, len(lut) - 2)]
-
-    def close(self) -> None:
-        """Free the GL resources (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            self._gl.make_current()
-            self._ctx.free()
-        finally:
-            self._gl.free()
-
-    def __enter__(self) -> OffscreenRenderer:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __del__(self) -> None:  # pragma: no cover - interpreter shutdown
-        try:
-            self.close()
-        except Exception:
-            pass
-
-
-# ---------------------------------------------------------------------------------------------
-# video writers
-
-
-class _Writer(Protocol):
-    def append(self, frame: NDArray[np.uint8]) -> None: ...
-    def finish(self) -> None: ...
-    def abort(self) -> None: ...
-
-
-class _FfmpegWriter:
-    """MP4 through imageio-ffmpeg, into a temporary file renamed on success.
-
-    Frames go to ffmpeg from a background thread through a small queue, so drawing the next
-    frame overlaps handing the previous one to the encoder.
-    """
-
-    def __init__(self, path: Path, fps: float, quality: int, size: tuple[int, int]) -> None:
-        import queue
-        import threading
-
-        import imageio_ffmpeg
-
-        self.path = path
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-        os.close(fd)
-        self.tmp = Path(tmp)
-        self._gen = imageio_ffmpeg.write_frames(
-            str(self.tmp),
-            size,
-            fps=fps,
-            codec="libx264",
-            quality=quality,
-            pix_fmt_out="yuv420p",
-            macro_block_size=2,
-            ffmpeg_log_level="error",
-            # encoding shares the CPU with a software GL renderer: keep it cheap
-            output_params=["-preset", "veryfast"],
-        )
-        self._gen.send(None)  # start ffmpeg
-        self._queue: queue.Queue[bytes | None] = queue.Queue(maxsize=4)
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._feed, name="ffmpeg-feed", daemon=True)
-        self._thread.start()
-
-    def _feed(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            if self._error is None:
-                try:
-                    self._gen.send(item)
-                except BaseException as exc:  # surfaced by append/finish
-                    self._error = exc
-
-    def _check(self) -> None:
-        if self._error is not None:
-            raise RenderError(f"ffmpeg failed writing {str(self.path)!r}: {self._error}")
-
-    def append(self, frame: NDArray[np.uint8]) -> None:
-        self._check()
-        self._queue.put(np.ascontiguousarray(frame).tobytes())
-
-    def _close(self) -> None:
-        self._queue.put(None)
-        self._thread.join()
-        self._gen.close()
-
-    def finish(self) -> None:
-        self._close()
-        self._check()
-        os.replace(self.tmp, self.path)
-        usual_file_mode(self.path)
-
-    def abort(self) -> None:
-        try:
-            self._close()
-        finally:
-            self.tmp.unlink(missing_ok=True)
-
-
-class _GifWriter:
-    """GIF through imageio (Pillow), frames kept in memory, written atomically."""
-
-    def __init__(self, path: Path, fps: float) -> None:
-        self.path = path
-        self.fps = fps
-        self.frames: list[NDArray[np.uint8]] = []
-
-    def append(self, frame: NDArray[np.uint8]) -> None:
-        self.frames.append(frame.copy())
-
-    def finish(self) -> None:
-        import io
-
-        import imageio.v3 as iio3
-
-        from twin.record import atomic_write_bytes
-
-        buf = io.BytesIO()
-        iio3.imwrite(
-            buf,
-            np.stack(self.frames),
-            extension=".gif",
-            duration=1000.0 / self.fps,
-            loop=0,
-        )
-        atomic_write_bytes(self.path, buf.getvalue())
-
-    def abort(self) -> None:
-        self.frames.clear()
-
-
-VIDEO_FORMATS: tuple[str, ...] = (".mp4", ".gif")
-
-
-def _check_format(path: Path) -> None:
-    suffix = path.suffix.lower()
-    if suffix not in VIDEO_FORMATS:
-        raise ValueError(
-            f"video format {suffix or '(none)'!r} not supported; valid: '.mp4', '.gif'"
-        )
-
-
-def _writer(path: Path, fps: float, quality: int, size: tuple[int, int]) -> _Writer:
-    _check_format(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() == ".mp4":
-        return _FfmpegWriter(path, fps, quality, size)
-    return _GifWriter(path, fps)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -695,6 +468,97 @@ class RenderResult:
     render_s: float
 
 
+def _interp_rows(t: float, tt: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray:
+    x = np.asarray(x, dtype=float).reshape(len(tt), -1)
+    return np.array([np.interp(t, tt, x[:, j]) for j in range(x.shape[1])])
+
+
+@dataclass
+class _Readout:
+    """Errors of a run at any time: joint (rad) and handle (m)."""
+
+    track: RecordTrack
+
+    def __post_init__(self) -> None:
+        rec = self.track.record
+        self.has_ref = "q_ref" in rec
+        self.xy = (
+            ("handle_xy", "handle_ref_xy")
+            if all(k in rec for k in ("handle_xy", "handle_ref_xy"))
+            else None
+        )
+
+    def joint_error(self, t: float) -> NDArray[np.float64] | None:
+        """Reference minus joint angle (rad) at ``t`` (s), per joint; ``None`` without q_ref."""
+        if not self.has_ref:
+            return None
+        return self.track.q_at(t, "q_ref") - self.track.q_at(t)
+
+    def handle_error(self, t: float) -> float | None:
+        """Distance (m) between handle and its reference in the plane at ``t`` (s)."""
+        rec, tr = self.track.record, self.track
+        if self.xy is not None:
+            d = _interp_rows(t, rec.t, rec[self.xy[0]]) - _interp_rows(t, rec.t, rec[self.xy[1]])
+            return float(np.linalg.norm(d[:2]))
+        if tr.reference is None or len(tr.trail) == 0:
+            return None
+        d = _interp_rows(t, tr.path_t, tr.trail) - _interp_rows(t, tr.path_t, tr.reference)
+        return float(np.linalg.norm(d[:2]))
+
+
+def _readout_lines(
+    t: float,
+    opts: VideoOptions,
+    readout: _Readout,
+    names: tuple[str, ...],
+    violations: list[Violation],
+    has_safety: bool,
+) -> list[Any]:
+    from twin.units import rad_to_deg
+    from twin.visual.overlay import ReadoutLine
+
+    lines = [ReadoutLine(f"t = {t:6.2f} s" + (f"  (x{opts.speed:g})" if opts.speed != 1 else ""))]
+    e = readout.joint_error(t)
+    if e is not None:
+        deg = rad_to_deg(e)
+        lines.append(
+            ReadoutLine(
+                "error  " + "   ".join(f"{n}: {v:+.2f}°" for n, v in zip(names, deg, strict=True))
+            )
+        )
+    h = readout.handle_error(t)
+    if h is not None:
+        lines.append(ReadoutLine(f"handle error {1e3 * h:5.1f} mm"))
+    if has_safety:
+        seen = [v for v in violations if v.first_time_s <= t]
+        if seen:
+            lines.append(
+                ReadoutLine(
+                    f"SAFETY: {seen[0].name} from {seen[0].first_time_s:.2f} s"
+                    + (f" (+{len(seen) - 1})" if len(seen) > 1 else ""),
+                    tuple(opts.violation_rgba[:3]),
+                )
+            )
+        else:
+            lines.append(ReadoutLine("safety: no violation", (0.75, 0.9, 0.75)))
+    return lines
+
+
+def _key_entries(opts: VideoOptions, track: RecordTrack, ghost: bool, has_safety: bool) -> list:
+    from twin.visual.overlay import KeyEntry
+
+    keys = []
+    if opts.reference and track.reference is not None:
+        keys.append(KeyEntry("reference path", tuple(opts.reference_rgba[:3])))
+    if opts.trail and len(track.trail):
+        keys.append(KeyEntry("handle trail", tuple(opts.trail_rgba[:3])))
+    if ghost:
+        keys.append(KeyEntry(opts.ghost_label, tuple(opts.ghost_rgba[:3])))
+    if has_safety:
+        keys.append(KeyEntry("safety violation", tuple(opts.violation_rgba[:3])))
+    return keys
+
+
 def render_run(
     record: RunRecord,
     out: str | os.PathLike[str],
@@ -708,17 +572,25 @@ def render_run(
 ) -> RenderResult:
     """Render a recorded run to an MP4 or GIF file.
 
+    Every frame shows the robot at the run's pose, the reference path and the handle trail
+    (drawn after the 3-D scene, through MuJoCo's camera, in the plane through the top of the
+    robot: nothing hides them and the floor never reflects them), the ghost robot and its
+    trail, the colour key (top right) and the read-out (top left: time, joint errors in deg,
+    handle error in mm, safety state from the record's ``meta['safety']`` when it has one; a
+    violation is also marked on the path where it first happened, from its first time on).
+
     Parameters
     ----------
     record : RunRecord
-        The run (channel ``q`` or ``q_meas``; ``q_ref`` for the reference path).
+        The run (channel ``q`` or ``q_meas``; ``q_ref`` for the reference path and the errors).
     out : path-like
         ``.mp4`` or ``.gif``.  Written atomically.
     ghost : RunRecord, optional
-        A second run drawn as a translucent ghost on the same robot (same joint names), e.g. the
-        decoupled prediction against the coupled run.  Clamped to its own time span.
+        A second run drawn as a tinted translucent robot with its own trail, on the same robot
+        (same joint names), e.g. the decoupled prediction against the coupled run.  Clamped to
+        its own time span.
     options : VideoOptions, optional
-        Size, fps, time-lapse, camera, overlays.
+        Size, fps, time-lapse, camera, quality preset, overlays.
     poser, ghost_poser : Poser, optional
         Models to pose; default a :class:`twin.plant.MujocoPlant` of ``record.meta['scene']``
         (the ghost is drawn on a second instance of the primary's model).
@@ -731,12 +603,16 @@ def render_run(
     -------
     RenderResult
     """
+    from PIL import Image, ImageDraw
     from tqdm import tqdm
+
+    from twin.visual.overlay import draw_panel
 
     opts = options or VideoOptions()
     opts.validate()
+    quality = opts.render_quality()
     path = Path(out)
-    _check_format(path)
+    check_format(path)
     poser = poser or poser_for(record)
     track = RecordTrack(record, poser)
     gtrack = None
@@ -754,45 +630,88 @@ def render_run(
             f"{track.t1} (the record's span)"
         )
     times = frame_times(t0, t1, opts.fps, opts.speed)
+    violations, has_safety = record_violations(record)
+    readout = _Readout(track)
+    names = tuple(record.joint_names) or tuple(poser.joint_names)
+    keys = _key_entries(opts, track, gtrack is not None, has_safety) if opts.key else []
+    lift = robot_top(poser) + 0.003 if opts.lift_paths else None
+
+    def lifted(p: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
+        if p is None or lift is None or len(p) == 0:
+            return p
+        q = p.copy()
+        q[:, 2] = lift
+        return q
+
+    reference = lifted(track.reference)
+    trail, gtrail = lifted(track.trail), lifted(gtrack.trail) if gtrack is not None else None
+    marks = []  # (first time, world point) of each violation, on the drawn trail
+    for v in violations:
+        if len(track.trail) and track.t0 <= v.first_time_s <= track.t1:
+            k = int(np.clip(np.searchsorted(track.path_t, v.first_time_s), 0, len(trail) - 1))
+            marks.append((v.first_time_s, trail[k]))
+    lw = max(1, round(opts.line_width))
 
     wall0 = time.perf_counter()
     render_s = 0.0
-    renderer = OffscreenRenderer(poser.model, opts.width, opts.height, backend=opts.backend)
-    writer = _writer(path, opts.fps, opts.quality, (opts.width, opts.height))
+    renderer = OffscreenRenderer(
+        poser.model,
+        opts.width,
+        opts.height,
+        backend=opts.backend,
+        shadowsize=max(quality.shadowsize, 1),
+        msaa=quality.msaa,
+    )
+    writer = open_writer(path, opts.fps, opts.mp4_quality, (opts.width, opts.height))
     frame = np.empty((opts.height, opts.width, 3), dtype=np.uint8)
     try:
-        lookat, distance = opts.lookat, opts.distance
-        if opts.camera is None and (lookat is None or distance is None):
-            auto_lookat, auto_distance = frame_paths(poser.model, track, gtrack)
-            lookat = auto_lookat if lookat is None else lookat
-            distance = auto_distance if distance is None else distance
+        cam = video_camera(opts, [tr for tr in (track, gtrack) if tr is not None], lift)
         renderer.set_camera(
-            opts.camera,
-            azimuth=opts.azimuth,
-            elevation=opts.elevation,
-            distance=distance,
-            lookat=lookat,
+            cam.name,
+            azimuth=cam.azimuth,
+            elevation=cam.elevation,
+            distance=cam.distance,
+            lookat=cam.lookat,
         )
-        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = opts.reflection
-        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = opts.shadow
+        renderer.set_flags(shadow=quality.shadowsize > 0, reflection=quality.reflection)
         bar = tqdm(total=len(times), unit="frame", disable=not progress, desc=path.name)
         for k, t in enumerate(times):
             r0 = time.perf_counter()
+            t = float(t)
             if gtrack is not None:
-                gtrack.pose(float(t))
-            track.pose(float(t))
+                gtrack.pose(t)
+            track.pose(t)
             renderer.update(poser.data)
             if gtrack is not None:
                 renderer.add_ghost(gtrack.poser.data, opts.ghost_rgba)
-            if opts.reference and track.reference is not None:
-                renderer.add_polyline(track.reference, opts.reference_rgba, opts.line_width)
-            if opts.trail:
-                renderer.add_polyline(track.trail_until(float(t)), opts.trail_rgba, opts.line_width)
-                if gtrack is not None:
-                    ghost_line = (*opts.ghost_rgba[:3], 0.8)
-                    renderer.add_polyline(gtrack.trail_until(float(t)), ghost_line, opts.line_width)
-            text = f"t = {t:6.2f} s" + (f"  (x{opts.speed:g})" if opts.speed != 1 else "")
-            renderer.render(out=frame, text=text if opts.label else None)
+            renderer.render(out=frame)
+            img = Image.fromarray(frame)
+            draw = ImageDraw.Draw(img)
+            if opts.reference and reference is not None:
+                draw_polyline(draw, renderer.project(reference), opts.reference_rgba, lw)
+            if opts.trail and gtrack is not None and gtrail is not None and len(gtrail):
+                g = lifted(gtrack.trail_until(t))
+                draw_polyline(draw, renderer.project(g), opts.ghost_rgba, lw)
+            if opts.trail and len(track.trail):
+                draw_polyline(
+                    draw, renderer.project(lifted(track.trail_until(t))), opts.trail_rgba, lw
+                )
+            for tv, p in marks:
+                if tv <= t:
+                    x, y = renderer.project(p)[0]
+                    if np.isfinite(x) and np.isfinite(y):
+                        r = 2 * lw + 2
+                        colour = tuple(round(255 * c) for c in opts.violation_rgba[:3])
+                        draw.ellipse([x - r, y - r, x + r, y + r], outline=colour, width=lw)
+            frame[:] = np.asarray(img)
+            if opts.label:
+                draw_panel(
+                    frame,
+                    _readout_lines(t, opts, readout, names, violations, has_safety),
+                    "top-left",
+                )
+            if keys:
+                draw_panel(frame, keys, "top-right")
             render_s += time.perf_counter() - r0
             writer.append(frame)
             if on_frame is not None:
