@@ -150,6 +150,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="ghost: the run's references tracked joint by joint on the bench twin or TS model",
     )
     p.add_argument("--controller", default=None, help="controller for --ghost-decoupled")
+    p.add_argument(
+        "--ghost-layout",
+        choices=("overlay", "side"),
+        default="overlay",
+        help="overlay: the ghost tinted over the robot (default); side: run | ghost side by side",
+    )
     p.add_argument("--width", type=int, default=640, help="pixels (default 640)")
     p.add_argument("--height", type=int, default=480, help="pixels (default 480)")
     p.add_argument("--fps", type=float, default=30.0, help="video frames per second")
@@ -189,6 +195,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_main)
 
 
+def _run_label(record: RunRecord) -> str:
+    """Title of a run in a side-by-side video: its scene and controller, where it says."""
+    scene = record.meta.get("scene")
+    job = record.meta.get("job")
+    ctrl = job.get("controller") if isinstance(job, dict) else None
+    parts = [f"{scene} twin" if scene else "run"] + ([f"({ctrl})"] if ctrl else [])
+    return " ".join(parts)
+
+
 def _main(args: argparse.Namespace) -> int:
     from twin.visual.render import VideoOptions, render_run
 
@@ -220,6 +235,8 @@ def _main(args: argparse.Namespace) -> int:
         key=not args.no_key,
         lift_paths=not args.at_handle,
         ghost_label=ghost_label,
+        ghost_layout=args.ghost_layout,
+        run_label=_run_label(record),
         mp4_quality=args.mp4_quality,
         backend=args.backend,
     )

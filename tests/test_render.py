@@ -172,6 +172,7 @@ def test_cli_render_gif_and_still(tmp_path, run, gl_ok):
     rec_path = run.save(tmp_path / "record.npz")
     out, still = tmp_path / "clip.gif", tmp_path / "still.png"
     argv = ["render", str(tmp_path), "--out", str(out), "--width", "64", "--height", "48",
+            "--quality", "high", "--no-key",
             "--fps", "5", "--camera", "top", "--still", str(still), "--quiet"]  # fmt: skip
     assert main(argv) == 0
     assert iio.imread(out, index=None).shape[:3] == (5, 48, 64)  # 0.95 s at 5 fps
@@ -431,3 +432,21 @@ def test_ghost_clearly_visible_and_frames_deterministic(run, gl_ok):
     assert violet.mean() > 0.01 and ((r0 - g0 > 60) & (b0 - g0 > 80)).mean() < 0.002
     # its trail in its exact colour
     assert _near(a[-1], GHOST_RGBA, 12).sum() > 10
+
+
+def test_side_by_side_ghost_halves(run, gl_ok):
+    from twin.visual.render import GHOST_RGBA, TRAIL_RGBA
+
+    w, h = 240, 100
+    q = run["q"] + np.array([0.0, 0.25])
+    ghost = RunRecord(t=run.t, channels={"q": q}, meta=dict(run.meta))
+    opts = VideoOptions(width=w, height=h, fps=2, ghost_layout="side", key=False, label=False)
+    frame = _frames(run, opts, ghost=ghost)[-1]  # t = 0.5 s
+    left, right = frame[:, : w // 2], frame[:, w // 2 :]
+    # the run's trail on the left only, the ghost's trail on the right only (exact colours)
+    assert _near(left, TRAIL_RGBA, 12).sum() > 5 and _near(right, TRAIL_RGBA, 12).sum() == 0
+    assert _near(right, GHOST_RGBA, 12).sum() > 5 and _near(left, GHOST_RGBA, 12).sum() == 0
+    # both halves show a robot: the same camera, two poses, so the halves differ
+    assert np.abs(left.astype(int) - right.astype(int)).max(axis=2).mean() > 2
+    with pytest.raises(ValueError, match=r"valid: \('overlay', 'side'\)"):
+        VideoOptions(ghost_layout="beside").validate()

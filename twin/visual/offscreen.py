@@ -292,12 +292,39 @@ class OffscreenRenderer:
         return nseg
 
     # -- pixels
-    def render(self, *, out: NDArray[np.uint8] | None = None, text: str | None = None) -> Any:
-        """Draw the scene; return RGB pixels, shape (height, width, 3), uint8, top row first."""
+    def _viewport(self, viewport: tuple[int, int, int, int] | None) -> mujoco.MjrRect:
+        if viewport is None:
+            return self._rect
+        x, y, w, h = (int(v) for v in viewport)
+        if not (0 <= x and 0 <= y and w > 0 and h > 0 and x + w <= self.width
+                and y + h <= self.height):  # fmt: skip
+            raise ValueError(
+                f"viewport {viewport} (left, top, width, height) must lie inside the "
+                f"{self.width}x{self.height} image"
+            )
+        return mujoco.MjrRect(x, self.height - y - h, w, h)  # MuJoCo counts rows from the bottom
+
+    def draw(self, viewport: tuple[int, int, int, int] | None = None) -> None:
+        """Draw the scene into the whole image or into ``viewport`` (left, top, width, height;
+        pixels from the top-left corner) of it; read the pixels with :meth:`read`."""
         if self._closed:
             raise RenderError("render called after close()")
         self._gl.make_current()
-        mujoco.mjr_render(self._rect, self.scene, self._ctx)
+        mujoco.mjr_render(self._viewport(viewport), self.scene, self._ctx)
+
+    def read(self, out: NDArray[np.uint8] | None = None) -> Any:
+        """RGB pixels of the whole image, shape (height, width, 3), uint8, top row first."""
+        buf = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        mujoco.mjr_readPixels(buf, None, self._rect, self._ctx)
+        img = buf[::-1]
+        if out is not None:
+            out[:] = img
+            return out
+        return np.ascontiguousarray(img)
+
+    def render(self, *, out: NDArray[np.uint8] | None = None, text: str | None = None) -> Any:
+        """Draw the scene; return RGB pixels, shape (height, width, 3), uint8, top row first."""
+        self.draw()
         if text:
             mujoco.mjr_overlay(
                 mujoco.mjtFont.mjFONT_NORMAL,
@@ -307,20 +334,18 @@ class OffscreenRenderer:
                 "",
                 self._ctx,
             )
-        buf = np.empty((self.height, self.width, 3), dtype=np.uint8)
-        mujoco.mjr_readPixels(buf, None, self._rect, self._ctx)
-        img = buf[::-1]
-        if out is not None:
-            out[:] = img
-            return out
-        return np.ascontiguousarray(img)
+        return self.read(out)
 
-    def project(self, points: ArrayLike) -> NDArray[np.float64]:
-        """Pixel coordinates ``(x, y)`` (x right, y down, from the top-left corner) of world
-        points (m), through the camera of the last :meth:`update` (MuJoCo's own scene cameras,
-        averaged over the two eyes as ``mjr_render`` does without stereo, and their frustum).
+    def project(
+        self, points: ArrayLike, viewport: tuple[int, int, int, int] | None = None
+    ) -> NDArray[np.float64]:
+        """Pixel coordinates ``(x, y)`` (x right, y down, from the image's top-left corner) of
+        world points (m), through the camera of the last :meth:`update` (MuJoCo's own scene
+        cameras, averaged over the two eyes as ``mjr_render`` does without stereo, and their
+        frustum), for a scene drawn into the whole image or into ``viewport`` (see :meth:`draw`).
         Shape (N, 2); points at or behind the near plane are ``nan``.
         """
+        vx, vy, vw, vh = (0, 0, self.width, self.height) if viewport is None else viewport
         pts = np.asarray(points, dtype=float).reshape(-1, 3)
         # the scene holds one camera per eye, ipd apart; without stereo MuJoCo draws their average
         cam = mujoco.mjv_averageCamera(self.scene.camera[0], self.scene.camera[1])
@@ -338,9 +363,9 @@ class OffscreenRenderer:
         c = float(cam.frustum_center)
         bottom, top = float(cam.frustum_bottom), float(cam.frustum_top)
         # mjr_render fits the frustum's half-width to the viewport's aspect ratio
-        w = 0.5 * (top - bottom) * self.width / self.height
-        px = (xs - (c - w)) / (2 * w) * self.width
-        py = (top - ys) / (top - bottom) * self.height
+        w = 0.5 * (top - bottom) * vw / vh
+        px = vx + (xs - (c - w)) / (2 * w) * vw
+        py = vy + (top - ys) / (top - bottom) * vh
         out = np.stack([px, py], axis=1)
         out[z <= near] = np.nan
         return out

@@ -49,6 +49,7 @@ from twin.visual.writers import VIDEO_FORMATS, check_format, open_writer
 
 __all__ = [
     "DEFAULT_ELEVATION",
+    "GHOST_LAYOUTS",
     "GHOST_RGBA",
     "QUALITY_PRESETS",
     "REFERENCE_RGBA",
@@ -226,6 +227,10 @@ GHOST_RGBA: RGBA = (0.78, 0.3, 1.0, 0.45)
 VIOLATION_RGBA: RGBA = (1.0, 0.12, 0.12, 1.0)
 
 
+#: How a ghost run is shown: over the run's robot, or beside it.
+GHOST_LAYOUTS: tuple[str, ...] = ("overlay", "side")
+
+
 @dataclass(kw_only=True)
 class VideoOptions:
     """What a video shows and how it is drawn and encoded.
@@ -259,6 +264,12 @@ class VideoOptions:
         safety state when the record carries it.
     ghost_label : str
         Name of the ghost in the key.
+    ghost_layout : str
+        ``"overlay"``: the ghost robot drawn tinted over the run's robot; ``"side"``: the frame
+        split in two halves with the same camera, the run on the left, the ghost run on the
+        right (each titled: ``run_label``, ``ghost_label``), the reference path in both.
+    run_label : str
+        Title of the run's half in the side-by-side layout.
     ghost_rgba, reference_rgba, trail_rgba, violation_rgba : tuple of 4 floats
         Colours in [0, 1] (the ghost's alpha is its robot's opacity).
     line_width : float
@@ -292,6 +303,8 @@ class VideoOptions:
     key: bool = True
     label: bool = True
     ghost_label: str = "ghost run"
+    ghost_layout: str = "overlay"
+    run_label: str = "run"
     ghost_rgba: RGBA = GHOST_RGBA
     reference_rgba: RGBA = REFERENCE_RGBA
     trail_rgba: RGBA = TRAIL_RGBA
@@ -313,6 +326,8 @@ class VideoOptions:
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
         if not 1 <= self.mp4_quality <= 10:
             raise ValueError(f"mp4_quality must be in [1, 10], got {self.mp4_quality!r}")
+        if self.ghost_layout not in GHOST_LAYOUTS:
+            raise ValueError(f"unknown ghost layout {self.ghost_layout!r}; valid: {GHOST_LAYOUTS}")
         if self.quality not in QUALITY_PRESETS:
             raise ValueError(
                 f"unknown quality preset {self.quality!r}; valid: {tuple(QUALITY_PRESETS)}"
@@ -337,6 +352,13 @@ class VideoOptions:
 DEFAULT_ELEVATION: float = -55.0
 
 
+#: Geom types without a finite extent (skipped when bounding the robot).
+_UNBOUNDED_GEOMS: tuple[int, ...] = (
+    int(mujoco.mjtGeom.mjGEOM_PLANE),
+    int(mujoco.mjtGeom.mjGEOM_HFIELD),
+)
+
+
 def robot_top(poser: Poser) -> float:
     """Height (m, world z) of the highest point of the model's visible non-plane geoms.
 
@@ -347,7 +369,7 @@ def robot_top(poser: Poser) -> float:
     mujoco.mj_kinematics(m, d)
     top = -np.inf
     for g in range(m.ngeom):
-        if m.geom_type[g] in (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_HFIELD):
+        if int(m.geom_type[g]) in _UNBOUNDED_GEOMS:
             continue
         if m.geom_group[g] > 2 or m.geom_rgba[g, 3] == 0:
             continue
@@ -372,7 +394,8 @@ class VideoCamera:
 
 
 def _fit_points(tracks: list[RecordTrack], lift: float | None, samples: int = 12) -> tuple:
-    """Points (m) and radii (m) the free camera must keep in view: drawn paths and robot geoms."""
+    """Points (m) and radii (m) the free camera must keep in view: the drawn paths and the
+    corners of the robot's visible geoms (their own bounding boxes) at ``samples`` poses."""
     pts, radii = [], []
     for tr in tracks:
         for path in (tr.trail, tr.reference):
@@ -386,23 +409,32 @@ def _fit_points(tracks: list[RecordTrack], lift: float | None, samples: int = 12
         keep = [
             g
             for g in range(m.ngeom)
-            if m.geom_type[g] not in (mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_HFIELD)
+            if int(m.geom_type[g]) not in _UNBOUNDED_GEOMS
             and m.geom_group[g] <= 2
             and m.geom_rgba[g, 3] > 0
         ]
+        signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T  # 8 corners
         for t in np.linspace(tr.t0, tr.t1, samples):
             tr.pose(float(t))
-            pts.append(d.geom_xpos[keep].copy())
-            radii.append(m.geom_rbound[keep].copy())
+            for g in keep:  # the corners of each geom's own bounding box, in the world
+                R = d.geom_xmat[g].reshape(3, 3)
+                local = m.geom_aabb[g, :3] + signs * m.geom_aabb[g, 3:]
+                pts.append(d.geom_xpos[g] + local @ R.T)
+                radii.append(np.zeros(len(local)))
     return np.concatenate(pts), np.concatenate(radii)
 
 
 def video_camera(
-    opts: VideoOptions, tracks: list[RecordTrack], lift: float | None = None
+    opts: VideoOptions,
+    tracks: list[RecordTrack],
+    lift: float | None = None,
+    *,
+    aspect: float | None = None,
 ) -> VideoCamera:
     """The camera of a video: ``opts.camera``, or the free camera with the options' angles and,
     unless given, the look-at point and distance of :func:`fit_free_camera` for the robot's geoms
-    (at 12 poses over each track) and every drawn path (at height ``lift``, m, if given).
+    (at 12 poses over each track) and every drawn path (at height ``lift``, m, if given), for a
+    view of width/height ``aspect`` (default the frame's).
     """
     if opts.camera is not None:
         return VideoCamera(opts.camera, None, None, None, None)
@@ -418,7 +450,7 @@ def video_camera(
             azimuth=azimuth,
             elevation=elevation,
             fovy=float(model.vis.global_.fovy),
-            aspect=opts.width / opts.height,
+            aspect=opts.width / opts.height if aspect is None else aspect,
         )
         lookat = tuple(auto_lookat) if lookat is None else lookat
         distance = auto_distance if distance is None else distance
@@ -606,7 +638,7 @@ def render_run(
     from PIL import Image, ImageDraw
     from tqdm import tqdm
 
-    from twin.visual.overlay import draw_panel
+    from twin.visual.overlay import ReadoutLine, draw_panel
 
     opts = options or VideoOptions()
     opts.validate()
@@ -652,6 +684,13 @@ def render_run(
             marks.append((v.first_time_s, trail[k]))
     lw = max(1, round(opts.line_width))
 
+    side = gtrack is not None and opts.ghost_layout == "side"
+    half = opts.width // 2
+    views: list[tuple[int, int, int, int] | None] = (
+        [(0, 0, half, opts.height), (half, 0, opts.width - half, opts.height)] if side else [None]
+    )
+    violation_rgb = tuple(round(255 * c) for c in opts.violation_rgba[:3])
+
     wall0 = time.perf_counter()
     render_s = 0.0
     renderer = OffscreenRenderer(
@@ -665,7 +704,12 @@ def render_run(
     writer = open_writer(path, opts.fps, opts.mp4_quality, (opts.width, opts.height))
     frame = np.empty((opts.height, opts.width, 3), dtype=np.uint8)
     try:
-        cam = video_camera(opts, [tr for tr in (track, gtrack) if tr is not None], lift)
+        cam = video_camera(
+            opts,
+            [tr for tr in (track, gtrack) if tr is not None],
+            lift,
+            aspect=half / opts.height if side else None,
+        )
         renderer.set_camera(
             cam.name,
             azimuth=cam.azimuth,
@@ -682,28 +726,41 @@ def render_run(
                 gtrack.pose(t)
             track.pose(t)
             renderer.update(poser.data)
-            if gtrack is not None:
+            if gtrack is not None and not side:
                 renderer.add_ghost(gtrack.poser.data, opts.ghost_rgba)
-            renderer.render(out=frame)
+            renderer.draw(views[0])
+            if side:  # the same camera, the ghost run's robot alone in the right half
+                renderer.update(gtrack.poser.data)
+                renderer.draw(views[1])
+            renderer.read(out=frame)
             img = Image.fromarray(frame)
             draw = ImageDraw.Draw(img)
+            main_view, ghost_view = views[0], views[-1]
             if opts.reference and reference is not None:
-                draw_polyline(draw, renderer.project(reference), opts.reference_rgba, lw)
+                for view in views:
+                    draw_polyline(draw, renderer.project(reference, view), opts.reference_rgba, lw)
             if opts.trail and gtrack is not None and gtrail is not None and len(gtrail):
                 g = lifted(gtrack.trail_until(t))
-                draw_polyline(draw, renderer.project(g), opts.ghost_rgba, lw)
+                draw_polyline(draw, renderer.project(g, ghost_view), opts.ghost_rgba, lw)
             if opts.trail and len(track.trail):
-                draw_polyline(
-                    draw, renderer.project(lifted(track.trail_until(t))), opts.trail_rgba, lw
-                )
+                tr_xy = renderer.project(lifted(track.trail_until(t)), main_view)
+                draw_polyline(draw, tr_xy, opts.trail_rgba, lw)
             for tv, p in marks:
                 if tv <= t:
-                    x, y = renderer.project(p)[0]
+                    x, y = renderer.project(p, main_view)[0]
                     if np.isfinite(x) and np.isfinite(y):
                         r = 2 * lw + 2
-                        colour = tuple(round(255 * c) for c in opts.violation_rgba[:3])
-                        draw.ellipse([x - r, y - r, x + r, y + r], outline=colour, width=lw)
+                        draw.ellipse([x - r, y - r, x + r, y + r], outline=violation_rgb, width=lw)
+            if side:
+                draw.line([(half, 0), (half, opts.height)], fill=(12, 14, 20), width=2)
             frame[:] = np.asarray(img)
+            if side:
+                draw_panel(frame[:, :half], [ReadoutLine(opts.run_label)], "bottom-left")
+                draw_panel(
+                    frame[:, half:],
+                    [ReadoutLine(opts.ghost_label, tuple(opts.ghost_rgba[:3]))],
+                    "bottom-left",
+                )
             if opts.label:
                 draw_panel(
                     frame,
