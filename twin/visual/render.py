@@ -223,7 +223,7 @@ RGBA = tuple[float, float, float, float]
 #: Colours of the key (RGBA in [0, 1]): one per drawn thing, the same in every video.
 REFERENCE_RGBA: RGBA = (0.15, 0.85, 0.25, 1.0)
 TRAIL_RGBA: RGBA = (1.0, 0.5, 0.05, 1.0)
-GHOST_RGBA: RGBA = (0.78, 0.3, 1.0, 0.45)
+GHOST_RGBA: RGBA = (0.78, 0.3, 1.0, 0.32)
 VIOLATION_RGBA: RGBA = (1.0, 0.12, 0.12, 1.0)
 
 
