@@ -425,11 +425,11 @@ def test_ghost_clearly_visible_and_frames_deterministic(run, gl_ok):
         np.testing.assert_array_equal(fa, fb)  # same input, same pixels
     plain = _frames(run, opts)
     last, base = a[-1].astype(int), plain[-1].astype(int)
-    # the ghost robot: tinted towards its violet, a visible share of the frame
-    r, g, bl = (last[..., i] for i in range(3))
-    violet = (r - g > 60) & (bl - g > 80)
-    r0, g0, b0 = (base[..., i] for i in range(3))
-    assert violet.mean() > 0.01 and ((r0 - g0 > 60) & (b0 - g0 > 80)).mean() < 0.002
+    # the ghost robot: where it is drawn, pixels turn towards its violet (red and blue up
+    # against green) compared with the frame without it, over a visible share of the frame
+    d = last - base
+    violet = (d[..., 0] - d[..., 1] > 30) & (d[..., 2] - d[..., 1] > 15)
+    assert violet.mean() > 0.02, violet.mean()
     # its trail in its exact colour
     assert _near(a[-1], GHOST_RGBA, 12).sum() > 10
 
