@@ -2,7 +2,8 @@
 
 For each preset of :data:`twin.visual.offscreen.QUALITY_PRESETS` (``fast``: shadow map 1024, no
 MSAA, no reflection; ``high``: the model's own 4096 shadow map and 4x MSAA, with the floor
-reflection — the heavy settings every video used before the presets):
+reflection — the heavy settings every video used before the presets) and for ``fast`` without
+shadows (``--no-shadow``):
 
 * raw: MuJoCo's own pipeline on an offscreen context of the same size, with the preset's shadow
   map, MSAA and scene flags and the video's camera, for a fixed pose: ``mjv_updateScene`` +
@@ -15,10 +16,11 @@ reflection — the heavy settings every video used before the presets):
 Medians over repeats, every variant once per repeat, back to back (the machine's load drifts).
 Printed ratios: video / raw at the same settings (the cost of what the video adds), and fast /
 high for the raw renderer and for the video (what the preset saves), plus the wall time a 12 s,
-30 frames/s video takes at the overall rate.
+30 frames/s video takes (set-up and flush, measured as the whole call less its steady frames,
+plus 360 frame intervals at the steady rate).
 
 Run: ``MUJOCO_GL=egl .venv/bin/python benchmarks/bench_render.py [--width 640 --height 480]``
-(about 30 s on a 2-core software-rendered machine).
+(about 30 s on an idle 2-core software-rendered machine, minutes when it is loaded).
 """
 
 from __future__ import annotations
@@ -36,19 +38,25 @@ from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.record import RunRecord
 from twin.references import EllipseReference
-from twin.visual.offscreen import QUALITY_PRESETS, OffscreenRenderer
+from twin.visual.offscreen import OffscreenRenderer
 from twin.visual.render import RecordTrack, VideoOptions, render_run, robot_top, video_camera
 
-PRESETS: tuple[str, ...] = ("fast", "high")
+PRESETS: tuple[str, ...] = ("fast", "high", "fast --no-shadow")
+
+
+def _options(preset: str, **kw: object) -> VideoOptions:
+    """Video options of a benchmarked variant: a preset, optionally without shadows."""
+    name, _, flag = preset.partition(" ")
+    return VideoOptions(quality=name, shadow=False if flag == "--no-shadow" else None, **kw)
 
 
 def raw_fps(
     plant: MujocoPlant, record: RunRecord, preset: str, width: int, height: int, frames: int
 ) -> float:
     """Frames/s of update + render + read-back alone (fixed pose, the video's camera, preset)."""
-    q = QUALITY_PRESETS[preset]
+    opts = _options(preset, width=width, height=height)
+    q = opts.render_quality()
     track = RecordTrack(record, plant)
-    opts = VideoOptions(width=width, height=height, quality=preset)
     cam = video_camera(opts, [track], robot_top(plant) + 0.003)
     track.pose(track.t0)
     with OffscreenRenderer(
@@ -81,7 +89,7 @@ def video_fps(
     including GL context creation, path precomputation, ffmpeg start-up and its final flush.
     """
     fps = 30.0
-    opts = VideoOptions(width=width, height=height, fps=fps, end=(frames - 1) / fps, quality=preset)
+    opts = _options(preset, width=width, height=height, fps=fps, end=(frames - 1) / fps)
     stamps: list[float] = []
     res = render_run(
         record,
@@ -100,7 +108,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
-    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
 
@@ -115,7 +123,7 @@ def main() -> None:
             for p in PRESETS:
                 raw[p].append(raw_fps(plant, record, p, args.width, args.height, args.frames))
                 s, o = video_fps(
-                    record, p, args.width, args.height, args.frames, Path(tmp) / f"{p}{i}.mp4"
+                    record, p, args.width, args.height, args.frames, Path(tmp) / f"v{i}.mp4"
                 )
                 steady[p].append(s)
                 overall[p].append(o)
@@ -124,29 +132,32 @@ def main() -> None:
         f"bench_render: {args.width}x{args.height}, {args.frames} frames, {args.repeats} repeats "
         f"({time.perf_counter() - t_start:.0f} s)"
     )
-    print(f"{'preset':<6} {'settings':<38} {'raw':>7} {'video':>7} {'overall':>8}  video/raw")
+    print(f"{'variant':<17} {'settings':<38} {'raw':>6} {'video':>6} {'overall':>7}  video/raw")
     for p in PRESETS:
-        q = QUALITY_PRESETS[p]
+        q = _options(p).render_quality()
         settings = (
             f"shadow {q.shadowsize or 'off'}, MSAA {q.msaa or 'off'}, "
             f"reflection {'on' if q.reflection else 'off'}"
         )
         paired = med(s / r for s, r in zip(steady[p], raw[p], strict=True))
         print(
-            f"{p:<6} {settings:<38} {med(raw[p]):7.2f} {med(steady[p]):7.2f} "
-            f"{med(overall[p]):8.2f}  {paired:.3f} steady, "
+            f"{p:<17} {settings:<38} {med(raw[p]):6.2f} {med(steady[p]):6.2f} "
+            f"{med(overall[p]):7.2f}  {paired:.3f} steady, "
             f"{med(o / r for o, r in zip(overall[p], raw[p], strict=True)):.3f} overall"
         )
     print("  (frames/s, medians; video/raw: medians of per-repeat ratios at the same settings)")
-    for name, xs in (("raw renderer", raw), ("video steady", steady), ("video overall", overall)):
-        ratio = med(f / h for f, h in zip(xs["fast"], xs["high"], strict=True))
-        print(f"  fast / high (heavy settings), {name:<13}: {ratio:.2f}x")
+    for fast in ("fast", "fast --no-shadow"):
+        for name, xs in (("raw", raw), ("video steady", steady), ("video overall", overall)):
+            ratio = med(f / h for f, h in zip(xs[fast], xs["high"], strict=True))
+            print(f"  {fast} / high (heavy settings), {name:<13}: {ratio:.2f}x")
+    n = args.frames
     for p in PRESETS:
-        print(f"  12 s at 30 frames/s (361 frames), {p}: {361 / med(overall[p]):.0f} s")
-    print(
-        "  per-repeat frames/s: "
-        + "; ".join(f"{p} raw {_fmt(raw[p])} video {_fmt(steady[p])}" for p in PRESETS)
-    )
+        # set-up and flush: the whole call's time less the steady frames' time
+        setup = med(n / o - (n - 1) / s for o, s in zip(overall[p], steady[p], strict=True))
+        est = setup + 360 / med(steady[p])
+        print(f"  a 12 s, 30 frames/s video (361 frames), {p}: ~{est:.0f} s (set-up {setup:.1f} s)")
+    for p in PRESETS:
+        print(f"  per-repeat frames/s, {p}: raw {_fmt(raw[p])}, video {_fmt(steady[p])}")
 
 
 def _fmt(xs: list[float]) -> str:
