@@ -39,7 +39,7 @@ from twin.plant import MujocoPlant
 from twin.record import RunRecord
 from twin.references import EllipseReference
 from twin.visual.offscreen import OffscreenRenderer
-from twin.visual.render import RecordTrack, VideoOptions, render_run, robot_top, video_camera
+from twin.visual.render import RecordTrack, VideoOptions, frame_camera, render_run
 
 PRESETS: tuple[str, ...] = ("fast", "high", "fast --no-shadow")
 
@@ -57,7 +57,7 @@ def raw_fps(
     opts = _options(preset, width=width, height=height)
     q = opts.render_quality()
     track = RecordTrack(record, plant)
-    cam = video_camera(opts, [track], robot_top(plant) + 0.003)
+    cam = frame_camera(opts, track)
     track.pose(track.t0)
     with OffscreenRenderer(
         plant.model, width, height, shadowsize=max(q.shadowsize, 1), msaa=q.msaa

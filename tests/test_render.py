@@ -450,3 +450,29 @@ def test_side_by_side_ghost_halves(run, gl_ok):
     assert np.abs(left.astype(int) - right.astype(int)).max(axis=2).mean() > 2
     with pytest.raises(ValueError, match=r"valid: \('overlay', 'side'\)"):
         VideoOptions(ghost_layout="beside").validate()
+
+
+def test_fitted_camera_keeps_robot_and_paths_clear_of_the_panels(run, gl_ok):
+    from twin.visual.overlay import panel_rect
+    from twin.visual.render import _fit_points, _key_entries, frame_camera, robot_top
+
+    w, h = 320, 240
+    plant = MujocoPlant.from_scene("coupled")
+    track = RecordTrack(run, plant)
+    opts = VideoOptions(width=w, height=h)
+    cam = frame_camera(opts, track)
+    key_bottom = panel_rect(_key_entries(opts, track, False, False), (h, w), "top-right")[3]
+    assert key_bottom > 0.1 * h  # there is a band to keep clear
+    pts, _ = _fit_points([track], robot_top(plant) + 0.003)
+    with OffscreenRenderer(plant.model, w, h) as r:
+        r.set_camera(None, azimuth=cam.azimuth, elevation=cam.elevation,
+                     distance=cam.distance, lookat=cam.lookat)  # fmt: skip
+        r.update(plant.data)
+        xy = r.project(pts)  # checked against MuJoCo's own drawing above
+    assert np.all(np.isfinite(xy))
+    assert xy[:, 0].min() >= 0.05 * w - 0.5 and xy[:, 0].max() <= 0.95 * w + 0.5
+    assert xy[:, 1].max() <= 0.95 * h + 0.5
+    assert xy[:, 1].min() >= key_bottom - 0.5  # below the key and the read-out
+    # and it is the closest such camera: the content touches a bound (within 1 %)
+    slack = min(xy[:, 0].min() - 0.05 * w, 0.95 * w - xy[:, 0].max(), 0.95 * h - xy[:, 1].max())
+    assert slack < 0.01 * w or abs(xy[:, 1].min() - key_bottom) < 0.03 * h

@@ -104,16 +104,22 @@ def fit_free_camera(
     elevation: float,
     fovy: float,
     aspect: float,
-    fill: float = 0.8,
+    margin: float = 0.05,
+    top_band: float = 0.0,
 ) -> tuple[NDArray[np.float64], float]:
-    """Look-at point (m) and distance (m) of a free camera that sees every point.
+    """Look-at point (m) and distance (m) of the closest free camera that sees every point.
 
-    The look-at point is the centre of the points' bounding box; the distance is the smallest at
-    which every point (grown by its radius) projects inside the central ``fill`` share of the
-    image in both directions, for a pinhole camera of vertical field of view ``fovy`` (deg) and
-    width/height ``aspect``: for a point at ``v`` from the look-at point, with right / up /
-    forward components ``x, y, z``, ``distance >= max(|x| / tx, |y| / ty) - z`` where
-    ``ty = fill tan(fovy / 2)`` and ``tx = aspect ty``.
+    Every point, grown by its radius (m), must project inside the image less ``margin`` (share
+    of the width / height) on each side and less ``top_band`` (share of the height, e.g. kept for
+    text panels) at the top, for a pinhole camera of vertical field of view ``fovy`` (deg),
+    width/height ``aspect`` and the given ``azimuth`` / ``elevation`` (deg).
+
+    With ``t = tan(fovy / 2)`` and, for a point at ``v`` from the bounding box's centre, right /
+    up / forward components ``x, y, z``: sideways ``|x| <= aspect t (1 - 2 margin) (z + d)``
+    (a lower bound on the distance ``d``, closed form); vertically, with the look-at point moved
+    by ``s`` along the camera's up axis, ``-lo (z + d) <= y - s <= hi (z + d)`` where
+    ``lo = t (1 - 2 margin)`` and ``hi = t (1 - 2 margin - 2 top_band)``: feasible ``s`` exist
+    from some ``d`` on (both bounds are monotone in ``d``), found by bisection.
     """
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     if len(pts) == 0:
@@ -123,17 +129,41 @@ def fit_free_camera(
         if radii is None
         else np.broadcast_to(np.asarray(radii, float), (len(pts),))
     )
-    if not 0 < fill <= 1:
-        raise ValueError(f"fill must be in (0, 1], got {fill}")
-    lo, hi = (pts - r[:, None]).min(axis=0), (pts + r[:, None]).max(axis=0)
-    lookat = 0.5 * (lo + hi)
+    if not 0 <= margin < 0.5:
+        raise ValueError(f"margin must be in [0, 0.5), got {margin}")
+    if not 0 <= top_band < 1 - 2 * margin:
+        raise ValueError(f"top_band must be in [0, {1 - 2 * margin:g}), got {top_band}")
+    lo_pt, hi_pt = (pts - r[:, None]).min(axis=0), (pts + r[:, None]).max(axis=0)
+    centre = 0.5 * (lo_pt + hi_pt)
     fwd, up, right = _free_camera_axes(azimuth, elevation)
-    ty = fill * np.tan(np.radians(fovy) / 2)
-    tx = aspect * ty
-    v = pts - lookat
-    # a sphere of radius r reaches |x| + r sideways; nearer by r along the view
-    need = np.maximum((np.abs(v @ right) + r) / tx, (np.abs(v @ up) + r) / ty) - (v @ fwd) + r
-    return lookat, float(max(need.max(), 1e-3))
+    t = np.tan(np.radians(fovy) / 2)
+    lo, hi = t * (1 - 2 * margin), t * (1 - 2 * margin - 2 * top_band)
+    v = pts - centre
+    x, y, z = v @ right, v @ up, v @ fwd
+    # nearer by r along the view, wider by r sideways: conservative for a sphere
+    d_min = float(np.max((np.abs(x) + r) / (aspect * lo) - z + r))
+
+    def shift_range(d: float) -> tuple[float, float]:
+        depth = z + d - r
+        return float(np.max(y + r - hi * depth)), float(np.min(y - r + lo * depth))
+
+    d_lo = max(d_min, 1e-3)
+    d_hi = d_lo
+    for _ in range(60):
+        s0, s1 = shift_range(d_hi)
+        if s0 <= s1:
+            break
+        d_hi *= 2
+    if shift_range(d_lo)[0] <= shift_range(d_lo)[1]:
+        d_hi = d_lo
+    for _ in range(60):
+        if d_hi - d_lo <= 1e-7 * d_hi:
+            break
+        mid = 0.5 * (d_lo + d_hi)
+        s0, s1 = shift_range(mid)
+        d_lo, d_hi = (d_lo, mid) if s0 <= s1 else (mid, d_hi)
+    s0, s1 = shift_range(d_hi)
+    return centre + 0.5 * (s0 + s1) * up, float(d_hi)
 
 
 class OffscreenRenderer:

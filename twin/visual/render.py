@@ -66,6 +66,7 @@ __all__ = [
     "VideoOptions",
     "Violation",
     "fit_free_camera",
+    "frame_camera",
     "frame_times",
     "poser_for",
     "record_violations",
@@ -430,11 +431,13 @@ def video_camera(
     lift: float | None = None,
     *,
     aspect: float | None = None,
+    top_band: float = 0.0,
 ) -> VideoCamera:
     """The camera of a video: ``opts.camera``, or the free camera with the options' angles and,
     unless given, the look-at point and distance of :func:`fit_free_camera` for the robot's geoms
     (at 12 poses over each track) and every drawn path (at height ``lift``, m, if given), for a
-    view of width/height ``aspect`` (default the frame's).
+    view of width/height ``aspect`` (default the frame's) with ``top_band`` (share of the
+    height) kept free at the top for the key and the read-out.
     """
     if opts.camera is not None:
         return VideoCamera(opts.camera, None, None, None, None)
@@ -451,6 +454,7 @@ def video_camera(
             elevation=elevation,
             fovy=float(model.vis.global_.fovy),
             aspect=opts.width / opts.height if aspect is None else aspect,
+            top_band=top_band,
         )
         lookat = tuple(auto_lookat) if lookat is None else lookat
         distance = auto_distance if distance is None else distance
@@ -560,7 +564,10 @@ def _readout_lines(
         )
     h = readout.handle_error(t)
     if h is not None:
-        lines.append(ReadoutLine(f"handle error {1e3 * h:5.1f} mm"))
+        tr = readout.track
+        site = mujoco.mj_id2name(tr.poser.model, mujoco.mjtObj.mjOBJ_SITE, tr.site) or "handle"
+        what = "handle" if site == "handle" or readout.xy is not None else site
+        lines.append(ReadoutLine(f"{what} error {1e3 * h:5.1f} mm"))
     if has_safety:
         seen = [v for v in violations if v.first_time_s <= t]
         if seen:
@@ -574,6 +581,49 @@ def _readout_lines(
         else:
             lines.append(ReadoutLine("safety: no violation", (0.75, 0.9, 0.75)))
     return lines
+
+
+def _panel_band(
+    opts: VideoOptions,
+    track: RecordTrack,
+    keys: list,
+    readout: _Readout,
+    names: tuple[str, ...],
+    violations: list[Violation],
+    has_safety: bool,
+) -> float:
+    """Share of the frame height the key and the read-out cover at the top (their lowest edge,
+    with the read-out at its longest), plus a 2 % gap; 0 when neither is drawn."""
+    from twin.visual.overlay import panel_rect
+
+    shape = (opts.height, opts.width)
+    bottoms = [0]
+    if keys:
+        bottoms.append(panel_rect(keys, shape, "top-right")[3])
+    if opts.label:
+        lines = _readout_lines(track.t1, opts, readout, names, violations, has_safety)
+        bottoms.append(panel_rect(lines, shape, "top-left")[3])
+    band = max(bottoms) / opts.height
+    return min(band + 0.02, 0.6) if band > 0 else 0.0
+
+
+def frame_camera(
+    opts: VideoOptions, track: RecordTrack, ghost: RecordTrack | None = None
+) -> VideoCamera:
+    """The camera :func:`render_run` draws a video from: :func:`video_camera` for the run (and
+    its ghost), the paths at their drawn height, the view's aspect (half the frame wide in the
+    side-by-side layout) and the top band the key and read-out cover."""
+    violations, has_safety = record_violations(track.record)
+    names = tuple(track.record.joint_names) or tuple(track.poser.joint_names)
+    keys = _key_entries(opts, track, ghost is not None, has_safety) if opts.key else []
+    side = ghost is not None and opts.ghost_layout == "side"
+    return video_camera(
+        opts,
+        [tr for tr in (track, ghost) if tr is not None],
+        robot_top(track.poser) + 0.003 if opts.lift_paths else None,
+        aspect=(opts.width // 2) / opts.height if side else None,
+        top_band=_panel_band(opts, track, keys, _Readout(track), names, violations, has_safety),
+    )
 
 
 def _key_entries(opts: VideoOptions, track: RecordTrack, ghost: bool, has_safety: bool) -> list:
@@ -704,12 +754,7 @@ def render_run(
     writer = open_writer(path, opts.fps, opts.mp4_quality, (opts.width, opts.height))
     frame = np.empty((opts.height, opts.width, 3), dtype=np.uint8)
     try:
-        cam = video_camera(
-            opts,
-            [tr for tr in (track, gtrack) if tr is not None],
-            lift,
-            aspect=half / opts.height if side else None,
-        )
+        cam = frame_camera(opts, track, gtrack)
         renderer.set_camera(
             cam.name,
             azimuth=cam.azimuth,
