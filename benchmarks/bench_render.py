@@ -13,7 +13,9 @@ shadows (``--no-shadow``):
   steady rate between the first and last frame, and overall rate of the whole call (GL context,
   path precomputation, ffmpeg start and final flush included).
 
-Medians over repeats, every variant once per repeat, back to back (the machine's load drifts).
+Medians over repeats, every variant once per repeat, back to back (the machine's load drifts);
+also CPU milliseconds a frame (process time of every thread, plus the ffmpeg process for the
+video), which other jobs on a shared machine disturb far less than wall-clock rates.
 Printed ratios: video / raw at the same settings (the cost of what the video adds), and fast /
 high for the raw renderer and for the video (what the preset saves), plus the wall time a 12 s,
 30 frames/s video takes (set-up and flush, measured as the whole call less its steady frames,
@@ -26,6 +28,7 @@ Run: ``MUJOCO_GL=egl .venv/bin/python benchmarks/bench_render.py [--width 640 --
 from __future__ import annotations
 
 import argparse
+import resource
 import statistics
 import tempfile
 import time
@@ -50,10 +53,16 @@ def _options(preset: str, **kw: object) -> VideoOptions:
     return VideoOptions(quality=name, shadow=False if flag == "--no-shadow" else None, **kw)
 
 
+def _children_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def raw_fps(
     plant: MujocoPlant, record: RunRecord, preset: str, width: int, height: int, frames: int
-) -> float:
-    """Frames/s of update + render + read-back alone (fixed pose, the video's camera, preset)."""
+) -> tuple[float, float]:
+    """(frames/s, CPU ms a frame) of update + render + read-back alone (fixed pose, the video's
+    camera, preset); CPU time of this process, every thread (llvmpipe's included)."""
     opts = _options(preset, width=width, height=height)
     q = opts.render_quality()
     track = RecordTrack(record, plant)
@@ -73,34 +82,40 @@ def raw_fps(
         r.update(plant.data)
         r.render()  # warm-up (shader compilation, texture upload)
         out = np.empty((height, width, 3), np.uint8)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(frames):
             r.update(plant.data)
             r.render(out=out)
-        return frames / (time.perf_counter() - t0)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        return frames / wall, 1e3 * cpu / frames
 
 
 def video_fps(
     record: RunRecord, preset: str, width: int, height: int, frames: int, out: Path
-) -> tuple[float, float]:
-    """(steady frames/s, overall frames/s) of render_run to an MP4 with a preset.
+) -> tuple[float, float, float]:
+    """(steady frames/s, overall frames/s, steady CPU ms a frame) of render_run to an MP4.
 
     Steady: between the first and the last frame handed to the encoder; overall: the whole call,
     including GL context creation, path precomputation, ffmpeg start-up and its final flush.
+    CPU: this process's time between the first and last frame plus the ffmpeg process's whole
+    time shared over the frames (the encoder's share).
     """
     fps = 30.0
     opts = _options(preset, width=width, height=height, fps=fps, end=(frames - 1) / fps)
-    stamps: list[float] = []
+    stamps: list[tuple[float, float]] = []
+    child0 = _children_cpu()
     res = render_run(
         record,
         out,
         options=opts,
         progress=False,
-        on_frame=lambda k, f: stamps.append(time.perf_counter()),
+        on_frame=lambda k, f: stamps.append((time.perf_counter(), time.process_time())),
     )
     if res.frames != frames:
         raise RuntimeError(f"render_run wrote {res.frames} frames, expected {frames}")
-    return (len(stamps) - 1) / (stamps[-1] - stamps[0]), res.frames / res.wall_s
+    n = len(stamps) - 1
+    cpu = (stamps[-1][1] - stamps[0][1]) / n + (_children_cpu() - child0) / frames
+    return n / (stamps[-1][0] - stamps[0][0]), res.frames / res.wall_s, 1e3 * cpu
 
 
 def main() -> None:
@@ -115,18 +130,23 @@ def main() -> None:
     plant = MujocoPlant.from_scene("coupled")
     record = run_closed_loop(plant, JointPID(Ts=0.05), EllipseReference(), duration=4.0, Ts=0.05)
     raw: dict[str, list[float]] = {p: [] for p in PRESETS}
+    raw_cpu: dict[str, list[float]] = {p: [] for p in PRESETS}
+    video_cpu: dict[str, list[float]] = {p: [] for p in PRESETS}
     steady: dict[str, list[float]] = {p: [] for p in PRESETS}
     overall: dict[str, list[float]] = {p: [] for p in PRESETS}
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.repeats):  # back to back, so load changes hit every variant alike
             for p in PRESETS:
-                raw[p].append(raw_fps(plant, record, p, args.width, args.height, args.frames))
-                s, o = video_fps(
+                f, c = raw_fps(plant, record, p, args.width, args.height, args.frames)
+                raw[p].append(f)
+                raw_cpu[p].append(c)
+                s, o, vc = video_fps(
                     record, p, args.width, args.height, args.frames, Path(tmp) / f"v{i}.mp4"
                 )
                 steady[p].append(s)
                 overall[p].append(o)
+                video_cpu[p].append(vc)
     med = statistics.median
     print(
         f"bench_render: {args.width}x{args.height}, {args.frames} frames, {args.repeats} repeats "
@@ -150,6 +170,13 @@ def main() -> None:
         for name, xs in (("raw", raw), ("video steady", steady), ("video overall", overall)):
             ratio = med(f / h for f, h in zip(xs[fast], xs["high"], strict=True))
             print(f"  {fast} / high (heavy settings), {name:<13}: {ratio:.2f}x")
+    print("  CPU ms a frame (load-independent; video: this process + the ffmpeg encoder):")
+    for p in PRESETS:
+        print(f"    {p:<17} raw {med(raw_cpu[p]):6.1f}   video {med(video_cpu[p]):6.1f}")
+    for fast in ("fast", "fast --no-shadow"):
+        rr = med(h / f for f, h in zip(raw_cpu[fast], raw_cpu["high"], strict=True))
+        vv = med(h / f for f, h in zip(video_cpu[fast], video_cpu["high"], strict=True))
+        print(f"  CPU, high / {fast}: raw {rr:.2f}x, video {vv:.2f}x")
     n = args.frames
     for p in PRESETS:
         # set-up and flush: the whole call's time less the steady frames' time
