@@ -79,9 +79,9 @@ class RenderQuality:
 
 
 #: Quality presets.  ``fast`` is fitted to software rendering (Mesa llvmpipe): the shadow pass and
-#: multisampling dominate its cost, a 1024 shadow map without MSAA or reflection draws about 3.7x
-#: faster than ``high`` at 640x480 (``benchmarks/bench_render.py``).  ``high`` is the model's own
-#: setting (``visual/quality``: 4096 shadow map, 4x MSAA) with the floor reflection.
+#: multisampling dominate its cost, a 1024 shadow map without MSAA or reflection costs about 4.3x
+#: less CPU a frame than ``high`` at 640x480 (``benchmarks/bench_render.py``).  ``high`` is the
+#: model's own setting (``visual/quality``: 4096 shadow map, 4x MSAA) with the floor reflection.
 QUALITY_PRESETS: dict[str, RenderQuality] = {
     "fast": RenderQuality("fast", shadowsize=1024, msaa=0, reflection=False),
     "high": RenderQuality("high", shadowsize=4096, msaa=4, reflection=True),
