@@ -165,8 +165,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="control period in s (default twin.constants.ARTICLE_TS_ASSUMED_S)",
     )
-    q.add_argument("--iterations", type=int, default=10, help="GWO iterations (default 10)")
-    q.add_argument("--agents", type=int, default=10, help="GWO pack size (default 10)")
+    q.add_argument("--iterations", type=int, default=8, help="GWO iterations (default 8)")
+    q.add_argument("--agents", type=int, default=8, help="GWO pack size (default 8)")
     q.add_argument("--seed", type=int, default=2025, help="GWO seed (default 2025)")
     q.add_argument(
         "--leaders",

@@ -15,7 +15,7 @@ from twin.metrics import joint_rmse_deg
 from twin.references import SinusoidReference, StepReference
 from twin.units import deg_to_rad, rad_to_deg
 
-TS = 0.05
+TS = TSModel.article().Ts  # the model's own period (the TS plant runs only at it)
 # the article's Table 6 poles (intact in the text extraction)
 TABLE6 = np.array(
     [[0.2676, 0.6735], [0.2180, 0.3513], [0.1654, 0.4146], [0.3994, 0.2308],
