@@ -9,8 +9,9 @@ reference ``r`` and the measured angle ``θ``:
 
    * ``ff_state="inverse"``: no separate feedback term: ``u`` solves
      ``f_TS(θ(k), θ(k−1), u) = r(k+1) + Σ_j h_j g_j x_a(k)`` with ``g_j`` the first row of rule
-     j's designed closed loop ``A_a,j − B_a,j K_j`` (per-rule Ackermann gains below).  On the TS
-     model the tracking error then obeys EXACTLY ``e(k+1) = Σ_j h_j g_j x_a(k)`` wherever the
+     j's designed closed loop ``A_a,j − B_a,j K_j`` (per-rule Ackermann gains below), ``h`` at
+     ``(θ(k), θ(k−1), u(k−1))``.  On the TS model (no compensation terms, ``ff_scale = 1``) the
+     tracking error then obeys EXACTLY ``e(k+1) = Σ_j h_j g_j x_a(k)`` wherever the
      map is invertible and the command unsaturated — no frozen-premise approximation, no cross
      terms ``G_ij``; with the same poles for every rule all ``g_j`` coincide and the error
      dynamics are one LTI system with the placed poles (certificate:

@@ -109,7 +109,7 @@ def _coupled(args: argparse.Namespace) -> int:
                "--ship")  # fmt: skip
     data = tune_coupled(Path(args.out), Ts=Ts, pdc_budget=budget, pid_budget=budget,
                         ship=args.ship, progress=not args.quiet, nthread=args.threads,
-                        command=command)  # fmt: skip
+                        command=command, pdc_modes=tuple(args.pdc_laws))  # fmt: skip
     print(data["markdown"])
     print(f"-> {args.out}" + (" (shipped into controllers/data/)" if args.ship else ""))
     return 0
@@ -181,4 +181,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="write the tuned parameters into controllers/data/ (shipped defaults)",
     )
     q.add_argument("--quiet", action="store_true", help="no progress bars")
+    q.add_argument(
+        "--pdc-laws",
+        nargs="+",
+        choices=("inverse", "measured"),
+        default=["inverse"],
+        help="PDC laws to tune, the best is shipped (default: inverse)",
+    )
     q.set_defaults(func=_coupled)  # fmt: skip

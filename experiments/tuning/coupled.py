@@ -151,7 +151,7 @@ PID_SPACE = ParamSpace(
 #: Fixed PDC settings (not tuned; ``ff_state`` is chosen among :data:`PDC_MODES`).
 PDC_FIXED: dict[str, Any] = {"integral": True, "blend": "input", "deadzone_width": 1.0,
                              "coulomb_velocity": 2.0}  # fmt: skip
-#: Feed-forward structures compared by :func:`tune_coupled` (one GWO each, the best is shipped).
+#: Feed-forward structures :func:`tune_coupled` can compare (one GWO each, the best is shipped).
 PDC_MODES: tuple[str, ...] = ("inverse", "measured")
 #: Fixed PID settings.
 PID_FIXED: dict[str, Any] = {"coulomb_velocity": 0.03}
@@ -428,6 +428,7 @@ def tune_coupled(
     nthread: int = 2,
     command: str = "rehabtwin tune coupled --ship",
     model: TSModel | None = None,
+    pdc_modes: tuple[str, ...] = ("inverse",),
 ) -> dict[str, Any]:
     """Tune the tracking PDC and the strong PID on the scenario set, validate on held-out twins.
 
@@ -449,6 +450,9 @@ def tune_coupled(
         The command line recorded in the tuned files.
     model : TSModel, optional
         The PDC's TS model (default the article's).
+    pdc_modes : tuple of str
+        PDC laws (``ff_state``) to tune, one GWO each; the best is shipped (default the
+        ``inverse`` law only; add ``"measured"`` to compare — it is unstable on the TS model).
 
     Returns
     -------
@@ -461,7 +465,7 @@ def tune_coupled(
     pid_budget = CoupledBudget() if pid_budget is None else pid_budget
     model = TSModel.article() if model is None else model
     modes = {m: _gwo("pdc", PDC_SPACE, pdc_budget, Ts, progress, nthread, model, m)
-             for m in PDC_MODES}  # fmt: skip
+             for m in pdc_modes}  # fmt: skip
     res_pdc = min(modes.values(), key=lambda r: r["cost"])
     res_pid = _gwo("pid", PID_SPACE, pid_budget, Ts, progress, nthread, None)
     d_pdc = tuned_data("pdc", res_pdc, Ts=Ts, budget=pdc_budget, command=command)
