@@ -80,3 +80,10 @@ def test_tuned_pdc_on_one_joint_of_a_two_joint_reference() -> None:
     d = load_tuned_pdc()
     ctrl = tuned_pdc(Ts=float(d["Ts"]), reference=EllipseReference(), joint_names=("q12",))
     assert ctrl.n_joints == 1 and list(ctrl.joint) == [1]
+
+
+def test_batched_pdc_scoring_equals_one_twin_at_a_time() -> None:
+    scen = {"payload 0 kg": SCENARIOS["payload 0 kg"]}
+    X = np.array([[0.5, 0.6, 0.7, 0.5, 0.6, 0.7, 1.0, 6.0, 5.0, 5.0]])
+    batched = CoupledScorer("pdc", scen, n_agents=1, Ts=0.02, nthread=1)(X)
+    np.testing.assert_allclose(batched, score_one_at_a_time("pdc", X, scen, Ts=0.02), rtol=1e-9)

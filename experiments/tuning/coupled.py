@@ -158,31 +158,40 @@ PID_FIXED: dict[str, Any] = {"coulomb_velocity": 0.03}
 
 
 def pdc_kwargs(X: NDArray[np.float64], ff_state: str = "inverse") -> dict[str, Any]:
-    """TrackingPDC arguments of a pack ``X (S, 10)`` (leading axis = twin)."""
-    X = np.atleast_2d(np.asarray(X, dtype=float))
-    poles = np.stack([X[:, 0:3], X[:, 3:6]], axis=1)  # (S, 2, 3)
-    return {
-        "poles": poles,
+    """TrackingPDC arguments of a pack ``X (S, 10)`` (leading axis = twin), or of one candidate
+    ``x (10,)`` (no twin axis)."""
+    X = np.asarray(X, dtype=float)
+    one = X.ndim == 1
+    X = np.atleast_2d(X)
+    out = {
+        "poles": np.stack([X[:, 0:3], X[:, 3:6]], axis=1),  # (S, 2, 3)
         "ff_scale": X[:, 6:7],
         "deadzone": X[:, 7:8],
         "coulomb": X[:, 8:10],
-        "ff_state": ff_state,
-        **PDC_FIXED,
     }
+    if one:
+        out = {k: v[0] for k, v in out.items()}
+    return out | {"ff_state": ff_state, **PDC_FIXED}
 
 
 def pid_kwargs(X: NDArray[np.float64]) -> dict[str, Any]:
-    """PID arguments of a pack ``X (S, 6)``."""
-    X = np.atleast_2d(np.asarray(X, dtype=float))
+    """PID arguments of a pack ``X (S, 6)``, or of one candidate ``x (6,)`` (no twin axis)."""
+    X = np.asarray(X, dtype=float)
+    one = X.ndim == 1
+    X = np.atleast_2d(X)
     keys = ("kp", "ki", "kd", "kv", "kc", "deadzone")
-    return {k: X[:, i : i + 1] for i, k in enumerate(keys)} | PID_FIXED
+    out = {k: X[:, i : i + 1] for i, k in enumerate(keys)}
+    if one:
+        out = {k: v[0] for k, v in out.items()}
+    return out | PID_FIXED
 
 
 def make_controller(
     kind: str, X: NDArray[np.float64], *, Ts: float, reference: Any, model: TSModel | None = None,
     ff_state: str = "inverse",
 ) -> Any:  # fmt: skip
-    """The controller of ``kind`` ("pdc" or "pid") for a pack ``X`` (per-twin parameters)."""
+    """The controller of ``kind`` ("pdc" or "pid") for a pack ``X`` (per-twin parameters) or one
+    candidate ``x`` (1-D: a controller for one twin)."""
     if kind == "pdc":
         m = TSModel.article() if model is None else model
         return TrackingPDC(m, Ts=Ts, reference=reference, **pdc_kwargs(X, ff_state))
@@ -327,9 +336,7 @@ def score_one_at_a_time(
         worst = 0.0
         for v in scenarios.values():
             plant = MujocoPlant.from_scene("coupled", scenario_config(*v))
-            ctrl = make_controller(
-                kind, x[None], Ts=Ts, reference=ref, model=model, ff_state=ff_state
-            )
+            ctrl = make_controller(kind, x, Ts=Ts, reference=ref, model=model, ff_state=ff_state)
             try:
                 rec = run_closed_loop(plant, ctrl, ref, duration=2 * period, Ts=Ts)
             except SimulationError:
@@ -470,6 +477,10 @@ def tune_coupled(
     res_pid = _gwo("pid", PID_SPACE, pid_budget, Ts, progress, nthread, None)
     d_pdc = tuned_data("pdc", res_pdc, Ts=Ts, budget=pdc_budget, command=command)
     d_pid = tuned_data("pid", res_pid, Ts=Ts, budget=pid_budget, command=command)
+    if out is not None:  # the tuned parameters first: the validation below takes a while
+        Path(out).mkdir(parents=True, exist_ok=True)
+        atomic_write_text(Path(out) / "tuned_pdc.json", json.dumps(d_pdc, indent=2) + "\n")
+        atomic_write_text(Path(out) / "tuned_pid.json", json.dumps(d_pid, indent=2) + "\n")
     ref = EllipseReference()
 
     def article_pdc() -> Any:
@@ -479,10 +490,10 @@ def tune_coupled(
                              preview=ref)  # fmt: skip
 
     factories = {
-        "tuned PDC": lambda: make_controller("pdc", res_pdc["x"][None], Ts=Ts, reference=ref,
+        "tuned PDC": lambda: make_controller("pdc", res_pdc["x"], Ts=Ts, reference=ref,
                                              model=model, ff_state=res_pdc["ff_state"]),
         "article PDC (pdc-article)": article_pdc,
-        "strong PID (pid)": lambda: make_controller("pid", res_pid["x"][None], Ts=Ts,
+        "strong PID (pid)": lambda: make_controller("pid", res_pid["x"], Ts=Ts,
                                                     reference=ref),
     }  # fmt: skip
     twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
