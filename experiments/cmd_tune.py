@@ -29,7 +29,8 @@ def _protocol(args: argparse.Namespace):  # -> experiments.tuning.TuningProtocol
         kw["Ts"] = args.Ts
     if args.settings is not None:
         kw["settings"] = _settings(args.settings)
-    return TuningProtocol(law=args.law, premise_u=args.premise, seed=args.seed, **kw)
+    return TuningProtocol(law=args.law, premise_u=args.premise, seed=args.seed,
+                          twin_preset=args.twin, **kw)  # fmt: skip
 
 
 def _settings(text: str) -> tuple[tuple[int, int], ...]:

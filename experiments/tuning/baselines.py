@@ -68,7 +68,7 @@ def _baseline_job(args: tuple[str, str, dict]) -> dict[str, Any]:
     name, scene, proto = args
     protocol = TuningProtocol.from_dict(proto)
     ref, n = protocol.task(scene)
-    plant = MujocoPlant.from_scene(scene)
+    plant = MujocoPlant.from_scene(scene, protocol.twin_config())
     ctrl = baseline_controller(name, plant, ref, protocol)
     return {"controller": name, "scene": scene} | _measured_run(plant, ctrl, ref, n, protocol.Ts)
 

@@ -53,7 +53,10 @@ def simulate_on_twin(
     model = TSModel.article() if model is None else model
     law = protocol.law if law is None else law
     ref, n = protocol.task(scene)
-    plant = TSPlant(model) if scene == "ts" else MujocoPlant.from_scene(scene)
+    if scene == "ts":
+        plant: Any = TSPlant(model)
+    else:
+        plant = MujocoPlant.from_scene(scene, protocol.twin_config())
     ctrl = PDCController(
         model, gains, n_joints=len(plant.joint_names), law=law,  # type: ignore[arg-type]
         premise_u=protocol.premise_u,  # type: ignore[arg-type]

@@ -21,7 +21,9 @@ Protocol (identical for every run, stated once; :class:`TuningProtocol`)
   ``RMS1_GWO + RMS2_GWO`` (each joint runs the same identified actuator model, tracking its own
   IK reference).
 * ``RMS_SIMU``: the same gains on the twin through :func:`twin.loop.run_closed_loop`: the bench
-  scene (one actuator and its link) for E1, the coupled closed-chain scene for E2.
+  scene (one actuator and its link) for E1, the coupled closed-chain scene for E2, both with the
+  twin preset ``twin_preset`` (default ``"article"``: the twin calibrated to the article's TS
+  model, ``twin.presets``; ``"nominal"`` for the rated motor and the project's assumptions).
 * GWO: classical (:func:`controllers.gwo.grey_wolf`), bounds [0.04, 0.98]; setting ``i`` (1…5) is
   seeded with ``seed + i``.
 """
@@ -72,8 +74,15 @@ class TuningProtocol:
     seed: int = 2025
     bounds: tuple[float, float] = BOUNDS
     settings: tuple[tuple[int, int], ...] = field(default=SETTINGS)
+    twin_preset: str = "article"
 
     def __post_init__(self) -> None:
+        from twin.presets import names
+
+        if self.twin_preset not in names():
+            raise ValueError(
+                f"unknown twin preset {self.twin_preset!r}; valid: {', '.join(names())}"
+            )
         if not (self.Ts > 0 and math.isfinite(self.Ts)):
             raise ValueError(f"Ts must be a positive number of seconds, got {self.Ts}")
         for name in ("e1_duration", "e2_duration"):
@@ -93,6 +102,12 @@ class TuningProtocol:
     def n_e2(self) -> int:
         """E2 horizon in ticks at this protocol's ``Ts``: ``round(e2_duration / Ts)``."""
         return round(self.e2_duration / self.Ts)
+
+    def twin_config(self) -> Any:
+        """The :class:`twin.config.TwinConfig` of the ``RMS_SIMU`` runs (``twin_preset``)."""
+        from twin.presets import load
+
+        return load(self.twin_preset)
 
     def e1_reference(self) -> SinusoidReference:
         """The E1 reference (bench joint ``q1``)."""

@@ -79,5 +79,6 @@ def _protocol_text(p: TuningProtocol) -> str:
         f"Protocol: Ts = {p.Ts} s; E1 sinusoid 45 deg / 0.005 Hz, N = {p.n_e1} ticks "
         f"({p.n_e1 * p.Ts:g} s); E2 ellipse Eq. 40 via IK, N = {p.n_e2} ticks "
         f"({p.n_e2 * p.Ts:g} s); start at rest on the reference; law = {p.law}, premise "
-        f"u = {p.premise_u}; bounds {list(p.bounds)}; seed of setting i = {p.seed} + i.\n"
+        f"u = {p.premise_u}; bounds {list(p.bounds)}; seed of setting i = {p.seed} + i; "
+        f"twin preset {p.twin_preset!r}.\n"
     )
