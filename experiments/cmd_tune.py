@@ -148,6 +148,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             help="control period in s (default twin.constants.ARTICLE_TS_ASSUMED_S)",
         )
         q.add_argument(
+            "--twin",
+            default="article",
+            help="twin preset of the RMS_SIMU runs (default 'article': calibrated to the "
+            "article's TS model; 'nominal': the rated motor)",
+        )
+        q.add_argument(
             "--settings",
             default=None,
             metavar="ITxAG,...",
