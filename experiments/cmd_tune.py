@@ -107,7 +107,7 @@ def _coupled(args: argparse.Namespace) -> int:
                            leaders=args.leaders)  # fmt: skip
     command = (f"rehabtwin tune coupled --Ts {Ts} --iterations {args.iterations} "
                f"--agents {args.agents} --seed {args.seed} --leaders {args.leaders} "
-               "--ship")  # fmt: skip
+               f"--pdc-laws {' '.join(args.pdc_laws)} --out {args.out} --ship")  # fmt: skip
     data = tune_coupled(Path(args.out), Ts=Ts, pdc_budget=budget, pid_budget=budget,
                         ship=args.ship, progress=not args.quiet, nthread=args.threads,
                         command=command, pdc_modes=tuple(args.pdc_laws))  # fmt: skip
