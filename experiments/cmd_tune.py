@@ -192,7 +192,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--pdc-laws",
         nargs="+",
         choices=("inverse", "measured"),
-        default=["inverse"],
-        help="PDC laws to tune, the best is shipped (default: inverse)",
+        default=["inverse", "measured"],
+        help="PDC laws to tune, the best is shipped (default: both)",
     )
     q.set_defaults(func=_coupled)  # fmt: skip

@@ -435,7 +435,7 @@ def tune_coupled(
     nthread: int = 2,
     command: str = "rehabtwin tune coupled --ship",
     model: TSModel | None = None,
-    pdc_modes: tuple[str, ...] = ("inverse",),
+    pdc_modes: tuple[str, ...] = PDC_MODES,
 ) -> dict[str, Any]:
     """Tune the tracking PDC and the strong PID on the scenario set, validate on held-out twins.
 
@@ -458,8 +458,9 @@ def tune_coupled(
     model : TSModel, optional
         The PDC's TS model (default the article's).
     pdc_modes : tuple of str
-        PDC laws (``ff_state``) to tune, one GWO each; the best is shipped (default the
-        ``inverse`` law only; add ``"measured"`` to compare — it is unstable on the TS model).
+        PDC laws (``ff_state``) to tune, one GWO each; the best worst case is shipped (default
+        both: ``inverse``, exact on the TS model, and ``measured``, unstable on the TS model but
+        the better one on the coupled twins).
 
     Returns
     -------
