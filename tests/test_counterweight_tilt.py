@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from controllers.pid import JointPID
 from models import bench_scene
 from twin.config import (
     ConfigError,
@@ -17,7 +18,6 @@ from twin.config import (
     balancing_mass,
     off_diagonal_coefficient,
 )
-from twin.control_utils import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.references import ArrayReference, EllipseReference

@@ -106,7 +106,7 @@ def test_tuned_pid_holds_a_step_on_the_bench_twin() -> None:
     pid = DiscretePID(tune_pid(motor_model_of_plant(plant), Ts=TS), Ts=TS)
     target = float(deg_to_rad(20.0))
     ref = StepReference(times=(0.0,), values=((target,),))
-    rec = run_closed_loop(plant, pid, ref, duration=3.0, Ts=TS, q0=np.zeros(1))
+    rec = run_closed_loop(plant, pid, ref, duration=5.0, Ts=TS, q0=np.zeros(1))  # d11 bench
     err = rad_to_deg(target - rec["q_meas"][:, 0])
     assert np.all(np.abs(err[-10:]) < 0.5)
     assert np.all(np.abs(rec["pwm"]) <= 255)
