@@ -24,6 +24,18 @@ convex weights ``h`` (Eq. 31).  Two analyses:
   The decay-rate variant (``G…ᵀ P G… ⪯ ρ² P``) is solved by bisection on ρ in
   :func:`lyapunov_decay_rate`: ``ρ < 1`` certifies ``‖x(k)‖_P ≤ ρᵏ ‖x(0)‖_P``.
 
+Exact statements (below :func:`pdc_synthesis`):
+
+* :func:`no_common_lyapunov_pairs` — rule pairs for which NO pole choice admits a common
+  quadratic Lyapunov function (``|det((G_ij + G_ji)/2)| > 1`` everywhere; proof in its
+  docstring).  On the article's model: pairs 2–3, 2–5, 2–7, 3–4, 3–6, 4–5, 4–6, 4–7, 5–6, 6–7.
+* :func:`linearised_closed_loop` — the loop the TS model actually runs (its Jacobian, premise
+  slopes included): Table 8 q2 gains radius ≈ 1.05 along the q12 ellipse (the drift of
+  ``pdc-article``), Table 6 ≈ 0.96.
+* :func:`blended_closed_loop` and :func:`lti_certificate` — the input-normalised blend removes
+  the cross terms; with one pole set for all rules the error dynamics are one LTI matrix and a
+  Lyapunov matrix certifies them.
+
 For the article's affine TS model the constant terms ``c_i`` make ``x = 0`` no equilibrium of the
 regulation law; the condition is about the error dynamics, which is exactly Eq. 32 for the
 feed-forward tracking law of :class:`controllers.pdc.PDCController` on the TS model.
