@@ -9,8 +9,9 @@ reference ``r`` and the measured angle ``θ``:
 
    * ``ff_state="inverse"``: no separate feedback term: ``u`` solves
      ``f_TS(θ(k), θ(k−1), u) = r(k+1) + Σ_j h_j g_j x_a(k)`` with ``g_j`` the first row of rule
-     j's designed closed loop ``A_a,j − B_a,j K_j`` (per-rule Ackermann gains below).  On the TS
-     model the tracking error then obeys EXACTLY ``e(k+1) = Σ_j h_j g_j x_a(k)`` wherever the
+     j's designed closed loop ``A_a,j − B_a,j K_j`` (per-rule Ackermann gains below), ``h`` at
+     ``(θ(k), θ(k−1), u(k−1))``.  On the TS model (no compensation terms, ``ff_scale = 1``) the
+     tracking error then obeys EXACTLY ``e(k+1) = Σ_j h_j g_j x_a(k)`` wherever the
      map is invertible and the command unsaturated — no frozen-premise approximation, no cross
      terms ``G_ij``; with the same poles for every rule all ``g_j`` coincide and the error
      dynamics are one LTI system with the placed poles (certificate:
@@ -21,7 +22,9 @@ reference ``r`` and the measured angle ``θ``:
      (on the TS model alone a dead-beat tracker); the issue's literal reading.  Adding the PDC
      feedback on top of it double-counts the model: on the TS model the error then obeys
      ``e(k+1) ≈ −(Σ h b K) x_a``, which is unstable for the usual poles (round-off grows ~2× per
-     tick; tested) — use ``"inverse"``;
+     tick; tested).  On the coupled twins, whose payload, friction and dead zone the model does
+     not know, its extra loop gain wins: it is the shipped tuning (``ff_scale`` 0.60,
+     ``docs/controllers.md`` §9) — a result of the twin, not a property the model certifies;
    * ``ff_state="none"``: no feed-forward (``u_ff = 0``), the article's regulation law on the
      tracking error.
 

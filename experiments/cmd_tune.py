@@ -29,7 +29,8 @@ def _protocol(args: argparse.Namespace):  # -> experiments.tuning.TuningProtocol
         kw["Ts"] = args.Ts
     if args.settings is not None:
         kw["settings"] = _settings(args.settings)
-    return TuningProtocol(law=args.law, premise_u=args.premise, seed=args.seed, **kw)
+    return TuningProtocol(law=args.law, premise_u=args.premise, seed=args.seed,
+                          twin_preset=args.twin, **kw)  # fmt: skip
 
 
 def _settings(text: str) -> tuple[tuple[int, int], ...]:
@@ -106,10 +107,10 @@ def _coupled(args: argparse.Namespace) -> int:
                            leaders=args.leaders)  # fmt: skip
     command = (f"rehabtwin tune coupled --Ts {Ts} --iterations {args.iterations} "
                f"--agents {args.agents} --seed {args.seed} --leaders {args.leaders} "
-               "--ship")  # fmt: skip
+               f"--pdc-laws {' '.join(args.pdc_laws)} --out {args.out} --ship")  # fmt: skip
     data = tune_coupled(Path(args.out), Ts=Ts, pdc_budget=budget, pid_budget=budget,
                         ship=args.ship, progress=not args.quiet, nthread=args.threads,
-                        command=command)  # fmt: skip
+                        command=command, pdc_modes=tuple(args.pdc_laws))  # fmt: skip
     print(data["markdown"])
     print(f"-> {args.out}" + (" (shipped into controllers/data/)" if args.ship else ""))
     return 0
@@ -147,6 +148,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             help="control period in s (default twin.constants.ARTICLE_TS_ASSUMED_S)",
         )
         q.add_argument(
+            "--twin",
+            default="article",
+            help="twin preset of the RMS_SIMU runs (default 'article': calibrated to the "
+            "article's TS model; 'nominal': the rated motor)",
+        )
+        q.add_argument(
             "--settings",
             default=None,
             metavar="ITxAG,...",
@@ -165,8 +172,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="control period in s (default twin.constants.ARTICLE_TS_ASSUMED_S)",
     )
-    q.add_argument("--iterations", type=int, default=10, help="GWO iterations (default 10)")
-    q.add_argument("--agents", type=int, default=10, help="GWO pack size (default 10)")
+    q.add_argument("--iterations", type=int, default=8, help="GWO iterations (default 8)")
+    q.add_argument("--agents", type=int, default=8, help="GWO pack size (default 8)")
     q.add_argument("--seed", type=int, default=2025, help="GWO seed (default 2025)")
     q.add_argument(
         "--leaders",
@@ -181,4 +188,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="write the tuned parameters into controllers/data/ (shipped defaults)",
     )
     q.add_argument("--quiet", action="store_true", help="no progress bars")
+    q.add_argument(
+        "--pdc-laws",
+        nargs="+",
+        choices=("inverse", "measured"),
+        default=["inverse", "measured"],
+        help="PDC laws to tune, the best is shipped (default: both)",
+    )
     q.set_defaults(func=_coupled)  # fmt: skip
