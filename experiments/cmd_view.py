@@ -1,13 +1,18 @@
 """``rehabtwin view [RUN ...]``: the Viser web viewer of the twin.
 
-Replays saved runs (``.npz`` records or report folders holding ``record.npz``) with play/pause,
-speed and a time slider, a second run as a translucent ghost, the reference path and the handle
-trail; simulates the coupled twin live under a controller of ``--controller`` choice (PID, the
-article's PDC, ...), along an editable ellipse with a payload; poses it by hand with joint sliders.
+RUN is a sweep or compare folder (``results.jsonl``: every case in a table with its parameters
+and a chosen metric, any case replayed, a second case or the case's decoupled run as a ghost), a
+run folder (``record.npz``, ``config.json``, ``metrics.json``) or a record ``.npz``; several are
+merged into one case list.  The metrics panel states its scoring window (the run's own: e.g. the
+second lap) and equals the command line's numbers; safety violations are marked on the time
+slider.  Live mode simulates the coupled twin through the same loop stepper as batch runs, at
+x0.25 ... x32 wall time or as fast as possible, under a controller of the registry, along an
+editable ellipse with a payload; Manual mode poses the robot with joint sliders.
 
-The server listens on 127.0.0.1 (``--host 0.0.0.0`` to expose it) on ``--port`` (0: a free port)
-and prints its address.  ``--screenshot PNG`` opens the viewer in headless Chromium, presses
-Play, saves a screenshot after ``--shot-after`` seconds and exits (for the README).
+The server listens on 127.0.0.1 (``--host 0.0.0.0`` to expose it) on ``--port`` (0: a free
+port; a taken port moves to the next free one) and prints its address.  ``--screenshot PNG``
+opens the viewer in headless Chromium, presses Play, saves a screenshot after ``--shot-after``
+seconds and exits (for the README).
 """
 
 from __future__ import annotations
@@ -21,9 +26,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from experiments.cmd_render import DECOUPLED_PLANTS, decoupled_run, resolve_run
-from twin.constants import ARTICLE_TS_ASSUMED_S
-from twin.record import RunRecord, atomic_write_bytes
+#: Decoupled plants a coupled run can be re-run on (``--decoupled``; as ``rehabtwin render``).
+DECOUPLED_PLANTS: tuple[str, ...] = ("bench", "ts")
 
 #: Debian's ``chromium`` (``apt-get install chromium``), driven through Python ``playwright``.
 CHROMIUM: str = shutil.which("chromium") or "/usr/bin/chromium"
@@ -80,41 +84,90 @@ def controller_factories() -> dict[str, Any]:
     return {name: factory(name) for name in CONTROLLERS}
 
 
-def run_name(path: Path) -> str:
-    """Display name of a run: its folder's name for ``record.npz``, else the file stem."""
-    return path.parent.name if path.name == "record.npz" else path.stem
+def record_controller(record: Any) -> str:
+    """The registry name of the controller a record used (its spec's, else its job's).
+
+    Raises
+    ------
+    ValueError
+        If the record names none.
+    """
+    for key in ("spec", "job"):
+        d = record.meta.get(key)
+        if isinstance(d, dict) and isinstance(d.get("controller"), str):
+            return str(d["controller"])
+    raise ValueError(
+        "the record does not name its registry controller (meta['spec'] or meta['job']); "
+        "its decoupled run cannot be computed"
+    )
+
+
+def decoupled_factory(record: Any, plant: str) -> Any:
+    """The decoupled run of a coupled record (``rehabtwin render --ghost-decoupled``'s)."""
+    from experiments.cmd_render import decoupled_run
+
+    return decoupled_run(record, plant, controller=record_controller(record))
+
+
+def open_runs(paths: list[Path]) -> Any:
+    """Every case of ``paths`` (sweep / compare / run folders, records) in one result set."""
+    from twin.visual.results import ResultSet, open_results
+
+    if len(paths) == 1:
+        return open_results(paths[0])
+    merged = ResultSet("memory", [], source=None)
+    for p in paths:
+        merged.extend(open_results(p))
+    return merged
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``view`` subcommand."""
     p = sub.add_parser(
         "view",
-        help="Viser web viewer: replay runs, live simulation, manual posing",
+        help="Viser web viewer: browse a sweep's cases, replay, ghost, live simulation, posing",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("runs", nargs="*", type=Path, help="record .npz files or report folders")
+    p.add_argument(
+        "runs",
+        nargs="*",
+        type=Path,
+        help="sweep or compare folders, run folders or record .npz files",
+    )
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--ghost", type=Path, default=None, help="run shown as the ghost (added)")
+    g.add_argument(
+        "--ghost",
+        default=None,
+        help="initial ghost: a record .npz or run folder (added), or a case label",
+    )
     g.add_argument(
         "--decoupled",
         choices=DECOUPLED_PLANTS,
         default=None,
-        help="add the first run's decoupled prediction (bench twin or TS model) as the ghost",
+        help="initial ghost: the shown case's decoupled run (bench twin or TS model)",
     )
+    p.add_argument("--case", default=None, help="initial case, by label (default: the first)")
     p.add_argument("--host", default="127.0.0.1", help="interface (default 127.0.0.1 only)")
-    p.add_argument("--port", type=int, default=8080, help="TCP port; 0 picks a free one")
-    p.add_argument("--fps", type=float, default=30.0, help="pose frames per second")
+    p.add_argument("--port", type=int, default=8080, help="TCP port; 0 picks a free one (8080)")
+    p.add_argument("--fps", type=float, default=30.0, help="display frames per second (30)")
     p.add_argument(
         "--Ts",
         type=float,
-        default=ARTICLE_TS_ASSUMED_S,
-        help="live control period, s (%(default)s)",
+        default=None,
+        help="live control period, s (default: the article's assumed period)",
     )
     p.add_argument(
         "--controller", default=None, help="initial live controller (default: pdc, the article's)"
     )
-    p.add_argument("--speed", default="x1", help="initial replay speed (x0.25 ... x50)")
+    p.add_argument("--speed", default="x1", help="initial replay speed (x0.25 ... x50; x1)")
+    p.add_argument(
+        "--live-speed",
+        default="x1",
+        help="initial live speed: x0.25 x0.5 x1 x2 x4 x8 x16 x32 (of wall time) or max (as fast "
+        "as possible); x1",
+    )
+    p.add_argument("--live", action="store_true", help="start the live simulation at once")
     p.add_argument("--play", action="store_true", help="start replaying at once")
     p.add_argument("--duration", type=float, default=None, help="exit after this many seconds")
     p.add_argument("--screenshot", type=Path, default=None, help="headless capture to this PNG")
@@ -124,53 +177,67 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from twin.visual.viewer import SPEEDS, TwinViewer
+    from twin.constants import ARTICLE_TS_ASSUMED_S
+    from twin.visual.live import parse_speed
+    from twin.visual.results import ResultSet, open_results
+    from twin.visual.viewer import DECOUPLED_LABELS, SPEEDS, TwinViewer
 
-    paths = [resolve_run(p) for p in args.runs]
-    ghost_path = resolve_run(args.ghost) if args.ghost else None
     if args.speed not in SPEEDS:
         raise ValueError(f"unknown speed {args.speed!r}; valid: {SPEEDS}")
-    runs: dict[str, RunRecord] = {}
-    ghost_name: str | None = None
-    for i, path in enumerate([*paths, *([ghost_path] if ghost_path else [])]):
-        name = run_name(path)
-        while name in runs:  # two runs from folders of the same name
-            name += "'"
-        runs[name] = RunRecord.load(path)
-        if ghost_path is not None and i == len(paths):
-            ghost_name = name
+    parse_speed(args.live_speed)  # names the valid ones
+    results = open_runs(list(args.runs)) if args.runs else ResultSet("memory", [])
+    ghost: str | None = None
+    if args.ghost is not None:
+        labels = [c.label for c in results.cases]
+        if args.ghost in labels:
+            ghost = args.ghost
+        else:
+            extra = open_results(Path(args.ghost))
+            added = [results.add(c) for c in extra.cases]
+            ghost = added[0].label
     if args.decoupled:
-        if not paths:
+        if not results.cases:
             raise ValueError("--decoupled needs a RUN to re-run decoupled")
-        first = next(iter(runs))
-        ghost_name = f"{first} (decoupled {args.decoupled})"
-        runs[ghost_name] = decoupled_run(runs[first], args.decoupled)
+        ghost = DECOUPLED_LABELS[args.decoupled]
     factories = controller_factories()
     if args.controller is not None and args.controller not in factories:
         raise KeyError(f"unknown controller {args.controller!r}; valid: {sorted(factories)}")
     port = 0 if args.screenshot else args.port
-    scene = next((str(r.meta["scene"]) for r in runs.values() if r.meta.get("scene")), "coupled")
+    scene = "coupled"
+    for c in results.cases[:1]:
+        with contextlib.suppress(Exception):
+            scene = str(c.record().meta.get("scene") or "coupled")
     viewer = TwinViewer(
-        runs,
+        results,
         scene=scene,
         controllers=factories,
+        decoupled=decoupled_factory,
+        decoupled_plants=DECOUPLED_PLANTS,
         host=args.host,
         port=port,
         fps=args.fps,
-        Ts=args.Ts,
+        Ts=args.Ts if args.Ts is not None else ARTICLE_TS_ASSUMED_S,
     )
     try:
-        names = list(runs)
+        names = viewer.run_names
         if names:
-            viewer.select_run(names[0], ghost=ghost_name)
+            first = args.case if args.case is not None else names[0]
+            if first not in names:
+                raise KeyError(f"unknown case {first!r}; cases: {list(names)}")
+            viewer.select_run(first, ghost=ghost)
+            viewer.fit_camera()
         initial = args.controller or ("pdc" if "pdc" in factories else None)
         if initial:
             viewer._gui_ctrl.value = initial
         viewer._gui_speed.value = args.speed
+        viewer._set_speed(args.speed)
+        viewer.set_live_speed(args.live_speed)
         viewer.start()
-        if args.play and names:
+        if args.live:
+            viewer.start_live()
+        elif args.play and names:
             viewer.toggle_play()
-        print(f"view: {viewer.url}  ({len(runs)} run(s); Ctrl-C to stop)", flush=True)
+        print(f"view: {viewer.url}  ({len(names)} case(s); Ctrl-C to stop)", flush=True)
         if args.screenshot:
             _capture(viewer, args.screenshot, args.shot_after, args.shot_size, play=bool(names))
             print(f"view: screenshot -> {args.screenshot}")
@@ -198,8 +265,10 @@ def _capture(viewer: Any, out: Path, after: float, size: str, *, play: bool) -> 
         time.sleep(2.0)  # meshes arrive
         for button in page.locator(".mantine-Notification-closeButton").all():
             button.click()  # the "software WebGL" notice
-        if play and not viewer.playing:
+        if play and not viewer.playing and viewer.mode == "Replay":
             page.get_by_role("button", name="Play").click()
         time.sleep(after)
         png = page.screenshot()
+    from twin.record import atomic_write_bytes
+
     atomic_write_bytes(out, png)

@@ -1,25 +1,29 @@
-"""A Viser web viewer of the twin: replay of saved runs, live simulation, manual posing.
+"""A Viser web viewer of the twin: browse a sweep's cases, replay them, simulate live, pose.
 
-The robot is built from the MJCF: every visible geom is converted to a mesh by
-:func:`twin.visual.geometry.geom_to_mesh` and attached under one scene node per body, so a pose
-update
-moves one node per moving body (mjlab-style :class:`SceneSink`: ``setup`` / ``sync`` / ``close``).
-Each frame's updates (robot, ghost, lines, time slider) are batched inside ``server.atomic()`` and
-flushed at the frame rate (30 frames/s by default).
+The robot is built from the MJCF (:class:`twin.visual.scene.ViserRobot`: one scene node per
+body), so a pose update moves one node per moving body.  Each frame's updates (robot, ghost,
+lines, time slider) are batched inside ``server.atomic()`` and flushed at the display rate
+(30 frames/s by default).
 
 Three modes share the scene:
 
-* **Replay** — a saved :class:`twin.record.RunRecord` with play/pause, speed, a time slider, a
-  second run as a translucent ghost (e.g. the decoupled prediction over the coupled run), the
-  reference path and the handle trail as lines, its metrics, and plots of joint error and PWM.
-* **Live** — the coupled twin simulated in real time along an ellipse (Eq. 40; centre, semi-axes
-  and rate editable) with a payload, under a controller chosen from the factories handed in
-  (:data:`ControllerFactory`; ``twin`` never imports ``controllers``): start / stop / reset; the
-  ghost shows the reference pose; live plots of joint error and PWM.
+* **Replay** — the cases of a sweep or compare folder, a run folder or records
+  (:mod:`twin.visual.results`): the case table with the cases' parameters and a chosen metric;
+  any case replayed with play/pause, speed and a time slider on which its safety violations are
+  marked; a second case, or the selected case's decoupled run, as a clearly visible ghost
+  (opaque violet) with its own trail; the metrics of the case's scoring window (stated, and
+  computed with :func:`twin.metrics.summary` over the same window as the command line); plots
+  of joint error and PWM.
+* **Live** — the coupled twin along an ellipse (Eq. 40; centre, semi-axes and rate editable)
+  with a payload, under a controller chosen from the factories handed in
+  (:data:`ControllerFactory`; ``twin`` never imports ``controllers``), stepped by
+  :class:`twin.loop.ClosedLoop` in its own thread (:class:`twin.visual.live.LiveRun`) at a speed
+  factor of wall time (x0.25 ... x32, or as fast as possible), independent of the display rate.
 * **Manual** — joint sliders (deg) pose the robot; the handle position is shown.
 
-The server listens on 127.0.0.1 by default (``host="0.0.0.0"`` exposes it) on a free port unless
-one is given.  GUI events that clients send are recorded in :attr:`TwinViewer.events`.
+The server listens on 127.0.0.1 by default on a free port unless one is given (Viser moves to
+the next port when one is taken: :attr:`TwinViewer.port` says which).  GUI events that clients
+send are recorded in :attr:`TwinViewer.events`.
 """
 
 from __future__ import annotations
@@ -30,8 +34,8 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -39,19 +43,27 @@ import viser
 from numpy.typing import NDArray
 
 from twin.constants import ARTICLE_TS_ASSUMED_S
-from twin.loop import steps_per_tick
-from twin.metrics import summary
-from twin.plant import MujocoPlant, SimulationError
+from twin.plant import MujocoPlant
 from twin.protocols import Controller, Plant
-from twin.record import RunRecord
+from twin.record import RecordError, RunRecord
 from twin.units import deg_to_rad, rad_to_deg
-from twin.visual.geometry import body_visuals
+from twin.visual.live import LIVE_SPEEDS, LiveRun, parse_speed
 from twin.visual.render import RecordTrack
+from twin.visual.results import (
+    Case,
+    ResultSet,
+    Violation,
+    flatten_metrics,
+    metric_value,
+    window_metrics,
+)
+from twin.visual.scene import SceneSink, ViserRobot, fit_camera, segments
 
 __all__ = [
+    "COLOURS",
     "ControllerFactory",
+    "DecoupledFactory",
     "GuiEventRecord",
-    "LiveSession",
     "SceneSink",
     "TwinViewer",
     "ViserRobot",
@@ -61,175 +73,38 @@ __all__ = [
 #: plant it will drive and the reference it will track (a PDC with preview needs it).
 ControllerFactory = Callable[[float, Plant, Any], Controller]
 
+#: The decoupled prediction of a coupled run: ``f(record, plant)`` with ``plant`` one of the
+#: names handed in (``"bench"``, ``"ts"``), returning a record posable on the coupled robot.
+DecoupledFactory = Callable[[RunRecord, str], RunRecord]
+
 SPEEDS: tuple[str, ...] = ("x0.25", "x0.5", "x1", "x2", "x5", "x10", "x20", "x50")
 MODES: tuple[str, ...] = ("Replay", "Live", "Manual")
 #: How many client GUI events :attr:`TwinViewer.events` keeps.
 EVENT_HISTORY: int = 10_000
+#: Rows of the case table shown in the GUI (the rest are summarised in one line).
+TABLE_ROWS: int = 40
 
-
-class SceneSink(Protocol):
-    """Where a MuJoCo model's poses go (mjlab-style viewer protocol)."""
-
-    def setup(self) -> None:
-        """Create the scene objects."""
-        ...
-
-    def sync(self, data: mujoco.MjData) -> None:
-        """Show the pose of ``data`` (body positions and orientations)."""
-        ...
-
-    def close(self) -> None:
-        """Remove the scene objects."""
-        ...
-
-
-def _rgb255(rgba: NDArray[np.float64]) -> tuple[int, int, int]:
-    r, g, b = (round(255 * float(np.clip(c, 0, 1))) for c in rgba[:3])
-    return (r, g, b)
-
-
-class ViserRobot:
-    """A MuJoCo model's visible geoms in a Viser scene, one frame node per body.
-
-    Parameters
-    ----------
-    server : viser.ViserServer
-        The server.
-    model : mujoco.MjModel
-        The model; its visible geoms (groups 0-2) are meshed once in :meth:`setup`.
-    root : str
-        Scene-tree prefix (e.g. ``"/robot"``, ``"/ghost"``).
-    rgba : tuple of 4 floats, optional
-        One colour and opacity for every geom (a ghost); default the geoms' own colours.
-    moving_only : bool
-        Skip the static bodies (world and welded to it), e.g. for a ghost.
-    resolution : int
-        Tessellation of curved geoms (see :func:`twin.visual.geometry.geom_to_mesh`).
-    """
-
-    def __init__(
-        self,
-        server: viser.ViserServer,
-        model: mujoco.MjModel,
-        *,
-        root: str = "/robot",
-        rgba: tuple[float, float, float, float] | None = None,
-        moving_only: bool = False,
-        resolution: int = 24,
-    ) -> None:
-        self.server = server
-        self.model = model
-        self.root = root
-        self.rgba = rgba
-        self.moving_only = moving_only
-        self.resolution = resolution
-        self._frames: dict[int, Any] = {}
-        self._handles: list[Any] = []
-        self._moving: list[int] = []
-        self._visible = True
-
-    def setup(self) -> None:
-        """Mesh the geoms and add them under ``root/<body>`` (planes become grids)."""
-        m = self.model
-        weld = m.body_weldid
-        planes = (int(mujoco.mjtGeom.mjGEOM_PLANE),)  # drawn as grid lines by _add_planes
-        for vis in body_visuals(m, resolution=self.resolution, skip_types=planes):
-            moving = bool(weld[vis.body_id] != 0)
-            if self.moving_only and not moving:
-                continue
-            frame = self.server.scene.add_frame(f"{self.root}/{vis.name}", show_axes=False)
-            self._frames[vis.body_id] = frame
-            if moving:
-                self._moving.append(vis.body_id)
-            for i, (mesh, rgba) in enumerate(vis.parts):
-                colour = rgba if self.rgba is None else np.asarray(self.rgba)
-                opacity = float(colour[3]) if colour[3] < 1 else None
-                self._handles.append(
-                    self.server.scene.add_mesh_simple(
-                        f"{self.root}/{vis.name}/part{i}",
-                        mesh.vertices.astype(np.float32),
-                        mesh.faces.astype(np.uint32),
-                        color=_rgb255(colour),
-                        opacity=opacity,
-                        flat_shading=False,
-                        side="double",
-                        cast_shadow=self.rgba is None,
-                        receive_shadow=self.rgba is None,
-                    )
-                )
-        data = mujoco.MjData(m)
-        mujoco.mj_kinematics(m, data)
-        if not self.moving_only:
-            self._add_planes(data)
-        for b, frame in self._frames.items():  # static bodies placed once
-            frame.position = data.xpos[b]
-            frame.wxyz = data.xquat[b]
-
-    def _add_planes(self, data: mujoco.MjData) -> None:
-        """Draw plane geoms, placed as in ``data``, as grid lines every 5 cm (no filled surface).
-
-        A filled floor is fill-rate bound: filling the view, Viser's shader grid or even one
-        quad in its standard material drops a software-WebGL browser (headless Chromium with
-        SwiftShader) to 1-10 frames/s; thin lines keep it near 60.
-        """
-        m = self.model
-        extent = float(m.stat.extent)
-        step = 0.05
-        for g in range(m.ngeom):
-            if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_PLANE or m.geom_group[g] > 2:
-                continue
-            size = m.geom_size[g]
-            hx = float(size[0]) if size[0] > 0 else extent
-            hy = float(size[1]) if size[1] > 0 else extent
-            quat = np.empty(4)
-            mujoco.mju_mat2Quat(quat, data.geom_xmat[g])
-            nx, ny = np.floor(hx / step), np.floor(hy / step)
-            xs = np.arange(-nx, nx + 1) * step
-            ys = np.arange(-ny, ny + 1) * step
-            seg = [[[x, -hy, 0], [x, hy, 0]] for x in xs] + [[[-hx, y, 0], [hx, y, 0]] for y in ys]
-            self._handles.append(
-                self.server.scene.add_line_segments(
-                    f"{self.root}/plane{g}_grid",
-                    np.asarray(seg, dtype=np.float32),
-                    (170, 178, 190),
-                    thickness=1.0,
-                    thickness_units="screen",
-                    position=data.geom_xpos[g],
-                    wxyz=quat,
-                )
-            )
-
-    @property
-    def moving_bodies(self) -> tuple[int, ...]:
-        """Ids of the bodies :meth:`sync` moves."""
-        return tuple(self._moving)
-
-    def sync(self, data: mujoco.MjData) -> None:
-        """Set the moving bodies' poses from ``data`` (call inside ``server.atomic()``)."""
-        for b in self._moving:
-            frame = self._frames[b]
-            frame.position = data.xpos[b]
-            frame.wxyz = data.xquat[b]
-
-    @property
-    def visible(self) -> bool:
-        """Whether the robot is shown."""
-        return self._visible
-
-    @visible.setter
-    def visible(self, value: bool) -> None:
-        if bool(value) != self._visible:
-            self._visible = bool(value)
-            for frame in self._frames.values():
-                frame.visible = self._visible
-
-    def close(self) -> None:
-        """Remove every scene object this robot added."""
-        for h in [*self._handles, *self._frames.values()]:
-            h.remove()
-        self._handles.clear()
-        self._frames.clear()
-        self._moving.clear()
+#: The colour key (RGB 0-255) of the overlays.
+COLOURS: dict[str, tuple[int, int, int]] = {
+    "reference": (40, 190, 80),
+    "trail": (255, 110, 20),
+    "ghost": (135, 60, 225),
+    "violation": (225, 20, 50),
+}
+#: Opacity of the ghost robot: clearly visible, the robot still seen through it.
+GHOST_OPACITY: float = 0.72
+#: Ghost menu entries of the decoupled runs, by decoupled plant name.
+DECOUPLED_LABELS: dict[str, str] = {"bench": "decoupled: bench twin", "ts": "decoupled: TS model"}
+#: Field of view of the initial camera (vertical, deg) and the canvas aspect it assumes.
+CAMERA_FOV_DEG: float = 30.0
+CAMERA_ASPECT: float = 1.0
+#: Elevation of the initial camera (deg, MuJoCo's sign: negative looks down): steeper than the
+#: model's free camera, so the handle does not hide the path behind it.
+CAMERA_ELEVATION_DEG: float = -52.0
+#: Width (px) of the GUI panel over the canvas's right side, and the narrowest canvas it floats
+#: over (narrower, Viser shows the panel below the canvas).
+PANEL_PX: int = 400
+PANEL_MIN_CANVAS_PX: int = 900
 
 
 def _plot_series(joint_names: tuple[str, ...], unit: str) -> tuple[dict[str, Any], ...]:
@@ -242,14 +117,6 @@ def _plot_series(joint_names: tuple[str, ...], unit: str) -> tuple[dict[str, Any
     return ({"label": "t (s)"}, *per_joint)
 
 
-def _segments(points: NDArray[np.float64]) -> NDArray[np.float32]:
-    """Polyline (n, 3) -> line segments (n - 1, 2, 3); a degenerate segment if n < 2."""
-    p = np.asarray(points, dtype=np.float32)
-    if len(p) < 2:
-        p = np.zeros((2, 3), dtype=np.float32) if len(p) == 0 else np.vstack([p, p])
-    return np.stack([p[:-1], p[1:]], axis=1)
-
-
 @dataclass(frozen=True)
 class GuiEventRecord:
     """One GUI event a client sent: the control's label, its value and the server time (s)."""
@@ -259,70 +126,8 @@ class GuiEventRecord:
     time: float
 
 
-@dataclass
-class LiveSession:
-    """A closed-loop run advanced incrementally (the viewer's live mode).
-
-    Follows :func:`twin.loop.run_closed_loop` tick by tick: measure, compute, apply, then advance
-    the physics ``Ts / timestep`` steps with the command held.
-
-    Parameters
-    ----------
-    plant : MujocoPlant
-        The twin (reset here to the reference's first pose).
-    controller : Controller
-        Any controller (protocol).
-    reference : object
-        ``joint(t) -> (n, n_joints)`` rad (e.g. :class:`twin.references.EllipseReference`).
-    Ts : float
-        Control period (s).
-    history : float
-        Seconds of error / PWM history kept for the plots.
-    """
-
-    plant: MujocoPlant
-    controller: Controller
-    reference: Any
-    Ts: float
-    history: float = 10.0
-    k: int = 0
-    error: str | None = None
-    log: deque[tuple[float, NDArray[np.float64], NDArray[np.float64]]] = field(init=False)
-    nstep: int = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.nstep = steps_per_tick(self.Ts, self.plant.timestep)
-        self.log = deque(maxlen=max(2, round(self.history / self.Ts)))
-        self.plant.reset(self.reference.joint(np.array([0.0]))[0])
-        self.controller.reset()
-        self.k = 0
-
-    @property
-    def t(self) -> float:
-        """Run time (s) of the next tick, ``k Ts`` (as in the loop, not a running sum)."""
-        return self.k * self.Ts
-
-    def reference_q(self, t: float) -> NDArray[np.float64]:
-        """Reference joint angles (rad) at ``t`` (s)."""
-        return np.asarray(self.reference.joint(np.array([t]))[0], dtype=float)
-
-    def advance_to(self, t_target: float, max_ticks: int = 200) -> int:
-        """Run control ticks until the run time reaches ``t_target`` (s); returns ticks done."""
-        done = 0
-        while self.error is None and self.t + self.Ts <= t_target + 1e-12 and done < max_ticks:
-            r = self.reference_q(self.t)
-            y = self.plant.measure()
-            u = np.asarray(self.controller.compute(self.t, y, r), dtype=float)
-            self.plant.apply(u)
-            self.log.append((self.t, r - y, u.copy()))
-            try:
-                self.plant.advance(self.nstep)
-            except SimulationError as exc:
-                self.error = str(exc)
-                break
-            self.k += 1
-            done += 1
-        return done
+def _hex(rgb: tuple[int, int, int]) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*rgb)
 
 
 class TwinViewer:
@@ -330,18 +135,23 @@ class TwinViewer:
 
     Parameters
     ----------
-    runs : mapping of str to RunRecord, optional
-        Saved runs to replay, by display name.
+    runs : ResultSet or mapping of str to RunRecord, optional
+        What to replay: the cases of :func:`twin.visual.results.open_results`, or records by
+        display name.
     scene : str
         The MuJoCo scene drawn and simulated (``"coupled"``).
     controllers : mapping of str to ControllerFactory, optional
         Controllers offered in live mode; default the twin's joint PID only.
+    decoupled : DecoupledFactory, optional
+        Computes a case's decoupled run, offered as a ghost for each of ``decoupled_plants``.
+    decoupled_plants : tuple of str
+        Plant names handed to ``decoupled``.
     host : str
         Interface to listen on (default loopback only).
     port : int
         TCP port; 0 picks a free one (see :attr:`port`).
     fps : float
-        Pose frames per second pushed to the clients.
+        Display frames per second pushed to the clients.
     Ts : float
         Control period of live simulation (s); default the article's assumed period
         (:data:`twin.constants.ARTICLE_TS_ASSUMED_S`), which its controllers were designed for.
@@ -351,10 +161,12 @@ class TwinViewer:
 
     def __init__(
         self,
-        runs: Mapping[str, RunRecord] | None = None,
+        runs: ResultSet | Mapping[str, RunRecord] | None = None,
         *,
         scene: str = "coupled",
         controllers: Mapping[str, ControllerFactory] | None = None,
+        decoupled: DecoupledFactory | None = None,
+        decoupled_plants: tuple[str, ...] = ("bench", "ts"),
         host: str = "127.0.0.1",
         port: int = 0,
         fps: float = 30.0,
@@ -375,6 +187,11 @@ class TwinViewer:
             self.controllers["pid"] = lambda Ts, plant, reference: JointPID(
                 Ts=Ts, n_joints=len(plant.joint_names)
             )
+        self._decoupled = decoupled
+        self._decoupled_plants = tuple(decoupled_plants) if decoupled is not None else ()
+        for p in self._decoupled_plants:
+            if p not in DECOUPLED_LABELS:
+                raise ValueError(f"unknown decoupled plant {p!r}; valid: {tuple(DECOUPLED_LABELS)}")
         # the most recent client events (bounded, so a long session does not grow without end)
         self.events: deque[GuiEventRecord] = deque(maxlen=EVENT_HISTORY)
         self.frames_pushed = 0
@@ -385,39 +202,45 @@ class TwinViewer:
         self._poser = MujocoPlant.from_scene(scene)
         self._ghost_poser = MujocoPlant.from_scene(scene)
         self.joint_names = self._poser.joint_names
-        self._runs: dict[str, RunRecord] = {}
+        if isinstance(runs, ResultSet):
+            self.results = runs
+        else:
+            self.results = ResultSet("memory", [])
+            for name, rec in (runs or {}).items():
+                self.results.add(Case.from_record(name, rec))
         self._tracks: dict[str, RecordTrack] = {}
         self._ghost_tracks: dict[str, RecordTrack] = {}
-        for name, rec in (runs or {}).items():
-            self.add_run(name, rec)
+        self._decoupled_records: dict[tuple[str, str], RunRecord] = {}
 
         self.server = viser.ViserServer(host=host, port=int(port), verbose=verbose)
         self.server.scene.set_up_direction("+z")
-        self._set_initial_camera(self._poser.model)
+        self.client_camera_fits: dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+        self.server.on_client_connect(self._on_connect)
         self.robot = ViserRobot(self.server, self._poser.model, root="/robot")
         self.robot.setup()
         self.ghost = ViserRobot(
             self.server,
             self._poser.model,
             root="/ghost",
-            rgba=(0.35, 0.8, 1.0, 0.35),
+            rgba=(*(c / 255 for c in COLOURS["ghost"]), GHOST_OPACITY),
             moving_only=True,
         )
         self.ghost.setup()
         self._reference_line, self._trail_line, self._ghost_line = (
             self.server.scene.add_line_segments(
                 f"/paths/{name}",
-                _segments(np.zeros((0, 3))),
-                colour,
+                segments(np.zeros((0, 3))),
+                COLOURS[key],
                 thickness=thickness,
                 thickness_units="screen",
             )
-            for name, colour, thickness in (
-                ("reference", (40, 200, 80), 3.0),
-                ("trail", (255, 90, 25), 3.0),
-                ("ghost_trail", (90, 200, 255), 2.0),
+            for name, key, thickness in (
+                ("reference", "reference", 3.0),
+                ("trail", "trail", 3.0),
+                ("ghost_trail", "ghost", 3.5),
             )
         )
+        self._markers: list[Any] = []  # safety-violation markers in the 3-D view
         self._handle_site = mujoco.mj_name2id(self._poser.model, mujoco.mjtObj.mjOBJ_SITE, "handle")
 
         # state
@@ -426,57 +249,160 @@ class TwinViewer:
         self.replay_t = 0.0
         self.speed = 1.0
         self.loop_replay = True
-        self.live: LiveSession | None = None
-        self.live_running = False
+        self.live: LiveRun | None = None
+        self._live_plant: MujocoPlant | None = None
+        self._live_reference: Any = None
         self._live_settings: dict[str, Any] = {}  # the settings self.live was started with
         self._live_path = np.zeros((0, 3))  # its reference handle path over one lap (m)
-        self._live_wall: float | None = None
         self._live_trail: deque[NDArray[np.float64]] = deque(maxlen=600)
+        self._live_last_t = -1.0
         self._last_frame: float | None = None
         self._last_lines = -1.0
         self._last_plots = -1.0
         self._last_slider = -1.0
-        self._current: str | None = None
+        self._current: str | None = None  # key of the replayed case
+        self._ghost_key: str | None = None  # key of the ghost's track (a case or a decoupled run)
+        self.metrics_shown: dict[str, Any] = {}  # the metrics panel's numbers (summary dict)
         self._build_gui()
-        self._select_run(self.run_names[0] if self.run_names else None)
+        first = next((c for c in self.results.cases if c.has_record), None)
+        self._select_case(first.label if first else None)
+        self.fit_camera()
         self._push_frame(time.perf_counter())
 
-    def _set_initial_camera(self, model: mujoco.MjModel) -> None:
-        """Point the clients' camera like MuJoCo's free camera (``visual/global``, statistic)."""
-        g = model.vis.global_
-        az, el = deg_to_rad([g.azimuth, g.elevation])
-        forward = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-        look_at = np.asarray(model.stat.center, dtype=float)
-        distance = float(model.stat.extent)
-        self.server.initial_camera.look_at = look_at
-        self.server.initial_camera.position = look_at - distance * forward
-        self.server.initial_camera.up = (0.0, 0.0, 1.0)
+    # ------------------------------------------------------------------ camera
+    def _view_points(self) -> NDArray[np.float64]:
+        """What the first frame must show: the robot's mesh vertices and the case's paths (m)."""
+        pts = [self.robot.vertices(self._poser.data)]
+        track = self._tracks.get(self._current or "")
+        if track is not None:
+            pts.append(track.trail)
+            if track.reference is not None:
+                pts.append(track.reference)
+        return np.concatenate([p for p in pts if len(p)])
 
-    # ------------------------------------------------------------------ runs
+    def camera_pose(
+        self, image_width: int | None = None, image_height: int | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Camera position and look-at point (m) that fit the robot and paths in the free view.
+
+        The view direction is the model's free camera's azimuth (``visual/global``) at
+        :data:`CAMERA_ELEVATION_DEG`; the distance is the nearest at which the robot's mesh
+        vertices (at the shown pose), the reference path and the trail all fit
+        (:func:`twin.visual.scene.fit_camera`) in the part of the canvas the GUI panel leaves
+        free (:data:`PANEL_PX` on the right of a canvas at least :data:`PANEL_MIN_CANVAS_PX`
+        wide), centred there.  Without a canvas size an aspect of :data:`CAMERA_ASPECT` is
+        assumed.
+        """
+        g = self._poser.model.vis.global_
+        az, el = (float(v) for v in deg_to_rad([g.azimuth, CAMERA_ELEVATION_DEG]))
+        fov = math.radians(CAMERA_FOV_DEG)
+        aspect, window = CAMERA_ASPECT, (0.0, 1.0)
+        if image_width and image_height:
+            aspect = image_width / image_height
+            if image_width >= PANEL_MIN_CANVAS_PX:
+                window = (0.0, 1.0 - PANEL_PX / image_width)
+        position, look_at = fit_camera(
+            self._view_points(), azimuth=az, elevation=el, fov=fov, aspect=aspect, window=window
+        )
+        return position, look_at
+
+    def fit_camera(self) -> None:
+        """Aim the initial camera of new clients (:meth:`camera_pose`, assumed aspect).
+
+        Each client's camera is fitted again to its own canvas when it first reports it.
+        """
+        position, look_at = self.camera_pose()
+        cam = self.server.initial_camera
+        cam.fov = math.radians(CAMERA_FOV_DEG)
+        cam.position = position
+        cam.look_at = look_at
+        cam.up = (0.0, 0.0, 1.0)
+        self.camera_fit = (position, look_at)
+
+    def _on_connect(self, client: Any) -> None:
+        """Fit the client's camera to its canvas once it reports its size.
+
+        A client applies the server's initial camera on its own schedule, possibly after a
+        fit sent on its first report; so the fit is sent again a few times over the first
+        seconds (a setter sends nothing when the client already reports that pose).
+        """
+        started = threading.Event()
+
+        def fit_later() -> None:
+            for delay in (0.0, 0.4, 1.0, 2.0, 4.0):
+                if self._stop.wait(delay) or client.client_id not in self.server.get_clients():
+                    return
+                cam = client.camera
+                with self._lock:
+                    position, look_at = self.camera_pose(cam.image_width, cam.image_height)
+                with client.atomic():
+                    cam.fov = math.radians(CAMERA_FOV_DEG)
+                    cam.position = position  # moves look_at along: set look_at after it
+                    cam.look_at = look_at
+                self.client_camera_fits[client.client_id] = (position, look_at)
+
+        def on_camera(cam: Any) -> None:
+            if not started.is_set():
+                started.set()
+                threading.Thread(target=fit_later, name="camera-fit", daemon=True).start()
+
+        client.camera.on_update(on_camera)
+
+    # ------------------------------------------------------------------ cases
     @property
     def run_names(self) -> tuple[str, ...]:
-        """Names of the replayable runs."""
-        return tuple(self._runs)
+        """Labels of the replayable cases."""
+        return tuple(c.label for c in self.results.cases if c.has_record)
 
-    def add_run(self, name: str, record: RunRecord) -> None:
-        """Add a run to replay (its joints must be the scene's)."""
+    def add_run(self, name: str, record: RunRecord) -> Case:
+        """Add a record to replay (its joints must be the scene's); returns its case."""
         with self._lock:
-            self._tracks[name] = RecordTrack(record, self._poser)
-            self._ghost_tracks[name] = RecordTrack(record, self._ghost_poser)
-            self._runs[name] = record
-        if hasattr(self, "_gui_run"):
-            self._gui_run.options = self.run_names
-            self._gui_ghost.options = ("none", *self.run_names)
+            case = self.results.add(Case.from_record(name, record))
+        self._refresh_case_menus()
+        return case
+
+    def _case(self, label: str) -> Case:
+        return self.results.by_label(label)
+
+    def _track(self, case: Case, ghost: bool = False) -> RecordTrack:
+        cache = self._ghost_tracks if ghost else self._tracks
+        if case.key not in cache:
+            cache[case.key] = RecordTrack(
+                case.record(), self._ghost_poser if ghost else self._poser
+            )
+        return cache[case.key]
+
+    def _ghost_options(self) -> tuple[str, ...]:
+        return (
+            "none",
+            *(DECOUPLED_LABELS[p] for p in self._decoupled_plants),
+            *self.run_names,
+        )
+
+    def _refresh_case_menus(self) -> None:
+        if not hasattr(self, "_gui_run"):
+            return
+        names = self.run_names or ("(no runs)",)
+        self._gui_run.options = names
+        self._gui_ghost.options = self._ghost_options()
+        metrics = self.results.metric_names or ("(none)",)
+        self._gui_metric.options = metrics
+        self._update_table()
 
     def select_run(self, name: str, ghost: str | None = None) -> None:
-        """Show run ``name`` (and ``ghost`` as the ghost run; ``None`` keeps the current one)."""
-        if name not in self._runs:
-            raise KeyError(f"unknown run {name!r}; runs: {list(self._runs)}")
-        if ghost is not None and ghost != "none" and ghost not in self._runs:
-            raise KeyError(f"unknown ghost run {ghost!r}; runs: {list(self._runs)} or 'none'")
+        """Show case ``name`` (and ``ghost`` as the ghost; ``None`` keeps the current one).
+
+        ``ghost`` is another case's label, a decoupled entry (``"decoupled: bench twin"``) or
+        ``"none"``.
+        """
+        if name not in self.run_names:
+            raise KeyError(f"unknown run {name!r}; runs: {list(self.run_names)}")
+        if ghost is not None and ghost not in self._ghost_options():
+            raise KeyError(f"unknown ghost {ghost!r}; valid: {list(self._ghost_options())}")
         self._gui_run.value = name  # triggers the GUI callbacks
         if ghost is not None:
             self._gui_ghost.value = ghost
+            self._on_ghost()
 
     # ------------------------------------------------------------------ server
     @property
@@ -499,7 +425,9 @@ class TwinViewer:
         return self
 
     def close(self) -> None:
-        """Stop the frame thread and the server."""
+        """Stop the live run, the frame thread and the server."""
+        if self.live is not None:
+            self.live.close()
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5)
@@ -540,18 +468,29 @@ class TwinViewer:
 
         with gui.add_folder("Replay"):
             names = self.run_names or ("(no runs)",)
-            self._gui_run = gui.add_dropdown("Run", names, initial_value=names[0])
-            self._gui_ghost = gui.add_dropdown(
-                "Ghost run", ("none", *self.run_names), initial_value="none"
-            )
+            self._gui_run = gui.add_dropdown("Case", names, initial_value=names[0])
+            self._gui_ghost = gui.add_dropdown("Ghost", self._ghost_options(), initial_value="none")
             self._gui_play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
             self._gui_speed = gui.add_dropdown("Speed", SPEEDS, initial_value="x1")
             self._gui_time = gui.add_slider(
                 "Time (s)", min=0.0, max=1.0, step=0.05, initial_value=0
             )
             self._gui_loop = gui.add_checkbox("Loop", True)
+            self._gui_key = gui.add_html(self._key_html())
 
-        with gui.add_folder("Plots"):
+        with gui.add_folder("Run metrics"):
+            self._gui_metrics = gui.add_markdown("")
+
+        with gui.add_folder("Safety"):
+            self._gui_safety = gui.add_markdown("")
+
+        with gui.add_folder("Cases"):
+            metrics = self.results.metric_names or ("(none)",)
+            default = next((m for m in metrics if m.startswith("handle_error_mm.rms")), metrics[0])
+            self._gui_metric = gui.add_dropdown("Metric", metrics, initial_value=default)
+            self._gui_table = gui.add_markdown("")
+
+        with gui.add_folder("Plots", expand_by_default=False):
             scales = {"x": {"time": False, "auto": True}}
             blank = tuple([np.zeros(2)] * (1 + len(self.joint_names)))
             self._gui_plot_e = gui.add_uplot(
@@ -569,10 +508,7 @@ class TwinViewer:
                 aspect=2.0,
             )
 
-        with gui.add_folder("Run metrics"):
-            self._gui_metrics = gui.add_markdown("")
-
-        with gui.add_folder("Show"):
+        with gui.add_folder("Show", expand_by_default=False):
             self._gui_show_ghost = gui.add_checkbox("Show ghost", True)
             self._gui_show_ref = gui.add_checkbox("Show reference", True)
             self._gui_show_trail = gui.add_checkbox("Show trail", True)
@@ -590,9 +526,14 @@ class TwinViewer:
             self._gui_b = gui.add_number("Semi-axis b (m)", ref.b, min=0.0, step=0.005)
             self._gui_omega = gui.add_number("Rate (rad/s)", ref.omega, step=0.1)
             self._gui_payload = gui.add_number("Payload (kg)", 0.0, min=0.0, max=10.0, step=0.1)
+            self._gui_live_duration = gui.add_number(
+                "Run length (s)", 600.0, min=1.0, max=36000.0, step=10.0
+            )
+            self._gui_live_speed = gui.add_dropdown("Live speed", LIVE_SPEEDS, initial_value="x1")
             self._gui_start = gui.add_button("Start", icon=viser.Icon.PLAYER_PLAY)
             self._gui_stop = gui.add_button("Stop", icon=viser.Icon.PLAYER_PAUSE)
             self._gui_reset = gui.add_button("Reset", icon=viser.Icon.REFRESH)
+            self._gui_keep = gui.add_button("Keep as a replay case", icon=viser.Icon.DEVICE_FLOPPY)
             self._gui_live = gui.add_markdown("")
 
         with gui.add_folder("Manual", expand_by_default=False):
@@ -605,10 +546,12 @@ class TwinViewer:
         rec = self._record
         self._gui_mode.on_update(rec("Mode"))
         self._gui_mode.on_update(self._on_mode)
-        self._gui_run.on_update(rec("Run"))
-        self._gui_run.on_update(lambda e: self._select_run(self._gui_run.value))
-        self._gui_ghost.on_update(rec("Ghost run"))
-        self._gui_ghost.on_update(lambda e: self._force_lines())
+        self._gui_run.on_update(rec("Case"))
+        self._gui_run.on_update(lambda e: self._select_case(self._gui_run.value))
+        self._gui_ghost.on_update(rec("Ghost"))
+        self._gui_ghost.on_update(lambda e: self._on_ghost() if e.client is not None else None)
+        self._gui_metric.on_update(rec("Metric"))
+        self._gui_metric.on_update(lambda e: self._update_table())
         self._gui_play.on_click(rec("Play"))
         self._gui_play.on_click(self._on_play)
         self._gui_speed.on_update(rec("Speed"))
@@ -632,21 +575,43 @@ class TwinViewer:
             (self._gui_b, "Semi-axis b (m)"),
             (self._gui_omega, "Rate (rad/s)"),
             (self._gui_payload, "Payload (kg)"),
+            (self._gui_live_duration, "Run length (s)"),
         ):
             h.on_update(rec(label))
+        self._gui_live_speed.on_update(rec("Live speed"))
+        self._gui_live_speed.on_update(lambda e: self.set_live_speed(self._gui_live_speed.value))
         self._gui_start.on_click(rec("Start"))
         self._gui_start.on_click(lambda e: self.start_live())
         self._gui_stop.on_click(rec("Stop"))
         self._gui_stop.on_click(lambda e: self.stop_live())
         self._gui_reset.on_click(rec("Reset"))
         self._gui_reset.on_click(lambda e: self.reset_live())
+        self._gui_keep.on_click(rec("Keep as a replay case"))
+        self._gui_keep.on_click(lambda e: self.keep_live())
         for h in self._gui_joints:
             h.on_update(rec(h.label))
             h.on_update(self._on_joint_slider)
 
+    def _key_html(self) -> str:
+        """The colour key of the 3-D view."""
+        items = (
+            ("reference", "reference path"),
+            ("trail", "handle trail"),
+            ("ghost", "ghost robot and trail"),
+            ("violation", "safety violation"),
+        )
+        spans = "".join(
+            f'<span style="display:inline-block;margin-right:10px;white-space:nowrap">'
+            f'<span style="display:inline-block;width:14px;height:4px;vertical-align:middle;'
+            f'background:{_hex(COLOURS[k])};margin-right:4px"></span>{text}</span>'
+            for k, text in items
+        )
+        return f'<div style="font-size:0.8em;padding:2px 0">{spans}</div>'
+
     # ------------------------------------------------------------------ GUI actions
     def _set_status(self, text: str) -> None:
-        self._gui_status.content = text
+        if self._gui_status.content != text:
+            self._gui_status.content = text
 
     def _on_mode(self, event: Any) -> None:
         if event.client is not None:
@@ -660,8 +625,8 @@ class TwinViewer:
             self.mode = mode
             if mode != "Replay":
                 self._set_playing(False)
-            if mode != "Live":
-                self.live_running = False
+            if mode != "Live" and self.live is not None:
+                self.live.pause()
             self._force_lines()
         if self._gui_mode.value != mode:
             self._gui_mode.value = mode
@@ -675,7 +640,7 @@ class TwinViewer:
     def toggle_play(self) -> None:
         """Play or pause the replay."""
         with self._lock:
-            if not self._runs:
+            if self._current is None:
                 self._set_status("*No saved run to replay: give `rehabtwin view RUN`.*")
                 return
             track = self._tracks[self._current]
@@ -711,28 +676,164 @@ class TwinViewer:
         self._last_lines = -1.0
         self._last_plots = -1.0
 
-    def _select_run(self, name: str | None) -> None:
+    def _select_case(self, label: str | None) -> None:
+        """Replay case ``label``, keeping the replay time (clamped to the case's run)."""
         with self._lock:
-            if name is None or name not in self._runs:
+            case = None
+            if label is not None and label in self.run_names:
+                case = self._case(label)
+            if case is None:
                 self._current = None
-                self._gui_metrics.content = ""
+                self._gui_metrics.content = "*no case with a record*"
+                self._update_table()
                 return
-            self._current = name
-            track = self._tracks[name]
-            self.replay_t = track.t0
-            step = float(np.median(np.diff(track.record.t))) if len(track.record) > 1 else 0.05
+            try:
+                track = self._track(case)
+            except (RecordError, ValueError) as exc:
+                self._current = None
+                self._gui_metrics.content = f"**Cannot replay {label}:** {exc}"
+                return
+            self._current = case.key
+            self.replay_t = float(np.clip(self.replay_t, track.t0, track.t1))
+            rec = track.record
+            step = float(np.median(np.diff(rec.t))) if len(rec) > 1 else 0.05
             self._gui_time.min = track.t0
             self._gui_time.max = max(track.t1, track.t0 + step)
             self._gui_time.step = step
-            self._gui_time.value = track.t0
-            self._gui_metrics.content = _metrics_markdown(track.record)
+            self._gui_time.value = self.replay_t
+            self._show_metrics(case, rec)
+            self._show_safety(case, track)
+            if self._ghost_choice().startswith("decoupled"):
+                self._on_ghost()  # the decoupled ghost follows the case
+            self._update_table()
             self._force_lines()
 
-    @property
-    def _ghost(self) -> str | None:
-        """The ghost run's name (the "Ghost run" dropdown), ``None`` for none."""
-        name = str(self._gui_ghost.value)
-        return None if name == "none" else name
+    # ------------------------------------------------------------------ ghost
+    def _ghost_choice(self) -> str:
+        return str(self._gui_ghost.value)
+
+    def _on_ghost(self) -> None:
+        """Prepare the ghost the "Ghost" menu names (computing a decoupled run if needed)."""
+        with self._lock:
+            choice = self._ghost_choice()
+            self._ghost_key = None
+            if choice == "none" or self._current is None:
+                pass
+            elif choice in DECOUPLED_LABELS.values():
+                plant = next(p for p, v in DECOUPLED_LABELS.items() if v == choice)
+                case = next(c for c in self.results.cases if c.key == self._current)
+                key = f"{case.key}\x00decoupled:{plant}"
+                if key not in self._ghost_tracks:
+                    assert self._decoupled is not None
+                    self._set_status(f"*computing the decoupled run ({plant}) ...*")
+                    try:
+                        rec = self._decoupled(case.record(), plant)
+                        self._ghost_tracks[key] = RecordTrack(rec, self._ghost_poser)
+                    except Exception as exc:  # shown to the user in the panel
+                        self._gui_metrics.content += f"\n\n**No decoupled ghost:** {exc}"
+                        return
+                self._ghost_key = key
+            else:
+                case = self._case(choice)
+                try:
+                    self._track(case, ghost=True)
+                except (RecordError, ValueError) as exc:
+                    self._set_status(f"**Cannot show ghost {choice}:** {exc}")
+                    return
+                self._ghost_key = case.key
+            self._update_table()
+            self._force_lines()
+
+    # ------------------------------------------------------------------ panels
+    def _show_metrics(self, case: Case, record: RunRecord) -> None:
+        """Fill the metrics panel: the case's window, then :func:`twin.metrics.summary` over it."""
+        win = case.window
+        head = f"**{case.label}** — window: **{win.label}**"
+        if "q_ref" not in record or "q_meas" not in record:
+            self.metrics_shown = {}
+            self._gui_metrics.content = head + "\n\n*metrics need channels q_ref and q_meas*"
+            return
+        try:
+            m = window_metrics(record, win)
+        except (ValueError, KeyError) as exc:
+            self.metrics_shown = {}
+            self._gui_metrics.content = f"{head}\n\n*no metrics over this window: {exc}*"
+            return
+        self.metrics_shown = m
+        self._gui_metrics.content = head + "\n\n" + _metrics_table(m) + _stored_check(case, m)
+
+    def _show_safety(self, case: Case, track: RecordTrack) -> None:
+        """The case's violations in the panel, on the timeline and as markers on the path."""
+        for h in self._markers:
+            h.remove()
+        self._markers.clear()
+        vs = case.violations
+        marks: list[tuple[float, str]] = [(track.t0, f"{track.t0:g}"), (track.t1, f"{track.t1:g}")]
+        if case.window.start > track.t0:
+            marks.append((case.window.start, "▸"))  # the scoring window starts
+        for v in vs:
+            if v.first_time_s is not None and track.t0 <= v.first_time_s <= track.t1:
+                marks.append((v.first_time_s, "⚠"))
+        self._set_marks(marks)
+        self.timeline_marks = tuple(marks)
+        if case.safety is None:
+            self._gui_safety.content = "*no safety report stored with this run*"
+        elif not vs:
+            valid = case.safety.get("valid")
+            self._gui_safety.content = "no limit violated" + (
+                "" if valid is not False else " (marked invalid)"
+            )
+        else:
+            self._gui_safety.content = _violations_markdown(vs, case.safety)
+        if track.site >= 0:
+            for i, v in enumerate(vs):
+                if v.first_time_s is None:
+                    continue
+                self._poser.set_joint_angles(track.q_at(v.first_time_s))
+                self._markers.append(
+                    self.server.scene.add_icosphere(
+                        f"/safety/violation{i}",
+                        radius=0.008,
+                        color=COLOURS["violation"],
+                        position=tuple(self._poser.data.site_xpos[track.site]),
+                    )
+                )
+
+    def _set_marks(self, marks: list[tuple[float, str]]) -> None:
+        from viser._gui_api import _build_slider_marks
+
+        self._gui_time._marks = _build_slider_marks(tuple(sorted(marks)))  # type: ignore[attr-defined]
+
+    def _update_table(self) -> None:
+        """The case table: varying parameters, the chosen metric, status, violations."""
+        if not hasattr(self, "_gui_table"):
+            return
+        self._gui_table.content = self.case_table()
+
+    def case_table(self) -> str:
+        """The case table as Markdown (what the "Cases" panel shows)."""
+        cases = self.results.cases
+        if not cases:
+            return "*no cases*"
+        metric = str(self._gui_metric.value)
+        params = self.results.varying_params
+        ghost = self._ghost_key
+        cols = ["", *params, metric, "status", "safety"]
+        lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+        for c in cases[:TABLE_ROWS]:
+            mark = "▶" if c.key == self._current else ("◆" if c.key == ghost else "")
+            v = metric_value(c, metric)
+            vals = [_cell(c.params.get(p, "")) for p in params]
+            n = len(c.violations)
+            safety = "–" if c.safety is None else (f"⚠ {n}" if n else "ok")
+            lines.append(
+                "| "
+                + " | ".join([mark, *vals, f"{v:.4g}" if np.isfinite(v) else "–", c.status, safety])
+                + " |"
+            )
+        if len(cases) > TABLE_ROWS:
+            lines.append(f"\n*... and {len(cases) - TABLE_ROWS} more cases (all in the Case menu)*")
+        return "\n".join(lines)
 
     # ------------------------------------------------------------------ live simulation
     def live_settings(self) -> dict[str, Any]:
@@ -745,11 +846,13 @@ class TwinViewer:
             "b": float(self._gui_b.value),
             "omega": float(self._gui_omega.value),
             "payload": float(self._gui_payload.value),
+            "duration": float(self._gui_live_duration.value),
         }
 
-    def _new_session(self, s: dict[str, Any]) -> LiveSession:
-        """A live session with settings ``s`` (:meth:`live_settings`); sets its reference path."""
+    def _new_live(self, s: dict[str, Any]) -> LiveRun:
+        """A live run with settings ``s`` (:meth:`live_settings`); sets its reference path."""
         from twin.config import PayloadConfig, TwinConfig
+        from twin.loop import ClosedLoop
         from twin.references import EllipseReference
 
         reference = EllipseReference(a=s["a"], b=s["b"], xc=s["xc"], yc=s["yc"], omega=s["omega"])
@@ -757,7 +860,15 @@ class TwinViewer:
             self.scene_name, TwinConfig(payload=PayloadConfig(mass=s["payload"]))
         )
         controller = self.controllers[s["controller"]](self.Ts, plant, reference)
-        session = LiveSession(plant, controller, reference, self.Ts)
+        loop = ClosedLoop(
+            plant,
+            controller,
+            reference,
+            Ts=self.Ts,
+            duration=s["duration"],
+            meta={"live": {"controller": s["controller"], **s}},
+        )
+        run = LiveRun(loop, speed=parse_speed(str(self._gui_live_speed.value)))
         # the reference path over one lap, through the same kinematics as the robot
         period = 2 * np.pi / abs(s["omega"]) if s["omega"] else 1.0
         ts = np.linspace(0.0, period, 241)
@@ -767,39 +878,74 @@ class TwinViewer:
             self._ghost_poser.set_joint_angles(qi)
             pts[i] = self._ghost_poser.data.site_xpos[self._handle_site]
         self._live_path = pts
-        return session
+        self._live_plant = plant
+        self._live_reference = reference
+        return run
 
     def start_live(self) -> None:
         """Start (or resume) live simulation with the GUI's settings."""
+        from twin.loop import TimingError
+
         with self._lock:
             self.set_mode("Live")
             s = self.live_settings()
-            if self.live is None or self._live_settings != s or self.live.error:
+            if self.live is None or self._live_settings != s or self.live.error or self.live.done:
+                if self.live is not None:
+                    self.live.close()
                 try:
-                    self.live = self._new_session(s)
-                except (ValueError, KeyError) as exc:
+                    self.live = self._new_live(s)
+                except (ValueError, KeyError, TimingError) as exc:
                     self.live = None
                     self._gui_live.content = f"**Cannot start:** {exc}"
                     return
                 self._live_settings = s
                 self._live_trail.clear()
-            self._live_wall = None
-            self.live_running = True
+                self._live_last_t = -1.0
+            self._gui_live.content = ""
+            self.live.start()
             self._force_lines()
 
     def stop_live(self) -> None:
         """Pause live simulation."""
         with self._lock:
-            self.live_running = False
+            if self.live is not None:
+                self.live.pause()
+
+    @property
+    def live_running(self) -> bool:
+        """Whether the live run is advancing."""
+        return self.live is not None and self.live.running
+
+    def set_live_speed(self, value: str) -> None:
+        """Set the live speed factor (a label of :data:`twin.visual.live.LIVE_SPEEDS`)."""
+        factor = parse_speed(value)
+        if self._gui_live_speed.value != value:
+            self._gui_live_speed.value = value
+        if self.live is not None:
+            self.live.speed = factor
 
     def reset_live(self) -> None:
-        """Discard the live session (the next start begins at t = 0)."""
+        """Discard the live run (the next start begins at t = 0)."""
         with self._lock:
-            self.live_running = False
+            if self.live is not None:
+                self.live.close()
             self.live = None
             self._live_trail.clear()
             self._gui_live.content = ""
             self._force_lines()
+
+    def keep_live(self) -> Case | None:
+        """Add the live run so far as a replay case (``"live N"``); returns it."""
+        with self._lock:
+            if self.live is None or self.live.loop.k < 2:
+                self._gui_live.content = "*nothing to keep: run the live simulation first*"
+                return None
+            rec = self.live.record()
+            n = 1 + sum(c.label.startswith("live ") for c in self.results.cases)
+            s = self._live_settings
+            case = self.add_run(f"live {n} ({s['controller']}, {s['payload']:g} kg)", rec)
+            self._gui_live.content = f"kept as replay case *{case.label}*"
+            return case
 
     # ------------------------------------------------------------------ frame loop
     def _run(self) -> None:
@@ -816,7 +962,7 @@ class TwinViewer:
                 next_t = time.perf_counter()  # fell behind: do not try to catch up
 
     def _push_frame(self, now: float) -> None:
-        """Advance the active mode by one frame and push its pose to every client."""
+        """Advance the replay by one frame (or read the live pose) and push it to every client."""
         with self._lock:
             dt = 0.0 if self._last_frame is None else now - self._last_frame
             self._last_frame = now
@@ -853,7 +999,8 @@ class TwinViewer:
                     self.replay_t = track.t1
                     self._set_playing(False)
         t = self.replay_t
-        gtrack = self._ghost_tracks.get(self._ghost) if self._ghost else None
+        key = self._ghost_key
+        gtrack = self._ghost_tracks.get(key) if key else None
         show_ghost = gtrack is not None and bool(self._gui_show_ghost.value)
         if show_ghost:
             gtrack.pose(t)
@@ -871,7 +1018,9 @@ class TwinViewer:
                 track.trail_until(t),
                 gtrack.trail_until(t) if show_ghost else np.zeros((0, 3)),
             )
-            self._set_status(f"**Replay** `{self._current}` — t = {t:.2f} s, x{self.speed:g}")
+            label = self._case_label(self._current)
+            ghost = f"; ghost {self._ghost_choice()}" if show_ghost else ""
+            self._set_status(f"**Replay** `{label}`{ghost} — t = {t:.2f} s, x{self.speed:g}")
         if plots_due:
             rec = track.record
             sel = (rec.t <= t) & (rec.t >= t - 10.0)
@@ -881,42 +1030,52 @@ class TwinViewer:
                 pwm = rec["pwm"][sel] if "pwm" in rec else np.zeros_like(err)
                 self._set_plots(rec.t[sel], err, pwm)
 
+    def _case_label(self, key: str) -> str:
+        return next((c.label for c in self.results.cases if c.key == key), key)
+
     def _frame_live(self, now: float, lines_due: bool, plots_due: bool) -> None:
         live = self.live
-        assert live is not None
-        ticks = 0
-        if self.live_running and live.error is None:
-            if self._live_wall is None:
-                self._live_wall = now - live.t
-            ticks = live.advance_to(now - self._live_wall)
-            if live.error is not None:
-                self.live_running = False
-                self._gui_live.content = f"**Simulation stopped:** {live.error}"
-        d = live.plant.data
-        self.robot.sync(d)
+        assert live is not None and self._live_plant is not None
+        with live.lock:  # a consistent state: the worker steps between our reads otherwise
+            t = live.t
+            d = self._live_plant.data
+            self.robot.sync(d)
+            handle = d.site_xpos[self._handle_site].copy() if self._handle_site >= 0 else None
+        if live.error is not None and "stopped" not in self._gui_live.content:
+            self._gui_live.content = f"**Simulation stopped:** {live.error}"
         show_ghost = bool(self._gui_show_ghost.value)
         if show_ghost:  # the ghost is the reference pose
-            self._ghost_poser.set_joint_angles(live.reference_q(live.t))
+            q = np.asarray(self._live_reference.joint(np.array([t]))[0], dtype=float)
+            self._ghost_poser.set_joint_angles(q)
             self.ghost.sync(self._ghost_poser.data)
         self.ghost.visible = show_ghost
-        if self._handle_site >= 0 and (ticks or not self._live_trail):
+        if handle is not None and (t != self._live_last_t or not self._live_trail):
             # a point per frame that moved the robot: a stopped run keeps its trail
-            self._live_trail.append(d.site_xpos[self._handle_site].copy())
+            self._live_trail.append(handle)
+            self._live_last_t = t
         if lines_due:
             trail = np.array(self._live_trail) if self._live_trail else np.zeros((0, 3))
             self._set_lines(self._live_path, trail, np.zeros((0, 3)))
-            state = "running" if self.live_running else "stopped"
+            state = "running" if live.running else ("finished" if live.done else "stopped")
+            speed = "max" if math.isinf(live.speed) else f"x{live.speed:g}"
+            rate = live.measured_rate()
+            measured = f", measured x{rate:.2f}" if live.running and np.isfinite(rate) else ""
             controller = self._live_settings["controller"]
-            self._set_status(f"**Live** ({state}) `{controller}` — t = {live.t:.2f} s")
-        if plots_due and len(live.log) >= 2:
-            t = np.array([e[0] for e in live.log])
-            err = rad_to_deg(np.array([e[1] for e in live.log]))
-            pwm = np.array([e[2] for e in live.log])
-            self._set_plots(t, err, pwm)
-            rms = np.sqrt(np.mean(err**2, axis=0))
-            self._gui_live.content = "RMS error over the plot window: " + ", ".join(
-                f"{n} {v:.3f} deg" for n, v in zip(self.joint_names, rms, strict=True)
+            self._set_status(
+                f"**Live** ({state}) `{controller}` — t = {t:.2f} s, {speed}{measured}"
             )
+        if plots_due and live.loop.k >= 2:
+            rec = live.record()
+            sel = rec.t >= rec.t[-1] - 10.0
+            if "q_ref" in rec and "q_meas" in rec:
+                err = rad_to_deg(rec["q_ref"][sel] - rec["q_meas"][sel])
+                pwm = rec["pwm"][sel] if "pwm" in rec else np.zeros_like(err)
+                self._set_plots(rec.t[sel], err, pwm)
+                rms = np.sqrt(np.mean(err**2, axis=0))
+                if live.error is None:
+                    self._gui_live.content = "RMS error, last 10 s: " + ", ".join(
+                        f"{n} {v:.3f} deg" for n, v in zip(self.joint_names, rms, strict=True)
+                    )
 
     def _frame_manual(self, lines_due: bool) -> None:
         q = deg_to_rad([float(h.value) for h in self._gui_joints])
@@ -936,11 +1095,11 @@ class TwinViewer:
         trail: NDArray[np.float64],
         ghost_trail: NDArray[np.float64],
     ) -> None:
-        self._reference_line.points = _segments(reference)
+        self._reference_line.points = segments(reference)
         self._reference_line.visible = bool(self._gui_show_ref.value) and len(reference) > 1
-        self._trail_line.points = _segments(trail)
+        self._trail_line.points = segments(trail)
         self._trail_line.visible = bool(self._gui_show_trail.value) and len(trail) > 1
-        self._ghost_line.points = _segments(ghost_trail)
+        self._ghost_line.points = segments(ghost_trail)
         self._ghost_line.visible = bool(self._gui_show_trail.value) and len(ghost_trail) > 1
 
     def _set_plots(
@@ -950,24 +1109,47 @@ class TwinViewer:
         self._gui_plot_u.data = (t, *np.asarray(pwm, dtype=float).T)
 
 
-def _metrics_markdown(record: RunRecord) -> str:
-    """The run's metrics (:func:`twin.metrics.summary`) as a small Markdown table."""
-    if "q_ref" not in record or "q_meas" not in record:
-        return "*metrics need channels q_ref and q_meas*"
-    m = summary(record)
-    rows = [
-        f"| RMSE {n} | {v:.3f} deg |"
-        for n, v in m["joint_rmse_deg"].items()  # type: ignore[union-attr]
-    ]
-    rows += [
-        f"| max error {n} | {v:.3f} deg |"
-        for n, v in m["joint_max_error_deg"].items()  # type: ignore[union-attr]
-    ]
+def _cell(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v).replace("|", "/")
+
+
+def _metrics_table(m: Mapping[str, Any]) -> str:
+    """A :func:`twin.metrics.summary` dict as a small Markdown table."""
+    rows = [f"| RMSE {n} | {v:.3f} deg |" for n, v in m["joint_rmse_deg"].items()]
+    rows += [f"| max error {n} | {v:.3f} deg |" for n, v in m["joint_max_error_deg"].items()]
     if "handle_error_mm" in m:
         h = m["handle_error_mm"]
-        rows.append(f"| handle RMS / max | {h['rms_mm']:.2f} / {h['max_mm']:.2f} mm |")  # type: ignore[index]
+        rows.append(f"| handle RMS / max | {h['rms_mm']:.3f} / {h['max_mm']:.3f} mm |")
     if "max_abs_pwm" in m:
         rows.append(f"| max abs PWM | {m['max_abs_pwm']:.0f} counts |")
-    head = f"**{record.meta.get('controller', '?')}** on `{record.meta.get('scene', '?')}`, "
-    head += f"{m['duration_s']:.2f} s\n\n| metric | value |\n|---|---|\n"
-    return head + "\n".join(rows)
+    if "saturated_fraction" in m:
+        rows.append(f"| PWM saturated | {100 * m['saturated_fraction']:.1f} % of ticks |")
+    if "peak_current_a" in m:
+        rows.append(f"| peak current | {m['peak_current_a']:.2f} A |")
+    return "| metric | value |\n|---|---|\n" + "\n".join(rows)
+
+
+def _stored_check(case: Case, shown: Mapping[str, Any]) -> str:
+    """A line saying whether the shown numbers equal the metrics stored with the run."""
+    stored = flatten_metrics(case.metrics)
+    here = flatten_metrics(shown)
+    common = [k for k in here if k in stored and not k.endswith("start_s")]
+    if not common:
+        return ""
+    bad = [k for k in common if not math.isclose(here[k], stored[k], rel_tol=1e-9, abs_tol=1e-12)]
+    if bad:
+        return "\n\n**differs from the stored metrics:** " + ", ".join(
+            f"{k} {here[k]:.4g} vs {stored[k]:.4g}" for k in bad[:4]
+        )
+    return f"\n\n*= the stored metrics of the run ({len(common)} values)*"
+
+
+def _violations_markdown(vs: tuple[Violation, ...], report: Mapping[str, Any]) -> str:
+    head = "**INVALID run** — " if report.get("valid") is False else ""
+    return (
+        head
+        + f"⚠ {len(vs)} limit(s) violated (⚠ on the time slider, red dots on the path):\n\n"
+        + "\n".join(f"- {v.text}" for v in vs)
+    )

@@ -1,0 +1,545 @@
+"""What the viewer opens: result folders and run records, as a list of cases.
+
+Four kinds of input (see ``CONTRACTS.md`` [core], "Result folders"):
+
+* a **sweep or compare folder** — ``results.jsonl`` (one JSON row per case: ``hash``,
+  ``status``, ``error``, ``case`` (the case's parameters), ``spec``, ``metrics``, ``safety``,
+  ``record`` (``"records/<hash>.npz"`` or ``null``), ``wall_s``) beside ``sweep.json``;
+* a **single run folder** — ``record.npz`` with ``config.json`` (the spec), ``metrics.json`` and
+  ``status.json``;
+* a bare **record** ``.npz`` written by :meth:`twin.record.RunRecord.save`;
+* a record already in memory (:meth:`Case.from_record`).
+
+Records are loaded lazily (a sweep may hold hundreds) and cached.  Every case carries the
+**scoring window** its metrics were computed over (:class:`ScoreWindow`): the viewer recomputes
+the metrics from the record with :func:`twin.metrics.summary` over that same window, so its
+numbers are the command line's.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twin.record import RecordError, RunRecord
+
+__all__ = [
+    "Case",
+    "ResultSet",
+    "ScoreWindow",
+    "Violation",
+    "flatten_metrics",
+    "open_results",
+    "score_window",
+    "violations",
+    "window_metrics",
+]
+
+#: The spec keys of the scoring window (``CONTRACTS.md``, ``RunSpec``), s.
+_SPEC_START, _SPEC_STOP = "score_start", "score_stop"
+
+
+@dataclass(frozen=True)
+class ScoreWindow:
+    """The time window a run's metrics are computed over.
+
+    Attributes
+    ----------
+    start : float
+        Window start (s); samples with ``t >= start`` count.
+    stop : float or None
+        Window end (s), ``None`` for the end of the run.
+    name : str
+        What the window is, in words (``"second lap"``, ``"whole run"``, ``"scored window"``).
+    source : str
+        Where the window was read (``"spec"``, ``"metrics.json"``, ``"default"``).
+    """
+
+    start: float = 0.0
+    stop: float | None = None
+    name: str = "whole run"
+    source: str = "default"
+
+    @property
+    def label(self) -> str:
+        """The window in words and numbers, e.g. ``"second lap, t ≥ 6.28 s"``."""
+        if self.stop is None:
+            span = f"t ≥ {self.start:.2f} s"
+        else:
+            span = f"{self.start:.2f} s ≤ t < {self.stop:.2f} s"
+        return f"{self.name}, {span}"
+
+
+def _finite(value: Any) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    v = float(value)
+    return v if math.isfinite(v) else None
+
+
+def _lap_period(spec: Mapping[str, Any] | None, meta: Mapping[str, Any]) -> float | None:
+    """Period (s) of an ellipse reference named in a spec or a record's metadata, if any."""
+    candidates: list[Any] = []
+    if spec:
+        candidates.append(spec.get("reference"))
+    job = meta.get("job")
+    if isinstance(job, Mapping):
+        candidates.append(job.get("reference"))
+    for ref in candidates:
+        if isinstance(ref, Mapping):
+            omega = _finite(ref.get("omega"))
+            if omega:
+                return 2 * math.pi / abs(omega)
+    return None
+
+
+def _window_name(start: float, stop: float | None, lap: float | None, duration: float) -> str:
+    if start <= 0 and stop is None:
+        return "whole run"
+    if lap is not None and stop is None and abs(start - lap) < 1e-6 * max(1.0, lap):
+        return "second lap"
+    if stop is None and duration > 0 and abs(start - duration / 2) < 1e-6 * max(1.0, duration):
+        return "second half"
+    return "scored window"
+
+
+def score_window(
+    meta: Mapping[str, Any],
+    *,
+    spec: Mapping[str, Any] | None = None,
+    metrics: Mapping[str, Any] | None = None,
+    duration: float | None = None,
+) -> ScoreWindow:
+    """The scoring window of a run, read where the run states it.
+
+    In order: the run spec's ``score_start`` / ``score_stop`` (``spec``, else ``meta["spec"]``);
+    the ``start_s`` / ``stop_s`` of the metrics the command line wrote (``metrics``: a
+    :func:`twin.metrics.summary` dict, or ``metrics.json`` of ``rehabtwin ellipse`` with its
+    ``"after_first_lap"`` entry); else the whole run.
+
+    Parameters
+    ----------
+    meta : mapping
+        The record's metadata (may be empty).
+    spec : mapping, optional
+        The run spec (a results row's ``"spec"`` or a run folder's ``config.json``).
+    metrics : mapping, optional
+        The metrics stored with the run.
+    duration : float, optional
+        Run length (s), to name a "second half" window.
+    """
+    spec = spec if isinstance(spec, Mapping) else meta.get("spec")
+    spec = spec if isinstance(spec, Mapping) else None
+    lap = _lap_period(spec, meta)
+    dur = float(duration) if duration is not None else float(_finite(meta.get("duration")) or 0)
+    if spec is not None and _finite(spec.get(_SPEC_START)) is not None:
+        start = float(spec[_SPEC_START])
+        stop = _finite(spec.get(_SPEC_STOP))
+        return ScoreWindow(start, stop, _window_name(start, stop, lap, dur), "spec")
+    if isinstance(metrics, Mapping):
+        for m in (metrics, metrics.get("after_first_lap"), metrics.get("window")):
+            if isinstance(m, Mapping) and _finite(m.get("start_s")) is not None:
+                start = float(m["start_s"])
+                stop = _finite(m.get("stop_s"))
+                return ScoreWindow(start, stop, _window_name(start, stop, lap, dur), "metrics")
+    return ScoreWindow()
+
+
+def window_metrics(record: RunRecord, window: ScoreWindow) -> dict[str, Any]:
+    """:func:`twin.metrics.summary` of ``record`` over ``window`` (the command line's call)."""
+    from twin.metrics import summary
+
+    if window.stop is None:
+        return dict(summary(record, start=window.start))
+    return dict(summary(record, start=window.start, stop=window.stop))  # type: ignore[call-arg]
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One safety-limit violation of a run (``twin.safety.assess``'s entries).
+
+    Attributes
+    ----------
+    name : str
+        The limit (e.g. ``"motor_current"``).
+    first_time_s : float or None
+        Run time of its first sample (s), ``None`` when the report does not say.
+    worst, limit : float or None
+        The worst value and the limit, in ``unit``.
+    unit : str
+        Unit of ``worst`` and ``limit``.
+    """
+
+    name: str
+    first_time_s: float | None
+    worst: float | None
+    limit: float | None
+    unit: str
+
+    @property
+    def text(self) -> str:
+        """One line: name, first time, worst value against the limit."""
+        when = "" if self.first_time_s is None else f" from t = {self.first_time_s:.2f} s"
+        val = ""
+        if self.worst is not None:
+            val = f": worst {self.worst:.4g}"
+            if self.limit is not None:
+                val += f" vs limit {self.limit:.4g}"
+            val += f" {self.unit}".rstrip()
+        return f"{self.name}{when}{val}"
+
+
+def violations(report: Any) -> tuple[Violation, ...]:
+    """The violations of a safety report (``{"violations": [...]}``); ``()`` if absent or empty.
+
+    Tolerant: entries without a name are skipped, missing numbers become ``None``.
+    """
+    if not isinstance(report, Mapping):
+        return ()
+    items = report.get("violations")
+    if not isinstance(items, Iterable) or isinstance(items, (str, bytes, Mapping)):
+        return ()
+    out = []
+    for v in items:
+        if not isinstance(v, Mapping) or not isinstance(v.get("name"), str):
+            continue
+        out.append(
+            Violation(
+                name=v["name"],
+                first_time_s=_finite(v.get("first_time_s")),
+                worst=_finite(v.get("worst")),
+                limit=_finite(v.get("limit")),
+                unit=str(v.get("unit") or ""),
+            )
+        )
+    return tuple(sorted(out, key=lambda v: (v.first_time_s is None, v.first_time_s or 0.0)))
+
+
+def flatten_metrics(metrics: Any, prefix: str = "") -> dict[str, float]:
+    """Numeric leaves of a nested metrics dict, by dotted name (``"joint_rmse_deg.q1"``)."""
+    out: dict[str, float] = {}
+    if not isinstance(metrics, Mapping):
+        return out
+    for k, v in metrics.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(flatten_metrics(v, name + "."))
+        elif (f := _finite(v)) is not None:
+            out[name] = f
+    return out
+
+
+@dataclass
+class Case:
+    """One replayable run: its parameters, stored metrics and safety report, and its record.
+
+    Attributes
+    ----------
+    key : str
+        Unique id (the spec hash of a sweep row, else the display name).
+    label : str
+        Display name (its parameters, e.g. ``"pdc · coupled · payload.mass=5"``).
+    params : dict
+        The case's parameters (a results row's ``"case"``).
+    status : str
+        ``"ok"``, ``"failed"``, ``"invalid"``, ... (``"ok"`` for a bare record).
+    metrics : dict
+        Metrics as stored (``{}`` if none).
+    safety : dict or None
+        Safety report as stored.
+    window : ScoreWindow
+        The scoring window of :attr:`metrics`.
+    record_path : Path or None
+        Where the record is (``None``: in memory, or none was saved).
+    error : str or None
+        Why the run failed.
+    spec : dict or None
+        The run spec.
+    """
+
+    key: str
+    label: str
+    params: dict[str, Any] = field(default_factory=dict)
+    status: str = "ok"
+    metrics: dict[str, Any] = field(default_factory=dict)
+    safety: dict[str, Any] | None = None
+    window: ScoreWindow = field(default_factory=ScoreWindow)
+    record_path: Path | None = None
+    error: str | None = None
+    spec: dict[str, Any] | None = None
+    _record: RunRecord | None = field(default=None, repr=False)
+
+    @classmethod
+    def from_record(
+        cls, name: str, record: RunRecord, *, params: Mapping[str, Any] | None = None
+    ) -> Case:
+        """A case of a record in memory; window and safety from its metadata."""
+        meta = record.meta
+        spec = meta.get("spec") if isinstance(meta.get("spec"), Mapping) else None
+        duration = float(len(record) * record.Ts) if "Ts" in meta and len(record) else None
+        return cls(
+            key=name,
+            label=name,
+            params=dict(params or {}),
+            status="failed" if meta.get("failed") else "ok",
+            safety=meta.get("safety") if isinstance(meta.get("safety"), Mapping) else None,
+            window=score_window(meta, spec=spec, duration=duration),
+            error=str(meta["failed"]) if meta.get("failed") else None,
+            spec=dict(spec) if spec else None,
+            _record=record,
+        )
+
+    @property
+    def has_record(self) -> bool:
+        """Whether there is a record to replay."""
+        return self._record is not None or self.record_path is not None
+
+    @property
+    def violations(self) -> tuple[Violation, ...]:
+        """Its safety violations (``()`` when there is no report)."""
+        return violations(self.safety)
+
+    def record(self) -> RunRecord:
+        """The run record (loaded on first use).
+
+        Raises
+        ------
+        RecordError
+            If the case has no record (e.g. a failed row with ``"record": null``).
+        """
+        if self._record is None:
+            if self.record_path is None:
+                why = f" ({self.error})" if self.error else ""
+                raise RecordError(f"case {self.label!r} has no saved record{why}")
+            rec = RunRecord.load(self.record_path)
+            if self.window.source == "default" and isinstance(rec.meta.get("spec"), Mapping):
+                self.window = score_window(rec.meta, duration=len(rec) * rec.Ts)
+            if self.safety is None and isinstance(rec.meta.get("safety"), Mapping):
+                self.safety = dict(rec.meta["safety"])
+            self._record = rec
+        return self._record
+
+
+@dataclass
+class ResultSet:
+    """The cases the viewer offers, with the folder they came from.
+
+    Attributes
+    ----------
+    kind : str
+        ``"sweep"`` (a folder with ``results.jsonl``), ``"run"`` (a run folder), ``"record"``
+        (``.npz``) or ``"memory"``.
+    cases : list of Case
+        In file order.
+    source : Path or None
+        The opened path.
+    definition : dict or None
+        ``sweep.json`` of a sweep / compare folder.
+    """
+
+    kind: str
+    cases: list[Case]
+    source: Path | None = None
+    definition: dict[str, Any] | None = None
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        """Parameter names over every case, in first-seen order."""
+        names: dict[str, None] = {}
+        for c in self.cases:
+            names.update(dict.fromkeys(c.params))
+        return tuple(names)
+
+    @property
+    def varying_params(self) -> tuple[str, ...]:
+        """The parameters that differ between cases (all of them for a single case)."""
+        out = []
+        for n in self.param_names:
+            vals = {json.dumps(c.params.get(n), sort_keys=True, default=str) for c in self.cases}
+            if len(vals) > 1 or len(self.cases) == 1:
+                out.append(n)
+        return tuple(out)
+
+    @property
+    def metric_names(self) -> tuple[str, ...]:
+        """Dotted names of the numeric metrics stored with the cases."""
+        names: dict[str, None] = {}
+        for c in self.cases:
+            names.update(dict.fromkeys(flatten_metrics(c.metrics)))
+        return tuple(names)
+
+    def by_label(self, label: str) -> Case:
+        """The case labelled ``label``."""
+        for c in self.cases:
+            if c.label == label:
+                return c
+        raise KeyError(f"no case {label!r}; cases: {[c.label for c in self.cases]}")
+
+    def extend(self, other: ResultSet) -> None:
+        """Append ``other``'s cases, making labels unique."""
+        for c in other.cases:
+            self.add(c)
+
+    def add(self, case: Case) -> Case:
+        """Append one case (its label made unique with a ``'``)."""
+        labels = {c.label for c in self.cases}
+        keys = {c.key for c in self.cases}
+        while case.label in labels:
+            case.label += "'"
+        while case.key in keys:
+            case.key += "'"
+        self.cases.append(case)
+        return case
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise RecordError(f"{str(path)!r} is not valid JSON: {exc}") from None
+
+
+def _fmt_value(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:g}"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt_value(x) for x in v) + "]"
+    return str(v)
+
+
+def case_label(params: Mapping[str, Any], names: Iterable[str] | None = None) -> str:
+    """Display name of a case from its parameters: controller and plant first, then ``k=v``."""
+    keys = list(names) if names is not None else list(params)
+    head = [str(params[k]) for k in ("controller", "plant") if k in params and k in keys]
+    rest = [f"{k}={_fmt_value(params[k])}" for k in keys if k not in ("controller", "plant")]
+    return " · ".join(head + rest) or "run"
+
+
+def _open_sweep(folder: Path) -> ResultSet:
+    path = folder / "results.jsonl"
+    rows: dict[str, dict[str, Any]] = {}
+    lines = path.read_text(encoding="utf-8").splitlines()
+    for i, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as exc:
+            # a row cut short by an interrupted writer is the only tolerable bad line: the last
+            if i == len(lines):
+                break
+            raise RecordError(f"{str(path)!r} line {i} is not valid JSON: {exc}") from None
+        if not isinstance(row, dict):
+            raise RecordError(f"{str(path)!r} line {i} is not a JSON object")
+        key = str(row.get("hash") or f"row{i}")
+        rows.pop(key, None)
+        rows[key] = row  # a re-run row replaces the earlier one, in its new place
+    definition = None
+    if (folder / "sweep.json").is_file():
+        d = _read_json(folder / "sweep.json")
+        definition = d if isinstance(d, dict) else None
+    out = ResultSet("sweep", [], source=folder, definition=definition)
+    params_all = [r.get("case") if isinstance(r.get("case"), dict) else {} for r in rows.values()]
+    names: dict[str, None] = {}
+    for p in params_all:
+        names.update(dict.fromkeys(p))
+    varying = [
+        n
+        for n in names
+        if len({json.dumps(p.get(n), sort_keys=True, default=str) for p in params_all}) > 1
+    ] or list(names)
+    for (key, row), params in zip(rows.items(), params_all, strict=True):
+        spec = row.get("spec") if isinstance(row.get("spec"), dict) else None
+        metrics = row.get("metrics") if isinstance(row.get("metrics"), dict) else {}
+        rec = row.get("record")
+        out.add(
+            Case(
+                key=key,
+                label=case_label(params, [n for n in varying if n in params]),
+                params=dict(params),
+                status=str(row.get("status") or "?"),
+                metrics=metrics,
+                safety=row.get("safety") if isinstance(row.get("safety"), dict) else None,
+                window=score_window({}, spec=spec, metrics=metrics),
+                record_path=(folder / rec) if isinstance(rec, str) and rec else None,
+                error=str(row["error"]) if row.get("error") else None,
+                spec=spec,
+            )
+        )
+    return out
+
+
+def _open_run_folder(folder: Path) -> ResultSet:
+    spec = _read_json(folder / "config.json") if (folder / "config.json").is_file() else None
+    metrics = _read_json(folder / "metrics.json") if (folder / "metrics.json").is_file() else {}
+    status = _read_json(folder / "status.json") if (folder / "status.json").is_file() else {}
+    spec = spec if isinstance(spec, dict) else None
+    metrics = metrics if isinstance(metrics, dict) else {}
+    status = status if isinstance(status, dict) else {}
+    rec = RunRecord.load(folder / "record.npz")
+    case = Case.from_record(folder.name, rec)
+    # the run spec: config.json in the new layout; ``rehabtwin ellipse``'s job dict otherwise
+    is_spec = spec is not None and _SPEC_START in spec
+    win = score_window(rec.meta, spec=spec if is_spec else None, metrics=metrics)
+    if win.source == "default":
+        win = case.window
+    case.window = win
+    case.spec = spec if is_spec else case.spec
+    # the stored metrics of the scored window (``rehabtwin ellipse`` keeps "all" beside it)
+    lap2 = metrics.get("after_first_lap")
+    case.metrics = lap2 if isinstance(lap2, dict) else metrics
+    case.record_path = folder / "record.npz"
+    if case.safety is None and isinstance(metrics.get("safety"), dict):
+        case.safety = metrics["safety"]
+    if isinstance(status.get("status"), str):
+        case.status = status["status"]
+        case.error = str(status.get("reason") or "") or case.error
+    if is_spec and spec is not None:
+        case.params = {k: spec[k] for k in ("controller", "plant") if k in spec}
+    return ResultSet("run", [case], source=folder)
+
+
+def open_results(path: str | Path) -> ResultSet:
+    """Open a sweep / compare folder, a run folder or a record ``.npz`` (module docstring).
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``path`` is none of them, naming what was looked for.
+    RecordError
+        If a file is malformed.
+    """
+    p = Path(path)
+    if p.is_dir():
+        if (p / "results.jsonl").is_file():
+            return _open_sweep(p)
+        if (p / "record.npz").is_file():
+            return _open_run_folder(p)
+        raise FileNotFoundError(
+            f"folder {str(p)!r} holds neither results.jsonl (a sweep or compare folder) nor "
+            "record.npz (a run folder)"
+        )
+    if p.is_file():
+        if p.name == "results.jsonl":
+            return _open_sweep(p.parent)
+        if p.name == "record.npz":
+            return _open_run_folder(p.parent)
+        rec = RunRecord.load(p)
+        case = Case.from_record(p.stem, rec)
+        case.record_path = p
+        return ResultSet("record", [case], source=p)
+    raise FileNotFoundError(
+        f"no run at {str(p)!r}: give a sweep or compare folder (results.jsonl), a run folder "
+        "(record.npz) or a record .npz"
+    )
+
+
+def metric_value(case: Case, name: str) -> float:
+    """A stored metric of ``case`` by dotted name, ``nan`` when absent."""
+    return flatten_metrics(case.metrics).get(name, float(np.nan))
