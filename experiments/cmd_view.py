@@ -178,18 +178,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _main(args: argparse.Namespace) -> int:
     from twin.constants import ARTICLE_TS_ASSUMED_S
+    from twin.errors import ConfigError
     from twin.visual.live import parse_speed
     from twin.visual.results import ResultSet, open_results
     from twin.visual.viewer import DECOUPLED_LABELS, SPEEDS, TwinViewer
 
     if args.speed not in SPEEDS:
-        raise ValueError(f"unknown speed {args.speed!r}; valid: {SPEEDS}")
+        raise ConfigError(f"unknown speed {args.speed!r}; valid: {SPEEDS}")
     parse_speed(args.live_speed)  # names the valid ones
     results = open_runs(list(args.runs)) if args.runs else ResultSet("memory", [])
     ghost: str | None = None
     if args.ghost is not None:
         labels = [c.label for c in results.cases]
-        if args.ghost in labels:
+        if args.ghost in labels or args.ghost == "none":
             ghost = args.ghost
         else:
             extra = open_results(Path(args.ghost))
@@ -197,11 +198,11 @@ def _main(args: argparse.Namespace) -> int:
             ghost = added[0].label
     if args.decoupled:
         if not results.cases:
-            raise ValueError("--decoupled needs a RUN to re-run decoupled")
+            raise ConfigError("--decoupled needs a RUN to re-run decoupled")
         ghost = DECOUPLED_LABELS[args.decoupled]
     factories = controller_factories()
     if args.controller is not None and args.controller not in factories:
-        raise KeyError(f"unknown controller {args.controller!r}; valid: {sorted(factories)}")
+        raise ConfigError(f"unknown controller {args.controller!r}; valid: {sorted(factories)}")
     port = 0 if args.screenshot else args.port
     scene = "coupled"
     for c in results.cases[:1]:
@@ -223,7 +224,7 @@ def _main(args: argparse.Namespace) -> int:
         if names:
             first = args.case if args.case is not None else names[0]
             if first not in names:
-                raise KeyError(f"unknown case {first!r}; cases: {list(names)}")
+                raise ConfigError(f"unknown case {first!r}; cases: {list(names)}")
             viewer.select_run(first, ghost=ghost)
             viewer.fit_camera()
         initial = args.controller or ("pdc" if "pdc" in factories else None)

@@ -28,11 +28,13 @@ def parse_speed(value: str) -> float:
 
     Raises
     ------
-    ValueError
+    ConfigError
         If the label is not one of :data:`LIVE_SPEEDS`.
     """
+    from twin.errors import ConfigError
+
     if value not in LIVE_SPEEDS:
-        raise ValueError(f"unknown live speed {value!r}; valid: {LIVE_SPEEDS}")
+        raise ConfigError(f"unknown live speed {value!r}; valid: {LIVE_SPEEDS}")
     return math.inf if value == "max" else float(value.lstrip("x"))
 
 
@@ -51,6 +53,8 @@ class LiveRun:
     max_lag_s : float
         If the simulation falls behind its target by more than this much wall time (s), the
         target is re-based instead of caught up in a burst.
+    history_s : float
+        Run seconds of ticks kept in :attr:`log` (for live plots).
 
     Attributes
     ----------
@@ -58,6 +62,9 @@ class LiveRun:
         Why the run stopped (a :class:`twin.plant.SimulationError` message), if it did.
     ticks : int
         Control ticks stepped by this object.
+    log : deque of (float, ndarray, ndarray, ndarray)
+        The last ``history_s`` of ticks: time (s), reference and measured joint angles (rad)
+        and PWM (counts), from the values :meth:`~twin.loop.ClosedLoop.step` returns.
     """
 
     def __init__(
@@ -67,6 +74,7 @@ class LiveRun:
         speed: float = 1.0,
         chunk_s: float = 0.01,
         max_lag_s: float = 0.25,
+        history_s: float = 10.0,
     ) -> None:
         if not (speed > 0):
             raise ValueError(f"speed must be a positive factor (inf: as fast as possible), {speed}")
@@ -84,6 +92,9 @@ class LiveRun:
         self._wall0 = 0.0
         self._sim0 = 0.0
         self._rate: deque[tuple[float, float]] = deque(maxlen=64)
+        self.log: deque[tuple[float, Any, Any, Any]] = deque(
+            maxlen=max(2, round(history_s / float(loop.Ts)))
+        )
         self.loop.reset()
 
     # -------------------------------------------------------------- state
@@ -181,13 +192,17 @@ class LiveRun:
 
         if self.error is not None or self.loop.done:
             return False
+        k = self.loop.k
         try:
-            self.loop.step()
+            values = self.loop.step()
         except SimulationError as exc:
             self.error = str(exc)
             self._running = False
             return False
         self.ticks += 1
+        self.log.append(
+            (k * float(self.loop.Ts), self.loop.q_ref[k], values["q_meas"], values.get("pwm"))
+        )
         return True
 
     def _work(self) -> None:

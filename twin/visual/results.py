@@ -68,7 +68,7 @@ class ScoreWindow:
 
     @property
     def label(self) -> str:
-        """The window in words and numbers, e.g. ``"second lap, t ≥ 6.28 s"``."""
+        """The window in words and numbers, e.g. ``"second lap, 6.28 s ≤ t < 12.57 s"``."""
         if self.stop is None:
             span = f"t ≥ {self.start:.2f} s"
         else:
@@ -83,8 +83,8 @@ def _finite(value: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def _lap_period(spec: Mapping[str, Any] | None, meta: Mapping[str, Any]) -> float | None:
-    """Period (s) of an ellipse reference named in a spec or a record's metadata, if any."""
+def _period(spec: Mapping[str, Any] | None, meta: Mapping[str, Any]) -> tuple[float, str] | None:
+    """Period (s) of the reference a spec or record names, and what one period is called."""
     candidates: list[Any] = []
     if spec:
         candidates.append(spec.get("reference"))
@@ -92,19 +92,39 @@ def _lap_period(spec: Mapping[str, Any] | None, meta: Mapping[str, Any]) -> floa
     if isinstance(job, Mapping):
         candidates.append(job.get("reference"))
     for ref in candidates:
-        if isinstance(ref, Mapping):
-            omega = _finite(ref.get("omega"))
-            if omega:
-                return 2 * math.pi / abs(omega)
+        if not isinstance(ref, Mapping):
+            continue
+        omega = _finite(ref.get("omega"))
+        if omega and ref.get("kind", "ellipse") == "ellipse":
+            return 2 * math.pi / abs(omega), "lap"
+        freq = _finite(ref.get("frequency"))
+        if freq:
+            return 1.0 / abs(freq), "period"
     return None
 
 
-def _window_name(start: float, stop: float | None, lap: float | None, duration: float) -> str:
-    if start <= 0 and stop is None:
+def _close(a: float, b: float) -> bool:
+    return abs(a - b) <= 1e-6 * max(1.0, abs(a), abs(b))
+
+
+def _window_name(
+    start: float, stop: float | None, period: tuple[float, str] | None, duration: float
+) -> str:
+    to_end = stop is None or (duration > 0 and stop >= duration - 1e-9)
+    if start <= 0 and to_end:
         return "whole run"
-    if lap is not None and stop is None and abs(start - lap) < 1e-6 * max(1.0, lap):
-        return "second lap"
-    if stop is None and duration > 0 and abs(start - duration / 2) < 1e-6 * max(1.0, duration):
+    if period is not None:
+        p, word = period
+        k = start / p
+        if _close(k, round(k)) and round(k) >= 1:
+            n = round(k) + 1
+            nth = {2: "second", 3: "third", 4: "fourth"}.get(n, f"{n}th")
+            if to_end and duration > 0 and _close(duration, start + p):
+                return f"{nth} {word}"
+            if stop is not None and _close(stop, start + p):
+                return f"{nth} {word}"
+            return f"from the {nth} {word} on"
+    if to_end and duration > 0 and _close(start, duration / 2):
         return "second half"
     return "scored window"
 
@@ -114,14 +134,16 @@ def score_window(
     *,
     spec: Mapping[str, Any] | None = None,
     metrics: Mapping[str, Any] | None = None,
+    window_s: Any = None,
     duration: float | None = None,
 ) -> ScoreWindow:
     """The scoring window of a run, read where the run states it.
 
-    In order: the run spec's ``score_start`` / ``score_stop`` (``spec``, else ``meta["spec"]``);
-    the ``start_s`` / ``stop_s`` of the metrics the command line wrote (``metrics``: a
-    :func:`twin.metrics.summary` dict, or ``metrics.json`` of ``rehabtwin ellipse`` with its
-    ``"after_first_lap"`` entry); else the whole run.
+    In order: an explicit ``[start, stop]`` (``window_s``: a results row's or ``metrics.json``'s;
+    else the record's ``meta["score_window_s"]``); the run spec's ``score_start`` /
+    ``score_stop`` (``spec``, else ``meta["spec"]``); the ``start_s`` / ``stop_s`` of stored
+    :func:`twin.metrics.summary` metrics (also the ``"after_first_lap"`` entry of older
+    ``rehabtwin ellipse`` folders); else the whole run.
 
     Parameters
     ----------
@@ -131,23 +153,33 @@ def score_window(
         The run spec (a results row's ``"spec"`` or a run folder's ``config.json``).
     metrics : mapping, optional
         The metrics stored with the run.
+    window_s : sequence of two floats, optional
+        The window as stored beside the metrics (s).
     duration : float, optional
-        Run length (s), to name a "second half" window.
+        Run length (s), to name the window (``"second lap"``, ``"second half"``).
     """
     spec = spec if isinstance(spec, Mapping) else meta.get("spec")
     spec = spec if isinstance(spec, Mapping) else None
-    lap = _lap_period(spec, meta)
-    dur = float(duration) if duration is not None else float(_finite(meta.get("duration")) or 0)
+    period = _period(spec, meta)
+    dur = duration
+    if dur is None and spec is not None:
+        dur = _finite(spec.get("duration"))
+    if dur is None:
+        dur = _finite(meta.get("duration"))
+    dur = float(dur or 0.0)
+
+    def make(start: float, stop: float | None, source: str) -> ScoreWindow:
+        return ScoreWindow(start, stop, _window_name(start, stop, period, dur), source)
+
+    for w, source in ((window_s, "stored window"), (meta.get("score_window_s"), "record")):
+        if isinstance(w, (list, tuple)) and len(w) == 2 and _finite(w[0]) is not None:
+            return make(float(w[0]), _finite(w[1]), source)
     if spec is not None and _finite(spec.get(_SPEC_START)) is not None:
-        start = float(spec[_SPEC_START])
-        stop = _finite(spec.get(_SPEC_STOP))
-        return ScoreWindow(start, stop, _window_name(start, stop, lap, dur), "spec")
+        return make(float(spec[_SPEC_START]), _finite(spec.get(_SPEC_STOP)), "spec")
     if isinstance(metrics, Mapping):
-        for m in (metrics, metrics.get("after_first_lap"), metrics.get("window")):
+        for m in (metrics, metrics.get("after_first_lap")):
             if isinstance(m, Mapping) and _finite(m.get("start_s")) is not None:
-                start = float(m["start_s"])
-                stop = _finite(m.get("stop_s"))
-                return ScoreWindow(start, stop, _window_name(start, stop, lap, dur), "metrics")
+                return make(float(m["start_s"]), _finite(m.get("stop_s")), "metrics")
     return ScoreWindow()
 
 
@@ -283,6 +315,8 @@ class Case:
         meta = record.meta
         spec = meta.get("spec") if isinstance(meta.get("spec"), Mapping) else None
         duration = float(len(record) * record.Ts) if "Ts" in meta and len(record) else None
+        if isinstance(spec, Mapping) and _finite(spec.get("duration")) is not None:
+            duration = float(spec["duration"])
         return cls(
             key=name,
             label=name,
@@ -466,7 +500,7 @@ def _open_sweep(folder: Path) -> ResultSet:
                 status=str(row.get("status") or "?"),
                 metrics=metrics,
                 safety=row.get("safety") if isinstance(row.get("safety"), dict) else None,
-                window=score_window({}, spec=spec, metrics=metrics),
+                window=score_window({}, spec=spec, metrics=metrics, window_s=row.get("window_s")),
                 record_path=(folder / rec) if isinstance(rec, str) and rec else None,
                 error=str(row["error"]) if row.get("error") else None,
                 spec=spec,
@@ -484,24 +518,30 @@ def _open_run_folder(folder: Path) -> ResultSet:
     status = status if isinstance(status, dict) else {}
     rec = RunRecord.load(folder / "record.npz")
     case = Case.from_record(folder.name, rec)
-    # the run spec: config.json in the new layout; ``rehabtwin ellipse``'s job dict otherwise
-    is_spec = spec is not None and _SPEC_START in spec
-    win = score_window(rec.meta, spec=spec if is_spec else None, metrics=metrics)
-    if win.source == "default":
-        win = case.window
-    case.window = win
-    case.spec = spec if is_spec else case.spec
-    # the stored metrics of the scored window (``rehabtwin ellipse`` keeps "all" beside it)
-    lap2 = metrics.get("after_first_lap")
-    case.metrics = lap2 if isinstance(lap2, dict) else metrics
+    # config.json is the run spec (it has a "plant"); older ``rehabtwin ellipse`` folders hold
+    # a job dict there and {"all", "after_first_lap"} in metrics.json
+    is_spec = spec is not None and "plant" in spec and "controller" in spec
+    stored = metrics.get("metrics") if "metrics" in metrics else metrics.get("after_first_lap")
+    win = score_window(
+        rec.meta,
+        spec=spec if is_spec else None,
+        metrics=metrics if "after_first_lap" in metrics else stored,
+        window_s=metrics.get("window_s"),
+    )
+    if win.source != "default":
+        case.window = win
+    if is_spec:
+        case.spec = spec
+    case.metrics = stored if isinstance(stored, dict) else {}
     case.record_path = folder / "record.npz"
-    if case.safety is None and isinstance(metrics.get("safety"), dict):
+    if isinstance(metrics.get("safety"), dict):
         case.safety = metrics["safety"]
     if isinstance(status.get("status"), str):
         case.status = status["status"]
         case.error = str(status.get("reason") or "") or case.error
-    if is_spec and spec is not None:
-        case.params = {k: spec[k] for k in ("controller", "plant") if k in spec}
+    source = spec if is_spec else rec.meta.get("job")
+    if isinstance(source, dict):
+        case.params = {k: source[k] for k in ("controller", "plant") if k in source}
     return ResultSet("run", [case], source=folder)
 
 

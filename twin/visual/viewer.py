@@ -43,6 +43,7 @@ import viser
 from numpy.typing import NDArray
 
 from twin.constants import ARTICLE_TS_ASSUMED_S
+from twin.errors import ConfigError
 from twin.plant import MujocoPlant
 from twin.protocols import Controller, Plant
 from twin.record import RecordError, RunRecord
@@ -174,9 +175,9 @@ class TwinViewer:
         verbose: bool = False,
     ) -> None:
         if not (math.isfinite(fps) and 1 <= fps <= 240):
-            raise ValueError(f"fps must be in [1, 240] frames/s, got {fps!r}")
+            raise ConfigError(f"fps must be in [1, 240] frames/s, got {fps!r}")
         if not 0 <= int(port) <= 65535:
-            raise ValueError(f"port must be in [0, 65535] (0: a free port), got {port!r}")
+            raise ConfigError(f"port must be in [0, 65535] (0: a free port), got {port!r}")
         self.scene_name = scene
         self.fps = float(fps)
         self.Ts = float(Ts)
@@ -191,7 +192,9 @@ class TwinViewer:
         self._decoupled_plants = tuple(decoupled_plants) if decoupled is not None else ()
         for p in self._decoupled_plants:
             if p not in DECOUPLED_LABELS:
-                raise ValueError(f"unknown decoupled plant {p!r}; valid: {tuple(DECOUPLED_LABELS)}")
+                raise ConfigError(
+                    f"unknown decoupled plant {p!r}; valid: {tuple(DECOUPLED_LABELS)}"
+                )
         # the most recent client events (bounded, so a long session does not grow without end)
         self.events: deque[GuiEventRecord] = deque(maxlen=EVENT_HISTORY)
         self.frames_pushed = 0
@@ -1064,18 +1067,18 @@ class TwinViewer:
             self._set_status(
                 f"**Live** ({state}) `{controller}` — t = {t:.2f} s, {speed}{measured}"
             )
-        if plots_due and live.loop.k >= 2:
-            rec = live.record()
-            sel = rec.t >= rec.t[-1] - 10.0
-            if "q_ref" in rec and "q_meas" in rec:
-                err = rad_to_deg(rec["q_ref"][sel] - rec["q_meas"][sel])
-                pwm = rec["pwm"][sel] if "pwm" in rec else np.zeros_like(err)
-                self._set_plots(rec.t[sel], err, pwm)
-                rms = np.sqrt(np.mean(err**2, axis=0))
-                if live.error is None:
-                    self._gui_live.content = "RMS error, last 10 s: " + ", ".join(
-                        f"{n} {v:.3f} deg" for n, v in zip(self.joint_names, rms, strict=True)
-                    )
+        if plots_due and len(live.log) >= 2:
+            with live.lock:
+                log = list(live.log)
+            t_log = np.array([e[0] for e in log])
+            err = rad_to_deg(np.array([e[1] - e[2] for e in log]))
+            pwm = np.array([e[3] if e[3] is not None else np.zeros(err.shape[1]) for e in log])
+            self._set_plots(t_log, err, pwm)
+            rms = np.sqrt(np.mean(err**2, axis=0))
+            if live.error is None:
+                self._gui_live.content = "RMS error, last 10 s: " + ", ".join(
+                    f"{n} {v:.3f} deg" for n, v in zip(self.joint_names, rms, strict=True)
+                )
 
     def _frame_manual(self, lines_due: bool) -> None:
         q = deg_to_rad([float(h.value) for h in self._gui_joints])
