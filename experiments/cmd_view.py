@@ -168,6 +168,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "as possible); x1",
     )
     p.add_argument("--live", action="store_true", help="start the live simulation at once")
+    p.add_argument(
+        "--studio-lighting",
+        action="store_true",
+        help="environment-map lighting and shadows (nicer; a software-WebGL browser paints ~5x "
+        "less often)",
+    )
     p.add_argument("--play", action="store_true", help="start replaying at once")
     p.add_argument("--duration", type=float, default=None, help="exit after this many seconds")
     p.add_argument("--screenshot", type=Path, default=None, help="headless capture to this PNG")
@@ -218,6 +224,8 @@ def _main(args: argparse.Namespace) -> int:
         port=port,
         fps=args.fps,
         Ts=args.Ts if args.Ts is not None else ARTICLE_TS_ASSUMED_S,
+        studio_lighting=args.studio_lighting,
+        cast_shadow=args.studio_lighting,
     )
     try:
         names = viewer.run_names

@@ -156,6 +156,12 @@ class TwinViewer:
     Ts : float
         Control period of live simulation (s); default the article's assumed period
         (:data:`twin.constants.ARTICLE_TS_ASSUMED_S`), which its controllers were designed for.
+    cast_shadow : bool
+        Draw the robot with shadows (off: a shadow pass costs a software-WebGL browser frames).
+    studio_lighting : bool
+        Viser's image-based lighting (an HDR environment map) and shadow-casting default
+        lights; off (the default), plain default lights without shadows, which a software-WebGL
+        browser paints about five times as often (``benchmarks/bench_viewer.py``).
     verbose : bool
         Let Viser print its banner and connection log.
     """
@@ -172,6 +178,8 @@ class TwinViewer:
         port: int = 0,
         fps: float = 30.0,
         Ts: float = ARTICLE_TS_ASSUMED_S,
+        cast_shadow: bool = False,
+        studio_lighting: bool = False,
         verbose: bool = False,
     ) -> None:
         if not (math.isfinite(fps) and 1 <= fps <= 240):
@@ -217,9 +225,22 @@ class TwinViewer:
 
         self.server = viser.ViserServer(host=host, port=int(port), verbose=verbose)
         self.server.scene.set_up_direction("+z")
+        if not studio_lighting:
+            self.server.scene.configure_environment_map(None)
+            self.server.scene.configure_default_lights(True, cast_shadow=False)
+            # sky above, floor below (z up): lifts the sides the default lights leave black
+            self.server.scene.add_light_hemisphere(
+                "/lights/hemisphere",
+                sky_color=(235, 240, 255),
+                ground_color=(120, 115, 110),
+                intensity=1.2,
+                wxyz=(0.7071068, 0.7071068, 0.0, 0.0),
+            )
         self.client_camera_fits: dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
         self.server.on_client_connect(self._on_connect)
-        self.robot = ViserRobot(self.server, self._poser.model, root="/robot")
+        self.robot = ViserRobot(
+            self.server, self._poser.model, root="/robot", cast_shadow=cast_shadow
+        )
         self.robot.setup()
         self.ghost = ViserRobot(
             self.server,
