@@ -23,6 +23,7 @@ from experiments.cmd_view import CHROMIUM, headless_chromium
 from twin.control_utils import JointPID
 from twin.loop import ClosedLoop, run_closed_loop
 from twin.plant import MujocoPlant
+from twin.record import RunRecord
 from twin.references import EllipseReference
 from twin.visual.live import LiveRun, parse_speed
 from twin.visual.results import open_results, score_window, violations
@@ -66,7 +67,7 @@ def _row(folder: Path, controller: str, payload: float) -> dict:
 
 
 def _label(controller: str, payload: float) -> str:
-    return f"{controller} · payload.mass={payload:g}"
+    return f"{controller} · coupled · payload.mass={payload:g}"
 
 
 # ------------------------------------------------------------------------------ opening folders
@@ -100,6 +101,40 @@ def test_run_folders_and_records_keep_working(tmp_path, sweep):
     assert c.metrics == stored["metrics"]
     with pytest.raises(FileNotFoundError, match=r"results\.jsonl"):
         open_results(tmp_path / "records")  # names what it looked for (the folder is missing)
+
+
+def test_a_compare_folder_joins_its_decoupled_runs(tmp_path):
+    """``rehabtwin compare``'s per-joint bench / TS runs pose the robot as the decoupled ghost."""
+    from experiments.cli import main
+
+    assert main(["compare", "--controller", "pdc", "--out", str(tmp_path)]) == 0
+    rows = _rows(tmp_path)
+    viewer = TwinViewer(open_results(tmp_path), port=0)  # no factory: nothing is recomputed
+    try:
+        labels = viewer.run_names
+        assert labels == (
+            "pdc · coupled",
+            "pdc · ts · decoupled q1+q12",
+            "pdc · bench · decoupled q1+q12",
+        )  # the single-joint cases are in the table, not in the replay menu
+        viewer.select_run("pdc · coupled", ghost="decoupled: bench twin")
+        joined = viewer.results.by_label("pdc · bench · decoupled q1+q12")
+        assert viewer._ghost_key == joined.key
+        rec = joined.record()
+        for j, joint in enumerate(("q1", "q12")):
+            row = next(
+                r for r in rows if r["case"]["plant"] == "bench" and r["case"]["joint"] == joint
+            )
+            part = RunRecord.load(tmp_path / row["record"])
+            np.testing.assert_array_equal(rec["q"][:, j], part["q"][:, 0])
+            np.testing.assert_array_equal(rec["q_ref"][:, j], part["q_ref"][:, 0])
+            viewer.select_run(joined.label)
+            assert viewer.metrics_shown["joint_rmse_deg"][joint] == pytest.approx(
+                row["metrics"]["joint_rmse_deg"][joint], rel=1e-12
+            )
+        assert "= the stored metrics" in viewer._gui_metrics.content
+    finally:
+        viewer.close()
 
 
 def test_score_window_sources_and_names():

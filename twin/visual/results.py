@@ -41,6 +41,11 @@ __all__ = [
     "window_metrics",
 ]
 
+#: Plants that run one joint of the robot alone (a compare folder's decoupled runs).
+SINGLE_JOINT_PLANTS: tuple[str, ...] = ("ts", "bench")
+#: The coupled robot's joints, in order.
+ROBOT_JOINTS: tuple[str, ...] = ("q1", "q12")
+
 #: The spec keys of the scoring window (``CONTRACTS.md``, ``RunSpec``), s.
 _SPEC_START, _SPEC_STOP = "score_start", "score_stop"
 
@@ -293,6 +298,9 @@ class Case:
         Why the run failed.
     spec : dict or None
         The run spec.
+    parts : tuple of Case
+        For a joined decoupled case (:func:`join_decoupled`): its single-joint cases, one per
+        joint in the coupled robot's joint order.
     """
 
     key: str
@@ -305,6 +313,7 @@ class Case:
     record_path: Path | None = None
     error: str | None = None
     spec: dict[str, Any] | None = None
+    parts: tuple[Case, ...] = ()
     _record: RunRecord | None = field(default=None, repr=False)
 
     @classmethod
@@ -332,7 +341,16 @@ class Case:
     @property
     def has_record(self) -> bool:
         """Whether there is a record to replay."""
+        if self.parts:
+            return all(p.has_record for p in self.parts)
         return self._record is not None or self.record_path is not None
+
+    @property
+    def posable(self) -> bool:
+        """Whether its record can pose the two-joint robot (not a single-joint plant's run)."""
+        return self.has_record and (
+            bool(self.parts) or self.params.get("plant") not in SINGLE_JOINT_PLANTS
+        )
 
     @property
     def violations(self) -> tuple[Violation, ...]:
@@ -347,6 +365,8 @@ class Case:
         RecordError
             If the case has no record (e.g. a failed row with ``"record": null``).
         """
+        if self._record is None and self.parts:
+            self._record = _join_records([p.record() for p in self.parts], self.window)
         if self._record is None:
             if self.record_path is None:
                 why = f" ({self.error})" if self.error else ""
@@ -448,11 +468,97 @@ def _fmt_value(v: Any) -> str:
 
 
 def case_label(params: Mapping[str, Any], names: Iterable[str] | None = None) -> str:
-    """Display name of a case from its parameters: controller and plant first, then ``k=v``."""
-    keys = list(names) if names is not None else list(params)
-    head = [str(params[k]) for k in ("controller", "plant") if k in params and k in keys]
+    """Display name of a case: its controller and plant, then ``k=v`` of the parameters
+    ``names`` (default all; those that are ``None``, e.g. the coupled twin's ``joint``, are
+    left out)."""
+    keys = [k for k in (names if names is not None else params) if params.get(k) is not None]
+    head = [str(params[k]) for k in ("controller", "plant") if params.get(k) is not None]
     rest = [f"{k}={_fmt_value(params[k])}" for k in keys if k not in ("controller", "plant")]
     return " · ".join(head + rest) or "run"
+
+
+def _join_records(records: list[RunRecord], window: ScoreWindow) -> RunRecord:
+    """Single-joint runs of the robot's joints (same times) as one record posable on it."""
+    t = records[0].t
+    for r in records[1:]:
+        if len(r.t) != len(t) or not np.allclose(r.t, t):
+            raise RecordError("the decoupled joint runs have different tick times")
+    chans = {
+        ch: np.stack([np.asarray(r[ch]).reshape(len(t), -1)[:, 0] for r in records], axis=1)
+        for ch in ("q_ref", "q_meas", "q", "pwm", "current", "temperature")
+        if all(ch in r for r in records)
+    }
+    meta = dict(records[0].meta)
+    meta.update(
+        joint_names=list(ROBOT_JOINTS),
+        scene="coupled",
+        decoupled_plant=(meta.get("spec") or {}).get("plant"),
+        joined_from=[r.meta.get("spec_hash") for r in records],
+        score_window_s=[window.start, window.stop],
+    )
+    meta.pop("spec", None)  # no one spec describes the joined runs
+    return RunRecord(t=t.copy(), channels=chans, meta=meta)
+
+
+def _merge_joint_metrics(parts: tuple[Case, ...]) -> dict[str, Any]:
+    """Per-joint metrics of single-joint cases, merged by joint name (``joint_rmse_deg``...)."""
+    out: dict[str, dict[str, float]] = {}
+    for p in parts:
+        for k, v in p.metrics.items():
+            if k.startswith("joint_") and isinstance(v, Mapping):
+                out.setdefault(k, {}).update(v)
+    return dict(out)
+
+
+def join_decoupled(results: ResultSet) -> list[Case]:
+    """Add one posable case per decoupled run pair of a compare folder; returns those added.
+
+    A compare folder runs the coupled robot's joints one at a time on a single-joint plant
+    (:data:`SINGLE_JOINT_PLANTS`): the cases that differ only in ``joint`` (``q1`` and ``q12``)
+    are the decoupled run of the coupled case with the same other parameters.  Joined, their
+    records pose the robot (a ghost over the coupled run), labelled e.g.
+    ``"pdc · bench · decoupled q1+q12"``.
+    """
+    groups: dict[str, dict[str, Case]] = {}
+    for c in results.cases:
+        if c.params.get("plant") in SINGLE_JOINT_PLANTS and c.params.get("joint") in ROBOT_JOINTS:
+            rest = {k: v for k, v in c.params.items() if k != "joint"}
+            groups.setdefault(json.dumps(rest, sort_keys=True, default=str), {})[
+                c.params["joint"]
+            ] = c
+    added = []
+    for by_joint in groups.values():
+        if set(by_joint) != set(ROBOT_JOINTS):
+            continue
+        parts = tuple(by_joint[j] for j in ROBOT_JOINTS)
+        first = parts[0]
+        params = {k: v for k, v in first.params.items() if k != "joint"}
+        params["joint"] = "+".join(ROBOT_JOINTS)
+        label = " · ".join(
+            [str(params.get("controller", "?")), str(params.get("plant")), "decoupled q1+q12"]
+            + [
+                f"{k}={_fmt_value(v)}"
+                for k, v in params.items()
+                if k not in ("controller", "plant", "joint") and k in results.varying_params
+            ]
+        )
+        statuses = {p.status for p in parts}
+        vs = [v for p in parts for v in (p.safety or {}).get("violations", []) or []]
+        reports = [p.safety for p in parts]
+        case = Case(
+            key="+".join(p.key for p in parts),
+            label=label,
+            params=params,
+            status=statuses.pop() if len(statuses) == 1 else "/".join(sorted(statuses)),
+            metrics=_merge_joint_metrics(parts),
+            safety=None
+            if any(r is None for r in reports)
+            else {"valid": all(r.get("valid", True) for r in reports), "violations": vs},
+            window=first.window,
+            parts=parts,
+        )
+        added.append(results.add(case))
+    return added
 
 
 def _open_sweep(folder: Path) -> ResultSet:
@@ -506,6 +612,7 @@ def _open_sweep(folder: Path) -> ResultSet:
                 spec=spec,
             )
         )
+    join_decoupled(out)
     return out
 
 

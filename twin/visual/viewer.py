@@ -198,6 +198,13 @@ class TwinViewer:
             )
         self._decoupled = decoupled
         self._decoupled_plants = tuple(decoupled_plants) if decoupled is not None else ()
+        # without a factory, the decoupled runs a compare folder holds are still offered
+        if decoupled is None and isinstance(runs, ResultSet):
+            self._decoupled_plants = tuple(
+                p
+                for p in DECOUPLED_LABELS
+                if any(c.parts and c.params.get("plant") == p for c in runs.cases)
+            )
         for p in self._decoupled_plants:
             if p not in DECOUPLED_LABELS:
                 raise ConfigError(
@@ -288,7 +295,7 @@ class TwinViewer:
         self._ghost_key: str | None = None  # key of the ghost's track (a case or a decoupled run)
         self.metrics_shown: dict[str, Any] = {}  # the metrics panel's numbers (summary dict)
         self._build_gui()
-        first = next((c for c in self.results.cases if c.has_record), None)
+        first = next((c for c in self.results.cases if c.posable), None)
         self._select_case(first.label if first else None)
         self.fit_camera()
         self._push_frame(time.perf_counter())
@@ -375,8 +382,8 @@ class TwinViewer:
     # ------------------------------------------------------------------ cases
     @property
     def run_names(self) -> tuple[str, ...]:
-        """Labels of the replayable cases."""
-        return tuple(c.label for c in self.results.cases if c.has_record)
+        """Labels of the replayable cases (those whose record poses the robot)."""
+        return tuple(c.label for c in self.results.cases if c.posable)
 
     def add_run(self, name: str, record: RunRecord) -> Case:
         """Add a record to replay (its joints must be the scene's); returns its case."""
@@ -510,7 +517,7 @@ class TwinViewer:
 
         with gui.add_folder("Cases"):
             metrics = self.results.metric_names or ("(none)",)
-            default = next((m for m in metrics if m.startswith("handle_error_mm.rms")), metrics[0])
+            default = _default_metric(self.results, metrics)
             self._gui_metric = gui.add_dropdown("Metric", metrics, initial_value=default)
             self._gui_table = gui.add_markdown("")
 
@@ -747,8 +754,18 @@ class TwinViewer:
                 plant = next(p for p, v in DECOUPLED_LABELS.items() if v == choice)
                 case = next(c for c in self.results.cases if c.key == self._current)
                 key = f"{case.key}\x00decoupled:{plant}"
-                if key not in self._ghost_tracks:
-                    assert self._decoupled is not None
+                stored = self._stored_decoupled(case, plant)
+                if stored is not None:  # the folder has it (a compare folder's joint runs)
+                    key = stored.key
+                    if key not in self._ghost_tracks:
+                        self._track(stored, ghost=True)
+                elif key not in self._ghost_tracks:
+                    if self._decoupled is None:
+                        self._gui_metrics.content += (
+                            f"\n\n**No decoupled ghost:** the folder holds no {plant} runs of "
+                            "this case's parameters"
+                        )
+                        return
                     self._set_status(f"*computing the decoupled run ({plant}) ...*")
                     try:
                         rec = self._decoupled(case.record(), plant)
@@ -767,6 +784,15 @@ class TwinViewer:
                 self._ghost_key = case.key
             self._update_table()
             self._force_lines()
+
+    def _stored_decoupled(self, case: Case, plant: str) -> Case | None:
+        """The folder's joined decoupled case of ``case`` on ``plant``, if it holds one."""
+        same = {k: v for k, v in case.params.items() if k not in ("plant", "joint")}
+        for c in self.results.cases:
+            if c.parts and c.params.get("plant") == plant:
+                if {k: v for k, v in c.params.items() if k not in ("plant", "joint")} == same:
+                    return c
+        return None
 
     # ------------------------------------------------------------------ panels
     def _show_metrics(self, case: Case, record: RunRecord) -> None:
@@ -1134,9 +1160,20 @@ class TwinViewer:
 
 
 def _cell(v: Any) -> str:
+    if v is None:
+        return "–"
     if isinstance(v, float):
         return f"{v:g}"
     return str(v).replace("|", "/")
+
+
+def _default_metric(results: ResultSet, metrics: tuple[str, ...]) -> str:
+    """The handle RMS error where every scored case has it, else the q1 joint RMSE."""
+    scored = [flatten_metrics(c.metrics) for c in results.cases if c.metrics]
+    for name in ("handle_error_mm.rms_mm", "joint_rmse_deg.q1"):
+        if name in metrics and all(name in m for m in scored):
+            return name
+    return metrics[0]
 
 
 def _metrics_table(m: Mapping[str, Any]) -> str:
