@@ -27,7 +27,7 @@ from twin.record import RunRecord
 from twin.references import EllipseReference
 from twin.visual.live import LiveRun, parse_speed
 from twin.visual.results import open_results, score_window, violations
-from twin.visual.scene import ViserRobot, fit_camera
+from twin.visual.scene import ViserRobot, fit_camera, inflated
 from twin.visual.viewer import COLOURS, GHOST_OPACITY, TwinViewer
 
 TS = 0.05
@@ -285,6 +285,23 @@ def test_camera_fits_the_given_points():
         assert max(span_x, y.max() - y.min()) == pytest.approx(fill, abs=1e-3)
         assert 0.5 * (x.max() + x.min()) == pytest.approx(0.5 * (lo + hi), abs=2e-3)
         assert 0.5 * (y.max() + y.min()) == pytest.approx(0.5, abs=2e-3)
+
+
+def test_inflated_mesh_grows_a_sphere_by_the_distance_and_stays_closed():
+    from twin.visual.geometry import geom_to_mesh
+
+    sphere = geom_to_mesh(mujoco.mjtGeom.mjGEOM_SPHERE, [0.05, 0, 0], resolution=24)
+    v = inflated(sphere.vertices, sphere.faces, 0.002)
+    np.testing.assert_allclose(np.linalg.norm(v, axis=1), 0.052, rtol=2e-3)  # outward, by d
+    box = geom_to_mesh(mujoco.mjtGeom.mjGEOM_BOX, [0.1, 0.2, 0.3])
+    w = inflated(box.vertices, box.faces, 0.002)
+    # vertices sharing a position (split at the box's edges) move together: no cracks
+    key = np.round(box.vertices / 1e-7).astype(np.int64)
+    _, where = np.unique(key, axis=0, return_inverse=True)
+    for g in range(where.max() + 1):
+        same = w[where.reshape(-1) == g]
+        np.testing.assert_allclose(same, same[:1].repeat(len(same), axis=0), atol=1e-12)
+    assert np.all(np.abs(w).max(axis=0) > np.abs(box.vertices).max(axis=0))
 
 
 # ------------------------------------------------------------------------------ live mode

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from twin.visual.geometry import body_visuals
 
-__all__ = ["SceneSink", "ViserRobot", "fit_camera", "segments"]
+__all__ = ["SceneSink", "ViserRobot", "fit_camera", "inflated", "segments"]
 
 
 class SceneSink(Protocol):
@@ -40,6 +40,29 @@ def rgb255(rgba: ArrayLike) -> tuple[int, int, int]:
     """RGB(A) floats in [0, 1] as 0-255 integers."""
     r, g, b = (round(255 * float(np.clip(c, 0, 1))) for c in np.asarray(rgba)[:3])
     return (r, g, b)
+
+
+def inflated(vertices: ArrayLike, faces: ArrayLike, distance: float) -> NDArray[np.float64]:
+    """Vertices moved ``distance`` (m) along the mesh's vertex normals (outward for a closed,
+    counter-clockwise mesh).
+
+    Vertex normals are the normalised sums of the area-weighted normals of the faces around each
+    vertex *position*, so vertices duplicated at a sharp edge move together and the surface
+    stays closed.
+    """
+    v = np.asarray(vertices, dtype=float)
+    if distance == 0 or len(v) == 0:
+        return v.copy()
+    f = np.asarray(faces, dtype=np.int64)
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # area-weighted
+    _, where = np.unique(np.round(v / 1e-7).astype(np.int64), axis=0, return_inverse=True)
+    where = where.reshape(-1)
+    acc = np.zeros((int(where.max()) + 1, 3))
+    for k in range(3):
+        np.add.at(acc, where[f[:, k]], fn)
+    n = acc[where]
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return v + distance * np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 
 
 def segments(points: NDArray[np.float64]) -> NDArray[np.float32]:
@@ -70,6 +93,9 @@ class ViserRobot:
     cast_shadow : bool
         Whether the meshes cast and receive shadows (off by default: a shadow pass costs a
         software-WebGL browser a large part of its frame rate).
+    inflate : float
+        Grow every mesh by this distance (m) along its vertex normals: a ghost drawn in the
+        same pose as the robot then shows as a skin around it instead of z-fighting with it.
     """
 
     def __init__(
@@ -82,6 +108,7 @@ class ViserRobot:
         moving_only: bool = False,
         resolution: int = 24,
         cast_shadow: bool = False,
+        inflate: float = 0.0,
     ) -> None:
         self.server = server
         self.model = model
@@ -90,6 +117,7 @@ class ViserRobot:
         self.moving_only = moving_only
         self.resolution = resolution
         self.cast_shadow = bool(cast_shadow)
+        self.inflate = float(inflate)
         self._frames: dict[int, Any] = {}
         self._handles: list[Any] = []
         self._moving: list[int] = []
@@ -116,7 +144,7 @@ class ViserRobot:
                 self._handles.append(
                     self.server.scene.add_mesh_simple(
                         f"{self.root}/{vis.name}/part{i}",
-                        mesh.vertices.astype(np.float32),
+                        inflated(mesh.vertices, mesh.faces, self.inflate).astype(np.float32),
                         mesh.faces.astype(np.uint32),
                         color=rgb255(colour),
                         opacity=opacity,

@@ -85,15 +85,20 @@ EVENT_HISTORY: int = 10_000
 #: Rows of the case table shown in the GUI (the rest are summarised in one line).
 TABLE_ROWS: int = 40
 
-#: The colour key (RGB 0-255) of the overlays.
+#: The colour key (RGB 0-255) of the overlays: the videos' key (``twin.visual.render``'s
+#: ``REFERENCE_RGBA``, ``TRAIL_RGBA``, ``GHOST_RGBA``, ``VIOLATION_RGBA``), so a colour means
+#: the same thing in a video and in the viewer.
 COLOURS: dict[str, tuple[int, int, int]] = {
-    "reference": (40, 190, 80),
-    "trail": (255, 110, 20),
-    "ghost": (135, 60, 225),
-    "violation": (225, 20, 50),
+    "reference": (38, 217, 64),
+    "trail": (255, 128, 13),
+    "ghost": (199, 77, 255),
+    "violation": (255, 31, 31),
 }
 #: Opacity of the ghost robot: clearly visible, the robot still seen through it.
-GHOST_OPACITY: float = 0.72
+GHOST_OPACITY: float = 0.6
+#: The ghost's meshes are grown this much (m), so where it coincides with the robot it shows as
+#: a violet skin rather than flickering with it (as the videos' ghost).
+GHOST_INFLATE: float = 0.002
 #: Ghost menu entries of the decoupled runs, by decoupled plant name.
 DECOUPLED_LABELS: dict[str, str] = {"bench": "decoupled: bench twin", "ts": "decoupled: TS model"}
 #: Field of view of the initial camera (vertical, deg) and the canvas aspect it assumes.
@@ -255,6 +260,7 @@ class TwinViewer:
             root="/ghost",
             rgba=(*(c / 255 for c in COLOURS["ghost"]), GHOST_OPACITY),
             moving_only=True,
+            inflate=GHOST_INFLATE,
         )
         self.ghost.setup()
         self._reference_line, self._trail_line, self._ghost_line = (
