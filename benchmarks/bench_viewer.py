@@ -35,8 +35,8 @@ from typing import Any
 import msgspec
 import zstandard
 
+from controllers.pid import JointPID
 from experiments.cmd_view import CHROMIUM, headless_chromium
-from twin.control_utils import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.record import RunRecord

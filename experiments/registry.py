@@ -51,6 +51,7 @@ __all__ = [
     "make_controller",
     "make_plant",
     "plant_entry",
+    "plant_scene",
 ]
 
 #: Joints of the two-joint reference (ellipse through IK): crank angle q1 and coupler angle q12.
@@ -112,8 +113,9 @@ class ControllerEntry:
         of shape (nsim, n_joints)), so one instance drives a batched plant.
     rmse_bound_deg : mapping of str to float
         Per supported plant: the largest joint RMSE (deg) the registry test accepts over the
-        second half of a :data:`RMSE_TEST_DURATION_S` run along the article's ellipse (measured
-        values with a margin; see ``tests/test_registry.py``).
+        second half of a :data:`RMSE_TEST_DURATION_S` run along the article's ellipse at the
+        default Ts (0.02 s), both joints of a single-joint plant (measured values with a margin,
+        written beside each entry; see ``tests/test_registry.py``).
     params : tuple of str
         Keyword parameters the factory accepts (anything else is refused).
     doc : str
@@ -141,7 +143,7 @@ def _pid(
     twin_config: TwinConfig | None = None,
     **params: float,
 ) -> Controller:
-    from twin.control_utils import JointPID
+    from controllers.pid import JointPID
 
     return JointPID(Ts=Ts, n_joints=len(joint_names), **params)
 
@@ -184,7 +186,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             factory=_pid,
             plants=_ALL_PLANTS,
             batchable=True,
-            rmse_bound_deg={"ts": 0.5, "bench": 1.0, "coupled": 1.0},  # measured 0.22/0.49/0.61
+            rmse_bound_deg={"ts": 0.3, "bench": 1.0, "coupled": 1.0},  # measured 0.09/0.48/0.47
             params=("kp", "ki", "kd", "u_max"),
             doc="twin-side joint PID, PWM out (kp 1000 counts/rad, ki 4000, kd 10)",
         ),
@@ -193,7 +195,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             factory=_pdc("feedforward"),
             plants=_ALL_PLANTS,
             batchable=False,
-            rmse_bound_deg={"ts": 0.15, "bench": 3.0, "coupled": 3.0},  # 0.06/2.0/2.0
+            rmse_bound_deg={"ts": 0.05, "bench": 3.5, "coupled": 3.5},  # 0.009/2.38/2.39
             params=("premise_u", "n_fixed_point", "b_min", "pwm_limit"),
             doc="article's fuzzy PDC (printed gains) + model-inverse feed-forward",
         ),
@@ -202,8 +204,10 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             factory=_pdc("article"),
             plants=_ALL_PLANTS,
             batchable=False,
-            # the affine terms and the moving reference are not compensated: q12 lags by tens of deg
-            rmse_bound_deg={"ts": 100.0, "bench": 100.0, "coupled": 100.0},  # 76/66/64
+            # the affine terms and the moving reference are not compensated and the q12 loop of
+            # Table 8's q2 poles is not contractive: q12 drifts off by tens of degrees, so the
+            # bound only says "finite and bounded over the test run"
+            rmse_bound_deg={"ts": 250.0, "bench": 250.0, "coupled": 250.0},  # 154/85/80
             params=("premise_u", "n_fixed_point", "pwm_limit"),
             doc="article's fuzzy PDC (printed gains), the article's law on the error alone",
         ),
@@ -308,9 +312,11 @@ class PlantEntry:
     ----------
     name : str
     factory : callable
-        ``f(*, twin_config, joint) -> Plant``.
+        ``f(*, twin_config, joint, Ts) -> Plant`` (``Ts``: the control period, s, for a plant
+        that steps once per tick).
     scene : str or None
-        MuJoCo scene (``twin.batch.BatchedPlant`` can batch it) or None (not MuJoCo).
+        MuJoCo scene family (``twin.batch.BatchedPlant`` can batch it; the bench has one scene
+        per joint, :func:`plant_scene`) or None (not MuJoCo).
     single_joint : bool
         True when the plant is one actuator tracking one joint of the reference.
     uses_twin_config : bool
@@ -327,19 +333,26 @@ class PlantEntry:
     joints: tuple[str, ...] = field(default=JOINTS)
 
 
-def _ts(*, twin_config: TwinConfig | None = None, joint: str | None = None) -> Plant:
+def _ts(
+    *, twin_config: TwinConfig | None = None, joint: str | None = None, Ts: float | None = None
+) -> Plant:
     from identification.ts_plant import TSPlant
 
-    return TSPlant(joint_name=_single(joint))
+    return TSPlant(joint_name=_single(joint), Ts=Ts)
 
 
-def _bench(*, twin_config: TwinConfig | None = None, joint: str | None = None) -> Plant:
+def _bench(
+    *, twin_config: TwinConfig | None = None, joint: str | None = None, Ts: float | None = None
+) -> Plant:
     from twin.plant import MujocoPlant
 
-    return NamedJoint(MujocoPlant.from_scene("bench", twin_config), _single(joint))  # type: ignore[return-value]
+    scene = plant_scene("bench", joint)
+    return NamedJoint(MujocoPlant.from_scene(scene, twin_config), _single(joint))  # type: ignore[return-value]
 
 
-def _coupled(*, twin_config: TwinConfig | None = None, joint: str | None = None) -> Plant:
+def _coupled(
+    *, twin_config: TwinConfig | None = None, joint: str | None = None, Ts: float | None = None
+) -> Plant:
     from twin.plant import MujocoPlant
 
     if joint is not None:
@@ -396,8 +409,24 @@ def plant_entry(name: str) -> PlantEntry:
         raise RegistryError(f"unknown plant {name!r}; valid plants: {sorted(PLANTS)}") from None
 
 
+def plant_scene(name: str, joint: str | None = None) -> str | None:
+    """The MuJoCo scene of plant ``name`` tracking ``joint``: the bench of each joint carries
+    that joint's effective inertia (``models.bench_scene``); None for the TS model."""
+    entry = plant_entry(name)
+    if entry.scene == "bench":
+        from models import bench_scene
+
+        return bench_scene(_single(joint))
+    return entry.scene
+
+
 def make_plant(
-    name: str, *, twin_config: TwinConfig | None = None, joint: str | None = None
+    name: str,
+    *,
+    twin_config: TwinConfig | None = None,
+    joint: str | None = None,
+    Ts: float | None = None,
 ) -> Plant:
-    """Build plant ``name`` (``joint`` names the tracked joint of a single-joint plant)."""
-    return plant_entry(name).factory(twin_config=twin_config, joint=joint)
+    """Build plant ``name`` (``joint`` names the tracked joint of a single-joint plant; ``Ts``
+    the control period, s)."""
+    return plant_entry(name).factory(twin_config=twin_config, joint=joint, Ts=Ts)

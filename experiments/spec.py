@@ -30,6 +30,7 @@ of the sine, or the second half of a shorter run; ``score_stop`` None: the end o
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import json
@@ -51,6 +52,7 @@ from experiments.registry import (
     make_controller,
     make_plant,
     plant_entry,
+    plant_scene,
 )
 from twin import constants as C
 from twin.config import ConfigError, TwinConfig
@@ -323,6 +325,7 @@ class RunSpec:
         if limits is not None:
             limits = _normalise_limits(_thaw(limits))
         setter = object.__setattr__
+        setter(self, "_config", config)  # the validated config, copied out by twin_config()
         setter(self, "twin", _freeze(twin))
         setter(self, "reference", _freeze(_reference(_thaw(self.reference))))
         setter(self, "controller_params", _freeze(_thaw(self.controller_params)))
@@ -378,8 +381,8 @@ class RunSpec:
         return RunSpec.from_dict(self.to_dict() | changes)
 
     def twin_config(self) -> TwinConfig:
-        """The twin configuration as a :class:`twin.config.TwinConfig`."""
-        return TwinConfig.from_dict(_thaw(self.twin))
+        """The twin configuration as a :class:`twin.config.TwinConfig` (a fresh copy)."""
+        return copy.deepcopy(self.__dict__["_config"])
 
     def window(self) -> tuple[float, float]:
         """The scoring window ``(start, stop)`` in s."""
@@ -399,7 +402,7 @@ class RunSpec:
             return None
         cfg = self.twin_config()
         return (
-            entry.scene,
+            plant_scene(self.plant, self.joint),
             _structure_key(cfg),
             self.Ts,
             self.duration,
@@ -428,7 +431,7 @@ class RunSpec:
 
         entry = PLANTS[self.plant]
         cfg = self.twin_config() if entry.uses_twin_config else None
-        plant = make_plant(self.plant, twin_config=cfg, joint=self.joint)
+        plant = make_plant(self.plant, twin_config=cfg, joint=self.joint, Ts=self.Ts)
         steps_per_tick(self.Ts, plant.timestep)
         reference = self.build_reference()
         controller = make_controller(

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controllers.pid import JointPID
 from twin import batch as batch_module
 from twin.batch import BatchedPlant, split_record
 from twin.config import ConfigError, FrictionConfig, PayloadConfig, TwinConfig
-from twin.control_utils import JointPID
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.references import EllipseReference

@@ -93,7 +93,7 @@ SPEC_META = {
 @pytest.fixture(scope="module")
 def real_run() -> RunRecord:
     """2 s of the coupled twin along the ellipse under a joint PID."""
-    from twin.control_utils import JointPID
+    from controllers.pid import JointPID
     from twin.loop import run_closed_loop
     from twin.plant import MujocoPlant
 

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from controllers.pid import JointPID
 from twin import constants as C
 from twin.config import ConfigError, TwinConfig
-from twin.control_utils import JointPID
 from twin.errors import MetricsError
 from twin.loop import run_closed_loop
 from twin.metrics import summary

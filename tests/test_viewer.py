@@ -19,8 +19,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from controllers.pid import JointPID
 from experiments.cmd_view import CHROMIUM, headless_chromium
-from twin.control_utils import JointPID
 from twin.loop import ClosedLoop, run_closed_loop
 from twin.plant import MujocoPlant
 from twin.record import RunRecord
@@ -328,7 +328,8 @@ def test_live_speed_labels():
 
 
 def test_live_mode_at_x4_runs_at_least_three_times_faster_than_wall_time():
-    viewer = TwinViewer(port=0).start()  # the default joint PID, frames pushed at 30 /s
+    pid = {"pid": lambda Ts, plant, reference: JointPID(Ts=Ts, n_joints=2)}
+    viewer = TwinViewer(controllers=pid, port=0).start()  # frames pushed at 30 /s
     try:
         viewer.set_live_speed("x4")
         viewer.start_live()

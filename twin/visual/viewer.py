@@ -147,7 +147,8 @@ class TwinViewer:
     scene : str
         The MuJoCo scene drawn and simulated (``"coupled"``).
     controllers : mapping of str to ControllerFactory, optional
-        Controllers offered in live mode; default the twin's joint PID only.
+        Controllers offered in live mode (``rehabtwin view`` hands in the registry's); without
+        any, live mode says so and does not start.
     decoupled : DecoupledFactory, optional
         Computes a case's decoupled run, offered as a ghost for each of ``decoupled_plants``.
     decoupled_plants : tuple of str
@@ -194,13 +195,8 @@ class TwinViewer:
         self.scene_name = scene
         self.fps = float(fps)
         self.Ts = float(Ts)
+        # ``twin`` imports no controller: live mode offers the factories handed in
         self.controllers: dict[str, ControllerFactory] = dict(controllers or {})
-        if not self.controllers:
-            from twin.control_utils import JointPID
-
-            self.controllers["pid"] = lambda Ts, plant, reference: JointPID(
-                Ts=Ts, n_joints=len(plant.joint_names)
-            )
         self._decoupled = decoupled
         self._decoupled_plants = tuple(decoupled_plants) if decoupled is not None else ()
         # without a factory, the decoupled runs a compare folder holds are still offered
@@ -554,9 +550,8 @@ class TwinViewer:
             from twin.references import EllipseReference
 
             ref = EllipseReference()
-            self._gui_ctrl = gui.add_dropdown(
-                "Controller", tuple(self.controllers), initial_value=next(iter(self.controllers))
-            )
+            names = tuple(self.controllers) or ("(none handed in)",)
+            self._gui_ctrl = gui.add_dropdown("Controller", names, initial_value=names[0])
             self._gui_xc = gui.add_number("Centre x (m)", ref.xc, step=0.005)
             self._gui_yc = gui.add_number("Centre y (m)", ref.yc, step=0.005)
             self._gui_a = gui.add_number("Semi-axis a (m)", ref.a, min=0.0, step=0.005)
@@ -944,6 +939,12 @@ class TwinViewer:
 
         with self._lock:
             self.set_mode("Live")
+            if not self.controllers:
+                self._gui_live.content = (
+                    "**Cannot start:** no controllers were handed in (`rehabtwin view` hands in "
+                    "the registry's; `TwinViewer(controllers=...)`)"
+                )
+                return
             s = self.live_settings()
             if self.live is None or self._live_settings != s or self.live.error or self.live.done:
                 if self.live is not None:
