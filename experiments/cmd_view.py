@@ -1,18 +1,18 @@
-"""``rehabtwin view [RUN ...]``: the Viser web viewer of the twin.
+"""rehabtwin view [RUN ...]: the Viser web viewer of the twin.
 
-RUN is a sweep or compare folder (``results.jsonl``: every case in a table with its parameters
-and a chosen metric, any case replayed, a second case or the case's decoupled run as a ghost), a
-run folder (``record.npz``, ``config.json``, ``metrics.json``) or a record ``.npz``; several are
-merged into one case list.  The metrics panel states its scoring window (the run's own: e.g. the
-second lap) and equals the command line's numbers; safety violations are marked on the time
-slider.  Live mode simulates the coupled twin through the same loop stepper as batch runs, at
-x0.25 ... x32 wall time or as fast as possible, under a controller of the registry, along an
-editable ellipse with a payload; Manual mode poses the robot with joint sliders.
+RUN is a sweep or compare folder (results.jsonl: every case in a table with its parameters and
+a chosen metric, any case replayed, a second case or the case's decoupled run as a ghost), a run
+folder (record.npz, config.json, metrics.json) or a record .npz; several are merged into one
+case list.  The metrics panel states its scoring window (the run's own, e.g. the second lap)
+and equals the command line's numbers; safety violations are marked on the time slider.  Live
+mode simulates the coupled twin through the same loop stepper as batch runs, at x0.25 ... x32
+wall time or as fast as possible (--live-speed max), under a controller of the registry, along
+an editable ellipse with a payload; Manual mode poses the robot with joint sliders.
 
-The server listens on 127.0.0.1 (``--host 0.0.0.0`` to expose it) on ``--port`` (0: a free
-port; a taken port moves to the next free one) and prints its address.  ``--screenshot PNG``
-opens the viewer in headless Chromium, presses Play, saves a screenshot after ``--shot-after``
-seconds and exits (for the README).
+The server listens on 127.0.0.1 (--host 0.0.0.0 to expose it) on --port (0: a free port; a
+taken port moves to the next free one) and prints its address.  --screenshot PNG opens the
+viewer in headless Chromium, presses Play, saves a screenshot after --shot-after seconds and
+exits (for the README).
 """
 
 from __future__ import annotations
@@ -139,7 +139,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--ghost",
         default=None,
-        help="initial ghost: a record .npz or run folder (added), or a case label",
+        help="initial ghost: a case label, or a record .npz / run folder (added as a case)",
     )
     g.add_argument(
         "--decoupled",
@@ -147,7 +147,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="initial ghost: the shown case's decoupled run (bench twin or TS model)",
     )
-    p.add_argument("--case", default=None, help="initial case, by label (default: the first)")
+    p.add_argument(
+        "--case", default=None, help="initial case, by its label (default: the first case)"
+    )
     p.add_argument("--host", default="127.0.0.1", help="interface (default 127.0.0.1 only)")
     p.add_argument("--port", type=int, default=8080, help="TCP port; 0 picks a free one (8080)")
     p.add_argument("--fps", type=float, default=30.0, help="display frames per second (30)")
@@ -175,10 +177,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "less often)",
     )
     p.add_argument("--play", action="store_true", help="start replaying at once")
-    p.add_argument("--duration", type=float, default=None, help="exit after this many seconds")
+    p.add_argument(
+        "--duration", type=float, default=None, help="exit after this many seconds (default: run)"
+    )
     p.add_argument("--screenshot", type=Path, default=None, help="headless capture to this PNG")
-    p.add_argument("--shot-after", type=float, default=3.0, help="s of replay before the capture")
-    p.add_argument("--shot-size", default="1280x800", help="capture viewport, WxH pixels")
+    p.add_argument(
+        "--shot-after", type=float, default=3.0, help="s of replay before the capture (3)"
+    )
+    p.add_argument("--shot-size", default="1280x800", help="capture viewport, WxH px (1280x800)")
     p.set_defaults(func=_main)
 
 
