@@ -12,8 +12,8 @@ Shipped presets
     ``TwinConfig()``: the rated motor and the project's assumptions (``twin.constants``).
 ``article``
     The bench twin calibrated to the article's TS model at the settled Ts = 0.02 s (motor
-    constant, rotor inertia, gearbox friction, dead zone; ``docs/identification.md``).  The PDC studies use it by
-    default (:data:`DEFAULT`).
+    constant, rotor inertia, gearbox friction, dead zone; ``docs/identification.md``).  The PDC
+    studies use it by default (:data:`DEFAULT`).
 """
 
 from __future__ import annotations
