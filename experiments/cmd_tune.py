@@ -116,6 +116,16 @@ def _coupled(args: argparse.Namespace) -> int:
     return 0
 
 
+def _validate(args: argparse.Namespace) -> int:
+    from experiments.tuning.coupled import validate_shipped
+    from twin.constants import ARTICLE_TS_ASSUMED_S
+
+    Ts = ARTICLE_TS_ASSUMED_S if args.Ts is None else args.Ts
+    data = validate_shipped(Path(args.out), Ts=Ts)
+    print(data["markdown"])
+    return 0
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``tune`` and its sub-commands."""
     p = subparsers.add_parser("tune", help="GWO pole tuning of the fuzzy PDC (Tables 5-8)")
@@ -195,4 +205,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=["inverse", "measured"],
         help="PDC laws to tune, the best is shipped (default: both)",
     )
-    q.set_defaults(func=_coupled)  # fmt: skip
+    q.set_defaults(func=_coupled)
+    q = sub.add_parser(
+        "validate",
+        help="the shipped pdc, pdc-article and pid on the nominal and held-out coupled twins",
+    )
+    q.add_argument("--out", required=True, help="output folder (created)")
+    q.add_argument(
+        "--Ts",
+        type=float,
+        default=None,
+        help="control period in s (default twin.constants.ARTICLE_TS_ASSUMED_S)",
+    )
+    q.set_defaults(func=_validate)  # fmt: skip  # fmt: skip

@@ -543,3 +543,33 @@ def _jsonable(o: Any) -> Any:
     if isinstance(o, np.generic):
         return o.item()
     raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
+
+
+def validate_shipped(out: Path | None, *, Ts: float = ARTICLE_TS_ASSUMED_S) -> dict[str, Any]:
+    """The SHIPPED ``pdc``, ``pdc-article`` and ``pid`` on the nominal and held-out twins.
+
+    Each shipped file (``controllers/data/tuned_*.json``) records the command that regenerates
+    it; this evaluates what is shipped, whatever run produced it (second lap, coupled twin).
+    Writes ``validation.{md,json}`` into ``out`` when given.
+    """
+    from controllers.pid import tuned_pid
+    from controllers.tracking_pdc import article_pdc, tuned_pdc
+
+    ref = EllipseReference()
+    factories = {
+        "tuned PDC (pdc)": lambda: tuned_pdc(Ts=Ts, reference=ref),
+        "article PDC (pdc-article)": lambda: article_pdc(Ts=Ts, reference=ref),
+        "strong PID (pid)": lambda: tuned_pid(Ts=Ts, reference=ref),
+    }
+    twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
+        f"held-out: {k}": v for k, v in HELD_OUT.items()
+    }
+    validation = _evaluate(factories, twins, Ts)
+    md = validation_markdown(validation, Ts)
+    data = {"Ts": Ts, "validation": validation, "markdown": md}
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "validation.md", md)
+        atomic_write_text(out / "validation.json", json.dumps(data, indent=2, default=_jsonable))
+    return data
