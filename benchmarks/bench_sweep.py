@@ -2,14 +2,14 @@
 
 Run: ``python benchmarks/bench_sweep.py [--cases 8 256] [--repeats 3] [--duration 1.0]``.
 
-For each number of cases N (default 8 and 256: a payload sweep of the coupled twin with the joint
-PID along the article's ellipse, N different payloads), in the same run:
+For each number of cases N (default 8 and 256: a payload sweep of the coupled twin with the strong
+PID ``pid`` along the article's ellipse, N different payloads), in the same run:
 
 * raw      the best alternative: ``mujoco.batch.Batch`` of the same compiled coupled model with N
            robots, stepped ``steps_per_tick`` physics steps per control tick with a control
            write per tick (no controller, no read-outs, no metrics): the cost of the physics
            alone.  Build included (MJCF parse + config + compile + Batch).
-* batch    ``execute(specs, backend="batch")``: one BatchedPlant for the N twins, the joint PID,
+* batch    ``execute(specs, backend="batch")``: one BatchedPlant for the N twins, the strong PID,
            the one loop, split records, metrics and the safety monitor per case.  Build included.
 * processes ``execute(specs, backend="processes")``: a spawned process pool (one per CPU); each
            worker runs chunks of the batch group as batched plants on one C thread.  Pool start
@@ -48,7 +48,7 @@ TS = ARTICLE_TS_ASSUMED_S  # the article's control period (0.02 s)
 
 
 def specs(n: int, duration: float) -> list[RunSpec]:
-    """A payload sweep of ``n`` cases (0 .. 3 kg) on the coupled twin with the joint PID."""
+    """A payload sweep of ``n`` cases (0 .. 3 kg) on the coupled twin with ``pid``."""
     masses = np.linspace(0.0, 3.0, n)
     return [
         RunSpec(
@@ -132,7 +132,7 @@ def main() -> None:
     nthread = args.nthread or cpus
     ticks = round(args.duration / TS)
     print(
-        f"sweep throughput: coupled twin, joint PID, ellipse, {args.duration:g} s per case "
+        f"sweep throughput: coupled twin, pid (strong PID), ellipse, {args.duration:g} s per case "
         f"({ticks} ticks at Ts = {TS} s), {cpus} CPUs, builds included, medians"
     )
     run_backend(specs(2, 0.1), "batch")  # warm caches (TS model, imports)

@@ -50,6 +50,7 @@ For the twin's bench joint at ``Ts`` = 0.05 s that is ω ≈ 12 rad/s (radius �
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -529,9 +530,11 @@ def tuned_pid(
     """
     data = load_tuned_pid(path)
     if abs(float(data["Ts"]) - Ts) > 1e-9 * Ts:
+        command = str(data.get("command", "rehabtwin tune coupled --ship"))
+        command = re.sub(r"--Ts\s+\S+", f"--Ts {Ts:g}", command)
         raise ValueError(
-            f"the PID was tuned at Ts = {data['Ts']} s, not {Ts} s; re-run "
-            f"`{data.get('command', 'rehabtwin tune coupled')}` at this period"
+            f"the shipped PID was tuned at Ts = {data['Ts']} s and runs only there, not at "
+            f"Ts = {Ts:g} s; regenerate it at this period with `{command}`"
         )
     names = list(data["joint_names"])
     try:

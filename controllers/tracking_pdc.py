@@ -65,6 +65,7 @@ consequents are per-sample coefficients).
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
@@ -477,6 +478,7 @@ def article_pdc(
     joint_names: Sequence[str] = ("q1", "q12"),
     model: TSModel | None = None,
     twin_config: Any = None,
+    **overrides: Any,
 ) -> TrackingPDC:
     """The article's PDC (``pdc-article``), batchable: Eq. 29 on the tracking error.
 
@@ -485,7 +487,8 @@ def article_pdc(
     as ``PDCController(law="article")`` (tested equal), on :class:`TrackingPDC` so that it
     broadcasts over twins.  Unstable on q12: the Table 8 q2 gains give the linearised TS map a
     spectral radius of about 1.05 along the ellipse (:mod:`controllers.stability`).
-    ``twin_config`` is accepted for the registry's factory signature and not used.
+    ``twin_config`` is accepted for the registry's factory signature and not used;
+    ``overrides`` are further :class:`TrackingPDC` arguments (e.g. ``pwm_limit``).
     """
     from controllers.ackermann import rule_gains
     from identification.reconstruction import load_printed
@@ -500,9 +503,11 @@ def article_pdc(
         raise ValueError(
             f"no article poles for joint {exc}; valid: {sorted(ARTICLE_POLES)}"
         ) from None
+    kwargs: dict[str, Any] = dict(integral=False, ff_state="none", blend="pdc",
+                                  joint=_joint_columns(reference, joint_names))  # fmt: skip
+    kwargs.update(overrides)
     return TrackingPDC(m, gains=K, n_joints=len(joint_names), Ts=Ts, reference=reference,
-                       integral=False, ff_state="none", blend="pdc",
-                       joint=_joint_columns(reference, joint_names))  # fmt: skip
+                       **kwargs)  # fmt: skip
 
 
 def tuned_pdc(
@@ -537,9 +542,11 @@ def tuned_pdc(
     """
     data = load_tuned_pdc(path)
     if abs(float(data["Ts"]) - Ts) > 1e-9 * Ts:
+        command = str(data.get("command", "rehabtwin tune coupled --ship"))
+        command = re.sub(r"--Ts\s+\S+", f"--Ts {Ts:g}", command)
         raise ValueError(
-            f"the tuned PDC was tuned at Ts = {data['Ts']} s, not {Ts} s; re-run "
-            f"`{data.get('command', 'rehabtwin tune coupled')}` at this period"
+            f"the shipped tuned PDC was tuned at Ts = {data['Ts']} s and runs only there, not at "
+            f"Ts = {Ts:g} s; regenerate it at this period with `{command}`"
         )
     params = data["params"]
     names = list(data["joint_names"])

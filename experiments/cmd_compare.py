@@ -56,7 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--controller",
         action="append",
         default=None,
-        help="controller, repeatable (default: pid and pdc)",
+        help="controller, repeatable (default: pid, pdc and pdc-article)",
     )
     p.add_argument(
         "--duration",
@@ -209,7 +209,7 @@ def _main(args: argparse.Namespace) -> int:
     started = now_iso()
     try:
         cases = compare_specs(
-            controllers=tuple(args.controller or ("pid", "pdc")),
+            controllers=tuple(args.controller or ("pid", "pdc", "pdc-article")),
             twin=twin_from_args(args, **{"payload.mass": args.payload}),
             reference=reference_from_args(args),
             Ts=args.Ts,

@@ -24,7 +24,8 @@ from experiments.cli import (
 
 DESCRIPTION = """\
 The main job: the coupled closed-chain twin (both motors, the parallelogram, the payload) tracks
-the article's ellipse (Eq. 40) with the article's fuzzy PDC (default) or the joint PID.
+the article's ellipse (Eq. 40) with the tuned tracking fuzzy PDC (pdc, default), the strong
+PID (pid) or the article's own PDC law (pdc-article).
 
 Writes OUT/config.json (the run spec), OUT/status.json (running / ok / failed / invalid, with the
 reason), OUT/metrics.json (every metric and safety check over ONE window: the second lap),

@@ -160,7 +160,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="live control period, s (default: the article's assumed period)",
     )
     p.add_argument(
-        "--controller", default=None, help="initial live controller (default: pdc, the article's)"
+        "--controller",
+        default=None,
+        help="initial live controller (default: pdc, the tuned tracking PDC)",
     )
     p.add_argument("--speed", default="x1", help="initial replay speed (x0.25 ... x50; x1)")
     p.add_argument(

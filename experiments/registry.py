@@ -14,6 +14,19 @@ controller object can drive a :class:`twin.batch.BatchedPlant`) and the RMSE bou
 parametrised registry test holds it to on each supported plant (a short run, see
 :data:`RMSE_TEST_DURATION_S`).
 
+The three controllers (:data:`CONTROLLERS`, one name one controller everywhere):
+
+* ``pid`` — the strong baseline :func:`controllers.pid.tuned_pid`: anti-windup, velocity
+  feed-forward, Coulomb and dead-zone compensation, gains tuned on the coupled twin
+  (``controllers/data/tuned_pid.json``);
+* ``pdc`` — the tracking fuzzy PDC :func:`controllers.tracking_pdc.tuned_pdc` (the default of
+  every command), tuned on the coupled twin (``controllers/data/tuned_pdc.json``);
+* ``pdc-article`` — the article's law, :func:`controllers.tracking_pdc.article_pdc`.
+
+All three broadcast over twins (``batchable``).  ``pid`` and ``pdc`` ship gains tuned at
+Ts = 0.02 s and refuse another period with a :class:`RegistryError` that names the command
+regenerating the tuning (``rehabtwin tune coupled``).
+
 Plants
 ------
 A :class:`PlantEntry` holds a factory ``f(*, twin_config, joint)``: ``"ts"`` the article's TS fuzzy
@@ -135,20 +148,9 @@ class ControllerEntry:
             raise RegistryError(f"controller {self.name!r}: one RMSE bound per supported plant")
 
 
-def _pid(
-    *,
-    Ts: float,
-    joint_names: tuple[str, ...],
-    reference: Any = None,
-    twin_config: TwinConfig | None = None,
-    **params: float,
-) -> Controller:
-    from controllers.pid import JointPID
+def _tuned_factory(module: str, attr: str) -> Callable[..., Controller]:
+    """A registry factory that imports ``module.attr`` only when called (the CLI stays light)."""
 
-    return JointPID(Ts=Ts, n_joints=len(joint_names), **params)
-
-
-def _pdc(law: str) -> Callable[..., Controller]:
     def factory(
         *,
         Ts: float,
@@ -157,59 +159,87 @@ def _pdc(law: str) -> Callable[..., Controller]:
         twin_config: TwinConfig | None = None,
         **params: Any,
     ) -> Controller:
-        from controllers.pdc import PDCController
-        from identification.ts_model import TSModel
+        import importlib
 
-        return PDCController(
-            TSModel.article(),
-            article_gains(joint_names),
-            law=law,  # type: ignore[arg-type]
+        f = getattr(importlib.import_module(module), attr)
+        return f(
             Ts=Ts,
-            preview=reference,
+            reference=reference,
+            joint_names=tuple(joint_names),
+            twin_config=twin_config,
             **params,
         )
 
+    factory.__name__ = factory.__qualname__ = f"{module}.{attr}"
     return factory
 
 
 _ALL_PLANTS = frozenset({"ts", "bench", "coupled"})
 
-#: Controllers by name.  ``pid``: the twin's joint PID (documented gains in
-#: :class:`twin.control_utils.JointPID`); ``pdc``: the article's fuzzy PDC (TS model of §4.1, the
-#: printed per-joint gains, :data:`ARTICLE_POLES`) with the model-inverse feed-forward;
-#: ``pdc-article``: the same gains with the article's law on the tracking error alone.
+#: Keyword parameters of :class:`controllers.pid.PID` a spec may override on ``pid``.
+_PID_PARAMS: tuple[str, ...] = (
+    "kp", "ki", "kd", "kv", "kc", "deadzone", "tf", "kaw", "coulomb_velocity", "deadzone_width",
+    "u_max",
+)  # fmt: skip
+#: Keyword parameters of :class:`controllers.tracking_pdc.TrackingPDC` a spec may override.
+_PDC_PARAMS: tuple[str, ...] = (
+    "poles", "integral", "ff_state", "ff_scale", "deadzone", "coulomb", "deadzone_width",
+    "coulomb_velocity", "pwm_limit", "blend", "b_min",
+)  # fmt: skip
+
+#: Controllers by name, one name one controller everywhere (``ellipse``, ``compare``, ``sweep``,
+#: the viewer, the tuning reports):
+#:
+#: * ``pid``: the strong baseline, :func:`controllers.pid.tuned_pid` — :class:`controllers.pid.PID`
+#:   (back-calculation anti-windup, velocity feed-forward, Coulomb and dead-zone compensation)
+#:   with the gains tuned on the coupled-twin scenario set, shipped in
+#:   ``controllers/data/tuned_pid.json``;
+#: * ``pdc``: the tracking fuzzy PDC, :func:`controllers.tracking_pdc.tuned_pdc` (TS-map inverse
+#:   feed-forward, integral PDC feedback, compensations) with the parameters tuned on the coupled
+#:   twin, shipped in ``controllers/data/tuned_pdc.json``;
+#: * ``pdc-article``: the article's law (Eq. 29 on the tracking error, the printed per-joint gain
+#:   blocks of :data:`ARTICLE_POLES`, no feed-forward),
+#:   :func:`controllers.tracking_pdc.article_pdc`.
+#:
+#: ``pid`` and ``pdc`` ship gains tuned at Ts = 0.02 s and refuse any other period (the message
+#: names the command that regenerates them).  The twin's simple ``JointPID`` and the TS-model
+#: ``PDCController`` stay in :mod:`controllers` (tuning, tests) under no registry name.
+#: The RMSE bounds are the registry test's protocol (3 s run at Ts 0.02 on the default twin,
+#: second half, the larger joint RMSE); the measured value is written beside each bound.
 CONTROLLERS: dict[str, ControllerEntry] = {
     e.name: e
     for e in (
         ControllerEntry(
             name="pid",
-            factory=_pid,
+            factory=_tuned_factory("controllers.pid", "tuned_pid"),
             plants=_ALL_PLANTS,
             batchable=True,
-            rmse_bound_deg={"ts": 0.3, "bench": 1.0, "coupled": 1.0},  # measured 0.09/0.48/0.47
-            params=("kp", "ki", "kd", "u_max"),
-            doc="twin-side joint PID, PWM out (kp 1000 counts/rad, ki 4000, kd 10)",
+            rmse_bound_deg={"ts": 0.2, "bench": 0.2, "coupled": 0.15},  # measured 0.110/0.111/0.085
+            params=_PID_PARAMS,
+            doc="strong PID: anti-windup, velocity ff, Coulomb + dead-zone comp. (tuned_pid.json)",
         ),
         ControllerEntry(
             name="pdc",
-            factory=_pdc("feedforward"),
+            factory=_tuned_factory("controllers.tracking_pdc", "tuned_pdc"),
             plants=_ALL_PLANTS,
-            batchable=False,
-            rmse_bound_deg={"ts": 0.05, "bench": 3.5, "coupled": 3.5},  # 0.009/2.38/2.39
-            params=("premise_u", "n_fixed_point", "b_min", "pwm_limit"),
-            doc="article's fuzzy PDC (printed gains) + model-inverse feed-forward",
+            batchable=True,
+            # measured 0.368/0.088/0.077 (the TS model is not what it was tuned on: the
+            # measured-state inverse and ff_scale 0.52 were tuned on the coupled twins)
+            rmse_bound_deg={"ts": 0.6, "bench": 0.15, "coupled": 0.15},
+            params=_PDC_PARAMS,
+            doc="tracking fuzzy PDC: TS-inverse ff, integral PDC, comp. (tuned_pdc.json)",
         ),
         ControllerEntry(
             name="pdc-article",
-            factory=_pdc("article"),
+            factory=_tuned_factory("controllers.tracking_pdc", "article_pdc"),
             plants=_ALL_PLANTS,
-            batchable=False,
-            # the affine terms and the moving reference are not compensated and the q12 loop of
-            # Table 8's q2 poles is not contractive: q12 drifts off by tens of degrees, so the
-            # bound only says "finite and bounded over the test run"
-            rmse_bound_deg={"ts": 250.0, "bench": 250.0, "coupled": 250.0},  # 154/85/80
-            params=("premise_u", "n_fixed_point", "pwm_limit"),
-            doc="article's fuzzy PDC (printed gains), the article's law on the error alone",
+            batchable=True,
+            # Table 8's q2 gains make the blended q12 loop unstable near the reference (largest
+            # eigenvalue about 1.05, controllers.stability): q12 drifts off by tens of degrees,
+            # so the bound only says "finite and bounded over the test run"
+            rmse_bound_deg={"ts": 200.0, "bench": 120.0, "coupled": 120.0},  # measured 154/85/80
+            params=("pwm_limit",),
+            doc="the article's fuzzy PDC (printed gains), Eq. 29 on the error alone",
         ),
     )
 }
@@ -235,7 +265,15 @@ def make_controller(
     plant: str | None = None,
     **params: Any,
 ) -> Controller:
-    """Build controller ``name`` for ``joint_names`` (checks plant support and parameter names)."""
+    """Build controller ``name`` for ``joint_names`` (checks plant support and parameter names).
+
+    Raises
+    ------
+    RegistryError
+        Unknown name or parameter, an unsupported plant, or a value the controller refuses —
+        e.g. ``pid`` / ``pdc`` at a Ts other than the shipped tuning's 0.02 s (the message names
+        the command that regenerates the tuning at that period).
+    """
     entry = controller_entry(name)
     if plant is not None and plant not in entry.plants:
         raise RegistryError(
@@ -247,13 +285,18 @@ def make_controller(
         raise RegistryError(
             f"controller {name!r} takes no parameter(s) {unknown}; valid: {list(entry.params)}"
         )
-    return entry.factory(
-        Ts=Ts,
-        joint_names=tuple(joint_names),
-        reference=reference,
-        twin_config=twin_config,
-        **params,
-    )
+    try:
+        return entry.factory(
+            Ts=Ts,
+            joint_names=tuple(joint_names),
+            reference=reference,
+            twin_config=twin_config,
+            **params,
+        )
+    except RegistryError:
+        raise
+    except ValueError as exc:  # e.g. shipped gains tuned at another Ts, a bad parameter value
+        raise RegistryError(f"controller {name!r}: {exc}") from exc
 
 
 # ---------------------------------------------------------------------------------- plants

@@ -33,12 +33,12 @@ def test_ellipse_job_writes_a_complete_run_folder(tmp_path):
         "tracking.png",
     ]
     spec = _spec(out)
-    assert spec["controller"] == "pdc" and spec["plant"] == "coupled"  # the article's controller
+    assert spec["controller"] == "pdc" and spec["plant"] == "coupled"  # the tuned tracking PDC
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "ok" and metrics["window_s"] == [1.5, 3.0]
     m = metrics["metrics"]
     assert set(m["joint_rmse_deg"]) == {"q1", "q12"}
-    assert max(m["joint_rmse_deg"].values()) < 10 and m["handle_error_mm"]["rms_mm"] < 30
+    assert max(m["joint_rmse_deg"].values()) < 0.5 and m["handle_error_mm"]["rms_mm"] < 2
     assert metrics["safety"]["valid"] is True
     status = json.loads((out / "status.json").read_text())
     assert status["status"] == "ok" and status["spec_hash"] == metrics["spec_hash"]

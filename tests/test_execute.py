@@ -19,7 +19,7 @@ def _specs():
         *coupled,
         *bench,
         RunSpec(plant="ts", joint="q12", controller="pdc", duration=1.5),
-        RunSpec(controller="pdc", duration=1.0),
+        *(RunSpec(controller="pdc", duration=1.0, twin={"payload": {"mass": m}}) for m in (0, 1.5)),
     ]
 
 
@@ -45,7 +45,8 @@ def test_inline_rows_are_complete(inline_rows):
 def test_batch_backend_gives_the_inline_rows(inline_rows):
     specs = _specs()
     keys = {s.batch_key for s in specs if s.batch_key is not None}
-    assert len(keys) == 3  # coupled pid x3 (one BatchedPlant), bench q1, bench q12
+    # coupled pid x3 (one BatchedPlant), coupled pdc x2 (one BatchedPlant), bench q1, bench q12
+    assert len(keys) == 4
     assert _rows(execute(specs, backend="batch")) == inline_rows
 
 

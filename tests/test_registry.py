@@ -50,18 +50,18 @@ def test_every_controller_on_every_plant_it_supports(controller, plant, joint):
 def test_entries_build_protocol_objects_and_batchable_ones_broadcast():
     for name, entry in CONTROLLERS.items():
         assert entry.doc and set(entry.rmse_bound_deg) == set(entry.plants)
-        ctrl = make_controller(name, Ts=0.05, joint_names=JOINTS)
+        ctrl = make_controller(name, Ts=0.02, joint_names=JOINTS)
         assert isinstance(ctrl, Controller)
         if entry.batchable:  # compute() over a leading twin axis = per-twin compute()
             y = np.array([[0.1, 0.9], [0.2, 0.8], [0.0, 1.0]])
             r = np.array([0.15, 0.85])
-            batched = [make_controller(name, Ts=0.05, joint_names=JOINTS) for _ in range(2)]
+            batched = [make_controller(name, Ts=0.02, joint_names=JOINTS) for _ in range(2)]
             u = batched[0].compute(0.0, y, np.broadcast_to(r, y.shape))
-            u2 = batched[0].compute(0.05, y * 1.01, np.broadcast_to(r, y.shape))
+            u2 = batched[0].compute(0.02, y * 1.01, np.broadcast_to(r, y.shape))
             for i in range(3):
-                single = make_controller(name, Ts=0.05, joint_names=JOINTS)
+                single = make_controller(name, Ts=0.02, joint_names=JOINTS)
                 np.testing.assert_allclose(single.compute(0.0, y[i], r), u[i])
-                np.testing.assert_allclose(single.compute(0.05, y[i] * 1.01, r), u2[i])
+                np.testing.assert_allclose(single.compute(0.02, y[i] * 1.01, r), u2[i])
     for name in PLANTS:
         joint = "q12" if PLANTS[name].single_joint else None
         plant = make_plant(name, joint=joint)
@@ -76,11 +76,11 @@ def test_cli_names_match_the_registries():
 
 def test_unknown_names_and_parameters_are_refused():
     with pytest.raises(RegistryError, match="valid controllers"):
-        make_controller("nope", Ts=0.05, joint_names=JOINTS)
+        make_controller("nope", Ts=0.02, joint_names=JOINTS)
     with pytest.raises(RegistryError, match="valid plants"):
         make_plant("nope")
     with pytest.raises(RegistryError, match="valid"):
-        make_controller("pid", Ts=0.05, joint_names=JOINTS, gain=3.0)
+        make_controller("pid", Ts=0.02, joint_names=JOINTS, gain=3.0)
     with pytest.raises(RegistryError, match="joint must be one of"):
         make_plant("bench", joint="q2")
 
@@ -94,5 +94,34 @@ def test_pdc_gains_are_the_article_printed_blocks():
     K = article_gains(("q1", "q12"))
     np.testing.assert_allclose(np.abs(K[0]).ravel(), np.ravel(blocks["sec42_first"]), rtol=2e-3)
     np.testing.assert_allclose(np.abs(K[1]).ravel(), np.ravel(blocks["sec42_second"]), rtol=2e-3)
-    ctrl = make_controller("pdc", Ts=0.05, joint_names=JOINTS)
+    ctrl = make_controller("pdc-article", Ts=0.02, joint_names=JOINTS)
     np.testing.assert_array_equal(ctrl.K, K)
+
+
+def test_one_name_one_controller():
+    """pid = the strong tuned PID, pdc = the tuned tracking PDC, pdc-article = the article's law."""
+    from controllers.pid import PID, load_tuned_pid
+    from controllers.tracking_pdc import TrackingPDC, load_tuned_pdc
+
+    pid = make_controller("pid", Ts=0.02, joint_names=JOINTS)
+    assert type(pid) is PID
+    shipped = load_tuned_pid()["params"]
+    np.testing.assert_array_equal(pid.kp, shipped["kp"])
+    np.testing.assert_array_equal(pid.kv, shipped["kv"])
+    pdc = make_controller("pdc", Ts=0.02, joint_names=JOINTS)
+    assert type(pdc) is TrackingPDC and pdc.integral
+    params = load_tuned_pdc()["params"]
+    assert pdc.ff_state == params["ff_state"]
+    np.testing.assert_array_equal(pdc.ff_scale, params["ff_scale"])
+    art = make_controller("pdc-article", Ts=0.02, joint_names=JOINTS)
+    assert type(art) is TrackingPDC and not art.integral and art.ff_state == "none"
+    assert all(e.batchable for e in CONTROLLERS.values())
+
+
+@pytest.mark.parametrize("name", ["pid", "pdc"])
+def test_tuned_controllers_refuse_another_period_clearly(name):
+    with pytest.raises(RegistryError, match=r"0\.02 s.*rehabtwin tune coupled") as info:
+        make_controller(name, Ts=0.05, joint_names=JOINTS)
+    assert f"controller {name!r}" in str(info.value) and "\n" not in str(info.value)
+    with pytest.raises(RegistryError, match="tuned"):
+        RunSpec(controller=name, Ts=0.05, duration=1.0).build()

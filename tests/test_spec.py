@@ -83,7 +83,7 @@ def test_default_window_is_the_second_lap():
 @pytest.mark.parametrize("plant", ["ts", "bench"])
 @pytest.mark.parametrize(("joint", "column"), [("q1", 0), ("q12", 1)])
 def test_single_joint_plant_tracks_the_named_joint(plant, joint, column):
-    spec = RunSpec(plant=plant, joint=joint, controller="pdc", duration=1.0)
+    spec = RunSpec(plant=plant, joint=joint, controller="pdc-article", duration=1.0)
     plant_obj, ctrl, ref = spec.build()
     assert plant_obj.joint_names == (joint,) and ref.joint_names == (joint,)
     result = spec.run()

@@ -31,6 +31,7 @@ from twin.visual.scene import ViserRobot, fit_camera, inflated
 from twin.visual.viewer import COLOURS, GHOST_OPACITY, TwinViewer
 
 TS = 0.05
+SWEEP_TS = 0.02
 TWO_LAPS = 4 * math.pi  # the ellipse runs at 1 rad/s: the second lap starts at 2 pi s
 
 
@@ -42,13 +43,20 @@ def run():
 
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory):
-    """A sweep folder: pdc and pid at payloads 0 and 5 kg, two laps, records kept."""
+    """A sweep folder: pdc, pid and pdc-article at payloads 0 and 5 kg, two laps, records kept.
+
+    pdc and pid track within a tenth of a degree, so their poses coincide; the article's PDC
+    (pdc-article) drifts off by tens of degrees and drives the coupler out of its range: the case
+    with a visibly different pose and a safety violation."""
     from experiments.cmd_sweep import run_sweep
     from experiments.sweep_def import SweepDefinition
 
     out = tmp_path_factory.mktemp("sweep")
     definition = SweepDefinition(
-        grid={"payload.mass": [0.0, 5.0]}, controllers=["pdc", "pid"], Ts=TS, duration=TWO_LAPS
+        grid={"payload.mass": [0.0, 5.0]},
+        controllers=["pdc", "pid", "pdc-article"],
+        Ts=SWEEP_TS,  # the shipped tunings of pdc and pid hold at Ts = 0.02 s only
+        duration=TWO_LAPS,
     )
     run_sweep(out, definition, backend="inline", records=True, progress=False)
     return out
@@ -73,9 +81,11 @@ def _label(controller: str, payload: float) -> str:
 # ------------------------------------------------------------------------------ opening folders
 def test_sweep_folder_opens_as_cases_with_their_parameters(sweep):
     rs = open_results(sweep)
-    assert rs.kind == "sweep" and len(rs.cases) == 4
+    assert rs.kind == "sweep" and len(rs.cases) == 6
     assert set(rs.varying_params) == {"controller", "payload.mass"}  # plant and joint are fixed
-    assert {c.label for c in rs.cases} == {_label(c, p) for c in ("pdc", "pid") for p in (0.0, 5.0)}
+    assert {c.label for c in rs.cases} == {
+        _label(c, p) for c in ("pdc", "pid", "pdc-article") for p in (0.0, 5.0)
+    }
     assert "joint_rmse_deg.q1" in rs.metric_names and "handle_error_mm.rms_mm" in rs.metric_names
     case = rs.by_label(_label("pdc", 0.0))
     assert case.window.name == "second lap"
@@ -186,10 +196,10 @@ def test_metrics_panel_states_its_window_and_matches_the_cli(sweep):
 def test_violations_are_marked_on_the_timeline_and_the_path(sweep):
     viewer = TwinViewer(open_results(sweep), port=0)
     try:
-        viewer.select_run(_label("pid", 5.0))
-        row = _row(sweep, "pid", 5.0)
+        viewer.select_run(_label("pdc-article", 5.0))
+        row = _row(sweep, "pdc-article", 5.0)
         firsts = sorted(v["first_time_s"] for v in row["safety"]["violations"])
-        assert firsts, "the 5 kg PID case violates limits (saturation, handle speed)"
+        assert firsts, "the article's PDC drives the coupler out of its range"
         marks = [t for t, text in viewer.timeline_marks if text == "⚠"]
         np.testing.assert_allclose(sorted(marks), firsts)
         slider_marks = [m.value for m in viewer._gui_time._marks]
@@ -472,7 +482,7 @@ def test_cli_view_serves_and_exits(tmp_path, run, sweep, capsys):
     assert "view: http://127.0.0.1:" in capsys.readouterr().out
     argv = ["view", str(sweep), "--port", "0", "--duration", "0.3", "--case", _label("pid", 5.0)]
     assert main([*argv, "--ghost", _label("pdc", 5.0)]) == 0
-    assert "4 case(s)" in capsys.readouterr().out
+    assert "6 case(s)" in capsys.readouterr().out
     assert main(["view", "--port", "0", "--speed", "x3"]) == 2  # names the valid speeds
     assert "valid" in capsys.readouterr().err
     assert main(["view", str(sweep), "--port", "0", "--case", "nope"]) == 2
@@ -509,7 +519,7 @@ def _image(png: bytes) -> np.ndarray:
 def test_headless_chromium_selects_a_second_case(sweep, tmp_path):
     """In the browser: a filled first frame; picking another case changes pose and metrics."""
     _chromium_or_skip()
-    first, second = _label("pdc", 0.0), _label("pid", 5.0)
+    first, second = _label("pdc", 0.0), _label("pdc-article", 5.0)
     viewer = TwinViewer(open_results(sweep), port=0)
     viewer.replay_t = 4.0  # paused mid-run: the two cases' poses differ here
     viewer._select_case(first)
@@ -556,7 +566,7 @@ def test_headless_chromium_selects_a_second_case(sweep, tmp_path):
     (tmp_path / "before.png").write_bytes(png_before)  # kept for a look (pytest --basetemp)
     (tmp_path / "after.png").write_bytes(png_after)
     # server state: the second case's row metrics
-    row = _row(sweep, "pid", 5.0)
+    row = _row(sweep, "pdc-article", 5.0)
     assert viewer.metrics_shown["joint_rmse_deg"] == row["metrics"]["joint_rmse_deg"]
     # the picture changed in the 3-D view (left of the panel), not only in the panel
     view = slice(0, 1280 - 420)
