@@ -52,6 +52,10 @@ def decoupled_run(
     one record with the coupled run's joint names, so the robot can be drawn in the pose the
     decoupled model predicts (a ghost over the coupled run).
 
+    Each joint runs on its own plant of the registry (the bench of that joint, carrying the
+    coupled robot's d11 / d22, with the record's twin config; or the TS model) at the record's
+    own control period ``meta['Ts']``.
+
     Parameters
     ----------
     record : RunRecord
@@ -60,25 +64,47 @@ def decoupled_run(
         One of :data:`DECOUPLED_PLANTS`.
     controller : str, optional
         Registry name; default the run's own (:func:`run_controller_name`).
+
+    Raises
+    ------
+    RehabTwinError
+        A one-line refusal when the plant or the controller cannot run at the record's Ts —
+        the TS model holds at its identified 0.02 s only (``TSModelError``), ``pid`` and
+        ``pdc`` ship gains tuned at 0.02 s (``experiments.registry.RegistryError``).
+    ValueError
+        An unknown plant, or no controller name given or recorded.
     """
-    from experiments.registry import make_controller
+    from experiments.registry import make_controller, make_plant
+    from twin.errors import RehabTwinError
     from twin.loop import run_closed_loop
     from twin.references import ArrayReference
 
     if plant not in DECOUPLED_PLANTS:
         raise ValueError(f"unknown decoupled plant {plant!r}; valid: {DECOUPLED_PLANTS}")
     name = controller or run_controller_name(record)
-    Ts = record.Ts
+    Ts = record.Ts  # the record's own control period: the ghost runs at it or not at all
     t = record.t
     q_ref = np.asarray(record["q_ref"], dtype=float)
+    twin_config = _record_twin(record) if plant == "bench" else None
     # hold the last reference a little past the end (a PDC previews one tick ahead)
     t_ext = np.concatenate([t, t[-1] + Ts * np.arange(1, 4)])
     q_ext = np.vstack([q_ref, np.repeat(q_ref[-1:], 3, axis=0)])
     columns: dict[str, dict[str, Any]] = {}
     for j, joint in enumerate(record.joint_names):
-        ref = ArrayReference(t=t_ext, q=q_ext[:, j], joint_names=("q1",))
-        single = _single_plant(plant)
-        ctrl = make_controller(name, Ts=Ts, joint_names=(joint,), reference=ref)
+        ref = ArrayReference(t=t_ext, q=q_ext[:, j], joint_names=(joint,))
+        try:
+            single = make_plant(plant, twin_config=twin_config, joint=joint, Ts=Ts)
+            ctrl = make_controller(
+                name, Ts=Ts, joint_names=(joint,), reference=ref, twin_config=twin_config,
+                plant=plant,
+            )  # fmt: skip
+        except RehabTwinError as exc:  # e.g. the TS model at another Ts: one clear line
+            msg = " ".join(f"no decoupled {plant} run of this Ts = {Ts:g} s record: {exc}".split())
+            try:
+                err: RehabTwinError = type(exc)(msg)
+            except TypeError:
+                err = RehabTwinError(msg)
+            raise err from exc
         rec = run_closed_loop(single, ctrl, ref, duration=len(t) * Ts, Ts=Ts)
         columns[joint] = {k: rec[k][:, 0] for k in ("q", "q_meas", "pwm") if k in rec}
     chans = {
@@ -98,14 +124,14 @@ def decoupled_run(
     return RunRecord(t=t.copy(), channels=chans, meta=meta)
 
 
-def _single_plant(name: str) -> Any:
-    if name == "ts":
-        from identification.ts_plant import TSPlant
+def _record_twin(record: RunRecord) -> Any:
+    """The twin config of a record's spec (``meta['spec']['twin']``), else the defaults (None)."""
+    spec = record.meta.get("spec")
+    if isinstance(spec, dict) and isinstance(spec.get("twin"), dict):
+        from twin.config import TwinConfig
 
-        return TSPlant()
-    from twin.plant import MujocoPlant
-
-    return MujocoPlant.from_scene("bench")
+        return TwinConfig.from_dict(spec["twin"], source="the record's spec")
+    return None
 
 
 def resolve_run(path: Path) -> Path:

@@ -181,12 +181,21 @@ def test_cli_render_gif_and_still(tmp_path, run, gl_ok):
     assert rec_path.exists()
 
 
-def test_decoupled_ghost_is_joint_by_joint(run):
+@pytest.fixture(scope="module")
+def run_article_ts() -> RunRecord:
+    """A coupled run at the article's Ts = 0.02 s (the TS model's and the shipped tunings')."""
+    plant = MujocoPlant.from_scene("coupled")
+    return run_closed_loop(plant, JointPID(Ts=0.02), EllipseReference(), duration=1.0, Ts=0.02)
+
+
+def test_decoupled_ghost_is_joint_by_joint(run_article_ts):
     """Each joint of the decoupled prediction depends on its own reference only."""
     from experiments.cmd_render import decoupled_run
 
+    run = run_article_ts
     base = decoupled_run(run, "ts", controller="pid")
     assert base.joint_names == run.joint_names and base["q"].shape == run["q"].shape
+    assert base.Ts == run.Ts == 0.02
     other = RunRecord(
         t=run.t,
         channels={"q_ref": run["q_ref"] * np.array([1.0, 0.5]), "q": run["q"]},
@@ -199,6 +208,25 @@ def test_decoupled_ghost_is_joint_by_joint(run):
         decoupled_run(other, "ts")
     with pytest.raises(ValueError, match="valid: \\('bench', 'ts'\\)"):
         decoupled_run(run, "nope", controller="pid")
+    # the bench ghost too runs at the record's own period, each joint on its own bench
+    bench = decoupled_run(run, "bench", controller="pid")
+    assert bench.Ts == 0.02 and bench["q"].shape == run["q"].shape
+    assert np.all(np.isfinite(bench["q"]))
+
+
+def test_decoupled_ghost_at_another_ts_is_refused_in_one_line(run):
+    """A 0.05 s record: the TS model holds at its own 0.02 s only; refused, not stepped."""
+    from experiments.cmd_render import decoupled_run
+    from experiments.registry import RegistryError
+    from identification.ts_model import TSModelError
+
+    assert run.Ts == 0.05
+    with pytest.raises(TSModelError, match=r"identified at Ts = 0\.02 s.*Ts = 0\.05 s") as info:
+        decoupled_run(run, "ts", controller="pdc-article")
+    assert "\n" not in str(info.value) and "decoupled ts run" in str(info.value)
+    with pytest.raises(RegistryError, match=r"tuned at Ts = 0\.02 s") as info:
+        decoupled_run(run, "bench", controller="pid")
+    assert "\n" not in str(info.value)
 
 
 # ---------------------------------------------------------------------------------------------
