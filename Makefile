@@ -1,6 +1,9 @@
 # rehabtwin: two set-up commands.
-#   make run   -> creates .venv, installs, runs the main job (the article's PDC on the coupled twin
-#                 along its ellipse, then coupled vs decoupled) into reports/
+#   make run   -> creates .venv, installs, runs the main job into reports/: the tuned tracking
+#                 PDC (pdc, the default controller) on the coupled twin with a 1.5 kg payload
+#                 along the article's ellipse, second lap scored (reports/ellipse), then coupled
+#                 vs decoupled: pid, pdc and pdc-article on the TS model, the benches and the
+#                 coupled twin (reports/compare)
 #   make test  -> creates .venv, installs, ruff + pytest
 PYTHON ?= python3
 VENV   ?= .venv
@@ -18,7 +21,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/rehabtwin ellipse --out reports/ellipse
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/rehabtwin ellipse --out reports/ellipse --payload 1.5
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(BIN)/rehabtwin compare --out reports/compare
 
 test: $(STAMP)
