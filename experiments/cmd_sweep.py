@@ -349,11 +349,13 @@ def run_sweep(
             bar.update(1)
     except BaseException as exc:
         interrupted = isinstance(exc, KeyboardInterrupt)
+        # done = the rows the store holds: an interrupt can land after a row was written and
+        # before it was counted here, and the store (not a counter) is what a re-run resumes from
         store.write_status(
             "interrupted" if interrupted else "failed",
             reason=None if interrupted else f"{type(exc).__name__}: {exc}",
             total=len(order),
-            done=skipped + computed,
+            done=sum(h in store for h in order),
             started=started,
         )
         raise
