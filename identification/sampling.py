@@ -203,7 +203,7 @@ def time_constant_evidence(
         rows.append({"Ts": ts, "p_twin": p, "b_twin": b})
     x = np.array(grid, dtype=float)
     plant = MujocoPlant.from_scene(scene, config=cfg)
-    J = float(plant.index.own_inertia[0])
+    J = float(plant.index.joint_inertia[0])  # the bench: crank + carried links + rotor
     K, R = cfg.motor.output_constant, cfg.motor.resistance
     visc = cfg.friction.viscous if cfg.friction.enabled else 0.0
     tau = J / (K * K / R + visc)

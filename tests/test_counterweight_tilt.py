@@ -73,7 +73,7 @@ def test_balanced_counterweight_cancels_d12_and_the_benches_keep_d11_d22():
         assert M[1, 1] == pytest.approx(M0[1, 1] + m * s**2 + i_cw, rel=1e-9)
     for k, joint in enumerate(("q1", "q12")):
         bench = MujocoPlant.from_scene(bench_scene(joint), config=cfg)
-        assert bench.index.own_inertia[0] == pytest.approx(M[k, k], rel=1e-3)
+        assert bench.index.joint_inertia[0] == pytest.approx(M[k, k], rel=1e-3)
 
 
 def test_counterweight_and_tilt_refuse_what_they_cannot_mean():
@@ -175,6 +175,18 @@ def test_unbalanced_coupling_torque_is_nonzero_and_grows_with_speed():
     rms = np.array(rms)  # (speed, joint)
     assert (rms[0] > 0.01).all()  # N·m
     assert (rms[0] < rms[1]).all() and (rms[1] < rms[2]).all()
+
+
+def test_balanced_counterweight_removes_most_of_the_coupling_torque():
+    """coupling_torque is the torque beyond the joint's own bench (d_jj qacc): the off-diagonal
+    coupling alone, which the balanced counterweight cancels (d12 = 0).  Measured along the
+    ellipse (second lap, 1 rad/s): 0.0124 / 0.0186 N·m plain, 0.0009 / 0.0024 balanced."""
+    rms = {}
+    for name, cfg in (("plain", TwinConfig()), ("balanced", BALANCED)):
+        coupled, _, start = _ellipse_runs(cfg, 1.0, benches=False)
+        keep = coupled.t >= start
+        rms[name] = np.sqrt(np.mean(coupled["coupling_torque"][keep] ** 2, axis=0))
+    assert (rms["plain"] > 5 * rms["balanced"]).all(), rms
 
 
 @pytest.mark.slow

@@ -81,3 +81,42 @@ def test_bench_has_no_coupling_torque():
         plant.advance(100)
         worst = max(worst, abs(plant.readouts()["coupling_torque"][0]))
     assert worst < 1e-3
+
+
+def _coriolis(q, qd, h=1e-6):
+    """Coriolis/centrifugal torques of the analytic inertia: Christoffel symbols of M(q)."""
+    dM = [
+        (_analytic_mass_matrix(*(q + h * e)) - _analytic_mass_matrix(*(q - h * e))) / (2 * h)
+        for e in np.eye(2)
+    ]  # dM[k][i, j] = dM_ij / dq_k
+    c = np.zeros(2)
+    for i in range(2):
+        for j in range(2):
+            for k in range(2):
+                gamma = 0.5 * (dM[k][i, j] + dM[j][i, k] - dM[i][j, k])
+                c[i] += gamma * qd[j] * qd[k]
+    return c
+
+
+def test_coupling_torque_is_the_off_diagonal_coupling_alone():
+    """tau_c = d_jj qacc_j - tau_act - tau_passive = -(d_jk qacc_k + c_j): the Lagrangian's
+    off-diagonal inertia and Coriolis terms, the joint's own (bench) inertia excluded."""
+    plant = MujocoPlant.from_scene("coupled")
+    m, d = plant.model, plant.data
+    T = np.zeros((m.nv, 2))
+    cols = {"q1": [1, 0], "q12": [0, 1], "coupler_pin": [-1, 1], "closing_pin": [1, -1]}
+    for name, row in cols.items():
+        T[m.jnt_dofadr[m.joint(name).id]] = row
+    dofs = [m.jnt_dofadr[m.joint(n).id] for n in ("q1", "q12")]
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q, qd = rng.uniform([0.3, 0.3], [1.2, 1.0]), rng.uniform(-2.0, 2.0, 2)
+        plant.set_joint_angles(q)
+        d.qvel[:] = T @ qd
+        for lay in plant._layouts:
+            d.ctrl[lay.actuator] = rng.uniform(-12.0, 12.0)
+        mujoco.mj_forward(m, d)
+        qacc = d.qacc[dofs]
+        M = _analytic_mass_matrix(*q)
+        expected = -(np.array([M[0, 1] * qacc[1], M[1, 0] * qacc[0]]) + _coriolis(q, qd))
+        np.testing.assert_allclose(plant.coupling_torque(), expected, rtol=2e-2, atol=2e-3)

@@ -36,7 +36,7 @@ from twin.driver import is_saturated, pwm_to_voltage
 from twin.encoder import quantize
 from twin.errors import ConfigError, ModelError, SimulationError
 from twin.kinematics import passive_angles
-from twin.plant import MotorArrays, MujocoPlant, drive_gears, drive_inertias, read_channels
+from twin.plant import MotorArrays, MujocoPlant, drive_gears, joint_inertias, read_channels
 from twin.record import RunRecord
 
 __all__ = ["BatchedPlant", "split_record"]
@@ -312,11 +312,17 @@ class BatchedPlant:
         self._qacc, self._qfrc_act, self._qfrc_pas, self._site_xpos = (
             b.bind("qacc"), b.bind("qfrc_actuator"), b.bind("qfrc_passive"), b.bind("site_xpos"),
         )  # fmt: skip
-        # gear and drive inertia are values: per twin, shape (nsim, n_motors)
+        # gear and joint inertia are values: per twin, shape (nsim, n_motors)
+        scratch = mujoco.MjData(first.model)  # same structure: one scratch data for all twins
         self.index = dataclasses.replace(
             first.index,
             gear=np.stack([drive_gears(m, first._layouts) for m in self.models]),
-            own_inertia=np.stack([drive_inertias(m, first._layouts) for m in self.models]),
+            joint_inertia=np.stack(
+                [
+                    joint_inertias(m, first._layouts, payload=float(c.payload.mass), data=scratch)
+                    for m, c in zip(self.models, self.configs, strict=True)
+                ]
+            ),
         )
         self._motor = MotorArrays.of(self.configs)
         # twins grouped by encoder resolution and by driver, so each group is one numpy call

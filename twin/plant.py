@@ -44,8 +44,8 @@ def drive_gears(m: mujoco.MjModel, layouts: list[_MotorLayout]) -> NDArray[np.fl
 
 
 def drive_inertias(m: mujoco.MjModel, layouts: list[_MotorLayout]) -> NDArray[np.float64]:
-    """Inertia of each drive about its axis (kg·m²): crank body + dof armature + reflected rotor
-    (``gear**2 * J_rotor``)."""
+    """Inertia of each drive's own body about its axis (kg·m²): crank body + dof armature +
+    reflected rotor (``gear**2 * J_rotor``), the links it carries excluded."""
     return np.array(
         [
             axis_inertia(m, lay.joint)
@@ -54,6 +54,77 @@ def drive_inertias(m: mujoco.MjModel, layouts: list[_MotorLayout]) -> NDArray[np
             for lay in layouts
         ]
     )
+
+
+#: A pose inside the coupled robot's workspace (q1, q12 in rad) where the constant diagonal terms
+#: of its mass matrix are read (any closed pose gives the same values).
+_INERTIA_POSE: tuple[float, float] = (0.7, 0.5)
+
+
+def joint_inertias(
+    m: mujoco.MjModel,
+    layouts: list[_MotorLayout],
+    *,
+    payload: float = 0.0,
+    data: mujoco.MjData | None = None,
+) -> NDArray[np.float64]:
+    """The inertia each actuated joint's own bench carries (kg·m²): ``d_jj`` of the joint.
+
+    On the coupled robot: the constant diagonal terms d11 (q1) and d22 (q12) of the
+    parallelogram's mass matrix over (q1, q12), ``Tᵀ M T`` with the loop's velocity map ``T``
+    (``coupler_pin = q12 − q1``, ``closing_pin = q1 − q12``), reflected rotors included,
+    WITHOUT the payload: the benches (``models.bench_scene``) carry d11 / d22 at zero payload
+    (a bench has no handle), so coupled − decoupled is the off-diagonal coupling and the payload.
+    The payload ``payload`` (kg, ``config.payload.mass``, added to the ``handle`` body's mass at
+    its centre of mass) is removed as the point mass ``payload Jcᵀ Jc`` it adds to ``M``
+    (``Jc`` the handle's centre-of-mass Jacobian).  On a single-joint scene: ``M[0, 0]``.
+
+    Parameters
+    ----------
+    m : MjModel
+    layouts : list
+        The drives of ``m``.
+    payload : float
+        Payload mass on the handle (kg).
+    data : MjData, optional
+        Scratch data of a model of the same structure (overwritten); default a new one.
+    """
+    d = mujoco.MjData(m) if data is None else data
+    names = [m.joint(lay.joint).name for lay in layouts]
+    cols = {"q1": [1.0, 0.0], "q12": [0.0, 1.0], "coupler_pin": [-1.0, 1.0],
+            "closing_pin": [1.0, -1.0]}  # fmt: skip
+    pins = [n for n in PASSIVE_PINS if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) >= 0]
+    d.qvel[:] = 0.0
+    if pins:
+        if sorted(names) != ["q1", "q12"]:
+            raise ModelError(f"a closed chain needs drives q1 and q12, got {names}")
+        T = np.zeros((m.nv, 2))
+        for name, row in cols.items():
+            T[m.jnt_dofadr[m.joint(name).id]] = row
+        q1, q12 = _INERTIA_POSE
+        d.qpos[:] = m.qpos0
+        d.qpos[m.jnt_qposadr[m.joint("q1").id]] = q1
+        d.qpos[m.jnt_qposadr[m.joint("q12").id]] = q12
+        coupler, closing = passive_angles(q1, q12)
+        d.qpos[m.jnt_qposadr[m.joint("coupler_pin").id]] = coupler
+        d.qpos[m.jnt_qposadr[m.joint("closing_pin").id]] = closing
+        T = T[:, [("q1", "q12").index(n) for n in names]]
+    else:
+        T = np.zeros((m.nv, len(layouts)))
+        for k, lay in enumerate(layouts):
+            T[lay.dadr, k] = 1.0
+        d.qpos[:] = m.qpos0
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    mujoco.mj_crb(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    handle = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "handle")
+    if payload and handle >= 0:
+        jacp = np.zeros((3, m.nv))
+        mujoco.mj_jacBodyCom(m, d, jacp, None, handle)
+        M = M - payload * jacp.T @ jacp
+    return np.diag(T.T @ M @ T).copy()
 
 
 @dataclass(frozen=True)
@@ -176,8 +247,10 @@ class MujocoPlant:
             temp=None if lay0.temp is None else np.array([x.temp for x in self._layouts]),
             current=None if lay0.current is None else np.array([x.current for x in self._layouts]),
             gear=drive_gears(m, self._layouts),
-            # crank body + reflected rotor (gear^2 J_rotor) about each drive's axis
-            own_inertia=drive_inertias(m, self._layouts),
+            # d_jj: the inertia each joint's own bench carries (d11 / d22, zero payload)
+            joint_inertia=joint_inertias(
+                m, self._layouts, payload=float(config.payload.mass), data=self.data
+            ),
             handle=int(handle),
             loop=(int(m.eq_obj1id[eq]), int(m.eq_obj2id[eq])) if eq >= 0 else None,
         )
@@ -330,8 +403,9 @@ class MujocoPlant:
         return motor_channels(self.index, self._motor_arrays, qvel=d.qvel, act=d.act, ctrl=d.ctrl)
 
     def coupling_torque(self) -> NDArray[np.float64]:
-        """Torque (N·m) each actuated joint receives through the linkage (see
-        :func:`coupling_torque`); needs forward dynamics at the current state (:meth:`readouts`).
+        """Torque (N·m) beyond what each joint's own bench would need: the off-diagonal coupling
+        and the payload (:func:`coupling_torque`); needs forward dynamics at the current state
+        (:meth:`readouts`).
         """
         d = self.data
         return coupling_torque(self.index, d.qacc, d.qfrc_actuator, d.qfrc_passive)
@@ -376,8 +450,10 @@ class ChannelIndex:
         the thermal model / the inductance is off).
     gear : ndarray
         Gear ratio per motor.
-    own_inertia : ndarray
-        Inertia of each drive about its axis: crank body + reflected rotor (kg·m²).
+    joint_inertia : ndarray
+        ``d_jj`` per actuated joint (kg·m²): the inertia the joint's own bench carries — the
+        coupled robot's constant diagonal mass-matrix term without payload, reflected rotor
+        included (:func:`joint_inertias`); what :func:`coupling_torque` subtracts.
     handle : int
         Site id of the handle, -1 on the bench.
     loop : tuple of int or None
@@ -390,7 +466,7 @@ class ChannelIndex:
     temp: NDArray[np.intp] | None
     current: NDArray[np.intp] | None
     gear: NDArray[np.float64]
-    own_inertia: NDArray[np.float64]
+    joint_inertia: NDArray[np.float64]
     handle: int
     loop: tuple[int, int] | None
 
@@ -447,14 +523,18 @@ def coupling_torque(
     qfrc_actuator: NDArray[np.float64],
     qfrc_passive: NDArray[np.float64],
 ) -> NDArray[np.float64]:
-    """Torque (N·m) each actuated joint receives through the linkage.
+    """Torque (N·m) beyond what each joint's own bench would need: the coupling (+ payload).
 
-    From the rotation of the crank and rotor alone, ``(I_crank + N^2 J_rotor) qacc =
-    tau_actuator + tau_passive + tau_link``; zero on the bench, ``J^T F`` for a static handle
-    force ``F``.  Arrays from forward dynamics at one state.
+    ``tau_c,j = d_jj qacc_j − tau_actuator,j − tau_passive,j`` with ``d_jj`` the joint's constant
+    diagonal term of the coupled robot's mass matrix at zero payload, reflected rotor included
+    (``ix.joint_inertia``, :func:`joint_inertias`) — exactly the inertia the joint's bench
+    carries.  So ``tau_c`` is the off-diagonal coupling ``−(d_jk qacc_k + Coriolis terms)`` plus
+    the payload's share, alone: zero on the bench, zero at the balanced counterweight without
+    payload (d12 ≡ 0, ``twin.config.balancing_mass``), ``Jᵀ F`` for a static handle force ``F``.
+    Arrays from forward dynamics at one state.
     """
     d = ix.dadr
-    return ix.own_inertia * qacc[..., d] - qfrc_actuator[..., d] - qfrc_passive[..., d]
+    return ix.joint_inertia * qacc[..., d] - qfrc_actuator[..., d] - qfrc_passive[..., d]
 
 
 def read_channels(

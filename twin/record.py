@@ -30,7 +30,11 @@ CHANNELS: dict[str, str] = {
     "current": "A, armature current",
     "temperature": "degC, winding temperature",
     "motor_torque": "N m, motor torque at the gearbox output",
-    "coupling_torque": "N m, torque the joint receives through the linkage",
+    "coupling_torque": (
+        "N m, torque beyond what the joint's own bench would need (d_jj qacc - actuator - "
+        "passive, d_jj the coupled robot's zero-payload diagonal inertia): the off-diagonal "
+        "coupling and the payload; zero on the bench"
+    ),
     "handle_xy": "m, handle position in the base frame",
     "handle_ref_xy": "m, reference handle position",
     "loop_gap": "m, distance between the two halves of the loop-closure pin",
