@@ -24,7 +24,9 @@ from typing import Any
 from twin import constants as C
 
 __all__ = [
+    "CONTROLLER_HELP",
     "CONTROLLER_NAMES",
+    "CONTROLLER_TABLE",
     "DEFAULT_DURATION_S",
     "DEFAULT_TS_S",
     "PLANT_NAMES",
@@ -41,6 +43,19 @@ __all__ = [
 #: Names of :data:`experiments.registry.CONTROLLERS` and ``PLANTS`` for ``--help`` without
 #: importing the registry (a test checks they agree).
 CONTROLLER_NAMES: tuple[str, ...] = ("pdc", "pdc-article", "pid")
+#: What each controller name means, for ``--help`` (experiments.registry.CONTROLLERS).
+CONTROLLER_HELP: str = (
+    "pdc = the tracking fuzzy PDC tuned on the coupled twin, pid = the strong PID (anti-windup, "
+    "velocity feed-forward, Coulomb and dead-zone compensation), pdc-article = the article's "
+    "PDC law; pdc and pid are tuned at Ts = 0.02 s and run only there"
+)
+#: The same as lines for a command's description (kept as written by the help formatter).
+CONTROLLER_TABLE: str = """\
+  pdc          the tracking fuzzy PDC tuned on the coupled twin (controllers/data/tuned_pdc.json)
+  pid          the strong PID: anti-windup, velocity feed-forward, Coulomb and dead-zone
+               compensation, tuned on the coupled twin (controllers/data/tuned_pid.json)
+  pdc-article  the article's PDC law (Eq. 29 on the tracking error, the printed gains)
+pdc and pid ship gains tuned at Ts = 0.02 s and refuse another period."""
 PLANT_NAMES: tuple[str, ...] = ("bench", "coupled", "ts")
 #: The article's control period (``twin.constants.ARTICLE_TS_ASSUMED_S``) and two laps.
 DEFAULT_TS_S: float = C.ARTICLE_TS_ASSUMED_S

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.cli import (
-    CONTROLLER_NAMES,
+    CONTROLLER_TABLE,
     DEFAULT_DURATION_S,
     DEFAULT_TS_S,
     HelpFormatter,
@@ -39,7 +39,8 @@ its safety flags), OUT/results.jsonl (one row per run), OUT/records/HASH.npz (ev
 OUT/figures/*.png and OUT/status.json.  Files of an earlier run in OUT are removed first.
 Exit status: 0 all runs ok, 1 some failed or are invalid, 2 bad input.
 
-Valid controllers: {", ".join(CONTROLLER_NAMES)}.
+Valid controllers:
+{CONTROLLER_TABLE}
 """
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.cli import (
+    CONTROLLER_HELP,
     CONTROLLER_NAMES,
     DEFAULT_DURATION_S,
     DEFAULT_TS_S,
@@ -48,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--controller",
         default="pdc",
-        help=f"controller registry name, one of {', '.join(CONTROLLER_NAMES)}",
+        help=f"controller registry name, one of {', '.join(CONTROLLER_NAMES)} ({CONTROLLER_HELP})",
     )
     p.add_argument(
         "--duration",

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.cli import (
-    CONTROLLER_NAMES,
+    CONTROLLER_TABLE,
     DEFAULT_DURATION_S,
     DEFAULT_TS_S,
     PLANT_NAMES,
@@ -63,8 +63,9 @@ Sweep file (--file sweep.toml); flags given on the command line win over the fil
   [reference]
   omega = 1.0
 
-Valid controllers: {", ".join(CONTROLLER_NAMES)}; plants: {", ".join(PLANT_NAMES)};
-backends: {", ".join(BACKEND_NAMES)}.
+Valid controllers:
+{CONTROLLER_TABLE}
+Plants: {", ".join(PLANT_NAMES)}; backends: {", ".join(BACKEND_NAMES)}.
 """
 
 

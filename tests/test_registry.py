@@ -71,6 +71,10 @@ def test_entries_build_protocol_objects_and_batchable_ones_broadcast():
 
 def test_cli_names_match_the_registries():
     assert tuple(sorted(CONTROLLERS)) == CONTROLLER_NAMES
+    from experiments.cli import CONTROLLER_TABLE
+
+    described = {line.split()[0] for line in CONTROLLER_TABLE.splitlines() if line.startswith("  ")}
+    assert described == set(CONTROLLERS)  # --help describes every name, and only those
     assert tuple(sorted(PLANTS)) == PLANT_NAMES
 
 
