@@ -73,7 +73,8 @@ def test_cli_names_match_the_registries():
     assert tuple(sorted(CONTROLLERS)) == CONTROLLER_NAMES
     from experiments.cli import CONTROLLER_TABLE
 
-    described = {line.split()[0] for line in CONTROLLER_TABLE.splitlines() if line.startswith("  ")}
+    lines = CONTROLLER_TABLE.splitlines()
+    described = {x.split()[0] for x in lines if x.startswith("  ") and x[2] != " "}
     assert described == set(CONTROLLERS)  # --help describes every name, and only those
     assert tuple(sorted(PLANTS)) == PLANT_NAMES
 
