@@ -1,0 +1,181 @@
+"""``rehabtwin paper``: every numeric result of the article regenerated beside its printed value.
+
+rehabtwin paper --out DIR [--full] [--force] [--only SECTION ...] [--no-progress]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+#: Section names (:data:`experiments.paper.SECTIONS`, listed here so ``--help`` imports nothing).
+SECTION_NAMES: tuple[str, ...] = ("table3", "tables5_7", "gains6_8", "sine", "ellipse", "coupled")
+
+DESCRIPTION = """\
+Regenerate the article's numeric results on the twin and write OUT/report.md (Markdown with
+figures): Table 3 (ANFIS), Tables 5 and 7 (GWO tuning), the gains of Tables 6/8 against the
+printed blocks, the section 4.3 sinusoid (45 deg, 0.005 Hz) on the TS model and the bench twin,
+the section 4.5 ellipse (Eq. 40), and the coupled-twin validation the article deferred. Each
+value is set beside the article's.
+
+Budgets: the default (quick, a few minutes on 2 cores) runs 500 ANFIS epochs, the article's first
+three GWO settings (5x10, 15x15, 30x15) and half a period (100 s) of the sinusoid, and says so in
+the report; --full runs the article's budgets (10000 epochs, all five GWO settings up to 100x100,
+one period, 200 s: hours). Each budget flag below overrides one item of the chosen budget.
+
+Resuming: each section writes OUT/sections/NAME.json; a re-run with the same budget, preset,
+seed and Ts reuses finished sections (and finished runs, OUT/runs/results.jsonl) unless --force.
+A failed section is reported in the report; the others are still written; exit status 1.
+
+Sections: """ + ", ".join(SECTION_NAMES)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``paper`` command."""
+    from experiments.cli import HelpFormatter
+
+    p = subparsers.add_parser(
+        "paper",
+        help="the article's numeric results regenerated beside the printed values",
+        description=DESCRIPTION,
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="report folder (created): report.md, sections/, figures/, runs/",
+    )
+    p.add_argument(
+        "--full",
+        action="store_true",
+        help="the article's budgets (hours) instead of the quick default",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="re-run sections (and runs) already stored in DIR"
+    )
+    p.add_argument(
+        "--only",
+        nargs="+",
+        choices=SECTION_NAMES,
+        default=None,
+        metavar="SECTION",
+        help="run only these sections (the report keeps the others' stored "
+        "results); one of: " + ", ".join(SECTION_NAMES),
+    )
+    p.add_argument(
+        "--preset",
+        default=None,
+        metavar="NAME",
+        help="twin preset of every twin run (default: twin.presets.DEFAULT, "
+        "'article', the twin calibrated to the article's TS model)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the Table 3 staircases (training: seed, checking: seed + 1)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes for the twin runs (1: all in this process)",
+    )
+    p.add_argument(
+        "--no-progress", dest="progress", action="store_false", help="no progress lines on stderr"
+    )
+    g = p.add_argument_group("budget overrides (each replaces one item of the quick/full budget)")
+    g.add_argument(
+        "--epochs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="ANFIS epochs of Table 3 (quick 500, full 10000)",
+    )
+    g.add_argument(
+        "--settings",
+        default=None,
+        metavar="ITxAG,...",
+        help="GWO settings of Tables 5/7, iterations x agents (quick 5x10,15x15,30x15; "
+        "full adds 50x50,100x100)",
+    )
+    g.add_argument(
+        "--sine-duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="horizon of the sinusoid and of E1, s (quick 100, full 200)",
+    )
+    g.add_argument(
+        "--ellipse-duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="horizon of the ellipse, of the coupled runs and of E2, s (4 pi = 12.57, "
+        "two laps, in both budgets)",
+    )
+    p.set_defaults(func=_main)
+
+
+def _settings(text: str) -> tuple[tuple[int, int], ...]:
+    from twin.errors import ConfigError
+
+    out = []
+    for part in text.split(","):
+        try:
+            it, ag = (int(x) for x in part.lower().split("x"))
+        except ValueError:
+            raise ConfigError(
+                f"--settings: {part!r} is not ITERATIONSxAGENTS (e.g. 5x10)"
+            ) from None
+        out.append((it, ag))
+    return tuple(out)
+
+
+def _main(args: argparse.Namespace) -> int:
+    import dataclasses
+    import time
+
+    from experiments.paper import FULL, QUICK, run_paper
+
+    budget = FULL if args.full else QUICK
+    changes = {
+        k: v
+        for k, v in (
+            ("anfis_epochs", args.epochs),
+            ("gwo_settings", _settings(args.settings) if args.settings else None),
+            ("sine_duration_s", args.sine_duration),
+            ("ellipse_duration_s", args.ellipse_duration),
+        )
+        if v is not None
+    }
+    if changes:
+        budget = dataclasses.replace(budget, name="custom", **changes)
+    if args.workers < 1:
+        from twin.errors import ConfigError
+
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+
+    def log(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
+    t0 = time.perf_counter()
+    results = run_paper(args.out, budget=budget, preset=args.preset, seed=args.seed,
+                        workers=args.workers, force=args.force,
+                        only=tuple(args.only) if args.only else None,
+                        progress=args.progress, log=log)  # fmt: skip
+    report = Path(args.out) / "report.md"
+    failed = {n: r for n, r in results.items() if r.get("status") != "ok"}
+    print(f"{report} ({budget.name} budget, {time.perf_counter() - t0:.0f} s)")
+    if failed:
+        first = next(iter(failed.values()))["error"]
+        print(
+            f"rehabtwin paper: error: {len(failed)} section(s) failed: {', '.join(failed)} "
+            f"(first: {first}); the other sections are in {report}",
+            file=sys.stderr,
+        )
+        return 1
+    return 0

@@ -1,0 +1,134 @@
+"""``rehabtwin paper``: every section present with the article's value and ours; failures reported.
+
+The article's values checked here are transcribed independently from the article's text
+(/work/shared/paper/actuators-2025-14-495.txt), not read from the project's tables.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from experiments import paper
+from experiments.cli import build_parser, main
+from twin.errors import RehabTwinError
+
+#: The smallest budget: every section runs, in seconds.
+TINY = ["--epochs", "2", "--settings", "1x3", "--sine-duration", "2", "--ellipse-duration", "1"]
+
+#: Transcribed from the article's text.
+TABLE3_333 = "0.26446"  # Table 3: θ(k), θ(k−1), u(k), Gaussian 3, 3, 3
+TABLE5_TEST1 = ("0.8117", "0.8302")  # Table 5, test 1: RMS1_GWO, RMS1_SIMU
+TABLE7_TEST1_RMS2_SIMU = "5.2355"  # Table 7, test 1
+SINE_RMSE = "0.7578"  # §4.3
+ELLIPSE_RMSE = ("2.7817", "5.1978")  # §4.5, q1 and q12
+GAIN_Q1_RULE1 = ("4.319", "1.528")  # "Gains for joint q1", first pair (magnitudes)
+
+
+def _row(report: str, *must: str) -> str:
+    """The one table line of ``report`` containing every string of ``must``."""
+    lines = [ln for ln in report.splitlines() if ln.startswith("|") and all(m in ln for m in must)]
+    assert len(lines) >= 1, f"no table row with {must}"
+    return lines[0]
+
+
+def _number_cells(line: str) -> list[float]:
+    return [float(x) for x in re.findall(r"-?\d+\.\d+", line)]
+
+
+def _cells(line: str) -> list[str]:
+    return [c.strip() for c in line.strip().strip("|").split("|")]
+
+
+@pytest.fixture(scope="module")
+def tiny_report(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
+    out = tmp_path_factory.mktemp("paper")
+    rc = main(["paper", "--out", str(out), *TINY, "--no-progress"])
+    return out, rc
+
+
+def test_every_section_is_written_beside_the_article(tiny_report: tuple[Path, int]) -> None:
+    out, rc = tiny_report
+    assert rc == 0
+    report = (out / "report.md").read_text(encoding="utf-8")
+    for name, (title, _) in paper.SECTIONS.items():
+        assert f"## {title}" in report
+        data = json.loads((out / "sections" / f"{name}.json").read_text(encoding="utf-8"))
+        assert data["status"] == "ok", data.get("error")
+    assert "FAILED" not in report
+    assert "REDUCED" in report  # the tiny budget is flagged
+    assert "Ts = 0.02 s" in report and "docs/sampling_period.md" in report
+    # figures referenced in the report exist
+    for target in re.findall(r"!\[[^]]*\]\(([^)]+)\)", report):
+        assert (out / target).is_file(), target
+
+
+def test_article_values_are_the_printed_ones(tiny_report: tuple[Path, int]) -> None:
+    out, _ = tiny_report
+    report = (out / "report.md").read_text(encoding="utf-8")
+    # Table 3 row 3,3,3: the article's value and ours (a finite RMSE) side by side
+    line = _row(report, "| 3, 3, 3 |", TABLE3_333)
+    assert len(_number_cells(line)) >= 3
+    # Table 5 and Table 7, test 1
+    line = _row(report, "| 1 | 1 | 3 |", *TABLE5_TEST1)
+    assert len(_number_cells(line)) >= 4
+    assert TABLE7_TEST1_RMS2_SIMU in _row(report, "| 1 | 1 | 3 |", "2.9006")
+    # §4.3 and §4.5 in the summary, ours beside (a number, not a dash)
+    sine = _cells(_row(report, "§4.3 sinusoid, TS model"))
+    assert sine[2] == SINE_RMSE
+    assert float(sine[3]) >= 0
+    for level in ("TS model", "bench twin"):
+        cells = _cells(_row(report, f"§4.5 ellipse, {level}"))
+        assert cells[2] == " / ".join(ELLIPSE_RMSE)
+        assert all(float(v) >= 0 for v in cells[3].split(" / "))
+    # Table 6 poles -> the printed q1 block, rule 1 (ours has the sign the text lost)
+    line = _row(report, "| 1 | 4.3", GAIN_Q1_RULE1[0], GAIN_Q1_RULE1[1])
+    ours = _number_cells(line)
+    assert abs(abs(ours[0]) - float(GAIN_Q1_RULE1[0])) < 0.01
+    assert abs(abs(ours[2]) - float(GAIN_Q1_RULE1[1])) < 0.01
+    # every registered controller appears on the coupled twin
+    from experiments.registry import CONTROLLERS
+
+    for name in CONTROLLERS:
+        assert f"coupled twin, ellipse, `{name}`" in report
+
+
+def test_a_failing_section_is_reported_and_the_others_kept(
+    tiny_report: tuple[Path, int], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    out, _ = tiny_report
+    before = (out / "sections" / "table3.json").stat().st_mtime_ns
+
+    def boom(ctx: paper.PaperContext) -> dict:
+        raise RehabTwinError("the sine section broke on purpose")
+
+    monkeypatch.setitem(paper.SECTIONS, "sine", (paper.SECTIONS["sine"][0], boom))
+    capsys.readouterr()
+    rc = main(["paper", "--out", str(out), *TINY, "--no-progress", "--only", "sine", "--force"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1
+    assert len(err) == 1 and "sine" in err[0] and "broke on purpose" in err[0]
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert "**FAILED**: RehabTwinError: the sine section broke on purpose" in report
+    # the other sections are still in the report (stored, not re-run)
+    for name in ("table3", "tables5_7", "gains6_8", "ellipse", "coupled"):
+        assert f"## {paper.SECTIONS[name][0]}" in report
+    assert (out / "sections" / "table3.json").stat().st_mtime_ns == before
+    assert "§4.3 sinusoid, TS model | RMSE (deg) | 0.7578 | — |" in report
+
+
+def test_help_states_defaults_and_units() -> None:
+    text = build_parser(only="paper")._subparsers._group_actions[0].choices["paper"].format_help()
+    for s in ("--full", "--no-progress", "(default: 1)", "--sine-duration S", "s (quick 100",
+              "ITxAG"):  # fmt: skip
+        assert s in text
+
+
+def test_bad_budget_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    rc = main(["paper", "--out", str(tmp_path), "--settings", "5x2", "--no-progress"])
+    assert rc == 2
+    assert "agents >= 3" in capsys.readouterr().err
+    assert not (tmp_path / "report.md").exists()
