@@ -19,10 +19,11 @@ printed blocks, the section 4.3 sinusoid (45 deg, 0.005 Hz) on the TS model and 
 the section 4.5 ellipse (Eq. 40), and the coupled-twin validation the article deferred. Each
 value is set beside the article's.
 
-Budgets: the default (quick, a few minutes on 2 cores) runs 500 ANFIS epochs, the article's first
+Budgets: the default (quick, about 30 s on 2 cores) runs 500 ANFIS epochs, the article's first
 three GWO settings (5x10, 15x15, 30x15) and half a period (100 s) of the sinusoid, and says so in
 the report; --full runs the article's budgets (10000 epochs, all five GWO settings up to 100x100,
-one period, 200 s: hours). Each budget flag below overrides one item of the chosen budget.
+one period, 200 s: about 2 minutes on 2 cores). Each budget flag below overrides one item of the
+chosen budget. The ellipse runs two laps (4 pi s) in both.
 
 Resuming: each section writes OUT/sections/NAME.json; a re-run with the same budget, preset,
 seed and Ts reuses finished sections (and finished runs, OUT/runs/results.jsonl) unless --force.
@@ -51,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--full",
         action="store_true",
-        help="the article's budgets (hours) instead of the quick default",
+        help="the article's budgets (about 2 min on 2 cores) instead of the quick default",
     )
     p.add_argument(
         "--force", action="store_true", help="re-run sections (and runs) already stored in DIR"
@@ -85,7 +86,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="processes for the twin runs (1: all in this process)",
     )
     p.add_argument(
-        "--no-progress", dest="progress", action="store_false", help="no progress lines on stderr"
+        "--no-progress",
+        dest="progress",
+        action="store_false",
+        help="no progress lines on stderr (default: progress on)",
     )
     g = p.add_argument_group("budget overrides (each replaces one item of the quick/full budget)")
     g.add_argument(

@@ -135,9 +135,9 @@ def _full() -> Budget:
                   sine_duration_s=E1_DURATION_S, ellipse_duration_s=E2_DURATION_S)  # fmt: skip
 
 
-#: The article's budgets (a few hours on 2 cores, most of it GWO 100 × 100).
+#: The article's budgets (about 2 min on 2 cores, measured: 10 000 ANFIS epochs 58 s, GWO 28 s).
 FULL: Budget = _full()
-#: The default: a few minutes on 2 cores.  500 ANFIS epochs, the article's first three GWO
+#: The default: about 30 s on 2 cores (measured).  500 ANFIS epochs, the article's first three GWO
 #: settings, half a period of the sinusoid, the full ellipse.
 QUICK: Budget = Budget(
     name="quick",
@@ -384,7 +384,7 @@ def section_sine(ctx: PaperContext) -> dict[str, Any]:
              for c in names for p in ("ts", "bench")}  # fmt: skip
     rows = dict(zip(specs, _run_specs(ctx, list(specs.values()), "sine"), strict=True))
     header = ["controller", "RMSE on the TS model (deg)", "RMSE on the bench twin (deg)",
-              "article (deg)", "bench status"]  # fmt: skip
+              "article (deg)", "bench run (safety flags)"]  # fmt: skip
     table, data, figs = [], {}, []
     for c in names:
         rt, rb = rows[(c, "ts")], rows[(c, "bench")]
@@ -404,7 +404,9 @@ def section_sine(ctx: PaperContext) -> dict[str, Any]:
         f"Reference θ_r(t) = {C.SINE_AMPLITUDE_DEG:g}° sin(2π · {C.SINE_FREQUENCY_HZ} Hz · t) "
         f"on one actuator (joint q1), {ctx.budget.sine_duration_s:g} s from rest on the "
         "reference; RMSE (Eq. 39) over the whole run. The article's 0.7578° is its simulation on "
-        "the TS model, 0.3979° its hardware run; the bench twin stands in for the hardware.",
+        "the TS model, 0.3979° its hardware run; the bench twin stands in for the hardware. "
+        "(0.7578° is, to rounding, Table 5's test-4 RMS1_SIMU, 0.7579°, the complete-system "
+        "simulation with Table 6's poles: the article's 'simulation' may be that one.)",
         "",
         markdown_table(header, table).rstrip("\n"),
         "",
@@ -448,7 +450,7 @@ def section_ellipse(ctx: PaperContext) -> dict[str, Any]:
     names = sorted({k[0] for k in rows}, key=_controllers(("ts", "bench")).index)
     lap = 2 * math.pi
     header = ["controller", "plant", "RMSE q1 (deg)", "RMSE q12 (deg)", "article q1 / q12",
-              "status"]  # fmt: skip
+              "run (safety flags)"]  # fmt: skip
     table, data, figs = [], {}, []
     for c in names:
         recs = {}
@@ -497,7 +499,7 @@ def section_coupled(ctx: PaperContext) -> dict[str, Any]:
         "ellipse", {}).get("status") == "ok" else {}  # fmt: skip
     lap = 2 * math.pi
     header = ["controller", "RMSE q1 (deg)", "RMSE q12 (deg)", "handle RMSE (mm)",
-              "bench twin q1 / q12 (deg)", "status"]  # fmt: skip
+              "bench twin q1 / q12 (deg)", "run (safety flags)"]  # fmt: skip
     table, data, figs = [], {}, []
     for (c, _, _), r in rows.items():
         lap_r = _second_lap_rmse(ctx, r, lap)
@@ -508,7 +510,7 @@ def section_coupled(ctx: PaperContext) -> dict[str, Any]:
                  for j in ("q1", "q12")]  # fmt: skip
         table.append([f"`{c}`", *cells, _f(hm, 2), f"{_f(b[0])} / {_f(b[1])}", _status(r)])
         data[c] = {"q1": _rmse(r, "q1"), "q12": _rmse(r, "q12"), "handle_rms_mm": hm,
-                   "status": r["status"], "second_lap": lap_r}  # fmt: skip
+                   "status": r["status"], "run": _status(r), "second_lap": lap_r}  # fmt: skip
         rec = _record(ctx, r)
         if rec is not None:
             levels: dict[str, Any] = {"coupled": rec}
@@ -631,10 +633,16 @@ def _summary_rows(res: Mapping[str, dict[str, Any]]) -> list[list[str]]:
                 "RMSE q1 / q12 (deg)",
                 "not printed",
                 f"{_f(v.get('q1'))} / {_f(v.get('q12'))}",
-                v.get("status", ""),
+                v.get("run", v.get("status", "")),
             ]
         )
     return rows
+
+
+def _controller_lines() -> list[str]:
+    from experiments.registry import CONTROLLERS
+
+    return [f"  - `{n}`: {e.doc}" for n, e in CONTROLLERS.items()]
 
 
 def _assumptions(ctx: PaperContext) -> list[str]:
@@ -658,7 +666,8 @@ def _assumptions(ctx: PaperContext) -> list[str]:
         "- **Controllers**: every entry of `experiments.registry.CONTROLLERS` that supports the "
         f"plants; `{ARTICLE_CONTROLLER}` is the article's (printed gains: Table 6's poles for "
         "q1, Table 8's q2 poles for q12; the article's law on the tracking error) and the one "
-        "set beside the article's values.",
+        "set beside the article's values:",
+        *_controller_lines(),
         f"- **Seed** {ctx.seed} (staircases of Table 3: seed, seed + 1; GWO setting i: 2025 + i).",
     ]
 
@@ -686,6 +695,9 @@ def render_report(ctx: PaperContext) -> str:
         *_assumptions(ctx),
         "",
         "## Summary: article vs regenerated",
+        "",
+        "RMSE in degrees (Eq. 39). Where ours and the article's differ by much, the section "
+        "below has the run's figure and its safety flags.",
         "",
         markdown_table(["result", "quantity", "article", "ours", "note"],
                        _summary_rows(ctx.results)).rstrip("\n"),
