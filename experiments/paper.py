@@ -402,8 +402,8 @@ def section_sine(ctx: PaperContext) -> dict[str, Any]:
             figs.append(path)
     md = [
         f"Reference θ_r(t) = {C.SINE_AMPLITUDE_DEG:g}° sin(2π · {C.SINE_FREQUENCY_HZ} Hz · t) "
-        f"on one actuator (joint q1), {ctx.budget.sine_duration_s:g} s from rest on the "
-        "reference; RMSE (Eq. 39) over the whole run. The article's 0.7578° is its simulation on "
+        "on one actuator (joint q1; horizon and scoring as stated in the assumptions). The "
+        "article's 0.7578° is its simulation on "
         "the TS model, 0.3979° its hardware run; the bench twin stands in for the hardware. "
         "(0.7578° is, to rounding, Table 5's test-4 RMS1_SIMU, 0.7579°, the complete-system "
         "simulation with Table 6's poles: the article's 'simulation' may be that one.)",
@@ -438,7 +438,7 @@ def _ellipse_rows(ctx: PaperContext, plants: tuple[str, ...], tag: str) -> dict[
 def _lap_text(ctx: PaperContext) -> str:
     lap = 2 * math.pi
     if ctx.budget.ellipse_duration_s >= 1.5 * lap:
-        return f"; second lap ({lap:.2f} s on) in brackets"
+        return f"; the second lap alone ({lap:.2f} s on) in brackets"
     return ""
 
 
@@ -480,8 +480,7 @@ def section_ellipse(ctx: PaperContext) -> dict[str, Any]:
         f"Eq. 40: x = {C.ELLIPSE_XC} + {C.ELLIPSE_A} cos t, y = {C.ELLIPSE_YC} + {C.ELLIPSE_B} "
         "sin t (m, origin at the motor axes), through inverse kinematics to q1 and q12; each "
         "joint's controller drives its own actuator, unified only in the trajectory (as in the "
-        f"article). {ctx.budget.ellipse_duration_s:.4g} s from rest on the reference; RMSE over "
-        f"the whole run{_lap_text(ctx)}.",
+        f"article). Horizon and scoring as stated in the assumptions{_lap_text(ctx)}.",
         "",
         markdown_table(header, table).rstrip("\n"),
         "",
@@ -611,7 +610,10 @@ def _summary_rows(res: Mapping[str, dict[str, Any]]) -> list[list[str]]:
         ours = ("—" if s is None else
                 (f"match, max abs Δ {s['max_abs_diff']:.4f}" if s["matched"]
                  else f"no match (closest: max abs Δ {s['max_abs_diff']:.2f})"))  # fmt: skip
-        rows.append([label, "Ackermann gains", "printed (3 decimals)", ours, "magnitudes"])
+        note = "magnitudes" + (
+            "; expected, docs/ts_reconstruction.md" if name == "table8_q1" else ""
+        )
+        rows.append([label, "Ackermann gains", "printed (3 decimals)", ours, note])
     sd = data("sine")
     s = (sd or {}).get(ARTICLE_CONTROLLER, {})
     rows.append(["§4.3 sinusoid, TS model", "RMSE (deg)", f"{ARTICLE_SINE_RMSE_DEG}",

@@ -132,3 +132,25 @@ def test_bad_budget_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture) ->
     assert rc == 2
     assert "agents >= 3" in capsys.readouterr().err
     assert not (tmp_path / "report.md").exists()
+
+
+def test_paper_help_is_fast_and_imports_nothing_heavy() -> None:
+    import os
+    import subprocess
+    import sys
+    import time
+
+    root = Path(__file__).resolve().parents[1]
+    heavy = ("mujoco", "control", "scipy.signal", "matplotlib", "numba", "experiments.paper")
+    code = (
+        "import sys; from experiments.cli import main\n"
+        "try:\n    main(['paper', '--help'])\nexcept SystemExit:\n    pass\n"
+        f"print('HEAVY', [m for m in {heavy!r} if m in sys.modules])"
+    )
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True,
+                          env=dict(os.environ, PYTHONPATH=str(root)))  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "HEAVY []" in proc.stdout
+    assert time.perf_counter() - t0 < 1.5
+    assert "``" not in proc.stdout and ":class:" not in proc.stdout  # plain text
