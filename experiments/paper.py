@@ -202,7 +202,7 @@ def _rel(ctx: PaperContext, path: Path) -> str:
 # ------------------------------------------------------------------------------ table 3
 def section_table3(ctx: PaperContext) -> dict[str, Any]:
     """Table 3 on the bench twin (the article's own actuator is not available)."""
-    from experiments.identification_runs import K_STEP, run_table3
+    from experiments.identification_runs import K_STEP, _pct, run_table3
 
     folder = ctx.out / "table3"
     summary = run_table3(folder, plant="bench", epochs=ctx.budget.anfis_epochs, Ts=ctx.Ts,
@@ -211,8 +211,7 @@ def section_table3(ctx: PaperContext) -> dict[str, Any]:
               "ours: checking RMSE", f"{K_STEP}-step fit (checking)"]  # fmt: skip
     rows = [[r["learning_data"], r["mf_per_input"], r["rules"], r["article_rmse_deg"],
              _f(r["rmse_train_deg"]), _f(r["rmse_check_deg"]),
-             "—" if r[f"fit_{K_STEP}step_check_pct"] is None
-             else f"{r[f'fit_{K_STEP}step_check_pct']:.1f} %"]
+             _pct(r[f"fit_{K_STEP}step_check_pct"])]
             for r in summary["rows"]]  # fmt: skip
     arx = summary["arx_baseline"]
     figs = ["fig12_learning_data.png", "membership_functions.png", "fig14_surfaces.png"]
