@@ -154,3 +154,9 @@ def test_paper_help_is_fast_and_imports_nothing_heavy() -> None:
     assert "HEAVY []" in proc.stdout
     assert time.perf_counter() - t0 < 1.5
     assert "``" not in proc.stdout and ":class:" not in proc.stdout  # plain text
+
+
+def test_the_help_lists_the_sections_the_report_has() -> None:
+    from experiments.cmd_paper import SECTION_NAMES
+
+    assert SECTION_NAMES == tuple(paper.SECTIONS)
