@@ -87,9 +87,10 @@ def _commands() -> dict[str, tuple[str, str]]:
             doc = ast.get_docstring(ast.parse(path.read_text(encoding="utf-8"))) or ""
         except (OSError, SyntaxError):
             doc = ""
-        line = doc.strip().splitlines()[0] if doc.strip() else ""
-        if line.startswith("``") and ":" in line:  # "``rehabtwin x``: what it does"
-            line = line.split(":", 1)[1].strip()
+        # the docstring's first paragraph, one line: "``rehabtwin x``: what it does ..."
+        line = " ".join(doc.strip().split("\n\n")[0].split()) if doc.strip() else ""
+        if line.startswith(("``", "rehabtwin")) and ": " in line:
+            line = line.split(": ", 1)[1].strip()
         out[name] = (f"experiments.{path.stem}", line.replace("``", ""))
     return out
 

@@ -50,7 +50,7 @@ Sweep file (--file sweep.toml); flags given on the command line win over the fil
   controllers = ["pid", "pdc"]
   plants = ["coupled"]
   duration = 6.283
-  Ts = 0.05
+  Ts = 0.02
   config = "twin.json"              # base twin config
   [grid]
   "payload.mass" = [0, 1.5, 3]

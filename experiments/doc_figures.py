@@ -1,7 +1,7 @@
 """Example figures for the README (``docs/img/``), from real runs of the three plant levels.
 
 ``python -m experiments.doc_figures [--out docs/img] [--controller pid]`` runs the article's
-ellipse (Eq. 40, two laps at Ts = 0.05 s, scored over the second lap) with one controller on
+ellipse (Eq. 40, two laps at Ts = 0.02 s, scored over the second lap) with one controller on
 
 * the TS model of each joint (:class:`identification.ts_plant.TSPlant`), one joint at a time,
 * the bench twin of each joint (``MujocoPlant.from_scene("bench")``), one joint at a time,
