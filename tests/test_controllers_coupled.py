@@ -26,6 +26,8 @@ def test_scenarios_cover_the_issue_set_and_held_out_twins_are_outside() -> None:
     assert {f for _, f, _, _ in vals} == {0.7, 1.0, 1.3}
     assert {d for _, _, d, _ in vals} == {0.0, 6.0, 10.0, None}
     assert {s for _, _, _, s in vals} == {"nominal", "article"}  # the calibrated twin included
+    # the calibrated twin (no friction, no dead zone, lighter rotor) at both payload extremes
+    assert {p for p, _, _, s in vals if s == "article"} == {0.0, 1.5, 3.0}
     assert not vals & set(HELD_OUT.values())
 
 

@@ -75,12 +75,15 @@ SCENARIOS: dict[str, Scenario] = {
     "dead zone 0": (1.5, 1.0, 0.0, "nominal"),
     "dead zone 10": (1.5, 1.0, 10.0, "nominal"),
     "calibrated twin (article preset), 1.5 kg": (1.5, 1.0, None, "article"),
+    "calibrated twin (article preset), 0 kg": (0.0, 1.0, None, "article"),
+    "calibrated twin (article preset), 3 kg": (3.0, 1.0, None, "article"),
 }
 #: Held-out twins, none of them in the tuning set (three inside its ranges, two outside).
 HELD_OUT: dict[str, Scenario] = {
     "2.25 kg, friction +15 %, dead zone 8": (2.25, 1.15, 8.0, "nominal"),
     "0.75 kg, friction -15 %, dead zone 3": (0.75, 0.85, 3.0, "nominal"),
     "calibrated twin, 0.75 kg, dead zone 4": (0.75, 1.0, 4.0, "article"),
+    "calibrated twin, 2.25 kg, dead zone 2": (2.25, 1.0, 2.0, "article"),
     "4 kg (beyond the set)": (4.0, 1.0, 6.0, "nominal"),
     "1.5 kg, friction +45 %, dead zone 12 (beyond)": (1.5, 1.45, 12.0, "nominal"),
 }
