@@ -64,6 +64,7 @@ from numpy.typing import ArrayLike, NDArray
 from twin.units import PWM_MAX
 
 __all__ = [
+    "COMPENSATION_REFERENCE",
     "PID",
     "TUNED_PID_FILE",
     "DiscretePID",
@@ -71,6 +72,7 @@ __all__ = [
     "MotorModel",
     "PIDGains",
     "best_omega",
+    "compensation_scale",
     "discrete_closed_loop_poles",
     "load_tuned_pid",
     "motor_model",
@@ -490,6 +492,47 @@ class PID:
         return u
 
 
+#: Twin the shipped compensations are stated for (``twin.config.TwinConfig()``, the nominal
+#: preset): PWM dead zone (counts) and gearbox Coulomb friction (N·m).
+COMPENSATION_REFERENCE: dict[str, float] = {"deadzone_counts": 6.0, "coulomb_Nm": 0.6}
+
+
+def compensation_scale(
+    twin_config: Any, reference: dict[str, float] | None = None
+) -> tuple[float, float]:
+    """Factors that carry a dead-zone and a Coulomb compensation tuned on the reference twin
+    over to ``twin_config``: ``(d / d_ref, c / c_ref)``.
+
+    ``d`` is the twin's PWM dead zone (counts) and ``c`` its gearbox Coulomb friction (N·m;
+    0 when friction is disabled); ``reference`` defaults to :data:`COMPENSATION_REFERENCE`.
+    ``twin_config=None`` means the reference twin itself: ``(1, 1)``.  A compensation is then
+    ``value × factor``: zero on a twin without dead zone or friction, proportional elsewhere.
+
+    Parameters
+    ----------
+    twin_config : TwinConfig or None
+        The twin the controller drives.
+    reference : dict, optional
+        ``{"deadzone_counts": d_ref, "coulomb_Nm": c_ref}``, both > 0.
+
+    Returns
+    -------
+    tuple of float
+        ``(dead-zone factor, Coulomb factor)``, both >= 0.
+    """
+    ref = COMPENSATION_REFERENCE if reference is None else reference
+    d_ref, c_ref = float(ref["deadzone_counts"]), float(ref["coulomb_Nm"])
+    if not (d_ref > 0 and c_ref > 0):
+        raise ValueError(f"compensation reference must have d_ref > 0 and c_ref > 0, got {ref}")
+    if twin_config is None:
+        return 1.0, 1.0
+    d = float(twin_config.driver.deadzone)
+    c = float(twin_config.friction.coulomb) if twin_config.friction.enabled else 0.0
+    if not (d >= 0 and c >= 0):
+        raise ValueError(f"twin dead zone and Coulomb friction must be >= 0, got {d}, {c}")
+    return d / d_ref, c / c_ref
+
+
 def load_tuned_pid(path: str | Path | None = None) -> dict[str, Any]:
     """The tuned gains of :class:`PID` (JSON written by ``rehabtwin tune coupled``)."""
     if path is None:
@@ -524,7 +567,10 @@ def tuned_pid(
     path : path, optional
         Another tuned-PID JSON file.
     twin_config : TwinConfig, optional
-        Accepted for the registry's factory signature; not used.
+        The twin driven.  When the file records a ``compensation_reference`` (the twin its
+        compensations were tuned for), ``kc`` and ``deadzone`` are scaled by
+        :func:`compensation_scale` (the twin's Coulomb friction and dead zone over the
+        reference's); ``None`` = the reference twin.  Older files: not used.
     **overrides
         :class:`PID` arguments replacing the shipped ones.
     """
@@ -547,6 +593,10 @@ def tuned_pid(
     kwargs: dict[str, Any] = {k: np.asarray(g[k], dtype=float)[cols]
                               for k in ("kp", "ki", "kd", "kv", "kc", "deadzone")}  # fmt: skip
     kwargs["coulomb_velocity"] = float(g["coulomb_velocity"])
+    if "compensation_reference" in data:
+        f_dz, f_c = compensation_scale(twin_config, data["compensation_reference"])
+        kwargs["deadzone"] = kwargs["deadzone"] * f_dz
+        kwargs["kc"] = kwargs["kc"] * f_c
     if reference is not None and tuple(getattr(reference, "joint_names", ())) != tuple(joint_names):
         ref_names = list(getattr(reference, "joint_names", ()))
         kwargs["joint"] = [ref_names.index(j) for j in joint_names]

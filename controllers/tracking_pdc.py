@@ -535,8 +535,10 @@ def tuned_pdc(
     path : path, optional
         Another tuned-PDC JSON file.
     twin_config : TwinConfig, optional
-        Accepted for the registry's factory signature; not used (one tuning for the whole
-        scenario set).
+        The twin driven.  When the file records a ``compensation_reference`` (the twin its
+        compensations were tuned for), ``deadzone`` and ``coulomb`` are scaled by
+        :func:`controllers.pid.compensation_scale` (the twin's dead zone and Coulomb friction
+        over the reference's); ``None`` = the reference twin.  Older files: not used.
     **overrides
         Constructor arguments that replace the shipped ones.
     """
@@ -567,6 +569,12 @@ def tuned_pdc(
         coulomb=per_joint("coulomb"), deadzone_width=float(params["deadzone_width"]),
         coulomb_velocity=float(params["coulomb_velocity"]),
     )  # fmt: skip
+    if "compensation_reference" in data:
+        from controllers.pid import compensation_scale
+
+        f_dz, f_c = compensation_scale(twin_config, data["compensation_reference"])
+        kwargs["deadzone"] = kwargs["deadzone"] * f_dz
+        kwargs["coulomb"] = kwargs["coulomb"] * f_c
     kwargs["joint"] = _joint_columns(reference, joint_names)
     kwargs.update(overrides)
     m = TSModel.article() if model is None else model

@@ -89,3 +89,48 @@ def test_batched_pdc_scoring_equals_one_twin_at_a_time() -> None:
     X = np.array([[0.5, 0.6, 0.7, 0.5, 0.6, 0.7, 1.0, 6.0, 5.0, 5.0]])
     batched = CoupledScorer("pdc", scen, n_agents=1, Ts=0.02, nthread=1)(X)
     np.testing.assert_allclose(batched, score_one_at_a_time("pdc", X, scen, Ts=0.02), rtol=1e-9)
+
+
+def test_compensation_scale_is_the_twins_dead_zone_and_coulomb_over_the_reference() -> None:
+    from controllers.pid import COMPENSATION_REFERENCE, compensation_scale
+    from twin.presets import load
+
+    nominal = TwinConfig()  # the reference twin: 6-count dead zone, 0.6 N·m Coulomb friction
+    assert COMPENSATION_REFERENCE == {
+        "deadzone_counts": nominal.driver.deadzone,
+        "coulomb_Nm": nominal.friction.coulomb,
+    }
+    assert compensation_scale(None) == (1.0, 1.0)
+    assert compensation_scale(nominal) == pytest.approx((1.0, 1.0))
+    # 9 counts and friction x 1.3: 9/6 and 1.3 (hand values)
+    assert compensation_scale(scenario_config(1.5, 1.3, 9.0, "nominal")) == pytest.approx(
+        (1.5, 1.3)
+    )
+    # the calibrated twin has neither dead zone nor Coulomb friction: no compensation
+    assert compensation_scale(load("article")) == (0.0, 0.0)
+    d = nominal.to_dict()
+    d["friction"]["enabled"] = False
+    assert compensation_scale(TwinConfig.from_dict(d))[1] == 0.0
+    with pytest.raises(ValueError, match="d_ref > 0"):
+        compensation_scale(nominal, {"deadzone_counts": 0.0, "coulomb_Nm": 0.6})
+
+
+def test_shipped_compensations_follow_the_twin() -> None:
+    """The factories scale the shipped dead-zone / Coulomb terms to the twin they drive."""
+    from twin.presets import load
+
+    d, p = load_tuned_pdc(), load_tuned_pid()
+    assert d["compensation_reference"] == p["compensation_reference"]
+    ref = EllipseReference()
+    Ts = float(d["Ts"])
+    on_nominal = tuned_pdc(Ts=Ts, reference=ref, twin_config=TwinConfig())
+    np.testing.assert_allclose(on_nominal.deadzone, d["params"]["deadzone"])
+    np.testing.assert_allclose(on_nominal.coulomb, d["params"]["coulomb"])
+    on_article = tuned_pdc(Ts=Ts, reference=ref, twin_config=load("article"))
+    assert np.all(on_article.deadzone == 0) and np.all(on_article.coulomb == 0)
+    wide = tuned_pdc(Ts=Ts, reference=ref, twin_config=scenario_config(1.5, 1.0, 12.0))
+    np.testing.assert_allclose(wide.deadzone, 2.0 * np.asarray(d["params"]["deadzone"]))
+    pid = tuned_pid(Ts=Ts, reference=ref, twin_config=scenario_config(1.5, 0.5, 3.0))
+    np.testing.assert_allclose(pid.deadzone, 0.5 * np.asarray(p["params"]["deadzone"]))
+    np.testing.assert_allclose(pid.kc, 0.5 * np.asarray(p["params"]["kc"]))
+    np.testing.assert_array_equal(pid.kp, p["params"]["kp"])

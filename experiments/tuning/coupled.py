@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controllers.gwo import grey_wolf
-from controllers.pid import PID
+from controllers.pid import COMPENSATION_REFERENCE, PID, compensation_scale
 from controllers.tracking_pdc import TrackingPDC
 from identification.ts_model import TSModel
 from twin.batch import BatchedPlant
@@ -160,30 +160,48 @@ PDC_MODES: tuple[str, ...] = ("inverse", "measured")
 PID_FIXED: dict[str, Any] = {"coulomb_velocity": 0.03}
 
 
-def pdc_kwargs(X: NDArray[np.float64], ff_state: str = "inverse") -> dict[str, Any]:
+def _twin_scales(twins: Any, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Dead-zone and Coulomb factors (:func:`controllers.pid.compensation_scale`), ``(n, 1)``
+    each, of one twin config, a list of ``n`` (one per row), or ``None`` (the reference twin)."""
+    if twins is None or isinstance(twins, TwinConfig):
+        twins = [twins] * n
+    if len(twins) != n:
+        raise ValueError(f"{len(twins)} twin configs for {n} candidate rows")
+    f = np.array([compensation_scale(c) for c in twins], dtype=float).reshape(n, 2)
+    return f[:, 0:1], f[:, 1:2]
+
+
+def pdc_kwargs(
+    X: NDArray[np.float64], ff_state: str = "inverse", twins: Any = None
+) -> dict[str, Any]:
     """TrackingPDC arguments of a pack ``X (S, 10)`` (leading axis = twin), or of one candidate
-    ``x (10,)`` (no twin axis)."""
+    ``x (10,)`` (no twin axis).  The compensations are stated for the reference twin and scaled
+    to each row's twin (``twins``: one config, one per row, or ``None``)."""
     X = np.asarray(X, dtype=float)
     one = X.ndim == 1
     X = np.atleast_2d(X)
+    f_dz, f_c = _twin_scales(twins, X.shape[0])
     out = {
         "poles": np.stack([X[:, 0:3], X[:, 3:6]], axis=1),  # (S, 2, 3)
         "ff_scale": X[:, 6:7],
-        "deadzone": X[:, 7:8],
-        "coulomb": X[:, 8:10],
+        "deadzone": X[:, 7:8] * f_dz,
+        "coulomb": X[:, 8:10] * f_c,
     }
     if one:
         out = {k: v[0] for k, v in out.items()}
     return out | {"ff_state": ff_state, **PDC_FIXED}
 
 
-def pid_kwargs(X: NDArray[np.float64]) -> dict[str, Any]:
-    """PID arguments of a pack ``X (S, 6)``, or of one candidate ``x (6,)`` (no twin axis)."""
+def pid_kwargs(X: NDArray[np.float64], twins: Any = None) -> dict[str, Any]:
+    """PID arguments of a pack ``X (S, 6)``, or of one candidate ``x (6,)`` (no twin axis);
+    ``kc`` and ``deadzone`` scaled to each row's twin as in :func:`pdc_kwargs`."""
     X = np.asarray(X, dtype=float)
     one = X.ndim == 1
     X = np.atleast_2d(X)
     keys = ("kp", "ki", "kd", "kv", "kc", "deadzone")
     out = {k: X[:, i : i + 1] for i, k in enumerate(keys)}
+    f_dz, f_c = _twin_scales(twins, X.shape[0])
+    out["kc"], out["deadzone"] = out["kc"] * f_c, out["deadzone"] * f_dz
     if one:
         out = {k: v[0] for k, v in out.items()}
     return out | PID_FIXED
@@ -191,15 +209,16 @@ def pid_kwargs(X: NDArray[np.float64]) -> dict[str, Any]:
 
 def make_controller(
     kind: str, X: NDArray[np.float64], *, Ts: float, reference: Any, model: TSModel | None = None,
-    ff_state: str = "inverse",
+    ff_state: str = "inverse", twins: Any = None,
 ) -> Any:  # fmt: skip
     """The controller of ``kind`` ("pdc" or "pid") for a pack ``X`` (per-twin parameters) or one
-    candidate ``x`` (1-D: a controller for one twin)."""
+    candidate ``x`` (1-D: a controller for one twin); ``twins`` the twin config(s) driven (the
+    compensations are scaled to them; ``None`` = the reference twin)."""
     if kind == "pdc":
         m = TSModel.article() if model is None else model
-        return TrackingPDC(m, Ts=Ts, reference=reference, **pdc_kwargs(X, ff_state))
+        return TrackingPDC(m, Ts=Ts, reference=reference, **pdc_kwargs(X, ff_state, twins))
     if kind == "pid":
-        return PID(Ts=Ts, reference=reference, **pid_kwargs(X))
+        return PID(Ts=Ts, reference=reference, **pid_kwargs(X, twins))
     raise ValueError(f"unknown controller kind {kind!r}; valid: 'pdc', 'pid'")
 
 
@@ -296,8 +315,10 @@ class CoupledScorer:
     def _rmse_batch(self, X: NDArray[np.float64], plant: Any, group: list[int]) -> NDArray:
         S, n = X.shape[0], len(group)
         Xt = np.repeat(X, n, axis=0)  # twin index = agent * n + scenario of the group
+        twins = [self.configs[i] for i in group] * S  # the plant's order
         ctrl = make_controller(self.kind, Xt, Ts=self.Ts, reference=self.reference,
-                               model=self.model, ff_state=self.ff_state)  # fmt: skip
+                               model=self.model, ff_state=self.ff_state,
+                               twins=twins)  # fmt: skip
         try:
             rec = run_closed_loop(plant, ctrl, self.reference, duration=self.duration, Ts=self.Ts)
         except (SimulationError, FloatingPointError):
@@ -338,8 +359,10 @@ def score_one_at_a_time(
     for i, x in enumerate(np.atleast_2d(X)):
         worst = 0.0
         for v in scenarios.values():
-            plant = MujocoPlant.from_scene("coupled", scenario_config(*v))
-            ctrl = make_controller(kind, x, Ts=Ts, reference=ref, model=model, ff_state=ff_state)
+            cfg = scenario_config(*v)
+            plant = MujocoPlant.from_scene("coupled", cfg)
+            ctrl = make_controller(kind, x, Ts=Ts, reference=ref, model=model, ff_state=ff_state,
+                                   twins=cfg)  # fmt: skip
             try:
                 rec = run_closed_loop(plant, ctrl, ref, duration=2 * period, Ts=Ts)
             except SimulationError:
@@ -379,19 +402,21 @@ def _gwo(kind: str, space: ParamSpace, budget: CoupledBudget, Ts: float, progres
 
 
 def _evaluate(
-    controllers: dict[str, Callable[[], Any]], twins: dict[str, Scenario],
+    controllers: dict[str, Callable[[TwinConfig], Any]], twins: dict[str, Scenario],
     Ts: float,
 ) -> dict[str, dict[str, dict[str, float]]]:  # fmt: skip
-    """Second-lap RMSE of every named controller factory on every twin (one at a time)."""
+    """Second-lap RMSE of every named controller factory ``f(twin_config)`` on every twin (one
+    at a time)."""
     ref = EllipseReference()
     period = 2 * math.pi / ref.omega
     out: dict[str, dict[str, dict[str, float]]] = {}
     for cname, factory in controllers.items():
         out[cname] = {}
         for tname, v in twins.items():
-            plant = MujocoPlant.from_scene("coupled", scenario_config(*v))
+            cfg = scenario_config(*v)
+            plant = MujocoPlant.from_scene("coupled", cfg)
             try:
-                rec = run_closed_loop(plant, factory(), ref, duration=2 * period, Ts=Ts)
+                rec = run_closed_loop(plant, factory(cfg), ref, duration=2 * period, Ts=Ts)
                 q = rec["q_meas"].reshape(len(rec.t), 1, -1)
                 r = _second_lap_rmse(rec["q_ref"], q, rec.t, period)[0]
                 out[cname][tname] = {"q1": float(r[0]), "q12": float(r[1]),
@@ -413,6 +438,9 @@ def tuned_data(kind: str, result: dict[str, Any], *, Ts: float, budget: CoupledB
         "scenarios": {k: dict(zip(("payload_kg", "friction_factor", "deadzone", "preset"), v,
                                   strict=True)) for k, v in SCENARIOS.items()},
         "cost": "worst case over the scenarios of the larger joint RMSE, second ellipse lap",
+        # the compensations below are for this twin; a controller on another twin scales them
+        # by its dead zone and Coulomb friction over these (controllers.pid.compensation_scale)
+        "compensation_reference": dict(COMPENSATION_REFERENCE),
     }  # fmt: skip
     if kind == "pdc":
         params = {
@@ -487,18 +515,19 @@ def tune_coupled(
         atomic_write_text(Path(out) / "tuned_pid.json", json.dumps(d_pid, indent=2) + "\n")
     ref = EllipseReference()
 
-    def article_pdc() -> Any:
+    def article_pdc(cfg: TwinConfig) -> Any:
         from experiments.registry import article_gains
 
         return PDCController(model, article_gains(("q1", "q12")), law="article", Ts=Ts,
                              preview=ref)  # fmt: skip
 
     factories = {
-        "tuned PDC": lambda: make_controller("pdc", res_pdc["x"], Ts=Ts, reference=ref,
-                                             model=model, ff_state=res_pdc["ff_state"]),
+        "tuned PDC": lambda cfg: make_controller("pdc", res_pdc["x"], Ts=Ts, reference=ref,
+                                                 model=model, ff_state=res_pdc["ff_state"],
+                                                 twins=cfg),
         "article PDC (pdc-article)": article_pdc,
-        "strong PID (pid)": lambda: make_controller("pid", res_pid["x"], Ts=Ts,
-                                                    reference=ref),
+        "strong PID (pid)": lambda cfg: make_controller("pid", res_pid["x"], Ts=Ts,
+                                                        reference=ref, twins=cfg),
     }  # fmt: skip
     twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
         f"held-out: {k}": v for k, v in HELD_OUT.items()
@@ -560,9 +589,9 @@ def validate_shipped(out: Path | None, *, Ts: float = ARTICLE_TS_ASSUMED_S) -> d
 
     ref = EllipseReference()
     factories = {
-        "tuned PDC (pdc)": lambda: tuned_pdc(Ts=Ts, reference=ref),
-        "article PDC (pdc-article)": lambda: article_pdc(Ts=Ts, reference=ref),
-        "strong PID (pid)": lambda: tuned_pid(Ts=Ts, reference=ref),
+        "tuned PDC (pdc)": lambda cfg: tuned_pdc(Ts=Ts, reference=ref, twin_config=cfg),
+        "article PDC (pdc-article)": lambda cfg: article_pdc(Ts=Ts, reference=ref),
+        "strong PID (pid)": lambda cfg: tuned_pid(Ts=Ts, reference=ref, twin_config=cfg),
     }
     twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
         f"held-out: {k}": v for k, v in HELD_OUT.items()
