@@ -23,8 +23,9 @@ reference ``r`` and the measured angle ``θ``:
      feedback on top of it double-counts the model: on the TS model the error then obeys
      ``e(k+1) ≈ −(Σ h b K) x_a``, which is unstable for the usual poles (round-off grows ~2× per
      tick; tested).  On the coupled twins, whose payload, friction and dead zone the model does
-     not know, its extra loop gain wins: it is the shipped tuning (``ff_scale`` 0.52,
-     ``docs/controllers.md`` §9) — a result of the twin, not a property the model certifies;
+     not know, its extra loop gain can win (it was the shipped tuning until the calibrated twin
+     at 0 and 3 kg joined the scenario set; now the ``inverse`` law is, ``docs/controllers.md``
+     §9) — a result of the twin, not a property the model certifies;
    * ``ff_state="none"``: no feed-forward (``u_ff = 0``), the article's regulation law on the
      tracking error.
 

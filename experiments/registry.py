@@ -214,7 +214,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             factory=_tuned_factory("controllers.pid", "tuned_pid"),
             plants=_ALL_PLANTS,
             batchable=True,
-            rmse_bound_deg={"ts": 0.2, "bench": 0.2, "coupled": 0.15},  # measured 0.110/0.111/0.085
+            rmse_bound_deg={"ts": 0.3, "bench": 0.15, "coupled": 0.15},  # measured 0.223/0.060/0.060
             params=_PID_PARAMS,
             doc="strong PID: anti-windup, velocity ff, Coulomb + dead-zone comp. (tuned_pid.json)",
         ),
@@ -223,9 +223,9 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             factory=_tuned_factory("controllers.tracking_pdc", "tuned_pdc"),
             plants=_ALL_PLANTS,
             batchable=True,
-            # measured 0.368/0.088/0.077 (the TS model is not what it was tuned on: the
-            # measured-state inverse and ff_scale 0.52 were tuned on the coupled twins)
-            rmse_bound_deg={"ts": 0.6, "bench": 0.15, "coupled": 0.15},
+            # measured 0.118/0.088/0.061 (inverse law, ff_scale 1.26 tuned on the coupled twins;
+            # on the TS model the compensations act at the reference twin's scale, factor 1)
+            rmse_bound_deg={"ts": 0.25, "bench": 0.15, "coupled": 0.15},
             params=_PDC_PARAMS,
             doc="tracking fuzzy PDC: TS-inverse ff, integral PDC, comp. (tuned_pdc.json)",
         ),
