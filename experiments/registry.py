@@ -214,7 +214,8 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             factory=_tuned_factory("controllers.pid", "tuned_pid"),
             plants=_ALL_PLANTS,
             batchable=True,
-            rmse_bound_deg={"ts": 0.3, "bench": 0.15, "coupled": 0.15},  # measured 0.223/0.060/0.060
+            # measured 0.223/0.060/0.060
+            rmse_bound_deg={"ts": 0.3, "bench": 0.15, "coupled": 0.15},
             params=_PID_PARAMS,
             doc="strong PID: anti-windup, velocity ff, Coulomb + dead-zone comp. (tuned_pid.json)",
         ),
