@@ -3,11 +3,14 @@
 Every candidate of a GWO pack is scored on the same set of coupled twins (:data:`SCENARIOS`:
 nominal = the main job's 1.5 kg payload, payload 0 and 3 kg, gearbox friction −30 % / +30 %, PWM
 dead zone 0 and 10 counts, and the twin calibrated to the article's TS model — ``twin.presets``
-``"article"`` — with 1.5 kg), all of them stepped together: one :class:`twin.batch.BatchedPlant`
+``"article"``: lighter rotor, no Coulomb friction, no dead zone — with 0, 1.5 and 3 kg), all of
+them stepped together: one :class:`twin.batch.BatchedPlant`
 holds ``agents × scenarios`` twins and one controller with per-twin parameters drives them
 through the one loop (:func:`twin.loop.run_closed_loop`).  The cost of a candidate is the worst
 case over its scenarios of the larger joint RMSE (deg) over the second lap of the article's
-ellipse; a failed twin (MuJoCo warning, non-finite state) scores +inf.  The winner is then
+ellipse; a failed twin (MuJoCo warning, non-finite state) scores +inf.  The candidates'
+dead-zone and Coulomb compensations are stated for the nominal twin and scaled to each scenario
+twin (:func:`controllers.pid.compensation_scale`), as the shipped factories do.  The winner is then
 validated on held-out twins outside the set (:data:`HELD_OUT`).
 
 Two controllers are tuned on the same set, the same way:
@@ -78,7 +81,7 @@ SCENARIOS: dict[str, Scenario] = {
     "calibrated twin (article preset), 0 kg": (0.0, 1.0, None, "article"),
     "calibrated twin (article preset), 3 kg": (3.0, 1.0, None, "article"),
 }
-#: Held-out twins, none of them in the tuning set (three inside its ranges, two outside).
+#: Held-out twins, none of them in the tuning set (four inside its ranges, two outside).
 HELD_OUT: dict[str, Scenario] = {
     "2.25 kg, friction +15 %, dead zone 8": (2.25, 1.15, 8.0, "nominal"),
     "0.75 kg, friction -15 %, dead zone 3": (0.75, 0.85, 3.0, "nominal"),
