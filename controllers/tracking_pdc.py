@@ -23,8 +23,9 @@ reference ``r`` and the measured angle ``θ``:
      feedback on top of it double-counts the model: on the TS model the error then obeys
      ``e(k+1) ≈ −(Σ h b K) x_a``, which is unstable for the usual poles (round-off grows ~2× per
      tick; tested).  On the coupled twins, whose payload, friction and dead zone the model does
-     not know, its extra loop gain wins: it is the shipped tuning (``ff_scale`` 0.52,
-     ``docs/controllers.md`` §9) — a result of the twin, not a property the model certifies;
+     not know, its extra loop gain can win (it was the shipped tuning until the calibrated twin
+     at 0 and 3 kg joined the scenario set; now the ``inverse`` law is, ``docs/controllers.md``
+     §9) — a result of the twin, not a property the model certifies;
    * ``ff_state="none"``: no feed-forward (``u_ff = 0``), the article's regulation law on the
      tracking error.
 
@@ -535,8 +536,10 @@ def tuned_pdc(
     path : path, optional
         Another tuned-PDC JSON file.
     twin_config : TwinConfig, optional
-        Accepted for the registry's factory signature; not used (one tuning for the whole
-        scenario set).
+        The twin driven.  When the file records a ``compensation_reference`` (the twin its
+        compensations were tuned for), ``deadzone`` and ``coulomb`` are scaled by
+        :func:`controllers.pid.compensation_scale` (the twin's dead zone and Coulomb friction
+        over the reference's); ``None`` = the reference twin.  Older files: not used.
     **overrides
         Constructor arguments that replace the shipped ones.
     """
@@ -567,6 +570,12 @@ def tuned_pdc(
         coulomb=per_joint("coulomb"), deadzone_width=float(params["deadzone_width"]),
         coulomb_velocity=float(params["coulomb_velocity"]),
     )  # fmt: skip
+    if "compensation_reference" in data:
+        from controllers.pid import compensation_scale
+
+        f_dz, f_c = compensation_scale(twin_config, data["compensation_reference"])
+        kwargs["deadzone"] = kwargs["deadzone"] * f_dz
+        kwargs["coulomb"] = kwargs["coulomb"] * f_c
     kwargs["joint"] = _joint_columns(reference, joint_names)
     kwargs.update(overrides)
     m = TSModel.article() if model is None else model
