@@ -24,21 +24,25 @@ from twin.record import RunRecord
 DECOUPLED_PLANTS: tuple[str, ...] = ("bench", "ts")
 
 
-def run_controller_name(record: RunRecord) -> str:
-    """The registry name of the controller a run used (``meta['job']['controller']``).
+def run_controller_name(record: RunRecord) -> str | None:
+    """The registry name of the controller a run used: its run spec's ``controller``
+    (``meta['spec']``, every run of a RunSpec), else an older record's ``meta['job']``; None when
+    the record does not say."""
+    for key in ("spec", "job"):
+        entry = record.meta.get(key)
+        if isinstance(entry, dict) and isinstance(entry.get("controller"), str):
+            return entry["controller"]
+    return None
 
-    Raises
-    ------
-    ValueError
-        If the record does not say (runs of ``rehabtwin ellipse`` do); pass the name instead.
-    """
-    job = record.meta.get("job")
-    if isinstance(job, dict) and isinstance(job.get("controller"), str):
-        return job["controller"]
-    raise ValueError(
-        "the record does not name its controller (meta['job']['controller']); give one of the "
-        "registry's names explicitly"
-    )
+
+def _controller_of(record: RunRecord) -> str:
+    name = run_controller_name(record)
+    if name is None:
+        raise ValueError(
+            "the record does not name its controller (no meta['spec']['controller']); give one "
+            "of the registry's names explicitly (--controller)"
+        )
+    return name
 
 
 def decoupled_run(
@@ -81,7 +85,7 @@ def decoupled_run(
 
     if plant not in DECOUPLED_PLANTS:
         raise ValueError(f"unknown decoupled plant {plant!r}; valid: {DECOUPLED_PLANTS}")
-    name = controller or run_controller_name(record)
+    name = controller or _controller_of(record)
     Ts = record.Ts  # the record's own control period: the ghost runs at it or not at all
     t = record.t
     q_ref = np.asarray(record["q_ref"], dtype=float)
@@ -224,8 +228,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run_label(record: RunRecord) -> str:
     """Title of a run in a side-by-side video: its scene and controller, where it says."""
     scene = record.meta.get("scene")
-    job = record.meta.get("job")
-    ctrl = job.get("controller") if isinstance(job, dict) else None
+    ctrl = run_controller_name(record)
     parts = [f"{scene} twin" if scene else "run"] + ([f"({ctrl})"] if ctrl else [])
     return " ".join(parts)
 

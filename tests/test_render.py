@@ -504,3 +504,17 @@ def test_fitted_camera_keeps_robot_and_paths_clear_of_the_panels(run, gl_ok):
     # and it is the closest such camera: the content touches a bound (within 1 %)
     slack = min(xy[:, 0].min() - 0.05 * w, 0.95 * w - xy[:, 0].max(), 0.95 * h - xy[:, 1].max())
     assert slack < 0.01 * w or abs(xy[:, 1].min() - key_bottom) < 0.03 * h
+
+
+def test_decoupled_ghost_of_a_run_spec_record_finds_its_controller():
+    """A record of a RunSpec run names its controller in meta['spec']: the ghost needs no flag,
+    and it is the same ghost as with the name given explicitly."""
+    from experiments.cmd_render import decoupled_run, run_controller_name
+    from experiments.spec import RunSpec
+
+    record = RunSpec(plant="coupled", controller="pdc-article", duration=0.4).run().record
+    assert run_controller_name(record) == "pdc-article"
+    ghost = decoupled_run(record, "ts")
+    explicit = decoupled_run(record, "ts", controller="pdc-article")
+    np.testing.assert_array_equal(ghost["q_meas"], explicit["q_meas"])
+    assert ghost.joint_names == ("q1", "q12")
