@@ -49,11 +49,8 @@ For the twin's bench joint at ``Ts`` = 0.05 s that is ω ≈ 12 rad/s (radius �
 
 from __future__ import annotations
 
-import json
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -61,6 +58,7 @@ import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from controllers.shipped import check_period, joint_columns, load_shipped
 from twin.units import PWM_MAX
 
 __all__ = [
@@ -535,14 +533,8 @@ def compensation_scale(
 
 def load_tuned_pid(path: str | Path | None = None) -> dict[str, Any]:
     """The tuned gains of :class:`PID` (JSON written by ``rehabtwin tune coupled``)."""
-    if path is None:
-        text = resources.files("controllers").joinpath(TUNED_PID_FILE).read_text(encoding="utf-8")
-    else:
-        text = Path(path).read_text(encoding="utf-8")
-    data = json.loads(text)
-    if data.get("format") != "rehabtwin.tuned_pid/1":
-        raise ValueError(f"not a tuned-PID file (format {data.get('format')!r})")
-    return data
+    return load_shipped(path, default_file=TUNED_PID_FILE, fmt="rehabtwin.tuned_pid/1",
+                        what="tuned-PID")  # fmt: skip
 
 
 def tuned_pid(
@@ -575,20 +567,8 @@ def tuned_pid(
         :class:`PID` arguments replacing the shipped ones.
     """
     data = load_tuned_pid(path)
-    if abs(float(data["Ts"]) - Ts) > 1e-9 * Ts:
-        command = str(data.get("command", "rehabtwin tune coupled --ship"))
-        command = re.sub(r"--Ts\s+\S+", f"--Ts {Ts:g}", command)
-        raise ValueError(
-            f"the shipped PID was tuned at Ts = {data['Ts']} s and runs only there, not at "
-            f"Ts = {Ts:g} s; regenerate it at this period with `{command}`"
-        )
-    names = list(data["joint_names"])
-    try:
-        cols = [names.index(j) for j in joint_names]
-    except ValueError:
-        raise ValueError(
-            f"tuned PID covers joints {names}, asked for {list(joint_names)}"
-        ) from None
+    check_period(data, Ts, what="PID")
+    cols = joint_columns(data, joint_names, what="tuned PID")
     g = data["params"]
     kwargs: dict[str, Any] = {k: np.asarray(g[k], dtype=float)[cols]
                               for k in ("kp", "ki", "kd", "kv", "kc", "deadzone")}  # fmt: skip

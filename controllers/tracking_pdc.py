@@ -65,10 +65,7 @@ consequents are per-sample coefficients).
 
 from __future__ import annotations
 
-import json
-import re
 from collections.abc import Sequence
-from importlib import resources
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
@@ -76,6 +73,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controllers.ackermann import CONTROLLABILITY_RTOL, PolePlacementError, check_poles
+from controllers.shipped import check_period, joint_columns, load_shipped
 from controllers.ts_inverse import TSMap, invert_input
 from identification.ts_model import TSModel
 from twin.units import PWM_MAX, rad_to_deg
@@ -447,14 +445,8 @@ def load_tuned_pdc(path: str | Path | None = None) -> dict[str, Any]:
     path : path, optional
         Default the shipped ``controllers/data/tuned_pdc.json``.
     """
-    if path is None:
-        text = resources.files("controllers").joinpath(TUNED_PDC_FILE).read_text(encoding="utf-8")
-    else:
-        text = Path(path).read_text(encoding="utf-8")
-    data = json.loads(text)
-    if data.get("format") != "rehabtwin.tuned_pdc/1":
-        raise ValueError(f"not a tuned-PDC file (format {data.get('format')!r})")
-    return data
+    return load_shipped(path, default_file=TUNED_PDC_FILE, fmt="rehabtwin.tuned_pdc/1",
+                        what="tuned-PDC")  # fmt: skip
 
 
 #: Pole sets behind the article's printed per-joint gain blocks (§4.2): q1 = Table 6, q12 = Table 8
@@ -544,21 +536,9 @@ def tuned_pdc(
         Constructor arguments that replace the shipped ones.
     """
     data = load_tuned_pdc(path)
-    if abs(float(data["Ts"]) - Ts) > 1e-9 * Ts:
-        command = str(data.get("command", "rehabtwin tune coupled --ship"))
-        command = re.sub(r"--Ts\s+\S+", f"--Ts {Ts:g}", command)
-        raise ValueError(
-            f"the shipped tuned PDC was tuned at Ts = {data['Ts']} s and runs only there, not at "
-            f"Ts = {Ts:g} s; regenerate it at this period with `{command}`"
-        )
+    check_period(data, Ts, what="tuned PDC")
     params = data["params"]
-    names = list(data["joint_names"])
-    try:
-        cols = [names.index(j) for j in joint_names]
-    except ValueError:
-        raise ValueError(
-            f"tuned PDC covers joints {names}, asked for {list(joint_names)}"
-        ) from None
+    cols = joint_columns(data, joint_names, what="tuned PDC")
 
     def per_joint(key: str) -> NDArray[np.float64]:
         return np.asarray(params[key], dtype=float)[cols]
