@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+from experiments.plots import plot_convergence
 from experiments.tuning.article_poles import BLOCK_MATCH_TOL, POLE_SETS, run_article_poles
 from experiments.tuning.baselines import BASELINES, baseline_controller, run_baselines
 from experiments.tuning.campaigns import run_campaign, run_table5, run_table7
@@ -26,7 +27,6 @@ from experiments.tuning.protocol import (
     SETTINGS,
     TuningProtocol,
 )
-from experiments.tuning.report import plot_convergence
 
 __all__ = [
     "ARTICLE_TABLE5",

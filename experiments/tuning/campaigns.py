@@ -14,6 +14,7 @@ from controllers.ackermann import rule_gains
 from controllers.gwo import grey_wolf
 from controllers.pdc import ts_arrays
 from controllers.stability import common_lyapunov
+from experiments.plots import plot_convergence
 from experiments.tuning.costs import e1_cost, e2_cost
 from experiments.tuning.pool import _TwinRunner, _workers
 from experiments.tuning.protocol import ARTICLE_TABLE5, ARTICLE_TABLE7, TuningProtocol
@@ -25,7 +26,6 @@ from experiments.tuning.report import (
     _protocol_text,
     _simu,
     _write,
-    plot_convergence,
 )
 from identification.ts_model import TSModel
 from twin.record import atomic_write_text

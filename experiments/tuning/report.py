@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.reports import csv_table, jsonable, markdown_table, save_png
+from experiments.reports import csv_table, jsonable, markdown_table
 from experiments.tuning.protocol import TuningProtocol
 from twin.record import atomic_write_text
 
@@ -49,29 +49,6 @@ def _write(out: Path | None, stem: str, header: list[str], rows: list[list], dat
     atomic_write_text(out / f"{stem}.csv", csv_table(header, rows))
     atomic_write_text(out / f"{stem}.json", json.dumps(data, indent=2, default=jsonable))
     return md
-
-
-def plot_convergence(rows: list[dict[str, Any]], path: Path, *, title: str) -> None:
-    """GWO convergence (best cost per iteration) of every setting, to a PNG, atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for r in rows:
-        h = np.asarray(r["history"], dtype=float)
-        ax.plot(np.arange(1, h.size + 1), h, marker="." if h.size < 20 else None,
-                label=f"test {r['test']}: {r['iterations']} it x {r['agents']} agents")  # fmt: skip
-    ax.set_xscale("log")
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("best cost (RMSE, deg)")
-    ax.set_title(title)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    save_png(fig, path, dpi=120)
-    plt.close(fig)
 
 
 def _protocol_text(p: TuningProtocol) -> str:
