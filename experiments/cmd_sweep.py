@@ -350,8 +350,10 @@ def run_sweep(
             bar.update(1)
     except BaseException as exc:
         interrupted = isinstance(exc, KeyboardInterrupt)
-        # done = the rows the store holds: an interrupt can land after a row was written and
-        # before it was counted here, and the store (not a counter) is what a re-run resumes from
+        # done = the rows the rows FILE holds: an interrupt can land after a row was written and
+        # before it was counted (here or in the store's memory), and the file is what a re-run
+        # resumes from
+        store.reload()
         store.write_status(
             "interrupted" if interrupted else "failed",
             reason=None if interrupted else f"{type(exc).__name__}: {exc}",

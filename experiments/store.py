@@ -69,6 +69,12 @@ class ResultStore:
         self._load()
 
     # -------------------------------------------------------------- reading
+    def reload(self) -> None:
+        """Re-read the rows file: the rows a re-run would resume from (after an interrupt that
+        may have landed between a row's write and its bookkeeping in memory)."""
+        self._rows.clear()
+        self._load()
+
     def _load(self) -> None:
         if not self.path.exists():
             return

@@ -209,3 +209,17 @@ def test_sweep_file_and_bad_input(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("rehabtwin sweep: error:") and "payload.mass" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_store_reload_sees_rows_written_behind_its_back(tmp_path):
+    """After an interrupt between a row's write and its in-memory bookkeeping, reload() counts
+    what the rows file holds (what a re-run resumes from); a truncated last line is not a row."""
+    from experiments.store import ResultStore
+
+    store = ResultStore(tmp_path)
+    assert "a" not in store
+    with open(store.path, "ab") as fh:
+        fh.write(b'{"hash": "a", "status": "ok"}\n{"hash": "b", "sta')
+    assert "a" not in store  # memory does not know yet
+    store.reload()
+    assert "a" in store and "b" not in store and len(store) == 1
