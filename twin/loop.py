@@ -2,7 +2,9 @@
 
 Per tick ``k`` (``t_k = k Ts``): measure, compute the command from the reference, latch it, read
 the plant's channels, check the physics validity (loop-closure gap), then advance the physics by
-``Ts / timestep`` steps with the command held.
+``Ts / timestep`` steps with the command held.  Layers between plant and controller (sensing,
+computation delay, supervisor, faults, patient) are :class:`twin.stages.TickStage` objects the
+loop calls in a fixed order (see :mod:`twin.stages`).
 
 :class:`ClosedLoop` is the stepper (dm_control's Environment shape: ``reset()`` / ``step()`` one
 tick, ``done``, ``record()``); :func:`run_closed_loop` drives it to the end, and so does every
@@ -23,6 +25,7 @@ from twin.errors import PhysicsInvalidError, SimulationError, TimingError
 from twin.protocols import Controller, Plant
 from twin.record import RunRecord
 from twin.safety import SafetyLimits
+from twin.stages import TickStage, segments
 
 __all__ = ["ClosedLoop", "Reference", "TimingError", "run_closed_loop", "steps_per_tick"]
 
@@ -81,6 +84,10 @@ class ClosedLoop:
         Only the validity bound is enforced while stepping: a loop-closure gap above
         ``limits.loop_gap_max`` raises :class:`~twin.errors.PhysicsInvalidError`.  Default
         :class:`SafetyLimits()`.
+    stages : sequence of TickStage, optional
+        Layers of the tick between plant and controller (sensing, command path, supervisor,
+        faults, patient), called in order as :mod:`twin.stages` describes.  With stages the
+        record also holds ``u_ctrl``, the controller's own output.
 
     Raises
     ------
@@ -109,6 +116,7 @@ class ClosedLoop:
         q0: ArrayLike | None = None,
         meta: dict[str, Any] | None = None,
         limits: SafetyLimits | None = None,
+        stages: tuple[TickStage, ...] | list[TickStage] = (),
     ) -> None:
         check = getattr(plant, "check_control_period", None)  # e.g. a TS model's own period
         if check is not None:
@@ -139,6 +147,7 @@ class ClosedLoop:
             np.asarray(handle_fn(self.times), dtype=float) if callable(handle_fn) else None
         )
         self.q0 = q0
+        self.stages: tuple[TickStage, ...] = tuple(stages)
         record_meta: dict[str, Any] = {
             "Ts": Ts,
             "timestep": plant.timestep,
@@ -156,6 +165,8 @@ class ClosedLoop:
                 "python": platform.python_version(),
             },
         }
+        if self.stages:
+            record_meta["stages"] = {st.name: dict(st.meta()) for st in self.stages}
         config = getattr(plant, "config", None)
         if config is not None and hasattr(config, "to_dict"):
             record_meta["plant_config"] = config.to_dict()
@@ -191,6 +202,8 @@ class ClosedLoop:
         """Put plant and controller in their initial state and clear the record."""
         self.plant.reset(self.q_ref[0] if self.q0 is None else self.q0)
         self.controller.reset()
+        for st in self.stages:
+            st.reset(self)
         self._k = 0
         self._buffers = {}
         self._q_meas = None
@@ -211,14 +224,31 @@ class ClosedLoop:
         stored = k  # ticks whose values are stored
         try:
             y = plant.measure()
+            stages = self.stages
+            for st in stages:
+                y = st.measure(k, tk, y)
             if self._q_meas is None:  # (n, n_joints), or (n, nsim, n_joints) for a batched plant
                 self._q_meas = np.empty((self.n, *np.shape(y)))
             self._q_meas[k] = y
             u = self.controller.compute(tk, y, self.q_ref[k])
             if not np.all(np.isfinite(u)):
                 raise SimulationError(f"controller returned a non-finite command {u} at t = {tk} s")
-            plant.apply(u)
-            values = plant.readouts()
+            if not stages:
+                plant.apply(u)
+                values = plant.readouts()
+            else:
+                u_ctrl = np.array(u, dtype=float)
+                for st in stages:
+                    u = st.command(k, tk, y, u)
+                latch, marks = segments(stages, k, self.nstep)
+                if latch == 0:
+                    plant.apply(u)
+                for st in marks[0][1]:
+                    st.on_interrupt(k, 0, plant)
+                values = dict(plant.readouts())
+                values["u_ctrl"] = u_ctrl
+                for st in stages:
+                    values.update(st.readouts(k))
             if k == 0:
                 for name, v in values.items():
                     v = np.asarray(v)
@@ -229,7 +259,17 @@ class ClosedLoop:
             gap = values.get("loop_gap")
             if gap is not None:
                 self._check_gap(tk, gap)
-            plant.advance(self.nstep)
+            if not stages:
+                plant.advance(self.nstep)
+            else:
+                ends = [j for j, _ in marks[1:]] + [self.nstep]
+                plant.advance(ends[0])
+                for (j, due), end in zip(marks[1:], ends[1:], strict=True):
+                    if j == latch:
+                        plant.apply(u)
+                    for st in due:
+                        st.on_interrupt(k, j, plant)
+                    plant.advance(end - j)
         except SimulationError as exc:
             self._failed = str(exc)
             self._k = stored
@@ -301,6 +341,7 @@ def run_closed_loop(
     q0: ArrayLike | None = None,
     meta: dict[str, Any] | None = None,
     limits: SafetyLimits | None = None,
+    stages: tuple[TickStage, ...] | list[TickStage] = (),
 ) -> RunRecord:
     """Run ``controller`` on ``plant`` along ``reference`` and return the record.
 
@@ -325,6 +366,8 @@ def run_closed_loop(
     limits : SafetyLimits, optional
         Validity bound enforced while running (the loop-closure gap); default
         :class:`SafetyLimits()`.
+    stages : sequence of TickStage, optional
+        Layers of the tick (:mod:`twin.stages`).
 
     Returns
     -------
@@ -341,7 +384,15 @@ def run_closed_loop(
         When the loop-closure gap exceeds its bound (``exc.record`` as above).
     """
     loop = ClosedLoop(
-        plant, controller, reference, Ts=Ts, duration=duration, q0=q0, meta=meta, limits=limits
+        plant,
+        controller,
+        reference,
+        Ts=Ts,
+        duration=duration,
+        q0=q0,
+        meta=meta,
+        limits=limits,
+        stages=stages,
     )
     loop.reset()
     for _ in range(loop.n):

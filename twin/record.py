@@ -39,6 +39,7 @@ CHANNELS: dict[str, str] = {
     "handle_ref_xy": "m, reference handle position",
     "loop_gap": "m, distance between the two halves of the loop-closure pin",
     "saturated": "bool, PWM command at or beyond the driver full scale (|u| >= pwm_max)",
+    "u_ctrl": "counts, the controller's own output at t[k], before the tick's stages (twin.stages)",
 }
 
 

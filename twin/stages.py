@@ -1,0 +1,115 @@
+"""Layers of the control tick between the plant and the controller.
+
+A :class:`TickStage` is one layer of the tick that :class:`twin.loop.ClosedLoop` runs: sensing
+(encoder noise, direction), the command path (integer PWM, computation delay and jitter), a
+safety supervisor, a fault injector, a patient's muscles.  Each layer is one object with no-op
+defaults; it overrides only what it does.  The loop calls, per tick ``k`` at ``t_k = k Ts``:
+
+1. ``y = plant.measure()``; then ``y = stage.measure(k, t_k, y)`` for every stage, in order
+   (what the controller sees, recorded as ``q_meas``);
+2. ``u = controller.compute(t_k, y, r_k)`` (recorded as ``u_ctrl``); then
+   ``u = stage.command(k, t_k, y, u)`` for every stage, in order;
+3. the physics of the tick runs in segments: the command latches at substep
+   ``j_latch = max(stage.latch_step(k, nstep))`` (0: at ``t_k``; a computation delay holds the
+   previous command until then), and at every substep ``j`` some stage lists in
+   ``stage.interrupts(k, nstep)`` the loop calls ``stage.on_interrupt(k, j, plant)`` (after the
+   latch at the same ``j``), so a layer may act mid-tick (a faster supervisor, a timed fault);
+4. at ``j = 0``, after the latch (if ``j_latch == 0``) and the ``j = 0`` interrupts, the plant's
+   read-outs and every stage's :meth:`TickStage.readouts` are recorded and the loop-closure gap
+   checked; then the physics advances segment by segment to ``t_{k+1}``.
+
+Arrays have the plant's shape: ``(n_joints,)`` for one plant, ``(nsim, n_joints)`` for a batched
+plant (every stage must broadcast over the leading twin axis).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:  # pragma: no cover
+    from twin.loop import ClosedLoop
+    from twin.protocols import Plant
+
+__all__ = ["TickStage", "segments"]
+
+
+class TickStage:
+    """One layer of the control tick (every method a no-op by default).
+
+    Subclasses override what their layer does; see the module docstring for the order in which
+    :class:`twin.loop.ClosedLoop` calls them.  A stage is stateful and belongs to one loop.
+    """
+
+    #: Short name (record metadata, error messages).
+    name: str = "stage"
+
+    def reset(self, loop: ClosedLoop) -> None:
+        """Start of a run: called by :meth:`ClosedLoop.reset` after the plant and controller."""
+
+    def measure(self, k: int, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        """What the controller sees, from the measurement so far (rad)."""
+        return y
+
+    def command(
+        self, k: int, t: float, y: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """What the driver gets, from the command so far (PWM counts)."""
+        return u
+
+    def latch_step(self, k: int, nstep: int) -> int:
+        """Physics substep (``0 <= j < nstep``) at which tick ``k``'s command latches."""
+        return 0
+
+    def interrupts(self, k: int, nstep: int) -> Sequence[int]:
+        """Substeps ``j`` (``0 <= j < nstep``) of tick ``k`` at which :meth:`on_interrupt` runs."""
+        return ()
+
+    def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
+        """Act on the plant at substep ``j`` of tick ``k`` (may call ``plant.apply``)."""
+
+    def readouts(self, k: int) -> Mapping[str, ArrayLike]:
+        """Extra record channels at tick ``k`` (the same names and shapes every tick)."""
+        return {}
+
+    def meta(self) -> Mapping[str, Any]:
+        """What the record's metadata says of this layer (its configuration)."""
+        return {}
+
+
+def segments(
+    stages: Sequence[TickStage], k: int, nstep: int
+) -> tuple[int, list[tuple[int, list[TickStage]]]]:
+    """The latch substep and the boundaries of tick ``k``'s physics.
+
+    Returns
+    -------
+    latch : int
+        Substep at which the command latches (the largest of the stages' ``latch_step``).
+    boundaries : list of (int, list of TickStage)
+        Sorted substeps ``j`` (``0`` always first, the latch included) with the stages to
+        interrupt there (in stage order).
+
+    Raises
+    ------
+    ValueError
+        If a stage names a substep outside ``[0, nstep)``.
+    """
+    latch = 0
+    marks: dict[int, list[TickStage]] = {0: []}
+    for st in stages:
+        j = int(st.latch_step(k, nstep))
+        if not 0 <= j < nstep:
+            raise ValueError(f"stage {st.name!r}: latch substep {j} outside [0, {nstep})")
+        latch = max(latch, j)
+    marks.setdefault(latch, [])
+    for st in stages:
+        for j in st.interrupts(k, nstep):
+            j = int(j)
+            if not 0 <= j < nstep:
+                raise ValueError(f"stage {st.name!r}: interrupt substep {j} outside [0, {nstep})")
+            marks.setdefault(j, []).append(st)
+    return latch, sorted(marks.items())
