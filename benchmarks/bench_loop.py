@@ -1,10 +1,17 @@
-"""Benchmark: 60 s coupled closed-loop run vs raw ``mj_step`` for the same number of steps.
+"""Benchmark: the main job's closed loop against raw ``mj_step`` of the same physics steps.
 
-Run: ``.venv/bin/python benchmarks/bench_loop.py [--repeats 5]``.  Prints the median wall time of
-each variant and the ratio loop / raw (aim <= 1.3x).  All are measured in this process, on the
-same compiled model, interleaved, so machine noise affects them alike.  ``run_closed_loop`` drives
-the :class:`twin.loop.ClosedLoop` stepper; the stepper driven by hand (``step()`` per tick, which
-also returns the tick's values, as the live viewer does) is timed too.
+Run: ``python benchmarks/bench_loop.py [--repeats 5] [--duration 60]``.
+
+The main job is ``RunSpec(plant="coupled", controller="pdc", Ts=0.02)``: the coupled twin, the
+shipped tracking PDC (TS-map inverse feed-forward, integral PDC feedback, compensations), the
+article's ellipse, built by :meth:`experiments.spec.RunSpec.build` and driven by
+:func:`twin.loop.run_closed_loop` (measure, controller, driver, read-outs, record, validity check,
+``mj_step(m, d, 40)`` per tick).  The best alternative is the physics alone: the same compiled
+model replaying the voltages the loop applied, ``d.ctrl`` set and ``mj_step(m, d, 40)`` per tick
+and nothing else.  The same comparison is made for the joint PID (``pid``) for reference.  All
+variants run in this process, interleaved, so machine load hits them alike; medians over
+``--repeats``.  The ratio loop / raw is the cost of everything that is not physics (aim <= 1.5x
+for the main job); the controller's own cost per tick is printed beside it.
 """
 
 from __future__ import annotations
@@ -16,86 +23,77 @@ import time
 import mujoco
 import numpy as np
 
-from controllers.pid import JointPID
-from twin.loop import ClosedLoop, run_closed_loop
-from twin.plant import MujocoPlant
-from twin.references import EllipseReference
-
-DURATION = 60.0
-TS = 0.05
+from experiments.spec import RunSpec
+from twin.loop import run_closed_loop
 
 
-def bench_loop(plant: MujocoPlant) -> tuple[float, np.ndarray, np.ndarray]:
+def bench_run(spec: RunSpec) -> tuple[float, np.ndarray, np.ndarray, object]:
+    """(wall s of run_closed_loop, voltages applied per tick, q at t = 0, plant)."""
+    plant, controller, reference = spec.build()
     t0 = time.perf_counter()
-    rec = run_closed_loop(plant, JointPID(Ts=TS), EllipseReference(), duration=DURATION, Ts=TS)
-    return time.perf_counter() - t0, rec["voltage"], rec["q"][0]
+    rec = run_closed_loop(plant, controller, reference, duration=spec.duration, Ts=spec.Ts)
+    return time.perf_counter() - t0, rec["voltage"], rec["q"][0], plant
 
 
-def bench_stepper(plant: MujocoPlant) -> float:
-    loop = ClosedLoop(plant, JointPID(Ts=TS), EllipseReference(), Ts=TS, duration=DURATION)
+def bench_controller(spec: RunSpec, q: np.ndarray, q_ref: np.ndarray) -> float:
+    """Wall s of the controller alone over the recorded measurements."""
+    _, controller, _ = spec.build()
+    controller.reset()
     t0 = time.perf_counter()
-    loop.reset()
-    while not loop.done:
-        loop.step()
-    loop.record()
+    for k in range(len(q)):
+        controller.compute(k * spec.Ts, q[k], q_ref[k])
     return time.perf_counter() - t0
 
 
-def _start(plant: MujocoPlant, q0: np.ndarray) -> None:
+def bench_raw(plant, volts: np.ndarray, q0: np.ndarray, per_tick: int) -> float:
+    """The same physics: the loop's voltages replayed, ``mj_step(m, d, per_tick)`` per tick."""
+    m, d = plant.model, plant.data
     plant.reset(q0)
-
-
-def bench_raw_single(plant: MujocoPlant, volts: np.ndarray, q0: np.ndarray, per_tick: int) -> float:
-    """The same physics: replay the loop's voltages, one ``mj_step`` call per physics step."""
-    m, d = plant.model, plant.data
-    _start(plant, q0)
+    act = plant.index.actuators
     t0 = time.perf_counter()
     for v in volts:
-        d.ctrl[:] = v
-        for _ in range(per_tick):
-            mujoco.mj_step(m, d)
-    return time.perf_counter() - t0
-
-
-def bench_raw_batched(
-    plant: MujocoPlant, volts: np.ndarray, q0: np.ndarray, per_tick: int
-) -> float:
-    """The same physics with ``mj_step(m, d, per_tick)`` per tick and nothing else."""
-    m, d = plant.model, plant.data
-    _start(plant, q0)
-    t0 = time.perf_counter()
-    for v in volts:
-        d.ctrl[:] = v
+        d.ctrl[act] = v
         mujoco.mj_step(m, d, per_tick)
     return time.perf_counter() - t0
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--duration", type=float, default=60.0, help="s per run (default 60)")
     args = parser.parse_args()
-    plant = MujocoPlant.from_scene("coupled")
-    per_tick = round(TS / plant.timestep)
-    nsteps = round(DURATION / TS) * per_tick
-    loop, stepper, single, batched = [], [], [], []
+    jobs = {
+        "pdc": RunSpec(plant="coupled", controller="pdc", Ts=0.02, duration=args.duration),
+        "pid": RunSpec(plant="coupled", controller="pid", Ts=0.02, duration=args.duration),
+    }
+    for spec in jobs.values():  # warm: compiled kernels, TS model, caches
+        bench_run(spec.replace(duration=0.2))
+    walls: dict[str, dict[str, list[float]]] = {
+        k: {"loop": [], "raw": [], "ctrl": []} for k in jobs
+    }
+    nsteps = 0
     for _ in range(args.repeats):
-        elapsed, volts, q0 = bench_loop(plant)
-        loop.append(elapsed)
-        stepper.append(bench_stepper(plant))
-        single.append(bench_raw_single(plant, volts, q0, per_tick))
-        batched.append(bench_raw_batched(plant, volts, q0, per_tick))
-    ml, mst, ms, mb = (statistics.median(x) for x in (loop, stepper, single, batched))
+        for name, spec in jobs.items():
+            wall, volts, q0, plant = bench_run(spec)
+            per_tick = round(spec.Ts / plant.timestep)
+            nsteps = len(volts) * per_tick
+            walls[name]["loop"].append(wall)
+            walls[name]["raw"].append(bench_raw(plant, volts, q0, per_tick))
+            rec = run_closed_loop(*spec.build(), duration=spec.duration, Ts=spec.Ts)
+            walls[name]["ctrl"].append(bench_controller(spec, rec["q_meas"], rec["q_ref"]))
+    ticks = round(args.duration / 0.02)
     print(
-        f"coupled twin, {DURATION:.0f} s at Ts = {TS} s, {nsteps} physics steps, "
-        f"{args.repeats} repeats (medians)"
+        f"coupled twin, {args.duration:g} s at Ts = 0.02 s ({ticks} ticks, {nsteps} physics "
+        f"steps), {args.repeats} repeats (medians)"
     )
-    print(f"  run_closed_loop (PID, ellipse) : {ml:8.3f} s  ({nsteps / ml / 1e3:7.1f} k steps/s)")
-    print(f"  ClosedLoop.step() by hand      : {mst:8.3f} s  ratio stepper/raw = {mst / mb:5.2f}x")
-    print(f"  raw mj_step, Python loop       : {ms:8.3f} s  ratio loop/raw = {ml / ms:5.2f}x")
-    print(
-        f"  raw mj_step(m, d, {per_tick}) per tick : {mb:8.3f} s  ratio loop/raw = {ml / mb:5.2f}x"
-    )
-    print(f"  real-time factor of the loop   : {DURATION / ml:6.1f}x")
+    for name, w in walls.items():
+        loop, raw, ctrl = (statistics.median(w[k]) for k in ("loop", "raw", "ctrl"))
+        label = "main job (pdc)" if name == "pdc" else "joint PID (pid)"
+        print(
+            f"  {label:16s} run_closed_loop {loop:7.3f} s  raw mj_step {raw:7.3f} s  "
+            f"ratio loop / raw = {loop / raw:5.2f}x  (controller {ctrl / ticks * 1e6:6.1f} us "
+            f"per tick, physics {raw / ticks * 1e6:6.1f} us per tick)"
+        )
 
 
 if __name__ == "__main__":

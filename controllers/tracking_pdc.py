@@ -65,16 +65,19 @@ consequents are per-sample coefficients).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from controllers import ts_inverse as _ts
 from controllers.ackermann import CONTROLLABILITY_RTOL, PolePlacementError, check_poles
 from controllers.shipped import check_period, joint_columns, load_shipped
-from controllers.ts_inverse import TSMap, invert_input
+from controllers.ts_inverse import TSMap
 from identification.ts_model import TSModel
 from twin.units import PWM_MAX, rad_to_deg
 
@@ -329,6 +332,16 @@ class TrackingPDC:
         self.pwm_limit = float(pwm_limit)
         self.reference = reference
         self.joint = None if joint is None else np.asarray(joint, dtype=int)
+        self._mode = FF_STATES.index(ff_state)
+        self._grid = np.linspace(-self.pwm_limit, self.pwm_limit, 33)  # invert_input's default
+        self._param_shape = np.broadcast_shapes(
+            self.K.shape[:-2], self._rows.shape[:-2], self.ff_scale.shape, self.deadzone.shape,
+            self.coulomb.shape, (self.n_joints,),
+        )  # fmt: skip
+        self._flat_cache: tuple[tuple[int, ...], tuple[NDArray[np.float64], ...]] | None = None
+        self._settings = np.array([self._mode, blend == "pdc", self.integral, self.b_min,
+                                   self.deadzone_width, self.coulomb_velocity, self.pwm_limit],
+                                  dtype=float)  # fmt: skip
         self.reset()
 
     # ------------------------------------------------------------------ protocol
@@ -338,13 +351,35 @@ class TrackingPDC:
         self._r1: NDArray[np.float64] | None = None
         self._u1: NDArray[np.float64] | None = None
         self._z: NDArray[np.float64] | None = None
+        #: per element: θ(k−1), r(k−1), u(k−1), z(k) (deg, counts, deg·ticks), updated in place
+        self._state: NDArray[np.float64] | None = None
+        self._previews: tuple[int, NDArray[np.float64]] | None = None
         self.fallback = 0  # ticks x joints x twins where the TS map was not invertible
         self.ticks = 0
 
+    #: Ticks of preview reference sampled per call of the reference (see :meth:`_preview`).
+    PREVIEW_BLOCK = 64
+
     def _preview(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """``(r(k+1), ṙ(k))`` in deg and deg/s from the preview reference at ``t − Ts, t + Ts``.
+
+        On the tick grid (``t == k Ts``, as the loop's times are) the reference is sampled for a
+        block of :attr:`PREVIEW_BLOCK` ticks at once, at the same instants ``k Ts ± Ts``.
+        """
         if self.reference is None:
             return None
         h = self.Ts
+        k = round(t / h)
+        if k * h == t and k >= 0:
+            blk = self._previews
+            if blk is None or not (blk[0] <= k < blk[0] + blk[1].shape[1]):
+                tk = np.arange(k, k + self.PREVIEW_BLOCK) * h
+                q = np.asarray(self.reference.joint(np.concatenate([tk - h, tk + h])), dtype=float)
+                q = rad_to_deg(q.reshape(2, self.PREVIEW_BLOCK, -1))
+                if self.joint is not None:
+                    q = q[..., self.joint]
+                blk = self._previews = (k, np.stack([q[1], (q[1] - q[0]) / (2 * h)]))
+            return blk[1][0, k - blk[0]], blk[1][1, k - blk[0]]
         q = rad_to_deg(np.asarray(self.reference.joint(np.array([t - h, t + h])), dtype=float))
         if self.joint is not None:
             q = q[:, self.joint]
@@ -355,6 +390,10 @@ class TrackingPDC:
     ) -> NDArray[np.float64]:
         """PWM counts, shape of ``measurement``: ``(n_joints,)`` or ``(nsim, n_joints)``.
 
+        The whole tick (firing, feed-forward inverse, feedback, compensations, saturation,
+        conditional integration) is one compiled pass over the (twin, joint) elements
+        (:func:`_tick`); the arithmetic is the module docstring's, in that order.
+
         Parameters
         ----------
         t : float
@@ -364,76 +403,167 @@ class TrackingPDC:
         reference : ndarray, shape (n_joints,) or (..., n_joints)
             Reference angles (rad).
         """
-        th = rad_to_deg(np.asarray(measurement, dtype=float))
+        th = rad_to_deg(measurement)
         if th.shape[-1] != self.n_joints:
             raise ValueError(f"measurement must end with {self.n_joints} joints, got {th.shape}")
-        r = np.broadcast_to(rad_to_deg(np.asarray(reference, dtype=float)), th.shape)
-        th1 = th if self._th1 is None else self._th1
-        r1 = r if self._r1 is None else self._r1
-        u1 = np.zeros_like(th) if self._u1 is None else self._u1
-        z = np.zeros_like(th) if self._z is None else self._z
+        shape = th.shape if th.shape == self._param_shape else np.broadcast_shapes(
+            th.shape, self._param_shape)  # fmt: skip
+        K, rows, P = self._flat_params(shape)
+        n = P.shape[0]
+        thf = (th if th.shape == shape else np.broadcast_to(th, shape)).reshape(n)
+        r = rad_to_deg(reference)
+        rf = self._elements(r, shape, n)
+        S = self._state
+        if S is None:  # theta(k-1) = theta(k), r(k-1) = r(k), u(k-1) = 0, z = 0
+            S = self._state = np.zeros((4, n))
+            S[0] = thf
+            S[1] = np.broadcast_to(r, shape).reshape(n)
         pv = self._preview(t)
-        if pv is None:
-            rn, rdot = 2.0 * r - r1, (r - r1) / self.Ts
+        if pv is None:  # r(k+1) = 2 r(k) - r(k-1), r'(k) = (r(k) - r(k-1)) / Ts
+            r_all = np.broadcast_to(r, shape).reshape(n)
+            rn, rdot = 2.0 * r_all - S[1], (r_all - S[1]) / self.Ts
         else:
-            rn, rdot = np.broadcast_to(pv[0], th.shape), np.broadcast_to(pv[1], th.shape)
-        e, e1 = th - r, th1 - r1
-        if self.ff_state == "inverse":
-            h = self.tsmap.firing(th, th1, u1)
-            rows = np.broadcast_to(self._rows, (*h.shape, self._rows.shape[-1]))
-            g = np.einsum("...r,...rn->...n", h, rows)
-            target = rn + g[..., 0] * e + g[..., 1] * e1
-            if self.integral:
-                target = target + g[..., 2] * z
-            inv = invert_input(self.tsmap, th, th1, target, u_hint=u1,
-                               lower=-self.pwm_limit, upper=self.pwm_limit)  # fmt: skip
-            self.fallback += int(np.count_nonzero(~inv.invertible))
-            # z enters the target as +g3 z, hence u as about (g3 / f_u) z
-            k_int = -g[..., 2] * np.sign(self.tsmap.dfdu(th, th1, inv.u)) if self.integral else 0
-            return self._finish(inv.u * self.ff_scale, th, r, e, z, rdot, k_int)
-        # 1. feed-forward
-        if self.ff_state == "none":
-            uff = np.zeros_like(th)
-        else:
-            s, s1 = (r, r1) if self.ff_state == "reference" else (th, th1)
-            inv = invert_input(self.tsmap, s, s1, rn, u_hint=u1,
-                               lower=-self.pwm_limit, upper=self.pwm_limit)  # fmt: skip
-            uff = inv.u
-            self.fallback += int(np.count_nonzero(~inv.invertible))
-        # 2. PDC feedback on [e, e1, z]
-        h = self.tsmap.firing(th, th1, u1)  # (..., nj, r)
-        Kf = np.broadcast_to(self.K, (*h.shape, self.K.shape[-1]))
-        if self.blend == "pdc":
-            Kb = np.einsum("...r,...rn->...n", h, Kf)
-        else:  # blend the rules' input actions b_j K_j, divide by the blended input gain
-            b = self.tsmap.coef[..., 2]
-            bbar = np.sum(h * b, -1)
-            bbar = np.where(np.abs(bbar) < self.b_min, np.where(bbar < 0, -1.0, 1.0) * self.b_min,
-                            bbar)  # fmt: skip
-            Kb = np.einsum("...r,...rn->...n", h * b, Kf) / bbar[..., None]
-        v = -(Kb[..., 0] * e + Kb[..., 1] * e1)
-        if self.integral:
-            v = v - Kb[..., 2] * z
-        u = uff * self.ff_scale + v
-        return self._finish(u, th, r, e, z, rdot, Kb[..., 2] if self.integral else 0.0)
-
-    def _finish(self, u, th, r, e, z, rdot, k_int):
-        """Compensations, saturation, conditional integration, memory; returns the command.
-
-        ``k_int``: how the integral state enters ``u`` (``u ∋ −k_int z``).
-        """
-        # 3. compensations
-        u = deadzone_inverse(u, self.deadzone, self.deadzone_width, self.pwm_limit)
-        u = u + self.coulomb * np.tanh(rdot / self.coulomb_velocity)
-        u_sat = np.clip(u, -self.pwm_limit, self.pwm_limit)
-        if self.integral:  # conditional integration: freeze where saturated and e pushes further
-            # v = -k3 z ...: integrating e moves u by -k3 e; freeze if that deepens saturation
-            push = -k_int * e
-            frozen = (u != u_sat) & (np.sign(push) == np.sign(u))
-            self._z = np.where(frozen, z, z + e)
-        self._th1, self._r1, self._u1 = th.copy(), np.array(r), u_sat.copy()
+            rn, rdot = self._elements(pv[0], shape, n), self._elements(pv[1], shape, n)
+        nfb = _tick(*self.tsmap.kernel_arrays, K, rows, P, S, thf, rf, rn, rdot, self._settings,
+                    self._grid)  # fmt: skip
+        self.fallback += int(nfb)
         self.ticks += 1
-        return u_sat
+        return S[2].reshape(shape).copy()
+
+    def _elements(self, a: NDArray[np.float64], shape: tuple[int, ...], n: int) -> NDArray:
+        """``a`` over the elements: as is when it is one value per joint (the kernel reads
+        element ``e`` at ``e % n_joints``), else broadcast to ``shape`` and flattened."""
+        if a.shape == (self.n_joints,):
+            return a
+        return np.ascontiguousarray(np.broadcast_to(a, shape)).reshape(n)
+
+    def _flat_params(self, shape: tuple[int, ...]) -> tuple[NDArray[np.float64], ...]:
+        """Gains, closed-loop rows, ff scale, dead-zone and Coulomb compensation broadcast to
+        ``shape`` and flattened over the (twin, joint) elements (cached per shape)."""
+        cache = self._flat_cache
+        if cache is None or cache[0] != shape:
+            n = int(np.prod(shape))
+            R, ns = self.K.shape[-2:]
+
+            def flat(a: NDArray[np.float64], tail: tuple[int, ...] = ()) -> NDArray[np.float64]:
+                return np.ascontiguousarray(np.broadcast_to(a, (*shape, *tail)), dtype=float
+                                            ).reshape(n, *tail)  # fmt: skip
+
+            rows = np.broadcast_to(self._rows, (*self._rows.shape[:-3], self.n_joints, R, ns))
+            P = np.stack([flat(self.ff_scale), flat(self.deadzone), flat(self.coulomb)], axis=1)
+            cache = self._flat_cache = (shape, (flat(self.K, (R, ns)), flat(rows, (R, ns)), P))
+        return cache[1]
+
+
+# ---------------------------------------------------------------------------- compiled tick
+@numba.njit(cache=True)
+def _tick(cen, ivar, rules, coef, K, rows, P, S, th, r, rn, rdot, settings, grid):
+    """One control tick of :class:`TrackingPDC` for every (twin, joint) element ``e`` (joint
+    ``e % n_joints``).
+
+    ``P[e]`` = (ff_scale, dead-zone, Coulomb compensation); ``S[:, e]`` = (θ(k−1), r(k−1),
+    u(k−1), z(k)), replaced in place by (θ(k), r(k), u(k), z(k+1)); ``r``, ``rn``, ``rdot`` hold
+    one value per element or one per joint; ``settings`` = (mode: index in FF_STATES, pdc blend,
+    integral, b_min, dead-zone blend width, Coulomb velocity, PWM limit).  Returns the number of
+    elements where the TS map was not invertible.
+    """  # pragma: no cover - compiled
+    mode = int(settings[0])
+    blend_pdc = settings[1] != 0.0
+    integral = settings[2] != 0.0
+    b_min, dz_width, cv, pwm = settings[3], settings[4], settings[5], settings[6]
+    n = th.shape[0]
+    nj = coef.shape[0]
+    nr = coef.shape[1]
+    ns = K.shape[2]
+    EA = np.empty(nr)
+    Y0 = np.empty(nr)
+    EA2 = np.empty(nr)
+    Y02 = np.empty(nr)
+    h = np.empty(nr)
+    hs = np.empty(nr)
+    eu = np.empty(cen.shape[2])
+    gv = np.empty(grid.shape[0])
+    g = np.empty(ns)
+    nfb = 0
+    for e in range(n):
+        j = e % nj
+        re = r[e] if r.shape[0] == n else r[j]
+        rne = rn[e] if rn.shape[0] == n else rn[j]
+        rde = rdot[e] if rdot.shape[0] == n else rdot[j]
+        th1e, r1e, u1e, ze = S[0, e], S[1, e], S[2, e], S[3, e]
+        e0 = th[e] - re
+        e1 = th1e - r1e
+        _ts.prepare(cen, ivar, rules, coef, j, th[e], th1e, EA, Y0)
+        _ts.firing(cen, ivar, rules, j, EA, u1e, h, eu)  # premise at (θ(k), θ(k−1), u(k−1))
+        if mode == 0:  # inverse: f(θ, θ1, u) = r(k+1) + Σ h g x_a
+            for q in range(ns):
+                acc = 0.0
+                for i in range(nr):
+                    acc += h[i] * rows[e, i, q]
+                g[q] = acc
+            target = rne + g[0] * e0 + g[1] * e1
+            if integral:
+                target = target + g[2] * ze
+            uinv, ok, _ = _ts.invert_one(cen, ivar, rules, coef, j, EA, Y0, hs, eu, target, u1e,
+                                         grid, gv, 40)  # fmt: skip
+            if not ok:
+                nfb += 1
+            k_int = 0.0
+            if integral:
+                _, d = _ts.fval_dfdu(cen, ivar, rules, coef, j, EA, Y0, uinv, hs, eu)
+                sg = 1.0 if d > 0.0 else (-1.0 if d < 0.0 else 0.0)
+                k_int = -g[2] * sg
+            u = uinv * P[e, 0]
+        else:
+            uff = 0.0
+            if mode != 3:
+                if mode == 1:  # reference state
+                    _ts.prepare(cen, ivar, rules, coef, j, re, r1e, EA2, Y02)
+                    uff, ok, _ = _ts.invert_one(cen, ivar, rules, coef, j, EA2, Y02, hs, eu,
+                                                rne, u1e, grid, gv, 40)  # fmt: skip
+                else:  # measured state
+                    uff, ok, _ = _ts.invert_one(cen, ivar, rules, coef, j, EA, Y0, hs, eu,
+                                                rne, u1e, grid, gv, 40)  # fmt: skip
+                if not ok:
+                    nfb += 1
+            if blend_pdc:
+                for q in range(ns):
+                    acc = 0.0
+                    for i in range(nr):
+                        acc += h[i] * K[e, i, q]
+                    g[q] = acc
+            else:  # blend the rules' input actions b_j K_j, divide by the blended input gain
+                bbar = 0.0
+                for i in range(nr):
+                    bbar += h[i] * coef[j, i, 2]
+                if abs(bbar) < b_min:
+                    bbar = -b_min if bbar < 0.0 else b_min
+                for q in range(ns):
+                    acc = 0.0
+                    for i in range(nr):
+                        acc += h[i] * coef[j, i, 2] * K[e, i, q]
+                    g[q] = acc / bbar
+            v = -(g[0] * e0 + g[1] * e1)
+            if integral:
+                v = v - g[2] * ze
+            u = uff * P[e, 0] + v
+            k_int = g[2] if integral else 0.0
+        # compensations (dead-zone inverse, Coulomb), saturation, conditional integration
+        c = u / dz_width
+        c = 1.0 if c > 1.0 else (-1.0 if c < -1.0 else c)
+        u = u * (1.0 - P[e, 1] / pwm) + P[e, 1] * c
+        u = u + P[e, 2] * math.tanh(rde / cv)
+        us = pwm if u > pwm else (-pwm if u < -pwm else u)
+        if integral:
+            push = -k_int * e0
+            sp = 1.0 if push > 0.0 else (-1.0 if push < 0.0 else 0.0)
+            su = 1.0 if u > 0.0 else (-1.0 if u < 0.0 else 0.0)
+            if not (u != us and sp == su):
+                S[3, e] = ze + e0
+        S[0, e] = th[e]
+        S[1, e] = re
+        S[2, e] = us
+    return nfb
 
 
 # ---------------------------------------------------------------------------- shipped tuning

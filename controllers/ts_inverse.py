@@ -24,14 +24,28 @@ per joint and per tick, vectorised over any leading axes (twins of a batch, join
    best grid point refined by golden-section search over its two neighbouring cells.  The result
    says where this happened (``invertible`` is False there).
 
+Implementation: one compiled (numba) pass per element, so each twin and joint stops as soon as
+it is done and a twin without a root costs only its own fallback.  The grid of step 1 is evaluated
+LAZILY, outward from the cell nearest ``u_hint`` in the order of the cells' distance to it (ties:
+the lower cell first, as ``argmin`` picks them): the first cell with a sign change met that way is
+exactly the cell step 1 chooses, usually after two to four evaluations of ``f`` instead of
+``n_grid``; only an element without a root evaluates the whole grid (its fallback starts from the
+best grid point).  Steps 2 and 3 are unchanged (same bisection count, same Newton steps, same
+golden section), so the result is the same function of the inputs as the whole-grid version to
+round-off (tested against it on random states).  ``θ``/``θ₁`` enter every rule's firing through a
+term computed once per element; each evaluation of ``f`` at a new ``u`` costs one exponential and
+a few flops per rule.
+
 Units: degrees and PWM counts, the model's.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -89,6 +103,15 @@ class TSMap:
         j = np.arange(self.n_joints)[:, None]
         self._rc = [self.centers[j, v, self.rules[:, :, v]] for v in range(3)]
         self._rw = [self.inv_var[j, v, self.rules[:, :, v]] for v in range(3)]
+        self.coef = np.ascontiguousarray(self.coef)
+        #: what the compiled kernels take: MF centres and 1/σ² (nj, 3, m), rules (nj, r, 3) as
+        #: MF indices, coefficients (nj, r, 4)
+        self.kernel_arrays = (
+            np.ascontiguousarray(self.centers, dtype=float),
+            np.ascontiguousarray(self.inv_var, dtype=float),
+            np.ascontiguousarray(self.rules, dtype=np.int64),
+            self.coef,
+        )
 
     # ------------------------------------------------------------------ evaluation
     def _logw(self, theta, theta1, u):
@@ -188,53 +211,223 @@ def invert_input(
         raise ValueError(f"bracket must be finite with lower < upper, got [{lower}, {upper}]")
     if n_grid < 2:
         raise ValueError(f"n_grid must be >= 2, got {n_grid}")
-    th, th1, y = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (theta, theta1, target)))
+    th, th1, y, hint = np.broadcast_arrays(
+        *(np.asarray(x, dtype=float) for x in (theta, theta1, target, u_hint))
+    )
     shape = np.broadcast_shapes(th.shape, (tsmap.n_joints,))
-    th, th1, y = (np.broadcast_to(x, shape) for x in (th, th1, y))
-    hint = np.broadcast_to(np.asarray(u_hint, dtype=float), shape)
-    grid = np.linspace(lower, upper, n_grid)
-    # g on the grid: (..., nj, G) -> evaluate with the grid as a leading axis
-    gv = tsmap(th[None], th1[None], grid.reshape((-1,) + (1,) * len(shape))) - y[None]
-    gv = np.moveaxis(gv, 0, -1)  # (..., nj, G)
-    sc = (gv[..., :-1] * gv[..., 1:]) <= 0.0
-    mid = 0.5 * (grid[:-1] + grid[1:])
-    dist = np.where(sc, np.abs(mid - hint[..., None]), np.inf)
-    cell = np.argmin(dist, axis=-1)
-    has_root = np.isfinite(np.take_along_axis(dist, cell[..., None], -1)[..., 0])
-    lo = grid[cell]
-    hi = grid[cell + 1]
-    glo = np.take_along_axis(gv, cell[..., None], -1)[..., 0]
-    # --- bisection keeping the sign change
-    for _ in range(n_bisect):
-        m = 0.5 * (lo + hi)
-        gm = tsmap(th, th1, m) - y
-        left = glo * gm <= 0.0
-        hi = np.where(left, m, hi)
-        lo = np.where(left, lo, m)
-        glo = np.where(left, glo, gm)
-    u = 0.5 * (lo + hi)
-    # --- Newton, safeguarded in [lo, hi]
-    for _ in range(n_newton):
-        g = tsmap(th, th1, u) - y
-        d = tsmap.dfdu(th, th1, u)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            un = u - g / d
-        ok = np.isfinite(un) & (un >= lo) & (un <= hi)
-        u = np.where(ok, un, u)
-    # --- fallback: minimise |g| near the best grid point (golden section)
-    if not np.all(has_root):
-        best = np.argmin(np.abs(gv), axis=-1)
-        a = grid[np.maximum(best - 1, 0)]
-        b = grid[np.minimum(best + 1, n_grid - 1)]
-        for _ in range(n_golden):  # plain golden-section bracketing, both points re-evaluated
-            c = b - _GOLDEN * (b - a)
-            d = a + _GOLDEN * (b - a)
-            left = np.abs(tsmap(th, th1, c) - y) < np.abs(tsmap(th, th1, d) - y)
-            b = np.where(left, d, b)
-            a = np.where(left, a, c)
-        u_fb = 0.5 * (a + b)
-        gb = np.abs(np.take_along_axis(gv, best[..., None], -1)[..., 0])
-        better = np.abs(tsmap(th, th1, u_fb) - y) <= gb
-        u_fb = np.where(better, u_fb, grid[best])
-        u = np.where(has_root, u, u_fb)
-    return InverseResult(u=u, invertible=has_root, residual=tsmap(th, th1, u) - y)
+    flat = [np.ascontiguousarray(np.broadcast_to(x, shape)).reshape(-1) for x in (th, th1, y, hint)]
+    n = flat[0].size
+    u = np.empty(n)
+    res = np.empty(n)
+    ok = np.empty(n, dtype=np.bool_)
+    _invert_all(*tsmap.kernel_arrays, *flat, np.linspace(lower, upper, n_grid), int(n_golden),
+                u, ok, res)  # fmt: skip
+    return InverseResult(u=u.reshape(shape), invertible=ok.reshape(shape),
+                         residual=res.reshape(shape))  # fmt: skip
+
+
+# ---------------------------------------------------------------------------- compiled kernels
+# One element = one (twin, joint) pair.  A rule's firing is the product of its memberships, so
+# exp(log w_r) = exp(A_r) exp(B_m(u)) with A_r the (θ, θ₁) part (once per element) and B_m the
+# u-membership m of the rule: an evaluation of f at a new u costs one exp per u-MF (2 on the
+# article's model), each factor scaled by its own maximum (no overflow); should the product
+# underflow everywhere (a sparse rule base far from every centre) the firing is recomputed in the
+# log domain as TSMap does.
+
+
+@numba.njit(cache=True, inline="always")
+def prepare(cen, ivar, rules, coef, j, th, th1, EA, Y0):  # pragma: no cover - compiled
+    """Fill the u-independent parts of joint ``j``'s rules at ``(θ, θ₁)``: ``EA[r] = exp(A_r −
+    max A)`` and ``Y0[r] = a₁θ + a₂θ₁``."""
+    m = -np.inf
+    for r in range(EA.shape[0]):
+        d0 = th - cen[j, 0, rules[j, r, 0]]
+        d1 = th1 - cen[j, 1, rules[j, r, 1]]
+        EA[r] = (0.0 - 0.5 * d0 * d0 * ivar[j, 0, rules[j, r, 0]]) - (
+            0.5 * d1 * d1 * ivar[j, 1, rules[j, r, 1]]
+        )
+        if EA[r] > m:
+            m = EA[r]
+        Y0[r] = coef[j, r, 0] * th + coef[j, r, 1] * th1
+    for r in range(EA.shape[0]):
+        EA[r] = math.exp(EA[r] - m)
+
+
+@numba.njit(cache=True, inline="always")
+def firing(cen, ivar, rules, j, EA, u, h, eu):  # pragma: no cover - compiled
+    """Normalised firing ``h`` at the command ``u`` (``eu``: scratch of the u-MF count)."""
+    m = -np.inf
+    for k in range(eu.shape[0]):
+        d = u - cen[j, 2, k]
+        eu[k] = -0.5 * d * d * ivar[j, 2, k]
+        if eu[k] > m:
+            m = eu[k]
+    for k in range(eu.shape[0]):
+        eu[k] = math.exp(eu[k] - m)
+    s = 0.0
+    for r in range(h.shape[0]):
+        h[r] = EA[r] * eu[rules[j, r, 2]]
+        s += h[r]
+    if not s > 0.0:  # every product underflowed: log domain (EA holds exp(A - max A))
+        mm = -np.inf
+        for r in range(h.shape[0]):
+            d = u - cen[j, 2, rules[j, r, 2]]
+            h[r] = math.log(EA[r]) - 0.5 * d * d * ivar[j, 2, rules[j, r, 2]]
+            if h[r] > mm:
+                mm = h[r]
+        s = 0.0
+        for r in range(h.shape[0]):
+            h[r] = math.exp(h[r] - mm)
+            s += h[r]
+    for r in range(h.shape[0]):
+        h[r] /= s
+
+
+@numba.njit(cache=True, inline="always")
+def fval(cen, ivar, rules, coef, j, EA, Y0, u, h, eu):  # pragma: no cover - compiled
+    """``f(θ, θ₁, u)`` (deg); leaves the firing at ``u`` in ``h``."""
+    firing(cen, ivar, rules, j, EA, u, h, eu)
+    f = 0.0
+    for r in range(h.shape[0]):
+        f += h[r] * ((Y0[r] + coef[j, r, 2] * u) + coef[j, r, 3])
+    return f
+
+
+@numba.njit(cache=True, inline="always")
+def fval_dfdu(cen, ivar, rules, coef, j, EA, Y0, u, h, eu):  # pragma: no cover - compiled
+    """``(f, ∂f/∂u)`` at ``u``: ``∂f/∂u = Σ hᵢ bᵢ + Σ hᵢ (yᵢ − f) ∂log wᵢ/∂u`` (TSMap.dfdu)."""
+    f = fval(cen, ivar, rules, coef, j, EA, Y0, u, h, eu)
+    d = 0.0
+    for r in range(h.shape[0]):
+        k = rules[j, r, 2]
+        y = (Y0[r] + coef[j, r, 2] * u) + coef[j, r, 3]
+        d += h[r] * coef[j, r, 2] + h[r] * (y - f) * (-(u - cen[j, 2, k]) * ivar[j, 2, k])
+    return f, d
+
+
+@numba.njit(cache=True)
+def invert_one(cen, ivar, rules, coef, j, EA, Y0, h, eu, y, hint, grid, gv, n_golden):
+    """One element of :func:`invert_input`: ``(u, invertible, residual)``.
+
+    The cell: the module docstring's step 1, evaluated lazily outward from the hint.  The root:
+    safeguarded Newton inside the cell (a Newton step that leaves the shrinking bracket is
+    replaced by bisection), until the step is below ``1e-13 (1 + |u|)`` counts or ``|f − y*|``
+    stops decreasing (round-off level).  ``gv``: scratch of the grid's size.
+    """  # pragma: no cover - compiled
+    G = grid.shape[0]
+    for g in range(G):
+        gv[g] = np.nan
+    nc = G - 1
+    cell = -1
+    if math.isfinite(hint):  # a NaN hint: no cell, as argmin over NaN distances gives
+        i0 = 0
+        best = np.inf
+        for i in range(nc):
+            dd = abs(0.5 * (grid[i] + grid[i + 1]) - hint)
+            if dd < best:
+                best = dd
+                i0 = i
+        left = i0 - 1
+        right = i0 + 1
+        i = i0
+        while True:
+            if math.isnan(gv[i]):
+                gv[i] = fval(cen, ivar, rules, coef, j, EA, Y0, grid[i], h, eu) - y
+            if math.isnan(gv[i + 1]):
+                gv[i + 1] = fval(cen, ivar, rules, coef, j, EA, Y0, grid[i + 1], h, eu) - y
+            if gv[i] * gv[i + 1] <= 0.0:
+                cell = i
+                break
+            if left < 0 and right >= nc:
+                break
+            if left < 0:
+                i = right
+                right += 1
+            elif right >= nc:
+                i = left
+                left -= 1
+            else:
+                dl = abs(0.5 * (grid[left] + grid[left + 1]) - hint)
+                dr = abs(0.5 * (grid[right] + grid[right + 1]) - hint)
+                if dl <= dr:
+                    i = left
+                    left -= 1
+                else:
+                    i = right
+                    right += 1
+    if cell >= 0:
+        lo = grid[cell]
+        hi = grid[cell + 1]
+        glo = gv[cell]
+        if glo == 0.0:
+            u = lo
+        elif gv[cell + 1] == 0.0:
+            u = hi
+        else:
+            u = 0.5 * (lo + hi)
+            g_prev = np.inf
+            u_prev = u
+            small = False  # the last step was a Newton step below 1e-9 (1 + |u|) counts
+            for _ in range(200):
+                g, d = fval_dfdu(cen, ivar, rules, coef, j, EA, Y0, u, h, eu)
+                g -= y
+                if g == 0.0:
+                    break
+                if small and abs(g) >= g_prev:  # round-off level: keep the better previous u
+                    u = u_prev
+                    break
+                g_prev = abs(g)
+                u_prev = u
+                if glo * g < 0.0:
+                    hi = u
+                else:
+                    lo = u
+                    glo = g
+                un = u - g / d if d != 0.0 else np.nan
+                small = abs(un - u) <= 1e-9 * (1.0 + abs(u))
+                if not (math.isfinite(un) and un >= lo and un <= hi):
+                    un = 0.5 * (lo + hi)
+                    small = False
+                done = abs(un - u) <= 1e-13 * (1.0 + abs(u)) or hi - lo <= 1e-13 * (1.0 + abs(u))
+                u = un
+                if done:
+                    break
+        return u, True, fval(cen, ivar, rules, coef, j, EA, Y0, u, h, eu) - y
+    # fallback: the whole grid, then golden section around the best point
+    for g in range(G):
+        if math.isnan(gv[g]):
+            gv[g] = fval(cen, ivar, rules, coef, j, EA, Y0, grid[g], h, eu) - y
+    ib = 0
+    for g in range(1, G):
+        if abs(gv[g]) < abs(gv[ib]):
+            ib = g
+    a = grid[max(ib - 1, 0)]
+    b = grid[min(ib + 1, G - 1)]
+    for _ in range(n_golden):
+        c = b - _GOLDEN * (b - a)
+        d = a + _GOLDEN * (b - a)
+        fc = abs(fval(cen, ivar, rules, coef, j, EA, Y0, c, h, eu) - y)
+        if fc < abs(fval(cen, ivar, rules, coef, j, EA, Y0, d, h, eu) - y):
+            b = d
+        else:
+            a = c
+    u = 0.5 * (a + b)
+    if not abs(fval(cen, ivar, rules, coef, j, EA, Y0, u, h, eu) - y) <= abs(gv[ib]):
+        u = grid[ib]
+    return u, False, fval(cen, ivar, rules, coef, j, EA, Y0, u, h, eu) - y
+
+
+@numba.njit(cache=True)
+def _invert_all(cen, ivar, rules, coef, th, th1, y, hint, grid, n_golden, u, ok, res):
+    nj = coef.shape[0]  # pragma: no cover - compiled
+    EA = np.empty(coef.shape[1])
+    Y0 = np.empty(coef.shape[1])
+    h = np.empty(coef.shape[1])
+    eu = np.empty(cen.shape[2])
+    gv = np.empty(grid.shape[0])
+    for e in range(th.shape[0]):
+        j = e % nj
+        prepare(cen, ivar, rules, coef, j, th[e], th1[e], EA, Y0)
+        u[e], ok[e], res[e] = invert_one(
+            cen, ivar, rules, coef, j, EA, Y0, h, eu, y[e], hint[e], grid, gv, n_golden
+        )

@@ -32,11 +32,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from models import scene_path
 from twin.config import TwinConfig
-from twin.driver import is_saturated, pwm_to_voltage
+from twin.driver import pwm_to_voltage
 from twin.encoder import quantize
 from twin.errors import ConfigError, ModelError, SimulationError
 from twin.kinematics import passive_angles
-from twin.plant import MotorArrays, MujocoPlant, drive_gears, joint_inertias, read_channels
+from twin.plant import MotorArrays, MujocoPlant, drive_gears, joint_inertias
 from twin.record import RunRecord
 
 __all__ = ["BatchedPlant", "split_record"]
@@ -329,6 +329,7 @@ class BatchedPlant:
         self._cpr_groups = _groups([int(c.encoder.counts_per_rev) for c in self.configs])
         self._driver_groups = _groups([c.driver for c in self.configs])
         self._pwm = np.zeros((self.nsim, len(self.joint_names)))
+        self._reader: Any = None  # ChannelReader, built on the first readouts()
         self._nwarn = len(first.data.warning.number)
         self._seen = np.zeros(self.nsim * self._nwarn, dtype=np.int64)
         self.reset()
@@ -401,25 +402,19 @@ class BatchedPlant:
             raise SimulationError("non-finite state")
 
     def readouts(self) -> dict[str, NDArray[np.float64]]:
-        """Record channels of every twin, shape (nsim, ...), at the current state."""
+        """Record channels of every twin, shape (nsim, ...), at the current state (one compiled
+        pass, :class:`twin.readout_kernel.ChannelReader`)."""
         self._batch.forward()
-        saturated = np.empty(self._pwm.shape, dtype=bool)
-        for driver, rows in self._driver_groups:
-            saturated[rows] = is_saturated(self._pwm[rows], driver)
-        return read_channels(
-            self.index,
-            self._motor,
-            pwm=self._pwm,
-            saturated=saturated,
-            qpos=self._qpos,
-            qvel=self._qvel,
-            act=self._act,
-            ctrl=self._ctrl,
-            qacc=self._qacc,
-            qfrc_actuator=self._qfrc_act,
-            qfrc_passive=self._qfrc_pas,
-            site_xpos=self._site_xpos.reshape(self.nsim, -1, 3),
-        )
+        if self._reader is None:
+            from twin.readout_kernel import ChannelReader
+
+            self._reader = ChannelReader(
+                self.index, self._motor, [c.driver.pwm_max for c in self.configs], single=False
+            )
+        return self._reader.read(
+            self._qpos, self._qvel, self._act, self._ctrl, self._qacc, self._qfrc_act,
+            self._qfrc_pas, self._site_xpos.reshape(self.nsim, -1, 3), self._pwm,
+        )  # fmt: skip
 
 
 def _groups(values: list[Any]) -> list[tuple[Any, NDArray[np.intp] | slice]]:

@@ -304,6 +304,8 @@ class ClosedLoop:
     def _check_gap(self, tk: float, gap: Any) -> None:
         """Raise :class:`PhysicsInvalidError` if any loop gap exceeds the bound (NaN included)."""
         bound = self.limits.loop_gap_max
+        if isinstance(gap, float) and gap <= bound:  # one twin (np.float64 is a float)
+            return
         g = np.asarray(gap)
         if not np.all(g <= bound):
             worst = float(np.nanmax(g)) if np.any(np.isfinite(g)) else float("nan")

@@ -7,9 +7,11 @@ closed-chain robot (``"coupled"``) and the single-actuator bench (``"bench"``).
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -17,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from models import scene_path
 from twin.config import TwinConfig
-from twin.driver import is_saturated, pwm_to_voltage
+from twin.driver import pwm_to_voltage
 from twin.encoder import quantize
 from twin.errors import ModelError, SimulationError
 from twin.kinematics import Geometry, passive_angles
@@ -149,7 +151,9 @@ def check_warnings(data: mujoco.MjData, seen: NDArray[np.int64]) -> None:
 
     ``seen`` is updated in place, so the check can be repeated.
     """
-    counts = np.asarray(data.warning.number, dtype=np.int64)
+    counts = data.warning.number
+    if not (counts != seen).any():  # the common case, one comparison
+        return
     grew = np.flatnonzero(counts > seen)
     seen[:] = counts
     if grew.size:
@@ -263,6 +267,7 @@ class MujocoPlant:
         }
         self._warnings = np.zeros(len(self.data.warning.number), dtype=np.int64)
         self._pwm = np.zeros(self._n)
+        self._reader: Any = None  # ChannelReader, built on the first readouts()
         self.reset()
 
     # ------------------------------------------------------------------ construction helpers
@@ -365,7 +370,7 @@ class MujocoPlant:
         u = np.asarray(pwm, dtype=float).reshape(-1)
         if u.shape != (self._n,):
             raise ValueError(f"expected {self._n} PWM values for {self.joint_names}, got {u.shape}")
-        if not np.all(np.isfinite(u)):
+        if not math.isfinite(u.sum()) and not np.all(np.isfinite(u)):
             raise ValueError(f"PWM command must be finite, got {u}")
         self._pwm[:] = u
         self.data.ctrl[self.index.actuators] = pwm_to_voltage(u, self.config.driver)
@@ -380,7 +385,10 @@ class MujocoPlant:
         """
         mujoco.mj_step(self.model, self.data, nstep)
         check_warnings(self.data, self._warnings)
-        if not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))):
+        d = self.data
+        if not math.isfinite(d.qpos.sum() + d.qvel.sum()) and not (
+            np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))
+        ):  # the sums are finite unless a value is not (or they overflow: then look closer)
             raise SimulationError(f"non-finite state at t = {self.data.time:.6f} s")
 
     # ------------------------------------------------------------------ read-outs
@@ -411,23 +419,25 @@ class MujocoPlant:
         return coupling_torque(self.index, d.qacc, d.qfrc_actuator, d.qfrc_passive)
 
     def readouts(self) -> dict[str, NDArray[np.float64]]:
-        """Values of the record channels now (forward dynamics recomputed at the current state)."""
+        """Values of the record channels now (forward dynamics recomputed at the current state).
+
+        One compiled pass (:class:`twin.readout_kernel.ChannelReader`, the formulas of
+        :func:`read_channels`); the arrays returned are new on every call.
+        """
         d = self.data
         mujoco.mj_forward(self.model, d)
-        return read_channels(
-            self.index,
-            self._motor_arrays,
-            pwm=self._pwm,
-            saturated=is_saturated(self._pwm, self.config.driver),
-            qpos=d.qpos,
-            qvel=d.qvel,
-            act=d.act,
-            ctrl=d.ctrl,
-            qacc=d.qacc,
-            qfrc_actuator=d.qfrc_actuator,
-            qfrc_passive=d.qfrc_passive,
-            site_xpos=d.site_xpos,
-        )
+        if self._reader is None:
+            from twin.readout_kernel import ChannelReader
+
+            self._reader = ChannelReader(self.index, self._motor_arrays,
+                                         self.config.driver.pwm_max, single=True)  # fmt: skip
+            arrays = (d.qpos, d.qvel, d.act, d.ctrl, d.qacc, d.qfrc_actuator, d.qfrc_passive)
+            self._views = (
+                *(a.reshape(1, *a.shape) for a in arrays),
+                d.site_xpos.reshape(1, -1, 3),
+                self._pwm.reshape(1, -1),
+            )
+        return self._reader.read(*self._views)
 
 
 # ---------------------------------------------------------------------- read-out formulas
