@@ -6,8 +6,10 @@ Two implementations of the same formula (article Eq. 34–35),
 
 so that ``eig(A − B K)`` equals the requested poles:
 
-* :func:`acker_gain` — any single-input system, through ``control.acker`` (python-control), with
-  the checks below;
+* :func:`acker_gain` — any single-input system, the formula itself in numpy (controllability
+  matrix, ``α(A)`` by Horner, one linear solve; tested equal to python-control's ``acker`` on
+  random systems, without importing python-control: about 1.5 s per process), with the checks
+  below;
 * :func:`acker_gain_2x2` — a vectorised closed form for two-state single-input systems (the TS
   model's companion form ``x(k) = [θ(k), θ(k−1)]``), for use inside optimisation loops where one
   call computes the gains of a whole pack of candidate pole sets.
@@ -22,7 +24,6 @@ with :class:`PolePlacementError`.
 
 from __future__ import annotations
 
-import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -34,6 +35,7 @@ __all__ = [
     "acker_gain_2x2",
     "check_poles",
     "companion_gains",
+    "controllability_matrix",
     "rule_gains",
 ]
 
@@ -96,7 +98,7 @@ def check_poles(poles: ArrayLike, *, n: int | None = None) -> NDArray[np.complex
 
 
 def acker_gain(A: ArrayLike, B: ArrayLike, poles: ArrayLike) -> NDArray[np.float64]:
-    """State-feedback gain by Ackermann's formula through ``control.acker``.
+    """State-feedback gain by Ackermann's formula, ``K = [0 … 0 1] C⁻¹ αc(A)``.
 
     Parameters
     ----------
@@ -127,15 +129,28 @@ def acker_gain(A: ArrayLike, B: ArrayLike, poles: ArrayLike) -> NDArray[np.float
     p = check_poles(poles, n=n)
     if p.ndim != 1:
         raise PolePlacementError(f"acker_gain takes one pole set of shape ({n},), got {p.shape}")
-    ctrb = control.ctrb(A, B)
+    ctrb = controllability_matrix(A, B)
     s = np.linalg.svd(ctrb, compute_uv=False)
     if s[-1] <= CONTROLLABILITY_RTOL * max(s[0], np.finfo(float).tiny):
         raise PolePlacementError(
             f"(A, B) is not controllable: controllability matrix singular values {s.tolist()}"
         )
-    pp = p.real if np.all(p.imag == 0) else p
-    K = np.asarray(control.acker(A, B, pp), dtype=float)
+    alpha = np.real(np.poly(p))  # monic characteristic polynomial of the wanted poles
+    aA = np.zeros((n, n))
+    for c in alpha:  # Horner: alpha(A) = (((A + a1 I) A + a2 I) A ...) + an I
+        aA = aA @ A + c * np.eye(n)
+    K = np.linalg.solve(ctrb, aA)[-1]  # [0 ... 0 1] C^-1 alpha(A)
     return K.reshape(1, n)
+
+
+def controllability_matrix(A: ArrayLike, B: ArrayLike) -> NDArray[np.float64]:
+    """``[B, AB, …, Aⁿ⁻¹B]`` of ``x(k+1) = A x(k) + B u(k)``, shape ``(n, n·m)``."""
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
+    cols = [B]
+    for _ in range(A.shape[0] - 1):
+        cols.append(A @ cols[-1])
+    return np.hstack(cols)
 
 
 def acker_gain_2x2(A: ArrayLike, B: ArrayLike, poles: ArrayLike) -> NDArray[np.float64]:
@@ -254,8 +269,8 @@ def rule_gains(
         One pole pair per rule; the flat form is the article's decision vector
         ``[p₁,₁, p₂,₁, …, p₁,₈, p₂,₈]``.
     method : {"closed_form", "control"}
-        ``"closed_form"`` uses :func:`acker_gain_2x2`, ``"control"`` calls ``control.acker`` rule by
-        rule.
+        ``"closed_form"`` uses :func:`acker_gain_2x2`, ``"control"`` the general
+        :func:`acker_gain` rule by rule.
 
     Returns
     -------

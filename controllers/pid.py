@@ -41,7 +41,7 @@ them from the twin's configuration and MuJoCo mass matrix).  With the PID
     kp = 3 τ ω² / k,   ki = τ ω³ / k,   kd = max(0, (3 τ ω − 1) / k).
 
 The bandwidth ``ω`` is then chosen on the sampled loop: :func:`discrete_closed_loop_poles` gives
-the poles of the design on the ZOH discretisation at ``Ts`` (python-control; linear, no
+the poles of the design on the ZOH discretisation at ``Ts`` (closed form; linear, no
 saturation or friction), and the default ``ω`` (:func:`best_omega`) is the one on a grid of
 ``[0.5, 1/Ts]`` rad/s that minimises their spectral radius — the fastest-decaying sampled loop.
 For the twin's bench joint at ``Ts`` = 0.05 s that is ω ≈ 12 rad/s (radius ≈ 0.63).
@@ -54,7 +54,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -305,9 +304,18 @@ def tune_pid(
 
 
 def _zoh_plant(model: MotorModel, Ts: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    G = control.c2d(control.tf([model.k], [model.tau, 1.0, 0.0]), Ts, method="zoh")
-    num, den = control.tfdata(G)
-    return np.asarray(num[0][0], dtype=float), np.asarray(den[0][0], dtype=float)
+    """ZOH discretisation of ``k / (s (τ s + 1))`` at ``Ts``, in closed form (numerator,
+    monic denominator, descending powers of z).
+
+    With ``e = exp(−Ts/τ)``: ``G(z) = k [(Ts − τ(1 − e)) z + (τ(1 − e) − Ts e)] / ((z − 1)(z − e))``
+    (``(1 − z⁻¹) Z{G(s)/s}``, partial fractions ``1/s² − τ/s + τ/(s + 1/τ)``); tested equal to
+    python-control's ``c2d(..., "zoh")``.
+    """
+    k, tau = float(model.k), float(model.tau)
+    e = np.exp(-Ts / tau)
+    num = k * np.array([Ts - tau * (1.0 - e), tau * (1.0 - e) - Ts * e])
+    den = np.array([1.0, -(1.0 + e), e])
+    return num, den
 
 
 def _poles(num: NDArray, den: NDArray, gains: PIDGains, Ts: float) -> NDArray[np.complex128]:
@@ -325,9 +333,10 @@ def discrete_closed_loop_poles(
     """Closed-loop poles of :class:`DiscretePID` around the ZOH-discretised motor model.
 
     Linear analysis (no saturation, no friction): plant ``G = c2d(k / (s (τ s + 1)), Ts, 'zoh')``
-    (python-control), controller ``C_r = kp + ki Ts / (z − 1)`` on the error (the integrator is
-    updated after the output, so its effect on ``u(k)`` is delayed one tick) plus the filtered
-    measurement derivative ``C_y = kd (z − 1) / ((Tf + Ts) z − Tf)``.  The poles are the roots of
+    (closed form, :func:`_zoh_plant`), controller ``C_r = kp + ki Ts / (z − 1)`` on the error
+    (the integrator is updated after the output, so its effect on ``u(k)`` is delayed one tick)
+    plus the filtered measurement derivative ``C_y = kd (z − 1) / ((Tf + Ts) z − Tf)``.  The poles
+    are the roots of
     ``den_G den_C + num_G num_C`` with ``C = C_r + C_y`` over a common denominator.
     """
     num, den = _zoh_plant(model, Ts)

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from importlib import resources
 from typing import Any
 
-import control
 import numpy as np
 from numpy.typing import NDArray
 
@@ -74,7 +73,11 @@ def ackermann_gains(a1: float, a2: float, b: float, poles: NDArray[np.float64]) 
     ``control.acker`` (python-control) on the companion-form local model of one rule; called
     directly so that ``identification`` imports nothing from ``controllers`` (imports point one
     way: controllers -> identification).  A rule with ``b = 0`` is not controllable and refused.
+    python-control is imported here, not with the module (about 1.5 s): the runs that only read
+    the printed tables (:func:`load_printed`) never pay it.
     """
+    import control
+
     if not (np.isfinite(b) and b != 0.0):
         raise ValueError(f"rule not controllable: b = {b} (companion form needs b != 0)")
     A = np.array([[a1, a2], [1.0, 0.0]])

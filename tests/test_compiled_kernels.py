@@ -186,3 +186,56 @@ def test_compiled_readouts_equal_the_numpy_formulas(over: dict, scene: str) -> N
         bp.apply(np.array([[255.0, -40.0], [10.0, 0.0], [-300.0, 90.0]]))
         bp.advance(40)
         _same(bp.readouts(), _numpy_channels(bp))
+
+
+def test_ackermann_without_python_control_equals_control_acker() -> None:
+    import control
+
+    from controllers.ackermann import acker_gain, controllability_matrix
+
+    rng = np.random.default_rng(5)
+    for n in (2, 3, 4):
+        for _ in range(20):
+            A = rng.normal(0, 1, (n, n))
+            B = rng.normal(0, 1, (n, 1))
+            re = rng.uniform(-0.9, 0.9, n)
+            poles = re.astype(complex)
+            if n >= 2 and rng.random() < 0.5:  # a complex-conjugate pair
+                poles[0], poles[1] = 0.5 + 0.3j, 0.5 - 0.3j
+            K = acker_gain(A, B, poles)
+            pp = poles.real if np.all(poles.imag == 0) else poles
+            np.testing.assert_allclose(K[0], np.ravel(control.acker(A, B, pp)), rtol=1e-8,
+                                       atol=1e-8)  # fmt: skip
+            np.testing.assert_allclose(controllability_matrix(A, B), control.ctrb(A, B))
+            eig = np.sort_complex(np.linalg.eigvals(A - B @ K))
+            np.testing.assert_allclose(eig, np.sort_complex(poles), atol=1e-7)
+
+
+def test_zoh_plant_closed_form_equals_control_c2d() -> None:
+    import control
+
+    from controllers.pid import MotorModel, _zoh_plant
+
+    rng = np.random.default_rng(6)
+    for _ in range(20):
+        k, tau, Ts = rng.uniform(0.5, 50), rng.uniform(0.005, 0.5), rng.uniform(0.001, 0.1)
+        num, den = _zoh_plant(MotorModel(k=k, tau=tau), Ts)
+        G = control.c2d(control.tf([k], [tau, 1.0, 0.0]), Ts, method="zoh")
+        n_ref, d_ref = (np.asarray(x[0][0], dtype=float) for x in control.tfdata(G))
+        np.testing.assert_allclose(num / den[0], n_ref / d_ref[0], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(den / den[0], d_ref / d_ref[0], rtol=1e-9, atol=1e-12)
+
+
+def test_a_run_does_not_import_python_control() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from experiments.spec import RunSpec\n"
+        "for c in ('pdc', 'pid', 'pdc-article'):\n"
+        "    RunSpec(plant='coupled', controller=c, duration=0.1).run()\n"
+        "print('control' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
