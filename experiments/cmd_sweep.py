@@ -165,6 +165,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--nthread", type=int, default=0, help="C threads of a batched plant (0: one per CPU)"
     )
     p.add_argument(
+        "--chunk",
+        type=int,
+        default=None,
+        metavar="N",
+        help="most twins per batched plant; rows are stored as each chunk finishes (default: 256)",
+    )
+    p.add_argument(
         "--records",
         action="store_true",
         default=None,
@@ -299,15 +306,20 @@ def run_sweep(
     progress: bool = True,
     workers: int | None = None,
     nthread: int = 0,
+    chunk: int | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) a sweep into ``out``; returns ``{"rows", "computed", "skipped"}``.
+
+    Rows reach the store as each chunk finishes (``chunk``: most twins per batched plant,
+    default :data:`experiments.execute.BATCH_CHUNK`), with the progress bar and ``status.json``
+    updated then; records are kept only with ``records``.
 
     Raises
     ------
     KeyboardInterrupt
         After writing ``status.json`` = interrupted (finished rows are kept).
     """
-    from experiments.execute import execute
+    from experiments.execute import execute_chunks
     from experiments.reports import write_json
     from experiments.store import ResultStore, now_iso
 
@@ -331,6 +343,9 @@ def run_sweep(
     store.write_status("running", total=len(order), done=skipped, started=started)
     from tqdm import tqdm
 
+    from experiments.execute import BATCH_CHUNK
+
+    chunk = BATCH_CHUNK if chunk is None else chunk
     bar = tqdm(
         total=len(order),
         initial=skipped,
@@ -341,13 +356,16 @@ def run_sweep(
         dynamic_ncols=True,
     )
     computed = 0
-    results = execute(todo, backend=backend, scheduler=scheduler, workers=workers, nthread=nthread)
+    results = execute_chunks(todo, backend=backend, scheduler=scheduler, workers=workers,
+                             nthread=nthread, chunk=chunk, records=records)  # fmt: skip
     t0 = time.perf_counter()
     try:
-        for result in results:
-            store.add(result, case=by_hash[result.spec.hash])
-            computed += 1
-            bar.update(1)
+        for chunk_results in results:  # rows of each finished chunk: one write, then progress
+            store.add_many(chunk_results, [by_hash[r.spec.hash] for r in chunk_results])
+            computed += len(chunk_results)
+            bar.update(len(chunk_results))
+            store.write_status("running", total=len(order), done=skipped + computed,
+                               started=started)  # fmt: skip
     except BaseException as exc:
         interrupted = isinstance(exc, KeyboardInterrupt)
         # done = the rows the rows FILE holds: an interrupt can land after a row was written and
@@ -396,6 +414,7 @@ def _main(args: argparse.Namespace) -> int:
         progress=args.progress,
         workers=args.workers,
         nthread=args.nthread,
+        chunk=args.chunk,
     )
     rows = result["rows"]
     bad = [r for r in rows if r["status"] != "ok"]

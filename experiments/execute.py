@@ -6,25 +6,36 @@ Backends
     One after the other in this process.
 ``processes``
     A local pool of spawned processes (``concurrent.futures``); results stream back as each task
-    finishes.  A task is one spec, or a chunk of a batch group (about four chunks per worker),
-    which the worker runs as one batched plant on one C thread.
+    finishes.  A task is one spec, or a chunk of a batch group (about four chunks per worker, at
+    most ``chunk`` twins), which the worker runs as one batched plant on one C thread.
 ``batch``
     Specs that share the plant scene, the model structure (:meth:`twin.config.TwinConfig.
     structure_key`), Ts, duration, reference and one batchable controller (see
-    :attr:`experiments.spec.RunSpec.batch_key`) run as the twins of ONE
-    :class:`twin.batch.BatchedPlant` (``mujoco.batch`` on C threads); everything else runs inline.
-    MuJoCo's batch is bit-identical to one ``MjData`` per twin, so the rows equal the inline rows;
-    a group in which any twin fails is re-run inline, so each case gets its own status and record.
+    :attr:`experiments.spec.RunSpec.batch_key`) run as the twins of a
+    :class:`twin.batch.BatchedPlant` (``mujoco.batch`` on C threads), a group of more than
+    ``chunk`` specs as several plants one after the other (chunks of equal size); everything else
+    runs inline.  MuJoCo's batch is bit-identical to one ``MjData`` per twin, so the rows equal the
+    inline rows; a chunk in which any twin fails is re-run inline, so each case gets its own status
+    and record.
 ``dask``
     A Dask distributed cluster: ``scheduler`` is a scheduler address (``tcp://host:8786``), a
     ``distributed.Client`` or a started ``LocalCluster``.  Workers need this package installed.
+    A task is a batch of cases, not one: a chunk of a batch group (run as one batched plant), or
+    up to 16 other specs run inline one after the other (about four tasks per worker).
+
+Chunks bound the memory whatever the number of cases (a chunk's plant, controller and records
+live only while it runs) and set how often results arrive: :func:`execute_chunks` yields the
+results of each finished task together (a sweep writes them to its store in one write), and
+:func:`execute` one by one.  With ``records=False`` the records are dropped as soon as a task is
+scored (in the worker, for the pool and Dask: nothing large travels back).
 
 Every backend gives the same rows (tested); a result's ``wall_s`` is the time of its case (for a
-batched group, the group's time divided among its twins).
+batched group, the chunk's time divided among its twins).
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 import time
 from collections.abc import Iterable, Iterator
@@ -33,10 +44,17 @@ from typing import Any
 from experiments.spec import FAILURES, RunResult, RunSpec, evaluate, failed_result
 from twin.errors import RehabTwinError
 
-__all__ = ["BACKENDS", "execute", "run_one"]
+__all__ = ["BACKENDS", "BATCH_CHUNK", "execute", "execute_chunks", "run_one", "run_task"]
 
 #: Valid backend names.
 BACKENDS: tuple[str, ...] = ("inline", "processes", "batch", "dask")
+
+#: Default most twins in one batched plant (a chunk): about 0.1 MB of record per twin and second
+#: at Ts = 0.02 s, so a chunk of the default two-lap case holds ~40 MB, however many cases.
+BATCH_CHUNK: int = 256
+
+#: Most specs of a Dask task that are not batchable (run inline one after the other).
+DASK_INLINE_TASK: int = 16
 
 
 def run_one(spec: RunSpec) -> RunResult:
@@ -56,6 +74,8 @@ def execute(
     workers: int | None = None,
     nthread: int = 0,
     scheduler: Any = None,
+    chunk: int = BATCH_CHUNK,
+    records: bool = True,
 ) -> Iterator[RunResult]:
     """Run every spec on ``backend`` and yield each :class:`RunResult` as it finishes.
 
@@ -69,11 +89,36 @@ def execute(
         C threads of a batched plant (0: one per CPU).
     scheduler : str or distributed.Client or distributed.LocalCluster, optional
         The Dask cluster (``dask`` backend only).
+    chunk : int
+        Most twins in one batched plant (``batch``, ``processes`` and ``dask`` backends).
+    records : bool
+        Keep each result's record (False: ``result.record`` is None, dropped after scoring).
 
     Raises
     ------
     ConfigError
-        On an unknown backend, or a scheduler given to another backend.
+        On an unknown backend, a scheduler given to another backend, or a bad ``workers`` /
+        ``chunk``.
+    """
+    return (r for results in execute_chunks(specs, backend=backend, workers=workers,
+                                            nthread=nthread, scheduler=scheduler, chunk=chunk,
+                                            records=records) for r in results)  # fmt: skip
+
+
+def execute_chunks(
+    specs: Iterable[RunSpec],
+    *,
+    backend: str = "inline",
+    workers: int | None = None,
+    nthread: int = 0,
+    scheduler: Any = None,
+    chunk: int = BATCH_CHUNK,
+    records: bool = True,
+) -> Iterator[list[RunResult]]:
+    """As :func:`execute`, yielding the results of each finished task together (one list per
+    batched chunk, per group of inline specs of a Dask task, or per single spec).
+
+    The arguments are checked before anything runs (a bad one raises here, not on iteration).
     """
     from twin.config import ConfigError
 
@@ -84,37 +129,68 @@ def execute(
         raise ConfigError(f"a scheduler is for the dask backend, not {backend!r}")
     if workers is not None and (int(workers) != workers or workers < 1):
         raise ConfigError(f"workers must be a positive integer, got {workers!r}")
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise ConfigError(f"chunk (twins per batched plant) must be an integer >= 1, got {chunk!r}")
     if backend == "inline":
-        return (run_one(s) for s in specs)
+        return ([_keep(run_one(s), records)] for s in specs)
     if backend == "processes":
-        return _processes(specs, workers)
+        return _processes(specs, workers, chunk, records)
     if backend == "batch":
-        return _batched(specs, nthread)
+        return _batched(specs, nthread, chunk, records)
     if scheduler is None:
         raise ConfigError("the dask backend needs a scheduler address (tcp://host:port)")
-    return _dask(specs, scheduler)
+    return _dask(specs, scheduler, chunk, records)
+
+
+def _keep(result: RunResult, records: bool) -> RunResult:
+    if not records:
+        result.record = None
+    return result
+
+
+def _split(group: list[RunSpec], size: int) -> list[list[RunSpec]]:
+    """``group`` cut into the fewest chunks of at most ``size`` specs, of equal sizes (±1)."""
+    n = -(-len(group) // size)
+    bounds = [round(i * len(group) / n) for i in range(n + 1)]
+    return [group[a:b] for a, b in itertools.pairwise(bounds)]
+
+
+def run_task(task: tuple[bool, list[RunSpec]], nthread: int = 1, records: bool = True) -> list:
+    """Run one task of the pool or of Dask: ``(batched, specs)``, a chunk of one batch group
+    (one batched plant) or specs run inline one after the other; returns their results."""
+    batched, specs = task
+    if batched and len(specs) > 1:
+        results = run_batch(specs, nthread=nthread)
+    else:
+        results = [run_one(s) for s in specs]
+    return [_keep(r, records) for r in results]
 
 
 # ------------------------------------------------------------------------------ processes
-def _chunks(specs: list[RunSpec], n_workers: int) -> list[list[RunSpec]]:
-    """Tasks for the pool: batch groups cut into chunks (about four per worker, at least four
-    specs each, so results still stream), every other spec alone."""
+def _chunks(
+    specs: list[RunSpec], n_workers: int, chunk: int = BATCH_CHUNK, inline_task: int = 1
+) -> list[tuple[bool, list[RunSpec]]]:
+    """Tasks for a pool of ``n_workers``: batch groups cut into chunks (about four per worker, at
+    least four specs each so that results still stream, at most ``chunk``), the other specs in
+    tasks of up to ``inline_task``."""
     batched, alone = _groups(specs)
-    tasks: list[list[RunSpec]] = [[s] for s in alone]
+    tasks: list[tuple[bool, list[RunSpec]]] = []
+    per = max(1, min(inline_task, -(-len(alone) // (4 * n_workers)))) if alone else 1
+    tasks += [(False, alone[i : i + per]) for i in range(0, len(alone), per)]
     for group in batched:
-        size = max(4, -(-len(group) // (4 * n_workers)))
-        tasks += [group[i : i + size] for i in range(0, len(group), size)]
+        size = min(chunk, max(4, -(-len(group) // (4 * n_workers))))
+        tasks += [(True, c) for c in _split(group, size)]
     return tasks
 
 
 def run_chunk(specs: list[RunSpec], nthread: int = 1) -> list[RunResult]:
     """Run a task of the process pool: one spec, or a chunk of one batch group."""
-    if len(specs) == 1:
-        return [run_one(specs[0])]
-    return run_batch(specs, nthread=nthread)
+    return run_task((len(specs) > 1, specs), nthread)
 
 
-def _processes(specs: list[RunSpec], workers: int | None) -> Iterator[RunResult]:
+def _processes(
+    specs: list[RunSpec], workers: int | None, chunk: int, records: bool
+) -> Iterator[list[RunResult]]:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -123,9 +199,9 @@ def _processes(specs: list[RunSpec], workers: int | None) -> Iterator[RunResult]
     n = min(workers or os.cpu_count() or 1, len(specs))
     pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
     try:
-        futures = [pool.submit(run_chunk, task, 1) for task in _chunks(specs, n)]
+        futures = [pool.submit(run_task, task, 1, records) for task in _chunks(specs, n, chunk)]
         for fut in as_completed(futures):
-            yield from fut.result()
+            yield fut.result()
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -192,23 +268,30 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
     return out
 
 
-def _batched(specs: list[RunSpec], nthread: int) -> Iterator[RunResult]:
+def _batched(
+    specs: list[RunSpec], nthread: int, chunk: int, records: bool
+) -> Iterator[list[RunResult]]:
     batched, alone = _groups(specs)
     for group in batched:
-        yield from run_batch(group, nthread=nthread)
+        for part in _split(group, chunk):
+            yield [_keep(r, records) for r in run_batch(part, nthread=nthread)]
     for s in alone:
-        yield run_one(s)
+        yield [_keep(run_one(s), records)]
 
 
 # ------------------------------------------------------------------------------ dask
-def _dask(specs: list[RunSpec], scheduler: Any) -> Iterator[RunResult]:
+def _dask(
+    specs: list[RunSpec], scheduler: Any, chunk: int, records: bool
+) -> Iterator[list[RunResult]]:
     from distributed import Client, as_completed
 
     own = not isinstance(scheduler, Client)
     client = Client(scheduler) if own else scheduler
     futures = []
     try:
-        futures = client.map(run_one, specs, pure=False)
+        n = max(1, len(client.scheduler_info().get("workers", {})))
+        tasks = _chunks(specs, n, chunk, inline_task=DASK_INLINE_TASK)
+        futures = client.map(run_task, tasks, nthread=1, records=records, pure=False)
         for fut in as_completed(futures):
             yield fut.result()
     finally:

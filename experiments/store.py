@@ -9,8 +9,9 @@ Results store (a sweep or compare folder)
          "spec": {...}, "window_s": [start, stop], "metrics": {...} | null,
          "safety": {...} | null, "record": "records/<hash>.npz" | null, "wall_s"}
 
-    Each line is written with one ``write`` and flushed and fsynced before the next case is
-    reported, so a kill loses at most the case in flight; a truncated last line (the kill came
+    Each line (or each finished chunk's lines, :meth:`ResultStore.add_many`) is written with one
+    ``write`` and flushed and fsynced before the next case is reported, so a kill loses at most
+    the cases in flight; a truncated last line (the kill came
     mid-write) is ignored on reading and cut off before the next append.  Re-running the same
     definition skips the hashes already present (resume).
 ``records/<hash>.npz``
@@ -131,6 +132,36 @@ class ResultStore:
         row = result.row(case=case, record=record_path)
         self.append(row)
         return row
+
+    def add_many(
+        self, results: Iterable[Any], cases: Iterable[Mapping[str, Any] | None]
+    ) -> list[dict[str, Any]]:
+        """Append the rows of several results (a finished chunk) in ONE write and one fsync.
+
+        Records (``records=True``) are written first, each atomically; the rows then go in as
+        one ``write`` of complete lines, so a kill leaves at most a truncated last line (cut
+        off on the next open, as for :meth:`append`) and rows either stored or not.
+        """
+        rows = []
+        for result, case in zip(results, cases, strict=True):
+            record_path = None
+            if self.records and result.record is not None:
+                rel = f"records/{result.spec.hash}.npz"
+                result.record.save(self.folder / rel)
+                record_path = rel
+            rows.append(result.row(case=case, record=record_path))
+        if not rows:
+            return rows
+        text = "".join(
+            json.dumps(r, sort_keys=True, default=jsonable, allow_nan=True) + "\n" for r in rows
+        )
+        with open(self.path, "ab") as fh:
+            fh.write(text.encode("utf-8"))
+            fh.flush()
+            os.fsync(fh.fileno())
+        for r in rows:
+            self._rows[r["hash"]] = r
+        return rows
 
     def append(self, row: Mapping[str, Any]) -> None:
         """Append one row as one line: written, flushed and fsynced."""

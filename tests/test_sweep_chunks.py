@@ -1,0 +1,104 @@
+"""Chunked batch groups: bounded plants, rows streamed per chunk, Ctrl-C keeps finished chunks."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from experiments import execute as ex
+from experiments.cmd_sweep import run_sweep
+from experiments.execute import _chunks, _split, execute, execute_chunks
+from experiments.spec import RunSpec
+from experiments.sweep_def import SweepDefinition
+from twin.errors import ConfigError
+
+
+def _specs(n: int, duration: float = 0.4) -> list[RunSpec]:
+    return [
+        RunSpec(controller="pid", duration=duration, twin={"payload": {"mass": 0.3 * i}})
+        for i in range(n)
+    ]
+
+
+def _rows(results) -> dict:
+    out = {}
+    for r in results:
+        row = r.row()
+        row.pop("wall_s")
+        out[row["hash"]] = row
+    return out
+
+
+def test_split_gives_the_fewest_chunks_of_equal_size() -> None:
+    assert [len(c) for c in _split(list(range(10)), 4)] == [3, 4, 3]
+    assert [len(c) for c in _split(list(range(8)), 4)] == [4, 4]
+    assert [len(c) for c in _split(list(range(3)), 256)] == [3]
+    parts = _split(list(range(1001)), 256)
+    assert max(map(len, parts)) <= 256 and sum(map(len, parts)) == 1001 and len(parts) == 4
+    assert [x for p in parts for x in p] == list(range(1001))  # order kept
+
+
+def test_pool_and_dask_tasks_are_bounded_batches() -> None:
+    specs = _specs(40) + [RunSpec(plant="ts", joint="q1", controller="pdc", duration=0.4)] * 5
+    tasks = _chunks(specs, n_workers=2, chunk=8, inline_task=16)
+    batched = [t for b, t in tasks if b]
+    assert all(len(t) <= 8 for t in batched) and sum(map(len, batched)) == 40
+    alone = [t for b, t in tasks if not b]
+    assert sum(map(len, alone)) == 5 and len(alone) <= 5
+
+
+def test_chunked_batch_backend_gives_the_inline_rows_and_bounds_each_plant(monkeypatch) -> None:
+    specs = _specs(5)
+    sizes = []
+    real = ex.run_batch
+
+    def spy(group, **kw):
+        sizes.append(len(group))
+        return real(group, **kw)
+
+    monkeypatch.setattr(ex, "run_batch", spy)
+    chunks = list(execute_chunks(specs, backend="batch", chunk=2))
+    assert sizes == [2, 1, 2]
+    assert [len(c) for c in chunks] == sizes
+    assert _rows(r for c in chunks for r in c) == _rows(execute(specs, backend="inline"))
+
+
+def test_records_dropped_unless_asked() -> None:
+    specs = _specs(2)
+    assert all(r.record is None for r in execute(specs, backend="batch", records=False))
+    assert all(r.record is not None for r in execute(specs, backend="batch"))
+
+
+@pytest.mark.parametrize("bad", [0, -3, 2.5, True])
+def test_bad_chunk_refused(bad) -> None:
+    with pytest.raises(ConfigError, match="chunk"):
+        execute_chunks(_specs(1), backend="batch", chunk=bad)
+
+
+def test_interrupt_keeps_the_finished_chunks(tmp_path, monkeypatch) -> None:
+    """Ctrl-C during the third chunk: the two finished chunks are in the store, one write each,
+    status interrupted with their count; the re-run computes only the rest."""
+    definition = SweepDefinition(grid={"payload.mass": [0.3 * i for i in range(6)]},
+                                 controllers=["pid"], duration=0.4)  # fmt: skip
+    calls = []
+    real = ex.run_batch
+
+    def interrupting(group, **kw):
+        calls.append(len(group))
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(group, **kw)
+
+    monkeypatch.setattr(ex, "run_batch", interrupting)
+    out = tmp_path / "s"
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(out, definition, chunk=2, progress=False)
+    lines = (out / "results.jsonl").read_text().splitlines()
+    assert len(lines) == 4
+    status = json.loads((out / "status.json").read_text())
+    assert status["status"] == "interrupted" and status["done"] == 4 and status["total"] == 6
+    monkeypatch.setattr(ex, "run_batch", real)
+    again = run_sweep(out, definition, chunk=2, progress=False)
+    assert again["computed"] == 2 and again["skipped"] == 4
+    assert len((out / "results.jsonl").read_text().splitlines()) == 6
