@@ -239,3 +239,15 @@ def test_a_run_does_not_import_python_control() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_plant_build_cache_gives_the_same_model_and_hash_per_config() -> None:
+    a = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1.25}))
+    b = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1.25}))
+    c = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1.5}))
+    assert a.model is not b.model and a.model_hash == b.model_hash != c.model_hash
+    handle = a.model.body("handle").id
+    assert a.model.body_mass[handle] == b.model.body_mass[handle] != c.model.body_mass[handle]
+    a.model.body_mass[handle] = 99.0  # a plant's model is its own (the cache holds a copy)
+    d = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1.25}))
+    assert d.model.body_mass[handle] == b.model.body_mass[handle]

@@ -36,7 +36,7 @@ from twin.driver import pwm_to_voltage
 from twin.encoder import quantize
 from twin.errors import ConfigError, ModelError, SimulationError
 from twin.kinematics import passive_angles
-from twin.plant import MotorArrays, MujocoPlant, drive_gears, joint_inertias
+from twin.plant import MotorArrays, MujocoPlant, drive_gears, joint_inertias, scene_spec
 from twin.record import RunRecord
 
 __all__ = ["BatchedPlant", "split_record"]
@@ -88,7 +88,7 @@ def _physics_spec(scene: str, config: TwinConfig, *, strip: bool = True) -> mujo
     Textures are visual only (a batched twin is never rendered) but dominate both the compile
     time (the builtin skybox: ~0.1 s) and the model's size (5 MB of 5.02 MB).
     """
-    spec = mujoco.MjSpec.from_file(str(scene_path(scene)))
+    spec, _ = scene_spec(scene_path(scene))  # a copy of the file parsed once
     config.apply(spec)
     if not strip:
         return spec

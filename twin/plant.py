@@ -6,7 +6,9 @@ closed-chain robot (``"coupled"``) and the single-actuator bench (``"bench"``).
 
 from __future__ import annotations
 
+import copy
 import hashlib
+import json
 import math
 import os
 from dataclasses import dataclass
@@ -161,6 +163,59 @@ def check_warnings(data: mujoco.MjData, seen: NDArray[np.int64]) -> None:
         raise SimulationError(f"MuJoCo warning(s) {names} at t = {data.time:.6f} s")
 
 
+#: Parsed scene files (path, mtime) -> (spec, canonical XML of the unconfigured scene).
+_PARSED: dict[tuple[str, int], tuple[mujoco.MjSpec, str]] = {}
+#: Compiled models (path, mtime, config JSON) -> (model, hash); bounded, oldest dropped.
+_COMPILED: dict[tuple[str, int, str], tuple[mujoco.MjModel, str]] = {}
+_COMPILED_MAX = 8
+
+
+def scene_spec(path: str | os.PathLike[str]) -> tuple[mujoco.MjSpec, str]:
+    """A fresh copy of the parsed MJCF at ``path`` and the canonical XML of the file as parsed
+    (parsed once per file version and process; ``MjSpec.copy`` is ~20x cheaper than parsing).
+
+    Raises
+    ------
+    ModelError
+        If the file cannot be parsed.
+    """
+    path = Path(path)
+    key = (str(path.resolve()), path.stat().st_mtime_ns)
+    hit = _PARSED.get(key)
+    if hit is None:
+        try:
+            spec = mujoco.MjSpec.from_file(str(path))
+        except Exception as exc:  # mujoco raises ValueError with the parser message
+            raise ModelError(f"cannot parse MJCF {str(path)!r}: {exc}") from exc
+        hit = _PARSED[key] = (spec, spec.to_xml())
+    return hit[0].copy(), hit[1]
+
+
+def compiled_model(path: Path, config: TwinConfig) -> tuple[mujoco.MjModel, str]:
+    """The scene at ``path`` compiled with ``config`` applied, and its 16-hex model hash.
+
+    The hash is SHA-256 of the scene's canonical XML and the config's canonical JSON: the two
+    inputs that determine the compiled model (``config.apply`` is a pure edit of the spec).
+    Compiled models are cached per (file version, config); a hit returns a copy
+    (``copy.copy(MjModel)``: about 2 ms against 15-50 ms for the compile with the textures).
+    """
+    cfg_json = json.dumps(config.to_dict(), sort_keys=True, separators=(",", ":"))
+    key = (str(path.resolve()), path.stat().st_mtime_ns, cfg_json)
+    hit = _COMPILED.get(key)
+    if hit is None:
+        spec, xml = scene_spec(path)
+        config.apply(spec)
+        try:
+            model = spec.compile()
+        except Exception as exc:
+            raise ModelError(f"cannot compile MJCF {str(path)!r}: {exc}") from exc
+        digest = hashlib.sha256((xml + "\n" + cfg_json).encode()).hexdigest()[:16]
+        if len(_COMPILED) >= _COMPILED_MAX:
+            _COMPILED.pop(next(iter(_COMPILED)))
+        hit = _COMPILED[key] = (model, digest)
+    return copy.copy(hit[0]), hit[1]
+
+
 class MujocoPlant:
     """A MuJoCo scene with geared DC motors, PWM driver and encoders.
 
@@ -184,17 +239,8 @@ class MujocoPlant:
         path = Path(path)
         if not path.is_file():
             raise ModelError(f"model file {str(path)!r} does not exist")
-        try:
-            spec = mujoco.MjSpec.from_file(str(path))
-        except Exception as exc:  # mujoco raises ValueError with the parser message
-            raise ModelError(f"cannot parse MJCF {str(path)!r}: {exc}") from exc
         config = config if config is not None else TwinConfig()
-        config.apply(spec)
-        try:
-            model = spec.compile()
-        except Exception as exc:
-            raise ModelError(f"cannot compile MJCF {str(path)!r}: {exc}") from exc
-        model_hash = hashlib.sha256(spec.to_xml().encode()).hexdigest()[:16]
+        model, model_hash = compiled_model(path, config)
         self._setup(model, config, scene or path.stem, path, model_hash)
 
     @classmethod
