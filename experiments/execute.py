@@ -154,6 +154,7 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
     from experiments.spec import _limits
     from twin.batch import BatchedPlant, split_record
     from twin.loop import run_closed_loop
+    from twin.sensing import sensing_stages
 
     t0 = time.perf_counter()
     first = specs[0]
@@ -180,6 +181,11 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
             duration=first.duration,
             Ts=first.Ts,
             limits=_limits(first.limits),
+            stages=(
+                sensing_stages(configs, seed=[s.seed for s in specs])
+                if entry.uses_twin_config
+                else []
+            ),
         )
     except FAILURES:
         return [run_one(s) for s in specs]

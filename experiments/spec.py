@@ -453,6 +453,15 @@ class RunSpec:
         )
         return plant, controller, reference
 
+    def build_stages(self) -> list[Any]:
+        """The tick stages of this run: sensing and the command path of its twin
+        (:func:`twin.sensing.sensing_stages`); none for the TS model, which has no twin."""
+        from twin.sensing import sensing_stages
+
+        if not PLANTS[self.plant].uses_twin_config:
+            return []
+        return sensing_stages(self.twin_config(), seed=self.seed)
+
     def record_meta(self) -> dict[str, Any]:
         """What a record of this spec carries in its meta."""
         start, stop = self.window()
@@ -482,6 +491,7 @@ class RunSpec:
                 duration=self.duration,
                 Ts=self.Ts,
                 meta=self.record_meta(),
+                stages=self.build_stages(),
             )
         except FAILURES as exc:
             return failed_result(self, exc, time.perf_counter() - t0)

@@ -42,6 +42,7 @@ __all__ = [
     "PayloadConfig",
     "PhysicsConfig",
     "Section",
+    "TimingConfig",
     "TwinConfig",
     "parse_override",
 ]
@@ -330,6 +331,10 @@ class DriverConfig(Section):
         Full-scale command (counts).
     deadzone : float
         Dead zone (counts), ``0 <= deadzone < pwm_max``.
+    pwm_resolution : float
+        Duty step the bridge takes (counts): the command is rounded to a whole number of steps
+        before it latches (:class:`twin.sensing.DutyQuantiser`); 1 = the integer 8-bit duty,
+        0 = an ideal continuous duty.
     """
 
     name: typing.ClassVar[str] = "driver"
@@ -337,6 +342,7 @@ class DriverConfig(Section):
     supply_voltage: float = C.V_NOMINAL
     pwm_max: float = 255.0
     deadzone: float = C.PWM_DEADZONE
+    pwm_resolution: float = C.PWM_RESOLUTION
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on an invalid value."""
@@ -346,6 +352,12 @@ class DriverConfig(Section):
         if not (math.isfinite(self.deadzone) and 0.0 <= self.deadzone < self.pwm_max):
             raise ConfigError(
                 f"driver.deadzone must lie in [0, pwm_max={self.pwm_max}), got {self.deadzone!r}"
+            )
+        _positive("driver.pwm_resolution", self.pwm_resolution, allow_zero=True)
+        if self.pwm_resolution > self.pwm_max:
+            raise ConfigError(
+                f"driver.pwm_resolution = {self.pwm_resolution!r} counts exceeds pwm_max = "
+                f"{self.pwm_max}; valid: 0 (continuous) <= pwm_resolution <= pwm_max"
             )
 
     def edit_spec(self, spec: mujoco.MjSpec) -> None:
@@ -362,11 +374,16 @@ class EncoderConfig(Section):
     ----------
     counts_per_rev : int
         Counts per output revolution (after quadrature); 0 disables quantisation.
+    noise_counts : float
+        Standard deviation of the count noise (counts, seeded per run): each sample reports
+        ``round(noise_counts * z)`` extra counts, ``z ~ N(0, 1)`` (:class:`twin.sensing.
+        EncoderNoise`); 0 = a noise-free counter.
     """
 
     name: typing.ClassVar[str] = "encoder"
 
     counts_per_rev: int = C.ENCODER_CPR
+    noise_counts: float = C.ENCODER_NOISE_COUNTS
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on an invalid value."""
@@ -376,6 +393,41 @@ class EncoderConfig(Section):
                 "encoder.counts_per_rev must be a non-negative integer, "
                 f"got {self.counts_per_rev!r}"
             )
+        _positive("encoder.noise_counts", self.noise_counts, allow_zero=True)
+        if self.noise_counts > 0 and self.counts_per_rev == 0:
+            raise ConfigError(
+                "encoder.noise_counts needs a counting encoder (counts_per_rev > 0); with "
+                "counts_per_rev = 0 set noise_counts = 0"
+            )
+
+
+@dataclass(kw_only=True)
+class TimingConfig(Section):
+    """The microcontroller's computation delay and its jitter (the command path; no spec edit).
+
+    The command computed from the sample at ``t_k`` latches at ``t_k + delay + U(0, jitter)``,
+    rounded to the physics step; until then the previous command holds
+    (:class:`twin.sensing.ComputeDelay`).  Both must stay below the control period (checked when
+    a run starts).
+
+    Attributes
+    ----------
+    delay : float
+        Computation delay (s), ``>= 0``.
+    jitter : float
+        Largest extra delay (s), uniform, seeded per run; ``>= 0``.
+    """
+
+    name: typing.ClassVar[str] = "timing"
+
+    delay: float = C.COMPUTE_DELAY
+    jitter: float = C.COMPUTE_JITTER
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` on a negative or non-finite delay or jitter."""
+        super().validate()
+        _positive("timing.delay", self.delay, allow_zero=True)
+        _positive("timing.jitter", self.jitter, allow_zero=True)
 
 
 @dataclass(kw_only=True)
@@ -453,6 +505,7 @@ class TwinConfig:
     friction: FrictionConfig = field(default_factory=FrictionConfig)
     driver: DriverConfig = field(default_factory=DriverConfig)
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    timing: TimingConfig = field(default_factory=TimingConfig)
     payload: PayloadConfig = field(default_factory=PayloadConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     counterweight: CounterweightConfig = field(default_factory=lambda: CounterweightConfig())

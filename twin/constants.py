@@ -120,6 +120,24 @@ PWM_DEADZONE: float = 6.0
 #: shaft behind the 30:1 gearbox.
 ENCODER_CPR: int = 4 * 500 * 30
 
+# Sensing and the microcontroller's command path [S] (the article names only "a microcontroller"
+# that reads the encoder and drives an H-bridge with a PWM duty and a direction, section 4.4).
+#: Encoder count noise, standard deviation (counts) [S]: edge jitter and shaft vibration of an
+#: incremental encoder flip the last count now and then; 0.5 counts (0.003 deg at the output) makes
+#: a +-1 count flip on about a third of the samples and never more than a few counts.
+ENCODER_NOISE_COUNTS: float = 0.5
+#: PWM duty resolution (counts per duty step) [S]: the H-bridge takes an integer 8-bit duty
+#: (0..255 with a direction bit), so the commanded counts are rounded to whole counts.
+PWM_RESOLUTION: float = 1.0
+#: Computation delay (s) between the encoder sample and the new duty [S]: one evaluation of the
+#: 8-rule PDC on an 8-bit, 16 MHz microcontroller without an FPU (6 Gaussian memberships, about
+#: 0.15 ms each in soft-float expf, plus about 100 soft-float multiply-adds of 10 us each) takes
+#: about 1 ms; the serial/PWM write adds little.  2 physics steps of 0.5 ms.
+COMPUTE_DELAY: float = 1.0e-3
+#: Jitter of that delay (s) [S]: the delay of each tick is COMPUTE_DELAY + U(0, jitter) (branches of
+#: the membership code and interrupts of the encoder counter), rounded to the physics step.
+COMPUTE_JITTER: float = 0.5e-3
+
 # --------------------------------------------------------------------------- geometry [S]
 #: Link lengths (m) [S], chosen so that the article's ellipse lies inside the workspace with margin
 #: from the singular (flattened-parallelogram) configurations; see models/parallelogram/README.md.

@@ -1,0 +1,276 @@
+"""Measure and command like the robot: encoder count noise, the integer duty, the computation delay.
+
+The plant's :meth:`measure` already reports whole encoder counts (``encoder.counts_per_rev``).
+Three tick stages (:mod:`twin.stages`) add what an ideal twin leaves out, each from its twin's
+configuration (one per twin of a batch, so a batch gives every twin its own inline run):
+
+* :class:`EncoderNoise` — ``round(noise_counts * z)`` extra counts per sample, ``z ~ N(0, 1)``
+  drawn from the run's seed (``encoder.noise_counts``);
+* :class:`DutyQuantiser` — the command rounded to whole duty steps (``driver.pwm_resolution``
+  counts; the article's H-bridge takes an integer duty);
+* :class:`ComputeDelay` — the new duty latches ``timing.delay + U(0, timing.jitter)`` after the
+  sample (rounded to the physics step); the previous duty holds until then.
+
+:func:`sensing_stages` builds the ones a configuration needs, in that order.  Each draws its
+random numbers once per run, at :meth:`reset`, from ``numpy.random.default_rng([seed, stream])``
+(one stream per stage), so the same seed gives the same samples whatever the batch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twin.config import TwinConfig
+from twin.errors import TimingError
+from twin.stages import TickStage
+
+if TYPE_CHECKING:  # pragma: no cover
+    from twin.loop import ClosedLoop
+    from twin.protocols import Plant
+
+__all__ = ["ComputeDelay", "DutyQuantiser", "EncoderNoise", "sensing_stages"]
+
+#: Random stream of each stage (the second word of the generator's seed sequence).
+_STREAM_NOISE, _STREAM_JITTER = 1, 2
+
+
+def _per_twin(values: Sequence[float], batched: bool) -> NDArray[np.float64]:
+    """``values`` as an array that broadcasts against (n_joints,) or (nsim, n_joints)."""
+    a = np.asarray(values, dtype=float)
+    return a[:, None] if batched else a[0]
+
+
+def _seeds(seed: int | Sequence[int], n: int) -> list[int]:
+    seeds = [int(seed)] * n if np.ndim(seed) == 0 else [int(s) for s in seed]  # type: ignore[arg-type]
+    if len(seeds) != n:
+        raise ValueError(f"{len(seeds)} seeds for {n} twins")
+    return seeds
+
+
+class EncoderNoise(TickStage):
+    """Count noise of the encoders: ``y + round(sigma z) * resolution`` per joint and sample.
+
+    Parameters
+    ----------
+    noise_counts : sequence of float
+        Standard deviation (counts), one per twin.
+    counts_per_rev : sequence of int
+        Encoder resolution (counts/rev), one per twin.
+    seeds : sequence of int
+        Seed of each twin's run.
+    batched : bool
+        True for a batched plant (arrays (nsim, n_joints)).
+    """
+
+    name = "encoder_noise"
+
+    def __init__(
+        self,
+        noise_counts: Sequence[float],
+        counts_per_rev: Sequence[int],
+        seeds: Sequence[int],
+        *,
+        batched: bool,
+    ) -> None:
+        self._sigma = list(map(float, noise_counts))
+        self._res = [2.0 * np.pi / c if c else 0.0 for c in counts_per_rev]
+        self._seeds = list(seeds)
+        self._batched = batched
+        self._offsets: NDArray[np.float64] | None = None
+
+    def reset(self, loop: ClosedLoop) -> None:
+        """Draw every sample's extra counts of the run (one generator per twin)."""
+        nj = len(loop.plant.joint_names)
+        rows = []
+        for sigma, res, seed in zip(self._sigma, self._res, self._seeds, strict=True):
+            z = np.random.default_rng([seed, _STREAM_NOISE]).standard_normal((loop.n, nj))
+            rows.append(np.rint(sigma * z) * res)
+        off = np.stack(rows, axis=1)  # (n, nsim, nj)
+        self._offsets = off if self._batched else off[:, 0]
+
+    def measure(self, k: int, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The measured angles with this sample's extra counts (rad)."""
+        assert self._offsets is not None, "reset() first"
+        return y + self._offsets[k]
+
+    def meta(self) -> Mapping[str, Any]:
+        """Standard deviations (counts) and seeds."""
+        return {"noise_counts": self._sigma, "seeds": self._seeds}
+
+
+class DutyQuantiser(TickStage):
+    """The command rounded to whole duty steps: ``round(u / step) * step`` (counts).
+
+    Parameters
+    ----------
+    resolution : sequence of float
+        Duty step (counts), one per twin; 0 leaves that twin's command continuous.
+    batched : bool
+        True for a batched plant.
+    """
+
+    name = "duty"
+
+    def __init__(self, resolution: Sequence[float], *, batched: bool) -> None:
+        self._resolution = list(map(float, resolution))
+        step = _per_twin(self._resolution, batched)
+        self._step = np.where(step > 0, step, 1.0)
+        self._on = step > 0
+
+    def command(
+        self, k: int, t: float, y: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Whole duty steps (counts); twins with resolution 0 unchanged."""
+        return np.where(self._on, np.rint(u / self._step) * self._step, u)
+
+    def meta(self) -> Mapping[str, Any]:
+        """Duty steps (counts)."""
+        return {"pwm_resolution": self._resolution}
+
+
+class ComputeDelay(TickStage):
+    """The microcontroller's computation delay: the new duty latches after ``delay + U(0, jitter)``.
+
+    The loop latches the held (previous) command at ``t_k``; this stage applies each twin's new
+    command at its own substep ``round((delay + jitter * v) / timestep)``, ``v ~ U(0, 1)`` from the
+    run's seed, by interrupting the tick there (:meth:`twin.stages.TickStage.on_interrupt`).  The
+    record's ``pwm`` at ``t_k`` is therefore the duty in effect at ``t_k``; ``u_ctrl`` is the one
+    just computed.
+
+    Parameters
+    ----------
+    delay, jitter : sequence of float
+        Delay and largest extra delay (s), one per twin.
+    seeds : sequence of int
+        Seed of each twin's run.
+    batched : bool
+        True for a batched plant.
+
+    Raises
+    ------
+    TimingError
+        At :meth:`reset`, if a twin's ``delay + jitter`` reaches the control period.
+    """
+
+    name = "compute_delay"
+
+    def __init__(
+        self,
+        delay: Sequence[float],
+        jitter: Sequence[float],
+        seeds: Sequence[int],
+        *,
+        batched: bool,
+    ) -> None:
+        self._delay = list(map(float, delay))
+        self._jitter = list(map(float, jitter))
+        self._seeds = list(seeds)
+        self._batched = batched
+        self._latch: NDArray[np.int64] | None = None  # (n, nsim)
+        self._held: NDArray[np.float64] | None = None
+        self._new: NDArray[np.float64] | None = None
+
+    def reset(self, loop: ClosedLoop) -> None:
+        """Draw every tick's latch substep of the run; the held duty starts at 0."""
+        dt, nstep = float(loop.plant.timestep), loop.nstep
+        cols = []
+        for delay, jitter, seed in zip(self._delay, self._jitter, self._seeds, strict=True):
+            if delay + jitter >= loop.Ts:
+                raise TimingError(
+                    f"timing.delay + timing.jitter = {delay + jitter:.6g} s must stay below the "
+                    f"control period Ts = {loop.Ts} s"
+                )
+            v = np.random.default_rng([seed, _STREAM_JITTER]).random(loop.n) if jitter else 0.0
+            latch = np.minimum(np.rint((delay + jitter * np.asarray(v)) / dt), nstep - 1)
+            cols.append(np.broadcast_to(latch, (loop.n,)))
+        self._latch = np.stack(cols, axis=1).astype(np.int64)
+        self._held = None
+        self._new = None
+
+    def command(
+        self, k: int, t: float, y: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Keep the new duty for its latch substep; the loop latches the held one at ``t_k``."""
+        self._new = np.array(u, dtype=float)
+        if self._held is None:
+            self._held = np.zeros_like(self._new)
+        return self._held.copy()
+
+    def interrupts(self, k: int, nstep: int) -> Sequence[int]:
+        """The distinct latch substeps of the twins at tick ``k``."""
+        assert self._latch is not None, "reset() first"
+        return sorted(set(self._latch[k].tolist()))
+
+    def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
+        """Latch the new duty of the twins whose delay ends at substep ``j``."""
+        assert self._latch is not None and self._held is not None and self._new is not None
+        due = self._latch[k] == j
+        if self._batched:
+            self._held[due] = self._new[due]
+        elif due[0]:
+            self._held[:] = self._new
+        plant.apply(self._held.copy())
+
+    def meta(self) -> Mapping[str, Any]:
+        """Delays and jitters (s) and seeds."""
+        return {"delay": self._delay, "jitter": self._jitter, "seeds": self._seeds}
+
+
+def sensing_stages(
+    configs: TwinConfig | Sequence[TwinConfig],
+    *,
+    seed: int | Sequence[int] = 0,
+    batched: bool | None = None,
+) -> list[TickStage]:
+    """The sensing and command-path stages a twin configuration asks for, in tick order.
+
+    Parameters
+    ----------
+    configs : TwinConfig or sequence of TwinConfig
+        One configuration, or one per twin of a batched plant.
+    seed : int or sequence of int
+        The run's seed (one per twin for a batch).
+    batched : bool, optional
+        Whether the plant is batched (default: ``configs`` is a sequence).
+
+    Returns
+    -------
+    list of TickStage
+        :class:`EncoderNoise` (if any twin has noise), :class:`DutyQuantiser` (if any twin has a
+        duty step), :class:`ComputeDelay` (if any twin has a delay or jitter); empty for an ideal
+        twin.
+    """
+    if isinstance(configs, TwinConfig):
+        cfgs, batched = [configs], bool(batched)
+    else:
+        cfgs = list(configs)
+        batched = True if batched is None else batched
+    if not batched and len(cfgs) != 1:
+        raise ValueError("one configuration for an unbatched plant")
+    seeds = _seeds(seed, len(cfgs))
+    stages: list[TickStage] = []
+    if any(c.encoder.noise_counts > 0 for c in cfgs):
+        stages.append(
+            EncoderNoise(
+                [c.encoder.noise_counts for c in cfgs],
+                [c.encoder.counts_per_rev for c in cfgs],
+                seeds,
+                batched=batched,
+            )
+        )
+    if any(c.driver.pwm_resolution > 0 for c in cfgs):
+        stages.append(DutyQuantiser([c.driver.pwm_resolution for c in cfgs], batched=batched))
+    if any(c.timing.delay > 0 or c.timing.jitter > 0 for c in cfgs):
+        stages.append(
+            ComputeDelay(
+                [c.timing.delay for c in cfgs],
+                [c.timing.jitter for c in cfgs],
+                seeds,
+                batched=batched,
+            )
+        )
+    return stages
