@@ -373,7 +373,8 @@ class EncoderConfig(Section):
     Attributes
     ----------
     counts_per_rev : int
-        Counts per output revolution (after quadrature); 0 disables quantisation.
+        Counts per output revolution (after quadrature); 0 = an ideal angle sensor (no
+        quantisation and, having no counts, no count noise).
     noise_counts : float
         Standard deviation of the count noise (counts, seeded per run): each sample reports
         ``round(noise_counts * z)`` extra counts, ``z ~ N(0, 1)`` (:class:`twin.sensing.
@@ -394,11 +395,6 @@ class EncoderConfig(Section):
                 f"got {self.counts_per_rev!r}"
             )
         _positive("encoder.noise_counts", self.noise_counts, allow_zero=True)
-        if self.noise_counts > 0 and self.counts_per_rev == 0:
-            raise ConfigError(
-                "encoder.noise_counts needs a counting encoder (counts_per_rev > 0); with "
-                "counts_per_rev = 0 set noise_counts = 0"
-            )
 
 
 @dataclass(kw_only=True)

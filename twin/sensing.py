@@ -253,7 +253,7 @@ def sensing_stages(
         raise ValueError("one configuration for an unbatched plant")
     seeds = _seeds(seed, len(cfgs))
     stages: list[TickStage] = []
-    if any(c.encoder.noise_counts > 0 for c in cfgs):
+    if any(c.encoder.noise_counts > 0 and c.encoder.counts_per_rev > 0 for c in cfgs):
         stages.append(
             EncoderNoise(
                 [c.encoder.noise_counts for c in cfgs],

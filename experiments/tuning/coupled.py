@@ -49,6 +49,7 @@ from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant, SimulationError
 from twin.record import atomic_write_text
 from twin.references import EllipseReference
+from twin.sensing import sensing_stages
 
 __all__ = [
     "HELD_OUT",
@@ -323,7 +324,8 @@ class CoupledScorer:
                                model=self.model, ff_state=self.ff_state,
                                twins=twins)  # fmt: skip
         try:
-            rec = run_closed_loop(plant, ctrl, self.reference, duration=self.duration, Ts=self.Ts)
+            rec = run_closed_loop(plant, ctrl, self.reference, duration=self.duration, Ts=self.Ts,
+                                  stages=sensing_stages(twins, seed=0))  # fmt: skip
         except (SimulationError, FloatingPointError):
             if S == 1:
                 return np.full((1, n, 2), np.inf)
@@ -367,7 +369,8 @@ def score_one_at_a_time(
             ctrl = make_controller(kind, x, Ts=Ts, reference=ref, model=model, ff_state=ff_state,
                                    twins=cfg)  # fmt: skip
             try:
-                rec = run_closed_loop(plant, ctrl, ref, duration=2 * period, Ts=Ts)
+                rec = run_closed_loop(plant, ctrl, ref, duration=2 * period, Ts=Ts,
+                                      stages=sensing_stages(cfg, seed=0))  # fmt: skip
             except SimulationError:
                 worst = np.inf
                 break
@@ -419,7 +422,8 @@ def _evaluate(
             cfg = scenario_config(*v)
             plant = MujocoPlant.from_scene("coupled", cfg)
             try:
-                rec = run_closed_loop(plant, factory(cfg), ref, duration=2 * period, Ts=Ts)
+                rec = run_closed_loop(plant, factory(cfg), ref, duration=2 * period, Ts=Ts,
+                                      stages=sensing_stages(cfg, seed=0))  # fmt: skip
                 q = rec["q_meas"].reshape(len(rec.t), 1, -1)
                 r = _second_lap_rmse(rec["q_ref"], q, rec.t, period)[0]
                 out[cname][tname] = {"q1": float(r[0]), "q12": float(r[1]),
