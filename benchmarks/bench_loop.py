@@ -4,14 +4,15 @@ Run: ``python benchmarks/bench_loop.py [--repeats 5] [--duration 60]``.
 
 The main job is ``RunSpec(plant="coupled", controller="pdc", Ts=0.02)``: the coupled twin, the
 shipped tracking PDC (TS-map inverse feed-forward, integral PDC feedback, compensations), the
-article's ellipse, built by :meth:`experiments.spec.RunSpec.build` and driven by
-:func:`twin.loop.run_closed_loop` (measure, controller, driver, read-outs, record, validity check,
-``mj_step(m, d, 40)`` per tick).  The best alternative is the physics alone: the same compiled
-model replaying the voltages the loop applied, ``d.ctrl`` set and ``mj_step(m, d, 40)`` per tick
-and nothing else.  The same comparison is made for the joint PID (``pid``) for reference.  All
-variants run in this process, interleaved, so machine load hits them alike; medians over
-``--repeats``.  The ratio loop / raw is the cost of everything that is not physics (aim <= 1.5x
-for the main job); the controller's own cost per tick is printed beside it.
+article's ellipse, built by :meth:`experiments.spec.RunSpec.build` with the twin's sensing stages
+(:meth:`~experiments.spec.RunSpec.build_stages`: encoder noise, integer duty, computation delay at
+their defaults) and driven by :func:`twin.loop.run_closed_loop` (measure, stages, controller,
+driver, read-outs, record, validity check, 40 physics steps per tick). The best alternative is the
+physics alone: the same compiled model replaying the voltages the loop applied, ``d.ctrl`` set and
+``mj_step(m, d, 40)`` per tick and nothing else. The same comparison is made for the joint PID
+(``pid``) for reference. All variants run in this process, interleaved, so machine load hits them
+alike; medians over ``--repeats``. The ratio loop / raw is the cost of everything that is not
+physics (aim <= 1.5x for the main job); the controller's own cost per tick is printed beside it.
 """
 
 from __future__ import annotations
@@ -30,8 +31,10 @@ from twin.loop import run_closed_loop
 def bench_run(spec: RunSpec) -> tuple[float, np.ndarray, np.ndarray, object]:
     """(wall s of run_closed_loop, voltages applied per tick, q at t = 0, plant)."""
     plant, controller, reference = spec.build()
+    stages = spec.build_stages()
     t0 = time.perf_counter()
-    rec = run_closed_loop(plant, controller, reference, duration=spec.duration, Ts=spec.Ts)
+    rec = run_closed_loop(plant, controller, reference, duration=spec.duration, Ts=spec.Ts,
+                          stages=stages)  # fmt: skip
     return time.perf_counter() - t0, rec["voltage"], rec["q"][0], plant
 
 
@@ -79,7 +82,8 @@ def main() -> None:
             nsteps = len(volts) * per_tick
             walls[name]["loop"].append(wall)
             walls[name]["raw"].append(bench_raw(plant, volts, q0, per_tick))
-            rec = run_closed_loop(*spec.build(), duration=spec.duration, Ts=spec.Ts)
+            rec = run_closed_loop(*spec.build(), duration=spec.duration, Ts=spec.Ts,
+                                  stages=spec.build_stages())  # fmt: skip
             walls[name]["ctrl"].append(bench_controller(spec, rec["q_meas"], rec["q_ref"]))
     ticks = round(args.duration / 0.02)
     print(

@@ -251,3 +251,15 @@ def test_plant_build_cache_gives_the_same_model_and_hash_per_config() -> None:
     a.model.body_mass[handle] = 99.0  # a plant's model is its own (the cache holds a copy)
     d = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1.25}))
     assert d.model.body_mass[handle] == b.model.body_mass[handle]
+
+
+def test_plant_apply_gives_the_driver_voltage_exactly() -> None:
+    from twin.driver import pwm_to_voltage
+
+    cfg = TwinConfig().with_overrides({"driver.deadzone": 6.0})
+    p = MujocoPlant.from_scene("coupled", cfg)
+    rng = np.random.default_rng(7)
+    for u in [*rng.uniform(-400, 400, (50, 2)), [0.0, -0.0], [6.0, -6.0], [255.0, -255.0]]:
+        p.apply(u)
+        want = pwm_to_voltage(np.asarray(u), cfg.driver)
+        np.testing.assert_array_equal(p.data.ctrl[p.index.actuators], want)

@@ -21,7 +21,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from models import scene_path
 from twin.config import TwinConfig
-from twin.driver import pwm_to_voltage
 from twin.encoder import quantize
 from twin.errors import ModelError, SimulationError
 from twin.kinematics import Geometry, passive_angles
@@ -313,6 +312,10 @@ class MujocoPlant:
         }
         self._warnings = np.zeros(len(self.data.warning.number), dtype=np.int64)
         self._pwm = np.zeros(self._n)
+        drv = self.config.driver
+        span = float(drv.pwm_max - drv.deadzone)
+        self._driver_consts = (float(drv.pwm_max), float(drv.deadzone), float(drv.supply_voltage),
+                               span)  # fmt: skip
         self._reader: Any = None  # ChannelReader, built on the first readouts()
         self.reset()
 
@@ -419,7 +422,14 @@ class MujocoPlant:
         if not math.isfinite(u.sum()) and not np.all(np.isfinite(u)):
             raise ValueError(f"PWM command must be finite, got {u}")
         self._pwm[:] = u
-        self.data.ctrl[self.index.actuators] = pwm_to_voltage(u, self.config.driver)
+        # pwm_to_voltage on a few joints, in Python floats (same operations in the same order)
+        pm, dz, supply, span = self._driver_consts
+        volts = []
+        for x in u.tolist():
+            a = min(abs(x), pm)
+            v = supply * (max(a - dz, 0.0) / span)
+            volts.append(v if x > 0 else (-v if x < 0 else 0.0))
+        self.data.ctrl[self.index.actuators] = volts
 
     def advance(self, nstep: int) -> None:
         """Step the physics ``nstep`` times with the latched voltages (``mj_step(m, d, nstep)``).
