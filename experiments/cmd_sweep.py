@@ -23,6 +23,8 @@ from experiments.cli import (
 )
 
 BACKEND_NAMES = ("inline", "processes", "batch", "dask")
+#: Shipped sweep definitions (experiments/sweeps/<name>.toml).
+PRESETS = ("robustness",)
 
 DESCRIPTION = f"""\
 Runs every case of a sweep and stores one row per case in OUT/results.jsonl, keyed by the
@@ -84,6 +86,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar="TOML",
         help="sweep definition file (format above)",
+    )
+    p.add_argument(
+        "--preset",
+        default=None,
+        choices=PRESETS,
+        help="a shipped sweep definition (experiments/sweeps/NAME.toml; robustness: Monte-Carlo "
+        "over the twin's uncertainty, pid and pdc); flags win over it",
     )
     p.add_argument(
         "--grid",
@@ -192,11 +201,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 def definition_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     """``(SweepDefinition, options)`` from a sweep file and the flags (flags win)."""
     from experiments.cli import apply_overrides, load_twin_file, parse_assignment
+    from experiments.spec import SpecError
     from experiments.sweep_def import SweepDefinition, load_sweep_file, parse_grid
     from twin.config import TwinConfig
 
-    data = load_sweep_file(args.file) if args.file is not None else {}
-    base = args.file.parent if args.file is not None else Path(".")
+    file = args.file
+    if getattr(args, "preset", None) is not None:
+        if file is not None:
+            raise SpecError("give --file or --preset, not both")
+        file = Path(__file__).with_name("sweeps") / f"{args.preset}.toml"
+    data = load_sweep_file(file) if file is not None else {}
+    base = file.parent if file is not None else Path(".")
     config = args.config if args.config is not None else data.get("config")
     if config is not None:
         config = Path(config) if args.config is not None else base / config
@@ -255,8 +270,9 @@ def write_summary(
     Figures (``figures/``), one set per plant (and joint of a single-joint plant): with one swept
     parameter, the handle RMS error (coupled) or the joint RMSE (single joint) against it, one
     line per controller (``sweep_<plant>.png``); with two, a heat map per controller
-    (``heatmap_<plant>_<controller>.png``).  Monte-Carlo sweeps and more than two parameters get
-    the table only.
+    (``heatmap_<plant>_<controller>.png``).  Monte-Carlo sweeps get the robustness report
+    (:mod:`experiments.robustness`: ``robustness.md``, ``robustness.json``, ``mc_<plant>.png``);
+    more than two grid parameters get the table only.
     """
     import matplotlib.pyplot as plt
 
@@ -268,6 +284,10 @@ def write_summary(
     atomic_write_text(out / "summary.md", markdown_table(header, cells))
     atomic_write_text(out / "summary.csv", csv_table(header, raw))
     figures: list[Path] = []
+    if mc and rows:  # percentiles per controller, the distribution figure, the failing draws
+        from experiments.robustness import write_report
+
+        return write_report(out, rows, parameters)
     if not rows or not parameters or mc or len(parameters) > 2:
         return figures
     series: dict[tuple[str, str | None], list[dict[str, Any]]] = {}
