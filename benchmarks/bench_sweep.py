@@ -1,171 +1,231 @@
-"""Benchmark: sweep throughput of the executor's backends against raw ``mujoco.batch`` stepping.
+"""Benchmark: sweep throughput against raw ``mujoco.batch`` stepping of the same cases; worker
+start-up; Dask's overhead per case with batched tasks.
 
-Run: ``python benchmarks/bench_sweep.py [--cases 8 256] [--repeats 3] [--duration 1.0]``.
+Run: ``python benchmarks/bench_sweep.py [--cases 256] [--repeats 3] [--duration 2.0]``;
+``REHABTWIN_BENCH_10K=1`` adds 10 000 cases (one repeat: minutes on 2 cores).
 
-For each number of cases N (default 8 and 256: a payload sweep of the coupled twin with the strong
-PID ``pid`` along the article's ellipse, N different payloads), in the same run:
+For each number of cases N (a payload sweep of the coupled twin, 0-3 kg, with ``--controller``
+along the article's ellipse at Ts = 0.02 s, sensing stages at their defaults), in the same run:
 
-* raw      the best alternative: ``mujoco.batch.Batch`` of the same compiled coupled model with N
-           robots, stepped ``steps_per_tick`` physics steps per control tick with a control
-           write per tick (no controller, no read-outs, no metrics): the cost of the physics
-           alone.  Build included (MJCF parse + config + compile + Batch).
-* batch    ``execute(specs, backend="batch")``: one BatchedPlant for the N twins, the strong PID,
-           the one loop, split records, metrics and the safety monitor per case.  Build included.
-* processes ``execute(specs, backend="processes")``: a spawned process pool (one per CPU); each
-           worker runs chunks of the batch group as batched plants on one C thread.  Pool start
-           (spawn, imports) included.
+* sweep    what ``rehabtwin sweep`` does: :func:`experiments.execute.execute_chunks` on the
+           batch backend (BatchedPlants of at most 256 twins, the one loop, metrics and safety
+           per case) and every chunk's rows appended to a :class:`~experiments.store.ResultStore`
+           in a temporary folder.  Specs, build and store included.
+* raw      the best alternative: the physics alone with ``mujoco.batch``, built the cheapest way
+           (the scene compiled once without textures, per case a model copy with its payload
+           written and ``mj_setConst``), in chunks of the same size, replaying the voltages the
+           sweep applied (one write of ``ctrl`` and ``step(nstep)`` per tick): no controller, no
+           read-outs, no metrics, no store.  Build included.
+* processes the same cases on the process backend (``--workers``, pool start included).
 
-Throughput is given in cases/s and in physics steps/s (N x ticks x steps per tick / wall), and
-each backend as a fraction of raw (cases/s ratio).  Medians over ``--repeats``, the variants
-interleaved (the process backend and N = 256 are run fewer times to stay inside ~2 minutes; the
-line says how many).
+Throughput in cases/s and physics steps/s, each variant as a fraction of raw (raw wall / wall);
+medians over ``--repeats`` (variants interleaved; 10 000 cases once).
 
-Dask: overhead per case of a ``distributed.LocalCluster`` (1 worker, 1 thread, 127.0.0.1) over
-running the same cases inline, ``(dask wall - inline wall) / cases``; the cluster start is
-reported separately.
+Worker start-up: a fresh interpreter (``python -c``) until it can run a task (``import
+experiments.execute``), and until its first case is done (a pdc case: the compiled kernels load
+from numba's cache), medians of 5.
+
+Dask: a ``distributed.LocalCluster`` (1 worker, 1 thread, 127.0.0.1) runs the cases as batched
+tasks; its overhead per case is ``(dask wall - batch backend wall on 1 thread) / cases``.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
-from collections.abc import Callable
 
 import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
-from experiments.execute import execute
+from experiments.execute import BATCH_CHUNK, _split, execute, execute_chunks
 from experiments.spec import RunSpec
-from models import scene_path
+from experiments.store import ResultStore
+from twin.batch import _physics_spec
 from twin.config import TwinConfig
-from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.loop import steps_per_tick
 
-TS = ARTICLE_TS_ASSUMED_S  # the article's control period (0.02 s)
+TS = 0.02
 
 
-def specs(n: int, duration: float) -> list[RunSpec]:
-    """A payload sweep of ``n`` cases (0 .. 3 kg) on the coupled twin with ``pid``."""
-    masses = np.linspace(0.0, 3.0, n)
+def specs(n: int, duration: float, controller: str) -> list[RunSpec]:
+    """A payload sweep of ``n`` cases (0 .. 3 kg) on the coupled twin."""
     return [
         RunSpec(
             plant="coupled",
-            controller="pid",
+            controller=controller,
             twin={"payload": {"mass": float(m)}},
             Ts=TS,
             duration=duration,
         )
-        for m in masses
+        for m in np.linspace(0.0, 3.0, n)
     ]
 
 
-def raw(n: int, duration: float, nthread: int) -> int:
-    """Build and step ``n`` robots of the coupled model; returns the physics steps taken."""
-    spec = mujoco.MjSpec.from_file(str(scene_path("coupled")))
-    TwinConfig().apply(spec)
-    model = spec.compile()
-    nstep = steps_per_tick(TS, model.opt.timestep)
-    b = mjbatch.Batch(model, nsim=n, nthread=nthread)
-    key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
-    b.reset(keyframe=key)
-    ctrl = b.bind("ctrl")
-    ticks = round(duration / TS)
-    volts = np.zeros((n, model.nu))
-    for k in range(ticks):
-        volts[:] = 0.5 * np.sin(0.1 * k)
-        ctrl[:] = volts
-        b.step(nstep=nstep)
-    return n * ticks * nstep
+def sweep(cases: list[RunSpec], **kw: object) -> tuple[float, list[np.ndarray], list[np.ndarray]]:
+    """(wall s, voltages per chunk (ticks, nsim, nj), q0 per chunk) of a sweep into a store."""
+    volts, q0 = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        store = ResultStore(tmp)
+        t0 = time.perf_counter()
+        for results in execute_chunks(cases, **kw):
+            bad = [r for r in results if r.status != "ok"]
+            if bad:
+                raise SystemExit(f"{len(bad)} cases not ok: {bad[0].reason}")
+            store.add_many(results, [None] * len(results))
+            if results[0].record is not None:
+                volts.append(np.stack([r.record["voltage"] for r in results], axis=1))
+                q0.append(np.stack([r.record["q"][0] for r in results]))
+                for r in results:
+                    r.record = None
+        wall = time.perf_counter() - t0
+    return wall, volts, q0
 
 
-def timed(fn: Callable[[], object], repeats: int) -> float:
-    """Median wall time (s) of ``repeats`` calls."""
-    walls = []
+def raw(cases: list[RunSpec], volts: list[np.ndarray], q0: list[np.ndarray]) -> float:
+    """Wall s of the physics of the same cases, built and stepped the cheapest raw way."""
+    t0 = time.perf_counter()
+    base = _physics_spec("coupled", TwinConfig()).compile()
+    nstep = steps_per_tick(TS, base.opt.timestep)
+    handle = base.body("handle").id
+    m0 = float(base.body_mass[handle])
+    scratch = mujoco.MjData(base)
+    key = mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_KEY, "home")
+    qadr = [base.jnt_qposadr[base.joint(n).id] for n in ("q1", "q12")]
+    act = [base.actuator(i).id for i in range(base.nu)]
+    for part, v, q in zip(_split(cases, BATCH_CHUNK), volts, q0, strict=True):
+        models = []
+        for s in part:
+            m = copy.copy(base)
+            m.body_mass[handle] = m0 + s.twin["payload"]["mass"]
+            mujoco.mj_setConst(m, scratch)
+            models.append(m)
+        b = mjbatch.Batch(base, nsim=len(part), nthread=0)
+        b.set_models(models)
+        b.reset(keyframe=key)
+        qpos, ctrl = b.bind("qpos"), b.bind("ctrl")
+        qpos[:, qadr] = q
+        b.forward()
+        for vt in v:
+            ctrl[:, act] = vt
+            b.step(nstep=nstep)
+    return time.perf_counter() - t0
+
+
+def worker_startup(repeats: int = 5) -> tuple[float, float]:
+    """(s until a fresh interpreter can run a task, s until its first pdc case is done)."""
+    env = dict(os.environ, PYTHONPATH=os.getcwd())
+    code = (
+        "import time; t0 = time.perf_counter()\n"
+        "import experiments.execute as ex\n"
+        "from experiments.spec import RunSpec\n"
+        "t1 = time.perf_counter()\n"
+        "ex.run_task((False, [RunSpec(controller='pdc', duration=0.1)]))\n"
+        "print(t1 - t0, time.perf_counter() - t0)\n"
+    )
+    ready, first = [], []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        fn()
-        walls.append(time.perf_counter() - t0)
-    return statistics.median(walls)
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True, env=env).stdout.split()  # fmt: skip
+        total = time.perf_counter() - t0
+        startup = total - float(out[1])  # the interpreter itself, before the first line
+        ready.append(startup + float(out[0]))
+        first.append(total)
+    return statistics.median(ready), statistics.median(first)
 
 
-def run_backend(cases: list[RunSpec], backend: str, **kw: object) -> None:
-    """Run every case; fail loudly if any is not ok."""
-    results = list(execute(cases, backend=backend, **kw))
-    bad = [r for r in results if r.status != "ok"]
-    if len(results) != len(cases) or bad:
-        raise SystemExit(f"{backend}: {len(bad)} cases not ok: {bad[0].reason if bad else ''}")
-
-
-def dask_overhead(n: int, duration: float) -> tuple[float, float, float, float]:
-    """(cluster start s, inline wall s, dask wall s, overhead per case s)."""
+def dask_overhead(n: int, duration: float, controller: str) -> tuple[float, float, float]:
+    """(cluster start s, batch wall s on 1 thread, dask wall s) for ``n`` cases."""
     from distributed import Client, LocalCluster
 
-    cases = specs(n, duration)
+    cases = specs(n, duration, controller)
     t0 = time.perf_counter()
-    cluster = LocalCluster(
-        n_workers=1, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
-    )
+    cluster = LocalCluster(n_workers=1, threads_per_worker=1, host="127.0.0.1",
+                           dashboard_address=None)  # fmt: skip
     client = Client(cluster)
     start = time.perf_counter() - t0
     try:
-        run_backend(cases[:1], "dask", scheduler=client)  # workers import the package once
-        dask_wall = timed(lambda: run_backend(cases, "dask", scheduler=client), 3)
+        list(execute(cases[:2], backend="dask", scheduler=client))  # worker imports once
+        walls = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            list(execute(cases, backend="dask", scheduler=client, records=False))
+            walls.append(time.perf_counter() - t0)
     finally:
         client.close()
         cluster.close()
-    inline_wall = timed(lambda: run_backend(cases, "inline"), 3)
-    return start, inline_wall, dask_wall, (dask_wall - inline_wall) / n
+    batch = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        list(execute(cases, backend="batch", nthread=1, records=False))
+        batch.append(time.perf_counter() - t0)
+    return start, statistics.median(batch), statistics.median(walls)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--cases", type=int, nargs="+", default=[8, 256])
+    parser.add_argument("--cases", type=int, nargs="+", default=[256])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--duration", type=float, default=1.0, help="s per case")
-    parser.add_argument("--nthread", type=int, default=0, help="0: one per CPU")
-    parser.add_argument("--dask-cases", type=int, default=16)
+    parser.add_argument("--duration", type=float, default=2.0, help="s per case (default 2)")
+    parser.add_argument("--controller", default="pid", help="registry name (default pid)")
+    parser.add_argument("--workers", type=int, default=None, help="process backend workers")
+    parser.add_argument("--dask-cases", type=int, default=64)
     args = parser.parse_args()
+    cases_list = list(args.cases)
+    if os.environ.get("REHABTWIN_BENCH_10K") and 10000 not in cases_list:
+        cases_list.append(10000)
     cpus = os.cpu_count() or 1
-    nthread = args.nthread or cpus
     ticks = round(args.duration / TS)
+    nstep = steps_per_tick(TS, TwinConfig().physics.timestep)
     print(
-        f"sweep throughput: coupled twin, pid (strong PID), ellipse, {args.duration:g} s per case "
-        f"({ticks} ticks at Ts = {TS} s), {cpus} CPUs, builds included, medians"
+        f"sweep throughput: coupled twin, {args.controller}, ellipse, {args.duration:g} s per case "
+        f"({ticks} ticks at Ts = {TS} s), chunks of <= {BATCH_CHUNK}, {cpus} CPUs, builds and "
+        "store included, medians"
     )
-    run_backend(specs(2, 0.1), "batch")  # warm caches (TS model, imports)
-    for n in args.cases:
-        cases = specs(n, args.duration)
-        reps = args.repeats if n <= 32 else max(1, args.repeats - 1)
-        steps = n * ticks * steps_per_tick(TS, TwinConfig().physics.timestep)
-        walls: dict[str, list[float]] = {"raw": [], "batch": [], "processes": []}
+    sweep(specs(2, 0.1, args.controller), backend="batch")  # warm caches (kernels, TS model)
+    for n in cases_list:
+        cases = specs(n, args.duration, args.controller)
+        reps = 1 if n > 1000 else args.repeats
+        steps = n * ticks * nstep
+        walls: dict[str, list[float]] = {"raw": [], "sweep": [], "processes": []}
         for rep in range(reps):  # interleaved, so a change of machine load hits all alike
-            walls["raw"].append(timed(lambda n=n: raw(n, args.duration, nthread), 1))
-            walls["batch"].append(
-                timed(lambda c=cases: run_backend(c, "batch", nthread=nthread), 1)
-            )
-            if rep < max(1, reps - 1):
-                walls["processes"].append(timed(lambda c=cases: run_backend(c, "processes"), 1))
+            wall, volts, q0 = sweep(cases, backend="batch")
+            walls["sweep"].append(wall)
+            walls["raw"].append(raw(cases, volts, q0))
+            if n <= 1000 and rep < max(1, reps - 1):
+                walls["processes"].append(
+                    sweep(cases, backend="processes", workers=args.workers, records=False)[0]
+                )
         t_raw = statistics.median(walls["raw"])
         print(f"  {n} cases ({reps} repeats; processes {len(walls['processes'])}):")
-        for name, key in (
-            ("raw mujoco.batch", "raw"),
-            ("batch backend", "batch"),
-            ("process backend", "processes"),
-        ):
+        for name, key in (("raw mujoco.batch", "raw"), ("sweep, batch", "sweep"),
+                          ("sweep, processes", "processes")):  # fmt: skip
+            if not walls[key]:
+                continue
             wall = statistics.median(walls[key])
             print(
                 f"    {name:17s} {wall:8.3f} s  {n / wall:9.1f} cases/s  "
                 f"{steps / wall / 1e6:7.3f} M steps/s  {t_raw / wall:6.1%} of raw"
             )
+    ready, first = worker_startup()
+    print(
+        f"  worker start-up (fresh interpreter, medians of 5): ready to run a task {ready:.2f} s; "
+        f"first pdc case done {first:.2f} s"
+    )
     if args.dask_cases:
-        start, inline_wall, dask_wall, per_case = dask_overhead(args.dask_cases, 0.5)
+        start, batch_wall, dask_wall = dask_overhead(args.dask_cases, 0.5, args.controller)
+        n = args.dask_cases
         print(
-            f"  Dask LocalCluster (1 worker x 1 thread, 127.0.0.1), {args.dask_cases} cases of "
-            f"0.5 s: cluster start {start:.2f} s; inline {inline_wall:.3f} s, dask "
-            f"{dask_wall:.3f} s: overhead {per_case * 1e3:.1f} ms per case"
+            f"  Dask LocalCluster (1 worker x 1 thread, 127.0.0.1), {n} cases of 0.5 s as batched "
+            f"tasks: cluster start {start:.2f} s; batch backend (1 thread) {batch_wall:.3f} s, "
+            f"dask {dask_wall:.3f} s: overhead {(dask_wall - batch_wall) / n * 1e3:.1f} ms per case"
         )
 
 

@@ -198,8 +198,9 @@ def _template(scene: str, config: TwinConfig) -> _Template:
     return tpl
 
 
-def _flat(config: TwinConfig) -> dict[str, Any]:
-    return {f"{sec}.{k}": v for sec, vals in config.to_dict().items() for k, v in vals.items()}
+def _flat(config: TwinConfig | dict[str, Any]) -> dict[str, Any]:
+    d = config if isinstance(config, dict) else config.to_dict()
+    return {f"{sec}.{k}": v for sec, vals in d.items() for k, v in vals.items()}
 
 
 def _twin_model(
@@ -271,14 +272,15 @@ class BatchedPlant:
         #: Twins whose model had to be compiled in full (a section edits a field the transfer
         #: does not know); 0 for the shipped sections.
         self.compiled = 0
-        for c in configs:
+        dicts = [c.to_dict() for c in configs]  # once per twin (flat values, hashes)
+        for c, cd in zip(configs, dicts, strict=True):
             try:
                 model, changed = _twin_model(scene, c, tpl)
             except _Untransferable:
                 self.models.append(_physics_spec(scene, c).compile())
                 self.compiled += 1
                 continue
-            flat = _flat(c)
+            flat = _flat(cd)
             vkey = (changed, frozenset(k for k, v in flat.items() if base.get(k) != v))
             if vkey in tpl.compile_needed:
                 model = _physics_spec(scene, c).compile()
@@ -298,10 +300,10 @@ class BatchedPlant:
         self.nsim = len(configs)
         self.joint_names = first.joint_names
         self.model_hash = ",".join(
-            hashlib.sha256(
-                (tpl.xml_hash + json.dumps(c.to_dict(), sort_keys=True)).encode()
-            ).hexdigest()[:16]
-            for c in configs
+            hashlib.sha256((tpl.xml_hash + json.dumps(cd, sort_keys=True)).encode()).hexdigest()[
+                :16
+            ]
+            for cd in dicts
         )
         self._batch = mjbatch.Batch(first.model, nsim=self.nsim, nthread=nthread)
         self._batch.set_models(self.models)
