@@ -14,10 +14,14 @@ per joint and per tick, vectorised over any leading axes (twins of a batch, join
    points over the bracket.  Every grid cell whose end values differ in sign (or touch zero)
    holds a root.  If several cells do, the one nearest ``u_hint`` (the previous tick's command:
    continuity of the command) is taken.
-2. **Refinement.** Bisection inside the chosen cell (``n_bisect`` halvings), then Newton steps
-   with the analytic derivative ``∂f/∂u`` (premise dependence included, :meth:`TSMap.dfdu`),
-   each kept inside the current bracket.  ``g`` is smooth, so the result is the root to round-off
-   (tested: the ``u`` that generated ``y*`` is recovered to 1e-9 counts where the root is unique).
+2. **Refinement.** Safeguarded Newton inside the chosen cell, from its midpoint, with the
+   analytic derivative ``∂f/∂u`` (premise dependence included, :meth:`TSMap.dfdu`): the cell is
+   shrunk to the sub-bracket that keeps the sign change at every iterate, and a Newton step that
+   leaves it is replaced by its midpoint (bisection).  It stops when a step is below
+   ``1e-13 (1 + |u|)`` counts, the bracket is that narrow, ``g = 0``, or a small Newton step no
+   longer decreases ``|g|`` (round-off level; the better iterate is kept).  ``g`` is smooth, so
+   the result is the root to round-off (tested: the ``u`` that generated ``y*`` is recovered to
+   1e-9 counts where the root is unique), in about four Newton steps on the article's model.
 3. **Fallback where the map is not invertible** (no sign change on the grid: ``y*`` is outside
    the range of ``f`` over the bracket, e.g. beyond what full PWM reaches, or ``f`` folds back
    where ``Σ h b`` changes sign): the ``u`` minimising ``|f − y*|`` on the bracket, found as the
@@ -30,11 +34,12 @@ LAZILY, outward from the cell nearest ``u_hint`` in the order of the cells' dist
 the lower cell first, as ``argmin`` picks them): the first cell with a sign change met that way is
 exactly the cell step 1 chooses, usually after two to four evaluations of ``f`` instead of
 ``n_grid``; only an element without a root evaluates the whole grid (its fallback starts from the
-best grid point).  Steps 2 and 3 are unchanged (same bisection count, same Newton steps, same
-golden section), so the result is the same function of the inputs as the whole-grid version to
-round-off (tested against it on random states).  ``θ``/``θ₁`` enter every rule's firing through a
-term computed once per element; each evaluation of ``f`` at a new ``u`` costs one exponential and
-a few flops per rule.
+best grid point).  The former implementation (the whole grid, 16 bisections then 4 Newton steps,
+numpy over all elements; frozen in ``tests/pdc_reference.py``) gives the same root to 1e-9 counts
+where invertible and the same fallback residual to 1e-9 deg (tested on random states); about nine
+evaluations of ``f`` per element and tick instead of 55.  ``θ``/``θ₁`` enter every rule's firing
+through a factor computed once per element; each evaluation of ``f`` at a new ``u`` costs one
+exponential per MF of ``u`` and a few flops per rule.
 
 Units: degrees and PWM counts, the model's.
 """
@@ -185,8 +190,6 @@ def invert_input(
     lower: float = -255.0,
     upper: float = 255.0,
     n_grid: int = 33,
-    n_bisect: int = 16,
-    n_newton: int = 4,
     n_golden: int = 40,
 ) -> InverseResult:
     """Solve ``f(θ, θ₁, u) = target`` for ``u`` in ``[lower, upper]`` (module docstring).
@@ -200,8 +203,8 @@ def invert_input(
         Where several roots exist, the one nearest this (the previous command) is taken.
     lower, upper : float
         Bracket (counts), ``lower < upper``.
-    n_grid, n_bisect, n_newton, n_golden : int
-        Grid size, bisection halvings, Newton steps and golden-section steps.
+    n_grid, n_golden : int
+        Grid size and golden-section steps of the fallback.
 
     Returns
     -------
