@@ -263,3 +263,25 @@ def test_plant_apply_gives_the_driver_voltage_exactly() -> None:
         p.apply(u)
         want = pwm_to_voltage(np.asarray(u), cfg.driver)
         np.testing.assert_array_equal(p.data.ctrl[p.index.actuators], want)
+
+
+@pytest.mark.parametrize("controller", ["pdc", "pid"])
+def test_advance_reusing_the_readouts_forward_is_bit_identical(controller: str) -> None:
+    """advance() after readouts() finishes mj_step's first step from that forward pass: the
+    record equals the one of plain mj_step (reuse disabled) bit for bit, stages included."""
+    from experiments.spec import RunSpec
+    from twin.loop import run_closed_loop
+
+    spec = RunSpec(plant="coupled", controller=controller, duration=1.0,
+                   twin={"payload": {"mass": 1.0}})  # fmt: skip
+    recs = []
+    for reuse in (True, False):
+        plant, ctrl, ref = spec.build()
+        if not reuse:
+            plant._integrate = None
+        recs.append(run_closed_loop(plant, ctrl, ref, duration=spec.duration, Ts=spec.Ts,
+                                    stages=spec.build_stages()))  # fmt: skip
+    a, b = recs
+    assert set(a.channels) == set(b.channels)
+    for name in a.channels:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)

@@ -317,7 +317,21 @@ class MujocoPlant:
         self._driver_consts = (float(drv.pwm_max), float(drv.deadzone), float(drv.supply_voltage),
                                span)  # fmt: skip
         self._reader: Any = None  # ChannelReader, built on the first readouts()
+        #: True while MjData holds mj_forward of the current state and command (readouts() just
+        #: ran); the next advance() then skips mj_step's repeat of it.  Anything that writes the
+        #: plant's MjData directly must call :meth:`invalidate_forward`.
+        self._forward_done = False
+        integrators = {mujoco.mjtIntegrator.mjINT_EULER: mujoco.mj_Euler,
+                       mujoco.mjtIntegrator.mjINT_IMPLICIT: mujoco.mj_implicit,
+                       mujoco.mjtIntegrator.mjINT_IMPLICITFAST: mujoco.mj_implicit}  # fmt: skip
+        fwdinv = self.model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_FWDINV
+        self._integrate: Any = None if fwdinv else integrators.get(self.model.opt.integrator)
         self.reset()
+
+    def invalidate_forward(self) -> None:
+        """Forget that MjData holds the forward pass of the current state (call after writing
+        ``plant.data`` directly between :meth:`readouts` and :meth:`advance`)."""
+        self._forward_done = False
 
     # ------------------------------------------------------------------ construction helpers
     @classmethod
@@ -383,6 +397,7 @@ class MujocoPlant:
         d.act[:] = 0.0
         d.ctrl[:] = 0.0
         self._pwm[:] = 0.0
+        self._forward_done = False
         if q0 is not None:
             self.set_joint_angles(q0)
         else:
@@ -409,6 +424,7 @@ class MujocoPlant:
             d.qpos[self._pins["closing_pin"]] = closing
         d.qvel[:] = 0.0
         mujoco.mj_forward(self.model, d)
+        self._forward_done = False
 
     def measure(self) -> NDArray[np.float64]:
         """Encoder angles of the actuated joints (rad)."""
@@ -422,6 +438,7 @@ class MujocoPlant:
         if not math.isfinite(u.sum()) and not np.all(np.isfinite(u)):
             raise ValueError(f"PWM command must be finite, got {u}")
         self._pwm[:] = u
+        self._forward_done = False
         # pwm_to_voltage on a few joints, in Python floats (same operations in the same order)
         pm, dz, supply, span = self._driver_consts
         volts = []
@@ -439,9 +456,20 @@ class MujocoPlant:
         SimulationError
             On any new MuJoCo warning or a non-finite state.
         """
-        mujoco.mj_step(self.model, self.data, nstep)
-        check_warnings(self.data, self._warnings)
-        d = self.data
+        m, d = self.model, self.data
+        if self._forward_done and nstep >= 1:
+            # readouts() ran mj_forward at this very state and command: mj_step's own first
+            # forward would compute the same values (the solver's warm start changes only in
+            # the integrator), so finish that step (checks, integrator) and step the rest
+            mujoco.mj_checkPos(m, d)
+            mujoco.mj_checkVel(m, d)
+            mujoco.mj_checkAcc(m, d)
+            self._integrate(m, d)
+            nstep -= 1
+        self._forward_done = False
+        if nstep:
+            mujoco.mj_step(m, d, nstep)
+        check_warnings(d, self._warnings)
         if not math.isfinite(d.qpos.sum() + d.qvel.sum()) and not (
             np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))
         ):  # the sums are finite unless a value is not (or they overflow: then look closer)
@@ -482,6 +510,7 @@ class MujocoPlant:
         """
         d = self.data
         mujoco.mj_forward(self.model, d)
+        self._forward_done = self._integrate is not None
         if self._reader is None:
             from twin.readout_kernel import ChannelReader
 
