@@ -9,10 +9,11 @@ article's ellipse, built by :meth:`experiments.spec.RunSpec.build` with the twin
 their defaults) and driven by :func:`twin.loop.run_closed_loop` (measure, stages, controller,
 driver, read-outs, record, validity check, 40 physics steps per tick). The best alternative is the
 physics alone: the same compiled model replaying the voltages the loop applied, ``d.ctrl`` set and
-``mj_step(m, d, 40)`` per tick and nothing else. The same comparison is made for the joint PID
-(``pid``) for reference. All variants run in this process, interleaved, so machine load hits them
-alike; medians over ``--repeats``. The ratio loop / raw is the cost of everything that is not
-physics (aim <= 1.5x for the main job); the controller's own cost per tick is printed beside it.
+``mj_step(m, d, 40)`` per tick and nothing else. The same comparison is made for the main job
+without the sensing stages (what they cost) and for the joint PID (``pid``) for reference. All
+variants run in this process, interleaved, so machine load hits them alike; medians over
+``--repeats``. The ratio loop / raw is the cost of everything that is not physics (aim <= 1.5x for
+the main job); the controller's own cost per tick is printed beside it.
 """
 
 from __future__ import annotations
@@ -28,10 +29,10 @@ from experiments.spec import RunSpec
 from twin.loop import run_closed_loop
 
 
-def bench_run(spec: RunSpec) -> tuple[float, np.ndarray, np.ndarray, object]:
+def bench_run(spec: RunSpec, stages: bool = True) -> tuple[float, np.ndarray, np.ndarray, object]:
     """(wall s of run_closed_loop, voltages applied per tick, q at t = 0, plant)."""
     plant, controller, reference = spec.build()
-    stages = spec.build_stages()
+    stages = spec.build_stages() if stages else []
     t0 = time.perf_counter()
     rec = run_closed_loop(plant, controller, reference, duration=spec.duration, Ts=spec.Ts,
                           stages=stages)  # fmt: skip
@@ -67,6 +68,9 @@ def main() -> None:
     args = parser.parse_args()
     jobs = {
         "pdc": RunSpec(plant="coupled", controller="pdc", Ts=0.02, duration=args.duration),
+        "pdc, no stages": RunSpec(
+            plant="coupled", controller="pdc", Ts=0.02, duration=args.duration
+        ),
         "pid": RunSpec(plant="coupled", controller="pid", Ts=0.02, duration=args.duration),
     }
     for spec in jobs.values():  # warm: compiled kernels, TS model, caches
@@ -77,7 +81,7 @@ def main() -> None:
     nsteps = 0
     for _ in range(args.repeats):
         for name, spec in jobs.items():
-            wall, volts, q0, plant = bench_run(spec)
+            wall, volts, q0, plant = bench_run(spec, stages="no stages" not in name)
             per_tick = round(spec.Ts / plant.timestep)
             nsteps = len(volts) * per_tick
             walls[name]["loop"].append(wall)
@@ -92,7 +96,7 @@ def main() -> None:
     )
     for name, w in walls.items():
         loop, raw, ctrl = (statistics.median(w[k]) for k in ("loop", "raw", "ctrl"))
-        label = "main job (pdc)" if name == "pdc" else "joint PID (pid)"
+        label = {"pdc": "main job (pdc)", "pid": "joint PID (pid)"}.get(name, name)
         print(
             f"  {label:16s} run_closed_loop {loop:7.3f} s  raw mj_step {raw:7.3f} s  "
             f"ratio loop / raw = {loop / raw:5.2f}x  (controller {ctrl / ticks * 1e6:6.1f} us "

@@ -231,7 +231,7 @@ class ClosedLoop:
                 self._q_meas = np.empty((self.n, *np.shape(y)))
             self._q_meas[k] = y
             u = self.controller.compute(tk, y, self.q_ref[k])
-            if not np.all(np.isfinite(u)):
+            if not math.isfinite(np.sum(u)) and not np.all(np.isfinite(u)):  # one sum first
                 raise SimulationError(f"controller returned a non-finite command {u} at t = {tk} s")
             if not stages:
                 plant.apply(u)
