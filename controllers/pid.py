@@ -58,6 +58,12 @@ import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from controllers.compensation import (
+    COMPENSATION_REFERENCE,
+    compensation_scale,
+    deadzone_inverse,
+    scale_compensation,
+)
 from controllers.shipped import check_period, joint_columns, load_shipped
 from twin.units import PWM_MAX
 
@@ -482,53 +488,10 @@ class PID:
         self._d = (self.tf * self._d - self.kd * dy) / (self.tf + self.Ts)
         v = self.kp * e + self._i + self._d
         v = v + self.kv * rdot + self.kc * np.tanh(rdot / self.coulomb_velocity)
-        from controllers.tracking_pdc import deadzone_inverse
-
         v = deadzone_inverse(v, self.deadzone, self.deadzone_width, self.u_max)
         u = np.clip(v, -self.u_max, self.u_max)
         self._i = self._i + self.Ts * (self.ki * e + self.kaw * (u - v))
         return u
-
-
-#: Twin the shipped compensations are stated for (``twin.config.TwinConfig()``, the nominal
-#: preset): PWM dead zone (counts) and gearbox Coulomb friction (N·m).
-COMPENSATION_REFERENCE: dict[str, float] = {"deadzone_counts": 6.0, "coulomb_Nm": 0.6}
-
-
-def compensation_scale(
-    twin_config: Any, reference: dict[str, float] | None = None
-) -> tuple[float, float]:
-    """Factors that carry a dead-zone and a Coulomb compensation tuned on the reference twin
-    over to ``twin_config``: ``(d / d_ref, c / c_ref)``.
-
-    ``d`` is the twin's PWM dead zone (counts) and ``c`` its gearbox Coulomb friction (N·m;
-    0 when friction is disabled); ``reference`` defaults to :data:`COMPENSATION_REFERENCE`.
-    ``twin_config=None`` means the reference twin itself: ``(1, 1)``.  A compensation is then
-    ``value × factor``: zero on a twin without dead zone or friction, proportional elsewhere.
-
-    Parameters
-    ----------
-    twin_config : TwinConfig or None
-        The twin the controller drives.
-    reference : dict, optional
-        ``{"deadzone_counts": d_ref, "coulomb_Nm": c_ref}``, both > 0.
-
-    Returns
-    -------
-    tuple of float
-        ``(dead-zone factor, Coulomb factor)``, both >= 0.
-    """
-    ref = COMPENSATION_REFERENCE if reference is None else reference
-    d_ref, c_ref = float(ref["deadzone_counts"]), float(ref["coulomb_Nm"])
-    if not (d_ref > 0 and c_ref > 0):
-        raise ValueError(f"compensation reference must have d_ref > 0 and c_ref > 0, got {ref}")
-    if twin_config is None:
-        return 1.0, 1.0
-    d = float(twin_config.driver.deadzone)
-    c = float(twin_config.friction.coulomb) if twin_config.friction.enabled else 0.0
-    if not (d >= 0 and c >= 0):
-        raise ValueError(f"twin dead zone and Coulomb friction must be >= 0, got {d}, {c}")
-    return d / d_ref, c / c_ref
 
 
 def load_tuned_pid(path: str | Path | None = None) -> dict[str, Any]:
@@ -561,8 +524,9 @@ def tuned_pid(
     twin_config : TwinConfig, optional
         The twin driven.  When the file records a ``compensation_reference`` (the twin its
         compensations were tuned for), ``kc`` and ``deadzone`` are scaled by
-        :func:`compensation_scale` (the twin's Coulomb friction and dead zone over the
-        reference's); ``None`` = the reference twin.  Older files: not used.
+        :func:`controllers.compensation.scale_compensation` (the twin's Coulomb friction and
+        dead zone over the reference's); ``None`` = the reference twin; a sequence (one told
+        config per twin of a batch) gives per-twin compensations.  Older files: not used.
     **overrides
         :class:`PID` arguments replacing the shipped ones.
     """
@@ -574,9 +538,9 @@ def tuned_pid(
                               for k in ("kp", "ki", "kd", "kv", "kc", "deadzone")}  # fmt: skip
     kwargs["coulomb_velocity"] = float(g["coulomb_velocity"])
     if "compensation_reference" in data:
-        f_dz, f_c = compensation_scale(twin_config, data["compensation_reference"])
-        kwargs["deadzone"] = kwargs["deadzone"] * f_dz
-        kwargs["kc"] = kwargs["kc"] * f_c
+        kwargs["deadzone"], kwargs["kc"] = scale_compensation(
+            kwargs["deadzone"], kwargs["kc"], twin_config, data["compensation_reference"]
+        )
     if reference is not None and tuple(getattr(reference, "joint_names", ())) != tuple(joint_names):
         ref_names = list(getattr(reference, "joint_names", ()))
         kwargs["joint"] = [ref_names.index(j) for j in joint_names]

@@ -73,6 +73,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controllers.ackermann import CONTROLLABILITY_RTOL, PolePlacementError, check_poles
+from controllers.article import ARTICLE_POLES, article_gains
+from controllers.compensation import deadzone_inverse, scale_compensation
 from controllers.shipped import check_period, joint_columns, load_shipped
 from controllers.ts_inverse import TSMap, invert_input
 from identification.ts_model import TSModel
@@ -104,21 +106,6 @@ class _Preview(Protocol):
     joint_names: tuple[str, ...]
 
     def joint(self, t: NDArray[np.float64]) -> NDArray[np.float64]: ...
-
-
-def deadzone_inverse(
-    u: ArrayLike, deadzone: ArrayLike, width: float, pwm_max: float = PWM_MAX
-) -> NDArray[np.float64]:
-    """Pre-compensation of the driver's PWM dead zone (counts).
-
-    twin.driver maps ``|u| > d`` to ``V ∝ (|u| − d)/(pwm_max − d)``; the inverse of that map for a
-    wanted dead-zone-free ``u`` is ``sign(u) (d + |u| (pwm_max − d)/pwm_max)``, written as
-    ``u (1 − d/pwm_max) + d · clip(u / width, −1, 1)``: exact for ``|u| ≥ width``, linear through
-    zero inside (no chattering at ``u = 0``).
-    """
-    u = np.asarray(u, dtype=float)
-    d = np.asarray(deadzone, dtype=float)
-    return u * (1.0 - d / pwm_max) + d * np.clip(u / width, -1.0, 1.0)
 
 
 def augmented_models(
@@ -449,11 +436,6 @@ def load_tuned_pdc(path: str | Path | None = None) -> dict[str, Any]:
                         what="tuned-PDC")  # fmt: skip
 
 
-#: Pole sets behind the article's printed per-joint gain blocks (§4.2): q1 = Table 6, q12 = Table 8
-#: q2 (docs/ts_reconstruction.md).
-ARTICLE_POLES: dict[str, str] = {"q1": "table6", "q12": "table8_q2"}
-
-
 def _joint_columns(reference: Any, joint_names: Sequence[str]) -> list[int] | None:
     if reference is None or tuple(getattr(reference, "joint_names", ())) == tuple(joint_names):
         return None
@@ -483,19 +465,8 @@ def article_pdc(
     ``twin_config`` is accepted for the registry's factory signature and not used;
     ``overrides`` are further :class:`TrackingPDC` arguments (e.g. ``pwm_limit``).
     """
-    from controllers.ackermann import rule_gains
-    from identification.reconstruction import load_printed
-
     m = TSModel.article() if model is None else model
-    A, B, _ = m.local_models()
-    poles = load_printed()["poles"]
-    try:
-        K = np.stack([rule_gains(A, B, np.asarray(poles[ARTICLE_POLES[j]], dtype=float))
-                      for j in joint_names])  # fmt: skip
-    except KeyError as exc:
-        raise ValueError(
-            f"no article poles for joint {exc}; valid: {sorted(ARTICLE_POLES)}"
-        ) from None
+    K = article_gains(joint_names, m)  # an ArticlePolesError (a ValueError) names valid joints
     kwargs: dict[str, Any] = dict(integral=False, ff_state="none", blend="pdc",
                                   joint=_joint_columns(reference, joint_names))  # fmt: skip
     kwargs.update(overrides)
@@ -530,8 +501,9 @@ def tuned_pdc(
     twin_config : TwinConfig, optional
         The twin driven.  When the file records a ``compensation_reference`` (the twin its
         compensations were tuned for), ``deadzone`` and ``coulomb`` are scaled by
-        :func:`controllers.pid.compensation_scale` (the twin's dead zone and Coulomb friction
-        over the reference's); ``None`` = the reference twin.  Older files: not used.
+        :func:`controllers.compensation.scale_compensation` (the twin's dead zone and Coulomb
+        friction over the reference's); ``None`` = the reference twin; a sequence (one told
+        config per twin of a batch) gives per-twin compensations.  Older files: not used.
     **overrides
         Constructor arguments that replace the shipped ones.
     """
@@ -551,11 +523,9 @@ def tuned_pdc(
         coulomb_velocity=float(params["coulomb_velocity"]),
     )  # fmt: skip
     if "compensation_reference" in data:
-        from controllers.pid import compensation_scale
-
-        f_dz, f_c = compensation_scale(twin_config, data["compensation_reference"])
-        kwargs["deadzone"] = kwargs["deadzone"] * f_dz
-        kwargs["coulomb"] = kwargs["coulomb"] * f_c
+        kwargs["deadzone"], kwargs["coulomb"] = scale_compensation(
+            kwargs["deadzone"], kwargs["coulomb"], twin_config, data["compensation_reference"]
+        )
     kwargs["joint"] = _joint_columns(reference, joint_names)
     kwargs.update(overrides)
     m = TSModel.article() if model is None else model

@@ -30,6 +30,7 @@ import time
 from collections.abc import Iterable, Iterator
 from typing import Any
 
+from experiments.assemble import assemble
 from experiments.spec import FAILURES, RunResult, RunSpec, evaluate, failed_result
 from twin.errors import RehabTwinError
 
@@ -43,10 +44,10 @@ def run_one(spec: RunSpec) -> RunResult:
     """Run one spec; every expected failure (also while building) becomes a ``failed`` result."""
     t0 = time.perf_counter()
     try:
-        plant, controller, reference = spec.build()
+        loop = assemble(spec)
     except (RehabTwinError, FloatingPointError) as exc:
         return failed_result(spec, exc, time.perf_counter() - t0)
-    return spec._drive(plant, controller, reference, t0)
+    return spec._drive(loop, t0)
 
 
 def execute(
@@ -149,38 +150,14 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
     """Run specs of one batch group as the twins of one :class:`twin.batch.BatchedPlant`.
 
     A failure of any twin (a MuJoCo warning, a non-finite state) re-runs the group inline.
+    The loop comes from the one assembly (:func:`experiments.assemble.assemble`): every twin's
+    controller is told the twin its spec says (per twin, :meth:`RunSpec.told_config`).
     """
-    from experiments.registry import PLANTS, NamedJoint, make_controller, plant_scene
-    from experiments.spec import _limits
-    from twin.batch import BatchedPlant, split_record
-    from twin.loop import run_closed_loop
+    from twin.batch import split_record
 
     t0 = time.perf_counter()
-    first = specs[0]
-    entry = PLANTS[first.plant]
     try:
-        scene = plant_scene(first.plant, first.joint)
-        configs = [s.__dict__["_config"] for s in specs]  # read only: no copy
-        plant: Any = BatchedPlant(scene, configs, nthread=nthread)
-        if entry.single_joint:
-            plant = NamedJoint(plant, first.joint)
-        reference = first.build_reference()
-        controller = make_controller(
-            first.controller,
-            Ts=first.Ts,
-            joint_names=tuple(plant.joint_names),
-            reference=reference,
-            plant=first.plant,
-            **dict(first.controller_params),
-        )
-        record = run_closed_loop(
-            plant,
-            controller,
-            reference,
-            duration=first.duration,
-            Ts=first.Ts,
-            limits=_limits(first.limits),
-        )
+        record = assemble(specs, nthread=nthread).run()
     except FAILURES:
         return [run_one(s) for s in specs]
     records = split_record(record, len(specs))

@@ -7,8 +7,10 @@ Controllers
 -----------
 A :class:`ControllerEntry` holds a factory called as
 ``f(*, Ts, joint_names, reference, twin_config, **params)`` (``Ts`` in s, ``joint_names`` the
-plant's joints, ``reference`` the reference the plant tracks, ``twin_config`` the plant's
-:class:`twin.config.TwinConfig` or None for the TS model) returning a fresh controller, the plants
+plant's joints, ``reference`` the reference the plant tracks, ``twin_config`` the
+:class:`twin.config.TwinConfig` the controller is TOLD — its calibration, the truth unless the
+spec says otherwise — or None for the TS model; for a ``per_twin`` entry also a sequence, one
+told config per twin of a batch) returning a fresh controller, the plants
 it supports, whether its ``compute()`` broadcasts over a leading twin axis (``batchable``: one
 controller object can drive a :class:`twin.batch.BatchedPlant`) and the RMSE bound (deg) the
 parametrised registry test holds it to on each supported plant (a short run, see
@@ -46,6 +48,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from controllers.article import ARTICLE_POLES
 from twin.config import ConfigError, TwinConfig
 from twin.protocols import Controller, Plant
 
@@ -78,35 +81,22 @@ class RegistryError(ConfigError):
     """An unknown controller or plant name, or a controller on a plant it does not support."""
 
 
-#: Pole set behind the article's printed per-joint gain blocks of §4.2 ("the per-joint gains above
-#: were used in the two-actuator experiments"): the q1 block is reproduced by Table 6's poles and
-#: the q2 block by Table 8's q2 column; Table 8's q1 column reproduces no printed block
-#: (docs/ts_reconstruction.md).
-ARTICLE_POLES: dict[str, str] = {"q1": "table6", "q12": "table8_q2"}
-
-
 def article_gains(joint_names: tuple[str, ...]) -> NDArray[np.float64]:
-    """Ackermann gains of the article's per-joint gain blocks, shape (n_joints, 8, 2).
+    """Ackermann gains of the article's per-joint gain blocks, shape (n_joints, 8, 2)
+    (:func:`controllers.article.article_gains` on the article's TS model).
 
     Raises
     ------
     RegistryError
         For a joint without article poles (valid: ``q1``, ``q12``).
     """
-    from controllers.ackermann import rule_gains
-    from controllers.pdc import ts_arrays
-    from identification.reconstruction import load_printed
-    from identification.ts_model import TSModel
+    from controllers.article import ArticlePolesError
+    from controllers.article import article_gains as gains
 
     try:
-        sets = [ARTICLE_POLES[name] for name in joint_names]
-    except KeyError as exc:
-        raise RegistryError(
-            f"no article poles for joint {exc}; valid joints: {sorted(ARTICLE_POLES)}"
-        ) from None
-    ts = ts_arrays(TSModel.article())
-    poles = load_printed()["poles"]
-    return np.stack([rule_gains(ts.A, ts.B, np.asarray(poles[s], dtype=float)) for s in sets])
+        return gains(joint_names)
+    except ArticlePolesError as exc:
+        raise RegistryError(str(exc)) from None
 
 
 # ---------------------------------------------------------------------------------- controllers
@@ -133,6 +123,11 @@ class ControllerEntry:
         Keyword parameters the factory accepts (anything else is refused).
     doc : str
         One line for ``--help``.
+    per_twin : bool
+        True when the factory also takes ``twin_config`` as a SEQUENCE (one told config per
+        twin of a batch) and holds per-twin parameters (arrays over the twin axis), so twins
+        told different configs share one controller; otherwise
+        :attr:`experiments.spec.RunSpec.batch_key` keeps twins told different configs apart.
     """
 
     name: str
@@ -142,8 +137,11 @@ class ControllerEntry:
     rmse_bound_deg: Mapping[str, float]
     params: tuple[str, ...] = ()
     doc: str = ""
+    per_twin: bool = False
 
     def __post_init__(self) -> None:
+        if self.per_twin and not self.batchable:
+            raise RegistryError(f"controller {self.name!r}: per_twin needs batchable")
         if set(self.rmse_bound_deg) != set(self.plants):
             raise RegistryError(f"controller {self.name!r}: one RMSE bound per supported plant")
 
@@ -214,6 +212,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             factory=_tuned_factory("controllers.pid", "tuned_pid"),
             plants=_ALL_PLANTS,
             batchable=True,
+            per_twin=True,  # kc and deadzone scaled per told twin (controllers.compensation)
             # measured 0.223/0.060/0.060
             rmse_bound_deg={"ts": 0.3, "bench": 0.15, "coupled": 0.15},
             params=_PID_PARAMS,
@@ -224,6 +223,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             factory=_tuned_factory("controllers.tracking_pdc", "tuned_pdc"),
             plants=_ALL_PLANTS,
             batchable=True,
+            per_twin=True,  # deadzone and coulomb scaled per told twin
             # measured 0.118/0.088/0.061 (inverse law, ff_scale 1.26 tuned on the coupled twins;
             # on the TS model the compensations act at the reference twin's scale, factor 1)
             rmse_bound_deg={"ts": 0.25, "bench": 0.15, "coupled": 0.15},
@@ -235,6 +235,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             factory=_tuned_factory("controllers.tracking_pdc", "article_pdc"),
             plants=_ALL_PLANTS,
             batchable=True,
+            per_twin=True,  # reads no twin parameter: the same controller for every twin
             # Table 8's q2 gains make the blended q12 loop unstable near the reference (largest
             # eigenvalue about 1.05, controllers.stability): q12 drifts off by tens of degrees,
             # so the bound only says "finite and bounded over the test run"
@@ -262,11 +263,15 @@ def make_controller(
     Ts: float,
     joint_names: tuple[str, ...],
     reference: Any = None,
-    twin_config: TwinConfig | None = None,
+    twin_config: TwinConfig | list[TwinConfig] | None = None,
     plant: str | None = None,
     **params: Any,
 ) -> Controller:
     """Build controller ``name`` for ``joint_names`` (checks plant support and parameter names).
+
+    ``twin_config`` is the twin the controller is told (None: the reference twin, e.g. on the
+    TS model); a list (one per twin of a batch) only for a ``per_twin`` entry.  Called by
+    :func:`experiments.assemble.assemble` only.
 
     Raises
     ------
@@ -286,6 +291,8 @@ def make_controller(
         raise RegistryError(
             f"controller {name!r} takes no parameter(s) {unknown}; valid: {list(entry.params)}"
         )
+    if isinstance(twin_config, list | tuple) and not entry.per_twin:
+        raise RegistryError(f"controller {name!r} takes one twin config, not one per twin")
     try:
         return entry.factory(
             Ts=Ts,

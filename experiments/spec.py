@@ -3,10 +3,16 @@ is what came of it.
 
 A spec is frozen, round-trips through JSON (:meth:`RunSpec.to_dict` / :meth:`RunSpec.from_dict`)
 and has a content hash (:attr:`RunSpec.hash`, 16 hex digits of SHA-256 of its canonical JSON), so
-a results store can key rows by it and skip what it already computed.  :meth:`RunSpec.build`
-turns it into ``(plant, controller, reference)`` through the registries of
-:mod:`experiments.registry`; :meth:`RunSpec.run` drives them through the one loop of
-:mod:`twin.loop` and scores the record over ONE window (every metric and every safety check).
+a results store can key rows by it and skip what it already computed.  :meth:`RunSpec.loop`
+turns it into a :class:`twin.loop.ClosedLoop` through the one assembly
+(:func:`experiments.assemble.assemble`, the registries of :mod:`experiments.registry`);
+:meth:`RunSpec.run` drives it and scores the record over ONE window (every metric and every
+safety check).
+
+Truth and belief
+----------------
+``twin`` is the robot as it is (the plant); ``controller_twin`` is what the controller is told
+(its calibration; None: the truth).  Only the controller reads ``controller_twin``.
 
 Reference
 ---------
@@ -39,7 +45,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,8 +55,6 @@ from experiments.registry import (
     PLANTS,
     RegistryError,
     controller_entry,
-    make_controller,
-    make_plant,
     plant_entry,
     plant_scene,
 )
@@ -250,6 +254,13 @@ class RunSpec:
         Seed of anything random in the run (Monte-Carlo draws record theirs here).
     limits : mapping or None
         Overrides of :class:`twin.safety.SafetyLimits` (None: the documented defaults).
+    controller_twin : mapping or None
+        The twin configuration the controller is TOLD (its calibration: what its dead-zone and
+        Coulomb compensations are scaled to), as nested dicts like ``twin``; None: the
+        controller is told the truth, ``twin``.  It changes the controller and nothing else
+        (the plant is always ``twin``).  Not allowed on the ``ts`` plant (no twin).  Left out of
+        :meth:`to_dict` (and so of the hash) when None, so specs written before the field
+        existed keep their hash.
     """
 
     plant: str = "coupled"
@@ -264,6 +275,11 @@ class RunSpec:
     joint: Literal["q1", "q12"] | None = None
     seed: int = 0
     limits: Mapping[str, Any] | None = None
+    controller_twin: Mapping[str, Any] | None = None
+
+    #: Optional fields left out of :meth:`to_dict` (and the hash) while None: a spec written
+    #: before the field existed reads back with the same hash.
+    OPTIONAL_FIELDS: ClassVar[tuple[str, ...]] = ("controller_twin",)
 
     def __post_init__(self) -> None:
         entry = plant_entry(self.plant)
@@ -324,8 +340,29 @@ class RunSpec:
         limits = self.limits
         if limits is not None:
             limits = _normalise_limits(_thaw(limits))
+        told, told_config = None, None
+        if self.controller_twin is not None:
+            if not entry.uses_twin_config:
+                raise SpecError(
+                    f"plant {self.plant!r} is the article's identified TS model; a controller "
+                    "on it cannot be told a twin (controller_twin must be None)"
+                )
+            if not isinstance(self.controller_twin, Mapping):
+                raise SpecError(
+                    "controller_twin must be a mapping of config sections (or None: told the "
+                    f"truth), got {self.controller_twin!r}"
+                )
+            told = _like_defaults(_thaw(self.controller_twin), template)
+            try:
+                told_config = TwinConfig.from_dict(told)
+                told_config.validate()
+            except ConfigError as exc:
+                raise SpecError(f"controller_twin: {exc}") from exc
+            told = _like_defaults(told_config.to_dict(), template)
         setter = object.__setattr__
         setter(self, "_config", config)  # the validated config, copied out by twin_config()
+        setter(self, "_told", told_config)  # None: told the truth
+        setter(self, "controller_twin", None if told is None else _freeze(told))
         setter(self, "twin", _freeze(twin))
         setter(self, "reference", _freeze(_reference(_thaw(self.reference))))
         setter(self, "controller_params", _freeze(_thaw(self.controller_params)))
@@ -338,8 +375,12 @@ class RunSpec:
 
     # -------------------------------------------------------------- value semantics
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-ready dict (every field)."""
-        return {f.name: _thaw(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        """Plain JSON-ready dict (every field; an optional field only when it is not None)."""
+        return {
+            f.name: _thaw(getattr(self, f.name))
+            for f in dataclasses.fields(self)
+            if not (f.name in self.OPTIONAL_FIELDS and getattr(self, f.name) is None)
+        }
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
@@ -392,6 +433,19 @@ class RunSpec:
         """The twin configuration as a :class:`twin.config.TwinConfig` (a fresh copy)."""
         return copy.deepcopy(self.__dict__["_config"])
 
+    def told_config(self) -> TwinConfig | None:
+        """The twin configuration the controller is told (a fresh copy): ``controller_twin``,
+        else the truth (:meth:`twin_config`); None on the ``ts`` plant (no twin)."""
+        if not PLANTS[self.plant].uses_twin_config:
+            return None
+        told = self.__dict__["_told"]
+        return self.twin_config() if told is None else copy.deepcopy(told)
+
+    @property
+    def told_truth(self) -> bool:
+        """True when the controller is told the truth (``controller_twin`` None)."""
+        return self.controller_twin is None
+
     def window(self) -> tuple[float, float]:
         """The scoring window ``(start, stop)`` in s."""
         start = (
@@ -404,11 +458,23 @@ class RunSpec:
 
     @property
     def batch_key(self) -> tuple[Any, ...] | None:
-        """Specs with equal keys can share one :class:`twin.batch.BatchedPlant` (None: never)."""
+        """Specs with equal keys can share one :class:`twin.batch.BatchedPlant` and one
+        controller (None: never).
+
+        The key holds everything the batch shares: scene, model structure, Ts, duration,
+        reference, controller and its parameters, limits, the stages' settings (none yet).  The
+        twins' values may differ; what the controller is told may differ only for a controller
+        whose entry is ``per_twin`` (it holds per-twin parameters), else it enters the key.
+        """
         entry = PLANTS[self.plant]
-        if entry.scene is None or not controller_entry(self.controller).batchable:
+        ctrl = controller_entry(self.controller)
+        if entry.scene is None or not ctrl.batchable:
             return None
         cfg = self.twin_config()
+        told = None
+        if not ctrl.per_twin:
+            told_cfg = self.told_config()
+            told = None if told_cfg is None else canonical_json(told_cfg.to_dict())
         return (
             plant_scene(self.plant, self.joint),
             _structure_key(cfg),
@@ -419,6 +485,7 @@ class RunSpec:
             canonical_json(_thaw(self.controller_params)),
             self.joint,
             canonical_json(_thaw(self.limits)),
+            told,
         )
 
     # -------------------------------------------------------------- running
@@ -428,30 +495,29 @@ class RunSpec:
         return JointOf(ref, self.joint) if self.joint is not None else ref
 
     def build(self) -> tuple[Any, Any, Any]:
-        """``(plant, controller, reference)`` from the registries.
+        """``(plant, controller, reference)``, built by :func:`experiments.assemble.parts`.
 
         Raises
         ------
         RehabTwinError
             A config, model or timing error (Ts not a whole multiple of the plant's step).
         """
-        from twin.loop import steps_per_tick
+        from experiments.assemble import parts
 
-        entry = PLANTS[self.plant]
-        cfg = self.twin_config() if entry.uses_twin_config else None
-        plant = make_plant(self.plant, twin_config=cfg, joint=self.joint, Ts=self.Ts)
-        steps_per_tick(self.Ts, plant.timestep)
-        reference = self.build_reference()
-        controller = make_controller(
-            self.controller,
-            Ts=self.Ts,
-            joint_names=tuple(plant.joint_names),
-            reference=reference,
-            twin_config=cfg,
-            plant=self.plant,
-            **_thaw(self.controller_params),
-        )
-        return plant, controller, reference
+        a = parts(self)
+        return a.plant, a.controller, a.reference
+
+    def loop(self) -> Any:
+        """The :class:`twin.loop.ClosedLoop` of this spec (:func:`experiments.assemble.assemble`).
+
+        Raises
+        ------
+        RehabTwinError
+            When the spec cannot be built (bad config, timing).
+        """
+        from experiments.assemble import assemble
+
+        return assemble(self)
 
     def record_meta(self) -> dict[str, Any]:
         """What a record of this spec carries in its meta."""
@@ -468,21 +534,12 @@ class RunSpec:
             is a ``failed`` result instead.
         """
         t0 = time.perf_counter()
-        plant, controller, reference = self.build()
-        return self._drive(plant, controller, reference, t0)
+        return self._drive(self.loop(), t0)
 
-    def _drive(self, plant: Any, controller: Any, reference: Any, t0: float) -> RunResult:
-        from twin.loop import run_closed_loop
-
+    def _drive(self, loop: Any, t0: float) -> RunResult:
+        """Run a built loop of this spec to its end and score it."""
         try:
-            record = run_closed_loop(
-                plant,
-                controller,
-                reference,
-                duration=self.duration,
-                Ts=self.Ts,
-                meta=self.record_meta(),
-            )
+            record = loop.run()
         except FAILURES as exc:
             return failed_result(self, exc, time.perf_counter() - t0)
         return evaluate(self, record, wall_s=time.perf_counter() - t0)

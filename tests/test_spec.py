@@ -144,9 +144,12 @@ class _NaNAfter:
 
 
 def test_failed_run_keeps_its_partial_record():
+    from twin.loop import ClosedLoop
+
     spec = RunSpec(controller="pid", duration=2.0)
     plant, _, ref = spec.build()
-    result = spec._drive(plant, _NaNAfter(7), ref, 0.0)
+    loop = ClosedLoop(plant, _NaNAfter(7), ref, Ts=spec.Ts, duration=spec.duration)
+    result = spec._drive(loop, 0.0)
     assert result.status == "failed" and "non-finite" in result.reason
     assert len(result.record) == 7 and result.metrics is None
     assert result.record.meta["spec_hash"] == spec.hash

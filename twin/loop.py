@@ -314,6 +314,19 @@ class ClosedLoop:
                 "(a smaller physics.timestep or a lighter load keeps it closed)"
             )
 
+    def run(self) -> RunRecord:
+        """Reset and run every tick: the record (what :func:`run_closed_loop` returns).
+
+        Raises
+        ------
+        SimulationError, PhysicsInvalidError
+            As :meth:`step`; ``exc.record`` holds the ticks recorded so far.
+        """
+        self.reset()
+        for _ in range(self.n):
+            self._tick()
+        return self.record()
+
     # ------------------------------------------------------------------ results
     def record(self) -> RunRecord:
         """The :class:`RunRecord` of the ticks run so far (copies; the full run once done)."""
@@ -394,7 +407,4 @@ def run_closed_loop(
         limits=limits,
         stages=stages,
     )
-    loop.reset()
-    for _ in range(loop.n):
-        loop._tick()
-    return loop.record()
+    return loop.run()

@@ -1,0 +1,203 @@
+"""The one assembly: run specs -> a :class:`twin.loop.ClosedLoop` (one plant, or one batch).
+
+Every site that runs a closed loop from names (``RunSpec.run``, every backend of
+:mod:`experiments.execute`, the tuning campaigns, the decoupled ghost of ``render``, the
+viewer's live mode) goes through :func:`assemble`; it is the only caller of the plant and
+controller factories of :mod:`experiments.registry` and of :class:`twin.batch.BatchedPlant`.
+
+What each part is built from
+----------------------------
+plant
+    The TRUTH: ``spec.twin`` (one :class:`twin.plant.MujocoPlant`, or one
+    :class:`twin.batch.BatchedPlant` holding every spec's twin of a batch group).
+controller
+    The registry's factory, told the twin the spec says it knows (:meth:`RunSpec.told_config`:
+    ``controller_twin``, else the truth) — per twin in a batch: a controller whose entry has
+    ``per_twin`` gets one told config per twin and holds per-twin parameters (arrays over the
+    twin axis); :attr:`RunSpec.batch_key` keeps specs apart whose controllers would differ
+    otherwise.
+reference
+    :meth:`RunSpec.build_reference` (one named column for a single-joint plant).
+stages
+    :func:`tick_stages`: the layers of the tick (sensing, command path, faults, supervisor), in
+    one place, one clearly separated call per layer.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from experiments.registry import (
+    PLANTS,
+    NamedJoint,
+    controller_entry,
+    make_controller,
+    make_plant,
+    plant_scene,
+)
+from experiments.spec import RunSpec, SpecError
+from twin.stages import TickStage
+
+if TYPE_CHECKING:  # pragma: no cover
+    from twin.loop import ClosedLoop
+
+__all__ = ["Assembly", "assemble", "build_controller", "build_plant", "tick_stages"]
+
+
+@dataclass(frozen=True)
+class Assembly:
+    """The parts :func:`assemble` built, before they are wrapped in a loop.
+
+    Attributes
+    ----------
+    plant, controller, reference : object
+    stages : list of TickStage
+    specs : tuple of RunSpec
+        One spec (a single plant) or the batch group, in the twin order of the plant.
+    batched : bool
+    """
+
+    plant: Any
+    controller: Any
+    reference: Any
+    stages: list[TickStage]
+    specs: tuple[RunSpec, ...]
+    batched: bool
+
+
+def _group(specs: RunSpec | Sequence[RunSpec]) -> tuple[tuple[RunSpec, ...], bool]:
+    if isinstance(specs, RunSpec):
+        return (specs,), False
+    group = tuple(specs)
+    if not group:
+        raise SpecError("a batch needs at least one run spec")
+    key = group[0].batch_key
+    if key is None:
+        raise SpecError(
+            f"controller {group[0].controller!r} on plant {group[0].plant!r} cannot run as a "
+            "batch of twins (not batchable); run its specs one at a time"
+        )
+    for s in group[1:]:
+        if s.batch_key != key:
+            raise SpecError(
+                "the specs of a batch must share plant scene, model structure, Ts, duration, "
+                "reference, controller and its parameters (RunSpec.batch_key)"
+            )
+    return group, True
+
+
+def build_plant(specs: RunSpec | Sequence[RunSpec], *, nthread: int = 0) -> Any:
+    """The plant of one spec (its twin), or the batched plant of a batch group (every twin).
+
+    Raises
+    ------
+    RehabTwinError
+        A config or timing error (Ts not a whole multiple of the plant's step).
+    """
+    from twin.batch import BatchedPlant
+    from twin.loop import steps_per_tick
+
+    group, batched = _group(specs)
+    first = group[0]
+    if batched:
+        configs = [s.__dict__["_config"] for s in group]  # read only: no copy
+        plant: Any = BatchedPlant(plant_scene(first.plant, first.joint), configs, nthread=nthread)
+        if PLANTS[first.plant].single_joint:
+            plant = NamedJoint(plant, first.joint)
+    else:
+        cfg = first.twin_config() if PLANTS[first.plant].uses_twin_config else None
+        plant = make_plant(first.plant, twin_config=cfg, joint=first.joint, Ts=first.Ts)
+    steps_per_tick(first.Ts, plant.timestep)
+    return plant
+
+
+def build_controller(
+    specs: RunSpec | Sequence[RunSpec], *, joint_names: Sequence[str], reference: Any
+) -> Any:
+    """The controller of one spec, or the one batchable controller of a batch group, told the
+    twin(s) each spec says it knows (:meth:`RunSpec.told_config`), per twin in a batch."""
+    group, batched = _group(specs)
+    first = group[0]
+    told: Any = first.told_config()
+    if batched and controller_entry(first.controller).per_twin:
+        told = [s.told_config() for s in group]
+    return make_controller(
+        first.controller,
+        Ts=first.Ts,
+        joint_names=tuple(joint_names),
+        reference=reference,
+        twin_config=told,
+        plant=first.plant,
+        **dict(first.controller_params),
+    )
+
+
+def tick_stages(specs: tuple[RunSpec, ...], plant: Any) -> list[TickStage]:
+    """The layers of the tick for these specs (one spec, or one per twin of a batch), in order.
+
+    Each layer is one clearly separated call below; a layer a spec does not ask for adds
+    nothing, so the list is empty for a spec of today's fields.
+    """
+    stages: list[TickStage] = []
+    # --- sensing / command path (API.md §2): encoder noise, integer PWM, computation delay,
+    # jitter.  When twin.sensing lands:
+    #     stages += sensing_stages(configs, Ts=specs[0].Ts, seed=specs[0].seed)
+    # with configs = the TRUE twins (one per spec of a batch).
+    # --- faults (issue 16):      stages += fault_stages(...)
+    # --- supervisor (issue 16):  stages += supervisor_stages(...)
+    return stages
+
+
+def parts(specs: RunSpec | Sequence[RunSpec], *, nthread: int = 0) -> Assembly:
+    """Build plant, reference, controller and stages of one spec or one batch group."""
+    group, batched = _group(specs)
+    plant = build_plant(group if batched else group[0], nthread=nthread)
+    reference = group[0].build_reference()
+    controller = build_controller(
+        group if batched else group[0], joint_names=plant.joint_names, reference=reference
+    )
+    stages = tick_stages(group, plant)
+    return Assembly(plant, controller, reference, stages, group, batched)
+
+
+def assemble(
+    specs: RunSpec | Sequence[RunSpec],
+    *,
+    nthread: int = 0,
+    meta: dict[str, Any] | None = None,
+) -> ClosedLoop:
+    """The closed loop of one spec (a :class:`RunSpec`: one plant) or of a batch group (a
+    sequence of specs with one :attr:`RunSpec.batch_key`: one batched plant, one controller).
+
+    Parameters
+    ----------
+    specs : RunSpec or sequence of RunSpec
+    nthread : int
+        C threads of a batched plant (0: one per CPU).
+    meta : dict, optional
+        Record metadata; default the spec's (:meth:`RunSpec.record_meta`) for one spec.
+
+    Raises
+    ------
+    RehabTwinError
+        A spec that cannot be built (config, timing, a controller refusing its Ts).
+    """
+    from experiments.spec import _limits
+    from twin.loop import ClosedLoop
+
+    a = parts(specs, nthread=nthread)
+    first = a.specs[0]
+    if meta is None:
+        meta = {} if a.batched else first.record_meta()
+    return ClosedLoop(
+        a.plant,
+        a.controller,
+        a.reference,
+        Ts=first.Ts,
+        duration=first.duration,
+        meta=meta,
+        limits=_limits(first.limits),
+        stages=a.stages,
+    )

@@ -1,0 +1,104 @@
+"""Every backend gives the inline rows on twins that differ where the controllers look.
+
+The twins differ in PWM dead zone, gearbox Coulomb friction and payload (the dead zone and the
+friction are what ``pid`` and ``pdc`` compensate, scaled to the twin they are told), and one case
+is told a twin other than the truth (``controller_twin``).  The inline backend builds each case
+alone; ``batch`` steps each controller's cases as the twins of one batched plant with one
+controller holding per-twin compensations; ``processes`` and ``dask`` run chunks / cases in
+workers.  The rows must be equal (MuJoCo's batch is bit-identical to one ``MjData`` per twin).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from experiments.execute import execute
+from experiments.registry import CONTROLLERS
+from experiments.spec import RunSpec
+
+#: Every batchable controller of the registry.
+BATCHABLE = [name for name, e in CONTROLLERS.items() if e.batchable]
+DURATION_S = 1.5
+
+#: Twin overrides: (dead zone counts, Coulomb N m, payload kg); friction enabled in all, so the
+#: model structure is one and the batch backend puts every case of a controller in one batch.
+TWINS: list[tuple[float, float, float]] = [
+    (6.0, 0.6, 1.5),  # nominal
+    (0.0, 0.6, 1.5),  # no dead zone: compensation 0 when told
+    (12.0, 0.6, 0.0),
+    (6.0, 0.42, 2.2),
+    (6.0, 0.78, 0.0),
+]
+
+
+def _twin(deadzone: float, coulomb: float, payload: float) -> dict:
+    return {
+        "driver": {"deadzone": deadzone},
+        "friction": {"coulomb": coulomb},
+        "payload": {"mass": payload},
+    }
+
+
+def _specs() -> list[RunSpec]:
+    out = []
+    for name in BATCHABLE:
+        for dz, c, m in TWINS:
+            out.append(RunSpec(controller=name, duration=DURATION_S, twin=_twin(dz, c, m)))
+        # truth dead zone 0, the controller told the nominal twin (dead zone 6)
+        out.append(
+            RunSpec(
+                controller=name,
+                duration=DURATION_S,
+                twin=_twin(0.0, 0.6, 1.5),
+                controller_twin=_twin(6.0, 0.6, 1.5),
+            )
+        )
+    return out
+
+
+def _rows(results) -> dict[str, dict]:
+    out = {}
+    for r in results:
+        row = r.row()
+        row.pop("wall_s")
+        out[row["hash"]] = row
+    return out
+
+
+@pytest.fixture(scope="module")
+def inline_rows() -> dict[str, dict]:
+    return _rows(execute(_specs(), backend="inline"))
+
+
+def test_the_cases_differ_where_the_controllers_compensate(inline_rows):
+    """The test can fail: the twins give different rows, and the told twin changes the row."""
+    specs = _specs()
+    assert all(r["status"] == "ok" for r in inline_rows.values())
+    for name in ("pid", "pdc"):
+        mine = [s for s in specs if s.controller == name]
+        rmse = [inline_rows[s.hash]["metrics"]["joint_rmse_deg"]["q1"] for s in mine]
+        assert len(set(rmse)) == len(rmse), rmse
+    # one batch per controller: the dead zone, friction, payload and belief do not split it
+    assert len({s.batch_key for s in specs}) == len(BATCHABLE)
+
+
+def _dask_scheduler():
+    distributed = pytest.importorskip("distributed")
+    return distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
+    )
+
+
+@pytest.mark.parametrize("backend", ["batch", "processes", "dask"])
+def test_every_backend_gives_the_inline_rows(backend, inline_rows):
+    specs = _specs()
+    if backend == "batch":
+        got = _rows(execute(specs, backend="batch"))
+    elif backend == "processes":
+        got = _rows(execute(specs, backend="processes", workers=2))
+    else:
+        with _dask_scheduler() as cluster:
+            got = _rows(execute(specs, backend="dask", scheduler=cluster.scheduler_address))
+    assert set(got) == set(inline_rows)
+    for h, row in inline_rows.items():
+        assert got[h] == row, (backend, row["spec"]["controller"], row["spec"]["twin"]["driver"])
