@@ -40,6 +40,11 @@ Dimensions (for --grid and --draw):
 Distributions for --draw KEY=DIST:P1,P2, drawn with numpy.random.default_rng(SEED):
   uniform:LOW,HIGH   normal:MEAN,SD   lognormal:MU,SIGMA (of the underlying normal)
 
+Truth and belief: the plant is the swept twin; the controller is told the base twin with the
+KNOWN swept values (its calibration).  Grid values are known unless --unknown KEY; drawn values
+are unknown unless --known KEY.  Column "unknown" of every row and summary names the values the
+controller was not told ("none": told the truth).
+
 Outputs: OUT/sweep.json (the definition), OUT/results.jsonl, OUT/records/HASH.npz (--records),
 OUT/summary.md and OUT/summary.csv (case parameters, metrics over the scoring window (the second
 lap), safety flags), OUT/figures/*.png (handle RMSE vs the first parameter per controller; a heat
@@ -62,6 +67,7 @@ Sweep file (--file sweep.toml); flags given on the command line win over the fil
   "friction.coulomb" = 0.5
   [reference]
   omega = 1.0
+  unknown = ["driver.deadzone"]     # grid values the controller is not told
 
 Valid controllers:
 {CONTROLLER_TABLE}
@@ -115,6 +121,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=[],
         metavar="KEY=DIST:P1,P2",
         help="drawn dimension, repeatable (distributions above)",
+    )
+    p.add_argument(
+        "--unknown",
+        action="append",
+        default=None,
+        metavar="KEY",
+        help="grid dimension the controller is NOT told (its compensation keeps the base "
+        "twin's value), repeatable (default: grid values are known)",
+    )
+    p.add_argument(
+        "--known",
+        action="append",
+        default=None,
+        metavar="KEY",
+        help="drawn dimension the controller IS told, repeatable (default: draws are unknown)",
     )
     p.add_argument(
         "--controller", action="append", default=None, help="controller, repeatable (default: pid)"
@@ -232,12 +253,26 @@ def definition_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]
         duration=args.duration
         if args.duration is not None
         else data.get("duration", DEFAULT_DURATION_S),
+        unknown=_names(args.unknown, data, "unknown"),
+        known=_names(args.known, data, "known"),
     )
     scheduler = args.scheduler or data.get("scheduler")
     backend = args.backend or data.get("backend") or ("dask" if scheduler else "batch")
     records = args.records if args.records is not None else bool(data.get("records", False))
     options = {"backend": backend, "scheduler": scheduler, "records": records}
     return definition, options
+
+
+def _names(flags: list[str] | None, data: dict[str, Any], key: str) -> list[str]:
+    """A list of dimension names from the flags, else the sweep file's ``key`` (a list)."""
+    from experiments.sweep_def import SpecError
+
+    if flags is not None:
+        return list(flags)
+    value = data.get(key, [])
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise SpecError(f"sweep file: {key} must be a list of dimension names, got {value!r}")
+    return value
 
 
 def write_summary(

@@ -134,6 +134,8 @@ def summary_table(
     """
     ids = [*parameters, *(["draw"] if any("draw" in (r.get("case") or {}) for r in rows) else [])]
     ids += ["controller", "plant", "joint"]
+    if any("unknown" in (r.get("case") or {}) for r in rows):
+        ids.append("unknown")  # the swept values the controller was not told
     header = ids + [h for _, h, _ in SUMMARY_COLUMNS] + ["safety flags"]
     cells, raw = [], []
     for row in rows:

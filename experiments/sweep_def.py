@@ -19,6 +19,18 @@ Monte-Carlo draws (``--mc N --seed S --draw KEY=DIST:P1,P2``), one value per dra
 parameters of the underlying normal, numpy's convention).
 
 Cases are the product grid x draws x plants x joints (single-joint plants) x controllers.
+
+What the controller is told
+---------------------------
+The plant of a case is the swept twin (the truth).  The controller is told (``controller_twin``
+of the case's :class:`~experiments.spec.RunSpec`) the base twin with the KNOWN swept values
+applied: grid values are known unless named in ``unknown`` (``--unknown KEY``), drawn values are
+unknown unless named in ``known`` (``--known KEY``) — a Monte-Carlo draw is the robot's
+uncertainty, which the controller's calibration does not follow.  A case with no unknown value
+is told the truth (``controller_twin`` None).  Every case says which values its controller did
+not know: column ``unknown`` (sorted keys joined by ``,``; ``none`` when told the truth).  Only
+twin parameters (``section.key``) can be unknown: the controller is always given Ts and the
+reference.
 """
 
 from __future__ import annotations
@@ -175,6 +187,10 @@ class SweepDefinition:
         Base reference of every case.
     Ts, duration : float
         Base control period and run length (s).
+    unknown : sequence of str
+        Grid dimensions (twin parameters) the controllers are NOT told (module docstring).
+    known : sequence of str
+        Drawn dimensions (twin parameters) the controllers ARE told.
     """
 
     def __init__(
@@ -191,6 +207,8 @@ class SweepDefinition:
         reference: Mapping[str, Any] | None = None,
         Ts: float = 0.05,
         duration: float = 4 * math.pi,
+        unknown: list[str] | tuple[str, ...] = (),
+        known: list[str] | tuple[str, ...] = (),
     ) -> None:
         self.grid = {str(k): list(v) for k, v in (grid or {}).items()}
         for k, v in self.grid.items():
@@ -216,6 +234,27 @@ class SweepDefinition:
         both = sorted(set(self.draws) & set(self.grid))
         if both:
             raise SpecError(f"{both} is both a grid dimension and a draw")
+        if isinstance(unknown, str) or isinstance(known, str):
+            raise SpecError("unknown and known are lists of dimension names, not one string")
+        self.unknown = sorted(dict.fromkeys(str(k) for k in unknown))
+        self.known = sorted(dict.fromkeys(str(k) for k in known))
+        for names, where, pool in (
+            (self.unknown, "unknown", self.grid),
+            (self.known, "known", self.draws),
+        ):
+            for k in names:
+                if k not in pool:
+                    what = "grid dimension" if where == "unknown" else "drawn dimension"
+                    raise SpecError(
+                        f"{where} {k!r} is not a {what} of this sweep; valid: {sorted(pool)}"
+                    )
+        for k in [*self.unknown, *(d for d in self.draws if d not in self.known)]:
+            if "." not in k or k.startswith("reference."):
+                raise SpecError(
+                    f"{k!r} cannot be unknown to the controller: only twin parameters "
+                    "(section.key) can; the controller is always given Ts and the reference "
+                    f"(name it in known, or do not list it in unknown)"
+                )
         self.twin = dict(twin) if twin is not None else TwinConfig().to_dict()
         self.reference = dict(reference or {"kind": "ellipse"})
         self.Ts = Ts
@@ -235,12 +274,22 @@ class SweepDefinition:
             "reference": self.reference,
             "Ts": self.Ts,
             "duration": self.duration,
+            "unknown": self.unknown,
+            "known": self.known,
         }
 
     @property
     def parameters(self) -> list[str]:
         """The swept dimensions, grid first, then the drawn ones."""
         return [*self.grid, *self.draws]
+
+    def hidden(self, params: Mapping[str, Any]) -> list[str]:
+        """The twin parameters of a case the controller is not told (sorted)."""
+        return sorted(
+            k
+            for k in params
+            if (k in self.grid and k in self.unknown) or (k in self.draws and k not in self.known)
+        )
 
     def cases(self) -> list[tuple[dict[str, Any], RunSpec]]:
         """``(case, spec)`` per case; every spec validated (a bad one raises, naming its case)."""
@@ -253,6 +302,8 @@ class SweepDefinition:
             for d, drawn in enumerate(draws):
                 params = dict(zip(keys, combo, strict=True)) | (drawn or {})
                 twin_over, ref_over, Ts = _split(params)
+                hidden = self.hidden(params)
+                told_over = {k: v for k, v in twin_over.items() if k not in hidden}
                 for plant in self.plants:
                     entry = PLANTS.get(plant)
                     joints = self.joints if entry is not None and entry.single_joint else [None]
@@ -262,17 +313,20 @@ class SweepDefinition:
                             if drawn is not None:
                                 case["draw"] = d
                             case |= {"controller": ctrl, "plant": plant, "joint": joint}
+                            case["unknown"] = ",".join(hidden) or "none"
                             if entry is not None and not entry.uses_twin_config and twin_over:
                                 raise SpecError(
                                     f"plant {plant!r} (the identified TS model) has no twin "
                                     f"parameters to sweep, got {sorted(twin_over)}"
                                 )
+                            uses_twin = entry is None or entry.uses_twin_config
                             try:
                                 spec = RunSpec(
                                     plant=plant,
-                                    twin=apply_overrides(self.twin, twin_over)
-                                    if entry is None or entry.uses_twin_config
-                                    else {},
+                                    twin=apply_overrides(self.twin, twin_over) if uses_twin else {},
+                                    controller_twin=apply_overrides(self.twin, told_over)
+                                    if hidden and uses_twin
+                                    else None,
                                     reference=self.reference | ref_over,
                                     controller=ctrl,
                                     Ts=self.Ts if Ts is None else Ts,
@@ -308,6 +362,8 @@ def load_sweep_file(path: Path) -> dict[str, Any]:
         "backend",
         "scheduler",
         "records",
+        "unknown",
+        "known",
     }
     unknown = sorted(set(data) - valid)
     if unknown:

@@ -1,0 +1,114 @@
+"""Truth and belief: ``controller_twin`` changes the controller and nothing else; sweeps tell the
+controller the grid values and not the draws (unless said otherwise), and say which."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+
+from experiments.spec import RunSpec, SpecError, canonical_json
+from experiments.sweep_def import SweepDefinition
+
+NOMINAL_DZ = 6.0  # counts: the twin the shipped compensations are stated for
+
+
+def _shipped(name: str) -> dict:
+    from importlib import resources
+
+    path = resources.files("controllers") / "data" / f"tuned_{name}.json"
+    return json.loads(path.read_text())["params"]
+
+
+def test_a_spec_without_controller_twin_keeps_its_hash():
+    """The hash of a spec of the old fields is SHA-256 of their canonical JSON (hand-built)."""
+    spec = RunSpec(controller="pid", duration=2.0)
+    old = {
+        "plant": "coupled",
+        "twin": json.loads(canonical_json(spec.to_dict()["twin"])),
+        "reference": spec.to_dict()["reference"],
+        "controller": "pid",
+        "controller_params": {},
+        "Ts": spec.Ts,
+        "duration": 2.0,
+        "score_start": None,
+        "score_stop": None,
+        "joint": None,
+        "seed": 0,
+        "limits": None,
+    }
+    expected = hashlib.sha256(canonical_json(old).encode()).hexdigest()[:16]
+    assert "controller_twin" not in spec.to_dict() and spec.hash == expected
+    told = spec.replace(controller_twin={"driver": {"deadzone": 3.0}})
+    assert told.hash != spec.hash and RunSpec.from_json(told.to_json()) == told
+
+
+@pytest.mark.parametrize("name,key", [("pid", "deadzone"), ("pdc", "deadzone")])
+def test_controller_twin_changes_the_controller_and_nothing_else(name, key):
+    truth = {"driver": {"deadzone": 0.0}, "payload": {"mass": 1.0}}
+    told = {"driver": {"deadzone": 9.0}, "payload": {"mass": 1.0}}
+    honest = RunSpec(controller=name, duration=1.0, twin=truth)
+    fooled = honest.replace(controller_twin=told)
+    a, b = honest.loop(), fooled.loop()
+    # the plant, the reference and the stages are the truth's
+    assert a.plant.config.to_dict() == b.plant.config.to_dict() == honest.twin_config().to_dict()
+    np.testing.assert_array_equal(a.q_ref, b.q_ref)
+    assert a.stages == b.stages == ()
+    # the controller's dead-zone compensation: shipped value x told dead zone / 6 counts
+    shipped = np.asarray(_shipped(name)["deadzone"], dtype=float)
+    np.testing.assert_array_equal(a.controller.deadzone, shipped * 0.0)
+    np.testing.assert_allclose(b.controller.deadzone, shipped * 9.0 / NOMINAL_DZ, rtol=1e-15)
+    # and it is the controller a spec whose truth is the told twin gets
+    c = RunSpec(controller=name, duration=1.0, twin=told).loop().controller
+    for attr in vars(c):
+        x, y = getattr(c, attr), getattr(b.controller, attr)
+        if isinstance(x, np.ndarray):
+            np.testing.assert_array_equal(x, y, err_msg=attr)
+    # the records differ only through the controller (same twin in the record's meta)
+    ra, rb = honest.run(), fooled.run()
+    assert ra.record.meta["plant_config"] == rb.record.meta["plant_config"]
+    assert not np.array_equal(ra.record["pwm"], rb.record["pwm"])
+
+
+def test_controller_twin_is_validated_and_refused_on_the_ts_model():
+    with pytest.raises(SpecError, match="controller_twin"):
+        RunSpec(controller_twin={"driver": {"deadzone": -1.0}})
+    with pytest.raises(SpecError, match="controller_twin"):
+        RunSpec(plant="ts", joint="q1", controller_twin={})
+
+
+def test_sweep_grid_values_are_known_draws_unknown_and_each_case_says_which():
+    base = RunSpec().twin_config().to_dict()
+    d = SweepDefinition(
+        grid={"driver.deadzone": [0.0, 12.0], "payload.mass": [0.0, 2.0]},
+        unknown=["driver.deadzone"],
+        controllers=["pid"],
+        Ts=0.02,
+        duration=1.0,
+    )
+    for case, spec in d.cases():
+        assert case["unknown"] == "driver.deadzone"
+        told = spec.told_config()
+        assert told.driver.deadzone == base["driver"]["deadzone"]  # not told: the base twin's
+        assert told.payload.mass == case["payload.mass"]  # told
+        assert spec.twin_config().driver.deadzone == case["driver.deadzone"]  # the truth
+    known = SweepDefinition(grid={"driver.deadzone": [0.0, 12.0]}, Ts=0.02, duration=1.0)
+    assert all(c["unknown"] == "none" and s.controller_twin is None for c, s in known.cases())
+    mc = SweepDefinition(
+        mc=2,
+        seed=1,
+        draws={"friction.coulomb": "uniform:0.4,0.8", "payload.mass": "uniform:0,2"},
+        known=["payload.mass"],
+        Ts=0.02,
+        duration=1.0,
+    )
+    for case, spec in mc.cases():
+        assert case["unknown"] == "friction.coulomb"
+        assert spec.told_config().friction.coulomb == base["friction"]["coulomb"]
+        assert spec.told_config().payload.mass == case["payload.mass"]
+    with pytest.raises(SpecError, match="not a grid dimension"):
+        SweepDefinition(grid={"payload.mass": [0.0]}, unknown=["driver.deadzone"])
+    with pytest.raises(SpecError, match="only twin parameters"):
+        SweepDefinition(grid={"Ts": [0.02]}, unknown=["Ts"])
