@@ -21,11 +21,18 @@ reference
 stages
     :func:`tick_stages`: the layers of the tick (sensing, command path, faults, supervisor), in
     one place, one clearly separated call per layer.
+
+Sites that try controllers the registry does not name (a tuning campaign's candidate gains, a
+baseline) hand :func:`assemble` a :data:`ControllerBuilder` instead: it is called with the built
+plant, the reference and the told twin(s), so the candidate is told what a registry controller
+would be told, and everything else (plant, reference, stages, limits) is the spec's.  A site
+that scores many candidates on the same twins passes the plant it built once
+(:func:`build_plant`); the loop resets it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -43,7 +50,21 @@ from twin.stages import TickStage
 if TYPE_CHECKING:  # pragma: no cover
     from twin.loop import ClosedLoop
 
-__all__ = ["Assembly", "assemble", "build_controller", "build_plant", "tick_stages"]
+__all__ = [
+    "Assembly",
+    "ControllerBuilder",
+    "assemble",
+    "build_controller",
+    "build_plant",
+    "parts",
+    "tick_stages",
+]
+
+#: ``f(*, plant, reference, told) -> controller``: a controller the registry does not name, for
+#: the built ``plant`` (its ``joint_names``) and ``reference``; ``told`` is the twin config the
+#: controller is told (:meth:`RunSpec.told_config`), a list of one per twin for a batch, None on
+#: the TS model.
+ControllerBuilder = Callable[..., Any]
 
 
 @dataclass(frozen=True)
@@ -113,16 +134,33 @@ def build_plant(specs: RunSpec | Sequence[RunSpec], *, nthread: int = 0) -> Any:
     return plant
 
 
+def told_configs(specs: RunSpec | Sequence[RunSpec]) -> Any:
+    """What the controller of one spec is told (a config, None on the TS model), or of a batch
+    group (one per twin)."""
+    group, batched = _group(specs)
+    if batched:
+        return [s.told_config() for s in group]
+    return group[0].told_config()
+
+
 def build_controller(
-    specs: RunSpec | Sequence[RunSpec], *, joint_names: Sequence[str], reference: Any
+    specs: RunSpec | Sequence[RunSpec],
+    *,
+    plant: Any,
+    reference: Any,
+    builder: ControllerBuilder | None = None,
 ) -> Any:
     """The controller of one spec, or the one batchable controller of a batch group, told the
-    twin(s) each spec says it knows (:meth:`RunSpec.told_config`), per twin in a batch."""
+    twin(s) each spec says it knows (:meth:`RunSpec.told_config`), per twin in a batch; from the
+    registry, or from ``builder`` (:data:`ControllerBuilder`)."""
     group, batched = _group(specs)
     first = group[0]
+    if builder is not None:
+        return builder(plant=plant, reference=reference, told=told_configs(specs))
     told: Any = first.told_config()
     if batched and controller_entry(first.controller).per_twin:
         told = [s.told_config() for s in group]
+    joint_names = plant.joint_names
     return make_controller(
         first.controller,
         Ts=first.Ts,
@@ -150,14 +188,23 @@ def tick_stages(specs: tuple[RunSpec, ...], plant: Any) -> list[TickStage]:
     return stages
 
 
-def parts(specs: RunSpec | Sequence[RunSpec], *, nthread: int = 0) -> Assembly:
-    """Build plant, reference, controller and stages of one spec or one batch group."""
+def parts(
+    specs: RunSpec | Sequence[RunSpec],
+    *,
+    nthread: int = 0,
+    controller: ControllerBuilder | None = None,
+    plant: Any = None,
+    reference: Any = None,
+) -> Assembly:
+    """Build plant, reference, controller and stages of one spec or one batch group
+    (``controller``, ``plant`` and ``reference`` as in :func:`assemble`)."""
     group, batched = _group(specs)
-    plant = build_plant(group if batched else group[0], nthread=nthread)
-    reference = group[0].build_reference()
-    controller = build_controller(
-        group if batched else group[0], joint_names=plant.joint_names, reference=reference
-    )
+    one = group if batched else group[0]
+    if plant is None:
+        plant = build_plant(one, nthread=nthread)
+    if reference is None:
+        reference = group[0].build_reference()
+    controller = build_controller(one, plant=plant, reference=reference, builder=controller)
     stages = tick_stages(group, plant)
     return Assembly(plant, controller, reference, stages, group, batched)
 
@@ -167,6 +214,9 @@ def assemble(
     *,
     nthread: int = 0,
     meta: dict[str, Any] | None = None,
+    controller: ControllerBuilder | None = None,
+    plant: Any = None,
+    reference: Any = None,
 ) -> ClosedLoop:
     """The closed loop of one spec (a :class:`RunSpec`: one plant) or of a batch group (a
     sequence of specs with one :attr:`RunSpec.batch_key`: one batched plant, one controller).
@@ -178,6 +228,16 @@ def assemble(
         C threads of a batched plant (0: one per CPU).
     meta : dict, optional
         Record metadata; default the spec's (:meth:`RunSpec.record_meta`) for one spec.
+    controller : ControllerBuilder, optional
+        Builds a controller the registry does not name (module docstring); default the
+        registry's ``spec.controller`` with ``spec.controller_params``.
+    plant : object, optional
+        The plant of these specs built earlier by :func:`build_plant` (reused: the loop resets
+        it), or a plant of the spec's kind the registry cannot name (a TS model identified
+        elsewhere); default built here.
+    reference : object, optional
+        A reference a spec cannot name (the sampled reference of an earlier record, for the
+        decoupled ghost of ``render``), with the plant's joint names; default the spec's.
 
     Raises
     ------
@@ -187,7 +247,7 @@ def assemble(
     from experiments.spec import _limits
     from twin.loop import ClosedLoop
 
-    a = parts(specs, nthread=nthread)
+    a = parts(specs, nthread=nthread, controller=controller, plant=plant, reference=reference)
     first = a.specs[0]
     if meta is None:
         meta = {} if a.batched else first.record_meta()

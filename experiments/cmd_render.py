@@ -58,7 +58,8 @@ def decoupled_run(
 
     Each joint runs on its own plant of the registry (the bench of that joint, carrying the
     coupled robot's d11 / d22, with the record's twin config; or the TS model) at the record's
-    own control period ``meta['Ts']``.
+    own control period ``meta['Ts']``, assembled by :func:`experiments.assemble.assemble` from a
+    run spec of that joint (its controller told what the record's controller was told).
 
     Parameters
     ----------
@@ -78,9 +79,9 @@ def decoupled_run(
     ValueError
         An unknown plant, or no controller name given or recorded.
     """
-    from experiments.registry import make_controller, make_plant
+    from experiments.assemble import assemble
+    from experiments.spec import RunSpec
     from twin.errors import RehabTwinError
-    from twin.loop import run_closed_loop
     from twin.references import ArrayReference
 
     if plant not in DECOUPLED_PLANTS:
@@ -90,6 +91,7 @@ def decoupled_run(
     t = record.t
     q_ref = np.asarray(record["q_ref"], dtype=float)
     twin_config = _record_twin(record) if plant == "bench" else None
+    told = _record_told(record) if plant == "bench" else None
     # hold the last reference a little past the end (a PDC previews one tick ahead)
     t_ext = np.concatenate([t, t[-1] + Ts * np.arange(1, 4)])
     q_ext = np.vstack([q_ref, np.repeat(q_ref[-1:], 3, axis=0)])
@@ -97,11 +99,11 @@ def decoupled_run(
     for j, joint in enumerate(record.joint_names):
         ref = ArrayReference(t=t_ext, q=q_ext[:, j], joint_names=(joint,))
         try:
-            single = make_plant(plant, twin_config=twin_config, joint=joint, Ts=Ts)
-            ctrl = make_controller(
-                name, Ts=Ts, joint_names=(joint,), reference=ref, twin_config=twin_config,
-                plant=plant,
+            spec = RunSpec(
+                plant=plant, joint=joint, controller=name, Ts=Ts, duration=len(t) * Ts,
+                twin={} if twin_config is None else twin_config.to_dict(), controller_twin=told,
             )  # fmt: skip
+            loop = assemble(spec, reference=ref)
         except RehabTwinError as exc:  # e.g. the TS model at another Ts: one clear line
             msg = " ".join(f"no decoupled {plant} run of this Ts = {Ts:g} s record: {exc}".split())
             try:
@@ -109,7 +111,7 @@ def decoupled_run(
             except TypeError:
                 err = RehabTwinError(msg)
             raise err from exc
-        rec = run_closed_loop(single, ctrl, ref, duration=len(t) * Ts, Ts=Ts)
+        rec = loop.run()
         columns[joint] = {k: rec[k][:, 0] for k in ("q", "q_meas", "pwm") if k in rec}
     chans = {
         k: np.stack([columns[j][k] for j in record.joint_names], axis=1)
@@ -136,6 +138,14 @@ def _record_twin(record: RunRecord) -> Any:
 
         return TwinConfig.from_dict(spec["twin"], source="the record's spec")
     return None
+
+
+def _record_told(record: RunRecord) -> Any:
+    """What the record's controller was told (``meta['spec']['controller_twin']``; None: the
+    truth)."""
+    spec = record.meta.get("spec")
+    told = spec.get("controller_twin") if isinstance(spec, dict) else None
+    return told if isinstance(told, dict) else None
 
 
 def resolve_run(path: Path) -> Path:

@@ -121,7 +121,8 @@ def _validate(args: argparse.Namespace) -> int:
     from twin.constants import ARTICLE_TS_ASSUMED_S
 
     Ts = ARTICLE_TS_ASSUMED_S if args.Ts is None else args.Ts
-    data = validate_shipped(Path(args.out), Ts=Ts)
+    beliefs = ("truth", "nominal") if args.belief == "both" else (args.belief,)
+    data = validate_shipped(Path(args.out), Ts=Ts, beliefs=beliefs)
     print(data["markdown"])
     return 0
 
@@ -216,5 +217,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=float,
         default=None,
         help="control period in s (default twin.constants.ARTICLE_TS_ASSUMED_S)",
+    )
+    q.add_argument(
+        "--belief",
+        choices=("truth", "nominal", "both"),
+        default="truth",
+        help="what the controllers are told: each twin's truth, the nominal twin (their "
+        "compensations stay at the nominal dead zone and friction), or both (the truth/belief "
+        "table) (default: truth)",
     )
     q.set_defaults(func=_validate)  # fmt: skip  # fmt: skip

@@ -22,7 +22,7 @@ import contextlib
 import shutil
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -69,15 +69,32 @@ def headless_chromium(width: int, height: int) -> Iterator[Any]:
             ctx.close()
 
 
+def live_spec(name: str, settings: Mapping[str, Any]) -> Any:
+    """The run spec of a live run: controller ``name`` on the coupled twin (nominal, with the
+    live payload) along the live ellipse, at the live Ts and duration (SI units)."""
+    from experiments.spec import RunSpec
+
+    s = settings
+    return RunSpec(
+        plant="coupled",
+        twin={"payload": {"mass": float(s["payload"])}},
+        reference={"kind": "ellipse", **{k: float(s[k]) for k in ("a", "b", "xc", "yc", "omega")}},
+        controller=name,
+        Ts=float(s["Ts"]),
+        duration=float(s["duration"]),
+    )
+
+
 def controller_factories() -> dict[str, Any]:
-    """The experiments' named controllers as viewer factories ``f(Ts, plant, reference)``."""
-    from experiments.registry import CONTROLLERS, make_controller
+    """The experiments' named controllers as viewer factories ``f(settings) -> ClosedLoop``
+    (:data:`twin.visual.viewer.ControllerFactory`): each builds the live run's spec
+    (:func:`live_spec`) and its loop through the one assembly."""
+    from experiments.assemble import assemble
+    from experiments.registry import CONTROLLERS
 
     def factory(name: str) -> Any:
-        def build(Ts: float, plant: Any, reference: Any) -> Any:
-            return make_controller(
-                name, Ts=Ts, joint_names=tuple(plant.joint_names), reference=reference
-            )
+        def build(settings: Mapping[str, Any]) -> Any:
+            return assemble(live_spec(name, settings))
 
         return build
 

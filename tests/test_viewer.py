@@ -337,8 +337,26 @@ def test_live_speed_labels():
         parse_speed("x3")
 
 
+def _loop_factory(make_controller, calls=None):
+    """A live-mode factory: the loop of ``make_controller(Ts, plant, reference)`` on the coupled
+    twin with the live payload along the live ellipse (built here: ``twin`` assembles nothing)."""
+    from twin.config import PayloadConfig, TwinConfig
+
+    def build(s):
+        reference = EllipseReference(a=s["a"], b=s["b"], xc=s["xc"], yc=s["yc"], omega=s["omega"])
+        plant = MujocoPlant.from_scene(
+            "coupled", TwinConfig(payload=PayloadConfig(mass=s["payload"]))
+        )
+        ctrl = make_controller(s["Ts"], plant, reference)
+        if calls is not None:
+            calls.append((s["Ts"], tuple(plant.joint_names), type(reference).__name__))
+        return ClosedLoop(plant, ctrl, reference, Ts=s["Ts"], duration=s["duration"])
+
+    return build
+
+
 def test_live_mode_at_x4_runs_at_least_three_times_faster_than_wall_time():
-    pid = {"pid": lambda Ts, plant, reference: JointPID(Ts=Ts, n_joints=2)}
+    pid = {"pid": _loop_factory(lambda Ts, plant, reference: JointPID(Ts=Ts, n_joints=2))}
     viewer = TwinViewer(controllers=pid, port=0).start()  # frames pushed at 30 /s
     try:
         viewer.set_live_speed("x4")
@@ -380,11 +398,7 @@ class _PD:
 
 def test_live_mode_uses_the_handed_in_factory_and_keeps_its_run():
     calls = []
-
-    def factory(Ts, plant, reference):
-        calls.append((Ts, tuple(plant.joint_names), type(reference).__name__))
-        return _PD(kp=1500.0, kd=20.0, Ts=Ts)
-
+    factory = _loop_factory(lambda Ts, plant, reference: _PD(kp=1500.0, kd=20.0, Ts=Ts), calls)
     viewer = TwinViewer(controllers={"pd": factory}, port=0, Ts=TS)
     try:
         viewer._gui_payload.value = 0.3

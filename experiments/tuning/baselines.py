@@ -10,12 +10,11 @@ import numpy as np
 
 from controllers.ackermann import rule_gains
 from controllers.pdc import PDCController, ts_arrays
-from experiments.tuning.pool import _measured_run, _run_jobs, _workers
+from experiments.tuning.pool import _measured_run, _run_jobs, _workers, protocol_spec
 from experiments.tuning.protocol import TuningProtocol
 from experiments.tuning.report import _simu, _write
 from identification.reconstruction import load_printed
 from identification.ts_model import TSModel
-from twin.plant import MujocoPlant
 
 # ---------------------------------------------------------------------------- baselines
 #: Controllers compared by :func:`run_baselines`; ``+coupling`` adds the inverse-dynamics
@@ -67,10 +66,12 @@ def baseline_controller(name: str, plant: Any, ref: Any, protocol: TuningProtoco
 def _baseline_job(args: tuple[str, str, dict]) -> dict[str, Any]:
     name, scene, proto = args
     protocol = TuningProtocol.from_dict(proto)
-    ref, n = protocol.task(scene)
-    plant = MujocoPlant.from_scene(scene, protocol.twin_config())
-    ctrl = baseline_controller(name, plant, ref, protocol)
-    return {"controller": name, "scene": scene} | _measured_run(plant, ctrl, ref, n, protocol.Ts)
+
+    def baseline(*, plant: Any, reference: Any, told: Any) -> Any:
+        return baseline_controller(name, plant, reference, protocol)
+
+    spec = protocol_spec(scene, protocol)
+    return {"controller": name, "scene": scene} | _measured_run(spec, baseline)
 
 
 def run_baselines(

@@ -6,12 +6,12 @@ dead zone 0 and 10 counts, and the twin calibrated to the article's TS model —
 ``"article"``: lighter rotor, no Coulomb friction, no dead zone — with 0, 1.5 and 3 kg), all of
 them stepped together: one :class:`twin.batch.BatchedPlant`
 holds ``agents × scenarios`` twins and one controller with per-twin parameters drives them
-through the one loop (:func:`twin.loop.run_closed_loop`).  The cost of a candidate is the worst
-case over its scenarios of the larger joint RMSE (deg) over the second lap of the article's
-ellipse; a failed twin (MuJoCo warning, non-finite state) scores +inf.  The candidates'
-dead-zone and Coulomb compensations are stated for the nominal twin and scaled to each scenario
-twin (:func:`controllers.pid.compensation_scale`), as the shipped factories do.  The winner is then
-validated on held-out twins outside the set (:data:`HELD_OUT`).
+through the one loop, assembled by :func:`experiments.assemble.assemble`.  The cost of a
+candidate is the worst case over its scenarios of the larger joint RMSE (deg) over the second
+lap of the article's ellipse; a failed twin (MuJoCo warning, non-finite state) scores +inf.
+The candidates' dead-zone and Coulomb compensations are stated for the nominal twin and scaled
+to each scenario twin (:func:`controllers.compensation.compensation_factors`), as the shipped
+factories do.  The winner is then validated on held-out twins outside the set (:data:`HELD_OUT`).
 
 Two controllers are tuned on the same set, the same way:
 
@@ -38,15 +38,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from controllers.compensation import COMPENSATION_REFERENCE, compensation_factors
 from controllers.gwo import grey_wolf
-from controllers.pid import COMPENSATION_REFERENCE, PID, compensation_scale
+from controllers.pid import PID
 from controllers.tracking_pdc import TrackingPDC
+from experiments.assemble import assemble, build_plant
 from identification.ts_model import TSModel
-from twin.batch import BatchedPlant
 from twin.config import TwinConfig
 from twin.constants import ARTICLE_TS_ASSUMED_S
-from twin.loop import run_closed_loop
-from twin.plant import MujocoPlant, SimulationError
+from twin.plant import SimulationError
 from twin.record import atomic_write_text
 from twin.references import EllipseReference
 
@@ -58,6 +58,7 @@ __all__ = [
     "CoupledScorer",
     "ParamSpace",
     "scenario_config",
+    "scenario_spec",
     "tune_coupled",
 ]
 
@@ -90,6 +91,23 @@ HELD_OUT: dict[str, Scenario] = {
     "4 kg (beyond the set)": (4.0, 1.0, 6.0, "nominal"),
     "1.5 kg, friction +45 %, dead zone 12 (beyond)": (1.5, 1.45, 12.0, "nominal"),
 }
+
+
+def scenario_spec(
+    config: TwinConfig, *, kind: str, Ts: float, duration: float,
+    controller_twin: TwinConfig | None = None,
+) -> Any:  # fmt: skip
+    """The run spec of a scenario twin along the article's ellipse (the assembly builds its
+    plant and loop; the controller is the candidate a site hands in, ``kind`` only names its
+    family in the spec).  ``controller_twin``: the twin the controller is told (None: the
+    truth, ``config``)."""
+    from experiments.spec import RunSpec
+
+    return RunSpec(
+        plant="coupled", twin=config.to_dict(), controller="pid" if kind == "pid" else "pdc",
+        Ts=Ts, duration=duration,
+        controller_twin=None if controller_twin is None else controller_twin.to_dict(),
+    )  # fmt: skip
 
 
 def scenario_config(
@@ -164,14 +182,14 @@ PID_FIXED: dict[str, Any] = {"coulomb_velocity": 0.03}
 
 
 def _twin_scales(twins: Any, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Dead-zone and Coulomb factors (:func:`controllers.pid.compensation_scale`), ``(n, 1)``
-    each, of one twin config, a list of ``n`` (one per row), or ``None`` (the reference twin)."""
+    """Dead-zone and Coulomb factors (:func:`controllers.compensation.compensation_factors`),
+    ``(n, 1)`` each, of one twin config, a list of ``n`` (one per row), or ``None`` (the
+    reference twin)."""
     if twins is None or isinstance(twins, TwinConfig):
         twins = [twins] * n
     if len(twins) != n:
         raise ValueError(f"{len(twins)} twin configs for {n} candidate rows")
-    f = np.array([compensation_scale(c) for c in twins], dtype=float).reshape(n, 2)
-    return f[:, 0:1], f[:, 1:2]
+    return compensation_factors(list(twins))
 
 
 def pdc_kwargs(
@@ -291,8 +309,11 @@ class CoupledScorer:
         for i, c in enumerate(self.configs):
             groups.setdefault(c.structure_key(), []).append(i)
         self.groups = list(groups.values())
+        # one run spec per scenario twin: the one assembly builds the batches and the loops
+        self.specs = [scenario_spec(c, kind=kind, Ts=self.Ts, duration=self.duration)
+                      for c in self.configs]  # fmt: skip
         self.plants = [
-            BatchedPlant("coupled", [self.configs[i] for i in g] * self.n_agents, nthread=nthread)
+            build_plant([self.specs[i] for i in g] * self.n_agents, nthread=nthread)
             for g in self.groups
         ]
 
@@ -318,12 +339,15 @@ class CoupledScorer:
     def _rmse_batch(self, X: NDArray[np.float64], plant: Any, group: list[int]) -> NDArray:
         S, n = X.shape[0], len(group)
         Xt = np.repeat(X, n, axis=0)  # twin index = agent * n + scenario of the group
-        twins = [self.configs[i] for i in group] * S  # the plant's order
-        ctrl = make_controller(self.kind, Xt, Ts=self.Ts, reference=self.reference,
-                               model=self.model, ff_state=self.ff_state,
-                               twins=twins)  # fmt: skip
+        specs = [self.specs[i] for i in group] * S  # the plant's order
+
+        def candidates(*, plant: Any, reference: Any, told: Any) -> Any:
+            return make_controller(self.kind, Xt, Ts=self.Ts, reference=reference,
+                                   model=self.model, ff_state=self.ff_state,
+                                   twins=told)  # fmt: skip
+
         try:
-            rec = run_closed_loop(plant, ctrl, self.reference, duration=self.duration, Ts=self.Ts)
+            rec = assemble(specs, plant=plant, controller=candidates).run()
         except (SimulationError, FloatingPointError):
             if S == 1:
                 return np.full((1, n, 2), np.inf)
@@ -337,7 +361,7 @@ class CoupledScorer:
         groups = self.groups if group is None else [group]
         out = np.empty((1, self.n_scenarios, 2))
         for g in groups:
-            plant = BatchedPlant("coupled", [self.configs[i] for i in g], nthread=self.nthread)
+            plant = build_plant([self.specs[i] for i in g], nthread=self.nthread)
             out[:, g] = self._rmse_batch(X, plant, g)
         return out if group is None else out[:, group]
 
@@ -362,12 +386,14 @@ def score_one_at_a_time(
     for i, x in enumerate(np.atleast_2d(X)):
         worst = 0.0
         for v in scenarios.values():
-            cfg = scenario_config(*v)
-            plant = MujocoPlant.from_scene("coupled", cfg)
-            ctrl = make_controller(kind, x, Ts=Ts, reference=ref, model=model, ff_state=ff_state,
-                                   twins=cfg)  # fmt: skip
+            spec = scenario_spec(scenario_config(*v), kind=kind, Ts=Ts, duration=2 * period)
+
+            def candidate(*, plant: Any, reference: Any, told: Any, x: Any = x) -> Any:
+                return make_controller(kind, x, Ts=Ts, reference=reference, model=model,
+                                       ff_state=ff_state, twins=told)  # fmt: skip
+
             try:
-                rec = run_closed_loop(plant, ctrl, ref, duration=2 * period, Ts=Ts)
+                rec = assemble(spec, controller=candidate).run()
             except SimulationError:
                 worst = np.inf
                 break
@@ -406,20 +432,24 @@ def _gwo(kind: str, space: ParamSpace, budget: CoupledBudget, Ts: float, progres
 
 def _evaluate(
     controllers: dict[str, Callable[[TwinConfig], Any]], twins: dict[str, Scenario],
-    Ts: float,
+    Ts: float, belief: TwinConfig | None = None,
 ) -> dict[str, dict[str, dict[str, float]]]:  # fmt: skip
-    """Second-lap RMSE of every named controller factory ``f(twin_config)`` on every twin (one
-    at a time)."""
+    """Second-lap RMSE of every named controller factory ``f(told_config)`` on every twin (one
+    at a time).  ``belief``: the twin every controller is told (None: each twin's truth)."""
     ref = EllipseReference()
     period = 2 * math.pi / ref.omega
     out: dict[str, dict[str, dict[str, float]]] = {}
     for cname, factory in controllers.items():
         out[cname] = {}
         for tname, v in twins.items():
-            cfg = scenario_config(*v)
-            plant = MujocoPlant.from_scene("coupled", cfg)
+            spec = scenario_spec(scenario_config(*v), kind="pdc", Ts=Ts, duration=2 * period,
+                                 controller_twin=belief)  # fmt: skip
+
+            def told_factory(*, plant: Any, reference: Any, told: Any, f: Any = factory) -> Any:
+                return f(told)
+
             try:
-                rec = run_closed_loop(plant, factory(cfg), ref, duration=2 * period, Ts=Ts)
+                rec = assemble(spec, controller=told_factory).run()
                 q = rec["q_meas"].reshape(len(rec.t), 1, -1)
                 r = _second_lap_rmse(rec["q_ref"], q, rec.t, period)[0]
                 out[cname][tname] = {"q1": float(r[0]), "q12": float(r[1]),
@@ -442,7 +472,7 @@ def tuned_data(kind: str, result: dict[str, Any], *, Ts: float, budget: CoupledB
                                   strict=True)) for k, v in SCENARIOS.items()},
         "cost": "worst case over the scenarios of the larger joint RMSE, second ellipse lap",
         # the compensations below are for this twin; a controller on another twin scales them
-        # by its dead zone and Coulomb friction over these (controllers.pid.compensation_scale)
+        # by its dead zone and Coulomb friction over these (controllers.compensation)
         "compensation_reference": dict(COMPENSATION_REFERENCE),
     }  # fmt: skip
     if kind == "pdc":
@@ -580,16 +610,29 @@ def _jsonable(o: Any) -> Any:
     raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
 
 
-def validate_shipped(out: Path | None, *, Ts: float = ARTICLE_TS_ASSUMED_S) -> dict[str, Any]:
+#: What the controllers of :func:`validate_shipped` are told: ``truth`` (each held-out twin as it
+#: is) or ``nominal`` (the nominal twin the shipped compensations are stated for, whatever twin
+#: they drive: a calibration that does not follow the robot).
+BELIEFS: tuple[str, ...] = ("truth", "nominal")
+
+
+def validate_shipped(
+    out: Path | None, *, Ts: float = ARTICLE_TS_ASSUMED_S, beliefs: tuple[str, ...] = ("truth",)
+) -> dict[str, Any]:
     """The SHIPPED ``pdc``, ``pdc-article`` and ``pid`` on the nominal and held-out twins.
 
     Each shipped file (``controllers/data/tuned_*.json``) records the command that regenerates
     it; this evaluates what is shipped, whatever run produced it (second lap, coupled twin).
+    ``beliefs`` (:data:`BELIEFS`): what the controllers are told, one table block each (with
+    more than one, the rows say which: ``told`` = the truth, ``not told`` = the nominal twin).
     Writes ``validation.{md,json}`` into ``out`` when given.
     """
     from controllers.pid import tuned_pid
     from controllers.tracking_pdc import article_pdc, tuned_pdc
 
+    for b in beliefs:
+        if b not in BELIEFS:
+            raise ValueError(f"unknown belief {b!r}; valid: {list(BELIEFS)}")
     ref = EllipseReference()
     factories = {
         "tuned PDC (pdc)": lambda cfg: tuned_pdc(Ts=Ts, reference=ref, twin_config=cfg),
@@ -599,9 +642,26 @@ def validate_shipped(out: Path | None, *, Ts: float = ARTICLE_TS_ASSUMED_S) -> d
     twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
         f"held-out: {k}": v for k, v in HELD_OUT.items()
     }
-    validation = _evaluate(factories, twins, Ts)
+    nominal = scenario_config(*SCENARIOS["nominal (1.5 kg)"])
+    validation: dict[str, dict[str, dict[str, float]]] = {}
+    per_belief: dict[str, Any] = {}
+    for b in beliefs:
+        v = _evaluate(factories, twins, Ts, belief=None if b == "truth" else nominal)
+        per_belief[b] = v
+        if len(beliefs) == 1:
+            validation = v
+        else:
+            label = "told" if b == "truth" else "not told"
+            validation |= {f"{c}, {label}": row for c, row in v.items()}
     md = validation_markdown(validation, Ts)
-    data = {"Ts": Ts, "validation": validation, "markdown": md}
+    if beliefs != ("truth",):
+        md += (
+            "Told: each controller's compensations are scaled to the twin it drives (its true "
+            "dead zone and Coulomb friction); not told: to the nominal twin (dead zone 6 "
+            "counts, Coulomb 0.6 N m) whatever twin it drives.\n"
+        )
+    data = {"Ts": Ts, "beliefs": list(beliefs), "validation": validation,
+            "by_belief": per_belief, "markdown": md}  # fmt: skip
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)

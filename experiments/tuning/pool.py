@@ -16,9 +16,8 @@ from controllers.pdc import PDCController
 from experiments.tuning.protocol import TuningProtocol
 from identification.ts_model import TSModel
 from identification.ts_plant import TSPlant
-from twin.loop import run_closed_loop
 from twin.metrics import joint_rmse_deg
-from twin.plant import MujocoPlant, SimulationError
+from twin.plant import SimulationError
 
 
 # ---------------------------------------------------------------------------- twin runs
@@ -50,35 +49,56 @@ def simulate_on_twin(
         ``{"rmse_deg": {joint: value}, "failed": str | None, "wall_s": float, ...}``;
         a run the twin aborts (MuJoCo warning, non-finite state) is reported with NaN RMSE.
     """
+    given = model
     model = TSModel.article() if model is None else model
     law = protocol.law if law is None else law
-    ref, n = protocol.task(scene)
-    if scene == "ts":
-        plant: Any = TSPlant(model)
-    else:
-        plant = MujocoPlant.from_scene(scene, protocol.twin_config())
-    ctrl = PDCController(
-        model, gains, n_joints=len(plant.joint_names), law=law,  # type: ignore[arg-type]
-        premise_u=protocol.premise_u,  # type: ignore[arg-type]
-        Ts=protocol.Ts, preview=ref,
+    spec = protocol_spec(scene, protocol)
+
+    def pdc(*, plant: Any, reference: Any, told: Any) -> Any:
+        return PDCController(
+            model, gains, n_joints=len(plant.joint_names), law=law,  # type: ignore[arg-type]
+            premise_u=protocol.premise_u,  # type: ignore[arg-type]
+            Ts=protocol.Ts, preview=reference,
+        )  # fmt: skip
+
+    # a TS model identified elsewhere is a plant the registry cannot name: handed in
+    plant = TSPlant(given) if scene == "ts" and given is not None else None
+    return {"scene": scene, "law": law} | _measured_run(spec, pdc, plant=plant)
+
+
+def protocol_spec(scene: str, protocol: TuningProtocol) -> Any:
+    """The run spec of a protocol's task on a scene: E1 (the sine, joint q1) on ``"bench"`` and
+    ``"ts"``, E2 (the ellipse) on ``"coupled"``, on the protocol's twin and Ts (the controller
+    is handed to the assembly; the spec's controller name only labels the run)."""
+    from experiments.spec import RunSpec
+
+    _, n = protocol.task(scene)
+    twin = {} if scene == "ts" else protocol.twin_config().to_dict()
+    kind = "ellipse" if scene == "coupled" else "sine"
+    return RunSpec(
+        plant=scene, twin=twin, reference={"kind": kind}, controller="pdc-article",
+        Ts=protocol.Ts, duration=n * protocol.Ts, joint=None if scene == "coupled" else "q1",
     )  # fmt: skip
-    return {"scene": scene, "law": law} | _measured_run(plant, ctrl, ref, n, protocol.Ts)
 
 
-def _measured_run(plant: Any, ctrl: Any, ref: Any, n: int, Ts: float) -> dict[str, Any]:
-    """``n`` ticks of ``ctrl`` on ``plant``: per-joint RMSE (deg), peak |PWM|, failure, wall time.
+def _measured_run(spec: Any, builder: Any, *, plant: Any = None) -> dict[str, Any]:
+    """The run of ``spec`` with the controller ``builder`` makes (:func:`experiments.assemble.
+    assemble`): per-joint RMSE (deg), peak |PWM|, failure, wall time.
 
     A run the twin aborts (MuJoCo warning, non-finite state) is reported with NaN RMSE and peak.
     """
+    from experiments.assemble import assemble
+
     t0 = time.perf_counter()
     failed = None
+    loop = assemble(spec, controller=builder, plant=plant)
     try:
-        rec = run_closed_loop(plant, ctrl, ref, duration=n * Ts, Ts=Ts)
+        rec = loop.run()
         rmse = joint_rmse_deg(rec)
         peak = float(np.abs(rec["pwm"]).max())
     except (SimulationError, FloatingPointError) as exc:
         failed = str(exc)
-        rmse = {name: float("nan") for name in plant.joint_names}
+        rmse = {name: float("nan") for name in loop.plant.joint_names}
         peak = float("nan")
     return {"rmse_deg": rmse, "peak_pwm": peak, "failed": failed,
             "wall_s": time.perf_counter() - t0}  # fmt: skip

@@ -45,7 +45,6 @@ from numpy.typing import NDArray
 from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.errors import ConfigError
 from twin.plant import MujocoPlant
-from twin.protocols import Controller, Plant
 from twin.record import RecordError, RunRecord
 from twin.units import deg_to_rad, rad_to_deg
 from twin.visual.live import LIVE_SPEEDS, LiveRun, parse_speed
@@ -70,9 +69,13 @@ __all__ = [
     "ViserRobot",
 ]
 
-#: Builds a controller: ``factory(Ts, plant, reference)`` with the control period ``Ts`` (s), the
-#: plant it will drive and the reference it will track (a PDC with preview needs it).
-ControllerFactory = Callable[[float, Plant, Any], Controller]
+#: Builds the live run of one named controller: ``factory(settings)`` returns a built
+#: :class:`twin.loop.ClosedLoop` (plant, controller, reference and stages, assembled by whoever
+#: hands the factory in: ``rehabtwin view`` hands in ``experiments.assemble``'s); ``settings``
+#: are the live-mode settings in SI units: ``Ts`` (s), ``duration`` (s), the ellipse ``a``, ``b``,
+#: ``xc``, ``yc`` (m) and ``omega`` (rad/s), the ``payload`` (kg) and the ``controller`` name.
+#: The viewer draws ``loop.plant`` and shows ``loop.reference``; ``twin`` assembles nothing.
+ControllerFactory = Callable[[Mapping[str, Any]], Any]
 
 #: The decoupled prediction of a coupled run: ``f(record, plant)`` with ``plant`` one of the
 #: names handed in (``"bench"``, ``"ts"``), returning a record posable on the coupled robot.
@@ -147,8 +150,9 @@ class TwinViewer:
     scene : str
         The MuJoCo scene drawn and simulated (``"coupled"``).
     controllers : mapping of str to ControllerFactory, optional
-        Controllers offered in live mode (``rehabtwin view`` hands in the registry's); without
-        any, live mode says so and does not start.
+        Controllers offered in live mode, each a factory of its built loop
+        (:data:`ControllerFactory`; ``rehabtwin view`` hands in the registry's, assembled by
+        ``experiments.assemble``); without any, live mode says so and does not start.
     decoupled : DecoupledFactory, optional
         Computes a case's decoupled run, offered as a ghost for each of ``decoupled_plants``.
     decoupled_plants : tuple of str
@@ -901,24 +905,14 @@ class TwinViewer:
         }
 
     def _new_live(self, s: dict[str, Any]) -> LiveRun:
-        """A live run with settings ``s`` (:meth:`live_settings`); sets its reference path."""
-        from twin.config import PayloadConfig, TwinConfig
-        from twin.loop import ClosedLoop
-        from twin.references import EllipseReference
+        """A live run with settings ``s`` (:meth:`live_settings`); sets its reference path.
 
-        reference = EllipseReference(a=s["a"], b=s["b"], xc=s["xc"], yc=s["yc"], omega=s["omega"])
-        plant = MujocoPlant.from_scene(
-            self.scene_name, TwinConfig(payload=PayloadConfig(mass=s["payload"]))
-        )
-        controller = self.controllers[s["controller"]](self.Ts, plant, reference)
-        loop = ClosedLoop(
-            plant,
-            controller,
-            reference,
-            Ts=self.Ts,
-            duration=s["duration"],
-            meta={"live": {"controller": s["controller"], **s}},
-        )
+        The loop is built by the factory handed in for ``s["controller"]``
+        (:data:`ControllerFactory`); the viewer only steps and draws it.
+        """
+        loop = self.controllers[s["controller"]]({**s, "Ts": self.Ts})
+        loop.meta["live"] = {"controller": s["controller"], **s}
+        plant, reference = loop.plant, loop.reference
         run = LiveRun(loop, speed=parse_speed(str(self._gui_live_speed.value)))
         # the reference path over one lap, through the same kinematics as the robot
         period = 2 * np.pi / abs(s["omega"]) if s["omega"] else 1.0
