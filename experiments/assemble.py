@@ -172,19 +172,28 @@ def build_controller(
     )
 
 
-def tick_stages(specs: tuple[RunSpec, ...], plant: Any) -> list[TickStage]:
+def tick_stages(specs: Sequence[RunSpec], *, batched: bool) -> list[TickStage]:
     """The layers of the tick for these specs (one spec, or one per twin of a batch), in order.
 
-    Each layer is one clearly separated call below; a layer a spec does not ask for adds
-    nothing, so the list is empty for a spec of today's fields.
+    Each layer is one clearly separated call below, built from the TRUE twins (the robot's
+    sensors and driver, not what the controller is told); a layer no spec asks for adds
+    nothing.  None for the TS model (no twin).
     """
+    from twin.sensing import sensing_stages
+
+    first = specs[0]
+    if not PLANTS[first.plant].uses_twin_config:
+        return []
     stages: list[TickStage] = []
-    # --- sensing / command path (API.md §2): encoder noise, integer PWM, computation delay,
-    # jitter.  When twin.sensing lands:
-    #     stages += sensing_stages(configs, Ts=specs[0].Ts, seed=specs[0].seed)
-    # with configs = the TRUE twins (one per spec of a batch).
-    # --- faults (issue 16):      stages += fault_stages(...)
-    # --- supervisor (issue 16):  stages += supervisor_stages(...)
+    configs = [s.__dict__["_config"] for s in specs]  # read only: no copy
+    seeds = [s.seed for s in specs]
+    # --- faults and supervisor (issue 16) go here, before sensing:
+    #     stages += fault_and_supervisor_stages(specs)
+    # --- sensing and the command path (API.md §2): encoder noise, integer duty, delay, jitter
+    if batched:
+        stages += sensing_stages(configs, seed=seeds)
+    else:
+        stages += sensing_stages(configs[0], seed=seeds[0])
     return stages
 
 
@@ -205,7 +214,7 @@ def parts(
     if reference is None:
         reference = group[0].build_reference()
     controller = build_controller(one, plant=plant, reference=reference, builder=controller)
-    stages = tick_stages(group, plant)
+    stages = tick_stages(group, batched=batched)
     return Assembly(plant, controller, reference, stages, group, batched)
 
 

@@ -519,6 +519,13 @@ class RunSpec:
 
         return assemble(self)
 
+    def build_stages(self) -> list[Any]:
+        """The tick stages of this run (:func:`experiments.assemble.tick_stages`: sensing and
+        the command path of its twin); none for the TS model, which has no twin."""
+        from experiments.assemble import tick_stages
+
+        return tick_stages((self,), batched=False)
+
     def record_meta(self) -> dict[str, Any]:
         """What a record of this spec carries in its meta."""
         start, stop = self.window()

@@ -1,8 +1,10 @@
 """Every backend gives the inline rows on twins that differ where the controllers look.
 
 The twins differ in PWM dead zone, gearbox Coulomb friction and payload (the dead zone and the
-friction are what ``pid`` and ``pdc`` compensate, scaled to the twin they are told), and one case
-is told a twin other than the truth (``controller_twin``).  The inline backend builds each case
+friction are what ``pid`` and ``pdc`` compensate, scaled to the twin they are told), in encoder
+count noise (seeded per run: one case has another seed), integer-duty resolution and computation
+delay and jitter (the sensing and command-path stages, built per twin), and one case is told a
+twin other than the truth (``controller_twin``).  The inline backend builds each case
 alone; ``batch`` steps each controller's cases as the twins of one batched plant with one
 controller holding per-twin compensations; ``processes`` and ``dask`` run chunks / cases in
 workers.  The rows must be equal (MuJoCo's batch is bit-identical to one ``MjData`` per twin).
@@ -20,30 +22,39 @@ from experiments.spec import RunSpec
 BATCHABLE = [name for name, e in CONTROLLERS.items() if e.batchable]
 DURATION_S = 1.5
 
-#: Twin overrides: (dead zone counts, Coulomb N m, payload kg); friction enabled in all, so the
-#: model structure is one and the batch backend puts every case of a controller in one batch.
-TWINS: list[tuple[float, float, float]] = [
-    (6.0, 0.6, 1.5),  # nominal
-    (0.0, 0.6, 1.5),  # no dead zone: compensation 0 when told
-    (12.0, 0.6, 0.0),
-    (6.0, 0.42, 2.2),
-    (6.0, 0.78, 0.0),
+#: Twin overrides and seed: (dead zone counts, Coulomb N m, payload kg, encoder noise counts,
+#: duty resolution counts, delay s, jitter s, seed); friction enabled in all, so the model
+#: structure is one and the batch backend puts every case of a controller in one batch.
+TWINS: list[tuple[float, float, float, float, float, float, float, int]] = [
+    (6.0, 0.6, 1.5, 0.5, 1.0, 1e-3, 0.5e-3, 0),  # nominal (the sensing defaults)
+    (0.0, 0.6, 1.5, 0.5, 1.0, 1e-3, 0.5e-3, 0),  # no dead zone: compensation 0 when told
+    (12.0, 0.6, 0.0, 0.5, 1.0, 1e-3, 0.5e-3, 0),
+    (6.0, 0.42, 2.2, 0.5, 1.0, 1e-3, 0.5e-3, 0),
+    (6.0, 0.78, 0.0, 0.5, 1.0, 1e-3, 0.5e-3, 0),
+    (6.0, 0.6, 1.5, 2.0, 1.0, 1e-3, 0.5e-3, 3),  # noisier encoder, another seed
+    (6.0, 0.6, 1.5, 0.0, 0.0, 0.0, 0.0, 0),  # an ideal sensor and driver, no delay
+    (6.0, 0.6, 1.5, 0.5, 4.0, 6e-3, 2e-3, 0),  # coarse duty, long delay and jitter
 ]
 
 
-def _twin(deadzone: float, coulomb: float, payload: float) -> dict:
+def _twin(
+    deadzone: float, coulomb: float, payload: float, noise: float = 0.5, duty: float = 1.0,
+    delay: float = 1e-3, jitter: float = 0.5e-3,
+) -> dict:  # fmt: skip
     return {
-        "driver": {"deadzone": deadzone},
+        "driver": {"deadzone": deadzone, "pwm_resolution": duty},
         "friction": {"coulomb": coulomb},
         "payload": {"mass": payload},
+        "encoder": {"noise_counts": noise},
+        "timing": {"delay": delay, "jitter": jitter},
     }
 
 
 def _specs() -> list[RunSpec]:
     out = []
     for name in BATCHABLE:
-        for dz, c, m in TWINS:
-            out.append(RunSpec(controller=name, duration=DURATION_S, twin=_twin(dz, c, m)))
+        for *twin, seed in TWINS:
+            out.append(RunSpec(controller=name, duration=DURATION_S, twin=_twin(*twin), seed=seed))
         # truth dead zone 0, the controller told the nominal twin (dead zone 6)
         out.append(
             RunSpec(
@@ -89,9 +100,20 @@ def _dask_scheduler():
     )
 
 
-@pytest.mark.parametrize("backend", ["batch", "processes", "dask"])
+#: Cases the worker backends run (each spawns workers): per controller, the dead zone 0 twin, the
+#: noisier encoder with its own seed and the twin told another dead zone.
+FEW = (1, 5, len(TWINS))
+
+
+@pytest.mark.parametrize(
+    "backend", ["batch", "processes", pytest.param("dask", marks=pytest.mark.slow)]
+)
 def test_every_backend_gives_the_inline_rows(backend, inline_rows):
     specs = _specs()
+    if backend != "batch":  # a few cases per controller, still one batch group each
+        per = len(TWINS) + 1
+        specs = [s for i, s in enumerate(specs) if i % per in FEW]
+        inline_rows = {s.hash: inline_rows[s.hash] for s in specs}
     if backend == "batch":
         got = _rows(execute(specs, backend="batch"))
     elif backend == "processes":

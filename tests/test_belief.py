@@ -55,7 +55,9 @@ def test_controller_twin_changes_the_controller_and_nothing_else(name, key):
     # the plant, the reference and the stages are the truth's
     assert a.plant.config.to_dict() == b.plant.config.to_dict() == honest.twin_config().to_dict()
     np.testing.assert_array_equal(a.q_ref, b.q_ref)
-    assert a.stages == b.stages == ()
+    assert [(type(st), dict(st.meta())) for st in a.stages] == [
+        (type(st), dict(st.meta())) for st in b.stages
+    ]  # the sensing of the TRUE twin (its encoder, driver, timing)
     # the controller's dead-zone compensation: shipped value x told dead zone / 6 counts
     shipped = np.asarray(_shipped(name)["deadzone"], dtype=float)
     np.testing.assert_array_equal(a.controller.deadzone, shipped * 0.0)
