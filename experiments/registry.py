@@ -49,6 +49,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controllers.article import ARTICLE_POLES
+from experiments.run_configs import ArticlePDCParams, PDCParams, PIDParams
 from twin.config import ConfigError, TwinConfig
 from twin.protocols import Controller, Plant
 
@@ -128,6 +129,9 @@ class ControllerEntry:
         twin of a batch) and holds per-twin parameters (arrays over the twin axis), so twins
         told different configs share one controller; otherwise
         :attr:`experiments.spec.RunSpec.batch_key` keeps twins told different configs apart.
+    config : type, optional
+        The typed parameter section (:mod:`experiments.run_configs`) that validates ``params``
+        values in a run spec.
     """
 
     name: str
@@ -138,6 +142,7 @@ class ControllerEntry:
     params: tuple[str, ...] = ()
     doc: str = ""
     per_twin: bool = False
+    config: type | None = None
 
     def __post_init__(self) -> None:
         if self.per_twin and not self.batchable:
@@ -174,16 +179,12 @@ def _tuned_factory(module: str, attr: str) -> Callable[..., Controller]:
 
 _ALL_PLANTS = frozenset({"ts", "bench", "coupled"})
 
-#: Keyword parameters of :class:`controllers.pid.PID` a spec may override on ``pid``.
-_PID_PARAMS: tuple[str, ...] = (
-    "kp", "ki", "kd", "kv", "kc", "deadzone", "tf", "kaw", "coulomb_velocity", "deadzone_width",
-    "u_max",
-)  # fmt: skip
-#: Keyword parameters of :class:`controllers.tracking_pdc.TrackingPDC` a spec may override.
-_PDC_PARAMS: tuple[str, ...] = (
-    "poles", "integral", "ff_state", "ff_scale", "deadzone", "coulomb", "deadzone_width",
-    "coulomb_velocity", "pwm_limit", "blend", "b_min",
-)  # fmt: skip
+#: Keyword parameters of :class:`controllers.pid.PID` a spec may override on ``pid`` (the typed
+#: section :class:`experiments.run_configs.PIDParams`).
+_PID_PARAMS: tuple[str, ...] = PIDParams.names()
+#: Keyword parameters of :class:`controllers.tracking_pdc.TrackingPDC` a spec may override
+#: (:class:`experiments.run_configs.PDCParams`).
+_PDC_PARAMS: tuple[str, ...] = PDCParams.names()
 
 #: Controllers by name, one name one controller everywhere (``ellipse``, ``compare``, ``sweep``,
 #: the viewer, the tuning reports):
@@ -216,6 +217,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             # measured 0.223/0.060/0.060
             rmse_bound_deg={"ts": 0.3, "bench": 0.15, "coupled": 0.15},
             params=_PID_PARAMS,
+            config=PIDParams,
             doc="strong PID: anti-windup, velocity ff, Coulomb + dead-zone comp. (tuned_pid.json)",
         ),
         ControllerEntry(
@@ -228,6 +230,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             # on the TS model the compensations act at the reference twin's scale, factor 1)
             rmse_bound_deg={"ts": 0.25, "bench": 0.15, "coupled": 0.15},
             params=_PDC_PARAMS,
+            config=PDCParams,
             doc="tracking fuzzy PDC: TS-inverse ff, integral PDC, comp. (tuned_pdc.json)",
         ),
         ControllerEntry(
@@ -240,7 +243,8 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             # eigenvalue about 1.05, controllers.stability): q12 drifts off by tens of degrees,
             # so the bound only says "finite and bounded over the test run"
             rmse_bound_deg={"ts": 200.0, "bench": 120.0, "coupled": 120.0},  # measured 154/85/80
-            params=("pwm_limit",),
+            params=ArticlePDCParams.names(),
+            config=ArticlePDCParams,
             doc="the article's fuzzy PDC (printed gains), Eq. 29 on the error alone",
         ),
     )

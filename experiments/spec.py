@@ -58,6 +58,13 @@ from experiments.registry import (
     plant_entry,
     plant_scene,
 )
+from experiments.run_configs import (
+    REFERENCE_KINDS,
+    SpecError,
+    controller_config,
+    reference_config,
+    reference_dict,
+)
 from twin import constants as C
 from twin.config import ConfigError, TwinConfig
 from twin.errors import PhysicsInvalidError, RehabTwinError
@@ -77,26 +84,12 @@ __all__ = [
 #: ``invalid`` (it ran but violated a physics-validity bound: no metric is reported).
 STATUSES: tuple[str, ...] = ("ok", "failed", "invalid")
 
-#: Default parameters of each reference kind (the article's values; SI units).
+#: Default parameters of each reference kind (the article's values; SI units), from the typed
+#: sections :mod:`experiments.run_configs`.
 REFERENCE_DEFAULTS: dict[str, dict[str, float]] = {
-    "ellipse": {
-        "a": C.ELLIPSE_A,
-        "b": C.ELLIPSE_B,
-        "xc": C.ELLIPSE_XC,
-        "yc": C.ELLIPSE_YC,
-        "omega": 1.0,
-    },
-    "sine": {
-        "amplitude": math.radians(C.SINE_AMPLITUDE_DEG),
-        "frequency": C.SINE_FREQUENCY_HZ,
-        "offset": 0.0,
-        "phase": 0.0,
-    },
+    kind: {k: v for k, v in reference_dict(cls()).items() if k != "kind"}
+    for kind, cls in REFERENCE_KINDS.items()
 }
-
-
-class SpecError(ConfigError):
-    """A run spec that cannot mean a run (the message names the field and what is valid)."""
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -153,28 +146,9 @@ def default_score_start(reference: Mapping[str, Any], duration: float) -> float:
 
 
 def _reference(data: Mapping[str, Any] | None) -> dict[str, Any]:
-    data = dict(data or {"kind": "ellipse"})
-    kind = data.pop("kind", "ellipse")
-    if kind not in REFERENCE_DEFAULTS:
-        raise SpecError(
-            f"unknown reference kind {kind!r}; valid kinds: {sorted(REFERENCE_DEFAULTS)}"
-        )
-    defaults = REFERENCE_DEFAULTS[kind]
-    unknown = sorted(set(data) - set(defaults))
-    if unknown:
-        raise SpecError(
-            f"unknown key(s) {unknown} of the {kind} reference; valid keys: {sorted(defaults)}"
-        )
-    out: dict[str, Any] = {"kind": kind}
-    for key, default in defaults.items():
-        out[key] = _number(f"reference.{key}", data.get(key, default))
-    if kind == "ellipse":
-        for key in ("a", "b", "omega"):
-            if out[key] == 0:
-                raise SpecError(f"reference.{key} must be non-zero for an ellipse")
-    elif out["frequency"] == 0:
-        raise SpecError("reference.frequency must be non-zero (Hz)")
-    return out
+    """The normalised reference mapping (every key, floats) of the typed section
+    (:func:`experiments.run_configs.reference_config`)."""
+    return reference_dict(reference_config(data))
 
 
 # ------------------------------------------------------------------------------ references
@@ -322,6 +296,8 @@ class RunSpec:
                 f"controller {self.controller!r} takes no parameter(s) {unknown}; valid: "
                 f"{list(ctrl.params)}"
             )
+        if ctrl.config is not None:  # the typed section: values checked, stored as given
+            controller_config(self.controller, _thaw(self.controller_params))
         Ts = _number("Ts", self.Ts, positive=True)
         duration = _number("duration", self.duration, positive=True)
         if duration < Ts:
