@@ -172,7 +172,7 @@ def _figures(out: Path, rows: list[dict[str, Any]]) -> None:
     import matplotlib.pyplot as plt
 
     from experiments import plots
-    from experiments.reports import tracking_figure
+    from experiments.plots import tracking_figure
 
     for ctrl, levels in records.items():
         if "coupled" in levels:

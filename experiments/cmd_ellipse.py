@@ -86,7 +86,7 @@ def run_ellipse(out: Path, spec: Any) -> Any:
         raise
     folder.finish(result)
     if result.record is not None and len(result.record) > 1:
-        from experiments.reports import tracking_figure
+        from experiments.plots import tracking_figure
 
         tracking_figure(
             result.record, out / "tracking.png", title=f"coupled twin, ellipse, {spec.controller}"

@@ -71,6 +71,7 @@ __all__ = [
     "record_level",
     "run_caption",
     "scoring_window",
+    "tracking_figure",
 ]
 
 # ------------------------------------------------------------------------------------- style
@@ -564,6 +565,13 @@ def plot_tracking(
         _fig_legend(fig, legend, window)
         return _save(fig, path)
 
+
+
+def tracking_figure(record: RunRecord, path: Path, *, title: str = "") -> None:
+    """The tracking figure of a record (:func:`plot_tracking`) written to ``path``, closed."""
+    import matplotlib.pyplot as plt
+
+    plt.close(plot_tracking(record, path, title=title or None))
 
 def _fig_legend(
     fig: Figure, lines: Sequence[tuple[str, dict[str, Any]]], window: Any, ncol: int | None = None

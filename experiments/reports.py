@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.record import RunRecord, atomic_write_bytes, atomic_write_text
+from twin.record import atomic_write_bytes, atomic_write_text
 
 
 def write_json(path: Path, data: Any) -> None:
@@ -52,23 +52,6 @@ def save_png(fig: Any, path: Path, *, dpi: int, **savefig_kw: Any) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, **savefig_kw)
     atomic_write_bytes(path, buf.getvalue())
-
-
-def plot_tracking(record: RunRecord, path: Path, *, title: str = "") -> Any:
-    """Tracking figure of a run; moved to :func:`experiments.plots.plot_tracking` (kept here so
-    existing callers work; new code imports it from :mod:`experiments.plots`)."""
-    from experiments.plots import plot_tracking as _plot_tracking
-
-    return _plot_tracking(record, path, title=title or None)
-
-
-def tracking_figure(record: RunRecord, path: Path, *, title: str = "") -> None:
-    """The tracking figure of a record (:func:`experiments.plots.plot_tracking`), closed."""
-    import matplotlib.pyplot as plt
-
-    from experiments.plots import plot_tracking as _plot_tracking
-
-    plt.close(_plot_tracking(record, path, title=title or None))
 
 
 def metric_start(duration: float) -> float:
