@@ -566,12 +566,12 @@ def plot_tracking(
         return _save(fig, path)
 
 
-
 def tracking_figure(record: RunRecord, path: Path, *, title: str = "") -> None:
     """The tracking figure of a record (:func:`plot_tracking`) written to ``path``, closed."""
     import matplotlib.pyplot as plt
 
     plt.close(plot_tracking(record, path, title=title or None))
+
 
 def _fig_legend(
     fig: Figure, lines: Sequence[tuple[str, dict[str, Any]]], window: Any, ncol: int | None = None

@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.reports import jsonable, write_json
-from twin.record import RecordError
+from twin.record import read_rows
 
 __all__ = ["RESULTS", "ResultStore", "RunFolder", "now_iso"]
 
@@ -78,31 +78,16 @@ class ResultStore:
     def _load(self) -> None:
         if not self.path.exists():
             return
-        data = self.path.read_bytes()
-        lines = data.split(b"\n")
-        complete, tail = lines[:-1], lines[-1]
-        for n, line in enumerate(complete, start=1):
-            if not line.strip():
-                continue
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError as exc:
-                raise RecordError(
-                    f"{self.path}: line {n} is not a JSON row ({exc}); only the last line may be "
-                    "truncated (by a kill): remove the damaged line or the file"
-                ) from None
-            if not isinstance(row, dict) or "hash" not in row:
-                raise RecordError(f"{self.path}: line {n} is not a results row (needs 'hash')")
+        found = read_rows(self.path)  # the one reader of results.jsonl (twin.record)
+        for row in found.rows:
             self._rows[row["hash"]] = row
-        if tail.strip():
-            try:  # a complete last row without its newline still counts
-                row = json.loads(tail)
-                self._rows[row["hash"]] = row
-                with open(self.path, "ab") as fh:
-                    fh.write(b"\n")
-            except (json.JSONDecodeError, TypeError, KeyError):
-                with open(self.path, "r+b") as fh:  # cut the truncated line
-                    fh.truncate(len(data) - len(tail))
+        if found.tail == "unterminated":  # a complete last row without its newline still counts
+            with open(self.path, "ab") as fh:
+                fh.write(b"\n")
+        elif found.tail == "truncated":  # cut the truncated line before the next append
+            size = self.path.stat().st_size
+            with open(self.path, "r+b") as fh:
+                fh.truncate(size - found.tail_bytes)
 
     def __contains__(self, spec_hash: object) -> bool:
         return spec_hash in self._rows

@@ -170,3 +170,80 @@ def usual_file_mode(path: str | os.PathLike[str]) -> None:
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+# ------------------------------------------------------------------------------ results rows
+#: Keys every results row holds (``experiments.store``; the viewer reads the same rows).
+ROW_KEYS: tuple[str, ...] = ("hash", "status")
+
+
+@dataclass
+class RowsFile:
+    """The rows of a ``results.jsonl`` file, as :func:`read_rows` read them.
+
+    Attributes
+    ----------
+    rows : list of dict
+        Every row, in file order (a hash written twice appears twice: the later one is the
+        re-run).
+    tail : {"", "unterminated", "truncated"}
+        The last line: ended by a newline (""), a complete row without its newline
+        (``unterminated``, included in ``rows``), or cut short by a kill mid-write
+        (``truncated``, ignored).
+    tail_bytes : int
+        Length of that last line in bytes (0 when ``tail`` is "").
+    """
+
+    rows: list[dict[str, Any]]
+    tail: str = ""
+    tail_bytes: int = 0
+
+
+def read_rows(path: str | os.PathLike[str]) -> RowsFile:
+    """THE reader of a results-store rows file (one JSON object per line).
+
+    Only the last line may be damaged: a kill can cut the row being written, which is then
+    ignored (the store cuts it off before its next append); any other line that is not a JSON
+    object holding :data:`ROW_KEYS` is refused.
+
+    Raises
+    ------
+    RecordError
+        A damaged line before the last, or a row without ``hash`` or ``status``; the message
+        names the file and the line.
+    """
+    path = Path(path)
+    data = path.read_bytes()
+    lines = data.split(b"\n")
+    complete, last = lines[:-1], lines[-1]
+    rows: list[dict[str, Any]] = []
+
+    def check(n: int, row: Any) -> dict[str, Any]:
+        if not isinstance(row, dict):
+            raise RecordError(f"{path}: line {n} is not a results row (a JSON object)")
+        missing = [k for k in ROW_KEYS if k not in row]
+        if missing:
+            raise RecordError(f"{path}: line {n} is not a results row (no {', '.join(missing)})")
+        return row
+
+    for n, line in enumerate(complete, start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as exc:
+            if n == len(complete) and not last.strip():  # the last line, cut short
+                return RowsFile(rows, "truncated", len(line) + 1)
+            raise RecordError(
+                f"{path}: line {n} is not a JSON row ({exc}); only the last line may be "
+                "truncated (by a kill): remove the damaged line or the file"
+            ) from None
+        rows.append(check(n, row))
+    if not last.strip():
+        return RowsFile(rows)
+    try:
+        row = json.loads(last)
+    except json.JSONDecodeError:
+        return RowsFile(rows, "truncated", len(last))
+    rows.append(check(len(lines), row))
+    return RowsFile(rows, "unterminated", len(last))

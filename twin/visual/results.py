@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.record import RecordError, RunRecord
+from twin.record import RecordError, RunRecord, read_rows
 
 __all__ = [
     "Case",
@@ -562,22 +562,10 @@ def join_decoupled(results: ResultSet) -> list[Case]:
 
 
 def _open_sweep(folder: Path) -> ResultSet:
-    path = folder / "results.jsonl"
     rows: dict[str, dict[str, Any]] = {}
-    lines = path.read_text(encoding="utf-8").splitlines()
-    for i, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError as exc:
-            # a row cut short by an interrupted writer is the only tolerable bad line: the last
-            if i == len(lines):
-                break
-            raise RecordError(f"{str(path)!r} line {i} is not valid JSON: {exc}") from None
-        if not isinstance(row, dict):
-            raise RecordError(f"{str(path)!r} line {i} is not a JSON object")
-        key = str(row.get("hash") or f"row{i}")
+    # the one reader of results.jsonl (the store's): only a last line cut by a kill is skipped
+    for row in read_rows(folder / "results.jsonl").rows:
+        key = str(row["hash"])
         rows.pop(key, None)
         rows[key] = row  # a re-run row replaces the earlier one, in its new place
     definition = None
