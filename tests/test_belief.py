@@ -114,3 +114,28 @@ def test_sweep_grid_values_are_known_draws_unknown_and_each_case_says_which():
         SweepDefinition(grid={"payload.mass": [0.0]}, unknown=["driver.deadzone"])
     with pytest.raises(SpecError, match="only twin parameters"):
         SweepDefinition(grid={"Ts": [0.02]}, unknown=["Ts"])
+
+
+def test_the_viewer_is_handed_loops_built_by_the_assembly():
+    """``rehabtwin view``'s live factories build the loop of the live spec (payload, ellipse,
+    Ts, duration) through the one assembly; the viewer (twin) builds none."""
+    import ast
+    from pathlib import Path
+
+    from experiments.cmd_view import controller_factories, live_spec
+
+    settings = {"a": 0.1, "b": 0.05, "xc": 0.0, "yc": 0.3, "omega": 1.0, "payload": 0.7,
+                "duration": 1.0, "Ts": 0.02, "controller": "pid"}  # fmt: skip
+    loop = controller_factories()["pid"](settings)
+    spec = live_spec("pid", settings)
+    assert loop.plant.config.payload.mass == 0.7 and loop.Ts == 0.02 and loop.n == 50
+    np.testing.assert_array_equal(loop.q_ref, spec.loop().q_ref)
+    shipped = np.asarray(_shipped("pid")["deadzone"], dtype=float)  # told the nominal twin
+    np.testing.assert_allclose(loop.controller.deadzone, shipped, rtol=1e-15)
+    viewer = Path(__file__).resolve().parents[1] / "twin" / "visual" / "viewer.py"
+    names = {
+        n.func.id if isinstance(n.func, ast.Name) else getattr(n.func, "attr", "")
+        for n in ast.walk(ast.parse(viewer.read_text()))
+        if isinstance(n, ast.Call)
+    }
+    assert not names & {"ClosedLoop", "run_closed_loop", "make_controller", "assemble"}
