@@ -251,8 +251,9 @@ class RunSpec:
     limits: Mapping[str, Any] | None = None
     controller_twin: Mapping[str, Any] | None = None
 
-    #: Optional fields left out of :meth:`to_dict` (and the hash) while None: a spec written
-    #: before the field existed reads back with the same hash.
+    #: Optional fields left out of :meth:`to_dict` (and the hash) while at their default (None
+    #: or empty): a spec written before the field existed reads back with the same hash.  A
+    #: field added later (faults, supervisor, sil, ...) joins this tuple.
     OPTIONAL_FIELDS: ClassVar[tuple[str, ...]] = ("controller_twin",)
 
     def __post_init__(self) -> None:
@@ -351,11 +352,11 @@ class RunSpec:
 
     # -------------------------------------------------------------- value semantics
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-ready dict (every field; an optional field only when it is not None)."""
+        """Plain JSON-ready dict (every field; an optional field only when it is set)."""
         return {
             f.name: _thaw(getattr(self, f.name))
             for f in dataclasses.fields(self)
-            if not (f.name in self.OPTIONAL_FIELDS and getattr(self, f.name) is None)
+            if not (f.name in self.OPTIONAL_FIELDS and getattr(self, f.name) in (None, ()))
         }
 
     @classmethod

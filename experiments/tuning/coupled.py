@@ -431,11 +431,12 @@ def _gwo(kind: str, space: ParamSpace, budget: CoupledBudget, Ts: float, progres
 
 
 def _evaluate(
-    controllers: dict[str, Callable[[TwinConfig], Any]], twins: dict[str, Scenario],
+    controllers: dict[str, Callable[[TwinConfig], Any] | str], twins: dict[str, Scenario],
     Ts: float, belief: TwinConfig | None = None,
 ) -> dict[str, dict[str, dict[str, float]]]:  # fmt: skip
-    """Second-lap RMSE of every named controller factory ``f(told_config)`` on every twin (one
-    at a time).  ``belief``: the twin every controller is told (None: each twin's truth)."""
+    """Second-lap RMSE of every named controller on every twin (one at a time): a registry
+    name (the registry's controller, told what the spec says) or a factory ``f(told_config)``.
+    ``belief``: the twin every controller is told (None: each twin's truth)."""
     ref = EllipseReference()
     period = 2 * math.pi / ref.omega
     out: dict[str, dict[str, dict[str, float]]] = {}
@@ -444,12 +445,16 @@ def _evaluate(
         for tname, v in twins.items():
             spec = scenario_spec(scenario_config(*v), kind="pdc", Ts=Ts, duration=2 * period,
                                  controller_twin=belief)  # fmt: skip
+            builder = None
+            if isinstance(factory, str):  # the registry's controller of that name
+                spec = spec.replace(controller=factory)
+            else:
 
-            def told_factory(*, plant: Any, reference: Any, told: Any, f: Any = factory) -> Any:
-                return f(told)
+                def builder(*, plant: Any, reference: Any, told: Any, f: Any = factory) -> Any:
+                    return f(told)
 
             try:
-                rec = assemble(spec, controller=told_factory).run()
+                rec = assemble(spec, controller=builder).run()
                 q = rec["q_meas"].reshape(len(rec.t), 1, -1)
                 r = _second_lap_rmse(rec["q_ref"], q, rec.t, period)[0]
                 out[cname][tname] = {"q1": float(r[0]), "q12": float(r[1]),
@@ -627,17 +632,13 @@ def validate_shipped(
     more than one, the rows say which: ``told`` = the truth, ``not told`` = the nominal twin).
     Writes ``validation.{md,json}`` into ``out`` when given.
     """
-    from controllers.pid import tuned_pid
-    from controllers.tracking_pdc import article_pdc, tuned_pdc
-
     for b in beliefs:
         if b not in BELIEFS:
             raise ValueError(f"unknown belief {b!r}; valid: {list(BELIEFS)}")
-    ref = EllipseReference()
-    factories = {
-        "tuned PDC (pdc)": lambda cfg: tuned_pdc(Ts=Ts, reference=ref, twin_config=cfg),
-        "article PDC (pdc-article)": lambda cfg: article_pdc(Ts=Ts, reference=ref),
-        "strong PID (pid)": lambda cfg: tuned_pid(Ts=Ts, reference=ref, twin_config=cfg),
+    factories: dict[str, Any] = {  # the registry's controllers, built by the assembly
+        "tuned PDC (pdc)": "pdc",
+        "article PDC (pdc-article)": "pdc-article",
+        "strong PID (pid)": "pid",
     }
     twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
         f"held-out: {k}": v for k, v in HELD_OUT.items()
