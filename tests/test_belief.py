@@ -139,3 +139,23 @@ def test_the_viewer_is_handed_loops_built_by_the_assembly():
         if isinstance(n, ast.Call)
     }
     assert not names & {"ClosedLoop", "run_closed_loop", "make_controller", "assemble"}
+
+
+def test_sweep_rows_and_summary_say_what_the_controller_was_not_told(tmp_path):
+    import csv
+
+    from experiments.cli import main
+
+    out = tmp_path / "sw"
+    argv = ["sweep", "--out", str(out), "--grid", "driver.deadzone=0,12", "--unknown",
+            "driver.deadzone", "--grid", "payload.mass=0", "--duration", "0.5", "--Ts", "0.02",
+            "--no-progress", "--backend", "batch"]  # fmt: skip
+    assert main(argv) == 0
+    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert {r["case"]["unknown"] for r in rows} == {"driver.deadzone"}
+    for r in rows:  # told the base twin's dead zone (6 counts), driven on the swept one
+        assert r["spec"]["controller_twin"]["driver"]["deadzone"] == NOMINAL_DZ
+        assert r["spec"]["twin"]["driver"]["deadzone"] == r["case"]["driver.deadzone"]
+    table = list(csv.DictReader((out / "summary.csv").open()))
+    assert [t["unknown"] for t in table] == ["driver.deadzone"] * 2
+    assert json.loads((out / "sweep.json").read_text())["unknown"] == ["driver.deadzone"]
