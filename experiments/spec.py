@@ -443,11 +443,18 @@ class RunSpec:
         twins' values may differ; what the controller is told may differ only for a controller
         whose entry is ``per_twin`` (it holds per-twin parameters), else it enters the key.
         """
+        if "_batch_key" in self.__dict__:  # computed once: the spec is frozen
+            return self.__dict__["_batch_key"]
+        key = self._batch_key()
+        object.__setattr__(self, "_batch_key", key)
+        return key
+
+    def _batch_key(self) -> tuple[Any, ...] | None:
         entry = PLANTS[self.plant]
         ctrl = controller_entry(self.controller)
         if entry.scene is None or not ctrl.batchable:
             return None
-        cfg = self.twin_config()
+        cfg = self.__dict__["_config"]  # read only
         told = None
         if not ctrl.per_twin:
             told_cfg = self.told_config()
