@@ -12,6 +12,7 @@ workers.  The rows must be equal (MuJoCo's batch is bit-identical to one ``MjDat
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from experiments.execute import execute
@@ -124,3 +125,19 @@ def test_every_backend_gives_the_inline_rows(backend, inline_rows):
     assert set(got) == set(inline_rows)
     for h, row in inline_rows.items():
         assert got[h] == row, (backend, row["spec"]["controller"], row["spec"]["twin"]["driver"])
+
+
+def test_the_assembly_refuses_a_group_that_cannot_share_a_batch():
+    from experiments.assemble import assemble
+    from experiments.spec import SpecError
+
+    a = RunSpec(controller="pid", duration=DURATION_S)
+    with pytest.raises(SpecError, match="batch_key"):
+        assemble([a, a.replace(Ts=0.04)])
+    with pytest.raises(SpecError, match="not batchable"):
+        assemble([RunSpec(plant="ts", joint="q1", controller="pid", duration=DURATION_S)])
+    with pytest.raises(SpecError, match="at least one"):
+        assemble([])
+    loop = assemble([a, a.replace(twin=_twin(0.0, 0.6, 1.5))])
+    assert loop.plant.nsim == 2  # one batched plant, one controller holding both twins' values
+    assert np.shape(loop.controller.deadzone) == (2, 2)
