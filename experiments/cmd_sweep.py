@@ -57,6 +57,8 @@ Sweep file (--file sweep.toml); flags given on the command line win over the fil
   duration = 6.283
   Ts = 0.02
   config = "twin.json"              # base twin config
+  unknown = ["payload.mass"]        # grid values the controller is not told (--unknown)
+  known = []                        # drawn values the controller is told (--known)
   [grid]
   "payload.mass" = [0, 1.5, 3]
   [mc]
@@ -67,7 +69,6 @@ Sweep file (--file sweep.toml); flags given on the command line win over the fil
   "friction.coulomb" = 0.5
   [reference]
   omega = 1.0
-  unknown = ["driver.deadzone"]     # grid values the controller is not told
 
 Valid controllers:
 {CONTROLLER_TABLE}
