@@ -261,7 +261,7 @@ class SweepDefinition:
         self.duration = duration
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready definition."""
+        """JSON-ready definition (``unknown`` / ``known`` only when given)."""
         return {
             "grid": self.grid,
             "controllers": self.controllers,
@@ -274,8 +274,8 @@ class SweepDefinition:
             "reference": self.reference,
             "Ts": self.Ts,
             "duration": self.duration,
-            "unknown": self.unknown,
-            "known": self.known,
+        } | {  # only when given: the definition of an older sweep folder reads the same
+            k: v for k, v in (("unknown", self.unknown), ("known", self.known)) if v
         }
 
     @property
