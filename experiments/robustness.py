@@ -68,10 +68,12 @@ def _group(row: Mapping[str, Any]) -> tuple[str, str]:
 
 
 def percentile_table(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """``{"<controller> @ <plant>": {"n", "ok", "metrics": {key: {"p50", "p95", "p99", "max"}}}}``.
+    """``{"<controller> @ <plant>": {"n", "ok", "not_told", "metrics": {key: {"p50", "p95",
+    "p99", "max"}}}}``.
 
     Percentiles are over the ``ok`` rows (a failed or invalid run has no metric); ``n`` counts
-    every draw of the group.
+    every draw of the group; ``not_told`` lists the rows' ``unknown`` columns (the swept values
+    the controller was not told, :mod:`experiments.sweep_def`).
     """
     groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
     for r in rows:
@@ -92,11 +94,13 @@ def percentile_table(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             q = np.percentile(a, PERCENTILES)
             stats[k] = {f"p{p:g}": float(v) for p, v in zip(PERCENTILES, q, strict=True)}
             stats[k]["max"] = float(a.max())
+        unknown = sorted({str(r.get("case", {}).get("unknown", "none")) for r in sel})
         out[f"{ctrl} @ {plant}"] = {
             "controller": ctrl,
             "plant": plant,
             "n": len(sel),
             "ok": len(ok),
+            "not_told": unknown,
             "metrics": stats,
         }
     return out
@@ -140,6 +144,8 @@ def markdown(table: Mapping[str, Any], failing: Sequence[Mapping[str, Any]], *,
     parts = ["# Monte-Carlo robustness\n"]
     for name, g in table.items():
         parts.append(f"\n## {name}: {g['ok']} of {g['n']} draws ok\n\n")
+        told = "; ".join(g.get("not_told", []))
+        parts.append(f"Not told to the controller (its belief stays the base twin): {told}.\n\n")
         rows = [[k, *(_fmt(s[c]) for c in ("p50", "p95", "p99", "max"))]
                 for k, s in sorted(g["metrics"].items())]  # fmt: skip
         parts.append(markdown_table(["metric", "p50", "p95", "p99", "max"], rows))

@@ -65,6 +65,7 @@ def test_robustness_preset_writes_the_report(tmp_path) -> None:
     assert main(args) == 0
     report = json.loads((out / "robustness.json").read_text())
     assert set(report["groups"]) == {"pid @ coupled", "pdc @ coupled"}
+    assert all(g["not_told"] != ["none"] for g in report["groups"].values())
     assert all(g["n"] == 3 for g in report["groups"].values())
     rows = [json.loads(x) for x in (out / "results.jsonl").read_text().splitlines()]
     q1 = [r["metrics"]["joint_rmse_deg"]["q1"] for r in rows if r["case"]["controller"] == "pid"]

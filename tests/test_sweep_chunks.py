@@ -102,3 +102,20 @@ def test_interrupt_keeps_the_finished_chunks(tmp_path, monkeypatch) -> None:
     again = run_sweep(out, definition, chunk=2, progress=False)
     assert again["computed"] == 2 and again["skipped"] == 4
     assert len((out / "results.jsonl").read_text().splitlines()) == 6
+
+
+def test_a_worker_imports_nothing_heavy_before_its_first_case() -> None:
+    """What a pool or Dask worker imports to take a task (run_task) stays light: no numba,
+    scipy, matplotlib, python-control or distributed until a case needs them."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import experiments.execute\n"
+        "from experiments.spec import RunSpec\n"
+        "heavy = ('numba', 'scipy', 'matplotlib', 'control', 'distributed')\n"
+        "print(sorted(m for m in heavy if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
