@@ -61,6 +61,65 @@ def bench_raw(plant, volts: np.ndarray, q0: np.ndarray, per_tick: int) -> float:
     return time.perf_counter() - t0
 
 
+def bench_readouts(n: int = 2000) -> tuple[float, float]:
+    """(us per call of MujocoPlant.readouts(), us of the numpy formulas read_channels), both
+    with their mj_forward, on the same plant and state."""
+    from twin.driver import is_saturated
+    from twin.plant import MujocoPlant, read_channels
+
+    p = MujocoPlant.from_scene("coupled")
+    p.reset([0.7, 0.5])
+    p.apply([120.0, -80.0])
+    p.advance(40)
+    d = p.data
+
+    def numpy_read() -> None:
+        mujoco.mj_forward(p.model, d)
+        read_channels(p.index, p._motor_arrays, pwm=p._pwm,
+                      saturated=is_saturated(p._pwm, p.config.driver), qpos=d.qpos, qvel=d.qvel,
+                      act=d.act, ctrl=d.ctrl, qacc=d.qacc, qfrc_actuator=d.qfrc_actuator,
+                      qfrc_passive=d.qfrc_passive, site_xpos=d.site_xpos)  # fmt: skip
+
+    out = []
+    for fn in (p.readouts, numpy_read):
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        out.append((time.perf_counter() - t0) / n * 1e6)
+    return out[0], out[1]
+
+
+def bench_build(n: int = 20) -> tuple[float, float, float]:
+    """(ms per MujocoPlant build of a config built before, ms of a new config, ms of the former
+    build: parse, apply, compile with textures, SHA-256 of the configured spec's XML)."""
+    import hashlib
+
+    from models import scene_path
+    from twin.config import TwinConfig
+    from twin.plant import MujocoPlant
+
+    path = scene_path("coupled")
+    t0 = time.perf_counter()
+    for i in range(n):
+        cfg = TwinConfig().with_overrides({"payload.mass": 2e-3 * i})
+        spec = mujoco.MjSpec.from_file(str(path))
+        cfg.apply(spec)
+        model = spec.compile()
+        digest = hashlib.sha256(spec.to_xml().encode()).hexdigest()[:16]
+        MujocoPlant.from_model(model, config=cfg, scene="coupled", path=path, model_hash=digest)
+    former = (time.perf_counter() - t0) / n * 1e3
+    MujocoPlant.from_scene("coupled")
+    t0 = time.perf_counter()
+    for _ in range(n):
+        MujocoPlant.from_scene("coupled")
+    hit = (time.perf_counter() - t0) / n * 1e3
+    t0 = time.perf_counter()
+    for i in range(n):
+        MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1e-3 * i}))
+    return hit, (time.perf_counter() - t0) / n * 1e3, former
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=5)
@@ -102,6 +161,13 @@ def main() -> None:
             f"ratio loop / raw = {loop / raw:5.2f}x  (controller {ctrl / ticks * 1e6:6.1f} us "
             f"per tick, physics {raw / ticks * 1e6:6.1f} us per tick)"
         )
+
+    rd, rd_np = bench_readouts()
+    print(f"  read-outs per tick (mj_forward included): compiled {rd:6.1f} us, numpy formulas "
+          f"{rd_np:6.1f} us ({rd_np / rd:4.1f}x)")  # fmt: skip
+    hit, miss, former = bench_build()
+    print(f"  plant build: config built before {hit:6.1f} ms, new config {miss:6.1f} ms; former "
+          f"build (parse, compile, XML hash) {former:6.1f} ms")  # fmt: skip
 
 
 if __name__ == "__main__":
