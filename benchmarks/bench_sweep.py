@@ -23,7 +23,7 @@ medians over ``--repeats`` (variants interleaved; 10 000 cases once).
 
 Worker start-up: a fresh interpreter (``python -c``) until it can run a task (``import
 experiments.execute``), and until its first case is done (a pdc case: the compiled kernels load
-from numba's cache), medians of 5.
+from numba's cache), medians of 5; beside it a fresh ``import mujoco`` (the floor).
 
 Dask: a ``distributed.LocalCluster`` (1 worker, 1 thread, 127.0.0.1) runs the cases as batched
 tasks; its overhead per case is ``(dask wall - batch backend wall on 1 thread) / cases``.
@@ -118,26 +118,34 @@ def raw(cases: list[RunSpec], volts: list[np.ndarray], q0: list[np.ndarray]) -> 
     return time.perf_counter() - t0
 
 
+def import_mujoco(repeats: int = 5) -> float:
+    """s of a fresh interpreter running ``import mujoco`` (the floor of any worker)."""
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "import mujoco"], check=True)
+        walls.append(time.perf_counter() - t0)
+    return statistics.median(walls)
+
+
 def worker_startup(repeats: int = 5) -> tuple[float, float]:
     """(s until a fresh interpreter can run a task, s until its first pdc case is done)."""
     env = dict(os.environ, PYTHONPATH=os.getcwd())
     code = (
-        "import time; t0 = time.perf_counter()\n"
+        "import time\n"
         "import experiments.execute as ex\n"
         "from experiments.spec import RunSpec\n"
-        "t1 = time.perf_counter()\n"
+        "ready = time.time()\n"
         "ex.run_task((False, [RunSpec(controller='pdc', duration=0.1)]))\n"
-        "print(t1 - t0, time.perf_counter() - t0)\n"
+        "print(ready, time.time())\n"
     )
     ready, first = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.time()  # wall clock: comparable with the child's
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                              check=True, env=env).stdout.split()  # fmt: skip
-        total = time.perf_counter() - t0
-        startup = total - float(out[1])  # the interpreter itself, before the first line
-        ready.append(startup + float(out[0]))
-        first.append(total)
+        ready.append(float(out[0]) - t0)
+        first.append(float(out[1]) - t0)
     return statistics.median(ready), statistics.median(first)
 
 
@@ -215,9 +223,10 @@ def main() -> None:
                 f"{steps / wall / 1e6:7.3f} M steps/s  {t_raw / wall:6.1%} of raw"
             )
     ready, first = worker_startup()
+    floor = import_mujoco()
     print(
-        f"  worker start-up (fresh interpreter, medians of 5): ready to run a task {ready:.2f} s; "
-        f"first pdc case done {first:.2f} s"
+        f"  worker start-up (fresh interpreter, medians of 5): ready to run a task {ready:.2f} s "
+        f"(python -c 'import mujoco': {floor:.2f} s); first pdc case done {first:.2f} s"
     )
     if args.dask_cases:
         start, batch_wall, dask_wall = dask_overhead(args.dask_cases, 0.5, args.controller)
