@@ -466,6 +466,7 @@ class PID:
         self.u_max = float(u_max)
         self.reference = reference
         self.joint = None if joint is None else np.asarray(joint, dtype=int)
+        self._preview: Any = None  # controllers.preview.BlockPreview of the reference
         self.reset()
 
     def reset(self) -> None:
@@ -484,11 +485,12 @@ class PID:
             raise ValueError(f"measurement must end with {self.n_joints} joints, got {y.shape}")
         r = np.broadcast_to(np.asarray(reference, dtype=float), y.shape)
         if self.reference is not None:
-            h = self.Ts
-            q = np.asarray(self.reference.joint(np.array([t - h, t + h])), dtype=float)
-            if self.joint is not None:
-                q = q[:, self.joint]
-            rdot = np.broadcast_to((q[1] - q[0]) / (2 * h), y.shape)
+            if self._preview is None or self._preview.reference is not self.reference:
+                from controllers.preview import BlockPreview
+
+                self._preview = BlockPreview(self.reference, self.Ts, self.joint)
+            q0, q1 = self._preview.around(t)
+            rdot = np.broadcast_to((q1 - q0) / (2 * self.Ts), y.shape)
         else:
             rdot = np.zeros_like(y) if self._r1 is None else (r - self._r1) / self.Ts
         e = r - y

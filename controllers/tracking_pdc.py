@@ -78,6 +78,7 @@ from controllers import ts_inverse as _ts
 from controllers.ackermann import CONTROLLABILITY_RTOL, PolePlacementError, check_poles
 from controllers.article import ARTICLE_POLES, article_gains
 from controllers.compensation import deadzone_inverse, scale_compensation
+from controllers.preview import BlockPreview
 from controllers.shipped import check_period, joint_columns, load_shipped
 from controllers.ts_inverse import TSMap
 from identification.ts_model import TSModel
@@ -340,37 +341,21 @@ class TrackingPDC:
         self._z: NDArray[np.float64] | None = None
         #: per element: θ(k−1), r(k−1), u(k−1), z(k) (deg, counts, deg·ticks), updated in place
         self._state: NDArray[np.float64] | None = None
-        self._previews: tuple[int, NDArray[np.float64]] | None = None
+        self._previews: BlockPreview | None = None
         self.fallback = 0  # ticks x joints x twins where the TS map was not invertible
         self.ticks = 0
 
-    #: Ticks of preview reference sampled per call of the reference (see :meth:`_preview`).
-    PREVIEW_BLOCK = 64
-
     def _preview(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """``(r(k+1), ṙ(k))`` in deg and deg/s from the preview reference at ``t − Ts, t + Ts``.
-
-        On the tick grid (``t == k Ts``, as the loop's times are) the reference is sampled for a
-        block of :attr:`PREVIEW_BLOCK` ticks at once, at the same instants ``k Ts ± Ts``.
-        """
+        """``(r(k+1), ṙ(k))`` in deg and deg/s from the preview reference at ``t ± Ts``
+        (:class:`controllers.preview.BlockPreview`: sampled for 64 ticks at once)."""
         if self.reference is None:
             return None
-        h = self.Ts
-        k = round(t / h)
-        if k * h == t and k >= 0:
-            blk = self._previews
-            if blk is None or not (blk[0] <= k < blk[0] + blk[1].shape[1]):
-                tk = np.arange(k, k + self.PREVIEW_BLOCK) * h
-                q = np.asarray(self.reference.joint(np.concatenate([tk - h, tk + h])), dtype=float)
-                q = rad_to_deg(q.reshape(2, self.PREVIEW_BLOCK, -1))
-                if self.joint is not None:
-                    q = q[..., self.joint]
-                blk = self._previews = (k, np.stack([q[1], (q[1] - q[0]) / (2 * h)]))
-            return blk[1][0, k - blk[0]], blk[1][1, k - blk[0]]
-        q = rad_to_deg(np.asarray(self.reference.joint(np.array([t - h, t + h])), dtype=float))
-        if self.joint is not None:
-            q = q[:, self.joint]
-        return q[1], (q[1] - q[0]) / (2 * h)  # r(k+1) (deg), r'(k) (deg/s)
+        pv = self._previews
+        if pv is None or pv.reference is not self.reference:
+            pv = self._previews = BlockPreview(self.reference, self.Ts, self.joint)
+        q0, q1 = pv.around(t)
+        q0, q1 = rad_to_deg(q0), rad_to_deg(q1)
+        return q1, (q1 - q0) / (2 * self.Ts)  # r(k+1) (deg), r'(k) (deg/s)
 
     def compute(
         self, t: float, measurement: NDArray[np.float64], reference: NDArray[np.float64]

@@ -285,3 +285,18 @@ def test_advance_reusing_the_readouts_forward_is_bit_identical(controller: str) 
     assert set(a.channels) == set(b.channels)
     for name in a.channels:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_block_preview_equals_per_tick_sampling() -> None:
+    from controllers.preview import BlockPreview
+
+    ref = EllipseReference()
+    pv = BlockPreview(ref, 0.02, columns=np.array([1]), block=16)
+    for k in [0, 1, 15, 16, 17, 40, 3, 200]:  # within, across and back before a block
+        t = k * 0.02
+        q0, q1 = pv.around(t)
+        want = ref.joint(np.array([t - 0.02, t + 0.02]))[:, [1]]
+        np.testing.assert_allclose(np.stack([q0, q1]), want, rtol=0, atol=1e-15)
+    q0, q1 = pv.around(0.013)  # off the tick grid: sampled directly
+    np.testing.assert_allclose(np.stack([q0, q1]),
+                               ref.joint(np.array([-0.007, 0.033]))[:, [1]], atol=0)  # fmt: skip
