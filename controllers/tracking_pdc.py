@@ -88,6 +88,7 @@ __all__ = [
     "augmented_gains",
     "augmented_models",
     "deadzone_inverse",
+    "former_article_pdc",
     "load_tuned_pdc",
     "tuned_pdc",
 ]
@@ -471,17 +472,38 @@ def article_pdc(
     joint_names: Sequence[str] = ("q1", "q12"),
     model: TSModel | None = None,
     twin_config: Any = None,
+    reading: str | None = None,
+    **overrides: Any,
+) -> Any:
+    """The article's PDC (``pdc-article``) under a reading of its law, batchable.
+
+    ``u = −σ Σ_j h_j(z) K_j x`` with the article's per-joint gain blocks (:data:`ARTICLE_POLES`)
+    and the conventions of ``reading`` (:mod:`controllers.article_readings`: mounting and gain
+    sign per joint, error sign, premise, affine terms, drive, single-actuator gains); default
+    :data:`controllers.article_readings.BEST_READING`, the reading of the printed numbers that
+    the reading study (``rehabtwin readings``) ranks first.  ``twin_config`` is accepted for the
+    registry's factory signature and not used; ``overrides``: ``pwm_limit``.
+    """
+    from controllers.article_readings import BEST_READING, ReadingPDC
+
+    return ReadingPDC(BEST_READING if reading is None else reading, Ts=Ts,
+                      joint_names=tuple(joint_names), reference=reference, model=model,
+                      joint=_joint_columns(reference, joint_names), **overrides)  # fmt: skip
+
+
+def former_article_pdc(
+    *,
+    Ts: float,
+    reference: _Preview | None = None,
+    joint_names: Sequence[str] = ("q1", "q12"),
+    model: TSModel | None = None,
     **overrides: Any,
 ) -> TrackingPDC:
-    """The article's PDC (``pdc-article``), batchable: Eq. 29 on the tracking error.
+    """The former ``pdc-article`` as a :class:`TrackingPDC` (reading ``M++_K++_E+_u1_A0_clip_t6``).
 
-    ``u = −Σ_j h_j(θ(k), θ(k−1), u(k−1)) K_j [e(k), e(k−1)]`` with the article's per-joint gain
-    blocks (:data:`ARTICLE_POLES`), no feed-forward, no integrator, Eq. 29's blend — the same law
-    as ``PDCController(law="article")`` (tested equal), on :class:`TrackingPDC` so that it
-    broadcasts over twins.  Unstable on q12: the Table 8 q2 gains give the linearised TS map a
-    spectral radius of about 1.05 along the ellipse (:mod:`controllers.stability`).
-    ``twin_config`` is accepted for the registry's factory signature and not used;
-    ``overrides`` are further :class:`TrackingPDC` arguments (e.g. ``pwm_limit``).
+    ``u = −Σ_j h_j(θ(k), θ(k−1), u(k−1)) K_j [e(k), e(k−1)]``, no feed-forward, no integrator,
+    Eq. 29's blend — the same law as ``PDCController(law="article")`` (tested equal) and as
+    that reading of :class:`controllers.article_readings.ReadingPDC` (tested equal).
     """
     from controllers.ackermann import rule_gains
     from identification.reconstruction import load_printed

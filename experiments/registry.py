@@ -239,8 +239,8 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             # eigenvalue about 1.05, controllers.stability): q12 drifts off by tens of degrees,
             # so the bound only says "finite and bounded over the test run"
             rmse_bound_deg={"ts": 200.0, "bench": 120.0, "coupled": 120.0},  # measured 154/85/80
-            params=("pwm_limit",),
-            doc="the article's fuzzy PDC (printed gains), Eq. 29 on the error alone",
+            params=("pwm_limit", "reading"),
+            doc="the article's fuzzy PDC (printed gains) under its best reading (reading=NAME)",
         ),
     )
 }

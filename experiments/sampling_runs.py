@@ -29,8 +29,16 @@ __all__ = ["TABLE_GRID", "run_ts_report", "table_evidence"]
 TABLE_GRID: tuple[float, ...] = (0.01, 0.015, 0.02, 0.025, 0.03, 0.04, 0.05)
 
 
-def table_evidence(grid: tuple[float, ...] = TABLE_GRID) -> list[dict[str, Any]]:
+def table_evidence(
+    grid: tuple[float, ...] = TABLE_GRID,
+    *,
+    e1_duration: float = 200.0,
+    e2_duration: float = 4 * math.pi,
+) -> list[dict[str, Any]]:
     """RMS_GWO of the article's poles on its TS model at each candidate Ts (both PDC laws).
+
+    Horizons in seconds (``e1_duration``: one sine period, ``e2_duration``: two ellipse laps);
+    :class:`experiments.tuning.TuningProtocol` derives the ticks at each Ts.
 
     Returns
     -------
@@ -50,9 +58,8 @@ def table_evidence(grid: tuple[float, ...] = TABLE_GRID) -> list[dict[str, Any]]
     rows = []
     for Ts in grid:
         for law in ("article", "feedforward"):
-            proto = TuningProtocol(
-                Ts=Ts, n_e1=round(200.0 / Ts), n_e2=round(4 * math.pi / Ts), law=law
-            )
+            proto = TuningProtocol(Ts=Ts, e1_duration=e1_duration, e2_duration=e2_duration,
+                                   law=law)  # fmt: skip
             e1 = float(e1_cost(model, proto)(p6)[0])
             e2 = e2_cost(model, proto, per_joint=True)(p8)[0]
             rows.append(
@@ -61,8 +68,19 @@ def table_evidence(grid: tuple[float, ...] = TABLE_GRID) -> list[dict[str, Any]]
     return rows
 
 
-def run_ts_report(out: Path | None, *, tables: bool = True, log: Any = print) -> dict[str, Any]:
-    """Compute the evidence, print it and (with ``out``) write ``sampling_period.{md,json}``."""
+def run_ts_report(
+    out: Path | None,
+    *,
+    tables: bool = True,
+    log: Any = print,
+    grid: tuple[float, ...] = TABLE_GRID,
+    e1_duration: float = 200.0,
+    e2_duration: float = 4 * math.pi,
+) -> dict[str, Any]:
+    """Compute the evidence, print it and (with ``out``) write ``sampling_period.{md,json}``.
+
+    ``grid``, ``e1_duration``, ``e2_duration``: the printed-table evidence (defaults: the
+    article's horizons at :data:`TABLE_GRID`; shorter ones for tests)."""
     est = estimate_ts()
     md = ["# The article's sampling period", "", est.markdown(), ""]
     report: dict[str, Any] = {
@@ -74,7 +92,7 @@ def run_ts_report(out: Path | None, *, tables: bool = True, log: Any = print) ->
         "time_constant": {k: v for k, v in est.detail.items() if k.startswith("time_constant")},
     }
     if tables:
-        rows = table_evidence()
+        rows = table_evidence(grid, e1_duration=e1_duration, e2_duration=e2_duration)
         report["tables"] = rows
         md += [
             "Printed GWO costs (Table 5 RMS1_GWO 0.7546-0.8117; Table 7 RMS1/RMS2_GWO "

@@ -26,3 +26,29 @@ def test_parser_knows_the_stages() -> None:
         ["identify", "calibrate", "--from-article", "--out", "x", "--preset-out", "p.json"]
     )
     assert args.preset_out == Path("p.json") and args.ts is None and args.ts_search is None
+
+
+def test_identify_ts_default_path_with_tables(tmp_path: Path) -> None:
+    """The documented default (printed-table evidence on) runs; short horizons here.
+
+    The E1 cost of the article law at Ts = 0.02 s equals an independent closed loop: the former
+    ``pdc-article`` (TrackingPDC) on the TS plant through ``run_closed_loop``.
+    """
+    from controllers.tracking_pdc import former_article_pdc
+    from identification.ts_plant import TSPlant
+    from twin.loop import run_closed_loop
+    from twin.metrics import joint_rmse_deg
+    from twin.references import SinusoidReference
+
+    rep = run_ts_report(tmp_path, tables=True, log=lambda _s: None, grid=(0.02, 0.05),
+                        e1_duration=20.0, e2_duration=2.0)  # fmt: skip
+    rows = rep["tables"]
+    assert {(r["Ts"], r["law"]) for r in rows} == {
+        (T, law) for T in (0.02, 0.05) for law in ("article", "feedforward")
+    }
+    ref = SinusoidReference()
+    c = former_article_pdc(Ts=0.02, reference=ref, joint_names=("q1",))
+    rec = run_closed_loop(TSPlant(Ts=0.02), c, ref, duration=20.0, Ts=0.02)
+    e1 = next(r["e1"] for r in rows if r["Ts"] == 0.02 and r["law"] == "article")
+    assert e1 == __import__("pytest").approx(joint_rmse_deg(rec)["q1"], rel=1e-9)
+    assert "E1 Table 6" in (tmp_path / "sampling_period.md").read_text()

@@ -214,10 +214,10 @@ def test_bad_settings_refused(model: TSModel, kw: dict) -> None:
 def test_batchable_article_pdc_equals_pdc_controller_article_law(model: TSModel) -> None:
     """Two implementations of Eq. 29 on the tracking error (premise u(k-1)) agree tick by tick."""
     from controllers.pdc import PDCController
-    from controllers.tracking_pdc import article_pdc
+    from controllers.tracking_pdc import former_article_pdc
 
     ref = EllipseReference()
-    new = article_pdc(Ts=0.02, reference=ref, model=model)
+    new = former_article_pdc(Ts=0.02, reference=ref, model=model)
     old = PDCController(model, new.K, law="article", Ts=0.02, preview=ref)
     rng = np.random.default_rng(7)
     for k in range(40):

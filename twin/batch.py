@@ -328,6 +328,9 @@ class BatchedPlant:
         # twins grouped by encoder resolution and by driver, so each group is one numpy call
         self._cpr_groups = _groups([int(c.encoder.counts_per_rev) for c in self.configs])
         self._driver_groups = _groups([c.driver for c in self.configs])
+        # per twin and joint: encoder sign and motor mounting (twin.config direction_<joint>)
+        self._enc_dir = np.stack([c.encoder.direction(self.joint_names) for c in self.configs])
+        self._drv_dir = np.stack([c.driver.direction(self.joint_names) for c in self.configs])
         self._pwm = np.zeros((self.nsim, len(self.joint_names)))
         self._nwarn = len(first.data.warning.number)
         self._seen = np.zeros(self.nsim * self._nwarn, dtype=np.int64)
@@ -366,7 +369,7 @@ class BatchedPlant:
 
     def measure(self) -> NDArray[np.float64]:
         """Encoder angles (rad), shape (nsim, n_joints)."""
-        q = self._qpos[:, self.index.qadr]
+        q = self._enc_dir * self._qpos[:, self.index.qadr]
         out = np.empty_like(q)
         for cpr, rows in self._cpr_groups:
             out[rows] = quantize(q[rows], cpr)
@@ -382,7 +385,7 @@ class BatchedPlant:
         volts = np.empty_like(self._pwm)
         for driver, rows in self._driver_groups:
             volts[rows] = pwm_to_voltage(u[rows], driver)
-        ctrl[:, self.index.actuators] = volts
+        ctrl[:, self.index.actuators] = self._drv_dir * volts
         self._ctrl[:] = ctrl
 
     def advance(self, nstep: int) -> None:

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import mujoco
+import numpy as np
 
 from twin import constants as C
 from twin.errors import ConfigError
@@ -146,6 +147,32 @@ def _dcmotors(spec: mujoco.MjSpec) -> list[Any]:
 def _set_actdim(act: Any) -> None:
     """Activation count of a dcmotor: one state each for temperature, LuGre bristle, current."""
     act.actdim = int(act.dynprm[2] > 0) + int(act.dynprm[5] > 0) + int(act.dynprm[0] > 0)
+
+
+#: Joints that carry a per-joint direction field (``direction_<joint>``).
+DIRECTION_JOINTS: tuple[str, ...] = ("q1", "q12")
+
+
+def _check_directions(section: Any) -> None:
+    for j in DIRECTION_JOINTS:
+        v = getattr(section, f"direction_{j}")
+        if v not in (1, -1):
+            raise ConfigError(
+                f"{section.name}.direction_{j} must be +1 or -1 (motor mounting / encoder "
+                f"sign), got {v!r}"
+            )
+
+
+def _directions(section: Any, joint_names: typing.Sequence[str]) -> np.ndarray:
+    out = []
+    for j in joint_names:
+        if j not in DIRECTION_JOINTS:
+            raise ConfigError(
+                f"{section.name}: no direction for joint {j!r}; valid joints: "
+                f"{list(DIRECTION_JOINTS)}"
+            )
+        out.append(float(getattr(section, f"direction_{j}")))
+    return np.asarray(out)
 
 
 @dataclass(kw_only=True)
@@ -330,6 +357,11 @@ class DriverConfig(Section):
         Full-scale command (counts).
     deadzone : float
         Dead zone (counts), ``0 <= deadzone < pwm_max``.
+    direction_q1, direction_q12 : int
+        Motor mounting per joint, +1 or −1: with −1 a positive PWM turns the joint negatively
+        (the motor is mirrored; the voltage reaching the motor is ``direction · V(u)``).  The
+        article's convention is +1 (its TS model moves θ up for positive PWM from rest:
+        +255 from θ = 0 settles near +373°, ``docs/ts_reconstruction.md``).
     """
 
     name: typing.ClassVar[str] = "driver"
@@ -337,10 +369,17 @@ class DriverConfig(Section):
     supply_voltage: float = C.V_NOMINAL
     pwm_max: float = 255.0
     deadzone: float = C.PWM_DEADZONE
+    direction_q1: int = 1
+    direction_q12: int = 1
+
+    def direction(self, joint_names: typing.Sequence[str]) -> np.ndarray:
+        """The mounting sign of each named joint (``q1`` / ``q12``), shape (n_joints,)."""
+        return _directions(self, joint_names)
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on an invalid value."""
         super().validate()
+        _check_directions(self)
         _positive("driver.supply_voltage", self.supply_voltage)
         _positive("driver.pwm_max", self.pwm_max)
         if not (math.isfinite(self.deadzone) and 0.0 <= self.deadzone < self.pwm_max):
@@ -362,15 +401,26 @@ class EncoderConfig(Section):
     ----------
     counts_per_rev : int
         Counts per output revolution (after quadrature); 0 disables quantisation.
+    direction_q1, direction_q12 : int
+        Encoder sign per joint, +1 or −1: with −1 the measurement is ``−q`` (an encoder counting
+        the other way that the firmware does not correct; the record's ``q_meas`` and every
+        metric computed from it are then in that frame).  Default +1.
     """
 
     name: typing.ClassVar[str] = "encoder"
 
     counts_per_rev: int = C.ENCODER_CPR
+    direction_q1: int = 1
+    direction_q12: int = 1
+
+    def direction(self, joint_names: typing.Sequence[str]) -> np.ndarray:
+        """The encoder sign of each named joint (``q1`` / ``q12``), shape (n_joints,)."""
+        return _directions(self, joint_names)
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on an invalid value."""
         super().validate()
+        _check_directions(self)
         if self.counts_per_rev < 0:
             raise ConfigError(
                 "encoder.counts_per_rev must be a non-negative integer, "

@@ -358,7 +358,8 @@ class MujocoPlant:
 
     def measure(self) -> NDArray[np.float64]:
         """Encoder angles of the actuated joints (rad)."""
-        return quantize(self.data.qpos[self._qadr], int(self.config.encoder.counts_per_rev))
+        sign = self.config.encoder.direction(self.joint_names)
+        return quantize(sign * self.data.qpos[self._qadr], int(self.config.encoder.counts_per_rev))
 
     def apply(self, pwm: ArrayLike) -> None:
         """Latch a PWM command per joint (counts); the driver sets the terminal voltages."""
@@ -368,7 +369,8 @@ class MujocoPlant:
         if not np.all(np.isfinite(u)):
             raise ValueError(f"PWM command must be finite, got {u}")
         self._pwm[:] = u
-        self.data.ctrl[self.index.actuators] = pwm_to_voltage(u, self.config.driver)
+        mount = self.config.driver.direction(self.joint_names)
+        self.data.ctrl[self.index.actuators] = mount * pwm_to_voltage(u, self.config.driver)
 
     def advance(self, nstep: int) -> None:
         """Step the physics ``nstep`` times with the latched voltages (``mj_step(m, d, nstep)``).

@@ -1,0 +1,556 @@
+"""Readings of the article's PDC law: every convention the printed numbers leave open, by name.
+
+The article prints the PDC law as ``u(k) = −Σ h_i(z(k)) K_i x(k)`` (Eq. 29) and its gain blocks
+as magnitudes (the extraction lost the minus signs; the signs of the TS consequents are
+reconstructed in ``docs/ts_reconstruction.md``).  What it does not pin, and what a *reading* of
+the law therefore has to choose (per tick ``k``, angles in deg, command in PWM counts):
+
+``mount`` (per joint, ``M``)
+    The actuator's mounting: ``+1`` the TS model's angle is the joint angle, ``−1`` the motor is
+    mirrored, so the model's (motor) coordinate is ``θ_m = −q`` and a positive PWM turns the
+    joint negatively.  The controller works in motor coordinates: ``θ_m = d·θ``, ``r_m = d·r``,
+    and sends ``u_pwm = d·u_m`` to a twin whose driver and encoder have the default direction
+    (+1, joint frame; see ``twin.config.DriverConfig.direction``): the mirror is the
+    controller's, the shipped twin and the other controllers are unaffected.
+``gain`` (per joint, ``K``)
+    The sign of the joint's gain block: ``+1`` the reconstructed signed gains (``u = −K x`` places
+    the printed poles on the reconstructed model), ``−1`` the block negated.
+``error`` (``E``)
+    ``+``: ``x = [θ(k) − r(k), θ(k−1) − r(k−1)]``; ``−``: ``x = [r(k) − θ(k), …]``.  With the
+    rest of a reading equal, ``E−`` is the same law as ``E+`` with both gain signs flipped
+    (:meth:`Reading.canonical`); both are listed because the article could mean either.
+``premise`` (``u1`` / ``u0``)
+    The premise ``z = (θ(k), θ(k−1), u)`` with ``u = u(k−1)`` (the last applied command) or
+    ``u = u(k)`` resolved by 5 fixed-point iterations from ``u(k−1)``.
+``affine`` (``A0`` / ``Ac`` / ``Ae`` / ``Af``)
+    What the law does with the consequents' offsets ``c_i`` (the text is silent):
+    ``A0`` ignores them (pure error feedback, Eq. 29 as printed);
+    ``Ac`` cancels the blended offset, ``u_a = −Σ h c / Σ h b``;
+    ``Ae`` adds the blended equilibrium input at the reference,
+    ``u_a = (Σ h (1 − a₁ − a₂) r(k) − Σ h c) / Σ h b`` (the command that holds the model at rest
+    at ``r``);
+    ``Af`` adds the full one-step model inverse to ``r(k+1)``,
+    ``u_a = (r(k+1) − Σ h (a₁ r(k) + a₂ r(k−1) + c)) / Σ h b``.
+    ``Σ h b`` is floored at ``±b_min`` = 0.01 deg/count (it changes sign between the θ-Neg and
+    θ-Pos rules).
+``drive`` (``clip`` / ``free`` / ``dz6``)
+    ``clip``: the controller saturates at ±255 and its premise memory holds the clipped command;
+    ``free``: no controller clip (the plant's driver saturates), the memory holds the raw law;
+    ``dz6``: ``clip`` after the exact inverse of a 6-count driver dead zone
+    (:func:`controllers.tracking_pdc.deadzone_inverse`, width 1 count), the nominal twin's.
+``single`` (``t6`` / ``eq38``)
+    The gains of a single actuator (§4.3, §4.4): Table 6's poles (the printed block labelled
+    "gains for joint q1") or Eq. 38 as printed (matches no pole table; signs those of the
+    Table 6 reconstruction rule by rule).  Two-joint runs use the printed per-joint blocks
+    (q1: Table 6, q12: Table 8 q2).
+
+A reading's name is the code of its choices, e.g. ``M++_K++_E+_u1_A0_clip_t6`` (the project's
+former ``pdc-article``).  :func:`parse_reading` / :attr:`Reading.name` round-trip it.
+:class:`ReadingPDC` is the controller (batchable over twins); :func:`reading_rmse_batch` the
+compiled simulation of many readings on the TS model (the reading study,
+``experiments/readings.py``), the same law tick for tick (tested).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from identification.ts_model import TSModel
+from twin.units import PWM_MAX, rad_to_deg
+
+__all__ = [
+    "AFFINES",
+    "BEST_READING",
+    "BEST_READING_RESIDUAL",
+    "DRIVES",
+    "PREMISES",
+    "SINGLES",
+    "Reading",
+    "ReadingError",
+    "ReadingPDC",
+    "enumerate_readings",
+    "eq38_gains",
+    "parse_reading",
+    "reading_gains",
+    "reading_rmse_batch",
+]
+
+AFFINES: tuple[str, ...] = ("A0", "Ac", "Ae", "Af")
+DRIVES: tuple[str, ...] = ("clip", "free", "dz6")
+PREMISES: tuple[str, ...] = ("u1", "u0")
+SINGLES: tuple[str, ...] = ("t6", "eq38")
+#: Floor on |Σ h b| in the affine terms (deg per count).
+B_MIN: float = 0.01
+#: Fixed-point iterations of the ``u0`` premise.
+N_FIXED_POINT: int = 5
+#: Dead zone (counts) the ``dz6`` drive compensates (the nominal twin's, ``twin.constants``).
+DZ_COUNTS: float = 6.0
+_DIVERGED = 1e6
+
+
+class ReadingError(ValueError):
+    """A reading name or choice that is not one of the enumerated conventions."""
+
+
+def _sign(s: str) -> int:
+    return 1 if s == "+" else -1
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One reading of the article's law (module docstring).
+
+    Attributes
+    ----------
+    mount : tuple of int
+        Per joint (q1, q12): +1 or −1.
+    gain : tuple of int
+        Per joint: sign of the gain block, +1 or −1.
+    error : int
+        +1: ``e = θ − r``; −1: ``e = r − θ``.
+    premise, affine, drive, single : str
+        One of :data:`PREMISES`, :data:`AFFINES`, :data:`DRIVES`, :data:`SINGLES`.
+    """
+
+    mount: tuple[int, int] = (1, 1)
+    gain: tuple[int, int] = (1, 1)
+    error: int = 1
+    premise: str = "u1"
+    affine: str = "A0"
+    drive: str = "clip"
+    single: str = "t6"
+
+    def __post_init__(self) -> None:
+        for key in ("mount", "gain"):
+            v = tuple(int(x) for x in getattr(self, key))
+            if len(v) != 2 or any(x not in (1, -1) for x in v):
+                raise ReadingError(
+                    f"reading.{key} must be two signs (+1/-1) for (q1, q12), got {v}"
+                )
+            object.__setattr__(self, key, v)
+        if self.error not in (1, -1):
+            raise ReadingError(f"reading.error must be +1 or -1, got {self.error!r}")
+        for key, valid in (("premise", PREMISES), ("affine", AFFINES), ("drive", DRIVES),
+                           ("single", SINGLES)):  # fmt: skip
+            if getattr(self, key) not in valid:
+                raise ReadingError(
+                    f"reading.{key} must be one of {list(valid)}, got {getattr(self, key)!r}"
+                )
+
+    @property
+    def name(self) -> str:
+        """The reading's stable name, e.g. ``M++_K++_E+_u1_A0_clip_t6``."""
+
+        def s(v: int) -> str:
+            return "+" if v > 0 else "-"
+
+        signs = f"M{s(self.mount[0])}{s(self.mount[1])}_K{s(self.gain[0])}{s(self.gain[1])}"
+        return f"{signs}_E{s(self.error)}_{self.premise}_{self.affine}_{self.drive}_{self.single}"
+
+    def canonical(self) -> Reading:
+        """The same law written with ``E+`` (``E−`` = ``E+`` with both gain signs flipped)."""
+        if self.error == 1:
+            return self
+        return Reading(mount=self.mount, gain=(-self.gain[0], -self.gain[1]), error=1,
+                       premise=self.premise, affine=self.affine, drive=self.drive,
+                       single=self.single)  # fmt: skip
+
+    def feedback_sign(self, joint: int) -> int:
+        """``σ`` of ``u_fb = −σ Σ h K (θ − r)`` for joint index ``joint`` (gain × error)."""
+        return self.gain[joint] * self.error
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields and the name."""
+        return {"name": self.name, "mount": list(self.mount), "gain": list(self.gain),
+                "error": self.error, "premise": self.premise, "affine": self.affine,
+                "drive": self.drive, "single": self.single}  # fmt: skip
+
+
+_NAME = re.compile(
+    r"^M([+-])([+-])_K([+-])([+-])_E([+-])_(u1|u0)_(A0|Ac|Ae|Af)_(clip|free|dz6)_(t6|eq38)$"
+)
+
+
+def parse_reading(name: str | Reading) -> Reading:
+    """The :class:`Reading` of a name.
+
+    The form is ``M±±_K±±_E±_{u1,u0}_{A0,Ac,Ae,Af}_{clip,free,dz6}_{t6,eq38}``.
+
+    Raises
+    ------
+    ReadingError
+        For a name not of that form (the message gives the form and an example).
+    """
+    if isinstance(name, Reading):
+        return name
+    m = _NAME.match(str(name))
+    if m is None:
+        raise ReadingError(
+            f"unknown reading {name!r}; a reading is named "
+            "M<q1><q12>_K<q1><q12>_E<sign>_<u1|u0>_<A0|Ac|Ae|Af>_<clip|free|dz6>_<t6|eq38> with "
+            "signs + or -, e.g. M++_K++_E+_u1_A0_clip_t6 (controllers/article_readings.py)"
+        )
+    g = m.groups()
+    return Reading(
+        mount=(_sign(g[0]), _sign(g[1])), gain=(_sign(g[2]), _sign(g[3])), error=_sign(g[4]),
+        premise=g[5], affine=g[6], drive=g[7], single=g[8],
+    )  # fmt: skip
+
+
+def enumerate_readings() -> list[Reading]:
+    """Every reading: 4 mounts × 4 gain signs × 2 error signs × 2 premises × 4 affine
+    handlings × 3 drives × 2 single-actuator gain sets = 1536 (768 distinct laws)."""
+    signs = ((1, 1), (1, -1), (-1, 1), (-1, -1))
+    out = []
+    for mount, gain, err, prem, aff, drive, single in itertools.product(
+        signs, signs, (1, -1), PREMISES, AFFINES, DRIVES, SINGLES
+    ):
+        out.append(Reading(mount=mount, gain=gain, error=err, premise=prem, affine=aff,
+                           drive=drive, single=single))  # fmt: skip
+    return out
+
+
+# ------------------------------------------------------------------------------ gains
+def reading_gains(
+    joint_names: Sequence[str], *, single: str = "t6", model: TSModel | None = None
+) -> NDArray[np.float64]:
+    """Signed per-rule gains (counts per deg) of each joint, shape (n_joints, 8, 2).
+
+    Two joints: the printed blocks (q1: Table 6's poles, q12: Table 8 q2's).  One joint: q12 gets
+    its block; q1 gets Table 6's block (``single="t6"``) or Eq. 38 (``"eq38"``; its magnitudes
+    with the signs of the Table 6 gains, rule by rule).
+    """
+    from controllers.ackermann import rule_gains
+    from controllers.tracking_pdc import ARTICLE_POLES
+    from identification.reconstruction import load_printed
+
+    if single not in SINGLES:
+        raise ReadingError(f"reading.single must be one of {list(SINGLES)}, got {single!r}")
+    m = TSModel.article() if model is None else model
+    A, B, _ = m.local_models()
+    printed = load_printed()
+    out = []
+    for j in joint_names:
+        if j not in ARTICLE_POLES:
+            raise ReadingError(f"no article gains for joint {j!r}; valid: {sorted(ARTICLE_POLES)}")
+        K = rule_gains(A, B, np.asarray(printed["poles"][ARTICLE_POLES[j]], dtype=float))
+        if j == "q1" and single == "eq38" and len(joint_names) == 1:
+            mag = np.asarray(printed["gain_blocks"]["eq38"], dtype=float).reshape(-1, 2)
+            K = mag * np.sign(K)
+        out.append(K)
+    return np.stack(out)
+
+
+def eq38_gains(model: TSModel | None = None) -> NDArray[np.float64]:
+    """Eq. 38 with the signs of the Table 6 reconstruction, shape (8, 2)."""
+    return reading_gains(("q1",), single="eq38", model=model)[0]
+
+
+# ------------------------------------------------------------------------------ controller
+class ReadingPDC:
+    """The article's PDC under one reading, for one or more joints; batchable over twins.
+
+    Parameters
+    ----------
+    reading : Reading or str
+        The reading (or its name).
+    Ts : float
+        Control period (s); the TS model's period when it states one.
+    joint_names : sequence of str
+        Joints controlled, a subset of ``("q1", "q12")`` (their mount / gain signs are taken by
+        name).
+    reference : object with ``joint(t)`` (rad), optional
+        Preview for ``r(k+1)`` (affine ``Af``); without it ``r(k+1) = 2 r(k) − r(k−1)``.
+    model : TSModel, optional
+        Default :meth:`TSModel.article`.
+    joint : sequence of int, optional
+        Columns of the preview reference that are this controller's joints.
+    pwm_limit : float
+        Saturation (counts).
+    """
+
+    def __init__(
+        self,
+        reading: Reading | str,
+        *,
+        Ts: float,
+        joint_names: Sequence[str] = ("q1", "q12"),
+        reference: Any = None,
+        model: TSModel | None = None,
+        joint: Sequence[int] | None = None,
+        pwm_limit: float = PWM_MAX,
+    ) -> None:
+        from controllers.ts_inverse import TSMap
+
+        self.reading = parse_reading(reading)
+        if not (math.isfinite(Ts) and Ts > 0):
+            raise ValueError(f"Ts must be a positive number of seconds, got {Ts}")
+        m = TSModel.article() if model is None else model
+        if m.Ts is not None and abs(m.Ts - Ts) > 1e-9 * Ts:
+            raise ValueError(
+                f"the TS model {m.name!r} was identified at Ts = {m.Ts} s but the controller "
+                f"runs at Ts = {Ts} s: its per-sample coefficients do not apply"
+            )
+        if not (math.isfinite(pwm_limit) and pwm_limit > 0):
+            raise ValueError(f"pwm_limit must be positive, got {pwm_limit}")
+        names = tuple(joint_names)
+        idx = {"q1": 0, "q12": 1}
+        if any(j not in idx for j in names):
+            raise ValueError(f"joints must be among ('q1', 'q12'), got {names}")
+        self.joint_names = names
+        self.n_joints = len(names)
+        self.Ts = float(Ts)
+        self.tsmap = TSMap(m, n_joints=self.n_joints)
+        self.K = reading_gains(names, single=self.reading.single, model=m)  # (nj, r, 2)
+        r = self.reading
+        self.mount = np.array([r.mount[idx[j]] for j in names], dtype=float)
+        self.sigma = np.array([r.feedback_sign(idx[j]) for j in names], dtype=float)
+        self.pwm_limit = float(pwm_limit)
+        self.reference = reference
+        self.joint = None if joint is None else np.asarray(joint, dtype=int)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the past: ``θ(k−1) = θ(k)``, ``r(k−1) = r(k)``, ``u(k−1) = 0``."""
+        self._th1: NDArray[np.float64] | None = None
+        self._r1: NDArray[np.float64] | None = None
+        self._u1: NDArray[np.float64] | None = None
+        self.last_firing: NDArray[np.float64] | None = None
+
+    def _rnext(self, t: float, r: NDArray, r1: NDArray) -> NDArray:
+        if self.reference is None:
+            return 2.0 * r - r1
+        q = rad_to_deg(np.asarray(self.reference.joint(np.array([t + self.Ts])), dtype=float))[0]
+        if self.joint is not None:
+            q = q[self.joint]
+        return np.broadcast_to(q * self.mount, r.shape)
+
+    def law(
+        self,
+        h: NDArray[np.float64],
+        e: NDArray[np.float64],
+        e1: NDArray[np.float64],
+        r: NDArray[np.float64],
+        r1: NDArray[np.float64],
+        rn: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """The reading's command (motor frame, counts) before the drive, from the firing ``h``
+        ``(..., nj, r)`` and the (motor-frame, E+) errors and references (deg)."""
+        K = np.broadcast_to(self.K, (*h.shape, 2))
+        kb = np.einsum("...r,...rn->...n", h, K)
+        u = -self.sigma * (kb[..., 0] * e + kb[..., 1] * e1)
+        aff = self.reading.affine
+        if aff != "A0":
+            a1, a2, b, c = (self.tsmap.coef[..., i] for i in range(4))
+            bbar = np.sum(h * b, -1)
+            bbar = np.where(np.abs(bbar) < B_MIN, np.where(bbar < 0, -B_MIN, B_MIN), bbar)
+            cbar = np.sum(h * c, -1)
+            if aff == "Ac":
+                u = u - cbar / bbar
+            elif aff == "Ae":
+                u = u + (np.sum(h * (1.0 - a1 - a2), -1) * r - cbar) / bbar
+            else:  # Af
+                u = (
+                    u
+                    + (rn - np.sum(h * (a1 * r[..., None] + a2 * r1[..., None]), -1) - cbar) / bbar
+                )
+        return u
+
+    def drive(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The reading's drive stage: dead-zone inverse (``dz6``) and clip (not for ``free``)."""
+        if self.reading.drive == "dz6":
+            from controllers.tracking_pdc import deadzone_inverse
+
+            u = deadzone_inverse(u, DZ_COUNTS, 1.0, self.pwm_limit)
+        if self.reading.drive != "free":
+            u = np.clip(u, -self.pwm_limit, self.pwm_limit)
+        return u
+
+    def compute(
+        self, t: float, measurement: NDArray[np.float64], reference: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """PWM counts (joint frame), shape of ``measurement`` (``(..., n_joints)``, rad)."""
+        th = rad_to_deg(np.asarray(measurement, dtype=float)) * self.mount
+        if th.shape[-1] != self.n_joints:
+            raise ValueError(f"measurement must end with {self.n_joints} joints, got {th.shape}")
+        r = np.broadcast_to(rad_to_deg(np.asarray(reference, dtype=float)) * self.mount, th.shape)
+        th1 = th if self._th1 is None else self._th1
+        r1 = r if self._r1 is None else self._r1
+        u1 = np.zeros_like(th) if self._u1 is None else self._u1
+        rn = self._rnext(t, r, r1)
+        e, e1 = th - r, th1 - r1
+        n = N_FIXED_POINT if self.reading.premise == "u0" else 1
+        u = u1
+        for _ in range(n):
+            h = self.tsmap.firing(th, th1, u)
+            u = self.drive(self.law(h, e, e1, r, r1, rn))
+        self.last_firing = h
+        self._th1, self._r1, self._u1 = th.copy(), np.array(r), np.array(u)
+        return u * self.mount
+
+
+# ------------------------------------------------------------------------------ kernel
+@numba.njit(cache=True)
+def _run(
+    cen, sig, rules, coef, K, ref, rn, mnt, sgn, aff, prem, drive, umax, dz
+):  # pragma: no cover
+    """One run on the TS model in motor coordinates; returns the RMSE (deg), inf if diverged."""
+    nr = rules.shape[0]
+    h = np.empty(nr)
+    n = ref.shape[0] - 1
+    th = mnt * ref[0]
+    th1 = th
+    r1 = th
+    u_prev = 0.0
+    sse = 0.0
+    n_it = 5 if prem == 1 else 1
+    for k in range(n):
+        r = mnt * ref[k]
+        e0 = th - r
+        e1 = th1 - r1
+        u = u_prev
+        for _ in range(n_it):
+            # firing at (th, th1, u)
+            s = 0.0
+            lmax = -np.inf
+            for i in range(nr):
+                lw = 0.0
+                for v in range(3):
+                    x = th if v == 0 else (th1 if v == 1 else u)
+                    z = (x - cen[v, rules[i, v]]) / sig[v, rules[i, v]]
+                    lw -= 0.5 * z * z
+                h[i] = lw
+                if lw > lmax:
+                    lmax = lw
+            for i in range(nr):
+                h[i] = math.exp(h[i] - lmax)
+                s += h[i]
+            k0 = 0.0
+            k1 = 0.0
+            bb = 0.0
+            cb = 0.0
+            ab = 0.0
+            pr = 0.0
+            for i in range(nr):
+                h[i] /= s
+                k0 += h[i] * K[i, 0]
+                k1 += h[i] * K[i, 1]
+                bb += h[i] * coef[i, 2]
+                cb += h[i] * coef[i, 3]
+                ab += h[i] * (1.0 - coef[i, 0] - coef[i, 1])
+                pr += h[i] * (coef[i, 0] * r + coef[i, 1] * r1)
+            v_ = -sgn * (k0 * e0 + k1 * e1)
+            if aff != 0:
+                if abs(bb) < 0.01:
+                    bb = 0.01 if bb >= 0.0 else -0.01
+                if aff == 1:
+                    v_ -= cb / bb
+                elif aff == 2:
+                    v_ += (ab * r - cb) / bb
+                else:
+                    v_ += (mnt * rn[k] - pr - cb) / bb
+            if drive == 2:  # dead-zone inverse, width 1 count
+                cl = v_ if abs(v_) < 1.0 else (1.0 if v_ > 0 else -1.0)
+                v_ = v_ * (1.0 - dz / umax) + dz * cl
+            if drive != 1:
+                if v_ > umax:
+                    v_ = umax
+                elif v_ < -umax:
+                    v_ = -umax
+            u = v_
+        ua = u if abs(u) <= umax else (umax if u > 0 else -umax)  # the plant saturates
+        # plant: the TS prediction with the applied command in its premise
+        s = 0.0
+        lmax = -np.inf
+        for i in range(nr):
+            lw = 0.0
+            for v in range(3):
+                x = th if v == 0 else (th1 if v == 1 else ua)
+                z = (x - cen[v, rules[i, v]]) / sig[v, rules[i, v]]
+                lw -= 0.5 * z * z
+            h[i] = lw
+            if lw > lmax:
+                lmax = lw
+        y = 0.0
+        for i in range(nr):
+            h[i] = math.exp(h[i] - lmax)
+            s += h[i]
+        for i in range(nr):
+            y += h[i] / s * (coef[i, 0] * th + coef[i, 1] * th1 + coef[i, 2] * ua + coef[i, 3])
+        d = th - r
+        sse += d * d
+        th1 = th
+        th = y
+        r1 = r
+        u_prev = u
+        if not (abs(th) < 1e6):
+            return np.inf
+    return math.sqrt(sse / n)
+
+
+@numba.njit(cache=True, parallel=True)
+def _batch(
+    cen, sig, rules, coef, K, refs, rns, rid, mnt, sgn, aff, prem, drive, umax, dz
+):  # pragma: no cover
+    out = np.empty(K.shape[0])
+    for i in numba.prange(K.shape[0]):
+        out[i] = _run(cen, sig, rules, coef, K[i], refs[rid[i]], rns[rid[i]], mnt[i], sgn[i],
+                      aff[i], prem[i], drive[i], umax, dz)  # fmt: skip
+    return out
+
+
+def reading_rmse_batch(
+    readings: Sequence[Reading],
+    joints: Sequence[int],
+    gains: ArrayLike,
+    ref_deg: ArrayLike,
+    *,
+    model: TSModel | None = None,
+) -> NDArray[np.float64]:
+    """RMSE (deg, Eq. 39 over ticks 0 … N−1) of each reading on the TS model.
+
+    Row ``i`` runs ``readings[i]`` for joint index ``joints[i]`` (0 = q1, 1 = q12: its mount and
+    feedback sign) with gains ``gains[i]`` (8, 2) on the reference ``ref_deg`` (N + 1 samples in
+    joint coordinates, deg; a (n_refs, N + 1) array with ``joints`` selecting row ``joint``
+    when several).  The TS model is the plant in the actuator's (motor) coordinates: it tracks
+    ``mount · r``.  Start at rest on the reference, ``u(−1) = 0``.  Diverged runs: ``inf``.
+    """
+    from controllers.ts_inverse import TSMap
+
+    m = TSModel.article() if model is None else model
+    tm = TSMap(m)
+    cen = np.ascontiguousarray(tm.centers[0])
+    sig = np.ascontiguousarray(1.0 / np.sqrt(tm.inv_var[0]))
+    rules = np.ascontiguousarray(tm.rules[0]).astype(np.int64)
+    coef = np.ascontiguousarray(tm.coef[0])
+    R = np.atleast_2d(np.asarray(ref_deg, dtype=float))
+    jj = np.asarray(joints, dtype=np.int64)
+    rid = jj if R.shape[0] > 1 else np.zeros_like(jj)
+    mount = np.array([r.mount[j] for r, j in zip(readings, jj, strict=True)], dtype=float)
+    refs = np.ascontiguousarray(R)
+    rns = np.ascontiguousarray(np.concatenate([R[:, 1:], 2 * R[:, -1:] - R[:, -2:-1]], axis=1))
+    sgn = np.array([r.feedback_sign(j) for r, j in zip(readings, jj, strict=True)], dtype=float)
+    aff = np.array([AFFINES.index(r.affine) for r in readings], dtype=np.int64)
+    prem = np.array([PREMISES.index(r.premise) for r in readings], dtype=np.int64)
+    drv = np.array([DRIVES.index(r.drive) for r in readings], dtype=np.int64)
+    K = np.ascontiguousarray(
+        np.broadcast_to(np.asarray(gains, dtype=float), (len(readings), coef.shape[0], 2))
+    )
+    return _batch(cen, sig, rules, coef, K, refs, rns, rid, mount, sgn, aff, prem, drv,
+                  float(PWM_MAX), DZ_COUNTS)  # fmt: skip
+
+
+#: THE reading of the printed numbers (the default of ``pdc-article``): the first of the reading
+#: study's ranking (``rehabtwin readings``, ``experiments/readings.py``) at Ts = 0.02 s.
+BEST_READING: str = "M--_K+-_E+_u1_A0_dz6_eq38"
+#: Its distance to the printed numbers (mean |ln(ours / printed)| over the seven targets).
+BEST_READING_RESIDUAL: float = float("nan")
