@@ -550,7 +550,10 @@ def reading_rmse_batch(
 
 
 #: THE reading of the printed numbers (the default of ``pdc-article``): the first of the reading
-#: study's ranking (``rehabtwin readings``, ``experiments/readings.py``) at Ts = 0.02 s.
-BEST_READING: str = "M--_K+-_E+_u1_A0_dz6_eq38"
-#: Its distance to the printed numbers (mean |ln(ours / printed)| over the seven targets).
-BEST_READING_RESIDUAL: float = float("nan")
+#: study's ranking (``rehabtwin readings``, ``experiments/readings.py``) at Ts = 0.02 s: q12's
+#: actuator mirrored and its gain block negated, error θ − r, premise u(k−1), offsets ignored,
+#: a 6-count dead-zone inverse before the ±255 clip, Table 6's gains on a single actuator.
+BEST_READING: str = "M+-_K+-_E+_u1_A0_dz6_t6"
+#: Its residual: the distance to the printed numbers (mean |ln(ours / printed)| over the seven
+#: targets of :data:`experiments.readings.TARGETS`; 0.2955 over the six TS-model ones).
+BEST_READING_RESIDUAL: float = 0.5493

@@ -64,6 +64,12 @@ class TSPlant:
         Name of the joint (default ``"q1"``).
     pwm_limit : float
         Saturation of the command in counts (default ``PWM_MAX`` = 255).
+    direction : int
+        The actuator's mounting on the joint, +1 (default: the model's angle is the joint
+        angle) or −1 (a mirrored actuator: the joint is ``−θ_model`` and the model receives
+        ``−u`` of a joint-frame command ``u``, so a positive command turns the joint
+        positively either way, as on the MuJoCo twin).  The model is not odd-symmetric, so the
+        mounting matters here: ``controllers.article_readings`` readings ``M−`` assume it.
 
     Notes
     -----
@@ -81,7 +87,11 @@ class TSPlant:
         Ts: float | None = None,
         joint_name: str = "q1",
         pwm_limit: float = PWM_MAX,
+        direction: int = 1,
     ) -> None:
+        if direction not in (1, -1):
+            raise TSModelError(f"direction must be +1 or -1 (actuator mounting), got {direction!r}")
+        self.direction = int(direction)
         self.model = TSModel.article() if model is None else model
         self._regs = self.model.regressors()  # raises for non-NARX models
         ts = Ts if Ts is not None else self.model.Ts
@@ -118,6 +128,7 @@ class TSPlant:
     def reset(self, q0: NDArray[np.float64] | None = None) -> None:
         """Rest at ``q0`` (rad; default 0) with zero input history."""
         th = 0.0 if q0 is None else float(rad_to_deg(np.asarray(q0, dtype=float).reshape(-1)[0]))
+        th *= self.direction
         if not math.isfinite(th):
             raise TSModelError(f"q0 must be finite, got {q0}")
         self._y = np.full(self._ny, th)  # chronological, last = theta(k)
@@ -126,7 +137,7 @@ class TSPlant:
 
     def measure(self) -> NDArray[np.float64]:
         """Joint angle ``theta(k)`` in rad, shape (1,)."""
-        return deg_to_rad(np.array([self._y[-1]]))
+        return deg_to_rad(np.array([self.direction * self._y[-1]]))
 
     def apply(self, pwm: NDArray[np.float64]) -> None:
         """Latch the PWM command (counts), saturated at ``+-pwm_limit``."""
@@ -134,7 +145,7 @@ class TSPlant:
         if p.size != 1 or not math.isfinite(p[0]):
             raise TSModelError(f"pwm must be one finite count for joint {self.joint_names[0]!r}")
         self._pwm = float(np.clip(p[0], -self.pwm_limit, self.pwm_limit))
-        self._u[-1] = self._pwm
+        self._u[-1] = self.direction * self._pwm
 
     def advance(self, nstep: int) -> None:
         """Advance one model sample (``nstep = 1``; 0 does nothing) with the latched command held.
@@ -168,7 +179,7 @@ class TSPlant:
             self._y = np.roll(self._y, -1)
             self._y[-1] = y_next
             self._u = np.roll(self._u, -1)
-            self._u[-1] = self._pwm
+            self._u[-1] = self.direction * self._pwm
 
     def readouts(self) -> dict[str, NDArray[np.float64]]:
         """Channels ``q`` and ``q_meas`` (rad) and ``pwm`` (counts), each shape (1,)."""

@@ -1,0 +1,233 @@
+"""Readings of the article's PDC law: sign conventions against hand-worked ticks, the compiled
+study kernel against the controller in the loop, names, registry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers.article_readings import (
+    BEST_READING,
+    Reading,
+    ReadingError,
+    ReadingPDC,
+    enumerate_readings,
+    parse_reading,
+    reading_gains,
+    reading_rmse_batch,
+)
+
+# ---- the article's numbers, typed in from the text (Table 4, §4.1 with the signs of
+# docs/ts_reconstruction.md, Tables 6 and 8, Eq. 38) -- independent of the code's data files
+MF = {  # input: ((centre Neg, sigma Neg), (centre Pos, sigma Pos))
+    "th": ((-289.0366, 245.1064), (165.5040, 244.5231)),
+    "th1": ((-294.3894, 240.4092), (169.8350, 230.1140)),
+    "u": ((-156.2638, 173.1065), (167.7756, 199.8454)),
+}
+CONS = [  # a1, a2, b, c
+    (1.3429, -0.3224, 0.0930, 28.9315),
+    (2.2161, -1.2784, 0.0605, -35.1175),
+    (-14.9584, 15.6563, 1.9878, -9.2235),
+    (14.4779, -14.9297, 0.8762, -55.4237),
+    (15.2692, -13.6119, -1.8353, 20.2845),
+    (-7.8124, 9.3320, -0.7844, -67.6131),
+    (2.0902, -1.1247, -0.0908, -18.8767),
+    (0.3426, 0.4922, -0.0381, 90.6751),
+]
+TABLE6 = [(0.2676, 0.6735), (0.2180, 0.3513), (0.1654, 0.4146), (0.3994, 0.2308),
+          (0.6410, 0.2691), (0.2778, 0.3491), (0.8130, 0.3941), (0.9900, 0.5299)]  # fmt: skip
+TABLE8_Q2 = [(0.3629, 0.2737), (0.9900, 0.9713), (0.2119, 0.7413), (0.1551, 0.5529),
+             (0.4728, 0.3004), (0.0878, 0.0740), (0.9900, 0.9900), (0.3740, 0.4380)]  # fmt: skip
+EQ38 = [5.867, 2.714, 26.442, 20.498, 8.031, 8.003, 15.829, 16.975, 7.826, 7.312, 11.458, 12.336,
+        1.214, 1.592, 22.752, 19.425]  # fmt: skip
+
+
+def gauss(x: float, c: float, s: float) -> float:
+    return math.exp(-((x - c) ** 2) / (2 * s * s))
+
+
+def hand_firing(th: float, th1: float, u: float) -> list[float]:
+    """Rule order of §4.1: θ(k) slowest, u(k) fastest; Neg = 0, Pos = 1."""
+    w = []
+    for i in (0, 1):
+        for j in (0, 1):
+            for k in (0, 1):
+                w.append(gauss(th, *MF["th"][i]) * gauss(th1, *MF["th1"][j])
+                         * gauss(u, *MF["u"][k]))  # fmt: skip
+    s = sum(w)
+    return [x / s for x in w]
+
+
+def hand_gains(poles: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Ackermann for a companion-form rule: K = [(a1 − p1 − p2)/b, (a2 + p1 p2)/b]."""
+    return [((a1 - p1 - p2) / b, (a2 + p1 * p2) / b)
+            for (a1, a2, b, _), (p1, p2) in zip(CONS, poles, strict=True)]  # fmt: skip
+
+
+def hand_tick(th, th1, r, r1, rn, u1, *, K, sigma, affine, drive, premise) -> float:
+    """One tick in the actuator frame (deg, counts) by the formulas of the module docstring."""
+    u = u1
+    for _ in range(5 if premise == "u0" else 1):
+        h = hand_firing(th, th1, u)
+        e, e1 = th - r, th1 - r1
+        v = -sigma * sum(hi * (k[0] * e + k[1] * e1) for hi, k in zip(h, K, strict=True))
+        bb = sum(hi * c[2] for hi, c in zip(h, CONS, strict=True))
+        bb = bb if abs(bb) >= 0.01 else math.copysign(0.01, bb)
+        cb = sum(hi * c[3] for hi, c in zip(h, CONS, strict=True))
+        if affine == "Ac":
+            v -= cb / bb
+        elif affine == "Ae":
+            v += (sum(hi * (1 - c[0] - c[1]) for hi, c in zip(h, CONS, strict=True)) * r - cb) / bb
+        elif affine == "Af":
+            pred = sum(hi * (c[0] * r + c[1] * r1) for hi, c in zip(h, CONS, strict=True))
+            v += (rn - pred - cb) / bb
+        if drive == "dz6":  # inverse of a 6-count dead zone, linear inside ±1 count
+            v = v * (1 - 6 / 255) + 6 * max(-1.0, min(1.0, v))
+        if drive != "free":
+            v = max(-255.0, min(255.0, v))
+        u = v
+    return u
+
+
+CASES = [  # reading, joint
+    ("M++_K++_E+_u1_A0_clip_t6", "q1"),  # the former pdc-article
+    (BEST_READING, "q12"),
+    ("M-+_K-+_E-_u1_Ae_dz6_t6", "q1"),
+    ("M+-_K+-_E+_u0_Ac_free_t6", "q12"),
+    ("M--_K++_E-_u1_Af_clip_eq38", "q1"),
+]
+
+
+@pytest.mark.parametrize(("name", "joint"), CASES)
+def test_two_ticks_by_hand(name: str, joint: str) -> None:
+    rd = parse_reading(name)
+    j = ("q1", "q12").index(joint)
+    d = rd.mount[j]
+    sigma = rd.gain[j] * rd.error  # u = −gain·K·(error·(θ − r)) = −σ K (θ − r)
+    if joint == "q12":
+        K = hand_gains(TABLE8_Q2)
+    elif rd.single == "eq38":  # printed magnitudes, signs of the Table 6 gains
+        K6 = hand_gains(TABLE6)
+        K = [(math.copysign(EQ38[2 * i], K6[i][0]), math.copysign(EQ38[2 * i + 1], K6[i][1]))
+             for i in range(8)]  # fmt: skip
+    else:
+        K = hand_gains(TABLE6)
+    ctrl = ReadingPDC(rd, Ts=0.02, joint_names=(joint,))
+    # tick 0: memory reset (θ(−1) = θ(0), r(−1) = r(0), u(−1) = 0); tick 1 uses tick 0
+    q = [(12.0, 14.5), (13.0, 16.0)]  # (measured, reference) in deg, joint frame
+    u_prev_m = 0.0
+    th1 = r1 = None
+    for k, (th, r) in enumerate(q):
+        thm, rm = d * th, d * r
+        t1, rr1 = (thm, rm) if th1 is None else (th1, r1)
+        rn = 2 * rm - rr1  # no preview: linear extrapolation
+        um = hand_tick(thm, t1, rm, rr1, rn, u_prev_m, K=K, sigma=sigma, affine=rd.affine,
+                       drive=rd.drive, premise=rd.premise)  # fmt: skip
+        got = ctrl.compute(0.02 * k, np.radians([th]), np.radians([r]))
+        assert got[0] == pytest.approx(d * um, rel=1e-9, abs=1e-9)  # joint-frame command
+        if rd.premise == "u1":  # firing at (θ(k), θ(k−1), u(k−1)), actuator frame
+            np.testing.assert_allclose(ctrl.last_firing[0], hand_firing(thm, t1, u_prev_m),
+                                       rtol=1e-9)  # fmt: skip
+        u_prev_m, th1, r1 = um, thm, rm
+
+
+def test_error_sign_alias_is_the_same_law() -> None:
+    a = ReadingPDC("M+-_K-+_E-_u1_A0_dz6_t6", Ts=0.02)
+    b = ReadingPDC("M+-_K+-_E+_u1_A0_dz6_t6", Ts=0.02)
+    assert parse_reading("M+-_K-+_E-_u1_A0_dz6_t6").canonical().name == b.reading.name
+    rng = np.random.default_rng(3)
+    for k in range(10):
+        y, r = rng.normal(0, 0.3, 2), rng.normal(0, 0.3, 2)
+        np.testing.assert_allclose(a.compute(0.02 * k, y, r), b.compute(0.02 * k, y, r))
+
+
+def test_former_reading_equals_the_former_article_pdc() -> None:
+    from controllers.tracking_pdc import former_article_pdc
+    from twin.references import EllipseReference
+
+    ref = EllipseReference()
+    old = former_article_pdc(Ts=0.02, reference=ref)
+    new = ReadingPDC("M++_K++_E+_u1_A0_clip_t6", Ts=0.02, reference=ref)
+    rng = np.random.default_rng(7)
+    for k in range(40):
+        t = 0.02 * k
+        r = ref.joint([t])[0]
+        y = r + rng.normal(0, 0.02, 2)
+        np.testing.assert_allclose(new.compute(t, y, r), old.compute(t, y, r), rtol=1e-10,
+                                   atol=1e-9)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "name",
+    [BEST_READING, "M-+_K++_E+_u0_Af_free_eq38", "M++_K-+_E+_u1_Ae_dz6_t6",
+     "M--_K--_E+_u1_Ac_clip_t6"],
+)  # fmt: skip
+def test_kernel_equals_controller_on_a_mounted_ts_plant(name: str) -> None:
+    """The study's compiled kernel = ReadingPDC on TSPlant(direction = the reading's mount)."""
+    from identification.ts_plant import TSPlant
+    from twin.loop import run_closed_loop
+    from twin.metrics import joint_rmse_deg
+    from twin.references import EllipseReference
+    from twin.units import rad_to_deg
+
+    from experiments.spec import JointOf
+
+    rd = parse_reading(name)
+    ref = EllipseReference()
+    n = 200
+    R = rad_to_deg(ref.joint(np.arange(n + 1) * 0.02)).T
+    for j, joint in enumerate(("q1", "q12")):
+        K = reading_gains((joint,), single=rd.single)[0]
+        kern = reading_rmse_batch([rd], [j], K, R)[0]
+        one = JointOf(ref, joint)
+        c = ReadingPDC(rd, Ts=0.02, joint_names=(joint,), reference=one)
+        plant = TSPlant(Ts=0.02, joint_name=joint, direction=rd.mount[j])
+        rec = run_closed_loop(plant, c, one, duration=n * 0.02, Ts=0.02)
+        assert kern == pytest.approx(joint_rmse_deg(rec)[joint], rel=1e-8)
+
+
+def test_names_round_trip_and_bad_names() -> None:
+    rs = enumerate_readings()
+    assert len(rs) == 1536 and len({r.name for r in rs}) == 1536
+    assert len({r.canonical().name for r in rs}) == 768
+    for r in rs[::37]:
+        assert parse_reading(r.name) == r
+    with pytest.raises(ReadingError, match="M<q1><q12>"):
+        parse_reading("M++_K++_E+_u1_A0_clip")
+    with pytest.raises(ReadingError, match="reading.affine"):
+        Reading(affine="A9")
+
+
+def test_registry_default_and_reading_parameter() -> None:
+    from experiments.registry import RegistryError, make_controller
+
+    c = make_controller("pdc-article", Ts=0.02, joint_names=("q1", "q12"))
+    assert c.reading.name == BEST_READING
+    c = make_controller("pdc-article", Ts=0.02, joint_names=("q1",),
+                        reading="M++_K++_E+_u1_A0_clip_t6")  # fmt: skip
+    assert c.reading.name == "M++_K++_E+_u1_A0_clip_t6"
+    with pytest.raises(RegistryError, match="unknown reading"):
+        make_controller("pdc-article", Ts=0.02, joint_names=("q1",), reading="best")
+
+
+def test_best_reading_is_a_local_optimum_of_the_ts_targets() -> None:
+    """Flipping any one choice of the shipped reading does not lower its TS-model distance."""
+    from dataclasses import replace
+
+    from experiments.readings import TARGETS, _distance, ts_model_runs
+
+    best = parse_reading(BEST_READING)
+    alts = [best]
+    for j in (0, 1):
+        for key in ("mount", "gain"):
+            v = list(getattr(best, key))
+            v[j] = -v[j]
+            alts.append(replace(best, **{key: tuple(v)}))
+    for key, options in (("affine", ("A0", "Ac", "Ae", "Af")), ("drive", ("clip", "free", "dz6"))):
+        alts += [replace(best, **{key: o}) for o in options if o != getattr(best, key)]
+    res = ts_model_runs(alts, 0.02)
+    d = [np.mean([_distance(float(res[k][i]), TARGETS[k][1]) for k in res])
+         for i in range(len(alts))]  # fmt: skip
+    assert d[0] <= min(d[1:]) + 1e-12
