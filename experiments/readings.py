@@ -329,7 +329,8 @@ def report_markdown(result: dict[str, Any], *, figures: bool = True) -> str:
         f"on the article's TS model at Ts = {result['Ts']} s; the single-actuator laws of the "
         f"best readings by the TS targets also on the bench twin "
         f"({sum(r['d_all'] is not None for r in result['rows'])} readings share them; preset "
-        f"`{result['preset']}`, {result['bench_duration_s']:g} s of the sine). Columns: RMSE (deg) per target, printed value in the header; distance = mean "
+        f"`{result['preset']}`, {result['bench_duration_s']:g} s of the sine). Columns: RMSE "
+        "(deg) per target, printed value in the header; distance = mean "
         "over the targets of |ln(ours / printed)| (nearest row for Tables 5 and 7). e45q12 and "
         "t7q2 are the same run printed as 5.1978 and 2.53–2.62, so no reading scores below "
         "≈ 0.098.",

@@ -166,13 +166,12 @@ def test_former_reading_equals_the_former_article_pdc() -> None:
 )  # fmt: skip
 def test_kernel_equals_controller_on_a_mounted_ts_plant(name: str) -> None:
     """The study's compiled kernel = ReadingPDC on TSPlant(direction = the reading's mount)."""
+    from experiments.spec import JointOf
     from identification.ts_plant import TSPlant
     from twin.loop import run_closed_loop
     from twin.metrics import joint_rmse_deg
     from twin.references import EllipseReference
     from twin.units import rad_to_deg
-
-    from experiments.spec import JointOf
 
     rd = parse_reading(name)
     ref = EllipseReference()
@@ -194,7 +193,7 @@ def test_names_round_trip_and_bad_names() -> None:
     assert len({r.canonical().name for r in rs}) == 768
     for r in rs[::37]:
         assert parse_reading(r.name) == r
-    with pytest.raises(ReadingError, match="M<q1><q12>"):
+    with pytest.raises(ReadingError, match=r"M<q1><q12>"):
         parse_reading("M++_K++_E+_u1_A0_clip")
     with pytest.raises(ReadingError, match="reading.affine"):
         Reading(affine="A9")
