@@ -195,7 +195,7 @@ def test_names_round_trip_and_bad_names() -> None:
         assert parse_reading(r.name) == r
     with pytest.raises(ReadingError, match=r"M<q1><q12>"):
         parse_reading("M++_K++_E+_u1_A0_clip")
-    with pytest.raises(ReadingError, match="reading.affine"):
+    with pytest.raises(ReadingError, match=r"reading\.affine"):
         Reading(affine="A9")
 
 
