@@ -10,7 +10,9 @@ import sys
 from pathlib import Path
 
 #: Section names (:data:`experiments.paper.SECTIONS`, listed here so ``--help`` imports nothing).
-SECTION_NAMES: tuple[str, ...] = ("table3", "tables5_7", "gains6_8", "sine", "ellipse", "coupled")
+SECTION_NAMES: tuple[str, ...] = (
+    "table3", "tables5_7", "gains6_8", "sine", "ellipse", "coupled", "readings",
+)  # fmt: skip
 
 DESCRIPTION = """\
 Regenerate the article's numeric results on the twin and write OUT/report.md (Markdown with

@@ -18,6 +18,10 @@ Sections (each a function of one :class:`PaperContext`, each writing its own
     model, and the bench twin), as the article ran it.
 ``coupled``
     The validation the article deferred: the same controllers on the coupled closed-chain twin.
+``readings``
+    The readings of the article's PDC law ranked against its printed numbers
+    (:func:`experiments.readings.run_readings`; bench-twin runs for the best 2 single-actuator
+    laws, 6 with ``--full``).
 
 The article's printed values are taken from where the project already transcribed them
 (:data:`experiments.identification_runs.TABLE3`, :data:`experiments.tuning.ARTICLE_TABLE5` /
@@ -534,6 +538,25 @@ def section_coupled(ctx: PaperContext) -> dict[str, Any]:
     return {"markdown": "\n".join(md), "data": data}
 
 
+def section_readings(ctx: PaperContext) -> dict[str, Any]:
+    """The readings of the article's PDC law ranked against its printed numbers."""
+    from experiments.readings import report_markdown, run_readings
+
+    folder = ctx.out / "readings"
+    from experiments.readings import BENCH_TOP
+
+    top = BENCH_TOP if ctx.budget.name == "full" else 2
+    res = run_readings(folder, Ts=ctx.Ts, bench_duration=ctx.budget.sine_duration_s, bench_top=top,
+                       workers=ctx.workers, sine_s=ctx.budget.sine_duration_s,
+                       ellipse_s=ctx.budget.ellipse_duration_s,
+                       log=ctx.log if ctx.progress else _quiet)  # fmt: skip
+    md = report_markdown(res, figures=False).split("\n", 2)[2]  # without its title
+    md += "\n" + "\n".join(f"![{n}]({_rel(ctx, folder / n)})"
+                            for n in ("readings.png", "readings_ts.png"))  # fmt: skip
+    keep = {k: res[k] for k in ("best", "former", "shipped_name", "closest", "Ts")}
+    return {"markdown": md, "data": keep}
+
+
 #: The sections in report order: name -> (title, function).
 SECTIONS: dict[str, tuple[str, Callable[[PaperContext], dict[str, Any]]]] = {
     "table3": ("Table 3: ANFIS configurations (§4.1)", section_table3),
@@ -543,6 +566,8 @@ SECTIONS: dict[str, tuple[str, Callable[[PaperContext], dict[str, Any]]]] = {
     "sine": ("§4.3: actuator along the sinusoid (45°, 0.005 Hz)", section_sine),
     "ellipse": ("§4.5: the ellipse of Eq. 40, joints decoupled", section_ellipse),
     "coupled": ("Coupled validation (deferred by the article)", section_coupled),
+    "readings": ("Readings of the article's PDC law, ranked against the printed numbers",
+                 section_readings),
 }  # fmt: skip
 #: Sections whose figures use another section's runs (re-run when that one is re-run).
 DEPENDS: dict[str, tuple[str, ...]] = {"coupled": ("ellipse",)}
@@ -626,6 +651,20 @@ def _summary_rows(res: Mapping[str, dict[str, Any]]) -> list[list[str]]:
                      f"{ARTICLE_ELLIPSE_RMSE_DEG['q1']} / {ARTICLE_ELLIPSE_RMSE_DEG['q12']}",
                      f"{_f(e.get('q1'))} / {_f(e.get('q12'))}",
                      f"`{ARTICLE_CONTROLLER}`, joints decoupled"])  # fmt: skip
+    rd = data("readings")
+    if rd:
+        b = rd["best"]
+        v = b["values"]
+        rows.append([f"best reading `{b['name']}`", "§4.3 / Table 5 RMS1_GWO (deg)",
+                     "0.7578 / 0.7546–0.8117", f"{_f(v.get('s43'))} / {_f(v.get('t5'))}",
+                     "TS model; `pdc-article`'s default"])  # fmt: skip
+        rows.append([f"best reading `{b['name']}`", "§4.5 q1 / q12 (deg)", "2.7817 / 5.1978",
+                     f"{_f(v.get('e45q1'))} / {_f(v.get('e45q12'))}", "TS model"])  # fmt: skip
+        rows.append([f"best reading `{b['name']}`", "Table 7 RMS1 / RMS2_GWO (deg)",
+                     "2.51–2.78 / 2.53–2.62", f"{_f(v.get('t7q1'))} / {_f(v.get('t7q2'))}",
+                     "TS model, Table 8 poles"])  # fmt: skip
+        rows.append([f"best reading `{b['name']}`", "§4.4 (deg)", "0.3979 (hardware)",
+                     _f(v.get("s44")), "bench twin"])  # fmt: skip
     cd = data("coupled") or {}
     for c, v in cd.items():
         rows.append(
@@ -653,7 +692,8 @@ def _assumptions(ctx: PaperContext) -> list[str]:
     desc = " ".join(str(describe(ctx.preset).get("description", "")).split())
     return [
         f"- **Sampling period** Ts = {ctx.Ts} s (`twin.constants.ARTICLE_TS_ASSUMED_S`; the "
-        f"article never states it; interval {lo}–{hi} s, `ARTICLE_TS_INTERVAL_S`; evidence in "
+        f"article never states it; the evidence allows {lo}–{hi} s, `ARTICLE_TS_INTERVAL_S`, "
+        f"the rated speed bounding it from below; evidence in "
         "docs/sampling_period.md). Every discrete number of the article (TS model, poles, "
         "gains, GWO costs) is read at this Ts.",
         f"- **Horizons**: sinusoid {ctx.budget.sine_duration_s:g} s (article: one period, "

@@ -154,6 +154,8 @@ def run_readings(
     bench_duration: float = 100.0,
     preset: str = "article",
     workers: int = 2,
+    sine_s: float = 200.0,
+    ellipse_s: float = 4 * math.pi,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Run the reading study; with ``out`` write ``readings.{csv,md,json}``,
@@ -174,6 +176,9 @@ def run_readings(
         Twin preset of the bench runs (``"article"``: calibrated to the TS model).
     workers : int
         Processes for the bench runs.
+    sine_s, ellipse_s : float
+        TS-model horizons (s): one sine period and two ellipse laps, the article's protocol
+        (shorter ones only for quick checks; the distances then mean little).
 
     Returns
     -------
@@ -186,7 +191,7 @@ def run_readings(
     readings = [r for r in enumerate_readings() if r.error == 1]  # canonical laws
     alias = {r.name: r.canonical().name for r in enumerate_readings() if r.error == -1}
     alias_of = {v: k for k, v in alias.items()}
-    res = ts_model_runs(readings, Ts)
+    res = ts_model_runs(readings, Ts, sine_s=sine_s, ellipse_s=ellipse_s)
     log(f"[readings] {len(readings)} laws on the TS model at Ts = {Ts} s "
         f"[{time.perf_counter() - t0:.1f} s]")  # fmt: skip
     ts_keys = [k for k, v in TARGETS.items() if v[2] == "ts"]
@@ -232,7 +237,7 @@ def run_readings(
         top.append(former["reading"])
     sens = []
     for T in ts_grid:
-        rr = ts_model_runs(top, T)
+        rr = ts_model_runs(top, T, sine_s=sine_s, ellipse_s=ellipse_s)
         for i, r in enumerate(top):
             d = [_distance(float(rr[k][i]), TARGETS[k][1]) for k in ts_keys]
             sens.append({"Ts": T, "name": r.name, "d_ts": float(np.mean(d)),
@@ -246,6 +251,7 @@ def run_readings(
             c = min(have, key=lambda x: (x["dist"][k], x["name"]))
             closest[k] = {"name": c["name"], "value": c["values"][k], "dist": c["dist"][k]}
     result = {"Ts": Ts, "ts_grid": list(ts_grid), "preset": preset, "closest": closest,
+              "sine_s": sine_s, "ellipse_s": ellipse_s,
               "bench_duration_s": bench_duration, "best": _row_json(best),
               "former": _row_json(former),
               "shipped": None if shipped is None else _row_json(shipped),

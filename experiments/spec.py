@@ -173,6 +173,22 @@ def _reference(data: Mapping[str, Any] | None) -> dict[str, Any]:
     return out
 
 
+def _mount_ts_model(plant: Any, controller: Any) -> None:
+    """Mount the TS model the way the controller's design assumes it (readings of the article).
+
+    The TS model is the actuator in its own frame and is not odd-symmetric, so on the ``ts``
+    plant a reading of the article's law that mirrors a joint's actuator
+    (:attr:`controllers.article_readings.ReadingPDC.ts_mount`) needs the model mounted the same
+    way (:class:`identification.ts_plant.TSPlant` ``direction``).  Controllers without a stated
+    mounting (``pdc``, ``pid``) leave the model unmirrored.  The MuJoCo twins are not touched.
+    """
+    from identification.ts_plant import TSPlant
+
+    mount = getattr(controller, "ts_mount", None)
+    if mount is not None and isinstance(plant, TSPlant):
+        plant.mount(mount[plant.joint_names[0]])
+
+
 # ------------------------------------------------------------------------------ references
 @dataclass(frozen=True)
 class JointOf:
@@ -451,6 +467,7 @@ class RunSpec:
             plant=self.plant,
             **_thaw(self.controller_params),
         )
+        _mount_ts_model(plant, controller)
         return plant, controller, reference
 
     def record_meta(self) -> dict[str, Any]:

@@ -108,6 +108,14 @@ class TSPlant:
         self._nu = max(self.model.input_order, 1)
         self.reset()
 
+    def mount(self, direction: int) -> None:
+        """Mount the model on the joint with ``direction`` (+1 / −1, see the class docstring)
+        and reset."""
+        if direction not in (1, -1):
+            raise TSModelError(f"direction must be +1 or -1 (actuator mounting), got {direction!r}")
+        self.direction = int(direction)
+        self.reset()
+
     def check_control_period(self, Ts: float) -> None:
         """Refuse a control period other than the model's (called by :class:`twin.loop.ClosedLoop`).
 

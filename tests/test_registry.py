@@ -118,8 +118,10 @@ def test_one_name_one_controller():
     params = load_tuned_pdc()["params"]
     assert pdc.ff_state == params["ff_state"]
     np.testing.assert_array_equal(pdc.ff_scale, params["ff_scale"])
+    from controllers.article_readings import BEST_READING, ReadingPDC
+
     art = make_controller("pdc-article", Ts=0.02, joint_names=JOINTS)
-    assert type(art) is TrackingPDC and not art.integral and art.ff_state == "none"
+    assert type(art) is ReadingPDC and art.reading.name == BEST_READING
     assert all(e.batchable for e in CONTROLLERS.values())
 
 

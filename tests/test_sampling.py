@@ -54,7 +54,13 @@ def test_rated_speed_estimate_is_the_closed_form_on_a_linear_model():
 def test_settled_constant_is_the_article_models_estimate_on_the_physics_grid():
     e = estimate_ts(with_twin=False)
     assert e.Ts == pytest.approx(C.ARTICLE_TS_ASSUMED_S, abs=1e-12)
-    assert e.interval == pytest.approx(C.ARTICLE_TS_INTERVAL_S, abs=1e-12)
+    assert e.interval == pytest.approx(C.ARTICLE_TS_RATED_SPEED_S, abs=1e-12)
+    assert C.ARTICLE_TS_LOWER_BOUND_S == C.ARTICLE_TS_RATED_SPEED_S[0]
+    lo, hi = C.ARTICLE_TS_INTERVAL_S
+    assert lo == C.ARTICLE_TS_LOWER_BOUND_S and lo <= C.ARTICLE_TS_ASSUMED_S <= hi
+    assert all(
+        lo <= v[1] and v[2] <= hi for v in C.ARTICLE_TS_EVIDENCE_S.values() if v[0] == "estimate"
+    )
     assert e.interval[0] < e.Ts < e.interval[1]
     steps = C.ARTICLE_TS_ASSUMED_S / C.PHYSICS_TIMESTEP
     assert steps == pytest.approx(round(steps), abs=1e-9)

@@ -139,22 +139,34 @@ ELLIPSE_YC: float = 0.32
 SINE_AMPLITUDE_DEG: float = 45.0
 SINE_FREQUENCY_HZ: float = 0.005
 
-#: Sampling period of the article's TS model and controller (s) [S]: never stated in the article,
-#: estimated from the evidence (docs/sampling_period.md, ``identification.sampling.estimate_ts``):
-#: (A) blended over its rules along its own response to the identification staircase, the TS
-#: model is an integrator with a mechanical pole p = 0.61 and a gain b = 0.0218 deg/sample/count,
-#: so at full PWM it moves b 255 / (1 - p) = 14.3 deg/sample; the rated 120 rpm = 720 deg/s then
-#: gives Ts = 0.0199 s (0.0191-0.0205 s over 12 staircases).  (B) The twin's bench has the TS
-#: model's pole at 0.027 s and its per-sample gain at 0.023 s (closed-form time constant:
-#: 0.016 s) with the crank-only bench, 0.044 / 0.027 / 0.026 s with the d11 bench: B scales with
-#: the assumed rotor inertia; (C) calibrating the bench twin to the model with Ts free is flat
-#: from 0.023 to 0.0345 s (a longer Ts trades against a slower motor while the inertia is held);
-#: (D) the printed RMSE tables do not depend on Ts enough to pin it.
-#: Rule 1 alone (b 255 / (1 + a2) = 35 deg/sample) gave the former 0.05 s, but the blended model
-#: never moves that fast.  A whole multiple of PHYSICS_TIMESTEP.
+#: Sampling period of the article's TS model and controller (s) [S]: never stated in the article.
+#: The ONE assumed value; every shipped tuning (pdc, pid, the article-matched preset) is at this
+#: period and refuses another, so it stays 0.02 s while the evidence (below,
+#: docs/sampling_period.md) allows 0.017-0.05 s.  A whole multiple of PHYSICS_TIMESTEP.
 ARTICLE_TS_ASSUMED_S: float = 0.02
-#: Interval of that estimate (s): (A)'s spread widened by the +-10 % tolerance of a rated
-#: no-load speed, on the physics-step grid.
-ARTICLE_TS_INTERVAL_S: tuple[float, float] = (0.017, 0.0225)
+#: Estimate (A), the rated no-load speed: blended over its rules along its own response to the
+#: identification staircase the TS model moves b 255 / (1 - p) = 13.8-14.8 deg/sample at full
+#: PWM; equal to 120 rpm = 720 deg/s that is Ts = 0.0191-0.0205 s, widened by the +-10 %
+#: tolerance of a data-sheet speed to 0.017-0.0225 s.  A joint driving its link runs BELOW its
+#: no-load speed, so this is a LOWER bound on Ts, not an interval around it.
+ARTICLE_TS_RATED_SPEED_S: tuple[float, float] = (0.017, 0.0225)
+#: The lower bound on Ts (s) that the rated speed gives (A, with the rating's tolerance).
+ARTICLE_TS_LOWER_BOUND_S: float = 0.017
+#: Every estimate of Ts (s) and what kind of statement it is (docs/sampling_period.md):
+#: ``bound`` = a lower bound, ``estimate`` = a value that depends on an assumption of the twin.
+ARTICLE_TS_EVIDENCE_S: dict[str, tuple[str, float, float]] = {
+    # (kind, low, high)
+    "A rated no-load speed, blended model (loaded motor is slower)": ("bound", 0.017, 0.0225),
+    "free run at +255 / -255: 9.6 / 16.6 deg per sample vs 720 deg/s": ("bound", 0.013, 0.023),
+    "B bench twin's pole / gain / time constant = the model's (assumed rotor)": (
+        "estimate", 0.026, 0.044,
+    ),
+    "C calibration of the bench twin with Ts free (flat optimum)": ("estimate", 0.023, 0.0345),
+    "E Table 3's one-step RMSE by magnitude (noise-free twin)": ("estimate", 0.05, 0.05),
+    "rule 1 alone at full PWM = 120 rpm (superseded)": ("estimate", 0.0486, 0.0486),
+}  # fmt: skip
+#: The interval the evidence allows (s): from the rated-speed lower bound to the largest estimate
+#: (Table 3 and the rule-1 figure, about 0.05 s).  No piece of evidence bounds Ts from above.
+ARTICLE_TS_INTERVAL_S: tuple[float, float] = (0.017, 0.05)
 #: Physics timestep of the twin (s) [S]; the control period must be a whole multiple of it.
 PHYSICS_TIMESTEP: float = 0.0005

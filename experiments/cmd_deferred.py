@@ -1,0 +1,39 @@
+"""``rehabtwin deferred``: the article's controller, pdc and pid, decoupled vs coupled.
+
+rehabtwin deferred --out DIR [--full] [--no-figures]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+DESCRIPTION = """\
+The validation the article deferred (section 3.9): pdc-article (the article's PDC under its
+best reading), pdc and pid along the ellipse on the TS model and the bench twin (each joint on
+its own actuator) and on the coupled twin (nominal and the article-matched preset), with
+payload 0 / 1.5 / 3 kg, trajectory speed x0.5 / x1 / x2 and the counterweight off / on. The
+default varies one factor at a time around 1.5 kg, x1, off (about 2 min on 2 cores); --full
+runs the factorial (18 conditions). Writes DIR/deferred.{md,csv,json} and figures: joint RMSE
+(deg), handle RMSE (mm) and coupling-torque RMS (N m) per run."""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``deferred`` command."""
+    from experiments.cli import HelpFormatter
+
+    p = subparsers.add_parser("deferred", help="the article's controller decoupled vs coupled",
+                              description=DESCRIPTION, formatter_class=HelpFormatter)  # fmt: skip
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.add_argument("--full", action="store_true", help="the factorial of every condition")
+    p.add_argument("--no-figures", action="store_true", help="tables only")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the study."""
+    from experiments.deferred import run_deferred
+
+    run_deferred(args.out, full=args.full, figures=not args.no_figures)
+    print(f"wrote {args.out}/deferred.md")
+    return 0

@@ -1,0 +1,309 @@
+"""The validation the article deferred: its controller (best reading) decoupled vs coupled.
+
+The article ran each actuator on its own (the TS model; the hardware bench) and left the coupled
+robot for "future coupled-validation stages" (§3.9).  This study runs the article's PDC under
+its best reading (``pdc-article``, :data:`controllers.article_readings.BEST_READING`), the tuned
+``pdc`` and the strong ``pid`` at four levels along the article's ellipse (two laps, scored on
+the second):
+
+* ``ts``: the TS model, each joint on its own (the article's simulation);
+* ``bench``: the bench twin of each joint (its effective inertia), nominal twin;
+* ``coupled``: the closed-chain twin, nominal (``twin.presets`` ``"nominal"``);
+* ``coupled-article``: the closed-chain twin calibrated to the article's model (``"article"``);
+
+over conditions (:data:`CONDITIONS`): payload 0 / 1.5 / 3 kg, trajectory speed ×0.5 / ×1 / ×2
+(the ellipse's ω), the counterweight off / on (on: :func:`twin.config.balancing_mass` at
+0.1 m for the run's payload, which cancels the inertial coupling d12).  The default varies one
+factor at a time around 1.5 kg, ×1, off; ``full=True`` runs the factorial.  Every run is a
+:class:`experiments.spec.RunSpec` through :func:`experiments.execute.execute` with
+``backend="batch"``.  Per run: joint RMSE (deg), handle RMSE (mm; coupled only) and the RMS of
+the coupling torque (N·m: what each joint needs beyond its own bench, channel
+``coupling_torque``).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twin.record import atomic_write_text
+
+__all__ = ["CONDITIONS", "CONTROLLERS", "LEVELS", "conditions", "run_deferred"]
+
+CONTROLLERS: tuple[str, ...] = ("pdc-article", "pdc", "pid")
+LEVELS: tuple[str, ...] = ("ts", "bench", "coupled", "coupled-article")
+#: Factor levels: payload (kg), speed factor (× the article's ω = 1 rad/s), counterweight.
+CONDITIONS: dict[str, tuple[Any, ...]] = {
+    "payload": (0.0, 1.5, 3.0),
+    "speed": (0.5, 1.0, 2.0),
+    "counterweight": (False, True),
+}
+NOMINAL: dict[str, Any] = {"payload": 1.5, "speed": 1.0, "counterweight": False}
+#: Counterweight distance behind the elbow (m) when it is on.
+CW_DISTANCE_M: float = 0.1
+
+
+def conditions(full: bool = False) -> list[dict[str, Any]]:
+    """The conditions run: one factor at a time around :data:`NOMINAL`, or the factorial."""
+    if full:
+        return [
+            dict(zip(CONDITIONS, v, strict=True)) for v in itertools.product(*CONDITIONS.values())
+        ]
+    out = [dict(NOMINAL)]
+    for key, values in CONDITIONS.items():
+        out += [NOMINAL | {key: v} for v in values if v != NOMINAL[key]]
+    return out
+
+
+def _label(c: dict[str, Any]) -> str:
+    return f"{c['payload']:g} kg, ×{c['speed']:g}, cw {'on' if c['counterweight'] else 'off'}"
+
+
+def _twin(preset: str, c: dict[str, Any]) -> dict[str, Any]:
+    from twin.config import balancing_mass
+    from twin.presets import load
+
+    cfg = load(preset).to_dict()
+    cfg["payload"]["mass"] = float(c["payload"])
+    if c["counterweight"]:
+        cfg["counterweight"]["mass"] = balancing_mass(CW_DISTANCE_M, payload=float(c["payload"]))
+        cfg["counterweight"]["distance"] = CW_DISTANCE_M
+    return cfg
+
+
+def _specs(conds: list[dict[str, Any]], Ts: float) -> dict[tuple, Any]:
+    """``(controller, condition index, level, joint) -> RunSpec``."""
+    from experiments.spec import RunSpec
+
+    out: dict[tuple, Any] = {}
+    for ctrl, (i, c) in itertools.product(CONTROLLERS, enumerate(conds)):
+        om = float(c["speed"])
+        ref = {"kind": "ellipse", "omega": om}
+        dur = 4 * math.pi / om  # two laps; the default window scores the second
+        for level in LEVELS:
+            if level == "ts":
+                # the TS model has no payload or counterweight: one run per speed
+                for j in ("q1", "q12"):
+                    out[(ctrl, i, level, j)] = RunSpec(
+                        plant="ts", joint=j, reference=ref, controller=ctrl, Ts=Ts, duration=dur
+                    )
+            elif level == "bench":
+                for j in ("q1", "q12"):
+                    out[(ctrl, i, level, j)] = RunSpec(
+                        plant="bench", joint=j, twin=_twin("nominal", c), reference=ref,
+                        controller=ctrl, Ts=Ts, duration=dur,
+                    )  # fmt: skip
+            else:
+                preset = "nominal" if level == "coupled" else "article"
+                out[(ctrl, i, level, None)] = RunSpec(plant="coupled", twin=_twin(preset, c),
+                                                      reference=ref, controller=ctrl, Ts=Ts,
+                                                      duration=dur)  # fmt: skip
+    return out
+
+
+def _coupling_rms(res: Any) -> list[float] | None:
+    rec = res.record
+    if res.status != "ok" or rec is None or "coupling_torque" not in rec.channels:
+        return None
+    t = rec.t
+    lo, hi = res.window
+    sel = (t >= lo - 1e-9) & (t < hi - 1e-9)
+    tau = np.asarray(rec["coupling_torque"])[sel]
+    return [float(v) for v in np.sqrt(np.mean(tau**2, axis=0))]
+
+
+def run_deferred(
+    out: str | Path | None,
+    *,
+    full: bool = False,
+    Ts: float = 0.02,
+    nthread: int = 0,
+    figures: bool = True,
+    log: Callable[[str], None] = print,
+) -> dict[str, Any]:
+    """Run the study; with ``out`` write ``deferred.{md,csv,json}`` and figures (atomically).
+
+    Returns
+    -------
+    dict
+        ``rows`` (one per controller × condition × level), ``conditions``, ``wall_s``.
+    """
+    from experiments.execute import execute
+
+    t0 = time.perf_counter()
+    conds = conditions(full)
+    specs = _specs(conds, Ts)
+    # the TS level depends on the speed only: run each distinct spec once
+    unique = {s.hash: s for s in specs.values()}
+    results = {}
+    for k, res in enumerate(execute(list(unique.values()), backend="batch", nthread=nthread), 1):
+        results[res.spec.hash] = res
+        if k % 20 == 0:
+            log(f"[deferred] {k}/{len(unique)} runs [{time.perf_counter() - t0:.1f} s]")
+    rows = []
+    for ctrl, (i, c) in itertools.product(CONTROLLERS, enumerate(conds)):
+        for level in LEVELS:
+            if level in ("ts", "bench"):
+                parts = {j: results[specs[(ctrl, i, level, j)].hash] for j in ("q1", "q12")}
+                rmse = {
+                    j: (r.metrics or {}).get("joint_rmse_deg", {}).get(j) for j, r in parts.items()
+                }
+                status = ",".join(sorted({r.status for r in parts.values()}))
+                tau = None
+                hmm = None
+                recs = {j: r.record for j, r in parts.items()}
+            else:
+                r = results[specs[(ctrl, i, level, None)].hash]
+                m = r.metrics or {}
+                rmse = {j: m.get("joint_rmse_deg", {}).get(j) for j in ("q1", "q12")}
+                status = r.status
+                tau = _coupling_rms(r)
+                hmm = m.get("handle_error_mm", {}).get("rms_mm")
+                recs = r.record
+            flags = sorted({v["name"] for p in (parts.values() if level in ("ts", "bench") else [r])
+                            for v in ((p.safety or {}).get("violations") or [])})  # fmt: skip
+            rows.append({"controller": ctrl, "condition": _label(c), **c, "level": level,
+                         "q1_deg": rmse["q1"], "q12_deg": rmse["q12"], "handle_mm": hmm,
+                         "tau_c_q1": None if tau is None else tau[0],
+                         "tau_c_q12": None if tau is None else tau[1], "status": status,
+                         "flags": flags, "_records": recs})  # fmt: skip
+    result = {"conditions": conds, "Ts": Ts, "full": full, "rows": rows,
+              "n_runs": len(unique), "wall_s": time.perf_counter() - t0}  # fmt: skip
+    log(f"[deferred] {len(unique)} runs in {result['wall_s']:.1f} s")
+    if out is not None:
+        _write(Path(out), result, figures=figures)
+    for r in rows:
+        r.pop("_records", None)
+    return result
+
+
+def _f(v: Any, nd: int = 3) -> str:
+    return "—" if v is None or not math.isfinite(float(v)) else f"{float(v):.{nd}f}"
+
+
+def markdown(result: dict[str, Any]) -> str:
+    """The coupled-vs-decoupled table: per controller and condition, every level."""
+    from experiments.reports import markdown_table
+
+    head = ["controller", "condition", "TS model q1 / q12 (deg)", "bench q1 / q12 (deg)",
+            "coupled nominal q1 / q12 (deg)", "handle (mm)", "τc RMS q1 / q12 (N·m)",
+            "coupled article-matched q1 / q12 (deg)", "handle (mm)", "τc RMS q1 / q12 (N·m)",
+            "flags"]  # fmt: skip
+    by = {(r["controller"], r["condition"], r["level"]): r for r in result["rows"]}
+    body = []
+    for ctrl in CONTROLLERS:
+        for c in result["conditions"]:
+            lab = _label(c)
+            cells = [f"`{ctrl}`", lab]
+            flags: set[str] = set()
+            for level in LEVELS:
+                r = by[(ctrl, lab, level)]
+                flags |= {f"{level}: {f}" for f in r["flags"]}
+                cells.append(f"{_f(r['q1_deg'])} / {_f(r['q12_deg'])}"
+                             + ("" if r["status"] == "ok" else f" ({r['status']})"))  # fmt: skip
+                if level.startswith("coupled"):
+                    cells += [_f(r["handle_mm"], 2), f"{_f(r['tau_c_q1'])} / {_f(r['tau_c_q12'])}"]
+            cells.append(", ".join(sorted(flags)) or "—")
+            body.append(cells)
+    return markdown_table(head, body)
+
+
+COLS = ["controller", "condition", "payload", "speed", "counterweight", "level", "q1_deg",
+        "q12_deg", "handle_mm", "tau_c_q1", "tau_c_q12", "status", "flags"]  # fmt: skip
+
+
+def _write(out: Path, result: dict[str, Any], *, figures: bool) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLS)
+    for r in result["rows"]:
+        w.writerow(["" if r.get(k) is None else (";".join(r[k]) if k == "flags" else r[k])
+                    for k in COLS])  # fmt: skip
+    atomic_write_text(out / "deferred.csv", buf.getvalue())
+    slim = {**result, "rows": [{k: r[k] for k in COLS} for r in result["rows"]]}
+    atomic_write_text(out / "deferred.json", json.dumps(slim, indent=1, default=float) + "\n")
+    figs = []
+    if figures:
+        figs = _figures(out, result)
+    md = [
+        "# The deferred validation: the article's controller coupled vs decoupled",
+        "",
+        "Ellipse of Eq. 40 (two laps at the condition's speed, second lap scored; RMSE in deg, "
+        "handle RMSE in mm); `pdc-article` is the article's PDC under its best reading "
+        "(`controllers.article_readings.BEST_READING`). τc: RMS coupling torque (what each "
+        "joint needs beyond its own bench). Counterweight on: the balancing mass at "
+        f"{CW_DISTANCE_M} m for the run's payload. TS model and bench: each joint on its own "
+        "actuator (the bench twin is the nominal one).",
+        "",
+        markdown(result).rstrip("\n"),
+        "",
+        *[f"![{p.stem}]({p.name})" for p in figs],
+        "",
+    ]
+    atomic_write_text(out / "deferred.md", "\n".join(md))
+
+
+def _figures(out: Path, result: dict[str, Any]) -> list[Path]:
+    from experiments.plots import (
+        _figure,
+        _save,
+        _style,
+        controller_color,
+        plot_coupled_vs_decoupled,
+    )
+
+    paths = []
+    nominal = _label(NOMINAL)
+    rows = result["rows"]
+    for ctrl in CONTROLLERS:
+        levels: dict[str, Any] = {}
+        for r in rows:
+            if r["controller"] != ctrl or r["condition"] != nominal or r["_records"] is None:
+                continue
+            if r["level"] in ("ts", "bench"):
+                if all(v is not None for v in r["_records"].values()):
+                    levels[r["level"]] = r["_records"]
+            elif r["level"] == "coupled":
+                levels["coupled"] = r["_records"]
+        if "coupled" in levels:
+            p = out / f"deferred_levels_{ctrl}.png"
+            plot_coupled_vs_decoupled(levels, p, title=f"coupled vs decoupled, {ctrl} ({nominal})")
+            paths.append(p)
+    # coupling torque against the coupled error: where coupling degrades the controller
+    with _style():
+        fig = _figure((11, 4.5))
+        for j, joint in enumerate(("q1", "q12")):
+            ax = fig.add_subplot(1, 2, j + 1)
+            for ctrl in CONTROLLERS:
+                bench = {b["condition"]: b[f"{joint}_deg"] for b in rows
+                         if b["controller"] == ctrl and b["level"] == "bench"}  # fmt: skip
+                tk, ek = f"tau_c_{joint}", f"{joint}_deg"
+                pts = [(r[tk], r[ek], bench.get(r["condition"])) for r in rows
+                       if r["controller"] == ctrl and r["level"].startswith("c")
+                       and r[tk] is not None and r[ek] is not None]  # fmt: skip
+                if not pts:
+                    continue
+                x = [p[0] for p in pts]
+                y = [p[1] / p[2] if p[2] else np.nan for p in pts]
+                ax.scatter(x, y, label=ctrl, color=controller_color(ctrl), s=18)
+            ax.axhline(1.0, color="k", lw=0.8, ls="--")
+            ax.set_yscale("log")
+            ax.set_xlabel(f"coupling torque RMS on {joint} (N·m)")
+            ax.set_ylabel(f"coupled / bench RMSE, {joint}")
+            ax.legend(fontsize=7)
+        fig.suptitle("coupling degrades a controller where its coupled error exceeds its bench "
+                     "error (above 1)", fontsize=9)  # fmt: skip
+        p = out / "deferred_coupling.png"
+        _save(fig, p)
+        paths.append(p)
+    return paths
