@@ -43,6 +43,7 @@ __all__ = [
     "PayloadConfig",
     "PhysicsConfig",
     "Section",
+    "TimingConfig",
     "TwinConfig",
     "parse_override",
 ]
@@ -357,6 +358,10 @@ class DriverConfig(Section):
         Full-scale command (counts).
     deadzone : float
         Dead zone (counts), ``0 <= deadzone < pwm_max``.
+    pwm_resolution : float
+        Duty step the bridge takes (counts): the command is rounded to a whole number of steps
+        before it latches (:class:`twin.sensing.DutyQuantiser`); 1 = the integer 8-bit duty,
+        0 = an ideal continuous duty.
     direction_q1, direction_q12 : int
         Motor mounting per joint, +1 or −1: with −1 a positive PWM turns the joint negatively
         (the motor is mirrored; the voltage reaching the motor is ``direction · V(u)``).  The
@@ -369,6 +374,7 @@ class DriverConfig(Section):
     supply_voltage: float = C.V_NOMINAL
     pwm_max: float = 255.0
     deadzone: float = C.PWM_DEADZONE
+    pwm_resolution: float = C.PWM_RESOLUTION
     direction_q1: int = 1
     direction_q12: int = 1
 
@@ -386,6 +392,12 @@ class DriverConfig(Section):
             raise ConfigError(
                 f"driver.deadzone must lie in [0, pwm_max={self.pwm_max}), got {self.deadzone!r}"
             )
+        _positive("driver.pwm_resolution", self.pwm_resolution, allow_zero=True)
+        if self.pwm_resolution > self.pwm_max:
+            raise ConfigError(
+                f"driver.pwm_resolution = {self.pwm_resolution!r} counts exceeds pwm_max = "
+                f"{self.pwm_max}; valid: 0 (continuous) <= pwm_resolution <= pwm_max"
+            )
 
     def edit_spec(self, spec: mujoco.MjSpec) -> None:
         """Control range of every ``dcmotor``: ``[-supply_voltage, supply_voltage]`` (V)."""
@@ -400,7 +412,12 @@ class EncoderConfig(Section):
     Attributes
     ----------
     counts_per_rev : int
-        Counts per output revolution (after quadrature); 0 disables quantisation.
+        Counts per output revolution (after quadrature); 0 = an ideal angle sensor (no
+        quantisation and, having no counts, no count noise).
+    noise_counts : float
+        Standard deviation of the count noise (counts, seeded per run): each sample reports
+        ``round(noise_counts * z)`` extra counts, ``z ~ N(0, 1)`` (:class:`twin.sensing.
+        EncoderNoise`); 0 = a noise-free counter.
     direction_q1, direction_q12 : int
         Encoder sign per joint, +1 or −1: with −1 the measurement is ``−q`` (an encoder counting
         the other way that the firmware does not correct; the record's ``q_meas`` and every
@@ -410,6 +427,7 @@ class EncoderConfig(Section):
     name: typing.ClassVar[str] = "encoder"
 
     counts_per_rev: int = C.ENCODER_CPR
+    noise_counts: float = C.ENCODER_NOISE_COUNTS
     direction_q1: int = 1
     direction_q12: int = 1
 
@@ -426,6 +444,36 @@ class EncoderConfig(Section):
                 "encoder.counts_per_rev must be a non-negative integer, "
                 f"got {self.counts_per_rev!r}"
             )
+        _positive("encoder.noise_counts", self.noise_counts, allow_zero=True)
+
+
+@dataclass(kw_only=True)
+class TimingConfig(Section):
+    """The microcontroller's computation delay and its jitter (the command path; no spec edit).
+
+    The command computed from the sample at ``t_k`` latches at ``t_k + delay + U(0, jitter)``,
+    rounded to the physics step; until then the previous command holds
+    (:class:`twin.sensing.ComputeDelay`).  Both must stay below the control period (checked when
+    a run starts).
+
+    Attributes
+    ----------
+    delay : float
+        Computation delay (s), ``>= 0``.
+    jitter : float
+        Largest extra delay (s), uniform, seeded per run; ``>= 0``.
+    """
+
+    name: typing.ClassVar[str] = "timing"
+
+    delay: float = C.COMPUTE_DELAY
+    jitter: float = C.COMPUTE_JITTER
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` on a negative or non-finite delay or jitter."""
+        super().validate()
+        _positive("timing.delay", self.delay, allow_zero=True)
+        _positive("timing.jitter", self.jitter, allow_zero=True)
 
 
 @dataclass(kw_only=True)
@@ -503,6 +551,7 @@ class TwinConfig:
     friction: FrictionConfig = field(default_factory=FrictionConfig)
     driver: DriverConfig = field(default_factory=DriverConfig)
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    timing: TimingConfig = field(default_factory=TimingConfig)
     payload: PayloadConfig = field(default_factory=PayloadConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     counterweight: CounterweightConfig = field(default_factory=lambda: CounterweightConfig())
