@@ -80,7 +80,7 @@ def _twin(preset: str, c: dict[str, Any]) -> dict[str, Any]:
     return cfg
 
 
-def _specs(conds: list[dict[str, Any]], Ts: float) -> dict[tuple, Any]:
+def _specs(conds: list[dict[str, Any]], Ts: float, laps: float = 2.0) -> dict[tuple, Any]:
     """``(controller, condition index, level, joint) -> RunSpec``."""
     from experiments.spec import RunSpec
 
@@ -88,7 +88,7 @@ def _specs(conds: list[dict[str, Any]], Ts: float) -> dict[tuple, Any]:
     for ctrl, (i, c) in itertools.product(CONTROLLERS, enumerate(conds)):
         om = float(c["speed"])
         ref = {"kind": "ellipse", "omega": om}
-        dur = 4 * math.pi / om  # two laps; the default window scores the second
+        dur = laps * 2 * math.pi / om  # two laps: the default window scores the second
         for level in LEVELS:
             if level == "ts":
                 # the TS model has no payload or counterweight: one run per speed
@@ -128,9 +128,14 @@ def run_deferred(
     Ts: float = 0.02,
     nthread: int = 0,
     figures: bool = True,
+    laps: float = 2.0,
+    only: list[dict[str, Any]] | None = None,
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Run the study; with ``out`` write ``deferred.{md,csv,json}`` and figures (atomically).
+
+    ``laps``: ellipse laps per run (2: the second is scored; shorter runs score their second
+    half); ``only``: these conditions instead of :func:`conditions` (tests).
 
     Returns
     -------
@@ -140,8 +145,8 @@ def run_deferred(
     from experiments.execute import execute
 
     t0 = time.perf_counter()
-    conds = conditions(full)
-    specs = _specs(conds, Ts)
+    conds = conditions(full) if only is None else [dict(c) for c in only]
+    specs = _specs(conds, Ts, laps)
     # the TS level depends on the speed only: run each distinct spec once
     unique = {s.hash: s for s in specs.values()}
     results = {}
@@ -176,7 +181,7 @@ def run_deferred(
                          "tau_c_q1": None if tau is None else tau[0],
                          "tau_c_q12": None if tau is None else tau[1], "status": status,
                          "flags": flags, "_records": recs})  # fmt: skip
-    result = {"conditions": conds, "Ts": Ts, "full": full, "rows": rows,
+    result = {"conditions": conds, "Ts": Ts, "full": full, "laps": laps, "rows": rows,
               "n_runs": len(unique), "wall_s": time.perf_counter() - t0}  # fmt: skip
     log(f"[deferred] {len(unique)} runs in {result['wall_s']:.1f} s")
     if out is not None:

@@ -171,6 +171,9 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
             Ts=first.Ts,
             joint_names=tuple(plant.joint_names),
             reference=reference,
+            # the twin the controller is told about (it scales its compensations by it): every
+            # twin of the group has the same compensation-relevant values (RunSpec.batch_key)
+            twin_config=configs[0] if entry.uses_twin_config else None,
             plant=first.plant,
             **dict(first.controller_params),
         )

@@ -428,6 +428,10 @@ class RunSpec:
         return (
             plant_scene(self.plant, self.joint),
             _structure_key(cfg),
+            # what a controller reads off its twin (controllers.pid.compensation_scale): one
+            # controller drives the whole batch, so its twins must agree on it
+            float(cfg.driver.deadzone),
+            float(cfg.friction.coulomb) if cfg.friction.enabled else 0.0,
             self.Ts,
             self.duration,
             canonical_json(_thaw(self.reference)),
