@@ -559,4 +559,4 @@ def reading_rmse_batch(
 BEST_READING: str = "M+-_K+-_E+_u1_A0_dz6_t6"
 #: Its residual: the distance to the printed numbers (mean |ln(ours / printed)| over the seven
 #: targets of :data:`experiments.readings.TARGETS`; 0.2955 over the six TS-model ones).
-BEST_READING_RESIDUAL: float = 0.5493
+BEST_READING_RESIDUAL: float = 0.5411

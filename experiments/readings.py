@@ -386,23 +386,28 @@ def report_markdown(result: dict[str, Any], *, figures: bool = True) -> str:
 
 
 def plot_distances(result: dict[str, Any], path: Path, n: int = 40) -> None:
-    """Bar chart: distance per reading (best ``n`` and the former reading), atomically saved."""
+    """Distance per reading: the six TS-model targets (bars, the best ``n`` by them, and the
+    former reading) and all seven where the bench twin ran (dots); saved atomically."""
     from experiments.plots import _figure, _save, _style
 
-    rows = result["rows"][:n]
+    by_ts = sorted(result["rows"], key=lambda r: (r["d_ts"], r["name"]))
+    rows = by_ts[:n]
     if result["former"]["name"] not in [r["name"] for r in rows]:
         rows = [*rows, next(r for r in result["rows"] if r["name"] == result["former"]["name"])]
     with _style():
         fig = _figure((10, 0.22 * len(rows) + 1.5))
         ax = fig.add_subplot()
         y = np.arange(len(rows))[::-1]
-        d = [r["d_all"] if r["d_all"] is not None else r["d_ts"] for r in rows]
-        colors = ["C0" if r["d_all"] is not None else "C7" for r in rows]
-        ax.barh(y, d, color=colors)
+        colors = ["C1" if r["name"] == result["shipped_name"] else "C0" for r in rows]
+        ax.barh(y, [r["d_ts"] for r in rows], color=colors, label="6 TS-model targets")
+        pts = [(yy, r["d_all"]) for yy, r in zip(y, rows, strict=True) if r["d_all"] is not None]
+        if pts:
+            ax.plot([p[1] for p in pts], [p[0] for p in pts], "ko", ms=3,
+                    label="7 targets (with the bench twin, §4.4)")  # fmt: skip
         ax.set_yticks(y, [r["name"] for r in rows], fontsize=6)
         ax.set_xlabel("distance to the printed numbers, mean |ln(ours / printed)|")
-        ax.set_title("readings of the article's PDC law (blue: 7 targets incl. bench; "
-                     "grey: 6 TS-model targets)", fontsize=9)  # fmt: skip
+        ax.set_title("readings of the article's PDC law (orange: the shipped default)", fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
         _save(fig, path)
 
 
