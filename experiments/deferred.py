@@ -7,9 +7,10 @@ its best reading (``pdc-article``, :data:`controllers.article_readings.BEST_READ
 the second):
 
 * ``ts``: the TS model, each joint on its own (the article's simulation);
-* ``bench``: the bench twin of each joint (its effective inertia), nominal twin;
-* ``coupled``: the closed-chain twin, nominal (``twin.presets`` ``"nominal"``);
-* ``coupled-article``: the closed-chain twin calibrated to the article's model (``"article"``);
+* ``bench`` / ``coupled``: the bench twin of each joint (its effective inertia) and the
+  closed-chain twin, nominal (``twin.presets`` ``"nominal"``);
+* ``bench-article`` / ``coupled-article``: the same, calibrated to the article's model
+  (``"article"``): coupled vs decoupled on one twin;
 
 over conditions (:data:`CONDITIONS`): payload 0 / 1.5 / 3 kg, trajectory speed ×0.5 / ×1 / ×2
 (the ellipse's ω), the counterweight off / on (on: :func:`twin.config.balancing_mass` at
@@ -40,7 +41,11 @@ from twin.record import atomic_write_text
 __all__ = ["CONDITIONS", "CONTROLLERS", "LEVELS", "conditions", "run_deferred"]
 
 CONTROLLERS: tuple[str, ...] = ("pdc-article", "pdc", "pid")
-LEVELS: tuple[str, ...] = ("ts", "bench", "coupled", "coupled-article")
+LEVELS: tuple[str, ...] = ("ts", "bench", "coupled", "bench-article", "coupled-article")
+#: The twin preset of each MuJoCo level, and the bench level each coupled level is compared with.
+PRESET: dict[str, str] = {"bench": "nominal", "coupled": "nominal", "bench-article": "article",
+                          "coupled-article": "article"}  # fmt: skip
+BENCH_OF: dict[str, str] = {"coupled": "bench", "coupled-article": "bench-article"}
 #: Factor levels: payload (kg), speed factor (× the article's ω = 1 rad/s), counterweight.
 CONDITIONS: dict[str, tuple[Any, ...]] = {
     "payload": (0.0, 1.5, 3.0),
@@ -96,14 +101,14 @@ def _specs(conds: list[dict[str, Any]], Ts: float, laps: float = 2.0) -> dict[tu
                     out[(ctrl, i, level, j)] = RunSpec(
                         plant="ts", joint=j, reference=ref, controller=ctrl, Ts=Ts, duration=dur
                     )
-            elif level == "bench":
+            elif level.startswith("bench"):
                 for j in ("q1", "q12"):
                     out[(ctrl, i, level, j)] = RunSpec(
-                        plant="bench", joint=j, twin=_twin("nominal", c), reference=ref,
+                        plant="bench", joint=j, twin=_twin(PRESET[level], c), reference=ref,
                         controller=ctrl, Ts=Ts, duration=dur,
                     )  # fmt: skip
             else:
-                preset = "nominal" if level == "coupled" else "article"
+                preset = PRESET[level]
                 out[(ctrl, i, level, None)] = RunSpec(plant="coupled", twin=_twin(preset, c),
                                                       reference=ref, controller=ctrl, Ts=Ts,
                                                       duration=dur)  # fmt: skip
@@ -157,7 +162,8 @@ def run_deferred(
     rows = []
     for ctrl, (i, c) in itertools.product(CONTROLLERS, enumerate(conds)):
         for level in LEVELS:
-            if level in ("ts", "bench"):
+            single = level == "ts" or level.startswith("bench")
+            if single:
                 parts = {j: results[specs[(ctrl, i, level, j)].hash] for j in ("q1", "q12")}
                 rmse = {
                     j: (r.metrics or {}).get("joint_rmse_deg", {}).get(j) for j, r in parts.items()
@@ -174,7 +180,7 @@ def run_deferred(
                 tau = _coupling_rms(r)
                 hmm = m.get("handle_error_mm", {}).get("rms_mm")
                 recs = r.record
-            flags = sorted({v["name"] for p in (parts.values() if level in ("ts", "bench") else [r])
+            flags = sorted({v["name"] for p in (parts.values() if single else [r])
                             for v in ((p.safety or {}).get("violations") or [])})  # fmt: skip
             rows.append({"controller": ctrl, "condition": _label(c), **c, "level": level,
                          "q1_deg": rmse["q1"], "q12_deg": rmse["q12"], "handle_mm": hmm,
@@ -199,10 +205,10 @@ def markdown(result: dict[str, Any]) -> str:
     """The coupled-vs-decoupled table: per controller and condition, every level."""
     from experiments.reports import markdown_table
 
-    head = ["controller", "condition", "TS model q1 / q12 (deg)", "bench q1 / q12 (deg)",
-            "coupled nominal q1 / q12 (deg)", "handle (mm)", "τc RMS q1 / q12 (N·m)",
-            "coupled article-matched q1 / q12 (deg)", "handle (mm)", "τc RMS q1 / q12 (N·m)",
-            "flags"]  # fmt: skip
+    head = ["controller", "condition", "TS model q1 / q12 (deg)", "bench nominal q1 / q12",
+            "coupled nominal q1 / q12", "handle (mm)", "τc RMS q1 / q12 (N·m)",
+            "bench article-matched q1 / q12", "coupled article-matched q1 / q12", "handle (mm)",
+            "τc RMS q1 / q12 (N·m)", "flags"]  # fmt: skip
     by = {(r["controller"], r["condition"], r["level"]): r for r in result["rows"]}
     body = []
     for ctrl in CONTROLLERS:
@@ -248,7 +254,7 @@ def _write(out: Path, result: dict[str, Any], *, figures: bool) -> None:
         "(`controllers.article_readings.BEST_READING`). τc: RMS coupling torque (what each "
         "joint needs beyond its own bench). Counterweight on: the balancing mass at "
         f"{CW_DISTANCE_M} m for the run's payload. TS model and bench: each joint on its own "
-        "actuator (the bench twin is the nominal one).",
+        "actuator; each bench is the same twin preset as the coupled column after it.",
         "",
         markdown(result).rstrip("\n"),
         "",
@@ -275,14 +281,18 @@ def _figures(out: Path, result: dict[str, Any]) -> list[Path]:
         for r in rows:
             if r["controller"] != ctrl or r["condition"] != nominal or r["_records"] is None:
                 continue
-            if r["level"] in ("ts", "bench"):
+            if r["level"] in ("ts", "bench-article"):
                 if all(v is not None for v in r["_records"].values()):
                     levels[r["level"]] = r["_records"]
-            elif r["level"] == "coupled":
+            elif r["level"] == "coupled-article":
                 levels["coupled"] = r["_records"]
         if "coupled" in levels:
+            if "bench-article" in levels:
+                levels["bench"] = levels.pop("bench-article")
             p = out / f"deferred_levels_{ctrl}.png"
-            plot_coupled_vs_decoupled(levels, p, title=f"coupled vs decoupled, {ctrl} ({nominal})")
+            plot_coupled_vs_decoupled(
+                levels, p, title=f"coupled vs decoupled, {ctrl} ({nominal}, article-matched twin)"
+            )
             paths.append(p)
     # coupling torque against the coupled error: where coupling degrades the controller
     with _style():
@@ -290,21 +300,24 @@ def _figures(out: Path, result: dict[str, Any]) -> list[Path]:
         for j, joint in enumerate(("q1", "q12")):
             ax = fig.add_subplot(1, 2, j + 1)
             for ctrl in CONTROLLERS:
-                bench = {b["condition"]: b[f"{joint}_deg"] for b in rows
-                         if b["controller"] == ctrl and b["level"] == "bench"}  # fmt: skip
                 tk, ek = f"tau_c_{joint}", f"{joint}_deg"
-                pts = [(r[tk], r[ek], bench.get(r["condition"])) for r in rows
-                       if r["controller"] == ctrl and r["level"].startswith("c")
-                       and r[tk] is not None and r[ek] is not None]  # fmt: skip
-                if not pts:
-                    continue
-                x = [p[0] for p in pts]
-                y = [p[1] / p[2] if p[2] else np.nan for p in pts]
-                ax.scatter(x, y, label=ctrl, color=controller_color(ctrl), s=18)
+                for level, marker in (("coupled", "o"), ("coupled-article", "^")):
+                    bl = BENCH_OF[level]
+                    bench = {b["condition"]: b[ek] for b in rows
+                             if b["controller"] == ctrl and b["level"] == bl}  # fmt: skip
+                    pts = [(r[tk], r[ek], bench.get(r["condition"])) for r in rows
+                           if r["controller"] == ctrl and r["level"] == level
+                           and r[tk] is not None and r[ek] is not None]  # fmt: skip
+                    if not pts:
+                        continue
+                    x = [p[0] for p in pts]
+                    y = [p[1] / p[2] if p[2] else np.nan for p in pts]
+                    lab = f"{ctrl}, {'nominal' if level == 'coupled' else 'article-matched'}"
+                    ax.scatter(x, y, label=lab, color=controller_color(ctrl), marker=marker, s=20)
             ax.axhline(1.0, color="k", lw=0.8, ls="--")
             ax.set_yscale("log")
             ax.set_xlabel(f"coupling torque RMS on {joint} (N·m)")
-            ax.set_ylabel(f"coupled / bench RMSE, {joint}")
+            ax.set_ylabel(f"coupled / bench RMSE, {joint} (same twin)")
             ax.legend(fontsize=7)
         fig.suptitle("coupling degrades a controller where its coupled error exceeds its bench "
                      "error (above 1)", fontsize=9)  # fmt: skip

@@ -679,6 +679,12 @@ def _summary_rows(res: Mapping[str, dict[str, Any]]) -> list[list[str]]:
     return rows
 
 
+def _best_reading() -> str:
+    from controllers.article_readings import BEST_READING
+
+    return BEST_READING
+
+
 def _controller_lines() -> list[str]:
     from experiments.registry import CONTROLLERS
 
@@ -706,8 +712,9 @@ def _assumptions(ctx: PaperContext) -> list[str]:
         f"- **Twin preset** `{ctx.preset}` (`twin.presets`): {desc}",
         "- **Controllers**: every entry of `experiments.registry.CONTROLLERS` that supports the "
         f"plants; `{ARTICLE_CONTROLLER}` is the article's (printed gains: Table 6's poles for "
-        "q1, Table 8's q2 poles for q12; the article's law on the tracking error) and the one "
-        "set beside the article's values:",
+        "q1, Table 8's q2 poles for q12; the article's law on the tracking error under its best "
+        f"reading `{_best_reading()}`, section 'Readings' below) and the one set beside the "
+        "article's values:",
         *_controller_lines(),
         f"- **Seed** {ctx.seed} (staircases of Table 3: seed, seed + 1; GWO setting i: 2025 + i).",
     ]
