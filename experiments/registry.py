@@ -21,7 +21,8 @@ The three controllers (:data:`CONTROLLERS`, one name one controller everywhere):
   (``controllers/data/tuned_pid.json``);
 * ``pdc`` — the tracking fuzzy PDC :func:`controllers.tracking_pdc.tuned_pdc` (the default of
   every command), tuned on the coupled twin (``controllers/data/tuned_pdc.json``);
-* ``pdc-article`` — the article's law, :func:`controllers.tracking_pdc.article_pdc`.
+* ``pdc-article`` — the article's law under its best reading (``reading=NAME`` for another),
+  :func:`controllers.tracking_pdc.article_pdc`.
 
 All three broadcast over twins (``batchable``).  ``pid`` and ``pdc`` ship gains tuned at
 Ts = 0.02 s and refuse another period with a :class:`RegistryError` that names the command
@@ -198,7 +199,8 @@ _PDC_PARAMS: tuple[str, ...] = (
 #:   feed-forward, integral PDC feedback, compensations) with the parameters tuned on the coupled
 #:   twin, shipped in ``controllers/data/tuned_pdc.json``;
 #: * ``pdc-article``: the article's law (Eq. 29 on the tracking error, the printed per-joint gain
-#:   blocks of :data:`ARTICLE_POLES`, no feed-forward),
+#:   blocks of :data:`ARTICLE_POLES`, no feed-forward) under a named reading of its conventions
+#:   (parameter ``reading``, default :data:`controllers.article_readings.BEST_READING`),
 #:   :func:`controllers.tracking_pdc.article_pdc`.
 #:
 #: ``pid`` and ``pdc`` ship gains tuned at Ts = 0.02 s and refuse any other period (the message
@@ -235,10 +237,10 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             factory=_tuned_factory("controllers.tracking_pdc", "article_pdc"),
             plants=_ALL_PLANTS,
             batchable=True,
-            # Table 8's q2 gains make the blended q12 loop unstable near the reference (largest
-            # eigenvalue about 1.05, controllers.stability): q12 drifts off by tens of degrees,
-            # so the bound only says "finite and bounded over the test run"
-            rmse_bound_deg={"ts": 200.0, "bench": 120.0, "coupled": 120.0},  # measured 154/85/80
+            # the best reading (controllers.article_readings.BEST_READING): the article's law
+            # tracks the TS model (no longer the former reading's q12 drift); on the nominal
+            # twins it lags by several degrees (the model is not the nominal actuator)
+            rmse_bound_deg={"ts": 8.0, "bench": 25.0, "coupled": 25.0},  # measured 4.2/14.4/14.4
             params=("pwm_limit", "reading"),
             doc="the article's fuzzy PDC (printed gains) under its best reading (reading=NAME)",
         ),
