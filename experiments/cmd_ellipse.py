@@ -52,6 +52,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"controller registry name, one of {', '.join(CONTROLLER_NAMES)} ({CONTROLLER_HELP})",
     )
     p.add_argument(
+        "--controller-param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a parameter of the controller's factory (repeatable), e.g. reading=NAME for "
+        "pdc-article (controllers/article_readings.py); VALUE is a Python literal or a string",
+    )
+    p.add_argument(
         "--duration",
         type=float,
         default=DEFAULT_DURATION_S,
@@ -94,6 +102,24 @@ def run_ellipse(out: Path, spec: Any) -> Any:
     return result
 
 
+def controller_params(items: list[str]) -> dict[str, Any]:
+    """``["k=v", ...]`` -> ``{k: literal(v) or v}``; refuses an item without ``=``."""
+    import ast
+
+    from twin.config import ConfigError
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--controller-param takes KEY=VALUE, got {item!r}")
+        try:
+            out[key.strip()] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            out[key.strip()] = value
+    return out
+
+
 def spec_from_args(args: argparse.Namespace) -> Any:
     """The run spec of the ``ellipse`` flags."""
     from experiments.cli import reference_from_args, twin_from_args
@@ -104,6 +130,7 @@ def spec_from_args(args: argparse.Namespace) -> Any:
         twin=twin_from_args(args, **{"payload.mass": args.payload}),
         reference=reference_from_args(args),
         controller=args.controller,
+        controller_params=controller_params(getattr(args, "controller_param", [])),
         Ts=args.Ts,
         duration=args.duration,
     )

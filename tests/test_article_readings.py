@@ -230,3 +230,17 @@ def test_best_reading_is_a_local_optimum_of_the_ts_targets() -> None:
     d = [np.mean([_distance(float(res[k][i]), TARGETS[k][1]) for k in res])
          for i in range(len(alts))]  # fmt: skip
     assert d[0] <= min(d[1:]) + 1e-12
+
+
+def test_ellipse_cli_passes_the_reading() -> None:
+    from experiments.cli import build_parser
+    from experiments.cmd_ellipse import spec_from_args
+
+    name = "M++_K++_E+_u1_A0_clip_t6"
+    args = build_parser(only="ellipse").parse_args(
+        ["ellipse", "--controller", "pdc-article", "--controller-param", f"reading={name}"]
+    )
+    spec = spec_from_args(args)
+    assert dict(spec.controller_params) == {"reading": name}
+    _plant, ctrl, _ = spec.build()
+    assert ctrl.reading.name == name
