@@ -175,6 +175,9 @@ class SweepDefinition:
         Base reference of every case.
     Ts, duration : float
         Base control period and run length (s).
+    controller_params : mapping of str to mapping, optional
+        Factory parameters per controller name (``RunSpec.controller_params``), e.g.
+        ``{"pdc-article": {"reading": NAME}}``.
     """
 
     def __init__(
@@ -191,7 +194,9 @@ class SweepDefinition:
         reference: Mapping[str, Any] | None = None,
         Ts: float = 0.05,
         duration: float = 4 * math.pi,
+        controller_params: Mapping[str, Mapping[str, Any]] | None = None,
     ) -> None:
+        self.controller_params = {str(k): dict(v) for k, v in (controller_params or {}).items()}
         self.grid = {str(k): list(v) for k, v in (grid or {}).items()}
         for k, v in self.grid.items():
             if not v:
@@ -201,6 +206,9 @@ class SweepDefinition:
         self.joints = list(joints)
         if not self.controllers or not self.plants:
             raise SpecError("a sweep needs at least one controller and one plant")
+        extra = sorted(set(self.controller_params) - set(self.controllers))
+        if extra:
+            raise SpecError(f"controller_params for {extra}, which the sweep does not run")
         for j in self.joints:
             if j not in JOINTS:
                 raise SpecError(f"unknown joint {j!r}; valid joints: {list(JOINTS)}")
@@ -222,8 +230,9 @@ class SweepDefinition:
         self.duration = duration
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready definition."""
-        return {
+        """JSON-ready definition (``controller_params`` only when given)."""
+        extra = {"controller_params": self.controller_params} if self.controller_params else {}
+        return extra | {
             "grid": self.grid,
             "controllers": self.controllers,
             "plants": self.plants,
@@ -275,6 +284,7 @@ class SweepDefinition:
                                     else {},
                                     reference=self.reference | ref_over,
                                     controller=ctrl,
+                                    controller_params=self.controller_params.get(ctrl, {}),
                                     Ts=self.Ts if Ts is None else Ts,
                                     duration=self.duration,
                                     joint=joint,

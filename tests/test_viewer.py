@@ -46,8 +46,10 @@ def sweep(tmp_path_factory):
     """A sweep folder: pdc, pid and pdc-article at payloads 0 and 5 kg, two laps, records kept.
 
     pdc and pid track within a tenth of a degree, so their poses coincide; the article's PDC
-    (pdc-article) drifts off by tens of degrees and drives the coupler out of its range: the case
-    with a visibly different pose and a safety violation."""
+    under its former reading (pdc-article, reading M++_K++_E+_u1_A0_clip_t6) drifts off by tens
+    of degrees and drives the coupler out of its range: the case with a visibly different pose
+    and a safety violation.  (Under its best reading, pdc-article's default, it lags by
+    ~12 deg and violates nothing.)"""
     from experiments.cmd_sweep import run_sweep
     from experiments.sweep_def import SweepDefinition
 
@@ -55,6 +57,7 @@ def sweep(tmp_path_factory):
     definition = SweepDefinition(
         grid={"payload.mass": [0.0, 5.0]},
         controllers=["pdc", "pid", "pdc-article"],
+        controller_params={"pdc-article": {"reading": "M++_K++_E+_u1_A0_clip_t6"}},
         Ts=SWEEP_TS,  # the shipped tunings of pdc and pid hold at Ts = 0.02 s only
         duration=TWO_LAPS,
     )
