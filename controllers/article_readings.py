@@ -230,7 +230,7 @@ def reading_gains(
     with the signs of the Table 6 gains, rule by rule).
     """
     from controllers.ackermann import rule_gains
-    from controllers.tracking_pdc import ARTICLE_POLES
+    from controllers.article import ARTICLE_POLES
     from identification.reconstruction import load_printed
 
     if single not in SINGLES:

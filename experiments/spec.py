@@ -3,10 +3,16 @@ is what came of it.
 
 A spec is frozen, round-trips through JSON (:meth:`RunSpec.to_dict` / :meth:`RunSpec.from_dict`)
 and has a content hash (:attr:`RunSpec.hash`, 16 hex digits of SHA-256 of its canonical JSON), so
-a results store can key rows by it and skip what it already computed.  :meth:`RunSpec.build`
-turns it into ``(plant, controller, reference)`` through the registries of
-:mod:`experiments.registry`; :meth:`RunSpec.run` drives them through the one loop of
-:mod:`twin.loop` and scores the record over ONE window (every metric and every safety check).
+a results store can key rows by it and skip what it already computed.  :meth:`RunSpec.loop`
+turns it into a :class:`twin.loop.ClosedLoop` through the one assembly
+(:func:`experiments.assemble.assemble`, the registries of :mod:`experiments.registry`);
+:meth:`RunSpec.run` drives it and scores the record over ONE window (every metric and every
+safety check).
+
+Truth and belief
+----------------
+``twin`` is the robot as it is (the plant); ``controller_twin`` is what the controller is told
+(its calibration; None: the truth).  Only the controller reads ``controller_twin``.
 
 Reference
 ---------
@@ -39,7 +45,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,10 +55,15 @@ from experiments.registry import (
     PLANTS,
     RegistryError,
     controller_entry,
-    make_controller,
-    make_plant,
     plant_entry,
     plant_scene,
+)
+from experiments.run_configs import (
+    REFERENCE_KINDS,
+    SpecError,
+    controller_config,
+    reference_config,
+    reference_dict,
 )
 from twin import constants as C
 from twin.config import ConfigError, TwinConfig
@@ -73,26 +84,12 @@ __all__ = [
 #: ``invalid`` (it ran but violated a physics-validity bound: no metric is reported).
 STATUSES: tuple[str, ...] = ("ok", "failed", "invalid")
 
-#: Default parameters of each reference kind (the article's values; SI units).
+#: Default parameters of each reference kind (the article's values; SI units), from the typed
+#: sections :mod:`experiments.run_configs`.
 REFERENCE_DEFAULTS: dict[str, dict[str, float]] = {
-    "ellipse": {
-        "a": C.ELLIPSE_A,
-        "b": C.ELLIPSE_B,
-        "xc": C.ELLIPSE_XC,
-        "yc": C.ELLIPSE_YC,
-        "omega": 1.0,
-    },
-    "sine": {
-        "amplitude": math.radians(C.SINE_AMPLITUDE_DEG),
-        "frequency": C.SINE_FREQUENCY_HZ,
-        "offset": 0.0,
-        "phase": 0.0,
-    },
+    kind: {k: v for k, v in reference_dict(cls()).items() if k != "kind"}
+    for kind, cls in REFERENCE_KINDS.items()
 }
-
-
-class SpecError(ConfigError):
-    """A run spec that cannot mean a run (the message names the field and what is valid)."""
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -149,44 +146,9 @@ def default_score_start(reference: Mapping[str, Any], duration: float) -> float:
 
 
 def _reference(data: Mapping[str, Any] | None) -> dict[str, Any]:
-    data = dict(data or {"kind": "ellipse"})
-    kind = data.pop("kind", "ellipse")
-    if kind not in REFERENCE_DEFAULTS:
-        raise SpecError(
-            f"unknown reference kind {kind!r}; valid kinds: {sorted(REFERENCE_DEFAULTS)}"
-        )
-    defaults = REFERENCE_DEFAULTS[kind]
-    unknown = sorted(set(data) - set(defaults))
-    if unknown:
-        raise SpecError(
-            f"unknown key(s) {unknown} of the {kind} reference; valid keys: {sorted(defaults)}"
-        )
-    out: dict[str, Any] = {"kind": kind}
-    for key, default in defaults.items():
-        out[key] = _number(f"reference.{key}", data.get(key, default))
-    if kind == "ellipse":
-        for key in ("a", "b", "omega"):
-            if out[key] == 0:
-                raise SpecError(f"reference.{key} must be non-zero for an ellipse")
-    elif out["frequency"] == 0:
-        raise SpecError("reference.frequency must be non-zero (Hz)")
-    return out
-
-
-def _mount_ts_model(plant: Any, controller: Any) -> None:
-    """Mount the TS model the way the controller's design assumes it (readings of the article).
-
-    The TS model is the actuator in its own frame and is not odd-symmetric, so on the ``ts``
-    plant a reading of the article's law that mirrors a joint's actuator
-    (:attr:`controllers.article_readings.ReadingPDC.ts_mount`) needs the model mounted the same
-    way (:class:`identification.ts_plant.TSPlant` ``direction``).  Controllers without a stated
-    mounting (``pdc``, ``pid``) leave the model unmirrored.  The MuJoCo twins are not touched.
-    """
-    from identification.ts_plant import TSPlant
-
-    mount = getattr(controller, "ts_mount", None)
-    if mount is not None and isinstance(plant, TSPlant):
-        plant.mount(mount[plant.joint_names[0]])
+    """The normalised reference mapping (every key, floats) of the typed section
+    (:func:`experiments.run_configs.reference_config`)."""
+    return reference_dict(reference_config(data))
 
 
 # ------------------------------------------------------------------------------ references
@@ -266,6 +228,13 @@ class RunSpec:
         Seed of anything random in the run (Monte-Carlo draws record theirs here).
     limits : mapping or None
         Overrides of :class:`twin.safety.SafetyLimits` (None: the documented defaults).
+    controller_twin : mapping or None
+        The twin configuration the controller is TOLD (its calibration: what its dead-zone and
+        Coulomb compensations are scaled to), as nested dicts like ``twin``; None: the
+        controller is told the truth, ``twin``.  It changes the controller and nothing else
+        (the plant is always ``twin``).  Not allowed on the ``ts`` plant (no twin).  Left out of
+        :meth:`to_dict` (and so of the hash) when None, so specs written before the field
+        existed keep their hash.
     """
 
     plant: str = "coupled"
@@ -280,6 +249,12 @@ class RunSpec:
     joint: Literal["q1", "q12"] | None = None
     seed: int = 0
     limits: Mapping[str, Any] | None = None
+    controller_twin: Mapping[str, Any] | None = None
+
+    #: Optional fields left out of :meth:`to_dict` (and the hash) while at their default (None
+    #: or empty): a spec written before the field existed reads back with the same hash.  A
+    #: field added later (faults, supervisor, sil, ...) joins this tuple.
+    OPTIONAL_FIELDS: ClassVar[tuple[str, ...]] = ("controller_twin",)
 
     def __post_init__(self) -> None:
         entry = plant_entry(self.plant)
@@ -322,6 +297,8 @@ class RunSpec:
                 f"controller {self.controller!r} takes no parameter(s) {unknown}; valid: "
                 f"{list(ctrl.params)}"
             )
+        if ctrl.config is not None:  # the typed section: values checked, stored as given
+            controller_config(self.controller, _thaw(self.controller_params))
         Ts = _number("Ts", self.Ts, positive=True)
         duration = _number("duration", self.duration, positive=True)
         if duration < Ts:
@@ -340,8 +317,29 @@ class RunSpec:
         limits = self.limits
         if limits is not None:
             limits = _normalise_limits(_thaw(limits))
+        told, told_config = None, None
+        if self.controller_twin is not None:
+            if not entry.uses_twin_config:
+                raise SpecError(
+                    f"plant {self.plant!r} is the article's identified TS model; a controller "
+                    "on it cannot be told a twin (controller_twin must be None)"
+                )
+            if not isinstance(self.controller_twin, Mapping):
+                raise SpecError(
+                    "controller_twin must be a mapping of config sections (or None: told the "
+                    f"truth), got {self.controller_twin!r}"
+                )
+            told = _like_defaults(_thaw(self.controller_twin), template)
+            try:
+                told_config = TwinConfig.from_dict(told)
+                told_config.validate()
+            except ConfigError as exc:
+                raise SpecError(f"controller_twin: {exc}") from exc
+            told = _like_defaults(told_config.to_dict(), template)
         setter = object.__setattr__
         setter(self, "_config", config)  # the validated config, copied out by twin_config()
+        setter(self, "_told", told_config)  # None: told the truth
+        setter(self, "controller_twin", None if told is None else _freeze(told))
         setter(self, "twin", _freeze(twin))
         setter(self, "reference", _freeze(_reference(_thaw(self.reference))))
         setter(self, "controller_params", _freeze(_thaw(self.controller_params)))
@@ -354,8 +352,12 @@ class RunSpec:
 
     # -------------------------------------------------------------- value semantics
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-ready dict (every field)."""
-        return {f.name: _thaw(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        """Plain JSON-ready dict (every field; an optional field only when it is set)."""
+        return {
+            f.name: _thaw(getattr(self, f.name))
+            for f in dataclasses.fields(self)
+            if not (f.name in self.OPTIONAL_FIELDS and getattr(self, f.name) in (None, ()))
+        }
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
@@ -408,6 +410,19 @@ class RunSpec:
         """The twin configuration as a :class:`twin.config.TwinConfig` (a fresh copy)."""
         return copy.deepcopy(self.__dict__["_config"])
 
+    def told_config(self) -> TwinConfig | None:
+        """The twin configuration the controller is told (a fresh copy): ``controller_twin``,
+        else the truth (:meth:`twin_config`); None on the ``ts`` plant (no twin)."""
+        if not PLANTS[self.plant].uses_twin_config:
+            return None
+        told = self.__dict__["_told"]
+        return self.twin_config() if told is None else copy.deepcopy(told)
+
+    @property
+    def told_truth(self) -> bool:
+        """True when the controller is told the truth (``controller_twin`` None)."""
+        return self.controller_twin is None
+
     def window(self) -> tuple[float, float]:
         """The scoring window ``(start, stop)`` in s."""
         start = (
@@ -420,18 +435,33 @@ class RunSpec:
 
     @property
     def batch_key(self) -> tuple[Any, ...] | None:
-        """Specs with equal keys can share one :class:`twin.batch.BatchedPlant` (None: never)."""
+        """Specs with equal keys can share one :class:`twin.batch.BatchedPlant` and one
+        controller (None: never).
+
+        The key holds everything the batch shares: scene, model structure, Ts, duration,
+        reference, controller and its parameters, limits, the stages' settings (none yet).  The
+        twins' values may differ; what the controller is told may differ only for a controller
+        whose entry is ``per_twin`` (it holds per-twin parameters), else it enters the key.
+        """
+        if "_batch_key" in self.__dict__:  # computed once: the spec is frozen
+            return self.__dict__["_batch_key"]
+        key = self._batch_key()
+        object.__setattr__(self, "_batch_key", key)
+        return key
+
+    def _batch_key(self) -> tuple[Any, ...] | None:
         entry = PLANTS[self.plant]
-        if entry.scene is None or not controller_entry(self.controller).batchable:
+        ctrl = controller_entry(self.controller)
+        if entry.scene is None or not ctrl.batchable:
             return None
-        cfg = self.twin_config()
+        cfg = self.__dict__["_config"]  # read only
+        told = None
+        if not ctrl.per_twin:
+            told_cfg = self.told_config()
+            told = None if told_cfg is None else canonical_json(told_cfg.to_dict())
         return (
             plant_scene(self.plant, self.joint),
             _structure_key(cfg),
-            # what a controller reads off its twin (controllers.pid.compensation_scale): one
-            # controller drives the whole batch, so its twins must agree on it
-            float(cfg.driver.deadzone),
-            float(cfg.friction.coulomb) if cfg.friction.enabled else 0.0,
             self.Ts,
             self.duration,
             canonical_json(_thaw(self.reference)),
@@ -439,6 +469,7 @@ class RunSpec:
             canonical_json(_thaw(self.controller_params)),
             self.joint,
             canonical_json(_thaw(self.limits)),
+            told,
         )
 
     # -------------------------------------------------------------- running
@@ -448,40 +479,36 @@ class RunSpec:
         return JointOf(ref, self.joint) if self.joint is not None else ref
 
     def build(self) -> tuple[Any, Any, Any]:
-        """``(plant, controller, reference)`` from the registries.
+        """``(plant, controller, reference)``, built by :func:`experiments.assemble.parts`.
 
         Raises
         ------
         RehabTwinError
             A config, model or timing error (Ts not a whole multiple of the plant's step).
         """
-        from twin.loop import steps_per_tick
+        from experiments.assemble import parts
 
-        entry = PLANTS[self.plant]
-        cfg = self.twin_config() if entry.uses_twin_config else None
-        plant = make_plant(self.plant, twin_config=cfg, joint=self.joint, Ts=self.Ts)
-        steps_per_tick(self.Ts, plant.timestep)
-        reference = self.build_reference()
-        controller = make_controller(
-            self.controller,
-            Ts=self.Ts,
-            joint_names=tuple(plant.joint_names),
-            reference=reference,
-            twin_config=cfg,
-            plant=self.plant,
-            **_thaw(self.controller_params),
-        )
-        _mount_ts_model(plant, controller)
-        return plant, controller, reference
+        a = parts(self)
+        return a.plant, a.controller, a.reference
+
+    def loop(self) -> Any:
+        """The :class:`twin.loop.ClosedLoop` of this spec (:func:`experiments.assemble.assemble`).
+
+        Raises
+        ------
+        RehabTwinError
+            When the spec cannot be built (bad config, timing).
+        """
+        from experiments.assemble import assemble
+
+        return assemble(self)
 
     def build_stages(self) -> list[Any]:
-        """The tick stages of this run: sensing and the command path of its twin
-        (:func:`twin.sensing.sensing_stages`); none for the TS model, which has no twin."""
-        from twin.sensing import sensing_stages
+        """The tick stages of this run (:func:`experiments.assemble.tick_stages`: sensing and
+        the command path of its twin); none for the TS model, which has no twin."""
+        from experiments.assemble import tick_stages
 
-        if not PLANTS[self.plant].uses_twin_config:
-            return []
-        return sensing_stages(self.twin_config(), seed=self.seed)
+        return tick_stages((self,), batched=False)
 
     def record_meta(self) -> dict[str, Any]:
         """What a record of this spec carries in its meta."""
@@ -498,22 +525,12 @@ class RunSpec:
             is a ``failed`` result instead.
         """
         t0 = time.perf_counter()
-        plant, controller, reference = self.build()
-        return self._drive(plant, controller, reference, t0)
+        return self._drive(self.loop(), t0)
 
-    def _drive(self, plant: Any, controller: Any, reference: Any, t0: float) -> RunResult:
-        from twin.loop import run_closed_loop
-
+    def _drive(self, loop: Any, t0: float) -> RunResult:
+        """Run a built loop of this spec to its end and score it."""
         try:
-            record = run_closed_loop(
-                plant,
-                controller,
-                reference,
-                duration=self.duration,
-                Ts=self.Ts,
-                meta=self.record_meta(),
-                stages=self.build_stages(),
-            )
+            record = loop.run()
         except FAILURES as exc:
             return failed_result(self, exc, time.perf_counter() - t0)
         return evaluate(self, record, wall_s=time.perf_counter() - t0)

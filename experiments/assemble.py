@@ -1,0 +1,292 @@
+"""The one assembly: run specs -> a :class:`twin.loop.ClosedLoop` (one plant, or one batch).
+
+Every site that runs a closed loop from names (``RunSpec.run``, every backend of
+:mod:`experiments.execute`, the tuning campaigns, the decoupled ghost of ``render``, the
+viewer's live mode) goes through :func:`assemble`; it is the only caller of the plant and
+controller factories of :mod:`experiments.registry` and of :class:`twin.batch.BatchedPlant`.
+
+What each part is built from
+----------------------------
+plant
+    The TRUTH: ``spec.twin`` (one :class:`twin.plant.MujocoPlant`, or one
+    :class:`twin.batch.BatchedPlant` holding every spec's twin of a batch group).
+controller
+    The registry's factory, told the twin the spec says it knows (:meth:`RunSpec.told_config`:
+    ``controller_twin``, else the truth) — per twin in a batch: a controller whose entry has
+    ``per_twin`` gets one told config per twin and holds per-twin parameters (arrays over the
+    twin axis); :attr:`RunSpec.batch_key` keeps specs apart whose controllers would differ
+    otherwise.
+reference
+    :meth:`RunSpec.build_reference` (one named column for a single-joint plant).
+stages
+    :func:`tick_stages`: the layers of the tick (sensing, command path, faults, supervisor), in
+    one place, one clearly separated call per layer.
+
+Sites that try controllers the registry does not name (a tuning campaign's candidate gains, a
+baseline) hand :func:`assemble` a :data:`ControllerBuilder` instead: it is called with the built
+plant, the reference and the told twin(s), so the candidate is told what a registry controller
+would be told, and everything else (plant, reference, stages, limits) is the spec's.  A site
+that scores many candidates on the same twins passes the plant it built once
+(:func:`build_plant`); the loop resets it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from experiments.registry import (
+    PLANTS,
+    NamedJoint,
+    controller_entry,
+    make_controller,
+    make_plant,
+    plant_scene,
+)
+from experiments.spec import RunSpec, SpecError
+from twin.stages import TickStage
+
+if TYPE_CHECKING:  # pragma: no cover
+    from twin.loop import ClosedLoop
+
+__all__ = [
+    "Assembly",
+    "ControllerBuilder",
+    "assemble",
+    "build_controller",
+    "build_plant",
+    "mount_ts_model",
+    "parts",
+    "tick_stages",
+]
+
+#: ``f(*, plant, reference, told) -> controller``: a controller the registry does not name, for
+#: the built ``plant`` (its ``joint_names``) and ``reference``; ``told`` is the twin config the
+#: controller is told (:meth:`RunSpec.told_config`), a list of one per twin for a batch, None on
+#: the TS model.
+ControllerBuilder = Callable[..., Any]
+
+
+@dataclass(frozen=True)
+class Assembly:
+    """The parts :func:`assemble` built, before they are wrapped in a loop.
+
+    Attributes
+    ----------
+    plant, controller, reference : object
+    stages : list of TickStage
+    specs : tuple of RunSpec
+        One spec (a single plant) or the batch group, in the twin order of the plant.
+    batched : bool
+    """
+
+    plant: Any
+    controller: Any
+    reference: Any
+    stages: list[TickStage]
+    specs: tuple[RunSpec, ...]
+    batched: bool
+
+
+def _group(specs: RunSpec | Sequence[RunSpec]) -> tuple[tuple[RunSpec, ...], bool]:
+    if isinstance(specs, RunSpec):
+        return (specs,), False
+    group = tuple(specs)
+    if not group:
+        raise SpecError("a batch needs at least one run spec")
+    key = group[0].batch_key
+    if key is None:
+        raise SpecError(
+            f"controller {group[0].controller!r} on plant {group[0].plant!r} cannot run as a "
+            "batch of twins (not batchable); run its specs one at a time"
+        )
+    for s in group[1:]:
+        if s.batch_key != key:
+            raise SpecError(
+                "the specs of a batch must share plant scene, model structure, Ts, duration, "
+                "reference, controller and its parameters (RunSpec.batch_key)"
+            )
+    return group, True
+
+
+def build_plant(specs: RunSpec | Sequence[RunSpec], *, nthread: int = 0) -> Any:
+    """The plant of one spec (its twin), or the batched plant of a batch group (every twin).
+
+    Raises
+    ------
+    RehabTwinError
+        A config or timing error (Ts not a whole multiple of the plant's step).
+    """
+    from twin.batch import BatchedPlant
+    from twin.loop import steps_per_tick
+
+    group, batched = _group(specs)
+    first = group[0]
+    if batched:
+        configs = [s.__dict__["_config"] for s in group]  # read only: no copy
+        plant: Any = BatchedPlant(plant_scene(first.plant, first.joint), configs, nthread=nthread)
+        if PLANTS[first.plant].single_joint:
+            plant = NamedJoint(plant, first.joint)
+    else:
+        cfg = first.twin_config() if PLANTS[first.plant].uses_twin_config else None
+        plant = make_plant(first.plant, twin_config=cfg, joint=first.joint, Ts=first.Ts)
+    steps_per_tick(first.Ts, plant.timestep)
+    return plant
+
+
+def told_configs(specs: RunSpec | Sequence[RunSpec]) -> Any:
+    """What the controller of one spec is told (a config, None on the TS model), or of a batch
+    group (one per twin)."""
+    group, batched = _group(specs)
+    if batched:
+        return [s.told_config() for s in group]
+    return group[0].told_config()
+
+
+def build_controller(
+    specs: RunSpec | Sequence[RunSpec],
+    *,
+    plant: Any,
+    reference: Any,
+    builder: ControllerBuilder | None = None,
+) -> Any:
+    """The controller of one spec, or the one batchable controller of a batch group, told the
+    twin(s) each spec says it knows (:meth:`RunSpec.told_config`), per twin in a batch; from the
+    registry, or from ``builder`` (:data:`ControllerBuilder`)."""
+    group, batched = _group(specs)
+    first = group[0]
+    if builder is not None:
+        return builder(plant=plant, reference=reference, told=told_configs(specs))
+    told: Any = first.told_config()
+    if batched and controller_entry(first.controller).per_twin:
+        told = [s.told_config() for s in group]
+    joint_names = plant.joint_names
+    return make_controller(
+        first.controller,
+        Ts=first.Ts,
+        joint_names=tuple(joint_names),
+        reference=reference,
+        twin_config=told,
+        plant=first.plant,
+        **dict(first.controller_params),
+    )
+
+
+def tick_stages(specs: Sequence[RunSpec], *, batched: bool) -> list[TickStage]:
+    """The layers of the tick for these specs (one spec, or one per twin of a batch), in order.
+
+    Each layer is one clearly separated call below, built from the TRUE twins (the robot's
+    sensors and driver, not what the controller is told); a layer no spec asks for adds
+    nothing.  None for the TS model (no twin).
+    """
+    from twin.sensing import sensing_stages
+
+    first = specs[0]
+    if not PLANTS[first.plant].uses_twin_config:
+        return []
+    stages: list[TickStage] = []
+    configs = [s.__dict__["_config"] for s in specs]  # read only: no copy
+    seeds = [s.seed for s in specs]
+    # --- faults and supervisor (issue 16) go here, before sensing:
+    #     stages += fault_and_supervisor_stages(specs)
+    # --- sensing and the command path (API.md §2): encoder noise, integer duty, delay, jitter
+    if batched:
+        stages += sensing_stages(configs, seed=seeds)
+    else:
+        stages += sensing_stages(configs[0], seed=seeds[0])
+    return stages
+
+
+def mount_ts_model(plant: Any, controller: Any) -> None:
+    """Mount the TS model the way the controller's design assumes it (readings of the article).
+
+    The TS model is the actuator in its own frame and is not odd-symmetric, so on the ``ts``
+    plant a reading of the article's law that mirrors a joint's actuator
+    (:attr:`controllers.article_readings.ReadingPDC.ts_mount`) needs the model mounted the same
+    way (:class:`identification.ts_plant.TSPlant` ``direction``).  Controllers without a stated
+    mounting (``pdc``, ``pid``) leave the model unmirrored.  The MuJoCo twins are not touched
+    (their drive is symmetric in the joint frame; the controller converts at its boundary).
+    """
+    from identification.ts_plant import TSPlant
+
+    mount = getattr(controller, "ts_mount", None)
+    if mount is not None and isinstance(plant, TSPlant):
+        plant.mount(mount[plant.joint_names[0]])
+
+
+def parts(
+    specs: RunSpec | Sequence[RunSpec],
+    *,
+    nthread: int = 0,
+    controller: ControllerBuilder | None = None,
+    plant: Any = None,
+    reference: Any = None,
+) -> Assembly:
+    """Build plant, reference, controller and stages of one spec or one batch group
+    (``controller``, ``plant`` and ``reference`` as in :func:`assemble`)."""
+    group, batched = _group(specs)
+    one = group if batched else group[0]
+    if plant is None:
+        plant = build_plant(one, nthread=nthread)
+    if reference is None:
+        reference = group[0].build_reference()
+    controller = build_controller(one, plant=plant, reference=reference, builder=controller)
+    # --- a reading of the article's law that mirrors a joint mounts the TS model that way
+    mount_ts_model(plant, controller)
+    stages = tick_stages(group, batched=batched)
+    return Assembly(plant, controller, reference, stages, group, batched)
+
+
+def assemble(
+    specs: RunSpec | Sequence[RunSpec],
+    *,
+    nthread: int = 0,
+    meta: dict[str, Any] | None = None,
+    controller: ControllerBuilder | None = None,
+    plant: Any = None,
+    reference: Any = None,
+) -> ClosedLoop:
+    """The closed loop of one spec (a :class:`RunSpec`: one plant) or of a batch group (a
+    sequence of specs with one :attr:`RunSpec.batch_key`: one batched plant, one controller).
+
+    Parameters
+    ----------
+    specs : RunSpec or sequence of RunSpec
+    nthread : int
+        C threads of a batched plant (0: one per CPU).
+    meta : dict, optional
+        Record metadata; default the spec's (:meth:`RunSpec.record_meta`) for one spec.
+    controller : ControllerBuilder, optional
+        Builds a controller the registry does not name (module docstring); default the
+        registry's ``spec.controller`` with ``spec.controller_params``.
+    plant : object, optional
+        The plant of these specs built earlier by :func:`build_plant` (reused: the loop resets
+        it), or a plant of the spec's kind the registry cannot name (a TS model identified
+        elsewhere); default built here.
+    reference : object, optional
+        A reference a spec cannot name (the sampled reference of an earlier record, for the
+        decoupled ghost of ``render``), with the plant's joint names; default the spec's.
+
+    Raises
+    ------
+    RehabTwinError
+        A spec that cannot be built (config, timing, a controller refusing its Ts).
+    """
+    from experiments.spec import _limits
+    from twin.loop import ClosedLoop
+
+    a = parts(specs, nthread=nthread, controller=controller, plant=plant, reference=reference)
+    first = a.specs[0]
+    if meta is None:
+        meta = {} if a.batched else first.record_meta()
+    return ClosedLoop(
+        a.plant,
+        a.controller,
+        a.reference,
+        Ts=first.Ts,
+        duration=first.duration,
+        meta=meta,
+        limits=_limits(first.limits),
+        stages=a.stages,
+    )
