@@ -313,7 +313,7 @@ class ReadingPDC:
         self.K = reading_gains(names, single=self.reading.single, model=m)  # (nj, r, 2)
         r = self.reading
         self.mount = np.array([r.mount[idx[j]] for j in names], dtype=float)
-        #: The TS-model mounting this reading assumes per joint (``experiments.spec`` mounts a
+        #: The TS-model mounting this reading assumes per joint (``experiments.assemble`` mounts a
         #: ``ts`` plant this way: the model is the actuator in its own frame).
         self.ts_mount: dict[str, int] = {j: r.mount[idx[j]] for j in names}
         self.sigma = np.array([r.feedback_sign(idx[j]) for j in names], dtype=float)
