@@ -314,6 +314,10 @@ class MujocoPlant:
         self._pwm = np.zeros(self._n)
         drv = self.config.driver
         span = float(drv.pwm_max - drv.deadzone)
+        #: mounting sign per joint (driver.direction_<joint>) and encoder sign, counts per rev
+        self._mount = tuple(float(x) for x in drv.direction(self.joint_names))
+        self._enc_sign = np.asarray(self.config.encoder.direction(self.joint_names), dtype=float)
+        self._cpr = int(self.config.encoder.counts_per_rev)
         self._driver_consts = (float(drv.pwm_max), float(drv.deadzone), float(drv.supply_voltage),
                                span)  # fmt: skip
         self._reader: Any = None  # ChannelReader, built on the first readouts()
@@ -428,7 +432,7 @@ class MujocoPlant:
 
     def measure(self) -> NDArray[np.float64]:
         """Encoder angles of the actuated joints (rad)."""
-        return quantize(self.data.qpos[self._qadr], int(self.config.encoder.counts_per_rev))
+        return quantize(self._enc_sign * self.data.qpos[self._qadr], self._cpr)
 
     def apply(self, pwm: ArrayLike) -> None:
         """Latch a PWM command per joint (counts); the driver sets the terminal voltages."""
@@ -439,13 +443,14 @@ class MujocoPlant:
             raise ValueError(f"PWM command must be finite, got {u}")
         self._pwm[:] = u
         self._forward_done = False
-        # pwm_to_voltage on a few joints, in Python floats (same operations in the same order)
+        # mount * pwm_to_voltage on a few joints, in Python floats (the same operations in the
+        # same order; the mounting sign is +-1, exact)
         pm, dz, supply, span = self._driver_consts
         volts = []
-        for x in u.tolist():
+        for x, mount in zip(u.tolist(), self._mount, strict=True):
             a = min(abs(x), pm)
             v = supply * (max(a - dz, 0.0) / span)
-            volts.append(v if x > 0 else (-v if x < 0 else 0.0))
+            volts.append(mount * (v if x > 0 else (-v if x < 0 else 0.0)))
         self.data.ctrl[self.index.actuators] = volts
 
     def advance(self, nstep: int) -> None:
