@@ -49,6 +49,7 @@ from experiments.spec import RunSpec
 from experiments.store import ResultStore
 from twin.batch import _physics_spec
 from twin.config import TwinConfig
+from twin.kinematics import passive_angles
 from twin.loop import steps_per_tick
 
 TS = 0.02
@@ -98,6 +99,7 @@ def raw(cases: list[RunSpec], volts: list[np.ndarray], q0: list[np.ndarray]) -> 
     scratch = mujoco.MjData(base)
     key = mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_KEY, "home")
     qadr = [base.jnt_qposadr[base.joint(n).id] for n in ("q1", "q12")]
+    pins = [base.jnt_qposadr[base.joint(n).id] for n in ("coupler_pin", "closing_pin")]
     act = [base.actuator(i).id for i in range(base.nu)]
     for part, v, q in zip(_split(cases, BATCH_CHUNK), volts, q0, strict=True):
         models = []
@@ -111,6 +113,7 @@ def raw(cases: list[RunSpec], volts: list[np.ndarray], q0: list[np.ndarray]) -> 
         b.reset(keyframe=key)
         qpos, ctrl = b.bind("qpos"), b.bind("ctrl")
         qpos[:, qadr] = q
+        qpos[:, pins] = passive_angles(q[:, 0], q[:, 1])  # the chain closed, as the twin starts
         b.forward()
         for vt in v:
             ctrl[:, act] = vt
