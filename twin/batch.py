@@ -32,11 +32,22 @@ from numpy.typing import ArrayLike, NDArray
 
 from models import scene_path
 from twin.config import TwinConfig
-from twin.driver import is_saturated, pwm_to_voltage
+from twin.driver import is_saturated
 from twin.encoder import quantize
 from twin.errors import ConfigError, ModelError, SimulationError
 from twin.kinematics import passive_angles
-from twin.plant import MotorArrays, MujocoPlant, drive_gears, joint_inertias, read_channels
+from twin.plant import (
+    DRIVE_NORMAL,
+    DRIVE_OPEN,
+    DRIVE_SHORT,
+    MotorArrays,
+    MujocoPlant,
+    drive_gears,
+    drive_voltage,
+    joint_inertias,
+    motor_channels,
+    read_channels,
+)
 from twin.record import RunRecord
 
 __all__ = ["BatchedPlant", "split_record"]
@@ -329,6 +340,13 @@ class BatchedPlant:
         self._cpr_groups = _groups([int(c.encoder.counts_per_rev) for c in self.configs])
         self._driver_groups = _groups([c.driver for c in self.configs])
         self._pwm = np.zeros((self.nsim, len(self.joint_names)))
+        # the drive's state per twin (faults and a supervisor's stop; see set_drive)
+        self._pristine = list(self.models)
+        self._pwm_in = np.zeros_like(self._pwm)
+        self._stuck = np.full_like(self._pwm, np.nan)
+        self._supply = np.ones_like(self._pwm)
+        self._mode = np.zeros(self._pwm.shape, dtype=np.int64)
+        self._handle_body = mujoco.mj_name2id(first.model, mujoco.mjtObj.mjOBJ_BODY, "handle")
         self._nwarn = len(first.data.warning.number)
         self._seen = np.zeros(self.nsim * self._nwarn, dtype=np.int64)
         self.reset()
@@ -348,6 +366,7 @@ class BatchedPlant:
         """Reset every twin to ``home`` or to angles ``q0``: (n_joints,) or (nsim, n_joints) rad."""
         p0 = self._template.plant
         key = mujoco.mj_name2id(p0.model, mujoco.mjtObj.mjOBJ_KEY, "home")
+        self._restore_drive()
         self._batch.reset(keyframe=key, stage=mujoco.mjtStage.mjSTAGE_NONE)
         self._act[:] = 0.0
         self._ctrl[:] = 0.0
@@ -377,13 +396,93 @@ class BatchedPlant:
         u = np.broadcast_to(np.asarray(pwm, dtype=float), self._pwm.shape)
         if not np.all(np.isfinite(u)):
             raise ValueError("PWM command must be finite")
-        self._pwm[:] = u
+        self._pwm_in[:] = u
+        self._latch()
+
+    def _latch(self) -> None:
         ctrl = self._ctrl.copy()
         volts = np.empty_like(self._pwm)
         for driver, rows in self._driver_groups:
-            volts[rows] = pwm_to_voltage(u[rows], driver)
+            self._pwm[rows], volts[rows] = drive_voltage(
+                self._pwm_in[rows], self._stuck[rows], self._supply[rows], self._mode[rows], driver
+            )
         ctrl[:, self.index.actuators] = volts
         self._ctrl[:] = ctrl
+
+    # ------------------------------------------------------------------ faults and stops
+    # The same drive state and model edits as MujocoPlant's, per twin (rows of (nsim, n_joints)).
+    def _restore_drive(self) -> None:
+        if any(m is not p for m, p in zip(self.models, self._pristine, strict=True)):
+            self.models = list(self._pristine)
+            self._batch.set_models(self.models)
+        self._pwm_in[:] = 0.0
+        self._stuck[:] = np.nan
+        self._supply[:] = 1.0
+        self._mode[:] = DRIVE_NORMAL
+
+    def _own_model(self, i: int) -> mujoco.MjModel:
+        if self.models[i] is self._pristine[i]:
+            self.models[i] = copy.copy(self._pristine[i])
+        return self.models[i]
+
+    def set_drive(
+        self,
+        *,
+        stuck: ArrayLike | None = None,
+        supply: ArrayLike | None = None,
+        mode: ArrayLike | None = None,
+    ) -> None:
+        """:meth:`twin.plant.MujocoPlant.set_drive` for every twin: arrays (nsim, n_joints) or
+        (n_joints,) for all twins."""
+        shape = self._pwm.shape
+        if stuck is not None:
+            self._stuck[:] = np.broadcast_to(np.asarray(stuck, dtype=float), shape)
+        if supply is not None:
+            self._supply[:] = np.broadcast_to(np.asarray(supply, dtype=float), shape)
+        if mode is not None:
+            new = np.broadcast_to(np.asarray(mode, dtype=np.int64), shape)
+            if not np.all(np.isin(new, (DRIVE_NORMAL, DRIVE_OPEN, DRIVE_SHORT))):
+                raise ValueError(f"drive modes are 0 (normal), 1 (open), 2 (short), got {new}")
+            opened = (new == DRIVE_OPEN) != (self._mode == DRIVE_OPEN)
+            acts = self.index.actuators
+            for i in np.flatnonzero(opened.any(axis=1)):
+                m = self._own_model(int(i))
+                m.actuator_gainprm[acts, 1] = np.where(
+                    new[i] == DRIVE_OPEN, 0.0, self._pristine[i].actuator_gainprm[acts, 1]
+                )
+                if self.index.current is not None:
+                    cur = self.index.current[opened[i] & (new[i] == DRIVE_OPEN)]
+                    act = self._act[i].copy()
+                    act[cur] = 0.0
+                    self._act[i] = act
+            if opened.any():
+                self._batch.set_models(self.models)
+            self._mode[:] = new
+        self._latch()
+
+    def set_payload(self, mass: ArrayLike) -> None:
+        """:meth:`twin.plant.MujocoPlant.set_payload` per twin: ``mass`` (kg) a number for all
+        twins or (nsim,) values, NaN leaving a twin's payload as it is."""
+        if self._handle_body < 0:
+            return
+        b = self._handle_body
+        masses = np.broadcast_to(np.asarray(mass, dtype=float), (self.nsim,))
+        scratch = self._template.scratch
+        for i in np.flatnonzero(~np.isnan(masses)):
+            m = self._own_model(int(i))
+            base = self._pristine[i].body_mass[b] - float(self.configs[i].payload.mass)
+            m.body_mass[b] = base + masses[i]
+            mujoco.mj_setConst(m, scratch)
+        self._batch.set_models(self.models)
+
+    def drive_signals(self) -> dict[str, NDArray[np.float64]]:
+        """Current (A) and bus voltage (V) per twin and motor, shape (nsim, n_motors)."""
+        mc = motor_channels(
+            self.index, self._motor, qvel=self._qvel, act=self._act, ctrl=self._ctrl,
+            open_=self._mode == DRIVE_OPEN,
+        )  # fmt: skip
+        bus = np.array([float(c.driver.supply_voltage) for c in self.configs])[:, None]
+        return {"current": mc["current"], "supply_voltage": self._supply * bus}
 
     def advance(self, nstep: int) -> None:
         """Step every twin ``nstep`` times; raise :class:`SimulationError` naming failed twins."""
@@ -419,6 +518,7 @@ class BatchedPlant:
             qfrc_actuator=self._qfrc_act,
             qfrc_passive=self._qfrc_pas,
             site_xpos=self._site_xpos.reshape(self.nsim, -1, 3),
+            open_=self._mode == DRIVE_OPEN,
         )
 
 

@@ -6,6 +6,7 @@ closed-chain robot (``"coupled"``) and the single-actuator bench (``"bench"``).
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import os
 from dataclasses import dataclass
@@ -16,13 +17,38 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from models import scene_path
-from twin.config import TwinConfig
+from twin.config import DriverConfig, TwinConfig
 from twin.driver import is_saturated, pwm_to_voltage
 from twin.encoder import quantize
 from twin.errors import ModelError, SimulationError
 from twin.kinematics import Geometry, passive_angles
 
-__all__ = ["ModelError", "MujocoPlant", "SimulationError"]
+__all__ = ["DRIVE_NORMAL", "DRIVE_OPEN", "DRIVE_SHORT", "ModelError", "MujocoPlant", "SimulationError"]
+
+#: Drive modes of a motor's circuit (:meth:`MujocoPlant.set_drive`): the bridge drives the
+#: winding; the winding is open (no current, so no torque and no back-EMF current); the
+#: winding's terminals are shorted through ~0 ohm (0 V at the motor: the back-EMF drives the
+#: braking current ``-K N qd / R``).
+DRIVE_NORMAL, DRIVE_OPEN, DRIVE_SHORT = 0, 1, 2
+
+
+def drive_voltage(
+    pwm_in: NDArray[np.float64],
+    stuck: NDArray[np.float64],
+    supply: NDArray[np.float64],
+    mode: NDArray[np.int64],
+    driver: DriverConfig,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The PWM the bridge applies and the motor's terminal voltage (V), faults included.
+
+    ``stuck`` (counts, NaN: not stuck) replaces the command where set (a bridge stuck at a
+    duty); ``supply`` scales the bus (1: nominal, a sag below 1); a motor not in
+    :data:`DRIVE_NORMAL` gets 0 V.  With no fault (NaN, 1, normal) the result is exactly
+    :func:`twin.driver.pwm_to_voltage`'s.
+    """
+    eff = np.where(np.isnan(stuck), pwm_in, stuck)
+    volts = pwm_to_voltage(eff, driver) * supply
+    return eff, np.where(mode != DRIVE_NORMAL, 0.0, volts)
 
 
 def axis_inertia(m: mujoco.MjModel, joint: int) -> float:
@@ -263,6 +289,13 @@ class MujocoPlant:
         }
         self._warnings = np.zeros(len(self.data.warning.number), dtype=np.int64)
         self._pwm = np.zeros(self._n)
+        # the drive's state (faults and a supervisor's stop act here; see set_drive)
+        self._pristine = self.model
+        self._pwm_in = np.zeros(self._n)
+        self._stuck = np.full(self._n, np.nan)
+        self._supply = np.ones(self._n)
+        self._mode = np.zeros(self._n, dtype=np.int64)
+        self._scratch: mujoco.MjData | None = None
         self.reset()
 
     # ------------------------------------------------------------------ construction helpers
@@ -318,8 +351,10 @@ class MujocoPlant:
     def reset(self, q0: ArrayLike | None = None) -> None:
         """Reset to the ``home`` keyframe, or to actuated joint angles ``q0`` (rad), at rest.
 
-        Motor currents, bristle states and winding temperature rises are zeroed (cold start).
+        Motor currents, bristle states and winding temperature rises are zeroed (cold start);
+        every drive fault and payload change of :meth:`set_drive` / :meth:`set_payload` is undone.
         """
+        self._restore_drive()
         m, d = self.model, self.data
         key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
         if key >= 0:
@@ -367,8 +402,103 @@ class MujocoPlant:
             raise ValueError(f"expected {self._n} PWM values for {self.joint_names}, got {u.shape}")
         if not np.all(np.isfinite(u)):
             raise ValueError(f"PWM command must be finite, got {u}")
-        self._pwm[:] = u
-        self.data.ctrl[self.index.actuators] = pwm_to_voltage(u, self.config.driver)
+        self._pwm_in[:] = u
+        self._latch()
+
+    def _latch(self) -> None:
+        eff, volts = drive_voltage(
+            self._pwm_in, self._stuck, self._supply, self._mode, self.config.driver
+        )
+        self._pwm[:] = eff
+        self.data.ctrl[self.index.actuators] = volts
+
+    # ------------------------------------------------------------------ faults and stops
+    def _restore_drive(self) -> None:
+        """Undo every :meth:`set_drive` / :meth:`set_payload` (the run starts healthy)."""
+        self.model = self._pristine
+        self._pwm_in[:] = 0.0
+        self._stuck[:] = np.nan
+        self._supply[:] = 1.0
+        self._mode[:] = DRIVE_NORMAL
+
+    def _own_model(self) -> mujoco.MjModel:
+        """The plant's model, copied from the pristine one on the first edit of a run."""
+        if self.model is self._pristine:
+            self.model = copy.copy(self._pristine)
+        return self.model
+
+    def set_drive(
+        self,
+        *,
+        stuck: ArrayLike | None = None,
+        supply: ArrayLike | None = None,
+        mode: ArrayLike | None = None,
+    ) -> None:
+        """Change the drive's state now (mid-tick; the latched command is re-applied).
+
+        Parameters
+        ----------
+        stuck : array_like, optional
+            Per joint: the duty (counts) the bridge is stuck at, NaN where it follows its input.
+        supply : array_like, optional
+            Per joint: the bus voltage as a fraction of ``driver.supply_voltage`` (1 nominal).
+        mode : array_like of int, optional
+            Per joint: :data:`DRIVE_NORMAL`, :data:`DRIVE_OPEN` (the winding's circuit open: its
+            current drops to 0 and stays there, the motor constant is removed from the model so
+            neither torque nor back-EMF current flow; gearbox friction and rotor inertia stay) or
+            :data:`DRIVE_SHORT` (terminals shorted: 0 V at the motor).
+        """
+        if stuck is not None:
+            self._stuck[:] = np.broadcast_to(np.asarray(stuck, dtype=float), self._stuck.shape)
+        if supply is not None:
+            self._supply[:] = np.broadcast_to(np.asarray(supply, dtype=float), self._n)
+        if mode is not None:
+            new = np.broadcast_to(np.asarray(mode, dtype=np.int64), self._n)
+            if not np.all(np.isin(new, (DRIVE_NORMAL, DRIVE_OPEN, DRIVE_SHORT))):
+                raise ValueError(f"drive modes are 0 (normal), 1 (open), 2 (short), got {new}")
+            opened = (new == DRIVE_OPEN) != (self._mode == DRIVE_OPEN)
+            if opened.any():
+                m = self._own_model()
+                acts = self.index.actuators
+                m.actuator_gainprm[acts, 1] = np.where(
+                    new == DRIVE_OPEN, 0.0, self._pristine.actuator_gainprm[acts, 1]
+                )
+                if self.index.current is not None:
+                    cur = self.index.current[opened & (new == DRIVE_OPEN)]
+                    self.data.act[cur] = 0.0
+            self._mode[:] = new
+        self._latch()
+
+    def set_payload(self, mass: float) -> None:
+        """Set the payload at the handle to ``mass`` (kg) now (a dropped payload: 0; NaN: no
+        change).
+
+        The handle body's mass becomes its configured mass less ``payload.mass`` plus ``mass``
+        (the payload sits at the handle's centre of mass); ``mj_setConst`` recomputes the
+        model's derived constants.  No effect on a scene without a handle body.
+        """
+        b = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "handle")
+        mass = float(np.asarray(mass, dtype=float).reshape(-1)[0])
+        if b < 0 or np.isnan(mass):
+            return
+        m = self._own_model()
+        m.body_mass[b] = self._pristine.body_mass[b] - float(self.config.payload.mass) + mass
+        if self._scratch is None:
+            self._scratch = mujoco.MjData(self._pristine)
+        mujoco.mj_setConst(m, self._scratch)
+
+    def drive_signals(self) -> dict[str, NDArray[np.float64]]:
+        """What a motor-control board senses now, per motor: armature current (A) and the bus
+        voltage (V) of its bridge (no forward dynamics: from the state)."""
+        d = self.data
+        mc = motor_channels(
+            self.index, self._motor_arrays, qvel=d.qvel, act=d.act, ctrl=d.ctrl,
+            open_=self._mode == DRIVE_OPEN,
+        )  # fmt: skip
+        return {
+            "current": mc["current"],
+            "supply_voltage": self._supply * float(self.config.driver.supply_voltage),
+        }
 
     def advance(self, nstep: int) -> None:
         """Step the physics ``nstep`` times with the latched voltages (``mj_step(m, d, nstep)``).
@@ -400,7 +530,10 @@ class MujocoPlant:
     def motor_state(self) -> dict[str, NDArray[np.float64]]:
         """Voltage (V), current (A), winding temperature (°C) and output torque (N·m) per motor."""
         d = self.data
-        return motor_channels(self.index, self._motor_arrays, qvel=d.qvel, act=d.act, ctrl=d.ctrl)
+        return motor_channels(
+            self.index, self._motor_arrays, qvel=d.qvel, act=d.act, ctrl=d.ctrl,
+            open_=self._mode == DRIVE_OPEN,
+        )  # fmt: skip
 
     def coupling_torque(self) -> NDArray[np.float64]:
         """Torque (N·m) beyond what each joint's own bench would need: the off-diagonal coupling
@@ -427,6 +560,7 @@ class MujocoPlant:
             qfrc_actuator=d.qfrc_actuator,
             qfrc_passive=d.qfrc_passive,
             site_xpos=d.site_xpos,
+            open_=self._mode == DRIVE_OPEN,
         )
 
 
@@ -499,11 +633,13 @@ def motor_channels(
     qvel: NDArray[np.float64],
     act: NDArray[np.float64],
     ctrl: NDArray[np.float64],
+    open_: NDArray[np.bool_] | None = None,
 ) -> dict[str, NDArray[np.float64]]:
     """Voltage (V), current (A), winding temperature (°C) and output torque (N·m) per motor.
 
     Without inductance the current is algebraic, ``i = (V - K N qd) / R(T)`` with
-    ``R(T) = R (1 + alpha (T - T_ref))``.
+    ``R(T) = R (1 + alpha (T - T_ref))``.  ``open_`` marks motors whose circuit is open
+    (:data:`DRIVE_OPEN`): their current is 0.
     """
     volt = ctrl[..., ix.actuators]
     temp = motor.ambient_temperature + (act[..., ix.temp] if ix.temp is not None else 0.0)
@@ -513,6 +649,8 @@ def motor_channels(
     else:
         r = motor.resistance * (1 + motor.tempcoef * (temp - motor.reference_temperature))
         current = (volt - motor.motor_constant * ix.gear * qvel[..., ix.dadr]) / r
+    if open_ is not None and np.any(open_):
+        current = np.where(open_, 0.0, current)
     torque = motor.motor_constant * ix.gear * current
     return {"voltage": volt.copy(), "current": current, "temperature": temp, "motor_torque": torque}
 
@@ -551,8 +689,10 @@ def read_channels(
     qfrc_actuator: NDArray[np.float64],
     qfrc_passive: NDArray[np.float64],
     site_xpos: NDArray[np.float64],
+    open_: NDArray[np.bool_] | None = None,
 ) -> dict[str, NDArray[np.float64]]:
-    """All record channels from a plant's MjData arrays (``site_xpos`` shaped (..., nsite, 3))."""
+    """All record channels from a plant's MjData arrays (``site_xpos`` shaped (..., nsite, 3));
+    ``open_`` as in :func:`motor_channels`."""
     out = {
         "q": qpos[..., ix.qadr].copy(),
         "qd": qvel[..., ix.dadr].copy(),
@@ -560,7 +700,7 @@ def read_channels(
         "saturated": np.asarray(saturated),
         "coupling_torque": coupling_torque(ix, qacc, qfrc_actuator, qfrc_passive),
     }
-    out.update(motor_channels(ix, motor, qvel=qvel, act=act, ctrl=ctrl))
+    out.update(motor_channels(ix, motor, qvel=qvel, act=act, ctrl=ctrl, open_=open_))
     if ix.loop is not None:
         out["handle_xy"] = site_xpos[..., ix.handle, :2].copy()
         s1, s2 = ix.loop
