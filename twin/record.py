@@ -40,6 +40,18 @@ CHANNELS: dict[str, str] = {
     "loop_gap": "m, distance between the two halves of the loop-closure pin",
     "saturated": "bool, PWM command at or beyond the driver full scale (|u| >= pwm_max)",
     "u_ctrl": "counts, the controller's own output at t[k], before the tick's stages (twin.stages)",
+    "fault_active": (
+        "bitmask per joint, the fault kinds active at t[k] on the joint: bit i is "
+        "twin.faults.FAULT_KINDS' i-th kind (twin.faults.fault_bits)"
+    ),
+    "supervisor_state": (
+        "int, the safety supervisor at t[k]: 0 armed, 1 stopping (category 1 deceleration), "
+        "2 stopped (driver off / windings shorted), latched (twin.supervisor)"
+    ),
+    "supervisor_reason": (
+        "int, the check that tripped the supervisor (0 none; twin.supervisor.CHECKS' i-th is i + 1)"
+    ),
+    "supervisor_trip_t": "s, the supervisor's trip time (NaN while armed)",
 }
 
 

@@ -1,0 +1,477 @@
+"""Timed faults as config, injected as a tick stage at the layer where each one happens.
+
+A fault event is a mapping ``{"kind", "joint", "start" (s), "duration" (s, or None: permanent),
+...parameters}`` (:data:`FAULT_KINDS` lists the kinds, their layer and parameters with their
+defaults); :func:`parse_faults` validates a sequence of events and returns them normalised
+(every key filled, numbers as floats), so a run spec's ``faults`` round-trips through JSON and
+hashes alike.  Errors name the section (``faults[i]``), the key and the valid values.
+
+Layers (:mod:`twin.stages`)
+---------------------------
+``measure``
+    What the encoder reports: ``encoder_frozen`` (the count holds its value at the onset while
+    the shaft moves), ``encoder_jump`` (the count jumps by ``counts`` and stays offset),
+    ``encoder_noise`` (a burst of Gaussian count noise, std ``counts``, seeded) and
+    ``encoder_sign`` (the counter's direction inverts at the onset, e.g. swapped A/B lines:
+    the reported angle moves opposite to the shaft from the onset value on).  Applied in
+    :meth:`FaultInjector.measure` (what the controller sees) and in :meth:`FaultInjector.sense`
+    (what a supervisor reading the same encoder at its own instants sees).
+``command``
+    ``overrun``: the control task overruns its period; on every ``miss_every``-th tick of the
+    window (1: every tick, a hung controller) no new command reaches the driver (the last one
+    is held) and the controller's heartbeat is missing (:meth:`FaultInjector.heartbeat`).
+``plant``
+    Acts on the plant at the physics substep its start (and end) time falls in
+    (:meth:`FaultInjector.on_interrupt`), through the plant's drive state
+    (:meth:`twin.plant.MujocoPlant.set_drive`, the same in :class:`twin.batch.BatchedPlant`):
+    ``driver_stuck`` (the bridge is stuck at duty ``pwm`` whatever its input: a runaway),
+    ``phase_open`` (the winding's circuit opens: no torque, no back-EMF current),
+    ``winding_short`` (the winding's terminals shorted through ~0 ohm: 0 V at the motor, the
+    back-EMF drives a braking current), ``supply_sag`` (the bus drops to ``fraction`` of its
+    nominal voltage), ``supply_loss`` (the bus is lost: every bridge is unpowered, its switches
+    off, so every winding is open) and ``payload_drop`` (the payload at the handle falls off:
+    its mass goes to 0, :meth:`twin.plant.MujocoPlant.set_payload`).
+
+Not modelled: a patient spasm or sudden pull (no patient model on main when this was built)
+and control-task jitter (the loop's command latch is one substep for every twin of a batch).
+
+The record channel ``fault_active`` (per tick and joint) is the bitmask ``sum(1 << i)`` of the
+kinds active at ``t_k`` on that joint, ``i`` the kind's index in :data:`FAULT_KINDS`
+(:func:`fault_bits`).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twin.errors import ConfigError
+from twin.plant import DRIVE_NORMAL, DRIVE_OPEN, DRIVE_SHORT
+from twin.stages import TickStage
+
+if TYPE_CHECKING:  # pragma: no cover
+    from twin.loop import ClosedLoop
+    from twin.protocols import Plant
+
+__all__ = [
+    "FAULT_KINDS",
+    "DriveState",
+    "FaultError",
+    "FaultInjector",
+    "FaultKind",
+    "fault_bits",
+    "parse_faults",
+]
+
+
+class FaultError(ConfigError):
+    """A fault event that cannot mean a fault (the message names ``faults[i].key``)."""
+
+
+@dataclass(frozen=True)
+class FaultKind:
+    """One kind of fault: its layer, its parameters ``{name: (type, default)}`` and whether it
+    acts on one joint (``per_joint``) or on the whole robot (``joint`` must be ``"all"``)."""
+
+    layer: str
+    params: Mapping[str, tuple[type, Any]]
+    per_joint: bool
+    doc: str
+
+
+#: Every fault kind, in the order of their bits in ``fault_active``.
+FAULT_KINDS: dict[str, FaultKind] = {
+    "encoder_frozen": FaultKind("measure", {}, True, "the count holds its onset value"),
+    "encoder_jump": FaultKind("measure", {"counts": (int, 600)}, True, "count offset (counts)"),
+    "encoder_noise": FaultKind(
+        "measure", {"counts": (float, 60.0)}, True, "Gaussian count noise, std (counts)"
+    ),
+    "encoder_sign": FaultKind("measure", {}, True, "counting direction inverted at the onset"),
+    "driver_stuck": FaultKind("plant", {"pwm": (float, 255.0)}, True, "bridge stuck at a duty"),
+    "phase_open": FaultKind("plant", {}, True, "winding circuit open (no current)"),
+    "winding_short": FaultKind("plant", {}, True, "winding terminals shorted (0 V)"),
+    "supply_sag": FaultKind(
+        "plant", {"fraction": (float, 0.5)}, False, "bus at a fraction of nominal"
+    ),
+    "supply_loss": FaultKind("plant", {}, False, "bus lost: every winding open"),
+    "overrun": FaultKind(
+        "command", {"miss_every": (int, 1)}, False, "every n-th control tick missed (held)"
+    ),
+    "payload_drop": FaultKind("plant", {}, False, "the handle's payload falls off"),
+}
+
+_COMMON = ("kind", "joint", "start", "duration")
+
+
+def fault_bits(kind: str) -> int:
+    """The bit of ``kind`` in the ``fault_active`` channel."""
+    return 1 << list(FAULT_KINDS).index(kind)
+
+
+def _num(where: str, value: Any, kind: type) -> Any:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        what = "an integer" if kind is int else "a finite number"
+        raise FaultError(f"{where} must be {what}, got {value!r}")
+    if kind is int:
+        if not isinstance(value, numbers.Integral):
+            raise FaultError(f"{where} must be an integer, got {value!r}")
+        return int(value)
+    if not math.isfinite(float(value)):
+        raise FaultError(f"{where} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def parse_faults(
+    events: Sequence[Mapping[str, Any]] | None,
+    *,
+    joint_names: Sequence[str] = ("q1", "q12"),
+    duration: float | None = None,
+    pwm_max: float = 255.0,
+) -> tuple[dict[str, Any], ...]:
+    """Validate fault events and return them normalised (every key, floats where floats).
+
+    Parameters
+    ----------
+    events : sequence of mapping, or None
+        Fault events (module docstring); None or empty: no fault.
+    joint_names : sequence of str
+        The robot's joints (``joint`` must be one of them or ``"all"``).
+    duration : float, optional
+        The run's length (s); an event starting at or after it is refused.
+    pwm_max : float
+        Full-scale duty (counts) a ``driver_stuck`` duty must lie within.
+
+    Raises
+    ------
+    FaultError
+        On an unknown kind or key, a wrong type, a value out of range; the message names
+        ``faults[i].key`` and the valid values.
+    """
+    if events is None:
+        return ()
+    if isinstance(events, Mapping) or isinstance(events, str | bytes):
+        raise FaultError(f"faults must be a list of fault events, got {events!r}")
+    out = []
+    joints = [*joint_names, "all"]
+    for i, ev in enumerate(events):
+        where = f"faults[{i}]"
+        if not isinstance(ev, Mapping):
+            raise FaultError(f"{where} must be a mapping with a 'kind', got {ev!r}")
+        kind = ev.get("kind")
+        if kind not in FAULT_KINDS:
+            raise FaultError(
+                f"{where}.kind: unknown fault kind {kind!r}; valid kinds: {list(FAULT_KINDS)}"
+            )
+        spec = FAULT_KINDS[kind]
+        valid = [*_COMMON, *spec.params]
+        unknown = sorted(set(ev) - set(valid))
+        if unknown:
+            raise FaultError(f"{where}: unknown key(s) {unknown} of a {kind} fault; valid: {valid}")
+        joint = ev.get("joint", "all")
+        if joint not in joints:
+            raise FaultError(f"{where}.joint must be one of {joints}, got {joint!r}")
+        if not spec.per_joint and joint != "all":
+            raise FaultError(
+                f"{where}.joint: a {kind} fault acts on the whole robot; joint must be 'all', "
+                f"got {joint!r}"
+            )
+        if "start" not in ev:
+            raise FaultError(f"{where}.start (s) is required")
+        start = _num(f"{where}.start", ev["start"], float)
+        if start < 0 or (duration is not None and start >= duration):
+            bound = "" if duration is None else f" and < the run's duration {duration} s"
+            raise FaultError(f"{where}.start must be >= 0 s{bound}, got {start}")
+        dur = ev.get("duration")
+        if dur is not None:
+            dur = _num(f"{where}.duration", dur, float)
+            if dur <= 0:
+                raise FaultError(
+                    f"{where}.duration must be > 0 s or null (permanent), got {dur}"
+                )
+        norm: dict[str, Any] = {"kind": kind, "joint": joint, "start": start, "duration": dur}
+        for name, (typ, default) in spec.params.items():
+            norm[name] = _num(f"{where}.{name}", ev.get(name, default), typ)
+        _check_params(where, kind, norm, pwm_max)
+        out.append(norm)
+    return tuple(out)
+
+
+def _check_params(where: str, kind: str, ev: dict[str, Any], pwm_max: float) -> None:
+    if kind == "encoder_jump" and ev["counts"] == 0:
+        raise FaultError(f"{where}.counts must be a non-zero number of counts, got 0")
+    if kind == "encoder_noise" and ev["counts"] <= 0:
+        raise FaultError(f"{where}.counts (noise std, counts) must be > 0, got {ev['counts']}")
+    if kind == "driver_stuck" and not abs(ev["pwm"]) <= pwm_max:
+        raise FaultError(f"{where}.pwm must lie in [-{pwm_max}, {pwm_max}] counts, got {ev['pwm']}")
+    if kind == "supply_sag" and not 0.0 < ev["fraction"] < 1.0:
+        raise FaultError(
+            f"{where}.fraction (bus voltage / nominal) must lie in (0, 1), got {ev['fraction']} "
+            "(a lost supply is the supply_loss kind)"
+        )
+    if kind == "overrun" and ev["miss_every"] < 1:
+        raise FaultError(f"{where}.miss_every must be an integer >= 1, got {ev['miss_every']}")
+
+
+# ---------------------------------------------------------------------- the drive's state
+class DriveState:
+    """What the faults and a supervisor's stop ask of the drive, combined, pushed to the plant.
+
+    Per twin and joint: ``fault_mode`` / ``sup_mode`` (:data:`twin.plant.DRIVE_NORMAL`,
+    ``DRIVE_OPEN``, ``DRIVE_SHORT``), ``stuck`` (NaN or a duty) and ``supply`` (bus fraction).
+    The plant's mode is the fault's where a fault changes the circuit (an open or shorted
+    winding stays so whatever the supervisor does), else the supervisor's.
+    """
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self.shape = shape
+        self.fault_mode = np.zeros(shape, dtype=np.int64)
+        self.sup_mode = np.zeros(shape, dtype=np.int64)
+        self.stuck = np.full(shape, np.nan)
+        self.supply = np.ones(shape)
+
+    def clear(self) -> None:
+        """Healthy drive, no stop."""
+        self.fault_mode[:] = DRIVE_NORMAL
+        self.sup_mode[:] = DRIVE_NORMAL
+        self.stuck[:] = np.nan
+        self.supply[:] = 1.0
+
+    def mode(self) -> NDArray[np.int64]:
+        """The combined mode per twin and joint."""
+        return np.where(self.fault_mode != DRIVE_NORMAL, self.fault_mode, self.sup_mode)
+
+    def push(self, plant: Plant) -> None:
+        """Write the combined state into the plant (:meth:`twin.plant.MujocoPlant.set_drive`)."""
+        plant.set_drive(stuck=self.stuck, supply=self.supply, mode=self.mode())  # type: ignore[attr-defined]
+
+
+def drive_state_of(loop: ClosedLoop) -> DriveState:
+    """The loop's one :class:`DriveState` (created on first use, shaped like its commands)."""
+    ds = getattr(loop, "_drive_state", None)
+    nj = len(loop.plant.joint_names)
+    nsim = getattr(loop.plant, "nsim", None)
+    shape = (nj,) if nsim is None else (int(nsim), nj)
+    if ds is None or ds.shape != shape:
+        ds = DriveState(shape)
+        loop._drive_state = ds  # type: ignore[attr-defined]
+    return ds
+
+
+# ---------------------------------------------------------------------- the stage
+class FaultInjector(TickStage):
+    """Injects each twin's fault events at their layer (module docstring).
+
+    Parameters
+    ----------
+    events : sequence of sequence of dict
+        Per twin, its normalised events (:func:`parse_faults`); one sequence for a single plant.
+    joint_names : sequence of str
+    counts_per_rev : sequence of int
+        Encoder resolution per twin (counts per output revolution).
+    seeds : sequence of int
+        Per twin, the seed of its noise bursts (one generator per event, seeded
+        ``(seed, event index)``, so a twin draws the same noise alone or in a batch).
+    """
+
+    name = "faults"
+
+    def __init__(
+        self,
+        events: Sequence[Sequence[Mapping[str, Any]]],
+        *,
+        joint_names: Sequence[str],
+        counts_per_rev: Sequence[int],
+        seeds: Sequence[int],
+    ) -> None:
+        self.events = [tuple(dict(e) for e in evs) for evs in events]
+        self.joint_names = tuple(joint_names)
+        self.nsim = len(self.events)
+        if not (len(counts_per_rev) == len(seeds) == self.nsim):
+            raise ValueError("one event list, encoder resolution and seed per twin")
+        self.res = np.array(
+            [2 * math.pi / c if c > 0 else 0.0 for c in counts_per_rev], dtype=float
+        )
+        self.seeds = [int(s) for s in seeds]
+        self._flat = [
+            (i, e_i, ev) for i, evs in enumerate(self.events) for e_i, ev in enumerate(evs)
+        ]
+        self.batched = False
+
+    # -------------------------------------------------------------- helpers
+    def _cols(self, ev: Mapping[str, Any]) -> list[int] | slice:
+        return slice(None) if ev["joint"] == "all" else [self.joint_names.index(ev["joint"])]
+
+    @staticmethod
+    def _active(ev: Mapping[str, Any], t: float) -> bool:
+        eps = 1e-9
+        if t < ev["start"] - eps:
+            return False
+        return ev["duration"] is None or t < ev["start"] + ev["duration"] - eps
+
+    def _2d(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
+        return a if self.batched else a[None, :]
+
+    def _out(self, a: NDArray[Any]) -> NDArray[Any]:
+        return a if self.batched else a[0]
+
+    # -------------------------------------------------------------- TickStage
+    def reset(self, loop: ClosedLoop) -> None:
+        """Start of a run: healthy drive, fresh noise generators, no captured encoder values."""
+        self.batched = hasattr(loop.plant, "nsim")
+        nsim = int(getattr(loop.plant, "nsim", 1))
+        if nsim != self.nsim:
+            raise ValueError(f"fault events for {self.nsim} twin(s), the plant has {nsim}")
+        self.Ts, self.dt, self.nstep = loop.Ts, loop.plant.timestep, loop.nstep
+        self.drive = drive_state_of(loop)
+        self.drive.clear()
+        self._rng = {
+            (i, e): np.random.default_rng([self.seeds[i], e])
+            for i, e, ev in self._flat
+            if ev["kind"] == "encoder_noise"
+        }
+        self._held: dict[tuple[int, int], NDArray[np.float64]] = {}
+        self._u_sent: NDArray[np.float64] | None = None
+        self._k_start: dict[tuple[int, int], int] = {}
+        self._beat = np.ones(self.nsim, dtype=bool)
+        self._plant_state: tuple[Any, ...] | None = None
+        self._payload_dropped = np.zeros(self.nsim, dtype=bool)
+
+    def sense(self, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The encoder angles (rad) at time ``t`` with the measurement faults applied.
+
+        ``y`` is the healthy encoder's reading (``plant.measure()``), (n_joints,) or
+        (nsim, n_joints); a new array is returned.
+        """
+        out = np.array(self._2d(np.asarray(y, dtype=float)), dtype=float)
+        healthy = out.copy()
+        for i, e, ev in self._flat:
+            kind = FAULT_KINDS[ev["kind"]]
+            if kind.layer != "measure" or not self._active(ev, t):
+                continue
+            cols = self._cols(ev)
+            k = ev["kind"]
+            if k in ("encoder_frozen", "encoder_sign"):
+                onset = self._held.setdefault((i, e), healthy[i, cols].copy())
+                if k == "encoder_frozen":
+                    out[i, cols] = onset
+                else:
+                    out[i, cols] = 2 * onset - out[i, cols]
+            elif k == "encoder_jump":
+                out[i, cols] += ev["counts"] * self.res[i]
+            else:  # encoder_noise
+                n = len(self.joint_names) if isinstance(cols, slice) else len(cols)
+                draw = np.rint(self._rng[(i, e)].normal(0.0, ev["counts"], n))
+                out[i, cols] += draw * self.res[i]
+        return self._out(out)
+
+    def measure(self, k: int, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        """What the controller sees: :meth:`sense` at ``t_k``."""
+        return self.sense(t, y)
+
+    def heartbeat(self, k: int) -> NDArray[np.bool_]:
+        """Per twin: True when tick ``k``'s command reached the driver (no overrun)."""
+        return self._beat.copy()
+
+    def command(
+        self, k: int, t: float, y: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Overruns: on a missed tick the last command sent is held and no heartbeat comes."""
+        u2 = np.array(self._2d(np.asarray(u, dtype=float)), dtype=float)
+        self._beat[:] = True
+        for i, e, ev in self._flat:
+            if ev["kind"] != "overrun" or not self._active(ev, t):
+                continue
+            k0 = self._k_start.setdefault((i, e), k)
+            if (k - k0) % ev["miss_every"] == 0:
+                self._beat[i] = False
+                if self._u_sent is not None:
+                    u2[i] = self._u_sent[i]
+        self._u_sent = u2.copy()
+        return self._out(u2)
+
+    def _substep(self, t_fault: float, tk: float) -> int | None:
+        """The substep of the tick at ``tk`` in which time ``t_fault`` falls (None: another)."""
+        j = math.ceil((t_fault - tk) / self.dt - 1e-9)
+        return j if 0 <= j < self.nstep else None
+
+    def interrupts(self, k: int, nstep: int) -> list[int]:
+        """Substeps of tick ``k`` at which a plant fault of some twin starts or ends."""
+        tk = k * self.Ts
+        marks = set()
+        for _, _, ev in self._flat:
+            if FAULT_KINDS[ev["kind"]].layer != "plant":
+                continue
+            edges = [ev["start"]]
+            if ev["duration"] is not None:
+                edges.append(ev["start"] + ev["duration"])
+            for edge in edges:
+                j = self._substep(edge, tk)
+                if j is not None:
+                    marks.add(j)
+        return sorted(marks)
+
+    def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
+        """Set every twin's plant faults as they are at ``t_k + j dt``; push what changed."""
+        t = k * self.Ts + j * self.dt
+        ds = self.drive
+        shape = (self.nsim, len(self.joint_names))
+        mode = np.zeros(shape, dtype=np.int64)
+        stuck = np.full(shape, np.nan)
+        supply = np.ones(shape)
+        drop = np.zeros(self.nsim, dtype=bool)
+        for i, _, ev in self._flat:
+            if FAULT_KINDS[ev["kind"]].layer != "plant" or not self._active(ev, t):
+                continue
+            cols = self._cols(ev)
+            kind = ev["kind"]
+            if kind == "driver_stuck":
+                stuck[i, cols] = ev["pwm"]
+            elif kind == "phase_open":
+                mode[i, cols] = DRIVE_OPEN
+            elif kind == "winding_short":
+                mode[i, cols] = np.where(mode[i, cols] == DRIVE_OPEN, DRIVE_OPEN, DRIVE_SHORT)
+            elif kind == "supply_sag":
+                supply[i, cols] = np.minimum(supply[i, cols], ev["fraction"])
+            elif kind == "supply_loss":
+                supply[i, cols] = 0.0
+                mode[i, cols] = DRIVE_OPEN
+            elif kind == "payload_drop":
+                drop[i] = True
+        state = (mode.tobytes(), stuck.tobytes(), supply.tobytes())
+        if state != self._plant_state:
+            self._plant_state = state
+            ds.fault_mode[:] = self._out(mode)
+            ds.stuck[:] = self._out(stuck)
+            ds.supply[:] = self._out(supply)
+            ds.push(plant)
+        if (drop != self._payload_dropped).any():
+            mass = np.where(drop & ~self._payload_dropped, 0.0, np.nan)
+            # a payload that came back (a timed drop's end): its configured mass again
+            back = ~drop & self._payload_dropped
+            if back.any():
+                configs = getattr(plant, "configs", None) or [plant.config]  # type: ignore[attr-defined]
+                mass = np.where(back, [float(c.payload.mass) for c in configs], mass)
+            self._payload_dropped = drop
+            plant.set_payload(mass if self.batched else mass[0])  # type: ignore[attr-defined]
+
+    def active_bits(self, t: float) -> NDArray[np.int64]:
+        """``fault_active`` at time ``t``: per twin and joint, the bits of the active kinds."""
+        bits = np.zeros((self.nsim, len(self.joint_names)), dtype=np.int64)
+        for i, _, ev in self._flat:
+            if self._active(ev, t):
+                bits[i, self._cols(ev)] |= fault_bits(ev["kind"])
+        return bits
+
+    def readouts(self, k: int) -> dict[str, NDArray[Any]]:
+        """``fault_active`` at ``t_k``."""
+        return {"fault_active": self._out(self.active_bits(k * self.Ts))}
+
+    def meta(self) -> dict[str, Any]:
+        """The events (per twin for a batch)."""
+        return {"events": [list(e) for e in self.events], "kinds": list(FAULT_KINDS)}

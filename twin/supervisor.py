@@ -1,0 +1,577 @@
+"""A safety supervisor independent of the controller: its own period, its own signals, a latched
+stop of a stated category.
+
+:class:`Supervisor` is a :class:`twin.stages.TickStage` that runs at its own period (a fraction
+``Ts / m`` through substep interrupts, or a multiple ``m Ts`` on every m-th tick) and reads only
+what a motor-control microcontroller has: the encoder counts (the MEASURED angles, through the
+same faulty encoder the controller reads: :meth:`twin.faults.FaultInjector.sense`), the motor
+currents and the bus voltage (:meth:`twin.plant.MujocoPlant.drive_signals`), the PWM it commanded
+(the tick's command) and the controller's heartbeat.  Its motor model is its calibration (a
+:class:`twin.config.TwinConfig`, by default the nominal twin's), never the simulated truth.
+
+Checks (:data:`CHECKS`; on a trip the first failing one in this order is the reason)
+---------------------------------------------------------------------------------------
+``watchdog``
+    No controller heartbeat for more than ``watchdog_timeout`` s.
+``supply``
+    Bus voltage below ``supply_min`` x nominal.
+``encoder_frozen``
+    The encoder count of a joint has not changed for ``frozen_time`` s while its motor carries
+    more than ``frozen_current`` A.
+``pwm_runaway``
+    A measured current larger than the commanded PWM can drive at the measured speed,
+    ``|i| > (|V_cmd| + K N |w_enc|) / R + runaway_margin`` for ``persist`` s (``V_cmd`` the
+    terminal voltage the commanded PWM gives on the measured bus, from the calibration's
+    driver characteristic).
+``emf_plausibility``
+    Encoder motion against the back-EMF: ``w_emf = (V_cmd - R i) / (K N)`` (the speed the
+    winding's voltage balance implies) averaged over ``speed_window`` s differs from the
+    encoder's speed over the same window by more than ``emf_tol`` rad/s for ``persist`` s.
+``current``
+    ``|i| > current_max`` A.
+``i2t``
+    Thermal, from the current (not the simulated winding temperature): the I²t integral
+    ``x' = i² - i_cont²`` (held >= 0) exceeds ``i2t_budget`` A²s.
+``following_error``
+    ``|q_ref - q_meas| > following_error_max`` rad on a joint.
+``speed``
+    Handle speed from the encoder speeds through the Jacobian of the measured angles above
+    ``speed_max`` m/s.
+``envelope``
+    Handle (forward kinematics of the measured angles) outside the workspace annulus
+    ``workspace_radii`` shrunk by ``workspace_margin`` m, ``|q12 - q1|`` above
+    ``coupler_max`` rad, or a joint outside ``joint_range``.
+
+Stops (IEC 60204-1 categories)
+------------------------------
+``stop_category = 0``
+    At the trip instant the drive's circuits change: ``stop0 = "open"`` opens every winding
+    (driver off: no torque within the substep), ``"short"`` shorts the windings (dynamic
+    braking by the back-EMF).
+``stop_category = 1``
+    A controlled deceleration: at every supervisor instant the supervisor commands the bridge
+    ``u = -decel_gain * w_enc`` (counts, clipped at full scale) until every encoder speed is
+    below ``stop_speed`` rad/s or ``decel_time`` s have passed, then category 0.  A trip whose
+    reason makes the deceleration impossible (the encoder or the drive is implausible, the bus
+    is lost: ``watchdog`` excluded) escalates to category 0 at once.
+The trip is latched until :meth:`Supervisor.rearm` or the next run's reset.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from twin.config import TwinConfig
+from twin.driver import pwm_to_voltage
+from twin.errors import ConfigError
+from twin.faults import drive_state_of
+from twin.kinematics import DEFAULT_GEOMETRY, forward, jacobian
+from twin.plant import DRIVE_NORMAL, DRIVE_OPEN, DRIVE_SHORT
+from twin.stages import TickStage
+
+if TYPE_CHECKING:  # pragma: no cover
+    from twin.loop import ClosedLoop
+    from twin.protocols import Plant
+
+__all__ = [
+    "ARMED",
+    "CHECKS",
+    "SAFE",
+    "STOPPING",
+    "Supervisor",
+    "SupervisorConfig",
+    "fault_stages",
+    "supervisor_summary",
+]
+
+#: The checks in priority order; ``supervisor_reason`` is the index + 1 (0: not tripped).
+CHECKS: tuple[str, ...] = (
+    "watchdog",
+    "supply",
+    "encoder_frozen",
+    "pwm_runaway",
+    "emf_plausibility",
+    "current",
+    "i2t",
+    "following_error",
+    "speed",
+    "envelope",
+)
+#: Reasons after which a category-1 stop escalates to category 0 (no trustworthy deceleration).
+_ESCALATE = frozenset({"supply", "encoder_frozen", "pwm_runaway", "emf_plausibility"})
+
+#: Supervisor states (the ``supervisor_state`` channel).
+ARMED, STOPPING, SAFE = 0, 1, 2
+
+_R_MIN, _R_MAX = DEFAULT_GEOMETRY.reachable_radii()
+
+
+@dataclass(kw_only=True)
+class SupervisorConfig:
+    """The supervisor's settings (SI units; section ``supervisor``).  See the module docstring.
+
+    The defaults hold 20 fault-free runs of ``pdc``, ``pid`` and ``pdc-article`` on twins drawn
+    over the held-out range (payload 0.75-4 kg, friction x0.85-1.45, dead zone 2-12 counts, the
+    nominal and the article-calibrated presets) without a trip (``tests/test_supervisor.py``),
+    with the margins stated in ``docs/faults.md``.
+    """
+
+    period: float = 0.005
+    stop_category: int = 0
+    stop0: str = "open"
+    decel_gain: float = 60.0
+    decel_time: float = 0.3
+    stop_speed: float = 0.05
+    watchdog_timeout: float = 0.05
+    supply_min: float = 0.8
+    frozen_time: float = 0.05
+    frozen_current: float = 1.5
+    runaway_margin: float = 1.5
+    emf_tol: float = 1.0
+    speed_window: float = 0.02
+    persist: float = 0.015
+    current_max: float = 10.4
+    i2t_current: float = 4.0
+    i2t_budget: float = 30.0
+    following_error_max: float = 0.06
+    speed_max: float = 0.25
+    workspace_radii: tuple[float, float] = (_R_MIN, _R_MAX)
+    workspace_margin: float = 0.0
+    coupler_max: float = 1.4
+    joint_range: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming ``supervisor.<key>`` on a value it cannot mean."""
+        floats = [
+            f.name
+            for f in dataclasses.fields(self)
+            if f.name not in ("stop_category", "stop0", "workspace_radii", "joint_range")
+        ]
+        for name in floats:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+                raise ConfigError(f"supervisor.{name} must be a finite number, got {v!r}")
+            if name == "workspace_margin" and v < 0:
+                raise ConfigError(f"supervisor.workspace_margin must be >= 0 m, got {v!r}")
+            if name != "workspace_margin" and v <= 0:
+                raise ConfigError(f"supervisor.{name} must be > 0, got {v!r}")
+        if self.supply_min >= 1:
+            raise ConfigError(
+                f"supervisor.supply_min (fraction of nominal) must be < 1, got {self.supply_min}"
+            )
+        if self.stop_category not in (0, 1) or isinstance(self.stop_category, bool):
+            raise ConfigError(
+                f"supervisor.stop_category must be 0 or 1 (IEC 60204-1), got {self.stop_category!r}"
+            )
+        if self.stop0 not in ("open", "short"):
+            raise ConfigError(
+                f"supervisor.stop0 must be 'open' (driver off) or 'short' (windings shorted), "
+                f"got {self.stop0!r}"
+            )
+        r = tuple(self.workspace_radii)
+        if len(r) != 2 or not all(isinstance(v, numbers.Real) for v in r) or not 0 <= r[0] < r[1]:
+            raise ConfigError(
+                f"supervisor.workspace_radii must be (r_min, r_max) m with 0 <= r_min < r_max, "
+                f"got {self.workspace_radii!r}"
+            )
+        if not isinstance(self.joint_range, Mapping):
+            raise ConfigError(f"supervisor.joint_range must map joint -> (low, high) rad")
+        for j, rng in self.joint_range.items():
+            lo_hi = tuple(rng)
+            if len(lo_hi) != 2 or not lo_hi[0] < lo_hi[1]:
+                raise ConfigError(
+                    f"supervisor.joint_range[{j!r}] must be (low, high) rad, low < high; got {rng!r}"
+                )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (tuples as lists, numbers as floats)."""
+        d = dataclasses.asdict(self)
+        d["workspace_radii"] = [float(v) for v in d["workspace_radii"]]
+        d["joint_range"] = {j: [float(v) for v in r] for j, r in d["joint_range"].items()}
+        for k, v in d.items():
+            if isinstance(v, int) and not isinstance(v, bool) and k != "stop_category":
+                d[k] = float(v)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SupervisorConfig:
+        """Settings from a mapping (missing keys: defaults), validated.
+
+        Raises
+        ------
+        ConfigError
+            On an unknown key (the valid ones listed) or an invalid value.
+        """
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"supervisor must be a mapping of settings, got {data!r}")
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(data) - set(names))
+        if unknown:
+            raise ConfigError(f"supervisor: unknown key(s) {unknown}; valid keys: {names}")
+        kw = dict(data)
+        if "workspace_radii" in kw:
+            kw["workspace_radii"] = tuple(kw["workspace_radii"])
+        if "joint_range" in kw and isinstance(kw["joint_range"], Mapping):
+            kw["joint_range"] = {j: tuple(r) for j, r in kw["joint_range"].items()}
+        out = cls(**kw)
+        out.validate()
+        return out
+
+
+def schedule(period: float, Ts: float, nstep: int) -> tuple[int, int]:
+    """``(ticks_per_run, runs_per_tick)`` of a supervisor period: one is 1.
+
+    Raises
+    ------
+    ConfigError
+        If ``period`` is neither ``Ts / m`` (with ``m`` dividing the tick's physics steps) nor
+        ``m Ts``.
+    """
+    if period <= Ts * (1 + 1e-9):
+        m = round(Ts / period)
+        if abs(m * period - Ts) < 1e-9 * Ts and nstep % m == 0:
+            return 1, m
+    else:
+        m = round(period / Ts)
+        if abs(m * Ts - period) < 1e-9 * Ts:
+            return m, 1
+    raise ConfigError(
+        f"supervisor.period = {period} s must be Ts / m (m dividing the {nstep} physics steps of "
+        f"a tick) or m Ts, with Ts = {Ts} s"
+    )
+
+
+class Supervisor(TickStage):
+    """The safety supervisor stage (module docstring).
+
+    Parameters
+    ----------
+    config : SupervisorConfig
+    calibration : TwinConfig, optional
+        What the supervisor knows of motor and driver (default the nominal twin).
+    sensor : callable, optional
+        ``sensor(t, y) -> y``: the encoder through its faults (:meth:`FaultInjector.sense`);
+        default the healthy encoder.
+    heartbeat : callable, optional
+        ``heartbeat(k) -> bool per twin``: whether tick ``k``'s command came
+        (:meth:`FaultInjector.heartbeat`); default always.
+    """
+
+    name = "supervisor"
+
+    def __init__(
+        self,
+        config: SupervisorConfig,
+        *,
+        calibration: TwinConfig | None = None,
+        sensor: Any = None,
+        heartbeat: Any = None,
+    ) -> None:
+        config.validate()
+        self.config = config
+        cal = calibration if calibration is not None else TwinConfig()
+        self.cal = cal
+        self.R = float(cal.motor.resistance)
+        self.KN = float(cal.motor.output_constant)
+        self.driver = cal.driver
+        self.sensor = sensor
+        self.heartbeat_fn = heartbeat
+
+    # -------------------------------------------------------------- run state
+    def reset(self, loop: ClosedLoop) -> None:
+        """Armed, with empty histories."""
+        c = self.config
+        self.loop = loop
+        self.names = tuple(loop.plant.joint_names)
+        self.batched = hasattr(loop.plant, "nsim")
+        self.nsim = int(getattr(loop.plant, "nsim", 1))
+        nj = len(self.names)
+        self.Ts, self.dt, self.nstep = loop.Ts, loop.plant.timestep, loop.nstep
+        self.every, self.per_tick = schedule(c.period, self.Ts, self.nstep)
+        self.P = c.period
+        self.W = max(1, round(c.speed_window / self.P))
+        self.n_persist = max(1, round(c.persist / self.P))
+        self.drive = drive_state_of(loop)
+        self.state = np.zeros(self.nsim, dtype=np.int64)
+        self.reason = np.zeros(self.nsim, dtype=np.int64)
+        self.trip_t = np.full(self.nsim, np.nan)
+        self.cat = np.zeros(self.nsim, dtype=np.int64)
+        self.q_hist: list[NDArray[np.float64]] = []
+        self.emf_hist: list[NDArray[np.float64]] = []
+        self.runaway_n = np.zeros((self.nsim, nj), dtype=np.int64)
+        self.emf_n = np.zeros((self.nsim, nj), dtype=np.int64)
+        self.still_since = np.full((self.nsim, nj), np.nan)
+        self.last_q = None
+        self.i2t = np.zeros((self.nsim, nj))
+        self.last_beat = np.zeros(self.nsim)
+        self.u = np.zeros((self.nsim, nj))
+        self.w_enc = np.zeros((self.nsim, nj))
+        self.k = 0
+        self.y = np.zeros((self.nsim, nj))
+
+    def rearm(self) -> None:
+        """Clear a latched trip (the drive back to normal at the next instant)."""
+        self.state[:] = ARMED
+        self.reason[:] = 0
+        self.trip_t[:] = np.nan
+        self.drive.sup_mode[:] = DRIVE_NORMAL
+
+    def _2d(self, a: Any) -> NDArray[np.float64]:
+        a = np.asarray(a, dtype=float)
+        return a.reshape(self.nsim, -1)
+
+    def _out(self, a: NDArray[Any]) -> NDArray[Any]:
+        return a if self.batched else a.reshape(a.shape[1:])
+
+    # -------------------------------------------------------------- TickStage
+    def command(
+        self, k: int, t: float, y: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """The tick's command as the supervisor lets it through (a stop's command otherwise)."""
+        self.k = k
+        u2 = self._2d(u).copy()
+        stopping = self.state == STOPPING
+        if stopping.any():
+            u2[stopping] = self._brake()[stopping]
+        u2[self.state == SAFE] = 0.0
+        self.u = u2
+        if self.heartbeat_fn is not None:
+            beat = np.asarray(self.heartbeat_fn(k), dtype=bool)
+        else:
+            beat = np.ones(self.nsim, dtype=bool)
+        self.last_beat = np.where(beat, t, self.last_beat)
+        return self._out(u2)
+
+    def interrupts(self, k: int, nstep: int) -> list[int]:
+        """Its instants in tick ``k``."""
+        if self.per_tick > 1:
+            return list(range(0, nstep, nstep // self.per_tick))
+        return [0] if k % self.every == 0 else []
+
+    def _brake(self) -> NDArray[np.float64]:
+        pm = float(self.driver.pwm_max)
+        return np.clip(-self.config.decel_gain * self.w_enc, -pm, pm)
+
+    def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
+        """One supervisor instant at ``t_k + j dt``: read, check, act."""
+        c = self.config
+        t = k * self.Ts + j * self.dt
+        y = plant.measure()
+        if self.sensor is not None:
+            y = self.sensor(t, y)
+        q = self._2d(y)
+        sig = plant.drive_signals()  # type: ignore[attr-defined]
+        i = self._2d(sig["current"])
+        bus = self._2d(sig["supply_voltage"])
+        nominal = float(self.driver.supply_voltage)
+        v_cmd = pwm_to_voltage(self.u, self.driver) * bus / nominal
+        w_emf = (v_cmd - self.R * i) / self.KN
+        # histories (the last W + 1 instants)
+        self.q_hist.append(q)
+        self.emf_hist.append(w_emf)
+        if len(self.q_hist) > self.W + 1:
+            self.q_hist.pop(0)
+            self.emf_hist.pop(0)
+        n = len(self.q_hist) - 1
+        if n >= 1:
+            self.w_enc = (self.q_hist[-1] - self.q_hist[0]) / (n * self.P)
+            e = np.asarray(self.emf_hist)
+            w_emf_avg = (e[1:-1].sum(axis=0) + 0.5 * (e[0] + e[-1])) / n
+        else:
+            self.w_enc = np.zeros_like(q)
+            w_emf_avg = w_emf
+        full = n >= self.W
+        tripped: list[NDArray[np.bool_]] = []
+        # watchdog
+        tripped.append(t - self.last_beat > c.watchdog_timeout)
+        # supply
+        tripped.append((bus < c.supply_min * nominal).any(axis=1))
+        # encoder frozen under current
+        if self.last_q is None:
+            moved = np.ones_like(q, dtype=bool)
+        else:
+            moved = q != self.last_q
+        self.last_q = q
+        self.still_since = np.where(
+            moved | (np.abs(i) <= c.frozen_current),
+            np.nan,
+            np.where(np.isnan(self.still_since), t, self.still_since),
+        )
+        tripped.append((t - self.still_since >= c.frozen_time - 1e-12).any(axis=1))
+        # PWM runaway: more current than the command can drive
+        bound = (np.abs(v_cmd) + self.KN * np.abs(self.w_enc)) / self.R + c.runaway_margin
+        self.runaway_n = np.where(np.abs(i) > bound, self.runaway_n + 1, 0)
+        tripped.append((self.runaway_n >= self.n_persist).any(axis=1))
+        # encoder motion vs back-EMF
+        bad = full & (np.abs(self.w_enc - w_emf_avg) > c.emf_tol)
+        self.emf_n = np.where(bad, self.emf_n + 1, 0)
+        tripped.append((self.emf_n >= self.n_persist).any(axis=1))
+        # current, I2t
+        tripped.append((np.abs(i) > c.current_max).any(axis=1))
+        self.i2t = np.maximum(0.0, self.i2t + (i**2 - c.i2t_current**2) * self.P)
+        tripped.append((self.i2t > c.i2t_budget).any(axis=1))
+        # following error
+        q_ref = self._2d(self.loop.q_ref[k])
+        tripped.append((np.abs(q_ref - q) > c.following_error_max).any(axis=1))
+        # handle speed and envelope (coupled robot only)
+        names = self.names
+        if "q1" in names and "q12" in names:
+            a, b = names.index("q1"), names.index("q12")
+            J = jacobian(q[:, a], q[:, b])
+            w2 = np.stack([self.w_enc[:, a], self.w_enc[:, b]], axis=-1)[..., None]
+            v = np.linalg.norm((J @ w2)[..., 0], axis=-1)
+            tripped.append(full & (v > c.speed_max))
+            r = np.linalg.norm(forward(q[:, a], q[:, b]), axis=-1)
+            lo, hi = c.workspace_radii
+            env = (r < lo + c.workspace_margin) | (r > hi - c.workspace_margin)
+            env |= np.abs(q[:, b] - q[:, a]) > c.coupler_max
+        else:
+            tripped.append(np.zeros(self.nsim, dtype=bool))
+            env = np.zeros(self.nsim, dtype=bool)
+        for jn, (lo, hi) in c.joint_range.items():
+            if jn in names:
+                qj = q[:, names.index(jn)]
+                env |= (qj < lo) | (qj > hi)
+        tripped.append(env)
+        trips = np.stack(tripped, axis=1)  # (nsim, n_checks)
+        new = (self.state == ARMED) & trips.any(axis=1)
+        changed = False
+        if new.any():
+            first = np.argmax(trips, axis=1)
+            self.reason = np.where(new, first + 1, self.reason)
+            self.trip_t = np.where(new, t, self.trip_t)
+            cat1 = c.stop_category == 1
+            for s in np.flatnonzero(new):
+                escalate = CHECKS[int(first[s])] in _ESCALATE
+                if cat1 and not escalate:
+                    self.state[s] = STOPPING
+                else:
+                    self.state[s] = SAFE
+                    changed = True
+        stopping = self.state == STOPPING
+        if stopping.any():
+            done = (np.abs(self.w_enc) < c.stop_speed).all(axis=1) | (
+                t - self.trip_t >= c.decel_time - 1e-12
+            )
+            done &= stopping & ~new
+            if done.any():
+                self.state[done] = SAFE
+                changed = True
+            stopping = self.state == STOPPING
+            if stopping.any():
+                u = self.u.copy()
+                u[stopping] = self._brake()[stopping]
+                self.u = u
+                plant.apply(self._out(u))
+        if changed:
+            safe = self.state == SAFE
+            mode = DRIVE_OPEN if c.stop0 == "open" else DRIVE_SHORT
+            sup = self.drive.sup_mode.reshape(self.nsim, -1)
+            sup[safe] = mode
+            self.drive.sup_mode[:] = self._out(sup)
+            u = self.u.copy()
+            u[safe] = 0.0
+            self.u = u
+            self.drive.push(plant)
+
+    def readouts(self, k: int) -> dict[str, NDArray[Any]]:
+        """``supervisor_state``, ``supervisor_reason``, ``supervisor_trip_t`` at ``t_k``."""
+        def out(a: NDArray[Any]) -> NDArray[Any]:
+            return a.copy() if self.batched else a[0].copy()
+
+        return {
+            "supervisor_state": out(self.state),
+            "supervisor_reason": out(self.reason),
+            "supervisor_trip_t": out(self.trip_t),
+        }
+
+    def meta(self) -> dict[str, Any]:
+        """Its settings and the check names of the reason codes."""
+        return {"config": self.config.to_dict(), "checks": list(CHECKS)}
+
+
+def supervisor_summary(record: Any) -> dict[str, Any] | None:
+    """Trip time, reason and state of one twin's record (None without a supervisor channel)."""
+    if "supervisor_state" not in record:
+        return None
+    state = np.asarray(record["supervisor_state"])
+    reason = np.asarray(record["supervisor_reason"])
+    trip = np.asarray(record["supervisor_trip_t"], dtype=float)
+    tripped = bool(np.isfinite(trip).any())
+    code = int(reason[-1]) if len(reason) else 0
+    return {
+        "tripped": tripped,
+        "trip_time_s": float(trip[np.isfinite(trip)][0]) if tripped else None,
+        "reason": CHECKS[code - 1] if code > 0 else None,
+        "final_state": int(state[-1]) if len(state) else 0,
+    }
+
+
+def fault_stages(
+    faults: Sequence[Sequence[Mapping[str, Any]]],
+    supervisor: Mapping[str, Any] | SupervisorConfig | None,
+    *,
+    configs: Sequence[TwinConfig],
+    seeds: Sequence[int],
+    joint_names: Sequence[str],
+    calibration: TwinConfig | None = None,
+) -> list[TickStage]:
+    """The fault injector and the supervisor of a run (or of each twin of a batch).
+
+    The ONE place a run's fault and supervisor stages are built (the assembly calls it).
+
+    Parameters
+    ----------
+    faults : sequence of sequence of mapping
+        Per twin, its normalised fault events (:func:`twin.faults.parse_faults`).
+    supervisor : mapping or SupervisorConfig or None
+        The supervisor's settings (one for every twin), None: no supervisor.
+    configs : sequence of TwinConfig
+        Per twin, the twin (its encoder resolution: a fault's counts are counts of that encoder).
+    seeds : sequence of int
+        Per twin, its run seed (noise bursts).
+    joint_names : sequence of str
+    calibration : TwinConfig, optional
+        What the supervisor knows of motor and driver (default the nominal twin).
+
+    Returns
+    -------
+    list of TickStage
+        ``[injector]`` if any twin has a fault, then ``[supervisor]`` if configured: the
+        injector first, so the supervisor reads the faulty encoder and the held command.
+    """
+    from twin.faults import FaultInjector
+
+    stages: list[TickStage] = []
+    injector = None
+    if any(len(f) for f in faults):
+        injector = FaultInjector(
+            faults,
+            joint_names=joint_names,
+            counts_per_rev=[int(c.encoder.counts_per_rev) for c in configs],
+            seeds=seeds,
+        )
+        stages.append(injector)
+    if supervisor is not None:
+        cfg = (
+            supervisor
+            if isinstance(supervisor, SupervisorConfig)
+            else SupervisorConfig.from_dict(supervisor)
+        )
+        stages.append(
+            Supervisor(
+                cfg,
+                calibration=calibration,
+                sensor=None if injector is None else injector.sense,
+                heartbeat=None if injector is None else injector.heartbeat,
+            )
+        )
+    return stages
