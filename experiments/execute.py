@@ -151,7 +151,7 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
     A failure of any twin (a MuJoCo warning, a non-finite state) re-runs the group inline.
     """
     from experiments.registry import PLANTS, NamedJoint, make_controller, plant_scene
-    from experiments.spec import _limits
+    from experiments.spec import _limits, fault_and_supervisor_stages
     from twin.batch import BatchedPlant, split_record
     from twin.loop import run_closed_loop
     from twin.sensing import sensing_stages
@@ -182,7 +182,8 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
             Ts=first.Ts,
             limits=_limits(first.limits),
             stages=(
-                sensing_stages(configs, seed=[s.seed for s in specs])
+                fault_and_supervisor_stages(specs)
+                + sensing_stages(configs, seed=[s.seed for s in specs])
                 if entry.uses_twin_config
                 else []
             ),

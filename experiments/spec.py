@@ -250,6 +250,12 @@ class RunSpec:
         Seed of anything random in the run (Monte-Carlo draws record theirs here).
     limits : mapping or None
         Overrides of :class:`twin.safety.SafetyLimits` (None: the documented defaults).
+    faults : tuple of mapping
+        Timed fault events (:mod:`twin.faults`; normalised by :func:`twin.faults.parse_faults`),
+        empty: none.  Left out of :meth:`to_dict` (and so of the hash) when empty.
+    supervisor : mapping or None
+        Settings of the safety supervisor (:class:`twin.supervisor.SupervisorConfig`; missing
+        keys: defaults), None: no supervisor.  Left out of :meth:`to_dict` when None.
     """
 
     plant: str = "coupled"
@@ -264,6 +270,8 @@ class RunSpec:
     joint: Literal["q1", "q12"] | None = None
     seed: int = 0
     limits: Mapping[str, Any] | None = None
+    faults: tuple[Mapping[str, Any], ...] = ()
+    supervisor: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         entry = plant_entry(self.plant)
@@ -330,6 +338,9 @@ class RunSpec:
         setter(self, "reference", _freeze(_reference(_thaw(self.reference))))
         setter(self, "controller_params", _freeze(_thaw(self.controller_params)))
         setter(self, "limits", None if limits is None else _freeze(limits))
+        faults, supervisor = _faults_and_supervisor(self, config, duration)
+        setter(self, "faults", faults)
+        setter(self, "supervisor", supervisor)
         setter(self, "Ts", Ts)
         setter(self, "duration", duration)
         setter(self, "score_start", start)
@@ -339,7 +350,12 @@ class RunSpec:
     # -------------------------------------------------------------- value semantics
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-ready dict (every field)."""
-        return {f.name: _thaw(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        out = {f.name: _thaw(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        if not out["faults"]:  # optional fields at their default: the hashes of specs
+            del out["faults"]  # written before they existed stay the same
+        if out["supervisor"] is None:
+            del out["supervisor"]
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
@@ -419,6 +435,7 @@ class RunSpec:
             canonical_json(_thaw(self.controller_params)),
             self.joint,
             canonical_json(_thaw(self.limits)),
+            canonical_json(_thaw(self.supervisor)),  # faults differ per twin of a batch
         )
 
     # -------------------------------------------------------------- running
@@ -460,7 +477,9 @@ class RunSpec:
 
         if not PLANTS[self.plant].uses_twin_config:
             return []
-        return sensing_stages(self.twin_config(), seed=self.seed)
+        return fault_and_supervisor_stages([self]) + sensing_stages(
+            self.twin_config(), seed=self.seed
+        )
 
     def record_meta(self) -> dict[str, Any]:
         """What a record of this spec carries in its meta."""
@@ -496,6 +515,54 @@ class RunSpec:
         except FAILURES as exc:
             return failed_result(self, exc, time.perf_counter() - t0)
         return evaluate(self, record, wall_s=time.perf_counter() - t0)
+
+
+def _faults_and_supervisor(
+    spec: RunSpec, config: TwinConfig, duration: float
+) -> tuple[tuple[Any, ...], Any]:
+    """The spec's normalised, frozen ``faults`` and ``supervisor`` (validated)."""
+    from twin.faults import parse_faults
+    from twin.supervisor import SupervisorConfig
+
+    faults = spec.faults
+    if faults is None:
+        faults = ()
+    if isinstance(faults, Mapping) or not isinstance(faults, list | tuple):
+        raise SpecError(f"faults must be a list of fault events, got {faults!r}")
+    if faults and not PLANTS[spec.plant].uses_twin_config:
+        raise SpecError(f"plant {spec.plant!r} (the TS model) takes no faults; use bench/coupled")
+    joints = (spec.joint,) if spec.joint is not None else JOINTS
+    events = parse_faults(
+        _thaw(faults), joint_names=joints, duration=duration, pwm_max=config.driver.pwm_max
+    )
+    sup = spec.supervisor
+    if sup is not None:
+        if not PLANTS[spec.plant].uses_twin_config:
+            raise SpecError(f"plant {spec.plant!r} (the TS model) has no drive to supervise")
+        sup = _freeze(SupervisorConfig.from_dict(_thaw(sup)).to_dict())
+    return tuple(_freeze(e) for e in events), sup
+
+
+def fault_and_supervisor_stages(specs: list[RunSpec]) -> list[Any]:
+    """The fault injector and supervisor stages of one run or of one batch group's twins.
+
+    The ONE place the assembly builds them (:meth:`RunSpec.build_stages` for a single run,
+    :func:`experiments.execute.run_batch` for a batch); they go BEFORE the sensing stages, so
+    the supervisor's stop goes through the computation delay and no later stage re-applies a
+    command over it.  The supervisor's settings are the group's (they are part of
+    :attr:`RunSpec.batch_key`); each twin has its own faults and seed.
+    """
+    from twin.supervisor import fault_stages
+
+    first = specs[0]
+    joints = (first.joint,) if first.joint is not None else JOINTS
+    return fault_stages(
+        [[_thaw(e) for e in s.faults] for s in specs],
+        None if first.supervisor is None else _thaw(first.supervisor),
+        configs=[s.__dict__["_config"] for s in specs],
+        seeds=[s.seed for s in specs],
+        joint_names=joints,
+    )
 
 
 def _normalise_limits(limits: Any) -> dict[str, Any]:

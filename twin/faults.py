@@ -191,9 +191,7 @@ def parse_faults(
         if dur is not None:
             dur = _num(f"{where}.duration", dur, float)
             if dur <= 0:
-                raise FaultError(
-                    f"{where}.duration must be > 0 s or null (permanent), got {dur}"
-                )
+                raise FaultError(f"{where}.duration must be > 0 s or null (permanent), got {dur}")
         norm: dict[str, Any] = {"kind": kind, "joint": joint, "start": start, "duration": dur}
         for name, (typ, default) in spec.params.items():
             norm[name] = _num(f"{where}.{name}", ev.get(name, default), typ)

@@ -23,7 +23,14 @@ from twin.encoder import quantize
 from twin.errors import ModelError, SimulationError
 from twin.kinematics import Geometry, passive_angles
 
-__all__ = ["DRIVE_NORMAL", "DRIVE_OPEN", "DRIVE_SHORT", "ModelError", "MujocoPlant", "SimulationError"]
+__all__ = [
+    "DRIVE_NORMAL",
+    "DRIVE_OPEN",
+    "DRIVE_SHORT",
+    "ModelError",
+    "MujocoPlant",
+    "SimulationError",
+]
 
 #: Drive modes of a motor's circuit (:meth:`MujocoPlant.set_drive`): the bridge drives the
 #: winding; the winding is open (no current, so no torque and no back-EMF current); the

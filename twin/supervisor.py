@@ -133,7 +133,7 @@ class SupervisorConfig:
     watchdog_timeout: float = 0.05
     supply_min: float = 0.8
     frozen_time: float = 0.05
-    frozen_current: float = 1.5
+    frozen_current: float = 1.0
     runaway_margin: float = 1.5
     emf_tol: float = 1.0
     speed_window: float = 0.02
@@ -141,7 +141,7 @@ class SupervisorConfig:
     current_max: float = 10.4
     i2t_current: float = 4.0
     i2t_budget: float = 30.0
-    following_error_max: float = 0.06
+    following_error_max: float = 0.1
     speed_max: float = 0.25
     workspace_radii: tuple[float, float] = (_R_MIN, _R_MAX)
     workspace_margin: float = 0.0
@@ -183,12 +183,13 @@ class SupervisorConfig:
                 f"got {self.workspace_radii!r}"
             )
         if not isinstance(self.joint_range, Mapping):
-            raise ConfigError(f"supervisor.joint_range must map joint -> (low, high) rad")
+            raise ConfigError("supervisor.joint_range must map joint -> (low, high) rad")
         for j, rng in self.joint_range.items():
             lo_hi = tuple(rng)
             if len(lo_hi) != 2 or not lo_hi[0] < lo_hi[1]:
                 raise ConfigError(
-                    f"supervisor.joint_range[{j!r}] must be (low, high) rad, low < high; got {rng!r}"
+                    f"supervisor.joint_range[{j!r}] must be (low, high) rad, low < high; "
+                    f"got {rng!r}"
                 )
 
     def to_dict(self) -> dict[str, Any]:
@@ -315,7 +316,8 @@ class Supervisor(TickStage):
         self.u = np.zeros((self.nsim, nj))
         self.w_enc = np.zeros((self.nsim, nj))
         self.k = 0
-        self.y = np.zeros((self.nsim, nj))
+        #: Per twin and check (:data:`CHECKS`), the largest value / threshold seen while armed.
+        self.worst = np.zeros((self.nsim, len(CHECKS)))
 
     def rearm(self) -> None:
         """Clear a latched trip (the drive back to normal at the next instant)."""
@@ -419,7 +421,7 @@ class Supervisor(TickStage):
         self.i2t = np.maximum(0.0, self.i2t + (i**2 - c.i2t_current**2) * self.P)
         tripped.append((self.i2t > c.i2t_budget).any(axis=1))
         # following error
-        q_ref = self._2d(self.loop.q_ref[k])
+        q_ref = np.asarray(self.loop.q_ref[k], dtype=float)  # (n_joints,): one for all twins
         tripped.append((np.abs(q_ref - q) > c.following_error_max).any(axis=1))
         # handle speed and envelope (coupled robot only)
         names = self.names
@@ -429,19 +431,41 @@ class Supervisor(TickStage):
             w2 = np.stack([self.w_enc[:, a], self.w_enc[:, b]], axis=-1)[..., None]
             v = np.linalg.norm((J @ w2)[..., 0], axis=-1)
             tripped.append(full & (v > c.speed_max))
+            self._speed = np.where(full, v, 0.0)
             r = np.linalg.norm(forward(q[:, a], q[:, b]), axis=-1)
             lo, hi = c.workspace_radii
+            self._env_ratio = np.maximum(
+                (lo + c.workspace_margin) / r, r / (hi - c.workspace_margin)
+            )
             env = (r < lo + c.workspace_margin) | (r > hi - c.workspace_margin)
             env |= np.abs(q[:, b] - q[:, a]) > c.coupler_max
         else:
             tripped.append(np.zeros(self.nsim, dtype=bool))
             env = np.zeros(self.nsim, dtype=bool)
+            self._speed = self._env_ratio = np.zeros(self.nsim)
         for jn, (lo, hi) in c.joint_range.items():
             if jn in names:
                 qj = q[:, names.index(jn)]
                 env |= (qj < lo) | (qj > hi)
         tripped.append(env)
         trips = np.stack(tripped, axis=1)  # (nsim, n_checks)
+        # how close each check came to its threshold (1 = at it), for the margins in the docs
+        ratio = np.stack(
+            [
+                (t - self.last_beat) / c.watchdog_timeout,
+                (c.supply_min * nominal / np.maximum(bus, 1e-12)).max(axis=1),
+                np.nan_to_num(t - self.still_since, nan=0.0).max(axis=1) / c.frozen_time,
+                (np.abs(i) - bound + c.runaway_margin).max(axis=1) / c.runaway_margin,
+                np.where(full, np.abs(self.w_enc - w_emf_avg).max(axis=1), 0.0) / c.emf_tol,
+                np.abs(i).max(axis=1) / c.current_max,
+                self.i2t.max(axis=1) / c.i2t_budget,
+                (np.abs(q_ref - q).max(axis=1)) / c.following_error_max,
+                self._speed / c.speed_max,
+                self._env_ratio,
+            ],
+            axis=1,
+        )
+        self.worst = np.maximum(self.worst, np.where(self.state[:, None] == ARMED, ratio, 0.0))
         new = (self.state == ARMED) & trips.any(axis=1)
         changed = False
         if new.any():
@@ -484,6 +508,7 @@ class Supervisor(TickStage):
 
     def readouts(self, k: int) -> dict[str, NDArray[Any]]:
         """``supervisor_state``, ``supervisor_reason``, ``supervisor_trip_t`` at ``t_k``."""
+
         def out(a: NDArray[Any]) -> NDArray[Any]:
             return a.copy() if self.batched else a[0].copy()
 

@@ -1,0 +1,271 @@
+"""Fault injection (twin.faults): each kind changes exactly what it claims, at its layer; the
+definitions are validated naming section and key; a batch gives every twin its inline run."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from experiments.execute import execute
+from experiments.spec import RunSpec
+from twin.config import ConfigError
+from twin.driver import pwm_to_voltage
+from twin.faults import FAULT_KINDS, FaultError, fault_bits, parse_faults
+from twin.loop import ClosedLoop
+
+#: A twin with a noise-free counter, so a measurement fault is the only thing between the true
+#: quantised angle and the reported one (the sensing stages' other effects stay on).
+TWIN = {"payload": {"mass": 1.5}, "encoder": {"noise_counts": 0.0}}
+T_FAULT = 0.4
+K_FAULT = 20  # the tick at T_FAULT (Ts = 0.02 s)
+RES = 2 * math.pi / 60000  # encoder resolution (rad per count)
+
+
+def _spec(*faults: dict, **kw) -> RunSpec:
+    return RunSpec(controller="pid", duration=0.8, twin=TWIN, faults=list(faults), **kw)
+
+
+@pytest.fixture(scope="module")
+def baseline():
+    return _spec().run().record
+
+
+def _run(*faults: dict, **kw):
+    res = _spec(*faults, **kw).run()
+    assert res.status == "ok", res.reason
+    return res.record
+
+
+def _quantised(q: np.ndarray) -> np.ndarray:
+    return np.floor(q / RES + 1e-9) * RES
+
+
+# ---------------------------------------------------------------------- validation
+@pytest.mark.parametrize(
+    ("event", "needle"),
+    [
+        ({"kind": "encoder_melt", "start": 1.0}, "faults[0].kind: unknown fault kind"),
+        ({"kind": "phase_open", "start": 1.0, "pwm": 3}, "faults[0]: unknown key(s) ['pwm']"),
+        ({"kind": "phase_open", "joint": "q3", "start": 1.0}, "faults[0].joint must be one of"),
+        ({"kind": "supply_sag", "joint": "q1", "start": 1.0}, "faults[0].joint: a supply_sag"),
+        ({"kind": "phase_open"}, "faults[0].start (s) is required"),
+        ({"kind": "phase_open", "start": -1.0}, "faults[0].start must be >= 0"),
+        ({"kind": "phase_open", "start": 5.0}, "< the run's duration"),
+        ({"kind": "phase_open", "start": "1"}, "faults[0].start must be a finite number"),
+        ({"kind": "phase_open", "start": 1.0, "duration": 0}, "faults[0].duration must be > 0"),
+        ({"kind": "supply_sag", "start": 1.0, "fraction": 1.2}, "faults[0].fraction"),
+        ({"kind": "driver_stuck", "start": 1.0, "pwm": 300.0}, "faults[0].pwm must lie in"),
+        ({"kind": "encoder_jump", "start": 1.0, "counts": 2.5}, "faults[0].counts must be an"),
+        ({"kind": "encoder_noise", "start": 1.0, "counts": True}, "faults[0].counts must be a"),
+        ({"kind": "overrun", "start": 1.0, "miss_every": 0}, "faults[0].miss_every"),
+    ],
+)
+def test_bad_fault_definitions_are_refused_naming_section_and_key(event, needle) -> None:
+    with pytest.raises(FaultError) as exc:
+        parse_faults([event], duration=2.0)
+    assert needle in str(exc.value)
+    # the same through a run spec (a ConfigError: the CLI prints one line, exit 2)
+    with pytest.raises(ConfigError) as exc2:
+        RunSpec(controller="pid", duration=2.0, faults=[event])
+    assert needle in str(exc2.value)
+
+
+def test_unknown_kind_lists_the_valid_kinds() -> None:
+    with pytest.raises(FaultError, match="valid kinds") as exc:
+        parse_faults([{"kind": "x", "start": 0.0}])
+    for kind in FAULT_KINDS:
+        assert kind in str(exc.value)
+
+
+def test_faults_round_trip_through_json_and_hash() -> None:
+    spec = _spec({"kind": "encoder_jump", "joint": "q1", "start": 0.4, "counts": 50})
+    back = RunSpec.from_json(spec.to_json())
+    assert back == spec and back.hash == spec.hash
+    assert back.faults[0]["counts"] == 50 and back.faults[0]["duration"] is None
+    # an empty fault list and no supervisor leave the spec (and its hash) as before
+    assert "faults" not in _spec().to_dict() and "supervisor" not in _spec().to_dict()
+    assert _spec(supervisor={}).hash != _spec().hash
+
+
+# ---------------------------------------------------------------------- each kind
+def test_encoder_frozen_holds_the_measured_angle_while_the_shaft_moves(baseline) -> None:
+    rec = _run({"kind": "encoder_frozen", "joint": "q1", "start": T_FAULT})
+    i = rec.joint_names.index("q1")
+    after = slice(K_FAULT, None)
+    assert np.all(rec["q_meas"][after, i] == rec["q_meas"][K_FAULT, i])
+    assert np.ptp(rec["q"][after, i]) > 50 * RES  # the shaft moved by many counts
+    np.testing.assert_array_equal(rec["q_meas"][:K_FAULT], baseline["q_meas"][:K_FAULT])
+    assert np.all(rec["fault_active"][after, i] == fault_bits("encoder_frozen"))
+    assert np.all(rec["fault_active"][:K_FAULT] == 0) and np.all(rec["fault_active"][:, 1 - i] == 0)
+
+
+def test_encoder_jump_offsets_the_count(baseline) -> None:
+    rec = _run({"kind": "encoder_jump", "joint": "q12", "start": T_FAULT, "counts": -250})
+    i = rec.joint_names.index("q12")
+    offset = rec["q_meas"][:, i] - _quantised(rec["q"][:, i])
+    np.testing.assert_allclose(offset[K_FAULT:], -250 * RES, atol=1e-12)
+    np.testing.assert_allclose(offset[:K_FAULT], 0.0, atol=1e-12)
+    np.testing.assert_allclose(  # the other joint's encoder is untouched
+        rec["q_meas"][:, 1 - i], _quantised(rec["q"][:, 1 - i]), atol=1e-12
+    )
+
+
+def test_encoder_noise_burst_adds_whole_counts_inside_its_window_only() -> None:
+    rec = _run(
+        {"kind": "encoder_noise", "joint": "q1", "start": 0.2, "duration": 0.4, "counts": 40.0}
+    )
+    i = rec.joint_names.index("q1")
+    counts = (rec["q_meas"][:, i] - _quantised(rec["q"][:, i])) / RES
+    inside = (rec.t >= 0.2 - 1e-9) & (rec.t < 0.6 - 1e-9)
+    np.testing.assert_allclose(counts, np.rint(counts), atol=1e-6)
+    assert np.all(np.abs(counts[~inside]) < 1e-6)
+    assert 20 < np.std(counts[inside]) < 80  # std 40 counts over 20 samples
+
+
+def test_encoder_sign_flip_reports_the_motion_reversed() -> None:
+    rec = _run({"kind": "encoder_sign", "joint": "q1", "start": T_FAULT})
+    i = rec.joint_names.index("q1")
+    dq_true = _quantised(rec["q"][:, i]) - _quantised(rec["q"][K_FAULT, i])
+    dq_meas = rec["q_meas"][:, i] - rec["q_meas"][K_FAULT, i]
+    np.testing.assert_allclose(dq_meas[K_FAULT:], -dq_true[K_FAULT:], atol=1e-12)
+    assert np.ptp(dq_true[K_FAULT:]) > 20 * RES
+
+
+def test_driver_stuck_applies_its_duty_whatever_the_command() -> None:
+    rec = _run({"kind": "driver_stuck", "joint": "q12", "start": T_FAULT, "pwm": -180.0})
+    i = rec.joint_names.index("q12")
+    assert np.all(rec["pwm"][K_FAULT + 1 :, i] == -180.0)
+    assert np.all(rec["pwm"][:K_FAULT, i] != -180.0)
+    assert not np.allclose(rec["u_ctrl"][K_FAULT + 1 :, i], -180.0)  # the controller commands on
+
+
+def test_phase_open_gives_zero_current_and_motor_torque() -> None:
+    rec = _run({"kind": "phase_open", "joint": "q1", "start": T_FAULT + 0.003})  # mid-tick
+    i = rec.joint_names.index("q1")
+    after = slice(K_FAULT + 1, None)
+    assert np.all(rec["motor_torque"][after, i] == 0.0)
+    assert np.all(rec["current"][after, i] == 0.0)
+    assert np.all(np.abs(rec["motor_torque"][after, 1 - i]) > 0)  # the other motor drives on
+    assert np.all(np.abs(rec["qd"][after, i]) > 0)  # the joint still moves (no back-EMF brake)
+
+
+def test_winding_short_gives_zero_volts_and_the_back_emf_braking_current() -> None:
+    spec = _spec({"kind": "winding_short", "joint": "q1", "start": T_FAULT})
+    rec = spec.run().record
+    cfg = spec.twin_config()
+    i = rec.joint_names.index("q1")
+    after = slice(K_FAULT + 2, None)
+    assert np.all(rec["voltage"][after, i] == 0.0)
+    r_hot = cfg.motor.resistance * (
+        1 + cfg.motor.tempcoef * (rec["temperature"][after, i] - cfg.motor.reference_temperature)
+    )
+    expected = -cfg.motor.output_constant * rec["qd"][after, i] / r_hot  # i = -K N qd / R(T)
+    np.testing.assert_allclose(rec["current"][after, i], expected, rtol=0.02, atol=2e-3)
+
+
+def test_supply_sag_scales_the_terminal_voltage() -> None:
+    spec = _spec({"kind": "supply_sag", "start": T_FAULT, "fraction": 0.6})
+    rec = spec.run().record
+    driver = spec.twin_config().driver
+    after = slice(K_FAULT + 1, None)
+    np.testing.assert_allclose(
+        rec["voltage"][after], 0.6 * pwm_to_voltage(rec["pwm"][after], driver), rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        rec["voltage"][:K_FAULT], pwm_to_voltage(rec["pwm"][:K_FAULT], driver), rtol=1e-12
+    )
+
+
+def test_supply_loss_opens_every_winding() -> None:
+    rec = _run({"kind": "supply_loss", "start": T_FAULT})
+    after = slice(K_FAULT + 1, None)
+    assert np.all(rec["voltage"][after] == 0.0) and np.all(rec["current"][after] == 0.0)
+    assert np.all(rec["motor_torque"][after] == 0.0)
+
+
+def test_overrun_holds_the_command_on_missed_ticks() -> None:
+    rec = _run({"kind": "overrun", "start": T_FAULT, "duration": 0.2, "miss_every": 2})
+    # the compute delay latches tick k's command mid-tick: u_ctrl is what the controller made;
+    # the command the driver got after the stages is the record's pwm at the next tick
+    u_sent = rec["pwm"][1:]  # pwm at t_{k+1} = tick k's command (after its delayed latch)
+    k = np.arange(len(rec.t) - 1)
+    window = (k >= K_FAULT) & (k < K_FAULT + 10)
+    missed = window & ((k - K_FAULT) % 2 == 0)
+    held = np.all(u_sent[missed] == u_sent[np.flatnonzero(missed) - 1], axis=1)
+    assert held.all()
+    ran = window & ~missed
+    assert np.all(np.any(u_sent[ran] != u_sent[np.flatnonzero(ran) - 1], axis=1))
+
+
+def test_payload_drop_equals_a_twin_without_payload() -> None:
+    """A 1.5 kg payload dropped at t = 0 runs as the 0 kg twin (the mass is the model's)."""
+    dropped = _run({"kind": "payload_drop", "start": 0.0})
+    light = (
+        RunSpec(
+            controller="pid",
+            duration=0.8,
+            twin={"payload": {"mass": 0.0}, "encoder": {"noise_counts": 0.0}},
+        )
+        .run()
+        .record
+    )
+    np.testing.assert_allclose(dropped["q"], light["q"], atol=1e-9)
+    heavy = _run()
+    assert np.abs(heavy["q"] - light["q"]).max() > 1e-5  # the payload matters
+
+
+def test_payload_drop_changes_the_handle_mass_and_reset_restores_it() -> None:
+    spec = _spec({"kind": "payload_drop", "start": 0.2})
+    plant, controller, reference = spec.build()
+    b = mujoco.mj_name2id(plant.model, mujoco.mjtObj.mjOBJ_BODY, "handle")
+    m0 = float(plant.model.body_mass[b])
+    loop = ClosedLoop(
+        plant, controller, reference, Ts=spec.Ts, duration=0.4, stages=spec.build_stages()
+    )
+    loop.reset()
+    while not loop.done:
+        loop.step()
+    assert plant.model.body_mass[b] == pytest.approx(m0 - 1.5)
+    loop.reset()
+    assert plant.model.body_mass[b] == m0
+
+
+# ---------------------------------------------------------------------- backends
+def test_every_fault_kind_gives_the_inline_run_in_a_batch() -> None:
+    events = {
+        "encoder_frozen": {"joint": "q1"},
+        "encoder_jump": {"joint": "q12"},
+        "encoder_noise": {"joint": "q1", "duration": 0.2},
+        "encoder_sign": {"joint": "q12"},
+        "driver_stuck": {"joint": "q1"},
+        "phase_open": {"joint": "q12"},
+        "winding_short": {"joint": "q1"},
+        "supply_sag": {},
+        "supply_loss": {"duration": 0.1},
+        "overrun": {},
+        "payload_drop": {},
+    }
+    assert set(events) == set(FAULT_KINDS)
+    specs = [
+        RunSpec(
+            controller="pid",
+            duration=0.6,
+            twin={"payload": {"mass": 1.5}},
+            supervisor={},
+            seed=n,
+            faults=[{"kind": kind, "start": 0.2 + 0.0037 * n, **extra}],
+        )
+        for n, (kind, extra) in enumerate(events.items())
+    ]
+    inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
+    batch = list(execute(specs, backend="batch"))
+    assert len(batch) == len(specs)
+    for r in batch:
+        ref = inline[r.spec.hash]
+        assert r.status == ref.status == "ok"
+        assert set(r.record.channels) == set(ref.record.channels)
+        for name, arr in ref.record.channels.items():
+            np.testing.assert_array_equal(r.record[name], arr, err_msg=name)
