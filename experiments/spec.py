@@ -338,7 +338,7 @@ class RunSpec:
         setter(self, "reference", _freeze(_reference(_thaw(self.reference))))
         setter(self, "controller_params", _freeze(_thaw(self.controller_params)))
         setter(self, "limits", None if limits is None else _freeze(limits))
-        faults, supervisor = _faults_and_supervisor(self, config, duration)
+        faults, supervisor = _faults_and_supervisor(self, config, duration, Ts)
         setter(self, "faults", faults)
         setter(self, "supervisor", supervisor)
         setter(self, "Ts", Ts)
@@ -518,7 +518,7 @@ class RunSpec:
 
 
 def _faults_and_supervisor(
-    spec: RunSpec, config: TwinConfig, duration: float
+    spec: RunSpec, config: TwinConfig, duration: float, Ts: float
 ) -> tuple[tuple[Any, ...], Any]:
     """The spec's normalised, frozen ``faults`` and ``supervisor`` (validated)."""
     from twin.faults import parse_faults
@@ -539,7 +539,12 @@ def _faults_and_supervisor(
     if sup is not None:
         if not PLANTS[spec.plant].uses_twin_config:
             raise SpecError(f"plant {spec.plant!r} (the TS model) has no drive to supervise")
-        sup = _freeze(SupervisorConfig.from_dict(_thaw(sup)).to_dict())
+        from twin.loop import steps_per_tick
+        from twin.supervisor import schedule
+
+        cfg = SupervisorConfig.from_dict(_thaw(sup))
+        schedule(cfg.period, Ts, steps_per_tick(Ts, config.physics.timestep))
+        sup = _freeze(cfg.to_dict())
     return tuple(_freeze(e) for e in events), sup
 
 

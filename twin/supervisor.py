@@ -52,8 +52,9 @@ Stops (IEC 60204-1 categories)
     A controlled deceleration: at every supervisor instant the supervisor commands the bridge
     ``u = -decel_gain * w_enc`` (counts, clipped at full scale) until every encoder speed is
     below ``stop_speed`` rad/s or ``decel_time`` s have passed, then category 0.  A trip whose
-    reason makes the deceleration impossible (the encoder or the drive is implausible, the bus
-    is lost: ``watchdog`` excluded) escalates to category 0 at once.
+    reason makes the deceleration untrustworthy (the encoder or the drive is implausible, an
+    overcurrent, the bus low: every reason but ``watchdog``, ``i2t``, ``following_error``,
+    ``speed`` and ``envelope``) escalates to category 0 at once.
 The trip is latched until :meth:`Supervisor.rearm` or the next run's reset.
 """
 
@@ -106,7 +107,7 @@ CHECKS: tuple[str, ...] = (
     "envelope",
 )
 #: Reasons after which a category-1 stop escalates to category 0 (no trustworthy deceleration).
-_ESCALATE = frozenset({"supply", "encoder_frozen", "pwm_runaway", "emf_plausibility"})
+_ESCALATE = frozenset({"supply", "encoder_frozen", "pwm_runaway", "emf_plausibility", "current"})
 
 #: Supervisor states (the ``supervisor_state`` channel).
 ARMED, STOPPING, SAFE = 0, 1, 2

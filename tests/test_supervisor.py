@@ -1,0 +1,218 @@
+"""The safety supervisor (twin.supervisor): each check trips on its fault, none trips on
+fault-free runs over the held-out twins, the stops do what their category says, latched."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from experiments.execute import execute
+from experiments.spec import RunSpec
+from experiments.tuning.coupled import scenario_config
+from twin.config import ConfigError
+from twin.supervisor import ARMED, CHECKS, SAFE, STOPPING, SupervisorConfig, supervisor_summary
+
+T_FAULT = 0.4
+
+#: Every check made blind (thresholds out of reach), so one check at a time can be tried.
+BLIND = {
+    "watchdog_timeout": 10.0,
+    "supply_min": 0.01,
+    "frozen_time": 10.0,
+    "runaway_margin": 1e3,
+    "emf_tol": 1e3,
+    "current_max": 1e3,
+    "i2t_budget": 1e6,
+    "following_error_max": 10.0,
+    "speed_max": 100.0,
+    "workspace_radii": [0.0, 10.0],
+    "coupler_max": 10.0,
+}
+DEFAULT = SupervisorConfig()
+
+
+def _run(faults, supervisor, *, duration: float = 0.8, controller: str = "pid"):
+    spec = RunSpec(
+        controller=controller,
+        duration=duration,
+        twin={"payload": {"mass": 1.5}},
+        faults=faults,
+        supervisor=supervisor,
+    )
+    res = spec.run()
+    assert res.status == "ok", res.reason
+    return res.record
+
+
+def _q1_range() -> tuple[float, float]:
+    ref = RunSpec(controller="pid", duration=0.8).build_reference()
+    q1 = ref.joint(np.arange(0, 0.8, 0.02))[:, 0]
+    return float(q1.min()) - 0.05, float(q1.max()) + 0.05
+
+
+# (check, fault, the check's own settings at their defaults or stated)
+CASES = [
+    ("watchdog", {"kind": "overrun"}, {"watchdog_timeout": DEFAULT.watchdog_timeout}),
+    ("supply", {"kind": "supply_sag", "fraction": 0.6}, {"supply_min": DEFAULT.supply_min}),
+    ("encoder_frozen", {"kind": "encoder_frozen", "joint": "q1"}, {"frozen_time": 0.05}),
+    (
+        "pwm_runaway",
+        {"kind": "driver_stuck", "joint": "q1", "pwm": 150.0},
+        {"runaway_margin": DEFAULT.runaway_margin},
+    ),
+    ("emf_plausibility", {"kind": "encoder_sign", "joint": "q1"}, {"emf_tol": DEFAULT.emf_tol}),
+    (
+        "current",
+        {"kind": "driver_stuck", "joint": "q1", "pwm": 255.0},
+        {"current_max": DEFAULT.current_max},
+    ),
+    (
+        "i2t",
+        {"kind": "driver_stuck", "joint": "q1", "pwm": 255.0},
+        {"i2t_current": 4.0, "i2t_budget": 0.5},
+    ),
+    (
+        "following_error",
+        {"kind": "encoder_jump", "joint": "q12", "counts": 2000},
+        {"following_error_max": DEFAULT.following_error_max},
+    ),
+    (
+        "speed",
+        {"kind": "driver_stuck", "joint": "q12", "pwm": 255.0},
+        {"speed_max": DEFAULT.speed_max},
+    ),
+    ("envelope", {"kind": "encoder_jump", "joint": "q1", "counts": 4000}, "q1-range"),
+]
+
+
+@pytest.mark.parametrize(("check", "fault", "own"), CASES, ids=[c[0] for c in CASES])
+def test_each_check_trips_on_its_fault(check, fault, own) -> None:
+    if own == "q1-range":
+        own = {"joint_range": {"q1": _q1_range()}}
+    rec = _run([{**fault, "start": T_FAULT}], {**BLIND, **own})
+    s = supervisor_summary(rec)
+    assert s["tripped"] and s["reason"] == check
+    assert T_FAULT <= s["trip_time_s"] < T_FAULT + 0.3
+    assert rec["supervisor_reason"][-1] == CHECKS.index(check) + 1
+    k = int(np.searchsorted(rec.t, s["trip_time_s"]))  # first tick after (or at) the trip
+    assert np.all(rec["supervisor_state"][k + 1 :] == SAFE)  # latched
+    assert np.all(rec["supervisor_state"][: int(T_FAULT / 0.02)] == ARMED)
+
+
+def test_checks_cover_every_check() -> None:
+    assert [c[0] for c in CASES] == list(CHECKS)
+
+
+def test_the_blind_supervisor_does_not_trip_on_these_faults() -> None:
+    """The trips above are the checks' own (a blind supervisor lets the same faults pass)."""
+    rec = _run([{"kind": "driver_stuck", "joint": "q1", "pwm": 150.0, "start": T_FAULT}], BLIND)
+    assert not supervisor_summary(rec)["tripped"]
+
+
+def test_category_0_open_removes_motor_torque_within_one_tick() -> None:
+    rec = _run([{"kind": "driver_stuck", "joint": "q1", "start": T_FAULT}], {})
+    s = supervisor_summary(rec)
+    t_trip = s["trip_time_s"]
+    assert s["tripped"] and t_trip < T_FAULT + 0.02
+    assert t_trip % 0.02 > 1e-6  # tripped mid-tick (the supervisor's own 5 ms period)
+    k_next = int(np.ceil(t_trip / 0.02 - 1e-9))  # the first tick after the trip
+    assert k_next * 0.02 - t_trip < 0.02
+    assert np.all(rec["motor_torque"][k_next:] == 0.0)
+    assert np.all(rec["current"][k_next:] == 0.0)
+    assert np.all(np.abs(rec["motor_torque"][1 : int(T_FAULT / 0.02)]) > 0)  # tick 0: delay
+
+
+def test_category_0_short_brakes_every_winding() -> None:
+    rec = _run([{"kind": "driver_stuck", "joint": "q1", "start": T_FAULT}], {"stop0": "short"})
+    k = int(np.ceil(supervisor_summary(rec)["trip_time_s"] / 0.02 - 1e-9)) + 1
+    assert np.all(rec["voltage"][k:] == 0.0)
+    moving = np.abs(rec["qd"][k:]) > 1e-3
+    # a shorted winding's torque opposes its motion: -K N (K N qd / R) (the gearbox adds none)
+    assert np.all(np.sign(rec["motor_torque"][k:][moving]) == -np.sign(rec["qd"][k:][moving]))
+
+
+def test_category_1_decelerates_then_switches_off() -> None:
+    rec = _run(
+        [{"kind": "overrun", "start": T_FAULT}],
+        {"stop_category": 1},
+        duration=1.4,
+    )
+    state = rec["supervisor_state"]
+    assert STOPPING in state and state[-1] == SAFE
+    k1 = int(np.flatnonzero(state == STOPPING)[0])
+    k2 = int(np.flatnonzero(state == SAFE)[0])
+    assert k1 < k2
+    qd = np.abs(rec["qd"])
+    assert qd[k2].max() < qd[k1].max()  # it slowed down before switching off
+    assert np.all(rec["motor_torque"][k2 + 1 :] == 0.0)
+    # during the deceleration the bridge gets the supervisor's braking duty, not the held one
+    assert np.any(rec["pwm"][k1 + 1 : k2] != rec["pwm"][k1])
+
+
+def test_category_1_escalates_to_0_when_the_drive_is_implausible() -> None:
+    rec = _run([{"kind": "driver_stuck", "joint": "q1", "start": T_FAULT}], {"stop_category": 1})
+    assert STOPPING not in rec["supervisor_state"] and rec["supervisor_state"][-1] == SAFE
+
+
+def test_a_trip_is_latched_after_the_fault_ends() -> None:
+    rec = _run([{"kind": "supply_sag", "start": T_FAULT, "duration": 0.06}], {})
+    after = rec.t > T_FAULT + 0.1
+    assert np.all(rec["fault_active"][after] == 0)  # the fault is over
+    assert np.all(rec["supervisor_state"][after] == SAFE)
+    assert np.all(rec["voltage"][after] == 0.0)
+
+
+@pytest.mark.parametrize(
+    ("settings", "needle"),
+    [
+        ({"stop_category": 2}, "supervisor.stop_category must be 0 or 1"),
+        ({"stop0": "brake"}, "supervisor.stop0"),
+        ({"speed": 1.0}, "supervisor: unknown key(s) ['speed']"),
+        ({"emf_tol": -1.0}, "supervisor.emf_tol must be > 0"),
+        ({"current_max": "10"}, "supervisor.current_max must be a finite number"),
+        ({"period": 0.007}, "supervisor.period = 0.007 s must be Ts / m"),
+        ({"supply_min": 1.5}, "supervisor.supply_min"),
+    ],
+)
+def test_bad_supervisor_settings_are_refused_naming_the_key(settings, needle) -> None:
+    with pytest.raises(ConfigError) as exc:
+        RunSpec(controller="pid", duration=1.0, supervisor=settings)
+    assert needle in str(exc.value)
+
+
+def test_supervisor_periods_faster_and_slower_than_the_tick() -> None:
+    for period in (0.0025, 0.04):
+        rec = _run([{"kind": "overrun", "start": T_FAULT}], {"period": period})
+        t = supervisor_summary(rec)["trip_time_s"]
+        assert abs(t / period - round(t / period)) < 1e-6  # it runs on its own instants
+
+
+@pytest.mark.slow
+def test_no_false_alarm_on_20_fault_free_runs_over_the_held_out_range() -> None:
+    """20 twins drawn over the held-out range (payload 0.75-4 kg, friction x0.85-1.45, dead zone
+    2-12 counts, nominal and article-calibrated presets), ``pdc`` and ``pid``, one lap and the
+    start transient, the default supervisor: no trip."""
+    rng = np.random.default_rng(2026)
+    specs = []
+    for n in range(20):
+        cfg = scenario_config(
+            rng.uniform(0.75, 4.0),
+            rng.uniform(0.85, 1.45),
+            rng.uniform(2.0, 12.0),
+            "article" if n % 4 >= 2 else "nominal",
+        )
+        specs.append(
+            RunSpec(
+                controller=("pdc", "pid")[n % 2],
+                duration=6.6,
+                twin=cfg.to_dict(),
+                supervisor={},
+                seed=n,
+            )
+        )
+    results = list(execute(specs, backend="batch"))
+    assert len(results) == 20
+    for r in results:
+        assert r.status == "ok", r.reason
+        s = supervisor_summary(r.record)
+        assert not s["tripped"], (r.spec.controller, r.spec.twin["payload"], s)
