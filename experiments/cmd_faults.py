@@ -1,0 +1,260 @@
+"""``rehabtwin faults``: fault campaign — every fault kind x controller x fault time along the
+ellipse, with the safety supervisor: detection, latency, stop, travel, peak speed and force.
+
+See DESCRIPTION below (printed by ``rehabtwin faults --help``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from experiments.cli import HelpFormatter, add_twin_args
+
+DESCRIPTION = """\
+Fault campaign.  Injects each fault kind (twin.faults) into the coupled twin running the
+article's ellipse with the safety supervisor on (twin.supervisor, its defaults unless set here:
+5 ms period, category-0 stop = driver off), for each controller, at N fault instants drawn
+(seeded) along one lap of the ellipse after a settling time, the same instants for every kind
+and controller; each run lasts the instant + the horizon.  Per case: detected (the supervisor
+tripped at or after the onset), latency_ms, stop_ms (onset to standstill, handle < 5 mm/s),
+travel_mm (handle path to standstill), peak_speed_mps, peak_force_N (static-equivalent handle
+force |J^-T tau| of the motor torques), within_limits (0.25 m/s, 140 N, workspace, coupler).
+Peaks are sampled at the control ticks (20 ms): a transient shorter than a tick is not in them.
+
+Writes DIR/faults.csv (one row per case), DIR/faults.md (the table per fault kind, the faults
+the supervisor does not catch), DIR/faults.png (latency and travel per fault kind) and
+DIR/faults.json (the definition and the summary); nothing else in DIR is touched.
+Runs on the batch backend by default (one batched plant per controller and instant);
+--backend dask --scheduler tcp://HOST:PORT runs them on a Dask cluster.
+Exit status: 0 every run ok, 1 some run failed, 2 bad input.
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``faults`` subcommand."""
+    from experiments.fault_campaign import CONTROLLERS, FAULTS
+
+    p = sub.add_parser(
+        "faults",
+        help="fault campaign: every fault kind x controller x fault time, with the supervisor",
+        description=DESCRIPTION,
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    p.add_argument(
+        "--controller",
+        action="append",
+        default=None,
+        choices=CONTROLLERS,
+        help=f"controller, repeatable (default: {', '.join(CONTROLLERS)})",
+    )
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=None,
+        choices=tuple(FAULTS),
+        help="fault kind, repeatable (default: every kind)",
+    )
+    p.add_argument("--n", type=int, default=4, help="fault instants (Monte-Carlo along a lap)")
+    p.add_argument("--seed", type=int, default=2026, help="seed of the fault instants")
+    p.add_argument("--settle", type=float, default=0.5, help="time before a fault may come, s")
+    p.add_argument("--horizon", type=float, default=1.0, help="run length after the fault, s")
+    p.add_argument(
+        "--stop-category", type=int, default=0, choices=(0, 1), help="supervisor stop category"
+    )
+    p.add_argument(
+        "--stop0",
+        default="open",
+        choices=("open", "short"),
+        help="a category-0 stop: open the windings (driver off) or short them (braking)",
+    )
+    p.add_argument("--backend", default="batch", choices=("inline", "batch", "processes", "dask"))
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address (dask backend)")
+    p.add_argument(
+        "--payload",
+        type=float,
+        default=1.5,
+        metavar="KG",
+        help="handle payload, kg (the main job's 1.5 kg; payload_drop drops it)",
+    )
+    add_twin_args(p)
+    p.set_defaults(func=_main)
+
+
+def _f(v: float, digits: int = 0) -> str:
+    return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
+
+
+def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command: str) -> str:
+    """The campaign's summary page."""
+    from experiments.reports import markdown_table
+
+    lines = [
+        "# Fault campaign",
+        "",
+        f"`{command}`",
+        "",
+        "Per fault kind, over the cases whose robot was running at the fault (a pre-fault trip "
+        "is counted apart). Latency: onset to the supervisor's trip; stop: onset to standstill "
+        "(handle < 5 mm/s); travel: handle path from the onset to standstill (to the end of the "
+        "run when it never stops); peaks from the onset on, sampled at the control ticks.",
+        "",
+    ]
+    table = [
+        [
+            s["fault"],
+            f"{s['detected']}/{s['cases']}",
+            f"{_f(s['latency_median_ms'])} / {_f(s['latency_max_ms'])}",
+            _f(s["stop_max_ms"]) + (f" ({s['never_stopped']} never)" if s["never_stopped"] else ""),
+            _f(s["travel_max_mm"], 1),
+            _f(s["peak_speed_max_mps"], 3),
+            _f(s["peak_force_max_N"], 1),
+            f"{s['within_limits']}/{s['cases']}",
+        ]
+        for s in summary
+    ]
+    lines.append(
+        markdown_table(
+            [
+                "fault",
+                "detected",
+                "latency median / max (ms)",
+                "stop max (ms)",
+                "travel max (mm)",
+                "peak speed max (m/s)",
+                "peak force max (N)",
+                "within limits",
+            ],
+            table,
+        )
+    )
+    missed = [s for s in summary if s["detected"] < s["cases"]]
+    lines += ["## Not caught", ""]
+    if not missed:
+        lines.append("The supervisor caught every fault of every case.")
+    for s in missed:
+        lines.append(
+            f"- **{s['fault']}**: {s['cases'] - s['detected']} of {s['cases']} case(s) not "
+            f"detected (controllers: {', '.join(s['undetected_by'])}); worst travel "
+            f"{_f(s['travel_max_mm'], 1)} mm, peak speed {_f(s['peak_speed_max_mps'], 3)} m/s, "
+            f"peak force {_f(s['peak_force_max_N'], 1)} N, "
+            f"{s['within_limits']}/{s['cases']} within limits."
+        )
+    pre = {}
+    for r in rows:
+        if r["pre_fault_trip"]:
+            pre.setdefault(r["controller"], 0)
+            pre[r["controller"]] += 1
+    if pre:
+        lines += ["", "## Stopped before the fault", ""]
+        for ctrl, n in pre.items():
+            lines.append(
+                f"- **{ctrl}**: {n} case(s): the supervisor had tripped before the onset "
+                "(see faults.csv; these rows have detected = false, travel 0)."
+            )
+    return "\n".join(lines) + "\n"
+
+
+def figure(rows: list[dict[str, Any]], path: Path) -> None:
+    """Latency and travel per fault kind, one colour per controller."""
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    from experiments.plots import controller_color
+    from experiments.reports import save_png
+
+    kinds = list(dict.fromkeys(r["fault"] for r in rows))
+    ctrls = list(dict.fromkeys(r["controller"] for r in rows))
+    fig = Figure(figsize=(11, 6.5), layout="constrained")
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    live = [r for r in rows if not r["pre_fault_trip"]]
+    lat_max = max([r["latency_ms"] for r in live if r["detected"]] or [1.0])
+    for ci, ctrl in enumerate(ctrls):
+        off = (ci - (len(ctrls) - 1) / 2) * 0.22
+        rs = [r for r in live if r["controller"] == ctrl]
+        x = np.array([kinds.index(r["fault"]) + off for r in rs])
+        det = np.array([r["detected"] for r in rs], dtype=bool)
+        lat = np.array([r["latency_ms"] for r in rs], dtype=float)
+        col = controller_color(ctrl)
+        ax1.scatter(x[det], lat[det], color=col, s=18, label=ctrl)
+        ax1.scatter(x[~det], np.full((~det).sum(), lat_max * 1.6), color=col, marker="x", s=30)
+        ax2.scatter(x, [r["travel_mm"] for r in rs], color=col, s=18, label=ctrl)
+    ax1.set_yscale("log")
+    ax1.axhline(lat_max * 1.6, color="0.6", lw=0.6, ls=":")
+    ax1.set_ylabel("detection latency (ms)\n(x: not detected)")
+    ax1.legend(loc="upper left", fontsize=8, ncol=len(ctrls))
+    ax2.set_ylabel("handle travel after the fault (mm)")
+    ax2.set_xticks(range(len(kinds)), kinds, rotation=30, ha="right")
+    for ax in (ax1, ax2):
+        ax.grid(True, alpha=0.3)
+    fig.suptitle("fault campaign: latency and travel per fault kind (coupled twin, ellipse)")
+    save_png(fig, path, dpi=110)
+
+
+def _main(args: argparse.Namespace) -> int:
+    from experiments.cli import twin_from_args
+    from experiments.fault_campaign import (
+        FAULTS,
+        Campaign,
+        campaign_specs,
+        csv_text,
+        run_campaign,
+        summary_rows,
+    )
+    from experiments.reports import write_json
+    from twin.errors import ConfigError
+    from twin.record import atomic_write_text
+
+    if args.backend == "dask" and not args.scheduler:
+        raise ConfigError("--backend dask needs --scheduler tcp://HOST:PORT")
+    twin = twin_from_args(args, **{"payload.mass": args.payload})
+    campaign = Campaign(
+        controllers=tuple(dict.fromkeys(args.controller or ("pdc", "pid", "pdc-article"))),
+        faults=tuple(dict.fromkeys(args.fault)) if args.fault else Campaign().faults,
+        n_times=args.n,
+        seed=args.seed,
+        settle=args.settle,
+        horizon=args.horizon,
+        twin=twin,
+        supervisor={"stop_category": args.stop_category, "stop0": args.stop0},
+    )
+    specs = campaign_specs(campaign)  # refuses bad input before anything is written
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    rows = run_campaign(campaign, backend=args.backend, scheduler=args.scheduler)
+    wall = time.perf_counter() - t0
+    summary = summary_rows(rows)
+    command = " ".join(["rehabtwin", *sys.argv[1:]]) if len(sys.argv) > 1 else "rehabtwin faults"
+    atomic_write_text(out / "faults.csv", csv_text(rows))
+    atomic_write_text(out / "faults.md", markdown(summary, rows, command))
+    figure(rows, out / "faults.png")
+    write_json(
+        out / "faults.json",
+        {
+            "command": command,
+            "cases": len(specs),
+            "wall_s": wall,
+            "backend": args.backend,
+            "campaign": {
+                "controllers": list(campaign.controllers),
+                "faults": {k: dict(FAULTS[k]) for k in campaign.faults},
+                "n_times": campaign.n_times,
+                "seed": campaign.seed,
+                "settle_s": campaign.settle,
+                "horizon_s": campaign.horizon,
+                "twin": twin,
+                "supervisor": dict(campaign.supervisor),
+            },
+            "summary": summary,
+        },
+    )
+    print((out / "faults.md").read_text(encoding="utf-8"), end="")
+    print(f"{len(rows)} cases in {wall:.1f} s ({args.backend} backend)")
+    failed = [r for r in rows if math.isnan(r["peak_speed_mps"])]
+    return 1 if failed else 0

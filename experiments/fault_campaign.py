@@ -1,0 +1,356 @@
+"""The fault campaign: every fault kind x controller x fault time along the ellipse, with the
+safety supervisor on, scored per case from its record.
+
+:func:`campaign_specs` makes the run specs (faults are RunSpec fields: nothing is assembled by
+hand), :func:`case_row` scores one finished run, :func:`run_campaign` runs them through
+:func:`experiments.execute.execute` on any backend.  Fault times are Monte-Carlo draws, seeded:
+``n_times`` instants ``t_f = settle + U(0, lap)`` (one lap of the ellipse after a settling time,
+so the faults fall all along it), the same instants for every kind and controller (common random
+numbers: the kinds are compared at the same points of the path); each run lasts
+``t_f + horizon``, so the specs of one controller and one instant share a batched plant.
+
+Per case (the columns of :data:`COLUMNS`)
+-----------------------------------------
+``detected``
+    The supervisor tripped at or after the fault's onset.
+``latency_ms``
+    Trip time - onset (NaN if not detected).
+``stop_ms``
+    Onset to standstill: the first tick from which the true handle speed stays below
+    :data:`STILL_SPEED` (m/s) to the end of the run (NaN if it never does).
+``travel_mm``
+    True handle path length from the onset to the standstill (to the end of the run if none).
+``peak_speed_mps``
+    Largest true handle speed from the onset on.
+``peak_force_N``
+    Largest static-equivalent handle force from the onset on: ``|J(q)^-T tau|`` with ``tau``
+    the motor torques at the gearbox outputs (the force the motors push the handle with if the
+    hand held it still; no patient model or force sensor is in the twin).
+``pre_fault_trip`` (not a CSV column)
+    The supervisor had tripped before the fault (the run was already stopped).
+``within_limits``
+    From the onset on: peak speed <= ``SafetyLimits.handle_speed_max`` (0.25 m/s), peak force
+    <= :data:`FORCE_MAX` (N), handle inside the workspace annulus and coupler angle within its
+    range (:class:`twin.safety.SafetyLimits`).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from experiments.spec import RunSpec
+from twin.errors import ConfigError
+from twin.record import RunRecord
+
+__all__ = [
+    "COLUMNS",
+    "CONTROLLERS",
+    "FAULTS",
+    "FORCE_MAX",
+    "STILL_SPEED",
+    "Campaign",
+    "campaign_specs",
+    "case_row",
+    "csv_text",
+    "run_campaign",
+    "summary_rows",
+]
+
+#: The CSV's columns, in order.
+COLUMNS: tuple[str, ...] = (
+    "fault",
+    "joint",
+    "controller",
+    "t_fault_s",
+    "detected",
+    "latency_ms",
+    "stop_ms",
+    "travel_mm",
+    "peak_speed_mps",
+    "peak_force_N",
+    "within_limits",
+)
+
+#: Controllers of the campaign.
+CONTROLLERS: tuple[str, ...] = ("pdc", "pid", "pdc-article")
+
+#: The fault of each kind the campaign injects (joint and parameters; permanent unless timed).
+FAULTS: dict[str, dict[str, Any]] = {
+    "encoder_frozen": {"joint": "q1"},
+    "encoder_jump": {"joint": "q1", "counts": 600},
+    "encoder_noise": {"joint": "q1", "counts": 60.0, "duration": 0.3},
+    "encoder_sign": {"joint": "q1"},
+    "driver_stuck": {"joint": "q1", "pwm": 255.0},
+    "phase_open": {"joint": "q1"},
+    "winding_short": {"joint": "q1"},
+    "supply_sag": {"joint": "all", "fraction": 0.5},
+    "supply_loss": {"joint": "all"},
+    "overrun": {"joint": "all", "miss_every": 1},
+    "payload_drop": {"joint": "all"},
+}
+
+#: Handle speed (m/s) below which the robot counts as standing still.
+STILL_SPEED: float = 0.005
+#: Largest static-equivalent handle force (N) counted as within limits: ISO/TS 15066:2016
+#: Table A.2, body region "hands and fingers", maximal permissible quasi-static contact force
+#: 140 N (the limit for the body region a rehabilitation handle is held with).
+FORCE_MAX: float = 140.0
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """What a campaign runs (SI units).
+
+    Attributes
+    ----------
+    controllers : tuple of str
+    faults : tuple of str
+        Fault kinds (:data:`FAULTS`).
+    n_times : int
+        Monte-Carlo fault instants along the ellipse.
+    seed : int
+        Seed of the fault instants (and of each run's noise: ``seed + index``).
+    settle, horizon : float
+        Time before the first possible fault, and the run length after the fault (s).
+    lap_fraction : float
+        Part of the lap the instants are drawn over (1: all of it; smaller for quick checks).
+    twin : mapping
+        The robot (default: the nominal twin with the main job's 1.5 kg payload).
+    supervisor : mapping
+        The supervisor's settings (default: its defaults, category 0, driver off).
+    """
+
+    controllers: tuple[str, ...] = CONTROLLERS
+    faults: tuple[str, ...] = tuple(FAULTS)
+    n_times: int = 4
+    seed: int = 2026
+    settle: float = 0.5
+    horizon: float = 1.0
+    lap_fraction: float = 1.0
+    twin: Mapping[str, Any] = field(default_factory=lambda: {"payload": {"mass": 1.5}})
+    supervisor: Mapping[str, Any] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` on settings a campaign cannot mean."""
+        unknown = sorted(set(self.faults) - set(FAULTS))
+        if unknown:
+            raise ConfigError(f"unknown fault kind(s) {unknown}; valid kinds: {list(FAULTS)}")
+        if not self.faults or not self.controllers:
+            raise ConfigError("a campaign needs at least one fault kind and one controller")
+        if isinstance(self.n_times, bool) or not isinstance(self.n_times, int) or self.n_times < 1:
+            raise ConfigError(f"--n (fault instants) must be an integer >= 1, got {self.n_times!r}")
+        for name in ("settle", "horizon", "lap_fraction"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"--{name} must be a positive number of seconds, got {v!r}")
+
+    def times(self, lap: float) -> list[float]:
+        """The fault instants (s): ``settle + U(0, lap_fraction * lap)``, seeded, to 1 ms."""
+        rng = np.random.default_rng([self.seed, 16])
+        span = lap * self.lap_fraction
+        return [round(self.settle + float(u) * span, 3) for u in rng.random(self.n_times)]
+
+
+def campaign_specs(c: Campaign) -> list[tuple[dict[str, Any], RunSpec]]:
+    """``[(case, spec)]`` of a campaign: kind x controller x instant (the spec holds the fault)."""
+    c.validate()
+    probe = RunSpec(controller=c.controllers[0], duration=1.0, twin=c.twin)
+    lap = 2 * math.pi / abs(probe.reference["omega"])  # one lap of the ellipse (s)
+    out = []
+    n = 0
+    for t_f in c.times(lap):
+        for ctrl in c.controllers:
+            for kind in c.faults:
+                event = {"kind": kind, "start": t_f, **FAULTS[kind]}
+                spec = RunSpec(
+                    controller=ctrl,
+                    duration=round(t_f + c.horizon, 6),
+                    twin=c.twin,
+                    faults=[event],
+                    supervisor=c.supervisor,
+                    seed=c.seed + n,
+                    score_start=0.0,
+                )
+                case = {
+                    "fault": kind,
+                    "joint": event["joint"],
+                    "controller": ctrl,
+                    "t_fault_s": t_f,
+                }
+                out.append((case, spec))
+                n += 1
+    return out
+
+
+def _handle_speed(record: RunRecord) -> np.ndarray:
+    from twin.safety import handle_speed
+
+    v = handle_speed(record)
+    if v is None:
+        raise ConfigError("the fault campaign needs the coupled twin (a handle)")
+    return v
+
+
+def _handle_force(record: RunRecord) -> np.ndarray:
+    """Static-equivalent handle force (N) per tick: ``|J^-T tau|``."""
+    from twin.kinematics import jacobian
+
+    names = record.joint_names
+    a, b = names.index("q1"), names.index("q12")
+    q, tau = record["q"], record["motor_torque"]
+    J = jacobian(q[:, a], q[:, b])
+    tau2 = np.stack([tau[:, a], tau[:, b]], axis=-1)[..., None]
+    F = np.linalg.solve(np.swapaxes(J, -1, -2), tau2)[..., 0]
+    return np.linalg.norm(F, axis=-1)
+
+
+def case_row(case: Mapping[str, Any], record: RunRecord | None, limits: Any = None) -> dict:
+    """One campaign row from a finished run's record (module docstring)."""
+    from twin.safety import SafetyLimits
+    from twin.supervisor import supervisor_summary
+
+    limits = limits if limits is not None else SafetyLimits()
+    row = {k: case[k] for k in ("fault", "joint", "controller", "t_fault_s")}
+    nan = float("nan")
+    if record is None or len(record) < 2:
+        return row | {
+            "pre_fault_trip": False,
+            "detected": False,
+            "latency_ms": nan,
+            "stop_ms": nan,
+            "travel_mm": nan,
+            "peak_speed_mps": nan,
+            "peak_force_N": nan,
+            "within_limits": False,
+        }
+    t_f = float(case["t_fault_s"])
+    t = record.t
+    after = t >= t_f - 1e-9
+    s = supervisor_summary(record) or {"tripped": False, "trip_time_s": None}
+    detected = bool(s["tripped"] and s["trip_time_s"] >= t_f - 1e-9)
+    latency = (s["trip_time_s"] - t_f) * 1e3 if detected else nan
+    v = _handle_speed(record)
+    moving = v > STILL_SPEED
+    idx = np.flatnonzero(after)
+    last_moving = np.flatnonzero(moving & after)
+    if not len(last_moving):
+        k_stop = int(idx[0])
+    elif last_moving[-1] + 1 < len(t):
+        k_stop = int(last_moving[-1] + 1)
+    else:
+        k_stop = None
+    stop = max(t[k_stop] - t_f, 0.0) * 1e3 if k_stop is not None else nan
+    if k_stop is not None and k_stop == idx[0] and not moving[idx[0]]:
+        stop = 0.0  # at rest at the onset (e.g. stopped before it)
+    end = k_stop if k_stop is not None else len(t) - 1
+    seg = slice(int(idx[0]), end + 1)
+    travel = float(np.sum(np.linalg.norm(np.diff(record["handle_xy"][seg], axis=0), axis=1)))
+    peak_v = float(v[after].max())
+    peak_f = float(_handle_force(record)[after].max())
+    ok = peak_v <= (limits.handle_speed_max or math.inf) and peak_f <= FORCE_MAX
+    if limits.workspace_radii is not None:
+        r = np.linalg.norm(record["handle_xy"][after], axis=-1)
+        ok &= bool(r.min() >= limits.workspace_radii[0] and r.max() <= limits.workspace_radii[1])
+    if limits.coupler_angle_max is not None:
+        names = record.joint_names
+        q = record["q"][after]
+        ok &= bool(
+            np.abs(q[:, names.index("q12")] - q[:, names.index("q1")]).max()
+            <= limits.coupler_angle_max
+        )
+    return row | {
+        "pre_fault_trip": bool(s["tripped"] and not detected),
+        "detected": detected,
+        "latency_ms": latency,
+        "stop_ms": stop,
+        "travel_mm": travel * 1e3,
+        "peak_speed_mps": peak_v,
+        "peak_force_N": peak_f,
+        "within_limits": bool(ok),
+    }
+
+
+def run_campaign(
+    c: Campaign,
+    *,
+    backend: str = "batch",
+    scheduler: Any = None,
+    workers: int | None = None,
+    nthread: int = 0,
+) -> list[dict[str, Any]]:
+    """Run a campaign on ``backend`` and return its rows, in :func:`campaign_specs` order."""
+    from experiments.execute import execute
+
+    cases = campaign_specs(c)
+    by_hash = {spec.hash: (i, case) for i, (case, spec) in enumerate(cases)}
+    rows: list[tuple[int, dict[str, Any]]] = []
+    kw: dict[str, Any] = {"backend": backend}
+    if backend == "dask":
+        kw["scheduler"] = scheduler
+    if backend == "processes":
+        kw["workers"] = workers
+    if backend in ("batch", "processes"):
+        kw["nthread"] = nthread
+    for result in execute([s for _, s in cases], **kw):
+        i, case = by_hash[result.spec.hash]
+        rows.append((i, case_row(case, result.record if result.status == "ok" else None)))
+    return [r for _, r in sorted(rows, key=lambda x: x[0])]
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else f"{v:.6g}"
+    return str(v)
+
+
+def csv_text(rows: Iterable[Mapping[str, Any]]) -> str:
+    """The rows as CSV with exactly :data:`COLUMNS` (booleans ``true``/``false``, NaN ``nan``)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLUMNS)
+    for r in rows:
+        w.writerow([_fmt(r[c]) for c in COLUMNS])
+    return buf.getvalue()
+
+
+def summary_rows(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per fault kind, over the cases whose robot was running at the onset (no pre-fault trip):
+    cases, detected, latency median / max, worst stop, travel, peak speed and force, cases
+    within limits, the controllers with an undetected case; and the pre-fault trips apart."""
+    out = []
+    nan = float("nan")
+    for kind in dict.fromkeys(r["fault"] for r in rows):
+        rs = [r for r in rows if r["fault"] == kind]
+        live = [r for r in rs if not r["pre_fault_trip"]]
+        lat = [r["latency_ms"] for r in live if r["detected"]]
+        stops = [r["stop_ms"] for r in live]
+
+        def worst(key: str, rs: list = live) -> float:
+            vals = [r[key] for r in rs if not math.isnan(r[key])]
+            return float(max(vals)) if vals else nan
+
+        out.append({
+            "fault": kind,
+            "cases": len(live),
+            "detected": sum(bool(r["detected"]) for r in live),
+            "latency_median_ms": float(np.median(lat)) if lat else nan,
+            "latency_max_ms": float(max(lat)) if lat else nan,
+            "stop_max_ms": worst("stop_ms"),
+            "never_stopped": sum(math.isnan(v) for v in stops),
+            "travel_max_mm": worst("travel_mm"),
+            "peak_speed_max_mps": worst("peak_speed_mps"),
+            "peak_force_max_N": worst("peak_force_N"),
+            "within_limits": sum(bool(r["within_limits"]) for r in live),
+            "undetected_by": sorted({r["controller"] for r in live if not r["detected"]}),
+            "pre_fault_trips": len(rs) - len(live),
+        })  # fmt: skip
+    return out

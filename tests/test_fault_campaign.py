@@ -1,0 +1,164 @@
+"""The fault campaign (experiments.fault_campaign, rehabtwin faults): rows equal on the inline
+and batch backends, the CSV's columns, a case scored from a hand-made record, bad input."""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from experiments.cli import main
+from experiments.fault_campaign import (
+    COLUMNS,
+    Campaign,
+    campaign_specs,
+    case_row,
+    csv_text,
+    run_campaign,
+)
+from twin.record import RunRecord
+
+QUICK = Campaign(
+    controllers=("pid", "pdc"),
+    faults=("driver_stuck", "encoder_sign", "overrun"),
+    n_times=2,
+    settle=0.3,
+    horizon=0.4,
+    lap_fraction=0.05,
+)
+
+
+def test_campaign_rows_are_equal_on_the_inline_and_batch_backends() -> None:
+    inline = run_campaign(QUICK, backend="inline")
+    batch = run_campaign(QUICK, backend="batch")
+    assert len(inline) == len(batch) == 2 * 2 * 3
+    assert csv_text(inline) == csv_text(batch)
+    for a, b in zip(inline, batch, strict=True):
+        assert a.keys() == b.keys()
+        for k in a:
+            assert a[k] == b[k] or (
+                isinstance(a[k], float) and math.isnan(a[k]) and math.isnan(b[k])
+            ), k
+    assert all(r["detected"] for r in inline)  # these three kinds are caught
+    assert all(0 <= r["latency_ms"] < 300 for r in inline)
+
+
+def test_campaign_specs_hold_their_fault_and_share_instants() -> None:
+    cases = campaign_specs(QUICK)
+    times = sorted({c["t_fault_s"] for c, _ in cases})
+    assert len(times) == 2 and all(0.3 <= t <= 0.3 + 0.05 * 2 * math.pi for t in times)
+    for case, spec in cases:
+        (event,) = spec.faults
+        assert event["kind"] == case["fault"] and event["start"] == case["t_fault_s"]
+        assert spec.supervisor is not None
+        assert spec.duration == pytest.approx(case["t_fault_s"] + 0.4)
+    # the same seed draws the same instants, another seed others
+    again = campaign_specs(QUICK)
+    assert [s.hash for _, s in again] == [s.hash for _, s in cases]
+    other = campaign_specs(Campaign(**{**QUICK.__dict__, "seed": 1}))
+    assert {c["t_fault_s"] for c, _ in other} != set(times)
+
+
+def _record(speed_profile: np.ndarray, trip_t: float) -> RunRecord:
+    """A record whose handle moves along x at the given speeds (m/s), joints at a fixed pose."""
+    n = len(speed_profile)
+    Ts = 0.02
+    t = np.arange(n) * Ts
+    x = np.concatenate([[0.0], np.cumsum(speed_profile[:-1] * Ts)]) + 0.1
+    xy = np.stack([x, np.full(n, 0.32)], axis=1)
+    q = np.tile([0.3, 1.2], (n, 1))
+    # qd such that |J qd| = speed: along the first column direction of J
+    from twin.kinematics import jacobian
+
+    J = jacobian(0.3, 1.2)
+    qd = np.linalg.solve(J, np.stack([speed_profile, np.zeros(n)], axis=0)).T
+    tau = np.tile([1.0, 0.0], (n, 1))
+    state = (t >= trip_t).astype(int) * 2
+    return RunRecord(
+        t=t,
+        channels={
+            "q": q,
+            "qd": qd,
+            "handle_xy": xy,
+            "motor_torque": tau,
+            "supervisor_state": state,
+            "supervisor_reason": state // 2,
+            "supervisor_trip_t": np.where(t >= trip_t, trip_t, np.nan),
+        },
+        meta={"Ts": Ts, "joint_names": ["q1", "q12"]},
+    )
+
+
+def test_case_row_from_a_hand_made_record() -> None:
+    # 0.1 m/s until 0.5 s, then 0.05 m/s until 0.7 s, then at rest; fault at 0.4 s, trip 0.45 s
+    t = np.arange(60) * 0.02
+    v = np.where(t < 0.5 - 1e-9, 0.1, np.where(t < 0.7 - 1e-9, 0.05, 0.0))
+    rec = _record(v, trip_t=0.45)
+    row = case_row({"fault": "x", "joint": "q1", "controller": "c", "t_fault_s": 0.4}, rec)
+    assert row["detected"] and row["latency_ms"] == pytest.approx(50.0)
+    assert row["stop_ms"] == pytest.approx(300.0)  # at rest from the tick at 0.7 s
+    # path from 0.4 s to 0.7 s: 0.1 m/s x 0.1 s + 0.05 m/s x 0.2 s = 20 mm
+    assert row["travel_mm"] == pytest.approx(20.0)
+    assert row["peak_speed_mps"] == pytest.approx(0.1)
+    from twin.kinematics import jacobian
+
+    F = np.linalg.solve(jacobian(0.3, 1.2).T, [1.0, 0.0])  # tau = J^T F
+    assert row["peak_force_N"] == pytest.approx(np.linalg.norm(F))
+    assert row["within_limits"]
+    late = case_row({"fault": "x", "joint": "q1", "controller": "c", "t_fault_s": 0.5}, rec)
+    assert not late["detected"] and late["pre_fault_trip"] and math.isnan(late["latency_ms"])
+
+
+def test_cli_writes_the_csv_with_exactly_its_columns(tmp_path, capsys) -> None:
+    foreign = tmp_path / "notes.txt"
+    foreign.write_text("mine")
+    code = main(
+        [
+            "faults",
+            "--out",
+            str(tmp_path),
+            "--n",
+            "1",
+            "--controller",
+            "pid",
+            "--fault",
+            "supply_loss",
+            "--fault",
+            "payload_drop",
+            "--horizon",
+            "0.3",
+            "--settle",
+            "0.2",
+        ]
+    )
+    assert code == 0
+    with open(tmp_path / "faults.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == COLUMNS == (
+        "fault", "joint", "controller", "t_fault_s", "detected", "latency_ms", "stop_ms",
+        "travel_mm", "peak_speed_mps", "peak_force_N", "within_limits",
+    )  # fmt: skip
+    assert [r[0] for r in rows[1:]] == ["supply_loss", "payload_drop"]
+    assert rows[1][4] == "true" and rows[2][4] == "false"
+    for name in ("faults.md", "faults.png", "faults.json"):
+        assert (tmp_path / name).is_file()
+    assert "payload_drop" in (tmp_path / "faults.md").read_text().split("## Not caught")[1]
+    assert foreign.read_text() == "mine"
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--n", "0"], "--n (fault instants) must be an integer >= 1"),
+        (["--horizon", "-1"], "--horizon must be a positive number"),
+        (["--set", "friction.coulomb=-1"], "friction.coulomb"),
+    ],
+)
+def test_cli_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, argv, needle):
+    out = tmp_path / "camp"
+    assert main(["faults", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and needle in err
+    assert not out.exists()
