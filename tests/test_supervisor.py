@@ -216,3 +216,22 @@ def test_no_false_alarm_on_20_fault_free_runs_over_the_held_out_range() -> None:
         assert r.status == "ok", r.reason
         s = supervisor_summary(r.record)
         assert not s["tripped"], (r.spec.controller, r.spec.twin["payload"], s)
+
+
+def test_trip_time_and_reason_are_in_the_metrics() -> None:
+    spec = RunSpec(
+        controller="pid",
+        duration=0.8,
+        faults=[{"kind": "overrun", "start": T_FAULT}],
+        supervisor={},
+    )
+    res = spec.run()
+    sup = res.metrics["supervisor"]
+    assert sup["tripped"] and sup["reason"] == "watchdog" and sup["final_state"] == SAFE
+    # the watchdog: no heartbeat since the last command before the onset, for > 50 ms, seen at
+    # the first 5 ms instant after that
+    last_beat = T_FAULT - 0.02
+    expected = np.ceil((last_beat + DEFAULT.watchdog_timeout) / 0.005 + 1e-9) * 0.005
+    assert sup["trip_time_s"] == pytest.approx(expected)
+    assert res.metrics["first_fault_s"] == pytest.approx(T_FAULT)
+    assert res.row()["metrics"]["supervisor"] == sup

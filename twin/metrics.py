@@ -61,7 +61,10 @@ def summary(
     ``handle_error_mm``, ``max_loop_gap_m``, ``max_abs_pwm``, ``saturated_fraction`` (ticks with
     ``|u| >= pwm_max`` at the driver input, per joint, the largest joint's),
     ``peak_current_a`` (largest ``|i|``), ``rms_current_a`` (per motor), ``max_temperature_c``,
-    ``final_temperature_c`` (per motor, at the window's last tick) and ``max_handle_speed_m_s``.
+    ``final_temperature_c`` (per motor, at the window's last tick), ``max_handle_speed_m_s``,
+    and over the whole run (events, not window values) ``supervisor`` (tripped, trip time s,
+    reason, final state: :func:`twin.supervisor.supervisor_summary`) and ``first_fault_s`` (the
+    first tick with a fault active, None if none).
 
     Raises
     ------
@@ -96,4 +99,11 @@ def summary(
     speed = handle_speed(record)
     if speed is not None:
         out["max_handle_speed_m_s"] = float(speed[sel].max())
+    if "supervisor_state" in record:  # over the whole run, not the window: a trip is an event
+        from twin.supervisor import supervisor_summary
+
+        out["supervisor"] = supervisor_summary(record)
+    if "fault_active" in record:
+        active = np.asarray(record["fault_active"]).reshape(len(record), -1).any(axis=1)
+        out["first_fault_s"] = float(record.t[np.argmax(active)]) if active.any() else None
     return out

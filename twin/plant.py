@@ -646,7 +646,8 @@ def motor_channels(
 
     Without inductance the current is algebraic, ``i = (V - K N qd) / R(T)`` with
     ``R(T) = R (1 + alpha (T - T_ref))``.  ``open_`` marks motors whose circuit is open
-    (:data:`DRIVE_OPEN`): their current is 0.
+    (:data:`DRIVE_OPEN`): their algebraic current is 0 (with inductance the current is the
+    simulated state, which an open circuit holds at 0).
     """
     volt = ctrl[..., ix.actuators]
     temp = motor.ambient_temperature + (act[..., ix.temp] if ix.temp is not None else 0.0)
@@ -656,8 +657,8 @@ def motor_channels(
     else:
         r = motor.resistance * (1 + motor.tempcoef * (temp - motor.reference_temperature))
         current = (volt - motor.motor_constant * ix.gear * qvel[..., ix.dadr]) / r
-    if open_ is not None and np.any(open_):
-        current = np.where(open_, 0.0, current)
+        if open_ is not None and np.any(open_):  # algebraic current: an open circuit has none
+            current = np.where(open_, 0.0, current)
     torque = motor.motor_constant * ix.gear * current
     return {"voltage": volt.copy(), "current": current, "temperature": temp, "motor_torque": torque}
 

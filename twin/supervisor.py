@@ -394,7 +394,7 @@ class Supervisor(TickStage):
         full = n >= self.W
         tripped: list[NDArray[np.bool_]] = []
         # watchdog
-        tripped.append(t - self.last_beat > c.watchdog_timeout)
+        tripped.append(t - self.last_beat > c.watchdog_timeout + 1e-9)
         # supply
         tripped.append((bus < c.supply_min * nominal).any(axis=1))
         # encoder frozen under current
