@@ -235,3 +235,21 @@ def test_trip_time_and_reason_are_in_the_metrics() -> None:
     assert sup["trip_time_s"] == pytest.approx(expected)
     assert res.metrics["first_fault_s"] == pytest.approx(T_FAULT)
     assert res.row()["metrics"]["supervisor"] == sup
+
+
+def test_the_fault_and_the_trip_are_events_of_the_record_and_the_readout() -> None:
+    from twin.visual.overlay import STOP_RGB, fault_lines, record_events
+
+    rec = _run([{"kind": "overrun", "start": T_FAULT}], {})
+    events = record_events(rec)
+    assert [e.kind for e in events] == ["fault", "trip"]
+    assert events[0].name == "overrun [all]" and events[0].time_s == pytest.approx(T_FAULT)
+    trip = supervisor_summary(rec)["trip_time_s"]
+    assert events[1].name == "watchdog" and events[1].time_s == trip
+    before = fault_lines(rec, T_FAULT - 0.1)
+    assert [line.text for line in before] == ["supervisor: armed"]
+    after = fault_lines(rec, trip + 0.05)
+    assert after[0].text.startswith("FAULT overrun [all] from 0.400 s")
+    assert after[1].text == f"supervisor: STOPPED, watchdog at {trip:.3f} s"
+    assert after[1].rgb == STOP_RGB
+    assert fault_lines(_run([], None), 0.5) == []  # nothing for a run without either

@@ -27,8 +27,10 @@ __all__ = [
     "Violation",
     "draw_panel",
     "draw_polyline",
+    "fault_lines",
     "font_px",
     "panel_rect",
+    "record_events",
     "record_violations",
 ]
 
@@ -218,3 +220,74 @@ def record_violations(record: RunRecord) -> tuple[list[Violation], bool]:
         if np.isfinite(t) and v.get("name"):
             out.append(Violation(str(v["name"]), t))
     return sorted(out, key=lambda v: v.first_time_s), True
+
+
+@dataclass(frozen=True)
+class Event:
+    """A fault onset or the supervisor's trip in a record (time in s)."""
+
+    kind: Literal["fault", "trip"]
+    name: str
+    time_s: float
+
+
+def record_events(record: RunRecord) -> list[Event]:
+    """Fault onsets (the first tick each kind is active, on which joints) and the supervisor's
+    trip (its time and reason), sorted by time; empty for a record without those channels."""
+    out: list[Event] = []
+    if "fault_active" in record:
+        from twin.faults import FAULT_KINDS, fault_bits
+
+        bits = np.asarray(record["fault_active"]).astype(np.int64)
+        bits = bits.reshape(len(record), -1)
+        names = record.joint_names
+        for kind in FAULT_KINDS:
+            on = (bits & fault_bits(kind)) != 0
+            if on.any():
+                k = int(np.argmax(on.any(axis=1)))
+                joints = [n for j, n in enumerate(names) if on[k, j]] if names else []
+                where = "all" if len(joints) == len(names) else ",".join(joints)
+                out.append(Event("fault", f"{kind} [{where}]", float(record.t[k])))
+    if "supervisor_trip_t" in record:
+        trip = np.asarray(record["supervisor_trip_t"], dtype=float).reshape(-1)
+        if np.isfinite(trip).any():
+            from twin.supervisor import CHECKS
+
+            code = int(np.asarray(record["supervisor_reason"]).reshape(-1)[-1])
+            reason = CHECKS[code - 1] if 0 < code <= len(CHECKS) else "?"
+            out.append(Event("trip", reason, float(trip[np.isfinite(trip)][0])))
+    return sorted(out, key=lambda e: e.time_s)
+
+
+#: Read-out colours of the supervisor's states and of a fault (RGB in [0, 1]).
+ARMED_RGB: RGB = (0.75, 0.9, 0.75)
+FAULT_RGB: RGB = (1.0, 0.65, 0.2)
+STOP_RGB: RGB = (1.0, 0.3, 0.3)
+
+
+def fault_lines(record: RunRecord, t: float) -> list[ReadoutLine]:
+    """The read-out's fault and supervisor lines at time ``t`` (s): the latest fault begun by
+    ``t``, and the supervisor's state (armed / stopping / stopped, with the trip's reason and
+    time); empty for a record without faults or supervisor."""
+    lines: list[ReadoutLine] = []
+    events = record_events(record)
+    faults = [e for e in events if e.kind == "fault" and e.time_s <= t + 1e-9]
+    if faults:
+        more = f" (+{len(faults) - 1})" if len(faults) > 1 else ""
+        lines.append(
+            ReadoutLine(f"FAULT {faults[-1].name} from {faults[-1].time_s:.3f} s{more}", FAULT_RGB)
+        )
+    if "supervisor_state" in record and len(record):
+        k = max(int(np.searchsorted(record.t, t + 1e-9, side="right")) - 1, 0)
+        state = int(np.asarray(record["supervisor_state"]).reshape(len(record), -1)[k, 0])
+        trip = [e for e in events if e.kind == "trip" and e.time_s <= t + 1e-9]
+        if state == 0 or not trip:
+            lines.append(ReadoutLine("supervisor: armed", ARMED_RGB))
+        else:
+            what = "STOPPING (cat. 1)" if state == 1 else "STOPPED"
+            lines.append(
+                ReadoutLine(
+                    f"supervisor: {what}, {trip[0].name} at {trip[0].time_s:.3f} s", STOP_RGB
+                )
+            )
+    return lines

@@ -580,6 +580,9 @@ def _readout_lines(
             )
         else:
             lines.append(ReadoutLine("safety: no violation", (0.75, 0.9, 0.75)))
+    from twin.visual.overlay import fault_lines
+
+    lines += fault_lines(readout.track.record, t)  # faults and the supervisor's state, if any
     return lines
 
 

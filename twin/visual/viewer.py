@@ -825,6 +825,11 @@ class TwinViewer:
         for v in vs:
             if v.first_time_s is not None and track.t0 <= v.first_time_s <= track.t1:
                 marks.append((v.first_time_s, "⚠"))
+        from twin.visual.overlay import record_events
+
+        for e in record_events(track.record):  # fault onsets and the supervisor's trip
+            if track.t0 <= e.time_s <= track.t1:
+                marks.append((e.time_s, "⚡" if e.kind == "fault" else "⛔"))
         self._set_marks(marks)
         self.timeline_marks = tuple(marks)
         if case.safety is None:
