@@ -115,6 +115,7 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
             _f(s["peak_speed_max_mps"], 3),
             _f(s["peak_force_max_N"], 1),
             f"{s['within_limits']}/{s['cases']}",
+            ", ".join(s["tripped_by"]) or "–",
         ]
         for s in summary
     ]
@@ -129,6 +130,7 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
                 "peak speed max (m/s)",
                 "peak force max (N)",
                 "within limits",
+                "tripped by",
             ],
             table,
         )
@@ -181,13 +183,14 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
         det = np.array([r["detected"] for r in rs], dtype=bool)
         lat = np.array([r["latency_ms"] for r in rs], dtype=float)
         col = controller_color(ctrl)
-        ax1.scatter(x[det], lat[det], color=col, s=18, label=ctrl)
+        label = ctrl if rs else f"{ctrl} (stopped before every fault)"
+        ax1.scatter(x[det], lat[det], color=col, s=18, label=label)
         ax1.scatter(x[~det], np.full((~det).sum(), lat_max * 1.6), color=col, marker="x", s=30)
         ax2.scatter(x, [r["travel_mm"] for r in rs], color=col, s=18, label=ctrl)
     ax1.set_yscale("log")
     ax1.axhline(lat_max * 1.6, color="0.6", lw=0.6, ls=":")
     ax1.set_ylabel("detection latency (ms)\n(x: not detected)")
-    ax1.legend(loc="upper left", fontsize=8, ncol=len(ctrls))
+    ax1.legend(loc="lower right", fontsize=8, ncol=len(ctrls))
     ax2.set_ylabel("handle travel after the fault (mm)")
     ax2.set_xticks(range(len(kinds)), kinds, rotation=30, ha="right")
     for ax in (ax1, ax2):
@@ -230,7 +233,12 @@ def _main(args: argparse.Namespace) -> int:
     rows = run_campaign(campaign, backend=args.backend, scheduler=args.scheduler)
     wall = time.perf_counter() - t0
     summary = summary_rows(rows)
-    command = " ".join(["rehabtwin", *sys.argv[1:]]) if len(sys.argv) > 1 else "rehabtwin faults"
+    argv = sys.argv[1:]
+    command = (
+        " ".join(["rehabtwin", *argv])
+        if argv[:1] == ["faults"]
+        else f"rehabtwin faults --out {out}"  # called as a function (e.g. from a test)
+    )
     atomic_write_text(out / "faults.csv", csv_text(rows))
     atomic_write_text(out / "faults.md", markdown(summary, rows, command))
     figure(rows, out / "faults.png")

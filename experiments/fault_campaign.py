@@ -26,6 +26,8 @@ Per case (the columns of :data:`COLUMNS`)
     Largest static-equivalent handle force from the onset on: ``|J(q)^-T tau|`` with ``tau``
     the motor torques at the gearbox outputs (the force the motors push the handle with if the
     hand held it still; no patient model or force sensor is in the twin).
+``reason`` (not a CSV column)
+    The check that tripped the supervisor (None if none).
 ``pre_fault_trip`` (not a CSV column)
     The supervisor had tripped before the fault (the run was already stopped).
 ``within_limits``
@@ -221,6 +223,7 @@ def case_row(case: Mapping[str, Any], record: RunRecord | None, limits: Any = No
     nan = float("nan")
     if record is None or len(record) < 2:
         return row | {
+            "reason": None,
             "pre_fault_trip": False,
             "detected": False,
             "latency_ms": nan,
@@ -266,6 +269,7 @@ def case_row(case: Mapping[str, Any], record: RunRecord | None, limits: Any = No
             <= limits.coupler_angle_max
         )
     return row | {
+        "reason": s.get("reason"),
         "pre_fault_trip": bool(s["tripped"] and not detected),
         "detected": detected,
         "latency_ms": latency,
@@ -352,5 +356,6 @@ def summary_rows(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
             "within_limits": sum(bool(r["within_limits"]) for r in live),
             "undetected_by": sorted({r["controller"] for r in live if not r["detected"]}),
             "pre_fault_trips": len(rs) - len(live),
+            "tripped_by": sorted({r["reason"] for r in live if r["detected"]}),
         })  # fmt: skip
     return out
