@@ -253,3 +253,12 @@ def test_the_fault_and_the_trip_are_events_of_the_record_and_the_readout() -> No
     assert after[1].text == f"supervisor: STOPPED, watchdog at {trip:.3f} s"
     assert after[1].rgb == STOP_RGB
     assert fault_lines(_run([], None), 0.5) == []  # nothing for a run without either
+
+
+def test_an_armed_supervisor_changes_nothing() -> None:
+    """Until it trips the supervisor only reads: the run is bit-identical to one without it."""
+    with_sup = _run([], {})
+    without = _run([], None)
+    assert not supervisor_summary(with_sup)["tripped"]
+    for name in ("q", "qd", "pwm", "current", "q_meas"):
+        np.testing.assert_array_equal(with_sup[name], without[name], err_msg=name)
