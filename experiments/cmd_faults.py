@@ -24,7 +24,8 @@ and controller; each run lasts the instant + the horizon.  Per case: detected (t
 tripped at or after the onset), latency_ms, stop_ms (onset to standstill, handle < 5 mm/s),
 travel_mm (handle path to standstill), peak_speed_mps, peak_force_N (static-equivalent handle
 force |J^-T tau| of the motor torques), within_limits (0.25 m/s, 140 N, workspace, coupler).
-Peaks are sampled at the control ticks (20 ms): a transient shorter than a tick is not in them.
+The peak force includes every physics substep (0.5 ms) from the onset on; the peak speed is
+sampled at the control ticks (20 ms).
 
 Writes DIR/faults.csv (one row per case), DIR/faults.md (the table per fault kind, the faults
 the supervisor does not catch), DIR/faults.png (latency and travel per fault kind) and
@@ -102,7 +103,8 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
         "Per fault kind, over the cases whose robot was running at the fault (a pre-fault trip "
         "is counted apart). Latency: onset to the supervisor's trip; stop: onset to standstill "
         "(handle < 5 mm/s); travel: handle path from the onset to standstill (to the end of the "
-        "run when it never stops); peaks from the onset on, sampled at the control ticks.",
+        "run when it never stops); peaks from the onset on (force at every physics substep, "
+        "speed at the control ticks).",
         "",
     ]
     table = [

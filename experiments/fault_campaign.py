@@ -24,7 +24,8 @@ Per case (the columns of :data:`COLUMNS`)
     Largest true handle speed from the onset on.
 ``peak_force_N``
     Largest static-equivalent handle force from the onset on: ``|J(q)^-T tau|`` with ``tau``
-    the motor torques at the gearbox outputs (the force the motors push the handle with if the
+    the motor torques at the gearbox outputs, at the ticks and at every physics substep between
+    them (the ``fault_peak_force`` channel) (the force the motors push the handle with if the
     hand held it still; no patient model or force sensor is in the twin).
 ``reason`` (not a CSV column)
     The check that tripped the supervisor (None if none).
@@ -257,6 +258,10 @@ def case_row(case: Mapping[str, Any], record: RunRecord | None, limits: Any = No
     travel = float(np.sum(np.linalg.norm(np.diff(record["handle_xy"][seg], axis=0), axis=1)))
     peak_v = float(v[after].max())
     peak_f = float(_handle_force(record)[after].max())
+    if "fault_peak_force" in record:  # the substeps between the ticks (twin.faults)
+        sub = np.asarray(record["fault_peak_force"], dtype=float)[after]
+        if np.isfinite(sub).any():
+            peak_f = max(peak_f, float(np.nanmax(sub)))
     ok = peak_v <= (limits.handle_speed_max or math.inf) and peak_f <= FORCE_MAX
     if limits.workspace_radii is not None:
         r = np.linalg.norm(record["handle_xy"][after], axis=-1)

@@ -269,3 +269,28 @@ def test_every_fault_kind_gives_the_inline_run_in_a_batch() -> None:
         assert set(r.record.channels) == set(ref.record.channels)
         for name, arr in ref.record.channels.items():
             np.testing.assert_array_equal(r.record[name], arr, err_msg=name)
+
+
+def test_the_peak_force_probe_sees_a_transient_shorter_than_a_tick() -> None:
+    """A bridge stuck at full duty 3 ms into a tick and stopped by the supervisor 2 ms later:
+    no tick sees the force, the substep probe does, bounded by the stall torque."""
+    from experiments.fault_campaign import _handle_force
+    from twin.kinematics import jacobian
+
+    spec = _spec(
+        {"kind": "driver_stuck", "joint": "q1", "start": T_FAULT + 0.003, "pwm": 255.0},
+        supervisor={},
+    )
+    rec = spec.run().record
+    after = slice(K_FAULT + 1, None)
+    assert _handle_force(rec)[after].max() < 1e-9  # the ticks see nothing (stopped in between)
+    peak = rec["fault_peak_force"]
+    assert np.all(peak[: K_FAULT + 1] == 0.0)
+    cfg = spec.twin_config()
+    i = rec.joint_names.index("q1")
+    stall = cfg.motor.output_constant * cfg.driver.supply_voltage / cfg.motor.resistance
+    q = rec["q"][K_FAULT]
+    tau = np.zeros(2)
+    tau[i] = stall
+    bound = np.linalg.norm(np.linalg.solve(jacobian(q[0], q[1]).T, tau)) * 1.2
+    assert 0.3 * bound < peak.max() <= bound  # most of a stall torque, never more

@@ -476,13 +476,18 @@ class BatchedPlant:
         self._batch.set_models(self.models)
 
     def drive_signals(self) -> dict[str, NDArray[np.float64]]:
-        """Current (A) and bus voltage (V) per twin and motor, shape (nsim, n_motors)."""
+        """Current (A), bus voltage (V) and output torque (N·m) per twin and motor, shape
+        (nsim, n_motors) (:meth:`twin.plant.MujocoPlant.drive_signals`)."""
         mc = motor_channels(
             self.index, self._motor, qvel=self._qvel, act=self._act, ctrl=self._ctrl,
             open_=self._mode == DRIVE_OPEN,
         )  # fmt: skip
         bus = np.array([float(c.driver.supply_voltage) for c in self.configs])[:, None]
-        return {"current": mc["current"], "supply_voltage": self._supply * bus}
+        return {
+            "current": mc["current"],
+            "supply_voltage": self._supply * bus,
+            "motor_torque": mc["motor_torque"],
+        }
 
     def advance(self, nstep: int) -> None:
         """Step every twin ``nstep`` times; raise :class:`SimulationError` naming failed twins."""

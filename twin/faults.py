@@ -37,7 +37,10 @@ and control-task jitter (the loop's command latch is one substep for every twin 
 
 The record channel ``fault_active`` (per tick and joint) is the bitmask ``sum(1 << i)`` of the
 kinds active at ``t_k`` on that joint, ``i`` the kind's index in :data:`FAULT_KINDS`
-(:func:`fault_bits`).
+(:func:`fault_bits`).  ``fault_peak_force`` (coupled robot) is the largest static-equivalent
+handle force ``|J(q)^-T tau|`` of the motor torques at the physics substeps since the previous
+tick, from the twin's first fault onset on (0 before): the control ticks alone miss a transient
+shorter than a tick (a stuck bridge stopped within it).
 """
 
 from __future__ import annotations
@@ -339,6 +342,12 @@ class FaultInjector(TickStage):
         self._beat = np.ones(self.nsim, dtype=bool)
         self._plant_state: tuple[Any, ...] | None = None
         self._payload_dropped = np.zeros(self.nsim, dtype=bool)
+        names = self.joint_names
+        self._probe = ("q1" in names and "q12" in names) and loop.plant.is_coupled
+        self._first = np.array(
+            [min((ev["start"] for ev in evs), default=np.inf) for evs in self.events]
+        )
+        self._peak = np.zeros(self.nsim)
 
     def sense(self, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """The encoder angles (rad) at time ``t`` with the measurement faults applied.
@@ -399,8 +408,11 @@ class FaultInjector(TickStage):
         return j if 0 <= j < self.nstep else None
 
     def interrupts(self, k: int, nstep: int) -> list[int]:
-        """Substeps of tick ``k`` at which a plant fault of some twin starts or ends."""
+        """Substeps of tick ``k`` at which a plant fault of some twin starts or ends; every
+        substep once a twin's first fault has begun (the peak force probe, coupled robot)."""
         tk = k * self.Ts
+        if self._probe and self._first.min() < tk + self.Ts - 1e-9:
+            return list(range(nstep))
         marks = set()
         for _, _, ev in self._flat:
             if FAULT_KINDS[ev["kind"]].layer != "plant":
@@ -414,9 +426,28 @@ class FaultInjector(TickStage):
                     marks.add(j)
         return sorted(marks)
 
+    def _sample_force(self, t: float, plant: Plant) -> None:
+        """Fold the static-equivalent handle force now into the peak since the last tick."""
+        from twin.kinematics import jacobian
+
+        on = self._first <= t + 1e-9
+        if not on.any():
+            return
+        names = self.joint_names
+        a, b = names.index("q1"), names.index("q12")
+        q = self._2d(np.asarray(plant.measure(), dtype=float))
+        tau = self._2d(np.asarray(plant.drive_signals()["motor_torque"], dtype=float))  # type: ignore[attr-defined]
+        J = jacobian(q[:, a], q[:, b])
+        rhs = np.stack([tau[:, a], tau[:, b]], axis=-1)[..., None]
+        F = np.linalg.norm(np.linalg.solve(np.swapaxes(J, -1, -2), rhs)[..., 0], axis=-1)
+        self._peak = np.where(on, np.maximum(self._peak, F), self._peak)
+
     def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
-        """Set every twin's plant faults as they are at ``t_k + j dt``; push what changed."""
+        """Set every twin's plant faults as they are at ``t_k + j dt``; push what changed;
+        sample the handle force for the peak probe (before the fault acts at this substep)."""
         t = k * self.Ts + j * self.dt
+        if self._probe:
+            self._sample_force(t, plant)
         ds = self.drive
         shape = (self.nsim, len(self.joint_names))
         mode = np.zeros(shape, dtype=np.int64)
@@ -467,8 +498,13 @@ class FaultInjector(TickStage):
         return bits
 
     def readouts(self, k: int) -> dict[str, NDArray[Any]]:
-        """``fault_active`` at ``t_k``."""
-        return {"fault_active": self._out(self.active_bits(k * self.Ts))}
+        """``fault_active`` at ``t_k`` and ``fault_peak_force`` (the peak since the last tick)."""
+        peak = self._peak if self._probe else np.full(self.nsim, np.nan)
+        self._peak = np.zeros(self.nsim)
+        return {
+            "fault_active": self._out(self.active_bits(k * self.Ts)),
+            "fault_peak_force": peak.copy() if self.batched else peak[0].copy(),
+        }
 
     def meta(self) -> dict[str, Any]:
         """The events (per twin for a batch)."""

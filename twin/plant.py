@@ -496,7 +496,8 @@ class MujocoPlant:
 
     def drive_signals(self) -> dict[str, NDArray[np.float64]]:
         """What a motor-control board senses now, per motor: armature current (A) and the bus
-        voltage (V) of its bridge (no forward dynamics: from the state)."""
+        voltage (V) of its bridge; and the output torque (N·m, ``K N i``: truth, for evaluation,
+        not a sensed signal).  No forward dynamics: from the state."""
         d = self.data
         mc = motor_channels(
             self.index, self._motor_arrays, qvel=d.qvel, act=d.act, ctrl=d.ctrl,
@@ -505,6 +506,7 @@ class MujocoPlant:
         return {
             "current": mc["current"],
             "supply_voltage": self._supply * float(self.config.driver.supply_voltage),
+            "motor_torque": mc["motor_torque"],
         }
 
     def advance(self, nstep: int) -> None:

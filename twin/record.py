@@ -44,6 +44,10 @@ CHANNELS: dict[str, str] = {
         "bitmask per joint, the fault kinds active at t[k] on the joint: bit i is "
         "twin.faults.FAULT_KINDS' i-th kind (twin.faults.fault_bits)"
     ),
+    "fault_peak_force": (
+        "N, largest static-equivalent handle force |J^-T tau| at the physics substeps of "
+        "(t[k-1], t[k]], from the first fault onset on (0 before; NaN without a handle)"
+    ),
     "supervisor_state": (
         "int, the safety supervisor at t[k]: 0 armed, 1 stopping (category 1 deceleration), "
         "2 stopped (driver off / windings shorted), latched (twin.supervisor)"
