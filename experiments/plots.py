@@ -71,6 +71,7 @@ __all__ = [
     "record_level",
     "run_caption",
     "scoring_window",
+    "tracking_figure",
 ]
 
 # ------------------------------------------------------------------------------------- style
@@ -563,6 +564,13 @@ def plot_tracking(
         fig.suptitle(_two_lines(title, run_caption(record, window=window)))
         _fig_legend(fig, legend, window)
         return _save(fig, path)
+
+
+def tracking_figure(record: RunRecord, path: Path, *, title: str = "") -> None:
+    """The tracking figure of a record (:func:`plot_tracking`) written to ``path``, closed."""
+    import matplotlib.pyplot as plt
+
+    plt.close(plot_tracking(record, path, title=title or None))
 
 
 def _fig_legend(
