@@ -188,11 +188,12 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
         label = ctrl if rs else f"{ctrl} (stopped before every fault)"
         ax1.scatter(x[det], lat[det], color=col, s=18, label=label)
         ax1.scatter(x[~det], np.full((~det).sum(), lat_max * 1.6), color=col, marker="x", s=30)
-        ax2.scatter(x, [r["travel_mm"] for r in rs], color=col, s=18, label=ctrl)
+        ax2.scatter(x, [r["travel_mm"] for r in rs], color=col, s=18)
     ax1.set_yscale("log")
     ax1.axhline(lat_max * 1.6, color="0.6", lw=0.6, ls=":")
     ax1.set_ylabel("detection latency (ms)\n(x: not detected)")
-    ax1.legend(loc="lower right", fontsize=8, ncol=len(ctrls))
+    handles, labels = ax1.get_legend_handles_labels()
+    ax2.legend(handles, labels, loc="upper center", fontsize=8, ncol=len(ctrls))
     ax2.set_ylabel("handle travel after the fault (mm)")
     ax2.set_xticks(range(len(kinds)), kinds, rotation=30, ha="right")
     for ax in (ax1, ax2):
