@@ -65,9 +65,36 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="KG",
         help="extra handle mass, kg (default: the config's payload.mass, else 0)",
     )
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="JSON",
+        help="a timed fault event, repeatable (twin.faults, docs/faults.md), e.g. --fault "
+        '\'{"kind": "driver_stuck", "joint": "q1", "start": 2.0, "pwm": 255}\'',
+    )
+    p.add_argument(
+        "--supervisor",
+        default=None,
+        metavar="JSON",
+        help="run the safety supervisor with these settings (twin.supervisor; '{}' for its "
+        "defaults: 5 ms, category-0 stop, driver off)",
+    )
     add_twin_args(p)
     add_reference_args(p)
     p.set_defaults(func=_main)
+
+
+def _json_arg(flag: str, text: str) -> Any:
+    """A JSON flag value, or a :class:`ConfigError` naming the flag."""
+    import json
+
+    from twin.errors import ConfigError
+
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{flag} must be JSON ({exc.msg} at char {exc.pos}): {text!r}") from None
 
 
 def run_ellipse(out: Path, spec: Any) -> Any:
@@ -106,6 +133,12 @@ def spec_from_args(args: argparse.Namespace) -> Any:
         controller=args.controller,
         Ts=args.Ts,
         duration=args.duration,
+        faults=[_json_arg("--fault", f) for f in getattr(args, "fault", [])],
+        supervisor=(
+            None
+            if getattr(args, "supervisor", None) is None
+            else _json_arg("--supervisor", args.supervisor)
+        ),
     )
 
 

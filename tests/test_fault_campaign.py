@@ -162,3 +162,19 @@ def test_cli_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, a
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and needle in err
     assert not out.exists()
+
+
+def test_ellipse_takes_faults_and_the_supervisor(tmp_path, capsys) -> None:
+    import json
+
+    out = tmp_path / "run"
+    fault = '{"kind": "supply_loss", "start": 0.5}'
+    argv = ["ellipse", "--out", str(out), "--controller", "pid", "--duration", "1.0"]
+    assert main([*argv, "--fault", fault, "--supervisor", "{}"]) == 0
+    m = json.loads((out / "metrics.json").read_text())["metrics"]
+    assert m["supervisor"]["reason"] == "supply" and m["first_fault_s"] == pytest.approx(0.5)
+    spec = json.loads((out / "config.json").read_text())
+    assert spec["faults"][0]["kind"] == "supply_loss" and spec["supervisor"]["period"] == 0.005
+    capsys.readouterr()
+    assert main([*argv, "--fault", "{bad"]) == 2
+    assert "--fault must be JSON" in capsys.readouterr().err
