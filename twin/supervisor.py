@@ -119,10 +119,11 @@ _R_MIN, _R_MAX = DEFAULT_GEOMETRY.reachable_radii()
 class SupervisorConfig:
     """The supervisor's settings (SI units; section ``supervisor``).  See the module docstring.
 
-    The defaults hold 20 fault-free runs of ``pdc``, ``pid`` and ``pdc-article`` on twins drawn
-    over the held-out range (payload 0.75-4 kg, friction x0.85-1.45, dead zone 2-12 counts, the
-    nominal and the article-calibrated presets) without a trip (``tests/test_supervisor.py``),
-    with the margins stated in ``docs/faults.md``.
+    The defaults hold 20 fault-free runs of ``pdc`` and ``pid`` on twins drawn over the held-out
+    range (payload 0.75-4 kg, friction x0.85-1.45, dead zone 2-12 counts, the nominal and the
+    article-calibrated presets) without a trip (``tests/test_supervisor.py``), with the margins
+    stated in ``docs/faults.md``.  ``pdc-article`` does not track the coupled twin: its
+    following error passes ``following_error_max`` within 0.32 s and the supervisor stops it.
     """
 
     period: float = 0.005
