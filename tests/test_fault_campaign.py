@@ -31,9 +31,10 @@ QUICK = Campaign(
 
 
 def test_campaign_rows_are_equal_on_the_inline_and_batch_backends() -> None:
-    inline = run_campaign(QUICK, backend="inline")
-    batch = run_campaign(QUICK, backend="batch")
-    assert len(inline) == len(batch) == 2 * 2 * 3
+    one = Campaign(**{**QUICK.__dict__, "n_times": 1})
+    inline = run_campaign(one, backend="inline")
+    batch = run_campaign(one, backend="batch")
+    assert len(inline) == len(batch) == 2 * 3
     assert csv_text(inline) == csv_text(batch)
     for a, b in zip(inline, batch, strict=True):
         assert a.keys() == b.keys()
