@@ -149,8 +149,16 @@ def test_category_1_decelerates_then_switches_off() -> None:
     assert np.any(rec["pwm"][k1 + 1 : k2] != rec["pwm"][k1])
 
 
-def test_category_1_escalates_to_0_when_the_drive_is_implausible() -> None:
-    rec = _run([{"kind": "driver_stuck", "joint": "q1", "start": T_FAULT}], {"stop_category": 1})
+@pytest.mark.parametrize(
+    "fault",
+    [
+        {"kind": "driver_stuck", "joint": "q1"},  # the drive is implausible (current)
+        {"kind": "encoder_jump", "joint": "q1"},  # a speed trip on a jumped (implausible) encoder
+    ],
+)
+def test_category_1_escalates_to_0_when_drive_or_encoder_is_implausible(fault) -> None:
+    rec = _run([{**fault, "start": T_FAULT}], {"stop_category": 1})
+    assert supervisor_summary(rec)["tripped"]
     assert STOPPING not in rec["supervisor_state"] and rec["supervisor_state"][-1] == SAFE
 
 

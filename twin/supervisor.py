@@ -54,7 +54,9 @@ Stops (IEC 60204-1 categories)
     below ``stop_speed`` rad/s or ``decel_time`` s have passed, then category 0.  A trip whose
     reason makes the deceleration untrustworthy (the encoder or the drive is implausible, an
     overcurrent, the bus low: every reason but ``watchdog``, ``i2t``, ``following_error``,
-    ``speed`` and ``envelope``) escalates to category 0 at once.
+    ``speed`` and ``envelope``), or made while the encoder's speed disagrees with the back-EMF
+    by more than ``emf_tol`` on a joint (the deceleration would brake on a wrong speed),
+    escalates to category 0 at once.
 The trip is latched until :meth:`Supervisor.rearm` or the next run's reset.
 """
 
@@ -476,7 +478,8 @@ class Supervisor(TickStage):
             self.trip_t = np.where(new, t, self.trip_t)
             cat1 = c.stop_category == 1
             for s in np.flatnonzero(new):
-                escalate = CHECKS[int(first[s])] in _ESCALATE
+                # a deceleration brakes on the encoder's speed: only with a plausible encoder
+                escalate = CHECKS[int(first[s])] in _ESCALATE or bool(bad[s].any())
                 if cat1 and not escalate:
                     self.state[s] = STOPPING
                 else:
