@@ -57,6 +57,7 @@ __all__ = [
     "assemble",
     "build_controller",
     "build_plant",
+    "mount_ts_model",
     "parts",
     "tick_stages",
 ]
@@ -181,16 +182,31 @@ def fault_and_supervisor_stages(specs: Sequence[RunSpec]) -> list[TickStage]:
     command over it.  The supervisor's settings are the group's (they are part of
     :attr:`RunSpec.batch_key`); each twin has its own faults and seed.
     """
+    import dataclasses
+
+    from twin.config import TwinConfig
     from twin.supervisor import fault_stages
 
     first = specs[0]
     joints = (first.joint,) if first.joint is not None else JOINTS
+    # the supervisor's calibration: the nominal motor and driver, the wiring (encoder signs,
+    # motor mountings) of what the controller is told (firmware knows how it is wired)
+    told = first.told_config()
+    nominal = TwinConfig()
+    signs = {f"direction_{j}": getattr(told.encoder, f"direction_{j}") for j in JOINTS}
+    mounts = {f"direction_{j}": getattr(told.driver, f"direction_{j}") for j in JOINTS}
+    calibration = dataclasses.replace(
+        nominal,
+        encoder=dataclasses.replace(nominal.encoder, **signs),
+        driver=dataclasses.replace(nominal.driver, **mounts),
+    )
     return fault_stages(
         [[dict(e) for e in s.faults] for s in specs],
         None if first.supervisor is None else _thaw(first.supervisor),
         configs=[s.__dict__["_config"] for s in specs],
         seeds=[s.seed for s in specs],
         joint_names=joints,
+        calibration=calibration,
     )
 
 
@@ -219,6 +235,23 @@ def tick_stages(specs: Sequence[RunSpec], *, batched: bool) -> list[TickStage]:
     return stages
 
 
+def mount_ts_model(plant: Any, controller: Any) -> None:
+    """Mount the TS model the way the controller's design assumes it (readings of the article).
+
+    The TS model is the actuator in its own frame and is not odd-symmetric, so on the ``ts``
+    plant a reading of the article's law that mirrors a joint's actuator
+    (:attr:`controllers.article_readings.ReadingPDC.ts_mount`) needs the model mounted the same
+    way (:class:`identification.ts_plant.TSPlant` ``direction``).  Controllers without a stated
+    mounting (``pdc``, ``pid``) leave the model unmirrored.  The MuJoCo twins are not touched
+    (their drive is symmetric in the joint frame; the controller converts at its boundary).
+    """
+    from identification.ts_plant import TSPlant
+
+    mount = getattr(controller, "ts_mount", None)
+    if mount is not None and isinstance(plant, TSPlant):
+        plant.mount(mount[plant.joint_names[0]])
+
+
 def parts(
     specs: RunSpec | Sequence[RunSpec],
     *,
@@ -236,6 +269,8 @@ def parts(
     if reference is None:
         reference = group[0].build_reference()
     controller = build_controller(one, plant=plant, reference=reference, builder=controller)
+    # --- a reading of the article's law that mirrors a joint mounts the TS model that way
+    mount_ts_model(plant, controller)
     stages = tick_stages(group, batched=batched)
     return Assembly(plant, controller, reference, stages, group, batched)
 

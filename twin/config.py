@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import mujoco
+import numpy as np
 
 from twin import constants as C
 from twin.errors import ConfigError
@@ -147,6 +148,32 @@ def _dcmotors(spec: mujoco.MjSpec) -> list[Any]:
 def _set_actdim(act: Any) -> None:
     """Activation count of a dcmotor: one state each for temperature, LuGre bristle, current."""
     act.actdim = int(act.dynprm[2] > 0) + int(act.dynprm[5] > 0) + int(act.dynprm[0] > 0)
+
+
+#: Joints that carry a per-joint direction field (``direction_<joint>``).
+DIRECTION_JOINTS: tuple[str, ...] = ("q1", "q12")
+
+
+def _check_directions(section: Any) -> None:
+    for j in DIRECTION_JOINTS:
+        v = getattr(section, f"direction_{j}")
+        if v not in (1, -1):
+            raise ConfigError(
+                f"{section.name}.direction_{j} must be +1 or -1 (motor mounting / encoder "
+                f"sign), got {v!r}"
+            )
+
+
+def _directions(section: Any, joint_names: typing.Sequence[str]) -> np.ndarray:
+    out = []
+    for j in joint_names:
+        if j not in DIRECTION_JOINTS:
+            raise ConfigError(
+                f"{section.name}: no direction for joint {j!r}; valid joints: "
+                f"{list(DIRECTION_JOINTS)}"
+            )
+        out.append(float(getattr(section, f"direction_{j}")))
+    return np.asarray(out)
 
 
 @dataclass(kw_only=True)
@@ -335,6 +362,11 @@ class DriverConfig(Section):
         Duty step the bridge takes (counts): the command is rounded to a whole number of steps
         before it latches (:class:`twin.sensing.DutyQuantiser`); 1 = the integer 8-bit duty,
         0 = an ideal continuous duty.
+    direction_q1, direction_q12 : int
+        Motor mounting per joint, +1 or −1: with −1 a positive PWM turns the joint negatively
+        (the motor is mirrored; the voltage reaching the motor is ``direction · V(u)``).  The
+        article's convention is +1 (its TS model moves θ up for positive PWM from rest:
+        +255 from θ = 0 settles near +373°, ``docs/ts_reconstruction.md``).
     """
 
     name: typing.ClassVar[str] = "driver"
@@ -343,10 +375,17 @@ class DriverConfig(Section):
     pwm_max: float = 255.0
     deadzone: float = C.PWM_DEADZONE
     pwm_resolution: float = C.PWM_RESOLUTION
+    direction_q1: int = 1
+    direction_q12: int = 1
+
+    def direction(self, joint_names: typing.Sequence[str]) -> np.ndarray:
+        """The mounting sign of each named joint (``q1`` / ``q12``), shape (n_joints,)."""
+        return _directions(self, joint_names)
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on an invalid value."""
         super().validate()
+        _check_directions(self)
         _positive("driver.supply_voltage", self.supply_voltage)
         _positive("driver.pwm_max", self.pwm_max)
         if not (math.isfinite(self.deadzone) and 0.0 <= self.deadzone < self.pwm_max):
@@ -379,16 +418,27 @@ class EncoderConfig(Section):
         Standard deviation of the count noise (counts, seeded per run): each sample reports
         ``round(noise_counts * z)`` extra counts, ``z ~ N(0, 1)`` (:class:`twin.sensing.
         EncoderNoise`); 0 = a noise-free counter.
+    direction_q1, direction_q12 : int
+        Encoder sign per joint, +1 or −1: with −1 the measurement is ``−q`` (an encoder counting
+        the other way that the firmware does not correct; the record's ``q_meas`` and every
+        metric computed from it are then in that frame).  Default +1.
     """
 
     name: typing.ClassVar[str] = "encoder"
 
     counts_per_rev: int = C.ENCODER_CPR
     noise_counts: float = C.ENCODER_NOISE_COUNTS
+    direction_q1: int = 1
+    direction_q12: int = 1
+
+    def direction(self, joint_names: typing.Sequence[str]) -> np.ndarray:
+        """The encoder sign of each named joint (``q1`` / ``q12``), shape (n_joints,)."""
+        return _directions(self, joint_names)
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on an invalid value."""
         super().validate()
+        _check_directions(self)
         if self.counts_per_rev < 0:
             raise ConfigError(
                 "encoder.counts_per_rev must be a non-negative integer, "

@@ -278,6 +278,8 @@ class FaultInjector(TickStage):
     seeds : sequence of int
         Per twin, the seed of its noise bursts (one generator per event, seeded
         ``(seed, event index)``, so a twin draws the same noise alone or in a batch).
+    encoder_signs : sequence of sequence of float, optional
+        Per twin and joint, the encoder's sign (``encoder.direction_<joint>``; default +1).
     """
 
     name = "faults"
@@ -289,6 +291,7 @@ class FaultInjector(TickStage):
         joint_names: Sequence[str],
         counts_per_rev: Sequence[int],
         seeds: Sequence[int],
+        encoder_signs: Sequence[Sequence[float]] | None = None,
     ) -> None:
         self.events = [tuple(dict(e) for e in evs) for evs in events]
         self.joint_names = tuple(joint_names)
@@ -299,6 +302,12 @@ class FaultInjector(TickStage):
             [2 * math.pi / c if c > 0 else 0.0 for c in counts_per_rev], dtype=float
         )
         self.seeds = [int(s) for s in seeds]
+        #: Per twin and joint, the encoder's sign (the probe's joint angles from the counts).
+        self.signs = (
+            np.ones((self.nsim, len(self.joint_names)))
+            if encoder_signs is None
+            else np.asarray(encoder_signs, dtype=float).reshape(self.nsim, -1)
+        )
         self._flat = [
             (i, e_i, ev) for i, evs in enumerate(self.events) for e_i, ev in enumerate(evs)
         ]
@@ -435,7 +444,7 @@ class FaultInjector(TickStage):
             return
         names = self.joint_names
         a, b = names.index("q1"), names.index("q12")
-        q = self._2d(np.asarray(plant.measure(), dtype=float))
+        q = self._2d(np.asarray(plant.measure(), dtype=float)) * self.signs
         tau = self._2d(np.asarray(plant.drive_signals()["motor_torque"], dtype=float))  # type: ignore[attr-defined]
         J = jacobian(q[:, a], q[:, b])
         rhs = np.stack([tau[:, a], tau[:, b]], axis=-1)[..., None]

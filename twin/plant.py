@@ -400,7 +400,8 @@ class MujocoPlant:
 
     def measure(self) -> NDArray[np.float64]:
         """Encoder angles of the actuated joints (rad)."""
-        return quantize(self.data.qpos[self._qadr], int(self.config.encoder.counts_per_rev))
+        sign = self.config.encoder.direction(self.joint_names)
+        return quantize(sign * self.data.qpos[self._qadr], int(self.config.encoder.counts_per_rev))
 
     def apply(self, pwm: ArrayLike) -> None:
         """Latch a PWM command per joint (counts); the driver sets the terminal voltages."""
@@ -417,7 +418,8 @@ class MujocoPlant:
             self._pwm_in, self._stuck, self._supply, self._mode, self.config.driver
         )
         self._pwm[:] = eff
-        self.data.ctrl[self.index.actuators] = volts
+        mount = self.config.driver.direction(self.joint_names)  # motor mounting, +1 / -1
+        self.data.ctrl[self.index.actuators] = mount * volts
 
     # ------------------------------------------------------------------ faults and stops
     def _restore_drive(self) -> None:

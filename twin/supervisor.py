@@ -261,7 +261,8 @@ class Supervisor(TickStage):
     ----------
     config : SupervisorConfig
     calibration : TwinConfig, optional
-        What the supervisor knows of motor and driver (default the nominal twin).
+        What the supervisor knows of motor, driver and wiring (its motor constants, dead zone,
+        encoder signs and motor mountings; default the nominal twin).
     sensor : callable, optional
         ``sensor(t, y) -> y``: the encoder through its faults (:meth:`FaultInjector.sense`);
         default the healthy encoder.
@@ -300,6 +301,9 @@ class Supervisor(TickStage):
         self.nsim = int(getattr(loop.plant, "nsim", 1))
         nj = len(self.names)
         self.Ts, self.dt, self.nstep = loop.Ts, loop.plant.timestep, loop.nstep
+        # the wiring the firmware knows: encoder signs and motor mountings of its calibration
+        self.enc_dir = np.asarray(self.cal.encoder.direction(self.names), dtype=float)
+        self.drv_dir = np.asarray(self.cal.driver.direction(self.names), dtype=float)
         self.every, self.per_tick = schedule(c.period, self.Ts, self.nstep)
         self.P = c.period
         self.W = max(1, round(c.speed_window / self.P))
@@ -373,12 +377,12 @@ class Supervisor(TickStage):
         y = plant.measure()
         if self.sensor is not None:
             y = self.sensor(t, y)
-        q = self._2d(y)
+        q = self._2d(y) * self.enc_dir  # joint angles from the counts
         sig = plant.drive_signals()  # type: ignore[attr-defined]
         i = self._2d(sig["current"])
         bus = self._2d(sig["supply_voltage"])
         nominal = float(self.driver.supply_voltage)
-        v_cmd = pwm_to_voltage(self.u, self.driver) * bus / nominal
+        v_cmd = self.drv_dir * pwm_to_voltage(self.u, self.driver) * bus / nominal  # at the motor
         w_emf = (v_cmd - self.R * i) / self.KN
         # histories (the last W + 1 instants)
         self.q_hist.append(q)
@@ -570,7 +574,8 @@ def fault_stages(
         Per twin, its run seed (noise bursts).
     joint_names : sequence of str
     calibration : TwinConfig, optional
-        What the supervisor knows of motor and driver (default the nominal twin).
+        What the supervisor knows of motor, driver and wiring (its motor constants, dead zone,
+        encoder signs and motor mountings; default the nominal twin).
 
     Returns
     -------
@@ -588,6 +593,7 @@ def fault_stages(
             joint_names=joint_names,
             counts_per_rev=[int(c.encoder.counts_per_rev) for c in configs],
             seeds=seeds,
+            encoder_signs=[c.encoder.direction(joint_names) for c in configs],
         )
         stages.append(injector)
     if supervisor is not None:
