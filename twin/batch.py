@@ -35,7 +35,8 @@ from twin.config import TwinConfig
 from twin.driver import is_saturated, pwm_to_voltage
 from twin.encoder import quantize
 from twin.errors import ConfigError, ModelError, SimulationError
-from twin.kinematics import passive_angles
+from twin.kinematics import forward, passive_angles
+from twin.patient import arm_angles, patient_channels
 from twin.plant import MotorArrays, MujocoPlant, drive_gears, joint_inertias, read_channels
 from twin.record import RunRecord
 
@@ -329,6 +330,16 @@ class BatchedPlant:
         self._cpr_groups = _groups([int(c.encoder.counts_per_rev) for c in self.configs])
         self._driver_groups = _groups([c.driver for c in self.configs])
         self._pwm = np.zeros((self.nsim, len(self.joint_names)))
+        #: The patient's arm (None without one); per-twin shoulder position and heading.
+        self.patient_index = first.patient_index
+        if self.patient_index is not None:
+            pats = [c.patient for c in self.configs]
+            self._shoulder = np.array([[p.shoulder_x, p.shoulder_y] for p in pats])
+            self._heading = np.array([p.heading for p in pats])
+            self._act_of = first._act_of
+            self._sensordata, self._site_xmat, self._act_vel = (
+                b.bind("sensordata"), b.bind("site_xmat"), b.bind("actuator_velocity"),
+            )  # fmt: skip
         self._nwarn = len(first.data.warning.number)
         self._seen = np.zeros(self.nsim * self._nwarn, dtype=np.int64)
         self.reset()
@@ -360,6 +371,10 @@ class BatchedPlant:
                 pins = passive_angles(q[:, names.index("q1")], q[:, names.index("q12")])
                 self._qpos[:, p0._pins["coupler_pin"]] = pins[:, 0]
                 self._qpos[:, p0._pins["closing_pin"]] = pins[:, 1]
+                if self.patient_index is not None:
+                    hand = forward(q[:, names.index("q1")], q[:, names.index("q12")], p0.geometry)
+                    qs, qe = arm_angles(hand, self._shoulder, self._heading)
+                    self._qpos[:, self.patient_index.qadr] = np.stack([qs, qe], axis=-1)
             self._qvel[:] = 0.0
         self._batch.forward()
         self._seen[:] = self._batch.warning[..., 1].reshape(-1)
@@ -400,9 +415,60 @@ class BatchedPlant:
         if not np.all(np.isfinite(self._qpos)):
             raise SimulationError("non-finite state")
 
+    # ------------------------------------------------------------------ the patient's arm
+    def _need_patient(self) -> Any:
+        if self.patient_index is None:
+            raise ModelError("these twins have no patient (patient.profile = 'none')")
+        return self.patient_index
+
+    def patient_state(self) -> dict[str, NDArray[np.float64]]:
+        """The arms now, shape (nsim, ...) (:meth:`twin.plant.MujocoPlant.patient_state`)."""
+        ix = self._need_patient()
+        qd = self._qvel[:, ix.dadr]
+        return {
+            "q": self._qpos[:, ix.qadr].copy(),
+            "qd": qd.copy(),
+            "stretch_velocity": (qd @ ix.tendon_jac.T) / ix.moment_arm,
+        }
+
+    def apply_muscles(self, excitation: ArrayLike) -> None:
+        """Set the muscles' excitations, shape (nsim, 6) or (6,) for all twins."""
+        ix = self._need_patient()
+        ctrl = self._ctrl.copy()
+        ctrl[:, ix.muscles] = np.broadcast_to(np.asarray(excitation, dtype=float), (self.nsim, 6))
+        self._ctrl[:] = ctrl
+
+    def muscle_peak_force(self) -> NDArray[np.float64]:
+        """Peak isometric force of each muscle of each twin (N), shape (nsim, 6)."""
+        ix = self._need_patient()
+        return np.stack([m.actuator_gainprm[ix.muscles, 2] for m in self.models])
+
     def readouts(self) -> dict[str, NDArray[np.float64]]:
         """Record channels of every twin, shape (nsim, ...), at the current state."""
         self._batch.forward()
+        out = self._robot_channels()
+        ix = self.patient_index
+        if ix is not None:
+            out.update(
+                patient_channels(
+                    ix,
+                    qpos=self._qpos,
+                    qvel=self._qvel,
+                    ctrl=self._ctrl,
+                    act=self._act,
+                    actuator_velocity=self._act_vel,
+                    qfrc_actuator=self._qfrc_act,
+                    sensordata=self._sensordata,
+                    site_xmat=self._site_xmat.reshape(self.nsim, -1, 9),
+                    site_xpos=self._site_xpos.reshape(self.nsim, -1, 3),
+                    handle=self.index.handle,
+                    heading=self._heading.reshape(-1, 1)[:, 0],
+                    act_of=self._act_of,
+                )
+            )
+        return out
+
+    def _robot_channels(self) -> dict[str, NDArray[np.float64]]:
         saturated = np.empty(self._pwm.shape, dtype=bool)
         for driver, rows in self._driver_groups:
             saturated[rows] = is_saturated(self._pwm[rows], driver)

@@ -39,6 +39,7 @@ __all__ = [
     "EncoderConfig",
     "FrictionConfig",
     "MotorConfig",
+    "PatientConfig",
     "PayloadConfig",
     "PhysicsConfig",
     "Section",
@@ -76,7 +77,11 @@ def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
 
 
 def _check_value(where: str, kind: type, value: Any) -> Any:
-    """Return ``value`` converted to ``kind`` (float, int, bool) or raise :class:`ConfigError`."""
+    """Return ``value`` converted to ``kind`` (float, int, bool, str) or raise ConfigError."""
+    if kind is str:
+        if isinstance(value, str):
+            return value
+        raise ConfigError(f"{where} must be a string, got {value!r} ({type(value).__name__})")
     if kind is bool:
         if isinstance(value, bool):
             return value
@@ -108,7 +113,7 @@ def _valid_keys(cls: type) -> tuple[str, ...]:
 
 
 class Section:
-    """Base of every config section (a ``kw_only`` dataclass of bool, int and float fields).
+    """Base of every config section (a ``kw_only`` dataclass of bool, int, float and str fields).
 
     Subclasses override :meth:`validate` (calling ``super().validate()`` first),
     :meth:`edit_spec` and, where a value changes the compiled model's state sizes,
@@ -457,6 +462,7 @@ class TwinConfig:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     counterweight: CounterweightConfig = field(default_factory=lambda: CounterweightConfig())
     tilt: TiltConfig = field(default_factory=lambda: TiltConfig())
+    patient: PatientConfig = field(default_factory=lambda: PatientConfig())
 
     # ------------------------------------------------------------------ sections
     @classmethod
@@ -631,13 +637,15 @@ def parse_override(text: str) -> tuple[str, Any]:
         )
     key, raw = (s.strip() for s in text.split("=", 1))
     section, name = _split_key(key, valid)
+    kind = TwinConfig.section_types()[section].field_types()[name]
     try:
         value = json.loads(raw)
     except json.JSONDecodeError:
+        if kind is str:  # a bare word for a string field: patient.profile=spastic
+            return key, raw
         raise ConfigError(
             f"override {text!r}: value {raw!r} is not a JSON literal (a number, true or false)"
         ) from None
-    kind = TwinConfig.section_types()[section].field_types()[name]
     return key, _check_value(key, kind, value)
 
 
@@ -819,3 +827,202 @@ class TiltConfig(Section):
         """Rotate the gravity vector into the tilted plane's frame."""
         g = math.sqrt(sum(float(v) ** 2 for v in spec.option.gravity))
         spec.option.gravity = [0.0, -g * math.sin(self.angle), -g * math.cos(self.angle)]
+
+
+# ---------------------------------------------------------------------------- patient
+#: The arm's MJCF (sources of every number in its README).
+ARM_MODEL: Path = Path(__file__).resolve().parent.parent / "models" / "arm" / "arm.xml"
+
+
+def _in_range(where: str, value: float, lo: float, hi: float, unit: str) -> None:
+    if not lo <= value <= hi:
+        raise ConfigError(f"{where} must lie in [{lo}, {hi}] {unit}, got {value!r}")
+
+
+@dataclass(kw_only=True)
+class PatientConfig(Section):
+    """A patient's arm strapped to the handle (``models/arm/arm.xml``) and its neural drive.
+
+    ``profile = "none"`` (the default) adds nothing: the twin without a patient is unchanged.
+    Any other profile attaches the planar shoulder–elbow arm (six muscles) to the coupled scene
+    with its shoulder at (``shoulder_x``, ``shoulder_y``) in the robot's base frame, at the
+    handle's height, its hand tied to the handle by a stiff ``connect`` through a massless cuff
+    that carries a force sensor (the interaction force, a measured channel).  A profile
+    (:data:`twin.patient.PROFILES`; ``--patient NAME``) is a name and a set of the fields below;
+    the drive law (:class:`twin.patient.MuscleDrive`) is the same for all.
+
+    Attributes
+    ----------
+    profile : str
+        ``none``, ``relaxed``, ``spastic``, ``rigid``, ``weak``, ``assist``, ``resist`` or
+        ``tremor`` (a label; the fields are the truth).
+    shoulder_x, shoulder_y : float
+        Shoulder position in the robot's base frame (m); the hand must reach the handle at the
+        robot's home (the ellipse centre) within the arm's joint ranges.
+    heading : float
+        Direction of the arm frame's +x (the shoulder angle's zero: the patient's forward) in the
+        base frame (rad); default -pi/2, facing the robot.
+    strength : float
+        Fraction of the muscles' peak isometric forces, (0, 2] (weak: 0.3).
+    stiffness_shoulder, stiffness_elbow : float
+        Passive joint stiffness (N·m/rad), >= 0.
+    damping_shoulder, damping_elbow : float
+        Passive joint damping (N·m·s/rad), >= 0.
+    cocontraction : float
+        Baseline excitation of all six muscles, [0, 1] (rigid).
+    reflex_threshold : float
+        Stretch-velocity threshold of the stretch reflex (rad/s), >= 0.
+    reflex_gain_flexor, reflex_gain_extensor : float
+        Reflex gain (excitation per rad/s of stretch velocity above the threshold), >= 0.
+    reflex_delay : float
+        Reflex latency (s), [0, 0.2].
+    voluntary_force : float
+        Hand force the patient means to apply along the path's direction of travel (N; < 0
+        against it), |f| <= 200.
+    tremor_amplitude : float
+        Excitation amplitude of the tremor, [0, 1].
+    tremor_frequency : float
+        Tremor frequency (Hz), (0, 25].
+    noise : float
+        Std of the excitation noise per update (1), [0, 0.5].
+    drive_period : float
+        Period of the excitation updates (s), (0, 0.02] (the stage's substep interrupts).
+    seed : int
+        Seed of the tremor phases and the drive noise.
+    """
+
+    name: typing.ClassVar[str] = "patient"
+
+    profile: str = "none"
+    shoulder_x: float = 0.10
+    shoulder_y: float = 0.78
+    heading: float = -math.pi / 2
+    strength: float = 1.0
+    stiffness_shoulder: float = 2.0
+    stiffness_elbow: float = 1.5
+    damping_shoulder: float = 0.2
+    damping_elbow: float = 0.15
+    cocontraction: float = 0.0
+    reflex_threshold: float = 0.4
+    reflex_gain_flexor: float = 0.0
+    reflex_gain_extensor: float = 0.0
+    reflex_delay: float = 0.03
+    voluntary_force: float = 0.0
+    tremor_amplitude: float = 0.0
+    tremor_frequency: float = 5.0
+    noise: float = 0.0
+    drive_period: float = 0.001
+    seed: int = 0
+
+    @property
+    def enabled(self) -> bool:
+        """True when the scene carries the arm (``profile != "none"``)."""
+        return self.profile != "none"
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming ``patient.KEY`` on a value the patient cannot mean."""
+        from twin import patient as P
+
+        super().validate()
+        if self.profile not in P.PROFILES:
+            raise ConfigError(
+                f"patient.profile {self.profile!r} is not a profile; valid: {sorted(P.PROFILES)}"
+            )
+        if not self.enabled:
+            default = PatientConfig()
+            changed = [
+                k for k in self.field_types() if k != "profile" and getattr(self, k) != getattr(
+                    default, k)
+            ]  # fmt: skip
+            if changed:
+                raise ConfigError(
+                    f"patient.{changed[0]} is set but patient.profile is 'none' (no arm); "
+                    f"choose a profile, one of {sorted(p for p in P.PROFILES if p != 'none')}"
+                )
+            return
+        _in_range("patient.strength", self.strength, 1e-3, 2.0, "(fraction of peak force)")
+        for k in ("stiffness_shoulder", "stiffness_elbow", "damping_shoulder", "damping_elbow",
+                  "reflex_threshold", "reflex_gain_flexor", "reflex_gain_extensor"):  # fmt: skip
+            _positive(f"patient.{k}", getattr(self, k), allow_zero=True)
+        _in_range("patient.cocontraction", self.cocontraction, 0.0, 1.0, "(excitation)")
+        _in_range("patient.reflex_delay", self.reflex_delay, 0.0, 0.2, "s")
+        _in_range("patient.voluntary_force", self.voluntary_force, -200.0, 200.0, "N")
+        _in_range("patient.tremor_amplitude", self.tremor_amplitude, 0.0, 1.0, "(excitation)")
+        _in_range("patient.tremor_frequency", self.tremor_frequency, 1e-3, 25.0, "Hz")
+        _in_range("patient.noise", self.noise, 0.0, 0.5, "(excitation std)")
+        _in_range("patient.drive_period", self.drive_period, 1e-4, 0.02, "s")
+        _in_range("patient.heading", self.heading, -2 * math.pi, 2 * math.pi, "rad")
+        if self.seed < 0:
+            raise ConfigError(f"patient.seed must be a non-negative integer, got {self.seed!r}")
+        home = (C.ELLIPSE_XC, C.ELLIPSE_YC)
+        dist = math.dist(home, (self.shoulder_x, self.shoulder_y))
+        lo, hi = abs(P.L_UPPER - P.L_FOREARM) + 0.02, P.L_UPPER + P.L_FOREARM - 0.01
+        if not lo <= dist <= hi:
+            raise ConfigError(
+                f"patient.shoulder_x/shoulder_y = ({self.shoulder_x}, {self.shoulder_y}) m puts "
+                f"the shoulder {dist:.3f} m from the handle's home {home} m; valid: {lo:.2f} to "
+                f"{hi:.2f} m (the arm's reach)"
+            )
+        qs, qe = (float(v) for v in P.arm_angles(home, (self.shoulder_x, self.shoulder_y),
+                                                  self.heading))  # fmt: skip
+        qs = (qs + math.pi) % (2 * math.pi) - math.pi
+        if not (P.SHOULDER_RANGE[0] <= qs <= P.SHOULDER_RANGE[1]):
+            raise ConfigError(
+                f"patient.heading = {self.heading} rad with the shoulder at ({self.shoulder_x}, "
+                f"{self.shoulder_y}) m needs a shoulder angle {qs:.3f} rad at the handle's home, "
+                f"outside the arm's range {P.SHOULDER_RANGE} rad (face the patient to the robot)"
+            )
+
+    def edit_spec(self, spec: mujoco.MjSpec) -> None:
+        """Attach the arm to a scene with a ``handle`` body (the bench has none: nothing)."""
+        if not self.enabled:
+            return
+        from twin import patient as P
+
+        handle = spec.body("handle")
+        if handle is None:
+            return
+        arm = mujoco.MjSpec.from_file(str(ARM_MODEL))
+        for jname, k, b in (("shoulder", self.stiffness_shoulder, self.damping_shoulder),
+                            ("elbow", self.stiffness_elbow, self.damping_elbow)):  # fmt: skip
+            j = arm.joint(jname)
+            j.stiffness = [k, 0.0, 0.0] if hasattr(j.stiffness, "__len__") else k
+            j.damping = [b, 0.0, 0.0] if hasattr(j.damping, "__len__") else b
+        for act in arm.actuators:
+            act.gainprm[2] = act.gainprm[2] * self.strength
+            act.biasprm[2] = act.biasprm[2] * self.strength
+        keys = [(key, list(key.qpos)) for key in spec.keys]  # attaching clears the keys' qpos
+        frame = spec.worldbody.add_frame(
+            pos=[self.shoulder_x, self.shoulder_y, P.HANDLE_HEIGHT],
+            euler=[0.0, 0.0, self.heading],
+        )
+        frame.attach_body(arm.body("shoulder_base"), P.ARM_PREFIX, "")
+        # the cuff: a massless body fixed to the handle; its force sensor reads what the handle
+        # passes to the hand through the connect below
+        site = next(s for s in spec.sites if s.name == "handle")
+        grip = handle.add_body(name=P.ARM_PREFIX + "grip", pos=list(site.pos))
+        grip.add_site(name=P.ARM_PREFIX + "grip", size=[0.006, 0, 0], group=4)
+        spec.add_equality(
+            name=P.ARM_PREFIX + "hand_cuff",
+            type=mujoco.mjtEq.mjEQ_CONNECT,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            name1=P.ARM_PREFIX + "hand",
+            name2=P.ARM_PREFIX + "grip",
+            solref=[0.001, 1.0],
+            solimp=[0.9999, 0.9999, 0.001, 0.5, 2.0],
+        )
+        spec.add_sensor(
+            name=P.ARM_PREFIX + "interaction_force",
+            type=mujoco.mjtSensor.mjSENS_FORCE,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=P.ARM_PREFIX + "grip",
+        )
+        qs, qe = P.arm_angles((C.ELLIPSE_XC, C.ELLIPSE_YC), (self.shoulder_x, self.shoulder_y),
+                              self.heading)  # fmt: skip
+        for key, qpos in keys:
+            if qpos:  # the arm's joints come last in qpos (attached last to the world)
+                key.qpos = [*qpos, float(qs), float(qe)]
+
+    def structure_key(self) -> tuple[Any, ...]:
+        """Whether the arm exists (its bodies, joints, muscles and sensor)."""
+        return ("arm", self.enabled)

@@ -20,7 +20,8 @@ from twin.config import TwinConfig
 from twin.driver import is_saturated, pwm_to_voltage
 from twin.encoder import quantize
 from twin.errors import ModelError, SimulationError
-from twin.kinematics import Geometry, passive_angles
+from twin.kinematics import Geometry, forward, passive_angles
+from twin.patient import PatientIndex, arm_angles, patient_channels
 
 __all__ = ["ModelError", "MujocoPlant", "SimulationError"]
 
@@ -263,6 +264,14 @@ class MujocoPlant:
         }
         self._warnings = np.zeros(len(self.data.warning.number), dtype=np.int64)
         self._pwm = np.zeros(self._n)
+        #: Where the patient's arm lives in the model (None without one: ``patient.profile``
+        #: ``"none"``).
+        self.patient_index: PatientIndex | None = PatientIndex.of(m)
+        if self.patient_index is not None:
+            p = config.patient
+            self._shoulder = np.array([p.shoulder_x, p.shoulder_y])
+            self._heading = np.array(float(p.heading))
+            self._act_of = m.actuator_actadr[self.patient_index.muscles].astype(np.intp)
         self.reset()
 
     # ------------------------------------------------------------------ construction helpers
@@ -353,6 +362,10 @@ class MujocoPlant:
             coupler, closing = passive_angles(q1, q12)
             d.qpos[self._pins["coupler_pin"]] = coupler
             d.qpos[self._pins["closing_pin"]] = closing
+            if self.patient_index is not None:  # the hand follows the handle (elbow flexed)
+                hand = forward(q1, q12, self.geometry)
+                qs, qe = arm_angles(hand, self._shoulder, self._heading)
+                d.qpos[self.patient_index.qadr] = [float(qs), float(qe)]
         d.qvel[:] = 0.0
         mujoco.mj_forward(self.model, d)
 
@@ -410,10 +423,65 @@ class MujocoPlant:
         d = self.data
         return coupling_torque(self.index, d.qacc, d.qfrc_actuator, d.qfrc_passive)
 
+    # ------------------------------------------------------------------ the patient's arm
+    def patient_state(self) -> dict[str, NDArray[np.float64]]:
+        """The arm now: joint angles ``q`` (rad), velocities ``qd`` (rad/s), muscle
+        ``stretch_velocity`` (rad/s: tendon lengthening velocity over the moment arm), and
+        ``force`` (N, the force sensor's reading as the force on the hand, base frame xy; from
+        the last forward pass).  The positions and velocities are current after any step.
+        """
+        ix = self.patient_index
+        if ix is None:
+            raise ModelError("this twin has no patient (patient.profile = 'none')")
+        d = self.data
+        # tendon velocity of a fixed tendon = moment row . qvel (constant moment arms)
+        return {
+            "q": d.qpos[ix.qadr].copy(),
+            "qd": d.qvel[ix.dadr].copy(),
+            "stretch_velocity": (ix.tendon_jac @ d.qvel[ix.dadr]) / ix.moment_arm,
+        }
+
+    def apply_muscles(self, excitation: ArrayLike) -> None:
+        """Set the six muscles' excitations (1, clipped to [0, 1] by MuJoCo's ctrl range)."""
+        ix = self.patient_index
+        if ix is None:
+            raise ModelError("this twin has no patient (patient.profile = 'none')")
+        self.data.ctrl[ix.muscles] = np.asarray(excitation, dtype=float)
+
+    def muscle_peak_force(self) -> NDArray[np.float64]:
+        """Peak isometric force of each muscle (N), ``patient.strength`` included."""
+        ix = self.patient_index
+        if ix is None:
+            raise ModelError("this twin has no patient (patient.profile = 'none')")
+        return self.model.actuator_gainprm[ix.muscles, 2].copy()
+
     def readouts(self) -> dict[str, NDArray[np.float64]]:
         """Values of the record channels now (forward dynamics recomputed at the current state)."""
         d = self.data
         mujoco.mj_forward(self.model, d)
+        out = self._robot_channels()
+        if self.patient_index is not None:
+            out.update(
+                patient_channels(
+                    self.patient_index,
+                    qpos=d.qpos,
+                    qvel=d.qvel,
+                    ctrl=d.ctrl,
+                    act=d.act,
+                    actuator_velocity=d.actuator_velocity,
+                    qfrc_actuator=d.qfrc_actuator,
+                    sensordata=d.sensordata,
+                    site_xmat=d.site_xmat,
+                    site_xpos=d.site_xpos,
+                    handle=self._handle,
+                    heading=self._heading,
+                    act_of=self._act_of,
+                )
+            )
+        return out
+
+    def _robot_channels(self) -> dict[str, NDArray[np.float64]]:
+        d = self.data
         return read_channels(
             self.index,
             self._motor_arrays,

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twin.errors import RehabTwinError
+from twin.patient import PATIENT_CHANNELS
 
 #: Known channels, their units and meaning.  Per-joint channels have shape (n, n_joints).
 CHANNELS: dict[str, str] = {
@@ -40,6 +41,7 @@ CHANNELS: dict[str, str] = {
     "loop_gap": "m, distance between the two halves of the loop-closure pin",
     "saturated": "bool, PWM command at or beyond the driver full scale (|u| >= pwm_max)",
     "u_ctrl": "counts, the controller's own output at t[k], before the tick's stages (twin.stages)",
+    **PATIENT_CHANNELS,
 }
 
 

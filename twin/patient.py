@@ -1,0 +1,522 @@
+"""A patient at the handle: the planar arm's numbers, its kinematics, profiles and muscle drive.
+
+The arm (``models/arm/arm.xml``, sources in ``models/arm/README.md``) is attached to the coupled
+scene by :class:`twin.config.PatientConfig` (the config section ``patient``); this module holds
+what the section, the plants and the tick stage share:
+
+* the arm's geometry (:data:`L_UPPER`, :data:`L_FOREARM`) and its inverse kinematics
+  (:func:`arm_angles`, elbow flexed, the right arm of a patient facing the robot);
+* the six muscles (:data:`MUSCLES`: shoulder flexor/extensor, elbow flexor/extensor,
+  bi-articular flexor/extensor) and the profiles (:data:`PROFILES`: field values of the
+  ``patient`` section, applied by ``--patient NAME``);
+* the Modified Ashworth mapping of the stretch reflex (:data:`ASHWORTH_REFLEX`);
+* :class:`PatientIndex` (where a compiled model keeps the arm) and :func:`patient_channels`
+  (the record channels of the arm, for one plant or a batch);
+* :class:`MuscleDrive`, the tick stage (:mod:`twin.stages`) that sets the muscles' excitations
+  every ``drive_period`` s (substep interrupts): co-contraction + stretch reflex + voluntary drive
+  along / against the path + tremor + motor noise, all per twin of a batch.
+
+Sign conventions
+----------------
+``interaction_force`` is the force the ROBOT's handle applies to the patient's hand (N, base
+frame xy); the patient pushes on the robot with its opposite.  ``arm_interaction_torque`` is
+``J_handᵀ F`` on the arm's (shoulder, elbow) joints: the torque that force applies to them.
+``hand_power = F · v_hand`` (W) is the mechanical power the robot delivers to the patient; its
+integral is the work done on the patient (:func:`twin.metrics.summary`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from twin.errors import ConfigError
+from twin.stages import TickStage
+
+if TYPE_CHECKING:  # pragma: no cover
+    from twin.config import TwinConfig
+    from twin.loop import ClosedLoop
+    from twin.protocols import Plant
+
+__all__ = [
+    "ARM_PREFIX",
+    "ASHWORTH_REFLEX",
+    "L_FOREARM",
+    "L_UPPER",
+    "MUSCLES",
+    "PROFILES",
+    "MuscleDrive",
+    "PatientIndex",
+    "arm_angles",
+    "ashworth_reflex",
+    "hand_position",
+    "patient_channels",
+    "patient_stages",
+]
+
+#: Prefix of every element the arm adds to the scene (``arm_shoulder``, ``arm_sf``, ...).
+ARM_PREFIX: str = "arm_"
+#: Shoulder–elbow length l1 (m) and elbow–grip length l2 (m) of ``models/arm/arm.xml``.
+L_UPPER: float = 0.31
+L_FOREARM: float = 0.34
+#: Height of the robot's handle site above the base (m): crank l1 at 0.06 + coupler 0.015.
+HANDLE_HEIGHT: float = 0.075
+#: The six muscles (actuator names without the prefix) and whether each is a flexor.
+MUSCLES: tuple[str, ...] = ("sf", "se", "ef", "ee", "bf", "be")
+FLEXOR: NDArray[np.bool_] = np.array([True, False, True, False, True, False])
+#: Joint ranges of the arm (rad), as in ``arm.xml`` ([AAOS], README).
+SHOULDER_RANGE: tuple[float, float] = (-2.356194, 0.785398)
+ELBOW_RANGE: tuple[float, float] = (0.0, 2.617994)
+
+#: Modified Ashworth grade (Bohannon & Smith 1987; 1+ written 1.5) -> (velocity threshold rad/s,
+#: reflex gain in excitation per rad/s above it).  [S] The grades are clinical and ordinal: the
+#: scale defines them by the resistance felt on a fast passive stretch (0 none; 1 a catch at the
+#: end of the range; 1+ a catch then minimal resistance through less than half the range; 2 a
+#: more marked increase through most of the range; 3 considerable, passive movement difficult;
+#: 4 rigid).  Spasticity is a velocity-dependent increase of the tonic stretch reflexes (Lance
+#: 1980), so the twin models each grade as a stretch reflex whose velocity threshold falls and
+#: whose gain rises with the grade; the numbers are this project's assumption, chosen so that a
+#: clinician's fast stretch (2-3 rad/s) gives a reflex at grade 1 and the article's ellipse
+#: (arm joints at up to ~0.4 rad/s at omega = 1 rad/s) gives one from grade 2 on.
+ASHWORTH_REFLEX: dict[float, tuple[float, float]] = {
+    0.0: (math.inf, 0.0),
+    1.0: (1.5, 0.025),
+    1.5: (0.8, 0.05),
+    2.0: (0.4, 0.1),
+    3.0: (0.2, 0.18),
+    4.0: (0.1, 0.25),
+}
+
+
+def ashworth_reflex(grade: float) -> tuple[float, float]:
+    """``(reflex_threshold rad/s, reflex_gain per rad/s)`` of a Modified Ashworth grade.
+
+    Raises
+    ------
+    ConfigError
+        For a grade not in 0, 1, 1.5 (1+), 2, 3, 4.
+    """
+    try:
+        return ASHWORTH_REFLEX[float(grade)]
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError(
+            f"Modified Ashworth grade {grade!r} is not one of {sorted(ASHWORTH_REFLEX)} (1.5 is 1+)"
+        ) from None
+
+
+_MAS2 = ashworth_reflex(2.0)
+
+#: Profiles: the ``patient`` section's field values each name sets (``--patient NAME``; later
+#: ``--set patient.KEY=...`` win).  Fields a profile does not name keep their defaults.
+PROFILES: dict[str, dict[str, Any]] = {
+    "none": {},
+    "relaxed": {},
+    "spastic": {
+        "reflex_threshold": _MAS2[0],
+        "reflex_gain_flexor": _MAS2[1],
+        "reflex_gain_extensor": 0.5 * _MAS2[1],
+        "noise": 0.005,
+    },
+    "rigid": {"cocontraction": 0.15, "noise": 0.005},
+    "weak": {"strength": 0.3, "voluntary_force": 10.0, "noise": 0.005},
+    "assist": {"voluntary_force": 10.0, "noise": 0.005},
+    "resist": {"voluntary_force": -10.0, "noise": 0.005},
+    "tremor": {"tremor_amplitude": 0.1, "tremor_frequency": 5.0, "noise": 0.005},
+}
+
+
+def profile_overrides(name: str) -> dict[str, Any]:
+    """Dotted overrides (``{"patient.profile": name, "patient.KEY": value}``) of a profile.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown profile (the valid ones are listed).
+    """
+    if name not in PROFILES:
+        raise ConfigError(f"patient.profile {name!r} is not a profile; valid: {sorted(PROFILES)}")
+    return {"patient.profile": name} | {f"patient.{k}": v for k, v in PROFILES[name].items()}
+
+
+# ---------------------------------------------------------------------- kinematics
+def _rot(heading: float) -> NDArray[np.float64]:
+    c, s = math.cos(heading), math.sin(heading)
+    return np.array([[c, -s], [s, c]])
+
+
+def arm_angles(
+    hand: ArrayLike, shoulder: ArrayLike, heading: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Shoulder and elbow angles (rad) that put the grip at ``hand`` (elbow flexed, q_e > 0).
+
+    Parameters
+    ----------
+    hand : array_like, shape (..., 2)
+        Grip position in the base frame (m).
+    shoulder : array_like, shape (..., 2)
+        Shoulder position in the base frame (m).
+    heading : array_like, shape (...)
+        Direction of the arm frame's +x in the base frame (rad; the shoulder angle's zero).
+
+    Returns
+    -------
+    q_shoulder, q_elbow : ndarray, shape (...)
+
+    Raises
+    ------
+    ConfigError
+        If the hand is out of the arm's reach.
+    """
+    d = np.asarray(hand, dtype=float) - np.asarray(shoulder, dtype=float)
+    h = np.asarray(heading, dtype=float)
+    c, s = np.cos(h), np.sin(h)
+    px, py = c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]
+    r2 = px**2 + py**2
+    ce = (r2 - L_UPPER**2 - L_FOREARM**2) / (2 * L_UPPER * L_FOREARM)
+    if np.any(np.abs(ce) > 1):
+        raise ConfigError(
+            f"the patient's hand cannot reach the handle: shoulder-hand distance "
+            f"{np.sqrt(r2).max():.3f} m outside [{abs(L_UPPER - L_FOREARM):.2f}, "
+            f"{L_UPPER + L_FOREARM:.2f}] m (move patient.shoulder_x / shoulder_y)"
+        )
+    qe = np.arccos(ce)
+    qs = np.arctan2(py, px) - np.arctan2(L_FOREARM * np.sin(qe), L_UPPER + L_FOREARM * np.cos(qe))
+    return qs, qe
+
+
+def hand_position(
+    qs: ArrayLike, qe: ArrayLike, shoulder: ArrayLike, heading: ArrayLike
+) -> NDArray[np.float64]:
+    """Grip position (m, base frame) of arm angles ``qs``, ``qe`` (rad); shape (..., 2)."""
+    qs, qe, h = (np.asarray(v, dtype=float) for v in (qs, qe, heading))
+    a1, a2 = h + qs, h + qs + qe
+    x = L_UPPER * np.cos(a1) + L_FOREARM * np.cos(a2)
+    y = L_UPPER * np.sin(a1) + L_FOREARM * np.sin(a2)
+    return np.asarray(shoulder, dtype=float) + np.stack([x, y], axis=-1)
+
+
+def hand_jacobian(qs: ArrayLike, qe: ArrayLike, heading: ArrayLike) -> NDArray[np.float64]:
+    """d(hand xy)/d(qs, qe) in the base frame, shape (..., 2, 2)."""
+    qs, qe, h = (np.asarray(v, dtype=float) for v in (qs, qe, heading))
+    a1, a2 = h + qs, h + qs + qe
+    J = np.empty((*a1.shape, 2, 2))
+    J[..., 0, 0] = -L_UPPER * np.sin(a1) - L_FOREARM * np.sin(a2)
+    J[..., 0, 1] = -L_FOREARM * np.sin(a2)
+    J[..., 1, 0] = L_UPPER * np.cos(a1) + L_FOREARM * np.cos(a2)
+    J[..., 1, 1] = L_FOREARM * np.cos(a2)
+    return J
+
+
+# ---------------------------------------------------------------------- compiled-model index
+@dataclass(frozen=True)
+class PatientIndex:
+    """Where a compiled scene keeps the arm (fixed per model structure).
+
+    Attributes
+    ----------
+    qadr, dadr : ndarray of int
+        qpos / dof addresses of (arm_shoulder, arm_elbow).
+    muscles : ndarray of int
+        Actuator ids of the six muscles (order :data:`MUSCLES`).
+    moment_arm : ndarray, shape (6,)
+        Largest |moment arm| of each muscle (m): stretch velocity (rad/s) = tendon lengthening
+        velocity / moment arm.
+    tendon_jac : ndarray, shape (6, 2)
+        d(tendon length)/d(shoulder, elbow) of each muscle (m/rad; fixed tendons: constant).
+    sensor : int
+        sensordata address of the 3-axis force sensor at the grip.
+    grip_site : int
+        Site id of the force sensor's site (its frame rotates the reading into the base frame).
+    hand_site : int
+        Site id of the arm's grip point ``arm_hand``.
+    """
+
+    qadr: NDArray[np.intp]
+    dadr: NDArray[np.intp]
+    muscles: NDArray[np.intp]
+    moment_arm: NDArray[np.float64]
+    tendon_jac: NDArray[np.float64]
+    sensor: int
+    grip_site: int
+    hand_site: int
+
+    @classmethod
+    def of(cls, m: mujoco.MjModel) -> PatientIndex | None:
+        """The arm of a compiled model, or None when it has none."""
+        if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, ARM_PREFIX + "shoulder") < 0:
+            return None
+        joints = [m.joint(ARM_PREFIX + n).id for n in ("shoulder", "elbow")]
+        acts = [m.actuator(ARM_PREFIX + n).id for n in MUSCLES]
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        moment = np.zeros((m.nu, m.nv))
+        # fixed tendons: the moment arms are constant, read once (dense actuator_moment)
+        mujoco.mju_sparse2dense(
+            moment, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind
+        )
+        dadr = np.array([m.jnt_dofadr[j] for j in joints])
+        jac = moment[np.ix_(acts, dadr)].copy()
+        arms = np.abs(jac).max(axis=1)
+        sensor = m.sensor(ARM_PREFIX + "interaction_force")
+        return cls(
+            qadr=np.array([m.jnt_qposadr[j] for j in joints]),
+            dadr=dadr,
+            muscles=np.array(acts),
+            moment_arm=arms,
+            tendon_jac=jac,
+            sensor=int(m.sensor_adr[sensor.id]),
+            grip_site=int(m.sensor_objid[sensor.id]),
+            hand_site=m.site(ARM_PREFIX + "hand").id,
+        )
+
+
+def sensor_force(
+    ix: PatientIndex, sensordata: NDArray[np.float64], site_xmat: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """The force sensor's reading as the force on the patient's hand, base frame xy (N).
+
+    MuJoCo's ``force`` sensor gives the force the grip body (the handle's cuff) receives from
+    its parent, the handle, in the site frame; the grip passes it on, through the hand-handle
+    connect, to the hand (the grip is massless).  Arrays may carry leading batch axes
+    (``site_xmat`` shaped (..., nsite, 9)).
+    """
+    f = sensordata[..., ix.sensor : ix.sensor + 3]
+    R = site_xmat[..., ix.grip_site, :].reshape(*f.shape[:-1], 3, 3)
+    return np.einsum("...ij,...j->...i", R, f)[..., :2]
+
+
+def patient_channels(
+    ix: PatientIndex,
+    *,
+    qpos: NDArray[np.float64],
+    qvel: NDArray[np.float64],
+    ctrl: NDArray[np.float64],
+    act: NDArray[np.float64],
+    actuator_velocity: NDArray[np.float64],
+    qfrc_actuator: NDArray[np.float64],
+    sensordata: NDArray[np.float64],
+    site_xmat: NDArray[np.float64],
+    site_xpos: NDArray[np.float64],
+    handle: int,
+    heading: NDArray[np.float64],
+    act_of: NDArray[np.intp],
+) -> dict[str, NDArray[np.float64]]:
+    """Record channels of the arm (one MjData's arrays, or a batch's with a leading axis).
+
+    ``heading`` is the arm frame's heading (rad; shape () or (nsim, 1)); ``act_of`` the activation
+    index of each muscle.
+    """
+    F = sensor_force(ix, sensordata, site_xmat)
+    q = qpos[..., ix.qadr]
+    qd = qvel[..., ix.dadr]
+    hd = np.asarray(heading, dtype=float).reshape(np.shape(q[..., 0]))
+    J = hand_jacobian(q[..., 0], q[..., 1], hd)
+    v_hand = np.einsum("...ij,...j->...i", J, qd)
+    tau = np.einsum("...ji,...j->...i", J, F)  # J^T F
+    gap = np.linalg.norm(site_xpos[..., ix.hand_site, :] - site_xpos[..., handle, :], axis=-1)
+    return {
+        "interaction_force": F,
+        "arm_q": q.copy(),
+        "arm_qd": qd.copy(),
+        "arm_interaction_torque": tau,
+        "arm_muscle_torque": qfrc_actuator[..., ix.dadr].copy(),
+        "muscle_excitation": ctrl[..., ix.muscles].copy(),
+        "muscle_activation": act[..., act_of].copy(),
+        "muscle_stretch_velocity": actuator_velocity[..., ix.muscles] / ix.moment_arm,
+        "hand_power": np.sum(F * v_hand, axis=-1),
+        "hand_gap": gap,
+    }
+
+
+#: Record channels of the arm and their units (registered in :data:`twin.record.CHANNELS`).
+PATIENT_CHANNELS: dict[str, str] = {
+    "interaction_force": (
+        "N, force of the robot's handle on the patient's hand (force sensor at the grip), base "
+        "frame xy"
+    ),
+    "arm_q": "rad, patient arm joint angles (shoulder, elbow)",
+    "arm_qd": "rad/s, patient arm joint velocities (shoulder, elbow)",
+    "arm_interaction_torque": (
+        "N m, torque of the interaction force on the arm's joints (J_hand^T F; shoulder, elbow)"
+    ),
+    "arm_muscle_torque": "N m, torque of the six muscles on the arm's joints (shoulder, elbow)",
+    "muscle_excitation": "1, neural excitation of the six muscles (sf, se, ef, ee, bf, be)",
+    "muscle_activation": "1, activation of the six muscles (first-order dynamics of MuJoCo)",
+    "muscle_stretch_velocity": (
+        "rad/s, lengthening velocity of each muscle over its moment arm (positive: stretched)"
+    ),
+    "hand_power": "W, mechanical power the robot delivers to the patient's hand (F . v_hand)",
+    "hand_gap": "m, distance between the patient's grip point and the robot's handle site",
+    "patient_force_sensed": (
+        "N, interaction force as the compliant controller's sensor reports it (force sensor or "
+        "motor-current estimate), base frame xy"
+    ),
+}
+
+
+# ---------------------------------------------------------------------- the muscle drive
+def _col(values: Sequence[float], batched: bool) -> NDArray[np.float64]:
+    a = np.asarray(values, dtype=float)
+    return a.reshape(-1, 1) if batched else a.reshape(1)
+
+
+class MuscleDrive(TickStage):
+    """The patient's neural drive: the excitation of the six muscles, set every ``period`` s.
+
+    ``e = clip(cocontraction + reflex + voluntary + tremor + noise, 0, 1)`` per muscle, where
+
+    * ``reflex = gain * max(w(t - delay) - threshold, 0)`` with ``w`` the muscle's stretch
+      velocity (rad/s, lengthening over its moment arm) and the gain of its kind (flexor /
+      extensor);
+    * ``voluntary``: the joint torque ``J_handᵀ (f t)`` of a hand force ``f``
+      (``voluntary_force`` N; > 0 along the path's direction of travel, < 0 against it; ``t`` the
+      unit tangent of the reference handle path at ``t``) produced by the mono-articular
+      muscles, ``e = |tau_j| / (F0 r)`` (``F0`` scaled by ``strength``) on the flexor
+      (tau > 0) or extensor;
+    * ``tremor``: ``A max(±sin(2 pi f t + phi_j), 0)`` on the flexor (+) / extensor (-) of each
+      joint, ``phi_j`` drawn from the twin's seed;
+    * ``noise``: Gaussian, std ``noise``, drawn each update from the twin's seed.
+
+    Parameters
+    ----------
+    configs : sequence of TwinConfig
+        One per twin (one for a single plant); every one with the arm.
+    Ts : float
+        Control period (s).
+    batched : bool
+        True for a :class:`twin.batch.BatchedPlant` (arrays (nsim, 6)).
+    """
+
+    name = "patient"
+
+    def __init__(self, configs: Sequence[TwinConfig], *, Ts: float, batched: bool) -> None:
+        pats = [c.patient for c in configs]
+        self.configs = list(configs)
+        self.batched = batched
+        self.Ts = float(Ts)
+        self.nsim = len(pats)
+        get = lambda k: _col([getattr(p, k) for p in pats], batched)  # noqa: E731
+        self.cocontraction = get("cocontraction")
+        self.threshold = get("reflex_threshold")
+        self.gain = np.where(FLEXOR, get("reflex_gain_flexor"), get("reflex_gain_extensor"))
+        self.delay = get("reflex_delay")
+        self.voluntary = get("voluntary_force")
+        self.amp = get("tremor_amplitude")
+        self.freq = get("tremor_frequency")
+        self.noise = get("noise")
+        self.heading = get("heading")
+        self.period = float(pats[0].drive_period)
+        if any(p.drive_period != self.period for p in pats):
+            raise ConfigError("patient.drive_period must be equal for the twins of one batch")
+        self.seeds = [int(p.seed) for p in pats]
+        self.plant: Any = None
+        self.handle_ref: NDArray[np.float64] | None = None
+
+    # -------------------------------------------------------------- helpers
+    def _substeps(self, nstep: int, timestep: float) -> list[int]:
+        every = max(1, round(self.period / timestep))
+        return list(range(0, nstep, every))
+
+    def reset(self, loop: ClosedLoop) -> None:
+        """Bind the plant, read the reference handle path, draw the seeded phases and noise."""
+        self.plant = loop.plant
+        self.ix: PatientIndex = loop.plant.patient_index
+        self.timestep = float(loop.plant.timestep)
+        self._subs = self._substeps(loop.nstep, self.timestep)
+        self.handle_ref = loop.handle_ref
+        self._rngs = [np.random.default_rng([int(s), 15]) for s in self.seeds]
+        phases = np.stack([rng.uniform(0, 2 * np.pi, 2) for rng in self._rngs])  # (nsim, 2)
+        self.phase = phases if self.batched else phases[0]
+        self.F0 = np.asarray(loop.plant.muscle_peak_force(), dtype=float)  # (6,) or (nsim, 6)
+        nd = max(0, round(float(np.max(self.delay)) / self.period))
+        self._delay_steps = np.round(np.asarray(self.delay) / self.period).astype(int)
+        shape = (nd + 1, self.nsim, 6) if self.batched else (nd + 1, 6)
+        self._hist = np.zeros(shape)
+        self._n = 0
+        self._last = np.zeros((self.nsim, 6) if self.batched else 6)
+
+    def interrupts(self, k: int, nstep: int) -> Sequence[int]:
+        """Every ``drive_period`` (default 1 ms) of the tick."""
+        return self._subs
+
+    def _tangent(self, t: float) -> NDArray[np.float64]:
+        """Unit tangent of the reference handle path at ``t`` (zeros without a path)."""
+        ref = self.handle_ref
+        if ref is None or len(ref) < 2:
+            return np.zeros(2)
+        i = min(int(t / self.Ts), len(ref) - 2)
+        d = ref[i + 1] - ref[i]
+        n = np.linalg.norm(d)
+        return d / n if n > 0 else np.zeros(2)
+
+    def excitation(self, t: float, state: Mapping[str, NDArray[np.float64]]) -> NDArray:
+        """The six excitations at time ``t`` (s) from the arm's state (one update)."""
+        w = state["stretch_velocity"]
+        self._hist = np.roll(self._hist, 1, axis=0)
+        self._hist[0] = w
+        self._n += 1
+        if self.batched:
+            rows = np.arange(self.nsim)
+            delayed = self._hist[np.minimum(self._delay_steps[:, 0], self._n - 1), rows]
+        else:
+            delayed = self._hist[min(int(self._delay_steps[0]), self._n - 1)]
+        e = self.cocontraction + self.gain * np.maximum(delayed - self.threshold, 0.0)
+        # voluntary: hand force f t -> joint torque J^T f t -> mono-articular muscles
+        q = state["q"]
+        J = hand_jacobian(q[..., 0], q[..., 1], self.heading[..., 0])
+        tau = np.einsum("...ji,j->...i", J, self._tangent(t)) * self.voluntary
+        F0r = self.F0[..., [0, 2]] * self.ix.moment_arm[[0, 2]]  # strength already in F0
+        vol = np.zeros_like(e)
+        vol[..., 0] = np.maximum(tau[..., 0], 0) / F0r[..., 0]
+        vol[..., 1] = np.maximum(-tau[..., 0], 0) / F0r[..., 0]
+        vol[..., 2] = np.maximum(tau[..., 1], 0) / F0r[..., 1]
+        vol[..., 3] = np.maximum(-tau[..., 1], 0) / F0r[..., 1]
+        e = e + vol
+        s = np.sin(2 * np.pi * self.freq * t + self.phase)  # (2,) or (nsim, 2)
+        trem = np.zeros_like(e)
+        trem[..., 0], trem[..., 1] = np.maximum(s[..., 0], 0), np.maximum(-s[..., 0], 0)
+        trem[..., 2], trem[..., 3] = np.maximum(s[..., 1], 0), np.maximum(-s[..., 1], 0)
+        e = e + self.amp * trem
+        if np.any(self.noise > 0):
+            z = np.stack([rng.standard_normal(6) for rng in self._rngs])
+            e = e + self.noise * (z if self.batched else z[0])
+        return np.clip(e, 0.0, 1.0)
+
+    def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
+        """Update the excitations from the arm's state now."""
+        t = k * self.Ts + j * self.timestep
+        e = self.excitation(t, self.plant.patient_state())
+        self._last = e
+        self.plant.apply_muscles(e)
+
+    def meta(self) -> Mapping[str, Any]:
+        """The patient sections driven."""
+        return {
+            "period_s": self.period,
+            "patients": [dataclasses.asdict(c.patient) for c in self.configs],
+        }
+
+
+def patient_stages(configs: TwinConfig | Sequence[TwinConfig], *, Ts: float) -> list[TickStage]:
+    """The patient's tick stages of a run: ``[MuscleDrive]`` when the twins carry the arm, else
+    ``[]`` (the main job without a patient is unchanged).
+
+    Parameters
+    ----------
+    configs : TwinConfig or sequence of TwinConfig
+        One config (a single plant) or one per twin of a batch.
+    Ts : float
+        Control period (s).
+    """
+    batched = not hasattr(configs, "patient")
+    cfgs = list(configs) if batched else [configs]  # type: ignore[list-item]
+    if not cfgs[0].patient.enabled:
+        return []
+    return [MuscleDrive(cfgs, Ts=Ts, batched=batched)]
