@@ -162,6 +162,13 @@ def add_twin_args(p: argparse.ArgumentParser) -> None:
         help="dotted twin parameter, repeatable, applied after --config (e.g. --set "
         "payload.mass=2 --set friction.enabled=false); units are the config's SI units",
     )
+    p.add_argument(
+        "--patient",
+        default=None,
+        metavar="NAME",
+        help="a patient's arm at the handle (coupled twin): relaxed, spastic, rigid, weak, "
+        "assist, resist, tremor or none (twin.patient.PROFILES; sets patient.* before --set)",
+    )
 
 
 def add_reference_args(p: argparse.ArgumentParser) -> None:
@@ -247,9 +254,12 @@ def twin_from_args(args: argparse.Namespace, **flags: Any) -> dict[str, Any]:
     """Twin dict: defaults < ``--config`` < ``--set`` < explicit flags (``flags`` given as
     dotted keys; a None value means the flag was not given and overrides nothing)."""
     from twin.config import TwinConfig
+    from twin.patient import profile_overrides
 
     twin = load_twin_file(args.config) if args.config is not None else TwinConfig().to_dict()
-    overrides = dict(parse_assignment(s) for s in args.overrides)
+    patient = getattr(args, "patient", None)
+    overrides = profile_overrides(patient) if patient is not None else {}
+    overrides |= dict(parse_assignment(s) for s in args.overrides)
     overrides |= {k: v for k, v in flags.items() if v is not None}
     return apply_overrides(twin, overrides)
 

@@ -475,6 +475,7 @@ class RunSpec:
         from twin.loop import run_closed_loop
 
         try:
+            stages = run_stages(plant, [self.__dict__["_config"]], Ts=self.Ts)
             record = run_closed_loop(
                 plant,
                 controller,
@@ -482,10 +483,26 @@ class RunSpec:
                 duration=self.duration,
                 Ts=self.Ts,
                 meta=self.record_meta(),
+                stages=stages,
             )
         except FAILURES as exc:
             return failed_result(self, exc, time.perf_counter() - t0)
         return evaluate(self, record, wall_s=time.perf_counter() - t0)
+
+
+def run_stages(plant: Any, configs: list[TwinConfig], *, Ts: float) -> list[Any]:
+    """The tick stages of a run (:mod:`twin.stages`) on ``plant``: the patient's muscle drive
+    when the twins carry the arm (:func:`twin.patient.patient_stages`), else none.
+
+    ``configs``: the twin config of each twin (one for a single plant).
+    """
+    from twin.patient import patient_stages
+
+    stages: list[Any] = []
+    if getattr(plant, "patient_index", None) is not None:  # the coupled twin with an arm
+        stages += patient_stages(configs if len(configs) > 1 or hasattr(plant, "nsim")
+                                 else configs[0], Ts=Ts)  # fmt: skip
+    return stages
 
 
 def _normalise_limits(limits: Any) -> dict[str, Any]:

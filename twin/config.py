@@ -963,7 +963,7 @@ class PatientConfig(Section):
                 f"the shoulder {dist:.3f} m from the handle's home {home} m; valid: {lo:.2f} to "
                 f"{hi:.2f} m (the arm's reach)"
             )
-        qs, qe = (float(v) for v in P.arm_angles(home, (self.shoulder_x, self.shoulder_y),
+        qs, _qe = (float(v) for v in P.arm_angles(home, (self.shoulder_x, self.shoulder_y),
                                                   self.heading))  # fmt: skip
         qs = (qs + math.pi) % (2 * math.pi) - math.pi
         if not (P.SHOULDER_RANGE[0] <= qs <= P.SHOULDER_RANGE[1]):
@@ -1024,5 +1024,6 @@ class PatientConfig(Section):
                 key.qpos = [*qpos, float(qs), float(qe)]
 
     def structure_key(self) -> tuple[Any, ...]:
-        """Whether the arm exists (its bodies, joints, muscles and sensor)."""
-        return ("arm", self.enabled)
+        """Whether the arm exists (its bodies, joints, muscles and sensor); empty without it, so
+        the key of a twin without a patient is what it was before the section existed."""
+        return ("arm", True) if self.enabled else ()

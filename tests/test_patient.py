@@ -1,0 +1,274 @@
+"""The patient at the handle: arm model, closed chain, force sensor, passive and reflex forces,
+profiles, batch = inline, refused parameters (issue 15)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from experiments.spec import RunSpec
+from twin.config import ConfigError, PatientConfig, TwinConfig
+from twin.patient import (
+    ASHWORTH_REFLEX,
+    PROFILES,
+    MuscleDrive,
+    ashworth_reflex,
+    profile_overrides,
+)
+from twin.plant import MujocoPlant
+
+# independent values: the arm's README (Winter 2009 for a 68 kg, 1.67 m adult)
+L1, L2 = 0.31, 0.34
+HEADING = -math.pi / 2
+REST = np.array([-0.8308, 1.5708])
+
+
+def _twin(profile: str, **fields: float) -> dict:
+    cfg = TwinConfig().with_overrides(
+        profile_overrides(profile) | {f"patient.{k}": v for k, v in fields.items()}
+    )
+    return cfg.to_dict()
+
+
+def _run(profile: str, *, duration: float = 2.0, omega: float = 1.0, **fields: float):
+    spec = RunSpec(
+        twin=_twin(profile, **fields),
+        controller="pid",
+        duration=duration,
+        reference={"kind": "ellipse", "omega": omega},
+        score_start=duration / 2,
+    )
+    res = spec.run()
+    assert res.ok, res.reason
+    return res
+
+
+def _jacobian(q: np.ndarray) -> np.ndarray:
+    """Textbook two-link planar Jacobian of the grip (base frame), written out here."""
+    a1 = HEADING + q[:, 0]
+    a2 = a1 + q[:, 1]
+    J = np.zeros((len(q), 2, 2))
+    J[:, 0, 0] = -L1 * np.sin(a1) - L2 * np.sin(a2)
+    J[:, 0, 1] = -L2 * np.sin(a2)
+    J[:, 1, 0] = L1 * np.cos(a1) + L2 * np.cos(a2)
+    J[:, 1, 1] = L2 * np.cos(a2)
+    return J
+
+
+def test_arm_model_matches_its_sources() -> None:
+    """Masses (Winter: 0.028 M and 0.022 M of 68 kg), lengths and six muscles with activation."""
+    m = mujoco.MjModel.from_xml_path("models/arm/arm.xml")
+    assert m.nu == 6 and m.na == 6
+    assert all(m.actuator_dyntype[i] == mujoco.mjtDyn.mjDYN_MUSCLE for i in range(6))
+    assert m.body("upper").mass[0] == pytest.approx(0.028 * 68, rel=1e-3)
+    assert m.body("forearm").mass[0] == pytest.approx(0.022 * 68, rel=1e-3)
+    assert m.body("forearm").pos[0] == pytest.approx(L1)
+    assert m.site("hand").pos[0] == pytest.approx(L2)
+    # fixed tendons: moment arms 0.03-0.04 m, flexors shorten as the joint flexes
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    moment = np.zeros((m.nu, m.nv))
+    mujoco.mju_sparse2dense(
+        moment, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind
+    )
+    np.testing.assert_allclose(
+        moment, [[-0.04, 0], [0.04, 0], [0, -0.03], [0, 0.03], [-0.03, -0.03], [0.03, 0.03]]
+    )
+
+
+def test_no_patient_leaves_the_twin_unchanged() -> None:
+    """Profile none: no arm, no new channel, the same structure key as before the section."""
+    base = TwinConfig()
+    assert base.structure_key() == tuple(
+        (n, s.structure_key()) for n, s in zip(base.section_types(), base.sections(), strict=True)
+        if n != "patient" and s.structure_key()
+    )  # fmt: skip
+    plant = MujocoPlant.from_scene("coupled", base)
+    assert plant.patient_index is None and plant.model.nu == 2
+    assert "interaction_force" not in plant.readouts()
+    withp = TwinConfig.from_dict(_twin("relaxed"))
+    assert withp.structure_key() != base.structure_key()
+
+
+def test_closed_chain_holds_along_the_ellipse() -> None:
+    """Hand–handle gap < 1e-5 m (and the robot's loop) on every tick, relaxed and spastic."""
+    for profile in ("spastic", "rigid"):
+        rec = _run(profile, duration=2.0).record
+        assert rec["hand_gap"].max() < 1e-5, profile
+        assert rec["loop_gap"].max() < 1e-5, profile
+
+
+def test_force_sensor_is_the_constraint_force() -> None:
+    """The sensor's force equals the connect's constraint force, and Jᵀ F the arm-side joint
+    torques of the constraint (qfrc_constraint), within 1e-3 relative, at driven states."""
+    plant = MujocoPlant.from_scene("coupled", TwinConfig.from_dict(_twin("rigid")))
+    m, d = plant.model, plant.data
+    ix = plant.patient_index
+    eq = m.equality("arm_hand_cuff").id
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(12):
+        plant.apply(rng.uniform(-120, 120, 2))
+        plant.apply_muscles(rng.uniform(0, 0.3, 6))
+        plant.advance(20)
+        values = plant.readouts()
+        F = values["interaction_force"]
+        rows = [
+            i
+            for i in range(d.nefc)
+            if d.efc_type[i] == mujoco.mjtConstraint.mjCNSTR_EQUALITY and d.efc_id[i] == eq
+        ]
+        efc = d.efc_force[rows][:2]  # connect rows: world x, y, z of the force on body 1 (hand)
+        assert np.linalg.norm(F) > 0.1
+        np.testing.assert_allclose(F, efc, rtol=1e-3, atol=1e-3 * np.linalg.norm(efc))
+        # arm joints away from their limits: the constraint torque is the connect's alone
+        limits = [
+            i for i in range(d.nefc) if d.efc_type[i] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT
+        ]
+        if not limits:
+            tau = d.qfrc_constraint[ix.dadr]
+            np.testing.assert_allclose(values["arm_interaction_torque"], tau, rtol=1e-3,
+                                       atol=1e-3 * np.abs(tau).max())  # fmt: skip
+            J = _jacobian(values["arm_q"][None])[0]
+            np.testing.assert_allclose(J.T @ F, tau, rtol=1e-3, atol=1e-3 * np.abs(tau).max())
+            checked += 1
+    assert checked >= 6
+
+
+def test_relaxed_arm_moved_slowly_feels_its_passive_stiffness() -> None:
+    """Moved slowly (omega 0.1 rad/s), a relaxed arm's force is ``J^-T (K (q - q_rest) + B qd)``
+    (closed form of the static arm, textbook Jacobian): 0.5 s means within 3 %."""
+    K, B = np.array([20.0, 15.0]), np.array([0.2, 0.15])
+    rec = _run(
+        "relaxed", duration=4.0, omega=0.1, stiffness_shoulder=K[0], stiffness_elbow=K[1]
+    ).record
+    q, qd, F = rec["arm_q"], rec["arm_qd"], rec["interaction_force"]
+    tau = K * (q - REST) + B * qd
+    Fp = np.linalg.solve(np.transpose(_jacobian(q), (0, 2, 1)), tau[..., None])[..., 0]
+    sel = np.flatnonzero(rec.t >= 1.0)
+    win = 25  # 0.5 s
+    for i in range(0, len(sel) - win + 1, win):
+        w = sel[i : i + win]
+        got, want = F[w].mean(axis=0), Fp[w].mean(axis=0)
+        assert np.linalg.norm(want) > 3.0
+        assert np.linalg.norm(got - want) < 0.03 * np.linalg.norm(want)
+
+
+def test_stretch_reflex_raises_the_force_with_speed() -> None:
+    """Spastic minus relaxed peak force grows strictly with the ellipse's speed (threshold
+    0.1 rad/s, below the arm's stretch velocities), and the reflex is silent when its threshold
+    lies above them (the MAS 2 preset, 0.4 rad/s, at omega = 0.5 rad/s)."""
+    extra = []
+    for omega in (0.5, 1.0, 2.0):
+        peak = {}
+        for profile in ("relaxed", "spastic"):
+            rec = _run(profile, duration=2.0, omega=omega, noise=0.0, reflex_threshold=0.1).record
+            peak[profile] = np.linalg.norm(rec["interaction_force"], axis=1)[25:].max()
+        extra.append(peak["spastic"] - peak["relaxed"])
+    assert all(b > a for a, b in itertools.pairwise(extra)), extra
+    assert extra[0] > 0.05
+    silent = _run("spastic", duration=2.0, omega=0.5, noise=0.0).record
+    assert np.abs(silent["muscle_stretch_velocity"]).max() < 0.4
+    assert silent["muscle_excitation"].max() == 0.0
+
+
+def test_reflex_law_by_hand() -> None:
+    """One update of the drive: e = gain (w(t - delay) - threshold)+ on each muscle, flexor and
+    extensor gains apart, hand-worked (no noise, no tremor, no voluntary drive)."""
+    cfg = TwinConfig.from_dict(_twin("relaxed", reflex_threshold=0.5, reflex_gain_flexor=0.2,
+                                     reflex_gain_extensor=0.1, reflex_delay=0.002))  # fmt: skip
+
+    class FakeLoop:
+        plant = MujocoPlant.from_scene("coupled", cfg)
+        nstep = 40
+        handle_ref = None
+
+    drive = MuscleDrive([cfg], Ts=0.02, batched=False)
+    drive.reset(FakeLoop())  # type: ignore[arg-type]
+    w0 = np.array([1.0, -1.0, 0.7, 0.2, 2.5, 0.5])
+    q = np.array([-0.8, 1.5])
+    e = [drive.excitation(0.001 * i, {"q": q, "stretch_velocity": w0 * (i + 1)}) for i in range(4)]
+    # delay 2 ms = 2 updates: the excitation at update 3 uses the stretch of update 1 (2 w0)
+    w = 2 * w0
+    gain = np.array([0.2, 0.1, 0.2, 0.1, 0.2, 0.1])
+    np.testing.assert_allclose(e[3], np.clip(gain * np.maximum(w - 0.5, 0), 0, 1), atol=1e-12)
+    np.testing.assert_allclose(e[0], np.clip(gain * np.maximum(w0 - 0.5, 0), 0, 1), atol=1e-12)
+
+
+def test_ashworth_mapping_is_ordered() -> None:
+    grades = sorted(ASHWORTH_REFLEX)
+    thr = [ashworth_reflex(g)[0] for g in grades]
+    gain = [ashworth_reflex(g)[1] for g in grades]
+    assert thr == sorted(thr, reverse=True) and gain == sorted(gain)
+    with pytest.raises(ConfigError, match="Ashworth"):
+        ashworth_reflex(2.5)
+
+
+@pytest.mark.parametrize("profile", sorted(p for p in PROFILES if p != "none"))
+def test_profiles_are_deterministic_with_their_seed(profile: str) -> None:
+    a = _run(profile, duration=0.6).record
+    b = _run(profile, duration=0.6).record
+    np.testing.assert_array_equal(a["interaction_force"], b["interaction_force"])
+    if PROFILES[profile].get("noise", 0) > 0:
+        c = _run(profile, duration=0.6, seed=7).record
+        assert not np.array_equal(a["muscle_excitation"], c["muscle_excitation"])
+
+
+def test_batched_arms_equal_inline_rows() -> None:
+    """Three patients (different profiles and strengths) as one BatchedPlant: the rows equal the
+    inline rows."""
+    from experiments.execute import execute
+
+    specs = [
+        RunSpec(twin=_twin(p, **kw), controller="pid", duration=0.6)
+        for p, kw in (("relaxed", {}), ("spastic", {"seed": 3}), ("weak", {"strength": 0.5}))
+    ]
+    assert len({s.batch_key for s in specs}) == 1
+    inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
+    batch = {r.spec.hash: r for r in execute(specs, backend="batch")}
+    for h, r in inline.items():
+        assert r.ok and batch[h].ok
+        for ch in ("interaction_force", "muscle_excitation", "q", "hand_gap"):
+            np.testing.assert_array_equal(r.record[ch], batch[h].record[ch], err_msg=ch)
+        assert r.metrics == batch[h].metrics
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ({"patient.profile": "sleepy"}, "patient.profile"),
+        ({"patient.cocontraction": 0.2}, "patient.cocontraction"),  # profile none
+        ({"patient.profile": "relaxed", "patient.strength": 0.0}, "patient.strength"),
+        ({"patient.profile": "relaxed", "patient.reflex_delay": 0.5}, "patient.reflex_delay"),
+        ({"patient.profile": "relaxed", "patient.tremor_frequency": 40.0},
+         "patient.tremor_frequency"),
+        ({"patient.profile": "relaxed", "patient.shoulder_y": 2.0}, "patient.shoulder_x"),
+        ({"patient.profile": "relaxed", "patient.heading": 1.57}, "patient.heading"),
+        ({"patient.profile": "relaxed", "patient.noise": -0.1}, "patient.noise"),
+        ({"patient.profile": "relaxed", "patient.seed": 1.5}, "patient.seed"),
+        ({"patient.profile": 3}, "patient.profile"),
+    ],
+)  # fmt: skip
+def test_bad_patient_parameters_are_refused(override: dict, key: str) -> None:
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        TwinConfig().with_overrides(override)
+
+
+def test_cli_patient_flag_and_set(tmp_path) -> None:
+    from experiments.cli import main
+
+    out = tmp_path / "run"
+    rc = main(["ellipse", "--patient", "rigid", "--set", "patient.cocontraction=0.1",
+               "--duration", "0.4", "--controller", "pid", "--out", str(out)])  # fmt: skip
+    assert rc == 0
+    import json
+
+    spec = json.loads((out / "config.json").read_text())
+    pat = spec["spec"]["twin"]["patient"] if "spec" in spec else spec["twin"]["patient"]
+    assert pat["profile"] == "rigid" and pat["cocontraction"] == 0.1
+    assert PatientConfig(**pat).enabled
+    assert main(["ellipse", "--patient", "sleepy", "--duration", "0.4", "--out", str(out)]) == 2
