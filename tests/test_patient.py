@@ -272,3 +272,51 @@ def test_cli_patient_flag_and_set(tmp_path) -> None:
     assert pat["profile"] == "rigid" and pat["cocontraction"] == 0.1
     assert PatientConfig(**pat).enabled
     assert main(["ellipse", "--patient", "sleepy", "--duration", "0.4", "--out", str(out)]) == 2
+
+
+def test_a_profile_named_in_a_file_means_its_preset() -> None:
+    """``{"patient": {"profile": "spastic"}}`` is the spastic preset; ``--set
+    patient.profile=tremor`` on it resets the drive fields to tremor's, keeps the geometry."""
+    cfg = TwinConfig.from_dict({"patient": {"profile": "spastic", "shoulder_x": 0.12}})
+    assert cfg.patient.reflex_gain_flexor == PROFILES["spastic"]["reflex_gain_flexor"] > 0
+    tremor = cfg.with_overrides({"patient.profile": "tremor"})
+    assert tremor.patient.reflex_gain_flexor == 0.0
+    assert tremor.patient.tremor_amplitude == PROFILES["tremor"]["tremor_amplitude"]
+    assert tremor.patient.shoulder_x == 0.12
+    assert TwinConfig.from_dict(tremor.to_dict()) == tremor
+
+
+def test_patient_metrics_and_force_limits() -> None:
+    """Metrics from the record's channels (hand-computed here), and the ISO/TS 15066 hand
+    limits flag a run whose force exceeds them (limits lowered to a value the run crosses)."""
+    from twin.metrics import patient_metrics
+    from twin.safety import SafetyLimits, assess
+
+    res = _run("rigid", duration=1.0)
+    rec = res.record
+    m = res.metrics["patient"]
+    sel = rec.t >= 0.5
+    F = rec["interaction_force"][sel]
+    mag = np.hypot(F[:, 0], F[:, 1])
+    assert m["peak_force_n"] == pytest.approx(mag.max())
+    assert m["rms_force_n"] == pytest.approx(math.sqrt(float(np.mean(mag**2))))
+    i = int(np.argmax(mag))
+    assert m["peak_force_direction_deg"] == pytest.approx(
+        math.degrees(math.atan2(F[i, 1], F[i, 0]))
+    )
+    # work = sum of F . v_hand Ts, v_hand from the textbook Jacobian and the arm's velocities
+    J = _jacobian(rec["arm_q"][sel])
+    v = np.einsum("nij,nj->ni", J, rec["arm_qd"][sel])
+    assert m["work_on_patient_j"] == pytest.approx(float(np.sum(F * v) * rec.Ts), rel=1e-9)
+    assert patient_metrics(rec, start=0.5) == m
+    ok = res.safety
+    assert "interaction_force_transient" in ok["checked"] and not [
+        v for v in ok["violations"] if v["name"].startswith("interaction_force")
+    ]
+    assert SafetyLimits().interaction_force_quasi_static_max == 140.0  # ISO/TS 15066 Table A.2
+    low = SafetyLimits(interaction_force_transient_max=0.5 * mag.max(),
+                       interaction_force_quasi_static_max=0.5 * mag.mean())  # fmt: skip
+    names = {v["name"] for v in assess(rec, low, start=0.5)["violations"]}
+    assert {"interaction_force_transient", "interaction_force_quasi_static"} <= names
+    near = SafetyLimits(arm_range_margin=3.0)  # no arm posture is 3 rad inside both ends
+    assert "arm_range:shoulder" in {v["name"] for v in assess(rec, near)["violations"]}

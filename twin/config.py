@@ -535,6 +535,8 @@ class TwinConfig:
                 )
             try:
                 checked = {k: _check_value(f"{name}.{k}", ftypes[k], v) for k, v in values.items()}
+                if name == "patient" and "profile" in checked:  # a profile fills its fields
+                    checked = PatientConfig.profile_fields(checked["profile"]) | checked
             except ConfigError as exc:
                 raise ConfigError(f"{source}: {exc}") from None
             kwargs[name] = sec_cls(**checked)
@@ -581,6 +583,11 @@ class TwinConfig:
             :meth:`from_dict`).
         """
         data = self.to_dict()
+        if "patient.profile" in overrides:  # a new profile resets the drive to its values
+            profile = overrides["patient.profile"]
+            if isinstance(profile, str):
+                drive = PatientConfig.profile_fields(profile, source=source)
+                data["patient"] = {k: v for k, v in data["patient"].items() if k not in drive}
         for key, value in overrides.items():
             section, name = _split_key(key, self.valid_keys())
             data[section][name] = value
@@ -848,8 +855,10 @@ class PatientConfig(Section):
     with its shoulder at (``shoulder_x``, ``shoulder_y``) in the robot's base frame, at the
     handle's height, its hand tied to the handle by a stiff ``connect`` through a massless cuff
     that carries a force sensor (the interaction force, a measured channel).  A profile
-    (:data:`twin.patient.PROFILES`; ``--patient NAME``) is a name and a set of the fields below;
-    the drive law (:class:`twin.patient.MuscleDrive`) is the same for all.
+    (:data:`twin.patient.PROFILES`; ``--patient NAME``) is a name and a set of the drive fields
+    below: a section that names a profile takes that profile's values for the drive fields it
+    does not give, and ``--set patient.profile=NAME`` resets them to the profile's; the drive law
+    (:class:`twin.patient.MuscleDrive`) is the same for all.
 
     Attributes
     ----------
@@ -913,6 +922,28 @@ class PatientConfig(Section):
     noise: float = 0.0
     drive_period: float = 0.001
     seed: int = 0
+
+    @classmethod
+    def profile_fields(cls, profile: str, *, source: str = "") -> dict[str, Any]:
+        """The drive fields of ``profile``: every field some profile sets, at this profile's
+        value or the default (so a profile given without them, in a file or by ``--set
+        patient.profile=NAME``, means its preset; geometry and passive fields are kept).
+
+        Raises
+        ------
+        ConfigError
+            For an unknown profile (the valid ones are listed).
+        """
+        from twin import patient as P
+
+        if profile not in P.PROFILES:
+            where = f"{source}: " if source else ""
+            raise ConfigError(
+                f"{where}patient.profile {profile!r} is not a profile; valid: {sorted(P.PROFILES)}"
+            )
+        default = cls()
+        keys = sorted({k for preset in P.PROFILES.values() for k in preset})
+        return {k: P.PROFILES[profile].get(k, getattr(default, k)) for k in keys}
 
     @property
     def enabled(self) -> bool:

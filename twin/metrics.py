@@ -17,6 +17,7 @@ __all__ = [
     "handle_error_mm",
     "joint_max_error_deg",
     "joint_rmse_deg",
+    "patient_metrics",
     "summary",
     "window_mask",
 ]
@@ -96,4 +97,45 @@ def summary(
     speed = handle_speed(record)
     if speed is not None:
         out["max_handle_speed_m_s"] = float(speed[sel].max())
+    if "interaction_force" in record:
+        out["patient"] = patient_metrics(record, start=start, stop=stop)
+    return out
+
+
+def _floats(a: np.ndarray) -> list[float]:
+    return [float(v) for v in np.asarray(a).reshape(-1)]
+
+
+def patient_metrics(
+    record: RunRecord, *, start: float = 0.0, stop: float | None = None
+) -> dict[str, object]:
+    """What the patient felt over ``[start, stop)`` s (a record with the arm's channels).
+
+    Keys: ``rms_force_n``, ``peak_force_n`` (of ``|interaction_force|``, the robot's force on
+    the hand), ``peak_force_direction_deg`` (direction of the peak force in the base frame,
+    atan2(Fy, Fx)), ``mean_force_xy_n``, ``peak_arm_torque_nm`` (largest ``|J_handᵀ F|`` per arm
+    joint: shoulder, elbow), ``peak_muscle_torque_nm`` (the muscles'), ``arm_angle_min_rad`` /
+    ``arm_angle_max_rad`` (shoulder, elbow), ``max_stretch_velocity_rad_s`` (largest lengthening
+    velocity of any muscle), ``work_on_patient_j`` (``sum(hand_power) Ts``: net mechanical work
+    of the robot on the arm; > 0 the robot drove the arm) and ``positive_work_j`` (the work of the
+    ticks in which the robot delivered power).
+    """
+    sel = window_mask(record, start, stop)
+    F = np.asarray(record["interaction_force"][sel])
+    mag = np.linalg.norm(F, axis=-1)
+    i = int(np.argmax(mag))
+    power = np.asarray(record["hand_power"][sel])
+    out: dict[str, object] = {
+        "rms_force_n": float(np.sqrt(np.mean(mag**2))),
+        "peak_force_n": float(mag[i]),
+        "peak_force_direction_deg": float(np.degrees(np.arctan2(F[i, 1], F[i, 0]))),
+        "mean_force_xy_n": [float(v) for v in F.mean(axis=0)],
+        "peak_arm_torque_nm": _floats(np.abs(record["arm_interaction_torque"][sel]).max(axis=0)),
+        "peak_muscle_torque_nm": _floats(np.abs(record["arm_muscle_torque"][sel]).max(axis=0)),
+        "arm_angle_min_rad": [float(v) for v in record["arm_q"][sel].min(axis=0)],
+        "arm_angle_max_rad": [float(v) for v in record["arm_q"][sel].max(axis=0)],
+        "max_stretch_velocity_rad_s": float(np.max(record["muscle_stretch_velocity"][sel])),
+        "work_on_patient_j": float(power.sum() * record.Ts),
+        "positive_work_j": float(np.clip(power, 0, None).sum() * record.Ts),
+    }
     return out

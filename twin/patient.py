@@ -142,7 +142,7 @@ def profile_overrides(name: str) -> dict[str, Any]:
     """
     if name not in PROFILES:
         raise ConfigError(f"patient.profile {name!r} is not a profile; valid: {sorted(PROFILES)}")
-    return {"patient.profile": name} | {f"patient.{k}": v for k, v in PROFILES[name].items()}
+    return {"patient.profile": name}  # the profile's fields follow (PatientConfig.profile_fields)
 
 
 # ---------------------------------------------------------------------- kinematics

@@ -41,6 +41,20 @@ saturation_fraction_max
     linear design no longer describes the loop.  A tick is saturated when ``|u| >= pwm_max`` at
     the driver's input (the ``saturated`` channel, :func:`twin.driver.is_saturated`), whichever
     layer clipped: a controller that clips at 255 itself still shows saturation.
+interaction_force_quasi_static_max, interaction_force_transient_max
+    140 N and 280 N: the force of the robot on the patient's hand (``interaction_force``, the
+    force sensor at the grip), against the maximum permissible forces of ISO/TS 15066:2016
+    Annex A, Table A.2, body region "hands and fingers" (quasi-static contact 140 N; transient
+    contact twice the quasi-static value).  They are pain-onset / minor-injury thresholds of an
+    unintended contact with a healthy adult, the only standardised body-region values; a therapy
+    session must stay far below them, so they are upper bounds, not comfort levels.  The
+    quasi-static check is on the force averaged over a sliding ``quasi_static_window_s`` (0.5 s
+    [S]: a sustained push), the transient check on the instantaneous peak.
+arm_range_margin
+    0.0873 rad (5 degrees) [S]: the patient's shoulder and elbow must stay that far inside their
+    anatomical ranges (:data:`twin.patient.SHOULDER_RANGE`, :data:`twin.patient.ELBOW_RANGE`,
+    AAOS normal ranges, ``models/arm/README.md``); a robot that pushes an arm to its end of range
+    loads the joint capsule.
 loop_gap_max
     1e-5 m (validity): the loop-closure constraint of the coupled twin holds its pin to < 1e-6 m
     at the default 0.5 ms step on the ellipse (2.9e-7 m with a 5 kg payload); ten times the
@@ -89,6 +103,14 @@ class SafetyLimits:
         Largest winding temperature (°C).
     saturation_fraction_max : float or None
         Largest fraction of ticks with a joint saturated at the driver (1).
+    interaction_force_quasi_static_max : float or None
+        Largest sliding-mean ``|interaction_force|`` on the patient's hand (N).
+    interaction_force_transient_max : float or None
+        Largest instantaneous ``|interaction_force|`` (N).
+    quasi_static_window_s : float
+        Window of the quasi-static mean (s).
+    arm_range_margin : float or None
+        Smallest distance of the patient's joints from their range ends (rad).
     loop_gap_max : float
         Validity bound of the loop-closure gap (m); exceeding it makes the run invalid.
     """
@@ -100,6 +122,10 @@ class SafetyLimits:
     current_peak_max: float | None = C.I_STALL
     winding_temperature_max: float | None = 100.0
     saturation_fraction_max: float | None = 0.05
+    interaction_force_quasi_static_max: float | None = 140.0
+    interaction_force_transient_max: float | None = 280.0
+    quasi_static_window_s: float = 0.5
+    arm_range_margin: float | None = 0.0873
     loop_gap_max: float = 1e-5
 
     def validate(self) -> None:
@@ -116,7 +142,14 @@ class SafetyLimits:
                 bound = ">= 0" if allow_zero else "> 0"
                 raise ConfigError(f"limits.{name} must be a finite number {bound}, got {v!r}")
 
-        for name in ("coupler_angle_max", "handle_speed_max", "current_peak_max"):
+        positive = (
+            "coupler_angle_max",
+            "handle_speed_max",
+            "current_peak_max",
+            "interaction_force_quasi_static_max",
+            "interaction_force_transient_max",
+        )
+        for name in positive:
             if getattr(self, name) is not None:
                 number(name, getattr(self, name))
         if self.winding_temperature_max is not None:
@@ -126,6 +159,9 @@ class SafetyLimits:
         if self.saturation_fraction_max is not None:
             number("saturation_fraction_max", self.saturation_fraction_max, allow_zero=True)
         number("loop_gap_max", self.loop_gap_max)
+        number("quasi_static_window_s", self.quasi_static_window_s)
+        if self.arm_range_margin is not None:
+            number("arm_range_margin", self.arm_range_margin, allow_zero=True)
         if self.workspace_radii is not None:
             r = tuple(self.workspace_radii)
             if len(r) != 2:
@@ -249,6 +285,14 @@ def handle_speed(record: RunRecord) -> NDArray[np.float64] | None:
     return np.linalg.norm(v[..., 0], axis=-1)
 
 
+def sliding_mean(x: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    """Mean of the last ``n`` samples at each sample (fewer at the start), shape of ``x``."""
+    c = np.cumsum(np.concatenate([[0.0], np.asarray(x, dtype=float)]))
+    i = np.arange(1, len(x) + 1)
+    lo = np.maximum(i - n, 0)
+    return (c[i] - c[lo]) / (i - lo)
+
+
 def _per_tick(x: NDArray[Any], reduce: str) -> NDArray[Any]:
     x = np.asarray(x, dtype=float).reshape(len(x), -1)
     return x.max(axis=1) if reduce == "max" else x.min(axis=1)
@@ -370,6 +414,24 @@ def assess(
                 "limit": float(limits.saturation_fraction_max),
                 "unit": "1",
             })  # fmt: skip
+    if "interaction_force" in record:
+        F = np.linalg.norm(np.asarray(record["interaction_force"][sel]), axis=-1)
+        F = F.reshape(len(F), -1).max(axis=1)
+        if limits.interaction_force_transient_max is not None:
+            check("interaction_force_transient", F, limits.interaction_force_transient_max, "N")
+        if limits.interaction_force_quasi_static_max is not None:
+            check("interaction_force_quasi_static",
+                  sliding_mean(F, max(1, round(limits.quasi_static_window_s / record.Ts))),
+                  limits.interaction_force_quasi_static_max, "N")  # fmt: skip
+    if limits.arm_range_margin is not None and "arm_q" in record:
+        from twin.patient import ELBOW_RANGE, SHOULDER_RANGE
+
+        aq = np.asarray(record["arm_q"][sel])
+        for j, (name, (lo, hi)) in enumerate((("shoulder", SHOULDER_RANGE),
+                                              ("elbow", ELBOW_RANGE))):  # fmt: skip
+            qj = aq[..., j].reshape(len(aq), -1)
+            margin = np.minimum(qj - lo, hi - qj).min(axis=1)
+            check(f"arm_range:{name}", margin, limits.arm_range_margin, "rad", upper=False)
     if record.meta.get("invalid"):  # the run stopped on the validity bound (twin.loop)
         valid = False
     return {
