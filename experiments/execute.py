@@ -151,7 +151,7 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
     A failure of any twin (a MuJoCo warning, a non-finite state) re-runs the group inline.
     """
     from experiments.registry import PLANTS, NamedJoint, make_controller, plant_scene
-    from experiments.spec import _limits, run_stages
+    from experiments.spec import _limits, patient_layer
     from twin.batch import BatchedPlant, split_record
     from twin.loop import run_closed_loop
 
@@ -173,6 +173,9 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
             plant=first.plant,
             **dict(first.controller_params),
         )
+        controller, stages = patient_layer(
+            plant, controller, configs, Ts=first.Ts, compliance=first.compliance
+        )
         record = run_closed_loop(
             plant,
             controller,
@@ -180,7 +183,7 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
             duration=first.duration,
             Ts=first.Ts,
             limits=_limits(first.limits),
-            stages=run_stages(plant, configs, Ts=first.Ts),
+            stages=stages,
         )
     except FAILURES:
         return [run_one(s) for s in specs]

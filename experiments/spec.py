@@ -250,6 +250,11 @@ class RunSpec:
         Seed of anything random in the run (Monte-Carlo draws record theirs here).
     limits : mapping or None
         Overrides of :class:`twin.safety.SafetyLimits` (None: the documented defaults).
+    compliance : mapping or None
+        The compliant therapy mode (:class:`controllers.admittance.Compliance`: ``stiffness``
+        N/m, ``damping`` N·s/m, ``source`` ``"sensor"`` / ``"current"``, ``max_offset`` m)
+        around the controller; None: the controller tracks the path stiffly.  Coupled twin
+        only; the force sensor needs a patient (``twin.patient.profile``).
     """
 
     plant: str = "coupled"
@@ -264,6 +269,7 @@ class RunSpec:
     joint: Literal["q1", "q12"] | None = None
     seed: int = 0
     limits: Mapping[str, Any] | None = None
+    compliance: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         entry = plant_entry(self.plant)
@@ -324,12 +330,28 @@ class RunSpec:
         limits = self.limits
         if limits is not None:
             limits = _normalise_limits(_thaw(limits))
+        compliance = self.compliance
+        if compliance is not None:
+            from controllers.admittance import Compliance
+
+            try:
+                compliance = Compliance.from_mapping(_thaw(compliance)).to_dict()
+            except ConfigError as exc:
+                raise SpecError(str(exc)) from None
+            if self.plant != "coupled":
+                raise SpecError(f"compliance needs the coupled plant, not {self.plant!r}")
+            if compliance["source"] == "sensor" and not config.patient.enabled:
+                raise SpecError(
+                    "compliance.source 'sensor' reads the force sensor at the patient's grip: "
+                    "set twin.patient.profile (e.g. --patient relaxed) or use source 'current'"
+                )
         setter = object.__setattr__
         setter(self, "_config", config)  # the validated config, copied out by twin_config()
         setter(self, "twin", _freeze(twin))
         setter(self, "reference", _freeze(_reference(_thaw(self.reference))))
         setter(self, "controller_params", _freeze(_thaw(self.controller_params)))
         setter(self, "limits", None if limits is None else _freeze(limits))
+        setter(self, "compliance", None if compliance is None else _freeze(compliance))
         setter(self, "Ts", Ts)
         setter(self, "duration", duration)
         setter(self, "score_start", start)
@@ -419,6 +441,7 @@ class RunSpec:
             canonical_json(_thaw(self.controller_params)),
             self.joint,
             canonical_json(_thaw(self.limits)),
+            canonical_json(_thaw(self.compliance)),
         )
 
     # -------------------------------------------------------------- running
@@ -475,7 +498,10 @@ class RunSpec:
         from twin.loop import run_closed_loop
 
         try:
-            stages = run_stages(plant, [self.__dict__["_config"]], Ts=self.Ts)
+            controller, stages = patient_layer(
+                plant, controller, [self.__dict__["_config"]], Ts=self.Ts,
+                compliance=self.compliance,
+            )  # fmt: skip
             record = run_closed_loop(
                 plant,
                 controller,
@@ -490,19 +516,41 @@ class RunSpec:
         return evaluate(self, record, wall_s=time.perf_counter() - t0)
 
 
-def run_stages(plant: Any, configs: list[TwinConfig], *, Ts: float) -> list[Any]:
-    """The tick stages of a run (:mod:`twin.stages`) on ``plant``: the patient's muscle drive
-    when the twins carry the arm (:func:`twin.patient.patient_stages`), else none.
+def patient_layer(
+    plant: Any,
+    controller: Any,
+    configs: list[TwinConfig],
+    *,
+    Ts: float,
+    compliance: Mapping[str, Any] | None = None,
+) -> tuple[Any, list[Any]]:
+    """The patient's part of a run's assembly: ``(controller, stages)``.
 
-    ``configs``: the twin config of each twin (one for a single plant).
+    The stages (:mod:`twin.stages`): the patient's muscle drive when the twins carry the arm
+    (:func:`twin.patient.patient_stages`), and with ``compliance`` the force sensing
+    (:class:`controllers.admittance.ForceSensing`) that the returned
+    :class:`controllers.admittance.AdmittanceController` (wrapping ``controller``) reads.
+    ``configs``: the twin config of each twin (one for a single plant); the current-based force
+    estimate uses them as the controller's calibration.
     """
     from twin.patient import patient_stages
 
+    batched = hasattr(plant, "nsim")
     stages: list[Any] = []
     if getattr(plant, "patient_index", None) is not None:  # the coupled twin with an arm
-        stages += patient_stages(configs if len(configs) > 1 or hasattr(plant, "nsim")
-                                 else configs[0], Ts=Ts)  # fmt: skip
-    return stages
+        stages += patient_stages(configs if batched else configs[0], Ts=Ts)
+    if compliance is not None:
+        from controllers.admittance import AdmittanceController, Compliance, ForceSensing
+
+        c = Compliance.from_mapping(_thaw(compliance))
+        sensing = ForceSensing(
+            list(configs), source=c.source, Ts=Ts, batched=batched, filter_hz=c.filter_hz
+        )
+        stages.append(sensing)
+        controller = AdmittanceController(
+            controller, sensing, c, Ts=Ts, joint_names=tuple(plant.joint_names)
+        )
+    return controller, stages
 
 
 def _normalise_limits(limits: Any) -> dict[str, Any]:

@@ -36,8 +36,15 @@ from twin.driver import is_saturated, pwm_to_voltage
 from twin.encoder import quantize
 from twin.errors import ConfigError, ModelError, SimulationError
 from twin.kinematics import forward, passive_angles
-from twin.patient import arm_angles, patient_channels
-from twin.plant import MotorArrays, MujocoPlant, drive_gears, joint_inertias, read_channels
+from twin.patient import arm_angles, patient_channels, sensor_force
+from twin.plant import (
+    MotorArrays,
+    MujocoPlant,
+    drive_gears,
+    joint_inertias,
+    motor_channels,
+    read_channels,
+)
 from twin.record import RunRecord
 
 __all__ = ["BatchedPlant", "split_record"]
@@ -430,6 +437,17 @@ class BatchedPlant:
             "qd": qd.copy(),
             "stretch_velocity": (qd @ ix.tendon_jac.T) / ix.moment_arm,
         }
+
+    def interaction_force_sensor(self) -> NDArray[np.float64]:
+        """The grips' force sensors now (N, base frame xy), shape (nsim, 2)."""
+        ix = self._need_patient()
+        return sensor_force(ix, self._sensordata, self._site_xmat.reshape(self.nsim, -1, 9))
+
+    def motor_state(self) -> dict[str, NDArray[np.float64]]:
+        """Voltage (V), current (A), temperature (°C), output torque (N·m), shape (nsim, n)."""
+        return motor_channels(
+            self.index, self._motor, qvel=self._qvel, act=self._act, ctrl=self._ctrl
+        )
 
     def apply_muscles(self, excitation: ArrayLike) -> None:
         """Set the muscles' excitations, shape (nsim, 6) or (6,) for all twins."""

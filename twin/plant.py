@@ -21,7 +21,7 @@ from twin.driver import is_saturated, pwm_to_voltage
 from twin.encoder import quantize
 from twin.errors import ModelError, SimulationError
 from twin.kinematics import Geometry, forward, passive_angles
-from twin.patient import PatientIndex, arm_angles, patient_channels
+from twin.patient import PatientIndex, arm_angles, patient_channels, sensor_force
 
 __all__ = ["ModelError", "MujocoPlant", "SimulationError"]
 
@@ -440,6 +440,14 @@ class MujocoPlant:
             "qd": d.qvel[ix.dadr].copy(),
             "stretch_velocity": (ix.tendon_jac @ d.qvel[ix.dadr]) / ix.moment_arm,
         }
+
+    def interaction_force_sensor(self) -> NDArray[np.float64]:
+        """The grip's force sensor now: the robot's force on the hand (N, base frame xy), as the
+        sensor last read it (the forward pass at the start of the last physics step)."""
+        ix = self.patient_index
+        if ix is None:
+            raise ModelError("this twin has no patient (patient.profile = 'none')")
+        return sensor_force(ix, self.data.sensordata, self.data.site_xmat)
 
     def apply_muscles(self, excitation: ArrayLike) -> None:
         """Set the six muscles' excitations (1, clipped to [0, 1] by MuJoCo's ctrl range)."""
