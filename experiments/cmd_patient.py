@@ -290,6 +290,7 @@ def tradeoff_figure(rows: list[dict[str, Any]], path: Path) -> None:
         ax.set_xlabel("peak interaction force on the hand (N)")
         ax.set_ylabel("handle RMS error (mm)")
         ax.set_yscale("log")
+        ax.margins(0.08)
         ax.set_title("stiff (filled) → compliant (open, K decreasing): tracking vs force")
         ax.legend(fontsize=7, ncol=2)
         _save(fig, path)
