@@ -435,59 +435,80 @@ class MuscleDrive(TickStage):
         phases = np.stack([rng.uniform(0, 2 * np.pi, 2) for rng in self._rngs])  # (nsim, 2)
         self.phase = phases if self.batched else phases[0]
         self.F0 = np.asarray(loop.plant.muscle_peak_force(), dtype=float)  # (6,) or (nsim, 6)
+        # the mono-articular pairs' torque per unit excitation (N m), strength already in F0
+        self._F0r = self.F0[..., [0, 2]] * self.ix.moment_arm[[0, 2]]
         nd = max(0, round(float(np.max(self.delay)) / self.period))
         self._delay_steps = np.round(np.asarray(self.delay) / self.period).astype(int)
         shape = (nd + 1, self.nsim, 6) if self.batched else (nd + 1, 6)
         self._hist = np.zeros(shape)
         self._n = 0
+        self._rows = np.arange(self.nsim)
         self._last = np.zeros((self.nsim, 6) if self.batched else 6)
+        # what the drive has (terms that are zero for every twin are skipped)
+        self._reflex = bool(np.any(self.gain > 0))
+        self._vol = bool(np.any(self.voluntary != 0))
+        self._tremor = bool(np.any(self.amp > 0))
+        self._noisy = bool(np.any(self.noise > 0))
+        self._active = bool(
+            self._reflex or self._vol or self._tremor or self._noisy
+            or np.any(self.cocontraction > 0)
+        )  # fmt: skip
+        self._noise_block = np.zeros((0, self.nsim, 6))
+        ref = self.handle_ref
+        if ref is not None and len(ref) >= 2:  # unit tangent of the path at each tick
+            d = np.diff(np.asarray(ref, dtype=float), axis=0)
+            d = np.vstack([d, d[-1:]])
+            n = np.linalg.norm(d, axis=1, keepdims=True)
+            self._tangents = np.divide(d, n, out=np.zeros_like(d), where=n > 0)
+        else:
+            self._tangents = np.zeros((1, 2))
 
     def interrupts(self, k: int, nstep: int) -> Sequence[int]:
-        """Every ``drive_period`` (default 1 ms) of the tick."""
-        return self._subs
+        """Every ``drive_period`` (default 1 ms) of the tick; none when every term of every twin
+        is zero (a relaxed arm: the excitations stay 0)."""
+        return self._subs if self._active else ()
 
     def _tangent(self, t: float) -> NDArray[np.float64]:
         """Unit tangent of the reference handle path at ``t`` (zeros without a path)."""
-        ref = self.handle_ref
-        if ref is None or len(ref) < 2:
-            return np.zeros(2)
-        i = min(int(t / self.Ts), len(ref) - 2)
-        d = ref[i + 1] - ref[i]
-        n = np.linalg.norm(d)
-        return d / n if n > 0 else np.zeros(2)
+        return self._tangents[min(int(t / self.Ts + 1e-9), len(self._tangents) - 1)]
+
+    def _noise(self) -> NDArray[np.float64]:
+        """Standard normal draws of this update (each twin from its own seeded stream)."""
+        if not len(self._noise_block):
+            m = max(1, len(self._subs))
+            self._noise_block = np.stack([rng.standard_normal((m, 6)) for rng in self._rngs], 1)
+        z, self._noise_block = self._noise_block[0], self._noise_block[1:]
+        return z if self.batched else z[0]
 
     def excitation(self, t: float, state: Mapping[str, NDArray[np.float64]]) -> NDArray:
         """The six excitations at time ``t`` (s) from the arm's state (one update)."""
-        w = state["stretch_velocity"]
-        self._hist = np.roll(self._hist, 1, axis=0)
-        self._hist[0] = w
+        e = self.cocontraction + np.zeros(6)
+        if self._reflex:
+            hist = self._hist
+            i = self._n % len(hist)  # ring buffer of the stretch velocities
+            hist[i] = state["stretch_velocity"]
+            back = np.minimum(self._delay_steps[..., 0] if self.batched else self._delay_steps[0],
+                              self._n)  # fmt: skip
+            idx = (i - back) % len(hist)
+            delayed = hist[idx, self._rows] if self.batched else hist[idx]
+            e = e + self.gain * np.maximum(delayed - self.threshold, 0.0)
         self._n += 1
-        if self.batched:
-            rows = np.arange(self.nsim)
-            delayed = self._hist[np.minimum(self._delay_steps[:, 0], self._n - 1), rows]
-        else:
-            delayed = self._hist[min(int(self._delay_steps[0]), self._n - 1)]
-        e = self.cocontraction + self.gain * np.maximum(delayed - self.threshold, 0.0)
-        # voluntary: hand force f t -> joint torque J^T f t -> mono-articular muscles
-        q = state["q"]
-        J = hand_jacobian(q[..., 0], q[..., 1], self.heading[..., 0])
-        tau = np.einsum("...ji,j->...i", J, self._tangent(t)) * self.voluntary
-        F0r = self.F0[..., [0, 2]] * self.ix.moment_arm[[0, 2]]  # strength already in F0
-        vol = np.zeros_like(e)
-        vol[..., 0] = np.maximum(tau[..., 0], 0) / F0r[..., 0]
-        vol[..., 1] = np.maximum(-tau[..., 0], 0) / F0r[..., 0]
-        vol[..., 2] = np.maximum(tau[..., 1], 0) / F0r[..., 1]
-        vol[..., 3] = np.maximum(-tau[..., 1], 0) / F0r[..., 1]
-        e = e + vol
-        s = np.sin(2 * np.pi * self.freq * t + self.phase)  # (2,) or (nsim, 2)
-        trem = np.zeros_like(e)
-        trem[..., 0], trem[..., 1] = np.maximum(s[..., 0], 0), np.maximum(-s[..., 0], 0)
-        trem[..., 2], trem[..., 3] = np.maximum(s[..., 1], 0), np.maximum(-s[..., 1], 0)
-        e = e + self.amp * trem
-        if np.any(self.noise > 0):
-            z = np.stack([rng.standard_normal(6) for rng in self._rngs])
-            e = e + self.noise * (z if self.batched else z[0])
-        return np.clip(e, 0.0, 1.0)
+        if self._vol:  # hand force f t -> joint torque J^T f t -> mono-articular muscles
+            q = state["q"]
+            J = hand_jacobian(q[..., 0], q[..., 1], self.heading[..., 0])
+            tau = np.einsum("...ji,j->...i", J, self._tangent(t)) * self.voluntary / self._F0r
+            e = e + np.stack([np.maximum(tau[..., 0], 0), np.maximum(-tau[..., 0], 0),
+                              np.maximum(tau[..., 1], 0), np.maximum(-tau[..., 1], 0),
+                              0 * tau[..., 0], 0 * tau[..., 0]], axis=-1)  # fmt: skip
+        if self._tremor:
+            s = np.sin(2 * np.pi * self.freq * t + self.phase)  # (2,) or (nsim, 2)
+            z = np.zeros_like(s[..., 0])
+            e = e + self.amp * np.stack([np.maximum(s[..., 0], 0), np.maximum(-s[..., 0], 0),
+                                         np.maximum(s[..., 1], 0), np.maximum(-s[..., 1], 0),
+                                         z, z], axis=-1)  # fmt: skip
+        if self._noisy:
+            e = e + self.noise * self._noise()
+        return np.minimum(np.maximum(e, 0.0), 1.0)
 
     def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
         """Update the excitations from the arm's state now."""

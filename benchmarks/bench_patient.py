@@ -1,0 +1,98 @@
+"""Benchmark: cost of a closed-loop tick with the patient's arm vs without, and batched arms.
+
+Run: ``.venv/bin/python benchmarks/bench_patient.py [--repeats 5] [--nsim 16]``.
+
+Variants, all ``pid`` on the coupled twin along the article's ellipse at Ts = 0.02 s, measured in
+this process, interleaved, medians over the repeats:
+
+* ``no arm``: the main job's loop (no patient);
+* ``arm, relaxed``: the arm attached, the muscle drive stage at its default 1 ms period (20
+  substep interrupts per tick);
+* ``arm, drive at Ts``: the arm with ``patient.drive_period = Ts`` (one update per tick), which
+  separates the arm's physics from the interrupt segmentation;
+* ``arm, spastic + admittance``: the full therapy mode (reflex drive, force sensing, admittance);
+* batched: ``nsim`` arms of mixed profiles as ONE :class:`twin.batch.BatchedPlant` vs the same
+  ``nsim`` runs inline, with the rows checked equal.
+
+Prints per-tick times (ms) and the ratios to ``no arm`` (and batch / inline).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from experiments.execute import execute
+from experiments.spec import RunSpec
+
+DURATION = 2.0
+
+
+def _spec(twin: dict, compliance: dict | None = None) -> RunSpec:
+    return RunSpec(twin=twin, controller="pid", duration=DURATION, compliance=compliance)
+
+
+VARIANTS: dict[str, RunSpec] = {
+    "no arm": _spec({}),
+    "arm, relaxed": _spec({"patient": {"profile": "relaxed"}}),
+    "arm, drive at Ts": _spec({"patient": {"profile": "relaxed", "drive_period": 0.02}}),
+    "arm, spastic + admittance": _spec(
+        {"patient": {"profile": "spastic"}}, {"stiffness": 600.0, "damping": 60.0}
+    ),
+}
+
+
+def _time(spec: RunSpec) -> float:
+    t0 = time.perf_counter()
+    res = spec.run()
+    dt = time.perf_counter() - t0
+    assert res.ok, res.reason
+    return dt / round(spec.duration / spec.Ts)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--nsim", type=int, default=16)
+    args = parser.parse_args()
+    times: dict[str, list[float]] = {k: [] for k in VARIANTS}
+    for spec in VARIANTS.values():  # warm-up: imports, compiled templates
+        spec.run()
+    for _ in range(args.repeats):
+        for name, spec in VARIANTS.items():
+            times[name].append(_time(spec))
+    base = statistics.median(times["no arm"])
+    print(f"closed-loop tick, pid, coupled, Ts 0.02 s ({args.repeats} repeats, median):")
+    for name, ts in times.items():
+        med = statistics.median(ts)
+        print(f"  {name:28s} {med * 1e3:7.3f} ms/tick   x{med / base:5.2f} vs no arm")
+
+    profiles = ["relaxed", "spastic", "rigid", "weak", "assist", "resist", "tremor"]
+    specs = [
+        _spec({"patient": {"profile": profiles[i % len(profiles)], "seed": i}})
+        for i in range(args.nsim)
+    ]
+    inline_t, batch_t = [], []
+    for _ in range(max(1, args.repeats // 2)):
+        t0 = time.perf_counter()
+        inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
+        inline_t.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        batch = {r.spec.hash: r for r in execute(specs, backend="batch")}
+        batch_t.append(time.perf_counter() - t0)
+    equal = all(
+        np.array_equal(inline[h].record["interaction_force"], batch[h].record["interaction_force"])
+        and inline[h].metrics == batch[h].metrics
+        for h in inline
+    )
+    ti, tb = statistics.median(inline_t), statistics.median(batch_t)
+    print(f"{args.nsim} arms (mixed profiles), {DURATION} s each, build + run + scoring:")
+    print(f"  inline {ti:7.2f} s   batch {tb:7.2f} s   batch / inline x{tb / ti:5.2f}")
+    print(f"  rows equal (interaction force, metrics): {equal}")
+
+
+if __name__ == "__main__":
+    main()
