@@ -320,3 +320,24 @@ def test_patient_metrics_and_force_limits() -> None:
     assert {"interaction_force_transient", "interaction_force_quasi_static"} <= names
     near = SafetyLimits(arm_range_margin=3.0)  # no arm posture is 3 rad inside both ends
     assert "arm_range:shoulder" in {v["name"] for v in assess(rec, near)["violations"]}
+
+
+def test_videos_draw_the_arm_and_the_force_arrow() -> None:
+    """A record of a run with a patient poses a twin with the arm (the hand follows the
+    handle); the force arrow is drawn from the hand along the force."""
+    from PIL import Image, ImageDraw
+
+    from twin.visual.render import FORCE_RGBA, draw_arrow, poser_for
+
+    rec = _run("rigid", duration=0.4).record
+    poser = poser_for(rec)
+    assert poser.patient_index is not None
+    poser.set_joint_angles(rec["q"][-1])
+    hand = poser.data.site_xpos[poser.model.site("arm_hand").id]
+    handle = poser.data.site_xpos[poser.model.site("handle").id]
+    assert np.linalg.norm(hand - handle) < 1e-9
+    img = Image.new("RGB", (100, 100))
+    draw_arrow(ImageDraw.Draw(img), np.array([[10.0, 50.0], [90.0, 50.0]]), FORCE_RGBA, 3)
+    px = np.asarray(img)
+    rgb = [round(255 * c) for c in FORCE_RGBA[:3]]
+    assert (px[50, 20] == rgb).all() and (px[50, 88] == rgb).all() and not px[10, 50].any()

@@ -114,6 +114,14 @@ def poser_for(record: RunRecord) -> Poser:
             "the record names no MuJoCo scene (meta['scene']); it was not run on a MuJoCo plant. "
             "Valid scenes are those of models.SCENES; pass poser= to choose one."
         )
+    cfg = record.meta.get("plant_config")
+    if cfg:  # the twin as it ran: a patient's arm, a counterweight are drawn too
+        from twin.config import ConfigError, TwinConfig
+
+        try:
+            return MujocoPlant.from_scene(str(scene), TwinConfig.from_dict(cfg))
+        except ConfigError:  # a config of another version: the bare scene still shows the run
+            pass
     return MujocoPlant.from_scene(str(scene))
 
 
@@ -275,6 +283,11 @@ class VideoOptions:
         Colours in [0, 1] (the ghost's alpha is its robot's opacity).
     line_width : float
         Width of the drawn paths in pixels.
+    force_arrow : bool
+        With a patient (a record with ``interaction_force``): the robot's force on the hand as
+        an arrow at the handle, ``force_scale`` m per N, and its magnitude in the read-out.
+    force_scale : float
+        Arrow length per newton (m/N), > 0.
     lift_paths : bool
         Draw the paths in the horizontal plane through the top of the robot (their x, y are the
         handle's), so no part of the robot hides them; ``False`` draws them at the handle site's
@@ -311,6 +324,8 @@ class VideoOptions:
     trail_rgba: RGBA = TRAIL_RGBA
     violation_rgba: RGBA = VIOLATION_RGBA
     line_width: float = 2.0
+    force_arrow: bool = True
+    force_scale: float = 0.01
     lift_paths: bool = True
     mp4_quality: int = 7
     backend: str | None = None
@@ -321,7 +336,7 @@ class VideoOptions:
             v = getattr(self, name)
             if not isinstance(v, int | np.integer) or not 16 <= v <= 8192:
                 raise ValueError(f"{name} must be an integer in [16, 8192] pixels, got {v!r}")
-        for name in ("fps", "speed", "line_width"):
+        for name in ("fps", "speed", "line_width", "force_scale"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
@@ -504,6 +519,28 @@ class RenderResult:
     render_s: float
 
 
+#: Colour of the interaction-force arrow (RGBA in [0, 1]).
+FORCE_RGBA: tuple[float, float, float, float] = (0.95, 0.25, 0.55, 1.0)
+
+
+def draw_arrow(draw: Any, xy: NDArray[np.float64], rgba: Any, width: int) -> None:
+    """An arrow from ``xy[0]`` to ``xy[1]`` (pixels) with a head of 20 % of its length."""
+    (x0, y0), (x1, y1) = np.asarray(xy, dtype=float)[:2]
+    if not np.all(np.isfinite([x0, y0, x1, y1])):
+        return
+    rgb = tuple(round(255 * c) for c in rgba[:3])
+    draw.line([(x0, y0), (x1, y1)], fill=rgb, width=width)
+    d = np.array([x1 - x0, y1 - y0])
+    n = float(np.hypot(*d))
+    if n < 2:
+        return
+    u, v = d / n, np.array([-d[1], d[0]]) / n
+    h = max(4.0, 0.2 * n)
+    a = np.array([x1, y1]) - h * u + 0.5 * h * v
+    b = np.array([x1, y1]) - h * u - 0.5 * h * v
+    draw.polygon([(x1, y1), tuple(a), tuple(b)], fill=rgb)
+
+
 def _interp_rows(t: float, tt: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray:
     x = np.asarray(x, dtype=float).reshape(len(tt), -1)
     return np.array([np.interp(t, tt, x[:, j]) for j in range(x.shape[1])])
@@ -523,6 +560,13 @@ class _Readout:
             if all(k in rec for k in ("handle_xy", "handle_ref_xy"))
             else None
         )
+
+    def force(self, t: float) -> NDArray[np.float64] | None:
+        """The robot's force on the patient's hand (N, xy) at ``t`` (s); ``None`` without one."""
+        rec = self.track.record
+        if "interaction_force" not in rec:
+            return None
+        return _interp_rows(t, rec.t, rec["interaction_force"])
 
     def joint_error(self, t: float) -> NDArray[np.float64] | None:
         """Reference minus joint angle (rad) at ``t`` (s), per joint; ``None`` without q_ref."""
@@ -562,6 +606,9 @@ def _readout_lines(
                 "error  " + "   ".join(f"{n}: {v:+.2f}°" for n, v in zip(names, deg, strict=True))
             )
         )
+    f = readout.force(t)
+    if f is not None and opts.force_arrow:
+        lines.append(ReadoutLine(f"force on hand {np.linalg.norm(f):5.1f} N", FORCE_RGBA[:3]))
     h = readout.handle_error(t)
     if h is not None:
         tr = readout.track
@@ -790,6 +837,13 @@ def render_run(
             if opts.trail and len(track.trail):
                 tr_xy = renderer.project(lifted(track.trail_until(t)), main_view)
                 draw_polyline(draw, tr_xy, opts.trail_rgba, lw)
+            f = readout.force(t) if opts.force_arrow else None
+            if f is not None and track.site >= 0:
+                tip = lifted(poser.data.site_xpos[track.site][None].copy())
+                end = tip.copy()
+                end[0, :2] += opts.force_scale * f[:2]
+                draw_arrow(draw, renderer.project(np.vstack([tip, end]), main_view),
+                           FORCE_RGBA, lw + 1)  # fmt: skip
             for tv, p in marks:
                 if tv <= t:
                     x, y = renderer.project(p, main_view)[0]
