@@ -495,7 +495,8 @@ def plot_tracking(
 
     One column per joint: angle vs its reference (deg), error (deg), PWM command (counts) over
     time (s); each joint has its own colour in every panel (:data:`JOINT_COLORS`).  A run with a
-    handle (the coupled twin) gets a last column with the handle path vs the reference (mm).
+    handle (the coupled twin) gets a last column with the handle path vs the reference (mm), and
+    with a patient at the handle the interaction force on the hand (N) under it.
 
     Parameters
     ----------
@@ -543,8 +544,9 @@ def plot_tracking(
             ax.set_ylabel(f"{lab} command (PWM counts)")
             ax.set_xlabel("time (s)")
             ax.set_title(f"{lab}: controller output")
+        force = "interaction_force" in record
         if has_xy:
-            ax = fig.add_subplot(grid[:, -1])
+            ax = fig.add_subplot(grid[:2, -1] if force else grid[:, -1])
             _handle_axes(ax)
             ax.plot(*(record["handle_ref_xy"].T * 1e3), **REFERENCE_STYLE, label="reference")
             xy = np.asarray(record["handle_xy"]) * 1e3
@@ -560,6 +562,20 @@ def plot_tracking(
                 )
             )
             legend.append(("handle", {"color": LEVEL_COLORS["coupled"], **MEASURED_STYLE}))
+        if has_xy and force:  # a patient at the handle: what the hand felt
+            ax = fig.add_subplot(grid[2, -1])
+            _shade_window(ax, window, record.t)
+            F = np.asarray(record["interaction_force"])
+            mag = np.linalg.norm(F, axis=1)
+            ax.plot(record.t, mag, color="#d6336c", **MEASURED_STYLE, label="|F|")
+            ax.plot(record.t, F[:, 0], color="#d6336c", lw=0.7, ls="--", label="Fx")
+            ax.plot(record.t, F[:, 1], color="#d6336c", lw=0.7, ls=":", label="Fy")
+            ax.set_ylabel("force on the hand (N)")
+            ax.set_xlabel("time (s)")
+            sel = _in_window(record.t, window)
+            ax.set_title(
+                _rms_title("interaction force |F| (--- x, ··· y)", [("|F|", _rms(mag[sel]))], "N")
+            )
         fig.suptitle(_two_lines(title, run_caption(record, window=window)))
         _fig_legend(fig, legend, window)
         return _save(fig, path)
