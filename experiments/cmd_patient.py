@@ -82,9 +82,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--damping-time",
         type=float,
-        default=0.1,
+        default=0.5,
         metavar="S",
-        help="admittance damping B = this x K, s (default: 0.1)",
+        help="admittance damping B = this x K, s (default: 0.5; at 0.1 s the pdc loop oscillates "
+        "below K = 600 N/m)",
     )
     p.add_argument(
         "--source",
