@@ -692,7 +692,7 @@ def evaluate(spec: RunSpec, record: RunRecord, *, wall_s: float = 0.0) -> RunRes
     metrics = _summary(record, start, stop)
     status, reason = "ok", None
     if not safety["valid"]:
-        bad = [v for v in safety["violations"] if v["name"] == "loop_gap"]
+        bad = [v for v in safety["violations"] if v["name"] in ("loop_gap", "hand_gap")]
         names = ", ".join(
             f"{v['name']} {v['worst']:.4g} > {v['limit']:.4g} {v.get('unit', '')}".strip()
             for v in bad

@@ -320,6 +320,11 @@ def test_patient_metrics_and_force_limits() -> None:
     assert {"interaction_force_transient", "interaction_force_quasi_static"} <= names
     near = SafetyLimits(arm_range_margin=3.0)  # no arm posture is 3 rad inside both ends
     assert "arm_range:shoulder" in {v["name"] for v in assess(rec, near)["violations"]}
+    # a hand torn off the handle makes the run invalid, like an open loop closure
+    assert ok["valid"] and "hand_gap" in ok["checked"]
+    rec.channels["hand_gap"] = rec["hand_gap"].copy()
+    rec.channels["hand_gap"][-1] = 2e-5
+    assert not assess(rec)["valid"]
 
 
 def test_videos_draw_the_arm_and_the_force_arrow() -> None:

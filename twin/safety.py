@@ -56,7 +56,8 @@ arm_range_margin
     AAOS normal ranges, ``models/arm/README.md``); a robot that pushes an arm to its end of range
     loads the joint capsule.
 loop_gap_max
-    1e-5 m (validity): the loop-closure constraint of the coupled twin holds its pin to < 1e-6 m
+    1e-5 m (validity; also the bound of ``hand_gap``, the patient's hand tied to the handle):
+    the loop-closure constraint of the coupled twin holds its pin to < 1e-6 m
     at the default 0.5 ms step on the ellipse (2.9e-7 m with a 5 kg payload); ten times the
     worst tolerated value is far below any geometric error worth reporting, and far above the
     solver's noise.  See :data:`twin.config.MAX_STABLE_TIMESTEP`.
@@ -372,6 +373,11 @@ def assess(
     if "loop_gap" in record:
         valid = check(
             "loop_gap", _per_tick(record["loop_gap"][sel], "max"), limits.loop_gap_max, "m"
+        )
+    if "hand_gap" in record:  # the patient's hand tied to the handle: the same validity bound
+        valid = (
+            check("hand_gap", _per_tick(record["hand_gap"][sel], "max"), limits.loop_gap_max, "m")
+            and valid
         )
     if limits.workspace_radii is not None and "handle_xy" in record:
         r = np.linalg.norm(np.asarray(record["handle_xy"][sel]), axis=-1)
