@@ -2,8 +2,9 @@
 
 Run: ``.venv/bin/python benchmarks/bench_patient.py [--repeats 5] [--nsim 16]``.
 
-Variants, all ``pid`` on the coupled twin along the article's ellipse at Ts = 0.02 s, measured in
-this process, interleaved, medians over the repeats:
+Variants, all ``pid`` on the coupled twin along the article's ellipse at Ts = 0.02 s with the
+twin's sensing stages, the closed loop alone timed (plant and controller built before), in this
+process, interleaved, medians over the repeats:
 
 * ``no arm``: the main job's loop (no patient);
 * ``arm, relaxed``: the arm attached, the muscle drive stage at its default 1 ms period (20
@@ -26,7 +27,8 @@ import time
 import numpy as np
 
 from experiments.execute import execute
-from experiments.spec import RunSpec
+from experiments.spec import RunSpec, patient_layer
+from twin.loop import run_closed_loop
 
 DURATION = 2.0
 
@@ -46,10 +48,15 @@ VARIANTS: dict[str, RunSpec] = {
 
 
 def _time(spec: RunSpec) -> float:
+    """Seconds per tick of the closed loop alone (built first; no build, no scoring)."""
+    plant, controller, reference = spec.build()
+    controller, stages = patient_layer(
+        plant, controller, [spec.twin_config()], Ts=spec.Ts, compliance=spec.compliance
+    )
+    stages = [*spec.build_stages(), *stages]
     t0 = time.perf_counter()
-    res = spec.run()
+    run_closed_loop(plant, controller, reference, duration=spec.duration, Ts=spec.Ts, stages=stages)
     dt = time.perf_counter() - t0
-    assert res.ok, res.reason
     return dt / round(spec.duration / spec.Ts)
 
 

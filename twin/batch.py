@@ -36,7 +36,7 @@ from twin.driver import is_saturated, pwm_to_voltage
 from twin.encoder import quantize
 from twin.errors import ConfigError, ModelError, SimulationError
 from twin.kinematics import forward, passive_angles
-from twin.patient import arm_angles, patient_channels, sensor_force
+from twin.patient import arm_angles, patient_channels, sensor_force, stretch_velocity
 from twin.plant import (
     MotorArrays,
     MujocoPlant,
@@ -344,9 +344,7 @@ class BatchedPlant:
             self._shoulder = np.array([[p.shoulder_x, p.shoulder_y] for p in pats])
             self._heading = np.array([p.heading for p in pats])
             self._act_of = first._act_of
-            self._sensordata, self._site_xmat, self._act_vel = (
-                b.bind("sensordata"), b.bind("site_xmat"), b.bind("actuator_velocity"),
-            )  # fmt: skip
+            self._sensordata, self._site_xmat = b.bind("sensordata"), b.bind("site_xmat")
         self._nwarn = len(first.data.warning.number)
         self._seen = np.zeros(self.nsim * self._nwarn, dtype=np.int64)
         self.reset()
@@ -435,7 +433,7 @@ class BatchedPlant:
         return {
             "q": self._qpos[:, ix.qadr].copy(),
             "qd": qd.copy(),
-            "stretch_velocity": (qd @ ix.tendon_jac.T) / ix.moment_arm,
+            "stretch_velocity": stretch_velocity(ix, qd),
         }
 
     def interaction_force_sensor(self) -> NDArray[np.float64]:
@@ -474,7 +472,6 @@ class BatchedPlant:
                     qvel=self._qvel,
                     ctrl=self._ctrl,
                     act=self._act,
-                    actuator_velocity=self._act_vel,
                     qfrc_actuator=self._qfrc_act,
                     sensordata=self._sensordata,
                     site_xmat=self._site_xmat.reshape(self.nsim, -1, 9),

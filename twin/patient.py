@@ -277,6 +277,14 @@ class PatientIndex:
         )
 
 
+def stretch_velocity(ix: PatientIndex, qd: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Stretch velocity of the six muscles (rad/s: lengthening velocity over the moment arm)
+    from the arm's joint velocities ``qd`` (..., 2); elementwise, so one twin and a batch give
+    the same bits."""
+    S = ix.tendon_jac / ix.moment_arm[:, None]
+    return qd[..., 0, None] * S[:, 0] + qd[..., 1, None] * S[:, 1]
+
+
 def sensor_force(
     ix: PatientIndex, sensordata: NDArray[np.float64], site_xmat: NDArray[np.float64]
 ) -> NDArray[np.float64]:
@@ -299,7 +307,6 @@ def patient_channels(
     qvel: NDArray[np.float64],
     ctrl: NDArray[np.float64],
     act: NDArray[np.float64],
-    actuator_velocity: NDArray[np.float64],
     qfrc_actuator: NDArray[np.float64],
     sensordata: NDArray[np.float64],
     site_xmat: NDArray[np.float64],
@@ -329,7 +336,7 @@ def patient_channels(
         "arm_muscle_torque": qfrc_actuator[..., ix.dadr].copy(),
         "muscle_excitation": ctrl[..., ix.muscles].copy(),
         "muscle_activation": act[..., act_of].copy(),
-        "muscle_stretch_velocity": actuator_velocity[..., ix.muscles] / ix.moment_arm,
+        "muscle_stretch_velocity": stretch_velocity(ix, qd),
         "hand_power": np.sum(F * v_hand, axis=-1),
         "hand_gap": gap,
     }

@@ -21,7 +21,13 @@ from twin.driver import is_saturated, pwm_to_voltage
 from twin.encoder import quantize
 from twin.errors import ModelError, SimulationError
 from twin.kinematics import Geometry, forward, passive_angles
-from twin.patient import PatientIndex, arm_angles, patient_channels, sensor_force
+from twin.patient import (
+    PatientIndex,
+    arm_angles,
+    patient_channels,
+    sensor_force,
+    stretch_velocity,
+)
 
 __all__ = ["ModelError", "MujocoPlant", "SimulationError"]
 
@@ -272,6 +278,7 @@ class MujocoPlant:
             self._shoulder = np.array([p.shoulder_x, p.shoulder_y])
             self._heading = np.array(float(p.heading))
             self._act_of = m.actuator_actadr[self.patient_index.muscles].astype(np.intp)
+            self._qpos_view, self._qvel_view = self.data.qpos, self.data.qvel
         self.reset()
 
     # ------------------------------------------------------------------ construction helpers
@@ -433,12 +440,13 @@ class MujocoPlant:
         ix = self.patient_index
         if ix is None:
             raise ModelError("this twin has no patient (patient.profile = 'none')")
-        d = self.data
-        # tendon velocity of a fixed tendon = moment row . qvel (constant moment arms)
+        # tendon velocity of a fixed tendon = moment row . qvel (constant moment arms); the
+        # MjData views are cached (this runs at every drive update, 20 times per tick)
+        qd = self._qvel_view[ix.dadr]
         return {
-            "q": d.qpos[ix.qadr].copy(),
-            "qd": d.qvel[ix.dadr].copy(),
-            "stretch_velocity": (ix.tendon_jac @ d.qvel[ix.dadr]) / ix.moment_arm,
+            "q": self._qpos_view[ix.qadr],
+            "qd": qd,
+            "stretch_velocity": stretch_velocity(ix, qd),
         }
 
     def interaction_force_sensor(self) -> NDArray[np.float64]:
@@ -476,7 +484,6 @@ class MujocoPlant:
                     qvel=d.qvel,
                     ctrl=d.ctrl,
                     act=d.act,
-                    actuator_velocity=d.actuator_velocity,
                     qfrc_actuator=d.qfrc_actuator,
                     sensordata=d.sensordata,
                     site_xmat=d.site_xmat,
