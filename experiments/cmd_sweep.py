@@ -263,6 +263,15 @@ def write_summary(
     figures: list[Path] = []
     if not rows or not parameters or mc or len(parameters) > 2:
         return figures
+
+    def numeric(key: str) -> bool:
+        return all(
+            isinstance(r["case"].get(key), int | float) and not isinstance(r["case"].get(key), bool)
+            for r in rows
+        )
+
+    if not all(numeric(p) for p in parameters):  # a named dimension (patient.profile): tables only
+        return figures
     series: dict[tuple[str, str | None], list[dict[str, Any]]] = {}
     for r in rows:
         series.setdefault((r["case"]["plant"], r["case"]["joint"]), []).append(r)

@@ -346,3 +346,16 @@ def test_videos_draw_the_arm_and_the_force_arrow() -> None:
     px = np.asarray(img)
     rgb = [round(255 * c) for c in FORCE_RGBA[:3]]
     assert (px[50, 20] == rgb).all() and (px[50, 88] == rgb).all() and not px[10, 50].any()
+
+
+def test_sweep_over_patient_profiles(tmp_path) -> None:
+    """``--grid patient.profile=...`` (a named dimension) runs on the batch backend; the summary
+    lists every profile (no figure over a non-numeric axis)."""
+    from experiments.cli import main
+
+    out = tmp_path / "sweep"
+    rc = main(["sweep", "--grid", "patient.profile=relaxed,resist", "--controller", "pid",
+               "--duration", "0.4", "--backend", "batch", "--out", str(out)])  # fmt: skip
+    assert rc == 0
+    text = (out / "summary.md").read_text()
+    assert "| relaxed |" in text and "| resist |" in text
