@@ -27,8 +27,7 @@ import time
 import numpy as np
 
 from experiments.execute import execute
-from experiments.spec import RunSpec, patient_layer
-from twin.loop import run_closed_loop
+from experiments.spec import RunSpec
 
 DURATION = 2.0
 
@@ -48,14 +47,10 @@ VARIANTS: dict[str, RunSpec] = {
 
 
 def _time(spec: RunSpec) -> float:
-    """Seconds per tick of the closed loop alone (built first; no build, no scoring)."""
-    plant, controller, reference = spec.build()
-    controller, stages = patient_layer(
-        plant, controller, [spec.twin_config()], Ts=spec.Ts, compliance=spec.compliance
-    )
-    stages = [*spec.build_stages(), *stages]
+    """Seconds per tick of the closed loop alone (assembled first; no build, no scoring)."""
+    loop = spec.loop()
     t0 = time.perf_counter()
-    run_closed_loop(plant, controller, reference, duration=spec.duration, Ts=spec.Ts, stages=stages)
+    loop.run()
     dt = time.perf_counter() - t0
     return dt / round(spec.duration / spec.Ts)
 
