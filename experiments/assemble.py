@@ -58,6 +58,7 @@ __all__ = [
     "build_controller",
     "build_plant",
     "compliance_layer",
+    "mount_ts_model",
     "parts",
     "tick_stages",
 ]
@@ -228,6 +229,23 @@ def compliance_layer(
     return wrapped, [sensing]
 
 
+def mount_ts_model(plant: Any, controller: Any) -> None:
+    """Mount the TS model the way the controller's design assumes it (readings of the article).
+
+    The TS model is the actuator in its own frame and is not odd-symmetric, so on the ``ts``
+    plant a reading of the article's law that mirrors a joint's actuator
+    (:attr:`controllers.article_readings.ReadingPDC.ts_mount`) needs the model mounted the same
+    way (:class:`identification.ts_plant.TSPlant` ``direction``).  Controllers without a stated
+    mounting (``pdc``, ``pid``) leave the model unmirrored.  The MuJoCo twins are not touched
+    (their drive is symmetric in the joint frame; the controller converts at its boundary).
+    """
+    from identification.ts_plant import TSPlant
+
+    mount = getattr(controller, "ts_mount", None)
+    if mount is not None and isinstance(plant, TSPlant):
+        plant.mount(mount[plant.joint_names[0]])
+
+
 def parts(
     specs: RunSpec | Sequence[RunSpec],
     *,
@@ -245,6 +263,8 @@ def parts(
     if reference is None:
         reference = group[0].build_reference()
     controller = build_controller(one, plant=plant, reference=reference, builder=controller)
+    # --- a reading of the article's law that mirrors a joint mounts the TS model that way
+    mount_ts_model(plant, controller)
     stages = tick_stages(group, batched=batched)
     # --- the compliant therapy mode (issue 15): wraps the controller, adds its force sensing
     controller, sensing = compliance_layer(group, controller, plant=plant, batched=batched)

@@ -217,6 +217,13 @@ class _Params:
                 valid = rule.split(":", 1)[1].split(",")
                 if value not in valid:
                     raise RunConfigError(f"{where} must be one of {valid}, got {value!r}")
+            elif rule == "reading":
+                from controllers.article_readings import ReadingError, parse_reading
+
+                try:
+                    parse_reading(value)
+                except ReadingError as exc:
+                    raise RunConfigError(f"{where}: {exc}") from None
             elif rule == "poles":
                 _array(where, value)
                 if np.any(np.abs(np.asarray(value, dtype=float)) >= 1):
@@ -285,11 +292,14 @@ class PDCParams(_Params):
 
 @dataclass(frozen=True, kw_only=True)
 class ArticlePDCParams(_Params):
-    """Overrides of ``pdc-article``: the saturation ``pwm_limit`` (counts)."""
+    """Overrides of ``pdc-article``: the saturation ``pwm_limit`` (counts) and the ``reading``
+    of the article's law (a name of :mod:`controllers.article_readings`; default its
+    ``BEST_READING``)."""
 
     controller: ClassVar[str] = "pdc-article"
-    rules: ClassVar[dict[str, str]] = {"pwm_limit": "positive"}
+    rules: ClassVar[dict[str, str]] = {"pwm_limit": "positive", "reading": "reading"}
     pwm_limit: Any = None
+    reading: Any = None
 
 
 #: The parameter section of each registry controller.

@@ -191,6 +191,9 @@ class SweepDefinition:
         Grid dimensions (twin parameters) the controllers are NOT told (module docstring).
     known : sequence of str
         Drawn dimensions (twin parameters) the controllers ARE told.
+    controller_params : mapping of str to mapping, optional
+        Factory parameters per controller name (``RunSpec.controller_params``), e.g.
+        ``{"pdc-article": {"reading": NAME}}``.
     """
 
     def __init__(
@@ -209,7 +212,9 @@ class SweepDefinition:
         duration: float = 4 * math.pi,
         unknown: list[str] | tuple[str, ...] = (),
         known: list[str] | tuple[str, ...] = (),
+        controller_params: Mapping[str, Mapping[str, Any]] | None = None,
     ) -> None:
+        self.controller_params = {str(k): dict(v) for k, v in (controller_params or {}).items()}
         self.grid = {str(k): list(v) for k, v in (grid or {}).items()}
         for k, v in self.grid.items():
             if not v:
@@ -219,6 +224,9 @@ class SweepDefinition:
         self.joints = list(joints)
         if not self.controllers or not self.plants:
             raise SpecError("a sweep needs at least one controller and one plant")
+        extra = sorted(set(self.controller_params) - set(self.controllers))
+        if extra:
+            raise SpecError(f"controller_params for {extra}, which the sweep does not run")
         for j in self.joints:
             if j not in JOINTS:
                 raise SpecError(f"unknown joint {j!r}; valid joints: {list(JOINTS)}")
@@ -261,7 +269,8 @@ class SweepDefinition:
         self.duration = duration
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready definition (``unknown`` / ``known`` only when given)."""
+        """JSON-ready definition (``unknown`` / ``known`` / ``controller_params`` only when
+        given)."""
         return {
             "grid": self.grid,
             "controllers": self.controllers,
@@ -275,7 +284,13 @@ class SweepDefinition:
             "Ts": self.Ts,
             "duration": self.duration,
         } | {  # only when given: the definition of an older sweep folder reads the same
-            k: v for k, v in (("unknown", self.unknown), ("known", self.known)) if v
+            k: v
+            for k, v in (
+                ("unknown", self.unknown),
+                ("known", self.known),
+                ("controller_params", self.controller_params),
+            )
+            if v
         }
 
     @property
@@ -329,6 +344,7 @@ class SweepDefinition:
                                     else None,
                                     reference=self.reference | ref_over,
                                     controller=ctrl,
+                                    controller_params=self.controller_params.get(ctrl, {}),
                                     Ts=self.Ts if Ts is None else Ts,
                                     duration=self.duration,
                                     joint=joint,
