@@ -65,6 +65,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="KG",
         help="extra handle mass, kg (default: the config's payload.mass, else 0)",
     )
+    p.add_argument(
+        "--sil",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="software in the loop: run the compiled C export in DIR (rehabtwin export) instead "
+        "of the Python controller (default: the Python controller)",
+    )
     add_twin_args(p)
     add_reference_args(p)
     p.set_defaults(func=_main)
@@ -106,6 +114,7 @@ def spec_from_args(args: argparse.Namespace) -> Any:
         controller=args.controller,
         Ts=args.Ts,
         duration=args.duration,
+        sil=None if args.sil is None else str(args.sil),
     )
 
 
@@ -131,8 +140,9 @@ def _main(args: argparse.Namespace) -> int:
     if result.safety is not None:
         names = sorted({v["name"] for v in result.safety.get("violations", [])})
         flags = f"; safety flags: {', '.join(names) or 'none'}"
+    sil = f", SIL {spec.sil}" if spec.sil else ""
     print(
-        f"ellipse ({spec.controller}): joint RMSE {rmse}; handle RMS error "
+        f"ellipse ({spec.controller}{sil}): joint RMSE {rmse}; handle RMS error "
         f"{m['handle_error_mm']['rms_mm']:.3f} mm (window {a:.3f}-{b:.3f} s){flags}; "
         f"report in {args.out}/"
     )

@@ -170,6 +170,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="store each case's record in OUT/records/HASH.npz",
     )
+    p.add_argument(
+        "--sil",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="software in the loop: every case runs the compiled C export in DIR (rehabtwin "
+        "export) of its controller (default: the Python controllers)",
+    )
     p.add_argument("--fresh", action="store_true", help="discard stored rows instead of resuming")
     p.add_argument(
         "--no-progress",
@@ -232,12 +240,22 @@ def definition_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]
         duration=args.duration
         if args.duration is not None
         else data.get("duration", DEFAULT_DURATION_S),
+        sil=_sil(args, data, base),
     )
     scheduler = args.scheduler or data.get("scheduler")
     backend = args.backend or data.get("backend") or ("dask" if scheduler else "batch")
     records = args.records if args.records is not None else bool(data.get("records", False))
     options = {"backend": backend, "scheduler": scheduler, "records": records}
     return definition, options
+
+
+def _sil(args: argparse.Namespace, data: dict[str, Any], base: Path) -> str | None:
+    """The ``--sil DIR`` flag, else the sweep file's ``sil`` (relative to the file)."""
+    if args.sil is not None:
+        return str(args.sil)
+    if data.get("sil") is not None:
+        return str(base / str(data["sil"]))
+    return None
 
 
 def write_summary(

@@ -150,7 +150,7 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
 
     A failure of any twin (a MuJoCo warning, a non-finite state) re-runs the group inline.
     """
-    from experiments.registry import PLANTS, NamedJoint, make_controller, plant_scene
+    from experiments.registry import PLANTS, NamedJoint, plant_scene
     from experiments.spec import _limits
     from twin.batch import BatchedPlant, split_record
     from twin.loop import run_closed_loop
@@ -165,13 +165,8 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
         if entry.single_joint:
             plant = NamedJoint(plant, first.joint)
         reference = first.build_reference()
-        controller = make_controller(
-            first.controller,
-            Ts=first.Ts,
-            joint_names=tuple(plant.joint_names),
-            reference=reference,
-            plant=first.plant,
-            **dict(first.controller_params),
+        controller = first.build_controller(
+            joint_names=tuple(plant.joint_names), reference=reference, twin_config=None
         )
         record = run_closed_loop(
             plant,

@@ -250,6 +250,11 @@ class RunSpec:
         Seed of anything random in the run (Monte-Carlo draws record theirs here).
     limits : mapping or None
         Overrides of :class:`twin.safety.SafetyLimits` (None: the documented defaults).
+    sil : str or None
+        Software in the loop: the directory of an exported C controller
+        (``rehabtwin export --controller NAME --out DIR``); the run's controller is then the
+        compiled C code (:class:`controllers.export.sil.SILController`), which must be the
+        export of ``controller`` at this ``Ts``.  None: the Python controller.
     """
 
     plant: str = "coupled"
@@ -264,6 +269,7 @@ class RunSpec:
     joint: Literal["q1", "q12"] | None = None
     seed: int = 0
     limits: Mapping[str, Any] | None = None
+    sil: str | None = None
 
     def __post_init__(self) -> None:
         entry = plant_entry(self.plant)
@@ -324,7 +330,9 @@ class RunSpec:
         limits = self.limits
         if limits is not None:
             limits = _normalise_limits(_thaw(limits))
+        sil = _check_sil(self.sil, self.controller, Ts)
         setter = object.__setattr__
+        setter(self, "sil", sil)
         setter(self, "_config", config)  # the validated config, copied out by twin_config()
         setter(self, "twin", _freeze(twin))
         setter(self, "reference", _freeze(_reference(_thaw(self.reference))))
@@ -338,8 +346,12 @@ class RunSpec:
 
     # -------------------------------------------------------------- value semantics
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-ready dict (every field)."""
-        return {f.name: _thaw(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        """Plain JSON-ready dict (every field; ``sil`` only when set, so that the specs and hashes
+        of Python-controller runs are those from before the field existed)."""
+        out = {f.name: _thaw(getattr(self, f.name)) for f in dataclasses.fields(self)}
+        if out.get("sil") is None:
+            out.pop("sil", None)
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
@@ -419,6 +431,7 @@ class RunSpec:
             canonical_json(_thaw(self.controller_params)),
             self.joint,
             canonical_json(_thaw(self.limits)),
+            self.sil,
         )
 
     # -------------------------------------------------------------- running
@@ -442,21 +455,43 @@ class RunSpec:
         plant = make_plant(self.plant, twin_config=cfg, joint=self.joint, Ts=self.Ts)
         steps_per_tick(self.Ts, plant.timestep)
         reference = self.build_reference()
-        controller = make_controller(
+        controller = self.build_controller(
+            joint_names=tuple(plant.joint_names), reference=reference, twin_config=cfg
+        )
+        return plant, controller, reference
+
+    def build_controller(
+        self, *, joint_names: tuple[str, ...], reference: Any, twin_config: TwinConfig | None
+    ) -> Any:
+        """The run's controller: the registry's (told ``twin_config``), or with :attr:`sil` the
+        compiled C export (which knows only the calibration it was exported with)."""
+        if self.sil is not None:
+            from controllers.export.sil import SILController
+
+            return SILController(self.sil, reference=reference, Ts=self.Ts,
+                                 joint_names=tuple(joint_names))  # fmt: skip
+        return make_controller(
             self.controller,
             Ts=self.Ts,
-            joint_names=tuple(plant.joint_names),
+            joint_names=tuple(joint_names),
             reference=reference,
-            twin_config=cfg,
+            twin_config=twin_config,
             plant=self.plant,
             **_thaw(self.controller_params),
         )
-        return plant, controller, reference
 
     def record_meta(self) -> dict[str, Any]:
         """What a record of this spec carries in its meta."""
         start, stop = self.window()
-        return {"spec": self.to_dict(), "spec_hash": self.hash, "score_window_s": [start, stop]}
+        meta = {"spec": self.to_dict(), "spec_hash": self.hash, "score_window_s": [start, stop]}
+        if self.sil is not None:
+            from controllers.export.sil import read_manifest
+
+            m = read_manifest(self.sil)
+            meta["sil"] = {"dir": self.sil, "prefix": m["prefix"],
+                           "source_sha256": m["source_sha256"],
+                           "calibration_twin": m.get("calibration_twin", {})}  # fmt: skip
+        return meta
 
     def run(self) -> RunResult:
         """Build, run the one loop, score: a :class:`RunResult` (failures keep their record).
@@ -486,6 +521,35 @@ class RunSpec:
         except FAILURES as exc:
             return failed_result(self, exc, time.perf_counter() - t0)
         return evaluate(self, record, wall_s=time.perf_counter() - t0)
+
+
+def _check_sil(sil: Any, controller: str, Ts: float) -> str | None:
+    """The ``sil`` field: None or an export directory of ``controller`` at ``Ts``."""
+    if sil is None:
+        return None
+    if not isinstance(sil, str | bytes) and not hasattr(sil, "__fspath__"):
+        raise SpecError(f"sil must be the path of an exported controller directory, got {sil!r}")
+    import os
+
+    path = os.fsdecode(os.fspath(sil))
+    if not path:
+        raise SpecError("sil must be a non-empty path (or None for the Python controller)")
+    from controllers.export.sil import read_manifest
+
+    try:
+        m = read_manifest(path)
+    except (OSError, RehabTwinError) as exc:
+        raise SpecError(str(exc)) from None
+    if m["controller"] != controller:
+        raise SpecError(
+            f"sil: {path!r} holds the export of controller {m['controller']!r}, the spec runs "
+            f"{controller!r}; export {controller!r} or set controller to {m['controller']!r}"
+        )
+    if abs(float(m["Ts"]) - Ts) > 1e-9 * Ts:
+        raise SpecError(
+            f"sil: {path!r} was exported for Ts = {m['Ts']:g} s, the spec has Ts = {Ts:g} s"
+        )
+    return path
 
 
 def _normalise_limits(limits: Any) -> dict[str, Any]:

@@ -175,6 +175,9 @@ class SweepDefinition:
         Base reference of every case.
     Ts, duration : float
         Base control period and run length (s).
+    sil : str, optional
+        Software in the loop: the export directory every case's controller is run from
+        (:attr:`experiments.spec.RunSpec.sil`; the sweep's controllers must be its controller).
     """
 
     def __init__(
@@ -191,6 +194,7 @@ class SweepDefinition:
         reference: Mapping[str, Any] | None = None,
         Ts: float = 0.05,
         duration: float = 4 * math.pi,
+        sil: str | None = None,
     ) -> None:
         self.grid = {str(k): list(v) for k, v in (grid or {}).items()}
         for k, v in self.grid.items():
@@ -220,6 +224,7 @@ class SweepDefinition:
         self.reference = dict(reference or {"kind": "ellipse"})
         self.Ts = Ts
         self.duration = duration
+        self.sil = None if sil is None else str(sil)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready definition."""
@@ -235,7 +240,7 @@ class SweepDefinition:
             "reference": self.reference,
             "Ts": self.Ts,
             "duration": self.duration,
-        }
+        } | ({"sil": self.sil} if self.sil is not None else {})
 
     @property
     def parameters(self) -> list[str]:
@@ -279,6 +284,7 @@ class SweepDefinition:
                                     duration=self.duration,
                                     joint=joint,
                                     seed=self.seed,
+                                    sil=self.sil,
                                 )
                             except ConfigError as exc:
                                 raise SpecError(f"case {case}: {exc}") from exc
@@ -308,6 +314,7 @@ def load_sweep_file(path: Path) -> dict[str, Any]:
         "backend",
         "scheduler",
         "records",
+        "sil",
     }
     unknown = sorted(set(data) - valid)
     if unknown:

@@ -233,11 +233,20 @@ def _pdc_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
         t.append(_c_array(f"IV{v}", "float", iv[v], comment=f"1/sigma^2 on {label}"))
     t.append(_c_array("RULE", "uint8_t", tm.rules, comment="MF index per premise input, per rule"))
     t.append(_c_array("COEF", "float", tm.coef, comment="consequents a1, a2 (-), b (deg/count), c"))
+    t.append(_c_array("SUM12", "float", tm.coef[..., 0] + tm.coef[..., 1], comment="a1 + a2"))
     if ctrl.ff_state == "inverse":  # the law needs the designed closed loops' first rows only
-        t.append(_c_array("ROW", "float", rows,
-                          comment="first rows of A_a - B_a K per rule (K: manifest.json)"))
+        t.append(
+            _c_array(
+                "ROW",
+                "float",
+                rows,
+                comment="first rows of A_a - B_a K per rule (K: manifest.json)",
+            )
+        )
     else:
-        t.append(_c_array("K", "float", K, comment="PDC gains per rule (counts/deg; z: per deg.tick)"))
+        t.append(
+            _c_array("K", "float", K, comment="PDC gains per rule (counts/deg; z: per deg.tick)")
+        )
     t.append(_c_array("FF_SCALE", "float", ff_scale, comment="feed-forward scale"))
     t.append(_c_array("DZ", "float", dz, comment="dead-zone compensation, counts"))
     t.append(_c_array("DZ_SCALE", "float", 1.0 - dz / pwm, comment="1 - deadzone / pwm_limit"))
@@ -246,7 +255,8 @@ def _pdc_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
         "    float th1[NJ_]; /* theta(k-1), deg */\n"
         "    float r1[NJ_];  /* r(k-1), deg */\n"
         "    float u1[NJ_];  /* u(k-1), counts (saturated) */\n"
-        "    float z[NJ_];   /* integral of the error, deg.ticks */"
+        "    float z[NJ_];   /* integral of the error, deg.ticks */\n"
+        "    int32_t enc1[NJ_]; /* encoder count at k-1 */"
     )
     facts = {
         "rules": nr,
@@ -700,7 +710,7 @@ def _measure(header: str, source: str, prefix: str) -> dict[str, Any] | None:
         for opt in ("-O2", "-Os"):
             obj = d / f"{prefix}{opt}.o"
             compile_object(d / f"{prefix}.c", obj, flags=(opt,),
-                           extra=("-fstack-usage", f"-fcallgraph-info=su"))  # fmt: skip
+                           extra=("-fstack-usage", "-fcallgraph-info=su"))  # fmt: skip
             su = stack_usage(obj.with_suffix(".su"))
             ci = obj.with_suffix(".ci")
             out[opt] = object_sizes(obj) | {
@@ -736,8 +746,7 @@ def _readme(m: Mapping[str, Any]) -> str:
         f"{p}_init(&st);                  /* before the first tick */",
         "/* every Ts: */",
         f"{p}_step(&st, enc, ref_prev, ref, ref_next, &cmd);",
-        "/* cmd.pwm[j]: duty 0..%d counts, cmd.dir[j]: +1 / -1 / 0 (off) to the H-bridge */"
-        % m["pwm_max"],
+        f"/* cmd.pwm[j]: duty 0..{m['pwm_max']} counts, cmd.dir[j]: +1 / -1 / 0 (off) */",
         "```",
         "",
         "| argument | unit | meaning |",
@@ -749,8 +758,7 @@ def _readme(m: Mapping[str, Any]) -> str:
         f"| `cmd.pwm[j]` (`uint16_t`) | counts | duty, `round(|u|)` half away from zero, "
         f"0..{m['pwm_max']} |",
         "| `cmd.dir[j]` (`int8_t`) | — | direction: +1 forward, −1 reverse, 0 off (duty 0) |",
-        "| `cmd.u[j]` (`float`) | counts | the saturated command before rounding "
-        "(diagnostics) |",
+        "| `cmd.u[j]` (`float`) | counts | the saturated command before rounding (diagnostics) |",
         "",
         f"Joints: {nj} ({joints}). Control period Ts = {m['Ts']:g} s: the tables hold per-sample "
         "coefficients, so call `step` every Ts and only there. C99, float32 only, no heap, the "
@@ -795,7 +803,13 @@ def _readme(m: Mapping[str, Any]) -> str:
     ]
     if cal.get("controller_params"):
         lines.append(f"* Controller parameters given: `{json.dumps(cal['controller_params'])}`.")
-    lines += ["", "## Provenance", "", "| file | sha256 | commit | Ts | command |", "|---|---|---|---|---|"]
+    lines += [
+        "",
+        "## Provenance",
+        "",
+        "| file | sha256 | commit | Ts | command |",
+        "|---|---|---|---|---|",
+    ]
     for pr in m["provenance"]:
         commit = pr.get("commit") or "unknown"
         if pr.get("modified_since_commit"):

@@ -132,8 +132,15 @@ def build_library(directory: str | Path, *, extra_flags: tuple[str, ...] = ()) -
     shim = _SHIM.replace("@PREFIX@", m["prefix"]).replace("@PU@", m["prefix"].upper())
     flags = (*SIL_FLAGS, *extra_flags)
     key = hashlib.sha256(
-        "\0".join([(d / m["header"]).read_text(), (d / m["source"]).read_text(), shim,
-                   " ".join(flags), version.stdout]).encode()  # fmt: skip
+        "\0".join(
+            [
+                (d / m["header"]).read_text(),
+                (d / m["source"]).read_text(),
+                shim,
+                " ".join(flags),
+                version.stdout,
+            ]
+        ).encode()
     ).hexdigest()[:24]
     lib = cache_dir() / key / f"lib{m['prefix']}.so"
     if lib.is_file():

@@ -1,0 +1,111 @@
+"""``rehabtwin export``: a controller as C99 for a microcontroller (init / step, const tables).
+
+Writes OUT/rehab_<name>.h, OUT/rehab_<name>.c (float32, no heap, libm's expf and fabsf only; the
+TS model, gains and compensations as const tables generated from the data the Python controller
+reads), OUT/README.md (API, units, provenance, host sizes) and OUT/manifest.json.  Run the twin
+on the compiled C code with ``rehabtwin ellipse --controller NAME --sil OUT``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from pathlib import Path
+
+from experiments.cli import (
+    CONTROLLER_TABLE,
+    DEFAULT_TS_S,
+    HelpFormatter,
+    add_twin_args,
+)
+
+DESCRIPTION = f"""\
+Export a controller of the registry as C99 source for the robot's microcontroller: one
+init / step API that takes the encoder counts and the reference samples r(k-1), r(k), r(k+1)
+(deg) and returns the integer PWM duty and the direction the H-bridge takes.  The TS model,
+gains and compensations are const tables written from the controller object the twin builds
+(the shipped tuning file, or --data FILE, or --param overrides).
+
+Controllers:
+{CONTROLLER_TABLE}
+
+The compensations that scale with the twin (dead zone, Coulomb friction) are fixed at export
+time from the calibration twin (defaults < --config FILE < --set KEY=VALUE), and stated in the
+generated README.  Only this export's four files are written into OUT.  Exit status: 0 ok, 2
+bad input.
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``export`` subcommand."""
+    p = sub.add_parser(
+        "export",
+        help="a controller as C99 for a microcontroller (and the SIL check)",
+        description=DESCRIPTION,
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("--controller", default="pdc", help="controller registry name")
+    p.add_argument("--out", type=Path, required=True, help="export directory")
+    p.add_argument("--Ts", type=float, default=DEFAULT_TS_S, help="control period, s")
+    p.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="another tuning file (pid, pdc) instead of the shipped one",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="controller parameter (the registry's names, e.g. deadzone_width=2), repeatable",
+    )
+    add_twin_args(p)
+    p.set_defaults(func=_main)
+
+
+def _params(items: list[str]) -> dict[str, object]:
+    from experiments.spec import SpecError
+    from experiments.sweep_def import _value
+
+    out: dict[str, object] = {}
+    for text in items:
+        key, sep, raw = text.partition("=")
+        if not sep or not key.strip():
+            raise SpecError(f"--param is KEY=VALUE, got {text!r}")
+        values = [_value(v) for v in raw.split(",")]
+        out[key.strip()] = values[0] if len(values) == 1 else values
+    return out
+
+
+def _main(args: argparse.Namespace) -> int:
+    from controllers.export import export_controller
+    from experiments.cli import twin_from_args
+    from twin.config import TwinConfig
+
+    cfg = TwinConfig.from_dict(twin_from_args(args))
+    cfg.validate()
+    parts = ["rehabtwin export", f"--controller {args.controller}", f"--out {args.out}",
+             f"--Ts {args.Ts:g}"]  # fmt: skip
+    if args.data is not None:
+        parts.append(f"--data {args.data}")
+    if args.config is not None:
+        parts.append(f"--config {args.config}")
+    parts += [f"--set {s}" for s in args.overrides] + [f"--param {s}" for s in args.param]
+    command = " ".join(shlex.quote(p) if " " in p and not p.startswith("-") else p for p in parts)
+    res = export_controller(
+        args.controller,
+        args.out,
+        Ts=args.Ts,
+        twin_config=cfg,
+        params=_params(args.param),
+        data_file=args.data,
+        command=command,
+    )
+    print(
+        f"export ({args.controller}): {res.header.name}, {res.source.name}, README.md, "
+        f"manifest.json in {res.directory}/ (source sha256 {res.source_sha256[:16]}); run it in "
+        f"the loop with `rehabtwin ellipse --controller {args.controller} --sil {res.directory}`"
+    )
+    return 0
