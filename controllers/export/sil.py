@@ -244,6 +244,23 @@ class SILController:
         return sum(int(self._lib.sil_fallback(base + i * self._state_size))
                    for i in range(self._n))  # fmt: skip
 
+    #: Counter names of a counting build (``-D<PREFIX>_COUNT_OPS``).
+    OPS: tuple[str, ...] = ("expf", "div", "flop", "map")
+
+    def op_counts(self, *, reset: bool = False) -> dict[str, int]:
+        """Operations counted since the last reset (a counting build only; else ``{}``):
+        ``expf`` calls, divisions, other float operations, TS-firing evaluations."""
+        out = {}
+        for name in self.OPS:
+            try:
+                var = ctypes.c_ulong.in_dll(self._lib, f"{self.prefix}_n_{name}")
+            except ValueError:
+                return {}
+            out[name] = int(var.value)
+            if reset:
+                var.value = 0
+        return out
+
     def counts(self, measurement: NDArray[np.float64]) -> NDArray[np.int32]:
         """Encoder counts of a measurement (rad): ``round(θ / (2π / cpr))``."""
         return np.rint(np.asarray(measurement, dtype=float) / self._res).astype(np.int32)

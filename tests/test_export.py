@@ -1,0 +1,399 @@
+"""The controllers as C (controllers.export) and software in the loop (controllers.export.sil).
+
+Independent expectations: hand-worked ticks (memberships, blend, gains, compensations written out
+in the test from the model's numbers chosen here), the Python controllers the twin runs, the
+data files read as JSON here.  Closed-loop runs are ONE ellipse lap (2 pi s at the article's
+omega = 1 rad/s, Ts 0.02 s: the whole lap shape) on the coupled twin.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+
+from controllers.export import (  # noqa: E402
+    GCC_STRICT,
+    ExportError,
+    compile_object,
+    export_controller,
+    export_object,
+)
+
+CONTROLLERS = ("pdc", "pid", "pdc-article")
+LAP_S = 2 * math.pi
+
+
+@pytest.fixture(scope="module")
+def exports(tmp_path_factory):
+    """One export per controller (nominal calibration twin) and a private SIL build cache."""
+    root = tmp_path_factory.mktemp("exports")
+    old = os.environ.get("REHABTWIN_SIL_CACHE")
+    os.environ["REHABTWIN_SIL_CACHE"] = str(root / "cache")
+    out = {name: export_controller(name, root / name, measure=False) for name in CONTROLLERS}
+    yield out
+    if old is None:
+        os.environ.pop("REHABTWIN_SIL_CACHE", None)
+    else:
+        os.environ["REHABTWIN_SIL_CACHE"] = old
+
+
+def _round_like_the_driver(u):
+    """Duty rounded half away from zero, signed (what the exported quantise does)."""
+    u = np.asarray(u, dtype=float)
+    return np.sign(u) * np.floor(np.abs(u) + 0.5)
+
+
+def _c_table(source: str, name: str) -> np.ndarray:
+    """Numbers of ``static const float NAME[...] = {...};`` in a generated source."""
+    m = re.search(rf"static const \w+ {name}(?:\[\d+\])+ = (\{{.*?\}});", source, re.S)
+    assert m, f"no table {name}"
+    return np.array([float(x.rstrip("f")) for x in re.findall(r"-?[\d.]+(?:e[-+]?\d+)?f?", m[1])])
+
+
+# ------------------------------------------------------------------------------ compiles
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_exported_code_compiles_strict_and_calls_no_libm_beyond_expf_fabsf(exports, name, tmp_path):
+    res = exports[name]
+    for opt in ("-O0", "-O2", "-Os"):
+        obj = tmp_path / f"x{opt}.o"
+        compile_object(res.source, obj, flags=(opt,), extra=(f"-I{res.directory}",))
+    assert "-pedantic" in GCC_STRICT and "-Werror" in GCC_STRICT and "-std=c99" in GCC_STRICT
+    undefined = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True).stdout
+    symbols = {line.split()[-1] for line in undefined.splitlines() if line.strip()}
+    assert symbols <= {"expf", "fabsf", "memcpy", "memset"}, symbols  # no heap, no other libm
+    src = res.source.read_text()
+    assert "double" not in src and "malloc" not in src
+
+
+# ------------------------------------------------------------------------------ hand ticks
+def _run_c(res, body: str, tmp_path: Path) -> list[str]:
+    p = res.prefix
+    main = tmp_path / "main.c"
+    main.write_text(f'#include "{p}.h"\n#include <stdio.h>\nint main(void)\n{{\n{body}\n}}\n')
+    exe = tmp_path / "t"
+    cmd = ["gcc", *GCC_STRICT, "-O2", f"-I{res.directory}", str(main), str(res.source), "-o",
+           str(exe), "-lm"]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    return subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()
+
+
+def _tick_body(p: str, enc: int, rp: float, r: float, rn: float) -> str:
+    return (
+        f"    {p}_state s;\n    {p}_command c;\n    const int32_t enc[1] = {{{enc}}};\n"
+        f"    const float rp[1] = {{{rp}f}}, r[1] = {{{r}f}}, rn[1] = {{{rn}f}};\n"
+        f"    {p}_init(&s);\n    {p}_step(&s, enc, rp, r, rn, &c);\n"
+        '    printf("%.9g %d %d\\n", (double)c.u[0], (int)c.pwm[0], (int)c.dir[0]);\n'
+        "    return 0;"
+    )
+
+
+def _model(consequents):
+    from identification.ts_model import TSModel
+
+    return TSModel(
+        input_names=("theta_k", "theta_km1", "u_k"),
+        centers=[[10.0, 15.0], [10.0, 15.0], [0.0, 40.0]],
+        sigmas=[[5.0, 5.0], [5.0, 5.0], [40.0, 40.0]],
+        consequents=consequents,
+        Ts=0.02,
+    )
+
+
+def test_hand_worked_pdc_tick_memberships_blend_gains_compensations(tmp_path):
+    """Eq. 29 law with the pdc blend at the first tick, worked by hand.
+
+    theta = 10 deg (1000 counts of 0.01 deg), theta(k-1) = theta (first tick), u(k-1) = 0:
+    every input sits on its first MF centre and one sigma from its second, so rule r = 4i+2j+k
+    (i, j, k the MF indices, the last input fastest) fires w = a^(i+j+k), a = exp(-1/2), and
+    h = w / (1 + a)^3.  Gains K_r = [r + 1, 0.5]; e = e1 = 10 - 9 = 1 deg.
+    """
+    from controllers.tracking_pdc import TrackingPDC
+
+    model = _model(np.tile([1.0, 0.0, 0.1, 0.0], (8, 1)))
+    K = np.stack([np.arange(1.0, 9.0), np.full(8, 0.5)], axis=-1)[None]  # (1, 8, 2)
+    ctrl = TrackingPDC(model, gains=K, n_joints=1, Ts=0.02, integral=False, ff_state="none",
+                       blend="pdc", deadzone=6.0, coulomb=3.0, deadzone_width=1.0,
+                       coulomb_velocity=2.0)  # fmt: skip
+    res = export_object(ctrl, tmp_path / "hand", name="hand", counts_per_rev=36000,
+                        joint_names=("q1",), measure=False)  # fmt: skip
+    a = math.exp(-0.5)
+    h = [a ** (((r >> 2) & 1) + ((r >> 1) & 1) + (r & 1)) / (1 + a) ** 3 for r in range(8)]
+    assert sum(h) == pytest.approx(1.0)
+    e = e1 = 1.0
+    v = -(sum(hr * (r + 1) for r, hr in enumerate(h)) * e + 0.5 * e1)
+    rdot = (9.01 - 8.99) / (2 * 0.02)  # deg/s
+    u = v * (1 - 6 / 255) + 6 * max(-1.0, min(1.0, v)) + 3 * math.tanh(rdot / 2.0)
+    out = _run_c(res, _tick_body(res.prefix, 1000, 8.99, 9.0, 9.01), tmp_path)
+    assert float(out[0]) == pytest.approx(u, abs=2e-5)
+    assert int(out[1]) == math.floor(abs(u) + 0.5) and int(out[2]) == (1 if u > 0 else -1)
+    # and it is the Python controller's first tick, with the same reference samples
+    ctrl.reference = _Preview(8.99, 9.01)
+    u_py = ctrl.compute(0.0, np.radians([10.0]), np.radians([9.0]))
+    assert float(out[0]) == pytest.approx(float(u_py[0]), abs=1e-4)
+
+
+class _Preview:
+    """A reference giving r(-Ts) and r(+Ts) (deg in, rad out) for one joint."""
+
+    joint_names = ("q1",)
+
+    def __init__(self, before: float, after: float):
+        self.values = np.radians([[before], [after]])
+
+    def joint(self, t):
+        return self.values
+
+
+def test_hand_worked_inverse_tick_solves_the_linear_map(tmp_path):
+    """ff_state inverse on a model whose rules coincide: f = a1 th + a2 th1 + b u + c, so the
+    command is (target - a1 th - a2 th1 - c) / b with target = r(k+1) + g . [e, e1, z] and
+    g = [a1 - b K0, a2 - b K1, -b K2] (z = 0 at the first tick); times ff_scale."""
+    from controllers.tracking_pdc import TrackingPDC
+
+    a1, a2, b, c = 1.5, -0.5, 0.2, 0.3
+    model = _model(np.tile([a1, a2, b, c], (8, 1)))
+    K = np.tile([2.0, -0.5, 0.1], (1, 8, 1))
+    ctrl = TrackingPDC(model, gains=K, n_joints=1, Ts=0.02, integral=True, ff_state="inverse",
+                       ff_scale=1.25, deadzone=0.0, coulomb=0.0)  # fmt: skip
+    res = export_object(ctrl, tmp_path / "inv", name="inv", counts_per_rev=36000,
+                        joint_names=("q1",), measure=False)  # fmt: skip
+    th = th1 = 10.0
+    r, rn = 9.0, 9.5
+    e = e1 = th - r
+    target = rn + (a1 - b * 2.0) * e + (a2 - b * -0.5) * e1
+    u = 1.25 * (target - a1 * th - a2 * th1 - c) / b
+    out = _run_c(res, _tick_body(res.prefix, 1000, 8.5, r, rn), tmp_path)
+    assert float(out[0]) == pytest.approx(u, abs=1e-3)  # the root, to float32 round-off
+    assert int(out[1]) == math.floor(abs(u) + 0.5)
+    ctrl.reference = _Preview(8.5, rn)
+    assert float(ctrl.compute(0.0, np.radians([th]), np.radians([r]))[0]) == pytest.approx(u)
+
+
+def test_hand_worked_pid_tick(tmp_path):
+    """First tick of the PID: no derivative (no past sample), integrator 0; e in rad."""
+    from controllers.pid import PID
+
+    ctrl = PID(Ts=0.02, kp=100.0, ki=50.0, kd=3.0, kv=20.0, kc=4.0, deadzone=5.0,
+               coulomb_velocity=0.03, n_joints=1)  # fmt: skip
+    res = export_object(ctrl, tmp_path / "pid", name="pidh", counts_per_rev=36000,
+                        joint_names=("q1",), measure=False)  # fmt: skip
+    e = math.radians(9.0 - 10.0)
+    rdot = math.radians((9.2 - 8.8) / (2 * 0.02))  # rad/s
+    v = 100.0 * e + 20.0 * rdot + 4.0 * math.tanh(rdot / 0.03)
+    u = v * (1 - 5 / 255) + 5 * max(-1.0, min(1.0, v))
+    out = _run_c(res, _tick_body(res.prefix, 1000, 8.8, 9.0, 9.2), tmp_path)
+    assert float(out[0]) == pytest.approx(u, abs=1e-4)
+    assert int(out[1]) == math.floor(abs(u) + 0.5) and int(out[2]) == (1 if u > 0 else -1)
+
+
+# ------------------------------------------------------------------------------ SIL
+def _coupled(name: str, duration: float = LAP_S):
+    from experiments.spec import RunSpec
+
+    return RunSpec(controller=name, duration=duration)
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_sil_in_the_loop_is_the_python_controller_tick_for_tick(exports, name):
+    """The compiled C drives the coupled twin over one lap; on every tick the Python controller
+    is fed the same measurement (lockstep): the PWM agrees within 1 count, the float command
+    within 0.05 counts (float32 against float64)."""
+    from controllers.export.sil import SILController
+    from twin.loop import ClosedLoop
+
+    spec = _coupled(name)
+    plant, py, ref = spec.build()
+    sil = SILController(exports[name].directory, reference=ref, Ts=spec.Ts,
+                        joint_names=plant.joint_names)  # fmt: skip
+
+    class Shadow:
+        def reset(self):
+            sil.reset()
+            py.reset()
+            self.u_py, self.u_c, self.pwm = [], [], []
+
+        def compute(self, t, y, r):
+            out = sil.compute(t, y, r)
+            self.u_py.append(py.compute(t, y, r))
+            self.u_c.append(sil.u_float.astype(float))
+            self.pwm.append(out)
+            return out
+
+    shadow = Shadow()
+    loop = ClosedLoop(plant, shadow, ref, Ts=spec.Ts, duration=spec.duration)
+    loop.reset()
+    while not loop.done:
+        loop.step()
+    rec = loop.record()
+    u_py, u_c, pwm = (np.array(x) for x in (shadow.u_py, shadow.u_c, shadow.pwm))
+    assert len(pwm) == round(LAP_S / spec.Ts)
+    assert np.all(pwm == np.round(pwm)) and np.all(np.abs(pwm) <= 255)  # whole counts
+    assert np.array_equal(rec["pwm"], pwm)  # what the driver got
+    assert np.max(np.abs(pwm - _round_like_the_driver(u_py))) <= 1
+    assert np.max(np.abs(u_c - u_py)) < 0.05
+    assert sil.fallback == getattr(py, "fallback", 0)
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_sil_and_python_closed_loops_agree_until_a_rounding_tie(exports, name):
+    """Two independent closed loops, Python (command rounded like the driver) and SIL: the same
+    PWM and the same joint angles on every tick until the first tick where the Python command
+    lies within float32 round-off of a half count (there float32 and float64 round to different
+    duties, and the loops part); before it the joint RMSE agrees within 1e-3 deg (exactly)."""
+    from controllers.export.sil import SILController
+    from twin.loop import run_closed_loop
+    from twin.stages import TickStage
+
+    class Round(TickStage):
+        name = "round"
+
+        def command(self, k, t, y, u):
+            return _round_like_the_driver(u)
+
+    spec = _coupled(name)
+    plant, py, ref = spec.build()
+    rp = run_closed_loop(plant, py, ref, duration=spec.duration, Ts=spec.Ts, stages=[Round()])
+    plant2, _, ref2 = spec.build()
+    sil = SILController(exports[name].directory, reference=ref2, Ts=spec.Ts)
+    rs = run_closed_loop(plant2, sil, ref2, duration=spec.duration, Ts=spec.Ts)
+    differ = np.flatnonzero(np.any(rp["pwm"] != rs["pwm"], axis=-1))
+    k = int(differ[0]) if differ.size else len(rp.t)
+    assert np.array_equal(rp["q"][: k + 1 if differ.size else k], rs["q"][: k + 1 if differ.size else k])
+    if differ.size:
+        u = np.abs(rp["u_ctrl"][k])
+        tie = np.abs(u - np.floor(u) - 0.5)
+        assert np.min(tie[rp["pwm"][k] != rs["pwm"][k]]) < 0.05, "parted without a tie"
+        assert np.max(np.abs(rp["pwm"][k] - rs["pwm"][k])) == 1
+    sl = slice(0, k)
+    if k > 0:
+        err = [np.sqrt(np.mean(np.degrees(r["q"][sl] - r["q_ref"][sl]) ** 2, 0)) for r in (rp, rs)]
+        assert np.max(np.abs(err[0] - err[1])) <= 1e-3
+
+
+def test_counting_build_matches_the_static_operation_count(exports):
+    """expf calls per tick of the inverse-law pdc, by hand from the algorithm: per joint 2 + 2
+    (theta, theta1 memberships) + 2 (firing at u(k-1)) + 2 x (n_grid + n_bisect + n_newton + 1)
+    map evaluations (two u memberships each; the +1 is df/du at the root for the integrator's
+    sign) + 1 (tanh of the Coulomb term), when the map has a root."""
+    from controllers.export.sil import SILController
+    from controllers.ts_inverse import invert_input
+    from twin.loop import run_closed_loop
+
+    import inspect
+
+    d = {k: p.default for k, p in inspect.signature(invert_input).parameters.items()}
+    per_joint = 4 + 2 + 2 * (d["n_grid"] + d["n_bisect"] + d["n_newton"] + 1) + 1
+    spec = _coupled("pdc", duration=0.5)
+    plant, _, ref = spec.build()
+    sil = SILController(exports["pdc"].directory, reference=ref, Ts=spec.Ts,
+                        extra_flags=("-DREHAB_PDC_COUNT_OPS",))  # fmt: skip
+
+    class Counted:
+        def reset(self):
+            sil.reset()
+            sil.op_counts(reset=True)
+            self.n = []
+
+        def compute(self, t, y, r):
+            out = sil.compute(t, y, r)
+            self.n.append(sil.op_counts(reset=True))
+            return out
+
+    c = Counted()
+    run_closed_loop(plant, c, ref, duration=spec.duration, Ts=spec.Ts)
+    assert sil.fallback == 0
+    assert {n["expf"] for n in c.n} == {2 * per_joint}
+    assert {n["map"] for n in c.n} == {2 * (1 + d["n_grid"] + d["n_bisect"] + d["n_newton"] + 1)}
+
+
+# ------------------------------------------------------------------------------ generated
+def test_changing_a_gain_in_the_data_file_changes_the_exported_table(tmp_path):
+    shipped = Path(str(resources.files("controllers").joinpath("data/tuned_pid.json")))
+    data = json.loads(shipped.read_text())
+    kp_new = data["params"]["kp"][0] * 1.5 + 0.125
+    data["params"]["kp"][0] = kp_new
+    mod = tmp_path / "tuned_pid.json"
+    mod.write_text(json.dumps(data))
+    base = export_controller("pid", tmp_path / "a", measure=False)
+    new = export_controller("pid", tmp_path / "b", data_file=mod, measure=False)
+    kp_a = _c_table(base.source.read_text(), "KP")
+    kp_b = _c_table(new.source.read_text(), "KP")
+    assert kp_a[0] == pytest.approx(json.loads(shipped.read_text())["params"]["kp"][0], rel=1e-7)
+    assert kp_b[0] == pytest.approx(kp_new, rel=1e-7) and kp_b[1] == kp_a[1]
+    prov = json.loads(new.manifest.read_text())["provenance"][0]
+    assert prov["file"] == str(mod.resolve())
+    assert prov["sha256"] == __import__("hashlib").sha256(mod.read_bytes()).hexdigest()
+    # the PDC: a Coulomb compensation and a pole of the tuning file
+    shipped = Path(str(resources.files("controllers").joinpath("data/tuned_pdc.json")))
+    data = json.loads(shipped.read_text())
+    data["params"]["coulomb"][1] = 7.25
+    data["params"]["poles"][0][0] = 0.5
+    mod = tmp_path / "tuned_pdc.json"
+    mod.write_text(json.dumps(data))
+    a = export_controller("pdc", tmp_path / "c", measure=False).source.read_text()
+    b = export_controller("pdc", tmp_path / "d", data_file=mod, measure=False).source.read_text()
+    assert _c_table(b, "COULOMB")[1] == 7.25 and _c_table(a, "COULOMB")[1] != 7.25
+    rows_a, rows_b = _c_table(a, "ROW").reshape(2, 8, 3), _c_table(b, "ROW").reshape(2, 8, 3)
+    assert not np.allclose(rows_a[0], rows_b[0]) and np.array_equal(rows_a[1], rows_b[1])
+
+
+def test_compensation_is_fixed_from_the_calibration_twin(tmp_path):
+    """The dead-zone compensation scales with the calibration twin's dead zone (shipped
+    compensation_reference: 6 counts) and the README states the twin."""
+    from twin.config import TwinConfig
+
+    shipped = json.loads(
+        resources.files("controllers").joinpath("data/tuned_pid.json").read_text()
+    )
+    cfg = TwinConfig().with_overrides({"driver.deadzone": 3.0})
+    res = export_controller("pid", tmp_path / "dz3", twin_config=cfg, measure=False)
+    dz = _c_table(res.source.read_text(), "DZ")
+    ref_dz = shipped["compensation_reference"]["deadzone_counts"]
+    assert dz[0] == pytest.approx(shipped["params"]["deadzone"][0] * 3.0 / ref_dz, rel=1e-6)
+    assert "dead zone 3.0 counts" in res.readme.read_text()
+
+
+def test_bad_exports_and_sil_specs_are_refused(exports, tmp_path):
+    from experiments.spec import RunSpec, SpecError
+    from twin.config import TwinConfig
+
+    with pytest.raises(ExportError, match="counts_per_rev"):
+        export_controller("pid", tmp_path / "x", measure=False,
+                          twin_config=TwinConfig().with_overrides({"encoder.counts_per_rev": 0}))  # fmt: skip
+    with pytest.raises(ExportError, match="pdc-article"):
+        export_controller("pdc-article", tmp_path / "x", data_file=__file__, measure=False)
+    with pytest.raises(SpecError, match="holds the export of controller 'pid'"):
+        RunSpec(controller="pdc", sil=str(exports["pid"].directory))
+    with pytest.raises(SpecError, match="no exported controller"):
+        RunSpec(controller="pdc", sil=str(tmp_path))
+    plain = RunSpec(controller="pid")
+    assert "sil" not in plain.to_dict()  # the hashes of Python-controller runs are unchanged
+    s = RunSpec(controller="pid", sil=str(exports["pid"].directory))
+    assert s.hash != plain.hash and RunSpec.from_json(s.to_json()) == s
+
+
+def test_cli_export_and_ellipse_sil(exports, tmp_path, capsys):
+    from experiments.cli import main
+
+    out = tmp_path / "pid"
+    assert main(["export", "--controller", "pid", "--out", str(out)]) == 0
+    assert {p.name for p in out.iterdir()} == {"rehab_pid.h", "rehab_pid.c", "README.md",
+                                               "manifest.json"}  # fmt: skip
+    readme = (out / "README.md").read_text()
+    assert "tuned_pid.json" in readme and "Ts = 0.02 s" in readme and "rehab_pid_step" in readme
+    assert main(["ellipse", "--controller", "pid", "--sil", str(out), "--duration", "0.4",
+                 "--out", str(tmp_path / "run")]) == 0  # fmt: skip
+    assert "SIL" in capsys.readouterr().out
+    assert main(["export", "--controller", "nope", "--out", str(tmp_path / "n")]) == 2
+    assert "unknown controller" in capsys.readouterr().err
