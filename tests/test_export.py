@@ -49,9 +49,8 @@ def exports(tmp_path_factory):
 
 
 def _round_like_the_driver(u):
-    """Duty rounded half away from zero, signed (what the exported quantise does)."""
-    u = np.asarray(u, dtype=float)
-    return np.sign(u) * np.floor(np.abs(u) + 0.5)
+    """The integer duty the twin's driver takes (driver.pwm_resolution = 1: numpy's rint)."""
+    return np.rint(np.asarray(u, dtype=float))
 
 
 def _c_table(source: str, name: str) -> np.ndarray:
@@ -136,7 +135,7 @@ def test_hand_worked_pdc_tick_memberships_blend_gains_compensations(tmp_path):
     u = v * (1 - 6 / 255) + 6 * max(-1.0, min(1.0, v)) + 3 * math.tanh(rdot / 2.0)
     out = _run_c(res, _tick_body(res.prefix, 1000, 8.99, 9.0, 9.01), tmp_path)
     assert float(out[0]) == pytest.approx(u, abs=2e-5)
-    assert int(out[1]) == math.floor(abs(u) + 0.5) and int(out[2]) == (1 if u > 0 else -1)
+    assert int(out[1]) == round(abs(u)) and int(out[2]) == (1 if u > 0 else -1)
     # and it is the Python controller's first tick, with the same reference samples
     ctrl.reference = _Preview(8.99, 9.01)
     u_py = ctrl.compute(0.0, np.radians([10.0]), np.radians([9.0]))
@@ -175,7 +174,7 @@ def test_hand_worked_inverse_tick_solves_the_linear_map(tmp_path):
     u = 1.25 * (target - a1 * th - a2 * th1 - c) / b
     out = _run_c(res, _tick_body(res.prefix, 1000, 8.5, r, rn), tmp_path)
     assert float(out[0]) == pytest.approx(u, abs=1e-3)  # the root, to float32 round-off
-    assert int(out[1]) == math.floor(abs(u) + 0.5)
+    assert int(out[1]) == round(abs(u))
     ctrl.reference = _Preview(8.5, rn)
     assert float(ctrl.compute(0.0, np.radians([th]), np.radians([r]))[0]) == pytest.approx(u)
 
@@ -194,7 +193,7 @@ def test_hand_worked_pid_tick(tmp_path):
     u = v * (1 - 5 / 255) + 5 * max(-1.0, min(1.0, v))
     out = _run_c(res, _tick_body(res.prefix, 1000, 8.8, 9.0, 9.2), tmp_path)
     assert float(out[0]) == pytest.approx(u, abs=1e-4)
-    assert int(out[1]) == math.floor(abs(u) + 0.5) and int(out[2]) == (1 if u > 0 else -1)
+    assert int(out[1]) == round(abs(u)) and int(out[2]) == (1 if u > 0 else -1)
 
 
 # ------------------------------------------------------------------------------ SIL
@@ -206,9 +205,11 @@ def _coupled(name: str, duration: float = LAP_S):
 
 @pytest.mark.parametrize("name", CONTROLLERS)
 def test_sil_in_the_loop_is_the_python_controller_tick_for_tick(exports, name):
-    """The compiled C drives the coupled twin over one lap; on every tick the Python controller
-    is fed the same measurement (lockstep): the PWM agrees within 1 count, the float command
-    within 0.05 counts (float32 against float64)."""
+    """The compiled C drives the coupled twin over one lap (with the spec's sensing and command
+    stages: encoder noise, integer duty, computation delay); on every tick the Python controller
+    is fed the same measurement (lockstep): the PWM agrees within 1 count with the Python command
+    rounded as the driver takes it, the float command within 0.05 counts (float32 against
+    float64)."""
     from controllers.export.sil import SILController
     from twin.loop import ClosedLoop
 
@@ -231,7 +232,9 @@ def test_sil_in_the_loop_is_the_python_controller_tick_for_tick(exports, name):
             return out
 
     shadow = Shadow()
-    loop = ClosedLoop(plant, shadow, ref, Ts=spec.Ts, duration=spec.duration)
+    stages = spec.build_stages()
+    assert [st.name for st in stages] == ["encoder_noise", "duty", "compute_delay"]
+    loop = ClosedLoop(plant, shadow, ref, Ts=spec.Ts, duration=spec.duration, stages=stages)
     loop.reset()
     while not loop.done:
         loop.step()
@@ -239,7 +242,7 @@ def test_sil_in_the_loop_is_the_python_controller_tick_for_tick(exports, name):
     u_py, u_c, pwm = (np.array(x) for x in (shadow.u_py, shadow.u_c, shadow.pwm))
     assert len(pwm) == round(LAP_S / spec.Ts)
     assert np.all(pwm == np.round(pwm)) and np.all(np.abs(pwm) <= 255)  # whole counts
-    assert np.array_equal(rec["pwm"], pwm)  # what the driver got
+    assert np.array_equal(rec["u_ctrl"], pwm)  # what the command path got
     assert np.max(np.abs(pwm - _round_like_the_driver(u_py))) <= 1
     assert np.max(np.abs(u_c - u_py)) < 0.05
     assert sil.fallback == getattr(py, "fallback", 0)
@@ -250,33 +253,32 @@ def test_sil_and_python_closed_loops_agree_until_a_rounding_tie(exports, name):
     """Two independent closed loops, Python (command rounded like the driver) and SIL: the same
     PWM and the same joint angles on every tick until the first tick where the Python command
     lies within float32 round-off of a half count (there float32 and float64 round to different
-    duties, and the loops part); before it the joint RMSE agrees within 1e-3 deg (exactly)."""
+    duties, and the loops part: one count, once, is enough to move a lap's RMSE by more than
+    1e-3 deg on these loops, docs/export.md); before it the joint RMSE agrees within 1e-3 deg
+    (exactly)."""
     from controllers.export.sil import SILController
     from twin.loop import run_closed_loop
-    from twin.stages import TickStage
-
-    class Round(TickStage):
-        name = "round"
-
-        def command(self, k, t, y, u):
-            return _round_like_the_driver(u)
 
     spec = _coupled(name)
     plant, py, ref = spec.build()
-    rp = run_closed_loop(plant, py, ref, duration=spec.duration, Ts=spec.Ts, stages=[Round()])
+    rp = run_closed_loop(plant, py, ref, duration=spec.duration, Ts=spec.Ts,
+                         stages=spec.build_stages())  # fmt: skip
     plant2, _, ref2 = spec.build()
     sil = SILController(exports[name].directory, reference=ref2, Ts=spec.Ts)
-    rs = run_closed_loop(plant2, sil, ref2, duration=spec.duration, Ts=spec.Ts)
-    differ = np.flatnonzero(np.any(rp["pwm"] != rs["pwm"], axis=-1))
+    rs = run_closed_loop(plant2, sil, ref2, duration=spec.duration, Ts=spec.Ts,
+                         stages=spec.build_stages())  # fmt: skip
+    duty_py, duty_c = _round_like_the_driver(rp["u_ctrl"]), rs["u_ctrl"]
+    differ = np.flatnonzero(np.any(duty_py != duty_c, axis=-1))
     k = int(differ[0]) if differ.size else len(rp.t)
-    assert np.array_equal(rp["q"][: k + 1 if differ.size else k], rs["q"][: k + 1 if differ.size else k])
+    n = min(k + 1, len(rp.t))  # the measurement at k still comes from equal commands
+    assert np.array_equal(rp["q"][:n], rs["q"][:n]) and np.array_equal(rp["pwm"][:n], rs["pwm"][:n])
     if differ.size:
         u = np.abs(rp["u_ctrl"][k])
         tie = np.abs(u - np.floor(u) - 0.5)
-        assert np.min(tie[rp["pwm"][k] != rs["pwm"][k]]) < 0.05, "parted without a tie"
-        assert np.max(np.abs(rp["pwm"][k] - rs["pwm"][k])) == 1
-    sl = slice(0, k)
+        assert np.min(tie[duty_py[k] != duty_c[k]]) < 0.05, "parted without a tie"
+        assert np.max(np.abs(duty_py[k] - duty_c[k])) == 1
     if k > 0:
+        sl = slice(0, k)
         err = [np.sqrt(np.mean(np.degrees(r["q"][sl] - r["q_ref"][sl]) ** 2, 0)) for r in (rp, rs)]
         assert np.max(np.abs(err[0] - err[1])) <= 1e-3
 
@@ -353,9 +355,7 @@ def test_compensation_is_fixed_from_the_calibration_twin(tmp_path):
     compensation_reference: 6 counts) and the README states the twin."""
     from twin.config import TwinConfig
 
-    shipped = json.loads(
-        resources.files("controllers").joinpath("data/tuned_pid.json").read_text()
-    )
+    shipped = json.loads(resources.files("controllers").joinpath("data/tuned_pid.json").read_text())
     cfg = TwinConfig().with_overrides({"driver.deadzone": 3.0})
     res = export_controller("pid", tmp_path / "dz3", twin_config=cfg, measure=False)
     dz = _c_table(res.source.read_text(), "DZ")

@@ -407,6 +407,7 @@ def export_object(
     calibration: Mapping[str, Any] | None = None,
     command: str = "",
     measure: bool = True,
+    duty_step: int = 1,
 ) -> ExportResult:
     """Write the C export of an already built controller object (see the module docstring).
 
@@ -429,8 +430,17 @@ def export_object(
         The command that regenerates the export (written into the files).
     measure : bool
         Compile the source on the host (gcc, strict flags) and record object sizes and stack.
+    duty_step : int
+        Counts per duty step of the H-bridge (the twin's ``driver.pwm_resolution``); the duty
+        is rounded to whole steps, ties to even.
     """
     kind = controller_kind(controller)
+    if isinstance(duty_step, bool) or int(duty_step) != duty_step or duty_step < 1:
+        raise ExportError(
+            f"driver.pwm_resolution must be a whole number of counts >= 1 for the target's duty "
+            f"register (0, a continuous duty, does not exist there), got {duty_step}"
+        )
+    duty_step = int(duty_step)
     cpr = int(counts_per_rev)
     if cpr <= 0:
         raise ExportError(
@@ -467,7 +477,9 @@ def export_object(
         "COMMAND": command or f"rehabtwin export --controller {name}",
         "PROVENANCE": prov_line or "(none recorded)",
         "STATE_FIELDS": fields.replace("NJ_", f"{prefix.upper()}_NJ"),
-        "TABLES": tables,
+        "TABLES": _define("DUTY_STEP", f"{duty_step}u", comment="counts per duty step")
+        + _c_scalar("DUTY_STEP_INV", 1.0 / duty_step)
+        + tables,
     }
     header = _fill(_template("common.h.in"), values)
     source = _fill(_template("prelude.c.in"), values) + _fill(body, values)
@@ -487,6 +499,7 @@ def export_object(
         "joint_names": list(joint_names),
         "counts_per_rev": cpr,
         "pwm_max": int(pwm_max),
+        "duty_step": duty_step,
         "parameters": facts,
         "calibration_twin": dict(calibration or {}),
         "provenance": list(provenance),
@@ -582,6 +595,7 @@ def export_controller(
         "driver.deadzone_counts": float(cfg.driver.deadzone),
         "friction.coulomb_Nm": float(cfg.friction.coulomb) if cfg.friction.enabled else 0.0,
         "encoder.counts_per_rev": int(cfg.encoder.counts_per_rev),
+        "driver.pwm_resolution": float(cfg.driver.pwm_resolution),
         "payload.mass_kg": float(cfg.payload.mass),
         "twin_sha256": hashlib.sha256(
             json.dumps(cfg.to_dict(), sort_keys=True).encode()
@@ -599,7 +613,14 @@ def export_controller(
         calibration=calibration,
         command=command,
         measure=measure,
+        duty_step=_duty_step(cfg),
     )
+
+
+def _duty_step(cfg: Any) -> int:
+    """The calibration twin's duty step (counts); an ideal continuous duty (0) exports as 1."""
+    step = float(cfg.driver.pwm_resolution)
+    return 1 if step == 0 else int(step) if step == int(step) else -1
 
 
 def _jsonable(v: Any) -> Any:
@@ -755,8 +776,8 @@ def _readme(m: Mapping[str, Any]) -> str:
         f"at angle 0, {cpr} counts per revolution, joint frame (sign applied) |",
         f"| `ref_prev`, `ref`, `ref_next` (`float[{pu}_NJ]`) | deg | reference r(k−1), r(k), "
         "r(k+1) of the trajectory table |",
-        f"| `cmd.pwm[j]` (`uint16_t`) | counts | duty, `round(|u|)` half away from zero, "
-        f"0..{m['pwm_max']} |",
+        f"| `cmd.pwm[j]` (`uint16_t`) | counts | duty: \\|u\\| rounded to whole steps of "
+        f"{m['duty_step']} count(s), ties to even, 0..{m['pwm_max']} |",
         "| `cmd.dir[j]` (`int8_t`) | — | direction: +1 forward, −1 reverse, 0 off (duty 0) |",
         "| `cmd.u[j]` (`float`) | counts | the saturated command before rounding (diagnostics) |",
         "",
