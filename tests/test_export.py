@@ -288,11 +288,11 @@ def test_counting_build_matches_the_static_operation_count(exports):
     (theta, theta1 memberships) + 2 (firing at u(k-1)) + 2 x (n_grid + n_bisect + n_newton + 1)
     map evaluations (two u memberships each; the +1 is df/du at the root for the integrator's
     sign) + 1 (tanh of the Coulomb term), when the map has a root."""
+    import inspect
+
     from controllers.export.sil import SILController
     from controllers.ts_inverse import invert_input
     from twin.loop import run_closed_loop
-
-    import inspect
 
     d = {k: p.default for k, p in inspect.signature(invert_input).parameters.items()}
     per_joint = 4 + 2 + 2 * (d["n_grid"] + d["n_bisect"] + d["n_newton"] + 1) + 1
@@ -369,8 +369,8 @@ def test_bad_exports_and_sil_specs_are_refused(exports, tmp_path):
     from twin.config import TwinConfig
 
     with pytest.raises(ExportError, match="counts_per_rev"):
-        export_controller("pid", tmp_path / "x", measure=False,
-                          twin_config=TwinConfig().with_overrides({"encoder.counts_per_rev": 0}))  # fmt: skip
+        cfg = TwinConfig().with_overrides({"encoder.counts_per_rev": 0})
+        export_controller("pid", tmp_path / "x", measure=False, twin_config=cfg)
     with pytest.raises(ExportError, match="pdc-article"):
         export_controller("pdc-article", tmp_path / "x", data_file=__file__, measure=False)
     with pytest.raises(SpecError, match="holds the export of controller 'pid'"):
