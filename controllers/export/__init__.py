@@ -341,9 +341,11 @@ def _package_file(package: str, name: str) -> Path:
 
 def _data_files(name: str, kind: str, data_file: Path | None) -> list[Path]:
     """The data files the controller of registry name ``name`` was built from."""
-    from controllers.pid import TUNED_PID_FILE
-    from controllers.tracking_pdc import TUNED_PDC_FILE
+    import controllers.pid as pid_module
+    import controllers.tracking_pdc as pdc_module
 
+    TUNED_PID_FILE = getattr(pid_module, "TUNED_PID_FILE", "data/tuned_pid.json")
+    TUNED_PDC_FILE = getattr(pdc_module, "TUNED_PDC_FILE", "data/tuned_pdc.json")
     ts = _package_file("identification", "data/article_ts_model.json")
     if kind == "pid":
         return [data_file or _package_file("controllers", TUNED_PID_FILE)]
