@@ -397,3 +397,20 @@ def test_cli_export_and_ellipse_sil(exports, tmp_path, capsys):
     assert "SIL" in capsys.readouterr().out
     assert main(["export", "--controller", "nope", "--out", str(tmp_path / "n")]) == 2
     assert "unknown controller" in capsys.readouterr().err
+
+
+def test_sil_on_the_batch_backend_gives_the_inline_rows(exports):
+    """A batched plant runs one C state per twin: the rows equal the inline ones."""
+    from experiments.execute import execute
+    from experiments.spec import RunSpec
+
+    sil = str(exports["pid"].directory)
+    specs = [RunSpec(controller="pid", duration=0.6, sil=sil, twin={"payload": {"mass": m}})
+             for m in (0.0, 2.0)]  # fmt: skip
+    batch = {r.spec.hash: r for r in execute(specs, backend="batch")}
+    for r in execute(specs, backend="inline"):
+        b = batch[r.spec.hash]
+        assert r.ok and b.ok
+        assert np.array_equal(r.record["pwm"], b.record["pwm"])
+        assert r.metrics["joint_rmse_deg"] == b.metrics["joint_rmse_deg"]
+        assert r.record.meta["sil"]["source_sha256"] == exports["pid"].source_sha256
