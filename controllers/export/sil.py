@@ -17,6 +17,7 @@ trajectory table.  A batched plant (measurement ``(nsim, n_joints)``) gets one C
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import json
 import os
@@ -118,6 +119,12 @@ def _compiler() -> str:
     return gcc
 
 
+@functools.lru_cache(maxsize=8)
+def _compiler_version(gcc: str) -> str:
+    """``gcc --version`` (once per process: part of the cache key)."""
+    return subprocess.run([gcc, "--version"], capture_output=True, text=True, timeout=30).stdout
+
+
 def build_library(directory: str | Path, *, extra_flags: tuple[str, ...] = ()) -> Path:
     """Compile the export in ``directory`` with the SIL shim into a cached shared library.
 
@@ -128,7 +135,6 @@ def build_library(directory: str | Path, *, extra_flags: tuple[str, ...] = ()) -
     d = Path(directory)
     m = read_manifest(d)
     gcc = _compiler()
-    version = subprocess.run([gcc, "--version"], capture_output=True, text=True, timeout=30)
     shim = _SHIM.replace("@PREFIX@", m["prefix"]).replace("@PU@", m["prefix"].upper())
     flags = (*SIL_FLAGS, *extra_flags)
     key = hashlib.sha256(
@@ -138,7 +144,7 @@ def build_library(directory: str | Path, *, extra_flags: tuple[str, ...] = ()) -
                 (d / m["source"]).read_text(),
                 shim,
                 " ".join(flags),
-                version.stdout,
+                _compiler_version(gcc),
             ]
         ).encode()
     ).hexdigest()[:24]
