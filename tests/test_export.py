@@ -381,6 +381,13 @@ def test_bad_exports_and_sil_specs_are_refused(exports, tmp_path):
     assert "sil" not in plain.to_dict()  # the hashes of Python-controller runs are unchanged
     s = RunSpec(controller="pid", sil=str(exports["pid"].directory))
     assert s.hash != plain.hash and RunSpec.from_json(s.to_json()) == s
+    from experiments.sweep_def import SweepDefinition
+
+    sweep = SweepDefinition(grid={"payload.mass": [0.0, 1.0]}, controllers=["pid"],
+                            sil=str(exports["pid"].directory), Ts=0.02)  # fmt: skip
+    assert {spec.sil for _, spec in sweep.cases()} == {str(exports["pid"].directory)}
+    assert sweep.to_dict()["sil"] == str(exports["pid"].directory)
+    assert "sil" not in SweepDefinition(controllers=["pid"]).to_dict()
 
 
 def test_cli_export_and_ellipse_sil(exports, tmp_path, capsys):
