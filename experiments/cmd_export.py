@@ -55,6 +55,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="another tuning file (pid, pdc) instead of the shipped one",
     )
     p.add_argument(
+        "--joint",
+        action="append",
+        default=None,
+        choices=("q1", "q12"),
+        help="joints the controller drives, repeatable (default: both, the coupled twin; one "
+        "for a single-joint plant, ts or bench)",
+    )
+    p.add_argument(
         "--param",
         action="append",
         default=[],
@@ -90,6 +98,7 @@ def _main(args: argparse.Namespace) -> int:
              f"--Ts {args.Ts:g}"]  # fmt: skip
     if args.data is not None:
         parts.append(f"--data {args.data}")
+    parts += [f"--joint {j}" for j in args.joint or ()]
     if args.config is not None:
         parts.append(f"--config {args.config}")
     parts += [f"--set {s}" for s in args.overrides] + [f"--param {s}" for s in args.param]
@@ -102,6 +111,7 @@ def _main(args: argparse.Namespace) -> int:
         params=_params(args.param),
         data_file=args.data,
         command=command,
+        joint_names=tuple(args.joint) if args.joint else ("q1", "q12"),
     )
     print(
         f"export ({args.controller}): {res.header.name}, {res.source.name}, README.md, "

@@ -421,3 +421,45 @@ def test_sil_on_the_batch_backend_gives_the_inline_rows(exports):
         assert np.array_equal(r.record["pwm"], b.record["pwm"])
         assert r.metrics["joint_rmse_deg"] == b.metrics["joint_rmse_deg"]
         assert r.record.meta["sil"]["source_sha256"] == exports["pid"].source_sha256
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        {"ff_state": "measured"},
+        {"ff_state": "reference", "blend": "pdc", "integral": False, "poles": [0.5, 0.6]},
+    ],
+    ids=["measured-fallback", "reference-pdc-blend-no-integral"],
+)
+def test_other_structures_export_and_match_in_lockstep(params, tmp_path):
+    """Other TrackingPDC structures (given as parameters) export and run as the Python law; the
+    measured-state inverse hits the no-root fallback (golden section) on the same ticks."""
+    from controllers.export.sil import SILController
+    from experiments.spec import RunSpec
+    from twin.loop import ClosedLoop
+
+    res = export_controller("pdc", tmp_path / "v", params=params, measure=False)
+    spec = RunSpec(controller="pdc", controller_params=params, duration=2.0)
+    plant, py, ref = spec.build()
+    sil = SILController(res.directory, reference=ref, Ts=spec.Ts)
+    du = []
+
+    class Shadow:
+        def reset(self):
+            sil.reset()
+            py.reset()
+
+        def compute(self, t, y, r):
+            out = sil.compute(t, y, r)
+            du.append(np.max(np.abs(sil.u_float - py.compute(t, y, r))))
+            return out
+
+    loop = ClosedLoop(plant, Shadow(), ref, Ts=spec.Ts, duration=spec.duration,
+                      stages=spec.build_stages())  # fmt: skip
+    loop.reset()
+    while not loop.done:
+        loop.step()
+    assert max(du) < 0.05
+    assert sil.fallback == py.fallback
+    if params["ff_state"] == "measured":
+        assert py.fallback > 0
