@@ -798,10 +798,14 @@ def _readme(m: Mapping[str, Any]) -> str:
             f"* TS model: {par['rules']} rules, {par['n_mf']} Gaussian MFs on "
             "(θ(k), θ(k−1), u(k)), tables `CEN*`, `IV*`, `RULE`, `COEF`; gains `K` "
             f"({par['n_gains']} per rule), ff_state `{par['ff_state']}`, blend "
-            f"`{par['blend']}`, integrator {'on' if par['integral'] else 'off'}; "
-            f"TS inverse: grid {par['inverse']['n_grid']}, bisection "
-            f"{par['inverse']['n_bisect']}, Newton {par['inverse']['n_newton']}, golden "
-            f"{par['inverse']['n_golden']}.",
+            f"`{par['blend']}`, integrator {'on' if par['integral'] else 'off'}"
+            + (
+                f"; TS inverse: grid {par['inverse']['n_grid']}, bisection "
+                f"{par['inverse']['n_bisect']}, Newton {par['inverse']['n_newton']}, golden "
+                f"{par['inverse']['n_golden']}."
+                if par["ff_state"] != "none"
+                else "; no feed-forward (no TS inverse)."
+            ),
             f"* Compensation (counts): dead zone {_fmt(par['deadzone_counts'])}, Coulomb "
             f"{_fmt(par['coulomb_counts'])} (velocity scale "
             f"{par['coulomb_velocity_deg_s']:g} deg/s), feed-forward scale "
