@@ -254,7 +254,9 @@ class RunSpec:
         Software in the loop: the directory of an exported C controller
         (``rehabtwin export --controller NAME --out DIR``); the run's controller is then the
         compiled C code (:class:`controllers.export.sil.SILController`), which must be the
-        export of ``controller`` at this ``Ts``.  None: the Python controller.
+        export of ``controller`` at this ``Ts``.  :attr:`hash` also covers the export's source
+        SHA-256, so a re-export with other tables is another case in a results store.  None:
+        the Python controller.
     """
 
     plant: str = "coupled"
@@ -330,9 +332,10 @@ class RunSpec:
         limits = self.limits
         if limits is not None:
             limits = _normalise_limits(_thaw(limits))
-        sil = _check_sil(self.sil, self.controller, Ts)
+        sil, sil_sha = _check_sil(self.sil, self.controller, Ts)
         setter = object.__setattr__
         setter(self, "sil", sil)
+        setter(self, "_sil_sha", sil_sha)
         setter(self, "_config", config)  # the validated config, copied out by twin_config()
         setter(self, "twin", _freeze(twin))
         setter(self, "reference", _freeze(_reference(_thaw(self.reference))))
@@ -382,7 +385,10 @@ class RunSpec:
         """16 hex digits of SHA-256 of the canonical JSON: equal specs, equal hashes."""
         h = self.__dict__.get("_hash")
         if h is None:
-            h = hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
+            text = self.to_json()
+            if self.sil is not None:  # content-addressed: a re-export is another spec
+                text += "\0sil " + str(self.__dict__["_sil_sha"])
+            h = hashlib.sha256(text.encode()).hexdigest()[:16]
             object.__setattr__(self, "_hash", h)
         return h
 
@@ -533,10 +539,11 @@ class RunSpec:
         return evaluate(self, record, wall_s=time.perf_counter() - t0)
 
 
-def _check_sil(sil: Any, controller: str, Ts: float) -> str | None:
-    """The ``sil`` field: None or an export directory of ``controller`` at ``Ts``."""
+def _check_sil(sil: Any, controller: str, Ts: float) -> tuple[str | None, str | None]:
+    """The ``sil`` field (None or an export directory of ``controller`` at ``Ts``) and the
+    export's source SHA-256."""
     if sil is None:
-        return None
+        return None, None
     if not isinstance(sil, str | bytes) and not hasattr(sil, "__fspath__"):
         raise SpecError(f"sil must be the path of an exported controller directory, got {sil!r}")
     import os
@@ -559,7 +566,7 @@ def _check_sil(sil: Any, controller: str, Ts: float) -> str | None:
         raise SpecError(
             f"sil: {path!r} was exported for Ts = {m['Ts']:g} s, the spec has Ts = {Ts:g} s"
         )
-    return path
+    return path, str(m["source_sha256"])
 
 
 def _normalise_limits(limits: Any) -> dict[str, Any]:

@@ -381,6 +381,13 @@ def test_bad_exports_and_sil_specs_are_refused(exports, tmp_path):
     assert "sil" not in plain.to_dict()  # the hashes of Python-controller runs are unchanged
     s = RunSpec(controller="pid", sil=str(exports["pid"].directory))
     assert s.hash != plain.hash and RunSpec.from_json(s.to_json()) == s
+    other = export_controller("pid", tmp_path / "kp", params={"kp": 100.0}, measure=False)
+    moved = tmp_path / "same_path"
+    shutil.copytree(exports["pid"].directory, moved)
+    h1 = RunSpec(controller="pid", sil=str(moved)).hash
+    for f in other.directory.iterdir():  # re-export into the same directory: another case
+        shutil.copy(f, moved / f.name)
+    assert RunSpec(controller="pid", sil=str(moved)).hash != h1
     from experiments.sweep_def import SweepDefinition
 
     sweep = SweepDefinition(grid={"payload.mass": [0.0, 1.0]}, controllers=["pid"],
