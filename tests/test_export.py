@@ -294,7 +294,9 @@ def test_counting_build_matches_the_static_operation_count(exports):
     from controllers.ts_inverse import invert_input
     from twin.loop import run_closed_loop
 
-    d = {k: p.default for k, p in inspect.signature(invert_input).parameters.items()}
+    d = json.loads(exports["pdc"].manifest.read_text())["parameters"]["inverse"]
+    sig = inspect.signature(invert_input).parameters  # the Python inverse's own settings
+    assert all(sig[k].default == v for k, v in d.items() if k in sig)
     per_joint = 4 + 2 + 2 * (d["n_grid"] + d["n_bisect"] + d["n_newton"] + 1) + 1
     spec = _coupled("pdc", duration=0.5)
     plant, _, ref = spec.build()
