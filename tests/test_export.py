@@ -64,9 +64,11 @@ def _c_table(source: str, name: str) -> np.ndarray:
 @pytest.mark.parametrize("name", CONTROLLERS)
 def test_exported_code_compiles_strict_and_calls_no_libm_beyond_expf_fabsf(exports, name, tmp_path):
     res = exports[name]
+    # float32 only: no promotion to double, no silent conversions
+    extra = (f"-I{res.directory}", "-Wdouble-promotion", "-Wconversion", "-Wshadow")
     for opt in ("-O0", "-O2", "-Os"):
         obj = tmp_path / f"x{opt}.o"
-        compile_object(res.source, obj, flags=(opt,), extra=(f"-I{res.directory}",))
+        compile_object(res.source, obj, flags=(opt,), extra=extra)
     assert "-pedantic" in GCC_STRICT and "-Werror" in GCC_STRICT and "-std=c99" in GCC_STRICT
     undefined = subprocess.run(["nm", "-u", str(obj)], capture_output=True, text=True).stdout
     symbols = {line.split()[-1] for line in undefined.splitlines() if line.strip()}
