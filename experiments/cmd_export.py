@@ -63,6 +63,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "for a single-joint plant, ts or bench)",
     )
     p.add_argument(
+        "--fixed-point",
+        action="store_true",
+        help="the integer-only variant (pid only): int32 state, int64 products, the reference "
+        "in 1/256 encoder counts, for a microcontroller without an FPU",
+    )
+    p.add_argument(
         "--param",
         action="append",
         default=[],
@@ -99,6 +105,8 @@ def _main(args: argparse.Namespace) -> int:
     if args.data is not None:
         parts.append(f"--data {args.data}")
     parts += [f"--joint {j}" for j in args.joint or ()]
+    if args.fixed_point:
+        parts.append("--fixed-point")
     if args.config is not None:
         parts.append(f"--config {args.config}")
     parts += [f"--set {s}" for s in args.overrides] + [f"--param {s}" for s in args.param]
@@ -112,6 +120,7 @@ def _main(args: argparse.Namespace) -> int:
         data_file=args.data,
         command=command,
         joint_names=tuple(args.joint) if args.joint else ("q1", "q12"),
+        fixed_point=args.fixed_point,
     )
     print(
         f"export ({args.controller}): {res.header.name}, {res.source.name}, README.md, "

@@ -477,3 +477,59 @@ def test_other_structures_export_and_match_in_lockstep(params, tmp_path):
     assert sil.fallback == py.fallback
     if params["ff_state"] == "measured":
         assert py.fallback > 0
+
+
+def test_fixed_point_pid_hand_tick_and_lockstep(tmp_path):
+    """The integer-only PID: the hand-worked first tick of the float test (reference in 1/256
+    counts), and one lap of the coupled twin in lockstep with the Python PID: the duty within 1
+    count on every tick, the command within 0.05 counts."""
+    from controllers.export.sil import SILController
+    from controllers.pid import PID
+    from experiments.spec import RunSpec
+    from twin.loop import ClosedLoop
+
+    ctrl = PID(Ts=0.02, kp=100.0, ki=50.0, kd=3.0, kv=20.0, kc=4.0, deadzone=5.0,
+               coulomb_velocity=0.03, n_joints=1)  # fmt: skip
+    res = export_object(ctrl, tmp_path / "fx", name="pidfx", counts_per_rev=36000,
+                        joint_names=("q1",), measure=False, fixed_point=True)  # fmt: skip
+    src = res.source.read_text()
+    assert "float" not in src.replace("(float)u / 65536.0f", "")  # integers only, but cmd.u
+    e = math.radians(9.0 - 10.0)
+    rdot = math.radians((9.2 - 8.8) / (2 * 0.02))
+    v = 100.0 * e + 20.0 * rdot + 4.0 * math.tanh(rdot / 0.03)
+    u = v * (1 - 5 / 255) + 5 * max(-1.0, min(1.0, v))
+    q = 256 * 100  # 1/256 counts per deg at 0.01 deg per count
+    rp, r, rn = round(8.8 * q), 9 * q, round(9.2 * q)
+    body = _tick_body(res.prefix, 1000, 0, 0, 0).replace(
+        "const float rp[1] = {0f}, r[1] = {0f}, rn[1] = {0f};",
+        f"const int32_t rp[1] = {{{rp}}}, r[1] = {{{r}}}, rn[1] = {{{rn}}};",
+    )
+    out = _run_c(res, body, tmp_path)
+    assert float(out[0]) == pytest.approx(u, abs=2e-3)
+    assert int(out[1]) == round(abs(u)) and int(out[2]) == (1 if u > 0 else -1)
+    with pytest.raises(ExportError, match="pid only"):
+        export_controller("pdc", tmp_path / "no", fixed_point=True, measure=False)
+    lap = export_controller("pid", tmp_path / "lap", fixed_point=True, measure=False)
+    spec = RunSpec(controller="pid", duration=LAP_S)
+    plant, py, ref = spec.build()
+    sil = SILController(lap.directory, reference=ref, Ts=spec.Ts)
+    du, dp = [], []
+
+    class Shadow:
+        def reset(self):
+            sil.reset()
+            py.reset()
+
+        def compute(self, t, y, r):
+            out = sil.compute(t, y, r)
+            u_py = py.compute(t, y, r)
+            du.append(np.max(np.abs(sil.u_float - u_py)))
+            dp.append(np.max(np.abs(out - _round_like_the_driver(u_py))))
+            return out
+
+    loop = ClosedLoop(plant, Shadow(), ref, Ts=spec.Ts, duration=spec.duration,
+                      stages=spec.build_stages())  # fmt: skip
+    loop.reset()
+    while not loop.done:
+        loop.step()
+    assert max(dp) <= 1 and max(du) < 0.05

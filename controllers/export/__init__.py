@@ -122,7 +122,12 @@ def _f32(v: float) -> str:
 def _c_array(name: str, ctype: str, values: ArrayLike, *, comment: str = "") -> str:
     """``static const ctype name[..][..] = {...};`` of an array (float32 or integer)."""
     a = np.asarray(values)
-    fmt = _f32 if ctype == "float" else (lambda v: str(int(v)))
+    if ctype == "float":
+        fmt = _f32
+    elif ctype == "int64_t":
+        fmt = lambda v: f"{int(v)}LL"  # noqa: E731
+    else:
+        fmt = lambda v: str(int(v))  # noqa: E731
 
     def body(x: np.ndarray, indent: int) -> str:
         if x.ndim == 1:
@@ -317,6 +322,65 @@ def _pid_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
     return "".join(t), fields, facts
 
 
+#: Fixed-point PID: the reference in 1/REF_ONE encoder counts, Q32 / Q16 coefficients.
+REF_ONE = 256
+_Q16, _Q32 = 2.0**16, 2.0**32
+#: tanh table of the fixed-point PID: TANH_PER_UNIT entries per unit of x on [0, TANH_X_MAX].
+TANH_PER_UNIT, TANH_X_MAX = 16, 8
+
+
+def _q(v: Any, scale: float) -> np.ndarray:
+    a = np.rint(np.asarray(v, dtype=float) * scale)
+    if np.any(np.abs(a) >= 2.0**62):
+        raise ExportError(f"a fixed-point coefficient overflows int64: {v!r}")
+    return a.astype(np.int64)
+
+
+def _pid_fixed_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
+    """Integer tables and state of the fixed-point PID (module docstring of pid_fixed.c.in)."""
+    nj, Ts = ctrl.n_joints, ctrl.Ts
+    g = {k: _per_joint(getattr(ctrl, k), nj, k) for k in ("kp", "ki", "kd", "kv", "kc", "kaw")}
+    dz = _per_joint(ctrl.deadzone, nj, "deadzone")
+    tf, umax = float(ctrl.tf), float(ctrl.u_max)
+    res = 2.0 * math.pi / cpr  # rad per count
+    ref_rad = res / REF_ONE  # rad per reference unit
+    rdot = ref_rad / (2.0 * Ts)  # rad/s per reference-unit difference r(k+1) - r(k-1)
+    xs = np.arange(TANH_PER_UNIT * TANH_X_MAX + 1) / TANH_PER_UNIT
+    t = []
+    t.append(_define("REF_ONE", f"{REF_ONE}LL", comment="reference units per encoder count"))
+    t.append(_define("TANH_PER_UNIT", f"{TANH_PER_UNIT}LL") + _define("TANH_N", len(xs)))
+    t.append(_c_array("TANH_Q16", "int32_t", _q(np.tanh(xs), _Q16), comment="tanh on the grid"))
+    t.append(_define("D_A_Q32", f"{int(_q(tf / (tf + Ts), _Q32))}LL", comment="Tf / (Tf + Ts)"))
+    t.append(_define("X_Q32", f"{int(_q(rdot / ctrl.coulomb_velocity, _Q32))}LL",
+                     comment="rdot / v_c per reference unit"))  # fmt: skip
+    t.append(_define("U_MAX_Q16", f"{int(_q(umax, _Q16))}LL", comment="saturation"))
+    t.append(_define("DZ_WIDTH_INV_Q16", f"{int(_q(1.0 / ctrl.deadzone_width, _Q16))}LL"))
+    t.append(_c_array("KP_Q32", "int64_t", _q(g["kp"] * ref_rad, _Q32), comment="kp"))
+    t.append(_c_array("KI_Q32", "int64_t", _q(Ts * g["ki"] * ref_rad, _Q32), comment="Ts ki"))
+    t.append(_c_array("D_B_Q32", "int64_t", _q(g["kd"] / (tf + Ts) * res, _Q32),
+                      comment="kd / (Tf + Ts) per count"))  # fmt: skip
+    t.append(_c_array("KV_Q32", "int64_t", _q(g["kv"] * rdot, _Q32), comment="kv"))
+    t.append(_c_array("KC_Q16", "int64_t", _q(g["kc"], _Q16), comment="Coulomb, counts"))
+    t.append(_c_array("KAW_Q32", "int64_t", _q(Ts * g["kaw"], _Q32), comment="Ts kaw"))
+    t.append(_c_array("DZ_Q16", "int64_t", _q(dz, _Q16), comment="dead zone, counts"))
+    t.append(_c_array("DZ_SCALE_Q16", "int64_t", _q(1.0 - dz / umax, _Q16)))
+    fields = (
+        "    int32_t i[NJ_];    /* integrator, Q16 counts */\n"
+        "    int32_t d[NJ_];    /* filtered derivative, Q16 counts */\n"
+        "    int32_t enc1[NJ_]; /* encoder count at k-1 */"
+    )
+    facts = {k: v.tolist() for k, v in g.items()} | {
+        "tf_s": tf,
+        "u_max": umax,
+        "deadzone_counts": dz.tolist(),
+        "deadzone_width_counts": float(ctrl.deadzone_width),
+        "coulomb_velocity_rad_s": float(ctrl.coulomb_velocity),
+        "ref_one": REF_ONE,
+        "tanh_table": {"per_unit": TANH_PER_UNIT, "x_max": TANH_X_MAX},
+    }
+    return "".join(t), fields, facts
+
+
 # ------------------------------------------------------------------------------ provenance
 def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
@@ -410,6 +474,7 @@ def export_object(
     command: str = "",
     measure: bool = True,
     duty_step: int = 1,
+    fixed_point: bool = False,
 ) -> ExportResult:
     """Write the C export of an already built controller object (see the module docstring).
 
@@ -435,6 +500,9 @@ def export_object(
     duty_step : int
         Counts per duty step of the H-bridge (the twin's ``driver.pwm_resolution``); the duty
         is rounded to whole steps, ties to even.
+    fixed_point : bool
+        The integer-only variant (PID only: int32 state, int64 products, Q32 / Q16
+        coefficients, a tanh table; the reference in 1/256 encoder counts).
     """
     kind = controller_kind(controller)
     if isinstance(duty_step, bool) or int(duty_step) != duty_step or duty_step < 1:
@@ -452,10 +520,19 @@ def export_object(
     nj = int(controller.n_joints)
     if len(joint_names) != nj:
         raise ExportError(f"{len(joint_names)} joint names for a {nj}-joint controller")
+    if fixed_point and kind != "pid":
+        raise ExportError(
+            "a fixed-point variant exists for pid only (the PDC's memberships need expf and its "
+            "TS inverse float dynamic range); export the PDC in float32"
+        )
     if kind == "pdc":
         tables, fields, facts = _pdc_tables(controller, cpr)
         body = _template("pdc.c.in")
         pwm_max = controller.pwm_limit
+    elif fixed_point:
+        tables, fields, facts = _pid_fixed_tables(controller, cpr)
+        body = _template("pid_fixed.c.in")
+        pwm_max = controller.u_max
     else:
         tables, fields, facts = _pid_tables(controller, cpr)
         body = _template("pid.c.in")
@@ -479,12 +556,22 @@ def export_object(
         "COMMAND": command or f"rehabtwin export --controller {name}",
         "PROVENANCE": prov_line or "(none recorded)",
         "STATE_FIELDS": fields.replace("NJ_", f"{prefix.upper()}_NJ"),
-        "TABLES": _define("DUTY_STEP", f"{duty_step}u", comment="counts per duty step")
-        + _c_scalar("DUTY_STEP_INV", 1.0 / duty_step)
+        "TABLES": (
+            _define("DUTY_STEP", f"{duty_step}LL", comment="counts per duty step")
+            if fixed_point
+            else _define("DUTY_STEP", f"{duty_step}u", comment="counts per duty step")
+            + _c_scalar("DUTY_STEP_INV", 1.0 / duty_step)
+        )
         + tables,
+        "REF_T": "int32_t" if fixed_point else "float",
+        "REF_UNIT": f"1/{REF_ONE} encoder count" if fixed_point else "deg",
+        "ARITH": "integer arithmetic only (int32 state, int64 products)"
+        if fixed_point
+        else "float32, the only libm calls are expf and fabsf",
     }
     header = _fill(_template("common.h.in"), values)
-    source = _fill(_template("prelude.c.in"), values) + _fill(body, values)
+    prelude = "prelude_fixed.c.in" if fixed_point else "prelude.c.in"
+    source = _fill(_template(prelude), values) + _fill(body, values)
     digest = hashlib.sha256((header + "\0" + source).encode()).hexdigest()
     measured: dict[str, Any] | None = None
     if measure:
@@ -502,6 +589,8 @@ def export_object(
         "counts_per_rev": cpr,
         "pwm_max": int(pwm_max),
         "duty_step": duty_step,
+        "arithmetic": "fixed" if fixed_point else "float32",
+        "ref_one": REF_ONE if fixed_point else None,
         "parameters": facts,
         "calibration_twin": dict(calibration or {}),
         "provenance": list(provenance),
@@ -531,6 +620,7 @@ def export_controller(
     joint_names: Sequence[str] = DEFAULT_JOINTS,
     command: str = "",
     measure: bool = True,
+    fixed_point: bool = False,
 ) -> ExportResult:
     """Export registered controller ``name`` as C (module docstring).
 
@@ -556,6 +646,8 @@ def export_controller(
         The command line that regenerates this export (written into the files).
     measure : bool
         Compile on the host and record the object's sizes and stack in the README.
+    fixed_point : bool
+        The integer-only variant (``pid`` only).
 
     Raises
     ------
@@ -616,6 +708,7 @@ def export_controller(
         command=command,
         measure=measure,
         duty_step=_duty_step(cfg),
+        fixed_point=fixed_point,
     )
 
 
@@ -776,18 +869,30 @@ def _readme(m: Mapping[str, Any]) -> str:
         "|---|---|---|",
         f"| `enc[{pu}_NJ]` (`int32_t`) | counts | encoder count of each joint ({joints}), zero "
         f"at angle 0, {cpr} counts per revolution, joint frame (sign applied) |",
-        f"| `ref_prev`, `ref`, `ref_next` (`float[{pu}_NJ]`) | deg | reference r(k−1), r(k), "
-        "r(k+1) of the trajectory table |",
+        (
+            f"| `ref_prev`, `ref`, `ref_next` (`int32_t[{pu}_NJ]`) | 1/{m['ref_one']} count | "
+            "reference r(k−1), r(k), r(k+1) of the trajectory table, in encoder counts × "
+            f"{m['ref_one']} |"
+            if m.get("arithmetic") == "fixed"
+            else f"| `ref_prev`, `ref`, `ref_next` (`float[{pu}_NJ]`) | deg | reference r(k−1), "
+            "r(k), r(k+1) of the trajectory table |"
+        ),
         f"| `cmd.pwm[j]` (`uint16_t`) | counts | duty: \\|u\\| rounded to whole steps of "
         f"{m['duty_step']} count(s), ties to even, 0..{m['pwm_max']} |",
         "| `cmd.dir[j]` (`int8_t`) | — | direction: +1 forward, −1 reverse, 0 off (duty 0) |",
         "| `cmd.u[j]` (`float`) | counts | the saturated command before rounding (diagnostics) |",
         "",
         f"Joints: {nj} ({joints}). Control period Ts = {m['Ts']:g} s: the tables hold per-sample "
-        "coefficients, so call `step` every Ts and only there. C99, float32 only, no heap, the "
-        "only libm calls are `expf` and `fabsf` (link `-lm`). Compile with "
-        "`-ffp-contract=off` to get the twin's SIL numbers bit for bit (a fused multiply-add "
-        "changes the last bits, not the law).",
+        "coefficients, so call `step` every Ts and only there. "
+        + (
+            "C99, integer arithmetic only (int32 state, int64 products, Q32 / Q16 coefficients, "
+            "a tanh table; `cmd.u` is converted to float for diagnostics only), no heap, "
+            "no libm: for a microcontroller without an FPU."
+            if m.get("arithmetic") == "fixed"
+            else "C99, float32 only, no heap, the only libm calls are `expf` and `fabsf` (link "
+            "`-lm`). Compile with `-ffp-contract=off` to get the twin's SIL numbers bit for bit "
+            "(a fused multiply-add changes the last bits, not the law)."
+        ),
         "",
         "## What is fixed at export time",
         "",

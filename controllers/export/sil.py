@@ -52,8 +52,8 @@ void sil_init(void *s) { @PREFIX@_init((@PREFIX@_state *)s); }
 uint32_t sil_fallback(const void *s) { return ((const @PREFIX@_state *)s)->fallback; }
 
 /* n twins: states[n], enc/rp/r/rn/out[n * NJ] */
-void sil_step(void *states, int n, const int32_t *enc, const float *rp, const float *r,
-              const float *rn, int32_t *signed_pwm, float *u)
+void sil_step(void *states, int n, const int32_t *enc, const @REF_T@ *rp, const @REF_T@ *r,
+              const @REF_T@ *rn, int32_t *signed_pwm, float *u)
 {
     int i, j;
     @PREFIX@_command c;
@@ -135,7 +135,9 @@ def build_library(directory: str | Path, *, extra_flags: tuple[str, ...] = ()) -
     d = Path(directory)
     m = read_manifest(d)
     gcc = _compiler()
+    ref_t = "int32_t" if m.get("arithmetic") == "fixed" else "float"
     shim = _SHIM.replace("@PREFIX@", m["prefix"]).replace("@PU@", m["prefix"].upper())
+    shim = shim.replace("@REF_T@", ref_t)
     flags = (*SIL_FLAGS, *extra_flags)
     key = hashlib.sha256(
         "\0".join(
@@ -250,6 +252,14 @@ class SILController:
         return sum(int(self._lib.sil_fallback(base + i * self._state_size))
                    for i in range(self._n))  # fmt: skip
 
+    def _ref_samples(self, deg: NDArray[np.float64]) -> NDArray[Any]:
+        """Reference samples as the step function takes them: float32 deg, or (fixed-point
+        export) int32 in 1/ref_one encoder counts."""
+        if self.manifest.get("arithmetic") == "fixed":
+            one = int(self.manifest["ref_one"])
+            return np.rint(np.asarray(deg) * (self.counts_per_rev / 360.0) * one).astype(np.int32)
+        return np.asarray(deg, dtype=np.float32)
+
     #: Counter names of a counting build (``-D<PREFIX>_COUNT_OPS``).
     OPS: tuple[str, ...] = ("expf", "div", "flop", "map")
 
@@ -300,7 +310,7 @@ class SILController:
         else:
             rp = rn = r
         enc = np.ascontiguousarray(self.counts(y).reshape(n, self.n_joints))
-        f32 = [np.ascontiguousarray(np.asarray(a, dtype=np.float32).reshape(n, self.n_joints))
+        f32 = [np.ascontiguousarray(self._ref_samples(a).reshape(n, self.n_joints))
                for a in (rp, r, rn)]  # fmt: skip
         out = np.empty((n, self.n_joints), dtype=np.int32)
         u = np.empty((n, self.n_joints), dtype=np.float32)
