@@ -68,7 +68,7 @@ int main(int argc, char **argv)
     FILE *f = fopen(argv[1], "rb");
     int n = 0, reps = atoi(argv[2]), k, i, nj = @PU@_NJ;
     int32_t *enc;
-    float *rp, *r, *rn;
+    @REF_T@ *rp, *r, *rn;
     double *dt;
     long sink = 0;
     @P@_state s;
@@ -128,12 +128,13 @@ def _inputs(seen, sil: SILController, reference: Any, shift_next_deg: float = 0.
         rp.append(q[0] * deg)
         r.append(rk * deg)
         rn.append(q[1] * deg + shift_next_deg)
-    return (np.array(enc, dtype=np.int32), *(np.array(a, dtype=np.float32) for a in (rp, r, rn)))
+    return (np.array(enc, dtype=np.int32), *(sil._ref_samples(np.array(a)) for a in (rp, r, rn)))
 
 
-def _harness(export_dir: Path, prefix: str, tmp: Path) -> Path:
+def _harness(export_dir: Path, prefix: str, tmp: Path, ref_t: str = "float") -> Path:
     src = tmp / f"bench_{prefix}.c"
-    src.write_text(_HARNESS.replace("@PU@", prefix.upper()).replace("@P@", prefix))
+    text = _HARNESS.replace("@PU@", prefix.upper()).replace("@P@", prefix)
+    src.write_text(text.replace("@REF_T@", ref_t))
     exe = tmp / f"bench_{prefix}"
     flags = [f for f in SIL_FLAGS if f not in ("-fPIC", "-shared", "-pedantic", "-Werror")]
     cmd = ["gcc", *flags, f"-I{export_dir}", str(src), str(export_dir / f"{prefix}.c"), "-o",
@@ -162,14 +163,15 @@ def _m4f_us(ops: dict[str, float], mhz: float) -> float:
     return cycles / mhz
 
 
-def bench(name: str, repeats: int, tmp: Path) -> dict[str, Any]:
+def bench(name: str, repeats: int, tmp: Path, fixed_point: bool = False) -> dict[str, Any]:
     spec = RunSpec(controller=name, duration=LAP_S)
     plant, ctrl, ref = spec.build()
     log = _Log(ctrl)
     run_closed_loop(plant, log, ref, duration=spec.duration, Ts=spec.Ts,
                     stages=spec.build_stages())  # fmt: skip
     seen = log.seen
-    res = export_controller(name, tmp / name)
+    label = name + (" (fixed point)" if fixed_point else "")
+    res = export_controller(name, tmp / (name + "_fx" * fixed_point), fixed_point=fixed_point)
     import json
 
     manifest = json.loads(res.manifest.read_text())
@@ -184,10 +186,10 @@ def bench(name: str, repeats: int, tmp: Path) -> dict[str, Any]:
                 t0 = time.perf_counter_ns()
                 ctl.compute(t, y, r)
                 sink.append(time.perf_counter_ns() - t0)
-    exe = _harness(res.directory, res.prefix, tmp)
+    exe = _harness(res.directory, res.prefix, tmp, "int32_t" if fixed_point else "float")
     c_med, c_p99, c_max = _c_ns(exe, _inputs(seen, sil, ref), tmp, repeats)
     out: dict[str, Any] = {
-        "name": name,
+        "name": label,
         "ticks": len(seen),
         "python_ns": statistics.median(py_ns),
         "ctypes_ns": statistics.median(sil_ns),
@@ -203,6 +205,8 @@ def bench(name: str, repeats: int, tmp: Path) -> dict[str, Any]:
     for t, y, r in seen:
         counting.compute(t, y, r)
         per_tick.append(counting.op_counts(reset=True))
+    if not per_tick[0]:  # the fixed-point variant has no float operations to count
+        per_tick = [{"expf": 0, "div": 0, "flop": 0, "map": 0}]
     out["ops_median"] = {k: statistics.median(d[k] for d in per_tick) for k in per_tick[0]}
     out["ops_max"] = {k: max(d[k] for d in per_tick) for k in per_tick[0]}
     out["fallback_ticks"] = counting.fallback
@@ -241,6 +245,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench_export_") as tmp:
         for name in CONTROLLERS:
             rows.append(bench(name, args.repeats, Path(tmp)))
+        rows.append(bench("pid", args.repeats, Path(tmp), fixed_point=True))
     print("per-tick cost on this CPU (median over one lap x repeats, same inputs):")
     print("| controller | Python compute (ns) | C step (ns) | C p99 / max (ns) | Python / C | "
           "C via ctypes (ns) | C worst case, no-root fallback (ns) |")  # fmt: skip
@@ -280,8 +285,8 @@ def main() -> None:
     for r in rows:
         for label, ops in (("median tick", r["ops_median"]), ("max tick", r["ops_max"]),
                            ("worst case", r.get("ops_worst"))):  # fmt: skip
-            if ops is None:
-                continue
+            if ops is None or not any(ops.values()):
+                continue  # the fixed-point variant: integer work, not counted here
             cells = []
             for f in CLOCKS_MHZ:
                 us = _m4f_us(ops, f)
