@@ -286,10 +286,11 @@ def test_sil_and_python_closed_loops_agree_until_a_rounding_tie(exports, name):
 
 
 def test_counting_build_matches_the_static_operation_count(exports):
-    """expf calls per tick of the inverse-law pdc, by hand from the algorithm: per joint 2 + 2
-    (theta, theta1 memberships) + 2 (firing at u(k-1)) + 2 x (n_grid + n_bisect + n_newton + 1)
-    map evaluations (two u memberships each; the +1 is df/du at the root for the integrator's
-    sign) + 1 (tanh of the Coulomb term), when the map has a root."""
+    """Operations per tick of the inverse-law pdc, by hand from the algorithm: per joint 4 expf
+    for the theta, theta1 memberships (2 MFs each), 2 per evaluation of the TS firing (the two u
+    MFs), 1 for the tanh of the Coulomb term; the firing is evaluated once at u(k-1), then by the
+    inverse (at least the 2 ends of one grid cell, at most the whole grid of n_grid points,
+    n_bisect + n_newton refinements) and once more for df/du at the root, when the map has one."""
     import inspect
 
     from controllers.export.sil import SILController
@@ -299,7 +300,6 @@ def test_counting_build_matches_the_static_operation_count(exports):
     d = json.loads(exports["pdc"].manifest.read_text())["parameters"]["inverse"]
     sig = inspect.signature(invert_input).parameters  # the Python inverse's own settings
     assert all(sig[k].default == v for k, v in d.items() if k in sig)
-    per_joint = 4 + 2 + 2 * (d["n_grid"] + d["n_bisect"] + d["n_newton"] + 1) + 1
     spec = _coupled("pdc", duration=0.5)
     plant, _, ref = spec.build()
     sil = SILController(exports["pdc"].directory, reference=ref, Ts=spec.Ts,
@@ -322,8 +322,12 @@ def test_counting_build_matches_the_static_operation_count(exports):
     c = Counted()
     run_closed_loop(plant, c, ref, duration=spec.duration, Ts=spec.Ts)
     assert len(c.n) >= 10
-    assert {n["expf"] for n in c.n} == {2 * per_joint}
-    assert {n["map"] for n in c.n} == {2 * (1 + d["n_grid"] + d["n_bisect"] + d["n_newton"] + 1)}
+    nj = 2
+    refine = d["n_bisect"] + d["n_newton"]
+    for n in c.n:
+        assert n["expf"] == 2 * n["map"] + nj * (4 + 1)
+        assert nj * (1 + 2 + refine + 1) <= n["map"] <= nj * (1 + d["n_grid"] + refine + 1)
+    assert min(n["map"] for n in c.n) < nj * (1 + d["n_grid"] + refine + 1)  # the lazy grid
 
 
 # ------------------------------------------------------------------------------ generated
