@@ -145,15 +145,17 @@ def test_hand_worked_pdc_tick_memberships_blend_gains_compensations(tmp_path):
 
 
 class _Preview:
-    """A reference giving r(-Ts) and r(+Ts) (deg in, rad out) for one joint."""
+    """A one-joint reference (deg in, rad out): ``before`` for t < 0, ``after`` for t > 0."""
 
     joint_names = ("q1",)
 
-    def __init__(self, before: float, after: float):
-        self.values = np.radians([[before], [after]])
+    def __init__(self, before: float, after: float, at: float = 9.0):
+        self.before, self.after, self.at = before, after, at
 
     def joint(self, t):
-        return self.values
+        t = np.asarray(t, dtype=float)
+        deg = np.where(t < 0, self.before, np.where(t > 0, self.after, self.at))
+        return np.radians(deg)[:, None]
 
 
 def test_hand_worked_inverse_tick_solves_the_linear_map(tmp_path):
