@@ -404,22 +404,27 @@ def _package_file(package: str, name: str) -> Path:
 
 
 def _data_files(name: str, kind: str, data_file: Path | None) -> list[Path]:
-    """The data files the controller of registry name ``name`` was built from."""
+    """The data files the controller of registry name ``name`` was built from: its tuning file
+    (``TUNED_<NAME>_FILE`` of :mod:`controllers.tracking_pdc` or :mod:`controllers.pid`, e.g.
+    ``TUNED_PDC_FILE`` for ``pdc``) or ``data_file``, and the TS model of a PDC; the article's
+    printed poles for ``pdc-article``."""
     import controllers.pid as pid_module
     import controllers.tracking_pdc as pdc_module
 
-    TUNED_PID_FILE = getattr(pid_module, "TUNED_PID_FILE", "data/tuned_pid.json")
-    TUNED_PDC_FILE = getattr(pdc_module, "TUNED_PDC_FILE", "data/tuned_pdc.json")
     ts = _package_file("identification", "data/article_ts_model.json")
-    if kind == "pid":
-        return [data_file or _package_file("controllers", TUNED_PID_FILE)]
     if name == "pdc-article":
         return [_package_file("identification", "data/article_printed.json"), ts]
-    if name == "pdc" or data_file is not None:
-        return [data_file or _package_file("controllers", TUNED_PDC_FILE), ts]
-    # another registered TrackingPDC variant: every shipped tuning file and the TS model
+    tail = [] if kind == "pid" else [ts]
+    if data_file is not None:
+        return [data_file, *tail]
+    const = "TUNED_" + re.sub(r"[^0-9A-Za-z]+", "_", name).upper() + "_FILE"
+    module = pid_module if kind == "pid" else pdc_module
+    shipped = getattr(module, const, None)
+    if shipped is not None:
+        return [_package_file("controllers", shipped), *tail]
+    # a registered variant without its own constant: every shipped tuning file
     data = sorted(Path(str(resources.files("controllers").joinpath("data"))).glob("*.json"))
-    return [*data, ts]
+    return [*data, *tail]
 
 
 def _provenance(files: Sequence[Path]) -> list[dict[str, Any]]:
