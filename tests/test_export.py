@@ -539,3 +539,51 @@ def test_fixed_point_pid_hand_tick_and_lockstep(tmp_path):
     while not loop.done:
         loop.step()
     assert max(dp) <= 1 and max(du) < 0.05
+
+
+def _reading(**choice):
+    from controllers.article_readings import enumerate_readings
+
+    for r in enumerate_readings():
+        if all(getattr(r, k) == v for k, v in choice.items()):
+            return r.name
+    raise AssertionError(f"no reading {choice}")
+
+
+@pytest.mark.parametrize(
+    "choice",
+    [{"premise": "u0", "affine": "Af", "drive": "free"}, {"affine": "Ae", "drive": "dz6"}],
+    ids=["u0-Af-free", "Ae-dz6"],
+)
+def test_other_readings_of_the_article_law_export_and_match_in_lockstep(choice, tmp_path):
+    """pdc-article under other readings (controller_params reading=NAME): the fixed-point
+    premise, the affine terms, the unclipped and dead-zone drives run as the Python law."""
+    from controllers.export.sil import SILController
+    from experiments.spec import RunSpec
+    from twin.loop import ClosedLoop
+
+    params = {"reading": _reading(**choice)}
+    res = export_controller("pdc-article", tmp_path / "r", params=params, measure=False)
+    spec = RunSpec(controller="pdc-article", controller_params=params, duration=2.0)
+    plant, py, ref = spec.build()
+    sil = SILController(res.directory, reference=ref, Ts=spec.Ts)
+    du, dp = [], []
+
+    class Shadow:
+        def reset(self):
+            sil.reset()
+            py.reset()
+
+        def compute(self, t, y, r):
+            out = sil.compute(t, y, r)
+            u = np.clip(py.compute(t, y, r), -255, 255)  # the bridge's full scale
+            du.append(np.max(np.abs(sil.u_float - u)))
+            dp.append(np.max(np.abs(out - _round_like_the_driver(u))))
+            return out
+
+    loop = ClosedLoop(plant, Shadow(), ref, Ts=spec.Ts, duration=spec.duration,
+                      stages=spec.build_stages())  # fmt: skip
+    loop.reset()
+    while not loop.done:
+        loop.step()
+    assert max(dp) <= 1 and max(du) < 0.05

@@ -162,9 +162,15 @@ def controller_kind(controller: Any) -> str:
         return "pdc"
     if isinstance(controller, PID):
         return "pid"
+    try:
+        from controllers.article_readings import ReadingPDC
+    except ImportError:  # pragma: no cover - older trees
+        ReadingPDC = ()  # type: ignore[assignment,misc]
+    if ReadingPDC and isinstance(controller, ReadingPDC):
+        return "reading"
     raise ExportError(
         f"no C generator for a {type(controller).__name__}; the generator exports "
-        "TrackingPDC (pdc, pdc-article and their variants) and PID (pid)"
+        "TrackingPDC (pdc and its variants), ReadingPDC (pdc-article) and PID (pid)"
     )
 
 
@@ -278,6 +284,68 @@ def _pdc_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
         "ff_scale": ff_scale.tolist(),
         "deadzone_width_counts": float(ctrl.deadzone_width),
         "coulomb_velocity_deg_s": float(ctrl.coulomb_velocity),
+        "K": K.tolist(),
+    }
+    return "".join(t), fields, facts
+
+
+_AFFINE = {"A0": 0, "Ac": 1, "Ae": 2, "Af": 3}
+_DRIVE = {"clip": 0, "free": 1, "dz6": 2}
+
+
+def _reading_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
+    """C tables and state of the article's PDC under one reading (``ReadingPDC``)."""
+    from controllers import article_readings as ar
+
+    tm, rd = ctrl.tsmap, ctrl.reading
+    nj, nr = ctrl.n_joints, tm.n_rules
+    K = np.asarray(ctrl.K, dtype=float)
+    if K.shape != (nj, nr, 2):
+        raise ExportError(f"reading gains of shape {K.shape}, expected {(nj, nr, 2)}")
+    m = int(tm.centers.shape[-1])
+    pwm = float(ctrl.pwm_limit)
+    t = [_define("NR", nr, comment="rules")]
+    for v in range(3):
+        t.append(_define(f"NMF{v}", m))
+    t.append(_define("MAXMF", m))
+    for name, code in _AFFINE.items():
+        t.append(_define(f"AFFINE_{name.upper()}", code))
+    t.append(_define("AFFINE", _AFFINE[rd.affine], comment=f"affine = {rd.affine}"))
+    for name, code in _DRIVE.items():
+        t.append(_define(f"DRIVE_{name.upper()}", code))
+    t.append(_define("DRIVE", _DRIVE[rd.drive], comment=f"drive = {rd.drive}"))
+    iters = int(ar.N_FIXED_POINT) if rd.premise == "u0" else 1
+    t.append(_define("PREMISE_ITERS", iters, comment=f"premise = {rd.premise}"))
+    t.append(_c_scalar("DEG_PER_COUNT", 360.0 / cpr, comment=f"encoder: {cpr} counts/rev"))
+    t.append(_c_scalar("PWM_LIMIT", pwm, comment="saturation, counts"))
+    t.append(_c_scalar("B_MIN", ar.B_MIN, comment="smallest |blended b|, deg/count"))
+    t.append(_c_scalar("DZ_COUNTS", ar.DZ_COUNTS, comment="dz6 drive: dead zone, counts"))
+    t.append(_c_scalar("DZ_SCALE", 1.0 - ar.DZ_COUNTS / pwm, comment="1 - DZ / pwm_limit"))
+    for v, label in enumerate(("theta(k), deg", "theta(k-1), deg", "u(k), counts")):
+        t.append(_c_array(f"CEN{v}", "float", tm.centers[:, v, :], comment=f"MF centres, {label}"))
+        t.append(_c_array(f"IV{v}", "float", tm.inv_var[:, v, :], comment=f"1/sigma^2, {label}"))
+    t.append(_c_array("RULE", "uint8_t", tm.rules, comment="MF index per premise input, per rule"))
+    if rd.affine != "A0":  # the affine terms read the consequents
+        t.append(_c_array("COEF", "float", tm.coef, comment="consequents a1, a2, b, c"))
+    t.append(_c_array("K", "float", K, comment="signed gains per rule (counts/deg)"))
+    t.append(_c_array("MOUNT", "float", ctrl.mount, comment="actuator mounting per joint"))
+    t.append(_c_array("SIGMA", "float", ctrl.sigma, comment="feedback sign (gain x error)"))
+    fields = (
+        "    float th1[NJ_]; /* theta(k-1), motor frame, deg */\n"
+        "    float r1[NJ_];  /* r(k-1), motor frame, deg */\n"
+        "    float u1[NJ_];  /* u(k-1), motor frame, counts */\n"
+        "    int32_t enc1[NJ_]; /* encoder count at k-1 */"
+    )
+    facts = {
+        "reading": rd.name,
+        "rules": nr,
+        "n_mf": [m, m, m],
+        "premise_iterations": iters,
+        "affine": rd.affine,
+        "drive": rd.drive,
+        "mount": np.asarray(ctrl.mount).tolist(),
+        "sigma": np.asarray(ctrl.sigma).tolist(),
+        "pwm_limit": pwm,
         "K": K.tolist(),
     }
     return "".join(t), fields, facts
@@ -534,6 +602,10 @@ def export_object(
         tables, fields, facts = _pdc_tables(controller, cpr)
         body = _template("pdc.c.in")
         pwm_max = controller.pwm_limit
+    elif kind == "reading":
+        tables, fields, facts = _reading_tables(controller, cpr)
+        body = _template("reading.c.in")
+        pwm_max = controller.pwm_limit
     elif fixed_point:
         tables, fields, facts = _pid_fixed_tables(controller, cpr)
         body = _template("pid_fixed.c.in")
@@ -551,7 +623,7 @@ def export_object(
         "PREFIX": prefix,
         "PU": prefix.upper(),
         "NAME": name,
-        "KIND": "TrackingPDC" if kind == "pdc" else "PID",
+        "KIND": {"pdc": "TrackingPDC", "pid": "PID", "reading": "ReadingPDC"}[kind],
         "NJ": str(nj),
         "JOINTS": ", ".join(joint_names),
         "TS": f"{controller.Ts:g}",
@@ -855,7 +927,8 @@ def _readme(m: Mapping[str, Any]) -> str:
         "",
         f"Generated by `{m['command']}` (rehabtwin `controllers/export`); do not edit, "
         "regenerate. The law is the twin's Python controller "
-        f"(`{'TrackingPDC' if m['kind'] == 'pdc' else 'PID'}`) in float32, its tables written "
+        f"(`{ {'pdc': 'TrackingPDC', 'pid': 'PID', 'reading': 'ReadingPDC'}[m['kind']] }`) in "
+        "float32, its tables written "
         "from the controller object built by the twin's registry.",
         "",
         "## API",
@@ -873,7 +946,8 @@ def _readme(m: Mapping[str, Any]) -> str:
         "| argument | unit | meaning |",
         "|---|---|---|",
         f"| `enc[{pu}_NJ]` (`int32_t`) | counts | encoder count of each joint ({joints}), zero "
-        f"at angle 0, {cpr} counts per revolution, joint frame (sign applied) |",
+        f"at angle 0, {cpr} counts per revolution, as the encoder counts (a mounting sign, "
+        "`encoder.direction_*`, is not corrected here, as in the twin's Python controllers) |",
         (
             f"| `ref_prev`, `ref`, `ref_next` (`int32_t[{pu}_NJ]`) | 1/{m['ref_one']} count | "
             "reference r(k−1), r(k), r(k+1) of the trajectory table, in encoder counts × "
@@ -903,7 +977,15 @@ def _readme(m: Mapping[str, Any]) -> str:
         "",
     ]
     cal = m["calibration_twin"]
-    if m["kind"] == "pdc":
+    if m["kind"] == "reading":
+        lines += [
+            f"* The article's PDC under the reading `{par['reading']}` "
+            "(controllers/article_readings.py): TS model "
+            f"{par['rules']} rules, {par['n_mf']} Gaussian MFs; signed gains `K` per rule; "
+            f"mounting {par['mount']}, feedback sign {par['sigma']}, affine `{par['affine']}`, "
+            f"drive `{par['drive']}`, {par['premise_iterations']} premise evaluation(s) per tick.",
+        ]
+    elif m["kind"] == "pdc":
         lines += [
             f"* TS model: {par['rules']} rules, {par['n_mf']} Gaussian MFs on "
             "(θ(k), θ(k−1), u(k)), tables `CEN*`, `IV*`, `RULE`, `COEF`; gains `K` "
