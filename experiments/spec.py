@@ -235,6 +235,13 @@ class RunSpec:
         (the plant is always ``twin``).  Not allowed on the ``ts`` plant (no twin).  Left out of
         :meth:`to_dict` (and so of the hash) when None, so specs written before the field
         existed keep their hash.
+    sil : str or None
+        Software in the loop: the directory of an exported C controller
+        (``rehabtwin export --controller NAME --out DIR``); the run's controller is then the
+        compiled C code (:class:`controllers.export.sil.SILController`), which must be the
+        export of ``controller`` at this ``Ts``.  :attr:`hash` also covers the export's source
+        SHA-256, so a re-export with other tables is another case in a results store.  None:
+        the Python controller.
     """
 
     plant: str = "coupled"
@@ -250,11 +257,12 @@ class RunSpec:
     seed: int = 0
     limits: Mapping[str, Any] | None = None
     controller_twin: Mapping[str, Any] | None = None
+    sil: str | None = None
 
     #: Optional fields left out of :meth:`to_dict` (and the hash) while at their default (None
     #: or empty): a spec written before the field existed reads back with the same hash.  A
     #: field added later (faults, supervisor, sil, ...) joins this tuple.
-    OPTIONAL_FIELDS: ClassVar[tuple[str, ...]] = ("controller_twin",)
+    OPTIONAL_FIELDS: ClassVar[tuple[str, ...]] = ("controller_twin", "sil")
 
     def __post_init__(self) -> None:
         entry = plant_entry(self.plant)
@@ -336,7 +344,10 @@ class RunSpec:
             except ConfigError as exc:
                 raise SpecError(f"controller_twin: {exc}") from exc
             told = _like_defaults(told_config.to_dict(), template)
+        sil, sil_sha = _check_sil(self.sil, self.controller, Ts)
         setter = object.__setattr__
+        setter(self, "sil", sil)
+        setter(self, "_sil_sha", sil_sha)
         setter(self, "_config", config)  # the validated config, copied out by twin_config()
         setter(self, "_told", told_config)  # None: told the truth
         setter(self, "controller_twin", None if told is None else _freeze(told))
@@ -388,7 +399,10 @@ class RunSpec:
         """16 hex digits of SHA-256 of the canonical JSON: equal specs, equal hashes."""
         h = self.__dict__.get("_hash")
         if h is None:
-            h = hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
+            text = self.to_json()
+            if self.sil is not None:  # content-addressed: a re-export is another spec
+                text += "\0sil " + str(self.__dict__["_sil_sha"])
+            h = hashlib.sha256(text.encode()).hexdigest()[:16]
             object.__setattr__(self, "_hash", h)
         return h
 
@@ -470,6 +484,7 @@ class RunSpec:
             self.joint,
             canonical_json(_thaw(self.limits)),
             told,
+            self.sil,
         )
 
     # -------------------------------------------------------------- running
@@ -513,7 +528,15 @@ class RunSpec:
     def record_meta(self) -> dict[str, Any]:
         """What a record of this spec carries in its meta."""
         start, stop = self.window()
-        return {"spec": self.to_dict(), "spec_hash": self.hash, "score_window_s": [start, stop]}
+        meta = {"spec": self.to_dict(), "spec_hash": self.hash, "score_window_s": [start, stop]}
+        if self.sil is not None:
+            from controllers.export.sil import read_manifest
+
+            m = read_manifest(self.sil)
+            meta["sil"] = {"dir": self.sil, "prefix": m["prefix"],
+                           "source_sha256": m["source_sha256"],
+                           "calibration_twin": m.get("calibration_twin", {})}  # fmt: skip
+        return meta
 
     def run(self) -> RunResult:
         """Build, run the one loop, score: a :class:`RunResult` (failures keep their record).
@@ -534,6 +557,36 @@ class RunSpec:
         except FAILURES as exc:
             return failed_result(self, exc, time.perf_counter() - t0)
         return evaluate(self, record, wall_s=time.perf_counter() - t0)
+
+
+def _check_sil(sil: Any, controller: str, Ts: float) -> tuple[str | None, str | None]:
+    """The ``sil`` field (None or an export directory of ``controller`` at ``Ts``) and the
+    export's source SHA-256."""
+    if sil is None:
+        return None, None
+    if not isinstance(sil, str | bytes) and not hasattr(sil, "__fspath__"):
+        raise SpecError(f"sil must be the path of an exported controller directory, got {sil!r}")
+    import os
+
+    path = os.fsdecode(os.fspath(sil))
+    if not path:
+        raise SpecError("sil must be a non-empty path (or None for the Python controller)")
+    from controllers.export.sil import read_manifest
+
+    try:
+        m = read_manifest(path)
+    except (OSError, RehabTwinError) as exc:
+        raise SpecError(str(exc)) from None
+    if m["controller"] != controller:
+        raise SpecError(
+            f"sil: {path!r} holds the export of controller {m['controller']!r}, the spec runs "
+            f"{controller!r}; export {controller!r} or set controller to {m['controller']!r}"
+        )
+    if abs(float(m["Ts"]) - Ts) > 1e-9 * Ts:
+        raise SpecError(
+            f"sil: {path!r} was exported for Ts = {m['Ts']:g} s, the spec has Ts = {Ts:g} s"
+        )
+    return path, str(m["source_sha256"])
 
 
 def _normalise_limits(limits: Any) -> dict[str, Any]:

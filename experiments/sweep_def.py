@@ -194,6 +194,9 @@ class SweepDefinition:
     controller_params : mapping of str to mapping, optional
         Factory parameters per controller name (``RunSpec.controller_params``), e.g.
         ``{"pdc-article": {"reading": NAME}}``.
+    sil : str, optional
+        Software in the loop: the export directory every case's controller is run from
+        (:attr:`experiments.spec.RunSpec.sil`; the sweep's controllers must be its controller).
     """
 
     def __init__(
@@ -213,6 +216,7 @@ class SweepDefinition:
         unknown: list[str] | tuple[str, ...] = (),
         known: list[str] | tuple[str, ...] = (),
         controller_params: Mapping[str, Mapping[str, Any]] | None = None,
+        sil: str | None = None,
     ) -> None:
         self.controller_params = {str(k): dict(v) for k, v in (controller_params or {}).items()}
         self.grid = {str(k): list(v) for k, v in (grid or {}).items()}
@@ -267,31 +271,36 @@ class SweepDefinition:
         self.reference = dict(reference or {"kind": "ellipse"})
         self.Ts = Ts
         self.duration = duration
+        self.sil = None if sil is None else str(sil)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready definition (``unknown`` / ``known`` / ``controller_params`` only when
         given)."""
-        return {
-            "grid": self.grid,
-            "controllers": self.controllers,
-            "plants": self.plants,
-            "joints": self.joints,
-            "mc": self.mc,
-            "seed": self.seed,
-            "draws": self.draws,
-            "twin": self.twin,
-            "reference": self.reference,
-            "Ts": self.Ts,
-            "duration": self.duration,
-        } | {  # only when given: the definition of an older sweep folder reads the same
-            k: v
-            for k, v in (
-                ("unknown", self.unknown),
-                ("known", self.known),
-                ("controller_params", self.controller_params),
-            )
-            if v
-        }
+        return (
+            {
+                "grid": self.grid,
+                "controllers": self.controllers,
+                "plants": self.plants,
+                "joints": self.joints,
+                "mc": self.mc,
+                "seed": self.seed,
+                "draws": self.draws,
+                "twin": self.twin,
+                "reference": self.reference,
+                "Ts": self.Ts,
+                "duration": self.duration,
+            }
+            | {  # only when given: the definition of an older sweep folder reads the same
+                k: v
+                for k, v in (
+                    ("unknown", self.unknown),
+                    ("known", self.known),
+                    ("controller_params", self.controller_params),
+                )
+                if v
+            }
+            | ({"sil": self.sil} if self.sil is not None else {})
+        )
 
     @property
     def parameters(self) -> list[str]:
@@ -349,6 +358,7 @@ class SweepDefinition:
                                     duration=self.duration,
                                     joint=joint,
                                     seed=self.seed,
+                                    sil=self.sil,
                                 )
                             except ConfigError as exc:
                                 raise SpecError(f"case {case}: {exc}") from exc
@@ -380,6 +390,7 @@ def load_sweep_file(path: Path) -> dict[str, Any]:
         "records",
         "unknown",
         "known",
+        "sil",
     }
     unknown = sorted(set(data) - valid)
     if unknown:
