@@ -160,6 +160,13 @@ def build_controller(
     first = group[0]
     if builder is not None:
         return builder(plant=plant, reference=reference, told=told_configs(specs))
+    if first.sil is not None:  # software in the loop (issue 17): the compiled C export
+        from controllers.export.sil import SILController
+
+        # the exported controller knows the calibration it was exported with (its README and
+        # the record's meta["sil"]); one C state per twin of a batch
+        return SILController(first.sil, reference=reference, Ts=first.Ts,
+                             joint_names=tuple(plant.joint_names))  # fmt: skip
     told: Any = first.told_config()
     if batched and controller_entry(first.controller).per_twin:
         told = [s.told_config() for s in group]
