@@ -46,6 +46,7 @@ from experiments.registry import (
     plant_scene,
 )
 from experiments.spec import RunSpec, SpecError, _thaw
+from twin.patient import patient_stages
 from twin.stages import TickStage
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -57,6 +58,7 @@ __all__ = [
     "assemble",
     "build_controller",
     "build_plant",
+    "compliance_layer",
     "mount_ts_model",
     "parts",
     "tick_stages",
@@ -159,6 +161,13 @@ def build_controller(
     first = group[0]
     if builder is not None:
         return builder(plant=plant, reference=reference, told=told_configs(specs))
+    if first.sil is not None:  # software in the loop (issue 17): the compiled C export
+        from controllers.export.sil import SILController
+
+        # the exported controller knows the calibration it was exported with (its README and
+        # the record's meta["sil"]); one C state per twin of a batch
+        return SILController(first.sil, reference=reference, Ts=first.Ts,
+                             joint_names=tuple(plant.joint_names))  # fmt: skip
     told: Any = first.told_config()
     if batched and controller_entry(first.controller).per_twin:
         told = [s.told_config() for s in group]
@@ -232,7 +241,35 @@ def tick_stages(specs: Sequence[RunSpec], *, batched: bool) -> list[TickStage]:
         stages += sensing_stages(configs, seed=seeds)
     else:
         stages += sensing_stages(configs[0], seed=seeds[0])
+    # --- the patient's muscle drive (issue 15): when the twins carry the arm (coupled scene)
+    if plant_scene(first.plant, first.joint) == "coupled":
+        stages += patient_stages(configs if batched else configs[0], Ts=first.Ts)
     return stages
+
+
+def compliance_layer(
+    specs: Sequence[RunSpec], controller: Any, *, plant: Any, batched: bool
+) -> tuple[Any, list[TickStage]]:
+    """The compliant therapy mode of these specs (``spec.compliance``; issue 15):
+    ``(AdmittanceController around controller, [ForceSensing])``, or ``(controller, [])``.
+
+    The force sensing reads what the robot measures (the grip's force sensor, or the motor
+    currents through the motor model and friction the controller is TOLD,
+    :meth:`RunSpec.told_config`).
+    """
+    first = specs[0]
+    if first.compliance is None:
+        return controller, []
+    from controllers.admittance import AdmittanceController, Compliance, ForceSensing
+
+    c = Compliance.from_mapping(dict(first.compliance))
+    told = [s.told_config() for s in specs]
+    sensing = ForceSensing(told, source=c.source, Ts=first.Ts, batched=batched,
+                           filter_hz=c.filter_hz)  # fmt: skip
+    wrapped = AdmittanceController(
+        controller, sensing, c, Ts=first.Ts, joint_names=tuple(plant.joint_names)
+    )
+    return wrapped, [sensing]
 
 
 def mount_ts_model(plant: Any, controller: Any) -> None:
@@ -272,6 +309,9 @@ def parts(
     # --- a reading of the article's law that mirrors a joint mounts the TS model that way
     mount_ts_model(plant, controller)
     stages = tick_stages(group, batched=batched)
+    # --- the compliant therapy mode (issue 15): wraps the controller, adds its force sensing
+    controller, sensing = compliance_layer(group, controller, plant=plant, batched=batched)
+    stages += sensing
     return Assembly(plant, controller, reference, stages, group, batched)
 
 

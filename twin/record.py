@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twin.errors import RehabTwinError
+from twin.patient import PATIENT_CHANNELS
 
 #: Known channels, their units and meaning.  Per-joint channels have shape (n, n_joints).
 CHANNELS: dict[str, str] = {
@@ -56,6 +57,7 @@ CHANNELS: dict[str, str] = {
         "int, the check that tripped the supervisor (0 none; twin.supervisor.CHECKS' i-th is i + 1)"
     ),
     "supervisor_trip_t": "s, the supervisor's trip time (NaN while armed)",
+    **PATIENT_CHANNELS,
 }
 
 
