@@ -46,6 +46,7 @@ from experiments.registry import (
     plant_scene,
 )
 from experiments.spec import RunSpec, SpecError, _thaw
+from twin.faults import patient_fault_stages
 from twin.patient import patient_stages
 from twin.stages import TickStage
 
@@ -244,6 +245,8 @@ def tick_stages(specs: Sequence[RunSpec], *, batched: bool) -> list[TickStage]:
     # --- the patient's muscle drive (issue 15): when the twins carry the arm (coupled scene)
     if plant_scene(first.plant, first.joint) == "coupled":
         stages += patient_stages(configs if batched else configs[0], Ts=first.Ts)
+        # --- a patient's spasm (issue 16, twin.faults): after the muscle drive it overrides
+        stages += patient_fault_stages([[dict(e) for e in s.faults] for s in specs])
     return stages
 
 

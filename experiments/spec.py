@@ -618,6 +618,12 @@ def _faults_and_supervisor(
     events = parse_faults(
         _thaw(faults), joint_names=joints, duration=duration, pwm_max=config.driver.pwm_max
     )
+    for i, ev in enumerate(events):
+        if ev["kind"] == "patient_spasm" and not config.patient.enabled:
+            raise SpecError(
+                f"faults[{i}].kind: a patient_spasm needs the patient's arm; set "
+                "patient.profile (e.g. --set patient.profile=relaxed)"
+            )
     sup = spec.supervisor
     if sup is not None:
         if not PLANTS[spec.plant].uses_twin_config:

@@ -248,7 +248,8 @@ def test_every_fault_kind_gives_the_inline_run_in_a_batch() -> None:
         "overrun": {},
         "payload_drop": {},
     }
-    assert set(events) == set(FAULT_KINDS)
+    # every kind but the patient's (its own test: it needs the arm)
+    assert set(events) == set(FAULT_KINDS) - {"patient_spasm"}
     specs = [
         RunSpec(
             controller="pid",
@@ -294,3 +295,40 @@ def test_the_peak_force_probe_sees_a_transient_shorter_than_a_tick() -> None:
     tau[i] = stall
     bound = np.linalg.norm(np.linalg.solve(jacobian(q[0], q[1]).T, tau)) * 1.2
     assert 0.3 * bound < peak.max() <= bound  # most of a stall torque, never more
+
+
+def test_patient_spasm_raises_the_named_muscles_and_a_batch_gives_the_inline_run() -> None:
+    from twin.patient import MUSCLES
+
+    specs = [
+        RunSpec(
+            controller="pid",
+            duration=0.7,
+            twin={"patient": {"profile": profile}},
+            seed=n,
+            faults=[{"kind": "patient_spasm", "start": 0.4, "muscles": muscles, "level": 0.4}],
+        )
+        for n, (profile, muscles) in enumerate((("relaxed", "flexors"), ("spastic", "extensors")))
+    ]
+    inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
+    for r in execute(specs, backend="batch"):
+        ref = inline[r.spec.hash]
+        assert r.status == ref.status == "ok", (r.reason, ref.reason)
+        for name, arr in ref.record.channels.items():
+            np.testing.assert_array_equal(r.record[name], arr, err_msg=name)
+    relaxed = inline[specs[0].hash].record
+    ex = relaxed["muscle_excitation"]
+    flex = np.array([m.endswith("f") for m in MUSCLES])
+    assert np.all(ex[:K_FAULT] == 0.0)  # a relaxed arm: no drive before the spasm
+    np.testing.assert_array_equal(ex[K_FAULT + 1 :][:, flex], 0.4)
+    np.testing.assert_array_equal(ex[K_FAULT + 1 :][:, ~flex], 0.0)
+    spastic = inline[specs[1].hash].record["muscle_excitation"]
+    assert np.all(spastic[K_FAULT + 1 :][:, ~flex] >= 0.4)  # at least the spasm's level
+    assert np.any(relaxed["fault_active"][K_FAULT:] == fault_bits("patient_spasm"))
+
+
+def test_patient_spasm_needs_the_arm() -> None:
+    with pytest.raises(ConfigError, match=r"faults\[0\].kind: a patient_spasm needs"):
+        RunSpec(controller="pid", duration=1.0, faults=[{"kind": "patient_spasm", "start": 0.5}])
+    with pytest.raises(FaultError, match=r"faults\[0\].muscles must be one of"):
+        parse_faults([{"kind": "patient_spasm", "start": 0.5, "muscles": "biceps"}])

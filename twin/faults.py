@@ -32,8 +32,15 @@ Layers (:mod:`twin.stages`)
     off, so every winding is open) and ``payload_drop`` (the payload at the handle falls off:
     its mass goes to 0, :meth:`twin.plant.MujocoPlant.set_payload`).
 
-Not modelled: a patient spasm or sudden pull (no patient model on main when this was built)
-and control-task jitter (the loop's command latch is one substep for every twin of a batch).
+``patient``
+    ``patient_spasm``: the arm's ``muscles`` (flexors, extensors or all) contract involuntarily
+    at excitation ``level`` (at least: the patient's own drive adds where larger), applied by
+    :class:`PatientSpasm`, a stage AFTER the patient's muscle drive (:mod:`twin.patient`) at its
+    update instants; needs a twin with the arm (``patient.profile`` not ``"none"``).
+
+Not modelled: a sudden voluntary pull (the patient's ``voluntary_force`` is a steady drive) and
+control-task jitter as a fault (the loop's command latch is one substep for every twin of a
+batch).
 
 The record channel ``fault_active`` (per tick and joint) is the bitmask ``sum(1 << i)`` of the
 kinds active at ``t_k`` on that joint, ``i`` the kind's index in :data:`FAULT_KINDS`
@@ -68,8 +75,10 @@ __all__ = [
     "FaultError",
     "FaultInjector",
     "FaultKind",
+    "PatientSpasm",
     "fault_bits",
     "parse_faults",
+    "patient_fault_stages",
 ]
 
 
@@ -107,6 +116,19 @@ FAULT_KINDS: dict[str, FaultKind] = {
         "command", {"miss_every": (int, 1)}, False, "every n-th control tick missed (held)"
     ),
     "payload_drop": FaultKind("plant", {}, False, "the handle's payload falls off"),
+    "patient_spasm": FaultKind(
+        "patient",
+        {"muscles": (str, "flexors"), "level": (float, 0.5)},
+        False,
+        "the arm's muscles contract involuntarily (needs the patient's arm)",
+    ),
+}
+
+#: The muscle groups a ``patient_spasm`` may name (twin.patient.MUSCLES order).
+SPASM_MUSCLES: dict[str, tuple[bool, ...]] = {
+    "flexors": (True, False, True, False, True, False),
+    "extensors": (False, True, False, True, False, True),
+    "all": (True,) * 6,
 }
 
 _COMMON = ("kind", "joint", "start", "duration")
@@ -118,6 +140,10 @@ def fault_bits(kind: str) -> int:
 
 
 def _num(where: str, value: Any, kind: type) -> Any:
+    if kind is str:
+        if not isinstance(value, str):
+            raise FaultError(f"{where} must be a string, got {value!r}")
+        return value
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         what = "an integer" if kind is int else "a finite number"
         raise FaultError(f"{where} must be {what}, got {value!r}")
@@ -215,6 +241,13 @@ def _check_params(where: str, kind: str, ev: dict[str, Any], pwm_max: float) -> 
             f"{where}.fraction (bus voltage / nominal) must lie in (0, 1), got {ev['fraction']} "
             "(a lost supply is the supply_loss kind)"
         )
+    if kind == "patient_spasm":
+        if ev["muscles"] not in SPASM_MUSCLES:
+            raise FaultError(
+                f"{where}.muscles must be one of {list(SPASM_MUSCLES)}, got {ev['muscles']!r}"
+            )
+        if not 0.0 < ev["level"] <= 1.0:
+            raise FaultError(f"{where}.level (excitation) must lie in (0, 1], got {ev['level']}")
     if kind == "overrun" and ev["miss_every"] < 1:
         raise FaultError(f"{where}.miss_every must be an integer >= 1, got {ev['miss_every']}")
 
@@ -518,3 +551,94 @@ class FaultInjector(TickStage):
     def meta(self) -> dict[str, Any]:
         """The events (per twin for a batch)."""
         return {"events": [list(e) for e in self.events], "kinds": list(FAULT_KINDS)}
+
+
+class PatientSpasm(TickStage):
+    """``patient_spasm`` events: the arm's muscles at least at ``level`` while active.
+
+    Runs after :class:`twin.patient.MuscleDrive` (it reads the drive's last excitations and
+    raises the spastic muscles of the twins in spasm) at the drive's update instants, and at
+    every event's start and end substep.
+
+    Parameters
+    ----------
+    events : sequence of sequence of dict
+        Per twin, its normalised events (only ``patient_spasm`` ones are used).
+    """
+
+    name = "patient_spasm"
+
+    def __init__(self, events: Sequence[Sequence[Mapping[str, Any]]]) -> None:
+        self.events = [
+            tuple(dict(e) for e in evs if e["kind"] == "patient_spasm") for evs in events
+        ]
+        self.nsim = len(self.events)
+
+    def reset(self, loop: ClosedLoop) -> None:
+        """Find the muscle drive; nothing in spasm."""
+        from twin.errors import ConfigError as _CE
+
+        self.batched = hasattr(loop.plant, "nsim")
+        if getattr(loop.plant, "patient_index", None) is None:
+            raise _CE("faults: a patient_spasm needs the patient's arm (patient.profile)")
+        self.drive = next((s for s in loop.stages if s.name == "patient"), None)
+        self.Ts, self.dt, self.nstep = loop.Ts, loop.plant.timestep, loop.nstep
+        self._in_spasm = np.zeros(self.nsim, dtype=bool)
+
+    def _level(self, t: float) -> NDArray[np.float64]:
+        """Per twin and muscle, the spasm's excitation floor at ``t`` (0: none)."""
+        out = np.zeros((self.nsim, 6))
+        for i, evs in enumerate(self.events):
+            for ev in evs:
+                if FaultInjector._active(ev, t):
+                    mask = np.array(SPASM_MUSCLES[ev["muscles"]])
+                    out[i] = np.maximum(out[i], np.where(mask, ev["level"], 0.0))
+        return out
+
+    def interrupts(self, k: int, nstep: int) -> list[int]:
+        """The muscle drive's instants while a spasm may act, and the events' edges."""
+        tk = k * self.Ts
+        marks: set[int] = set()
+        for evs in self.events:
+            for ev in evs:
+                edges = [ev["start"]] + (
+                    [] if ev["duration"] is None else [ev["start"] + ev["duration"]]
+                )
+                for edge in edges:
+                    j = math.ceil((edge - tk) / self.dt - 1e-9)
+                    if 0 <= j < nstep:
+                        marks.add(j)
+        live = any(
+            ev["start"] < tk + self.Ts - 1e-9
+            and (ev["duration"] is None or ev["start"] + ev["duration"] > tk + 1e-9)
+            for evs in self.events
+            for ev in evs
+        )
+        if live and self.drive is not None:  # the drive would overwrite the spasm there
+            marks.update(self.drive.interrupts(k, nstep))
+        return sorted(marks)
+
+    def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
+        """Excitations = max(the drive's, the spasm's floor) for the twins in spasm."""
+        t = k * self.Ts + j * self.dt
+        level = self._level(t)
+        now = level.max(axis=1) > 0
+        if not (now.any() or self._in_spasm.any()):
+            return
+        base = np.zeros((self.nsim, 6))
+        if self.drive is not None and getattr(self.drive, "_last", None) is not None:
+            base[:] = np.asarray(self.drive._last, dtype=float).reshape(self.nsim, 6)
+        e = np.maximum(base, level)
+        self._in_spasm = now
+        plant.apply_muscles(e if self.batched else e[0])  # type: ignore[attr-defined]
+
+    def meta(self) -> dict[str, Any]:
+        """The spasm events (per twin)."""
+        return {"events": [list(e) for e in self.events]}
+
+
+def patient_fault_stages(events: Sequence[Sequence[Mapping[str, Any]]]) -> list[TickStage]:
+    """``[PatientSpasm]`` if any twin has a ``patient_spasm`` event (after the muscle drive)."""
+    if any(e["kind"] == "patient_spasm" for evs in events for e in evs):
+        return [PatientSpasm(events)]
+    return []
