@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from experiments.registry import (
+    JOINTS,
     PLANTS,
     NamedJoint,
     controller_entry,
@@ -44,7 +45,9 @@ from experiments.registry import (
     make_plant,
     plant_scene,
 )
-from experiments.spec import RunSpec, SpecError
+from experiments.spec import RunSpec, SpecError, _thaw
+from twin.faults import patient_fault_stages
+from twin.patient import patient_stages
 from twin.stages import TickStage
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -56,6 +59,7 @@ __all__ = [
     "assemble",
     "build_controller",
     "build_plant",
+    "compliance_layer",
     "mount_ts_model",
     "parts",
     "tick_stages",
@@ -158,6 +162,13 @@ def build_controller(
     first = group[0]
     if builder is not None:
         return builder(plant=plant, reference=reference, told=told_configs(specs))
+    if first.sil is not None:  # software in the loop (issue 17): the compiled C export
+        from controllers.export.sil import SILController
+
+        # the exported controller knows the calibration it was exported with (its README and
+        # the record's meta["sil"]); one C state per twin of a batch
+        return SILController(first.sil, reference=reference, Ts=first.Ts,
+                             joint_names=tuple(plant.joint_names))  # fmt: skip
     told: Any = first.told_config()
     if batched and controller_entry(first.controller).per_twin:
         told = [s.told_config() for s in group]
@@ -170,6 +181,42 @@ def build_controller(
         twin_config=told,
         plant=first.plant,
         **dict(first.controller_params),
+    )
+
+
+def fault_and_supervisor_stages(specs: Sequence[RunSpec]) -> list[TickStage]:
+    """The fault injector and supervisor stages of one run or of one batch group's twins.
+
+    Called once, by :func:`tick_stages`; they go BEFORE the sensing stages, so the
+    supervisor's stop goes through the computation delay and no later stage re-applies a
+    command over it.  The supervisor's settings are the group's (they are part of
+    :attr:`RunSpec.batch_key`); each twin has its own faults and seed.
+    """
+    import dataclasses
+
+    from twin.config import TwinConfig
+    from twin.supervisor import fault_stages
+
+    first = specs[0]
+    joints = (first.joint,) if first.joint is not None else JOINTS
+    # the supervisor's calibration: the nominal motor and driver, the wiring (encoder signs,
+    # motor mountings) of what the controller is told (firmware knows how it is wired)
+    told = first.told_config()
+    nominal = TwinConfig()
+    signs = {f"direction_{j}": getattr(told.encoder, f"direction_{j}") for j in JOINTS}
+    mounts = {f"direction_{j}": getattr(told.driver, f"direction_{j}") for j in JOINTS}
+    calibration = dataclasses.replace(
+        nominal,
+        encoder=dataclasses.replace(nominal.encoder, **signs),
+        driver=dataclasses.replace(nominal.driver, **mounts),
+    )
+    return fault_stages(
+        [[dict(e) for e in s.faults] for s in specs],
+        None if first.supervisor is None else _thaw(first.supervisor),
+        configs=[s.__dict__["_config"] for s in specs],
+        seeds=[s.seed for s in specs],
+        joint_names=joints,
+        calibration=calibration,
     )
 
 
@@ -188,14 +235,44 @@ def tick_stages(specs: Sequence[RunSpec], *, batched: bool) -> list[TickStage]:
     stages: list[TickStage] = []
     configs = [s.__dict__["_config"] for s in specs]  # read only: no copy
     seeds = [s.seed for s in specs]
-    # --- faults and supervisor (issue 16) go here, before sensing:
-    #     stages += fault_and_supervisor_stages(specs)
+    # --- faults and supervisor (issue 16), before sensing (twin.faults, twin.supervisor)
+    stages += fault_and_supervisor_stages(specs)
     # --- sensing and the command path (API.md §2): encoder noise, integer duty, delay, jitter
     if batched:
         stages += sensing_stages(configs, seed=seeds)
     else:
         stages += sensing_stages(configs[0], seed=seeds[0])
+    # --- the patient's muscle drive (issue 15): when the twins carry the arm (coupled scene)
+    if plant_scene(first.plant, first.joint) == "coupled":
+        stages += patient_stages(configs if batched else configs[0], Ts=first.Ts)
+        # --- a patient's spasm (issue 16, twin.faults): after the muscle drive it overrides
+        stages += patient_fault_stages([[dict(e) for e in s.faults] for s in specs])
     return stages
+
+
+def compliance_layer(
+    specs: Sequence[RunSpec], controller: Any, *, plant: Any, batched: bool
+) -> tuple[Any, list[TickStage]]:
+    """The compliant therapy mode of these specs (``spec.compliance``; issue 15):
+    ``(AdmittanceController around controller, [ForceSensing])``, or ``(controller, [])``.
+
+    The force sensing reads what the robot measures (the grip's force sensor, or the motor
+    currents through the motor model and friction the controller is TOLD,
+    :meth:`RunSpec.told_config`).
+    """
+    first = specs[0]
+    if first.compliance is None:
+        return controller, []
+    from controllers.admittance import AdmittanceController, Compliance, ForceSensing
+
+    c = Compliance.from_mapping(dict(first.compliance))
+    told = [s.told_config() for s in specs]
+    sensing = ForceSensing(told, source=c.source, Ts=first.Ts, batched=batched,
+                           filter_hz=c.filter_hz)  # fmt: skip
+    wrapped = AdmittanceController(
+        controller, sensing, c, Ts=first.Ts, joint_names=tuple(plant.joint_names)
+    )
+    return wrapped, [sensing]
 
 
 def mount_ts_model(plant: Any, controller: Any) -> None:
@@ -235,6 +312,9 @@ def parts(
     # --- a reading of the article's law that mirrors a joint mounts the TS model that way
     mount_ts_model(plant, controller)
     stages = tick_stages(group, batched=batched)
+    # --- the compliant therapy mode (issue 15): wraps the controller, adds its force sensing
+    controller, sensing = compliance_layer(group, controller, plant=plant, batched=batched)
+    stages += sensing
     return Assembly(plant, controller, reference, stages, group, batched)
 
 

@@ -228,6 +228,11 @@ class RunSpec:
         Seed of anything random in the run (Monte-Carlo draws record theirs here).
     limits : mapping or None
         Overrides of :class:`twin.safety.SafetyLimits` (None: the documented defaults).
+    compliance : mapping or None
+        The compliant therapy mode (:class:`controllers.admittance.Compliance`: ``stiffness``
+        N/m, ``damping`` N·s/m, ``source`` ``"sensor"`` / ``"current"``, ``max_offset`` m)
+        around the controller; None: the controller tracks the path stiffly.  Coupled twin
+        only; the force sensor needs a patient (``twin.patient.profile``).
     controller_twin : mapping or None
         The twin configuration the controller is TOLD (its calibration: what its dead-zone and
         Coulomb compensations are scaled to), as nested dicts like ``twin``; None: the
@@ -235,6 +240,19 @@ class RunSpec:
         (the plant is always ``twin``).  Not allowed on the ``ts`` plant (no twin).  Left out of
         :meth:`to_dict` (and so of the hash) when None, so specs written before the field
         existed keep their hash.
+    faults : tuple of mapping
+        Timed fault events (:mod:`twin.faults`; normalised by :func:`twin.faults.parse_faults`),
+        empty: none.  Left out of :meth:`to_dict` (and so of the hash) when empty.
+    supervisor : mapping or None
+        Settings of the safety supervisor (:class:`twin.supervisor.SupervisorConfig`; missing
+        keys: defaults), None: no supervisor.  Left out of :meth:`to_dict` when None.
+    sil : str or None
+        Software in the loop: the directory of an exported C controller
+        (``rehabtwin export --controller NAME --out DIR``); the run's controller is then the
+        compiled C code (:class:`controllers.export.sil.SILController`), which must be the
+        export of ``controller`` at this ``Ts``.  :attr:`hash` also covers the export's source
+        SHA-256, so a re-export with other tables is another case in a results store.  None:
+        the Python controller.
     """
 
     plant: str = "coupled"
@@ -250,11 +268,21 @@ class RunSpec:
     seed: int = 0
     limits: Mapping[str, Any] | None = None
     controller_twin: Mapping[str, Any] | None = None
+    faults: tuple[Mapping[str, Any], ...] = ()
+    supervisor: Mapping[str, Any] | None = None
+    compliance: Mapping[str, Any] | None = None
+    sil: str | None = None
 
     #: Optional fields left out of :meth:`to_dict` (and the hash) while at their default (None
     #: or empty): a spec written before the field existed reads back with the same hash.  A
     #: field added later (faults, supervisor, sil, ...) joins this tuple.
-    OPTIONAL_FIELDS: ClassVar[tuple[str, ...]] = ("controller_twin",)
+    OPTIONAL_FIELDS: ClassVar[tuple[str, ...]] = (
+        "controller_twin",
+        "compliance",
+        "sil",
+        "faults",
+        "supervisor",
+    )
 
     def __post_init__(self) -> None:
         entry = plant_entry(self.plant)
@@ -317,6 +345,21 @@ class RunSpec:
         limits = self.limits
         if limits is not None:
             limits = _normalise_limits(_thaw(limits))
+        compliance = self.compliance
+        if compliance is not None:
+            from controllers.admittance import Compliance
+
+            try:
+                compliance = Compliance.from_mapping(_thaw(compliance)).to_dict()
+            except ConfigError as exc:
+                raise SpecError(str(exc)) from None
+            if self.plant != "coupled":
+                raise SpecError(f"compliance needs the coupled plant, not {self.plant!r}")
+            if compliance["source"] == "sensor" and not config.patient.enabled:
+                raise SpecError(
+                    "compliance.source 'sensor' reads the force sensor at the patient's grip: "
+                    "set twin.patient.profile (e.g. --patient relaxed) or use source 'current'"
+                )
         told, told_config = None, None
         if self.controller_twin is not None:
             if not entry.uses_twin_config:
@@ -336,7 +379,10 @@ class RunSpec:
             except ConfigError as exc:
                 raise SpecError(f"controller_twin: {exc}") from exc
             told = _like_defaults(told_config.to_dict(), template)
+        sil, sil_sha = _check_sil(self.sil, self.controller, Ts)
         setter = object.__setattr__
+        setter(self, "sil", sil)
+        setter(self, "_sil_sha", sil_sha)
         setter(self, "_config", config)  # the validated config, copied out by twin_config()
         setter(self, "_told", told_config)  # None: told the truth
         setter(self, "controller_twin", None if told is None else _freeze(told))
@@ -344,6 +390,10 @@ class RunSpec:
         setter(self, "reference", _freeze(_reference(_thaw(self.reference))))
         setter(self, "controller_params", _freeze(_thaw(self.controller_params)))
         setter(self, "limits", None if limits is None else _freeze(limits))
+        faults, supervisor = _faults_and_supervisor(self, config, duration, Ts)
+        setter(self, "faults", faults)
+        setter(self, "supervisor", supervisor)
+        setter(self, "compliance", None if compliance is None else _freeze(compliance))
         setter(self, "Ts", Ts)
         setter(self, "duration", duration)
         setter(self, "score_start", start)
@@ -388,7 +438,10 @@ class RunSpec:
         """16 hex digits of SHA-256 of the canonical JSON: equal specs, equal hashes."""
         h = self.__dict__.get("_hash")
         if h is None:
-            h = hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
+            text = self.to_json()
+            if self.sil is not None:  # content-addressed: a re-export is another spec
+                text += "\0sil " + str(self.__dict__["_sil_sha"])
+            h = hashlib.sha256(text.encode()).hexdigest()[:16]
             object.__setattr__(self, "_hash", h)
         return h
 
@@ -469,7 +522,10 @@ class RunSpec:
             canonical_json(_thaw(self.controller_params)),
             self.joint,
             canonical_json(_thaw(self.limits)),
+            canonical_json(_thaw(self.compliance)),
             told,
+            canonical_json(_thaw(self.supervisor)),  # faults differ per twin of a batch
+            self.sil,
         )
 
     # -------------------------------------------------------------- running
@@ -504,8 +560,8 @@ class RunSpec:
         return assemble(self)
 
     def build_stages(self) -> list[Any]:
-        """The tick stages of this run (:func:`experiments.assemble.tick_stages`: sensing and
-        the command path of its twin); none for the TS model, which has no twin."""
+        """The tick stages of this run (:func:`experiments.assemble.tick_stages`: faults and
+        supervisor, sensing and the command path of its twin); none for the TS model."""
         from experiments.assemble import tick_stages
 
         return tick_stages((self,), batched=False)
@@ -513,7 +569,15 @@ class RunSpec:
     def record_meta(self) -> dict[str, Any]:
         """What a record of this spec carries in its meta."""
         start, stop = self.window()
-        return {"spec": self.to_dict(), "spec_hash": self.hash, "score_window_s": [start, stop]}
+        meta = {"spec": self.to_dict(), "spec_hash": self.hash, "score_window_s": [start, stop]}
+        if self.sil is not None:
+            from controllers.export.sil import read_manifest
+
+            m = read_manifest(self.sil)
+            meta["sil"] = {"dir": self.sil, "prefix": m["prefix"],
+                           "source_sha256": m["source_sha256"],
+                           "calibration_twin": m.get("calibration_twin", {})}  # fmt: skip
+        return meta
 
     def run(self) -> RunResult:
         """Build, run the one loop, score: a :class:`RunResult` (failures keep their record).
@@ -534,6 +598,73 @@ class RunSpec:
         except FAILURES as exc:
             return failed_result(self, exc, time.perf_counter() - t0)
         return evaluate(self, record, wall_s=time.perf_counter() - t0)
+
+
+def _faults_and_supervisor(
+    spec: RunSpec, config: TwinConfig, duration: float, Ts: float
+) -> tuple[tuple[Any, ...], Any]:
+    """The spec's normalised, frozen ``faults`` and ``supervisor`` (validated)."""
+    from twin.faults import parse_faults
+    from twin.supervisor import SupervisorConfig
+
+    faults = spec.faults
+    if faults is None:
+        faults = ()
+    if isinstance(faults, Mapping) or not isinstance(faults, list | tuple):
+        raise SpecError(f"faults must be a list of fault events, got {faults!r}")
+    if faults and not PLANTS[spec.plant].uses_twin_config:
+        raise SpecError(f"plant {spec.plant!r} (the TS model) takes no faults; use bench/coupled")
+    joints = (spec.joint,) if spec.joint is not None else JOINTS
+    events = parse_faults(
+        _thaw(faults), joint_names=joints, duration=duration, pwm_max=config.driver.pwm_max
+    )
+    for i, ev in enumerate(events):
+        if ev["kind"] == "patient_spasm" and not config.patient.enabled:
+            raise SpecError(
+                f"faults[{i}].kind: a patient_spasm needs the patient's arm; set "
+                "patient.profile (e.g. --set patient.profile=relaxed)"
+            )
+    sup = spec.supervisor
+    if sup is not None:
+        if not PLANTS[spec.plant].uses_twin_config:
+            raise SpecError(f"plant {spec.plant!r} (the TS model) has no drive to supervise")
+        from twin.loop import steps_per_tick
+        from twin.supervisor import schedule
+
+        cfg = SupervisorConfig.from_dict(_thaw(sup))
+        schedule(cfg.period, Ts, steps_per_tick(Ts, config.physics.timestep))
+        sup = _freeze(cfg.to_dict())
+    return tuple(_freeze(e) for e in events), sup
+
+
+def _check_sil(sil: Any, controller: str, Ts: float) -> tuple[str | None, str | None]:
+    """The ``sil`` field (None or an export directory of ``controller`` at ``Ts``) and the
+    export's source SHA-256."""
+    if sil is None:
+        return None, None
+    if not isinstance(sil, str | bytes) and not hasattr(sil, "__fspath__"):
+        raise SpecError(f"sil must be the path of an exported controller directory, got {sil!r}")
+    import os
+
+    path = os.fsdecode(os.fspath(sil))
+    if not path:
+        raise SpecError("sil must be a non-empty path (or None for the Python controller)")
+    from controllers.export.sil import read_manifest
+
+    try:
+        m = read_manifest(path)
+    except (OSError, RehabTwinError) as exc:
+        raise SpecError(str(exc)) from None
+    if m["controller"] != controller:
+        raise SpecError(
+            f"sil: {path!r} holds the export of controller {m['controller']!r}, the spec runs "
+            f"{controller!r}; export {controller!r} or set controller to {m['controller']!r}"
+        )
+    if abs(float(m["Ts"]) - Ts) > 1e-9 * Ts:
+        raise SpecError(
+            f"sil: {path!r} was exported for Ts = {m['Ts']:g} s, the spec has Ts = {Ts:g} s"
+        )
+    return path, str(m["source_sha256"])
 
 
 def _normalise_limits(limits: Any) -> dict[str, Any]:
@@ -666,7 +797,7 @@ def evaluate(spec: RunSpec, record: RunRecord, *, wall_s: float = 0.0) -> RunRes
     metrics = _summary(record, start, stop)
     status, reason = "ok", None
     if not safety["valid"]:
-        bad = [v for v in safety["violations"] if v["name"] == "loop_gap"]
+        bad = [v for v in safety["violations"] if v["name"] in ("loop_gap", "hand_gap")]
         names = ", ".join(
             f"{v['name']} {v['worst']:.4g} > {v['limit']:.4g} {v.get('unit', '')}".strip()
             for v in bad

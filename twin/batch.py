@@ -32,11 +32,24 @@ from numpy.typing import ArrayLike, NDArray
 
 from models import scene_path
 from twin.config import TwinConfig
-from twin.driver import pwm_to_voltage
+from twin.driver import is_saturated
 from twin.encoder import quantize
 from twin.errors import ConfigError, ModelError, SimulationError
-from twin.kinematics import passive_angles
-from twin.plant import MotorArrays, MujocoPlant, drive_gears, joint_inertias, scene_spec
+from twin.kinematics import forward, passive_angles
+from twin.patient import arm_angles, patient_channels, sensor_force, stretch_velocity
+from twin.plant import (
+    DRIVE_NORMAL,
+    DRIVE_OPEN,
+    DRIVE_SHORT,
+    MotorArrays,
+    MujocoPlant,
+    drive_gears,
+    drive_voltage,
+    joint_inertias,
+    motor_channels,
+    read_channels,
+    scene_spec,
+)
 from twin.record import RunRecord
 
 __all__ = ["BatchedPlant", "split_record"]
@@ -335,6 +348,21 @@ class BatchedPlant:
         self._drv_dir = np.stack([c.driver.direction(self.joint_names) for c in self.configs])
         self._pwm = np.zeros((self.nsim, len(self.joint_names)))
         self._reader: Any = None  # ChannelReader, built on the first readouts()
+        # the drive's state per twin (faults and a supervisor's stop; see set_drive)
+        self._pristine = list(self.models)
+        self._pwm_in = np.zeros_like(self._pwm)
+        self._stuck = np.full_like(self._pwm, np.nan)
+        self._supply = np.ones_like(self._pwm)
+        self._mode = np.zeros(self._pwm.shape, dtype=np.int64)
+        self._handle_body = mujoco.mj_name2id(first.model, mujoco.mjtObj.mjOBJ_BODY, "handle")
+        #: The patient's arm (None without one); per-twin shoulder position and heading.
+        self.patient_index = first.patient_index
+        if self.patient_index is not None:
+            pats = [c.patient for c in self.configs]
+            self._shoulder = np.array([[p.shoulder_x, p.shoulder_y] for p in pats])
+            self._heading = np.array([p.heading for p in pats])
+            self._act_of = first._act_of
+            self._sensordata, self._site_xmat = b.bind("sensordata"), b.bind("site_xmat")
         self._nwarn = len(first.data.warning.number)
         self._seen = np.zeros(self.nsim * self._nwarn, dtype=np.int64)
         self.reset()
@@ -354,6 +382,7 @@ class BatchedPlant:
         """Reset every twin to ``home`` or to angles ``q0``: (n_joints,) or (nsim, n_joints) rad."""
         p0 = self._template.plant
         key = mujoco.mj_name2id(p0.model, mujoco.mjtObj.mjOBJ_KEY, "home")
+        self._restore_drive()
         self._batch.reset(keyframe=key, stage=mujoco.mjtStage.mjSTAGE_NONE)
         self._act[:] = 0.0
         self._ctrl[:] = 0.0
@@ -366,6 +395,10 @@ class BatchedPlant:
                 pins = passive_angles(q[:, names.index("q1")], q[:, names.index("q12")])
                 self._qpos[:, p0._pins["coupler_pin"]] = pins[:, 0]
                 self._qpos[:, p0._pins["closing_pin"]] = pins[:, 1]
+                if self.patient_index is not None:
+                    hand = forward(q[:, names.index("q1")], q[:, names.index("q12")], p0.geometry)
+                    qs, qe = arm_angles(hand, self._shoulder, self._heading)
+                    self._qpos[:, self.patient_index.qadr] = np.stack([qs, qe], axis=-1)
             self._qvel[:] = 0.0
         self._batch.forward()
         self._seen[:] = self._batch.warning[..., 1].reshape(-1)
@@ -383,13 +416,98 @@ class BatchedPlant:
         u = np.broadcast_to(np.asarray(pwm, dtype=float), self._pwm.shape)
         if not np.all(np.isfinite(u)):
             raise ValueError("PWM command must be finite")
-        self._pwm[:] = u
+        self._pwm_in[:] = u
+        self._latch()
+
+    def _latch(self) -> None:
         ctrl = self._ctrl.copy()
         volts = np.empty_like(self._pwm)
         for driver, rows in self._driver_groups:
-            volts[rows] = pwm_to_voltage(u[rows], driver)
-        ctrl[:, self.index.actuators] = self._drv_dir * volts
+            self._pwm[rows], volts[rows] = drive_voltage(
+                self._pwm_in[rows], self._stuck[rows], self._supply[rows], self._mode[rows], driver
+            )
+        ctrl[:, self.index.actuators] = self._drv_dir * volts  # motor mounting
         self._ctrl[:] = ctrl
+
+    # ------------------------------------------------------------------ faults and stops
+    # The same drive state and model edits as MujocoPlant's, per twin (rows of (nsim, n_joints)).
+    def _restore_drive(self) -> None:
+        if any(m is not p for m, p in zip(self.models, self._pristine, strict=True)):
+            self.models = list(self._pristine)
+            self._batch.set_models(self.models)
+        self._pwm_in[:] = 0.0
+        self._stuck[:] = np.nan
+        self._supply[:] = 1.0
+        self._mode[:] = DRIVE_NORMAL
+
+    def _own_model(self, i: int) -> mujoco.MjModel:
+        if self.models[i] is self._pristine[i]:
+            self.models[i] = copy.copy(self._pristine[i])
+        return self.models[i]
+
+    def set_drive(
+        self,
+        *,
+        stuck: ArrayLike | None = None,
+        supply: ArrayLike | None = None,
+        mode: ArrayLike | None = None,
+    ) -> None:
+        """:meth:`twin.plant.MujocoPlant.set_drive` for every twin: arrays (nsim, n_joints) or
+        (n_joints,) for all twins."""
+        shape = self._pwm.shape
+        if stuck is not None:
+            self._stuck[:] = np.broadcast_to(np.asarray(stuck, dtype=float), shape)
+        if supply is not None:
+            self._supply[:] = np.broadcast_to(np.asarray(supply, dtype=float), shape)
+        if mode is not None:
+            new = np.broadcast_to(np.asarray(mode, dtype=np.int64), shape)
+            if not np.all(np.isin(new, (DRIVE_NORMAL, DRIVE_OPEN, DRIVE_SHORT))):
+                raise ValueError(f"drive modes are 0 (normal), 1 (open), 2 (short), got {new}")
+            opened = (new == DRIVE_OPEN) != (self._mode == DRIVE_OPEN)
+            acts = self.index.actuators
+            for i in np.flatnonzero(opened.any(axis=1)):
+                m = self._own_model(int(i))
+                m.actuator_gainprm[acts, 1] = np.where(
+                    new[i] == DRIVE_OPEN, 0.0, self._pristine[i].actuator_gainprm[acts, 1]
+                )
+                if self.index.current is not None:
+                    cur = self.index.current[opened[i] & (new[i] == DRIVE_OPEN)]
+                    act = self._act[i].copy()
+                    act[cur] = 0.0
+                    self._act[i] = act
+            if opened.any():
+                self._batch.set_models(self.models)
+            self._mode[:] = new
+        self._latch()
+
+    def set_payload(self, mass: ArrayLike) -> None:
+        """:meth:`twin.plant.MujocoPlant.set_payload` per twin: ``mass`` (kg) a number for all
+        twins or (nsim,) values, NaN leaving a twin's payload as it is."""
+        if self._handle_body < 0:
+            return
+        b = self._handle_body
+        masses = np.broadcast_to(np.asarray(mass, dtype=float), (self.nsim,))
+        scratch = self._template.scratch
+        for i in np.flatnonzero(~np.isnan(masses)):
+            m = self._own_model(int(i))
+            base = self._pristine[i].body_mass[b] - float(self.configs[i].payload.mass)
+            m.body_mass[b] = base + masses[i]
+            mujoco.mj_setConst(m, scratch)
+        self._batch.set_models(self.models)
+
+    def drive_signals(self) -> dict[str, NDArray[np.float64]]:
+        """Current (A), bus voltage (V) and output torque (N·m) per twin and motor, shape
+        (nsim, n_motors) (:meth:`twin.plant.MujocoPlant.drive_signals`)."""
+        mc = motor_channels(
+            self.index, self._motor, qvel=self._qvel, act=self._act, ctrl=self._ctrl,
+            open_=self._mode == DRIVE_OPEN,
+        )  # fmt: skip
+        bus = np.array([float(c.driver.supply_voltage) for c in self.configs])[:, None]
+        return {
+            "current": mc["current"],
+            "supply_voltage": self._supply * bus,
+            "motor_torque": mc["motor_torque"],
+        }
 
     def advance(self, nstep: int) -> None:
         """Step every twin ``nstep`` times; raise :class:`SimulationError` naming failed twins."""
@@ -406,20 +524,102 @@ class BatchedPlant:
         if not np.all(np.isfinite(self._qpos)):
             raise SimulationError("non-finite state")
 
+    # ------------------------------------------------------------------ the patient's arm
+    def _need_patient(self) -> Any:
+        if self.patient_index is None:
+            raise ModelError("these twins have no patient (patient.profile = 'none')")
+        return self.patient_index
+
+    def patient_state(self) -> dict[str, NDArray[np.float64]]:
+        """The arms now, shape (nsim, ...) (:meth:`twin.plant.MujocoPlant.patient_state`)."""
+        ix = self._need_patient()
+        qd = self._qvel[:, ix.dadr]
+        return {
+            "q": self._qpos[:, ix.qadr].copy(),
+            "qd": qd.copy(),
+            "stretch_velocity": stretch_velocity(ix, qd),
+        }
+
+    def interaction_force_sensor(self) -> NDArray[np.float64]:
+        """The grips' force sensors now (N, base frame xy), shape (nsim, 2)."""
+        ix = self._need_patient()
+        return sensor_force(ix, self._sensordata, self._site_xmat.reshape(self.nsim, -1, 9))
+
+    def motor_state(self) -> dict[str, NDArray[np.float64]]:
+        """Voltage (V), current (A), temperature (°C), output torque (N·m), shape (nsim, n)."""
+        return motor_channels(
+            self.index, self._motor, qvel=self._qvel, act=self._act, ctrl=self._ctrl
+        )
+
+    def apply_muscles(self, excitation: ArrayLike) -> None:
+        """Set the muscles' excitations, shape (nsim, 6) or (6,) for all twins."""
+        ix = self._need_patient()
+        ctrl = self._ctrl.copy()
+        ctrl[:, ix.muscles] = np.broadcast_to(np.asarray(excitation, dtype=float), (self.nsim, 6))
+        self._ctrl[:] = ctrl
+
+    def muscle_peak_force(self) -> NDArray[np.float64]:
+        """Peak isometric force of each muscle of each twin (N), shape (nsim, 6)."""
+        ix = self._need_patient()
+        return np.stack([m.actuator_gainprm[ix.muscles, 2] for m in self.models])
+
     def readouts(self) -> dict[str, NDArray[np.float64]]:
         """Record channels of every twin, shape (nsim, ...), at the current state (one compiled
         pass, :class:`twin.readout_kernel.ChannelReader`)."""
         self._batch.forward()
-        if self._reader is None:
-            from twin.readout_kernel import ChannelReader
-
-            self._reader = ChannelReader(
-                self.index, self._motor, [c.driver.pwm_max for c in self.configs], single=False
+        out = self._robot_channels()
+        ix = self.patient_index
+        if ix is not None:
+            out.update(
+                patient_channels(
+                    ix,
+                    qpos=self._qpos,
+                    qvel=self._qvel,
+                    ctrl=self._ctrl,
+                    act=self._act,
+                    qfrc_actuator=self._qfrc_act,
+                    sensordata=self._sensordata,
+                    site_xmat=self._site_xmat.reshape(self.nsim, -1, 9),
+                    site_xpos=self._site_xpos.reshape(self.nsim, -1, 3),
+                    handle=self.index.handle,
+                    heading=self._heading.reshape(-1, 1)[:, 0],
+                    act_of=self._act_of,
+                )
             )
-        return self._reader.read(
-            self._qpos, self._qvel, self._act, self._ctrl, self._qacc, self._qfrc_act,
-            self._qfrc_pas, self._site_xpos.reshape(self.nsim, -1, 3), self._pwm,
-        )  # fmt: skip
+        return out
+
+    def _robot_channels(self) -> dict[str, NDArray[np.float64]]:
+        open_ = self._mode == DRIVE_OPEN
+        if not open_.any():  # one compiled pass (the formulas of read_channels)
+            if self._reader is None:
+                from twin.readout_kernel import ChannelReader
+
+                self._reader = ChannelReader(
+                    self.index, self._motor, [c.driver.pwm_max for c in self.configs],
+                    single=False,
+                )  # fmt: skip
+            return self._reader.read(
+                self._qpos, self._qvel, self._act, self._ctrl, self._qacc, self._qfrc_act,
+                self._qfrc_pas, self._site_xpos.reshape(self.nsim, -1, 3), self._pwm,
+            )  # fmt: skip
+        saturated = np.empty(self._pwm.shape, dtype=bool)
+        for driver, rows in self._driver_groups:
+            saturated[rows] = is_saturated(self._pwm[rows], driver)
+        return read_channels(
+            self.index,
+            self._motor,
+            pwm=self._pwm,
+            saturated=saturated,
+            qpos=self._qpos,
+            qvel=self._qvel,
+            act=self._act,
+            ctrl=self._ctrl,
+            qacc=self._qacc,
+            qfrc_actuator=self._qfrc_act,
+            qfrc_passive=self._qfrc_pas,
+            site_xpos=self._site_xpos.reshape(self.nsim, -1, 3),
+            open_=open_,
+        )
 
 
 def _groups(values: list[Any]) -> list[tuple[Any, NDArray[np.intp] | slice]]:

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twin.errors import RehabTwinError
+from twin.patient import PATIENT_CHANNELS
 
 #: Known channels, their units and meaning.  Per-joint channels have shape (n, n_joints).
 CHANNELS: dict[str, str] = {
@@ -40,6 +41,23 @@ CHANNELS: dict[str, str] = {
     "loop_gap": "m, distance between the two halves of the loop-closure pin",
     "saturated": "bool, PWM command at or beyond the driver full scale (|u| >= pwm_max)",
     "u_ctrl": "counts, the controller's own output at t[k], before the tick's stages (twin.stages)",
+    "fault_active": (
+        "bitmask per joint, the fault kinds active at t[k] on the joint: bit i is "
+        "twin.faults.FAULT_KINDS' i-th kind (twin.faults.fault_bits)"
+    ),
+    "fault_peak_force": (
+        "N, largest static-equivalent handle force |J^-T tau| at the physics substeps of "
+        "(t[k-1], t[k]], from the first fault onset on (0 before; NaN without a handle)"
+    ),
+    "supervisor_state": (
+        "int, the safety supervisor at t[k]: 0 armed, 1 stopping (category 1 deceleration), "
+        "2 stopped (driver off / windings shorted), latched (twin.supervisor)"
+    ),
+    "supervisor_reason": (
+        "int, the check that tripped the supervisor (0 none; twin.supervisor.CHECKS' i-th is i + 1)"
+    ),
+    "supervisor_trip_t": "s, the supervisor's trip time (NaN while armed)",
+    **PATIENT_CHANNELS,
 }
 
 
