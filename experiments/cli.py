@@ -64,12 +64,15 @@ DEFAULT_DURATION_S: float = 4 * math.pi
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
     """Keeps the description's line breaks and adds ``(default: X)`` unless the default is None
-    or False (those options say in their help what leaving them out means)."""
+    or False, or the option is a switch (``--no-progress``: its help says what it does; a
+    "default: True" beside a flag that turns something off reads backwards)."""
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         default = action.default
         if default is None or default is False or default == [] or default == argparse.SUPPRESS:
+            return text
+        if action.nargs == 0:  # store_true / store_false / store_const switches
             return text
         if "%(default)" in text or "(default:" in text:
             return text

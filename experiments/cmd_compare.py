@@ -19,6 +19,13 @@ from experiments.cli import (
 )
 
 PLANTS: tuple[str, ...] = ("ts", "bench", "coupled")
+#: The files a comparison writes (besides records/ and figures/).
+COMPARE_FILES: tuple[str, ...] = (
+    "compare.md", "compare.json", "summary.md", "summary.csv", "sweep.json", "status.json",
+    "results.jsonl",
+)  # fmt: skip
+#: What a comparison folder written before manifests existed holds as its own.
+COMPARE_LEGACY: tuple[str, ...] = (*COMPARE_FILES, "figures/*.png")
 
 DESCRIPTION = f"""\
 Coupled vs decoupled.  The article validated its controller only decoupled: each joint's
@@ -36,8 +43,9 @@ model has none.
 
 Writes OUT/compare.md and OUT/compare.json (the table), OUT/summary.md / .csv (every case with
 its safety flags), OUT/results.jsonl (one row per run), OUT/records/HASH.npz (every record),
-OUT/figures/*.png and OUT/status.json.  Files of an earlier run in OUT are removed first.
-Exit status: 0 all runs ok, 1 some failed or are invalid, 2 bad input.
+OUT/figures/*.png and OUT/status.json.  Bad input changes nothing in OUT; a comparison first
+removes the files an earlier one wrote there (OUT/.rehabtwin-files.json) and never touches
+another file.  Exit status: 0 all runs ok, 1 some failed or are invalid, 2 bad input.
 
 Valid controllers:
 {CONTROLLER_TABLE}
@@ -154,8 +162,21 @@ def markdown(result: dict[str, Any]) -> str:
     return markdown_table(header, rows)
 
 
-def _figures(out: Path, rows: list[dict[str, Any]]) -> None:
+def _figures(out: Path, rows: list[dict[str, Any]], files: Any = None) -> None:
+    """The comparison's figures (``files``: the folder's manifest; a figure name held by a file
+    rehabtwin did not write is skipped, with a note on stderr)."""
+    import sys
+
     from twin.record import RunRecord
+
+    def mine(path: Path) -> bool:
+        name = path.relative_to(out).as_posix()
+        if files is None or not files.foreign([name]):
+            if files is not None:
+                files.claim(name)
+            return True
+        print(f"rehabtwin compare: {path} is not rehabtwin's; not overwritten", file=sys.stderr)
+        return False
 
     fig_dir = out / "figures"
     records: dict[str, dict[str, Any]] = {}
@@ -175,13 +196,13 @@ def _figures(out: Path, rows: list[dict[str, Any]]) -> None:
     from experiments.reports import tracking_figure
 
     for ctrl, levels in records.items():
-        if "coupled" in levels:
+        if "coupled" in levels and mine(fig_dir / f"tracking_{ctrl}_coupled.png"):
             tracking_figure(
                 levels["coupled"],
                 fig_dir / f"tracking_{ctrl}_coupled.png",
                 title=f"coupled twin, ellipse, {ctrl}",
             )
-        if len(levels) > 1:
+        if len(levels) > 1 and mine(fig_dir / f"coupled_vs_decoupled_{ctrl}.png"):
             fig = plots.plot_coupled_vs_decoupled(
                 levels,
                 fig_dir / f"coupled_vs_decoupled_{ctrl}.png",
@@ -192,33 +213,38 @@ def _figures(out: Path, rows: list[dict[str, Any]]) -> None:
 
 def _main(args: argparse.Namespace) -> int:
     from experiments.cli import reference_from_args, twin_from_args
+    from experiments.store import FolderLock, OwnedFiles
+
+    out: Path = args.out
+    # bad input is refused here, before anything in OUT changes
+    cases = compare_specs(
+        controllers=tuple(args.controller or ("pid", "pdc", "pdc-article")),
+        twin=twin_from_args(args, **{"payload.mass": args.payload}),
+        reference=reference_from_args(args),
+        Ts=args.Ts,
+        duration=args.duration,
+    )
+    OwnedFiles(out, legacy=COMPARE_LEGACY).check(COMPARE_FILES, what="this comparison")
+    lock = FolderLock(out, command="compare").acquire()
+    try:
+        return _compare(args, out, cases, store_files=OwnedFiles(out, legacy=COMPARE_LEGACY))
+    finally:
+        lock.release()
+
+
+def _compare(args: argparse.Namespace, out: Path, cases: list, store_files: Any) -> int:
     from experiments.cmd_sweep import write_summary
     from experiments.execute import execute
     from experiments.reports import write_json
     from experiments.store import ResultStore, now_iso
     from twin.record import atomic_write_text
 
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    store_files.check(COMPARE_FILES, what="this comparison")  # again, under the lock
     store = ResultStore(out, records=True)
     store.clear()  # a comparison is computed afresh: nothing of an earlier one stays
-    for stale in ("compare.md", "compare.json", "summary.md", "summary.csv"):
-        (out / stale).unlink(missing_ok=True)
-    if (out / "figures").is_dir():
-        for p in (out / "figures").glob("*.png"):
-            p.unlink()
+    store_files.remove_previous()
+    store_files.claim(*COMPARE_FILES)
     started = now_iso()
-    try:
-        cases = compare_specs(
-            controllers=tuple(args.controller or ("pid", "pdc", "pdc-article")),
-            twin=twin_from_args(args, **{"payload.mass": args.payload}),
-            reference=reference_from_args(args),
-            Ts=args.Ts,
-            duration=args.duration,
-        )
-    except BaseException as exc:
-        store.write_status("failed", reason=f"{type(exc).__name__}: {exc}", started=started)
-        raise
     by_hash = {spec.hash: case for case, spec in cases}
     write_json(
         out / "sweep.json",
@@ -226,6 +252,7 @@ def _main(args: argparse.Namespace) -> int:
             "command": "compare",
             "cases": list(by_hash.values()),
             "specs": [s.to_dict() for _, s in cases],
+            "hashes": list(by_hash),
         },
     )
     store.write_status("running", total=len(cases), done=0, started=started)
@@ -244,8 +271,8 @@ def _main(args: argparse.Namespace) -> int:
     write_json(out / "compare.json", result)
     table = markdown(result)
     atomic_write_text(out / "compare.md", table)
-    write_summary(out, rows, [])
-    _figures(out, rows)
+    write_summary(out, rows, [], files=store_files)
+    _figures(out, rows, store_files)
     bad = [r for r in rows if r["status"] != "ok"]
     store.write_status(
         "ok" if not bad else "failed",
@@ -254,5 +281,6 @@ def _main(args: argparse.Namespace) -> int:
         done=len(rows),
         started=started,
     )
+    store_files.seal()
     print(table, end="")
     return 1 if bad else 0

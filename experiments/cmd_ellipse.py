@@ -30,8 +30,10 @@ PID (pid) or the article's own PDC law (pdc-article).
 
 Writes OUT/config.json (the run spec), OUT/status.json (running / ok / failed / invalid, with the
 reason), OUT/metrics.json (every metric and safety check over ONE window: the second lap),
-OUT/record.npz (partial if the run failed) and OUT/tracking.png.  Files of an earlier run in OUT
-are removed first.  Exit status: 0 ok, 1 the run failed or is invalid, 2 bad input.
+OUT/record.npz (partial if the run failed) and OUT/tracking.png.  Bad input changes nothing in
+OUT; a run first removes the files an earlier run wrote there (OUT/.rehabtwin-files.json lists
+them) and never touches another file.  Exit status: 0 ok, 1 the run failed or is invalid, 2 bad
+input (also: a file in OUT that rehabtwin did not write, another process writing OUT).
 
 Precedence of twin parameters: defaults < --config FILE < --set KEY=VALUE < --payload.
 """
@@ -71,26 +73,35 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_ellipse(out: Path, spec: Any) -> Any:
-    """Run ``spec`` into the run folder ``out`` and return its :class:`RunResult`."""
+    """Run ``spec`` into the run folder ``out`` and return its :class:`RunResult`.
+
+    Only the run's own files change (:class:`experiments.store.RunFolder`): a foreign file where
+    it would write is refused before anything changes.
+    """
     from experiments.store import RunFolder
 
     folder = RunFolder(out)
-    folder.begin(spec)
+    folder.begin(spec, figures=("tracking.png",))
     try:
-        result = spec.run()
-    except BaseException as exc:
-        folder.status(
-            "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed",
-            f"{type(exc).__name__}: {exc}",
-        )
-        raise
-    folder.finish(result)
-    if result.record is not None and len(result.record) > 1:
-        from experiments.reports import tracking_figure
+        try:
+            result = spec.run()
+        except BaseException as exc:
+            folder.status(
+                "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed",
+                f"{type(exc).__name__}: {exc}",
+            )
+            raise
+        folder.finish(result)
+        if result.record is not None and len(result.record) > 1:
+            from experiments.reports import tracking_figure
 
-        tracking_figure(
-            result.record, out / "tracking.png", title=f"coupled twin, ellipse, {spec.controller}"
-        )
+            tracking_figure(
+                result.record,
+                out / "tracking.png",
+                title=f"coupled twin, ellipse, {spec.controller}",
+            )
+    finally:
+        folder.close()
     return result
 
 
@@ -110,13 +121,7 @@ def spec_from_args(args: argparse.Namespace) -> Any:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from experiments.store import RunFolder
-
-    try:
-        spec = spec_from_args(args)
-    except BaseException as exc:  # a bad input must not leave an earlier run looking current
-        RunFolder(args.out).abort(f"{type(exc).__name__}: {exc}")
-        raise
+    spec = spec_from_args(args)  # bad input is refused here, before OUT changes
     result = run_ellipse(args.out, spec)
     if not result.ok:
         print(

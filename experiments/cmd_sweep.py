@@ -21,21 +21,41 @@ from experiments.cli import (
     add_reference_args,
     add_twin_args,
 )
+from twin import constants as C
 
 BACKEND_NAMES = ("inline", "processes", "batch", "dask")
+#: The draw example of the help: the motor constant's default (twin.constants.K_MOTOR, N m/A)
+#: with a 5 % standard deviation.
+_KT = C.K_MOTOR
+DRAW_EXAMPLE = f"motor.motor_constant=normal:{_KT:.4f},{0.05 * _KT:.4f}"
+#: Seconds a Dask sweep waits for a worker (at the start, and after the last one left);
+#: experiments.execute.DASK_WORKER_TIMEOUT_S (a test checks they agree).
+DEFAULT_WORKER_TIMEOUT_S = 60.0
+#: The files a sweep writes besides records/ and figures/.
+SWEEP_FILES: tuple[str, ...] = (
+    "sweep.json", "status.json", "summary.md", "summary.csv", "results.jsonl",
+)  # fmt: skip
+#: What a sweep folder written before manifests existed holds as its own.
+SWEEP_LEGACY: tuple[str, ...] = (*SWEEP_FILES, "figures/*.png")
 
 DESCRIPTION = f"""\
 Runs every case of a sweep and stores one row per case in OUT/results.jsonl, keyed by the
 case's run-spec hash.  Re-running the same command resumes: cases already stored are not
 computed again (--fresh discards them).  Ctrl-C keeps every finished row and writes
-OUT/status.json with status "interrupted".
+OUT/status.json with status "interrupted" (a killed sweep's "running" status reads as
+interrupted: it names the writer's pid).  OUT belongs to one definition: another one is refused
+unless --new (which keeps the stored rows of the cases both share and removes the others).  One
+sweep writes OUT at a time (a second fails at once, naming the first's pid).  A file in OUT that
+rehabtwin did not write is never overwritten or removed.
 
 Cases = grid x Monte-Carlo draws x plants x joints (single-joint plants) x controllers.
 Dimensions (for --grid and --draw):
   section.key        any twin parameter in SI units: payload.mass (kg), friction.coulomb (N m),
                      friction.enabled (true/false), driver.deadzone (counts),
                      motor.motor_constant (N m/A), encoder.counts_per_rev, ...
-  Ts                 control period, s
+  Ts                 control period, s (pdc, pid and pdc-article run only at the period they
+                     were tuned / identified at, 0.02 s: another one is refused up front with
+                     the command that regenerates them)
   omega              ellipse rate, rad/s (trajectory speed); also reference.a|b|xc|yc, m
 Distributions for --draw KEY=DIST:P1,P2, drawn with numpy.random.default_rng(SEED):
   uniform:LOW,HIGH   normal:MEAN,SD   lognormal:MU,SIGMA (of the underlying normal)
@@ -57,7 +77,7 @@ Sweep file (--file sweep.toml); flags given on the command line win over the fil
   [mc]
   n = 16
   seed = 1
-  draw = {{"motor.motor_constant" = "normal:0.0267,0.001"}}
+  draw = {{"motor.motor_constant" = "normal:{_KT:.4f},{0.05 * _KT:.4f}"}}
   [set]
   "friction.coulomb" = 0.5
   [reference]
@@ -114,7 +134,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="append",
         default=[],
         metavar="KEY=DIST:P1,P2",
-        help="drawn dimension, repeatable (distributions above)",
+        help=f"drawn dimension, repeatable (distributions above), e.g. {DRAW_EXAMPLE} "
+        "(the default motor constant, 5 %% standard deviation)",
     )
     p.add_argument(
         "--controller", action="append", default=None, help="controller, repeatable (default: pid)"
@@ -172,6 +193,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--fresh", action="store_true", help="discard stored rows instead of resuming")
     p.add_argument(
+        "--new",
+        action="store_true",
+        help="OUT holds another sweep definition: replace it with this one (rows of the cases "
+        "both share are kept, the others removed); without it another definition is refused",
+    )
+    p.add_argument(
+        "--worker-timeout",
+        type=float,
+        default=DEFAULT_WORKER_TIMEOUT_S,
+        metavar="S",
+        help="dask backend: fail when no worker is connected for this long, s",
+    )
+    p.add_argument(
         "--no-progress",
         dest="progress",
         action="store_false",
@@ -185,6 +219,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def definition_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     """``(SweepDefinition, options)`` from a sweep file and the flags (flags win)."""
     from experiments.cli import apply_overrides, load_twin_file, parse_assignment
+    from experiments.spec import SpecError
     from experiments.sweep_def import SweepDefinition, load_sweep_file, parse_grid
     from twin.config import TwinConfig
 
@@ -200,15 +235,28 @@ def definition_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]
     overrides |= dict(parse_assignment(s) for s in args.overrides)
     twin = apply_overrides(twin, overrides)
     grid = {k: list(v) if isinstance(v, list) else [v] for k, v in data.get("grid", {}).items()}
+    given: dict[str, str] = {}  # a command-line dimension given twice is refused, not dropped
     for text in args.grid:
         key, values = parse_grid(text)
+        if key in given:
+            raise SpecError(
+                f"--grid {key} is given twice ({given[key]!r} and {text!r}); give its values "
+                f"once, e.g. --grid {key}=V1,V2,V3"
+            )
+        given[key] = text
         grid[key] = values
     if args.payload is not None:
+        if "payload.mass" in given:
+            raise SpecError("--payload is --grid payload.mass=...: give one of them, not both")
         grid["payload.mass"] = list(args.payload)
     mc = dict(data.get("mc", {}))
     draws = dict(mc.get("draw", {}))
+    drawn: set[str] = set()
     for text in args.draw:
         key, _, dist = text.partition("=")
+        if key.strip() in drawn:
+            raise SpecError(f"--draw {key.strip()} is given twice; give one distribution")
+        drawn.add(key.strip())
         draws[key.strip()] = dist
     n_mc = args.mc if args.mc is not None else mc.get("n", 0)
     seed = args.seed if args.seed is not None else mc.get("seed", 0)
@@ -241,7 +289,12 @@ def definition_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]
 
 
 def write_summary(
-    out: Path, rows: list[dict[str, Any]], parameters: list[str], *, mc: bool = False
+    out: Path,
+    rows: list[dict[str, Any]],
+    parameters: list[str],
+    *,
+    mc: bool = False,
+    files: Any = None,
 ) -> list[Path]:
     """``summary.md``, ``summary.csv`` and the summary figures; returns the figure paths.
 
@@ -249,7 +302,9 @@ def write_summary(
     parameter, the handle RMS error (coupled) or the joint RMSE (single joint) against it, one
     line per controller (``sweep_<plant>.png``); with two, a heat map per controller
     (``heatmap_<plant>_<controller>.png``).  Monte-Carlo sweeps and more than two parameters get
-    the table only.
+    the table only.  ``files`` (the folder's :class:`experiments.store.OwnedFiles`) claims each
+    file before it is written; a figure name held by a file rehabtwin did not write is skipped,
+    with a note on stderr.
     """
     import matplotlib.pyplot as plt
 
@@ -267,6 +322,17 @@ def write_summary(
     for r in rows:
         series.setdefault((r["case"]["plant"], r["case"]["joint"]), []).append(r)
     fig_dir = out / "figures"
+
+    def mine(path: Path) -> bool:
+        name = path.relative_to(out).as_posix()
+        if files is None:
+            return True
+        if files.foreign([name]):
+            print(f"rehabtwin: {path} is not rehabtwin's; not overwritten", file=sys.stderr)
+            return False
+        files.claim(name)
+        return True
+
     for (plant, joint), sel in series.items():
         if not any(r["status"] == "ok" for r in sel):
             continue
@@ -276,16 +342,51 @@ def write_summary(
             continue
         if len(parameters) == 1:
             path = fig_dir / f"sweep_{tag}.png"
+            if not mine(path):
+                continue
             plt.close(plots.plot_sweep(sel, x=parameters[0], y=y, group="controller", path=path))
             figures.append(path)
             continue
         for ctrl in sorted({r["case"]["controller"] for r in sel}):
             mine = [r for r in sel if r["case"]["controller"] == ctrl]
             path = fig_dir / f"heatmap_{tag}_{ctrl}.png"
+            if not mine(path):
+                continue
             fig = plots.plot_heatmap(mine, x=parameters[0], y=parameters[1], z=y, path=path)
             plt.close(fig)
             figures.append(path)
     return figures
+
+
+def stored_definition(out: Path) -> dict[str, Any] | None:
+    """The definition ``out/sweep.json`` holds (without the run's bookkeeping), or None."""
+    import json
+
+    path = out / "sweep.json"
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {"unreadable": str(path)}
+    if not isinstance(data, dict):
+        return {"unreadable": str(path)}
+    return {k: v for k, v in data.items() if k not in ("backend", "n_cases", "hashes")}
+
+
+def _definition_change(out: Path, definition: Any) -> list[str] | None:
+    """The keys in which ``out``'s stored definition differs from ``definition`` (None: no
+    stored definition, [] the same)."""
+    import json
+
+    from experiments.reports import jsonable
+
+    stored = stored_definition(out)
+    if stored is None:
+        return None
+    mine = json.loads(json.dumps(definition.to_dict(), default=jsonable))
+    keys = sorted(set(stored) | set(mine))
+    return [k for k in keys if stored.get(k, None) != mine.get(k, None)]
 
 
 def run_sweep(
@@ -296,92 +397,146 @@ def run_sweep(
     scheduler: Any = None,
     records: bool = False,
     fresh: bool = False,
+    new: bool = False,
     progress: bool = True,
     workers: int | None = None,
     nthread: int = 0,
+    worker_timeout: float | None = DEFAULT_WORKER_TIMEOUT_S,
 ) -> dict[str, Any]:
     """Run (or resume) a sweep into ``out``; returns ``{"rows", "computed", "skipped"}``.
 
+    Everything is checked before ``out`` changes: the cases (each spec, each controller at its
+    case's period), the files (nothing in ``out`` that rehabtwin did not write is overwritten)
+    and the definition (``out`` holds one; another is refused unless ``new``, which keeps the
+    rows of shared cases, or ``fresh``, which discards every row).  Then ``out`` is locked for
+    the whole sweep.
+
     Raises
     ------
+    SpecError
+        A case that cannot run.
+    FolderError
+        A foreign file, or another definition without ``new`` / ``fresh``.
+    FolderBusyError
+        Another process is writing ``out``.
     KeyboardInterrupt
         After writing ``status.json`` = interrupted (finished rows are kept).
     """
     from experiments.execute import execute
     from experiments.reports import write_json
-    from experiments.store import ResultStore, now_iso
+    from experiments.store import (
+        FolderError,
+        FolderLock,
+        OwnedFiles,
+        ResultStore,
+        now_iso,
+        read_status,
+    )
 
     cases = definition.cases()
+    definition.check_controllers(cases)
     by_hash = {spec.hash: case for case, spec in cases}
     order = list(dict.fromkeys(spec.hash for _, spec in cases))
-    store = ResultStore(out, records=records)
-    if fresh:
-        store.clear()
-    for stale in ("summary.md", "summary.csv"):
-        (out / stale).unlink(missing_ok=True)
-    for stale in (out / "figures").glob("*.png") if (out / "figures").is_dir() else ():
-        stale.unlink()
-    write_json(
-        out / "sweep.json", definition.to_dict() | {"backend": backend, "n_cases": len(order)}
-    )
-    todo = [spec for _, spec in cases if spec.hash not in store]
-    todo = list({s.hash: s for s in todo}.values())
-    skipped = len(order) - len(todo)
-    started = now_iso()
-    store.write_status("running", total=len(order), done=skipped, started=started)
-    from tqdm import tqdm
 
-    bar = tqdm(
-        total=len(order),
-        initial=skipped,
-        unit="case",
-        disable=not progress,
-        desc="sweep",
-        file=sys.stderr,
-        dynamic_ncols=True,
-    )
-    computed = 0
-    results = execute(todo, backend=backend, scheduler=scheduler, workers=workers, nthread=nthread)
-    t0 = time.perf_counter()
+    def check() -> tuple[OwnedFiles, list[str] | None]:
+        files = OwnedFiles(out, legacy=SWEEP_LEGACY)
+        files.check(SWEEP_FILES, what="this sweep")
+        change = _definition_change(out, definition)
+        if change and not (new or fresh):
+            raise FolderError(
+                f"{out} holds another sweep definition (it differs in {', '.join(change)}); "
+                "add --new to replace it there (the rows of the cases both share are kept, the "
+                "others removed), or choose another --out"
+            )
+        return files, change
+
+    check()  # before anything in OUT changes
+    lock = FolderLock(out, command="sweep").acquire()
+    files: OwnedFiles | None = None
     try:
-        for result in results:
-            store.add(result, case=by_hash[result.spec.hash])
-            computed += 1
-            bar.update(1)
-    except BaseException as exc:
-        interrupted = isinstance(exc, KeyboardInterrupt)
-        # done = the rows the rows FILE holds: an interrupt can land after a row was written and
-        # before it was counted (here or in the store's memory), and the file is what a re-run
-        # resumes from
-        store.reload()
-        store.write_status(
-            "interrupted" if interrupted else "failed",
-            reason=None if interrupted else f"{type(exc).__name__}: {exc}",
-            total=len(order),
-            done=sum(h in store for h in order),
-            started=started,
+        files, change = check()  # again, under the lock
+        before = read_status(out)
+        if before is not None and before.get("status") == "interrupted" and before.get("pid"):
+            print(f"sweep: resuming {out}: {before.get('reason')}", file=sys.stderr)
+        store = ResultStore(out, records=records)
+        if fresh:
+            store.clear()
+        elif change:
+            store.keep_only(order)
+        files.remove_previous(keep=("results.jsonl",))
+        files.claim(*SWEEP_FILES)
+        write_json(
+            out / "sweep.json",
+            definition.to_dict() | {"backend": backend, "n_cases": len(order), "hashes": order},
         )
-        raise
+        todo = [spec for _, spec in cases if spec.hash not in store]
+        todo = list({s.hash: s for s in todo}.values())
+        skipped = len(order) - len(todo)
+        started = now_iso()
+        store.write_status("running", total=len(order), done=skipped, started=started)
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=len(order),
+            initial=skipped,
+            unit="case",
+            disable=not progress,
+            desc="sweep",
+            file=sys.stderr,
+            dynamic_ncols=True,
+        )
+        computed = 0
+        extra = {"worker_timeout": worker_timeout} if backend == "dask" else {}
+        results = execute(todo, backend=backend, scheduler=scheduler, workers=workers,
+                          nthread=nthread, **extra)  # fmt: skip
+        t0 = time.perf_counter()
+        try:
+            for result in results:
+                store.add(result, case=by_hash[result.spec.hash])
+                computed += 1
+                bar.update(1)
+        except BaseException as exc:
+            interrupted = isinstance(exc, KeyboardInterrupt)
+            # done = the rows the rows FILE holds: an interrupt can land after a row was written
+            # and before it was counted (here or in the store's memory), and the file is what a
+            # re-run resumes from
+            store.reload()
+            store.write_status(
+                "interrupted" if interrupted else "failed",
+                reason=None if interrupted else f"{type(exc).__name__}: {exc}",
+                total=len(order),
+                done=sum(h in store for h in order),
+                started=started,
+            )
+            raise
+        finally:
+            close = getattr(results, "close", None)
+            if close is not None:
+                close()
+            bar.close()
+        rows = store.rows(order)
+        bad = [r for r in rows if r["status"] != "ok"]
+        figures = write_summary(
+            out, rows, definition.parameters, mc=bool(definition.mc), files=files
+        )
+        store.write_status(
+            "ok" if not bad else "failed",
+            reason=f"{len(bad)} of {len(rows)} cases failed or are invalid" if bad else None,
+            total=len(order),
+            done=len(rows),
+            computed=computed,
+            skipped=skipped,
+            started=started,
+            wall_s=time.perf_counter() - t0,
+            figures=[str(p.relative_to(out)) for p in figures],
+        )
+        return {"rows": rows, "computed": computed, "skipped": skipped}
     finally:
-        close = getattr(results, "close", None)
-        if close is not None:
-            close()
-        bar.close()
-    rows = store.rows(order)
-    bad = [r for r in rows if r["status"] != "ok"]
-    figures = write_summary(out, rows, definition.parameters, mc=bool(definition.mc))
-    store.write_status(
-        "ok" if not bad else "failed",
-        reason=f"{len(bad)} of {len(rows)} cases failed or are invalid" if bad else None,
-        total=len(order),
-        done=len(rows),
-        computed=computed,
-        skipped=skipped,
-        started=started,
-        wall_s=time.perf_counter() - t0,
-        figures=[str(p.relative_to(out)) for p in figures],
-    )
-    return {"rows": rows, "computed": computed, "skipped": skipped}
+        try:
+            if files is not None:
+                files.seal()
+        finally:
+            lock.release()
 
 
 def _main(args: argparse.Namespace) -> int:
@@ -393,7 +548,9 @@ def _main(args: argparse.Namespace) -> int:
         scheduler=options["scheduler"],
         records=options["records"],
         fresh=args.fresh,
+        new=args.new,
         progress=args.progress,
+        worker_timeout=args.worker_timeout,
         workers=args.workers,
         nthread=args.nthread,
     )

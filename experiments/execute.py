@@ -25,6 +25,7 @@ batched group, the group's time divided among its twins).
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Iterable, Iterator
@@ -33,10 +34,12 @@ from typing import Any
 from experiments.spec import FAILURES, RunResult, RunSpec, evaluate, failed_result
 from twin.errors import RehabTwinError
 
-__all__ = ["BACKENDS", "execute", "run_one"]
+__all__ = ["BACKENDS", "DASK_WORKER_TIMEOUT_S", "DaskWorkerError", "execute", "run_one"]
 
 #: Valid backend names.
 BACKENDS: tuple[str, ...] = ("inline", "processes", "batch", "dask")
+#: Seconds a Dask run waits without any worker before it fails (``execute(worker_timeout=)``).
+DASK_WORKER_TIMEOUT_S: float = 60.0
 
 
 def run_one(spec: RunSpec) -> RunResult:
@@ -56,6 +59,7 @@ def execute(
     workers: int | None = None,
     nthread: int = 0,
     scheduler: Any = None,
+    worker_timeout: float | None = None,
 ) -> Iterator[RunResult]:
     """Run every spec on ``backend`` and yield each :class:`RunResult` as it finishes.
 
@@ -69,6 +73,10 @@ def execute(
         C threads of a batched plant (0: one per CPU).
     scheduler : str or distributed.Client or distributed.LocalCluster, optional
         The Dask cluster (``dask`` backend only).
+    worker_timeout : float, optional
+        Dask backend: seconds without any worker connected (at the start, or after the last one
+        left) before the run fails with :class:`DaskWorkerError` (default
+        :data:`DASK_WORKER_TIMEOUT_S`); the finished results were yielded already.
 
     Raises
     ------
@@ -92,7 +100,11 @@ def execute(
         return _batched(specs, nthread)
     if scheduler is None:
         raise ConfigError("the dask backend needs a scheduler address (tcp://host:port)")
-    return _dask(specs, scheduler)
+    if worker_timeout is not None and not (worker_timeout > 0 and math.isfinite(worker_timeout)):
+        raise ConfigError(f"worker_timeout must be a positive number of s, got {worker_timeout!r}")
+    return _dask(
+        specs, scheduler, DASK_WORKER_TIMEOUT_S if worker_timeout is None else worker_timeout
+    )
 
 
 # ------------------------------------------------------------------------------ processes
@@ -201,16 +213,53 @@ def _batched(specs: list[RunSpec], nthread: int) -> Iterator[RunResult]:
 
 
 # ------------------------------------------------------------------------------ dask
-def _dask(specs: list[RunSpec], scheduler: Any) -> Iterator[RunResult]:
-    from distributed import Client, as_completed
+class DaskWorkerError(RehabTwinError, RuntimeError):
+    """A Dask cluster had no worker for longer than the stated timeout."""
+
+
+def _n_workers(client: Any) -> int:
+    try:
+        return len(client.scheduler_info().get("workers", {}))
+    except Exception:  # a scheduler that does not answer has no usable worker
+        return 0
+
+
+def _dask(specs: list[RunSpec], scheduler: Any, worker_timeout: float) -> Iterator[RunResult]:
+    from distributed import Client, wait
 
     own = not isinstance(scheduler, Client)
-    client = Client(scheduler) if own else scheduler
-    futures = []
+    client = Client(scheduler, timeout=worker_timeout) if own else scheduler
+    address = getattr(client.scheduler, "address", scheduler)
+
+    def no_workers(since: float) -> DaskWorkerError:
+        return DaskWorkerError(
+            f"no Dask worker connected to the scheduler {address} for {worker_timeout:g} s "
+            f"(since {time.monotonic() - since:.0f} s ago); start workers (dask worker "
+            f"{address}) and re-run: finished cases are kept"
+        )
+
+    futures: list[Any] = []
     try:
+        if not specs:
+            return
+        try:
+            client.wait_for_workers(1, timeout=worker_timeout)
+        except TimeoutError:
+            raise no_workers(time.monotonic() - worker_timeout) from None
         futures = client.map(run_one, specs, pure=False)
-        for fut in as_completed(futures):
-            yield fut.result()
+        pending = set(futures)
+        alone_since: float | None = None
+        while pending:
+            done, pending = wait(pending, timeout=min(1.0, worker_timeout),
+                                 return_when="FIRST_COMPLETED")  # fmt: skip
+            for fut in done:
+                yield fut.result()
+            if done or _n_workers(client) > 0:
+                alone_since = None
+            elif alone_since is None:
+                alone_since = time.monotonic()
+            elif time.monotonic() - alone_since > worker_timeout:
+                raise no_workers(alone_since)
     finally:
         for fut in futures:
             fut.cancel()

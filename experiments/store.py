@@ -16,19 +16,37 @@ Results store (a sweep or compare folder)
 ``records/<hash>.npz``
     The case's run record (optional, ``--records``), written atomically before its row.
 ``sweep.json``, ``status.json``, ``summary.md``, ``summary.csv``, ``figures/*.png``
-    Written by the command (atomically).
+    Written by the command (atomically).  ``sweep.json`` holds the definition and the spec
+    hashes of its cases: a folder belongs to ONE definition (another one is refused unless the
+    command is told to start it there), and a reader shows only the rows of those hashes.
 
 Run folder (one run)
 --------------------
 ``config.json`` (the spec), ``status.json`` (``{"status": "running" | "ok" | "failed" |
-"invalid", "reason", "spec_hash", "started", "finished"}``), ``metrics.json``, ``record.npz``
-(partial for a failed run) and figures.  :meth:`RunFolder.begin` first removes the files an
-earlier run left, so nothing of an earlier run looks current.
+"invalid", "reason", "spec_hash", "started", "finished", "pid", "pid_start", "host"}``),
+``metrics.json``, ``record.npz`` (partial for a failed run) and figures.
+
+Files are safe
+--------------
+* Every folder a command writes keeps a manifest, ``.rehabtwin-files.json``: the names it wrote
+  and their SHA-256.  A re-run removes only the files the manifest lists whose content is still
+  what was written (so nothing of an earlier run looks current); it never deletes, and never
+  overwrites, a file it did not write: such a file where a command would write is refused
+  before anything changes (:class:`FolderError`).  A folder written before manifests existed
+  is recognised by its own status file and adopted.
+* One writer at a time: :class:`FolderLock` holds ``fcntl.flock`` on ``.rehabtwin.lock``; a
+  second writer fails at once with one line naming the holder's pid.  The kernel drops the
+  lock when its process dies, so a killed writer leaves no stale lock.
+* A ``running`` status carries the writer's pid, its start time and the host;
+  :func:`read_status` reads a ``running`` status whose writer is gone as ``interrupted``.
+* Bad input is refused before a command touches its folder: commands validate first, then
+  lock, check the manifest and write.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import json
 import os
 from collections.abc import Iterable, Mapping
@@ -36,12 +54,252 @@ from pathlib import Path
 from typing import Any
 
 from experiments.reports import jsonable, write_json
-from twin.record import RecordError
+from twin.errors import RehabTwinError
+from twin.record import (
+    RecordError,
+    atomic_write_text,
+    process_identity,
+    status_with_liveness,
+)
 
-__all__ = ["RESULTS", "ResultStore", "RunFolder", "now_iso"]
+__all__ = [
+    "LOCK",
+    "MANIFEST",
+    "RESULTS",
+    "FolderBusyError",
+    "FolderError",
+    "FolderLock",
+    "OwnedFiles",
+    "ResultStore",
+    "RunFolder",
+    "now_iso",
+    "read_status",
+]
 
 #: File name of a store's rows.
 RESULTS = "results.jsonl"
+#: The manifest of the files rehabtwin wrote in a folder.
+MANIFEST = ".rehabtwin-files.json"
+#: The lock file of a folder's writer.
+LOCK = ".rehabtwin.lock"
+
+
+class FolderError(RehabTwinError, ValueError):
+    """A folder holds a file this command would write but did not write itself, or a results
+    store of another definition."""
+
+
+class FolderBusyError(RehabTwinError, RuntimeError):
+    """Another process is writing the folder (it holds the folder's lock)."""
+
+
+def _sha256(path: Path) -> str | None:
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    except OSError:
+        return None
+    return h.hexdigest()
+
+
+class OwnedFiles:
+    """The manifest of what rehabtwin wrote in ``folder`` (module docstring, "Files are safe").
+
+    Names are relative to the folder (``"figures/sweep_coupled.png"``).  Each maps to the
+    SHA-256 of the content written, or None while the writer has not sealed it yet (the run was
+    interrupted: the file is still the run's own).
+
+    Parameters
+    ----------
+    folder : path
+    legacy : sequence of str
+        Names a folder written before manifests existed holds as its own, adopted when the
+        folder has no manifest and ``legacy_marker`` (a status file) says rehabtwin wrote it.
+    legacy_marker : str
+        The status file that marks such a folder (``status.json``).
+    """
+
+    def __init__(
+        self,
+        folder: str | os.PathLike[str],
+        *,
+        legacy: Iterable[str] = (),
+        legacy_marker: str = "status.json",
+    ) -> None:
+        self.folder = Path(folder)
+        self.path = self.folder / MANIFEST
+        self.files: dict[str, str | None] = self._read(tuple(legacy), legacy_marker)
+
+    def _read(self, legacy: tuple[str, ...], marker: str) -> dict[str, str | None]:
+        if self.path.is_file():
+            try:
+                data = json.loads(self.path.read_text(encoding="utf-8"))
+                files = data["files"]
+                if not isinstance(files, dict):
+                    raise TypeError
+            except (OSError, ValueError, KeyError, TypeError):
+                raise FolderError(
+                    f"{self.path} is not a rehabtwin manifest (damaged?); remove it, or write "
+                    "to another folder"
+                ) from None
+            return {str(k): (v if isinstance(v, str) else None) for k, v in files.items()}
+        status = self.folder / marker
+        if legacy and status.is_file():
+            try:
+                data = json.loads(status.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                data = None
+            if isinstance(data, dict) and "status" in data and ("updated" in data or
+                                                                 "spec_hash" in data):  # fmt: skip
+                out: dict[str, str | None] = {}
+                for name in legacy:
+                    matches = self.folder.glob(name) if "*" in name else [self.folder / name]
+                    for p in matches:
+                        if p.is_file():
+                            out[p.relative_to(self.folder).as_posix()] = None
+                return out
+        return {}
+
+    def owns(self, name: str) -> bool:
+        """Whether ``name`` is a file rehabtwin wrote here (listed in the manifest)."""
+        return name in self.files
+
+    def foreign(self, names: Iterable[str]) -> list[str]:
+        """Those of ``names`` that exist in the folder and were not written by rehabtwin."""
+        return [n for n in names if (self.folder / n).exists() and n not in self.files]
+
+    def check(self, names: Iterable[str], *, what: str = "this command") -> None:
+        """Refuse (before anything changes) when a file ``what`` would write is foreign.
+
+        Raises
+        ------
+        FolderError
+            Naming the first foreign file.
+        """
+        bad = self.foreign(names)
+        if bad:
+            raise FolderError(
+                f"{self.folder}/{bad[0]} was not written by rehabtwin (it is not in the folder's "
+                f"manifest {MANIFEST}); {what} would overwrite it: move it away or choose another "
+                "--out" + (f" ({len(bad) - 1} more such file(s))" if len(bad) > 1 else "")
+            )
+
+    def remove_previous(self, *, keep: Iterable[str] = ()) -> list[str]:
+        """Remove the files an earlier run wrote (still as written), except ``keep``; returns the
+        names removed.  A listed file whose content changed since is left alone (and forgotten)."""
+        keep = set(keep)
+        removed = []
+        for name, digest in list(self.files.items()):
+            if name in keep or name in (MANIFEST, LOCK):
+                continue
+            p = self.folder / name
+            if p.is_file() and (digest is None or _sha256(p) == digest):
+                p.unlink()
+                removed.append(name)
+            self.files.pop(name, None)
+        self._write()
+        return removed
+
+    def claim(self, *names: str) -> None:
+        """List ``names`` as this run's (before they are written: a kill leaves them owned)."""
+        new = [n for n in names if n not in self.files or self.files[n] is not None]
+        for n in new:
+            self.files[n] = None
+        if new or not self.path.exists():
+            self._write()
+
+    def seal(self) -> None:
+        """Record the content of every listed file (what a later run may remove)."""
+        for name in list(self.files):
+            p = self.folder / name
+            if p.is_file():
+                self.files[name] = _sha256(p)
+            else:
+                self.files.pop(name)
+        self._write()
+
+    def _write(self) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        data = {
+            "about": "files rehabtwin wrote in this folder (name: SHA-256); a re-run removes "
+            "only these, and only while their content is unchanged",
+            "files": dict(sorted(self.files.items())),
+        }
+        atomic_write_text(self.path, json.dumps(data, indent=1) + "\n")
+
+
+class FolderLock:
+    """An exclusive writer's lock on a folder (``fcntl.flock`` on ``.rehabtwin.lock``).
+
+    Use as a context manager, or :meth:`acquire` / :meth:`release`.  The lock file holds the
+    holder's pid, command and start time, named in the error a second writer gets.
+
+    Raises
+    ------
+    FolderBusyError
+        From :meth:`acquire`, at once, when another process holds the lock.
+    """
+
+    def __init__(self, folder: str | os.PathLike[str], *, command: str = "rehabtwin") -> None:
+        self.folder = Path(folder)
+        self.path = self.folder / LOCK
+        self.command = command
+        self._fd: int | None = None
+
+    def acquire(self) -> FolderLock:
+        """Take the lock (creating the folder); see the class docstring."""
+        import fcntl
+
+        if self._fd is not None:
+            return self
+        self.folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            try:
+                holder = json.loads(os.read(fd, 4096).decode("utf-8") or "{}")
+            except ValueError:
+                holder = {}
+            os.close(fd)
+            raise FolderBusyError(
+                f"{self.folder} is being written by another process (pid "
+                f"{holder.get('pid', '?')}, {holder.get('command', 'rehabtwin')}, since "
+                f"{holder.get('started', '?')}); wait for it to finish or choose another --out"
+            ) from None
+        except BaseException:
+            os.close(fd)
+            raise
+        os.ftruncate(fd, 0)
+        info = {"pid": os.getpid(), "command": self.command, "started": now_iso()}
+        os.pwrite(fd, json.dumps(info).encode("utf-8"), 0)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        """Drop the lock (the file stays: removing it would race with a new writer)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> FolderLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def read_status(folder: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """``folder/status.json`` as it stands (None if absent or unreadable): a ``running`` status
+    whose writer is gone (killed) reads as ``interrupted``
+    (:func:`twin.record.status_with_liveness`)."""
+    try:
+        data = json.loads((Path(folder) / "status.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return status_with_liveness(data) if isinstance(data, dict) else None
 
 
 def now_iso() -> str:
@@ -91,18 +349,30 @@ class ResultStore:
                     f"{self.path}: line {n} is not a JSON row ({exc}); only the last line may be "
                     "truncated (by a kill): remove the damaged line or the file"
                 ) from None
-            if not isinstance(row, dict) or "hash" not in row:
-                raise RecordError(f"{self.path}: line {n} is not a results row (needs 'hash')")
+            self._check_row(row, n)
             self._rows[row["hash"]] = row
         if tail.strip():
             try:  # a complete last row without its newline still counts
                 row = json.loads(tail)
+                self._check_row(row, len(complete) + 1)
                 self._rows[row["hash"]] = row
                 with open(self.path, "ab") as fh:
                     fh.write(b"\n")
             except (json.JSONDecodeError, TypeError, KeyError):
                 with open(self.path, "r+b") as fh:  # cut the truncated line
                     fh.truncate(len(data) - len(tail))
+
+    def _check_row(self, row: Any, n: int) -> None:
+        """Refuse a line that is not a results row (one line naming the file and the line)."""
+        if not isinstance(row, dict):
+            raise RecordError(f"{self.path}: line {n} is not a results row (not a JSON object)")
+        missing = [k for k in ("hash", "status") if not isinstance(row.get(k), str)]
+        if missing:
+            raise RecordError(
+                f"{self.path}: line {n} is not a results row (needs the string field(s) "
+                f"{missing}; a row is written by rehabtwin sweep / compare): remove the line, or "
+                "write to another --out"
+            )
 
     def __contains__(self, spec_hash: object) -> bool:
         return spec_hash in self._rows
@@ -142,61 +412,105 @@ class ResultStore:
         self._rows[row["hash"]] = dict(row)
 
     def clear(self) -> None:
-        """Forget every row (``--fresh``): the rows file and the records are removed."""
-        self.path.unlink(missing_ok=True)
-        rec = self.folder / "records"
-        if rec.is_dir():
-            for p in rec.glob("*.npz"):
-                p.unlink()
-        self._rows.clear()
+        """Forget every row (``--fresh``): the rows file and the records its rows name are
+        removed (nothing else in ``records/``)."""
+        self.keep_only(())
+
+    def keep_only(self, hashes: Iterable[str]) -> int:
+        """Keep only the rows of ``hashes`` (a new definition keeps the cases it shares with the
+        old one); the other rows and the records they name are removed.  The rows file is
+        rewritten atomically.  Returns the number of rows removed."""
+        keep = set(hashes)
+        drop = [h for h in self._rows if h not in keep]
+        for h in drop:
+            rec = self._rows[h].get("record")
+            if isinstance(rec, str) and rec.startswith("records/") and rec.endswith(".npz"):
+                (self.folder / rec).unlink(missing_ok=True)
+            del self._rows[h]
+        if not self._rows:
+            self.path.unlink(missing_ok=True)
+        elif drop:
+            lines = [
+                json.dumps(r, sort_keys=True, default=jsonable, allow_nan=True) + "\n"
+                for r in self._rows.values()
+            ]
+            atomic_write_text(self.path, "".join(lines))
+        return len(drop)
 
     def write_status(self, status: str, **fields: Any) -> None:
-        """Write ``status.json`` (atomically)."""
-        write_json(self.folder / "status.json", {"status": status, "updated": now_iso()} | fields)
+        """Write ``status.json`` (atomically), with this process's pid, start time and host (a
+        reader tells a killed writer's ``running`` from a live one: :func:`read_status`)."""
+        data = {"status": status, "updated": now_iso()} | process_identity() | fields
+        write_json(self.folder / "status.json", data)
 
 
 class RunFolder:
-    """The report folder of one run (see the module docstring)."""
+    """The report folder of one run (see the module docstring).
 
-    #: Files a run writes; :meth:`begin` removes them first.
+    Use :meth:`begin` (after the input is validated: it locks the folder, refuses a foreign
+    file where the run would write, removes the earlier run's files and writes ``config.json``
+    and a ``running`` status), :meth:`finish`, :meth:`own` for each figure written, and
+    :meth:`close` (always: it seals the manifest and drops the lock).
+    """
+
+    #: Files a run writes.
     OWNED: tuple[str, ...] = ("config.json", "status.json", "metrics.json", "record.npz")
+    #: What a folder written before manifests existed holds as its own.
+    LEGACY: tuple[str, ...] = (*OWNED, "tracking.png")
 
     def __init__(self, folder: str | os.PathLike[str]) -> None:
         self.folder = Path(folder)
         self.started: str | None = None
         self.spec_hash: str | None = None
+        self._lock: FolderLock | None = None
+        self._files: OwnedFiles | None = None
 
     def begin(self, spec: Any, *, figures: Iterable[str] = ()) -> None:
-        """Remove an earlier run's files, write ``config.json`` and a ``running`` status."""
-        self.folder.mkdir(parents=True, exist_ok=True)
-        for name in (*self.OWNED, *figures):
-            (self.folder / name).unlink(missing_ok=True)
-        for p in self.folder.glob("*.png"):
-            p.unlink()
-        self.started = now_iso()
-        self.spec_hash = spec.hash
-        write_json(self.folder / "config.json", spec.to_dict())
-        self.status("running")
+        """Lock, check, remove the earlier run's files, write ``config.json`` and ``running``.
 
-    def abort(self, reason: str) -> None:
-        """The run could not start (bad input): remove an earlier run's files, status failed."""
-        self.folder.mkdir(parents=True, exist_ok=True)
-        for name in self.OWNED:
-            (self.folder / name).unlink(missing_ok=True)
-        for p in self.folder.glob("*.png"):
-            p.unlink()
-        self.started = now_iso()
-        self.status("failed", reason)
+        Raises
+        ------
+        FolderBusyError
+            Another process writes the folder.
+        FolderError
+            A file the run would write (``OWNED`` and ``figures``) is not rehabtwin's; nothing
+            in the folder changed.
+        """
+        names = (*self.OWNED, *figures)
+        OwnedFiles(self.folder, legacy=self.LEGACY).check(names, what="this run")
+        self._lock = FolderLock(self.folder, command=f"run {spec.hash[:12]}").acquire()
+        try:
+            self._files = OwnedFiles(self.folder, legacy=self.LEGACY)
+            self._files.check(names, what="this run")  # again, under the lock
+            self._files.remove_previous()
+            self._files.claim(*names)
+            self.started = now_iso()
+            self.spec_hash = spec.hash
+            write_json(self.folder / "config.json", spec.to_dict())
+            self.status("running")
+        except BaseException:
+            self.close()
+            raise
+
+    def own(self, name: str) -> bool:
+        """Claim ``name`` (relative) before writing it; False (and nothing claimed) when a foreign
+        file is there, which the caller must then leave alone."""
+        if self._files is None:
+            raise RuntimeError("RunFolder.own() before begin()")
+        if self._files.foreign([name]):
+            return False
+        self._files.claim(name)
+        return True
 
     def status(self, status: str, reason: str | None = None) -> None:
-        """Write ``status.json``."""
+        """Write ``status.json`` (with the writer's pid, start time and host)."""
         data = {
             "status": status,
             "reason": reason,
             "spec_hash": self.spec_hash,
             "started": self.started,
             "finished": None if status == "running" else now_iso(),
-        }
+        } | process_identity()
         write_json(self.folder / "status.json", data)
 
     def finish(self, result: Any) -> None:
@@ -214,3 +528,13 @@ class RunFolder:
             },
         )
         self.status(result.status, result.reason)
+
+    def close(self) -> None:
+        """Seal the manifest (what a later run may remove) and drop the lock."""
+        try:
+            if self._files is not None:
+                self._files.seal()
+        finally:
+            if self._lock is not None:
+                self._lock.release()
+            self._lock = self._files = None

@@ -196,16 +196,19 @@ class SweepDefinition:
         for k, v in self.grid.items():
             if not v:
                 raise SpecError(f"grid dimension {k!r} has no values")
-        self.controllers = list(controllers)
-        self.plants = list(plants)
-        self.joints = list(joints)
+        # one name is one name, not its letters (a TOML ``controllers = "pid"``)
+        self.controllers = [controllers] if isinstance(controllers, str) else list(controllers)
+        self.plants = [plants] if isinstance(plants, str) else list(plants)
+        self.joints = [joints] if isinstance(joints, str) else list(joints)
         if not self.controllers or not self.plants:
             raise SpecError("a sweep needs at least one controller and one plant")
         for j in self.joints:
             if j not in JOINTS:
                 raise SpecError(f"unknown joint {j!r}; valid joints: {list(JOINTS)}")
-        if isinstance(mc, bool) or int(mc) != mc or mc < 0:
+        if isinstance(mc, bool) or not isinstance(mc, int) or mc < 0:
             raise SpecError(f"mc (number of draws) must be an integer >= 0, got {mc!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            raise SpecError(f"seed must be an integer, got {seed!r}")
         self.mc = int(mc)
         self.seed = int(seed)
         self.draws = {k: parse_distribution(k, v) for k, v in (draws or {}).items()}
@@ -241,6 +244,33 @@ class SweepDefinition:
     def parameters(self) -> list[str]:
         """The swept dimensions, grid first, then the drawn ones."""
         return [*self.grid, *self.draws]
+
+    def check_controllers(self, cases: list[tuple[dict[str, Any], RunSpec]]) -> None:
+        """Refuse up front a controller that cannot run a case's period or plant (e.g. ``pid`` /
+        ``pdc`` at a Ts other than the 0.02 s they were tuned at): one controller is built per
+        distinct (controller, plant, joint, Ts), and the refusal names the case's Ts and the
+        command that regenerates the controller there.
+
+        Raises
+        ------
+        SpecError
+        """
+        from experiments.registry import make_controller
+        from twin.errors import RehabTwinError
+
+        seen: set[tuple[Any, ...]] = set()
+        for _case, spec in cases:
+            key = (spec.controller, spec.plant, spec.joint, spec.Ts)
+            if key in seen:
+                continue
+            seen.add(key)
+            joints = (spec.joint,) if spec.joint is not None else JOINTS
+            try:
+                make_controller(spec.controller, Ts=spec.Ts, joint_names=tuple(joints),
+                                plant=spec.plant)  # fmt: skip
+            except (RehabTwinError, ValueError) as exc:
+                where = f"Ts = {spec.Ts:g} s, plant {spec.plant}"
+                raise SpecError(f"sweep case with {where}: {exc}") from exc
 
     def cases(self) -> list[tuple[dict[str, Any], RunSpec]]:
         """``(case, spec)`` per case; every spec validated (a bad one raises, naming its case)."""
@@ -286,30 +316,93 @@ class SweepDefinition:
         return out
 
 
+#: Keys of a sweep file and of its ``[mc]`` table.
+FILE_KEYS: tuple[str, ...] = (
+    "grid", "controllers", "plants", "joints", "mc", "set", "reference", "Ts", "duration",
+    "config", "backend", "scheduler", "records",
+)  # fmt: skip
+MC_KEYS: tuple[str, ...] = ("n", "seed", "draw")
+
+
+def _names(path: Path, key: str, value: Any) -> list[str]:
+    """A list of names from a sweep file: a list of strings, or one string (one name)."""
+    if isinstance(value, str):
+        return [value]
+    if isinstance(value, list) and value and all(isinstance(v, str) for v in value):
+        return list(value)
+    raise SpecError(
+        f'{path}: {key} must be a name or a list of names (e.g. {key} = ["pid", "pdc"]), '
+        f"got {value!r}"
+    )
+
+
+def _number(path: Path, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise SpecError(f"{path}: {key} must be a finite number (s), got {value!r}")
+    if not value > 0:
+        raise SpecError(f"{path}: {key} must be > 0 (s), got {value!r}")
+    return float(value)
+
+
+def _integer(path: Path, key: str, value: Any, *, low: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or (low is not None and value < low):
+        bound = f" >= {low}" if low is not None else ""
+        raise SpecError(f"{path}: {key} must be an integer{bound}, got {value!r}")
+    return value
+
+
+def _table(path: Path, key: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise SpecError(f"{path}: [{key}] must be a table (section), got {value!r}")
+    return value
+
+
+def check_sweep_file(path: Path, data: dict[str, Any]) -> dict[str, Any]:
+    """The sweep file's values, type-checked (names become lists); the errors name the key."""
+    unknown = sorted(set(data) - set(FILE_KEYS))
+    if unknown:
+        raise SpecError(f"{path}: unknown key(s) {unknown}; valid keys: {sorted(FILE_KEYS)}")
+    out = dict(data)
+    for key in ("controllers", "plants", "joints"):
+        if key in out:
+            out[key] = _names(path, key, out[key])
+    for key in ("Ts", "duration"):
+        if key in out:
+            out[key] = _number(path, key, out[key])
+    for key in ("config", "backend", "scheduler"):
+        if key in out and not isinstance(out[key], str):
+            raise SpecError(f"{path}: {key} must be a string, got {out[key]!r}")
+    if "records" in out and not isinstance(out["records"], bool):
+        raise SpecError(f"{path}: records must be true or false, got {out['records']!r}")
+    for key in ("grid", "set", "reference", "mc"):
+        if key in out:
+            _table(path, key, out[key])
+    for key, values in out.get("grid", {}).items():
+        vals = values if isinstance(values, list) else [values]
+        if not vals or any(isinstance(v, list | dict) for v in vals):
+            raise SpecError(
+                f"{path}: grid.{key} must be a value or a non-empty list of values, got {values!r}"
+            )
+    mc = out.get("mc", {})
+    bad = sorted(set(mc) - set(MC_KEYS))
+    if bad:
+        raise SpecError(f"{path}: unknown key(s) {bad} in [mc]; valid keys: {list(MC_KEYS)}")
+    if "n" in mc:
+        _integer(path, "mc.n (the number of draws)", mc["n"], low=0)
+    if "seed" in mc:
+        _integer(path, "mc.seed", mc["seed"])
+    if "draw" in mc:
+        _table(path, "mc.draw", mc["draw"])
+    return out
+
+
 def load_sweep_file(path: Path) -> dict[str, Any]:
-    """Read a sweep TOML file (see ``rehabtwin sweep --help``)."""
+    """Read a sweep TOML file (see ``rehabtwin sweep --help``), type-checked
+    (:func:`check_sweep_file`)."""
     import tomllib
 
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML: {exc}") from None
-    valid = {
-        "grid",
-        "controllers",
-        "plants",
-        "joints",
-        "mc",
-        "set",
-        "reference",
-        "Ts",
-        "duration",
-        "config",
-        "backend",
-        "scheduler",
-        "records",
-    }
-    unknown = sorted(set(data) - valid)
-    if unknown:
-        raise SpecError(f"{path}: unknown key(s) {unknown}; valid keys: {sorted(valid)}")
-    return data
+    return check_sweep_file(path, data)

@@ -25,13 +25,11 @@ def _spec(out: Path) -> dict:
 def test_ellipse_job_writes_a_complete_run_folder(tmp_path):
     out = tmp_path / "rep"
     assert main(["ellipse", "--out", str(out), "--duration", "3"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == [
-        "config.json",
-        "metrics.json",
-        "record.npz",
-        "status.json",
-        "tracking.png",
-    ]
+    written = ["config.json", "metrics.json", "record.npz", "status.json", "tracking.png"]
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == written
+    manifest = json.loads((out / ".rehabtwin-files.json").read_text())["files"]
+    assert sorted(manifest) == written  # what a re-run may remove: exactly what it wrote
+    assert all(len(v) == 64 for v in manifest.values())  # SHA-256 of each, sealed
     spec = _spec(out)
     assert spec["controller"] == "pdc" and spec["plant"] == "coupled"  # the tuned tracking PDC
     metrics = json.loads((out / "metrics.json").read_text())
@@ -72,9 +70,10 @@ def test_config_values_win_over_flag_defaults(tmp_path):
         ({"payload": {"mass": -1}}, "payload.mass"),
     ],
 )
-def test_bad_config_is_one_line_exit_2_and_no_stale_files(tmp_path, capsys, config, match):
+def test_bad_config_is_one_line_exit_2_and_the_earlier_run_stays(tmp_path, capsys, config, match):
     out = tmp_path / "run"
     assert main(["ellipse", "--out", str(out), "--duration", "0.5", "--controller", "pid"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
     cfg = tmp_path / "bad.json"
     cfg.write_text(json.dumps(config))
     capsys.readouterr()
@@ -82,8 +81,8 @@ def test_bad_config_is_one_line_exit_2_and_no_stale_files(tmp_path, capsys, conf
     err = capsys.readouterr().err.strip()
     assert err.startswith("rehabtwin ellipse: error:") and match in err
     assert len(err.splitlines()) == 1
-    assert sorted(p.name for p in out.iterdir()) == ["status.json"]  # the earlier run is gone
-    assert json.loads((out / "status.json").read_text())["status"] == "failed"
+    # refused before anything in OUT changed: the earlier good run is intact, byte for byte
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
 def test_bad_arguments_give_clear_errors(tmp_path, capsys):

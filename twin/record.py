@@ -127,15 +127,62 @@ class RunRecord:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> RunRecord:
-        """Load a record written by :meth:`save`."""
+        """Load a record written by :meth:`save`.
+
+        Raises
+        ------
+        RecordError
+            If there is no file, or it is not a readable run record (not an NPZ archive, a
+            damaged one, no ``t`` / ``meta``, metadata that is not JSON, channels of another
+            length than ``t``): one line naming the file.
+        """
+        import zipfile
+
         path = Path(path)
         if not path.is_file():
             raise RecordError(f"no run record at {str(path)!r}")
-        with np.load(path, allow_pickle=False) as z:
-            if "t" not in z or "meta" not in z:
-                raise RecordError(f"{str(path)!r} is not a run record (needs 't' and 'meta')")
-            channels = {k[4:]: z[k] for k in z.files if k.startswith("ch__")}
-            return cls(t=z["t"], channels=channels, meta=json.loads(str(z["meta"])))
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if not hasattr(z, "files") or "t" not in z or "meta" not in z:
+                    raise RecordError(f"{str(path)!r} is not a run record (needs 't' and 'meta')")
+                channels = {k[4:]: z[k] for k in z.files if k.startswith("ch__")}
+                t, meta = z["t"], json.loads(str(z["meta"]))
+        except RecordError:
+            raise
+        except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+            why = " ".join(str(exc).split())[:160] or type(exc).__name__
+            raise RecordError(
+                f"{str(path)!r} is not a readable run record (an NPZ written by rehabtwin): {why}"
+            ) from None
+        if not isinstance(meta, dict):
+            raise RecordError(f"{str(path)!r} is not a run record (its meta is not a JSON object)")
+        try:
+            return cls(t=t, channels=channels, meta=meta)
+        except RecordError as exc:
+            raise RecordError(f"{str(path)!r}: {exc}") from None
+
+    def require_finite(self, *names: str) -> None:
+        """Refuse a record whose time base or channels ``names`` (those it has) hold NaN / inf.
+
+        Raises
+        ------
+        RecordError
+            Naming the channel and the first non-finite sample's time (s).
+        """
+        if not np.all(np.isfinite(self.t)):
+            k = int(np.flatnonzero(~np.isfinite(self.t))[0])
+            raise RecordError(f"the record's time base t is not finite at sample {k}")
+        for name in names:
+            if name not in self.channels:
+                continue
+            arr = np.asarray(self.channels[name], dtype=float).reshape(len(self.t), -1)
+            bad = ~np.all(np.isfinite(arr), axis=1)
+            if np.any(bad):
+                k = int(np.flatnonzero(bad)[0])
+                raise RecordError(
+                    f"the record's channel {name!r} is not finite from t = {self.t[k]:.4g} s "
+                    f"(sample {k}): the file is damaged or was not written by a run"
+                )
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
@@ -170,3 +217,57 @@ def usual_file_mode(path: str | os.PathLike[str]) -> None:
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+# ------------------------------------------------------------------------------ writer status
+def _process_start(pid: int) -> str | None:
+    """Start time of process ``pid`` in clock ticks since boot (``/proc/PID/stat`` field 22), so
+    a recycled pid is told from the writer that had it; None where ``/proc`` does not say."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    # the command name (field 2) is in parentheses and may hold spaces: split after it
+    fields = stat.rsplit(")", 1)[-1].split()
+    return fields[19] if len(fields) > 19 else None
+
+
+def process_identity() -> dict[str, Any]:
+    """``{"pid", "pid_start", "host"}`` of this process, written into a ``running`` status so a
+    reader can tell a live writer from one that was killed (:func:`status_with_liveness`)."""
+    import socket
+
+    pid = os.getpid()
+    return {"pid": pid, "pid_start": _process_start(pid), "host": socket.gethostname()}
+
+
+def writer_alive(status: dict[str, Any]) -> bool | None:
+    """Whether the process that wrote a ``running`` status still runs: True / False, or None
+    when the status does not say (no pid, or written on another host)."""
+    import socket
+
+    pid = status.get("pid")
+    if isinstance(pid, bool) or not isinstance(pid, int) or pid <= 0:
+        return None
+    if status.get("host") not in (None, socket.gethostname()):
+        return None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        pass
+    start = status.get("pid_start")
+    return not (start is not None and _process_start(pid) not in (None, start))
+
+
+def status_with_liveness(status: dict[str, Any]) -> dict[str, Any]:
+    """A status as it stands: a ``running`` status whose writer is gone (killed, e.g. SIGKILL,
+    before it could write its final status) reads as ``interrupted``, with the reason."""
+    if status.get("status") == "running" and writer_alive(status) is False:
+        return dict(status) | {
+            "status": "interrupted",
+            "reason": f"the writer (pid {status.get('pid')}) ended without a final status "
+            "(killed?); its finished work is kept",
+        }
+    return status
