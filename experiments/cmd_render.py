@@ -38,7 +38,9 @@ def run_controller_name(record: RunRecord) -> str | None:
 def _controller_of(record: RunRecord) -> str:
     name = run_controller_name(record)
     if name is None:
-        raise ValueError(
+        from twin.errors import ConfigError
+
+        raise ConfigError(
             "the record does not name its controller (no meta['spec']['controller']); give one "
             "of the registry's names explicitly (--controller)"
         )
@@ -84,7 +86,9 @@ def decoupled_run(
     from twin.references import ArrayReference
 
     if plant not in DECOUPLED_PLANTS:
-        raise ValueError(f"unknown decoupled plant {plant!r}; valid: {DECOUPLED_PLANTS}")
+        from twin.errors import ConfigError
+
+        raise ConfigError(f"unknown decoupled plant {plant!r}; valid: {DECOUPLED_PLANTS}")
     name = controller or _controller_of(record)
     Ts = record.Ts  # the record's own control period: the ghost runs at it or not at all
     t = record.t
@@ -233,16 +237,22 @@ def _run_label(record: RunRecord) -> str:
     return " ".join(parts)
 
 
+#: Channels a drawn record must hold finite (those it has).
+DRAWN_CHANNELS: tuple[str, ...] = ("q", "q_meas", "q_ref", "handle_xy", "handle_ref_xy")
+
+
+def load_drawable(path: Path) -> RunRecord:
+    """The record of ``path`` (:func:`resolve_run`), refused in one line when it is not a readable
+    run record or a channel it draws holds NaN / inf (:meth:`RunRecord.require_finite`)."""
+    record = RunRecord.load(resolve_run(path))
+    record.require_finite(*DRAWN_CHANNELS)
+    return record
+
+
 def _main(args: argparse.Namespace) -> int:
-    from twin.visual.render import VideoOptions, render_run
+    from twin.visual.render import VideoOptions, check_format, render_run
 
     run_path = resolve_run(args.run)
-    record = RunRecord.load(run_path)
-    ghost = RunRecord.load(resolve_run(args.ghost)) if args.ghost else None
-    ghost_label = f"ghost: {args.ghost.name}" if args.ghost else "ghost run"
-    if args.ghost_decoupled:
-        ghost = decoupled_run(record, args.ghost_decoupled, args.controller)
-        ghost_label = f"decoupled ({args.ghost_decoupled})"
     out = args.out or run_path.with_name(run_path.stem + ".mp4")
     opts = VideoOptions(
         width=args.width,
@@ -263,12 +273,30 @@ def _main(args: argparse.Namespace) -> int:
         label=not args.no_label,
         key=not args.no_key,
         lift_paths=not args.at_handle,
-        ghost_label=ghost_label,
+        ghost_label="ghost",
         ghost_layout=args.ghost_layout,
-        run_label=_run_label(record),
         mp4_quality=args.mp4_quality,
         backend=args.backend,
     )
+    # every argument is checked before a run is loaded, computed or a file written
+    opts.validate()
+    check_format(Path(out))
+    if args.still is not None and args.still.suffix.lower() != ".png":
+        from twin.errors import RenderOptionError
+
+        raise RenderOptionError(f"--still must name a .png file, got {str(args.still)!r}")
+    if args.controller is not None and not args.ghost_decoupled:
+        from twin.errors import ConfigError
+
+        raise ConfigError("--controller names the controller of --ghost-decoupled; give both")
+    record = load_drawable(run_path)
+    ghost = load_drawable(args.ghost) if args.ghost else None
+    ghost_label = f"ghost: {args.ghost.name}" if args.ghost else "ghost run"
+    if args.ghost_decoupled:
+        ghost = decoupled_run(record, args.ghost_decoupled, args.controller)
+        ghost_label = f"decoupled ({args.ghost_decoupled})"
+    opts.ghost_label = ghost_label
+    opts.run_label = _run_label(record)
     last: dict[str, object] = {}
     res = render_run(
         record,

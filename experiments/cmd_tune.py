@@ -21,12 +21,26 @@ from pathlib import Path
 # discovery of subcommands stays light.
 
 
+def _period(Ts: float | None) -> float:
+    """``--Ts`` (s), default the article's assumed period; refused unless finite and > 0."""
+    import math
+
+    from twin.constants import ARTICLE_TS_ASSUMED_S
+    from twin.errors import ConfigError
+
+    if Ts is None:
+        return ARTICLE_TS_ASSUMED_S
+    if not (math.isfinite(Ts) and Ts > 0):
+        raise ConfigError(f"--Ts must be a control period > 0 in s, got {Ts!r}")
+    return Ts
+
+
 def _protocol(args: argparse.Namespace):  # -> experiments.tuning.TuningProtocol
     from experiments.tuning import TuningProtocol
 
     kw = {}
     if args.Ts is not None:
-        kw["Ts"] = args.Ts
+        kw["Ts"] = _period(args.Ts)
     if args.settings is not None:
         kw["settings"] = _settings(args.settings)
     return TuningProtocol(law=args.law, premise_u=args.premise, seed=args.seed,
@@ -35,16 +49,18 @@ def _protocol(args: argparse.Namespace):  # -> experiments.tuning.TuningProtocol
 
 def _settings(text: str) -> tuple[tuple[int, int], ...]:
     """``"5x10,15x15"`` -> ((5, 10), (15, 15)) (iterations x agents)."""
+    from twin.errors import ConfigError
+
     out = []
     for part in text.split(","):
         try:
             it, ag = (int(v) for v in part.lower().split("x"))
         except ValueError:
-            raise SystemExit(
+            raise ConfigError(
                 f"--settings: {part!r} is not ITERATIONSxAGENTS (e.g. 5x10,15x15)"
             ) from None
         if it < 1 or ag < 3:
-            raise SystemExit(f"--settings: {part!r} needs iterations >= 1 and agents >= 3")
+            raise ConfigError(f"--settings: {part!r} needs iterations >= 1 and agents >= 3")
         out.append((it, ag))
     return tuple(out)
 
@@ -98,11 +114,11 @@ def _baselines(args: argparse.Namespace) -> int:
 
 def _coupled(args: argparse.Namespace) -> int:
     from experiments.tuning.coupled import CoupledBudget, tune_coupled
-    from twin.constants import ARTICLE_TS_ASSUMED_S
+    from twin.errors import ConfigError
 
     if args.iterations < 1 or args.agents < 3:
-        raise SystemExit("--iterations must be >= 1 and --agents >= 3")
-    Ts = ARTICLE_TS_ASSUMED_S if args.Ts is None else args.Ts
+        raise ConfigError("--iterations must be >= 1 and --agents >= 3")
+    Ts = _period(args.Ts)
     budget = CoupledBudget(iterations=args.iterations, agents=args.agents, seed=args.seed,
                            leaders=args.leaders)  # fmt: skip
     command = (f"rehabtwin tune coupled --Ts {Ts} --iterations {args.iterations} "
@@ -117,10 +133,12 @@ def _coupled(args: argparse.Namespace) -> int:
 
 
 def _validate(args: argparse.Namespace) -> int:
+    from experiments.registry import make_controller
     from experiments.tuning.coupled import validate_shipped
-    from twin.constants import ARTICLE_TS_ASSUMED_S
 
-    Ts = ARTICLE_TS_ASSUMED_S if args.Ts is None else args.Ts
+    Ts = _period(args.Ts)
+    for name in ("pdc", "pdc-article", "pid"):  # refused up front (one line, the command to
+        make_controller(name, Ts=Ts, joint_names=("q1", "q12"), plant="coupled")  # regenerate)
     data = validate_shipped(Path(args.out), Ts=Ts)
     print(data["markdown"])
     return 0

@@ -193,6 +193,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _main(args: argparse.Namespace) -> int:
     from twin.constants import ARTICLE_TS_ASSUMED_S
     from twin.errors import ConfigError
+    from twin.record import RecordError
     from twin.visual.live import parse_speed
     from twin.visual.results import ResultSet, open_results
     from twin.visual.viewer import DECOUPLED_LABELS, SPEEDS, TwinViewer
@@ -219,9 +220,14 @@ def _main(args: argparse.Namespace) -> int:
         raise ConfigError(f"unknown controller {args.controller!r}; valid: {sorted(factories)}")
     port = 0 if args.screenshot else args.port
     scene = "coupled"
-    for c in results.cases[:1]:
-        with contextlib.suppress(Exception):
-            scene = str(c.record().meta.get("scene") or "coupled")
+    shown = [c for c in results.cases if c.posable]
+    if args.case is not None:
+        shown = [c for c in shown if c.label == args.case] or shown
+    if shown:  # the first case shown is loaded now: a damaged or NaN record is one line, exit 2
+        scene = str(shown[0].record().meta.get("scene") or "coupled")
+    elif results.cases and results.cases[0].has_record:
+        with contextlib.suppress(RecordError):
+            scene = str(results.cases[0].record().meta.get("scene") or "coupled")
     viewer = TwinViewer(
         results,
         scene=scene,
@@ -254,7 +260,8 @@ def _main(args: argparse.Namespace) -> int:
             viewer.start_live()
         elif args.play and names:
             viewer.toggle_play()
-        print(f"view: {viewer.url}  ({len(names)} case(s); Ctrl-C to stop)", flush=True)
+        print(f"view: {viewer.url}  ({case_count(len(results.cases), len(names))}; Ctrl-C to "
+              "stop)", flush=True)  # fmt: skip
         if args.screenshot:
             _capture(viewer, args.screenshot, args.shot_after, args.shot_size, play=bool(names))
             print(f"view: screenshot -> {args.screenshot}")
@@ -267,6 +274,15 @@ def _main(args: argparse.Namespace) -> int:
     finally:
         viewer.close()
     return 0
+
+
+def case_count(n_cases: int, n_replayable: int) -> str:
+    """What the viewer holds, in words: the cases of its table and how many can be replayed
+    (a sweep stored without ``--records`` has rows but nothing to replay)."""
+    if n_replayable == n_cases:
+        return f"{n_cases} case(s)"
+    why = "" if n_replayable else "; re-run the sweep with --records to replay its cases"
+    return f"{n_cases} case(s) in the table, {n_replayable} replayable{why}"
 
 
 def _capture(viewer: Any, out: Path, after: float, size: str, *, play: bool) -> None:

@@ -30,6 +30,15 @@ class TimingError(RehabTwinError, ValueError):
     """A control period or duration the loop cannot honour."""
 
 
+class RenderError(RehabTwinError, RuntimeError):
+    """Offscreen rendering is unavailable or a video cannot be written."""
+
+
+class RenderOptionError(RenderError, ValueError):
+    """A video or image cannot be made as asked: an option out of range, an unknown camera or GL
+    backend, a record that cannot be drawn (the message names the option and what is valid)."""
+
+
 class MetricsError(RehabTwinError, ValueError):
     """A metric or safety assessment cannot be computed (empty window, missing channel)."""
 

@@ -141,6 +141,13 @@ class RunRecord:
         path = Path(path)
         if not path.is_file():
             raise RecordError(f"no run record at {str(path)!r}")
+        with open(path, "rb") as fh:
+            magic = fh.read(4)
+        if magic != b"PK\x03\x04":  # every NPZ is a zip archive
+            raise RecordError(
+                f"{str(path)!r} is not a run record: not an NPZ archive (a record is written by "
+                "rehabtwin ellipse / sweep --records / RunRecord.save)"
+            )
         try:
             with np.load(path, allow_pickle=False) as z:
                 if not hasattr(z, "files") or "t" not in z or "meta" not in z:

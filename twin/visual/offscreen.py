@@ -20,6 +20,8 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from twin.errors import RenderError, RenderOptionError
+
 __all__ = [
     "QUALITY_PRESETS",
     "OffscreenRenderer",
@@ -27,10 +29,6 @@ __all__ = [
     "RenderQuality",
     "fit_free_camera",
 ]
-
-
-class RenderError(RuntimeError):
-    """Offscreen rendering is unavailable or a video cannot be written."""
 
 
 def _gl_context_class(backend: str | None) -> tuple[str, Any]:
@@ -44,12 +42,12 @@ def _gl_context_class(backend: str | None) -> tuple[str, Any]:
     errors = []
     for name in candidates:
         if name not in ("egl", "osmesa", "glfw"):
-            raise ValueError(f"unknown GL backend {name!r}; valid: 'egl', 'osmesa', 'glfw'")
+            raise RenderOptionError(f"unknown GL backend {name!r}; valid: 'egl', 'osmesa', 'glfw'")
         try:
             return name, importlib.import_module(f"mujoco.{name}").GLContext
         except Exception as exc:  # ImportError, OSError, RuntimeError from the GL loaders
             errors.append(f"{name}: {exc}")
-    raise RenderError(
+    raise RenderOptionError(
         "no offscreen OpenGL backend could be loaded (" + "; ".join(errors) + "). Install EGL "
         "(libegl1) or OSMesa (libosmesa6), or set MUJOCO_GL to one that is installed."
     )
@@ -123,16 +121,16 @@ def fit_free_camera(
     """
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     if len(pts) == 0:
-        raise ValueError("fit_free_camera needs at least one point")
+        raise RenderOptionError("fit_free_camera needs at least one point")
     r = (
         np.zeros(len(pts))
         if radii is None
         else np.broadcast_to(np.asarray(radii, float), (len(pts),))
     )
     if not 0 <= margin < 0.5:
-        raise ValueError(f"margin must be in [0, 0.5), got {margin}")
+        raise RenderOptionError(f"margin must be in [0, 0.5), got {margin}")
     if not 0 <= top_band < 1 - 2 * margin:
-        raise ValueError(f"top_band must be in [0, {1 - 2 * margin:g}), got {top_band}")
+        raise RenderOptionError(f"top_band must be in [0, {1 - 2 * margin:g}), got {top_band}")
     lo_pt, hi_pt = (pts - r[:, None]).min(axis=0), (pts + r[:, None]).max(axis=0)
     centre = 0.5 * (lo_pt + hi_pt)
     fwd, up, right = _free_camera_axes(azimuth, elevation)
@@ -207,9 +205,13 @@ class OffscreenRenderer:
         self.shadowsize = int(q.shadowsize) if shadowsize is None else int(shadowsize)
         self.msaa = int(q.offsamples) if msaa is None else int(msaa)
         if not 0 <= self.shadowsize <= 16384:
-            raise ValueError(f"shadowsize must be in [0, 16384] texels, got {self.shadowsize}")
+            raise RenderOptionError(
+                f"shadowsize must be in [0, 16384] texels, got {self.shadowsize}"
+            )
         if self.msaa not in (0, 1, 2, 4, 8, 16):
-            raise ValueError(f"msaa must be one of 0, 1, 2, 4, 8, 16 samples, got {self.msaa}")
+            raise RenderOptionError(
+                f"msaa must be one of 0, 1, 2, 4, 8, 16 samples, got {self.msaa}"
+            )
         self.backend, cls = _gl_context_class(backend)
         saved = (int(q.shadowsize), int(q.offsamples))
         try:
@@ -220,7 +222,9 @@ class OffscreenRenderer:
             q.shadowsize, q.offsamples = max(self.shadowsize, 1), self.msaa
             self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         except Exception as exc:
-            raise RenderError(f"cannot create a {self.backend} OpenGL context: {exc}") from exc
+            raise RenderOptionError(
+                f"cannot create a {self.backend} OpenGL context: {exc}"
+            ) from exc
         finally:
             q.shadowsize, q.offsamples = saved
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
@@ -248,7 +252,7 @@ class OffscreenRenderer:
             cid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
             if cid < 0:
                 names = [self.model.camera(i).name for i in range(self.model.ncam)]
-                raise ValueError(f"the model has no camera {name!r}; valid cameras: {names}")
+                raise RenderOptionError(f"the model has no camera {name!r}; valid cameras: {names}")
             cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
             cam.fixedcamid = cid
         else:
@@ -328,7 +332,7 @@ class OffscreenRenderer:
         x, y, w, h = (int(v) for v in viewport)
         if not (0 <= x and 0 <= y and w > 0 and h > 0 and x + w <= self.width
                 and y + h <= self.height):  # fmt: skip
-            raise ValueError(
+            raise RenderOptionError(
                 f"viewport {viewport} (left, top, width, height) must lie inside the "
                 f"{self.width}x{self.height} image"
             )
@@ -338,7 +342,7 @@ class OffscreenRenderer:
         """Draw the scene into the whole image or into ``viewport`` (left, top, width, height;
         pixels from the top-left corner) of it; read the pixels with :meth:`read`."""
         if self._closed:
-            raise RenderError("render called after close()")
+            raise RenderOptionError("render called after close()")
         self._gl.make_current()
         mujoco.mjr_render(self._viewport(viewport), self.scene, self._ctx)
 

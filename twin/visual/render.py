@@ -36,6 +36,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from twin.errors import RenderOptionError
 from twin.record import RunRecord
 from twin.visual.offscreen import (
     QUALITY_PRESETS,
@@ -110,7 +111,7 @@ def poser_for(record: RunRecord) -> Poser:
 
     scene = record.meta.get("scene")
     if not scene:
-        raise ValueError(
+        raise RenderOptionError(
             "the record names no MuJoCo scene (meta['scene']); it was not run on a MuJoCo plant. "
             "Valid scenes are those of models.SCENES; pass poser= to choose one."
         )
@@ -125,7 +126,7 @@ def _pose_channel(record: RunRecord) -> str:
     for name in POSE_CHANNELS:
         if name in record:
             return name
-    raise ValueError(f"the record has none of the pose channels {POSE_CHANNELS}")
+    raise RenderOptionError(f"the record has none of the pose channels {POSE_CHANNELS}")
 
 
 def _trace_site(model: mujoco.MjModel) -> int:
@@ -162,15 +163,15 @@ class RecordTrack:
     def __post_init__(self) -> None:
         rec = self.record
         if len(rec) < 1:
-            raise ValueError("the record has no samples")
+            raise RenderOptionError("the record has no samples")
         names = tuple(rec.joint_names) or tuple(self.poser.joint_names)
         if names != tuple(self.poser.joint_names):
-            raise ValueError(
+            raise RenderOptionError(
                 f"the record's joints {names} do not match the model's {self.poser.joint_names}"
             )
         self.channel = _pose_channel(rec)
         if self.max_path_points < 2:
-            raise ValueError(f"max_path_points must be >= 2, got {self.max_path_points}")
+            raise RenderOptionError(f"max_path_points must be >= 2, got {self.max_path_points}")
         self.site = _trace_site(self.poser.model)  # -1: the model has no traced site
         n = min(len(rec), self.max_path_points)
         self.path_t = np.linspace(rec.t[0], rec.t[-1], n)
@@ -316,27 +317,34 @@ class VideoOptions:
     backend: str | None = None
 
     def validate(self) -> None:
-        """Raise ``ValueError`` naming the bad option and its valid range."""
+        """Raise :class:`twin.errors.RenderOptionError` (a ``ValueError``) naming the bad option
+        and its valid range."""
         for name in ("width", "height"):
             v = getattr(self, name)
             if not isinstance(v, int | np.integer) or not 16 <= v <= 8192:
-                raise ValueError(f"{name} must be an integer in [16, 8192] pixels, got {v!r}")
+                raise RenderOptionError(
+                    f"{name} must be an integer in [16, 8192] pixels, got {v!r}"
+                )
         for name in ("fps", "speed", "line_width"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a positive number, got {v!r}")
+                raise RenderOptionError(f"{name} must be a positive number, got {v!r}")
         if not 1 <= self.mp4_quality <= 10:
-            raise ValueError(f"mp4_quality must be in [1, 10], got {self.mp4_quality!r}")
+            raise RenderOptionError(f"mp4_quality must be in [1, 10], got {self.mp4_quality!r}")
         if self.ghost_layout not in GHOST_LAYOUTS:
-            raise ValueError(f"unknown ghost layout {self.ghost_layout!r}; valid: {GHOST_LAYOUTS}")
+            raise RenderOptionError(
+                f"unknown ghost layout {self.ghost_layout!r}; valid: {GHOST_LAYOUTS}"
+            )
         if self.quality not in QUALITY_PRESETS:
-            raise ValueError(
+            raise RenderOptionError(
                 f"unknown quality preset {self.quality!r}; valid: {tuple(QUALITY_PRESETS)}"
             )
         for name in ("ghost_rgba", "reference_rgba", "trail_rgba", "violation_rgba"):
             v = np.asarray(getattr(self, name), dtype=float)
             if v.shape != (4,) or np.any(v < 0) or np.any(v > 1):
-                raise ValueError(f"{name} must be 4 values in [0, 1], got {getattr(self, name)!r}")
+                raise RenderOptionError(
+                    f"{name} must be 4 values in [0, 1], got {getattr(self, name)!r}"
+                )
 
     def render_quality(self) -> RenderQuality:
         """The preset with this video's ``shadow`` / ``reflection`` overrides applied."""
@@ -467,7 +475,7 @@ def frame_times(t0: float, t1: float, fps: float, speed: float) -> NDArray[np.fl
     The count is ``floor((t1 - t0) fps / speed) + 1`` (the first frame shows ``t0``).
     """
     if t1 < t0:
-        raise ValueError(f"end time {t1} s is before start time {t0} s")
+        raise RenderOptionError(f"end time {t1} s is before start time {t0} s")
     n = int(np.floor((t1 - t0) * fps / speed + 1e-9)) + 1
     return t0 + np.arange(n) * (speed / fps)
 
@@ -707,7 +715,7 @@ def render_run(
     t0 = track.t0 if opts.start is None else float(opts.start)
     t1 = track.t1 if opts.end is None else float(opts.end)
     if not (track.t0 <= t0 <= track.t1 and t0 <= t1):
-        raise ValueError(
+        raise RenderOptionError(
             f"start/end ({t0}, {t1}) s must satisfy {track.t0} <= start <= end, start <= "
             f"{track.t1} (the record's span)"
         )

@@ -46,6 +46,9 @@ SINGLE_JOINT_PLANTS: tuple[str, ...] = ("ts", "bench")
 #: The coupled robot's joints, in order.
 ROBOT_JOINTS: tuple[str, ...] = ("q1", "q12")
 
+#: Channels a replayed record must hold finite (those it has).
+DRAWN_CHANNELS: tuple[str, ...] = ("q", "q_meas", "q_ref", "handle_xy", "handle_ref_xy")
+
 #: The spec keys of the scoring window (``CONTRACTS.md``, ``RunSpec``), s.
 _SPEC_START, _SPEC_STOP = "score_start", "score_stop"
 
@@ -372,6 +375,7 @@ class Case:
                 why = f" ({self.error})" if self.error else ""
                 raise RecordError(f"case {self.label!r} has no saved record{why}")
             rec = RunRecord.load(self.record_path)
+            rec.require_finite(*DRAWN_CHANNELS)  # NaN cannot pose the robot: one clear line
             if self.window.source == "default" and isinstance(rec.meta.get("spec"), Mapping):
                 self.window = score_window(rec.meta, duration=len(rec) * rec.Ts)
             if self.safety is None and isinstance(rec.meta.get("safety"), Mapping):
@@ -584,6 +588,10 @@ def _open_sweep(folder: Path) -> ResultSet:
     if (folder / "sweep.json").is_file():
         d = _read_json(folder / "sweep.json")
         definition = d if isinstance(d, dict) else None
+    hashes = (definition or {}).get("hashes")
+    if isinstance(hashes, list):  # the folder's definition: rows of another one never show
+        mine = set(hashes)
+        rows = {k: r for k, r in rows.items() if k in mine}
     out = ResultSet("sweep", [], source=folder, definition=definition)
     params_all = [r.get("case") if isinstance(r.get("case"), dict) else {} for r in rows.values()]
     names: dict[str, None] = {}
@@ -624,6 +632,7 @@ def _open_run_folder(folder: Path) -> ResultSet:
     metrics = metrics if isinstance(metrics, dict) else {}
     status = status if isinstance(status, dict) else {}
     rec = RunRecord.load(folder / "record.npz")
+    rec.require_finite(*DRAWN_CHANNELS)
     case = Case.from_record(folder.name, rec)
     # config.json is the run spec (it has a "plant"); older ``rehabtwin ellipse`` folders hold
     # a job dict there and {"all", "after_first_lap"} in metrics.json
@@ -678,6 +687,7 @@ def open_results(path: str | Path) -> ResultSet:
         if p.name == "record.npz":
             return _open_run_folder(p.parent)
         rec = RunRecord.load(p)
+        rec.require_finite(*DRAWN_CHANNELS)
         case = Case.from_record(p.stem, rec)
         case.record_path = p
         return ResultSet("record", [case], source=p)

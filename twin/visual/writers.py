@@ -10,8 +10,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from twin.errors import RenderOptionError
 from twin.record import usual_file_mode
-from twin.visual.offscreen import RenderError
 
 __all__ = ["VIDEO_FORMATS", "check_format", "open_writer"]
 
@@ -70,7 +70,7 @@ class _FfmpegWriter:
 
     def _check(self) -> None:
         if self._error is not None:
-            raise RenderError(f"ffmpeg failed writing {str(self.path)!r}: {self._error}")
+            raise RenderOptionError(f"ffmpeg failed writing {str(self.path)!r}: {self._error}")
 
     def append(self, frame: NDArray[np.uint8]) -> None:
         self._check()
@@ -132,7 +132,7 @@ VIDEO_FORMATS: tuple[str, ...] = (".mp4", ".gif")
 def check_format(path: Path) -> None:
     suffix = path.suffix.lower()
     if suffix not in VIDEO_FORMATS:
-        raise ValueError(
+        raise RenderOptionError(
             f"video format {suffix or '(none)'!r} not supported; valid: '.mp4', '.gif'"
         )
 
