@@ -213,7 +213,7 @@ def _figures(out: Path, rows: list[dict[str, Any]], files: Any = None) -> None:
 
 def _main(args: argparse.Namespace) -> int:
     from experiments.cli import reference_from_args, twin_from_args
-    from experiments.store import FolderLock, OwnedFiles
+    from experiments.store import FolderLock, OwnedFiles, ResultStore
 
     out: Path = args.out
     # bad input is refused here, before anything in OUT changes
@@ -225,6 +225,7 @@ def _main(args: argparse.Namespace) -> int:
         duration=args.duration,
     )
     OwnedFiles(out, legacy=COMPARE_LEGACY).check(COMPARE_FILES, what="this comparison")
+    ResultStore.check(out)  # a damaged rows file is refused before OUT changes
     lock = FolderLock(out, command="compare").acquire()
     try:
         return _compare(args, out, cases, store_files=OwnedFiles(out, legacy=COMPARE_LEGACY))

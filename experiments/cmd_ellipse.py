@@ -78,13 +78,19 @@ def run_ellipse(out: Path, spec: Any) -> Any:
     Only the run's own files change (:class:`experiments.store.RunFolder`): a foreign file where
     it would write is refused before anything changes.
     """
+    import time
+
     from experiments.store import RunFolder
 
+    t0 = time.perf_counter()
+    # built first: a spec that cannot be built (a controller refusing the period, a timing
+    # error) is refused before anything in OUT changes
+    plant, controller, reference = spec.build()
     folder = RunFolder(out)
     folder.begin(spec, figures=("tracking.png",))
     try:
         try:
-            result = spec.run()
+            result = spec._drive(plant, controller, reference, t0)
         except BaseException as exc:
             folder.status(
                 "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed",

@@ -441,6 +441,7 @@ def run_sweep(
     def check() -> tuple[OwnedFiles, list[str] | None]:
         files = OwnedFiles(out, legacy=SWEEP_LEGACY)
         files.check(SWEEP_FILES, what="this sweep")
+        ResultStore.check(out)  # a damaged rows file is refused before OUT changes
         change = _definition_change(out, definition)
         if change and not (new or fresh):
             raise FolderError(

@@ -167,8 +167,18 @@ class OwnedFiles:
         return name in self.files
 
     def foreign(self, names: Iterable[str]) -> list[str]:
-        """Those of ``names`` that exist in the folder and were not written by rehabtwin."""
-        return [n for n in names if (self.folder / n).exists() and n not in self.files]
+        """Those of ``names`` that exist in the folder and are not rehabtwin's as written: not in
+        the manifest, or changed since it was sealed (edited by hand)."""
+        out = []
+        for n in names:
+            p = self.folder / n
+            if not p.exists():
+                continue
+            if n not in self.files:
+                out.append(n)
+            elif self.files[n] is not None and p.is_file() and _sha256(p) != self.files[n]:
+                out.append(n)
+        return out
 
     def check(self, names: Iterable[str], *, what: str = "this command") -> None:
         """Refuse (before anything changes) when a file ``what`` would write is foreign.
@@ -181,9 +191,9 @@ class OwnedFiles:
         bad = self.foreign(names)
         if bad:
             raise FolderError(
-                f"{self.folder}/{bad[0]} was not written by rehabtwin (it is not in the folder's "
-                f"manifest {MANIFEST}); {what} would overwrite it: move it away or choose another "
-                "--out" + (f" ({len(bad) - 1} more such file(s))" if len(bad) > 1 else "")
+                f"{self.folder}/{bad[0]} was not written by rehabtwin, or was changed since (see "
+                f"the folder's manifest {MANIFEST}); {what} would overwrite it: move it away or "
+                "choose another --out" + (f" ({len(bad) - 1} more such file(s))" if len(bad) > 1 else "")
             )
 
     def remove_previous(self, *, keep: Iterable[str] = ()) -> list[str]:
@@ -210,12 +220,15 @@ class OwnedFiles:
         if new or not self.path.exists():
             self._write()
 
+    #: Files that grow by appends (a results store's rows): listed, never sealed to a digest.
+    APPEND_ONLY: tuple[str, ...] = (RESULTS,)
+
     def seal(self) -> None:
         """Record the content of every listed file (what a later run may remove)."""
         for name in list(self.files):
             p = self.folder / name
             if p.is_file():
-                self.files[name] = _sha256(p)
+                self.files[name] = None if name in self.APPEND_ONLY else _sha256(p)
             else:
                 self.files.pop(name)
         self._write()
@@ -337,6 +350,33 @@ class ResultStore:
         if not self.path.exists():
             return
         data = self.path.read_bytes()
+        rows, fix = self._parse(data)
+        self._rows.update(rows)
+        if fix == "newline":  # a complete last row without its newline still counts
+            with open(self.path, "ab") as fh:
+                fh.write(b"\n")
+        elif fix:  # cut the truncated line
+            with open(self.path, "r+b") as fh:
+                fh.truncate(int(fix))
+
+    @classmethod
+    def check(cls, folder: str | os.PathLike[str]) -> None:
+        """Read ``folder``'s rows file without changing anything: a line that is not a results
+        row raises here, before a command touches the folder.
+
+        Raises
+        ------
+        RecordError
+        """
+        store = cls.__new__(cls)
+        store.path = Path(folder) / RESULTS
+        if store.path.is_file():
+            store._parse(store.path.read_bytes())
+
+    def _parse(self, data: bytes) -> tuple[dict[str, dict[str, Any]], str]:
+        """The rows of the file's bytes, and what the last line needs: "" (nothing),
+        "newline" or the length to truncate the file to (a line cut short by a kill)."""
+        rows: dict[str, dict[str, Any]] = {}
         lines = data.split(b"\n")
         complete, tail = lines[:-1], lines[-1]
         for n, line in enumerate(complete, start=1):
@@ -350,17 +390,16 @@ class ResultStore:
                     "truncated (by a kill): remove the damaged line or the file"
                 ) from None
             self._check_row(row, n)
-            self._rows[row["hash"]] = row
-        if tail.strip():
-            try:  # a complete last row without its newline still counts
-                row = json.loads(tail)
-                self._check_row(row, len(complete) + 1)
-                self._rows[row["hash"]] = row
-                with open(self.path, "ab") as fh:
-                    fh.write(b"\n")
-            except (json.JSONDecodeError, TypeError, KeyError):
-                with open(self.path, "r+b") as fh:  # cut the truncated line
-                    fh.truncate(len(data) - len(tail))
+            rows[row["hash"]] = row
+        if not tail.strip():
+            return rows, ""
+        try:
+            row = json.loads(tail)
+        except json.JSONDecodeError:
+            return rows, str(len(data) - len(tail))
+        self._check_row(row, len(complete) + 1)
+        rows[row["hash"]] = row
+        return rows, "newline"
 
     def _check_row(self, row: Any, n: int) -> None:
         """Refuse a line that is not a results row (one line naming the file and the line)."""
