@@ -184,7 +184,10 @@ def run_table3(
     atomic_write_text(out / "table3.md", table3_markdown(summary))
     atomic_write_text(out / "table3.csv", table3_csv(rows))
     if plots:
-        _plot_table3(out, trn, models["3in_2x2x2"])
+        import matplotlib.pyplot as plt
+
+        for fig in _plot_table3(out, trn, models["3in_2x2x2"]):
+            plt.close(fig)
     return summary
 
 
@@ -232,13 +235,16 @@ def table3_csv(rows: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def _plot_table3(out: Path, trn: IOData, model: TSModel) -> None:
-    """Fig. 12 (learning data), the memberships (Table 4) and Fig. 14 (surfaces) of ``model``."""
-    plots.plot_learning_data(trn, out / "fig12_learning_data.png")
-    plots.plot_memberships(model, out / "membership_functions.png", data=trn,
-                           title="ANFIS memberships, 3 inputs × 2 MFs (cf. Table 4)")  # fmt: skip
-    plots.plot_surfaces(model, trn, out / "fig14_surfaces.png",
-                        title="ANFIS surfaces, 3 inputs × 2 MFs (cf. Fig. 14)")  # fmt: skip
+def _plot_table3(out: Path, trn: IOData, model: TSModel) -> list[Any]:
+    """Fig. 12 (learning data), the memberships (Table 4) and Fig. 14 (surfaces) of ``model``,
+    written as PNG; returns the three figures (the caller closes them)."""
+    return [
+        plots.plot_learning_data(trn, out / "fig12_learning_data.png"),
+        plots.plot_memberships(model, out / "membership_functions.png", data=trn,
+                               title="ANFIS memberships, 3 inputs × 2 MFs (cf. Table 4)"),
+        plots.plot_surfaces(model, trn, out / "fig14_surfaces.png",
+                            title="ANFIS surfaces, 3 inputs × 2 MFs (cf. Fig. 14)"),
+    ]  # fmt: skip
 
 
 def run_calibration(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import re
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from matplotlib.colors import to_hex
@@ -363,11 +364,39 @@ def test_memberships_in_article_units_over_the_data(tmp_path, article_data):
 
 
 def test_identification_figures_use_the_article_units(tmp_path, article_data):
+    """The figures ``rehabtwin identify table3`` writes are in the article's units: angles in
+    degrees and the input in PWM counts (Fig. 12, Table 4, Fig. 14), checked on the figure
+    objects — their labels AND the data they plot against the data in those units."""
     from experiments.identification_runs import _plot_table3
 
-    _plot_table3(tmp_path, article_data, TSModel.article())
+    learning, members, surfaces = _plot_table3(tmp_path, article_data, TSModel.article())
     for name in ("fig12_learning_data.png", "membership_functions.png", "fig14_surfaces.png"):
         _png_ok(tmp_path / name)
+    for fig in (learning, members, surfaces):
+        _assert_units(fig)
+        labels = [ax.get_xlabel() + ax.get_ylabel() for ax in _axes(fig)]
+        assert not any("(rad)" in t for t in labels), labels
+    # Fig. 12: the staircase in PWM counts over time (s), the angle in degrees
+    top, bottom = _axes(learning)
+    assert top.get_ylabel() == "u (PWM counts)" and bottom.get_ylabel() == "θ (deg)"
+    assert bottom.get_xlabel() == "time (s)"
+    np.testing.assert_allclose(bottom.get_lines()[0].get_ydata(), article_data.y_deg)
+    assert np.ptp(bottom.get_lines()[0].get_ydata()) > 2 * np.pi  # a span no radian plot has
+    u_plotted = np.concatenate([np.asarray(c.get_ydata()) for c in top.get_lines()])
+    assert np.isin(article_data.u, u_plotted).all()  # counts, as driven (not a duty fraction)
+    # Table 4: theta(k), theta(k-1) in deg, u(k) in PWM counts, each axis over its data
+    assert [ax.get_xlabel() for ax in _axes(members)] == ["θ(k) (deg)", "θ(k−1) (deg)",
+                                                          "u(k) (PWM counts)"]  # fmt: skip
+    y, u = article_data.y_deg, article_data.u
+    assert _axes(members)[0].get_xlim() == pytest.approx((y[1:-1].min(), y[1:-1].max()))
+    assert _axes(members)[2].get_xlim() == pytest.approx((u[1:-1].min(), u[1:-1].max()),
+                                                         abs=1.0)  # fmt: skip
+    # Fig. 14: theta(k+1) (deg) over theta(k) (deg) and theta(k-1) (deg) / u(k) (PWM counts)
+    axes3d = [ax for ax in _axes(surfaces) if hasattr(ax, "get_zlim")]
+    assert {ax.get_zlabel() for ax in axes3d} == {"θ(k+1) (deg)"}
+    assert {ax.get_ylabel() for ax in axes3d} == {"θ(k−1) (deg)", "u(k) (PWM counts)"}
+    for fig in (learning, members, surfaces):
+        plt.close(fig)
 
 
 def test_learning_data_calibration_and_convergence(tmp_path, article_data):
