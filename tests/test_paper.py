@@ -10,6 +10,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from experiments import paper
@@ -79,11 +80,10 @@ def test_article_values_are_the_printed_ones(tiny_report: tuple[Path, int]) -> N
     # §4.3 and §4.5 in the summary, ours beside (a number, not a dash)
     sine = _cells(_row(report, "§4.3 sinusoid, TS model"))
     assert sine[2] == SINE_RMSE
-    assert float(sine[3]) >= 0
     for level in ("TS model", "bench twin"):
         cells = _cells(_row(report, f"§4.5 ellipse, {level}"))
         assert cells[2] == " / ".join(ELLIPSE_RMSE)
-        assert all(float(v) >= 0 for v in cells[3].split(" / "))
+    # our values: test_our_values_are_the_article_definition_recomputed
     # Table 6 poles -> the printed q1 block, rule 1 (ours has the sign the text lost)
     line = _row(report, "| 1 | 4.3", GAIN_Q1_RULE1[0], GAIN_Q1_RULE1[1])
     ours = _number_cells(line)
@@ -94,6 +94,70 @@ def test_article_values_are_the_printed_ones(tiny_report: tuple[Path, int]) -> N
 
     for name in CONTROLLERS:
         assert f"coupled twin, ellipse, `{name}`" in report
+
+
+#: The article's references, in closed form: §4.3 θ_r = 45° sin(2π 0.005 Hz t); Eq. 40
+#: x = 0.1 + 0.058 cos(t), y = 0.32 + 0.11 sin(t) (m, from the motor axes).
+SINE_DEG, SINE_HZ = 45.0, 0.005
+ELLIPSE = {"xc": 0.1, "yc": 0.32, "a": 0.058, "b": 0.11, "omega": 1.0}
+#: Links (m), §3.1: crank l1 = 0.2, coupler + extension l3 + l5 = 0.12 + 0.18.
+L1, REACH = 0.2, 0.30
+#: The report prints four decimals: our cell equals the recomputed RMSE to half a unit of the
+#: last place (plus float noise).
+PRINTED = 0.5e-4 + 1e-9
+
+
+def _runs(out: Path) -> list[dict]:
+    lines = (out / "runs" / "results.jsonl").read_text(encoding="utf-8").splitlines()
+    return [json.loads(x) for x in lines if x.strip()]
+
+
+def _article_run(rows: list[dict], plant: str, kind: str, joint: str) -> dict:
+    found = [r for r in rows if r["spec"]["controller"] == "pdc-article"
+             and r["spec"]["plant"] == plant and r["spec"]["reference"].get("kind") == kind
+             and r["spec"]["joint"] == joint]  # fmt: skip
+    assert len(found) == 1, (plant, kind, joint)
+    return found[0]
+
+
+def _rmse_deg(rec) -> float:
+    """Article Eq. 39 from the record alone: sqrt(mean((θ_r − θ_measured)²)) in degrees over the
+    whole run (the report scores these runs from t = 0)."""
+    err = np.degrees(np.asarray(rec["q_ref"], float) - np.asarray(rec["q_meas"], float))
+    return float(np.sqrt(np.mean(err[:, 0] ** 2)))
+
+
+def test_our_values_are_the_article_definition_recomputed(tiny_report: tuple[Path, int]) -> None:
+    """Our §4.3 / §4.5 cells are Eq. 39 over the run's own record, and that record tracked the
+    article's reference (closed forms above), not some other path: checked without the
+    project's metrics, references or kinematics."""
+    from twin.record import RunRecord
+
+    out, _ = tiny_report
+    report = (out / "report.md").read_text(encoding="utf-8")
+    rows = _runs(out)
+    # §4.3 on the TS model: the reference is the article's sine, the cell its RMSE
+    row = _article_run(rows, "ts", "sine", "q1")
+    rec = RunRecord.load(out / "runs" / row["record"])
+    sine = SINE_DEG * np.sin(2 * np.pi * SINE_HZ * rec.t)
+    np.testing.assert_allclose(np.degrees(rec["q_ref"][:, 0]), sine, atol=1e-9)
+    ours = float(_cells(_row(report, "§4.3 sinusoid, TS model"))[3])
+    assert abs(ours - _rmse_deg(rec)) <= PRINTED
+    # §4.5, each joint alone on the TS model and on the bench twin: together the two joints'
+    # references put the handle on Eq. 40's ellipse (forward kinematics written out here)
+    for plant, level in (("ts", "TS model"), ("bench", "bench twin")):
+        recs = [RunRecord.load(out / "runs" / _article_run(rows, plant, "ellipse", j)["record"])
+                for j in ("q1", "q12")]  # fmt: skip
+        q1, q12 = recs[0]["q_ref"][:, 0], recs[1]["q_ref"][:, 0]
+        t = recs[0].t
+        x = REACH * np.cos(q12) - L1 * np.sin(q1)
+        y = REACH * np.sin(q12) + L1 * np.cos(q1)
+        e = ELLIPSE
+        np.testing.assert_allclose(x, e["xc"] + e["a"] * np.cos(e["omega"] * t), atol=1e-9)
+        np.testing.assert_allclose(y, e["yc"] + e["b"] * np.sin(e["omega"] * t), atol=1e-9)
+        cells = _cells(_row(report, f"§4.5 ellipse, {level}"))[3].split(" / ")
+        for cell, r in zip(cells, recs, strict=True):
+            assert abs(float(cell) - _rmse_deg(r)) <= PRINTED, (plant, cell, _rmse_deg(r))
 
 
 def test_a_failing_section_is_reported_and_the_others_kept(
