@@ -12,9 +12,11 @@ Default limits and their sources
 --------------------------------
 workspace_radii
     The handle stays inside the annulus that inverse kinematics accepts,
-    :meth:`twin.kinematics.Geometry.reachable_radii` of the default links with the IK singularity
-    margin ``cos(q2) >= 0.05`` (0.1416 m .. 0.5396 m): outside it the parallelogram is at or near
-    a flattened (singular) configuration.
+    :meth:`twin.kinematics.Geometry.reachable_radii` of the default links (l1 = 0.2 m,
+    l3 + l5 = 0.3 m) with the IK singularity margin ``cos(q2) >= 0.05``: 0.1007 m .. 0.4998 m
+    (computed, not stored: this text and the README are checked against it by
+    ``tests/test_readme_commands.py``); outside it the parallelogram is at or near a flattened
+    (singular) configuration.
 coupler_angle_max
     ``|q12 - q1| <= 1.4 rad``: the range of the coupler pin in ``models/parallelogram/robot.xml``
     (the mechanism is singular at pi/2).
