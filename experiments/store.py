@@ -193,7 +193,8 @@ class OwnedFiles:
             raise FolderError(
                 f"{self.folder}/{bad[0]} was not written by rehabtwin, or was changed since (see "
                 f"the folder's manifest {MANIFEST}); {what} would overwrite it: move it away or "
-                "choose another --out" + (f" ({len(bad) - 1} more such file(s))" if len(bad) > 1 else "")
+                "choose another --out"
+                + (f" ({len(bad) - 1} more such file(s))" if len(bad) > 1 else "")
             )
 
     def remove_previous(self, *, keep: Iterable[str] = ()) -> list[str]:

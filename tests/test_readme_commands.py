@@ -31,8 +31,13 @@ FAST: dict[tuple[str, ...], dict[str, str | None]] = {
     ("compare",): {"--duration": "1"},
     ("sweep",): {"--duration": "1", "--no-progress": ""},
     # the smallest budget of every section (tests/test_paper.py's TINY)
-    ("paper",): {"--epochs": "2", "--settings": "1x3", "--sine-duration": "2",
-                 "--ellipse-duration": "1", "--no-progress": ""},  # fmt: skip
+    ("paper",): {
+        "--epochs": "2",
+        "--settings": "1x3",
+        "--sine-duration": "2",
+        "--ellipse-duration": "1",
+        "--no-progress": "",
+    },
     ("identify", "table3"): {"--epochs": "2", "--samples": "60", "--no-plots": ""},
     ("identify", "calibrate"): {"--max-iters": "2", "--samples": "120"},
     ("tune", "table5"): {"--settings": "1x3"},
@@ -42,8 +47,14 @@ FAST: dict[tuple[str, ...], dict[str, str | None]] = {
     ("tune", "coupled"): {"--iterations": "1", "--agents": "3", "--ship": None, "--quiet": ""},
     # a short video: the path (ghost, layout, writer) is the same; the start time must lie in
     # the one-second record the fast ellipse wrote
-    ("render",): {"--width": "64", "--height": "48", "--fps": "4", "--start": None,
-                  "--end": None, "--quiet": ""},  # fmt: skip
+    ("render",): {
+        "--width": "64",
+        "--height": "48",
+        "--fps": "4",
+        "--start": None,
+        "--end": None,
+        "--quiet": "",
+    },
     # a free port, and exit at once (the live twin runs for a second)
     ("view",): {"--port": "0", "--duration": "1", "--shot-after": "0.5"},
 }
@@ -209,8 +220,8 @@ def _cases() -> list[pytest.param]:
             from experiments.cmd_view import CHROMIUM
 
             if not Path(CHROMIUM).is_file():
-                marks.append(pytest.mark.skip(reason=f"the capture needs Debian's chromium "
-                                              f"({CHROMIUM}: apt-get install chromium)"))  # fmt: skip
+                why = f"the capture needs Debian's chromium ({CHROMIUM}: apt-get install chromium)"
+                marks.append(pytest.mark.skip(reason=why))
         cases.append(pytest.param(where, cmd, id=cmd, marks=marks))
     return cases
 
