@@ -226,11 +226,38 @@ def _main(args: argparse.Namespace) -> int:
     )
     OwnedFiles(out, legacy=COMPARE_LEGACY).check(COMPARE_FILES, what="this comparison")
     ResultStore.check(out)  # a damaged rows file is refused before OUT changes
+    _not_a_sweep(out)
     lock = FolderLock(out, command="compare").acquire()
     try:
         return _compare(args, out, cases, store_files=OwnedFiles(out, legacy=COMPARE_LEGACY))
     finally:
         lock.release()
+
+
+def _not_a_sweep(out: Path) -> None:
+    """Refuse a folder that holds a sweep's results (a comparison starts afresh: it would discard
+    them).
+
+    Raises
+    ------
+    FolderError
+    """
+    import json
+
+    from experiments.store import FolderError
+
+    path = out / "sweep.json"
+    if not path.is_file():
+        return
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        data = None
+    if not (isinstance(data, dict) and data.get("command") == "compare"):
+        raise FolderError(
+            f"{out} holds a sweep's results (sweep.json), which a comparison would discard; "
+            "choose another --out"
+        )
 
 
 def _compare(args: argparse.Namespace, out: Path, cases: list, store_files: Any) -> int:

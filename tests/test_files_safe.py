@@ -67,6 +67,7 @@ BAD_INPUTS = [
     ("ellipse --out {run} --Ts 0.01 --duration 0.5", "tuned at Ts = 0.02"),
     ("ellipse --out {run} --controller nonsense", "valid controllers"),
     ("compare --out {sweep} --set friction.coulomb=-1 --duration 0.5", "friction.coulomb"),
+    ("compare --out {sweep} --duration 0.5 --controller pid", "holds a sweep's results"),
     ("sweep --out {sweep} --grid payload.mass=0 --grid payload.mass=1", "given twice"),
     ("sweep --out {sweep} --payload 1 --grid payload.mass=2", "not both"),
     ("sweep --out {sweep} --grid Ts=0.01,0.02 --duration 0.5", "tune coupled --Ts 0.01"),
@@ -152,7 +153,13 @@ def test_runs_delete_nothing_foreign(tmp_path):
                  "--records"]) == 0  # fmt: skip
     assert main(["sweep", "--out", str(out), "--payload", "0", "2", *QUICK, "--no-progress",
                  "--records", "--new"]) == 0  # fmt: skip
-    assert main(["compare", "--out", str(out), *QUICK]) == 0
+    out2 = tmp_path / "cmp"
+    out2.mkdir()
+    mine2 = _foreign(out2)
+    assert main(["compare", "--out", str(out2), *QUICK]) == 0
+    assert main(["compare", "--out", str(out2), *QUICK]) == 0  # a re-run
+    for name, data in mine2.items():
+        assert (out2 / name).read_bytes() == data, name
     for name, data in mine.items():
         assert (out / name).read_bytes() == data, name
 
