@@ -350,7 +350,9 @@ def train_anfis(
     d = X.shape[1]
     n_par = model0.n_rules * (d + 1)
     if X.shape[0] < n_par:
-        raise ValueError(
+        from twin.errors import ConfigError  # a ValueError: bad input, one line in the CLI
+
+        raise ConfigError(
             f"{X.shape[0]} training samples cannot determine {n_par} consequent parameters "
             f"({model0.n_rules} rules x {d + 1}); give more data or fewer MFs"
         )

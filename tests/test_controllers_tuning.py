@@ -125,7 +125,9 @@ def test_cli_has_tune_commands() -> None:
 
     p = _protocol(args)
     assert p.settings == ((2, 5), (3, 4)) and p.Ts == 0.02 and p.n_e1 == 10000
-    with pytest.raises(SystemExit, match="ITERATIONSxAGENTS"):
+    from twin.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="ITERATIONSxAGENTS"):  # one line, exit 2 in the CLI
         _protocol(parser.parse_args(["tune", "table5", "--out", "x", "--settings", "five"]))
     with pytest.raises(SystemExit):
         parser.parse_args(["tune", "table5", "--out", "x", "--law", "magic"])

@@ -38,13 +38,21 @@ FAST: dict[tuple[str, ...], dict[str, str | None]] = {
         "--ellipse-duration": "1",
         "--no-progress": "",
     },
-    ("identify", "table3"): {"--epochs": "2", "--samples": "60", "--no-plots": ""},
+    # 27 rules x 4 consequents need more than 108 samples
+    ("identify", "table3"): {"--epochs": "2", "--samples": "200", "--no-plots": ""},
     ("identify", "calibrate"): {"--max-iters": "2", "--samples": "120"},
     ("tune", "table5"): {"--settings": "1x3"},
     ("tune", "table7"): {"--settings": "1x3"},
     ("tune", "campaign"): {"--settings": "1x3"},
     # --ship writes the tuned gains into controllers/data/ (the source tree): never from a test
-    ("tune", "coupled"): {"--iterations": "1", "--agents": "3", "--ship": None, "--quiet": ""},
+    # (and one PDC law of the two: the same GWO path, half its runs)
+    ("tune", "coupled"): {
+        "--iterations": "1",
+        "--agents": "3",
+        "--ship": None,
+        "--quiet": "",
+        "--pdc-laws": "inverse",
+    },
     # a short video: the path (ghost, layout, writer) is the same; the start time must lie in
     # the one-second record the fast ellipse wrote
     ("render",): {
@@ -58,6 +66,16 @@ FAST: dict[tuple[str, ...], dict[str, str | None]] = {
     # a free port, and exit at once (the live twin runs for a second)
     ("view",): {"--port": "0", "--duration": "1", "--shot-after": "0.5"},
 }
+#: Commands run once however often the README documents them (the first line): their other
+#: documented lines differ in option values their short budget replaces or in defaults given
+#: explicitly (``--Ts 0.02``, ``--twin article``), and each costs seconds even at that budget.
+ONCE: set[tuple[str, ...]] = {
+    ("paper",),
+    ("tune", "campaign"),
+    ("tune", "article-poles"),
+    ("tune", "coupled"),
+    ("tune", "validate"),
+}
 #: Commands not run, each with its reason (matched on the command path / a flag).
 SKIP: dict[str, str] = {
     "make test": "it runs this test suite (and ruff) itself",
@@ -65,7 +83,7 @@ SKIP: dict[str, str] = {
 }
 #: Fills for the placeholders of the command tables.
 PLACEHOLDERS: dict[str, str] = {
-    "DIR": "reports/{name}",
+    "DIR": "reports/readme_{name}",
     "RUN": "reports/ellipse",
     "FILE.mp4|.gif": "reports/readme_video.gif",
     "FILE.mp4": "reports/readme_video.mp4",
@@ -203,9 +221,36 @@ def _argv(cmd: str) -> list[str]:
     return out
 
 
+def _same_run(argv: list[str]) -> str:
+    """What a command line computes: its parsed options, its output folder left out (two
+    documented lines that differ only in --out, or in options left at their defaults, run
+    once)."""
+    import contextlib
+    import io
+
+    from experiments.cli import build_parser
+
+    try:
+        with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
+            ns = vars(build_parser(only=argv[0] if argv else "").parse_args(argv))
+    except SystemExit:
+        return " ".join(argv)
+    ns.pop("out", None)
+    path = [w for w in argv[:2] if not w.startswith("-")]
+    return repr(sorted((k, repr(v)) for k, v in ns.items() if k != "func")) + repr(path)
+
+
 def _cases() -> list[pytest.param]:
     cases = []
+    computed: set[str] = set()
     for where, cmd in readme_commands():
+        if cmd.startswith("rehabtwin "):
+            argv = _argv(cmd)
+            path = tuple(w for w in argv[:2] if not w.startswith("-"))
+            key = f"once: {path}" if path in ONCE else _same_run(argv)
+            if key in computed:
+                continue
+            computed.add(key)
         if cmd.startswith("make "):
             target = cmd.split()[1]
             if cmd in SKIP:
@@ -213,6 +258,7 @@ def _cases() -> list[pytest.param]:
                                           marks=pytest.mark.skip(reason=SKIP[cmd])))  # fmt: skip
                 continue
             for sub in _make_recipe(target):
+                computed.add(_same_run(_argv(sub)))
                 cases.append(pytest.param(f"{cmd} (Makefile)", sub, id=f"{cmd}: {sub}"))
             continue
         marks = []
