@@ -85,12 +85,12 @@ def run_ellipse(out: Path, spec: Any) -> Any:
     t0 = time.perf_counter()
     # built first: a spec that cannot be built (a controller refusing the period, a timing
     # error) is refused before anything in OUT changes
-    plant, controller, reference = spec.build()
+    loop = spec.loop()
     folder = RunFolder(out)
     folder.begin(spec, figures=("tracking.png",))
     try:
         try:
-            result = spec._drive(plant, controller, reference, t0)
+            result = spec._drive(loop, t0)
         except BaseException as exc:
             folder.status(
                 "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed",
@@ -99,7 +99,7 @@ def run_ellipse(out: Path, spec: Any) -> Any:
             raise
         folder.finish(result)
         if result.record is not None and len(result.record) > 1:
-            from experiments.reports import tracking_figure
+            from experiments.plots import tracking_figure
 
             tracking_figure(
                 result.record,

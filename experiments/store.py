@@ -56,9 +56,9 @@ from typing import Any
 from experiments.reports import jsonable, write_json
 from twin.errors import RehabTwinError
 from twin.record import (
-    RecordError,
     atomic_write_text,
     process_identity,
+    read_rows,
     status_with_liveness,
 )
 
@@ -350,69 +350,29 @@ class ResultStore:
     def _load(self) -> None:
         if not self.path.exists():
             return
-        data = self.path.read_bytes()
-        rows, fix = self._parse(data)
-        self._rows.update(rows)
-        if fix == "newline":  # a complete last row without its newline still counts
+        found = read_rows(self.path)  # the one reader of results.jsonl (twin.record)
+        for row in found.rows:
+            self._rows[row["hash"]] = row
+        if found.tail == "unterminated":  # a complete last row without its newline still counts
             with open(self.path, "ab") as fh:
                 fh.write(b"\n")
-        elif fix:  # cut the truncated line
+        elif found.tail == "truncated":  # cut the truncated line before the next append
+            size = self.path.stat().st_size
             with open(self.path, "r+b") as fh:
-                fh.truncate(int(fix))
+                fh.truncate(size - found.tail_bytes)
 
     @classmethod
     def check(cls, folder: str | os.PathLike[str]) -> None:
-        """Read ``folder``'s rows file without changing anything: a line that is not a results
-        row raises here, before a command touches the folder.
+        """Read ``folder``'s rows file without changing anything (:func:`twin.record.read_rows`):
+        a line that is not a results row raises here, before a command touches the folder.
 
         Raises
         ------
         RecordError
         """
-        store = cls.__new__(cls)
-        store.path = Path(folder) / RESULTS
-        if store.path.is_file():
-            store._parse(store.path.read_bytes())
-
-    def _parse(self, data: bytes) -> tuple[dict[str, dict[str, Any]], str]:
-        """The rows of the file's bytes, and what the last line needs: "" (nothing),
-        "newline" or the length to truncate the file to (a line cut short by a kill)."""
-        rows: dict[str, dict[str, Any]] = {}
-        lines = data.split(b"\n")
-        complete, tail = lines[:-1], lines[-1]
-        for n, line in enumerate(complete, start=1):
-            if not line.strip():
-                continue
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError as exc:
-                raise RecordError(
-                    f"{self.path}: line {n} is not a JSON row ({exc}); only the last line may be "
-                    "truncated (by a kill): remove the damaged line or the file"
-                ) from None
-            self._check_row(row, n)
-            rows[row["hash"]] = row
-        if not tail.strip():
-            return rows, ""
-        try:
-            row = json.loads(tail)
-        except json.JSONDecodeError:
-            return rows, str(len(data) - len(tail))
-        self._check_row(row, len(complete) + 1)
-        rows[row["hash"]] = row
-        return rows, "newline"
-
-    def _check_row(self, row: Any, n: int) -> None:
-        """Refuse a line that is not a results row (one line naming the file and the line)."""
-        if not isinstance(row, dict):
-            raise RecordError(f"{self.path}: line {n} is not a results row (not a JSON object)")
-        missing = [k for k in ("hash", "status") if not isinstance(row.get(k), str)]
-        if missing:
-            raise RecordError(
-                f"{self.path}: line {n} is not a results row (needs the string field(s) "
-                f"{missing}; a row is written by rehabtwin sweep / compare): remove the line, or "
-                "write to another --out"
-            )
+        path = Path(folder) / RESULTS
+        if path.is_file():
+            read_rows(path)
 
     def __contains__(self, spec_hash: object) -> bool:
         return spec_hash in self._rows
