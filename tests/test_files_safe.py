@@ -332,3 +332,15 @@ def test_the_viewer_counts_its_table_rows():
     assert case_count(3, 3) == "3 case(s)"
     assert case_count(62, 0).startswith("62 case(s) in the table, 0 replayable")
     assert "--records" in case_count(62, 0)
+
+
+def test_the_viewer_reads_a_killed_runs_status_as_interrupted(tmp_path, good):
+    from twin.visual.results import open_results
+
+    run = _copy(good / "run", tmp_path / "run")
+    status = json.loads((run / "status.json").read_text())
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (run / "status.json").write_text(json.dumps(status | {"status": "running", "pid": dead.pid}))
+    (case,) = open_results(run).cases
+    assert case.status == "interrupted" and str(dead.pid) in (case.error or "")

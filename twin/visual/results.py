@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.record import RecordError, RunRecord, read_rows
+from twin.record import RecordError, RunRecord, read_rows, status_with_liveness
 
 __all__ = [
     "Case",
@@ -618,7 +618,8 @@ def _open_run_folder(folder: Path) -> ResultSet:
     status = _read_json(folder / "status.json") if (folder / "status.json").is_file() else {}
     spec = spec if isinstance(spec, dict) else None
     metrics = metrics if isinstance(metrics, dict) else {}
-    status = status if isinstance(status, dict) else {}
+    # a killed writer's "running" reads as interrupted (twin.record.status_with_liveness)
+    status = status_with_liveness(status) if isinstance(status, dict) else {}
     rec = RunRecord.load(folder / "record.npz")
     rec.require_finite(*DRAWN_CHANNELS)
     case = Case.from_record(folder.name, rec)
