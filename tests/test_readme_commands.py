@@ -81,6 +81,16 @@ SKIP: dict[str, str] = {
     "make test": "it runs this test suite (and ruff) itself",
     "make bench": "the benchmarks run for minutes by design; benchmarks/ has its own checks",
 }
+#: Command paths not run, each with its reason (their documented lines must still parse:
+#: test_skipped_commands_still_parse).
+SKIP_PATHS: dict[tuple[str, ...], str] = {
+    ("tune", "coupled"): (
+        "no budget flag brings it near this file's ~90 s: even at --iterations 1 --agents 3 "
+        "--pdc-laws inverse it runs a GWO over the 10 batched scenario twins per law and the "
+        "held-out validation (82 s on the 2-core machine under load; `tune validate`, run "
+        "here, is that validation)"
+    ),
+}
 #: Fills for the placeholders of the command tables.
 PLACEHOLDERS: dict[str, str] = {
     "DIR": "reports/readme_{name}",
@@ -251,6 +261,10 @@ def _cases() -> list[pytest.param]:
             if key in computed:
                 continue
             computed.add(key)
+            if path in SKIP_PATHS:
+                skip = pytest.mark.skip(reason=SKIP_PATHS[path])
+                cases.append(pytest.param(where, cmd, id=cmd, marks=skip))
+                continue
         if cmd.startswith("make "):
             target = cmd.split()[1]
             if cmd in SKIP:
@@ -285,6 +299,16 @@ def test_the_readme_reader_finds_the_documented_commands():
     argv = _argv("rehabtwin ellipse --out x --duration 12 --payload 1.5")
     assert argv == ["ellipse", "--out", "x", "--payload", "1.5", "--duration", "1"]
     assert "--ship" not in _argv("rehabtwin tune coupled --out x --ship")
+
+
+def test_skipped_commands_still_parse():
+    """A documented command this file does not run still parses: its flags exist."""
+    from experiments.cli import build_parser
+
+    for _, cmd in readme_commands():
+        words = shlex.split(cmd)[1:]
+        if cmd.startswith("rehabtwin ") and tuple(words[:2]) in SKIP_PATHS:
+            build_parser(only=words[0]).parse_args(words)  # SystemExit(2) on a bad flag
 
 
 @pytest.fixture(scope="module")
