@@ -227,8 +227,11 @@ def _dask(specs: list[RunSpec], scheduler: Any, worker_timeout: float) -> Iterat
         pending = set(futures)
         alone_since: float | None = None
         while pending:
-            done, pending = wait(pending, timeout=min(1.0, worker_timeout),
-                                 return_when="FIRST_COMPLETED")  # fmt: skip
+            try:  # distributed.wait raises on its timeout when nothing finished
+                done, pending = wait(pending, timeout=min(1.0, worker_timeout),
+                                     return_when="FIRST_COMPLETED")  # fmt: skip
+            except TimeoutError:
+                done = set()
             for fut in done:
                 yield fut.result()
             if done or _n_workers(client) > 0:

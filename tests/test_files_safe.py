@@ -344,3 +344,24 @@ def test_the_viewer_reads_a_killed_runs_status_as_interrupted(tmp_path, good):
     (run / "status.json").write_text(json.dumps(status | {"status": "running", "pid": dead.pid}))
     (case,) = open_results(run).cases
     assert case.status == "interrupted" and str(dead.pid) in (case.error or "")
+
+
+def test_a_dask_sweep_whose_last_worker_left_fails_after_its_timeout():
+    distributed = pytest.importorskip("distributed")
+    from experiments.execute import DaskWorkerError, execute
+    from experiments.spec import RunSpec
+
+    # far more work than the worker's retirement takes, so cases are still queued when it goes
+    specs = [RunSpec(controller="pid", duration=1.0 + 0.01 * k) for k in range(40)]
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:  # fmt: skip
+        results = execute(specs, backend="dask", scheduler=cluster.scheduler_address,
+                          worker_timeout=1.0)  # fmt: skip
+        first = next(results)
+        assert first.status == "ok"
+        cluster.scale(0)  # the last worker leaves mid-sweep
+        t0 = time.perf_counter()
+        with pytest.raises(DaskWorkerError, match="no Dask worker"):
+            for _ in results:
+                pass
+        assert time.perf_counter() - t0 < 30
