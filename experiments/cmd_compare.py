@@ -246,6 +246,11 @@ def _not_a_sweep(out: Path) -> None:
 
     from experiments.store import FolderError
 
+    if (out / "record.npz").exists() and (out / "config.json").exists():
+        raise FolderError(
+            f"{out} holds a run's folder (config.json, record.npz), which a comparison would "
+            "replace; choose another --out"
+        )
     path = out / "sweep.json"
     if not path.is_file():
         return

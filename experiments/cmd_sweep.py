@@ -475,6 +475,11 @@ def run_sweep(
     order = list(dict.fromkeys(spec.hash for _, spec in cases))
 
     def check() -> tuple[OwnedFiles, list[str] | None]:
+        if (out / "record.npz").exists() and (out / "config.json").exists():
+            raise FolderError(
+                f"{out} holds a run's folder (config.json, record.npz), which a sweep would "
+                "replace; choose another --out"
+            )
         files = OwnedFiles(out, legacy=SWEEP_LEGACY)
         files.check(SWEEP_FILES, what="this sweep")
         ResultStore.check(out)  # a damaged rows file is refused before OUT changes

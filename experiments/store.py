@@ -477,6 +477,11 @@ class RunFolder:
             in the folder changed.
         """
         names = (*self.OWNED, *figures)
+        if (self.folder / RESULTS).exists():  # a sweep / compare folder: its rows would go
+            raise FolderError(
+                f"{self.folder} holds a results store ({RESULTS}: a sweep or comparison), which "
+                "a run's folder would replace; choose another --out"
+            )
         OwnedFiles(self.folder, legacy=self.LEGACY).check(names, what="this run")
         self._lock = FolderLock(self.folder, command=f"run {spec.hash[:12]}").acquire()
         try:

@@ -68,6 +68,9 @@ BAD_INPUTS = [
     ("ellipse --out {run} --controller nonsense", "valid controllers"),
     ("compare --out {sweep} --set friction.coulomb=-1 --duration 0.5", "friction.coulomb"),
     ("compare --out {sweep} --duration 0.5 --controller pid", "holds a sweep's results"),
+    ("compare --out {run} --duration 0.5 --controller pid", "holds a run's folder"),
+    ("ellipse --out {sweep} --duration 0.5 --controller pid", "holds a results store"),
+    ("sweep --out {run} --payload 0 --duration 0.5 --controller pid", "holds a run's folder"),
     ("sweep --out {sweep} --grid payload.mass=0 --grid payload.mass=1", "given twice"),
     ("sweep --out {sweep} --payload 1 --grid payload.mass=2", "not both"),
     ("sweep --out {sweep} --grid Ts=0.01,0.02 --duration 0.5", "tune coupled --Ts 0.01"),
@@ -149,6 +152,11 @@ def test_runs_delete_nothing_foreign(tmp_path):
     assert main(["ellipse", "--out", str(out), *QUICK]) == 0
     assert main(["ellipse", "--out", str(out), *QUICK, "--payload", "1"]) == 0  # a re-run
     assert (out / "tracking.png").is_file()
+    for name, data in mine.items():
+        assert (out / name).read_bytes() == data, name
+    out = tmp_path / "sweep_here"
+    out.mkdir()
+    mine = _foreign(out)
     assert main(["sweep", "--out", str(out), "--payload", "0", "1", *QUICK, "--no-progress",
                  "--records"]) == 0  # fmt: skip
     assert main(["sweep", "--out", str(out), "--payload", "0", "2", *QUICK, "--no-progress",
