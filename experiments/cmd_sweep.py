@@ -499,7 +499,8 @@ def run_sweep(
         files, change = check()  # again, under the lock
         before = read_status(out)
         if before is not None and before.get("status") == "interrupted" and before.get("pid"):
-            print(f"sweep: resuming {out}: {before.get('reason')}", file=sys.stderr)
+            why = before.get("reason") or "interrupted"
+            print(f"sweep: resuming {out} ({why})", file=sys.stderr)
         store = ResultStore(out, records=records)
         if fresh:
             store.clear()
