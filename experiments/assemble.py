@@ -56,6 +56,7 @@ __all__ = [
     "assemble",
     "build_controller",
     "build_plant",
+    "mount_ts_model",
     "parts",
     "tick_stages",
 ]
@@ -157,6 +158,13 @@ def build_controller(
     first = group[0]
     if builder is not None:
         return builder(plant=plant, reference=reference, told=told_configs(specs))
+    if first.sil is not None:  # software in the loop (issue 17): the compiled C export
+        from controllers.export.sil import SILController
+
+        # the exported controller knows the calibration it was exported with (its README and
+        # the record's meta["sil"]); one C state per twin of a batch
+        return SILController(first.sil, reference=reference, Ts=first.Ts,
+                             joint_names=tuple(plant.joint_names))  # fmt: skip
     told: Any = first.told_config()
     if batched and controller_entry(first.controller).per_twin:
         told = [s.told_config() for s in group]
@@ -197,6 +205,23 @@ def tick_stages(specs: Sequence[RunSpec], *, batched: bool) -> list[TickStage]:
     return stages
 
 
+def mount_ts_model(plant: Any, controller: Any) -> None:
+    """Mount the TS model the way the controller's design assumes it (readings of the article).
+
+    The TS model is the actuator in its own frame and is not odd-symmetric, so on the ``ts``
+    plant a reading of the article's law that mirrors a joint's actuator
+    (:attr:`controllers.article_readings.ReadingPDC.ts_mount`) needs the model mounted the same
+    way (:class:`identification.ts_plant.TSPlant` ``direction``).  Controllers without a stated
+    mounting (``pdc``, ``pid``) leave the model unmirrored.  The MuJoCo twins are not touched
+    (their drive is symmetric in the joint frame; the controller converts at its boundary).
+    """
+    from identification.ts_plant import TSPlant
+
+    mount = getattr(controller, "ts_mount", None)
+    if mount is not None and isinstance(plant, TSPlant):
+        plant.mount(mount[plant.joint_names[0]])
+
+
 def parts(
     specs: RunSpec | Sequence[RunSpec],
     *,
@@ -214,6 +239,8 @@ def parts(
     if reference is None:
         reference = group[0].build_reference()
     controller = build_controller(one, plant=plant, reference=reference, builder=controller)
+    # --- a reading of the article's law that mirrors a joint mounts the TS model that way
+    mount_ts_model(plant, controller)
     stages = tick_stages(group, batched=batched)
     return Assembly(plant, controller, reference, stages, group, batched)
 

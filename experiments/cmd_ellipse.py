@@ -54,6 +54,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"controller registry name, one of {', '.join(CONTROLLER_NAMES)} ({CONTROLLER_HELP})",
     )
     p.add_argument(
+        "--controller-param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a parameter of the controller's factory (repeatable), e.g. reading=NAME for "
+        "pdc-article (controllers/article_readings.py); VALUE is a Python literal or a string",
+    )
+    p.add_argument(
         "--duration",
         type=float,
         default=DEFAULT_DURATION_S,
@@ -66,6 +74,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         metavar="KG",
         help="extra handle mass, kg (default: the config's payload.mass, else 0)",
+    )
+    p.add_argument(
+        "--sil",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="software in the loop: run the compiled C export in DIR (rehabtwin export) instead "
+        "of the Python controller (default: the Python controller)",
     )
     add_twin_args(p)
     add_reference_args(p)
@@ -111,6 +127,24 @@ def run_ellipse(out: Path, spec: Any) -> Any:
     return result
 
 
+def controller_params(items: list[str]) -> dict[str, Any]:
+    """``["k=v", ...]`` -> ``{k: literal(v) or v}``; refuses an item without ``=``."""
+    import ast
+
+    from twin.config import ConfigError
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--controller-param takes KEY=VALUE, got {item!r}")
+        try:
+            out[key.strip()] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            out[key.strip()] = value
+    return out
+
+
 def spec_from_args(args: argparse.Namespace) -> Any:
     """The run spec of the ``ellipse`` flags."""
     from experiments.cli import reference_from_args, twin_from_args
@@ -121,8 +155,10 @@ def spec_from_args(args: argparse.Namespace) -> Any:
         twin=twin_from_args(args, **{"payload.mass": args.payload}),
         reference=reference_from_args(args),
         controller=args.controller,
+        controller_params=controller_params(getattr(args, "controller_param", [])),
         Ts=args.Ts,
         duration=args.duration,
+        sil=None if args.sil is None else str(args.sil),
     )
 
 
@@ -142,8 +178,9 @@ def _main(args: argparse.Namespace) -> int:
     if result.safety is not None:
         names = sorted({v["name"] for v in result.safety.get("violations", [])})
         flags = f"; safety flags: {', '.join(names) or 'none'}"
+    sil = f", SIL {spec.sil}" if spec.sil else ""
     print(
-        f"ellipse ({spec.controller}): joint RMSE {rmse}; handle RMS error "
+        f"ellipse ({spec.controller}{sil}): joint RMSE {rmse}; handle RMS error "
         f"{m['handle_error_mm']['rms_mm']:.3f} mm (window {a:.3f}-{b:.3f} s){flags}; "
         f"report in {args.out}/"
     )

@@ -191,6 +191,12 @@ class SweepDefinition:
         Grid dimensions (twin parameters) the controllers are NOT told (module docstring).
     known : sequence of str
         Drawn dimensions (twin parameters) the controllers ARE told.
+    controller_params : mapping of str to mapping, optional
+        Factory parameters per controller name (``RunSpec.controller_params``), e.g.
+        ``{"pdc-article": {"reading": NAME}}``.
+    sil : str, optional
+        Software in the loop: the export directory every case's controller is run from
+        (:attr:`experiments.spec.RunSpec.sil`; the sweep's controllers must be its controller).
     """
 
     def __init__(
@@ -209,7 +215,10 @@ class SweepDefinition:
         duration: float = 4 * math.pi,
         unknown: list[str] | tuple[str, ...] = (),
         known: list[str] | tuple[str, ...] = (),
+        controller_params: Mapping[str, Mapping[str, Any]] | None = None,
+        sil: str | None = None,
     ) -> None:
+        self.controller_params = {str(k): dict(v) for k, v in (controller_params or {}).items()}
         self.grid = {str(k): list(v) for k, v in (grid or {}).items()}
         for k, v in self.grid.items():
             if not v:
@@ -220,6 +229,9 @@ class SweepDefinition:
         self.joints = [joints] if isinstance(joints, str) else list(joints)
         if not self.controllers or not self.plants:
             raise SpecError("a sweep needs at least one controller and one plant")
+        extra = sorted(set(self.controller_params) - set(self.controllers))
+        if extra:
+            raise SpecError(f"controller_params for {extra}, which the sweep does not run")
         for j in self.joints:
             if j not in JOINTS:
                 raise SpecError(f"unknown joint {j!r}; valid joints: {list(JOINTS)}")
@@ -262,24 +274,36 @@ class SweepDefinition:
         self.reference = dict(reference or {"kind": "ellipse"})
         self.Ts = Ts
         self.duration = duration
+        self.sil = None if sil is None else str(sil)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready definition (``unknown`` / ``known`` only when given)."""
-        return {
-            "grid": self.grid,
-            "controllers": self.controllers,
-            "plants": self.plants,
-            "joints": self.joints,
-            "mc": self.mc,
-            "seed": self.seed,
-            "draws": self.draws,
-            "twin": self.twin,
-            "reference": self.reference,
-            "Ts": self.Ts,
-            "duration": self.duration,
-        } | {  # only when given: the definition of an older sweep folder reads the same
-            k: v for k, v in (("unknown", self.unknown), ("known", self.known)) if v
-        }
+        """JSON-ready definition (``unknown`` / ``known`` / ``controller_params`` only when
+        given)."""
+        return (
+            {
+                "grid": self.grid,
+                "controllers": self.controllers,
+                "plants": self.plants,
+                "joints": self.joints,
+                "mc": self.mc,
+                "seed": self.seed,
+                "draws": self.draws,
+                "twin": self.twin,
+                "reference": self.reference,
+                "Ts": self.Ts,
+                "duration": self.duration,
+            }
+            | {  # only when given: the definition of an older sweep folder reads the same
+                k: v
+                for k, v in (
+                    ("unknown", self.unknown),
+                    ("known", self.known),
+                    ("controller_params", self.controller_params),
+                )
+                if v
+            }
+            | ({"sil": self.sil} if self.sil is not None else {})
+        )
 
     @property
     def parameters(self) -> list[str]:
@@ -359,10 +383,12 @@ class SweepDefinition:
                                     else None,
                                     reference=self.reference | ref_over,
                                     controller=ctrl,
+                                    controller_params=self.controller_params.get(ctrl, {}),
                                     Ts=self.Ts if Ts is None else Ts,
                                     duration=self.duration,
                                     joint=joint,
                                     seed=self.seed,
+                                    sil=self.sil,
                                 )
                             except ConfigError as exc:
                                 raise SpecError(f"case {case}: {exc}") from exc
@@ -373,7 +399,7 @@ class SweepDefinition:
 #: Keys of a sweep file and of its ``[mc]`` table.
 FILE_KEYS: tuple[str, ...] = (
     "grid", "controllers", "plants", "joints", "mc", "set", "reference", "Ts", "duration",
-    "config", "backend", "scheduler", "records", "unknown", "known",
+    "config", "backend", "scheduler", "records", "unknown", "known", "sil",
 )  # fmt: skip
 MC_KEYS: tuple[str, ...] = ("n", "seed", "draw")
 
@@ -423,7 +449,7 @@ def check_sweep_file(path: Path, data: dict[str, Any]) -> dict[str, Any]:
     for key in ("Ts", "duration"):
         if key in out:
             out[key] = _number(path, key, out[key])
-    for key in ("config", "backend", "scheduler"):
+    for key in ("config", "backend", "scheduler", "sil"):
         if key in out and not isinstance(out[key], str):
             raise SpecError(f"{path}: {key} must be a string, got {out[key]!r}")
     if "records" in out and not isinstance(out["records"], bool):
