@@ -36,6 +36,7 @@ batched group, the chunk's time divided among its twins).
 from __future__ import annotations
 
 import itertools
+import math
 import os
 import time
 from collections.abc import Iterable, Iterator
@@ -45,10 +46,21 @@ from experiments.assemble import assemble
 from experiments.spec import FAILURES, RunResult, RunSpec, evaluate, failed_result
 from twin.errors import RehabTwinError
 
-__all__ = ["BACKENDS", "BATCH_CHUNK", "execute", "execute_chunks", "run_one", "run_task"]
+__all__ = [
+    "BACKENDS",
+    "BATCH_CHUNK",
+    "DASK_WORKER_TIMEOUT_S",
+    "DaskWorkerError",
+    "execute",
+    "execute_chunks",
+    "run_one",
+    "run_task",
+]
 
 #: Valid backend names.
 BACKENDS: tuple[str, ...] = ("inline", "processes", "batch", "dask")
+#: Seconds a Dask run waits without any worker before it fails (``execute(worker_timeout=)``).
+DASK_WORKER_TIMEOUT_S: float = 60.0
 
 #: Default most twins in one batched plant (a chunk): about 0.1 MB of record per twin and second
 #: at Ts = 0.02 s, so a chunk of the default two-lap case holds ~40 MB, however many cases.
@@ -77,6 +89,7 @@ def execute(
     scheduler: Any = None,
     chunk: int = BATCH_CHUNK,
     records: bool = True,
+    worker_timeout: float | None = None,
 ) -> Iterator[RunResult]:
     """Run every spec on ``backend`` and yield each :class:`RunResult` as it finishes.
 
@@ -94,6 +107,10 @@ def execute(
         Most twins in one batched plant (``batch``, ``processes`` and ``dask`` backends).
     records : bool
         Keep each result's record (False: ``result.record`` is None, dropped after scoring).
+    worker_timeout : float, optional
+        Dask backend: seconds without any worker connected (at the start, or after the last one
+        left) before the run fails with :class:`DaskWorkerError` (default
+        :data:`DASK_WORKER_TIMEOUT_S`); the finished results were yielded already.
 
     Raises
     ------
@@ -101,9 +118,10 @@ def execute(
         On an unknown backend, a scheduler given to another backend, or a bad ``workers`` /
         ``chunk``.
     """
-    return (r for results in execute_chunks(specs, backend=backend, workers=workers,
-                                            nthread=nthread, scheduler=scheduler, chunk=chunk,
-                                            records=records) for r in results)  # fmt: skip
+    chunks = execute_chunks(specs, backend=backend, workers=workers, nthread=nthread,
+                            scheduler=scheduler, chunk=chunk, records=records,
+                            worker_timeout=worker_timeout)  # fmt: skip
+    return (r for results in chunks for r in results)
 
 
 def execute_chunks(
@@ -115,6 +133,7 @@ def execute_chunks(
     scheduler: Any = None,
     chunk: int = BATCH_CHUNK,
     records: bool = True,
+    worker_timeout: float | None = None,
 ) -> Iterator[list[RunResult]]:
     """As :func:`execute`, yielding the results of each finished task together (one list per
     batched chunk, per group of inline specs of a Dask task, or per single spec).
@@ -140,7 +159,10 @@ def execute_chunks(
         return _batched(specs, nthread, chunk, records)
     if scheduler is None:
         raise ConfigError("the dask backend needs a scheduler address (tcp://host:port)")
-    return _dask(specs, scheduler, chunk, records)
+    if worker_timeout is not None and not (worker_timeout > 0 and math.isfinite(worker_timeout)):
+        raise ConfigError(f"worker_timeout must be a positive number of s, got {worker_timeout!r}")
+    return _dask(specs, scheduler, chunk, records,
+                 DASK_WORKER_TIMEOUT_S if worker_timeout is None else worker_timeout)  # fmt: skip
 
 
 def _keep(result: RunResult, records: bool) -> RunResult:
@@ -257,20 +279,59 @@ def _batched(
 
 
 # ------------------------------------------------------------------------------ dask
+class DaskWorkerError(RehabTwinError, RuntimeError):
+    """A Dask cluster had no worker for longer than the stated timeout."""
+
+
+def _n_workers(client: Any) -> int:
+    try:
+        return len(client.scheduler_info().get("workers", {}))
+    except Exception:  # a scheduler that does not answer has no usable worker
+        return 0
+
+
 def _dask(
-    specs: list[RunSpec], scheduler: Any, chunk: int, records: bool
+    specs: list[RunSpec], scheduler: Any, chunk: int, records: bool, worker_timeout: float
 ) -> Iterator[list[RunResult]]:
-    from distributed import Client, as_completed
+    from distributed import Client, wait
 
     own = not isinstance(scheduler, Client)
-    client = Client(scheduler) if own else scheduler
-    futures = []
+    client = Client(scheduler, timeout=worker_timeout) if own else scheduler
+    address = getattr(client.scheduler, "address", scheduler)
+
+    def no_workers(since: float) -> DaskWorkerError:
+        return DaskWorkerError(
+            f"no Dask worker connected to the scheduler {address} for {worker_timeout:g} s "
+            f"(since {time.monotonic() - since:.0f} s ago); start workers (dask worker "
+            f"{address}) and re-run: finished cases are kept"
+        )
+
+    futures: list[Any] = []
     try:
-        n = max(1, len(client.scheduler_info().get("workers", {})))
-        tasks = _chunks(specs, n, chunk, inline_task=DASK_INLINE_TASK)
+        if not specs:
+            return
+        try:
+            client.wait_for_workers(1, timeout=worker_timeout)
+        except TimeoutError:
+            raise no_workers(time.monotonic() - worker_timeout) from None
+        tasks = _chunks(specs, max(1, _n_workers(client)), chunk, inline_task=DASK_INLINE_TASK)
         futures = client.map(run_task, tasks, nthread=1, records=records, pure=False)
-        for fut in as_completed(futures):
-            yield fut.result()
+        pending = set(futures)
+        alone_since: float | None = None
+        while pending:
+            try:  # distributed.wait raises on its timeout when nothing finished
+                done, pending = wait(pending, timeout=min(1.0, worker_timeout),
+                                     return_when="FIRST_COMPLETED")  # fmt: skip
+            except TimeoutError:
+                done = set()
+            for fut in done:
+                yield fut.result()
+            if done or _n_workers(client) > 0:
+                alone_since = None
+            elif alone_since is None:
+                alone_since = time.monotonic()
+            elif time.monotonic() - alone_since > worker_timeout:
+                raise no_workers(alone_since)
     finally:
         for fut in futures:
             fut.cancel()

@@ -27,7 +27,17 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PERCENTILES", "failing_draws", "flat_metrics", "percentile_table", "write_report"]
+__all__ = [
+    "PERCENTILES",
+    "REPORT_FILES",
+    "failing_draws",
+    "flat_metrics",
+    "percentile_table",
+    "write_report",
+]
+
+#: The report's own files (a sweep folder claims them before writing).
+REPORT_FILES: tuple[str, ...] = ("robustness.md", "robustness.json")
 
 #: Percentiles reported (and ``max``).
 PERCENTILES: tuple[float, ...] = (50.0, 95.0, 99.0)

@@ -80,7 +80,7 @@ def test_interrupt_keeps_the_finished_chunks(tmp_path, monkeypatch) -> None:
     """Ctrl-C during the third chunk: the two finished chunks are in the store, one write each,
     status interrupted with their count; the re-run computes only the rest."""
     definition = SweepDefinition(grid={"payload.mass": [0.3 * i for i in range(6)]},
-                                 controllers=["pid"], duration=0.4)  # fmt: skip
+                                 controllers=["pid"], duration=0.4, Ts=0.02)  # fmt: skip
     calls = []
     real = ex.run_batch
 
