@@ -52,15 +52,21 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "LyapunovResult",
     "PairObstruction",
+    "RegionResult",
     "blended_closed_loop",
     "closed_loop_matrices",
     "common_lyapunov",
+    "common_lyapunov_region",
+    "frozen_loops_inverse",
+    "frozen_loops_pid",
+    "hull_reduction",
     "linearised_closed_loop",
     "lti_certificate",
     "lyapunov_decay_rate",
     "no_common_lyapunov_pairs",
     "pair_eigenvalues",
     "pdc_synthesis",
+    "premise_points",
     "symmetrised_det_range",
 ]
 
@@ -573,3 +579,301 @@ def linearised_closed_loop(
     G[:, 0, 1] = f2 - fu * Kh[:, 1]
     G[:, 1, 0] = 1.0
     return G
+
+
+# ------------------------------------------------------------------ region-restricted check
+@dataclass(frozen=True, kw_only=True)
+class RegionResult:
+    """Outcome of :func:`common_lyapunov_region`: one ``P`` for a finite set of frozen loops.
+
+    Attributes
+    ----------
+    holds : bool
+        A ``P ⪰ I`` was found with ``Mᵀ P M ⪯ ρ² P − ε I`` for every tested ``M`` and some
+        ``ρ < 1``, and it passes the numpy re-check.
+    rho : float
+        The smallest decay-rate bound found by bisection (to ``tol``); ``inf`` when not even
+        ``ρ = 1`` is feasible.  ``‖x(k+1)‖_P ≤ ρ ‖x(k)‖_P`` for every tested loop.
+    margin : float
+        ``1 − rho`` (negative or ``-inf`` when it fails).
+    P : ndarray or None
+        The Lyapunov matrix at ``rho`` (normalised ``P ⪰ I``).
+    max_radius : float
+        Largest spectral radius of the tested matrices: a lower bound of any ``rho``.
+    n_matrices : int
+        Matrices given.
+    n_tested : int
+        Matrices the LMIs were imposed on: the convex-hull vertices of the given set when only
+        the first row varies (:func:`hull_reduction`), else all of them.
+    worst : float
+        Re-check at ``rho``: largest eigenvalue of ``Mᵀ P M − ρ² P`` over the given matrices,
+        divided by ``λ_min(P)`` (negative when it holds).
+    status : str
+        ``"holds"``, or why not.
+    solver : str
+    """
+
+    holds: bool
+    rho: float
+    margin: float
+    P: NDArray[np.float64] | None
+    max_radius: float
+    n_matrices: int
+    n_tested: int
+    worst: float
+    status: str
+    solver: str
+
+
+def hull_reduction(mats: ArrayLike) -> NDArray[np.intp]:
+    """Indices of a subset of ``mats`` whose convex hull contains every matrix of ``mats``.
+
+    The condition ``Mᵀ P M ⪯ ρ² P`` is convex in ``M`` for a fixed ``P`` (Schur complement:
+    ``[[ρ² P, Mᵀ P], [P M, P]] ⪰ 0`` is linear in ``M``), so it holds on the convex hull of a
+    set as soon as it holds on the set's extreme points.  Every frozen loop of this module
+    (companion form, integral augmentation, the PID loop) differs from the others in its FIRST
+    ROW only (the other rows are the shift / integrator structure, the same for all); the first
+    rows are then points in ``Rⁿ``, projected onto their affine span (SVD) and reduced to the
+    vertices of their convex hull (``scipy.spatial.ConvexHull``; 1-D: the two ends).  When the
+    other rows differ, or the hull cannot be computed, every index is returned.
+
+    Parameters
+    ----------
+    mats : array_like, shape (N, n, n)
+
+    Returns
+    -------
+    ndarray of int
+    """
+    M = np.asarray(mats, dtype=float)
+    N = M.shape[0]
+    if N <= 2 or not np.allclose(M[:, 1:, :], M[0, 1:, :], rtol=0, atol=1e-12):
+        return np.arange(N)
+    rows = M[:, 0, :]
+    c = rows.mean(axis=0)
+    _, s, vt = np.linalg.svd(rows - c, full_matrices=False)
+    scale = max(1.0, float(np.abs(rows).max()))
+    if s.size == 0 or s[0] <= 1e-10 * scale:  # one matrix up to round-off
+        return np.array([0])
+    k = int(np.sum(s > 1e-10 * scale))
+    proj = (rows - c) @ vt[:k].T
+    if k == 1:
+        return np.unique([int(np.argmin(proj[:, 0])), int(np.argmax(proj[:, 0]))])
+    try:
+        from scipy.spatial import ConvexHull
+
+        return np.sort(ConvexHull(proj).vertices)
+    except Exception:
+        return np.arange(N)
+
+
+def common_lyapunov_region(
+    mats: ArrayLike,
+    *,
+    tol: float = 2e-3,
+    eps: float = 1e-7,
+    solver: str | None = None,
+    reduce: bool = True,
+) -> RegionResult:
+    """One quadratic Lyapunov function for a finite set of frozen closed loops, with its margin.
+
+    Searches ``P ⪰ I`` with ``ρ² P − Mᵀ P M ⪰ ε I`` for every ``M`` (LMIs in ``P``, cvxpy with
+    Clarabel, SCS as fall-back, imported when called), bisecting ``ρ`` between the largest
+    spectral radius (necessary) and 1.  Each solver answer is re-checked with numpy eigenvalues
+    on ALL given matrices before it counts.
+
+    What it proves when it holds: the switched / parameter-varying linear system
+    ``x(k+1) = M(k) x(k)`` with ``M(k)`` anywhere in the convex hull of the given set, in any
+    order, contracts ``‖x‖_P`` by ``ρ`` per step; with an exogenous term
+    ``x(k+1) = M(k) x(k) + w(k)``, ``‖x(k)‖_P ≤ ρᵏ ‖x(0)‖_P + sup ‖w‖_P / (1 − ρ)``.  Nothing
+    outside the set, nothing about how the premise depends on the state (the premise is treated
+    as an exogenous scheduling signal).
+
+    Parameters
+    ----------
+    mats : array_like, shape (N, n, n)
+    tol : float
+        Bisection tolerance on ``ρ``.
+    eps : float
+        Margin of the strict inequalities (relative to ``P ⪰ I``).
+    solver : str, optional
+        A cvxpy solver name (default Clarabel, then SCS).
+    reduce : bool
+        Impose the LMIs on the hull vertices only (:func:`hull_reduction`; exact by convexity).
+
+    Returns
+    -------
+    RegionResult
+    """
+    M = np.asarray(mats, dtype=float)
+    if M.ndim != 3 or M.shape[1] != M.shape[2] or M.shape[0] < 1:
+        raise ValueError(f"mats must have shape (N, n, n) with N >= 1, got {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise ValueError("mats must be finite")
+    idx = hull_reduction(M) if reduce else np.arange(M.shape[0])
+    test = [M[i] for i in idx]
+    every = list(M)
+    rad = float(np.abs(np.linalg.eigvals(M)).max())
+    common = dict(max_radius=rad, n_matrices=M.shape[0], n_tested=len(test))
+    if rad >= 1.0:
+        return RegionResult(holds=False, rho=np.inf, margin=-np.inf, P=None, worst=np.inf,
+                            status=f"a frozen loop is not Schur (spectral radius {rad:.4g})",
+                            solver="none", **common)  # fmt: skip
+    used = "none"
+
+    def feasible(rho: float) -> NDArray[np.float64] | None:
+        nonlocal used
+        _, name, P = _solve(test, [True] * len(test), rho, eps, solver)
+        used = name
+        if P is None or not _worst(every, P, rho) < 0:
+            return None
+        return P
+
+    P1 = feasible(1.0)
+    if P1 is None:
+        return RegionResult(holds=False, rho=np.inf, margin=-np.inf, P=None, worst=np.inf,
+                            status="no common P at rho = 1 (LMIs infeasible or re-check failed)",
+                            solver=used, **common)  # fmt: skip
+    lo, hi, P_hi = rad, 1.0, P1
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        P = feasible(mid)
+        if P is None:
+            lo = mid
+        else:
+            hi, P_hi = mid, P
+    worst = _worst(every, P_hi, hi)
+    holds = bool(hi < 1.0 and worst < 0)
+    return RegionResult(holds=holds, rho=float(hi), margin=float(1.0 - hi), P=P_hi,
+                        worst=float(worst), status="holds" if holds else "rho not below 1",
+                        solver=used, **common)  # fmt: skip
+
+
+def premise_points(
+    theta: ArrayLike,
+    theta1: ArrayLike,
+    u: ArrayLike,
+    *,
+    n_grid: tuple[int, int, int] = (9, 5, 9),
+    max_visited: int = 400,
+) -> NDArray[np.float64]:
+    """Premise points ``(θ(k), θ(k−1), u)`` covering the states and inputs of a run (one joint).
+
+    A grid over the visited box in ``(θ, θ − θ₁, u)`` (θ and θ₁ move together along a
+    trajectory, so the box is taken in the angle and its one-tick increment) of
+    ``n_grid`` points per axis, plus the visited points themselves (every
+    ``⌈N / max_visited⌉``-th).
+
+    Parameters
+    ----------
+    theta, theta1 : array_like, shape (N,)
+        Angles (deg) at k and k − 1.
+    u : array_like, shape (N,)
+        Command (counts) of the premise.
+    n_grid : tuple of int
+        Grid points along θ, θ − θ₁ and u.
+    max_visited : int
+        At most this many visited points are kept.
+
+    Returns
+    -------
+    ndarray, shape (M, 3)
+        Columns θ, θ₁ (deg), u (counts).
+    """
+    th = np.asarray(theta, dtype=float).ravel()
+    th1 = np.asarray(theta1, dtype=float).ravel()
+    uu = np.asarray(u, dtype=float).ravel()
+    if not (th.shape == th1.shape == uu.shape) or th.size == 0:
+        raise ValueError("theta, theta1 and u must be non-empty and of one length")
+    if not (np.all(np.isfinite(th)) and np.all(np.isfinite(th1)) and np.all(np.isfinite(uu))):
+        raise ValueError("premise samples must be finite")
+    d = th - th1
+    axes = [np.linspace(x.min(), x.max(), n) for x, n in zip((th, d, uu), n_grid, strict=True)]
+    G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    grid = np.column_stack([G[:, 0], G[:, 0] - G[:, 1], G[:, 2]])
+    step = max(1, int(np.ceil(th.size / max_visited)))
+    visited = np.column_stack([th, th1, uu])[::step]
+    return np.vstack([grid, visited])
+
+
+def frozen_loops_inverse(
+    coef: ArrayLike, K: ArrayLike, h: ArrayLike, *, ff_scale: float = 1.0, integral: bool = True
+) -> NDArray[np.float64]:
+    """Frozen error loops of the ``inverse`` law of :class:`controllers.tracking_pdc.TrackingPDC`.
+
+    On the TS model with the premise frozen at ``h`` (local models ``A_a,i``, ``B_a,i`` of the
+    augmented error state ``x_a = [e, e₁, z]``), the command solving
+    ``f = r(k+1) + Σ_j h_j g_j x_a`` and scaled by ``s = ff_scale`` gives
+
+        x_a(k+1) = (s Σ_j h_j G_jj + (1 − s) Σ_j h_j A_a,j) x_a(k) + w(k),
+
+    ``G_jj = A_a,j − B_a,j K_j`` (the designed loop of rule j), ``w`` the exogenous part
+    ``(1 − s)(model's free response on the reference − r(k+1))`` (zero for ``s = 1``).  The
+    compensations are taken to cancel the dead zone and friction they are built for, and the
+    command unsaturated.
+
+    Parameters
+    ----------
+    coef : array_like, shape (r, 4)
+        Rule coefficients ``(a₁, a₂, b, c)`` of one joint.
+    K : array_like, shape (r, n)
+        Per-rule gains.
+    h : array_like, shape (N, r)
+        Firing strengths.
+    ff_scale : float
+    integral : bool
+
+    Returns
+    -------
+    ndarray, shape (N, n, n)
+    """
+    from controllers.tracking_pdc import augmented_models
+
+    coef = np.asarray(coef, dtype=float)
+    Aa, Ba = augmented_models(coef, integral=integral)
+    K = np.asarray(K, dtype=float).reshape(Aa.shape[0], Aa.shape[-1])
+    G = Aa - Ba[:, :, None] * K[:, None, :]
+    h = np.atleast_2d(np.asarray(h, dtype=float))
+    s = float(ff_scale)
+    return s * np.einsum("nj,jkl->nkl", h, G) + (1.0 - s) * np.einsum("nj,jkl->nkl", h, Aa)
+
+
+def frozen_loops_pid(
+    coef: ArrayLike, h: ArrayLike, *, kp: float, ki: float, kd: float, tf: float, Ts: float
+) -> NDArray[np.float64]:
+    """Frozen loops of :class:`controllers.pid.PID` (its linear part) on the TS model, one joint.
+
+    Plant frozen at ``h``: ``θ(k+1) = a₁(h) θ + a₂(h) θ₁ + b(h) u + c(h)`` (deg, counts).  The
+    PID acts on ``r − y`` in rad (``c = π/180`` rad per deg).  With ``e = θ − r`` (deg), state
+    ``x = [e(k), e(k−1), I(k), D(k−1)]`` (I, D in counts), ``α = tf/(tf + Ts)``,
+    ``β = kd c/(tf + Ts)``:
+
+        D(k) = α D(k−1) − β (e(k) − e(k−1)),    u = −kp c e + I + D(k),
+        e(k+1) = a₁ e + a₂ e₁ + b u,    I(k+1) = I − Ts ki c e,
+
+    (saturation inactive; velocity / Coulomb feed-forward, the dead-zone compensation and the
+    reference's own motion are exogenous).
+
+    Returns
+    -------
+    ndarray, shape (N, 4, 4)
+    """
+    coef = np.asarray(coef, dtype=float)
+    h = np.atleast_2d(np.asarray(h, dtype=float))
+    a1, a2, b = (h @ coef[:, i] for i in range(3))
+    c = np.pi / 180.0
+    al, be = tf / (tf + Ts), kd * c / (tf + Ts)
+    N = h.shape[0]
+    M = np.zeros((N, 4, 4))
+    # u = (-kp c - be) e + be e1 + I + al D1
+    M[:, 0, 0] = a1 + b * (-kp * c - be)
+    M[:, 0, 1] = a2 + b * be
+    M[:, 0, 2] = b
+    M[:, 0, 3] = b * al
+    M[:, 1, 0] = 1.0
+    M[:, 2, 0] = -Ts * ki * c
+    M[:, 2, 2] = 1.0
+    M[:, 3, 0] = -be
+    M[:, 3, 1] = be
+    M[:, 3, 3] = al
+    return M

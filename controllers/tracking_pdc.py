@@ -83,6 +83,7 @@ __all__ = [
     "BLENDS",
     "FF_STATES",
     "TUNED_PDC_FILE",
+    "TUNED_PDC_RULES_FILE",
     "TrackingPDC",
     "article_pdc",
     "augmented_gains",
@@ -90,14 +91,17 @@ __all__ = [
     "deadzone_inverse",
     "load_tuned_pdc",
     "tuned_pdc",
+    "tuned_pdc_rules",
 ]
 
 FFState = Literal["inverse", "reference", "measured", "none"]
 FF_STATES: tuple[str, ...] = ("inverse", "reference", "measured", "none")
 Blend = Literal["input", "pdc"]
 BLENDS: tuple[str, ...] = ("input", "pdc")
-#: The shipped tuned parameters (``controllers/data/tuned_pdc.json``).
+#: The shipped tuned parameters (``controllers/data/tuned_pdc.json``): one pole set per joint.
 TUNED_PDC_FILE = "data/tuned_pdc.json"
+#: The shipped per-rule design (``controllers/data/tuned_pdc_rules.json``).
+TUNED_PDC_RULES_FILE = "data/tuned_pdc_rules.json"
 
 
 class _Preview(Protocol):
@@ -437,15 +441,20 @@ class TrackingPDC:
 
 
 # ---------------------------------------------------------------------------- shipped tuning
-def load_tuned_pdc(path: str | Path | None = None) -> dict[str, Any]:
+def load_tuned_pdc(
+    path: str | Path | None = None, *, default_file: str = TUNED_PDC_FILE
+) -> dict[str, Any]:
     """The tuned PDC parameters (JSON written by ``rehabtwin tune coupled``).
 
     Parameters
     ----------
     path : path, optional
-        Default the shipped ``controllers/data/tuned_pdc.json``.
+        Default the shipped ``default_file``.
+    default_file : str
+        Package-relative shipped file: :data:`TUNED_PDC_FILE` (poles per joint) or
+        :data:`TUNED_PDC_RULES_FILE` (poles per rule).
     """
-    return load_shipped(path, default_file=TUNED_PDC_FILE, fmt="rehabtwin.tuned_pdc/1",
+    return load_shipped(path, default_file=default_file, fmt="rehabtwin.tuned_pdc/1",
                         what="tuned-PDC")  # fmt: skip
 
 
@@ -511,9 +520,13 @@ def tuned_pdc(
     model: TSModel | None = None,
     path: str | Path | None = None,
     twin_config: Any = None,
+    default_file: str = TUNED_PDC_FILE,
     **overrides: Any,
 ) -> TrackingPDC:
     """The tracking PDC with the parameters tuned on the coupled twin (shipped data).
+
+    The poles in the file are per joint (``(n_joints, 3)``: every rule the same poles, the
+    shipped ``pdc``) or per rule and joint (``(n_joints, r, 3)``: :func:`tuned_pdc_rules`).
 
     Parameters
     ----------
@@ -532,10 +545,12 @@ def tuned_pdc(
         compensations were tuned for), ``deadzone`` and ``coulomb`` are scaled by
         :func:`controllers.pid.compensation_scale` (the twin's dead zone and Coulomb friction
         over the reference's); ``None`` = the reference twin.  Older files: not used.
+    default_file : str
+        The shipped file read when ``path`` is None.
     **overrides
         Constructor arguments that replace the shipped ones.
     """
-    data = load_tuned_pdc(path)
+    data = load_tuned_pdc(path, default_file=default_file)
     check_period(data, Ts, what="tuned PDC")
     params = data["params"]
     cols = joint_columns(data, joint_names, what="tuned PDC")
@@ -560,3 +575,11 @@ def tuned_pdc(
     kwargs.update(overrides)
     m = TSModel.article() if model is None else model
     return TrackingPDC(m, **kwargs)
+
+
+def tuned_pdc_rules(**kwargs: Any) -> TrackingPDC:
+    """The tracking PDC with per-rule poles (the article's design: each rule its own Ackermann
+    gains of the augmented model) tuned on the coupled twins, ``pdc-rules``
+    (``controllers/data/tuned_pdc_rules.json``); the arguments are :func:`tuned_pdc`'s."""
+    kwargs.setdefault("default_file", TUNED_PDC_RULES_FILE)
+    return tuned_pdc(**kwargs)

@@ -7,7 +7,9 @@
     rehabtwin tune campaign --out reports/tune      # both tables, twin runs overlapped
     rehabtwin tune article-poles --out reports/tune # gains of Tables 6/8 vs the printed blocks
     rehabtwin tune baselines --out reports/tune     # PID / PDC / PDC + coupling feed-forward
-    rehabtwin tune coupled --out reports/coupled    # tracking PDC and PID on batched coupled twins
+    rehabtwin tune coupled --out reports/coupled    # pdc, pdc-rules, pid on batched coupled twins
+    rehabtwin tune validate --out reports/validate  # the shipped controllers on held-out twins
+    rehabtwin tune stability --out reports/stab     # region-restricted Lyapunov check (cvxpy)
 
 The protocol (Ts, horizons, initial state, law) is :class:`experiments.tuning.TuningProtocol`.
 """
@@ -102,17 +104,33 @@ def _coupled(args: argparse.Namespace) -> int:
 
     if args.iterations < 1 or args.agents < 3:
         raise SystemExit("--iterations must be >= 1 and --agents >= 3")
+    if args.workers < 1:
+        raise SystemExit("--workers must be >= 1")
+    seeds = tuple(args.seeds) if args.seeds else (args.seed,)
+    if len(set(seeds)) != len(seeds):
+        raise SystemExit(f"--seeds must be distinct, got {list(seeds)}")
     Ts = ARTICLE_TS_ASSUMED_S if args.Ts is None else args.Ts
-    budget = CoupledBudget(iterations=args.iterations, agents=args.agents, seed=args.seed,
+    budget = CoupledBudget(iterations=args.iterations, agents=args.agents, seed=seeds[0],
                            leaders=args.leaders)  # fmt: skip
     command = (f"rehabtwin tune coupled --Ts {Ts} --iterations {args.iterations} "
-               f"--agents {args.agents} --seed {args.seed} --leaders {args.leaders} "
-               f"--pdc-laws {' '.join(args.pdc_laws)} --out {args.out} --ship")  # fmt: skip
-    data = tune_coupled(Path(args.out), Ts=Ts, pdc_budget=budget, pid_budget=budget,
-                        ship=args.ship, progress=not args.quiet, nthread=args.threads,
-                        command=command, pdc_modes=tuple(args.pdc_laws))  # fmt: skip
+               f"--agents {args.agents} --seeds {' '.join(str(s) for s in seeds)} "
+               f"--leaders {args.leaders} --designs {' '.join(args.designs)} "
+               f"--out {args.out} --ship")  # fmt: skip
+    data = tune_coupled(Path(args.out), Ts=Ts, budget=budget, seeds=seeds,
+                        designs=tuple(args.designs), ship=args.ship, progress=not args.quiet,
+                        nthread=args.threads, command=command, workers=args.workers,
+                        resume=not args.fresh)  # fmt: skip
     print(data["markdown"])
     print(f"-> {args.out}" + (" (shipped into controllers/data/)" if args.ship else ""))
+    return 0
+
+
+def _stability(args: argparse.Namespace) -> int:
+    from experiments.tuning.region import region_check
+
+    data = region_check(Path(args.out), controllers=tuple(args.controllers),
+                        payload=args.payload)  # fmt: skip
+    print(data["markdown"])
     return 0
 
 
@@ -172,8 +190,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         q.set_defaults(func=func)  # fmt: skip
     q = sub.add_parser(
         "coupled",
-        help="GWO of the tracking PDC and the strong PID on batched coupled twins (worst case "
-        "over payload 0/1.5/3 kg, friction +-30 %%, dead zone 0-10), held-out validation",
+        help="GWO of pdc, pdc-rules and pid on batched coupled twins, the same runs, agents and "
+        "iterations for each (worst case over payload 0/1.5/3 kg, friction +-30 %%, dead zone "
+        "0-10, the calibrated twin), held-out validation",
     )
     q.add_argument("--out", required=True, help="output folder (created)")
     q.add_argument(
@@ -184,7 +203,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     q.add_argument("--iterations", type=int, default=8, help="GWO iterations (default 8)")
     q.add_argument("--agents", type=int, default=8, help="GWO pack size (default 8)")
-    q.add_argument("--seed", type=int, default=2025, help="GWO seed (default 2025)")
+    q.add_argument("--seed", type=int, default=2025, help="GWO seed when --seeds is not given")
+    q.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        help="one GWO run per seed and design (every design the same runs); the run with the "
+        "lowest tuning cost is shipped",
+    )
+    q.add_argument(
+        "--designs",
+        nargs="+",
+        choices=("pdc", "pdc-rules", "pid"),
+        default=["pdc", "pdc-rules", "pid"],
+        help="designs to tune: pdc (poles per joint), pdc-rules (poles per rule), pid (gains per "
+        "joint)",
+    )
     q.add_argument(
         "--leaders",
         choices=("elitist", "reference"),
@@ -192,19 +227,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="GWO leader rule (default elitist; 'reference' = the authors' code)",
     )
     q.add_argument("--threads", type=int, default=2, help="threads of each batch (default 2)")
+    q.add_argument("--workers", type=int, default=1, help="GWO runs at a time (processes)")
+    q.add_argument(
+        "--fresh",
+        action="store_true",
+        help="rerun every GWO run (default: reuse OUT/runs/ files of the same budget)",
+    )
     q.add_argument(
         "--ship",
         action="store_true",
         help="write the tuned parameters into controllers/data/ (shipped defaults)",
     )
     q.add_argument("--quiet", action="store_true", help="no progress bars")
-    q.add_argument(
-        "--pdc-laws",
-        nargs="+",
-        choices=("inverse", "measured"),
-        default=["inverse", "measured"],
-        help="PDC laws to tune, the best is shipped (default: both)",
-    )
     q.set_defaults(func=_coupled)
     q = sub.add_parser(
         "validate",
@@ -217,4 +251,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="control period in s (default twin.constants.ARTICLE_TS_ASSUMED_S)",
     )
-    q.set_defaults(func=_validate)  # fmt: skip  # fmt: skip
+    q.set_defaults(func=_validate)
+    q = sub.add_parser(
+        "stability",
+        help="region-restricted Lyapunov check: a common P over the frozen TS loops of each "
+        "shipped gain set's operating region (cvxpy), with its margin",
+    )
+    q.add_argument("--out", required=True, help="output folder (created)")
+    q.add_argument(
+        "--controllers",
+        nargs="+",
+        choices=("pdc", "pdc-rules", "pdc-article", "pid"),
+        default=["pdc", "pdc-rules", "pdc-article", "pid"],
+        help="shipped gain sets to check",
+    )
+    q.add_argument(
+        "--payload", type=float, default=1.5, help="payload (kg) of the run that gives the region"
+    )
+    q.set_defaults(func=_stability)

@@ -14,16 +14,20 @@ controller object can drive a :class:`twin.batch.BatchedPlant`) and the RMSE bou
 parametrised registry test holds it to on each supported plant (a short run, see
 :data:`RMSE_TEST_DURATION_S`).
 
-The three controllers (:data:`CONTROLLERS`, one name one controller everywhere):
+The controllers (:data:`CONTROLLERS`, one name one controller everywhere):
 
 * ``pid`` — the strong baseline :func:`controllers.pid.tuned_pid`: anti-windup, velocity
   feed-forward, Coulomb and dead-zone compensation, gains tuned on the coupled twin
   (``controllers/data/tuned_pid.json``);
 * ``pdc`` — the tracking fuzzy PDC :func:`controllers.tracking_pdc.tuned_pdc` (the default of
-  every command), tuned on the coupled twin (``controllers/data/tuned_pdc.json``);
+  every command), one pole set per joint, tuned on the coupled twin
+  (``controllers/data/tuned_pdc.json``);
+* ``pdc-rules`` — the same tracking PDC with per-rule poles (the article's design: each rule its
+  own Ackermann gains), :func:`controllers.tracking_pdc.tuned_pdc_rules`, tuned with the same
+  GWO budget (``controllers/data/tuned_pdc_rules.json``);
 * ``pdc-article`` — the article's law, :func:`controllers.tracking_pdc.article_pdc`.
 
-All three broadcast over twins (``batchable``).  ``pid`` and ``pdc`` ship gains tuned at
+All broadcast over twins (``batchable``).  ``pid``, ``pdc`` and ``pdc-rules`` ship gains tuned at
 Ts = 0.02 s and refuse another period with a :class:`RegistryError` that names the command
 regenerating the tuning (``rehabtwin tune coupled``).
 
@@ -229,6 +233,16 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             rmse_bound_deg={"ts": 0.25, "bench": 0.15, "coupled": 0.15},
             params=_PDC_PARAMS,
             doc="tracking fuzzy PDC: TS-inverse ff, integral PDC, comp. (tuned_pdc.json)",
+        ),
+        ControllerEntry(
+            name="pdc-rules",
+            factory=_tuned_factory("controllers.tracking_pdc", "tuned_pdc_rules"),
+            plants=_ALL_PLANTS,
+            batchable=True,
+            # measured BOUND_PENDING
+            rmse_bound_deg={"ts": 0.25, "bench": 0.15, "coupled": 0.15},
+            params=_PDC_PARAMS,
+            doc="tracking fuzzy PDC, per-rule poles (the article's design; tuned_pdc_rules.json)",
         ),
         ControllerEntry(
             name="pdc-article",

@@ -134,3 +134,103 @@ def test_shipped_compensations_follow_the_twin() -> None:
     np.testing.assert_allclose(pid.deadzone, 0.5 * np.asarray(p["params"]["deadzone"]))
     np.testing.assert_allclose(pid.kc, 0.5 * np.asarray(p["params"]["kc"]))
     np.testing.assert_array_equal(pid.kp, p["params"]["kp"])
+
+
+# ------------------------------------------------------------------ designs tuned side by side
+def _augmented(coef_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a1, a2, b = coef_r[:3]
+    return np.array([[a1, a2, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 1.0]]), np.array([b, 0.0, 0.0])
+
+
+def test_per_rule_space_places_each_rules_own_poles() -> None:
+    """52-D candidate: rule r of joint j gets poles x[3 (8 j + r) : +3] (eigenvalues of its own
+    augmented loop, numpy), then ff_scale, dead zone, Coulomb q1 / q12."""
+    from experiments.tuning.coupled import PDC_RULES_SPACE, make_controller
+
+    rng = np.random.default_rng(1)
+    x = np.concatenate([rng.uniform(0.1, 0.9, 48), [1.1, 4.0, 7.0, 9.0]])
+    assert PDC_RULES_SPACE.dim == 52 and PDC_RULES_SPACE.names[3] == "q1_r2_p1"
+    ctrl = make_controller("pdc-rules", x, Ts=0.02, reference=EllipseReference())
+    coef = ctrl.tsmap.coef
+    for j in range(2):
+        for r in range(8):
+            A, B = _augmented(coef[j, r])
+            eig = np.linalg.eigvals(A - np.outer(B, ctrl.K[j, r]))
+            want = x[3 * (8 * j + r) : 3 * (8 * j + r) + 3]
+            np.testing.assert_allclose(np.sort(eig.real), np.sort(want), atol=1e-6)
+            assert np.abs(eig.imag).max() < 1e-6
+    np.testing.assert_allclose(ctrl.ff_scale, 1.1)
+    np.testing.assert_allclose(ctrl.deadzone, 4.0)
+    np.testing.assert_allclose(ctrl.coulomb, [7.0, 9.0])
+
+
+def test_per_rule_design_with_equal_poles_is_the_shared_pole_design() -> None:
+    from experiments.tuning.coupled import make_controller
+
+    shared = np.array([0.5, 0.6, 0.7, 0.3, 0.8, 0.4, 1.2, 5.0, 6.0, 8.0])
+    rules = np.concatenate([np.tile(shared[0:3], 8), np.tile(shared[3:6], 8), shared[6:]])
+    ref = EllipseReference()
+    a = make_controller("pdc", shared, Ts=0.02, reference=ref)
+    b = make_controller("pdc-rules", rules, Ts=0.02, reference=ref)
+    np.testing.assert_allclose(a.K, b.K, rtol=1e-12)
+    y, r = np.radians([30.0, 40.0]), np.radians([30.5, 39.0])
+    np.testing.assert_allclose(a.compute(0.0, y, r), b.compute(0.0, y, r), rtol=1e-12)
+
+
+def test_pid_space_is_per_joint() -> None:
+    from experiments.tuning.coupled import PID_SPACE, make_controller
+
+    x = np.array([900.0, 5000.0, 20.0, 10.0, 3.0, 1500.0, 7000.0, 30.0, 15.0, 4.0, 5.0])
+    assert PID_SPACE.dim == 11 and PID_SPACE.names[5] == "q12_kp"
+    pid = make_controller("pid", x, Ts=0.02, reference=EllipseReference())
+    np.testing.assert_array_equal(pid.kp, [900.0, 1500.0])
+    np.testing.assert_array_equal(pid.ki, [5000.0, 7000.0])
+    np.testing.assert_array_equal(pid.kd, [20.0, 30.0])
+    np.testing.assert_array_equal(pid.kv, [10.0, 15.0])
+    np.testing.assert_array_equal(pid.kc, [3.0, 4.0])
+    np.testing.assert_array_equal(pid.deadzone, [5.0])
+
+
+def test_tuned_files_round_trip_with_the_budget_of_every_run(tmp_path) -> None:
+    """tuned_data -> JSON -> the shipped factories give the controller the candidate built."""
+    import json
+
+    from controllers.pid import tuned_pid
+    from controllers.tracking_pdc import tuned_pdc_rules
+    from experiments.tuning.coupled import DESIGNS, CoupledBudget, make_controller, tuned_data
+
+    rng = np.random.default_rng(2)
+    budget = CoupledBudget(iterations=3, agents=4, seed=11)
+    runs = [{"seed": 11, "cost": 0.2, "wall_s": 1.0}, {"seed": 12, "cost": 0.1, "wall_s": 1.0}]
+    ref = EllipseReference()
+    for name, x in (
+        ("pdc-rules", np.concatenate([rng.uniform(0.1, 0.9, 48), [1.1, 4.0, 7.0, 9.0]])),
+        ("pid", np.array([900.0, 5e3, 20.0, 10.0, 3.0, 1500.0, 7e3, 30.0, 15.0, 4.0, 5.0])),
+    ):
+        d = DESIGNS[name]
+        doc = tuned_data(d, {"x": x, "cost": 0.1, "seed": 12}, Ts=0.02, budget=budget,
+                         command="rehabtwin tune coupled --ship", runs=runs)  # fmt: skip
+        assert doc["budget"]["runs"] == 2 and doc["budget"]["seeds"] == [11, 12]
+        assert doc["budget"]["evaluations_per_run"] == 12 and doc["space"]["dim"] == d.space.dim
+        f = tmp_path / d.file
+        f.write_text(json.dumps(doc))
+        want = make_controller(d.kind, x, Ts=0.02, reference=ref)
+        if name == "pid":
+            got = tuned_pid(Ts=0.02, reference=ref, path=f)
+            for k in ("kp", "ki", "kd", "kv", "kc"):
+                np.testing.assert_allclose(getattr(got, k), getattr(want, k))
+        else:
+            got = tuned_pdc_rules(Ts=0.02, reference=ref, path=f)
+            np.testing.assert_allclose(got.K, want.K, rtol=1e-12)
+            np.testing.assert_allclose(got.coulomb, want.coulomb)
+
+
+def test_held_out_worst_case_reads_only_held_out_rows() -> None:
+    from experiments.tuning.coupled import held_out_worst
+
+    v = {
+        "nominal (1.5 kg)": {"q1": 9.0, "q12": 9.0},
+        "held-out: a": {"q1": 0.1, "q12": 0.3},
+        "held-out: b": {"q1": 0.2, "q12": 0.1},
+    }
+    assert held_out_worst(v) == (0.3, "held-out: a")

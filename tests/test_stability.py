@@ -227,3 +227,151 @@ def test_input_blend_removes_cross_terms_and_is_certified() -> None:
         assert np.linalg.eigvalsh(M.T @ P @ M - P).max() < 0
     with pytest.raises(ValueError, match="Schur"):
         lti_certificate(np.array([[1.1, 0.0], [0.0, 0.2]]))
+
+
+# ---------------------------------------------------------------------- region-restricted check
+def test_region_lmi_diagonal_pair_rate_is_the_largest_entry() -> None:
+    """diag(0.5, 0.8) and diag(0.7, 0.3): P = I gives rho = 0.8, and no P can do better than the
+    largest spectral radius, so the answer is rho = 0.8 (closed form)."""
+    from controllers.stability import common_lyapunov_region
+
+    res = common_lyapunov_region([np.diag([0.5, 0.8]), np.diag([0.7, 0.3])], tol=1e-3)
+    assert res.holds
+    assert 0.8 - 1e-9 <= res.rho <= 0.8 + 2e-3
+    assert res.margin == pytest.approx(1 - res.rho)
+
+
+def test_region_lmi_finds_a_non_identity_P_with_the_closed_form_rate() -> None:
+    """M_i = T D_i T^-1 (T not orthogonal): the spectral norms exceed 1, so P = I proves nothing,
+    but P = T^-T T^-1 gives rho = max |d| = 0.9 exactly, which is also the lower bound."""
+    from controllers.stability import common_lyapunov_region
+
+    T = np.array([[1.0, 3.0], [0.0, 1.0]])
+    Ti = np.linalg.inv(T)
+    mats = [T @ np.diag(d) @ Ti for d in ([0.9, 0.2], [0.3, 0.6])]
+    assert max(np.linalg.norm(M, 2) for M in mats) > 1.0
+    res = common_lyapunov_region(mats, tol=1e-3)
+    assert res.holds and 0.9 - 1e-9 <= res.rho <= 0.9 + 2e-3
+    P = res.P
+    for M in mats:  # independent re-check of the certificate
+        assert np.linalg.eigvalsh(M.T @ P @ M - res.rho**2 * P).max() <= 1e-9
+
+
+def test_region_lmi_refuses_a_pair_that_switches_unstably() -> None:
+    """A1 = [[0.5, 2], [0, 0.5]], A2 = A1^T: each Schur (radius 0.5), but A1 A2 =
+    [[4.25, 1], [1, 0.25]] has eigenvalue (4.5 + sqrt(20)) / 2 = 4.486 > 1; a common P with
+    M^T P M <= P for both would make A1 A2 contract in P: none exists."""
+    from controllers.stability import common_lyapunov_region
+
+    A1 = np.array([[0.5, 2.0], [0.0, 0.5]])
+    lam = np.abs(np.linalg.eigvals(A1 @ A1.T)).max()
+    assert lam == pytest.approx((4.5 + np.sqrt(20.0)) / 2)
+    res = common_lyapunov_region([A1, A1.T])
+    assert not res.holds and res.P is None and res.rho == np.inf
+    assert res.max_radius == pytest.approx(0.5)
+    bad = common_lyapunov_region([np.diag([1.2, 0.1])])
+    assert not bad.holds and "not Schur" in bad.status
+
+
+def test_hull_reduction_keeps_the_cube_corners() -> None:
+    """First rows: the 8 corners of a cube and 60 points inside; the hull's vertices are the
+    corners, and the LMIs on them hold for every matrix (convexity of M -> M^T P M)."""
+    from itertools import product
+
+    from controllers.stability import common_lyapunov_region, hull_reduction
+
+    rng = np.random.default_rng(3)
+    corners = np.array(list(product([-0.2, 0.2], [-0.1, 0.1], [0.0, 0.3])))
+    inner = corners.min(0) + (corners.max(0) - corners.min(0)) * rng.uniform(0.05, 0.95, (60, 3))
+    rows = np.vstack([inner[:30], corners, inner[30:]])
+    mats = np.zeros((rows.shape[0], 3, 3))
+    mats[:, 0, :] = rows
+    mats[:, 1, 0] = mats[:, 2, 1] = 1.0  # companion shift
+    idx = hull_reduction(mats)
+    np.testing.assert_array_equal(np.sort(idx), np.arange(30, 38))
+    res = common_lyapunov_region(mats)
+    assert res.holds and res.n_tested == 8
+    for w in rng.dirichlet(np.ones(8), 50):  # convex combinations of the corners' loops
+        M = np.einsum("i,ijk->jk", w, mats[30:38])
+        assert np.linalg.eigvalsh(M.T @ res.P @ M - res.rho**2 * res.P).max() <= 1e-9
+
+
+def test_frozen_inverse_loop_is_one_step_of_the_frozen_model() -> None:
+    """Hand-built step: frozen TS model a(h), b(h), c(h); the inverse law's command u* solves
+    a1 th + a2 th1 + b u* + c = r(k+1) + g x_a, the plant gets s u*; the error that results
+    minus the exogenous part is M x_a."""
+    from controllers.stability import frozen_loops_inverse
+    from controllers.tracking_pdc import augmented_gains
+
+    m = TSModel.article()
+    coef = np.column_stack([*m.local_models()[0][:, 0, :].T, m.local_models()[1][:, 0, 0],
+                            m.local_models()[2][:, 0]])  # fmt: skip
+    rng = np.random.default_rng(5)
+    poles = rng.uniform(0.1, 0.9, (8, 3))
+    K = augmented_gains(coef, poles)
+    h = rng.dirichlet(np.ones(8))
+    s = 1.3
+    x = np.array([0.4, -0.2, 1.5])  # e, e1, z
+    r, r1, rn = 40.0, 39.6, 40.3  # reference at k, k-1, k+1
+    a1, a2, b, c = h @ coef
+    g = np.zeros(3)
+    for j in range(8):  # first row of A_a,j - B_a,j K_j
+        g += h[j] * (np.array([coef[j, 0], coef[j, 1], 0.0]) - coef[j, 2] * K[j])
+    th, th1 = r + x[0], r1 + x[1]
+    u_star = (rn + g @ x - a1 * th - a2 * th1 - c) / b
+    e_next = a1 * th + a2 * th1 + b * s * u_star + c - rn
+    w = (1 - s) * (a1 * r + a2 * r1 + c - rn)  # exogenous part
+    M = frozen_loops_inverse(coef, K, h[None], ff_scale=s)[0]
+    assert M[0] @ x + w == pytest.approx(e_next, abs=1e-9)
+    np.testing.assert_allclose(M[1:], [[1, 0, 0], [1, 0, 1]])
+    # s = 1 with one pole set for all rules: every frozen loop has exactly the placed poles
+    K1 = augmented_gains(coef, np.tile([0.3, 0.5, 0.7], (8, 1)))
+    M1 = frozen_loops_inverse(coef, K1, rng.dirichlet(np.ones(8), 5), ff_scale=1.0)
+    for Mi in M1:
+        np.testing.assert_allclose(np.sort(np.linalg.eigvals(Mi).real), [0.3, 0.5, 0.7],
+                                   atol=1e-6)  # fmt: skip
+
+
+def test_frozen_pid_loop_matches_the_pid_class_on_a_frozen_plant() -> None:
+    """controllers.pid.PID (no feed-forward, no compensation) on the frozen linear plant
+    th(k+1) = a1 th + a2 th1 + b u (deg, counts), reference 0: its error sequence is the
+    matrix iteration of frozen_loops_pid from x(0) = [e0, e0, 0, 0]."""
+    from controllers.pid import PID
+    from controllers.stability import frozen_loops_pid
+
+    coef = np.array([[1.6, -0.62, 0.05, 0.0]])
+    kp, ki, kd, Ts = 300.0, 900.0, 4.0, 0.02
+    pid = PID(Ts=Ts, kp=kp, ki=ki, kd=kd, n_joints=1)
+    M = frozen_loops_pid(coef, np.ones((1, 1)), kp=kp, ki=ki, kd=kd, tf=pid.tf, Ts=Ts)[0]
+    th = th1 = 0.7  # deg
+    x = np.array([th, th, 0.0, 0.0])
+    for _ in range(40):
+        u = pid.compute(0.0, np.radians([th]), np.zeros(1))[0]
+        th, th1 = 1.6 * th - 0.62 * th1 + 0.05 * u, th
+        x = M @ x
+        assert x[0] == pytest.approx(th, abs=1e-9)
+
+
+def test_region_check_of_the_shipped_pdc_along_the_reference() -> None:
+    """Shipped pdc, q1: premise points along the ellipse reference (PWM -40..40); one P for all
+    frozen loops with rho < 1; then x(k+1) = M(k) x(k) under a random sequence of those loops
+    contracts ||x||_P by rho per step (independent of the solver)."""
+    from controllers.stability import common_lyapunov_region, premise_points
+    from controllers.tracking_pdc import tuned_pdc
+    from experiments.tuning.region import frozen_loops_of
+    from twin.references import EllipseReference
+
+    ref = EllipseReference()
+    ctrl = tuned_pdc(Ts=0.02, reference=ref)
+    r = np.degrees(ref.joint(np.arange(629) * 0.02))[:, 0]
+    Z = premise_points(r[1:], r[:-1], np.linspace(-40, 40, 628), n_grid=(5, 3, 5))
+    mats, _ = frozen_loops_of(ctrl, 0, TSModel.article().firing(Z))
+    res = common_lyapunov_region(mats)
+    assert res.holds and res.max_radius <= res.rho < 1
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=3)
+    nP = lambda v: float(np.sqrt(v @ res.P @ v))  # noqa: E731
+    for i in rng.integers(0, len(mats), 200):
+        x_new = mats[i] @ x
+        assert nP(x_new) <= res.rho * nP(x) * (1 + 1e-7)
+        x = x_new

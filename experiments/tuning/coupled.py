@@ -51,12 +51,17 @@ from twin.record import atomic_write_text
 from twin.references import EllipseReference
 
 __all__ = [
+    "DESIGNS",
     "HELD_OUT",
+    "PDC_RULES_SPACE",
     "PDC_SPACE",
+    "PID_SHARED_SPACE",
     "PID_SPACE",
     "SCENARIOS",
     "CoupledScorer",
+    "Design",
     "ParamSpace",
+    "held_out_worst",
     "scenario_config",
     "tune_coupled",
 ]
@@ -139,28 +144,75 @@ class ParamSpace:
         return {n: float(v) for n, v in zip(self.names, np.asarray(x).ravel(), strict=True)}
 
 
-#: PDC: three real augmented poles per joint, feed-forward scale, dead-zone compensation
-#: (counts, shared), Coulomb compensation (counts, per joint).
+#: PDC with one pole set per joint (every rule the same poles: one LTI feedback per joint): three
+#: real augmented poles per joint, feed-forward scale, dead-zone compensation (counts, shared),
+#: Coulomb compensation (counts, per joint) — 10-D.
 PDC_SPACE = ParamSpace(
     names=("q1_p1", "q1_p2", "q1_p3", "q12_p1", "q12_p2", "q12_p3", "ff_scale", "deadzone",
            "q1_coulomb", "q12_coulomb"),
     lower=(0.05,) * 6 + (0.5, 0.0, 0.0, 0.0),
     upper=(0.95,) * 6 + (1.5, 12.0, 40.0, 40.0),
 )  # fmt: skip
-#: PID (shared by both joints): kp counts/rad, ki counts/(rad s), kd counts s/rad, kv counts per
-#: rad/s, kc counts, dead zone counts.
+#: Rules of the article's TS model (per-rule poles: one pole set per rule and joint).
+N_RULES = 8
+#: PDC with per-rule poles (the article's design: each rule its own Ackermann gains): three real
+#: augmented poles per rule and joint (8 rules x 3 poles x 2 joints = 48, rule-major within a
+#: joint), then the same four compensation parameters as :data:`PDC_SPACE` — 52-D.
+PDC_RULES_SPACE = ParamSpace(
+    names=(*(f"{j}_r{r + 1}_p{k + 1}" for j in ("q1", "q12") for r in range(N_RULES)
+             for k in range(3)), "ff_scale", "deadzone", "q1_coulomb", "q12_coulomb"),
+    lower=(0.05,) * (2 * N_RULES * 3) + (0.5, 0.0, 0.0, 0.0),
+    upper=(0.95,) * (2 * N_RULES * 3) + (1.5, 12.0, 40.0, 40.0),
+)  # fmt: skip
+#: PID gains, one set per joint: kp counts/rad, ki counts/(rad s), kd counts s/rad, kv counts
+#: per rad/s, kc counts (per joint), dead zone counts (shared, as the PDC's) — 11-D.
 PID_SPACE = ParamSpace(
+    names=(
+        *(f"{j}_{k}" for j in ("q1", "q12") for k in ("kp", "ki", "kd", "kv", "kc")),
+        "deadzone",
+    ),
+    lower=(100.0, 0.0, 0.0, 0.0, 0.0) * 2 + (0.0,),
+    upper=(4000.0, 40000.0, 60.0, 60.0, 40.0) * 2 + (12.0,),
+)
+#: The earlier PID space, one gain set shared by both joints (kp, ki, kd, kv, kc, dead zone) — 6-D.
+PID_SHARED_SPACE = ParamSpace(
     names=("kp", "ki", "kd", "kv", "kc", "deadzone"),
     lower=(100.0, 0.0, 0.0, 0.0, 0.0, 0.0),
     upper=(4000.0, 40000.0, 60.0, 60.0, 40.0, 12.0),
 )
-#: Fixed PDC settings (not tuned; ``ff_state`` is chosen among :data:`PDC_MODES`).
+#: Fixed PDC settings (not tuned; the law ``ff_state`` is the design's, :data:`DESIGNS`).
 PDC_FIXED: dict[str, Any] = {"integral": True, "blend": "input", "deadzone_width": 1.0,
                              "coulomb_velocity": 2.0}  # fmt: skip
-#: Feed-forward structures :func:`tune_coupled` can compare (one GWO each, the best is shipped).
-PDC_MODES: tuple[str, ...] = ("inverse", "measured")
 #: Fixed PID settings.
 PID_FIXED: dict[str, Any] = {"coulomb_velocity": 0.03}
+
+
+@dataclass(frozen=True)
+class Design:
+    """One controller design tuned by :func:`tune_coupled`: a registry name, its controller
+    family (``kind``: the :class:`CoupledScorer` / :func:`make_controller` family, "pdc" or
+    "pid"), its search box, the shipped file it writes and the PDC law."""
+
+    name: str
+    kind: str
+    space: ParamSpace
+    file: str
+    ff_state: str = "inverse"
+    doc: str = ""
+
+
+#: The designs, every one tuned with the same GWO runs (seeds), agents and iterations on the same
+#: scenario twins.
+DESIGNS: dict[str, Design] = {
+    d.name: d
+    for d in (
+        Design("pdc", "pdc", PDC_SPACE, "tuned_pdc.json",
+               doc="tracking PDC, one pole set per joint (every rule the same poles)"),
+        Design("pdc-rules", "pdc", PDC_RULES_SPACE, "tuned_pdc_rules.json",
+               doc="tracking PDC, per-rule poles (the article's design)"),
+        Design("pid", "pid", PID_SPACE, "tuned_pid.json", doc="strong PID, gains per joint"),
+    )
+}  # fmt: skip
 
 
 def _twin_scales(twins: Any, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -177,32 +229,57 @@ def _twin_scales(twins: Any, n: int) -> tuple[NDArray[np.float64], NDArray[np.fl
 def pdc_kwargs(
     X: NDArray[np.float64], ff_state: str = "inverse", twins: Any = None
 ) -> dict[str, Any]:
-    """TrackingPDC arguments of a pack ``X (S, 10)`` (leading axis = twin), or of one candidate
-    ``x (10,)`` (no twin axis).  The compensations are stated for the reference twin and scaled
-    to each row's twin (``twins``: one config, one per row, or ``None``)."""
+    """TrackingPDC arguments of a pack ``X (S, d)`` (leading axis = twin), or of one candidate
+    ``x (d,)`` (no twin axis): ``d = 10`` (:data:`PDC_SPACE`, poles per joint) or ``d = 52``
+    (:data:`PDC_RULES_SPACE`, poles per rule and joint).  The compensations are stated for the
+    reference twin and scaled to each row's twin (``twins``: one config, one per row, or
+    ``None``)."""
     X = np.asarray(X, dtype=float)
     one = X.ndim == 1
     X = np.atleast_2d(X)
-    f_dz, f_c = _twin_scales(twins, X.shape[0])
+    S, d = X.shape
+    if d == PDC_SPACE.dim:
+        poles = X[:, :6].reshape(S, 2, 3)
+    elif d == PDC_RULES_SPACE.dim:
+        poles = X[:, : 2 * N_RULES * 3].reshape(S, 2, N_RULES, 3)
+    else:
+        raise ValueError(
+            f"a PDC candidate has {PDC_SPACE.dim} (poles per joint) or {PDC_RULES_SPACE.dim} "
+            f"(poles per rule) parameters, got {d}"
+        )
+    f_dz, f_c = _twin_scales(twins, S)
     out = {
-        "poles": np.stack([X[:, 0:3], X[:, 3:6]], axis=1),  # (S, 2, 3)
-        "ff_scale": X[:, 6:7],
-        "deadzone": X[:, 7:8] * f_dz,
-        "coulomb": X[:, 8:10] * f_c,
+        "poles": poles,
+        "ff_scale": X[:, -4:-3],
+        "deadzone": X[:, -3:-2] * f_dz,
+        "coulomb": X[:, -2:] * f_c,
     }
     if one:
         out = {k: v[0] for k, v in out.items()}
     return out | {"ff_state": ff_state, **PDC_FIXED}
 
 
+_PID_KEYS = ("kp", "ki", "kd", "kv", "kc")
+
+
 def pid_kwargs(X: NDArray[np.float64], twins: Any = None) -> dict[str, Any]:
-    """PID arguments of a pack ``X (S, 6)``, or of one candidate ``x (6,)`` (no twin axis);
+    """PID arguments of a pack ``X (S, d)``, or of one candidate ``x (d,)`` (no twin axis):
+    ``d = 11`` (:data:`PID_SPACE`, gains per joint) or ``d = 6`` (:data:`PID_SHARED_SPACE`);
     ``kc`` and ``deadzone`` scaled to each row's twin as in :func:`pdc_kwargs`."""
     X = np.asarray(X, dtype=float)
     one = X.ndim == 1
     X = np.atleast_2d(X)
-    keys = ("kp", "ki", "kd", "kv", "kc", "deadzone")
-    out = {k: X[:, i : i + 1] for i, k in enumerate(keys)}
+    d = X.shape[1]
+    if d == PID_SPACE.dim:  # (S, 2) per gain: joint columns
+        out = {k: X[:, [i, 5 + i]] for i, k in enumerate(_PID_KEYS)}
+        out["deadzone"] = X[:, 10:11]
+    elif d == PID_SHARED_SPACE.dim:
+        out = {k: X[:, i : i + 1] for i, k in enumerate((*_PID_KEYS, "deadzone"))}
+    else:
+        raise ValueError(
+            f"a PID candidate has {PID_SPACE.dim} (gains per joint) or {PID_SHARED_SPACE.dim} "
+            f"(shared gains) parameters, got {d}"
+        )
     f_dz, f_c = _twin_scales(twins, X.shape[0])
     out["kc"], out["deadzone"] = out["kc"] * f_c, out["deadzone"] * f_dz
     if one:
@@ -214,15 +291,16 @@ def make_controller(
     kind: str, X: NDArray[np.float64], *, Ts: float, reference: Any, model: TSModel | None = None,
     ff_state: str = "inverse", twins: Any = None,
 ) -> Any:  # fmt: skip
-    """The controller of ``kind`` ("pdc" or "pid") for a pack ``X`` (per-twin parameters) or one
-    candidate ``x`` (1-D: a controller for one twin); ``twins`` the twin config(s) driven (the
-    compensations are scaled to them; ``None`` = the reference twin)."""
-    if kind == "pdc":
+    """The controller of ``kind`` ("pdc", "pdc-rules" or "pid"; the parameter count of ``X`` says
+    which space) for a pack ``X`` (per-twin parameters) or one candidate ``x`` (1-D: a controller
+    for one twin); ``twins`` the twin config(s) driven (the compensations are scaled to them;
+    ``None`` = the reference twin)."""
+    if kind in ("pdc", "pdc-rules"):
         m = TSModel.article() if model is None else model
         return TrackingPDC(m, Ts=Ts, reference=reference, **pdc_kwargs(X, ff_state, twins))
     if kind == "pid":
         return PID(Ts=Ts, reference=reference, **pid_kwargs(X, twins))
-    raise ValueError(f"unknown controller kind {kind!r}; valid: 'pdc', 'pid'")
+    raise ValueError(f"unknown controller kind {kind!r}; valid: 'pdc', 'pdc-rules', 'pid'")
 
 
 def _second_lap_rmse(q_ref: NDArray, q_meas: NDArray, t: NDArray, start: float) -> NDArray:
@@ -268,8 +346,8 @@ class CoupledScorer:
         nthread: int = 2,
         ff_state: str = "inverse",
     ) -> None:
-        if kind not in ("pdc", "pid"):
-            raise ValueError(f"unknown controller kind {kind!r}; valid: 'pdc', 'pid'")
+        if kind not in ("pdc", "pdc-rules", "pid"):
+            raise ValueError(f"unknown controller kind {kind!r}; valid: 'pdc', 'pdc-rules', 'pid'")
         if int(n_agents) != n_agents or n_agents < 1:
             raise ValueError(f"n_agents must be a positive integer, got {n_agents}")
         if not scenarios:
@@ -429,15 +507,29 @@ def _evaluate(
     return out
 
 
-def tuned_data(kind: str, result: dict[str, Any], *, Ts: float, budget: CoupledBudget,
-               command: str) -> dict[str, Any]:  # fmt: skip
-    """The JSON document of a tuned controller (``controllers/data/tuned_*.json``)."""
-    p = result["params"]
+def tuned_data(
+    design: Design, result: dict[str, Any], *, Ts: float, budget: CoupledBudget, command: str,
+    runs: list[dict[str, Any]] | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """The JSON document of a tuned design (``controllers/data/<design.file>``).
+
+    ``result`` is the selected GWO run (``x``, ``cost``, ``seed``); ``runs`` every run of the
+    design (seed and cost), recorded beside the budget."""
+    x = np.asarray(result["x"], dtype=float)
+    runs = [] if runs is None else runs
     common = {
-        "Ts": Ts, "joint_names": ["q1", "q12"], "command": command, "seed": budget.seed,
+        "Ts": Ts, "joint_names": ["q1", "q12"], "command": command, "design": design.name,
+        "seed": int(result.get("seed", budget.seed)),
         "budget": {"iterations": budget.iterations, "agents": budget.agents,
-                   "leaders": budget.leaders},
-        "cost_deg": result["cost"],
+                   "leaders": budget.leaders, "runs": max(1, len(runs)),
+                   "seeds": [int(r["seed"]) for r in runs] or [int(budget.seed)],
+                   "evaluations_per_run": budget.iterations * budget.agents},
+        "space": {"dim": design.space.dim, "names": list(design.space.names),
+                  "lower": list(design.space.lower), "upper": list(design.space.upper)},
+        "runs": [{"seed": int(r["seed"]), "cost_deg": float(r["cost"]),
+                  "wall_s": float(r.get("wall_s", math.nan))} for r in runs],
+        "selected": "the run with the lowest tuning cost",
+        "cost_deg": float(result["cost"]),
         "scenarios": {k: dict(zip(("payload_kg", "friction_factor", "deadzone", "preset"), v,
                                   strict=True)) for k, v in SCENARIOS.items()},
         "cost": "worst case over the scenarios of the larger joint RMSE, second ellipse lap",
@@ -445,114 +537,240 @@ def tuned_data(kind: str, result: dict[str, Any], *, Ts: float, budget: CoupledB
         # by its dead zone and Coulomb friction over these (controllers.pid.compensation_scale)
         "compensation_reference": dict(COMPENSATION_REFERENCE),
     }  # fmt: skip
-    if kind == "pdc":
+    if design.kind == "pdc":
+        kw = pdc_kwargs(x, design.ff_state)  # no twin: the reference twin's compensations
         params = {
-            "poles": [[p["q1_p1"], p["q1_p2"], p["q1_p3"]],
-                      [p["q12_p1"], p["q12_p2"], p["q12_p3"]]],
-            "ff_scale": [p["ff_scale"]] * 2, "deadzone": [p["deadzone"]] * 2,
-            "coulomb": [p["q1_coulomb"], p["q12_coulomb"]], "ff_state": result["ff_state"],
+            "poles": np.asarray(kw["poles"]).tolist(),
+            "ff_scale": [float(kw["ff_scale"][0])] * 2,
+            "deadzone": [float(kw["deadzone"][0])] * 2,
+            "coulomb": np.asarray(kw["coulomb"]).tolist(), "ff_state": design.ff_state,
             **PDC_FIXED,
         }  # fmt: skip
         return {"format": "rehabtwin.tuned_pdc/1", **common, "params": params}
-    params = {k: [p[k]] * 2 for k in ("kp", "ki", "kd", "kv", "kc", "deadzone")} | PID_FIXED
+    kw = pid_kwargs(x)
+    params = {k: np.broadcast_to(kw[k], (2,)).astype(float).tolist()
+              for k in (*_PID_KEYS, "deadzone")} | PID_FIXED  # fmt: skip
     return {"format": "rehabtwin.tuned_pid/1", **common, "params": params}
+
+
+def _gwo_job(job: tuple[str, int, int, int, str, float, int, bool]) -> dict[str, Any]:
+    """One GWO run of a design (a process-pool task): ``(design, seed, iterations, agents,
+    leaders, Ts, nthread, progress)``."""
+    name, seed, iterations, agents, leaders, Ts, nthread, progress = job
+    d = DESIGNS[name]
+    budget = CoupledBudget(iterations=iterations, agents=agents, seed=seed, leaders=leaders)
+    res = _gwo(d.kind, d.space, budget, Ts, progress, nthread, TSModel.article(), d.ff_state)
+    return res | {"design": name, "seed": int(seed), "x": np.asarray(res["x"]).tolist()}
+
+
+def _run_key(name: str, seed: int, budget: CoupledBudget, Ts: float) -> dict[str, Any]:
+    return {"design": name, "seed": int(seed), "iterations": budget.iterations,
+            "agents": budget.agents, "leaders": budget.leaders, "Ts": float(Ts),
+            "space": list(DESIGNS[name].space.names)}  # fmt: skip
+
+
+def held_out_worst(validation: dict[str, dict[str, float]]) -> tuple[float, str]:
+    """The worst case of one controller over the held-out twins (rows named ``held-out: …``):
+    the larger joint RMSE (deg) and the twin where it happens (``inf`` for a failed twin)."""
+    worst, where = -math.inf, ""
+    for twin, v in validation.items():
+        if not twin.startswith("held-out"):
+            continue
+        w = max(float(v["q1"]), float(v["q12"]))
+        if w > worst:
+            worst, where = w, twin
+    return worst, where
 
 
 def tune_coupled(
     out: Path | None,
     *,
     Ts: float = ARTICLE_TS_ASSUMED_S,
-    pdc_budget: CoupledBudget | None = None,
-    pid_budget: CoupledBudget | None = None,
+    budget: CoupledBudget | None = None,
+    seeds: tuple[int, ...] | None = None,
+    designs: tuple[str, ...] = tuple(DESIGNS),
     ship: bool = False,
     progress: bool = False,
     nthread: int = 2,
     command: str = "rehabtwin tune coupled --ship",
-    model: TSModel | None = None,
-    pdc_modes: tuple[str, ...] = PDC_MODES,
+    workers: int = 1,
+    resume: bool = True,
 ) -> dict[str, Any]:
-    """Tune the tracking PDC and the strong PID on the scenario set, validate on held-out twins.
+    """Tune every design with the same GWO runs, validate on held-out twins, ship.
+
+    Every design of ``designs`` (:data:`DESIGNS`) gets one GWO run per seed of ``seeds``, each
+    with ``budget.agents`` agents and ``budget.iterations`` iterations, on the same scenario set
+    (:data:`SCENARIOS`, batched coupled twins, :class:`CoupledScorer`).  Per design the run with
+    the lowest tuning cost is selected (the held-out twins play no part in it); every selected
+    candidate is then run on the nominal and the held-out twins (:data:`HELD_OUT`), and the
+    design with the lowest held-out worst case is named the winner.
 
     Parameters
     ----------
     out : path, optional
-        Folder for ``coupled.{md,json}`` (and the tuned JSON files).
+        Folder for ``coupled.{md,json}``, the tuned JSON files and ``runs/`` (one JSON per GWO
+        run, written when the run ends).
     Ts : float
         Control period (s).
-    pdc_budget, pid_budget : CoupledBudget
-        GWO budgets.
+    budget : CoupledBudget
+        Iterations, agents, leader rule (and the seed when ``seeds`` is None).
+    seeds : tuple of int, optional
+        One GWO run per seed and design (default ``(budget.seed,)``).
+    designs : tuple of str
+        Names of :data:`DESIGNS`.
     ship : bool
-        Also write the tuned parameters into ``controllers/data/`` (the shipped defaults).
+        Also write each design's selected parameters into ``controllers/data/``.
     progress : bool
         GWO progress bars.
     nthread : int
         Threads of each batch.
     command : str
         The command line recorded in the tuned files.
-    model : TSModel, optional
-        The PDC's TS model (default the article's).
-    pdc_modes : tuple of str
-        PDC laws (``ff_state``) to tune, one GWO each; the best worst case is shipped (default
-        both: ``inverse``, exact on the TS model, and ``measured``, unstable on the TS model but
-        the better one on the coupled twins).
+    workers : int
+        GWO runs at a time (processes); the results do not depend on it.
+    resume : bool
+        Reuse a run file of ``out/runs`` written by the same design, seed, budget and Ts.
 
     Returns
     -------
     dict
-        ``{"pdc": ..., "pid": ..., "validation": ..., "markdown": ...}``.
+        ``{"designs": {name: {...}}, "validation": ..., "winner": ..., "markdown": ...}``.
     """
-    from controllers.pdc import PDCController
+    budget = CoupledBudget() if budget is None else budget
+    seeds = (budget.seed,) if seeds is None else tuple(int(s) for s in seeds)
+    unknown = [d for d in designs if d not in DESIGNS]
+    if unknown or not designs:
+        raise ValueError(f"unknown design(s) {unknown}; valid: {list(DESIGNS)}")
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
+    run_dir = None if out is None else Path(out) / "runs"
+    results: dict[tuple[str, int], dict[str, Any]] = {}
+    todo = []
+    for name in designs:
+        for seed in seeds:
+            key = _run_key(name, seed, budget, Ts)
+            f = None if run_dir is None else run_dir / f"{name}_{seed}.json"
+            if resume and f is not None and f.exists():
+                try:
+                    old = json.loads(f.read_text(encoding="utf-8"))
+                except (OSError, ValueError):
+                    old = {}
+                if old.get("key") == key:
+                    results[(name, seed)] = old["result"]
+                    continue
+            todo.append((name, seed))
 
-    pdc_budget = CoupledBudget() if pdc_budget is None else pdc_budget
-    pid_budget = CoupledBudget() if pid_budget is None else pid_budget
-    model = TSModel.article() if model is None else model
-    modes = {m: _gwo("pdc", PDC_SPACE, pdc_budget, Ts, progress, nthread, model, m)
-             for m in pdc_modes}  # fmt: skip
-    res_pdc = min(modes.values(), key=lambda r: r["cost"])
-    res_pid = _gwo("pid", PID_SPACE, pid_budget, Ts, progress, nthread, None)
-    d_pdc = tuned_data("pdc", res_pdc, Ts=Ts, budget=pdc_budget, command=command)
-    d_pid = tuned_data("pid", res_pid, Ts=Ts, budget=pid_budget, command=command)
+    def keep(res: dict[str, Any]) -> None:
+        name, seed = res["design"], int(res["seed"])
+        results[(name, seed)] = res
+        if run_dir is not None:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            doc = {"key": _run_key(name, seed, budget, Ts), "result": res}
+            atomic_write_text(run_dir / f"{name}_{seed}.json",
+                              json.dumps(doc, indent=2, default=_jsonable) + "\n")  # fmt: skip
+
+    jobs = [(n, s, budget.iterations, budget.agents, budget.leaders, Ts, nthread,
+             progress and workers == 1) for n, s in todo]  # fmt: skip
+    if workers > 1 and len(jobs) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+            for fut in as_completed([ex.submit(_gwo_job, j) for j in jobs]):
+                keep(fut.result())
+    else:
+        for j in jobs:
+            keep(_gwo_job(j))
+
+    model = TSModel.article()
+    ref = EllipseReference()
+    per: dict[str, dict[str, Any]] = {}
+    for name in designs:
+        d = DESIGNS[name]
+        runs = [results[(name, s)] for s in seeds]
+        best = min(runs, key=lambda r: r["cost"])
+        per[name] = {"design": d, "best": best, "runs": runs,
+                     "data": tuned_data(d, best, Ts=Ts, budget=budget, command=command,
+                                        runs=runs)}  # fmt: skip
     if out is not None:  # the tuned parameters first: the validation below takes a while
         Path(out).mkdir(parents=True, exist_ok=True)
-        atomic_write_text(Path(out) / "tuned_pdc.json", json.dumps(d_pdc, indent=2) + "\n")
-        atomic_write_text(Path(out) / "tuned_pid.json", json.dumps(d_pid, indent=2) + "\n")
-    ref = EllipseReference()
+        for v in per.values():
+            atomic_write_text(Path(out) / v["design"].file,
+                              json.dumps(v["data"], indent=2) + "\n")  # fmt: skip
+
+    def factory(d: Design, x: Any) -> Callable[[TwinConfig], Any]:
+        return lambda cfg: make_controller(
+            d.kind, np.asarray(x), Ts=Ts, reference=ref, model=model, ff_state=d.ff_state, twins=cfg
+        )
 
     def article_pdc(cfg: TwinConfig) -> Any:
-        from experiments.registry import article_gains
+        from controllers.tracking_pdc import article_pdc as art
 
-        return PDCController(model, article_gains(("q1", "q12")), law="article", Ts=Ts,
-                             preview=ref)  # fmt: skip
+        return art(Ts=Ts, reference=ref, model=model)
 
-    factories = {
-        "tuned PDC": lambda cfg: make_controller("pdc", res_pdc["x"], Ts=Ts, reference=ref,
-                                                 model=model, ff_state=res_pdc["ff_state"],
-                                                 twins=cfg),
-        "article PDC (pdc-article)": article_pdc,
-        "strong PID (pid)": lambda cfg: make_controller("pid", res_pid["x"], Ts=Ts,
-                                                        reference=ref, twins=cfg),
-    }  # fmt: skip
+    factories = {f"{v['design'].doc} ({name})": factory(v["design"], v["best"]["x"])
+                 for name, v in per.items()}  # fmt: skip
+    factories["article PDC (pdc-article)"] = article_pdc
     twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
         f"held-out: {k}": v for k, v in HELD_OUT.items()
     }
     validation = _evaluate(factories, twins, Ts)
-    md = validation_markdown(validation, Ts)
-    data = {"Ts": Ts, "pdc": d_pdc | {"gwo": res_pdc, "modes": modes},
-            "pid": d_pid | {"gwo": res_pid},
-            "validation": validation, "markdown": md}  # fmt: skip
+    worst = {c: held_out_worst(v) for c, v in validation.items()}
+    label = {name: f"{v['design'].doc} ({name})" for name, v in per.items()}
+    winner = min(per, key=lambda n: worst[label[n]][0])
+    md = (budget_markdown(per, budget, seeds) + "\n" + validation_markdown(validation, Ts)
+          + "\n" + worst_markdown(worst, label[winner]))  # fmt: skip
+    data = {
+        "Ts": Ts, "seeds": list(seeds),
+        "budget": {"iterations": budget.iterations, "agents": budget.agents,
+                   "leaders": budget.leaders},
+        "designs": {n: v["data"] | {"gwo": v["best"], "all_runs": v["runs"]}
+                    for n, v in per.items()},
+        "validation": validation,
+        "held_out_worst": {c: {"deg": w, "twin": t} for c, (w, t) in worst.items()},
+        "winner": winner, "markdown": md,
+    }  # fmt: skip
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "coupled.md", md)
         atomic_write_text(out / "coupled.json", json.dumps(data, indent=2, default=_jsonable))
-        atomic_write_text(out / "tuned_pdc.json", json.dumps(d_pdc, indent=2) + "\n")
-        atomic_write_text(out / "tuned_pid.json", json.dumps(d_pid, indent=2) + "\n")
     if ship:
         root = Path(str(resources.files("controllers"))) / "data"
         root.mkdir(exist_ok=True)
-        atomic_write_text(root / "tuned_pdc.json", json.dumps(d_pdc, indent=2) + "\n")
-        atomic_write_text(root / "tuned_pid.json", json.dumps(d_pid, indent=2) + "\n")
+        for v in per.values():
+            atomic_write_text(root / v["design"].file, json.dumps(v["data"], indent=2) + "\n")
     return data
+
+
+def budget_markdown(per: dict[str, dict[str, Any]], budget: CoupledBudget,
+                    seeds: tuple[int, ...]) -> str:  # fmt: skip
+    """The search dimensions and budgets of every design, and each GWO run's tuning cost."""
+    head = ("| design | search space | dim | GWO runs (seeds) | agents x iterations | "
+            "evaluations per run | tuning worst case per run (deg) | selected |")  # fmt: skip
+    rows = [head, "|---|---|---|---|---|---|---|---|"]
+    for name, v in per.items():
+        d = v["design"]
+        costs = ", ".join(f"{r['cost']:.4f}" for r in v["runs"])
+        rows.append(
+            f"| `{name}` | {d.doc} | {d.space.dim} | {len(seeds)} "
+            f"({', '.join(str(s) for s in seeds)}) | {budget.agents} x {budget.iterations} | "
+            f"{budget.agents * budget.iterations} | {costs} | seed {v['best']['seed']} "
+            f"({v['best']['cost']:.4f}) |"
+        )
+    return "\n".join(rows) + (
+        f"\n\nLeader rule {budget.leaders}; cost = worst case over the {len(SCENARIOS)} scenario "
+        "twins of the larger joint RMSE over the second ellipse lap.\n"
+    )
+
+
+def worst_markdown(worst: dict[str, tuple[float, str]], winner: str) -> str:
+    """Held-out worst case per controller (deg) and the twin where it happens."""
+    rows = ["| controller | held-out worst case (deg) | on |", "|---|---|---|"]
+    for c, (w, t) in worst.items():
+        mark = " **(winner)**" if c == winner else ""
+        rows.append(f"| {c}{mark} | {w:.4f} | {t.removeprefix('held-out: ')} |")
+    return "\n".join(rows) + "\n"
 
 
 def validation_markdown(validation: dict[str, dict[str, dict[str, float]]], Ts: float) -> str:
@@ -581,27 +799,39 @@ def _jsonable(o: Any) -> Any:
 
 
 def validate_shipped(out: Path | None, *, Ts: float = ARTICLE_TS_ASSUMED_S) -> dict[str, Any]:
-    """The SHIPPED ``pdc``, ``pdc-article`` and ``pid`` on the nominal and held-out twins.
+    """The SHIPPED ``pdc``, ``pdc-rules``, ``pdc-article`` and ``pid`` on the nominal and held-out
+    twins, with each one's held-out worst case.
 
     Each shipped file (``controllers/data/tuned_*.json``) records the command that regenerates
     it; this evaluates what is shipped, whatever run produced it (second lap, coupled twin).
     Writes ``validation.{md,json}`` into ``out`` when given.
     """
     from controllers.pid import tuned_pid
-    from controllers.tracking_pdc import article_pdc, tuned_pdc
+    from controllers.tracking_pdc import article_pdc, tuned_pdc, tuned_pdc_rules
 
     ref = EllipseReference()
     factories = {
-        "tuned PDC (pdc)": lambda cfg: tuned_pdc(Ts=Ts, reference=ref, twin_config=cfg),
+        "tuned PDC, poles per joint (pdc)": lambda cfg: tuned_pdc(Ts=Ts, reference=ref,
+                                                                  twin_config=cfg),
+        "tuned PDC, poles per rule (pdc-rules)": lambda cfg: tuned_pdc_rules(
+            Ts=Ts, reference=ref, twin_config=cfg),
         "article PDC (pdc-article)": lambda cfg: article_pdc(Ts=Ts, reference=ref),
         "strong PID (pid)": lambda cfg: tuned_pid(Ts=Ts, reference=ref, twin_config=cfg),
-    }
+    }  # fmt: skip
     twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
         f"held-out: {k}": v for k, v in HELD_OUT.items()
     }
     validation = _evaluate(factories, twins, Ts)
-    md = validation_markdown(validation, Ts)
-    data = {"Ts": Ts, "validation": validation, "markdown": md}
+    worst = {c: held_out_worst(v) for c, v in validation.items()}
+    winner = min(worst, key=lambda c: worst[c][0])
+    md = validation_markdown(validation, Ts) + "\n" + worst_markdown(worst, winner)
+    data = {
+        "Ts": Ts,
+        "validation": validation,
+        "markdown": md,
+        "winner": winner,
+        "held_out_worst": {c: {"deg": w, "twin": t} for c, (w, t) in worst.items()},
+    }
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
