@@ -24,17 +24,34 @@ convex weights ``h`` (Eq. 31).  Two analyses:
   The decay-rate variant (``G…ᵀ P G… ⪯ ρ² P``) is solved by bisection on ρ in
   :func:`lyapunov_decay_rate`: ``ρ < 1`` certifies ``‖x(k)‖_P ≤ ρᵏ ‖x(0)‖_P``.
 
-Exact statements (below :func:`pdc_synthesis`):
+What each test proves — and what it does not:
 
-* :func:`no_common_lyapunov_pairs` — rule pairs for which NO pole choice admits a common
-  quadratic Lyapunov function (``|det((G_ij + G_ji)/2)| > 1`` everywhere; proof in its
-  docstring).  On the article's model: pairs 2–3, 2–5, 2–7, 3–4, 3–6, 4–5, 4–6, 4–7, 5–6, 6–7.
+* :func:`common_lyapunov` and :func:`pdc_synthesis` are the Tanaka–Wang RELAXED conditions: a
+  SUFFICIENT test.  Feasible ⇒ quadratic stability of Eq. 32 for every premise; infeasible ⇒
+  only that this test fails.  The symmetrised pair ``(G_ij + G_ji)/2`` is never a loop the
+  system runs (in ``Σ h_i h_j G_ij`` it carries the weight ``2 h_i h_j ≤ 1/2``), so its failure
+  does not exclude a common quadratic Lyapunov function of the blended loop, and says nothing
+  about a restricted region of operation.
+* :func:`no_common_lyapunov_pairs` — rule pairs whose pair LMI is infeasible for EVERY pole
+  choice (``|det((G_ij + G_ji)/2)| > 1`` on the whole admissible box; proof in its docstring):
+  the Tanaka–Wang relaxed LMIs of the Eq. 29 PDC on this TS model are infeasible whatever the
+  poles.  On the article's model: pairs 2–3, 2–5, 2–7, 3–4, 3–6, 4–5, 4–6, 4–7, 5–6, 6–7.
+* :func:`common_lyapunov_region` — the REGION-RESTRICTED check: one ``P`` for the frozen closed
+  loops at a set of premise points (:func:`premise_points`: a grid over the states and inputs a
+  run visited, plus the visited points; :func:`frozen_loops_inverse`,
+  :func:`blended_closed_loop`, :func:`frozen_loops_pid`), with the decay rate ρ as its margin.
+  A "holds" proves contraction (rate ρ) of the TS model's error dynamics for any sequence of
+  frozen loops from the convex hull of the tested ones (every tested premise point included),
+  the premise treated as an exogenous scheduling signal; it does not cover the premise's
+  dependence on the state, the affine / exogenous terms, the compensations, saturation, or the
+  twin.
 * :func:`linearised_closed_loop` — the loop the TS model actually runs (its Jacobian, premise
   slopes included): Table 8 q2 gains radius ≈ 1.05 along the q12 ellipse (the drift of
-  ``pdc-article``), Table 6 ≈ 0.96.
+  ``pdc-article``), Table 6 ≈ 0.96 — although the frozen loops along the same path admit a
+  common ``P`` (ρ ≈ 0.75, tested): the frozen check cannot see the premise slopes.
 * :func:`blended_closed_loop` and :func:`lti_certificate` — the input-normalised blend removes
   the cross terms; with one pole set for all rules the error dynamics are one LTI matrix and a
-  Lyapunov matrix certifies them.
+  Lyapunov matrix certifies them (for ``ff_scale = 1``).
 
 For the article's affine TS model the constant terms ``c_i`` make ``x = 0`` no equilibrium of the
 regulation law; the condition is about the error dynamics, which is exactly Eq. 32 for the
@@ -323,8 +340,11 @@ def pdc_synthesis(
         [[X, (A_i X − B_i M_i)ᵀ], [A_i X − B_i M_i, X]] ≻ 0                      for all i,
         [[X, Ŝ_ijᵀ], [Ŝ_ij, X]] ⪰ 0,  Ŝ_ij = (A_i X − B_i M_j + A_j X − B_j M_i) / 2   for i < j,
 
-    in ``X ≻ 0`` and ``M_i``.  Infeasibility means that NO set of PDC gains for this TS model can
-    be certified by a common quadratic Lyapunov function.
+    in ``X ≻ 0`` and ``M_i``.  Infeasibility means that no set of PDC gains for this TS model
+    passes the Tanaka–Wang relaxed test (a sufficient condition over every premise, through the
+    symmetrised pairs); it does not mean that no common quadratic Lyapunov function of the
+    blended loop exists, nor anything about a restricted operating region
+    (:func:`common_lyapunov_region`).
 
     Returns
     -------
@@ -380,7 +400,7 @@ def pdc_synthesis(
 # ---------------------------------------------------------------------------- exact statements
 @dataclass(frozen=True, kw_only=True)
 class PairObstruction:
-    """A pair of rules for which NO common quadratic Lyapunov function exists.
+    """A pair of rules whose Tanaka–Wang pair LMI is infeasible for every pole choice.
 
     Attributes
     ----------
@@ -436,14 +456,17 @@ def symmetrised_det_range(
 def no_common_lyapunov_pairs(
     A: ArrayLike, B: ArrayLike, q_range: tuple[float, float] = (-1.0, 1.0)
 ) -> list[PairObstruction]:
-    """Pairs of rules for which no PDC gain set has a common quadratic Lyapunov function.
+    """Pairs of rules whose Tanaka–Wang pair LMI no PDC gain set satisfies.
 
     Statement.  Let ``G_ij = A_i − B_i K_j`` with per-rule Ackermann gains ``K_j`` for ANY
     admissible poles (products ``Q_j ∈ q_range``).  If ``|det((G_ij + G_ji)/2)| > 1`` for every
     admissible ``(Q_i, Q_j)``, no ``P ≻ 0`` satisfies the pair condition
     ``((G_ij + G_ji)/2)ᵀ P ((G_ij + G_ji)/2) − P ⪯ 0`` of :func:`common_lyapunov` (even
-    non-strictly), whatever the poles: the quadratic-stability certificate of Tanaka & Wang
-    cannot exist for this TS model and this control law.
+    non-strictly), whatever the poles: the Tanaka–Wang RELAXED LMIs (a sufficient test) are
+    infeasible for this TS model and the Eq. 29 law.  This is no statement that a common
+    quadratic Lyapunov function of the blended loop ``Σ h_i h_j G_ij`` does not exist: the pair
+    matrix is never a loop the system runs (weight ``2 h_i h_j ≤ 1/2``), and over the premise
+    region a run visits a common ``P`` may well exist (:func:`common_lyapunov_region`).
 
     Proof.  (1) If ``MᵀPM ⪯ P`` with ``P ≻ 0``, then ``det(MᵀPM) ≤ det P`` (for
     ``0 ⪯ X ⪯ Y``, ``det X ≤ det Y``: ``Y^{-1/2} X Y^{-1/2} ⪯ I`` has eigenvalues in [0, 1]), so

@@ -375,3 +375,25 @@ def test_region_check_of_the_shipped_pdc_along_the_reference() -> None:
         x_new = mats[i] @ x
         assert nP(x_new) <= res.rho * nP(x) * (1 + 1e-7)
         x = x_new
+
+
+def test_frozen_region_certificate_holds_where_the_linearised_loop_is_unstable() -> None:
+    """What the region check does NOT prove: along the q12 ellipse (u = 0) the Table 8 q2 gains'
+    frozen Eq. 32 loops share one P (rho < 1), while the Jacobian of the full TS map there (the
+    premise slopes included) has spectral radius > 1.04: the frozen check treats the premise as
+    exogenous."""
+    from controllers.stability import common_lyapunov_region, linearised_closed_loop, premise_points
+    from controllers.tracking_pdc import article_pdc
+    from controllers.ts_inverse import TSMap
+    from experiments.tuning.region import frozen_loops_of
+    from twin.references import EllipseReference
+
+    ref = EllipseReference()
+    ctrl = article_pdc(Ts=0.02, reference=ref)
+    r = np.degrees(ref.joint(np.arange(629) * 0.02))[:, 1]
+    Z = premise_points(r[1:], r[:-1], np.zeros(628), n_grid=(7, 3, 1))
+    mats, _ = frozen_loops_of(ctrl, 1, TSModel.article().firing(Z))
+    res = common_lyapunov_region(mats)
+    assert res.holds and res.rho < 0.8
+    G = linearised_closed_loop(TSMap(TSModel.article()), ctrl.K[1], r[1:], r[:-1], 0.0)
+    assert np.abs(np.linalg.eigvals(G)).max(axis=-1).min() > 1.04
