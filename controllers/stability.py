@@ -262,7 +262,7 @@ def common_lyapunov(
     if sym_rad > 1.0 + 1e-12:
         msgs.append(
             f"a symmetrised pair (G_ij + G_ji)/2 has spectral radius {sym_rad:.4g} > 1: "
-            "no common P can exist"
+            "the Tanaka-Wang LMIs have no solution (a sufficient test fails)"
         )
         return LyapunovResult(
             proven=False, status="infeasible (pair radius > 1)", solver="none", P=None,

@@ -112,10 +112,10 @@ def run_article_poles(
         synth_rows.append([label, status, "yes" if Ks is not None else "no"])
         sdetail[label] = {"status": status, "gains": Ks}
     gh = ["Pole set", "Matching printed block", "max abs diff", "closed form vs control.acker",
-          "max radius G_ii", "max radius G_ij", "Common Lyapunov (LMI)"]  # fmt: skip
+          "max radius G_ii", "max radius G_ij", "Tanaka-Wang LMIs (sufficient)"]  # fmt: skip
     rh = ["Poles", "Law", "RMS1 on TS model", "RMS1 on twin", "RMS2 on TS model",
           "RMS2 on twin", "article"]  # fmt: skip
-    sh = ["PDC LMI synthesis on", "solver status", "certified gains exist"]
+    sh = ["PDC LMI synthesis on", "solver status", "gains passing Tanaka-Wang exist"]
     data = {"protocol": asdict(protocol), "gains": gdetail, "runs": rdetail,
             "synthesis": sdetail}  # fmt: skip
     md = (

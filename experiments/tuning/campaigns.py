@@ -78,7 +78,7 @@ def _table5(out, protocol, model, progress, runner: _TwinRunner):
 def _table5_finish(out, protocol, ts, runs, t_all, t_gwo) -> dict[str, Any]:
     sims = [r[-1]() for r in runs]
     header = ["Test", "Iterations", "Agents", "Bounds", "RMS1_GWO", "RMS1_SIMU",
-              "article RMS1_GWO", "article RMS1_SIMU", "common Lyapunov P"]  # fmt: skip
+              "article RMS1_GWO", "article RMS1_SIMU", "Tanaka-Wang LMIs"]  # fmt: skip
     rows, detail = [], []
     for (i, iters, agents, res, wall, _), sim in zip(runs, sims, strict=True):
         art = _article_row(ARTICLE_TABLE5, i, 2)
@@ -149,7 +149,7 @@ def _table7_finish(out, protocol, model, ts, gains, runs, t_all, t_gwo) -> dict[
     sims = [r[-1]() for r in runs]
     header = ["Test", "Iterations", "Agents", "Bounds", "RMS1_GWO", "RMS1_SIMU", "RMS2_GWO",
               "RMS2_SIMU", "article RMS1_GWO", "article RMS1_SIMU", "article RMS2_GWO",
-              "article RMS2_SIMU", "common Lyapunov P (q1; q12)"]  # fmt: skip
+              "article RMS2_SIMU", "Tanaka-Wang LMIs (q1; q12)"]  # fmt: skip
     rows, detail = [], []
     for (i, iters, agents, res, wall, _), sim in zip(runs, sims, strict=True):
         art = _article_row(ARTICLE_TABLE7, i, 4)
