@@ -8,8 +8,10 @@
 * :mod:`~experiments.tuning.campaigns` — Tables 5 and 7;
 * :mod:`~experiments.tuning.article_poles` — Tables 6 and 8;
 * :mod:`~experiments.tuning.baselines` — PID / PDC / coupling feed-forward on the protocols;
-* :mod:`~experiments.tuning.coupled` — GWO of the tracking PDC and the strong PID on batched
-  coupled twins over a scenario set (worst case), validated on held-out twins.
+* :mod:`~experiments.tuning.coupled` — GWO of the tracking PDC (poles per joint and per rule)
+  and the strong PID on batched coupled twins over a scenario set (worst case), the same budget
+  for each, validated on held-out twins;
+* :mod:`~experiments.tuning.region` — the region-restricted Lyapunov check of the shipped gains.
 """
 
 from __future__ import annotations

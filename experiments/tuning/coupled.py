@@ -13,15 +13,25 @@ dead-zone and Coulomb compensations are stated for the nominal twin and scaled t
 twin (:func:`controllers.pid.compensation_scale`), as the shipped factories do.  The winner is then
 validated on held-out twins outside the set (:data:`HELD_OUT`).
 
-Two controllers are tuned on the same set, the same way:
+Three designs (:data:`DESIGNS`) are tuned on the same set, the same way — the same number of
+GWO runs (one per seed), agents and iterations for each, so the same number of cost evaluations:
 
 * ``pdc`` — :class:`controllers.tracking_pdc.TrackingPDC` (article's TS model, full-map inverse
-  feed-forward, integral PDC, compensations); decision vector :data:`PDC_SPACE`.
+  feed-forward, integral PDC, compensations) with ONE pole set per joint (every rule the same
+  poles: the feedback is one LTI system per joint); decision vector :data:`PDC_SPACE` (10-D).
+* ``pdc-rules`` — the same controller with per-rule poles, the article's design (each rule its
+  own Ackermann gains of the augmented model, GWO over the per-rule poles); decision vector
+  :data:`PDC_RULES_SPACE` (52-D: 8 rules × 3 poles × 2 joints + the same 4 compensation terms).
 * ``pid`` — :class:`controllers.pid.PID` (anti-windup, velocity feed-forward, Coulomb and
-  dead-zone compensation); decision vector :data:`PID_SPACE`.
+  dead-zone compensation) with gains PER JOINT; decision vector :data:`PID_SPACE` (11-D).
 
-The shipped results are ``controllers/data/tuned_pdc.json`` and ``tuned_pid.json``
-(``rehabtwin tune coupled --ship``); each records the command, seed, budget, Ts and cost.
+Per design the run with the lowest tuning cost is selected; the selected candidates are compared
+on the held-out twins (:data:`HELD_OUT`), whose worst case names the winner
+(:func:`held_out_worst`).
+
+The shipped results are ``controllers/data/tuned_pdc.json``, ``tuned_pdc_rules.json`` and
+``tuned_pid.json`` (``rehabtwin tune coupled --ship``); each records the command, the seeds and
+cost of every run, the budget, the search box, Ts and the selected cost.
 """
 
 from __future__ import annotations
