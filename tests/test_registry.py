@@ -106,7 +106,7 @@ def test_pdc_gains_are_the_article_printed_blocks():
 def test_one_name_one_controller():
     """pid = the strong tuned PID, pdc = the tuned tracking PDC, pdc-article = the article's law."""
     from controllers.pid import PID, load_tuned_pid
-    from controllers.tracking_pdc import TrackingPDC, load_tuned_pdc
+    from controllers.tracking_pdc import TUNED_PDC_RULES_FILE, TrackingPDC, load_tuned_pdc
 
     pid = make_controller("pid", Ts=0.02, joint_names=JOINTS)
     assert type(pid) is PID
@@ -118,12 +118,17 @@ def test_one_name_one_controller():
     params = load_tuned_pdc()["params"]
     assert pdc.ff_state == params["ff_state"]
     np.testing.assert_array_equal(pdc.ff_scale, params["ff_scale"])
+    rules = make_controller("pdc-rules", Ts=0.02, joint_names=JOINTS)
+    assert type(rules) is TrackingPDC and rules.ff_state == "inverse"
+    poles = np.asarray(load_tuned_pdc(default_file=TUNED_PDC_RULES_FILE)["params"]["poles"])
+    assert poles.shape == (2, 8, 3)  # its own poles per rule and joint
+    assert not np.allclose(rules.K, rules.K[:, :1])  # so its rules' gains differ
     art = make_controller("pdc-article", Ts=0.02, joint_names=JOINTS)
     assert type(art) is TrackingPDC and not art.integral and art.ff_state == "none"
     assert all(e.batchable for e in CONTROLLERS.values())
 
 
-@pytest.mark.parametrize("name", ["pid", "pdc"])
+@pytest.mark.parametrize("name", ["pid", "pdc", "pdc-rules"])
 def test_tuned_controllers_refuse_another_period_clearly(name):
     with pytest.raises(RegistryError, match=r"0\.02 s.*rehabtwin tune coupled") as info:
         make_controller(name, Ts=0.05, joint_names=JOINTS)

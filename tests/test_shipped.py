@@ -17,7 +17,8 @@ def test_wrong_format_is_refused(tmp_path):
 
 
 def test_shipped_files_load_with_their_tags():
-    for name, fmt in (("pid", "rehabtwin.tuned_pid/1"), ("pdc", "rehabtwin.tuned_pdc/1")):
+    for name, fmt in (("pid", "rehabtwin.tuned_pid/1"), ("pdc", "rehabtwin.tuned_pdc/1"),
+                      ("pdc_rules", "rehabtwin.tuned_pdc/1")):  # fmt: skip
         data = load_shipped(None, default_file=f"data/tuned_{name}.json", fmt=fmt, what=name)
         assert data["Ts"] == 0.02 and data["joint_names"] == ["q1", "q12"]
 
