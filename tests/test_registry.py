@@ -123,8 +123,10 @@ def test_one_name_one_controller():
     poles = np.asarray(load_tuned_pdc(default_file=TUNED_PDC_RULES_FILE)["params"]["poles"])
     assert poles.shape == (2, 8, 3)  # its own poles per rule and joint
     assert not np.allclose(rules.K, rules.K[:, :1])  # so its rules' gains differ
+    from controllers.article_readings import BEST_READING, ReadingPDC
+
     art = make_controller("pdc-article", Ts=0.02, joint_names=JOINTS)
-    assert type(art) is TrackingPDC and not art.integral and art.ff_state == "none"
+    assert type(art) is ReadingPDC and art.reading.name == BEST_READING
     assert all(e.batchable for e in CONTROLLERS.values())
 
 

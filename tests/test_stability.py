@@ -383,13 +383,13 @@ def test_frozen_region_certificate_holds_where_the_linearised_loop_is_unstable()
     premise slopes included) has spectral radius > 1.04: the frozen check treats the premise as
     exogenous."""
     from controllers.stability import common_lyapunov_region, linearised_closed_loop, premise_points
-    from controllers.tracking_pdc import article_pdc
+    from controllers.tracking_pdc import former_article_pdc
     from controllers.ts_inverse import TSMap
     from experiments.tuning.region import frozen_loops_of
     from twin.references import EllipseReference
 
     ref = EllipseReference()
-    ctrl = article_pdc(Ts=0.02, reference=ref)
+    ctrl = former_article_pdc(Ts=0.02, reference=ref)  # Eq. 29, Table 6 / Table 8 q2 gains
     r = np.degrees(ref.joint(np.arange(629) * 0.02))[:, 1]
     Z = premise_points(r[1:], r[:-1], np.zeros(628), n_grid=(7, 3, 1))
     mats, _ = frozen_loops_of(ctrl, 1, TSModel.article().firing(Z))

@@ -100,6 +100,14 @@ def frozen_loops_of(controller: Any, joint: int, h: NDArray[np.float64]) -> tupl
             f"no frozen loop for ff_state {controller.ff_state!r}; valid: 'inverse', 'none', "
             "'reference'"
         )
+    from controllers.article_readings import ReadingPDC
+
+    if isinstance(controller, ReadingPDC):  # Eq. 29 in the motor frame: u = -sigma K(h) e
+        coef = controller.tsmap.coef[joint]
+        A, B = augmented_models(coef, integral=False)
+        K = float(controller.sigma[joint]) * np.asarray(controller.K)[joint]
+        mats = blended_closed_loop(A, B, K, h, blend="pdc")
+        return mats, f"Eq. 32, reading {controller.reading.name}"
     if isinstance(controller, PID):
         g = {k: float(np.broadcast_to(getattr(controller, k), (controller.n_joints,))[joint])
              for k in ("kp", "ki", "kd")}  # fmt: skip
@@ -112,8 +120,11 @@ def whole_space_loops(controller: Any, joint: int) -> NDArray[np.float64] | None
     """The frozen loops at the vertices of the whole premise space (one rule fully firing), or
     None where the loop is not linear in ``h`` (Eq. 29's ``Σ h_i h_j G_ij``: use the
     Tanaka–Wang test :func:`controllers.stability.common_lyapunov` instead)."""
+    from controllers.article_readings import ReadingPDC
     from controllers.tracking_pdc import TrackingPDC
 
+    if isinstance(controller, ReadingPDC):
+        return None
     if isinstance(controller, TrackingPDC) and controller.ff_state != "inverse":
         if controller.blend == "pdc":
             return None
@@ -121,10 +132,14 @@ def whole_space_loops(controller: Any, joint: int) -> NDArray[np.float64] | None
     return frozen_loops_of(controller, joint, np.eye(r))[0]
 
 
-def _premise_samples(record: Any, joint: int) -> tuple[NDArray, NDArray, NDArray]:
-    th = np.degrees(np.asarray(record["q_meas"], dtype=float)[:, joint])
+def _premise_samples(
+    record: Any, joint: int, mount: float = 1.0
+) -> tuple[NDArray, NDArray, NDArray]:
+    """``(θ(k), θ(k−1), u(k−1))`` of one joint in the TS model's frame (``mount``: the
+    actuator's direction a reading assumes, +1 or −1)."""
+    th = mount * np.degrees(np.asarray(record["q_meas"], dtype=float)[:, joint])
     u_name = "u_ctrl" if "u_ctrl" in record.channels else "pwm"
-    u = np.asarray(record[u_name], dtype=float)[:, joint]
+    u = mount * np.asarray(record[u_name], dtype=float)[:, joint]
     return th[1:], th[:-1], u[:-1]
 
 
@@ -169,7 +184,8 @@ def region_check(
         res = spec.run()
         _, ctrl, _ = spec.build()
         for j, jname in enumerate(("q1", "q12")):
-            th, th1, u = _premise_samples(res.record, j)
+            mount = float(np.ravel(getattr(ctrl, "mount", [1.0] * 2))[j])
+            th, th1, u = _premise_samples(res.record, j, mount)
             Z = premise_points(th, th1, u, n_grid=n_grid)
             mats, loop = frozen_loops_of(ctrl, j, _firing(Z))
             reg = common_lyapunov_region(mats)
@@ -178,9 +194,13 @@ def region_check(
                 w = common_lyapunov_region(whole)
                 whole_txt = f"holds, rho {w.rho:.4f}" if w.holds else f"fails ({w.status})"
             else:  # Eq. 29: the Tanaka-Wang relaxed conditions over every h
-                assert isinstance(ctrl, TrackingPDC)
-                A, B = augmented_models(ctrl.tsmap.coef[j], integral=ctrl.integral)
-                tw = common_lyapunov(A, B[..., None], np.asarray(ctrl.K)[j])
+                if isinstance(ctrl, TrackingPDC):
+                    A, B = augmented_models(ctrl.tsmap.coef[j], integral=ctrl.integral)
+                    Kj = np.asarray(ctrl.K)[j]
+                else:  # ReadingPDC: u = -sigma K(h) e in the motor frame
+                    A, B = augmented_models(ctrl.tsmap.coef[j], integral=False)
+                    Kj = float(ctrl.sigma[j]) * np.asarray(ctrl.K)[j]
+                tw = common_lyapunov(A, B[..., None], Kj)
                 whole_txt = ("Tanaka-Wang LMIs feasible" if tw.proven
                              else f"Tanaka-Wang LMIs infeasible ({tw.status})")  # fmt: skip
             rows.append({
