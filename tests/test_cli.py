@@ -90,7 +90,8 @@ def test_bad_arguments_give_clear_errors(tmp_path, capsys):
     assert main(["ellipse", "--out", str(tmp_path / "x"), "--Ts", "0.0123"]) == 2
     assert "whole multiple" in capsys.readouterr().err
     assert main(["ellipse", "--out", str(tmp_path / "x"), "--controller", "nonsense"]) == 2
-    assert "valid controllers: ['pdc', 'pdc-article', 'pid']" in capsys.readouterr().err
+    valid = "valid controllers: ['pdc', 'pdc-article', 'pdc-rules', 'pid']"
+    assert valid in capsys.readouterr().err
     assert main(["ellipse", "--out", str(tmp_path / "x"), "--config", "/nonexistent.json"]) == 2
     assert "nonexistent" in capsys.readouterr().err
 
