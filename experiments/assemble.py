@@ -45,6 +45,7 @@ from experiments.registry import (
     plant_scene,
 )
 from experiments.spec import RunSpec, SpecError
+from twin.patient import patient_stages
 from twin.stages import TickStage
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -56,6 +57,7 @@ __all__ = [
     "assemble",
     "build_controller",
     "build_plant",
+    "compliance_layer",
     "mount_ts_model",
     "parts",
     "tick_stages",
@@ -195,14 +197,43 @@ def tick_stages(specs: Sequence[RunSpec], *, batched: bool) -> list[TickStage]:
     stages: list[TickStage] = []
     configs = [s.__dict__["_config"] for s in specs]  # read only: no copy
     seeds = [s.seed for s in specs]
-    # --- faults and supervisor (issue 16) go here, before sensing:
+    # --- faults and supervisor (issue 16) go here, before sensing (a patient spasm / pull: a
+    #     stage after the muscle drive below that calls plant.apply_muscles at its interrupts):
     #     stages += fault_and_supervisor_stages(specs)
     # --- sensing and the command path (API.md §2): encoder noise, integer duty, delay, jitter
     if batched:
         stages += sensing_stages(configs, seed=seeds)
     else:
         stages += sensing_stages(configs[0], seed=seeds[0])
+    # --- the patient's muscle drive (issue 15): when the twins carry the arm (coupled scene)
+    if plant_scene(first.plant, first.joint) == "coupled":
+        stages += patient_stages(configs if batched else configs[0], Ts=first.Ts)
     return stages
+
+
+def compliance_layer(
+    specs: Sequence[RunSpec], controller: Any, *, plant: Any, batched: bool
+) -> tuple[Any, list[TickStage]]:
+    """The compliant therapy mode of these specs (``spec.compliance``; issue 15):
+    ``(AdmittanceController around controller, [ForceSensing])``, or ``(controller, [])``.
+
+    The force sensing reads what the robot measures (the grip's force sensor, or the motor
+    currents through the motor model and friction the controller is TOLD,
+    :meth:`RunSpec.told_config`).
+    """
+    first = specs[0]
+    if first.compliance is None:
+        return controller, []
+    from controllers.admittance import AdmittanceController, Compliance, ForceSensing
+
+    c = Compliance.from_mapping(dict(first.compliance))
+    told = [s.told_config() for s in specs]
+    sensing = ForceSensing(told, source=c.source, Ts=first.Ts, batched=batched,
+                           filter_hz=c.filter_hz)  # fmt: skip
+    wrapped = AdmittanceController(
+        controller, sensing, c, Ts=first.Ts, joint_names=tuple(plant.joint_names)
+    )
+    return wrapped, [sensing]
 
 
 def mount_ts_model(plant: Any, controller: Any) -> None:
@@ -242,6 +273,9 @@ def parts(
     # --- a reading of the article's law that mirrors a joint mounts the TS model that way
     mount_ts_model(plant, controller)
     stages = tick_stages(group, batched=batched)
+    # --- the compliant therapy mode (issue 15): wraps the controller, adds its force sensing
+    controller, sensing = compliance_layer(group, controller, plant=plant, batched=batched)
+    stages += sensing
     return Assembly(plant, controller, reference, stages, group, batched)
 
 

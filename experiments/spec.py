@@ -228,6 +228,11 @@ class RunSpec:
         Seed of anything random in the run (Monte-Carlo draws record theirs here).
     limits : mapping or None
         Overrides of :class:`twin.safety.SafetyLimits` (None: the documented defaults).
+    compliance : mapping or None
+        The compliant therapy mode (:class:`controllers.admittance.Compliance`: ``stiffness``
+        N/m, ``damping`` N·s/m, ``source`` ``"sensor"`` / ``"current"``, ``max_offset`` m)
+        around the controller; None: the controller tracks the path stiffly.  Coupled twin
+        only; the force sensor needs a patient (``twin.patient.profile``).
     controller_twin : mapping or None
         The twin configuration the controller is TOLD (its calibration: what its dead-zone and
         Coulomb compensations are scaled to), as nested dicts like ``twin``; None: the
@@ -257,12 +262,13 @@ class RunSpec:
     seed: int = 0
     limits: Mapping[str, Any] | None = None
     controller_twin: Mapping[str, Any] | None = None
+    compliance: Mapping[str, Any] | None = None
     sil: str | None = None
 
     #: Optional fields left out of :meth:`to_dict` (and the hash) while at their default (None
     #: or empty): a spec written before the field existed reads back with the same hash.  A
     #: field added later (faults, supervisor, sil, ...) joins this tuple.
-    OPTIONAL_FIELDS: ClassVar[tuple[str, ...]] = ("controller_twin", "sil")
+    OPTIONAL_FIELDS: ClassVar[tuple[str, ...]] = ("controller_twin", "compliance", "sil")
 
     def __post_init__(self) -> None:
         entry = plant_entry(self.plant)
@@ -325,6 +331,21 @@ class RunSpec:
         limits = self.limits
         if limits is not None:
             limits = _normalise_limits(_thaw(limits))
+        compliance = self.compliance
+        if compliance is not None:
+            from controllers.admittance import Compliance
+
+            try:
+                compliance = Compliance.from_mapping(_thaw(compliance)).to_dict()
+            except ConfigError as exc:
+                raise SpecError(str(exc)) from None
+            if self.plant != "coupled":
+                raise SpecError(f"compliance needs the coupled plant, not {self.plant!r}")
+            if compliance["source"] == "sensor" and not config.patient.enabled:
+                raise SpecError(
+                    "compliance.source 'sensor' reads the force sensor at the patient's grip: "
+                    "set twin.patient.profile (e.g. --patient relaxed) or use source 'current'"
+                )
         told, told_config = None, None
         if self.controller_twin is not None:
             if not entry.uses_twin_config:
@@ -355,6 +376,7 @@ class RunSpec:
         setter(self, "reference", _freeze(_reference(_thaw(self.reference))))
         setter(self, "controller_params", _freeze(_thaw(self.controller_params)))
         setter(self, "limits", None if limits is None else _freeze(limits))
+        setter(self, "compliance", None if compliance is None else _freeze(compliance))
         setter(self, "Ts", Ts)
         setter(self, "duration", duration)
         setter(self, "score_start", start)
@@ -483,6 +505,7 @@ class RunSpec:
             canonical_json(_thaw(self.controller_params)),
             self.joint,
             canonical_json(_thaw(self.limits)),
+            canonical_json(_thaw(self.compliance)),
             told,
             self.sil,
         )
@@ -719,7 +742,7 @@ def evaluate(spec: RunSpec, record: RunRecord, *, wall_s: float = 0.0) -> RunRes
     metrics = _summary(record, start, stop)
     status, reason = "ok", None
     if not safety["valid"]:
-        bad = [v for v in safety["violations"] if v["name"] == "loop_gap"]
+        bad = [v for v in safety["violations"] if v["name"] in ("loop_gap", "hand_gap")]
         names = ", ".join(
             f"{v['name']} {v['worst']:.4g} > {v['limit']:.4g} {v.get('unit', '')}".strip()
             for v in bad
