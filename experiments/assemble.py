@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from experiments.registry import (
+    JOINTS,
     PLANTS,
     NamedJoint,
     controller_entry,
@@ -44,7 +45,8 @@ from experiments.registry import (
     make_plant,
     plant_scene,
 )
-from experiments.spec import RunSpec, SpecError
+from experiments.spec import RunSpec, SpecError, _thaw
+from twin.faults import patient_fault_stages
 from twin.patient import patient_stages
 from twin.stages import TickStage
 
@@ -182,6 +184,42 @@ def build_controller(
     )
 
 
+def fault_and_supervisor_stages(specs: Sequence[RunSpec]) -> list[TickStage]:
+    """The fault injector and supervisor stages of one run or of one batch group's twins.
+
+    Called once, by :func:`tick_stages`; they go BEFORE the sensing stages, so the
+    supervisor's stop goes through the computation delay and no later stage re-applies a
+    command over it.  The supervisor's settings are the group's (they are part of
+    :attr:`RunSpec.batch_key`); each twin has its own faults and seed.
+    """
+    import dataclasses
+
+    from twin.config import TwinConfig
+    from twin.supervisor import fault_stages
+
+    first = specs[0]
+    joints = (first.joint,) if first.joint is not None else JOINTS
+    # the supervisor's calibration: the nominal motor and driver, the wiring (encoder signs,
+    # motor mountings) of what the controller is told (firmware knows how it is wired)
+    told = first.told_config()
+    nominal = TwinConfig()
+    signs = {f"direction_{j}": getattr(told.encoder, f"direction_{j}") for j in JOINTS}
+    mounts = {f"direction_{j}": getattr(told.driver, f"direction_{j}") for j in JOINTS}
+    calibration = dataclasses.replace(
+        nominal,
+        encoder=dataclasses.replace(nominal.encoder, **signs),
+        driver=dataclasses.replace(nominal.driver, **mounts),
+    )
+    return fault_stages(
+        [[dict(e) for e in s.faults] for s in specs],
+        None if first.supervisor is None else _thaw(first.supervisor),
+        configs=[s.__dict__["_config"] for s in specs],
+        seeds=[s.seed for s in specs],
+        joint_names=joints,
+        calibration=calibration,
+    )
+
+
 def tick_stages(specs: Sequence[RunSpec], *, batched: bool) -> list[TickStage]:
     """The layers of the tick for these specs (one spec, or one per twin of a batch), in order.
 
@@ -197,9 +235,8 @@ def tick_stages(specs: Sequence[RunSpec], *, batched: bool) -> list[TickStage]:
     stages: list[TickStage] = []
     configs = [s.__dict__["_config"] for s in specs]  # read only: no copy
     seeds = [s.seed for s in specs]
-    # --- faults and supervisor (issue 16) go here, before sensing (a patient spasm / pull: a
-    #     stage after the muscle drive below that calls plant.apply_muscles at its interrupts):
-    #     stages += fault_and_supervisor_stages(specs)
+    # --- faults and supervisor (issue 16), before sensing (twin.faults, twin.supervisor)
+    stages += fault_and_supervisor_stages(specs)
     # --- sensing and the command path (API.md §2): encoder noise, integer duty, delay, jitter
     if batched:
         stages += sensing_stages(configs, seed=seeds)
@@ -208,6 +245,8 @@ def tick_stages(specs: Sequence[RunSpec], *, batched: bool) -> list[TickStage]:
     # --- the patient's muscle drive (issue 15): when the twins carry the arm (coupled scene)
     if plant_scene(first.plant, first.joint) == "coupled":
         stages += patient_stages(configs if batched else configs[0], Ts=first.Ts)
+        # --- a patient's spasm (issue 16, twin.faults): after the muscle drive it overrides
+        stages += patient_fault_stages([[dict(e) for e in s.faults] for s in specs])
     return stages
 
 

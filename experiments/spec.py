@@ -240,6 +240,12 @@ class RunSpec:
         (the plant is always ``twin``).  Not allowed on the ``ts`` plant (no twin).  Left out of
         :meth:`to_dict` (and so of the hash) when None, so specs written before the field
         existed keep their hash.
+    faults : tuple of mapping
+        Timed fault events (:mod:`twin.faults`; normalised by :func:`twin.faults.parse_faults`),
+        empty: none.  Left out of :meth:`to_dict` (and so of the hash) when empty.
+    supervisor : mapping or None
+        Settings of the safety supervisor (:class:`twin.supervisor.SupervisorConfig`; missing
+        keys: defaults), None: no supervisor.  Left out of :meth:`to_dict` when None.
     sil : str or None
         Software in the loop: the directory of an exported C controller
         (``rehabtwin export --controller NAME --out DIR``); the run's controller is then the
@@ -262,13 +268,21 @@ class RunSpec:
     seed: int = 0
     limits: Mapping[str, Any] | None = None
     controller_twin: Mapping[str, Any] | None = None
+    faults: tuple[Mapping[str, Any], ...] = ()
+    supervisor: Mapping[str, Any] | None = None
     compliance: Mapping[str, Any] | None = None
     sil: str | None = None
 
     #: Optional fields left out of :meth:`to_dict` (and the hash) while at their default (None
     #: or empty): a spec written before the field existed reads back with the same hash.  A
     #: field added later (faults, supervisor, sil, ...) joins this tuple.
-    OPTIONAL_FIELDS: ClassVar[tuple[str, ...]] = ("controller_twin", "compliance", "sil")
+    OPTIONAL_FIELDS: ClassVar[tuple[str, ...]] = (
+        "controller_twin",
+        "compliance",
+        "sil",
+        "faults",
+        "supervisor",
+    )
 
     def __post_init__(self) -> None:
         entry = plant_entry(self.plant)
@@ -376,6 +390,9 @@ class RunSpec:
         setter(self, "reference", _freeze(_reference(_thaw(self.reference))))
         setter(self, "controller_params", _freeze(_thaw(self.controller_params)))
         setter(self, "limits", None if limits is None else _freeze(limits))
+        faults, supervisor = _faults_and_supervisor(self, config, duration, Ts)
+        setter(self, "faults", faults)
+        setter(self, "supervisor", supervisor)
         setter(self, "compliance", None if compliance is None else _freeze(compliance))
         setter(self, "Ts", Ts)
         setter(self, "duration", duration)
@@ -507,6 +524,7 @@ class RunSpec:
             canonical_json(_thaw(self.limits)),
             canonical_json(_thaw(self.compliance)),
             told,
+            canonical_json(_thaw(self.supervisor)),  # faults differ per twin of a batch
             self.sil,
         )
 
@@ -542,8 +560,8 @@ class RunSpec:
         return assemble(self)
 
     def build_stages(self) -> list[Any]:
-        """The tick stages of this run (:func:`experiments.assemble.tick_stages`: sensing and
-        the command path of its twin); none for the TS model, which has no twin."""
+        """The tick stages of this run (:func:`experiments.assemble.tick_stages`: faults and
+        supervisor, sensing and the command path of its twin); none for the TS model."""
         from experiments.assemble import tick_stages
 
         return tick_stages((self,), batched=False)
@@ -580,6 +598,43 @@ class RunSpec:
         except FAILURES as exc:
             return failed_result(self, exc, time.perf_counter() - t0)
         return evaluate(self, record, wall_s=time.perf_counter() - t0)
+
+
+def _faults_and_supervisor(
+    spec: RunSpec, config: TwinConfig, duration: float, Ts: float
+) -> tuple[tuple[Any, ...], Any]:
+    """The spec's normalised, frozen ``faults`` and ``supervisor`` (validated)."""
+    from twin.faults import parse_faults
+    from twin.supervisor import SupervisorConfig
+
+    faults = spec.faults
+    if faults is None:
+        faults = ()
+    if isinstance(faults, Mapping) or not isinstance(faults, list | tuple):
+        raise SpecError(f"faults must be a list of fault events, got {faults!r}")
+    if faults and not PLANTS[spec.plant].uses_twin_config:
+        raise SpecError(f"plant {spec.plant!r} (the TS model) takes no faults; use bench/coupled")
+    joints = (spec.joint,) if spec.joint is not None else JOINTS
+    events = parse_faults(
+        _thaw(faults), joint_names=joints, duration=duration, pwm_max=config.driver.pwm_max
+    )
+    for i, ev in enumerate(events):
+        if ev["kind"] == "patient_spasm" and not config.patient.enabled:
+            raise SpecError(
+                f"faults[{i}].kind: a patient_spasm needs the patient's arm; set "
+                "patient.profile (e.g. --set patient.profile=relaxed)"
+            )
+    sup = spec.supervisor
+    if sup is not None:
+        if not PLANTS[spec.plant].uses_twin_config:
+            raise SpecError(f"plant {spec.plant!r} (the TS model) has no drive to supervise")
+        from twin.loop import steps_per_tick
+        from twin.supervisor import schedule
+
+        cfg = SupervisorConfig.from_dict(_thaw(sup))
+        schedule(cfg.period, Ts, steps_per_tick(Ts, config.physics.timestep))
+        sup = _freeze(cfg.to_dict())
+    return tuple(_freeze(e) for e in events), sup
 
 
 def _check_sil(sil: Any, controller: str, Ts: float) -> tuple[str | None, str | None]:
