@@ -132,10 +132,13 @@ def test_category_0_short_brakes_every_winding() -> None:
 
 
 def test_category_1_decelerates_then_switches_off() -> None:
+    # pdc: with the re-tuned per-joint pid the held command decelerates below the stop speed
+    # within one supervisor tick, which leaves no braking window to check
     rec = _run(
         [{"kind": "overrun", "start": T_FAULT}],
         {"stop_category": 1},
         duration=1.4,
+        controller="pdc",
     )
     state = rec["supervisor_state"]
     assert STOPPING in state and state[-1] == SAFE
