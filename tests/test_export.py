@@ -538,7 +538,10 @@ def test_fixed_point_pid_hand_tick_and_lockstep(tmp_path):
     loop.reset()
     while not loop.done:
         loop.step()
-    assert max(dp) <= 1 and max(du) < 0.05
+    # inside the dead-zone blend (|v| < w) u = v (1 - d/255) + d v / w: a fixed-point error in v
+    # reaches u multiplied by about 1 + d/w (9.8 at the re-tuned pid's 8.8-count compensation)
+    slope = 1.0 + float(np.max(py.deadzone)) / py.deadzone_width
+    assert max(dp) <= 1 and max(du) < 0.01 * slope
 
 
 def _reading(**choice):
