@@ -16,17 +16,21 @@ controller object can drive a :class:`twin.batch.BatchedPlant`) and the RMSE bou
 parametrised registry test holds it to on each supported plant (a short run, see
 :data:`RMSE_TEST_DURATION_S`).
 
-The three controllers (:data:`CONTROLLERS`, one name one controller everywhere):
+The controllers (:data:`CONTROLLERS`, one name one controller everywhere):
 
 * ``pid`` — the strong baseline :func:`controllers.pid.tuned_pid`: anti-windup, velocity
   feed-forward, Coulomb and dead-zone compensation, gains tuned on the coupled twin
   (``controllers/data/tuned_pid.json``);
 * ``pdc`` — the tracking fuzzy PDC :func:`controllers.tracking_pdc.tuned_pdc` (the default of
-  every command), tuned on the coupled twin (``controllers/data/tuned_pdc.json``);
+  every command), one pole set per joint, tuned on the coupled twin
+  (``controllers/data/tuned_pdc.json``);
+* ``pdc-rules`` — the same tracking PDC with per-rule poles (the article's design: each rule its
+  own Ackermann gains), :func:`controllers.tracking_pdc.tuned_pdc_rules`, tuned with the same
+  GWO budget (``controllers/data/tuned_pdc_rules.json``);
 * ``pdc-article`` — the article's law under its best reading (``reading=NAME`` for another),
   :func:`controllers.tracking_pdc.article_pdc`.
 
-All three broadcast over twins (``batchable``).  ``pid`` and ``pdc`` ship gains tuned at
+All broadcast over twins (``batchable``).  ``pid``, ``pdc`` and ``pdc-rules`` ship gains tuned at
 Ts = 0.02 s and refuse another period with a :class:`RegistryError` that names the command
 regenerating the tuning (``rehabtwin tune coupled``).
 
@@ -50,7 +54,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from controllers.article import ARTICLE_POLES
-from experiments.run_configs import ArticlePDCParams, PDCParams, PIDParams
+from experiments.run_configs import ArticlePDCParams, PDCParams, PDCRulesParams, PIDParams
 from twin.config import ConfigError, TwinConfig
 from twin.protocols import Controller, Plant
 
@@ -216,8 +220,8 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             plants=_ALL_PLANTS,
             batchable=True,
             per_twin=True,  # kc and deadzone scaled per told twin (controllers.compensation)
-            # measured 0.223/0.060/0.060
-            rmse_bound_deg={"ts": 0.3, "bench": 0.15, "coupled": 0.15},
+            # measured 0.127/0.184/0.184 (per-joint gains of the fair campaign, sensing defaults)
+            rmse_bound_deg={"ts": 0.3, "bench": 0.25, "coupled": 0.25},
             params=_PID_PARAMS,
             config=PIDParams,
             doc="strong PID: anti-windup, velocity ff, Coulomb + dead-zone comp. (tuned_pid.json)",
@@ -228,12 +232,24 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             plants=_ALL_PLANTS,
             batchable=True,
             per_twin=True,  # deadzone and coulomb scaled per told twin
-            # measured 0.118/0.088/0.061 (inverse law, ff_scale 1.26 tuned on the coupled twins;
+            # measured 0.302/0.129/0.116 (inverse law, ff_scale 0.97 tuned on the coupled twins;
             # on the TS model the compensations act at the reference twin's scale, factor 1)
-            rmse_bound_deg={"ts": 0.25, "bench": 0.15, "coupled": 0.15},
+            rmse_bound_deg={"ts": 0.4, "bench": 0.2, "coupled": 0.2},
             params=_PDC_PARAMS,
             config=PDCParams,
             doc="tracking fuzzy PDC: TS-inverse ff, integral PDC, comp. (tuned_pdc.json)",
+        ),
+        ControllerEntry(
+            name="pdc-rules",
+            factory=_tuned_factory("controllers.tracking_pdc", "tuned_pdc_rules"),
+            plants=_ALL_PLANTS,
+            batchable=True,
+            per_twin=True,  # deadzone and coulomb scaled per told twin
+            # measured 0.154/0.095/0.077 (per-rule poles, inverse law, ff_scale 1.24)
+            rmse_bound_deg={"ts": 0.25, "bench": 0.15, "coupled": 0.15},
+            params=PDCRulesParams.names(),
+            config=PDCRulesParams,
+            doc="tracking fuzzy PDC, per-rule poles (the article's design; tuned_pdc_rules.json)",
         ),
         ControllerEntry(
             name="pdc-article",

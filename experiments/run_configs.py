@@ -36,6 +36,7 @@ __all__ = [
     "ArticlePDCParams",
     "EllipseReferenceConfig",
     "PDCParams",
+    "PDCRulesParams",
     "PIDParams",
     "RunConfigError",
     "SineReferenceConfig",
@@ -291,6 +292,13 @@ class PDCParams(_Params):
 
 
 @dataclass(frozen=True, kw_only=True)
+class PDCRulesParams(PDCParams):
+    """Overrides of ``pdc-rules`` (the shipped per-rule-pole PDC): those of :class:`PDCParams`."""
+
+    controller: ClassVar[str] = "pdc-rules"
+
+
+@dataclass(frozen=True, kw_only=True)
 class ArticlePDCParams(_Params):
     """Overrides of ``pdc-article``: the saturation ``pwm_limit`` (counts) and the ``reading``
     of the article's law (a name of :mod:`controllers.article_readings`; default its
@@ -304,7 +312,7 @@ class ArticlePDCParams(_Params):
 
 #: The parameter section of each registry controller.
 CONTROLLER_CONFIGS: dict[str, type[_Params]] = {
-    c.controller: c for c in (PIDParams, PDCParams, ArticlePDCParams)
+    c.controller: c for c in (PIDParams, PDCParams, PDCRulesParams, ArticlePDCParams)
 }
 
 
