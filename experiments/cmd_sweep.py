@@ -446,11 +446,11 @@ def write_summary(
             figures.append(path)
             continue
         for ctrl in sorted({r["case"]["controller"] for r in sel}):
-            mine = [r for r in sel if r["case"]["controller"] == ctrl]
+            rows_c = [r for r in sel if r["case"]["controller"] == ctrl]
             path = fig_dir / f"heatmap_{tag}_{ctrl}.png"
             if not mine(path):
                 continue
-            fig = plots.plot_heatmap(mine, x=parameters[0], y=parameters[1], z=y, path=path)
+            fig = plots.plot_heatmap(rows_c, x=parameters[0], y=parameters[1], z=y, path=path)
             plt.close(fig)
             figures.append(path)
     return figures

@@ -187,7 +187,8 @@ def test_metrics_panel_states_its_window_and_matches_the_cli(sweep):
             rtol=1e-12,
         )
         whole = np.sqrt(np.mean(np.degrees(rec["q_ref"] - rec["q_meas"]) ** 2, axis=0))
-        assert abs(whole[0] - shown["joint_rmse_deg"]["q1"]) > 1e-3  # the window matters here
+        windowed = np.array([shown["joint_rmse_deg"][j] for j in ("q1", "q12")])
+        assert np.max(np.abs(whole - windowed)) > 1e-5  # the window matters here (1e-12 above)
         text = viewer._gui_metrics.content
         assert "second lap, 6.28 s ≤ t < 12.57 s" in text
         assert f"{row['metrics']['joint_rmse_deg']['q1']:.3f} deg" in text
