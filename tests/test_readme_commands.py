@@ -65,12 +65,35 @@ FAST: dict[tuple[str, ...], dict[str, str | None]] = {
     },
     # a free port, and exit at once (the live twin runs for a second)
     ("view",): {"--port": "0", "--duration": "1", "--shot-after": "0.5"},
+    # the reading study on the TS model only (the bench stage runs the same kernel's laws on
+    # the twin for 100 s each; tests/test_article_readings.py covers it)
+    ("readings",): {"--bench-top": "0"},
+    # one controller, one profile, the stiff loop and one admittance stiffness, half a second
+    ("patient",): {
+        "--duration": "0.5",
+        "--controller": "pid",
+        "--profile": "relaxed",
+        "--stiffness": "2000",
+    },
+    # one fault kind, one instant, one controller, a short horizon after it
+    ("faults",): {
+        "--n": "1",
+        "--controller": "pid",
+        "--fault": "driver_stuck",
+        "--horizon": "0.3",
+        "--settle": "0.2",
+    },
 }
+#: Flags whose documented value is replaced wherever they appear (a Monte-Carlo sweep's draws).
+REPLACE: dict[str, str] = {"--mc": "2"}
 #: Commands run once however often the README documents them (the first line): their other
 #: documented lines differ in option values their short budget replaces or in defaults given
 #: explicitly (``--Ts 0.02``, ``--twin article``), and each costs seconds even at that budget.
 ONCE: set[tuple[str, ...]] = {
     ("paper",),
+    ("readings",),
+    ("patient",),
+    ("faults",),
     ("tune", "campaign"),
     ("tune", "article-poles"),
     ("tune", "coupled"),
@@ -84,6 +107,16 @@ SKIP: dict[str, str] = {
 #: Command paths not run, each with its reason (their documented lines must still parse:
 #: test_skipped_commands_still_parse).
 SKIP_PATHS: dict[tuple[str, ...], str] = {
+    ("deferred",): (
+        "no budget flag: its default is 126 runs of two laps on the batch backend (about 2 min "
+        "on 2 cores); tests/test_deferred.py runs its conditions, levels and batch = inline on "
+        "short runs"
+    ),
+    ("tune", "stability"): (
+        "no budget flag: it runs each shipped controller's main job and solves the LMIs (about "
+        "1 min); tests/test_stability.py checks the region-restricted check on known cases and "
+        "on a shipped gain set"
+    ),
     ("tune", "coupled"): (
         "no budget flag brings it near this file's ~90 s: even at --iterations 1 --agents 3 "
         "--pdc-laws inverse it runs a GWO over the 10 batched scenario twins per law and the "
@@ -94,6 +127,7 @@ SKIP_PATHS: dict[tuple[str, ...], str] = {
 #: Fills for the placeholders of the command tables.
 PLACEHOLDERS: dict[str, str] = {
     "DIR": "reports/readme_{name}",
+    "NAME": "pdc",
     "RUN": "reports/ellipse",
     "FILE.mp4|.gif": "reports/readme_video.gif",
     "FILE.mp4": "reports/readme_video.mp4",
@@ -228,6 +262,9 @@ def _argv(cmd: str) -> list[str]:
         if flag == "--duration" and path[:1] == ("view",) and "--screenshot" in out:
             continue
         out += [flag] if value == "" else [flag, value]
+    for flag, value in REPLACE.items():
+        if flag in out and out.index(flag) + 1 < len(out):
+            out[out.index(flag) + 1] = value
     return out
 
 
