@@ -162,6 +162,8 @@ def build_controller(
     first = group[0]
     if builder is not None:
         return builder(plant=plant, reference=reference, told=told_configs(specs))
+    for spec in group:
+        _refuse_mirrored_belief(spec)
     if first.sil is not None:  # software in the loop (issue 17): the compiled C export
         from controllers.export.sil import SILController
 
@@ -182,6 +184,39 @@ def build_controller(
         plant=first.plant,
         **dict(first.controller_params),
     )
+
+
+def _refuse_mirrored_belief(spec: RunSpec) -> None:
+    """Refuse a controller told a mirrored motor or an inverted encoder.
+
+    Every registered controller computes in the joint frame with +1 mountings and encoder signs
+    (``pdc-article`` converts its reading's mirrored q12 at its own boundary); none converts a
+    told ``driver.direction_*`` / ``encoder.direction_*`` of -1, so such a run would diverge
+    while being reported as a run of that controller.  A TRUE twin with -1 and a controller told
+    +1 (the default ``controller_twin`` of a different wiring) is the wiring-error study, and
+    stays allowed.
+
+    Raises
+    ------
+    SpecError
+        Naming the keys and what is valid.
+    """
+    told = spec.told_config()
+    if told is None:
+        return
+    bad = [
+        f"{sec}.direction_{j}"
+        for sec in ("driver", "encoder")
+        for j in JOINTS
+        if getattr(getattr(told, sec), f"direction_{j}") != 1
+    ]
+    if bad:
+        raise SpecError(
+            f"controller {spec.controller!r} is told a twin with {bad} = -1, but the registered "
+            "controllers compute in the joint frame with +1 mountings and encoder signs; valid: "
+            "tell it +1 (controller_twin with the directions at +1: a wiring-error study) or "
+            "keep the twin's directions at +1"
+        )
 
 
 def fault_and_supervisor_stages(specs: Sequence[RunSpec]) -> list[TickStage]:

@@ -79,3 +79,22 @@ def test_batched_plant_follows_each_twins_directions() -> None:
 def test_bad_direction_names_the_key(key: str) -> None:
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         TwinConfig().with_overrides({key: 2}).validate()
+
+
+def test_a_controller_told_a_mirrored_motor_is_refused_and_a_wiring_error_runs():
+    """No registered controller converts a told -1 mounting or encoder sign: refused in one
+    line naming the key; the true twin mirrored with the controller told +1 (a wiring error)
+    runs, and the supervisor-free run shows it: the joint runs away from its reference."""
+    from experiments.spec import RunSpec, SpecError
+
+    mirrored = {"driver": {"direction_q1": -1}}
+    with pytest.raises(SpecError, match=r"driver\.direction_q1"):
+        RunSpec(plant="coupled", controller="pid", twin=mirrored, duration=0.2).run()
+    with pytest.raises(SpecError, match=r"encoder\.direction_q12"):
+        RunSpec(plant="coupled", controller="pdc", twin={"encoder": {"direction_q12": -1}},
+                duration=0.2).run()  # fmt: skip
+    wiring = RunSpec(plant="coupled", controller="pid", twin=mirrored, controller_twin={},
+                     duration=1.0)  # fmt: skip
+    result = wiring.run()
+    ok = RunSpec(plant="coupled", controller="pid", duration=1.0).run()
+    assert result.metrics["joint_rmse_deg"]["q1"] > 10 * ok.metrics["joint_rmse_deg"]["q1"]

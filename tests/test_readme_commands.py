@@ -282,8 +282,9 @@ def _same_run(argv: list[str]) -> str:
             ns = vars(build_parser(only=argv[0] if argv else "").parse_args(argv))
     except SystemExit:
         return " ".join(argv)
-    ns.pop("out", None)
     path = [w for w in argv[:2] if not w.startswith("-")]
+    if path[:1] != ["export"]:  # an export's folder is what later lines use (--sil DIR)
+        ns.pop("out", None)
     return repr(sorted((k, repr(v)) for k, v in ns.items() if k != "func")) + repr(path)
 
 
