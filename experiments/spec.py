@@ -399,6 +399,15 @@ class RunSpec:
         setter(self, "score_start", start)
         setter(self, "score_stop", stop)
         setter(self, "seed", int(self.seed))
+        w0, w1 = self.window()
+        n_ticks = round(duration / Ts)
+        first = max(0, math.ceil(w0 / Ts - 1e-9))
+        if not (first < n_ticks and first * Ts < w1):
+            raise SpecError(
+                f"scoring window [{w0:g}, {w1:g}) s holds no control tick of the run (ticks at "
+                f"k * {Ts:g} s, k = 0 .. {n_ticks - 1}); valid: a longer duration, or "
+                "score_start / score_stop around at least one tick"
+            )
 
     # -------------------------------------------------------------- value semantics
     def to_dict(self) -> dict[str, Any]:

@@ -158,3 +158,12 @@ def test_failed_run_keeps_its_partial_record():
 def test_registry_errors_name_valid_choices():
     with pytest.raises(RegistryError, match="valid controllers"):
         RunSpec(controller="PID")
+
+
+def test_a_scoring_window_without_a_tick_is_refused_before_anything_runs():
+    # one tick (t = 0) and the default window [0.01, 0.02): nothing to score
+    with pytest.raises(SpecError, match="holds no control tick"):
+        RunSpec(duration=0.02, Ts=0.02)
+    with pytest.raises(SpecError, match="holds no control tick"):
+        RunSpec(duration=1.0, Ts=0.02, score_start=0.981, score_stop=0.999)
+    assert RunSpec(duration=0.04, Ts=0.02).window() == (0.02, 0.04)  # tick 1 at 0.02 s
