@@ -25,7 +25,7 @@ from twin.errors import PhysicsInvalidError, SimulationError, TimingError
 from twin.protocols import Controller, Plant
 from twin.record import RunRecord
 from twin.safety import SafetyLimits
-from twin.stages import TickStage, segments
+from twin.stages import TickStage, overrides, segments
 
 __all__ = ["ClosedLoop", "Reference", "TimingError", "run_closed_loop", "steps_per_tick"]
 
@@ -148,6 +148,19 @@ class ClosedLoop:
         )
         self.q0 = q0
         self.stages: tuple[TickStage, ...] = tuple(stages)
+        # per tick only the stages that override a layer are called (the rest are no-ops)
+        mine = {
+            name: tuple(st for st in self.stages if overrides(st, name))
+            for name in ("measure", "command", "readouts")
+        }
+        self._measuring, self._commanding, self._reading = (
+            mine["measure"],
+            mine["command"],
+            mine["readouts"],
+        )
+        self._timed = tuple(
+            st for st in self.stages if overrides(st, "latch_step") or overrides(st, "interrupts")
+        )
         record_meta: dict[str, Any] = {
             "Ts": Ts,
             "timestep": plant.timestep,
@@ -225,7 +238,7 @@ class ClosedLoop:
         try:
             y = plant.measure()
             stages = self.stages
-            for st in stages:
+            for st in self._measuring:
                 y = st.measure(k, tk, y)
             if self._q_meas is None:  # (n, n_joints), or (n, nsim, n_joints) for a batched plant
                 self._q_meas = np.empty((self.n, *np.shape(y)))
@@ -238,16 +251,16 @@ class ClosedLoop:
                 values = plant.readouts()
             else:
                 u_ctrl = np.array(u, dtype=float)
-                for st in stages:
+                for st in self._commanding:
                     u = st.command(k, tk, y, u)
-                latch, marks = segments(stages, k, self.nstep)
+                latch, marks = segments(self._timed, k, self.nstep)
                 if latch == 0:
                     plant.apply(u)
                 for st in marks[0][1]:
                     st.on_interrupt(k, 0, plant)
                 values = dict(plant.readouts())
                 values["u_ctrl"] = u_ctrl
-                for st in stages:
+                for st in self._reading:
                     values.update(st.readouts(k))
             if k == 0:
                 for name, v in values.items():

@@ -120,11 +120,14 @@ class DutyQuantiser(TickStage):
         step = _per_twin(self._resolution, batched)
         self._step = np.where(step > 0, step, 1.0)
         self._on = step > 0
+        self._unit = all(r == 1.0 for r in self._resolution)  # whole counts everywhere
 
     def command(
         self, k: int, t: float, y: NDArray[np.float64], u: NDArray[np.float64]
     ) -> NDArray[np.float64]:
         """Whole duty steps (counts); twins with resolution 0 unchanged."""
+        if self._unit:
+            return np.rint(u)
         return np.where(self._on, np.rint(u / self._step) * self._step, u)
 
     def meta(self) -> Mapping[str, Any]:
@@ -135,9 +138,12 @@ class DutyQuantiser(TickStage):
 class ComputeDelay(TickStage):
     """The microcontroller's computation delay: the new duty latches after ``delay + U(0, jitter)``.
 
-    The loop latches the held (previous) command at ``t_k``; this stage applies each twin's new
-    command at its own substep ``round((delay + jitter * v) / timestep)``, ``v ~ U(0, 1)`` from the
-    run's seed, by interrupting the tick there (:meth:`twin.stages.TickStage.on_interrupt`).  The
+    Each twin's new command latches at its own substep ``round((delay + jitter * v) /
+    timestep)``, ``v ~ U(0, 1)`` from the run's seed: for one twin through the loop's delayed
+    latch (:meth:`latch_step`); for a batch, whose twins latch at different substeps, the loop
+    re-latches the held (previous) commands at ``t_k`` and this stage applies each twin's new one
+    by interrupting the tick there (:meth:`twin.stages.TickStage.on_interrupt`); both paths give
+    the same record (tested: batch rows equal inline).  The
     record's ``pwm`` at ``t_k`` is therefore the duty in effect at ``t_k``; ``u_ctrl`` is the one
     just computed.
 
@@ -188,32 +194,37 @@ class ComputeDelay(TickStage):
             latch = np.minimum(np.rint((delay + jitter * np.asarray(v)) / dt), nstep - 1)
             cols.append(np.broadcast_to(latch, (loop.n,)))
         self._latch = np.stack(cols, axis=1).astype(np.int64)
+        self._marks = [sorted(set(row)) for row in self._latch.tolist()]
         self._held = None
         self._new = None
 
     def command(
         self, k: int, t: float, y: NDArray[np.float64], u: NDArray[np.float64]
     ) -> NDArray[np.float64]:
-        """Keep the new duty for its latch substep; the loop latches the held one at ``t_k``."""
+        """One twin: the new duty, which the loop latches at :meth:`latch_step`.  A batch: keep
+        each twin's new duty for its own substep; the loop latches the held ones at ``t_k``."""
+        if not self._batched:
+            return u
         self._new = np.array(u, dtype=float)
         if self._held is None:
             self._held = np.zeros_like(self._new)
         return self._held.copy()
 
-    def interrupts(self, k: int, nstep: int) -> Sequence[int]:
-        """The distinct latch substeps of the twins at tick ``k``."""
+    def latch_step(self, k: int, nstep: int) -> int:
+        """One twin: its latch substep at tick ``k`` (the loop's own delayed latch); a batch: 0."""
         assert self._latch is not None, "reset() first"
-        return sorted(set(self._latch[k].tolist()))
+        return 0 if self._batched else int(self._latch[k, 0])
+
+    def interrupts(self, k: int, nstep: int) -> Sequence[int]:
+        """A batch: the distinct latch substeps of the twins at tick ``k``; one twin: none."""
+        return self._marks[k] if self._batched else ()
 
     def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
         """Latch the new duty of the twins whose delay ends at substep ``j``."""
         assert self._latch is not None and self._held is not None and self._new is not None
         due = self._latch[k] == j
-        if self._batched:
-            self._held[due] = self._new[due]
-        elif due[0]:
-            self._held[:] = self._new
-        plant.apply(self._held.copy())
+        self._held[due] = self._new[due]
+        plant.apply(self._held)  # the plant copies what it latches
 
     def meta(self) -> Mapping[str, Any]:
         """Delays and jitters (s) and seeds."""

@@ -34,7 +34,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from twin.loop import ClosedLoop
     from twin.protocols import Plant
 
-__all__ = ["TickStage", "segments"]
+__all__ = ["TickStage", "overrides", "segments"]
 
 
 class TickStage:
@@ -78,6 +78,11 @@ class TickStage:
     def meta(self) -> Mapping[str, Any]:
         """What the record's metadata says of this layer (its configuration)."""
         return {}
+
+
+def overrides(stage: TickStage, method: str) -> bool:
+    """Whether ``stage`` does something in ``method`` (its class overrides the no-op default)."""
+    return getattr(type(stage), method) is not getattr(TickStage, method)
 
 
 def segments(
