@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from twin.constants import COUNTERWEIGHT_DISTANCE_M
 from twin.record import atomic_write_text
 
 __all__ = ["CONDITIONS", "CONTROLLERS", "LEVELS", "conditions", "run_deferred"]
@@ -54,7 +55,7 @@ CONDITIONS: dict[str, tuple[Any, ...]] = {
 }
 NOMINAL: dict[str, Any] = {"payload": 1.5, "speed": 1.0, "counterweight": False}
 #: Counterweight distance behind the elbow (m) when it is on.
-CW_DISTANCE_M: float = 0.1
+CW_DISTANCE_M: float = COUNTERWEIGHT_DISTANCE_M
 
 
 def conditions(full: bool = False) -> list[dict[str, Any]]:

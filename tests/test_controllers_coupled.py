@@ -22,13 +22,27 @@ from twin.references import EllipseReference
 
 def test_scenarios_cover_the_issue_set_and_held_out_twins_are_outside() -> None:
     vals = set(SCENARIOS.values())
-    assert {p for p, _, _, _ in vals} == {0.0, 1.5, 3.0}
-    assert {f for _, f, _, _ in vals} == {0.7, 1.0, 1.3}
-    assert {d for _, _, d, _ in vals} == {0.0, 6.0, 10.0, None}
-    assert {s for _, _, _, s in vals} == {"nominal", "article"}  # the calibrated twin included
+    assert {p for p, _, _, _, _ in vals} == {0.0, 1.5, 3.0}
+    assert {f for _, f, _, _, _ in vals} == {0.7, 1.0, 1.3}
+    assert {d for _, _, d, _, _ in vals} == {0.0, 6.0, 10.0, None}
+    assert {s for _, _, _, s, _ in vals} == {"nominal", "article"}  # the calibrated twin included
     # the calibrated twin (no friction, no dead zone, lighter rotor) at both payload extremes
-    assert {p for p, _, _, s in vals if s == "article"} == {0.0, 1.5, 3.0}
+    assert {p for p, _, _, s, _ in vals if s == "article"} == {0.0, 1.5, 3.0}
+    # a balanced parallelogram in the set, and one held out on the other preset
+    assert {s for _, _, _, s, c in vals if c} == {"nominal"}
+    assert {s for _, _, _, s, c in HELD_OUT.values() if c} == {"article"}
     assert not vals & set(HELD_OUT.values())
+
+
+def test_counterweight_scenario_balances_the_coupling() -> None:
+    """The counterweight scenario's twin has d12 ~ 0 (closed form of twin.config)."""
+    from twin.config import off_diagonal_coefficient
+
+    c = scenario_config(1.5, 1.0, 6.0, "nominal", True)
+    assert c.counterweight.distance == 0.1
+    k = off_diagonal_coefficient(payload=1.5, counterweight=c.counterweight.mass, distance=0.1)
+    assert abs(k) < 1e-6 * off_diagonal_coefficient(payload=1.5)
+    assert scenario_config(1.5, 1.0, 6.0, "nominal").counterweight.mass == 0.0
 
 
 def test_scenario_config_edits_payload_friction_and_dead_zone() -> None:

@@ -188,3 +188,6 @@ ARTICLE_TS_EVIDENCE_S: dict[str, tuple[str, float, float]] = {
 ARTICLE_TS_INTERVAL_S: tuple[float, float] = (0.017, 0.05)
 #: Physics timestep of the twin (s) [S]; the control period must be a whole multiple of it.
 PHYSICS_TIMESTEP: float = 0.0005
+#: Where a balancing counterweight sits behind the elbow on the coupler (m): the distance every
+#: counterweight scenario uses (``rehabtwin deferred``, the coupled tuning set).
+COUNTERWEIGHT_DISTANCE_M: float = 0.1

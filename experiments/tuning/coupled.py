@@ -80,31 +80,37 @@ __all__ = [
 #: Friction fields scaled by a friction factor.
 _FRICTION_KEYS = ("coulomb", "static", "viscous")
 
-Scenario = tuple[float, float, float | None, str]
+Scenario = tuple[float, float, float | None, str, bool]
 
 #: The tuning set: name -> (payload kg, friction factor, dead zone counts or None = the preset's,
-#: twin preset).  ``nominal`` is the default twin (rated motor, friction on, dead zone 6);
-#: ``article`` is phys's bench twin calibrated to the article's TS model (``twin.presets``).
+#: twin preset, counterweight).  ``nominal`` is the default twin (rated motor, friction on, dead
+#: zone 6); ``article`` is phys's bench twin calibrated to the article's TS model
+#: (``twin.presets``); counterweight True: the coupler carries the mass that balances the
+#: parallelogram for that payload (:func:`twin.config.balancing_mass` at
+#: :data:`twin.constants.COUNTERWEIGHT_DISTANCE_M`), which removes the coupling torque and
+#: raises q1's inertia.
 SCENARIOS: dict[str, Scenario] = {
-    "nominal (1.5 kg)": (1.5, 1.0, 6.0, "nominal"),
-    "payload 0 kg": (0.0, 1.0, 6.0, "nominal"),
-    "payload 3 kg": (3.0, 1.0, 6.0, "nominal"),
-    "friction -30 %": (1.5, 0.7, 6.0, "nominal"),
-    "friction +30 %": (1.5, 1.3, 6.0, "nominal"),
-    "dead zone 0": (1.5, 1.0, 0.0, "nominal"),
-    "dead zone 10": (1.5, 1.0, 10.0, "nominal"),
-    "calibrated twin (article preset), 1.5 kg": (1.5, 1.0, None, "article"),
-    "calibrated twin (article preset), 0 kg": (0.0, 1.0, None, "article"),
-    "calibrated twin (article preset), 3 kg": (3.0, 1.0, None, "article"),
+    "nominal (1.5 kg)": (1.5, 1.0, 6.0, "nominal", False),
+    "payload 0 kg": (0.0, 1.0, 6.0, "nominal", False),
+    "payload 3 kg": (3.0, 1.0, 6.0, "nominal", False),
+    "friction -30 %": (1.5, 0.7, 6.0, "nominal", False),
+    "friction +30 %": (1.5, 1.3, 6.0, "nominal", False),
+    "dead zone 0": (1.5, 1.0, 0.0, "nominal", False),
+    "dead zone 10": (1.5, 1.0, 10.0, "nominal", False),
+    "calibrated twin (article preset), 1.5 kg": (1.5, 1.0, None, "article", False),
+    "calibrated twin (article preset), 0 kg": (0.0, 1.0, None, "article", False),
+    "calibrated twin (article preset), 3 kg": (3.0, 1.0, None, "article", False),
+    "counterweight balanced, 1.5 kg": (1.5, 1.0, 6.0, "nominal", True),
 }
-#: Held-out twins, none of them in the tuning set (four inside its ranges, two outside).
+#: Held-out twins, none of them in the tuning set (five inside its ranges, two outside).
 HELD_OUT: dict[str, Scenario] = {
-    "2.25 kg, friction +15 %, dead zone 8": (2.25, 1.15, 8.0, "nominal"),
-    "0.75 kg, friction -15 %, dead zone 3": (0.75, 0.85, 3.0, "nominal"),
-    "calibrated twin, 0.75 kg, dead zone 4": (0.75, 1.0, 4.0, "article"),
-    "calibrated twin, 2.25 kg, dead zone 2": (2.25, 1.0, 2.0, "article"),
-    "4 kg (beyond the set)": (4.0, 1.0, 6.0, "nominal"),
-    "1.5 kg, friction +45 %, dead zone 12 (beyond)": (1.5, 1.45, 12.0, "nominal"),
+    "2.25 kg, friction +15 %, dead zone 8": (2.25, 1.15, 8.0, "nominal", False),
+    "0.75 kg, friction -15 %, dead zone 3": (0.75, 0.85, 3.0, "nominal", False),
+    "calibrated twin, 0.75 kg, dead zone 4": (0.75, 1.0, 4.0, "article", False),
+    "calibrated twin, 2.25 kg, dead zone 2": (2.25, 1.0, 2.0, "article", False),
+    "4 kg (beyond the set)": (4.0, 1.0, 6.0, "nominal", False),
+    "1.5 kg, friction +45 %, dead zone 12 (beyond)": (1.5, 1.45, 12.0, "nominal", False),
+    "calibrated twin, 1.5 kg, counterweight balanced": (1.5, 1.0, None, "article", True),
 }
 
 
@@ -130,10 +136,16 @@ def scenario_config(
     friction: float,
     deadzone: float | None = None,
     preset: str = "nominal",
+    counterweight: bool = False,
+    *,
     base: TwinConfig | None = None,
 ) -> TwinConfig:
-    """The twin of a scenario: the preset (or ``base``) with payload (kg), friction × factor and
-    dead zone (counts; ``None`` keeps the preset's)."""
+    """The twin of a scenario: the preset (or ``base``) with payload (kg), friction × factor,
+    dead zone (counts; ``None`` keeps the preset's) and, with ``counterweight``, the mass that
+    balances the parallelogram for that payload
+    (:data:`twin.constants.COUNTERWEIGHT_DISTANCE_M` behind the elbow)."""
+    from twin.config import balancing_mass
+    from twin.constants import COUNTERWEIGHT_DISTANCE_M
     from twin.presets import load
 
     base = load(preset) if base is None else base
@@ -143,6 +155,9 @@ def scenario_config(
         d["friction"][k] = float(d["friction"][k]) * float(friction)
     if deadzone is not None:
         d["driver"]["deadzone"] = float(deadzone)
+    if counterweight:
+        d["counterweight"]["mass"] = balancing_mass(COUNTERWEIGHT_DISTANCE_M, payload=payload)
+        d["counterweight"]["distance"] = COUNTERWEIGHT_DISTANCE_M
     return TwinConfig.from_dict(d)
 
 
@@ -575,7 +590,8 @@ def tuned_data(
                   "wall_s": float(r.get("wall_s", math.nan))} for r in runs],
         "selected": "the run with the lowest tuning cost",
         "cost_deg": float(result["cost"]),
-        "scenarios": {k: dict(zip(("payload_kg", "friction_factor", "deadzone", "preset"), v,
+        "scenarios": {k: dict(zip(("payload_kg", "friction_factor", "deadzone", "preset",
+                                       "counterweight"), v,
                                   strict=True)) for k, v in SCENARIOS.items()},
         "cost": "worst case over the scenarios of the larger joint RMSE, second ellipse lap",
         # the compensations below are for this twin; a controller on another twin scales them
