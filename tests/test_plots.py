@@ -448,3 +448,29 @@ def test_level_joints_by_meta_own_name_or_position():
     assert list(by_name) == ["q12", "q1"]
     by_position = plots._level_joints([one("q1"), one("q1")], ["q1", "q12"])  # old benches
     assert list(by_position) == ["q1", "q12"]
+
+
+def test_each_plots_module_imports_alone_light_and_without_a_cycle():
+    """Every module of the package imports first in a fresh interpreter (a ``plots`` <-> ``reports``
+    cycle would fail there), without Matplotlib; :mod:`experiments.reports` does not import the
+    figures; the package still offers every name the other modules import from it."""
+    import pkgutil
+    import subprocess
+    import sys
+
+    import experiments.plots as pkg
+
+    modules = ["experiments.plots"] + [
+        f"experiments.plots.{m.name}" for m in pkgutil.iter_modules(pkg.__path__)
+    ]
+    assert {"experiments.plots.style", "experiments.plots.tracking"} <= set(modules)
+    for mod in modules:
+        code = f"import sys, {mod}; print(sorted(m for m in ('matplotlib',) if m in sys.modules))"
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert out.returncode == 0, f"{mod} does not import on its own:\n{out.stderr}"
+        assert out.stdout.strip() == "[]", (mod, out.stdout)
+    code = "import sys, experiments.reports; print('experiments.plots' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    used = {"_figure", "_save", "_style", "_level_joints", "tracking_figure", "JOINT_COLORS"}
+    assert all(hasattr(pkg, name) for name in used | set(pkg.__all__))
