@@ -14,9 +14,9 @@ the joint PID (12 s at Ts = 0.05 s):
 * ``sequential``: one ``MujocoPlant`` after another (for reference).
 
 Medians over ``repeats``; ratios batched / raw (1.0 = no overhead).  With ``--build N`` it also
-measures, each in a fresh subprocess (so memory is not shared), building N twins the old way
-(parse + compile one ``MujocoPlant`` per twin, then the ``Batch``) and the new way
-(``BatchedPlant``): wall time and resident memory added.
+measures, each in a fresh subprocess (so memory is not shared), building N twins by one compile
+per twin (parse + compile one ``MujocoPlant`` per twin, then the ``Batch``) and by
+``BatchedPlant`` (one compile per structure, model copies): wall time and resident memory added.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def rss():
 n, how = int(sys.argv[1]), sys.argv[2]
 configs = [TwinConfig().with_overrides({"payload.mass": 0.01 * i}) for i in range(n)]
 r0 = rss(); t0 = time.perf_counter()
-if how == "old":
+if how == "compile":
     from twin.plant import MujocoPlant
     plants = [MujocoPlant.from_scene("coupled", c) for c in configs]
     b = mjbatch.Batch(plants[0].model, nsim=n, nthread=1)
@@ -67,10 +67,13 @@ print(f"{time.perf_counter() - t0:.3f} {rss() - r0:.1f}")
 
 
 def bench_build(n: int) -> None:
-    """Old (one compile per twin) vs new build of ``n`` twins, each in a fresh process."""
+    """One compile per twin vs ``BatchedPlant``'s build of ``n`` twins, each in a fresh process."""
     env = dict(os.environ, PYTHONPATH=os.getcwd())
     print(f"building {n} coupled twins (fresh process each; wall s, resident MB added):")
-    for how, label in (("old", "parse + compile per twin"), ("new", "BatchedPlant (copies)")):
+    for how, label in (
+        ("compile", "parse + compile per twin"),
+        ("copies", "BatchedPlant (copies)"),
+    ):
         out = subprocess.run(
             [sys.executable, "-c", _BUILD, str(n), how],
             capture_output=True, text=True, check=True, env=env,

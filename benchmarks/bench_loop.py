@@ -91,7 +91,7 @@ def bench_readouts(n: int = 2000) -> tuple[float, float]:
 
 
 def bench_build(n: int = 20) -> tuple[float, float, float]:
-    """(ms per MujocoPlant build of a config built before, ms of a new config, ms of the former
+    """(ms per MujocoPlant build of a config built before, ms of a new config, ms of an uncached
     build: parse, apply, compile with textures, SHA-256 of the configured spec's XML)."""
     import hashlib
 
@@ -108,7 +108,7 @@ def bench_build(n: int = 20) -> tuple[float, float, float]:
         model = spec.compile()
         digest = hashlib.sha256(spec.to_xml().encode()).hexdigest()[:16]
         MujocoPlant.from_model(model, config=cfg, scene="coupled", path=path, model_hash=digest)
-    former = (time.perf_counter() - t0) / n * 1e3
+    uncached = (time.perf_counter() - t0) / n * 1e3
     MujocoPlant.from_scene("coupled")
     t0 = time.perf_counter()
     for _ in range(n):
@@ -117,7 +117,7 @@ def bench_build(n: int = 20) -> tuple[float, float, float]:
     t0 = time.perf_counter()
     for i in range(n):
         MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1e-3 * i}))
-    return hit, (time.perf_counter() - t0) / n * 1e3, former
+    return hit, (time.perf_counter() - t0) / n * 1e3, uncached
 
 
 def main() -> None:
@@ -165,9 +165,9 @@ def main() -> None:
     rd, rd_np = bench_readouts()
     print(f"  read-outs per tick (mj_forward included): compiled {rd:6.1f} us, numpy formulas "
           f"{rd_np:6.1f} us ({rd_np / rd:4.1f}x)")  # fmt: skip
-    hit, miss, former = bench_build()
-    print(f"  plant build: config built before {hit:6.1f} ms, new config {miss:6.1f} ms; former "
-          f"build (parse, compile, XML hash) {former:6.1f} ms")  # fmt: skip
+    hit, miss, uncached = bench_build()
+    print(f"  plant build: config built before {hit:6.1f} ms, new config {miss:6.1f} ms; uncached "
+          f"build (parse, compile, XML hash) {uncached:6.1f} ms")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
 For each preset of :data:`twin.visual.offscreen.QUALITY_PRESETS` (``fast``: shadow map 1024, no
 MSAA, no reflection; ``high``: the model's own 4096 shadow map and 4x MSAA, with the floor
-reflection — the heavy settings every video used before the presets) and for ``fast`` without
+reflection — the heaviest settings the model asks for) and for ``fast`` without
 shadows (``--no-shadow``):
 
 * raw: MuJoCo's own pipeline on an offscreen context of the same size, with the preset's shadow

@@ -16,7 +16,7 @@ A :class:`twin.visual.viewer.TwinViewer` replays a coupled ellipse run; headless
 
 Controls in the same run: the replay **paused** (a new-pose paint rate near 0 shows the counter
 does not count repaints of an unchanged pose) and **studio lighting** — Viser's environment map,
-shadow-casting lights and a shadow-casting robot, how the viewer drew it before
+shadow-casting lights and a shadow-casting robot
 (``TwinViewer(studio_lighting=True, cast_shadow=True)``, ``rehabtwin view --studio-lighting``).
 
 Medians over repeats, per target frame rate.

@@ -44,8 +44,9 @@ the law therefore has to choose (per tick ``k``, angles in deg, command in PWM c
     Table 6 reconstruction rule by rule).  Two-joint runs use the printed per-joint blocks
     (q1: Table 6, q12: Table 8 q2).
 
-A reading's name is the code of its choices, e.g. ``M++_K++_E+_u1_A0_clip_t6`` (the project's
-former ``pdc-article``).  :func:`parse_reading` / :attr:`Reading.name` round-trip it.
+A reading's name is the code of its choices, e.g. ``M++_K++_E+_u1_A0_clip_t6`` (the plain
+reading: no mirrored motor, the reconstructed gain signs, a ±255 clip, Table 6's gains; the law of
+``PDCController(law="article")``).  :func:`parse_reading` / :attr:`Reading.name` round-trip it.
 :class:`ReadingPDC` is the controller (batchable over twins); :func:`reading_rmse_batch` the
 compiled simulation of many readings on the TS model (the reading study,
 ``experiments/readings.py``), the same law tick for tick (tested).

@@ -23,9 +23,9 @@ reference ``r`` and the measured angle ``θ``:
      feedback on top of it double-counts the model: on the TS model the error then obeys
      ``e(k+1) ≈ −(Σ h b K) x_a``, which is unstable for the usual poles (round-off grows ~2× per
      tick; tested).  On the coupled twins, whose payload, friction and dead zone the model does
-     not know, its extra loop gain can win (it was the shipped tuning until the calibrated twin
-     at 0 and 3 kg joined the scenario set; now the ``inverse`` law is, ``docs/controllers.md``
-     §9) — a result of the twin, not a property the model certifies;
+     not know, its extra loop gain can win on some twins (on the scenario set with the
+     calibrated twin at 0 and 3 kg the ``inverse`` law tunes better and is shipped,
+     ``docs/controllers.md`` §9) — a result of the twin, not a property the model certifies;
    * ``ff_state="none"``: no feed-forward (``u_ff = 0``), the article's regulation law on the
      tracking error.
 
@@ -605,7 +605,7 @@ def former_article_pdc(
     model: TSModel | None = None,
     **overrides: Any,
 ) -> TrackingPDC:
-    """The former ``pdc-article`` as a :class:`TrackingPDC` (reading ``M++_K++_E+_u1_A0_clip_t6``).
+    """The plain reading ``M++_K++_E+_u1_A0_clip_t6`` of the article's law, a :class:`TrackingPDC`.
 
     ``u = −Σ_j h_j(θ(k), θ(k−1), u(k−1)) K_j [e(k), e(k−1)]``, no feed-forward, no integrator,
     Eq. 29's blend — the same law as ``PDCController(law="article")`` (tested equal) and as

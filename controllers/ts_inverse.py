@@ -34,10 +34,10 @@ LAZILY, outward from the cell nearest ``u_hint`` in the order of the cells' dist
 the lower cell first, as ``argmin`` picks them): the first cell with a sign change met that way is
 exactly the cell step 1 chooses, usually after two to four evaluations of ``f`` instead of
 ``n_grid``; only an element without a root evaluates the whole grid (its fallback starts from the
-best grid point).  The former implementation (the whole grid, 16 bisections then 4 Newton steps,
-numpy over all elements; frozen in ``tests/pdc_reference.py``) gives the same root to 1e-9 counts
-where invertible and the same fallback residual to 1e-9 deg (tested on random states); about nine
-evaluations of ``f`` per element and tick instead of 55.  ``θ``/``θ₁`` enter every rule's firing
+best grid point).  The whole-grid numpy reference (16 bisections then 4 Newton steps over all
+elements, ``tests/pdc_reference.py``) gives the same root to 1e-9 counts where invertible and the
+same fallback residual to 1e-9 deg (tested on random states) with about 55 evaluations of ``f``
+per element and tick, against about nine here.  ``θ``/``θ₁`` enter every rule's firing
 through a factor computed once per element; each evaluation of ``f`` at a new ``u`` costs one
 exponential per MF of ``u`` and a few flops per rule.
 

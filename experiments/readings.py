@@ -66,7 +66,7 @@ TARGETS: dict[str, tuple[str, tuple[float, ...], str]] = {
 DIVERGED_DISTANCE: float = math.log(100.0)
 #: Ts grid (s) of the sensitivity: the evidence interval's bounds and estimates
 #: (docs/sampling_period.md): 0.013 / 0.023 free-run lower bounds, 0.02 assumed, 0.026–0.044
-#: pole/gain match, 0.0345 calibration flat end, 0.05 the former estimate (Table 3 side).
+#: pole/gain match, 0.0345 calibration flat end, 0.05 Table 3's one-step RMSE and rule 1 alone.
 TS_GRID: tuple[float, ...] = (0.013, 0.0165, 0.02, 0.023, 0.026, 0.0345, 0.044, 0.05)
 #: Single-actuator laws of stage 1 that get a bench-twin run (stage 2).
 BENCH_TOP: int = 6
@@ -272,7 +272,7 @@ COLUMNS = ["s43", "t5", "e45q1", "e45q12", "t7q1", "t7q2", "s44"]
 
 
 def markdown(result: dict[str, Any], n: int = 20) -> str:
-    """The ranked table (top ``n``, the former reading and the shipped one) as Markdown."""
+    """The ranked table (top ``n``, the plain reading and the shipped one) as Markdown."""
     from experiments.reports import markdown_table
 
     head = ["rank", "reading", "alias (E−)", *[f"{k} ({'/'.join(map(str, TARGETS[k][1][:1]))}"
@@ -342,8 +342,8 @@ def report_markdown(result: dict[str, Any], *, figures: bool = True) -> str:
         "≈ 0.098.",
         "",
         f"**Best: `{best['name']}`**, distance {_fmt(best['d_all'])} (TS targets "
-        f"{_fmt(best['d_ts'])}); the former `pdc-article` `{former['name']}`: TS-target "
-        f"distance {_fmt(former['d_ts'])}. Shipped default of `pdc-article`: "
+        f"{_fmt(best['d_ts'])}); the plain reading `{former['name']}` (no mirror, ±255 clip): "
+        f"TS-target distance {_fmt(former['d_ts'])}. Shipped default of `pdc-article`: "
         f"`{result['shipped_name']}` (`controllers.article_readings.BEST_READING`).",
         "",
         "Per target, best reading vs printed (ratio ours / printed, nearest row):",
@@ -387,7 +387,7 @@ def report_markdown(result: dict[str, Any], *, figures: bool = True) -> str:
 
 def plot_distances(result: dict[str, Any], path: Path, n: int = 40) -> None:
     """Distance per reading: the six TS-model targets (bars, the best ``n`` by them, and the
-    former reading) and all seven where the bench twin ran (dots); saved atomically."""
+    plain reading) and all seven where the bench twin ran (dots); saved atomically."""
     from experiments.plots import _figure, _save, _style
 
     by_ts = sorted(result["rows"], key=lambda r: (r["d_ts"], r["name"]))

@@ -258,8 +258,8 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             batchable=True,
             per_twin=True,  # reads no twin parameter: the same controller for every twin
             # the best reading (controllers.article_readings.BEST_READING): the article's law
-            # tracks the TS model (no longer the former reading's q12 drift); on the nominal
-            # twins it lags by several degrees (the model is not the nominal actuator)
+            # tracks the TS model (the plain reading drifts off on q12); on the nominal twins it
+            # lags by several degrees (the model is not the nominal actuator)
             rmse_bound_deg={"ts": 8.0, "bench": 25.0, "coupled": 25.0},  # measured 4.2/14.4/14.4
             params=ArticlePDCParams.names(),
             config=ArticlePDCParams,

@@ -104,7 +104,7 @@ def reference_invert_input(
 
 
 class ReferencePDC(TrackingPDC):
-    """TrackingPDC with the former numpy tick."""
+    """TrackingPDC with the reference numpy tick (whole-grid inverse)."""
 
     def reset(self) -> None:
         super().reset()

@@ -92,7 +92,7 @@ def hand_tick(th, th1, r, r1, rn, u1, *, K, sigma, affine, drive, premise) -> fl
 
 
 CASES = [  # reading, joint
-    ("M++_K++_E+_u1_A0_clip_t6", "q1"),  # the former pdc-article
+    ("M++_K++_E+_u1_A0_clip_t6", "q1"),  # the plain reading (PDCController(law="article"))
     (BEST_READING, "q12"),
     ("M-+_K-+_E-_u1_Ae_dz6_t6", "q1"),
     ("M+-_K+-_E+_u0_Ac_free_t6", "q12"),

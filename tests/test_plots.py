@@ -446,7 +446,7 @@ def test_level_joints_by_meta_own_name_or_position():
     assert list(by_meta) == ["q12", "q1"]
     by_name = plots._level_joints([one("q12"), one("q1")], ["q1", "q12"])
     assert list(by_name) == ["q12", "q1"]
-    by_position = plots._level_joints([one("q1"), one("q1")], ["q1", "q12"])  # old benches
+    by_position = plots._level_joints([one("q1"), one("q1")], ["q1", "q12"])  # both say q1
     assert list(by_position) == ["q1", "q12"]
 
 

@@ -31,8 +31,8 @@ def test_parser_knows_the_stages() -> None:
 def test_identify_ts_default_path_with_tables(tmp_path: Path) -> None:
     """The documented default (printed-table evidence on) runs; short horizons here.
 
-    The E1 cost of the article law at Ts = 0.02 s equals an independent closed loop: the former
-    ``pdc-article`` (TrackingPDC) on the TS plant through ``run_closed_loop``.
+    The E1 cost of the article law at Ts = 0.02 s equals an independent closed loop: the plain
+    reading of ``pdc-article`` (TrackingPDC) on the TS plant through ``run_closed_loop``.
     """
     from controllers.tracking_pdc import former_article_pdc
     from identification.ts_plant import TSPlant

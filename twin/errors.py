@@ -1,9 +1,9 @@
 """The project's error types: one root, :class:`RehabTwinError`, for every expected failure.
 
 A command line or a service catches ``RehabTwinError`` and turns it into a one-line message and a
-non-zero exit code; anything else is a bug and keeps its traceback.  Each error keeps the built-in
-base it had before (``ValueError`` for bad input, ``RuntimeError`` for a failed simulation) so that
-existing ``except ValueError`` code keeps working.
+non-zero exit code; anything else is a bug and keeps its traceback.  Each error also subclasses
+the matching built-in (``ValueError`` for bad input, ``RuntimeError`` for a failed simulation), so
+``except ValueError`` catches bad input whatever module raised it.
 
 Errors defined in other modules subclass the root where they are defined:
 :class:`twin.record.RecordError`, :class:`twin.kinematics.UnreachableError`,
