@@ -7,7 +7,9 @@ case list.  The metrics panel states its scoring window (the run's own, e.g. the
 and equals the command line's numbers; safety violations are marked on the time slider.  Live
 mode simulates the coupled twin through the same loop stepper as batch runs, at x0.25 ... x32
 wall time or as fast as possible (--live-speed max), under a controller of the registry, along
-an editable ellipse with a payload; Manual mode poses the robot with joint sliders.
+an editable ellipse with a payload and a patient (--patient NAME: the arm and the force on the
+hand, as a replayed run recorded with --patient shows them); Manual mode poses the robot with
+joint sliders.
 
 The server listens on 127.0.0.1 (--host 0.0.0.0 to expose it) on --port (0: a free port; a
 taken port moves to the next free one) and prints its address.  --screenshot PNG opens the
@@ -71,13 +73,18 @@ def headless_chromium(width: int, height: int) -> Iterator[Any]:
 
 def live_spec(name: str, settings: Mapping[str, Any]) -> Any:
     """The run spec of a live run: controller ``name`` on the coupled twin (nominal, with the
-    live payload) along the live ellipse, at the live Ts and duration (SI units)."""
+    live payload and patient profile, ``"none"`` without an arm) along the live ellipse, at the
+    live Ts and duration (SI units)."""
     from experiments.spec import RunSpec
 
     s = settings
+    twin: dict[str, Any] = {"payload": {"mass": float(s["payload"])}}
+    patient = str(s.get("patient", "none"))
+    if patient != "none":
+        twin["patient"] = {"profile": patient}
     return RunSpec(
         plant="coupled",
-        twin={"payload": {"mass": float(s["payload"])}},
+        twin=twin,
         reference={"kind": "ellipse", **{k: float(s[k]) for k in ("a", "b", "xc", "yc", "omega")}},
         controller=name,
         Ts=float(s["Ts"]),
@@ -181,6 +188,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="initial live controller (default: pdc, the tuned tracking PDC)",
     )
+    p.add_argument(
+        "--patient",
+        default=None,
+        help="initial live patient profile (twin.patient.PROFILES: relaxed, spastic, ...; none)",
+    )
     p.add_argument("--speed", default="x1", help="initial replay speed (x0.25 ... x50; x1)")
     p.add_argument(
         "--live-speed",
@@ -218,6 +230,10 @@ def _main(args: argparse.Namespace) -> int:
     if args.speed not in SPEEDS:
         raise ConfigError(f"unknown speed {args.speed!r}; valid: {SPEEDS}")
     parse_speed(args.live_speed)  # names the valid ones
+    if args.patient is not None:
+        from twin.patient import profile_overrides
+
+        profile_overrides(args.patient)  # names the valid ones
     results = open_runs(list(args.runs)) if args.runs else ResultSet("memory", [])
     ghost: str | None = None
     if args.ghost is not None:
@@ -268,9 +284,10 @@ def _main(args: argparse.Namespace) -> int:
             viewer.fit_camera()
         initial = args.controller or ("pdc" if "pdc" in factories else None)
         if initial:
-            viewer._gui_ctrl.value = initial
-        viewer._gui_speed.value = args.speed
-        viewer._set_speed(args.speed)
+            viewer.live_mode.set_controller(initial)
+        if args.patient is not None:
+            viewer.live_mode.set_patient(args.patient)
+        viewer.set_speed(args.speed)
         viewer.set_live_speed(args.live_speed)
         viewer.start()
         if args.live:

@@ -132,7 +132,7 @@ def test_a_compare_folder_joins_its_decoupled_runs(tmp_path):
         )  # the single-joint cases are in the table, not in the replay menu
         viewer.select_run("pdc · coupled", ghost="decoupled: bench twin")
         joined = viewer.results.by_label("pdc · bench · decoupled q1+q12")
-        assert viewer._ghost_key == joined.key
+        assert viewer.replay._ghost_key == joined.key
         rec = joined.record()
         for j, joint in enumerate(("q1", "q12")):
             row = next(
@@ -145,7 +145,7 @@ def test_a_compare_folder_joins_its_decoupled_runs(tmp_path):
             assert viewer.metrics_shown["joint_rmse_deg"][joint] == pytest.approx(
                 row["metrics"]["joint_rmse_deg"][joint], rel=1e-12
             )
-        assert "= the stored metrics" in viewer._gui_metrics.content
+        assert "= the stored metrics" in viewer.replay._gui_metrics.content
     finally:
         viewer.close()
 
@@ -178,7 +178,7 @@ def test_metrics_panel_states_its_window_and_matches_the_cli(sweep):
         assert shown["joint_rmse_deg"] == row["metrics"]["joint_rmse_deg"]
         assert shown["handle_error_mm"] == row["metrics"]["handle_error_mm"]
         # independent: RMSE of the second lap straight from the record's channels
-        rec = viewer._tracks[viewer._current].record
+        rec = viewer.replay._tracks[viewer.replay._current].record
         sel = rec.t >= 2 * math.pi
         err = np.degrees(rec["q_ref"][sel] - rec["q_meas"][sel])
         np.testing.assert_allclose(
@@ -189,7 +189,7 @@ def test_metrics_panel_states_its_window_and_matches_the_cli(sweep):
         whole = np.sqrt(np.mean(np.degrees(rec["q_ref"] - rec["q_meas"]) ** 2, axis=0))
         windowed = np.array([shown["joint_rmse_deg"][j] for j in ("q1", "q12")])
         assert np.max(np.abs(whole - windowed)) > 1e-5  # the window matters here (1e-12 above)
-        text = viewer._gui_metrics.content
+        text = viewer.replay._gui_metrics.content
         assert "second lap, 6.28 s ≤ t < 12.57 s" in text
         assert f"{row['metrics']['joint_rmse_deg']['q1']:.3f} deg" in text
         assert "= the stored metrics" in text
@@ -206,12 +206,12 @@ def test_violations_are_marked_on_the_timeline_and_the_path(sweep):
         assert firsts, "the article's PDC drives the coupler out of its range"
         marks = [t for t, text in viewer.timeline_marks if text == "⚠"]
         np.testing.assert_allclose(sorted(marks), firsts)
-        slider_marks = [m.value for m in viewer._gui_time._marks]
+        slider_marks = [m.value for m in viewer.replay._gui_time._marks]
         for t in firsts:
             assert min(abs(np.array(slider_marks) - t)) < 1e-9
-        assert len(viewer._markers) == len(firsts)
+        assert len(viewer.replay._markers) == len(firsts)
         for name in (v["name"] for v in row["safety"]["violations"]):
-            assert name in viewer._gui_safety.content
+            assert name in viewer.replay._gui_safety.content
         # the table shows each case's violation count and the chosen metric
         table = viewer.case_table()
         assert f"⚠ {len(firsts)}" in table and "handle_error_mm.rms_mm" in table
@@ -219,7 +219,7 @@ def test_violations_are_marked_on_the_timeline_and_the_path(sweep):
         case = viewer.results.by_label(_label("pid", 0.0))
         case.safety = None
         viewer.select_run(case.label)
-        assert "no safety report" in viewer._gui_safety.content
+        assert "no safety report" in viewer.replay._gui_safety.content
         assert [t for t, text in viewer.timeline_marks if text == "⚠"] == []
     finally:
         viewer.close()
@@ -262,14 +262,16 @@ def test_the_decoupled_run_is_offered_as_ghost(sweep):
         viewer.replay_t = 2.0
         viewer.select_run(_label("pdc", 0.0), ghost="decoupled: bench twin")
         viewer._push_frame(time.perf_counter())
-        assert viewer.ghost.visible and viewer._ghost_key.endswith("decoupled:bench")
-        ghost = viewer._ghost_tracks[viewer._ghost_key].record
+        assert viewer.ghost.visible and viewer.replay._ghost_key.endswith("decoupled:bench")
+        ghost = viewer.replay._ghost_tracks[viewer.replay._ghost_key].record
         assert ghost.meta["decoupled_plant"] == "bench" and ghost.meta["controller"] == "pdc"
         np.testing.assert_array_equal(
-            ghost["q_ref"], viewer._tracks[viewer._current].record["q_ref"]
+            ghost["q_ref"], viewer.replay._tracks[viewer.replay._current].record["q_ref"]
         )
         viewer.select_run(_label("pid", 0.0))  # the decoupled ghost follows the case
-        assert viewer._ghost_tracks[viewer._ghost_key].record.meta["controller"] == "pid"
+        assert (
+            viewer.replay._ghost_tracks[viewer.replay._ghost_key].record.meta["controller"] == "pid"
+        )
     finally:
         viewer.close()
 
@@ -373,7 +375,7 @@ def test_live_mode_at_x4_runs_at_least_three_times_faster_than_wall_time():
         assert ratio >= 3.0, f"live x4 advanced run time only {ratio:.2f}x wall time"
         assert ratio <= 4.2  # and no faster than asked
         assert viewer.frames_pushed > 30  # the display kept its own rate meanwhile
-        assert "measured x" in viewer._gui_status.content
+        assert "measured x" in viewer.scene.gui_status.content
         viewer.set_live_speed("max")
         time.sleep(0.3)
         s0, w0 = viewer.live.t, time.perf_counter()
@@ -405,28 +407,30 @@ def test_live_mode_uses_the_handed_in_factory_and_keeps_its_run():
     factory = _loop_factory(lambda Ts, plant, reference: _PD(kp=1500.0, kd=20.0, Ts=Ts), calls)
     viewer = TwinViewer(controllers={"pd": factory}, port=0, Ts=TS)
     try:
-        viewer._gui_payload.value = 0.3
+        viewer.live_mode._gui_payload.value = 0.3
         viewer.start_live()
         viewer.stop_live()
         assert calls == [(TS, ("q1", "q12"), "EllipseReference")]
-        assert viewer._live_plant.config.payload.mass == 0.3
+        assert viewer.live_mode.plant.config.payload.mass == 0.3
         assert viewer.live.advance_ticks(10) == 10
         viewer._push_frame(time.perf_counter())
         for b in viewer.robot.moving_bodies:  # the pushed pose is the live plant's pose
             np.testing.assert_allclose(
-                viewer.robot._frames[b].position, viewer._live_plant.data.xpos[b]
+                viewer.robot._frames[b].position, viewer.live_mode.plant.data.xpos[b]
             )
-        trail = len(viewer._live_trail)
+        trail = len(viewer.live_mode._live_trail)
         for _ in range(5):  # a stopped run keeps its trail and does not advance
             viewer._push_frame(time.perf_counter())
-        assert viewer.live.loop.k >= 10 and len(viewer._live_trail) == trail
+        assert viewer.live.loop.k >= 10 and len(viewer.live_mode._live_trail) == trail
         case = viewer.keep_live()
         assert case is not None and case.label in viewer.run_names
         assert len(case.record()) == viewer.live.loop.k
-        viewer._gui_a.value = 0.5  # an ellipse out of reach is refused with the IK's reason
+        viewer.live_mode._gui_a.value = (
+            0.5  # an ellipse out of reach is refused with the IK's reason
+        )
         viewer.reset_live()
         viewer.start_live()
-        assert viewer.live is None and "not reachable" in viewer._gui_live.content
+        assert viewer.live is None and "not reachable" in viewer.live_mode._gui_live.content
     finally:
         viewer.close()
 
@@ -479,14 +483,14 @@ def test_replay_and_manual_poses(run):
         for b in viewer.robot.moving_bodies:
             np.testing.assert_allclose(viewer.robot._frames[b].position, plant.data.xpos[b])
         viewer.set_mode("Manual")
-        for h, deg in zip(viewer._gui_joints, (30.0, -45.0), strict=True):
+        for h, deg in zip(viewer.manual._gui_joints, (30.0, -45.0), strict=True):
             h.value = deg
         viewer._push_frame(time.perf_counter())
         plant.set_joint_angles(np.deg2rad([30.0, -45.0]))
         for b in viewer.robot.moving_bodies:
             np.testing.assert_allclose(viewer.robot._frames[b].position, plant.data.xpos[b])
         x, y = plant.data.site_xpos[plant._handle, :2] * 1e3
-        assert f"x = {x:.1f} mm, y = {y:.1f} mm" in viewer._gui_handle.content
+        assert f"x = {x:.1f} mm, y = {y:.1f} mm" in viewer.manual._gui_handle.content
     finally:
         viewer.close()
 
@@ -540,7 +544,7 @@ def test_headless_chromium_selects_a_second_case(sweep, tmp_path):
     first, second = _label("pdc", 0.0), _label("pdc-article", 5.0)
     viewer = TwinViewer(open_results(sweep), port=0)
     viewer.replay_t = 4.0  # paused mid-run: the two cases' poses differ here
-    viewer._select_case(first)
+    viewer.replay._select_case(first)
     viewer.start()
     try:
         with headless_chromium(1280, 800) as ctx:
@@ -561,7 +565,11 @@ def test_headless_chromium_selects_a_second_case(sweep, tmp_path):
             page.get_by_role("option", name=second).click(timeout=30_000)
             event = viewer.wait_for_event("Case", timeout=30)
             assert event.value == second
-            _wait(lambda: viewer._case_label(viewer._current or "") == second, 10, "the case")
+            _wait(
+                lambda: viewer.replay._case_label(viewer.replay._current or "") == second,
+                10,
+                "the case",
+            )
             rmse2 = f"{viewer.metrics_shown['joint_rmse_deg']['q1']:.3f} deg"
             assert rmse2 != rmse1
             page.get_by_text(rmse2).first.wait_for(timeout=30_000)  # the panel shows its metrics

@@ -62,6 +62,9 @@ class LiveRun:
         Why the run stopped (a :class:`twin.plant.SimulationError` message), if it did.
     ticks : int
         Control ticks stepped by this object.
+    last : dict of str to ndarray
+        The recorded values of the last tick stepped (channel -> value; empty before one), e.g.
+        ``interaction_force`` with a patient.
     log : deque of (float, ndarray, ndarray, ndarray)
         The last ``history_s`` of ticks: time (s), reference and measured joint angles (rad)
         and PWM (counts), from the values :meth:`~twin.loop.ClosedLoop.step` returns.
@@ -82,6 +85,7 @@ class LiveRun:
         self.lock = threading.RLock()
         self.error: str | None = None
         self.ticks = 0
+        self.last: dict[str, Any] = {}
         self.chunk_s = float(chunk_s)
         self.max_lag_s = float(max_lag_s)
         self._speed = float(speed)
@@ -200,6 +204,7 @@ class LiveRun:
             self._running = False
             return False
         self.ticks += 1
+        self.last = values
         self.log.append(
             (k * float(self.loop.Ts), self.loop.q_ref[k], values["q_meas"], values.get("pwm"))
         )

@@ -49,7 +49,10 @@ from twin.visual.overlay import Violation, draw_polyline, record_violations
 from twin.visual.writers import VIDEO_FORMATS, check_format, open_writer
 
 __all__ = [
+    "ARM_CHANNEL",
     "DEFAULT_ELEVATION",
+    "FORCE_CHANNEL",
+    "FORCE_SCALE_M_PER_N",
     "GHOST_LAYOUTS",
     "GHOST_RGBA",
     "QUALITY_PRESETS",
@@ -81,6 +84,13 @@ POSE_CHANNELS: tuple[str, ...] = ("q", "q_meas")
 
 #: Site whose trajectory is drawn (the handle of the coupled robot; the crank tip on the bench).
 TRACE_SITES: tuple[str, ...] = ("handle", "link1_tip")
+
+#: Length of the interaction-force arrow per newton (m/N), in the videos and the viewer.
+FORCE_SCALE_M_PER_N: float = 0.01
+#: Record channel of the patient's arm joint angles (shoulder, elbow; rad).
+ARM_CHANNEL: str = "arm_q"
+#: Record channel of the robot's force on the patient's hand (N, base frame xy).
+FORCE_CHANNEL: str = "interaction_force"
 
 
 class Poser(Protocol):
@@ -217,8 +227,18 @@ class RecordTrack:
         return out
 
     def pose(self, t: float) -> None:
-        """Pose the model at time ``t`` (s)."""
+        """Pose the model at time ``t`` (s).
+
+        A model with a patient's arm (``poser.patient_index``) whose record carries
+        :data:`ARM_CHANNEL` has the arm posed from the record's arm angles (the arm as it ran),
+        not from the hand-at-handle inverse kinematics of ``set_joint_angles``.
+        """
         self.poser.set_joint_angles(self.q_at(t))
+        ix = getattr(self.poser, "patient_index", None)
+        if ix is not None and ARM_CHANNEL in self.record:
+            d = self.poser.data
+            d.qpos[ix.qadr] = self.q_at(t, ARM_CHANNEL)
+            mujoco.mj_kinematics(self.poser.model, d)
 
     def trail_until(self, t: float) -> NDArray[np.float64]:
         """Trail points up to time ``t`` (s), ending at the current site position (world, m)."""
@@ -326,7 +346,7 @@ class VideoOptions:
     violation_rgba: RGBA = VIOLATION_RGBA
     line_width: float = 2.0
     force_arrow: bool = True
-    force_scale: float = 0.01
+    force_scale: float = FORCE_SCALE_M_PER_N
     lift_paths: bool = True
     mp4_quality: int = 7
     backend: str | None = None
@@ -572,9 +592,9 @@ class _Readout:
     def force(self, t: float) -> NDArray[np.float64] | None:
         """The robot's force on the patient's hand (N, xy) at ``t`` (s); ``None`` without one."""
         rec = self.track.record
-        if "interaction_force" not in rec:
+        if FORCE_CHANNEL not in rec:
             return None
-        return _interp_rows(t, rec.t, rec["interaction_force"])
+        return _interp_rows(t, rec.t, rec[FORCE_CHANNEL])
 
     def joint_error(self, t: float) -> NDArray[np.float64] | None:
         """Reference minus joint angle (rad) at ``t`` (s), per joint; ``None`` without q_ref."""

@@ -96,6 +96,8 @@ class ViserRobot:
     inflate : float
         Grow every mesh by this distance (m) along its vertex normals: a ghost drawn in the
         same pose as the robot then shows as a skin around it instead of z-fighting with it.
+    body_prefix : str, optional
+        Only the bodies whose names start with this (e.g. ``"arm_"``: a patient's arm alone).
     """
 
     def __init__(
@@ -109,6 +111,7 @@ class ViserRobot:
         resolution: int = 24,
         cast_shadow: bool = False,
         inflate: float = 0.0,
+        body_prefix: str | None = None,
     ) -> None:
         self.server = server
         self.model = model
@@ -118,6 +121,7 @@ class ViserRobot:
         self.resolution = resolution
         self.cast_shadow = bool(cast_shadow)
         self.inflate = float(inflate)
+        self.body_prefix = body_prefix
         self._frames: dict[int, Any] = {}
         self._handles: list[Any] = []
         self._moving: list[int] = []
@@ -131,6 +135,8 @@ class ViserRobot:
         planes = (int(mujoco.mjtGeom.mjGEOM_PLANE),)  # drawn as grid lines by _add_planes
         for vis in body_visuals(m, resolution=self.resolution, skip_types=planes):
             moving = bool(weld[vis.body_id] != 0)
+            if self.body_prefix is not None and not vis.name.startswith(self.body_prefix):
+                continue
             if self.moving_only and not moving:
                 continue
             frame = self.server.scene.add_frame(f"{self.root}/{vis.name}", show_axes=False)
@@ -156,7 +162,7 @@ class ViserRobot:
                 )
         data = mujoco.MjData(m)
         mujoco.mj_kinematics(m, data)
-        if not self.moving_only:
+        if not self.moving_only and self.body_prefix is None:
             self._add_planes(data)
         for b, frame in self._frames.items():  # static bodies placed once
             frame.position = data.xpos[b]
