@@ -26,6 +26,7 @@ from twin.plant import MujocoPlant
 from twin.record import RunRecord
 from twin.references import EllipseReference
 from twin.visual.viewer import (
+    COLOURS,
     Frame,
     LiveMode,
     ManualMode,
@@ -224,6 +225,9 @@ def test_a_patient_run_replays_with_its_arm_and_force_arrow(patient_run, plain_r
         shaft = viewer.scene.patient.arrow_points[0]
         np.testing.assert_allclose(shaft[0, :2], grip, atol=1e-6)
         np.testing.assert_allclose(shaft[1] - shaft[0], [*(STATED_SCALE * F), 0.0], atol=1e-6)
+        assert shaft[0, 2] > viewer.scene.patient.hand[2]  # drawn above the arm: not hidden
+        colour = np.asarray(viewer.scene.patient._arrow.colors).reshape(-1, 3)[0]
+        assert tuple(int(c) for c in colour) == COLOURS["force"]  # the key's colour
         assert f"force on hand {np.linalg.norm(F):.1f} N" in viewer.scene.gui_status.content
         # the shifted copy's arm follows its channel
         viewer.select_run("shifted")

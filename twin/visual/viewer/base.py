@@ -67,6 +67,7 @@ COLOURS: dict[str, tuple[int, int, int]] = {
     "trail": (255, 128, 13),
     "ghost": (199, 77, 255),
     "violation": (255, 31, 31),
+    "force": (242, 64, 140),  # the videos' FORCE_RGBA: the robot's force on the patient's hand
 }
 #: Opacity of the ghost robot: clearly visible, the robot still seen through it.
 GHOST_OPACITY: float = 0.6

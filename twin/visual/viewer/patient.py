@@ -4,10 +4,11 @@ The arm is drawn from a model that has it (a :class:`twin.plant.MujocoPlant` bui
 ``patient`` section: a replayed record's twin as it ran, :func:`twin.visual.render.poser_for`,
 or the live loop's plant), through the same geom meshes as the robot
 (:class:`twin.visual.scene.ViserRobot` restricted to the bodies named ``arm_...``: the torso,
-the upper arm and the forearm + hand).  The force arrow starts at the arm's grip point
+the upper arm and the forearm + hand).  The force arrow starts above the arm's grip point
 (site ``arm_hand``) and is :data:`twin.visual.render.FORCE_SCALE_M_PER_N` metres long per newton,
-in the force's direction (base-frame xy, in the horizontal plane of the grip), with a head of
-:data:`ARROW_HEAD` of its length, as the videos draw it.
+in the force's direction (base-frame xy), with a head of :data:`ARROW_HEAD` of its length, as the
+videos draw it: in the horizontal plane just above the top of the robot and the arm
+(:func:`twin.visual.render.robot_top`), so neither hides it.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import viser
 from numpy.typing import ArrayLike, NDArray
 
 from twin.patient import ARM_PREFIX
-from twin.visual.render import FORCE_RGBA, FORCE_SCALE_M_PER_N
+from twin.visual.render import FORCE_RGBA, FORCE_SCALE_M_PER_N, robot_top
 from twin.visual.scene import ViserRobot, rgb255
 
 __all__ = ["ARROW_HEAD", "PatientOverlay", "arrow_segments"]
@@ -29,6 +30,8 @@ __all__ = ["ARROW_HEAD", "PatientOverlay", "arrow_segments"]
 ARROW_HEAD: float = 0.2
 #: Shortest head drawn (m), so a small force still shows a direction.
 ARROW_HEAD_MIN: float = 0.004
+#: Height of the arrow above the top of the model's visible geoms (m).
+ARROW_LIFT: float = 0.003
 
 
 def arrow_segments(start: ArrayLike, vector: ArrayLike) -> NDArray[np.float64]:
@@ -51,6 +54,13 @@ def arrow_segments(start: ArrayLike, vector: ArrayLike) -> NDArray[np.float64]:
     return out
 
 
+class _Pose:
+    """A model and a data to measure (what :func:`twin.visual.render.robot_top` reads)."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        self.model, self.data = model, data
+
+
 class PatientOverlay:
     """The arm's scene nodes (built for the model last shown) and the force arrow.
 
@@ -70,7 +80,9 @@ class PatientOverlay:
     force : ndarray, shape (2,), or None
         The force (N, base xy) the arrow shows now; None when hidden.
     hand : ndarray, shape (3,), or None
-        Where the arrow starts now (the grip point, world, m).
+        The grip point now (world, m); the arrow starts above it, at :attr:`arrow_z`.
+    arrow_z : float
+        Height of the arrow's plane (m): :data:`ARROW_LIFT` above the model's top.
     """
 
     def __init__(
@@ -91,11 +103,12 @@ class PatientOverlay:
         self.hand: NDArray[np.float64] | None = None
         self._model: mujoco.MjModel | None = None
         self._hand_site = -1
+        self.arrow_z = 0.0
         self._arrow: Any = server.scene.add_line_segments(
             f"{root}/force",
             arrow_segments(np.zeros(3), np.zeros(3)).astype(np.float32),
             rgb255(FORCE_RGBA),
-            thickness=5.0,
+            thickness=6.0,
             thickness_units="screen",
             visible=False,
         )
@@ -117,6 +130,7 @@ class PatientOverlay:
             )
             self.arm.setup()
             self._model = model
+            self.arrow_z = robot_top(_Pose(model, mujoco.MjData(model))) + ARROW_LIFT
             self._hand_site = mujoco.mj_name2id(
                 model, mujoco.mjtObj.mjOBJ_SITE, ARM_PREFIX + "hand"
             )
@@ -132,7 +146,8 @@ class PatientOverlay:
         f = np.asarray(force, dtype=float).reshape(-1)[:2]
         self.force = f
         vec = np.array([f[0], f[1], 0.0]) * self.force_scale
-        self._arrow.points = arrow_segments(self.hand, vec).astype(np.float32)
+        start = np.array([self.hand[0], self.hand[1], self.arrow_z])
+        self._arrow.points = arrow_segments(start, vec).astype(np.float32)
         self._arrow.visible = bool(np.all(np.isfinite(f)))
 
     def hide(self) -> None:

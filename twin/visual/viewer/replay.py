@@ -551,6 +551,7 @@ def _key_html() -> str:
         ("trail", "handle trail"),
         ("ghost", "ghost robot and trail"),
         ("violation", "safety violation"),
+        ("force", "force on hand (patient)"),
     )
     spans = "".join(
         f'<span style="display:inline-block;margin-right:10px;white-space:nowrap">'
