@@ -292,6 +292,7 @@ def _main(args: argparse.Namespace) -> int:
         viewer.start()
         if args.live:
             viewer.start_live()
+            viewer.fit_camera()  # the live path and the patient's arm in view
         elif args.play and names:
             viewer.toggle_play()
         print(f"view: {viewer.url}  ({case_count(len(results.cases), len(names))}; Ctrl-C to "

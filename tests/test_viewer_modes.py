@@ -270,6 +270,8 @@ def test_live_mode_shows_the_arm_of_the_loop_it_is_handed():
         placed = {"shoulder_x": cfg.shoulder_x, "shoulder_y": cfg.shoulder_y,
                    "heading": cfg.heading}  # fmt: skip
         _arm_check(viewer, qs, qe, placed, atol=5e-4)
+        # the camera fit takes the arm in: its torso, around the shoulder, is in the fitted points
+        assert viewer._view_points()[:, 1].max() >= cfg.shoulder_y
         kept = viewer.keep_live().record()
         F = kept["interaction_force"][-1]  # the force the last tick recorded
         shaft = viewer.scene.patient.arrow_points[0]

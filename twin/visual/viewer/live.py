@@ -285,6 +285,18 @@ class LiveMode:
             self._gui_live.content = f"kept as replay case *{case.label}*"
             return case
 
+    def view_points(self) -> list[NDArray[np.float64]]:
+        """The live run's reference path and its patient's arm (world, m), for the camera fit."""
+        if self.live is None or self._live_plant is None:
+            return []
+        pts = [self._live_path]
+        plant = self._live_plant
+        if getattr(plant, "patient_index", None) is not None:
+            with self.live.lock:
+                self.scene.patient.show(plant.model, plant.data, None)
+                pts.append(self.scene.patient.vertices(plant.data))
+        return pts
+
     # ------------------------------------------------------------------ frame
     def on_frame(self, frame: Frame) -> bool:
         """The live plant's pose, trail and plots; False before a live run exists."""

@@ -329,8 +329,10 @@ class TwinViewer:
     # ------------------------------------------------------------------ camera
     def _view_points(self) -> NDArray[np.float64]:
         """What the first frame must show: the robot's mesh vertices, the case's paths and the
-        patient's arm (m)."""
+        patient's arm (m); in live mode, the live run's path and arm too."""
         pts = [self.scene.robot.vertices(self.scene.poser.data), *self.replay.view_points()]
+        if self.scene.mode == "Live":  # the live run's path and arm too
+            pts += self.live_mode.view_points()
         return np.concatenate([p for p in pts if len(p)])
 
     def camera_pose(
