@@ -132,10 +132,11 @@ def test_the_viewer_is_handed_loops_built_by_the_assembly():
     np.testing.assert_array_equal(loop.q_ref, spec.loop().q_ref)
     shipped = np.asarray(_shipped("pid")["deadzone"], dtype=float)  # told the nominal twin
     np.testing.assert_allclose(loop.controller.deadzone, shipped, rtol=1e-15)
-    viewer = Path(__file__).resolve().parents[1] / "twin" / "visual" / "viewer.py"
+    viewer = Path(__file__).resolve().parents[1] / "twin" / "visual" / "viewer"  # a package
     names = {
         n.func.id if isinstance(n.func, ast.Name) else getattr(n.func, "attr", "")
-        for n in ast.walk(ast.parse(viewer.read_text()))
+        for module in sorted(viewer.glob("*.py"))
+        for n in ast.walk(ast.parse(module.read_text()))
         if isinstance(n, ast.Call)
     }
     assert not names & {"ClosedLoop", "run_closed_loop", "make_controller", "assemble"}
