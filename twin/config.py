@@ -952,11 +952,12 @@ class PatientConfig(Section):
     ``profile = "none"`` (the default) adds nothing: the twin without a patient is unchanged.
     Any other profile attaches the planar shoulder–elbow arm (six muscles) to the coupled scene
     with its shoulder at (``shoulder_x``, ``shoulder_y``) in the robot's base frame, at the
-    handle's height, its hand tied to the handle by a stiff ``connect`` through a massless cuff
-    that carries a force sensor (the interaction force, a measured channel).  A profile
-    (:data:`twin.patient.PROFILES`; ``--patient NAME``) is a name and a set of the drive fields
-    below: a section that names a profile takes that profile's values for the drive fields it
-    does not give, and ``--set patient.profile=NAME`` resets them to the profile's; the drive law
+    handle's height, its hand tied to the handle by a stiff ``connect`` (its constraint
+    stabilisation deadbeat at the physics step: :func:`twin.patient.cuff_solref`) through a
+    massless cuff that carries a force sensor (the interaction force, a measured channel).  A
+    profile (:data:`twin.patient.PROFILES`; ``--patient NAME``) is a name and a set of the drive
+    fields below: a section that names a profile takes that profile's values for the drive fields
+    it does not give, and ``--set patient.profile=NAME`` resets them to the profile's; the drive law
     (:class:`twin.patient.MuscleDrive`) is the same for all.
 
     Attributes
@@ -1138,8 +1139,8 @@ class PatientConfig(Section):
             objtype=mujoco.mjtObj.mjOBJ_SITE,
             name1=P.ARM_PREFIX + "hand",
             name2=P.ARM_PREFIX + "grip",
-            solref=[0.001, 1.0],
-            solimp=[0.9999, 0.9999, 0.001, 0.5, 2.0],
+            solref=list(P.cuff_solref(spec.option.timestep)),  # the physics section ran first
+            solimp=list(P.CUFF_SOLIMP),
         )
         spec.add_sensor(
             name=P.ARM_PREFIX + "interaction_force",

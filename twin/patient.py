@@ -48,6 +48,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "ARM_PREFIX",
     "ASHWORTH_REFLEX",
+    "CUFF_SOLIMP",
     "L_FOREARM",
     "L_UPPER",
     "MUSCLES",
@@ -56,6 +57,7 @@ __all__ = [
     "PatientIndex",
     "arm_angles",
     "ashworth_reflex",
+    "cuff_solref",
     "hand_position",
     "patient_channels",
     "patient_stages",
@@ -143,6 +145,53 @@ def profile_overrides(name: str) -> dict[str, Any]:
     if name not in PROFILES:
         raise ConfigError(f"patient.profile {name!r} is not a profile; valid: {sorted(PROFILES)}")
     return {"patient.profile": name}  # the profile's fields follow (PatientConfig.profile_fields)
+
+
+# ---------------------------------------------------------------------- the hand-handle connect
+#: solimp of the hand-handle connect: impedance 0.9999 everywhere (nearly hard; MuJoCo's
+#: regulariser R = (1 - d)/d A leaves a force-induced gap below 1e-10 m/N).
+CUFF_SOLIMP: tuple[float, ...] = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+
+
+def cuff_solref(timestep: float) -> tuple[float, float]:
+    """solref of the hand-handle ``connect`` at the physics step ``timestep`` (s): MuJoCo's
+    direct form ``(-k, -b)`` with ``k = 1/h^2`` (1/s^2) and ``b = 1/h`` (1/s), ``h = timestep``.
+
+    MuJoCo stabilises an equality constraint by the reference acceleration
+    ``a_ref = -b v - k r`` (``r`` the gap, ``v`` its rate) and does not see the velocity-product
+    acceleration ``e`` of the constraint (the relative centripetal/Coriolis acceleration of the
+    two sites, ~ arm joint speed^2 x segment length).  With semi-implicit Euler at step ``h`` the
+    gap's homogeneous dynamics are ``[r, v]+ = A [r, v]``,
+    ``A = [[1 - h^2 k, h (1 - h b)], [-h k, 1 - h b]]``, characteristic polynomial
+    ``z^2 - (2 - h b - h^2 k) z + (1 - h b)``; a constant ``e`` (the sites' exact kinematics
+    against the constraint's linear extrapolation) leaves the steady gap
+    ``r = e (1 - h b / 2) / k``.  ``h b = 1`` and ``h^2 k = 1`` put both poles at 0 (deadbeat: a
+    disturbance is corrected in one step) with the steady gap ``e h^2 / 2``.  The previous
+    ``solref = (2 h, 1)`` (time constant at MuJoCo's 2 h floor, critically damped in continuous
+    time) has ``k = 1/(4 h^2)``, ``b = 1/h``: poles 0 and 0.75 and a 4x larger gap, ``2 e h^2``.
+    Stiffer than deadbeat the poles leave the unit circle (``k = 2.5/h^2``, ``b = 1.5/h``:
+    ``z = -2.2``; the scene diverges in its first step).
+
+    At ``h = 0.5 ms`` the gap is 0.125 um per m/s^2 of velocity-product acceleration: below the
+    1e-5 m validity bound up to ``e = 80 m/s^2``, where the old choice stopped at 20 m/s^2 (the
+    hand at ~2 m/s with the arm's joints at 4-7 rad/s reaches ``e ~ 30 m/s^2``).  The force the
+    connect carries adds < 1e-10 m/N (``CUFF_SOLIMP``; 1.7e-11 m/N on a 1.5 kg point): the
+    connect is not too soft for strap forces, its gap is the velocity-product term.
+
+    Parameters
+    ----------
+    timestep : float
+        Physics step (s), > 0.
+
+    Returns
+    -------
+    (float, float)
+        ``(-k, -b)``: ``(-1/h^2, -1/h)``.
+    """
+    h = float(timestep)
+    if not (math.isfinite(h) and h > 0):
+        raise ConfigError(f"physics.timestep must be a positive number of s, got {timestep!r}")
+    return (-1.0 / h**2, -1.0 / h)
 
 
 # ---------------------------------------------------------------------- kinematics
