@@ -13,6 +13,15 @@ loop; a soft ``K`` lets a resisting arm push the handle off the path, trading tr
 interaction force.  The offset is integrated by backward Euler (``dx_k+1 = (B dx_k + Ts F) /
 (B + Ts K)``, stable for every K, B >= 0 with B + Ts K > 0) and clipped to ``max_offset`` m.
 
+The inner controllers read the reference one tick ahead and behind, ``r(t ± Ts)`` (the tracking
+PDC's model-inverse feed-forward targets ``r(k+1)``; both take ``ṙ`` from it for the Coulomb
+compensation).  The admittance serves them the SHIFTED path there too (:class:`ShiftedPreview`):
+``r(k-1) + J⁻¹ dx_k-1`` behind and ``r(k+1) + J⁻¹ dx_k+1|k`` ahead, ``dx_k+1|k`` the law's
+next offset with the force held.  (Before, the preview was the unshifted path: the feed-forward
+aimed at the path while the feedback aimed at the shifted reference, a jump of ``J⁻¹ dx`` every
+tick; with the offset at its 50 mm clip the ``pdc-rules`` inverse law saturated, the handle
+reached 1.9 m/s and the run was invalid.)
+
 ``F_p`` comes from :class:`ForceSensing`, a tick stage (:mod:`twin.stages`) that reads, at each
 tick's measurement, what a robot can measure:
 
@@ -45,7 +54,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from twin.config import TwinConfig
     from twin.loop import ClosedLoop
 
-__all__ = ["SOURCES", "AdmittanceController", "Compliance", "ForceSensing"]
+__all__ = ["SOURCES", "AdmittanceController", "Compliance", "ForceSensing", "ShiftedPreview"]
 
 #: Where the compliant mode reads the patient's force.
 SOURCES: tuple[str, ...] = ("sensor", "current")
@@ -195,6 +204,48 @@ class ForceSensing(TickStage):
         return {"source": self.source}
 
 
+class ShiftedPreview:
+    """``r(t - Ts)`` and ``r(t + Ts)`` of the admittance-shifted path (rad), for an inner
+    controller's preview (the interface of :class:`controllers.preview.BlockPreview`).
+
+    ``around(t)`` at the tick being computed returns the path's preview with the offset
+    ``J(r)⁻¹ dx`` added on the admittance's joints: the previous tick's offset behind, the
+    predicted next offset ahead (:meth:`AdmittanceController.compute` sets both before calling
+    the inner controller).
+
+    Parameters
+    ----------
+    reference : object with ``joint(t)``
+        The path (the inner controller's own reference; kept as ``reference`` so the
+        controller's identity check accepts this preview).
+    Ts : float
+        Control period (s).
+    columns : tuple of int
+        The (q1, q12) columns of the reference.
+    """
+
+    def __init__(self, reference: Any, Ts: float, columns: tuple[int, int]) -> None:
+        from controllers.preview import BlockPreview
+
+        self.reference = reference
+        self._path = BlockPreview(reference, Ts, None)
+        self._i = list(columns)
+        self.behind: NDArray[np.float64] = np.zeros(2)
+        self.ahead: NDArray[np.float64] = np.zeros(2)
+
+    def _shift(self, r: NDArray[np.float64], dx: NDArray[np.float64]) -> NDArray[np.float64]:
+        shape = np.broadcast_shapes(np.shape(r), (*np.shape(dx)[:-1], np.shape(r)[-1]))
+        out = np.array(np.broadcast_to(r, shape), dtype=float)
+        J = jacobian(out[..., self._i[0]], out[..., self._i[1]])
+        out[..., self._i] = out[..., self._i] + np.linalg.solve(J, dx[..., None])[..., 0]
+        return out
+
+    def around(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(r(t - Ts) + J⁻¹ dx_behind, r(t + Ts) + J⁻¹ dx_ahead)``, rad."""
+        q0, q1 = self._path.around(t)
+        return self._shift(q0, self.behind), self._shift(q1, self.ahead)
+
+
 class AdmittanceController:
     """An inner joint controller tracking the path shifted by the admittance offset.
 
@@ -231,19 +282,36 @@ class AdmittanceController:
         """Zero the offset; reset the inner controller."""
         self.inner.reset()
         self.dx: NDArray[np.float64] | float = 0.0
+        ref = getattr(self.inner, "reference", None)
+        joint = getattr(self.inner, "joint", None)
+        # the inner controller's preview, shifted like its reference (a controller without a
+        # reference extrapolates from the shifted r(k), r(k-1) it is given: consistent already)
+        self.preview = (
+            ShiftedPreview(ref, self.Ts, (self._i[0], self._i[1]))
+            if ref is not None and joint is None and hasattr(self.inner, "use_preview")
+            else None
+        )
 
     def compute(
         self, t: float, measurement: NDArray[np.float64], reference: NDArray[np.float64]
     ) -> NDArray[np.float64]:
         """PWM counts of the inner controller on the shifted reference (angles in rad)."""
-        c = self.compliance
         F = np.asarray(self.sensing.value, dtype=float)
-        dx = (c.damping * self.dx + self.Ts * F) / (c.damping + self.Ts * c.stiffness)
-        n = np.linalg.norm(dx, axis=-1, keepdims=True)
-        dx = np.where(n > c.max_offset, dx * (c.max_offset / np.maximum(n, 1e-300)), dx)
+        behind = np.zeros_like(F) + self.dx
+        dx = self._step(self.dx, F)
         self.dx = dx
         r = np.array(np.broadcast_to(reference, np.shape(measurement)), dtype=float)
         J = jacobian(r[..., self._i[0]], r[..., self._i[1]])
         dq = np.linalg.solve(J, dx[..., None])[..., 0]
         r[..., self._i] = r[..., self._i] + dq
+        if self.preview is not None:
+            self.preview.behind, self.preview.ahead = behind, self._step(dx, F)
+            self.inner.use_preview(self.preview)
         return self.inner.compute(t, measurement, r)
+
+    def _step(self, dx: Any, F: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The next offset (m): backward Euler of ``B ẋ + K x = F``, clipped to max_offset."""
+        c = self.compliance
+        nxt = (c.damping * dx + self.Ts * F) / (c.damping + self.Ts * c.stiffness)
+        n = np.linalg.norm(nxt, axis=-1, keepdims=True)
+        return np.where(n > c.max_offset, nxt * (c.max_offset / np.maximum(n, 1e-300)), nxt)

@@ -469,6 +469,12 @@ class PID:
         self._preview: Any = None  # controllers.preview.BlockPreview of the reference
         self.reset()
 
+    def use_preview(self, preview: Any) -> None:
+        """Read ``r(t ± Ts)`` from ``preview`` (``around(t)``, rad; its ``reference`` this
+        controller's) instead of sampling the reference: an outer loop that shifts the reference
+        (:class:`controllers.admittance.AdmittanceController`) shifts the preview with it."""
+        self._preview = preview
+
     def reset(self) -> None:
         """Zero the integrator and the derivative filter; forget the past samples."""
         self._i: NDArray[np.float64] | float = 0.0

@@ -350,6 +350,12 @@ class TrackingPDC:
         self.fallback = 0  # ticks x joints x twins where the TS map was not invertible
         self.ticks = 0
 
+    def use_preview(self, preview: Any) -> None:
+        """Read ``r(t ± Ts)`` from ``preview`` (``around(t)``, rad; its ``reference`` this
+        controller's) instead of sampling the reference: an outer loop that shifts the reference
+        (:class:`controllers.admittance.AdmittanceController`) shifts the preview with it."""
+        self._previews = preview
+
     def _preview(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """``(r(k+1), ṙ(k))`` in deg and deg/s from the preview reference at ``t ± Ts``
         (:class:`controllers.preview.BlockPreview`: sampled for 64 ticks at once)."""
