@@ -41,6 +41,13 @@ scoring window (the second lap).  The twin parameters (--config, --set, --payloa
 bench and coupled twins (the payload to the coupled twin only: the bench has no handle); the TS
 model has none.
 
+With a patient (--patient NAME or --set patient.*) a fourth row per controller runs the coupled
+twin with the arm strapped to the handle, and the coupled row without it stays as its
+reference: the arm loads both joints at once through the handle (J^T F, set by both joints'
+motion), so a decoupled bench joint's share of it would be a replay of the coupled run, not a
+model; the bench and TS rows stay patient-free (the table's patient column says so).  The
+patient row adds the peak interaction force on the hand.
+
 Writes OUT/compare.md and OUT/compare.json (the table), OUT/summary.md / .csv (every case with
 its safety flags), OUT/results.jsonl (one row per run), OUT/records/HASH.npz (every record),
 OUT/figures/*.png and OUT/status.json.  Bad input changes nothing in OUT; a comparison first
@@ -105,8 +112,13 @@ def compare_specs(
     from experiments.spec import RunSpec
     from twin.config import TwinConfig
 
+    defaults = TwinConfig().to_dict()
+    patient = TwinConfig.from_dict(dict(twin)).patient
     bench_twin = {s: dict(v) for s, v in twin.items()}
-    bench_twin["payload"] = TwinConfig().to_dict()["payload"]  # no handle on the bench
+    bench_twin["payload"] = defaults["payload"]  # no handle on the bench
+    # the patient's arm acts at the handle: the bench (no handle) and the TS model carry none
+    bench_twin["patient"] = defaults["patient"]
+    free_twin = {s: dict(v) for s, v in twin.items()} | {"patient": defaults["patient"]}
     out = []
     for ctrl in controllers:
         for plant in PLANTS:
@@ -114,25 +126,44 @@ def compare_specs(
             for joint in joints:
                 spec = RunSpec(
                     plant=plant,
-                    twin={} if plant == "ts" else bench_twin if plant == "bench" else twin,
+                    twin={} if plant == "ts" else bench_twin if plant == "bench" else free_twin,
                     reference=reference,
                     controller=ctrl,
                     Ts=Ts,
                     duration=duration,
                     joint=joint,
                 )
-                out.append(({"controller": ctrl, "plant": plant, "joint": joint}, spec))
+                case = {"controller": ctrl, "plant": plant, "joint": joint}
+                if patient.enabled:
+                    case["patient"] = "none"
+                out.append((case, spec))
+        if patient.enabled:  # the coupled twin with the arm at the handle
+            spec = RunSpec(plant="coupled", twin=twin, reference=reference, controller=ctrl,
+                           Ts=Ts, duration=duration)  # fmt: skip
+            case = {"controller": ctrl, "plant": "coupled", "joint": None}
+            out.append((case | {"patient": patient.profile}, spec))
     return out
+
+
+#: The patient column's text of a patient-free row, per plant (``compare --patient``).
+NO_PATIENT: dict[str, str] = {
+    "ts": "none (TS model: no twin, no arm)",
+    "bench": "none (bench: no handle)",
+    "coupled": "none (reference)",
+}
 
 
 def compare_table(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """One line per (controller, plant): per-joint RMSE (deg), handle RMS (mm), failure text."""
-    table: dict[tuple[str, str], dict[str, Any]] = {}
+    table: dict[tuple[str, str, str | None], dict[str, Any]] = {}
     for row in rows:
         c = row["case"]
+        first = {"controller": c["controller"], "plant": c["plant"]}
+        if "patient" in c:  # compare --patient: which rows carry the arm
+            first["patient"] = c["patient"]
         line = table.setdefault(
-            (c["controller"], c["plant"]),
-            {"controller": c["controller"], "plant": c["plant"], "failed": None, "rmse_deg": {}},
+            (c["controller"], c["plant"], c.get("patient")),
+            first | {"failed": None, "rmse_deg": {}},
         )
         if row["status"] != "ok":
             line["failed"] = f"{row['status']}: {row['error']}"
@@ -141,6 +172,8 @@ def compare_table(rows: list[dict[str, Any]]) -> dict[str, Any]:
         if c["joint"] is None:
             line["rmse_deg"].update(m["joint_rmse_deg"])
             line["handle_rms_mm"] = m["handle_error_mm"]["rms_mm"]
+            if c.get("patient") not in (None, "none"):
+                line["peak_force_n"] = m["patient"]["peak_force_n"]
         else:
             line["rmse_deg"][c["joint"]] = m["joint_rmse_deg"][c["joint"]]
     return {"rows": list(table.values())}
@@ -150,16 +183,36 @@ def markdown(result: dict[str, Any]) -> str:
     """The comparison as a Markdown table."""
     from experiments.reports import markdown_table
 
+    with_patient = any("patient" in r for r in result["rows"])
     header = ["controller", "plant", "RMSE q1 (deg)", "RMSE q12 (deg)", "handle RMS (mm)"]
+    if with_patient:
+        header[2:2] = ["patient"]
+        header.append("peak force on the hand (N)")
     rows = []
     for r in result["rows"]:
+        lead = [r["controller"], r["plant"]]
+        if with_patient:
+            p = r.get("patient", "none")
+            lead.append(NO_PATIENT[r["plant"]] if p == "none" else p)
         if r["failed"]:
-            rows.append([r["controller"], r["plant"], "failed", "failed", "—"])
+            rows.append([*lead, "failed", "failed", "—", *(["—"] if with_patient else [])])
             continue
         h = f"{r['handle_rms_mm']:.2f}" if "handle_rms_mm" in r else "—"
         e = r["rmse_deg"]
-        rows.append([r["controller"], r["plant"], f"{e['q1']:.4f}", f"{e['q12']:.4f}", h])
-    return markdown_table(header, rows)
+        line = [*lead, f"{e['q1']:.4f}", f"{e['q12']:.4f}", h]
+        if with_patient:
+            line.append(f"{r['peak_force_n']:.2f}" if "peak_force_n" in r else "—")
+        rows.append(line)
+    text = markdown_table(header, rows)
+    if with_patient:
+        text += (
+            "\nThe patient's arm is strapped to the handle of the coupled twin only; the coupled "
+            "row without it is its reference. The bench (one actuator and its crank, no handle) "
+            "and the TS model (no twin) carry no arm: the arm loads both joints at once "
+            "(J^T F, set by both joints' motion), so a single joint's share of it would be a "
+            "replay of the coupled run, not a model.\n"
+        )
+    return text
 
 
 def _figures(out: Path, rows: list[dict[str, Any]], files: Any = None) -> None:
@@ -178,6 +231,11 @@ def _figures(out: Path, rows: list[dict[str, Any]], files: Any = None) -> None:
         print(f"rehabtwin compare: {path} is not rehabtwin's; not overwritten", file=sys.stderr)
         return False
 
+    import matplotlib.pyplot as plt
+
+    from experiments import plots
+    from experiments.plots import tracking_figure
+
     fig_dir = out / "figures"
     records: dict[str, dict[str, Any]] = {}
     for row in rows:
@@ -186,15 +244,16 @@ def _figures(out: Path, rows: list[dict[str, Any]], files: Any = None) -> None:
         c = row["case"]
         level = records.setdefault(c["controller"], {})
         rec = RunRecord.load(out / row["record"])
+        if c.get("patient") not in (None, "none"):  # the coupled twin with the arm: its own page
+            name = f"tracking_{c['controller']}_coupled_{c['patient']}.png"
+            if mine(fig_dir / name):
+                title = f"coupled twin + {c['patient']} patient, {c['controller']}"
+                tracking_figure(rec, fig_dir / name, title=title)
+            continue
         if c["joint"] is None:
             level[c["plant"]] = rec
         else:
             level.setdefault(c["plant"], {})[c["joint"]] = rec
-    import matplotlib.pyplot as plt
-
-    from experiments import plots
-    from experiments.plots import tracking_figure
-
     for ctrl, levels in records.items():
         if "coupled" in levels and mine(fig_dir / f"tracking_{ctrl}_coupled.png"):
             tracking_figure(
