@@ -13,7 +13,8 @@ process, interleaved, medians over the repeats:
   separates the arm's physics from the interrupt segmentation;
 * ``arm, spastic + admittance``: the full therapy mode (reflex drive, force sensing, admittance);
 * batched: ``nsim`` arms of mixed profiles as ONE :class:`twin.batch.BatchedPlant` vs the same
-  ``nsim`` runs inline, with the rows checked equal.
+  ``nsim`` runs inline, stiff and in the compliant mode (admittance K = 600 N/m from the force
+  sensor), with the rows checked equal (every record channel bit for bit, and the metrics).
 
 Prints per-tick times (ms) and the ratios to ``no arm`` (and batch / inline).
 """
@@ -73,27 +74,38 @@ def main() -> None:
         print(f"  {name:28s} {med * 1e3:7.3f} ms/tick   x{med / base:5.2f} vs no arm")
 
     profiles = ["relaxed", "spastic", "rigid", "weak", "assist", "resist", "tremor"]
-    specs = [
-        _spec({"patient": {"profile": profiles[i % len(profiles)], "seed": i}})
-        for i in range(args.nsim)
-    ]
-    inline_t, batch_t = [], []
-    for _ in range(max(1, args.repeats // 2)):
-        t0 = time.perf_counter()
-        inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
-        inline_t.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        batch = {r.spec.hash: r for r in execute(specs, backend="batch")}
-        batch_t.append(time.perf_counter() - t0)
-    equal = all(
-        np.array_equal(inline[h].record["interaction_force"], batch[h].record["interaction_force"])
-        and inline[h].metrics == batch[h].metrics
-        for h in inline
+    for label, comp in (("stiff", None), ("admittance K 600 N/m", {"stiffness": 600.0,
+                                                                  "damping": 300.0})):  # fmt: skip
+        specs = [
+            _spec({"patient": {"profile": profiles[i % len(profiles)], "seed": i}}, comp)
+            for i in range(args.nsim)
+        ]
+        inline_t, batch_t = [], []
+        for _ in range(max(1, args.repeats // 2)):
+            t0 = time.perf_counter()
+            inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
+            inline_t.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            batch = {r.spec.hash: r for r in execute(specs, backend="batch")}
+            batch_t.append(time.perf_counter() - t0)
+        equal = all(_rows_equal(inline[h], batch[h]) for h in inline)
+        ti, tb = statistics.median(inline_t), statistics.median(batch_t)
+        print(f"{args.nsim} arms (mixed profiles), {label}, {DURATION} s each, build + run + "
+              "scoring:")  # fmt: skip
+        print(f"  inline {ti:7.2f} s   batch {tb:7.2f} s   batch / inline x{tb / ti:5.2f}")
+        print(f"  rows equal (every record channel, metrics): {equal}")
+
+
+def _rows_equal(a: object, b: object) -> bool:
+    """Two results of one spec: the same status, metrics and every record channel (bits)."""
+    ra, rb = a.record, b.record  # type: ignore[attr-defined]
+    return (
+        a.status == b.status  # type: ignore[attr-defined]
+        and a.metrics == b.metrics  # type: ignore[attr-defined]
+        and set(ra.channels) == set(rb.channels)
+        and np.array_equal(ra.t, rb.t)
+        and all(np.array_equal(ra[c], rb[c]) for c in ra.channels)
     )
-    ti, tb = statistics.median(inline_t), statistics.median(batch_t)
-    print(f"{args.nsim} arms (mixed profiles), {DURATION} s each, build + run + scoring:")
-    print(f"  inline {ti:7.2f} s   batch {tb:7.2f} s   batch / inline x{tb / ti:5.2f}")
-    print(f"  rows equal (interaction force, metrics): {equal}")
 
 
 if __name__ == "__main__":

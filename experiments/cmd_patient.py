@@ -84,8 +84,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=0.5,
         metavar="S",
-        help="admittance damping B = this x K, s (default: 0.5; at 0.1 s the pdc loop oscillates "
-        "below K = 600 N/m)",
+        help="admittance damping B = this x K, s (default: 0.5)",
     )
     p.add_argument(
         "--source",
