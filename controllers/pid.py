@@ -466,7 +466,6 @@ class PID:
         self.u_max = float(u_max)
         self.reference = reference
         self.joint = None if joint is None else np.asarray(joint, dtype=int)
-        self._preview: Any = None  # controllers.preview.BlockPreview of the reference
         self.reset()
 
     def use_preview(self, preview: Any) -> None:
@@ -476,7 +475,9 @@ class PID:
         self._preview = preview
 
     def reset(self) -> None:
-        """Zero the integrator and the derivative filter; forget the past samples."""
+        """Zero the integrator and the derivative filter; forget the past samples (and any
+        outer loop's preview)."""
+        self._preview: Any = None  # controllers.preview.BlockPreview of the reference
         self._i: NDArray[np.float64] | float = 0.0
         self._d: NDArray[np.float64] | float = 0.0
         self._y1: NDArray[np.float64] | None = None

@@ -70,3 +70,28 @@ def test_the_preview_is_the_shifted_reference_of_the_neighbouring_ticks(K: float
         np.testing.assert_allclose(ahead, inner.seen[k + 1][0], atol=1e-12)
         np.testing.assert_allclose(behind, inner.seen[k - 1][0], atol=1e-12)
         assert np.abs(ahead - ref.joint((k + 1) * Ts)[0]).max() > 1e-4  # it is shifted
+
+
+def test_the_exported_controller_takes_the_shifted_preview_too(tmp_path, monkeypatch):
+    """The SIL library wrapped in the admittance gets the same r(k±1) as the Python controller:
+    in lockstep on the same measurements and force, the PWM within 1 count over 40 ticks."""
+    from controllers.export import export_controller
+    from controllers.export.sil import SILController
+    from experiments.spec import RunSpec
+
+    monkeypatch.setenv("REHABTWIN_SIL_CACHE", str(tmp_path / "cache"))
+    exp = export_controller("pdc", tmp_path / "pdc", measure=False)
+    spec = RunSpec(controller="pdc", duration=1.0)
+    plant, py, ref = spec.build()
+    sil = SILController(exp.directory, reference=ref, Ts=spec.Ts, joint_names=plant.joint_names)
+    comp = Compliance(stiffness=200.0, damping=20.0, max_offset=0.05)
+    wrap = [AdmittanceController(c, _Force(), comp, Ts=spec.Ts, joint_names=plant.joint_names)
+            for c in (py, sil)]  # fmt: skip
+    rng = np.random.default_rng(0)
+    for k in range(40):
+        t = k * spec.Ts
+        r = np.asarray(ref.joint(t), dtype=float).reshape(-1)
+        y = r + rng.normal(0.0, 0.002, 2)
+        u_py, u_c = (w.compute(t, y, r) for w in wrap)
+        assert np.abs(u_c - np.rint(u_py)).max() <= 1, k
+    assert np.abs(wrap[0].dx).max() > 1e-3  # the offset is there

@@ -230,9 +230,17 @@ class SILController:
         self.prefix = str(m["prefix"])
         self.reset()
 
+    def use_preview(self, preview: Any) -> None:
+        """Hand the library ``r(k±1)`` from ``preview`` (``around(t)``, rad) instead of the
+        run's reference: an outer loop that shifts the reference
+        (:class:`controllers.admittance.AdmittanceController`) shifts the preview with it."""
+        self._preview = preview
+
     # ------------------------------------------------------------------ protocol
     def reset(self) -> None:
-        """Forget the past: the C states are re-initialised at the next tick."""
+        """Forget the past (and any outer loop's preview): the C states are re-initialised at
+        the next tick."""
+        self._preview: Any = None
         self._states: ctypes.Array[ctypes.c_char] | None = None
         self._n = 0
         self.u_float: NDArray[np.float32] | None = None
@@ -304,7 +312,10 @@ class SILController:
             self._init_states(n)
         deg = 180.0 / np.pi
         r = np.broadcast_to(np.asarray(reference, dtype=float) * deg, y.shape)
-        if self.reference is not None:
+        if self._preview is not None:  # an outer loop's shifted preview (use_preview)
+            rp, rn = (np.broadcast_to(np.asarray(a, dtype=float) * deg, y.shape)
+                      for a in self._preview.around(t))  # fmt: skip
+        elif self.reference is not None:
             q = np.asarray(self.reference.joint(np.array([t - self.Ts, t + self.Ts])), float)
             rp, rn = (np.broadcast_to(q[i] * deg, y.shape) for i in (0, 1))
         else:
