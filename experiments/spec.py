@@ -811,7 +811,14 @@ def evaluate(spec: RunSpec, record: RunRecord, *, wall_s: float = 0.0) -> RunRes
             f"{v['name']} {v['worst']:.4g} > {v['limit']:.4g} {v.get('unit', '')}".strip()
             for v in bad
         )
-        status, reason, metrics = "invalid", f"physics-validity bound violated: {names}", None
+        reason = f"physics-validity bound violated: {names}"
+        if any(v["name"] == "hand_gap" for v in bad):  # twin.patient.cuff_solref: e h^2 / 2
+            reason += (
+                " (the hand-handle connect's gap is e h^2/2 for the sites' velocity-product "
+                "acceleration e: the arm or the robot moved faster than the physics step "
+                "certifies; a smaller physics.timestep keeps it closed)"
+            )
+        status, metrics = "invalid", None
     elif not _finite(metrics):
         status, reason, metrics = "failed", "non-finite metric", None
     return RunResult(

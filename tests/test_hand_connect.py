@@ -80,3 +80,20 @@ def test_the_scene_ties_the_hand_with_the_cuff_solref(timestep: float) -> None:
     eq = m.equality("arm_hand_cuff")
     np.testing.assert_allclose(eq.solref, [-1 / timestep**2, -1 / timestep], rtol=1e-12)
     np.testing.assert_allclose(eq.solimp, CUFF_SOLIMP)
+
+
+def test_an_open_hand_connect_is_invalid_and_says_what_keeps_it_closed() -> None:
+    """A record whose hand gap exceeds 1e-5 m in the window is invalid; the reason names the
+    hand_gap and the remedy (a smaller physics.timestep: the gap goes as h^2)."""
+    from experiments.spec import RunSpec, evaluate
+
+    spec = RunSpec(twin={"patient": {"profile": "relaxed"}}, controller="pid", duration=0.4,
+                   score_start=0.2)  # fmt: skip
+    res = spec.run()
+    assert res.ok and res.record["hand_gap"].max() < 1e-6
+    rec = res.record
+    rec.channels["hand_gap"] = rec["hand_gap"].copy()
+    rec.channels["hand_gap"][-1] = 2e-5
+    bad = evaluate(spec, rec)
+    assert bad.status == "invalid"
+    assert "hand_gap 2e-05 > 1e-05 m" in bad.reason and "physics.timestep" in bad.reason
