@@ -17,10 +17,10 @@ The inner controllers read the reference one tick ahead and behind, ``r(t ± Ts)
 PDC's model-inverse feed-forward targets ``r(k+1)``; both take ``ṙ`` from it for the Coulomb
 compensation).  The admittance serves them the SHIFTED path there too (:class:`ShiftedPreview`):
 ``r(k-1) + J⁻¹ dx_k-1`` behind and ``r(k+1) + J⁻¹ dx_k+1|k`` ahead, ``dx_k+1|k`` the law's
-next offset with the force held.  (Before, the preview was the unshifted path: the feed-forward
-aimed at the path while the feedback aimed at the shifted reference, a jump of ``J⁻¹ dx`` every
-tick; with the offset at its 50 mm clip the ``pdc-rules`` inverse law saturated, the handle
-reached 1.9 m/s and the run was invalid.)
+next offset with the force held.  (With the unshifted path as the preview the feed-forward
+would aim at the path while the feedback aims at the shifted reference, a jump of ``J⁻¹ dx``
+every tick; with the offset at its 50 mm clip the ``pdc-rules`` inverse law then saturates, the
+handle reaches 1.9 m/s and the run is invalid.)
 
 ``F_p`` comes from :class:`ForceSensing`, a tick stage (:mod:`twin.stages`) that reads, at each
 tick's measurement, what a robot can measure:

@@ -166,14 +166,14 @@ def cuff_solref(timestep: float) -> tuple[float, float]:
     ``z^2 - (2 - h b - h^2 k) z + (1 - h b)``; a constant ``e`` (the sites' exact kinematics
     against the constraint's linear extrapolation) leaves the steady gap
     ``r = e (1 - h b / 2) / k``.  ``h b = 1`` and ``h^2 k = 1`` put both poles at 0 (deadbeat: a
-    disturbance is corrected in one step) with the steady gap ``e h^2 / 2``.  The previous
+    disturbance is corrected in one step) with the steady gap ``e h^2 / 2``.  The conventional
     ``solref = (2 h, 1)`` (time constant at MuJoCo's 2 h floor, critically damped in continuous
     time) has ``k = 1/(4 h^2)``, ``b = 1/h``: poles 0 and 0.75 and a 4x larger gap, ``2 e h^2``.
     Stiffer than deadbeat the poles leave the unit circle (``k = 2.5/h^2``, ``b = 1.5/h``:
     ``z = -2.2``; the scene diverges in its first step).
 
     At ``h = 0.5 ms`` the gap is 0.125 um per m/s^2 of velocity-product acceleration: below the
-    1e-5 m validity bound up to ``e = 80 m/s^2``, where the old choice stopped at 20 m/s^2 (the
+    1e-5 m validity bound up to ``e = 80 m/s^2``, where ``(2 h, 1)`` stops at 20 m/s^2 (the
     hand at ~2 m/s with the arm's joints at 4-7 rad/s reaches ``e ~ 30 m/s^2``).  The force the
     connect carries adds < 1e-10 m/N (``CUFF_SOLIMP``; 1.7e-11 m/N on a 1.5 kg point): the
     connect is not too soft for strap forces, its gap is the velocity-product term.
