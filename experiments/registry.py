@@ -220,8 +220,9 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             plants=_ALL_PLANTS,
             batchable=True,
             per_twin=True,  # kc and deadzone scaled per told twin (controllers.compensation)
-            # measured 0.127/0.184/0.184 (per-joint gains of the fair campaign, sensing defaults)
-            rmse_bound_deg={"ts": 0.3, "bench": 0.25, "coupled": 0.25},
+            # measured ts/bench/coupled 0.265/0.057/0.035 (per-joint gains of the fair campaign,
+            # sensing defaults)
+            rmse_bound_deg={"ts": 0.35, "bench": 0.1, "coupled": 0.06},
             params=_PID_PARAMS,
             config=PIDParams,
             doc="strong PID: anti-windup, velocity ff, Coulomb + dead-zone comp. (tuned_pid.json)",
@@ -232,9 +233,9 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             plants=_ALL_PLANTS,
             batchable=True,
             per_twin=True,  # deadzone and coulomb scaled per told twin
-            # measured 0.302/0.129/0.116 (inverse law, ff_scale 0.97 tuned on the coupled twins;
+            # measured ts/bench/coupled 0.134/0.077/0.078 (inverse law tuned on the coupled twins;
             # on the TS model the compensations act at the reference twin's scale, factor 1)
-            rmse_bound_deg={"ts": 0.4, "bench": 0.2, "coupled": 0.2},
+            rmse_bound_deg={"ts": 0.2, "bench": 0.12, "coupled": 0.12},
             params=_PDC_PARAMS,
             config=PDCParams,
             doc="tracking fuzzy PDC: TS-inverse ff, integral PDC, comp. (tuned_pdc.json)",
@@ -245,8 +246,9 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             plants=_ALL_PLANTS,
             batchable=True,
             per_twin=True,  # deadzone and coulomb scaled per told twin
-            # measured 0.154/0.095/0.077 (per-rule poles, inverse law, ff_scale 1.24)
-            rmse_bound_deg={"ts": 0.25, "bench": 0.15, "coupled": 0.15},
+            # measured ts/bench/coupled 0.381/0.267/0.260 (per-rule poles from scratch at the
+            # campaign's budget: the 52-D search does not converge, README "Tuned fairly")
+            rmse_bound_deg={"ts": 0.5, "bench": 0.35, "coupled": 0.35},
             params=PDCRulesParams.names(),
             config=PDCRulesParams,
             doc="tracking fuzzy PDC, per-rule poles (the article's design; tuned_pdc_rules.json)",
@@ -258,7 +260,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             batchable=True,
             per_twin=True,  # reads no twin parameter: the same controller for every twin
             # the best reading (controllers.article_readings.BEST_READING): the article's law
-            # tracks the TS model (no longer the former reading's q12 drift); on the nominal
+            # tracks the TS model; on the nominal
             # twins it lags by several degrees (the model is not the nominal actuator)
             rmse_bound_deg={"ts": 8.0, "bench": 25.0, "coupled": 25.0},  # measured 4.2/14.4/14.4
             params=ArticlePDCParams.names(),

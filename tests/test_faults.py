@@ -157,8 +157,10 @@ def test_winding_short_gives_zero_volts_and_the_back_emf_braking_current() -> No
     rec = spec.run().record
     cfg = spec.twin_config()
     i = rec.joint_names.index("q1")
-    after = slice(K_FAULT + 2, None)
-    assert np.all(rec["voltage"][after, i] == 0.0)
+    # from the third tick on: while the short first brakes the joint hard, the winding's L/R lag
+    # (0.26 ms) shifts the current by K N qdd L / R^2, which the quasi-static law below omits
+    after = slice(K_FAULT + 3, None)
+    assert np.all(rec["voltage"][K_FAULT + 2 :, i] == 0.0)
     r_hot = cfg.motor.resistance * (
         1 + cfg.motor.tempcoef * (rec["temperature"][after, i] - cfg.motor.reference_temperature)
     )
