@@ -22,23 +22,30 @@ article's ellipse with the safety supervisor on (twin.supervisor, its defaults u
 (seeded) along one lap of the ellipse after a settling time, the same instants for every kind
 and controller; each run lasts the instant + the horizon.  Per case: detected (the supervisor
 tripped at or after the onset), latency_ms, stop_ms (onset to standstill, handle < 5 mm/s),
-travel_mm (handle path to standstill), peak_speed_mps, peak_force_N (static-equivalent handle
-force |J^-T tau| of the motor torques), within_limits (0.25 m/s, 140 N, workspace, coupler).
-The peak force includes every physics substep (0.5 ms) from the onset on; the peak speed is
-sampled at the control ticks (20 ms).
+travel_mm (handle path to standstill), peak_speed_mps, peak_force_N, within_limits (0.25 m/s,
+the force limit, workspace, coupler).  Without a patient the force is the static-equivalent
+handle force |J^-T tau| of the motor torques (limit 140 N); with --patient NAME [NAME ...] the
+campaign runs once per profile with the patient's arm at the handle (the patient_spasm and
+patient_pull kinds join the default kinds), the force is the interaction force at the hand
+(the grip's force sensor) and its limits are ISO/TS 15066's hand region (280 N transient,
+140 N quasi-static over 0.5 s).  The peaks of speed and force and the travel include every
+physics substep (0.5 ms) from the onset on, not only the control ticks (20 ms).  A run that
+is not valid (e.g. the patient's hand connection opened past 1e-5 m) is a row with status
+"invalid" and no metric (nan); it is never scored.
 
-Writes DIR/faults.csv (one row per case), DIR/faults.md (the table per fault kind, the faults
-the supervisor does not catch), DIR/faults.png (latency and travel per fault kind) and
-DIR/faults.json (the definition and the summary); nothing else in DIR is touched.
-Runs on the batch backend by default (one batched plant per controller and instant);
---backend dask --scheduler tcp://HOST:PORT runs them on a Dask cluster.
-Exit status: 0 every run ok, 1 some run failed, 2 bad input.
+Writes DIR/faults.csv (one row per case), DIR/faults.md (the table per fault kind and
+patient, the faults the supervisor does not catch), DIR/faults.png (latency and travel per
+fault kind) and DIR/faults.json (the definition and the summary); nothing else in DIR is
+touched.  Runs on the batch backend by default (one batched plant per controller and
+instant); --backend dask --scheduler tcp://HOST:PORT runs them on a Dask cluster.
+Exit status: 0 every run ok, 1 some run failed or is invalid, 2 bad input.
 """
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``faults`` subcommand."""
     from experiments.fault_campaign import CONTROLLERS, FAULTS
+    from twin.patient import PROFILES
 
     p = sub.add_parser(
         "faults",
@@ -84,6 +91,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="handle payload, kg (the main job's 1.5 kg; payload_drop drops it)",
     )
     add_twin_args(p)
+    profiles = [n for n in PROFILES if n != "none"]
+    p.add_argument(
+        "--patients",
+        nargs="+",
+        default=None,
+        metavar="NAME",
+        help="patient profiles, one campaign each with the arm at the handle "
+        f"({', '.join(profiles)}); --patient NAME adds one more",
+    )
     p.set_defaults(func=_main)
 
 
@@ -103,13 +119,17 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
         "Per fault kind, over the cases whose robot was running at the fault (a pre-fault trip "
         "is counted apart). Latency: onset to the supervisor's trip; stop: onset to standstill "
         "(handle < 5 mm/s); travel: handle path from the onset to standstill (to the end of the "
-        "run when it never stops); peaks from the onset on (force at every physics substep, "
-        "speed at the control ticks).",
+        "run when it never stops); peaks from the onset on, at every physics substep (force: "
+        "static-equivalent handle force of the motors without a patient, the interaction "
+        "force at the hand with one). Invalid runs (a physics-validity bound, e.g. the hand "
+        "connection opened) are counted apart and never scored.",
         "",
     ]
+    with_patient = any(s.get("patient", "none") != "none" for s in summary)
     table = [
         [
             s["fault"],
+            *([s["patient"]] if with_patient else []),
             f"{s['detected']}/{s['cases']}",
             f"{_f(s['latency_median_ms'])} / {_f(s['latency_max_ms'])}",
             _f(s["stop_max_ms"]) + (f" ({s['never_stopped']} never)" if s["never_stopped"] else ""),
@@ -118,6 +138,7 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
             _f(s["peak_force_max_N"], 1),
             f"{s['within_limits']}/{s['cases']}",
             ", ".join(s["tripped_by"]) or "–",
+            *([str(s["invalid"] + s["failed"])] if with_patient else []),
         ]
         for s in summary
     ]
@@ -125,6 +146,7 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
         markdown_table(
             [
                 "fault",
+                *(["patient"] if with_patient else []),
                 "detected",
                 "latency median / max (ms)",
                 "stop max (ms)",
@@ -133,6 +155,7 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
                 "peak force max (N)",
                 "within limits",
                 "tripped by",
+                *(["invalid"] if with_patient else []),
             ],
             table,
         )
@@ -142,8 +165,9 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
     if not missed:
         lines.append("The supervisor caught every fault of every case.")
     for s in missed:
+        who = f" ({s['patient']})" if with_patient else ""
         lines.append(
-            f"- **{s['fault']}**: {s['cases'] - s['detected']} of {s['cases']} case(s) not "
+            f"- **{s['fault']}**{who}: {s['cases'] - s['detected']} of {s['cases']} case(s) not "
             f"detected (controllers: {', '.join(s['undetected_by'])}); worst travel "
             f"{_f(s['travel_max_mm'], 1)} mm, peak speed {_f(s['peak_speed_max_mps'], 3)} m/s, "
             f"peak force {_f(s['peak_force_max_N'], 1)} N, "
@@ -160,6 +184,15 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
             lines.append(
                 f"- **{ctrl}**: {n} case(s): the supervisor had tripped before the onset "
                 "(see faults.csv; these rows have detected = false, travel 0)."
+            )
+    bad = [s for s in summary if s.get("invalid", 0) or s.get("failed", 0)]
+    if bad:
+        lines += ["", "## Invalid or failed runs (not scored)", ""]
+        for s in bad:
+            who = f" ({s['patient']})" if with_patient else ""
+            lines.append(
+                f"- **{s['fault']}**{who}: {s['invalid']} invalid, {s['failed']} failed "
+                "(faults.csv status; no metric)."
             )
     return "\n".join(lines) + "\n"
 
@@ -206,6 +239,7 @@ def _main(args: argparse.Namespace) -> int:
     from experiments.cli import twin_from_args
     from experiments.fault_campaign import (
         FAULTS,
+        PATIENT_FAULTS,
         Campaign,
         campaign_specs,
         csv_text,
@@ -218,10 +252,15 @@ def _main(args: argparse.Namespace) -> int:
 
     if args.backend == "dask" and not args.scheduler:
         raise ConfigError("--backend dask needs --scheduler tcp://HOST:PORT")
+    patients = tuple(dict.fromkeys([*([args.patient] if args.patient else []),
+                                    *(args.patients or [])]))  # fmt: skip
+    args.patient = None  # a campaign's profiles, not one twin override
     twin = twin_from_args(args, **{"payload.mass": args.payload})
+    kinds = Campaign().faults + (PATIENT_FAULTS if patients else ())
     campaign = Campaign(
         controllers=tuple(dict.fromkeys(args.controller or ("pdc", "pid", "pdc-article"))),
-        faults=tuple(dict.fromkeys(args.fault)) if args.fault else Campaign().faults,
+        faults=tuple(dict.fromkeys(args.fault)) if args.fault else kinds,
+        patients=patients,
         n_times=args.n,
         seed=args.seed,
         settle=args.settle,
@@ -261,11 +300,12 @@ def _main(args: argparse.Namespace) -> int:
                 "horizon_s": campaign.horizon,
                 "twin": twin,
                 "supervisor": dict(campaign.supervisor),
+                "patients": list(campaign.patients),
             },
             "summary": summary,
         },
     )
     print((out / "faults.md").read_text(encoding="utf-8"), end="")
     print(f"{len(rows)} cases in {wall:.1f} s ({args.backend} backend)")
-    failed = [r for r in rows if math.isnan(r["peak_speed_mps"])]
+    failed = [r for r in rows if r["status"] != "ok"]
     return 1 if failed else 0

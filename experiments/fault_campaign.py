@@ -57,6 +57,8 @@ __all__ = [
     "CONTROLLERS",
     "FAULTS",
     "FORCE_MAX",
+    "PATIENT_FAULTS",
+    "ROBOT_FAULTS",
     "STILL_SPEED",
     "Campaign",
     "campaign_specs",
@@ -79,6 +81,8 @@ COLUMNS: tuple[str, ...] = (
     "peak_speed_mps",
     "peak_force_N",
     "within_limits",
+    "patient",
+    "status",
 )
 
 #: Controllers of the campaign.
@@ -97,7 +101,14 @@ FAULTS: dict[str, dict[str, Any]] = {
     "supply_loss": {"joint": "all"},
     "overrun": {"joint": "all", "miss_every": 1},
     "payload_drop": {"joint": "all"},
+    "patient_spasm": {"joint": "all", "muscles": "flexors", "level": 0.5},
+    "patient_pull": {"joint": "all", "force": 40.0, "direction": "toward_body", "rise": 0.1},
 }
+
+#: The kinds that need the patient's arm (they run only in a campaign with ``patients``).
+PATIENT_FAULTS: tuple[str, ...] = ("patient_spasm", "patient_pull")
+#: The kinds of a campaign without a patient (the robot's own faults).
+ROBOT_FAULTS: tuple[str, ...] = tuple(k for k in FAULTS if k not in PATIENT_FAULTS)
 
 #: Handle speed (m/s) below which the robot counts as standing still.
 STILL_SPEED: float = 0.005
@@ -115,7 +126,7 @@ class Campaign:
     ----------
     controllers : tuple of str
     faults : tuple of str
-        Fault kinds (:data:`FAULTS`).
+        Fault kinds (:data:`FAULTS`; the :data:`PATIENT_FAULTS` only with ``patients``).
     n_times : int
         Monte-Carlo fault instants along the ellipse.
     seed : int
@@ -128,10 +139,13 @@ class Campaign:
         The robot (default: the nominal twin with the main job's 1.5 kg payload).
     supervisor : mapping
         The supervisor's settings (default: its defaults, category 0, driver off).
+    patients : tuple of str
+        Patient profiles (:data:`twin.patient.PROFILES`) attached to the twin, one campaign
+        each; empty (default): no patient (the robot alone, ``patient`` column ``"none"``).
     """
 
     controllers: tuple[str, ...] = CONTROLLERS
-    faults: tuple[str, ...] = tuple(FAULTS)
+    faults: tuple[str, ...] = ROBOT_FAULTS
     n_times: int = 4
     seed: int = 2026
     settle: float = 0.5
@@ -139,12 +153,25 @@ class Campaign:
     lap_fraction: float = 1.0
     twin: Mapping[str, Any] = field(default_factory=lambda: {"payload": {"mass": 1.5}})
     supervisor: Mapping[str, Any] = field(default_factory=dict)
+    patients: tuple[str, ...] = ()
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` on settings a campaign cannot mean."""
         unknown = sorted(set(self.faults) - set(FAULTS))
         if unknown:
             raise ConfigError(f"unknown fault kind(s) {unknown}; valid kinds: {list(FAULTS)}")
+        from twin.patient import PROFILES
+
+        bad = sorted(set(self.patients) - (set(PROFILES) - {"none"}))
+        if bad:
+            raise ConfigError(
+                f"--patient: unknown profile(s) {bad}; valid: {sorted(set(PROFILES) - {'none'})}"
+            )
+        needs = [k for k in self.faults if k in PATIENT_FAULTS]
+        if needs and not self.patients:
+            raise ConfigError(
+                f"fault kind(s) {needs} need the patient's arm: give --patient NAME [NAME ...]"
+            )
         if not self.faults or not self.controllers:
             raise ConfigError("a campaign needs at least one fault kind and one controller")
         if isinstance(self.n_times, bool) or not isinstance(self.n_times, int) or self.n_times < 1:
@@ -166,30 +193,46 @@ def campaign_specs(c: Campaign) -> list[tuple[dict[str, Any], RunSpec]]:
     c.validate()
     probe = RunSpec(controller=c.controllers[0], duration=1.0, twin=c.twin)
     lap = 2 * math.pi / abs(probe.reference["omega"])  # one lap of the ellipse (s)
+    twins = (
+        {"none": dict(c.twin)}
+        if not c.patients
+        else {p: _with_patient(c.twin, p) for p in c.patients}
+    )
     out = []
     n = 0
     for t_f in c.times(lap):
-        for ctrl in c.controllers:
-            for kind in c.faults:
-                event = {"kind": kind, "start": t_f, **FAULTS[kind]}
-                spec = RunSpec(
-                    controller=ctrl,
-                    duration=round(t_f + c.horizon, 6),
-                    twin=c.twin,
-                    faults=[event],
-                    supervisor=c.supervisor,
-                    seed=c.seed + n,
-                    score_start=0.0,
-                )
-                case = {
-                    "fault": kind,
-                    "joint": event["joint"],
-                    "controller": ctrl,
-                    "t_fault_s": t_f,
-                }
-                out.append((case, spec))
-                n += 1
+        for patient, twin in twins.items():
+            for ctrl in c.controllers:
+                for kind in c.faults:
+                    event = {"kind": kind, "start": t_f, **FAULTS[kind]}
+                    spec = RunSpec(
+                        controller=ctrl,
+                        duration=round(t_f + c.horizon, 6),
+                        twin=twin,
+                        faults=[event],
+                        supervisor=c.supervisor,
+                        seed=c.seed + n,
+                        score_start=0.0,
+                    )
+                    case = {
+                        "fault": kind,
+                        "joint": event["joint"],
+                        "controller": ctrl,
+                        "t_fault_s": t_f,
+                        "patient": patient,
+                    }
+                    out.append((case, spec))
+                    n += 1
     return out
+
+
+def _with_patient(twin: Mapping[str, Any], profile: str) -> dict[str, Any]:
+    """The twin dict with the patient's arm of ``profile`` attached (its preset drive)."""
+    from twin.config import TwinConfig
+    from twin.patient import profile_overrides
+
+    cfg = TwinConfig.from_dict(dict(twin)).with_overrides(profile_overrides(profile))
+    return cfg.to_dict()
 
 
 def _handle_speed(record: RunRecord) -> np.ndarray:
@@ -214,16 +257,39 @@ def _handle_force(record: RunRecord) -> np.ndarray:
     return np.linalg.norm(F, axis=-1)
 
 
-def case_row(case: Mapping[str, Any], record: RunRecord | None, limits: Any = None) -> dict:
-    """One campaign row from a finished run's record (module docstring)."""
-    from twin.safety import SafetyLimits
+def _substep_max(record: RunRecord, name: str, after: np.ndarray, tick: float) -> float:
+    """The larger of a tick-sampled peak and the substep probe ``name`` (twin.faults) after
+    the onset (the probe alone where the record has it with finite values)."""
+    if name in record:
+        sub = np.asarray(record[name], dtype=float)[after]
+        if np.isfinite(sub).any():
+            return max(tick, float(np.nanmax(sub)))
+    return tick
+
+
+def case_row(
+    case: Mapping[str, Any],
+    record: RunRecord | None,
+    limits: Any = None,
+    *,
+    status: str = "ok",
+) -> dict:
+    """One campaign row from a finished run's record (module docstring).
+
+    ``status`` is the run's (:data:`experiments.spec.STATUSES`): a run that is not ``"ok"``
+    (``"failed"``, or ``"invalid"``: a physics-validity bound was violated, e.g. the hand
+    connection opened) gets no metric (NaN, not detected, not within limits).
+    """
+    from twin.safety import SafetyLimits, sliding_mean
     from twin.supervisor import supervisor_summary
 
     limits = limits if limits is not None else SafetyLimits()
     row = {k: case[k] for k in ("fault", "joint", "controller", "t_fault_s")}
+    row["patient"] = case.get("patient", "none")
     nan = float("nan")
-    if record is None or len(record) < 2:
+    if status != "ok" or record is None or len(record) < 2:
         return row | {
+            "status": status if status != "ok" else "failed",
             "reason": None,
             "pre_fault_trip": False,
             "detected": False,
@@ -255,14 +321,28 @@ def case_row(case: Mapping[str, Any], record: RunRecord | None, limits: Any = No
         stop = 0.0  # at rest at the onset (e.g. stopped before it)
     end = k_stop if k_stop is not None else len(t) - 1
     seg = slice(int(idx[0]), end + 1)
-    travel = float(np.sum(np.linalg.norm(np.diff(record["handle_xy"][seg], axis=0), axis=1)))
-    peak_v = float(v[after].max())
-    peak_f = float(_handle_force(record)[after].max())
-    if "fault_peak_force" in record:  # the substeps between the ticks (twin.faults)
-        sub = np.asarray(record["fault_peak_force"], dtype=float)[after]
-        if np.isfinite(sub).any():
-            peak_f = max(peak_f, float(np.nanmax(sub)))
-    ok = peak_v <= (limits.handle_speed_max or math.inf) and peak_f <= FORCE_MAX
+    if "fault_travel" in record and np.isfinite(record["fault_travel"][seg]).all():
+        # the path over every physics substep from the onset to the standstill tick
+        travel = float(np.sum(np.asarray(record["fault_travel"], dtype=float)[seg]))
+    else:
+        travel = float(np.sum(np.linalg.norm(np.diff(record["handle_xy"][seg], axis=0), axis=1)))
+    peak_v = _substep_max(record, "fault_peak_speed", after, float(v[after].max()))
+    ok = peak_v <= (limits.handle_speed_max or math.inf)
+    if "interaction_force" in record:  # the patient's hand: the force sensor at the grip
+        F = np.linalg.norm(np.asarray(record["interaction_force"], dtype=float), axis=-1)
+        peak_f = _substep_max(record, "fault_peak_hand_force", after, float(F[after].max()))
+        if limits.interaction_force_transient_max is not None:
+            ok &= peak_f <= limits.interaction_force_transient_max
+        if limits.interaction_force_quasi_static_max is not None:
+            n = max(1, round(limits.quasi_static_window_s / record.Ts))
+            ok &= (
+                float(sliding_mean(F, n)[after].max()) <= limits.interaction_force_quasi_static_max
+            )
+    else:  # no hand: the static-equivalent force of the motors on a hand held still
+        peak_f = _substep_max(
+            record, "fault_peak_force", after, float(_handle_force(record)[after].max())
+        )
+        ok &= peak_f <= FORCE_MAX
     if limits.workspace_radii is not None:
         r = np.linalg.norm(record["handle_xy"][after], axis=-1)
         ok &= bool(r.min() >= limits.workspace_radii[0] and r.max() <= limits.workspace_radii[1])
@@ -274,6 +354,7 @@ def case_row(case: Mapping[str, Any], record: RunRecord | None, limits: Any = No
             <= limits.coupler_angle_max
         )
     return row | {
+        "status": "ok",
         "reason": s.get("reason"),
         "pre_fault_trip": bool(s["tripped"] and not detected),
         "detected": detected,
@@ -309,7 +390,8 @@ def run_campaign(
         kw["nthread"] = nthread
     for result in execute([s for _, s in cases], **kw):
         i, case = by_hash[result.spec.hash]
-        rows.append((i, case_row(case, result.record if result.status == "ok" else None)))
+        ok = result.status == "ok"
+        rows.append((i, case_row(case, result.record if ok else None, status=result.status)))
     return [r for _, r in sorted(rows, key=lambda x: x[0])]
 
 
@@ -332,14 +414,18 @@ def csv_text(rows: Iterable[Mapping[str, Any]]) -> str:
 
 
 def summary_rows(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Per fault kind, over the cases whose robot was running at the onset (no pre-fault trip):
-    cases, detected, latency median / max, worst stop, travel, peak speed and force, cases
-    within limits, the controllers with an undetected case; and the pre-fault trips apart."""
+    """Per fault kind and patient profile, over the cases that ran valid (status ``ok``) with
+    the robot running at the onset (no pre-fault trip): cases, detected, latency median / max,
+    worst stop, travel, peak speed and force, cases within limits, the controllers with an
+    undetected case; the pre-fault trips and the invalid / failed runs counted apart (never
+    scored)."""
     out = []
     nan = float("nan")
-    for kind in dict.fromkeys(r["fault"] for r in rows):
-        rs = [r for r in rows if r["fault"] == kind]
-        live = [r for r in rs if not r["pre_fault_trip"]]
+    keys = dict.fromkeys((r["fault"], r.get("patient", "none")) for r in rows)
+    for kind, patient in keys:
+        rs = [r for r in rows if r["fault"] == kind and r.get("patient", "none") == patient]
+        valid = [r for r in rs if r.get("status", "ok") == "ok"]
+        live = [r for r in valid if not r["pre_fault_trip"]]
         lat = [r["latency_ms"] for r in live if r["detected"]]
         stops = [r["stop_ms"] for r in live]
 
@@ -349,6 +435,7 @@ def summary_rows(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
 
         out.append({
             "fault": kind,
+            "patient": patient,
             "cases": len(live),
             "detected": sum(bool(r["detected"]) for r in live),
             "latency_median_ms": float(np.median(lat)) if lat else nan,
@@ -360,7 +447,9 @@ def summary_rows(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
             "peak_force_max_N": worst("peak_force_N"),
             "within_limits": sum(bool(r["within_limits"]) for r in live),
             "undetected_by": sorted({r["controller"] for r in live if not r["detected"]}),
-            "pre_fault_trips": len(rs) - len(live),
+            "pre_fault_trips": len(valid) - len(live),
+            "invalid": sum(r.get("status") == "invalid" for r in rs),
+            "failed": sum(r.get("status") == "failed" for r in rs),
             "tripped_by": sorted({r["reason"] for r in live if r["detected"]}),
         })  # fmt: skip
     return out

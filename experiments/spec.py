@@ -628,9 +628,9 @@ def _faults_and_supervisor(
         _thaw(faults), joint_names=joints, duration=duration, pwm_max=config.driver.pwm_max
     )
     for i, ev in enumerate(events):
-        if ev["kind"] == "patient_spasm" and not config.patient.enabled:
+        if ev["kind"] in ("patient_spasm", "patient_pull") and not config.patient.enabled:
             raise SpecError(
-                f"faults[{i}].kind: a patient_spasm needs the patient's arm; set "
+                f"faults[{i}].kind: a {ev['kind']} needs the patient's arm; set "
                 "patient.profile (e.g. --set patient.profile=relaxed)"
             )
     sup = spec.supervisor

@@ -139,8 +139,9 @@ def test_cli_writes_the_csv_with_exactly_its_columns(tmp_path, capsys) -> None:
         rows = list(csv.reader(fh))
     assert tuple(rows[0]) == COLUMNS == (
         "fault", "joint", "controller", "t_fault_s", "detected", "latency_ms", "stop_ms",
-        "travel_mm", "peak_speed_mps", "peak_force_N", "within_limits",
+        "travel_mm", "peak_speed_mps", "peak_force_N", "within_limits", "patient", "status",
     )  # fmt: skip
+    assert {r[11] for r in rows[1:]} == {"none"} and {r[12] for r in rows[1:]} == {"ok"}
     assert [r[0] for r in rows[1:]] == ["supply_loss", "payload_drop"]
     assert rows[1][4] == "true" and rows[2][4] == "false"
     for name in ("faults.md", "faults.png", "faults.json"):
@@ -179,3 +180,81 @@ def test_ellipse_takes_faults_and_the_supervisor(tmp_path, capsys) -> None:
     capsys.readouterr()
     assert main([*argv, "--fault", "{bad"]) == 2
     assert "--fault must be JSON" in capsys.readouterr().err
+
+
+def test_a_run_that_is_not_valid_is_a_row_without_a_metric() -> None:
+    case = {"fault": "patient_spasm", "joint": "all", "controller": "pid", "t_fault_s": 0.4,
+            "patient": "spastic"}  # fmt: skip
+    rec = _record(np.full(60, 0.1), trip_t=0.45)
+    row = case_row(case, rec, status="invalid")  # a record exists: still no metric
+    assert row["status"] == "invalid" and row["patient"] == "spastic"
+    assert not row["detected"] and not row["within_limits"]
+    for key in ("latency_ms", "stop_ms", "travel_mm", "peak_speed_mps", "peak_force_N"):
+        assert math.isnan(row[key]), key
+    line = csv_text([row]).splitlines()[1].split(",")
+    assert line[-1] == "invalid" and line[COLUMNS.index("peak_force_N")] == "nan"
+    from experiments.fault_campaign import summary_rows
+
+    (s,) = summary_rows([row])
+    assert s["invalid"] == 1 and s["cases"] == 0 and math.isnan(s["peak_force_max_N"])
+
+
+def test_case_row_with_a_hand_scores_the_hand_force_against_the_iso_limits() -> None:
+    """With the patient's arm the force is the grip sensor's: its peak (ticks and substeps)
+    and the ISO/TS 15066 hand limits (transient 280 N, quasi-static 140 N over 0.5 s)."""
+    t = np.arange(60) * 0.02
+    rec = _record(np.where(t < 0.7 - 1e-9, 0.05, 0.0), trip_t=0.45)
+    case = {"fault": "patient_pull", "joint": "all", "controller": "c", "t_fault_s": 0.4}
+
+    def with_force(fx: np.ndarray, sub: np.ndarray) -> dict:
+        ch = dict(rec.channels)
+        ch["interaction_force"] = np.stack([fx, np.zeros(60)], axis=1)
+        ch["fault_peak_hand_force"] = sub
+        return case_row(case, RunRecord(t=rec.t, channels=ch, meta=dict(rec.meta)))
+
+    calm = with_force(np.full(60, 30.0), np.where(t >= 0.4, 35.0, 0.0))
+    assert calm["peak_force_N"] == pytest.approx(35.0) and calm["within_limits"]
+    spike = with_force(np.full(60, 30.0), np.where(t >= 0.4, 0.0, 0.0) + (t == 0.6) * 290.0)
+    assert spike["peak_force_N"] == pytest.approx(290.0) and not spike["within_limits"]
+    held = with_force(np.where(t >= 0.4, 150.0, 30.0), np.where(t >= 0.4, 150.0, 0.0))
+    assert held["peak_force_N"] == pytest.approx(150.0) and not held["within_limits"]  # > 140 N
+    brief = with_force(np.where((t >= 0.4) & (t < 0.5), 150.0, 30.0), np.zeros(60))
+    assert brief["peak_force_N"] == pytest.approx(150.0) and brief["within_limits"]  # mean < 140
+
+
+def test_a_patient_campaign_runs_per_profile_and_its_rows_are_equal_inline_and_batch() -> None:
+    c = Campaign(
+        controllers=("pid",),
+        faults=("supply_loss", "patient_pull"),
+        n_times=1,
+        settle=0.3,
+        horizon=0.3,
+        lap_fraction=0.05,
+        patients=("relaxed", "rigid"),
+    )
+    cases = campaign_specs(c)
+    assert [(k["patient"], k["fault"]) for k, _ in cases] == [
+        ("relaxed", "supply_loss"), ("relaxed", "patient_pull"),
+        ("rigid", "supply_loss"), ("rigid", "patient_pull"),
+    ]  # fmt: skip
+    assert {s.twin_config().patient.profile for _, s in cases} == {"relaxed", "rigid"}
+    inline = run_campaign(c, backend="inline")
+    batch = run_campaign(c, backend="batch")
+    assert csv_text(inline) == csv_text(batch)
+    for r in inline:
+        assert r["status"] in ("ok", "invalid")
+        if r["status"] == "ok":  # the hand force is the grip sensor's: finite, a few N at least
+            assert math.isfinite(r["peak_force_N"]) and r["peak_force_N"] > 1.0
+        else:
+            assert math.isnan(r["peak_force_N"])
+    sup = [r for r in inline if r["fault"] == "supply_loss"]
+    assert all(r["status"] == "ok" and r["detected"] for r in sup)
+
+
+def test_patient_faults_need_a_patient_campaign() -> None:
+    from twin.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="need the patient's arm: give --patient"):
+        campaign_specs(Campaign(faults=("patient_spasm",)))
+    with pytest.raises(ConfigError, match="--patient: unknown profile"):
+        campaign_specs(Campaign(patients=("sleepy",)))

@@ -15,6 +15,7 @@ from twin.config import ConfigError
 from twin.driver import pwm_to_voltage
 from twin.faults import FAULT_KINDS, FaultError, fault_bits, parse_faults
 from twin.loop import ClosedLoop
+from twin.stages import TickStage
 
 #: A twin with a noise-free counter, so a measurement fault is the only thing between the true
 #: quantised angle and the reported one (the sensing stages' other effects stay on).
@@ -249,7 +250,7 @@ def test_every_fault_kind_gives_the_inline_run_in_a_batch() -> None:
         "payload_drop": {},
     }
     # every kind but the patient's (its own test: it needs the arm)
-    assert set(events) == set(FAULT_KINDS) - {"patient_spasm"}
+    assert set(events) == set(FAULT_KINDS) - {"patient_spasm", "patient_pull"}
     specs = [
         RunSpec(
             controller="pid",
@@ -332,3 +333,168 @@ def test_patient_spasm_needs_the_arm() -> None:
         RunSpec(controller="pid", duration=1.0, faults=[{"kind": "patient_spasm", "start": 0.5}])
     with pytest.raises(FaultError, match=r"faults\[0\].muscles must be one of"):
         parse_faults([{"kind": "patient_spasm", "start": 0.5, "muscles": "biceps"}])
+
+
+class _SubstepRecorder(TickStage):
+    """Test probe: the true joint angles at every physics substep, read off MjData."""
+
+    name = "substep_recorder"
+
+    def reset(self, loop) -> None:
+        m = loop.plant.model
+        self.adr = [int(m.jnt_qposadr[m.joint(n).id]) for n in ("q1", "q12")]
+        self.dt, self.Ts = loop.plant.timestep, loop.Ts
+        self.t: list[float] = []
+        self.q: list[np.ndarray] = []
+
+    def interrupts(self, k, nstep):
+        return range(nstep)
+
+    def on_interrupt(self, k, j, plant) -> None:
+        self.t.append(k * self.Ts + j * self.dt)
+        self.q.append(plant.data.qpos[self.adr].copy())
+
+
+def test_the_substep_probes_see_a_runaway_stopped_within_a_tick() -> None:
+    """q1's bridge stuck at full reverse duty 3 ms into a tick, the supervisor opens it 2 ms
+    later: the handle's speed peaks between two ticks.  The probes (fault_peak_speed,
+    fault_travel) match a finite difference of the handle path over every substep (closed-form
+    forward kinematics of the true angles); the ticks alone see a peak at least 10 % lower."""
+    from experiments.assemble import parts
+    from experiments.spec import _limits
+    from twin.kinematics import forward
+    from twin.loop import ClosedLoop
+    from twin.safety import handle_speed
+
+    t_f = T_FAULT + 0.003
+    spec = _spec(
+        {"kind": "driver_stuck", "joint": "q1", "start": t_f, "pwm": -255.0}, supervisor={}
+    )
+    a = parts(spec)
+    probe = _SubstepRecorder()
+    loop = ClosedLoop(
+        a.plant, a.controller, a.reference, Ts=spec.Ts, duration=spec.duration,
+        meta=spec.record_meta(), limits=_limits(spec.limits), stages=[*a.stages, probe],
+    )  # fmt: skip
+    rec = loop.run()
+    plain = spec.run().record  # the recorder changes nothing
+    np.testing.assert_array_equal(rec["fault_peak_speed"], plain["fault_peak_speed"])
+    t, q = np.array(probe.t), np.array(probe.q)
+    keep = (t >= t_f - 1e-9) & (t <= rec.t[-1] + 1e-9)  # onset .. the last recorded tick
+    xy = forward(q[keep, 0], q[keep, 1])
+    step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    v_fd = step / probe.dt
+    after = rec.t >= t_f
+    peak = float(np.nanmax(rec["fault_peak_speed"][after]))
+    assert peak == pytest.approx(v_fd.max(), rel=0.03)
+    assert handle_speed(rec)[after].max() < 0.9 * v_fd.max()  # the ticks miss the peak
+    assert np.all(rec["fault_peak_speed"][~after] == 0.0)
+    assert float(rec["fault_travel"].sum()) == pytest.approx(step.sum(), rel=1e-6)
+    assert np.isnan(rec["fault_peak_hand_force"]).all()  # no arm
+
+
+#: The arm's elbow flexor (models/arm/arm.xml): peak force (N), moment arm (m), tendon length
+#: range (m), operating range (L0) and MuJoCo's default lmin; the force-length curve is MuJoCo's
+#: documented piecewise quadratic (FL = 1 at L0, 0 at lmin / lmax).
+EF_F0, EF_R, EF_LR, EF_RANGE, LMIN, LMAX = 976.0, 0.03, (-0.0785398, 0.0), (0.75, 1.05), 0.5, 1.6
+
+
+def _fl(L: float) -> float:
+    a, b = 0.5 * (LMIN + 1), 0.5 * (1 + LMAX)
+    if L <= LMIN or L >= LMAX:
+        return 0.0
+    if L <= a:
+        return 0.5 * ((L - LMIN) / (a - LMIN)) ** 2
+    if L <= 1:
+        return 1 - 0.5 * ((1 - L) / (1 - a)) ** 2
+    if L <= b:
+        return 1 - 0.5 * ((L - 1) / (b - 1)) ** 2
+    return 0.5 * ((LMAX - L) / (LMAX - b)) ** 2
+
+
+def test_patient_pull_is_a_hand_force_toward_the_body_and_nothing_before() -> None:
+    """A 40 N pull toward the body (rise 0.1 s) while the robot holds the handle (an ellipse at
+    omega = 1e-3 rad/s: it stands still): before the onset the run is the run without it; during
+    the rise only the elbow flexor is excited, at the closed form F s(t) |J_e . d| / (F0 r FL)
+    (a force through the shoulder needs no shoulder torque); once held, the robot's force on the
+    hand has changed by -F d within 8 %, d = (shoulder - grip) / |shoulder - grip|."""
+    from twin.config import TwinConfig
+    from twin.patient import MUSCLES, hand_jacobian, hand_position
+
+    hold = {"kind": "ellipse", "omega": 1e-3}
+    twin = {"patient": {"profile": "relaxed"}}
+    pull = {"kind": "patient_pull", "start": T_FAULT, "force": 40.0, "direction": "toward_body",
+            "rise": 0.1}  # fmt: skip
+    base, pulled = (
+        RunSpec(controller="pid", duration=1.0, twin=twin, reference=hold, faults=f, seed=3)
+        for f in ([], [pull])
+    )
+    rb, rp = base.run().record, pulled.run().record
+    for name in ("q", "interaction_force", "muscle_excitation", "arm_q"):
+        np.testing.assert_array_equal(rp[name][: K_FAULT + 1], rb[name][: K_FAULT + 1], name)
+    assert np.all(rp["fault_active"][:K_FAULT] == 0)
+    assert np.all(rp["fault_active"][K_FAULT:] == fault_bits("patient_pull"))
+    pat = TwinConfig.from_dict(twin).patient
+    shoulder = np.array([pat.shoulder_x, pat.shoulder_y])
+    ex = rp["muscle_excitation"]
+    ef = MUSCLES.index("ef")
+    for k in range(K_FAULT, K_FAULT + 6):  # the rise: 0.40 .. 0.50 s
+        qs, qe = rp["arm_q"][k]
+        grip = hand_position(qs, qe, shoulder, pat.heading)
+        d = (shoulder - grip) / np.linalg.norm(shoulder - grip)
+        s = 0.5 * (1 - math.cos(math.pi * min((rp.t[k] - T_FAULT) / 0.1, 1.0)))
+        tau_e = hand_jacobian(qs, qe, pat.heading)[:, 1] @ (40.0 * s * d)
+        L0 = (EF_LR[1] - EF_LR[0]) / (EF_RANGE[1] - EF_RANGE[0])
+        L = EF_RANGE[0] + (-EF_R * qe - EF_LR[0]) / L0
+        assert ex[k, ef] == pytest.approx(tau_e / (EF_F0 * EF_R * _fl(L)), rel=1e-9, abs=1e-12)
+        others = np.delete(ex[k], ef)
+        np.testing.assert_allclose(others, 0.0, atol=1e-12)
+    F = np.linalg.norm(rp["interaction_force"] - rb["interaction_force"], axis=1)
+    assert np.all(np.diff(F[K_FAULT : K_FAULT + 6]) > 0)  # rises through the rise time
+    held = rp.t >= 0.8  # 0.3 s after the rise
+    dF = (rp["interaction_force"] - rb["interaction_force"])[held].mean(axis=0)
+    qs, qe = rp["arm_q"][held].mean(axis=0)
+    grip = hand_position(qs, qe, shoulder, pat.heading)
+    d = (shoulder - grip) / np.linalg.norm(shoulder - grip)
+    assert np.linalg.norm(dF - (-40.0 * d)) < 0.08 * 40.0
+    assert rp["hand_gap"].max() < 1e-5  # the hand stayed connected (a valid run)
+
+
+def test_patient_pull_in_a_batch_gives_the_inline_run() -> None:
+    specs = [
+        RunSpec(
+            controller="pid", duration=0.6, twin={"patient": {"profile": p}}, seed=n,
+            faults=[{"kind": "patient_pull", "start": 0.3, "direction": dn, "force": 25.0}],
+        )
+        for n, (p, dn) in enumerate((("relaxed", "+x"), ("spastic", "away_from_body")))
+    ]  # fmt: skip
+    inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
+    for r in execute(specs, backend="batch"):
+        ref = inline[r.spec.hash]
+        assert r.status == ref.status == "ok", (r.reason, ref.reason)
+        for name, arr in ref.record.channels.items():
+            np.testing.assert_array_equal(r.record[name], arr, err_msg=name)
+    hand = inline[specs[0].hash].record["fault_peak_hand_force"]
+    assert np.all(hand[:15] == 0.0) and np.all(np.isfinite(hand)) and hand[16:].max() > 5.0
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        ({"direction": "up"}, r"faults\[0\].direction must be one of"),
+        ({"force": 0.0}, r"faults\[0\].force \(peak hand force, N\) must lie in \(0, 280"),
+        ({"force": "40"}, r"faults\[0\].force must be a finite number"),
+        ({"rise": -0.1}, r"faults\[0\].rise \(rise time, s\) must be >= 0"),
+        ({"rise": 0.3, "duration": 0.2}, r"faults\[0\].rise \(0.3 s\) must not exceed"),
+        ({"joint": "q1"}, r"faults\[0\].joint: a patient_pull fault acts on the whole robot"),
+        ({"torque": 3.0}, r"faults\[0\]: unknown key\(s\) \['torque'\]"),
+    ],
+)
+def test_bad_patient_pulls_are_refused_naming_the_key(extra, needle) -> None:
+    with pytest.raises(FaultError, match=needle):
+        parse_faults([{"kind": "patient_pull", "start": 0.5, **extra}])
+
+
+def test_patient_pull_needs_the_arm() -> None:
+    with pytest.raises(ConfigError, match=r"faults\[0\].kind: a patient_pull needs"):
+        RunSpec(controller="pid", duration=1.0, faults=[{"kind": "patient_pull", "start": 0.5}])

@@ -411,6 +411,11 @@ class BatchedPlant:
             out[rows] = quantize(q[rows], cpr)
         return out
 
+    def joint_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """True angles (rad) and velocities (rad/s) of the actuated joints, shape
+        (nsim, n_joints) each (:meth:`twin.plant.MujocoPlant.joint_state`)."""
+        return self._qpos[:, self.index.qadr].copy(), self._qvel[:, self.index.dadr].copy()
+
     def apply(self, pwm: ArrayLike) -> None:
         """Latch PWM commands (counts), shape (nsim, n_joints) or (n_joints,) for all twins."""
         u = np.broadcast_to(np.asarray(pwm, dtype=float), self._pwm.shape)

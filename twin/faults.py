@@ -36,18 +36,24 @@ Layers (:mod:`twin.stages`)
     ``patient_spasm``: the arm's ``muscles`` (flexors, extensors or all) contract involuntarily
     at excitation ``level`` (at least: the patient's own drive adds where larger), applied by
     :class:`PatientSpasm`, a stage AFTER the patient's muscle drive (:mod:`twin.patient`) at its
-    update instants; needs a twin with the arm (``patient.profile`` not ``"none"``).
+    update instants; ``patient_pull``: a sudden voluntary pull, the hand's force on the handle
+    rising to ``force`` N along ``direction`` (toward the body: from the grip to the shoulder)
+    in ``rise`` s and held to the event's end, produced by the mono-articular muscles
+    (:class:`PatientFaults`).  Both need a twin with the arm (``patient.profile`` not
+    ``"none"``).
 
-Not modelled: a sudden voluntary pull (the patient's ``voluntary_force`` is a steady drive) and
-control-task jitter as a fault (the loop's command latch is one substep for every twin of a
-batch).
+Not modelled: control-task jitter as a fault (the loop's command latch is one substep for
+every twin of a batch).
 
 The record channel ``fault_active`` (per tick and joint) is the bitmask ``sum(1 << i)`` of the
 kinds active at ``t_k`` on that joint, ``i`` the kind's index in :data:`FAULT_KINDS`
 (:func:`fault_bits`).  ``fault_peak_force`` (coupled robot) is the largest static-equivalent
 handle force ``|J(q)^-T tau|`` of the motor torques at the physics substeps since the previous
 tick, from the twin's first fault onset on (0 before): the control ticks alone miss a transient
-shorter than a tick (a stuck bridge stopped within it).
+shorter than a tick (a stuck bridge stopped within it).  The same probe, at every physics
+substep from the onset on, gives ``fault_peak_speed`` (the largest true handle speed),
+``fault_travel`` (the handle's path length since the previous tick) and, with the patient's
+arm, ``fault_peak_hand_force`` (the largest force at the grip's sensor).
 """
 
 from __future__ import annotations
@@ -71,14 +77,17 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = [
     "FAULT_KINDS",
+    "PULL_DIRECTIONS",
     "DriveState",
     "FaultError",
     "FaultInjector",
     "FaultKind",
+    "PatientFaults",
     "PatientSpasm",
     "fault_bits",
     "parse_faults",
     "patient_fault_stages",
+    "pull_profile",
 ]
 
 
@@ -122,7 +131,19 @@ FAULT_KINDS: dict[str, FaultKind] = {
         False,
         "the arm's muscles contract involuntarily (needs the patient's arm)",
     ),
+    "patient_pull": FaultKind(
+        "patient",
+        {"force": (float, 40.0), "direction": (str, "toward_body"), "rise": (float, 0.1)},
+        False,
+        "a sudden voluntary pull: the hand's force on the handle rises to `force` N along "
+        "`direction` in `rise` s (needs the patient's arm)",
+    ),
 }
+
+#: The directions a ``patient_pull`` may name: ``toward_body`` (from the grip toward the
+#: shoulder: the patient pulls the handle toward the body), ``away_from_body`` (the opposite),
+#: or a base-frame axis.
+PULL_DIRECTIONS: tuple[str, ...] = ("toward_body", "away_from_body", "+x", "-x", "+y", "-y")
 
 #: The muscle groups a ``patient_spasm`` may name (twin.patient.MUSCLES order).
 SPASM_MUSCLES: dict[str, tuple[bool, ...]] = {
@@ -130,6 +151,11 @@ SPASM_MUSCLES: dict[str, tuple[bool, ...]] = {
     "extensors": (False, True, False, True, False, True),
     "all": (True,) * 6,
 }
+
+#: Largest peak force (N) a ``patient_pull`` may state: ISO/TS 15066's transient limit of the
+#: hand region (twin.safety), the most any campaign question needs (the arm's muscles saturate
+#: well below it in most poses: the excitations clip at 1).
+PULL_FORCE_MAX: float = 280.0
 
 _COMMON = ("kind", "joint", "start", "duration")
 
@@ -248,6 +274,23 @@ def _check_params(where: str, kind: str, ev: dict[str, Any], pwm_max: float) -> 
             )
         if not 0.0 < ev["level"] <= 1.0:
             raise FaultError(f"{where}.level (excitation) must lie in (0, 1], got {ev['level']}")
+    if kind == "patient_pull":
+        if ev["direction"] not in PULL_DIRECTIONS:
+            raise FaultError(
+                f"{where}.direction must be one of {list(PULL_DIRECTIONS)}, got {ev['direction']!r}"
+            )
+        if not 0.0 < ev["force"] <= PULL_FORCE_MAX:
+            raise FaultError(
+                f"{where}.force (peak hand force, N) must lie in (0, {PULL_FORCE_MAX}], got "
+                f"{ev['force']}"
+            )
+        if ev["rise"] < 0.0:
+            raise FaultError(f"{where}.rise (rise time, s) must be >= 0, got {ev['rise']}")
+        if ev["duration"] is not None and ev["rise"] > ev["duration"]:
+            raise FaultError(
+                f"{where}.rise ({ev['rise']} s) must not exceed the event's duration "
+                f"({ev['duration']} s)"
+            )
     if kind == "overrun" and ev["miss_every"] < 1:
         raise FaultError(f"{where}.miss_every must be an integer >= 1, got {ev['miss_every']}")
 
@@ -389,7 +432,12 @@ class FaultInjector(TickStage):
         self._first = np.array(
             [min((ev["start"] for ev in evs), default=np.inf) for evs in self.events]
         )
+        self._hand = self._probe and getattr(loop.plant, "patient_index", None) is not None
         self._peak = np.zeros(self.nsim)
+        self._peak_v = np.zeros(self.nsim)
+        self._travel = np.zeros(self.nsim)
+        self._peak_hand = np.zeros(self.nsim)
+        self._last_xy = np.full((self.nsim, 2), np.nan)
 
     def sense(self, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """The encoder angles (rad) at time ``t`` with the measurement faults applied.
@@ -468,28 +516,44 @@ class FaultInjector(TickStage):
                     marks.add(j)
         return sorted(marks)
 
-    def _sample_force(self, t: float, plant: Plant) -> None:
-        """Fold the static-equivalent handle force now into the peak since the last tick."""
-        from twin.kinematics import jacobian
+    def _sample(self, t: float, plant: Plant) -> None:
+        """Fold the handle's state now into the probes since the last tick (twins whose first
+        fault has begun): the static-equivalent handle force, the handle speed, the handle's
+        path, and the force sensor at the patient's grip (with the arm)."""
+        from twin.kinematics import forward, jacobian
 
         on = self._first <= t + 1e-9
         if not on.any():
             return
         names = self.joint_names
         a, b = names.index("q1"), names.index("q12")
-        q = self._2d(np.asarray(plant.measure(), dtype=float)) * self.signs
+        q_true, qd_true = plant.joint_state()  # type: ignore[attr-defined]
+        q, qd = (
+            self._2d(np.asarray(q_true, dtype=float)),
+            self._2d(np.asarray(qd_true, dtype=float)),
+        )
         tau = self._2d(np.asarray(plant.drive_signals()["motor_torque"], dtype=float))  # type: ignore[attr-defined]
         J = jacobian(q[:, a], q[:, b])
         rhs = np.stack([tau[:, a], tau[:, b]], axis=-1)[..., None]
         F = np.linalg.norm(np.linalg.solve(np.swapaxes(J, -1, -2), rhs)[..., 0], axis=-1)
         self._peak = np.where(on, np.maximum(self._peak, F), self._peak)
+        v = np.linalg.norm(J @ np.stack([qd[:, a], qd[:, b]], axis=-1)[..., None], axis=(-2, -1))
+        self._peak_v = np.where(on, np.maximum(self._peak_v, v), self._peak_v)
+        xy = forward(q[:, a], q[:, b])
+        seen = ~np.isnan(self._last_xy[:, 0])
+        d = np.linalg.norm(xy - np.where(seen[:, None], self._last_xy, xy), axis=-1)
+        self._travel = np.where(on, self._travel + d, self._travel)
+        self._last_xy = np.where(on[:, None], xy, self._last_xy)
+        if self._hand:
+            f = np.linalg.norm(self._2d(np.asarray(plant.interaction_force_sensor())), axis=-1)  # type: ignore[attr-defined]
+            self._peak_hand = np.where(on, np.maximum(self._peak_hand, f), self._peak_hand)
 
     def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
         """Set every twin's plant faults as they are at ``t_k + j dt``; push what changed;
         sample the handle force for the peak probe (before the fault acts at this substep)."""
         t = k * self.Ts + j * self.dt
         if self._probe:
-            self._sample_force(t, plant)
+            self._sample(t, plant)
         ds = self.drive
         shape = (self.nsim, len(self.joint_names))
         mode = np.zeros(shape, dtype=np.int64)
@@ -540,12 +604,23 @@ class FaultInjector(TickStage):
         return bits
 
     def readouts(self, k: int) -> dict[str, NDArray[Any]]:
-        """``fault_active`` at ``t_k`` and ``fault_peak_force`` (the peak since the last tick)."""
-        peak = self._peak if self._probe else np.full(self.nsim, np.nan)
+        """``fault_active`` at ``t_k``; the substep probes since the last tick:
+        ``fault_peak_force``, ``fault_peak_speed``, ``fault_travel`` and
+        ``fault_peak_hand_force`` (NaN where the twin has no handle / no arm)."""
+        nan = np.full(self.nsim, np.nan)
+        out = {
+            "fault_peak_force": self._peak if self._probe else nan,
+            "fault_peak_speed": self._peak_v if self._probe else nan,
+            "fault_travel": self._travel if self._probe else nan,
+            "fault_peak_hand_force": self._peak_hand if self._hand else nan,
+        }
         self._peak = np.zeros(self.nsim)
+        self._peak_v = np.zeros(self.nsim)
+        self._travel = np.zeros(self.nsim)
+        self._peak_hand = np.zeros(self.nsim)
         return {
             "fault_active": self._out(self.active_bits(k * self.Ts)),
-            "fault_peak_force": peak.copy() if self.batched else peak[0].copy(),
+            **{name: v.copy() if self.batched else v[0].copy() for name, v in out.items()},
         }
 
     def meta(self) -> dict[str, Any]:
@@ -553,50 +628,168 @@ class FaultInjector(TickStage):
         return {"events": [list(e) for e in self.events], "kinds": list(FAULT_KINDS)}
 
 
-class PatientSpasm(TickStage):
-    """``patient_spasm`` events: the arm's muscles at least at ``level`` while active.
+def pull_profile(ev: Mapping[str, Any], t: float) -> float:
+    """The fraction (0..1) of a ``patient_pull``'s peak force at time ``t`` (s): a half-cosine
+    rise from 0 at ``start`` to 1 at ``start + rise``, held to the event's end (0 outside)."""
+    if not FaultInjector._active(ev, t):
+        return 0.0
+    x = (t - ev["start"]) / ev["rise"] if ev["rise"] > 0 else 1.0
+    return 0.5 * (1.0 - math.cos(math.pi * min(max(x, 0.0), 1.0)))
 
-    Runs after :class:`twin.patient.MuscleDrive` (it reads the drive's last excitations and
-    raises the spastic muscles of the twins in spasm) at the drive's update instants, and at
-    every event's start and end substep.
+
+def _force_length(model: Any, acts: NDArray[np.intp], length: NDArray[np.float64]) -> NDArray:
+    """Active force-length factor (1) of muscles ``acts`` at tendon lengths ``length`` (m),
+    isometric (MuJoCo's own curve, ``mju_muscleGain`` at zero velocity and unit force)."""
+    import mujoco
+
+    out = np.empty(length.shape)
+    for c, a in enumerate(acts):
+        prm = np.array(model.actuator_gainprm[a, :9], dtype=float)
+        prm[2] = 1.0  # unit peak force: the gain is -FL(L) FV(0) = -FL(L)
+        lr = np.array(model.actuator_lengthrange[a], dtype=float)
+        acc0 = float(model.actuator_acc0[a])
+        for i in np.ndindex(length.shape[:-1]):
+            out[(*i, c)] = -mujoco.mju_muscleGain(float(length[(*i, c)]), 0.0, lr, acc0, prm)
+    return out
+
+
+class PatientFaults(TickStage):
+    """The patient's faults: ``patient_spasm`` (the named muscles at least at ``level``) and
+    ``patient_pull`` (a sudden voluntary hand force), over the patient's own drive.
+
+    Runs after :class:`twin.patient.MuscleDrive` (it reads the drive's last excitations) at the
+    drive's update instants while an event may act (for a pull, every ``drive_period`` of the
+    event, whether or not the drive itself updates), and at every event's start and end
+    substep.  The excitations are ``clip(max(drive + pull, spasm), 0, 1)``.
+
+    A pull of peak ``force`` F along the unit vector ``d`` (``direction``: toward the body =
+    from the grip to the shoulder) is the hand force ``f = F s(t) d`` the patient applies to the
+    handle (``s``: :func:`pull_profile`): the arm's joint torques ``tau = J_hand(q)^T f`` made by
+    the mono-articular muscles, ``e = |tau_j| / (F0 r FL(L))`` on the flexor (``tau_j > 0``) or
+    extensor of joint ``j``, with ``F0`` the peak isometric force (strength included), ``r``
+    the moment arm and ``FL`` the muscle's force-length factor at its length now.  With the
+    arm held still, the robot's force on the hand changes by ``-f`` once the activation has
+    followed (10 ms activation time constant); excitations clip at 1, so a pull beyond the
+    arm's strength in its pose saturates (``muscle_excitation`` shows it).
 
     Parameters
     ----------
     events : sequence of sequence of dict
-        Per twin, its normalised events (only ``patient_spasm`` ones are used).
+        Per twin, its normalised events (only the ``patient`` layer's are used).
     """
 
-    name = "patient_spasm"
+    name = "patient_faults"
 
     def __init__(self, events: Sequence[Sequence[Mapping[str, Any]]]) -> None:
         self.events = [
-            tuple(dict(e) for e in evs if e["kind"] == "patient_spasm") for evs in events
+            tuple(dict(e) for e in evs if e["kind"] in ("patient_spasm", "patient_pull"))
+            for evs in events
         ]
         self.nsim = len(self.events)
 
     def reset(self, loop: ClosedLoop) -> None:
-        """Find the muscle drive; nothing in spasm."""
+        """Find the muscle drive and the arm; nothing in spasm or pulling."""
         from twin.errors import ConfigError as _CE
 
         self.batched = hasattr(loop.plant, "nsim")
-        if getattr(loop.plant, "patient_index", None) is None:
-            raise _CE("faults: a patient_spasm needs the patient's arm (patient.profile)")
+        ix = getattr(loop.plant, "patient_index", None)
+        if ix is None:
+            raise _CE("faults: a patient fault needs the patient's arm (patient.profile)")
+        self.ix = ix
+        self.plant = loop.plant
         self.drive = next((s for s in loop.stages if s.name == "patient"), None)
         self.Ts, self.dt, self.nstep = loop.Ts, loop.plant.timestep, loop.nstep
-        self._in_spasm = np.zeros(self.nsim, dtype=bool)
+        self._in_fault = np.zeros(self.nsim, dtype=bool)
+        period = self.drive.period if self.drive is not None else 0.001
+        every = max(1, round(period / self.dt))
+        self._subs = list(range(0, self.nstep, every))
+        self._pulls = any(e["kind"] == "patient_pull" for evs in self.events for e in evs)
+        if self._pulls:
+            self._mono = np.array([0, 1, 2, 3])  # sf, se, ef, ee (twin.patient.MUSCLES)
+            model = getattr(loop.plant, "model", None)
+            if model is None:
+                model = loop.plant.models[0]  # type: ignore[attr-defined]
+            self._model = model
+            F0 = np.asarray(loop.plant.muscle_peak_force(), dtype=float).reshape(self.nsim, 6)
+            self._F0r = F0[:, self._mono] * ix.moment_arm[self._mono]
+            self._heading = np.array([float(c.patient.heading) for c in self._configs(loop)])
 
-    def _level(self, t: float) -> NDArray[np.float64]:
+    @staticmethod
+    def _configs(loop: ClosedLoop) -> list[Any]:
+        plant = loop.plant
+        return list(plant.configs) if hasattr(plant, "nsim") else [plant.config]  # type: ignore[attr-defined]
+
+    def _spasm(self, t: float) -> NDArray[np.float64]:
         """Per twin and muscle, the spasm's excitation floor at ``t`` (0: none)."""
         out = np.zeros((self.nsim, 6))
         for i, evs in enumerate(self.events):
             for ev in evs:
-                if FaultInjector._active(ev, t):
+                if ev["kind"] == "patient_spasm" and FaultInjector._active(ev, t):
                     mask = np.array(SPASM_MUSCLES[ev["muscles"]])
                     out[i] = np.maximum(out[i], np.where(mask, ev["level"], 0.0))
         return out
 
+    def pull_force(self, t: float, q_arm: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Per twin, the pulls' hand force on the handle at ``t`` (N, base frame xy), from the
+        arm angles ``q_arm`` (nsim, 2) rad (the direction toward the body moves with the arm)."""
+        from twin.patient import hand_position
+
+        f = np.zeros((self.nsim, 2))
+        for i, evs in enumerate(self.events):
+            for ev in evs:
+                if ev["kind"] != "patient_pull":
+                    continue
+                s = pull_profile(ev, t)
+                if s == 0.0:
+                    continue
+                name = ev["direction"]
+                if name in ("toward_body", "away_from_body"):
+                    r = hand_position(q_arm[i, 0], q_arm[i, 1], (0.0, 0.0), self._heading[i])
+                    d = -r / np.linalg.norm(r)
+                    d = d if name == "toward_body" else -d
+                else:
+                    d = np.zeros(2)
+                    d["xy".index(name[1])] = 1.0 if name[0] == "+" else -1.0
+                f[i] += ev["force"] * s * d
+        return f
+
+    def _pull(self, t: float) -> NDArray[np.float64]:
+        """Per twin and muscle, the pulls' excitations at ``t`` (module docstring)."""
+        from twin.patient import hand_jacobian
+
+        out = np.zeros((self.nsim, 6))
+        if not self._pulls:
+            return out
+        q = np.asarray(self.plant.patient_state()["q"], dtype=float).reshape(self.nsim, 2)
+        f = self.pull_force(t, q)
+        on = np.flatnonzero(np.any(f != 0.0, axis=1))
+        if not len(on):
+            return out
+        J = hand_jacobian(q[on, 0], q[on, 1], self._heading[on])
+        tau = np.einsum("nji,nj->ni", J, f[on])  # J^T f: (shoulder, elbow)
+        length = q[on] @ self.ix.tendon_jac[self._mono].T  # fixed tendons: L = coef . q
+        FL = _force_length(self._model, self.ix.muscles[self._mono], length)
+        need = np.stack([np.maximum(tau[:, 0], 0), np.maximum(-tau[:, 0], 0),
+                         np.maximum(tau[:, 1], 0), np.maximum(-tau[:, 1], 0)], axis=-1)  # fmt: skip
+        out[np.ix_(on, self._mono)] = need / (self._F0r[on] * FL)
+        return out
+
+    def _live(self, k: int) -> tuple[bool, bool]:
+        """Whether a spasm / a pull of some twin acts during tick ``k``."""
+        tk = k * self.Ts
+        spasm = pull = False
+        for evs in self.events:
+            for ev in evs:
+                if ev["start"] < tk + self.Ts - 1e-9 and (
+                    ev["duration"] is None or ev["start"] + ev["duration"] > tk + 1e-9
+                ):
+                    spasm |= ev["kind"] == "patient_spasm"
+                    pull |= ev["kind"] == "patient_pull"
+        return spasm, pull
+
     def interrupts(self, k: int, nstep: int) -> list[int]:
-        """The muscle drive's instants while a spasm may act, and the events' edges."""
+        """The events' edges; the drive's instants while a spasm may act (the drive would
+        overwrite it there); every drive period while a pull acts."""
         tk = k * self.Ts
         marks: set[int] = set()
         for evs in self.events:
@@ -608,37 +801,41 @@ class PatientSpasm(TickStage):
                     j = math.ceil((edge - tk) / self.dt - 1e-9)
                     if 0 <= j < nstep:
                         marks.add(j)
-        live = any(
-            ev["start"] < tk + self.Ts - 1e-9
-            and (ev["duration"] is None or ev["start"] + ev["duration"] > tk + 1e-9)
-            for evs in self.events
-            for ev in evs
-        )
-        if live and self.drive is not None:  # the drive would overwrite the spasm there
+        spasm, pull = self._live(k)
+        if spasm and self.drive is not None:
             marks.update(self.drive.interrupts(k, nstep))
+        if pull:
+            marks.update(self._subs)
         return sorted(marks)
 
     def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
-        """Excitations = max(the drive's, the spasm's floor) for the twins in spasm."""
+        """Excitations = clip(max(the drive's + the pull's, the spasm's floor), 0, 1) for the
+        twins with a patient fault now (and once more when one ends: the drive's again)."""
         t = k * self.Ts + j * self.dt
-        level = self._level(t)
-        now = level.max(axis=1) > 0
-        if not (now.any() or self._in_spasm.any()):
+        level = self._spasm(t)
+        pull = self._pull(t)
+        now = (level.max(axis=1) > 0) | (pull.max(axis=1) > 0)
+        if not (now.any() or self._in_fault.any()):
             return
         base = np.zeros((self.nsim, 6))
         if self.drive is not None and getattr(self.drive, "_last", None) is not None:
             base[:] = np.asarray(self.drive._last, dtype=float).reshape(self.nsim, 6)
-        e = np.maximum(base, level)
-        self._in_spasm = now
+        e = np.minimum(np.maximum(base + pull, level), 1.0)
+        self._in_fault = now
         plant.apply_muscles(e if self.batched else e[0])  # type: ignore[attr-defined]
 
     def meta(self) -> dict[str, Any]:
-        """The spasm events (per twin)."""
+        """The patient's fault events (per twin)."""
         return {"events": [list(e) for e in self.events]}
 
 
+#: The former name (spasms only) of :class:`PatientFaults`.
+PatientSpasm = PatientFaults
+
+
 def patient_fault_stages(events: Sequence[Sequence[Mapping[str, Any]]]) -> list[TickStage]:
-    """``[PatientSpasm]`` if any twin has a ``patient_spasm`` event (after the muscle drive)."""
-    if any(e["kind"] == "patient_spasm" for evs in events for e in evs):
-        return [PatientSpasm(events)]
+    """``[PatientFaults]`` if any twin has a ``patient_spasm`` or ``patient_pull`` event (a stage
+    after the muscle drive)."""
+    if any(FAULT_KINDS[e["kind"]].layer == "patient" for evs in events for e in evs):
+        return [PatientFaults(events)]
     return []

@@ -497,6 +497,12 @@ class MujocoPlant:
         """Encoder angles of the actuated joints (rad)."""
         return quantize(self._enc_sign * self.data.qpos[self._qadr], self._cpr)
 
+    def joint_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """True angles (rad) and velocities (rad/s) of the actuated joints now (truth, for
+        evaluation probes such as :class:`twin.faults.FaultInjector`'s, not a sensed signal)."""
+        d = self.data
+        return d.qpos[self._qadr].copy(), d.qvel[self._dadr].copy()
+
     def apply(self, pwm: ArrayLike) -> None:
         """Latch a PWM command per joint (counts); the driver sets the terminal voltages."""
         u = np.asarray(pwm, dtype=float).reshape(-1)

@@ -49,6 +49,18 @@ CHANNELS: dict[str, str] = {
         "N, largest static-equivalent handle force |J^-T tau| at the physics substeps of "
         "(t[k-1], t[k]], from the first fault onset on (0 before; NaN without a handle)"
     ),
+    "fault_peak_speed": (
+        "m/s, largest true handle speed |J(q) qd| at the physics substeps of (t[k-1], t[k]], "
+        "from the first fault onset on (0 before; NaN without a handle)"
+    ),
+    "fault_travel": (
+        "m, true handle path length over the physics substeps of (t[k-1], t[k]], from the first "
+        "fault onset on (0 before; NaN without a handle)"
+    ),
+    "fault_peak_hand_force": (
+        "N, largest |interaction_force| (the grip's force sensor) at the physics substeps of "
+        "(t[k-1], t[k]], from the first fault onset on (0 before; NaN without the patient's arm)"
+    ),
     "supervisor_state": (
         "int, the safety supervisor at t[k]: 0 armed, 1 stopping (category 1 deceleration), "
         "2 stopped (driver off / windings shorted), latched (twin.supervisor)"
