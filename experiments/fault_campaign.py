@@ -1,5 +1,6 @@
-"""The fault campaign: every fault kind x controller x fault time along the ellipse, with the
-safety supervisor on, scored per case from its record.
+"""The fault campaign: every fault kind x controller x fault time along the ellipse (x patient
+profile when the campaign has ``patients``), with the safety supervisor on, scored per case
+from its record.
 
 :func:`campaign_specs` makes the run specs (faults are RunSpec fields: nothing is assembled by
 hand), :func:`case_row` scores one finished run, :func:`run_campaign` runs them through
@@ -19,22 +20,36 @@ Per case (the columns of :data:`COLUMNS`)
     Onset to standstill: the first tick from which the true handle speed stays below
     :data:`STILL_SPEED` (m/s) to the end of the run (NaN if it never does).
 ``travel_mm``
-    True handle path length from the onset to the standstill (to the end of the run if none).
+    True handle path length from the onset to the standstill (to the end of the run if none),
+    over every physics substep (the ``fault_travel`` channel of :class:`twin.faults.FaultInjector`).
 ``peak_speed_mps``
-    Largest true handle speed from the onset on.
+    Largest true handle speed from the onset on, at the ticks and at every physics substep
+    between them (``fault_peak_speed``): a speed peak inside a tick (a runaway stopped within
+    it) is not missed.
 ``peak_force_N``
-    Largest static-equivalent handle force from the onset on: ``|J(q)^-T tau|`` with ``tau``
-    the motor torques at the gearbox outputs, at the ticks and at every physics substep between
-    them (the ``fault_peak_force`` channel) (the force the motors push the handle with if the
-    hand held it still; no patient model or force sensor is in the twin).
+    Without a patient: the largest static-equivalent handle force from the onset on,
+    ``|J(q)^-T tau|`` with ``tau`` the motor torques at the gearbox outputs, at the ticks and at
+    every physics substep between them (``fault_peak_force``) (the force the motors push the
+    handle with if the hand held it still).  With the patient's arm (``patient`` not
+    ``"none"``): the largest interaction force at the hand, ``|interaction_force|`` (the grip's
+    force sensor) at the ticks and at every substep (``fault_peak_hand_force``).
+``patient``
+    The patient profile attached (:data:`twin.patient.PROFILES`; ``"none"``: the robot alone).
+``status``
+    The run's status (``ok``, ``failed``, ``invalid``: a physics-validity bound was violated,
+    e.g. the patient's hand connection opened past 1e-5 m); a row that is not ``ok`` has no
+    metric (NaN, not detected, not within limits) and the summary counts it apart.
 ``reason`` (not a CSV column)
     The check that tripped the supervisor (None if none).
 ``pre_fault_trip`` (not a CSV column)
     The supervisor had tripped before the fault (the run was already stopped).
 ``within_limits``
-    From the onset on: peak speed <= ``SafetyLimits.handle_speed_max`` (0.25 m/s), peak force
-    <= :data:`FORCE_MAX` (N), handle inside the workspace annulus and coupler angle within its
-    range (:class:`twin.safety.SafetyLimits`).
+    From the onset on: peak speed <= ``SafetyLimits.handle_speed_max`` (0.25 m/s), handle inside
+    the workspace annulus and coupler angle within its range (:class:`twin.safety.SafetyLimits`),
+    and the force: without a patient, peak force <= :data:`FORCE_MAX` (N); with one, the hand's
+    ISO/TS 15066 limits of :class:`twin.safety.SafetyLimits` (peak <=
+    ``interaction_force_transient_max``, 280 N; the 0.5 s sliding mean <=
+    ``interaction_force_quasi_static_max``, 140 N).
 """
 
 from __future__ import annotations
