@@ -185,6 +185,8 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
                 f"- **{ctrl}**: {n} case(s): the supervisor had tripped before the onset "
                 "(see faults.csv; these rows have detected = false, travel 0)."
             )
+    if with_patient:
+        lines += ["", "## Worst case per fault kind and patient profile", "", profile_matrix(rows)]
     bad = [s for s in summary if s.get("invalid", 0) or s.get("failed", 0)]
     if bad:
         lines += ["", "## Invalid or failed runs (not scored)", ""]
@@ -195,6 +197,45 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
                 "(faults.csv status; no metric)."
             )
     return "\n".join(lines) + "\n"
+
+
+def profile_matrix(rows: list[dict[str, Any]]) -> str:
+    """Fault kind x patient profile: per cell the worst valid case (largest travel mm, peak
+    speed m/s, peak hand force N over its cases), ``missed`` if one was not detected, ``✗`` if
+    one was beyond its limits; cells without a scored case say why (invalid / failed runs,
+    stopped before the fault)."""
+    from experiments.reports import markdown_table
+
+    kinds = list(dict.fromkeys(r["fault"] for r in rows))
+    pats = list(dict.fromkeys(r["patient"] for r in rows))
+    body = []
+    for kind in kinds:
+        line = [kind]
+        for pat in pats:
+            rs = [r for r in rows if r["fault"] == kind and r["patient"] == pat]
+            live = [r for r in rs if r["status"] == "ok" and not r["pre_fault_trip"]]
+            if not live:
+                why = [f"{sum(r['status'] == st for r in rs)} {st}" for st in ("invalid", "failed")]
+                why = [w for w in why if not w.startswith("0 ")]
+                pre = sum(r["status"] == "ok" and r["pre_fault_trip"] for r in rs)
+                line.append(", ".join(why + ([f"{pre} stopped before"] if pre else [])) or "–")
+                continue
+
+            def worst(key: str, rs: list = live) -> float:
+                vals = [r[key] for r in rs if not math.isnan(r[key])]
+                return max(vals) if vals else float("nan")
+
+            cell = (
+                f"{_f(worst('travel_mm'))} mm, {_f(worst('peak_speed_mps'), 2)} m/s, "
+                f"{_f(worst('peak_force_N'))} N"
+            )
+            if not all(r["detected"] for r in live):
+                cell += ", missed"
+            if not all(r["within_limits"] for r in live):
+                cell += " ✗"
+            line.append(cell)
+        body.append(line)
+    return markdown_table(["fault", *pats], body)
 
 
 def figure(rows: list[dict[str, Any]], path: Path) -> None:

@@ -258,3 +258,25 @@ def test_patient_faults_need_a_patient_campaign() -> None:
         campaign_specs(Campaign(faults=("patient_spasm",)))
     with pytest.raises(ConfigError, match="--patient: unknown profile"):
         campaign_specs(Campaign(patients=("sleepy",)))
+
+
+def test_the_profile_matrix_shows_the_worst_valid_case_and_says_why_a_cell_is_empty() -> None:
+    from experiments.cmd_faults import profile_matrix
+
+    def row(patient, status="ok", pre=False, travel=10.0, det=True, ok=True):
+        return {"fault": "supply_loss", "patient": patient, "status": status,
+                "pre_fault_trip": pre, "travel_mm": travel, "peak_speed_mps": 0.1,
+                "peak_force_N": 5.0, "detected": det, "within_limits": ok}  # fmt: skip
+
+    rows = [
+        row("relaxed", travel=10.0),
+        row("relaxed", travel=30.0, det=False, ok=False),  # the worst of the two, flagged
+        row("spastic", status="invalid", travel=float("nan")),
+        row("tremor", pre=True),
+    ]
+    table = profile_matrix(rows).splitlines()
+    assert table[0] == "| fault | relaxed | spastic | tremor |"
+    assert (
+        table[2]
+        == "| supply_loss | 30 mm, 0.10 m/s, 5 N, missed ✗ | 1 invalid | 1 stopped before |"
+    )
