@@ -10,6 +10,7 @@ import argparse
 import math
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -173,17 +174,20 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
             f"peak force {_f(s['peak_force_max_N'], 1)} N, "
             f"{s['within_limits']}/{s['cases']} within limits."
         )
-    pre = {}
+    pre: dict[tuple[str, str], list[str]] = {}
     for r in rows:
         if r["pre_fault_trip"]:
-            pre.setdefault(r["controller"], 0)
-            pre[r["controller"]] += 1
+            pre.setdefault((r["controller"], r.get("patient", "none")), []).append(
+                str(r.get("reason"))
+            )
     if pre:
         lines += ["", "## Stopped before the fault", ""]
-        for ctrl, n in pre.items():
+        for (ctrl, patient), reasons in pre.items():
+            who = f" with the {patient} patient" if patient != "none" else ""
+            why = ", ".join(f"{n} {k}" for k, n in sorted(Counter(reasons).items()))
             lines.append(
-                f"- **{ctrl}**: {n} case(s): the supervisor had tripped before the onset "
-                "(see faults.csv; these rows have detected = false, travel 0)."
+                f"- **{ctrl}**{who}: {len(reasons)} case(s): the supervisor had tripped before "
+                f"the onset ({why}; see faults.csv; these rows have detected = false)."
             )
     if with_patient:
         lines += ["", "## Worst case per fault kind and patient profile", "", profile_matrix(rows)]
