@@ -67,7 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="append",
         default=None,
         choices=tuple(FAULTS),
-        help="fault kind, repeatable (default: every kind)",
+        help="fault kind, repeatable (default: every kind; patient_* only with a patient)",
     )
     p.add_argument("--n", type=int, default=4, help="fault instants (Monte-Carlo along a lap)")
     p.add_argument("--seed", type=int, default=2026, help="seed of the fault instants")
