@@ -243,27 +243,34 @@ def profile_matrix(rows: list[dict[str, Any]]) -> str:
 
 
 def figure(rows: list[dict[str, Any]], path: Path) -> None:
-    """Latency and travel per fault kind, one colour per controller."""
+    """Latency and travel per fault kind, one colour per controller (per controller and
+    patient profile when the campaign has several profiles); only valid runs that met their
+    fault (no invalid row, no pre-fault trip)."""
     import numpy as np
+    from matplotlib import colormaps
     from matplotlib.figure import Figure
 
     from experiments.plots import controller_color
     from experiments.reports import save_png
 
     kinds = list(dict.fromkeys(r["fault"] for r in rows))
-    ctrls = list(dict.fromkeys(r["controller"] for r in rows))
+    keys = list(dict.fromkeys((r["controller"], r.get("patient", "none")) for r in rows))
+    several = len({p for _, p in keys}) > 1
+    tab = colormaps["tab10"]
     fig = Figure(figsize=(11, 6.5), layout="constrained")
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    live = [r for r in rows if not r["pre_fault_trip"]]
+    live = [r for r in rows if r.get("status", "ok") == "ok" and not r["pre_fault_trip"]]
     lat_max = max([r["latency_ms"] for r in live if r["detected"]] or [1.0])
-    for ci, ctrl in enumerate(ctrls):
-        off = (ci - (len(ctrls) - 1) / 2) * 0.22
-        rs = [r for r in live if r["controller"] == ctrl]
+    width = 0.8 / max(len(keys), 1)
+    for ci, (ctrl, patient) in enumerate(keys):
+        off = (ci - (len(keys) - 1) / 2) * min(width, 0.22)
+        rs = [r for r in live if r["controller"] == ctrl and r.get("patient", "none") == patient]
         x = np.array([kinds.index(r["fault"]) + off for r in rs])
         det = np.array([r["detected"] for r in rs], dtype=bool)
         lat = np.array([r["latency_ms"] for r in rs], dtype=float)
-        col = controller_color(ctrl)
-        label = ctrl if rs else f"{ctrl} (stopped before every fault)"
+        col = tab(ci % 10) if several else controller_color(ctrl)
+        name = f"{ctrl} · {patient}" if several else ctrl
+        label = name if rs else f"{name} (stopped before every fault)"
         ax1.scatter(x[det], lat[det], color=col, s=18, label=label)
         ax1.scatter(x[~det], np.full((~det).sum(), lat_max * 1.6), color=col, marker="x", s=30)
         ax2.scatter(x, [r["travel_mm"] for r in rs], color=col, s=18)
@@ -271,12 +278,13 @@ def figure(rows: list[dict[str, Any]], path: Path) -> None:
     ax1.axhline(lat_max * 1.6, color="0.6", lw=0.6, ls=":")
     ax1.set_ylabel("detection latency (ms)\n(x: not detected)")
     handles, labels = ax1.get_legend_handles_labels()
-    ax2.legend(handles, labels, loc="upper center", fontsize=8, ncol=len(ctrls))
+    ax2.legend(handles, labels, loc="upper center", fontsize=8, ncol=min(len(keys), 4))
     ax2.set_ylabel("handle travel after the fault (mm)")
     ax2.set_xticks(range(len(kinds)), kinds, rotation=30, ha="right")
     for ax in (ax1, ax2):
         ax.grid(True, alpha=0.3)
-    fig.suptitle("fault campaign: latency and travel per fault kind (coupled twin, ellipse)")
+    what = "coupled twin, ellipse" + (", patient profiles" if several else "")
+    fig.suptitle(f"fault campaign: latency and travel per fault kind ({what})")
     save_png(fig, path, dpi=110)
 
 
