@@ -185,7 +185,7 @@ class Campaign:
         needs = [k for k in self.faults if k in PATIENT_FAULTS]
         if needs and not self.patients:
             raise ConfigError(
-                f"fault kind(s) {needs} need the patient's arm: give --patient NAME [NAME ...]"
+                f"fault kind(s) {needs} need the patient's arm: give --patients NAME [NAME ...]"
             )
         if not self.faults or not self.controllers:
             raise ConfigError("a campaign needs at least one fault kind and one controller")
