@@ -137,6 +137,11 @@ class ControllerEntry:
     config : type, optional
         The typed parameter section (:mod:`experiments.run_configs`) that validates ``params``
         values in a run spec.
+    data_files : tuple of str
+        The shipped parameter files the factory reads (names under ``controllers/data/``, e.g.
+        the tuned gains): their bytes enter :attr:`experiments.spec.RunSpec.hash`, so a re-tune
+        (``rehabtwin tune coupled --ship``) makes every stored result of that controller stale
+        instead of resuming it.
     """
 
     name: str
@@ -148,6 +153,7 @@ class ControllerEntry:
     doc: str = ""
     per_twin: bool = False
     config: type | None = None
+    data_files: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.per_twin and not self.batchable:
@@ -225,6 +231,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             rmse_bound_deg={"ts": 0.35, "bench": 0.1, "coupled": 0.06},
             params=_PID_PARAMS,
             config=PIDParams,
+            data_files=("tuned_pid.json",),
             doc="strong PID: anti-windup, velocity ff, Coulomb + dead-zone comp. (tuned_pid.json)",
         ),
         ControllerEntry(
@@ -238,6 +245,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             rmse_bound_deg={"ts": 0.2, "bench": 0.12, "coupled": 0.12},
             params=_PDC_PARAMS,
             config=PDCParams,
+            data_files=("tuned_pdc.json",),
             doc="tracking fuzzy PDC: TS-inverse ff, integral PDC, comp. (tuned_pdc.json)",
         ),
         ControllerEntry(
@@ -251,6 +259,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             rmse_bound_deg={"ts": 0.5, "bench": 0.35, "coupled": 0.35},
             params=PDCRulesParams.names(),
             config=PDCRulesParams,
+            data_files=("tuned_pdc_rules.json",),
             doc="tracking fuzzy PDC, per-rule poles (the article's design; tuned_pdc_rules.json)",
         ),
         ControllerEntry(
@@ -269,6 +278,48 @@ CONTROLLERS: dict[str, ControllerEntry] = {
         ),
     )
 }
+
+
+#: Digest cache of the shipped data files: path -> ((mtime_ns, size), sha256 hex).
+_DATA_DIGESTS: dict[str, tuple[tuple[int, int], str]] = {}
+
+
+def controller_data_digest(name: str) -> str:
+    """SHA-256 (hex) of the shipped parameter files of controller ``name``, in order.
+
+    Empty string for a controller that reads none.  Re-read whenever a file's modification time
+    or size changes (a ``--ship`` inside the same process is seen).
+
+    Parameters
+    ----------
+    name : str
+        A registry name.
+
+    Returns
+    -------
+    str
+        The digest, or ``""``.
+    """
+    import hashlib
+    import os
+    from importlib import resources
+
+    files = controller_entry(name).data_files
+    if not files:
+        return ""
+    h = hashlib.sha256()
+    root = resources.files("controllers") / "data"
+    for f in files:
+        path = str(root / f)
+        st = os.stat(path)
+        key = (st.st_mtime_ns, st.st_size)
+        cached = _DATA_DIGESTS.get(path)
+        if cached is None or cached[0] != key:
+            with open(path, "rb") as fh:
+                cached = (key, hashlib.sha256(fh.read()).hexdigest())
+            _DATA_DIGESTS[path] = cached
+        h.update(f.encode() + b"\0" + cached[1].encode() + b"\0")
+    return h.hexdigest()
 
 
 def controller_entry(name: str) -> ControllerEntry:

@@ -54,6 +54,7 @@ from experiments.registry import (
     JOINTS,
     PLANTS,
     RegistryError,
+    controller_data_digest,
     controller_entry,
     plant_entry,
     plant_scene,
@@ -444,12 +445,18 @@ class RunSpec:
 
     @property
     def hash(self) -> str:
-        """16 hex digits of SHA-256 of the canonical JSON: equal specs, equal hashes."""
+        """16 hex digits of SHA-256 of the canonical JSON and of the controller's shipped
+        parameter files (:func:`experiments.registry.controller_data_digest`): equal specs with
+        the same shipped gains, equal hashes; a re-tune changes the hash of every spec that
+        runs the re-tuned controller (a results store never resumes rows of the old gains)."""
         h = self.__dict__.get("_hash")
         if h is None:
             text = self.to_json()
             if self.sil is not None:  # content-addressed: a re-export is another spec
                 text += "\0sil " + str(self.__dict__["_sil_sha"])
+            data = controller_data_digest(self.controller)
+            if data:
+                text += "\0data " + data
             h = hashlib.sha256(text.encode()).hexdigest()[:16]
             object.__setattr__(self, "_hash", h)
         return h
