@@ -655,9 +655,13 @@ def _summary_rows(res: Mapping[str, dict[str, Any]]) -> list[list[str]]:
     if rd:
         b = rd["best"]
         v = b["values"]
+        shipped = rd.get("shipped_name")
+        which = ("`pdc-article`'s default" if b["name"] == shipped else
+                 f"the best at this budget; `pdc-article`'s default is `{shipped}`, the best "
+                 "at the article's horizons (`rehabtwin readings`)")  # fmt: skip
         rows.append([f"best reading `{b['name']}`", "§4.3 / Table 5 RMS1_GWO (deg)",
                      "0.7578 / 0.7546–0.8117", f"{_f(v.get('s43'))} / {_f(v.get('t5'))}",
-                     "TS model; `pdc-article`'s default"])  # fmt: skip
+                     f"TS model; {which}"])  # fmt: skip
         rows.append([f"best reading `{b['name']}`", "§4.5 q1 / q12 (deg)", "2.7817 / 5.1978",
                      f"{_f(v.get('e45q1'))} / {_f(v.get('e45q12'))}", "TS model"])  # fmt: skip
         rows.append([f"best reading `{b['name']}`", "Table 7 RMS1 / RMS2_GWO (deg)",
