@@ -15,7 +15,11 @@ if step main; then
   cp reports/ellipse/tracking.png docs/img/main_job_tracking.png
 fi
 step compare && $R compare --out reports/compare
-step deferred && $R deferred --out reports/deferred
+if step deferred; then
+  $R deferred --out reports/deferred
+  cp reports/deferred/deferred_levels_pdc-article.png docs/img/deferred_levels_pdc_article.png
+  cp reports/deferred/deferred_coupling.png docs/img/deferred_coupling.png
+fi
 step readings && $R readings --out reports/readings
 step validate && $R tune validate --out reports/validate --belief both
 step stability && $R tune stability --out reports/stability
