@@ -201,9 +201,11 @@ def _refuse_mirrored_belief(spec: RunSpec) -> None:
     SpecError
         Naming the keys and what is valid.
     """
-    told = spec.told_config()
-    if told is None:
+    if not PLANTS[spec.plant].uses_twin_config:
         return
+    told = spec.__dict__["_told"]  # read only: no copy
+    if told is None:
+        told = spec.__dict__["_config"]
     bad = [
         f"{sec}.direction_{j}"
         for sec in ("driver", "encoder")

@@ -342,7 +342,7 @@ class BatchedPlant:
         self._motor = MotorArrays.of(self.configs)
         # twins grouped by encoder resolution and by driver, so each group is one numpy call
         self._cpr_groups = _groups([int(c.encoder.counts_per_rev) for c in self.configs])
-        self._driver_groups = _groups([c.driver for c in self.configs])
+        self._driver_groups = _driver_rows([c.driver for c in self.configs])
         # per twin and joint: encoder sign and motor mounting (twin.config direction_<joint>)
         self._enc_dir = np.stack([c.encoder.direction(self.joint_names) for c in self.configs])
         self._drv_dir = np.stack([c.driver.direction(self.joint_names) for c in self.configs])
@@ -620,6 +620,32 @@ class BatchedPlant:
             site_xpos=self._site_xpos.reshape(self.nsim, -1, 3),
             open_=open_,
         )
+
+
+@dataclass(frozen=True)
+class _DriverColumns:
+    """The drivers of the twins as columns, shape (nsim, 1): duck-types the
+    :class:`~twin.config.DriverConfig` fields :func:`twin.driver.pwm_to_voltage` and
+    :func:`twin.driver.is_saturated` read, so twins with different drivers (a drawn dead zone)
+    are one numpy call instead of one per twin (the same elementwise operations: the same bits).
+    """
+
+    supply_voltage: NDArray[np.float64]
+    pwm_max: NDArray[np.float64]
+    deadzone: NDArray[np.float64]
+
+
+def _driver_rows(drivers: list[Any]) -> list[tuple[Any, NDArray[np.intp] | slice]]:
+    """``[(driver, rows)]``: one group over all rows, the shared driver or their columns."""
+    groups = _groups(drivers)
+    if len(groups) == 1:
+        return groups
+
+    def col(name: str) -> NDArray[np.float64]:
+        return np.array([float(getattr(d, name)) for d in drivers])[:, None]
+
+    cols = _DriverColumns(col("supply_voltage"), col("pwm_max"), col("deadzone"))
+    return [(cols, slice(None))]
 
 
 def _groups(values: list[Any]) -> list[tuple[Any, NDArray[np.intp] | slice]]:

@@ -23,7 +23,8 @@ def pwm_to_voltage(pwm: ArrayLike, driver: DriverConfig) -> NDArray[np.float64]:
     pwm : array_like
         Command in counts.
     driver : DriverConfig
-        Supply, full scale and dead zone.
+        Supply, full scale and dead zone (or an object with those three fields as arrays that
+        broadcast against ``pwm``: one driver per twin of a batch, the same operations).
 
     Returns
     -------
