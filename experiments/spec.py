@@ -36,7 +36,6 @@ of the sine, or the second half of a shorter run; ``score_stop`` None: the end o
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import hashlib
 import json
@@ -470,7 +469,7 @@ class RunSpec:
 
     def twin_config(self) -> TwinConfig:
         """The twin configuration as a :class:`twin.config.TwinConfig` (a fresh copy)."""
-        return copy.deepcopy(self.__dict__["_config"])
+        return self.__dict__["_config"].clone()
 
     def told_config(self) -> TwinConfig | None:
         """The twin configuration the controller is told (a fresh copy): ``controller_twin``,
@@ -478,7 +477,7 @@ class RunSpec:
         if not PLANTS[self.plant].uses_twin_config:
             return None
         told = self.__dict__["_told"]
-        return self.twin_config() if told is None else copy.deepcopy(told)
+        return self.twin_config() if told is None else told.clone()
 
     @property
     def told_truth(self) -> bool:

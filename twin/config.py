@@ -114,6 +114,28 @@ def _valid_keys(cls: type) -> tuple[str, ...]:
     )
 
 
+_SCALARS = (bool, int, float, str)
+
+
+def _scalar_fields(sec: Any) -> dict[str, Any] | None:
+    """``{field: value}`` of a section whose values are all scalars (bool, int, float, str,
+    None), else None."""
+    if not isinstance(sec, Section) or not dataclasses.is_dataclass(sec):
+        return None
+    values = {name: getattr(sec, name) for name in type(sec).field_types()}
+    for v in values.values():
+        if v is not None and not isinstance(v, _SCALARS):
+            return None
+    return values
+
+
+def _shallow(obj: Any) -> Any:
+    """A shallow copy of a plain (``__dict__``) dataclass instance."""
+    new = object.__new__(type(obj))
+    new.__dict__.update(obj.__dict__)
+    return new
+
+
 class Section:
     """Base of every config section (a ``kw_only`` dataclass of bool, int, float and str fields).
 
@@ -588,8 +610,27 @@ class TwinConfig:
 
     # ------------------------------------------------------------------ (de)serialisation
     def to_dict(self) -> dict[str, Any]:
-        """Return the config as nested plain dicts."""
-        return dataclasses.asdict(self)
+        """Return the config as nested plain dicts (``dataclasses.asdict``'s result)."""
+        out: dict[str, Any] = {}
+        for name in self.section_types():
+            values = _scalar_fields(getattr(self, name))
+            if values is None:  # not a plain section: the general (slower) path
+                return dataclasses.asdict(self)
+            out[name] = values
+        return out
+
+    def clone(self) -> TwinConfig:
+        """An independent copy (``copy.deepcopy``'s result: sections hold only scalars, so a
+        shallow copy of each section is a deep copy)."""
+        import copy
+
+        new = _shallow(self)
+        for name in self.section_types():
+            sec = getattr(self, name)
+            if _scalar_fields(sec) is None or not hasattr(sec, "__dict__"):
+                return copy.deepcopy(self)
+            new.__dict__[name] = _shallow(sec)
+        return new
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], *, source: str = "<config>") -> TwinConfig:
