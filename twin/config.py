@@ -80,6 +80,8 @@ def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
 
 def _check_value(where: str, kind: type, value: Any) -> Any:
     """Return ``value`` converted to ``kind`` (float, int, bool, str) or raise ConfigError."""
+    if type(value) is kind and (kind is not float or math.isfinite(value)):
+        return value  # already of its type (the common case, without the abc checks below)
     if kind is str:
         if isinstance(value, str):
             return value
