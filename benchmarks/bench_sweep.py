@@ -21,6 +21,14 @@ along the article's ellipse at Ts = 0.02 s, sensing stages at their defaults), i
 Throughput in cases/s and physics steps/s, each variant as a fraction of raw (raw wall / wall);
 medians over ``--repeats`` (variants interleaved; 10 000 cases once).
 
+``--mc N`` (``rehabtwin sweep --preset robustness --mc N``'s cases: N drawn twins x pid, pdc,
+two ellipse laps, every drawn value different per twin, sensing and delay included): the batch
+backend against the physics floor, the raw ``mujoco.batch`` replay of the same twins' models (as
+``BatchedPlant`` builds them) and tick-start voltages (one ``step(nstep)`` per tick, no delayed
+latch: the same number of steps).  Printed per case: wall and CPU (all threads, less sensitive
+to a shared machine) ms, and the extrapolation to the preset's 10 000 draws x 2 controllers on
+this machine's CPUs from the CPU time (cases x CPU per case / CPUs: perfect use of every core).
+
 Worker start-up: a fresh interpreter (``python -c``) until it can run a task (``import
 experiments.execute``), and until its first case is done (a pdc case: the compiled kernels load
 from numba's cache), medians of 5; beside it a fresh ``import mujoco`` (the floor).
@@ -121,6 +129,73 @@ def raw(cases: list[RunSpec], volts: list[np.ndarray], q0: list[np.ndarray]) -> 
     return time.perf_counter() - t0
 
 
+def mc_cases(n: int) -> list[RunSpec]:
+    """The specs of ``rehabtwin sweep --preset robustness --mc n`` (in the sweep's order)."""
+    from experiments.cli import build_parser
+    from experiments.cmd_sweep import definition_from_args
+
+    args = build_parser("sweep").parse_args(
+        ["sweep", "--preset", "robustness", "--mc", str(n), "--out", "unused"]
+    )
+    definition, _ = definition_from_args(args)
+    return [spec for _, spec in definition.cases()]
+
+
+def mc_floor(n: int) -> dict[str, float]:
+    """Wall and CPU s of the batch backend and of the raw replay of ``n`` robustness draws."""
+    from experiments.assemble import build_plant
+
+    for _ in execute_chunks(mc_cases(2), backend="batch", records=False):
+        pass  # warm: the template compiled once and its transfer verified, as in a long sweep
+    t0, c0 = time.perf_counter(), time.process_time()
+    cases = mc_cases(n)
+    t_specs, c_specs = time.perf_counter() - t0, time.process_time() - c0
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        store = ResultStore(tmp)
+        t0, c0 = time.perf_counter(), time.process_time()
+        for results in execute_chunks(cases, backend="batch"):
+            store.add_many(results, [None] * len(results))
+            runs.append(
+                (
+                    [r.spec for r in results],
+                    np.stack([r.record["voltage"] for r in results], axis=1),
+                    np.stack([r.record["q"][0] for r in results]),
+                )
+            )
+            for r in results:
+                r.record = None
+        t_sweep, c_sweep = time.perf_counter() - t0, time.process_time() - c0
+    t_raw = c_raw = 0.0
+    for part, v, q in runs:
+        t0, c0 = time.perf_counter(), time.process_time()
+        plant = build_plant(part)  # the twins' models, built as the sweep builds them
+        tpl = plant._template.plant
+        base, models = tpl.model, plant.models
+        nstep = steps_per_tick(TS, base.opt.timestep)
+        b = mjbatch.Batch(base, nsim=len(part), nthread=0)
+        b.set_models(models)
+        b.reset(keyframe=mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_KEY, "home"))
+        qpos, ctrl = b.bind("qpos"), b.bind("ctrl")
+        qpos[:, plant.index.qadr] = q
+        pins = passive_angles(q[:, 0], q[:, 1])
+        qpos[:, tpl._pins["coupler_pin"]], qpos[:, tpl._pins["closing_pin"]] = (
+            pins[:, 0],
+            pins[:, 1],
+        )
+        b.forward()
+        act = plant.index.actuators
+        for vt in v:
+            ctrl[:, act] = vt
+            b.step(nstep=nstep)
+        t_raw += time.perf_counter() - t0
+        c_raw += time.process_time() - c0
+    steps = sum(len(part) * len(v) * steps_per_tick(TS, 0.0005) for part, v, _ in runs)
+    return {"cases": len(cases), "specs_wall": t_specs, "specs_cpu": c_specs,
+            "sweep_wall": t_sweep, "sweep_cpu": c_sweep, "raw_wall": t_raw, "raw_cpu": c_raw,
+            "steps": steps}  # fmt: skip
+
+
 def import_mujoco(repeats: int = 5) -> float:
     """s of a fresh interpreter running ``import mujoco`` (the floor of any worker)."""
     walls = []
@@ -180,6 +255,29 @@ def dask_overhead(n: int, duration: float, controller: str) -> tuple[float, floa
     return start, statistics.median(batch), statistics.median(walls)
 
 
+def print_mc(n: int) -> None:
+    """Print the ``--mc`` part (see the module docstring)."""
+    r = mc_floor(n)
+    cpus = os.cpu_count() or 1
+    cases, full = r["cases"], 2 * 10000
+    print(f"robustness draws (sweep --preset robustness --mc {n}): {cases} cases of two laps, "
+          f"{r['steps'] // cases} physics steps each, {cpus} CPUs")  # fmt: skip
+    for name, key in (("raw replay (floor)", "raw"), ("sweep, batch", "sweep")):
+        wall, cpu = r[f"{key}_wall"], r[f"{key}_cpu"]
+        print(
+            f"    {name:19s} {wall / cases * 1e3:7.1f} ms wall  {cpu / cases * 1e3:7.1f} ms CPU "
+            f"per case  {cpu / r['steps'] * 1e6:5.2f} us CPU per step  "
+            f"{r['raw_wall'] / wall:6.1%} of raw wall, {r['raw_cpu'] / cpu:6.1%} of raw CPU"
+        )
+    print(f"    specs of the cases  {r['specs_cpu'] / cases * 1e3:7.2f} ms CPU per case")
+    per = (r["sweep_cpu"] + r["specs_cpu"]) / cases
+    floor = full * r["raw_cpu"] / cases / cpus / 60
+    print(
+        f"    extrapolated --mc 10000 ({full} cases) on {cpus} CPUs from CPU time: sweep "
+        f"{full * per / cpus / 60:.1f} min, physics floor {floor:.1f} min"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--cases", type=int, nargs="+", default=[256])
@@ -188,7 +286,18 @@ def main() -> None:
     parser.add_argument("--controller", default="pid", help="registry name (default pid)")
     parser.add_argument("--workers", type=int, default=None, help="process backend workers")
     parser.add_argument("--dask-cases", type=int, default=64)
+    parser.add_argument(
+        "--mc",
+        type=int,
+        default=0,
+        help="robustness draws to time against the physics floor (0: none)",
+    )
+    parser.add_argument("--only-mc", action="store_true", help="run only the --mc part")
     args = parser.parse_args()
+    if args.mc:
+        print_mc(args.mc)
+        if args.only_mc:
+            return
     cases_list = list(args.cases)
     if os.environ.get("REHABTWIN_BENCH_10K") and 10000 not in cases_list:
         cases_list.append(10000)

@@ -55,6 +55,7 @@ __all__ = [
     "execute_chunks",
     "run_one",
     "run_task",
+    "run_task_detached",
 ]
 
 #: Valid backend names.
@@ -189,6 +190,28 @@ def run_task(task: tuple[bool, list[RunSpec]], nthread: int = 1, records: bool =
     return [_keep(r, records) for r in results]
 
 
+def run_task_detached(
+    task: tuple[bool, list[RunSpec]], nthread: int = 1, records: bool = True
+) -> list[RunResult]:
+    """:func:`run_task` for another process: the results without their specs (the caller holds
+    them; a spec travels as its dict and is validated again on arrival, about 1 ms each), to
+    be put back with :func:`_attach`."""
+    results = run_task(task, nthread, records)
+    for r in results:
+        r.spec = None  # type: ignore[assignment]
+    return results
+
+
+def _attach(results: list[RunResult], task: tuple[bool, list[RunSpec]]) -> list[RunResult]:
+    """Give the results of :func:`run_task_detached` their specs back (the task's, in order)."""
+    specs = task[1]
+    if len(results) != len(specs):
+        raise RuntimeError(f"a task of {len(specs)} specs returned {len(results)} results")
+    for r, s in zip(results, specs, strict=True):
+        r.spec = s
+    return results
+
+
 # ------------------------------------------------------------------------------ processes
 def _chunks(
     specs: list[RunSpec], n_workers: int, chunk: int = BATCH_CHUNK, inline_task: int = 1
@@ -222,9 +245,12 @@ def _processes(
     n = min(workers or os.cpu_count() or 1, len(specs))
     pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
     try:
-        futures = [pool.submit(run_task, task, 1, records) for task in _chunks(specs, n, chunk)]
+        futures = {
+            pool.submit(run_task_detached, task, 1, records): task
+            for task in _chunks(specs, n, chunk)
+        }
         for fut in as_completed(futures):
-            yield fut.result()
+            yield _attach(fut.result(), futures[fut])
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -315,7 +341,8 @@ def _dask(
         except TimeoutError:
             raise no_workers(time.monotonic() - worker_timeout) from None
         tasks = _chunks(specs, max(1, _n_workers(client)), chunk, inline_task=DASK_INLINE_TASK)
-        futures = client.map(run_task, tasks, nthread=1, records=records, pure=False)
+        futures = client.map(run_task_detached, tasks, nthread=1, records=records, pure=False)
+        task_of = dict(zip(futures, tasks, strict=True))
         pending = set(futures)
         alone_since: float | None = None
         while pending:
@@ -325,7 +352,7 @@ def _dask(
             except TimeoutError:
                 done = set()
             for fut in done:
-                yield fut.result()
+                yield _attach(fut.result(), task_of[fut])
             if done or _n_workers(client) > 0:
                 alone_since = None
             elif alone_since is None:
