@@ -310,6 +310,9 @@ class BatchedPlant:
         self._template = tpl
         self.scene = scene
         self.configs = configs
+        #: Each twin's config as nested dicts (:meth:`TwinConfig.to_dict`, computed once; read
+        #: only: the loop's record meta takes copies).
+        self.config_dicts: list[dict[str, Any]] = dicts
         self.nsim = len(configs)
         self.joint_names = first.joint_names
         self.model_hash = ",".join(

@@ -184,7 +184,10 @@ class ClosedLoop:
         if config is not None and hasattr(config, "to_dict"):
             record_meta["plant_config"] = config.to_dict()
         configs = getattr(plant, "configs", None)  # a batched plant: one config per twin
-        if configs is not None:
+        dicts = getattr(plant, "config_dicts", None)  # ... as dicts, computed when it was built
+        if dicts is not None:  # sections of scalars: a copy of each section is a deep copy
+            record_meta["plant_configs"] = [{k: dict(v) for k, v in d.items()} for d in dicts]
+        elif configs is not None:
             record_meta["plant_configs"] = [c.to_dict() for c in configs]
         record_meta.update(meta or {})
         self.meta = record_meta
