@@ -37,6 +37,7 @@ of the sine, or the second half of a shorter run; ``score_stop`` None: the end o
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -460,8 +461,12 @@ class RunSpec:
         return isinstance(other, RunSpec) and self.to_json() == other.to_json()
 
     def __reduce__(self) -> tuple[Any, ...]:
-        # read-only mappings do not pickle: a spec travels (processes, Dask) as its dict
-        return (RunSpec.from_dict, (self.to_dict(),))
+        # read-only mappings do not pickle: a spec travels (processes, Dask) as its fields
+        # thawed, with what validation computed (the twin configs, cached hash and key), and is
+        # restored as it was, without validating again (about 1 ms per spec)
+        fields = _field_names()
+        state = {k: _thaw(v) if k in fields else v for k, v in self.__dict__.items()}
+        return (_restore_spec, (state,))
 
     def replace(self, **changes: Any) -> RunSpec:
         """A copy with fields changed (validated again)."""
@@ -606,6 +611,21 @@ class RunSpec:
         except FAILURES as exc:
             return failed_result(self, exc, time.perf_counter() - t0)
         return evaluate(self, record, wall_s=time.perf_counter() - t0)
+
+
+@functools.cache
+def _field_names() -> frozenset[str]:
+    return frozenset(f.name for f in dataclasses.fields(RunSpec))
+
+
+def _restore_spec(state: dict[str, Any]) -> RunSpec:
+    """The spec :meth:`RunSpec.__reduce__` pickled: fields frozen again as validation froze
+    them, the rest (validated configs, caches) as they were."""
+    spec = object.__new__(RunSpec)
+    fields = _field_names()
+    for k, v in state.items():
+        object.__setattr__(spec, k, _freeze(v) if k in fields else v)
+    return spec
 
 
 def _faults_and_supervisor(
