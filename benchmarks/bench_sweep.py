@@ -19,7 +19,8 @@ along the article's ellipse at Ts = 0.02 s, sensing stages at their defaults), i
 * processes the same cases on the process backend (``--workers``, pool start included).
 
 Throughput in cases/s and physics steps/s, each variant as a fraction of raw (raw wall / wall);
-medians over ``--repeats`` (variants interleaved; 10 000 cases once).
+medians over ``--repeats`` (variants interleaved; 10 000 cases once, the raw replay of each chunk
+right after the sweep's chunk, so a change of the machine's load hits both alike).
 
 ``--mc N`` (``rehabtwin sweep --preset robustness --mc N``'s cases: N drawn twins x pid, pdc,
 two ellipse laps, every drawn value different per twin, sensing and delay included): the batch
@@ -47,6 +48,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -77,12 +79,19 @@ def specs(n: int, duration: float, controller: str) -> list[RunSpec]:
     ]
 
 
-def sweep(cases: list[RunSpec], **kw: object) -> tuple[float, list[np.ndarray], list[np.ndarray]]:
-    """(wall s, voltages per chunk (ticks, nsim, nj), q0 per chunk) of a sweep into a store."""
+def sweep(
+    cases: list[RunSpec], *, on_chunk: Any = None, **kw: object
+) -> tuple[float, list[np.ndarray], list[np.ndarray]]:
+    """(wall s, voltages per chunk (ticks, nsim, nj), q0 per chunk) of a sweep into a store.
+
+    ``on_chunk(specs, volts, q0)``, if given, runs after each chunk is stored (the raw replay of
+    that chunk, interleaved) and its time is not counted in the sweep's wall.
+    """
     volts, q0 = [], []
     with tempfile.TemporaryDirectory() as tmp:
         store = ResultStore(tmp)
         t0 = time.perf_counter()
+        excluded = 0.0
         for results in execute_chunks(cases, **kw):
             bad = [r for r in results if r.status != "ok"]
             if bad:
@@ -93,14 +102,25 @@ def sweep(cases: list[RunSpec], **kw: object) -> tuple[float, list[np.ndarray], 
                 q0.append(np.stack([r.record["q"][0] for r in results]))
                 for r in results:
                     r.record = None
-        wall = time.perf_counter() - t0
+                if on_chunk is not None:
+                    t1 = time.perf_counter()
+                    on_chunk([r.spec for r in results], volts.pop(), q0.pop())
+                    excluded += time.perf_counter() - t1
+        wall = time.perf_counter() - t0 - excluded
     return wall, volts, q0
 
 
-def raw(cases: list[RunSpec], volts: list[np.ndarray], q0: list[np.ndarray]) -> float:
-    """Wall s of the physics of the same cases, built and stepped the cheapest raw way."""
+def raw(
+    cases: list[RunSpec],
+    volts: list[np.ndarray],
+    q0: list[np.ndarray],
+    base: mujoco.MjModel | None = None,
+) -> float:
+    """Wall s of the physics of the same cases, built and stepped the cheapest raw way (the
+    scene compiled here, or ``base``: compiled once before, as the sweep's template is)."""
     t0 = time.perf_counter()
-    base = _physics_spec("coupled", TwinConfig()).compile()
+    if base is None:
+        base = _physics_spec("coupled", TwinConfig()).compile()
     nstep = steps_per_tick(TS, base.opt.timestep)
     handle = base.body("handle").id
     m0 = float(base.body_mass[handle])
@@ -316,6 +336,17 @@ def main() -> None:
         steps = n * ticks * nstep
         walls: dict[str, list[float]] = {"raw": [], "sweep": [], "processes": []}
         for rep in range(reps):  # interleaved, so a change of machine load hits all alike
+            if n > 1000:  # one repeat: interleave chunk by chunk (each chunk's raw replay next)
+                t0 = time.perf_counter()
+                base = _physics_spec("coupled", TwinConfig()).compile()
+                raw_walls = [time.perf_counter() - t0]  # raw's one compile
+
+                def replay(part, v, q, out=raw_walls, base=base):
+                    out.append(raw(part, [v], [q], base=base))
+
+                walls["sweep"].append(sweep(cases, backend="batch", on_chunk=replay)[0])
+                walls["raw"].append(sum(raw_walls))
+                continue
             wall, volts, q0 = sweep(cases, backend="batch")
             walls["sweep"].append(wall)
             walls["raw"].append(raw(cases, volts, q0))
