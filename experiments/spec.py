@@ -54,6 +54,7 @@ from experiments.registry import (
     JOINTS,
     PLANTS,
     RegistryError,
+    controller_data_digest,
     controller_entry,
     plant_entry,
     plant_scene,
@@ -444,12 +445,18 @@ class RunSpec:
 
     @property
     def hash(self) -> str:
-        """16 hex digits of SHA-256 of the canonical JSON: equal specs, equal hashes."""
+        """16 hex digits of SHA-256 of the canonical JSON and of the controller's shipped
+        parameter files (:func:`experiments.registry.controller_data_digest`): equal specs with
+        the same shipped gains, equal hashes; a re-tune changes the hash of every spec that
+        runs the re-tuned controller (a results store never resumes rows of the old gains)."""
         h = self.__dict__.get("_hash")
         if h is None:
             text = self.to_json()
             if self.sil is not None:  # content-addressed: a re-export is another spec
                 text += "\0sil " + str(self.__dict__["_sil_sha"])
+            data = controller_data_digest(self.controller)
+            if data:
+                text += "\0data " + data
             h = hashlib.sha256(text.encode()).hexdigest()[:16]
             object.__setattr__(self, "_hash", h)
         return h
@@ -647,9 +654,9 @@ def _faults_and_supervisor(
         _thaw(faults), joint_names=joints, duration=duration, pwm_max=config.driver.pwm_max
     )
     for i, ev in enumerate(events):
-        if ev["kind"] == "patient_spasm" and not config.patient.enabled:
+        if ev["kind"] in ("patient_spasm", "patient_pull") and not config.patient.enabled:
             raise SpecError(
-                f"faults[{i}].kind: a patient_spasm needs the patient's arm; set "
+                f"faults[{i}].kind: a {ev['kind']} needs the patient's arm; set "
                 "patient.profile (e.g. --set patient.profile=relaxed)"
             )
     sup = spec.supervisor
