@@ -80,6 +80,8 @@ def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
 
 def _check_value(where: str, kind: type, value: Any) -> Any:
     """Return ``value`` converted to ``kind`` (float, int, bool, str) or raise ConfigError."""
+    if type(value) is kind and (kind is not float or math.isfinite(value)):
+        return value  # already of its type (the common case, without the abc checks below)
     if kind is str:
         if isinstance(value, str):
             return value
@@ -112,6 +114,28 @@ def _valid_keys(cls: type) -> tuple[str, ...]:
     return tuple(
         f"{name}.{key}" for name, sec in _field_types(cls).items() for key in _field_types(sec)
     )
+
+
+_SCALARS = (bool, int, float, str)
+
+
+def _scalar_fields(sec: Any) -> dict[str, Any] | None:
+    """``{field: value}`` of a section whose values are all scalars (bool, int, float, str,
+    None), else None."""
+    if not isinstance(sec, Section) or not dataclasses.is_dataclass(sec):
+        return None
+    values = {name: getattr(sec, name) for name in type(sec).field_types()}
+    for v in values.values():
+        if v is not None and not isinstance(v, _SCALARS):
+            return None
+    return values
+
+
+def _shallow(obj: Any) -> Any:
+    """A shallow copy of a plain (``__dict__``) dataclass instance."""
+    new = object.__new__(type(obj))
+    new.__dict__.update(obj.__dict__)
+    return new
 
 
 class Section:
@@ -588,8 +612,27 @@ class TwinConfig:
 
     # ------------------------------------------------------------------ (de)serialisation
     def to_dict(self) -> dict[str, Any]:
-        """Return the config as nested plain dicts."""
-        return dataclasses.asdict(self)
+        """Return the config as nested plain dicts (``dataclasses.asdict``'s result)."""
+        out: dict[str, Any] = {}
+        for name in self.section_types():
+            values = _scalar_fields(getattr(self, name))
+            if values is None:  # not a plain section: the general (slower) path
+                return dataclasses.asdict(self)
+            out[name] = values
+        return out
+
+    def clone(self) -> TwinConfig:
+        """An independent copy (``copy.deepcopy``'s result: sections hold only scalars, so a
+        shallow copy of each section is a deep copy)."""
+        import copy
+
+        new = _shallow(self)
+        for name in self.section_types():
+            sec = getattr(self, name)
+            if _scalar_fields(sec) is None or not hasattr(sec, "__dict__"):
+                return copy.deepcopy(self)
+            new.__dict__[name] = _shallow(sec)
+        return new
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], *, source: str = "<config>") -> TwinConfig:
