@@ -37,6 +37,8 @@ if step faults_patient; then
   $R faults --out reports/faults_patient --controller pid --n 1 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025
   mkdir -p docs/fault_campaign_patient && cp reports/faults_patient/faults.{csv,json,md,png} docs/fault_campaign_patient/
   cp reports/faults_patient/faults.png docs/img/faults_patient.png
+  $R faults --out reports/faults_patient_full --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025
+  mkdir -p docs/fault_campaign_patient_full && cp reports/faults_patient_full/faults.{csv,json,md,png} docs/fault_campaign_patient_full/
 fi
 step sweep && $R sweep --grid payload.mass=0,0.5,1,1.5,2,3,5 --controller pid --controller pdc --out reports/sweep --fresh --no-progress
 step paper && $R paper --out reports/paper --no-progress
