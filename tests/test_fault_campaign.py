@@ -30,8 +30,18 @@ QUICK = Campaign(
 )
 
 
-def test_campaign_rows_are_equal_on_the_inline_and_batch_backends() -> None:
-    one = Campaign(**{**QUICK.__dict__, "n_times": 1})
+@pytest.mark.parametrize(
+    ("stop", "faults"),
+    [({}, QUICK.faults), ({"stop_category": 1}, ("overrun", "payload_drop", "driver_stuck"))],
+    ids=["cat0", "cat1"],
+)
+def test_campaign_rows_are_equal_on_the_inline_and_batch_backends(
+    stop: dict, faults: tuple[str, ...]
+) -> None:
+    """Also with a category-1 stop, whose deceleration latches at the supervisor's instants
+    between the delayed duty latches: in a batch, a twin that decelerates (overrun: a watchdog
+    trip) must keep its brake, and a twin that never trips (payload drop) its own delayed duty."""
+    one = Campaign(**{**QUICK.__dict__, "n_times": 1, "supervisor": stop, "faults": faults})
     inline = run_campaign(one, backend="inline")
     batch = run_campaign(one, backend="batch")
     assert len(inline) == len(batch) == 2 * 3
@@ -42,8 +52,11 @@ def test_campaign_rows_are_equal_on_the_inline_and_batch_backends() -> None:
             assert a[k] == b[k] or (
                 isinstance(a[k], float) and math.isnan(a[k]) and math.isnan(b[k])
             ), k
-    assert all(r["detected"] for r in inline)  # these three kinds are caught
-    assert all(0 <= r["latency_ms"] < 300 for r in inline)
+    if not stop:
+        assert all(r["detected"] for r in inline)  # these three kinds are caught
+        assert all(0 <= r["latency_ms"] < 300 for r in inline)
+    else:  # the overruns decelerate under category 1 (no escalation), the payload drop runs on
+        assert {r["fault"] for r in inline if r["detected"]} >= {"overrun"}
 
 
 def test_campaign_specs_hold_their_fault_and_share_instants() -> None:

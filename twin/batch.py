@@ -419,6 +419,11 @@ class BatchedPlant:
         (nsim, n_joints) each (:meth:`twin.plant.MujocoPlant.joint_state`)."""
         return self._qpos[:, self.index.qadr].copy(), self._qvel[:, self.index.dadr].copy()
 
+    def latched_command(self) -> NDArray[np.float64]:
+        """The PWM command (counts) the driver holds now, as last latched by :meth:`apply`,
+        shape (nsim, n_joints) (a copy)."""
+        return self._pwm_in.copy()
+
     def apply(self, pwm: ArrayLike) -> None:
         """Latch PWM commands (counts), shape (nsim, n_joints) or (n_joints,) for all twins."""
         u = np.broadcast_to(np.asarray(pwm, dtype=float), self._pwm.shape)

@@ -503,6 +503,11 @@ class MujocoPlant:
         d = self.data
         return d.qpos[self._qadr].copy(), d.qvel[self._dadr].copy()
 
+    def latched_command(self) -> NDArray[np.float64]:
+        """The PWM command (counts) the driver holds now, as last latched by :meth:`apply`,
+        shape (n_joints,) (a copy)."""
+        return self._pwm_in.copy()
+
     def apply(self, pwm: ArrayLike) -> None:
         """Latch a PWM command per joint (counts); the driver sets the terminal voltages."""
         u = np.asarray(pwm, dtype=float).reshape(-1)

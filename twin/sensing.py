@@ -141,7 +141,7 @@ class ComputeDelay(TickStage):
     Each twin's new command latches at its own substep ``round((delay + jitter * v) /
     timestep)``, ``v ~ U(0, 1)`` from the run's seed: for one twin through the loop's delayed
     latch (:meth:`latch_step`); for a batch, whose twins latch at different substeps, the loop
-    re-latches the held (previous) commands at ``t_k`` and this stage applies each twin's new one
+    re-latches the commands the drivers hold at ``t_k`` and this stage applies each twin's new one
     by interrupting the tick there (:meth:`twin.stages.TickStage.on_interrupt`); both paths give
     the same record (tested: batch rows equal inline).  The
     record's ``pwm`` at ``t_k`` is therefore the duty in effect at ``t_k``; ``u_ctrl`` is the one
@@ -197,6 +197,7 @@ class ComputeDelay(TickStage):
         self._marks = [sorted(set(row)) for row in self._latch.tolist()]
         self._held = None
         self._new = None
+        self._plant = loop.plant
 
     def command(
         self, k: int, t: float, y: NDArray[np.float64], u: NDArray[np.float64]
@@ -206,8 +207,9 @@ class ComputeDelay(TickStage):
         if not self._batched:
             return u
         self._new = np.array(u, dtype=float)
-        if self._held is None:
-            self._held = np.zeros_like(self._new)
+        # what each twin's driver holds now (its last latched duty, or a command another stage
+        # latched since, e.g. a supervisor's brake between ticks): re-latched unchanged at t_k
+        self._held = np.array(self._plant.latched_command(), dtype=float)  # type: ignore[attr-defined]
         return self._held.copy()
 
     def latch_step(self, k: int, nstep: int) -> int:
@@ -223,6 +225,8 @@ class ComputeDelay(TickStage):
         """Latch the new duty of the twins whose delay ends at substep ``j``."""
         assert self._latch is not None and self._held is not None and self._new is not None
         due = self._latch[k] == j
+        # the others keep what their driver holds (a stage may have latched a twin since t_k)
+        self._held = np.array(plant.latched_command(), dtype=float)  # type: ignore[attr-defined]
         self._held[due] = self._new[due]
         plant.apply(self._held)  # the plant copies what it latches
 

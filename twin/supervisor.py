@@ -503,7 +503,11 @@ class Supervisor(TickStage):
                 u = self.u.copy()
                 u[stopping] = self._brake()[stopping]
                 self.u = u
-                plant.apply(self._out(u))
+                # only the stopping twins' commands change: the others keep the duty their
+                # driver holds (latched through the sensing and delay stages at their instant)
+                held = self._2d(plant.latched_command())  # type: ignore[attr-defined]
+                held[stopping] = u[stopping]
+                plant.apply(self._out(held))
         if changed:
             safe = self.state == SAFE
             mode = DRIVE_OPEN if c.stop0 == "open" else DRIVE_SHORT
