@@ -53,7 +53,7 @@ if step viewer; then
   $R view reports/ellipse_spastic --screenshot docs/img/viewer.png --shot-after 4
 fi
 if step mc; then
-  $R sweep --preset robustness --mc 1000 --out reports/robustness --new --fresh --no-progress
+  $R sweep --preset robustness --out reports/robustness --new --fresh --no-progress   # 10 000 draws, about 30 min
   cp reports/robustness/figures/mc_coupled.png docs/img/mc_robustness.png
 fi
 echo "regenerated: $STEPS"

@@ -86,6 +86,9 @@ FAST: dict[tuple[str, ...], dict[str, str | None]] = {
 }
 #: Flags whose documented value is replaced wherever they appear (a Monte-Carlo sweep's draws).
 REPLACE: dict[str, str] = {"--mc": "2"}
+#: A sweep preset documented without ``--mc`` runs its own number of draws (robustness: 10 000):
+#: the test gives it this many.
+PRESET_DRAWS = "2"
 #: Commands run once however often the README documents them (the first line): their other
 #: documented lines differ in option values their short budget replaces or in defaults given
 #: explicitly (``--Ts 0.02``, ``--twin article``), and each costs seconds even at that budget.
@@ -265,6 +268,8 @@ def _argv(cmd: str) -> list[str]:
     for flag, value in REPLACE.items():
         if flag in out and out.index(flag) + 1 < len(out):
             out[out.index(flag) + 1] = value
+    if path[:1] == ("sweep",) and "--preset" in out and "--mc" not in out:
+        out += ["--mc", PRESET_DRAWS]
     return out
 
 
