@@ -23,7 +23,8 @@ def _shipped(name: str) -> dict:
 
 
 def test_a_spec_without_controller_twin_keeps_its_hash():
-    """The hash of a spec of the old fields is SHA-256 of their canonical JSON (hand-built)."""
+    """The hash of a spec of the old fields is SHA-256 of their canonical JSON (hand-built) and
+    of the controller's shipped gain file's digest (tests/test_spec_data_hash.py)."""
     spec = RunSpec(controller="pid", duration=2.0)
     old = {
         "plant": "coupled",
@@ -39,7 +40,14 @@ def test_a_spec_without_controller_twin_keeps_its_hash():
         "seed": 0,
         "limits": None,
     }
-    expected = hashlib.sha256(canonical_json(old).encode()).hexdigest()[:16]
+    from importlib import resources
+
+    gains = (resources.files("controllers") / "data" / "tuned_pid.json").read_bytes()
+    digest = hashlib.sha256(
+        b"tuned_pid.json\0" + hashlib.sha256(gains).hexdigest().encode() + b"\0"
+    ).hexdigest()
+    text = canonical_json(old) + "\0data " + digest
+    expected = hashlib.sha256(text.encode()).hexdigest()[:16]
     assert "controller_twin" not in spec.to_dict() and spec.hash == expected
     told = spec.replace(controller_twin={"driver": {"deadzone": 3.0}})
     assert told.hash != spec.hash and RunSpec.from_json(told.to_json()) == told
