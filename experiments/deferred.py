@@ -54,8 +54,6 @@ CONDITIONS: dict[str, tuple[Any, ...]] = {
     "counterweight": (False, True),
 }
 NOMINAL: dict[str, Any] = {"payload": 1.5, "speed": 1.0, "counterweight": False}
-#: Counterweight distance behind the elbow (m) when it is on.
-CW_DISTANCE_M: float = COUNTERWEIGHT_DISTANCE_M
 
 
 def conditions(full: bool = False) -> list[dict[str, Any]]:
@@ -81,8 +79,10 @@ def _twin(preset: str, c: dict[str, Any]) -> dict[str, Any]:
     cfg = load(preset).to_dict()
     cfg["payload"]["mass"] = float(c["payload"])
     if c["counterweight"]:
-        cfg["counterweight"]["mass"] = balancing_mass(CW_DISTANCE_M, payload=float(c["payload"]))
-        cfg["counterweight"]["distance"] = CW_DISTANCE_M
+        cfg["counterweight"]["mass"] = balancing_mass(
+            COUNTERWEIGHT_DISTANCE_M, payload=float(c["payload"])
+        )
+        cfg["counterweight"]["distance"] = COUNTERWEIGHT_DISTANCE_M
     return cfg
 
 
@@ -254,8 +254,8 @@ def _write(out: Path, result: dict[str, Any], *, figures: bool) -> None:
         "handle RMSE in mm); `pdc-article` is the article's PDC under its best reading "
         "(`controllers.article_readings.BEST_READING`). τc: RMS coupling torque (what each "
         "joint needs beyond its own bench). Counterweight on: the balancing mass at "
-        f"{CW_DISTANCE_M} m for the run's payload. TS model and bench: each joint on its own "
-        "actuator; each bench is the same twin preset as the coupled column after it.",
+        f"{COUNTERWEIGHT_DISTANCE_M} m for the run's payload. TS model and bench: each joint on "
+        "its own actuator; each bench is the same twin preset as the coupled column after it.",
         "",
         markdown(result).rstrip("\n"),
         "",

@@ -177,7 +177,6 @@ class ComputeDelay(TickStage):
         self._seeds = list(seeds)
         self._batched = batched
         self._latch: NDArray[np.int64] | None = None  # (n, nsim)
-        self._held: NDArray[np.float64] | None = None
         self._new: NDArray[np.float64] | None = None
 
     def reset(self, loop: ClosedLoop) -> None:
@@ -195,7 +194,6 @@ class ComputeDelay(TickStage):
             cols.append(np.broadcast_to(latch, (loop.n,)))
         self._latch = np.stack(cols, axis=1).astype(np.int64)
         self._marks = [sorted(set(row)) for row in self._latch.tolist()]
-        self._held = None
         self._new = None
         self._plant = loop.plant
 
@@ -209,8 +207,7 @@ class ComputeDelay(TickStage):
         self._new = np.array(u, dtype=float)
         # what each twin's driver holds now (its last latched duty, or a command another stage
         # latched since, e.g. a supervisor's brake between ticks): re-latched unchanged at t_k
-        self._held = np.array(self._plant.latched_command(), dtype=float)  # type: ignore[attr-defined]
-        return self._held.copy()
+        return self._plant.latched_command()  # type: ignore[attr-defined]
 
     def latch_step(self, k: int, nstep: int) -> int:
         """One twin: its latch substep at tick ``k`` (the loop's own delayed latch); a batch: 0."""
@@ -223,12 +220,12 @@ class ComputeDelay(TickStage):
 
     def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
         """Latch the new duty of the twins whose delay ends at substep ``j``."""
-        assert self._latch is not None and self._held is not None and self._new is not None
+        assert self._latch is not None and self._new is not None
         due = self._latch[k] == j
         # the others keep what their driver holds (a stage may have latched a twin since t_k)
-        self._held = np.array(plant.latched_command(), dtype=float)  # type: ignore[attr-defined]
-        self._held[due] = self._new[due]
-        plant.apply(self._held)  # the plant copies what it latches
+        held = plant.latched_command()  # type: ignore[attr-defined]
+        held[due] = self._new[due]
+        plant.apply(held)  # the plant copies what it latches
 
     def meta(self) -> Mapping[str, Any]:
         """Delays and jitters (s) and seeds."""
