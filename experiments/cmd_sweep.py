@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -363,36 +365,92 @@ def _sil(args: argparse.Namespace, data: dict[str, Any], base: Path) -> str | No
     return None
 
 
+@dataclass
+class SummaryWritten:
+    """What :func:`write_summary` wrote: the figure paths, the number of rows and of them not
+    ``ok`` (failed or invalid)."""
+
+    figures: list[Path]
+    n_rows: int
+    bad: int
+
+
+#: The parts of a row the sweep figures read (not the spec: a few hundred bytes per row).
+_FIGURE_KEYS = ("hash", "status", "case", "metrics", "error")
+
+
 def write_summary(
     out: Path,
-    rows: list[dict[str, Any]],
+    rows: Iterable[dict[str, Any]] | Callable[[], Iterable[dict[str, Any]]],
     parameters: list[str],
     *,
     mc: bool = False,
     files: Any = None,
-) -> list[Path]:
-    """``summary.md``, ``summary.csv`` and the summary figures; returns the figure paths.
+) -> SummaryWritten:
+    """``summary.md``, ``summary.csv`` and the summary figures.
+
+    ``rows``: the rows, or a function that reads them again (a sweep's store, read from its
+    file a row at a time: the rows are read twice, once for what the tables' columns and the
+    figures need, once to write the tables line by line, so no table or row list is held).
 
     Figures (``figures/``), one set per plant (and joint of a single-joint plant): with one swept
     parameter, the handle RMS error (coupled) or the joint RMSE (single joint) against it, one
     line per controller (``sweep_<plant>.png``); with two, a heat map per controller
     (``heatmap_<plant>_<controller>.png``).  Monte-Carlo sweeps get the robustness report
-    (:mod:`experiments.robustness`: ``robustness.md``, ``robustness.json``, ``mc_<plant>.png``);
-    more than two grid parameters get the table only.  ``files`` (the folder's
-    :class:`experiments.store.OwnedFiles`) claims each file before it is written; a figure name
-    held by a file rehabtwin did not write is skipped, with a note on stderr.
+    (:mod:`experiments.robustness`: ``robustness.md``, ``robustness.json``, ``mc_<plant>.png``,
+    gathered a row at a time); more than two grid parameters get the table only.  ``files`` (the
+    folder's :class:`experiments.store.OwnedFiles`) claims each file before it is written; a
+    figure name held by a file rehabtwin did not write is skipped, with a note on stderr.
     """
     import matplotlib.pyplot as plt
 
     from experiments import plots
-    from experiments.reports import csv_table, markdown_table, summary_table
-    from twin.record import atomic_write_text
+    from experiments.reports import (
+        csv_line,
+        markdown_line,
+        summary_header,
+        summary_ids,
+        summary_line,
+    )
+    from experiments.robustness import MonteCarloSummary
+    from twin.record import atomic_writer
 
-    header, cells, raw = summary_table(rows, parameters)
-    atomic_write_text(out / "summary.md", markdown_table(header, cells))
-    atomic_write_text(out / "summary.csv", csv_table(header, raw))
+    def read() -> Iterable[dict[str, Any]]:
+        return rows() if callable(rows) else rows
+
+    draw = unknown = False
+    n_rows = bad = 0
+    monte_carlo = MonteCarloSummary(parameters) if mc else None
+    plotted = not mc and bool(parameters) and len(parameters) <= 2
+    slim: list[dict[str, Any]] = []  # what the grid figures read
+    for row in read():  # the first read: columns, counts, figures
+        n_rows += 1
+        bad += row["status"] != "ok"
+        case = row.get("case") or {}
+        draw = draw or "draw" in case
+        unknown = unknown or "unknown" in case
+        if monte_carlo is not None:
+            monte_carlo.add(row)
+        elif plotted:
+            violations = (row.get("safety") or {}).get("violations") or []
+            slim.append(
+                {k: row.get(k) for k in _FIGURE_KEYS} | {"safety": {"violations": violations}}
+            )
+    ids = summary_ids(parameters, draw=draw, unknown=unknown)
+    header = summary_header(ids)
+    with atomic_writer(out / "summary.md") as md, atomic_writer(out / "summary.csv") as sheet:
+        md.write((markdown_line(header) + "|" + "|".join("---" for _ in header) + "|\n").encode())
+        sheet.write(csv_line(header).encode())
+        for row in read():  # the second read: the tables, a line at a time
+            cells, raw = summary_line(row, ids)
+            md.write(markdown_line(cells).encode())
+            sheet.write(csv_line(raw).encode())
     figures: list[Path] = []
-    if mc and rows:  # percentiles per controller, the distribution figure, the failing draws
+
+    def written(paths: list[Path]) -> SummaryWritten:
+        return SummaryWritten(paths, n_rows, bad)
+
+    if monte_carlo is not None and n_rows:  # percentiles, the distribution figure, failing draws
         from experiments.robustness import REPORT_FILES, write_report
 
         if files is not None:
@@ -400,13 +458,13 @@ def write_summary(
             if foreign:
                 print(f"rehabtwin: {', '.join(foreign)} in {out} not rehabtwin's; no robustness "
                       "report written", file=sys.stderr)  # fmt: skip
-                return figures
-            plants = {r["case"]["plant"] + (f"_{r['case']['joint']}" if r["case"].get("joint")
-                                             else "") for r in rows}  # fmt: skip
+                return written(figures)
+            plants = {g[1].replace("/", "_") for g in monte_carlo.groups}
             files.claim(*REPORT_FILES, *(f"figures/mc_{p}.png" for p in sorted(plants)))
-        return write_report(out, rows, parameters)
-    if not rows or not parameters or mc or len(parameters) > 2:
-        return figures
+        return written(write_report(out, monte_carlo, parameters))
+    rows = slim
+    if not rows or not plotted:
+        return written(figures)
 
     def numeric(key: str) -> bool:
         return all(
@@ -415,7 +473,7 @@ def write_summary(
         )
 
     if not all(numeric(p) for p in parameters):  # a named dimension (patient.profile): tables only
-        return figures
+        return written(figures)
     series: dict[tuple[str, str | None], list[dict[str, Any]]] = {}
     for r in rows:
         series.setdefault((r["case"]["plant"], r["case"]["joint"]), []).append(r)
@@ -453,7 +511,7 @@ def write_summary(
             fig = plots.plot_heatmap(rows_c, x=parameters[0], y=parameters[1], z=y, path=path)
             plt.close(fig)
             figures.append(path)
-    return figures
+    return written(figures)
 
 
 def stored_definition(out: Path) -> dict[str, Any] | None:
@@ -502,11 +560,18 @@ def run_sweep(
     chunk: int | None = None,
     worker_timeout: float | None = DEFAULT_WORKER_TIMEOUT_S,
 ) -> dict[str, Any]:
-    """Run (or resume) a sweep into ``out``; returns ``{"rows", "computed", "skipped"}``.
+    """Run (or resume) a sweep into ``out``; returns ``{"store", "hashes", "n_rows", "bad",
+    "computed", "skipped"}``: the :class:`experiments.store.ResultStore`, the cases' hashes in
+    definition order (``store.iter_rows(hashes)`` reads their rows), the number of rows, of
+    them not ``ok``, computed now and found in the store.
 
     Rows reach the store as each chunk finishes (``chunk``: most twins per batched plant,
     default :data:`experiments.execute.BATCH_CHUNK`), with the progress bar and ``status.json``
-    updated then; records are kept only with ``records``.
+    updated then; records are kept only with ``records``.  What the sweep holds is bounded
+    whatever the number of cases: the cases are built one at a time (twice: once to check and
+    hash them all before ``out`` changes, then as the executor takes them), the executor holds
+    a few chunks (:func:`experiments.execute.execute_chunks`), the store holds each row's place
+    in its file, not the row, and the summary is written from the file a row at a time.
 
     Everything is checked before ``out`` changes: the cases (each spec, each controller at its
     case's period), the files (nothing in ``out`` that rehabtwin did not write is overwritten)
@@ -536,10 +601,17 @@ def run_sweep(
         read_status,
     )
 
-    cases = definition.cases()
-    definition.check_controllers(cases)
-    by_hash = {spec.hash: case for case, spec in cases}
-    order = list(dict.fromkeys(spec.hash for _, spec in cases))
+    # every case built and validated once, one at a time (a sweep holds its cases' hashes, not
+    # their specs: they are built again, as the run takes them, in ``todo`` below)
+    order_set: dict[str, None] = {}
+    first_of: dict[tuple[Any, ...], tuple[dict[str, Any], Any]] = {}  # per controller check
+    for case, spec in definition.iter_cases():
+        order_set[spec.hash] = None
+        first_of.setdefault((spec.controller, spec.plant, spec.joint, spec.Ts), (case, spec))
+    definition.check_controllers(first_of.values())
+    del first_of
+    order = list(order_set)
+    del order_set
 
     def check() -> tuple[OwnedFiles, list[str] | None]:
         if (out / "record.npz").exists() and (out / "config.json").exists():
@@ -579,9 +651,21 @@ def run_sweep(
             out / "sweep.json",
             definition.to_dict() | {"backend": backend, "n_cases": len(order), "hashes": order},
         )
-        todo = [spec for _, spec in cases if spec.hash not in store]
-        todo = list({s.hash: s for s in todo}.values())
-        skipped = len(order) - len(todo)
+        skipped = sum(h in store for h in order)
+        n_todo = len(order) - skipped
+        pending: dict[str, dict[str, Any]] = {}  # the case of each spec handed to the executor
+
+        def todo() -> Iterator[Any]:
+            """The specs still to run, built as the executor takes them (first of a hash)."""
+            for case, spec in definition.iter_cases():
+                h = spec.hash
+                if h in store or h in given:
+                    continue
+                given.add(h)
+                pending[h] = case
+                yield spec
+
+        given: set[str] = set()
         started = now_iso()
         store.write_status("running", total=len(order), done=skipped, started=started)
         from tqdm import tqdm
@@ -599,14 +683,15 @@ def run_sweep(
         extra = {"worker_timeout": worker_timeout} if backend == "dask" else {}
         from experiments.execute import BATCH_CHUNK
 
-        results = execute_chunks(todo, backend=backend, scheduler=scheduler, workers=workers,
-                                 nthread=nthread, records=records,
+        results = execute_chunks(todo(), backend=backend, scheduler=scheduler, workers=workers,
+                                 nthread=nthread, records=records, total=n_todo,
                                  chunk=BATCH_CHUNK if chunk is None else chunk,
                                  **extra)  # fmt: skip
         t0 = time.perf_counter()
         try:
             for chunk_results in results:  # each finished chunk: one write, then progress
-                store.add_many(chunk_results, [by_hash[r.spec.hash] for r in chunk_results])
+                cases = [pending.pop(r.spec.hash) for r in chunk_results]
+                store.add_many(chunk_results, cases)
                 computed += len(chunk_results)
                 bar.update(len(chunk_results))
                 store.write_status("running", total=len(order), done=skipped + computed,
@@ -630,23 +715,24 @@ def run_sweep(
             if close is not None:
                 close()
             bar.close()
-        rows = store.rows(order)
-        bad = [r for r in rows if r["status"] != "ok"]
-        figures = write_summary(
-            out, rows, definition.parameters, mc=bool(definition.mc), files=files
-        )
+        summary = write_summary(
+            out, lambda: store.iter_rows(order), definition.parameters,
+            mc=bool(definition.mc), files=files,
+        )  # fmt: skip
+        bad, n_rows = summary.bad, summary.n_rows
         store.write_status(
             "ok" if not bad else "failed",
-            reason=f"{len(bad)} of {len(rows)} cases failed or are invalid" if bad else None,
+            reason=f"{bad} of {n_rows} cases failed or are invalid" if bad else None,
             total=len(order),
-            done=len(rows),
+            done=n_rows,
             computed=computed,
             skipped=skipped,
             started=started,
             wall_s=time.perf_counter() - t0,
-            figures=[str(p.relative_to(out)) for p in figures],
+            figures=[str(p.relative_to(out)) for p in summary.figures],
         )
-        return {"rows": rows, "computed": computed, "skipped": skipped}
+        return {"store": store, "hashes": order, "n_rows": n_rows, "bad": bad,
+                "computed": computed, "skipped": skipped}  # fmt: skip
     finally:
         try:
             if files is not None:
@@ -671,11 +757,11 @@ def _main(args: argparse.Namespace) -> int:
         nthread=args.nthread,
         chunk=args.chunk,
     )
-    rows = result["rows"]
-    bad = [r for r in rows if r["status"] != "ok"]
-    print((args.out / "summary.md").read_text(encoding="utf-8"), end="")
+    with open(args.out / "summary.md", encoding="utf-8") as fh:  # a line at a time
+        for line in fh:
+            sys.stdout.write(line)
     print(
-        f"sweep: {len(rows)} cases ({result['computed']} computed, {result['skipped']} from "
-        f"the store), {len(bad)} failed or invalid; results in {args.out}/"
+        f"sweep: {result['n_rows']} cases ({result['computed']} computed, {result['skipped']} "
+        f"from the store), {result['bad']} failed or invalid; results in {args.out}/"
     )
-    return 1 if bad else 0
+    return 1 if result["bad"] else 0

@@ -13,18 +13,20 @@ Backends
     structure_key`), Ts, duration, reference and one batchable controller (see
     :attr:`experiments.spec.RunSpec.batch_key`) run as the twins of a
     :class:`twin.batch.BatchedPlant` (``mujoco.batch`` on C threads), a group of more than
-    ``chunk`` specs as several plants one after the other (chunks of equal size); everything else
-    runs inline.  MuJoCo's batch is bit-identical to one ``MjData`` per twin, so the rows equal the
-    inline rows; a chunk in which any twin fails is re-run inline, so each case gets its own status
-    and record.
+    ``chunk`` specs as several plants one after the other (a plant as soon as ``chunk`` specs of
+    its group have come in, the rest at the end); everything else runs inline.  MuJoCo's batch
+    is bit-identical to one ``MjData`` per twin, so the rows equal the inline rows; a chunk in
+    which any twin fails is re-run inline, so each case gets its own status and record.
 ``dask``
     A Dask distributed cluster: ``scheduler`` is a scheduler address (``tcp://host:8786``), a
     ``distributed.Client`` or a started ``LocalCluster``.  Workers need this package installed.
     A task is a batch of cases, not one: a chunk of a batch group (run as one batched plant), or
     up to 16 other specs run inline one after the other (about four tasks per worker).
 
-Chunks bound the memory whatever the number of cases (a chunk's plant, controller and records
-live only while it runs) and set how often results arrive: :func:`execute_chunks` yields the
+Chunks bound the memory whatever the number of cases: the specs are read from their iterable
+as the run goes (a generator is never listed; what waits is a few chunks: :func:`_tasks`), a
+chunk's plant, controller and records live only while it runs, and the chunks set how often
+results arrive: :func:`execute_chunks` yields the
 results of each finished task together (a sweep writes them to its store in one write), and
 :func:`execute` one by one.  With ``records=False`` the records are dropped as soon as a task is
 scored (in the worker, for the pool and Dask: nothing large travels back).
@@ -39,7 +41,7 @@ import itertools
 import math
 import os
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sized
 from typing import Any
 
 from experiments.assemble import assemble
@@ -70,6 +72,14 @@ BATCH_CHUNK: int = 256
 #: Most specs of a Dask task that are not batchable (run inline one after the other).
 DASK_INLINE_TASK: int = 16
 
+#: Most specs waiting in batch groups still filling, in chunks (all groups together): beyond it
+#: the fullest group runs as it stands (:func:`_tasks`).
+HELD_CHUNKS: int = 4
+
+#: Tasks in flight per worker of the pool and Dask backends (one running, the next ones
+#: queued): the specs a run holds are bounded by them, not by the number of cases.
+TASKS_IN_FLIGHT: int = 2
+
 
 def run_one(spec: RunSpec) -> RunResult:
     """Run one spec; every expected failure (also while building) becomes a ``failed`` result."""
@@ -91,12 +101,15 @@ def execute(
     chunk: int = BATCH_CHUNK,
     records: bool = True,
     worker_timeout: float | None = None,
+    total: int | None = None,
 ) -> Iterator[RunResult]:
     """Run every spec on ``backend`` and yield each :class:`RunResult` as it finishes.
 
     Parameters
     ----------
     specs : iterable of RunSpec
+        Consumed lazily, a window at a time (a generator is never listed): see
+        :func:`execute_chunks`.
     backend : {"inline", "processes", "batch", "dask"}
     workers : int, optional
         Processes of the ``processes`` backend (default: one per CPU).
@@ -112,6 +125,9 @@ def execute(
         Dask backend: seconds without any worker connected (at the start, or after the last one
         left) before the run fails with :class:`DaskWorkerError` (default
         :data:`DASK_WORKER_TIMEOUT_S`); the finished results were yielded already.
+    total : int, optional
+        The number of specs, when ``specs`` has no ``len`` (a generator): sizes the tasks of
+        the pool and Dask backends (about four per worker).
 
     Raises
     ------
@@ -121,7 +137,7 @@ def execute(
     """
     chunks = execute_chunks(specs, backend=backend, workers=workers, nthread=nthread,
                             scheduler=scheduler, chunk=chunk, records=records,
-                            worker_timeout=worker_timeout)  # fmt: skip
+                            worker_timeout=worker_timeout, total=total)  # fmt: skip
     return (r for results in chunks for r in results)
 
 
@@ -135,15 +151,20 @@ def execute_chunks(
     chunk: int = BATCH_CHUNK,
     records: bool = True,
     worker_timeout: float | None = None,
+    total: int | None = None,
 ) -> Iterator[list[RunResult]]:
     """As :func:`execute`, yielding the results of each finished task together (one list per
     batched chunk, per group of inline specs of a Dask task, or per single spec).
 
-    The arguments are checked before anything runs (a bad one raises here, not on iteration).
+    ``specs`` is read as the run goes: the specs of a batch group wait until ``chunk`` of them
+    are in (one batched plant), at most :data:`HELD_CHUNKS` chunks' worth in all groups still
+    filling (beyond it the fullest one runs as it stands), and the pool and Dask backends keep
+    a few tasks per worker in flight, taking the next specs as tasks finish.  So what is held
+    is bounded by ``chunk``, not by the number of specs.  The arguments are checked before
+    anything runs (a bad one raises here, not on iteration).
     """
     from twin.config import ConfigError
 
-    specs = list(specs)
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; valid backends: {list(BACKENDS)}")
     if scheduler is not None and backend != "dask":
@@ -152,10 +173,12 @@ def execute_chunks(
         raise ConfigError(f"workers must be a positive integer, got {workers!r}")
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ConfigError(f"chunk (twins per batched plant) must be an integer >= 1, got {chunk!r}")
+    if total is None and isinstance(specs, Sized):
+        total = len(specs)
     if backend == "inline":
         return ([_keep(run_one(s), records)] for s in specs)
     if backend == "processes":
-        return _processes(specs, workers, chunk, records)
+        return _processes(specs, workers, chunk, records, total)
     if backend == "batch":
         return _batched(specs, nthread, chunk, records)
     if scheduler is None:
@@ -163,7 +186,8 @@ def execute_chunks(
     if worker_timeout is not None and not (worker_timeout > 0 and math.isfinite(worker_timeout)):
         raise ConfigError(f"worker_timeout must be a positive number of s, got {worker_timeout!r}")
     return _dask(specs, scheduler, chunk, records,
-                 DASK_WORKER_TIMEOUT_S if worker_timeout is None else worker_timeout)  # fmt: skip
+                 DASK_WORKER_TIMEOUT_S if worker_timeout is None else worker_timeout,
+                 total)  # fmt: skip
 
 
 def _keep(result: RunResult, records: bool) -> RunResult:
@@ -177,6 +201,48 @@ def _split(group: list[RunSpec], size: int) -> list[list[RunSpec]]:
     n = -(-len(group) // size)
     bounds = [round(i * len(group) / n) for i in range(n + 1)]
     return [group[a:b] for a, b in itertools.pairwise(bounds)]
+
+
+def _tasks(
+    specs: Iterable[RunSpec], size: int, *, inline_task: int = 1, held: int | None = None
+) -> Iterator[tuple[bool, list[RunSpec]]]:
+    """Tasks ``(batched, specs)`` from a stream of specs, as the stream goes.
+
+    The specs of one batch group (:attr:`RunSpec.batch_key`) are collected until ``size`` of
+    them are in (one batched task); the others go in tasks of up to ``inline_task``; at the end
+    of the stream the groups still filling run as they stand (a group of one inline).  At most
+    ``held`` specs (default :data:`HELD_CHUNKS` x ``size``) wait in groups still filling: beyond
+    it the fullest group runs as it stands, so what waits is bounded whatever the number of
+    specs or of groups.
+    """
+    held = HELD_CHUNKS * size if held is None else held
+    groups: dict[Any, list[RunSpec]] = {}
+    alone: list[RunSpec] = []
+    waiting = 0
+    for s in specs:
+        key = s.batch_key
+        if key is None:
+            alone.append(s)
+            if len(alone) >= inline_task:
+                yield False, alone
+                alone = []
+            continue
+        group = groups.setdefault(key, [])
+        group.append(s)
+        waiting += 1
+        if len(group) >= size:
+            del groups[key]
+            waiting -= len(group)
+            yield True, group
+        elif waiting > held:
+            fullest = max(groups, key=lambda k: len(groups[k]))
+            group = groups.pop(fullest)
+            waiting -= len(group)
+            yield len(group) > 1, group
+    for group in groups.values():
+        yield len(group) > 1, group
+    if alone:
+        yield False, alone
 
 
 def run_task(task: tuple[bool, list[RunSpec]], nthread: int = 1, records: bool = True) -> list:
@@ -214,19 +280,23 @@ def _attach(results: list[RunResult], task: tuple[bool, list[RunSpec]]) -> list[
 
 # ------------------------------------------------------------------------------ processes
 def _chunks(
-    specs: list[RunSpec], n_workers: int, chunk: int = BATCH_CHUNK, inline_task: int = 1
-) -> list[tuple[bool, list[RunSpec]]]:
-    """Tasks for a pool of ``n_workers``: batch groups cut into chunks (about four per worker, at
-    least four specs each so that results still stream, at most ``chunk``), the other specs in
-    tasks of up to ``inline_task``."""
-    batched, alone = _groups(specs)
-    tasks: list[tuple[bool, list[RunSpec]]] = []
-    per = max(1, min(inline_task, -(-len(alone) // (4 * n_workers)))) if alone else 1
-    tasks += [(False, alone[i : i + per]) for i in range(0, len(alone), per)]
-    for group in batched:
-        size = min(chunk, max(4, -(-len(group) // (4 * n_workers))))
-        tasks += [(True, c) for c in _split(group, size)]
-    return tasks
+    specs: Iterable[RunSpec],
+    n_workers: int,
+    chunk: int = BATCH_CHUNK,
+    inline_task: int = 1,
+    total: int | None = None,
+) -> Iterator[tuple[bool, list[RunSpec]]]:
+    """Tasks for a pool of ``n_workers``, as ``specs`` stream in (:func:`_tasks`): batch groups
+    in chunks of about ``total / (4 n_workers)`` specs (about four tasks per worker; at least
+    four specs, so that results still stream; at most ``chunk``), the other specs in tasks of
+    up to ``inline_task``.  ``total`` defaults to ``len(specs)``; unknown, chunks are ``chunk``
+    specs."""
+    if total is None and isinstance(specs, Sized):
+        total = len(specs)
+    quarter = -(-total // (4 * n_workers)) if total else chunk
+    size = min(chunk, max(4, quarter))
+    per = max(1, min(inline_task, quarter))
+    return _tasks(specs, size, inline_task=per)
 
 
 def run_chunk(specs: list[RunSpec], nthread: int = 1) -> list[RunResult]:
@@ -235,41 +305,38 @@ def run_chunk(specs: list[RunSpec], nthread: int = 1) -> list[RunResult]:
 
 
 def _processes(
-    specs: list[RunSpec], workers: int | None, chunk: int, records: bool
+    specs: Iterable[RunSpec], workers: int | None, chunk: int, records: bool, total: int | None
 ) -> Iterator[list[RunResult]]:
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 
-    if not specs:
+    stream = iter(specs)
+    first = next(stream, None)
+    if first is None:
         return
-    n = min(workers or os.cpu_count() or 1, len(specs))
+    n = workers or os.cpu_count() or 1
+    if total is not None:
+        n = max(1, min(n, total))
+    tasks = _chunks(itertools.chain([first], stream), n, chunk, total=total)
     pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+    inflight: dict[Future[list[RunResult]], tuple[bool, list[RunSpec]]] = {}
     try:
-        futures = {
-            pool.submit(run_task_detached, task, 1, records): task
-            for task in _chunks(specs, n, chunk)
-        }
-        for fut in as_completed(futures):
-            yield _attach(fut.result(), futures[fut])
+        while True:
+            while len(inflight) < TASKS_IN_FLIGHT * n:  # the next tasks, as workers free up
+                task = next(tasks, None)
+                if task is None:
+                    break
+                inflight[pool.submit(run_task_detached, task, 1, records)] = task
+            if not inflight:
+                return
+            done, _ = wait(inflight, return_when=FIRST_COMPLETED)
+            for fut in done:
+                yield _attach(fut.result(), inflight.pop(fut))
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
 
 # ------------------------------------------------------------------------------ batch
-def _groups(specs: list[RunSpec]) -> tuple[list[list[RunSpec]], list[RunSpec]]:
-    groups: dict[Any, list[RunSpec]] = {}
-    alone: list[RunSpec] = []
-    for s in specs:
-        key = s.batch_key
-        if key is None:
-            alone.append(s)
-        else:
-            groups.setdefault(key, []).append(s)
-    batched = [g for g in groups.values() if len(g) > 1]
-    alone += [g[0] for g in groups.values() if len(g) == 1]
-    return batched, alone
-
-
 def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
     """Run specs of one batch group as the twins of one :class:`twin.batch.BatchedPlant`.
 
@@ -294,14 +361,10 @@ def run_batch(specs: list[RunSpec], *, nthread: int = 0) -> list[RunResult]:
 
 
 def _batched(
-    specs: list[RunSpec], nthread: int, chunk: int, records: bool
+    specs: Iterable[RunSpec], nthread: int, chunk: int, records: bool
 ) -> Iterator[list[RunResult]]:
-    batched, alone = _groups(specs)
-    for group in batched:
-        for part in _split(group, chunk):
-            yield [_keep(r, records) for r in run_batch(part, nthread=nthread)]
-    for s in alone:
-        yield [_keep(run_one(s), records)]
+    for task in _tasks(specs, chunk):
+        yield run_task(task, nthread, records)
 
 
 # ------------------------------------------------------------------------------ dask
@@ -317,7 +380,12 @@ def _n_workers(client: Any) -> int:
 
 
 def _dask(
-    specs: list[RunSpec], scheduler: Any, chunk: int, records: bool, worker_timeout: float
+    specs: Iterable[RunSpec],
+    scheduler: Any,
+    chunk: int,
+    records: bool,
+    worker_timeout: float,
+    total: int | None,
 ) -> Iterator[list[RunResult]]:
     from distributed import Client, wait
 
@@ -332,35 +400,49 @@ def _dask(
             f"{address}) and re-run: finished cases are kept"
         )
 
-    futures: list[Any] = []
+    task_of: dict[Any, tuple[bool, list[RunSpec]]] = {}
     try:
-        if not specs:
+        stream = iter(specs)
+        first = next(stream, None)
+        if first is None:
             return
         try:
             client.wait_for_workers(1, timeout=worker_timeout)
         except TimeoutError:
             raise no_workers(time.monotonic() - worker_timeout) from None
-        tasks = _chunks(specs, max(1, _n_workers(client)), chunk, inline_task=DASK_INLINE_TASK)
-        futures = client.map(run_task_detached, tasks, nthread=1, records=records, pure=False)
-        task_of = dict(zip(futures, tasks, strict=True))
-        pending = set(futures)
+        n_workers = max(1, _n_workers(client))
+        tasks = _chunks(itertools.chain([first], stream), n_workers, chunk,
+                        inline_task=DASK_INLINE_TASK, total=total)  # fmt: skip
+        more = True
         alone_since: float | None = None
-        while pending:
+        while True:
+            while more and len(task_of) < TASKS_IN_FLIGHT * n_workers:  # the next tasks
+                task = next(tasks, None)
+                if task is None:
+                    more = False
+                    break
+                fut = client.submit(run_task_detached, task, nthread=1, records=records,
+                                    pure=False)  # fmt: skip
+                task_of[fut] = task
+            if not task_of:
+                return
             try:  # distributed.wait raises on its timeout when nothing finished
-                done, pending = wait(pending, timeout=min(1.0, worker_timeout),
-                                     return_when="FIRST_COMPLETED")  # fmt: skip
+                done, _ = wait(list(task_of), timeout=min(1.0, worker_timeout),
+                               return_when="FIRST_COMPLETED")  # fmt: skip
             except TimeoutError:
                 done = set()
             for fut in done:
-                yield _attach(fut.result(), task_of[fut])
-            if done or _n_workers(client) > 0:
+                yield _attach(fut.result(), task_of.pop(fut))
+            workers_now = _n_workers(client)
+            n_workers = max(1, workers_now)  # workers that join get tasks too
+            if done or workers_now > 0:
                 alone_since = None
             elif alone_since is None:
                 alone_since = time.monotonic()
             elif time.monotonic() - alone_since > worker_timeout:
                 raise no_workers(alone_since)
     finally:
-        for fut in futures:
+        for fut in task_of:
             fut.cancel()
         if own:
             client.close()

@@ -106,6 +106,37 @@ SUMMARY_COLUMNS: tuple[tuple[str, str, str], ...] = (
 )
 
 
+def summary_ids(parameters: list[str], *, draw: bool, unknown: bool) -> list[str]:
+    """The leading columns of a results summary: the swept ``parameters``, ``draw`` (a
+    Monte-Carlo sweep), controller, plant, joint, and ``unknown`` (the swept values the
+    controller was not told) when the rows have it."""
+    ids = [*parameters, *(["draw"] if draw else [])]
+    ids += ["controller", "plant", "joint"]
+    if unknown:
+        ids.append("unknown")
+    return ids
+
+
+def summary_header(ids: list[str]) -> list[str]:
+    """The header of a results summary with the leading columns ``ids``."""
+    return ids + [h for _, h, _ in SUMMARY_COLUMNS] + ["safety flags"]
+
+
+def summary_line(row: dict[str, Any], ids: list[str]) -> tuple[list[str], list[Any]]:
+    """One row of a results summary: its Markdown cells and its raw CSV values."""
+    f = flat_row(row)
+    flags = ", ".join(f["violations"]) or ("—" if f["status"] == "ok" else "")
+    if f["status"] != "ok":
+        flags = f"{flags} {f['error'] or ''}".strip()
+    cells = (
+        [_fmt(f.get(k), "g") if k != "joint" else (f.get(k) or "both") for k in ids]
+        + [_fmt(f.get(k), spec) for k, _, spec in SUMMARY_COLUMNS]
+        + [flags]
+    )
+    raw = [f.get(k) for k in ids] + [f.get(k) for k, _, _ in SUMMARY_COLUMNS] + [flags]
+    return cells, raw
+
+
 def summary_table(
     rows: list[dict[str, Any]], parameters: list[str]
 ) -> tuple[list[str], list[list[str]], list[list[Any]]]:
@@ -113,23 +144,24 @@ def summary_table(
 
     One line per case: the swept ``parameters``, controller, plant, joint, then
     :data:`SUMMARY_COLUMNS` and the safety flags (violation names, or the error of a failed
-    case).
+    case); :func:`summary_line` gives one line (a sweep writes its summary a row at a time).
     """
-    ids = [*parameters, *(["draw"] if any("draw" in (r.get("case") or {}) for r in rows) else [])]
-    ids += ["controller", "plant", "joint"]
-    if any("unknown" in (r.get("case") or {}) for r in rows):
-        ids.append("unknown")  # the swept values the controller was not told
-    header = ids + [h for _, h, _ in SUMMARY_COLUMNS] + ["safety flags"]
-    cells, raw = [], []
-    for row in rows:
-        f = flat_row(row)
-        flags = ", ".join(f["violations"]) or ("—" if f["status"] == "ok" else "")
-        if f["status"] != "ok":
-            flags = f"{flags} {f['error'] or ''}".strip()
-        cells.append(
-            [_fmt(f.get(k), "g") if k != "joint" else (f.get(k) or "both") for k in ids]
-            + [_fmt(f.get(k), spec) for k, _, spec in SUMMARY_COLUMNS]
-            + [flags]
-        )
-        raw.append([f.get(k) for k in ids] + [f.get(k) for k, _, _ in SUMMARY_COLUMNS] + [flags])
-    return header, cells, raw
+    ids = summary_ids(
+        parameters,
+        draw=any("draw" in (r.get("case") or {}) for r in rows),
+        unknown=any("unknown" in (r.get("case") or {}) for r in rows),
+    )
+    lines = [summary_line(r, ids) for r in rows]
+    return summary_header(ids), [c for c, _ in lines], [r for _, r in lines]
+
+
+def markdown_line(cells: list[Any]) -> str:
+    """One line of a GitHub-flavoured Markdown table (:func:`markdown_table`), with its newline."""
+    return "| " + " | ".join(str(v) for v in cells) + " |\n"
+
+
+def csv_line(values: list[Any]) -> str:
+    """One line of :func:`csv_table` (RFC 4180 quoting), with its newline."""
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(values)
+    return buf.getvalue()

@@ -21,7 +21,7 @@ robustness``) draws the twin's uncertainty; see its comments for the intervals.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,9 +30,12 @@ import numpy as np
 __all__ = [
     "PERCENTILES",
     "REPORT_FILES",
+    "MonteCarloSummary",
     "failing_draws",
     "flat_metrics",
     "percentile_table",
+    "plot_columns",
+    "summarise",
     "write_report",
 ]
 
@@ -77,7 +80,93 @@ def _group(row: Mapping[str, Any]) -> tuple[str, str]:
     return str(case.get("controller", "?")), plant
 
 
-def percentile_table(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+class MonteCarloSummary:
+    """What the report needs of a sweep's rows, gathered a row at a time (:meth:`add`): per
+    controller and plant the counts and one float array per metric (8 bytes per value), the
+    failing draws; the rows themselves are not kept, so the report of any number of draws holds
+    a few numbers per row.
+
+    Parameters
+    ----------
+    parameters : sequence of str
+        The swept dimensions (the values listed with each failing draw).
+    """
+
+    def __init__(self, parameters: Sequence[str] = ()) -> None:
+        self.parameters = list(parameters)
+        self.groups: dict[tuple[str, str], dict[str, Any]] = {}
+        self.failing: list[dict[str, Any]] = []
+
+    def add(self, row: Mapping[str, Any]) -> None:
+        """Take one results row into the summary."""
+        from array import array
+
+        g = self.groups.setdefault(_group(row), {"n": 0, "ok": 0, "unknown": set(), "columns": {}})
+        g["n"] += 1
+        g["unknown"].add(str(row.get("case", {}).get("unknown", "none")))
+        if row.get("status") == "ok":
+            g["ok"] += 1
+            for k, v in flat_metrics(row.get("metrics")).items():
+                g["columns"].setdefault(k, array("d")).append(v)
+        failing = _failing(row, self.parameters)
+        if failing is not None:
+            self.failing.append(failing)
+
+    def table(self) -> dict[str, Any]:
+        """The percentile table (:func:`percentile_table`)."""
+        out: dict[str, Any] = {}
+        for (ctrl, plant), g in sorted(self.groups.items()):
+            stats = {}
+            for k, vals in g["columns"].items():
+                a = np.frombuffer(vals, dtype=float)
+                a = a[np.isfinite(a)]
+                if a.size == 0:
+                    continue
+                q = np.percentile(a, PERCENTILES)
+                stats[k] = {f"p{p:g}": float(v) for p, v in zip(PERCENTILES, q, strict=True)}
+                stats[k]["max"] = float(a.max())
+            out[f"{ctrl} @ {plant}"] = {
+                "controller": ctrl,
+                "plant": plant,
+                "n": g["n"],
+                "ok": g["ok"],
+                "not_told": sorted(g["unknown"]),
+                "metrics": stats,
+            }
+        return out
+
+    def failing_draws(self) -> list[dict[str, Any]]:
+        """The failing draws (:func:`failing_draws`), in draw order."""
+        return sorted(self.failing, key=_draw_order)
+
+    def plants(self) -> list[str]:
+        """The plants with at least one ``ok`` draw, sorted."""
+        return sorted({plant for (_, plant), g in self.groups.items() if g["ok"]})
+
+    def n_ok(self, plant: str) -> int:
+        """The number of ``ok`` draws of one plant (every controller)."""
+        return sum(g["ok"] for (_, p), g in self.groups.items() if p == plant)
+
+    def columns(self, plant: str) -> dict[str, dict[str, np.ndarray]]:
+        """``{controller: {metric: values over its ok draws}}`` for one plant."""
+        return {
+            ctrl: {k: np.frombuffer(v, dtype=float) for k, v in g["columns"].items()}
+            for (ctrl, p), g in self.groups.items()
+            if p == plant and g["ok"]
+        }
+
+
+def summarise(
+    rows: Iterable[Mapping[str, Any]], parameters: Sequence[str] = ()
+) -> MonteCarloSummary:
+    """A :class:`MonteCarloSummary` of ``rows`` (read once, one at a time)."""
+    summary = MonteCarloSummary(parameters)
+    for r in rows:
+        summary.add(r)
+    return summary
+
+
+def percentile_table(rows: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
     """``{"<controller> @ <plant>": {"n", "ok", "not_told", "metrics": {key: {"p50", "p95",
     "p99", "max"}}}}``.
 
@@ -85,56 +174,36 @@ def percentile_table(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     every draw of the group; ``not_told`` lists the rows' ``unknown`` columns (the swept values
     the controller was not told, :mod:`experiments.sweep_def`).
     """
-    groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
-    for r in rows:
-        groups.setdefault(_group(r), []).append(r)
-    out: dict[str, Any] = {}
-    for (ctrl, plant), sel in sorted(groups.items()):
-        ok = [r for r in sel if r.get("status") == "ok"]
-        columns: dict[str, list[float]] = {}
-        for r in ok:
-            for k, v in flat_metrics(r.get("metrics")).items():
-                columns.setdefault(k, []).append(v)
-        stats = {}
-        for k, vals in columns.items():
-            a = np.asarray(vals, dtype=float)
-            a = a[np.isfinite(a)]
-            if a.size == 0:
-                continue
-            q = np.percentile(a, PERCENTILES)
-            stats[k] = {f"p{p:g}": float(v) for p, v in zip(PERCENTILES, q, strict=True)}
-            stats[k]["max"] = float(a.max())
-        unknown = sorted({str(r.get("case", {}).get("unknown", "none")) for r in sel})
-        out[f"{ctrl} @ {plant}"] = {
-            "controller": ctrl,
-            "plant": plant,
-            "n": len(sel),
-            "ok": len(ok),
-            "not_told": unknown,
-            "metrics": stats,
-        }
-    return out
+    return summarise(rows).table()
 
 
-def failing_draws(rows: Sequence[Mapping[str, Any]], parameters: Sequence[str]) -> list[dict]:
+def _failing(row: Mapping[str, Any], parameters: Sequence[str]) -> dict[str, Any] | None:
+    """A row's entry in the failing draws, or None when it ran ``ok`` without a violation."""
+    case = row.get("case", {})
+    violations = [v.get("name") for v in (row.get("safety") or {}).get("violations", [])]
+    if row.get("status") == "ok" and not violations:
+        return None
+    return {
+        "draw": case.get("draw"),
+        "controller": case.get("controller"),
+        "plant": case.get("plant"),
+        "status": row.get("status"),
+        "reason": row.get("error"),
+        "violations": violations,
+        "values": {p: case.get(p) for p in parameters},
+    }
+
+
+def _draw_order(d: Mapping[str, Any]) -> tuple[int, str]:
+    return (d["draw"] if d["draw"] is not None else -1, str(d["controller"]))
+
+
+def failing_draws(
+    rows: Iterable[Mapping[str, Any]], parameters: Sequence[str]
+) -> list[dict[str, Any]]:
     """Draws that did not run ``ok`` or whose safety monitor flagged a violation, in draw order."""
-    out = []
-    for r in rows:
-        case = r.get("case", {})
-        violations = [v.get("name") for v in (r.get("safety") or {}).get("violations", [])]
-        if r.get("status") == "ok" and not violations:
-            continue
-        out.append({
-            "draw": case.get("draw"),
-            "controller": case.get("controller"),
-            "plant": case.get("plant"),
-            "status": r.get("status"),
-            "reason": r.get("error"),
-            "violations": violations,
-            "values": {p: case.get(p) for p in parameters},
-        })  # fmt: skip
-    out.sort(key=lambda d: (d["draw"] if d["draw"] is not None else -1, str(d["controller"])))
-    return out
+    found = (_failing(r, parameters) for r in rows)
+    return sorted((d for d in found if d is not None), key=_draw_order)
 
 
 def _fmt(v: float) -> str:
@@ -179,7 +248,7 @@ def markdown(table: Mapping[str, Any], failing: Sequence[Mapping[str, Any]], *,
 
 
 def plot_distributions(
-    rows: Sequence[Mapping[str, Any]],
+    rows: Iterable[Mapping[str, Any]],
     *,
     path: str | Path,
     metrics: Sequence[str] = FIGURE_METRICS,
@@ -189,19 +258,38 @@ def plot_distributions(
 
     Returns the matplotlib Figure (saved atomically to ``path``).
     """
-    from experiments import plots
-
-    by_ctrl: dict[str, list[dict[str, float]]] = {}
+    by_ctrl: dict[str, dict[str, list[float]]] = {}
+    n = 0
     for r in rows:
         if r.get("status") == "ok":
-            by_ctrl.setdefault(_group(r)[0], []).append(flat_metrics(r.get("metrics")))
-    ctrls = sorted(by_ctrl)
-    shown = [m for m in metrics if any(m in f for fs in by_ctrl.values() for f in fs)]
+            n += 1
+            cols = by_ctrl.setdefault(_group(r)[0], {})
+            for k, v in flat_metrics(r.get("metrics")).items():
+                cols.setdefault(k, []).append(v)
+    columns = {c: {k: np.asarray(v, dtype=float) for k, v in m.items()} for c, m in by_ctrl.items()}
+    return plot_columns(columns, path=path, metrics=metrics, title=title, n_ok=n)
+
+
+def plot_columns(
+    columns: Mapping[str, Mapping[str, np.ndarray]],
+    *,
+    path: str | Path,
+    metrics: Sequence[str] = FIGURE_METRICS,
+    title: str | None = None,
+    n_ok: int | None = None,
+) -> Any:
+    """:func:`plot_distributions` from ``{controller: {metric: values}}`` (the ``ok`` draws'
+    values, :meth:`MonteCarloSummary.columns`); ``n_ok``: the number of ok runs behind them
+    (the title; default the longest column per controller)."""
+    from experiments import plots
+
+    ctrls = sorted(columns)
+    shown = [m for m in metrics if any(m in cols for cols in columns.values())]
     with plots._style():
         fig = plots._figure((3.2 * max(1, len(shown)), 3.4))
         axes = fig.subplots(1, max(1, len(shown)), squeeze=False)[0]
         for ax, m in zip(axes, shown, strict=False):
-            data = [np.asarray([f[m] for f in by_ctrl[c] if m in f]) for c in ctrls]
+            data = [np.asarray(columns[c].get(m, np.empty(0)), dtype=float) for c in ctrls]
             bp = ax.boxplot(data, whis=(1, 99), patch_artist=True, widths=0.6,
                             flierprops={"marker": ".", "markersize": 2, "alpha": 0.5})  # fmt: skip
             for patch, c in zip(bp["boxes"], ctrls, strict=True):
@@ -212,28 +300,33 @@ def plot_distributions(
             lo = min((d.min() for d in data if d.size), default=0.0)
             hi = max((d.max() for d in data if d.size), default=0.0)
             ax.set_yscale("log" if lo > 0 and hi > 20 * lo else "linear")  # wide positive: log
-        n = sum(len(v) for v in by_ctrl.values())
+        n = _n_ok(columns) if n_ok is None else n_ok
         fig.suptitle(title or f"Monte-Carlo robustness: {n} ok runs (box p25-p75, whiskers p1-p99)")
     return plots._save(fig, path)
 
 
-def write_report(out: Path, rows: Sequence[Mapping[str, Any]], parameters: Sequence[str]
-                 ) -> list[Path]:  # fmt: skip
+def _n_ok(columns: Mapping[str, Mapping[str, np.ndarray]]) -> int:
+    """The number of ok runs behind ``columns`` (per controller, its longest metric column)."""
+    return sum(max((len(v) for v in cols.values()), default=0) for cols in columns.values())
+
+
+def write_report(out: Path, rows: Iterable[Mapping[str, Any]] | MonteCarloSummary,
+                 parameters: Sequence[str]) -> list[Path]:  # fmt: skip
     """Write ``robustness.md``, ``robustness.json`` and ``figures/mc_<plant>.png`` (module
-    docstring); returns the figure paths."""
+    docstring) from the rows (read once) or their :class:`MonteCarloSummary`; returns the
+    figure paths."""
     from experiments.reports import write_json
     from twin.record import atomic_write_text
 
-    table = percentile_table(rows)
-    failing = failing_draws(rows, parameters)
+    summary = rows if isinstance(rows, MonteCarloSummary) else summarise(rows, parameters)
+    table = summary.table()
+    failing = summary.failing_draws()
     write_json(out / "robustness.json", {"percentiles": list(PERCENTILES), "groups": table,
                                          "failing": failing})  # fmt: skip
     atomic_write_text(out / "robustness.md", markdown(table, failing))
     figures = []
-    plants = sorted({_group(r)[1] for r in rows if r.get("status") == "ok"})
-    for plant in plants:
-        sel = [r for r in rows if _group(r)[1] == plant]
+    for plant in summary.plants():
         path = out / "figures" / f"mc_{plant.replace('/', '_')}.png"
-        plot_distributions(sel, path=path)
+        plot_columns(summary.columns(plant), path=path, n_ok=summary.n_ok(plant))
         figures.append(path)
     return figures

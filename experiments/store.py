@@ -50,16 +50,17 @@ import datetime as _dt
 import hashlib
 import json
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 from experiments.reports import jsonable, write_json
 from twin.errors import RehabTwinError
 from twin.record import (
+    RowsReader,
+    atomic_write_lines,
     atomic_write_text,
     process_identity,
-    read_rows,
     status_with_liveness,
 )
 
@@ -325,6 +326,11 @@ def now_iso() -> str:
 class ResultStore:
     """Append-only rows keyed by spec hash in ``folder/results.jsonl``.
 
+    The store holds in memory only where each hash's row is in the file (its byte offset: about
+    100 bytes per case); a row is read back from the file when asked for (:meth:`iter_rows`),
+    so what a sweep holds does not grow with its rows.  A hash written twice reads as its later
+    row (the re-run).
+
     Parameters
     ----------
     folder : path
@@ -338,34 +344,35 @@ class ResultStore:
         self.folder.mkdir(parents=True, exist_ok=True)
         self.path = self.folder / RESULTS
         self.records = records
-        self._rows: dict[str, dict[str, Any]] = {}
+        self._offsets: dict[str, int] = {}  # hash -> byte offset of its (latest) line
         self._load()
 
     # -------------------------------------------------------------- reading
     def reload(self) -> None:
         """Re-read the rows file: the rows a re-run would resume from (after an interrupt that
         may have landed between a row's write and its bookkeeping in memory)."""
-        self._rows.clear()
+        self._offsets.clear()
         self._load()
 
     def _load(self) -> None:
         if not self.path.exists():
             return
-        found = read_rows(self.path)  # the one reader of results.jsonl (twin.record)
-        for row in found.rows:
-            self._rows[row["hash"]] = row
-        if found.tail == "unterminated":  # a complete last row without its newline still counts
+        reader = RowsReader(self.path)  # the one reader of results.jsonl (twin.record)
+        for offset, row in reader:
+            self._offsets[row["hash"]] = offset
+        if reader.tail == "unterminated":  # a complete last row without its newline still counts
             with open(self.path, "ab") as fh:
                 fh.write(b"\n")
-        elif found.tail == "truncated":  # cut the truncated line before the next append
+        elif reader.tail == "truncated":  # cut the truncated line before the next append
             size = self.path.stat().st_size
             with open(self.path, "r+b") as fh:
-                fh.truncate(size - found.tail_bytes)
+                fh.truncate(size - reader.tail_bytes)
 
     @classmethod
     def check(cls, folder: str | os.PathLike[str]) -> None:
-        """Read ``folder``'s rows file without changing anything (:func:`twin.record.read_rows`):
-        a line that is not a results row raises here, before a command touches the folder.
+        """Read ``folder``'s rows file without changing anything (:class:`twin.record.
+        RowsReader`, a line at a time): a line that is not a results row raises here, before a
+        command touches the folder.
 
         Raises
         ------
@@ -373,35 +380,48 @@ class ResultStore:
         """
         path = Path(folder) / RESULTS
         if path.is_file():
-            read_rows(path)
+            for _ in RowsReader(path):
+                pass
 
     def __contains__(self, spec_hash: object) -> bool:
-        return spec_hash in self._rows
+        return spec_hash in self._offsets
 
     def __len__(self) -> int:
-        return len(self._rows)
+        return len(self._offsets)
 
     def hashes(self) -> set[str]:
         """Hashes of the stored rows."""
-        return set(self._rows)
+        return set(self._offsets)
+
+    def _lines(self, hashes: Iterable[str] | None) -> Iterator[bytes]:
+        """The stored lines (bytes, with their newline) of ``hashes`` in that order (missing
+        ones skipped), else of every hash in first-stored order."""
+        wanted = self._offsets if hashes is None else hashes
+        with open(self.path, "rb") as fh:
+            for h in wanted:
+                offset = self._offsets.get(h)
+                if offset is None:
+                    continue
+                fh.seek(offset)
+                yield fh.readline()
+
+    def iter_rows(self, hashes: Iterable[str] | None = None) -> Iterator[dict[str, Any]]:
+        """Stored rows, read from the file one at a time (in ``hashes`` order when given;
+        missing hashes are skipped)."""
+        if not self._offsets:
+            return
+        for line in self._lines(hashes):
+            yield json.loads(line)
 
     def rows(self, hashes: Iterable[str] | None = None) -> list[dict[str, Any]]:
-        """Stored rows (in ``hashes`` order when given; missing hashes are skipped)."""
-        if hashes is None:
-            return list(self._rows.values())
-        return [self._rows[h] for h in hashes if h in self._rows]
+        """Stored rows as a list (in ``hashes`` order when given; missing hashes are skipped);
+        :meth:`iter_rows` reads them one at a time."""
+        return list(self.iter_rows(hashes))
 
     # -------------------------------------------------------------- writing
     def add(self, result: Any, *, case: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """Append the row of a :class:`experiments.spec.RunResult` (and its record) durably."""
-        record_path = None
-        if self.records and result.record is not None:
-            rel = f"records/{result.spec.hash}.npz"
-            result.record.save(self.folder / rel)
-            record_path = rel
-        row = result.row(case=case, record=record_path)
-        self.append(row)
-        return row
+        return self.add_many([result], [case])[0]
 
     def add_many(
         self, results: Iterable[Any], cases: Iterable[Mapping[str, Any] | None]
@@ -420,27 +440,28 @@ class ResultStore:
                 result.record.save(self.folder / rel)
                 record_path = rel
             rows.append(result.row(case=case, record=record_path))
-        if not rows:
-            return rows
-        text = "".join(
-            json.dumps(r, sort_keys=True, default=jsonable, allow_nan=True) + "\n" for r in rows
-        )
-        with open(self.path, "ab") as fh:
-            fh.write(text.encode("utf-8"))
-            fh.flush()
-            os.fsync(fh.fileno())
-        for r in rows:
-            self._rows[r["hash"]] = r
+        self._write(rows)
         return rows
 
     def append(self, row: Mapping[str, Any]) -> None:
         """Append one row as one line: written, flushed and fsynced."""
-        line = json.dumps(row, sort_keys=True, default=jsonable, allow_nan=True) + "\n"
+        self._write([row])
+
+    def _write(self, rows: list[Mapping[str, Any]]) -> None:
+        if not rows:
+            return
+        lines = [
+            (json.dumps(r, sort_keys=True, default=jsonable, allow_nan=True) + "\n").encode()
+            for r in rows
+        ]
         with open(self.path, "ab") as fh:
-            fh.write(line.encode("utf-8"))
+            offset = fh.seek(0, os.SEEK_END)
+            fh.write(b"".join(lines))
             fh.flush()
             os.fsync(fh.fileno())
-        self._rows[row["hash"]] = dict(row)
+        for r, line in zip(rows, lines, strict=True):
+            self._offsets[r["hash"]] = offset
+            offset += len(line)
 
     def clear(self) -> None:
         """Forget every row (``--fresh``): the rows file and the records its rows name are
@@ -450,22 +471,22 @@ class ResultStore:
     def keep_only(self, hashes: Iterable[str]) -> int:
         """Keep only the rows of ``hashes`` (a new definition keeps the cases it shares with the
         old one); the other rows and the records they name are removed.  The rows file is
-        rewritten atomically.  Returns the number of rows removed."""
+        rewritten atomically, a line at a time.  Returns the number of rows removed."""
         keep = set(hashes)
-        drop = [h for h in self._rows if h not in keep]
-        for h in drop:
-            rec = self._rows[h].get("record")
+        drop = [h for h in self._offsets if h not in keep]
+        if not drop:
+            return 0
+        for row in self.iter_rows(drop):
+            rec = row.get("record")
             if isinstance(rec, str) and rec.startswith("records/") and rec.endswith(".npz"):
                 (self.folder / rec).unlink(missing_ok=True)
-            del self._rows[h]
-        if not self._rows:
+        kept = [h for h in self._offsets if h in keep]
+        if not kept:
             self.path.unlink(missing_ok=True)
-        elif drop:
-            lines = [
-                json.dumps(r, sort_keys=True, default=jsonable, allow_nan=True) + "\n"
-                for r in self._rows.values()
-            ]
-            atomic_write_text(self.path, "".join(lines))
+            self._offsets.clear()
+        else:
+            atomic_write_lines(self.path, self._lines(kept))
+            self.reload()
         return len(drop)
 
     def write_status(self, status: str, **fields: Any) -> None:

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -128,6 +128,14 @@ def draw_values(
     draws: Mapping[str, Mapping[str, Any]], n: int, seed: int
 ) -> list[dict[str, float]]:
     """``n`` Monte-Carlo draws: one dict of values per draw (module docstring)."""
+    columns = _draw_columns(draws, n, seed)
+    return [{k: float(v[i]) for k, v in columns.items()} for i in range(n)]
+
+
+def _draw_columns(
+    draws: Mapping[str, Mapping[str, Any]], n: int, seed: int
+) -> dict[str, np.ndarray]:
+    """The values of :func:`draw_values` as one array per drawn key (8 bytes per value)."""
     rng = np.random.default_rng(seed)
     columns = {}
     for key, d in draws.items():
@@ -137,7 +145,7 @@ def draw_values(
             columns[key] = rng.normal(d["mean"], d["sd"], size=n)
         else:
             columns[key] = rng.lognormal(d["mu"], d["sigma"], size=n)
-    return [{k: float(v[i]) for k, v in columns.items()} for i in range(n)]
+    return columns
 
 
 def _split(params: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any], float | None]:
@@ -310,7 +318,7 @@ class SweepDefinition:
         """The swept dimensions, grid first, then the drawn ones."""
         return [*self.grid, *self.draws]
 
-    def check_controllers(self, cases: list[tuple[dict[str, Any], RunSpec]]) -> None:
+    def check_controllers(self, cases: Iterable[tuple[dict[str, Any], RunSpec]]) -> None:
         """Refuse up front a controller that cannot run a case's period or plant (e.g. ``pid`` /
         ``pdc`` at a Ts other than the 0.02 s they were tuned at): one controller is built per
         distinct (controller, plant, joint, Ts), and the refusal names the case's Ts and the
@@ -346,14 +354,39 @@ class SweepDefinition:
         )
 
     def cases(self) -> list[tuple[dict[str, Any], RunSpec]]:
-        """``(case, spec)`` per case; every spec validated (a bad one raises, naming its case)."""
+        """``(case, spec)`` per case; every spec validated (a bad one raises, naming its case).
+        A list of every case: a large sweep reads :meth:`iter_cases` instead."""
+        return list(self.iter_cases())
+
+    def n_cases(self) -> int:
+        """The number of cases (:meth:`iter_cases` yields that many), without building them."""
+        n = self.mc if self.mc else 1
+        for values in self.grid.values():
+            n *= len(values)
+        per_plant = 0
+        for plant in self.plants:
+            entry = PLANTS.get(plant)
+            per_plant += len(self.joints) if entry is not None and entry.single_joint else 1
+        return n * per_plant * len(self.controllers)
+
+    def iter_cases(self) -> Iterator[tuple[dict[str, Any], RunSpec]]:
+        """``(case, spec)`` per case, built one at a time (the same cases, in the same order, as
+        :meth:`cases`: what a sweep holds does not grow with the number of cases); every spec
+        validated as it is built (a bad one raises, naming its case)."""
         from experiments.cli import apply_overrides
 
         keys = list(self.grid)
-        draws = draw_values(self.draws, self.mc, self.seed) if self.mc else [None]
-        out = []
+        columns = _draw_columns(self.draws, self.mc, self.seed) if self.mc else None
+
+        def draws() -> Iterator[dict[str, float] | None]:  # one draw's values at a time
+            if columns is None:
+                yield None
+                return
+            for i in range(self.mc):
+                yield {k: float(v[i]) for k, v in columns.items()}
+
         for combo in itertools.product(*(self.grid[k] for k in keys)):
-            for d, drawn in enumerate(draws):
+            for d, drawn in enumerate(draws()):
                 params = dict(zip(keys, combo, strict=True)) | (drawn or {})
                 twin_over, ref_over, Ts = _split(params)
                 hidden = self.hidden(params)
@@ -392,8 +425,7 @@ class SweepDefinition:
                                 )
                             except ConfigError as exc:
                                 raise SpecError(f"case {case}: {exc}") from exc
-                            out.append((case, spec))
-        return out
+                            yield case, spec
 
 
 #: Keys of a sweep file and of its ``[mc]`` table.

@@ -41,7 +41,7 @@ def test_split_gives_the_fewest_chunks_of_equal_size() -> None:
 
 def test_pool_and_dask_tasks_are_bounded_batches() -> None:
     specs = _specs(40) + [RunSpec(plant="ts", joint="q1", controller="pdc", duration=0.4)] * 5
-    tasks = _chunks(specs, n_workers=2, chunk=8, inline_task=16)
+    tasks = list(_chunks(specs, n_workers=2, chunk=8, inline_task=16))
     batched = [t for b, t in tasks if b]
     assert all(len(t) <= 8 for t in batched) and sum(map(len, batched)) == 40
     alone = [t for b, t in tasks if not b]
@@ -59,8 +59,8 @@ def test_chunked_batch_backend_gives_the_inline_rows_and_bounds_each_plant(monke
 
     monkeypatch.setattr(ex, "run_batch", spy)
     chunks = list(execute_chunks(specs, backend="batch", chunk=2))
-    assert sizes == [2, 1, 2]
-    assert [len(c) for c in chunks] == sizes
+    assert sizes == [2, 2]  # a plant as soon as two have come in; the fifth alone, inline
+    assert [len(c) for c in chunks] == [2, 2, 1]
     assert _rows(r for c in chunks for r in c) == _rows(execute(specs, backend="inline"))
 
 

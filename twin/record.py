@@ -6,13 +6,15 @@ at ``t[k]`` and commands are the values computed at ``t[k]`` and held over ``[t[
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
 import tempfile
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -256,6 +258,35 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
+@contextlib.contextmanager
+def atomic_writer(path: str | os.PathLike[str]) -> Iterator[BinaryIO]:
+    """A binary file to write ``path`` through, atomically: the writes go to a temporary file
+    beside it, renamed over ``path`` (after an fsync) when the ``with`` block ends; an exception
+    in the block removes the temporary file and leaves ``path`` as it was.  A large file is
+    written as it comes, never held whole."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        os.fchmod(fd, usual_mode())  # mkstemp creates 0600
+        with os.fdopen(fd, "wb") as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_lines(path: str | os.PathLike[str], pieces: Iterable[str | bytes]) -> None:
+    """Write ``pieces`` (text as UTF-8, or bytes) one after the other to ``path`` atomically,
+    as they come (:func:`atomic_writer`)."""
+    with atomic_writer(path) as fh:
+        for piece in pieces:
+            fh.write(piece.encode("utf-8") if isinstance(piece, str) else piece)
+
+
 # ------------------------------------------------------------------------------ writer status
 def _process_start(pid: int) -> str | None:
     """Start time of process ``pid`` in clock ticks since boot (``/proc/PID/stat`` field 22), so
@@ -337,8 +368,13 @@ class RowsFile:
     tail_bytes: int = 0
 
 
-def read_rows(path: str | os.PathLike[str]) -> RowsFile:
-    """THE reader of a results-store rows file (one JSON object per line).
+class RowsReader:
+    """THE reader of a results-store rows file (one JSON object per line), a line at a time.
+
+    Iterating yields ``(offset, row)``: the byte offset of each row's line and the row, in file
+    order (a hash written twice appears twice: the later one is the re-run); one line is held
+    at a time, whatever the size of the file.  After the iteration, :attr:`tail` and
+    :attr:`tail_bytes` say how the file ended (as in :class:`RowsFile`).
 
     Only the last line may be damaged: a kill can cut the row being written, which is then
     ignored (the store cuts it off before its next append); any other line that is not a JSON
@@ -347,41 +383,67 @@ def read_rows(path: str | os.PathLike[str]) -> RowsFile:
     Raises
     ------
     RecordError
+        While iterating: a damaged line before the last, or a row without ``hash`` or
+        ``status``; the message names the file and the line.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        self.tail = ""
+        self.tail_bytes = 0
+
+    def _check(self, n: int, row: Any) -> dict[str, Any]:
+        if not isinstance(row, dict):
+            raise RecordError(f"{self.path}: line {n} is not a results row (a JSON object)")
+        missing = [k for k in ROW_KEYS if k not in row]
+        if missing:
+            raise RecordError(
+                f"{self.path}: line {n} is not a results row (no {', '.join(missing)})"
+            )
+        return row
+
+    def __iter__(self) -> Iterator[tuple[int, dict[str, Any]]]:
+        self.tail, self.tail_bytes = "", 0
+        offset = 0
+        with open(self.path, "rb") as fh:
+            for n, line in enumerate(fh, start=1):
+                here, offset = offset, offset + len(line)
+                if not line.endswith(b"\n"):  # the last piece, without its newline
+                    if not line.strip():
+                        return
+                    try:
+                        row = json.loads(line)
+                    except json.JSONDecodeError:
+                        self.tail, self.tail_bytes = "truncated", len(line)
+                        return
+                    self.tail, self.tail_bytes = "unterminated", len(line)
+                    yield here, self._check(n, row)
+                    return
+                if not line.strip():
+                    continue
+                try:
+                    row = json.loads(line)
+                except json.JSONDecodeError as exc:
+                    rest = fh.read()
+                    if b"\n" not in rest and not rest.strip():  # the last line, cut short
+                        self.tail, self.tail_bytes = "truncated", len(line)
+                        return
+                    raise RecordError(
+                        f"{self.path}: line {n} is not a JSON row ({exc}); only the last line "
+                        "may be truncated (by a kill): remove the damaged line or the file"
+                    ) from None
+                yield here, self._check(n, row)
+
+
+def read_rows(path: str | os.PathLike[str]) -> RowsFile:
+    """Every row of a results-store rows file, read by :class:`RowsReader` (the one reader).
+
+    Raises
+    ------
+    RecordError
         A damaged line before the last, or a row without ``hash`` or ``status``; the message
         names the file and the line.
     """
-    path = Path(path)
-    data = path.read_bytes()
-    lines = data.split(b"\n")
-    complete, last = lines[:-1], lines[-1]
-    rows: list[dict[str, Any]] = []
-
-    def check(n: int, row: Any) -> dict[str, Any]:
-        if not isinstance(row, dict):
-            raise RecordError(f"{path}: line {n} is not a results row (a JSON object)")
-        missing = [k for k in ROW_KEYS if k not in row]
-        if missing:
-            raise RecordError(f"{path}: line {n} is not a results row (no {', '.join(missing)})")
-        return row
-
-    for n, line in enumerate(complete, start=1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError as exc:
-            if n == len(complete) and not last.strip():  # the last line, cut short
-                return RowsFile(rows, "truncated", len(line) + 1)
-            raise RecordError(
-                f"{path}: line {n} is not a JSON row ({exc}); only the last line may be "
-                "truncated (by a kill): remove the damaged line or the file"
-            ) from None
-        rows.append(check(n, row))
-    if not last.strip():
-        return RowsFile(rows)
-    try:
-        row = json.loads(last)
-    except json.JSONDecodeError:
-        return RowsFile(rows, "truncated", len(last))
-    rows.append(check(len(lines), row))
-    return RowsFile(rows, "unterminated", len(last))
+    reader = RowsReader(path)
+    rows = [row for _, row in reader]
+    return RowsFile(rows, reader.tail, reader.tail_bytes)
