@@ -10,7 +10,9 @@ along the article's ellipse at Ts = 0.02 s, sensing stages at their defaults), i
 * sweep    what ``rehabtwin sweep`` does: :func:`experiments.execute.execute_chunks` on the
            batch backend (BatchedPlants of at most 256 twins, the one loop, metrics and safety
            per case) and every chunk's rows appended to a :class:`~experiments.store.ResultStore`
-           in a temporary folder.  Specs, build and store included.
+           in a temporary folder.  Build and store included (10 000 cases: the specs too, built
+           one at a time as the sweep takes them, as ``rehabtwin sweep`` builds its cases; the
+           peak resident memory is printed).
 * raw      the best alternative: the physics alone with ``mujoco.batch``, built the cheapest way
            (the scene compiled once without textures, per case a model copy with its payload
            written and ``mj_setConst``), in chunks of the same size, replaying the voltages the
@@ -48,6 +50,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterable, Iterator
 from typing import Any
 
 import mujoco
@@ -67,20 +70,31 @@ TS = 0.02
 
 def specs(n: int, duration: float, controller: str) -> list[RunSpec]:
     """A payload sweep of ``n`` cases (0 .. 3 kg) on the coupled twin."""
-    return [
-        RunSpec(
+    return list(iter_specs(n, duration, controller))
+
+
+def iter_specs(n: int, duration: float, controller: str) -> Iterator[RunSpec]:
+    """The specs of :func:`specs`, built one at a time as the sweep takes them (as ``rehabtwin
+    sweep`` builds its cases: none is held beyond the chunks in flight)."""
+    for m in np.linspace(0.0, 3.0, n):
+        yield RunSpec(
             plant="coupled",
             controller=controller,
             twin={"payload": {"mass": float(m)}},
             Ts=TS,
             duration=duration,
         )
-        for m in np.linspace(0.0, 3.0, n)
-    ]
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory so far, MB (``getrusage``: KiB on Linux)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def sweep(
-    cases: list[RunSpec], *, on_chunk: Any = None, **kw: object
+    cases: Iterable[RunSpec], *, on_chunk: Any = None, **kw: object
 ) -> tuple[float, list[np.ndarray], list[np.ndarray]]:
     """(wall s, voltages per chunk (ticks, nsim, nj), q0 per chunk) of a sweep into a store.
 
@@ -331,8 +345,8 @@ def main() -> None:
     )
     sweep(specs(2, 0.1, args.controller), backend="batch")  # warm caches (kernels, TS model)
     for n in cases_list:
-        cases = specs(n, args.duration, args.controller)
         reps = 1 if n > 1000 else args.repeats
+        cases = specs(n, args.duration, args.controller) if n <= 1000 else []
         steps = n * ticks * nstep
         walls: dict[str, list[float]] = {"raw": [], "sweep": [], "processes": []}
         for rep in range(reps):  # interleaved, so a change of machine load hits all alike
@@ -344,8 +358,12 @@ def main() -> None:
                 def replay(part, v, q, out=raw_walls, base=base):
                     out.append(raw(part, [v], [q], base=base))
 
-                walls["sweep"].append(sweep(cases, backend="batch", on_chunk=replay)[0])
+                stream = iter_specs(n, args.duration, args.controller)  # built as taken
+                rss0 = peak_rss_mb()
+                walls["sweep"].append(sweep(stream, backend="batch", on_chunk=replay, total=n)[0])
                 walls["raw"].append(sum(raw_walls))
+                print(f"  {n} cases: peak resident {peak_rss_mb():.0f} MB (before them "
+                      f"{rss0:.0f} MB; specs built as the sweep takes them)")  # fmt: skip
                 continue
             wall, volts, q0 = sweep(cases, backend="batch")
             walls["sweep"].append(wall)

@@ -358,17 +358,6 @@ class SweepDefinition:
         A list of every case: a large sweep reads :meth:`iter_cases` instead."""
         return list(self.iter_cases())
 
-    def n_cases(self) -> int:
-        """The number of cases (:meth:`iter_cases` yields that many), without building them."""
-        n = self.mc if self.mc else 1
-        for values in self.grid.values():
-            n *= len(values)
-        per_plant = 0
-        for plant in self.plants:
-            entry = PLANTS.get(plant)
-            per_plant += len(self.joints) if entry is not None and entry.single_joint else 1
-        return n * per_plant * len(self.controllers)
-
     def iter_cases(self) -> Iterator[tuple[dict[str, Any], RunSpec]]:
         """``(case, spec)`` per case, built one at a time (the same cases, in the same order, as
         :meth:`cases`: what a sweep holds does not grow with the number of cases); every spec

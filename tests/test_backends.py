@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from result_rows import rows_by_hash as _rows
 
 from experiments.execute import execute
 from experiments.registry import CONTROLLERS
@@ -65,15 +66,6 @@ def _specs() -> list[RunSpec]:
                 controller_twin=_twin(6.0, 0.6, 1.5),
             )
         )
-    return out
-
-
-def _rows(results) -> dict[str, dict]:
-    out = {}
-    for r in results:
-        row = r.row()
-        row.pop("wall_s")
-        out[row["hash"]] = row
     return out
 
 

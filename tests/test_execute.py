@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from result_rows import rows_by_hash as _rows
 
 from experiments.execute import execute, run_one
 from experiments.spec import RunSpec
@@ -21,15 +22,6 @@ def _specs():
         RunSpec(plant="ts", joint="q12", controller="pdc", duration=1.5),
         *(RunSpec(controller="pdc", duration=1.0, twin={"payload": {"mass": m}}) for m in (0, 1.5)),
     ]
-
-
-def _rows(results):
-    out = {}
-    for r in results:
-        row = r.row()
-        row.pop("wall_s")
-        out[row["hash"]] = row
-    return out
 
 
 @pytest.fixture(scope="module")

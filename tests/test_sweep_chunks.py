@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from result_rows import rows_by_hash as _rows
 
 from experiments import execute as ex
 from experiments.cmd_sweep import run_sweep
@@ -19,15 +20,6 @@ def _specs(n: int, duration: float = 0.4) -> list[RunSpec]:
         RunSpec(controller="pid", duration=duration, twin={"payload": {"mass": 0.3 * i}})
         for i in range(n)
     ]
-
-
-def _rows(results) -> dict:
-    out = {}
-    for r in results:
-        row = r.row()
-        row.pop("wall_s")
-        out[row["hash"]] = row
-    return out
 
 
 def test_split_gives_the_fewest_chunks_of_equal_size() -> None:

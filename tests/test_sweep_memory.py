@@ -14,6 +14,7 @@ import json
 import weakref
 
 import pytest
+from result_rows import rows_by_hash
 
 from experiments import execute as ex
 from experiments.cmd_sweep import run_sweep, write_summary
@@ -116,26 +117,18 @@ def test_a_stream_of_specs_gives_the_rows_of_the_listed_specs(backend):
         for dz in (0.0, 6.0, 12.0)
     ]
 
-    def rows(results):
-        out = {}
-        for r in results:
-            row = r.row()
-            row.pop("wall_s")
-            out[row["hash"]] = row
-        return out
-
-    expected = rows(execute(specs, backend="inline"))
+    expected = rows_by_hash(execute(specs, backend="inline"))
     stream = (s for s in specs)
     if backend == "dask":
         distributed = pytest.importorskip("distributed")
         with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
                                       dashboard_address=None) as cluster:  # fmt: skip
-            got = rows(
+            got = rows_by_hash(
                 execute(stream, backend="dask", chunk=2, scheduler=cluster.scheduler_address)
             )
     else:
         kw = {"workers": 2} if backend == "processes" else {}
-        got = rows(execute(stream, backend=backend, chunk=2, **kw))
+        got = rows_by_hash(execute(stream, backend=backend, chunk=2, **kw))
     assert got == expected
 
 
