@@ -87,10 +87,11 @@ def iter_specs(n: int, duration: float, controller: str) -> Iterator[RunSpec]:
 
 
 def peak_rss_mb() -> float:
-    """This process's peak resident memory so far, MB (``getrusage``: KiB on Linux)."""
+    """This process's peak resident memory so far, MB: ``getrusage``'s KiB / 1000, the unit of
+    ``/usr/bin/time -f %M`` / 1000 that the docs quote."""
     import resource
 
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1000
 
 
 def sweep(
