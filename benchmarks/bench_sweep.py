@@ -57,7 +57,7 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
-from experiments.execute import BATCH_CHUNK, _split, execute, execute_chunks
+from experiments.execute import BATCH_CHUNK, execute, execute_chunks
 from experiments.spec import RunSpec
 from experiments.store import ResultStore
 from twin.batch import _physics_spec
@@ -144,7 +144,10 @@ def raw(
     qadr = [base.jnt_qposadr[base.joint(n).id] for n in ("q1", "q12")]
     pins = [base.jnt_qposadr[base.joint(n).id] for n in ("coupler_pin", "closing_pin")]
     act = [base.actuator(i).id for i in range(base.nu)]
-    for part, v, q in zip(_split(cases, BATCH_CHUNK), volts, q0, strict=True):
+    # the sweep's chunks: one batch group, cut as its specs come in (BATCH_CHUNK each, the
+    # rest last)
+    parts = [cases[i : i + BATCH_CHUNK] for i in range(0, len(cases), BATCH_CHUNK)]
+    for part, v, q in zip(parts, volts, q0, strict=True):
         models = []
         for s in part:
             m = copy.copy(base)

@@ -26,10 +26,10 @@ Backends
 Chunks bound the memory whatever the number of cases: the specs are read from their iterable
 as the run goes (a generator is never listed; what waits is a few chunks: :func:`_tasks`), a
 chunk's plant, controller and records live only while it runs, and the chunks set how often
-results arrive: :func:`execute_chunks` yields the
-results of each finished task together (a sweep writes them to its store in one write), and
-:func:`execute` one by one.  With ``records=False`` the records are dropped as soon as a task is
-scored (in the worker, for the pool and Dask: nothing large travels back).
+results arrive: :func:`execute_chunks` yields the results of each finished task together (a
+sweep writes them to its store in one write), and :func:`execute` one by one.  With
+``records=False`` the records are dropped as soon as a task is scored (in the worker, for the
+pool and Dask: nothing large travels back).
 
 Every backend gives the same rows (tested); a result's ``wall_s`` is the time of its case (for a
 batched group, the chunk's time divided among its twins).
@@ -196,13 +196,6 @@ def _keep(result: RunResult, records: bool) -> RunResult:
     return result
 
 
-def _split(group: list[RunSpec], size: int) -> list[list[RunSpec]]:
-    """``group`` cut into the fewest chunks of at most ``size`` specs, of equal sizes (±1)."""
-    n = -(-len(group) // size)
-    bounds = [round(i * len(group) / n) for i in range(n + 1)]
-    return [group[a:b] for a, b in itertools.pairwise(bounds)]
-
-
 def _tasks(
     specs: Iterable[RunSpec], size: int, *, inline_task: int = 1, held: int | None = None
 ) -> Iterator[tuple[bool, list[RunSpec]]]:
@@ -297,11 +290,6 @@ def _chunks(
     size = min(chunk, max(4, quarter))
     per = max(1, min(inline_task, quarter))
     return _tasks(specs, size, inline_task=per)
-
-
-def run_chunk(specs: list[RunSpec], nthread: int = 1) -> list[RunResult]:
-    """Run a task of the process pool: one spec, or a chunk of one batch group."""
-    return run_task((len(specs) > 1, specs), nthread)
 
 
 def _processes(

@@ -9,7 +9,7 @@ from result_rows import rows_by_hash as _rows
 
 from experiments import execute as ex
 from experiments.cmd_sweep import run_sweep
-from experiments.execute import _chunks, _split, execute, execute_chunks
+from experiments.execute import _chunks, execute, execute_chunks
 from experiments.spec import RunSpec
 from experiments.sweep_def import SweepDefinition
 from twin.errors import ConfigError
@@ -22,13 +22,16 @@ def _specs(n: int, duration: float = 0.4) -> list[RunSpec]:
     ]
 
 
-def test_split_gives_the_fewest_chunks_of_equal_size() -> None:
-    assert [len(c) for c in _split(list(range(10)), 4)] == [3, 4, 3]
-    assert [len(c) for c in _split(list(range(8)), 4)] == [4, 4]
-    assert [len(c) for c in _split(list(range(3)), 256)] == [3]
-    parts = _split(list(range(1001)), 256)
-    assert max(map(len, parts)) <= 256 and sum(map(len, parts)) == 1001 and len(parts) == 4
-    assert [x for p in parts for x in p] == list(range(1001))  # order kept
+def test_a_group_runs_in_chunks_as_its_specs_come_in() -> None:
+    """One batch group: chunks of ``size`` in stream order, the rest last; specs without a
+    batch (the TS plant) in inline tasks; a group of one runs inline."""
+    specs = _specs(10) + [RunSpec(plant="ts", joint="q1", controller="pdc", duration=0.4)] * 3
+    tasks = list(ex._tasks(specs, 4, inline_task=2))
+    batched = [t for b, t in tasks if b]
+    assert [len(t) for t in batched] == [4, 4, 2]
+    assert [s for t in batched for s in t] == specs[:10]  # order kept
+    assert [len(t) for b, t in tasks if not b] == [2, 1]
+    assert list(ex._tasks(_specs(1), 4)) == [(False, _specs(1))]
 
 
 def test_pool_and_dask_tasks_are_bounded_batches() -> None:
