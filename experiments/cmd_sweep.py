@@ -603,15 +603,15 @@ def run_sweep(
 
     # every case built and validated once, one at a time (a sweep holds its cases' hashes, not
     # their specs: they are built again, as the run takes them, in ``todo`` below)
-    order_set: dict[str, None] = {}
     first_of: dict[tuple[Any, ...], tuple[dict[str, Any], Any]] = {}  # per controller check
-    for case, spec in definition.iter_cases():
-        order_set[spec.hash] = None
-        first_of.setdefault((spec.controller, spec.plant, spec.joint, spec.Ts), (case, spec))
+
+    def hashes() -> Iterator[str]:
+        for case, spec in definition.iter_cases():
+            first_of.setdefault((spec.controller, spec.plant, spec.joint, spec.Ts), (case, spec))
+            yield spec.hash
+
+    order = list(dict.fromkeys(hashes()))
     definition.check_controllers(first_of.values())
-    del first_of
-    order = list(order_set)
-    del order_set
 
     def check() -> tuple[OwnedFiles, list[str] | None]:
         if (out / "record.npz").exists() and (out / "config.json").exists():
@@ -654,6 +654,7 @@ def run_sweep(
         skipped = sum(h in store for h in order)
         n_todo = len(order) - skipped
         pending: dict[str, dict[str, Any]] = {}  # the case of each spec handed to the executor
+        given: set[str] = set()  # the hashes handed to it (a repeated case runs once)
 
         def todo() -> Iterator[Any]:
             """The specs still to run, built as the executor takes them (first of a hash)."""
@@ -665,7 +666,6 @@ def run_sweep(
                 pending[h] = case
                 yield spec
 
-        given: set[str] = set()
         started = now_iso()
         store.write_status("running", total=len(order), done=skipped, started=started)
         from tqdm import tqdm

@@ -276,11 +276,11 @@ def plot_columns(
     path: str | Path,
     metrics: Sequence[str] = FIGURE_METRICS,
     title: str | None = None,
-    n_ok: int | None = None,
+    n_ok: int,
 ) -> Any:
     """:func:`plot_distributions` from ``{controller: {metric: values}}`` (the ``ok`` draws'
     values, :meth:`MonteCarloSummary.columns`); ``n_ok``: the number of ok runs behind them
-    (the title; default the longest column per controller)."""
+    (the title)."""
     from experiments import plots
 
     ctrls = sorted(columns)
@@ -300,14 +300,10 @@ def plot_columns(
             lo = min((d.min() for d in data if d.size), default=0.0)
             hi = max((d.max() for d in data if d.size), default=0.0)
             ax.set_yscale("log" if lo > 0 and hi > 20 * lo else "linear")  # wide positive: log
-        n = _n_ok(columns) if n_ok is None else n_ok
-        fig.suptitle(title or f"Monte-Carlo robustness: {n} ok runs (box p25-p75, whiskers p1-p99)")
+        fig.suptitle(
+            title or f"Monte-Carlo robustness: {n_ok} ok runs (box p25-p75, whiskers p1-p99)"
+        )
     return plots._save(fig, path)
-
-
-def _n_ok(columns: Mapping[str, Mapping[str, np.ndarray]]) -> int:
-    """The number of ok runs behind ``columns`` (per controller, its longest metric column)."""
-    return sum(max((len(v) for v in cols.values()), default=0) for cols in columns.values())
 
 
 def write_report(out: Path, rows: Iterable[Mapping[str, Any]] | MonteCarloSummary,

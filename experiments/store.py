@@ -58,8 +58,8 @@ from experiments.reports import jsonable, write_json
 from twin.errors import RehabTwinError
 from twin.record import (
     RowsReader,
-    atomic_write_lines,
     atomic_write_text,
+    atomic_writer,
     process_identity,
     status_with_liveness,
 )
@@ -485,7 +485,9 @@ class ResultStore:
             self.path.unlink(missing_ok=True)
             self._offsets.clear()
         else:
-            atomic_write_lines(self.path, self._lines(kept))
+            with atomic_writer(self.path) as fh:  # a line at a time
+                for line in self._lines(kept):
+                    fh.write(line)
             self.reload()
         return len(drop)
 

@@ -11,7 +11,7 @@ import io
 import json
 import os
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -267,14 +267,6 @@ def atomic_writer(path: str | os.PathLike[str]) -> Iterator[BinaryIO]:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-def atomic_write_lines(path: str | os.PathLike[str], pieces: Iterable[str | bytes]) -> None:
-    """Write ``pieces`` (text as UTF-8, or bytes) one after the other to ``path`` atomically,
-    as they come (:func:`atomic_writer`)."""
-    with atomic_writer(path) as fh:
-        for piece in pieces:
-            fh.write(piece.encode("utf-8") if isinstance(piece, str) else piece)
 
 
 # ------------------------------------------------------------------------------ writer status
