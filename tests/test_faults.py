@@ -8,8 +8,8 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from result_rows import batch_records_equal_inline
 
-from experiments.execute import execute
 from experiments.spec import RunSpec
 from twin.config import ConfigError
 from twin.driver import pwm_to_voltage
@@ -264,15 +264,7 @@ def test_every_fault_kind_gives_the_inline_run_in_a_batch() -> None:
         )
         for n, (kind, extra) in enumerate(events.items())
     ]
-    inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
-    batch = list(execute(specs, backend="batch"))
-    assert len(batch) == len(specs)
-    for r in batch:
-        ref = inline[r.spec.hash]
-        assert r.status == ref.status == "ok"
-        assert set(r.record.channels) == set(ref.record.channels)
-        for name, arr in ref.record.channels.items():
-            np.testing.assert_array_equal(r.record[name], arr, err_msg=name)
+    batch_records_equal_inline(specs)
 
 
 def test_the_peak_force_probe_sees_a_transient_shorter_than_a_tick() -> None:
@@ -313,12 +305,7 @@ def test_patient_spasm_raises_the_named_muscles_and_a_batch_gives_the_inline_run
         )
         for n, (profile, muscles) in enumerate((("relaxed", "flexors"), ("spastic", "extensors")))
     ]
-    inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
-    for r in execute(specs, backend="batch"):
-        ref = inline[r.spec.hash]
-        assert r.status == ref.status == "ok", (r.reason, ref.reason)
-        for name, arr in ref.record.channels.items():
-            np.testing.assert_array_equal(r.record[name], arr, err_msg=name)
+    inline = batch_records_equal_inline(specs)
     relaxed = inline[specs[0].hash].record
     ex = relaxed["muscle_excitation"]
     flex = np.array([m.endswith("f") for m in MUSCLES])
@@ -470,12 +457,7 @@ def test_patient_pull_in_a_batch_gives_the_inline_run() -> None:
         )
         for n, (p, dn) in enumerate((("relaxed", "+x"), ("spastic", "away_from_body")))
     ]  # fmt: skip
-    inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
-    for r in execute(specs, backend="batch"):
-        ref = inline[r.spec.hash]
-        assert r.status == ref.status == "ok", (r.reason, ref.reason)
-        for name, arr in ref.record.channels.items():
-            np.testing.assert_array_equal(r.record[name], arr, err_msg=name)
+    inline = batch_records_equal_inline(specs)
     hand = inline[specs[0].hash].record["fault_peak_hand_force"]
     assert np.all(hand[:15] == 0.0) and np.all(np.isfinite(hand)) and hand[16:].max() > 5.0
 
