@@ -149,6 +149,27 @@ def test_the_store_reads_rows_back_from_its_file(tmp_path):
     assert again.rows() == lines and "b" not in again
 
 
+def test_rows_written_in_one_chunk_read_back_each_its_own(tmp_path):
+    """A chunk's rows go in as one write: each row is found at its own place in it."""
+
+    class Result:  # what ResultStore.add_many reads of a RunResult
+        record = None
+
+        def __init__(self, h: str, x: int) -> None:
+            self.h, self.x = h, x
+
+        def row(self, *, case, record):
+            return {"hash": self.h, "status": "ok", "x": self.x, "case": case}
+
+    store = ResultStore(tmp_path)
+    store.add_many([Result("a", 1), Result("b", 2), Result("c", 3)], [{"k": 1}, None, {"k": 3}])
+    store.add_many([Result("d", 4), Result("b", 5)], [None, None])
+    expected = {"a": 1, "b": 5, "c": 3, "d": 4}
+    for fresh in (store, ResultStore(tmp_path)):  # in memory, and read again from the file
+        assert {r["hash"]: r["x"] for r in fresh.iter_rows()} == expected
+        assert [r["x"] for r in fresh.iter_rows(["d", "c", "b", "a"])] == [4, 3, 5, 1]
+
+
 def test_the_summary_written_a_row_at_a_time_equals_the_whole_table(tmp_path):
     """summary.md / .csv written line by line from a re-readable source are the tables the
     list-based builders give for the same rows."""
