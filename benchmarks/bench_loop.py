@@ -11,14 +11,17 @@ driver, read-outs, record, validity check, 40 physics steps per tick). The best 
 physics alone: the same compiled model replaying the voltages the loop applied, ``d.ctrl`` set and
 ``mj_step(m, d, 40)`` per tick and nothing else. The same comparison is made for the main job
 without the sensing stages (what they cost) and for the joint PID (``pid``) for reference. All
-variants run in this process, interleaved, so machine load hits them alike; medians over
-``--repeats``. The ratio loop / raw is the cost of everything that is not physics (aim <= 1.5x for
-the main job); the controller's own cost per tick is printed beside it.
+variants run in this process, interleaved, so machine load hits them alike; times are this
+process's CPU time (``time.process_time``: fairer than wall time on a shared machine), medians over
+``--repeats``; the load average is printed beside them. The ratio loop / raw is the cost of
+everything that is not physics (aim <= 1.3x for the main job and pid, issue 23); the
+controller's own cost per tick is printed beside it.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -31,23 +34,23 @@ from twin.loop import run_closed_loop
 
 
 def bench_run(spec: RunSpec, stages: bool = True) -> tuple[float, np.ndarray, np.ndarray, object]:
-    """(wall s of run_closed_loop, voltages applied per tick, q at t = 0, plant)."""
+    """(CPU s of run_closed_loop, voltages applied per tick, q at t = 0, plant)."""
     plant, controller, reference = build_parts(spec)
     stages = build_stages(spec) if stages else []
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     rec = run_closed_loop(plant, controller, reference, duration=spec.duration, Ts=spec.Ts,
                           stages=stages)  # fmt: skip
-    return time.perf_counter() - t0, rec["voltage"], rec["q"][0], plant
+    return time.process_time() - t0, rec["voltage"], rec["q"][0], plant
 
 
 def bench_controller(spec: RunSpec, q: np.ndarray, q_ref: np.ndarray) -> float:
-    """Wall s of the controller alone over the recorded measurements."""
+    """CPU s of the controller alone over the recorded measurements."""
     _, controller, _ = build_parts(spec)
     controller.reset()
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for k in range(len(q)):
         controller.compute(k * spec.Ts, q[k], q_ref[k])
-    return time.perf_counter() - t0
+    return time.process_time() - t0
 
 
 def bench_raw(plant, volts: np.ndarray, q0: np.ndarray, per_tick: int) -> float:
@@ -55,32 +58,36 @@ def bench_raw(plant, volts: np.ndarray, q0: np.ndarray, per_tick: int) -> float:
     m, d = plant.model, plant.data
     plant.reset(q0)
     act = plant.index.actuators
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for v in volts:
         d.ctrl[act] = v
         mujoco.mj_step(m, d, per_tick)
-    return time.perf_counter() - t0
+    return time.process_time() - t0
 
 
-def bench_single(spec: RunSpec) -> tuple[float, float, bool]:
-    """A single run two ways, built by the one assembly: (wall s with today's single plant
-    :class:`twin.plant.MujocoPlant`, wall s as a batch of one :class:`twin.batch.BatchedPlant`
-    on one C thread, whether their records are bit-identical).  The batch of one is the shape a
-    batch-first plant would give every single run (issue 23, item 1)."""
+def bench_single(spec: RunSpec) -> tuple[float, float, float, bool]:
+    """A single run two ways, built by the one assembly, and its physics alone: (CPU s with the
+    single plant :class:`twin.plant.MujocoPlant`, CPU s as a batch of one
+    :class:`twin.batch.BatchedPlant`, CPU s of raw ``mj_step`` replaying the batch's voltages,
+    whether the two records are bit-identical).  The batch of one is the shape a batch-first
+    plant gives every single run (issue 23, item 1)."""
     from experiments.assemble import assemble
 
-    walls, recs = [], []
+    times, recs, plants = [], [], []
     for group in (spec, [spec]):
         loop = assemble(group, nthread=1) if isinstance(group, list) else assemble(group)
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         recs.append(loop.run())
-        walls.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
+        plants.append(loop.plant)
     one, batch = recs
     same = all(
         np.array_equal(np.asarray(one[c]), np.asarray(batch[c])[:, 0], equal_nan=True)
         for c in ("q", "qd", "pwm", "voltage", "current", "q_meas")
     )
-    return walls[0], walls[1], same
+    per_tick = round(spec.Ts / plants[1].timestep)
+    raw = bench_raw(plants[0], batch["voltage"][:, 0], batch["q"][0, 0], per_tick)
+    return times[0], times[1], raw, same
 
 
 def bench_readouts(n: int = 2000) -> tuple[float, float]:
@@ -161,12 +168,13 @@ def main() -> None:
         k: {"loop": [], "raw": [], "ctrl": []} for k in jobs
     }
     nsteps = 0
-    single: dict[str, list[float]] = {"plant": [], "batch1": []}
+    single: dict[str, list[float]] = {"plant": [], "batch1": [], "raw": []}
     identical = True
     for _ in range(args.repeats):
-        t_plant, t_batch1, same = bench_single(jobs["pid"])
+        t_plant, t_batch1, t_raw, same = bench_single(jobs["pid"])
         single["plant"].append(t_plant)
         single["batch1"].append(t_batch1)
+        single["raw"].append(t_raw)
         identical &= same
         for name, spec in jobs.items():
             wall, volts, q0, plant = bench_run(spec, stages="no stages" not in name)
@@ -178,6 +186,7 @@ def main() -> None:
                                   stages=build_stages(spec))  # fmt: skip
             walls[name]["ctrl"].append(bench_controller(spec, rec["q_meas"], rec["q_ref"]))
     ticks = round(args.duration / 0.02)
+    print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     print(
         f"coupled twin, {args.duration:g} s at Ts = 0.02 s ({ticks} ticks, {nsteps} physics "
         f"steps), {args.repeats} repeats (medians)"
@@ -191,11 +200,12 @@ def main() -> None:
             f"per tick, physics {raw / ticks * 1e6:6.1f} us per tick)"
         )
 
-    t_plant, t_batch1 = (statistics.median(single[k]) for k in ("plant", "batch1"))
+    t_plant, t_batch1, t_raw = (statistics.median(single[k]) for k in ("plant", "batch1", "raw"))
     print(
-        f"  single run (pid, stages): MujocoPlant {t_plant:7.3f} s, BatchedPlant(nsim=1) "
-        f"{t_batch1:7.3f} s, ratio batch of one / MujocoPlant = {t_batch1 / t_plant:5.2f}x; "
-        f"records bit-identical: {identical}"
+        f"  single run (pid, stages; CPU s): MujocoPlant {t_plant:7.3f} s, BatchedPlant(nsim=1) "
+        f"{t_batch1:7.3f} s, raw mj_step {t_raw:7.3f} s; batch of one / MujocoPlant = "
+        f"{t_batch1 / t_plant:5.2f}x, batch of one / raw = {t_batch1 / t_raw:5.2f}x, "
+        f"MujocoPlant / raw = {t_plant / t_raw:5.2f}x; records bit-identical: {identical}"
     )
     rd, rd_np = bench_readouts()
     print(f"  read-outs per tick (mj_forward included): compiled {rd:6.1f} us, numpy formulas "

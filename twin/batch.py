@@ -21,6 +21,7 @@ import copy
 import dataclasses
 import hashlib
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -39,6 +40,7 @@ from twin.driver import (
     drive_voltage,
     driver_columns,
     is_saturated,
+    pwm_to_voltage,
 )
 from twin.encoder import quantize
 from twin.errors import ConfigError, ModelError, SimulationError
@@ -324,15 +326,38 @@ class BatchedPlant:
             ]
             for cd in dicts
         )
-        self._batch = mjbatch.Batch(first.model, nsim=self.nsim, nthread=nthread)
-        self._batch.set_models(self.models)
-        b = self._batch
-        self._qpos, self._qvel, self._act, self._ctrl = (
-            b.bind("qpos"), b.bind("qvel"), b.bind("act"), b.bind("ctrl"),
-        )  # fmt: skip
-        self._qacc, self._qfrc_act, self._qfrc_pas, self._site_xpos = (
-            b.bind("qacc"), b.bind("qfrc_actuator"), b.bind("qfrc_passive"), b.bind("site_xpos"),
-        )  # fmt: skip
+        #: One twin: a single MjData stepped by ``mj_step`` (no batch machinery); many: one
+        #: ``mujoco.batch.Batch``.  Either way the state is read and written as rows (nsim, ...).
+        self._single = self.nsim == 1
+        self._batch: Any = None
+        if self._single:
+            d = self.data = mujoco.MjData(self.models[0])
+            self._qpos, self._qvel, self._act, self._ctrl = (
+                d.qpos[None], d.qvel[None], d.act[None], d.ctrl[None],
+            )  # fmt: skip
+            self._qacc, self._qfrc_act, self._qfrc_pas, self._site_xpos = (
+                d.qacc[None], d.qfrc_actuator[None], d.qfrc_passive[None], d.site_xpos[None],
+            )  # fmt: skip
+        else:
+            b = self._batch = mjbatch.Batch(first.model, nsim=self.nsim, nthread=nthread)
+            b.set_models(self.models)
+            self._qpos, self._qvel, self._act, self._ctrl = (
+                b.bind("qpos"), b.bind("qvel"), b.bind("act"), b.bind("ctrl"),
+            )  # fmt: skip
+            self._qacc, self._qfrc_act, self._qfrc_pas, self._site_xpos = (
+                b.bind("qacc"), b.bind("qfrc_actuator"), b.bind("qfrc_passive"),
+                b.bind("site_xpos"),
+            )  # fmt: skip
+        self._site_xpos = self._site_xpos.reshape(self.nsim, -1, 3)
+        # the integrator of a step whose forward pass readouts() already ran (one twin)
+        integrators = {mujoco.mjtIntegrator.mjINT_EULER: mujoco.mj_Euler,
+                       mujoco.mjtIntegrator.mjINT_IMPLICIT: mujoco.mj_implicit,
+                       mujoco.mjtIntegrator.mjINT_IMPLICITFAST: mujoco.mj_implicit}  # fmt: skip
+        fwdinv = first.model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_FWDINV
+        self._integrate: Any = None if fwdinv else integrators.get(first.model.opt.integrator)
+        #: True while the one twin's MjData holds mj_forward of the current state and command
+        #: (readouts() just ran): the next advance() then skips mj_step's repeat of it.
+        self._forward_done = False
         # gear and joint inertia are values: per twin, shape (nsim, n_motors)
         scratch = mujoco.MjData(first.model)  # same structure: one scratch data for all twins
         self.index = dataclasses.replace(
@@ -365,9 +390,17 @@ class BatchedPlant:
             self._shoulder = np.array([[p.shoulder_x, p.shoulder_y] for p in pats])
             self._heading = np.array([p.heading for p in pats])
             self._act_of = first._act_of
-            self._sensordata, self._site_xmat = b.bind("sensordata"), b.bind("site_xmat")
+            if self._single:
+                self._sensordata = self.data.sensordata[None]
+                self._site_xmat = self.data.site_xmat[None]
+            else:
+                b = self._batch
+                self._sensordata, self._site_xmat = b.bind("sensordata"), b.bind("site_xmat")
+            self._site_xmat = self._site_xmat.reshape(self.nsim, -1, 9)
         self._nwarn = len(first.data.warning.number)
         self._seen = np.zeros(self.nsim * self._nwarn, dtype=np.int64)
+        self._key = mujoco.mj_name2id(first.model, mujoco.mjtObj.mjOBJ_KEY, "home")
+        self._healthy = True  # no drive fault set: the driver law alone (see _latch)
         self.reset()
 
     # ------------------------------------------------------------------ Plant protocol
@@ -384,9 +417,15 @@ class BatchedPlant:
     def reset(self, q0: ArrayLike | None = None) -> None:
         """Reset every twin to ``home`` or to angles ``q0``: (n_joints,) or (nsim, n_joints) rad."""
         p0 = self._template.plant
-        key = mujoco.mj_name2id(p0.model, mujoco.mjtObj.mjOBJ_KEY, "home")
         self._restore_drive()
-        self._batch.reset(keyframe=key, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        if self._single:
+            m, d = self.models[0], self.data
+            if self._key >= 0:
+                mujoco.mj_resetDataKeyframe(m, d, self._key)
+            else:
+                mujoco.mj_resetData(m, d)
+        else:
+            self._batch.reset(keyframe=self._key, stage=mujoco.mjtStage.mjSTAGE_NONE)
         self._act[:] = 0.0
         self._ctrl[:] = 0.0
         self._pwm[:] = 0.0
@@ -403,12 +442,34 @@ class BatchedPlant:
                     qs, qe = arm_angles(hand, self._shoulder, self._heading)
                     self._qpos[:, self.patient_index.qadr] = np.stack([qs, qe], axis=-1)
             self._qvel[:] = 0.0
-        self._batch.forward()
-        self._seen[:] = self._batch.warning[..., 1].reshape(-1)
+        self._forward()
+        self._forward_done = False
+        self._seen[:] = self._warning_counts()
+
+    def _forward(self) -> None:
+        """mj_forward of every twin."""
+        if self._single:
+            mujoco.mj_forward(self.models[0], self.data)
+        else:
+            self._batch.forward()
+
+    def _warning_counts(self) -> NDArray[np.int64]:
+        """MuJoCo's warning counters, twin after twin, shape (nsim * n_warnings,)."""
+        if self._single:
+            return self.data.warning.number
+        return self._batch.warning[..., 1].reshape(-1)
+
+    def _set_models(self) -> None:
+        """Hand the twins' (edited) models to the stepper (one twin: stepped with models[0])."""
+        self._forward_done = False
+        if not self._single:
+            self._batch.set_models(self.models)
 
     def measure(self) -> NDArray[np.float64]:
         """Encoder angles (rad), shape (nsim, n_joints)."""
         q = self._enc_dir * self._qpos[:, self.index.qadr]
+        if len(self._cpr_groups) == 1:  # one resolution for all twins
+            return quantize(q, self._cpr_groups[0][0])
         out = np.empty_like(q)
         for cpr, rows in self._cpr_groups:
             out[rows] = quantize(q[rows], cpr)
@@ -426,30 +487,41 @@ class BatchedPlant:
 
     def apply(self, pwm: ArrayLike) -> None:
         """Latch PWM commands (counts), shape (nsim, n_joints) or (n_joints,) for all twins."""
-        u = np.broadcast_to(np.asarray(pwm, dtype=float), self._pwm.shape)
-        if not np.all(np.isfinite(u)):
-            raise ValueError("PWM command must be finite")
-        self._pwm_in[:] = u
+        u = np.asarray(pwm, dtype=float)
+        if not math.isfinite(u.sum()) and not np.all(np.isfinite(u)):  # one sum first
+            raise ValueError(f"PWM command must be finite, got {u}")
+        try:
+            self._pwm_in[:] = u
+        except ValueError:
+            raise ValueError(
+                f"expected PWM commands of shape {self._pwm.shape} or ({self._pwm.shape[1]},) "
+                f"for {self.joint_names}, got {u.shape}"
+            ) from None
         self._latch()
 
     def _latch(self) -> None:
-        ctrl = self._ctrl.copy()
-        self._pwm[:], volts = drive_voltage(
-            self._pwm_in, self._stuck, self._supply, self._mode, self._driver
-        )
-        ctrl[:, self.index.actuators] = self._drv_dir * volts  # motor mounting
-        self._ctrl[:] = ctrl
+        self._forward_done = False
+        if self._healthy:  # no drive fault: the law alone (drive_voltage's result, exactly)
+            self._pwm[:] = self._pwm_in
+            volts = pwm_to_voltage(self._pwm_in, self._driver)
+        else:
+            self._pwm[:], volts = drive_voltage(
+                self._pwm_in, self._stuck, self._supply, self._mode, self._driver
+            )
+        self._ctrl[:, self.index.actuators] = self._drv_dir * volts  # motor mounting
 
     # ------------------------------------------------------------------ faults and stops
     # The same drive state and model edits as MujocoPlant's, per twin (rows of (nsim, n_joints)).
     def _restore_drive(self) -> None:
         if any(m is not p for m, p in zip(self.models, self._pristine, strict=True)):
             self.models = list(self._pristine)
-            self._batch.set_models(self.models)
+            self._set_models()
         self._pwm_in[:] = 0.0
         self._stuck[:] = np.nan
         self._supply[:] = 1.0
         self._mode[:] = DRIVE_NORMAL
+        self._healthy = True
+        self._forward_done = False
 
     def _own_model(self, i: int) -> mujoco.MjModel:
         if self.models[i] is self._pristine[i]:
@@ -487,8 +559,13 @@ class BatchedPlant:
                     act[cur] = 0.0
                     self._act[i] = act
             if opened.any():
-                self._batch.set_models(self.models)
+                self._set_models()
             self._mode[:] = new
+        self._healthy = bool(
+            np.all(np.isnan(self._stuck))
+            and np.all(self._supply == 1.0)
+            and np.all(self._mode == DRIVE_NORMAL)
+        )
         self._latch()
 
     def set_payload(self, mass: ArrayLike) -> None:
@@ -504,7 +581,7 @@ class BatchedPlant:
             base = self._pristine[i].body_mass[b] - float(self.configs[i].payload.mass)
             m.body_mass[b] = base + masses[i]
             mujoco.mj_setConst(m, scratch)
-        self._batch.set_models(self.models)
+        self._set_models()
 
     def drive_signals(self) -> dict[str, NDArray[np.float64]]:
         """Current (A), bus voltage (V) and output torque (N·m) per twin and motor, shape
@@ -521,19 +598,48 @@ class BatchedPlant:
         }
 
     def advance(self, nstep: int) -> None:
-        """Step every twin ``nstep`` times; raise :class:`SimulationError` naming failed twins."""
-        try:
-            self._batch.step(nstep=nstep)
-        except mjbatch.SimulationError as exc:
-            raise SimulationError(f"twins {list(exc.ids)} failed: {exc}") from exc
-        counts = self._batch.warning[..., 1].reshape(-1)
-        grew = np.flatnonzero(counts > self._seen)
-        self._seen[:] = counts
-        if grew.size:
-            sims = sorted({int(i) // self._nwarn for i in grew})
-            raise SimulationError(f"MuJoCo warning in twins {sims}")
-        if not np.all(np.isfinite(self._qpos)):
+        """Step every twin ``nstep`` times with the latched voltages.
+
+        Raises
+        ------
+        SimulationError
+            On a failed twin, any new MuJoCo warning or a non-finite state (naming the twins).
+        """
+        if self._single:
+            self._step_one(nstep)
+        else:
+            try:
+                self._batch.step(nstep=nstep)
+            except mjbatch.SimulationError as exc:
+                raise SimulationError(f"twins {list(exc.ids)} failed: {exc}") from exc
+        counts = self._warning_counts()
+        if (counts != self._seen).any():
+            grew = np.flatnonzero(counts > self._seen)
+            self._seen[:] = counts
+            if grew.size:
+                sims = sorted({int(i) // self._nwarn for i in grew})
+                names = sorted({mujoco.mjtWarning(int(i) % self._nwarn).name for i in grew})
+                raise SimulationError(f"MuJoCo warning(s) {names} in twins {sims}")
+        if not math.isfinite(self._qpos.sum() + self._qvel.sum()) and not (
+            np.all(np.isfinite(self._qpos)) and np.all(np.isfinite(self._qvel))
+        ):  # the sums are finite unless a value is not (or they overflow: then look closer)
             raise SimulationError("non-finite state")
+
+    def _step_one(self, nstep: int) -> None:
+        """``mj_step(m, d, nstep)`` of the one twin, less the forward pass readouts() just ran."""
+        m, d = self.models[0], self.data
+        if self._forward_done and nstep >= 1:
+            # readouts() ran mj_forward at this very state and command: mj_step's own first
+            # forward would compute the same values (the solver's warm start changes only in
+            # the integrator), so finish that step (checks, integrator) and step the rest
+            mujoco.mj_checkPos(m, d)
+            mujoco.mj_checkVel(m, d)
+            mujoco.mj_checkAcc(m, d)
+            self._integrate(m, d)
+            nstep -= 1
+        self._forward_done = False
+        if nstep:
+            mujoco.mj_step(m, d, nstep)
 
     # ------------------------------------------------------------------ the patient's arm
     def _need_patient(self) -> Any:
@@ -550,7 +656,7 @@ class BatchedPlant:
     def interaction_force_sensor(self) -> NDArray[np.float64]:
         """The grips' force sensors now (N, base frame xy), shape (nsim, 2)."""
         ix = self._need_patient()
-        return sensor_force(ix, self._sensordata, self._site_xmat.reshape(self.nsim, -1, 9))
+        return sensor_force(ix, self._sensordata, self._site_xmat)
 
     def motor_state(self) -> dict[str, NDArray[np.float64]]:
         """Voltage (V), current (A), temperature (°C), output torque (N·m), shape (nsim, n)."""
@@ -561,9 +667,9 @@ class BatchedPlant:
     def apply_muscles(self, excitation: ArrayLike) -> None:
         """Set the muscles' excitations, shape (nsim, 6) or (6,) for all twins."""
         ix = self._need_patient()
-        ctrl = self._ctrl.copy()
-        ctrl[:, ix.muscles] = np.broadcast_to(np.asarray(excitation, dtype=float), (self.nsim, 6))
-        self._ctrl[:] = ctrl
+        self._forward_done = False
+        self._ctrl[:, ix.muscles] = np.broadcast_to(np.asarray(excitation, dtype=float),
+                                                    (self.nsim, 6))  # fmt: skip
 
     def muscle_peak_force(self) -> NDArray[np.float64]:
         """Peak isometric force of each muscle of each twin (N), shape (nsim, 6)."""
@@ -573,7 +679,8 @@ class BatchedPlant:
     def readouts(self) -> dict[str, NDArray[np.float64]]:
         """Record channels of every twin, shape (nsim, ...), at the current state (one compiled
         pass, :class:`twin.readout_kernel.ChannelReader`)."""
-        self._batch.forward()
+        self._forward()
+        self._forward_done = self._single and self._integrate is not None
         out = self._robot_channels()
         ix = self.patient_index
         if ix is not None:
@@ -586,8 +693,8 @@ class BatchedPlant:
                     act=self._act,
                     qfrc_actuator=self._qfrc_act,
                     sensordata=self._sensordata,
-                    site_xmat=self._site_xmat.reshape(self.nsim, -1, 9),
-                    site_xpos=self._site_xpos.reshape(self.nsim, -1, 3),
+                    site_xmat=self._site_xmat,
+                    site_xpos=self._site_xpos,
                     handle=self.index.handle,
                     heading=self._heading.reshape(-1, 1)[:, 0],
                     act_of=self._act_of,
@@ -607,7 +714,7 @@ class BatchedPlant:
                 )  # fmt: skip
             return self._reader.read(
                 self._qpos, self._qvel, self._act, self._ctrl, self._qacc, self._qfrc_act,
-                self._qfrc_pas, self._site_xpos.reshape(self.nsim, -1, 3), self._pwm,
+                self._qfrc_pas, self._site_xpos, self._pwm,
             )  # fmt: skip
         saturated = is_saturated(self._pwm, self._driver)
         return read_channels(
@@ -622,7 +729,7 @@ class BatchedPlant:
             qacc=self._qacc,
             qfrc_actuator=self._qfrc_act,
             qfrc_passive=self._qfrc_pas,
-            site_xpos=self._site_xpos.reshape(self.nsim, -1, 3),
+            site_xpos=self._site_xpos,
             open_=open_,
         )
 
