@@ -66,27 +66,33 @@ def bench_raw(plant, volts: np.ndarray, q0: np.ndarray, per_tick: int) -> float:
 
 
 def bench_single(spec: RunSpec) -> tuple[float, float, float, bool]:
-    """A single run two ways, built by the one assembly, and its physics alone: (CPU s with the
-    single plant :class:`twin.plant.MujocoPlant`, CPU s as a batch of one
-    :class:`twin.batch.BatchedPlant`, CPU s of raw ``mj_step`` replaying the batch's voltages,
-    whether the two records are bit-identical).  The batch of one is the shape a batch-first
-    plant gives every single run (issue 23, item 1)."""
-    from experiments.assemble import assemble
+    """A single run two ways and its physics alone: (CPU s of the loop on the former single
+    plant :class:`twin.plant.MujocoPlant`, CPU s of the loop the one assembly builds: a batch
+    of one :class:`twin.batch.BatchedPlant`, CPU s of raw ``mj_step`` replaying the batch's
+    voltages, whether the two records are bit-identical).  Same controller, stages and limits
+    (:mod:`experiments.assemble`); only the plant differs."""
+    from experiments.assemble import assemble, build_controller, tick_stages
+    from twin.loop import ClosedLoop
+    from twin.plant import MujocoPlant
 
-    times, recs, plants = [], [], []
-    for group in (spec, [spec]):
-        loop = assemble(group, nthread=1) if isinstance(group, list) else assemble(group)
+    batch = assemble(spec)
+    old = MujocoPlant.from_scene("coupled", spec.shared_config())
+    ref = spec.build_reference()
+    single = ClosedLoop(old, build_controller(spec, plant=old, reference=ref), ref, Ts=spec.Ts,
+                        duration=spec.duration, stages=tick_stages((spec,)),
+                        limits=spec.safety_limits())  # fmt: skip
+    times, recs = [], []
+    for loop in (single, batch):
         t0 = time.process_time()
         recs.append(loop.run())
         times.append(time.process_time() - t0)
-        plants.append(loop.plant)
-    one, batch = recs
+    one, b1 = recs
     same = all(
-        np.array_equal(np.asarray(one[c]), np.asarray(batch[c])[:, 0], equal_nan=True)
+        np.array_equal(np.reshape(one[c], np.shape(b1[c])), b1[c], equal_nan=True)
         for c in ("q", "qd", "pwm", "voltage", "current", "q_meas")
     )
-    per_tick = round(spec.Ts / plants[1].timestep)
-    raw = bench_raw(plants[0], batch["voltage"][:, 0], batch["q"][0, 0], per_tick)
+    per_tick = round(spec.Ts / old.timestep)
+    raw = bench_raw(old, b1["voltage"], b1["q"][0], per_tick)
     return times[0], times[1], raw, same
 
 

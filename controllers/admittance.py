@@ -135,8 +135,6 @@ class ForceSensing(TickStage):
     source : {"sensor", "current"}
     Ts : float
         Control period (s).
-    batched : bool
-        True for a batched plant (values (nsim, 2)).
     filter_hz : float
         Cut-off of the first-order low-pass filter on the reading (Hz).
     """
@@ -149,7 +147,6 @@ class ForceSensing(TickStage):
         *,
         source: str,
         Ts: float,
-        batched: bool,
         filter_hz: float = 5.0,
     ) -> None:
         if source not in SOURCES:
@@ -158,24 +155,22 @@ class ForceSensing(TickStage):
         self.Ts = float(Ts)
         # first-order low-pass, backward Euler: a = Ts / (Ts + 1 / (2 pi fc))
         self.alpha = self.Ts / (self.Ts + 1.0 / (2 * math.pi * float(filter_hz)))
-        self.batched = batched
-        shape = (-1, 1) if batched else (1,)
 
-        def col(values: list[float]) -> NDArray[np.float64]:
-            return np.asarray(values, dtype=float).reshape(shape)
+        def col(values: list[float]) -> NDArray[np.float64]:  # one row per twin
+            return np.asarray(values, dtype=float).reshape(-1, 1)
 
         self.kt = col([c.motor.motor_constant * c.motor.gear_ratio for c in configs])
         self.coulomb = col([c.friction.coulomb if c.friction.enabled else 0.0 for c in configs])
         self.viscous = col([c.friction.viscous if c.friction.enabled else 0.0 for c in configs])
         self.nsim = len(configs)
-        self.value: NDArray[np.float64] = np.zeros((self.nsim, 2) if batched else 2)
+        self.value: NDArray[np.float64] = np.zeros((self.nsim, 2))
 
     def reset(self, loop: LoopView) -> None:
         """Bind the plant; zero the reading."""
         self.plant = twin_plant(loop.plant, self.name)
         names = tuple(loop.plant.joint_names)
         self._i = [names.index("q1"), names.index("q12")]
-        self.value = np.zeros((self.nsim, 2) if self.batched else 2)
+        self.value = np.zeros((self.nsim, 2))
         self.raw = self.value
         self._y1: NDArray[np.float64] | None = None
 

@@ -8,8 +8,9 @@ controller factories of :mod:`experiments.registry` and of :class:`twin.batch.Ba
 What each part is built from
 ----------------------------
 plant
-    The TRUTH: ``spec.twin`` (one :class:`twin.plant.MujocoPlant`, or one
-    :class:`twin.batch.BatchedPlant` holding every spec's twin of a batch group).
+    The TRUTH: ``spec.twin``: one :class:`twin.batch.BatchedPlant` holding every spec's twin of
+    a batch group, a single run's twin as a batch of one (the loop gives its record without the
+    twin axis, :attr:`twin.loop.ClosedLoop.single`); the TS model for the ``ts`` plant.
 controller
     The registry's factory, told the twin the spec says it knows (:meth:`RunSpec.told_config`:
     ``controller_twin``, else the truth) — per twin in a batch: a controller whose entry has
@@ -93,8 +94,9 @@ class Assembly:
     plant, controller, reference : object
     stages : list of TickStage
     specs : tuple of RunSpec
-        One spec (a single plant) or the batch group, in the twin order of the plant.
-    batched : bool
+        The batch group (one spec for a single run), in the twin order of the plant.
+    single : bool
+        One spec handed in (a single run), not a group.
     """
 
     plant: Any
@@ -102,12 +104,13 @@ class Assembly:
     reference: Any
     stages: list[TickStage]
     specs: tuple[RunSpec, ...]
-    batched: bool
+    single: bool
 
 
-def _group(specs: RunSpec | Sequence[RunSpec]) -> tuple[tuple[RunSpec, ...], bool]:
+def _group(specs: RunSpec | Sequence[RunSpec]) -> tuple[RunSpec, ...]:
+    """The batch group of ``specs`` (one spec: a group of one)."""
     if isinstance(specs, RunSpec):
-        return (specs,), False
+        return (specs,)
     group = tuple(specs)
     if not group:
         raise SpecError("a batch needs at least one run spec")
@@ -123,11 +126,12 @@ def _group(specs: RunSpec | Sequence[RunSpec]) -> tuple[tuple[RunSpec, ...], boo
                 "the specs of a batch must share plant scene, model structure, Ts, duration, "
                 "reference, controller and its parameters (RunSpec.batch_key)"
             )
-    return group, True
+    return group
 
 
 def build_plant(specs: RunSpec | Sequence[RunSpec], *, nthread: int = 0) -> Any:
-    """The plant of one spec (its twin), or the batched plant of a batch group (every twin).
+    """The plant of a batch group (every twin; one spec: a batch of one), the TS model of a
+    ``ts`` spec.
 
     Raises
     ------
@@ -135,16 +139,15 @@ def build_plant(specs: RunSpec | Sequence[RunSpec], *, nthread: int = 0) -> Any:
         A config or timing error (Ts not a whole multiple of the plant's step).
     """
 
-    group, batched = _group(specs)
+    group = _group(specs)
     first = group[0]
-    if batched:
+    if PLANTS[first.plant].scene is not None:
         configs = [s.shared_config() for s in group]  # read only: no copy
         plant: Any = BatchedPlant(twin_scene(first.plant, first.joint), configs, nthread=nthread)
         if PLANTS[first.plant].single_joint:
             plant = NamedJoint(plant, require_joint(first.joint))
     else:
-        cfg = first.twin_config() if PLANTS[first.plant].uses_twin_config else None
-        plant = make_plant(first.plant, twin_config=cfg, joint=first.joint, Ts=first.Ts)
+        plant = make_plant(first.plant, twin_config=None, joint=first.joint, Ts=first.Ts)
     steps_per_tick(first.Ts, plant.timestep)
     return plant
 
@@ -152,10 +155,9 @@ def build_plant(specs: RunSpec | Sequence[RunSpec], *, nthread: int = 0) -> Any:
 def told_configs(specs: RunSpec | Sequence[RunSpec]) -> Any:
     """What the controller of one spec is told (a config, None on the TS model), or of a batch
     group (one per twin)."""
-    group, batched = _group(specs)
-    if batched:
-        return [s.told_config() for s in group]
-    return group[0].told_config()
+    if isinstance(specs, RunSpec):
+        return specs.told_config()
+    return [s.told_config() for s in _group(specs)]
 
 
 def build_controller(
@@ -168,7 +170,7 @@ def build_controller(
     """The controller of one spec, or the one batchable controller of a batch group, told the
     twin(s) each spec says it knows (:meth:`RunSpec.told_config`), per twin in a batch; from the
     registry, or from ``builder`` (:data:`ControllerBuilder`)."""
-    group, batched = _group(specs)
+    group = _group(specs)
     first = group[0]
     if builder is not None:
         return builder(plant=plant, reference=reference, told=told_configs(specs))
@@ -183,7 +185,7 @@ def build_controller(
         return SILController(first.sil, reference=reference, Ts=first.Ts,
                              joint_names=tuple(plant.joint_names))  # fmt: skip
     told: Any = first.told_config()
-    if batched and controller_entry(first.controller).per_twin:
+    if first.told_config() is not None and controller_entry(first.controller).per_twin:
         told = [s.told_config() for s in group]
     joint_names = plant.joint_names
     return make_controller(
@@ -264,7 +266,7 @@ def fault_and_supervisor_stages(specs: Sequence[RunSpec]) -> list[TickStage]:
     )
 
 
-def tick_stages(specs: Sequence[RunSpec], *, batched: bool) -> list[TickStage]:
+def tick_stages(specs: Sequence[RunSpec]) -> list[TickStage]:
     """The layers of the tick for these specs (one spec, or one per twin of a batch), in order.
 
     Each layer is one clearly separated call below, built from the TRUE twins (the robot's
@@ -284,14 +286,14 @@ def tick_stages(specs: Sequence[RunSpec], *, batched: bool) -> list[TickStage]:
     stages += sensing_stages(configs, seed=seeds)
     # --- the patient's muscle drive (docs/patient.md): when the twins carry the arm (coupled scene)
     if plant_scene(first.plant, first.joint) == "coupled":
-        stages += patient_stages(configs if batched else configs[0], Ts=first.Ts)
+        stages += patient_stages(configs, Ts=first.Ts)
         # --- a patient's spasm (docs/faults.md, twin.faults): after the muscle drive it overrides
         stages += patient_fault_stages([[dict(e) for e in s.faults] for s in specs])
     return stages
 
 
 def compliance_layer(
-    specs: Sequence[RunSpec], controller: Any, *, plant: Any, batched: bool
+    specs: Sequence[RunSpec], controller: Any, *, plant: Any
 ) -> tuple[Any, list[TickStage]]:
     """The compliant therapy mode of these specs (``spec.compliance``; docs/patient.md):
     ``(AdmittanceController around controller, [ForceSensing])``, or ``(controller, [])``.
@@ -306,8 +308,7 @@ def compliance_layer(
 
     c = Compliance.from_mapping(dict(first.compliance))
     told = [s.told_twin_config() for s in specs]
-    sensing = ForceSensing(told, source=c.source, Ts=first.Ts, batched=batched,
-                           filter_hz=c.filter_hz)  # fmt: skip
+    sensing = ForceSensing(told, source=c.source, Ts=first.Ts, filter_hz=c.filter_hz)
     wrapped = AdmittanceController(
         controller, sensing, c, Ts=first.Ts, joint_names=tuple(plant.joint_names)
     )
@@ -340,25 +341,24 @@ def parts(
 ) -> Assembly:
     """Build plant, reference, controller and stages of one spec or one batch group
     (``controller``, ``plant`` and ``reference`` as in :func:`assemble`)."""
-    group, batched = _group(specs)
-    one = group if batched else group[0]
+    group = _group(specs)
     if plant is None:
-        plant = build_plant(one, nthread=nthread)
+        plant = build_plant(specs, nthread=nthread)
     if reference is None:
         reference = group[0].build_reference()
-    controller = build_controller(one, plant=plant, reference=reference, builder=controller)
+    controller = build_controller(specs, plant=plant, reference=reference, builder=controller)
     # --- a reading of the article's law that mirrors a joint mounts the TS model that way
     mount_ts_model(plant, controller)
-    stages = tick_stages(group, batched=batched)
+    stages = tick_stages(group)
     # --- the compliant therapy mode (docs/patient.md): wraps the controller, adds its force sensing
-    controller, sensing = compliance_layer(group, controller, plant=plant, batched=batched)
+    controller, sensing = compliance_layer(group, controller, plant=plant)
     stages += sensing
     # --- the supervisor judges the motion the controller commands (its setpoint message)
     if sensing and hasattr(controller, "commanded_reference"):
         for st in stages:
             if getattr(st, "name", "") == "supervisor":
                 st.commanded = controller.commanded_reference  # type: ignore[attr-defined]
-    return Assembly(plant, controller, reference, stages, group, batched)
+    return Assembly(plant, controller, reference, stages, group, isinstance(specs, RunSpec))
 
 
 def assemble(
@@ -400,7 +400,7 @@ def assemble(
     a = parts(specs, nthread=nthread, controller=controller, plant=plant, reference=reference)
     first = a.specs[0]
     if meta is None:
-        meta = {} if a.batched else first.record_meta()
+        meta = first.record_meta() if a.single else {}
     return ClosedLoop(
         a.plant,
         a.controller,
@@ -410,4 +410,5 @@ def assemble(
         meta=meta,
         limits=first.safety_limits(),
         stages=a.stages,
+        single=a.single and getattr(a.plant, "nsim", None) == 1,
     )

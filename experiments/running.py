@@ -39,7 +39,7 @@ def build_parts(spec: RunSpec) -> tuple[Any, Any, Any]:
 def build_stages(spec: RunSpec) -> list[TickStage]:
     """The tick stages of ``spec`` (:func:`experiments.assemble.tick_stages`: faults and
     supervisor, sensing and the command path of its twin); none for the TS model."""
-    return tick_stages((spec,), batched=False)
+    return tick_stages((spec,))
 
 
 def run_spec(spec: RunSpec) -> RunResult:

@@ -362,6 +362,7 @@ def test_the_substep_probes_see_a_runaway_stopped_within_a_tick() -> None:
     loop = ClosedLoop(
         a.plant, a.controller, a.reference, Ts=spec.Ts, duration=spec.duration,
         meta=spec.record_meta(), limits=spec.safety_limits(), stages=[*a.stages, probe],
+        single=True,
     )  # fmt: skip
     rec = loop.run()
     plain = run_spec(spec).record  # the recorder changes nothing

@@ -11,6 +11,7 @@ import pytest
 
 from experiments.running import run_spec
 from experiments.spec import RunSpec
+from twin.batch import BatchedPlant
 from twin.config import ConfigError, PatientConfig, TwinConfig
 from twin.patient import (
     ASHWORTH_GRADES,
@@ -191,17 +192,17 @@ def test_reflex_law_by_hand() -> None:
                                      reflex_mu=0.25, reflex_delay=0.002))  # fmt: skip
 
     class FakeLoop:
-        plant = MujocoPlant.from_scene("coupled", cfg)
+        plant = BatchedPlant.from_scene("coupled", cfg)
         nstep = 40
         handle_ref = None
 
-    drive = MuscleDrive([cfg], Ts=0.02, batched=False)
+    drive = MuscleDrive([cfg], Ts=0.02)
     drive.reset(FakeLoop())  # type: ignore[arg-type]
     ix = FakeLoop.plant.patient_index
     lam = ix.fibre_length(np.array([REFLEX_SHOULDER, 2.0]))
     qs = [np.array([-0.8, 1.2 + 0.1 * i]) for i in range(4)]
     vs = [np.array([0.3, -0.2, 0.5, 0.1, 0.8, -0.4]) * (i + 1) for i in range(4)]
-    e = [drive.excitation(0.001 * i, {"q": q, "stretch_velocity": v})
+    e = [drive.excitation(0.001 * i, {"q": q[None], "stretch_velocity": v[None]})[0]
          for i, (q, v) in enumerate(zip(qs, vs, strict=True))]  # fmt: skip
     gain = 0.3 * np.array([0, 0, 1, 0, 1, 0])
     # delay 2 ms = 2 updates: the excitation at update 3 uses the stretch of update 1
@@ -438,14 +439,14 @@ def test_compiled_drive_and_cached_fit_give_the_numpy_numbers() -> None:
     for n in range(30):
         plant.data.qpos[ix.qadr] = np.array([-0.8, 1.2]) + rng.uniform(-0.3, 0.3, 2)
         plant.data.qvel[ix.dadr] = rng.uniform(-2.0, 2.0, 2)
-        state = plant.patient_state()
-        q, qd = state["q"], state["qd"]
+        state = plant.patient_state()  # rows of the one twin
+        q, qd = state["q"][0], state["qd"][0]
         fl_np, v_np = (
             ix.fibre_length(q),
             (ix.length_jacobian(q)[:, 0] * qd[0] + ix.length_jacobian(q)[:, 1] * qd[1]) / ix.L0,
         )
-        assert np.array_equal(state["fibre_length"], fl_np)
-        assert np.array_equal(state["stretch_velocity"], v_np)
+        assert np.array_equal(state["fibre_length"][0], fl_np)
+        assert np.array_equal(state["stretch_velocity"][0], v_np)
         numpy_state = {k: v for k, v in state.items() if k != "fibre_length"}
         t = 0.001 * n
         assert np.array_equal(drive.excitation(t, state), slow.excitation(t, numpy_state))

@@ -49,13 +49,14 @@ from twin.patient import arm_angles, patient_channels, sensor_force, stretch_vel
 from twin.plant import (
     MotorArrays,
     MujocoPlant,
+    coupling_torque,
     drive_gears,
     joint_inertias,
     motor_channels,
     read_channels,
     scene_spec,
 )
-from twin.record import RunRecord
+from twin.record import split_record
 
 __all__ = ["BatchedPlant", "split_record"]
 
@@ -193,14 +194,14 @@ class _Template:
 
 
 #: Compiled templates, keyed (scene, structure key); bounded (oldest dropped beyond 16).
-_TEMPLATES: dict[tuple[str, Any], _Template] = {}
+_TEMPLATES: dict[tuple[str, Any, bool], _Template] = {}
 
 
-def _template(scene: str, config: TwinConfig) -> _Template:
-    key = (scene, config.structure_key())
+def _template(scene: str, config: TwinConfig, textures: bool = False) -> _Template:
+    key = (scene, config.structure_key(), textures)
     tpl = _TEMPLATES.get(key)
     if tpl is None:
-        spec = _physics_spec(scene, config)
+        spec = _physics_spec(scene, config, strip=not textures)
         try:
             model = spec.compile()
         except Exception as exc:
@@ -246,7 +247,12 @@ class BatchedPlant:
     copy is checked array by array against a full compilation of that twin's spec; should a
     config section edit a spec field the transfer does not know (``_TRANSFER``), twins with that
     set of keys are compiled in full instead (counted in :attr:`compiled`), so the result is
-    never wrong, only slower.  The batch's models carry no textures (visual only).
+    never wrong, only slower.  The models carry no textures (visual only) unless ``textures``.
+
+    A single run is a batch of one (``nsim == 1``): one ``MjData`` stepped by ``mj_step`` (the
+    forward pass of :meth:`readouts` not repeated), the same arrays as rows of one; such a plant
+    also offers :attr:`model`, :attr:`data` and :attr:`config` of its one twin (a renderer or a
+    viewer draws that model, posed by :meth:`set_joint_angles`).
 
     Parameters
     ----------
@@ -255,7 +261,9 @@ class BatchedPlant:
     configs : sequence of TwinConfig
         One configuration per twin (its length is ``nsim``), all of one structure key.
     nthread : int
-        Worker threads (0: one per CPU).
+        Worker threads (0: one per CPU; unused by a batch of one).
+    textures : bool
+        Keep the scene's textures (a plant that is rendered); the physics is the same.
 
     Attributes
     ----------
@@ -271,7 +279,14 @@ class BatchedPlant:
         If the configurations differ in model structure (the message names the first that does).
     """
 
-    def __init__(self, scene: str, configs: Sequence[TwinConfig], *, nthread: int = 0) -> None:
+    def __init__(
+        self,
+        scene: str,
+        configs: Sequence[TwinConfig],
+        *,
+        nthread: int = 0,
+        textures: bool = False,
+    ) -> None:
         if len(configs) == 0:
             raise ConfigError("BatchedPlant needs at least one TwinConfig")
         configs = list(configs)
@@ -283,7 +298,7 @@ class BatchedPlant:
                     "a batch needs configs that differ only in values (e.g. payload, "
                     "friction values with friction enabled in all, one physics timestep)"
                 )
-        tpl = _template(scene, configs[0])
+        tpl = _template(scene, configs[0], textures)
         first = tpl.plant
         base = _flat(first.config)
         self.models: list[mujoco.MjModel] = []
@@ -403,6 +418,45 @@ class BatchedPlant:
         self._healthy = True  # no drive fault set: the driver law alone (see _latch)
         self.reset()
 
+    @classmethod
+    def from_scene(
+        cls, name: str, config: TwinConfig | None = None, *, textures: bool = False
+    ) -> BatchedPlant:
+        """A batch of one twin of a shipped scene (``"coupled"`` or ``"bench"``,
+        :data:`models.SCENES`), ``config`` default :class:`TwinConfig()`."""
+        return cls(name, [config if config is not None else TwinConfig()], textures=textures)
+
+    def _one(self, what: str) -> None:
+        if not self._single:
+            raise AttributeError(f"{what}: a batch of {self.nsim} twins has one per twin")
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        """The one twin's model (a batch of one; a fault's edits included)."""
+        self._one("model")
+        return self.models[0]
+
+    @property
+    def config(self) -> TwinConfig:
+        """The one twin's configuration (a batch of one)."""
+        self._one("config")
+        return self.configs[0]
+
+    @property
+    def n_joints(self) -> int:
+        """Number of actuated joints."""
+        return len(self.joint_names)
+
+    @property
+    def geometry(self) -> Any:
+        """The five-bar's link geometry (:class:`twin.kinematics.Geometry`)."""
+        return self._template.plant.geometry
+
+    def invalidate_forward(self) -> None:
+        """Forget that the one twin's MjData holds the forward pass of the current state (call
+        after writing :attr:`data` directly between :meth:`readouts` and :meth:`advance`)."""
+        self._forward_done = False
+
     # ------------------------------------------------------------------ Plant protocol
     @property
     def timestep(self) -> float:
@@ -416,7 +470,6 @@ class BatchedPlant:
 
     def reset(self, q0: ArrayLike | None = None) -> None:
         """Reset every twin to ``home`` or to angles ``q0``: (n_joints,) or (nsim, n_joints) rad."""
-        p0 = self._template.plant
         self._restore_drive()
         if self._single:
             m, d = self.models[0], self.data
@@ -430,21 +483,65 @@ class BatchedPlant:
         self._ctrl[:] = 0.0
         self._pwm[:] = 0.0
         if q0 is not None:
-            q = np.broadcast_to(np.asarray(q0, dtype=float), self._pwm.shape)
-            self._qpos[:, self.index.qadr] = q
-            if p0._pins:
-                names = self.joint_names
-                pins = passive_angles(q[:, names.index("q1")], q[:, names.index("q12")])
-                self._qpos[:, p0._pins["coupler_pin"]] = pins[:, 0]
-                self._qpos[:, p0._pins["closing_pin"]] = pins[:, 1]
-                if self.patient_index is not None:
-                    hand = forward(q[:, names.index("q1")], q[:, names.index("q12")], p0.geometry)
-                    qs, qe = arm_angles(hand, self._shoulder, self._heading)
-                    self._qpos[:, self.patient_index.qadr] = np.stack([qs, qe], axis=-1)
-            self._qvel[:] = 0.0
+            self._pose(q0)
         self._forward()
         self._forward_done = False
         self._seen[:] = self._warning_counts()
+
+    def _pose(self, q0: ArrayLike) -> None:
+        """Write actuated angles ``q0`` (rad), the loop closed analytically, the patient's hand
+        on the handle (elbow flexed), every velocity zero; no forward pass."""
+        p0 = self._template.plant
+        q = np.asarray(q0, dtype=float)
+        try:
+            q = np.broadcast_to(q, self._pwm.shape)
+        except ValueError:
+            raise ValueError(
+                f"joint angles must be ({self.n_joints},) or {self._pwm.shape} values for "
+                f"{self.joint_names}, got shape {q.shape}"
+            ) from None
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"joint angles must be finite, got {q}")
+        self._qpos[:, self.index.qadr] = q
+        if p0._pins:
+            names = self.joint_names
+            pins = passive_angles(q[:, names.index("q1")], q[:, names.index("q12")])
+            self._qpos[:, p0._pins["coupler_pin"]] = pins[:, 0]
+            self._qpos[:, p0._pins["closing_pin"]] = pins[:, 1]
+            if self.patient_index is not None:
+                hand = forward(q[:, names.index("q1")], q[:, names.index("q12")], p0.geometry)
+                qs, qe = arm_angles(hand, self._shoulder, self._heading)
+                self._qpos[:, self.patient_index.qadr] = np.stack([qs, qe], axis=-1)
+        self._qvel[:] = 0.0
+
+    def set_joint_angles(self, q: ArrayLike) -> None:
+        """Pose every twin at actuated angles ``q`` (rad; (n_joints,) or (nsim, n_joints)), the
+        loop closed analytically, velocities zero, forward kinematics and dynamics recomputed
+        (posing for a renderer or a viewer, replaying recorded angles)."""
+        self._pose(q)
+        self._forward()
+        self._forward_done = False
+
+    # ------------------------------------------------------------------ read-outs of the state
+    def handle_xy(self) -> NDArray[np.float64]:
+        """Handle position (m) in the base frame, shape (nsim, 2); NaN on the bench."""
+        if self.index.handle < 0:
+            return np.full((self.nsim, 2), np.nan)
+        return self._site_xpos[:, self.index.handle, :2].copy()
+
+    def loop_gap(self) -> NDArray[np.float64]:
+        """Distance (m) between the two sites of the loop-closure pin, shape (nsim,); NaN on
+        the bench."""
+        if self.index.loop is None:
+            return np.full(self.nsim, np.nan)
+        s1, s2 = self.index.loop
+        return np.linalg.norm(self._site_xpos[:, s1] - self._site_xpos[:, s2], axis=-1)
+
+    def coupling_torque(self) -> NDArray[np.float64]:
+        """Torque (N·m) beyond what each joint's own bench would need, shape (nsim, n_joints):
+        the cross-coupling (:func:`twin.plant.coupling_torque`); needs forward dynamics at the
+        current state (:meth:`readouts` or :meth:`set_joint_angles`)."""
+        return coupling_torque(self.index, self._qacc, self._qfrc_act, self._qfrc_pas)
 
     def _forward(self) -> None:
         """mj_forward of every twin."""
@@ -648,9 +745,14 @@ class BatchedPlant:
         return self.patient_index
 
     def patient_state(self) -> dict[str, NDArray[np.float64]]:
-        """The arms now, shape (nsim, ...) (:meth:`twin.plant.MujocoPlant.patient_state`)."""
+        """The arms now, shape (nsim, ...): joint angles ``q`` (rad), velocities ``qd``
+        (rad/s), muscle ``stretch_velocity`` (L0/s, :func:`twin.patient.stretch_velocity`) and,
+        for one twin, ``fibre_length`` (L0); ``q`` and ``qd`` are views of the state."""
         ix = self._need_patient()
-        q, qd = self._qpos[:, ix.qadr].copy(), self._qvel[:, ix.dadr].copy()
+        q, qd = self._qpos[:, ix.qadr], self._qvel[:, ix.dadr]
+        if self._single:  # one compiled pass (the drive's hot path: 20 times per tick)
+            flen, vel = ix.arm_muscle_state(q[0], qd[0])
+            return {"q": q, "qd": qd, "stretch_velocity": vel[None], "fibre_length": flen[None]}
         return {"q": q, "qd": qd, "stretch_velocity": stretch_velocity(ix, q, qd)}
 
     def interaction_force_sensor(self) -> NDArray[np.float64]:
@@ -747,20 +849,3 @@ def _groups(values: list[Any]) -> list[tuple[Any, NDArray[np.intp] | slice]]:
         else:
             out.append((v, [i]))
     return [(v, np.array(rows)) for v, rows in out]
-
-
-def split_record(record: RunRecord, nsim: int) -> list[RunRecord]:
-    """One record per twin from a batched record (channels with a simulation axis at 1)."""
-    out = []
-    for i in range(nsim):
-        channels = {}
-        for name, arr in record.channels.items():
-            batched = (
-                arr.ndim >= 2 and arr.shape[1] == nsim and name not in ("q_ref", "handle_ref_xy")
-            )
-            channels[name] = arr[:, i].copy() if batched else arr.copy()
-        meta: dict[str, Any] = dict(record.meta) | {"batch_index": i, "batch_size": nsim}
-        if "plant_configs" in meta:
-            meta["plant_config"] = meta.pop("plant_configs")[i]
-        out.append(RunRecord(t=record.t.copy(), channels=channels, meta=meta))
-    return out

@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from twin.errors import PhysicsInvalidError, SimulationError, TimingError
 from twin.protocols import Controller, Plant
-from twin.record import RunRecord
+from twin.record import RunRecord, split_record
 from twin.safety import SafetyLimits
 from twin.stages import TickStage, overrides, segments
 
@@ -92,6 +92,11 @@ class ClosedLoop:
         Layers of the tick between plant and controller (sensing, command path, supervisor,
         faults, patient), called in order as :mod:`twin.stages` describes.  With stages the
         record also holds ``u_ctrl``, the controller's own output.
+    single : bool
+        The run of ONE twin on a plant of one (a batch of one,
+        :class:`twin.batch.BatchedPlant` with ``nsim == 1``): :meth:`record` and :meth:`step`
+        give that twin's values without the twin axis, as :meth:`records` ``[0]``.  Default
+        False: the record as the plant gives it (a batch's twin axis at 1).
 
     Raises
     ------
@@ -121,7 +126,14 @@ class ClosedLoop:
         meta: dict[str, Any] | None = None,
         limits: SafetyLimits | None = None,
         stages: tuple[TickStage, ...] | list[TickStage] = (),
+        single: bool = False,
     ) -> None:
+        if single and getattr(plant, "nsim", None) != 1:
+            raise ValueError(
+                f"single=True needs a plant of one twin (nsim 1), got nsim "
+                f"{getattr(plant, 'nsim', None)}"
+            )
+        self.single = single
         check = getattr(plant, "check_control_period", None)  # e.g. a TS model's own period
         if check is not None:
             check(Ts)
@@ -186,15 +198,9 @@ class ClosedLoop:
         }
         if self.stages:
             record_meta["stages"] = {st.name: dict(st.meta()) for st in self.stages}
-        config = getattr(plant, "config", None)
-        if config is not None and hasattr(config, "to_dict"):
-            record_meta["plant_config"] = config.to_dict()
-        configs = getattr(plant, "configs", None)  # a batched plant: one config per twin
-        dicts = getattr(plant, "config_dicts", None)  # ... as dicts, computed when it was built
-        if dicts is not None:  # sections of scalars: a copy of each section is a deep copy
+        dicts = getattr(plant, "config_dicts", None)  # a twin plant: one config per twin, as
+        if dicts is not None:  # dicts; sections of scalars: a copy of each is a deep copy
             record_meta["plant_configs"] = [{k: dict(v) for k, v in d.items()} for d in dicts]
-        elif configs is not None:
-            record_meta["plant_configs"] = [c.to_dict() for c in configs]
         record_meta.update(meta or {})
         self.meta = record_meta
         self._k = 0
@@ -323,6 +329,8 @@ class ClosedLoop:
         out = {name: buf[k] for name, buf in self._buffers.items()}
         if self._q_meas is not None:  # recorded at every tick from the first on
             out["q_meas"] = self._q_meas[k]
+        if self.single:
+            return {name: v[0] for name, v in out.items()}
         return out
 
     def _check_gap(self, tk: float, gap: Any) -> None:
@@ -365,7 +373,26 @@ class ClosedLoop:
 
     # ------------------------------------------------------------------ results
     def record(self) -> RunRecord:
-        """The :class:`RunRecord` of the ticks run so far (copies; the full run once done)."""
+        """The :class:`RunRecord` of the ticks run so far (copies; the full run once done): the
+        one twin's of a :attr:`single` run, else as the plant gives it (see :meth:`records`)."""
+        if self.single:
+            return self.records()[0]
+        return self._record()
+
+    def records(self) -> list[RunRecord]:
+        """One :class:`RunRecord` per twin of the ticks run so far (:func:`split_record`; one
+        record of a plant without twins)."""
+        nsim = getattr(self.plant, "nsim", None)
+        record = self._record()
+        if nsim is None:
+            return [record]
+        out = split_record(record, int(nsim))
+        if self.single:
+            for r in out:
+                del r.meta["batch_index"], r.meta["batch_size"]
+        return out
+
+    def _record(self) -> RunRecord:
         channels: dict[str, NDArray[Any]] = {"q_ref": self.q_ref}
         if self.handle_ref is not None:
             channels["handle_ref_xy"] = self.handle_ref

@@ -613,9 +613,9 @@ PATIENT_CHANNELS: dict[str, str] = {
 
 
 # ---------------------------------------------------------------------- the muscle drive
-def _col(values: Sequence[float], batched: bool) -> NDArray[np.float64]:
-    a = np.asarray(values, dtype=float)
-    return a.reshape(-1, 1) if batched else a.reshape(1)
+def _col(values: Sequence[float]) -> NDArray[np.float64]:
+    """One row per twin, shape (nsim, 1)."""
+    return np.asarray(values, dtype=float).reshape(-1, 1)
 
 
 class PatientSection(Protocol):
@@ -662,23 +662,20 @@ class MuscleDrive(TickStage):
     Parameters
     ----------
     configs : sequence of PatientTwin
-        One per twin (one for a single plant, :class:`twin.config.TwinConfig`); every one with
-        the arm.
+        One per twin of the plant (:class:`twin.config.TwinConfig`; a single run: one); every
+        one with the arm.  Arrays are rows of twins, (nsim, 6).
     Ts : float
         Control period (s).
-    batched : bool
-        True for a :class:`twin.batch.BatchedPlant` (arrays (nsim, 6)).
     """
 
     name = "patient"
 
-    def __init__(self, configs: Sequence[PatientTwin], *, Ts: float, batched: bool) -> None:
+    def __init__(self, configs: Sequence[PatientTwin], *, Ts: float) -> None:
         pats = [c.patient for c in configs]
         self.configs = list(configs)
-        self.batched = batched
         self.Ts = float(Ts)
         self.nsim = len(pats)
-        get = lambda k: _col([getattr(p, k) for p in pats], batched)  # noqa: E731
+        get = lambda k: _col([getattr(p, k) for p in pats])  # noqa: E731
         self.cocontraction = get("cocontraction")
         self.threshold_angle = get("reflex_threshold_angle")
         self.mu = get("reflex_mu")
@@ -715,7 +712,7 @@ class MuscleDrive(TickStage):
         self.handle_ref = loop.handle_ref
         self._rngs = [np.random.default_rng([int(s), 15]) for s in self.seeds]
         phases = np.stack([rng.uniform(0, 2 * np.pi, 2) for rng in self._rngs])  # (nsim, 2)
-        self.phase = phases if self.batched else phases[0]
+        self.phase = phases
         self.F0 = np.asarray(plant.muscle_peak_force(), dtype=float)  # (6,) or (nsim, 6)
         # the reflex muscles' threshold fibre lengths (L0): their fibre length at the elbow's
         # threshold angle, the shoulder at REFLEX_SHOULDER (inf: no reflex)
@@ -723,18 +720,17 @@ class MuscleDrive(TickStage):
             [np.full(np.shape(self.threshold_angle), REFLEX_SHOULDER), self.threshold_angle], -1
         )
         lam = self.ix.fibre_length(q_thr)  # (1, 6) or (nsim, 1, 6)
-        lam = lam.reshape(-1, 6) if self.batched else lam.reshape(6)
+        lam = lam.reshape(-1, 6)
         self.lam = np.where(REFLEX_MUSCLES, lam, np.inf)
         nd = max(0, round(float(np.max(self.delay)) / self.period))
         self._delay_steps = np.round(np.asarray(self.delay) / self.period).astype(int)
-        shape = (nd + 1, self.nsim, 6) if self.batched else (nd + 1, 6)
-        self._hist = np.zeros(shape)
+        self._hist = np.zeros((nd + 1, self.nsim, 6))
         self._n = 0
         self._rows = np.arange(self.nsim)
         model = getattr(plant, "model", None)
         model = model if model is not None else plant.models[0]  # type: ignore[attr-defined]
         self._cocon = cocontraction_pattern(self.ix, model)
-        self._last = np.zeros((self.nsim, 6) if self.batched else 6)
+        self._last = np.zeros((self.nsim, 6))
         # what the drive has (terms that are zero for every twin are skipped)
         self._reflex = bool(np.any(self.gain > 0))
         self._vol = bool(np.any(self.voluntary != 0))
@@ -769,11 +765,11 @@ class MuscleDrive(TickStage):
             m = max(1, len(self._subs))
             self._noise_block = np.stack([rng.standard_normal((m, 6)) for rng in self._rngs], 1)
         z, self._noise_block = self._noise_block[0], self._noise_block[1:]
-        return z if self.batched else z[0]
+        return z
 
     def excitation(self, t: float, state: Mapping[str, NDArray[np.float64]]) -> NDArray:
         """The six excitations at time ``t`` (s) from the arm's state (one update)."""
-        if not (self.batched or self._vol or self._tremor) and "fibre_length" in state:
+        if self.nsim == 1 and not (self._vol or self._tremor) and "fibre_length" in state:
             return self._excitation_one(state)
         e = self.cocontraction * self._cocon
         if self._reflex:
@@ -783,10 +779,9 @@ class MuscleDrive(TickStage):
             fl = state.get("fibre_length")  # one plant's state carries it (same numbers)
             fl = self.ix.fibre_length(state["q"]) if fl is None else fl
             hist[i] = fl + self.mu * state["stretch_velocity"]
-            back = np.minimum(self._delay_steps[..., 0] if self.batched else self._delay_steps[0],
-                              self._n)  # fmt: skip
+            back = np.minimum(self._delay_steps[..., 0], self._n)
             idx = (i - back) % len(hist)
-            delayed = hist[idx, self._rows] if self.batched else hist[idx]
+            delayed = hist[idx, self._rows]
             e = e + reflex_excitation(delayed, self.lam, self.gain)
         self._n += 1
         if self._vol:  # hand force f t -> joint torque J^T f t -> mono-articular muscles
@@ -813,19 +808,20 @@ class MuscleDrive(TickStage):
         return np.minimum(np.maximum(e, 0.0), 1.0)
 
     def _excitation_one(self, state: Mapping[str, NDArray[np.float64]]) -> NDArray[np.float64]:
-        """:meth:`excitation` of one plant's arm without voluntary or tremor terms, in one
-        compiled call (:func:`twin.arm_kernel.drive_one`; the same numbers)."""
+        """:meth:`excitation` of a plant of one twin without voluntary or tremor terms, in one
+        compiled call (:func:`twin.arm_kernel.drive_one`; the same numbers), shape (1, 6)."""
         from twin.arm_kernel import drive_one
 
-        hist = self._hist
+        hist = self._hist[:, 0]
         i = self._n % len(hist)
-        idx = (i - min(int(self._delay_steps[0]), self._n)) % len(hist)
+        idx = (i - min(int(self._delay_steps[0, 0]), self._n)) % len(hist)
         self._n += 1
-        z = self._noise() if self._noisy else self._cocon
-        out = np.empty(6)
-        drive_one(float(self.cocontraction[0]), self._cocon, self._reflex, hist, i, idx,
-                  state["fibre_length"], state["stretch_velocity"], float(self.mu[0]), self.lam,
-                  self.gain, self._noisy, float(self.noise[0]), z, out)  # fmt: skip
+        z = self._noise()[0] if self._noisy else self._cocon
+        out = np.empty((1, 6))
+        drive_one(float(self.cocontraction[0, 0]), self._cocon, self._reflex, hist, i, idx,
+                  state["fibre_length"][0], state["stretch_velocity"][0], float(self.mu[0, 0]),
+                  self.lam[0], self.gain[0], self._noisy, float(self.noise[0, 0]), z,
+                  out[0])  # fmt: skip
         return out
 
     def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
@@ -885,19 +881,18 @@ def reflex_excitation(
     return np.asarray(gain, dtype=float) * np.maximum(s - np.asarray(threshold, dtype=float), 0.0)
 
 
-def patient_stages(configs: PatientTwin | Sequence[PatientTwin], *, Ts: float) -> list[TickStage]:
+def patient_stages(configs: Sequence[PatientTwin], *, Ts: float) -> list[TickStage]:
     """The patient's tick stages of a run: ``[MuscleDrive]`` when the twins carry the arm, else
     ``[]`` (the main job without a patient is unchanged).
 
     Parameters
     ----------
-    configs : TwinConfig or sequence of TwinConfig
-        One config (a single plant) or one per twin of a batch.
+    configs : sequence of TwinConfig
+        One per twin of the plant (a single run: one).
     Ts : float
         Control period (s).
     """
-    batched = isinstance(configs, Sequence)  # a config is no sequence: one plant
-    cfgs = list(configs) if isinstance(configs, Sequence) else [configs]
+    cfgs = list(configs)
     if not cfgs[0].patient.enabled:
         return []
-    return [MuscleDrive(cfgs, Ts=Ts, batched=batched)]
+    return [MuscleDrive(cfgs, Ts=Ts)]

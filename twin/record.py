@@ -446,3 +446,21 @@ def read_rows(path: str | os.PathLike[str]) -> RowsFile:
     reader = RowsReader(path)
     rows = [row for _, row in reader]
     return RowsFile(rows, reader.tail, reader.tail_bytes)
+
+
+def split_record(record: RunRecord, nsim: int) -> list[RunRecord]:
+    """One record per twin from a batched record (channels with a simulation axis at 1; meta
+    ``batch_index``, ``batch_size`` and the twin's ``plant_config``)."""
+    out = []
+    for i in range(nsim):
+        channels = {}
+        for name, arr in record.channels.items():
+            batched = (
+                arr.ndim >= 2 and arr.shape[1] == nsim and name not in ("q_ref", "handle_ref_xy")
+            )
+            channels[name] = arr[:, i].copy() if batched else arr.copy()
+        meta: dict[str, Any] = dict(record.meta) | {"batch_index": i, "batch_size": nsim}
+        if "plant_configs" in meta:
+            meta["plant_config"] = meta.pop("plant_configs")[i]
+        out.append(RunRecord(t=record.t.copy(), channels=channels, meta=meta))
+    return out
