@@ -184,9 +184,9 @@ def build_controller(
         # the record's meta["sil"]); one C state per twin of a batch
         return SILController(first.sil, reference=reference, Ts=first.Ts,
                              joint_names=tuple(plant.joint_names))  # fmt: skip
-    told: Any = first.told_config()
-    if first.told_config() is not None and controller_entry(first.controller).per_twin:
-        told = [s.told_config() for s in group]
+    told: Any = first.told_config()  # one spec: the one twin it is told
+    if not isinstance(specs, RunSpec) and controller_entry(first.controller).per_twin:
+        told = [s.told_config() for s in group]  # a group: one per twin
     joint_names = plant.joint_names
     return make_controller(
         first.controller,

@@ -625,7 +625,8 @@ class RunSpec:
             canonical_json(thaw(self.limits)),
             canonical_json(thaw(self.compliance)),
             told,
-            canonical_json(thaw(self.supervisor)),  # faults differ per twin of a batch
+            canonical_json(thaw(self.supervisor)),  # faults differ per twin of a batch,
+            bool(self.faults),  # ... but a twin without any has no fault stage (its own record)
             self.sil,
             self.pil,
         )

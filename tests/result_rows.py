@@ -15,22 +15,3 @@ def rows_by_hash(results: Iterable[Any]) -> dict[str, dict[str, Any]]:
         row.pop("wall_s")
         out[row["hash"]] = row
     return out
-
-
-def batch_records_equal_inline(specs: list[Any]) -> dict[str, Any]:
-    """Run ``specs`` inline and on the batch backend and assert every batched case is ``ok`` with
-    the inline record, channel by channel, bit for bit; returns the inline results by hash."""
-    import numpy as np
-
-    from experiments.execute import execute
-
-    inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
-    batch = list(execute(specs, backend="batch"))
-    assert len(batch) == len(specs)
-    for r in batch:
-        ref = inline[r.spec.hash]
-        assert r.status == ref.status == "ok", (r.reason, ref.reason)
-        assert set(r.record.channels) == set(ref.record.channels)
-        for name, arr in ref.record.channels.items():
-            np.testing.assert_array_equal(r.record[name], arr, err_msg=name)
-    return inline

@@ -6,32 +6,12 @@ import numpy as np
 import pytest
 
 from controllers.pid import JointPID
+from experiments.spec import RunSpec
 from twin import batch as batch_module
 from twin.batch import BatchedPlant, split_record
 from twin.config import ConfigError, FrictionConfig, PayloadConfig, TwinConfig
 from twin.loop import run_closed_loop
-from twin.plant import MujocoPlant
 from twin.references import EllipseReference
-
-
-def test_batched_sweep_equals_sequential_runs_bit_for_bit():
-    masses = [0.0, 1.0, 3.0]
-    configs = [TwinConfig(payload=PayloadConfig(mass=m)) for m in masses]
-    ref = EllipseReference()
-    batched = run_closed_loop(BatchedPlant("coupled", configs), JointPID(Ts=0.05), ref,
-                              duration=2.0, Ts=0.05)  # fmt: skip
-    for cfg, rec in zip(configs, split_record(batched, len(masses)), strict=True):
-        seq = run_closed_loop(MujocoPlant.from_scene("coupled", cfg), JointPID(Ts=0.05), ref,
-                              duration=2.0, Ts=0.05)  # fmt: skip
-        assert rec.channels.keys() == seq.channels.keys()
-        for name in seq.channels:
-            if name == "loop_gap":  # norm evaluated in another order: equal to rounding
-                np.testing.assert_allclose(rec[name], seq[name], rtol=0, atol=1e-18)
-            else:
-                np.testing.assert_array_equal(rec[name], seq[name], err_msg=name)
-    # the payloads make a difference
-    a, c = split_record(batched, 3)[0], split_record(batched, 3)[2]
-    assert not np.array_equal(a["q"], c["q"])
 
 
 def test_batch_refuses_configs_of_different_structure():
@@ -71,21 +51,6 @@ def test_twin_models_equal_a_full_compilation_of_their_config(scene):
     assert len(set(plant.model_hash.split(","))) == len(configs)
 
 
-def test_every_section_varied_batched_equals_sequential_bit_for_bit():
-    configs = [TwinConfig().with_overrides(v) for v in VARIANTS]
-    ref = EllipseReference()
-    batched = run_closed_loop(BatchedPlant("coupled", configs), JointPID(Ts=0.05), ref,
-                              duration=1.0, Ts=0.05)  # fmt: skip
-    for cfg, rec in zip(configs, split_record(batched, len(configs)), strict=True):
-        seq = run_closed_loop(MujocoPlant.from_scene("coupled", cfg), JointPID(Ts=0.05), ref,
-                              duration=1.0, Ts=0.05)  # fmt: skip
-        for name in seq.channels:
-            if name == "loop_gap":
-                np.testing.assert_allclose(rec[name], seq[name], rtol=0, atol=1e-18)
-            else:
-                np.testing.assert_array_equal(rec[name], seq[name], err_msg=name)
-
-
 def test_a_section_editing_an_untransferred_field_is_compiled_in_full(monkeypatch):
     monkeypatch.setattr(batch_module, "_TEMPLATES", {})
     original = PayloadConfig.edit_spec
@@ -115,3 +80,19 @@ def test_structure_error_names_the_config():
     configs = [TwinConfig(), TwinConfig().with_overrides({"motor.inductance": 0.0})]
     with pytest.raises(ConfigError, match="config 1 changes the model structure"):
         BatchedPlant("coupled", configs)
+
+
+def test_the_assembly_refuses_a_group_that_cannot_share_a_batch():
+    from experiments.assemble import assemble
+    from experiments.spec import SpecError
+
+    a = RunSpec(controller="pid", duration=1.5)
+    with pytest.raises(SpecError, match="batch_key"):
+        assemble([a, a.replace(Ts=0.04)])
+    with pytest.raises(SpecError, match="not batchable"):
+        assemble([RunSpec(plant="ts", joint="q1", controller="pid", duration=1.5)])
+    with pytest.raises(SpecError, match="at least one"):
+        assemble([])
+    loop = assemble([a, a.replace(twin={"driver": {"deadzone": 0.0}})])
+    assert loop.plant.nsim == 2  # one batched plant, one controller holding both twins' values
+    assert np.shape(loop.controller.deadzone) == (2, 2)

@@ -92,21 +92,6 @@ def test_compliance_trades_tracking_for_force() -> None:
     assert err[0] < err[1] < err[2], err
 
 
-def test_compliance_batched_equals_inline() -> None:
-    from experiments.execute import execute
-
-    for source in ("sensor", "current"):
-        comp = {"stiffness": 500.0, "damping": 50.0, "source": source}
-        specs = [_spec(p, comp, 0.6) for p in ("relaxed", "resist", "tremor")]
-        inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
-        batch = {r.spec.hash: r for r in execute(specs, backend="batch")}
-        for h, r in inline.items():
-            np.testing.assert_array_equal(r.record["interaction_force"],
-                                          batch[h].record["interaction_force"])  # fmt: skip
-            np.testing.assert_array_equal(r.record["patient_force_sensed"],
-                                          batch[h].record["patient_force_sensed"])  # fmt: skip
-
-
 @pytest.mark.parametrize(
     ("comp", "key"),
     [

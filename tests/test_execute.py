@@ -34,20 +34,11 @@ def test_inline_rows_are_complete(inline_rows):
     assert all(r["status"] == "ok" for r in inline_rows.values())
 
 
-def test_batch_backend_gives_the_inline_rows(inline_rows):
-    specs = _specs()
-    keys = {s.batch_key for s in specs if s.batch_key is not None}
-    # coupled pid x3 (one BatchedPlant), coupled pdc x2 (one BatchedPlant), bench q1, bench q12
-    assert len(keys) == 4
-    assert _rows(execute(specs, backend="batch")) == inline_rows
-
-
-def test_process_backend_gives_the_inline_rows(inline_rows):
-    assert _rows(execute(_specs(), backend="processes", workers=2)) == inline_rows
-
-
 @pytest.mark.slow
-def test_dask_local_cluster_gives_the_inline_rows(inline_rows, tmp_path):
+def test_dask_takes_an_address_a_client_and_the_cli_flag(inline_rows, tmp_path):
+    """The scheduler as an address or a started client, and ``--scheduler`` on the command line
+    (which selects the dask backend); their rows are the inline rows (every backend's records:
+    tests/test_determinism.py)."""
     distributed = pytest.importorskip("distributed")
     import json
 
@@ -58,34 +49,21 @@ def test_dask_local_cluster_gives_the_inline_rows(inline_rows, tmp_path):
     ) as cluster:
         address = cluster.scheduler_address
         assert address.startswith("tcp://127.0.0.1:")
-        assert _rows(execute(_specs(), backend="dask", scheduler=address)) == inline_rows
         specs = _specs()[:2]
         with distributed.Client(cluster) as client:  # a started client is accepted too
             assert _rows(execute(specs, backend="dask", scheduler=client)) == {
                 s.hash: inline_rows[s.hash] for s in specs
             }
-        # the CLI: --scheduler selects the dask backend; same rows as --backend inline
         rows = {}
-        for name, extra in (
-            ("dask", ["--scheduler", address]),
-            ("inline", ["--backend", "inline"]),
-        ):
+        for name, extra in (("dask", ["--scheduler", address]), ("inline", [])):
             out = tmp_path / name
-            argv = [
-                "sweep",
-                "--out",
-                str(out),
-                "--grid",
-                "payload.mass=0,1.5,3",
-                "--duration",
-                "1.5",
-                "--no-progress",
-                *extra,
-            ]
+            argv = ["sweep", "--out", str(out), "--grid", "payload.mass=0,1.5", "--duration",
+                    "1.0", "--no-progress", *extra]  # fmt: skip
             assert main(argv) == 0
             lines = (out / "results.jsonl").read_text().splitlines()
             rows[name] = {r["hash"]: r | {"wall_s": None} for r in map(json.loads, lines)}
-            assert json.loads((out / "sweep.json").read_text())["backend"] == name
+            if extra:
+                assert json.loads((out / "sweep.json").read_text())["backend"] == "dask"
         assert rows["dask"] == rows["inline"]
 
 

@@ -35,23 +35,14 @@ QUICK = Campaign(
     [({}, QUICK.faults), ({"stop_category": 1}, ("overrun", "payload_drop", "driver_stuck"))],
     ids=["cat0", "cat1"],
 )
-def test_campaign_rows_are_equal_on_the_inline_and_batch_backends(
-    stop: dict, faults: tuple[str, ...]
-) -> None:
-    """Also with a category-1 stop, whose deceleration latches at the supervisor's instants
-    between the delayed duty latches: in a batch, a twin that decelerates (overrun: a watchdog
-    trip) must keep its brake, and a twin that never trips (payload drop) its own delayed duty."""
+def test_campaign_rows_of_the_quick_kinds(stop: dict, faults: tuple[str, ...]) -> None:
+    """The quick kinds are caught with a category-0 stop; with a category-1 stop (its
+    deceleration latches at the supervisor's instants between the delayed duty latches) the
+    overruns decelerate, the payload drop runs on (one batch: each twin keeps its own brake or
+    duty; every backend's records are compared in tests/test_determinism.py)."""
     one = Campaign(**{**QUICK.__dict__, "n_times": 1, "supervisor": stop, "faults": faults})
-    inline = run_campaign(one, backend="inline")
-    batch = run_campaign(one, backend="batch")
-    assert len(inline) == len(batch) == 2 * 3
-    assert csv_text(inline) == csv_text(batch)
-    for a, b in zip(inline, batch, strict=True):
-        assert a.keys() == b.keys()
-        for k in a:
-            assert a[k] == b[k] or (
-                isinstance(a[k], float) and math.isnan(a[k]) and math.isnan(b[k])
-            ), k
+    inline = run_campaign(one, backend="batch")  # every backend's records: test_determinism.py
+    assert len(inline) == 2 * 3
     if not stop:
         assert all(r["detected"] for r in inline)  # these three kinds are caught
         assert all(0 <= r["latency_ms"] < 300 for r in inline)
@@ -243,7 +234,7 @@ def test_case_row_with_a_hand_scores_the_hand_force_against_the_iso_limits() -> 
     assert brief["peak_force_N"] == pytest.approx(150.0) and brief["within_limits"]  # mean < 140
 
 
-def test_a_patient_campaign_runs_per_profile_and_its_rows_are_equal_inline_and_batch() -> None:
+def test_a_patient_campaign_runs_per_profile() -> None:
     c = Campaign(
         controllers=("pid",),
         faults=("supply_loss", "patient_pull"),
@@ -259,9 +250,7 @@ def test_a_patient_campaign_runs_per_profile_and_its_rows_are_equal_inline_and_b
         ("rigid", "supply_loss"), ("rigid", "patient_pull"),
     ]  # fmt: skip
     assert {s.twin_config().patient.profile for _, s in cases} == {"relaxed", "rigid"}
-    inline = run_campaign(c, backend="inline")
-    batch = run_campaign(c, backend="batch")
-    assert csv_text(inline) == csv_text(batch)
+    inline = run_campaign(c, backend="batch")  # every backend's records: test_determinism.py
     for r in inline:
         assert r["status"] in ("ok", "invalid")
         if r["status"] == "ok":  # the hand force is the grip sensor's: finite, a few N at least

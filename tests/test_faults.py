@@ -8,8 +8,8 @@ import math
 import mujoco
 import numpy as np
 import pytest
-from result_rows import batch_records_equal_inline
 
+from experiments.execute import execute
 from experiments.running import build_parts, build_stages, run_spec
 from experiments.spec import RunSpec
 from twin.config import ConfigError
@@ -235,37 +235,6 @@ def test_payload_drop_changes_the_handle_mass_and_reset_restores_it() -> None:
     assert plant.model.body_mass[b] == m0
 
 
-# ---------------------------------------------------------------------- backends
-def test_every_fault_kind_gives_the_inline_run_in_a_batch() -> None:
-    events = {
-        "encoder_frozen": {"joint": "q1"},
-        "encoder_jump": {"joint": "q12"},
-        "encoder_noise": {"joint": "q1", "duration": 0.2},
-        "encoder_sign": {"joint": "q12"},
-        "driver_stuck": {"joint": "q1"},
-        "phase_open": {"joint": "q12"},
-        "winding_short": {"joint": "q1"},
-        "supply_sag": {},
-        "supply_loss": {"duration": 0.1},
-        "overrun": {},
-        "payload_drop": {},
-    }
-    # every kind but the patient's (its own test: it needs the arm)
-    assert set(events) == set(FAULT_KINDS) - {"patient_spasm", "patient_pull"}
-    specs = [
-        RunSpec(
-            controller="pid",
-            duration=0.6,
-            twin={"payload": {"mass": 1.5}},
-            supervisor={},
-            seed=n,
-            faults=[{"kind": kind, "start": 0.2 + 0.0037 * n, **extra}],
-        )
-        for n, (kind, extra) in enumerate(events.items())
-    ]
-    batch_records_equal_inline(specs)
-
-
 def test_the_peak_force_probe_sees_a_transient_shorter_than_a_tick() -> None:
     """A bridge stuck at full duty 3 ms into a tick and stopped by the supervisor 2 ms later:
     no tick sees the force, the substep probe does, bounded by the stall torque."""
@@ -291,7 +260,7 @@ def test_the_peak_force_probe_sees_a_transient_shorter_than_a_tick() -> None:
     assert 0.3 * bound < peak.max() <= bound  # most of a stall torque, never more
 
 
-def test_patient_spasm_raises_the_named_muscles_and_a_batch_gives_the_inline_run() -> None:
+def test_patient_spasm_raises_the_named_muscles() -> None:
     from twin.patient import MUSCLES
 
     specs = [
@@ -304,7 +273,7 @@ def test_patient_spasm_raises_the_named_muscles_and_a_batch_gives_the_inline_run
         )
         for n, (profile, muscles) in enumerate((("relaxed", "flexors"), ("spastic", "extensors")))
     ]
-    inline = batch_records_equal_inline(specs)
+    inline = {r.spec.hash: r for r in execute(specs)}
     relaxed = inline[specs[0].hash].record
     ex = relaxed["muscle_excitation"]
     flex = np.array([m.endswith("f") for m in MUSCLES])
@@ -470,7 +439,7 @@ def test_patient_pull_is_a_hand_force_toward_the_body_and_nothing_before() -> No
     assert rp["hand_gap"].max() < 1e-5  # the hand stayed connected (a valid run)
 
 
-def test_patient_pull_in_a_batch_gives_the_inline_run() -> None:
+def test_patient_pull_pulls_the_hand() -> None:
     specs = [
         RunSpec(
             controller="pid", duration=0.6, twin={"patient": {"profile": p}}, seed=n,
@@ -478,7 +447,7 @@ def test_patient_pull_in_a_batch_gives_the_inline_run() -> None:
         )
         for n, (p, dn) in enumerate((("relaxed", "+x"), ("spastic", "away_from_body")))
     ]  # fmt: skip
-    inline = batch_records_equal_inline(specs)
+    inline = {r.spec.hash: r for r in execute(specs)}
     hand = inline[specs[0].hash].record["fault_peak_hand_force"]
     assert np.all(hand[:15] == 0.0) and np.all(np.isfinite(hand)) and hand[16:].max() > 5.0
 

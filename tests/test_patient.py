@@ -241,25 +241,6 @@ def test_profiles_are_deterministic_with_their_seed(profile: str) -> None:
         assert not np.array_equal(a["muscle_excitation"], c["muscle_excitation"])
 
 
-def test_batched_arms_equal_inline_rows() -> None:
-    """Three patients (different profiles and strengths) as one BatchedPlant: the rows equal the
-    inline rows."""
-    from experiments.execute import execute
-
-    specs = [
-        RunSpec(twin=_twin(p, **kw), controller="pid", duration=0.6)
-        for p, kw in (("relaxed", {}), ("spastic", {"seed": 3}), ("weak", {"strength": 0.5}))
-    ]
-    assert len({s.batch_key for s in specs}) == 1
-    inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
-    batch = {r.spec.hash: r for r in execute(specs, backend="batch")}
-    for h, r in inline.items():
-        assert r.ok and batch[h].ok
-        for ch in ("interaction_force", "muscle_excitation", "q", "hand_gap"):
-            np.testing.assert_array_equal(r.record[ch], batch[h].record[ch], err_msg=ch)
-        assert r.metrics == batch[h].metrics
-
-
 @pytest.mark.parametrize(
     ("override", "key"),
     [

@@ -7,8 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from experiments.execute import execute
-from experiments.spec import RunSpec
 from twin.config import ConfigError, TwinConfig
 from twin.errors import TimingError
 from twin.loop import ClosedLoop, run_closed_loop
@@ -160,25 +158,3 @@ def test_ideal_twin_has_no_stages_and_defaults_have_all_three():
     assert sensing_stages(ideal) == []
     names = [s.name for s in sensing_stages(TwinConfig())]
     assert names == ["encoder_noise", "duty", "compute_delay"]
-
-
-def test_batch_rows_equal_inline_on_twins_differing_in_sensing():
-    twins = [
-        {"encoder": {"noise_counts": 0.0}, "timing": {"delay": 0.0, "jitter": 0.0}},
-        {"encoder": {"noise_counts": 2.0}, "driver": {"pwm_resolution": 4.0}},
-        {"timing": {"delay": 0.004, "jitter": 0.002}, "payload": {"mass": 1.0}},
-    ]
-    specs = [
-        RunSpec(plant="coupled", controller="pid", twin=tw, duration=1.0, seed=seed)
-        for tw, seed in zip(twins, (0, 5, 9), strict=True)
-    ]
-    inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
-    batch = {r.spec.hash: r for r in execute(specs, backend="batch")}
-    assert len({s.batch_key for s in specs}) == 1  # one batched plant for all three
-    for h, a in inline.items():
-        b = batch[h]
-        assert a.status == b.status == "ok"
-        for name in ("q_meas", "pwm", "u_ctrl", "q"):
-            assert np.array_equal(a.record[name], b.record[name]), name
-    rmse = [inline[s.hash].metrics["joint_rmse_deg"] for s in specs]
-    assert rmse[0] != rmse[1] != rmse[2]
