@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from twin.plant import MujocoPlant
+from twin.batch import BatchedPlant
 from twin.units import PWM_MAX
 
 __all__ = ["CouplingFeedforward", "chain_map"]
@@ -99,13 +99,14 @@ class CouplingFeedforward:
     ----------
     base : Controller
         The feedback controller (PDC, PID, ...); its output is in PWM counts.
-    plant : MujocoPlant
-        The coupled twin (its ``model`` and ``config`` are read, never modified).
+    plant : BatchedPlant
+        The coupled twin, a plant of one twin (its ``model`` and ``config`` are read, never
+        modified).
     reference : object with ``joint(t) -> (n, n_joints)`` rad
         The reference the loop runs (for ``q_r`` and its derivatives).
-    bench : MujocoPlant, optional
+    bench : BatchedPlant, optional
         The decoupled actuator scene whose dynamics the base controller already covers; default
-        ``MujocoPlant.from_scene("bench")``.  ``None`` after construction means "subtract
+        ``BatchedPlant.from_scene("bench")``.  ``None`` after construction means "subtract
         nothing" only if ``subtract_bench=False``.
     subtract_bench : bool
         Subtract ``τ_bench`` (default) or feed the whole ``τ_chain``.
@@ -142,7 +143,7 @@ class CouplingFeedforward:
         self._bench: _InverseDynamics | None = None
         if subtract_bench:
             if bench is None:
-                bench = MujocoPlant.from_scene("bench")
+                bench = BatchedPlant.from_scene("bench")
             if len(bench.joint_names) != 1:
                 raise ValueError("the bench scene must have exactly one actuated joint")
             self._bench = _InverseDynamics(bench.model, tuple(bench.joint_names))

@@ -243,7 +243,8 @@ def motor_model(
 
 
 def motor_model_of_plant(plant: object, joint: int = 0) -> MotorModel:
-    """:func:`motor_model` of a :class:`twin.plant.MujocoPlant` joint at its current pose.
+    """:func:`motor_model` of a joint of a plant of one twin (:class:`twin.batch.BatchedPlant`)
+    at its current pose.
 
     Inertia: the diagonal entry of the actuated-joint mass matrix ``Φᵀ M Φ`` (MuJoCo's
     joint-space ``M``, armature = reflected rotor included; ``Φ`` maps the actuated velocities to

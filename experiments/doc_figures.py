@@ -5,7 +5,7 @@ plant levels.
 ellipse (Eq. 40, two laps at Ts = 0.02 s, scored over the second lap) with one controller on
 
 * the TS model of each joint (:class:`identification.ts_plant.TSPlant`), one joint at a time,
-* the bench twin of each joint (``MujocoPlant.from_scene("bench")``), one joint at a time,
+* the bench twin of each joint (``BatchedPlant.from_scene("bench")``), one joint at a time,
 * the coupled twin (both joints, the parallelogram),
 
 and the coupled twin over handle payloads of 0 / 0.5 / 1 / 2 / 3 / 5 kg

@@ -63,8 +63,8 @@ from controllers.article import article_gains as gains
 from experiments.run_configs import ArticlePDCParams, PDCParams, PDCRulesParams, PIDParams
 from identification.ts_plant import TSPlant
 from models import bench_scene
+from twin.batch import BatchedPlant
 from twin.config import ConfigError, TwinConfig
-from twin.plant import MujocoPlant
 from twin.protocols import Controller, Plant
 
 __all__ = [
@@ -475,7 +475,7 @@ def _bench(
 ) -> Plant:
 
     scene = twin_scene("bench", joint)
-    return NamedJoint(MujocoPlant.from_scene(scene, twin_config), require_joint(joint))
+    return NamedJoint(BatchedPlant.from_scene(scene, twin_config), require_joint(joint))
 
 
 def _coupled(
@@ -484,7 +484,7 @@ def _coupled(
 
     if joint is not None:
         raise RegistryError(f"the coupled twin drives both joints {JOINTS}; joint must be None")
-    return MujocoPlant.from_scene("coupled", twin_config)
+    return BatchedPlant.from_scene("coupled", twin_config)
 
 
 def require_joint(joint: str | None) -> str:

@@ -48,12 +48,12 @@ from numpy.typing import NDArray
 from identification.arx import fit_percent, rmse
 from identification.data_io import DataError, IOData
 from models import scene_path
+from twin.batch import BatchedPlant
 from twin.config import DriverConfig, TwinConfig
 from twin.control_utils import PlaybackController
 from twin.driver import pwm_to_voltage
 from twin.errors import RehabTwinError
-from twin.loop import run_closed_loop, steps_per_tick
-from twin.plant import MujocoPlant
+from twin.loop import ClosedLoop, steps_per_tick
 from twin.record import atomic_write_text
 from twin.references import ArrayReference
 from twin.units import rad_to_deg
@@ -172,13 +172,13 @@ def simulate_bench(
     single-actuator scene of :data:`models.SCENES`.
     """
     pwm = np.asarray(pwm, dtype=float).reshape(-1)
-    plant = MujocoPlant.from_scene(scene, config=config)
+    plant = BatchedPlant.from_scene(scene, config)
     n = pwm.size
     t = np.arange(n, dtype=np.float64) * Ts
     ref = ArrayReference(t=t, q=np.full((n, 1), q0), joint_names=plant.joint_names)
-    rec = run_closed_loop(
-        plant, PlaybackController(pwm), ref, duration=n * Ts, Ts=Ts, q0=np.array([q0])
-    )
+    loop = ClosedLoop(plant, PlaybackController(pwm), ref, duration=n * Ts, Ts=Ts,
+                      q0=np.array([q0]), single=True)  # fmt: skip
+    rec = loop.run()
     return IOData(rec.t, rec["pwm"][:, 0], rec["q_meas"][:, 0], name=name)
 
 
@@ -219,7 +219,7 @@ def k_step_fit(
 
     if int(k) != k or k < 1:
         raise CalibrationError(f"k must be a positive number of ticks, got {k}")
-    plant = MujocoPlant.from_scene(scene, config=config)
+    plant = BatchedPlant.from_scene(scene, config)
     nstep = steps_per_tick(Ts, plant.timestep)
     dadr = int(plant.index.dadr[0])
     y, u = data.y, data.u
@@ -229,10 +229,11 @@ def k_step_fit(
         plant.reset(np.array([y[s0]]))
         plant.data.qvel[dadr] = 0.0 if s0 == 0 else (y[s0] - y[s0 - 1]) / Ts
         mujoco.mj_forward(plant.model, plant.data)
+        plant.invalidate_forward()
         for i in range(s0, s1):
             plant.apply(np.array([u[i]]))
             plant.advance(nstep)
-            pred.append(float(plant.measure()[0]))
+            pred.append(float(plant.measure()[0, 0]))
             meas.append(float(y[i + 1]))
     yp, ym = rad_to_deg(np.array(pred)), rad_to_deg(np.array(meas))
     return fit_percent(ym, yp), rmse(ym, yp)
@@ -306,7 +307,7 @@ class CalibrationResult:
 def load_calibrated_config(path: str | os.PathLike[str]) -> TwinConfig:
     """Load a config written by :meth:`CalibrationResult.save_config`.
 
-    Use it as ``MujocoPlant.from_scene("bench", config=load_calibrated_config(path))``.
+    Use it as ``BatchedPlant.from_scene("bench", load_calibrated_config(path))``.
     """
     path = Path(path)
     if not path.is_file():

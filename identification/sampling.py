@@ -41,8 +41,8 @@ from identification.excitation import staircase
 from identification.ts_model import TSModel
 from models import SCENES
 from twin import constants as C
+from twin.batch import BatchedPlant
 from twin.config import TwinConfig
-from twin.plant import MujocoPlant
 from twin.units import PWM_MAX
 
 __all__ = [
@@ -297,8 +297,8 @@ def time_constant_evidence(
         p, b, _ = bench_velocity_arx(ts, config=cfg, scene=scene)
         rows.append({"Ts": ts, "p_twin": p, "b_twin": b})
     x = np.array(grid, dtype=float)
-    plant = MujocoPlant.from_scene(scene, config=cfg)
-    J = float(plant.index.joint_inertia[0])  # the bench: crank + carried links + rotor
+    plant = BatchedPlant.from_scene(scene, cfg)
+    J = float(plant.index.joint_inertia[0, 0])  # the bench: crank + carried links + rotor
     K, R = cfg.motor.output_constant, cfg.motor.resistance
     visc = cfg.friction.viscous if cfg.friction.enabled else 0.0
     tau = J / (K * K / R + visc)

@@ -574,7 +574,7 @@ class BatchedPlant:
 
     def joint_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """True angles (rad) and velocities (rad/s) of the actuated joints, shape
-        (nsim, n_joints) each (:meth:`twin.plant.MujocoPlant.joint_state`)."""
+        (nsim, n_joints) each (:meth:`twin.batch.BatchedPlant.joint_state`)."""
         return self._qpos[:, self.index.qadr].copy(), self._qvel[:, self.index.dadr].copy()
 
     def latched_command(self) -> NDArray[np.float64]:
@@ -632,7 +632,7 @@ class BatchedPlant:
         supply: ArrayLike | None = None,
         mode: ArrayLike | None = None,
     ) -> None:
-        """:meth:`twin.plant.MujocoPlant.set_drive` for every twin: arrays (nsim, n_joints) or
+        """:meth:`twin.batch.BatchedPlant.set_drive` for every twin: arrays (nsim, n_joints) or
         (n_joints,) for all twins."""
         shape = self._pwm.shape
         if stuck is not None:
@@ -666,7 +666,7 @@ class BatchedPlant:
         self._latch()
 
     def set_payload(self, mass: ArrayLike) -> None:
-        """:meth:`twin.plant.MujocoPlant.set_payload` per twin: ``mass`` (kg) a number for all
+        """:meth:`twin.batch.BatchedPlant.set_payload` per twin: ``mass`` (kg) a number for all
         twins or (nsim,) values, NaN leaving a twin's payload as it is."""
         if self._handle_body < 0:
             return
@@ -682,7 +682,7 @@ class BatchedPlant:
 
     def drive_signals(self) -> dict[str, NDArray[np.float64]]:
         """Current (A), bus voltage (V) and output torque (N·m) per twin and motor, shape
-        (nsim, n_motors) (:meth:`twin.plant.MujocoPlant.drive_signals`)."""
+        (nsim, n_motors) (:meth:`twin.batch.BatchedPlant.drive_signals`)."""
         mc = motor_channels(
             self.index, self._motor, qvel=self._qvel, act=self._act, ctrl=self._ctrl,
             open_=self._mode == DRIVE_OPEN,

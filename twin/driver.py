@@ -30,7 +30,7 @@ __all__ = [
     "pwm_to_voltage",
 ]
 
-#: Drive modes of a motor's circuit (:meth:`twin.plant.MujocoPlant.set_drive`): the bridge
+#: Drive modes of a motor's circuit (:meth:`twin.batch.BatchedPlant.set_drive`): the bridge
 #: drives the winding; the winding is open (no current, so no torque and no back-EMF current);
 #: the winding's terminals are shorted through ~0 ohm (0 V at the motor: the back-EMF drives the
 #: braking current ``-K N qd / R``).

@@ -23,14 +23,14 @@ Layers (:mod:`twin.stages`)
 ``plant``
     Acts on the plant at the physics substep its start (and end) time falls in
     (:meth:`FaultInjector.on_interrupt`), through the plant's drive state
-    (:meth:`twin.plant.MujocoPlant.set_drive`, the same in :class:`twin.batch.BatchedPlant`):
+    (:meth:`twin.batch.BatchedPlant.set_drive`):
     ``driver_stuck`` (the bridge is stuck at duty ``pwm`` whatever its input: a runaway),
     ``phase_open`` (the winding's circuit opens: no torque, no back-EMF current),
     ``winding_short`` (the winding's terminals shorted through ~0 ohm: 0 V at the motor, the
     back-EMF drives a braking current), ``supply_sag`` (the bus drops to ``fraction`` of its
     nominal voltage), ``supply_loss`` (the bus is lost: every bridge is unpowered, its switches
     off, so every winding is open) and ``payload_drop`` (the payload at the handle falls off:
-    its mass goes to 0, :meth:`twin.plant.MujocoPlant.set_payload`).
+    its mass goes to 0, :meth:`twin.batch.BatchedPlant.set_payload`).
 
 ``patient``
     ``patient_spasm``: the arm's ``muscles`` (flexors, extensors or all) contract involuntarily
@@ -328,7 +328,7 @@ class DriveState:
         return np.where(self.fault_mode != DRIVE_NORMAL, self.fault_mode, self.sup_mode)
 
     def push(self, plant: Plant) -> None:
-        """Write the combined state into the plant (:meth:`twin.plant.MujocoPlant.set_drive`)."""
+        """Write the combined state into the plant (:meth:`twin.batch.BatchedPlant.set_drive`)."""
         plant.set_drive(stuck=self.stuck, supply=self.supply, mode=self.mode())  # type: ignore[attr-defined]
 
 

@@ -3,7 +3,7 @@
 One simulation loop (:func:`twin.loop.run_closed_loop`) drives any :class:`Plant` with any
 :class:`Controller`.  Three plants exist: the article's TS fuzzy model of one joint
 (``identification.ts_plant``), the single-actuator bench twin and the coupled closed-chain twin
-(both :class:`twin.plant.MujocoPlant`).
+(both :class:`twin.batch.BatchedPlant`; a single run is a batch of one).
 
 Units: measurements and references are joint angles in rad; the control signal is PWM counts
 in [-255, 255] (the driver converts counts to volts inside the plant).
@@ -68,7 +68,7 @@ class Plant(Protocol):
 
 @runtime_checkable
 class TwinPlant(Plant, Protocol):
-    """A MuJoCo twin (:class:`twin.plant.MujocoPlant`, :class:`twin.batch.BatchedPlant`): a
+    """A MuJoCo twin (:class:`twin.batch.BatchedPlant`, or the former single plant): a
     :class:`Plant` with the drive, payload and patient channels the tick stages use (the TS
     model has none of them; :func:`twin_plant` refuses it)."""
 

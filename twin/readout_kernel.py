@@ -5,7 +5,7 @@ angle and velocity, PWM, saturation at the driver, coupling torque, motor voltag
 winding temperature and output torque, and on the coupled robot the handle position and the
 loop-closure gap.  One call fills one ``(nsim, columns)`` array allocated per call, and the
 channels are views of its columns, so a returned channel is never overwritten by a later read.
-Imported on a plant's first :meth:`~twin.plant.MujocoPlant.readouts` (numba's import is not paid
+Imported on a plant's first :meth:`~twin.batch.BatchedPlant.readouts` (numba's import is not paid
 by processes that never read a plant).
 """
 

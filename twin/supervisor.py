@@ -5,7 +5,7 @@ stop of a stated category.
 ``Ts / m`` through substep interrupts, or a multiple ``m Ts`` on every m-th tick) and reads only
 what a motor-control microcontroller has: the encoder counts (the MEASURED angles, through the
 same faulty encoder the controller reads: :meth:`twin.faults.FaultInjector.sense`), the motor
-currents and the bus voltage (:meth:`twin.plant.MujocoPlant.drive_signals`), the PWM it commanded
+currents and the bus voltage (:meth:`twin.batch.BatchedPlant.drive_signals`), the PWM it commanded
 (the tick's command) and the controller's heartbeat.  Its motor model is its calibration (a
 :class:`twin.config.TwinConfig`, by default the nominal twin's), never the simulated truth.
 

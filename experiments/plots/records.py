@@ -23,7 +23,7 @@ def record_level(record: RunRecord) -> str | None:
     """Plant level of a record (``"ts"``, ``"bench"``, ``"coupled"``), or ``None`` if unknown.
 
     From the run spec (``meta["spec"]["plant"]``) when present, else from the plant class and
-    scene the loop recorded (``TSPlant``; ``MujocoPlant`` with scene ``"bench"`` / ``"coupled"``).
+    scene the loop recorded (``TSPlant``; ``BatchedPlant`` with scene ``"bench"`` / ``"coupled"``).
     """
     meta = record.meta
     plant = _spec(meta).get("plant")

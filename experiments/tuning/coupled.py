@@ -528,7 +528,7 @@ def score_one_at_a_time(
     model: TSModel | None = None,
     ff_state: str = "inverse",
 ) -> NDArray[np.float64]:
-    """The same cost as :class:`CoupledScorer`, one twin (``MujocoPlant``) at a time."""
+    """The same cost as :class:`CoupledScorer`, one twin (a batch of one) at a time."""
     ref = EllipseReference()
     period = 2 * math.pi / ref.omega
     out = np.empty(len(X))

@@ -2,7 +2,7 @@
 
 A recorded run (:class:`twin.record.RunRecord`) is replayed pose by pose — the actuated joint
 angles of channel ``q`` are set and the closed loop is solved analytically
-(:meth:`twin.plant.MujocoPlant.set_joint_angles`) — and drawn with MuJoCo's own renderer
+(:meth:`twin.batch.BatchedPlant.set_joint_angles`) — and drawn with MuJoCo's own renderer
 (:class:`twin.visual.offscreen.OffscreenRenderer`).  A second run can be overlaid as a tinted
 translucent ghost (its robot drawn from a second ``MjData`` with ``mjv_addGeoms``), e.g. the
 decoupled prediction of a coupled run.
@@ -38,9 +38,9 @@ from numpy.typing import ArrayLike, NDArray
 from PIL import Image, ImageDraw
 from tqdm import tqdm
 
+from twin.batch import BatchedPlant
 from twin.config import ConfigError, TwinConfig
 from twin.errors import RenderOptionError
-from twin.plant import MujocoPlant
 from twin.record import RunRecord
 from twin.units import rad_to_deg
 from twin.visual.offscreen import (
@@ -110,12 +110,17 @@ FORCE_CHANNEL: str = "interaction_force"
 class Poser(Protocol):
     """Something that places a MuJoCo model at given actuated joint angles.
 
-    :class:`twin.plant.MujocoPlant` is one (it closes the parallelogram loop analytically).
+    :class:`twin.batch.BatchedPlant` of one twin is one (it closes the parallelogram loop
+    analytically).
     """
 
-    model: mujoco.MjModel
     data: mujoco.MjData
     joint_names: tuple[str, ...]
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        """The model posed (read only)."""
+        ...
 
     def set_joint_angles(self, q: ArrayLike) -> None:
         """Place the actuated joints at ``q`` (rad) and update kinematics (``mj_forward``)."""
@@ -123,7 +128,8 @@ class Poser(Protocol):
 
 
 def poser_for(record: RunRecord) -> Poser:
-    """Return a :class:`twin.plant.MujocoPlant` of the scene a record was run on.
+    """Return a plant of one twin (:class:`twin.batch.BatchedPlant`, with the scene's textures)
+    of the scene a record was run on.
 
     Raises
     ------
@@ -141,10 +147,10 @@ def poser_for(record: RunRecord) -> Poser:
     cfg = record.meta.get("plant_config")
     if cfg:  # the twin as it ran: a patient's arm, a counterweight are drawn too
         try:
-            return MujocoPlant.from_scene(str(scene), TwinConfig.from_dict(cfg))
+            return BatchedPlant.from_scene(str(scene), TwinConfig.from_dict(cfg), textures=True)
         except ConfigError:  # a config of another version: the bare scene still shows the run
             pass
-    return MujocoPlant.from_scene(str(scene))
+    return BatchedPlant.from_scene(str(scene), textures=True)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -779,7 +785,7 @@ def render_run(
     options : VideoOptions, optional
         Size, fps, time-lapse, camera, quality preset, overlays.
     poser, ghost_poser : Poser, optional
-        Models to pose; default a :class:`twin.plant.MujocoPlant` of ``record.meta['scene']``
+        Models to pose; default a plant of one twin of ``record.meta['scene']``
         (the ghost is drawn on a second instance of the primary's model).
     progress : bool
         Show a tqdm progress bar on stderr.
@@ -801,7 +807,9 @@ def render_run(
     gtrack = None
     if ghost is not None:
         if ghost_poser is None:
-            ghost_poser = MujocoPlant.from_scene(str(getattr(poser, "scene", "coupled")))
+            ghost_poser = BatchedPlant.from_scene(
+                str(getattr(poser, "scene", "coupled")), textures=True
+            )
         gtrack = RecordTrack(ghost, ghost_poser)
     t0 = track.t0 if opts.start is None else float(opts.start)
     t1 = track.t1 if opts.end is None else float(opts.end)

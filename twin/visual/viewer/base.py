@@ -24,7 +24,7 @@ import viser
 from numpy.typing import NDArray
 from viser import uplot
 
-from twin.plant import MujocoPlant
+from twin.batch import BatchedPlant
 from twin.record import RunRecord
 from twin.visual.scene import ViserRobot, segments
 from twin.visual.viewer.patient import PatientOverlay
@@ -185,8 +185,8 @@ class ViewerScene:
         self.scene_name = scene
         self.lock = threading.RLock()
         self.events: deque[GuiEventRecord] = deque(maxlen=EVENT_HISTORY)
-        self.poser = MujocoPlant.from_scene(scene)
-        self.ghost_poser = MujocoPlant.from_scene(scene)
+        self.poser = BatchedPlant.from_scene(scene, textures=True)
+        self.ghost_poser = BatchedPlant.from_scene(scene, textures=True)
         self.joint_names = self.poser.joint_names
         m = self.poser.model
         self.handle_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "handle")

@@ -68,7 +68,7 @@ class ManualMode:
         if frame.lines_due:
             scene.clear_lines()
             if scene.handle_site >= 0:
-                x, y = scene.poser.handle_xy() * 1e3
+                x, y = scene.poser.handle_xy()[0] * 1e3
                 self._gui_handle.content = f"Handle at x = {x:.1f} mm, y = {y:.1f} mm"
             scene.set_status("**Manual** — joint sliders pose the robot")
         return True

@@ -1,6 +1,6 @@
 """The patient's arm in the viewer, and the robot's force on the hand as an arrow.
 
-The arm is drawn from a model that has it (a :class:`twin.plant.MujocoPlant` built with a
+The arm is drawn from a model that has it (a :class:`twin.batch.BatchedPlant` of one twin with a
 ``patient`` section: a replayed record's twin as it ran, :func:`twin.visual.render.poser_for`,
 or the live loop's plant), through the same geom meshes as the robot
 (:class:`twin.visual.scene.ViserRobot` restricted to the bodies named ``arm_...``: the torso,
