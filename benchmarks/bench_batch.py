@@ -11,11 +11,11 @@ the joint PID (12 s at Ts = 0.05 s):
 * ``batched``: ``BatchedPlant`` driven by ``run_closed_loop`` (controller, driver, read-outs,
   record), its build (compile once per structure, per-twin values on model copies) included and
   excluded;
-* ``sequential``: one ``MujocoPlant`` after another (for reference).
+* ``sequential``: one single run (a batch of one) after another (for reference).
 
 Medians over ``repeats``; ratios batched / raw (1.0 = no overhead).  With ``--build N`` it also
 measures, each in a fresh subprocess (so memory is not shared), building N twins by one compile
-per twin (parse + compile one ``MujocoPlant`` per twin, then the ``Batch``) and by
+per twin (parse + compile one model per twin, then the ``Batch``) and by
 ``BatchedPlant`` (one compile per structure, model copies): wall time and resident memory added.
 """
 
@@ -37,7 +37,6 @@ from models import scene_path
 from twin.batch import BatchedPlant
 from twin.config import TwinConfig
 from twin.loop import run_closed_loop
-from twin.plant import MujocoPlant
 from twin.references import EllipseReference
 
 DURATION = 12.0
@@ -55,10 +54,11 @@ n, how = int(sys.argv[1]), sys.argv[2]
 configs = [TwinConfig().with_overrides({"payload.mass": 0.01 * i}) for i in range(n)]
 r0 = rss(); t0 = time.perf_counter()
 if how == "compile":
-    from twin.plant import MujocoPlant
-    plants = [MujocoPlant.from_scene("coupled", c) for c in configs]
-    b = mjbatch.Batch(plants[0].model, nsim=n, nthread=1)
-    b.set_models([p.model for p in plants])
+    from models import scene_path
+    from twin.plant import compiled_model
+    models = [compiled_model(scene_path("coupled"), c)[0] for c in configs]
+    b = mjbatch.Batch(models[0], nsim=n, nthread=1)
+    b.set_models(models)
 else:
     from twin.batch import BatchedPlant
     b = BatchedPlant("coupled", configs, nthread=1)
@@ -128,10 +128,10 @@ def main() -> None:
         traw_build.append(b)
         traw_step.append(s)
         if not args.no_sequential:
-            plants = [MujocoPlant.from_scene("coupled", c) for c in configs]
+            plants = [BatchedPlant.from_scene("coupled", c) for c in configs]
             t0 = time.perf_counter()
-            for p in plants:
-                run_closed_loop(p, JointPID(Ts=TS), ref, duration=DURATION, Ts=TS)
+            for p in plants:  # one single run after another: batches of one
+                run_closed_loop(p, JointPID(Ts=TS), ref, duration=DURATION, Ts=TS, single=True)
             tsq.append(time.perf_counter() - t0)
     med = statistics.median
     bb, bl, rb, rs = med(tb_build), med(tb_loop), med(traw_build), med(traw_step)
@@ -152,7 +152,7 @@ def main() -> None:
     if tsq:
         s = med(tsq)
         print(
-            f"  sequential MujocoPlant runs        : {s:7.3f} s  (batched speed-up {s / bl:4.2f}x)"
+            f"  sequential single runs (nsim 1)   : {s:7.3f} s  (batched speed-up {s / bl:4.2f}x)"
         )
     if args.build:
         bench_build(args.build)

@@ -30,6 +30,7 @@ import numpy as np
 
 from experiments.running import build_parts, build_stages
 from experiments.spec import RunSpec
+from twin.batch import BatchedPlant
 from twin.loop import run_closed_loop
 
 
@@ -65,44 +66,30 @@ def bench_raw(plant, volts: np.ndarray, q0: np.ndarray, per_tick: int) -> float:
     return time.process_time() - t0
 
 
-def bench_single(spec: RunSpec) -> tuple[float, float, float, bool]:
-    """A single run two ways and its physics alone: (CPU s of the loop on the former single
-    plant :class:`twin.plant.MujocoPlant`, CPU s of the loop the one assembly builds: a batch
-    of one :class:`twin.batch.BatchedPlant`, CPU s of raw ``mj_step`` replaying the batch's
-    voltages, whether the two records are bit-identical).  Same controller, stages and limits
-    (:mod:`experiments.assemble`); only the plant differs."""
-    from experiments.assemble import assemble, build_controller, tick_stages
-    from twin.loop import ClosedLoop
-    from twin.plant import MujocoPlant
+def bench_single(spec: RunSpec) -> tuple[float, float, bool]:
+    """A single run, built by the one assembly (a batch of one :class:`twin.batch.BatchedPlant`),
+    and its physics alone: (CPU s of the loop, CPU s of raw ``mj_step`` replaying its voltages,
+    whether a second build of the same spec gives a bit-identical record)."""
+    from experiments.assemble import assemble
 
-    batch = assemble(spec)
-    old = MujocoPlant.from_scene("coupled", spec.shared_config())
-    ref = spec.build_reference()
-    single = ClosedLoop(old, build_controller(spec, plant=old, reference=ref), ref, Ts=spec.Ts,
-                        duration=spec.duration, stages=tick_stages((spec,)),
-                        limits=spec.safety_limits())  # fmt: skip
-    times, recs = [], []
-    for loop in (single, batch):
-        t0 = time.process_time()
-        recs.append(loop.run())
-        times.append(time.process_time() - t0)
-    one, b1 = recs
-    same = all(
-        np.array_equal(np.reshape(one[c], np.shape(b1[c])), b1[c], equal_nan=True)
-        for c in ("q", "qd", "pwm", "voltage", "current", "q_meas")
-    )
-    per_tick = round(spec.Ts / old.timestep)
-    raw = bench_raw(old, b1["voltage"], b1["q"][0], per_tick)
-    return times[0], times[1], raw, same
+    loop = assemble(spec)
+    t0 = time.process_time()
+    rec = loop.run()
+    t_loop = time.process_time() - t0
+    again = assemble(spec).run()
+    same = all(np.array_equal(rec[c], again[c], equal_nan=True) for c in rec.channels)
+    per_tick = round(spec.Ts / loop.plant.timestep)
+    raw = bench_raw(loop.plant, rec["voltage"], rec["q"][0], per_tick)
+    return t_loop, raw, same
 
 
 def bench_readouts(n: int = 2000) -> tuple[float, float]:
-    """(us per call of MujocoPlant.readouts(), us of the numpy formulas read_channels), both
-    with their mj_forward, on the same plant and state."""
+    """(us per call of BatchedPlant.readouts() of one twin, us of the numpy formulas
+    read_channels), both with their mj_forward, on the same plant and state."""
     from twin.driver import is_saturated
-    from twin.plant import MujocoPlant, read_channels
+    from twin.plant import read_channels
 
-    p = MujocoPlant.from_scene("coupled")
+    p = BatchedPlant.from_scene("coupled")
     p.reset([0.7, 0.5])
     p.apply([120.0, -80.0])
     p.advance(40)
@@ -110,7 +97,7 @@ def bench_readouts(n: int = 2000) -> tuple[float, float]:
 
     def numpy_read() -> None:
         mujoco.mj_forward(p.model, d)
-        read_channels(p.index, p._motor_arrays, pwm=p._pwm,
+        read_channels(p.index, p._motor, pwm=p._pwm,
                       saturated=is_saturated(p._pwm, p.config.driver), qpos=d.qpos, qvel=d.qvel,
                       act=d.act, ctrl=d.ctrl, qacc=d.qacc, qfrc_actuator=d.qfrc_actuator,
                       qfrc_passive=d.qfrc_passive, site_xpos=d.site_xpos)  # fmt: skip
@@ -126,13 +113,13 @@ def bench_readouts(n: int = 2000) -> tuple[float, float]:
 
 
 def bench_build(n: int = 20) -> tuple[float, float, float]:
-    """(ms per MujocoPlant build of a config built before, ms of a new config, ms of an uncached
-    build: parse, apply, compile with textures, SHA-256 of the configured spec's XML)."""
+    """(ms per build of a plant of one twin of a config built before, ms of a new config's
+    values written into the template's model, ms of an uncached build: parse, apply, compile
+    with textures, SHA-256 of the configured spec's XML)."""
     import hashlib
 
     from models import scene_path
     from twin.config import TwinConfig
-    from twin.plant import MujocoPlant
 
     path = scene_path("coupled")
     t0 = time.perf_counter()
@@ -140,18 +127,17 @@ def bench_build(n: int = 20) -> tuple[float, float, float]:
         cfg = TwinConfig().with_overrides({"payload.mass": 2e-3 * i})
         spec = mujoco.MjSpec.from_file(str(path))
         cfg.apply(spec)
-        model = spec.compile()
-        digest = hashlib.sha256(spec.to_xml().encode()).hexdigest()[:16]
-        MujocoPlant.from_model(model, config=cfg, scene="coupled", path=path, model_hash=digest)
+        spec.compile()
+        hashlib.sha256(spec.to_xml().encode()).hexdigest()[:16]
     uncached = (time.perf_counter() - t0) / n * 1e3
-    MujocoPlant.from_scene("coupled")
+    BatchedPlant.from_scene("coupled")
     t0 = time.perf_counter()
     for _ in range(n):
-        MujocoPlant.from_scene("coupled")
+        BatchedPlant.from_scene("coupled")
     hit = (time.perf_counter() - t0) / n * 1e3
     t0 = time.perf_counter()
     for i in range(n):
-        MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1e-3 * i}))
+        BatchedPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1e-3 * i}))
     return hit, (time.perf_counter() - t0) / n * 1e3, uncached
 
 
@@ -174,11 +160,10 @@ def main() -> None:
         k: {"loop": [], "raw": [], "ctrl": []} for k in jobs
     }
     nsteps = 0
-    single: dict[str, list[float]] = {"plant": [], "batch1": [], "raw": []}
+    single: dict[str, list[float]] = {"batch1": [], "raw": []}
     identical = True
     for _ in range(args.repeats):
-        t_plant, t_batch1, t_raw, same = bench_single(jobs["pid"])
-        single["plant"].append(t_plant)
+        t_batch1, t_raw, same = bench_single(jobs["pid"])
         single["batch1"].append(t_batch1)
         single["raw"].append(t_raw)
         identical &= same
@@ -206,12 +191,11 @@ def main() -> None:
             f"per tick, physics {raw / ticks * 1e6:6.1f} us per tick)"
         )
 
-    t_plant, t_batch1, t_raw = (statistics.median(single[k]) for k in ("plant", "batch1", "raw"))
+    t_batch1, t_raw = (statistics.median(single[k]) for k in ("batch1", "raw"))
     print(
-        f"  single run (pid, stages; CPU s): MujocoPlant {t_plant:7.3f} s, BatchedPlant(nsim=1) "
-        f"{t_batch1:7.3f} s, raw mj_step {t_raw:7.3f} s; batch of one / MujocoPlant = "
-        f"{t_batch1 / t_plant:5.2f}x, batch of one / raw = {t_batch1 / t_raw:5.2f}x, "
-        f"MujocoPlant / raw = {t_plant / t_raw:5.2f}x; records bit-identical: {identical}"
+        f"  single run (pid, stages; CPU s): the one assembly's batch of one {t_batch1:7.3f} s, "
+        f"raw mj_step {t_raw:7.3f} s, ratio {t_batch1 / t_raw:5.2f}x; a rebuild's record "
+        f"bit-identical: {identical}"
     )
     rd, rd_np = bench_readouts()
     print(f"  read-outs per tick (mj_forward included): compiled {rd:6.1f} us, numpy formulas "

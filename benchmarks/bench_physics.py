@@ -41,9 +41,9 @@ from numpy.typing import NDArray
 
 from experiments.running import run_spec
 from experiments.spec import RunSpec
+from twin.batch import BatchedPlant
 from twin.config import TwinConfig
 from twin.errors import SimulationError
-from twin.plant import MujocoPlant
 
 TS_S = 0.02
 
@@ -109,7 +109,7 @@ class Replay:
 def replay(setting: Setting, pwm: NDArray[np.float64]) -> Replay:
     """Replay ``pwm`` (one row per tick) open loop on the coupled twin with ``setting``."""
     cfg = TwinConfig.from_dict({"physics": {"timestep": setting.timestep}})
-    plant = MujocoPlant.from_scene("coupled", cfg)
+    plant = BatchedPlant.from_scene("coupled", cfg)
     setting.edit(plant.model.opt)
     plant.reset()
     n = round(TS_S / setting.timestep)
@@ -122,8 +122,8 @@ def replay(setting: Setting, pwm: NDArray[np.float64]) -> Replay:
             plant.apply(u)
             ctrl[k] = plant.data.ctrl
             plant.advance(n)
-            q[k] = plant.joint_state()[0]
-            gap = max(gap, plant.loop_gap())
+            q[k] = plant.joint_state()[0][0]
+            gap = max(gap, float(plant.loop_gap()[0]))
             niter.append(int(np.max(plant.data.solver_niter)))
     except SimulationError as exc:
         warning = str(exc).splitlines()[0][:60]

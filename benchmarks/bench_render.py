@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from controllers.pid import JointPID
+from twin.batch import BatchedPlant
 from twin.loop import run_closed_loop
-from twin.plant import MujocoPlant
 from twin.record import RunRecord
 from twin.references import EllipseReference
 from twin.visual.offscreen import OffscreenRenderer
@@ -59,7 +59,7 @@ def _children_cpu() -> float:
 
 
 def raw_fps(
-    plant: MujocoPlant, record: RunRecord, preset: str, width: int, height: int, frames: int
+    plant: BatchedPlant, record: RunRecord, preset: str, width: int, height: int, frames: int
 ) -> tuple[float, float]:
     """(frames/s, CPU ms a frame) of update + render + read-back alone (fixed pose, the video's
     camera, preset); CPU time of this process, every thread (llvmpipe's included)."""
@@ -127,7 +127,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
 
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled", textures=True)
     record = run_closed_loop(plant, JointPID(Ts=0.05), EllipseReference(), duration=4.0, Ts=0.05)
     raw: dict[str, list[float]] = {p: [] for p in PRESETS}
     raw_cpu: dict[str, list[float]] = {p: [] for p in PRESETS}

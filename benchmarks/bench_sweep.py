@@ -220,7 +220,7 @@ def mc_floor(n: int) -> dict[str, float]:
     for part, v, q in runs:
         t0, c0 = time.perf_counter(), time.process_time()
         plant = build_plant(part)  # the twins' models, built as the sweep builds them
-        tpl = plant._template.plant
+        tpl = plant._template.layout
         base, models = tpl.model, plant.models
         nstep = steps_per_tick(TS, base.opt.timestep)
         b = mjbatch.Batch(base, nsim=len(part), nthread=0)
@@ -229,7 +229,7 @@ def mc_floor(n: int) -> dict[str, float]:
         qpos, ctrl = b.bind("qpos"), b.bind("ctrl")
         qpos[:, plant.index.qadr] = q
         pins = passive_angles(q[:, 0], q[:, 1])
-        qpos[:, tpl._pins["coupler_pin"]], qpos[:, tpl._pins["closing_pin"]] = (
+        qpos[:, tpl.pins["coupler_pin"]], qpos[:, tpl.pins["closing_pin"]] = (
             pins[:, 0],
             pins[:, 1],
         )

@@ -8,7 +8,7 @@ Timed in the same run, on the same pack:
   :class:`twin.batch.BatchedPlant` of ``agents × scenarios`` twins and one controller with
   per-twin parameters through the one loop (build excluded: the scorer is built once per GWO);
 * **one at a time** — :func:`experiments.tuning.coupled.score_one_at_a_time`: a
-  :class:`twin.plant.MujocoPlant` and a scalar controller per (candidate, scenario), the same
+  plant of one twin (a batch of one) and a scalar controller per (candidate, scenario), the same
   loop (build included: that path builds a plant per run).
 
 Prints the median candidates/s of each over ``--repeats`` and the ratio; the two costs must agree

@@ -37,8 +37,8 @@ import zstandard
 
 from controllers.pid import JointPID
 from experiments.cmd_view import CHROMIUM, headless_chromium
+from twin.batch import BatchedPlant
 from twin.loop import run_closed_loop
-from twin.plant import MujocoPlant
 from twin.record import RunRecord
 from twin.references import EllipseReference
 from twin.visual.viewer import TwinViewer
@@ -160,7 +160,7 @@ def main() -> None:
     if not Path(CHROMIUM).exists():
         print("bench_viewer: skipped, Debian chromium is not installed (apt-get install chromium)")
         return
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled", textures=True)
     record = run_closed_loop(plant, JointPID(Ts=0.05), EllipseReference(), duration=8.0, Ts=0.05)
     print(
         f"bench_viewer: window {args.window} s, {args.repeats} repeats, headless chromium "

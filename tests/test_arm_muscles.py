@@ -16,8 +16,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from twin.batch import BatchedPlant
 from twin.config import PatientConfig, TwinConfig
-from twin.plant import MujocoPlant
 
 ARM = "models/arm/arm.xml"
 HUMERUS_L = 0.31  # this arm's upper arm (Winter)
@@ -208,7 +208,7 @@ def test_force_length_velocity_is_mujocos_closed_form() -> None:
 def test_posture_model_of_tendon_lengths_matches_mujoco() -> None:
     """PatientIndex's polynomial tendon lengths and moment arms vs the compiled coupled scene's
     own (actuator_length, actuator_moment) at 200 random postures: 1e-4 m and 1.5 mm."""
-    plant = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides(
+    plant = BatchedPlant.from_scene("coupled", TwinConfig().with_overrides(
         {"patient.profile": "relaxed"}))  # fmt: skip
     ix = plant.patient_index
     m = plant.model
@@ -329,7 +329,7 @@ def test_cocontraction_adds_no_net_torque_at_the_reference_posture() -> None:
     2.0 / 2.7 N m); every muscle takes part (> 0.5 of the largest)."""
     from twin.patient import REFLEX_SHOULDER, cocontraction_pattern
 
-    plant = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides(
+    plant = BatchedPlant.from_scene("coupled", TwinConfig().with_overrides(
         {"patient.profile": "rigid"}))  # fmt: skip
     ix, m = plant.patient_index, plant.model
     w = cocontraction_pattern(ix, m)

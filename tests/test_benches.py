@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from models import SCENES, bench_scene
-from twin.plant import MujocoPlant
+from twin.batch import BatchedPlant
 
 
-def _reduced_mass_matrix(plant: MujocoPlant, q: np.ndarray) -> np.ndarray:
+def _reduced_mass_matrix(plant: BatchedPlant, q: np.ndarray) -> np.ndarray:
     """2x2 inertia over (q1, q12) of the closed chain: T' M T with the loop's velocity map."""
     m, d = plant.model, plant.data
     T = np.zeros((m.nv, 2))
@@ -25,7 +25,7 @@ def _reduced_mass_matrix(plant: MujocoPlant, q: np.ndarray) -> np.ndarray:
 
 
 def _bench_inertia(scene: str) -> float:
-    plant = MujocoPlant.from_scene(scene)
+    plant = BatchedPlant.from_scene(scene)
     M = np.zeros((plant.model.nv, plant.model.nv))
     mujoco.mj_forward(plant.model, plant.data)
     mujoco.mj_fullM(plant.model, plant.data, M)
@@ -35,13 +35,13 @@ def _bench_inertia(scene: str) -> float:
 
 @pytest.mark.parametrize(("joint", "k"), [("q1", 0), ("q12", 1)])
 def test_bench_joint_inertia_equals_the_coupled_diagonal_term(joint: str, k: int):
-    coupled = MujocoPlant.from_scene("coupled")
+    coupled = BatchedPlant.from_scene("coupled")
     bench = _bench_inertia(bench_scene(joint))
     rng = np.random.default_rng(1)
     for q in rng.uniform([0.3, 0.3], [1.2, 1.0], size=(5, 2)):
         M = _reduced_mass_matrix(coupled, q)
         assert bench == pytest.approx(M[k, k], rel=1e-3)  # d11 / d22 are constant
-    assert MujocoPlant.from_scene(bench_scene(joint)).joint_names == (joint,)
+    assert BatchedPlant.from_scene(bench_scene(joint)).joint_names == (joint,)
 
 
 def test_bench_is_the_q1_bench_and_unknown_joints_list_the_valid_ones():
@@ -76,8 +76,8 @@ def test_bench_carries_the_payloads_inertia_like_the_coupled_robot(payload: floa
         for q in poses:  # d11 / d22 with the payload are pose-independent
             assert _reduced_mass_matrix(coupled, q)[k, k] == pytest.approx(M[0, 0], rel=1e-4)
         # what the coupling torque subtracts is what the bench carries
-        assert coupled.index.joint_inertia[k] == pytest.approx(M[0, 0], rel=1e-4)
-        assert bench.index.joint_inertia[0] == pytest.approx(M[0, 0], rel=1e-4)
+        assert coupled.index.joint_inertia[0, k] == pytest.approx(M[0, 0], rel=1e-4)
+        assert bench.index.joint_inertia[0, 0] == pytest.approx(M[0, 0], rel=1e-4)
 
 
 def test_bench_with_payload_and_counterweight_keeps_the_coupled_diagonal():
@@ -89,4 +89,4 @@ def test_bench_with_payload_and_counterweight_keeps_the_coupled_diagonal():
     M2 = _reduced_mass_matrix(coupled, np.array([0.8, 0.4]))
     for k, joint in enumerate(("q1", "q12")):
         bench = build_plant(RunSpec(plant="bench", joint=joint, twin=twin))
-        assert bench.index.joint_inertia[0] == pytest.approx(M2[k, k], rel=1e-4)
+        assert bench.index.joint_inertia[0, 0] == pytest.approx(M2[k, k], rel=1e-4)

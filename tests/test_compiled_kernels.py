@@ -13,7 +13,7 @@ from experiments.running import build_parts, build_stages
 from identification.ts_model import TSModel
 from twin.batch import BatchedPlant
 from twin.config import TwinConfig
-from twin.plant import MujocoPlant, read_channels
+from twin.plant import read_channels
 from twin.references import EllipseReference
 
 
@@ -139,38 +139,24 @@ def test_pdc_batch_with_per_twin_gains_equals_one_controller_per_twin() -> None:
             np.testing.assert_allclose(ub[i], c.compute(k * 0.02, y, q[k]), rtol=0, atol=1e-12)
 
 
-def _numpy_channels(p, d=None):
+def _numpy_channels(p):
+    """The numpy formulas over a plant's rows of twins (a single run: one row)."""
     from twin.driver import is_saturated
 
-    if d is None:  # a BatchedPlant
-        sat = np.stack([is_saturated(p._pwm[i], c.driver) for i, c in enumerate(p.configs)])
-        return read_channels(
-            p.index,
-            p._motor,
-            pwm=p._pwm,
-            saturated=sat,
-            qpos=p._qpos,
-            qvel=p._qvel,
-            act=p._act,
-            ctrl=p._ctrl,
-            qacc=p._qacc,
-            qfrc_actuator=p._qfrc_act,
-            qfrc_passive=p._qfrc_pas,
-            site_xpos=p._site_xpos.reshape(p.nsim, -1, 3),
-        )
+    sat = np.stack([is_saturated(p._pwm[i], c.driver) for i, c in enumerate(p.configs)])
     return read_channels(
         p.index,
-        p._motor_arrays,
+        p._motor,
         pwm=p._pwm,
-        saturated=is_saturated(p._pwm, p.config.driver),
-        qpos=d.qpos,
-        qvel=d.qvel,
-        act=d.act,
-        ctrl=d.ctrl,
-        qacc=d.qacc,
-        qfrc_actuator=d.qfrc_actuator,
-        qfrc_passive=d.qfrc_passive,
-        site_xpos=d.site_xpos,
+        saturated=sat,
+        qpos=p._qpos,
+        qvel=p._qvel,
+        act=p._act,
+        ctrl=p._ctrl,
+        qacc=p._qacc,
+        qfrc_actuator=p._qfrc_act,
+        qfrc_passive=p._qfrc_pas,
+        site_xpos=p._site_xpos.reshape(p.nsim, -1, 3),
     )
 
 
@@ -188,13 +174,13 @@ def _same(a: dict, b: dict) -> None:
 @pytest.mark.parametrize("scene", ["coupled", "bench"])
 def test_compiled_readouts_equal_the_numpy_formulas(over: dict, scene: str) -> None:
     cfg = TwinConfig().with_overrides(over)
-    p = MujocoPlant.from_scene(scene, cfg)
+    p = BatchedPlant.from_scene(scene, cfg)
     q0 = [0.7, 0.5] if scene == "coupled" else [0.3]
     p.reset(q0)
     p.apply(np.resize([120.0, -255.0], p.n_joints))
     p.advance(60)
     a = p.readouts()
-    _same(a, _numpy_channels(p, p.data))
+    _same(a, _numpy_channels(p))
     b = p.readouts()
     assert a["q"] is not b["q"] and not np.shares_memory(a["q"], b["q"])
     if scene == "coupled":
@@ -265,14 +251,14 @@ def test_a_run_does_not_import_python_control() -> None:
 
 
 def test_plant_build_cache_gives_the_same_model_and_hash_per_config() -> None:
-    a = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1.25}))
-    b = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1.25}))
-    c = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1.5}))
+    a = BatchedPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1.25}))
+    b = BatchedPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1.25}))
+    c = BatchedPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1.5}))
     assert a.model is not b.model and a.model_hash == b.model_hash != c.model_hash
     handle = a.model.body("handle").id
     assert a.model.body_mass[handle] == b.model.body_mass[handle] != c.model.body_mass[handle]
     a.model.body_mass[handle] = 99.0  # a plant's model is its own (the cache holds a copy)
-    d = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1.25}))
+    d = BatchedPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1.25}))
     assert d.model.body_mass[handle] == b.model.body_mass[handle]
 
 
@@ -281,7 +267,7 @@ def test_plant_apply_gives_the_driver_voltage_exactly() -> None:
 
     for over in ({"driver.deadzone": 6.0}, {"driver.direction_q12": -1}):
         cfg = TwinConfig().with_overrides(over)
-        p = MujocoPlant.from_scene("coupled", cfg)
+        p = BatchedPlant.from_scene("coupled", cfg)
         mount = cfg.driver.direction(p.joint_names)
         rng = np.random.default_rng(7)
         for u in [*rng.uniform(-400, 400, (50, 2)), [0.0, -0.0], [6.0, -6.0], [255.0, -255.0]]:
@@ -307,7 +293,13 @@ def test_advance_reusing_the_readouts_forward_is_bit_identical(controller: str) 
             plant._integrate = None
         recs.append(
             run_closed_loop(
-                plant, ctrl, ref, duration=spec.duration, Ts=spec.Ts, stages=build_stages(spec)
+                plant,
+                ctrl,
+                ref,
+                duration=spec.duration,
+                Ts=spec.Ts,
+                stages=build_stages(spec),
+                single=True,
             )
         )
     a, b = recs

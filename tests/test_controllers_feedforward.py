@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from controllers.feedforward import CouplingFeedforward, chain_map
+from twin.batch import BatchedPlant
 from twin.kinematics import passive_angles
-from twin.plant import MujocoPlant
 from twin.references import EllipseReference, SinusoidReference
 
 
@@ -34,11 +34,11 @@ class _Const:
 
 
 @pytest.fixture(scope="module")
-def coupled() -> MujocoPlant:
-    return MujocoPlant.from_scene("coupled")
+def coupled() -> BatchedPlant:
+    return BatchedPlant.from_scene("coupled")
 
 
-def test_chain_map_matches_passive_angles(coupled: MujocoPlant) -> None:
+def test_chain_map_matches_passive_angles(coupled: BatchedPlant) -> None:
     m = coupled.model
     phi = chain_map(m, coupled.joint_names)
     q = np.array([0.4, 0.9])  # (q1, q12)
@@ -50,7 +50,7 @@ def test_chain_map_matches_passive_angles(coupled: MujocoPlant) -> None:
 
 
 def test_chain_torques_reproduce_reference_acceleration_in_forward_dynamics(
-    coupled: MujocoPlant,
+    coupled: BatchedPlant,
 ) -> None:
     # Independent check of the virtual-work projection: apply tau_chain to the CONSTRAINED
     # model (loop closure on, actuators off) at the reference state; forward dynamics must give
@@ -73,15 +73,15 @@ def test_chain_torques_reproduce_reference_acceleration_in_forward_dynamics(
 
 
 def test_bench_against_itself_has_no_coupling() -> None:
-    bench = MujocoPlant.from_scene("bench")
+    bench = BatchedPlant.from_scene("bench")
     ref = SinusoidReference()
-    ff = CouplingFeedforward(_Zero(), bench, ref, bench=MujocoPlant.from_scene("bench"))
+    ff = CouplingFeedforward(_Zero(), bench, ref, bench=BatchedPlant.from_scene("bench"))
     for t in (0.0, 10.0, 55.0):
         np.testing.assert_allclose(ff.coupling_torque(t), 0.0, atol=1e-12)
 
 
 def test_central_differences_of_a_sinusoid() -> None:
-    bench = MujocoPlant.from_scene("bench")
+    bench = BatchedPlant.from_scene("bench")
     ref = SinusoidReference()
     ff = CouplingFeedforward(_Zero(), bench, ref, subtract_bench=False)
     w, a = 2 * np.pi * ref.frequency, ref.amplitude
@@ -91,7 +91,7 @@ def test_central_differences_of_a_sinusoid() -> None:
     assert qdd[0] == pytest.approx(-a * w * w * np.sin(w * t), rel=1e-4)
 
 
-def test_pwm_conversion_and_saturation(coupled: MujocoPlant) -> None:
+def test_pwm_conversion_and_saturation(coupled: BatchedPlant) -> None:
     ref = EllipseReference()
     ff = CouplingFeedforward(_Const(250.0), coupled, ref)
     cfg = coupled.config
@@ -103,6 +103,6 @@ def test_pwm_conversion_and_saturation(coupled: MujocoPlant) -> None:
     np.testing.assert_array_equal(u, [255.0, 255.0])
 
 
-def test_mismatched_reference_refused(coupled: MujocoPlant) -> None:
+def test_mismatched_reference_refused(coupled: BatchedPlant) -> None:
     with pytest.raises(ValueError, match="reference joints"):
         CouplingFeedforward(_Zero(), coupled, SinusoidReference())

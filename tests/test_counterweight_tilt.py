@@ -10,6 +10,7 @@ import pytest
 
 from controllers.pid import JointPID
 from models import bench_scene
+from twin.batch import BatchedPlant
 from twin.config import (
     ConfigError,
     CounterweightConfig,
@@ -19,7 +20,6 @@ from twin.config import (
     off_diagonal_coefficient,
 )
 from twin.loop import run_closed_loop
-from twin.plant import MujocoPlant
 from twin.references import ArrayReference, EllipseReference
 
 # masses and centres as written in models/parallelogram/robot.xml (kg, m)
@@ -36,7 +36,7 @@ def _k0(payload: float = 0.0) -> float:
     )
 
 
-def _reduced_M(plant: MujocoPlant, q) -> np.ndarray:
+def _reduced_M(plant: BatchedPlant, q) -> np.ndarray:
     m, d = plant.model, plant.data
     T = np.zeros((m.nv, 2))
     cols = {"q1": [1, 0], "q12": [0, 1], "coupler_pin": [-1, 1], "closing_pin": [1, -1]}
@@ -61,8 +61,8 @@ def test_balanced_counterweight_cancels_d12_and_the_benches_keep_d11_d22():
     s = 0.1
     m = balancing_mass(s)
     cfg = TwinConfig(counterweight=CounterweightConfig(mass=m, distance=s))
-    coupled = MujocoPlant.from_scene("coupled", config=cfg)
-    plain = MujocoPlant.from_scene("coupled")
+    coupled = BatchedPlant.from_scene("coupled", config=cfg)
+    plain = BatchedPlant.from_scene("coupled")
     i_cw = cfg.counterweight.own_inertia
     assert i_cw == pytest.approx(0.5 * m * (m / (7850 * math.pi * 0.03)), rel=1e-12)
     for q in ([0.3, 0.9], [1.0, 0.5], [0.6, 0.2]):
@@ -72,8 +72,8 @@ def test_balanced_counterweight_cancels_d12_and_the_benches_keep_d11_d22():
         assert M[0, 0] == pytest.approx(M0[0, 0] + m * L1**2, rel=1e-9)
         assert M[1, 1] == pytest.approx(M0[1, 1] + m * s**2 + i_cw, rel=1e-9)
     for k, joint in enumerate(("q1", "q12")):
-        bench = MujocoPlant.from_scene(bench_scene(joint), config=cfg)
-        assert bench.index.joint_inertia[0] == pytest.approx(M[k, k], rel=1e-3)
+        bench = BatchedPlant.from_scene(bench_scene(joint), config=cfg)
+        assert bench.index.joint_inertia[0, 0] == pytest.approx(M[k, k], rel=1e-3)
 
 
 def test_counterweight_and_tilt_refuse_what_they_cannot_mean():
@@ -92,7 +92,7 @@ def test_counterweight_and_tilt_refuse_what_they_cannot_mean():
 def test_tilt_gravity_torque_is_minus_the_gradient_of_the_potential():
     """qfrc_bias at rest (reduced to q1, q12) = dV/dq, V = -sum m_i g . x_i, g tilted by a."""
     a = 0.3
-    plant = MujocoPlant.from_scene("coupled", config=TwinConfig(tilt=TiltConfig(angle=a)))
+    plant = BatchedPlant.from_scene("coupled", config=TwinConfig(tilt=TiltConfig(angle=a)))
     m, d = plant.model, plant.data
     g = np.array([0.0, -9.81 * math.sin(a), -9.81 * math.cos(a)])
     np.testing.assert_allclose(m.opt.gravity, g, rtol=1e-12)
@@ -112,7 +112,7 @@ def test_tilt_gravity_torque_is_minus_the_gradient_of_the_potential():
     grad = [(V(q + h * e) - V(q - h * e)) / (2 * h) for e in np.eye(2)]
     np.testing.assert_allclose(bias, grad, rtol=1e-5, atol=1e-8)
     assert np.abs(bias).max() > 0.1  # gravity now loads the joints (N·m)
-    flat = MujocoPlant.from_scene("coupled")
+    flat = BatchedPlant.from_scene("coupled")
     flat.set_joint_angles(q)
     assert np.abs(T.T @ flat.data.qfrc_bias).max() < 1e-9
 
@@ -125,17 +125,16 @@ def _ellipse_runs(cfg: TwinConfig, omega: float, *, benches: bool = True):
     duration = 2 * (2 * math.pi / omega)  # two laps
     q0 = ref.joint(np.array([0.0]))[0]
     coupled = run_closed_loop(
-        MujocoPlant.from_scene("coupled", config=cfg), JointPID(Ts=TS), ref,
-        duration=duration, Ts=TS, q0=q0,
-    )  # fmt: skip
+        BatchedPlant.from_scene("coupled", config=cfg), JointPID(Ts=TS), ref,
+        duration=duration, Ts=TS, q0=q0, single=True)  # fmt: skip
     runs = {}
     t = np.arange(0.0, duration + 3 * TS, TS / 10)
     for j, joint in enumerate(("q1", "q12") if benches else ()):
         single = ArrayReference(t=t, q=ref.joint(t)[:, j], joint_names=(joint,))
         runs[joint] = run_closed_loop(
-            MujocoPlant.from_scene(bench_scene(joint), config=cfg),
+            BatchedPlant.from_scene(bench_scene(joint), config=cfg),
             JointPID(Ts=TS, n_joints=1), single, duration=duration, Ts=TS, q0=q0[j : j + 1],
-        )  # fmt: skip
+            single=True)  # fmt: skip
     return coupled, runs, duration / 2
 
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from twin import constants as C
+from twin.batch import BatchedPlant
 from twin.kinematics import jacobian
-from twin.plant import MujocoPlant
 
 
 def _e(theta):
@@ -39,7 +39,7 @@ def _analytic_mass_matrix(q1, q12, payload=0.0):
 
 
 def test_reduced_inertia_matrix_equals_closed_form():
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled")
     m, d = plant.model, plant.data
     rng = np.random.default_rng(0)
     # map (dq1, dq12) -> full qvel, joint order from the model
@@ -56,7 +56,7 @@ def test_reduced_inertia_matrix_equals_closed_form():
 
 
 def test_static_handle_force_reaches_the_joints_as_jacobian_transpose():
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled")
     m, d = plant.model, plant.data
     q = np.array([0.7, 0.5])
     plant.set_joint_angles(q)
@@ -65,18 +65,18 @@ def test_static_handle_force_reaches_the_joints_as_jacobian_transpose():
     d.xfrc_applied[m.body("handle").id, :2] = F
     # hold the robot: motor currents that cancel tau exactly, at their steady state V = R i
     # (dcmotor integrates the current exactly within the step), so that qacc = 0
-    for k, lay in enumerate(plant._layouts):
+    for k, lay in enumerate(plant.layouts):
         i = -tau[k] / plant.config.motor.output_constant
         d.act[lay.current] = i
         d.ctrl[lay.actuator] = plant.config.motor.resistance * i
     mujoco.mj_forward(m, d)
     # the soft loop constraint leaves a residual acceleration of a few 0.01 rad/s^2
     assert np.max(np.abs(d.qacc)) < 0.05
-    np.testing.assert_allclose(plant.coupling_torque(), tau, rtol=2e-3)
+    np.testing.assert_allclose(plant.coupling_torque()[0], tau, rtol=2e-3)
 
 
 def test_bench_has_no_coupling_torque():
-    plant = MujocoPlant.from_scene("bench")
+    plant = BatchedPlant.from_scene("bench")
     rng = np.random.default_rng(0)
     worst = 0.0
     for _ in range(10):
@@ -115,7 +115,7 @@ def test_coupling_torque_is_the_off_diagonal_coupling_alone(payload):
     from twin.metrics import coupling_parts
     from twin.record import RunRecord
 
-    plant = MujocoPlant.from_scene("coupled", TwinConfig(payload=PayloadConfig(mass=payload)))
+    plant = BatchedPlant.from_scene("coupled", TwinConfig(payload=PayloadConfig(mass=payload)))
     k = off_diagonal_coefficient(payload=payload)
     m, d = plant.model, plant.data
     T = np.zeros((m.nv, 2))
@@ -128,14 +128,14 @@ def test_coupling_torque_is_the_off_diagonal_coupling_alone(payload):
         q, qd = rng.uniform([0.3, 0.3], [1.2, 1.0]), rng.uniform(-2.0, 2.0, 2)
         plant.set_joint_angles(q)
         d.qvel[:] = T @ qd
-        for lay in plant._layouts:
+        for lay in plant.layouts:
             d.ctrl[lay.actuator] = rng.uniform(-12.0, 12.0)
         mujoco.mj_forward(m, d)
         qacc = d.qacc[dofs]
         M = _analytic_mass_matrix(*q, payload)
         inertial = -np.array([M[0, 1] * qacc[1], M[1, 0] * qacc[0]])
         velocity = -_coriolis(q, qd, payload=payload)
-        tau = plant.coupling_torque()
+        tau = plant.coupling_torque()[0]
         # the soft loop constraint: at these 10-180 rad/s² its pins accelerate up to 0.12 rad/s²
         # off the rigid map, times the coupler side's inertia about its pin (0.2 kg·m² with
         # 1.5 kg): up to 0.03 N·m (the original 2e-3 at zero payload)

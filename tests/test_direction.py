@@ -14,7 +14,6 @@ import pytest
 from experiments.running import run_spec
 from twin.batch import BatchedPlant
 from twin.config import ConfigError, TwinConfig
-from twin.plant import MujocoPlant
 
 
 def test_article_convention_positive_pwm_raises_theta() -> None:
@@ -34,25 +33,26 @@ def _push(plant, pwm, ticks: int = 20, nstep: int = 40) -> np.ndarray:
     for _ in range(ticks):
         plant.apply(pwm)
         plant.advance(nstep)
-    return np.asarray(plant.measure(), dtype=float) - q0
+    dq = np.asarray(plant.measure(), dtype=float) - q0  # rows of twins
+    return dq[0] if len(dq) == 1 else dq
 
 
 @pytest.mark.parametrize("scene", ["bench", "bench_q12"])
 def test_default_positive_pwm_turns_joint_positively(scene: str) -> None:
-    plant = MujocoPlant.from_scene(scene, TwinConfig())
+    plant = BatchedPlant.from_scene(scene, TwinConfig())
     assert _push(plant, [120.0])[0] > 1e-3
 
 
 def test_mirrored_motor_turns_joint_negatively_coupled() -> None:
     cfg = TwinConfig().with_overrides({"driver.direction_q12": -1})
-    plant = MujocoPlant.from_scene("coupled", cfg)
+    plant = BatchedPlant.from_scene("coupled", cfg)
     names = plant.joint_names
     j1, j12 = names.index("q1"), names.index("q12")
     u = np.zeros(2)
     u[j12] = 120.0
     dq = _push(plant, u)
     assert dq[j12] < -1e-3
-    base = _push(MujocoPlant.from_scene("coupled", TwinConfig()), u)
+    base = _push(BatchedPlant.from_scene("coupled", TwinConfig()), u)
     assert base[j12] > 1e-3
     u = np.zeros(2)
     u[j1] = 120.0
@@ -61,7 +61,7 @@ def test_mirrored_motor_turns_joint_negatively_coupled() -> None:
 
 def test_inverted_encoder_reports_minus_q() -> None:
     cfg = TwinConfig().with_overrides({"encoder.direction_q1": -1, "encoder.counts_per_rev": 0})
-    plant = MujocoPlant.from_scene("bench", cfg)
+    plant = BatchedPlant.from_scene("bench", cfg)
     plant.set_joint_angles(np.array([0.3]))
     assert plant.measure()[0] == pytest.approx(-0.3, abs=1e-12)
 
@@ -71,7 +71,7 @@ def test_batched_plant_follows_each_twins_directions() -> None:
             TwinConfig().with_overrides({"encoder.direction_q1": -1})]  # fmt: skip
     bp = BatchedPlant("bench", cfgs, nthread=1)
     dq = _push(bp, np.full((3, 1), 120.0), ticks=10)
-    singles = [_push(MujocoPlant.from_scene("bench", c), [120.0], ticks=10) for c in cfgs]
+    singles = [_push(BatchedPlant.from_scene("bench", c), [120.0], ticks=10) for c in cfgs]
     np.testing.assert_allclose(dq[:, 0], [s[0] for s in singles], atol=1e-9)
     assert dq[0, 0] > 1e-3 and dq[1, 0] < -1e-3 and dq[2, 0] < -1e-3
 

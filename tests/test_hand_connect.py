@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from experiments.running import run_spec
+from twin.batch import BatchedPlant
 from twin.config import TwinConfig
 from twin.patient import CUFF_SOLIMP, cuff_solref, profile_overrides
-from twin.plant import MujocoPlant
 
 
 def _rim_and_puck(solref: tuple[float, float], h: float, omega: float, radius: float) -> str:
@@ -77,7 +77,7 @@ def test_force_alone_barely_opens_the_connect() -> None:
 def test_the_scene_ties_the_hand_with_the_cuff_solref(timestep: float) -> None:
     """The compiled coupled scene's hand-handle connect carries (-1/h^2, -1/h) at its step."""
     cfg = TwinConfig().with_overrides(profile_overrides("relaxed") | {"physics.timestep": timestep})
-    m = MujocoPlant.from_scene("coupled", cfg).model
+    m = BatchedPlant.from_scene("coupled", cfg).model
     eq = m.equality("arm_hand_cuff")
     np.testing.assert_allclose(eq.solref, [-1 / timestep**2, -1 / timestep], rtol=1e-12)
     np.testing.assert_allclose(eq.solimp, CUFF_SOLIMP)

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from controllers.pid import JointPID
+from twin.batch import BatchedPlant
 from twin.kinematics import DEFAULT_GEOMETRY, UnreachableError, forward, inverse, jacobian
 from twin.loop import run_closed_loop
-from twin.plant import MujocoPlant
 from twin.references import EllipseReference
 
 
@@ -60,8 +60,10 @@ def test_unreachable_point_is_named(point):
 
 @pytest.fixture(scope="module")
 def ellipse_run():
-    plant = MujocoPlant.from_scene("coupled")
-    rec = run_closed_loop(plant, JointPID(Ts=0.05), EllipseReference(), duration=6.3, Ts=0.05)
+    plant = BatchedPlant.from_scene("coupled")
+    rec = run_closed_loop(
+        plant, JointPID(Ts=0.05), EllipseReference(), duration=6.3, Ts=0.05, single=True
+    )
     return rec
 
 
@@ -77,12 +79,12 @@ def test_loop_gap_stays_below_1e6_m(ellipse_run):
 
 def test_loop_gap_under_full_scale_random_pwm_is_small():
     """A harsher run than any controller makes: full-scale random PWM, 50 ms segments."""
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled")
     rng = np.random.default_rng(3)
     gaps = []
     for _ in range(40):
         plant.apply(rng.uniform(-255, 255, 2))
         for _ in range(10):
             plant.advance(10)
-            gaps.append(plant.loop_gap())
+            gaps.append(plant.loop_gap()[0])
     assert max(gaps) < 2e-5

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from controllers.pid import JointPID
+from twin.batch import BatchedPlant
 from twin.config import ConfigError, TwinConfig
 from twin.control_utils import PlaybackController
 from twin.loop import TimingError, run_closed_loop, steps_per_tick
-from twin.plant import ModelError, MujocoPlant, SimulationError
+from twin.plant import ModelError, SimulationError
 from twin.record import RecordError, RunRecord
 from twin.references import EllipseReference, SinusoidReference, StepReference
 
@@ -22,26 +23,35 @@ def test_ts_must_be_whole_multiple_of_timestep():
 
 
 def test_bad_ts_refused_by_loop():
-    plant = MujocoPlant.from_scene("bench")
+    plant = BatchedPlant.from_scene("bench")
     with pytest.raises(TimingError, match="whole multiple"):
         run_closed_loop(
-            plant, JointPID(Ts=0.0123, n_joints=1), SinusoidReference(), duration=1.0, Ts=0.01234
+            plant,
+            JointPID(Ts=0.0123, n_joints=1),
+            SinusoidReference(),
+            duration=1.0,
+            Ts=0.01234,
+            single=True,
         )
 
 
 def test_malformed_model_path_and_xml(tmp_path):
-    with pytest.raises(ModelError, match="does not exist"):
-        MujocoPlant(tmp_path / "nope.xml")
+    from twin.plant import SceneLayout, scene_spec
+
+    with pytest.raises(ModelError, match="cannot parse"):
+        scene_spec(tmp_path / "nope.xml")
     bad = tmp_path / "bad.xml"
     bad.write_text("<mujoco><worldbody><body></mujoco>")
     with pytest.raises(ModelError, match="cannot parse"):
-        MujocoPlant(bad)
+        scene_spec(bad)
     nomotor = tmp_path / "nomotor.xml"
     nomotor.write_text(
         "<mujoco><worldbody><body><joint/><geom size='.1'/></body></worldbody></mujoco>"
     )
-    with pytest.raises(ConfigError, match="no dcmotor"):
-        MujocoPlant(nomotor)
+    with pytest.raises(ConfigError, match="no dcmotor"):  # the twin's config cannot apply
+        TwinConfig().apply(scene_spec(nomotor)[0])
+    with pytest.raises(ModelError, match="no dcmotor"):  # nor can a plant model its drives
+        SceneLayout.of(scene_spec(nomotor)[0].compile(), TwinConfig())
 
 
 def test_unknown_config_keys_are_refused_with_valid_names():
@@ -56,9 +66,11 @@ def test_unknown_config_keys_are_refused_with_valid_names():
 
 
 def test_zero_order_hold_and_tick_alignment():
-    plant = MujocoPlant.from_scene("bench")
+    plant = BatchedPlant.from_scene("bench")
     pwm = np.array([0.0, 100.0, 100.0, -50.0, 0.0])
-    rec = run_closed_loop(plant, PlaybackController(pwm), StepReference(), duration=0.25, Ts=0.05)
+    rec = run_closed_loop(
+        plant, PlaybackController(pwm), StepReference(), duration=0.25, Ts=0.05, single=True
+    )
     np.testing.assert_allclose(rec.t, [0, 0.05, 0.1, 0.15, 0.2])
     np.testing.assert_array_equal(rec["pwm"][:, 0], pwm)
     assert rec["q"][0, 0] == 0.0 and rec["q"][1, 0] == 0.0  # nothing moves before the first push
@@ -68,8 +80,10 @@ def test_zero_order_hold_and_tick_alignment():
 
 def test_same_inputs_give_identical_records():
     def run():
-        plant = MujocoPlant.from_scene("coupled")
-        return run_closed_loop(plant, JointPID(Ts=0.05), EllipseReference(), duration=2.0, Ts=0.05)
+        plant = BatchedPlant.from_scene("coupled")
+        return run_closed_loop(
+            plant, JointPID(Ts=0.05), EllipseReference(), duration=2.0, Ts=0.05, single=True
+        )
 
     a, b = run(), run()
     assert a.channels.keys() == b.channels.keys()
@@ -78,9 +92,15 @@ def test_same_inputs_give_identical_records():
 
 
 def test_record_roundtrip_is_lossless(tmp_path):
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled")
     rec = run_closed_loop(
-        plant, JointPID(Ts=0.05), EllipseReference(), duration=1.0, Ts=0.05, meta={"seed": 7}
+        plant,
+        JointPID(Ts=0.05),
+        EllipseReference(),
+        duration=1.0,
+        Ts=0.05,
+        meta={"seed": 7},
+        single=True,
     )
     path = rec.save(tmp_path / "run.npz")
     back = RunRecord.load(path)
@@ -114,9 +134,11 @@ class _Saboteur:
 
 def test_mujoco_warning_raises_with_partial_record(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # MuJoCo appends its warning to MUJOCO_LOG.TXT in the cwd
-    plant = MujocoPlant.from_scene("bench")
+    plant = BatchedPlant.from_scene("bench")
     with pytest.raises(SimulationError, match=r"MuJoCo warning|non-finite") as info:
-        run_closed_loop(plant, _Saboteur(plant), StepReference(), duration=1.0, Ts=0.05)
+        run_closed_loop(
+            plant, _Saboteur(plant), StepReference(), duration=1.0, Ts=0.05, single=True
+        )
     rec = info.value.record
     assert isinstance(rec, RunRecord)
     assert len(rec) == 4 and "failed" in rec.meta
@@ -146,9 +168,11 @@ class _NaNController:
 
 
 def test_non_finite_command_raises_with_partial_record():
-    plant = MujocoPlant.from_scene("bench")
+    plant = BatchedPlant.from_scene("bench")
     with pytest.raises(SimulationError, match="non-finite command") as info:
-        run_closed_loop(plant, _NaNController(), StepReference(), duration=1.0, Ts=0.05)
+        run_closed_loop(
+            plant, _NaNController(), StepReference(), duration=1.0, Ts=0.05, single=True
+        )
     rec = info.value.record
     assert len(rec) == 2 and np.all(rec["pwm"] == 10.0)
 
@@ -158,14 +182,14 @@ def test_non_finite_command_raises_with_partial_record():
 
 def _coupled_pid(mass: float = 0.0):
     cfg = TwinConfig().with_overrides({"payload.mass": mass})
-    return MujocoPlant.from_scene("coupled", cfg), JointPID(Ts=0.05), EllipseReference()
+    return BatchedPlant.from_scene("coupled", cfg), JointPID(Ts=0.05), EllipseReference()
 
 
 def test_stepping_by_hand_equals_run_closed_loop_bit_for_bit():
     from twin.loop import ClosedLoop
 
-    full = run_closed_loop(*_coupled_pid(1.0), duration=1.5, Ts=0.05)
-    loop = ClosedLoop(*_coupled_pid(1.0), Ts=0.05, duration=1.5)
+    full = run_closed_loop(*_coupled_pid(1.0), duration=1.5, Ts=0.05, single=True)
+    loop = ClosedLoop(*_coupled_pid(1.0), Ts=0.05, duration=1.5, single=True)
     loop.reset()
     assert (loop.k, loop.t, loop.done) == (0, 0.0, False)
     values = []
@@ -200,7 +224,7 @@ def test_loop_gap_above_bound_raises_physics_invalid_with_partial_record():
     # monitor must still catch the opened chain
     plant.model.opt.timestep = 0.05
     with pytest.raises(PhysicsInvalidError, match="loop-closure gap") as info:
-        run_closed_loop(plant, ctrl, ref, duration=4.0, Ts=0.05)
+        run_closed_loop(plant, ctrl, ref, duration=4.0, Ts=0.05, single=True)
     rec = info.value.record
     gap = rec["loop_gap"]
     assert gap[-1] > 1e-5 and np.all(gap[:-1] <= 1e-5)  # stops at the first offending tick
@@ -212,7 +236,13 @@ def test_loop_gap_above_bound_raises_physics_invalid_with_partial_record():
     plant, ctrl, ref = _coupled_pid()
     with pytest.raises(PhysicsInvalidError) as info:
         run_closed_loop(
-            plant, ctrl, ref, duration=2.0, Ts=0.05, limits=SafetyLimits(loop_gap_max=2e-8)
+            plant,
+            ctrl,
+            ref,
+            duration=2.0,
+            Ts=0.05,
+            limits=SafetyLimits(loop_gap_max=2e-8),
+            single=True,
         )
     gap = info.value.record["loop_gap"]
     assert gap[-1] > 2e-8 and np.all(gap[:-1] <= 2e-8)

@@ -8,29 +8,30 @@ import pytest
 
 from models import scene_path
 from twin import constants as C
+from twin.batch import BatchedPlant
 from twin.config import DriverConfig, FrictionConfig, TwinConfig
 from twin.driver import pwm_to_voltage
 from twin.encoder import quantize
-from twin.plant import MujocoPlant
 from twin.units import rad_s_to_rpm
 
 
-def _bench(friction: bool, *, locked: bool = False, thermal: bool = True) -> MujocoPlant:
+def _bench(friction: bool, *, locked: bool = False, thermal: bool = True) -> BatchedPlant:
     cfg = TwinConfig(friction=FrictionConfig(enabled=friction), driver=DriverConfig(deadzone=0))
     if not thermal:  # constant winding resistance (the closed forms' R)
         cfg.motor.thermal_resistance = 0.0
-    plant = MujocoPlant.from_scene("bench", config=cfg)
+    plant = BatchedPlant.from_scene("bench", config=cfg)
     if locked:  # stall: pin the output shaft with a tight joint limit
         spec = mujoco.MjSpec.from_file(str(scene_path("bench")))
         spec.joint("q1").range = [-1e-5, 1e-5]
         spec.joint("q1").limited = mujoco.mjtLimited.mjLIMITED_TRUE
         cfg.apply(spec)
-        plant.model = spec.compile()
-        plant.data = mujoco.MjData(plant.model)
+        # the same structure (a joint limit is a value): the plant's data fits the locked model
+        plant.models[0] = plant._pristine[0] = spec.compile()
+        plant.reset()
     return plant
 
 
-def _no_load_speed(plant: MujocoPlant) -> float:
+def _no_load_speed(plant: BatchedPlant) -> float:
     plant.apply([255])
     plant.advance(round(3.0 / plant.timestep))
     return float(plant.data.qvel[0])
@@ -58,12 +59,12 @@ def test_no_load_speed_matches_the_closed_form_with_and_without_friction():
     assert SUPPLY_V / K > with_friction
 
 
-def _stall(friction: bool) -> tuple[MujocoPlant, float, float]:
+def _stall(friction: bool) -> tuple[BatchedPlant, float, float]:
     plant = _bench(friction, locked=True, thermal=False)
     plant.data.ctrl[0] = 24.0
     mujoco.mj_step(plant.model, plant.data, 400)  # 0.2 s >> L/R
     mujoco.mj_forward(plant.model, plant.data)
-    return plant, float(plant.data.qfrc_actuator[0]), float(plant.motor_state()["current"][0])
+    return plant, float(plant.data.qfrc_actuator[0]), float(plant.motor_state()["current"][0, 0])
 
 
 def test_stall_torque_and_current_at_24v_within_5_percent_of_the_ratings():
@@ -91,7 +92,7 @@ def test_no_load_current_is_the_friction_torque_over_k():
     mc, fc = plant.config.motor, plant.config.friction
     w = float(plant.data.qvel[0])
     expected = (fc.coulomb + fc.viscous * w) / mc.output_constant
-    assert plant.motor_state()["current"][0] == pytest.approx(expected, rel=5e-3)
+    assert plant.motor_state()["current"][0, 0] == pytest.approx(expected, rel=5e-3)
     assert expected == pytest.approx(C.NO_LOAD_CURRENT, rel=5e-3)
 
 
@@ -102,7 +103,7 @@ def test_winding_heats_at_stall_as_i2r_over_capacitance():
     plant = _bench(False, locked=True)
     plant.data.ctrl[0] = 24.0
     mujoco.mj_step(plant.model, plant.data, 2000)  # 1 s << thermal time constant
-    rise = plant.motor_state()["temperature"][0] - C.AMBIENT_TEMPERATURE
+    rise = plant.motor_state()["temperature"][0, 0] - C.AMBIENT_TEMPERATURE
     capacitance = C.THERMAL_TIMECONST / C.THERMAL_RESISTANCE
     r0, alpha = C.RESISTANCE, C.COPPER_TEMPCOEF
 
@@ -148,7 +149,7 @@ def test_encoder_quantisation():
 def test_xml_defaults_equal_the_constants():
     """The MJCF alone (without the config) is the rated motor."""
     m = mujoco.MjModel.from_xml_path(str(scene_path("bench")))
-    plant = MujocoPlant.from_scene("bench")
+    plant = BatchedPlant.from_scene("bench")
     for name in (
         "actuator_gainprm",
         "actuator_dynprm",

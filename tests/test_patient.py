@@ -23,7 +23,6 @@ from twin.patient import (
     ashworth_grade,
     profile_overrides,
 )
-from twin.plant import MujocoPlant
 
 # independent values: the arm's README (Winter 2009 for a 68 kg, 1.67 m adult)
 L1, L2 = 0.31, 0.34
@@ -92,7 +91,7 @@ def test_no_patient_leaves_the_twin_unchanged() -> None:
         (n, s.structure_key()) for n, s in zip(base.section_types(), base.sections(), strict=True)
         if n != "patient" and s.structure_key()
     )  # fmt: skip
-    plant = MujocoPlant.from_scene("coupled", base)
+    plant = BatchedPlant.from_scene("coupled", base)
     assert plant.patient_index is None and plant.model.nu == 2
     assert "interaction_force" not in plant.readouts()
     withp = TwinConfig.from_dict(_twin("relaxed"))
@@ -110,7 +109,7 @@ def test_closed_chain_holds_along_the_ellipse() -> None:
 def test_force_sensor_is_the_constraint_force() -> None:
     """The sensor's force equals the connect's constraint force, and Jᵀ F the arm-side joint
     torques of the constraint (qfrc_constraint), within 1e-3 relative, at driven states."""
-    plant = MujocoPlant.from_scene("coupled", TwinConfig.from_dict(_twin("rigid")))
+    plant = BatchedPlant.from_scene("coupled", TwinConfig.from_dict(_twin("rigid")))
     m, d = plant.model, plant.data
     ix = plant.patient_index
     eq = m.equality("arm_hand_cuff").id
@@ -120,7 +119,7 @@ def test_force_sensor_is_the_constraint_force() -> None:
         plant.apply(rng.uniform(-120, 120, 2))
         plant.apply_muscles(rng.uniform(0, 0.3, 6))
         plant.advance(20)
-        values = plant.readouts()
+        values = {k: v[0] for k, v in plant.readouts().items()}  # the one twin
         F = values["interaction_force"]
         rows = [
             i

@@ -16,8 +16,8 @@ from controllers.pid import (
     motor_model_of_plant,
     tune_pid,
 )
+from twin.batch import BatchedPlant
 from twin.loop import run_closed_loop
-from twin.plant import MujocoPlant
 from twin.references import StepReference
 from twin.units import deg_to_rad, rad_to_deg
 
@@ -102,11 +102,13 @@ def test_best_omega_minimises_radius_and_is_stable() -> None:
 
 
 def test_tuned_pid_holds_a_step_on_the_bench_twin() -> None:
-    plant = MujocoPlant.from_scene("bench")
+    plant = BatchedPlant.from_scene("bench")
     pid = DiscretePID(tune_pid(motor_model_of_plant(plant), Ts=TS), Ts=TS)
     target = float(deg_to_rad(20.0))
     ref = StepReference(times=(0.0,), values=((target,),))
-    rec = run_closed_loop(plant, pid, ref, duration=5.0, Ts=TS, q0=np.zeros(1))  # d11 bench
+    rec = run_closed_loop(
+        plant, pid, ref, duration=5.0, Ts=TS, q0=np.zeros(1), single=True
+    )  # d11 bench
     err = rad_to_deg(target - rec["q_meas"][:, 0])
     assert np.all(np.abs(err[-10:]) < 0.5)
     assert np.all(np.abs(rec["pwm"]) <= 255)

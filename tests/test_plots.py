@@ -95,12 +95,18 @@ SPEC_META = {
 def real_run() -> RunRecord:
     """2 s of the coupled twin along the ellipse under a joint PID."""
     from controllers.pid import JointPID
+    from twin.batch import BatchedPlant
     from twin.loop import run_closed_loop
-    from twin.plant import MujocoPlant
 
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled")
     return run_closed_loop(
-        plant, JointPID(Ts=TS), EllipseReference(), duration=2.0, Ts=TS, meta={"score_start": 1.0}
+        plant,
+        JointPID(Ts=TS),
+        EllipseReference(),
+        duration=2.0,
+        Ts=TS,
+        meta={"score_start": 1.0},
+        single=True,
     )
 
 

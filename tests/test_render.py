@@ -11,8 +11,8 @@ import pytest
 
 from controllers.pid import JointPID
 from experiments.running import run_spec
+from twin.batch import BatchedPlant
 from twin.loop import run_closed_loop
-from twin.plant import MujocoPlant
 from twin.record import RunRecord
 from twin.references import EllipseReference
 from twin.visual.render import (
@@ -30,13 +30,15 @@ W, H = 160, 120
 
 @pytest.fixture(scope="module")
 def run() -> RunRecord:
-    plant = MujocoPlant.from_scene("coupled")
-    return run_closed_loop(plant, JointPID(Ts=TS), EllipseReference(), duration=1.0, Ts=TS)
+    plant = BatchedPlant.from_scene("coupled", textures=True)
+    return run_closed_loop(
+        plant, JointPID(Ts=TS), EllipseReference(), duration=1.0, Ts=TS, single=True
+    )
 
 
 @pytest.fixture(scope="module")
 def gl_ok() -> None:
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled", textures=True)
     try:
         OffscreenRenderer(plant.model, 32, 32).close()
     except RenderError as exc:
@@ -67,7 +69,7 @@ def test_mp4_frame_count_and_robot_visible(tmp_path, run, gl_ok):
 
     # Where MuJoCo's own segmentation puts the robot's geoms, the decoded video differs from
     # the background (checked on the first and last frames, for the pose at that time).
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled", textures=True)
     track = RecordTrack(run, plant)
     with OffscreenRenderer(plant.model, W, H) as r:
         r.set_camera("top")
@@ -146,13 +148,13 @@ def test_bad_input_is_named(tmp_path, run):
     no_scene = RunRecord(t=run.t, channels={"q": run["q"]}, meta={"joint_names": ["q1", "q12"]})
     with pytest.raises(ValueError, match="names no MuJoCo scene"):
         render_run(no_scene, tmp_path / "x.mp4", progress=False)
-    plant = MujocoPlant.from_scene("bench")
+    plant = BatchedPlant.from_scene("bench", textures=True)
     with pytest.raises(ValueError, match="do not match"):
         RecordTrack(run, plant)
     assert not (tmp_path / "x.mp4").exists()
 
 
-def _robot_geoms(plant: MujocoPlant) -> list[int]:
+def _robot_geoms(plant: BatchedPlant) -> list[int]:
     m = plant.model
     return [g for g in range(m.ngeom) if m.body_weldid[m.geom_bodyid[g]] != 0]
 
@@ -185,8 +187,10 @@ def test_cli_render_gif_and_still(tmp_path, run, gl_ok):
 @pytest.fixture(scope="module")
 def run_article_ts() -> RunRecord:
     """A coupled run at the article's Ts = 0.02 s (the TS model's and the shipped tunings')."""
-    plant = MujocoPlant.from_scene("coupled")
-    return run_closed_loop(plant, JointPID(Ts=0.02), EllipseReference(), duration=1.0, Ts=0.02)
+    plant = BatchedPlant.from_scene("coupled", textures=True)
+    return run_closed_loop(
+        plant, JointPID(Ts=0.02), EllipseReference(), duration=1.0, Ts=0.02, single=True
+    )
 
 
 def test_decoupled_ghost_is_joint_by_joint(run_article_ts):
@@ -270,7 +274,7 @@ def test_quality_presets_reach_mujoco_and_differ(run, gl_ok):
     assert QUALITY_PRESETS["fast"].shadowsize == 1024 and QUALITY_PRESETS["fast"].msaa == 0
     assert not QUALITY_PRESETS["fast"].reflection
     assert QUALITY_PRESETS["high"].shadowsize == 4096 and QUALITY_PRESETS["high"].msaa == 4
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled", textures=True)
     before = (plant.model.vis.quality.shadowsize, plant.model.vis.quality.offsamples)
     # MuJoCo's own context reports the shadow map and sample count it was made with
     with OffscreenRenderer(plant.model, 32, 32, shadowsize=1024, msaa=0) as r:
@@ -319,7 +323,7 @@ def test_readout_errors_match_forward_kinematics(run):
     from twin.kinematics import forward
     from twin.visual.render import _Readout
 
-    readout = _Readout(RecordTrack(run, MujocoPlant.from_scene("coupled")))
+    readout = _Readout(RecordTrack(run, BatchedPlant.from_scene("coupled", textures=True)))
     for k in (3, 11, 19):
         t = float(run.t[k])
         e = readout.joint_error(t)
@@ -358,7 +362,7 @@ def test_paths_drawn_where_mujoco_draws_them_and_never_hidden(run, gl_ok):
     from twin.visual.render import robot_top, video_camera
 
     w, h = 240, 180
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled", textures=True)
     track = RecordTrack(run, plant)
     top = robot_top(plant)
     # the grip is the highest part: handle site z + 0.05 (offset) + 0.04 (half length) + 0.018
@@ -424,7 +428,7 @@ def test_top_camera_shows_the_path_once_even_with_reflection(run, gl_ok):
     (frame,) = _frames(run, opts)
     assert _components(_near(frame, green, 40)) == 1
     # the check can see a doubled path: MuJoCo's own line geoms are reflected by the floor
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled", textures=True)
     track = RecordTrack(run, plant)
     track.pose(0.0)
     with OffscreenRenderer(plant.model, w, h, shadowsize=4096, msaa=4) as r:
@@ -486,7 +490,7 @@ def test_fitted_camera_keeps_robot_and_paths_clear_of_the_panels(run, gl_ok):
     from twin.visual.render import _fit_points, _key_entries, frame_camera, robot_top
 
     w, h = 320, 240
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled", textures=True)
     track = RecordTrack(run, plant)
     opts = VideoOptions(width=w, height=h)
     cam = frame_camera(opts, track)

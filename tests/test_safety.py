@@ -10,11 +10,11 @@ import pytest
 
 from controllers.pid import JointPID
 from twin import constants as C
+from twin.batch import BatchedPlant
 from twin.config import ConfigError, TwinConfig
 from twin.errors import MetricsError
 from twin.loop import run_closed_loop
 from twin.metrics import summary
-from twin.plant import MujocoPlant
 from twin.record import RunRecord
 from twin.references import EllipseReference
 from twin.safety import SafetyLimits, assess
@@ -153,9 +153,9 @@ def test_limits_validation_and_dict_roundtrip():
 
 
 def _ellipse(mass: float) -> RunRecord:
-    plant = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": mass}))
+    plant = BatchedPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": mass}))
     return run_closed_loop(plant, JointPID(Ts=0.05), EllipseReference(), duration=4 * math.pi,
-                           Ts=0.05)  # fmt: skip
+                           Ts=0.05, single=True)  # fmt: skip
 
 
 def test_nominal_ellipse_is_valid_and_quiet():

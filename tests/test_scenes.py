@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from models import MODELS_DIR, SCENES, scene_path
-from twin.plant import MujocoPlant
+from twin.batch import BatchedPlant
 
 ALL_XML = sorted(p for p in (MODELS_DIR / "parallelogram").glob("*.xml") if p.name != "common.xml")
 
@@ -26,7 +26,7 @@ def test_every_mjcf_compiles_and_steps_without_warnings(path):
 
 @pytest.mark.parametrize("scene", sorted(SCENES))
 def test_scene_random_pwm_one_second_no_warnings(scene):
-    plant = MujocoPlant.from_scene(scene)
+    plant = BatchedPlant.from_scene(scene)
     rng = np.random.default_rng(1)
     nstep = round(0.05 / plant.timestep)
     for _ in range(20):  # 20 x 50 ms = 1 s
@@ -49,9 +49,9 @@ def test_names_on_every_body_joint_actuator_and_home_key():
 
 
 def test_home_keyframe_closes_the_loop_at_the_ellipse_centre():
-    plant = MujocoPlant.from_scene("coupled")
-    assert plant.loop_gap() < 1e-9
-    np.testing.assert_allclose(plant.handle_xy(), [0.1, 0.32], atol=1e-9)
+    plant = BatchedPlant.from_scene("coupled")
+    assert plant.loop_gap()[0] < 1e-9
+    np.testing.assert_allclose(plant.handle_xy()[0], [0.1, 0.32], atol=1e-9)
 
 
 def test_unknown_scene_lists_valid_names():

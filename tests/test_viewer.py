@@ -21,8 +21,8 @@ import pytest
 
 from controllers.pid import JointPID
 from experiments.cmd_view import CHROMIUM, headless_chromium
+from twin.batch import BatchedPlant
 from twin.loop import ClosedLoop, run_closed_loop
-from twin.plant import MujocoPlant
 from twin.record import RunRecord
 from twin.references import EllipseReference
 from twin.visual.live import LiveRun, parse_speed
@@ -37,8 +37,10 @@ TWO_LAPS = 4 * math.pi  # the ellipse runs at 1 rad/s: the second lap starts at 
 
 @pytest.fixture(scope="module")
 def run():
-    plant = MujocoPlant.from_scene("coupled")
-    return run_closed_loop(plant, JointPID(Ts=TS), EllipseReference(), duration=1.5, Ts=TS)
+    plant = BatchedPlant.from_scene("coupled", textures=True)
+    return run_closed_loop(
+        plant, JointPID(Ts=TS), EllipseReference(), duration=1.5, Ts=TS, single=True
+    )
 
 
 @pytest.fixture(scope="module")
@@ -232,7 +234,7 @@ def test_a_second_case_is_the_ghost_and_the_pose_is_its_own(sweep):
         viewer.select_run(_label("pdc", 0.0), ghost=_label("pid", 5.0))
         viewer._push_frame(time.perf_counter())
         assert viewer.ghost.visible
-        pose = MujocoPlant.from_scene("coupled")
+        pose = BatchedPlant.from_scene("coupled", textures=True)
         ghost_rec = viewer.results.by_label(_label("pid", 5.0)).record()
         k = int(np.argmin(abs(ghost_rec.t - 3.0)))
         pose.set_joint_angles(ghost_rec["q"][k])
@@ -325,9 +327,15 @@ def test_live_run_is_the_loop_stepper():
     """Stepping in the live runner gives exactly run_closed_loop's record (same loop)."""
     ref = EllipseReference()
     rec = run_closed_loop(
-        MujocoPlant.from_scene("coupled"), JointPID(Ts=TS), ref, duration=1.0, Ts=TS
+        BatchedPlant.from_scene("coupled", textures=True),
+        JointPID(Ts=TS),
+        ref,
+        duration=1.0,
+        Ts=TS,
+        single=True,
     )
-    loop = ClosedLoop(MujocoPlant.from_scene("coupled"), JointPID(Ts=TS), ref, Ts=TS, duration=1.0)
+    plant = BatchedPlant.from_scene("coupled", textures=True)
+    loop = ClosedLoop(plant, JointPID(Ts=TS), ref, Ts=TS, duration=1.0, single=True)
     live = LiveRun(loop)
     assert live.advance_ticks(12) == 12 and live.advance_ticks(100) == 8  # 20 ticks in 1 s
     assert live.done and not live.running
@@ -350,13 +358,13 @@ def _loop_factory(make_controller, calls=None):
 
     def build(s):
         reference = EllipseReference(a=s["a"], b=s["b"], xc=s["xc"], yc=s["yc"], omega=s["omega"])
-        plant = MujocoPlant.from_scene(
-            "coupled", TwinConfig(payload=PayloadConfig(mass=s["payload"]))
+        plant = BatchedPlant.from_scene(
+            "coupled", TwinConfig(payload=PayloadConfig(mass=s["payload"])), textures=True
         )
         ctrl = make_controller(s["Ts"], plant, reference)
         if calls is not None:
             calls.append((s["Ts"], tuple(plant.joint_names), type(reference).__name__))
-        return ClosedLoop(plant, ctrl, reference, Ts=s["Ts"], duration=s["duration"])
+        return ClosedLoop(plant, ctrl, reference, Ts=s["Ts"], duration=s["duration"], single=True)
 
     return build
 
@@ -439,7 +447,7 @@ def test_live_mode_uses_the_handed_in_factory_and_keeps_its_run():
 def test_viser_robot_moves_exactly_the_bodies_with_joints():
     import viser
 
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled", textures=True)
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     try:
         robot = ViserRobot(server, plant.model)
@@ -455,7 +463,7 @@ def test_viser_robot_moves_exactly_the_bodies_with_joints():
             np.testing.assert_allclose(frame.wxyz, plant.data.xquat[b], atol=1e-12)
         # world vertices: the handle site lies inside the handle body's vertex box
         v = robot.vertices(plant.data)
-        site = plant.data.site_xpos[plant._handle]
+        site = plant.data.site_xpos[plant.index.handle]
         assert np.all(v.min(axis=0) <= site) and np.all(site <= v.max(axis=0))
         robot.close()
     finally:
@@ -476,7 +484,7 @@ def test_bad_arguments_are_named():
 def test_replay_and_manual_poses(run):
     viewer = TwinViewer({"pid": run}, port=0)
     try:
-        plant = MujocoPlant.from_scene("coupled")
+        plant = BatchedPlant.from_scene("coupled", textures=True)
         viewer.replay_t = 0.5
         viewer._push_frame(time.perf_counter())
         plant.set_joint_angles(run["q"][10])  # t = 0.5 s is sample 10
@@ -489,7 +497,7 @@ def test_replay_and_manual_poses(run):
         plant.set_joint_angles(np.deg2rad([30.0, -45.0]))
         for b in viewer.robot.moving_bodies:
             np.testing.assert_allclose(viewer.robot._frames[b].position, plant.data.xpos[b])
-        x, y = plant.data.site_xpos[plant._handle, :2] * 1e3
+        x, y = plant.data.site_xpos[plant.index.handle, :2] * 1e3
         assert f"x = {x:.1f} mm, y = {y:.1f} mm" in viewer.manual._gui_handle.content
     finally:
         viewer.close()
@@ -578,7 +586,7 @@ def test_headless_chromium_selects_a_second_case(sweep, tmp_path):
             after = _image(png_after)
             # the pushed pose is the second case's at the paused time
             rec = viewer.results.by_label(second).record()
-            pose = MujocoPlant.from_scene("coupled")
+            pose = BatchedPlant.from_scene("coupled", textures=True)
             pose.set_joint_angles(rec["q"][int(np.argmin(abs(rec.t - viewer.replay_t)))])
             assert viewer.replay_t == 4.0
             for b in viewer.robot.moving_bodies:

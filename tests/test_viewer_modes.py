@@ -22,8 +22,8 @@ import pytest
 
 from controllers.pid import JointPID
 from experiments.running import run_spec
+from twin.batch import BatchedPlant
 from twin.loop import ClosedLoop, run_closed_loop
-from twin.plant import MujocoPlant
 from twin.record import RunRecord
 from twin.references import EllipseReference
 from twin.visual.viewer import (
@@ -83,8 +83,10 @@ def scene():
 
 @pytest.fixture(scope="module")
 def plain_run():
-    plant = MujocoPlant.from_scene("coupled")
-    return run_closed_loop(plant, JointPID(Ts=TS), EllipseReference(), duration=1.0, Ts=TS)
+    plant = BatchedPlant.from_scene("coupled", textures=True)
+    return run_closed_loop(
+        plant, JointPID(Ts=TS), EllipseReference(), duration=1.0, Ts=TS, single=True
+    )
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +123,7 @@ def test_replay_mode_through_the_protocol(scene, plain_run):
     mode.replay_t = 0.5
     with scene.server.atomic():
         assert mode.on_frame(_frame())
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled", textures=True)
     plant.set_joint_angles(plain_run["q"][10])  # t = 0.5 s is sample 10
     for b in scene.robot.moving_bodies:
         np.testing.assert_allclose(scene.robot._frames[b].position, plant.data.xpos[b])
@@ -139,8 +141,9 @@ def test_replay_mode_through_the_protocol(scene, plain_run):
 
 def test_live_mode_steps_the_loop_it_is_handed(scene):
     ref = EllipseReference()
-    plant = MujocoPlant.from_scene("coupled")  # built here, by the test: the mode builds nothing
-    loop = ClosedLoop(plant, JointPID(Ts=TS), ref, Ts=TS, duration=1.0)
+    # built here, by the test: the mode builds nothing
+    plant = BatchedPlant.from_scene("coupled", textures=True)
+    loop = ClosedLoop(plant, JointPID(Ts=TS), ref, Ts=TS, duration=1.0, single=True)
     mode = LiveMode(Ts=TS)
     mode.setup(scene)
     scene.build_shared_gui()
@@ -164,11 +167,11 @@ def test_manual_mode_poses_the_sliders(scene):
     mode.set_joints_deg([30.0, -45.0])
     with scene.server.atomic():
         assert mode.on_frame(_frame())
-    plant = MujocoPlant.from_scene("coupled")
+    plant = BatchedPlant.from_scene("coupled", textures=True)
     plant.set_joint_angles(np.deg2rad([30.0, -45.0]))
     for b in scene.robot.moving_bodies:
         np.testing.assert_allclose(scene.robot._frames[b].position, plant.data.xpos[b])
-    x, y = plant.data.site_xpos[plant._handle, :2] * 1e3
+    x, y = plant.data.site_xpos[plant.index.handle, :2] * 1e3
     assert f"x = {x:.1f} mm, y = {y:.1f} mm" in mode._gui_handle.content
     with pytest.raises(ValueError, match="need 2 joint angles"):
         mode.set_joints_deg([1.0])
@@ -217,9 +220,9 @@ def test_a_patient_run_replays_with_its_arm_and_force_arrow(patient_run, plain_r
         qs, qe = rec["arm_q"][k]
         grip = _arm_check(viewer, qs, qe, cfg)
         # the grip holds the handle: the robot posed from q at the same sample (closed chain)
-        plant = MujocoPlant.from_scene("coupled")
+        plant = BatchedPlant.from_scene("coupled", textures=True)
         plant.set_joint_angles(rec["q"][k])
-        np.testing.assert_allclose(grip, plant.data.site_xpos[plant._handle, :2], atol=1e-4)
+        np.testing.assert_allclose(grip, plant.data.site_xpos[plant.index.handle, :2], atol=1e-4)
         # the arrow: from the grip, 0.01 m per newton of the recorded force, in its direction
         F = rec["interaction_force"][k]
         assert np.linalg.norm(F) > 0.05  # a force to see

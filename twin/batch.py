@@ -48,13 +48,14 @@ from twin.kinematics import forward, passive_angles
 from twin.patient import arm_angles, patient_channels, sensor_force, stretch_velocity
 from twin.plant import (
     MotorArrays,
-    MujocoPlant,
+    SceneLayout,
     coupling_torque,
     drive_gears,
     joint_inertias,
     motor_channels,
     read_channels,
     scene_spec,
+    scene_versions,
 )
 from twin.record import split_record
 
@@ -185,7 +186,7 @@ def _differences(a: mujoco.MjModel, b: mujoco.MjModel) -> list[str]:
 class _Template:
     """One compiled model per (scene, structure key), with the spec values it was compiled from."""
 
-    plant: MujocoPlant
+    layout: SceneLayout
     values: dict[tuple[str, str, str], NDArray[np.float64]]
     xml_hash: str
     scratch: mujoco.MjData
@@ -193,12 +194,13 @@ class _Template:
     compile_needed: set[Any]
 
 
-#: Compiled templates, keyed (scene, structure key); bounded (oldest dropped beyond 16).
-_TEMPLATES: dict[tuple[str, Any, bool], _Template] = {}
+#: Compiled templates, keyed (scene, versions of its files, structure key, textures); bounded
+#: (oldest dropped beyond 16).
+_TEMPLATES: dict[tuple[str, Any, Any, bool], _Template] = {}
 
 
 def _template(scene: str, config: TwinConfig, textures: bool = False) -> _Template:
-    key = (scene, config.structure_key(), textures)
+    key = (scene, scene_versions(scene_path(scene)), config.structure_key(), textures)
     tpl = _TEMPLATES.get(key)
     if tpl is None:
         spec = _physics_spec(scene, config, strip=not textures)
@@ -207,10 +209,8 @@ def _template(scene: str, config: TwinConfig, textures: bool = False) -> _Templa
         except Exception as exc:
             raise ModelError(f"cannot compile scene {scene!r}: {exc}") from exc
         xml_hash = hashlib.sha256(spec.to_xml().encode()).hexdigest()
-        plant = MujocoPlant.from_model(
-            model, config=config, scene=scene, path=scene_path(scene), model_hash=xml_hash[:16]
-        )
-        tpl = _Template(plant, _spec_values(spec), xml_hash, mujoco.MjData(model), set(), set())
+        layout = SceneLayout.of(model, config)
+        tpl = _Template(layout, _spec_values(spec), xml_hash, mujoco.MjData(model), set(), set())
         if len(_TEMPLATES) >= 16:
             _TEMPLATES.pop(next(iter(_TEMPLATES)))
         _TEMPLATES[key] = tpl
@@ -229,8 +229,8 @@ def _twin_model(
     values = _spec_values(_physics_spec(scene, config, strip=False))  # textures: no values
     changed = frozenset(k for k, v in values.items() if v.tobytes() != tpl.values[k].tobytes())
     if not changed:
-        return tpl.plant.model, changed
-    model = copy.copy(tpl.plant.model)
+        return tpl.layout.model, changed
+    model = copy.copy(tpl.layout.model)
     for k in changed:
         _write(model, k, values[k])
     mujoco.mj_setConst(model, tpl.scratch)
@@ -271,7 +271,7 @@ class BatchedPlant:
         The model of each twin (twins without a changed value share the template's).
     model_hash : str
         Comma-separated per-twin hashes (16 hex) of the template's physics MJCF and the twin's
-        config (not the same digest as :attr:`MujocoPlant.model_hash`, which covers textures).
+        config.
 
     Raises
     ------
@@ -299,7 +299,7 @@ class BatchedPlant:
                     "friction values with friction enabled in all, one physics timestep)"
                 )
         tpl = _template(scene, configs[0], textures)
-        first = tpl.plant
+        first = tpl.layout
         base = _flat(first.config)
         self.models: list[mujoco.MjModel] = []
         #: Twins whose model had to be compiled in full (a section edits a field the transfer
@@ -327,6 +327,10 @@ class BatchedPlant:
                 else:
                     tpl.verified.add(vkey)
             self.models.append(model)
+        if len(self.models) == 1 and self.models[0] is tpl.layout.model:
+            # one twin: its own copy, so that an edit through .model (a renderer's or a
+            # benchmark's option) never reaches the template later plants are built from
+            self.models[0] = copy.copy(self.models[0])
         self._template = tpl
         self.scene = scene
         self.configs = configs
@@ -377,9 +381,9 @@ class BatchedPlant:
         scratch = mujoco.MjData(first.model)  # same structure: one scratch data for all twins
         self.index = dataclasses.replace(
             first.index,
-            gear=np.stack([drive_gears(m, first._layouts) for m in self.models]),
+            gear=np.stack([drive_gears(m, first.layouts) for m in self.models]),
             joint_inertia=np.stack(
-                [joint_inertias(m, first._layouts, data=scratch) for m in self.models]
+                [joint_inertias(m, first.layouts, data=scratch) for m in self.models]
             ),
         )
         self._motor = MotorArrays.of(self.configs)
@@ -404,7 +408,7 @@ class BatchedPlant:
             pats = [c.patient for c in self.configs]
             self._shoulder = np.array([[p.shoulder_x, p.shoulder_y] for p in pats])
             self._heading = np.array([p.heading for p in pats])
-            self._act_of = first._act_of
+            self._act_of: NDArray[np.intp] = first.act_of  # type: ignore[assignment]
             if self._single:
                 self._sensordata = self.data.sensordata[None]
                 self._site_xmat = self.data.site_xmat[None]
@@ -412,7 +416,7 @@ class BatchedPlant:
                 b = self._batch
                 self._sensordata, self._site_xmat = b.bind("sensordata"), b.bind("site_xmat")
             self._site_xmat = self._site_xmat.reshape(self.nsim, -1, 9)
-        self._nwarn = len(first.data.warning.number)
+        self._nwarn = len(tpl.scratch.warning.number)
         self._seen = np.zeros(self.nsim * self._nwarn, dtype=np.int64)
         self._key = mujoco.mj_name2id(first.model, mujoco.mjtObj.mjOBJ_KEY, "home")
         self._healthy = True  # no drive fault set: the driver law alone (see _latch)
@@ -443,6 +447,12 @@ class BatchedPlant:
         return self.configs[0]
 
     @property
+    def layouts(self) -> list[Any]:
+        """The drives: where each dcmotor keeps its joint and states
+        (:func:`twin.plant.motor_layouts`)."""
+        return self._template.layout.layouts
+
+    @property
     def n_joints(self) -> int:
         """Number of actuated joints."""
         return len(self.joint_names)
@@ -450,7 +460,7 @@ class BatchedPlant:
     @property
     def geometry(self) -> Any:
         """The five-bar's link geometry (:class:`twin.kinematics.Geometry`)."""
-        return self._template.plant.geometry
+        return self._template.layout.geometry
 
     def invalidate_forward(self) -> None:
         """Forget that the one twin's MjData holds the forward pass of the current state (call
@@ -461,12 +471,12 @@ class BatchedPlant:
     @property
     def timestep(self) -> float:
         """Physics step (s)."""
-        return self._template.plant.timestep
+        return float(self._template.layout.model.opt.timestep)
 
     @property
     def is_coupled(self) -> bool:
         """True for the closed-chain robot."""
-        return self._template.plant.is_coupled
+        return self.index.loop is not None
 
     def reset(self, q0: ArrayLike | None = None) -> None:
         """Reset every twin to ``home`` or to angles ``q0``: (n_joints,) or (nsim, n_joints) rad."""
@@ -491,7 +501,7 @@ class BatchedPlant:
     def _pose(self, q0: ArrayLike) -> None:
         """Write actuated angles ``q0`` (rad), the loop closed analytically, the patient's hand
         on the handle (elbow flexed), every velocity zero; no forward pass."""
-        p0 = self._template.plant
+        pins = self._template.layout.pins
         q = np.asarray(q0, dtype=float)
         try:
             q = np.broadcast_to(q, self._pwm.shape)
@@ -503,13 +513,13 @@ class BatchedPlant:
         if not np.all(np.isfinite(q)):
             raise ValueError(f"joint angles must be finite, got {q}")
         self._qpos[:, self.index.qadr] = q
-        if p0._pins:
+        if pins:
             names = self.joint_names
-            pins = passive_angles(q[:, names.index("q1")], q[:, names.index("q12")])
-            self._qpos[:, p0._pins["coupler_pin"]] = pins[:, 0]
-            self._qpos[:, p0._pins["closing_pin"]] = pins[:, 1]
+            closed = passive_angles(q[:, names.index("q1")], q[:, names.index("q12")])
+            self._qpos[:, pins["coupler_pin"]] = closed[:, 0]
+            self._qpos[:, pins["closing_pin"]] = closed[:, 1]
             if self.patient_index is not None:
-                hand = forward(q[:, names.index("q1")], q[:, names.index("q12")], p0.geometry)
+                hand = forward(q[:, names.index("q1")], q[:, names.index("q12")], self.geometry)
                 qs, qe = arm_angles(hand, self._shoulder, self._heading)
                 self._qpos[:, self.patient_index.qadr] = np.stack([qs, qe], axis=-1)
         self._qvel[:] = 0.0
@@ -608,7 +618,7 @@ class BatchedPlant:
         self._ctrl[:, self.index.actuators] = self._drv_dir * volts  # motor mounting
 
     # ------------------------------------------------------------------ faults and stops
-    # The same drive state and model edits as MujocoPlant's, per twin (rows of (nsim, n_joints)).
+    # The drive state and the model edits of faults and stops, per twin (rows (nsim, n_joints)).
     def _restore_drive(self) -> None:
         if any(m is not p for m, p in zip(self.models, self._pristine, strict=True)):
             self.models = list(self._pristine)

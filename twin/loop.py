@@ -418,6 +418,7 @@ def run_closed_loop(
     meta: dict[str, Any] | None = None,
     limits: SafetyLimits | None = None,
     stages: tuple[TickStage, ...] | list[TickStage] = (),
+    single: bool = False,
 ) -> RunRecord:
     """Run ``controller`` on ``plant`` along ``reference`` and return the record.
 
@@ -444,6 +445,9 @@ def run_closed_loop(
         :class:`SafetyLimits()`.
     stages : sequence of TickStage, optional
         Layers of the tick (:mod:`twin.stages`).
+    single : bool
+        The run of the one twin of a plant of one: its record without the twin axis
+        (:class:`ClosedLoop`).
 
     Returns
     -------
@@ -469,5 +473,6 @@ def run_closed_loop(
         meta=meta,
         limits=limits,
         stages=stages,
+        single=single,
     )
     return loop.run()

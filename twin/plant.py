@@ -1,7 +1,9 @@
-"""The MuJoCo plant: owns MjModel/MjData, the driver and the encoder; named read-outs.
+"""The MuJoCo scenes: loading (parse and compile caches), the drives' layout, the read-out
+formulas.
 
-:class:`MujocoPlant` implements :class:`twin.protocols.Plant` for both MJCF scenes: the coupled
-closed-chain robot (``"coupled"``) and the single-actuator bench (``"bench"``).
+The plant itself, for both MJCF scenes (the coupled closed-chain robot ``"coupled"`` and the
+single-actuator bench ``"bench"``), one twin or many, is :class:`twin.batch.BatchedPlant`; it
+reads a compiled scene's structure through :class:`SceneLayout`.
 """
 
 from __future__ import annotations
@@ -9,7 +11,6 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import math
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -18,26 +19,18 @@ from typing import Any
 
 import mujoco
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from models import scene_path
 from twin.config import TwinConfig
 from twin.driver import (
     DRIVE_NORMAL,
     DRIVE_OPEN,
     DRIVE_SHORT,
-    drive_voltage,
-    is_saturated,
-    pwm_to_voltage,
 )
-from twin.encoder import quantize
 from twin.errors import ModelError, SimulationError
-from twin.kinematics import Geometry, forward, passive_angles
+from twin.kinematics import Geometry, passive_angles
 from twin.patient import (
     PatientIndex,
-    arm_angles,
-    patient_channels,
-    sensor_force,
 )
 
 __all__ = [
@@ -45,7 +38,7 @@ __all__ = [
     "DRIVE_OPEN",
     "DRIVE_SHORT",
     "ModelError",
-    "MujocoPlant",
+    "SceneLayout",
     "SimulationError",
 ]
 
@@ -301,533 +294,132 @@ def compiled_model(path: Path, config: TwinConfig) -> tuple[mujoco.MjModel, str]
     return copy.copy(hit[0]), hit[1]
 
 
-class MujocoPlant:
-    """A MuJoCo scene with geared DC motors, PWM driver and encoders.
+def motor_layouts(m: mujoco.MjModel) -> list[_MotorLayout]:
+    """Where each dcmotor of a compiled model keeps its joint and activation states.
 
-    Parameters
+    Raises
+    ------
+    ModelError
+        A dcmotor that does not drive a joint, an unexpected activation layout, no dcmotor.
+    """
+    layouts = []
+    for i in range(m.nu):
+        if m.actuator_dyntype[i] != mujoco.mjtDyn.mjDYN_DCMOTOR:
+            continue
+        if m.actuator_trntype[i] != mujoco.mjtTrn.mjTRN_JOINT:
+            raise ModelError(f"actuator {m.actuator(i).name!r} must drive a joint")
+        j = int(m.actuator_trnid[i, 0])
+        dyn = m.actuator_dynprm[i]
+        # activation order of dcmotor: [temperature, LuGre bristle, current], each if enabled
+        k = int(m.actuator_actadr[i])
+        temp = lugre = cur = None
+        if dyn[2] > 0:  # thermal resistance
+            temp, k = k, k + 1
+        if dyn[5] > 0:  # LuGre stiffness
+            lugre, k = k, k + 1
+        if dyn[0] > 0:  # electrical time constant
+            cur, k = k, k + 1
+        if k != m.actuator_actadr[i] + m.actuator_actnum[i]:
+            raise ModelError(f"unexpected activation layout of dcmotor {m.actuator(i).name!r}")
+        layouts.append(
+            _MotorLayout(i, j, int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j]), temp, lugre, cur)
+        )
+    if not layouts:
+        raise ModelError("the model has no dcmotor actuator")
+    return layouts
+
+
+@dataclass(frozen=True)
+class SceneLayout:
+    """What a compiled scene's structure fixes, read once per template of
+    :class:`twin.batch.BatchedPlant`: the drives, the record channels' addresses, the passive
+    pins, the patient's arm.
+
+    Attributes
     ----------
-    path : str or path-like
-        MJCF file.
-    config : TwinConfig, optional
-        Applied to the spec before compilation; defaults to :class:`TwinConfig()`.
-    scene : str, optional
-        Name recorded in run metadata.
+    model : MjModel
+        The compiled model it was read from (with ``config`` applied).
+    config : TwinConfig
+        The configuration ``model`` was compiled with.
+    layouts : list
+        The drives (:func:`motor_layouts`).
+    joint_names : tuple of str
+        The actuated joints, in drive order.
+    index : ChannelIndex
+        Where the record channels read (gear and ``d_jj`` of ``model``).
+    pins : dict
+        qpos address of each passive pin (:data:`PASSIVE_PINS`) the scene has.
+    patient_index : PatientIndex or None
+        Where the patient's arm lives (None without one).
+    act_of : ndarray or None
+        Activation address of each muscle (None without a patient).
+    geometry : Geometry
+        The five-bar's link geometry.
     """
 
-    def __init__(
-        self,
-        path: str | os.PathLike[str],
-        *,
-        config: TwinConfig | None = None,
-        scene: str | None = None,
-    ) -> None:
-        path = Path(path)
-        if not path.is_file():
-            raise ModelError(f"model file {str(path)!r} does not exist")
-        config = config if config is not None else TwinConfig()
-        model, model_hash = compiled_model(path, config)
-        self._setup(model, config, scene or path.stem, path, model_hash)
+    model: mujoco.MjModel
+    config: TwinConfig
+    layouts: list[_MotorLayout]
+    joint_names: tuple[str, ...]
+    index: ChannelIndex
+    pins: dict[str, int]
+    patient_index: PatientIndex | None
+    act_of: NDArray[np.intp] | None
+    geometry: Geometry
 
     @classmethod
-    def from_model(
-        cls,
-        model: mujoco.MjModel,
-        *,
-        config: TwinConfig,
-        scene: str,
-        path: str | os.PathLike[str],
-        model_hash: str,
-    ) -> MujocoPlant:
-        """A plant on an already compiled model (``config`` must be the one it was built with).
-
-        Used by :class:`twin.batch.BatchedPlant` for its template; the model is not copied.
-        """
-        self = cls.__new__(cls)
-        self._setup(model, config, scene, Path(path), model_hash)
-        return self
-
-    def _setup(
-        self,
-        model: mujoco.MjModel,
-        config: TwinConfig,
-        scene: str,
-        path: Path,
-        model_hash: str,
-    ) -> None:
-        self.config = config
-        self.model: mujoco.MjModel = model
-        self.data = mujoco.MjData(self.model)
-        self.scene = scene
-        self.path = path
-        self.model_hash = model_hash
-        self.geometry = Geometry()
-        self._layouts = self._motor_layouts()
-        self.joint_names: tuple[str, ...] = tuple(
-            self.model.joint(lay.joint).name for lay in self._layouts
-        )
-        self._qadr = np.array([lay.qadr for lay in self._layouts])
-        self._dadr = np.array([lay.dadr for lay in self._layouts])
-        self._n = len(self._layouts)
-        m = self.model
-        handle = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "handle")
-        eq = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "loop_closure")
-        flags = {(lay.temp is None, lay.current is None) for lay in self._layouts}
-        if len(flags) != 1:
-            raise ModelError("all dcmotors of a scene need the same thermal/inductance options")
-        lay0 = self._layouts[0]
-        self.index = ChannelIndex(
-            qadr=self._qadr,
-            dadr=self._dadr,
-            actuators=np.array([lay.actuator for lay in self._layouts]),
-            temp=None if lay0.temp is None else np.array([x.temp for x in self._layouts]),
-            current=None if lay0.current is None else np.array([x.current for x in self._layouts]),
-            gear=drive_gears(m, self._layouts),
-            # d_jj: the inertia each joint's own bench carries (d11 / d22, payload included)
-            joint_inertia=joint_inertias(m, self._layouts, data=self.data),
-            handle=int(handle),
-            loop=(int(m.eq_obj1id[eq]), int(m.eq_obj2id[eq])) if eq >= 0 else None,
-        )
-        self._handle = self.index.handle
-        self._motor_arrays = MotorArrays.of([self.config])
-        self._pins = {
-            name: int(self.model.jnt_qposadr[self.model.joint(name).id])
-            for name in PASSIVE_PINS
-            if mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0
-        }
-        self._warnings = np.zeros(len(self.data.warning.number), dtype=np.int64)
-        self._pwm = np.zeros(self._n)
-        #: mounting sign per joint (driver.direction_<joint>) and encoder sign, counts per rev
-        self._mount = np.asarray(self.config.driver.direction(self.joint_names), dtype=float)
-        self._enc_sign = np.asarray(self.config.encoder.direction(self.joint_names), dtype=float)
-        self._cpr = int(self.config.encoder.counts_per_rev)
-        self._reader: Any = None  # ChannelReader, built on the first readouts()
-        #: True while MjData holds mj_forward of the current state and command (readouts() just
-        #: ran); the next advance() then skips mj_step's repeat of it.  Anything that writes the
-        #: plant's MjData directly must call :meth:`invalidate_forward`.
-        self._forward_done = False
-        integrators = {mujoco.mjtIntegrator.mjINT_EULER: mujoco.mj_Euler,
-                       mujoco.mjtIntegrator.mjINT_IMPLICIT: mujoco.mj_implicit,
-                       mujoco.mjtIntegrator.mjINT_IMPLICITFAST: mujoco.mj_implicit}  # fmt: skip
-        fwdinv = self.model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_FWDINV
-        self._integrate: Any = None if fwdinv else integrators.get(self.model.opt.integrator)
-        # the drive's state (faults and a supervisor's stop act here; see set_drive)
-        self._pristine = self.model
-        self._pwm_in = np.zeros(self._n)
-        self._stuck = np.full(self._n, np.nan)
-        self._supply = np.ones(self._n)
-        self._mode = np.zeros(self._n, dtype=np.int64)
-        self._scratch: mujoco.MjData | None = None
-        #: Where the patient's arm lives in the model (None without one: ``patient.profile``
-        #: ``"none"``).
-        self.patient_index: PatientIndex | None = PatientIndex.of(m)
-        if self.patient_index is not None:
-            p = config.patient
-            self._shoulder = np.array([p.shoulder_x, p.shoulder_y])
-            self._heading = np.array(float(p.heading))
-            self._act_of = m.actuator_actadr[self.patient_index.muscles].astype(np.intp)
-            self._qpos_view, self._qvel_view = self.data.qpos, self.data.qvel
-        self._healthy = True  # no drive fault set (the fast path of _latch)
-        self.reset()
-
-    def invalidate_forward(self) -> None:
-        """Forget that MjData holds the forward pass of the current state (call after writing
-        ``plant.data`` directly between :meth:`readouts` and :meth:`advance`)."""
-        self._forward_done = False
-
-    # ------------------------------------------------------------------ construction helpers
-    @classmethod
-    def from_scene(cls, name: str, config: TwinConfig | None = None) -> MujocoPlant:
-        """Load a shipped scene: ``"coupled"`` or ``"bench"`` (see :data:`models.SCENES`)."""
-        return cls(scene_path(name), config=config, scene=name)
-
-    def _motor_layouts(self) -> list[_MotorLayout]:
-        m = self.model
-        layouts = []
-        for i in range(m.nu):
-            if m.actuator_dyntype[i] != mujoco.mjtDyn.mjDYN_DCMOTOR:
-                continue
-            if m.actuator_trntype[i] != mujoco.mjtTrn.mjTRN_JOINT:
-                raise ModelError(f"actuator {m.actuator(i).name!r} must drive a joint")
-            j = int(m.actuator_trnid[i, 0])
-            dyn = m.actuator_dynprm[i]
-            # activation order of dcmotor: [temperature, LuGre bristle, current], each if enabled
-            k = int(m.actuator_actadr[i])
-            temp = lugre = cur = None
-            if dyn[2] > 0:  # thermal resistance
-                temp, k = k, k + 1
-            if dyn[5] > 0:  # LuGre stiffness
-                lugre, k = k, k + 1
-            if dyn[0] > 0:  # electrical time constant
-                cur, k = k, k + 1
-            if k != m.actuator_actadr[i] + m.actuator_actnum[i]:
-                raise ModelError(f"unexpected activation layout of dcmotor {m.actuator(i).name!r}")
-            layouts.append(
-                _MotorLayout(i, j, int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j]), temp, lugre, cur)
-            )
-        if not layouts:
-            raise ModelError("the model has no dcmotor actuator")
-        return layouts
-
-    # ------------------------------------------------------------------ Plant protocol
-    @property
-    def timestep(self) -> float:
-        """Physics step (s)."""
-        return float(self.model.opt.timestep)
-
-    @property
-    def n_joints(self) -> int:
-        """Number of actuated joints."""
-        return self._n
-
-    @property
-    def is_coupled(self) -> bool:
-        """True for the closed-chain robot (a loop-closure equality exists)."""
-        return self.index.loop is not None
-
-    def reset(self, q0: ArrayLike | None = None) -> None:
-        """Reset to the ``home`` keyframe, or to actuated joint angles ``q0`` (rad), at rest.
-
-        Motor currents, bristle states and winding temperature rises are zeroed (cold start);
-        every drive fault and payload change of :meth:`set_drive` / :meth:`set_payload` is undone.
-        """
-        self._restore_drive()
-        m, d = self.model, self.data
-        key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
-        if key >= 0:
-            mujoco.mj_resetDataKeyframe(m, d, key)
-        else:
-            mujoco.mj_resetData(m, d)
-        d.act[:] = 0.0
-        d.ctrl[:] = 0.0
-        self._pwm[:] = 0.0
-        self._forward_done = False
-        if q0 is not None:
-            self.set_joint_angles(q0)
-        else:
-            mujoco.mj_forward(m, d)
-        self._warnings[:] = d.warning.number
-
-    def set_joint_angles(self, q: ArrayLike) -> None:
-        """Place the actuated joints at ``q`` (rad), close the loop analytically, zero velocities.
-
-        Used by :meth:`reset` and for replaying recorded runs.
-        """
-        q = np.asarray(q, dtype=float).reshape(-1)
-        if q.shape != (self._n,) or not np.all(np.isfinite(q)):
-            raise ValueError(
-                f"joint angles must be {self._n} finite values for {self.joint_names}, got {q}"
-            )
-        d = self.data
-        d.qpos[self._qadr] = q
-        if self._pins:
-            names = self.joint_names
-            q1, q12 = q[names.index("q1")], q[names.index("q12")]
-            coupler, closing = passive_angles(q1, q12)
-            d.qpos[self._pins["coupler_pin"]] = coupler
-            d.qpos[self._pins["closing_pin"]] = closing
-            if self.patient_index is not None:  # the hand follows the handle (elbow flexed)
-                hand = forward(q1, q12, self.geometry)
-                qs, qe = arm_angles(hand, self._shoulder, self._heading)
-                d.qpos[self.patient_index.qadr] = [float(qs), float(qe)]
-        d.qvel[:] = 0.0
-        mujoco.mj_forward(self.model, d)
-        self._forward_done = False
-
-    def measure(self) -> NDArray[np.float64]:
-        """Encoder angles of the actuated joints (rad)."""
-        return quantize(self._enc_sign * self.data.qpos[self._qadr], self._cpr)
-
-    def joint_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """True angles (rad) and velocities (rad/s) of the actuated joints now (truth, for
-        evaluation probes such as :class:`twin.faults.FaultInjector`'s, not a sensed signal)."""
-        d = self.data
-        return d.qpos[self._qadr].copy(), d.qvel[self._dadr].copy()
-
-    def latched_command(self) -> NDArray[np.float64]:
-        """The PWM command (counts) the driver holds now, as last latched by :meth:`apply`,
-        shape (n_joints,) (a copy)."""
-        return self._pwm_in.copy()
-
-    def apply(self, pwm: ArrayLike) -> None:
-        """Latch a PWM command per joint (counts); the driver sets the terminal voltages."""
-        u = np.asarray(pwm, dtype=float).reshape(-1)
-        if u.shape != (self._n,):
-            raise ValueError(f"expected {self._n} PWM values for {self.joint_names}, got {u.shape}")
-        if not math.isfinite(u.sum()) and not np.all(np.isfinite(u)):
-            raise ValueError(f"PWM command must be finite, got {u}")
-        self._pwm_in[:] = u
-        self._latch()
-
-    def _latch(self) -> None:
-        self._forward_done = False
-        if self._healthy:  # no drive fault: the law alone (drive_voltage's result, exactly)
-            self._pwm[:] = self._pwm_in
-            volts = pwm_to_voltage(self._pwm_in, self.config.driver)
-        else:
-            eff, volts = drive_voltage(
-                self._pwm_in, self._stuck, self._supply, self._mode, self.config.driver
-            )
-            self._pwm[:] = eff
-        self.data.ctrl[self.index.actuators] = self._mount * volts  # motor mounting, +1 / -1
-
-    # ------------------------------------------------------------------ faults and stops
-    def _restore_drive(self) -> None:
-        """Undo every :meth:`set_drive` / :meth:`set_payload` (the run starts healthy)."""
-        self.model = self._pristine
-        self._pwm_in[:] = 0.0
-        self._stuck[:] = np.nan
-        self._supply[:] = 1.0
-        self._mode[:] = DRIVE_NORMAL
-        self._healthy = True
-        self._forward_done = False
-
-    def _own_model(self) -> mujoco.MjModel:
-        """The plant's model, copied from the pristine one on the first edit of a run."""
-        if self.model is self._pristine:
-            self.model = copy.copy(self._pristine)
-        return self.model
-
-    def set_drive(
-        self,
-        *,
-        stuck: ArrayLike | None = None,
-        supply: ArrayLike | None = None,
-        mode: ArrayLike | None = None,
-    ) -> None:
-        """Change the drive's state now (mid-tick; the latched command is re-applied).
-
-        Parameters
-        ----------
-        stuck : array_like, optional
-            Per joint: the duty (counts) the bridge is stuck at, NaN where it follows its input.
-        supply : array_like, optional
-            Per joint: the bus voltage as a fraction of ``driver.supply_voltage`` (1 nominal).
-        mode : array_like of int, optional
-            Per joint: :data:`DRIVE_NORMAL`, :data:`DRIVE_OPEN` (the winding's circuit open: its
-            current drops to 0 and stays there, the motor constant is removed from the model so
-            neither torque nor back-EMF current flow; gearbox friction and rotor inertia stay) or
-            :data:`DRIVE_SHORT` (terminals shorted: 0 V at the motor).
-        """
-        if stuck is not None:
-            self._stuck[:] = np.broadcast_to(np.asarray(stuck, dtype=float), self._stuck.shape)
-        if supply is not None:
-            self._supply[:] = np.broadcast_to(np.asarray(supply, dtype=float), self._n)
-        if mode is not None:
-            new = np.broadcast_to(np.asarray(mode, dtype=np.int64), self._n)
-            if not np.all(np.isin(new, (DRIVE_NORMAL, DRIVE_OPEN, DRIVE_SHORT))):
-                raise ValueError(f"drive modes are 0 (normal), 1 (open), 2 (short), got {new}")
-            opened = (new == DRIVE_OPEN) != (self._mode == DRIVE_OPEN)
-            if opened.any():
-                m = self._own_model()
-                acts = self.index.actuators
-                m.actuator_gainprm[acts, 1] = np.where(
-                    new == DRIVE_OPEN, 0.0, self._pristine.actuator_gainprm[acts, 1]
-                )
-                if self.index.current is not None:
-                    cur = self.index.current[opened & (new == DRIVE_OPEN)]
-                    self.data.act[cur] = 0.0
-            self._mode[:] = new
-        self._healthy = bool(
-            np.all(np.isnan(self._stuck))
-            and np.all(self._supply == 1.0)
-            and np.all(self._mode == DRIVE_NORMAL)
-        )
-        self._latch()
-
-    def set_payload(self, mass: float) -> None:
-        """Set the payload at the handle to ``mass`` (kg) now (a dropped payload: 0; NaN: no
-        change).
-
-        The handle body's mass becomes its configured mass less ``payload.mass`` plus ``mass``
-        (the payload sits at the handle's centre of mass); ``mj_setConst`` recomputes the
-        model's derived constants.  No effect on a scene without a handle body.
-        """
-        b = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "handle")
-        mass = float(np.asarray(mass, dtype=float).reshape(-1)[0])
-        if b < 0 or np.isnan(mass):
-            return
-        m = self._own_model()
-        m.body_mass[b] = self._pristine.body_mass[b] - float(self.config.payload.mass) + mass
-        if self._scratch is None:
-            self._scratch = mujoco.MjData(self._pristine)
-        mujoco.mj_setConst(m, self._scratch)
-        self._forward_done = False
-
-    def drive_signals(self) -> dict[str, NDArray[np.float64]]:
-        """What a motor-control board senses now, per motor: armature current (A) and the bus
-        voltage (V) of its bridge; and the output torque (N·m, ``K N i``: truth, for evaluation,
-        not a sensed signal).  No forward dynamics: from the state."""
-        d = self.data
-        mc = motor_channels(
-            self.index, self._motor_arrays, qvel=d.qvel, act=d.act, ctrl=d.ctrl,
-            open_=self._mode == DRIVE_OPEN,
-        )  # fmt: skip
-        return {
-            "current": mc["current"],
-            "supply_voltage": self._supply * float(self.config.driver.supply_voltage),
-            "motor_torque": mc["motor_torque"],
-        }
-
-    def advance(self, nstep: int) -> None:
-        """Step the physics ``nstep`` times with the latched voltages (``mj_step(m, d, nstep)``).
+    def of(cls, model: mujoco.MjModel, config: TwinConfig) -> SceneLayout:
+        """The layout of ``model`` (compiled with ``config``).
 
         Raises
         ------
-        SimulationError
-            On any new MuJoCo warning or a non-finite state.
+        ModelError
+            On drives the plant cannot model (:func:`motor_layouts`; thermal or inductance
+            options that differ between motors).
         """
-        m, d = self.model, self.data
-        if self._forward_done and nstep >= 1:
-            # readouts() ran mj_forward at this very state and command: mj_step's own first
-            # forward would compute the same values (the solver's warm start changes only in
-            # the integrator), so finish that step (checks, integrator) and step the rest
-            mujoco.mj_checkPos(m, d)
-            mujoco.mj_checkVel(m, d)
-            mujoco.mj_checkAcc(m, d)
-            self._integrate(m, d)
-            nstep -= 1
-        self._forward_done = False
-        if nstep:
-            mujoco.mj_step(m, d, nstep)
-        check_warnings(d, self._warnings)
-        if not math.isfinite(d.qpos.sum() + d.qvel.sum()) and not (
-            np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))
-        ):  # the sums are finite unless a value is not (or they overflow: then look closer)
-            raise SimulationError(f"non-finite state at t = {self.data.time:.6f} s")
-
-    # ------------------------------------------------------------------ read-outs
-    def handle_xy(self) -> NDArray[np.float64]:
-        """Handle position (m) in the base frame; NaN on the bench."""
-        if self._handle < 0:
-            return np.full(2, np.nan)
-        return self.data.site_xpos[self._handle, :2].copy()
-
-    def loop_gap(self) -> float:
-        """Distance (m) between the two sites of the loop-closure pin; NaN on the bench."""
-        if self.index.loop is None:
-            return float("nan")
-        s1, s2 = self.index.loop
-        return float(np.linalg.norm(self.data.site_xpos[s1] - self.data.site_xpos[s2]))
-
-    def motor_state(self) -> dict[str, NDArray[np.float64]]:
-        """Voltage (V), current (A), winding temperature (°C) and output torque (N·m) per motor."""
-        d = self.data
-        return motor_channels(
-            self.index, self._motor_arrays, qvel=d.qvel, act=d.act, ctrl=d.ctrl,
-            open_=self._mode == DRIVE_OPEN,
-        )  # fmt: skip
-
-    def coupling_torque(self) -> NDArray[np.float64]:
-        """Torque (N·m) beyond what each joint's own bench would need: the cross-coupling
-        (:func:`coupling_torque`); needs forward dynamics at the current state
-        (:meth:`readouts`).
-        """
-        d = self.data
-        return coupling_torque(self.index, d.qacc, d.qfrc_actuator, d.qfrc_passive)
-
-    # ------------------------------------------------------------------ the patient's arm
-    def patient_state(self) -> dict[str, NDArray[np.float64]]:
-        """The arm now: joint angles ``q`` (rad), velocities ``qd`` (rad/s), muscle
-        ``stretch_velocity`` (L0/s: fibre lengthening velocity,
-        :func:`twin.patient.stretch_velocity`), and
-        ``force`` (N, the force sensor's reading as the force on the hand, base frame xy; from
-        the last forward pass).  The positions and velocities are current after any step.
-        """
-        ix = self.patient_index
-        if ix is None:
-            raise ModelError("this twin has no patient (patient.profile = 'none')")
-        # the MjData views are cached (this runs at every drive update, 20 times per tick)
-        q, qd = self._qpos_view[ix.qadr], self._qvel_view[ix.dadr]
-        flen, vel = ix.arm_muscle_state(q, qd)  # one compiled pass (the drive's hot path)
-        return {"q": q, "qd": qd, "stretch_velocity": vel, "fibre_length": flen}
-
-    def interaction_force_sensor(self) -> NDArray[np.float64]:
-        """The grip's force sensor now: the robot's force on the hand (N, base frame xy), as the
-        sensor last read it (the forward pass at the start of the last physics step)."""
-        ix = self.patient_index
-        if ix is None:
-            raise ModelError("this twin has no patient (patient.profile = 'none')")
-        return sensor_force(ix, self.data.sensordata, self.data.site_xmat)
-
-    def apply_muscles(self, excitation: ArrayLike) -> None:
-        """Set the six muscles' excitations (1, clipped to [0, 1] by MuJoCo's ctrl range)."""
-        ix = self.patient_index
-        if ix is None:
-            raise ModelError("this twin has no patient (patient.profile = 'none')")
-        self.data.ctrl[ix.muscles] = np.asarray(excitation, dtype=float)
-
-    def muscle_peak_force(self) -> NDArray[np.float64]:
-        """Peak isometric force of each muscle (N), ``patient.strength`` included."""
-        ix = self.patient_index
-        if ix is None:
-            raise ModelError("this twin has no patient (patient.profile = 'none')")
-        return self.model.actuator_gainprm[ix.muscles, 2].copy()
-
-    def readouts(self) -> dict[str, NDArray[np.float64]]:
-        """Values of the record channels now (forward dynamics recomputed at the current state).
-
-        One compiled pass (:class:`twin.readout_kernel.ChannelReader`, the formulas of
-        :func:`read_channels`); the arrays returned are new on every call.
-        """
-        d = self.data
-        mujoco.mj_forward(self.model, d)
-        self._forward_done = self._integrate is not None
-        out = self._robot_channels()
-        if self.patient_index is not None:
-            out.update(
-                patient_channels(
-                    self.patient_index,
-                    qpos=d.qpos,
-                    qvel=d.qvel,
-                    ctrl=d.ctrl,
-                    act=d.act,
-                    qfrc_actuator=d.qfrc_actuator,
-                    sensordata=d.sensordata,
-                    site_xmat=d.site_xmat,
-                    site_xpos=d.site_xpos,
-                    handle=self._handle,
-                    heading=self._heading,
-                    act_of=self._act_of,
-                )
-            )
-        return out
-
-    def _robot_channels(self) -> dict[str, NDArray[np.float64]]:
-        d = self.data
-        open_ = self._mode == DRIVE_OPEN
-        if not open_.any():  # one compiled pass (the formulas of read_channels)
-            if self._reader is None:
-                from twin.readout_kernel import ChannelReader
-
-                self._reader = ChannelReader(self.index, self._motor_arrays,
-                                             self.config.driver.pwm_max, single=True)  # fmt: skip
-                arrays = (d.qpos, d.qvel, d.act, d.ctrl, d.qacc, d.qfrc_actuator, d.qfrc_passive)
-                self._views = (
-                    *(a.reshape(1, *a.shape) for a in arrays),
-                    d.site_xpos.reshape(1, -1, 3),
-                    self._pwm.reshape(1, -1),
-                )
-            return self._reader.read(*self._views)
-        return read_channels(
-            self.index,
-            self._motor_arrays,
-            pwm=self._pwm,
-            saturated=is_saturated(self._pwm, self.config.driver),
-            qpos=d.qpos,
-            qvel=d.qvel,
-            act=d.act,
-            ctrl=d.ctrl,
-            qacc=d.qacc,
-            qfrc_actuator=d.qfrc_actuator,
-            qfrc_passive=d.qfrc_passive,
-            site_xpos=d.site_xpos,
-            open_=open_,
+        m = model
+        layouts = motor_layouts(m)
+        handle = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "handle")
+        eq = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "loop_closure")
+        flags = {(lay.temp is None, lay.current is None) for lay in layouts}
+        if len(flags) != 1:
+            raise ModelError("all dcmotors of a scene need the same thermal/inductance options")
+        lay0 = layouts[0]
+        index = ChannelIndex(
+            qadr=np.array([lay.qadr for lay in layouts]),
+            dadr=np.array([lay.dadr for lay in layouts]),
+            actuators=np.array([lay.actuator for lay in layouts]),
+            temp=None if lay0.temp is None else np.array([x.temp for x in layouts]),
+            current=None if lay0.current is None else np.array([x.current for x in layouts]),
+            gear=drive_gears(m, layouts),
+            # d_jj: the inertia each joint's own bench carries (d11 / d22, payload included)
+            joint_inertia=joint_inertias(m, layouts),
+            handle=int(handle),
+            loop=(int(m.eq_obj1id[eq]), int(m.eq_obj2id[eq])) if eq >= 0 else None,
+        )
+        pins = {
+            name: int(m.jnt_qposadr[m.joint(name).id])
+            for name in PASSIVE_PINS
+            if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0
+        }
+        patient = PatientIndex.of(m)
+        act_of = None if patient is None else m.actuator_actadr[patient.muscles].astype(np.intp)
+        return cls(
+            model=m,
+            config=config,
+            layouts=layouts,
+            joint_names=tuple(m.joint(lay.joint).name for lay in layouts),
+            index=index,
+            pins=pins,
+            patient_index=patient,
+            act_of=act_of,
+            geometry=Geometry(),
         )
 
 
 # ---------------------------------------------------------------------- read-out formulas
-# Shared by MujocoPlant (one MjData) and twin.batch.BatchedPlant (rows of many): every array may
-# carry leading batch axes; indices address the last axis.
+# Shared by every plant (twin.batch.BatchedPlant: rows of twins) and the tests' references:
+# every array may carry leading batch axes; indices address the last axis.
 
 
 @dataclass(frozen=True)
