@@ -336,7 +336,10 @@ class ClosedLoop:
     def _check_gap(self, tk: float, gap: Any) -> None:
         """Raise :class:`PhysicsInvalidError` if any loop gap exceeds the bound (NaN included)."""
         bound = self.limits.loop_gap_max
-        if isinstance(gap, float) and gap <= bound:  # one twin (np.float64 is a float)
+        if isinstance(gap, float):  # a number (np.float64 is a float)
+            if gap <= bound:
+                return
+        elif getattr(gap, "size", 0) == 1 and gap.item() <= bound:  # a batch of one: no ufunc
             return
         g = np.asarray(gap)
         if not np.all(g <= bound):
