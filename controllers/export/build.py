@@ -103,8 +103,11 @@ def worst_stack(ci_file: str | Path, root: str) -> int:
     return depth(roots[0], ())
 
 
-def _measure(header: str, source: str, prefix: str) -> dict[str, Any] | None:
-    """Compile on the host (strict flags, -O2 and -Os): sizes and worst-case stack of step."""
+def _measure(
+    header: str, source: str, prefix: str, *, entry: str | None = None
+) -> dict[str, Any] | None:
+    """Compile on the host (strict flags, -O2 and -Os): sizes and worst-case stack of ``entry``
+    (default ``<prefix>_step``)."""
     if shutil.which("gcc") is None or shutil.which("size") is None:
         return None
     out: dict[str, Any] = {}
@@ -119,7 +122,7 @@ def _measure(header: str, source: str, prefix: str) -> dict[str, Any] | None:
             su = stack_usage(obj.with_suffix(".su"))
             ci = obj.with_suffix(".ci")
             out[opt] = object_sizes(obj) | {
-                "stack_step_bytes": worst_stack(ci, f"{prefix}_step") if ci.exists() else None,
+                "stack_step_bytes": worst_stack(ci, entry or f"{prefix}_step") if ci.exists() else None,
                 "stack_frames": su,
             }
         version = subprocess.run([_gcc(), "--version"], capture_output=True, text=True)

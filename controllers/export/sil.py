@@ -127,8 +127,11 @@ def _compiler_version(gcc: str) -> str:
     return subprocess.run([gcc, "--version"], capture_output=True, text=True, timeout=30).stdout
 
 
-def build_library(directory: str | Path, *, extra_flags: tuple[str, ...] = ()) -> Path:
-    """Compile the export in ``directory`` with the SIL shim into a cached shared library.
+def build_library(
+    directory: str | Path, *, extra_flags: tuple[str, ...] = (), shim: str | None = None
+) -> Path:
+    """Compile the export in ``directory`` with the SIL shim (the controllers' by default, or
+    ``shim``'s C text) into a cached shared library.
 
     The cache key is the SHA-256 of the header, the source, the shim, the flags and the
     compiler's ``--version``; an existing library of that key is reused.  Written atomically
@@ -138,8 +141,9 @@ def build_library(directory: str | Path, *, extra_flags: tuple[str, ...] = ()) -
     m = read_manifest(d)
     gcc = _compiler()
     ref_t = "int32_t" if m.get("arithmetic") == "fixed" else "float"
-    shim = _SHIM.replace("@PREFIX@", m["prefix"]).replace("@PU@", m["prefix"].upper())
-    shim = shim.replace("@REF_T@", ref_t)
+    if shim is None:
+        shim = _SHIM.replace("@PREFIX@", m["prefix"]).replace("@PU@", m["prefix"].upper())
+        shim = shim.replace("@REF_T@", ref_t)
     flags = (*SIL_FLAGS, *extra_flags)
     key = hashlib.sha256(
         "\0".join(
