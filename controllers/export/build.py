@@ -121,8 +121,9 @@ def _measure(
                            extra=("-fstack-usage", "-fcallgraph-info=su"))  # fmt: skip
             su = stack_usage(obj.with_suffix(".su"))
             ci = obj.with_suffix(".ci")
+            top = entry or f"{prefix}_step"
             out[opt] = object_sizes(obj) | {
-                "stack_step_bytes": worst_stack(ci, entry or f"{prefix}_step") if ci.exists() else None,
+                "stack_step_bytes": worst_stack(ci, top) if ci.exists() else None,
                 "stack_frames": su,
             }
         version = subprocess.run([_gcc(), "--version"], capture_output=True, text=True)

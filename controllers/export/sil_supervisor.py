@@ -84,7 +84,7 @@ CODES: tuple[str, ...] = ("state", "reason", "cause", "drive", "drive_changed", 
 
 def now_us(t: float) -> int:
     """The unit's timestamp of twin time ``t`` (s): whole microseconds modulo 2^32."""
-    return int(round(t * 1e6)) % 2**32
+    return round(t * 1e6) % 2**32
 
 
 class SupervisorLibrary:
@@ -142,8 +142,13 @@ class SupervisorLibrary:
         """``rehab_supervisor_command``: the command let through (counts)."""
         u_in = np.ascontiguousarray(np.asarray(u, dtype=np.float32).reshape(self.n_joints))
         out = np.zeros(self.n_joints, dtype=np.float32)
-        self._lib.sv_command(ctypes.addressof(self._state), now % 2**32, int(bool(beat)),
-                             u_in.ctypes.data, out.ctypes.data)  # fmt: skip
+        self._lib.sv_command(
+            ctypes.addressof(self._state),
+            now % 2**32,
+            int(bool(beat)),
+            u_in.ctypes.data,
+            out.ctypes.data,
+        )
         return out
 
     def instant(
@@ -169,10 +174,20 @@ class SupervisorLibrary:
         u = np.zeros(nj, dtype=np.float32)
         codes = np.zeros(len(CODES), dtype=np.uint8)
         trip = ctypes.c_uint32(0)
-        self._lib.sv_instant(ctypes.addressof(self._state), now % 2**32, e.ctypes.data,
-                             cur.ctypes.data, vb.ctypes.data, qr.ctypes.data, qc.ctypes.data,
-                             fv.ctypes.data, int(force is not None), u.ctypes.data,
-                             codes.ctypes.data, ctypes.byref(trip))  # fmt: skip
+        self._lib.sv_instant(
+            ctypes.addressof(self._state),
+            now % 2**32,
+            e.ctypes.data,
+            cur.ctypes.data,
+            vb.ctypes.data,
+            qr.ctypes.data,
+            qc.ctypes.data,
+            fv.ctypes.data,
+            int(force is not None),
+            u.ctypes.data,
+            codes.ctypes.data,
+            ctypes.byref(trip),
+        )
         out: dict[str, Any] = {name: int(v) for name, v in zip(CODES, codes, strict=True)}
         out["u"] = u
         out["trip_us"] = int(trip.value)
@@ -227,11 +242,12 @@ class RecordingSupervisor(Supervisor):
 
     One twin only (no batch)."""
 
-    def reset(self, loop: Any) -> None:  # noqa: D102
+    def reset(self, loop: Any) -> None:
         super().reset(loop)
         if self.nsim != 1:
             raise ExportError("the supervisor's recording runs one twin, not a batch")
         self.events: list[Event] = []
+        self._y: NDArray[np.float64] | None = None
         read = self.current_sensing.read
 
         def reading(i: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -260,16 +276,20 @@ class RecordingSupervisor(Supervisor):
 
         self.heartbeat_fn = beating
 
-    def command(self, k: int, t: float, y: Any, u: Any) -> Any:  # noqa: D102
+    def command(self, k: int, t: float, y: Any, u: Any) -> Any:
         u_in = np.array(u, dtype=float).reshape(-1)
         out = super().command(k, t, y, u)
         self.events.append(
-            Event("tick", t, {"beat": self._beat, "u": u_in},
-                  {"u": np.array(out, dtype=float).reshape(-1)})  # fmt: skip
+            Event(
+                "tick",
+                t,
+                {"beat": self._beat, "u": u_in},
+                {"u": np.array(out, dtype=float).reshape(-1)},
+            )
         )
         return out
 
-    def on_interrupt(self, k: int, j: int, plant: Any) -> None:  # noqa: D102
+    def on_interrupt(self, k: int, j: int, plant: Any) -> None:
         probe = _PlantProbe(plant)
         saved = self.sensor
         if saved is not None:
@@ -283,7 +303,7 @@ class RecordingSupervisor(Supervisor):
                 changed_calls[0] += 1
                 push(p)
 
-            self.drive.push = pushing  # type: ignore[method-assign]
+            self.drive.push = pushing  # type: ignore[method-assign, assignment]
             try:
                 super().on_interrupt(k, j, probe)
             finally:
@@ -320,9 +340,11 @@ class RecordingSupervisor(Supervisor):
         )
 
 
-def replay(events: Sequence[Event], lib: SupervisorLibrary) -> list[dict[str, Any]]:
+def replay(events: Sequence[Event], lib: Any) -> list[dict[str, Any]]:
     """Feed a recording's inputs to the C unit (initialised at t = 0): per event its outputs
-    (``tick``: ``{"u"}``; ``instant``: :meth:`SupervisorLibrary.instant`'s)."""
+    (``tick``: ``{"u"}``; ``instant``: :meth:`SupervisorLibrary.instant`'s).  ``lib``: a
+    :class:`SupervisorLibrary` or anything with its ``init`` / ``command`` / ``instant`` /
+    ``counts`` (the target's firmware, :class:`controllers.export.pil_supervisor.PILSupervisor`)."""
     lib.init(0)
     out: list[dict[str, Any]] = []
     for ev in events:
@@ -332,8 +354,15 @@ def replay(events: Sequence[Event], lib: SupervisorLibrary) -> list[dict[str, An
         else:
             i = ev.inputs
             out.append(
-                lib.instant(now, enc=lib.counts(i["y"]), current=i["current"], bus=i["bus"],
-                            q_ref=i["q_ref"], q_cmd=i["q_cmd"], force=i["force"])  # fmt: skip
+                lib.instant(
+                    now,
+                    enc=lib.counts(i["y"]),
+                    current=i["current"],
+                    bus=i["bus"],
+                    q_ref=i["q_ref"],
+                    q_cmd=i["q_cmd"],
+                    force=i["force"],
+                )
             )
     return out
 
@@ -352,7 +381,7 @@ class CSupervisor(Supervisor):
         super().__init__(config, **kw)
         self.lib = SupervisorLibrary(directory)
 
-    def reset(self, loop: Any) -> None:  # noqa: D102
+    def reset(self, loop: Any) -> None:
         super().reset(loop)
         if self.nsim != 1:
             raise ExportError("the C supervisor runs one twin, not a batch")
@@ -373,7 +402,7 @@ class CSupervisor(Supervisor):
         """The joints the export watches."""
         return [str(n) for n in self.lib.manifest["joint_names"]]
 
-    def command(self, k: int, t: float, y: Any, u: Any) -> Any:  # noqa: D102
+    def command(self, k: int, t: float, y: Any, u: Any) -> Any:
         self.k = k
         if self.heartbeat_fn is not None:
             beat = bool(np.asarray(self.heartbeat_fn(k), dtype=bool).reshape(-1)[0])
@@ -383,7 +412,7 @@ class CSupervisor(Supervisor):
         self.u = u2.astype(float)[None, :]
         return self._out(self.u)
 
-    def on_interrupt(self, k: int, j: int, plant: Any) -> None:  # noqa: D102
+    def on_interrupt(self, k: int, j: int, plant: Any) -> None:
         t = k * self.Ts + j * self.dt
         y = plant.measure()
         if self.sensor is not None:
@@ -396,8 +425,15 @@ class CSupervisor(Supervisor):
             force = self._2d(plant.interaction_force_sensor())[0]
         q_path = np.asarray(self.loop.q_ref[k], dtype=float)
         q_cmd = q_path if self.q_cmd is None else np.asarray(self.q_cmd).reshape(-1)
-        out = self.lib.instant(now_us(t), enc=self.lib.counts(self._2d(y)[0]), current=i[0],
-                               bus=bus[0], q_ref=q_path, q_cmd=q_cmd, force=force)  # fmt: skip
+        out = self.lib.instant(
+            now_us(t),
+            enc=self.lib.counts(self._2d(y)[0]),
+            current=i[0],
+            bus=bus[0],
+            q_ref=q_path,
+            q_cmd=q_cmd,
+            force=force,
+        )
         if out["reason"] and not self.reason[0]:
             self.trip_t[0] = t
         self.state[0], self.reason[0], self.cause[0] = out["state"], out["reason"], out["cause"]

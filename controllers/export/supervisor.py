@@ -45,9 +45,9 @@ from twin.config import TwinConfig
 from twin.driver import DRIVE_OPEN, DRIVE_SHORT
 from twin.errors import ConfigError
 from twin.kinematics import DEFAULT_GEOMETRY
+from twin.record import atomic_write_bytes, atomic_write_text
 from twin.supervision.cause import _BY_CHECK, CAUSES
 from twin.supervisor import _ESCALATE, CHECKS, SupervisorConfig, schedule
-from twin.record import atomic_write_bytes, atomic_write_text
 
 __all__ = ["PREFIX", "SUPERVISOR_KIND", "export_supervisor", "supervisor_constants"]
 
@@ -123,8 +123,9 @@ def supervisor_constants(
     enc_dir = [float(v) for v in calibration.encoder.direction(names)]
     drv_dir = [float(v) for v in drv.direction(names)]
     lo, hi = (float(v) for v in c.workspace_radii)
-    joint_range = [(names.index(j), float(a), float(b)) for j, (a, b) in c.joint_range.items()
-                   if j in names]  # fmt: skip
+    joint_range = [
+        (names.index(j), float(a), float(b)) for j, (a, b) in c.joint_range.items() if j in names
+    ]
     has_handle = "q1" in names and "q12" in names
     return {
         "NJ": len(names),
@@ -201,8 +202,12 @@ def _tables(k: Mapping[str, Any]) -> str:
             out.append(_c_scalar(name, float(v)))
     out.append(_c_array("DRV_DIR", "float", k["DRV_DIR"], comment="motor mountings (+1 / -1)"))
     out.append(
-        _c_array("RAD_PER_COUNT", "float", k["RAD_PER_COUNT"],
-                 comment="rad per encoder count, the encoder's sign included")  # fmt: skip
+        _c_array(
+            "RAD_PER_COUNT",
+            "float",
+            k["RAD_PER_COUNT"],
+            comment="rad per encoder count, the encoder's sign included",
+        )
     )
     if k["REACTION_CAUSE"]:
         codes = {name: i + 1 for i, name in enumerate(CAUSES)}
@@ -249,8 +254,9 @@ def supervisor_sources(
     nstep: int | None = None,
 ) -> tuple[str, str, dict[str, Any]]:
     """``(header, source, constants)`` of the unit (nothing written)."""
-    k = supervisor_constants(config, Ts=Ts, calibration=calibration, joint_names=joint_names,
-                             nstep=nstep)  # fmt: skip
+    k = supervisor_constants(
+        config, Ts=Ts, calibration=calibration, joint_names=joint_names, nstep=nstep
+    )
     reasons = "".join(
         f"#define REHAB_SUPERVISOR_R_{name.upper()} {i + 1}u\n" for i, name in enumerate(CHECKS)
     ).rstrip("\n")
@@ -324,9 +330,9 @@ def export_supervisor(
     if target != "host":
         require(target, pil=False)
     cal = calibration if calibration is not None else TwinConfig()
-    header, source, k = supervisor_sources(config, Ts=Ts, calibration=cal,
-                                           joint_names=joint_names, command=command,
-                                           nstep=nstep)  # fmt: skip
+    header, source, k = supervisor_sources(
+        config, Ts=Ts, calibration=cal, joint_names=joint_names, command=command, nstep=nstep
+    )
     digest = hashlib.sha256((header + "\0" + source).encode()).hexdigest()
     measured: dict[str, Any] | None = None
     if measure:
@@ -346,7 +352,7 @@ def export_supervisor(
         "counts_per_rev": int(cal.encoder.counts_per_rev),
         "supervisor": config.to_dict(),
         "constants": {n: v for n, v in k.items() if n != "JOINT_RANGE"},
-        "checks": list(CHECKS) + ["input"],
+        "checks": [*CHECKS, "input"],
         "causes": list(CAUSES),
         "command": command or "rehabtwin export --supervisor",
         "host_measurement": measured,
@@ -354,16 +360,24 @@ def export_supervisor(
     pil_files: dict[str, bytes] = {}
     if target != "host":
         with tempfile.TemporaryDirectory(prefix="rehab_target_") as tmp:
-            tm, pil_files = build_target(target, header, source, PREFIX, "float", Path(tmp),
-                                         supervisor=True)  # fmt: skip
+            tm, pil_files = build_target(
+                target, header, source, PREFIX, "float", Path(tmp), supervisor=True
+            )
         manifest["target_measurement"] = tm
     manifest["target"] = target
     manifest["pil_files"] = {n: hashlib.sha256(v).hexdigest() for n, v in pil_files.items()}
     from controllers.export.supervisor_readme import supervisor_readme
 
     out = Path(out)
-    paths = {n: out / f for n, f in (("header", f"{PREFIX}.h"), ("source", f"{PREFIX}.c"),
-                                     ("readme", "README.md"), ("manifest", MANIFEST))}  # fmt: skip
+    paths = {
+        n: out / f
+        for n, f in (
+            ("header", f"{PREFIX}.h"),
+            ("source", f"{PREFIX}.c"),
+            ("readme", "README.md"),
+            ("manifest", MANIFEST),
+        )
+    }
     atomic_write_text(paths["header"], header)
     atomic_write_text(paths["source"], source)
     atomic_write_text(paths["readme"], supervisor_readme(manifest))

@@ -87,7 +87,7 @@ def supervisor_readme(m: Mapping[str, Any]) -> str:
         "circuits: 0 normal, 1 open, 2 shorted), 3 yielding (the patient's event); "
         "`out.override = 1`: `out.u` replaces the duty the driver holds now; "
         "`out.drive_changed = 1`: switch the drive's circuits now.",
-        f"- `out.reason`: 0, or the check that tripped: "
+        "- `out.reason`: 0, or the check that tripped: "
         + ", ".join(f"{i + 1} `{c}`" for i, c in enumerate(m["checks"]))
         + ".",
         "- `out.cause` (reaction `cause`): "

@@ -213,11 +213,19 @@ def _version(cc: str) -> str:
 
 
 def build_target(
-    name: str, header: str, source: str, prefix: str, ref_t: str, tmp: Path
+    name: str,
+    header: str,
+    source: str,
+    prefix: str,
+    ref_t: str,
+    tmp: Path,
+    *,
+    supervisor: bool = False,
 ) -> tuple[dict[str, Any], dict[str, bytes]]:
     """Compile the export for target ``name`` in ``tmp``: its measurement (sizes, stack,
     compiler, flags) and the files the export directory gets (the PIL firmware's source, the
-    linker script, ``firmware.elf``)."""
+    linker script, ``firmware.elf``); ``supervisor``: the supervisor unit (its firmware
+    ``templates/pil_sv_*.c.in``, the stack of ``rehab_supervisor_instant``)."""
     t = require(name)
     (tmp / f"{prefix}.h").write_text(header)
     (tmp / f"{prefix}.c").write_text(source)
@@ -226,9 +234,11 @@ def build_target(
           str(tmp / f"{prefix}.c"), "-o", str(obj)], f"target {name}")  # fmt: skip
     frames = stack_usage(obj.with_suffix(".su"))
     graph = call_graph(t.objdump, obj)
-    stack = worst_stack_objdump(graph, frames, f"{prefix}_step", t.return_address_bytes)
+    root = f"{prefix}_instant" if supervisor else f"{prefix}_step"
+    stack = worst_stack_objdump(graph, frames, root, t.return_address_bytes)
     templates = resources.files("controllers.export").joinpath("templates")
-    pil = templates.joinpath(t.pil_template).read_text("utf-8")
+    pil_template = t.pil_template.replace("pil_", "pil_sv_") if supervisor else t.pil_template
+    pil = templates.joinpath(pil_template).read_text("utf-8")
     pil = pil.replace("@PREFIX@", prefix).replace("@PU@", prefix.upper()).replace("@REF_T@", ref_t)
     files = {"pil_main.c": pil.encode()}
     (tmp / "pil_main.c").write_text(pil)

@@ -1,0 +1,364 @@
+"""The supervisor exported as C (``controllers.export.supervisor``): its trips equal to the Python
+supervisor's.
+
+* Over every fault kind the campaign injects (``experiments.fault_campaign.FAULTS``: the robot's
+  and the patient's), the Python supervisor runs in the twin recording what it read and what it
+  decided per tick and per instant; the C unit (host SIL) replays the inputs and must give the
+  same state, reason, cause, trip instant, drive circuits and command at every call.  The
+  reference is the Python supervisor (an independent implementation: numpy over twins).
+* Hand-computed trips on scripted signals (no physics), as ``tests/test_supervisor_rules.py``
+  states them: the instant a threshold is crossed, from the definitions.
+* The twin with the C supervisor in the loop gives the Python run's metrics.
+* Defined behaviour: NaN / inf / out-of-range inputs trip with the input reason and fault bits.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import experiments.assemble as assemble
+from controllers.export import ExportError
+from controllers.export.sil_supervisor import (
+    CSupervisor,
+    RecordingSupervisor,
+    SupervisorLibrary,
+    now_us,
+    replay,
+)
+from controllers.export.supervisor import REASON_INPUT, export_supervisor
+from experiments.fault_campaign import FAULTS, PATIENT_FAULTS, _with_patient
+from experiments.running import run_spec
+from experiments.spec import RunSpec
+from twin.config import TwinConfig
+from twin.supervisor import CHECKS, SAFE, STOPPING, YIELDING, Supervisor, SupervisorConfig
+
+pytestmark = pytest.mark.skipif(
+    shutil.which("gcc") is None, reason="needs gcc (apt-get install gcc)"
+)
+
+TWIN = {"payload": {"mass": 1.5}}
+#: the fault's instant and the run's length (s): the trip, a category-1 stop and a patient's
+#: yield (1 s) all inside
+T_FAULT, DURATION = 0.5, 1.8
+
+
+def _run(
+    kind: str, supervisor: dict[str, Any], monkeypatch: Any, *, cls: Any = None, **kw: Any
+) -> tuple[Any, Any]:
+    """One run of ``kind`` with the supervisor replaced by ``cls`` (default the recording)."""
+    made: list[Supervisor] = []
+    orig = assemble.fault_stages
+
+    def stages(*a: Any, **k: Any) -> list[Any]:
+        out = []
+        for s in orig(*a, **k):
+            if type(s) is Supervisor:
+                args = dict(
+                    calibration=s.cal, sensor=s.sensor, heartbeat=s.heartbeat_fn, seeds=s.seeds
+                )
+                s = (cls or RecordingSupervisor)(s.config, **args, **kw)
+                made.append(s)
+            out.append(s)
+        return out
+
+    monkeypatch.setattr(assemble, "fault_stages", stages)
+    twin = _with_patient(TWIN, "relaxed") if kind in PATIENT_FAULTS else TWIN
+    spec = RunSpec(
+        controller="pdc",
+        duration=DURATION,
+        twin=twin,
+        supervisor=supervisor,
+        faults=[{"kind": kind, "start": T_FAULT, **FAULTS[kind]}],
+        seed=7,
+        score_start=0.0,
+    )
+    res = run_spec(spec)
+    monkeypatch.undo()
+    return res, made[0]
+
+
+@pytest.fixture(scope="module")
+def exports(tmp_path_factory: pytest.TempPathFactory) -> dict[str, SupervisorLibrary]:
+    """The C unit for each settings variant the test runs (host SIL libraries)."""
+    out = {}
+    for name, cfg in VARIANTS.items():
+        d = tmp_path_factory.mktemp(f"sv_{name}")
+        export_supervisor(
+            SupervisorConfig.from_dict(cfg), d, Ts=RunSpec(controller="pdc").Ts, measure=False
+        )
+        out[name] = SupervisorLibrary(d)
+    return out
+
+
+#: settings variants: the campaign's default (category 0, open), category 1, reaction cause
+VARIANTS: dict[str, dict[str, Any]] = {
+    "category0": {},
+    "category1": {"stop_category": 1},
+    "cause": {"reaction": "cause"},
+}
+#: (fault kind, variant): every kind the campaign injects under its default settings; the
+#: stops that decelerate (category 1) and the cause-aware reactions on the kinds that reach them
+CASES = [(k, "category0") for k in FAULTS if k not in PATIENT_FAULTS] + [
+    ("overrun", "category1"),
+    ("encoder_sign", "category1"),
+    ("driver_stuck", "cause"),
+    ("overrun", "cause"),
+    *[(k, "cause") for k in PATIENT_FAULTS],
+]
+
+
+def _compare(events: list[Any], outs: list[dict[str, Any]]) -> tuple[int, list[str]]:
+    """The number of instants compared and the differences (empty: equal)."""
+    diffs: list[str] = []
+    n = 0
+    for ev, o in zip(events, outs, strict=True):
+        if ev.kind == "tick":
+            if not np.allclose(ev.outputs["u"], o["u"], rtol=1e-4, atol=1e-3):
+                diffs.append(f"tick t={ev.t:.4f}: u {ev.outputs['u']} vs C {o['u']}")
+            continue
+        n += 1
+        p = ev.outputs
+        for key in ("state", "reason", "cause", "override", "drive_changed"):
+            if int(p[key]) != int(o[key]):
+                diffs.append(f"t={ev.t:.4f}: {key} {int(p[key])} vs C {int(o[key])}")
+        if p["state"] == SAFE and int(o["drive"]) != p["drive"]:
+            diffs.append(f"t={ev.t:.4f}: drive {p['drive']} vs C {o['drive']}")
+        if p["reason"] and now_us(p["trip_t"]) != o["trip_us"]:
+            diffs.append(f"t={ev.t:.4f}: trip {p['trip_t']} s vs C {o['trip_us']} us")
+        if not np.allclose(p["u"], o["u"], rtol=1e-4, atol=1e-3):
+            diffs.append(f"t={ev.t:.4f}: u {p['u']} vs C {o['u']}")
+    return n, diffs
+
+
+@pytest.mark.parametrize(("kind", "variant"), CASES)
+def test_c_supervisor_replays_python_trips(
+    kind: str, variant: str, exports: dict[str, SupervisorLibrary], monkeypatch: Any
+) -> None:
+    _, sup = _run(kind, VARIANTS[variant], monkeypatch)
+    assert isinstance(sup, RecordingSupervisor)
+    n, diffs = _compare(sup.events, replay(sup.events, exports[variant]))
+    assert n >= DURATION / sup.config.period - 1
+    assert not diffs, f"{kind} ({variant}): {diffs[:5]}"
+
+
+@pytest.mark.parametrize("target", ["atmega2560", "cortex-m4f"])
+def test_pil_supervisor_replays_the_sil(target: str, tmp_path: Path, monkeypatch: Any) -> None:
+    """The firmware on the emulated target gives the host library's outputs call for call
+    (bit for bit: the same float32 code) on a recorded fault run, with cycles per instant."""
+    from controllers.export.pil_supervisor import PILSupervisor
+    from controllers.export.targets import TARGETS, install_hint, require
+
+    try:
+        require(target, pil=True)
+    except ExportError:
+        pytest.skip(f"needs the {target} toolchain: {install_hint(TARGETS[target])}")
+    d = tmp_path / target
+    export_supervisor(
+        SupervisorConfig(), d, Ts=RunSpec(controller="pdc").Ts, measure=False, target=target
+    )
+    _, sup = _run("driver_stuck", {}, monkeypatch)
+    sil = replay(sup.events, SupervisorLibrary(d))
+    pil = PILSupervisor(d)
+    try:
+        got = replay(sup.events, pil)
+        stats = pil.statistics()
+    finally:
+        pil.close()
+    for a, b in zip(sil, got, strict=True):
+        assert np.array_equal(a["u"], b["u"])
+        assert all(a[k] == b[k] for k in a if k != "u")
+    assert stats["instants"] == sum(e.kind == "instant" for e in sup.events)
+    assert 0 < stats["cycles_median"] <= stats["cycles_max"]
+    assert _compare(sup.events, got)[1] == []  # and the Python supervisor's
+
+
+def test_the_cases_reach_every_reaction(
+    exports: dict[str, SupervisorLibrary], monkeypatch: Any
+) -> None:
+    """The replayed cases are not all quiet: the patient's spasm yields, then stops (the event
+    lasts past yield_time), a category-1 stop decelerates (so the equality covers every
+    branch).  (The campaign's 40 N pull stays within every limit: no trip, replayed as such.)"""
+    _, sup = _run("patient_spasm", VARIANTS["cause"], monkeypatch)
+    states = {e.outputs["state"] for e in sup.events if e.kind == "instant"}
+    assert {YIELDING, STOPPING, SAFE} <= states
+    _, sup = _run("overrun", VARIANTS["category1"], monkeypatch)
+    states = {e.outputs["state"] for e in sup.events if e.kind == "instant"}
+    assert STOPPING in states and SAFE in states
+    last = [e for e in sup.events if e.kind == "instant"][-1].outputs
+    assert CHECKS[last["reason"] - 1] == "watchdog"
+
+
+def _close(a: Any, b: Any) -> bool:
+    """Equal, floats to 1e-6 relative: the unit's own commands (the brake, the hold) are
+    float32, the Python supervisor's float64; a command it only passes or cuts is the same."""
+    if isinstance(b, dict):
+        return isinstance(a, dict) and a.keys() == b.keys() and all(_close(a[k], b[k]) for k in b)
+    if isinstance(b, (list, tuple)):
+        return isinstance(a, (list, tuple)) and len(a) == len(b) and all(map(_close, a, b))
+    if isinstance(b, float) and isinstance(a, float):
+        return a == b or math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-9)
+    return bool(a == b)
+
+
+@pytest.mark.parametrize(
+    ("kind", "variant"), [("driver_stuck", "category0"), ("patient_spasm", "cause")]
+)
+def test_twin_with_c_supervisor_gives_python_metrics(
+    kind: str, variant: str, tmp_path: Path, monkeypatch: Any
+) -> None:
+    """Closed loop: the twin with the C unit deciding gives the Python run's metrics (every
+    key but the timing), its supervisor channels and its PWM and angles."""
+    d = tmp_path / "sv"
+    cfg = SupervisorConfig.from_dict(VARIANTS[variant])
+    export_supervisor(cfg, d, Ts=RunSpec(controller="pdc").Ts, measure=False)
+    py, _ = _run(kind, VARIANTS[variant], monkeypatch, cls=Supervisor)
+    c, _ = _run(kind, VARIANTS[variant], monkeypatch, cls=CSupervisor, directory=d)
+    assert len(py.metrics) > 10
+    skip = {"timing", "wall_s", "version", "supervisor_margins"}
+    diff = {k for k in py.metrics if k not in skip and not _close(c.metrics.get(k), py.metrics[k])}
+    assert not diff, {k: (py.metrics[k], c.metrics.get(k)) for k in diff}
+    assert py.metrics["supervisor"]["tripped"], py.metrics["supervisor"]
+    for name in ("supervisor_state", "supervisor_reason", "supervisor_cause", "supervisor_trip_t"):
+        assert np.array_equal(c.record[name], py.record[name], equal_nan=True), name
+    for name in ("pwm", "q"):
+        assert np.allclose(c.record[name], py.record[name], rtol=1e-5, atol=1e-6), name
+
+
+# ------------------------------------------------------------------ scripted, by hand
+NJ = 2
+CAL = TwinConfig()
+RES = 2 * math.pi / CAL.encoder.counts_per_rev
+
+
+def _lib(tmp_path: Path, **settings: Any) -> SupervisorLibrary:
+    export_supervisor(SupervisorConfig(**settings), tmp_path, Ts=0.02, measure=False)
+    return SupervisorLibrary(tmp_path)
+
+
+def _quiet(**over: Any) -> dict[str, Any]:
+    """An instant's inputs of a robot standing still at a pose inside the workspace."""
+    q = np.array([0.8, 0.6])
+    base = {
+        "enc": np.rint(q / RES).astype(np.int32),
+        "current": np.zeros(NJ),
+        "bus": np.full(NJ, 24.0),
+        "q_ref": q,
+        "q_cmd": q,
+        "force": None,
+    }
+    return base | over
+
+
+def test_overcurrent_trips_at_the_first_instant_above(tmp_path: Path) -> None:
+    """current_max = 10.4 A: 10.3 A holds (I2t budget 30 A^2 s: (10.3^2 - 16) * 0.005 a
+    period, 0.45 A^2 s, not reached in 5 instants; the runaway and back-EMF checks out of reach),
+    10.5 A trips at that instant, reason 6 (``current``), category 0 (the windings opened, the
+    command 0)."""
+    lib = _lib(tmp_path, runaway_margin=1e3, emf_tol=1e3)
+    lib.init(0)
+    t = 0
+    for _ in range(5):
+        lib.command(t, True, np.zeros(NJ))
+        out = lib.instant(t, **_quiet(current=np.array([10.3, 0.0])))
+        assert out["reason"] == 0
+        t += 5000
+    lib.command(t, True, np.array([100.0, 0.0]))
+    out = lib.instant(t, **_quiet(current=np.array([10.5, 0.0])))
+    assert (out["state"], out["reason"], out["drive"], out["trip_us"]) == (SAFE, 6, 1, t)
+    assert out["drive_changed"] == 1
+    assert np.array_equal(lib.command(t + 20000, True, np.array([50.0, 50.0])), np.zeros(NJ))
+
+
+def test_watchdog_trips_after_the_timeout(tmp_path: Path) -> None:
+    """watchdog_timeout = 0.05 s: the last beat at 0 s; instants every 5 ms; 50 ms since the
+    beat holds (``>`` the timeout), 55 ms trips (reason 1)."""
+    lib = _lib(tmp_path, heartbeat_missed_max=100.0)
+    lib.init(0)
+    lib.command(0, True, np.zeros(NJ))
+    for t in range(0, 55000, 5000):
+        assert lib.instant(t, **_quiet())["reason"] == 0, t
+    out = lib.instant(55000, **_quiet())
+    assert (out["reason"], out["trip_us"]) == (1, 55000)
+
+
+def test_i2t_integral_trips_when_the_budget_is_spent(tmp_path: Path) -> None:
+    """i2t: x' = i^2 - 4^2 with i = 8 A: 48 A^2 per s, 0.24 A^2 s a 5-ms instant; the budget
+    30 A^2 s is exceeded at the 126th instant (125 x 0.24 = 30.0, not above; 126 x 0.24 =
+    30.24).  The counts move (no frozen encoder), the command drives the current (no runaway:
+    a full-scale command)."""
+    lib = _lib(tmp_path, emf_tol=1e3, runaway_margin=1e3)
+    lib.init(0)
+    q0 = np.rint(np.array([0.8, 0.6]) / RES).astype(np.int32)
+    for n in range(1, 127):
+        t = (n - 1) * 5000
+        lib.command(t, True, np.array([255.0, 0.0]))
+        enc = q0 + np.array([n % 2, 0], dtype=np.int32)
+        out = lib.instant(t, **_quiet(enc=enc, current=np.array([8.0, 0.0])))
+        if n < 126:
+            assert out["reason"] == 0, n
+    assert CHECKS[out["reason"] - 1] == "i2t"
+
+
+def test_wrapped_timer_and_counts_are_defined(tmp_path: Path) -> None:
+    """The microsecond timer wraps at 2^32: a beat 10 ms before the wrap, an instant 10 ms
+    after it is 20 ms later (no watchdog trip); encoder counts differenced modulo 2^32."""
+    lib = _lib(tmp_path)
+    start = 2**32 - 10000
+    lib.init(start)
+    lib.command(start, True, np.zeros(NJ))
+    assert lib.instant(start, **_quiet())["reason"] == 0
+    out = lib.instant(10000, **_quiet())
+    assert out["reason"] == 0 and out["fault"] == 0
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "bit"),
+    [
+        ("current", [math.nan, 0.0], 2),
+        ("current", [math.inf, 0.0], 2),
+        ("bus", [24.0, -math.inf], 4),
+        ("q_ref", [math.nan, 0.6], 8),
+        ("force", [1e9, 0.0], 16),
+        ("enc", [2**24, 0], 1),
+    ],
+)
+def test_bad_input_trips_with_a_fault_bit(
+    tmp_path: Path, field: str, value: list[float], bit: int
+) -> None:
+    lib = _lib(tmp_path)
+    lib.init(0)
+    lib.command(0, True, np.zeros(NJ))
+    val: Any = np.array(value, dtype=np.int64 if field == "enc" else float)
+    out = lib.instant(0, **_quiet(**{field: val}))
+    assert (out["state"], out["reason"], out["fault"]) == (SAFE, REASON_INPUT, bit)
+    assert np.array_equal(out["u"], np.zeros(NJ))
+
+
+def test_nan_command_is_not_let_through(tmp_path: Path) -> None:
+    lib = _lib(tmp_path)
+    lib.init(0)
+    assert np.array_equal(lib.command(0, True, np.array([math.nan, 10.0])), [0.0, 10.0])
+    out = lib.instant(0, **_quiet())
+    assert (out["reason"], out["fault"]) == (REASON_INPUT, 32)
+
+
+def test_a_controller_export_is_not_a_supervisor(tmp_path: Path) -> None:
+    from experiments.exporting import export_controller
+
+    export_controller("pid", tmp_path, Ts=0.02, measure=False)
+    with pytest.raises(ExportError, match="not a supervisor export"):
+        SupervisorLibrary(tmp_path)
+
+
+def test_edited_supervisor_source_is_refused(tmp_path: Path) -> None:
+    export_supervisor(SupervisorConfig(), tmp_path, Ts=0.02, measure=False)
+    src = tmp_path / "rehab_supervisor.c"
+    src.write_text(src.read_text().replace("10.3999996f", "20.0f"))
+    with pytest.raises(ExportError, match="differ from the ones exported"):
+        SupervisorLibrary(tmp_path)
