@@ -49,6 +49,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=HelpFormatter,
     )
     p.add_argument("--controller", default="pdc", help="controller registry name")
+    p.add_argument(
+        "--supervisor",
+        nargs="?",
+        const="{}",
+        default=None,
+        metavar="JSON",
+        help="export the safety supervisor instead, as its own C unit (rehab_supervisor.c/.h), "
+        "with these settings (the JSON `rehabtwin ellipse --supervisor` takes; no value: its "
+        "defaults); the calibration twin from --config / --set (docs/export.md)",
+    )
     p.add_argument("--out", type=Path, required=True, help="export directory")
     p.add_argument("--Ts", type=float, default=DEFAULT_TS_S, help="control period, s")
     p.add_argument(
@@ -110,7 +120,8 @@ def _outputs(args: argparse.Namespace) -> Any:
     manifest.json (experiments.store.writing)."""
     from experiments.store import Outputs
 
-    stem = "rehab_" + re.sub(r"[^0-9a-zA-Z]+", "_", str(args.controller)).strip("_").lower()
+    name = "supervisor" if getattr(args, "supervisor", None) is not None else args.controller
+    stem = "rehab_" + re.sub(r"[^0-9a-zA-Z]+", "_", str(name)).strip("_").lower()
     names = [f"{stem}.h", f"{stem}.c", "README.md", "manifest.json"]
     target = getattr(args, "target", "host")
     if target != "host":  # the processor-in-the-loop firmware beside the C files
@@ -146,6 +157,8 @@ def _main(args: argparse.Namespace) -> int:
         )
     cfg = TwinConfig.from_dict(twin_from_args(args))
     cfg.validate()
+    if args.supervisor is not None:
+        return _main_supervisor(args, cfg)
     parts = ["rehabtwin export", f"--controller {args.controller}", f"--out {args.out}",
              f"--Ts {args.Ts:g}"]  # fmt: skip
     if args.data is not None:
@@ -216,5 +229,70 @@ def _main(args: argparse.Namespace) -> int:
         f"export ({args.controller}): {res.header.name}, {res.source.name}, README.md, "
         f"manifest.json in {res.directory}/ (source sha256 {res.source_sha256[:16]}); run it in "
         f"the loop with `rehabtwin ellipse --controller {args.controller} --sil {res.directory}`"
+    )
+    return 0
+
+
+def _main_supervisor(args: argparse.Namespace, cfg: Any) -> int:
+    """``export --supervisor``: the safety supervisor as its own C unit (every input checked
+    before OUT is touched: an unknown setting, an unknown target, a missing toolchain)."""
+    import dataclasses
+    import json
+
+    from controllers.export import ExportError
+    from controllers.export.supervisor import export_supervisor
+    from controllers.export.targets import TARGET_NAMES, require
+    from experiments.store import writing
+    from twin.config import TwinConfig
+    from twin.errors import ConfigError
+    from twin.supervisor import SupervisorConfig
+
+    try:
+        settings = json.loads(args.supervisor)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(
+            f"--supervisor must be JSON ({exc.msg} at char {exc.pos}): {args.supervisor!r}"
+        ) from None
+    sv = SupervisorConfig.from_dict(settings)  # unknown keys / values: ConfigError, exit 2
+    for flag, given in (("--data", args.data is not None), ("--fixed-point", args.fixed_point),
+                        ("--param", bool(args.param)), ("--inverse", bool(args.inverse)),
+                        ("--expf", args.expf != "libm")):  # fmt: skip
+        if given:
+            raise ConfigError(f"{flag} applies to a controller's export, not --supervisor")
+    if args.target not in TARGET_NAMES:
+        raise ExportError(f"unknown target {args.target!r}; valid: {', '.join(TARGET_NAMES)}")
+    if args.target != "host":
+        require(args.target)
+    # what the supervisor knows: the nominal motor and driver, the robot's wiring and encoder
+    # (as experiments.assemble gives the twin's supervisor)
+    nominal = TwinConfig()
+    signs = {f"direction_{j}": getattr(cfg.encoder, f"direction_{j}") for j in ("q1", "q12")}
+    mounts = {f"direction_{j}": getattr(cfg.driver, f"direction_{j}") for j in ("q1", "q12")}
+    calibration = dataclasses.replace(
+        nominal,
+        encoder=dataclasses.replace(
+            nominal.encoder, counts_per_rev=cfg.encoder.counts_per_rev, **signs
+        ),
+        driver=dataclasses.replace(nominal.driver, **mounts),
+    )
+    parts = ["rehabtwin export", f"--supervisor '{json.dumps(settings, sort_keys=True)}'",
+             f"--out {args.out}", f"--Ts {args.Ts:g}"]  # fmt: skip
+    parts += [f"--joint {j}" for j in args.joint or ()]
+    if args.config is not None:
+        parts.append(f"--config {args.config}")
+    parts += [f"--set {s}" for s in args.overrides]
+    if args.target != "host":
+        parts.append(f"--target {args.target}")
+    joints = tuple(args.joint) if args.joint else ("q1", "q12")
+    with writing(args.outputs(args)):
+        res = export_supervisor(sv, args.out, Ts=args.Ts, calibration=calibration,
+                                joint_names=joints, command=" ".join(parts),
+                                target=args.target)  # fmt: skip
+    m = json.loads(res.manifest.read_text())
+    tm = m.get("target_measurement")
+    where = f" for {args.target}: code {tm['object']['text']} B" if tm else ""
+    print(
+        f"export (supervisor){where}: {res.header.name}, {res.source.name}, README.md, "
+        f"manifest.json in {res.directory}/ (source sha256 {res.source_sha256[:16]})"
     )
     return 0

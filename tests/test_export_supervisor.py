@@ -362,3 +362,90 @@ def test_edited_supervisor_source_is_refused(tmp_path: Path) -> None:
     src.write_text(src.read_text().replace("10.3999996f", "20.0f"))
     with pytest.raises(ExportError, match="differ from the ones exported"):
         SupervisorLibrary(tmp_path)
+
+
+# ------------------------------------------------------------------ bad input
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*")
+            if p.is_file()}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        (["--supervisor", '{"bogus": 1}'], "unknown key(s) ['bogus']; valid keys: ['period'"),
+        (["--supervisor", '{"current_max": "high"}'], "supervisor.current_max must be a finite"),
+        (["--supervisor", '{"period": 0.007}'], "supervisor.period = 0.007 s must be Ts / m"),
+        (["--supervisor", "{oops"], "--supervisor must be JSON"),
+        (["--supervisor", "--target", "z80"], "unknown target 'z80'; valid: host, atmega2560"),
+        (["--supervisor", "--fixed-point"], "--fixed-point applies to a controller's export"),
+    ],
+)
+def test_export_supervisor_bad_input_is_one_line_exit_2_nothing_written(
+    extra: list[str], match: str, tmp_path: Path, capsys: Any
+) -> None:
+    from experiments.cli import main
+
+    (tmp_path / "afile.txt").write_text("a user's file\n")
+    before = _snapshot(tmp_path)
+    capsys.readouterr()
+    assert main(["export", *extra, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith("rehabtwin export: error: ") and match in err, err
+    assert _snapshot(tmp_path) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile.txt"]
+
+
+def test_export_supervisor_cli_writes_the_unit(tmp_path: Path) -> None:
+    from experiments.cli import main
+
+    out = tmp_path / "sv"
+    assert main(["export", "--supervisor", '{"reaction": "cause"}', "--out", str(out)]) == 0
+    names = {p.name for p in out.iterdir() if not p.name.startswith(".")}
+    assert names == {"rehab_supervisor.h", "rehab_supervisor.c", "README.md", "manifest.json"}
+    lib = SupervisorLibrary(out)
+    assert lib.manifest["supervisor"]["reaction"] == "cause"
+    assert "#define REACTION_CAUSE 1" in (out / "rehab_supervisor.c").read_text()
+
+
+def _target_export(tmp_path: Path, target: str) -> Path:
+    from controllers.export.targets import TARGETS, install_hint, require
+
+    try:
+        require(target, pil=True)
+    except ExportError:
+        pytest.skip(f"needs the {target} toolchain: {install_hint(TARGETS[target])}")
+    d = tmp_path / target
+    export_supervisor(SupervisorConfig(), d, Ts=0.02, measure=False, target=target)
+    return d
+
+
+def test_pil_refuses_a_host_export_a_controller_and_edited_firmware(tmp_path: Path) -> None:
+    from controllers.export.pil_supervisor import PILSupervisor
+
+    host = tmp_path / "host"
+    export_supervisor(SupervisorConfig(), host, Ts=0.02, measure=False)
+    with pytest.raises(ExportError, match="exported for the host, with no firmware"):
+        PILSupervisor(host)
+    d = _target_export(tmp_path, "atmega2560")
+    elf = d / "firmware.elf"
+    data = bytearray(elf.read_bytes())
+    data[-1] ^= 0xFF
+    elf.write_bytes(bytes(data))
+    with pytest.raises(ExportError, match=r"firmware\.elf in .* differs from the one exported"):
+        PILSupervisor(d)
+
+
+def test_pil_refuses_a_supervisor_relabelled_for_another_target(tmp_path: Path) -> None:
+    """An AVR export whose manifest says cortex-m4f: its ELF is not an ARM one."""
+    import json
+
+    from controllers.export.pil_supervisor import PILSupervisor
+
+    d = _target_export(tmp_path, "atmega2560")
+    m = json.loads((d / "manifest.json").read_text())
+    m["target"] = "cortex-m4f"
+    (d / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ExportError, match=r"holds no firmware\.elf built for it"):
+        PILSupervisor(d)
