@@ -26,6 +26,12 @@ Run: ``.venv/bin/python benchmarks/bench_export.py [--repeats 20]``.  For ``pdc`
    the emulator's wall time per simulated second; and, for the AVR, cheaper PDC variants
    (``--expf table``, a reduced inverse) with their accuracy cost in the twin (SIL, two laps).
    ``--no-pil`` skips 5 (no toolchains).
+6. ``--supervisor-only``: the safety supervisor's C unit (``rehabtwin export --supervisor``) on
+   both targets: the Python supervisor records what it reads on one lap of ``pdc`` (armed: every
+   check every instant) and on a patient's spasm under ``reaction = "cause"`` (the grip sensor,
+   the yield, the stop); its inputs are replayed into each target's firmware; cycles per instant
+   (median / max) and per tick's command, their share of the supervisor's period and of Ts (the
+   instants of one tick plus its command), the trips against the Python supervisor's, sizes.
 """
 
 from __future__ import annotations
@@ -47,6 +53,7 @@ from controllers.export.sil import SIL_FLAGS, SILController
 from experiments.exporting import export_controller
 from experiments.running import build_parts, build_stages, run_spec
 from experiments.spec import RunSpec
+from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.loop import run_closed_loop
 
 CONTROLLERS = ("pdc", "pid", "pdc-article")
@@ -62,7 +69,7 @@ AVR_VARIANTS: tuple[tuple[str, dict[str, Any]], ...] = (
     ("both, 17-point grid", {"expf": "table",
                              "inverse": {"n_grid": 17, "n_bisect": 0, "n_newton": 3}}),
 )  # fmt: skip
-TS_S = 0.02
+TS_S = ARTICLE_TS_ASSUMED_S
 
 _HARNESS = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -251,7 +258,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=20, help="passes over the lap (C harness)")
     ap.add_argument("--no-pil", action="store_true", help="skip the target measurements")
     ap.add_argument("--pil-only", action="store_true", help="only the target measurements")
+    ap.add_argument("--supervisor-only", action="store_true",
+                    help="only the supervisor's C unit on the targets (item 6)")  # fmt: skip
     args = ap.parse_args()
+    if args.supervisor_only:
+        supervisor_table()
+        return
     if args.pil_only:
         pil_tables(args)
         return
@@ -478,6 +490,123 @@ def pil_tables(args: argparse.Namespace) -> None:
             f"| {label} | {st['cycles_median']:,.0f} / {st['cycles_max']:,.0f} | "
             f"{100 * st['share_of_Ts_max']:.1f} % | {fits} | {st['duty_max_diff']:g} | "
             f"{q1:.4f} / {q12:.4f} | {q1 - base[0]:+.4f} / {q12 - base[1]:+.4f} |"
+        )
+
+
+#: The supervisor's recorded runs: (label, spec fields).
+SUPERVISOR_CASES: tuple[tuple[str, dict[str, Any]], ...] = (
+    ("one lap, armed (no fault)", {"supervisor": {}, "duration": LAP_S}),
+    ("patient spasm, reaction cause (yield, stop)", {"supervisor": {"reaction": "cause"},
+     "duration": 2.5, "faults": [{"kind": "patient_spasm", "start": 0.5, "joint": "all",
+                                  "muscles": "flexors", "level": 0.5}], "patient": True}),
+)  # fmt: skip
+
+
+def _supervisor_recording(fields: dict[str, Any]) -> tuple[RunSpec, Any]:
+    """Run the Python supervisor recording (controllers.export.sil_supervisor) on a case."""
+    from controllers.export.sil_supervisor import RecordingSupervisor
+    from experiments.fault_campaign import _with_patient
+    from twin.supervisor import Supervisor
+
+    f = dict(fields)
+    twin: dict[str, Any] = {"payload": {"mass": 1.5}}
+    if f.pop("patient", False):
+        twin = _with_patient(twin, "relaxed")
+    spec = RunSpec(controller="pdc", twin=twin, seed=7, **f)
+    plant, ctrl, ref = build_parts(spec)
+    stages = [RecordingSupervisor.like(s) if type(s) is Supervisor else s
+              for s in build_stages(spec)]  # fmt: skip
+    run_closed_loop(plant, ctrl, ref, duration=spec.duration, Ts=spec.Ts, stages=stages)
+    rec = next(s for s in stages if isinstance(s, RecordingSupervisor))
+    return spec, rec
+
+
+def _same_trips(events: list[Any], outs: list[dict[str, Any]]) -> int:
+    """Calls where the C unit's state, reason, cause or override differ from Python's."""
+    return sum(
+        1
+        for e, o in zip(events, outs, strict=True)
+        if e.kind == "instant"
+        and any(int(e.outputs[k]) != int(o[k]) for k in ("state", "reason", "cause", "override"))
+    )
+
+
+def supervisor_table() -> None:
+    """Item 6 of the module docstring: the supervisor's C unit on both targets."""
+    from controllers.export.pil_supervisor import PILSupervisor
+    from controllers.export.sil_supervisor import replay
+    from controllers.export.supervisor import export_supervisor
+    from controllers.export.targets import TARGETS, install_hint, require
+    from twin.supervisor import SupervisorConfig
+
+    for t in TARGETS.values():
+        try:
+            require(t.name, pil=True)
+        except Exception as exc:
+            raise SystemExit(f"{exc}\n(install: {install_hint(t)})") from None
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench_sv_") as tmp:
+        for label, fields in SUPERVISOR_CASES:
+            spec, rec = _supervisor_recording(fields)
+            for target in TARGETS:
+                d = Path(tmp) / f"{target}_{len(rows)}"
+                cfg = SupervisorConfig.from_dict(dict(fields["supervisor"]))
+                export_supervisor(cfg, d, Ts=spec.Ts, measure=False, target=target)
+                pil = PILSupervisor(d)
+                t0 = time.perf_counter()
+                outs = replay(rec.events, pil)
+                wall = time.perf_counter() - t0
+                st = pil.statistics()
+                pil.close()
+                m = json.loads((d / "manifest.json").read_text())
+                rows.append((label, target, st, _same_trips(rec.events, outs), wall, spec, m))
+                print(f"  measured the supervisor ({label}) on {target}", flush=True)
+    _print_supervisor_table(rows)
+
+
+def _print_supervisor_table(rows: list[Any]) -> None:
+    from controllers.export.pil import M4F_CPI, M4F_CPI_RANGE
+
+    print(
+        f"\nthe supervisor's C unit on the targets (PIL; the Python supervisor's inputs "
+        f"replayed; Ts = {1e3 * TS_S:g} ms; AVR: simavr, exact cycles at 16 MHz; M4F: QEMU "
+        f"instructions x CPI {M4F_CPI:g}, % at the interval's top {M4F_CPI_RANGE[1]:g}):"
+    )
+    print(
+        "| case | target | cycles / instant, median / max | time / instant, max | % of its "
+        "period, max | command, cycles max | % of Ts per tick, max | fits? | calls unlike "
+        "Python | PIL wall (s) |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for label, target, st, diff, wall, spec, _m in rows:
+        per_tick = max(1, round(spec.Ts / st["period_s"]))
+        top = 1.0 if target == "atmega2560" else M4F_CPI_RANGE[1] / M4F_CPI
+        tick = (per_tick * st["cycles_max"] + (st["command_cycles_max"] or 0.0)) * top
+        share = tick / st["clock_hz"] / TS_S
+        share_p = st["cycles_max"] * top / st["clock_hz"] / st["period_s"]
+        fits = "yes" if share_p < 1 else "**no**"
+        print(
+            f"| {label} | {target} | {st['cycles_median']:,.0f} / {st['cycles_max']:,.0f} | "
+            f"{1e3 * st['time_max_s']:.3f} ms | {100 * share_p:.2f} % | "
+            f"{st['command_cycles_max']:,.0f} | {100 * share:.2f} % | {fits} | {diff} | "
+            f"{wall:.2f} |"
+        )
+    print("\nsizes of the supervisor unit on the targets:")
+    print(
+        "| target | code (B) | const (B) | stack of instant (B) | PIL stack high-water (B) | "
+        "firmware flash / RAM (B) |"
+    )
+    print("|---|---|---|---|---|---|")
+    seen = set()
+    for _label, target, st, _d, _w, _s, m in rows:
+        if target in seen:
+            continue
+        seen.add(target)
+        z = m["target_measurement"]
+        print(
+            f"| {target} | {z['object']['text']} | {z['object']['rodata']} | "
+            f"{z['stack_step_bytes']} | {st['stack_high_water_bytes']} | "
+            f"{z['firmware']['flash_bytes']} / {z['firmware']['ram_bytes']} |"
         )
 
 

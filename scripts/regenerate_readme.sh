@@ -83,5 +83,6 @@ fi
 if step export; then  # the C export: host cost, and the cycles on the targets (make toolchains)
   .venv/bin/python benchmarks/bench_export.py --no-pil --repeats 10 > reports/bench_export_host.txt
   .venv/bin/python benchmarks/bench_export.py --pil-only > reports/bench_export_pil.txt   # about 5 min
+  .venv/bin/python benchmarks/bench_export.py --supervisor-only > reports/bench_export_supervisor.txt
 fi
 echo "regenerated: $STEPS"

@@ -242,6 +242,13 @@ class RecordingSupervisor(Supervisor):
 
     One twin only (no batch)."""
 
+    @classmethod
+    def like(cls, sup: Supervisor) -> RecordingSupervisor:
+        """A recording supervisor built as ``sup`` was (settings, calibration, sensor,
+        heartbeat, seeds): to replace it in a run's stages."""
+        return cls(sup.config, calibration=sup.cal, sensor=sup.sensor,
+                   heartbeat=sup.heartbeat_fn, seeds=sup.seeds)  # fmt: skip
+
     def reset(self, loop: Any) -> None:
         super().reset(loop)
         if self.nsim != 1:

@@ -33,6 +33,7 @@ import math
 import shutil
 import tempfile
 from collections.abc import Mapping, Sequence
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +41,7 @@ from controllers.export.build import _measure
 from controllers.export.check import cppcheck_source
 from controllers.export.common import FORMAT, MANIFEST, ExportError, ExportResult
 from controllers.export.literals import _c_array, _c_scalar, _define, _f32
+from controllers.export.supervisor_readme import supervisor_readme
 from controllers.export.targets import TARGET_NAMES, build_target, require
 from twin.config import TwinConfig
 from twin.driver import DRIVE_OPEN, DRIVE_SHORT
@@ -230,8 +232,6 @@ def _joint_range_code(k: Mapping[str, Any]) -> str:
 
 
 def _template(name: str) -> str:
-    from importlib import resources
-
     return resources.files("controllers.export").joinpath(f"templates/{name}").read_text("utf-8")
 
 
@@ -366,8 +366,6 @@ def export_supervisor(
         manifest["target_measurement"] = tm
     manifest["target"] = target
     manifest["pil_files"] = {n: hashlib.sha256(v).hexdigest() for n, v in pil_files.items()}
-    from controllers.export.supervisor_readme import supervisor_readme
-
     out = Path(out)
     paths = {
         n: out / f
