@@ -226,7 +226,7 @@ def _joint_range_code(k: Mapping[str, Any]) -> str:
     for jx, lo, hi in k["JOINT_RANGE"]:
         lines.append(
             f"    if ((q[{jx}] < {_f32(lo)}) || (q[{jx}] > {_f32(hi)})) {{\n"
-            "        t |= 1u << 9;\n    }\n"
+            "        t |= TRIP(9);\n    }\n"
         )
     return "".join(lines).rstrip("\n") or "    /* no joint_range */"
 
