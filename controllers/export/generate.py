@@ -50,6 +50,165 @@ def _prefix(name: str) -> str:
     return f"rehab_{ident}"
 
 
+def _check_args(
+    controller: Any,
+    *,
+    target: str,
+    duty_step: int,
+    counts_per_rev: int,
+    joint_names: Sequence[str],
+    expf: str,
+    inverse: Mapping[str, int] | None,
+    fixed_point: bool,
+) -> tuple[str, int, int]:
+    """The export's arguments checked before anything is written: ``(kind, duty_step, cpr)``."""
+    if target not in TARGET_NAMES:
+        raise ExportError(f"unknown target {target!r}; valid: {', '.join(TARGET_NAMES)}")
+    if target != "host":
+        require(target, pil=False)  # a missing toolchain: refused before anything is written
+    kind = controller_kind(controller)
+    if isinstance(duty_step, bool) or int(duty_step) != duty_step or duty_step < 1:
+        raise ExportError(
+            f"driver.pwm_resolution must be a whole number of counts >= 1 for the target's duty "
+            f"register (0, a continuous duty, does not exist there), got {duty_step}"
+        )
+    cpr = int(counts_per_rev)
+    if cpr <= 0:
+        raise ExportError(
+            f"encoder.counts_per_rev must be a positive count for the target (it reads an "
+            f"encoder), got {counts_per_rev}"
+        )
+    nj = int(controller.n_joints)
+    if len(joint_names) != nj:
+        raise ExportError(f"{len(joint_names)} joint names for a {nj}-joint controller")
+    if expf not in ("libm", "table"):
+        raise ExportError(f"expf must be 'libm' or 'table', got {expf!r}")
+    if inverse and kind != "pdc":
+        raise ExportError("inverse settings apply to a TrackingPDC export (pdc and its variants)")
+    if fixed_point and expf != "libm":
+        raise ExportError("the fixed-point PID has no expf (its tanh is a table already)")
+    if fixed_point and kind != "pid":
+        raise ExportError(
+            "a fixed-point variant exists for pid only (the PDC's memberships need expf and its "
+            "TS inverse float dynamic range); export the PDC in float32"
+        )
+    return kind, int(duty_step), cpr
+
+
+def _law(
+    controller: Any, kind: str, cpr: int, inverse: Mapping[str, int] | None, fixed_point: bool
+) -> tuple[str, str, dict[str, Any], str, float]:
+    """``(tables, state fields, facts, template body, PWM limit)`` of the controller's law."""
+    if kind == "pdc":
+        tables, fields, facts = _pdc_tables(controller, cpr, inverse)
+        body = _template("pdc.c.in")
+        pwm_max = controller.pwm_limit
+    elif kind == "reading":
+        tables, fields, facts = _reading_tables(controller, cpr)
+        body = _template("reading.c.in")
+        pwm_max = controller.pwm_limit
+    elif fixed_point:
+        tables, fields, facts = _pid_fixed_tables(controller, cpr)
+        body = _template("pid_fixed.c.in")
+        pwm_max = controller.u_max
+    else:
+        tables, fields, facts = _pid_tables(controller, cpr)
+        body = _template("pid.c.in")
+        pwm_max = controller.u_max
+    if float(pwm_max) != int(pwm_max) or not 0 < pwm_max <= 65535:
+        raise ExportError(f"the PWM limit must be a whole count in 1..65535, got {pwm_max}")
+    return tables, fields, facts, body, pwm_max
+
+
+def _sources(values: Mapping[str, str], prefix: str, *, fixed_point: bool, expf: str,
+             body: str) -> tuple[str, str]:  # fmt: skip
+    """The header and the source, filled from the templates."""
+    header = _fill(_template("common.h.in"), values)
+    prelude = "prelude_fixed.c.in" if fixed_point else "prelude.c.in"
+    source = _fill(_template(prelude), values) + _fill(body, values)
+    if expf == "table":
+        table = _fill(_template("expf_table.c.in"), values)
+        source = source.replace("#include <math.h>\n", "#include <math.h>\n" + table, 1)
+        source = source.replace("#define EXPF(x) expf(x)", "#define EXPF(x) exp_neg(x)")
+        source = source.replace("(++@P_n_expf, expf(x))".replace("@P", prefix), "(++"
+                                f"{prefix}_n_expf, exp_neg(x))")  # fmt: skip
+    return header, source
+
+
+def _values(
+    controller: Any,
+    *,
+    name: str,
+    kind: str,
+    nj: int,
+    joint_names: Sequence[str],
+    pwm_max: float,
+    command: str,
+    provenance: Sequence[Mapping[str, Any]],
+    fields: str,
+    tables: str,
+    duty_step: int,
+    fixed_point: bool,
+    cpr: int,
+) -> dict[str, str]:
+    """The templates' placeholders."""
+    prefix = _prefix(name)
+    prov_line = "; ".join(f"{Path(p['file']).name} sha256 {p['sha256'][:16]}" for p in provenance)
+    values = {
+        "PREFIX": prefix,
+        "PU": prefix.upper(),
+        "NAME": name,
+        "KIND": {"pdc": "TrackingPDC", "pid": "PID", "reading": "ReadingPDC"}[kind],
+        "NJ": str(nj),
+        "JOINTS": ", ".join(joint_names),
+        "TS": f"{controller.Ts:g}",
+        "TS_F": _f32(controller.Ts),
+        "PWM_MAX": str(int(pwm_max)),
+        "GENERATOR": "controllers/export",
+        "COMMAND": command or f"rehabtwin export --controller {name}",
+        "PROVENANCE": prov_line or "(none recorded)",
+        "STATE_FIELDS": fields.replace("NJ_", f"{prefix.upper()}_NJ"),
+        "TABLES": (
+            _define("DUTY_STEP", f"{duty_step}LL", comment="counts per duty step")
+            if fixed_point
+            else _define("DUTY_STEP", f"{duty_step}u", comment="counts per duty step")
+            + _c_scalar("DUTY_STEP_INV", 1.0 / duty_step)
+        )
+        + tables,
+        "REF_T": "int32_t" if fixed_point else "float",
+        "REF_UNIT": f"1/{REF_ONE} encoder count" if fixed_point else "deg",
+        "REF_LIMIT": _f32(ENC_LIMIT * 360.0 / cpr),
+        "ARITH": "integer arithmetic only (int32 state, int64 products)"
+        if fixed_point
+        else "float32, the only libm calls are expf and fabsf",
+    }
+    return values
+
+
+def _write(
+    out: Path,
+    prefix: str,
+    header: str,
+    source: str,
+    manifest: dict[str, Any],
+    pil_files: Mapping[str, bytes],
+    digest: str,
+) -> ExportResult:
+    """Write the export's files (atomically; the manifest last)."""
+    readme = _readme(manifest)
+
+    paths = {k: out / f for k, f in (("header", f"{prefix}.h"), ("source", f"{prefix}.c"),
+                                     ("readme", "README.md"), ("manifest", MANIFEST))}  # fmt: skip
+    atomic_write_text(paths["header"], header)
+    atomic_write_text(paths["source"], source)
+    atomic_write_text(paths["readme"], readme)
+
+    for fname, data in pil_files.items():
+        atomic_write_bytes(out / fname, data)
+    atomic_write_text(paths["manifest"], json.dumps(manifest, indent=2) + "\n")
+    return ExportResult(directory=out, prefix=prefix, source_sha256=digest, **paths)
+
+
 # ------------------------------------------------------------------------------ export
 def export_object(
     controller: Any,
@@ -111,95 +270,19 @@ def export_object(
         firmware (``pil_main.c``, ``firmware.elf``) written beside it.
     """
 
-    if target not in TARGET_NAMES:
-        raise ExportError(f"unknown target {target!r}; valid: {', '.join(TARGET_NAMES)}")
-    if target != "host":
-        require(target, pil=False)  # a missing toolchain: refused before anything is written
-    kind = controller_kind(controller)
-    if isinstance(duty_step, bool) or int(duty_step) != duty_step or duty_step < 1:
-        raise ExportError(
-            f"driver.pwm_resolution must be a whole number of counts >= 1 for the target's duty "
-            f"register (0, a continuous duty, does not exist there), got {duty_step}"
-        )
-    duty_step = int(duty_step)
-    cpr = int(counts_per_rev)
-    if cpr <= 0:
-        raise ExportError(
-            f"encoder.counts_per_rev must be a positive count for the target (it reads an "
-            f"encoder), got {counts_per_rev}"
-        )
+    kind, duty_step, cpr = _check_args(
+        controller, target=target, duty_step=duty_step, counts_per_rev=counts_per_rev,
+        joint_names=joint_names, expf=expf, inverse=inverse, fixed_point=fixed_point,
+    )  # fmt: skip
     nj = int(controller.n_joints)
-    if len(joint_names) != nj:
-        raise ExportError(f"{len(joint_names)} joint names for a {nj}-joint controller")
-    if expf not in ("libm", "table"):
-        raise ExportError(f"expf must be 'libm' or 'table', got {expf!r}")
-    if inverse and kind != "pdc":
-        raise ExportError("inverse settings apply to a TrackingPDC export (pdc and its variants)")
-    if fixed_point and expf != "libm":
-        raise ExportError("the fixed-point PID has no expf (its tanh is a table already)")
-    if fixed_point and kind != "pid":
-        raise ExportError(
-            "a fixed-point variant exists for pid only (the PDC's memberships need expf and its "
-            "TS inverse float dynamic range); export the PDC in float32"
-        )
-    if kind == "pdc":
-        tables, fields, facts = _pdc_tables(controller, cpr, inverse)
-        body = _template("pdc.c.in")
-        pwm_max = controller.pwm_limit
-    elif kind == "reading":
-        tables, fields, facts = _reading_tables(controller, cpr)
-        body = _template("reading.c.in")
-        pwm_max = controller.pwm_limit
-    elif fixed_point:
-        tables, fields, facts = _pid_fixed_tables(controller, cpr)
-        body = _template("pid_fixed.c.in")
-        pwm_max = controller.u_max
-    else:
-        tables, fields, facts = _pid_tables(controller, cpr)
-        body = _template("pid.c.in")
-        pwm_max = controller.u_max
-    if float(pwm_max) != int(pwm_max) or not 0 < pwm_max <= 65535:
-        raise ExportError(f"the PWM limit must be a whole count in 1..65535, got {pwm_max}")
+    tables, fields, facts, body, pwm_max = _law(controller, kind, cpr, inverse, fixed_point)
     prefix = _prefix(name)
-    out = Path(out)
-    prov_line = "; ".join(f"{Path(p['file']).name} sha256 {p['sha256'][:16]}" for p in provenance)
-    values = {
-        "PREFIX": prefix,
-        "PU": prefix.upper(),
-        "NAME": name,
-        "KIND": {"pdc": "TrackingPDC", "pid": "PID", "reading": "ReadingPDC"}[kind],
-        "NJ": str(nj),
-        "JOINTS": ", ".join(joint_names),
-        "TS": f"{controller.Ts:g}",
-        "TS_F": _f32(controller.Ts),
-        "PWM_MAX": str(int(pwm_max)),
-        "GENERATOR": "controllers/export",
-        "COMMAND": command or f"rehabtwin export --controller {name}",
-        "PROVENANCE": prov_line or "(none recorded)",
-        "STATE_FIELDS": fields.replace("NJ_", f"{prefix.upper()}_NJ"),
-        "TABLES": (
-            _define("DUTY_STEP", f"{duty_step}LL", comment="counts per duty step")
-            if fixed_point
-            else _define("DUTY_STEP", f"{duty_step}u", comment="counts per duty step")
-            + _c_scalar("DUTY_STEP_INV", 1.0 / duty_step)
-        )
-        + tables,
-        "REF_T": "int32_t" if fixed_point else "float",
-        "REF_UNIT": f"1/{REF_ONE} encoder count" if fixed_point else "deg",
-        "REF_LIMIT": _f32(ENC_LIMIT * 360.0 / cpr),
-        "ARITH": "integer arithmetic only (int32 state, int64 products)"
-        if fixed_point
-        else "float32, the only libm calls are expf and fabsf",
-    }
-    header = _fill(_template("common.h.in"), values)
-    prelude = "prelude_fixed.c.in" if fixed_point else "prelude.c.in"
-    source = _fill(_template(prelude), values) + _fill(body, values)
-    if expf == "table":
-        table = _fill(_template("expf_table.c.in"), values)
-        source = source.replace("#include <math.h>\n", "#include <math.h>\n" + table, 1)
-        source = source.replace("#define EXPF(x) expf(x)", "#define EXPF(x) exp_neg(x)")
-        source = source.replace("(++@P_n_expf, expf(x))".replace("@P", prefix), "(++"
-                                f"{prefix}_n_expf, exp_neg(x))")  # fmt: skip
+    values = _values(
+        controller, name=name, kind=kind, nj=nj, joint_names=joint_names, pwm_max=pwm_max,
+        command=command, provenance=provenance, fields=fields, tables=tables,
+        duty_step=duty_step, fixed_point=fixed_point, cpr=cpr,
+    )  # fmt: skip
+    header, source = _sources(values, prefix, fixed_point=fixed_point, expf=expf, body=body)
     digest = hashlib.sha256((header + "\0" + source).encode()).hexdigest()
     measured: dict[str, Any] | None = None
     if measure:
@@ -237,15 +320,4 @@ def export_object(
         manifest["target_measurement"] = tm
     manifest["target"] = target
     manifest["pil_files"] = {k: hashlib.sha256(v).hexdigest() for k, v in pil_files.items()}
-    readme = _readme(manifest)
-
-    paths = {k: out / f for k, f in (("header", f"{prefix}.h"), ("source", f"{prefix}.c"),
-                                     ("readme", "README.md"), ("manifest", MANIFEST))}  # fmt: skip
-    atomic_write_text(paths["header"], header)
-    atomic_write_text(paths["source"], source)
-    atomic_write_text(paths["readme"], readme)
-
-    for fname, data in pil_files.items():
-        atomic_write_bytes(out / fname, data)
-    atomic_write_text(paths["manifest"], json.dumps(manifest, indent=2) + "\n")
-    return ExportResult(directory=out, prefix=prefix, source_sha256=digest, **paths)
+    return _write(Path(out), prefix, header, source, manifest, pil_files, digest)

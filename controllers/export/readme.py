@@ -11,10 +11,16 @@ from controllers.export.check import MISRA_RULES
 
 
 def _readme(m: Mapping[str, Any]) -> str:
+    lines = _api_lines(m) + _fixed_lines(m) + _provenance_lines(m) + _tradeoff_lines(m)
+    lines += _static_lines(m) + _target_lines(m) + _host_lines(m)
+    return "\n".join(lines)
+
+
+def _api_lines(m: Mapping[str, Any]) -> list[str]:
+    """Title, the API table, the arithmetic."""
     p, pu = m["prefix"], m["prefix"].upper()
     nj, joints = len(m["joint_names"]), ", ".join(m["joint_names"])
     cpr = m["counts_per_rev"]
-    par = m["parameters"]
     lines = [
         f"# `{m['controller']}` for a microcontroller: `{p}.h` / `{p}.c`",
         "",
@@ -70,6 +76,14 @@ def _readme(m: Mapping[str, Any]) -> str:
             "(a fused multiply-add changes the last bits, not the law)."
         ),
         "",
+    ]
+    return lines
+
+
+def _fixed_lines(m: Mapping[str, Any]) -> list[str]:
+    """What is fixed at export time: the law's structure, its compensations."""
+    par = m["parameters"]
+    lines = [
         "## What is fixed at export time",
         "",
     ]
@@ -119,6 +133,12 @@ def _readme(m: Mapping[str, Any]) -> str:
     ]
     if cal.get("controller_params"):
         lines.append(f"* Controller parameters given: `{json.dumps(cal['controller_params'])}`.")
+    return lines
+
+
+def _provenance_lines(m: Mapping[str, Any]) -> list[str]:
+    """The data files, their SHA-256 and commits; the source's SHA-256."""
+    lines: list[str] = []
     lines += [
         "",
         "## Provenance",
@@ -135,6 +155,13 @@ def _readme(m: Mapping[str, Any]) -> str:
             f"{pr.get('Ts', '—')} | {('`' + pr['command'] + '`') if pr.get('command') else '—'} |"
         )
     lines += ["", f"Source SHA-256 (header + source): `{m['source_sha256']}`.", ""]
+    return lines
+
+
+def _tradeoff_lines(m: Mapping[str, Any]) -> list[str]:
+    """A cheaper, not bit-exact law (table expf, reduced inverse): said so."""
+    par = m["parameters"]
+    lines: list[str] = []
     if m.get("expf") == "table" or (m["kind"] == "pdc" and par.get("inverse_reduced")):
         lines += [
             "## Not the twin's law to the last bit",
@@ -147,6 +174,12 @@ def _readme(m: Mapping[str, Any]) -> str:
             + "its accuracy cost in the twin is measured by `benchmarks/bench_export.py`.",
             "",
         ]  # fmt: skip
+    return lines
+
+
+def _static_lines(m: Mapping[str, Any]) -> list[str]:
+    """cppcheck's findings and its MISRA addon's rule counts."""
+    lines: list[str] = []
     cc = (m.get("host_measurement") or {}).get("cppcheck")
     if cc:
         lines += [
@@ -161,6 +194,12 @@ def _readme(m: Mapping[str, Any]) -> str:
         for rule, n in cc.get("misra", {}).items():
             lines.append(f"* {rule}: {n} — {MISRA_RULES.get(rule, 'see the MISRA C 2012 text')}")
         lines.append("")
+    return lines
+
+
+def _target_lines(m: Mapping[str, Any]) -> list[str]:
+    """Sizes and stack on the target, the PIL firmware."""
+    lines: list[str] = []
     tm = m.get("target_measurement")
     if tm:
         o = tm["object"]
@@ -183,6 +222,12 @@ def _readme(m: Mapping[str, Any]) -> str:
             "`const` tables in SRAM (copied at reset): count them in the 8 KB.",
             "",
         ]  # fmt: skip
+    return lines
+
+
+def _host_lines(m: Mapping[str, Any]) -> list[str]:
+    """Sizes and stack on the host."""
+    lines: list[str] = []
     hm = m.get("host_measurement")
     if hm:
         lines += [
@@ -207,7 +252,7 @@ def _readme(m: Mapping[str, Any]) -> str:
             "`python benchmarks/bench_export.py` (README of the twin, section on the export).",
             "",
         ]
-    return "\n".join(lines)
+    return lines
 
 
 def _fmt(values: Sequence[float]) -> str:
