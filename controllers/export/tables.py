@@ -62,27 +62,9 @@ def _inverse_settings() -> dict[str, int]:
     return out
 
 
-def _pdc_tables(
-    ctrl: Any, cpr: int, inverse: Mapping[str, int] | None = None
-) -> tuple[str, str, dict[str, Any]]:
-    """C tables and state fields of a TrackingPDC (every number from the object's arrays)."""
-    tm = ctrl.tsmap
-    nj, nr = ctrl.n_joints, tm.n_rules
-    K = np.asarray(ctrl.K, dtype=float)
-    if K.shape != (nj, nr, K.shape[-1]):
-        raise ExportError(
-            f"gains of shape {K.shape}: one gain set per twin cannot be exported (the target is "
-            "one robot); export a controller built for one twin"
-        )
-    nk = K.shape[-1]
-    rows = np.broadcast_to(np.asarray(ctrl._rows, dtype=float), K.shape)
-    n_mf = [int(tm.centers.shape[-1])] * 3
-    cen = [tm.centers[:, v, :] for v in range(3)]
-    iv = [tm.inv_var[:, v, :] for v in range(3)]
-    pwm = float(ctrl.pwm_limit)
-    dz = _per_joint(ctrl.deadzone, nj, "deadzone")
-    coulomb = _per_joint(ctrl.coulomb, nj, "coulomb")
-    ff_scale = _per_joint(ctrl.ff_scale, nj, "ff_scale")
+def _pdc_inverse(inverse: Mapping[str, int] | None) -> dict[str, int]:
+    """The TS inverse's iteration counts: ``invert_input``'s defaults, or the given ones
+    checked (a reduced inverse for a slow target: not the Python law; the README says so)."""
     inv = _inverse_settings()
     if inverse:  # a reduced inverse for a slow target: not the Python law (README says so)
         bad = sorted(set(inverse) - set(inv))
@@ -95,7 +77,14 @@ def _pdc_tables(
         inv = inv | {k: int(v) for k, v in inverse.items()}
         if inv["n_grid"] < 2:
             raise ExportError(f"inverse n_grid must be >= 2, got {inv['n_grid']}")
-    t = []
+    return inv
+
+
+def _pdc_defines(
+    ctrl: Any, *, nr: int, n_mf: list[int], nk: int, inv: Mapping[str, int], cpr: int, pwm: float
+) -> list[str]:
+    """The PDC's macros: sizes, switches, the inverse's counts, the scalar constants."""
+    t: list[str] = []
     t.append(_define("NR", nr, comment="rules"))
     for v, label in enumerate(("theta(k)", "theta(k-1)", "u(k)")):
         t.append(_define(f"NMF{v}", n_mf[v], comment=f"membership functions on {label}"))
@@ -117,6 +106,24 @@ def _pdc_tables(
     t.append(_c_scalar("B_MIN", ctrl.b_min, comment="smallest |blended b|, deg/count"))
     t.append(_c_scalar("DZ_WIDTH_INV", 1.0 / ctrl.deadzone_width, comment="1/counts"))
     t.append(_c_scalar("CV_INV", 1.0 / ctrl.coulomb_velocity, comment="1 / (deg/s)"))
+    return t
+
+
+def _pdc_arrays(
+    ctrl: Any,
+    *,
+    cen: list[Any],
+    iv: list[Any],
+    rows: Any,
+    K: Any,
+    ff_scale: Any,
+    dz: Any,
+    coulomb: Any,
+    pwm: float,
+) -> list[str]:
+    """The PDC's const tables: the TS model, the gains or closed-loop rows, the compensations."""
+    tm = ctrl.tsmap
+    t: list[str] = []
     for v, label in enumerate(("theta(k), deg", "theta(k-1), deg", "u(k), counts")):
         t.append(_c_array(f"CEN{v}", "float", cen[v], comment=f"MF centres on {label}"))
         t.append(_c_array(f"IV{v}", "float", iv[v], comment=f"1/sigma^2 on {label}"))
@@ -140,6 +147,34 @@ def _pdc_tables(
     t.append(_c_array("DZ", "float", dz, comment="dead-zone compensation, counts"))
     t.append(_c_array("DZ_SCALE", "float", 1.0 - dz / pwm, comment="1 - deadzone / pwm_limit"))
     t.append(_c_array("COULOMB", "float", coulomb, comment="Coulomb compensation, counts"))
+    return t
+
+
+def _pdc_tables(
+    ctrl: Any, cpr: int, inverse: Mapping[str, int] | None = None
+) -> tuple[str, str, dict[str, Any]]:
+    """C tables and state fields of a TrackingPDC (every number from the object's arrays)."""
+    tm = ctrl.tsmap
+    nj, nr = ctrl.n_joints, tm.n_rules
+    K = np.asarray(ctrl.K, dtype=float)
+    if K.shape != (nj, nr, K.shape[-1]):
+        raise ExportError(
+            f"gains of shape {K.shape}: one gain set per twin cannot be exported (the target is "
+            "one robot); export a controller built for one twin"
+        )
+    nk = K.shape[-1]
+    rows = np.broadcast_to(np.asarray(ctrl._rows, dtype=float), K.shape)
+    n_mf = [int(tm.centers.shape[-1])] * 3
+    cen = [tm.centers[:, v, :] for v in range(3)]
+    iv = [tm.inv_var[:, v, :] for v in range(3)]
+    pwm = float(ctrl.pwm_limit)
+    dz = _per_joint(ctrl.deadzone, nj, "deadzone")
+    coulomb = _per_joint(ctrl.coulomb, nj, "coulomb")
+    ff_scale = _per_joint(ctrl.ff_scale, nj, "ff_scale")
+    inv = _pdc_inverse(inverse)
+    t = _pdc_defines(ctrl, nr=nr, n_mf=n_mf, nk=nk, inv=inv, cpr=cpr, pwm=pwm)
+    t += _pdc_arrays(ctrl, cen=cen, iv=iv, rows=rows, K=K, ff_scale=ff_scale, dz=dz,
+                     coulomb=coulomb, pwm=pwm)  # fmt: skip
     fields = (
         "    float th1[NJ_]; /* theta(k-1), deg */\n"
         "    float r1[NJ_];  /* r(k-1), deg */\n"
