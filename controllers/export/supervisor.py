@@ -70,6 +70,34 @@ def _us(seconds: float, what: str) -> int:
     return int(v)
 
 
+def _windows(
+    c: SupervisorConfig, Ts: float, calibration: TwinConfig, nstep: int | None
+) -> tuple[int, int, int]:
+    """The settings and the calibration checked; the speed window and the speed filter
+    (instants) and the heartbeat counter's window (ticks), rounded as the Python supervisor
+    rounds them."""
+    try:
+        c.validate()
+        schedule(c.period, Ts, nstep if nstep is not None else max(1, round(Ts / c.period)))
+    except ConfigError as exc:
+        raise ExportError(str(exc)) from None
+    if int(calibration.encoder.counts_per_rev) <= 0:
+        raise ExportError(
+            f"encoder.counts_per_rev must be a positive count for the supervisor (it reads an "
+            f"encoder), got {calibration.encoder.counts_per_rev}"
+        )
+    P = float(c.period)
+    W = max(1, round(c.speed_window / P))
+    NF = max(1, round(c.speed_filter / P))
+    HB = max(1, round(c.heartbeat_window / Ts))
+    for what, n in (("speed_window", W), ("speed_filter", NF), ("heartbeat_window", HB)):
+        if n > 200:
+            raise ExportError(
+                f"supervisor.{what} is {n} instants/ticks; the unit's windows hold at most 200"
+            )
+    return W, NF, HB
+
+
 def supervisor_constants(
     config: SupervisorConfig,
     *,
@@ -99,27 +127,10 @@ def supervisor_constants(
         without counts.
     """
     c = config
-    try:
-        c.validate()
-        schedule(c.period, Ts, nstep if nstep is not None else max(1, round(Ts / c.period)))
-    except ConfigError as exc:
-        raise ExportError(str(exc)) from None
-    cpr = int(calibration.encoder.counts_per_rev)
-    if cpr <= 0:
-        raise ExportError(
-            f"encoder.counts_per_rev must be a positive count for the supervisor (it reads an "
-            f"encoder), got {calibration.encoder.counts_per_rev}"
-        )
+    W, NF, HB = _windows(c, Ts, calibration, nstep)
     names = tuple(joint_names)
     P = float(c.period)
-    W = max(1, round(c.speed_window / P))
-    NF = max(1, round(c.speed_filter / P))
-    HB = max(1, round(c.heartbeat_window / Ts))
-    for what, n in (("speed_window", W), ("speed_filter", NF), ("heartbeat_window", HB)):
-        if n > 200:
-            raise ExportError(
-                f"supervisor.{what} is {n} instants/ticks; the unit's windows hold at most 200"
-            )
+    cpr = int(calibration.encoder.counts_per_rev)
     drv = calibration.driver
     pm, dz = float(drv.pwm_max), float(drv.deadzone)
     enc_dir = [float(v) for v in calibration.encoder.direction(names)]
