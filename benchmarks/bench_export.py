@@ -3,8 +3,9 @@
 Run: ``.venv/bin/python benchmarks/bench_export.py [--repeats 20]``.  For ``pdc``, ``pid`` and
 ``pdc-article`` (shipped tunings, nominal calibration twin):
 
-1. one ellipse lap (2 pi s, Ts 0.02 s: 314 ticks) of the Python controller on the coupled twin,
-   with the spec's sensing stages, records what the controller saw each tick;
+1. one ellipse lap (2 pi s at Ts = ``twin.constants.ARTICLE_TS_ASSUMED_S``) of the Python
+   controller on the coupled twin, with the spec's sensing stages, records what the controller
+   saw each tick;
 2. per-tick cost on this CPU, medians, all measured in this process on those same inputs:
    the Python controller's ``compute`` (``perf_counter_ns`` around each call), the compiled C
    ``step`` in a C harness (``clock_gettime`` around each call, ``-O2 -ffp-contract=off``, the
@@ -20,7 +21,7 @@ Run: ``.venv/bin/python benchmarks/bench_export.py [--repeats 20]``.  For ``pdc`
    lap's inputs replayed into the firmware of each export: cycles per tick (median / max)
    on an ATmega2560 at 16 MHz (simavr, exact cycles) and a Cortex-M4F (QEMU instruction
    counts times the stated CPI, at 72 MHz), the worst case (every tick in the no-root
-   fallback), the share of Ts = 20 ms, where the time goes (``expf``: the firmware's expf
+   fallback), the share of Ts, where the time goes (``expf``: the firmware's expf
    probe times the counting build's calls per tick; the TS inverse: cycles regressed on the
    TS-firing evaluations per tick), the duty against the Python controller on every tick, and
    the emulator's wall time per simulated second; and, for the AVR, cheaper PDC variants
@@ -387,7 +388,6 @@ def _twin_rmse(directory: Path, name: str) -> tuple[float, float]:
 
 def pil_tables(args: argparse.Namespace) -> None:
     """Item 5 of the module docstring: measured cycles on both targets."""
-    from controllers.export.pil import M4F_CPI, M4F_CPI_RANGE, PILController
     from controllers.export.targets import TARGETS, install_hint, require
 
     for t in TARGETS.values():
@@ -395,57 +395,84 @@ def pil_tables(args: argparse.Namespace) -> None:
             require(t.name, pil=True)
         except Exception as exc:
             raise SystemExit(f"{exc}\n(install: {install_hint(t)}; or run with --no-pil)") from None
-    rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="bench_pil_") as tmp:
         root = Path(tmp)
-        laps = {}
-        for name, fx in TARGET_CASES:
-            if name not in laps:
-                laps[name] = _lap_inputs(name)
-            spec, seen, ref = laps[name]
-            label = name + (" (fixed point)" if fx else "")
-            for target in TARGETS:
-                d = root / f"{target}_{name}_{int(fx)}"
-                res = export_controller(name, d, fixed_point=fx, measure=False, target=target)
-                _, py, _ = build_parts(spec)
-                pil = PILController(res.directory, reference=ref, Ts=spec.Ts)
-                expf_cycles = pil.probe("expf")
-                st = _replay(pil, seen, py)
-                ops = _counts(res.directory, ref, seen, res.prefix) if not fx else []
-                row: dict[str, Any] = {"name": label, "target": target, "stats": st,
-                                       "expf": expf_cycles,
-                                       "where": _where(st, ops, expf_cycles, 2)}  # fmt: skip
-                m = json.loads(res.manifest.read_text())
-                if m["kind"] == "pdc" and m["parameters"]["ff_state"] != "none":
-                    far = PILController(res.directory, reference=_Far(ref), Ts=spec.Ts)
-                    row["worst"] = _replay(far, seen[:10])
-                    far.close()
-                row["sizes"] = m["target_measurement"]
-                pil.close()
-                rows.append(row)
-                print(f"  measured {label} on {target}", flush=True)
-        # cheaper PDC variants for the AVR, with their accuracy cost in the twin
-        spec, seen, ref = laps["pdc"]
-        base_dir = root / "host_pdc"
-        export_controller("pdc", base_dir, measure=False)
-        base = _twin_rmse(base_dir, "pdc")
-        variants: list[tuple[str, dict[str, Any], tuple[float, float]]] = []
-        for label, opts in AVR_VARIANTS:
-            d = root / f"avr_{len(variants)}"
-            res = export_controller("pdc", d, measure=False, target="atmega2560", **opts)
+        laps: dict[str, Any] = {}
+        rows = _target_rows(root, laps)
+        base, variants, seen = _avr_variants(root, laps)
+    _print_target_rows(rows, seen)
+    _print_variants(base, variants)
+
+
+def _target_rows(root: Path, laps: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every controller of TARGET_CASES on every target: cycles, probes, sizes."""
+    from controllers.export.pil import PILController
+    from controllers.export.targets import TARGETS
+
+    rows: list[dict[str, Any]] = []
+    for name, fx in TARGET_CASES:
+        if name not in laps:
+            laps[name] = _lap_inputs(name)
+        spec, seen, ref = laps[name]
+        label = name + (" (fixed point)" if fx else "")
+        for target in TARGETS:
+            d = root / f"{target}_{name}_{int(fx)}"
+            res = export_controller(name, d, fixed_point=fx, measure=False, target=target)
             _, py, _ = build_parts(spec)
             pil = PILController(res.directory, reference=ref, Ts=spec.Ts)
+            expf_cycles = pil.probe("expf")
             st = _replay(pil, seen, py)
+            ops = _counts(res.directory, ref, seen, res.prefix) if not fx else []
+            row: dict[str, Any] = {"name": label, "target": target, "stats": st,
+                                   "expf": expf_cycles,
+                                   "where": _where(st, ops, expf_cycles, 2)}  # fmt: skip
+            m = json.loads(res.manifest.read_text())
+            if m["kind"] == "pdc" and m["parameters"]["ff_state"] != "none":
+                far = PILController(res.directory, reference=_Far(ref), Ts=spec.Ts)
+                row["worst"] = _replay(far, seen[:10])
+                far.close()
+            row["sizes"] = m["target_measurement"]
             pil.close()
-            hd = root / f"host_{len(variants)}"
-            export_controller("pdc", hd, measure=False, **opts)
-            variants.append((label, st, _twin_rmse(hd, "pdc")))
-    print(f"\nmeasured on the targets (PIL; one lap of {len(seen)} ticks replayed; Ts = 20 ms; "
-          f"AVR: simavr, exact cycles at 16 MHz; M4F: QEMU instructions x CPI {M4F_CPI:g} "
-          f"(interval {M4F_CPI_RANGE[0]:g}-{M4F_CPI_RANGE[1]:g}) at 72 MHz):")  # fmt: skip
+            rows.append(row)
+            print(f"  measured {label} on {target}", flush=True)
+    return rows
+
+
+def _avr_variants(root: Path, laps: dict[str, Any]) -> tuple[Any, list[Any], list[Any]]:
+    """Cheaper PDC variants for the AVR, with their accuracy cost in the twin."""
+    from controllers.export.pil import PILController
+
+    spec, seen, ref = laps["pdc"]
+    base_dir = root / "host_pdc"
+    export_controller("pdc", base_dir, measure=False)
+    base = _twin_rmse(base_dir, "pdc")
+    variants: list[tuple[str, dict[str, Any], tuple[float, float]]] = []
+    for label, opts in AVR_VARIANTS:
+        d = root / f"avr_{len(variants)}"
+        res = export_controller("pdc", d, measure=False, target="atmega2560", **opts)
+        _, py, _ = build_parts(spec)
+        pil = PILController(res.directory, reference=ref, Ts=spec.Ts)
+        st = _replay(pil, seen, py)
+        pil.close()
+        hd = root / f"host_{len(variants)}"
+        export_controller("pdc", hd, measure=False, **opts)
+        variants.append((label, st, _twin_rmse(hd, "pdc")))
+    return base, variants, seen
+
+
+def _print_target_rows(rows: list[dict[str, Any]], seen: list[Any]) -> None:
+    """The target tables: cycles and fit, the expf probe, sizes."""
+    from controllers.export.pil import M4F_CPI, M4F_CPI_RANGE
+    from controllers.export.targets import TARGETS
+
+    print(f"\nmeasured on the targets (PIL; one lap of {len(seen)} ticks replayed; "
+          f"Ts = {1e3 * TS_S:g} ms; AVR: simavr, exact cycles at 16 MHz; M4F: QEMU instructions "
+          f"x CPI {M4F_CPI:g} (interval {M4F_CPI_RANGE[0]:g}-{M4F_CPI_RANGE[1]:g}) at 72 MHz):"
+          )  # fmt: skip
     print("| controller | target | cycles / tick, median / max | time, median / max | "
-          "% of Ts, max | worst case (no-root fallback) | fits 20 ms? | where the time goes "
-          "(median tick) | duty vs Python, max | PIL wall s per simulated s |")  # fmt: skip
+          f"% of Ts, max | worst case (no-root fallback) | fits {1e3 * TS_S:g} ms? | where the "
+          "time goes (median tick) | duty vs Python, max | PIL wall s per simulated s |"
+          )  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         st, hz = r["stats"], r["stats"]["clock_hz"]
@@ -476,12 +503,16 @@ def pil_tables(args: argparse.Namespace) -> None:
         print(f"| {r['name']} | {r['target']} | {z['object']['text']} | {z['object']['rodata']} "
               f"| {z['stack_step_bytes']} | {r['stats']['stack_high_water_bytes']} | "
               f"{z['firmware']['flash_bytes']} |")  # fmt: skip
+
+
+def _print_variants(base: tuple[float, float], variants: list[Any]) -> None:
+    """The AVR variants' table."""
     print(f"\ncheaper PDC variants on the ATmega2560 (16 MHz), accuracy in the twin (SIL, two "
           f"laps, second-lap joint RMSE; the full export: q1 {base[0]:.4f}, q12 {base[1]:.4f} "
           "deg):")  # fmt: skip
     print(
-        "| variant | cycles / tick, median / max | % of Ts, max | fits 20 ms? | duty vs the "
-        "Python law, max (counts) | joint RMSE q1 / q12 (deg) | ΔRMSE q1 / q12 (deg) |"
+        f"| variant | cycles / tick, median / max | % of Ts, max | fits {1e3 * TS_S:g} ms? | duty "
+        "vs the Python law, max (counts) | joint RMSE q1 / q12 (deg) | ΔRMSE q1 / q12 (deg) |"
     )
     print("|---|---|---|---|---|---|---|")
     for label, st, (q1, q12) in variants:
@@ -544,7 +575,7 @@ def supervisor_table() -> None:
             require(t.name, pil=True)
         except Exception as exc:
             raise SystemExit(f"{exc}\n(install: {install_hint(t)})") from None
-    rows = []
+    rows: list[Any] = []
     with tempfile.TemporaryDirectory(prefix="bench_sv_") as tmp:
         for label, fields in SUPERVISOR_CASES:
             spec, rec = _supervisor_recording(fields)
