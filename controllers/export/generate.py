@@ -173,6 +173,11 @@ def _values(
             if fixed_point
             else _define("DUTY_STEP", f"{duty_step}u", comment="counts per duty step")
             + _c_scalar("DUTY_STEP_INV", 1.0 / duty_step)
+            + _c_scalar(
+                "DUTY_STEPS_MAX",
+                float(int(pwm_max) // duty_step),
+                comment="whole duty steps at full scale",
+            )
         )
         + tables,
         "REF_T": "int32_t" if fixed_point else "float",
