@@ -449,3 +449,21 @@ def test_pil_refuses_a_supervisor_relabelled_for_another_target(tmp_path: Path) 
     (d / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(ExportError, match=r"holds no firmware\.elf built for it"):
         PILSupervisor(d)
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_sanitizers_find_nothing_on_random_and_adversarial_instants(
+    variant: str, tmp_path: Path
+) -> None:
+    """UBSan + ASan (float-cast-overflow included) over 20 000 instants: any float bit pattern,
+    NaN / inf / FLT_MAX, counts at INT32_MIN / MAX, a wrapping timer, NaN commands; the harness
+    checks the API's promises (fault bits equal to its own check of the inputs, a fault stops,
+    a latched stop stays, safe means u = 0 and the drive's circuits changed, overrides within
+    full scale).  The harness caught a removed current check (tried)."""
+    from controllers.export.check import sanitizer_run
+
+    export_supervisor(SupervisorConfig.from_dict(VARIANTS[variant]), tmp_path, Ts=0.02,
+                      measure=False)  # fmt: skip
+    out = sanitizer_run(tmp_path, ticks=20000, seed=3)
+    assert out["instants"] == 20000
+    assert out["fault"] > 100 and out["trips"] > 100 and out["safe"] < 15000

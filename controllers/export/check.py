@@ -39,7 +39,8 @@ SANITIZE_FLAGS: tuple[str, ...] = (
 
 
 def sanitizer_run(directory: str | Path, *, ticks: int = 20000, seed: int = 1) -> dict[str, int]:
-    """Build the export in ``directory`` with the sanitizers and run ``ticks`` random ticks.
+    """Build the export in ``directory`` with the sanitizers and run ``ticks`` random ticks
+    (a supervisor export: ``ticks`` instants of ``templates/fuzz_supervisor.c.in``).
 
     Parameters
     ----------
@@ -67,7 +68,8 @@ def sanitizer_run(directory: str | Path, *, ticks: int = 20000, seed: int = 1) -
     gcc = shutil.which("gcc")
     if gcc is None:
         raise ExportError("sanitizer check: no gcc on PATH")
-    text = resources.files("controllers.export").joinpath("templates/fuzz.c.in").read_text()
+    harness = "fuzz_supervisor.c.in" if m.get("kind") == "supervisor" else "fuzz.c.in"
+    text = resources.files("controllers.export").joinpath(f"templates/{harness}").read_text()
     p = m["prefix"]
     text = text.replace("@PREFIX@", p).replace("@PU@", p.upper())
     text = text.replace("@FIXED@", "1" if m.get("arithmetic") == "fixed" else "0")
