@@ -43,6 +43,8 @@ pytestmark = pytest.mark.skipif(
 )
 
 TWIN = {"payload": {"mass": 1.5}}
+#: the runs' control period (the default: the article's assumed Ts)
+TS_RUN = RunSpec(controller="pdc").Ts
 #: the fault's instant and the run's length (s): the trip, a category-1 stop and a patient's
 #: yield (1 s) all inside
 T_FAULT, DURATION = 0.5, 1.8
@@ -89,9 +91,7 @@ def exports(tmp_path_factory: pytest.TempPathFactory) -> dict[str, SupervisorLib
     out = {}
     for name, cfg in VARIANTS.items():
         d = tmp_path_factory.mktemp(f"sv_{name}")
-        export_supervisor(
-            SupervisorConfig.from_dict(cfg), d, Ts=RunSpec(controller="pdc").Ts, measure=False
-        )
+        export_supervisor(SupervisorConfig.from_dict(cfg), d, Ts=TS_RUN, measure=False)
         out[name] = SupervisorLibrary(d)
     return out
 
@@ -159,9 +159,7 @@ def test_pil_supervisor_replays_the_sil(target: str, tmp_path: Path, monkeypatch
     except ExportError:
         pytest.skip(f"needs the {target} toolchain: {install_hint(TARGETS[target])}")
     d = tmp_path / target
-    export_supervisor(
-        SupervisorConfig(), d, Ts=RunSpec(controller="pdc").Ts, measure=False, target=target
-    )
+    export_supervisor(SupervisorConfig(), d, Ts=TS_RUN, measure=False, target=target)
     _, sup = _run("driver_stuck", {}, monkeypatch)
     sil = replay(sup.events, SupervisorLibrary(d))
     pil = PILSupervisor(d)
@@ -216,7 +214,7 @@ def test_twin_with_c_supervisor_gives_python_metrics(
     key but the timing), its supervisor channels and its PWM and angles."""
     d = tmp_path / "sv"
     cfg = SupervisorConfig.from_dict(VARIANTS[variant])
-    export_supervisor(cfg, d, Ts=RunSpec(controller="pdc").Ts, measure=False)
+    export_supervisor(cfg, d, Ts=TS_RUN, measure=False)
     py, _ = _run(kind, VARIANTS[variant], monkeypatch, cls=Supervisor)
     c, _ = _run(kind, VARIANTS[variant], monkeypatch, cls=CSupervisor, directory=d)
     assert len(py.metrics) > 10
@@ -237,7 +235,9 @@ RES = 2 * math.pi / CAL.encoder.counts_per_rev
 
 
 def _lib(tmp_path: Path, **settings: Any) -> SupervisorLibrary:
-    export_supervisor(SupervisorConfig(**settings), tmp_path, Ts=0.02, measure=False)
+    # the hand-worked numbers are at Ts = 20 ms and a 5-ms period, whatever the defaults
+    export_supervisor(SupervisorConfig(**{"period": 0.005, **settings}), tmp_path, Ts=0.02,
+                      measure=False)  # fmt: skip
     return SupervisorLibrary(tmp_path)
 
 
@@ -351,13 +351,13 @@ def test_nan_command_is_not_let_through(tmp_path: Path) -> None:
 def test_a_controller_export_is_not_a_supervisor(tmp_path: Path) -> None:
     from experiments.exporting import export_controller
 
-    export_controller("pid", tmp_path, Ts=0.02, measure=False)
+    export_controller("pid", tmp_path, Ts=TS_RUN, measure=False)
     with pytest.raises(ExportError, match="not a supervisor export"):
         SupervisorLibrary(tmp_path)
 
 
 def test_edited_supervisor_source_is_refused(tmp_path: Path) -> None:
-    export_supervisor(SupervisorConfig(), tmp_path, Ts=0.02, measure=False)
+    export_supervisor(SupervisorConfig(), tmp_path, Ts=TS_RUN, measure=False)
     src = tmp_path / "rehab_supervisor.c"
     src.write_text(src.read_text().replace("10.3999996f", "20.0f"))
     with pytest.raises(ExportError, match="differ from the ones exported"):
@@ -417,7 +417,7 @@ def _target_export(tmp_path: Path, target: str) -> Path:
     except ExportError:
         pytest.skip(f"needs the {target} toolchain: {install_hint(TARGETS[target])}")
     d = tmp_path / target
-    export_supervisor(SupervisorConfig(), d, Ts=0.02, measure=False, target=target)
+    export_supervisor(SupervisorConfig(), d, Ts=TS_RUN, measure=False, target=target)
     return d
 
 
@@ -425,7 +425,7 @@ def test_pil_refuses_a_host_export_a_controller_and_edited_firmware(tmp_path: Pa
     from controllers.export.pil_supervisor import PILSupervisor
 
     host = tmp_path / "host"
-    export_supervisor(SupervisorConfig(), host, Ts=0.02, measure=False)
+    export_supervisor(SupervisorConfig(), host, Ts=TS_RUN, measure=False)
     with pytest.raises(ExportError, match="exported for the host, with no firmware"):
         PILSupervisor(host)
     d = _target_export(tmp_path, "atmega2560")
@@ -462,7 +462,7 @@ def test_sanitizers_find_nothing_on_random_and_adversarial_instants(
     full scale).  The harness caught a removed current check (tried)."""
     from controllers.export.check import sanitizer_run
 
-    export_supervisor(SupervisorConfig.from_dict(VARIANTS[variant]), tmp_path, Ts=0.02,
+    export_supervisor(SupervisorConfig.from_dict(VARIANTS[variant]), tmp_path, Ts=TS_RUN,
                       measure=False)  # fmt: skip
     out = sanitizer_run(tmp_path, ticks=20000, seed=3)
     assert out["instants"] == 20000
