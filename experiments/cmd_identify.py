@@ -4,6 +4,7 @@ rehabtwin identify table3 --out DIR [--plant bench|article] [--epochs 10000] [--
 rehabtwin identify calibrate (--csv LOG.csv | --from-article) --out DIR [--ts S | --ts-search LO HI]
                              [--preset-out FILE.json]
 rehabtwin identify ts [--out DIR] [--no-tables]
+rehabtwin identify ts-model --joint q1|q12 --out DIR [--epochs N] [--ship]
 """
 
 from __future__ import annotations
@@ -121,6 +122,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="also write the result as a twin preset file (twin/presets/<name>.json layout)",
     )
     cal.set_defaults(func=_calibrate, outputs=_calibrate_outputs)
+
+    from experiments.robot_ts_runs import register_cli as _ts_model  # rehabtwin identify ts-model
+
+    _ts_model(sub)
 
     tsp = sub.add_parser("ts", help="the evidence for the article's sampling period")
     tsp.add_argument("--out", type=Path, default=None, help="write sampling_period.{md,json} here")

@@ -280,10 +280,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     q.add_argument(
         "--designs",
         nargs="+",
-        choices=("pdc", "pdc-rules", "pid"),
+        choices=("pdc", "pdc-rules", "pid", "pdc-lmi"),
         default=["pdc", "pdc-rules", "pid"],
         help="designs to tune: pdc (poles per joint), pdc-rules (poles per rule), pid (gains per "
-        "joint)",
+        "joint), pdc-lmi (LMI knobs on the robot's TS models)",
     )
     q.add_argument(
         "--leaders",

@@ -60,7 +60,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from controllers.article import ARTICLE_POLES, ArticlePolesError
 from controllers.article import article_gains as gains
-from experiments.run_configs import ArticlePDCParams, PDCParams, PDCRulesParams, PIDParams
+from experiments.run_configs import (
+    ArticlePDCParams,
+    PDCLMIParams,
+    PDCParams,
+    PDCRulesParams,
+    PIDParams,
+)
 from identification.ts_plant import TSPlant
 from models import bench_scene
 from twin.config import ConfigError, TwinConfig
@@ -267,6 +273,21 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             config=PDCRulesParams,
             data_files=("tuned_pdc_rules.json",),
             doc="tracking fuzzy PDC, per-rule poles (the article's design; tuned_pdc_rules.json)",
+        ),
+        ControllerEntry(
+            name="pdc-lmi",
+            factory=_tuned_factory("controllers.lmi_pdc", "tuned_pdc_lmi"),
+            plants=_ALL_PLANTS,
+            batchable=True,
+            per_twin=True,  # deadzone and coulomb scaled per told twin
+            # per-rule gains from LMIs (common P, decay rate, input bound) on the robot's own TS
+            # models (rehabtwin identify ts-model), GWO over the LMI knobs (tune coupled)
+            rmse_bound_deg={"ts": 5.0, "bench": 1.0, "coupled": 0.2},
+            params=PDCLMIParams.names(),
+            config=PDCLMIParams,
+            data_files=("tuned_pdc_lmi.json", "robot_ts_q1.json", "robot_ts_q12.json"),
+            doc="tracking fuzzy PDC, per-rule LMI gains on the robot's TS models "
+            "(tuned_pdc_lmi.json)",
         ),
         ControllerEntry(
             name="pdc-article",

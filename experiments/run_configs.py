@@ -314,6 +314,14 @@ class PDCRulesParams(PDCParams):
 
 
 @dataclass(frozen=True, kw_only=True)
+class PDCLMIParams(PDCParams):
+    """Overrides of ``pdc-lmi`` (the LMI-designed PDC): those of :class:`PDCParams` (``poles``
+    replaces the designed gains by Ackermann gains on the robot's TS models)."""
+
+    controller: ClassVar[str] = "pdc-lmi"
+
+
+@dataclass(frozen=True, kw_only=True)
 class ArticlePDCParams(_Params):
     """Overrides of ``pdc-article``: the saturation ``pwm_limit`` (counts) and the ``reading``
     of the article's law (a name of :mod:`controllers.article_readings`; default its
@@ -327,7 +335,7 @@ class ArticlePDCParams(_Params):
 
 #: The parameter section of each registry controller.
 CONTROLLER_CONFIGS: dict[str, type[_Params]] = {
-    c.controller: c for c in (PIDParams, PDCParams, PDCRulesParams, ArticlePDCParams)
+    c.controller: c for c in (PIDParams, PDCParams, PDCRulesParams, PDCLMIParams, ArticlePDCParams)
 }
 
 

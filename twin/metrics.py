@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from twin.effort import effort_metrics
 from twin.record import RunRecord
 from twin.safety import handle_speed, saturation_mask, window_mask
 from twin.supervisor import supervisor_summary
@@ -64,6 +65,8 @@ def summary(
     ``duration_s`` (ticks in the window x Ts), and where the record has the channels
     ``handle_error_mm``, ``max_loop_gap_m``, ``max_abs_pwm``, ``saturated_fraction`` (ticks with
     ``|u| >= pwm_max`` at the driver input, per joint, the largest joint's),
+    ``effort`` (per joint: PWM total variation counts/s, sign reversals /s, dominant error
+    ripple Hz and its amplitude deg, :func:`twin.effort.effort_metrics`),
     ``peak_current_a`` (largest ``|i|``), ``rms_current_a`` (per motor), ``max_temperature_c``,
     ``final_temperature_c`` (per motor, at the window's last tick), ``max_handle_speed_m_s``,
     and over the whole run (events, not window values) ``supervisor`` (tripped, trip time s,
@@ -92,6 +95,8 @@ def summary(
         sat = saturation_mask(record)
         assert sat is not None  # a record with pwm has a saturation mask
         out["saturated_fraction"] = float(sat[sel].reshape(int(sel.sum()), -1).mean(axis=0).max())
+    if "pwm" in record and "q_ref" in record and np.ndim(record["pwm"]) == 2:
+        out["effort"] = effort_metrics(record, sel)  # twin.effort: TV, reversals, ripple
     if "current" in record:
         i = record["current"][sel]
         out["peak_current_a"] = float(np.abs(i).max())

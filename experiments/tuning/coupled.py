@@ -52,11 +52,19 @@ from numpy.typing import NDArray
 
 from controllers.compensation import COMPENSATION_REFERENCE, compensation_factors
 from controllers.gwo import grey_wolf
+from controllers.lmi_pdc import LMI_FILE, ROBOT_TS_FILES
 from controllers.pid import PID
 from controllers.tracking_pdc import TrackingPDC
 from experiments.assemble import assemble, build_plant
 from experiments.provenance import produced_by
 from experiments.spec import RunSpec
+from experiments.tuning.lmi_design import (
+    LMI_FIXED,
+    PDC_LMI_SPACE_BOUNDS,
+    lmi_kwargs,
+    lmi_params,
+    robot_models,
+)
 from identification.ts_model import TSModel
 from twin.config import TwinConfig, balancing_mass
 from twin.constants import ARTICLE_TS_ASSUMED_S, COUNTERWEIGHT_DISTANCE_M
@@ -247,6 +255,14 @@ PID_SHARED_SPACE = ParamSpace(
     lower=(100.0, 0.0, 0.0, 0.0, 0.0, 0.0),
     upper=(4000.0, 40000.0, 60.0, 60.0, 40.0, 12.0),
 )
+#: The LMI-designed PDC's knobs (:mod:`experiments.tuning.lmi_design`): per joint the decay rate
+#: (fraction of the largest the LMIs reach) and the integral box, per-joint ff_scale, dead zone,
+#: Coulomb ×2 — 9-D.
+PDC_LMI_SPACE = ParamSpace(
+    names=tuple(n for n, _, _ in PDC_LMI_SPACE_BOUNDS),
+    lower=tuple(lo for _, lo, _ in PDC_LMI_SPACE_BOUNDS),
+    upper=tuple(hi for _, _, hi in PDC_LMI_SPACE_BOUNDS),
+)
 #: Fixed PDC settings (not tuned; the law ``ff_state`` is the design's, :data:`DESIGNS`).
 PDC_FIXED: dict[str, Any] = {
     "integral": True,
@@ -292,6 +308,13 @@ DESIGNS: dict[str, Design] = {
             doc="tracking PDC, per-rule poles (the article's design)",
         ),
         Design("pid", "pid", PID_SPACE, "tuned_pid.json", doc="strong PID, gains per joint"),
+        Design(
+            "pdc-lmi",
+            "pdc-lmi",
+            PDC_LMI_SPACE,
+            "tuned_pdc_lmi.json",
+            doc="tracking PDC, per-rule gains from LMIs on the robot's TS models",
+        ),
     )
 }
 
@@ -342,6 +365,8 @@ def pdc_kwargs(
 
 
 _PID_KEYS = ("kp", "ki", "kd", "kv", "kc")
+#: Controller families the scorer builds.
+_KINDS = ("pdc", "pdc-rules", "pid", "pdc-lmi")
 
 
 def pid_kwargs(X: NDArray[np.float64], twins: Any = None) -> dict[str, Any]:
@@ -382,7 +407,10 @@ def make_controller(
         return TrackingPDC(m, Ts=Ts, reference=reference, **pdc_kwargs(X, ff_state, twins))
     if kind == "pid":
         return PID(Ts=Ts, reference=reference, **pid_kwargs(X, twins))
-    raise ValueError(f"unknown controller kind {kind!r}; valid: 'pdc', 'pdc-rules', 'pid'")
+    if kind == "pdc-lmi":
+        scales = _twin_scales(twins, np.atleast_2d(X).shape[0])
+        return TrackingPDC(robot_models(), Ts=Ts, reference=reference, **lmi_kwargs(X, *scales))
+    raise ValueError(f"unknown controller kind {kind!r}; valid: {_KINDS}")
 
 
 def _second_lap_rmse(q_ref: NDArray, q_meas: NDArray, t: NDArray, start: float) -> NDArray:
@@ -428,8 +456,8 @@ class CoupledScorer:
         nthread: int = 2,
         ff_state: str = "inverse",
     ) -> None:
-        if kind not in ("pdc", "pdc-rules", "pid"):
-            raise ValueError(f"unknown controller kind {kind!r}; valid: 'pdc', 'pdc-rules', 'pid'")
+        if kind not in _KINDS:
+            raise ValueError(f"unknown controller kind {kind!r}; valid: {_KINDS}")
         if int(n_agents) != n_agents or n_agents < 1:
             raise ValueError(f"n_agents must be a positive integer, got {n_agents}")
         if not scenarios:
@@ -707,6 +735,16 @@ def tuned_data(
             **PDC_FIXED,
         }
         return {"format": "rehabtwin.tuned_pdc/1", **common, "params": params}
+    if design.kind == "pdc-lmi":
+        lp = lmi_params(x)
+        params = {
+            "gains": lp["gains"].tolist(),
+            **{k: lp[k] for k in ("decay", "z_ratio", "ff_scale", "deadzone", "coulomb")},
+            "certificate": lp["certificate"],
+            "ts_models": dict(ROBOT_TS_FILES),
+            **{k: v for k, v in LMI_FIXED.items()},
+        }
+        return {"format": "rehabtwin.tuned_pdc_lmi/1", **common, "params": params}
     kw = pid_kwargs(x)
     params = {
         k: np.broadcast_to(kw[k], (2,)).astype(float).tolist() for k in (*_PID_KEYS, "deadzone")
@@ -1016,6 +1054,8 @@ def validate_shipped(
         "article PDC (pdc-article)": "pdc-article",
         "strong PID (pid)": "pid",
     }
+    if resources.files("controllers").joinpath(LMI_FILE).is_file():  # once shipped
+        factories["LMI-designed PDC (pdc-lmi)"] = "pdc-lmi"
     twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
         f"held-out: {k}": v for k, v in HELD_OUT.items()
     }
