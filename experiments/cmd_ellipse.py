@@ -73,6 +73,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--Ts", type=float, default=DEFAULT_TS_S, help="control period, s")
     p.add_argument(
+        "--calibrate",
+        action="store_true",
+        help="run the start-up calibration motion first and tell the controller its estimate "
+        "(metrics.json: calibration)",
+    )
+    p.add_argument(
         "--payload",
         type=float,
         default=None,
@@ -228,6 +234,7 @@ def spec_from_args(args: argparse.Namespace) -> Any:
         ),
         sil=None if args.sil is None else str(args.sil),
         pil=None if pil is None else str(pil),
+        calibrate=bool(getattr(args, "calibrate", False)),
     )
 
 

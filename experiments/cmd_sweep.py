@@ -178,6 +178,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--plant", action="append", default=None, help="plant, repeatable (default: coupled)"
     )
     p.add_argument(
+        "--calibrate",
+        action="store_true",
+        help="every case's controller is told its start-up calibration's estimate (a short "
+        "identification motion on its twin, experiments/self_calibration.py)",
+    )
+    p.add_argument(
         "--joint",
         action="append",
         default=None,
@@ -351,6 +357,7 @@ def definition_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]
         else data.get("duration", DEFAULT_DURATION_S),
         unknown=_names(args.unknown, data, "unknown"),
         known=_names(args.known, data, "known"),
+        calibrate=getattr(args, "calibrate", False),
         sil=_sil(args, data, base),
         pil=_sil(args, data, base, key="pil"),
     )

@@ -295,6 +295,7 @@ class RunSpec:
     compliance: Mapping[str, Any] | None = None
     sil: str | None = None
     pil: str | None = None
+    calibrate: bool = False  # controller_twin = the start-up calibration's estimate (i26)
 
     #: Optional fields left out of :meth:`to_dict` (and the hash) while at their default (None
     #: or empty): a spec written before the field existed reads back with the same hash.  A
@@ -306,6 +307,7 @@ class RunSpec:
         "pil",
         "faults",
         "supervisor",
+        "calibrate",
     )
 
     def __post_init__(self) -> None:
@@ -428,6 +430,7 @@ class RunSpec:
         setter(self, "sil", sil)
         setter(self, "_sil_sha", sil_sha)
         setter(self, "_config", config)  # the validated config, copied out by twin_config()
+        setter(self, "calibrate", _check_calibrate(self, entry))
         setter(self, "_told", told_config)  # None: told the truth
         setter(self, "controller_twin", None if told is None else _freeze(told))
         setter(self, "twin", _freeze(twin))
@@ -459,7 +462,7 @@ class RunSpec:
         return {
             f.name: thaw(getattr(self, f.name))
             for f in dataclasses.fields(self)
-            if not (f.name in self.OPTIONAL_FIELDS and getattr(self, f.name) in (None, ()))
+            if not (f.name in self.OPTIONAL_FIELDS and getattr(self, f.name) in (None, (), False))
         }
 
     @classmethod
@@ -545,6 +548,11 @@ class RunSpec:
         """The validated config the controller is told, itself (READ ONLY), or None when it is
         told the truth (:meth:`told_config` for a copy that is never None on a twin plant)."""
         told: TwinConfig | None = self.__dict__["_told"]
+        if told is None and self.calibrate:  # the start-up calibration's estimate, run once
+            from experiments.self_calibration import calibrated
+
+            told = calibrated(self).belief
+            object.__setattr__(self, "_told", told)
         return told
 
     def safety_limits(self) -> SafetyLimits:
@@ -574,8 +582,9 @@ class RunSpec:
 
     @property
     def told_truth(self) -> bool:
-        """True when the controller is told the truth (``controller_twin`` None)."""
-        return self.controller_twin is None
+        """True when the controller is told the truth (``controller_twin`` None, no
+        ``calibrate``)."""
+        return self.controller_twin is None and not self.calibrate
 
     def window(self) -> tuple[float, float]:
         """The scoring window ``(start, stop)`` in s."""
@@ -939,6 +948,10 @@ def evaluate(spec: RunSpec, record: RunRecord, *, wall_s: float = 0.0) -> RunRes
         status, metrics = "invalid", None
     elif not _finite(metrics):
         status, reason, metrics = "failed", "non-finite metric", None
+    if metrics is not None and spec.calibrate:  # the start-up calibration's own metrics
+        from experiments.self_calibration import calibrated
+
+        metrics["calibration"] = calibrated(spec).metrics()
     return RunResult(
         spec=spec,
         status=status,
@@ -983,3 +996,15 @@ def _with_pil(spec: RunSpec, loop: Any, result: RunResult) -> RunResult:
             result.metrics["pil"] = stats()  # per-tick cycles on the emulated target
         loop.controller.close()
     return result
+
+
+def _check_calibrate(spec: RunSpec, entry: Any) -> bool:
+    """``spec.calibrate`` as a bool, refused where it cannot mean anything (i26)."""
+    if spec.calibrate not in (True, False):
+        raise SpecError(f"calibrate must be true or false, got {spec.calibrate!r}")
+    if spec.calibrate and (spec.plant != "coupled" or spec.controller_twin is not None):
+        raise SpecError(
+            "calibrate runs the start-up calibration on the coupled twin and tells the "
+            "controller its estimate: it needs plant 'coupled' and no controller_twin"
+        )
+    return bool(spec.calibrate)

@@ -232,7 +232,9 @@ class SweepDefinition:
         controller_params: Mapping[str, Mapping[str, Any]] | None = None,
         sil: str | None = None,
         pil: str | None = None,
+        calibrate: bool = False,
     ) -> None:
+        self.calibrate = bool(calibrate)  # every case's controller told its start-up calibration
         self.controller_params = {str(k): dict(v) for k, v in (controller_params or {}).items()}
         self.grid = {str(k): list(v) for k, v in (grid or {}).items()}
         for k, v in self.grid.items():
@@ -414,7 +416,9 @@ class SweepDefinition:
                             if patient is not None:
                                 case["patient"] = patient
                             case |= {"controller": ctrl, "plant": plant, "joint": joint}
-                            case["unknown"] = ",".join(hidden) or "none"
+                            case["unknown"] = (
+                                "calibrated" if self.calibrate else ",".join(hidden) or "none"
+                            )
                             if entry is not None and not entry.uses_twin_config and twin_over:
                                 raise SpecError(
                                     f"plant {plant!r} (the identified TS model) has no twin "
@@ -426,8 +430,9 @@ class SweepDefinition:
                                     plant=plant,
                                     twin=apply_overrides(self.twin, twin_over) if uses_twin else {},
                                     controller_twin=apply_overrides(self.twin, told_over)
-                                    if hidden and uses_twin
+                                    if hidden and uses_twin and not self.calibrate
                                     else None,
+                                    calibrate=self.calibrate,
                                     reference=self.reference | ref_over,
                                     controller=ctrl,
                                     controller_params=self.controller_params.get(ctrl, {}),
