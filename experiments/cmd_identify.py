@@ -5,6 +5,7 @@ rehabtwin identify calibrate (--csv LOG.csv | --from-article) --out DIR [--ts S 
                              [--preset-out FILE.json]
 rehabtwin identify ts [--out DIR] [--no-tables]
 rehabtwin identify ts-model --joint q1|q12 --out DIR [--epochs N] [--ship]
+rehabtwin identify startup --out DIR [--mc 50] [--seed 2026]
 """
 
 from __future__ import annotations
@@ -124,8 +125,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     cal.set_defaults(func=_calibrate, outputs=_calibrate_outputs)
 
     from experiments.robot_ts_runs import register_cli as _ts_model  # rehabtwin identify ts-model
+    from experiments.self_calibration import register_cli as _startup  # identify startup
 
     _ts_model(sub)
+    _startup(sub)
 
     tsp = sub.add_parser("ts", help="the evidence for the article's sampling period")
     tsp.add_argument("--out", type=Path, default=None, help="write sampling_period.{md,json} here")

@@ -197,7 +197,9 @@ def _validate(args: argparse.Namespace) -> int:
     Ts = _period(args.Ts)
     for name in ("pdc", "pdc-article", "pid"):  # refused up front (one line, the command to
         make_controller(name, Ts=Ts, joint_names=("q1", "q12"), plant="coupled")  # regenerate)
-    beliefs = ("truth", "nominal") if args.belief == "both" else (args.belief,)
+    beliefs = {"both": ("truth", "nominal"), "all": ("truth", "nominal", "calibrated")}.get(
+        args.belief, (args.belief,)
+    )
     from experiments.store import writing
 
     with writing(args.outputs(args)):
@@ -320,11 +322,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     q.add_argument(
         "--belief",
-        choices=("truth", "nominal", "both"),
+        choices=("truth", "nominal", "calibrated", "both", "all"),
         default="truth",
         help="what the controllers are told: each twin's truth, the nominal twin (their "
-        "compensations stay at the nominal dead zone and friction), or both (the truth/belief "
-        "table) (default: truth)",
+        "compensations stay at the nominal dead zone and friction), the start-up calibration's "
+        "estimate of each twin (calibrated), both = truth + nominal (the truth/belief table), "
+        "all = the three (default: truth)",
     )
     q.set_defaults(func=_validate, outputs=declare("validation.md", "validation.json",
                                                    command="tune validate"))  # fmt: skip

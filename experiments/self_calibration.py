@@ -32,8 +32,10 @@ from numpy.typing import NDArray
 
 from controllers.pid import tuned_pid
 from experiments.assemble import assemble
+from experiments.outputs import declare
 from experiments.reports import markdown_table
 from experiments.spec import RunSpec
+from experiments.store import writing
 from identification.startup_calibration import PARAMETERS, JointEstimate, estimate_joint
 from twin.config import TwinConfig
 from twin.constants import ARTICLE_TS_ASSUMED_S
@@ -220,6 +222,8 @@ def calibrate_twin(
         estimate[p] = float(np.sum(w * v) / np.sum(w))
         se[p] = float(1.0 / math.sqrt(np.sum(w)))
         bd[sec][key] = estimate[p]
+    # the belief's breakaway torque is not measured: at least its Coulomb level (a valid twin)
+    bd["friction"]["static"] = max(float(bd["friction"]["static"]), estimate["coulomb"])
     return CalibrationOutcome(
         record=rec, joints=joints, estimate=estimate, se=se, fallback=fallback,
         belief=TwinConfig.from_dict(bd), duration_s=T, wall_s=time.perf_counter() - t0,
@@ -339,3 +343,29 @@ def write_study(out: Path, study: dict[str, Any]) -> None:
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "calibration_study.md", study_markdown(study))
     atomic_write_text(out / "calibration_study.json", json.dumps(study, indent=2) + "\n")
+
+
+# ---------------------------------------------------------------------------- command line
+def register_cli(sub: Any) -> None:
+    """Add ``identify startup`` (the calibration study) to the ``identify`` subparsers."""
+    p = sub.add_parser(
+        "startup",
+        help="the start-up self-calibration: its estimation error over Monte-Carlo twins",
+    )
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--mc", type=int, default=50, help="twins drawn (default 50)")
+    p.add_argument("--seed", type=int, default=2026, help="draw seed (default 2026)")
+    p.set_defaults(func=_cli, outputs=declare("calibration_study.md", "calibration_study.json",
+                                              command="identify startup"))  # fmt: skip
+
+
+def _cli(args: Any) -> int:
+    if not (1 <= args.mc <= 100_000):
+        raise ConfigError(f"--mc must be in 1..100000, got {args.mc}")
+    if args.seed < 0:
+        raise ConfigError(f"--seed must be >= 0, got {args.seed}")
+    with writing(args.outputs(args)):
+        study = calibration_study(args.mc, seed=args.seed)
+        write_study(Path(args.out), study)
+    print(study_markdown(study))
+    return 0

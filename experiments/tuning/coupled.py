@@ -633,11 +633,13 @@ def _gwo(kind: str, space: ParamSpace, budget: CoupledBudget, Ts: float, progres
 
 def _evaluate(
     controllers: dict[str, Callable[[TwinConfig], Any] | str], twins: dict[str, Scenario],
-    Ts: float, belief: TwinConfig | None = None,
+    Ts: float, belief: TwinConfig | None = None, calibrate: bool = False,
 ) -> dict[str, dict[str, dict[str, Any]]]:  # fmt: skip
     """Second-lap RMSE of every named controller on every twin (one at a time): a registry
     name (the registry's controller, told what the spec says) or a factory ``f(told_config)``.
-    ``belief``: the twin every controller is told (None: each twin's truth)."""
+    ``belief``: the twin every controller is told (None: each twin's truth); ``calibrate``:
+    told instead the start-up calibration's estimate of each twin
+    (:mod:`experiments.self_calibration`)."""
     ref = EllipseReference()
     period = 2 * math.pi / ref.omega
     out: dict[str, dict[str, dict[str, Any]]] = {}  # numbers, and "failed": why
@@ -647,6 +649,8 @@ def _evaluate(
             spec = scenario_spec(
                 scenario_config(*v), kind="pdc", Ts=Ts, duration=2 * period, controller_twin=belief
             )
+            if calibrate:
+                spec = spec.replace(controller_twin=None, calibrate=True)
             builder = None
             if isinstance(factory, str):  # the registry's controller of that name
                 spec = spec.replace(controller=factory)
@@ -1030,7 +1034,7 @@ def _jsonable(o: Any) -> Any:
 #: What the controllers of :func:`validate_shipped` are told: ``truth`` (each held-out twin as it
 #: is) or ``nominal`` (the nominal twin the shipped compensations are stated for, whatever twin
 #: they drive: a calibration that does not follow the robot).
-BELIEFS: tuple[str, ...] = ("truth", "nominal")
+BELIEFS: tuple[str, ...] = ("truth", "nominal", "calibrated")
 
 
 def validate_shipped(
@@ -1063,12 +1067,13 @@ def validate_shipped(
     validation: dict[str, dict[str, dict[str, float]]] = {}
     per_belief: dict[str, Any] = {}
     for b in beliefs:
-        v = _evaluate(factories, twins, Ts, belief=None if b == "truth" else nominal)
+        v = _evaluate(factories, twins, Ts, belief=None if b == "truth" else nominal,
+                      calibrate=b == "calibrated")  # fmt: skip
         per_belief[b] = v
         if len(beliefs) == 1:
             validation = v
         else:
-            label = "told" if b == "truth" else "not told"
+            label = {"truth": "told", "nominal": "not told", "calibrated": "self-calibrated"}[b]
             validation |= {f"{c}, {label}": row for c, row in v.items()}
     worst = {c: held_out_worst(v) for c, v in validation.items()}
     winner = min(worst, key=lambda c: worst[c][0])
