@@ -1,0 +1,92 @@
+"""The effort table: what a patient feels of each design on the main job.
+
+``python -m experiments.effort_table [--out FILE.md]``: the main job (coupled twin, 1.5 kg,
+the article's ellipse, second lap, sensing defaults, told the truth) for every registry design
+that ships (``pdc``, ``pdc-rules``, ``pid``, ``pdc-article``, ``pdc-lmi``), with the effort
+metrics of every run (:func:`twin.effort.effort_metrics`: PWM total variation, sign reversals,
+the error's dominant ripple) beside the joint RMSE, and each design's total variation over
+``pid``'s (the issue's target for the new design: within 1.5×).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from experiments.reports import markdown_table
+from experiments.running import run_spec
+from experiments.spec import RunSpec
+from twin.config import TwinConfig
+from twin.constants import ARTICLE_TS_ASSUMED_S
+from twin.record import atomic_write_text
+
+__all__ = ["DESIGNS", "effort_markdown", "effort_rows"]
+
+#: The designs of the table, in order.
+DESIGNS: tuple[str, ...] = ("pid", "pdc", "pdc-rules", "pdc-article", "pdc-lmi")
+
+
+def effort_rows(
+    designs: tuple[str, ...] = DESIGNS, *, Ts: float = ARTICLE_TS_ASSUMED_S, payload: float = 1.5
+) -> dict[str, dict[str, Any]]:
+    """``{design: metrics}`` of the main job (second lap) per design; a design whose shipped
+    data is missing or refuses the period is left out with its reason."""
+    twin = TwinConfig().to_dict()
+    twin["payload"]["mass"] = payload
+    out: dict[str, dict[str, Any]] = {}
+    for d in designs:
+        try:
+            res = run_spec(RunSpec(plant="coupled", twin=twin, controller=d, Ts=Ts))
+        except (ValueError, OSError) as exc:  # not shipped, or shipped at another period
+            out[d] = {"skipped": f"{type(exc).__name__}: {exc}"}
+            continue
+        out[d] = {"status": res.status} | (res.metrics or {"reason": res.reason})
+    return out
+
+
+def effort_markdown(rows: dict[str, dict[str, Any]]) -> str:
+    """The table (joint columns q1 / q12)."""
+    pid = rows.get("pid", {}).get("effort")
+
+    def pair(m: dict[str, Any], key: str, fmt: str) -> str:
+        v = m["effort"][key]
+        return " / ".join("—" if v[j] is None else format(v[j], fmt) for j in ("q1", "q12"))
+
+    table = []
+    for d, m in rows.items():
+        if "effort" not in m:
+            table.append([f"`{d}`", m.get("skipped") or m.get("reason", "failed"), "", "", "", ""])
+            continue
+        tv = m["effort"]["pwm_tv_counts_per_s"]
+        ratio = (
+            " / ".join(f"{tv[j] / pid['pwm_tv_counts_per_s'][j]:.2f}" for j in ("q1", "q12"))
+            if pid
+            else "—"
+        )
+        rm = m["joint_rmse_deg"]
+        table.append([
+            f"`{d}`", f"{rm['q1']:.3f} / {rm['q12']:.3f}", pair(m, "pwm_tv_counts_per_s", ".0f"),
+            ratio, pair(m, "pwm_reversals_per_s", ".1f"),
+            pair(m, "error_ripple_hz", ".1f") + " (" + pair(m, "error_ripple_deg", ".3f") + ")",
+        ])  # fmt: skip
+    return markdown_table(
+        ["design", "joint RMSE (deg)", "PWM TV (counts/s)", "TV / pid's", "sign reversals (1/s)",
+         "error ripple Hz (amplitude deg)"], table)  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the table (and write it with ``--out``)."""
+    p = argparse.ArgumentParser(prog="python -m experiments.effort_table", description=__doc__)
+    p.add_argument("--out", type=Path, default=None, help="write the table here (.md)")
+    args = p.parse_args(argv)
+    md = effort_markdown(effort_rows())
+    if args.out is not None:
+        atomic_write_text(args.out, md)
+    sys.stdout.write(md)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
