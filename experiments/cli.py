@@ -48,11 +48,12 @@ __all__ = [
 
 #: Names of :data:`experiments.registry.CONTROLLERS` and ``PLANTS`` for ``--help`` without
 #: importing the registry (a test checks they agree).
-CONTROLLER_NAMES: tuple[str, ...] = ("pdc", "pdc-article", "pdc-rules", "pid")
+CONTROLLER_NAMES: tuple[str, ...] = ("pdc", "pdc-article", "pdc-lmi", "pdc-rules", "pid")
 #: What each controller name means, for ``--help`` (experiments.registry.CONTROLLERS).
 CONTROLLER_HELP: str = (
     "pdc = the tracking fuzzy PDC tuned on the coupled twin, pdc-rules = the same with per-rule "
-    "poles, pid = the strong PID (anti-windup, velocity feed-forward, Coulomb and dead-zone "
+    "poles, pdc-lmi = per-rule LMI gains on this robot's TS models, pid = the strong PID "
+    "(anti-windup, velocity feed-forward, Coulomb and dead-zone "
     "compensation), pdc-article = the article's PDC law; pdc, pdc-rules and pid are tuned at "
     "Ts = 0.02 s and run only there"
 )
@@ -63,6 +64,7 @@ CONTROLLER_TABLE: str = """\
   pid          the strong PID: anti-windup, velocity feed-forward, Coulomb and dead-zone
                compensation, tuned on the coupled twin (controllers/data/tuned_pid.json)
   pdc-article  the article's PDC law (Eq. 29 on the tracking error, the printed gains)
+  pdc-lmi      tracking PDC, per-rule gains from LMIs on this robot's TS models (tuned_pdc_lmi.json)
 pdc, pdc-rules and pid ship gains tuned at Ts = 0.02 s and refuse another period."""
 PLANT_NAMES: tuple[str, ...] = ("bench", "coupled", "ts")
 #: The article's control period (``twin.constants.ARTICLE_TS_ASSUMED_S``) and two laps.

@@ -11,7 +11,7 @@ R=${REHABTWIN:-.venv/bin/rehabtwin}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 step() { [ $# -eq 0 ] || [[ " $STEPS " == *" $1 "* ]]; }
 STEPS=" ${*:-all} "
-[ "$STEPS" = " all " ] && STEPS=" article_twin main compare deferred readings tune validate stability stretch patient faults faults_patient supervision sweep paper figures gif viewer mc export "
+[ "$STEPS" = " all " ] && STEPS=" article_twin main compare deferred readings tune validate stability stretch patient faults faults_patient supervision sweep paper figures gif viewer mc export fuzzy "
 # the article twin first: every number on the article-matched twin (deferred, readings, tune's
 # RMS_SIMU, compare's article rows) is on the preset it writes
 step article_twin && $R identify calibrate --from-article --out reports/article_twin --preset-out twin/presets/article.json
@@ -83,5 +83,12 @@ fi
 if step export; then  # the C export: host cost, and the cycles on the targets (make toolchains)
   .venv/bin/python benchmarks/bench_export.py --no-pil --repeats 10 > reports/bench_export_host.txt
   .venv/bin/python benchmarks/bench_export.py --pil-only > reports/bench_export_pil.txt   # about 5 min
+fi
+if step fuzzy; then  # i26, README "A fuzzy controller designed on this robot": TS models, pdc-lmi, self-calibration, effort
+  for j in q1 q12; do $R identify ts-model --joint $j --out reports/ts_model_$j --ship; done
+  $R tune coupled --iterations 14 --agents 10 --seeds 2025 2026 --designs pdc-lmi --out reports/fair_lmi --ship --workers 2 --threads 1
+  $R identify startup --out reports/startup --mc 50
+  .venv/bin/python -m experiments.effort_table --out reports/effort.md
+  $R tune validate --out reports/validate_lmi --belief all
 fi
 echo "regenerated: $STEPS"

@@ -77,3 +77,29 @@ def test_identification_recovers_an_exact_arx_truth() -> None:
 def test_plateau_of_a_known_curve() -> None:
     curve = [1.0, 0.5, 0.3, 0.2, 0.2, 0.2, 0.2]
     assert plateau_epoch(curve) == 3
+
+
+def test_a_tuned_lmi_design_round_trips_through_its_file(tmp_path) -> None:
+    """tuned_data -> JSON -> tuned_pdc_lmi gives the controller the candidate built, with a
+    certificate per joint whose rate is inside 1 − decay."""
+    import json
+
+    from controllers.lmi_pdc import tuned_pdc_lmi
+    from experiments.tuning.coupled import DESIGNS, CoupledBudget, make_controller, tuned_data
+    from twin.references import EllipseReference
+
+    d = DESIGNS["pdc-lmi"]
+    x = np.array([0.5, 10.0, 0.4, 20.0, 1.1, 0.9, 5.0, 8.0, 9.0])
+    doc = tuned_data(d, {"x": x, "cost": 0.1, "seed": 1}, Ts=0.02, budget=CoupledBudget(),
+                     command="rehabtwin tune coupled --designs pdc-lmi --ship")  # fmt: skip
+    for c, a in zip(doc["params"]["certificate"], doc["params"]["decay"], strict=True):
+        assert c["rho_certified"] <= (1 - a) * (1 + 1e-4) and c["loops"] == 8
+    f = tmp_path / d.file
+    f.write_text(json.dumps(doc))
+    ref = EllipseReference()
+    got = tuned_pdc_lmi(Ts=0.02, reference=ref, path=f)
+    want = make_controller(d.kind, x, Ts=0.02, reference=ref)
+    np.testing.assert_allclose(got.K, want.K)
+    np.testing.assert_allclose(got.ff_scale, [1.1, 0.9])
+    with pytest.raises(ValueError, match="Ts"):
+        tuned_pdc_lmi(Ts=0.03, reference=ref, path=f)
