@@ -331,6 +331,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     q.set_defaults(func=_validate, outputs=declare("validation.md", "validation.json",
                                                    command="tune validate"))  # fmt: skip
+    from experiments.lmi_runs import register_cli as _lmi  # rehabtwin tune lmi (i26)
+
+    _lmi(sub)
     q = sub.add_parser(
         "stability",
         help="region-restricted Lyapunov check: a common P over the frozen TS loops of each "

@@ -103,3 +103,13 @@ def test_a_tuned_lmi_design_round_trips_through_its_file(tmp_path) -> None:
     np.testing.assert_allclose(got.ff_scale, [1.1, 0.9])
     with pytest.raises(ValueError, match="Ts"):
         tuned_pdc_lmi(Ts=0.03, reference=ref, path=f)
+
+
+def test_cli_refuses_an_unreachable_decay_rate_with_exit_2(tmp_path, capsys) -> None:
+    from experiments.cli import main
+
+    out = tmp_path / "lmi"
+    assert main(["tune", "lmi", "--joint", "q1", "--decay", "0.99", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "infeasible" in err and "margin -" in err
+    assert not out.exists()  # nothing written, nothing shipped
