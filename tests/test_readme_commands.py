@@ -40,6 +40,8 @@ FAST: dict[tuple[str, ...], dict[str, str | None]] = {
     },
     # 27 rules x 4 consequents need more than 108 samples
     ("identify", "table3"): {"--epochs": "2", "--samples": "200", "--no-plots": ""},
+    ("identify", "ts-model"): {"--epochs": "2", "--duration": "5"},  # i26
+    ("identify", "startup"): {"--mc": "1"},
     # the article twin on one grid point (its §4.4 run and the fit are the same path)
     ("identify", "calibrate"): {
         "--max-iters": "2",
@@ -114,6 +116,8 @@ EXPECTED_EXIT: dict[str, int] = {
     '"kind": "driver_stuck"': 3,  # the stuck bridge's full-scale PWM passes the saturation limit
     # the README: no trip, exit 3 all the same (the tremor moves the handle past 0.25 m/s)
     "--patient tremor --supervisor": 3,
+    # the README: a decay rate no gain reaches is refused with its margin (i26)
+    "tune lmi --joint q1 --decay 0.5 --u-max 1": 2,
 }
 #: Commands not run, each with its reason (matched on the command path / a flag).
 SKIP: dict[str, str] = {
