@@ -44,6 +44,8 @@ INPUTS: dict[tuple[str, ...], list[str]] = {
     ("identify", "calibrate"): ["--from-article"],
     ("view",): ["--duration", "0"],
     ("patient-stretch",): ["--grade", "1", "--speed", "3"],
+    ("identify", "ts-model"): ["--joint", "q1"],
+    ("tune", "lmi"): ["--joint", "q1", "--decay", "0.2"],
 }
 # Where a command's output goes, when it is not ``--out FOLDER``.
 TARGET: dict[tuple[str, ...], list[str]] = {
