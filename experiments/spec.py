@@ -40,6 +40,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import importlib
 import json
 import math
 import os
@@ -549,9 +550,7 @@ class RunSpec:
         told the truth (:meth:`told_config` for a copy that is never None on a twin plant)."""
         told: TwinConfig | None = self.__dict__["_told"]
         if told is None and self.calibrate:  # the start-up calibration's estimate, run once
-            from experiments.self_calibration import calibrated
-
-            told = calibrated(self).belief
+            told = _calibration(self).belief
             object.__setattr__(self, "_told", told)
         return told
 
@@ -949,9 +948,7 @@ def evaluate(spec: RunSpec, record: RunRecord, *, wall_s: float = 0.0) -> RunRes
     elif not _finite(metrics):
         status, reason, metrics = "failed", "non-finite metric", None
     if metrics is not None and spec.calibrate:  # the start-up calibration's own metrics
-        from experiments.self_calibration import calibrated
-
-        metrics["calibration"] = calibrated(spec).metrics()
+        metrics["calibration"] = _calibration(spec).metrics()
     return RunResult(
         spec=spec,
         status=status,
@@ -996,6 +993,13 @@ def _with_pil(spec: RunSpec, loop: Any, result: RunResult) -> RunResult:
             result.metrics["pil"] = stats()  # per-tick cycles on the emulated target
         loop.controller.close()
     return result
+
+
+def _calibration(spec: RunSpec) -> Any:
+    """The start-up calibration of ``spec``'s twin (:func:`experiments.self_calibration.calibrated`,
+    cached there), loaded by name when first needed, as the registry loads its factories: the
+    calibration runs a spec of its own, so this module cannot import it."""
+    return importlib.import_module("experiments.self_calibration").calibrated(spec)
 
 
 def _check_calibrate(spec: RunSpec, entry: Any) -> bool:

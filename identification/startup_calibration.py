@@ -100,7 +100,7 @@ def _ols(
     dof = max(1, Phi.shape[0] - Phi.shape[1])
     s2 = float(res @ res) / dof
     cov = s2 * np.linalg.pinv(Phi.T @ Phi)
-    return theta, cov
+    return np.asarray(theta, dtype=float), np.asarray(cov, dtype=float)
 
 
 def estimate_joint(

@@ -89,7 +89,7 @@ def test_bad_arguments_give_clear_errors(tmp_path, capsys):
     assert main(["ellipse", "--out", str(tmp_path / "x"), "--Ts", "0.0123"]) == 2
     assert "whole multiple" in capsys.readouterr().err
     assert main(["ellipse", "--out", str(tmp_path / "x"), "--controller", "nonsense"]) == 2
-    valid = "valid controllers: ['pdc', 'pdc-article', 'pdc-rules', 'pid']"
+    valid = "valid controllers: ['pdc', 'pdc-article', 'pdc-lmi', 'pdc-rules', 'pid']"
     assert valid in capsys.readouterr().err
     assert main(["ellipse", "--out", str(tmp_path / "x"), "--config", "/nonexistent.json"]) == 2
     assert "nonexistent" in capsys.readouterr().err
