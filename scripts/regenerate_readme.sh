@@ -83,6 +83,7 @@ fi
 if step export; then  # the C export: host cost, and the cycles on the targets (make toolchains)
   .venv/bin/python benchmarks/bench_export.py --no-pil --repeats 10 > reports/bench_export_host.txt
   .venv/bin/python benchmarks/bench_export.py --pil-only > reports/bench_export_pil.txt   # about 5 min
+  .venv/bin/python benchmarks/bench_export.py --supervisor-only > reports/bench_export_supervisor.txt
 fi
 if step fuzzy; then  # i26, README "A fuzzy controller designed on this robot": TS models, pdc-lmi, self-calibration, effort
   for j in q1 q12; do $R identify ts-model --joint $j --out reports/ts_model_$j --ship; done
