@@ -350,18 +350,18 @@ def tuned_pdc_lmi(
     """
     data = load_shipped(path, default_file=LMI_FILE, fmt="rehabtwin.tuned_pdc_lmi/1",
                         what="LMI-designed PDC")  # fmt: skip
-    check_period(data, Ts, what="LMI-designed PDC")
     cols = joint_columns(data, joint_names, what="LMI-designed PDC")
     p = data["params"]
     names = [data["joint_names"][c] for c in cols]
     models = [robot_ts_model(n) for n in names]
-    for n, m in zip(names, models, strict=True):
+    for n, m in zip(names, models, strict=True):  # the models first: the design rests on them
         if m.Ts is not None and abs(m.Ts - Ts) > 1e-9 * Ts:
             raise ValueError(
-                f"the robot TS model of {n} was identified at Ts = {m.Ts} s, not {Ts} s: "
-                "re-run `rehabtwin identify ts-model --ship` and `rehabtwin tune coupled "
-                "--designs pdc-lmi --ship` at this period"
+                f"the robot TS model of {n} was identified at Ts = {m.Ts} s, not {Ts:g} s: "
+                "re-run `rehabtwin identify ts-model --joint q1|q12 --ship`, then `rehabtwin "
+                "tune coupled --designs pdc-lmi --ship` at this period"
             )
+    check_period(data, Ts, what="LMI-designed PDC")
 
     def per_joint(key: str) -> NDArray[np.float64]:
         return np.asarray(p[key], dtype=float)[cols]
