@@ -54,16 +54,17 @@ CONTROLLER_HELP: str = (
     "pdc = the tracking fuzzy PDC tuned on the coupled twin, pdc-rules = the same with per-rule "
     "poles, pid = the strong PID (anti-windup, velocity feed-forward, Coulomb and dead-zone "
     "compensation), pdc-article = the article's PDC law; pdc, pdc-rules and pid are tuned at "
-    "Ts = 0.02 s and run only there"
+    f"Ts = {C.ARTICLE_TS_ASSUMED_S:g} s and run only there"
 )
 #: The same as lines for a command's description (kept as written by the help formatter).
-CONTROLLER_TABLE: str = """\
+CONTROLLER_TABLE: str = f"""\
   pdc          the tracking fuzzy PDC tuned on the coupled twin (controllers/data/tuned_pdc.json)
   pdc-rules    the same PDC with per-rule poles (the article's design; tuned_pdc_rules.json)
   pid          the strong PID: anti-windup, velocity feed-forward, Coulomb and dead-zone
                compensation, tuned on the coupled twin (controllers/data/tuned_pid.json)
   pdc-article  the article's PDC law (Eq. 29 on the tracking error, the printed gains)
-pdc, pdc-rules and pid ship gains tuned at Ts = 0.02 s and refuse another period."""
+pdc, pdc-rules and pid ship gains tuned at Ts = {C.ARTICLE_TS_ASSUMED_S:g} s and refuse another
+period."""
 PLANT_NAMES: tuple[str, ...] = ("bench", "coupled", "ts")
 #: The article's control period (``twin.constants.ARTICLE_TS_ASSUMED_S``) and two laps.
 DEFAULT_TS_S: float = C.ARTICLE_TS_ASSUMED_S

@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from experiments.outputs import declare
+from twin import constants as C
 
 DESCRIPTION = """\
 Run every reading of the article's PDC law (controllers/article_readings.py: mounting and gain
@@ -28,7 +29,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("readings", help="rank the readings of the article's PDC law",
                               description=DESCRIPTION, formatter_class=HelpFormatter)  # fmt: skip
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    p.add_argument("--Ts", type=float, default=0.02, help="period of the ranking (s)")
+    p.add_argument("--Ts", type=float, default=C.ARTICLE_TS_ASSUMED_S,
+                   help="period of the ranking (s; default the assumed Ts)")  # fmt: skip
     p.add_argument("--twin-top", type=int, default=3, metavar="N",
                    help="best laws per hypothesis run on the twin (0: none)")  # fmt: skip
     p.add_argument("--bench-duration", type=float, default=100.0, metavar="S",

@@ -80,7 +80,7 @@ Sweep file (--file sweep.toml); flags given on the command line win over the fil
   controllers = ["pid", "pdc"]
   plants = ["coupled"]
   duration = 6.283
-  Ts = 0.02
+  Ts = 0.025
   config = "twin.json"              # base twin config
   unknown = ["payload.mass"]        # grid values the controller is not told (--unknown)
   known = []                        # drawn values the controller is told (--known)

@@ -41,7 +41,7 @@ from experiments.plots import _figure, _save, _style, controller_color, plot_cou
 from experiments.reports import markdown_table
 from experiments.spec import RunSpec
 from twin.config import balancing_mass, off_diagonal_coefficient
-from twin.constants import COUNTERWEIGHT_DISTANCE_M
+from twin.constants import ARTICLE_TS_ASSUMED_S, COUNTERWEIGHT_DISTANCE_M
 from twin.metrics import coupling_parts, reference_coupling_rms
 from twin.presets import describe, load
 from twin.record import RunRecord, atomic_write_text
@@ -156,7 +156,7 @@ def run_deferred(
     out: str | Path | None,
     *,
     full: bool = False,
-    Ts: float = 0.02,
+    Ts: float = ARTICLE_TS_ASSUMED_S,
     nthread: int = 0,
     figures: bool = True,
     laps: float = 2.0,

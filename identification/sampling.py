@@ -47,6 +47,7 @@ from twin.units import PWM_MAX
 
 __all__ = [
     "TsEstimate",
+    "assumed_period",
     "bench_velocity_arx",
     "combine_bounds",
     "estimate_ts",
@@ -233,6 +234,39 @@ def combine_bounds(
     return (lo, hi), why
 
 
+def assumed_period(
+    evidence: dict[str, tuple[str, float, float]], multiple_of: tuple[float, ...]
+) -> float:
+    """The assumed Ts (s) by the stated rule: the smallest whole multiple of every period in
+    ``multiple_of`` (their least common multiple, on a 1 µs grid) that satisfies every lower
+    bound of ``evidence`` at the NOMINAL rating (each ``"lower"`` entry's ``high`` value), the
+    rating's tolerance not leaned on.
+
+    Parameters
+    ----------
+    evidence : dict
+        ``name -> (kind, low, high)`` as in :func:`combine_bounds`.
+    multiple_of : tuple of float
+        Periods (s) the result must be a whole multiple of: the physics step and the supervisor's
+        own period (``twin.supervisor.schedule``).
+
+    Raises
+    ------
+    ValueError
+        No lower bound, or a period that is not positive or not on the 1 µs grid.
+    """
+    nominal = [v[2] for v in evidence.values() if v[0] == "lower"]
+    if not nominal:
+        raise ValueError("no lower bound on Ts in the evidence")
+    us = [round(p * 1e6) for p in multiple_of]
+    if not us or any(
+        u <= 0 or abs(u - p * 1e6) > 1e-6 for u, p in zip(us, multiple_of, strict=True)
+    ):
+        raise ValueError(f"multiple_of: positive periods on a 1 us grid (s), got {multiple_of}")
+    step = math.lcm(*us)
+    return math.ceil(max(nominal) * 1e6 / step - 1e-9) * step / 1e6
+
+
 def bench_velocity_arx(
     Ts: float,
     *,
@@ -319,7 +353,9 @@ class TsEstimate:
     Attributes
     ----------
     Ts : float
-        Estimate (s), rounded to a whole multiple of the physics step.
+        The assumed period (s) by :func:`assumed_period`: the smallest whole multiple of the
+        physics step and of the supervisor's period at or above every lower bound at the
+        nominal rating (A and the free runs, as computed here).
     interval : (float, float)
         Interval (s): the rated-speed variants widened by the rated-speed tolerance.
     evidence : list of dict
@@ -342,8 +378,9 @@ class TsEstimate:
             ts = "—" if not math.isfinite(e["Ts"]) else f"{e['Ts']:.4f}"
             lines.append(f"| {e['name']} | {ts} | {ivs} | {e['note']} |")
         lines.append(
-            f"| **assumed** (A's median) | **{self.Ts:.4f}** | {self.interval[0]:.4f} – "
-            f"{self.interval[1]:.4f} | rated-speed evidence, on the {C.PHYSICS_TIMESTEP} s grid |"
+            f"| **assumed** (the rule) | **{self.Ts:.4f}** | — | the smallest whole multiple of "
+            f"the {C.PHYSICS_TIMESTEP} s physics step and the supervisor's period at or above "
+            "every lower bound at the nominal rating (identification.sampling.assumed_period) |"
         )
         (lo, hi), why = combine_bounds(C.ARTICLE_TS_EVIDENCE_S)
         lines.append(
@@ -366,8 +403,10 @@ def estimate_ts(
 ) -> TsEstimate:
     """Estimate the article's Ts (evidence A, and B unless ``with_twin`` is False).
 
-    The settled value is evidence A's median on the physics-step grid: A uses only the article's
-    model and its motor rating.  B depends on the twin's assumed inertia (the reflected rotor is
+    The assumed value follows the stated rule (:func:`assumed_period`) from the lower bounds
+    computed here (A and the two free runs, at the nominal rating), on the physics step and the
+    supervisor's default period: both use only the article's model and its motor rating.  B
+    depends on the twin's assumed inertia (the reflected rotor is
     58 % of it) and is reported beside it for both benches (``bench_q1``, ``bench_q12``: the
     joint inertias d11, d22 of the coupled robot).
 
@@ -425,4 +464,8 @@ def estimate_ts(
                     "note": "per-sample deg/count of the velocity fit",
                 }
             )
-    return TsEstimate(Ts=_snap(a["Ts"], dt), interval=interval, evidence=ev, detail=detail)
+    from twin.supervisor import SupervisorConfig
+
+    lowers = {e["name"]: ("lower", *e["interval"]) for e in ev if e["interval"] is not None}
+    Ts = assumed_period(lowers, (dt, SupervisorConfig().period))
+    return TsEstimate(Ts=Ts, interval=interval, evidence=ev, detail=detail)

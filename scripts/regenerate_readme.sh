@@ -11,10 +11,15 @@ R=${REHABTWIN:-.venv/bin/rehabtwin}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 step() { [ $# -eq 0 ] || [[ " $STEPS " == *" $1 "* ]]; }
 STEPS=" ${*:-all} "
-[ "$STEPS" = " all " ] && STEPS=" article_twin main compare deferred readings tune validate stability stretch patient faults faults_patient supervision sweep paper figures gif viewer mc export "
+[ "$STEPS" = " all " ] && STEPS=" article_twin readings fair main compare deferred tune validate stability stretch patient faults faults_patient supervision sweep paper figures gif viewer mc export "
 # the article twin first: every number on the article-matched twin (deferred, readings, tune's
 # RMS_SIMU, compare's article rows) is on the preset it writes
 step article_twin && $R identify calibrate --from-article --out reports/article_twin --preset-out twin/presets/article.json
+# the reading study next: pdc-article's default (a step below runs it) follows its best reading
+step readings && $R readings --out reports/readings
+# the shipped gains (controllers/data/tuned_*.json), re-tuned on the coupled twins of today's article
+# preset (about 60 min of both cores); every step after it runs the gains it ships
+step fair && $R tune coupled --Ts 0.025 --iterations 14 --agents 10 --seeds 2025 2026 --designs pdc pdc-rules pid --out reports/fair --ship --workers 2 --threads 1
 if step main; then
   $R ellipse --out reports/ellipse --payload 1.5
   for c in pdc-rules pid pdc-article; do $R ellipse --out reports/ellipse_$c --payload 1.5 --controller $c || true; done
@@ -30,8 +35,7 @@ if step deferred; then
   cp reports/deferred/deferred_levels_pdc-article.png docs/img/deferred_levels_pdc_article.png
   cp reports/deferred/deferred_coupling.png docs/img/deferred_coupling.png
 fi
-step readings && $R readings --out reports/readings
-step tune && $R tune campaign --Ts 0.02 --twin article --out reports/tune
+step tune && $R tune campaign --Ts 0.025 --twin article --out reports/tune
 step validate && $R tune validate --out reports/validate --belief both
 step stability && $R tune stability --out reports/stability
 if step stretch; then

@@ -10,6 +10,7 @@ import pytest
 from identification.calibration import simulate_bench
 from identification.excitation import staircase
 from identification.sampling import (
+    assumed_period,
     combine_bounds,
     estimate_ts,
     free_run_evidence,
@@ -20,6 +21,7 @@ from identification.sampling import (
 from identification.ts_model import TSModel
 from twin import constants as C
 from twin.config import DriverConfig, EncoderConfig, FrictionConfig, MotorConfig, TwinConfig
+from twin.supervisor import SupervisorConfig, schedule
 
 
 def test_velocity_arx_recovers_a_known_velocity_model():
@@ -64,15 +66,43 @@ def test_settled_constant_is_the_article_models_estimate_on_the_physics_grid():
     assert all(
         lo <= v[1] and v[2] <= hi for v in C.ARTICLE_TS_EVIDENCE_S.values() if v[0] == "estimate"
     )
-    # the assumed period is flagged when the evidence excludes it (0.02 < 0.021 s)
+    # the assumed period is flagged when the evidence excludes it (it did at 0.02 < 0.021 s)
     inside = lo <= C.ARTICLE_TS_ASSUMED_S <= hi
     assert inside is not C.ARTICLE_TS_ASSUMED_OUTSIDE_INTERVAL
-    assert e.interval[0] < e.Ts < e.interval[1]
+    # the rule: on the physics step and the supervisor's period, above every nominal lower bound
+    sup = SupervisorConfig().period
+    assert C.ARTICLE_TS_ASSUMED_S == pytest.approx(
+        assumed_period(C.ARTICLE_TS_EVIDENCE_S, (C.PHYSICS_TIMESTEP, sup)), abs=1e-12
+    )
+    assert e.interval[1] < e.Ts  # above the rated-speed evidence A (a lower bound)
     steps = C.ARTICLE_TS_ASSUMED_S / C.PHYSICS_TIMESTEP
     assert steps == pytest.approx(round(steps), abs=1e-9)
+    for dt in (C.PHYSICS_TIMESTEP, C.PHYSICS_TIMESTEP / 2):  # the supervisor runs at this Ts
+        assert schedule(sup, C.ARTICLE_TS_ASSUMED_S, round(C.ARTICLE_TS_ASSUMED_S / dt)) == (1, 5)
     lo, hi = e.detail["rated_speed"]["spread"]
     assert 0.018 < lo < hi < 0.022  # rule 1 alone gave 0.048 s: the blended model is 2.4x slower
     assert "assumed" in e.markdown() and "0.0210 – 0.0500" in e.markdown()
+
+
+def test_assumed_period_by_hand() -> None:
+    """The smallest whole multiple of the periods' lcm at or above the largest NOMINAL lower
+    bound (each lower entry's high value): 0.0231 s -> 47 x 0.5 ms = 0.0235 s on the physics
+    step alone, 5 x 5 ms = 0.025 s with the supervisor's 5 ms; a bound on the grid is kept;
+    estimates do not count."""
+    ev = {
+        "a": ("lower", 0.0210, 0.0231),
+        "b": ("lower", 0.017, 0.0225),
+        "e": ("estimate", 0.03, 0.05),
+    }
+    assert assumed_period(ev, (0.0005,)) == pytest.approx(0.0235, abs=1e-15)
+    assert assumed_period(ev, (0.0005, 0.005)) == pytest.approx(0.025, abs=1e-15)
+    assert assumed_period(ev, (0.00025, 0.005)) == pytest.approx(0.025, abs=1e-15)
+    assert assumed_period({"x": ("lower", 0.0, 0.025)}, (0.0005, 0.005)) == pytest.approx(0.025)
+    assert assumed_period(ev | {"x": ("estimate", 0.0, 0.09)}, (0.0005,)) == pytest.approx(0.0235)
+    with pytest.raises(ValueError, match="no lower bound"):
+        assumed_period({"e": ("estimate", 0.03, 0.05)}, (0.0005,))
+    with pytest.raises(ValueError, match="multiple_of"):
+        assumed_period(ev, (0.0,))
 
 
 def test_linear_bench_is_the_zoh_discretisation_of_its_electromechanical_time_constant():

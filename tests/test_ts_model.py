@@ -9,6 +9,7 @@ import pytest
 
 from identification.ts_model import TSModel, TSModelError, parse_regressor, rule_indices
 from identification.ts_plant import TSPlant
+from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.protocols import Plant
 
 # Table 4 of the article (centre, sigma) per input, Neg then Pos.
@@ -68,7 +69,7 @@ def test_article_structure_and_rule_order():
     # The article's third rule: theta(k) Neg, theta(k-1) Pos, u(k) Neg.
     assert m.rule_labels()[2] == "theta_k is Neg and theta_km1 is Pos and u_k is Neg"
     np.testing.assert_array_equal(rule_indices((2, 3))[:4], [[0, 0], [0, 1], [0, 2], [1, 0]])
-    assert m.Ts == pytest.approx(0.02)
+    assert m.Ts == pytest.approx(ARTICLE_TS_ASSUMED_S)  # the assumed period (not printed)
 
 
 def test_firing_is_convex_and_finite_far_outside():
@@ -162,7 +163,7 @@ def test_parse_regressor():
 def test_ts_plant_protocol_units_and_saturation():
     plant = TSPlant()
     assert isinstance(plant, Plant)
-    assert plant.timestep == pytest.approx(0.02)
+    assert plant.timestep == pytest.approx(ARTICLE_TS_ASSUMED_S)
     plant.reset(np.array([math.radians(10.0)]))
     plant.apply(np.array([1000.0]))  # saturates at 255
     plant.advance(1)
@@ -180,9 +181,10 @@ def test_ts_plant_in_the_twin_loop_equals_free_run():
     from twin.references import ArrayReference
 
     u = np.linspace(-100.0, 150.0, 20)
-    ref = ArrayReference(t=np.arange(20) * 0.02, q=np.zeros((20, 1)))
+    Ts = ARTICLE_TS_ASSUMED_S
+    ref = ArrayReference(t=np.arange(20) * Ts, q=np.zeros((20, 1)))
     rec = run_closed_loop(
-        TSPlant(), PlaybackController(u), ref, duration=0.4, Ts=0.02, q0=np.zeros(1)
+        TSPlant(), PlaybackController(u), ref, duration=20 * Ts, Ts=Ts, q0=np.zeros(1)
     )
     y = TSModel.article().simulate(u, 0.0)
     np.testing.assert_allclose(np.degrees(rec["q_meas"][:, 0]), y[:-1], atol=1e-9)

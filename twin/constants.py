@@ -159,11 +159,18 @@ SINE_FREQUENCY_HZ: float = 0.005
 
 #: Sampling period of the article's TS model and controller (s) [S]: never stated in the article.
 #: The ONE assumed value; every shipped tuning (pdc, pid, the article-matched preset) is at this
-#: period and refuses another.  The evidence (below, docs/sampling_period.md) puts Ts at or above
-#: 0.021 s (ARTICLE_TS_INTERVAL_S): 0.02 s sits 5 % BELOW it (ARTICLE_TS_ASSUMED_OUTSIDE_INTERVAL)
-#: and is kept only until the gains are regenerated at 0.021 s (docs/sampling_period.md, "What a
-#: move to 0.021 s requires").  A whole multiple of PHYSICS_TIMESTEP.
-ARTICLE_TS_ASSUMED_S: float = 0.02
+#: period and refuses another.  The rule that picks it (docs/sampling_period.md): the smallest
+#: period that satisfies every lower bound of ARTICLE_TS_EVIDENCE_S at the NOMINAL rating
+#: (without leaning on the rating's +10 % tolerance; the largest is the free run at -255,
+#: 0.0231 s) and is a whole multiple of every fixed period the twin steps: PHYSICS_TIMESTEP
+#: (0.5 ms; 0.25 ms in the patient fault campaigns) and the supervisor's own 5 ms period
+#: (twin.supervisor.schedule needs Ts = m x 5 ms).  0.0235 s (47 physics steps, the smallest
+#: multiple of the physics step alone) fails the supervisor's; 0.025 s (50 steps, 5 supervisor
+#: periods) is the answer.  It lies inside ARTICLE_TS_INTERVAL_S.  Corroboration, not the rule:
+#: the bench-twin calibration with Ts free (C) is flat over 0.023-0.0345 s (optimum 0.0235 s),
+#: and the reading study's distance favours 0.02-0.026 s.  (Until 2026-12-24 the assumption
+#: was 0.02 s, 5 % below the interval.)
+ARTICLE_TS_ASSUMED_S: float = 0.025
 #: Estimate (A), the rated no-load speed: blended over its rules along its own response to the
 #: identification staircase the TS model moves b 255 / (1 - p) = 13.8-14.8 deg/sample at full
 #: PWM; equal to 120 rpm = 720 deg/s that is Ts = 0.0191-0.0205 s, widened by the +-10 %
@@ -196,10 +203,10 @@ ARTICLE_TS_EVIDENCE_S: dict[str, tuple[str, float, float]] = {
 #: s at the nominal 120 rpm) to the smallest upper bound, of which there is none, so the largest
 #: estimate closes it (Table 3 and the rule-1 figure, about 0.05 s: an estimate, not a bound).
 ARTICLE_TS_INTERVAL_S: tuple[float, float] = (0.021, 0.05)
-#: True while ARTICLE_TS_ASSUMED_S lies outside ARTICLE_TS_INTERVAL_S (0.02 < 0.021 s): the
-#: shipped gains and every number at Ts = 0.02 s are at a period the evidence excludes, unless
-#: the motor ran >= 15.4 % above its 120 rpm rating (docs/sampling_period.md).
-ARTICLE_TS_ASSUMED_OUTSIDE_INTERVAL: bool = True
+#: True while ARTICLE_TS_ASSUMED_S lies outside ARTICLE_TS_INTERVAL_S (a test checks the flag
+#: against the interval).  False since the assumption moved to 0.025 s (it was True at 0.02 s,
+#: a period the evidence excludes unless the motor ran >= 15.4 % above its 120 rpm rating).
+ARTICLE_TS_ASSUMED_OUTSIDE_INTERVAL: bool = False
 #: Physics timestep of the twin (s) [S]; the control period must be a whole multiple of it.
 PHYSICS_TIMESTEP: float = 0.0005
 #: Where a balancing counterweight sits behind the elbow on the coupler (m): the distance every
