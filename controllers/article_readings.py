@@ -737,14 +737,17 @@ def rule_loops(reading: Reading | str, joint: str, *, two_joint: bool = True,
     return out
 
 
-#: THE reading of the printed numbers (the default of ``pdc-article``): the first of the
-#: first-pass ranking (768 laws, Ts = 0.02 s): q12's actuator mirrored and its gain block
-#: negated, error θ − r, premise u(k−1), offsets ignored, a 6-count dead-zone inverse before the
-#: ±255 clip, Table 6's gains on a single actuator.  The second pass (``rehabtwin readings``,
-#: ``docs/readings.md``) ranks it 4th under the TS hypothesis and 6th under the SIMU one; its
-#: winners start at rest at 0, which a controller cannot choose, and need unstable rule loops on
-#: q1, and the README's ``pdc-article`` numbers were not regenerated: the default is kept.
-BEST_READING: str = "M+-_K+-_E+_u1_A0_dz6_t6"
+#: THE reading of the printed numbers (the default of ``pdc-article``): the second-pass study's
+#: winner under the TS hypothesis at the assumed Ts = 0.025 s (``rehabtwin readings``,
+#: ``docs/readings.md``), and the best reading a controller can be (started on the reference)
+#: under the SIMU hypothesis too: q1's actuator mirrored, no gain block negated, error θ − r,
+#: premise u(k), offsets ignored, a 4-count dead-zone inverse (fitted) before the ±255 clip,
+#: Eq. 38's gains on a single actuator, Table 6's block on q12 — every two-joint rule loop
+#: places its printed poles.  It ties on the TS runs with two other laws (the §4.5 q12 term is
+#: constant between the two printed numbers); the twin runs break the tie.  The former default
+#: ``M+-_K+-_E+_u1_A0_dz6_t6`` (the first pass's winner at 0.02 s, whose q12 rule loops are all
+#: unstable) ranks 8th under ``ts`` at 0.025 s.
+BEST_READING: str = "M-+_K++_E+_u0_A0_dz4_eq38_q6"
 #: Its residual in the second-pass study under the TS hypothesis (each distinct run once, the
-#: physical article twin): 0.3454 (0.3318 under the SIMU hypothesis).
-BEST_READING_RESIDUAL: float = 0.3454
+#: physical article twin, Ts = 0.025 s): 0.2499 (0.3011 under the SIMU hypothesis, rank 6).
+BEST_READING_RESIDUAL: float = 0.2499

@@ -122,9 +122,13 @@ DZ_GRID: tuple[float, ...] = tuple(float(k) for k in range(1, 11))
 #: Families (per hypothesis, best of stage 1) whose fitted width is refined by ±0.5 count.
 REFINE_TOP: int = 60
 #: Ts grid (s) of the sensitivity (docs/sampling_period.md).
-TS_GRID: tuple[float, ...] = (0.013, 0.0165, 0.02, 0.023, 0.026, 0.0345, 0.044, 0.05)
+TS_GRID: tuple[float, ...] = (0.013, 0.0165, 0.02, 0.023, 0.025, 0.026, 0.0345, 0.044, 0.05)
 #: Twin-distinct laws of stage 1 that get twin runs (stage 2), per hypothesis.
 TWIN_TOP: int = 3
+#: TS-run distances this close count as a tie (the twin runs break it), and at most this many
+#: tied laws a controller can be get twin runs, per hypothesis.
+TIE_TOL: float = 1e-9
+TIE_MAX: int = 6
 #: Readings shown in the Ts sensitivity, per hypothesis.
 TS_TOP: int = 4
 PLAIN = "M++_K++_E+_u1_A0_clip_t6"
@@ -398,6 +402,12 @@ def _refine_widths(rows: list[dict[str, Any]], hyp: str, Ts: float, sine_s: floa
             row.update(reading=alt, values=v, terms=t, d_ts=d)
 
 
+def _controller_can_be(r: Any) -> bool:
+    """Whether ``pdc-article`` can be reading ``r``: its run starts on the reference (``ir``);
+    an ``i0`` reading is a protocol (the run's start), which :class:`ReadingPDC` refuses."""
+    return bool(r.init == "ir")
+
+
 def _places_printed(r: Any) -> bool:
     """Every rule loop of the reading's gains places its printed poles (σ = +1, printed
     tables only: Eq. 38 places no pole table)."""
@@ -505,15 +515,20 @@ def run_readings(
             )
         stage1[hyp] = rows
         # stage 2 candidates: the best twin-distinct laws (and the shipped, the plain, the
-        # best whose rules place the printed poles)
+        # best whose rules place the printed poles, the best a controller can be: init 'ir')
         mine: dict[tuple, Any] = {}
         for row in rows:
             if len(mine) >= twin_top:
                 break
             mine.setdefault(_twin_key(row["reading"]), row["reading"])
         extra: list[dict[str, Any] | None] = [
-            next((x for x in rows if _places_printed(x["reading"])), None)
+            next((x for x in rows if _places_printed(x["reading"])), None),
         ]
+        # the best a controller can be, with every law tied with it on the TS runs (a run whose
+        # value lies between two printed numbers of one claim has a constant term): the twin
+        # runs break the tie
+        ir = [x for x in rows if _controller_can_be(x["reading"])]
+        extra += [x for x in ir if x["d_ts"] <= ir[0]["d_ts"] + TIE_TOL][:TIE_MAX] if ir else []
         extra += [next((x for x in rows if x["name"] == n), None) for n in (shipped.name, PLAIN)]
         for xrow in extra:
             if xrow is not None:
@@ -545,6 +560,7 @@ def run_readings(
             row["rank"] = rank
         best = ranked[0]
         placing = next(x for x in ranked if _places_printed(x["reading"]))
+        controller = next(x for x in ranked if _controller_can_be(x["reading"]))
         with_twin = [x for x in ranked if x["d_all"] is not None]
         spread: dict[str, list[float]] = {}
         for run in ("tw_sine", "tw_ell1", "tw_ell12"):
@@ -557,6 +573,8 @@ def run_readings(
             "best": _row_json(best), "best_placing": _row_json(placing),
             "best_stability": rule_stability(best["name"]),
             "placing_stability": rule_stability(placing["name"]),
+            "best_controller": _row_json(controller),
+            "controller_stability": rule_stability(controller["name"]),
             "shipped": None if ship_row is None else _row_json(ship_row),
             "twin_term_spread": spread,
         }  # fmt: skip
@@ -721,7 +739,7 @@ def report_markdown(result: dict[str, Any], *, figures: bool = True) -> str:
         "",
     ]  # fmt: skip
     for hyp, h in result["hyp"].items():
-        b, p = h["best"], h["best_placing"]
+        b, p, c = h["best"], h["best_placing"], h["best_controller"]
         lines += [
             f"## Hypothesis `{hyp}`: {h['label']}",
             "",
@@ -731,6 +749,11 @@ def report_markdown(result: dict[str, Any], *, figures: bool = True) -> str:
             f"Best reading whose rules place the printed poles: `{p['name']}` (rank {p['rank']}), "
             f"distance {_fmt(p['d_all'])} (TS runs {_fmt(p['d_ts'])}). Its rule loops: "
             f"{_stability_line(h['placing_stability'])}.",
+            "",
+            f"Best reading a controller can be (started on the reference, `ir`; the candidates "
+            f"for `pdc-article`'s default): `{c['name']}` (rank {c['rank']}), distance "
+            f"{_fmt(c['d_all'])} (TS runs {_fmt(c['d_ts'])}). Its rule loops: "
+            f"{_stability_line(h['controller_stability'])}.",
             "",
             "Run terms of the winner: " + ", ".join(f"{k} {_fmt(v, 3)}"
                                                   for k, v in b["terms"].items()) + ".",

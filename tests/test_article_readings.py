@@ -19,6 +19,11 @@ from controllers.article_readings import (
     reading_rmse_batch,
 )
 from experiments.running import build_parts
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
+
+#: The former default of ``pdc-article`` (the first pass's winner at Ts = 0.02 s): its q12 rule
+#: loops are the worked example of a negated block.
+FORMER = "M+-_K+-_E+_u1_A0_dz6_t6"
 
 # ---- the article's numbers, typed in from the text (Table 4, §4.1 with the signs of
 # docs/ts_reconstruction.md, Tables 6 and 8, Eq. 38) -- independent of the code's data files
@@ -118,7 +123,7 @@ def test_two_ticks_by_hand(name: str, joint: str) -> None:
              for i in range(8)]  # fmt: skip
     else:
         K = hand_gains(TABLE6)
-    ctrl = ReadingPDC(rd, Ts=0.02, joint_names=(joint,))
+    ctrl = ReadingPDC(rd, Ts=TS, joint_names=(joint,))
     # tick 0: memory reset (θ(−1) = θ(0), r(−1) = r(0), u(−1) = 0); tick 1 uses tick 0
     q = [(12.0, 14.5), (13.0, 16.0)]  # (measured, reference) in deg, joint frame
     u_prev_m = 0.0
@@ -129,7 +134,7 @@ def test_two_ticks_by_hand(name: str, joint: str) -> None:
         rn = 2 * rm - rr1  # no preview: linear extrapolation
         um = hand_tick(thm, t1, rm, rr1, rn, u_prev_m, K=K, sigma=sigma, affine=rd.affine,
                        drive=rd.drive, premise=rd.premise, held=rd.state == "Sh")  # fmt: skip
-        got = ctrl.compute(0.02 * k, np.radians([th]), np.radians([r]))
+        got = ctrl.compute(TS * k, np.radians([th]), np.radians([r]))
         assert got[0] == pytest.approx(d * um, rel=1e-9, abs=1e-9)  # joint-frame command
         if rd.premise == "u1":  # firing at (θ(k), θ(k−1), u(k−1)), actuator frame
             np.testing.assert_allclose(ctrl.last_firing[0], hand_firing(thm, t1, u_prev_m),
@@ -138,13 +143,13 @@ def test_two_ticks_by_hand(name: str, joint: str) -> None:
 
 
 def test_error_sign_alias_is_the_same_law() -> None:
-    a = ReadingPDC("M+-_K-+_E-_u1_A0_dz6_t6", Ts=0.02)
-    b = ReadingPDC("M+-_K+-_E+_u1_A0_dz6_t6", Ts=0.02)
+    a = ReadingPDC("M+-_K-+_E-_u1_A0_dz6_t6", Ts=TS)
+    b = ReadingPDC("M+-_K+-_E+_u1_A0_dz6_t6", Ts=TS)
     assert parse_reading("M+-_K-+_E-_u1_A0_dz6_t6").canonical().name == b.reading.name
     rng = np.random.default_rng(3)
     for k in range(10):
         y, r = rng.normal(0, 0.3, 2), rng.normal(0, 0.3, 2)
-        np.testing.assert_allclose(a.compute(0.02 * k, y, r), b.compute(0.02 * k, y, r))
+        np.testing.assert_allclose(a.compute(TS * k, y, r), b.compute(TS * k, y, r))
 
 
 def test_former_reading_equals_the_former_article_pdc() -> None:
@@ -152,11 +157,11 @@ def test_former_reading_equals_the_former_article_pdc() -> None:
     from twin.references import EllipseReference
 
     ref = EllipseReference()
-    old = former_article_pdc(Ts=0.02, reference=ref)
-    new = ReadingPDC("M++_K++_E+_u1_A0_clip_t6", Ts=0.02, reference=ref)
+    old = former_article_pdc(Ts=TS, reference=ref)
+    new = ReadingPDC("M++_K++_E+_u1_A0_clip_t6", Ts=TS, reference=ref)
     rng = np.random.default_rng(7)
     for k in range(40):
-        t = 0.02 * k
+        t = TS * k
         r = ref.joint([t])[0]
         y = r + rng.normal(0, 0.02, 2)
         np.testing.assert_allclose(new.compute(t, y, r), old.compute(t, y, r), rtol=1e-10,
@@ -181,15 +186,15 @@ def test_kernel_equals_controller_on_a_mounted_ts_plant(name: str) -> None:
     rd = parse_reading(name)
     ref = EllipseReference()
     n = 200
-    R = rad_to_deg(ref.joint(np.arange(n + 1) * 0.02)).T
+    R = rad_to_deg(ref.joint(np.arange(n + 1) * TS)).T
     for j, joint in enumerate(("q1", "q12")):
         K = reading_gains((joint,), single=rd.single, block12=rd.block12)[0]
         kern = reading_rmse_batch([rd], [j], K, R)[0]
         one = JointOf(ref, joint)
-        c = ReadingPDC(rd.law(), Ts=0.02, joint_names=(joint,), reference=one)
-        plant = TSPlant(Ts=0.02, joint_name=joint, direction=rd.mount[j])
+        c = ReadingPDC(rd.law(), Ts=TS, joint_names=(joint,), reference=one)
+        plant = TSPlant(Ts=TS, joint_name=joint, direction=rd.mount[j])
         q0 = np.zeros(1) if rd.init == "i0" else None  # at rest at 0: the run's start
-        rec = run_closed_loop(plant, c, one, duration=n * 0.02, Ts=0.02, q0=q0)
+        rec = run_closed_loop(plant, c, one, duration=n * TS, Ts=TS, q0=q0)
         assert kern == pytest.approx(joint_rmse_deg(rec)[joint], rel=1e-8)
 
 
@@ -208,18 +213,19 @@ def test_names_round_trip_and_bad_names() -> None:
 def test_registry_default_and_reading_parameter() -> None:
     from experiments.registry import RegistryError, make_controller
 
-    c = make_controller("pdc-article", Ts=0.02, joint_names=("q1", "q12"))
+    c = make_controller("pdc-article", Ts=TS, joint_names=("q1", "q12"))
     assert c.reading.name == BEST_READING
-    c = make_controller("pdc-article", Ts=0.02, joint_names=("q1",),
+    c = make_controller("pdc-article", Ts=TS, joint_names=("q1",),
                         reading="M++_K++_E+_u1_A0_clip_t6")  # fmt: skip
     assert c.reading.name == "M++_K++_E+_u1_A0_clip_t6"
     with pytest.raises(RegistryError, match="unknown reading"):
-        make_controller("pdc-article", Ts=0.02, joint_names=("q1",), reading="best")
+        make_controller("pdc-article", Ts=TS, joint_names=("q1",), reading="best")
 
 
-def test_shipped_reading_is_a_local_optimum_of_the_first_pass_ts_runs() -> None:
-    """Flipping any one first-pass choice of the shipped reading does not lower its TS-run
-    distance under the TS hypothesis (each distinct run once)."""
+def test_default_reading_is_a_local_optimum_of_its_ts_runs() -> None:
+    """Flipping any one choice of the default reading (mount, gain block per joint, premise,
+    affine term, drive, single-actuator gains, q12 block, delayed state) does not lower its
+    TS-run distance under the TS hypothesis at the assumed Ts (each distinct run once)."""
     from dataclasses import replace
 
     from experiments.readings import distance_of, run_terms, ts_model_runs
@@ -231,12 +237,15 @@ def test_shipped_reading_is_a_local_optimum_of_the_first_pass_ts_runs() -> None:
             v = list(getattr(best, key))
             v[j] = -v[j]
             alts.append(replace(best, **{key: tuple(v)}))
-    for key, options in (("affine", ("A0", "Ac", "Ae", "Af")), ("drive", ("clip", "free", "dz6"))):
+    for key, options in (("affine", ("A0", "Ac", "Ae", "Af")),
+                         ("drive", ("clip", "free", "dz3", "dz5", "dz6")),
+                         ("premise", ("u0", "u1")), ("single", ("t6", "eq38")),
+                         ("block12", ("q8", "q6")), ("state", ("Sr", "Sh"))):  # fmt: skip
         alts += [replace(best, **{key: o}) for o in options if o != getattr(best, key)]
-    res = ts_model_runs(alts, 0.02)
-    d = [distance_of(run_terms({k: float(res[k][i]) for k in res if k != "ts_sine6"}, "ts",
-                               alts[i])) for i in range(len(alts))]  # fmt: skip
-    assert d[0] <= min(d[1:]) + 1e-12
+    res = ts_model_runs(alts, TS)
+    d = [distance_of(run_terms({k: float(res[k][i]) for k in res}, "ts", alts[i]))
+         for i in range(len(alts))]  # fmt: skip
+    assert d[0] <= min(d[1:]) + 1e-12, [(a.name, x) for a, x in zip(alts, d, strict=True)]
 
 
 def test_the_initial_condition_and_the_ellipse_start() -> None:
@@ -246,14 +255,14 @@ def test_the_initial_condition_and_the_ellipse_start() -> None:
     from twin.references import EllipseReference, SinusoidReference
     from twin.units import rad_to_deg
 
-    R = rad_to_deg(EllipseReference().joint(np.array([0.0, 0.02]))).T  # (2, 2): one tick
+    R = rad_to_deg(EllipseReference().joint(np.array([0.0, TS]))).T  # (2, 2): one tick
     np.testing.assert_allclose(R[:, 0], [30.9, 29.7], atol=0.06)
     for j in (0, 1):
         rd = parse_reading("M++_K++_E+_u1_A0_clip_t6_i0")
         K = reading_gains(("q1", "q12"))[j]
         assert reading_rmse_batch([rd], [j], K, R)[0] == pytest.approx(abs(R[j, 0]), rel=1e-12)
         assert reading_rmse_batch([rd.law()], [j], K, R)[0] == pytest.approx(0.0, abs=1e-12)
-    S = rad_to_deg(SinusoidReference().joint(np.arange(301) * 0.02))[:, 0]
+    S = rad_to_deg(SinusoidReference().joint(np.arange(301) * TS))[:, 0]
     K = reading_gains(("q1",))[0]
     a, b = reading_rmse_batch(
         [parse_reading("M++_K++_E+_u1_A0_dz4_t6_i0"), parse_reading("M++_K++_E+_u1_A0_dz4_t6")],
@@ -272,13 +281,13 @@ def test_rule_loops_by_hand() -> None:
     plain = rule_loops("M++_K++_E+_u1_A0_clip_t6", "q12")
     assert all(x["places"] and x["table"] == "table8_q2" for x in plain)
     np.testing.assert_allclose([x["rho"] for x in plain], [max(p) for p in TABLE8_Q2], rtol=1e-6)
-    neg = rule_loops(BEST_READING, "q12")
+    neg = rule_loops(FORMER, "q12")
     K = hand_gains(TABLE8_Q2)
     for x, (a1, a2, b, _c), (k0, k1) in zip(neg, CONS, K, strict=True):
         M = np.array([[a1 + b * k0, a2 + b * k1], [1.0, 0.0]])
         assert x["rho"] == pytest.approx(max(abs(np.linalg.eigvals(M))), rel=1e-3)
         assert not x["places"]
-    assert min(x["rho"] for x in neg) > 1.1  # every rule loop of the shipped q12 block unstable
+    assert min(x["rho"] for x in neg) > 1.1  # every rule loop of the former q12 block unstable
     q6 = rule_loops("M++_K++_E+_u1_A0_clip_t6_q6", "q12")
     assert all(x["places"] and x["table"] == "table6" for x in q6)
     eq = rule_loops("M++_K++_E+_u1_A0_clip_eq38", "q1", two_joint=False)
@@ -296,7 +305,7 @@ def test_second_pass_names_and_the_width_range() -> None:
         with pytest.raises(ReadingError, match=r"\[0, 10\] counts, got '1"):
             parse_reading(bad)
     with pytest.raises(ReadingError, match="i0"):
-        ReadingPDC("M+-_K+-_E+_u1_A0_dz6_t6_i0", Ts=0.02)
+        ReadingPDC("M+-_K+-_E+_u1_A0_dz6_t6_i0", Ts=TS)
 
 
 def test_ellipse_cli_passes_the_reading() -> None:
