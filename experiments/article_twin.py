@@ -24,6 +24,10 @@ stop), an actuator no 30:1 gearmotor is.  Here:
    the Wald 95 % half-widths at the chosen point (``mujoco.sysid.calculate_intervals``); one whose
    half-width exceeds its value, or which sits on a bound, is **not identifiable**: it is held (at
    the bound it sits on, else at its nominal) and the rest re-fitted; it is not quoted as a value.
+   Each re-fitted (identifiable) parameter also gets its profile-likelihood 95 % interval, the
+   same likelihood ratio on a continuous profile
+   (:func:`identification.calibration.profile_likelihood`, the other re-fitted parameters
+   re-fitted at each value).
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ from experiments.spec import RunSpec
 from identification.data_io import IOData
 from identification.excitation import staircase
 from twin.config import TwinConfig
+from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.errors import ConfigError
 from twin.presets import FORMAT
 from twin.record import atomic_write_text
@@ -175,7 +180,7 @@ def calibrate_article_twin(
     *,
     n: int = 640,
     seed: int = 0,
-    Ts: float = 0.02,
+    Ts: float = ARTICLE_TS_ASSUMED_S,
     chunk: int = 20,
     max_iters: int = 10,
     coulomb_grid: tuple[float, ...] = COULOMB_GRID,
@@ -272,6 +277,22 @@ def calibrate_article_twin(
             f"held [{time.perf_counter() - t0:.0f} s]")  # fmt: skip
     for name in refit:
         status[name].update(value=final["values"][name], ci95=final["ci95"][name])
+    # the identifiable fitted parameters: profile-likelihood 95 % intervals as well (the others
+    # of the re-fit re-fitted at each value; the Wald half-width is the first step)
+    if refit:
+        from identification.calibration import config_with, profile_likelihood
+
+        at = config_with(config_with(TwinConfig(), held), final["values"])
+        for name in refit:
+            v, ci = final["values"][name], final["ci95"][name]
+            prof = profile_likelihood(
+                data, name, v, base_config=at, fit=tuple(refit), Ts=Ts, chunk=chunk,
+                bounds={k2: b for k2, b in PHYSICAL_BOUNDS.items() if k2 in refit},
+                scale=ci if math.isfinite(ci) and ci > 0 else 0.01 * abs(v),
+                max_iters=max_iters,
+            )  # fmt: skip
+            status[name]["profile95"] = list(prof["interval"])
+        log(f"[article twin] profile intervals of {refit} [{time.perf_counter() - t0:.0f} s]")
     for name in ("friction.coulomb", "driver.deadzone"):
         p = ident[name]
         status[name] = {"identifiable": p["identifiable"], "held": chosen["held"][name],
@@ -353,8 +374,11 @@ def identifiability_table(result: dict[str, Any]) -> str:
             rows.append([f"`{name}`", UNITS[name], f"{st['held']:g} (chosen by the rule)", how,
                          verdict])  # fmt: skip
         elif st["identifiable"]:
-            rows.append([f"`{name}`", UNITS[name], f"{st['value']:.4g}",
-                         f"± {st['ci95']:.2g} (Wald 95 %)", "identifiable"])  # fmt: skip
+            pr = st.get("profile95")
+            how = (f"profile 95 % [{pr[0]:.4g}, {pr[1]:.4g}] (Wald ± {st['ci95']:.2g})" if pr
+                   else f"± {st['ci95']:.2g} (Wald 95 %)")  # fmt: skip
+            rows.append([f"`{name}`", UNITS[name], f"{st['value']:.4g}", how,
+                         "identifiable"])  # fmt: skip
         else:
             rows.append([f"`{name}`", UNITS[name], f"held at {st['held']:.4g}",
                          f"fit {st['fitted']:.3g} ± {st['ci95']:.2g}",

@@ -64,6 +64,7 @@ except ImportError:  # pragma: no cover
     sysid = None  # type: ignore[assignment]  # the optional extra: checked before each use
 
 __all__ = [
+    "CHI2_1_95",
     "DEFAULT_FIT",
     "FITTABLE",
     "PHYSICAL_BOUNDS",
@@ -73,8 +74,13 @@ __all__ = [
     "config_with",
     "k_step_fit",
     "load_calibrated_config",
+    "profile_interval",
+    "profile_likelihood",
     "simulate_bench",
 ]
+
+#: χ²₁ 95 % quantile: the likelihood-ratio threshold of a 95 % profile interval.
+CHI2_1_95: float = 3.841
 
 
 class CalibrationError(RehabTwinError, ValueError):
@@ -429,6 +435,25 @@ class _BenchProblem:
         meas_ts = self.sid.TimeSeries(t, q_meas[:, None], meas.signal_mapping)
         return res, pred_ts, meas_ts
 
+    def _residual_fn(self) -> Any:
+        return self.sid.build_residual_fn(
+            models_sequences=[self.sequences],
+            build_model=self.build_model,
+            custom_rollout=self.custom_rollout,
+            modify_residual=self.modify_residual,
+            resample_true=False,
+            n_threads=1,
+        )
+
+    def sse_at(self, values: dict[str, float]) -> tuple[float, int]:
+        """Sum of squared window residuals (deg²) and their count with the fitted parameters
+        at ``values`` (no optimisation)."""
+        params = self.params.copy()
+        params.update_from_vector(np.array([values[n] for n in self.fit], dtype=float))
+        res, _, _ = self._residual_fn()(params.as_vector(), params)
+        r = np.concatenate(res)
+        return float(np.dot(r, r)), int(r.size)
+
     def run(self, max_iters: int) -> tuple[Any, Any, float]:
         residual_fn = self.sid.build_residual_fn(
             models_sequences=[self.sequences],
@@ -456,6 +481,120 @@ class _BenchProblem:
         cost = float(np.sum(np.concatenate(res) ** 2))
         self.residual_star = res
         return opt_params, result, cost
+
+
+def profile_interval(
+    cost: Any,
+    value: float,
+    n: int,
+    *,
+    scale: float,
+    bounds: tuple[float, float] = (-math.inf, math.inf),
+    level: float = CHI2_1_95,
+    max_doublings: int = 30,
+) -> tuple[float, float]:
+    """A profile-likelihood interval of one parameter from its profile cost.
+
+    The residuals are read as i.i.d. Gaussian with variance ``cost(value) / n``, so the
+    likelihood ratio of a value ``v`` is ``LR(v) = n ln(cost(v) / cost(value))``; the interval
+    is the connected set around ``value`` with ``LR ≤ level`` (χ²₁: 3.841 for 95 %).  Each end
+    is bracketed by doubling steps of ``scale`` outward and found by Brent's method; an end that
+    does not cross ``level`` before its bound IS the bound.
+
+    Parameters
+    ----------
+    cost : callable
+        ``v -> `` the profile's sum of squared residuals (the other parameters re-fitted, or
+        held: the caller's choice).
+    value : float
+        The optimum (the profile's minimum).
+    n : int
+        Number of residuals.
+    scale : float
+        First step outward (> 0; the Wald half-width is a good one).
+    bounds : (float, float)
+        Where the parameter may go.
+    level : float
+        Likelihood-ratio threshold.
+
+    Returns
+    -------
+    (float, float)
+        The interval's ends.
+    """
+    if not (scale > 0 and math.isfinite(scale)):
+        raise ValueError(f"profile_interval: scale must be positive and finite, got {scale}")
+    c0 = float(cost(value))
+
+    def lr(v: float) -> float:
+        return n * math.log(float(cost(v)) / c0) - level
+
+    ends = []
+    for sign, bound in ((-1.0, bounds[0]), (1.0, bounds[1])):
+        inner, step, end = value, scale, math.nan  # nan: no crossing within the doublings
+        for _ in range(max_doublings):
+            outer = value + sign * step
+            at_bound = (outer - bound) * sign >= 0
+            if at_bound:
+                outer = bound
+            if lr(outer) > 0:
+                end = scipy.optimize.brentq(lr, min(inner, outer), max(inner, outer),
+                                            xtol=1e-12 * max(1.0, abs(value)))  # fmt: skip
+                break
+            if at_bound:
+                end = bound
+                break
+            inner, step = outer, 2.0 * step
+        ends.append(float(end))
+    return ends[0], ends[1]
+
+
+def profile_likelihood(
+    data: IOData,
+    name: str,
+    value: float,
+    *,
+    base_config: TwinConfig,
+    fit: tuple[str, ...] = (),
+    Ts: float,
+    chunk: int | None,
+    bounds: dict[str, tuple[float, float]] | None = None,
+    scale: float,
+    max_iters: int = 10,
+) -> dict[str, Any]:
+    """The 95 % profile-likelihood interval of parameter ``name`` of a bench calibration.
+
+    At each value of ``name`` the other parameters in ``fit`` are re-fitted (the profile); with
+    none, the cost is the window residuals at that value (a one-parameter fit's profile is its
+    cost).  The cost is :func:`calibrate`'s: the multiple-shooting residuals (deg) over
+    ``chunk``-tick windows of ``data`` at ``Ts``.
+
+    Returns
+    -------
+    dict
+        ``interval`` ((lo, hi)), ``value``, ``n`` (residuals), ``sse_min`` (deg²), ``others``.
+    """
+    others = tuple(f for f in fit if f != name)
+    b = {**FITTABLE, **(bounds or {})}
+    lo, hi = b[name]
+    scaled = IOData(np.arange(len(data), dtype=np.float64) * Ts, data.u, data.y, data.name)
+    count = [0]
+
+    def cost(v: float) -> float:
+        cfg = config_with(base_config, {name: v})
+        if others:
+            prob = _BenchProblem(scaled, cfg, others, Ts, chunk, {k: b[k] for k in others})
+            _, _, c = prob.run(max_iters)
+            count[0] = sum(np.asarray(r).size for r in prob.residual_star)
+            return c
+        prob = _BenchProblem(scaled, cfg, (name,), Ts, chunk, {name: (lo, hi)})
+        c, count[0] = prob.sse_at({name: v})
+        return c
+
+    sse_min = cost(value)
+    interval = profile_interval(cost, value, count[0], scale=scale, bounds=(lo, hi))
+    return {"interval": interval, "value": value, "n": count[0], "sse_min": sse_min,
+            "others": list(others)}  # fmt: skip
 
 
 def calibrate(

@@ -466,6 +466,10 @@ def estimate_ts(
             )
     from twin.supervisor import SupervisorConfig
 
-    lowers = {e["name"]: ("lower", *e["interval"]) for e in ev if e["interval"] is not None}
+    lowers: dict[str, tuple[str, float, float]] = {
+        e["name"]: ("lower", float(e["interval"][0]), float(e["interval"][1]))
+        for e in ev
+        if e["interval"] is not None
+    }
     Ts = assumed_period(lowers, (dt, SupervisorConfig().period))
     return TsEstimate(Ts=Ts, interval=interval, evidence=ev, detail=detail)

@@ -104,3 +104,57 @@ def test_from_article_refuses_a_fit_list_before_any_work(tmp_path, capsys) -> No
     err = capsys.readouterr().err
     assert len([x for x in err.splitlines() if x.strip()]) == 1 and "--fit" in err
     assert not out.exists()
+
+
+def test_profile_interval_of_a_quadratic_log_likelihood_is_its_wald_interval() -> None:
+    """Linear regression y = θ x + e: the cost Σ (y − θ x)² is exactly quadratic in θ, so the
+    profile set n ln(S(θ) / S0) ≤ 3.841 has the closed-form half-width
+    sqrt(S0 (e^(3.841 / n) − 1) / Σ x²), which for large n is the Wald half-width
+    1.96 sqrt(S0 / n / Σ x²); an end beyond a bound is the bound."""
+    import numpy as np
+
+    from identification.calibration import CHI2_1_95, profile_interval
+
+    rng = np.random.default_rng(5)
+    n = 2000
+    x = rng.uniform(-1.0, 1.0, n)
+    y = 0.7 * x + rng.normal(0.0, 0.1, n)
+    sxx = float(x @ x)
+    th = float(x @ y) / sxx
+
+    def cost(t: float) -> float:
+        return float(np.sum((y - t * x) ** 2))
+
+    s0 = cost(th)
+    half = math.sqrt(s0 * (math.exp(CHI2_1_95 / n) - 1.0) / sxx)
+    wald = 1.959964 * math.sqrt(s0 / n / sxx)
+    lo, hi = profile_interval(cost, th, n, scale=1e-4)
+    assert lo == pytest.approx(th - half, abs=1e-10) and hi == pytest.approx(th + half, abs=1e-10)
+    assert half == pytest.approx(wald, rel=1e-3)
+    lo, hi = profile_interval(cost, th, n, scale=1e-4, bounds=(th - half / 2, math.inf))
+    assert lo == th - half / 2 and hi == pytest.approx(th + half, abs=1e-10)
+    with pytest.raises(ValueError, match="scale"):
+        profile_interval(cost, th, n, scale=0.0)
+
+
+def test_motor_constant_profile_of_the_article_twin_matches_its_wald_interval() -> None:
+    """The shipped article preset on its own record (the TS model's staircase, seed 0): the
+    motor constant's profile interval (the cost re-simulated at each value) contains the fit
+    and has the Wald half-width of mujoco.sysid's Jacobian within 10 % (the cost is nearly
+    quadratic there)."""
+    from experiments.identification_runs import excite
+    from identification.calibration import profile_likelihood
+    from twin import presets
+    from twin.constants import ARTICLE_TS_ASSUMED_S as TS
+
+    d = presets.describe("article")
+    st = d["fit"]["identifiability"]["motor.motor_constant"]
+    cfg = presets.load("article")
+    v = cfg.motor.motor_constant
+    data = excite("article", staircase(640, TS, seed=0), TS, "seed0")
+    prof = profile_likelihood(data, "motor.motor_constant", v, base_config=cfg, Ts=TS,
+                              chunk=20, scale=st["ci95"])  # fmt: skip
+    lo, hi = prof["interval"]
+    assert lo < v < hi and prof["n"] == 576
+    assert (hi - lo) / 2 == pytest.approx(st["ci95"], rel=0.10)
+    assert st["profile95"] == pytest.approx([lo, hi], rel=1e-6)  # the preset records it
