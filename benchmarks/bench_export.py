@@ -3,7 +3,8 @@
 Run: ``.venv/bin/python benchmarks/bench_export.py [--repeats 20]``.  For ``pdc``, ``pid`` and
 ``pdc-article`` (shipped tunings, nominal calibration twin):
 
-1. one ellipse lap (2 pi s, Ts 0.02 s: 314 ticks) of the Python controller on the coupled twin,
+1. one ellipse lap (2 pi s at the assumed Ts, 0.025 s: 251 ticks) of the Python controller on
+   the coupled twin,
    with the spec's sensing stages, records what the controller saw each tick;
 2. per-tick cost on this CPU, medians, all measured in this process on those same inputs:
    the Python controller's ``compute`` (``perf_counter_ns`` around each call), the compiled C
@@ -47,6 +48,7 @@ from controllers.export.sil import SIL_FLAGS, SILController
 from experiments.exporting import export_controller
 from experiments.running import build_parts, build_stages, run_spec
 from experiments.spec import RunSpec
+from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.loop import run_closed_loop
 
 CONTROLLERS = ("pdc", "pid", "pdc-article")
@@ -62,7 +64,7 @@ AVR_VARIANTS: tuple[tuple[str, dict[str, Any]], ...] = (
     ("both, 17-point grid", {"expf": "table",
                              "inverse": {"n_grid": 17, "n_bisect": 0, "n_newton": 3}}),
 )  # fmt: skip
-TS_S = 0.02
+TS_S = ARTICLE_TS_ASSUMED_S  # the shipped gains hold only there
 
 _HARNESS = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -428,7 +430,8 @@ def pil_tables(args: argparse.Namespace) -> None:
             hd = root / f"host_{len(variants)}"
             export_controller("pdc", hd, measure=False, **opts)
             variants.append((label, st, _twin_rmse(hd, "pdc")))
-    print(f"\nmeasured on the targets (PIL; one lap of {len(seen)} ticks replayed; Ts = 20 ms; "
+    print(f"\nmeasured on the targets (PIL; one lap of {len(seen)} ticks replayed; "
+          f"Ts = {TS_S * 1e3:g} ms; "
           f"AVR: simavr, exact cycles at 16 MHz; M4F: QEMU instructions x CPI {M4F_CPI:g} "
           f"(interval {M4F_CPI_RANGE[0]:g}-{M4F_CPI_RANGE[1]:g}) at 72 MHz):")  # fmt: skip
     print("| controller | target | cycles / tick, median / max | time, median / max | "

@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/bench_loop.py [--repeats 5] [--duration 60]``.
 
-The main job is ``RunSpec(plant="coupled", controller="pdc", Ts=0.02)``: the coupled twin, the
+The main job is ``RunSpec(plant="coupled", controller="pdc", Ts=TS)``: the coupled twin, the
 shipped tracking PDC (TS-map inverse feed-forward, integral PDC feedback, compensations), the
 article's ellipse, built by :func:`experiments.running.build_parts` with the twin's sensing stages
 (:func:`~experiments.running.build_stages`: encoder noise, integer duty, computation delay at
@@ -27,6 +27,7 @@ import numpy as np
 
 from experiments.running import build_parts, build_stages
 from experiments.spec import RunSpec
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 from twin.loop import run_closed_loop
 
 
@@ -148,11 +149,9 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=60.0, help="s per run (default 60)")
     args = parser.parse_args()
     jobs = {
-        "pdc": RunSpec(plant="coupled", controller="pdc", Ts=0.02, duration=args.duration),
-        "pdc, no stages": RunSpec(
-            plant="coupled", controller="pdc", Ts=0.02, duration=args.duration
-        ),
-        "pid": RunSpec(plant="coupled", controller="pid", Ts=0.02, duration=args.duration),
+        "pdc": RunSpec(plant="coupled", controller="pdc", Ts=TS, duration=args.duration),
+        "pdc, no stages": RunSpec(plant="coupled", controller="pdc", Ts=TS, duration=args.duration),
+        "pid": RunSpec(plant="coupled", controller="pid", Ts=TS, duration=args.duration),
     }
     for spec in jobs.values():  # warm: compiled kernels, TS model, caches
         bench_run(spec.replace(duration=0.2))
@@ -177,9 +176,9 @@ def main() -> None:
             rec = run_closed_loop(*build_parts(spec), duration=spec.duration, Ts=spec.Ts,
                                   stages=build_stages(spec))  # fmt: skip
             walls[name]["ctrl"].append(bench_controller(spec, rec["q_meas"], rec["q_ref"]))
-    ticks = round(args.duration / 0.02)
+    ticks = round(args.duration / TS)
     print(
-        f"coupled twin, {args.duration:g} s at Ts = 0.02 s ({ticks} ticks, {nsteps} physics "
+        f"coupled twin, {args.duration:g} s at Ts = {TS:g} s ({ticks} ticks, {nsteps} physics "
         f"steps), {args.repeats} repeats (medians)"
     )
     for name, w in walls.items():

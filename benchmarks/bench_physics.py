@@ -45,7 +45,7 @@ from twin.config import TwinConfig
 from twin.errors import SimulationError
 from twin.plant import MujocoPlant
 
-TS_S = 0.02
+TS_S = 0.025  # twin.constants.ARTICLE_TS_ASSUMED_S
 
 
 @dataclasses.dataclass(frozen=True)

@@ -59,8 +59,8 @@ def main(argv: list[str] | None = None) -> int:
         for name, spec in variants.items():
             times[name].append(wall(spec))
     med = {k: statistics.median(v) for k, v in times.items()}
-    ticks = round(args.duration / 0.02)
-    print(f"{ticks} ticks of 20 ms, medians of {args.repeats} (s per run, ms per tick):")
+    ticks = round(args.duration / 0.025)  # twin.constants.ARTICLE_TS_ASSUMED_S
+    print(f"{ticks} ticks of 25 ms, medians of {args.repeats} (s per run, ms per tick):")
     for name, t in med.items():
         print(f"  {name:48s} {t:8.3f} s  {1e3 * t / ticks:7.3f} ms/tick")
     for base, sup in (

@@ -67,7 +67,7 @@ from twin.config import TwinConfig
 from twin.kinematics import passive_angles
 from twin.loop import steps_per_tick
 
-TS = 0.02
+TS = 0.025  # twin.constants.ARTICLE_TS_ASSUMED_S (the shipped gains hold only there)
 
 
 def specs(n: int, duration: float, controller: str) -> list[RunSpec]:

@@ -11,7 +11,7 @@ R=${REHABTWIN:-.venv/bin/rehabtwin}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 step() { [ $# -eq 0 ] || [[ " $STEPS " == *" $1 "* ]]; }
 STEPS=" ${*:-all} "
-[ "$STEPS" = " all " ] && STEPS=" article_twin readings fair main compare deferred tune validate stability stretch patient faults faults_patient supervision sweep paper figures gif viewer mc export "
+[ "$STEPS" = " all " ] && STEPS=" article_twin readings fair main compare deferred tune table3 validate stability stretch patient faults faults_patient supervision sweep paper figures gif viewer mc export "
 # the article twin first: every number on the article-matched twin (deferred, readings, tune's
 # RMS_SIMU, compare's article rows) is on the preset it writes
 step article_twin && $R identify calibrate --from-article --out reports/article_twin --preset-out twin/presets/article.json
@@ -36,6 +36,7 @@ if step deferred; then
   cp reports/deferred/deferred_coupling.png docs/img/deferred_coupling.png
 fi
 step tune && $R tune campaign --Ts 0.025 --twin article --out reports/tune
+step table3 && $R identify table3 --out reports/identify_table3   # Table 3 on the bench twin, 10 000 epochs
 step validate && $R tune validate --out reports/validate --belief both
 step stability && $R tune stability --out reports/stability
 if step stretch; then
