@@ -76,8 +76,8 @@ def decoupled_run(
     ------
     RehabTwinError
         A one-line refusal when the plant or the controller cannot run at the record's Ts —
-        the TS model holds at its identified 0.02 s only (``TSModelError``), ``pid`` and
-        ``pdc`` ship gains tuned at 0.02 s (``experiments.registry.RegistryError``).
+        the TS model holds at its identified period only (``TSModelError``), ``pid`` and
+        ``pdc`` ship gains tuned at the assumed 0.025 s (``experiments.registry.RegistryError``).
     ValueError
         An unknown plant, or no controller name given or recorded.
     """

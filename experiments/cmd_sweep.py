@@ -59,7 +59,7 @@ Dimensions (for --grid and --draw):
                      friction.enabled (true/false), driver.deadzone (counts),
                      motor.motor_constant (N m/A), encoder.counts_per_rev, ...
   Ts                 control period, s (pdc, pid and pdc-article run only at the period they
-                     were tuned / identified at, 0.02 s: another one is refused up front with
+                     were tuned / identified at, 0.025 s: another one is refused up front with
                      the command that regenerates them)
   omega              ellipse rate, rad/s (trajectory speed); also reference.a|b|xc|yc, m
 Distributions for --draw KEY=DIST:P1,P2, drawn with numpy.random.default_rng(SEED):

@@ -2,7 +2,7 @@
 plant levels.
 
 ``python -m experiments.doc_figures [--out reports/figures] [--controller pid]`` runs the article's
-ellipse (Eq. 40, two laps at Ts = 0.02 s, scored over the second lap) with one controller on
+ellipse (Eq. 40, two laps at the assumed Ts, scored over the second lap) with one controller on
 
 * the TS model of each joint (:class:`identification.ts_plant.TSPlant`), one joint at a time,
 * the bench twin of each joint (``MujocoPlant.from_scene("bench")``), one joint at a time,

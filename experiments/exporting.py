@@ -21,6 +21,7 @@ from controllers.export.provenance import _data_files, _provenance
 from controllers.export.targets import TARGET_NAMES, require
 from experiments.registry import RegistryError, controller_entry, make_controller
 from twin.config import TwinConfig
+from twin.constants import ARTICLE_TS_ASSUMED_S
 
 __all__ = ["export_controller"]
 
@@ -29,7 +30,7 @@ def export_controller(
     name: str,
     out: str | Path,
     *,
-    Ts: float = 0.02,
+    Ts: float = ARTICLE_TS_ASSUMED_S,
     twin_config: Any = None,
     params: Mapping[str, Any] | None = None,
     data_file: str | Path | None = None,

@@ -468,6 +468,8 @@ def run_readings(
     t0 = time.perf_counter()
     grid = tuple(check_dz_width(w, "a dead-zone width of the fit") for w in dz_grid)
     readings = [r for r in enumerate_readings(second_pass=True, dz_widths=grid) if r.error == 1]
+    if not any(r.name == BEST_READING for r in readings):  # its width is not on this grid
+        readings.append(parse_reading(BEST_READING))
     res = ts_model_runs(readings, Ts, sine_s=sine_s, ellipse_s=ellipse_s)
     log(f"[readings] {len(readings)} laws (with every dead-zone width) on the TS model at "
         f"Ts = {Ts} s [{time.perf_counter() - t0:.1f} s]")  # fmt: skip
@@ -560,7 +562,7 @@ def run_readings(
             row["rank"] = rank
         best = ranked[0]
         placing = next(x for x in ranked if _places_printed(x["reading"]))
-        controller = next(x for x in ranked if _controller_can_be(x["reading"]))
+        controller = next((x for x in ranked if _controller_can_be(x["reading"])), None)
         with_twin = [x for x in ranked if x["d_all"] is not None]
         spread: dict[str, list[float]] = {}
         for run in ("tw_sine", "tw_ell1", "tw_ell12"):
@@ -573,8 +575,9 @@ def run_readings(
             "best": _row_json(best), "best_placing": _row_json(placing),
             "best_stability": rule_stability(best["name"]),
             "placing_stability": rule_stability(placing["name"]),
-            "best_controller": _row_json(controller),
-            "controller_stability": rule_stability(controller["name"]),
+            "best_controller": None if controller is None else _row_json(controller),
+            "controller_stability": None if controller is None
+            else rule_stability(controller["name"]),
             "shipped": None if ship_row is None else _row_json(ship_row),
             "twin_term_spread": spread,
         }  # fmt: skip
@@ -750,10 +753,11 @@ def report_markdown(result: dict[str, Any], *, figures: bool = True) -> str:
             f"distance {_fmt(p['d_all'])} (TS runs {_fmt(p['d_ts'])}). Its rule loops: "
             f"{_stability_line(h['placing_stability'])}.",
             "",
-            f"Best reading a controller can be (started on the reference, `ir`; the candidates "
-            f"for `pdc-article`'s default): `{c['name']}` (rank {c['rank']}), distance "
-            f"{_fmt(c['d_all'])} (TS runs {_fmt(c['d_ts'])}). Its rule loops: "
-            f"{_stability_line(h['controller_stability'])}.",
+            "Best reading a controller can be (started on the reference, `ir`; the candidates "
+            "for `pdc-article`'s default): " + ("none among these readings" if c is None else
+            f"`{c['name']}` (rank {c['rank']}), distance {_fmt(c['d_all'])} (TS runs "
+            f"{_fmt(c['d_ts'])}). Its rule loops: {_stability_line(h['controller_stability'])}")
+            + ".",
             "",
             "Run terms of the winner: " + ", ".join(f"{k} {_fmt(v, 3)}"
                                                   for k, v in b["terms"].items()) + ".",

@@ -32,7 +32,7 @@ The controllers (:data:`CONTROLLERS`, one name one controller everywhere):
   :func:`controllers.tracking_pdc.article_pdc`.
 
 All broadcast over twins (``batchable``).  ``pid``, ``pdc`` and ``pdc-rules`` ship gains tuned at
-Ts = 0.02 s and refuse another period with a :class:`RegistryError` that names the command
+Ts = 0.025 s and refuse another period with a :class:`RegistryError` that names the command
 regenerating the tuning (``rehabtwin tune coupled``).
 
 Plants
@@ -130,7 +130,7 @@ class ControllerEntry:
     rmse_bound_deg : mapping of str to float
         Per supported plant: the largest joint RMSE (deg) the registry test accepts over the
         second half of a :data:`RMSE_TEST_DURATION_S` run along the article's ellipse at the
-        default Ts (0.02 s), both joints of a single-joint plant (measured values with a margin,
+        default Ts (0.025 s), both joints of a single-joint plant (measured values with a margin,
         written beside each entry; see ``tests/test_registry.py``).
     params : tuple of str
         Keyword parameters the factory accepts (anything else is refused).
@@ -218,10 +218,10 @@ _PDC_PARAMS: tuple[str, ...] = PDCParams.names()
 #:   (parameter ``reading``, default :data:`controllers.article_readings.BEST_READING`),
 #:   :func:`controllers.tracking_pdc.article_pdc`.
 #:
-#: ``pid`` and ``pdc`` ship gains tuned at Ts = 0.02 s and refuse any other period (the message
+#: ``pid`` and ``pdc`` ship gains tuned at Ts = 0.025 s and refuse any other period (the message
 #: names the command that regenerates them).  The twin's simple ``JointPID`` and the TS-model
 #: ``PDCController`` stay in :mod:`controllers` (tuning, tests) under no registry name.
-#: The RMSE bounds are the registry test's protocol (3 s run at Ts 0.02 on the default twin,
+#: The RMSE bounds are the registry test's protocol (3 s run at the assumed Ts on the default twin,
 #: second half, the larger joint RMSE); the measured value is written beside each bound.
 CONTROLLERS: dict[str, ControllerEntry] = {
     e.name: e
@@ -232,9 +232,9 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             plants=_ALL_PLANTS,
             batchable=True,
             per_twin=True,  # kc and deadzone scaled per told twin (controllers.compensation)
-            # measured ts/bench/coupled 0.265/0.057/0.035 (per-joint gains of the fair campaign,
-            # sensing defaults)
-            rmse_bound_deg={"ts": 0.35, "bench": 0.1, "coupled": 0.06},
+            # measured ts/bench/coupled 0.296/0.137/0.097 (per-joint gains of the fair campaign at
+            # Ts = 0.025 s, sensing defaults)
+            rmse_bound_deg={"ts": 0.4, "bench": 0.2, "coupled": 0.15},
             params=_PID_PARAMS,
             config=PIDParams,
             data_files=("tuned_pid.json",),
@@ -246,9 +246,9 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             plants=_ALL_PLANTS,
             batchable=True,
             per_twin=True,  # deadzone and coulomb scaled per told twin
-            # measured ts/bench/coupled 0.134/0.077/0.078 (inverse law tuned on the coupled twins;
-            # on the TS model the compensations act at the reference twin's scale, factor 1)
-            rmse_bound_deg={"ts": 0.2, "bench": 0.12, "coupled": 0.12},
+            # measured ts/bench/coupled 0.160/0.089/0.099 at Ts = 0.025 s (inverse law tuned on the
+            # coupled twins; on the TS model the compensations act at the reference twin's scale)
+            rmse_bound_deg={"ts": 0.25, "bench": 0.15, "coupled": 0.15},
             params=_PDC_PARAMS,
             config=PDCParams,
             data_files=("tuned_pdc.json",),
@@ -260,8 +260,8 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             plants=_ALL_PLANTS,
             batchable=True,
             per_twin=True,  # deadzone and coulomb scaled per told twin
-            # measured ts/bench/coupled 0.381/0.267/0.260 (per-rule poles from scratch at the
-            # campaign's budget: the 52-D search does not converge, README "Tuned fairly")
+            # measured ts/bench/coupled 0.262/0.124/0.099 at Ts = 0.025 s (per-rule poles from
+            # scratch at the campaign's budget, README "Tuned fairly")
             rmse_bound_deg={"ts": 0.5, "bench": 0.35, "coupled": 0.35},
             params=PDCRulesParams.names(),
             config=PDCRulesParams,
@@ -277,7 +277,7 @@ CONTROLLERS: dict[str, ControllerEntry] = {
             # the best reading (controllers.article_readings.BEST_READING): the article's law
             # tracks the TS model (the plain reading drifts off on q12); on the nominal twins it
             # lags by several degrees (the model is not the nominal actuator)
-            rmse_bound_deg={"ts": 8.0, "bench": 25.0, "coupled": 25.0},  # measured 4.2/14.4/14.4
+            rmse_bound_deg={"ts": 8.0, "bench": 25.0, "coupled": 25.0},  # measured 1.5/9.5/9.5
             params=ArticlePDCParams.names(),
             config=ArticlePDCParams,
             doc="the article's fuzzy PDC (printed gains) under its shipped reading, the first "
@@ -356,7 +356,7 @@ def make_controller(
     ------
     RegistryError
         Unknown name or parameter, an unsupported plant, or a value the controller refuses —
-        e.g. ``pid`` / ``pdc`` at a Ts other than the shipped tuning's 0.02 s (the message names
+        e.g. ``pid`` / ``pdc`` at a Ts other than the shipped tuning's 0.025 s (the message names
         the command that regenerates the tuning at that period).
     """
     entry = controller_entry(name)

@@ -344,7 +344,7 @@ class SweepDefinition:
 
     def check_controllers(self, cases: Iterable[tuple[dict[str, Any], RunSpec]]) -> None:
         """Refuse up front a controller that cannot run a case's period or plant (e.g. ``pid`` /
-        ``pdc`` at a Ts other than the 0.02 s they were tuned at): one controller is built per
+        ``pdc`` at a Ts other than the 0.025 s they were tuned at): one controller is built per
         distinct (controller, plant, joint, Ts), and the refusal names the case's Ts and the
         command that regenerates the controller there.
 

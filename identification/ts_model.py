@@ -433,7 +433,7 @@ class TSModel:
     def article(cls) -> TSModel:
         """The article's model: Table 4 MFs and the 8 consequents of §4.1, signs reconstructed.
 
-        Units: deg and PWM counts; ``Ts`` = 0.02 s (estimated, the article does not state it:
+        Units: deg and PWM counts; ``Ts`` = 0.025 s (assumed, the article does not state it:
         ``docs/sampling_period.md``).  The reconstruction and its evidence are in
         ``docs/ts_reconstruction.md``.
         """

@@ -59,7 +59,7 @@ class TSPlant:
     Ts : float, optional
         The run's control period in s.  It must equal the model's ``Ts`` when the model has one;
         a model without ``Ts`` takes it.  Default: the model's ``Ts``, else
-        ``twin.constants.ARTICLE_TS_ASSUMED_S`` (the article's estimated 0.02 s).
+        ``twin.constants.ARTICLE_TS_ASSUMED_S`` (the article's assumed 0.025 s).
     joint_name : str
         Name of the joint (default ``"q1"``).
     pwm_limit : float

@@ -11,7 +11,7 @@ Shipped presets
 ``nominal``
     ``TwinConfig()``: the rated motor and the project's assumptions (``twin.constants``).
 ``article``
-    The bench twin calibrated to the article's TS model at the settled Ts = 0.02 s (motor
+    The bench twin calibrated to the article's TS model at the assumed Ts = 0.025 s (motor
     constant, rotor inertia, gearbox friction, dead zone; ``docs/identification.md``).  The PDC
     studies use it by default (:data:`DEFAULT`).
 """
