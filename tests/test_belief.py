@@ -13,6 +13,7 @@ from experiments.assemble import assemble
 from experiments.running import run_spec
 from experiments.spec import RunSpec, SpecError, canonical_json
 from experiments.sweep_def import SweepDefinition
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 
 NOMINAL_DZ = 6.0  # counts: the twin the shipped compensations are stated for
 
@@ -104,7 +105,7 @@ def test_sweep_grid_values_are_known_draws_unknown_and_each_case_says_which():
         grid={"driver.deadzone": [0.0, 12.0], "payload.mass": [0.0, 2.0]},
         unknown=["driver.deadzone"],
         controllers=["pid"],
-        Ts=0.02,
+        Ts=TS,
         duration=1.0,
     )
     for case, spec in d.cases():
@@ -113,14 +114,14 @@ def test_sweep_grid_values_are_known_draws_unknown_and_each_case_says_which():
         assert told.driver.deadzone == base["driver"]["deadzone"]  # not told: the base twin's
         assert told.payload.mass == case["payload.mass"]  # told
         assert spec.twin_config().driver.deadzone == case["driver.deadzone"]  # the truth
-    known = SweepDefinition(grid={"driver.deadzone": [0.0, 12.0]}, Ts=0.02, duration=1.0)
+    known = SweepDefinition(grid={"driver.deadzone": [0.0, 12.0]}, Ts=TS, duration=1.0)
     assert all(c["unknown"] == "none" and s.controller_twin is None for c, s in known.cases())
     mc = SweepDefinition(
         mc=2,
         seed=1,
         draws={"friction.coulomb": "uniform:0.4,0.8", "payload.mass": "uniform:0,2"},
         known=["payload.mass"],
-        Ts=0.02,
+        Ts=TS,
         duration=1.0,
     )
     for case, spec in mc.cases():
@@ -142,10 +143,10 @@ def test_the_viewer_is_handed_loops_built_by_the_assembly():
     from experiments.cmd_view import controller_factories, live_spec
 
     settings = {"a": 0.1, "b": 0.05, "xc": 0.0, "yc": 0.3, "omega": 1.0, "payload": 0.7,
-                "duration": 1.0, "Ts": 0.02, "controller": "pid"}  # fmt: skip
+                "duration": 1.0, "Ts": TS, "controller": "pid"}  # fmt: skip
     loop = controller_factories()["pid"](settings)
     spec = live_spec("pid", settings)
-    assert loop.plant.config.payload.mass == 0.7 and loop.Ts == 0.02 and loop.n == 50
+    assert loop.plant.config.payload.mass == 0.7 and loop.Ts == TS and loop.n == round(1.0 / TS)
     np.testing.assert_array_equal(loop.q_ref, assemble(spec).q_ref)
     shipped = np.asarray(_shipped("pid")["deadzone"], dtype=float)  # told the nominal twin
     np.testing.assert_allclose(loop.controller.deadzone, shipped, rtol=1e-15)
@@ -166,7 +167,7 @@ def test_sweep_rows_and_summary_say_what_the_controller_was_not_told(tmp_path):
 
     out = tmp_path / "sw"
     argv = ["sweep", "--out", str(out), "--grid", "driver.deadzone=0,12", "--unknown",
-            "driver.deadzone", "--grid", "payload.mass=0", "--duration", "0.5", "--Ts", "0.02",
+            "driver.deadzone", "--grid", "payload.mass=0", "--duration", "0.5", "--Ts", str(TS),
             "--no-progress", "--backend", "batch"]  # fmt: skip
     assert main(argv) == 0
     rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]

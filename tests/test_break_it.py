@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from experiments.cli import main
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 
 QUICK = ["--duration", "0.3", "--controller", "pid"]
 
@@ -54,7 +55,7 @@ CASES = [
     ("identify calibrate --csv {tmp}/nope.csv --out {tmp}/c", "no such file"),
     # refused inside the work, before its first write: OUT is not even created
     ("export --controller nonsense --out {tmp}/x", "unknown controller"),
-    ("export --controller pid --Ts 0.01 --out {tmp}/x", "tuned at Ts = 0.02"),
+    ("export --controller pid --Ts 0.01 --out {tmp}/x", f"tuned at Ts = {TS:g}"),
 ]
 
 

@@ -13,6 +13,7 @@ from experiments.running import build_parts, build_stages
 from identification.ts_model import TSModel
 from twin.batch import BatchedPlant
 from twin.config import TwinConfig
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 from twin.plant import MujocoPlant, read_channels
 from twin.references import EllipseReference
 
@@ -91,8 +92,8 @@ def test_inverse_of_an_affine_map_is_the_closed_form(b: float) -> None:
 
 def _pair(**kw):
     ref = EllipseReference()
-    new = tuned_pdc(Ts=0.02, reference=ref, **kw)
-    old = tuned_pdc(Ts=0.02, reference=ref, **kw)
+    new = tuned_pdc(Ts=TS, reference=ref, **kw)
+    old = tuned_pdc(Ts=TS, reference=ref, **kw)
     old.__class__ = ReferencePDC
     old.reset()
     return ref, new, old
@@ -106,14 +107,14 @@ def test_pdc_tick_equals_the_numpy_tick(ff_state: str, blend: str, nsim: int | N
     ref, new, old = _pair(ff_state=ff_state, blend=blend)
     rng = np.random.default_rng(3)
     ticks = 60
-    q = ref.joint(np.arange(ticks) * 0.02)
+    q = ref.joint(np.arange(ticks) * TS)
     shape = (ticks, 2) if nsim is None else (ticks, nsim, 2)
     meas = (q if nsim is None else q[:, None, :]) + rng.normal(0, 0.01, shape)
     strict = 0
     for k in range(ticks):
         fb = new.fallback
-        un = new.compute(k * 0.02, meas[k], q[k])
-        uo = old.compute(k * 0.02, meas[k], q[k])
+        un = new.compute(k * TS, meas[k], q[k])
+        uo = old.compute(k * TS, meas[k], q[k])
         assert un.shape == uo.shape == meas[k].shape
         tol = 1e-8 if new.fallback == fb else 1e-2
         strict += new.fallback == fb
@@ -128,15 +129,15 @@ def test_pdc_tick_equals_the_numpy_tick(ff_state: str, blend: str, nsim: int | N
 def test_pdc_batch_with_per_twin_gains_equals_one_controller_per_twin() -> None:
     ref = EllipseReference()
     poles = np.array([[0.5, 0.6, 0.7], [0.4, 0.5, 0.9], [0.3, 0.3, 0.8]])[:, None, :]
-    batch = tuned_pdc(Ts=0.02, reference=ref, poles=np.broadcast_to(poles, (3, 2, 3)))
-    singles = [tuned_pdc(Ts=0.02, reference=ref, poles=np.broadcast_to(p, (2, 3))) for p in poles]
-    q = ref.joint(np.arange(40) * 0.02)
+    batch = tuned_pdc(Ts=TS, reference=ref, poles=np.broadcast_to(poles, (3, 2, 3)))
+    singles = [tuned_pdc(Ts=TS, reference=ref, poles=np.broadcast_to(p, (2, 3))) for p in poles]
+    q = ref.joint(np.arange(40) * TS)
     for k in range(40):
         y = q[k] + 0.01 * np.sin(k + np.arange(2))
-        ub = batch.compute(k * 0.02, y, q[k])  # one measurement, three gain sets
+        ub = batch.compute(k * TS, y, q[k])  # one measurement, three gain sets
         assert ub.shape == (3, 2)
         for i, c in enumerate(singles):
-            np.testing.assert_allclose(ub[i], c.compute(k * 0.02, y, q[k]), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(ub[i], c.compute(k * TS, y, q[k]), rtol=0, atol=1e-12)
 
 
 def _numpy_channels(p, d=None):

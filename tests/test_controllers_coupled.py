@@ -17,6 +17,7 @@ from experiments.tuning.coupled import (
     score_one_at_a_time,
 )
 from twin.config import TwinConfig
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 from twin.references import EllipseReference
 
 
@@ -62,8 +63,8 @@ def test_batched_scoring_equals_one_twin_at_a_time() -> None:
     """Two PID candidates on two scenarios: the batch of 4 twins gives the sequential costs."""
     scen = {k: SCENARIOS[k] for k in ("payload 0 kg", "dead zone 10")}
     X = np.array([[800.0, 4000.0, 5.0, 20.0, 5.0, 6.0], [400.0, 1000.0, 0.0, 10.0, 0.0, 0.0]])
-    batched = CoupledScorer("pid", scen, n_agents=2, Ts=0.02, nthread=1)(X)
-    seq = score_one_at_a_time("pid", X, scen, Ts=0.02)
+    batched = CoupledScorer("pid", scen, n_agents=2, Ts=TS, nthread=1)(X)
+    seq = score_one_at_a_time("pid", X, scen, Ts=TS)
     np.testing.assert_allclose(batched, seq, rtol=1e-9)
     assert np.all(np.isfinite(batched)) and np.all(batched > 0)
 
@@ -101,8 +102,8 @@ def test_tuned_pdc_on_one_joint_of_a_two_joint_reference() -> None:
 def test_batched_pdc_scoring_equals_one_twin_at_a_time() -> None:
     scen = {"payload 0 kg": SCENARIOS["payload 0 kg"]}
     X = np.array([[0.5, 0.6, 0.7, 0.5, 0.6, 0.7, 1.0, 6.0, 5.0, 5.0]])
-    batched = CoupledScorer("pdc", scen, n_agents=1, Ts=0.02, nthread=1)(X)
-    np.testing.assert_allclose(batched, score_one_at_a_time("pdc", X, scen, Ts=0.02), rtol=1e-9)
+    batched = CoupledScorer("pdc", scen, n_agents=1, Ts=TS, nthread=1)(X)
+    np.testing.assert_allclose(batched, score_one_at_a_time("pdc", X, scen, Ts=TS), rtol=1e-9)
 
 
 def test_compensation_scale_is_the_twins_dead_zone_and_coulomb_over_the_reference() -> None:
@@ -168,7 +169,7 @@ def test_per_rule_space_places_each_rules_own_poles() -> None:
     rng = np.random.default_rng(1)
     x = np.concatenate([rng.uniform(0.1, 0.9, 48), [1.1, 4.0, 7.0, 9.0]])
     assert PDC_RULES_SPACE.dim == 52 and PDC_RULES_SPACE.names[3] == "q1_r2_p1"
-    ctrl = make_controller("pdc-rules", x, Ts=0.02, reference=EllipseReference())
+    ctrl = make_controller("pdc-rules", x, Ts=TS, reference=EllipseReference())
     coef = ctrl.tsmap.coef
     for j in range(2):
         for r in range(8):
@@ -188,8 +189,8 @@ def test_per_rule_design_with_equal_poles_is_the_shared_pole_design() -> None:
     shared = np.array([0.5, 0.6, 0.7, 0.3, 0.8, 0.4, 1.2, 5.0, 6.0, 8.0])
     rules = np.concatenate([np.tile(shared[0:3], 8), np.tile(shared[3:6], 8), shared[6:]])
     ref = EllipseReference()
-    a = make_controller("pdc", shared, Ts=0.02, reference=ref)
-    b = make_controller("pdc-rules", rules, Ts=0.02, reference=ref)
+    a = make_controller("pdc", shared, Ts=TS, reference=ref)
+    b = make_controller("pdc-rules", rules, Ts=TS, reference=ref)
     np.testing.assert_allclose(a.K, b.K, rtol=1e-12)
     y, r = np.radians([30.0, 40.0]), np.radians([30.5, 39.0])
     np.testing.assert_allclose(a.compute(0.0, y, r), b.compute(0.0, y, r), rtol=1e-12)
@@ -200,7 +201,7 @@ def test_pid_space_is_per_joint() -> None:
 
     x = np.array([900.0, 5000.0, 20.0, 10.0, 3.0, 1500.0, 7000.0, 30.0, 15.0, 4.0, 5.0])
     assert PID_SPACE.dim == 11 and PID_SPACE.names[5] == "q12_kp"
-    pid = make_controller("pid", x, Ts=0.02, reference=EllipseReference())
+    pid = make_controller("pid", x, Ts=TS, reference=EllipseReference())
     np.testing.assert_array_equal(pid.kp, [900.0, 1500.0])
     np.testing.assert_array_equal(pid.ki, [5000.0, 7000.0])
     np.testing.assert_array_equal(pid.kd, [20.0, 30.0])
@@ -226,19 +227,19 @@ def test_tuned_files_round_trip_with_the_budget_of_every_run(tmp_path) -> None:
         ("pid", np.array([900.0, 5e3, 20.0, 10.0, 3.0, 1500.0, 7e3, 30.0, 15.0, 4.0, 5.0])),
     ):
         d = DESIGNS[name]
-        doc = tuned_data(d, {"x": x, "cost": 0.1, "seed": 12}, Ts=0.02, budget=budget,
+        doc = tuned_data(d, {"x": x, "cost": 0.1, "seed": 12}, Ts=TS, budget=budget,
                          command="rehabtwin tune coupled --ship", runs=runs)  # fmt: skip
         assert doc["budget"]["runs"] == 2 and doc["budget"]["seeds"] == [11, 12]
         assert doc["budget"]["evaluations_per_run"] == 12 and doc["space"]["dim"] == d.space.dim
         f = tmp_path / d.file
         f.write_text(json.dumps(doc))
-        want = make_controller(d.kind, x, Ts=0.02, reference=ref)
+        want = make_controller(d.kind, x, Ts=TS, reference=ref)
         if name == "pid":
-            got = tuned_pid(Ts=0.02, reference=ref, path=f)
+            got = tuned_pid(Ts=TS, reference=ref, path=f)
             for k in ("kp", "ki", "kd", "kv", "kc"):
                 np.testing.assert_allclose(getattr(got, k), getattr(want, k))
         else:
-            got = tuned_pdc_rules(Ts=0.02, reference=ref, path=f)
+            got = tuned_pdc_rules(Ts=TS, reference=ref, path=f)
             np.testing.assert_allclose(got.K, want.K, rtol=1e-12)
             np.testing.assert_allclose(got.coulomb, want.coulomb)
 

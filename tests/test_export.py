@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from twin.constants import ARTICLE_TS_ASSUMED_S
+
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 
 from controllers.export import (  # noqa: E402
@@ -405,7 +407,7 @@ def test_bad_exports_and_sil_specs_are_refused(exports, tmp_path):
     from experiments.sweep_def import SweepDefinition
 
     sweep = SweepDefinition(grid={"payload.mass": [0.0, 1.0]}, controllers=["pid"],
-                            sil=str(exports["pid"].directory), Ts=0.02)  # fmt: skip
+                            sil=str(exports["pid"].directory), Ts=ARTICLE_TS_ASSUMED_S)  # fmt: skip
     assert {spec.sil for _, spec in sweep.cases()} == {str(exports["pid"].directory)}
     assert sweep.to_dict()["sil"] == str(exports["pid"].directory)
     assert "sil" not in SweepDefinition(controllers=["pid"]).to_dict()
@@ -419,7 +421,8 @@ def test_cli_export_and_ellipse_sil(exports, tmp_path, capsys):
     assert {p.name for p in out.iterdir() if not p.name.startswith(".")} == {
         "rehab_pid.h", "rehab_pid.c", "README.md", "manifest.json"}  # fmt: skip
     readme = (out / "README.md").read_text()
-    assert "tuned_pid.json" in readme and "Ts = 0.02 s" in readme and "rehab_pid_step" in readme
+    assert "tuned_pid.json" in readme and f"Ts = {ARTICLE_TS_ASSUMED_S:g} s" in readme
+    assert "rehab_pid_step" in readme
     assert main(["ellipse", "--controller", "pid", "--sil", str(out), "--duration", "0.4",
                  "--out", str(tmp_path / "run")]) == 0  # fmt: skip
     assert "SIL" in capsys.readouterr().out

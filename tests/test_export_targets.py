@@ -5,7 +5,7 @@ untaken brne) measured by the simavr harness at the firmware's markers (+1: the 
 ``out``); QEMU's SysTick at the board's 25 MHz under ``-icount shift=6`` (64 ns per instruction)
 gives 64 / 40 counts per instruction, 0.625 instruction per count; and the Python controller
 the twin runs, fed the same measurement every tick (lockstep: duty within 1 count).  The PIL
-runs are short (0.5 s of the lap, 25 ticks).
+runs are short (0.5 s of the lap, 20 ticks at the assumed Ts).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from controllers.export import ExportError
 from controllers.export.targets import TARGETS, install_hint
 from experiments.exporting import export_controller
 from experiments.running import build_parts, build_stages
+from twin.constants import ARTICLE_TS_ASSUMED_S
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 
@@ -160,8 +161,11 @@ def test_pil_lockstep_duty_within_one_count(built, target):
         loop.step()
     st = pil.statistics()
     pil.close()
-    assert len(dd) == 25 and max(dd) <= 1
-    assert st["ticks"] == 25 and st["cycles_max"] >= st["cycles_median"] > 1000
+    assert len(dd) == round(0.5 / ARTICLE_TS_ASSUMED_S) and max(dd) <= 1
+    assert (
+        st["ticks"] == round(0.5 / ARTICLE_TS_ASSUMED_S)
+        and st["cycles_max"] >= st["cycles_median"] > 1000
+    )
     assert st["fault_ticks"] == 0 and st["stack_high_water_bytes"] > 100
 
 
@@ -174,7 +178,8 @@ def test_cli_ellipse_pil_writes_cycle_statistics_and_refuses_edited_folders(buil
     assert main(["ellipse", "--pil", str(d), "--duration", "0.3", "--out",
                  str(tmp_path / "R")]) == 0  # fmt: skip
     m = json.loads((tmp_path / "R" / "metrics.json").read_text())["metrics"]["pil"]
-    assert m["target"] == "cortex-m4f" and m["ticks"] == 15 and m["cycles_median"] > 100
+    assert m["target"] == "cortex-m4f" and m["ticks"] == round(0.3 / ARTICLE_TS_ASSUMED_S)
+    assert m["cycles_median"] > 100
     assert 0 < m["share_of_Ts_max"] < 1 and m["fits"]
     (d / "pil_main.c").write_text((d / "pil_main.c").read_text() + "\n")
     assert main(["ellipse", "--pil", str(d), "--out", str(tmp_path / "R2")]) == 2
@@ -230,7 +235,7 @@ def test_sweep_pil_runs_each_case_on_the_emulator(built, tmp_path):
 
     d = str(built[("cortex-m4f", "pid")].directory)
     args = ["sweep", "--controller", "pid", "--pil", d, "--grid", "payload.mass=0,1.5",
-            "--duration", "0.2", "--Ts", "0.02"]  # fmt: skip
+            "--duration", "0.25", "--Ts", str(ARTICLE_TS_ASSUMED_S)]  # fmt: skip
     assert main([*args, "--out", str(tmp_path / "S")]) == 0
     rows = [json.loads(x) for x in (tmp_path / "S" / "results.jsonl").read_text().splitlines()]
     assert len(rows) == 2 and all(r["metrics"]["pil"]["ticks"] == 10 for r in rows)

@@ -13,6 +13,7 @@ from result_rows import batch_records_equal_inline
 from experiments.running import build_parts, build_stages, run_spec
 from experiments.spec import RunSpec
 from twin.config import ConfigError
+from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.driver import pwm_to_voltage
 from twin.faults import FAULT_KINDS, FaultError, fault_bits, parse_faults
 from twin.loop import ClosedLoop
@@ -22,7 +23,7 @@ from twin.stages import TickStage
 #: quantised angle and the reported one (the sensing stages' other effects stay on).
 TWIN = {"payload": {"mass": 1.5}, "encoder": {"noise_counts": 0.0}}
 T_FAULT = 0.4
-K_FAULT = 20  # the tick at T_FAULT (Ts = 0.02 s)
+K_FAULT = round(T_FAULT / ARTICLE_TS_ASSUMED_S)  # the tick at T_FAULT (16 at Ts = 0.025 s)
 RES = 2 * math.pi / 60000  # encoder resolution (rad per count)
 
 
@@ -196,7 +197,7 @@ def test_overrun_holds_the_command_on_missed_ticks() -> None:
     # the command the driver got after the stages is the record's pwm at the next tick
     u_sent = rec["pwm"][1:]  # pwm at t_{k+1} = tick k's command (after its delayed latch)
     k = np.arange(len(rec.t) - 1)
-    window = (k >= K_FAULT) & (k < K_FAULT + 10)
+    window = (k >= K_FAULT) & (k < K_FAULT + round(0.2 / ARTICLE_TS_ASSUMED_S))  # the fault's ticks
     missed = window & ((k - K_FAULT) % 2 == 0)
     held = np.all(u_sent[missed] == u_sent[np.flatnonzero(missed) - 1], axis=1)
     assert held.all()
@@ -479,7 +480,8 @@ def test_patient_pull_in_a_batch_gives_the_inline_run() -> None:
     ]  # fmt: skip
     inline = batch_records_equal_inline(specs)
     hand = inline[specs[0].hash].record["fault_peak_hand_force"]
-    assert np.all(hand[:15] == 0.0) and np.all(np.isfinite(hand)) and hand[16:].max() > 5.0
+    k0 = round(0.3 / ARTICLE_TS_ASSUMED_S)  # the onset's tick
+    assert np.all(hand[:k0] == 0.0) and np.all(np.isfinite(hand)) and hand[k0 + 1 :].max() > 5.0
 
 
 @pytest.mark.parametrize(

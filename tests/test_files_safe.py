@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from experiments.cli import main
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 from twin.record import RunRecord
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,7 +65,7 @@ BAD_INPUTS = [
     ("ellipse --out {run} --set payload.mas=2", "payload.mas"),
     ("ellipse --out {run} --set payload.mass=abc", "payload.mass"),
     ("ellipse --out {run} --Ts 0.0123", "whole multiple"),
-    ("ellipse --out {run} --Ts 0.01 --duration 0.5", "tuned at Ts = 0.02"),
+    ("ellipse --out {run} --Ts 0.01 --duration 0.5", f"tuned at Ts = {TS:g}"),
     ("ellipse --out {run} --controller nonsense", "valid controllers"),
     ("compare --out {sweep} --set friction.coulomb=-1 --duration 0.5", "friction.coulomb"),
     ("compare --out {sweep} --duration 0.5 --controller pid", "holds a sweep's results"),
@@ -88,7 +89,7 @@ BAD_INPUTS = [
     ("view {good}/junk.npz --duration 0", "not an NPZ"),
     ("view {good}/nan.npz --duration 0", "'q' is not finite"),
     ("tune validate --Ts 0 --out {run}", "--Ts"),
-    ("tune validate --Ts 0.01 --out {run}", "tuned at Ts = 0.02"),
+    ("tune validate --Ts 0.01 --out {run}", f"tuned at Ts = {TS:g}"),
 ]
 
 

@@ -15,6 +15,7 @@ import pytest
 
 from experiments import paper
 from experiments.cli import build_parser, main
+from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.errors import RehabTwinError
 
 #: The smallest budget: every section runs, in seconds.
@@ -61,7 +62,7 @@ def test_every_section_is_written_beside_the_article(tiny_report: tuple[Path, in
         assert data["status"] == "ok", data.get("error")
     assert "FAILED" not in report
     assert "REDUCED" in report  # the tiny budget is flagged
-    assert "Ts = 0.02 s" in report and "docs/sampling_period.md" in report
+    assert f"Ts = {ARTICLE_TS_ASSUMED_S:g} s" in report and "docs/sampling_period.md" in report
     # figures referenced in the report exist
     for target in re.findall(r"!\[[^]]*\]\(([^)]+)\)", report):
         assert (out / target).is_file(), target

@@ -17,6 +17,7 @@ from experiments.registry import (
 )
 from experiments.running import build_parts, run_spec
 from experiments.spec import RunSpec
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 from twin.protocols import Controller, Plant
 
 
@@ -51,16 +52,16 @@ def test_every_controller_on_every_plant_it_supports(controller, plant, joint):
 def test_entries_build_protocol_objects_and_batchable_ones_broadcast():
     for name, entry in CONTROLLERS.items():
         assert entry.doc and set(entry.rmse_bound_deg) == set(entry.plants)
-        ctrl = make_controller(name, Ts=0.02, joint_names=JOINTS)
+        ctrl = make_controller(name, Ts=TS, joint_names=JOINTS)
         assert isinstance(ctrl, Controller)
         if entry.batchable:  # compute() over a leading twin axis = per-twin compute()
             y = np.array([[0.1, 0.9], [0.2, 0.8], [0.0, 1.0]])
             r = np.array([0.15, 0.85])
-            batched = [make_controller(name, Ts=0.02, joint_names=JOINTS) for _ in range(2)]
+            batched = [make_controller(name, Ts=TS, joint_names=JOINTS) for _ in range(2)]
             u = batched[0].compute(0.0, y, np.broadcast_to(r, y.shape))
             u2 = batched[0].compute(0.02, y * 1.01, np.broadcast_to(r, y.shape))
             for i in range(3):
-                single = make_controller(name, Ts=0.02, joint_names=JOINTS)
+                single = make_controller(name, Ts=TS, joint_names=JOINTS)
                 np.testing.assert_allclose(single.compute(0.0, y[i], r), u[i])
                 np.testing.assert_allclose(single.compute(0.02, y[i] * 1.01, r), u2[i])
     for name in PLANTS:
@@ -82,11 +83,11 @@ def test_cli_names_match_the_registries():
 
 def test_unknown_names_and_parameters_are_refused():
     with pytest.raises(RegistryError, match="valid controllers"):
-        make_controller("nope", Ts=0.02, joint_names=JOINTS)
+        make_controller("nope", Ts=TS, joint_names=JOINTS)
     with pytest.raises(RegistryError, match="valid plants"):
         make_plant("nope")
     with pytest.raises(RegistryError, match="valid"):
-        make_controller("pid", Ts=0.02, joint_names=JOINTS, gain=3.0)
+        make_controller("pid", Ts=TS, joint_names=JOINTS, gain=3.0)
     with pytest.raises(RegistryError, match="joint must be one of"):
         make_plant("bench", joint="q2")
 
@@ -100,8 +101,12 @@ def test_pdc_gains_are_the_article_printed_blocks():
     K = article_gains(("q1", "q12"))
     np.testing.assert_allclose(np.abs(K[0]).ravel(), np.ravel(blocks["sec42_first"]), rtol=2e-3)
     np.testing.assert_allclose(np.abs(K[1]).ravel(), np.ravel(blocks["sec42_second"]), rtol=2e-3)
-    ctrl = make_controller("pdc-article", Ts=0.02, joint_names=JOINTS)
-    np.testing.assert_array_equal(ctrl.K, K)
+    # the default reading (controllers.article_readings.BEST_READING) puts Table 6's block on
+    # q12 too (`_q6`): both joints carry the first printed block
+    ctrl = make_controller("pdc-article", Ts=TS, joint_names=JOINTS)
+    for j in (0, 1):
+        np.testing.assert_allclose(np.abs(ctrl.K[j]).ravel(), np.ravel(blocks["sec42_first"]),
+                                   rtol=2e-3)  # fmt: skip
 
 
 def test_one_name_one_controller():
@@ -109,31 +114,31 @@ def test_one_name_one_controller():
     from controllers.pid import PID, load_tuned_pid
     from controllers.tracking_pdc import TUNED_PDC_RULES_FILE, TrackingPDC, load_tuned_pdc
 
-    pid = make_controller("pid", Ts=0.02, joint_names=JOINTS)
+    pid = make_controller("pid", Ts=TS, joint_names=JOINTS)
     assert type(pid) is PID
     shipped = load_tuned_pid()["params"]
     np.testing.assert_array_equal(pid.kp, shipped["kp"])
     np.testing.assert_array_equal(pid.kv, shipped["kv"])
-    pdc = make_controller("pdc", Ts=0.02, joint_names=JOINTS)
+    pdc = make_controller("pdc", Ts=TS, joint_names=JOINTS)
     assert type(pdc) is TrackingPDC and pdc.integral
     params = load_tuned_pdc()["params"]
     assert pdc.ff_state == params["ff_state"]
     np.testing.assert_array_equal(pdc.ff_scale, params["ff_scale"])
-    rules = make_controller("pdc-rules", Ts=0.02, joint_names=JOINTS)
+    rules = make_controller("pdc-rules", Ts=TS, joint_names=JOINTS)
     assert type(rules) is TrackingPDC and rules.ff_state == "inverse"
     poles = np.asarray(load_tuned_pdc(default_file=TUNED_PDC_RULES_FILE)["params"]["poles"])
     assert poles.shape == (2, 8, 3)  # its own poles per rule and joint
     assert not np.allclose(rules.K, rules.K[:, :1])  # so its rules' gains differ
     from controllers.article_readings import BEST_READING, ReadingPDC
 
-    art = make_controller("pdc-article", Ts=0.02, joint_names=JOINTS)
+    art = make_controller("pdc-article", Ts=TS, joint_names=JOINTS)
     assert type(art) is ReadingPDC and art.reading.name == BEST_READING
     assert all(e.batchable for e in CONTROLLERS.values())
 
 
 @pytest.mark.parametrize("name", ["pid", "pdc", "pdc-rules"])
 def test_tuned_controllers_refuse_another_period_clearly(name):
-    with pytest.raises(RegistryError, match=r"0\.02 s.*rehabtwin tune coupled") as info:
+    with pytest.raises(RegistryError, match=rf"{TS:g} s.*rehabtwin tune coupled") as info:
         make_controller(name, Ts=0.05, joint_names=JOINTS)
     assert f"controller {name!r}" in str(info.value) and "\n" not in str(info.value)
     with pytest.raises(RegistryError, match="tuned"):

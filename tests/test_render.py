@@ -11,6 +11,7 @@ import pytest
 
 from controllers.pid import JointPID
 from experiments.running import run_spec
+from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.loop import run_closed_loop
 from twin.plant import MujocoPlant
 from twin.record import RunRecord
@@ -184,9 +185,10 @@ def test_cli_render_gif_and_still(tmp_path, run, gl_ok):
 
 @pytest.fixture(scope="module")
 def run_article_ts() -> RunRecord:
-    """A coupled run at the article's Ts = 0.02 s (the TS model's and the shipped tunings')."""
+    """A coupled run at the article's assumed Ts (the TS model's and the shipped tunings')."""
     plant = MujocoPlant.from_scene("coupled")
-    return run_closed_loop(plant, JointPID(Ts=0.02), EllipseReference(), duration=1.0, Ts=0.02)
+    Ts = ARTICLE_TS_ASSUMED_S
+    return run_closed_loop(plant, JointPID(Ts=Ts), EllipseReference(), duration=1.0, Ts=Ts)
 
 
 def test_decoupled_ghost_is_joint_by_joint(run_article_ts):
@@ -196,7 +198,7 @@ def test_decoupled_ghost_is_joint_by_joint(run_article_ts):
     run = run_article_ts
     base = decoupled_run(run, "ts", controller="pid")
     assert base.joint_names == run.joint_names and base["q"].shape == run["q"].shape
-    assert base.Ts == run.Ts == 0.02
+    assert base.Ts == run.Ts == ARTICLE_TS_ASSUMED_S
     other = RunRecord(
         t=run.t,
         channels={"q_ref": run["q_ref"] * np.array([1.0, 0.5]), "q": run["q"]},
@@ -211,21 +213,22 @@ def test_decoupled_ghost_is_joint_by_joint(run_article_ts):
         decoupled_run(run, "nope", controller="pid")
     # the bench ghost too runs at the record's own period, each joint on its own bench
     bench = decoupled_run(run, "bench", controller="pid")
-    assert bench.Ts == 0.02 and bench["q"].shape == run["q"].shape
+    assert bench.Ts == ARTICLE_TS_ASSUMED_S and bench["q"].shape == run["q"].shape
     assert np.all(np.isfinite(bench["q"]))
 
 
 def test_decoupled_ghost_at_another_ts_is_refused_in_one_line(run):
-    """A 0.05 s record: the TS model holds at its own 0.02 s only; refused, not stepped."""
+    """A 0.05 s record: the TS model holds at its own period only; refused, not stepped."""
     from experiments.cmd_render import decoupled_run
     from experiments.registry import RegistryError
     from identification.ts_model import TSModelError
 
     assert run.Ts == 0.05
-    with pytest.raises(TSModelError, match=r"identified at Ts = 0\.02 s.*Ts = 0\.05 s") as info:
+    want = rf"identified at Ts = {ARTICLE_TS_ASSUMED_S:g} s.*Ts = 0\.05 s"
+    with pytest.raises(TSModelError, match=want) as info:
         decoupled_run(run, "ts", controller="pdc-article")
     assert "\n" not in str(info.value) and "decoupled ts run" in str(info.value)
-    with pytest.raises(RegistryError, match=r"tuned at Ts = 0\.02 s") as info:
+    with pytest.raises(RegistryError, match=rf"tuned at Ts = {ARTICLE_TS_ASSUMED_S:g} s") as info:
         decoupled_run(run, "bench", controller="pid")
     assert "\n" not in str(info.value)
 

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from experiments.registry import RegistryError, article_gains
+from experiments.registry import RegistryError
 from experiments.running import build_parts, run_spec
 from experiments.spec import JointOf, RunSpec, SpecError, drive
 from twin.errors import RehabTwinError
@@ -93,8 +93,13 @@ def test_single_joint_plant_tracks_the_named_joint(plant, joint, column):
     expected = EllipseReference().joint(t)[:, column]  # IK of Eq. 40, column by position
     np.testing.assert_allclose(rec["q_ref"][:, 0], expected, rtol=0, atol=1e-12)
     assert rec.joint_names == (joint,)
-    # the controller carries that joint's article gains (Table 6 for q1, Table 8 q2 for q12)
-    np.testing.assert_array_equal(ctrl.K, article_gains((joint,)))
+    # one actuator: the default reading's gains as printed (magnitudes): Eq. 38 for q1 (its
+    # single-actuator gains), Table 6's block for q12 (its q12 block, `_q6`)
+    from identification.reconstruction import load_printed
+
+    blocks = load_printed()["gain_blocks"]
+    want = np.ravel(blocks["eq38"] if joint == "q1" else blocks["sec42_first"])
+    np.testing.assert_allclose(np.abs(np.asarray(ctrl.K)).ravel(), want, rtol=2e-3, atol=1e-12)
     assert rec.meta["spec_hash"] == spec.hash and rec.meta["spec"]["joint"] == joint
 
 

@@ -15,6 +15,7 @@ from controllers.stability import (
     pdc_synthesis,
 )
 from identification.ts_model import TSModel
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 
 
 def _companion(a1: np.ndarray, a2: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -196,7 +197,7 @@ def test_table8_q2_gains_unstable_on_the_linearised_ts_map() -> None:
     m = TSModel.article()
     A, B, _ = m.local_models()
     poles = load_printed()["poles"]
-    r = np.degrees(EllipseReference().joint(np.arange(629) * 0.02))[:, 1]
+    r = np.degrees(EllipseReference().joint(np.arange(629) * TS))[:, 1]
     tm = TSMap(m)
     rad = {}
     for key in ("table6", "table8_q2"):
@@ -361,8 +362,8 @@ def test_region_check_of_the_shipped_pdc_along_the_reference() -> None:
     from twin.references import EllipseReference
 
     ref = EllipseReference()
-    ctrl = tuned_pdc(Ts=0.02, reference=ref)
-    r = np.degrees(ref.joint(np.arange(629) * 0.02))[:, 0]
+    ctrl = tuned_pdc(Ts=TS, reference=ref)
+    r = np.degrees(ref.joint(np.arange(629) * TS))[:, 0]
     Z = premise_points(r[1:], r[:-1], np.linspace(-40, 40, 628), n_grid=(5, 3, 5))
     mats, _ = frozen_loops_of(ctrl, 0, TSModel.article().firing(Z))
     res = common_lyapunov_region(mats)
@@ -388,8 +389,8 @@ def test_frozen_region_certificate_holds_where_the_linearised_loop_is_unstable()
     from twin.references import EllipseReference
 
     ref = EllipseReference()
-    ctrl = former_article_pdc(Ts=0.02, reference=ref)  # Eq. 29, Table 6 / Table 8 q2 gains
-    r = np.degrees(ref.joint(np.arange(629) * 0.02))[:, 1]
+    ctrl = former_article_pdc(Ts=TS, reference=ref)  # Eq. 29, Table 6 / Table 8 q2 gains
+    r = np.degrees(ref.joint(np.arange(629) * TS))[:, 1]
     Z = premise_points(r[1:], r[:-1], np.zeros(628), n_grid=(7, 3, 1))
     mats, _ = frozen_loops_of(ctrl, 1, TSModel.article().firing(Z))
     res = common_lyapunov_region(mats)

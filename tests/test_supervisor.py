@@ -11,6 +11,7 @@ from experiments.running import run_spec
 from experiments.spec import RunSpec
 from experiments.tuning.coupled import scenario_config
 from twin.config import ConfigError
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 from twin.supervisor import ARMED, CHECKS, SAFE, STOPPING, SupervisorConfig, supervisor_summary
 
 T_FAULT = 0.4
@@ -50,7 +51,7 @@ def _run(faults, supervisor, *, duration: float = 0.8, controller: str = "pid"):
 
 def _q1_range() -> tuple[float, float]:
     ref = RunSpec(controller="pid", duration=0.8).build_reference()
-    q1 = ref.joint(np.arange(0, 0.8, 0.02))[:, 0]
+    q1 = ref.joint(np.arange(0, 0.8, TS))[:, 0]
     return float(q1.min()) - 0.05, float(q1.max()) + 0.05
 
 
@@ -100,7 +101,7 @@ def test_each_check_trips_on_its_fault(check, fault, own) -> None:
     assert rec["supervisor_reason"][-1] == CHECKS.index(check) + 1
     k = int(np.searchsorted(rec.t, s["trip_time_s"]))  # first tick after (or at) the trip
     assert np.all(rec["supervisor_state"][k + 1 :] == SAFE)  # latched
-    assert np.all(rec["supervisor_state"][: int(T_FAULT / 0.02)] == ARMED)
+    assert np.all(rec["supervisor_state"][: int(T_FAULT / TS)] == ARMED)
 
 
 def test_checks_cover_every_check() -> None:
@@ -120,18 +121,18 @@ def test_category_0_open_removes_motor_torque_within_one_tick() -> None:
     rec = _run([{"kind": "driver_stuck", "joint": "q1", "start": T_FAULT}], {})
     s = supervisor_summary(rec)
     t_trip = s["trip_time_s"]
-    assert s["tripped"] and t_trip < T_FAULT + 0.02
-    assert t_trip % 0.02 > 1e-6  # tripped mid-tick (the supervisor's own 5 ms period)
-    k_next = int(np.ceil(t_trip / 0.02 - 1e-9))  # the first tick after the trip
-    assert k_next * 0.02 - t_trip < 0.02
+    assert s["tripped"] and t_trip < T_FAULT + TS
+    assert t_trip % TS > 1e-6  # tripped mid-tick (the supervisor's own 5 ms period)
+    k_next = int(np.ceil(t_trip / TS - 1e-9))  # the first tick after the trip
+    assert k_next * TS - t_trip < TS
     assert np.all(rec["motor_torque"][k_next:] == 0.0)
     assert np.all(rec["current"][k_next:] == 0.0)
-    assert np.all(np.abs(rec["motor_torque"][1 : int(T_FAULT / 0.02)]) > 0)  # tick 0: delay
+    assert np.all(np.abs(rec["motor_torque"][1 : int(T_FAULT / TS)]) > 0)  # tick 0: delay
 
 
 def test_category_0_short_brakes_every_winding() -> None:
     rec = _run([{"kind": "driver_stuck", "joint": "q1", "start": T_FAULT}], {"stop0": "short"})
-    k = int(np.ceil(supervisor_summary(rec)["trip_time_s"] / 0.02 - 1e-9)) + 1
+    k = int(np.ceil(supervisor_summary(rec)["trip_time_s"] / TS - 1e-9)) + 1
     assert np.all(rec["voltage"][k:] == 0.0)
     moving = np.abs(rec["qd"][k:]) > 1e-3
     # a shorted winding's torque opposes its motion: -K N (K N qd / R) (the gearbox adds none)
@@ -190,7 +191,7 @@ def test_a_trip_is_latched_after_the_fault_ends() -> None:
         ({"current_max": "10"}, "supervisor.current_max must be a finite number"),
         ({"period": 0.007}, "supervisor.period = 0.007 s must be Ts / m"),
         ({"supply_min": 1.5}, "supervisor.supply_min"),
-        ({"period": 0.4}, "supervisor.period = 0.4 s is longer than 10 Ts = 0.2 s"),
+        ({"period": 0.4}, f"supervisor.period = 0.4 s is longer than 10 Ts = {10 * TS:g} s"),
         ({"period": 0.2, "__duration": 0.1}, "longer than the run (0.1 s)"),
         ({"speed_max": -0.25}, "supervisor.speed_max must be > 0"),
         ({"frozen_emf_speed": 0.0}, "supervisor.frozen_emf_speed must be > 0"),
@@ -218,7 +219,7 @@ def test_a_bad_supervisor_setting_on_the_command_line_is_one_line_exit_2_nothing
 
 
 def test_supervisor_periods_faster_and_slower_than_the_tick() -> None:
-    for period in (0.0025, 0.04):
+    for period in (0.0025, 2 * TS):  # Ts / 10 and 2 Ts
         rec = _run([{"kind": "overrun", "start": T_FAULT}], {"period": period})
         t = supervisor_summary(rec)["trip_time_s"]
         assert abs(t / period - round(t / period)) < 1e-6  # it runs on its own instants
@@ -267,7 +268,7 @@ def test_trip_time_and_reason_are_in_the_metrics() -> None:
     assert sup["tripped"] and sup["reason"] == "watchdog" and sup["final_state"] == SAFE
     # the watchdog: no heartbeat since the last command before the onset, for > 50 ms, seen at
     # the first 5 ms instant after that
-    last_beat = T_FAULT - 0.02
+    last_beat = T_FAULT - TS
     expected = np.ceil((last_beat + DEFAULT.watchdog_timeout) / 0.005 + 1e-9) * 0.005
     assert sup["trip_time_s"] == pytest.approx(expected)
     assert res.metrics["first_fault_s"] == pytest.approx(T_FAULT)
@@ -302,12 +303,12 @@ def test_an_armed_supervisor_changes_nothing() -> None:
 
 
 def test_the_heartbeat_counter_catches_a_controller_at_half_rate() -> None:
-    """overrun every 2nd tick: a command every 40 ms passes the 50 ms timeout; the counter
-    (more than 2 of the last 10 ticks without a command) trips the watchdog."""
+    """overrun every 2nd tick: a command every 2 Ts; the counter (more than 2 of the last 10
+    ticks without a command) trips the watchdog."""
     fault = [{"kind": "overrun", "miss_every": 2, "start": T_FAULT}]
     rec = _run(fault, {})
     s = supervisor_summary(rec)
     assert s["tripped"] and s["reason"] == "watchdog"
-    # the 3rd missed tick is 2 x 40 ms after the first (at T_FAULT): seen within that tick
-    assert T_FAULT + 0.08 - 1e-9 <= s["trip_time_s"] < T_FAULT + 0.1
+    # the 3rd missed tick is 2 x 2 Ts after the first (at T_FAULT): seen within that tick
+    assert T_FAULT + 4 * TS - 1e-9 <= s["trip_time_s"] < T_FAULT + 5 * TS
     assert not supervisor_summary(_run(fault, {"heartbeat_missed_max": 10.0}))["tripped"]

@@ -12,6 +12,7 @@ from experiments.cmd_sweep import run_sweep
 from experiments.execute import _chunks, execute, execute_chunks
 from experiments.spec import RunSpec
 from experiments.sweep_def import SweepDefinition
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 from twin.errors import ConfigError
 
 
@@ -75,7 +76,7 @@ def test_interrupt_keeps_the_finished_chunks(tmp_path, monkeypatch) -> None:
     """Ctrl-C during the third chunk: the two finished chunks are in the store, one write each,
     status interrupted with their count; the re-run computes only the rest."""
     definition = SweepDefinition(grid={"payload.mass": [0.3 * i for i in range(6)]},
-                                 controllers=["pid"], duration=0.4, Ts=0.02)  # fmt: skip
+                                 controllers=["pid"], duration=0.4, Ts=TS)  # fmt: skip
     calls = []
     real = ex.run_batch
 
@@ -127,13 +128,14 @@ def test_a_group_starts_with_a_small_first_chunk() -> None:
 
 
 def test_progress_moves_within_a_chunk() -> None:
-    """One batched plant of 3 twins, 20 ticks (0.4 s at Ts = 0.02 s): the report after tick k
-    is 3 k / 20 cases, every tick, all before the chunk's results come back."""
+    """One batched plant of 3 twins, n ticks (0.4 s at the assumed Ts: 16): the report after tick
+    k is 3 k / n cases, every tick, all before the chunk's results come back."""
     seen: list[float] = []
     chunks = execute_chunks(_specs(3), backend="batch", first_chunk=3, progress=seen.append)
     first = next(iter(chunks))
     assert len(first) == 3
-    assert seen == [3 * k / 20 for k in range(1, 21)]
+    n = round(0.4 / TS)
+    assert seen == [3 * k / n for k in range(1, n + 1)]
 
 
 def test_first_rows_written_before_the_big_chunks_and_kept_on_interrupt(
@@ -142,7 +144,7 @@ def test_first_rows_written_before_the_big_chunks_and_kept_on_interrupt(
     """chunk = 4 but the first plant has 2 twins: its rows are in the store before the second
     plant starts; a Ctrl-C in the middle of the second (after some ticks) keeps them."""
     definition = SweepDefinition(grid={"payload.mass": [0.3 * i for i in range(6)]},
-                                 controllers=["pid"], duration=0.4, Ts=0.02)  # fmt: skip
+                                 controllers=["pid"], duration=0.4, Ts=TS)  # fmt: skip
     monkeypatch.setattr(ex, "FIRST_CHUNK", 2)
     out = tmp_path / "s"
     rows_at_start: list[int] = []

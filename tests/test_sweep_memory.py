@@ -23,6 +23,7 @@ from experiments.reports import csv_table, markdown_table, summary_table
 from experiments.spec import RunSpec
 from experiments.store import ResultStore
 from experiments.sweep_def import SweepDefinition
+from twin.constants import ARTICLE_TS_ASSUMED_S
 
 DURATION_S = 0.1
 
@@ -66,7 +67,7 @@ def _definition(n: int) -> SweepDefinition:
         seed=7,
         draws={"payload.mass": "uniform:0,2", "friction.coulomb": "uniform:0.5,0.7"},
         duration=DURATION_S,
-        Ts=0.02,
+        Ts=ARTICLE_TS_ASSUMED_S,
     )
 
 
@@ -175,7 +176,7 @@ def test_the_summary_written_a_row_at_a_time_equals_the_whole_table(tmp_path):
     list-based builders give for the same rows."""
     out = tmp_path / "s"
     definition = SweepDefinition(grid={"payload.mass": [0.0, 1.0]}, controllers=["pid", "pdc"],
-                                 duration=DURATION_S, Ts=0.02)  # fmt: skip
+                                 duration=DURATION_S, Ts=ARTICLE_TS_ASSUMED_S)  # fmt: skip
     result = run_sweep(out, definition, progress=False)
     rows = result["store"].rows(result["hashes"])
     header, cells, raw = summary_table(rows, definition.parameters)

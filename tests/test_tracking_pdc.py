@@ -16,6 +16,7 @@ from controllers.tracking_pdc import (
 from controllers.ts_inverse import TSMap, invert_input
 from identification.ts_model import TSModel
 from twin.config import DriverConfig
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 from twin.driver import pwm_to_voltage
 from twin.references import EllipseReference
 
@@ -142,7 +143,7 @@ def test_inverse_law_gives_the_placed_error_dynamics_on_the_ts_model(
     Poles p: char. poly of [[x, y, w], [1, 0, 0], [1, 0, 1]] is z^3 - (1+x) z^2 + (x-y-w) z + y,
     so x = s1 - 1, y = -s3, w = s1 - 1 + s3 - s2 (s_k: elementary symmetric functions of p).
     """
-    Ts = 0.02
+    Ts = TS
     p = np.array([0.5, 0.6, 0.7])
     s1, s2, s3 = p.sum(), p[0] * p[1] + p[0] * p[2] + p[1] * p[2], p.prod()
     x, y, w = s1 - 1, -s3, s1 - 1 + s3 - s2
@@ -165,7 +166,7 @@ def test_inverse_law_gives_the_placed_error_dynamics_on_the_ts_model(
 
 def test_measured_inverse_plus_pdc_feedback_is_unstable_on_the_model(model: TSModel) -> None:
     """The literal reading (measured-state inverse + PDC feedback) amplifies round-off."""
-    Ts = 0.02
+    Ts = TS
     ref = EllipseReference()
     ctrl = TrackingPDC(model, [0.5, 0.6, 0.7], Ts=Ts, reference=ref, ff_state="measured")
     tm = TSMap(model, n_joints=2)
@@ -184,7 +185,7 @@ def test_batched_controller_equals_one_per_twin(model: TSModel) -> None:
     rng = np.random.default_rng(5)
     ref = EllipseReference()
     poles = rng.uniform(0.3, 0.8, (3, 2, 3))
-    kw = dict(Ts=0.02, reference=ref, ff_state="reference")
+    kw = dict(Ts=TS, reference=ref, ff_state="reference")
     batch = TrackingPDC(
         model,
         poles,
@@ -205,7 +206,7 @@ def test_batched_controller_equals_one_per_twin(model: TSModel) -> None:
         for i in range(3)
     ]
     for k in range(30):
-        t = k * 0.02
+        t = k * TS
         y = ref.joint(np.array([t]))[0] + rng.normal(0, 0.01, (3, 2))
         ub = batch.compute(t, y, ref.joint(np.array([t]))[0])
         for i in range(3):
@@ -216,7 +217,7 @@ def test_batched_controller_equals_one_per_twin(model: TSModel) -> None:
 
 def test_model_period_must_match_the_run() -> None:
     m = TSModel.article()
-    m.Ts = 0.02
+    m.Ts = TS
     with pytest.raises(ValueError, match="identified at Ts"):
         TrackingPDC(m, [0.5, 0.6, 0.7], Ts=0.05)
 
@@ -228,7 +229,7 @@ def test_model_period_must_match_the_run() -> None:
 )  # fmt: skip
 def test_bad_settings_refused(model: TSModel, kw: dict) -> None:
     with pytest.raises(ValueError):
-        TrackingPDC(model, [0.5, 0.6, 0.7], Ts=0.02, **kw)
+        TrackingPDC(model, [0.5, 0.6, 0.7], Ts=TS, **kw)
 
 
 def test_batchable_article_pdc_equals_pdc_controller_article_law(model: TSModel) -> None:
@@ -237,11 +238,11 @@ def test_batchable_article_pdc_equals_pdc_controller_article_law(model: TSModel)
     from controllers.tracking_pdc import former_article_pdc
 
     ref = EllipseReference()
-    new = former_article_pdc(Ts=0.02, reference=ref, model=model)
-    old = PDCController(model, new.K, law="article", Ts=0.02, preview=ref)
+    new = former_article_pdc(Ts=TS, reference=ref, model=model)
+    old = PDCController(model, new.K, law="article", Ts=TS, preview=ref)
     rng = np.random.default_rng(7)
     for k in range(40):
-        t = 0.02 * k
+        t = TS * k
         r = ref.joint([t])[0]
         y = r + rng.normal(0, 0.02, 2)
         np.testing.assert_allclose(

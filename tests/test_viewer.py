@@ -21,6 +21,7 @@ import pytest
 
 from controllers.pid import JointPID
 from experiments.cmd_view import CHROMIUM, headless_chromium
+from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.loop import ClosedLoop, run_closed_loop
 from twin.plant import MujocoPlant
 from twin.record import RunRecord
@@ -31,7 +32,7 @@ from twin.visual.scene import ViserRobot, fit_camera, inflated
 from twin.visual.viewer import COLOURS, GHOST_OPACITY, TwinViewer
 
 TS = 0.05
-SWEEP_TS = 0.02
+SWEEP_TS = ARTICLE_TS_ASSUMED_S
 TWO_LAPS = 4 * math.pi  # the ellipse runs at 1 rad/s: the second lap starts at 2 pi s
 
 
@@ -58,7 +59,7 @@ def sweep(tmp_path_factory):
         grid={"payload.mass": [0.0, 5.0]},
         controllers=["pdc", "pid", "pdc-article"],
         controller_params={"pdc-article": {"reading": "M++_K++_E+_u1_A0_clip_t6"}},
-        Ts=SWEEP_TS,  # the shipped tunings of pdc and pid hold at Ts = 0.02 s only
+        Ts=SWEEP_TS,  # the shipped tunings of pdc and pid hold at this Ts only
         duration=TWO_LAPS,
     )
     run_sweep(out, definition, backend="inline", records=True, progress=False)

@@ -22,6 +22,7 @@ import pytest
 
 from controllers.pid import JointPID
 from experiments.running import run_spec
+from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.loop import ClosedLoop, run_closed_loop
 from twin.plant import MujocoPlant
 from twin.record import RunRecord
@@ -94,7 +95,8 @@ def patient_run():
 
     ref = EllipseReference()
     settings = {"a": ref.a, "b": ref.b, "xc": ref.xc, "yc": ref.yc, "omega": ref.omega,
-                "payload": 0.0, "patient": "spastic", "Ts": 0.02, "duration": 1.0}  # fmt: skip
+                "payload": 0.0, "patient": "spastic", "Ts": ARTICLE_TS_ASSUMED_S,
+                "duration": 1.0}  # fmt: skip
     result = run_spec(live_spec("pid", settings))
     assert result.record is not None and "arm_q" in result.record
     return result.record
@@ -251,7 +253,7 @@ def test_live_mode_shows_the_arm_of_the_loop_it_is_handed():
     from experiments.cmd_view import controller_factories
 
     factories = controller_factories()
-    viewer = TwinViewer(controllers={"pid": factories["pid"]}, port=0, Ts=0.02)
+    viewer = TwinViewer(controllers={"pid": factories["pid"]}, port=0, Ts=ARTICLE_TS_ASSUMED_S)
     try:
         viewer.live_mode.set_patient("relaxed")
         viewer.start_live()
