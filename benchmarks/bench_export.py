@@ -435,8 +435,9 @@ def pil_tables(args: argparse.Namespace) -> None:
           f"AVR: simavr, exact cycles at 16 MHz; M4F: QEMU instructions x CPI {M4F_CPI:g} "
           f"(interval {M4F_CPI_RANGE[0]:g}-{M4F_CPI_RANGE[1]:g}) at 72 MHz):")  # fmt: skip
     print("| controller | target | cycles / tick, median / max | time, median / max | "
-          "% of Ts, max | worst case (no-root fallback) | fits 20 ms? | where the time goes "
-          "(median tick) | duty vs Python, max | PIL wall s per simulated s |")  # fmt: skip
+          f"% of Ts, max | worst case (no-root fallback) | fits {TS_S * 1e3:g} ms? | "
+          "where the time goes (median tick) | duty vs Python, max | "
+          "PIL wall s per simulated s |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         st, hz = r["stats"], r["stats"]["clock_hz"]
@@ -471,8 +472,8 @@ def pil_tables(args: argparse.Namespace) -> None:
           f"laps, second-lap joint RMSE; the full export: q1 {base[0]:.4f}, q12 {base[1]:.4f} "
           "deg):")  # fmt: skip
     print(
-        "| variant | cycles / tick, median / max | % of Ts, max | fits 20 ms? | duty vs the "
-        "Python law, max (counts) | joint RMSE q1 / q12 (deg) | ΔRMSE q1 / q12 (deg) |"
+        f"| variant | cycles / tick, median / max | % of Ts, max | fits {TS_S * 1e3:g} ms? | "
+        "duty vs the Python law, max (counts) | joint RMSE q1 / q12 (deg) | ΔRMSE q1 / q12 (deg) |"
     )
     print("|---|---|---|---|---|---|---|")
     for label, st, (q1, q12) in variants:
