@@ -51,8 +51,9 @@ T_FAULT, DURATION = 0.5, 1.8
 
 
 def _run(
-    kind: str, supervisor: dict[str, Any], monkeypatch: Any, *, cls: Any = None, **kw: Any
-) -> tuple[Any, Any]:
+    kind: str, supervisor: dict[str, Any], monkeypatch: Any, *, cls: Any = None,
+    start: float = T_FAULT, duration: float = DURATION, **kw: Any,
+) -> tuple[Any, Any]:  # fmt: skip
     """One run of ``kind`` with the supervisor replaced by ``cls`` (default the recording)."""
     made: list[Supervisor] = []
     orig = assemble.fault_stages
@@ -73,10 +74,10 @@ def _run(
     twin = _with_patient(TWIN, "relaxed") if kind in PATIENT_FAULTS else TWIN
     spec = RunSpec(
         controller="pdc",
-        duration=DURATION,
+        duration=duration,
         twin=twin,
         supervisor=supervisor,
-        faults=[{"kind": kind, "start": T_FAULT, **FAULTS[kind]}],
+        faults=[{"kind": kind, "start": start, **FAULTS[kind]}],
         seed=7,
         score_start=0.0,
     )
@@ -181,8 +182,11 @@ def test_the_cases_reach_every_reaction(
 ) -> None:
     """The replayed cases are not all quiet: the patient's spasm yields, then stops (the event
     lasts past yield_time), a category-1 stop decelerates (so the equality covers every
-    branch).  (The campaign's 40 N pull stays within every limit: no trip, replayed as such.)"""
-    _, sup = _run("patient_spasm", VARIANTS["cause"], monkeypatch)
+    branch).  (The campaign's 40 N pull stays within every limit: no trip, replayed as such.)
+    The spasm starts 0.1 s later than the other cases: at Ts = 0.025 s a spasm at 0.5 s trips
+    emf_plausibility first (a sensor cause: shorted stop, no yield); 0.6 s yields."""
+    _, sup = _run("patient_spasm", VARIANTS["cause"], monkeypatch, start=T_FAULT + 0.1,
+                  duration=DURATION + 0.6)  # fmt: skip
     states = {e.outputs["state"] for e in sup.events if e.kind == "instant"}
     assert {YIELDING, STOPPING, SAFE} <= states
     _, sup = _run("overrun", VARIANTS["category1"], monkeypatch)
