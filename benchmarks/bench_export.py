@@ -524,11 +524,12 @@ def _print_variants(base: tuple[float, float], variants: list[Any]) -> None:
         )
 
 
-#: The supervisor's recorded runs: (label, spec fields).
+#: The supervisor's recorded runs: (label, spec fields).  The spasm at 0.6 s: at Ts = 0.025 s one
+#: at 0.5 s trips emf_plausibility first (a sensor cause: shorted stop, no yield).
 SUPERVISOR_CASES: tuple[tuple[str, dict[str, Any]], ...] = (
     ("one lap, armed (no fault)", {"supervisor": {}, "duration": LAP_S}),
     ("patient spasm, reaction cause (yield, stop)", {"supervisor": {"reaction": "cause"},
-     "duration": 2.5, "faults": [{"kind": "patient_spasm", "start": 0.5, "joint": "all",
+     "duration": 2.5, "faults": [{"kind": "patient_spasm", "start": 0.6, "joint": "all",
                                   "muscles": "flexors", "level": 0.5}], "patient": True}),
 )  # fmt: skip
 
