@@ -45,7 +45,7 @@ from twin.batch import BatchedPlant
 from twin.config import TwinConfig
 from twin.errors import SimulationError
 
-TS_S = 0.02
+TS_S = 0.025  # twin.constants.ARTICLE_TS_ASSUMED_S
 
 
 @dataclasses.dataclass(frozen=True)

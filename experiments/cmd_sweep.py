@@ -59,7 +59,7 @@ Dimensions (for --grid and --draw):
                      friction.enabled (true/false), driver.deadzone (counts),
                      motor.motor_constant (N m/A), encoder.counts_per_rev, ...
   Ts                 control period, s (pdc, pid and pdc-article run only at the period they
-                     were tuned / identified at, 0.02 s: another one is refused up front with
+                     were tuned / identified at, 0.025 s: another one is refused up front with
                      the command that regenerates them)
   omega              ellipse rate, rad/s (trajectory speed); also reference.a|b|xc|yc, m
 Distributions for --draw KEY=DIST:P1,P2, drawn with numpy.random.default_rng(SEED):
@@ -80,7 +80,7 @@ Sweep file (--file sweep.toml); flags given on the command line win over the fil
   controllers = ["pid", "pdc"]
   plants = ["coupled"]
   duration = 6.283
-  Ts = 0.02
+  Ts = 0.025
   config = "twin.json"              # base twin config
   unknown = ["payload.mass"]        # grid values the controller is not told (--unknown)
   known = []                        # drawn values the controller is told (--known)
