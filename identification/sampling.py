@@ -43,6 +43,7 @@ from models import SCENES
 from twin import constants as C
 from twin.batch import BatchedPlant
 from twin.config import TwinConfig
+from twin.supervisor import SupervisorConfig
 from twin.units import PWM_MAX
 
 __all__ = [
@@ -464,8 +465,6 @@ def estimate_ts(
                     "note": "per-sample deg/count of the velocity fit",
                 }
             )
-    from twin.supervisor import SupervisorConfig
-
     lowers: dict[str, tuple[str, float, float]] = {
         e["name"]: ("lower", float(e["interval"][0]), float(e["interval"][1]))
         for e in ev
