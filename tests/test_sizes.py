@@ -1,0 +1,409 @@
+"""Sizes a reader can hold (issue 23 item 4), kept by a test.
+
+* **Functions.**  No function of the project's code (``twin``, ``identification``,
+  ``controllers``, ``experiments``, ``models``, ``benchmarks``, ``scripts``) runs over
+  :data:`MAX_CODE_LINES` lines of code.  A *code line* is a non-blank line of the function's
+  source, from its first statement after the docstring to its last line, that is not a comment
+  alone (a nested function's lines count in its parent too).  The functions still above the
+  limit are named in :data:`LONG` with their owner or reason; the list only shrinks: a listed
+  function that is no longer long (or no longer exists) fails the test too, so the list stays
+  true.
+* **``# fmt: skip``.**  The formatter is switched off only where a table's column alignment
+  carries meaning.  Precisely: a ``# fmt: skip`` comment must end a logical line (one statement,
+  or a compound statement's header) that spans at least two physical lines and is *aligned*: on
+  one of its lines a token is preceded by a padding of two or more spaces after another token of
+  the same line (padding the formatter would remove), and another of its lines has a token (not
+  the first of that line) starting at the same column: the padding lines a column up.  A
+  ``# fmt: off`` must be closed by a ``# fmt: on`` in the same file, and the lines between them
+  must be aligned in the same sense.  Files whose markers are not cleaned yet are named in
+  :data:`SKIP_FILES` with their count of unaligned markers (exact: the count only goes down, with
+  this list).
+"""
+
+from __future__ import annotations
+
+import ast
+import io
+import tokenize
+from collections import defaultdict
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+#: The directories whose functions are measured.
+CODE_DIRS: tuple[str, ...] = (
+    "twin",
+    "identification",
+    "controllers",
+    "experiments",
+    "models",
+    "benchmarks",
+    "scripts",
+)
+#: Where ``# fmt:`` markers are checked: the code and the tests.
+SKIP_DIRS: tuple[str, ...] = (*CODE_DIRS, "tests")
+MAX_CODE_LINES = 80
+
+#: Functions still longer than :data:`MAX_CODE_LINES`: ``path::qualified name`` -> owner/reason.
+LONG: dict[str, str] = {
+    "controllers/export/readme.py::_readme": "i28b (exporter, issue 28)",
+    "controllers/export/generate.py::export_object": "i28b (exporter, issue 28)",
+    "controllers/export/tables.py::_pdc_tables": "i28b (exporter, issue 28)",
+    "benchmarks/bench_export.py::pil_tables": "i28b (exporter, issue 28)",
+    "twin/batch.py::BatchedPlant.__init__": "i23c (one plant class, issue 23 item 1)",
+    "experiments/readings.py::run_readings": "i22c (reading study, being re-tuned)",
+    "experiments/cmd_tune.py::register": "i26 (tuning registration, in flight)",
+    "experiments/cmd_identify.py::register": "i26 (identification registration, in flight)",
+    "experiments/tuning/article_poles.py::run_article_poles": "i26 / i22c (tuning, in flight)",
+    "experiments/tuning/coupled.py::tune_coupled": "i26 / i22c (tuning, in flight)",
+    "experiments/article_twin.py::calibrate_article_twin": "i22c (article preset, in flight)",
+    "controllers/ts_inverse.py::invert_one": "i26 (TS model of this robot, in flight)",
+    "controllers/tracking_pdc.py::_tick": "i26 / i22c (controller, in flight)",
+    "controllers/tracking_pdc.py::TrackingPDC.__init__": "i26 / i22c (controller, in flight)",
+    "controllers/article_readings.py::_run": "i22c (reading study, in flight)",
+    "identification/calibration.py::calibrate": "i26 (self-calibration, in flight)",
+    "identification/anfis.py::train_anfis": "i26 (identification, in flight)",
+    "benchmarks/bench_sweep.py::main": "i23d (splitting)",
+    "experiments/cmd_faults.py::markdown": "i23d (splitting)",
+    "experiments/cmd_paper.py::register": "i23d (splitting)",
+    "experiments/cmd_sweep.py::definition_from_args": "i23d (splitting)",
+    "experiments/cmd_sweep.py::register": "i23d (splitting)",
+    "experiments/cmd_sweep.py::run_sweep": "i23d (splitting)",
+    "experiments/cmd_sweep.py::write_summary": "i23d (splitting)",
+    "experiments/cmd_view.py::_main": "i23d (splitting)",
+    "experiments/fault_campaign.py::case_row": "i23d (splitting)",
+    "experiments/identification_runs.py::run_table3": "i23d (splitting)",
+    "experiments/paper.py::_summary_rows": "i23d (splitting)",
+    "experiments/plots/tracking.py::plot_coupled_vs_decoupled": "i23d (splitting)",
+    "experiments/spec.py::RunSpec.__post_init__": "i23d (splitting)",
+    "twin/safety.py::assess": "i23d (splitting)",
+    "twin/supervisor.py::Supervisor.on_interrupt": "i23d (splitting)",
+    "twin/visual/render.py::render_run": "i23d (splitting)",
+}
+
+#: Files with ``# fmt: skip`` markers not yet cleaned: path -> count of unaligned markers.
+SKIP_FILES: dict[str, int] = {
+    "benchmarks/bench_batch.py": 4,
+    "benchmarks/bench_export.py": 26,
+    "benchmarks/bench_gwo.py": 2,
+    "benchmarks/bench_loop.py": 5,
+    "benchmarks/bench_patient.py": 3,
+    "benchmarks/bench_sweep.py": 2,
+    "controllers/article_readings.py": 9,
+    "controllers/export/build.py": 1,
+    "controllers/export/check.py": 7,
+    "controllers/export/generate.py": 3,
+    "controllers/export/pil.py": 4,
+    "controllers/export/provenance.py": 2,
+    "controllers/export/readme.py": 3,
+    "controllers/export/sil.py": 8,
+    "controllers/export/tables.py": 4,
+    "controllers/export/targets.py": 3,
+    "controllers/feedforward.py": 1,
+    "controllers/pid.py": 2,
+    "controllers/stability.py": 1,
+    "controllers/tracking_pdc.py": 1,
+    "controllers/ts_inverse.py": 1,
+    "experiments/article_twin.py": 26,
+    "experiments/assemble.py": 3,
+    "experiments/cli.py": 1,
+    "experiments/cmd_compare.py": 3,
+    "experiments/cmd_deferred.py": 2,
+    "experiments/cmd_ellipse.py": 2,
+    "experiments/cmd_export.py": 1,
+    "experiments/cmd_faults.py": 1,
+    "experiments/cmd_identify.py": 7,
+    "experiments/cmd_paper.py": 4,
+    "experiments/cmd_patient.py": 6,
+    "experiments/cmd_patient_stretch.py": 9,
+    "experiments/cmd_readings.py": 7,
+    "experiments/cmd_render.py": 2,
+    "experiments/cmd_sweep.py": 9,
+    "experiments/cmd_tune.py": 14,
+    "experiments/cmd_view.py": 2,
+    "experiments/command_parts.py": 9,
+    "experiments/deferred.py": 17,
+    "experiments/execute.py": 5,
+    "experiments/exporting.py": 2,
+    "experiments/fault_campaign.py": 1,
+    "experiments/hazards.py": 9,
+    "experiments/outputs.py": 3,
+    "experiments/paper.py": 10,
+    "experiments/plots/sweeps.py": 1,
+    "experiments/provenance.py": 1,
+    "experiments/readings.py": 41,
+    "experiments/robustness.py": 2,
+    "experiments/sampling_runs.py": 1,
+    "experiments/spec.py": 2,
+    "experiments/stop_strategies.py": 1,
+    "experiments/store.py": 1,
+    "experiments/tuning/article_poles.py": 1,
+    "experiments/tuning/baselines.py": 1,
+    "experiments/tuning/coupled.py": 6,
+    "scripts/derive_arm.py": 13,
+    "scripts/supervisor_mutants.py": 2,
+    "tests/test_admittance_preview.py": 1,
+    "tests/test_arm_muscles.py": 11,
+    "tests/test_article_readings.py": 12,
+    "tests/test_backends.py": 1,
+    "tests/test_batch.py": 7,
+    "tests/test_belief.py": 2,
+    "tests/test_calibration_article.py": 4,
+    "tests/test_compare_patient.py": 3,
+    "tests/test_compliance.py": 5,
+    "tests/test_config.py": 3,
+    "tests/test_controllers_coupled.py": 1,
+    "tests/test_counterweight_tilt.py": 2,
+    "tests/test_coupling.py": 4,
+    "tests/test_deferred.py": 4,
+    "tests/test_direction.py": 3,
+    "tests/test_export.py": 20,
+    "tests/test_export_defined.py": 7,
+    "tests/test_export_targets.py": 13,
+    "tests/test_export_variants.py": 1,
+    "tests/test_fault_campaign.py": 4,
+    "tests/test_faults.py": 3,
+    "tests/test_files_safe.py": 8,
+    "tests/test_hand_connect.py": 1,
+    "tests/test_hazards.py": 2,
+    "tests/test_help_examples.py": 3,
+    "tests/test_layers.py": 3,
+    "tests/test_motor.py": 2,
+    "tests/test_output_contract.py": 6,
+    "tests/test_paper.py": 1,
+    "tests/test_patient.py": 10,
+    "tests/test_pdc.py": 1,
+    "tests/test_pid.py": 3,
+    "tests/test_plots.py": 1,
+    "tests/test_readme_commands.py": 2,
+    "tests/test_render.py": 4,
+    "tests/test_run_configs.py": 1,
+    "tests/test_safety.py": 2,
+    "tests/test_sampling_cli.py": 1,
+    "tests/test_sensing.py": 1,
+    "tests/test_shipped.py": 1,
+    "tests/test_supervisor_rules.py": 9,
+    "tests/test_sweep_chunks.py": 2,
+    "tests/test_sweep_memory.py": 2,
+    "tests/test_tracking_pdc.py": 1,
+    "tests/test_ts_plant_period.py": 1,
+    "tests/test_viewer.py": 1,
+    "tests/test_viewer_modes.py": 2,
+    "twin/arm_kernel.py": 2,
+    "twin/batch.py": 5,
+    "twin/config.py": 6,
+    "twin/constants.py": 1,
+    "twin/faults.py": 1,
+    "twin/patient.py": 8,
+    "twin/plant.py": 5,
+    "twin/readout_kernel.py": 1,
+    "twin/safety.py": 4,
+    "twin/stretch.py": 6,
+    "twin/supervisor.py": 6,
+    "twin/visual/offscreen.py": 1,
+    "twin/visual/render.py": 1,
+    "twin/visual/viewer/patient.py": 1,
+}
+
+
+def _python_files(dirs: Sequence[str]) -> Iterator[Path]:
+    for d in dirs:
+        yield from sorted((ROOT / d).rglob("*.py"))
+
+
+def _rel(path: Path) -> str:
+    return path.relative_to(ROOT).as_posix()
+
+
+def code_lines(node: ast.FunctionDef | ast.AsyncFunctionDef, lines: Sequence[str]) -> int:
+    """Count the code lines of one function (the definition above, docstring excluded).
+
+    Parameters
+    ----------
+    node
+        The function's AST node.
+    lines
+        The module's source lines.
+
+    Returns
+    -------
+    int
+        Non-blank, non-comment-only lines from the first statement after the docstring to the
+        function's last line.
+    """
+    body = node.body
+    first = body[0]
+    has_doc = (
+        isinstance(first, ast.Expr)
+        and isinstance(first.value, ast.Constant)
+        and isinstance(first.value.value, str)
+    )
+    start = (first.end_lineno or first.lineno) + 1 if has_doc else first.lineno
+    end = node.end_lineno or node.lineno
+    return sum(1 for s in lines[start - 1 : end] if s.strip() and not s.strip().startswith("#"))
+
+
+def function_sizes(source: str) -> dict[str, int]:
+    """Map every function of a module (qualified name, ``Class.method``) to its code lines."""
+    tree = ast.parse(source)
+    lines = source.splitlines()
+    out: dict[str, int] = {}
+
+    def visit(node: ast.AST, prefix: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef):
+                name = f"{prefix}{child.name}"
+                out[name] = max(out.get(name, 0), code_lines(child, lines))
+                visit(child, f"{name}.")
+            elif isinstance(child, ast.ClassDef):
+                visit(child, f"{prefix}{child.name}.")
+            else:
+                visit(child, prefix)
+
+    visit(tree, "")
+    return out
+
+
+def long_functions() -> dict[str, int]:
+    """Every function of :data:`CODE_DIRS` over :data:`MAX_CODE_LINES`: key -> code lines."""
+    out = {}
+    for path in _python_files(CODE_DIRS):
+        for name, n in function_sizes(path.read_text(encoding="utf-8")).items():
+            if n > MAX_CODE_LINES:
+                out[f"{_rel(path)}::{name}"] = n
+    return out
+
+
+def _logical_lines(source: str) -> Iterator[list[tokenize.TokenInfo]]:
+    """The tokens of each logical line (comments alone on their lines dropped)."""
+    current: list[tokenize.TokenInfo] = []
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type in (tokenize.NEWLINE, tokenize.ENDMARKER):
+            if current:
+                current.append(tok)
+                yield current
+            current = []
+        elif tok.type in (tokenize.INDENT, tokenize.DEDENT, tokenize.NL) and not current:
+            continue
+        elif tok.type == tokenize.COMMENT and not current:
+            yield [tok]  # a comment on a line of its own (``# fmt: off`` / ``on``)
+        else:
+            current.append(tok)
+
+
+def aligned(tokens: Sequence[tokenize.TokenInfo]) -> bool:
+    """Whether a token run is column-aligned (the definition in the module docstring)."""
+    padded: set[tuple[int, int]] = set()  # (line, column) of a token after >= 2 spaces
+    starts: dict[int, set[int]] = defaultdict(set)  # column -> lines with a token starting there
+    prev: tokenize.TokenInfo | None = None
+    for tok in tokens:
+        if tok.type in (tokenize.NL, tokenize.NEWLINE):
+            prev = None
+            continue
+        if tok.type == tokenize.COMMENT:
+            continue
+        if prev is not None and prev.end[0] == tok.start[0]:  # not the first token of its line
+            starts[tok.start[1]].add(tok.start[0])
+            if tok.start[1] - prev.end[1] >= 2:
+                padded.add(tok.start)
+        prev = tok
+    return any(starts[col] - {line} for line, col in padded)
+
+
+def unaligned_markers(source: str) -> list[str]:
+    """The ``# fmt:`` markers of a module that break the rule, as ``line N: why``."""
+    bad: list[str] = []
+    logical = list(_logical_lines(source))
+    open_at: int | None = None
+    inside: list[tokenize.TokenInfo] = []
+    for tokens in logical:
+        comments = [t for t in tokens if t.type == tokenize.COMMENT]
+        marks = [t for t in comments if t.string.replace(" ", "").startswith("#fmt:")]
+        for mark in marks:
+            kind = mark.string.replace(" ", "")[len("#fmt:") :]
+            line = mark.start[0]
+            if kind == "skip":
+                spans = len({t.start[0] for t in tokens if t.type != tokenize.COMMENT})
+                if spans < 2 or not aligned(tokens):
+                    bad.append(
+                        f"line {line}: fmt: skip on a statement that is not an aligned table"
+                    )
+            elif kind == "off":
+                open_at, inside = line, []
+            elif kind == "on":
+                if open_at is None:
+                    bad.append(f"line {line}: fmt: on without fmt: off")
+                elif not aligned(inside):
+                    bad.append(f"line {open_at}: fmt: off around lines that are not aligned")
+                open_at = None
+        if open_at is not None and not marks:
+            inside.extend(tokens)
+    if open_at is not None:
+        bad.append(f"line {open_at}: fmt: off never closed")
+    return bad
+
+
+# ----------------------------------------------------------------------------------- the checks
+def test_no_function_over_the_limit_outside_the_list() -> None:
+    found = long_functions()
+    new = {k: n for k, n in found.items() if k not in LONG}
+    assert not new, (
+        f"functions over {MAX_CODE_LINES} code lines (split them into helpers with one job "
+        f"each): {new}"
+    )
+
+
+def test_the_list_of_long_functions_stays_true() -> None:
+    found = long_functions()
+    stale = sorted(k for k in LONG if k not in found)
+    assert not stale, f"no longer over {MAX_CODE_LINES} code lines: remove from LONG: {stale}"
+
+
+def test_fmt_markers_only_around_aligned_tables() -> None:
+    counts: dict[str, int] = {}
+    for path in _python_files(SKIP_DIRS):
+        source = path.read_text(encoding="utf-8")
+        if "fmt:" not in source:
+            continue
+        bad = unaligned_markers(source)
+        if bad:
+            counts[_rel(path)] = len(bad)
+            if _rel(path) not in SKIP_FILES:
+                pytest.fail(f"{_rel(path)}: {bad}")
+    assert counts == SKIP_FILES, (
+        "SKIP_FILES must name each file with unaligned markers and its exact count "
+        f"(found {counts})"
+    )
+
+
+# ------------------------------------------------------------------- the checker sees each break
+def test_counter_counts_code_lines_only() -> None:
+    src = (
+        'def f():\n    """Doc.\n\n    More.\n    """\n    # a comment\n    a = 1\n\n    return a\n'
+    )
+    assert function_sizes(src) == {"f": 2}
+    src = (
+        "class C:\n    def m(self):\n        def inner():\n            return 1\n"
+        "        return inner\n"
+    )
+    assert function_sizes(src) == {"C.m": 3, "C.m.inner": 1}
+
+
+def test_checker_sees_a_long_function() -> None:
+    body = "".join(f"    x{i} = {i}\n" for i in range(MAX_CODE_LINES + 1))
+    assert function_sizes(f"def f():\n{body}")["f"] == MAX_CODE_LINES + 1
+
+
+def test_checker_refuses_unaligned_and_keeps_aligned_markers() -> None:
+    wrapped = "x = f(a,\n      b)  # fmt: skip\n"
+    one_line = "x = [1,  2]  # fmt: skip\n"
+    table = "T = [\n    (1,  2.0, 'a'),\n    (10, 2.0, 'b'),\n]  # fmt: skip\n"
+    header = "for k, v in ((1,  'a'),\n             (22, 'b')):  # fmt: skip\n    pass\n"
+    assert unaligned_markers(wrapped) and unaligned_markers(one_line)
+    assert unaligned_markers(table) == [] and unaligned_markers(header) == []
+    off_table = "# fmt: off\nT = [\n    (1,  2),\n    (10, 20),\n]\n# fmt: on\n"
+    off_plain = "# fmt: off\nx = f(a,\n      b)\n# fmt: on\n"
+    assert unaligned_markers(off_table) == []
+    assert unaligned_markers(off_plain) and unaligned_markers("# fmt: off\nx = 1\n")
