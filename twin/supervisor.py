@@ -186,9 +186,15 @@ class SupervisorConfig:
             f.name
             for f in dataclasses.fields(self)
             if f.name
-            not in ("stop_category", "stop0", "workspace_radii", "joint_range", "reaction",
-                    "force_override")
-        ]  # fmt: skip
+            not in (
+                "stop_category",
+                "stop0",
+                "workspace_radii",
+                "joint_range",
+                "reaction",
+                "force_override",
+            )
+        ]
         for name in floats:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
@@ -393,7 +399,7 @@ class Supervisor(TickStage):
         self.runaway_n = np.zeros((self.nsim, nj), dtype=np.int64)
         self.emf_n = np.zeros((self.nsim, nj), dtype=np.int64)
         self.still_since = np.full((self.nsim, nj), np.nan)
-        self.last_q = None
+        self.last_q: NDArray[np.float64] | None = None
         self.i2t = np.zeros((self.nsim, nj))
         self.last_beat = np.zeros(self.nsim)
         self.u = np.zeros((self.nsim, nj))
@@ -420,10 +426,12 @@ class Supervisor(TickStage):
         self.motion = CommandedMotion(max(1, round(c.speed_filter / self.P)), self.P)
         # constants of the instant, computed once per run (the same values, not recomputed)
         names = self.names
-        self._ab = (names.index("q1"), names.index("q12")) if (
-            "q1" in names and "q12" in names) else None  # fmt: skip
-        self._jr = [(names.index(jn), lo, hi) for jn, (lo, hi) in c.joint_range.items()
-                    if jn in names]  # fmt: skip
+        self._ab = (
+            (names.index("q1"), names.index("q12")) if ("q1" in names and "q12" in names) else None
+        )
+        self._jr = [
+            (names.index(jn), lo, hi) for jn, (lo, hi) in c.joint_range.items() if jn in names
+        ]
         self._nominal = float(self.driver.supply_voltage)
         self._missed = np.zeros(self.nsim)
         self._trip_j = np.zeros((self.nsim, len(CHECKS), nj), dtype=bool)
@@ -484,21 +492,68 @@ class Supervisor(TickStage):
         return np.clip(-self.config.decel_gain * self.w_enc, -pm, pm)
 
     def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
-        """One supervisor instant at ``t_k + j dt``: read, check, act."""
-        c = self.config
+        """One supervisor instant at ``t_k + j dt``: read, check, act.
+
+        Parameters
+        ----------
+        k
+            Control tick (the instant is ``k Ts + j dt``, s).
+        j
+            Supervisor instant inside the tick.
+        plant
+            The plant it reads (counts, currents, supply, hand force) and whose driver it
+            commands on a trip.
+        """
         t = k * self.Ts + j * self.dt
+        q, i, bus, v_cmd, w_emf = self._read(plant, t)
+        w_emf_avg, full = self._speeds(q, w_emf)
+        drive_ratios, emf_bad = self._check_drive(t, q, i, bus, v_cmd, w_emf_avg, full)
+        ratios = [*drive_ratios, *self._check_motion(k, q), *self._check_force(plant, q, i)]
+        trips = np.logical_or.reduce(self._trip_j, axis=2)  # (nsim, n_checks)
+        # how close each check came to its threshold (1 = at it), for the margins in the docs
+        ratio = np.stack(ratios, axis=1)
+        self.worst = np.maximum(self.worst, np.where(self.state[:, None] == ARMED, ratio, 0.0))
+        new = (self.state == ARMED) & trips.any(axis=1)
+        changed = self._trip(t, new, trips, emf_bad) if new.any() else False
+        self._hold_yield(t, plant)
+        changed |= self._decelerate(t, new, plant)
+        if changed:
+            self._make_safe(plant)
+
+    def _read(self, plant: Plant, t: float) -> tuple[NDArray[np.float64], ...]:
+        """What the supervisor's own sensing reads at time ``t`` (s).
+
+        Returns
+        -------
+        tuple of ndarray
+            ``(q, i, bus, v_cmd, w_emf)``, each ``(nsim, n_joints)``: joint angles from the
+            counts (rad), motor currents from its shunt amplifier (A), supply voltage (V), the
+            commanded voltage at the motor (V) and the speed the winding's voltage balance
+            implies (rad/s at the joint).
+        """
         y = plant.measure()
         if self.sensor is not None:
             y = self.sensor(t, y)
         q = self._2d(y) * self.enc_dir  # joint angles from the counts
         sig = plant.drive_signals()  # type: ignore[attr-defined]
         i = self.current_sensing.read(self._2d(sig["current"]))  # its own shunt amplifier
-        ai = np.abs(i)
         bus = self._2d(sig["supply_voltage"])
-        nominal = self._nominal
-        v_cmd = self.drv_dir * pwm_to_voltage(self.u, self.driver) * bus / nominal  # at the motor
+        v_cmd = self.drv_dir * pwm_to_voltage(self.u, self.driver) * bus / self._nominal
         w_emf = (v_cmd - self.R * i) / self.KN
-        # histories (the last W + 1 instants)
+        return q, i, bus, v_cmd, w_emf
+
+    def _speeds(
+        self, q: NDArray[np.float64], w_emf: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], bool]:
+        """Push one instant into the histories (the last W + 1) and update the encoder speed.
+
+        Returns
+        -------
+        w_emf_avg : ndarray
+            The back-EMF speed averaged over the window (trapezoid, rad/s).
+        full : bool
+            Whether the window is full (W instants).
+        """
         self.q_hist.append(q)
         self.emf_hist.append(w_emf)
         if len(self.q_hist) > self.W + 1:
@@ -512,9 +567,33 @@ class Supervisor(TickStage):
         else:
             self.w_enc = np.zeros_like(q)
             w_emf_avg = w_emf
-        full = n >= self.W
-        # per check and joint (a per-twin check fills its row of every joint), one reduction
+        return w_emf_avg, n >= self.W
+
+    def _check_drive(
+        self,
+        t: float,
+        q: NDArray[np.float64],
+        i: NDArray[np.float64],
+        bus: NDArray[np.float64],
+        v_cmd: NDArray[np.float64],
+        w_emf_avg: NDArray[np.float64],
+        full: bool,
+    ) -> tuple[list[NDArray[np.float64]], NDArray[np.bool_]]:
+        """The checks of the controller and the drive: columns 0 to 6 of the trip table.
+
+        Watchdog, supply, frozen encoder, PWM runaway, encoder vs back-EMF, current, I2t.
+
+        Returns
+        -------
+        ratios : list of ndarray
+            How close each check came to its threshold (1 = at it), one ``(nsim,)`` per check.
+        emf_bad : ndarray of bool
+            ``(nsim, n_joints)``: the encoder disagrees with the back-EMF this instant.
+        """
+        c = self.config
         tj = self._trip_j
+        ai = np.abs(i)
+        nominal = self._nominal
         # watchdog: no heartbeat for too long, or too many missed in the counter's window (a
         # controller at half rate beats every 40 ms, inside the timeout)
         missed = self._missed
@@ -552,6 +631,34 @@ class Supervisor(TickStage):
         tj[:, 5] = ai > c.current_max
         self.i2t = np.maximum(0.0, self.i2t + (i**2 - c.i2t_current**2) * self.P)
         tj[:, 6] = self.i2t > c.i2t_budget
+        ratios = [
+            np.maximum((t - self.last_beat) / c.watchdog_timeout, missed / c.heartbeat_missed_max),
+            _max1(c.supply_min * nominal / np.maximum(bus, 1e-12)),
+            _max1(np.where(np.isnan(still), 0.0, still)) / c.frozen_time,
+            _max1(ai - bound + c.runaway_margin) / c.runaway_margin,
+            np.where(full, _max1(emf_gap), 0.0) / c.emf_tol,
+            _max1(ai) / c.current_max,
+            _max1(self.i2t) / c.i2t_budget,
+        ]
+        return ratios, bad
+
+    def _check_motion(self, k: int, q: NDArray[np.float64]) -> list[NDArray[np.float64]]:
+        """The checks of the motion: columns 7 to 9 (following error, handle speed, envelope).
+
+        Parameters
+        ----------
+        k
+            Control tick (its commanded reference, rad).
+        q
+            ``(nsim, n_joints)`` joint angles from the counts, rad.
+
+        Returns
+        -------
+        list of ndarray
+            The three checks' ratios to their thresholds, ``(nsim,)`` each.
+        """
+        c = self.config
+        tj = self._trip_j
         # following error, against the commanded reference (twin.supervision.commanded)
         q_path = np.asarray(self.loop.q_ref[k], dtype=float)  # (n_joints,): one for all twins
         q_ref = q_path if self.q_cmd is None else self.q_cmd
@@ -584,9 +691,26 @@ class Supervisor(TickStage):
             qj = q[:, jx]
             env |= (qj < lo) | (qj > hi)
         tj[:, 9] = env[:, None]
-        # the force at the hand: the grip's sensor and the motor-current estimate
-        # (twin.supervision.cause)
+        return [_max1(follow) / c.following_error_max, self._speed / c.speed_max, self._env_ratio]
+
+    def _check_force(
+        self, plant: Plant, q: NDArray[np.float64], i: NDArray[np.float64]
+    ) -> list[NDArray[np.float64]]:
+        """The checks of the force at the hand: columns 10 and 11 (limit, sensor cross-check).
+
+        The grip's sensor and the motor-current estimate (twin.supervision.cause); sets
+        :attr:`hand_force` (N).
+
+        Returns
+        -------
+        list of ndarray
+            The two checks' ratios to their thresholds, ``(nsim,)`` each.
+        """
+        c = self.config
+        tj = self._trip_j
+        ab = self._ab
         if self.has_force and ab is not None:
+            a, b = ab
             F_s = self._2d(plant.interaction_force_sensor())  # type: ignore[attr-defined]
             tau = self.drv_dir * self.KN * i
             F_c = current_force(q[:, a], q[:, b], np.stack([tau[:, a], tau[:, b]], axis=-1))
@@ -597,100 +721,122 @@ class Supervisor(TickStage):
         tj[:, 10] = (self.hand_force > c.force_max)[:, None]
         self.cross_n = np.where(gap > c.force_crosscheck_tol, self.cross_n + 1, 0)
         tj[:, 11] = (self.cross_n >= self.n_persist)[:, None]
-        trips = np.logical_or.reduce(tj, axis=2)  # (nsim, n_checks)
-        # how close each check came to its threshold (1 = at it), for the margins in the docs
-        ratio = np.stack(
-            [
-                np.maximum(
-                    (t - self.last_beat) / c.watchdog_timeout, missed / c.heartbeat_missed_max
-                ),
-                _max1(c.supply_min * nominal / np.maximum(bus, 1e-12)),
-                _max1(np.where(np.isnan(still), 0.0, still)) / c.frozen_time,
-                _max1(ai - bound + c.runaway_margin) / c.runaway_margin,
-                np.where(full, _max1(emf_gap), 0.0) / c.emf_tol,
-                _max1(ai) / c.current_max,
-                _max1(self.i2t) / c.i2t_budget,
-                _max1(follow) / c.following_error_max,
-                self._speed / c.speed_max,
-                self._env_ratio,
-                self.hand_force / c.force_max,
-                gap / c.force_crosscheck_tol,
-            ],
-            axis=1,
-        )
-        self.worst = np.maximum(self.worst, np.where(self.state[:, None] == ARMED, ratio, 0.0))
-        new = (self.state == ARMED) & trips.any(axis=1)
+        return [self.hand_force / c.force_max, gap / c.force_crosscheck_tol]
+
+    def _trip(
+        self,
+        t: float,
+        new: NDArray[np.bool_],
+        trips: NDArray[np.bool_],
+        emf_bad: NDArray[np.bool_],
+    ) -> bool:
+        """Trip the twins that tripped first at ``t`` (s): record why, choose their reaction.
+
+        Returns
+        -------
+        bool
+            Whether a twin went straight to the safe state.
+        """
+        c = self.config
         changed = False
-        if new.any():
-            first = np.argmax(trips, axis=1)
-            self.reason = np.where(new, first + 1, self.reason)
-            self.trip_t = np.where(new, t, self.trip_t)
-            self.stop_t = np.where(new, t, self.stop_t)
-            cat1 = c.stop_category == 1
-            for s in np.flatnonzero(new):
-                # a deceleration brakes on the encoder's speed: only with a plausible encoder
-                escalate = CHECKS[int(first[s])] in _ESCALATE or bool(bad[s].any())
-                if c.reaction == "cause":
-                    changed |= self._react(int(s), CHECKS[int(first[s])], plausible=not (
-                        bool(bad[s].any()) or bool(self.runaway_n[s].any())))  # fmt: skip
-                elif cat1 and not escalate:
-                    self.state[s] = STOPPING
-                else:
-                    self.state[s] = SAFE
-                    changed = True
+        first = np.argmax(trips, axis=1)
+        self.reason = np.where(new, first + 1, self.reason)
+        self.trip_t = np.where(new, t, self.trip_t)
+        self.stop_t = np.where(new, t, self.stop_t)
+        cat1 = c.stop_category == 1
+        for s in np.flatnonzero(new):
+            # a deceleration brakes on the encoder's speed: only with a plausible encoder
+            check = CHECKS[int(first[s])]
+            escalate = check in _ESCALATE or bool(emf_bad[s].any())
+            if c.reaction == "cause":
+                plausible = not (bool(emf_bad[s].any()) or bool(self.runaway_n[s].any()))
+                changed |= self._react(int(s), check, plausible=plausible)
+            elif cat1 and not escalate:
+                self.state[s] = STOPPING
+            else:
+                self.state[s] = SAFE
+                changed = True
+        return changed
+
+    def _hold_yield(self, t: float, plant: Plant) -> None:
+        """The yielding twins: a force-limited damped hold, or a controlled stop past yield_time."""
+        c = self.config
         yielding = self.state == YIELDING
+        if not yielding.any():
+            return
+        # the event persists past yield_time: a controlled stop (category 1, ending shorted)
+        persists = yielding & (t - self.trip_t >= c.yield_time - 1e-12)
+        persists &= self.hand_force > c.patient_force
+        self.state[persists] = STOPPING
+        self.stop_t = np.where(persists, t, self.stop_t)
+        yielding = self.state == YIELDING
+        self.u_yield = yield_command(
+            self.w_enc,
+            self.hand_force,
+            gain=c.yield_gain,
+            force_limit=c.yield_force,
+            pwm_max=float(self.driver.pwm_max),
+        )
         if yielding.any():
-            # the event persists past yield_time: a controlled stop (category 1, ending shorted)
-            persists = yielding & (t - self.trip_t >= c.yield_time - 1e-12)
-            persists &= self.hand_force > c.patient_force
-            self.state[persists] = STOPPING
-            self.stop_t = np.where(persists, t, self.stop_t)
-            yielding = self.state == YIELDING
-            self.u_yield = yield_command(self.w_enc, self.hand_force, gain=c.yield_gain,
-                                         force_limit=c.yield_force,
-                                         pwm_max=float(self.driver.pwm_max))  # fmt: skip
-            if yielding.any():
-                u = self.u.copy()
-                u[yielding] = self.u_yield[yielding]
-                self.u = u
-                held = self._2d(plant.latched_command())  # type: ignore[attr-defined]
-                held[yielding] = u[yielding]
-                plant.apply(self._out(held))
+            u = self.u.copy()
+            u[yielding] = self.u_yield[yielding]
+            self.u = u
+            held = self._2d(plant.latched_command())  # type: ignore[attr-defined]
+            held[yielding] = u[yielding]
+            plant.apply(self._out(held))
+
+    def _decelerate(self, t: float, new: NDArray[np.bool_], plant: Plant) -> bool:
+        """The stopping twins: brake until standstill or decel_time, then the safe state.
+
+        Returns
+        -------
+        bool
+            Whether a twin reached the safe state.
+        """
+        c = self.config
+        stopping = self.state == STOPPING
+        if not stopping.any():
+            return False
+        changed = False
+        done = (np.abs(self.w_enc) < c.stop_speed).all(axis=1) | (
+            t - self.stop_t >= c.decel_time - 1e-12
+        )
+        done &= stopping & ~new
+        if done.any():
+            self.state[done] = SAFE
+            changed = True
         stopping = self.state == STOPPING
         if stopping.any():
-            done = (np.abs(self.w_enc) < c.stop_speed).all(axis=1) | (
-                t - self.stop_t >= c.decel_time - 1e-12
-            )
-            done &= stopping & ~new
-            if done.any():
-                self.state[done] = SAFE
-                changed = True
-            stopping = self.state == STOPPING
-            if stopping.any():
-                u = self.u.copy()
-                u[stopping] = self._brake()[stopping]
-                self.u = u
-                # only the stopping twins' commands change: the others keep the duty their
-                # driver holds (latched through the sensing and delay stages at their instant)
-                held = self._2d(plant.latched_command())  # type: ignore[attr-defined]
-                held[stopping] = u[stopping]
-                plant.apply(self._out(held))
-        if changed:
-            safe = self.state == SAFE
-            sup = self.drive.sup_mode.reshape(self.nsim, -1)
-            sup[safe] = self.safe_mode[safe][:, None]
-            self.drive.sup_mode[:] = self._out(sup)
             u = self.u.copy()
-            u[safe] = 0.0
+            u[stopping] = self._brake()[stopping]
             self.u = u
-            self.drive.push(plant)
+            # only the stopping twins' commands change: the others keep the duty their
+            # driver holds (latched through the sensing and delay stages at their instant)
+            held = self._2d(plant.latched_command())  # type: ignore[attr-defined]
+            held[stopping] = u[stopping]
+            plant.apply(self._out(held))
+        return changed
+
+    def _make_safe(self, plant: Plant) -> None:
+        """The twins in the safe state: their driver's stop mode, a zero command."""
+        safe = self.state == SAFE
+        sup = self.drive.sup_mode.reshape(self.nsim, -1)
+        sup[safe] = self.safe_mode[safe][:, None]
+        self.drive.sup_mode[:] = self._out(sup)
+        u = self.u.copy()
+        u[safe] = 0.0
+        self.u = u
+        self.drive.push(plant)
 
     def _react(self, s: int, check: str, *, plausible: bool) -> bool:
         """The cause-aware reaction of twin ``s`` to a trip by ``check``; True when its drive's
         circuit changes now (twin.supervision.cause)."""
-        cause = classify(check, hand_force=float(self.hand_force[s]),
-                         patient_force=self.config.patient_force,
-                         drive_plausible=plausible)  # fmt: skip
+        cause = classify(
+            check,
+            hand_force=float(self.hand_force[s]),
+            patient_force=self.config.patient_force,
+            drive_plausible=plausible,
+        )
         self.cause[s] = CAUSES.index(cause) + 1
         self.safe_mode[s] = DRIVE_SHORT  # every cause-aware stop ends with the windings shorted
         if cause == "patient":
