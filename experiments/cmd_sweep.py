@@ -10,7 +10,7 @@ import argparse
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,8 +38,12 @@ DRAW_EXAMPLE = f"motor.motor_constant=normal:{_KT:.4f},{0.05 * _KT:.4f}"
 DEFAULT_WORKER_TIMEOUT_S = 60.0
 #: The files a sweep writes besides records/ and figures/.
 SWEEP_FILES: tuple[str, ...] = (
-    "sweep.json", "status.json", "summary.md", "summary.csv", "results.jsonl",
-)  # fmt: skip
+    "sweep.json",
+    "status.json",
+    "summary.md",
+    "summary.csv",
+    "results.jsonl",
+)
 #: What a sweep folder written before manifests existed holds as its own.
 SWEEP_LEGACY: tuple[str, ...] = (*SWEEP_FILES, "figures/*.png")
 
@@ -109,6 +113,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=DESCRIPTION,
         formatter_class=HelpFormatter,
     )
+    _add_case_arguments(p)
+    _add_run_arguments(p)
+    _add_execution_arguments(p)
+    _add_store_arguments(p)
+    add_twin_args(p)
+    add_reference_args(p)
+    p.set_defaults(func=_main, outputs=declare(*SWEEP_FILES, command="sweep", legacy=SWEEP_LEGACY))
+
+
+def _add_case_arguments(p: argparse.ArgumentParser) -> None:
+    """The sweep's cases: its folder, definition file or preset, grid and Monte-Carlo draws."""
     p.add_argument("--out", type=Path, default=Path("reports/sweep"), help="results folder")
     p.add_argument(
         "--file",
@@ -171,6 +186,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="KEY",
         help="drawn dimension the controller IS told, repeatable (default: draws are unknown)",
     )
+
+
+def _add_run_arguments(p: argparse.ArgumentParser) -> None:
+    """What each case runs: controllers, plants, joints, run length and control period."""
     p.add_argument(
         "--controller", action="append", default=None, help="controller, repeatable (default: pid)"
     )
@@ -198,6 +217,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="S",
         help=f"control period, s (default: {DEFAULT_TS_S})",
     )
+
+
+def _add_execution_arguments(p: argparse.ArgumentParser) -> None:
+    """Where and how the cases execute: backend, workers, chunks, records, SIL / PIL."""
     p.add_argument(
         "--backend",
         default=None,
@@ -249,6 +272,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "DIR (rehabtwin export --target ...); one emulator per case, backend inline or "
         "processes",
     )
+
+
+def _add_store_arguments(p: argparse.ArgumentParser) -> None:
+    """The results store and the terminal: resume or start afresh, timeouts, progress."""
     p.add_argument("--fresh", action="store_true", help="discard stored rows instead of resuming")
     p.add_argument(
         "--new",
@@ -269,71 +296,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_false",
         help="no progress bar (cases done / total, ETA) on stderr",
     )
-    add_twin_args(p)
-    add_reference_args(p)
-    p.set_defaults(func=_main, outputs=declare(*SWEEP_FILES, command="sweep", legacy=SWEEP_LEGACY))
 
 
 def definition_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     """``(SweepDefinition, options)`` from a sweep file and the flags (flags win)."""
-    from experiments.cli import apply_overrides, base_twin, parse_assignment
-    from experiments.spec import SpecError
-    from experiments.sweep_def import SweepDefinition, load_sweep_file, parse_grid
+    from experiments.cli import reference_from_args
+    from experiments.sweep_def import SweepDefinition
 
-    file = args.file
-    if getattr(args, "preset", None) is not None:
-        if file is not None:
-            raise SpecError("give --file or --preset, not both")
-        file = Path(__file__).with_name("sweeps") / f"{args.preset}.toml"
-    data = load_sweep_file(file) if file is not None else {}
-    base = file.parent if file is not None else Path(".")
-    config = args.config if args.config is not None else data.get("config")
-    if config is not None:
-        config = Path(config) if args.config is not None else base / config
-    twin = base_twin(args, config)
-    overrides: dict[str, Any] = {}
-    if getattr(args, "patient", None) is not None:  # --patient NAME: before the file's [set]
-        from twin.patient import profile_overrides
-
-        overrides |= profile_overrides(args.patient)
-    overrides |= dict(data.get("set", {}))
-    overrides |= dict(parse_assignment(s) for s in args.overrides)
-    twin = apply_overrides(twin, overrides)
-    grid = {k: list(v) if isinstance(v, list) else [v] for k, v in data.get("grid", {}).items()}
-    given: dict[str, str] = {}  # a command-line dimension given twice is refused, not dropped
-    for text in args.grid:
-        key, values = parse_grid(text)
-        if key in given:
-            raise SpecError(
-                f"--grid {key} is given twice ({given[key]!r} and {text!r}); give its values "
-                f"once, e.g. --grid {key}=V1,V2,V3"
-            )
-        given[key] = text
-        grid[key] = values
-    if args.payload is not None:
-        if "payload.mass" in given:
-            raise SpecError("--payload is --grid payload.mass=...: give one of them, not both")
-        grid["payload.mass"] = list(args.payload)
+    data, base = _sweep_file(args)
+    twin = _base_twin(args, data, base)
+    grid = _grid(args, data)
     mc = dict(data.get("mc", {}))
-    draws = dict(mc.get("draw", {}))
-    drawn: set[str] = set()
-    for text in args.draw:
-        key, _, dist = text.partition("=")
-        if key.strip() in drawn:
-            raise SpecError(f"--draw {key.strip()} is given twice; give one distribution")
-        drawn.add(key.strip())
-        draws[key.strip()] = dist
-    if args.mc is not None and args.mc < 1:
-        raise SpecError(
-            f"--mc must be >= 1 Monte-Carlo draws, got {args.mc} (leave it out for none)"
-        )
-    n_mc = args.mc if args.mc is not None else mc.get("n", 0)
+    draws = _draws(args, mc)
+    n_mc = _n_draws(args, mc)
     seed = args.seed if args.seed is not None else mc.get("seed", 0)
     if not grid and not n_mc:
         grid = {"payload.mass": [0.0, 0.5, 1.0, 2.0, 3.0, 5.0]}
     ref = {"kind": "ellipse"} | dict(data.get("reference", {}))
-    from experiments.cli import reference_from_args
-
     ref |= reference_from_args(args)
     definition = SweepDefinition(
         grid=grid,
@@ -354,6 +333,95 @@ def definition_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]
         sil=_sil(args, data, base),
         pil=_sil(args, data, base, key="pil"),
     )
+    return definition, _options(args, data, definition)
+
+
+def _sweep_file(args: argparse.Namespace) -> tuple[dict[str, Any], Path]:
+    """The sweep file's contents (``--file`` or ``--preset``; empty without) and its folder."""
+    from experiments.spec import SpecError
+    from experiments.sweep_def import load_sweep_file
+
+    file = args.file
+    if getattr(args, "preset", None) is not None:
+        if file is not None:
+            raise SpecError("give --file or --preset, not both")
+        file = Path(__file__).with_name("sweeps") / f"{args.preset}.toml"
+    data = load_sweep_file(file) if file is not None else {}
+    base = file.parent if file is not None else Path(".")
+    return data, base
+
+
+def _base_twin(args: argparse.Namespace, data: dict[str, Any], base: Path) -> Any:
+    """The base twin: the config (flag, else the file's, relative to it), then --patient, the
+    file's ``[set]`` and ``--set`` in that order."""
+    from experiments.cli import apply_overrides, base_twin, parse_assignment
+
+    config = args.config if args.config is not None else data.get("config")
+    if config is not None:
+        config = Path(config) if args.config is not None else base / config
+    twin = base_twin(args, config)
+    overrides: dict[str, Any] = {}
+    if getattr(args, "patient", None) is not None:  # --patient NAME: before the file's [set]
+        from twin.patient import profile_overrides
+
+        overrides |= profile_overrides(args.patient)
+    overrides |= dict(data.get("set", {}))
+    overrides |= dict(parse_assignment(s) for s in args.overrides)
+    return apply_overrides(twin, overrides)
+
+
+def _grid(args: argparse.Namespace, data: dict[str, Any]) -> dict[str, list[Any]]:
+    """The grid: the file's ``[grid]``, then each ``--grid`` (once per key) and ``--payload``."""
+    from experiments.spec import SpecError
+    from experiments.sweep_def import parse_grid
+
+    grid = {k: list(v) if isinstance(v, list) else [v] for k, v in data.get("grid", {}).items()}
+    given: dict[str, str] = {}  # a command-line dimension given twice is refused, not dropped
+    for text in args.grid:
+        key, values = parse_grid(text)
+        if key in given:
+            raise SpecError(
+                f"--grid {key} is given twice ({given[key]!r} and {text!r}); give its values "
+                f"once, e.g. --grid {key}=V1,V2,V3"
+            )
+        given[key] = text
+        grid[key] = values
+    if args.payload is not None:
+        if "payload.mass" in given:
+            raise SpecError("--payload is --grid payload.mass=...: give one of them, not both")
+        grid["payload.mass"] = list(args.payload)
+    return grid
+
+
+def _draws(args: argparse.Namespace, mc: dict[str, Any]) -> dict[str, str]:
+    """The drawn dimensions: the file's ``[mc] draw``, then each ``--draw`` (once per key)."""
+    from experiments.spec import SpecError
+
+    draws = dict(mc.get("draw", {}))
+    drawn: set[str] = set()
+    for text in args.draw:
+        key, _, dist = text.partition("=")
+        if key.strip() in drawn:
+            raise SpecError(f"--draw {key.strip()} is given twice; give one distribution")
+        drawn.add(key.strip())
+        draws[key.strip()] = dist
+    return draws
+
+
+def _n_draws(args: argparse.Namespace, mc: dict[str, Any]) -> int:
+    """The number of Monte-Carlo draws: ``--mc`` (at least 1), else the file's, else 0."""
+    from experiments.spec import SpecError
+
+    if args.mc is not None and args.mc < 1:
+        raise SpecError(
+            f"--mc must be >= 1 Monte-Carlo draws, got {args.mc} (leave it out for none)"
+        )
+    return args.mc if args.mc is not None else mc.get("n", 0)
+
+
+def _options(args: argparse.Namespace, data: dict[str, Any], definition: Any) -> dict[str, Any]:
+    """How the sweep executes: backend (a PIL sweep only inline or processes), scheduler,
+    records."""
     scheduler = args.scheduler or data.get("scheduler")
     backend = args.backend or data.get("backend") or ("dask" if scheduler else "batch")
     if definition.pil is not None:  # one emulator per case: no batched plant
@@ -367,8 +435,7 @@ def definition_from_args(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]
                 "processes"
             )
     records = args.records if args.records is not None else bool(data.get("records", False))
-    options = {"backend": backend, "scheduler": scheduler, "records": records}
-    return definition, options
+    return {"backend": backend, "scheduler": scheduler, "records": records}
 
 
 def _names(flags: list[str] | None, data: dict[str, Any], key: str) -> list[str]:
@@ -410,6 +477,19 @@ class SummaryWritten:
 _FIGURE_KEYS = ("hash", "status", "case", "metrics", "error")
 
 
+@dataclass
+class _Scan:
+    """The first read of a sweep's rows: counts, the tables' optional columns, what the figures
+    read (the Monte-Carlo summary, or the slim rows of a grid's figures)."""
+
+    n_rows: int = 0
+    bad: int = 0
+    draw: bool = False
+    unknown: bool = False
+    monte_carlo: Any = None
+    slim: list[dict[str, Any]] = field(default_factory=list)
+
+
 def write_summary(
     out: Path,
     rows: Iterable[dict[str, Any]] | Callable[[], Iterable[dict[str, Any]]],
@@ -433,69 +513,103 @@ def write_summary(
     folder's :class:`experiments.store.OwnedFiles`) claims each file before it is written; a
     figure name held by a file rehabtwin did not write is skipped, with a note on stderr.
     """
-    import matplotlib.pyplot as plt
-
-    from experiments import plots
-    from experiments.reports import (
-        csv_line,
-        markdown_line,
-        summary_header,
-        summary_ids,
-        summary_line,
-    )
-    from experiments.robustness import MonteCarloSummary
-    from twin.record import atomic_writer
+    from experiments.reports import summary_ids
 
     def read() -> Iterable[dict[str, Any]]:
         return rows() if callable(rows) else rows
 
-    draw = unknown = False
-    n_rows = bad = 0
-    monte_carlo = MonteCarloSummary(parameters) if mc else None
     plotted = not mc and bool(parameters) and len(parameters) <= 2
-    slim: list[dict[str, Any]] = []  # what the grid figures read
-    for row in read():  # the first read: columns, counts, figures
-        n_rows += 1
-        bad += row["status"] != "ok"
+    scan = _scan_rows(read(), parameters, mc=mc, plotted=plotted)
+    _write_tables(out, read, summary_ids(parameters, draw=scan.draw, unknown=scan.unknown))
+
+    def written(paths: list[Path]) -> SummaryWritten:
+        return SummaryWritten(paths, scan.n_rows, scan.bad)
+
+    if scan.monte_carlo is not None and scan.n_rows:
+        return written(_write_robustness(out, scan.monte_carlo, parameters, files))
+    if not scan.slim or not plotted:
+        return written([])
+    return written(_write_grid_figures(out, scan.slim, parameters, files))
+
+
+def _scan_rows(
+    rows: Iterable[dict[str, Any]], parameters: list[str], *, mc: bool, plotted: bool
+) -> _Scan:
+    """The first read of the rows: columns, counts, what the figures need."""
+    from experiments.robustness import MonteCarloSummary
+
+    scan = _Scan(monte_carlo=MonteCarloSummary(parameters) if mc else None)
+    for row in rows:
+        scan.n_rows += 1
+        scan.bad += row["status"] != "ok"
         case = row.get("case") or {}
-        draw = draw or "draw" in case
-        unknown = unknown or "unknown" in case
-        if monte_carlo is not None:
-            monte_carlo.add(row)
+        scan.draw = scan.draw or "draw" in case
+        scan.unknown = scan.unknown or "unknown" in case
+        if scan.monte_carlo is not None:
+            scan.monte_carlo.add(row)
         elif plotted:
             violations = (row.get("safety") or {}).get("violations") or []
-            slim.append(
+            scan.slim.append(
                 {k: row.get(k) for k in _FIGURE_KEYS} | {"safety": {"violations": violations}}
             )
-    ids = summary_ids(parameters, draw=draw, unknown=unknown)
+    return scan
+
+
+def _write_tables(out: Path, read: Callable[[], Iterable[dict[str, Any]]], ids: Any) -> None:
+    """``summary.md`` and ``summary.csv``: the second read of the rows, a line at a time."""
+    from experiments.reports import csv_line, markdown_line, summary_header, summary_line
+    from twin.record import atomic_writer
+
     header = summary_header(ids)
     with atomic_writer(out / "summary.md") as md, atomic_writer(out / "summary.csv") as sheet:
         md.write((markdown_line(header) + "|" + "|".join("---" for _ in header) + "|\n").encode())
         sheet.write(csv_line(header).encode())
-        for row in read():  # the second read: the tables, a line at a time
+        for row in read():
             cells, raw = summary_line(row, ids)
             md.write(markdown_line(cells).encode())
             sheet.write(csv_line(raw).encode())
-    figures: list[Path] = []
 
-    def written(paths: list[Path]) -> SummaryWritten:
-        return SummaryWritten(paths, n_rows, bad)
 
-    if monte_carlo is not None and n_rows:  # percentiles, the distribution figure, failing draws
-        from experiments.robustness import REPORT_FILES, write_report
+def _write_robustness(out: Path, monte_carlo: Any, parameters: list[str], files: Any) -> list[Path]:
+    """The Monte-Carlo report (percentiles, the distribution figure, failing draws); nothing
+    when a file of it in ``out`` is not rehabtwin's.  Returns the figures written."""
+    from experiments.robustness import REPORT_FILES, write_report
 
-        if files is not None:
-            foreign = files.foreign(list(REPORT_FILES))
-            if foreign:
-                print(f"rehabtwin: {', '.join(foreign)} in {out} not rehabtwin's; no robustness "
-                      "report written", file=sys.stderr)  # fmt: skip
-                return written(figures)
-            plants = {g[1].replace("/", "_") for g in monte_carlo.groups}
-            files.claim(*REPORT_FILES, *(f"figures/mc_{p}.png" for p in sorted(plants)))
-        return written(write_report(out, monte_carlo, parameters))
-    rows = slim
-    if not rows or not plotted:
-        return written(figures)
+    if files is not None:
+        foreign = files.foreign(list(REPORT_FILES))
+        if foreign:
+            print(
+                f"rehabtwin: {', '.join(foreign)} in {out} not rehabtwin's; no robustness "
+                "report written",
+                file=sys.stderr,
+            )
+            return []
+        plants = {g[1].replace("/", "_") for g in monte_carlo.groups}
+        files.claim(*REPORT_FILES, *(f"figures/mc_{p}.png" for p in sorted(plants)))
+    return write_report(out, monte_carlo, parameters)
+
+
+def _claim_figure(out: Path, path: Path, files: Any) -> bool:
+    """Claim a figure's name in ``out`` (False, with a note on stderr, when a file rehabtwin
+    did not write holds it)."""
+    name = path.relative_to(out).as_posix()
+    if files is None:
+        return True
+    if files.foreign([name]):
+        print(f"rehabtwin: {path} is not rehabtwin's; not overwritten", file=sys.stderr)
+        return False
+    files.claim(name)
+    return True
+
+
+def _write_grid_figures(
+    out: Path, rows: list[dict[str, Any]], parameters: list[str], files: Any
+) -> list[Path]:
+    """A grid's figures: per plant (and joint), the error against one numeric parameter, or a
+    heat map per controller over two.  Returns the figures written."""
+    import matplotlib.pyplot as plt
+
+    from experiments import plots
 
     def numeric(key: str) -> bool:
         return all(
@@ -503,23 +617,13 @@ def write_summary(
             for r in rows
         )
 
+    figures: list[Path] = []
     if not all(numeric(p) for p in parameters):  # a named dimension (patient.profile): tables only
-        return written(figures)
+        return figures
     series: dict[tuple[str, str | None], list[dict[str, Any]]] = {}
     for r in rows:
         series.setdefault((r["case"]["plant"], r["case"]["joint"]), []).append(r)
     fig_dir = out / "figures"
-
-    def mine(path: Path) -> bool:
-        name = path.relative_to(out).as_posix()
-        if files is None:
-            return True
-        if files.foreign([name]):
-            print(f"rehabtwin: {path} is not rehabtwin's; not overwritten", file=sys.stderr)
-            return False
-        files.claim(name)
-        return True
-
     for (plant, joint), sel in series.items():
         if not any(r["status"] == "ok" for r in sel):
             continue
@@ -529,7 +633,7 @@ def write_summary(
             continue
         if len(parameters) == 1:
             path = fig_dir / f"sweep_{tag}.png"
-            if not mine(path):
+            if not _claim_figure(out, path, files):
                 continue
             plt.close(plots.plot_sweep(sel, x=parameters[0], y=y, group="controller", path=path))
             figures.append(path)
@@ -537,12 +641,12 @@ def write_summary(
         for ctrl in sorted({r["case"]["controller"] for r in sel}):
             rows_c = [r for r in sel if r["case"]["controller"] == ctrl]
             path = fig_dir / f"heatmap_{tag}_{ctrl}.png"
-            if not mine(path):
+            if not _claim_figure(out, path, files):
                 continue
             fig = plots.plot_heatmap(rows_c, x=parameters[0], y=parameters[1], z=y, path=path)
             plt.close(fig)
             figures.append(path)
-    return written(figures)
+    return figures
 
 
 def stored_definition(out: Path) -> dict[str, Any] | None:
@@ -558,8 +662,9 @@ def stored_definition(out: Path) -> dict[str, Any] | None:
         return {"unreadable": str(path)}
     if not isinstance(data, dict):
         return {"unreadable": str(path)}
-    return {k: v for k, v in data.items()
-            if k not in ("backend", "n_cases", "hashes", "produced_by")}  # fmt: skip
+    return {
+        k: v for k, v in data.items() if k not in ("backend", "n_cases", "hashes", "produced_by")
+    }
 
 
 def _producer_change(out: Path, order: list[str]) -> str | None:
@@ -581,8 +686,11 @@ def _producer_change(out: Path, order: list[str]) -> str | None:
     got = data.get("produced_by")
     before: dict[str, Any] = got if isinstance(got, dict) else {}
     now = produced_by()
-    what = [f"{k} {before.get(k, '?')} -> {now[k]}" for k in ("model", "code")
-            if before.get(k) != now[k]]  # fmt: skip
+    what = [
+        f"{k} {before.get(k, '?')} -> {now[k]}"
+        for k in ("model", "code")
+        if before.get(k) != now[k]
+    ]
     return ", ".join(what) or "the shipped gains"
 
 
@@ -649,160 +757,42 @@ def run_sweep(
     KeyboardInterrupt
         After writing ``status.json`` = interrupted (finished rows are kept).
     """
-    from experiments.execute import execute_chunks
-    from experiments.provenance import produced_by
-    from experiments.reports import write_json
-    from experiments.store import (
-        FolderError,
-        FolderLock,
-        OwnedFiles,
-        ResultStore,
-        check_records,
-        now_iso,
-        read_status,
-    )
+    from experiments.store import FolderLock, OwnedFiles
 
-    # every case built and validated once, one at a time (a sweep holds its cases' hashes, not
-    # their specs: they are built again, as the run takes them, in ``todo`` below)
-    first_of: dict[tuple[Any, ...], tuple[dict[str, Any], Any]] = {}  # per controller check
-
-    def hashes() -> Iterator[str]:
-        for case, spec in definition.iter_cases():
-            first_of.setdefault((spec.controller, spec.plant, spec.joint, spec.Ts), (case, spec))
-            yield spec.hash
-
-    order = list(dict.fromkeys(hashes()))
-    definition.check_controllers(first_of.values())
-
-    def check() -> tuple[OwnedFiles, list[str] | None]:
-        if (out / "record.npz").exists() and (out / "config.json").exists():
-            raise FolderError(
-                f"{out} holds a run's folder (config.json, record.npz), which a sweep would "
-                "replace; choose another --out"
-            )
-        files = OwnedFiles(out, legacy=SWEEP_LEGACY)
-        files.check(SWEEP_FILES, what="this sweep")
-        if records:  # a user's file at a case's record name survives: refused here
-            check_records(out, order)
-        ResultStore.check(out)  # a damaged rows file is refused before OUT changes
-        change = _definition_change(out, definition)
-        if change and not (new or fresh):
-            raise FolderError(
-                f"{out} holds another sweep definition (it differs in {', '.join(change)}); "
-                "add --new to replace it there (the rows of the cases both share are kept, the "
-                "others removed), or choose another --out"
-            )
-        return files, change
-
-    check()  # before anything in OUT changes
+    order = _case_hashes(definition)
+    _check_folder(out, definition, order, records=records, new=new, fresh=fresh)  # OUT unchanged
     lock = FolderLock(out, command="sweep").acquire()
     files: OwnedFiles | None = None
     try:
-        files, change = check()  # again, under the lock
-        before = read_status(out)
-        if before is not None and before.get("status") == "interrupted" and before.get("pid"):
-            why = before.get("reason") or "interrupted"
-            print(f"sweep: resuming {out} ({why})", file=sys.stderr)
-        store = ResultStore(out, records=records)
-        producer = None if (fresh or change) else _producer_change(out, order)
-        if fresh:
-            store.clear()
-        elif change or producer:
-            stale = store.keep_only(order)
-            if producer:
-                print(f"sweep: {out}'s stored rows were computed by another model or code "
-                      f"({producer}); {stale} stored row(s) removed, their cases computed "
-                      "again", file=sys.stderr)  # fmt: skip
+        files, change = _check_folder(  # again, under the lock
+            out, definition, order, records=records, new=new, fresh=fresh
+        )
+        store = _open_store(out, order, records=records, fresh=fresh, change=change)
         files.remove_previous(keep=("results.jsonl",))
         files.claim(*SWEEP_FILES)
-        write_json(
-            out / "sweep.json",
-            definition.to_dict()
-            | {
-                "backend": backend,
-                "n_cases": len(order),
-                "hashes": order,
-                "produced_by": produced_by(),
-            },
-        )
+        _write_definition(out, definition, backend, order)
         skipped = sum(h in store for h in order)
-        n_todo = len(order) - skipped
-        pending: dict[str, dict[str, Any]] = {}  # the case of each spec handed to the executor
-        given: set[str] = set()  # the hashes handed to it (a repeated case runs once)
-
-        def todo() -> Iterator[Any]:
-            """The specs still to run, built as the executor takes them (first of a hash)."""
-            for case, spec in definition.iter_cases():
-                h = spec.hash
-                if h in store or h in given:
-                    continue
-                given.add(h)
-                pending[h] = case
-                yield spec
-
-        started = now_iso()
-        store.write_status("running", total=len(order), done=skipped, started=started)
-        from tqdm import tqdm
-
-        bar = tqdm(
-            total=len(order),
-            initial=skipped,
-            unit="case",
-            disable=not progress,
-            desc="sweep",
-            file=sys.stderr,
-            dynamic_ncols=True,
+        computed, t0, started = _execute(
+            store,
+            definition,
+            order,
+            skipped,
+            backend=backend,
+            scheduler=scheduler,
+            records=records,
+            progress=progress,
+            workers=workers,
+            nthread=nthread,
+            chunk=chunk,
+            worker_timeout=worker_timeout,
         )
-        computed = 0
-        shown = [0]  # cases of the running task the bar shows already (whole cases)
-
-        def within(cases: float) -> None:  # the bar moves within a chunk, a case at a time
-            whole = int(cases)
-            if whole > shown[0]:
-                bar.update(whole - shown[0])
-                shown[0] = whole
-
-        extra: dict[str, Any] = {"worker_timeout": worker_timeout} if backend == "dask" else {}
-        from experiments.execute import BATCH_CHUNK
-
-        results = execute_chunks(todo(), backend=backend, scheduler=scheduler, workers=workers,
-                                 nthread=nthread, records=records, total=n_todo,
-                                 chunk=BATCH_CHUNK if chunk is None else chunk,
-                                 progress=within if progress else None,
-                                 **extra)  # fmt: skip
-        t0 = time.perf_counter()
-        try:
-            for chunk_results in results:  # each finished chunk: one write, then progress
-                cases = [pending.pop(r.spec.hash) for r in chunk_results]
-                store.add_many(chunk_results, cases)
-                computed += len(chunk_results)
-                bar.update(len(chunk_results) - shown[0])
-                shown[0] = 0
-                store.write_status("running", total=len(order), done=skipped + computed,
-                                   started=started)  # fmt: skip
-        except BaseException as exc:
-            interrupted = isinstance(exc, KeyboardInterrupt)
-            # done = the rows the rows FILE holds: an interrupt can land after a row was written
-            # and before it was counted (here or in the store's memory), and the file is what a
-            # re-run resumes from
-            store.reload()
-            store.write_status(
-                "interrupted" if interrupted else "failed",
-                reason=None if interrupted else f"{type(exc).__name__}: {exc}",
-                total=len(order),
-                done=sum(h in store for h in order),
-                started=started,
-            )
-            raise
-        finally:
-            close = getattr(results, "close", None)
-            if close is not None:
-                close()
-            bar.close()
         summary = write_summary(
-            out, lambda: store.iter_rows(order), definition.summary_parameters,
-            mc=bool(definition.mc), files=files,
-        )  # fmt: skip
+            out,
+            lambda: store.iter_rows(order),
+            definition.summary_parameters,
+            mc=bool(definition.mc),
+            files=files,
+        )
         bad, n_rows = summary.bad, summary.n_rows
         store.write_status(
             "ok" if not bad else "failed",
@@ -815,14 +805,228 @@ def run_sweep(
             wall_s=time.perf_counter() - t0,
             figures=[str(p.relative_to(out)) for p in summary.figures],
         )
-        return {"store": store, "hashes": order, "n_rows": n_rows, "bad": bad,
-                "computed": computed, "skipped": skipped}  # fmt: skip
+        return {
+            "store": store,
+            "hashes": order,
+            "n_rows": n_rows,
+            "bad": bad,
+            "computed": computed,
+            "skipped": skipped,
+        }
     finally:
         try:
             if files is not None:
                 files.seal()
         finally:
             lock.release()
+
+
+def _case_hashes(definition: Any) -> list[str]:
+    """Every case built and validated once, one at a time (a sweep holds its cases' hashes,
+    not their specs: they are built again as the run takes them), each controller checked at
+    its case's period; returns the distinct hashes in definition order."""
+    first_of: dict[tuple[Any, ...], tuple[dict[str, Any], Any]] = {}  # per controller check
+
+    def hashes() -> Iterator[str]:
+        for case, spec in definition.iter_cases():
+            first_of.setdefault((spec.controller, spec.plant, spec.joint, spec.Ts), (case, spec))
+            yield spec.hash
+
+    order = list(dict.fromkeys(hashes()))
+    definition.check_controllers(first_of.values())
+    return order
+
+
+def _check_folder(
+    out: Path, definition: Any, order: list[str], *, records: bool, new: bool, fresh: bool
+) -> tuple[Any, list[str] | None]:
+    """Check ``out`` before it changes: not a run's folder, no foreign file at a sweep's names
+    (or a record's), a readable rows file, the same definition (unless ``new`` / ``fresh``).
+
+    Returns
+    -------
+    files : experiments.store.OwnedFiles
+        The folder's owned files.
+    change : list of str or None
+        The keys in which the stored definition differs (None: none stored).
+    """
+    from experiments.store import FolderError, OwnedFiles, ResultStore, check_records
+
+    if (out / "record.npz").exists() and (out / "config.json").exists():
+        raise FolderError(
+            f"{out} holds a run's folder (config.json, record.npz), which a sweep would "
+            "replace; choose another --out"
+        )
+    files = OwnedFiles(out, legacy=SWEEP_LEGACY)
+    files.check(SWEEP_FILES, what="this sweep")
+    if records:  # a user's file at a case's record name survives: refused here
+        check_records(out, order)
+    ResultStore.check(out)  # a damaged rows file is refused before OUT changes
+    change = _definition_change(out, definition)
+    if change and not (new or fresh):
+        raise FolderError(
+            f"{out} holds another sweep definition (it differs in {', '.join(change)}); "
+            "add --new to replace it there (the rows of the cases both share are kept, the "
+            "others removed), or choose another --out"
+        )
+    return files, change
+
+
+def _open_store(
+    out: Path, order: list[str], *, records: bool, fresh: bool, change: list[str] | None
+) -> Any:
+    """The results store of ``out``: resumed, cleared (``fresh``), or kept to the rows this
+    definition and this model and code still compute."""
+    from experiments.store import ResultStore, read_status
+
+    before = read_status(out)
+    if before is not None and before.get("status") == "interrupted" and before.get("pid"):
+        why = before.get("reason") or "interrupted"
+        print(f"sweep: resuming {out} ({why})", file=sys.stderr)
+    store = ResultStore(out, records=records)
+    producer = None if (fresh or change) else _producer_change(out, order)
+    if fresh:
+        store.clear()
+    elif change or producer:
+        stale = store.keep_only(order)
+        if producer:
+            print(
+                f"sweep: {out}'s stored rows were computed by another model or code "
+                f"({producer}); {stale} stored row(s) removed, their cases computed "
+                "again",
+                file=sys.stderr,
+            )
+    return store
+
+
+def _write_definition(out: Path, definition: Any, backend: str, order: list[str]) -> None:
+    """``out/sweep.json``: the definition, the backend, the cases' hashes, their producer."""
+    from experiments.provenance import produced_by
+    from experiments.reports import write_json
+
+    write_json(
+        out / "sweep.json",
+        definition.to_dict()
+        | {
+            "backend": backend,
+            "n_cases": len(order),
+            "hashes": order,
+            "produced_by": produced_by(),
+        },
+    )
+
+
+def _execute(
+    store: Any,
+    definition: Any,
+    order: list[str],
+    skipped: int,
+    *,
+    backend: str,
+    scheduler: Any,
+    records: bool,
+    progress: bool,
+    workers: int | None,
+    nthread: int,
+    chunk: int | None,
+    worker_timeout: float | None,
+) -> tuple[int, float, str]:
+    """Run the cases the store lacks, a chunk at a time, each chunk's rows stored as it
+    finishes, with the progress bar and ``status.json``; an interrupt or a failure writes
+    ``status.json`` (interrupted / failed, the rows the file holds) and raises on.
+
+    Returns
+    -------
+    computed : int
+        Cases computed now.
+    t0 : float
+        ``time.perf_counter()`` when the first chunk was handed on, s.
+    started : str
+        When the run started (ISO time), for ``status.json``.
+    """
+    from tqdm import tqdm
+
+    from experiments.execute import BATCH_CHUNK, execute_chunks
+    from experiments.store import now_iso
+
+    n_todo = len(order) - skipped
+    pending: dict[str, dict[str, Any]] = {}  # the case of each spec handed to the executor
+    given: set[str] = set()  # the hashes handed to it (a repeated case runs once)
+
+    def todo() -> Iterator[Any]:
+        """The specs still to run, built as the executor takes them (first of a hash)."""
+        for case, spec in definition.iter_cases():
+            h = spec.hash
+            if h in store or h in given:
+                continue
+            given.add(h)
+            pending[h] = case
+            yield spec
+
+    started = now_iso()
+    store.write_status("running", total=len(order), done=skipped, started=started)
+    bar = tqdm(
+        total=len(order),
+        initial=skipped,
+        unit="case",
+        disable=not progress,
+        desc="sweep",
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
+    computed = 0
+    shown = [0]  # cases of the running task the bar shows already (whole cases)
+
+    def within(cases: float) -> None:  # the bar moves within a chunk, a case at a time
+        whole = int(cases)
+        if whole > shown[0]:
+            bar.update(whole - shown[0])
+            shown[0] = whole
+
+    extra: dict[str, Any] = {"worker_timeout": worker_timeout} if backend == "dask" else {}
+    results = execute_chunks(
+        todo(),
+        backend=backend,
+        scheduler=scheduler,
+        workers=workers,
+        nthread=nthread,
+        records=records,
+        total=n_todo,
+        chunk=BATCH_CHUNK if chunk is None else chunk,
+        progress=within if progress else None,
+        **extra,
+    )
+    t0 = time.perf_counter()
+    try:
+        for chunk_results in results:  # each finished chunk: one write, then progress
+            cases = [pending.pop(r.spec.hash) for r in chunk_results]
+            store.add_many(chunk_results, cases)
+            computed += len(chunk_results)
+            bar.update(len(chunk_results) - shown[0])
+            shown[0] = 0
+            store.write_status(
+                "running", total=len(order), done=skipped + computed, started=started
+            )
+    except BaseException as exc:
+        interrupted = isinstance(exc, KeyboardInterrupt)
+        # done = the rows the rows FILE holds: an interrupt can land after a row was written
+        # and before it was counted (here or in the store's memory), and the file is what a
+        # re-run resumes from
+        store.reload()
+        store.write_status(
+            "interrupted" if interrupted else "failed",
+            reason=None if interrupted else f"{type(exc).__name__}: {exc}",
+            total=len(order),
+            done=sum(h in store for h in order),
+            started=started,
+        )
+        raise
+    finally:
+        close = getattr(results, "close", None)
+        if close is not None:
+            close()
+        bar.close()
+    return computed, t0, started
 
 
 def _main(args: argparse.Namespace) -> int:
