@@ -75,7 +75,6 @@ LONG: dict[str, str] = {
     "experiments/plots/tracking.py::plot_coupled_vs_decoupled": "i23d (splitting)",
     "experiments/spec.py::RunSpec.__post_init__": "i23d (splitting)",
     "twin/safety.py::assess": "i23d (splitting)",
-    "twin/visual/render.py::render_run": "i23d (splitting)",
 }
 
 #: Files with ``# fmt: skip`` markers not yet cleaned: path -> count of unaligned markers.
@@ -196,7 +195,6 @@ SKIP_FILES: dict[str, int] = {
     "twin/safety.py": 4,
     "twin/stretch.py": 6,
     "twin/visual/offscreen.py": 1,
-    "twin/visual/render.py": 1,
     "twin/visual/viewer/patient.py": 1,
 }
 

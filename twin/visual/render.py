@@ -803,44 +803,8 @@ def render_run(
         if ghost_poser is None:
             ghost_poser = MujocoPlant.from_scene(str(getattr(poser, "scene", "coupled")))
         gtrack = RecordTrack(ghost, ghost_poser)
-    t0 = track.t0 if opts.start is None else float(opts.start)
-    t1 = track.t1 if opts.end is None else float(opts.end)
-    if not (track.t0 <= t0 <= track.t1 and t0 <= t1):
-        raise RenderOptionError(
-            f"start/end ({t0}, {t1}) s must satisfy {track.t0} <= start <= end, start <= "
-            f"{track.t1} (the record's span)"
-        )
-    times = frame_times(t0, t1, opts.fps, opts.speed)
-    violations, has_safety = record_violations(record)
-    readout = _Readout(track)
-    names = tuple(record.joint_names) or tuple(poser.joint_names)
-    keys = _key_entries(opts, track, gtrack is not None, has_safety) if opts.key else []
-    lift = robot_top(poser) + 0.003 if opts.lift_paths else None
-
-    def lifted(p: NDArray[np.float64]) -> NDArray[np.float64]:
-        if lift is None or len(p) == 0:
-            return p
-        q = p.copy()
-        q[:, 2] = lift
-        return q
-
-    reference = None if track.reference is None else lifted(track.reference)
-    trail = lifted(track.trail)
-    gtrail = lifted(gtrack.trail) if gtrack is not None else None
-    marks = []  # (first time, world point) of each violation, on the drawn trail
-    for v in violations:
-        if len(track.trail) and track.t0 <= v.first_time_s <= track.t1:
-            k = int(np.clip(np.searchsorted(track.path_t, v.first_time_s), 0, len(trail) - 1))
-            marks.append((v.first_time_s, trail[k]))
-    lw = max(1, round(opts.line_width))
-
-    side = gtrack is not None and opts.ghost_layout == "side"
-    half = opts.width // 2
-    views: list[tuple[int, int, int, int] | None] = (
-        [(0, 0, half, opts.height), (half, 0, opts.width - half, opts.height)] if side else [None]
-    )
-    violation_rgb = tuple(round(255 * c) for c in opts.violation_rgba[:3])
-
+    times = _frame_times(track, opts)
+    plan = _plan_frames(record, opts, poser, track, gtrack)
     wall0 = time.perf_counter()
     render_s = 0.0
     renderer = OffscreenRenderer(
@@ -866,61 +830,7 @@ def render_run(
         bar = tqdm(total=len(times), unit="frame", disable=not progress, desc=path.name)
         for k, t in enumerate(times):
             r0 = time.perf_counter()
-            t = float(t)
-            if gtrack is not None:
-                gtrack.pose(t)
-            track.pose(t)
-            renderer.update(poser.data)
-            if gtrack is not None and not side:
-                renderer.add_ghost(gtrack.poser.data, opts.ghost_rgba)
-            renderer.draw(views[0])
-            if side and gtrack is not None:  # the same camera, the ghost run's robot alone
-                renderer.update(gtrack.poser.data)  # in the right half
-                renderer.draw(views[1])
-            renderer.read(out=frame)
-            img = Image.fromarray(frame)
-            draw = ImageDraw.Draw(img)
-            main_view, ghost_view = views[0], views[-1]
-            if opts.reference and reference is not None:
-                for view in views:
-                    draw_polyline(draw, renderer.project(reference, view), opts.reference_rgba, lw)
-            if opts.trail and gtrack is not None and gtrail is not None and len(gtrail):
-                g = lifted(gtrack.trail_until(t))
-                draw_polyline(draw, renderer.project(g, ghost_view), opts.ghost_rgba, lw)
-            if opts.trail and len(track.trail):
-                tr_xy = renderer.project(lifted(track.trail_until(t)), main_view)
-                draw_polyline(draw, tr_xy, opts.trail_rgba, lw)
-            f = readout.force(t) if opts.force_arrow else None
-            if f is not None and track.site >= 0:
-                tip = lifted(poser.data.site_xpos[track.site][None].copy())
-                end = tip.copy()
-                end[0, :2] += opts.force_scale * f[:2]
-                draw_arrow(draw, renderer.project(np.vstack([tip, end]), main_view),
-                           FORCE_RGBA, lw + 1)  # fmt: skip
-            for tv, p in marks:
-                if tv <= t:
-                    x, y = renderer.project(p, main_view)[0]
-                    if np.isfinite(x) and np.isfinite(y):
-                        r = 2 * lw + 2
-                        draw.ellipse([x - r, y - r, x + r, y + r], outline=violation_rgb, width=lw)
-            if side:
-                draw.line([(half, 0), (half, opts.height)], fill=(12, 14, 20), width=2)
-            frame[:] = np.asarray(img)
-            if side:
-                draw_panel(frame[:, :half], [ReadoutLine(opts.run_label)], "bottom-left")
-                draw_panel(
-                    frame[:, half:],
-                    [ReadoutLine(opts.ghost_label, _rgb(opts.ghost_rgba))],
-                    "bottom-left",
-                )
-            if opts.label:
-                draw_panel(
-                    frame,
-                    _readout_lines(t, opts, readout, names, violations, has_safety),
-                    "top-left",
-                )
-            if keys:
-                draw_panel(frame, keys, "top-right")
+            _render_frame(renderer, plan, float(t), frame)
             render_s += time.perf_counter() - r0
             writer.append(frame)
             if on_frame is not None:
@@ -941,3 +851,181 @@ def render_run(
         wall_s=time.perf_counter() - wall0,
         render_s=render_s,
     )
+
+
+def _frame_times(track: RecordTrack, opts: VideoOptions) -> NDArray[np.float64]:
+    """The frames' run times, s: ``opts.start`` to ``opts.end`` (default the record's span) at
+    ``opts.fps`` frames per second of video and ``opts.speed`` s of run per s of video.
+
+    Raises
+    ------
+    RenderOptionError
+        A start or end outside the record's span, or an end before the start.
+    """
+    t0 = track.t0 if opts.start is None else float(opts.start)
+    t1 = track.t1 if opts.end is None else float(opts.end)
+    if not (track.t0 <= t0 <= track.t1 and t0 <= t1):
+        raise RenderOptionError(
+            f"start/end ({t0}, {t1}) s must satisfy {track.t0} <= start <= end, start <= "
+            f"{track.t1} (the record's span)"
+        )
+    return frame_times(t0, t1, opts.fps, opts.speed)
+
+
+@dataclass
+class _FramePlan:
+    """What every frame of one video draws, fixed before the first frame: the tracks, the
+    paths lifted to the drawing plane (world coordinates, m), the violation marks, the
+    read-out and key, the layout (one view, or the run and the ghost side by side)."""
+
+    opts: VideoOptions
+    poser: Poser
+    track: RecordTrack
+    gtrack: RecordTrack | None
+    lift: float | None  # the drawing plane's height, m (None: the paths as recorded)
+    reference: NDArray[np.float64] | None
+    trail: NDArray[np.float64]
+    gtrail: NDArray[np.float64] | None
+    marks: list[tuple[float, NDArray[np.float64]]]  # (first time s, world point m)
+    readout: _Readout
+    names: tuple[str, ...]
+    violations: Any
+    has_safety: bool
+    keys: list[Any]
+    lw: int
+    side: bool
+    half: int
+    views: list[tuple[int, int, int, int] | None]
+    violation_rgb: tuple[int, ...]
+
+    def lifted(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """World points ``(n, 3)`` moved to the drawing plane (a copy), m."""
+        return _lifted(p, self.lift)
+
+
+def _lifted(p: NDArray[np.float64], lift: float | None) -> NDArray[np.float64]:
+    """World points ``(n, 3)`` with their height set to ``lift`` (a copy; as given when
+    ``lift`` is None or there are none), m."""
+    if lift is None or len(p) == 0:
+        return p
+    q = p.copy()
+    q[:, 2] = lift
+    return q
+
+
+def _plan_frames(
+    record: RunRecord,
+    opts: VideoOptions,
+    poser: Poser,
+    track: RecordTrack,
+    gtrack: RecordTrack | None,
+) -> _FramePlan:
+    """Everything the frames draw that does not change from frame to frame."""
+    violations, has_safety = record_violations(record)
+    lift = robot_top(poser) + 0.003 if opts.lift_paths else None
+    trail = _lifted(track.trail, lift)
+    marks = []  # (first time, world point) of each violation, on the drawn trail
+    for v in violations:
+        if len(track.trail) and track.t0 <= v.first_time_s <= track.t1:
+            k = int(np.clip(np.searchsorted(track.path_t, v.first_time_s), 0, len(trail) - 1))
+            marks.append((v.first_time_s, trail[k]))
+    side = gtrack is not None and opts.ghost_layout == "side"
+    half = opts.width // 2
+    views: list[tuple[int, int, int, int] | None] = (
+        [(0, 0, half, opts.height), (half, 0, opts.width - half, opts.height)] if side else [None]
+    )
+    return _FramePlan(
+        opts=opts,
+        poser=poser,
+        track=track,
+        gtrack=gtrack,
+        lift=lift,
+        reference=None if track.reference is None else _lifted(track.reference, lift),
+        trail=trail,
+        gtrail=_lifted(gtrack.trail, lift) if gtrack is not None else None,
+        marks=marks,
+        readout=_Readout(track),
+        names=tuple(record.joint_names) or tuple(poser.joint_names),
+        violations=violations,
+        has_safety=has_safety,
+        keys=_key_entries(opts, track, gtrack is not None, has_safety) if opts.key else [],
+        lw=max(1, round(opts.line_width)),
+        side=side,
+        half=half,
+        views=views,
+        violation_rgb=tuple(round(255 * c) for c in opts.violation_rgba[:3]),
+    )
+
+
+def _render_frame(
+    renderer: OffscreenRenderer, plan: _FramePlan, t: float, frame: NDArray[np.uint8]
+) -> None:
+    """One frame at run time ``t`` (s) into ``frame``: the 3-D scene, then the overlays."""
+    gtrack, side, views = plan.gtrack, plan.side, plan.views
+    if gtrack is not None:
+        gtrack.pose(t)
+    plan.track.pose(t)
+    renderer.update(plan.poser.data)
+    if gtrack is not None and not side:
+        renderer.add_ghost(gtrack.poser.data, plan.opts.ghost_rgba)
+    renderer.draw(views[0])
+    if side and gtrack is not None:  # the same camera, the ghost run's robot alone
+        renderer.update(gtrack.poser.data)  # in the right half
+        renderer.draw(views[1])
+    renderer.read(out=frame)
+    img = Image.fromarray(frame)
+    _draw_paths(ImageDraw.Draw(img), renderer, plan, t)
+    frame[:] = np.asarray(img)
+    _draw_panels(frame, plan, t)
+
+
+def _draw_paths(
+    draw: ImageDraw.ImageDraw, renderer: OffscreenRenderer, plan: _FramePlan, t: float
+) -> None:
+    """The overlays drawn through the camera at run time ``t`` (s): the reference path, the
+    ghost's and the run's trails, the force arrow, the violation marks, the layout's divider."""
+    opts, lw, track, gtrack = plan.opts, plan.lw, plan.track, plan.gtrack
+    main_view, ghost_view = plan.views[0], plan.views[-1]
+    if opts.reference and plan.reference is not None:
+        for view in plan.views:
+            draw_polyline(draw, renderer.project(plan.reference, view), opts.reference_rgba, lw)
+    if opts.trail and gtrack is not None and plan.gtrail is not None and len(plan.gtrail):
+        g = plan.lifted(gtrack.trail_until(t))
+        draw_polyline(draw, renderer.project(g, ghost_view), opts.ghost_rgba, lw)
+    if opts.trail and len(track.trail):
+        tr_xy = renderer.project(plan.lifted(track.trail_until(t)), main_view)
+        draw_polyline(draw, tr_xy, opts.trail_rgba, lw)
+    f = plan.readout.force(t) if opts.force_arrow else None
+    if f is not None and track.site >= 0:
+        tip = plan.lifted(plan.poser.data.site_xpos[track.site][None].copy())
+        end = tip.copy()
+        end[0, :2] += opts.force_scale * f[:2]
+        draw_arrow(draw, renderer.project(np.vstack([tip, end]), main_view), FORCE_RGBA, lw + 1)
+    for tv, p in plan.marks:
+        if tv <= t:
+            x, y = renderer.project(p, main_view)[0]
+            if np.isfinite(x) and np.isfinite(y):
+                r = 2 * lw + 2
+                draw.ellipse([x - r, y - r, x + r, y + r], outline=plan.violation_rgb, width=lw)
+    if plan.side:
+        draw.line([(plan.half, 0), (plan.half, opts.height)], fill=(12, 14, 20), width=2)
+
+
+def _draw_panels(frame: NDArray[np.uint8], plan: _FramePlan, t: float) -> None:
+    """The text panels at run time ``t`` (s): the layout's labels, the read-out, the key."""
+    opts, half = plan.opts, plan.half
+    if plan.side:
+        draw_panel(frame[:, :half], [ReadoutLine(opts.run_label)], "bottom-left")
+        draw_panel(
+            frame[:, half:],
+            [ReadoutLine(opts.ghost_label, _rgb(opts.ghost_rgba))],
+            "bottom-left",
+        )
+    if opts.label:
+        draw_panel(
+            frame,
+            _readout_lines(t, opts, plan.readout, plan.names, plan.violations, plan.has_safety),
+            "top-left",
+        )
+    if plan.keys:
+        draw_panel(frame, plan.keys, "top-right")
