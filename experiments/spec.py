@@ -309,115 +309,29 @@ class RunSpec:
     )
 
     def __post_init__(self) -> None:
+        """Validate every field (a section at a time) and store its normalised, frozen form.
+
+        Raises
+        ------
+        RegistryError
+            A controller that does not support the plant.
+        SpecError
+            Any field the run cannot mean, naming it and what is valid.
+        """
         entry = plant_entry(self.plant)
         ctrl = controller_entry(self.controller)
-        if self.plant not in ctrl.plants:
-            raise RegistryError(
-                f"controller {self.controller!r} does not support plant {self.plant!r}; it "
-                f"supports {sorted(ctrl.plants)}"
-            )
-        if entry.single_joint and self.joint not in JOINTS:
-            raise SpecError(
-                f"plant {self.plant!r} is one actuator: joint must name the reference joint it "
-                f"tracks, one of {list(JOINTS)}, got {self.joint!r}"
-            )
-        if not entry.single_joint and self.joint is not None:
-            raise SpecError(
-                f"plant {self.plant!r} drives both joints {list(JOINTS)}; joint must be None, "
-                f"got {self.joint!r}"
-            )
-        if not isinstance(self.twin, Mapping):
-            raise SpecError(f"twin must be a mapping of config sections, got {self.twin!r}")
+        self._check_plant(entry, ctrl)
         template = TwinConfig().to_dict()
-        twin = _like_defaults(thaw(self.twin), template)
-        config = TwinConfig.from_dict(twin)
-        config.validate()
-        twin = _like_defaults(config.to_dict(), template)
-        if not entry.uses_twin_config and twin != template:
-            changed = sorted(
-                f"{s}.{k}" for s, sec in twin.items() for k, v in sec.items() if template[s][k] != v
-            )
-            raise SpecError(
-                f"plant {self.plant!r} is the article's identified TS model; it takes no twin "
-                f"parameters, got {changed}"
-            )
-        if config.patient.enabled and self.plant != "coupled":
-            raise SpecError(
-                f"a patient's arm (patient.profile {config.patient.profile!r}) holds the coupled "
-                f"robot's handle; plant {self.plant!r} has none: use plant 'coupled', or "
-                "patient.profile 'none'"
-            )
-        if not isinstance(self.controller_params, Mapping):
-            raise SpecError("controller_params must be a mapping")
-        unknown = sorted(set(self.controller_params) - set(ctrl.params))
-        if unknown:
-            raise SpecError(
-                f"controller {self.controller!r} takes no parameter(s) {unknown}; valid: "
-                f"{list(ctrl.params)}"
-            )
-        if ctrl.config is not None:  # the typed section: values checked, stored as given
-            controller_config(self.controller, thaw(self.controller_params))
-        Ts = _number("Ts", self.Ts, positive=True)
-        duration = _number("duration", self.duration, positive=True)
-        if duration < Ts:
-            raise SpecError(f"duration ({duration} s) must be at least one period Ts ({Ts} s)")
-        start = _number("score_start", self.score_start, allow_none=True)
-        stop = _number("score_stop", self.score_stop, allow_none=True)
-        lo = 0.0 if start is None else start
-        hi = duration if stop is None else stop
-        if not (0.0 <= lo < hi <= duration + 1e-12):
-            raise SpecError(
-                f"scoring window [{start}, {stop}] s must satisfy 0 <= start < stop <= duration "
-                f"({duration} s)"
-            )
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer):
-            raise SpecError(f"seed must be an integer, got {self.seed!r}")
-        if self.seed < 0:
-            raise SpecError(f"seed must be >= 0 (numpy's SeedSequence), got {self.seed}")
+        twin, config = self._validated_twin(entry, template)
+        self._check_controller_params(ctrl)
+        Ts, duration, start, stop = self._validated_times()
+        self._check_seed()
         check_memory(duration, Ts)
         if entry.uses_twin_config:
-            lag = config.timing.delay + config.timing.jitter
-            if not lag < Ts:
-                raise SpecError(
-                    f"timing.delay + timing.jitter ({config.timing.delay:g} + "
-                    f"{config.timing.jitter:g} = {lag:g} s) must stay below the control period "
-                    f"Ts = {Ts:g} s (a command latches before the next sample)"
-                )
-        limits = self.limits
-        if limits is not None:
-            limits = _normalise_limits(thaw(limits))
-        compliance = self.compliance
-        if compliance is not None:
-            try:
-                compliance = Compliance.from_mapping(thaw(compliance)).to_dict()
-            except ConfigError as exc:
-                raise SpecError(str(exc)) from None
-            if self.plant != "coupled":
-                raise SpecError(f"compliance needs the coupled plant, not {self.plant!r}")
-            if compliance["source"] == "sensor" and not config.patient.enabled:
-                raise SpecError(
-                    "compliance.source 'sensor' reads the force sensor at the patient's grip: "
-                    "set twin.patient.profile (e.g. --patient relaxed) or use source 'current'"
-                )
-        told, told_config = None, None
-        if self.controller_twin is not None:
-            if not entry.uses_twin_config:
-                raise SpecError(
-                    f"plant {self.plant!r} is the article's identified TS model; a controller "
-                    "on it cannot be told a twin (controller_twin must be None)"
-                )
-            if not isinstance(self.controller_twin, Mapping):
-                raise SpecError(
-                    "controller_twin must be a mapping of config sections (or None: told the "
-                    f"truth), got {self.controller_twin!r}"
-                )
-            told = _like_defaults(thaw(self.controller_twin), template)
-            try:
-                told_config = TwinConfig.from_dict(told)
-                told_config.validate()
-            except ConfigError as exc:
-                raise SpecError(f"controller_twin: {exc}") from exc
-            told = _like_defaults(told_config.to_dict(), template)
+            _check_timing(config, Ts)
+        limits = None if self.limits is None else _normalise_limits(thaw(self.limits))
+        compliance = self._validated_compliance(config)
+        told, told_config = self._validated_controller_twin(entry, template)
         sil, sil_sha = _check_sil(self.sil, self.controller, Ts)
         pil, pil_sha = _check_sil(self.pil, self.controller, Ts, pil=True)
         if sil is not None and pil is not None:
@@ -443,6 +357,140 @@ class RunSpec:
         setter(self, "score_start", start)
         setter(self, "score_stop", stop)
         setter(self, "seed", int(self.seed))
+        self._check_window_ticks()
+
+    def _check_plant(self, entry: Any, ctrl: Any) -> None:
+        """The controller supports the plant; a single-joint plant names its joint, the
+        coupled twin none."""
+        if self.plant not in ctrl.plants:
+            raise RegistryError(
+                f"controller {self.controller!r} does not support plant {self.plant!r}; it "
+                f"supports {sorted(ctrl.plants)}"
+            )
+        if entry.single_joint and self.joint not in JOINTS:
+            raise SpecError(
+                f"plant {self.plant!r} is one actuator: joint must name the reference joint it "
+                f"tracks, one of {list(JOINTS)}, got {self.joint!r}"
+            )
+        if not entry.single_joint and self.joint is not None:
+            raise SpecError(
+                f"plant {self.plant!r} drives both joints {list(JOINTS)}; joint must be None, "
+                f"got {self.joint!r}"
+            )
+
+    def _validated_twin(
+        self, entry: Any, template: dict[str, Any]
+    ) -> tuple[dict[str, Any], TwinConfig]:
+        """The twin's parameters, validated: the full nested dict (the defaults' layout) and
+        the :class:`twin.config.TwinConfig`.  The TS model takes none; a patient's arm needs
+        the coupled robot."""
+        if not isinstance(self.twin, Mapping):
+            raise SpecError(f"twin must be a mapping of config sections, got {self.twin!r}")
+        twin = _like_defaults(thaw(self.twin), template)
+        config = TwinConfig.from_dict(twin)
+        config.validate()
+        twin = _like_defaults(config.to_dict(), template)
+        if not entry.uses_twin_config and twin != template:
+            changed = sorted(
+                f"{s}.{k}" for s, sec in twin.items() for k, v in sec.items() if template[s][k] != v
+            )
+            raise SpecError(
+                f"plant {self.plant!r} is the article's identified TS model; it takes no twin "
+                f"parameters, got {changed}"
+            )
+        if config.patient.enabled and self.plant != "coupled":
+            raise SpecError(
+                f"a patient's arm (patient.profile {config.patient.profile!r}) holds the coupled "
+                f"robot's handle; plant {self.plant!r} has none: use plant 'coupled', or "
+                "patient.profile 'none'"
+            )
+        return twin, config
+
+    def _check_controller_params(self, ctrl: Any) -> None:
+        """The controller's parameters are a mapping of names it takes (values checked by its
+        typed section when it has one)."""
+        if not isinstance(self.controller_params, Mapping):
+            raise SpecError("controller_params must be a mapping")
+        unknown = sorted(set(self.controller_params) - set(ctrl.params))
+        if unknown:
+            raise SpecError(
+                f"controller {self.controller!r} takes no parameter(s) {unknown}; valid: "
+                f"{list(ctrl.params)}"
+            )
+        if ctrl.config is not None:  # the typed section: values checked, stored as given
+            controller_config(self.controller, thaw(self.controller_params))
+
+    def _validated_times(self) -> tuple[float, float, float | None, float | None]:
+        """``(Ts, duration, score_start, score_stop)``, s: positive, at least one period, and
+        a scoring window inside the run."""
+        Ts = _number("Ts", self.Ts, positive=True)
+        duration = _number("duration", self.duration, positive=True)
+        if duration < Ts:
+            raise SpecError(f"duration ({duration} s) must be at least one period Ts ({Ts} s)")
+        start = _number("score_start", self.score_start, allow_none=True)
+        stop = _number("score_stop", self.score_stop, allow_none=True)
+        lo = 0.0 if start is None else start
+        hi = duration if stop is None else stop
+        if not (0.0 <= lo < hi <= duration + 1e-12):
+            raise SpecError(
+                f"scoring window [{start}, {stop}] s must satisfy 0 <= start < stop <= duration "
+                f"({duration} s)"
+            )
+        return Ts, duration, start, stop
+
+    def _check_seed(self) -> None:
+        """The seed is a non-negative integer (numpy's SeedSequence)."""
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer):
+            raise SpecError(f"seed must be an integer, got {self.seed!r}")
+        if self.seed < 0:
+            raise SpecError(f"seed must be >= 0 (numpy's SeedSequence), got {self.seed}")
+
+    def _validated_compliance(self, config: TwinConfig) -> dict[str, Any] | None:
+        """The compliant mode's settings, normalised (None: stiff); the coupled plant only, and
+        the force sensor only with a patient's grip."""
+        if self.compliance is None:
+            return None
+        try:
+            compliance = Compliance.from_mapping(thaw(self.compliance)).to_dict()
+        except ConfigError as exc:
+            raise SpecError(str(exc)) from None
+        if self.plant != "coupled":
+            raise SpecError(f"compliance needs the coupled plant, not {self.plant!r}")
+        if compliance["source"] == "sensor" and not config.patient.enabled:
+            raise SpecError(
+                "compliance.source 'sensor' reads the force sensor at the patient's grip: "
+                "set twin.patient.profile (e.g. --patient relaxed) or use source 'current'"
+            )
+        return compliance
+
+    def _validated_controller_twin(
+        self, entry: Any, template: dict[str, Any]
+    ) -> tuple[dict[str, Any] | None, TwinConfig | None]:
+        """The twin the controller is told, validated: ``(nested dict, TwinConfig)``, or
+        ``(None, None)`` when it is told the truth; not on the TS model."""
+        if self.controller_twin is None:
+            return None, None
+        if not entry.uses_twin_config:
+            raise SpecError(
+                f"plant {self.plant!r} is the article's identified TS model; a controller "
+                "on it cannot be told a twin (controller_twin must be None)"
+            )
+        if not isinstance(self.controller_twin, Mapping):
+            raise SpecError(
+                "controller_twin must be a mapping of config sections (or None: told the "
+                f"truth), got {self.controller_twin!r}"
+            )
+        told = _like_defaults(thaw(self.controller_twin), template)
+        try:
+            told_config = TwinConfig.from_dict(told)
+            told_config.validate()
+        except ConfigError as exc:
+            raise SpecError(f"controller_twin: {exc}") from exc
+        return _like_defaults(told_config.to_dict(), template), told_config
+
+    def _check_window_ticks(self) -> None:
+        """The scoring window holds at least one control tick of the run."""
+        Ts, duration = self.Ts, self.duration
         w0, w1 = self.window()
         n_ticks = round(duration / Ts)
         first = max(0, math.ceil(w0 / Ts - 1e-9))
@@ -642,14 +690,22 @@ class RunSpec:
         meta = {"spec": self.to_dict(), "spec_hash": self.hash, "score_window_s": [start, stop]}
         if self.sil is not None:
             m = read_manifest(self.sil)
-            meta["sil"] = {"dir": self.sil, "prefix": m["prefix"],
-                           "source_sha256": m["source_sha256"],
-                           "calibration_twin": m.get("calibration_twin", {})}  # fmt: skip
+            meta["sil"] = {
+                "dir": self.sil,
+                "prefix": m["prefix"],
+                "source_sha256": m["source_sha256"],
+                "calibration_twin": m.get("calibration_twin", {}),
+            }
         if self.pil is not None:
             m = read_pil_manifest(self.pil)
-            meta["pil"] = {"dir": self.pil, "prefix": m["prefix"], "target": m["target"],
-                           "source_sha256": m["source_sha256"], "files": m["pil_files"],
-                           "calibration_twin": m.get("calibration_twin", {})}  # fmt: skip
+            meta["pil"] = {
+                "dir": self.pil,
+                "prefix": m["prefix"],
+                "target": m["target"],
+                "source_sha256": m["source_sha256"],
+                "files": m["pil_files"],
+                "calibration_twin": m.get("calibration_twin", {}),
+            }
         return meta
 
 
@@ -746,6 +802,17 @@ def _faults_and_supervisor(
         schedule(cfg.period, Ts, steps_per_tick(Ts, config.physics.timestep), duration=duration)
         sup = _freeze(cfg.to_dict())
     return tuple(_freeze(e) for e in events), sup
+
+
+def _check_timing(config: TwinConfig, Ts: float) -> None:
+    """A command latches before the next sample: ``timing.delay + timing.jitter < Ts`` (s)."""
+    lag = config.timing.delay + config.timing.jitter
+    if not lag < Ts:
+        raise SpecError(
+            f"timing.delay + timing.jitter ({config.timing.delay:g} + "
+            f"{config.timing.jitter:g} = {lag:g} s) must stay below the control period "
+            f"Ts = {Ts:g} s (a command latches before the next sample)"
+        )
 
 
 def _check_sil(

@@ -73,7 +73,6 @@ LONG: dict[str, str] = {
     "experiments/identification_runs.py::run_table3": "i23d (splitting)",
     "experiments/paper.py::_summary_rows": "i23d (splitting)",
     "experiments/plots/tracking.py::plot_coupled_vs_decoupled": "i23d (splitting)",
-    "experiments/spec.py::RunSpec.__post_init__": "i23d (splitting)",
     "twin/safety.py::assess": "i23d (splitting)",
 }
 
@@ -129,7 +128,6 @@ SKIP_FILES: dict[str, int] = {
     "experiments/readings.py": 41,
     "experiments/robustness.py": 2,
     "experiments/sampling_runs.py": 1,
-    "experiments/spec.py": 2,
     "experiments/stop_strategies.py": 1,
     "experiments/store.py": 1,
     "experiments/tuning/article_poles.py": 1,
