@@ -392,8 +392,10 @@ def _run_specs(ctx: PaperContext, specs: list[Any], tag: str) -> list[dict[str, 
         if ctx.progress:
             s = res.spec
             where = s.plant + (f"/{s.joint}" if s.joint else "")
-            ctx.log(f"  {tag} {k}/{len(todo)}: {s.controller} on {where}: {res.status} "
-                    f"[{time.perf_counter() - t0:.1f} s]")  # fmt: skip
+            ctx.log(
+                f"  {tag} {k}/{len(todo)}: {s.controller} on {where}: {res.status} "
+                f"[{time.perf_counter() - t0:.1f} s]"
+            )
     return store.rows([s.hash for s in specs])
 
 
@@ -669,10 +671,16 @@ def section_readings(ctx: PaperContext) -> dict[str, Any]:
     folder = ctx.out / "readings"
 
     top = TWIN_TOP if ctx.budget.name == "full" else 2
-    res = run_readings(folder, Ts=ctx.Ts, bench_duration=ctx.budget.sine_duration_s, twin_top=top,
-                       workers=ctx.workers, sine_s=ctx.budget.sine_duration_s,
-                       ellipse_s=ctx.budget.ellipse_duration_s,
-                       log=ctx.log if ctx.progress else _quiet)  # fmt: skip
+    res = run_readings(
+        folder,
+        Ts=ctx.Ts,
+        bench_duration=ctx.budget.sine_duration_s,
+        twin_top=top,
+        workers=ctx.workers,
+        sine_s=ctx.budget.sine_duration_s,
+        ellipse_s=ctx.budget.ellipse_duration_s,
+        log=ctx.log if ctx.progress else _quiet,
+    )
     md = report_markdown(res, figures=False).split("\n", 2)[2]  # without its title
     md += "\n" + "\n".join(
         f"![{n}]({_rel(ctx, folder / n)})" for n in ("readings.png", "readings_ts.png")
@@ -704,17 +712,32 @@ DEPENDS: dict[str, tuple[str, ...]] = {"coupled": ("ellipse",)}
 # ------------------------------------------------------------------------------ summary
 def _summary_rows(res: Mapping[str, dict[str, Any]]) -> list[list[str]]:
     """The main table: each printed number beside ours (sections that did not run: a dash)."""
-    from experiments.identification_runs import TABLE3
-    from experiments.tuning import ARTICLE_TABLE5, ARTICLE_TABLE7
 
     def data(name: str) -> dict[str, Any] | None:
         r = res.get(name)
         return r["data"] if r and r.get("status") == "ok" else None
 
+    return [
+        *_summary_table3(data("table3")),
+        *_summary_tables5_7(data("tables5_7")),
+        *_summary_gains(data("gains6_8")),
+        *_summary_sine(data("sine")),
+        *_summary_ellipse(data("ellipse")),
+        *_summary_readings(data("readings")),
+        *_summary_coupled(data("coupled")),
+    ]
+
+
+def _summary_table3(t3: dict[str, Any] | None) -> list[list[str]]:
+    """Table 3's best two- and three-input models: training RMSE, deg."""
+    from experiments.identification_runs import TABLE3
+
     rows: list[list[str]] = []
-    t3 = data("table3")
-    for k, label in ((0, "Table 3 best, θ(k), u(k), 3,3 MFs"),
-                     (4, "Table 3 best, θ(k), θ(k−1), u(k), 3,3,3 MFs")):  # fmt: skip
+    labels = (
+        (0, "Table 3 best, θ(k), u(k), 3,3 MFs"),
+        (4, "Table 3 best, θ(k), θ(k−1), u(k), 3,3,3 MFs"),
+    )
+    for k, label in labels:
         ours = t3["rows"][k]["rmse_train_deg"] if t3 else None
         rows.append(
             [
@@ -725,46 +748,54 @@ def _summary_rows(res: Mapping[str, dict[str, Any]]) -> list[list[str]]:
                 "bench twin, not the real actuator",
             ]
         )
-    t57 = data("tables5_7")
-    if t57:
-        r5, r7 = t57["table5"]["rows"][-1], t57["table7"]["rows"][-1]
-        i5, i7 = r5["test"] - 1, r7["test"] - 1
-        n5 = f"test {r5['test']} ({r5['iterations']}×{r5['agents']})"
-        rows.append(
-            [
-                f"Table 5, {n5}",
-                "RMS1_GWO / RMS1_SIMU (deg)",
-                f"{ARTICLE_TABLE5[i5][0]} / {ARTICLE_TABLE5[i5][1]}",
-                f"{_f(r5['rms_gwo'])} / {_f(r5['rms_simu'])}",
-                "SIMU: bench twin",
-            ]
-        )
-        n7 = f"test {r7['test']} ({r7['iterations']}×{r7['agents']})"
-        a7 = ARTICLE_TABLE7[i7]
-        rows.append(
-            [
-                f"Table 7, {n7}",
-                "RMS1 / RMS2, GWO (deg)",
-                f"{a7[0]} / {a7[2]}",
-                f"{_f(r7['rms1_gwo'])} / {_f(r7['rms2_gwo'])}",
-                "TS model",
-            ]
-        )
-        rows.append(
-            [
-                f"Table 7, {n7}",
-                "RMS1 / RMS2, SIMU (deg)",
-                f"{a7[1]} / {a7[3]}",
-                f"{_f(r7['rms1_simu'])} / {_f(r7['rms2_simu'])}",
-                "coupled twin",
-            ]
-        )
-    else:
-        rows.append(["Table 5", "RMS1_GWO / RMS1_SIMU (deg)", "see section", "—", "not run"])
-    g = data("gains6_8")
-    for name, label in (("table6", "Table 6 poles → q1 gain block"),
-                        ("table8_q2", "Table 8 q2 poles → q2 gain block"),
-                        ("table8_q1", "Table 8 q1 poles → a gain block")):  # fmt: skip
+    return rows
+
+
+def _summary_tables5_7(t57: dict[str, Any] | None) -> list[list[str]]:
+    """Tables 5 and 7, the largest GWO setting run: RMS of the tuned poles, deg."""
+    from experiments.tuning import ARTICLE_TABLE5, ARTICLE_TABLE7
+
+    if not t57:
+        return [["Table 5", "RMS1_GWO / RMS1_SIMU (deg)", "see section", "—", "not run"]]
+    r5, r7 = t57["table5"]["rows"][-1], t57["table7"]["rows"][-1]
+    i5, i7 = r5["test"] - 1, r7["test"] - 1
+    n5 = f"test {r5['test']} ({r5['iterations']}×{r5['agents']})"
+    n7 = f"test {r7['test']} ({r7['iterations']}×{r7['agents']})"
+    a7 = ARTICLE_TABLE7[i7]
+    return [
+        [
+            f"Table 5, {n5}",
+            "RMS1_GWO / RMS1_SIMU (deg)",
+            f"{ARTICLE_TABLE5[i5][0]} / {ARTICLE_TABLE5[i5][1]}",
+            f"{_f(r5['rms_gwo'])} / {_f(r5['rms_simu'])}",
+            "SIMU: bench twin",
+        ],
+        [
+            f"Table 7, {n7}",
+            "RMS1 / RMS2, GWO (deg)",
+            f"{a7[0]} / {a7[2]}",
+            f"{_f(r7['rms1_gwo'])} / {_f(r7['rms2_gwo'])}",
+            "TS model",
+        ],
+        [
+            f"Table 7, {n7}",
+            "RMS1 / RMS2, SIMU (deg)",
+            f"{a7[1]} / {a7[3]}",
+            f"{_f(r7['rms1_simu'])} / {_f(r7['rms2_simu'])}",
+            "coupled twin",
+        ],
+    ]
+
+
+def _summary_gains(g: dict[str, Any] | None) -> list[list[str]]:
+    """Tables 6 and 8: the gains the printed poles give against the printed gain blocks."""
+    rows: list[list[str]] = []
+    labels = (
+        ("table6", "Table 6 poles → q1 gain block"),
+        ("table8_q2", "Table 8 q2 poles → q2 gain block"),
+        ("table8_q1", "Table 8 q1 poles → a gain block"),
+    )
+    for name, label in labels:
         s = g["summary"][name] if g else None
         ours = (
             "—"
@@ -779,27 +810,34 @@ def _summary_rows(res: Mapping[str, dict[str, Any]]) -> list[list[str]]:
             "; expected, docs/ts_reconstruction.md" if name == "table8_q1" else ""
         )
         rows.append([label, "Ackermann gains", "printed (3 decimals)", ours, note])
-    sd = data("sine")
+    return rows
+
+
+def _summary_sine(sd: dict[str, Any] | None) -> list[list[str]]:
+    """The section 4.3 sinusoid on the TS model and the section 4.4 one on the bench: RMSE,
+    deg."""
     s = (sd or {}).get(ARTICLE_CONTROLLER, {})
-    rows.append(
+    return [
         [
             "§4.3 sinusoid, TS model",
             "RMSE (deg)",
             f"{ARTICLE_SINE_RMSE_DEG}",
             _f(s.get("ts")),
             f"`{ARTICLE_CONTROLLER}`",
-        ]
-    )
-    rows.append(
+        ],
         [
             "§4.4 hardware / bench twin",
             "RMSE (deg)",
             f"{ARTICLE_HARDWARE_RMSE_DEG}",
             _f(s.get("bench")),
             f"`{ARTICLE_CONTROLLER}` on the bench twin",
-        ]
-    )
-    ed = data("ellipse")
+        ],
+    ]
+
+
+def _summary_ellipse(ed: dict[str, Any] | None) -> list[list[str]]:
+    """The section 4.5 ellipse, joints decoupled, on the TS model and the bench: RMSE, deg."""
+    rows: list[list[str]] = []
     for p, label in (("ts", "TS model"), ("bench", "bench twin")):
         e = (ed or {}).get(ARTICLE_CONTROLLER, {}).get(p, {})
         rows.append(
@@ -811,36 +849,61 @@ def _summary_rows(res: Mapping[str, dict[str, Any]]) -> list[list[str]]:
                 f"`{ARTICLE_CONTROLLER}`, joints decoupled",
             ]
         )
-    rd = data("readings")
-    if rd:
-        b = rd["best"]
-        v = b["values"]
-        shipped = rd.get("shipped_name")
-        which = ("`pdc-article`'s default" if b["name"] == shipped else
-                 f"the best under the TS-model hypothesis at this budget; `pdc-article`'s "
-                 f"default is `{shipped}`, kept (docs/readings.md says why)")  # fmt: skip
-        rows.append([f"best reading `{b['name']}`", "§4.3 / Table 5 RMS1_GWO (deg)",
-                     "0.7578 / 0.7546–0.8117", f"{_f(v.get('s43'))} / {_f(v.get('t5'))}",
-                     f"TS model; {which}"])  # fmt: skip
-        rows.append([f"best reading `{b['name']}`", "§4.5 q1 / q12 (deg)", "2.7817 / 5.1978",
-                     f"{_f(v.get('e45q1'))} / {_f(v.get('e45q12'))}", "TS model"])  # fmt: skip
-        rows.append([f"best reading `{b['name']}`", "Table 7 RMS1 / RMS2_GWO (deg)",
-                     "2.51–2.78 / 2.53–2.62", f"{_f(v.get('t7q1'))} / {_f(v.get('t7q2'))}",
-                     "TS model, Table 8 poles"])  # fmt: skip
-        rows.append([f"best reading `{b['name']}`", "§4.4 (deg)", "0.3979 (hardware)",
-                     _f(v.get("s44")), "bench twin"])  # fmt: skip
-    cd = data("coupled") or {}
-    for c, v in cd.items():
-        rows.append(
-            [
-                f"coupled twin, ellipse, `{c}`",
-                "RMSE q1 / q12 (deg)",
-                "not printed",
-                f"{_f(v.get('q1'))} / {_f(v.get('q12'))}",
-                v.get("run", v.get("status", "")),
-            ]
-        )
     return rows
+
+
+def _summary_readings(rd: dict[str, Any] | None) -> list[list[str]]:
+    """The best reading of the article's PDC law against each printed number, deg."""
+    if not rd:
+        return []
+    b = rd["best"]
+    v = b["values"]
+    shipped = rd.get("shipped_name")
+    which = (
+        "`pdc-article`'s default"
+        if b["name"] == shipped
+        else f"the best under the TS-model hypothesis at this budget; `pdc-article`'s "
+        f"default is `{shipped}`, kept (docs/readings.md says why)"
+    )
+    name = f"best reading `{b['name']}`"
+    return [
+        [
+            name,
+            "§4.3 / Table 5 RMS1_GWO (deg)",
+            "0.7578 / 0.7546–0.8117",
+            f"{_f(v.get('s43'))} / {_f(v.get('t5'))}",
+            f"TS model; {which}",
+        ],
+        [
+            name,
+            "§4.5 q1 / q12 (deg)",
+            "2.7817 / 5.1978",
+            f"{_f(v.get('e45q1'))} / {_f(v.get('e45q12'))}",
+            "TS model",
+        ],
+        [
+            name,
+            "Table 7 RMS1 / RMS2_GWO (deg)",
+            "2.51–2.78 / 2.53–2.62",
+            f"{_f(v.get('t7q1'))} / {_f(v.get('t7q2'))}",
+            "TS model, Table 8 poles",
+        ],
+        [name, "§4.4 (deg)", "0.3979 (hardware)", _f(v.get("s44")), "bench twin"],
+    ]
+
+
+def _summary_coupled(cd: dict[str, Any] | None) -> list[list[str]]:
+    """The coupled twin along the ellipse (the validation the article deferred): RMSE, deg."""
+    return [
+        [
+            f"coupled twin, ellipse, `{c}`",
+            "RMSE q1 / q12 (deg)",
+            "not printed",
+            f"{_f(v.get('q1'))} / {_f(v.get('q12'))}",
+            v.get("run", v.get("status", "")),
+        ]
+        for c, v in (cd or {}).items()
+    ]
 
 
 def _best_reading() -> str:
@@ -990,9 +1053,13 @@ def run_paper(
             if stored is not None and stored.get("inputs") == inputs:
                 ctx.results[name] = stored | {"reused": True}
             continue
-        if not force and stored is not None and stored.get("status") == "ok" \
-                and stored.get("inputs") == inputs \
-                and not rerun.intersection(DEPENDS.get(name, ())):  # fmt: skip
+        if (
+            not force
+            and stored is not None
+            and stored.get("status") == "ok"
+            and stored.get("inputs") == inputs
+            and not rerun.intersection(DEPENDS.get(name, ()))
+        ):
             if progress:
                 log(f"[paper] {name}: stored ({path}), not re-run (--force re-runs)")
             ctx.results[name] = stored | {"reused": True}

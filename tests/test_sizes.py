@@ -71,7 +71,6 @@ LONG: dict[str, str] = {
     "experiments/cmd_view.py::_main": "i23d (splitting)",
     "experiments/fault_campaign.py::case_row": "i23d (splitting)",
     "experiments/identification_runs.py::run_table3": "i23d (splitting)",
-    "experiments/paper.py::_summary_rows": "i23d (splitting)",
     "experiments/plots/tracking.py::plot_coupled_vs_decoupled": "i23d (splitting)",
     "twin/safety.py::assess": "i23d (splitting)",
 }
@@ -122,7 +121,6 @@ SKIP_FILES: dict[str, int] = {
     "experiments/fault_campaign.py": 1,
     "experiments/hazards.py": 9,
     "experiments/outputs.py": 3,
-    "experiments/paper.py": 10,
     "experiments/plots/sweeps.py": 1,
     "experiments/provenance.py": 1,
     "experiments/readings.py": 41,
