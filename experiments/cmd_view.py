@@ -270,10 +270,56 @@ def check_chromium() -> None:
 def _main(args: argparse.Namespace) -> int:
     from twin.constants import ARTICLE_TS_ASSUMED_S
     from twin.errors import ConfigError
-    from twin.record import RecordError
+    from twin.visual.viewer import TwinViewer
+
+    _check_view_args(args)
+    results, ghost = _open_cases(args)
+    factories = controller_factories()
+    if args.controller is not None and args.controller not in factories:
+        raise ConfigError(f"unknown controller {args.controller!r}; valid: {sorted(factories)}")
+    port = 0 if args.screenshot else args.port
+    viewer = TwinViewer(
+        results,
+        scene=_scene_of(args, results),
+        controllers=factories,
+        decoupled=decoupled_factory,
+        decoupled_plants=DECOUPLED_PLANTS,
+        host=args.host,
+        port=port,
+        fps=args.fps,
+        Ts=args.Ts if args.Ts is not None else ARTICLE_TS_ASSUMED_S,
+        studio_lighting=args.studio_lighting,
+        cast_shadow=args.studio_lighting,
+    )
+    try:
+        names = _start_viewer(viewer, args, ghost, factories)
+        print(
+            f"view: {viewer.url}  ({case_count(len(results.cases), len(names))}; Ctrl-C to stop)",
+            flush=True,
+        )
+        if args.screenshot:
+            from experiments.store import writing
+
+            with writing(args.outputs(args)):
+                _capture(viewer, args.screenshot, args.shot_after, args.shot_size, play=bool(names))
+            print(f"view: screenshot -> {args.screenshot}")
+            return 0
+        t0 = time.monotonic()
+        while args.duration is None or time.monotonic() - t0 < args.duration:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.close()
+    return 0
+
+
+def _check_view_args(args: argparse.Namespace) -> None:
+    """Refuse, before the server starts, a speed, patient, screenshot, Ts or fps the viewer
+    cannot take (each message names the valid ones)."""
+    from twin.errors import ConfigError
     from twin.visual.live import parse_speed
-    from twin.visual.results import ResultSet, open_results
-    from twin.visual.viewer import DECOUPLED_LABELS, SPEEDS, TwinViewer
+    from twin.visual.viewer import SPEEDS
 
     if args.speed not in SPEEDS:
         raise ConfigError(f"unknown speed {args.speed!r}; valid: {SPEEDS}")
@@ -291,6 +337,15 @@ def _main(args: argparse.Namespace) -> int:
         raise ConfigError(f"--Ts must be a control period > 0 s, got {args.Ts}")
     if not (math.isfinite(args.fps) and args.fps > 0):
         raise ConfigError(f"--fps must be > 0, got {args.fps}")
+
+
+def _open_cases(args: argparse.Namespace) -> tuple[Any, str | None]:
+    """The runs to show (``RUN ...``, or none) and the ghost's label (``--ghost``: a case, a
+    run folder added to the cases, or "none"; ``--decoupled``: the run re-run decoupled)."""
+    from twin.errors import ConfigError
+    from twin.visual.results import ResultSet, open_results
+    from twin.visual.viewer import DECOUPLED_LABELS
+
     results = open_runs(list(args.runs)) if args.runs else ResultSet("memory", [])
     ghost: str | None = None
     if args.ghost is not None:
@@ -305,71 +360,55 @@ def _main(args: argparse.Namespace) -> int:
         if not results.cases:
             raise ConfigError("--decoupled needs a RUN to re-run decoupled")
         ghost = DECOUPLED_LABELS[args.decoupled]
-    factories = controller_factories()
-    if args.controller is not None and args.controller not in factories:
-        raise ConfigError(f"unknown controller {args.controller!r}; valid: {sorted(factories)}")
-    port = 0 if args.screenshot else args.port
+    return results, ghost
+
+
+def _scene_of(args: argparse.Namespace, results: Any) -> str:
+    """The scene of the first case shown (loaded now: a damaged or NaN record is one line,
+    exit 2), else of the first case with a record, else the coupled robot."""
+    from twin.record import RecordError
+
     scene = "coupled"
     shown = [c for c in results.cases if c.posable]
     if args.case is not None:
         shown = [c for c in shown if c.label == args.case] or shown
-    if shown:  # the first case shown is loaded now: a damaged or NaN record is one line, exit 2
+    if shown:
         scene = str(shown[0].record().meta.get("scene") or "coupled")
     elif results.cases and results.cases[0].has_record:
         with contextlib.suppress(RecordError):
             scene = str(results.cases[0].record().meta.get("scene") or "coupled")
-    viewer = TwinViewer(
-        results,
-        scene=scene,
-        controllers=factories,
-        decoupled=decoupled_factory,
-        decoupled_plants=DECOUPLED_PLANTS,
-        host=args.host,
-        port=port,
-        fps=args.fps,
-        Ts=args.Ts if args.Ts is not None else ARTICLE_TS_ASSUMED_S,
-        studio_lighting=args.studio_lighting,
-        cast_shadow=args.studio_lighting,
-    )
-    try:
-        names = viewer.run_names
-        if names:
-            first = args.case if args.case is not None else names[0]
-            if first not in names:
-                raise ConfigError(f"unknown case {first!r}; cases: {list(names)}")
-            viewer.select_run(first, ghost=ghost)
-            viewer.fit_camera()
-        initial = args.controller or ("pdc" if "pdc" in factories else None)
-        if initial:
-            viewer.live_mode.set_controller(initial)
-        if args.patient is not None:
-            viewer.live_mode.set_patient(args.patient)
-        viewer.set_speed(args.speed)
-        viewer.set_live_speed(args.live_speed)
-        viewer.start()
-        if args.live:
-            viewer.start_live()
-            viewer.fit_camera()  # the live path and the patient's arm in view
-        elif args.play and names:
-            viewer.toggle_play()
-        print(f"view: {viewer.url}  ({case_count(len(results.cases), len(names))}; Ctrl-C to "
-              "stop)", flush=True)  # fmt: skip
-        if args.screenshot:
-            from experiments.store import writing
+    return scene
 
-            with writing(args.outputs(args)):
-                _capture(viewer, args.screenshot, args.shot_after, args.shot_size,
-                         play=bool(names))  # fmt: skip
-            print(f"view: screenshot -> {args.screenshot}")
-            return 0
-        t0 = time.monotonic()
-        while args.duration is None or time.monotonic() - t0 < args.duration:
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        viewer.close()
-    return 0
+
+def _start_viewer(
+    viewer: Any, args: argparse.Namespace, ghost: str | None, factories: Mapping[str, Any]
+) -> tuple[str, ...]:
+    """Select the first case (and its ghost), the live mode's controller and patient, the
+    speeds; start the server, then live mode or playback.  Returns the replayable runs' names.
+    """
+    from twin.errors import ConfigError
+
+    names = viewer.run_names
+    if names:
+        first = args.case if args.case is not None else names[0]
+        if first not in names:
+            raise ConfigError(f"unknown case {first!r}; cases: {list(names)}")
+        viewer.select_run(first, ghost=ghost)
+        viewer.fit_camera()
+    initial = args.controller or ("pdc" if "pdc" in factories else None)
+    if initial:
+        viewer.live_mode.set_controller(initial)
+    if args.patient is not None:
+        viewer.live_mode.set_patient(args.patient)
+    viewer.set_speed(args.speed)
+    viewer.set_live_speed(args.live_speed)
+    viewer.start()
+    if args.live:
+        viewer.start_live()
+        viewer.fit_camera()  # the live path and the patient's arm in view
+    elif args.play and names:
+        viewer.toggle_play()
+    return tuple(names)
 
 
 def case_count(n_cases: int, n_replayable: int) -> str:
