@@ -71,7 +71,6 @@ LONG: dict[str, str] = {
     "experiments/fault_campaign.py::case_row": "i23d (splitting)",
     "experiments/identification_runs.py::run_table3": "i23d (splitting)",
     "experiments/plots/tracking.py::plot_coupled_vs_decoupled": "i23d (splitting)",
-    "twin/safety.py::assess": "i23d (splitting)",
 }
 
 #: Files with ``# fmt: skip`` markers not yet cleaned: path -> count of unaligned markers.
@@ -186,7 +185,6 @@ SKIP_FILES: dict[str, int] = {
     "twin/patient.py": 8,
     "twin/plant.py": 5,
     "twin/readout_kernel.py": 1,
-    "twin/safety.py": 4,
     "twin/stretch.py": 6,
     "twin/visual/offscreen.py": 1,
     "twin/visual/viewer/patient.py": 1,

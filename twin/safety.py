@@ -410,100 +410,145 @@ def assess(
     limits = limits if limits is not None else SafetyLimits()
     limits.validate()
     sel = window_mask(record, start, stop)
-    t = record.t[sel]
-    violations: list[dict[str, Any]] = []
-    observed: dict[str, float] = {}
-    checked: list[str] = []
-    valid = True
-
-    def check(name: str, value: NDArray[Any], limit: float, unit: str, upper: bool = True) -> bool:
-        v, worst = _violation(name, t, value, limit, unit, upper=upper)
-        checked.append(name)
-        observed[name] = worst
-        if v is not None:
-            violations.append(v)
-        return v is None
-
-    if "loop_gap" in record:
-        valid = check(
-            "loop_gap", _per_tick(record["loop_gap"][sel], "max"), limits.loop_gap_max, "m"
-        )
-    if "hand_gap" in record:  # the patient's hand tied to the handle: the same validity bound
-        valid = (
-            check("hand_gap", _per_tick(record["hand_gap"][sel], "max"), limits.loop_gap_max, "m")
-            and valid
-        )
-    if limits.workspace_radii is not None and "handle_xy" in record:
-        r = np.linalg.norm(np.asarray(record["handle_xy"][sel]), axis=-1)
-        check(
-            "workspace_radius_min", _per_tick(r, "min"), limits.workspace_radii[0], "m", upper=False
-        )
-        check("workspace_radius_max", _per_tick(r, "max"), limits.workspace_radii[1], "m")
-    names = record.joint_names
-    q = record["q"] if "q" in record else (record["q_meas"] if "q_meas" in record else None)
-    if limits.coupler_angle_max is not None and q is not None and {"q1", "q12"} <= set(names):
-        rel = np.abs(q[sel][..., names.index("q12")] - q[sel][..., names.index("q1")])
-        check("coupler_angle", _per_tick(rel, "max"), limits.coupler_angle_max, "rad")
-    for joint, (lo, hi) in limits.joint_range.items():
-        if q is None or joint not in names:
-            continue
-        qj = q[sel][..., names.index(joint)]
-        check(f"joint_range_low:{joint}", _per_tick(qj, "min"), lo, "rad", upper=False)
-        check(f"joint_range_high:{joint}", _per_tick(qj, "max"), hi, "rad")
-    speed = handle_speed(record)
-    if limits.handle_speed_max is not None and speed is not None:
-        check("handle_speed", _per_tick(speed[sel], "max"), limits.handle_speed_max, "m/s")
-    if limits.current_peak_max is not None and "current" in record:
-        i = np.abs(record["current"][sel])
-        check("current_peak", _per_tick(i, "max"), limits.current_peak_max, "A")
-    if limits.winding_temperature_max is not None and "temperature" in record:
-        temp = _per_tick(record["temperature"][sel], "max")
-        check("winding_temperature", temp, limits.winding_temperature_max, "degC")
-    sat = saturation_mask(record)
-    if limits.saturation_fraction_max is not None and sat is not None:
-        s = sat[sel].reshape(int(sel.sum()), -1)
-        frac = float(s.mean(axis=0).max())
-        checked.append("pwm_saturation_fraction")
-        observed["pwm_saturation_fraction"] = frac
-        if frac > limits.saturation_fraction_max:
-            first = np.flatnonzero(s.any(axis=1))[0]  # the first saturated tick
-            violations.append({
-                "name": "pwm_saturation_fraction",
-                "first_time_s": float(t[first]),
-                "worst": frac,
-                "limit": float(limits.saturation_fraction_max),
-                "unit": "1",
-            })  # fmt: skip
-    if "interaction_force" in record:
-        F = np.linalg.norm(np.asarray(record["interaction_force"][sel]), axis=-1)
-        F = F.reshape(len(F), -1).max(axis=1)
-        if limits.interaction_force_transient_max is not None:
-            check("interaction_force_transient", F, limits.interaction_force_transient_max, "N")
-        if limits.interaction_force_quasi_static_max is not None:
-            check("interaction_force_quasi_static",
-                  sliding_mean(F, max(1, round(limits.quasi_static_window_s / record.Ts))),
-                  limits.interaction_force_quasi_static_max, "N")  # fmt: skip
-    if limits.arm_range_margin is not None and "arm_q" in record:
-        aq = np.asarray(record["arm_q"][sel])
-        for j, (name, (lo, hi)) in enumerate((("shoulder", SHOULDER_RANGE),
-                                              ("elbow", ELBOW_RANGE))):  # fmt: skip
-            qj = aq[..., j].reshape(len(aq), -1)
-            margin = np.minimum(qj - lo, hi - qj).min(axis=1)
-            check(f"arm_range:{name}", margin, limits.arm_range_margin, "rad", upper=False)
-    if "arm_interaction_torque" in record:
-        tau = np.abs(np.asarray(record["arm_interaction_torque"][sel]))
-        for j, (name, lim) in enumerate((("shoulder", limits.shoulder_torque_max),
-                                         ("elbow", limits.elbow_torque_max))):  # fmt: skip
-            if lim is not None:
-                tj = tau[..., j].reshape(len(tau), -1).max(axis=1)
-                check(f"arm_torque:{name}", tj, lim, "N m")
+    checks = _Checks(record.t[sel])
+    valid = _check_validity(checks, record, sel, limits)
+    _check_geometry(checks, record, sel, limits)
+    _check_drive(checks, record, sel, limits)
+    _check_patient(checks, record, sel, limits)
     if record.meta.get("invalid"):  # the run stopped on the validity bound (twin.loop)
         valid = False
     return {
         "valid": bool(valid),
-        "violations": violations,
-        "checked": checked,
-        "observed": observed,
+        "violations": checks.violations,
+        "checked": checks.checked,
+        "observed": checks.observed,
         "window": {"start_s": float(start), "stop_s": None if stop is None else float(stop)},
         "limits": limits.to_dict(),
     }
+
+
+@dataclass
+class _Checks:
+    """The checks of one window, in the order they ran: their names, worst values and
+    violations (``t``: the window's tick times, s)."""
+
+    t: NDArray[np.float64]
+    violations: list[dict[str, Any]] = field(default_factory=list)
+    observed: dict[str, float] = field(default_factory=dict)
+    checked: list[str] = field(default_factory=list)
+
+    def check(
+        self, name: str, value: NDArray[Any], limit: float, unit: str, upper: bool = True
+    ) -> bool:
+        """One check of a per-tick value against its limit (``upper``: an upper bound);
+        returns whether it held."""
+        v, worst = _violation(name, self.t, value, limit, unit, upper=upper)
+        self.checked.append(name)
+        self.observed[name] = worst
+        if v is not None:
+            self.violations.append(v)
+        return v is None
+
+
+def _check_validity(
+    checks: _Checks, record: RunRecord, sel: NDArray[np.bool_], limits: SafetyLimits
+) -> bool:
+    """The physics' validity: the loop-closure gap and the patient's hand gap, m.  Returns
+    whether both held (True where the record has neither)."""
+    valid = True
+    if "loop_gap" in record:
+        valid = checks.check(
+            "loop_gap", _per_tick(record["loop_gap"][sel], "max"), limits.loop_gap_max, "m"
+        )
+    if "hand_gap" in record:  # the patient's hand tied to the handle: the same validity bound
+        gap = _per_tick(record["hand_gap"][sel], "max")
+        valid = checks.check("hand_gap", gap, limits.loop_gap_max, "m") and valid
+    return valid
+
+
+def _check_geometry(
+    checks: _Checks, record: RunRecord, sel: NDArray[np.bool_], limits: SafetyLimits
+) -> None:
+    """Where the robot is: the handle's workspace radii (m), the coupler angle and the joint
+    ranges (rad)."""
+    if limits.workspace_radii is not None and "handle_xy" in record:
+        r = np.linalg.norm(np.asarray(record["handle_xy"][sel]), axis=-1)
+        lo, hi = limits.workspace_radii
+        checks.check("workspace_radius_min", _per_tick(r, "min"), lo, "m", upper=False)
+        checks.check("workspace_radius_max", _per_tick(r, "max"), hi, "m")
+    names = record.joint_names
+    q = record["q"] if "q" in record else (record["q_meas"] if "q_meas" in record else None)
+    if limits.coupler_angle_max is not None and q is not None and {"q1", "q12"} <= set(names):
+        rel = np.abs(q[sel][..., names.index("q12")] - q[sel][..., names.index("q1")])
+        checks.check("coupler_angle", _per_tick(rel, "max"), limits.coupler_angle_max, "rad")
+    for joint, (lo, hi) in limits.joint_range.items():
+        if q is None or joint not in names:
+            continue
+        qj = q[sel][..., names.index(joint)]
+        checks.check(f"joint_range_low:{joint}", _per_tick(qj, "min"), lo, "rad", upper=False)
+        checks.check(f"joint_range_high:{joint}", _per_tick(qj, "max"), hi, "rad")
+
+
+def _check_drive(
+    checks: _Checks, record: RunRecord, sel: NDArray[np.bool_], limits: SafetyLimits
+) -> None:
+    """How hard it is driven: handle speed (m/s), peak current (A), winding temperature (degC)
+    and the fraction of ticks the PWM saturates."""
+    speed = handle_speed(record)
+    if limits.handle_speed_max is not None and speed is not None:
+        checks.check("handle_speed", _per_tick(speed[sel], "max"), limits.handle_speed_max, "m/s")
+    if limits.current_peak_max is not None and "current" in record:
+        i = np.abs(record["current"][sel])
+        checks.check("current_peak", _per_tick(i, "max"), limits.current_peak_max, "A")
+    if limits.winding_temperature_max is not None and "temperature" in record:
+        temp = _per_tick(record["temperature"][sel], "max")
+        checks.check("winding_temperature", temp, limits.winding_temperature_max, "degC")
+    sat = saturation_mask(record)
+    if limits.saturation_fraction_max is not None and sat is not None:
+        s = sat[sel].reshape(int(sel.sum()), -1)
+        frac = float(s.mean(axis=0).max())
+        checks.checked.append("pwm_saturation_fraction")
+        checks.observed["pwm_saturation_fraction"] = frac
+        if frac > limits.saturation_fraction_max:
+            first = np.flatnonzero(s.any(axis=1))[0]  # the first saturated tick
+            checks.violations.append(
+                {
+                    "name": "pwm_saturation_fraction",
+                    "first_time_s": float(checks.t[first]),
+                    "worst": frac,
+                    "limit": float(limits.saturation_fraction_max),
+                    "unit": "1",
+                }
+            )
+
+
+def _check_patient(
+    checks: _Checks, record: RunRecord, sel: NDArray[np.bool_], limits: SafetyLimits
+) -> None:
+    """The patient's safety: the interaction force at the hand (transient and quasi-static,
+    N), the arm's joint-range margins (rad) and its joint torques (N m)."""
+    if "interaction_force" in record:
+        F = np.linalg.norm(np.asarray(record["interaction_force"][sel]), axis=-1)
+        F = F.reshape(len(F), -1).max(axis=1)
+        if limits.interaction_force_transient_max is not None:
+            lim = limits.interaction_force_transient_max
+            checks.check("interaction_force_transient", F, lim, "N")
+        if limits.interaction_force_quasi_static_max is not None:
+            mean = sliding_mean(F, max(1, round(limits.quasi_static_window_s / record.Ts)))
+            lim = limits.interaction_force_quasi_static_max
+            checks.check("interaction_force_quasi_static", mean, lim, "N")
+    if limits.arm_range_margin is not None and "arm_q" in record:
+        aq = np.asarray(record["arm_q"][sel])
+        for j, (name, (lo, hi)) in enumerate(
+            (("shoulder", SHOULDER_RANGE), ("elbow", ELBOW_RANGE))
+        ):
+            qj = aq[..., j].reshape(len(aq), -1)
+            margin = np.minimum(qj - lo, hi - qj).min(axis=1)
+            checks.check(f"arm_range:{name}", margin, limits.arm_range_margin, "rad", upper=False)
+    if "arm_interaction_torque" in record:
+        tau = np.abs(np.asarray(record["arm_interaction_torque"][sel]))
+        torque_max = (("shoulder", limits.shoulder_torque_max), ("elbow", limits.elbow_torque_max))
+        for j, (name, torque_lim) in enumerate(torque_max):
+            if torque_lim is not None:
+                tj = tau[..., j].reshape(len(tau), -1).max(axis=1)
+                checks.check(f"arm_torque:{name}", tj, torque_lim, "N m")
