@@ -14,8 +14,14 @@ from experiments.outputs import declare
 
 #: Section names (:data:`experiments.paper.SECTIONS`, listed here so ``--help`` imports nothing).
 SECTION_NAMES: tuple[str, ...] = (
-    "table3", "tables5_7", "gains6_8", "sine", "ellipse", "coupled", "readings",
-)  # fmt: skip
+    "table3",
+    "tables5_7",
+    "gains6_8",
+    "sine",
+    "ellipse",
+    "coupled",
+    "readings",
+)
 
 DESCRIPTION = """\
 Regenerate the article's numeric results on the twin and write OUT/report.md (Markdown with
@@ -47,6 +53,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=DESCRIPTION,
         formatter_class=HelpFormatter,
     )
+    _add_report_arguments(p)
+    _add_run_arguments(p)
+    _add_budget_arguments(p)
+    p.set_defaults(
+        func=_main,
+        outputs=declare(
+            *OUTPUTS, command="paper", clean=False, legacy=LEGACY, legacy_marker="sections/*.json"
+        ),
+    )
+
+
+def _add_report_arguments(p: argparse.ArgumentParser) -> None:
+    """The report: its folder, the budget, re-runs and the sections to run."""
     p.add_argument(
         "--out",
         type=Path,
@@ -71,6 +90,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="run only these sections (the report keeps the others' stored "
         "results); one of: " + ", ".join(SECTION_NAMES),
     )
+
+
+def _add_run_arguments(p: argparse.ArgumentParser) -> None:
+    """How the runs go: the twin preset, the seed, the workers, progress lines."""
     p.add_argument(
         "--twin-preset",
         "--preset",
@@ -98,6 +121,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_false",
         help="no progress lines on stderr (default: progress on)",
     )
+
+
+def _add_budget_arguments(p: argparse.ArgumentParser) -> None:
+    """The budget overrides, each replacing one item of the quick / full budget."""
     g = p.add_argument_group("budget overrides (each replaces one item of the quick/full budget)")
     g.add_argument(
         "--epochs",
@@ -128,29 +155,38 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="horizon of the ellipse, of the coupled runs and of E2, s (4 pi = 12.57, "
         "two laps, in both budgets)",
     )
-    p.set_defaults(
-        func=_main,
-        outputs=declare(
-            *OUTPUTS, command="paper", clean=False, legacy=LEGACY, legacy_marker="sections/*.json"
-        ),
-    )
 
 
 #: What ``paper`` writes in its ``--out`` (experiments.store.writing; it resumes from these, so
 #: a re-run does not clean them first).
 OUTPUTS: tuple[str, ...] = (
-    "report.md", "sections/*.json", "figures/sine_*.png", "figures/ellipse_*.png",
-    "figures/coupled_*.png", "runs/**/*", "table3/*", "tuning/*", "readings/*",
-)  # fmt: skip
+    "report.md",
+    "sections/*.json",
+    "figures/sine_*.png",
+    "figures/ellipse_*.png",
+    "figures/coupled_*.png",
+    "runs/**/*",
+    "table3/*",
+    "tuning/*",
+    "readings/*",
+)
 #: What a ``paper`` folder written before manifests existed holds as the command's own, by name
 #: (adopted when one of its ``sections/<name>.json`` is a section record naming ``<name>``): the
 #: report, the sections' records, the section figures, the runs' store and records, and the
 #: files of the folders the sections write.
 LEGACY: tuple[str, ...] = (
-    "report.md", *(f"sections/{n}.json" for n in SECTION_NAMES), "figures/sine_*.png",
-    "figures/ellipse_*.png", "figures/coupled_*.png", "runs/results.jsonl", "runs/status.json",
-    "runs/records/*.npz", "table3/*", "tuning/*", "readings/*",
-)  # fmt: skip
+    "report.md",
+    *(f"sections/{n}.json" for n in SECTION_NAMES),
+    "figures/sine_*.png",
+    "figures/ellipse_*.png",
+    "figures/coupled_*.png",
+    "runs/results.jsonl",
+    "runs/status.json",
+    "runs/records/*.npz",
+    "table3/*",
+    "tuning/*",
+    "readings/*",
+)
 
 
 def _settings(text: str) -> tuple[tuple[int, int], ...]:
@@ -203,10 +239,17 @@ def _main(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     with writing(args.outputs(args)):
-        results = run_paper(args.out, budget=budget, preset=args.preset, seed=args.seed,
-                            workers=args.workers, force=args.force,
-                            only=tuple(args.only) if args.only else None,
-                            progress=args.progress, log=log)  # fmt: skip
+        results = run_paper(
+            args.out,
+            budget=budget,
+            preset=args.preset,
+            seed=args.seed,
+            workers=args.workers,
+            force=args.force,
+            only=tuple(args.only) if args.only else None,
+            progress=args.progress,
+            log=log,
+        )
     report = Path(args.out) / "report.md"
     failed = {n: r for n, r in results.items() if r.get("status") != "ok"}
     print(f"{report} ({budget.name} budget, {time.perf_counter() - t0:.0f} s)")
