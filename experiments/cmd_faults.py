@@ -123,8 +123,6 @@ def _f(v: float, digits: int = 0) -> str:
 
 def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command: str) -> str:
     """The campaign's summary page."""
-    from experiments.reports import markdown_table
-
     lines = [
         "# Fault campaign",
         "",
@@ -140,6 +138,20 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
         "",
     ]
     with_patient = any(s.get("patient", "none") != "none" for s in summary)
+    lines.append(_summary_table(summary, with_patient))
+    lines += _not_caught(summary, with_patient)
+    lines += _stopped_before(rows)
+    if with_patient:
+        lines += ["", "## Worst case per fault kind and patient profile", "", profile_matrix(rows)]
+    lines += _not_scored(summary, with_patient)
+    return "\n".join(lines) + "\n"
+
+
+def _summary_table(summary: list[dict[str, Any]], with_patient: bool) -> str:
+    """The table per fault kind (and patient): detection, latency (ms), stop (ms), travel
+    (mm), peak speed (m/s) and force (N), limits kept, the checks that tripped."""
+    from experiments.reports import markdown_table
+
     table = [
         [
             s["fault"],
@@ -156,26 +168,28 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
         ]
         for s in summary
     ]
-    lines.append(
-        markdown_table(
-            [
-                "fault",
-                *(["patient"] if with_patient else []),
-                "detected",
-                "latency median / max (ms)",
-                "stop max (ms)",
-                "travel max (mm)",
-                "peak speed max (m/s)",
-                "peak force max (N)",
-                "within limits",
-                "tripped by",
-                *(["invalid"] if with_patient else []),
-            ],
-            table,
-        )
+    return markdown_table(
+        [
+            "fault",
+            *(["patient"] if with_patient else []),
+            "detected",
+            "latency median / max (ms)",
+            "stop max (ms)",
+            "travel max (mm)",
+            "peak speed max (m/s)",
+            "peak force max (N)",
+            "within limits",
+            "tripped by",
+            *(["invalid"] if with_patient else []),
+        ],
+        table,
     )
+
+
+def _not_caught(summary: list[dict[str, Any]], with_patient: bool) -> list[str]:
+    """The section "Not caught": each fault kind with cases the supervisor did not detect."""
     missed = [s for s in summary if s["detected"] < s["cases"]]
-    lines += ["## Not caught", ""]
+    lines = ["## Not caught", ""]
     if not missed:
         lines.append("The supervisor caught every fault of every case.")
     for s in missed:
@@ -187,33 +201,43 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
             f"peak force {_f(s['peak_force_max_N'], 1)} N, "
             f"{s['within_limits']}/{s['cases']} within limits."
         )
+    return lines
+
+
+def _stopped_before(rows: list[dict[str, Any]]) -> list[str]:
+    """The section "Stopped before the fault" (none when no case tripped before its onset)."""
     pre: dict[tuple[str, str], list[str]] = {}
     for r in rows:
         if r["pre_fault_trip"]:
             pre.setdefault((r["controller"], r.get("patient", "none")), []).append(
                 str(r.get("reason"))
             )
-    if pre:
-        lines += ["", "## Stopped before the fault", ""]
-        for (ctrl, patient), reasons in pre.items():
-            who = f" with the {patient} patient" if patient != "none" else ""
-            why = ", ".join(f"{n} {k}" for k, n in sorted(Counter(reasons).items()))
-            lines.append(
-                f"- **{ctrl}**{who}: {len(reasons)} case(s): the supervisor had tripped before "
-                f"the onset ({why}; see faults.csv; these rows have detected = false)."
-            )
-    if with_patient:
-        lines += ["", "## Worst case per fault kind and patient profile", "", profile_matrix(rows)]
+    if not pre:
+        return []
+    lines = ["", "## Stopped before the fault", ""]
+    for (ctrl, patient), reasons in pre.items():
+        who = f" with the {patient} patient" if patient != "none" else ""
+        why = ", ".join(f"{n} {k}" for k, n in sorted(Counter(reasons).items()))
+        lines.append(
+            f"- **{ctrl}**{who}: {len(reasons)} case(s): the supervisor had tripped before "
+            f"the onset ({why}; see faults.csv; these rows have detected = false)."
+        )
+    return lines
+
+
+def _not_scored(summary: list[dict[str, Any]], with_patient: bool) -> list[str]:
+    """The section "Invalid or failed runs (not scored)" (none when every run was ok)."""
     bad = [s for s in summary if s.get("invalid", 0) or s.get("failed", 0)]
-    if bad:
-        lines += ["", "## Invalid or failed runs (not scored)", ""]
-        for s in bad:
-            who = f" ({s['patient']})" if with_patient else ""
-            lines.append(
-                f"- **{s['fault']}**{who}: {s['invalid']} invalid, {s['failed']} failed "
-                "(faults.csv status; no metric)."
-            )
-    return "\n".join(lines) + "\n"
+    if not bad:
+        return []
+    lines = ["", "## Invalid or failed runs (not scored)", ""]
+    for s in bad:
+        who = f" ({s['patient']})" if with_patient else ""
+        lines.append(
+            f"- **{s['fault']}**{who}: {s['invalid']} invalid, {s['failed']} failed "
+            "(faults.csv status; no metric)."
+        )
+    return lines
 
 
 def profile_matrix(rows: list[dict[str, Any]]) -> str:
@@ -314,8 +338,9 @@ def _main(args: argparse.Namespace) -> int:
         raise ConfigError("--backend dask needs --scheduler tcp://HOST:PORT")
     if args.seed < 0:
         raise ConfigError(f"--seed must be >= 0 (numpy's SeedSequence), got {args.seed}")
-    patients = tuple(dict.fromkeys([*([args.patient] if args.patient else []),
-                                    *(args.patients or [])]))  # fmt: skip
+    patients = tuple(
+        dict.fromkeys([*([args.patient] if args.patient else []), *(args.patients or [])])
+    )
     args.patient = None  # a campaign's profiles, not one twin override
     twin = twin_from_args(args, **{"payload.mass": args.payload})
     kinds = Campaign().faults + (PATIENT_FAULTS if patients else ())

@@ -68,6 +68,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from experiments.execute import execute
 from experiments.spec import RunSpec
@@ -312,75 +313,19 @@ def case_row(
     row["patient"] = case.get("patient", "none")
     nan = float("nan")
     if status != "ok" or record is None or len(record) < 2:
-        return row | {
-            "status": status if status != "ok" else "failed",
-            "reason": None,
-            "pre_fault_trip": False,
-            "stopped_before_fault": False,
-            "tripped_by": "",
-            "trip_s": nan,
-            "cause": "",
-            "detected": False,
-            "latency_ms": nan,
-            "stop_ms": nan,
-            "travel_mm": nan,
-            "peak_speed_mps": nan,
-            "peak_force_N": nan,
-            "within_limits": False,
-        }
+        return row | _unscored(status)
     t_f = float(case["t_fault_s"])
-    t = record.t
-    after = t >= t_f - 1e-9
+    after = record.t >= t_f - 1e-9
     s = supervisor_summary(record) or {"tripped": False, "trip_time_s": None}
     detected = bool(s["tripped"] and s["trip_time_s"] >= t_f - 1e-9)
     latency = (s["trip_time_s"] - t_f) * 1e3 if detected else nan
     v = _handle_speed(record)
-    moving = v > STILL_SPEED
-    idx = np.flatnonzero(after)
-    last_moving = np.flatnonzero(moving & after)
-    if not len(last_moving):
-        k_stop = int(idx[0])
-    elif last_moving[-1] + 1 < len(t):
-        k_stop = int(last_moving[-1] + 1)
-    else:
-        k_stop = None
-    stop = max(t[k_stop] - t_f, 0.0) * 1e3 if k_stop is not None else nan
-    if k_stop is not None and k_stop == idx[0] and not moving[idx[0]]:
-        stop = 0.0  # at rest at the onset (e.g. stopped before it)
-    end = k_stop if k_stop is not None else len(t) - 1
-    seg = slice(int(idx[0]), end + 1)
-    if "fault_travel" in record and np.isfinite(record["fault_travel"][seg]).all():
-        # the path over every physics substep from the onset to the standstill tick
-        travel = float(np.sum(np.asarray(record["fault_travel"], dtype=float)[seg]))
-    else:
-        travel = float(np.sum(np.linalg.norm(np.diff(record["handle_xy"][seg], axis=0), axis=1)))
+    stop, seg = _stop_after(record.t, v, after, t_f)
+    travel = _travel(record, seg)
     peak_v = _substep_max(record, "fault_peak_speed", after, float(v[after].max()))
-    ok = peak_v <= (limits.handle_speed_max or math.inf)
-    if "interaction_force" in record:  # the patient's hand: the force sensor at the grip
-        F = np.linalg.norm(np.asarray(record["interaction_force"], dtype=float), axis=-1)
-        peak_f = _substep_max(record, "fault_peak_hand_force", after, float(F[after].max()))
-        if limits.interaction_force_transient_max is not None:
-            ok &= peak_f <= limits.interaction_force_transient_max
-        if limits.interaction_force_quasi_static_max is not None:
-            n = max(1, round(limits.quasi_static_window_s / record.Ts))
-            ok &= (
-                float(sliding_mean(F, n)[after].max()) <= limits.interaction_force_quasi_static_max
-            )
-    else:  # no hand: the static-equivalent force of the motors on a hand held still
-        peak_f = _substep_max(
-            record, "fault_peak_force", after, float(_handle_force(record)[after].max())
-        )
-        ok &= peak_f <= FORCE_MAX
-    if limits.workspace_radii is not None:
-        r = np.linalg.norm(record["handle_xy"][after], axis=-1)
-        ok &= bool(r.min() >= limits.workspace_radii[0] and r.max() <= limits.workspace_radii[1])
-    if limits.coupler_angle_max is not None:
-        names = record.joint_names
-        q = record["q"][after]
-        ok &= bool(
-            np.abs(q[:, names.index("q12")] - q[:, names.index("q1")]).max()
-            <= limits.coupler_angle_max
-        )
+    speed_ok = peak_v <= (limits.handle_speed_max or math.inf)
+    peak_f, force_ok = _peak_force(record, after, limits)
+    ok = speed_ok & force_ok & _within_envelope(record, after, limits)
     return row | {
         "status": "ok",
         "reason": s.get("reason"),
@@ -397,6 +342,111 @@ def case_row(
         "peak_force_N": peak_f,
         "within_limits": bool(ok),
     }
+
+
+def _unscored(status: str) -> dict[str, Any]:
+    """The metric columns of a run that is not ``ok``: NaN, not detected, not within limits."""
+    nan = float("nan")
+    return {
+        "status": status if status != "ok" else "failed",
+        "reason": None,
+        "pre_fault_trip": False,
+        "stopped_before_fault": False,
+        "tripped_by": "",
+        "trip_s": nan,
+        "cause": "",
+        "detected": False,
+        "latency_ms": nan,
+        "stop_ms": nan,
+        "travel_mm": nan,
+        "peak_speed_mps": nan,
+        "peak_force_N": nan,
+        "within_limits": False,
+    }
+
+
+def _stop_after(
+    t: NDArray[np.float64], v: NDArray[np.float64], after: NDArray[np.bool_], t_f: float
+) -> tuple[float, slice]:
+    """The stop: onset to standstill (the first tick after the handle's last motion above
+    :data:`STILL_SPEED`), ms (NaN: still moving at the end; 0: at rest at the onset), and the
+    ticks from the onset to the standstill (to the end when it never stops).
+
+    Parameters
+    ----------
+    t
+        Tick times, s.
+    v
+        Handle speed per tick, m/s.
+    after
+        The ticks at or after the onset.
+    t_f
+        The fault's onset, s.
+    """
+    moving = v > STILL_SPEED
+    idx = np.flatnonzero(after)
+    last_moving = np.flatnonzero(moving & after)
+    k_stop: int | None
+    if not len(last_moving):
+        k_stop = int(idx[0])
+    elif last_moving[-1] + 1 < len(t):
+        k_stop = int(last_moving[-1] + 1)
+    else:
+        k_stop = None
+    stop = max(t[k_stop] - t_f, 0.0) * 1e3 if k_stop is not None else float("nan")
+    if k_stop is not None and k_stop == idx[0] and not moving[idx[0]]:
+        stop = 0.0  # at rest at the onset (e.g. stopped before it)
+    end = k_stop if k_stop is not None else len(t) - 1
+    return stop, slice(int(idx[0]), end + 1)
+
+
+def _travel(record: RunRecord, seg: slice) -> float:
+    """The handle's path over ``seg``, m: every physics substep's where the record has it,
+    else the ticks' handle positions."""
+    if "fault_travel" in record and np.isfinite(record["fault_travel"][seg]).all():
+        # the path over every physics substep from the onset to the standstill tick
+        return float(np.sum(np.asarray(record["fault_travel"], dtype=float)[seg]))
+    return float(np.sum(np.linalg.norm(np.diff(record["handle_xy"][seg], axis=0), axis=1)))
+
+
+def _peak_force(record: RunRecord, after: NDArray[np.bool_], limits: Any) -> tuple[float, bool]:
+    """The peak force from the onset on, N, and whether it kept its limits: the interaction
+    force at the hand (transient and quasi-static) with a patient, else the motors'
+    static-equivalent handle force against :data:`FORCE_MAX`."""
+    ok = True
+    if "interaction_force" in record:  # the patient's hand: the force sensor at the grip
+        F = np.linalg.norm(np.asarray(record["interaction_force"], dtype=float), axis=-1)
+        peak_f = _substep_max(record, "fault_peak_hand_force", after, float(F[after].max()))
+        if limits.interaction_force_transient_max is not None:
+            ok &= peak_f <= limits.interaction_force_transient_max
+        if limits.interaction_force_quasi_static_max is not None:
+            n = max(1, round(limits.quasi_static_window_s / record.Ts))
+            ok &= (
+                float(sliding_mean(F, n)[after].max()) <= limits.interaction_force_quasi_static_max
+            )
+    else:  # no hand: the static-equivalent force of the motors on a hand held still
+        peak_f = _substep_max(
+            record, "fault_peak_force", after, float(_handle_force(record)[after].max())
+        )
+        ok &= peak_f <= FORCE_MAX
+    return peak_f, ok
+
+
+def _within_envelope(record: RunRecord, after: NDArray[np.bool_], limits: Any) -> bool:
+    """Whether the handle kept the workspace radii (m) and the coupler its angle (rad) from
+    the onset on."""
+    ok = True
+    if limits.workspace_radii is not None:
+        r = np.linalg.norm(record["handle_xy"][after], axis=-1)
+        ok &= bool(r.min() >= limits.workspace_radii[0] and r.max() <= limits.workspace_radii[1])
+    if limits.coupler_angle_max is not None:
+        names = record.joint_names
+        q = record["q"][after]
+        ok &= bool(
+            np.abs(q[:, names.index("q12")] - q[:, names.index("q1")]).max()
+            <= limits.coupler_angle_max
+        )
+    return ok
 
 
 def run_campaign(
@@ -464,23 +514,25 @@ def summary_rows(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
             vals = [r[key] for r in rs if not math.isnan(r[key])]
             return float(max(vals)) if vals else nan
 
-        out.append({
-            "fault": kind,
-            "patient": patient,
-            "cases": len(live),
-            "detected": sum(bool(r["detected"]) for r in live),
-            "latency_median_ms": float(np.median(lat)) if lat else nan,
-            "latency_max_ms": float(max(lat)) if lat else nan,
-            "stop_max_ms": worst("stop_ms"),
-            "never_stopped": sum(math.isnan(v) for v in stops),
-            "travel_max_mm": worst("travel_mm"),
-            "peak_speed_max_mps": worst("peak_speed_mps"),
-            "peak_force_max_N": worst("peak_force_N"),
-            "within_limits": sum(bool(r["within_limits"]) for r in live),
-            "undetected_by": sorted({r["controller"] for r in live if not r["detected"]}),
-            "pre_fault_trips": len(valid) - len(live),
-            "invalid": sum(r.get("status") == "invalid" for r in rs),
-            "failed": sum(r.get("status") == "failed" for r in rs),
-            "tripped_by": sorted({r["reason"] for r in live if r["detected"]}),
-        })  # fmt: skip
+        out.append(
+            {
+                "fault": kind,
+                "patient": patient,
+                "cases": len(live),
+                "detected": sum(bool(r["detected"]) for r in live),
+                "latency_median_ms": float(np.median(lat)) if lat else nan,
+                "latency_max_ms": float(max(lat)) if lat else nan,
+                "stop_max_ms": worst("stop_ms"),
+                "never_stopped": sum(math.isnan(v) for v in stops),
+                "travel_max_mm": worst("travel_mm"),
+                "peak_speed_max_mps": worst("peak_speed_mps"),
+                "peak_force_max_N": worst("peak_force_N"),
+                "within_limits": sum(bool(r["within_limits"]) for r in live),
+                "undetected_by": sorted({r["controller"] for r in live if not r["detected"]}),
+                "pre_fault_trips": len(valid) - len(live),
+                "invalid": sum(r.get("status") == "invalid" for r in rs),
+                "failed": sum(r.get("status") == "failed" for r in rs),
+                "tripped_by": sorted({r["reason"] for r in live if r["detected"]}),
+            }
+        )
     return out
