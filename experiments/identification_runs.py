@@ -108,70 +108,19 @@ def run_table3(
     rows = []
     models: dict[str, TSModel] = {}
     for row in TABLE3:
-        X, y = _regressors(trn, row.inputs)
-        Xc, yc = _regressors(chk, row.inputs)
-        t0 = time.perf_counter()
-        res = train_anfis(
-            X,
-            y,
-            row.n_mf,
-            options=AnfisOptions(epochs=epochs),
-            input_names=row.inputs,
-            output_name="theta_kp1",
-            Ts=Ts,
-        )
-        wall = time.perf_counter() - t0
-        m = res.model
-        m.name = f"anfis_{plant}_{'_'.join(map(str, row.n_mf))}"
-        m.mf_names = tuple(("Neg", "Pos") if k == 2 else ("Neg", "Zero", "Pos") for k in row.n_mf)
-        key = f"{len(row.inputs)}in_" + "x".join(map(str, row.n_mf))
+        key, m, rec = _table3_model(out, row, trn, chk, plant=plant, epochs=epochs, Ts=Ts)
         models[key] = m
-        m.to_json(out / f"model_{key}.json")
-        chk_rmse = rmse(yc, m.predict(Xc))
-        ny = m.output_order
-        sim = m.simulate(chk.u[ny - 1 : -1], chk.y_deg[:ny])
-        free_fit = fit_percent(chk.y_deg[ny - 1 :], sim) if np.isfinite(sim).all() else None
-        pk = narx_k_step(m, chk.y_deg, chk.u, K_STEP)
-        ok = np.isfinite(pk)
-        k_fit = fit_percent(chk.y_deg[ok], pk[ok])
-        rec = {
-            "learning_data": row.label,
-            "mf_per_input": ", ".join(map(str, row.n_mf)),
-            "rules": m.n_rules,
-            "rmse_train_deg": float(res.train_rmse[res.best_epoch]),
-            "article_rmse_deg": row.article_rmse,
-            "rmse_check_deg": chk_rmse,
-            f"fit_{K_STEP}step_check_pct": k_fit,
-            "free_run_fit_check_pct": free_fit,
-            "best_epoch": res.best_epoch,
-            "epochs": len(res.train_rmse),
-            "train_s": wall,
-            "model_file": f"model_{key}.json",
-        }
         rows.append(rec)
         log(
             f"  {row.label:<22} MF {rec['mf_per_input']:<8} rules {m.n_rules:>2}  "
             f"RMSE {rec['rmse_train_deg']:.4f} deg (article {row.article_rmse})  "
-            f"check {chk_rmse:.4f}  {K_STEP}-step fit {_pct(k_fit)}  free run {_pct(free_fit)}  "
-            f"[{wall:.1f} s]"
+            f"check {rec['rmse_check_deg']:.4f}  {K_STEP}-step fit "
+            f"{_pct(rec[f'fit_{K_STEP}step_check_pct'])}  "
+            f"free run {_pct(rec['free_run_fit_check_pct'])}  [{rec['train_s']:.1f} s]"
         )
-    # linear baseline (Eq. 25): ARX(na=2, nb=1, nk=1), y(k+1) responds to u(k)
-    arx = identify_arx(trn, chk, 2, 1, 1)
-    arx_row = {
-        "model": "ARX(na=2, nb=1, nk=1)",
-        "a": arx.model.a.tolist(),
-        "b": arx.model.b.tolist(),
-        "rmse_check_deg": arx.rmse_prediction,
-        "fit_check_pct": arx.fit_prediction,
-        "free_run_fit_check_pct": arx.fit_simulation,
-    }
-    log(
-        f"  linear ARX(2,1,1): one-step RMSE {arx.rmse_prediction:.4f} deg on the checking data, "
-        f"free-run fit {arx.fit_simulation:.1f} %"
-    )
     summary = {
         "plant": plant,
-        "arx_baseline": arx_row,
+        "arx_baseline": _arx_baseline(trn, chk, log),
         "Ts": Ts,
         "n_samples": n,
         "epochs": epochs,
@@ -191,6 +140,89 @@ def run_table3(
         for fig in _plot_table3(out, trn, models["3in_2x2x2"]):
             plt.close(fig)
     return summary
+
+
+def _table3_model(
+    out: Path,
+    row: Table3Row,
+    trn: IOData,
+    chk: IOData,
+    *,
+    plant: str,
+    epochs: int,
+    Ts: float,
+) -> tuple[str, TSModel, dict[str, Any]]:
+    """Train one row's ANFIS model on the training staircase, score it on the checking one
+    (one-step RMSE, deg; k-step and free-run NRMSE fits, %) and write ``model_<key>.json``.
+
+    Returns
+    -------
+    key : str
+        The model's key, e.g. ``"3in_2x2x2"``.
+    model : TSModel
+        The trained model.
+    rec : dict
+        The table's row.
+    """
+    X, y = _regressors(trn, row.inputs)
+    Xc, yc = _regressors(chk, row.inputs)
+    t0 = time.perf_counter()
+    res = train_anfis(
+        X,
+        y,
+        row.n_mf,
+        options=AnfisOptions(epochs=epochs),
+        input_names=row.inputs,
+        output_name="theta_kp1",
+        Ts=Ts,
+    )
+    wall = time.perf_counter() - t0
+    m = res.model
+    m.name = f"anfis_{plant}_{'_'.join(map(str, row.n_mf))}"
+    m.mf_names = tuple(("Neg", "Pos") if k == 2 else ("Neg", "Zero", "Pos") for k in row.n_mf)
+    key = f"{len(row.inputs)}in_" + "x".join(map(str, row.n_mf))
+    m.to_json(out / f"model_{key}.json")
+    chk_rmse = rmse(yc, m.predict(Xc))
+    ny = m.output_order
+    sim = m.simulate(chk.u[ny - 1 : -1], chk.y_deg[:ny])
+    free_fit = fit_percent(chk.y_deg[ny - 1 :], sim) if np.isfinite(sim).all() else None
+    pk = narx_k_step(m, chk.y_deg, chk.u, K_STEP)
+    ok = np.isfinite(pk)
+    k_fit = fit_percent(chk.y_deg[ok], pk[ok])
+    rec = {
+        "learning_data": row.label,
+        "mf_per_input": ", ".join(map(str, row.n_mf)),
+        "rules": m.n_rules,
+        "rmse_train_deg": float(res.train_rmse[res.best_epoch]),
+        "article_rmse_deg": row.article_rmse,
+        "rmse_check_deg": chk_rmse,
+        f"fit_{K_STEP}step_check_pct": k_fit,
+        "free_run_fit_check_pct": free_fit,
+        "best_epoch": res.best_epoch,
+        "epochs": len(res.train_rmse),
+        "train_s": wall,
+        "model_file": f"model_{key}.json",
+    }
+    return key, m, rec
+
+
+def _arx_baseline(trn: IOData, chk: IOData, log: Any) -> dict[str, Any]:
+    """The linear baseline (Eq. 25): ARX(na=2, nb=1, nk=1), y(k+1) responding to u(k),
+    identified on the training staircase, scored on the checking one (RMSE deg, fit %)."""
+    arx = identify_arx(trn, chk, 2, 1, 1)
+    arx_row = {
+        "model": "ARX(na=2, nb=1, nk=1)",
+        "a": arx.model.a.tolist(),
+        "b": arx.model.b.tolist(),
+        "rmse_check_deg": arx.rmse_prediction,
+        "fit_check_pct": arx.fit_prediction,
+        "free_run_fit_check_pct": arx.fit_simulation,
+    }
+    log(
+        f"  linear ARX(2,1,1): one-step RMSE {arx.rmse_prediction:.4f} deg on the checking data, "
+        f"free-run fit {arx.fit_simulation:.1f} %"
+    )
+    return arx_row
 
 
 def table3_markdown(summary: dict[str, Any]) -> str:

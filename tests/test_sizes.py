@@ -66,7 +66,6 @@ LONG: dict[str, str] = {
     "identification/calibration.py::calibrate": "i26 (self-calibration, in flight)",
     "identification/anfis.py::train_anfis": "i26 (identification, in flight)",
     "benchmarks/bench_sweep.py::main": "i23d (splitting)",
-    "experiments/identification_runs.py::run_table3": "i23d (splitting)",
     "experiments/plots/tracking.py::plot_coupled_vs_decoupled": "i23d (splitting)",
 }
 
