@@ -66,7 +66,6 @@ LONG: dict[str, str] = {
     "identification/calibration.py::calibrate": "i26 (self-calibration, in flight)",
     "identification/anfis.py::train_anfis": "i26 (identification, in flight)",
     "benchmarks/bench_sweep.py::main": "i23d (splitting)",
-    "experiments/plots/tracking.py::plot_coupled_vs_decoupled": "i23d (splitting)",
 }
 
 #: Files with ``# fmt: skip`` markers not yet cleaned: path -> count of unaligned markers.
@@ -111,7 +110,6 @@ SKIP_FILES: dict[str, int] = {
     "experiments/exporting.py": 2,
     "experiments/hazards.py": 9,
     "experiments/outputs.py": 3,
-    "experiments/plots/sweeps.py": 1,
     "experiments/provenance.py": 1,
     "experiments/readings.py": 41,
     "experiments/robustness.py": 2,

@@ -141,8 +141,17 @@ def plot_sweep(
                 )
         if flagged:
             fx, fy = np.array(flagged).T
-            ax.plot(fx, fy, "o", ms=11, mfc="none", mec="#cc0000", mew=1.4, zorder=4,
-                    label=f"safety limit exceeded: {', '.join(sorted(flag_names))}")  # fmt: skip
+            ax.plot(
+                fx,
+                fy,
+                "o",
+                ms=11,
+                mfc="none",
+                mec="#cc0000",
+                mew=1.4,
+                zorder=4,
+                label=f"safety limit exceeded: {', '.join(sorted(flag_names))}",
+            )
         if logy:
             ax.set_yscale("log")
         ax.margins(x=0.04)

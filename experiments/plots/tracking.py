@@ -302,77 +302,20 @@ def plot_coupled_vs_decoupled(
         fig = _figure((11.5, 8.2))
         grid = fig.add_gridspec(len(names) + 1, 2, width_ratios=(1.6, 1.0))
         for j, name in enumerate(names):
-            lab = _joint_label(name)
-            ax = fig.add_subplot(grid[j, 0])
-            ref_done = False
-            rms_items = []
-            for lvl in levels:
-                if name not in per_level[lvl]:
-                    continue
-                rec, col = per_level[lvl][name]
-                s = _series(rec, col)
-                sel = _in_window(s.t, window)
-                rms_items.append((LEVEL_SHORT[lvl], _rms(s.err[sel])))
-                if not ref_done:
-                    _shade_window(ax, window, s.t)
-                    ax.axhline(0.0, color="0.5", lw=0.6)
-                    ref_done = True
-                ax.plot(
-                    s.t, s.err, color=LEVEL_COLORS[lvl], **MEASURED_STYLE, label=LEVEL_LABELS[lvl]
-                )
-            ax.set_ylabel(f"{lab} error (deg)")
-            ax.set_title(_rms_title(f"{lab}: joint error (reference − measured)", rms_items, "deg"))
+            _plot_joint_error(fig.add_subplot(grid[j, 0]), name, levels, per_level, window)
         ax_xy = fig.add_subplot(grid[:, 1])
         ax_e = fig.add_subplot(grid[len(names), 0])
         _handle_axes(ax_xy)
-        ref_xy = None
-        for lvl in levels:
-            value = records_by_level[lvl]
-            rec = value if isinstance(value, RunRecord) else None
-            if rec is not None and "handle_ref_xy" in rec and ref_xy is None:
-                ref_xy, ref_t = np.asarray(rec["handle_ref_xy"]), rec.t
-        if ref_xy is None:  # decoupled only: the reference handle through FK of the references
-            parts = per_level[levels[0]]
-            if "q1" in parts and "q12" in parts:
-                (r1, c1), (r2, c2) = parts["q1"], parts["q12"]
-                ref_xy = forward(
-                    np.asarray(r1["q_ref"])[:, c1], np.asarray(r2["q_ref"])[:, c2], geometry
-                )
-                ref_t = r1.t
+        ref_xy, ref_t = _reference_handle(records_by_level, levels, per_level, geometry)
         if ref_xy is not None:
             ax_xy.plot(*(ref_xy.T * 1e3), **REFERENCE_STYLE, label="reference")
             ax_e.axhline(0.0, color="0.5", lw=0.6)
             _shade_window(ax_e, window, ref_t)
-        handle_rms = []
-        hows = []
-        for lvl in levels:
-            value = records_by_level[lvl]
-            rec = value if isinstance(value, RunRecord) and len(value.joint_names) > 1 else None
-            xy, how = _level_handle_xy(rec, per_level[lvl], geometry)
-            if xy is None:
-                continue
-            hows.append(f"{LEVEL_SHORT[lvl]}: {how}")
-            t = (rec if rec is not None else per_level[lvl][names[0]][0]).t[: len(xy)]
-            sel = _in_window(t, window)
-            color = LEVEL_COLORS[lvl]
-            ax_xy.plot(
-                *(xy[sel].T * 1e3),
-                color=color,
-                **MEASURED_STYLE,
-                label=f"{LEVEL_LABELS[lvl]} ({how})",
-            )
-            if ref_xy is not None:
-                n = min(len(xy), len(ref_xy))
-                e = np.linalg.norm(xy[:n] - ref_xy[:n], axis=1) * 1e3
-                ax_e.plot(t[:n], e, color=color, **MEASURED_STYLE, label=LEVEL_LABELS[lvl])
-                handle_rms.append((LEVEL_SHORT[lvl], _rms(e[sel[:n]])))
+        handle_rms, hows = _plot_level_handles(
+            ax_xy, ax_e, records_by_level, levels, names, per_level, window, geometry, ref_xy
+        )
         head = "handle path (scored window)" if window else "handle path"
-        groups: dict[str, list[str]] = {}
-        for item in hows:
-            lvl_name, how = item.split(": ", 1)
-            groups.setdefault(how, []).append(lvl_name)
-        how_txt = "; ".join(f"{' and '.join(v)}: {k}" for k, v in groups.items())
-        ax_xy.set_title(head + "\n" + how_txt, fontsize=8)
+        ax_xy.set_title(head + "\n" + _how_caption(hows), fontsize=8)
         ax_e.set_xlabel("time (s)")
         ax_e.set_ylabel("handle error (mm)")
         ax_e.set_title(_rms_title("handle error |p − p_ref|", handle_rms, "mm"))
@@ -381,3 +324,112 @@ def plot_coupled_vs_decoupled(
         )
         _fig_legend(fig, _level_legend(levels), window)
         return _save(fig, path)
+
+
+def _plot_joint_error(
+    ax: Any,
+    name: str,
+    levels: Sequence[str],
+    per_level: Mapping[str, Any],
+    window: tuple[float, float | None] | None,
+) -> None:
+    """One joint's error (deg) over time for every level that has it, each level's RMS over the
+    scoring window in the title."""
+    lab = _joint_label(name)
+    ref_done = False
+    rms_items = []
+    for lvl in levels:
+        if name not in per_level[lvl]:
+            continue
+        rec, col = per_level[lvl][name]
+        s = _series(rec, col)
+        sel = _in_window(s.t, window)
+        rms_items.append((LEVEL_SHORT[lvl], _rms(s.err[sel])))
+        if not ref_done:
+            _shade_window(ax, window, s.t)
+            ax.axhline(0.0, color="0.5", lw=0.6)
+            ref_done = True
+        ax.plot(s.t, s.err, color=LEVEL_COLORS[lvl], **MEASURED_STYLE, label=LEVEL_LABELS[lvl])
+    ax.set_ylabel(f"{lab} error (deg)")
+    ax.set_title(_rms_title(f"{lab}: joint error (reference − measured)", rms_items, "deg"))
+
+
+def _reference_handle(
+    records_by_level: Mapping[str, Any],
+    levels: Sequence[str],
+    per_level: Mapping[str, Any],
+    geometry: Geometry,
+) -> tuple[NDArray[np.float64] | None, Any]:
+    """The reference handle path ``(n, 2)``, m, and its times, s: the first coupled record's,
+    else (decoupled only) the joint references through forward kinematics; ``(None, None)``
+    when neither is there."""
+    ref_xy, ref_t = None, None
+    for lvl in levels:
+        value = records_by_level[lvl]
+        rec = value if isinstance(value, RunRecord) else None
+        if rec is not None and "handle_ref_xy" in rec and ref_xy is None:
+            ref_xy, ref_t = np.asarray(rec["handle_ref_xy"]), rec.t
+    if ref_xy is None:  # decoupled only: the reference handle through FK of the references
+        parts = per_level[levels[0]]
+        if "q1" in parts and "q12" in parts:
+            (r1, c1), (r2, c2) = parts["q1"], parts["q12"]
+            ref_xy = forward(
+                np.asarray(r1["q_ref"])[:, c1], np.asarray(r2["q_ref"])[:, c2], geometry
+            )
+            ref_t = r1.t
+    return ref_xy, ref_t
+
+
+def _plot_level_handles(
+    ax_xy: Any,
+    ax_e: Any,
+    records_by_level: Mapping[str, Any],
+    levels: Sequence[str],
+    names: Sequence[str],
+    per_level: Mapping[str, Any],
+    window: tuple[float, float | None] | None,
+    geometry: Geometry,
+    ref_xy: NDArray[np.float64] | None,
+) -> tuple[list[tuple[str, float]], list[str]]:
+    """Each level's handle path (mm, scored window) and its error against the reference (mm).
+
+    Returns
+    -------
+    handle_rms : list of (str, float)
+        Each level's short name and handle RMS error over the window, mm.
+    hows : list of str
+        ``"<level>: <how its handle was found>"`` per level drawn.
+    """
+    handle_rms = []
+    hows = []
+    for lvl in levels:
+        value = records_by_level[lvl]
+        rec = value if isinstance(value, RunRecord) and len(value.joint_names) > 1 else None
+        xy, how = _level_handle_xy(rec, per_level[lvl], geometry)
+        if xy is None:
+            continue
+        hows.append(f"{LEVEL_SHORT[lvl]}: {how}")
+        t = (rec if rec is not None else per_level[lvl][names[0]][0]).t[: len(xy)]
+        sel = _in_window(t, window)
+        color = LEVEL_COLORS[lvl]
+        ax_xy.plot(
+            *(xy[sel].T * 1e3),
+            color=color,
+            **MEASURED_STYLE,
+            label=f"{LEVEL_LABELS[lvl]} ({how})",
+        )
+        if ref_xy is not None:
+            n = min(len(xy), len(ref_xy))
+            e = np.linalg.norm(xy[:n] - ref_xy[:n], axis=1) * 1e3
+            ax_e.plot(t[:n], e, color=color, **MEASURED_STYLE, label=LEVEL_LABELS[lvl])
+            handle_rms.append((LEVEL_SHORT[lvl], _rms(e[sel[:n]])))
+    return handle_rms, hows
+
+
+def _how_caption(hows: Sequence[str]) -> str:
+    """How each level's handle was found, levels sharing a way grouped: ``"a and b: how"``."""
+    groups: dict[str, list[str]] = {}
+    for item in hows:
+        lvl_name, how = item.split(": ", 1)
+        groups.setdefault(how, []).append(lvl_name)
+    return "; ".join(f"{' and '.join(v)}: {k}" for k, v in groups.items())
