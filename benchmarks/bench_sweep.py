@@ -373,43 +373,71 @@ def main() -> None:
     sweep(specs(2, 0.1, args.controller), backend="batch")  # warm caches (kernels, TS model)
     for n in cases_list:
         reps = 1 if n > 1000 else args.repeats
-        cases = specs(n, args.duration, args.controller) if n <= 1000 else []
-        steps = n * ticks * nstep
-        walls: dict[str, list[float]] = {"raw": [], "sweep": [], "processes": []}
-        for rep in range(reps):  # interleaved, so a change of machine load hits all alike
-            if n > 1000:  # one repeat: interleave chunk by chunk (each chunk's raw replay next)
-                t0 = time.perf_counter()
-                base = _physics_spec("coupled", TwinConfig()).compile()
-                raw_walls = [time.perf_counter() - t0]  # raw's one compile
+        walls = _time_streamed(n, args) if n > 1000 else _time_cases(n, reps, args)
+        _print_walls(n, reps, walls, steps=n * ticks * nstep)
+    _print_overheads(args)
 
-                def replay(part, v, q, out=raw_walls, base=base):
-                    out.append(raw([part], [v], [q], base=base))
 
-                stream = iter_specs(n, args.duration, args.controller)  # built as taken
-                rss0 = peak_rss_mb()
-                walls["sweep"].append(sweep(stream, backend="batch", on_chunk=replay, total=n)[0])
-                walls["raw"].append(sum(raw_walls))
-                print(f"  {n} cases: peak resident {peak_rss_mb():.0f} MB (before them "
-                      f"{rss0:.0f} MB; specs built as the sweep takes them)")  # fmt: skip
-                continue
-            wall, parts, volts, q0 = sweep(cases, backend="batch")
-            walls["sweep"].append(wall)
-            walls["raw"].append(raw(parts, volts, q0, rechunk=True))
-            if n <= 1000 and rep < max(1, reps - 1):
-                walls["processes"].append(
-                    sweep(cases, backend="processes", workers=args.workers, records=False)[0]
-                )
-        t_raw = statistics.median(walls["raw"])
-        print(f"  {n} cases ({reps} repeats; processes {len(walls['processes'])}):")
-        for name, key in (("raw mujoco.batch", "raw"), ("sweep, batch", "sweep"),
-                          ("sweep, processes", "processes")):  # fmt: skip
-            if not walls[key]:
-                continue
-            wall = statistics.median(walls[key])
-            print(
-                f"    {name:17s} {wall:8.3f} s  {n / wall:9.1f} cases/s  "
-                f"{steps / wall / 1e6:7.3f} M steps/s  {t_raw / wall:6.1%} of raw"
+def _time_streamed(n: int, args: argparse.Namespace) -> dict[str, list[float]]:
+    """One repeat of ``n`` cases built as the sweep takes them, interleaved chunk by chunk
+    with each chunk's raw replay; prints the peak resident memory.  Returns the walls, s."""
+    walls: dict[str, list[float]] = {"raw": [], "sweep": [], "processes": []}
+    t0 = time.perf_counter()
+    base = _physics_spec("coupled", TwinConfig()).compile()
+    raw_walls = [time.perf_counter() - t0]  # raw's one compile
+
+    def replay(part, v, q, out=raw_walls, base=base):
+        out.append(raw([part], [v], [q], base=base))
+
+    stream = iter_specs(n, args.duration, args.controller)  # built as taken
+    rss0 = peak_rss_mb()
+    walls["sweep"].append(sweep(stream, backend="batch", on_chunk=replay, total=n)[0])
+    walls["raw"].append(sum(raw_walls))
+    print(
+        f"  {n} cases: peak resident {peak_rss_mb():.0f} MB (before them "
+        f"{rss0:.0f} MB; specs built as the sweep takes them)"
+    )
+    return walls
+
+
+def _time_cases(n: int, reps: int, args: argparse.Namespace) -> dict[str, list[float]]:
+    """``reps`` repeats of ``n`` cases, interleaved so that a change of machine load hits all
+    alike: the batch sweep, its raw ``mujoco.batch`` replay, the processes sweep (one repeat
+    fewer).  Returns the walls, s."""
+    cases = specs(n, args.duration, args.controller)
+    walls: dict[str, list[float]] = {"raw": [], "sweep": [], "processes": []}
+    for rep in range(reps):
+        wall, parts, volts, q0 = sweep(cases, backend="batch")
+        walls["sweep"].append(wall)
+        walls["raw"].append(raw(parts, volts, q0, rechunk=True))
+        if rep < max(1, reps - 1):
+            walls["processes"].append(
+                sweep(cases, backend="processes", workers=args.workers, records=False)[0]
             )
+    return walls
+
+
+def _print_walls(n: int, reps: int, walls: dict[str, list[float]], *, steps: int) -> None:
+    """The medians per way, in cases/s, physics steps/s and the ratio to raw."""
+    t_raw = statistics.median(walls["raw"])
+    print(f"  {n} cases ({reps} repeats; processes {len(walls['processes'])}):")
+    ways = (
+        ("raw mujoco.batch", "raw"),
+        ("sweep, batch", "sweep"),
+        ("sweep, processes", "processes"),
+    )
+    for name, key in ways:
+        if not walls[key]:
+            continue
+        wall = statistics.median(walls[key])
+        print(
+            f"    {name:17s} {wall:8.3f} s  {n / wall:9.1f} cases/s  "
+            f"{steps / wall / 1e6:7.3f} M steps/s  {t_raw / wall:6.1%} of raw"
+        )
+
+
+def _print_overheads(args: argparse.Namespace) -> None:
+    """A worker's start-up (fresh interpreter) and the Dask backend's overhead per case."""
     ready, first = worker_startup()
     floor = import_mujoco()
     print(

@@ -65,7 +65,6 @@ LONG: dict[str, str] = {
     "controllers/article_readings.py::_run": "i22c (reading study, in flight)",
     "identification/calibration.py::calibrate": "i26 (self-calibration, in flight)",
     "identification/anfis.py::train_anfis": "i26 (identification, in flight)",
-    "benchmarks/bench_sweep.py::main": "i23d (splitting)",
 }
 
 #: Files with ``# fmt: skip`` markers not yet cleaned: path -> count of unaligned markers.
@@ -75,7 +74,6 @@ SKIP_FILES: dict[str, int] = {
     "benchmarks/bench_gwo.py": 2,
     "benchmarks/bench_loop.py": 5,
     "benchmarks/bench_patient.py": 3,
-    "benchmarks/bench_sweep.py": 2,
     "controllers/article_readings.py": 9,
     "controllers/export/build.py": 1,
     "controllers/export/check.py": 7,
