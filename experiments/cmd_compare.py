@@ -22,9 +22,16 @@ from experiments.outputs import declare
 PLANTS: tuple[str, ...] = ("ts", "bench", "coupled")
 #: The files a comparison writes (besides records/ and figures/).
 COMPARE_FILES: tuple[str, ...] = (
-    "compare.md", "compare.json", "summary.md", "summary.csv", "sweep.json", "status.json",
-    "results.jsonl", "decomposition.md", "decomposition.json",
-)  # fmt: skip
+    "compare.md",
+    "compare.json",
+    "summary.md",
+    "summary.csv",
+    "sweep.json",
+    "status.json",
+    "results.jsonl",
+    "decomposition.md",
+    "decomposition.json",
+)
 #: What a comparison folder written before manifests existed holds as its own.
 COMPARE_LEGACY: tuple[str, ...] = (*COMPARE_FILES, "figures/*.png")
 
@@ -147,8 +154,14 @@ def compare_specs(
                     case["patient"] = "none"
                 out.append((case, spec))
         if patient.enabled:  # the coupled twin with the arm at the handle
-            spec = RunSpec(plant="coupled", twin=twin, reference=reference, controller=ctrl,
-                           Ts=Ts, duration=duration)  # fmt: skip
+            spec = RunSpec(
+                plant="coupled",
+                twin=twin,
+                reference=reference,
+                controller=ctrl,
+                Ts=Ts,
+                duration=duration,
+            )
             case = {"controller": ctrl, "plant": "coupled", "joint": None}
             out.append((case | {"patient": patient.profile}, spec))
     return out
@@ -258,8 +271,14 @@ def decomposition_markdown(result: dict[str, Any]) -> str:
     from experiments.command_parts import PARTS
     from experiments.reports import markdown_table
 
-    head = ["controller", "joint", "command RMS (counts)", "compensation", "feed-forward",
-            "feedback"]  # fmt: skip
+    head = [
+        "controller",
+        "joint",
+        "command RMS (counts)",
+        "compensation",
+        "feed-forward",
+        "feedback",
+    ]
     body = []
     for r in result["rows"]:
         if "error" in r:

@@ -25,8 +25,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``deferred`` command."""
     from experiments.cli import HelpFormatter
 
-    p = subparsers.add_parser("deferred", help="the article's controller decoupled vs coupled",
-                              description=DESCRIPTION, formatter_class=HelpFormatter)  # fmt: skip
+    p = subparsers.add_parser(
+        "deferred",
+        help="the article's controller decoupled vs coupled",
+        description=DESCRIPTION,
+        formatter_class=HelpFormatter,
+    )
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     p.add_argument("--full", action="store_true", help="the factorial of every condition")
     p.add_argument("--no-figures", action="store_true", help="tables only")
@@ -52,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
 
     describe(args.twin_preset)  # an unknown preset: one line naming the valid ones, exit 2
     with writing(args.outputs(args)):
-        run_deferred(args.out, full=args.full, figures=not args.no_figures,
-                     matched=args.twin_preset)  # fmt: skip
+        run_deferred(
+            args.out, full=args.full, figures=not args.no_figures, matched=args.twin_preset
+        )
     print(f"wrote {args.out}/deferred.md")
     return 0

@@ -124,8 +124,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 #: The files ``ellipse`` writes in its run folder (experiments.store.RunFolder).
 OUTPUTS: tuple[str, ...] = (
-    "config.json", "status.json", "metrics.json", "record.npz", "tracking.png",
-)  # fmt: skip
+    "config.json",
+    "status.json",
+    "metrics.json",
+    "record.npz",
+    "tracking.png",
+)
 
 
 def _json_arg(flag: str, text: str) -> Any:
@@ -288,9 +292,11 @@ def _main(args: argparse.Namespace) -> int:
     sil = f", SIL {spec.sil}" if spec.sil else ""
     if spec.pil and m.get("pil"):
         st = m["pil"]
-        sil = (f", PIL {st['target']}: {st['cycles_median']:.0f} / {st['cycles_max']:.0f} "
-               f"cycles median / max, {100 * st['share_of_Ts_max']:.1f} % of Ts"
-               + ("" if st["fits"] else ", the worst tick does NOT fit Ts"))  # fmt: skip
+        sil = (
+            f", PIL {st['target']}: {st['cycles_median']:.0f} / {st['cycles_max']:.0f} "
+            f"cycles median / max, {100 * st['share_of_Ts_max']:.1f} % of Ts"
+            + ("" if st["fits"] else ", the worst tick does NOT fit Ts")
+        )
     print(
         f"ellipse ({spec.controller}{sil}): joint RMSE {rmse}; handle RMS error "
         f"{m['handle_error_mm']['rms_mm']:.3f} mm (window {a:.3f}-{b:.3f} s){flags}; "

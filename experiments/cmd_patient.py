@@ -114,8 +114,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 #: The files ``patient`` writes in its ``--out`` (experiments.store.writing).
 OUTPUTS: tuple[str, ...] = (
-    "patient.md", "patient.csv", "patient.json", "tradeoff.png", "status.json",
-)  # fmt: skip
+    "patient.md",
+    "patient.csv",
+    "patient.json",
+    "tradeoff.png",
+    "status.json",
+)
 
 
 def campaign_specs(args: argparse.Namespace) -> list[tuple[dict[str, Any], Any]]:
@@ -236,16 +240,32 @@ def tables(rows: list[dict[str, Any]]) -> str:
     from twin.safety import SafetyLimits
 
     lim = SafetyLimits()
-    head = ["controller", "profile", "RMSE q1 (deg)", "RMSE q12 (deg)", "handle RMS (mm)",
-            "peak force (N)", "RMS force (N)", "work on patient (J)", "flags"]  # fmt: skip
+    head = [
+        "controller",
+        "profile",
+        "RMSE q1 (deg)",
+        "RMSE q12 (deg)",
+        "handle RMS (mm)",
+        "peak force (N)",
+        "RMS force (N)",
+        "work on patient (J)",
+        "flags",
+    ]
 
     def line(r: dict[str, Any]) -> list[str]:
         if r["status"] != "ok":
             return [r["controller"], r["profile"], r["status"], *["–"] * 5, r["error"] or ""]
-        return [r["controller"], r["profile"], _fmt(r["rmse_q1_deg"], 4),
-                _fmt(r["rmse_q12_deg"], 4), _fmt(r["handle_rms_mm"], 2), _fmt(r["peak_force_n"], 2),
-                _fmt(r["rms_force_n"], 2), _fmt(r["work_on_patient_j"], 2),
-                _fmt(r["flags"])]  # fmt: skip
+        return [
+            r["controller"],
+            r["profile"],
+            _fmt(r["rmse_q1_deg"], 4),
+            _fmt(r["rmse_q12_deg"], 4),
+            _fmt(r["handle_rms_mm"], 2),
+            _fmt(r["peak_force_n"], 2),
+            _fmt(r["rms_force_n"], 2),
+            _fmt(r["work_on_patient_j"], 2),
+            _fmt(r["flags"]),
+        ]
 
     stiff = [r for r in rows if r["stiffness_n_per_m"] is None]
     soft = [r for r in rows if r["stiffness_n_per_m"] is not None]
@@ -262,15 +282,27 @@ def tables(rows: list[dict[str, Any]]) -> str:
         "robot's limits (twin.safety).\n"
     )
     if soft:
-        head2 = ["controller", "profile", "K (N/m)", "handle RMS (mm)", "peak force (N)",
-                 "RMS force (N)", "flags"]  # fmt: skip
+        head2 = [
+            "controller",
+            "profile",
+            "K (N/m)",
+            "handle RMS (mm)",
+            "peak force (N)",
+            "RMS force (N)",
+            "flags",
+        ]
         body = [
-            [r["controller"], r["profile"],
-             "stiff" if r["stiffness_n_per_m"] is None else _fmt(r["stiffness_n_per_m"], 0),
-             _fmt(r.get("handle_rms_mm"), 2), _fmt(r.get("peak_force_n"), 2),
-             _fmt(r.get("rms_force_n"), 2), _fmt(r["flags"])]
+            [
+                r["controller"],
+                r["profile"],
+                "stiff" if r["stiffness_n_per_m"] is None else _fmt(r["stiffness_n_per_m"], 0),
+                _fmt(r.get("handle_rms_mm"), 2),
+                _fmt(r.get("peak_force_n"), 2),
+                _fmt(r.get("rms_force_n"), 2),
+                _fmt(r["flags"]),
+            ]
             for r in sorted(rows, key=lambda r: (r["controller"], r["profile"], -_stiffness(r)))
-        ]  # fmt: skip
+        ]
         text += "\n## Trade-off: stiff vs compliant (admittance)\n\n" + markdown_table(head2, body)
     return text
 
@@ -339,9 +371,14 @@ def _write(args: argparse.Namespace, cases: list[tuple[dict[str, Any], Any]]) ->
     bad = [r for r in rows if r["status"] != "ok"]
     write_json(
         out / "status.json",
-        {"status": "ok" if not bad else "failed", "started": started, "finished": now_iso(),
-         "n": len(rows), "failed": len(bad)},
-    )  # fmt: skip
+        {
+            "status": "ok" if not bad else "failed",
+            "started": started,
+            "finished": now_iso(),
+            "n": len(rows),
+            "failed": len(bad),
+        },
+    )
     print(tables([r for r in rows if r["stiffness_n_per_m"] is None]).split("\nLimits")[0])
     print(f"rehabtwin patient: {len(rows)} runs, {len(bad)} not ok; report in {out}/")
     return 0 if not bad else 1

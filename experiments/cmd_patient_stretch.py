@@ -112,13 +112,33 @@ def _grade_report(grade: float, cfg: Any, speeds: tuple[float, ...], relaxed: di
         got = float(tr.angle[on][0]) if on.any() else None
         # Feldman: the dynamic threshold lambda - mu w (capped at the ramp's start)
         want = data["threshold_angle"] + cfg.reflex_mu * tr.speed
-        onsets.append({"speed_rad_s": tr.speed, "onset_angle_rad": got,
-                       "threshold_angle_rad": min(want, S.START),
-                       "delay_shift_rad": cfg.reflex_delay * tr.speed})  # fmt: skip
-    keys = ("reflex_gain", "reflex_threshold_angle", "reflex_mu", "reflex_delay",
-            "nonneural_stiffness", "stiffness_elbow", "damping_elbow", "strength")  # fmt: skip
-    report = {"grade": grade, "patient": {k: getattr(cfg, k) for k in keys}, "fit": fit,
-              "relaxed_fit": relaxed, "data": data, "target": target, "onsets": onsets}  # fmt: skip
+        onsets.append(
+            {
+                "speed_rad_s": tr.speed,
+                "onset_angle_rad": got,
+                "threshold_angle_rad": min(want, S.START),
+                "delay_shift_rad": cfg.reflex_delay * tr.speed,
+            }
+        )
+    keys = (
+        "reflex_gain",
+        "reflex_threshold_angle",
+        "reflex_mu",
+        "reflex_delay",
+        "nonneural_stiffness",
+        "stiffness_elbow",
+        "damping_elbow",
+        "strength",
+    )
+    report = {
+        "grade": grade,
+        "patient": {k: getattr(cfg, k) for k in keys},
+        "fit": fit,
+        "relaxed_fit": relaxed,
+        "data": data,
+        "target": target,
+        "onsets": onsets,
+    }
     return trials, report
 
 
@@ -146,19 +166,44 @@ def _main(args: argparse.Namespace) -> int:
             pairs = zip(grades, cfgs, strict=True)
             results = [_grade_report(g, c, speeds, relaxed) for g, c in pairs]
         except BaseException as exc:
-            write_json(out / "status.json", {"status": "failed", "started": started,
-                                             "reason": f"{type(exc).__name__}: {exc}"})  # fmt: skip
+            write_json(
+                out / "status.json",
+                {"status": "failed", "started": started, "reason": f"{type(exc).__name__}: {exc}"},
+            )
             raise
         reports = [r for _, r in results]
         write_json(out / "stretch.json", reports if len(reports) > 1 else reports[0])
-        rows = [[f"{rep['grade']:g}", f"{tr.speed:g}", f"{t:.4f}", f"{a:.5f}", f"{v:.3f}",
-                 f"{T:.5f}", f"{e:.5f}"]
-                for trials, rep in results for tr in trials
-                for t, a, v, T, e in zip(tr.t, tr.angle, tr.velocity, tr.torque,
-                                         tr.excitation.max(axis=1), strict=True)]  # fmt: skip
-        atomic_write_text(out / "stretch.csv", csv_table(
-            ["grade", "speed_rad_s", "t_s", "elbow_angle_rad", "extension_speed_rad_s",
-             "torque_nm", "reflex_excitation"], rows))  # fmt: skip
+        rows = [
+            [
+                f"{rep['grade']:g}",
+                f"{tr.speed:g}",
+                f"{t:.4f}",
+                f"{a:.5f}",
+                f"{v:.3f}",
+                f"{T:.5f}",
+                f"{e:.5f}",
+            ]
+            for trials, rep in results
+            for tr in trials
+            for t, a, v, T, e in zip(
+                tr.t, tr.angle, tr.velocity, tr.torque, tr.excitation.max(axis=1), strict=True
+            )
+        ]
+        atomic_write_text(
+            out / "stretch.csv",
+            csv_table(
+                [
+                    "grade",
+                    "speed_rad_s",
+                    "t_s",
+                    "elbow_angle_rad",
+                    "extension_speed_rad_s",
+                    "torque_nm",
+                    "reflex_excitation",
+                ],
+                rows,
+            ),
+        )
         md = "\n".join(_markdown(r) for r in reports)
         atomic_write_text(out / "stretch.md", md)
         _figure(results, out / "stretch.png")
@@ -196,9 +241,11 @@ def _markdown(r: dict[str, Any]) -> str:
         got = (
             "none" if o["onset_angle_rad"] is None else f"{math.degrees(o['onset_angle_rad']):.1f}"
         )
-        lines.append(f"| {o['speed_rad_s']:g} | {got} | "
-                     f"{math.degrees(o['threshold_angle_rad']):.1f} | "
-                     f"{math.degrees(o['delay_shift_rad']):.1f} |")  # fmt: skip
+        lines.append(
+            f"| {o['speed_rad_s']:g} | {got} | "
+            f"{math.degrees(o['threshold_angle_rad']):.1f} | "
+            f"{math.degrees(o['delay_shift_rad']):.1f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -233,10 +280,18 @@ def _figure(results: list[tuple], path: Path) -> None:
     rel = results[0][1]["relaxed_fit"]
     z0 = ashworth_data(0.0)
     gs = list(ASHWORTH_GRADES)
-    bx.plot(gs, [rel["stiffness"] + ashworth_data(x)["stiffness"] - z0["stiffness"] for x in gs],
-            "k-", label="K data (McCrea et al. 2003 regression)")  # fmt: skip
-    bx.plot(gs, [rel["damping"] + ashworth_data(x)["damping"] - z0["damping"] for x in gs],
-            "k--", label="B data")  # fmt: skip
+    bx.plot(
+        gs,
+        [rel["stiffness"] + ashworth_data(x)["stiffness"] - z0["stiffness"] for x in gs],
+        "k-",
+        label="K data (McCrea et al. 2003 regression)",
+    )
+    bx.plot(
+        gs,
+        [rel["damping"] + ashworth_data(x)["damping"] - z0["damping"] for x in gs],
+        "k--",
+        label="B data",
+    )
     mg = [rep["grade"] for _, rep in results]
     bx.plot(mg, [rep["fit"]["stiffness"] for _, rep in results], "o", color="C0", label="K model")
     bx.plot(mg, [rep["fit"]["damping"] for _, rep in results], "s", color="C1", label="B model")

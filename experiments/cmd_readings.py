@@ -25,26 +25,50 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``readings`` command."""
     from experiments.cli import HelpFormatter
 
-    p = subparsers.add_parser("readings", help="rank the readings of the article's PDC law",
-                              description=DESCRIPTION, formatter_class=HelpFormatter)  # fmt: skip
+    p = subparsers.add_parser(
+        "readings",
+        help="rank the readings of the article's PDC law",
+        description=DESCRIPTION,
+        formatter_class=HelpFormatter,
+    )
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     p.add_argument("--Ts", type=float, default=0.02, help="period of the ranking (s)")
-    p.add_argument("--twin-top", type=int, default=3, metavar="N",
-                   help="best laws per hypothesis run on the twin (0: none)")  # fmt: skip
-    p.add_argument("--bench-duration", type=float, default=100.0, metavar="S",
-                   help="bench-twin horizon (s; the sine's period is 200 s)")  # fmt: skip
-    p.add_argument("--dz-widths", type=float, nargs="+", default=None, metavar="W",
-                   help="dead-zone widths the fit tries (counts, each in [0, 10]; default "
-                   "1, 2, ..., 10, the best families refined by ±0.5)")  # fmt: skip
+    p.add_argument(
+        "--twin-top",
+        type=int,
+        default=3,
+        metavar="N",
+        help="best laws per hypothesis run on the twin (0: none)",
+    )
+    p.add_argument(
+        "--bench-duration",
+        type=float,
+        default=100.0,
+        metavar="S",
+        help="bench-twin horizon (s; the sine's period is 200 s)",
+    )
+    p.add_argument(
+        "--dz-widths",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="W",
+        help="dead-zone widths the fit tries (counts, each in [0, 10]; default "
+        "1, 2, ..., 10, the best families refined by ±0.5)",
+    )
     p.add_argument("--workers", type=int, default=2, help="processes for the bench runs")
     p.set_defaults(func=run, outputs=declare(*OUTPUTS, command="readings"))
 
 
 #: The files ``readings`` writes in its ``--out`` (experiments.store.writing).
 OUTPUTS: tuple[str, ...] = (
-    "readings.md", "readings.csv", "readings.json", "readings_ts.csv", "readings.png",
+    "readings.md",
+    "readings.csv",
+    "readings.json",
+    "readings_ts.csv",
+    "readings.png",
     "readings_ts.png",
-)  # fmt: skip
+)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -67,14 +91,20 @@ def run(args: argparse.Namespace) -> int:
     if args.dz_widths is not None:
         bad = [w for w in args.dz_widths if not (math.isfinite(w) and 0.0 <= w <= DZ_MAX)]
         if bad:
-            raise ConfigError(f"--dz-widths: {bad[0]:g} is outside the fitted range "
-                              f"[0, {DZ_MAX:g}] counts")  # fmt: skip
+            raise ConfigError(
+                f"--dz-widths: {bad[0]:g} is outside the fitted range [0, {DZ_MAX:g}] counts"
+            )
         grid = tuple(sorted(set(args.dz_widths)))
     from experiments.store import writing
 
     with writing(args.outputs(args)):
-        run_readings(args.out, Ts=args.Ts, twin_top=args.twin_top,
-                     bench_duration=args.bench_duration, workers=args.workers,
-                     dz_grid=grid)  # fmt: skip
+        run_readings(
+            args.out,
+            Ts=args.Ts,
+            twin_top=args.twin_top,
+            bench_duration=args.bench_duration,
+            workers=args.workers,
+            dz_grid=grid,
+        )
     print(f"wrote {args.out}/readings.md")
     return 0

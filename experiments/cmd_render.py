@@ -104,9 +104,14 @@ def decoupled_run(
         ref = ArrayReference(t=t_ext, q=q_ext[:, j], joint_names=(joint,))
         try:
             spec = RunSpec(
-                plant=plant, joint=joint, controller=name, Ts=Ts, duration=len(t) * Ts,
-                twin={} if twin_config is None else twin_config.to_dict(), controller_twin=told,
-            )  # fmt: skip
+                plant=plant,
+                joint=joint,
+                controller=name,
+                Ts=Ts,
+                duration=len(t) * Ts,
+                twin={} if twin_config is None else twin_config.to_dict(),
+                controller_twin=told,
+            )
             loop = assemble(spec, reference=ref)
         except RehabTwinError as exc:  # e.g. the TS model at another Ts: one clear line
             msg = " ".join(f"no decoupled {plant} run of this Ts = {Ts:g} s record: {exc}".split())
@@ -256,8 +261,9 @@ def _outputs(args: argparse.Namespace) -> Any:
     if args.still is None:
         return video
     still = Outputs.file(args.still, command="render", force=args.force, flag="--still")
-    return Outputs(video.folder, video.names, command="render", clean=False,
-                   force=args.force, also=(still,))  # fmt: skip
+    return Outputs(
+        video.folder, video.names, command="render", clean=False, force=args.force, also=(still,)
+    )
 
 
 def _default_out(run_path: Path) -> Path:
