@@ -159,17 +159,11 @@ SKIP_FILES: dict[str, int] = {
     "tests/test_ts_plant_period.py": 1,
     "tests/test_viewer.py": 1,
     "tests/test_viewer_modes.py": 2,
-    "twin/arm_kernel.py": 2,
     "twin/batch.py": 5,
-    "twin/config.py": 6,
     "twin/constants.py": 1,
     "twin/faults.py": 1,
     "twin/patient.py": 8,
     "twin/plant.py": 5,
-    "twin/readout_kernel.py": 1,
-    "twin/stretch.py": 6,
-    "twin/visual/offscreen.py": 1,
-    "twin/visual/viewer/patient.py": 1,
 }
 
 

@@ -8,6 +8,8 @@ Imported on first use (numba's import is not paid by processes without an arm).
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba
 import numpy as np
 from numpy.typing import NDArray
@@ -103,8 +105,22 @@ def muscle_state(
     flen = np.empty(nm)
     fvel = np.empty(nm)
     L, J, qq = np.empty((1, nm)), np.empty((1, nm, 2)), np.empty((1, 2))
-    _muscle_state(float(q[0]), float(q[1]), float(qd[0]), float(qd[1]), lo, hi, coef, L0, LT,
-                  L, J, qq, flen, fvel)  # fmt: skip
+    _muscle_state(
+        float(q[0]),
+        float(q[1]),
+        float(qd[0]),
+        float(qd[1]),
+        lo,
+        hi,
+        coef,
+        L0,
+        LT,
+        L,
+        J,
+        qq,
+        flen,
+        fvel,
+    )
     return flen, fvel
 
 
@@ -130,9 +146,35 @@ def drive_one(
 
 
 @numba.njit(cache=True)
-def _channels(sensordata, site_xmat, site_xpos, qpos, qvel, heading, sadr, grip, hand, handle,
-              qadr, dadr, l1, l2, lo, hi, coef, L0, LT, F, q, qd, tau, gap, power, flen,
-              fvel):  # pragma: no cover - compiled  # fmt: skip
+def _channels(
+    sensordata,
+    site_xmat,
+    site_xpos,
+    qpos,
+    qvel,
+    heading,
+    sadr,
+    grip,
+    hand,
+    handle,
+    qadr,
+    dadr,
+    l1,
+    l2,
+    lo,
+    hi,
+    coef,
+    L0,
+    LT,
+    F,
+    q,
+    qd,
+    tau,
+    gap,
+    power,
+    flen,
+    fvel,
+):  # pragma: no cover - compiled
     n = sensordata.shape[0]
     nm = coef.shape[0]
     L = np.empty((1, nm))
@@ -180,7 +222,7 @@ def _channels(sensordata, site_xmat, site_xpos, qpos, qvel, heading, sadr, grip,
 
 
 def channels(
-    ix: object,
+    ix: Any,
     sensordata: NDArray[np.float64],
     site_xmat: NDArray[np.float64],
     site_xpos: NDArray[np.float64],
@@ -203,7 +245,7 @@ def channels(
     qp = qpos if batched else qpos[None]
     qv = qvel if batched else qvel[None]
     hd = np.ascontiguousarray(np.broadcast_to(np.asarray(heading, dtype=float).reshape(-1), (n,)))
-    nm = ix.coef.shape[0]  # type: ignore[attr-defined]
+    nm = ix.coef.shape[0]
     out = {
         "interaction_force": np.empty((n, 2)),
         "arm_q": np.empty((n, 2)),
@@ -214,12 +256,35 @@ def channels(
         "muscle_fibre_length": np.empty((n, nm)),
         "muscle_stretch_velocity": np.empty((n, nm)),
     }
-    _channels(np.ascontiguousarray(sd), xm, xp, np.ascontiguousarray(qp), np.ascontiguousarray(qv),
-              hd, int(ix.sensor), int(ix.grip_site), int(ix.hand_site), int(handle),  # type: ignore[attr-defined]
-              ix.qadr, ix.dadr, float(l1), float(l2), lengths_lo, lengths_hi, ix.coef, ix.L0,  # type: ignore[attr-defined]
-              ix.LT, out["interaction_force"], out["arm_q"], out["arm_qd"],  # type: ignore[attr-defined]
-              out["arm_interaction_torque"], out["hand_gap"], out["hand_power"],
-              out["muscle_fibre_length"], out["muscle_stretch_velocity"])  # fmt: skip
+    _channels(
+        np.ascontiguousarray(sd),
+        xm,
+        xp,
+        np.ascontiguousarray(qp),
+        np.ascontiguousarray(qv),
+        hd,
+        int(ix.sensor),
+        int(ix.grip_site),
+        int(ix.hand_site),
+        int(handle),
+        ix.qadr,
+        ix.dadr,
+        float(l1),
+        float(l2),
+        lengths_lo,
+        lengths_hi,
+        ix.coef,
+        ix.L0,
+        ix.LT,
+        out["interaction_force"],
+        out["arm_q"],
+        out["arm_qd"],
+        out["arm_interaction_torque"],
+        out["hand_gap"],
+        out["hand_power"],
+        out["muscle_fibre_length"],
+        out["muscle_stretch_velocity"],
+    )
     if not batched:
         out = {k: v[0] for k, v in out.items()}
     return out

@@ -946,8 +946,9 @@ def balancing_mass(distance: float, *, payload: float = 0.0) -> float:
     return off_diagonal_coefficient(payload=payload) / (distance * C.L1)
 
 
-def off_diagonal_coefficient(*, payload: float = 0.0, counterweight: float = 0.0,
-                             distance: float = 0.1) -> float:  # fmt: skip
+def off_diagonal_coefficient(
+    *, payload: float = 0.0, counterweight: float = 0.0, distance: float = 0.1
+) -> float:
     """``k`` in ``d12 = k sin(q12 - q1)`` of the coupled robot (kg·m²), from ``mj_fullM``."""
 
     cfg = TwinConfig(
@@ -1156,9 +1157,10 @@ class PatientConfig(Section):
         if not self.enabled:
             default = PatientConfig()
             changed = [
-                k for k in self.field_types() if k != "profile" and getattr(self, k) != getattr(
-                    default, k)
-            ]  # fmt: skip
+                k
+                for k in self.field_types()
+                if k != "profile" and getattr(self, k) != getattr(default, k)
+            ]
             if changed:
                 raise ConfigError(
                     f"patient.{changed[0]} is set but patient.profile is 'none' (no arm); "
@@ -1171,8 +1173,13 @@ class PatientConfig(Section):
         # physiological ranges of the reflex and tissue parameters (twin.patient.ashworth_data
         # spans gain 0-~10, threshold 1.86-2.26 rad, mu 0.25 s, K 0.6-4.1 N m/rad)
         _in_range("patient.reflex_gain", self.reflex_gain, 0.0, 50.0, "(excitation per L0)")
-        _in_range("patient.reflex_threshold_angle", self.reflex_threshold_angle, 0.0, 2.617994,
-                  "rad (the elbow's range)")  # fmt: skip
+        _in_range(
+            "patient.reflex_threshold_angle",
+            self.reflex_threshold_angle,
+            0.0,
+            2.617994,
+            "rad (the elbow's range)",
+        )
         _in_range("patient.reflex_mu", self.reflex_mu, 0.0, 1.0, "s")
         _in_range("patient.nonneural_stiffness", self.nonneural_stiffness, 0.0, 20.0, "N m/rad")
         _in_range("patient.nonneural_damping", self.nonneural_damping, 0.0, 5.0, "N m s/rad")
@@ -1195,8 +1202,9 @@ class PatientConfig(Section):
                 f"the shoulder {dist:.3f} m from the handle's home {home} m; valid: {lo:.2f} to "
                 f"{hi:.2f} m (the arm's reach)"
             )
-        qs, _qe = (float(v) for v in P.arm_angles(home, (self.shoulder_x, self.shoulder_y),
-                                                  self.heading))  # fmt: skip
+        qs, _qe = (
+            float(v) for v in P.arm_angles(home, (self.shoulder_x, self.shoulder_y), self.heading)
+        )
         qs = (qs + math.pi) % (2 * math.pi) - math.pi
         if not (P.SHOULDER_RANGE[0] <= qs <= P.SHOULDER_RANGE[1]):
             raise ConfigError(
@@ -1210,9 +1218,14 @@ class PatientConfig(Section):
         non-neural stiffness and damping added at the elbow) and ``strength``: what
         :meth:`edit_spec` attaches, and the passive-stretch bench (:mod:`twin.stretch`) moves."""
         arm = mujoco.MjSpec.from_file(str(ARM_MODEL))
-        for jname, k, b in (("shoulder", self.stiffness_shoulder, self.damping_shoulder),
-                            ("elbow", self.stiffness_elbow + self.nonneural_stiffness,
-                             self.damping_elbow + self.nonneural_damping)):  # fmt: skip
+        for jname, k, b in (
+            ("shoulder", self.stiffness_shoulder, self.damping_shoulder),
+            (
+                "elbow",
+                self.stiffness_elbow + self.nonneural_stiffness,
+                self.damping_elbow + self.nonneural_damping,
+            ),
+        ):
             j = arm.joint(jname)
             j.stiffness = [k, 0.0, 0.0] if hasattr(j.stiffness, "__len__") else k
             j.damping = [b, 0.0, 0.0] if hasattr(j.damping, "__len__") else b
@@ -1257,8 +1270,9 @@ class PatientConfig(Section):
             objtype=mujoco.mjtObj.mjOBJ_SITE,
             objname=P.ARM_PREFIX + "grip",
         )
-        qs, qe = P.arm_angles((C.ELLIPSE_XC, C.ELLIPSE_YC), (self.shoulder_x, self.shoulder_y),
-                              self.heading)  # fmt: skip
+        qs, qe = P.arm_angles(
+            (C.ELLIPSE_XC, C.ELLIPSE_YC), (self.shoulder_x, self.shoulder_y), self.heading
+        )
         for key, qpos in keys:
             if qpos:  # the arm's joints come last in qpos (attached last to the world)
                 key.qpos = [*qpos, float(qs), float(qe)]

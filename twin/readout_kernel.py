@@ -21,8 +21,35 @@ __all__ = ["ChannelReader"]
 
 
 @numba.njit(cache=True)
-def _read(qpos, qvel, act, ctrl, qacc, qfa, qfp, xpos, pwm, pwm_max, qadr, dadr, actu, itemp,
-          icur, gear, inertia, res, kt, alpha, tref, tamb, handle, s1, s2, out, sat):  # fmt: skip
+def _read(
+    qpos,
+    qvel,
+    act,
+    ctrl,
+    qacc,
+    qfa,
+    qfp,
+    xpos,
+    pwm,
+    pwm_max,
+    qadr,
+    dadr,
+    actu,
+    itemp,
+    icur,
+    gear,
+    inertia,
+    res,
+    kt,
+    alpha,
+    tref,
+    tamb,
+    handle,
+    s1,
+    s2,
+    out,
+    sat,
+):
     """Fill ``out[i]`` = q, qd, pwm, coupling, voltage, current, temperature, torque (one block
     of n_joints each), then handle x, y and the loop gap when ``handle >= 0``; ``sat[i]``."""
     nsim = out.shape[0]  # pragma: no cover - compiled

@@ -170,20 +170,29 @@ def stretch_trial(
         mujoco.mj_step(m, d)  # forward at the set state, then the activations' step
         torque[k] = d.qfrc_actuator[je] + d.qfrc_passive[je]
         exc[k] = e[REFLEX_MUSCLES]
-    return StretchTrial(speed=float(speed), t=t, angle=angle, velocity=vel, torque=torque,
-                        excitation=exc, ramp=ramp)  # fmt: skip
+    return StretchTrial(
+        speed=float(speed), t=t, angle=angle, velocity=vel, torque=torque, excitation=exc, ramp=ramp
+    )
 
 
 def spring_damper_fit(trials: Sequence[StretchTrial]) -> dict[str, float]:
     """McCrea et al.'s (2003) linear spring-damper fit over the ramps of all speeds:
     ``T = K (-theta) + B w + c`` (least squares), and its RMS residual (N·m)."""
-    A = np.concatenate([np.stack([-tr.angle[tr.ramp], tr.velocity[tr.ramp],
-                                  np.ones(int(tr.ramp.sum()))], -1) for tr in trials])  # fmt: skip
+    A = np.concatenate(
+        [
+            np.stack([-tr.angle[tr.ramp], tr.velocity[tr.ramp], np.ones(int(tr.ramp.sum()))], -1)
+            for tr in trials
+        ]
+    )
     y = np.concatenate([tr.torque[tr.ramp] for tr in trials])
     sol, *_ = np.linalg.lstsq(A, y, rcond=None)
     res = y - A @ sol
-    return {"stiffness": float(sol[0]), "damping": float(sol[1]), "offset": float(sol[2]),
-            "rms": float(np.sqrt(np.mean(res**2)))}  # fmt: skip
+    return {
+        "stiffness": float(sol[0]),
+        "damping": float(sol[1]),
+        "offset": float(sol[2]),
+        "rms": float(np.sqrt(np.mean(res**2))),
+    }
 
 
 def grade_config(grade: object, base: PatientConfig | None = None) -> PatientConfig:
@@ -249,10 +258,16 @@ def calibrate(
             gain = b
             f = fit(gain)
         k_nn = max(data["stiffness_target"] - f["stiffness"], 0.0)
-        final = _bench_fit(dataclasses.replace(base, reflex_gain=gain,
-                                               nonneural_stiffness=k_nn), speeds)  # fmt: skip
-        out[float(g)] = {"reflex_gain": gain, "nonneural_stiffness": k_nn, "fit": final,
-                         "data": data, "relaxed": relaxed}  # fmt: skip
+        final = _bench_fit(
+            dataclasses.replace(base, reflex_gain=gain, nonneural_stiffness=k_nn), speeds
+        )
+        out[float(g)] = {
+            "reflex_gain": gain,
+            "nonneural_stiffness": k_nn,
+            "fit": final,
+            "data": data,
+            "relaxed": relaxed,
+        }
     return out
 
 
@@ -282,5 +297,9 @@ def calibration_table(rows: dict[float, dict[str, Any]]) -> str:
 if __name__ == "__main__":  # pragma: no cover - the README's calibration table
     result = calibrate()
     print(calibration_table(result))
-    print({g: (round(r["reflex_gain"], 5), round(r["nonneural_stiffness"], 5))
-           for g, r in result.items()})  # fmt: skip
+    print(
+        {
+            g: (round(r["reflex_gain"], 5), round(r["nonneural_stiffness"], 5))
+            for g, r in result.items()
+        }
+    )

@@ -330,8 +330,9 @@ class OffscreenRenderer:
         if viewport is None:
             return self._rect
         x, y, w, h = (int(v) for v in viewport)
-        if not (0 <= x and 0 <= y and w > 0 and h > 0 and x + w <= self.width
-                and y + h <= self.height):  # fmt: skip
+        if not (
+            0 <= x and 0 <= y and w > 0 and h > 0 and x + w <= self.width and y + h <= self.height
+        ):
             raise RenderOptionError(
                 f"viewport {viewport} (left, top, width, height) must lie inside the "
                 f"{self.width}x{self.height} image"

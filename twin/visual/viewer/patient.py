@@ -93,8 +93,9 @@ class PatientOverlay:
         force_scale: float = FORCE_SCALE_M_PER_N,
     ) -> None:
         if not (np.isfinite(force_scale) and force_scale > 0):
-            raise ValueError(f"force_scale must be a positive length per newton (m/N), got "
-                             f"{force_scale!r}")  # fmt: skip
+            raise ValueError(
+                f"force_scale must be a positive length per newton (m/N), got {force_scale!r}"
+            )
         self.server = server
         self.root = root
         self.force_scale = float(force_scale)
