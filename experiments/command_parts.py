@@ -93,8 +93,11 @@ def _counterfactual(ctrl: Any, *, compensation: bool, feedback: bool) -> Any:
             cp.kc = np.zeros_like(ctrl.kc)
             cp.deadzone = np.zeros_like(ctrl.deadzone)
         if not feedback:
-            cp.kp, cp.ki, cp.kd = (np.zeros_like(ctrl.kp), np.zeros_like(ctrl.ki),
-                                   np.zeros_like(ctrl.kd))  # fmt: skip
+            cp.kp, cp.ki, cp.kd = (
+                np.zeros_like(ctrl.kp),
+                np.zeros_like(ctrl.ki),
+                np.zeros_like(ctrl.kd),
+            )
             cp._i, cp._d = 0.0, 0.0
         return cp
     if isinstance(ctrl, ReadingPDC):
@@ -157,9 +160,13 @@ def command_parts(spec: RunSpec, record: Any) -> dict[str, NDArray[np.float64]]:
 
 
 def shares(
-    parts: dict[str, NDArray[np.float64]], t: NDArray[np.float64], joint_names: tuple[str, ...],
-    *, start: float = 0.0, stop: float | None = None,
-) -> dict[str, dict[str, dict[str, float]]]:  # fmt: skip
+    parts: dict[str, NDArray[np.float64]],
+    t: NDArray[np.float64],
+    joint_names: tuple[str, ...],
+    *,
+    start: float = 0.0,
+    stop: float | None = None,
+) -> dict[str, dict[str, dict[str, float]]]:
     """``rms_ratio`` and ``projection`` (module docstring) of each part per joint over the ticks
     ``start <= t < stop`` (s).
 
@@ -176,8 +183,11 @@ def shares(
     u = parts["command"][sel]
     rms_u = np.sqrt(np.mean(u**2, axis=0))
     power = np.mean(u**2, axis=0)
-    out: dict[str, dict[str, dict[str, float]]] = {"rms_ratio": {}, "projection": {},
-                                                   "rms_counts": {}}  # fmt: skip
+    out: dict[str, dict[str, dict[str, float]]] = {
+        "rms_ratio": {},
+        "projection": {},
+        "rms_counts": {},
+    }
 
     def per_joint(a: NDArray[np.float64]) -> dict[str, float]:
         return {j: float(v) for j, v in zip(joint_names, a, strict=True)}
@@ -235,12 +245,23 @@ def told_study(controllers: tuple[str, ...] = ("pid", "pdc")) -> list[dict[str, 
         cfg = sc.scenario_config(*getattr(sc, table)[name]).to_dict()
         for ctrl in controllers:
             for told in (True, False):
-                spec = RunSpec(plant="coupled", controller=ctrl, twin=cfg,
-                               controller_twin=None if told else nominal)  # fmt: skip
+                spec = RunSpec(
+                    plant="coupled",
+                    controller=ctrl,
+                    twin=cfg,
+                    controller_twin=None if told else nominal,
+                )
                 res = run_spec(spec)
                 d = decompose(spec, res)
-                rows.append({"twin": name, "controller": ctrl, "told": told,
-                             "rmse_deg": (res.metrics or {})["joint_rmse_deg"], **d})  # fmt: skip
+                rows.append(
+                    {
+                        "twin": name,
+                        "controller": ctrl,
+                        "told": told,
+                        "rmse_deg": (res.metrics or {})["joint_rmse_deg"],
+                        **d,
+                    }
+                )
     return rows
 
 
@@ -250,15 +271,29 @@ def told_markdown(rows: list[dict[str, Any]]) -> str:
     def pair(x: dict[str, float], fmt: str) -> str:
         return f"{x['q1']:{fmt}} / {x['q12']:{fmt}}"
 
-    head = ["twin", "controller", "told", "RMSE (deg)", "command RMS (counts)",
-            *(f"{p} RMS ratio (power share)" for p in PARTS)]  # fmt: skip
+    head = [
+        "twin",
+        "controller",
+        "told",
+        "RMSE (deg)",
+        "command RMS (counts)",
+        *(f"{p} RMS ratio (power share)" for p in PARTS),
+    ]
     body = []
     for r in rows:
-        cells = [f"{pair(r['rms_ratio'][p], '.2f')} ({pair(r['projection'][p], '+.2f')})"
-                 for p in PARTS]  # fmt: skip
-        body.append([r["twin"], r["controller"], "yes" if r["told"] else "no",
-                     pair(r["rmse_deg"], ".3f"), pair(r["rms_counts"]["command"], ".1f"),
-                     *cells])  # fmt: skip
+        cells = [
+            f"{pair(r['rms_ratio'][p], '.2f')} ({pair(r['projection'][p], '+.2f')})" for p in PARTS
+        ]
+        body.append(
+            [
+                r["twin"],
+                r["controller"],
+                "yes" if r["told"] else "no",
+                pair(r["rmse_deg"], ".3f"),
+                pair(r["rms_counts"]["command"], ".1f"),
+                *cells,
+            ]
+        )
     return markdown_table(head, body)
 
 
@@ -266,8 +301,9 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m experiments.command_parts [--out FILE]``: the told / not-told decomposition
     (:func:`told_study`), printed as Markdown and, with ``--out``, written there (atomically)."""
 
-    p = argparse.ArgumentParser(prog="python -m experiments.command_parts",
-                                description=told_study.__doc__)  # fmt: skip
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.command_parts", description=told_study.__doc__
+    )
     p.add_argument("--out", type=Path, default=None, metavar="FILE", help="Markdown file")
     args = p.parse_args(argv)
     if args.out is not None and args.out.exists() and args.out.is_dir():

@@ -51,8 +51,12 @@ __all__ = ["CONDITIONS", "CONTROLLERS", "LEVELS", "conditions", "run_deferred"]
 CONTROLLERS: tuple[str, ...] = ("pdc-article", "pdc", "pid")
 LEVELS: tuple[str, ...] = ("ts", "bench", "coupled", "bench-article", "coupled-article")
 #: The twin preset of each MuJoCo level, and the bench level each coupled level is compared with.
-PRESET: dict[str, str] = {"bench": "nominal", "coupled": "nominal", "bench-article": "article",
-                          "coupled-article": "article"}  # fmt: skip
+PRESET: dict[str, str] = {
+    "bench": "nominal",
+    "coupled": "nominal",
+    "bench-article": "article",
+    "coupled-article": "article",
+}
 BENCH_OF: dict[str, str] = {"coupled": "bench", "coupled-article": "bench-article"}
 #: Factor levels: payload (kg), speed factor (× the article's ω = 1 rad/s), counterweight.
 CONDITIONS: dict[str, tuple[Any, ...]] = {
@@ -65,8 +69,12 @@ NOMINAL: dict[str, Any] = {"payload": 1.5, "speed": 1.0, "counterweight": False}
 #: the RMS of the whole, ``tau_c_inertial_*`` of ``−d12 q̈``, ``tau_c_velocity_*`` of the
 #: velocity products, ``tau_c_ref_*`` of the coupling torque along the reference itself (what a
 #: perfect tracker would feel: :func:`twin.metrics.reference_coupling_rms`) (N·m, scoring window).
-TAU_PARTS: dict[str, str] = {"": "total", "_inertial": "inertial", "_velocity": "velocity",
-                             "_ref": "reference"}  # fmt: skip
+TAU_PARTS: dict[str, str] = {
+    "": "total",
+    "_inertial": "inertial",
+    "_velocity": "velocity",
+    "_ref": "reference",
+}
 
 
 def conditions(full: bool = False) -> list[dict[str, Any]]:
@@ -119,14 +127,24 @@ def _specs(
             elif level.startswith("bench"):
                 for j in ("q1", "q12"):
                     out[(ctrl, i, level, j)] = RunSpec(
-                        plant="bench", joint=j, twin=_twin(presets[level], c), reference=ref,
-                        controller=ctrl, Ts=Ts, duration=dur,
-                    )  # fmt: skip
+                        plant="bench",
+                        joint=j,
+                        twin=_twin(presets[level], c),
+                        reference=ref,
+                        controller=ctrl,
+                        Ts=Ts,
+                        duration=dur,
+                    )
             else:
                 preset = presets[level]
-                out[(ctrl, i, level, None)] = RunSpec(plant="coupled", twin=_twin(preset, c),
-                                                      reference=ref, controller=ctrl, Ts=Ts,
-                                                      duration=dur)  # fmt: skip
+                out[(ctrl, i, level, None)] = RunSpec(
+                    plant="coupled",
+                    twin=_twin(preset, c),
+                    reference=ref,
+                    controller=ctrl,
+                    Ts=Ts,
+                    duration=dur,
+                )
     return out
 
 
@@ -135,8 +153,9 @@ def _coupling_k(c: dict[str, Any]) -> float:
     counterweight; the presets change no link mass)."""
 
     cw = _twin("nominal", c)["counterweight"]
-    return off_diagonal_coefficient(payload=float(c["payload"]), counterweight=cw["mass"],
-                                    distance=cw["distance"])  # fmt: skip
+    return off_diagonal_coefficient(
+        payload=float(c["payload"]), counterweight=cw["mass"], distance=cw["distance"]
+    )
 
 
 def _coupling_rms(res: Any, k: float) -> dict[str, dict[str, float]] | None:
@@ -211,18 +230,43 @@ def run_deferred(
                 tau = _coupling_rms(r, _coupling_k(c))
                 hmm = m.get("handle_error_mm", {}).get("rms_mm")
                 recs = r.record
-            flags = sorted({v["name"] for p in (parts.values() if single else [r])
-                            for v in ((p.safety or {}).get("violations") or [])})  # fmt: skip
-            rows.append({"controller": ctrl, "condition": _label(c), **c, "level": level,
-                         "q1_deg": rmse["q1"], "q12_deg": rmse["q12"], "handle_mm": hmm,
-                         **{f"tau_c{part}_{j}": None if tau is None else tau[key][j]
-                            for part, key in TAU_PARTS.items() for j in ("q1", "q12")},
-                         "status": status,
-                         "flags": flags, "_records": recs})  # fmt: skip
+            flags = sorted(
+                {
+                    v["name"]
+                    for p in (parts.values() if single else [r])
+                    for v in ((p.safety or {}).get("violations") or [])
+                }
+            )
+            rows.append(
+                {
+                    "controller": ctrl,
+                    "condition": _label(c),
+                    **c,
+                    "level": level,
+                    "q1_deg": rmse["q1"],
+                    "q12_deg": rmse["q12"],
+                    "handle_mm": hmm,
+                    **{
+                        f"tau_c{part}_{j}": None if tau is None else tau[key][j]
+                        for part, key in TAU_PARTS.items()
+                        for j in ("q1", "q12")
+                    },
+                    "status": status,
+                    "flags": flags,
+                    "_records": recs,
+                }
+            )
     add_ratios(rows)
-    result = {"conditions": conds, "Ts": Ts, "full": full, "laps": laps, "rows": rows,
-              "matched_preset": matched,
-              "n_runs": len(unique), "wall_s": time.perf_counter() - t0}  # fmt: skip
+    result = {
+        "conditions": conds,
+        "Ts": Ts,
+        "full": full,
+        "laps": laps,
+        "rows": rows,
+        "matched_preset": matched,
+        "n_runs": len(unique),
+        "wall_s": time.perf_counter() - t0,
+    }
     log(f"[deferred] {len(unique)} runs in {result['wall_s']:.1f} s")
     if out is not None:
         _write(Path(out), result, figures=figures)
@@ -246,10 +290,20 @@ def markdown(result: dict[str, Any]) -> str:
     """The coupled-vs-decoupled table: per controller and condition, every level."""
 
     am = matched_label(result)
-    head = ["controller", "condition", "TS model q1 / q12 (deg)", "bench nominal q1 / q12",
-            "coupled nominal q1 / q12", "handle (mm)", "τc RMS q1 / q12 (N·m)",
-            f"bench {am} q1 / q12", f"coupled {am} q1 / q12", "handle (mm)",
-            "τc RMS q1 / q12 (N·m)", "flags"]  # fmt: skip
+    head = [
+        "controller",
+        "condition",
+        "TS model q1 / q12 (deg)",
+        "bench nominal q1 / q12",
+        "coupled nominal q1 / q12",
+        "handle (mm)",
+        "τc RMS q1 / q12 (N·m)",
+        f"bench {am} q1 / q12",
+        f"coupled {am} q1 / q12",
+        "handle (mm)",
+        "τc RMS q1 / q12 (N·m)",
+        "flags",
+    ]
     by = {(r["controller"], r["condition"], r["level"]): r for r in result["rows"]}
     body = []
     for ctrl in CONTROLLERS:
@@ -260,8 +314,10 @@ def markdown(result: dict[str, Any]) -> str:
             for level in LEVELS:
                 r = by[(ctrl, lab, level)]
                 flags |= {f"{level}: {f}" for f in r["flags"]}
-                cells.append(f"{_f(r['q1_deg'])} / {_f(r['q12_deg'])}"
-                             + ("" if r["status"] == "ok" else f" ({r['status']})"))  # fmt: skip
+                cells.append(
+                    f"{_f(r['q1_deg'])} / {_f(r['q12_deg'])}"
+                    + ("" if r["status"] == "ok" else f" ({r['status']})")
+                )
                 if level.startswith("coupled"):
                     cells += [_f(r["handle_mm"], 2), f"{_f(r['tau_c_q1'])} / {_f(r['tau_c_q12'])}"]
             cells.append(", ".join(sorted(flags)) or "—")
@@ -269,10 +325,29 @@ def markdown(result: dict[str, Any]) -> str:
     return markdown_table(head, body)
 
 
-COLS = ["controller", "condition", "payload", "speed", "counterweight", "level", "q1_deg",
-        "q12_deg", "handle_mm", "tau_c_q1", "tau_c_q12", "tau_c_inertial_q1",
-        "tau_c_inertial_q12", "tau_c_velocity_q1", "tau_c_velocity_q12", "tau_c_ref_q1",
-        "tau_c_ref_q12", "ratio_q1", "ratio_q12", "status", "flags"]  # fmt: skip
+COLS = [
+    "controller",
+    "condition",
+    "payload",
+    "speed",
+    "counterweight",
+    "level",
+    "q1_deg",
+    "q12_deg",
+    "handle_mm",
+    "tau_c_q1",
+    "tau_c_q12",
+    "tau_c_inertial_q1",
+    "tau_c_inertial_q12",
+    "tau_c_velocity_q1",
+    "tau_c_velocity_q12",
+    "tau_c_ref_q1",
+    "tau_c_ref_q12",
+    "ratio_q1",
+    "ratio_q12",
+    "status",
+    "flags",
+]
 
 
 def add_ratios(rows: list[dict[str, Any]]) -> None:
@@ -298,17 +373,33 @@ def coupling_markdown(result: dict[str, Any]) -> str:
     """Coupling alone: coupled / bench RMSE (same twin, same payload and counterweight) and the
     coupling torque's RMS split into its inertial and velocity-product parts, per coupled level."""
 
-    head = ["controller", "condition", "twin", "coupled / bench q1", "coupled / bench q12",
-            "τc RMS q1 / q12 (N·m)", "inertial −d12 q̈ q1 / q12",
-            "velocity products q1 / q12", "τc along the reference q1 / q12"]  # fmt: skip
+    head = [
+        "controller",
+        "condition",
+        "twin",
+        "coupled / bench q1",
+        "coupled / bench q12",
+        "τc RMS q1 / q12 (N·m)",
+        "inertial −d12 q̈ q1 / q12",
+        "velocity products q1 / q12",
+        "τc along the reference q1 / q12",
+    ]
     body = []
     for r in result["rows"]:
         if r["level"] not in BENCH_OF:
             continue
         twin = "nominal" if r["level"] == "coupled" else matched_label(result)
         taus = [f"{_f(r[f'tau_c{p}_q1'])} / {_f(r[f'tau_c{p}_q12'])}" for p in TAU_PARTS]
-        body.append([f"`{r['controller']}`", r["condition"], twin, _f(r["ratio_q1"]),
-                     _f(r["ratio_q12"]), *taus])  # fmt: skip
+        body.append(
+            [
+                f"`{r['controller']}`",
+                r["condition"],
+                twin,
+                _f(r["ratio_q1"]),
+                _f(r["ratio_q12"]),
+                *taus,
+            ]
+        )
     return markdown_table(head, body)
 
 
@@ -318,8 +409,9 @@ def _write(out: Path, result: dict[str, Any], *, figures: bool) -> None:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(COLS)
     for r in result["rows"]:
-        w.writerow(["" if r.get(k) is None else (";".join(r[k]) if k == "flags" else r[k])
-                    for k in COLS])  # fmt: skip
+        w.writerow(
+            ["" if r.get(k) is None else (";".join(r[k]) if k == "flags" else r[k]) for k in COLS]
+        )
     atomic_write_text(out / "deferred.csv", buf.getvalue())
     slim = {**result, "rows": [{k: r[k] for k in COLS} for r in result["rows"]]}
     atomic_write_text(out / "deferred.json", json.dumps(slim, indent=1, default=float) + "\n")
@@ -389,11 +481,19 @@ def _figures(out: Path, result: dict[str, Any]) -> list[Path]:
                 tk, ek = f"tau_c_{joint}", f"{joint}_deg"
                 for level, marker in (("coupled", "o"), ("coupled-article", "^")):
                     bl = BENCH_OF[level]
-                    bench = {b["condition"]: b[ek] for b in rows
-                             if b["controller"] == ctrl and b["level"] == bl}  # fmt: skip
-                    pts = [(r[tk], r[ek], bench.get(r["condition"])) for r in rows
-                           if r["controller"] == ctrl and r["level"] == level
-                           and r[tk] is not None and r[ek] is not None]  # fmt: skip
+                    bench = {
+                        b["condition"]: b[ek]
+                        for b in rows
+                        if b["controller"] == ctrl and b["level"] == bl
+                    }
+                    pts = [
+                        (r[tk], r[ek], bench.get(r["condition"]))
+                        for r in rows
+                        if r["controller"] == ctrl
+                        and r["level"] == level
+                        and r[tk] is not None
+                        and r[ek] is not None
+                    ]
                     if not pts:
                         continue
                     x = [p[0] for p in pts]
@@ -408,9 +508,12 @@ def _figures(out: Path, result: dict[str, Any]) -> list[Path]:
             ax.set_xlabel(f"coupling torque RMS on {joint} (N·m)")
             ax.set_ylabel(f"coupled / bench RMSE, {joint} (same twin)")
             ax.legend(fontsize=7)
-        fig.suptitle("coupling alone (benches carry the payload and the counterweight): it "
-                     "degrades a controller where its coupled error exceeds its bench error "
-                     "(above 1)", fontsize=9)  # fmt: skip
+        fig.suptitle(
+            "coupling alone (benches carry the payload and the counterweight): it "
+            "degrades a controller where its coupled error exceeds its bench error "
+            "(above 1)",
+            fontsize=9,
+        )
         p = out / "deferred_coupling.png"
         _save(fig, p)
         paths.append(p)

@@ -102,13 +102,20 @@ def export_controller(
         if unknown:
             raise RegistryError(f"controller {name!r} takes no parameter(s) {unknown}")
         try:
-            ctrl = entry.factory(Ts=Ts, joint_names=tuple(joint_names), reference=None,
-                                 twin_config=cfg, path=data_file, **params)  # fmt: skip
+            ctrl = entry.factory(
+                Ts=Ts,
+                joint_names=tuple(joint_names),
+                reference=None,
+                twin_config=cfg,
+                path=data_file,
+                **params,
+            )
         except (ValueError, TypeError, KeyError) as exc:
             raise ExportError(f"--data {data_file}: {exc}") from exc
     else:
-        ctrl = make_controller(name, Ts=Ts, joint_names=tuple(joint_names), reference=None,
-                               twin_config=cfg, **params)  # fmt: skip
+        ctrl = make_controller(
+            name, Ts=Ts, joint_names=tuple(joint_names), reference=None, twin_config=cfg, **params
+        )
     kind = controller_kind(ctrl)
     files = _data_files(name, kind, data_file)
     calibration = {

@@ -57,10 +57,16 @@ _CAUSE_REACTION = {
 
 #: The cause a tripping check implies (twin.supervision.cause; a motion check: patient or motion).
 _CHECK_CAUSE = {
-    "watchdog": "timing", "supply": "supply", "encoder_frozen": "sensor",
-    "emf_plausibility": "sensor", "force_crosscheck": "sensor", "pwm_runaway": "driver",
-    "current": "driver", "i2t": "driver", "force": "patient",
-}  # fmt: skip
+    "watchdog": "timing",
+    "supply": "supply",
+    "encoder_frozen": "sensor",
+    "emf_plausibility": "sensor",
+    "force_crosscheck": "sensor",
+    "pwm_runaway": "driver",
+    "current": "driver",
+    "i2t": "driver",
+    "force": "patient",
+}
 _CAUSE_REACTION["motion"] = "category 0, windings shorted"
 
 #: Hazards no check of the supervisor covers, with the reason (and whether it is one at all).
@@ -97,8 +103,15 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
             for k in ("detected", "within_limits", "stopped_before_fault"):
                 if k in row:
                     row[k] = row[k] == "true"
-            for k in ("t_fault_s", "latency_ms", "stop_ms", "travel_mm", "peak_speed_mps",
-                      "peak_force_N", "trip_s"):  # fmt: skip
+            for k in (
+                "t_fault_s",
+                "latency_ms",
+                "stop_ms",
+                "travel_mm",
+                "peak_speed_mps",
+                "peak_force_N",
+                "trip_s",
+            ):
                 if k in row:
                     row[k] = float(row[k]) if row[k] not in ("", "nan") else math.nan
             out.append(row)
@@ -118,9 +131,15 @@ def hazard_table(rows: Sequence[Mapping[str, Any]], *, supervisor: Mapping[str, 
         if supervisor.get("stop_category") == 1
         else f"category 0, windings {windings}"
     )
-    head = ["hazard", "cause", "detected by", "reaction",
-            "worst residual: force (N) / speed (m/s) / travel (mm)", "within limits",
-            "run that shows the worst"]  # fmt: skip
+    head = [
+        "hazard",
+        "cause",
+        "detected by",
+        "reaction",
+        "worst residual: force (N) / speed (m/s) / travel (mm)",
+        "within limits",
+        "run that shows the worst",
+    ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for kind, (hazard, cause) in HAZARDS.items():
         rs = [r for r in rows if r["fault"] == kind and r.get("status", "ok") == "ok"]
@@ -136,25 +155,35 @@ def hazard_table(rows: Sequence[Mapping[str, Any]], *, supervisor: Mapping[str, 
         if cause_aware and det:
             # the causes the supervisor gave the detected runs (the `cause` column), or those
             # the tripping checks imply (a campaign written before that column)
-            given = sorted({r.get("cause") or _CHECK_CAUSE.get(r["tripped_by"], "patient or motion")
-                            for r in det})  # fmt: skip
+            given = sorted(
+                {
+                    r.get("cause") or _CHECK_CAUSE.get(r["tripped_by"], "patient or motion")
+                    for r in det
+                }
+            )
             reaction = "; ".join(f"{g}: {_CAUSE_REACTION.get(g, 'stop, shorted')}" for g in given)
         elif cause_aware:
             reaction = "none (not detected)"
         else:
             reaction = stop if det else "none (not detected)"
         worst = max(live or rs, key=lambda r: (not r["within_limits"], r["peak_force_N"]))
-        resid = " / ".join([
-            _fmt(max(r["peak_force_N"] for r in rs), ".0f"),
-            _fmt(max(r["peak_speed_mps"] for r in rs), ".2f"),
-            _fmt(max(r["travel_mm"] for r in rs), ".0f"),
-        ])  # fmt: skip
+        resid = " / ".join(
+            [
+                _fmt(max(r["peak_force_N"] for r in rs), ".0f"),
+                _fmt(max(r["peak_speed_mps"] for r in rs), ".2f"),
+                _fmt(max(r["travel_mm"] for r in rs), ".0f"),
+            ]
+        )
         n_ok = sum(bool(r["within_limits"]) for r in rs)
         within = f"{n_ok}/{len(rs)}" + ("" if n_ok == len(rs) else " ✗")
-        show = (f"{worst['controller']}, {worst.get('patient', 'none')}, fault at "
-                f"{float(worst['t_fault_s']):.3f} s")  # fmt: skip
-        lines.append(f"| {hazard} | {kind} ({cause}) | {detected} | {reaction} | {resid} | "
-                     f"{within} | {show} |")  # fmt: skip
+        show = (
+            f"{worst['controller']}, {worst.get('patient', 'none')}, fault at "
+            f"{float(worst['t_fault_s']):.3f} s"
+        )
+        lines.append(
+            f"| {hazard} | {kind} ({cause}) | {detected} | {reaction} | {resid} | "
+            f"{within} | {show} |"
+        )
     lines += ["", "Hazards no check covers:", ""]
     lines += [f"* **{name}**: {why}" for name, why in UNCOVERED]
     return "\n".join(lines) + "\n"
@@ -164,13 +193,17 @@ def main(argv: list[str] | None = None) -> int:
     """Print the hazard table of a campaign folder."""
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1 or not (Path(args[0]) / "faults.csv").is_file():
-        print("usage: python -m experiments.hazards DIR  (DIR: a `rehabtwin faults --out DIR` "
-              "folder with faults.csv and faults.json)", file=sys.stderr)  # fmt: skip
+        print(
+            "usage: python -m experiments.hazards DIR  (DIR: a `rehabtwin faults --out DIR` "
+            "folder with faults.csv and faults.json)",
+            file=sys.stderr,
+        )
         return 2
     d = Path(args[0])
     meta = json.loads((d / "faults.json").read_text(encoding="utf-8"))
-    sys.stdout.write(hazard_table(read_rows(d / "faults.csv"),
-                                  supervisor=meta["campaign"]["supervisor"]))  # fmt: skip
+    sys.stdout.write(
+        hazard_table(read_rows(d / "faults.csv"), supervisor=meta["campaign"]["supervisor"])
+    )
     return 0
 
 

@@ -91,14 +91,26 @@ class Outputs:
             if key in merged:
                 m = merged[key]
                 merged[key] = Outputs(
-                    m.folder, (*m.names, *o.names), command=m.command, clean=m.clean,
-                    force=m.force or o.force, flag=m.flag, legacy=(*m.legacy, *o.legacy),
+                    m.folder,
+                    (*m.names, *o.names),
+                    command=m.command,
+                    clean=m.clean,
+                    force=m.force or o.force,
+                    flag=m.flag,
+                    legacy=(*m.legacy, *o.legacy),
                     legacy_marker=m.legacy_marker,
-                )  # fmt: skip
+                )
             else:
-                merged[key] = Outputs(o.folder, o.names, command=o.command, clean=o.clean,
-                                      force=o.force, flag=o.flag, legacy=o.legacy,
-                                      legacy_marker=o.legacy_marker)  # fmt: skip
+                merged[key] = Outputs(
+                    o.folder,
+                    o.names,
+                    command=o.command,
+                    clean=o.clean,
+                    force=o.force,
+                    flag=o.flag,
+                    legacy=o.legacy,
+                    legacy_marker=o.legacy_marker,
+                )
         return list(merged.values())
 
 
@@ -119,8 +131,14 @@ def declare(
         if folder is None:
             return None
         flag = "--" + attr.replace("_", "-")
-        return Outputs(folder if str(folder) == "" else Path(folder), tuple(names),
-                       command=command, clean=clean, flag=flag, legacy=legacy,
-                       legacy_marker=legacy_marker)  # fmt: skip
+        return Outputs(
+            folder if str(folder) == "" else Path(folder),
+            tuple(names),
+            command=command,
+            clean=clean,
+            flag=flag,
+            legacy=legacy,
+            legacy_marker=legacy_marker,
+        )
 
     return outputs

@@ -44,8 +44,10 @@ _ROOT = Path(__file__).resolve().parents[1]
 def _model_files() -> list[Path]:
     """Every model file a plant may compile (the scene folders and the arm's), sorted."""
 
-    folders = sorted({Path(p).resolve().parent for p in models.SCENES.values()}
-                     | {Path(ARM_MODEL).resolve().parent})  # fmt: skip
+    folders = sorted(
+        {Path(p).resolve().parent for p in models.SCENES.values()}
+        | {Path(ARM_MODEL).resolve().parent}
+    )
     files: list[Path] = []
     for folder in folders:
         files += sorted(p for p in folder.rglob("*") if p.suffix.lower() in _MODEL_SUFFIXES)

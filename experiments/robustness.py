@@ -219,8 +219,9 @@ def _fmt(v: float) -> str:
     return f"{v:.4g}"
 
 
-def markdown(table: Mapping[str, Any], failing: Sequence[Mapping[str, Any]], *,
-             max_failing: int = 200) -> str:  # fmt: skip
+def markdown(
+    table: Mapping[str, Any], failing: Sequence[Mapping[str, Any]], *, max_failing: int = 200
+) -> str:
     """The report as Markdown (percentile table per controller, then the failing draws)."""
 
     parts = ["# Monte-Carlo robustness\n"]
@@ -323,8 +324,9 @@ def plot_columns(
     return plots._save(fig, path)
 
 
-def write_report(out: Path, rows: Iterable[Mapping[str, Any]] | MonteCarloSummary,
-                 parameters: Sequence[str]) -> list[Path]:  # fmt: skip
+def write_report(
+    out: Path, rows: Iterable[Mapping[str, Any]] | MonteCarloSummary, parameters: Sequence[str]
+) -> list[Path]:
     """Write ``robustness.md``, ``robustness.json`` and ``figures/mc_<plant>.png`` (module
     docstring) from the rows (read once) or their :class:`MonteCarloSummary`; returns the
     figure paths."""

@@ -59,8 +59,7 @@ def table_evidence(
     rows = []
     for Ts in grid:
         for law in ("article", "feedforward"):
-            proto = TuningProtocol(Ts=Ts, e1_duration=e1_duration, e2_duration=e2_duration,
-                                   law=law)  # fmt: skip
+            proto = TuningProtocol(Ts=Ts, e1_duration=e1_duration, e2_duration=e2_duration, law=law)
             e1 = float(e1_cost(model, proto)(p6)[0])
             e2 = e2_cost(model, proto, per_joint=True)(p8)[0]
             rows.append(

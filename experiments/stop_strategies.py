@@ -110,8 +110,11 @@ def strategy_table(by_strategy: Mapping[str, Sequence[Mapping[str, Any]]]) -> st
 def main(argv: list[str] | None = None) -> int:
     """Run the strategies and print the table (module docstring)."""
 
-    ap = argparse.ArgumentParser(prog="python -m experiments.stop_strategies", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.stop_strategies",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--controller", action="append", default=None, choices=("pdc", "pid"))
     ap.add_argument("--patients", nargs="+", required=True)
     ap.add_argument("--n", type=int, default=1, help="fault instants per kind")

@@ -393,8 +393,9 @@ class OwnedFiles:
         if not self._auto or name in (MANIFEST, LOCK) or name in self._forced:
             return
         p = self.folder / name
-        if p.exists() and (name not in self.files or (
-                self.files[name] is not None and not self._vouched(name, p))):  # fmt: skip
+        if p.exists() and (
+            name not in self.files or (self.files[name] is not None and not self._vouched(name, p))
+        ):
             raise FolderError(
                 f"{p} was not written by rehabtwin, or was changed since (see the folder's "
                 f"manifest {MANIFEST}); it is left as it was: move it away or choose another --out"
