@@ -76,13 +76,21 @@ def bench_build(n: int) -> None:
     ):
         out = subprocess.run(
             [sys.executable, "-c", _BUILD, str(n), how],
-            capture_output=True, text=True, check=True, env=env,
-        ).stdout.split()  # fmt: skip
+            capture_output=True,
+            text=True,
+            check=True,
+            env=env,
+        ).stdout.split()
         print(f"  {label:26s}: {float(out[0]):7.2f} s  {float(out[1]):7.0f} MB")
 
 
-def raw_batch(models: list[mujoco.MjModel], volts: np.ndarray, q_start: np.ndarray,
-              per_tick: int, nthread: int) -> tuple[float, float]:  # fmt: skip
+def raw_batch(
+    models: list[mujoco.MjModel],
+    volts: np.ndarray,
+    q_start: np.ndarray,
+    per_tick: int,
+    nthread: int,
+) -> tuple[float, float]:
     """(build s, stepping s) of raw ``mujoco.batch`` replaying ``volts`` (ticks, nsim, nu)."""
     t0 = time.perf_counter()
     model = mujoco.MjModel.from_xml_path(str(scene_path("coupled")))
@@ -140,10 +148,14 @@ def main() -> None:
         f"{args.nsim} coupled twins x {DURATION:.0f} s at Ts = {TS} s ({steps} physics steps), "
         f"{os.cpu_count()} CPUs, nthread {args.nthread}, {args.repeats} repeats (medians)"
     )
-    print(f"  raw mujoco.batch  build {rb:7.3f} s  stepping {rs:7.3f} s "
-          f"({steps / rs / 1e3:8.1f} k steps/s)")  # fmt: skip
-    print(f"  BatchedPlant loop build {bb:7.3f} s  loop     {bl:7.3f} s "
-          f"({steps / bl / 1e3:8.1f} k steps/s)")  # fmt: skip
+    print(
+        f"  raw mujoco.batch  build {rb:7.3f} s  stepping {rs:7.3f} s "
+        f"({steps / rs / 1e3:8.1f} k steps/s)"
+    )
+    print(
+        f"  BatchedPlant loop build {bb:7.3f} s  loop     {bl:7.3f} s "
+        f"({steps / bl / 1e3:8.1f} k steps/s)"
+    )
     print(f"  ratio batched / raw, stepping only : {bl / rs:5.2f}x  (throughput {rs / bl:5.1%})")
     print(
         f"  ratio batched / raw, build included: {(bb + bl) / (rb + rs):5.2f}x  "

@@ -35,9 +35,14 @@ from identification.ts_model import TSModel
 
 
 def numpy_rmse_batch(
-    ts: TSArrays, K: np.ndarray, ref: np.ndarray, *, law: str = "article", b_min: float = 1e-2,
+    ts: TSArrays,
+    K: np.ndarray,
+    ref: np.ndarray,
+    *,
+    law: str = "article",
+    b_min: float = 1e-2,
     umax: float = 255.0,
-) -> np.ndarray:  # fmt: skip
+) -> np.ndarray:
     """RMSE (deg) of the PDC on its TS model for a pack ``K (S, r, 2)``, numpy over agents.
 
     The same recursion as :func:`controllers.pdc_kernel.pdc_rmse_batch` (premise ``u(k−1)``,
@@ -118,8 +123,10 @@ def main() -> None:
     print(f"  kernel (numba prange):       median {med_k * 1e3:9.1f} ms per pack")
     print(f"  numpy vectorised over agents: median {med_n * 1e3:9.1f} ms per pack")
     print(f"  ratio numpy / kernel: {med_n / med_k:.1f}x")
-    print(f"  agreement: median rel. diff {np.median(d):.1e}, max {d.max():.1e} "
-          f"({d.size} finite agents; saturated agents may be chaotic)")  # fmt: skip
+    print(
+        f"  agreement: median rel. diff {np.median(d):.1e}, max {d.max():.1e} "
+        f"({d.size} finite agents; saturated agents may be chaotic)"
+    )
     if not np.median(d) < 1e-9:
         raise SystemExit("kernel and numpy costs disagree in the median: a bug, not round-off")
 

@@ -90,14 +90,18 @@ def main() -> None:
     for name, ts in times.items():
         med = statistics.median(ts)
         paired = statistics.median(a / b for a, b in zip(ts, times["no arm"], strict=True))
-        print(f"  {name:28s} {med * 1e3:7.3f} ms/tick   x{med / base:5.2f} vs no arm   "
-              f"paired x{paired:5.2f}")  # fmt: skip
+        print(
+            f"  {name:28s} {med * 1e3:7.3f} ms/tick   x{med / base:5.2f} vs no arm   "
+            f"paired x{paired:5.2f}"
+        )
     if args.skip_batch:
         return
 
     profiles = ["relaxed", "spastic", "rigid", "weak", "assist", "resist", "tremor"]
-    for label, comp in (("stiff", None), ("admittance K 600 N/m", {"stiffness": 600.0,
-                                                                  "damping": 300.0})):  # fmt: skip
+    for label, comp in (
+        ("stiff", None),
+        ("admittance K 600 N/m", {"stiffness": 600.0, "damping": 300.0}),
+    ):
         specs = [
             _spec({"patient": {"profile": profiles[i % len(profiles)], "seed": i}}, comp)
             for i in range(args.nsim)
@@ -112,8 +116,9 @@ def main() -> None:
             batch_t.append(time.perf_counter() - t0)
         equal = all(_rows_equal(inline[h], batch[h]) for h in inline)
         ti, tb = statistics.median(inline_t), statistics.median(batch_t)
-        print(f"{args.nsim} arms (mixed profiles), {label}, {DURATION} s each, build + run + "
-              "scoring:")  # fmt: skip
+        print(
+            f"{args.nsim} arms (mixed profiles), {label}, {DURATION} s each, build + run + scoring:"
+        )
         print(f"  inline {ti:7.2f} s   batch {tb:7.2f} s   batch / inline x{tb / ti:5.2f}")
         print(f"  rows equal (every record channel, metrics): {equal}")
 

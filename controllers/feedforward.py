@@ -147,9 +147,9 @@ class CouplingFeedforward:
                 raise ValueError("the bench scene must have exactly one actuated joint")
             self._bench = _InverseDynamics(bench.model, tuple(bench.joint_names))
         cfg = plant.config
-        self._torque_to_pwm = (
-            cfg.motor.resistance / cfg.motor.output_constant
-        ) * (cfg.driver.pwm_max / cfg.driver.supply_voltage)  # fmt: skip
+        self._torque_to_pwm = (cfg.motor.resistance / cfg.motor.output_constant) * (
+            cfg.driver.pwm_max / cfg.driver.supply_voltage
+        )
 
     def reset(self) -> None:
         """Reset the base controller (the feed-forward has no state)."""

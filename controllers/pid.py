@@ -436,13 +436,22 @@ class PID:
     ) -> None:
         if not (np.isfinite(Ts) and Ts > 0):
             raise ValueError(f"Ts must be a positive number of seconds, got {Ts}")
-        for name, v in (("coulomb_velocity", coulomb_velocity), ("deadzone_width", deadzone_width),
-                        ("u_max", u_max)):  # fmt: skip
+        for name, v in (
+            ("coulomb_velocity", coulomb_velocity),
+            ("deadzone_width", deadzone_width),
+            ("u_max", u_max),
+        ):
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive, got {v}")
         arrs = {}
-        for name, gain in (("kp", kp), ("ki", ki), ("kd", kd), ("kv", kv), ("kc", kc),
-                           ("deadzone", deadzone)):  # fmt: skip
+        for name, gain in (
+            ("kp", kp),
+            ("ki", ki),
+            ("kd", kd),
+            ("kv", kv),
+            ("kc", kc),
+            ("deadzone", deadzone),
+        ):
             a = np.asarray(gain, dtype=float)
             if not np.all(np.isfinite(a)) or np.any(a < 0):
                 raise ValueError(f"PID {name} must be finite and >= 0, got {gain!r}")

@@ -580,9 +580,14 @@ def lti_certificate(G: ArrayLike) -> NDArray[np.float64]:
 
 
 def linearised_closed_loop(
-    tsmap: Any, K: ArrayLike, theta: ArrayLike, theta1: ArrayLike, u: ArrayLike, *,
+    tsmap: Any,
+    K: ArrayLike,
+    theta: ArrayLike,
+    theta1: ArrayLike,
+    u: ArrayLike,
+    *,
     step: float = 1e-4,
-) -> NDArray[np.float64]:  # fmt: skip
+) -> NDArray[np.float64]:
     """Closed loop of the blended PDC law on the JACOBIAN of the full TS map (one joint).
 
     The TS map ``θ(k+1) = f(θ, θ₁, u)`` linearised at a premise point, the firing strengths'

@@ -83,24 +83,43 @@ def arm26() -> dict:
         L0 = (lr[1] - lr[0]) / (g[1] - g[0])
         LT = lr[0] - g[0] * L0
         heads[m.actuator(i).name] = dict(
-            F=g[2], L0=L0, LT=LT, lmin=g[4], lmax=g[5], vmax=g[6], fpmax=g[7], fvmax=g[8],
+            F=g[2],
+            L0=L0,
+            LT=LT,
+            lmin=g[4],
+            lmax=g[5],
+            vmax=g[6],
+            fpmax=g[7],
+            fvmax=g[8],
             lref=(lref[i] - LT) / L0,
-        )  # fmt: skip
+        )
     mujoco.mj_kinematics(m, d)
     humerus = float(
         np.linalg.norm(d.xpos[m.body("r_ulna_radius_hand").id] - d.xpos[m.body("r_humerus").id])
     )
     h = 1e-6
     th = np.radians(np.arange(0, 131, 5))
-    re = np.array([
-        -(tendon_lengths(m, d, {js: 0.0, je: q + h}) - tendon_lengths(m, d, {js: 0.0, je: q - h}))
-        / (2 * h) for q in th
-    ])  # fmt: skip
+    re = np.array(
+        [
+            -(
+                tendon_lengths(m, d, {js: 0.0, je: q + h})
+                - tendon_lengths(m, d, {js: 0.0, je: q - h})
+            )
+            / (2 * h)
+            for q in th
+        ]
+    )
     qs = np.radians(np.arange(-60, 91, 5))
-    rs = np.array([
-        -(tendon_lengths(m, d, {js: q + h, je: math.pi / 2})
-          - tendon_lengths(m, d, {js: q - h, je: math.pi / 2})) / (2 * h) for q in qs
-    ])  # fmt: skip
+    rs = np.array(
+        [
+            -(
+                tendon_lengths(m, d, {js: q + h, je: math.pi / 2})
+                - tendon_lengths(m, d, {js: q - h, je: math.pi / 2})
+            )
+            / (2 * h)
+            for q in qs
+        ]
+    )
     names = [m.actuator(i).name for i in range(m.nu)]
     return dict(heads=heads, humerus=humerus, th=th, re=re, rs=rs, names=names)
 
@@ -108,8 +127,10 @@ def arm26() -> dict:
 def combine(heads: dict, names: list[str]) -> dict:
     F = np.array([heads[n]["F"] for n in names])
     w = F / F.sum()
-    out = {k: float(sum(wi * heads[n][k] for wi, n in zip(w, names, strict=True)))
-           for k in ("L0", "lmin", "lmax", "fpmax", "vmax", "fvmax", "lref")}  # fmt: skip
+    out = {
+        k: float(sum(wi * heads[n][k] for wi, n in zip(w, names, strict=True)))
+        for k in ("L0", "lmin", "lmax", "fpmax", "vmax", "fvmax", "lref")
+    }
     out["F"] = float(F.sum())
     return out
 
@@ -134,12 +155,19 @@ def main() -> None:
         F = np.array([H[n]["F"] for n in hs])
         return (arr[:, [col[n] for n in hs]] * F).sum(axis=1) / F.sum()
 
-    groups = {"ef": ["BRA"], "ee": ["TRIlat", "TRImed"], "bf": ["BIClong", "BICshort"],
-              "be": ["TRIlong"]}  # fmt: skip
+    groups = {
+        "ef": ["BRA"],
+        "ee": ["TRIlat", "TRImed"],
+        "bf": ["BIClong", "BICshort"],
+        "be": ["TRIlong"],
+    }
     mus = {k: combine(H, v) for k, v in groups.items()}
     target = {k: s * wmean(re, v) for k, v in groups.items()}
-    bic = least_squares(lambda p: line_arm(p, th) - target["bf"], [0.2, 0.02, 0.05, 0.01],
-                        bounds=([0.02, 0.0, 0.01, -0.02], [0.3, 0.06, 0.1, 0.04]))  # fmt: skip
+    bic = least_squares(
+        lambda p: line_arm(p, th) - target["bf"],
+        [0.2, 0.02, 0.05, 0.01],
+        bounds=([0.02, 0.0, 0.01, -0.02], [0.3, 0.06, 0.1, 0.04]),
+    )
     bra = least_squares(
         lambda p: np.maximum(p[4], line_arm(p[:4], th)) - target["ef"],
         [0.1, 0.02, 0.03, 0.01, 0.014],
@@ -148,26 +176,101 @@ def main() -> None:
     r_tri = float(-np.mean(np.concatenate([target["ee"], target["be"]])))
     r_bf_s = float(s * np.mean(wmean(rs, groups["bf"])))
     r_be_s = float(-s * np.mean(wmean(rs, groups["be"])))
+    mono = _shoulder_monoarticulars(s)
+    xml = _scene_xml(s, bic.x, bra.x, r_tri, mono, r_bf_s, r_be_s)
+    # compile once to measure the tendon lengths, then set each muscle's range / lengthrange
+    OUT.write_text(xml.replace("{muscles}", ""))
+    print(f"scale s = {L_UPPER} / {ref['humerus']:.4f} = {s:.4f}")
+    lines = _muscle_lines(mono, mus, s)
+    OUT.write_text(xml.replace("{muscles}", "\n".join(lines)))
+    print(
+        "bic line fit (a, c, b, e):",
+        np.round(bic.x, 4),
+        "max err mm",
+        round(float(np.abs(bic.fun).max()) * 1e3, 3),
+    )
+    print(
+        "bra fit (a, c, b, e, R):",
+        np.round(bra.x, 4),
+        "max err mm",
+        round(float(np.abs(bra.fun).max()) * 1e3, 3),
+    )
+    print(
+        f"triceps cylinder {r_tri * 1e3:.2f} mm; shoulder radii sf {mono['sf']['R'] * 1e3:.2f} "
+        f"se {mono['se']['R'] * 1e3:.2f} bf {r_bf_s * 1e3:.2f} be {r_be_s * 1e3:.2f} mm"
+    )
+    print(f"wrote {OUT}")
+    _table(ref, s, target)
+
+
+def _shoulder_monoarticulars(s: float) -> dict[str, dict[str, float]]:
+    """The shoulder flexor (DELT1) and extensor (DELT3) from MyoArm: optimal fibre length L0
+    (m, scaled by ``s``), moment arm R (m) over this arm's shoulder range, force-length and
+    velocity parameters."""
     span = SHOULDER[1] - SHOULDER[0]
     mono = {}
     for key, name in (("sf", "DELT1"), ("se", "DELT3")):
         r0, r1, lr0, lr1, lmin, lmax, vmax, fpmax, fvmax = MYOARM[name]
         L0 = (lr1 - lr0) / (r1 - r0) * s
-        mono[key] = dict(F=F_SHOULDER_MONO, L0=L0, lmin=lmin, lmax=lmax, vmax=vmax,
-                         fpmax=fpmax, fvmax=fvmax, R=(r1 - r0) * L0 / span, lo=r0, hi=r1)  # fmt: skip
-    a, c, b, e = bic.x
-    ab, cb, bb, eb, rb = bra.x
+        mono[key] = dict(
+            F=F_SHOULDER_MONO,
+            L0=L0,
+            lmin=lmin,
+            lmax=lmax,
+            vmax=vmax,
+            fpmax=fpmax,
+            fvmax=fvmax,
+            R=(r1 - r0) * L0 / span,
+            lo=r0,
+            hi=r1,
+        )
+    return mono
+
+
+def _scene_xml(
+    s: float,
+    bic: np.ndarray,
+    bra: np.ndarray,
+    r_tri: float,
+    mono: dict[str, dict[str, float]],
+    r_bf_s: float,
+    r_be_s: float,
+) -> str:
+    """The arm's MJCF from :data:`TEMPLATE`, the muscles left as ``{muscles}``: the biceps'
+    line fit (a, c, b, e, m), the brachialis' (with its wrap radius, m), the triceps cylinder
+    and the shoulder moment arms (m)."""
+    a, c, b, e = bic
+    ab, cb, bb, eb, rb = bra
     E = L_UPPER
-    xml = TEMPLATE.format(
-        s=s, bf_hx=E - a, bf_hy=c, bf_fx=b, bf_fy=e, ef_hx=E - ab, ef_hy=cb, ef_fx=bb, ef_fy=eb,
-        r_bra=rb, r_tri=r_tri, r_bra3=3 * rb,
-        m_sf=-mono["sf"]["R"], r_se=mono["se"]["R"], r_bfs=r_bf_s, r_bes=r_be_s,
-        bf_torso=_torso("bf", mono, r_bf_s, r_be_s), bf_side=_side("bf", mono, r_bf_s, r_be_s),
+    return TEMPLATE.format(
+        s=s,
+        bf_hx=E - a,
+        bf_hy=c,
+        bf_fx=b,
+        bf_fy=e,
+        ef_hx=E - ab,
+        ef_hy=cb,
+        ef_fx=bb,
+        ef_fy=eb,
+        r_bra=rb,
+        r_tri=r_tri,
+        r_bra3=3 * rb,
+        m_sf=-mono["sf"]["R"],
+        r_se=mono["se"]["R"],
+        r_bfs=r_bf_s,
+        r_bes=r_be_s,
+        bf_torso=_torso("bf", mono, r_bf_s, r_be_s),
+        bf_side=_side("bf", mono, r_bf_s, r_be_s),
         bf_h0=1.02 * r_bf_s,
         muscles="{muscles}",
-    )  # fmt: skip
-    # compile once to measure the tendon lengths, then set each muscle's range / lengthrange
-    OUT.write_text(xml.replace("{muscles}", ""))
+    )
+
+
+def _muscle_lines(
+    mono: dict[str, dict[str, float]], mus: dict[str, dict[str, float]], s: float
+) -> list[str]:
+    """Each muscle's MJCF element, its range and lengthrange from the tendon lengths (m) of
+    the model in :data:`OUT` over the arm's range of motion; prints each muscle's parameters."""
     m = mujoco.MjModel.from_xml_path(str(OUT))
     d = mujoco.MjData(m)
     qs = np.linspace(*SHOULDER, 91)
@@ -176,7 +279,6 @@ def main() -> None:
     lref = _tlen(m, d, *REF)
     order = ["sf", "se", "ef", "ee", "bf", "be"]
     lines = []
-    print(f"scale s = {L_UPPER} / {ref['humerus']:.4f} = {s:.4f}")
     for i, k in enumerate(order):
         lo, hi = float(grid[..., i].min()), float(grid[..., i].max())
         if k in mono:
@@ -192,24 +294,18 @@ def main() -> None:
             LT = lref[i] - min(p["lref"], 1.0) * L0
         r0, r1 = (lo - LT) / L0, (hi - LT) / L0
         F = p["F"]
-        print(f"{k}: F0 {F:.1f} N  L0 {L0:.4f} m  LT {LT:.4f} m  range {r0:.3f}-{r1:.3f} L0  "
-              f"lmin {p['lmin']:.3f} lmax {p['lmax']:.3f} fpmax {p['fpmax']:.3f} vmax "
-              f"{p['vmax']:.1f} fvmax {p['fvmax']:.2f}")  # fmt: skip
+        print(
+            f"{k}: F0 {F:.1f} N  L0 {L0:.4f} m  LT {LT:.4f} m  range {r0:.3f}-{r1:.3f} L0  "
+            f"lmin {p['lmin']:.3f} lmax {p['lmax']:.3f} fpmax {p['fpmax']:.3f} vmax "
+            f"{p['vmax']:.1f} fvmax {p['fvmax']:.2f}"
+        )
         lines.append(
             f'    <muscle name="{k}" class="arm" tendon="{k}_tendon" force="{F:.2f}" '
             f'range="{r0:.6f} {r1:.6f}" lengthrange="{lo:.6f} {hi:.6f}" lmin="{p["lmin"]:.4f}" '
             f'lmax="{p["lmax"]:.4f}" fpmax="{p["fpmax"]:.4f}" vmax="{p["vmax"]:.1f}" '
             f'fvmax="{p["fvmax"]:.2f}"/>'
         )
-    OUT.write_text(xml.replace("{muscles}", "\n".join(lines)))
-    print("bic line fit (a, c, b, e):", np.round(bic.x, 4), "max err mm",
-          round(float(np.abs(bic.fun).max()) * 1e3, 3))  # fmt: skip
-    print("bra fit (a, c, b, e, R):", np.round(bra.x, 4), "max err mm",
-          round(float(np.abs(bra.fun).max()) * 1e3, 3))  # fmt: skip
-    print(f"triceps cylinder {r_tri * 1e3:.2f} mm; shoulder radii sf {mono['sf']['R'] * 1e3:.2f} "
-          f"se {mono['se']['R'] * 1e3:.2f} bf {r_bf_s * 1e3:.2f} be {r_be_s * 1e3:.2f} mm")  # fmt: skip
-    print(f"wrote {OUT}")
-    _table(ref, s, target)
+    return lines
 
 
 def _table(ref: dict, s: float, target: dict) -> None:
@@ -219,8 +315,9 @@ def _table(ref: dict, s: float, target: dict) -> None:
     d = mujoco.MjData(m)
     h = 1e-6
     th = ref["th"]
-    mine = np.array([-(_tlen(m, d, REF[0], q + h) - _tlen(m, d, REF[0], q - h)) / (2 * h)
-                     for q in th])  # fmt: skip
+    mine = np.array(
+        [-(_tlen(m, d, REF[0], q + h) - _tlen(m, d, REF[0], q - h)) / (2 * h) for q in th]
+    )
     cols = {"ef": 2, "ee": 3, "bf": 4, "be": 5}
     print("\n| elbow (deg) | " + " | ".join(f"{k} here / Arm26 x s" for k in cols) + " |")
     print("|---|" + "---|" * len(cols))

@@ -61,7 +61,7 @@ MUTANTS: list[tuple[str, str, str]] = [
         )
         for c in ("watchdog", "i2t", "following_error", "speed", "envelope")
     ],
-    ("no escalation on a back-EMF mismatch at the trip", " or bool(bad[s].any())", ""),
+    ("no escalation on a back-EMF mismatch at the trip", " or bool(emf_bad[s].any())", ""),
     # watchdog
     (
         "watchdog >= instead of >",
@@ -331,8 +331,8 @@ MUTANTS: list[tuple[str, str, str]] = [
     ),
     (
         "the drive's plausibility ignored in the classification",
-        "drive_plausible=plausible)",
-        "drive_plausible=True)",
+        "drive_plausible=plausible,",
+        "drive_plausible=True,",
     ),
     # trip, latch, priority
     (
@@ -414,8 +414,9 @@ def main(argv: list[str] | None = None) -> int:
             TARGET.write_text(original.replace(old, new))
             rc = subprocess.run(
                 [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *args.tests],
-                cwd=ROOT, capture_output=True,
-            ).returncode  # fmt: skip
+                cwd=ROOT,
+                capture_output=True,
+            ).returncode
             if rc == 0 and name in EQUIVALENT:
                 print(f"equivalent   {name} ({EQUIVALENT[name]})", flush=True)
                 continue
@@ -425,8 +426,10 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         TARGET.write_text(original)
     n_eq = sum(m[0] in EQUIVALENT for m in mutants)
-    print(f"{len(mutants) - survived - n_eq} of {len(mutants) - n_eq} mutants killed "
-          f"({n_eq} equivalent)")  # fmt: skip
+    print(
+        f"{len(mutants) - survived - n_eq} of {len(mutants) - n_eq} mutants killed "
+        f"({n_eq} equivalent)"
+    )
     return 1 if survived else 0
 
 

@@ -69,11 +69,8 @@ LONG: dict[str, str] = {
 
 #: Files with ``# fmt: skip`` markers not yet cleaned: path -> count of unaligned markers.
 SKIP_FILES: dict[str, int] = {
-    "benchmarks/bench_batch.py": 4,
     "benchmarks/bench_export.py": 26,
-    "benchmarks/bench_gwo.py": 2,
     "benchmarks/bench_loop.py": 5,
-    "benchmarks/bench_patient.py": 3,
     "controllers/article_readings.py": 9,
     "controllers/export/build.py": 1,
     "controllers/export/check.py": 7,
@@ -84,9 +81,6 @@ SKIP_FILES: dict[str, int] = {
     "controllers/export/sil.py": 8,
     "controllers/export/tables.py": 4,
     "controllers/export/targets.py": 3,
-    "controllers/feedforward.py": 1,
-    "controllers/pid.py": 2,
-    "controllers/stability.py": 1,
     "controllers/tracking_pdc.py": 1,
     "controllers/ts_inverse.py": 1,
     "experiments/article_twin.py": 26,
@@ -100,8 +94,6 @@ SKIP_FILES: dict[str, int] = {
     "experiments/tuning/article_poles.py": 1,
     "experiments/tuning/baselines.py": 1,
     "experiments/tuning/coupled.py": 6,
-    "scripts/derive_arm.py": 13,
-    "scripts/supervisor_mutants.py": 2,
     "tests/test_admittance_preview.py": 1,
     "tests/test_arm_muscles.py": 11,
     "tests/test_article_readings.py": 12,
