@@ -86,8 +86,10 @@ def test_the_exported_controller_takes_the_shifted_preview_too(tmp_path, monkeyp
     plant, py, ref = build_parts(spec)
     sil = SILController(exp.directory, reference=ref, Ts=spec.Ts, joint_names=plant.joint_names)
     comp = Compliance(stiffness=200.0, damping=20.0, max_offset=0.05)
-    wrap = [AdmittanceController(c, _Force(), comp, Ts=spec.Ts, joint_names=plant.joint_names)
-            for c in (py, sil)]  # fmt: skip
+    wrap = [
+        AdmittanceController(c, _Force(), comp, Ts=spec.Ts, joint_names=plant.joint_names)
+        for c in (py, sil)
+    ]
     rng = np.random.default_rng(0)
     for k in range(40):
         t = k * spec.Ts

@@ -23,8 +23,12 @@ ARM = "models/arm/arm.xml"
 HUMERUS_L = 0.31  # this arm's upper arm (Winter)
 REF_Q = (-0.8308, math.pi / 2)  # the reference posture of models/arm/README.md
 MUSCLES = ("sf", "se", "ef", "ee", "bf", "be")
-HEADS = {"ef": ("BRA",), "ee": ("TRIlat", "TRImed"), "bf": ("BIClong", "BICshort"),
-         "be": ("TRIlong",)}  # fmt: skip
+HEADS = {
+    "ef": ("BRA",),
+    "ee": ("TRIlat", "TRImed"),
+    "bf": ("BIClong", "BICshort"),
+    "be": ("TRIlong",),
+}
 
 
 def _arm26() -> mujoco.MjModel:
@@ -67,12 +71,19 @@ def ref() -> dict:
     m26 = _arm26()
     d = mujoco.MjData(m26)
     mujoco.mj_kinematics(m26, d)
-    humerus = float(np.linalg.norm(d.xpos[m26.body("r_ulna_radius_hand").id]
-                                   - d.xpos[m26.body("r_humerus").id]))  # fmt: skip
+    humerus = float(
+        np.linalg.norm(d.xpos[m26.body("r_ulna_radius_hand").id] - d.xpos[m26.body("r_humerus").id])
+    )
     names = [m26.actuator(i).name for i in range(m26.nu)]
     th = np.radians(np.arange(0, 131, 10))  # Arm26's elbow range 0-130 deg
-    re = _fd_arms(m26, m26.joint("r_shoulder_elev").qposadr[0],
-                  m26.joint("r_elbow_flex").qposadr[0], 0.0, th, "elbow")  # fmt: skip
+    re = _fd_arms(
+        m26,
+        m26.joint("r_shoulder_elev").qposadr[0],
+        m26.joint("r_elbow_flex").qposadr[0],
+        0.0,
+        th,
+        "elbow",
+    )
     return {"m": m26, "names": names, "s": HUMERUS_L / humerus, "th": th, "re": re}
 
 
@@ -95,8 +106,10 @@ def test_elbow_moment_arms_follow_arm26(ref: dict, key: str) -> None:
     m = mujoco.MjModel.from_xml_path(ARM)
     mine = _fd_arms(m, 0, 1, REF_Q[0], ref["th"], "elbow")[:, MUSCLES.index(key)]
     want = ref["s"] * _weighted(ref, ref["re"], key)
-    assert np.abs(mine - want).max() < ELBOW_TOL[key], (np.round(mine * 1e3, 1),
-                                                        np.round(want * 1e3, 1))  # fmt: skip
+    assert np.abs(mine - want).max() < ELBOW_TOL[key], (
+        np.round(mine * 1e3, 1),
+        np.round(want * 1e3, 1),
+    )
 
 
 def test_biarticular_shoulder_moment_arms_are_arm26_means(ref: dict) -> None:
@@ -105,8 +118,14 @@ def test_biarticular_shoulder_moment_arms_are_arm26_means(ref: dict) -> None:
     horizontal range."""
     m26 = ref["m"]
     qs = np.radians(np.arange(-60, 91, 5))
-    rs = _fd_arms(m26, m26.joint("r_shoulder_elev").qposadr[0],
-                  m26.joint("r_elbow_flex").qposadr[0], math.pi / 2, qs, "shoulder")  # fmt: skip
+    rs = _fd_arms(
+        m26,
+        m26.joint("r_shoulder_elev").qposadr[0],
+        m26.joint("r_elbow_flex").qposadr[0],
+        math.pi / 2,
+        qs,
+        "shoulder",
+    )
     m = mujoco.MjModel.from_xml_path(ARM)
     mine = _fd_arms(m, 0, 1, math.pi / 2, np.linspace(-2.35, 0.78, 25), "shoulder")
     for key in ("bf", "be"):
@@ -121,8 +140,14 @@ def test_fibre_and_tendon_lengths_are_arm26_scaled(ref: dict) -> None:
     (README: TRIlong)."""
     m26 = ref["m"]
     d26 = mujoco.MjData(m26)
-    l26 = _lengths(m26, d26, {m26.joint("r_shoulder_elev").qposadr[0]: 0.0,
-                              m26.joint("r_elbow_flex").qposadr[0]: math.pi / 2})  # fmt: skip
+    l26 = _lengths(
+        m26,
+        d26,
+        {
+            m26.joint("r_shoulder_elev").qposadr[0]: 0.0,
+            m26.joint("r_elbow_flex").qposadr[0]: math.pi / 2,
+        },
+    )
     g26, lr26 = m26.actuator_gainprm, m26.actuator_lengthrange
     L0_26 = (lr26[:, 1] - lr26[:, 0]) / (g26[:, 1] - g26[:, 0])
     LT_26 = lr26[:, 0] - g26[:, 0] * L0_26
@@ -208,8 +233,9 @@ def test_force_length_velocity_is_mujocos_closed_form() -> None:
 def test_posture_model_of_tendon_lengths_matches_mujoco() -> None:
     """PatientIndex's polynomial tendon lengths and moment arms vs the compiled coupled scene's
     own (actuator_length, actuator_moment) at 200 random postures: 1e-4 m and 1.5 mm."""
-    plant = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides(
-        {"patient.profile": "relaxed"}))  # fmt: skip
+    plant = MujocoPlant.from_scene(
+        "coupled", TwinConfig().with_overrides({"patient.profile": "relaxed"})
+    )
     ix = plant.patient_index
     m = plant.model
     d = mujoco.MjData(m)
@@ -223,8 +249,9 @@ def test_posture_model_of_tendon_lengths_matches_mujoco() -> None:
             moment, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind
         )
         np.testing.assert_allclose(ix.tendon_length(q), d.actuator_length[ix.muscles], atol=1e-4)
-        np.testing.assert_allclose(ix.moment_arms(q), -moment[np.ix_(ix.muscles, ix.dadr)],
-                                   atol=1.5e-3)  # fmt: skip
+        np.testing.assert_allclose(
+            ix.moment_arms(q), -moment[np.ix_(ix.muscles, ix.dadr)], atol=1.5e-3
+        )
 
 
 def _onset_angle(theta_lambda: float, mu: float, w: float, delay: float) -> float:
@@ -249,8 +276,13 @@ def test_reflex_threshold_is_feldmans_lambda_minus_mu_w() -> None:
     within 0.01 rad; slowly (0.05 rad/s) the onset is the static threshold."""
     from twin import stretch as S
 
-    cfg = PatientConfig(profile="relaxed", reflex_gain=0.2, reflex_threshold_angle=1.9,
-                        reflex_mu=0.25, reflex_delay=0.02)  # fmt: skip
+    cfg = PatientConfig(
+        profile="relaxed",
+        reflex_gain=0.2,
+        reflex_threshold_angle=1.9,
+        reflex_mu=0.25,
+        reflex_delay=0.02,
+    )
     model = S._arm(cfg)
     for w in (0.05, 1.0, 2.0):
         tr = S.stretch_trial(cfg, w, model=model, start=2.4 if w > 0.1 else 2.0)
@@ -277,8 +309,9 @@ def test_stretch_bench_matches_the_published_regressions() -> None:
     for grade in (1.0, 3.0):
         fit = S._bench_fit(S.grade_config(grade), speeds)
         d = ashworth_data(grade)
-        assert fit["damping"] == pytest.approx(relaxed["damping"] + d["damping"] - z["damping"],
-                                               rel=0.05)  # fmt: skip
+        assert fit["damping"] == pytest.approx(
+            relaxed["damping"] + d["damping"] - z["damping"], rel=0.05
+        )
         assert fit["stiffness"] == pytest.approx(
             relaxed["stiffness"] + d["stiffness"] - z["stiffness"], rel=0.05
         )
@@ -329,8 +362,9 @@ def test_cocontraction_adds_no_net_torque_at_the_reference_posture() -> None:
     2.0 / 2.7 N m); every muscle takes part (> 0.5 of the largest)."""
     from twin.patient import REFLEX_SHOULDER, cocontraction_pattern
 
-    plant = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides(
-        {"patient.profile": "rigid"}))  # fmt: skip
+    plant = MujocoPlant.from_scene(
+        "coupled", TwinConfig().with_overrides({"patient.profile": "rigid"})
+    )
     ix, m = plant.patient_index, plant.model
     w = cocontraction_pattern(ix, m)
     d = mujoco.MjData(m)

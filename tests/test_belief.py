@@ -141,8 +141,17 @@ def test_the_viewer_is_handed_loops_built_by_the_assembly():
 
     from experiments.cmd_view import controller_factories, live_spec
 
-    settings = {"a": 0.1, "b": 0.05, "xc": 0.0, "yc": 0.3, "omega": 1.0, "payload": 0.7,
-                "duration": 1.0, "Ts": 0.02, "controller": "pid"}  # fmt: skip
+    settings = {
+        "a": 0.1,
+        "b": 0.05,
+        "xc": 0.0,
+        "yc": 0.3,
+        "omega": 1.0,
+        "payload": 0.7,
+        "duration": 1.0,
+        "Ts": 0.02,
+        "controller": "pid",
+    }
     loop = controller_factories()["pid"](settings)
     spec = live_spec("pid", settings)
     assert loop.plant.config.payload.mass == 0.7 and loop.Ts == 0.02 and loop.n == 50
@@ -165,9 +174,24 @@ def test_sweep_rows_and_summary_say_what_the_controller_was_not_told(tmp_path):
     from experiments.cli import main
 
     out = tmp_path / "sw"
-    argv = ["sweep", "--out", str(out), "--grid", "driver.deadzone=0,12", "--unknown",
-            "driver.deadzone", "--grid", "payload.mass=0", "--duration", "0.5", "--Ts", "0.02",
-            "--no-progress", "--backend", "batch"]  # fmt: skip
+    argv = [
+        "sweep",
+        "--out",
+        str(out),
+        "--grid",
+        "driver.deadzone=0,12",
+        "--unknown",
+        "driver.deadzone",
+        "--grid",
+        "payload.mass=0",
+        "--duration",
+        "0.5",
+        "--Ts",
+        "0.02",
+        "--no-progress",
+        "--backend",
+        "batch",
+    ]
     assert main(argv) == 0
     rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
     assert {r["case"]["unknown"] for r in rows} == {"driver.deadzone"}

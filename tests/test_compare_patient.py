@@ -20,9 +20,13 @@ def test_compare_with_a_patient_adds_the_coupled_twin_with_the_arm(tmp_path):
         (r["case"]["plant"], r["case"]["joint"] or "", r["case"]["patient"]) for r in rows
     )
     assert cases == [
-        ("bench", "q1", "none"), ("bench", "q12", "none"), ("coupled", "", "none"),
-        ("coupled", "", "resist"), ("ts", "q1", "none"), ("ts", "q12", "none"),
-    ]  # fmt: skip
+        ("bench", "q1", "none"),
+        ("bench", "q12", "none"),
+        ("coupled", "", "none"),
+        ("coupled", "", "resist"),
+        ("ts", "q1", "none"),
+        ("ts", "q12", "none"),
+    ]
     for r in rows:
         rec = RunRecord.load(out / r["record"])
         armed = r["case"]["patient"] == "resist"
@@ -33,8 +37,11 @@ def test_compare_with_a_patient_adds_the_coupled_twin_with_the_arm(tmp_path):
             t0, t1 = r["window_s"]
             sel = (rec.t >= t0 - 1e-12) & (rec.t <= t1 + 1e-12)
             peak = np.linalg.norm(rec["interaction_force"][sel], axis=-1).max()
-            line = next(x for x in json.loads((out / "compare.json").read_text())["rows"]
-                        if x.get("patient") == "resist")  # fmt: skip
+            line = next(
+                x
+                for x in json.loads((out / "compare.json").read_text())["rows"]
+                if x.get("patient") == "resist"
+            )
             assert abs(line["peak_force_n"] - peak) <= 1e-9 * peak
     table = (out / "compare.md").read_text()
     assert "| pid | ts | none (TS model: no twin, no arm) |" in table
@@ -57,8 +64,13 @@ def test_compare_benches_carry_the_payload() -> None:
     """coupled − bench is the cross-coupling alone: each bench gets the coupled twin's payload."""
     from experiments.cmd_compare import compare_specs
 
-    cases = compare_specs(controllers=("pid",), twin={"payload": {"mass": 1.5}},
-                          reference={"kind": "ellipse"}, Ts=0.02, duration=1.0)  # fmt: skip
+    cases = compare_specs(
+        controllers=("pid",),
+        twin={"payload": {"mass": 1.5}},
+        reference={"kind": "ellipse"},
+        Ts=0.02,
+        duration=1.0,
+    )
     plants = {c["plant"]: s for c, s in cases}
     assert plants["bench"].twin["payload"]["mass"] == 1.5
     assert plants["coupled"].twin["payload"]["mass"] == 1.5

@@ -120,9 +120,13 @@ def test_structure_key_groups_value_only_changes():
     hash(base)
     assert TwinConfig(payload=PayloadConfig(mass=3.0)).structure_key() == base
     assert TwinConfig().with_overrides({"motor.resistance": 3.0}).structure_key() == base
-    for change in ({"friction.enabled": False}, {"friction.coulomb": 0.0},
-                   {"motor.inductance": 0.0}, {"motor.thermal_resistance": 0.0},
-                   {"physics.timestep": 0.001}):  # fmt: skip
+    for change in (
+        {"friction.enabled": False},
+        {"friction.coulomb": 0.0},
+        {"motor.inductance": 0.0},
+        {"motor.thermal_resistance": 0.0},
+        {"physics.timestep": 0.001},
+    ):
         assert TwinConfig().with_overrides(change).structure_key() != base, change
 
 
@@ -134,9 +138,14 @@ def _compile(cfg: TwinConfig, scene: str = "coupled") -> mujoco.MjModel:
 
 def test_sections_edit_the_spec():
     cfg = TwinConfig().with_overrides(
-        {"payload.mass": 2.0, "driver.supply_voltage": 12.0, "friction.viscous": 0.09,
-         "motor.gear_ratio": 40.0, "physics.timestep": 0.001}
-    )  # fmt: skip
+        {
+            "payload.mass": 2.0,
+            "driver.supply_voltage": 12.0,
+            "friction.viscous": 0.09,
+            "motor.gear_ratio": 40.0,
+            "physics.timestep": 0.001,
+        }
+    )
     m = _compile(cfg)
     handle = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "handle")
     assert m.body_mass[handle] == pytest.approx(0.2 + 2.0)  # robot.xml's grip 0.2 kg + payload
@@ -162,8 +171,17 @@ def test_every_project_error_has_one_root():
     from twin.plant import ModelError, SimulationError
     from twin.record import RecordError
 
-    for err in (ConfigError, ModelError, TimingError, RecordError, UnreachableError,
-                TSModelError, PolePlacementError, CalibrationError, DataError):  # fmt: skip
+    for err in (
+        ConfigError,
+        ModelError,
+        TimingError,
+        RecordError,
+        UnreachableError,
+        TSModelError,
+        PolePlacementError,
+        CalibrationError,
+        DataError,
+    ):
         assert issubclass(err, RehabTwinError) and issubclass(err, ValueError), err
     assert issubclass(SimulationError, RuntimeError) and issubclass(SimulationError, RehabTwinError)
     assert issubclass(PhysicsInvalidError, SimulationError)

@@ -226,8 +226,14 @@ def test_tuned_files_round_trip_with_the_budget_of_every_run(tmp_path) -> None:
         ("pid", np.array([900.0, 5e3, 20.0, 10.0, 3.0, 1500.0, 7e3, 30.0, 15.0, 4.0, 5.0])),
     ):
         d = DESIGNS[name]
-        doc = tuned_data(d, {"x": x, "cost": 0.1, "seed": 12}, Ts=0.02, budget=budget,
-                         command="rehabtwin tune coupled --ship", runs=runs)  # fmt: skip
+        doc = tuned_data(
+            d,
+            {"x": x, "cost": 0.1, "seed": 12},
+            Ts=0.02,
+            budget=budget,
+            command="rehabtwin tune coupled --ship",
+            runs=runs,
+        )
         assert doc["budget"]["runs"] == 2 and doc["budget"]["seeds"] == [11, 12]
         assert doc["budget"]["evaluations_per_run"] == 12 and doc["space"]["dim"] == d.space.dim
         f = tmp_path / d.file

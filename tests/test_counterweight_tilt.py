@@ -125,17 +125,25 @@ def _ellipse_runs(cfg: TwinConfig, omega: float, *, benches: bool = True):
     duration = 2 * (2 * math.pi / omega)  # two laps
     q0 = ref.joint(np.array([0.0]))[0]
     coupled = run_closed_loop(
-        MujocoPlant.from_scene("coupled", config=cfg), JointPID(Ts=TS), ref,
-        duration=duration, Ts=TS, q0=q0,
-    )  # fmt: skip
+        MujocoPlant.from_scene("coupled", config=cfg),
+        JointPID(Ts=TS),
+        ref,
+        duration=duration,
+        Ts=TS,
+        q0=q0,
+    )
     runs = {}
     t = np.arange(0.0, duration + 3 * TS, TS / 10)
     for j, joint in enumerate(("q1", "q12") if benches else ()):
         single = ArrayReference(t=t, q=ref.joint(t)[:, j], joint_names=(joint,))
         runs[joint] = run_closed_loop(
             MujocoPlant.from_scene(bench_scene(joint), config=cfg),
-            JointPID(Ts=TS, n_joints=1), single, duration=duration, Ts=TS, q0=q0[j : j + 1],
-        )  # fmt: skip
+            JointPID(Ts=TS, n_joints=1),
+            single,
+            duration=duration,
+            Ts=TS,
+            q0=q0[j : j + 1],
+        )
     return coupled, runs, duration / 2
 
 

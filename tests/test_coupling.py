@@ -142,14 +142,18 @@ def test_coupling_torque_is_the_off_diagonal_coupling_alone(payload):
         atol = 2e-3 if payload == 0 else 3e-2
         np.testing.assert_allclose(tau, inertial + velocity, rtol=2e-2, atol=atol)
         # one-tick record: the RMS of each part is its absolute value
-        rec = RunRecord(t=np.zeros(1), channels={"q": q[None], "qd": qd[None],
-                                                 "coupling_torque": tau[None]},
-                        meta={"joint_names": ["q1", "q12"], "Ts": 0.02})  # fmt: skip
+        rec = RunRecord(
+            t=np.zeros(1),
+            channels={"q": q[None], "qd": qd[None], "coupling_torque": tau[None]},
+            meta={"joint_names": ["q1", "q12"], "Ts": 0.02},
+        )
         parts = coupling_parts(rec, k)
-        np.testing.assert_allclose([parts["velocity"][j] for j in ("q1", "q12")],
-                                   np.abs(velocity), rtol=1e-6)  # fmt: skip
-        np.testing.assert_allclose([parts["inertial"][j] for j in ("q1", "q12")],
-                                   np.abs(inertial), rtol=2e-2, atol=atol)  # fmt: skip
+        np.testing.assert_allclose(
+            [parts["velocity"][j] for j in ("q1", "q12")], np.abs(velocity), rtol=1e-6
+        )
+        np.testing.assert_allclose(
+            [parts["inertial"][j] for j in ("q1", "q12")], np.abs(inertial), rtol=2e-2, atol=atol
+        )
 
 
 def test_reference_coupling_is_the_closed_form_along_a_known_motion():
@@ -166,8 +170,11 @@ def test_reference_coupling_is_the_closed_form_along_a_known_motion():
     d = q12 - q1
     tau1 = -(k * np.sin(d) * qdd12 + k * np.cos(d) * qd12**2)
     tau2 = -(k * np.sin(d) * qdd1 - k * np.cos(d) * qd1**2)
-    rec = RunRecord(t=t, channels={"q_ref": np.column_stack([q1, q12])},
-                    meta={"joint_names": ["q1", "q12"], "Ts": 0.002})  # fmt: skip
+    rec = RunRecord(
+        t=t,
+        channels={"q_ref": np.column_stack([q1, q12])},
+        meta={"joint_names": ["q1", "q12"], "Ts": 0.002},
+    )
     got = reference_coupling_rms(rec, k, start=0.1, stop=3.0)
     sel = (t >= 0.1) & (t < 3.0)
     assert got["q1"] == pytest.approx(np.sqrt(np.mean(tau1[sel] ** 2)), rel=1e-4)

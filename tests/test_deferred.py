@@ -24,8 +24,7 @@ def test_short_run_writes_the_table_and_equals_inline_runs(tmp_path: Path) -> No
     cond = {"payload": 3.0, "speed": 2.0, "counterweight": True}
     # two conditions that differ in payload only share the batches (a group of one runs inline)
     other = cond | {"payload": 0.0}
-    res = run_deferred(tmp_path, only=[cond, other], laps=0.15, figures=False,
-                       log=lambda _s: None)  # fmt: skip
+    res = run_deferred(tmp_path, only=[cond, other], laps=0.15, figures=False, log=lambda _s: None)
     rows = res["rows"]
     assert {(r["controller"], r["level"]) for r in rows} == {
         (c, lv) for c in CONTROLLERS for lv in LEVELS
@@ -39,13 +38,19 @@ def test_short_run_writes_the_table_and_equals_inline_runs(tmp_path: Path) -> No
     # compensations by the twin, which the batch must tell them too
     dur = 0.15 * 2 * math.pi / 2.0
     ref = {"kind": "ellipse", "omega": 2.0}
-    for ctrl, preset, level in (("pid", "nominal", "coupled"),
-                                ("pdc", "article", "coupled-article")):  # fmt: skip
-        spec = RunSpec(plant="coupled", twin=_twin(preset, cond), reference=ref,
-                       controller=ctrl, duration=dur)  # fmt: skip
+    for ctrl, preset, level in (
+        ("pid", "nominal", "coupled"),
+        ("pdc", "article", "coupled-article"),
+    ):
+        spec = RunSpec(
+            plant="coupled", twin=_twin(preset, cond), reference=ref, controller=ctrl, duration=dur
+        )
         alone = run_spec(spec).metrics
-        row = next(r for r in rows if r["controller"] == ctrl and r["level"] == level
-                   and r["payload"] == 3.0)  # fmt: skip
+        row = next(
+            r
+            for r in rows
+            if r["controller"] == ctrl and r["level"] == level and r["payload"] == 3.0
+        )
         assert row["q1_deg"] == pytest.approx(alone["joint_rmse_deg"]["q1"], rel=1e-9)
         assert row["q12_deg"] == pytest.approx(alone["joint_rmse_deg"]["q12"], rel=1e-9)
         assert row["handle_mm"] == pytest.approx(alone["handle_error_mm"]["rms_mm"], rel=1e-9)

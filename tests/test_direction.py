@@ -67,8 +67,11 @@ def test_inverted_encoder_reports_minus_q() -> None:
 
 
 def test_batched_plant_follows_each_twins_directions() -> None:
-    cfgs = [TwinConfig(), TwinConfig().with_overrides({"driver.direction_q1": -1}),
-            TwinConfig().with_overrides({"encoder.direction_q1": -1})]  # fmt: skip
+    cfgs = [
+        TwinConfig(),
+        TwinConfig().with_overrides({"driver.direction_q1": -1}),
+        TwinConfig().with_overrides({"encoder.direction_q1": -1}),
+    ]
     bp = BatchedPlant("bench", cfgs, nthread=1)
     dq = _push(bp, np.full((3, 1), 120.0), ticks=10)
     singles = [_push(MujocoPlant.from_scene("bench", c), [120.0], ticks=10) for c in cfgs]
@@ -92,10 +95,17 @@ def test_a_controller_told_a_mirrored_motor_is_refused_and_a_wiring_error_runs()
     with pytest.raises(SpecError, match=r"driver\.direction_q1"):
         run_spec(RunSpec(plant="coupled", controller="pid", twin=mirrored, duration=0.2))
     with pytest.raises(SpecError, match=r"encoder\.direction_q12"):
-        run_spec(RunSpec(plant="coupled", controller="pdc",
-                         twin={"encoder": {"direction_q12": -1}}, duration=0.2))  # fmt: skip
-    wiring = RunSpec(plant="coupled", controller="pid", twin=mirrored, controller_twin={},
-                     duration=1.0)  # fmt: skip
+        run_spec(
+            RunSpec(
+                plant="coupled",
+                controller="pdc",
+                twin={"encoder": {"direction_q12": -1}},
+                duration=0.2,
+            )
+        )
+    wiring = RunSpec(
+        plant="coupled", controller="pid", twin=mirrored, controller_twin={}, duration=1.0
+    )
     result = run_spec(wiring)
     ok = run_spec(RunSpec(plant="coupled", controller="pid", duration=1.0))
     assert result.metrics["joint_rmse_deg"]["q1"] > 10 * ok.metrics["joint_rmse_deg"]["q1"]

@@ -157,10 +157,39 @@ def test_runs_delete_nothing_foreign(tmp_path):
     out = tmp_path / "sweep_here"
     out.mkdir()
     mine = _foreign(out)
-    assert main(["sweep", "--out", str(out), "--payload", "0", "1", *QUICK, "--no-progress",
-                 "--records"]) == 0  # fmt: skip
-    assert main(["sweep", "--out", str(out), "--payload", "0", "2", *QUICK, "--no-progress",
-                 "--records", "--new"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "sweep",
+                "--out",
+                str(out),
+                "--payload",
+                "0",
+                "1",
+                *QUICK,
+                "--no-progress",
+                "--records",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "sweep",
+                "--out",
+                str(out),
+                "--payload",
+                "0",
+                "2",
+                *QUICK,
+                "--no-progress",
+                "--records",
+                "--new",
+            ]
+        )
+        == 0
+    )
     out2 = tmp_path / "cmp"
     out2.mkdir()
     mine2 = _foreign(out2)
@@ -283,12 +312,27 @@ def test_sigkill_mid_sweep_leaves_a_status_that_reads_interrupted(tmp_path):
     from experiments.store import read_status
 
     out = tmp_path / "killed"
-    argv = [sys.executable, "-m", "experiments", "sweep", "--out", str(out), "--backend",
-            "inline", "--grid", "payload.mass=0,0.5,1,1.5,2,2.5", "--duration", "3",
-            "--controller", "pid", "--no-progress"]  # fmt: skip
+    argv = [
+        sys.executable,
+        "-m",
+        "experiments",
+        "sweep",
+        "--out",
+        str(out),
+        "--backend",
+        "inline",
+        "--grid",
+        "payload.mass=0,0.5,1,1.5,2,2.5",
+        "--duration",
+        "3",
+        "--controller",
+        "pid",
+        "--no-progress",
+    ]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)  # fmt: skip
+    proc = subprocess.Popen(
+        argv, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not (out / "results.jsonl").exists():
         time.sleep(0.02)
@@ -310,8 +354,19 @@ def test_a_dask_sweep_without_workers_fails_after_its_timeout(tmp_path, capsys):
     # in-process (inproc:// address, no port opened), and no worker at all
     with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster:
         out = tmp_path / "d"
-        argv = ["sweep", "--out", str(out), "--payload", "0", *QUICK, "--no-progress",
-                "--scheduler", cluster.scheduler_address, "--worker-timeout", "1"]  # fmt: skip
+        argv = [
+            "sweep",
+            "--out",
+            str(out),
+            "--payload",
+            "0",
+            *QUICK,
+            "--no-progress",
+            "--scheduler",
+            cluster.scheduler_address,
+            "--worker-timeout",
+            "1",
+        ]
         t0 = time.perf_counter()
         assert main(argv) == 2
         wall = time.perf_counter() - t0
@@ -361,10 +416,12 @@ def test_a_dask_sweep_whose_last_worker_left_fails_after_its_timeout():
 
     # far more work than the worker's retirement takes, so cases are still queued when it goes
     specs = [RunSpec(controller="pid", duration=1.0 + 0.01 * k) for k in range(40)]
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
-                                  dashboard_address=None) as cluster:  # fmt: skip
-        results = execute(specs, backend="dask", scheduler=cluster.scheduler_address,
-                          worker_timeout=1.0)  # fmt: skip
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster:
+        results = execute(
+            specs, backend="dask", scheduler=cluster.scheduler_address, worker_timeout=1.0
+        )
         first = next(results)
         assert first.status == "ok"
         cluster.scale(0)  # the last worker leaves mid-sweep
@@ -388,8 +445,16 @@ def test_a_users_file_at_a_cases_record_name_survives(tmp_path, capsys, good):
     assert record_is_own(rec, h)
     rec.write_bytes(b"PK\x03\x04 the user's archive")
     before = _snapshot(sweep)
-    argv = ["sweep", "--out", str(sweep), "--grid", "payload.mass=0,1", "--records", *QUICK,
-            "--no-progress"]  # fmt: skip
+    argv = [
+        "sweep",
+        "--out",
+        str(sweep),
+        "--grid",
+        "payload.mass=0,1",
+        "--records",
+        *QUICK,
+        "--no-progress",
+    ]
     for extra in (["--fresh"], []):
         capsys.readouterr()
         assert main([*argv, *extra]) == 2

@@ -88,8 +88,9 @@ def test_an_open_hand_connect_is_invalid_and_says_what_keeps_it_closed() -> None
     hand_gap and the remedy (a smaller physics.timestep: the gap goes as h^2)."""
     from experiments.spec import RunSpec, evaluate
 
-    spec = RunSpec(twin={"patient": {"profile": "relaxed"}}, controller="pid", duration=0.4,
-                   score_start=0.2)  # fmt: skip
+    spec = RunSpec(
+        twin={"patient": {"profile": "relaxed"}}, controller="pid", duration=0.4, score_start=0.2
+    )
     res = run_spec(spec)
     assert res.ok and res.record["hand_gap"].max() < 1e-6
     rec = res.record

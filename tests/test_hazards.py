@@ -11,25 +11,78 @@ from experiments.hazards import HAZARDS, hazard_table, read_rows
 
 def _row(fault, ctrl, patient, t_f, *, det, by, F, v, travel, ok, pre=False):
     return {
-        "fault": fault, "joint": "q1", "controller": ctrl, "t_fault_s": t_f, "detected": det,
-        "latency_ms": 10.0 if det else math.nan, "stop_ms": 100.0, "travel_mm": travel,
-        "peak_speed_mps": v, "peak_force_N": F, "within_limits": ok, "patient": patient,
-        "status": "ok", "stopped_before_fault": pre, "tripped_by": by, "trip_s": t_f + 0.01,
+        "fault": fault,
+        "joint": "q1",
+        "controller": ctrl,
+        "t_fault_s": t_f,
+        "detected": det,
+        "latency_ms": 10.0 if det else math.nan,
+        "stop_ms": 100.0,
+        "travel_mm": travel,
+        "peak_speed_mps": v,
+        "peak_force_N": F,
+        "within_limits": ok,
+        "patient": patient,
+        "status": "ok",
+        "stopped_before_fault": pre,
+        "tripped_by": by,
+        "trip_s": t_f + 0.01,
         "cause": {"current": "driver", "pwm_runaway": "driver", "speed": "patient"}.get(by, ""),
-    }  # fmt: skip
+    }
 
 
 def test_the_table_reads_the_rows(tmp_path) -> None:
     rows = [
-        _row("driver_stuck", "pid", "relaxed", 1.0, det=True, by="current", F=20.0, v=0.2,
-             travel=30.0, ok=True),
-        _row("driver_stuck", "pdc", "weak", 2.0, det=True, by="pwm_runaway", F=25.0, v=0.6,
-             travel=250.0, ok=False),
-        _row("patient_spasm", "pid", "relaxed", 1.5, det=False, by="", F=90.0, v=0.4,
-             travel=80.0, ok=False),
-        _row("patient_spasm", "pid", "tremor", 1.5, det=False, by="speed", F=10.0, v=0.1,
-             travel=5.0, ok=True, pre=True),
-    ]  # fmt: skip
+        _row(
+            "driver_stuck",
+            "pid",
+            "relaxed",
+            1.0,
+            det=True,
+            by="current",
+            F=20.0,
+            v=0.2,
+            travel=30.0,
+            ok=True,
+        ),
+        _row(
+            "driver_stuck",
+            "pdc",
+            "weak",
+            2.0,
+            det=True,
+            by="pwm_runaway",
+            F=25.0,
+            v=0.6,
+            travel=250.0,
+            ok=False,
+        ),
+        _row(
+            "patient_spasm",
+            "pid",
+            "relaxed",
+            1.5,
+            det=False,
+            by="",
+            F=90.0,
+            v=0.4,
+            travel=80.0,
+            ok=False,
+        ),
+        _row(
+            "patient_spasm",
+            "pid",
+            "tremor",
+            1.5,
+            det=False,
+            by="speed",
+            F=10.0,
+            v=0.1,
+            travel=5.0,
+            ok=True,
+            pre=True,
+        ),
+    ]
     assert set(rows[0]) == set(COLUMNS)
     (tmp_path / "faults.csv").write_text(csv_text(rows))
     back = read_rows(tmp_path / "faults.csv")

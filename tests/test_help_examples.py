@@ -34,22 +34,68 @@ def _help(path: tuple[str, ...]) -> str:
 
 # (command whose help shows it, the example as printed, how it is run: argv with {out}, {tmp})
 EXAMPLES = [
-    (("ellipse",), "--set payload.mass=2 --set friction.enabled=false",
-     ["ellipse", "--out", "{out}", *QUICK, "--set", "payload.mass=2", "--set",
-      "friction.enabled=false"]),
-    (("ellipse",), "--fault '" + FAULT + "'",
-     ["ellipse", "--out", "{out}", "--controller", "pid", "--duration", "2.5", "--fault", FAULT,
-      "--supervisor", "{}"]),
-    (("ellipse",), "'{}' for its defaults",
-     ["ellipse", "--out", "{out}", *QUICK, "--supervisor", "{}"]),
-    (("ellipse",), """(e.g. {"payload": {"mass": 2.0}})""",
-     ["ellipse", "--out", "{out}", *QUICK, "--config", "{tmp}/twin.json"]),
-    (("sweep",), "e.g. motor.motor_constant=normal:0.0596,0.0030",
-     ["sweep", "--out", "{out}", *QUICK, "--mc", "2", "--no-progress", "--draw",
-      "motor.motor_constant=normal:0.0596,0.0030"]),
-    (("export",), "e.g. deadzone_width=2",
-     ["export", "--controller", "pid", "--out", "{out}", "--param", "deadzone_width=2"]),
-]  # fmt: skip
+    (
+        ("ellipse",),
+        "--set payload.mass=2 --set friction.enabled=false",
+        [
+            "ellipse",
+            "--out",
+            "{out}",
+            *QUICK,
+            "--set",
+            "payload.mass=2",
+            "--set",
+            "friction.enabled=false",
+        ],
+    ),
+    (
+        ("ellipse",),
+        "--fault '" + FAULT + "'",
+        [
+            "ellipse",
+            "--out",
+            "{out}",
+            "--controller",
+            "pid",
+            "--duration",
+            "2.5",
+            "--fault",
+            FAULT,
+            "--supervisor",
+            "{}",
+        ],
+    ),
+    (
+        ("ellipse",),
+        "'{}' for its defaults",
+        ["ellipse", "--out", "{out}", *QUICK, "--supervisor", "{}"],
+    ),
+    (
+        ("ellipse",),
+        """(e.g. {"payload": {"mass": 2.0}})""",
+        ["ellipse", "--out", "{out}", *QUICK, "--config", "{tmp}/twin.json"],
+    ),
+    (
+        ("sweep",),
+        "e.g. motor.motor_constant=normal:0.0596,0.0030",
+        [
+            "sweep",
+            "--out",
+            "{out}",
+            *QUICK,
+            "--mc",
+            "2",
+            "--no-progress",
+            "--draw",
+            "motor.motor_constant=normal:0.0596,0.0030",
+        ],
+    ),
+    (
+        ("export",),
+        "e.g. deadzone_width=2",
+        ["export", "--controller", "pid", "--out", "{out}", "--param", "deadzone_width=2"],
+    ),
+]
 #: Flags an ``e.g. --flag`` of some help names, each run by an entry above.
 RUN_FLAGS = {"--set", "--fault"}
 
@@ -79,8 +125,9 @@ def test_the_sweep_file_of_the_help_is_accepted_as_printed(tmp_path, capsys):
     runs: flags win over it, so a tiny budget keeps the test short."""
     parser = dict(_leaves(build_parser()))[("sweep",)]
     text = parser.format_help()
-    block = text.split("Sweep file (--file sweep.toml); flags given on the command line win over "
-                       "the file:\n", 1)[1].split("\nValid controllers", 1)[0]  # fmt: skip
+    block = text.split(
+        "Sweep file (--file sweep.toml); flags given on the command line win over the file:\n", 1
+    )[1].split("\nValid controllers", 1)[0]
     toml = textwrap.dedent(block)
     assert "known = []" in toml and "[grid]" in toml and "[mc]" in toml
     (tmp_path / "sweep.toml").write_text(toml)
@@ -127,8 +174,19 @@ def test_sweep_patient_reaches_every_case_and_the_summary(tmp_path, capsys):
     assert "| patient |" in header
     assert "| patient |" not in (tmp_path / "free" / "summary.md").read_text().splitlines()[0]
     capsys.readouterr()
-    argv = ["sweep", "--out", str(tmp_path / "b"), "--plant", "bench", "--patient", "relaxed",
-            "--payload", "0", *QUICK, "--no-progress"]  # fmt: skip
+    argv = [
+        "sweep",
+        "--out",
+        str(tmp_path / "b"),
+        "--plant",
+        "bench",
+        "--patient",
+        "relaxed",
+        "--payload",
+        "0",
+        *QUICK,
+        "--no-progress",
+    ]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "plant 'bench' has none" in err

@@ -270,13 +270,16 @@ def _tree(tmp_path: Path, files: Mapping[str, str]) -> Path:
 
 
 def test_the_checker_sees_an_upward_import(tmp_path: Path) -> None:
-    root = _tree(tmp_path, {
-        "experiments/registry.py": "X = 1\n",
-        "controllers/export.py": "from experiments.registry import X\n",
-        "twin/plant.py": "def f():\n    from controllers import export\n",
-        "identification/fit.py": "from ..controllers.export import Y\n",
-        "models/scene.py": "import twin.plant\n",
-    })  # fmt: skip
+    root = _tree(
+        tmp_path,
+        {
+            "experiments/registry.py": "X = 1\n",
+            "controllers/export.py": "from experiments.registry import X\n",
+            "twin/plant.py": "def f():\n    from controllers import export\n",
+            "identification/fit.py": "from ..controllers.export import Y\n",
+            "models/scene.py": "import twin.plant\n",
+        },
+    )
     edges, _ = graph(root)
     bad = layer_violations(edges)
     assert any(b.startswith("controllers.export -> experiments.registry") for b in bad)
@@ -287,29 +290,35 @@ def test_the_checker_sees_an_upward_import(tmp_path: Path) -> None:
 
 
 def test_the_checker_sees_a_cycle_through_type_checking_and_functions(tmp_path: Path) -> None:
-    root = _tree(tmp_path, {
-        "twin/a.py": (
-            "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from twin.b import B\n"
-        ),
-        "twin/b.py": "def f():\n    from twin import c\n",
-        "twin/c.py": "from twin.a import *\n",
-        "twin/d.py": "import twin.a\n",
-    })  # fmt: skip
+    root = _tree(
+        tmp_path,
+        {
+            "twin/a.py": (
+                "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from twin.b import B\n"
+            ),
+            "twin/b.py": "def f():\n    from twin import c\n",
+            "twin/c.py": "from twin.a import *\n",
+            "twin/d.py": "import twin.a\n",
+        },
+    )
     edges, _ = graph(root)
     assert cycles(edges) == [["twin.a", "twin.b", "twin.c"]]
 
 
 def test_the_checker_sees_a_hidden_import_away_from_the_edge(tmp_path: Path) -> None:
-    root = _tree(tmp_path, {
-        "experiments/cmd_run.py": "def main():\n    from experiments import spec\n",
-        "experiments/spec.py": (
-            "def f():\n    import json\n    import scipy.signal\n    import control\n"
-            "class A:\n    def g(self):\n        from twin import plant, fit\n"
-        ),
-        "twin/plant.py": "",
-        "twin/fit.py": "from twin import solve\n",  # heavy through twin.solve
-        "twin/solve.py": "import numpy\nimport scipy.optimize\n",
-    })  # fmt: skip
+    root = _tree(
+        tmp_path,
+        {
+            "experiments/cmd_run.py": "def main():\n    from experiments import spec\n",
+            "experiments/spec.py": (
+                "def f():\n    import json\n    import scipy.signal\n    import control\n"
+                "class A:\n    def g(self):\n        from twin import plant, fit\n"
+            ),
+            "twin/plant.py": "",
+            "twin/fit.py": "from twin import solve\n",  # heavy through twin.solve
+            "twin/solve.py": "import numpy\nimport scipy.optimize\n",
+        },
+    )
     _, imports = graph(root)
     assert heavy_modules(imports) == {"twin.fit", "twin.solve"}
     assert hidden_imports(imports) == [

@@ -125,14 +125,20 @@ def test_driver_columns_apply_each_twins_own_driver():
     voltage, V_s (|u| - dz) / (255 - dz) above the dead zone; one shared driver stays a config."""
     from twin.driver import DriverColumns, driver_columns
 
-    drivers = [DriverConfig(supply_voltage=24.0, deadzone=15), DriverConfig(supply_voltage=24.0),
-               DriverConfig(supply_voltage=12.0, deadzone=55)]  # fmt: skip
+    drivers = [
+        DriverConfig(supply_voltage=24.0, deadzone=15),
+        DriverConfig(supply_voltage=24.0),
+        DriverConfig(supply_voltage=12.0, deadzone=55),
+    ]
     cols = driver_columns(drivers)
     assert isinstance(cols, DriverColumns) and cols.deadzone.shape == (3, 1)
     v = pwm_to_voltage(np.array([[135.0, -10.0], [135.0, -10.0], [135.0, -300.0]]), cols)
     dz0 = drivers[1].deadzone
-    expected = [[24 * 120 / 240, 0.0], [24 * (135 - dz0) / (255 - dz0), -24 * (10 - dz0) /
-                (255 - dz0) if dz0 < 10 else 0.0], [12 * 80 / 200, -12.0]]  # fmt: skip
+    expected = [
+        [24 * 120 / 240, 0.0],
+        [24 * (135 - dz0) / (255 - dz0), -24 * (10 - dz0) / (255 - dz0) if dz0 < 10 else 0.0],
+        [12 * 80 / 200, -12.0],
+    ]
     np.testing.assert_allclose(v, expected, rtol=1e-15)
     assert driver_columns([drivers[0], drivers[0]]) is drivers[0]
 

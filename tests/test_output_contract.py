@@ -56,8 +56,10 @@ TARGET: dict[tuple[str, ...], list[str]] = {
 def record(tmp_path_factory) -> Path:
     """A run record for the commands that read one (a short ellipse run)."""
     base = tmp_path_factory.mktemp("rec")
-    assert main(["ellipse", "--out", str(base / "run"), "--duration", "0.3",
-                 "--controller", "pid"]) == 0  # fmt: skip
+    assert (
+        main(["ellipse", "--out", str(base / "run"), "--duration", "0.3", "--controller", "pid"])
+        == 0
+    )
     return base / "run" / "record.npz"
 
 
@@ -139,8 +141,9 @@ def held(tmp_path_factory, record):
         for o in _declared(_argv(path, out, record)).all():
             folders.setdefault(path, set()).add(Path(o.folder))
     every = sorted({str(f) for fs in folders.values() for f in fs})
-    proc = subprocess.Popen([sys.executable, "-c", HOLDER, *every], cwd=ROOT,
-                            stdout=subprocess.PIPE, text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-c", HOLDER, *every], cwd=ROOT, stdout=subprocess.PIPE, text=True
+    )
     assert proc.stdout is not None and proc.stdout.readline().strip() == "held"
     yield base, proc.pid
     proc.kill()
@@ -233,8 +236,21 @@ def test_a_rerun_removes_only_its_own_commands_earlier_files(tmp_path):
 def test_render_replaces_a_foreign_video_only_with_force(tmp_path, record, capsys):
     out = tmp_path / "v.gif"
     out.write_bytes(b"GIF89a the user's own animation")
-    base = ["render", str(record), "--out", str(out), "--quiet", "--width", "64",
-            "--height", "48", "--fps", "5", "--end", "0.1"]  # fmt: skip
+    base = [
+        "render",
+        str(record),
+        "--out",
+        str(out),
+        "--quiet",
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--fps",
+        "5",
+        "--end",
+        "0.1",
+    ]
     assert main(base) == 2
     assert out.read_bytes() == b"GIF89a the user's own animation"
     assert main([*base, "--force"]) == 0
@@ -256,8 +272,18 @@ def test_a_model_edit_between_two_runs_of_a_sweep_recomputes(tmp_path, monkeypat
     for name, path in list(models.SCENES.items()):
         monkeypatch.setitem(models.SCENES, name, copy / Path(path).name)
     out = tmp_path / "sweep"
-    argv = ["sweep", "--out", str(out), "--payload", "0", "--duration", "0.5",
-            "--controller", "pid", "--no-progress"]  # fmt: skip
+    argv = [
+        "sweep",
+        "--out",
+        str(out),
+        "--payload",
+        "0",
+        "--duration",
+        "0.5",
+        "--controller",
+        "pid",
+        "--no-progress",
+    ]
 
     def rmse() -> float:
         (row,) = [json.loads(x) for x in (out / "results.jsonl").read_text().splitlines()]
@@ -354,8 +380,19 @@ def test_a_paper_folder_written_before_manifests_is_adopted(tmp_path, capsys):
     theirs: the files of the paper's names are its own, a re-run goes on; a file of a paper
     pattern it cannot recognise by name (``sections/notes.json``) still refuses it, and so does
     a folder without a section record; the user's other files survive."""
-    tiny = ["--epochs", "2", "--settings", "1x3", "--sine-duration", "2",
-            "--ellipse-duration", "1", "--no-progress", "--only", "gains6_8"]  # fmt: skip
+    tiny = [
+        "--epochs",
+        "2",
+        "--settings",
+        "1x3",
+        "--sine-duration",
+        "2",
+        "--ellipse-duration",
+        "1",
+        "--no-progress",
+        "--only",
+        "gains6_8",
+    ]
     out = tmp_path / "paper"
     (out / "figures").mkdir(parents=True)
     (out / "report.md").write_text("# The article regenerated on the twin\n(the old report)\n")
@@ -368,8 +405,14 @@ def test_a_paper_folder_written_before_manifests_is_adopted(tmp_path, capsys):
     assert main(argv) == 2  # no section record: nothing vouches for report.md
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
     (out / "sections").mkdir()
-    record = {"section": "gains6_8", "status": "ok", "inputs": {"budget": "old"},
-              "markdown": "", "data": None, "error": None}  # fmt: skip
+    record = {
+        "section": "gains6_8",
+        "status": "ok",
+        "inputs": {"budget": "old"},
+        "markdown": "",
+        "data": None,
+        "error": None,
+    }
     (out / "sections" / "gains6_8.json").write_text(json.dumps(record))
     (out / "sections" / "notes.json").write_bytes(b'{"mine": 1}')
     assert main(argv) == 2  # a sections/ file that is not a section of the paper's

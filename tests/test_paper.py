@@ -193,8 +193,14 @@ def test_a_failing_section_is_reported_and_the_others_kept(
 
 def test_help_states_defaults_and_units() -> None:
     text = build_parser(only="paper")._subparsers._group_actions[0].choices["paper"].format_help()
-    for s in ("--full", "--no-progress", "(default: 1)", "--sine-duration S", "s (quick 100",
-              "ITxAG"):  # fmt: skip
+    for s in (
+        "--full",
+        "--no-progress",
+        "(default: 1)",
+        "--sine-duration S",
+        "s (quick 100",
+        "ITxAG",
+    ):
         assert s in text
 
 

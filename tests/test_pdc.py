@@ -18,9 +18,17 @@ from twin.units import deg_to_rad, rad_to_deg
 TS = TSModel.article().Ts  # the model's own period (the TS plant runs only at it)
 # the article's Table 6 poles (intact in the text extraction)
 TABLE6 = np.array(
-    [[0.2676, 0.6735], [0.2180, 0.3513], [0.1654, 0.4146], [0.3994, 0.2308],
-     [0.6410, 0.2691], [0.2778, 0.3491], [0.8130, 0.3941], [0.9900, 0.5299]]
-)  # fmt: skip
+    [
+        [0.2676, 0.6735],
+        [0.2180, 0.3513],
+        [0.1654, 0.4146],
+        [0.3994, 0.2308],
+        [0.6410, 0.2691],
+        [0.2778, 0.3491],
+        [0.8130, 0.3941],
+        [0.9900, 0.5299],
+    ]
+)
 
 
 @pytest.fixture(scope="module")

@@ -128,8 +128,14 @@ def test_tracking_png_units_caption(tmp_path):
     _png_ok(tmp_path / "t.png")
     _assert_units(fig)
     cap = fig.get_suptitle()
-    for part in ("synthetic", "controller pid", "coupled twin", "payload 2 kg", "Ts = 0.05 s",
-                 "scored 1–3 s"):  # fmt: skip
+    for part in (
+        "synthetic",
+        "controller pid",
+        "coupled twin",
+        "payload 2 kg",
+        "Ts = 0.05 s",
+        "scored 1–3 s",
+    ):
         assert part in cap, (part, cap)
     # the error panel's RMS is over the scoring window only: the offset is constant, so 1 deg
     assert "RMS (scored): q₁ 1 deg" in " ".join(ax.get_title() for ax in fig.axes)

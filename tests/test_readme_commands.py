@@ -324,8 +324,9 @@ def _cases() -> list[pytest.param]:
         if cmd.startswith("make "):
             target = cmd.split()[1]
             if cmd in SKIP:
-                cases.append(pytest.param(where, cmd, id=cmd,
-                                          marks=pytest.mark.skip(reason=SKIP[cmd])))  # fmt: skip
+                cases.append(
+                    pytest.param(where, cmd, id=cmd, marks=pytest.mark.skip(reason=SKIP[cmd]))
+                )
                 continue
             for sub in _make_recipe(target):
                 computed.add(_same_run(_argv(sub)))
@@ -346,8 +347,13 @@ def _cases() -> list[pytest.param]:
 def test_the_readme_reader_finds_the_documented_commands():
     cmds = [c for _, c in readme_commands()]
     # what the README documents today (a command dropped from the reader would silently go)
-    for must in ("rehabtwin identify ts --out", "rehabtwin tune validate --out",
-                 "rehabtwin view --live", "rehabtwin paper --out", "make run"):  # fmt: skip
+    for must in (
+        "rehabtwin identify ts --out",
+        "rehabtwin tune validate --out",
+        "rehabtwin view --live",
+        "rehabtwin paper --out",
+        "make run",
+    ):
         assert any(c.startswith(must) for c in cmds), must
     assert not any("[" in c or "DIR" in c.split() or "|" in c for c in cmds), cmds
     assert _make_recipe("run") and all(c.startswith("rehabtwin ") for c in _make_recipe("run"))

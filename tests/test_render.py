@@ -172,9 +172,26 @@ def test_cli_render_gif_and_still(tmp_path, run, gl_ok):
 
     rec_path = run.save(tmp_path / "record.npz")
     out, still = tmp_path / "clip.gif", tmp_path / "still.png"
-    argv = ["render", str(tmp_path), "--out", str(out), "--width", "64", "--height", "48",
-            "--quality", "high", "--no-key",
-            "--fps", "5", "--camera", "top", "--still", str(still), "--quiet"]  # fmt: skip
+    argv = [
+        "render",
+        str(tmp_path),
+        "--out",
+        str(out),
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--quality",
+        "high",
+        "--no-key",
+        "--fps",
+        "5",
+        "--camera",
+        "top",
+        "--still",
+        str(still),
+        "--quiet",
+    ]
     assert main(argv) == 0
     assert iio.imread(out, index=None).shape[:3] == (5, 48, 64)  # 0.95 s at 5 fps
     assert iio.imread(still).shape == (48, 64, 3)
@@ -370,8 +387,13 @@ def test_paths_drawn_where_mujoco_draws_them_and_never_hidden(run, gl_ok):
     cam = video_camera(opts, [track], top + 0.003)
     track.pose(0.5)
     with OffscreenRenderer(plant.model, w, h, shadowsize=1024, msaa=0) as r:
-        r.set_camera(None, azimuth=cam.azimuth, elevation=cam.elevation,
-                     distance=cam.distance, lookat=cam.lookat)  # fmt: skip
+        r.set_camera(
+            None,
+            azimuth=cam.azimuth,
+            elevation=cam.elevation,
+            distance=cam.distance,
+            lookat=cam.lookat,
+        )
         r.set_flags(shadow=False, reflection=False)
         r.update(plant.data)
         r.add_polyline(lifted, (0.0, 0.3, 0.0, 1.0), 1.0)  # MuJoCo draws the same points
@@ -419,8 +441,18 @@ def _components(mask: np.ndarray, min_px: int = 4) -> int:
 def test_top_camera_shows_the_path_once_even_with_reflection(run, gl_ok):
     w, h = 240, 180
     green = (0.15, 0.85, 0.25, 1.0)
-    opts = VideoOptions(width=w, height=h, fps=1, end=0.0, camera="top", quality="high",
-                        trail=False, key=False, label=False, reference_rgba=green)  # fmt: skip
+    opts = VideoOptions(
+        width=w,
+        height=h,
+        fps=1,
+        end=0.0,
+        camera="top",
+        quality="high",
+        trail=False,
+        key=False,
+        label=False,
+        reference_rgba=green,
+    )
     (frame,) = _frames(run, opts)
     assert _components(_near(frame, green, 40)) == 1
     # the check can see a doubled path: MuJoCo's own line geoms are reflected by the floor
@@ -494,8 +526,13 @@ def test_fitted_camera_keeps_robot_and_paths_clear_of_the_panels(run, gl_ok):
     assert key_bottom > 0.1 * h  # there is a band to keep clear
     pts, _ = _fit_points([track], robot_top(plant) + 0.003)
     with OffscreenRenderer(plant.model, w, h) as r:
-        r.set_camera(None, azimuth=cam.azimuth, elevation=cam.elevation,
-                     distance=cam.distance, lookat=cam.lookat)  # fmt: skip
+        r.set_camera(
+            None,
+            azimuth=cam.azimuth,
+            elevation=cam.elevation,
+            distance=cam.distance,
+            lookat=cam.lookat,
+        )
         r.update(plant.data)
         xy = r.project(pts)  # checked against MuJoCo's own drawing above
     assert np.all(np.isfinite(xy))

@@ -25,8 +25,12 @@ def test_reference_sections_default_to_the_article_and_round_trip():
     e = reference_config({"kind": "ellipse"})
     assert isinstance(e, EllipseReferenceConfig)
     assert (e.a, e.b, e.xc, e.yc, e.omega) == (
-        C.ELLIPSE_A, C.ELLIPSE_B, C.ELLIPSE_XC, C.ELLIPSE_YC, 1.0,
-    )  # fmt: skip
+        C.ELLIPSE_A,
+        C.ELLIPSE_B,
+        C.ELLIPSE_XC,
+        C.ELLIPSE_YC,
+        1.0,
+    )
     assert e.period() == pytest.approx(2 * math.pi)
     s = reference_config({"kind": "sine", "frequency": 0.01})
     assert isinstance(s, SineReferenceConfig) and s.period() == pytest.approx(100.0)

@@ -56,9 +56,16 @@ def _bump(base: np.ndarray, k: int, value) -> np.ndarray:
 def test_quiet_record_has_no_violation():
     res = assess(_record())
     assert res["valid"] and res["violations"] == []
-    assert set(res["checked"]) >= {"loop_gap", "workspace_radius_min", "workspace_radius_max",
-                                   "coupler_angle", "handle_speed", "current_peak",
-                                   "winding_temperature", "pwm_saturation_fraction"}  # fmt: skip
+    assert set(res["checked"]) >= {
+        "loop_gap",
+        "workspace_radius_min",
+        "workspace_radius_max",
+        "coupler_angle",
+        "handle_speed",
+        "current_peak",
+        "winding_temperature",
+        "pwm_saturation_fraction",
+    }
 
 
 @pytest.mark.parametrize(
@@ -154,8 +161,9 @@ def test_limits_validation_and_dict_roundtrip():
 
 def _ellipse(mass: float) -> RunRecord:
     plant = MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": mass}))
-    return run_closed_loop(plant, JointPID(Ts=0.05), EllipseReference(), duration=4 * math.pi,
-                           Ts=0.05)  # fmt: skip
+    return run_closed_loop(
+        plant, JointPID(Ts=0.05), EllipseReference(), duration=4 * math.pi, Ts=0.05
+    )
 
 
 def test_nominal_ellipse_is_valid_and_quiet():

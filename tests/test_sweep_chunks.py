@@ -74,8 +74,12 @@ def test_bad_chunk_refused(bad) -> None:
 def test_interrupt_keeps_the_finished_chunks(tmp_path, monkeypatch) -> None:
     """Ctrl-C during the third chunk: the two finished chunks are in the store, one write each,
     status interrupted with their count; the re-run computes only the rest."""
-    definition = SweepDefinition(grid={"payload.mass": [0.3 * i for i in range(6)]},
-                                 controllers=["pid"], duration=0.4, Ts=0.02)  # fmt: skip
+    definition = SweepDefinition(
+        grid={"payload.mass": [0.3 * i for i in range(6)]},
+        controllers=["pid"],
+        duration=0.4,
+        Ts=0.02,
+    )
     calls = []
     real = ex.run_batch
 
@@ -141,8 +145,12 @@ def test_first_rows_written_before_the_big_chunks_and_kept_on_interrupt(
 ) -> None:
     """chunk = 4 but the first plant has 2 twins: its rows are in the store before the second
     plant starts; a Ctrl-C in the middle of the second (after some ticks) keeps them."""
-    definition = SweepDefinition(grid={"payload.mass": [0.3 * i for i in range(6)]},
-                                 controllers=["pid"], duration=0.4, Ts=0.02)  # fmt: skip
+    definition = SweepDefinition(
+        grid={"payload.mass": [0.3 * i for i in range(6)]},
+        controllers=["pid"],
+        duration=0.4,
+        Ts=0.02,
+    )
     monkeypatch.setattr(ex, "FIRST_CHUNK", 2)
     out = tmp_path / "s"
     rows_at_start: list[int] = []

@@ -121,8 +121,9 @@ def test_a_stream_of_specs_gives_the_rows_of_the_listed_specs(backend):
     stream = (s for s in specs)
     if backend == "dask":
         distributed = pytest.importorskip("distributed")
-        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
-                                      dashboard_address=None) as cluster:  # fmt: skip
+        with distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
+        ) as cluster:
             got = rows_by_hash(
                 execute(stream, backend="dask", chunk=2, scheduler=cluster.scheduler_address)
             )
@@ -174,8 +175,9 @@ def test_the_summary_written_a_row_at_a_time_equals_the_whole_table(tmp_path):
     """summary.md / .csv written line by line from a re-readable source are the tables the
     list-based builders give for the same rows."""
     out = tmp_path / "s"
-    definition = SweepDefinition(grid={"payload.mass": [0.0, 1.0]}, controllers=["pid", "pdc"],
-                                 duration=DURATION_S, Ts=0.02)  # fmt: skip
+    definition = SweepDefinition(
+        grid={"payload.mass": [0.0, 1.0]}, controllers=["pid", "pdc"], duration=DURATION_S, Ts=0.02
+    )
     result = run_sweep(out, definition, progress=False)
     rows = result["store"].rows(result["hashes"])
     header, cells, raw = summary_table(rows, definition.parameters)

@@ -282,9 +282,14 @@ def test_camera_fits_the_given_points():
     fov, aspect, fill = math.radians(30), 1.6, 0.9
     for window in ((0.0, 1.0), (0.0, 0.7)):
         pos, look = fit_camera(
-            pts, azimuth=math.radians(-120), elevation=math.radians(-52), fov=fov,
-            aspect=aspect, fill=fill, window=window,
-        )  # fmt: skip
+            pts,
+            azimuth=math.radians(-120),
+            elevation=math.radians(-52),
+            fov=fov,
+            aspect=aspect,
+            fill=fill,
+            window=window,
+        )
         f = (look - pos) / np.linalg.norm(look - pos)
         r = np.cross(f, [0, 0, 1])
         r /= np.linalg.norm(r)

@@ -93,8 +93,17 @@ def patient_run():
     from experiments.cmd_view import live_spec
 
     ref = EllipseReference()
-    settings = {"a": ref.a, "b": ref.b, "xc": ref.xc, "yc": ref.yc, "omega": ref.omega,
-                "payload": 0.0, "patient": "spastic", "Ts": 0.02, "duration": 1.0}  # fmt: skip
+    settings = {
+        "a": ref.a,
+        "b": ref.b,
+        "xc": ref.xc,
+        "yc": ref.yc,
+        "omega": ref.omega,
+        "payload": 0.0,
+        "patient": "spastic",
+        "Ts": 0.02,
+        "duration": 1.0,
+    }
     result = run_spec(live_spec("pid", settings))
     assert result.record is not None and "arm_q" in result.record
     return result.record
@@ -268,8 +277,11 @@ def test_live_mode_shows_the_arm_of_the_loop_it_is_handed():
         qs, qe = plant.data.qpos[ix.qadr]
         # a live plant's body poses are MuJoCo's kinematics at the start of its last physics
         # substep (mj_step), its qpos after it: they agree within one substep of motion
-        placed = {"shoulder_x": cfg.shoulder_x, "shoulder_y": cfg.shoulder_y,
-                   "heading": cfg.heading}  # fmt: skip
+        placed = {
+            "shoulder_x": cfg.shoulder_x,
+            "shoulder_y": cfg.shoulder_y,
+            "heading": cfg.heading,
+        }
         _arm_check(viewer, qs, qe, placed, atol=5e-4)
         # the camera fit takes the arm in: its torso, around the shoulder, is in the fitted points
         assert viewer._view_points()[:, 1].max() >= cfg.shoulder_y
