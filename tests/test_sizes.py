@@ -18,11 +18,14 @@
   must be aligned in the same sense.  Files whose markers are not cleaned yet are named in
   :data:`SKIP_FILES` with their count of unaligned markers (exact: the count only goes down, with
   this list).
+* **Speed.**  One AST pass over the code per session (:func:`long_functions` is cached), about
+  1 s of CPU for the whole module.
 """
 
 from __future__ import annotations
 
 import ast
+import functools
 import io
 import tokenize
 from collections import defaultdict
@@ -179,8 +182,10 @@ def function_sizes(source: str) -> dict[str, int]:
     return out
 
 
+@functools.cache
 def long_functions() -> dict[str, int]:
-    """Every function of :data:`CODE_DIRS` over :data:`MAX_CODE_LINES`: key -> code lines."""
+    """Every function of :data:`CODE_DIRS` over :data:`MAX_CODE_LINES`: key -> code lines
+    (read once per session)."""
     out = {}
     for path in _python_files(CODE_DIRS):
         for name, n in function_sizes(path.read_text(encoding="utf-8")).items():
