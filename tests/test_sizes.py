@@ -113,7 +113,6 @@ SKIP_FILES: dict[str, int] = {
     "tests/test_sampling_cli.py": 1,
     "tests/test_sensing.py": 1,
     "tests/test_shipped.py": 1,
-    "tests/test_supervisor_rules.py": 9,
     "tests/test_tracking_pdc.py": 1,
     "tests/test_ts_plant_period.py": 1,
     "twin/batch.py": 5,

@@ -336,8 +336,9 @@ def _runaway_bound(u: float, w: float) -> float:
 def test_pwm_runaway_bound_and_persistence(u: float, w: float, side: float) -> None:
     settings = only(runaway_margin=DEFAULT.runaway_margin, persist=DEFAULT.persist)
     i_q1 = side * _runaway_bound(u, w)
-    script = Script(q=moving((w, 0.0)), u=lambda t: np.array([u, 0.0]),
-                    i=after(T0, np.array([i_q1, 0.0])))  # fmt: skip
+    script = Script(
+        q=moving((w, 0.0)), u=lambda t: np.array([u, 0.0]), i=after(T0, np.array([i_q1, 0.0]))
+    )
     t, reason = run(settings, script).trip()
     if side < 1:
         assert t is None
@@ -359,8 +360,9 @@ def test_emf_plausibility_tolerance_window_and_persistence(side: float, trips: b
     # the encoder moves at w = side x emf_tol on q1 with no current and no command: back-EMF
     # speed 0
     w = side * DEFAULT.emf_tol
-    settings = only(emf_tol=DEFAULT.emf_tol, speed_window=DEFAULT.speed_window,
-                    persist=DEFAULT.persist)  # fmt: skip
+    settings = only(
+        emf_tol=DEFAULT.emf_tol, speed_window=DEFAULT.speed_window, persist=DEFAULT.persist
+    )
     t, reason = run(settings, Script(q=moving((w, 0.0), T0))).trip()
     if not trips:
         assert t is None
@@ -407,9 +409,13 @@ def test_emf_plausibility_counts_the_back_emf_speed() -> None:
 
 @pytest.mark.parametrize(
     ("i", "trips"),
-    [(DEFAULT.current_max * 1.001, True), (DEFAULT.current_max, False),
-     (DEFAULT.current_max * 0.999, False), (-DEFAULT.current_max * 1.001, True)],
-)  # fmt: skip
+    [
+        (DEFAULT.current_max * 1.001, True),
+        (DEFAULT.current_max, False),
+        (DEFAULT.current_max * 0.999, False),
+        (-DEFAULT.current_max * 1.001, True),
+    ],
+)
 def test_current_trips_above_the_peak(i: float, trips: bool) -> None:
     tr = run(only(current_max=DEFAULT.current_max), Script(i=after(T0, np.array([0.0, i]))))
     assert tr.trip() == ((T0, "current") if trips else (None, None))
@@ -448,8 +454,10 @@ def test_i2t_current_is_the_continuous_rating() -> None:
 def test_following_error_trips_above_its_maximum(err: float, trips: bool, joint: int) -> None:
     off = np.zeros(2)
     off[joint] = err
-    tr = run(only(following_error_max=DEFAULT.following_error_max),
-             Script(q_ref=after(T0, POSE + off, POSE)))  # fmt: skip
+    tr = run(
+        only(following_error_max=DEFAULT.following_error_max),
+        Script(q_ref=after(T0, POSE + off, POSE)),
+    )
     assert tr.trip() == ((T0, "following_error") if trips else (None, None))
 
 
@@ -470,8 +478,9 @@ def test_speed_trips_above_the_handle_speed(side: float, direction: tuple[float,
     # Jacobian) barely moves
     window = 0.02
     n = round(T0 / TS) + round(window / TS) + 1
-    tr = run(only(speed_max=DEFAULT.speed_max, speed_filter=window),
-             Script(q=moving(tuple(w), T0)), n=n)  # fmt: skip
+    tr = run(
+        only(speed_max=DEFAULT.speed_max, speed_filter=window), Script(q=moving(tuple(w), T0)), n=n
+    )
     if side < 1:
         assert tr.trip()[0] is None
     else:  # the window's speed: side * v (t - T0) / 0.02 passes v once the window is full
@@ -567,9 +576,20 @@ def test_reason_is_the_first_failing_check_in_priority_order() -> None:
     both = only(current_max=DEFAULT.current_max, following_error_max=0.1)
     s = Script(i=after(T0, np.array([11.0, 0.0])), q_ref=after(T0, POSE + 0.2, POSE))
     assert run(both, s).trip() == (T0, "current")
-    assert list(CHECKS) == ["watchdog", "supply", "encoder_frozen", "pwm_runaway",
-                            "emf_plausibility", "current", "i2t", "following_error", "speed",
-                            "envelope", "force", "force_crosscheck"]  # fmt: skip
+    assert list(CHECKS) == [
+        "watchdog",
+        "supply",
+        "encoder_frozen",
+        "pwm_runaway",
+        "emf_plausibility",
+        "current",
+        "i2t",
+        "following_error",
+        "speed",
+        "envelope",
+        "force",
+        "force_crosscheck",
+    ]
 
 
 # ------------------------------------------------------------------------------ the stops
@@ -822,8 +842,9 @@ def test_a_motion_trip_with_the_hand_pushing_on_a_plausible_drive_is_the_patient
 def test_a_motion_trip_on_an_implausible_drive_is_the_robots_whatever_the_hand() -> None:
     # 30 N at the grip, but q1's encoder moves at 3 rad/s with no current (back-EMF speed 0,
     # mismatch 3 > emf_tol): the drive is implausible, the motion is the robot's
-    script = Script(q=moving((3.0, 0.0)), q_ref=after(T0, POSE + 10.0, POSE),
-                    F=lambda t: np.array([30.0, 0.0]))  # fmt: skip
+    script = Script(
+        q=moving((3.0, 0.0)), q_ref=after(T0, POSE + 10.0, POSE), F=lambda t: np.array([30.0, 0.0])
+    )
     settings = only(following_error_max=0.1, emf_tol=1.0, persist=1.0, reaction="cause")
     tr = run(settings, script)
     assert tr.trip()[1] == "following_error" and _cause(tr) == "motion"
@@ -835,8 +856,7 @@ def test_yield_is_a_force_limited_damped_hold_then_a_controlled_stop() -> None:
     with the hand force still above patient_force after yield_time, a controlled stop."""
     w = (0.5, -0.2)
     F = 100.0  # above yield_force (70 N): the hold gives way by 70 / 100
-    script = Script(q=moving(w), q_ref=after(T0, POSE + 10.0, POSE),
-                    F=lambda t: np.array([0.0, F]))  # fmt: skip
+    script = Script(q=moving(w), q_ref=after(T0, POSE + 10.0, POSE), F=lambda t: np.array([0.0, F]))
     tr = run(only(following_error_max=0.1, reaction="cause"), script, n=400)
     k0 = round(T0 / TS)
     assert tr.state[k0, 0] == 3
@@ -852,8 +872,10 @@ def test_yield_is_a_force_limited_damped_hold_then_a_controlled_stop() -> None:
 
 def test_yield_holds_on_once_the_event_is_over() -> None:
     # 30 N at the grip until T0 + 0.2 s, none after: the hold stays (power on), no stop
-    script = Script(q_ref=after(T0, POSE + 0.2, POSE),
-                    F=lambda t: np.array([30.0 if t < T0 + 0.2 else 0.0, 0.0]))  # fmt: skip
+    script = Script(
+        q_ref=after(T0, POSE + 0.2, POSE),
+        F=lambda t: np.array([30.0 if t < T0 + 0.2 else 0.0, 0.0]),
+    )
     tr = run(only(following_error_max=0.1, reaction="cause"), script, n=400)
     assert np.all(tr.state[round(T0 / TS) :, 0] == 3)
     assert np.all(tr.plant.mode == DRIVE_NORMAL)
