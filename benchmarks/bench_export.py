@@ -3,8 +3,9 @@
 Run: ``.venv/bin/python benchmarks/bench_export.py [--repeats 20]``.  For ``pdc``, ``pid`` and
 ``pdc-article`` (shipped tunings, nominal calibration twin):
 
-1. one ellipse lap (2 pi s, Ts 0.02 s: 314 ticks) of the Python controller on the coupled twin,
-   with the spec's sensing stages, records what the controller saw each tick;
+1. one ellipse lap (2 pi s at Ts = ``twin.constants.ARTICLE_TS_ASSUMED_S``) of the Python
+   controller on the coupled twin, with the spec's sensing stages, records what the controller
+   saw each tick;
 2. per-tick cost on this CPU, medians, all measured in this process on those same inputs:
    the Python controller's ``compute`` (``perf_counter_ns`` around each call), the compiled C
    ``step`` in a C harness (``clock_gettime`` around each call, ``-O2 -ffp-contract=off``, the
@@ -20,12 +21,18 @@ Run: ``.venv/bin/python benchmarks/bench_export.py [--repeats 20]``.  For ``pdc`
    lap's inputs replayed into the firmware of each export: cycles per tick (median / max)
    on an ATmega2560 at 16 MHz (simavr, exact cycles) and a Cortex-M4F (QEMU instruction
    counts times the stated CPI, at 72 MHz), the worst case (every tick in the no-root
-   fallback), the share of Ts = 20 ms, where the time goes (``expf``: the firmware's expf
+   fallback), the share of Ts, where the time goes (``expf``: the firmware's expf
    probe times the counting build's calls per tick; the TS inverse: cycles regressed on the
    TS-firing evaluations per tick), the duty against the Python controller on every tick, and
    the emulator's wall time per simulated second; and, for the AVR, cheaper PDC variants
    (``--expf table``, a reduced inverse) with their accuracy cost in the twin (SIL, two laps).
    ``--no-pil`` skips 5 (no toolchains).
+6. ``--supervisor-only``: the safety supervisor's C unit (``rehabtwin export --supervisor``) on
+   both targets: the Python supervisor records what it reads on one lap of ``pdc`` (armed: every
+   check every instant) and on a patient's spasm under ``reaction = "cause"`` (the grip sensor,
+   the yield, the stop); its inputs are replayed into each target's firmware; cycles per instant
+   (median / max) and per tick's command, their share of the supervisor's period and of Ts (the
+   instants of one tick plus its command), the trips against the Python supervisor's, sizes.
 """
 
 from __future__ import annotations
@@ -47,6 +54,7 @@ from controllers.export.sil import SIL_FLAGS, SILController
 from experiments.exporting import export_controller
 from experiments.running import build_parts, build_stages, run_spec
 from experiments.spec import RunSpec
+from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.loop import run_closed_loop
 
 CONTROLLERS = ("pdc", "pid", "pdc-article")
@@ -62,7 +70,7 @@ AVR_VARIANTS: tuple[tuple[str, dict[str, Any]], ...] = (
     ("both, 17-point grid", {"expf": "table",
                              "inverse": {"n_grid": 17, "n_bisect": 0, "n_newton": 3}}),
 )  # fmt: skip
-TS_S = 0.02
+TS_S = ARTICLE_TS_ASSUMED_S
 
 _HARNESS = r"""
 #define _POSIX_C_SOURCE 199309L
@@ -251,7 +259,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=20, help="passes over the lap (C harness)")
     ap.add_argument("--no-pil", action="store_true", help="skip the target measurements")
     ap.add_argument("--pil-only", action="store_true", help="only the target measurements")
+    ap.add_argument("--supervisor-only", action="store_true",
+                    help="only the supervisor's C unit on the targets (item 6)")  # fmt: skip
     args = ap.parse_args()
+    if args.supervisor_only:
+        supervisor_table()
+        return
     if args.pil_only:
         pil_tables(args)
         return
@@ -375,7 +388,6 @@ def _twin_rmse(directory: Path, name: str) -> tuple[float, float]:
 
 def pil_tables(args: argparse.Namespace) -> None:
     """Item 5 of the module docstring: measured cycles on both targets."""
-    from controllers.export.pil import M4F_CPI, M4F_CPI_RANGE, PILController
     from controllers.export.targets import TARGETS, install_hint, require
 
     for t in TARGETS.values():
@@ -383,57 +395,84 @@ def pil_tables(args: argparse.Namespace) -> None:
             require(t.name, pil=True)
         except Exception as exc:
             raise SystemExit(f"{exc}\n(install: {install_hint(t)}; or run with --no-pil)") from None
-    rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="bench_pil_") as tmp:
         root = Path(tmp)
-        laps = {}
-        for name, fx in TARGET_CASES:
-            if name not in laps:
-                laps[name] = _lap_inputs(name)
-            spec, seen, ref = laps[name]
-            label = name + (" (fixed point)" if fx else "")
-            for target in TARGETS:
-                d = root / f"{target}_{name}_{int(fx)}"
-                res = export_controller(name, d, fixed_point=fx, measure=False, target=target)
-                _, py, _ = build_parts(spec)
-                pil = PILController(res.directory, reference=ref, Ts=spec.Ts)
-                expf_cycles = pil.probe("expf")
-                st = _replay(pil, seen, py)
-                ops = _counts(res.directory, ref, seen, res.prefix) if not fx else []
-                row: dict[str, Any] = {"name": label, "target": target, "stats": st,
-                                       "expf": expf_cycles,
-                                       "where": _where(st, ops, expf_cycles, 2)}  # fmt: skip
-                m = json.loads(res.manifest.read_text())
-                if m["kind"] == "pdc" and m["parameters"]["ff_state"] != "none":
-                    far = PILController(res.directory, reference=_Far(ref), Ts=spec.Ts)
-                    row["worst"] = _replay(far, seen[:10])
-                    far.close()
-                row["sizes"] = m["target_measurement"]
-                pil.close()
-                rows.append(row)
-                print(f"  measured {label} on {target}", flush=True)
-        # cheaper PDC variants for the AVR, with their accuracy cost in the twin
-        spec, seen, ref = laps["pdc"]
-        base_dir = root / "host_pdc"
-        export_controller("pdc", base_dir, measure=False)
-        base = _twin_rmse(base_dir, "pdc")
-        variants: list[tuple[str, dict[str, Any], tuple[float, float]]] = []
-        for label, opts in AVR_VARIANTS:
-            d = root / f"avr_{len(variants)}"
-            res = export_controller("pdc", d, measure=False, target="atmega2560", **opts)
+        laps: dict[str, Any] = {}
+        rows = _target_rows(root, laps)
+        base, variants, seen = _avr_variants(root, laps)
+    _print_target_rows(rows, seen)
+    _print_variants(base, variants)
+
+
+def _target_rows(root: Path, laps: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every controller of TARGET_CASES on every target: cycles, probes, sizes."""
+    from controllers.export.pil import PILController
+    from controllers.export.targets import TARGETS
+
+    rows: list[dict[str, Any]] = []
+    for name, fx in TARGET_CASES:
+        if name not in laps:
+            laps[name] = _lap_inputs(name)
+        spec, seen, ref = laps[name]
+        label = name + (" (fixed point)" if fx else "")
+        for target in TARGETS:
+            d = root / f"{target}_{name}_{int(fx)}"
+            res = export_controller(name, d, fixed_point=fx, measure=False, target=target)
             _, py, _ = build_parts(spec)
             pil = PILController(res.directory, reference=ref, Ts=spec.Ts)
+            expf_cycles = pil.probe("expf")
             st = _replay(pil, seen, py)
+            ops = _counts(res.directory, ref, seen, res.prefix) if not fx else []
+            row: dict[str, Any] = {"name": label, "target": target, "stats": st,
+                                   "expf": expf_cycles,
+                                   "where": _where(st, ops, expf_cycles, 2)}  # fmt: skip
+            m = json.loads(res.manifest.read_text())
+            if m["kind"] == "pdc" and m["parameters"]["ff_state"] != "none":
+                far = PILController(res.directory, reference=_Far(ref), Ts=spec.Ts)
+                row["worst"] = _replay(far, seen[:10])
+                far.close()
+            row["sizes"] = m["target_measurement"]
             pil.close()
-            hd = root / f"host_{len(variants)}"
-            export_controller("pdc", hd, measure=False, **opts)
-            variants.append((label, st, _twin_rmse(hd, "pdc")))
-    print(f"\nmeasured on the targets (PIL; one lap of {len(seen)} ticks replayed; Ts = 20 ms; "
-          f"AVR: simavr, exact cycles at 16 MHz; M4F: QEMU instructions x CPI {M4F_CPI:g} "
-          f"(interval {M4F_CPI_RANGE[0]:g}-{M4F_CPI_RANGE[1]:g}) at 72 MHz):")  # fmt: skip
+            rows.append(row)
+            print(f"  measured {label} on {target}", flush=True)
+    return rows
+
+
+def _avr_variants(root: Path, laps: dict[str, Any]) -> tuple[Any, list[Any], list[Any]]:
+    """Cheaper PDC variants for the AVR, with their accuracy cost in the twin."""
+    from controllers.export.pil import PILController
+
+    spec, seen, ref = laps["pdc"]
+    base_dir = root / "host_pdc"
+    export_controller("pdc", base_dir, measure=False)
+    base = _twin_rmse(base_dir, "pdc")
+    variants: list[tuple[str, dict[str, Any], tuple[float, float]]] = []
+    for label, opts in AVR_VARIANTS:
+        d = root / f"avr_{len(variants)}"
+        res = export_controller("pdc", d, measure=False, target="atmega2560", **opts)
+        _, py, _ = build_parts(spec)
+        pil = PILController(res.directory, reference=ref, Ts=spec.Ts)
+        st = _replay(pil, seen, py)
+        pil.close()
+        hd = root / f"host_{len(variants)}"
+        export_controller("pdc", hd, measure=False, **opts)
+        variants.append((label, st, _twin_rmse(hd, "pdc")))
+    return base, variants, seen
+
+
+def _print_target_rows(rows: list[dict[str, Any]], seen: list[Any]) -> None:
+    """The target tables: cycles and fit, the expf probe, sizes."""
+    from controllers.export.pil import M4F_CPI, M4F_CPI_RANGE
+    from controllers.export.targets import TARGETS
+
+    print(f"\nmeasured on the targets (PIL; one lap of {len(seen)} ticks replayed; "
+          f"Ts = {1e3 * TS_S:g} ms; AVR: simavr, exact cycles at 16 MHz; M4F: QEMU instructions "
+          f"x CPI {M4F_CPI:g} (interval {M4F_CPI_RANGE[0]:g}-{M4F_CPI_RANGE[1]:g}) at 72 MHz):"
+          )  # fmt: skip
     print("| controller | target | cycles / tick, median / max | time, median / max | "
-          "% of Ts, max | worst case (no-root fallback) | fits 20 ms? | where the time goes "
-          "(median tick) | duty vs Python, max | PIL wall s per simulated s |")  # fmt: skip
+          f"% of Ts, max | worst case (no-root fallback) | fits {1e3 * TS_S:g} ms? | where the "
+          "time goes (median tick) | duty vs Python, max | PIL wall s per simulated s |"
+          )  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         st, hz = r["stats"], r["stats"]["clock_hz"]
@@ -464,12 +503,16 @@ def pil_tables(args: argparse.Namespace) -> None:
         print(f"| {r['name']} | {r['target']} | {z['object']['text']} | {z['object']['rodata']} "
               f"| {z['stack_step_bytes']} | {r['stats']['stack_high_water_bytes']} | "
               f"{z['firmware']['flash_bytes']} |")  # fmt: skip
+
+
+def _print_variants(base: tuple[float, float], variants: list[Any]) -> None:
+    """The AVR variants' table."""
     print(f"\ncheaper PDC variants on the ATmega2560 (16 MHz), accuracy in the twin (SIL, two "
           f"laps, second-lap joint RMSE; the full export: q1 {base[0]:.4f}, q12 {base[1]:.4f} "
           "deg):")  # fmt: skip
     print(
-        "| variant | cycles / tick, median / max | % of Ts, max | fits 20 ms? | duty vs the "
-        "Python law, max (counts) | joint RMSE q1 / q12 (deg) | ΔRMSE q1 / q12 (deg) |"
+        f"| variant | cycles / tick, median / max | % of Ts, max | fits {1e3 * TS_S:g} ms? | duty "
+        "vs the Python law, max (counts) | joint RMSE q1 / q12 (deg) | ΔRMSE q1 / q12 (deg) |"
     )
     print("|---|---|---|---|---|---|---|")
     for label, st, (q1, q12) in variants:
@@ -478,6 +521,123 @@ def pil_tables(args: argparse.Namespace) -> None:
             f"| {label} | {st['cycles_median']:,.0f} / {st['cycles_max']:,.0f} | "
             f"{100 * st['share_of_Ts_max']:.1f} % | {fits} | {st['duty_max_diff']:g} | "
             f"{q1:.4f} / {q12:.4f} | {q1 - base[0]:+.4f} / {q12 - base[1]:+.4f} |"
+        )
+
+
+#: The supervisor's recorded runs: (label, spec fields).
+SUPERVISOR_CASES: tuple[tuple[str, dict[str, Any]], ...] = (
+    ("one lap, armed (no fault)", {"supervisor": {}, "duration": LAP_S}),
+    ("patient spasm, reaction cause (yield, stop)", {"supervisor": {"reaction": "cause"},
+     "duration": 2.5, "faults": [{"kind": "patient_spasm", "start": 0.5, "joint": "all",
+                                  "muscles": "flexors", "level": 0.5}], "patient": True}),
+)  # fmt: skip
+
+
+def _supervisor_recording(fields: dict[str, Any]) -> tuple[RunSpec, Any]:
+    """Run the Python supervisor recording (controllers.export.sil_supervisor) on a case."""
+    from controllers.export.sil_supervisor import RecordingSupervisor
+    from experiments.fault_campaign import _with_patient
+    from twin.supervisor import Supervisor
+
+    f = dict(fields)
+    twin: dict[str, Any] = {"payload": {"mass": 1.5}}
+    if f.pop("patient", False):
+        twin = _with_patient(twin, "relaxed")
+    spec = RunSpec(controller="pdc", twin=twin, seed=7, **f)
+    plant, ctrl, ref = build_parts(spec)
+    stages = [RecordingSupervisor.like(s) if type(s) is Supervisor else s
+              for s in build_stages(spec)]  # fmt: skip
+    run_closed_loop(plant, ctrl, ref, duration=spec.duration, Ts=spec.Ts, stages=stages)
+    rec = next(s for s in stages if isinstance(s, RecordingSupervisor))
+    return spec, rec
+
+
+def _same_trips(events: list[Any], outs: list[dict[str, Any]]) -> int:
+    """Calls where the C unit's state, reason, cause or override differ from Python's."""
+    return sum(
+        1
+        for e, o in zip(events, outs, strict=True)
+        if e.kind == "instant"
+        and any(int(e.outputs[k]) != int(o[k]) for k in ("state", "reason", "cause", "override"))
+    )
+
+
+def supervisor_table() -> None:
+    """Item 6 of the module docstring: the supervisor's C unit on both targets."""
+    from controllers.export.pil_supervisor import PILSupervisor
+    from controllers.export.sil_supervisor import replay
+    from controllers.export.supervisor import export_supervisor
+    from controllers.export.targets import TARGETS, install_hint, require
+    from twin.supervisor import SupervisorConfig
+
+    for t in TARGETS.values():
+        try:
+            require(t.name, pil=True)
+        except Exception as exc:
+            raise SystemExit(f"{exc}\n(install: {install_hint(t)})") from None
+    rows: list[Any] = []
+    with tempfile.TemporaryDirectory(prefix="bench_sv_") as tmp:
+        for label, fields in SUPERVISOR_CASES:
+            spec, rec = _supervisor_recording(fields)
+            for target in TARGETS:
+                d = Path(tmp) / f"{target}_{len(rows)}"
+                cfg = SupervisorConfig.from_dict(dict(fields["supervisor"]))
+                export_supervisor(cfg, d, Ts=spec.Ts, measure=False, target=target)
+                pil = PILSupervisor(d)
+                t0 = time.perf_counter()
+                outs = replay(rec.events, pil)
+                wall = time.perf_counter() - t0
+                st = pil.statistics()
+                pil.close()
+                m = json.loads((d / "manifest.json").read_text())
+                rows.append((label, target, st, _same_trips(rec.events, outs), wall, spec, m))
+                print(f"  measured the supervisor ({label}) on {target}", flush=True)
+    _print_supervisor_table(rows)
+
+
+def _print_supervisor_table(rows: list[Any]) -> None:
+    from controllers.export.pil import M4F_CPI, M4F_CPI_RANGE
+
+    print(
+        f"\nthe supervisor's C unit on the targets (PIL; the Python supervisor's inputs "
+        f"replayed; Ts = {1e3 * TS_S:g} ms; AVR: simavr, exact cycles at 16 MHz; M4F: QEMU "
+        f"instructions x CPI {M4F_CPI:g}, % at the interval's top {M4F_CPI_RANGE[1]:g}):"
+    )
+    print(
+        "| case | target | cycles / instant, median / max | time / instant, max | % of its "
+        "period, max | command, cycles max | % of Ts per tick, max | fits? | calls unlike "
+        "Python | PIL wall (s) |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for label, target, st, diff, wall, spec, _m in rows:
+        per_tick = max(1, round(spec.Ts / st["period_s"]))
+        top = 1.0 if target == "atmega2560" else M4F_CPI_RANGE[1] / M4F_CPI
+        tick = (per_tick * st["cycles_max"] + (st["command_cycles_max"] or 0.0)) * top
+        share = tick / st["clock_hz"] / TS_S
+        share_p = st["cycles_max"] * top / st["clock_hz"] / st["period_s"]
+        fits = "yes" if share_p < 1 else "**no**"
+        print(
+            f"| {label} | {target} | {st['cycles_median']:,.0f} / {st['cycles_max']:,.0f} | "
+            f"{1e3 * st['time_max_s']:.3f} ms | {100 * share_p:.2f} % | "
+            f"{st['command_cycles_max']:,.0f} | {100 * share:.2f} % | {fits} | {diff} | "
+            f"{wall:.2f} |"
+        )
+    print("\nsizes of the supervisor unit on the targets:")
+    print(
+        "| target | code (B) | const (B) | stack of instant (B) | PIL stack high-water (B) | "
+        "firmware flash / RAM (B) |"
+    )
+    print("|---|---|---|---|---|---|")
+    seen = set()
+    for _label, target, st, _d, _w, _s, m in rows:
+        if target in seen:
+            continue
+        seen.add(target)
+        z = m["target_measurement"]
+        print(
+            f"| {target} | {z['object']['text']} | {z['object']['rodata']} | "
+            f"{z['stack_step_bytes']} | {st['stack_high_water_bytes']} | "
+            f"{z['firmware']['flash_bytes']} / {z['firmware']['ram_bytes']} |"
         )
 
 
