@@ -341,27 +341,10 @@ def train_anfis(
     """
     opt = AnfisOptions() if options is None else options
     X, y = _as_xy(X, y, "training data")
-    if isinstance(init, TSModel):
-        model0 = init
-        if model0.n_inputs != X.shape[1]:
-            raise TSModelError(f"initial model has {model0.n_inputs} inputs, X has {X.shape[1]}")
-    else:
-        model0 = grid_initial_model(
-            X, init, input_names=input_names, output_name=output_name, Ts=Ts
-        )
+    model0 = _initial_model(X, init, input_names=input_names, output_name=output_name, Ts=Ts)
     d = X.shape[1]
     n_par = model0.n_rules * (d + 1)
-    if X.shape[0] < n_par:
-        raise ConfigError(
-            f"{X.shape[0]} training samples cannot determine {n_par} consequent parameters "
-            f"({model0.n_rules} rules x {d + 1}); give more data or fewer MFs"
-        )
-    if check is not None:
-        Xc, yc = _as_xy(check[0], check[1], "checking data")
-        if Xc.shape[1] != d:
-            raise ValueError(f"checking data have {Xc.shape[1]} inputs, training data {d}")
-        XcT = np.ascontiguousarray(Xc.T)
-        XcaT = np.vstack([XcT, np.ones((1, Xc.shape[0]))])
+    checking = None if check is None else _checking_design(check, d)
     prem = _Premise(model0)
     span = np.ptp(X, axis=0)
     min_sigma = np.where(span > 0, span, 1.0) * MIN_SIGMA_FRACTION
@@ -383,10 +366,8 @@ def train_anfis(
         e = y - yhat
         rmse = math.sqrt(float(e @ e) / e.size)
         train_err.append(rmse)
-        if check is not None:
-            hc, _ = prem.firing(XcT)
-            yc_hat = theta @ _design(hc, XcaT)
-            score = float(np.sqrt(np.mean((yc - yc_hat) ** 2)))
+        if checking is not None:
+            score = _check_rmse(prem, theta, *checking)
             check_err.append(score)
         else:
             score = rmse
@@ -398,13 +379,7 @@ def train_anfis(
             break
         if ep == opt.epochs - 1:
             break
-        f = theta.reshape(-1, d + 1) @ XaT
-        gc, gs = prem.gradient(h, zs, f, yhat, e)
-        norm = math.sqrt(sum(float(g @ g) for g in gc) + sum(float(g @ g) for g in gs))
-        if norm > 0:
-            for i in range(d):
-                prem.c[i] -= ss * gc[i] / norm
-                prem.s[i] = np.maximum(prem.s[i] - ss * gs[i] / norm, min_sigma[i])
+        _premise_step(prem, h, zs, theta.reshape(-1, d + 1) @ XaT, yhat, e, ss, min_sigma)
         change = _step_change(train_err, ep, last_inc, last_dec) if ep >= 4 else 0
         if change < 0:
             ss *= opt.step_decrease
@@ -436,3 +411,76 @@ def train_anfis(
         stopped_by_goal=stopped,
         meta=meta,
     )
+
+
+def _initial_model(
+    X: NDArray[np.float64],
+    init: TSModel | int | tuple[int, ...],
+    *,
+    input_names: tuple[str, ...] | None,
+    output_name: str,
+    Ts: float | None,
+) -> TSModel:
+    """The model training starts from (``init``, or a grid partition of ``X`` with ``init`` MFs
+    per input); refused when the data cannot determine its consequent parameters."""
+    if isinstance(init, TSModel):
+        model0 = init
+        if model0.n_inputs != X.shape[1]:
+            raise TSModelError(f"initial model has {model0.n_inputs} inputs, X has {X.shape[1]}")
+    else:
+        model0 = grid_initial_model(
+            X, init, input_names=input_names, output_name=output_name, Ts=Ts
+        )
+    d = X.shape[1]
+    n_par = model0.n_rules * (d + 1)
+    if X.shape[0] < n_par:
+        raise ConfigError(
+            f"{X.shape[0]} training samples cannot determine {n_par} consequent parameters "
+            f"({model0.n_rules} rules x {d + 1}); give more data or fewer MFs"
+        )
+    return model0
+
+
+def _checking_design(
+    check: tuple[ArrayLike, ArrayLike], d: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The checking data as the epochs read them: ``(y, X^T, [X^T; 1])``."""
+    Xc, yc = _as_xy(check[0], check[1], "checking data")
+    if Xc.shape[1] != d:
+        raise ValueError(f"checking data have {Xc.shape[1]} inputs, training data {d}")
+    XcT = np.ascontiguousarray(Xc.T)
+    XcaT = np.vstack([XcT, np.ones((1, Xc.shape[0]))])
+    return yc, XcT, XcaT
+
+
+def _check_rmse(
+    prem: _Premise,
+    theta: NDArray[np.float64],
+    yc: NDArray[np.float64],
+    XcT: NDArray[np.float64],
+    XcaT: NDArray[np.float64],
+) -> float:
+    """The model's RMSE on the checking data (the targets' units)."""
+    hc, _ = prem.firing(XcT)
+    yc_hat = theta @ _design(hc, XcaT)
+    return float(np.sqrt(np.mean((yc - yc_hat) ** 2)))
+
+
+def _premise_step(
+    prem: _Premise,
+    h: Any,
+    zs: Any,
+    f: NDArray[np.float64],
+    yhat: NDArray[np.float64],
+    e: NDArray[np.float64],
+    ss: float,
+    min_sigma: NDArray[np.float64],
+) -> None:
+    """One backward pass: the premise's centres and widths moved a step ``ss`` along the
+    normalised gradient, the widths kept at least ``min_sigma``."""
+    gc, gs = prem.gradient(h, zs, f, yhat, e)
+    norm = math.sqrt(sum(float(g @ g) for g in gc) + sum(float(g @ g) for g in gs))
+    if norm > 0:
+        for i in range(len(gc)):
+            prem.c[i] -= ss * gc[i] / norm
+            prem.s[i] = np.maximum(prem.s[i] - ss * gs[i] / norm, min_sigma[i])
