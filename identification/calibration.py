@@ -505,14 +505,7 @@ def calibrate(
     """
     _require_sysid()
     base = TwinConfig() if base_config is None else copy.deepcopy(base_config)
-    unknown = [f for f in fit if f not in FITTABLE]
-    if unknown or not fit:
-        raise CalibrationError(f"unknown or no parameters {unknown}; fittable: {sorted(FITTABLE)}")
-    for k, (lo, hi) in (bounds or {}).items():
-        if k not in FITTABLE or not (FITTABLE[k][0] <= lo < hi <= FITTABLE[k][1]):
-            raise CalibrationError(
-                f"bounds for {k!r} must lie inside {FITTABLE.get(k)} with lo < hi, got {(lo, hi)}"
-            )
+    _check_fit_request(fit, bounds)
     data.require(20, "calibration")
     if np.ptp(data.u) == 0:
         raise DataError("the PWM record is constant: it cannot excite the twin")
@@ -525,36 +518,7 @@ def calibrate(
         return prob, *prob.run(max_iters)
 
     if ts_bounds is not None:
-        lo, hi = sorted(float(v) for v in ts_bounds)
-        m_lo, m_hi = max(1, math.ceil(lo / dt - 1e-9)), math.floor(hi / dt + 1e-9)
-        if m_lo > m_hi:
-            raise CalibrationError(f"no multiple of the physics step {dt} s lies in {ts_bounds}")
-        cache: dict[int, tuple] = {}
-
-        def cost_of(m_float: float) -> float:
-            m = round(m_float)
-            if m not in cache:
-                cache[m] = fit_at(m * dt)
-                search.append((m * dt, cache[m][3]))
-                if log is not None:
-                    log(f"  Ts = {m * dt:.4g} s: cost {cache[m][3]:.6g} deg^2")
-            return cache[m][3]
-
-        scipy.optimize.minimize_scalar(
-            cost_of, bounds=(m_lo, m_hi), method="bounded", options={"xatol": 0.5, "maxiter": 12}
-        )
-        # the bounded search works on a rounded objective: finish with an integer local search
-        m_best = min(cache, key=lambda m: cache[m][3])
-        while True:
-            for m in (m_best - 1, m_best + 1):
-                if m_lo <= m <= m_hi:
-                    cost_of(m)
-            m_new = min(cache, key=lambda m: cache[m][3])
-            if m_new == m_best:
-                break
-            m_best = m_new
-        prob, opt_params, result, _ = cache[m_best]
-        ts_used = m_best * dt
+        (prob, opt_params, result, _), ts_used = _search_ts(fit_at, ts_bounds, dt, search, log)
     else:
         ts_used = data.Ts if Ts is None else float(Ts)
         prob, opt_params, result, _ = fit_at(ts_used)
@@ -571,14 +535,7 @@ def calibrate(
         sim = simulate_bench(data.u, ts_used, config=c, q0=float(data.y[0]))
         return sim.y_deg
 
-    # fit over the windows at the optimum: prediction = record + residual (deg)
-    win_pred, win_meas = [], []
-    b = prob.burn_in
-    for (s0, s1), r in zip(prob.windows, prob.residual_star, strict=True):
-        meas_w = data.y_deg[s0 + 1 + b : s1] - (data.y_deg[s0 + 1] if b else 0.0)
-        win_meas.append(meas_w)
-        win_pred.append(meas_w + np.asarray(r).ravel())
-    wm, wp = np.concatenate(win_meas), np.concatenate(win_pred)
+    wm, wp = _window_fit(prob, data)
     y_fit = free_run(cfg)
     y_nom = free_run(base)
     y_meas = data.y_deg
@@ -609,3 +566,72 @@ def calibrate(
             "driver_model": DriverConfig.__doc__.splitlines()[0] if DriverConfig.__doc__ else "",
         },
     )
+
+
+def _check_fit_request(fit: tuple[str, ...], bounds: dict[str, tuple[float, float]] | None) -> None:
+    """The parameters to fit are :data:`FITTABLE`'s (at least one) and each bound lies inside
+    its :data:`FITTABLE` range with lo < hi."""
+    unknown = [f for f in fit if f not in FITTABLE]
+    if unknown or not fit:
+        raise CalibrationError(f"unknown or no parameters {unknown}; fittable: {sorted(FITTABLE)}")
+    for k, (lo, hi) in (bounds or {}).items():
+        if k not in FITTABLE or not (FITTABLE[k][0] <= lo < hi <= FITTABLE[k][1]):
+            raise CalibrationError(
+                f"bounds for {k!r} must lie inside {FITTABLE.get(k)} with lo < hi, got {(lo, hi)}"
+            )
+
+
+def _search_ts(
+    fit_at: Any,
+    ts_bounds: tuple[float, float],
+    dt: float,
+    search: list[tuple[float, float]],
+    log: Any,
+) -> tuple[tuple[Any, ...], float]:
+    """Search the sampling period over the multiples of the physics step ``dt`` (s) inside
+    ``ts_bounds`` (s): a bounded scalar search on the fit's cost, then an integer local search.
+
+    Each period tried is appended to ``search`` as ``(Ts s, cost deg^2)``.  Returns the best
+    fit (``fit_at``'s tuple) and its period, s.
+    """
+    lo, hi = sorted(float(v) for v in ts_bounds)
+    m_lo, m_hi = max(1, math.ceil(lo / dt - 1e-9)), math.floor(hi / dt + 1e-9)
+    if m_lo > m_hi:
+        raise CalibrationError(f"no multiple of the physics step {dt} s lies in {ts_bounds}")
+    cache: dict[int, tuple] = {}
+
+    def cost_of(m_float: float) -> float:
+        m = round(m_float)
+        if m not in cache:
+            cache[m] = fit_at(m * dt)
+            search.append((m * dt, cache[m][3]))
+            if log is not None:
+                log(f"  Ts = {m * dt:.4g} s: cost {cache[m][3]:.6g} deg^2")
+        return cache[m][3]
+
+    scipy.optimize.minimize_scalar(
+        cost_of, bounds=(m_lo, m_hi), method="bounded", options={"xatol": 0.5, "maxiter": 12}
+    )
+    # the bounded search works on a rounded objective: finish with an integer local search
+    m_best = min(cache, key=lambda m: cache[m][3])
+    while True:
+        for m in (m_best - 1, m_best + 1):
+            if m_lo <= m <= m_hi:
+                cost_of(m)
+        m_new = min(cache, key=lambda m: cache[m][3])
+        if m_new == m_best:
+            break
+        m_best = m_new
+    return cache[m_best], m_best * dt
+
+
+def _window_fit(prob: Any, data: IOData) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The fit over the windows at the optimum: the measured angles and the prediction
+    (record + residual), deg, of every window, concatenated."""
+    win_pred, win_meas = [], []
+    b = prob.burn_in
+    for (s0, s1), r in zip(prob.windows, prob.residual_star, strict=True):
+        meas_w = data.y_deg[s0 + 1 + b : s1] - (data.y_deg[s0 + 1] if b else 0.0)
+        win_meas.append(meas_w)
+        win_pred.append(meas_w + np.asarray(r).ravel())
+    return np.concatenate(win_meas), np.concatenate(win_pred)

@@ -62,7 +62,6 @@ LONG: dict[str, str] = {
     "controllers/tracking_pdc.py::_tick": "i26 / i22c (controller, in flight)",
     "controllers/tracking_pdc.py::TrackingPDC.__init__": "i26 / i22c (controller, in flight)",
     "controllers/article_readings.py::_run": "i22c (reading study, in flight)",
-    "identification/calibration.py::calibrate": "i26 (self-calibration, in flight)",
 }
 
 #: Files with ``# fmt: skip`` markers not yet cleaned: path -> count of unaligned markers.
