@@ -321,83 +321,105 @@ def invert_one(cen, ivar, rules, coef, j, EA, Y0, h, eu, y, hint, grid, gv, n_go
     G = grid.shape[0]
     for g in range(G):
         gv[g] = np.nan
-    nc = G - 1
     cell = -1
     if math.isfinite(hint):  # a NaN hint: no cell, as argmin over NaN distances gives
-        i0 = 0
-        best = np.inf
-        for i in range(nc):
-            dd = abs(0.5 * (grid[i] + grid[i + 1]) - hint)
-            if dd < best:
-                best = dd
-                i0 = i
-        left = i0 - 1
-        right = i0 + 1
-        i = i0
-        while True:
-            if math.isnan(gv[i]):
-                gv[i] = fval(cen, ivar, rules, coef, j, EA, Y0, grid[i], h, eu) - y
-            if math.isnan(gv[i + 1]):
-                gv[i + 1] = fval(cen, ivar, rules, coef, j, EA, Y0, grid[i + 1], h, eu) - y
-            if gv[i] * gv[i + 1] <= 0.0:
-                cell = i
-                break
-            if left < 0 and right >= nc:
-                break
-            if left < 0:
-                i = right
-                right += 1
-            elif right >= nc:
+        cell = _find_cell(cen, ivar, rules, coef, j, EA, Y0, h, eu, y, hint, grid, gv)
+    if cell >= 0:
+        u = _root_in_cell(cen, ivar, rules, coef, j, EA, Y0, h, eu, y, grid, gv, cell)
+        return u, True, fval(cen, ivar, rules, coef, j, EA, Y0, u, h, eu) - y
+    u = _golden_fallback(cen, ivar, rules, coef, j, EA, Y0, h, eu, y, grid, gv, n_golden)
+    return u, False, fval(cen, ivar, rules, coef, j, EA, Y0, u, h, eu) - y
+
+
+@numba.njit(cache=True)
+def _find_cell(cen, ivar, rules, coef, j, EA, Y0, h, eu, y, hint, grid, gv):
+    """The grid cell (index of its left node) where ``f - y*`` changes sign, searched outward
+    from the cell nearest the hint (counts), nearer side first; -1 when none.  ``gv`` caches
+    ``f - y*`` at the nodes evaluated."""  # pragma: no cover - compiled
+    nc = grid.shape[0] - 1
+    i0 = 0
+    best = np.inf
+    for i in range(nc):
+        dd = abs(0.5 * (grid[i] + grid[i + 1]) - hint)
+        if dd < best:
+            best = dd
+            i0 = i
+    left = i0 - 1
+    right = i0 + 1
+    i = i0
+    while True:
+        if math.isnan(gv[i]):
+            gv[i] = fval(cen, ivar, rules, coef, j, EA, Y0, grid[i], h, eu) - y
+        if math.isnan(gv[i + 1]):
+            gv[i + 1] = fval(cen, ivar, rules, coef, j, EA, Y0, grid[i + 1], h, eu) - y
+        if gv[i] * gv[i + 1] <= 0.0:
+            return i
+        if left < 0 and right >= nc:
+            return -1
+        if left < 0:
+            i = right
+            right += 1
+        elif right >= nc:
+            i = left
+            left -= 1
+        else:
+            dl = abs(0.5 * (grid[left] + grid[left + 1]) - hint)
+            dr = abs(0.5 * (grid[right] + grid[right + 1]) - hint)
+            if dl <= dr:
                 i = left
                 left -= 1
             else:
-                dl = abs(0.5 * (grid[left] + grid[left + 1]) - hint)
-                dr = abs(0.5 * (grid[right] + grid[right + 1]) - hint)
-                if dl <= dr:
-                    i = left
-                    left -= 1
-                else:
-                    i = right
-                    right += 1
-    if cell >= 0:
-        lo = grid[cell]
-        hi = grid[cell + 1]
-        glo = gv[cell]
-        if glo == 0.0:
-            u = lo
-        elif gv[cell + 1] == 0.0:
-            u = hi
+                i = right
+                right += 1
+
+
+@numba.njit(cache=True)
+def _root_in_cell(cen, ivar, rules, coef, j, EA, Y0, h, eu, y, grid, gv, cell):
+    """The root of ``f - y*`` in a sign-changing cell, counts: safeguarded Newton (bisection
+    when a step leaves the shrinking bracket) from the cell's middle."""  # pragma: no cover
+    lo = grid[cell]
+    hi = grid[cell + 1]
+    glo = gv[cell]
+    if glo == 0.0:
+        return lo
+    if gv[cell + 1] == 0.0:
+        return hi
+    u = 0.5 * (lo + hi)
+    g_prev = np.inf
+    u_prev = u
+    small = False  # the last step was a Newton step below 1e-9 (1 + |u|) counts
+    for _ in range(200):
+        g, d = fval_dfdu(cen, ivar, rules, coef, j, EA, Y0, u, h, eu)
+        g -= y
+        if g == 0.0:
+            break
+        if small and abs(g) >= g_prev:  # round-off level: keep the better previous u
+            u = u_prev
+            break
+        g_prev = abs(g)
+        u_prev = u
+        if glo * g < 0.0:
+            hi = u
         else:
-            u = 0.5 * (lo + hi)
-            g_prev = np.inf
-            u_prev = u
-            small = False  # the last step was a Newton step below 1e-9 (1 + |u|) counts
-            for _ in range(200):
-                g, d = fval_dfdu(cen, ivar, rules, coef, j, EA, Y0, u, h, eu)
-                g -= y
-                if g == 0.0:
-                    break
-                if small and abs(g) >= g_prev:  # round-off level: keep the better previous u
-                    u = u_prev
-                    break
-                g_prev = abs(g)
-                u_prev = u
-                if glo * g < 0.0:
-                    hi = u
-                else:
-                    lo = u
-                    glo = g
-                un = u - g / d if d != 0.0 else np.nan
-                small = abs(un - u) <= 1e-9 * (1.0 + abs(u))
-                if not (math.isfinite(un) and un >= lo and un <= hi):
-                    un = 0.5 * (lo + hi)
-                    small = False
-                done = abs(un - u) <= 1e-13 * (1.0 + abs(u)) or hi - lo <= 1e-13 * (1.0 + abs(u))
-                u = un
-                if done:
-                    break
-        return u, True, fval(cen, ivar, rules, coef, j, EA, Y0, u, h, eu) - y
-    # fallback: the whole grid, then golden section around the best point
+            lo = u
+            glo = g
+        un = u - g / d if d != 0.0 else np.nan
+        small = abs(un - u) <= 1e-9 * (1.0 + abs(u))
+        if not (math.isfinite(un) and un >= lo and un <= hi):
+            un = 0.5 * (lo + hi)
+            small = False
+        done = abs(un - u) <= 1e-13 * (1.0 + abs(u)) or hi - lo <= 1e-13 * (1.0 + abs(u))
+        u = un
+        if done:
+            break
+    return u
+
+
+@numba.njit(cache=True)
+def _golden_fallback(cen, ivar, rules, coef, j, EA, Y0, h, eu, y, grid, gv, n_golden):
+    """No sign change: the best grid node, then a golden-section search of ``|f - y*|`` around
+    it (kept only when it improves on the node), counts."""  # pragma: no cover - compiled
+    G = grid.shape[0]
     for g in range(G):
         if math.isnan(gv[g]):
             gv[g] = fval(cen, ivar, rules, coef, j, EA, Y0, grid[g], h, eu) - y
@@ -418,7 +440,7 @@ def invert_one(cen, ivar, rules, coef, j, EA, Y0, h, eu, y, hint, grid, gv, n_go
     u = 0.5 * (a + b)
     if not abs(fval(cen, ivar, rules, coef, j, EA, Y0, u, h, eu) - y) <= abs(gv[ib]):
         u = grid[ib]
-    return u, False, fval(cen, ivar, rules, coef, j, EA, Y0, u, h, eu) - y
+    return u
 
 
 @numba.njit(cache=True)

@@ -58,7 +58,6 @@ LONG: dict[str, str] = {
     "experiments/tuning/article_poles.py::run_article_poles": "i26 / i22c (tuning, in flight)",
     "experiments/tuning/coupled.py::tune_coupled": "i26 / i22c (tuning, in flight)",
     "experiments/article_twin.py::calibrate_article_twin": "i22c (article preset, in flight)",
-    "controllers/ts_inverse.py::invert_one": "i26 (TS model of this robot, in flight)",
     "controllers/tracking_pdc.py::_tick": "i26 / i22c (controller, in flight)",
     "controllers/tracking_pdc.py::TrackingPDC.__init__": "i26 / i22c (controller, in flight)",
     "controllers/article_readings.py::_run": "i22c (reading study, in flight)",
