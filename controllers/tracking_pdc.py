@@ -264,26 +264,17 @@ class TrackingPDC:
         blend: Blend = "input",
         b_min: float = 1e-3,
     ) -> None:
-        if blend not in BLENDS:
-            raise ValueError(f"unknown blend {blend!r}; valid: {BLENDS}")
-        if not (np.isfinite(b_min) and b_min > 0):
-            raise ValueError(f"b_min must be positive (deg per count), got {b_min}")
+        _check_blend_and_period(blend, b_min, ff_state, Ts)
         self.blend: str = blend
         self.b_min = float(b_min)
-        if ff_state not in FF_STATES:
-            raise ValueError(f"unknown ff_state {ff_state!r}; valid: {FF_STATES}")
-        if not (np.isfinite(Ts) and Ts > 0):
-            raise ValueError(f"Ts must be a positive number of seconds, got {Ts}")
         self.tsmap = TSMap(model, n_joints=n_joints)
-        for m in self.tsmap.models:
-            if m.Ts is not None and abs(m.Ts - Ts) > 1e-9 * Ts:
-                raise ValueError(
-                    f"the TS model {m.name!r} was identified at Ts = {m.Ts} s but the controller "
-                    f"runs at Ts = {Ts} s: its per-sample coefficients do not apply; re-identify "
-                    "or resample the model at the run's period"
-                )
-        for name, v in (("deadzone_width", deadzone_width), ("coulomb_velocity", coulomb_velocity),
-                        ("pwm_limit", pwm_limit)):  # fmt: skip
+        _check_model_period(self.tsmap, Ts)
+        limits = (
+            ("deadzone_width", deadzone_width),
+            ("coulomb_velocity", coulomb_velocity),
+            ("pwm_limit", pwm_limit),
+        )
+        for name, v in limits:
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive, got {v}")
         self.n_joints = int(n_joints)
@@ -291,25 +282,7 @@ class TrackingPDC:
         self.integral = bool(integral)
         n = 3 if integral else 2
         coef = self.tsmap.coef  # (nj, r, 4)
-        if (poles is None) == (gains is None):
-            raise ValueError("give either poles or gains")
-        if gains is None:
-            p = np.asarray(poles)
-            if p.shape[-1] != n:
-                raise ValueError(
-                    f"{n} poles per rule expected (integral={integral}), got {p.shape}"
-                )
-            if p.ndim == 1:
-                p = p[None, None, :]
-            elif p.ndim >= 2 and p.shape[-2] != self.tsmap.n_rules:
-                p = p[..., None, :]  # same poles for every rule
-            K = augmented_gains(coef, p, integral=integral)
-        else:
-            K = np.asarray(gains, dtype=float)
-            if K.shape[-2:] != (self.tsmap.n_rules, n):
-                raise ValueError(f"gains must end with ({self.tsmap.n_rules}, {n}), got {K.shape}")
-        if not np.all(np.isfinite(K)):
-            raise ValueError("gains must be finite")
+        K = _rule_gains(self.tsmap, poles, gains, integral=integral)
         self.K = np.broadcast_to(K, (*K.shape[:-3], self.n_joints, self.tsmap.n_rules, n))
         # first rows of the rules' designed closed loops A_a - B_a K (for ff_state="inverse")
         A_a, _ = augmented_models(coef, integral=integral)
@@ -456,6 +429,56 @@ class TrackingPDC:
         return cache[1]
 
 
+def _check_blend_and_period(blend: str, b_min: float, ff_state: str, Ts: float) -> None:
+    """Refuse an unknown blend or feed-forward state, a non-positive ``b_min`` (deg per count)
+    or control period ``Ts`` (s)."""
+    if blend not in BLENDS:
+        raise ValueError(f"unknown blend {blend!r}; valid: {BLENDS}")
+    if not (np.isfinite(b_min) and b_min > 0):
+        raise ValueError(f"b_min must be positive (deg per count), got {b_min}")
+    if ff_state not in FF_STATES:
+        raise ValueError(f"unknown ff_state {ff_state!r}; valid: {FF_STATES}")
+    if not (np.isfinite(Ts) and Ts > 0):
+        raise ValueError(f"Ts must be a positive number of seconds, got {Ts}")
+
+
+def _check_model_period(tsmap: TSMap, Ts: float) -> None:
+    """Each TS model was identified at the controller's period ``Ts`` (s), or states none."""
+    for m in tsmap.models:
+        if m.Ts is not None and abs(m.Ts - Ts) > 1e-9 * Ts:
+            raise ValueError(
+                f"the TS model {m.name!r} was identified at Ts = {m.Ts} s but the controller "
+                f"runs at Ts = {Ts} s: its per-sample coefficients do not apply; re-identify "
+                "or resample the model at the run's period"
+            )
+
+
+def _rule_gains(
+    tsmap: TSMap, poles: ArrayLike | None, gains: ArrayLike | None, *, integral: bool
+) -> NDArray[np.float64]:
+    """The rules' state-feedback gains ``(..., n_rules, n)``: given, or placed at ``poles``
+    (one set for every rule, or one per rule) on the augmented rule models; finite."""
+    n = 3 if integral else 2
+    if (poles is None) == (gains is None):
+        raise ValueError("give either poles or gains")
+    if gains is None:
+        p = np.asarray(poles)
+        if p.shape[-1] != n:
+            raise ValueError(f"{n} poles per rule expected (integral={integral}), got {p.shape}")
+        if p.ndim == 1:
+            p = p[None, None, :]
+        elif p.ndim >= 2 and p.shape[-2] != tsmap.n_rules:
+            p = p[..., None, :]  # same poles for every rule
+        K = augmented_gains(tsmap.coef, p, integral=integral)
+    else:
+        K = np.asarray(gains, dtype=float)
+        if K.shape[-2:] != (tsmap.n_rules, n):
+            raise ValueError(f"gains must end with ({tsmap.n_rules}, {n}), got {K.shape}")
+    if not np.all(np.isfinite(K)):
+        raise ValueError("gains must be finite")
+    return K
+
+
 # ---------------------------------------------------------------------------- compiled tick
 @numba.njit(cache=True)
 def _tick(cen, ivar, rules, coef, K, rows, P, S, th, r, rn, rdot, settings, grid):
@@ -497,11 +520,7 @@ def _tick(cen, ivar, rules, coef, K, rows, P, S, th, r, rn, rdot, settings, grid
         _ts.prepare(cen, ivar, rules, coef, j, th[e], th1e, EA, Y0)
         _ts.firing(cen, ivar, rules, j, EA, u1e, h, eu)  # premise at (θ(k), θ(k−1), u(k−1))
         if mode == 0:  # inverse: f(θ, θ1, u) = r(k+1) + Σ h g x_a
-            for q in range(ns):
-                acc = 0.0
-                for i in range(nr):
-                    acc += h[i] * rows[e, i, q]
-                g[q] = acc
+            _blend(h, rows, e, g)
             target = rne + g[0] * e0 + g[1] * e1
             if integral:
                 target = target + g[2] * ze
@@ -531,43 +550,73 @@ def _tick(cen, ivar, rules, coef, K, rows, P, S, th, r, rn, rdot, settings, grid
                 if not ok:
                     nfb += 1
             if blend_pdc:
-                for q in range(ns):
-                    acc = 0.0
-                    for i in range(nr):
-                        acc += h[i] * K[e, i, q]
-                    g[q] = acc
-            else:  # blend the rules' input actions b_j K_j, divide by the blended input gain
-                bbar = 0.0
-                for i in range(nr):
-                    bbar += h[i] * coef[j, i, 2]
-                if abs(bbar) < b_min:
-                    bbar = -b_min if bbar < 0.0 else b_min
-                for q in range(ns):
-                    acc = 0.0
-                    for i in range(nr):
-                        acc += h[i] * coef[j, i, 2] * K[e, i, q]
-                    g[q] = acc / bbar
+                _blend(h, K, e, g)
+            else:
+                _blend_input_actions(h, coef, j, K, e, b_min, g)
             v = -(g[0] * e0 + g[1] * e1)
             if integral:
                 v = v - g[2] * ze
             u = uff * P[e, 0] + v
             k_int = g[2] if integral else 0.0
-        # compensations (dead-zone inverse, Coulomb), saturation, conditional integration
-        c = u / dz_width
-        c = 1.0 if c > 1.0 else (-1.0 if c < -1.0 else c)
-        u = u * (1.0 - P[e, 1] / pwm) + P[e, 1] * c
-        u = u + P[e, 2] * math.tanh(rde / cv)
+        u = _compensate(u, P[e, 1], P[e, 2], dz_width, rde, cv, pwm)
         us = pwm if u > pwm else (-pwm if u < -pwm else u)
-        if integral:
-            push = -k_int * e0
-            sp = 1.0 if push > 0.0 else (-1.0 if push < 0.0 else 0.0)
-            su = 1.0 if u > 0.0 else (-1.0 if u < 0.0 else 0.0)
-            if not (u != us and sp == su):
-                S[3, e] = ze + e0
+        if integral and _integrates(u, us, k_int, e0):
+            S[3, e] = ze + e0
         S[0, e] = th[e]
         S[1, e] = re
         S[2, e] = us
     return nfb
+
+
+@numba.njit(cache=True)
+def _blend(h, M, e, g):
+    """``g[q] = Σ_i h[i] M[e, i, q]``: element ``e``'s rule values blended by the firing
+    strengths ``h``."""  # pragma: no cover - compiled
+    nr = h.shape[0]
+    for q in range(g.shape[0]):
+        acc = 0.0
+        for i in range(nr):
+            acc += h[i] * M[e, i, q]
+        g[q] = acc
+
+
+@numba.njit(cache=True)
+def _blend_input_actions(h, coef, j, K, e, b_min, g):
+    """The rules' input actions ``b_i K_i`` blended, divided by the blended input gain (held at
+    least ``b_min`` in magnitude), into ``g``."""  # pragma: no cover - compiled
+    nr = h.shape[0]
+    bbar = 0.0
+    for i in range(nr):
+        bbar += h[i] * coef[j, i, 2]
+    if abs(bbar) < b_min:
+        bbar = -b_min if bbar < 0.0 else b_min
+    for q in range(g.shape[0]):
+        acc = 0.0
+        for i in range(nr):
+            acc += h[i] * coef[j, i, 2] * K[e, i, q]
+        g[q] = acc / bbar
+
+
+@numba.njit(cache=True)
+def _compensate(u, deadzone, coulomb, dz_width, rde, cv, pwm):
+    """The command (counts) with the dead-zone inverse (blended over ``dz_width`` counts) and
+    the Coulomb compensation (``tanh`` of the reference speed ``rde`` over ``cv``), before the
+    saturation at ``pwm``."""  # pragma: no cover - compiled
+    c = u / dz_width
+    c = 1.0 if c > 1.0 else (-1.0 if c < -1.0 else c)
+    u = u * (1.0 - deadzone / pwm) + deadzone * c
+    return u + coulomb * math.tanh(rde / cv)
+
+
+@numba.njit(cache=True)
+def _integrates(u, us, k_int, e0):
+    """Conditional integration: the integrator holds only while the command saturates
+    (``u != us``) and the integral action ``-k_int e0`` would push it further."""
+    # pragma: no cover - compiled
+    push = -k_int * e0
+    sp = 1.0 if push > 0.0 else (-1.0 if push < 0.0 else 0.0)
+    su = 1.0 if u > 0.0 else (-1.0 if u < 0.0 else 0.0)
+    return not (u != us and sp == su)
 
 
 # ---------------------------------------------------------------------------- shipped tuning

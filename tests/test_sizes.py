@@ -58,8 +58,6 @@ LONG: dict[str, str] = {
     "experiments/tuning/article_poles.py::run_article_poles": "i26 / i22c (tuning, in flight)",
     "experiments/tuning/coupled.py::tune_coupled": "i26 / i22c (tuning, in flight)",
     "experiments/article_twin.py::calibrate_article_twin": "i22c (article preset, in flight)",
-    "controllers/tracking_pdc.py::_tick": "i26 / i22c (controller, in flight)",
-    "controllers/tracking_pdc.py::TrackingPDC.__init__": "i26 / i22c (controller, in flight)",
     "controllers/article_readings.py::_run": "i22c (reading study, in flight)",
 }
 
@@ -78,7 +76,6 @@ SKIP_FILES: dict[str, int] = {
     "controllers/export/sil_supervisor.py": 1,
     "controllers/export/tables.py": 5,
     "controllers/export/targets.py": 3,
-    "controllers/tracking_pdc.py": 1,
     "controllers/ts_inverse.py": 1,
     "experiments/article_twin.py": 26,
     "experiments/assemble.py": 3,
