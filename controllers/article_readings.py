@@ -203,9 +203,14 @@ class Reading:
             object.__setattr__(self, key, v)
         if self.error not in (1, -1):
             raise ReadingError(f"reading.error must be +1 or -1, got {self.error!r}")
-        for key, valid in (("premise", PREMISES), ("affine", AFFINES), ("single", SINGLES),
-                           ("init", INITS), ("block12", BLOCKS12),
-                           ("state", STATES)):  # fmt: skip
+        for key, valid in (
+            ("premise", PREMISES),
+            ("affine", AFFINES),
+            ("single", SINGLES),
+            ("init", INITS),
+            ("block12", BLOCKS12),
+            ("state", STATES),
+        ):
             if getattr(self, key) not in valid:
                 raise ReadingError(
                     f"reading.{key} must be one of {list(valid)}, got {getattr(self, key)!r}"
@@ -261,11 +266,20 @@ class Reading:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields and the name."""
-        return {"name": self.name, "mount": list(self.mount), "gain": list(self.gain),
-                "error": self.error, "premise": self.premise, "affine": self.affine,
-                "drive": self.drive, "dz_width": self.dz_width, "single": self.single,
-                "init": self.init, "block12": self.block12,
-                "state": self.state}  # fmt: skip
+        return {
+            "name": self.name,
+            "mount": list(self.mount),
+            "gain": list(self.gain),
+            "error": self.error,
+            "premise": self.premise,
+            "affine": self.affine,
+            "drive": self.drive,
+            "dz_width": self.dz_width,
+            "single": self.single,
+            "init": self.init,
+            "block12": self.block12,
+            "state": self.state,
+        }
 
 
 _NAME = re.compile(
@@ -298,10 +312,17 @@ def parse_reading(name: str | Reading) -> Reading:
         )
     g = m.groups()
     return Reading(
-        mount=(_sign(g[0]), _sign(g[1])), gain=(_sign(g[2]), _sign(g[3])), error=_sign(g[4]),
-        premise=g[5], affine=g[6], drive=g[7], single=g[8], init="i0" if g[9] else "ir",
-        block12="q6" if g[10] else "q8", state="Sh" if g[11] else "Sr",
-    )  # fmt: skip
+        mount=(_sign(g[0]), _sign(g[1])),
+        gain=(_sign(g[2]), _sign(g[3])),
+        error=_sign(g[4]),
+        premise=g[5],
+        affine=g[6],
+        drive=g[7],
+        single=g[8],
+        init="i0" if g[9] else "ir",
+        block12="q6" if g[10] else "q8",
+        state="Sh" if g[11] else "Sr",
+    )
 
 
 def enumerate_readings(
@@ -316,15 +337,25 @@ def enumerate_readings(
     """
     signs = ((1, 1), (1, -1), (-1, 1), (-1, -1))
     drives = ["clip", "free", *[f"dz{format_width(check_dz_width(w))}" for w in dz_widths]]
-    extra = (itertools.product(INITS, BLOCKS12, STATES) if second_pass
-             else [("ir", "q8", "Sr")])  # fmt: skip
+    extra = itertools.product(INITS, BLOCKS12, STATES) if second_pass else [("ir", "q8", "Sr")]
     out = []
     for mount, gain, err, prem, aff, drive, single, (ini, blk, st) in itertools.product(
         signs, signs, (1, -1), PREMISES, AFFINES, drives, SINGLES, list(extra)
     ):
-        out.append(Reading(mount=mount, gain=gain, error=err, premise=prem, affine=aff,
-                           drive=drive, single=single, init=ini, block12=blk,
-                           state=st))  # fmt: skip
+        out.append(
+            Reading(
+                mount=mount,
+                gain=gain,
+                error=err,
+                premise=prem,
+                affine=aff,
+                drive=drive,
+                single=single,
+                init=ini,
+                block12=blk,
+                state=st,
+            )
+        )
     return out
 
 
@@ -432,7 +463,7 @@ class ReadingPDC:
         self.tsmap = TSMap(m, n_joints=self.n_joints)
         self.K = reading_gains(
             names, single=self.reading.single, model=m, block12=self.reading.block12
-        )  # (nj, r, 2); fmt: skip
+        )  # (nj, r, 2)
         r = self.reading
         self.mount = np.array([r.mount[idx[j]] for j in names], dtype=float)
         #: The TS-model mounting this reading assumes per joint (``experiments.assemble`` mounts a
@@ -523,6 +554,28 @@ class ReadingPDC:
 
 # ------------------------------------------------------------------------------ kernel
 @numba.njit(cache=True)
+def _firing(cen, sig, rules, th, th1, u, h):  # pragma: no cover
+    """The rules' Gaussian firing strengths at ``(θ(k), θ(k−1), u(k))`` into ``h``, scaled by
+    the largest (not yet normalised); returns their sum."""
+    nr = rules.shape[0]
+    s = 0.0
+    lmax = -np.inf
+    for i in range(nr):
+        lw = 0.0
+        for v in range(3):
+            x = th if v == 0 else (th1 if v == 1 else u)
+            z = (x - cen[v, rules[i, v]]) / sig[v, rules[i, v]]
+            lw -= 0.5 * z * z
+        h[i] = lw
+        if lw > lmax:
+            lmax = lw
+    for i in range(nr):
+        h[i] = math.exp(h[i] - lmax)
+        s += h[i]
+    return s
+
+
+@numba.njit(cache=True)
 def _run(
     cen, sig, rules, coef, K, ref, rn, mnt, sgn, aff, prem, drive, umax, dz, init, hold
 ):  # pragma: no cover
@@ -545,21 +598,7 @@ def _run(
         e1 = th1 - (r if hold == 1 else r1)
         u = u_prev
         for _ in range(n_it):
-            # firing at (th, th1, u)
-            s = 0.0
-            lmax = -np.inf
-            for i in range(nr):
-                lw = 0.0
-                for v in range(3):
-                    x = th if v == 0 else (th1 if v == 1 else u)
-                    z = (x - cen[v, rules[i, v]]) / sig[v, rules[i, v]]
-                    lw -= 0.5 * z * z
-                h[i] = lw
-                if lw > lmax:
-                    lmax = lw
-            for i in range(nr):
-                h[i] = math.exp(h[i] - lmax)
-                s += h[i]
+            s = _firing(cen, sig, rules, th, th1, u, h)  # firing at (th, th1, u)
             k0 = 0.0
             k1 = 0.0
             bb = 0.0
@@ -595,21 +634,8 @@ def _run(
             u = v_
         ua = u if abs(u) <= umax else (umax if u > 0 else -umax)  # the plant saturates
         # plant: the TS prediction with the applied command in its premise
-        s = 0.0
-        lmax = -np.inf
-        for i in range(nr):
-            lw = 0.0
-            for v in range(3):
-                x = th if v == 0 else (th1 if v == 1 else ua)
-                z = (x - cen[v, rules[i, v]]) / sig[v, rules[i, v]]
-                lw -= 0.5 * z * z
-            h[i] = lw
-            if lw > lmax:
-                lmax = lw
+        s = _firing(cen, sig, rules, th, th1, ua, h)
         y = 0.0
-        for i in range(nr):
-            h[i] = math.exp(h[i] - lmax)
-            s += h[i]
         for i in range(nr):
             y += h[i] / s * (coef[i, 0] * th + coef[i, 1] * th1 + coef[i, 2] * ua + coef[i, 3])
         d = th - r
@@ -629,8 +655,24 @@ def _batch(
 ):  # pragma: no cover
     out = np.empty(K.shape[0])
     for i in numba.prange(K.shape[0]):
-        out[i] = _run(cen, sig, rules, coef, K[i], refs[rid[i]], rns[rid[i]], mnt[i], sgn[i],
-                      aff[i], prem[i], drive[i], umax, dz[i], init[i], hold[i])  # fmt: skip
+        out[i] = _run(
+            cen,
+            sig,
+            rules,
+            coef,
+            K[i],
+            refs[rid[i]],
+            rns[rid[i]],
+            mnt[i],
+            sgn[i],
+            aff[i],
+            prem[i],
+            drive[i],
+            umax,
+            dz[i],
+            init[i],
+            hold[i],
+        )
     return out
 
 
@@ -676,12 +718,30 @@ def reading_rmse_batch(
     K = np.ascontiguousarray(
         np.broadcast_to(np.asarray(gains, dtype=float), (len(readings), coef.shape[0], 2))
     )
-    return _batch(cen, sig, rules, coef, K, refs, rns, rid, mount, sgn, aff, prem, drv,
-                  float(PWM_MAX), dz, ini, hold)  # fmt: skip
+    return _batch(
+        cen,
+        sig,
+        rules,
+        coef,
+        K,
+        refs,
+        rns,
+        rid,
+        mount,
+        sgn,
+        aff,
+        prem,
+        drv,
+        float(PWM_MAX),
+        dz,
+        ini,
+        hold,
+    )
 
 
-def rule_loops(reading: Reading | str, joint: str, *, two_joint: bool = True,
-               model: TSModel | None = None) -> list[dict[str, Any]]:  # fmt: skip
+def rule_loops(
+    reading: Reading | str, joint: str, *, two_joint: bool = True, model: TSModel | None = None
+) -> list[dict[str, Any]]:
     """Each rule's own closed loop under a reading: spectral radius, poles, and whether they
     are the printed poles the gains were computed for.
 
@@ -731,9 +791,15 @@ def rule_loops(reading: Reading | str, joint: str, *, two_joint: bool = True,
         if target is not None:
             want = np.sort_complex(target[i].astype(complex))
             places = bool(np.allclose(np.sort_complex(ev), want, atol=1e-6))
-        out.append({"rule": i + 1, "rho": float(np.max(np.abs(ev))),
-                    "poles": [[float(e.real), float(e.imag)] for e in np.sort_complex(ev)],
-                    "table": table, "places": places})  # fmt: skip
+        out.append(
+            {
+                "rule": i + 1,
+                "rho": float(np.max(np.abs(ev))),
+                "poles": [[float(e.real), float(e.imag)] for e in np.sort_complex(ev)],
+                "table": table,
+                "places": places,
+            }
+        )
     return out
 
 

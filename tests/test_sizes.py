@@ -58,14 +58,12 @@ LONG: dict[str, str] = {
     "experiments/tuning/article_poles.py::run_article_poles": "i26 / i22c (tuning, in flight)",
     "experiments/tuning/coupled.py::tune_coupled": "i26 / i22c (tuning, in flight)",
     "experiments/article_twin.py::calibrate_article_twin": "i22c (article preset, in flight)",
-    "controllers/article_readings.py::_run": "i22c (reading study, in flight)",
 }
 
 #: Files with ``# fmt: skip`` markers not yet cleaned: path -> count of unaligned markers.
 SKIP_FILES: dict[str, int] = {
     "benchmarks/bench_export.py": 29,
     "benchmarks/bench_loop.py": 5,
-    "controllers/article_readings.py": 9,
     "controllers/export/build.py": 1,
     "controllers/export/check.py": 7,
     "controllers/export/generate.py": 6,
