@@ -55,7 +55,6 @@ LONG: dict[str, str] = {
     "experiments/readings.py::run_readings": "i22c (reading study, being re-tuned)",
     "experiments/cmd_tune.py::register": "i26 (tuning registration, in flight)",
     "experiments/cmd_identify.py::register": "i26 (identification registration, in flight)",
-    "experiments/tuning/article_poles.py::run_article_poles": "i26 / i22c (tuning, in flight)",
     "experiments/tuning/coupled.py::tune_coupled": "i26 / i22c (tuning, in flight)",
     "experiments/article_twin.py::calibrate_article_twin": "i22c (article preset, in flight)",
 }
@@ -83,7 +82,6 @@ SKIP_FILES: dict[str, int] = {
     "experiments/cmd_tune.py": 14,
     "experiments/execute.py": 5,
     "experiments/readings.py": 41,
-    "experiments/tuning/article_poles.py": 1,
     "experiments/tuning/baselines.py": 1,
     "experiments/tuning/coupled.py": 6,
     "tests/test_article_readings.py": 12,

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from controllers.ackermann import rule_gains
 from controllers.pdc import ts_arrays
@@ -53,6 +54,52 @@ def run_article_poles(
     blocks = {
         k: np.asarray(v, dtype=float).reshape(-1, 2) for k, v in printed["gain_blocks"].items()
     }
+    gain_rows, gdetail = _gain_table(ts, poles, blocks)
+    run_rows, rdetail = _pole_runs(model, ts, poles, protocol, workers)
+    synth_rows, sdetail = _synthesis_table(ts)
+    gh = [
+        "Pole set",
+        "Matching printed block",
+        "max abs diff",
+        "closed form vs control.acker",
+        "max radius G_ii",
+        "max radius G_ij",
+        "Tanaka-Wang LMIs (sufficient)",
+    ]
+    rh = [
+        "Poles",
+        "Law",
+        "RMS1 on TS model",
+        "RMS1 on twin",
+        "RMS2 on TS model",
+        "RMS2 on twin",
+        "article",
+    ]
+    sh = ["PDC LMI synthesis on", "solver status", "gains passing Tanaka-Wang exist"]
+    data = {"protocol": asdict(protocol), "gains": gdetail, "runs": rdetail, "synthesis": sdetail}
+    md = (
+        markdown_table(gh, gain_rows)
+        + "\n"
+        + markdown_table(rh, run_rows)
+        + "\n"
+        + markdown_table(sh, synth_rows)
+    )
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "article_poles_gains.csv", csv_table(gh, gain_rows))
+        atomic_write_text(out / "article_poles_runs.csv", csv_table(rh, run_rows))
+        atomic_write_text(out / "article_poles.md", _protocol_text(protocol) + "\n" + md)
+        atomic_write_text(out / "article_poles.json", json.dumps(data, indent=2, default=jsonable))
+    data["markdown"] = md
+    return data
+
+
+def _gain_table(
+    ts: Any, poles: dict[str, NDArray[np.float64]], blocks: dict[str, NDArray[np.float64]]
+) -> tuple[list[list[str]], dict[str, Any]]:
+    """Per pole set: its Ackermann gains (closed form vs ``control.acker``), the printed block
+    they match, the pair-eigenvalue radii and the common-Lyapunov verdict (rows, detail)."""
     gain_rows, gdetail = [], {}
     for name, p in poles.items():
         K = rule_gains(ts.A, ts.B, p)
@@ -80,7 +127,19 @@ def run_article_poles(
             "lyapunov": {"proven": lyap.proven, "status": lyap.status, "messages": lyap.messages},
             "pair_spectral_radius": np.abs(eig).max(axis=-1),
         }
-    # internal-model and twin runs
+    return gain_rows, gdetail
+
+
+def _pole_runs(
+    model: TSModel,
+    ts: Any,
+    poles: dict[str, NDArray[np.float64]],
+    protocol: TuningProtocol,
+    workers: int,
+) -> tuple[list[list[str]], list[dict[str, Any]]]:
+    """The printed poles run with both PDC laws: Table 6 on the TS model and the bench twin
+    (E1), the two readings of Table 8's two-actuator gains on the TS models and the coupled
+    twin (E2); RMS, deg (rows, detail)."""
     K6 = rule_gains(ts.A, ts.B, poles["table6"])
     # two readings of the two-actuator gains: Table 8's two columns, or the two printed blocks
     # after Table 8 ("gains for joint q1" = Table 6's poles, "for joint q2" = Table 8 q2)
@@ -133,49 +192,23 @@ def run_article_poles(
             )
             entry[label] = {"poles": [a, b], "rms1_gwo": g1, "rms2_gwo": g2, "simu": s2}
         rdetail.append(entry)
-    # can ANY PDC gain set be certified on this model?  LMI synthesis on the model and subsets
+    return run_rows, rdetail
+
+
+def _synthesis_table(ts: Any) -> tuple[list[list[str]], dict[str, Any]]:
+    """Can ANY PDC gain set be certified on this model?  LMI synthesis on the model and on
+    subsets of its rules (rows, detail)."""
     synth_rows, sdetail = [], {}
-    for label, idx in (("all 8 rules", list(range(ts.n_rules))), ("rules 1-4 (theta Neg)",
-                       [0, 1, 2, 3]), ("rules 5-8 (theta Pos)", [4, 5, 6, 7]),
-                       ("rules 1, 2", [0, 1])):  # fmt: skip
+    subsets = (
+        ("all 8 rules", list(range(ts.n_rules))),
+        ("rules 1-4 (theta Neg)", [0, 1, 2, 3]),
+        ("rules 5-8 (theta Pos)", [4, 5, 6, 7]),
+        ("rules 1, 2", [0, 1]),
+    )
+    for label, idx in subsets:
         if max(idx) >= ts.n_rules:
             continue
         status, Ks = pdc_synthesis(ts.A[idx], ts.B[idx])
         synth_rows.append([label, status, "yes" if Ks is not None else "no"])
         sdetail[label] = {"status": status, "gains": Ks}
-    gh = [
-        "Pole set",
-        "Matching printed block",
-        "max abs diff",
-        "closed form vs control.acker",
-        "max radius G_ii",
-        "max radius G_ij",
-        "Tanaka-Wang LMIs (sufficient)",
-    ]
-    rh = [
-        "Poles",
-        "Law",
-        "RMS1 on TS model",
-        "RMS1 on twin",
-        "RMS2 on TS model",
-        "RMS2 on twin",
-        "article",
-    ]
-    sh = ["PDC LMI synthesis on", "solver status", "gains passing Tanaka-Wang exist"]
-    data = {"protocol": asdict(protocol), "gains": gdetail, "runs": rdetail, "synthesis": sdetail}
-    md = (
-        markdown_table(gh, gain_rows)
-        + "\n"
-        + markdown_table(rh, run_rows)
-        + "\n"
-        + markdown_table(sh, synth_rows)
-    )
-    if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(out / "article_poles_gains.csv", csv_table(gh, gain_rows))
-        atomic_write_text(out / "article_poles_runs.csv", csv_table(rh, run_rows))
-        atomic_write_text(out / "article_poles.md", _protocol_text(protocol) + "\n" + md)
-        atomic_write_text(out / "article_poles.json", json.dumps(data, indent=2, default=jsonable))
-    data["markdown"] = md
-    return data
+    return synth_rows, sdetail
