@@ -226,8 +226,9 @@ def invert_input(
     grid = np.linspace(lower, upper, n_grid)
     # numba: a Dispatcher's __call__ is typed without the kernel's arguments
     _invert_all(*tsmap.kernel_arrays, *flat, grid, int(n_golden), u, ok, res)  # type: ignore[call-arg]
-    return InverseResult(u=u.reshape(shape), invertible=ok.reshape(shape),
-                         residual=res.reshape(shape))  # fmt: skip
+    return InverseResult(
+        u=u.reshape(shape), invertible=ok.reshape(shape), residual=res.reshape(shape)
+    )
 
 
 # ---------------------------------------------------------------------------- compiled kernels

@@ -73,7 +73,6 @@ SKIP_FILES: dict[str, int] = {
     "controllers/export/sil_supervisor.py": 1,
     "controllers/export/tables.py": 5,
     "controllers/export/targets.py": 3,
-    "controllers/ts_inverse.py": 1,
     "experiments/article_twin.py": 26,
     "experiments/assemble.py": 3,
     "experiments/cli.py": 1,
