@@ -159,29 +159,7 @@ def _main(args: argparse.Namespace) -> int:
     cfg.validate()
     if args.supervisor is not None:
         return _main_supervisor(args, cfg)
-    parts = ["rehabtwin export", f"--controller {args.controller}", f"--out {args.out}",
-             f"--Ts {args.Ts:g}"]  # fmt: skip
-    if args.data is not None:
-        parts.append(f"--data {args.data}")
-    parts += [f"--joint {j}" for j in args.joint or ()]
-    if args.fixed_point:
-        parts.append("--fixed-point")
-    if args.config is not None:
-        parts.append(f"--config {args.config}")
-    parts += [f"--set {s}" for s in args.overrides] + [f"--param {s}" for s in args.param]
-    if args.target != "host":
-        parts.append(f"--target {args.target}")
-    if args.expf != "libm":
-        parts.append(f"--expf {args.expf}")
-    parts += [f"--inverse {s}" for s in args.inverse]
-    inverse: dict[str, int] = {}
-    for item in args.inverse:
-        key, sep, raw = item.partition("=")
-        if not sep or not raw.strip().isdigit():
-            from controllers.export import ExportError
-
-            raise ExportError(f"--inverse is KEY=N (a whole count), got {item!r}")
-        inverse[key.strip()] = int(raw)
+    inverse = _inverse_counts(args.inverse)
     if args.target != "host":  # an unknown target or a missing toolchain: before OUT exists
         from controllers.export.targets import TARGET_NAMES, require
 
@@ -190,7 +168,7 @@ def _main(args: argparse.Namespace) -> int:
 
             raise ExportError(f"unknown target {args.target!r}; valid: {', '.join(TARGET_NAMES)}")
         require(args.target)
-    command = " ".join(shlex.quote(p) if " " in p and not p.startswith("-") else p for p in parts)
+    command = _command_line(args)
     from experiments.store import writing
 
     params = _params(args.param)
@@ -233,6 +211,43 @@ def _main(args: argparse.Namespace) -> int:
     return 0
 
 
+def _command_line(args: argparse.Namespace) -> str:
+    """The command that regenerates this export, as its README and manifest record it."""
+    parts = [
+        "rehabtwin export",
+        f"--controller {args.controller}",
+        f"--out {args.out}",
+        f"--Ts {args.Ts:g}",
+    ]
+    if args.data is not None:
+        parts.append(f"--data {args.data}")
+    parts += [f"--joint {j}" for j in args.joint or ()]
+    if args.fixed_point:
+        parts.append("--fixed-point")
+    if args.config is not None:
+        parts.append(f"--config {args.config}")
+    parts += [f"--set {s}" for s in args.overrides] + [f"--param {s}" for s in args.param]
+    if args.target != "host":
+        parts.append(f"--target {args.target}")
+    if args.expf != "libm":
+        parts.append(f"--expf {args.expf}")
+    parts += [f"--inverse {s}" for s in args.inverse]
+    return " ".join(shlex.quote(p) if " " in p and not p.startswith("-") else p for p in parts)
+
+
+def _inverse_counts(items: list[str]) -> dict[str, int]:
+    """``--inverse KEY=N`` items as a mapping (N a whole count), refused otherwise."""
+    inverse: dict[str, int] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not raw.strip().isdigit():
+            from controllers.export import ExportError
+
+            raise ExportError(f"--inverse is KEY=N (a whole count), got {item!r}")
+        inverse[key.strip()] = int(raw)
+    return inverse
+
+
 def _main_supervisor(args: argparse.Namespace, cfg: Any) -> int:
     """``export --supervisor``: the safety supervisor as its own C unit (every input checked
     before OUT is touched: an unknown setting, an unknown target, a missing toolchain)."""
@@ -254,9 +269,13 @@ def _main_supervisor(args: argparse.Namespace, cfg: Any) -> int:
             f"--supervisor must be JSON ({exc.msg} at char {exc.pos}): {args.supervisor!r}"
         ) from None
     sv = SupervisorConfig.from_dict(settings)  # unknown keys / values: ConfigError, exit 2
-    for flag, given in (("--data", args.data is not None), ("--fixed-point", args.fixed_point),
-                        ("--param", bool(args.param)), ("--inverse", bool(args.inverse)),
-                        ("--expf", args.expf != "libm")):  # fmt: skip
+    for flag, given in (
+        ("--data", args.data is not None),
+        ("--fixed-point", args.fixed_point),
+        ("--param", bool(args.param)),
+        ("--inverse", bool(args.inverse)),
+        ("--expf", args.expf != "libm"),
+    ):
         if given:
             raise ConfigError(f"{flag} applies to a controller's export, not --supervisor")
     if args.target not in TARGET_NAMES:
@@ -275,8 +294,12 @@ def _main_supervisor(args: argparse.Namespace, cfg: Any) -> int:
         ),
         driver=dataclasses.replace(nominal.driver, **mounts),
     )
-    parts = ["rehabtwin export", f"--supervisor '{json.dumps(settings, sort_keys=True)}'",
-             f"--out {args.out}", f"--Ts {args.Ts:g}"]  # fmt: skip
+    parts = [
+        "rehabtwin export",
+        f"--supervisor '{json.dumps(settings, sort_keys=True)}'",
+        f"--out {args.out}",
+        f"--Ts {args.Ts:g}",
+    ]
     parts += [f"--joint {j}" for j in args.joint or ()]
     if args.config is not None:
         parts.append(f"--config {args.config}")
@@ -285,9 +308,15 @@ def _main_supervisor(args: argparse.Namespace, cfg: Any) -> int:
         parts.append(f"--target {args.target}")
     joints = tuple(args.joint) if args.joint else ("q1", "q12")
     with writing(args.outputs(args)):
-        res = export_supervisor(sv, args.out, Ts=args.Ts, calibration=calibration,
-                                joint_names=joints, command=" ".join(parts),
-                                target=args.target)  # fmt: skip
+        res = export_supervisor(
+            sv,
+            args.out,
+            Ts=args.Ts,
+            calibration=calibration,
+            joint_names=joints,
+            command=" ".join(parts),
+            target=args.target,
+        )
     m = json.loads(res.manifest.read_text())
     tm = m.get("target_measurement")
     where = f" for {args.target}: code {tm['object']['text']} B" if tm else ""

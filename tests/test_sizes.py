@@ -76,7 +76,6 @@ SKIP_FILES: dict[str, int] = {
     "experiments/article_twin.py": 26,
     "experiments/assemble.py": 3,
     "experiments/cli.py": 1,
-    "experiments/cmd_export.py": 4,
     "experiments/cmd_identify.py": 7,
     "experiments/cmd_tune.py": 14,
     "experiments/execute.py": 5,
