@@ -2,7 +2,7 @@
 
 Run: ``python benchmarks/bench_loop.py [--repeats 5] [--duration 60]``.
 
-The main job is ``RunSpec(plant="coupled", controller="pdc", Ts=0.02)``: the coupled twin, the
+The main job is ``RunSpec(plant="coupled", controller="pdc", Ts=TS)``: the coupled twin, the
 shipped tracking PDC (TS-map inverse feed-forward, integral PDC feedback, compensations), the
 article's ellipse, built by :func:`experiments.running.build_parts` with the twin's sensing stages
 (:func:`~experiments.running.build_stages`: encoder noise, integer duty, computation delay at
@@ -11,14 +11,17 @@ driver, read-outs, record, validity check, 40 physics steps per tick). The best 
 physics alone: the same compiled model replaying the voltages the loop applied, ``d.ctrl`` set and
 ``mj_step(m, d, 40)`` per tick and nothing else. The same comparison is made for the main job
 without the sensing stages (what they cost) and for the joint PID (``pid``) for reference. All
-variants run in this process, interleaved, so machine load hits them alike; medians over
-``--repeats``. The ratio loop / raw is the cost of everything that is not physics (aim <= 1.5x for
-the main job); the controller's own cost per tick is printed beside it.
+variants run in this process, interleaved, so machine load hits them alike; times are this
+process's CPU time (``time.process_time``: fairer than wall time on a shared machine), medians over
+``--repeats``; the load average is printed beside them. The ratio loop / raw is the cost of
+everything that is not physics (aim <= 1.3x for the main job and pid, issue 23); the
+controller's own cost per tick is printed beside it.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -27,27 +30,29 @@ import numpy as np
 
 from experiments.running import build_parts, build_stages
 from experiments.spec import RunSpec
+from twin.batch import BatchedPlant
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 from twin.loop import run_closed_loop
 
 
 def bench_run(spec: RunSpec, stages: bool = True) -> tuple[float, np.ndarray, np.ndarray, object]:
-    """(wall s of run_closed_loop, voltages applied per tick, q at t = 0, plant)."""
+    """(CPU s of run_closed_loop, voltages applied per tick, q at t = 0, plant)."""
     plant, controller, reference = build_parts(spec)
     stages = build_stages(spec) if stages else []
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     rec = run_closed_loop(plant, controller, reference, duration=spec.duration, Ts=spec.Ts,
                           stages=stages)  # fmt: skip
-    return time.perf_counter() - t0, rec["voltage"], rec["q"][0], plant
+    return time.process_time() - t0, rec["voltage"], rec["q"][0], plant
 
 
 def bench_controller(spec: RunSpec, q: np.ndarray, q_ref: np.ndarray) -> float:
-    """Wall s of the controller alone over the recorded measurements."""
+    """CPU s of the controller alone over the recorded measurements."""
     _, controller, _ = build_parts(spec)
     controller.reset()
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for k in range(len(q)):
         controller.compute(k * spec.Ts, q[k], q_ref[k])
-    return time.perf_counter() - t0
+    return time.process_time() - t0
 
 
 def bench_raw(plant, volts: np.ndarray, q0: np.ndarray, per_tick: int) -> float:
@@ -55,41 +60,37 @@ def bench_raw(plant, volts: np.ndarray, q0: np.ndarray, per_tick: int) -> float:
     m, d = plant.model, plant.data
     plant.reset(q0)
     act = plant.index.actuators
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for v in volts:
         d.ctrl[act] = v
         mujoco.mj_step(m, d, per_tick)
-    return time.perf_counter() - t0
+    return time.process_time() - t0
 
 
 def bench_single(spec: RunSpec) -> tuple[float, float, bool]:
-    """A single run two ways, built by the one assembly: (wall s with today's single plant
-    :class:`twin.plant.MujocoPlant`, wall s as a batch of one :class:`twin.batch.BatchedPlant`
-    on one C thread, whether their records are bit-identical).  The batch of one is the shape a
-    batch-first plant would give every single run (issue 23, item 1)."""
+    """A single run, built by the one assembly (a batch of one :class:`twin.batch.BatchedPlant`),
+    and its physics alone: (CPU s of the loop, CPU s of raw ``mj_step`` replaying its voltages,
+    whether a second build of the same spec gives a bit-identical record)."""
     from experiments.assemble import assemble
 
-    walls, recs = [], []
-    for group in (spec, [spec]):
-        loop = assemble(group, nthread=1) if isinstance(group, list) else assemble(group)
-        t0 = time.perf_counter()
-        recs.append(loop.run())
-        walls.append(time.perf_counter() - t0)
-    one, batch = recs
-    same = all(
-        np.array_equal(np.asarray(one[c]), np.asarray(batch[c])[:, 0], equal_nan=True)
-        for c in ("q", "qd", "pwm", "voltage", "current", "q_meas")
-    )
-    return walls[0], walls[1], same
+    loop = assemble(spec)
+    t0 = time.process_time()
+    rec = loop.run()
+    t_loop = time.process_time() - t0
+    again = assemble(spec).run()
+    same = all(np.array_equal(rec[c], again[c], equal_nan=True) for c in rec.channels)
+    per_tick = round(spec.Ts / loop.plant.timestep)
+    raw = bench_raw(loop.plant, rec["voltage"], rec["q"][0], per_tick)
+    return t_loop, raw, same
 
 
 def bench_readouts(n: int = 2000) -> tuple[float, float]:
-    """(us per call of MujocoPlant.readouts(), us of the numpy formulas read_channels), both
-    with their mj_forward, on the same plant and state."""
+    """(us per call of BatchedPlant.readouts() of one twin, us of the numpy formulas
+    read_channels), both with their mj_forward, on the same plant and state."""
     from twin.driver import is_saturated
-    from twin.plant import MujocoPlant, read_channels
+    from twin.plant import read_channels
 
-    p = MujocoPlant.from_scene("coupled")
+    p = BatchedPlant.from_scene("coupled")
     p.reset([0.7, 0.5])
     p.apply([120.0, -80.0])
     p.advance(40)
@@ -97,7 +98,7 @@ def bench_readouts(n: int = 2000) -> tuple[float, float]:
 
     def numpy_read() -> None:
         mujoco.mj_forward(p.model, d)
-        read_channels(p.index, p._motor_arrays, pwm=p._pwm,
+        read_channels(p.index, p._motor, pwm=p._pwm,
                       saturated=is_saturated(p._pwm, p.config.driver), qpos=d.qpos, qvel=d.qvel,
                       act=d.act, ctrl=d.ctrl, qacc=d.qacc, qfrc_actuator=d.qfrc_actuator,
                       qfrc_passive=d.qfrc_passive, site_xpos=d.site_xpos)  # fmt: skip
@@ -113,13 +114,13 @@ def bench_readouts(n: int = 2000) -> tuple[float, float]:
 
 
 def bench_build(n: int = 20) -> tuple[float, float, float]:
-    """(ms per MujocoPlant build of a config built before, ms of a new config, ms of an uncached
-    build: parse, apply, compile with textures, SHA-256 of the configured spec's XML)."""
+    """(ms per build of a plant of one twin of a config built before, ms of a new config's
+    values written into the template's model, ms of an uncached build: parse, apply, compile
+    with textures, SHA-256 of the configured spec's XML)."""
     import hashlib
 
     from models import scene_path
     from twin.config import TwinConfig
-    from twin.plant import MujocoPlant
 
     path = scene_path("coupled")
     t0 = time.perf_counter()
@@ -127,18 +128,17 @@ def bench_build(n: int = 20) -> tuple[float, float, float]:
         cfg = TwinConfig().with_overrides({"payload.mass": 2e-3 * i})
         spec = mujoco.MjSpec.from_file(str(path))
         cfg.apply(spec)
-        model = spec.compile()
-        digest = hashlib.sha256(spec.to_xml().encode()).hexdigest()[:16]
-        MujocoPlant.from_model(model, config=cfg, scene="coupled", path=path, model_hash=digest)
+        spec.compile()
+        hashlib.sha256(spec.to_xml().encode()).hexdigest()[:16]
     uncached = (time.perf_counter() - t0) / n * 1e3
-    MujocoPlant.from_scene("coupled")
+    BatchedPlant.from_scene("coupled")
     t0 = time.perf_counter()
     for _ in range(n):
-        MujocoPlant.from_scene("coupled")
+        BatchedPlant.from_scene("coupled")
     hit = (time.perf_counter() - t0) / n * 1e3
     t0 = time.perf_counter()
     for i in range(n):
-        MujocoPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1e-3 * i}))
+        BatchedPlant.from_scene("coupled", TwinConfig().with_overrides({"payload.mass": 1e-3 * i}))
     return hit, (time.perf_counter() - t0) / n * 1e3, uncached
 
 
@@ -148,11 +148,9 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=60.0, help="s per run (default 60)")
     args = parser.parse_args()
     jobs = {
-        "pdc": RunSpec(plant="coupled", controller="pdc", Ts=0.02, duration=args.duration),
-        "pdc, no stages": RunSpec(
-            plant="coupled", controller="pdc", Ts=0.02, duration=args.duration
-        ),
-        "pid": RunSpec(plant="coupled", controller="pid", Ts=0.02, duration=args.duration),
+        "pdc": RunSpec(plant="coupled", controller="pdc", Ts=TS, duration=args.duration),
+        "pdc, no stages": RunSpec(plant="coupled", controller="pdc", Ts=TS, duration=args.duration),
+        "pid": RunSpec(plant="coupled", controller="pid", Ts=TS, duration=args.duration),
     }
     for spec in jobs.values():  # warm: compiled kernels, TS model, caches
         bench_run(spec.replace(duration=0.2))
@@ -161,12 +159,12 @@ def main() -> None:
         k: {"loop": [], "raw": [], "ctrl": []} for k in jobs
     }
     nsteps = 0
-    single: dict[str, list[float]] = {"plant": [], "batch1": []}
+    single: dict[str, list[float]] = {"batch1": [], "raw": []}
     identical = True
     for _ in range(args.repeats):
-        t_plant, t_batch1, same = bench_single(jobs["pid"])
-        single["plant"].append(t_plant)
+        t_batch1, t_raw, same = bench_single(jobs["pid"])
         single["batch1"].append(t_batch1)
+        single["raw"].append(t_raw)
         identical &= same
         for name, spec in jobs.items():
             wall, volts, q0, plant = bench_run(spec, stages="no stages" not in name)
@@ -177,9 +175,10 @@ def main() -> None:
             rec = run_closed_loop(*build_parts(spec), duration=spec.duration, Ts=spec.Ts,
                                   stages=build_stages(spec))  # fmt: skip
             walls[name]["ctrl"].append(bench_controller(spec, rec["q_meas"], rec["q_ref"]))
-    ticks = round(args.duration / 0.02)
+    ticks = round(args.duration / TS)
+    print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     print(
-        f"coupled twin, {args.duration:g} s at Ts = 0.02 s ({ticks} ticks, {nsteps} physics "
+        f"coupled twin, {args.duration:g} s at Ts = {TS:g} s ({ticks} ticks, {nsteps} physics "
         f"steps), {args.repeats} repeats (medians)"
     )
     for name, w in walls.items():
@@ -191,11 +190,11 @@ def main() -> None:
             f"per tick, physics {raw / ticks * 1e6:6.1f} us per tick)"
         )
 
-    t_plant, t_batch1 = (statistics.median(single[k]) for k in ("plant", "batch1"))
+    t_batch1, t_raw = (statistics.median(single[k]) for k in ("batch1", "raw"))
     print(
-        f"  single run (pid, stages): MujocoPlant {t_plant:7.3f} s, BatchedPlant(nsim=1) "
-        f"{t_batch1:7.3f} s, ratio batch of one / MujocoPlant = {t_batch1 / t_plant:5.2f}x; "
-        f"records bit-identical: {identical}"
+        f"  single run (pid, stages; CPU s): the one assembly's batch of one {t_batch1:7.3f} s, "
+        f"raw mj_step {t_raw:7.3f} s, ratio {t_batch1 / t_raw:5.2f}x; a rebuild's record "
+        f"bit-identical: {identical}"
     )
     rd, rd_np = bench_readouts()
     print(f"  read-outs per tick (mj_forward included): compiled {rd:6.1f} us, numpy formulas "

@@ -73,12 +73,36 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--Ts", type=float, default=DEFAULT_TS_S, help="control period, s")
     p.add_argument(
+        "--calibrate",
+        action="store_true",
+        help="run the start-up calibration motion first and tell the controller its estimate "
+        "(metrics.json: calibration)",
+    )
+    p.add_argument(
         "--payload",
         type=float,
         default=None,
         metavar="KG",
         help="extra handle mass, kg (default: the config's payload.mass, else 0)",
     )
+    _add_fault_and_loop_arguments(p)
+    add_twin_args(p)
+    add_reference_args(p)
+    p.set_defaults(func=_main, outputs=declare(*OUTPUTS, command="ellipse", legacy=(*OUTPUTS,)))
+
+
+#: The files ``ellipse`` writes in its run folder (experiments.store.RunFolder).
+OUTPUTS: tuple[str, ...] = (
+    "config.json",
+    "status.json",
+    "metrics.json",
+    "record.npz",
+    "tracking.png",
+)
+
+
+def _add_fault_and_loop_arguments(p: argparse.ArgumentParser) -> None:
+    """Faults, the supervisor and the controller in the loop (SIL / PIL)."""
     p.add_argument(
         "--fault",
         action="append",
@@ -117,19 +141,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="with --pil: run a first pass to measure the target's worst tick, then the run "
         "with timing.delay set to that measured time (and no jitter)",
     )
-    add_twin_args(p)
-    add_reference_args(p)
-    p.set_defaults(func=_main, outputs=declare(*OUTPUTS, command="ellipse", legacy=(*OUTPUTS,)))
-
-
-#: The files ``ellipse`` writes in its run folder (experiments.store.RunFolder).
-OUTPUTS: tuple[str, ...] = (
-    "config.json",
-    "status.json",
-    "metrics.json",
-    "record.npz",
-    "tracking.png",
-)
 
 
 def _json_arg(flag: str, text: str) -> Any:
@@ -232,6 +243,7 @@ def spec_from_args(args: argparse.Namespace) -> Any:
         ),
         sil=None if args.sil is None else str(args.sil),
         pil=None if pil is None else str(pil),
+        calibrate=bool(getattr(args, "calibrate", False)),
     )
 
 

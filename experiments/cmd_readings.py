@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 from experiments.outputs import declare
+from twin import constants as C
 
 DESCRIPTION = """\
 Run every reading of the article's PDC law (controllers/article_readings.py: mounting and gain
@@ -32,7 +33,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=HelpFormatter,
     )
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    p.add_argument("--Ts", type=float, default=0.02, help="period of the ranking (s)")
+    p.add_argument(
+        "--Ts",
+        type=float,
+        default=C.ARTICLE_TS_ASSUMED_S,
+        help="period of the ranking (s; default the assumed Ts)",
+    )
     p.add_argument(
         "--twin-top",
         type=int,

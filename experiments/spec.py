@@ -40,6 +40,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import importlib
 import json
 import math
 import os
@@ -295,6 +296,7 @@ class RunSpec:
     compliance: Mapping[str, Any] | None = None
     sil: str | None = None
     pil: str | None = None
+    calibrate: bool = False  # controller_twin = the start-up calibration's estimate (i26)
 
     #: Optional fields left out of :meth:`to_dict` (and the hash) while at their default (None
     #: or empty): a spec written before the field existed reads back with the same hash.  A
@@ -306,6 +308,7 @@ class RunSpec:
         "pil",
         "faults",
         "supervisor",
+        "calibrate",
     )
 
     def __post_init__(self) -> None:
@@ -342,6 +345,7 @@ class RunSpec:
         setter(self, "sil", sil)
         setter(self, "_sil_sha", sil_sha)
         setter(self, "_config", config)  # the validated config, copied out by twin_config()
+        setter(self, "calibrate", _check_calibrate(self, entry))
         setter(self, "_told", told_config)  # None: told the truth
         setter(self, "controller_twin", None if told is None else _freeze(told))
         setter(self, "twin", _freeze(twin))
@@ -507,7 +511,7 @@ class RunSpec:
         return {
             f.name: thaw(getattr(self, f.name))
             for f in dataclasses.fields(self)
-            if not (f.name in self.OPTIONAL_FIELDS and getattr(self, f.name) in (None, ()))
+            if not (f.name in self.OPTIONAL_FIELDS and getattr(self, f.name) in (None, (), False))
         }
 
     @classmethod
@@ -593,6 +597,9 @@ class RunSpec:
         """The validated config the controller is told, itself (READ ONLY), or None when it is
         told the truth (:meth:`told_config` for a copy that is never None on a twin plant)."""
         told: TwinConfig | None = self.__dict__["_told"]
+        if told is None and self.calibrate:  # the start-up calibration's estimate, run once
+            told = _calibration(self).belief
+            object.__setattr__(self, "_told", told)
         return told
 
     def safety_limits(self) -> SafetyLimits:
@@ -622,8 +629,9 @@ class RunSpec:
 
     @property
     def told_truth(self) -> bool:
-        """True when the controller is told the truth (``controller_twin`` None)."""
-        return self.controller_twin is None
+        """True when the controller is told the truth (``controller_twin`` None, no
+        ``calibrate``)."""
+        return self.controller_twin is None and not self.calibrate
 
     def window(self) -> tuple[float, float]:
         """The scoring window ``(start, stop)`` in s."""
@@ -673,7 +681,8 @@ class RunSpec:
             canonical_json(thaw(self.limits)),
             canonical_json(thaw(self.compliance)),
             told,
-            canonical_json(thaw(self.supervisor)),  # faults differ per twin of a batch
+            canonical_json(thaw(self.supervisor)),  # faults differ per twin of a batch,
+            bool(self.faults),  # ... but a twin without any has no fault stage (its own record)
             self.sil,
             self.pil,
         )
@@ -1006,6 +1015,8 @@ def evaluate(spec: RunSpec, record: RunRecord, *, wall_s: float = 0.0) -> RunRes
         status, metrics = "invalid", None
     elif not _finite(metrics):
         status, reason, metrics = "failed", "non-finite metric", None
+    if metrics is not None and spec.calibrate:  # the start-up calibration's own metrics
+        metrics["calibration"] = _calibration(spec).metrics()
     return RunResult(
         spec=spec,
         status=status,
@@ -1050,3 +1061,22 @@ def _with_pil(spec: RunSpec, loop: Any, result: RunResult) -> RunResult:
             result.metrics["pil"] = stats()  # per-tick cycles on the emulated target
         loop.controller.close()
     return result
+
+
+def _calibration(spec: RunSpec) -> Any:
+    """The start-up calibration of ``spec``'s twin (:func:`experiments.self_calibration.calibrated`,
+    cached there), loaded by name when first needed, as the registry loads its factories: the
+    calibration runs a spec of its own, so this module cannot import it."""
+    return importlib.import_module("experiments.self_calibration").calibrated(spec)
+
+
+def _check_calibrate(spec: RunSpec, entry: Any) -> bool:
+    """``spec.calibrate`` as a bool, refused where it cannot mean anything (i26)."""
+    if spec.calibrate not in (True, False):
+        raise SpecError(f"calibrate must be true or false, got {spec.calibrate!r}")
+    if spec.calibrate and (spec.plant != "coupled" or spec.controller_twin is not None):
+        raise SpecError(
+            "calibrate runs the start-up calibration on the coupled twin and tells the "
+            "controller its estimate: it needs plant 'coupled' and no controller_twin"
+        )
+    return bool(spec.calibrate)

@@ -11,6 +11,7 @@ import pytest
 
 from experiments.running import run_spec
 from experiments.spec import RunSpec
+from twin.batch import BatchedPlant
 from twin.config import ConfigError, PatientConfig, TwinConfig
 from twin.patient import (
     ASHWORTH_GRADES,
@@ -22,7 +23,6 @@ from twin.patient import (
     ashworth_grade,
     profile_overrides,
 )
-from twin.plant import MujocoPlant
 
 # independent values: the arm's README (Winter 2009 for a 68 kg, 1.67 m adult)
 L1, L2 = 0.31, 0.34
@@ -91,7 +91,7 @@ def test_no_patient_leaves_the_twin_unchanged() -> None:
         (n, s.structure_key()) for n, s in zip(base.section_types(), base.sections(), strict=True)
         if n != "patient" and s.structure_key()
     )  # fmt: skip
-    plant = MujocoPlant.from_scene("coupled", base)
+    plant = BatchedPlant.from_scene("coupled", base)
     assert plant.patient_index is None and plant.model.nu == 2
     assert "interaction_force" not in plant.readouts()
     withp = TwinConfig.from_dict(_twin("relaxed"))
@@ -109,7 +109,7 @@ def test_closed_chain_holds_along_the_ellipse() -> None:
 def test_force_sensor_is_the_constraint_force() -> None:
     """The sensor's force equals the connect's constraint force, and Jᵀ F the arm-side joint
     torques of the constraint (qfrc_constraint), within 1e-3 relative, at driven states."""
-    plant = MujocoPlant.from_scene("coupled", TwinConfig.from_dict(_twin("rigid")))
+    plant = BatchedPlant.from_scene("coupled", TwinConfig.from_dict(_twin("rigid")))
     m, d = plant.model, plant.data
     ix = plant.patient_index
     eq = m.equality("arm_hand_cuff").id
@@ -119,7 +119,7 @@ def test_force_sensor_is_the_constraint_force() -> None:
         plant.apply(rng.uniform(-120, 120, 2))
         plant.apply_muscles(rng.uniform(0, 0.3, 6))
         plant.advance(20)
-        values = plant.readouts()
+        values = {k: v[0] for k, v in plant.readouts().items()}  # the one twin
         F = values["interaction_force"]
         rows = [
             i
@@ -191,17 +191,17 @@ def test_reflex_law_by_hand() -> None:
                                      reflex_mu=0.25, reflex_delay=0.002))  # fmt: skip
 
     class FakeLoop:
-        plant = MujocoPlant.from_scene("coupled", cfg)
+        plant = BatchedPlant.from_scene("coupled", cfg)
         nstep = 40
         handle_ref = None
 
-    drive = MuscleDrive([cfg], Ts=0.02, batched=False)
+    drive = MuscleDrive([cfg], Ts=0.02)
     drive.reset(FakeLoop())  # type: ignore[arg-type]
     ix = FakeLoop.plant.patient_index
     lam = ix.fibre_length(np.array([REFLEX_SHOULDER, 2.0]))
     qs = [np.array([-0.8, 1.2 + 0.1 * i]) for i in range(4)]
     vs = [np.array([0.3, -0.2, 0.5, 0.1, 0.8, -0.4]) * (i + 1) for i in range(4)]
-    e = [drive.excitation(0.001 * i, {"q": q, "stretch_velocity": v})
+    e = [drive.excitation(0.001 * i, {"q": q[None], "stretch_velocity": v[None]})[0]
          for i, (q, v) in enumerate(zip(qs, vs, strict=True))]  # fmt: skip
     gain = 0.3 * np.array([0, 0, 1, 0, 1, 0])
     # delay 2 ms = 2 updates: the excitation at update 3 uses the stretch of update 1
@@ -238,25 +238,6 @@ def test_profiles_are_deterministic_with_their_seed(profile: str) -> None:
     if PROFILES[profile].get("noise", 0) > 0:
         c = _run(profile, duration=0.6, seed=7).record
         assert not np.array_equal(a["muscle_excitation"], c["muscle_excitation"])
-
-
-def test_batched_arms_equal_inline_rows() -> None:
-    """Three patients (different profiles and strengths) as one BatchedPlant: the rows equal the
-    inline rows."""
-    from experiments.execute import execute
-
-    specs = [
-        RunSpec(twin=_twin(p, **kw), controller="pid", duration=0.6)
-        for p, kw in (("relaxed", {}), ("spastic", {"seed": 3}), ("weak", {"strength": 0.5}))
-    ]
-    assert len({s.batch_key for s in specs}) == 1
-    inline = {r.spec.hash: r for r in execute(specs, backend="inline")}
-    batch = {r.spec.hash: r for r in execute(specs, backend="batch")}
-    for h, r in inline.items():
-        assert r.ok and batch[h].ok
-        for ch in ("interaction_force", "muscle_excitation", "q", "hand_gap"):
-            np.testing.assert_array_equal(r.record[ch], batch[h].record[ch], err_msg=ch)
-        assert r.metrics == batch[h].metrics
 
 
 @pytest.mark.parametrize(
@@ -438,14 +419,14 @@ def test_compiled_drive_and_cached_fit_give_the_numpy_numbers() -> None:
     for n in range(30):
         plant.data.qpos[ix.qadr] = np.array([-0.8, 1.2]) + rng.uniform(-0.3, 0.3, 2)
         plant.data.qvel[ix.dadr] = rng.uniform(-2.0, 2.0, 2)
-        state = plant.patient_state()
-        q, qd = state["q"], state["qd"]
+        state = plant.patient_state()  # rows of the one twin
+        q, qd = state["q"][0], state["qd"][0]
         fl_np, v_np = (
             ix.fibre_length(q),
             (ix.length_jacobian(q)[:, 0] * qd[0] + ix.length_jacobian(q)[:, 1] * qd[1]) / ix.L0,
         )
-        assert np.array_equal(state["fibre_length"], fl_np)
-        assert np.array_equal(state["stretch_velocity"], v_np)
+        assert np.array_equal(state["fibre_length"][0], fl_np)
+        assert np.array_equal(state["stretch_velocity"][0], v_np)
         numpy_state = {k: v for k, v in state.items() if k != "fibre_length"}
         t = 0.001 * n
         assert np.array_equal(drive.excitation(t, state), slow.excitation(t, numpy_state))

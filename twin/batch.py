@@ -21,6 +21,7 @@ import copy
 import dataclasses
 import hashlib
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -39,6 +40,7 @@ from twin.driver import (
     drive_voltage,
     driver_columns,
     is_saturated,
+    pwm_to_voltage,
 )
 from twin.encoder import quantize
 from twin.errors import ConfigError, ModelError, SimulationError
@@ -46,14 +48,16 @@ from twin.kinematics import forward, passive_angles
 from twin.patient import arm_angles, patient_channels, sensor_force, stretch_velocity
 from twin.plant import (
     MotorArrays,
-    MujocoPlant,
+    SceneLayout,
+    coupling_torque,
     drive_gears,
     joint_inertias,
     motor_channels,
     read_channels,
     scene_spec,
+    scene_versions,
 )
-from twin.record import RunRecord
+from twin.record import split_record
 
 __all__ = ["BatchedPlant", "split_record"]
 
@@ -182,7 +186,7 @@ def _differences(a: mujoco.MjModel, b: mujoco.MjModel) -> list[str]:
 class _Template:
     """One compiled model per (scene, structure key), with the spec values it was compiled from."""
 
-    plant: MujocoPlant
+    layout: SceneLayout
     values: dict[tuple[str, str, str], NDArray[np.float64]]
     xml_hash: str
     scratch: mujoco.MjData
@@ -190,24 +194,23 @@ class _Template:
     compile_needed: set[Any]
 
 
-#: Compiled templates, keyed (scene, structure key); bounded (oldest dropped beyond 16).
-_TEMPLATES: dict[tuple[str, Any], _Template] = {}
+#: Compiled templates, keyed (scene, versions of its files, structure key, textures); bounded
+#: (oldest dropped beyond 16).
+_TEMPLATES: dict[tuple[str, Any, Any, bool], _Template] = {}
 
 
-def _template(scene: str, config: TwinConfig) -> _Template:
-    key = (scene, config.structure_key())
+def _template(scene: str, config: TwinConfig, textures: bool = False) -> _Template:
+    key = (scene, scene_versions(scene_path(scene)), config.structure_key(), textures)
     tpl = _TEMPLATES.get(key)
     if tpl is None:
-        spec = _physics_spec(scene, config)
+        spec = _physics_spec(scene, config, strip=not textures)
         try:
             model = spec.compile()
         except Exception as exc:
             raise ModelError(f"cannot compile scene {scene!r}: {exc}") from exc
         xml_hash = hashlib.sha256(spec.to_xml().encode()).hexdigest()
-        plant = MujocoPlant.from_model(
-            model, config=config, scene=scene, path=scene_path(scene), model_hash=xml_hash[:16]
-        )
-        tpl = _Template(plant, _spec_values(spec), xml_hash, mujoco.MjData(model), set(), set())
+        layout = SceneLayout.of(model, config)
+        tpl = _Template(layout, _spec_values(spec), xml_hash, mujoco.MjData(model), set(), set())
         if len(_TEMPLATES) >= 16:
             _TEMPLATES.pop(next(iter(_TEMPLATES)))
         _TEMPLATES[key] = tpl
@@ -226,8 +229,8 @@ def _twin_model(
     values = _spec_values(_physics_spec(scene, config, strip=False))  # textures: no values
     changed = frozenset(k for k, v in values.items() if v.tobytes() != tpl.values[k].tobytes())
     if not changed:
-        return tpl.plant.model, changed
-    model = copy.copy(tpl.plant.model)
+        return tpl.layout.model, changed
+    model = copy.copy(tpl.layout.model)
     for k in changed:
         _write(model, k, values[k])
     mujoco.mj_setConst(model, tpl.scratch)
@@ -244,7 +247,12 @@ class BatchedPlant:
     copy is checked array by array against a full compilation of that twin's spec; should a
     config section edit a spec field the transfer does not know (``_TRANSFER``), twins with that
     set of keys are compiled in full instead (counted in :attr:`compiled`), so the result is
-    never wrong, only slower.  The batch's models carry no textures (visual only).
+    never wrong, only slower.  The models carry no textures (visual only) unless ``textures``.
+
+    A single run is a batch of one (``nsim == 1``): one ``MjData`` stepped by ``mj_step`` (the
+    forward pass of :meth:`readouts` not repeated), the same arrays as rows of one; such a plant
+    also offers :attr:`model`, :attr:`data` and :attr:`config` of its one twin (a renderer or a
+    viewer draws that model, posed by :meth:`set_joint_angles`).
 
     Parameters
     ----------
@@ -253,7 +261,9 @@ class BatchedPlant:
     configs : sequence of TwinConfig
         One configuration per twin (its length is ``nsim``), all of one structure key.
     nthread : int
-        Worker threads (0: one per CPU).
+        Worker threads (0: one per CPU; unused by a batch of one).
+    textures : bool
+        Keep the scene's textures (a plant that is rendered); the physics is the same.
 
     Attributes
     ----------
@@ -261,7 +271,7 @@ class BatchedPlant:
         The model of each twin (twins without a changed value share the template's).
     model_hash : str
         Comma-separated per-twin hashes (16 hex) of the template's physics MJCF and the twin's
-        config (not the same digest as :attr:`MujocoPlant.model_hash`, which covers textures).
+        config.
 
     Raises
     ------
@@ -269,7 +279,14 @@ class BatchedPlant:
         If the configurations differ in model structure (the message names the first that does).
     """
 
-    def __init__(self, scene: str, configs: Sequence[TwinConfig], *, nthread: int = 0) -> None:
+    def __init__(
+        self,
+        scene: str,
+        configs: Sequence[TwinConfig],
+        *,
+        nthread: int = 0,
+        textures: bool = False,
+    ) -> None:
         if len(configs) == 0:
             raise ConfigError("BatchedPlant needs at least one TwinConfig")
         configs = list(configs)
@@ -281,8 +298,8 @@ class BatchedPlant:
                     "a batch needs configs that differ only in values (e.g. payload, "
                     "friction values with friction enabled in all, one physics timestep)"
                 )
-        tpl = _template(scene, configs[0])
-        first = tpl.plant
+        tpl = _template(scene, configs[0], textures)
+        first = tpl.layout
         base = _flat(first.config)
         self.models: list[mujoco.MjModel] = []
         #: Twins whose model had to be compiled in full (a section edits a field the transfer
@@ -310,6 +327,10 @@ class BatchedPlant:
                 else:
                     tpl.verified.add(vkey)
             self.models.append(model)
+        if len(self.models) == 1 and self.models[0] is tpl.layout.model:
+            # one twin: its own copy, so that an edit through .model (a renderer's or a
+            # benchmark's option) never reaches the template later plants are built from
+            self.models[0] = copy.copy(self.models[0])
         self._template = tpl
         self.scene = scene
         self.configs = configs
@@ -324,22 +345,45 @@ class BatchedPlant:
             ]
             for cd in dicts
         )
-        self._batch = mjbatch.Batch(first.model, nsim=self.nsim, nthread=nthread)
-        self._batch.set_models(self.models)
-        b = self._batch
-        self._qpos, self._qvel, self._act, self._ctrl = (
-            b.bind("qpos"), b.bind("qvel"), b.bind("act"), b.bind("ctrl"),
-        )  # fmt: skip
-        self._qacc, self._qfrc_act, self._qfrc_pas, self._site_xpos = (
-            b.bind("qacc"), b.bind("qfrc_actuator"), b.bind("qfrc_passive"), b.bind("site_xpos"),
-        )  # fmt: skip
+        #: One twin: a single MjData stepped by ``mj_step`` (no batch machinery); many: one
+        #: ``mujoco.batch.Batch``.  Either way the state is read and written as rows (nsim, ...).
+        self._single = self.nsim == 1
+        self._batch: Any = None
+        if self._single:
+            d = self.data = mujoco.MjData(self.models[0])
+            self._qpos, self._qvel, self._act, self._ctrl = (
+                d.qpos[None], d.qvel[None], d.act[None], d.ctrl[None],
+            )  # fmt: skip
+            self._qacc, self._qfrc_act, self._qfrc_pas, self._site_xpos = (
+                d.qacc[None], d.qfrc_actuator[None], d.qfrc_passive[None], d.site_xpos[None],
+            )  # fmt: skip
+        else:
+            b = self._batch = mjbatch.Batch(first.model, nsim=self.nsim, nthread=nthread)
+            b.set_models(self.models)
+            self._qpos, self._qvel, self._act, self._ctrl = (
+                b.bind("qpos"), b.bind("qvel"), b.bind("act"), b.bind("ctrl"),
+            )  # fmt: skip
+            self._qacc, self._qfrc_act, self._qfrc_pas, self._site_xpos = (
+                b.bind("qacc"), b.bind("qfrc_actuator"), b.bind("qfrc_passive"),
+                b.bind("site_xpos"),
+            )  # fmt: skip
+        self._site_xpos = self._site_xpos.reshape(self.nsim, -1, 3)
+        # the integrator of a step whose forward pass readouts() already ran (one twin)
+        integrators = {mujoco.mjtIntegrator.mjINT_EULER: mujoco.mj_Euler,
+                       mujoco.mjtIntegrator.mjINT_IMPLICIT: mujoco.mj_implicit,
+                       mujoco.mjtIntegrator.mjINT_IMPLICITFAST: mujoco.mj_implicit}  # fmt: skip
+        fwdinv = first.model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_FWDINV
+        self._integrate: Any = None if fwdinv else integrators.get(first.model.opt.integrator)
+        #: True while the one twin's MjData holds mj_forward of the current state and command
+        #: (readouts() just ran): the next advance() then skips mj_step's repeat of it.
+        self._forward_done = False
         # gear and joint inertia are values: per twin, shape (nsim, n_motors)
         scratch = mujoco.MjData(first.model)  # same structure: one scratch data for all twins
         self.index = dataclasses.replace(
             first.index,
-            gear=np.stack([drive_gears(m, first._layouts) for m in self.models]),
+            gear=np.stack([drive_gears(m, first.layouts) for m in self.models]),
             joint_inertia=np.stack(
-                [joint_inertias(m, first._layouts, data=scratch) for m in self.models]
+                [joint_inertias(m, first.layouts, data=scratch) for m in self.models]
             ),
         )
         self._motor = MotorArrays.of(self.configs)
@@ -364,51 +408,175 @@ class BatchedPlant:
             pats = [c.patient for c in self.configs]
             self._shoulder = np.array([[p.shoulder_x, p.shoulder_y] for p in pats])
             self._heading = np.array([p.heading for p in pats])
-            self._act_of = first._act_of
-            self._sensordata, self._site_xmat = b.bind("sensordata"), b.bind("site_xmat")
-        self._nwarn = len(first.data.warning.number)
+            self._act_of: NDArray[np.intp] = first.act_of  # type: ignore[assignment]
+            if self._single:
+                self._sensordata = self.data.sensordata[None]
+                self._site_xmat = self.data.site_xmat[None]
+            else:
+                b = self._batch
+                self._sensordata, self._site_xmat = b.bind("sensordata"), b.bind("site_xmat")
+            self._site_xmat = self._site_xmat.reshape(self.nsim, -1, 9)
+        self._nwarn = len(tpl.scratch.warning.number)
         self._seen = np.zeros(self.nsim * self._nwarn, dtype=np.int64)
+        self._key = mujoco.mj_name2id(first.model, mujoco.mjtObj.mjOBJ_KEY, "home")
+        self._healthy = True  # no drive fault set: the driver law alone (see _latch)
         self.reset()
+
+    @classmethod
+    def from_scene(
+        cls, name: str, config: TwinConfig | None = None, *, textures: bool = False
+    ) -> BatchedPlant:
+        """A batch of one twin of a shipped scene (``"coupled"`` or ``"bench"``,
+        :data:`models.SCENES`), ``config`` default :class:`TwinConfig()`."""
+        return cls(name, [config if config is not None else TwinConfig()], textures=textures)
+
+    def _one(self, what: str) -> None:
+        if not self._single:
+            raise AttributeError(f"{what}: a batch of {self.nsim} twins has one per twin")
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        """The one twin's model (a batch of one; a fault's edits included)."""
+        self._one("model")
+        return self.models[0]
+
+    @property
+    def config(self) -> TwinConfig:
+        """The one twin's configuration (a batch of one)."""
+        self._one("config")
+        return self.configs[0]
+
+    @property
+    def layouts(self) -> list[Any]:
+        """The drives: where each dcmotor keeps its joint and states
+        (:func:`twin.plant.motor_layouts`)."""
+        return self._template.layout.layouts
+
+    @property
+    def n_joints(self) -> int:
+        """Number of actuated joints."""
+        return len(self.joint_names)
+
+    @property
+    def geometry(self) -> Any:
+        """The five-bar's link geometry (:class:`twin.kinematics.Geometry`)."""
+        return self._template.layout.geometry
+
+    def invalidate_forward(self) -> None:
+        """Forget that the one twin's MjData holds the forward pass of the current state (call
+        after writing :attr:`data` directly between :meth:`readouts` and :meth:`advance`)."""
+        self._forward_done = False
 
     # ------------------------------------------------------------------ Plant protocol
     @property
     def timestep(self) -> float:
         """Physics step (s)."""
-        return self._template.plant.timestep
+        return float(self._template.layout.model.opt.timestep)
 
     @property
     def is_coupled(self) -> bool:
         """True for the closed-chain robot."""
-        return self._template.plant.is_coupled
+        return self.index.loop is not None
 
     def reset(self, q0: ArrayLike | None = None) -> None:
         """Reset every twin to ``home`` or to angles ``q0``: (n_joints,) or (nsim, n_joints) rad."""
-        p0 = self._template.plant
-        key = mujoco.mj_name2id(p0.model, mujoco.mjtObj.mjOBJ_KEY, "home")
         self._restore_drive()
-        self._batch.reset(keyframe=key, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        if self._single:
+            m, d = self.models[0], self.data
+            if self._key >= 0:
+                mujoco.mj_resetDataKeyframe(m, d, self._key)
+            else:
+                mujoco.mj_resetData(m, d)
+        else:
+            self._batch.reset(keyframe=self._key, stage=mujoco.mjtStage.mjSTAGE_NONE)
         self._act[:] = 0.0
         self._ctrl[:] = 0.0
         self._pwm[:] = 0.0
         if q0 is not None:
-            q = np.broadcast_to(np.asarray(q0, dtype=float), self._pwm.shape)
-            self._qpos[:, self.index.qadr] = q
-            if p0._pins:
-                names = self.joint_names
-                pins = passive_angles(q[:, names.index("q1")], q[:, names.index("q12")])
-                self._qpos[:, p0._pins["coupler_pin"]] = pins[:, 0]
-                self._qpos[:, p0._pins["closing_pin"]] = pins[:, 1]
-                if self.patient_index is not None:
-                    hand = forward(q[:, names.index("q1")], q[:, names.index("q12")], p0.geometry)
-                    qs, qe = arm_angles(hand, self._shoulder, self._heading)
-                    self._qpos[:, self.patient_index.qadr] = np.stack([qs, qe], axis=-1)
-            self._qvel[:] = 0.0
-        self._batch.forward()
-        self._seen[:] = self._batch.warning[..., 1].reshape(-1)
+            self._pose(q0)
+        self._forward()
+        self._forward_done = False
+        self._seen[:] = self._warning_counts()
+
+    def _pose(self, q0: ArrayLike) -> None:
+        """Write actuated angles ``q0`` (rad), the loop closed analytically, the patient's hand
+        on the handle (elbow flexed), every velocity zero; no forward pass."""
+        pins = self._template.layout.pins
+        q = np.asarray(q0, dtype=float)
+        try:
+            q = np.broadcast_to(q, self._pwm.shape)
+        except ValueError:
+            raise ValueError(
+                f"joint angles must be ({self.n_joints},) or {self._pwm.shape} values for "
+                f"{self.joint_names}, got shape {q.shape}"
+            ) from None
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"joint angles must be finite, got {q}")
+        self._qpos[:, self.index.qadr] = q
+        if pins:
+            names = self.joint_names
+            closed = passive_angles(q[:, names.index("q1")], q[:, names.index("q12")])
+            self._qpos[:, pins["coupler_pin"]] = closed[:, 0]
+            self._qpos[:, pins["closing_pin"]] = closed[:, 1]
+            if self.patient_index is not None:
+                hand = forward(q[:, names.index("q1")], q[:, names.index("q12")], self.geometry)
+                qs, qe = arm_angles(hand, self._shoulder, self._heading)
+                self._qpos[:, self.patient_index.qadr] = np.stack([qs, qe], axis=-1)
+        self._qvel[:] = 0.0
+
+    def set_joint_angles(self, q: ArrayLike) -> None:
+        """Pose every twin at actuated angles ``q`` (rad; (n_joints,) or (nsim, n_joints)), the
+        loop closed analytically, velocities zero, forward kinematics and dynamics recomputed
+        (posing for a renderer or a viewer, replaying recorded angles)."""
+        self._pose(q)
+        self._forward()
+        self._forward_done = False
+
+    # ------------------------------------------------------------------ read-outs of the state
+    def handle_xy(self) -> NDArray[np.float64]:
+        """Handle position (m) in the base frame, shape (nsim, 2); NaN on the bench."""
+        if self.index.handle < 0:
+            return np.full((self.nsim, 2), np.nan)
+        return self._site_xpos[:, self.index.handle, :2].copy()
+
+    def loop_gap(self) -> NDArray[np.float64]:
+        """Distance (m) between the two sites of the loop-closure pin, shape (nsim,); NaN on
+        the bench."""
+        if self.index.loop is None:
+            return np.full(self.nsim, np.nan)
+        s1, s2 = self.index.loop
+        return np.linalg.norm(self._site_xpos[:, s1] - self._site_xpos[:, s2], axis=-1)
+
+    def coupling_torque(self) -> NDArray[np.float64]:
+        """Torque (N·m) beyond what each joint's own bench would need, shape (nsim, n_joints):
+        the cross-coupling (:func:`twin.plant.coupling_torque`); needs forward dynamics at the
+        current state (:meth:`readouts` or :meth:`set_joint_angles`)."""
+        return coupling_torque(self.index, self._qacc, self._qfrc_act, self._qfrc_pas)
+
+    def _forward(self) -> None:
+        """mj_forward of every twin."""
+        if self._single:
+            mujoco.mj_forward(self.models[0], self.data)
+        else:
+            self._batch.forward()
+
+    def _warning_counts(self) -> NDArray[np.int64]:
+        """MuJoCo's warning counters, twin after twin, shape (nsim * n_warnings,)."""
+        if self._single:
+            return self.data.warning.number
+        return self._batch.warning[..., 1].reshape(-1)
+
+    def _set_models(self) -> None:
+        """Hand the twins' (edited) models to the stepper (one twin: stepped with models[0])."""
+        self._forward_done = False
+        if not self._single:
+            self._batch.set_models(self.models)
 
     def measure(self) -> NDArray[np.float64]:
         """Encoder angles (rad), shape (nsim, n_joints)."""
         q = self._enc_dir * self._qpos[:, self.index.qadr]
+        if len(self._cpr_groups) == 1:  # one resolution for all twins
+            return quantize(q, self._cpr_groups[0][0])
         out = np.empty_like(q)
         for cpr, rows in self._cpr_groups:
             out[rows] = quantize(q[rows], cpr)
@@ -416,7 +584,7 @@ class BatchedPlant:
 
     def joint_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """True angles (rad) and velocities (rad/s) of the actuated joints, shape
-        (nsim, n_joints) each (:meth:`twin.plant.MujocoPlant.joint_state`)."""
+        (nsim, n_joints) each (:meth:`twin.batch.BatchedPlant.joint_state`)."""
         return self._qpos[:, self.index.qadr].copy(), self._qvel[:, self.index.dadr].copy()
 
     def latched_command(self) -> NDArray[np.float64]:
@@ -426,30 +594,41 @@ class BatchedPlant:
 
     def apply(self, pwm: ArrayLike) -> None:
         """Latch PWM commands (counts), shape (nsim, n_joints) or (n_joints,) for all twins."""
-        u = np.broadcast_to(np.asarray(pwm, dtype=float), self._pwm.shape)
-        if not np.all(np.isfinite(u)):
-            raise ValueError("PWM command must be finite")
-        self._pwm_in[:] = u
+        u = np.asarray(pwm, dtype=float)
+        if not math.isfinite(u.sum()) and not np.all(np.isfinite(u)):  # one sum first
+            raise ValueError(f"PWM command must be finite, got {u}")
+        try:
+            self._pwm_in[:] = u
+        except ValueError:
+            raise ValueError(
+                f"expected PWM commands of shape {self._pwm.shape} or ({self._pwm.shape[1]},) "
+                f"for {self.joint_names}, got {u.shape}"
+            ) from None
         self._latch()
 
     def _latch(self) -> None:
-        ctrl = self._ctrl.copy()
-        self._pwm[:], volts = drive_voltage(
-            self._pwm_in, self._stuck, self._supply, self._mode, self._driver
-        )
-        ctrl[:, self.index.actuators] = self._drv_dir * volts  # motor mounting
-        self._ctrl[:] = ctrl
+        self._forward_done = False
+        if self._healthy:  # no drive fault: the law alone (drive_voltage's result, exactly)
+            self._pwm[:] = self._pwm_in
+            volts = pwm_to_voltage(self._pwm_in, self._driver)
+        else:
+            self._pwm[:], volts = drive_voltage(
+                self._pwm_in, self._stuck, self._supply, self._mode, self._driver
+            )
+        self._ctrl[:, self.index.actuators] = self._drv_dir * volts  # motor mounting
 
     # ------------------------------------------------------------------ faults and stops
-    # The same drive state and model edits as MujocoPlant's, per twin (rows of (nsim, n_joints)).
+    # The drive state and the model edits of faults and stops, per twin (rows (nsim, n_joints)).
     def _restore_drive(self) -> None:
         if any(m is not p for m, p in zip(self.models, self._pristine, strict=True)):
             self.models = list(self._pristine)
-            self._batch.set_models(self.models)
+            self._set_models()
         self._pwm_in[:] = 0.0
         self._stuck[:] = np.nan
         self._supply[:] = 1.0
         self._mode[:] = DRIVE_NORMAL
+        self._healthy = True
+        self._forward_done = False
 
     def _own_model(self, i: int) -> mujoco.MjModel:
         if self.models[i] is self._pristine[i]:
@@ -463,7 +642,7 @@ class BatchedPlant:
         supply: ArrayLike | None = None,
         mode: ArrayLike | None = None,
     ) -> None:
-        """:meth:`twin.plant.MujocoPlant.set_drive` for every twin: arrays (nsim, n_joints) or
+        """:meth:`twin.batch.BatchedPlant.set_drive` for every twin: arrays (nsim, n_joints) or
         (n_joints,) for all twins."""
         shape = self._pwm.shape
         if stuck is not None:
@@ -487,12 +666,17 @@ class BatchedPlant:
                     act[cur] = 0.0
                     self._act[i] = act
             if opened.any():
-                self._batch.set_models(self.models)
+                self._set_models()
             self._mode[:] = new
+        self._healthy = bool(
+            np.all(np.isnan(self._stuck))
+            and np.all(self._supply == 1.0)
+            and np.all(self._mode == DRIVE_NORMAL)
+        )
         self._latch()
 
     def set_payload(self, mass: ArrayLike) -> None:
-        """:meth:`twin.plant.MujocoPlant.set_payload` per twin: ``mass`` (kg) a number for all
+        """:meth:`twin.batch.BatchedPlant.set_payload` per twin: ``mass`` (kg) a number for all
         twins or (nsim,) values, NaN leaving a twin's payload as it is."""
         if self._handle_body < 0:
             return
@@ -504,11 +688,11 @@ class BatchedPlant:
             base = self._pristine[i].body_mass[b] - float(self.configs[i].payload.mass)
             m.body_mass[b] = base + masses[i]
             mujoco.mj_setConst(m, scratch)
-        self._batch.set_models(self.models)
+        self._set_models()
 
     def drive_signals(self) -> dict[str, NDArray[np.float64]]:
         """Current (A), bus voltage (V) and output torque (N·m) per twin and motor, shape
-        (nsim, n_motors) (:meth:`twin.plant.MujocoPlant.drive_signals`)."""
+        (nsim, n_motors) (:meth:`twin.batch.BatchedPlant.drive_signals`)."""
         mc = motor_channels(
             self.index, self._motor, qvel=self._qvel, act=self._act, ctrl=self._ctrl,
             open_=self._mode == DRIVE_OPEN,
@@ -521,19 +705,48 @@ class BatchedPlant:
         }
 
     def advance(self, nstep: int) -> None:
-        """Step every twin ``nstep`` times; raise :class:`SimulationError` naming failed twins."""
-        try:
-            self._batch.step(nstep=nstep)
-        except mjbatch.SimulationError as exc:
-            raise SimulationError(f"twins {list(exc.ids)} failed: {exc}") from exc
-        counts = self._batch.warning[..., 1].reshape(-1)
-        grew = np.flatnonzero(counts > self._seen)
-        self._seen[:] = counts
-        if grew.size:
-            sims = sorted({int(i) // self._nwarn for i in grew})
-            raise SimulationError(f"MuJoCo warning in twins {sims}")
-        if not np.all(np.isfinite(self._qpos)):
+        """Step every twin ``nstep`` times with the latched voltages.
+
+        Raises
+        ------
+        SimulationError
+            On a failed twin, any new MuJoCo warning or a non-finite state (naming the twins).
+        """
+        if self._single:
+            self._step_one(nstep)
+        else:
+            try:
+                self._batch.step(nstep=nstep)
+            except mjbatch.SimulationError as exc:
+                raise SimulationError(f"twins {list(exc.ids)} failed: {exc}") from exc
+        counts = self._warning_counts()
+        if (counts != self._seen).any():
+            grew = np.flatnonzero(counts > self._seen)
+            self._seen[:] = counts
+            if grew.size:
+                sims = sorted({int(i) // self._nwarn for i in grew})
+                names = sorted({mujoco.mjtWarning(int(i) % self._nwarn).name for i in grew})
+                raise SimulationError(f"MuJoCo warning(s) {names} in twins {sims}")
+        if not math.isfinite(self._qpos.sum() + self._qvel.sum()) and not (
+            np.all(np.isfinite(self._qpos)) and np.all(np.isfinite(self._qvel))
+        ):  # the sums are finite unless a value is not (or they overflow: then look closer)
             raise SimulationError("non-finite state")
+
+    def _step_one(self, nstep: int) -> None:
+        """``mj_step(m, d, nstep)`` of the one twin, less the forward pass readouts() just ran."""
+        m, d = self.models[0], self.data
+        if self._forward_done and nstep >= 1:
+            # readouts() ran mj_forward at this very state and command: mj_step's own first
+            # forward would compute the same values (the solver's warm start changes only in
+            # the integrator), so finish that step (checks, integrator) and step the rest
+            mujoco.mj_checkPos(m, d)
+            mujoco.mj_checkVel(m, d)
+            mujoco.mj_checkAcc(m, d)
+            self._integrate(m, d)
+            nstep -= 1
+        self._forward_done = False
+        if nstep:
+            mujoco.mj_step(m, d, nstep)
 
     # ------------------------------------------------------------------ the patient's arm
     def _need_patient(self) -> Any:
@@ -542,15 +755,20 @@ class BatchedPlant:
         return self.patient_index
 
     def patient_state(self) -> dict[str, NDArray[np.float64]]:
-        """The arms now, shape (nsim, ...) (:meth:`twin.plant.MujocoPlant.patient_state`)."""
+        """The arms now, shape (nsim, ...): joint angles ``q`` (rad), velocities ``qd``
+        (rad/s), muscle ``stretch_velocity`` (L0/s, :func:`twin.patient.stretch_velocity`) and,
+        for one twin, ``fibre_length`` (L0); ``q`` and ``qd`` are views of the state."""
         ix = self._need_patient()
-        q, qd = self._qpos[:, ix.qadr].copy(), self._qvel[:, ix.dadr].copy()
+        q, qd = self._qpos[:, ix.qadr], self._qvel[:, ix.dadr]
+        if self._single:  # one compiled pass (the drive's hot path: 20 times per tick)
+            flen, vel = ix.arm_muscle_state(q[0], qd[0])
+            return {"q": q, "qd": qd, "stretch_velocity": vel[None], "fibre_length": flen[None]}
         return {"q": q, "qd": qd, "stretch_velocity": stretch_velocity(ix, q, qd)}
 
     def interaction_force_sensor(self) -> NDArray[np.float64]:
         """The grips' force sensors now (N, base frame xy), shape (nsim, 2)."""
         ix = self._need_patient()
-        return sensor_force(ix, self._sensordata, self._site_xmat.reshape(self.nsim, -1, 9))
+        return sensor_force(ix, self._sensordata, self._site_xmat)
 
     def motor_state(self) -> dict[str, NDArray[np.float64]]:
         """Voltage (V), current (A), temperature (°C), output torque (N·m), shape (nsim, n)."""
@@ -561,9 +779,9 @@ class BatchedPlant:
     def apply_muscles(self, excitation: ArrayLike) -> None:
         """Set the muscles' excitations, shape (nsim, 6) or (6,) for all twins."""
         ix = self._need_patient()
-        ctrl = self._ctrl.copy()
-        ctrl[:, ix.muscles] = np.broadcast_to(np.asarray(excitation, dtype=float), (self.nsim, 6))
-        self._ctrl[:] = ctrl
+        self._forward_done = False
+        self._ctrl[:, ix.muscles] = np.broadcast_to(np.asarray(excitation, dtype=float),
+                                                    (self.nsim, 6))  # fmt: skip
 
     def muscle_peak_force(self) -> NDArray[np.float64]:
         """Peak isometric force of each muscle of each twin (N), shape (nsim, 6)."""
@@ -573,7 +791,8 @@ class BatchedPlant:
     def readouts(self) -> dict[str, NDArray[np.float64]]:
         """Record channels of every twin, shape (nsim, ...), at the current state (one compiled
         pass, :class:`twin.readout_kernel.ChannelReader`)."""
-        self._batch.forward()
+        self._forward()
+        self._forward_done = self._single and self._integrate is not None
         out = self._robot_channels()
         ix = self.patient_index
         if ix is not None:
@@ -586,8 +805,8 @@ class BatchedPlant:
                     act=self._act,
                     qfrc_actuator=self._qfrc_act,
                     sensordata=self._sensordata,
-                    site_xmat=self._site_xmat.reshape(self.nsim, -1, 9),
-                    site_xpos=self._site_xpos.reshape(self.nsim, -1, 3),
+                    site_xmat=self._site_xmat,
+                    site_xpos=self._site_xpos,
                     handle=self.index.handle,
                     heading=self._heading.reshape(-1, 1)[:, 0],
                     act_of=self._act_of,
@@ -607,7 +826,7 @@ class BatchedPlant:
                 )  # fmt: skip
             return self._reader.read(
                 self._qpos, self._qvel, self._act, self._ctrl, self._qacc, self._qfrc_act,
-                self._qfrc_pas, self._site_xpos.reshape(self.nsim, -1, 3), self._pwm,
+                self._qfrc_pas, self._site_xpos, self._pwm,
             )  # fmt: skip
         saturated = is_saturated(self._pwm, self._driver)
         return read_channels(
@@ -622,7 +841,7 @@ class BatchedPlant:
             qacc=self._qacc,
             qfrc_actuator=self._qfrc_act,
             qfrc_passive=self._qfrc_pas,
-            site_xpos=self._site_xpos.reshape(self.nsim, -1, 3),
+            site_xpos=self._site_xpos,
             open_=open_,
         )
 
@@ -640,20 +859,3 @@ def _groups(values: list[Any]) -> list[tuple[Any, NDArray[np.intp] | slice]]:
         else:
             out.append((v, [i]))
     return [(v, np.array(rows)) for v, rows in out]
-
-
-def split_record(record: RunRecord, nsim: int) -> list[RunRecord]:
-    """One record per twin from a batched record (channels with a simulation axis at 1)."""
-    out = []
-    for i in range(nsim):
-        channels = {}
-        for name, arr in record.channels.items():
-            batched = (
-                arr.ndim >= 2 and arr.shape[1] == nsim and name not in ("q_ref", "handle_ref_xy")
-            )
-            channels[name] = arr[:, i].copy() if batched else arr.copy()
-        meta: dict[str, Any] = dict(record.meta) | {"batch_index": i, "batch_size": nsim}
-        if "plant_configs" in meta:
-            meta["plant_config"] = meta.pop("plant_configs")[i]
-        out.append(RunRecord(t=record.t.copy(), channels=channels, meta=meta))
-    return out
