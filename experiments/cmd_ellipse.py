@@ -85,6 +85,24 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="KG",
         help="extra handle mass, kg (default: the config's payload.mass, else 0)",
     )
+    _add_fault_and_loop_arguments(p)
+    add_twin_args(p)
+    add_reference_args(p)
+    p.set_defaults(func=_main, outputs=declare(*OUTPUTS, command="ellipse", legacy=(*OUTPUTS,)))
+
+
+#: The files ``ellipse`` writes in its run folder (experiments.store.RunFolder).
+OUTPUTS: tuple[str, ...] = (
+    "config.json",
+    "status.json",
+    "metrics.json",
+    "record.npz",
+    "tracking.png",
+)
+
+
+def _add_fault_and_loop_arguments(p: argparse.ArgumentParser) -> None:
+    """Faults, the supervisor and the controller in the loop (SIL / PIL)."""
     p.add_argument(
         "--fault",
         action="append",
@@ -123,15 +141,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="with --pil: run a first pass to measure the target's worst tick, then the run "
         "with timing.delay set to that measured time (and no jitter)",
     )
-    add_twin_args(p)
-    add_reference_args(p)
-    p.set_defaults(func=_main, outputs=declare(*OUTPUTS, command="ellipse", legacy=(*OUTPUTS,)))
-
-
-#: The files ``ellipse`` writes in its run folder (experiments.store.RunFolder).
-OUTPUTS: tuple[str, ...] = (
-    "config.json", "status.json", "metrics.json", "record.npz", "tracking.png",
-)  # fmt: skip
 
 
 def _json_arg(flag: str, text: str) -> Any:
@@ -295,9 +304,11 @@ def _main(args: argparse.Namespace) -> int:
     sil = f", SIL {spec.sil}" if spec.sil else ""
     if spec.pil and m.get("pil"):
         st = m["pil"]
-        sil = (f", PIL {st['target']}: {st['cycles_median']:.0f} / {st['cycles_max']:.0f} "
-               f"cycles median / max, {100 * st['share_of_Ts_max']:.1f} % of Ts"
-               + ("" if st["fits"] else ", the worst tick does NOT fit Ts"))  # fmt: skip
+        sil = (
+            f", PIL {st['target']}: {st['cycles_median']:.0f} / {st['cycles_max']:.0f} "
+            f"cycles median / max, {100 * st['share_of_Ts_max']:.1f} % of Ts"
+            + ("" if st["fits"] else ", the worst tick does NOT fit Ts")
+        )
     print(
         f"ellipse ({spec.controller}{sil}): joint RMSE {rmse}; handle RMS error "
         f"{m['handle_error_mm']['rms_mm']:.3f} mm (window {a:.3f}-{b:.3f} s){flags}; "
