@@ -272,12 +272,16 @@ class PILController:
         ----------
         t : float
             Tick time (s).
-        measurement : ndarray, shape (n_joints,)
-            Measured angles (rad); one robot (a batch would need one emulator per twin).
+        measurement : ndarray, shape (n_joints,) or (1, n_joints)
+            Measured angles (rad); one robot (a batch of one; a batch of more would need one
+            emulator per twin).  The command comes back in the same shape.
         reference : ndarray
             Reference ``r(k)`` (rad).
         """
         y = np.asarray(measurement, dtype=float)
+        row = y.shape == (1, self.n_joints)  # a single run: a batch of one twin
+        if row:
+            y = y[0]
         if y.shape != (self.n_joints,):
             raise ExportError(
                 f"pil: one robot per emulator: measurement of shape {y.shape}, expected "
@@ -325,7 +329,7 @@ class PILController:
             self.cycles.append(insn * M4F_CPI)
         self.fault = fault
         self.faults += int(fault != 0)
-        return direction * pwm
+        return (direction * pwm)[None] if row else direction * pwm
 
     def probe(self, what: str) -> float:
         """Cycles of the firmware's probes: ``"loop300"`` (AVR: a loop of exactly 300
