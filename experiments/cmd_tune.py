@@ -197,7 +197,9 @@ def _validate(args: argparse.Namespace) -> int:
     Ts = _period(args.Ts)
     for name in ("pdc", "pdc-article", "pid"):  # refused up front (one line, the command to
         make_controller(name, Ts=Ts, joint_names=("q1", "q12"), plant="coupled")  # regenerate)
-    beliefs = ("truth", "nominal") if args.belief == "both" else (args.belief,)
+    beliefs = {"both": ("truth", "nominal"), "all": ("truth", "nominal", "calibrated")}.get(
+        args.belief, (args.belief,)
+    )
     from experiments.store import writing
 
     with writing(args.outputs(args)):
@@ -280,10 +282,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     q.add_argument(
         "--designs",
         nargs="+",
-        choices=("pdc", "pdc-rules", "pid"),
+        choices=("pdc", "pdc-rules", "pid", "pdc-lmi"),
         default=["pdc", "pdc-rules", "pid"],
         help="designs to tune: pdc (poles per joint), pdc-rules (poles per rule), pid (gains per "
-        "joint)",
+        "joint), pdc-lmi (LMI knobs on the robot's TS models)",
     )
     q.add_argument(
         "--leaders",
@@ -320,14 +322,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     q.add_argument(
         "--belief",
-        choices=("truth", "nominal", "both"),
+        choices=("truth", "nominal", "calibrated", "both", "all"),
         default="truth",
         help="what the controllers are told: each twin's truth, the nominal twin (their "
-        "compensations stay at the nominal dead zone and friction), or both (the truth/belief "
-        "table) (default: truth)",
+        "compensations stay at the nominal dead zone and friction), the start-up calibration's "
+        "estimate of each twin (calibrated), both = truth + nominal (the truth/belief table), "
+        "all = the three (default: truth)",
     )
     q.set_defaults(func=_validate, outputs=declare("validation.md", "validation.json",
                                                    command="tune validate"))  # fmt: skip
+    from experiments.lmi_runs import register_cli as _lmi  # rehabtwin tune lmi (i26)
+
+    _lmi(sub)
     q = sub.add_parser(
         "stability",
         help="region-restricted Lyapunov check: a common P over the frozen TS loops of each "
