@@ -14,7 +14,10 @@ STEPS=" ${*:-all} "
 [ "$STEPS" = " all " ] && STEPS=" article_twin readings fair main compare deferred tune table3 validate stability stretch patient faults faults_patient supervision sweep paper figures gif viewer mc export fuzzy "
 # the article twin first: every number on the article-matched twin (deferred, readings, tune's
 # RMS_SIMU, compare's article rows) is on the preset it writes
-step article_twin && $R identify calibrate --from-article --out reports/article_twin --preset-out twin/presets/article.json
+# tracked files are written under reports/ and copied over (the output guard keeps a fresh
+# checkout's tracked files: rehabtwin writes only where it wrote before)
+step article_twin && $R identify calibrate --from-article --out reports/article_twin --preset-out reports/article_twin_preset/article.json \
+  && cp reports/article_twin_preset/article.json twin/presets/article.json
 # the reading study next: pdc-article's default (a step below runs it) follows its best reading
 step readings && $R readings --out reports/readings
 # the shipped gains (controllers/data/tuned_*.json), re-tuned on the coupled twins of today's article
@@ -74,12 +77,13 @@ step paper && $R paper --out reports/paper --no-progress
 step figures && .venv/bin/python -m experiments.doc_figures --out reports/figures  # shown nowhere: not copied
 if step gif; then
   $R ellipse --out reports/ellipse_pdc
-  $R render reports/ellipse_pdc --ghost-decoupled bench --out docs/img/ellipse_pdc.gif \
+  $R render reports/ellipse_pdc --ghost-decoupled bench --out reports/ellipse_pdc.gif \
     --width 360 --height 270 --fps 8 --speed 1.5 --start 6.3 --azimuth -60 --elevation -50 --no-reflection
+  cp reports/ellipse_pdc.gif docs/img/ellipse_pdc.gif
 fi
 if step viewer; then
   $R ellipse --patient spastic --out reports/ellipse_spastic
-  $R view reports/ellipse_spastic --screenshot docs/img/viewer.png --shot-after 4
+  $R view reports/ellipse_spastic --screenshot reports/viewer.png --shot-after 4 && cp reports/viewer.png docs/img/viewer.png
 fi
 if step mc; then
   $R sweep --preset robustness --out reports/robustness --new --fresh --no-progress   # 10 000 draws, about 30 min
