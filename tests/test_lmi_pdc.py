@@ -12,6 +12,7 @@ from controllers.lmi_pdc import LMIInfeasible, design_lmi
 from controllers.tracking_pdc import augmented_models
 from identification.robot_ts import JointRecord, identify_joint, plateau_epoch
 from identification.ts_model import TSModel
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 
 
 def _one_rule(a1: float = 1.9, a2: float = -0.9, b: float = 0.01) -> TSModel:
@@ -90,15 +91,15 @@ def test_a_tuned_lmi_design_round_trips_through_its_file(tmp_path) -> None:
 
     d = DESIGNS["pdc-lmi"]
     x = np.array([0.5, 10.0, 0.4, 20.0, 1.1, 0.9, 5.0, 8.0, 9.0])
-    doc = tuned_data(d, {"x": x, "cost": 0.1, "seed": 1}, Ts=0.02, budget=CoupledBudget(),
+    doc = tuned_data(d, {"x": x, "cost": 0.1, "seed": 1}, Ts=TS, budget=CoupledBudget(),
                      command="rehabtwin tune coupled --designs pdc-lmi --ship")  # fmt: skip
     for c, a in zip(doc["params"]["certificate"], doc["params"]["decay"], strict=True):
         assert c["rho_certified"] <= (1 - a) * (1 + 1e-4) and c["loops"] == 8
     f = tmp_path / d.file
     f.write_text(json.dumps(doc))
     ref = EllipseReference()
-    got = tuned_pdc_lmi(Ts=0.02, reference=ref, path=f)
-    want = make_controller(d.kind, x, Ts=0.02, reference=ref)
+    got = tuned_pdc_lmi(Ts=TS, reference=ref, path=f)
+    want = make_controller(d.kind, x, Ts=TS, reference=ref)
     np.testing.assert_allclose(got.K, want.K)
     np.testing.assert_allclose(got.ff_scale, [1.1, 0.9])
     with pytest.raises(ValueError, match="Ts"):

@@ -11,6 +11,7 @@ from experiments.self_calibration import calibrate_twin
 from experiments.spec import RunSpec, SpecError
 from identification.startup_calibration import estimate_joint
 from twin.config import TwinConfig
+from twin.constants import ARTICLE_TS_ASSUMED_S
 
 
 def test_estimator_recovers_a_synthetic_motor_exactly() -> None:
@@ -39,7 +40,7 @@ def test_estimator_recovers_a_synthetic_motor_exactly() -> None:
 def test_motion_recovers_a_set_dead_zone_and_coulomb_friction() -> None:
     d = TwinConfig().to_dict()
     d["driver"]["deadzone"], d["friction"]["coulomb"] = 10.0, 0.45
-    out = calibrate_twin(TwinConfig.from_dict(d), Ts=0.02, seed=3)
+    out = calibrate_twin(TwinConfig.from_dict(d), Ts=ARTICLE_TS_ASSUMED_S, seed=3)
     assert out.estimate["deadzone"] == pytest.approx(10.0, abs=1.0)
     assert out.estimate["coulomb"] == pytest.approx(0.45, rel=0.3)
     assert out.estimate["resistance"] == pytest.approx(d["motor"]["resistance"], rel=0.05)
@@ -52,7 +53,7 @@ def test_motion_recovers_a_set_dead_zone_and_coulomb_friction() -> None:
 def test_a_dead_zone_above_the_test_pwm_is_flagged_and_falls_back() -> None:
     d = TwinConfig().to_dict()
     d["driver"]["deadzone"] = 60.0
-    out = calibrate_twin(TwinConfig.from_dict(d), Ts=0.02, seed=1, pwm_cap=40.0)
+    out = calibrate_twin(TwinConfig.from_dict(d), Ts=ARTICLE_TS_ASSUMED_S, seed=1, pwm_cap=40.0)
     assert (
         "deadzone" in out.fallback
         and "dead zone exceeds the test's PWM" in out.fallback["deadzone"]
