@@ -254,9 +254,18 @@ def _export_controller(directory: Path | None) -> str | None:
     if directory is None:
         return None
     try:
-        return str(json.loads((Path(directory) / "manifest.json").read_text())["controller"])
-    except (OSError, ValueError, KeyError):
+        manifest = json.loads((Path(directory) / "manifest.json").read_text())
+        kind, controller = manifest.get("kind"), str(manifest["controller"])
+    except (OSError, ValueError, KeyError, AttributeError):
         return None  # the spec's own check names what is wrong
+    if kind == "supervisor":
+        from twin.errors import ConfigError
+
+        raise ConfigError(
+            f"{directory} holds the supervisor's export (rehabtwin export --supervisor), not a "
+            "controller's: --sil / --pil take a folder of `rehabtwin export --controller NAME`"
+        )
+    return controller
 
 
 def _with_measured_delay(spec: Any) -> Any:

@@ -413,6 +413,23 @@ def test_export_supervisor_cli_writes_the_unit(tmp_path: Path) -> None:
     assert "#define REACTION_CAUSE 1" in (out / "rehab_supervisor.c").read_text()
 
 
+@pytest.mark.parametrize("flag", ["--sil", "--pil"])
+def test_ellipse_names_a_supervisor_export_given_as_a_controller(
+    flag: str, tmp_path: Path, capsys: Any
+) -> None:
+    """``ellipse --pil SUPERVISOR_DIR``: one line that says what the folder is, exit 2, nothing."""
+    from experiments.cli import main
+
+    sv = tmp_path / "sv"
+    assert main(["export", "--supervisor", "--out", str(sv)]) == 0
+    capsys.readouterr()
+    assert main(["ellipse", flag, str(sv), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "holds the supervisor's export" in err and "--controller NAME" in err, err
+    assert not (tmp_path / "run").exists()
+
+
 def _target_export(tmp_path: Path, target: str) -> Path:
     from controllers.export.targets import TARGETS, install_hint, require
 
