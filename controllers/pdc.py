@@ -50,7 +50,7 @@ command is what the premise memory ``u(k−1)`` stores (the value the plant rece
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -105,6 +105,20 @@ class TSArrays:
         self.b = np.ascontiguousarray(B[:, 0, 0])
         self.c = np.ascontiguousarray(c[:, 0])
         self.n_rules = model.n_rules
+
+    def kernel_model(
+        self,
+    ) -> tuple[
+        NDArray[Any],
+        NDArray[Any],
+        NDArray[Any],
+        NDArray[Any],
+        NDArray[Any],
+        NDArray[Any],
+        NDArray[Any],
+    ]:
+        """``(centers, sigmas, rules, a1, a2, b, c)``: the model as the compiled kernels take it."""
+        return (self.centers, self.sigmas, self.rules, self.a1, self.a2, self.b, self.c)
 
     def firing(self, theta: float, theta1: float, u: float) -> NDArray[np.float64]:
         """Normalised firing strengths ``h(z)`` for ``z = (θ(k), θ(k−1), u)`` (deg, counts)."""

@@ -209,13 +209,7 @@ def pdc_rmse_batch(
     ref, rnext, ff = _prepare(ts, ref_deg, rnext_deg, law, premise_u)
     n_fp = int(n_fixed_point) if premise_u == "fixed_point" else 1
     return _batch(
-        ts.centers,
-        ts.sigmas,
-        ts.rules,
-        ts.a1,
-        ts.a2,
-        ts.b,
-        ts.c,
+        *ts.kernel_model(),
         K,
         ref,
         rnext,
@@ -251,13 +245,7 @@ def pdc_simulate(
     n_fp = int(n_fixed_point) if premise_u == "fixed_point" else 1
     out = np.full(ref.size, np.nan)
     _simulate(
-        ts.centers,
-        ts.sigmas,
-        ts.rules,
-        ts.a1,
-        ts.a2,
-        ts.b,
-        ts.c,
+        *ts.kernel_model(),
         K,
         ref,
         rnext,
