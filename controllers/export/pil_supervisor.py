@@ -24,7 +24,7 @@ from controllers.export.common import ExportError
 from controllers.export.pil import M4F_CPI, M4F_CPI_RANGE, QEMU_SHIFT, PILController
 from controllers.export.pil import read_pil_manifest as _read_pil_manifest
 from controllers.export.sil import read_manifest
-from controllers.export.sil_supervisor import CODES
+from controllers.export.sil_supervisor import CODES, instant_inputs
 from controllers.export.targets import require
 
 __all__ = ["PILSupervisor", "read_supervisor_pil_manifest"]
@@ -137,19 +137,11 @@ class PILSupervisor(PILController):
     ) -> dict[str, Any]:
         """``rehab_supervisor_instant`` on the target (as the host library's)."""
         nj = self.n_joints
-
-        def f32(a: Any, n: int = nj) -> bytes:
-            return np.asarray(a, dtype="<f4").reshape(n).tobytes()
-
+        arrays = instant_inputs(nj, enc, current, bus, q_ref, q_cmd, force)
         frame = (
             b"SV"
             + struct.pack("<I", now % 2**32)
-            + np.asarray(enc, dtype="<i4").reshape(nj).tobytes()
-            + f32(current)
-            + f32(bus)
-            + f32(q_ref)
-            + f32(q_cmd)
-            + f32(np.zeros(2) if force is None else force, 2)
+            + b"".join(a.tobytes() for a in arrays)
             + bytes([int(force is not None)])
         )
         out, cycles = self._call(frame)

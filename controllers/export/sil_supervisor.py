@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from controllers.export.common import ExportError
 from controllers.export.sil import build_library, read_manifest
@@ -164,13 +164,7 @@ class SupervisorLibrary:
     ) -> dict[str, Any]:
         """``rehab_supervisor_instant``: ``{"u", "trip_us", *CODES}``."""
         nj = self.n_joints
-
-        def f32(a: Any, n: int = nj) -> NDArray[np.float32]:
-            return np.ascontiguousarray(np.asarray(a, dtype=np.float32).reshape(n))
-
-        e = np.ascontiguousarray(np.asarray(enc, dtype=np.int32).reshape(nj))
-        cur, vb, qr, qc = f32(current), f32(bus), f32(q_ref), f32(q_cmd)
-        fv = f32(np.zeros(2) if force is None else force, 2)
+        e, cur, vb, qr, qc, fv = instant_inputs(nj, enc, current, bus, q_ref, q_cmd, force)
         u = np.zeros(nj, dtype=np.float32)
         codes = np.zeros(len(CODES), dtype=np.uint8)
         trip = ctypes.c_uint32(0)
@@ -192,6 +186,35 @@ class SupervisorLibrary:
         out["u"] = u
         out["trip_us"] = int(trip.value)
         return out
+
+
+#: One float32 input array of an instant.
+F32 = NDArray[np.float32]
+
+
+def instant_inputs(
+    n_joints: int,
+    enc: ArrayLike,
+    current: ArrayLike,
+    bus: ArrayLike,
+    q_ref: ArrayLike,
+    q_cmd: ArrayLike,
+    force: ArrayLike | None,
+) -> tuple[NDArray[np.int32], F32, F32, F32, F32, F32]:
+    """An instant's inputs as ``rehab_supervisor_instant`` takes them, host or target.
+
+    Returns contiguous little-endian arrays: the encoder counts (int32, one per joint), then
+    current (A), bus voltage (V), reference and commanded angles (rad), one float32 per joint,
+    and the grip force (N, two float32; zeros when the spec has no force sensor).
+    """
+    nj = n_joints
+
+    def f32(a: ArrayLike, n: int = nj) -> NDArray[np.float32]:
+        return np.ascontiguousarray(np.asarray(a, dtype="<f4").reshape(n))
+
+    e = np.ascontiguousarray(np.asarray(enc, dtype="<i4").reshape(nj))
+    fv = f32(np.zeros(2) if force is None else force, 2)
+    return e, f32(current), f32(bus), f32(q_ref), f32(q_cmd), fv
 
 
 @dataclass
