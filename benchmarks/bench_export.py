@@ -60,16 +60,23 @@ from twin.loop import run_closed_loop
 CONTROLLERS = ("pdc", "pid", "pdc-article")
 LAP_S = 2 * math.pi
 #: Controllers of the target table (name, fixed point).
-TARGET_CASES = (("pdc", False), ("pdc-rules", False), ("pid", False), ("pid", True),
-                ("pdc-article", False))  # fmt: skip
+TARGET_CASES = (
+    ("pdc", False),
+    ("pdc-rules", False),
+    ("pid", False),
+    ("pid", True),
+    ("pdc-article", False),
+)
 #: Cheaper PDC variants offered for the AVR (export options: expf, inverse).
 AVR_VARIANTS: tuple[tuple[str, dict[str, Any]], ...] = (
     ("expf table", {"expf": "table"}),
     ("inverse: no bisection, 3 Newton", {"inverse": {"n_bisect": 0, "n_newton": 3}}),
     ("both", {"expf": "table", "inverse": {"n_bisect": 0, "n_newton": 3}}),
-    ("both, 17-point grid", {"expf": "table",
-                             "inverse": {"n_grid": 17, "n_bisect": 0, "n_newton": 3}}),
-)  # fmt: skip
+    (
+        "both, 17-point grid",
+        {"expf": "table", "inverse": {"n_grid": 17, "n_bisect": 0, "n_newton": 3}},
+    ),
+)
 TS_S = ARTICLE_TS_ASSUMED_S
 
 _HARNESS = r"""
@@ -160,8 +167,16 @@ def _harness(export_dir: Path, prefix: str, tmp: Path, ref_t: str = "float") -> 
     src.write_text(text.replace("@REF_T@", ref_t))
     exe = tmp / f"bench_{prefix}"
     flags = [f for f in SIL_FLAGS if f not in ("-fPIC", "-shared", "-pedantic", "-Werror")]
-    cmd = ["gcc", *flags, f"-I{export_dir}", str(src), str(export_dir / f"{prefix}.c"), "-o",
-           str(exe), "-lm"]  # fmt: skip
+    cmd = [
+        "gcc",
+        *flags,
+        f"-I{export_dir}",
+        str(src),
+        str(export_dir / f"{prefix}.c"),
+        "-o",
+        str(exe),
+        "-lm",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)}:\n{proc.stderr}")
@@ -174,8 +189,9 @@ def _c_ns(exe: Path, data: tuple[np.ndarray, ...], tmp: Path, repeats: int) -> l
         fh.write(np.int32(len(data[0])).tobytes())
         for a in data:
             fh.write(np.ascontiguousarray(a).tobytes())
-    out = subprocess.run([str(exe), str(f), str(repeats)], check=True, capture_output=True,
-                         text=True).stdout.split()  # fmt: skip
+    out = subprocess.run(
+        [str(exe), str(f), str(repeats)], check=True, capture_output=True, text=True
+    ).stdout.split()
     return [float(x) for x in out[:3]]
 
 
@@ -183,8 +199,7 @@ def bench(name: str, repeats: int, tmp: Path, fixed_point: bool = False) -> dict
     spec = RunSpec(controller=name, duration=LAP_S)
     plant, ctrl, ref = build_parts(spec)
     log = _Log(ctrl)
-    run_closed_loop(plant, log, ref, duration=spec.duration, Ts=spec.Ts,
-                    stages=build_stages(spec))  # fmt: skip
+    run_closed_loop(plant, log, ref, duration=spec.duration, Ts=spec.Ts, stages=build_stages(spec))
     seen = log.seen
     label = name + (" (fixed point)" if fixed_point else "")
     res = export_controller(name, tmp / (name + "_fx" * fixed_point), fixed_point=fixed_point)
@@ -215,8 +230,9 @@ def bench(name: str, repeats: int, tmp: Path, fixed_point: bool = False) -> dict
         "c_max_ns": c_max,
     }
     # operation counts (counting build)
-    counting = SILController(res.directory, reference=ref, Ts=spec.Ts,
-                             extra_flags=(f"-D{res.prefix.upper()}_COUNT_OPS",))  # fmt: skip
+    counting = SILController(
+        res.directory, reference=ref, Ts=spec.Ts, extra_flags=(f"-D{res.prefix.upper()}_COUNT_OPS",)
+    )
     counting.op_counts(reset=True)
     per_tick = []
     for t, y, r in seen:
@@ -239,8 +255,12 @@ def bench(name: str, repeats: int, tmp: Path, fixed_point: bool = False) -> dict
                 q[1:] += np.radians(500.0)
                 return q
 
-        worst = SILController(res.directory, reference=_Far(), Ts=spec.Ts,
-                              extra_flags=(f"-D{res.prefix.upper()}_COUNT_OPS",))  # fmt: skip
+        worst = SILController(
+            res.directory,
+            reference=_Far(),
+            Ts=spec.Ts,
+            extra_flags=(f"-D{res.prefix.upper()}_COUNT_OPS",),
+        )
         worst.op_counts(reset=True)
         wt = []
         for t, y, r in seen[:20]:
@@ -249,8 +269,11 @@ def bench(name: str, repeats: int, tmp: Path, fixed_point: bool = False) -> dict
         out["ops_worst"] = {k: max(d[k] for d in wt) for k in wt[0]}
         out["worst_fallback_ticks"] = worst.fallback
     hm = manifest["host_measurement"] or {}
-    out["sizes"] = {opt: {k: hm[opt][k] for k in ("text", "rodata", "stack_step_bytes")}
-                    for opt in ("-O2", "-Os") if opt in hm}  # fmt: skip
+    out["sizes"] = {
+        opt: {k: hm[opt][k] for k in ("text", "rodata", "stack_step_bytes")}
+        for opt in ("-O2", "-Os")
+        if opt in hm
+    }
     return out
 
 
@@ -259,8 +282,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=20, help="passes over the lap (C harness)")
     ap.add_argument("--no-pil", action="store_true", help="skip the target measurements")
     ap.add_argument("--pil-only", action="store_true", help="only the target measurements")
-    ap.add_argument("--supervisor-only", action="store_true",
-                    help="only the supervisor's C unit on the targets (item 6)")  # fmt: skip
+    ap.add_argument(
+        "--supervisor-only",
+        action="store_true",
+        help="only the supervisor's C unit on the targets (item 6)",
+    )
     args = ap.parse_args()
     if args.supervisor_only:
         supervisor_table()
@@ -274,14 +300,18 @@ def main() -> None:
             rows.append(bench(name, args.repeats, Path(tmp)))
         rows.append(bench("pid", args.repeats, Path(tmp), fixed_point=True))
     print("per-tick cost on this CPU (median over one lap x repeats, same inputs):")
-    print("| controller | Python compute (ns) | C step (ns) | C p99 / max (ns) | Python / C | "
-          "C via ctypes (ns) | C worst case, no-root fallback (ns) |")  # fmt: skip
+    print(
+        "| controller | Python compute (ns) | C step (ns) | C p99 / max (ns) | Python / C | "
+        "C via ctypes (ns) | C worst case, no-root fallback (ns) |"
+    )
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         fb = f"{r['c_fallback_ns']:.0f}" if "c_fallback_ns" in r else "—"
-        print(f"| {r['name']} | {r['python_ns']:.0f} | {r['c_ns']:.0f} | {r['c_p99_ns']:.0f} / "
-              f"{r['c_max_ns']:.0f} | {r['python_ns'] / r['c_ns']:.0f}x | {r['ctypes_ns']:.0f} | "
-              f"{fb} |")  # fmt: skip
+        print(
+            f"| {r['name']} | {r['python_ns']:.0f} | {r['c_ns']:.0f} | {r['c_p99_ns']:.0f} / "
+            f"{r['c_max_ns']:.0f} | {r['python_ns'] / r['c_ns']:.0f}x | {r['ctypes_ns']:.0f} | "
+            f"{fb} |"
+        )
     print(
         "\noperations per tick (counting build; both joints), median / max over the lap "
         "[worst case: every tick in the no-root fallback]:"
@@ -292,17 +322,23 @@ def main() -> None:
         m, x = r["ops_median"], r["ops_max"]
         w = r.get("ops_worst")
         cell = {k: f"{m[k]:.0f} / {x[k]:.0f}" + (f" [{w[k]:.0f}]" if w else "") for k in m}
-        print(f"| {r['name']} | {cell['expf']} | {cell['div']} | {cell['flop']} | {cell['map']} "
-              f"| {r['fallback_ticks']} |")  # fmt: skip
+        print(
+            f"| {r['name']} | {cell['expf']} | {cell['div']} | {cell['flop']} | {cell['map']} "
+            f"| {r['fallback_ticks']} |"
+        )
     print("\nobject file (host x86-64, gcc, strict flags): code / constants / worst stack of step:")
-    print("| controller | -O2 .text (B) | -O2 .rodata (B) | -O2 stack (B) | -Os .text (B) | "
-          "-Os .rodata (B) | -Os stack (B) |")  # fmt: skip
+    print(
+        "| controller | -O2 .text (B) | -O2 .rodata (B) | -O2 stack (B) | -Os .text (B) | "
+        "-Os .rodata (B) | -Os stack (B) |"
+    )
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         s2, ss = r["sizes"].get("-O2", {}), r["sizes"].get("-Os", {})
-        print(f"| {r['name']} | {s2.get('text')} | {s2.get('rodata')} | "
-              f"{s2.get('stack_step_bytes')} | {ss.get('text')} | {ss.get('rodata')} | "
-              f"{ss.get('stack_step_bytes')} |")  # fmt: skip
+        print(
+            f"| {r['name']} | {s2.get('text')} | {s2.get('rodata')} | "
+            f"{s2.get('stack_step_bytes')} | {ss.get('text')} | {ss.get('rodata')} | "
+            f"{ss.get('stack_step_bytes')} |"
+        )
     if not args.no_pil:
         pil_tables(args)
 
@@ -313,8 +349,7 @@ def _lap_inputs(name: str, duration: float = LAP_S) -> tuple[Any, list[Any], Any
     spec = RunSpec(controller=name, duration=duration)
     plant, ctrl, ref = build_parts(spec)
     log = _Log(ctrl)
-    run_closed_loop(plant, log, ref, duration=spec.duration, Ts=spec.Ts,
-                    stages=build_stages(spec))  # fmt: skip
+    run_closed_loop(plant, log, ref, duration=spec.duration, Ts=spec.Ts, stages=build_stages(spec))
     return spec, log.seen, ref
 
 
@@ -348,8 +383,9 @@ def _replay(pil: Any, seen: list[Any], py: Any = None) -> dict[str, Any]:
 
 
 def _counts(directory: Path, ref: Any, seen: list[Any], prefix: str) -> list[dict[str, int]]:
-    c = SILController(directory, reference=ref, Ts=TS_S,
-                      extra_flags=(f"-D{prefix.upper()}_COUNT_OPS",))  # fmt: skip
+    c = SILController(
+        directory, reference=ref, Ts=TS_S, extra_flags=(f"-D{prefix.upper()}_COUNT_OPS",)
+    )
     c.op_counts(reset=True)
     out = []
     for t, y, r in seen:
@@ -370,8 +406,10 @@ def _where(st: dict[str, Any], ops: list[dict[str, int]], expf_cycles: float, nj
     if np.ptp(n_map) > 0:
         b = float(np.polyfit(n_map, cyc, 1)[0])  # cycles per TS-firing evaluation
         inv = float(np.median(b * (n_map - nj) / cyc))
-        text += (f"; TS inverse (its firing evaluations, their expf included) {100 * inv:.0f} % "
-                 f"({b:.0f} cycles per evaluation)")  # fmt: skip
+        text += (
+            f"; TS inverse (its firing evaluations, their expf included) {100 * inv:.0f} % "
+            f"({b:.0f} cycles per evaluation)"
+        )
     return text
 
 
@@ -423,9 +461,13 @@ def _target_rows(root: Path, laps: dict[str, Any]) -> list[dict[str, Any]]:
             expf_cycles = pil.probe("expf")
             st = _replay(pil, seen, py)
             ops = _counts(res.directory, ref, seen, res.prefix) if not fx else []
-            row: dict[str, Any] = {"name": label, "target": target, "stats": st,
-                                   "expf": expf_cycles,
-                                   "where": _where(st, ops, expf_cycles, 2)}  # fmt: skip
+            row: dict[str, Any] = {
+                "name": label,
+                "target": target,
+                "stats": st,
+                "expf": expf_cycles,
+                "where": _where(st, ops, expf_cycles, 2),
+            }
             m = json.loads(res.manifest.read_text())
             if m["kind"] == "pdc" and m["parameters"]["ff_state"] != "none":
                 far = PILController(res.directory, reference=_Far(ref), Ts=spec.Ts)
@@ -465,51 +507,67 @@ def _print_target_rows(rows: list[dict[str, Any]], seen: list[Any]) -> None:
     from controllers.export.pil import M4F_CPI, M4F_CPI_RANGE
     from controllers.export.targets import TARGETS
 
-    print(f"\nmeasured on the targets (PIL; one lap of {len(seen)} ticks replayed; "
-          f"Ts = {1e3 * TS_S:g} ms; AVR: simavr, exact cycles at 16 MHz; M4F: QEMU instructions "
-          f"x CPI {M4F_CPI:g} (interval {M4F_CPI_RANGE[0]:g}-{M4F_CPI_RANGE[1]:g}) at 72 MHz):"
-          )  # fmt: skip
-    print("| controller | target | cycles / tick, median / max | time, median / max | "
-          f"% of Ts, max | worst case (no-root fallback) | fits {1e3 * TS_S:g} ms? | where the "
-          "time goes (median tick) | duty vs Python, max | PIL wall s per simulated s |"
-          )  # fmt: skip
+    print(
+        f"\nmeasured on the targets (PIL; one lap of {len(seen)} ticks replayed; "
+        f"Ts = {1e3 * TS_S:g} ms; AVR: simavr, exact cycles at 16 MHz; M4F: QEMU instructions "
+        f"x CPI {M4F_CPI:g} (interval {M4F_CPI_RANGE[0]:g}-{M4F_CPI_RANGE[1]:g}) at 72 MHz):"
+    )
+    print(
+        "| controller | target | cycles / tick, median / max | time, median / max | "
+        f"% of Ts, max | worst case (no-root fallback) | fits {1e3 * TS_S:g} ms? | where the "
+        "time goes (median tick) | duty vs Python, max | PIL wall s per simulated s |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         st, hz = r["stats"], r["stats"]["clock_hz"]
         w = r.get("worst")
-        top = st["cycles_max"] * (M4F_CPI_RANGE[1] / M4F_CPI if r["target"] != "atmega2560"
-                                  else 1.0)  # fmt: skip
+        top = st["cycles_max"] * (
+            M4F_CPI_RANGE[1] / M4F_CPI if r["target"] != "atmega2560" else 1.0
+        )
         worst = "—"
         if w:
             worst = f"{w['cycles_max']:,.0f} ({100 * w['cycles_max'] / hz / TS_S:.1f} %)"
         fits = "yes" if top / hz < TS_S else "**no**"
         if fits == "yes":
             fits += f", {100 * (1 - top / hz / TS_S):.0f} % margin"
-        print(f"| {r['name']} | {r['target']} | {st['cycles_median']:,.0f} / "
-              f"{st['cycles_max']:,.0f} | {1e3 * st['time_median_s']:.3f} / "
-              f"{1e3 * st['time_max_s']:.3f} ms | {100 * st['share_of_Ts_max']:.2f} % | {worst} | "
-              f"{fits} | {r['where']} | {st['duty_max_diff']:g} | "
-              f"{st['emulator_wall_s_per_simulated_s']:.2f} |")  # fmt: skip
-    print("\nexpf, one call (firmware probe, mean of 64 on [-16, 0)): "
-          + "; ".join(f"{t}: {r['expf']:.0f} cycles" for t in TARGETS
-                      for r in rows[:2] if r["target"] == t))  # fmt: skip
-    print("\nsizes on the targets (object of the controller; firmware = PIL main + controller + "
-          "libm):")  # fmt: skip
-    print("| controller | target | code (B) | const (B) | stack of step (B) | PIL stack "
-          "high-water (B) | firmware flash (B) |")  # fmt: skip
+        print(
+            f"| {r['name']} | {r['target']} | {st['cycles_median']:,.0f} / "
+            f"{st['cycles_max']:,.0f} | {1e3 * st['time_median_s']:.3f} / "
+            f"{1e3 * st['time_max_s']:.3f} ms | {100 * st['share_of_Ts_max']:.2f} % | {worst} | "
+            f"{fits} | {r['where']} | {st['duty_max_diff']:g} | "
+            f"{st['emulator_wall_s_per_simulated_s']:.2f} |"
+        )
+    print(
+        "\nexpf, one call (firmware probe, mean of 64 on [-16, 0)): "
+        + "; ".join(
+            f"{t}: {r['expf']:.0f} cycles" for t in TARGETS for r in rows[:2] if r["target"] == t
+        )
+    )
+    print(
+        "\nsizes on the targets (object of the controller; firmware = PIL main + controller + "
+        "libm):"
+    )
+    print(
+        "| controller | target | code (B) | const (B) | stack of step (B) | PIL stack "
+        "high-water (B) | firmware flash (B) |"
+    )
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         z = r["sizes"]
-        print(f"| {r['name']} | {r['target']} | {z['object']['text']} | {z['object']['rodata']} "
-              f"| {z['stack_step_bytes']} | {r['stats']['stack_high_water_bytes']} | "
-              f"{z['firmware']['flash_bytes']} |")  # fmt: skip
+        print(
+            f"| {r['name']} | {r['target']} | {z['object']['text']} | {z['object']['rodata']} "
+            f"| {z['stack_step_bytes']} | {r['stats']['stack_high_water_bytes']} | "
+            f"{z['firmware']['flash_bytes']} |"
+        )
 
 
 def _print_variants(base: tuple[float, float], variants: list[Any]) -> None:
     """The AVR variants' table."""
-    print(f"\ncheaper PDC variants on the ATmega2560 (16 MHz), accuracy in the twin (SIL, two "
-          f"laps, second-lap joint RMSE; the full export: q1 {base[0]:.4f}, q12 {base[1]:.4f} "
-          "deg):")  # fmt: skip
+    print(
+        f"\ncheaper PDC variants on the ATmega2560 (16 MHz), accuracy in the twin (SIL, two "
+        f"laps, second-lap joint RMSE; the full export: q1 {base[0]:.4f}, q12 {base[1]:.4f} "
+        "deg):"
+    )
     print(
         f"| variant | cycles / tick, median / max | % of Ts, max | fits {1e3 * TS_S:g} ms? | duty "
         "vs the Python law, max (counts) | joint RMSE q1 / q12 (deg) | ΔRMSE q1 / q12 (deg) |"
@@ -528,10 +586,24 @@ def _print_variants(base: tuple[float, float], variants: list[Any]) -> None:
 #: at 0.5 s trips emf_plausibility first (a sensor cause: shorted stop, no yield).
 SUPERVISOR_CASES: tuple[tuple[str, dict[str, Any]], ...] = (
     ("one lap, armed (no fault)", {"supervisor": {}, "duration": LAP_S}),
-    ("patient spasm, reaction cause (yield, stop)", {"supervisor": {"reaction": "cause"},
-     "duration": 2.5, "faults": [{"kind": "patient_spasm", "start": 0.6, "joint": "all",
-                                  "muscles": "flexors", "level": 0.5}], "patient": True}),
-)  # fmt: skip
+    (
+        "patient spasm, reaction cause (yield, stop)",
+        {
+            "supervisor": {"reaction": "cause"},
+            "duration": 2.5,
+            "faults": [
+                {
+                    "kind": "patient_spasm",
+                    "start": 0.6,
+                    "joint": "all",
+                    "muscles": "flexors",
+                    "level": 0.5,
+                }
+            ],
+            "patient": True,
+        },
+    ),
+)
 
 
 def _supervisor_recording(fields: dict[str, Any]) -> tuple[RunSpec, Any]:
@@ -546,8 +618,9 @@ def _supervisor_recording(fields: dict[str, Any]) -> tuple[RunSpec, Any]:
         twin = _with_patient(twin, "relaxed")
     spec = RunSpec(controller="pdc", twin=twin, seed=7, **f)
     plant, ctrl, ref = build_parts(spec)
-    stages = [RecordingSupervisor.like(s) if type(s) is Supervisor else s
-              for s in build_stages(spec)]  # fmt: skip
+    stages = [
+        RecordingSupervisor.like(s) if type(s) is Supervisor else s for s in build_stages(spec)
+    ]
     run_closed_loop(plant, ctrl, ref, duration=spec.duration, Ts=spec.Ts, stages=stages)
     rec = next(s for s in stages if isinstance(s, RecordingSupervisor))
     return spec, rec

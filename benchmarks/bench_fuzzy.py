@@ -36,8 +36,9 @@ def _loop(spec: RunSpec) -> tuple[float, np.ndarray, np.ndarray, object]:
     plant, controller, reference = build_parts(spec)
     stages = build_stages(spec)
     t0 = time.perf_counter()
-    rec = run_closed_loop(plant, controller, reference, duration=spec.duration, Ts=spec.Ts,
-                          stages=stages)  # fmt: skip
+    rec = run_closed_loop(
+        plant, controller, reference, duration=spec.duration, Ts=spec.Ts, stages=stages
+    )
     return time.perf_counter() - t0, rec["voltage"], rec["q"][0], plant
 
 
@@ -78,8 +79,10 @@ def main() -> None:
     for k in range(args.repeats):
         out = calibrate_twin(TwinConfig(), Ts=Ts, seed=k)
         cal.append(out.wall_s)
-    print(f"start-up calibration: motion {out.duration_s:.2f} s simulated, motion + estimate "
-          f"median {statistics.median(cal):.2f} s wall")  # fmt: skip
+    print(
+        f"start-up calibration: motion {out.duration_s:.2f} s simulated, motion + estimate "
+        f"median {statistics.median(cal):.2f} s wall"
+    )
     twin = TwinConfig().to_dict()
     twin["payload"]["mass"] = 1.5
     for name in ("pdc-lmi", "pid"):
@@ -91,8 +94,10 @@ def main() -> None:
             loops.append(wall)
             raws.append(_raw(plant, volts, q0, per_tick))
         lo, ra = statistics.median(loops), statistics.median(raws)
-        print(f"main job {name:8s}: run_closed_loop {lo:.3f} s, raw mj_step {ra:.3f} s, "
-              f"ratio {lo / ra:.2f}x")  # fmt: skip
+        print(
+            f"main job {name:8s}: run_closed_loop {lo:.3f} s, raw mj_step {ra:.3f} s, "
+            f"ratio {lo / ra:.2f}x"
+        )
 
 
 if __name__ == "__main__":

@@ -40,8 +40,9 @@ def bench_run(spec: RunSpec, stages: bool = True) -> tuple[float, np.ndarray, np
     plant, controller, reference = build_parts(spec)
     stages = build_stages(spec) if stages else []
     t0 = time.process_time()
-    rec = run_closed_loop(plant, controller, reference, duration=spec.duration, Ts=spec.Ts,
-                          stages=stages)  # fmt: skip
+    rec = run_closed_loop(
+        plant, controller, reference, duration=spec.duration, Ts=spec.Ts, stages=stages
+    )
     return time.process_time() - t0, rec["voltage"], rec["q"][0], plant
 
 
@@ -98,10 +99,20 @@ def bench_readouts(n: int = 2000) -> tuple[float, float]:
 
     def numpy_read() -> None:
         mujoco.mj_forward(p.model, d)
-        read_channels(p.index, p._motor, pwm=p._pwm,
-                      saturated=is_saturated(p._pwm, p.config.driver), qpos=d.qpos, qvel=d.qvel,
-                      act=d.act, ctrl=d.ctrl, qacc=d.qacc, qfrc_actuator=d.qfrc_actuator,
-                      qfrc_passive=d.qfrc_passive, site_xpos=d.site_xpos)  # fmt: skip
+        read_channels(
+            p.index,
+            p._motor,
+            pwm=p._pwm,
+            saturated=is_saturated(p._pwm, p.config.driver),
+            qpos=d.qpos,
+            qvel=d.qvel,
+            act=d.act,
+            ctrl=d.ctrl,
+            qacc=d.qacc,
+            qfrc_actuator=d.qfrc_actuator,
+            qfrc_passive=d.qfrc_passive,
+            site_xpos=d.site_xpos,
+        )
 
     out = []
     for fn in (p.readouts, numpy_read):
@@ -172,8 +183,9 @@ def main() -> None:
             nsteps = len(volts) * per_tick
             walls[name]["loop"].append(wall)
             walls[name]["raw"].append(bench_raw(plant, volts, q0, per_tick))
-            rec = run_closed_loop(*build_parts(spec), duration=spec.duration, Ts=spec.Ts,
-                                  stages=build_stages(spec))  # fmt: skip
+            rec = run_closed_loop(
+                *build_parts(spec), duration=spec.duration, Ts=spec.Ts, stages=build_stages(spec)
+            )
             walls[name]["ctrl"].append(bench_controller(spec, rec["q_meas"], rec["q_ref"]))
     ticks = round(args.duration / TS)
     print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
@@ -197,11 +209,15 @@ def main() -> None:
         f"bit-identical: {identical}"
     )
     rd, rd_np = bench_readouts()
-    print(f"  read-outs per tick (mj_forward included): compiled {rd:6.1f} us, numpy formulas "
-          f"{rd_np:6.1f} us ({rd_np / rd:4.1f}x)")  # fmt: skip
+    print(
+        f"  read-outs per tick (mj_forward included): compiled {rd:6.1f} us, numpy formulas "
+        f"{rd_np:6.1f} us ({rd_np / rd:4.1f}x)"
+    )
     hit, miss, uncached = bench_build()
-    print(f"  plant build: config built before {hit:6.1f} ms, new config {miss:6.1f} ms; uncached "
-          f"build (parse, compile, XML hash) {uncached:6.1f} ms")  # fmt: skip
+    print(
+        f"  plant build: config built before {hit:6.1f} ms, new config {miss:6.1f} ms; uncached "
+        f"build (parse, compile, XML hash) {uncached:6.1f} ms"
+    )
 
 
 if __name__ == "__main__":

@@ -121,8 +121,11 @@ class LMIDesign:
         }
 
 
-def premise_firing(model: TSModel, box: dict[str, Sequence[float]] | None = None,
-                   n_grid: tuple[int, int, int] = (7, 5, 7)) -> NDArray[np.float64]:  # fmt: skip
+def premise_firing(
+    model: TSModel,
+    box: dict[str, Sequence[float]] | None = None,
+    n_grid: tuple[int, int, int] = (7, 5, 7),
+) -> NDArray[np.float64]:
     """Firing strengths ``(N, r)`` on a grid over the model's premise box.
 
     The box is ``θ(k)`` × ``θ(k) − θ(k−1)`` × ``u(k)`` (θ and θ₁ move together: the box is
@@ -149,9 +152,13 @@ def _coef(model: TSModel) -> NDArray[np.float64]:
 
 
 def _solve(
-    coef: NDArray[np.float64], H: NDArray[np.float64], rho: float, z_ratio: float,
-    e_max: float, u_max: float | None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], float] | None:  # fmt: skip
+    coef: NDArray[np.float64],
+    H: NDArray[np.float64],
+    rho: float,
+    z_ratio: float,
+    e_max: float,
+    u_max: float | None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float] | None:
     """Gains, P and √γ solving the LMIs at rate ``rho``, or None (infeasible, or a solution that
     fails the numpy re-check).  Solved in box-scaled coordinates ``x̃ = T⁻¹ x``,
     ``T = e_max · diag(1, 1, z_ratio)`` (the box is the unit cube: better conditioned)."""
@@ -220,9 +227,14 @@ def certified_rho(coef: ArrayLike, K: ArrayLike, P: ArrayLike, H: ArrayLike) -> 
 
 
 def max_decay(
-    model: TSModel, *, region: str = "rules", z_ratio: float = 10.0, e_max: float = 1.0,
-    u_max: float | None = None, tol: float = 5e-3,
-) -> float:  # fmt: skip
+    model: TSModel,
+    *,
+    region: str = "rules",
+    z_ratio: float = 10.0,
+    e_max: float = 1.0,
+    u_max: float | None = None,
+    tol: float = 5e-3,
+) -> float:
     """The largest decay rate α the LMIs reach on the region (bisection; 0 if none)."""
     coef, H = _coef(model), _region(model, region)
     if _solve(coef, H, 1.0 - 1e-4, z_ratio, e_max, u_max) is None:
@@ -288,8 +300,9 @@ def design_lmi(
         raise ValueError(f"e_max must be positive (deg), got {e_max}")
     if u_max is not None and not (u_max > 0 and math.isfinite(u_max)):
         raise ValueError(f"u_max must be positive (counts), got {u_max}")
-    return _design_cached(_model_key(model), float(decay), float(z_ratio), region,
-                          float(e_max), u_max)  # fmt: skip
+    return _design_cached(
+        _model_key(model), float(decay), float(z_ratio), region, float(e_max), u_max
+    )
 
 
 _MODELS: dict[str, TSModel] = {}
@@ -302,8 +315,9 @@ def _model_key(model: TSModel) -> str:
 
 
 @lru_cache(maxsize=4096)
-def _design_cached(key: str, decay: float, z_ratio: float, region: str,
-                   e_max: float, u_max: float | None) -> LMIDesign:  # fmt: skip
+def _design_cached(
+    key: str, decay: float, z_ratio: float, region: str, e_max: float, u_max: float | None
+) -> LMIDesign:
     model = _MODELS[key]
     coef, H = _coef(model), _region(model, region)
     sol = _solve(coef, H, 1.0 - decay, z_ratio, e_max, u_max)
@@ -317,8 +331,15 @@ def _design_cached(key: str, decay: float, z_ratio: float, region: str,
         )
     K, P, ub = sol
     rho = certified_rho(coef, K, P, H)  # <= 1 − decay: _solve re-checked it
-    return LMIDesign(K=K, P=P, decay=decay, rho_certified=rho, input_bound=ub,
-                     n_points=int(H.shape[0]), region=region)  # fmt: skip
+    return LMIDesign(
+        K=K,
+        P=P,
+        decay=decay,
+        rho_certified=rho,
+        input_bound=ub,
+        n_points=int(H.shape[0]),
+        region=region,
+    )
 
 
 # ---------------------------------------------------------------------------- shipped design
@@ -348,8 +369,9 @@ def tuned_pdc_lmi(
     compensations (scaled to ``twin_config`` as :func:`controllers.tracking_pdc.tuned_pdc`
     does).  The feed-forward inverts the robot's TS models (not the article's).
     """
-    data = load_shipped(path, default_file=LMI_FILE, fmt="rehabtwin.tuned_pdc_lmi/1",
-                        what="LMI-designed PDC")  # fmt: skip
+    data = load_shipped(
+        path, default_file=LMI_FILE, fmt="rehabtwin.tuned_pdc_lmi/1", what="LMI-designed PDC"
+    )
     cols = joint_columns(data, joint_names, what="LMI-designed PDC")
     p = data["params"]
     names = [data["joint_names"][c] for c in cols]

@@ -89,9 +89,16 @@ def _n_residuals(n: int, chunk: int) -> int:
 def _s44(config: dict[str, Any], Ts: float) -> float:
     """The article's law (``pdc-article``'s default) on the bench twin, §4.4's sine (deg)."""
 
-    spec = RunSpec(plant="bench", joint="q1", twin=config, reference={"kind": "sine"},
-                   controller="pdc-article", Ts=Ts, duration=S44_DURATION_S,
-                   score_start=0.0)  # fmt: skip
+    spec = RunSpec(
+        plant="bench",
+        joint="q1",
+        twin=config,
+        reference={"kind": "sine"},
+        controller="pdc-article",
+        Ts=Ts,
+        duration=S44_DURATION_S,
+        score_start=0.0,
+    )
     res = run_spec(spec)
     if res.status != "ok" or res.metrics is None:
         return float("nan")
@@ -114,11 +121,17 @@ def _fit_point(job: dict[str, Any]) -> dict[str, Any]:
         max_iters=job["max_iters"],
         bounds={k: v for k, v in PHYSICAL_BOUNDS.items() if k in job["fit"]},
     )
-    cfg = res.config.to_dict()  # fmt: skip
-    return {"held": job["held"], "values": res.values, "ci95": res.ci95,
-            "rmse_w": res.rmse_deg_windows, "fit_w": res.fit_percent_windows,
-            "s44": _s44(cfg, job["Ts"]), "config": cfg,
-            "wall_s": time.perf_counter() - t0}  # fmt: skip
+    cfg = res.config.to_dict()
+    return {
+        "held": job["held"],
+        "values": res.values,
+        "ci95": res.ci95,
+        "rmse_w": res.rmse_deg_windows,
+        "fit_w": res.fit_percent_windows,
+        "s44": _s44(cfg, job["Ts"]),
+        "config": cfg,
+        "wall_s": time.perf_counter() - t0,
+    }
 
 
 def select(points: list[dict[str, Any]]) -> tuple[int, list[bool]]:
@@ -129,20 +142,29 @@ def select(points: list[dict[str, Any]]) -> tuple[int, list[bool]]:
     chosen.
     """
     e = np.array([p["rmse_w"] for p in points], dtype=float)
-    h = np.array([abs(math.log(p["s44"] / HARDWARE_RMSE_DEG)) if p["s44"] > 0 else math.inf
-                  for p in points])  # fmt: skip
+    h = np.array(
+        [abs(math.log(p["s44"] / HARDWARE_RMSE_DEG)) if p["s44"] > 0 else math.inf for p in points]
+    )
     ok = np.isfinite(e) & np.isfinite(h)
     if not ok.any():
         raise ConfigError("no grid point of the article twin gave a finite fit and §4.4 run")
     score = np.where(ok, np.abs(np.log(e / np.min(e[ok]))) + h, np.inf)
-    front = [bool(ok[i] and not any(ok[j] and e[j] <= e[i] and h[j] <= h[i]
-                                    and (e[j] < e[i] or h[j] < h[i]) for j in range(len(e))))
-             for i in range(len(e))]  # fmt: skip
+    front = [
+        bool(
+            ok[i]
+            and not any(
+                ok[j] and e[j] <= e[i] and h[j] <= h[i] and (e[j] < e[i] or h[j] < h[i])
+                for j in range(len(e))
+            )
+        )
+        for i in range(len(e))
+    ]
     return int(np.argmin(score)), front
 
 
-def identifiability(points: list[dict[str, Any]], n_res: int,
-                    grids: dict[str, tuple[float, ...]]) -> dict[str, dict[str, Any]]:  # fmt: skip
+def identifiability(
+    points: list[dict[str, Any]], n_res: int, grids: dict[str, tuple[float, ...]]
+) -> dict[str, dict[str, Any]]:
     """Profile-likelihood sets of the grid parameters from the TS cost.
 
     Parameters
@@ -160,8 +182,11 @@ def identifiability(points: list[dict[str, Any]], n_res: int,
         Parameter -> ``profile`` (grid value -> LR), ``set95`` (values with LR ≤ 3.84),
         ``identifiable`` (bool: the set is a strict part of the grid).
     """
-    sse = {tuple(sorted(p["held"].items())): n_res * p["rmse_w"] ** 2 for p in points
-           if math.isfinite(p["rmse_w"])}  # fmt: skip
+    sse = {
+        tuple(sorted(p["held"].items())): n_res * p["rmse_w"] ** 2
+        for p in points
+        if math.isfinite(p["rmse_w"])
+    }
     smin = min(sse.values())
     out = {}
     for name, grid in grids.items():
@@ -170,8 +195,7 @@ def identifiability(points: list[dict[str, Any]], n_res: int,
             vals = [v for k, v in sse.items() if dict(k)[name] == g]
             prof[g] = n_res * math.log(min(vals) / smin) if vals else math.inf
         s95 = [g for g, lr in prof.items() if lr <= CHI2_95]
-        out[name] = {"profile": prof, "set95": s95,
-                     "identifiable": 0 < len(s95) < len(grid)}  # fmt: skip
+        out[name] = {"profile": prof, "set95": s95, "identifiable": 0 < len(s95) < len(grid)}
     return out
 
 
@@ -218,16 +242,28 @@ def calibrate_article_twin(
         lo, hi = PHYSICAL_BOUNDS[name]
         bad = [g for g in grid if not (lo <= g <= hi)]
         if bad or not grid:
-            raise ConfigError(f"{name} grid value {bad[0] if bad else 'none'} is outside its "
-                              f"physical bounds [{lo:g}, {hi:g}]")  # fmt: skip
+            raise ConfigError(
+                f"{name} grid value {bad[0] if bad else 'none'} is outside its "
+                f"physical bounds [{lo:g}, {hi:g}]"
+            )
     t0 = time.perf_counter()
     out = Path(out)
     u = staircase(n, Ts, seed=seed)
     data = excite("article", u, Ts, f"seed{seed}")
-    base_job = {"t": data.t.tolist(), "u": data.u.tolist(), "y": data.y.tolist(), "Ts": Ts,
-                "chunk": chunk, "max_iters": max_iters, "fit": list(FIT)}  # fmt: skip
-    jobs = [{**base_job, "held": {"friction.coulomb": c, "driver.deadzone": d}}
-            for c in coulomb_grid for d in deadzone_grid]  # fmt: skip
+    base_job = {
+        "t": data.t.tolist(),
+        "u": data.u.tolist(),
+        "y": data.y.tolist(),
+        "Ts": Ts,
+        "chunk": chunk,
+        "max_iters": max_iters,
+        "fit": list(FIT),
+    }
+    jobs = [
+        {**base_job, "held": {"friction.coulomb": c, "driver.deadzone": d}}
+        for c in coulomb_grid
+        for d in deadzone_grid
+    ]
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as ex:
             points = list(ex.map(_fit_point, jobs))
@@ -236,8 +272,9 @@ def calibrate_article_twin(
     log(f"[article twin] {len(points)} grid fits [{time.perf_counter() - t0:.0f} s]")
     k, front = select(points)
     n_res = _n_residuals(len(data), chunk)
-    ident = identifiability(points, n_res, {"friction.coulomb": coulomb_grid,
-                                            "driver.deadzone": deadzone_grid})  # fmt: skip
+    ident = identifiability(
+        points, n_res, {"friction.coulomb": coulomb_grid, "driver.deadzone": deadzone_grid}
+    )
     chosen = points[k]
     # the fitted parameters at the chosen point: Wald intervals; unidentifiable ones held
     nominal = TwinConfig()
@@ -262,19 +299,31 @@ def calibrate_article_twin(
             }
         else:
             refit.append(name)
-            status[name] = {"identifiable": True}  # fmt: skip
+            status[name] = {"identifiable": True}
     final = chosen
     if len(refit) < len(FIT):
-        final = _fit_point({**base_job, "held": held, "fit": refit}) if refit else {
-            **chosen, "values": {}, "ci95": {}}  # fmt: skip
+        final = (
+            _fit_point({**base_job, "held": held, "fit": refit})
+            if refit
+            else {**chosen, "values": {}, "ci95": {}}
+        )
         if not refit:  # nothing left to fit: the twin is the held values
             from identification.calibration import config_with
 
             cfg = config_with(TwinConfig(), held).to_dict()
-            final = {"held": held, "values": {}, "ci95": {}, "rmse_w": float("nan"),
-                     "fit_w": float("nan"), "s44": _s44(cfg, Ts), "config": cfg}  # fmt: skip
-        log(f"[article twin] re-fitted {refit} with {sorted(set(held) - set(chosen['held']))} "
-            f"held [{time.perf_counter() - t0:.0f} s]")  # fmt: skip
+            final = {
+                "held": held,
+                "values": {},
+                "ci95": {},
+                "rmse_w": float("nan"),
+                "fit_w": float("nan"),
+                "s44": _s44(cfg, Ts),
+                "config": cfg,
+            }
+        log(
+            f"[article twin] re-fitted {refit} with {sorted(set(held) - set(chosen['held']))} "
+            f"held [{time.perf_counter() - t0:.0f} s]"
+        )
     for name in refit:
         status[name].update(value=final["values"][name], ci95=final["ci95"][name])
     # the identifiable fitted parameters: profile-likelihood 95 % intervals as well (the others
@@ -286,24 +335,45 @@ def calibrate_article_twin(
         for name in refit:
             v, ci = final["values"][name], final["ci95"][name]
             prof = profile_likelihood(
-                data, name, v, base_config=at, fit=tuple(refit), Ts=Ts, chunk=chunk,
+                data,
+                name,
+                v,
+                base_config=at,
+                fit=tuple(refit),
+                Ts=Ts,
+                chunk=chunk,
                 bounds={k2: b for k2, b in PHYSICAL_BOUNDS.items() if k2 in refit},
                 scale=ci if math.isfinite(ci) and ci > 0 else 0.01 * abs(v),
                 max_iters=max_iters,
-            )  # fmt: skip
+            )
             status[name]["profile95"] = list(prof["interval"])
         log(f"[article twin] profile intervals of {refit} [{time.perf_counter() - t0:.0f} s]")
     for name in ("friction.coulomb", "driver.deadzone"):
         p = ident[name]
-        status[name] = {"identifiable": p["identifiable"], "held": chosen["held"][name],
-                        "set95": p["set95"], "grid": list(p["profile"]),
-                        "why": "selected by the rule on the grid"}  # fmt: skip
-    result = {"Ts": Ts, "n": n, "seed": seed, "chunk": chunk, "max_iters": max_iters,
-              "n_residuals": n_res, "points": points, "front": front, "chosen": k,
-              "identifiability": ident, "status": status, "final": final,
-              "rule": "minimise |ln(e_TS / min e_TS)| + |ln(s44 / 0.3979)|",
-              "bounds": {k2: list(v2) for k2, v2 in PHYSICAL_BOUNDS.items()},
-              "wall_s": time.perf_counter() - t0}  # fmt: skip
+        status[name] = {
+            "identifiable": p["identifiable"],
+            "held": chosen["held"][name],
+            "set95": p["set95"],
+            "grid": list(p["profile"]),
+            "why": "selected by the rule on the grid",
+        }
+    result = {
+        "Ts": Ts,
+        "n": n,
+        "seed": seed,
+        "chunk": chunk,
+        "max_iters": max_iters,
+        "n_residuals": n_res,
+        "points": points,
+        "front": front,
+        "chosen": k,
+        "identifiability": ident,
+        "status": status,
+        "final": final,
+        "rule": "minimise |ln(e_TS / min e_TS)| + |ln(s44 / 0.3979)|",
+        "bounds": {k2: list(v2) for k2, v2 in PHYSICAL_BOUNDS.items()},
+        "wall_s": time.perf_counter() - t0,
+    }
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "article_twin.json", json.dumps(result, indent=1, default=float) + "\n")
     atomic_write_text(out / "front.csv", _front_csv(points, front, k))
@@ -339,12 +409,16 @@ def _front_csv(points: list[dict[str, Any]], front: list[bool], k: int) -> str:
             int(i == k),
         ]
         lines.append(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in row))
-    return "\n".join(lines) + "\n"  # fmt: skip
+    return "\n".join(lines) + "\n"
 
 
-UNITS = {"friction.coulomb": "N·m (output)", "driver.deadzone": "PWM counts",
-         "motor.motor_constant": "N·m/A (motor shaft)", "friction.viscous": "N·m·s/rad (output)",
-         "motor.rotor_inertia": "kg·m²"}  # fmt: skip
+UNITS = {
+    "friction.coulomb": "N·m (output)",
+    "driver.deadzone": "PWM counts",
+    "motor.motor_constant": "N·m/A (motor shaft)",
+    "friction.viscous": "N·m·s/rad (output)",
+    "motor.rotor_inertia": "kg·m²",
+}
 
 
 def identifiability_table(result: dict[str, Any]) -> str:
@@ -354,8 +428,7 @@ def identifiability_table(result: dict[str, Any]) -> str:
     for name, st in result["status"].items():
         if name in ("friction.coulomb", "driver.deadzone"):
             set95 = st["set95"]
-            how = (f"profile 95 % set {set95} of grid {st['grid']}" if set95
-                   else "profile: none")  # fmt: skip
+            how = f"profile 95 % set {set95} of grid {st['grid']}" if set95 else "profile: none"
             lo, hi = result["bounds"][name]
             if set95 and set95[0] == lo and len(set95) < len(st["grid"]):
                 verdict = (
@@ -371,19 +444,28 @@ def identifiability_table(result: dict[str, Any]) -> str:
                 verdict = "identified within the set (TS record)"
             else:
                 verdict = "**not identifiable** from the TS record (the whole range fits)"
-            rows.append([f"`{name}`", UNITS[name], f"{st['held']:g} (chosen by the rule)", how,
-                         verdict])  # fmt: skip
+            rows.append(
+                [f"`{name}`", UNITS[name], f"{st['held']:g} (chosen by the rule)", how, verdict]
+            )
         elif st["identifiable"]:
             pr = st.get("profile95")
-            how = (f"profile 95 % [{pr[0]:.4g}, {pr[1]:.4g}] (Wald ± {st['ci95']:.2g})" if pr
-                   else f"± {st['ci95']:.2g} (Wald 95 %)")  # fmt: skip
-            rows.append([f"`{name}`", UNITS[name], f"{st['value']:.4g}", how,
-                         "identifiable"])  # fmt: skip
+            how = (
+                f"profile 95 % [{pr[0]:.4g}, {pr[1]:.4g}] (Wald ± {st['ci95']:.2g})"
+                if pr
+                else f"± {st['ci95']:.2g} (Wald 95 %)"
+            )
+            rows.append([f"`{name}`", UNITS[name], f"{st['value']:.4g}", how, "identifiable"])
         else:
-            rows.append([f"`{name}`", UNITS[name], f"held at {st['held']:.4g}",
-                         f"fit {st['fitted']:.3g} ± {st['ci95']:.2g}",
-                         f"**not identifiable** ({st['why']}), held at "
-                         + ("bound" if st["why"] == "at its bound" else "nominal")])  # fmt: skip
+            rows.append(
+                [
+                    f"`{name}`",
+                    UNITS[name],
+                    f"held at {st['held']:.4g}",
+                    f"fit {st['fitted']:.3g} ± {st['ci95']:.2g}",
+                    f"**not identifiable** ({st['why']}), held at "
+                    + ("bound" if st["why"] == "at its bound" else "nominal"),
+                ]
+            )
     return markdown_table(["parameter", "unit", "twin value", "interval", "verdict"], rows)
 
 
@@ -391,10 +473,18 @@ def article_twin_markdown(result: dict[str, Any]) -> str:
     """The front, the rule, the chosen twin and the identifiability table."""
 
     pts, front, k = result["points"], result["front"], result["chosen"]
-    body = [[f"{p['held']['friction.coulomb']:g}", f"{p['held']['driver.deadzone']:g}",
-             *[f"{p['values'][f]:.3g}" for f in FIT], f"{p['rmse_w']:.3f}",
-             f"{p['s44']:.4f}", "●" if front[i] else "", "**chosen**" if i == k else ""]
-            for i, p in enumerate(pts)]  # fmt: skip
+    body = [
+        [
+            f"{p['held']['friction.coulomb']:g}",
+            f"{p['held']['driver.deadzone']:g}",
+            *[f"{p['values'][f]:.3g}" for f in FIT],
+            f"{p['rmse_w']:.3f}",
+            f"{p['s44']:.4f}",
+            "●" if front[i] else "",
+            "**chosen**" if i == k else "",
+        ]
+        for i, p in enumerate(pts)
+    ]
     fin = result["final"]
     lines = [
         "# The article twin: physical friction and dead zone, the TS model and §4.4 together",
@@ -405,9 +495,18 @@ def article_twin_markdown(result: dict[str, Any]) -> str:
         + ", ".join(f"`{k2}` {v2[0]:g}–{v2[1]:g}" for k2, v2 in result["bounds"].items())
         + " (sources: `identification.calibration.PHYSICAL_BOUNDS`).",
         "",
-        markdown_table(["Coulomb (N·m)", "dead zone (counts)", *[f"`{f}`" for f in FIT],
-                        "e_TS (deg)", "§4.4 (deg; printed 0.3979)", "front", ""],
-                       body).rstrip("\n"),
+        markdown_table(
+            [
+                "Coulomb (N·m)",
+                "dead zone (counts)",
+                *[f"`{f}`" for f in FIT],
+                "e_TS (deg)",
+                "§4.4 (deg; printed 0.3979)",
+                "front",
+                "",
+            ],
+            body,
+        ).rstrip("\n"),
         "",
         f"Rule: {result['rule']}. Chosen: Coulomb {pts[k]['held']['friction.coulomb']:g} N·m, "
         f"dead zone {pts[k]['held']['driver.deadzone']:g} counts. The twin (after holding the "
@@ -416,7 +515,7 @@ def article_twin_markdown(result: dict[str, Any]) -> str:
         "",
         identifiability_table(result).rstrip("\n"),
         "",
-    ]  # fmt: skip
+    ]
     return "\n".join(lines) + "\n"
 
 

@@ -177,13 +177,15 @@ def build_controller(
     for spec in group:
         _refuse_mirrored_belief(spec)
     if first.pil is not None:  # processor in the loop (docs/export.md): the firmware, emulated
-        return PILController(first.pil, reference=reference, Ts=first.Ts,
-                             joint_names=tuple(plant.joint_names))  # fmt: skip
+        return PILController(
+            first.pil, reference=reference, Ts=first.Ts, joint_names=tuple(plant.joint_names)
+        )
     if first.sil is not None:  # software in the loop (docs/export.md): the compiled C export
         # the exported controller knows the calibration it was exported with (its README and
         # the record's meta["sil"]); one C state per twin of a batch
-        return SILController(first.sil, reference=reference, Ts=first.Ts,
-                             joint_names=tuple(plant.joint_names))  # fmt: skip
+        return SILController(
+            first.sil, reference=reference, Ts=first.Ts, joint_names=tuple(plant.joint_names)
+        )
     told: Any = first.told_config()  # one spec: the one twin it is told
     if not isinstance(specs, RunSpec) and controller_entry(first.controller).per_twin:
         told = [s.told_config() for s in group]  # a group: one per twin

@@ -143,8 +143,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser(only=chosen if chosen in commands else "")
     if "" in argv:  # ``--out ''`` would be the current folder (Path('') is '.')
         after = argv[argv.index("") - 1] if argv.index("") else chosen
-        print(f"rehabtwin {chosen}: error: an empty argument after {after}; give a value",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"rehabtwin {chosen}: error: an empty argument after {after}; give a value",
+            file=sys.stderr,
+        )
         return 2
     args = parser.parse_args(argv)
     try:

@@ -40,15 +40,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t3.add_argument("--epochs", type=int, default=10_000, help="ANFIS epochs (article: 10000)")
     t3.add_argument("--samples", type=int, default=1275, help="staircase length (article: 1275)")
     t3.add_argument(
-        "--ts", type=float, default=None,
+        "--ts",
+        type=float,
+        default=None,
         help=f"sampling period in s (default {ARTICLE_TS_ASSUMED_S}, the article's estimated Ts)",
-    )  # fmt: skip
+    )
     t3.add_argument("--seed", type=int, default=0, help="staircase seed (checking data: seed+1)")
     t3.add_argument("--no-plots", action="store_true", help="skip the figures")
-    t3.set_defaults(func=_table3, outputs=declare(
-        "table3.md", "table3.csv", "table3.json", "model_*.json", "excitation_*.csv",
-        "fig12_learning_data.png", "membership_functions.png", "fig14_surfaces.png",
-        command="identify table3"))  # fmt: skip
+    t3.set_defaults(
+        func=_table3,
+        outputs=declare(
+            "table3.md",
+            "table3.csv",
+            "table3.json",
+            "model_*.json",
+            "excitation_*.csv",
+            "fig12_learning_data.png",
+            "membership_functions.png",
+            "fig14_surfaces.png",
+            command="identify table3",
+        ),
+    )
 
     cal = sub.add_parser("calibrate", help="fit the bench twin to a recorded response")
     src = cal.add_mutually_exclusive_group(required=True)
@@ -135,14 +147,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tsp.add_argument(
         "--no-tables", action="store_true", help="skip the printed-table evidence (needs no GWO)"
     )
-    tsp.set_defaults(func=_ts, outputs=declare("sampling_period.md", "sampling_period.json",
-                                               command="identify ts"))  # fmt: skip
+    tsp.set_defaults(
+        func=_ts,
+        outputs=declare("sampling_period.md", "sampling_period.json", command="identify ts"),
+    )
 
 
 def _calibrate_outputs(args: argparse.Namespace) -> Outputs:
     """What ``identify calibrate`` writes: its report folder and the ``--preset-out`` file."""
-    names: tuple[str, ...] = ("calibration.md", "calibration.json", "calibrated_config.json",
-                              "calibration_record.csv", "calibration_fit.png")  # fmt: skip
+    names: tuple[str, ...] = (
+        "calibration.md",
+        "calibration.json",
+        "calibrated_config.json",
+        "calibration_record.csv",
+        "calibration_fit.png",
+    )
     if args.from_article and args.ts_search is None:  # the article twin
         names = ("article_twin.md", "article_twin.json", "front.csv")
     extra = (
@@ -242,8 +261,10 @@ def _check_calibrate(args: argparse.Namespace) -> None:
     if article_twin:
         _check_article_twin(args)
     elif args.coulomb_grid is not None or args.deadzone_grid is not None:
-        raise ConfigError("--coulomb-grid / --deadzone-grid apply to --from-article without "
-                          "--ts-search (the article twin) only")  # fmt: skip
+        raise ConfigError(
+            "--coulomb-grid / --deadzone-grid apply to --from-article without "
+            "--ts-search (the article twin) only"
+        )
 
 
 def _check_article_twin(args: argparse.Namespace) -> None:
@@ -263,8 +284,9 @@ def _check_article_twin(args: argparse.Namespace) -> None:
         for g in getattr(args, key) or ():
             if not (math.isfinite(g) and lo <= g <= hi):
                 flag = "--" + key.replace("_", "-")
-                raise ConfigError(f"{flag}: {g:g} is outside the physical bounds of {name}, "
-                                  f"[{lo:g}, {hi:g}]")  # fmt: skip
+                raise ConfigError(
+                    f"{flag}: {g:g} is outside the physical bounds of {name}, [{lo:g}, {hi:g}]"
+                )
 
 
 def _calibrate_run(args: argparse.Namespace) -> None:
@@ -334,10 +356,15 @@ def _article_twin(args: argparse.Namespace) -> None:
     for key in ("coulomb_grid", "deadzone_grid"):
         if getattr(args, key) is not None:
             grids[key] = tuple(getattr(args, key))
-    res = calibrate_article_twin(args.out, n=n, seed=args.seed,
-                                 Ts=ARTICLE_TS_ASSUMED_S if args.ts is None else args.ts,
-                                 chunk=args.chunk, max_iters=args.max_iters or 10,
-                                 **grids)  # fmt: skip
+    res = calibrate_article_twin(
+        args.out,
+        n=n,
+        seed=args.seed,
+        Ts=ARTICLE_TS_ASSUMED_S if args.ts is None else args.ts,
+        chunk=args.chunk,
+        max_iters=args.max_iters or 10,
+        **grids,
+    )
     print(f"written to {args.out}/ (article_twin.md, article_twin.json, front.csv)")
     if args.preset_out is not None:
         cmd = "rehabtwin " + " ".join(shlex.quote(a) for a in sys.argv[1:])

@@ -50,8 +50,9 @@ def _protocol(args: argparse.Namespace):  # -> experiments.tuning.TuningProtocol
         kw["Ts"] = _period(args.Ts)
     if args.settings is not None:
         kw["settings"] = _settings(args.settings)
-    return TuningProtocol(law=args.law, premise_u=args.premise, seed=args.seed,
-                          twin_preset=args.twin, **kw)  # fmt: skip
+    return TuningProtocol(
+        law=args.law, premise_u=args.premise, seed=args.seed, twin_preset=args.twin, **kw
+    )
 
 
 def _settings(text: str) -> tuple[tuple[int, int], ...]:
@@ -112,8 +113,7 @@ def _campaign(args: argparse.Namespace) -> int:
 
     protocol = _checked(args)
     with writing(args.outputs(args)):
-        data = run_campaign(Path(args.out), protocol, progress=args.progress,
-                            workers=args.workers)  # fmt: skip
+        data = run_campaign(Path(args.out), protocol, progress=args.progress, workers=args.workers)
     print(data["table5"]["markdown"])
     print(data["table7"]["markdown"])
     print(f"Table 5 + Table 7 campaign: {data['wall_s']:.1f} s -> {args.out}")
@@ -154,21 +154,33 @@ def _coupled(args: argparse.Namespace) -> int:
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"--seeds must be distinct, got {list(seeds)}")
     Ts = _period(args.Ts)
-    budget = CoupledBudget(iterations=args.iterations, agents=args.agents, seed=seeds[0],
-                           leaders=args.leaders)  # fmt: skip
-    command = (f"rehabtwin tune coupled --Ts {Ts} --iterations {args.iterations} "
-               f"--agents {args.agents} --seeds {' '.join(str(s) for s in seeds)} "
-               f"--leaders {args.leaders} --designs {' '.join(args.designs)} "
-               f"--out {args.out} --ship")  # fmt: skip
+    budget = CoupledBudget(
+        iterations=args.iterations, agents=args.agents, seed=seeds[0], leaders=args.leaders
+    )
+    command = (
+        f"rehabtwin tune coupled --Ts {Ts} --iterations {args.iterations} "
+        f"--agents {args.agents} --seeds {' '.join(str(s) for s in seeds)} "
+        f"--leaders {args.leaders} --designs {' '.join(args.designs)} "
+        f"--out {args.out} --ship"
+    )
     if any(s < 0 for s in seeds):
         raise ConfigError(f"--seeds must be >= 0, got {list(seeds)}")
     from experiments.store import writing
 
     with writing(args.outputs(args)):
-        data = tune_coupled(Path(args.out), Ts=Ts, budget=budget, seeds=seeds,
-                            designs=tuple(args.designs), ship=args.ship, progress=not args.quiet,
-                            nthread=args.threads, command=command, workers=args.workers,
-                            resume=not args.fresh)  # fmt: skip
+        data = tune_coupled(
+            Path(args.out),
+            Ts=Ts,
+            budget=budget,
+            seeds=seeds,
+            designs=tuple(args.designs),
+            ship=args.ship,
+            progress=not args.quiet,
+            nthread=args.threads,
+            command=command,
+            workers=args.workers,
+            resume=not args.fresh,
+        )
     print(data["markdown"])
     print(f"-> {args.out}" + (" (shipped into controllers/data/)" if args.ship else ""))
     return 0
@@ -184,8 +196,9 @@ def _stability(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.payload) and args.payload >= 0):
         raise ConfigError(f"--payload must be a mass >= 0 kg, got {args.payload}")
     with writing(args.outputs(args)):
-        data = region_check(Path(args.out), controllers=tuple(args.controllers),
-                            payload=args.payload)  # fmt: skip
+        data = region_check(
+            Path(args.out), controllers=tuple(args.controllers), payload=args.payload
+        )
     print(data["markdown"])
     return 0
 
@@ -223,13 +236,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         q = sub.add_parser(name, help=help_)
         q.add_argument("--out", required=True, help="output folder (created)")
         q.add_argument(
-            "--law", choices=("article", "feedforward"), default="article",
+            "--law",
+            choices=("article", "feedforward"),
+            default="article",
             help="PDC tracking law (default: the article's law on the tracking error)",
-        )  # fmt: skip
+        )
         q.add_argument(
-            "--premise", choices=("previous", "fixed_point"), default="previous",
+            "--premise",
+            choices=("previous", "fixed_point"),
+            default="previous",
             help="how u(k) in the premise is resolved (default u(k-1))",
-        )  # fmt: skip
+        )
         q.add_argument("--seed", type=int, default=2025, help="base seed (setting i: seed + i)")
         q.add_argument("--workers", type=int, default=None, help="processes for twin runs")
         q.add_argument("--progress", action="store_true", help="show GWO progress bars")
@@ -254,7 +271,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             metavar="ITxAG,...",
             help="GWO budgets instead of the article's five, e.g. 5x10,15x15",
         )
-        q.set_defaults(func=func, outputs=_tune_outputs(name))  # fmt: skip
+        q.set_defaults(func=func, outputs=_tune_outputs(name))
     q = sub.add_parser(
         "coupled",
         help="GWO of pdc, pdc-rules and pid on batched coupled twins, the same runs, agents and "
@@ -306,9 +323,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="write the tuned parameters into controllers/data/ (shipped defaults)",
     )
     q.add_argument("--quiet", action="store_true", help="no progress bars")
-    q.set_defaults(func=_coupled, outputs=declare("coupled.md", "coupled.json", "runs/*",
-                                                  "tuned_*.json", command="tune coupled",
-                                                  clean=False))  # fmt: skip
+    q.set_defaults(
+        func=_coupled,
+        outputs=declare(
+            "coupled.md",
+            "coupled.json",
+            "runs/*",
+            "tuned_*.json",
+            command="tune coupled",
+            clean=False,
+        ),
+    )
     q = sub.add_parser(
         "validate",
         help="the shipped pdc, pdc-article and pid on the nominal and held-out coupled twins",
@@ -329,8 +354,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "estimate of each twin (calibrated), both = truth + nominal (the truth/belief table), "
         "all = the three (default: truth)",
     )
-    q.set_defaults(func=_validate, outputs=declare("validation.md", "validation.json",
-                                                   command="tune validate"))  # fmt: skip
+    q.set_defaults(
+        func=_validate, outputs=declare("validation.md", "validation.json", command="tune validate")
+    )
     from experiments.lmi_runs import register_cli as _lmi  # rehabtwin tune lmi (i26)
 
     _lmi(sub)
@@ -350,14 +376,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     q.add_argument(
         "--payload", type=float, default=1.5, help="payload (kg) of the run that gives the region"
     )
-    q.set_defaults(func=_stability, outputs=declare("stability.md", "stability.json",
-                                                    command="tune stability"))  # fmt: skip
+    q.set_defaults(
+        func=_stability, outputs=declare("stability.md", "stability.json", command="tune stability")
+    )
 
 
 def _tune_outputs(name: str) -> Any:
     """The ``outputs`` of a table / campaign sub-command (experiments.store.writing)."""
-    stems = {"table5": ("table5",), "table7": ("table7",), "campaign": ("table5", "table7"),
-             "article-poles": ("article_poles",), "baselines": ("baselines",)}[name]  # fmt: skip
-    names = [f"{stem}{tail}" for stem in stems for tail in
-             (".md", ".csv", ".json", "_convergence.png", "_protocol.txt", "_*.csv")]  # fmt: skip
+    stems = {
+        "table5": ("table5",),
+        "table7": ("table7",),
+        "campaign": ("table5", "table7"),
+        "article-poles": ("article_poles",),
+        "baselines": ("baselines",),
+    }[name]
+    names = [
+        f"{stem}{tail}"
+        for stem in stems
+        for tail in (".md", ".csv", ".json", "_convergence.png", "_protocol.txt", "_*.csv")
+    ]
     return declare(*names, command=f"tune {name}")

@@ -66,14 +66,27 @@ def effort_markdown(rows: dict[str, dict[str, Any]]) -> str:
             else "—"
         )
         rm = m["joint_rmse_deg"]
-        table.append([
-            f"`{d}`", f"{rm['q1']:.3f} / {rm['q12']:.3f}", pair(m, "pwm_tv_counts_per_s", ".0f"),
-            ratio, pair(m, "pwm_reversals_per_s", ".1f"),
-            pair(m, "error_ripple_hz", ".1f") + " (" + pair(m, "error_ripple_deg", ".3f") + ")",
-        ])  # fmt: skip
+        table.append(
+            [
+                f"`{d}`",
+                f"{rm['q1']:.3f} / {rm['q12']:.3f}",
+                pair(m, "pwm_tv_counts_per_s", ".0f"),
+                ratio,
+                pair(m, "pwm_reversals_per_s", ".1f"),
+                pair(m, "error_ripple_hz", ".1f") + " (" + pair(m, "error_ripple_deg", ".3f") + ")",
+            ]
+        )
     return markdown_table(
-        ["design", "joint RMSE (deg)", "PWM TV (counts/s)", "TV / pid's", "sign reversals (1/s)",
-         "error ripple Hz (amplitude deg)"], table)  # fmt: skip
+        [
+            "design",
+            "joint RMSE (deg)",
+            "PWM TV (counts/s)",
+            "TV / pid's",
+            "sign reversals (1/s)",
+            "error ripple Hz (amplitude deg)",
+        ],
+        table,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -172,10 +172,18 @@ def execute(
         On an unknown backend, a scheduler given to another backend, or a bad ``workers`` /
         ``chunk``.
     """
-    chunks = execute_chunks(specs, backend=backend, workers=workers, nthread=nthread,
-                            scheduler=scheduler, chunk=chunk, records=records,
-                            worker_timeout=worker_timeout, total=total,
-                            first_chunk=first_chunk)  # fmt: skip
+    chunks = execute_chunks(
+        specs,
+        backend=backend,
+        workers=workers,
+        nthread=nthread,
+        scheduler=scheduler,
+        chunk=chunk,
+        records=records,
+        worker_timeout=worker_timeout,
+        total=total,
+        first_chunk=first_chunk,
+    )
     return (r for results in chunks for r in results)
 
 
@@ -237,9 +245,15 @@ def execute_chunks(
         raise ConfigError("the dask backend needs a scheduler address (tcp://host:port)")
     if worker_timeout is not None and not (worker_timeout > 0 and math.isfinite(worker_timeout)):
         raise ConfigError(f"worker_timeout must be a positive number of s, got {worker_timeout!r}")
-    return _dask(specs, scheduler, chunk, records,
-                 DASK_WORKER_TIMEOUT_S if worker_timeout is None else worker_timeout,
-                 total, first_chunk)  # fmt: skip
+    return _dask(
+        specs,
+        scheduler,
+        chunk,
+        records,
+        DASK_WORKER_TIMEOUT_S if worker_timeout is None else worker_timeout,
+        total,
+        first_chunk,
+    )
 
 
 def _keep(result: RunResult, records: bool) -> RunResult:
@@ -491,9 +505,14 @@ def _dask(
         except TimeoutError:
             raise no_workers(time.monotonic() - worker_timeout) from None
         n_workers = max(1, _n_workers(client))
-        tasks = _chunks(itertools.chain([first], stream), n_workers, chunk,
-                        inline_task=DASK_INLINE_TASK, total=total,
-                        first=first_chunk)  # fmt: skip
+        tasks = _chunks(
+            itertools.chain([first], stream),
+            n_workers,
+            chunk,
+            inline_task=DASK_INLINE_TASK,
+            total=total,
+            first=first_chunk,
+        )
         more = True
         alone_since: float | None = None
         while True:
@@ -502,14 +521,14 @@ def _dask(
                 if task is None:
                     more = False
                     break
-                fut = client.submit(run_task_detached, task, nthread=1, records=records,
-                                    pure=False)  # fmt: skip
+                fut = client.submit(run_task_detached, task, nthread=1, records=records, pure=False)
                 task_of[fut] = task
             if not task_of:
                 return
             try:  # distributed.wait raises on its timeout when nothing finished
-                done, _ = wait(list(task_of), timeout=min(1.0, worker_timeout),
-                               return_when="FIRST_COMPLETED")  # fmt: skip
+                done, _ = wait(
+                    list(task_of), timeout=min(1.0, worker_timeout), return_when="FIRST_COMPLETED"
+                )
             except TimeoutError:
                 done = set()
             for fut in done:

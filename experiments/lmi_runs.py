@@ -51,8 +51,9 @@ def register_cli(sub: Any) -> None:
         help="a TS model JSON (default: the shipped robot model of --joint)",
     )
     q.add_argument("--out", type=Path, required=True, help="output folder")
-    q.set_defaults(func=_cli, outputs=declare("lmi_design.json", "lmi_design.md",
-                                              command="tune lmi"))  # fmt: skip
+    q.set_defaults(
+        func=_cli, outputs=declare("lmi_design.json", "lmi_design.md", command="tune lmi")
+    )
 
 
 def _cli(args: Any) -> int:
@@ -65,12 +66,24 @@ def _cli(args: Any) -> int:
         raise ConfigError(f"--u-max must be positive counts, got {args.u_max}")
     model = robot_ts_model(args.joint, args.model)
     # solved before anything is written: an infeasible design (LMIInfeasible) exits 2
-    d = design_lmi(model, decay=args.decay, z_ratio=args.z_ratio, region=args.region,
-                   e_max=args.e_max, u_max=args.u_max)  # fmt: skip
-    best = max_decay(model, region=args.region, z_ratio=args.z_ratio, e_max=args.e_max,
-                     u_max=args.u_max)  # fmt: skip
-    doc = d.to_dict() | {"joint": args.joint, "model": model.name, "Ts": model.Ts,
-                         "max_decay": best, "margin": best - args.decay}  # fmt: skip
+    d = design_lmi(
+        model,
+        decay=args.decay,
+        z_ratio=args.z_ratio,
+        region=args.region,
+        e_max=args.e_max,
+        u_max=args.u_max,
+    )
+    best = max_decay(
+        model, region=args.region, z_ratio=args.z_ratio, e_max=args.e_max, u_max=args.u_max
+    )
+    doc = d.to_dict() | {
+        "joint": args.joint,
+        "model": model.name,
+        "Ts": model.Ts,
+        "max_decay": best,
+        "margin": best - args.decay,
+    }
     md = (
         f"LMI design of {args.joint} on {model.name} ({args.region} region, {d.n_points} loops): "
         f"decay {args.decay:g} (certified rate {d.rho_certified:.4f} <= {1 - args.decay:.4f}), "

@@ -104,13 +104,29 @@ RUNS: dict[str, tuple[str, str]] = {
 }
 #: Hypothesis -> claim -> run.  ``t5s`` needs Table 6 single gains (eq38 readings: left out).
 HYPOTHESES: dict[str, dict[str, str]] = {
-    "ts": {"s43": "ts_sine", "t5": "ts_sine6", "e45q1": "ts_ell1", "e45q12": "ts_ell12",
-           "t7q1": "ts_ell1_t8", "t7q2": "ts_ell12", "s44": "tw_sine", "t5s": "tw_sine",
-           "t7s2": "tw_ell12"},
-    "simu": {"t5": "ts_sine6", "t7q1": "ts_ell1_t8", "t7q2": "ts_ell12", "s43": "tw_sine",
-             "t5s": "tw_sine", "s44": "tw_sine", "e45q1": "tw_ell1", "e45q12": "tw_ell12",
-             "t7s2": "tw_ell12"},
-}  # fmt: skip
+    "ts": {
+        "s43": "ts_sine",
+        "t5": "ts_sine6",
+        "e45q1": "ts_ell1",
+        "e45q12": "ts_ell12",
+        "t7q1": "ts_ell1_t8",
+        "t7q2": "ts_ell12",
+        "s44": "tw_sine",
+        "t5s": "tw_sine",
+        "t7s2": "tw_ell12",
+    },
+    "simu": {
+        "t5": "ts_sine6",
+        "t7q1": "ts_ell1_t8",
+        "t7q2": "ts_ell12",
+        "s43": "tw_sine",
+        "t5s": "tw_sine",
+        "s44": "tw_sine",
+        "e45q1": "tw_ell1",
+        "e45q12": "tw_ell12",
+        "t7s2": "tw_ell12",
+    },
+}
 HYPOTHESIS_LABEL = {
     "ts": "§4.x are TS-model runs (= the GWO columns)",
     "simu": "§4.x are complete-system runs (= the SIMU columns)",
@@ -200,8 +216,9 @@ def _sine_ellipse(Ts: float, sine_s: float, ellipse_s: float) -> tuple[np.ndarra
     return sine, ell
 
 
-def ts_model_runs(readings: Sequence[Any], Ts: float, *, sine_s: float = 200.0,
-                  ellipse_s: float = 4 * math.pi) -> dict[str, np.ndarray]:  # fmt: skip
+def ts_model_runs(
+    readings: Sequence[Any], Ts: float, *, sine_s: float = 200.0, ellipse_s: float = 4 * math.pi
+) -> dict[str, np.ndarray]:
     """The TS-model RMSE (deg) of every reading for the TS runs of :data:`RUNS` at ``Ts``.
 
     Each distinct simulation (what a run depends on: the joint's mount and feedback sign, premise,
@@ -222,13 +239,20 @@ def ts_model_runs(readings: Sequence[Any], Ts: float, *, sine_s: float = 200.0,
         k: rule_gains(A, B, np.asarray(poles[p], dtype=float))
         for k, p in (("t6", "table6"), ("t81", "table8_q1"), ("t82", "table8_q2"))
     }
-    gains["eq38"] = eq38_gains(m)  # fmt: skip
+    gains["eq38"] = eq38_gains(m)
     sine, ell = _sine_ellipse(Ts, sine_s, ellipse_s)
     sine_at_rest = abs(float(sine[0])) < 1e-12  # i0 = ir on a sine that starts at 0
 
     def q1_key(r: Any, init: bool = True) -> tuple:
-        return (r.mount[0], r.feedback_sign(0), r.premise, r.affine, r.drive,
-                r.init if init else "ir", r.state)  # fmt: skip
+        return (
+            r.mount[0],
+            r.feedback_sign(0),
+            r.premise,
+            r.affine,
+            r.drive,
+            r.init if init else "ir",
+            r.state,
+        )
 
     def q12_key(r: Any) -> tuple:
         return (r.mount[1], r.feedback_sign(1), r.premise, r.affine, r.drive, r.init, r.state)
@@ -265,13 +289,21 @@ def ts_model_runs(readings: Sequence[Any], Ts: float, *, sine_s: float = 200.0,
         K = np.stack([gains[jobs[k][2]] for k in sel])
         vals = reading_rmse_batch(rd, jj, K, R, model=m)
         out_of.update(zip(sel, (float(v) for v in vals), strict=True))
-    return {run: np.array([np.nan if k is None else out_of[k] for k in ks])
-            for run, ks in plan.items()}  # fmt: skip
+    return {
+        run: np.array([np.nan if k is None else out_of[k] for k in ks]) for run, ks in plan.items()
+    }
 
 
 # ------------------------------------------------------------------------------ twin runs
-def twin_runs(readings: Sequence[Any], *, Ts: float, sine_s: float, preset: str, workers: int,
-              ellipse_s: float = 4 * math.pi) -> dict[str, dict[str, float]]:  # fmt: skip
+def twin_runs(
+    readings: Sequence[Any],
+    *,
+    Ts: float,
+    sine_s: float,
+    preset: str,
+    workers: int,
+    ellipse_s: float = 4 * math.pi,
+) -> dict[str, dict[str, float]]:
     """The twin runs of each reading (name -> run key -> RMSE, NaN when it failed).
 
     The sine on the bench twin (joint q1, the single-actuator law) and the ellipse on the coupled
@@ -289,15 +321,34 @@ def twin_runs(readings: Sequence[Any], *, Ts: float, sine_s: float, preset: str,
     late = []
     for r in readings:
         law = {"reading": r.law().name}
-        add(RunSpec(plant="bench", joint="q1", twin=twin, reference={"kind": "sine"},
-                    controller="pdc-article", controller_params=law, Ts=Ts, duration=sine_s,
-                    score_start=0.0), r.name, "tw_sine", "q1")  # fmt: skip
+        add(
+            RunSpec(
+                plant="bench",
+                joint="q1",
+                twin=twin,
+                reference={"kind": "sine"},
+                controller="pdc-article",
+                controller_params=law,
+                Ts=Ts,
+                duration=sine_s,
+                score_start=0.0,
+            ),
+            r.name,
+            "tw_sine",
+            "q1",
+        )
         if r.init == "i0":
             late.append(r)  # a start the spec cannot state: run inline below
         else:
-            spec = RunSpec(plant="coupled", twin=twin, controller="pdc-article",
-                           controller_params=law, Ts=Ts, duration=ellipse_s,
-                           score_start=0.0)  # fmt: skip
+            spec = RunSpec(
+                plant="coupled",
+                twin=twin,
+                controller="pdc-article",
+                controller_params=law,
+                Ts=Ts,
+                duration=ellipse_s,
+                score_start=0.0,
+            )
             add(spec, r.name, "tw_ell1", "q1")
             add(spec, r.name, "tw_ell12", "q12")
     uniq = [v[0] for v in jobs.values()]
@@ -339,8 +390,17 @@ def _coupled_ellipse(
 # ------------------------------------------------------------------------------ the study
 def _family_key(r: Any) -> tuple:
     """A reading without its dead-zone width (the family the width is fitted within)."""
-    return (r.mount, r.gain, r.premise, r.affine, r.drive_kind, r.single, r.init, r.block12,
-            r.state)  # fmt: skip
+    return (
+        r.mount,
+        r.gain,
+        r.premise,
+        r.affine,
+        r.drive_kind,
+        r.single,
+        r.init,
+        r.block12,
+        r.state,
+    )
 
 
 def _twin_key(r: Any) -> tuple:
@@ -353,8 +413,11 @@ def _step(grid: Sequence[float]) -> float:
 
 
 def _fmt(v: Any, nd: int = 4) -> str:
-    return "—" if v is None or not isinstance(v, (int, float)) or not math.isfinite(v) \
-        else f"{v:.{nd}f}"  # fmt: skip
+    return (
+        "—"
+        if v is None or not isinstance(v, (int, float)) or not math.isfinite(v)
+        else f"{v:.{nd}f}"
+    )
 
 
 def rule_stability(name: str) -> dict[str, Any]:
@@ -363,17 +426,25 @@ def rule_stability(name: str) -> dict[str, Any]:
     from controllers.article_readings import rule_loops
 
     out = {}
-    for label, joint, two in (("q1", "q1", True), ("q12", "q12", True),
-                              ("q1 single", "q1", False)):  # fmt: skip
+    for label, joint, two in (("q1", "q1", True), ("q12", "q12", True), ("q1 single", "q1", False)):
         loops = rule_loops(name, joint, two_joint=two)
-        out[label] = {"rho": [x["rho"] for x in loops], "places": all(x["places"] for x in loops),
-                      "table": loops[0]["table"],
-                      "stable": all(x["rho"] < 1.0 for x in loops)}  # fmt: skip
+        out[label] = {
+            "rho": [x["rho"] for x in loops],
+            "places": all(x["places"] for x in loops),
+            "table": loops[0]["table"],
+            "stable": all(x["rho"] < 1.0 for x in loops),
+        }
     return out
 
 
-def _refine_widths(rows: list[dict[str, Any]], hyp: str, Ts: float, sine_s: float,
-                   ellipse_s: float, grid: tuple[float, ...]) -> None:  # fmt: skip
+def _refine_widths(
+    rows: list[dict[str, Any]],
+    hyp: str,
+    Ts: float,
+    sine_s: float,
+    ellipse_s: float,
+    grid: tuple[float, ...],
+) -> None:
     """Refine the fitted width of the dead-zone families in ``rows`` by ±half the grid step
     (in place; the grid's best stays when no neighbour is closer)."""
     from controllers.article_readings import DZ_MAX, format_width
@@ -471,16 +542,26 @@ def run_readings(
     if not any(r.name == BEST_READING for r in readings):  # its width is not on this grid
         readings.append(parse_reading(BEST_READING))
     res = ts_model_runs(readings, Ts, sine_s=sine_s, ellipse_s=ellipse_s)
-    log(f"[readings] {len(readings)} laws (with every dead-zone width) on the TS model at "
-        f"Ts = {Ts} s [{time.perf_counter() - t0:.1f} s]")  # fmt: skip
+    log(
+        f"[readings] {len(readings)} laws (with every dead-zone width) on the TS model at "
+        f"Ts = {Ts} s [{time.perf_counter() - t0:.1f} s]"
+    )
     ts_runs = [k for k, v in RUNS.items() if v[1] == "ts"]
-    values = [{k: float(res[k][i]) for k in ts_runs
-               if not (k == "ts_sine6" and r.single == "t6")}
-              for i, r in enumerate(readings)]  # fmt: skip
-    result: dict[str, Any] = {"Ts": Ts, "preset": preset, "sine_s": sine_s,
-                              "ellipse_s": ellipse_s, "bench_duration_s": bench_duration,
-                              "dz_grid": list(grid), "shipped_name": BEST_READING,
-                              "n_laws": len(readings), "hyp": {}}  # fmt: skip
+    values = [
+        {k: float(res[k][i]) for k in ts_runs if not (k == "ts_sine6" and r.single == "t6")}
+        for i, r in enumerate(readings)
+    ]
+    result: dict[str, Any] = {
+        "Ts": Ts,
+        "preset": preset,
+        "sine_s": sine_s,
+        "ellipse_s": ellipse_s,
+        "bench_duration_s": bench_duration,
+        "dz_grid": list(grid),
+        "shipped_name": BEST_READING,
+        "n_laws": len(readings),
+        "hyp": {},
+    }
     shipped = parse_reading(BEST_READING)
     idx_shipped = next(i for i, r in enumerate(readings) if r.name == shipped.name)
     stage1: dict[str, list[dict[str, Any]]] = {}
@@ -539,11 +620,19 @@ def run_readings(
             pick.setdefault(key, rd)
     twin_cache: dict[tuple, dict[str, float]] = {}
     if twin_top > 0 and pick:
-        tw = twin_runs(list(pick.values()), Ts=Ts, sine_s=bench_duration, preset=preset,
-                       workers=workers, ellipse_s=ellipse_s)  # fmt: skip
+        tw = twin_runs(
+            list(pick.values()),
+            Ts=Ts,
+            sine_s=bench_duration,
+            preset=preset,
+            workers=workers,
+            ellipse_s=ellipse_s,
+        )
         twin_cache = {_twin_key(parse_reading(n)): v for n, v in tw.items()}
-        log(f"[readings] {len(tw)} readings on the twin (bench sine, coupled ellipse) "
-            f"[{time.perf_counter() - t0:.1f} s]")  # fmt: skip
+        log(
+            f"[readings] {len(tw)} readings on the twin (bench sine, coupled ellipse) "
+            f"[{time.perf_counter() - t0:.1f} s]"
+        )
     for hyp, rows in stage1.items():
         by_twin = twin_cache
         for row in rows:
@@ -556,8 +645,9 @@ def run_readings(
             else:
                 row["d_all"] = None
             row["claims"] = claim_values(row["values"], hyp, row["reading"])
-        ranked = sorted(rows, key=lambda x: (x["d_all"] is None, x["d_all"] or 0.0, x["d_ts"],
-                                             x["name"]))  # fmt: skip
+        ranked = sorted(
+            rows, key=lambda x: (x["d_all"] is None, x["d_all"] or 0.0, x["d_ts"], x["name"])
+        )
         for rank, row in enumerate(ranked, start=1):
             row["rank"] = rank
         best = ranked[0]
@@ -571,16 +661,19 @@ def run_readings(
                 spread[run] = [float(min(tv)), float(max(tv))]
         ship_row = next((x for x in ranked if x["name"] == shipped.name), None)
         result["hyp"][hyp] = {
-            "label": HYPOTHESIS_LABEL[hyp], "rows": [_row_json(x) for x in ranked],
-            "best": _row_json(best), "best_placing": _row_json(placing),
+            "label": HYPOTHESIS_LABEL[hyp],
+            "rows": [_row_json(x) for x in ranked],
+            "best": _row_json(best),
+            "best_placing": _row_json(placing),
             "best_stability": rule_stability(best["name"]),
             "placing_stability": rule_stability(placing["name"]),
             "best_controller": None if controller is None else _row_json(controller),
-            "controller_stability": None if controller is None
+            "controller_stability": None
+            if controller is None
             else rule_stability(controller["name"]),
             "shipped": None if ship_row is None else _row_json(ship_row),
             "twin_term_spread": spread,
-        }  # fmt: skip
+        }
     result["shipped_stability"] = rule_stability(BEST_READING)
     # the paper's summary reads the first hypothesis's winner with its claims as values
     b = result["hyp"]["ts"]["best"]
@@ -600,14 +693,21 @@ def run_readings(
     for T in ts_grid:
         rr = ts_model_runs([top[n] for n in names], T, sine_s=sine_s, ellipse_s=ellipse_s)
         for i, n in enumerate(names):
-            v = {k: float(rr[k][i]) for k in ts_runs
-                 if not (k == "ts_sine6" and top[n].single == "t6")}  # fmt: skip
-            sens.append({"Ts": T, "name": n, **{f"d_{hyp}": distance_of(run_terms(v, hyp, top[n]))
-                                                for hyp in HYPOTHESES}})  # fmt: skip
+            v = {
+                k: float(rr[k][i])
+                for k in ts_runs
+                if not (k == "ts_sine6" and top[n].single == "t6")
+            }
+            sens.append(
+                {
+                    "Ts": T,
+                    "name": n,
+                    **{f"d_{hyp}": distance_of(run_terms(v, hyp, top[n])) for hyp in HYPOTHESES},
+                }
+            )
     result["ts"] = sens
     result["ts_grid"] = list(ts_grid)
-    log(f"[readings] Ts sensitivity over {len(ts_grid)} periods "
-        f"[{time.perf_counter() - t0:.1f} s]")  # fmt: skip
+    log(f"[readings] Ts sensitivity over {len(ts_grid)} periods [{time.perf_counter() - t0:.1f} s]")
     result["wall_s"] = time.perf_counter() - t0
     if out is not None:
         _write(Path(out), result)
@@ -618,8 +718,10 @@ def run_readings(
             f"rule loops: {_stability_line(h['best_stability'])}"
         )
         p = h["best_placing"]
-        log(f"[readings] {hyp}: best placing the printed poles {p['name']} (distance "
-            f"{_fmt(p['d_all'] or p['d_ts'])})")  # fmt: skip
+        log(
+            f"[readings] {hyp}: best placing the printed poles {p['name']} (distance "
+            f"{_fmt(p['d_all'] or p['d_ts'])})"
+        )
     return result
 
 
@@ -627,15 +729,35 @@ def _row_json(row: dict[str, Any]) -> dict[str, Any]:
     return {k: (v.to_dict() if k == "reading" else v) for k, v in row.items()}
 
 
-CONVENTIONS = ["mount_q1", "mount_q12", "gain_q1", "gain_q12", "premise", "affine", "drive",
-               "single", "init", "block12", "state"]  # fmt: skip
+CONVENTIONS = [
+    "mount_q1",
+    "mount_q12",
+    "gain_q1",
+    "gain_q12",
+    "premise",
+    "affine",
+    "drive",
+    "single",
+    "init",
+    "block12",
+    "state",
+]
 
 
 def _conventions(r: dict[str, Any]) -> dict[str, Any]:
-    return {"mount_q1": r["mount"][0], "mount_q12": r["mount"][1], "gain_q1": r["gain"][0],
-            "gain_q12": r["gain"][1], "premise": r["premise"], "affine": r["affine"],
-            "drive": r["drive"].rstrip("0123456789.") or r["drive"], "single": r["single"],
-            "init": r["init"], "block12": r["block12"], "state": r["state"]}  # fmt: skip
+    return {
+        "mount_q1": r["mount"][0],
+        "mount_q12": r["mount"][1],
+        "gain_q1": r["gain"][0],
+        "gain_q12": r["gain"][1],
+        "premise": r["premise"],
+        "affine": r["affine"],
+        "drive": r["drive"].rstrip("0123456789.") or r["drive"],
+        "single": r["single"],
+        "init": r["init"],
+        "block12": r["block12"],
+        "state": r["state"],
+    }
 
 
 def _csv(rows: list[dict[str, Any]], cols: list[str]) -> str:
@@ -653,8 +775,14 @@ def csv_rows(result: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
     runs = list(RUNS)
     cols = [*CONVENTIONS]
     for hyp in HYPOTHESES:
-        cols += [f"{hyp}_name", f"{hyp}_dz_width", f"{hyp}_rank", f"{hyp}_distance",
-                 f"{hyp}_distance_ts_runs", *[f"{hyp}_{k}" for k in runs]]  # fmt: skip
+        cols += [
+            f"{hyp}_name",
+            f"{hyp}_dz_width",
+            f"{hyp}_rank",
+            f"{hyp}_distance",
+            f"{hyp}_distance_ts_runs",
+            *[f"{hyp}_{k}" for k in runs],
+        ]
     fam: dict[tuple, dict[str, Any]] = {}
     for hyp, h in result["hyp"].items():
         for row in h["rows"]:
@@ -664,11 +792,16 @@ def csv_rows(result: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
                 conv["drive"] = rd["drive"]  # the shipped width, not refitted: its own row
             key = tuple(conv[c] for c in CONVENTIONS)
             d = fam.setdefault(key, dict(conv))
-            d.update({f"{hyp}_name": row["name"], f"{hyp}_dz_width": rd["dz_width"],
-                      f"{hyp}_rank": row["rank"],
-                      f"{hyp}_distance": "" if row["d_all"] is None else row["d_all"],
-                      f"{hyp}_distance_ts_runs": row["d_ts"],
-                      **{f"{hyp}_{k}": row["values"].get(k, "") for k in runs}})  # fmt: skip
+            d.update(
+                {
+                    f"{hyp}_name": row["name"],
+                    f"{hyp}_dz_width": rd["dz_width"],
+                    f"{hyp}_rank": row["rank"],
+                    f"{hyp}_distance": "" if row["d_all"] is None else row["d_all"],
+                    f"{hyp}_distance_ts_runs": row["d_ts"],
+                    **{f"{hyp}_{k}": row["values"].get(k, "") for k in runs},
+                }
+            )
     first = next(iter(HYPOTHESES))
     return sorted(fam.values(), key=lambda x: x.get(f"{first}_rank", 0)), cols
 
@@ -689,9 +822,11 @@ def _stability_line(st: dict[str, Any]) -> str:
     parts = []
     for label, s in st.items():
         rho = ", ".join(f"{x:.3g}" for x in s["rho"])
-        parts.append(f"{label} ({s['table']}): ρ = [{rho}] — "
-                     + ("places the printed poles" if s["places"] else "does NOT place them")
-                     + ("" if s["stable"] else "; UNSTABLE rule loops"))  # fmt: skip
+        parts.append(
+            f"{label} ({s['table']}): ρ = [{rho}] — "
+            + ("places the printed poles" if s["places"] else "does NOT place them")
+            + ("" if s["stable"] else "; UNSTABLE rule loops")
+        )
     return "; ".join(parts)
 
 
@@ -708,11 +843,64 @@ def markdown(result: dict[str, Any], hyp: str, n: int = 15) -> str:
         "distance (TS runs)",
     ]
     rows = h["rows"]
-    show = rows[:n] + [r for r in rows[n:] if r["name"] in (PLAIN, result["shipped_name"])
-                       or r["name"] == h["best_placing"]["name"]]  # fmt: skip
-    body = [[r["rank"], f"`{r['name']}`", *[_fmt(r["claims"].get(c)) for c in claims],
-             _fmt(r["d_all"]), _fmt(r["d_ts"])] for r in show]  # fmt: skip
+    show = rows[:n] + [
+        r
+        for r in rows[n:]
+        if r["name"] in (PLAIN, result["shipped_name"]) or r["name"] == h["best_placing"]["name"]
+    ]
+    body = [
+        [
+            r["rank"],
+            f"`{r['name']}`",
+            *[_fmt(r["claims"].get(c)) for c in claims],
+            _fmt(r["d_all"]),
+            _fmt(r["d_ts"]),
+        ]
+        for r in show
+    ]
     return markdown_table(head, body)
+
+
+def _hypothesis_markdown(result: dict[str, Any], hyp: str, h: dict[str, Any]) -> list[str]:
+    """One hypothesis's section of :func:`report_markdown`: its winners, terms and table."""
+    b, p, c = h["best"], h["best_placing"], h["best_controller"]
+    lines = [
+        f"## Hypothesis `{hyp}`: {h['label']}",
+        "",
+        f"**Winner: `{b['name']}`**, distance {_fmt(b['d_all'])} (TS runs only "
+        f"{_fmt(b['d_ts'])}). Its rule loops: {_stability_line(h['best_stability'])}.",
+        "",
+        f"Best reading whose rules place the printed poles: `{p['name']}` (rank {p['rank']}), "
+        f"distance {_fmt(p['d_all'])} (TS runs {_fmt(p['d_ts'])}). Its rule loops: "
+        f"{_stability_line(h['placing_stability'])}.",
+        "",
+        "Best reading a controller can be (started on the reference, `ir`; the candidates "
+        "for `pdc-article`'s default): "
+        + (
+            "none among these readings"
+            if c is None
+            else f"`{c['name']}` (rank {c['rank']}), distance {_fmt(c['d_all'])} (TS runs "
+            f"{_fmt(c['d_ts'])}). Its rule loops: {_stability_line(h['controller_stability'])}"
+        )
+        + ".",
+        "",
+        "Run terms of the winner: "
+        + ", ".join(f"{k} {_fmt(v, 3)}" for k, v in b["terms"].items())
+        + ".",
+        "",
+    ]
+    if h["twin_term_spread"]:
+        spread = ", ".join(
+            f"{k} {lo:.3f}–{hi:.3f}" for k, (lo, hi) in h["twin_term_spread"].items()
+        )
+        lines += [
+            "Spread of each twin run's term over the readings run on the twin "
+            "(a term that hardly varies separates no reading; it only shifts the "
+            f"distance): {spread}.",
+            "",
+        ]
+    lines += [markdown(result, hyp).rstrip("\n"), ""]
+    return lines
 
 
 def report_markdown(result: dict[str, Any], *, figures: bool = True) -> str:
@@ -731,58 +919,50 @@ def report_markdown(result: dict[str, Any], *, figures: bool = True) -> str:
         "run counts once: its term is the mean |ln(ours / printed)| over the printed numbers "
         "about it (nearest row of a table column); the distance is the mean of the terms.",
         "",
-        markdown_table(["claim", "printed (deg)", *[f"run under `{h}`" for h in HYPOTHESES]],
-                       [[CLAIMS[c][0], " / ".join(map(str, CLAIMS[c][1])),
-                         *[HYPOTHESES[h].get(c, "—") for h in HYPOTHESES]]
-                        for c in CLAIMS]).rstrip("\n"),
+        markdown_table(
+            ["claim", "printed (deg)", *[f"run under `{h}`" for h in HYPOTHESES]],
+            [
+                [
+                    CLAIMS[c][0],
+                    " / ".join(map(str, CLAIMS[c][1])),
+                    *[HYPOTHESES[h].get(c, "—") for h in HYPOTHESES],
+                ]
+                for c in CLAIMS
+            ],
+        ).rstrip("\n"),
         "",
         "Runs: " + "; ".join(f"`{k}` {v[0]}" for k, v in RUNS.items()) + ". Table 7's RMS1_SIMU "
         "(2.78–2.91; the coupled twin with Table 8's q1 poles on q1) is not run: `pdc-article` "
         "has no such gain set.",
         "",
-    ]  # fmt: skip
+    ]
     for hyp, h in result["hyp"].items():
-        b, p, c = h["best"], h["best_placing"], h["best_controller"]
-        lines += [
-            f"## Hypothesis `{hyp}`: {h['label']}",
-            "",
-            f"**Winner: `{b['name']}`**, distance {_fmt(b['d_all'])} (TS runs only "
-            f"{_fmt(b['d_ts'])}). Its rule loops: {_stability_line(h['best_stability'])}.",
-            "",
-            f"Best reading whose rules place the printed poles: `{p['name']}` (rank {p['rank']}), "
-            f"distance {_fmt(p['d_all'])} (TS runs {_fmt(p['d_ts'])}). Its rule loops: "
-            f"{_stability_line(h['placing_stability'])}.",
-            "",
-            "Best reading a controller can be (started on the reference, `ir`; the candidates "
-            "for `pdc-article`'s default): " + ("none among these readings" if c is None else
-            f"`{c['name']}` (rank {c['rank']}), distance {_fmt(c['d_all'])} (TS runs "
-            f"{_fmt(c['d_ts'])}). Its rule loops: {_stability_line(h['controller_stability'])}")
-            + ".",
-            "",
-            "Run terms of the winner: " + ", ".join(f"{k} {_fmt(v, 3)}"
-                                                  for k, v in b["terms"].items()) + ".",
-            "",
-        ]  # fmt: skip
-        if h["twin_term_spread"]:
-            spread = ", ".join(f"{k} {lo:.3f}–{hi:.3f}" for k, (lo, hi)
-                               in h["twin_term_spread"].items())  # fmt: skip
-            lines += ["Spread of each twin run's term over the readings run on the twin "
-                      "(a term that hardly varies separates no reading; it only shifts the "
-                      f"distance): {spread}.", ""]  # fmt: skip
-        lines += [markdown(result, hyp).rstrip("\n"), ""]
-    lines += [f"Shipped default of `pdc-article`: `{result['shipped_name']}`; its rule loops: "
-              f"{_stability_line(result['shipped_stability'])}.", "",
-              "## Sensitivity to Ts (TS-run distance per hypothesis)", ""]  # fmt: skip
+        lines += _hypothesis_markdown(result, hyp, h)
+    lines += [
+        f"Shipped default of `pdc-article`: `{result['shipped_name']}`; its rule loops: "
+        f"{_stability_line(result['shipped_stability'])}.",
+        "",
+        "## Sensitivity to Ts (TS-run distance per hypothesis)",
+        "",
+    ]
     grid = result["ts_grid"]
     names = list(dict.fromkeys(s["name"] for s in result["ts"]))
     d = {(s["name"], s["Ts"]): s for s in result["ts"]}
-    body = [[f"`{n}`", *[" / ".join(_fmt(d[(n, T)][f"d_{h}"], 3) for h in HYPOTHESES)
-                         for T in grid]] for n in names]  # fmt: skip
-    lines += [markdown_table(["reading (ts / simu)", *[f"{T:g} s" for T in grid]],
-                             body).rstrip("\n"), ""]  # fmt: skip
+    body = [
+        [f"`{n}`", *[" / ".join(_fmt(d[(n, T)][f"d_{h}"], 3) for h in HYPOTHESES) for T in grid]]
+        for n in names
+    ]
+    lines += [
+        markdown_table(["reading (ts / simu)", *[f"{T:g} s" for T in grid]], body).rstrip("\n"),
+        "",
+    ]
     if figures:
-        lines += ["![distance per reading](readings.png)", "",
-                  "![Ts sensitivity](readings_ts.png)", ""]  # fmt: skip
+        lines += [
+            "![distance per reading](readings.png)",
+            "",
+            "![Ts sensitivity](readings_ts.png)",
+            "",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -798,11 +978,17 @@ def plot_distances(result: dict[str, Any], path: Path, n: int = 30) -> None:
             y = np.arange(len(rows))[::-1]
             colors = ["C1" if r["name"] == result["shipped_name"] else "C0" for r in rows]
             ax.barh(y, [r["d_ts"] for r in rows], color=colors, label="TS-model runs")
-            pts = [(yy, r["d_all"]) for yy, r in zip(y, rows, strict=True)
-                   if r["d_all"] is not None]  # fmt: skip
+            pts = [
+                (yy, r["d_all"]) for yy, r in zip(y, rows, strict=True) if r["d_all"] is not None
+            ]
             if pts:
-                ax.plot([q[1] for q in pts], [q[0] for q in pts], "ko", ms=3,
-                        label="all runs (with the twin)")  # fmt: skip
+                ax.plot(
+                    [q[1] for q in pts],
+                    [q[0] for q in pts],
+                    "ko",
+                    ms=3,
+                    label="all runs (with the twin)",
+                )
             ax.set_yticks(y, [r["name"] for r in rows], fontsize=5)
             ax.set_xlabel("distance, mean |ln(ours / printed)| per run")
             ax.set_title(f"hypothesis {hyp}", fontsize=9)

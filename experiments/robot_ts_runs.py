@@ -217,10 +217,15 @@ def fit_markdown(res: RobotTSResult) -> str:
         f"checking curve levels off (< 0.1 % further gain) at epoch {res.plateau_epoch}.\n\n"
     )
     return head + markdown_table(
-        ["held-out record", "samples", "one-step RMSE (deg)", "free-run fit (%)",
-         f"{K_STEP}-step fit (%)"],
+        [
+            "held-out record",
+            "samples",
+            "one-step RMSE (deg)",
+            "free-run fit (%)",
+            f"{K_STEP}-step fit (%)",
+        ],
         rows,
-    )  # fmt: skip
+    )
 
 
 def write_outputs(out: Path, res: RobotTSResult) -> None:
@@ -256,9 +261,16 @@ def register_cli(sub: Any) -> None:
         help="also write the model as the package data of pdc-lmi "
         "(controllers/data/robot_ts_<joint>.json)",
     )
-    p.set_defaults(func=_cli, outputs=declare(
-        "ts_model.json", "ts_model_fit.json", "ts_model.md", "learning_curve.csv",
-        command="identify ts-model"))  # fmt: skip
+    p.set_defaults(
+        func=_cli,
+        outputs=declare(
+            "ts_model.json",
+            "ts_model_fit.json",
+            "ts_model.md",
+            "learning_curve.csv",
+            command="identify ts-model",
+        ),
+    )
     assert isinstance(p, argparse.ArgumentParser)
 
 
@@ -278,6 +290,8 @@ def _cli(args: Any) -> int:
         target = Path(str(resources.files("controllers").joinpath(ROBOT_TS_FILES[args.joint])))
         res.model.to_json(target)
         print(f"shipped {target}")
-    print(f"written to {args.out}/ (ts_model.json, ts_model_fit.json, ts_model.md, "
-          "learning_curve.csv)")  # fmt: skip
+    print(
+        f"written to {args.out}/ (ts_model.json, ts_model_fit.json, ts_model.md, "
+        "learning_curve.csv)"
+    )
     return 0

@@ -162,9 +162,13 @@ class CalibrationOutcome:
 
 
 def calibrate_twin(
-    truth: TwinConfig, *, Ts: float = ARTICLE_TS_ASSUMED_S, seed: int = 0,
-    pwm_cap: float = PWM_CAP, nominal: TwinConfig | None = None,
-) -> CalibrationOutcome:  # fmt: skip
+    truth: TwinConfig,
+    *,
+    Ts: float = ARTICLE_TS_ASSUMED_S,
+    seed: int = 0,
+    pwm_cap: float = PWM_CAP,
+    nominal: TwinConfig | None = None,
+) -> CalibrationOutcome:
     """Run the calibration motion on the twin ``truth`` and estimate its parameters.
 
     Parameters
@@ -186,14 +190,16 @@ def calibrate_twin(
     base = TwinConfig() if nominal is None else nominal
     t, q, windows = _path(Ts)
     T = float(t[-1])
-    spec = RunSpec(plant="coupled", twin=truth.to_dict(), controller="pid", Ts=Ts, duration=T,
-                   seed=seed)  # fmt: skip
+    spec = RunSpec(
+        plant="coupled", twin=truth.to_dict(), controller="pid", Ts=Ts, duration=T, seed=seed
+    )
 
     def builder(*, plant: Any, reference: Any, told: Any) -> Any:
         return _Capped(tuned_pid(Ts=Ts, reference=reference, twin_config=base), pwm_cap)
 
-    rec = assemble(spec, controller=builder,
-                   reference=ArrayReference(t=t, q=q, joint_names=JOINTS)).run()  # fmt: skip
+    rec = assemble(
+        spec, controller=builder, reference=ArrayReference(t=t, q=q, joint_names=JOINTS)
+    ).run()
     rng = np.random.default_rng([seed, 7])
     cur = np.asarray(rec["current"], dtype=float)
     cur = cur + CURRENT_NOISE_A * rng.standard_normal(cur.shape)
@@ -202,10 +208,14 @@ def calibrate_twin(
     for j, (a, b) in enumerate(windows):
         m = (rec.t >= a) & (rec.t < b)
         joints[JOINTS[j]] = estimate_joint(
-            rec.t[m], rec["pwm"][m, j], rec["q_meas"][m, j], cur[m, j],
-            supply_voltage=float(drv.supply_voltage), pwm_max=float(drv.pwm_max),
+            rec.t[m],
+            rec["pwm"][m, j],
+            rec["q_meas"][m, j],
+            cur[m, j],
+            supply_voltage=float(drv.supply_voltage),
+            pwm_max=float(drv.pwm_max),
             gear_ratio=float(mot.gear_ratio),
-        )  # fmt: skip
+        )
     bd = base.to_dict()
     estimate, se, fallback = {}, {}, {}
     for p, (sec, key) in _FIELD.items():
@@ -225,10 +235,16 @@ def calibrate_twin(
     # the belief's breakaway torque is not measured: at least its Coulomb level (a valid twin)
     bd["friction"]["static"] = max(float(bd["friction"]["static"]), estimate["coulomb"])
     return CalibrationOutcome(
-        record=rec, joints=joints, estimate=estimate, se=se, fallback=fallback,
-        belief=TwinConfig.from_dict(bd), duration_s=T, wall_s=time.perf_counter() - t0,
+        record=rec,
+        joints=joints,
+        estimate=estimate,
+        se=se,
+        fallback=fallback,
+        belief=TwinConfig.from_dict(bd),
+        duration_s=T,
+        wall_s=time.perf_counter() - t0,
         meta={"pwm_cap": pwm_cap, "current_noise_a": CURRENT_NOISE_A, "Ts": Ts},
-    )  # fmt: skip
+    )
 
 
 _CACHE: dict[str, CalibrationOutcome] = {}
@@ -240,8 +256,9 @@ def calibrated(spec: Any) -> CalibrationOutcome:
     :attr:`experiments.spec.RunSpec.calibrate` reads its ``belief`` as the told config and
     puts its :meth:`CalibrationOutcome.metrics` into the run's ``metrics["calibration"]``.
     """
-    key = json.dumps([spec.twin_config().to_dict(), int(spec.seed), float(spec.Ts)],
-                     sort_keys=True, default=str)  # fmt: skip
+    key = json.dumps(
+        [spec.twin_config().to_dict(), int(spec.seed), float(spec.Ts)], sort_keys=True, default=str
+    )
     out = _CACHE.get(key)
     if out is None:
         if len(_CACHE) > 256:
@@ -308,12 +325,24 @@ def calibration_study(
         }
     wall = time.perf_counter() - t0
     log(f"calibration study: {n} draws in {wall:.1f} s")
-    return {"n": n, "seed": seed, "Ts": Ts, "wall_s": wall, "motion_s": motion_duration(),
-            "summary": summary, "draws": rows}  # fmt: skip
+    return {
+        "n": n,
+        "seed": seed,
+        "Ts": Ts,
+        "wall_s": wall,
+        "motion_s": motion_duration(),
+        "summary": summary,
+        "draws": rows,
+    }
 
 
-_UNITS = {"deadzone": "counts", "resistance": "Ω", "motor_constant": "N·m/A",
-          "coulomb": "N·m", "viscous": "N·m·s/rad"}  # fmt: skip
+_UNITS = {
+    "deadzone": "counts",
+    "resistance": "Ω",
+    "motor_constant": "N·m/A",
+    "coulomb": "N·m",
+    "viscous": "N·m·s/rad",
+}
 
 
 def study_markdown(study: dict[str, Any]) -> str:
@@ -323,19 +352,35 @@ def study_markdown(study: dict[str, Any]) -> str:
         return "—" if v is None else f"{v:.4g}"
 
     rows = [
-        [f"{p} ({_UNITS[p]})", f"{s['truth_range'][0]:.4g}–{s['truth_range'][1]:.4g}",
-         f"{s['identified']} / {study['n']}", f(s["mean_error"]), f(s["std_error"]),
-         f(s["p95_abs_error"]), f(s["mean_se"]),
-         "—" if s["within_2se"] is None else f"{100 * s['within_2se']:.0f} %"]
+        [
+            f"{p} ({_UNITS[p]})",
+            f"{s['truth_range'][0]:.4g}–{s['truth_range'][1]:.4g}",
+            f"{s['identified']} / {study['n']}",
+            f(s["mean_error"]),
+            f(s["std_error"]),
+            f(s["p95_abs_error"]),
+            f(s["mean_se"]),
+            "—" if s["within_2se"] is None else f"{100 * s['within_2se']:.0f} %",
+        ]
         for p, s in study["summary"].items()
-    ]  # fmt: skip
+    ]
     head = (
         f"Start-up calibration over {study['n']} twins of the robustness preset's ranges (seed "
         f"{study['seed']}; motion {study['motion_s']:.1f} s per twin, Ts = {study['Ts']} s):\n\n"
     )
     return head + markdown_table(
-        ["parameter", "drawn range", "identified", "mean error", "std error", "p95 |error|",
-         "mean reported SE", "|error| ≤ 2 SE"], rows)  # fmt: skip
+        [
+            "parameter",
+            "drawn range",
+            "identified",
+            "mean error",
+            "std error",
+            "p95 |error|",
+            "mean reported SE",
+            "|error| ≤ 2 SE",
+        ],
+        rows,
+    )
 
 
 def write_study(out: Path, study: dict[str, Any]) -> None:
@@ -355,8 +400,12 @@ def register_cli(sub: Any) -> None:
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--mc", type=int, default=50, help="twins drawn (default 50)")
     p.add_argument("--seed", type=int, default=2026, help="draw seed (default 2026)")
-    p.set_defaults(func=_cli, outputs=declare("calibration_study.md", "calibration_study.json",
-                                              command="identify startup"))  # fmt: skip
+    p.set_defaults(
+        func=_cli,
+        outputs=declare(
+            "calibration_study.md", "calibration_study.json", command="identify startup"
+        ),
+    )
 
 
 def _cli(args: Any) -> int:

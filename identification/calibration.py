@@ -182,8 +182,9 @@ def simulate_bench(
     n = pwm.size
     t = np.arange(n, dtype=np.float64) * Ts
     ref = ArrayReference(t=t, q=np.full((n, 1), q0), joint_names=plant.joint_names)
-    loop = ClosedLoop(plant, PlaybackController(pwm), ref, duration=n * Ts, Ts=Ts,
-                      q0=np.array([q0]), single=True)  # fmt: skip
+    loop = ClosedLoop(
+        plant, PlaybackController(pwm), ref, duration=n * Ts, Ts=Ts, q0=np.array([q0]), single=True
+    )
     rec = loop.run()
     return IOData(rec.t, rec["pwm"][:, 0], rec["q_meas"][:, 0], name=name)
 
@@ -539,8 +540,9 @@ def profile_interval(
             if at_bound:
                 outer = bound
             if lr(outer) > 0:
-                end = scipy.optimize.brentq(lr, min(inner, outer), max(inner, outer),
-                                            xtol=1e-12 * max(1.0, abs(value)))  # fmt: skip
+                end = scipy.optimize.brentq(
+                    lr, min(inner, outer), max(inner, outer), xtol=1e-12 * max(1.0, abs(value))
+                )
                 break
             if at_bound:
                 end = bound
@@ -594,8 +596,13 @@ def profile_likelihood(
 
     sse_min = cost(value)
     interval = profile_interval(cost, value, count[0], scale=scale, bounds=(lo, hi))
-    return {"interval": interval, "value": value, "n": count[0], "sse_min": sse_min,
-            "others": list(others)}  # fmt: skip
+    return {
+        "interval": interval,
+        "value": value,
+        "n": count[0],
+        "sse_min": sse_min,
+        "others": list(others),
+    }
 
 
 def calibrate(

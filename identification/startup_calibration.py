@@ -87,8 +87,12 @@ class JointEstimate:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready."""
-        return {"value": self.value, "se": self.se, "missing": self.missing,
-                "samples": self.samples}  # fmt: skip
+        return {
+            "value": self.value,
+            "se": self.se,
+            "missing": self.missing,
+            "samples": self.samples,
+        }
 
 
 def _ols(

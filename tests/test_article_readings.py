@@ -42,12 +42,44 @@ CONS = [  # a1, a2, b, c
     (2.0902, -1.1247, -0.0908, -18.8767),
     (0.3426, 0.4922, -0.0381, 90.6751),
 ]
-TABLE6 = [(0.2676, 0.6735), (0.2180, 0.3513), (0.1654, 0.4146), (0.3994, 0.2308),
-          (0.6410, 0.2691), (0.2778, 0.3491), (0.8130, 0.3941), (0.9900, 0.5299)]  # fmt: skip
-TABLE8_Q2 = [(0.3629, 0.2737), (0.9900, 0.9713), (0.2119, 0.7413), (0.1551, 0.5529),
-             (0.4728, 0.3004), (0.0878, 0.0740), (0.9900, 0.9900), (0.3740, 0.4380)]  # fmt: skip
-EQ38 = [5.867, 2.714, 26.442, 20.498, 8.031, 8.003, 15.829, 16.975, 7.826, 7.312, 11.458, 12.336,
-        1.214, 1.592, 22.752, 19.425]  # fmt: skip
+TABLE6 = [
+    (0.2676, 0.6735),
+    (0.2180, 0.3513),
+    (0.1654, 0.4146),
+    (0.3994, 0.2308),
+    (0.6410, 0.2691),
+    (0.2778, 0.3491),
+    (0.8130, 0.3941),
+    (0.9900, 0.5299),
+]
+TABLE8_Q2 = [
+    (0.3629, 0.2737),
+    (0.9900, 0.9713),
+    (0.2119, 0.7413),
+    (0.1551, 0.5529),
+    (0.4728, 0.3004),
+    (0.0878, 0.0740),
+    (0.9900, 0.9900),
+    (0.3740, 0.4380),
+]
+EQ38 = [
+    5.867,
+    2.714,
+    26.442,
+    20.498,
+    8.031,
+    8.003,
+    15.829,
+    16.975,
+    7.826,
+    7.312,
+    11.458,
+    12.336,
+    1.214,
+    1.592,
+    22.752,
+    19.425,
+]
 
 
 def gauss(x: float, c: float, s: float) -> float:
@@ -60,16 +92,19 @@ def hand_firing(th: float, th1: float, u: float) -> list[float]:
     for i in (0, 1):
         for j in (0, 1):
             for k in (0, 1):
-                w.append(gauss(th, *MF["th"][i]) * gauss(th1, *MF["th1"][j])
-                         * gauss(u, *MF["u"][k]))  # fmt: skip
+                w.append(
+                    gauss(th, *MF["th"][i]) * gauss(th1, *MF["th1"][j]) * gauss(u, *MF["u"][k])
+                )
     s = sum(w)
     return [x / s for x in w]
 
 
 def hand_gains(poles: list[tuple[float, float]]) -> list[tuple[float, float]]:
     """Ackermann for a companion-form rule: K = [(a1 − p1 − p2)/b, (a2 + p1 p2)/b]."""
-    return [((a1 - p1 - p2) / b, (a2 + p1 * p2) / b)
-            for (a1, a2, b, _), (p1, p2) in zip(CONS, poles, strict=True)]  # fmt: skip
+    return [
+        ((a1 - p1 - p2) / b, (a2 + p1 * p2) / b)
+        for (a1, a2, b, _), (p1, p2) in zip(CONS, poles, strict=True)
+    ]
 
 
 def hand_tick(th, th1, r, r1, rn, u1, *, K, sigma, affine, drive, premise, held=False) -> float:
@@ -119,8 +154,10 @@ def test_two_ticks_by_hand(name: str, joint: str) -> None:
         K = hand_gains(TABLE6 if rd.block12 == "q6" else TABLE8_Q2)
     elif rd.single == "eq38":  # printed magnitudes, signs of the Table 6 gains
         K6 = hand_gains(TABLE6)
-        K = [(math.copysign(EQ38[2 * i], K6[i][0]), math.copysign(EQ38[2 * i + 1], K6[i][1]))
-             for i in range(8)]  # fmt: skip
+        K = [
+            (math.copysign(EQ38[2 * i], K6[i][0]), math.copysign(EQ38[2 * i + 1], K6[i][1]))
+            for i in range(8)
+        ]
     else:
         K = hand_gains(TABLE6)
     ctrl = ReadingPDC(rd, Ts=TS, joint_names=(joint,))
@@ -132,13 +169,26 @@ def test_two_ticks_by_hand(name: str, joint: str) -> None:
         thm, rm = d * th, d * r
         t1, rr1 = (thm, rm) if th1 is None else (th1, r1)
         rn = 2 * rm - rr1  # no preview: linear extrapolation
-        um = hand_tick(thm, t1, rm, rr1, rn, u_prev_m, K=K, sigma=sigma, affine=rd.affine,
-                       drive=rd.drive, premise=rd.premise, held=rd.state == "Sh")  # fmt: skip
+        um = hand_tick(
+            thm,
+            t1,
+            rm,
+            rr1,
+            rn,
+            u_prev_m,
+            K=K,
+            sigma=sigma,
+            affine=rd.affine,
+            drive=rd.drive,
+            premise=rd.premise,
+            held=rd.state == "Sh",
+        )
         got = ctrl.compute(TS * k, np.radians([th]), np.radians([r]))
         assert got[0] == pytest.approx(d * um, rel=1e-9, abs=1e-9)  # joint-frame command
         if rd.premise == "u1":  # firing at (θ(k), θ(k−1), u(k−1)), actuator frame
-            np.testing.assert_allclose(ctrl.last_firing[0], hand_firing(thm, t1, u_prev_m),
-                                       rtol=1e-9)  # fmt: skip
+            np.testing.assert_allclose(
+                ctrl.last_firing[0], hand_firing(thm, t1, u_prev_m), rtol=1e-9
+            )
         u_prev_m, th1, r1 = um, thm, rm
 
 
@@ -164,16 +214,22 @@ def test_former_reading_equals_the_former_article_pdc() -> None:
         t = TS * k
         r = ref.joint([t])[0]
         y = r + rng.normal(0, 0.02, 2)
-        np.testing.assert_allclose(new.compute(t, y, r), old.compute(t, y, r), rtol=1e-10,
-                                   atol=1e-9)  # fmt: skip
+        np.testing.assert_allclose(
+            new.compute(t, y, r), old.compute(t, y, r), rtol=1e-10, atol=1e-9
+        )
 
 
 @pytest.mark.parametrize(
     "name",
-    [BEST_READING, "M-+_K++_E+_u0_Af_free_eq38", "M++_K-+_E+_u1_Ae_dz6_t6",
-     "M--_K--_E+_u1_Ac_clip_t6", "M+-_K++_E+_u0_Ae_dz3.5_t6_i0_q6_Sh",
-     "M-+_K+-_E+_u1_A0_dz8_t6_i0"],
-)  # fmt: skip
+    [
+        BEST_READING,
+        "M-+_K++_E+_u0_Af_free_eq38",
+        "M++_K-+_E+_u1_Ae_dz6_t6",
+        "M--_K--_E+_u1_Ac_clip_t6",
+        "M+-_K++_E+_u0_Ae_dz3.5_t6_i0_q6_Sh",
+        "M-+_K+-_E+_u1_A0_dz8_t6_i0",
+    ],
+)
 def test_kernel_equals_controller_on_a_mounted_ts_plant(name: str) -> None:
     """The study's compiled kernel = ReadingPDC on TSPlant(direction = the reading's mount)."""
     from experiments.spec import JointOf
@@ -215,8 +271,9 @@ def test_registry_default_and_reading_parameter() -> None:
 
     c = make_controller("pdc-article", Ts=TS, joint_names=("q1", "q12"))
     assert c.reading.name == BEST_READING
-    c = make_controller("pdc-article", Ts=TS, joint_names=("q1",),
-                        reading="M++_K++_E+_u1_A0_clip_t6")  # fmt: skip
+    c = make_controller(
+        "pdc-article", Ts=TS, joint_names=("q1",), reading="M++_K++_E+_u1_A0_clip_t6"
+    )
     assert c.reading.name == "M++_K++_E+_u1_A0_clip_t6"
     with pytest.raises(RegistryError, match="unknown reading"):
         make_controller("pdc-article", Ts=TS, joint_names=("q1",), reading="best")
@@ -237,14 +294,20 @@ def test_default_reading_is_a_local_optimum_of_its_ts_runs() -> None:
             v = list(getattr(best, key))
             v[j] = -v[j]
             alts.append(replace(best, **{key: tuple(v)}))
-    for key, options in (("affine", ("A0", "Ac", "Ae", "Af")),
-                         ("drive", ("clip", "free", "dz3", "dz5", "dz6")),
-                         ("premise", ("u0", "u1")), ("single", ("t6", "eq38")),
-                         ("block12", ("q8", "q6")), ("state", ("Sr", "Sh"))):  # fmt: skip
+    for key, options in (
+        ("affine", ("A0", "Ac", "Ae", "Af")),
+        ("drive", ("clip", "free", "dz3", "dz5", "dz6")),
+        ("premise", ("u0", "u1")),
+        ("single", ("t6", "eq38")),
+        ("block12", ("q8", "q6")),
+        ("state", ("Sr", "Sh")),
+    ):
         alts += [replace(best, **{key: o}) for o in options if o != getattr(best, key)]
     res = ts_model_runs(alts, TS)
-    d = [distance_of(run_terms({k: float(res[k][i]) for k in res}, "ts", alts[i]))
-         for i in range(len(alts))]  # fmt: skip
+    d = [
+        distance_of(run_terms({k: float(res[k][i]) for k in res}, "ts", alts[i]))
+        for i in range(len(alts))
+    ]
     assert d[0] <= min(d[1:]) + 1e-12, [(a.name, x) for a, x in zip(alts, d, strict=True)]
 
 

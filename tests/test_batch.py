@@ -21,8 +21,13 @@ def test_batch_refuses_configs_of_different_structure():
 
 def test_split_records_carry_their_own_config():
     configs = [TwinConfig(payload=PayloadConfig(mass=m)) for m in (0.0, 2.0)]
-    rec = run_closed_loop(BatchedPlant("coupled", configs), JointPID(Ts=0.05), EllipseReference(),
-                          duration=0.2, Ts=0.05)  # fmt: skip
+    rec = run_closed_loop(
+        BatchedPlant("coupled", configs),
+        JointPID(Ts=0.05),
+        EllipseReference(),
+        duration=0.2,
+        Ts=0.05,
+    )
     parts = split_record(rec, 2)
     assert [p.meta["plant_config"]["payload"]["mass"] for p in parts] == [0.0, 2.0]
     assert parts[1]["q"].shape == (4, 2)
@@ -31,13 +36,27 @@ def test_split_records_carry_their_own_config():
 VARIANTS = [
     {},
     {"payload.mass": 2.5},
-    {"motor.resistance": 3.0, "motor.gear_ratio": 40.0, "motor.rotor_inertia": 7e-5,
-     "motor.motor_constant": 0.05, "motor.inductance": 4e-4, "motor.thermal_resistance": 3.0,
-     "motor.thermal_timeconst": 40.0, "motor.tempcoef": 0.004, "motor.ambient_temperature": 35.0},
-    {"friction.coulomb": 0.4, "friction.static": 0.5, "friction.stribeck": 0.2,
-     "friction.viscous": 0.2, "friction.bristle_stiffness": 900.0, "friction.bristle_damping": 2.0},
+    {
+        "motor.resistance": 3.0,
+        "motor.gear_ratio": 40.0,
+        "motor.rotor_inertia": 7e-5,
+        "motor.motor_constant": 0.05,
+        "motor.inductance": 4e-4,
+        "motor.thermal_resistance": 3.0,
+        "motor.thermal_timeconst": 40.0,
+        "motor.tempcoef": 0.004,
+        "motor.ambient_temperature": 35.0,
+    },
+    {
+        "friction.coulomb": 0.4,
+        "friction.static": 0.5,
+        "friction.stribeck": 0.2,
+        "friction.viscous": 0.2,
+        "friction.bristle_stiffness": 900.0,
+        "friction.bristle_damping": 2.0,
+    },
     {"driver.supply_voltage": 12.0, "driver.deadzone": 20.0, "encoder.counts_per_rev": 1000},
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize("scene", ["coupled", "bench"])
@@ -67,8 +86,12 @@ def test_a_section_editing_an_untransferred_field_is_compiled_in_full(monkeypatc
         ref = batch_module._physics_spec("coupled", cfg).compile()
         assert batch_module._differences(model, ref) == []
     assert BatchedPlant("coupled", configs[:2]).compiled == 1  # remembered: no second check
-    assert BatchedPlant("coupled", [TwinConfig(), TwinConfig(payload=PayloadConfig(mass=3.0))]
-                        ).compiled == 1  # fmt: skip
+    assert (
+        BatchedPlant(
+            "coupled", [TwinConfig(), TwinConfig(payload=PayloadConfig(mass=3.0))]
+        ).compiled
+        == 1
+    )
 
 
 def test_shipped_sections_need_no_compilation_per_twin():

@@ -18,8 +18,12 @@ def _pt(c: float, d: float, e: float, s44: float) -> dict:
 
 
 def test_selection_rule_and_front_by_hand() -> None:
-    pts = [_pt(0.1, 1, 2.0, 0.10), _pt(0.4, 1, 2.2, 0.40), _pt(1.0, 1, 4.0, 0.45),
-           _pt(2.0, 1, 2.1, 0.05)]  # fmt: skip
+    pts = [
+        _pt(0.1, 1, 2.0, 0.10),
+        _pt(0.4, 1, 2.2, 0.40),
+        _pt(1.0, 1, 4.0, 0.45),
+        _pt(2.0, 1, 2.1, 0.05),
+    ]
     # scores: |ln(e/2.0)| + |ln(s44/0.3979)|
     score = [abs(math.log(p["rmse_w"] / 2.0)) + abs(math.log(p["s44"] / 0.3979)) for p in pts]
     assert score.index(min(score)) == 1  # 0.0953 + 0.0053 beats 0 + 1.381
@@ -31,8 +35,12 @@ def test_selection_rule_and_front_by_hand() -> None:
 
 def test_profile_likelihood_by_hand() -> None:
     n = 100
-    pts = [_pt(0.1, 1, 1.00, 0.4), _pt(0.1, 4, 1.02, 0.4), _pt(2.0, 1, 1.30, 0.4),
-           _pt(2.0, 4, 1.01, 0.4)]  # fmt: skip
+    pts = [
+        _pt(0.1, 1, 1.00, 0.4),
+        _pt(0.1, 4, 1.02, 0.4),
+        _pt(2.0, 1, 1.30, 0.4),
+        _pt(2.0, 4, 1.01, 0.4),
+    ]
     out = identifiability(pts, n, {"friction.coulomb": (0.1, 2.0), "driver.deadzone": (1, 4)})
     c = out["friction.coulomb"]["profile"]
     assert c[0.1] == 0.0
@@ -52,8 +60,12 @@ def test_bounded_fit_recovers_known_parameters_within_its_interval() -> None:
     motor constant and viscous friction come back within 3 of their 95 % half-widths."""
     from identification.calibration import simulate_bench
 
-    truth = {"friction.coulomb": 0.4, "driver.deadzone": 4.0, "motor.motor_constant": 0.070,
-             "friction.viscous": 0.03}  # fmt: skip
+    truth = {
+        "friction.coulomb": 0.4,
+        "driver.deadzone": 4.0,
+        "motor.motor_constant": 0.070,
+        "friction.viscous": 0.03,
+    }
     import numpy as np
 
     from identification.data_io import IOData
@@ -65,8 +77,13 @@ def test_bounded_fit_recovers_known_parameters_within_its_interval() -> None:
     data = IOData(clean.t, clean.u, clean.y + noise, "noisy twin")
     base = config_with(TwinConfig(), {k: truth[k] for k in ("friction.coulomb", "driver.deadzone")})
     fit = ("motor.motor_constant", "friction.viscous")
-    res = calibrate(data, base_config=base, fit=fit, max_iters=8,
-                    bounds={"friction.viscous": PHYSICAL_BOUNDS["friction.viscous"]})  # fmt: skip
+    res = calibrate(
+        data,
+        base_config=base,
+        fit=fit,
+        max_iters=8,
+        bounds={"friction.viscous": PHYSICAL_BOUNDS["friction.viscous"]},
+    )
     for name in fit:
         assert abs(res.values[name] - truth[name]) <= 3 * res.ci95[name] + 1e-9, name
         assert res.ci95[name] < truth[name], name  # identifiable by the stated rule
@@ -152,8 +169,9 @@ def test_motor_constant_profile_of_the_article_twin_matches_its_wald_interval() 
     cfg = presets.load("article")
     v = cfg.motor.motor_constant
     data = excite("article", staircase(640, TS, seed=0), TS, "seed0")
-    prof = profile_likelihood(data, "motor.motor_constant", v, base_config=cfg, Ts=TS,
-                              chunk=20, scale=st["ci95"])  # fmt: skip
+    prof = profile_likelihood(
+        data, "motor.motor_constant", v, base_config=cfg, Ts=TS, chunk=20, scale=st["ci95"]
+    )
     lo, hi = prof["interval"]
     assert lo < v < hi and prof["n"] == 576
     assert (hi - lo) / 2 == pytest.approx(st["ci95"], rel=0.10)

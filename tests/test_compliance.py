@@ -37,8 +37,13 @@ def test_admittance_law_closed_form() -> None:
     controller tracks r + J(r)^-1 dx."""
     K, B, Ts = 400.0, 20.0, 0.02
     inner = _Inner()
-    ctrl = AdmittanceController(inner, _Sensing(), Compliance(stiffness=K, damping=B),  # type: ignore[arg-type]
-                                Ts=Ts, joint_names=("q1", "q12"))  # fmt: skip
+    ctrl = AdmittanceController(
+        inner,
+        _Sensing(),
+        Compliance(stiffness=K, damping=B),  # type: ignore[arg-type]
+        Ts=Ts,
+        joint_names=("q1", "q12"),
+    )
     r = np.array([0.8, 0.6])
     for n in range(1, 30):
         ctrl.compute(n * Ts, r, r)
@@ -47,8 +52,17 @@ def test_admittance_law_closed_form() -> None:
         J = jacobian(r[0], r[1])
         np.testing.assert_allclose(J @ (inner.refs[-1] - r), want, rtol=1e-9, atol=1e-15)
     # the offset is clipped to max_offset
-    ctrl = AdmittanceController(_Inner(), _Sensing(), Compliance(stiffness=1.0, damping=0.0,  # type: ignore[arg-type]
-                                max_offset=0.01), Ts=Ts, joint_names=("q1", "q12"))  # fmt: skip
+    ctrl = AdmittanceController(
+        _Inner(),
+        _Sensing(),
+        Compliance(
+            stiffness=1.0,
+            damping=0.0,  # type: ignore[arg-type]
+            max_offset=0.01,
+        ),
+        Ts=Ts,
+        joint_names=("q1", "q12"),
+    )
     ctrl.compute(0.0, r, r)
     assert np.linalg.norm(ctrl.dx) == pytest.approx(0.01)
 
@@ -121,8 +135,23 @@ def test_patient_command_writes_its_report(tmp_path: Path) -> None:
     out = tmp_path / "pat"
     (out).mkdir()
     (out / "mine.txt").write_text("not the command's")
-    rc = main(["patient", "--controller", "pid", "--profile", "relaxed", "--profile", "resist",
-               "--stiffness", "300", "--duration", "0.6", "--out", str(out)])  # fmt: skip
+    rc = main(
+        [
+            "patient",
+            "--controller",
+            "pid",
+            "--profile",
+            "relaxed",
+            "--profile",
+            "resist",
+            "--stiffness",
+            "300",
+            "--duration",
+            "0.6",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     rows = json.loads((out / "patient.json").read_text())
     assert len(rows) == 4 and {r["status"] for r in rows} == {"ok"}

@@ -54,13 +54,31 @@ ROBOT_FAULTS: dict[str, dict[str, Any]] = {
 #: Every section of the twin varied (values only, or a new structure: own batch groups).
 SECTIONS: list[dict[str, Any]] = [
     {"payload": {"mass": 2.5}},
-    {"motor": {"resistance": 3.0, "gear_ratio": 40.0, "rotor_inertia": 7e-5,
-               "motor_constant": 0.05, "inductance": 4e-4, "thermal_resistance": 3.0,
-               "thermal_timeconst": 40.0, "tempcoef": 0.004, "ambient_temperature": 35.0}},
-    {"friction": {"coulomb": 0.4, "static": 0.5, "stribeck": 0.2, "viscous": 0.2,
-                  "bristle_stiffness": 900.0, "bristle_damping": 2.0}},
+    {
+        "motor": {
+            "resistance": 3.0,
+            "gear_ratio": 40.0,
+            "rotor_inertia": 7e-5,
+            "motor_constant": 0.05,
+            "inductance": 4e-4,
+            "thermal_resistance": 3.0,
+            "thermal_timeconst": 40.0,
+            "tempcoef": 0.004,
+            "ambient_temperature": 35.0,
+        }
+    },
+    {
+        "friction": {
+            "coulomb": 0.4,
+            "static": 0.5,
+            "stribeck": 0.2,
+            "viscous": 0.2,
+            "bristle_stiffness": 900.0,
+            "bristle_damping": 2.0,
+        }
+    },
     {"driver": {"supply_voltage": 12.0, "deadzone": 20.0}, "encoder": {"counts_per_rev": 1000}},
-]  # fmt: skip
+]
 #: The sensing and command path, each with its seed.
 SENSING: list[tuple[dict[str, Any], int]] = [
     ({"encoder": {"noise_counts": 0.0}, "timing": {"delay": 0.0, "jitter": 0.0}}, 0),
@@ -201,8 +219,10 @@ def test_the_cases_run_and_differ(inline) -> None:
     a kind give different records, and the batch backend puts several twins in one plant."""
     for kind, specs in _specs().items():
         recs = [inline[s.hash] for s in specs]
-        assert all(r.status in ("ok", "unsafe", "stopped") for r in recs), (kind, [
-            (r.status, r.reason) for r in recs])  # fmt: skip
+        assert all(r.status in ("ok", "unsafe", "stopped") for r in recs), (
+            kind,
+            [(r.status, r.reason) for r in recs],
+        )
         q = [r.record["q"] for r in recs]
         for i in range(len(q)):
             for j in range(i + 1, len(q)):

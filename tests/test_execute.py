@@ -57,8 +57,17 @@ def test_dask_takes_an_address_a_client_and_the_cli_flag(inline_rows, tmp_path):
         rows = {}
         for name, extra in (("dask", ["--scheduler", address]), ("inline", [])):
             out = tmp_path / name
-            argv = ["sweep", "--out", str(out), "--grid", "payload.mass=0,1.5", "--duration",
-                    "1.0", "--no-progress", *extra]  # fmt: skip
+            argv = [
+                "sweep",
+                "--out",
+                str(out),
+                "--grid",
+                "payload.mass=0,1.5",
+                "--duration",
+                "1.0",
+                "--no-progress",
+                *extra,
+            ]
             assert main(argv) == 0
             lines = (out / "results.jsonl").read_text().splitlines()
             rows[name] = {r["hash"]: r | {"wall_s": None} for r in map(json.loads, lines)}

@@ -86,8 +86,17 @@ def _run_c(res, body: str, tmp_path: Path) -> list[str]:
     main = tmp_path / "main.c"
     main.write_text(f'#include "{p}.h"\n#include <stdio.h>\nint main(void)\n{{\n{body}\n}}\n')
     exe = tmp_path / "t"
-    cmd = ["gcc", *GCC_STRICT, "-O2", f"-I{res.directory}", str(main), str(res.source), "-o",
-           str(exe), "-lm"]  # fmt: skip
+    cmd = [
+        "gcc",
+        *GCC_STRICT,
+        "-O2",
+        f"-I{res.directory}",
+        str(main),
+        str(res.source),
+        "-o",
+        str(exe),
+        "-lm",
+    ]
     subprocess.run(cmd, check=True, capture_output=True, text=True)
     return subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()
 
@@ -126,11 +135,27 @@ def test_hand_worked_pdc_tick_memberships_blend_gains_compensations(tmp_path):
 
     model = _model(np.tile([1.0, 0.0, 0.1, 0.0], (8, 1)))
     K = np.stack([np.arange(1.0, 9.0), np.full(8, 0.5)], axis=-1)[None]  # (1, 8, 2)
-    ctrl = TrackingPDC(model, gains=K, n_joints=1, Ts=0.02, integral=False, ff_state="none",
-                       blend="pdc", deadzone=6.0, coulomb=3.0, deadzone_width=1.0,
-                       coulomb_velocity=2.0)  # fmt: skip
-    res = export_object(ctrl, tmp_path / "hand", name="hand", counts_per_rev=36000,
-                        joint_names=("q1",), measure=False)  # fmt: skip
+    ctrl = TrackingPDC(
+        model,
+        gains=K,
+        n_joints=1,
+        Ts=0.02,
+        integral=False,
+        ff_state="none",
+        blend="pdc",
+        deadzone=6.0,
+        coulomb=3.0,
+        deadzone_width=1.0,
+        coulomb_velocity=2.0,
+    )
+    res = export_object(
+        ctrl,
+        tmp_path / "hand",
+        name="hand",
+        counts_per_rev=36000,
+        joint_names=("q1",),
+        measure=False,
+    )
     a = math.exp(-0.5)
     h = [a ** (((r >> 2) & 1) + ((r >> 1) & 1) + (r & 1)) / (1 + a) ** 3 for r in range(8)]
     assert sum(h) == pytest.approx(1.0)
@@ -170,10 +195,20 @@ def test_hand_worked_inverse_tick_solves_the_linear_map(tmp_path):
     a1, a2, b, c = 1.5, -0.5, 0.2, 0.3
     model = _model(np.tile([a1, a2, b, c], (8, 1)))
     K = np.tile([2.0, -0.5, 0.1], (1, 8, 1))
-    ctrl = TrackingPDC(model, gains=K, n_joints=1, Ts=0.02, integral=True, ff_state="inverse",
-                       ff_scale=1.25, deadzone=0.0, coulomb=0.0)  # fmt: skip
-    res = export_object(ctrl, tmp_path / "inv", name="inv", counts_per_rev=36000,
-                        joint_names=("q1",), measure=False)  # fmt: skip
+    ctrl = TrackingPDC(
+        model,
+        gains=K,
+        n_joints=1,
+        Ts=0.02,
+        integral=True,
+        ff_state="inverse",
+        ff_scale=1.25,
+        deadzone=0.0,
+        coulomb=0.0,
+    )
+    res = export_object(
+        ctrl, tmp_path / "inv", name="inv", counts_per_rev=36000, joint_names=("q1",), measure=False
+    )
     th = th1 = 10.0
     r, rn = 9.0, 9.5
     e = e1 = th - r
@@ -190,10 +225,25 @@ def test_hand_worked_pid_tick(tmp_path):
     """First tick of the PID: no derivative (no past sample), integrator 0; e in rad."""
     from controllers.pid import PID
 
-    ctrl = PID(Ts=0.02, kp=100.0, ki=50.0, kd=3.0, kv=20.0, kc=4.0, deadzone=5.0,
-               coulomb_velocity=0.03, n_joints=1)  # fmt: skip
-    res = export_object(ctrl, tmp_path / "pid", name="pidh", counts_per_rev=36000,
-                        joint_names=("q1",), measure=False)  # fmt: skip
+    ctrl = PID(
+        Ts=0.02,
+        kp=100.0,
+        ki=50.0,
+        kd=3.0,
+        kv=20.0,
+        kc=4.0,
+        deadzone=5.0,
+        coulomb_velocity=0.03,
+        n_joints=1,
+    )
+    res = export_object(
+        ctrl,
+        tmp_path / "pid",
+        name="pidh",
+        counts_per_rev=36000,
+        joint_names=("q1",),
+        measure=False,
+    )
     e = math.radians(9.0 - 10.0)
     rdot = math.radians((9.2 - 8.8) / (2 * 0.02))  # rad/s
     v = 100.0 * e + 20.0 * rdot + 4.0 * math.tanh(rdot / 0.03)
@@ -222,8 +272,9 @@ def test_sil_in_the_loop_is_the_python_controller_tick_for_tick(exports, name):
 
     spec = _coupled(name)
     plant, py, ref = build_parts(spec)
-    sil = SILController(exports[name].directory, reference=ref, Ts=spec.Ts,
-                        joint_names=plant.joint_names)  # fmt: skip
+    sil = SILController(
+        exports[name].directory, reference=ref, Ts=spec.Ts, joint_names=plant.joint_names
+    )
 
     class Shadow:
         def reset(self):
@@ -268,12 +319,14 @@ def test_sil_and_python_closed_loops_agree_until_a_rounding_tie(exports, name):
 
     spec = _coupled(name)
     plant, py, ref = build_parts(spec)
-    rp = run_closed_loop(plant, py, ref, duration=spec.duration, Ts=spec.Ts,
-                         stages=build_stages(spec))  # fmt: skip
+    rp = run_closed_loop(
+        plant, py, ref, duration=spec.duration, Ts=spec.Ts, stages=build_stages(spec)
+    )
     plant2, _, ref2 = build_parts(spec)
     sil = SILController(exports[name].directory, reference=ref2, Ts=spec.Ts)
-    rs = run_closed_loop(plant2, sil, ref2, duration=spec.duration, Ts=spec.Ts,
-                         stages=build_stages(spec))  # fmt: skip
+    rs = run_closed_loop(
+        plant2, sil, ref2, duration=spec.duration, Ts=spec.Ts, stages=build_stages(spec)
+    )
     duty_py, duty_c = _round_like_the_driver(rp["u_ctrl"]), rs["u_ctrl"]
     differ = np.flatnonzero(np.any(duty_py != duty_c, axis=-1))
     k = int(differ[0]) if differ.size else len(rp.t)
@@ -307,8 +360,9 @@ def test_counting_build_matches_the_static_operation_count(exports):
     assert all(sig[k].default == v for k, v in d.items() if k in sig)
     spec = _coupled("pdc", duration=0.5)
     plant, _, ref = build_parts(spec)
-    sil = SILController(exports["pdc"].directory, reference=ref, Ts=spec.Ts,
-                        extra_flags=("-DREHAB_PDC_COUNT_OPS",))  # fmt: skip
+    sil = SILController(
+        exports["pdc"].directory, reference=ref, Ts=spec.Ts, extra_flags=("-DREHAB_PDC_COUNT_OPS",)
+    )
 
     class Counted:
         def reset(self):
@@ -406,8 +460,12 @@ def test_bad_exports_and_sil_specs_are_refused(exports, tmp_path):
     assert RunSpec(controller="pid", sil=str(moved)).hash != h1
     from experiments.sweep_def import SweepDefinition
 
-    sweep = SweepDefinition(grid={"payload.mass": [0.0, 1.0]}, controllers=["pid"],
-                            sil=str(exports["pid"].directory), Ts=ARTICLE_TS_ASSUMED_S)  # fmt: skip
+    sweep = SweepDefinition(
+        grid={"payload.mass": [0.0, 1.0]},
+        controllers=["pid"],
+        sil=str(exports["pid"].directory),
+        Ts=ARTICLE_TS_ASSUMED_S,
+    )
     assert {spec.sil for _, spec in sweep.cases()} == {str(exports["pid"].directory)}
     assert sweep.to_dict()["sil"] == str(exports["pid"].directory)
     assert "sil" not in SweepDefinition(controllers=["pid"]).to_dict()
@@ -419,12 +477,30 @@ def test_cli_export_and_ellipse_sil(exports, tmp_path, capsys):
     out = tmp_path / "pid"
     assert main(["export", "--controller", "pid", "--out", str(out)]) == 0
     assert {p.name for p in out.iterdir() if not p.name.startswith(".")} == {
-        "rehab_pid.h", "rehab_pid.c", "README.md", "manifest.json"}  # fmt: skip
+        "rehab_pid.h",
+        "rehab_pid.c",
+        "README.md",
+        "manifest.json",
+    }
     readme = (out / "README.md").read_text()
     assert "tuned_pid.json" in readme and f"Ts = {ARTICLE_TS_ASSUMED_S:g} s" in readme
     assert "rehab_pid_step" in readme
-    assert main(["ellipse", "--controller", "pid", "--sil", str(out), "--duration", "0.4",
-                 "--out", str(tmp_path / "run")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "ellipse",
+                "--controller",
+                "pid",
+                "--sil",
+                str(out),
+                "--duration",
+                "0.4",
+                "--out",
+                str(tmp_path / "run"),
+            ]
+        )
+        == 0
+    )
     assert "SIL" in capsys.readouterr().out
     assert main(["export", "--controller", "nope", "--out", str(tmp_path / "n")]) == 2
     assert "unknown controller" in capsys.readouterr().err
@@ -436,8 +512,10 @@ def test_sil_on_the_batch_backend_gives_the_inline_rows(exports):
     from experiments.spec import RunSpec
 
     sil = str(exports["pid"].directory)
-    specs = [RunSpec(controller="pid", duration=0.6, sil=sil, twin={"payload": {"mass": m}})
-             for m in (0.0, 2.0)]  # fmt: skip
+    specs = [
+        RunSpec(controller="pid", duration=0.6, sil=sil, twin={"payload": {"mass": m}})
+        for m in (0.0, 2.0)
+    ]
     batch = {r.spec.hash: r for r in execute(specs, backend="batch")}
     for r in execute(specs, backend="inline"):
         b = batch[r.spec.hash]
@@ -478,8 +556,9 @@ def test_other_structures_export_and_match_in_lockstep(params, tmp_path):
             du.append(np.max(np.abs(sil.u_float - py.compute(t, y, r))))
             return out
 
-    loop = ClosedLoop(plant, Shadow(), ref, Ts=spec.Ts, duration=spec.duration,
-                      stages=build_stages(spec))  # fmt: skip
+    loop = ClosedLoop(
+        plant, Shadow(), ref, Ts=spec.Ts, duration=spec.duration, stages=build_stages(spec)
+    )
     loop.reset()
     while not loop.done:
         loop.step()
@@ -498,10 +577,26 @@ def test_fixed_point_pid_hand_tick_and_lockstep(tmp_path):
     from experiments.spec import RunSpec
     from twin.loop import ClosedLoop
 
-    ctrl = PID(Ts=0.02, kp=100.0, ki=50.0, kd=3.0, kv=20.0, kc=4.0, deadzone=5.0,
-               coulomb_velocity=0.03, n_joints=1)  # fmt: skip
-    res = export_object(ctrl, tmp_path / "fx", name="pidfx", counts_per_rev=36000,
-                        joint_names=("q1",), measure=False, fixed_point=True)  # fmt: skip
+    ctrl = PID(
+        Ts=0.02,
+        kp=100.0,
+        ki=50.0,
+        kd=3.0,
+        kv=20.0,
+        kc=4.0,
+        deadzone=5.0,
+        coulomb_velocity=0.03,
+        n_joints=1,
+    )
+    res = export_object(
+        ctrl,
+        tmp_path / "fx",
+        name="pidfx",
+        counts_per_rev=36000,
+        joint_names=("q1",),
+        measure=False,
+        fixed_point=True,
+    )
     src = res.source.read_text()
     assert "float" not in src.replace("(float)u / 65536.0f", "")  # integers only, but cmd.u
     e = math.radians(9.0 - 10.0)
@@ -537,8 +632,9 @@ def test_fixed_point_pid_hand_tick_and_lockstep(tmp_path):
             dp.append(np.max(np.abs(out - _round_like_the_driver(u_py))))
             return out
 
-    loop = ClosedLoop(plant, Shadow(), ref, Ts=spec.Ts, duration=spec.duration,
-                      stages=build_stages(spec))  # fmt: skip
+    loop = ClosedLoop(
+        plant, Shadow(), ref, Ts=spec.Ts, duration=spec.duration, stages=build_stages(spec)
+    )
     loop.reset()
     while not loop.done:
         loop.step()
@@ -588,8 +684,9 @@ def test_other_readings_of_the_article_law_export_and_match_in_lockstep(choice, 
             dp.append(np.max(np.abs(out - _round_like_the_driver(u))))
             return out
 
-    loop = ClosedLoop(plant, Shadow(), ref, Ts=spec.Ts, duration=spec.duration,
-                      stages=build_stages(spec))  # fmt: skip
+    loop = ClosedLoop(
+        plant, Shadow(), ref, Ts=spec.Ts, duration=spec.duration, stages=build_stages(spec)
+    )
     loop.reset()
     while not loop.done:
         loop.step()

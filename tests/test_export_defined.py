@@ -30,9 +30,10 @@ CASES = (("pdc", False), ("pid", False), ("pid", True), ("pdc-article", False))
 @pytest.fixture(scope="module")
 def exports(tmp_path_factory):
     root = tmp_path_factory.mktemp("defined")
-    return {(n, fx): export_controller(n, root / f"{n}{'_fx' * fx}", fixed_point=fx,
-                                       measure=False)
-            for n, fx in CASES}  # fmt: skip
+    return {
+        (n, fx): export_controller(n, root / f"{n}{'_fx' * fx}", fixed_point=fx, measure=False)
+        for n, fx in CASES
+    }
 
 
 @pytest.mark.parametrize("case", CASES, ids=[f"{n}{'-fixed' * fx}" for n, fx in CASES])
@@ -55,9 +56,15 @@ def test_extreme_gains_saturate_without_overflow(tmp_path):
     """Gains and inputs where the old int64 products overflowed (kp 1e6 counts/rad against an
     error of 2^32 reference units): the sanitizer harness stays silent."""
     for fx in (True, False):
-        res = export_object(_pid(kp=1e6, ki=1e5, kd=1e4), tmp_path / f"x{fx}", name="xg",
-                            counts_per_rev=36000, joint_names=("q1",), measure=False,
-                            fixed_point=fx)  # fmt: skip
+        res = export_object(
+            _pid(kp=1e6, ki=1e5, kd=1e4),
+            tmp_path / f"x{fx}",
+            name="xg",
+            counts_per_rev=36000,
+            joint_names=("q1",),
+            measure=False,
+            fixed_point=fx,
+        )
         assert sanitizer_run(res.directory, ticks=3000, seed=3)["ok"] > 500
 
 
@@ -75,18 +82,35 @@ def _run(res, body: str, tmp_path: Path, ref_t: str = "float") -> list[str]:
         f"int main(void)\n{{\n    {p}_init(&s);\n{body}\n    return 0;\n}}\n"
     )
     exe = tmp_path / "t"
-    subprocess.run(["gcc", *GCC_STRICT, "-O2", f"-I{res.directory}", str(main), str(res.source),
-                    "-o", str(exe), "-lm"], check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [
+            "gcc",
+            *GCC_STRICT,
+            "-O2",
+            f"-I{res.directory}",
+            str(main),
+            str(res.source),
+            "-o",
+            str(exe),
+            "-lm",
+        ],
+        check=True,
+        capture_output=True,
+    )
     out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout
     return out.splitlines()
 
 
 def test_nan_reference_turns_the_driver_off_and_the_next_tick_restarts(tmp_path):
-    res = export_object(_pid(), tmp_path / "p", name="pn", counts_per_rev=36000,
-                        joint_names=("q1",), measure=False)  # fmt: skip
-    lines = _run(res, "    tick(1000, NAN, 9.0f, 9.2f);\n    tick(1000, 8.8f, INFINITY, 9.2f);\n"
-                 "    tick(2000000000, 8.8f, 9.0f, 9.2f);\n    tick(1000, 8.8f, 9.0f, 9.2f);",
-                 tmp_path)  # fmt: skip
+    res = export_object(
+        _pid(), tmp_path / "p", name="pn", counts_per_rev=36000, joint_names=("q1",), measure=False
+    )
+    lines = _run(
+        res,
+        "    tick(1000, NAN, 9.0f, 9.2f);\n    tick(1000, 8.8f, INFINITY, 9.2f);\n"
+        "    tick(2000000000, 8.8f, 9.0f, 9.2f);\n    tick(1000, 8.8f, 9.0f, 9.2f);",
+        tmp_path,
+    )
     # the hand-worked first tick (tests/test_export.py::test_hand_worked_pid_tick)
     e = math.radians(9.0 - 10.0)
     rdot = math.radians((9.2 - 8.8) / (2 * 0.02))
@@ -105,12 +129,22 @@ def test_fixed_point_derivative_saturates_instead_of_wrapping(tmp_path):
     """kp = ki = kv = kc = 0, kd = 30: the derivative alone.  A 250 000-count jump gives a Q16
     derivative of -2.9e9 (beyond int32: the old state wrapped to a positive command)."""
     for fx, rt in ((True, "int32_t"), (False, "float")):
-        res = export_object(_pid(kp=0.0, ki=0.0, kd=30.0, kv=0.0, kc=0.0, deadzone=0.0),
-                            tmp_path / f"d{fx}", name="dd", counts_per_rev=36000,
-                            joint_names=("q1",), measure=False, fixed_point=fx)  # fmt: skip
+        res = export_object(
+            _pid(kp=0.0, ki=0.0, kd=30.0, kv=0.0, kc=0.0, deadzone=0.0),
+            tmp_path / f"d{fx}",
+            name="dd",
+            counts_per_rev=36000,
+            joint_names=("q1",),
+            measure=False,
+            fixed_point=fx,
+        )
         r = "0" if fx else "0.0f"
-        lines = _run(res, f"    tick(0, {r}, {r}, {r});\n    tick(250000, {r}, {r}, {r});",
-                     tmp_path, ref_t=rt)  # fmt: skip
+        lines = _run(
+            res,
+            f"    tick(0, {r}, {r}, {r});\n    tick(250000, {r}, {r}, {r});",
+            tmp_path,
+            ref_t=rt,
+        )
         assert lines[0].split()[1:] == ["0", "0", "0"]
         d = -30.0 / 0.03 * 250000 * 2 * math.pi / 36000
         assert d < -255

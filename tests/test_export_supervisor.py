@@ -51,9 +51,15 @@ T_FAULT, DURATION = 0.5, 1.8
 
 
 def _run(
-    kind: str, supervisor: dict[str, Any], monkeypatch: Any, *, cls: Any = None,
-    start: float = T_FAULT, duration: float = DURATION, **kw: Any,
-) -> tuple[Any, Any]:  # fmt: skip
+    kind: str,
+    supervisor: dict[str, Any],
+    monkeypatch: Any,
+    *,
+    cls: Any = None,
+    start: float = T_FAULT,
+    duration: float = DURATION,
+    **kw: Any,
+) -> tuple[Any, Any]:
     """One run of ``kind`` with the supervisor replaced by ``cls`` (default the recording)."""
     made: list[Supervisor] = []
     orig = assemble.fault_stages
@@ -185,8 +191,13 @@ def test_the_cases_reach_every_reaction(
     branch).  (The campaign's 40 N pull stays within every limit: no trip, replayed as such.)
     The spasm starts 0.1 s later than the other cases: at Ts = 0.025 s a spasm at 0.5 s trips
     emf_plausibility first (a sensor cause: shorted stop, no yield); 0.6 s yields."""
-    _, sup = _run("patient_spasm", VARIANTS["cause"], monkeypatch, start=T_FAULT + 0.1,
-                  duration=DURATION + 0.6)  # fmt: skip
+    _, sup = _run(
+        "patient_spasm",
+        VARIANTS["cause"],
+        monkeypatch,
+        start=T_FAULT + 0.1,
+        duration=DURATION + 0.6,
+    )
     states = {e.outputs["state"] for e in sup.events if e.kind == "instant"}
     assert {YIELDING, STOPPING, SAFE} <= states
     _, sup = _run("overrun", VARIANTS["category1"], monkeypatch)
@@ -240,8 +251,9 @@ RES = 2 * math.pi / CAL.encoder.counts_per_rev
 
 def _lib(tmp_path: Path, **settings: Any) -> SupervisorLibrary:
     # the hand-worked numbers are at Ts = 20 ms and a 5-ms period, whatever the defaults
-    export_supervisor(SupervisorConfig(**{"period": 0.005, **settings}), tmp_path, Ts=0.02,
-                      measure=False)  # fmt: skip
+    export_supervisor(
+        SupervisorConfig(**{"period": 0.005, **settings}), tmp_path, Ts=0.02, measure=False
+    )
     return SupervisorLibrary(tmp_path)
 
 
@@ -370,8 +382,9 @@ def test_edited_supervisor_source_is_refused(tmp_path: Path) -> None:
 
 # ------------------------------------------------------------------ bad input
 def _snapshot(folder: Path) -> dict[str, bytes]:
-    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*")
-            if p.is_file()}  # fmt: skip
+    return {
+        p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()
+    }
 
 
 @pytest.mark.parametrize(
@@ -483,8 +496,9 @@ def test_sanitizers_find_nothing_on_random_and_adversarial_instants(
     full scale).  The harness caught a removed current check (tried)."""
     from controllers.export.check import sanitizer_run
 
-    export_supervisor(SupervisorConfig.from_dict(VARIANTS[variant]), tmp_path, Ts=TS_RUN,
-                      measure=False)  # fmt: skip
+    export_supervisor(
+        SupervisorConfig.from_dict(VARIANTS[variant]), tmp_path, Ts=TS_RUN, measure=False
+    )
     out = sanitizer_run(tmp_path, ticks=20000, seed=3)
     assert out["instants"] == 20000
     assert out["fault"] > 100 and out["trips"] > 100 and out["safe"] < 15000

@@ -45,8 +45,9 @@ def built(tmp_path_factory):
     for target in TARGETS:
         if _have(target):
             for name in ("pdc", "pid"):
-                out[(target, name)] = export_controller(name, root / f"{target}_{name}",
-                                                        target=target, measure=False)  # fmt: skip
+                out[(target, name)] = export_controller(
+                    name, root / f"{target}_{name}", target=target, measure=False
+                )
     return out
 
 
@@ -71,11 +72,15 @@ def test_target_build_reports_code_const_stack_and_links_only_libm(built, target
     t = TARGETS[target]
     obj = tmp_path / "x.o"
     subprocess.run([t.cc, *t.cflags, "-c", str(res.source), "-o", str(obj)], check=True)
-    undefined = subprocess.run([t.objdump.replace("objdump", "nm"), "-u", str(obj)],
-                               capture_output=True, text=True).stdout.split()  # fmt: skip
+    undefined = subprocess.run(
+        [t.objdump.replace("objdump", "nm"), "-u", str(obj)], capture_output=True, text=True
+    ).stdout.split()
     names = {u for u in undefined if u != "U"}
-    soft = {n for n in names if n.startswith("__") and n.endswith(("sf3", "sf2", "si", "sisf",
-                                                                   "sfsi", "sf"))}  # fmt: skip
+    soft = {
+        n
+        for n in names
+        if n.startswith("__") and n.endswith(("sf3", "sf2", "si", "sisf", "sfsi", "sf"))
+    }
     # libgcc's soft-float, libm's expf (avr-libc: exp, its double is float) and, on the AVR,
     # __do_copy_data: avr-gcc copies .rodata (the tables) into SRAM at reset
     allowed = {"expf", "fabsf", "exp", "fabs", "__do_copy_data", "memset", "memcpy"}
@@ -83,12 +88,15 @@ def test_target_build_reports_code_const_stack_and_links_only_libm(built, target
     assert (target == "atmega2560") == bool(soft)  # soft-float on the AVR only
 
 
-def test_unknown_target_and_missing_toolchain_are_refused_before_writing(tmp_path, monkeypatch,
-                                                                         capsys):  # fmt: skip
+def test_unknown_target_and_missing_toolchain_are_refused_before_writing(
+    tmp_path, monkeypatch, capsys
+):
     from experiments.cli import main
 
-    assert main(["export", "--controller", "pid", "--target", "z80", "--out",
-                 str(tmp_path / "a")]) == 2  # fmt: skip
+    assert (
+        main(["export", "--controller", "pid", "--target", "z80", "--out", str(tmp_path / "a")])
+        == 2
+    )
     err = capsys.readouterr().err
     assert "unknown target 'z80'" in err and "atmega2560" in err and len(err.splitlines()) == 1
     import controllers.export.targets as tg
@@ -96,8 +104,20 @@ def test_unknown_target_and_missing_toolchain_are_refused_before_writing(tmp_pat
     monkeypatch.setattr(tg.shutil, "which", lambda name: None)
     with pytest.raises(ExportError, match="apt-get install gcc-avr avr-libc simavr"):
         export_controller("pid", tmp_path / "b", target="atmega2560", measure=False)
-    assert main(["export", "--controller", "pid", "--target", "cortex-m4f", "--out",
-                 str(tmp_path / "c")]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "export",
+                "--controller",
+                "pid",
+                "--target",
+                "cortex-m4f",
+                "--out",
+                str(tmp_path / "c"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert "apt-get install gcc-arm-none-eabi" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
@@ -140,8 +160,9 @@ def test_pil_lockstep_duty_within_one_count(built, target):
 
     spec = RunSpec(controller="pdc", duration=0.5)
     plant, py, ref = build_parts(spec)
-    pil = PILController(built[(target, "pdc")].directory, reference=ref, Ts=spec.Ts,
-                        joint_names=plant.joint_names)  # fmt: skip
+    pil = PILController(
+        built[(target, "pdc")].directory, reference=ref, Ts=spec.Ts, joint_names=plant.joint_names
+    )
     dd = []
 
     class Shadow:
@@ -154,8 +175,9 @@ def test_pil_lockstep_duty_within_one_count(built, target):
             dd.append(np.max(np.abs(out - np.rint(np.clip(py.compute(t, y, r), -255, 255)))))
             return out
 
-    loop = ClosedLoop(plant, Shadow(), ref, Ts=spec.Ts, duration=spec.duration,
-                      stages=build_stages(spec))  # fmt: skip
+    loop = ClosedLoop(
+        plant, Shadow(), ref, Ts=spec.Ts, duration=spec.duration, stages=build_stages(spec)
+    )
     loop.reset()
     while not loop.done:
         loop.step()
@@ -175,8 +197,9 @@ def test_cli_ellipse_pil_writes_cycle_statistics_and_refuses_edited_folders(buil
 
     d = tmp_path / "m4f"
     shutil.copytree(built[("cortex-m4f", "pid")].directory, d)
-    assert main(["ellipse", "--pil", str(d), "--duration", "0.3", "--out",
-                 str(tmp_path / "R")]) == 0  # fmt: skip
+    assert (
+        main(["ellipse", "--pil", str(d), "--duration", "0.3", "--out", str(tmp_path / "R")]) == 0
+    )
     m = json.loads((tmp_path / "R" / "metrics.json").read_text())["metrics"]["pil"]
     assert m["target"] == "cortex-m4f" and m["ticks"] == round(0.3 / ARTICLE_TS_ASSUMED_S)
     assert m["cycles_median"] > 100
@@ -191,13 +214,27 @@ def test_cli_ellipse_pil_writes_cycle_statistics_and_refuses_edited_folders(buil
 
 @_needs("cortex-m4f")
 @_needs("atmega2560")
-def test_pil_delay_sets_the_measured_worst_tick_or_refuses_a_tick_beyond_ts(built, tmp_path,
-                                                                            capsys):  # fmt: skip
+def test_pil_delay_sets_the_measured_worst_tick_or_refuses_a_tick_beyond_ts(
+    built, tmp_path, capsys
+):
     from experiments.cli import main
 
     d = built[("cortex-m4f", "pid")].directory
-    assert main(["ellipse", "--pil", str(d), "--pil-delay", "--duration", "0.2", "--out",
-                 str(tmp_path / "R")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "ellipse",
+                "--pil",
+                str(d),
+                "--pil-delay",
+                "--duration",
+                "0.2",
+                "--out",
+                str(tmp_path / "R"),
+            ]
+        )
+        == 0
+    )
     cfg = json.loads((tmp_path / "R" / "config.json").read_text())
     timing = cfg.get("spec", cfg)["twin"]["timing"]
     m = json.loads((tmp_path / "R" / "metrics.json").read_text())["metrics"]["pil"]
@@ -206,8 +243,21 @@ def test_pil_delay_sets_the_measured_worst_tick_or_refuses_a_tick_beyond_ts(buil
     assert timing["delay"] == pytest.approx(m["time_max_s"], rel=0.05)
     capsys.readouterr()
     avr = built[("atmega2560", "pdc")].directory  # about 65 ms a tick at 16 MHz
-    assert main(["ellipse", "--pil", str(avr), "--pil-delay", "--duration", "0.1", "--out",
-                 str(tmp_path / "R2")]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "ellipse",
+                "--pil",
+                str(avr),
+                "--pil-delay",
+                "--duration",
+                "0.1",
+                "--out",
+                str(tmp_path / "R2"),
+            ]
+        )
+        == 2
+    )
     assert "does not fit" in capsys.readouterr().err and not (tmp_path / "R2").exists()
 
 
@@ -234,8 +284,19 @@ def test_sweep_pil_runs_each_case_on_the_emulator(built, tmp_path):
     from experiments.cli import main
 
     d = str(built[("cortex-m4f", "pid")].directory)
-    args = ["sweep", "--controller", "pid", "--pil", d, "--grid", "payload.mass=0,1.5",
-            "--duration", "0.25", "--Ts", str(ARTICLE_TS_ASSUMED_S)]  # fmt: skip
+    args = [
+        "sweep",
+        "--controller",
+        "pid",
+        "--pil",
+        d,
+        "--grid",
+        "payload.mass=0,1.5",
+        "--duration",
+        "0.25",
+        "--Ts",
+        str(ARTICLE_TS_ASSUMED_S),
+    ]
     assert main([*args, "--out", str(tmp_path / "S")]) == 0
     rows = [json.loads(x) for x in (tmp_path / "S" / "results.jsonl").read_text().splitlines()]
     assert len(rows) == 2 and all(r["metrics"]["pil"]["ticks"] == 10 for r in rows)

@@ -51,8 +51,9 @@ def test_variant_lockstep_and_sanitizers(opts, tmp_path):
             dd.append(np.max(np.abs(out - np.rint(py.compute(t, y, r)))))
             return out
 
-    loop = ClosedLoop(plant, Shadow(), ref, Ts=spec.Ts, duration=spec.duration,
-                      stages=build_stages(spec))  # fmt: skip
+    loop = ClosedLoop(
+        plant, Shadow(), ref, Ts=spec.Ts, duration=spec.duration, stages=build_stages(spec)
+    )
     loop.reset()
     while not loop.done:
         loop.step()

@@ -144,11 +144,29 @@ def test_cli_writes_the_csv_with_exactly_its_columns(tmp_path, capsys) -> None:
     assert code == 0
     with open(tmp_path / "faults.csv", newline="") as fh:
         rows = list(csv.reader(fh))
-    assert tuple(rows[0]) == COLUMNS == (
-        "fault", "joint", "controller", "t_fault_s", "detected", "latency_ms", "stop_ms",
-        "travel_mm", "peak_speed_mps", "peak_force_N", "within_limits", "patient", "status",
-        "stopped_before_fault", "tripped_by", "trip_s", "cause",
-    )  # fmt: skip
+    assert (
+        tuple(rows[0])
+        == COLUMNS
+        == (
+            "fault",
+            "joint",
+            "controller",
+            "t_fault_s",
+            "detected",
+            "latency_ms",
+            "stop_ms",
+            "travel_mm",
+            "peak_speed_mps",
+            "peak_force_N",
+            "within_limits",
+            "patient",
+            "status",
+            "stopped_before_fault",
+            "tripped_by",
+            "trip_s",
+            "cause",
+        )
+    )
     assert {r[11] for r in rows[1:]} == {"none"} and {r[12] for r in rows[1:]} == {"ok"}
     assert [r[0] for r in rows[1:]] == ["supply_loss", "payload_drop"]
     assert rows[1][4] == "true" and rows[2][4] == "false"
@@ -194,8 +212,13 @@ def test_ellipse_takes_faults_and_the_supervisor(tmp_path, capsys) -> None:
 
 
 def test_a_run_that_is_not_valid_is_a_row_without_a_metric() -> None:
-    case = {"fault": "patient_spasm", "joint": "all", "controller": "pid", "t_fault_s": 0.4,
-            "patient": "spastic"}  # fmt: skip
+    case = {
+        "fault": "patient_spasm",
+        "joint": "all",
+        "controller": "pid",
+        "t_fault_s": 0.4,
+        "patient": "spastic",
+    }
     rec = _record(np.full(60, 0.1), trip_t=0.45)
     row = case_row(case, rec, status="invalid")  # a record exists: still no metric
     assert row["status"] == "invalid" and row["patient"] == "spastic"
@@ -246,9 +269,11 @@ def test_a_patient_campaign_runs_per_profile() -> None:
     )
     cases = campaign_specs(c)
     assert [(k["patient"], k["fault"]) for k, _ in cases] == [
-        ("relaxed", "supply_loss"), ("relaxed", "patient_pull"),
-        ("rigid", "supply_loss"), ("rigid", "patient_pull"),
-    ]  # fmt: skip
+        ("relaxed", "supply_loss"),
+        ("relaxed", "patient_pull"),
+        ("rigid", "supply_loss"),
+        ("rigid", "patient_pull"),
+    ]
     assert {s.twin_config().patient.profile for _, s in cases} == {"relaxed", "rigid"}
     inline = run_campaign(c, backend="batch")  # every backend's records: test_determinism.py
     for r in inline:
@@ -274,9 +299,17 @@ def test_the_profile_matrix_shows_the_worst_valid_case_and_says_why_a_cell_is_em
     from experiments.cmd_faults import profile_matrix
 
     def row(patient, status="ok", pre=False, travel=10.0, det=True, ok=True):
-        return {"fault": "supply_loss", "patient": patient, "status": status,
-                "pre_fault_trip": pre, "travel_mm": travel, "peak_speed_mps": 0.1,
-                "peak_force_N": 5.0, "detected": det, "within_limits": ok}  # fmt: skip
+        return {
+            "fault": "supply_loss",
+            "patient": patient,
+            "status": status,
+            "pre_fault_trip": pre,
+            "travel_mm": travel,
+            "peak_speed_mps": 0.1,
+            "peak_force_N": 5.0,
+            "detected": det,
+            "within_limits": ok,
+        }
 
     rows = [
         row("relaxed", travel=10.0),

@@ -330,10 +330,16 @@ def test_the_substep_probes_see_a_runaway_stopped_within_a_tick() -> None:
     a = parts(spec)
     probe = _SubstepRecorder()
     loop = ClosedLoop(
-        a.plant, a.controller, a.reference, Ts=spec.Ts, duration=spec.duration,
-        meta=spec.record_meta(), limits=spec.safety_limits(), stages=[*a.stages, probe],
+        a.plant,
+        a.controller,
+        a.reference,
+        Ts=spec.Ts,
+        duration=spec.duration,
+        meta=spec.record_meta(),
+        limits=spec.safety_limits(),
+        stages=[*a.stages, probe],
         single=True,
-    )  # fmt: skip
+    )
     rec = loop.run()
     plain = run_spec(spec).record  # the recorder changes nothing
     np.testing.assert_array_equal(rec["fault_peak_speed"], plain["fault_peak_speed"])
@@ -401,8 +407,13 @@ def test_patient_pull_is_a_hand_force_toward_the_body_and_nothing_before() -> No
 
     hold = {"kind": "ellipse", "omega": 1e-3}
     twin = {"patient": {"profile": "relaxed"}}
-    pull = {"kind": "patient_pull", "start": T_FAULT, "force": 40.0, "direction": "toward_body",
-            "rise": 0.1}  # fmt: skip
+    pull = {
+        "kind": "patient_pull",
+        "start": T_FAULT,
+        "force": 40.0,
+        "direction": "toward_body",
+        "rise": 0.1,
+    }
     base, pulled = (
         RunSpec(controller="pid", duration=1.0, twin=twin, reference=hold, faults=f, seed=3)
         for f in ([], [pull])
@@ -443,11 +454,14 @@ def test_patient_pull_is_a_hand_force_toward_the_body_and_nothing_before() -> No
 def test_patient_pull_pulls_the_hand() -> None:
     specs = [
         RunSpec(
-            controller="pid", duration=0.6, twin={"patient": {"profile": p}}, seed=n,
+            controller="pid",
+            duration=0.6,
+            twin={"patient": {"profile": p}},
+            seed=n,
             faults=[{"kind": "patient_pull", "start": 0.3, "direction": dn, "force": 25.0}],
         )
         for n, (p, dn) in enumerate((("relaxed", "+x"), ("spastic", "away_from_body")))
-    ]  # fmt: skip
+    ]
     inline = {r.spec.hash: r for r in execute(specs)}
     hand = inline[specs[0].hash].record["fault_peak_hand_force"]
     k0 = round(0.3 / ARTICLE_TS_ASSUMED_S)  # the onset's tick

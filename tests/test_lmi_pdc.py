@@ -68,8 +68,9 @@ def test_identification_recovers_an_exact_arx_truth() -> None:
             th[k + 1] = 1.7 * th[k] - 0.72 * th[k - 1] + 0.01 * u[k] + 0.6
         return JointRecord(theta=th, u=u, name=str(seed))
 
-    res = identify_joint([record(1), record(2)], [record(int(rng.integers(100)) + 10)],
-                         joint="q1", Ts=0.02, epochs=3)  # fmt: skip
+    res = identify_joint(
+        [record(1), record(2)], [record(int(rng.integers(100)) + 10)], joint="q1", Ts=0.02, epochs=3
+    )
     assert res.validation[0]["one_step_rmse_deg"] < 1e-4
     assert res.validation[0]["free_run_fit_pct"] > 99.9
     assert set(res.premise_box) == {"theta_k", "theta_km1", "u_k", "dtheta_k"}
@@ -91,8 +92,13 @@ def test_a_tuned_lmi_design_round_trips_through_its_file(tmp_path) -> None:
 
     d = DESIGNS["pdc-lmi"]
     x = np.array([0.5, 10.0, 0.4, 20.0, 1.1, 0.9, 5.0, 8.0, 9.0])
-    doc = tuned_data(d, {"x": x, "cost": 0.1, "seed": 1}, Ts=TS, budget=CoupledBudget(),
-                     command="rehabtwin tune coupled --designs pdc-lmi --ship")  # fmt: skip
+    doc = tuned_data(
+        d,
+        {"x": x, "cost": 0.1, "seed": 1},
+        Ts=TS,
+        budget=CoupledBudget(),
+        command="rehabtwin tune coupled --designs pdc-lmi --ship",
+    )
     for c, a in zip(doc["params"]["certificate"], doc["params"]["decay"], strict=True):
         assert c["rho_certified"] <= (1 - a) * (1 + 1e-4) and c["loops"] == 8
     f = tmp_path / d.file

@@ -88,9 +88,10 @@ def test_no_patient_leaves_the_twin_unchanged() -> None:
     """Profile none: no arm, no new channel, the same structure key as before the section."""
     base = TwinConfig()
     assert base.structure_key() == tuple(
-        (n, s.structure_key()) for n, s in zip(base.section_types(), base.sections(), strict=True)
+        (n, s.structure_key())
+        for n, s in zip(base.section_types(), base.sections(), strict=True)
         if n != "patient" and s.structure_key()
-    )  # fmt: skip
+    )
     plant = BatchedPlant.from_scene("coupled", base)
     assert plant.patient_index is None and plant.model.nu == 2
     assert "interaction_force" not in plant.readouts()
@@ -135,8 +136,9 @@ def test_force_sensor_is_the_constraint_force() -> None:
         ]
         if not limits:
             tau = d.qfrc_constraint[ix.dadr]
-            np.testing.assert_allclose(values["arm_interaction_torque"], tau, rtol=1e-3,
-                                       atol=1e-3 * np.abs(tau).max())  # fmt: skip
+            np.testing.assert_allclose(
+                values["arm_interaction_torque"], tau, rtol=1e-3, atol=1e-3 * np.abs(tau).max()
+            )
             J = _jacobian(values["arm_q"][None])[0]
             np.testing.assert_allclose(J.T @ F, tau, rtol=1e-3, atol=1e-3 * np.abs(tau).max())
             checked += 1
@@ -187,8 +189,15 @@ def test_reflex_law_by_hand() -> None:
     """One update of the drive: e = gain (l + mu v - lambda)+ of the stretch ``delay`` ago on the
     elbow flexors only, lambda their fibre length at the threshold angle (hand-worked from the
     plant's own fibre lengths; no noise, no tremor, no voluntary drive)."""
-    cfg = TwinConfig.from_dict(_twin("relaxed", reflex_gain=0.3, reflex_threshold_angle=2.0,
-                                     reflex_mu=0.25, reflex_delay=0.002))  # fmt: skip
+    cfg = TwinConfig.from_dict(
+        _twin(
+            "relaxed",
+            reflex_gain=0.3,
+            reflex_threshold_angle=2.0,
+            reflex_mu=0.25,
+            reflex_delay=0.002,
+        )
+    )
 
     class FakeLoop:
         plant = BatchedPlant.from_scene("coupled", cfg)
@@ -201,8 +210,10 @@ def test_reflex_law_by_hand() -> None:
     lam = ix.fibre_length(np.array([REFLEX_SHOULDER, 2.0]))
     qs = [np.array([-0.8, 1.2 + 0.1 * i]) for i in range(4)]
     vs = [np.array([0.3, -0.2, 0.5, 0.1, 0.8, -0.4]) * (i + 1) for i in range(4)]
-    e = [drive.excitation(0.001 * i, {"q": q[None], "stretch_velocity": v[None]})[0]
-         for i, (q, v) in enumerate(zip(qs, vs, strict=True))]  # fmt: skip
+    e = [
+        drive.excitation(0.001 * i, {"q": q[None], "stretch_velocity": v[None]})[0]
+        for i, (q, v) in enumerate(zip(qs, vs, strict=True))
+    ]
     gain = 0.3 * np.array([0, 0, 1, 0, 1, 0])
     # delay 2 ms = 2 updates: the excitation at update 3 uses the stretch of update 1
     for k, src in ((0, 0), (3, 1)):
@@ -217,10 +228,12 @@ def test_ashworth_grades_follow_the_published_regressions() -> None:
     McCrea et al.'s regressions at 68 kg; the calibrated gain and non-neural stiffness rise with
     the grade; 1+ is 1.5; anything else is refused."""
     th = [ashworth_data(g)["threshold_angle"] for g in ASHWORTH_GRADES]
-    np.testing.assert_allclose(np.degrees(th), [106.63, 112.33, 115.18, 118.03, 123.73, 129.43],
-                               atol=1e-9)  # fmt: skip
-    assert ashworth_data("1+")["stiffness"] == pytest.approx((2.22e-4 * 1.5 + 1.62e-4)
-                                                              * 68 * 180 / math.pi)  # fmt: skip
+    np.testing.assert_allclose(
+        np.degrees(th), [106.63, 112.33, 115.18, 118.03, 123.73, 129.43], atol=1e-9
+    )
+    assert ashworth_data("1+")["stiffness"] == pytest.approx(
+        (2.22e-4 * 1.5 + 1.62e-4) * 68 * 180 / math.pi
+    )
     gains = [ashworth_fields(g)["reflex_gain"] for g in ASHWORTH_GRADES]
     knn = [ashworth_fields(g)["nonneural_stiffness"] for g in ASHWORTH_GRADES]
     assert gains == sorted(gains) and knn == sorted(knn) and gains[0] == 0 == knn[0]
@@ -247,15 +260,17 @@ def test_profiles_are_deterministic_with_their_seed(profile: str) -> None:
         ({"patient.cocontraction": 0.2}, "patient.cocontraction"),  # profile none
         ({"patient.profile": "relaxed", "patient.strength": 0.0}, "patient.strength"),
         ({"patient.profile": "relaxed", "patient.reflex_delay": 0.5}, "patient.reflex_delay"),
-        ({"patient.profile": "relaxed", "patient.tremor_frequency": 40.0},
-         "patient.tremor_frequency"),
+        (
+            {"patient.profile": "relaxed", "patient.tremor_frequency": 40.0},
+            "patient.tremor_frequency",
+        ),
         ({"patient.profile": "relaxed", "patient.shoulder_y": 2.0}, "patient.shoulder_x"),
         ({"patient.profile": "relaxed", "patient.heading": 1.57}, "patient.heading"),
         ({"patient.profile": "relaxed", "patient.noise": -0.1}, "patient.noise"),
         ({"patient.profile": "relaxed", "patient.seed": 1.5}, "patient.seed"),
         ({"patient.profile": 3}, "patient.profile"),
     ],
-)  # fmt: skip
+)
 def test_bad_patient_parameters_are_refused(override: dict, key: str) -> None:
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         TwinConfig().with_overrides(override)
@@ -265,8 +280,21 @@ def test_cli_patient_flag_and_set(tmp_path) -> None:
     from experiments.cli import main
 
     out = tmp_path / "run"
-    rc = main(["ellipse", "--patient", "rigid", "--set", "patient.cocontraction=0.1",
-               "--duration", "0.4", "--controller", "pid", "--out", str(out)])  # fmt: skip
+    rc = main(
+        [
+            "ellipse",
+            "--patient",
+            "rigid",
+            "--set",
+            "patient.cocontraction=0.1",
+            "--duration",
+            "0.4",
+            "--controller",
+            "pid",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     import json
 
@@ -317,8 +345,10 @@ def test_patient_metrics_and_force_limits() -> None:
         v for v in ok["violations"] if v["name"].startswith("interaction_force")
     ]
     assert SafetyLimits().interaction_force_quasi_static_max == 140.0  # ISO/TS 15066 Table A.2
-    low = SafetyLimits(interaction_force_transient_max=0.5 * mag.max(),
-                       interaction_force_quasi_static_max=0.5 * mag.mean())  # fmt: skip
+    low = SafetyLimits(
+        interaction_force_transient_max=0.5 * mag.max(),
+        interaction_force_quasi_static_max=0.5 * mag.mean(),
+    )
     names = {v["name"] for v in assess(rec, low, start=0.5)["violations"]}
     assert {"interaction_force_transient", "interaction_force_quasi_static"} <= names
     near = SafetyLimits(arm_range_margin=3.0)  # no arm posture is 3 rad inside both ends
@@ -392,8 +422,21 @@ def test_sweep_over_patient_profiles(tmp_path) -> None:
     from experiments.cli import main
 
     out = tmp_path / "sweep"
-    rc = main(["sweep", "--grid", "patient.profile=relaxed,resist", "--controller", "pid",
-               "--duration", "0.4", "--backend", "batch", "--out", str(out)])  # fmt: skip
+    rc = main(
+        [
+            "sweep",
+            "--grid",
+            "patient.profile=relaxed,resist",
+            "--controller",
+            "pid",
+            "--duration",
+            "0.4",
+            "--backend",
+            "batch",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     text = (out / "summary.md").read_text()
     assert "| relaxed |" in text and "| resist |" in text

@@ -184,8 +184,14 @@ def test_strong_pid_batched_equals_one_per_twin() -> None:
 
     ref = _Ramp(0.2)
     rng = np.random.default_rng(0)
-    g = dict(kp=[[400.0], [800.0]], ki=[[1000.0], [50.0]], kd=[[3.0], [0.0]], kv=[[10.0], [25.0]],
-             kc=[[2.0], [0.0]], deadzone=[[0.0], [6.0]])  # fmt: skip
+    g = dict(
+        kp=[[400.0], [800.0]],
+        ki=[[1000.0], [50.0]],
+        kd=[[3.0], [0.0]],
+        kv=[[10.0], [25.0]],
+        kc=[[2.0], [0.0]],
+        deadzone=[[0.0], [6.0]],
+    )
     batch = PID(Ts=0.02, reference=ref, **g)
     one = [PID(Ts=0.02, reference=ref, **{k: v[i][0] for k, v in g.items()}) for i in range(2)]
     for k in range(40):
@@ -193,12 +199,14 @@ def test_strong_pid_batched_equals_one_per_twin() -> None:
         y = ref.joint([t])[0] + rng.normal(0, 0.01, (2, 2))
         ub = batch.compute(t, y, ref.joint([t])[0])
         for i in range(2):
-            np.testing.assert_allclose(ub[i], one[i].compute(t, y[i], ref.joint([t])[0]),
-                                       rtol=1e-12, atol=1e-12)  # fmt: skip
+            np.testing.assert_allclose(
+                ub[i], one[i].compute(t, y[i], ref.joint([t])[0]), rtol=1e-12, atol=1e-12
+            )
 
 
-@pytest.mark.parametrize("kw", [dict(kp=-1.0), dict(kv=np.nan), dict(deadzone=300.0),
-                                dict(coulomb_velocity=0.0)])  # fmt: skip
+@pytest.mark.parametrize(
+    "kw", [dict(kp=-1.0), dict(kv=np.nan), dict(deadzone=300.0), dict(coulomb_velocity=0.0)]
+)
 def test_strong_pid_bad_arguments_refused(kw: dict) -> None:
     from controllers.pid import PID
 

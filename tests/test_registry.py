@@ -105,8 +105,9 @@ def test_pdc_gains_are_the_article_printed_blocks():
     # q12 too (`_q6`): both joints carry the first printed block
     ctrl = make_controller("pdc-article", Ts=TS, joint_names=JOINTS)
     for j in (0, 1):
-        np.testing.assert_allclose(np.abs(ctrl.K[j]).ravel(), np.ravel(blocks["sec42_first"]),
-                                   rtol=2e-3)  # fmt: skip
+        np.testing.assert_allclose(
+            np.abs(ctrl.K[j]).ravel(), np.ravel(blocks["sec42_first"]), rtol=2e-3
+        )
 
 
 def test_one_name_one_controller():

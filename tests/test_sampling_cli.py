@@ -42,8 +42,14 @@ def test_identify_ts_default_path_with_tables(tmp_path: Path) -> None:
     from twin.metrics import joint_rmse_deg
     from twin.references import SinusoidReference
 
-    rep = run_ts_report(tmp_path, tables=True, log=lambda _s: None, grid=(TS, 0.05),
-                        e1_duration=20.0, e2_duration=2.0)  # fmt: skip
+    rep = run_ts_report(
+        tmp_path,
+        tables=True,
+        log=lambda _s: None,
+        grid=(TS, 0.05),
+        e1_duration=20.0,
+        e2_duration=2.0,
+    )
     rows = rep["tables"]
     assert {(r["Ts"], r["law"]) for r in rows} == {
         (T, law) for T in (TS, 0.05) for law in ("article", "feedforward")

@@ -152,9 +152,13 @@ def test_bad_sensing_values_are_refused_naming_the_key(key, value, match):
 
 def test_ideal_twin_has_no_stages_and_defaults_have_all_three():
     ideal = TwinConfig().with_overrides(
-        {"encoder.noise_counts": 0, "driver.pwm_resolution": 0, "timing.delay": 0,
-         "timing.jitter": 0}
-    )  # fmt: skip
+        {
+            "encoder.noise_counts": 0,
+            "driver.pwm_resolution": 0,
+            "timing.delay": 0,
+            "timing.jitter": 0,
+        }
+    )
     assert sensing_stages(ideal) == []
     names = [s.name for s in sensing_stages(TwinConfig())]
     assert names == ["encoder_noise", "duty", "compute_delay"]

@@ -18,8 +18,11 @@ def test_wrong_format_is_refused(tmp_path):
 
 
 def test_shipped_files_load_with_their_tags():
-    for name, fmt in (("pid", "rehabtwin.tuned_pid/1"), ("pdc", "rehabtwin.tuned_pdc/1"),
-                      ("pdc_rules", "rehabtwin.tuned_pdc/1")):  # fmt: skip
+    for name, fmt in (
+        ("pid", "rehabtwin.tuned_pid/1"),
+        ("pdc", "rehabtwin.tuned_pdc/1"),
+        ("pdc_rules", "rehabtwin.tuned_pdc/1"),
+    ):
         data = load_shipped(None, default_file=f"data/tuned_{name}.json", fmt=fmt, what=name)
         assert data["Ts"] == TS and data["joint_names"] == ["q1", "q12"]
 

@@ -15,9 +15,9 @@
   the same line (padding the formatter would remove), and another of its lines has a token (not
   the first of that line) starting at the same column: the padding lines a column up.  A
   ``# fmt: off`` must be closed by a ``# fmt: on`` in the same file, and the lines between them
-  must be aligned in the same sense.  Files whose markers are not cleaned yet are named in
-  :data:`SKIP_FILES` with their count of unaligned markers (exact: the count only goes down, with
-  this list).
+  must be aligned in the same sense.  :data:`SKIP_FILES` would name a file whose markers are
+  not cleaned yet with its count of unaligned markers (exact: the count only goes down); it is
+  empty: every unaligned marker is gone.
 * **Speed.**  One AST pass over the code per session (:func:`long_functions` is cached), about
   1 s of CPU for the whole module.
 """
@@ -60,65 +60,7 @@ LONG: dict[str, str] = {
 }
 
 #: Files with ``# fmt: skip`` markers not yet cleaned: path -> count of unaligned markers.
-SKIP_FILES: dict[str, int] = {
-    "benchmarks/bench_export.py": 29,
-    "benchmarks/bench_fuzzy.py": 3,
-    "benchmarks/bench_loop.py": 5,
-    "controllers/export/build.py": 1,
-    "controllers/export/check.py": 7,
-    "controllers/export/generate.py": 6,
-    "controllers/export/pil.py": 4,
-    "controllers/export/provenance.py": 2,
-    "controllers/export/readme.py": 3,
-    "controllers/export/sil.py": 8,
-    "controllers/export/sil_supervisor.py": 1,
-    "controllers/export/tables.py": 5,
-    "controllers/export/targets.py": 3,
-    "controllers/lmi_pdc.py": 7,
-    "experiments/article_twin.py": 28,
-    "experiments/assemble.py": 2,
-    "experiments/cli.py": 1,
-    "experiments/cmd_identify.py": 7,
-    "experiments/cmd_tune.py": 14,
-    "experiments/effort_table.py": 2,
-    "experiments/execute.py": 5,
-    "experiments/lmi_runs.py": 4,
-    "experiments/readings.py": 41,
-    "experiments/robot_ts_runs.py": 3,
-    "experiments/self_calibration.py": 11,
-    "experiments/tuning/baselines.py": 1,
-    "experiments/tuning/coupled.py": 7,
-    "identification/calibration.py": 3,
-    "identification/startup_calibration.py": 1,
-    "tests/test_article_readings.py": 13,
-    "tests/test_batch.py": 3,
-    "tests/test_calibration_article.py": 5,
-    "tests/test_compliance.py": 3,
-    "tests/test_determinism.py": 2,
-    "tests/test_execute.py": 1,
-    "tests/test_export.py": 20,
-    "tests/test_export_defined.py": 7,
-    "tests/test_export_supervisor.py": 5,
-    "tests/test_export_targets.py": 13,
-    "tests/test_export_variants.py": 1,
-    "tests/test_fault_campaign.py": 4,
-    "tests/test_faults.py": 3,
-    "tests/test_lmi_pdc.py": 2,
-    "tests/test_patient.py": 10,
-    "tests/test_pid.py": 3,
-    "tests/test_registry.py": 1,
-    "tests/test_sampling_cli.py": 1,
-    "tests/test_sensing.py": 1,
-    "tests/test_shipped.py": 1,
-    "tests/test_startup_calibration.py": 1,
-    "tests/test_tracking_pdc.py": 1,
-    "tests/test_ts_plant_period.py": 1,
-    "twin/batch.py": 9,
-    "twin/constants.py": 1,
-    "twin/faults.py": 1,
-    "twin/patient.py": 7,
-    "twin/plant.py": 1,
-}
+SKIP_FILES: dict[str, int] = {}
 
 
 def _python_files(dirs: Sequence[str]) -> Iterator[Path]:

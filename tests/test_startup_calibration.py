@@ -64,7 +64,12 @@ def test_a_dead_zone_above_the_test_pwm_is_flagged_and_falls_back() -> None:
 
 def test_calibrate_needs_the_coupled_twin_and_no_told_twin() -> None:
     with pytest.raises(SpecError, match="calibrate"):
-        RunSpec(plant="coupled", controller="pid", Ts=0.02, calibrate=True,
-                controller_twin=TwinConfig().to_dict())  # fmt: skip
+        RunSpec(
+            plant="coupled",
+            controller="pid",
+            Ts=0.02,
+            calibrate=True,
+            controller_twin=TwinConfig().to_dict(),
+        )
     spec = RunSpec(plant="coupled", controller="pid", Ts=0.02)
     assert "calibrate" not in spec.to_dict()  # an old spec's hash is unchanged

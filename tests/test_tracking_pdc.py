@@ -224,9 +224,14 @@ def test_model_period_must_match_the_run() -> None:
 
 @pytest.mark.parametrize(
     "kw",
-    [dict(ff_state="future"), dict(blend="max"), dict(deadzone=-1.0), dict(b_min=0.0),
-     dict(coulomb_velocity=0.0)],
-)  # fmt: skip
+    [
+        dict(ff_state="future"),
+        dict(blend="max"),
+        dict(deadzone=-1.0),
+        dict(b_min=0.0),
+        dict(coulomb_velocity=0.0),
+    ],
+)
 def test_bad_settings_refused(model: TSModel, kw: dict) -> None:
     with pytest.raises(ValueError):
         TrackingPDC(model, [0.5, 0.6, 0.7], Ts=TS, **kw)

@@ -52,9 +52,13 @@ def test_loop_at_another_period_names_the_models_period(Ts: float):
 def test_one_tick_is_one_model_sample_at_the_model_period():
     u = np.linspace(-100.0, 150.0, 25)
     rec = run_closed_loop(
-        TSPlant(Ts=TS), PlaybackController(u), _ref(25, TS), duration=25 * TS, Ts=TS,
+        TSPlant(Ts=TS),
+        PlaybackController(u),
+        _ref(25, TS),
+        duration=25 * TS,
+        Ts=TS,
         q0=np.zeros(1),
-    )  # fmt: skip
+    )
     y = TSModel.article().simulate(u, 0.0)  # independent free run of the same model
     np.testing.assert_allclose(np.degrees(rec["q_meas"][:, 0]), y[:-1], atol=1e-9)
 

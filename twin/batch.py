@@ -352,26 +352,39 @@ class BatchedPlant:
         if self._single:
             d = self.data = mujoco.MjData(self.models[0])
             self._qpos, self._qvel, self._act, self._ctrl = (
-                d.qpos[None], d.qvel[None], d.act[None], d.ctrl[None],
-            )  # fmt: skip
+                d.qpos[None],
+                d.qvel[None],
+                d.act[None],
+                d.ctrl[None],
+            )
             self._qacc, self._qfrc_act, self._qfrc_pas, self._site_xpos = (
-                d.qacc[None], d.qfrc_actuator[None], d.qfrc_passive[None], d.site_xpos[None],
-            )  # fmt: skip
+                d.qacc[None],
+                d.qfrc_actuator[None],
+                d.qfrc_passive[None],
+                d.site_xpos[None],
+            )
         else:
             b = self._batch = mjbatch.Batch(first.model, nsim=self.nsim, nthread=nthread)
             b.set_models(self.models)
             self._qpos, self._qvel, self._act, self._ctrl = (
-                b.bind("qpos"), b.bind("qvel"), b.bind("act"), b.bind("ctrl"),
-            )  # fmt: skip
+                b.bind("qpos"),
+                b.bind("qvel"),
+                b.bind("act"),
+                b.bind("ctrl"),
+            )
             self._qacc, self._qfrc_act, self._qfrc_pas, self._site_xpos = (
-                b.bind("qacc"), b.bind("qfrc_actuator"), b.bind("qfrc_passive"),
+                b.bind("qacc"),
+                b.bind("qfrc_actuator"),
+                b.bind("qfrc_passive"),
                 b.bind("site_xpos"),
-            )  # fmt: skip
+            )
         self._site_xpos = self._site_xpos.reshape(self.nsim, -1, 3)
         # the integrator of a step whose forward pass readouts() already ran (one twin)
-        integrators = {mujoco.mjtIntegrator.mjINT_EULER: mujoco.mj_Euler,
-                       mujoco.mjtIntegrator.mjINT_IMPLICIT: mujoco.mj_implicit,
-                       mujoco.mjtIntegrator.mjINT_IMPLICITFAST: mujoco.mj_implicit}  # fmt: skip
+        integrators = {
+            mujoco.mjtIntegrator.mjINT_EULER: mujoco.mj_Euler,
+            mujoco.mjtIntegrator.mjINT_IMPLICIT: mujoco.mj_implicit,
+            mujoco.mjtIntegrator.mjINT_IMPLICITFAST: mujoco.mj_implicit,
+        }
         fwdinv = first.model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_FWDINV
         self._integrate: Any = None if fwdinv else integrators.get(first.model.opt.integrator)
         #: True while the one twin's MjData holds mj_forward of the current state and command
@@ -694,9 +707,13 @@ class BatchedPlant:
         """Current (A), bus voltage (V) and output torque (N·m) per twin and motor, shape
         (nsim, n_motors) (:meth:`twin.batch.BatchedPlant.drive_signals`)."""
         mc = motor_channels(
-            self.index, self._motor, qvel=self._qvel, act=self._act, ctrl=self._ctrl,
+            self.index,
+            self._motor,
+            qvel=self._qvel,
+            act=self._act,
+            ctrl=self._ctrl,
             open_=self._mode == DRIVE_OPEN,
-        )  # fmt: skip
+        )
         bus = np.array([float(c.driver.supply_voltage) for c in self.configs])[:, None]
         return {
             "current": mc["current"],
@@ -780,8 +797,9 @@ class BatchedPlant:
         """Set the muscles' excitations, shape (nsim, 6) or (6,) for all twins."""
         ix = self._need_patient()
         self._forward_done = False
-        self._ctrl[:, ix.muscles] = np.broadcast_to(np.asarray(excitation, dtype=float),
-                                                    (self.nsim, 6))  # fmt: skip
+        self._ctrl[:, ix.muscles] = np.broadcast_to(
+            np.asarray(excitation, dtype=float), (self.nsim, 6)
+        )
 
     def muscle_peak_force(self) -> NDArray[np.float64]:
         """Peak isometric force of each muscle of each twin (N), shape (nsim, 6)."""
@@ -821,13 +839,22 @@ class BatchedPlant:
                 from twin.readout_kernel import ChannelReader
 
                 self._reader = ChannelReader(
-                    self.index, self._motor, [c.driver.pwm_max for c in self.configs],
+                    self.index,
+                    self._motor,
+                    [c.driver.pwm_max for c in self.configs],
                     single=False,
-                )  # fmt: skip
+                )
             return self._reader.read(
-                self._qpos, self._qvel, self._act, self._ctrl, self._qacc, self._qfrc_act,
-                self._qfrc_pas, self._site_xpos, self._pwm,
-            )  # fmt: skip
+                self._qpos,
+                self._qvel,
+                self._act,
+                self._ctrl,
+                self._qacc,
+                self._qfrc_act,
+                self._qfrc_pas,
+                self._site_xpos,
+                self._pwm,
+            )
         saturated = is_saturated(self._pwm, self._driver)
         return read_channels(
             self.index,

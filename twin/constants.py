@@ -192,12 +192,14 @@ ARTICLE_TS_EVIDENCE_S: dict[str, tuple[str, float, float]] = {
     "free run at -255: 16.6 deg per sample vs 720 deg/s (+10 %: 792)": ("lower", 0.0210, 0.0231),
     "free run at +255: 9.6 deg per sample vs 720 deg/s (+10 %: 792)": ("lower", 0.0121, 0.0133),
     "B bench twin's pole / gain / time constant = the model's (assumed rotor)": (
-        "estimate", 0.026, 0.044,
+        "estimate",
+        0.026,
+        0.044,
     ),
     "C calibration of the bench twin with Ts free (flat optimum)": ("estimate", 0.023, 0.0345),
     "E Table 3's one-step RMSE by magnitude (noise-free twin)": ("estimate", 0.05, 0.05),
     "rule 1 alone at full PWM = 120 rpm (superseded)": ("estimate", 0.0486, 0.0486),
-}  # fmt: skip
+}
 #: The interval the evidence allows (s), by identification.sampling.combine_bounds: the LARGEST
 #: lower bound (the free run at -255 against the fastest motor the rating allows, 0.021 s; 0.0231
 #: s at the nominal 120 rpm) to the smallest upper bound, of which there is none, so the largest

@@ -771,8 +771,15 @@ class PatientFaults(TickStage):
         FL = _force_length(self._model, self.ix.muscles[self._mono], length)
         # each mono-articular muscle's moment arm about its own joint at this posture (m)
         r = np.abs(self.ix.moment_arms(q[on])[:, self._mono, [0, 0, 1, 1]])
-        need = np.stack([np.maximum(tau[:, 0], 0), np.maximum(-tau[:, 0], 0),
-                         np.maximum(tau[:, 1], 0), np.maximum(-tau[:, 1], 0)], axis=-1)  # fmt: skip
+        need = np.stack(
+            [
+                np.maximum(tau[:, 0], 0),
+                np.maximum(-tau[:, 0], 0),
+                np.maximum(tau[:, 1], 0),
+                np.maximum(-tau[:, 1], 0),
+            ],
+            axis=-1,
+        )
         out[np.ix_(on, self._mono)] = need / (self._F0[on] * r * FL)
         return out
 

@@ -480,11 +480,30 @@ _FITS: dict[bytes, NDArray[np.float64]] = {}
 
 #: The model arrays that tendon lengths depend on (kinematic tree, sites, wrapping geometry).
 _GEOMETRY_FIELDS = (
-    "qpos0", "body_parentid", "body_jntadr", "body_jntnum", "body_pos", "body_quat",
-    "jnt_type", "jnt_bodyid", "jnt_pos", "jnt_axis", "site_bodyid", "site_pos", "site_quat",
-    "geom_type", "geom_bodyid", "geom_pos", "geom_quat", "geom_size", "tendon_adr",
-    "tendon_num", "wrap_type", "wrap_objid", "wrap_prm",
-)  # fmt: skip
+    "qpos0",
+    "body_parentid",
+    "body_jntadr",
+    "body_jntnum",
+    "body_pos",
+    "body_quat",
+    "jnt_type",
+    "jnt_bodyid",
+    "jnt_pos",
+    "jnt_axis",
+    "site_bodyid",
+    "site_pos",
+    "site_quat",
+    "geom_type",
+    "geom_bodyid",
+    "geom_pos",
+    "geom_quat",
+    "geom_size",
+    "tendon_adr",
+    "tendon_num",
+    "wrap_type",
+    "wrap_objid",
+    "wrap_prm",
+)
 
 
 def _geometry_key(m: mujoco.MjModel, qadr: NDArray[np.intp], tendons: NDArray[np.intp]) -> bytes:
@@ -576,8 +595,20 @@ def patient_channels(
     """
     from twin.arm_kernel import channels
 
-    out = channels(ix, sensordata, site_xmat, site_xpos, qpos, qvel, heading, handle, _LO, _HI,
-                   L_UPPER, L_FOREARM)  # fmt: skip
+    out = channels(
+        ix,
+        sensordata,
+        site_xmat,
+        site_xpos,
+        qpos,
+        qvel,
+        heading,
+        handle,
+        _LO,
+        _HI,
+        L_UPPER,
+        L_FOREARM,
+    )
     out["arm_muscle_torque"] = qfrc_actuator[..., ix.dadr].copy()
     out["muscle_excitation"] = ctrl[..., ix.muscles].copy()
     out["muscle_activation"] = act[..., act_of].copy()
@@ -737,9 +768,12 @@ class MuscleDrive(TickStage):
         self._tremor = bool(np.any(self.amp > 0))
         self._noisy = bool(np.any(self.noise > 0))
         self._active = bool(
-            self._reflex or self._vol or self._tremor or self._noisy
+            self._reflex
+            or self._vol
+            or self._tremor
+            or self._noisy
             or np.any(self.cocontraction > 0)
-        )  # fmt: skip
+        )
         self._noise_block = np.zeros((0, self.nsim, 6))
         ref = self.handle_ref
         if ref is not None and len(ref) >= 2:  # unit tangent of the path at each tick
@@ -794,15 +828,31 @@ class MuscleDrive(TickStage):
                 * self.voluntary
                 / (self.F0[..., [0, 2]] * r)
             )
-            e = e + np.stack([np.maximum(tau[..., 0], 0), np.maximum(-tau[..., 0], 0),
-                              np.maximum(tau[..., 1], 0), np.maximum(-tau[..., 1], 0),
-                              0 * tau[..., 0], 0 * tau[..., 0]], axis=-1)  # fmt: skip
+            e = e + np.stack(
+                [
+                    np.maximum(tau[..., 0], 0),
+                    np.maximum(-tau[..., 0], 0),
+                    np.maximum(tau[..., 1], 0),
+                    np.maximum(-tau[..., 1], 0),
+                    0 * tau[..., 0],
+                    0 * tau[..., 0],
+                ],
+                axis=-1,
+            )
         if self._tremor:
             s = np.sin(2 * np.pi * self.freq * t + self.phase)  # (2,) or (nsim, 2)
             z = np.zeros_like(s[..., 0])
-            e = e + self.amp * np.stack([np.maximum(s[..., 0], 0), np.maximum(-s[..., 0], 0),
-                                         np.maximum(s[..., 1], 0), np.maximum(-s[..., 1], 0),
-                                         z, z], axis=-1)  # fmt: skip
+            e = e + self.amp * np.stack(
+                [
+                    np.maximum(s[..., 0], 0),
+                    np.maximum(-s[..., 0], 0),
+                    np.maximum(s[..., 1], 0),
+                    np.maximum(-s[..., 1], 0),
+                    z,
+                    z,
+                ],
+                axis=-1,
+            )
         if self._noisy:
             e = e + self.noise * self._noise()
         return np.minimum(np.maximum(e, 0.0), 1.0)
@@ -818,10 +868,23 @@ class MuscleDrive(TickStage):
         self._n += 1
         z = self._noise()[0] if self._noisy else self._cocon
         out = np.empty((1, 6))
-        drive_one(float(self.cocontraction[0, 0]), self._cocon, self._reflex, hist, i, idx,
-                  state["fibre_length"][0], state["stretch_velocity"][0], float(self.mu[0, 0]),
-                  self.lam[0], self.gain[0], self._noisy, float(self.noise[0, 0]), z,
-                  out[0])  # fmt: skip
+        drive_one(
+            float(self.cocontraction[0, 0]),
+            self._cocon,
+            self._reflex,
+            hist,
+            i,
+            idx,
+            state["fibre_length"][0],
+            state["stretch_velocity"][0],
+            float(self.mu[0, 0]),
+            self.lam[0],
+            self.gain[0],
+            self._noisy,
+            float(self.noise[0, 0]),
+            z,
+            out[0],
+        )
         return out
 
     def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
@@ -855,8 +918,9 @@ def cocontraction_pattern(ix: PatientIndex, model: mujoco.MjModel) -> NDArray[np
     for k, a in enumerate(ix.muscles):
         prm = np.array(model.actuator_gainprm[a, :9], dtype=float)
         lr = np.array(model.actuator_lengthrange[a], dtype=float)
-        gain[k] = -mujoco.mju_muscleGain(float(length[k]), 0.0, lr, float(model.actuator_acc0[a]),
-                                         prm)  # fmt: skip
+        gain[k] = -mujoco.mju_muscleGain(
+            float(length[k]), 0.0, lr, float(model.actuator_acc0[a]), prm
+        )
     A = ix.moment_arms(q).T * gain  # (2, 6): N m per unit excitation
     one = np.ones(6)
     w = one - A.T @ np.linalg.solve(A @ A.T, A @ one)

@@ -105,8 +105,12 @@ def joint_inertias(
     """
     d = mujoco.MjData(m) if data is None else data
     names = [m.joint(lay.joint).name for lay in layouts]
-    cols = {"q1": [1.0, 0.0], "q12": [0.0, 1.0], "coupler_pin": [-1.0, 1.0],
-            "closing_pin": [1.0, -1.0]}  # fmt: skip
+    cols = {
+        "q1": [1.0, 0.0],
+        "q12": [0.0, 1.0],
+        "coupler_pin": [-1.0, 1.0],
+        "closing_pin": [1.0, -1.0],
+    }
     pins = [n for n in PASSIVE_PINS if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) >= 0]
     d.qvel[:] = 0.0
     if pins:

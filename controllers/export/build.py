@@ -117,8 +117,9 @@ def _measure(
         (d / f"{prefix}.c").write_text(source)
         for opt in ("-O2", "-Os"):
             obj = d / f"{prefix}{opt}.o"
-            compile_object(d / f"{prefix}.c", obj, flags=(opt,),
-                           extra=("-fstack-usage", "-fcallgraph-info=su"))  # fmt: skip
+            compile_object(
+                d / f"{prefix}.c", obj, flags=(opt,), extra=("-fstack-usage", "-fcallgraph-info=su")
+            )
             su = stack_usage(obj.with_suffix(".su"))
             ci = obj.with_suffix(".ci")
             top = entry or f"{prefix}_step"

@@ -33,9 +33,13 @@ __all__ = ["SANITIZE_FLAGS", "cppcheck_run", "sanitizer_run"]
 
 #: The sanitizer build of :func:`sanitizer_run`.
 SANITIZE_FLAGS: tuple[str, ...] = (
-    "-std=c99", "-O1", "-g", "-fno-omit-frame-pointer",
-    "-fsanitize=undefined,address,float-cast-overflow", "-fno-sanitize-recover=all",
-)  # fmt: skip
+    "-std=c99",
+    "-O1",
+    "-g",
+    "-fno-omit-frame-pointer",
+    "-fsanitize=undefined,address,float-cast-overflow",
+    "-fno-sanitize-recover=all",
+)
 
 
 def sanitizer_run(directory: str | Path, *, ticks: int = 20000, seed: int = 1) -> dict[str, int]:
@@ -78,15 +82,28 @@ def sanitizer_run(directory: str | Path, *, ticks: int = 20000, seed: int = 1) -
         t = Path(tmp)
         (t / "fuzz.c").write_text(text)
         exe = t / "fuzz"
-        cmd = [gcc, *SANITIZE_FLAGS, "-I", str(d), str(t / "fuzz.c"), str(d / m["source"]),
-               "-o", str(exe), "-lm"]  # fmt: skip
+        cmd = [
+            gcc,
+            *SANITIZE_FLAGS,
+            "-I",
+            str(d),
+            str(t / "fuzz.c"),
+            str(d / m["source"]),
+            "-o",
+            str(exe),
+            "-lm",
+        ]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
         if proc.returncode != 0:
             raise ExportError(f"sanitizer build failed: {' '.join(cmd)}\n{proc.stderr.strip()}")
-        env = dict(os.environ, ASAN_OPTIONS="detect_leaks=0:abort_on_error=0",
-                   UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1")  # fmt: skip
-        run = subprocess.run([str(exe), str(int(ticks))], capture_output=True, text=True,
-                             timeout=600, env=env)  # fmt: skip
+        env = dict(
+            os.environ,
+            ASAN_OPTIONS="detect_leaks=0:abort_on_error=0",
+            UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1",
+        )
+        run = subprocess.run(
+            [str(exe), str(int(ticks))], capture_output=True, text=True, timeout=600, env=env
+        )
     if run.returncode != 0 or "runtime error" in run.stderr or "Sanitizer" in run.stderr:
         raise ExportError(
             f"sanitizer check of {str(d)!r} failed (exit {run.returncode}):\n"
@@ -149,15 +166,27 @@ def _cppcheck(d: Path, source: str, *, misra: bool) -> dict[str, Any]:
         raise ExportError("cppcheck is not installed; install it with `apt-get install cppcheck`")
     m = {"source": source}
     version = subprocess.run([exe, "--version"], capture_output=True, text=True).stdout.strip()
-    base = [exe, "--std=c99", "--enable=warning,style,portability", "--inline-suppr", "--quiet",
-            "--template={id}: {message} [{file}:{line}]", f"-I{d}"]  # fmt: skip
-    proc = subprocess.run([*base, str(d / m["source"])], capture_output=True, text=True,
-                          timeout=300)  # fmt: skip
+    base = [
+        exe,
+        "--std=c99",
+        "--enable=warning,style,portability",
+        "--inline-suppr",
+        "--quiet",
+        "--template={id}: {message} [{file}:{line}]",
+        f"-I{d}",
+    ]
+    proc = subprocess.run(
+        [*base, str(d / m["source"])], capture_output=True, text=True, timeout=300
+    )
     findings = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     out: dict[str, Any] = {"version": version, "findings": findings}
     if misra:
-        proc = subprocess.run([*base, "--addon=misra", str(d / m["source"])],
-                              capture_output=True, text=True, timeout=600)  # fmt: skip
+        proc = subprocess.run(
+            [*base, "--addon=misra", str(d / m["source"])],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         rules: dict[str, int] = {}
         for ln in proc.stderr.splitlines():
             hit = re.match(r"misra-c2012-(\d+\.\d+)", ln)

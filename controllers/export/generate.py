@@ -120,8 +120,9 @@ def _law(
     return tables, fields, facts, body, pwm_max
 
 
-def _sources(values: Mapping[str, str], prefix: str, *, fixed_point: bool, expf: str,
-             body: str) -> tuple[str, str]:  # fmt: skip
+def _sources(
+    values: Mapping[str, str], prefix: str, *, fixed_point: bool, expf: str, body: str
+) -> tuple[str, str]:
     """The header and the source, filled from the templates."""
     header = _fill(_template("common.h.in"), values)
     prelude = "prelude_fixed.c.in" if fixed_point else "prelude.c.in"
@@ -130,8 +131,9 @@ def _sources(values: Mapping[str, str], prefix: str, *, fixed_point: bool, expf:
         table = _fill(_template("expf_table.c.in"), values)
         source = source.replace("#include <math.h>\n", "#include <math.h>\n" + table, 1)
         source = source.replace("#define EXPF(x) expf(x)", "#define EXPF(x) exp_neg(x)")
-        source = source.replace("(++@P_n_expf, expf(x))".replace("@P", prefix), "(++"
-                                f"{prefix}_n_expf, exp_neg(x))")  # fmt: skip
+        source = source.replace(
+            "(++@P_n_expf, expf(x))".replace("@P", prefix), f"(++{prefix}_n_expf, exp_neg(x))"
+        )
     return header, source
 
 
@@ -202,8 +204,15 @@ def _write(
     """Write the export's files (atomically; the manifest last)."""
     readme = _readme(manifest)
 
-    paths = {k: out / f for k, f in (("header", f"{prefix}.h"), ("source", f"{prefix}.c"),
-                                     ("readme", "README.md"), ("manifest", MANIFEST))}  # fmt: skip
+    paths = {
+        k: out / f
+        for k, f in (
+            ("header", f"{prefix}.h"),
+            ("source", f"{prefix}.c"),
+            ("readme", "README.md"),
+            ("manifest", MANIFEST),
+        )
+    }
     atomic_write_text(paths["header"], header)
     atomic_write_text(paths["source"], source)
     atomic_write_text(paths["readme"], readme)
@@ -276,17 +285,33 @@ def export_object(
     """
 
     kind, duty_step, cpr = _check_args(
-        controller, target=target, duty_step=duty_step, counts_per_rev=counts_per_rev,
-        joint_names=joint_names, expf=expf, inverse=inverse, fixed_point=fixed_point,
-    )  # fmt: skip
+        controller,
+        target=target,
+        duty_step=duty_step,
+        counts_per_rev=counts_per_rev,
+        joint_names=joint_names,
+        expf=expf,
+        inverse=inverse,
+        fixed_point=fixed_point,
+    )
     nj = int(controller.n_joints)
     tables, fields, facts, body, pwm_max = _law(controller, kind, cpr, inverse, fixed_point)
     prefix = _prefix(name)
     values = _values(
-        controller, name=name, kind=kind, nj=nj, joint_names=joint_names, pwm_max=pwm_max,
-        command=command, provenance=provenance, fields=fields, tables=tables,
-        duty_step=duty_step, fixed_point=fixed_point, cpr=cpr,
-    )  # fmt: skip
+        controller,
+        name=name,
+        kind=kind,
+        nj=nj,
+        joint_names=joint_names,
+        pwm_max=pwm_max,
+        command=command,
+        provenance=provenance,
+        fields=fields,
+        tables=tables,
+        duty_step=duty_step,
+        fixed_point=fixed_point,
+        cpr=cpr,
+    )
     header, source = _sources(values, prefix, fixed_point=fixed_point, expf=expf, body=body)
     digest = hashlib.sha256((header + "\0" + source).encode()).hexdigest()
     measured: dict[str, Any] | None = None
@@ -320,8 +345,7 @@ def export_object(
     pil_files: dict[str, bytes] = {}
     if target != "host":
         with tempfile.TemporaryDirectory(prefix="rehab_target_") as tmp:
-            tm, pil_files = build_target(target, header, source, prefix, values["REF_T"],
-                                         Path(tmp))  # fmt: skip
+            tm, pil_files = build_target(target, header, source, prefix, values["REF_T"], Path(tmp))
         manifest["target_measurement"] = tm
     manifest["target"] = target
     manifest["pil_files"] = {k: hashlib.sha256(v).hexdigest() for k, v in pil_files.items()}

@@ -118,8 +118,12 @@ def _simavr_harness() -> Path:
     with tempfile.TemporaryDirectory(dir=exe.parent, prefix=".build-") as tmp:
         (Path(tmp) / "h.c").write_text(src)
         out = Path(tmp) / "h"
-        proc = subprocess.run([gcc, "-O2", str(Path(tmp) / "h.c"), "-o", str(out), "-lsimavr"],
-                              capture_output=True, text=True, timeout=120)  # fmt: skip
+        proc = subprocess.run(
+            [gcc, "-O2", str(Path(tmp) / "h.c"), "-o", str(out), "-lsimavr"],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         if proc.returncode != 0:
             raise ExportError(
                 "pil: the simavr harness does not build (apt-get install simavr libsimavr-dev):"
@@ -181,11 +185,25 @@ class PILController:
         if self.target == "atmega2560":
             cmd = [str(_simavr_harness()), elf, "atmega2560", "16000000", str(self._reply)]
         else:
-            cmd = ["qemu-system-arm", "-M", "mps2-an386", "-nographic", "-monitor", "none",
-                   "-serial", "none", "-semihosting-config", "enable=on,target=native",
-                   "-icount", f"shift={QEMU_SHIFT}", "-kernel", elf]  # fmt: skip
-        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                      stderr=subprocess.DEVNULL)  # fmt: skip
+            cmd = [
+                "qemu-system-arm",
+                "-M",
+                "mps2-an386",
+                "-nographic",
+                "-monitor",
+                "none",
+                "-serial",
+                "none",
+                "-semihosting-config",
+                "enable=on,target=native",
+                "-icount",
+                f"shift={QEMU_SHIFT}",
+                "-kernel",
+                elf,
+            ]
+        self._proc = subprocess.Popen(
+            cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL
+        )
         if self.target == "cortex-m4f":
             if self._read(1) != b"R":
                 raise ExportError("pil: the Cortex-M4F firmware did not start in QEMU")
@@ -209,8 +227,9 @@ class PILController:
         while len(data) < n:
             chunk = self._proc.stdout.read(n - len(data))
             if not chunk:
-                raise ExportError(f"pil: the {self.target} emulator stopped (exit "
-                                  f"{self._proc.poll()})")  # fmt: skip
+                raise ExportError(
+                    f"pil: the {self.target} emulator stopped (exit {self._proc.poll()})"
+                )
             data += chunk
         return data
 

@@ -22,10 +22,20 @@ def _git(path: Path) -> dict[str, Any]:
     """Commit of the repository holding ``path`` and whether the file differs from it."""
     try:
         root = path.parent
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
-                              text=True, timeout=10, check=True).stdout.strip()  # fmt: skip
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--", str(path)],
-                               capture_output=True, text=True, timeout=10, check=True)  # fmt: skip
+        head = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--", str(path)],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        )
         return {"commit": head, "modified_since_commit": bool(dirty.stdout.strip())}
     except (OSError, subprocess.SubprocessError):
         return {"commit": None, "modified_since_commit": None}

@@ -167,13 +167,21 @@ def _tradeoff_lines(m: Mapping[str, Any]) -> list[str]:
             "## Not the twin's law to the last bit",
             "",
             "This export trades accuracy for cycles (a slow target): "
-            + ("`expf` is a 65-entry table of 2^-f with linear interpolation (relative error "
-               "< 2e-5, no libm); " if m.get("expf") == "table" else "")
-            + ("the TS inverse runs the reduced iteration counts above instead of "
-               "`invert_input`'s defaults; " if par.get("inverse_reduced") else "")
+            + (
+                "`expf` is a 65-entry table of 2^-f with linear interpolation (relative error "
+                "< 2e-5, no libm); "
+                if m.get("expf") == "table"
+                else ""
+            )
+            + (
+                "the TS inverse runs the reduced iteration counts above instead of "
+                "`invert_input`'s defaults; "
+                if par.get("inverse_reduced")
+                else ""
+            )
             + "its accuracy cost in the twin is measured by `benchmarks/bench_export.py`.",
             "",
-        ]  # fmt: skip
+        ]
     return lines
 
 
@@ -186,11 +194,16 @@ def _static_lines(m: Mapping[str, Any]) -> list[str]:
             "## Static analysis",
             "",
             f"{cc['version']} (`--enable=warning,style,portability`): "
-            + ("no finding." if not cc["findings"] else f"{len(cc['findings'])} finding(s): "
-               + "; ".join(f"`{f}`" for f in cc["findings"]) + ".")
+            + (
+                "no finding."
+                if not cc["findings"]
+                else f"{len(cc['findings'])} finding(s): "
+                + "; ".join(f"`{f}`" for f in cc["findings"])
+                + "."
+            )
             + " Its MISRA C 2012 addon reports (rule: count, what it asks):",
             "",
-        ]  # fmt: skip
+        ]
         for rule, n in cc.get("misra", {}).items():
             lines.append(f"* {rule}: {n} — {MISRA_RULES.get(rule, 'see the MISRA C 2012 text')}")
         lines.append("")
@@ -221,7 +234,7 @@ def _target_lines(m: Mapping[str, Any]) -> list[str]:
             "writes the per-tick cycles into metrics.json.  On the ATmega2560 avr-gcc keeps the "
             "`const` tables in SRAM (copied at reset): count them in the 8 KB.",
             "",
-        ]  # fmt: skip
+        ]
     return lines
 
 

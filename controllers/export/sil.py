@@ -37,9 +37,16 @@ __all__ = ["SIL_FLAGS", "SILController", "build_library", "cache_dir", "read_man
 #: Compiler flags of the SIL build: the strict set, optimised, no contraction into FMA (the
 #: same float32 operations in the same order as written).
 SIL_FLAGS: tuple[str, ...] = (
-    "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-ffp-contract=off",
-    "-fPIC", "-shared",
-)  # fmt: skip
+    "-std=c99",
+    "-Wall",
+    "-Wextra",
+    "-Werror",
+    "-pedantic",
+    "-O2",
+    "-ffp-contract=off",
+    "-fPIC",
+    "-shared",
+)
 
 _SHIM = """\
 #include "@PREFIX@.h"
@@ -101,8 +108,16 @@ def read_manifest(directory: str | Path) -> dict[str, Any]:
         m = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
         raise ExportError(f"sil: {path} is not valid JSON: {exc}") from None
-    for key in ("prefix", "header", "source", "source_sha256", "Ts", "joint_names",
-                "counts_per_rev", "controller"):  # fmt: skip
+    for key in (
+        "prefix",
+        "header",
+        "source",
+        "source_sha256",
+        "Ts",
+        "joint_names",
+        "counts_per_rev",
+        "controller",
+    ):
         if key not in m:
             raise ExportError(f"sil: {path} lacks {key!r}")
     header, source = (d / m["header"]).read_text(), (d / m["source"]).read_text()
@@ -166,8 +181,17 @@ def build_library(
             shutil.copy(d / f, t / f)
         (t / "sil_shim.c").write_text(shim)
         out = t / lib.name
-        cmd = [gcc, *flags, "-I", str(t), str(t / m["source"]), str(t / "sil_shim.c"),
-               "-o", str(out), "-lm"]  # fmt: skip
+        cmd = [
+            gcc,
+            *flags,
+            "-I",
+            str(t),
+            str(t / m["source"]),
+            str(t / "sil_shim.c"),
+            "-o",
+            str(out),
+            "-lm",
+        ]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         if proc.returncode != 0:
             raise ExportError(f"sil: {' '.join(cmd)} failed:\n{proc.stderr.strip()}")
@@ -256,8 +280,7 @@ class SILController:
         if self._states is None:
             return 0
         base = ctypes.addressof(self._states)
-        return sum(int(self._lib.sil_faults(base + i * self._state_size))
-                   for i in range(self._n))  # fmt: skip
+        return sum(int(self._lib.sil_faults(base + i * self._state_size)) for i in range(self._n))
 
     @property
     def fallback(self) -> int:
@@ -265,8 +288,7 @@ class SILController:
         if self._states is None:
             return 0
         base = ctypes.addressof(self._states)
-        return sum(int(self._lib.sil_fallback(base + i * self._state_size))
-                   for i in range(self._n))  # fmt: skip
+        return sum(int(self._lib.sil_fallback(base + i * self._state_size)) for i in range(self._n))
 
     def _ref_samples(self, deg: NDArray[np.float64]) -> NDArray[Any]:
         """Reference samples as the step function takes them: float32 deg, or (fixed-point
@@ -325,23 +347,35 @@ class SILController:
         deg = 180.0 / np.pi
         r = np.broadcast_to(np.asarray(reference, dtype=float) * deg, y.shape)
         if self._preview is not None:  # an outer loop's shifted preview (use_preview)
-            rp, rn = (np.broadcast_to(np.asarray(a, dtype=float) * deg, y.shape)
-                      for a in self._preview.around(t))  # fmt: skip
+            rp, rn = (
+                np.broadcast_to(np.asarray(a, dtype=float) * deg, y.shape)
+                for a in self._preview.around(t)
+            )
         elif self.reference is not None:
             q = np.asarray(self.reference.joint(np.array([t - self.Ts, t + self.Ts])), float)
             rp, rn = (np.broadcast_to(q[i] * deg, y.shape) for i in (0, 1))
         else:
             rp = rn = r
         enc = np.ascontiguousarray(self.counts(y).reshape(n, self.n_joints))
-        f32 = [np.ascontiguousarray(self._ref_samples(a).reshape(n, self.n_joints))
-               for a in (rp, r, rn)]  # fmt: skip
+        f32 = [
+            np.ascontiguousarray(self._ref_samples(a).reshape(n, self.n_joints))
+            for a in (rp, r, rn)
+        ]
         out = np.empty((n, self.n_joints), dtype=np.int32)
         u = np.empty((n, self.n_joints), dtype=np.float32)
         fault = np.zeros(n, dtype=np.uint8)
         assert self._states is not None
-        self._lib.sil_step(ctypes.addressof(self._states), n, enc.ctypes.data,
-                           f32[0].ctypes.data, f32[1].ctypes.data, f32[2].ctypes.data,
-                           out.ctypes.data, u.ctypes.data, fault.ctypes.data)  # fmt: skip
+        self._lib.sil_step(
+            ctypes.addressof(self._states),
+            n,
+            enc.ctypes.data,
+            f32[0].ctypes.data,
+            f32[1].ctypes.data,
+            f32[2].ctypes.data,
+            out.ctypes.data,
+            u.ctypes.data,
+            fault.ctypes.data,
+        )
         self.u_float = u.reshape(y.shape)
         self.fault = fault.reshape(lead) if lead else fault.reshape(())
         return out.reshape(y.shape).astype(float)

@@ -269,8 +269,13 @@ class RecordingSupervisor(Supervisor):
     def like(cls, sup: Supervisor) -> RecordingSupervisor:
         """A recording supervisor built as ``sup`` was (settings, calibration, sensor,
         heartbeat, seeds): to replace it in a run's stages."""
-        return cls(sup.config, calibration=sup.cal, sensor=sup.sensor,
-                   heartbeat=sup.heartbeat_fn, seeds=sup.seeds)  # fmt: skip
+        return cls(
+            sup.config,
+            calibration=sup.cal,
+            sensor=sup.sensor,
+            heartbeat=sup.heartbeat_fn,
+            seeds=sup.seeds,
+        )
 
     def reset(self, loop: Any) -> None:
         super().reset(loop)

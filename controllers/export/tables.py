@@ -68,8 +68,9 @@ def _pdc_inverse(inverse: Mapping[str, int] | None) -> dict[str, int]:
     inv = _inverse_settings()
     if inverse:  # a reduced inverse for a slow target: not the Python law (README says so)
         bad = sorted(set(inverse) - set(inv))
-        if bad or any(not isinstance(v, int) or isinstance(v, bool) or v < 0
-                      for v in inverse.values()):  # fmt: skip
+        if bad or any(
+            not isinstance(v, int) or isinstance(v, bool) or v < 0 for v in inverse.values()
+        ):
             raise ExportError(
                 f"inverse settings {dict(inverse)}: valid keys {sorted(inv)} with whole counts "
                 ">= 0 (n_grid >= 2)"
@@ -173,8 +174,9 @@ def _pdc_tables(
     ff_scale = _per_joint(ctrl.ff_scale, nj, "ff_scale")
     inv = _pdc_inverse(inverse)
     t = _pdc_defines(ctrl, nr=nr, n_mf=n_mf, nk=nk, inv=inv, cpr=cpr, pwm=pwm)
-    t += _pdc_arrays(ctrl, cen=cen, iv=iv, rows=rows, K=K, ff_scale=ff_scale, dz=dz,
-                     coulomb=coulomb, pwm=pwm)  # fmt: skip
+    t += _pdc_arrays(
+        ctrl, cen=cen, iv=iv, rows=rows, K=K, ff_scale=ff_scale, dz=dz, coulomb=coulomb, pwm=pwm
+    )
     fields = (
         "    float th1[NJ_]; /* theta(k-1), deg */\n"
         "    float r1[NJ_];  /* r(k-1), deg */\n"
@@ -213,8 +215,10 @@ def _reading_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
 
     tm, rd = ctrl.tsmap, ctrl.reading
     if rd.state != "Sr":  # the C law keeps r(k-1) in its state: the Sr delayed error only
-        raise ExportError(f"reading {rd.name!r}: the exported law has no held-reference state "
-                          "(_Sh); export a reading without it")  # fmt: skip
+        raise ExportError(
+            f"reading {rd.name!r}: the exported law has no held-reference state "
+            "(_Sh); export a reading without it"
+        )
     drive = "dz6" if rd.drive_kind == "dz" else rd.drive  # C: one dead-zone code, width below
     dzw = rd.dz_width if rd.drive_kind == "dz" else ar.DZ_COUNTS
     nj, nr = ctrl.n_joints, tm.n_rules
@@ -338,14 +342,25 @@ def _pid_fixed_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
     t.append(_define("TANH_PER_UNIT", f"{TANH_PER_UNIT}LL") + _define("TANH_N", len(xs)))
     t.append(_c_array("TANH_Q16", "int32_t", _q(np.tanh(xs), _Q16), comment="tanh on the grid"))
     t.append(_define("D_A_Q32", f"{int(_q(tf / (tf + Ts), _Q32))}LL", comment="Tf / (Tf + Ts)"))
-    t.append(_define("X_Q32", f"{int(_q(rdot / ctrl.coulomb_velocity, _Q32))}LL",
-                     comment="rdot / v_c per reference unit"))  # fmt: skip
+    t.append(
+        _define(
+            "X_Q32",
+            f"{int(_q(rdot / ctrl.coulomb_velocity, _Q32))}LL",
+            comment="rdot / v_c per reference unit",
+        )
+    )
     t.append(_define("U_MAX_Q16", f"{int(_q(umax, _Q16))}LL", comment="saturation"))
     t.append(_define("DZ_WIDTH_INV_Q16", f"{int(_q(1.0 / ctrl.deadzone_width, _Q16))}LL"))
     t.append(_c_array("KP_Q32", "int64_t", _q(g["kp"] * ref_rad, _Q32), comment="kp"))
     t.append(_c_array("KI_Q32", "int64_t", _q(Ts * g["ki"] * ref_rad, _Q32), comment="Ts ki"))
-    t.append(_c_array("D_B_Q32", "int64_t", _q(g["kd"] / (tf + Ts) * res, _Q32),
-                      comment="kd / (Tf + Ts) per count"))  # fmt: skip
+    t.append(
+        _c_array(
+            "D_B_Q32",
+            "int64_t",
+            _q(g["kd"] / (tf + Ts) * res, _Q32),
+            comment="kd / (Tf + Ts) per count",
+        )
+    )
     t.append(_c_array("KV_Q32", "int64_t", _q(g["kv"] * rdot, _Q32), comment="kv"))
     t.append(_c_array("KC_Q16", "int64_t", _q(g["kc"], _Q16), comment="Coulomb, counts"))
     t.append(_c_array("KAW_Q32", "int64_t", _q(Ts * g["kaw"], _Q32), comment="Ts kaw"))

@@ -182,8 +182,11 @@ def call_graph(objdump: str, obj: Path) -> dict[str, set[str]]:
             current = head.group(1)
             graph.setdefault(current, set())
             continue
-        rel = re.search(r"R_(?:AVR_CALL|AVR_13_PCREL|ARM_THM_CALL|ARM_THM_JUMP24|ARM_CALL|"
-                        r"ARM_JUMP24)\s+(\S+)", line)  # fmt: skip
+        rel = re.search(
+            r"R_(?:AVR_CALL|AVR_13_PCREL|ARM_THM_CALL|ARM_THM_JUMP24|ARM_CALL|"
+            r"ARM_JUMP24)\s+(\S+)",
+            line,
+        )
         if rel and current is not None:
             callee = re.sub(r"^\.text\.", "", rel.group(1)).split("+")[0]
             if callee != current and not callee.startswith(".text"):
@@ -230,8 +233,20 @@ def build_target(
     (tmp / f"{prefix}.h").write_text(header)
     (tmp / f"{prefix}.c").write_text(source)
     obj = tmp / f"{prefix}.o"
-    _run([t.cc, *t.cflags, "-ffunction-sections", "-fdata-sections", "-fstack-usage", "-c",
-          str(tmp / f"{prefix}.c"), "-o", str(obj)], f"target {name}")  # fmt: skip
+    _run(
+        [
+            t.cc,
+            *t.cflags,
+            "-ffunction-sections",
+            "-fdata-sections",
+            "-fstack-usage",
+            "-c",
+            str(tmp / f"{prefix}.c"),
+            "-o",
+            str(obj),
+        ],
+        f"target {name}",
+    )
     frames = stack_usage(obj.with_suffix(".su"))
     graph = call_graph(t.objdump, obj)
     root = f"{prefix}_instant" if supervisor else f"{prefix}_step"
@@ -249,8 +264,20 @@ def build_target(
         (tmp / t.linker_script).write_text(ld)
         link += ["-T", str(tmp / t.linker_script)]
     pil_obj = tmp / "pil_main.o"
-    _run([t.cc, *t.pil_cflags, "-ffunction-sections", "-fdata-sections", f"-I{tmp}", "-c",
-          str(tmp / "pil_main.c"), "-o", str(pil_obj)], f"target {name} PIL firmware")  # fmt: skip
+    _run(
+        [
+            t.cc,
+            *t.pil_cflags,
+            "-ffunction-sections",
+            "-fdata-sections",
+            f"-I{tmp}",
+            "-c",
+            str(tmp / "pil_main.c"),
+            "-o",
+            str(pil_obj),
+        ],
+        f"target {name} PIL firmware",
+    )
     elf = tmp / "firmware.elf"
     _run([t.cc, *link, str(pil_obj), str(obj), "-o", str(elf), "-lm"], f"target {name} link")
     files["firmware.elf"] = elf.read_bytes()

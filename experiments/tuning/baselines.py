@@ -31,8 +31,9 @@ BASELINES: tuple[str, ...] = (
 )
 
 
-def baseline_controller(name: str, plant: Any, ref: Any, protocol: TuningProtocol,
-                        model: TSModel | None = None) -> Any:  # fmt: skip
+def baseline_controller(
+    name: str, plant: Any, ref: Any, protocol: TuningProtocol, model: TSModel | None = None
+) -> Any:
     """Build a baseline controller for ``plant`` (names in :data:`BASELINES`).
 
     ``pid``: the one strong PID (:func:`controllers.pid.tuned_pid`, the shipped coupled-twin

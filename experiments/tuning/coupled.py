@@ -128,9 +128,13 @@ HELD_OUT: dict[str, Scenario] = {
 
 
 def scenario_spec(
-    config: TwinConfig, *, kind: str, Ts: float, duration: float,
+    config: TwinConfig,
+    *,
+    kind: str,
+    Ts: float,
+    duration: float,
     controller_twin: TwinConfig | None = None,
-) -> Any:  # fmt: skip
+) -> Any:
     """The run spec of a scenario twin along the article's ellipse (the assembly builds its
     plant and loop; the controller is the candidate a site hands in, ``kind`` only names its
     family in the spec).  ``controller_twin``: the twin the controller is told (None: the
@@ -395,9 +399,15 @@ def pid_kwargs(X: NDArray[np.float64], twins: Any = None) -> dict[str, Any]:
 
 
 def make_controller(
-    kind: str, X: NDArray[np.float64], *, Ts: float, reference: Any, model: TSModel | None = None,
-    ff_state: str = "inverse", twins: Any = None,
-) -> Any:  # fmt: skip
+    kind: str,
+    X: NDArray[np.float64],
+    *,
+    Ts: float,
+    reference: Any,
+    model: TSModel | None = None,
+    ff_state: str = "inverse",
+    twins: Any = None,
+) -> Any:
     """The controller of ``kind`` ("pdc", "pdc-rules" or "pid"; the parameter count of ``X`` says
     which space) for a pack ``X`` (per-twin parameters) or one candidate ``x`` (1-D: a controller
     for one twin); ``twins`` the twin config(s) driven (the compensations are scaled to them;
@@ -593,9 +603,16 @@ class CoupledBudget:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def _gwo(kind: str, space: ParamSpace, budget: CoupledBudget, Ts: float, progress: bool,
-         nthread: int, model: TSModel | None,
-         ff_state: str = "inverse") -> dict[str, Any]:  # fmt: skip
+def _gwo(
+    kind: str,
+    space: ParamSpace,
+    budget: CoupledBudget,
+    Ts: float,
+    progress: bool,
+    nthread: int,
+    model: TSModel | None,
+    ff_state: str = "inverse",
+) -> dict[str, Any]:
     scorer = CoupledScorer(
         kind,
         SCENARIOS,
@@ -632,9 +649,12 @@ def _gwo(kind: str, space: ParamSpace, budget: CoupledBudget, Ts: float, progres
 
 
 def _evaluate(
-    controllers: dict[str, Callable[[TwinConfig], Any] | str], twins: dict[str, Scenario],
-    Ts: float, belief: TwinConfig | None = None, calibrate: bool = False,
-) -> dict[str, dict[str, dict[str, Any]]]:  # fmt: skip
+    controllers: dict[str, Callable[[TwinConfig], Any] | str],
+    twins: dict[str, Scenario],
+    Ts: float,
+    belief: TwinConfig | None = None,
+    calibrate: bool = False,
+) -> dict[str, dict[str, dict[str, Any]]]:
     """Second-lap RMSE of every named controller on every twin (one at a time): a registry
     name (the registry's controller, told what the spec says) or a factory ``f(told_config)``.
     ``belief``: the twin every controller is told (None: each twin's truth); ``calibrate``:
@@ -674,9 +694,14 @@ def _evaluate(
 
 
 def tuned_data(
-    design: Design, result: dict[str, Any], *, Ts: float, budget: CoupledBudget, command: str,
+    design: Design,
+    result: dict[str, Any],
+    *,
+    Ts: float,
+    budget: CoupledBudget,
+    command: str,
     runs: list[dict[str, Any]] | None = None,
-) -> dict[str, Any]:  # fmt: skip
+) -> dict[str, Any]:
     """The JSON document of a tuned design (``controllers/data/<design.file>``).
 
     ``result`` is the selected GWO run (``x``, ``cost``, ``seed``); ``runs`` every run of the
@@ -972,8 +997,9 @@ def tune_coupled(
     return data
 
 
-def budget_markdown(per: dict[str, dict[str, Any]], budget: CoupledBudget,
-                    seeds: tuple[int, ...]) -> str:  # fmt: skip
+def budget_markdown(
+    per: dict[str, dict[str, Any]], budget: CoupledBudget, seeds: tuple[int, ...]
+) -> str:
     """The search dimensions and budgets of every design, and each GWO run's tuning cost."""
     head = (
         "| design | search space | dim | GWO runs (seeds) | agents x iterations | "
@@ -1067,8 +1093,13 @@ def validate_shipped(
     validation: dict[str, dict[str, dict[str, float]]] = {}
     per_belief: dict[str, Any] = {}
     for b in beliefs:
-        v = _evaluate(factories, twins, Ts, belief=None if b == "truth" else nominal,
-                      calibrate=b == "calibrated")  # fmt: skip
+        v = _evaluate(
+            factories,
+            twins,
+            Ts,
+            belief=None if b == "truth" else nominal,
+            calibrate=b == "calibrated",
+        )
         per_belief[b] = v
         if len(beliefs) == 1:
             validation = v
