@@ -18,7 +18,7 @@ controller
     twin axis); :attr:`RunSpec.batch_key` keeps specs apart whose controllers would differ
     otherwise.
 reference
-    :meth:`RunSpec.build_reference` (one named column for a single-joint plant).
+    :func:`build_reference` (one named column for a single-joint plant, :class:`JointOf`).
 stages
     :func:`tick_stages`: the layers of the tick (sensing, command path, faults, supervisor), in
     one place, one clearly separated call per layer.
@@ -34,9 +34,12 @@ that scores many candidates on the same twins passes the plant it built once
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from controllers.admittance import AdmittanceController, Compliance, ForceSensing
 from controllers.export.pil import PILController
@@ -59,23 +62,24 @@ from twin.config import TwinConfig
 from twin.faults import patient_fault_stages
 from twin.loop import ClosedLoop, steps_per_tick
 from twin.patient import patient_stages
+from twin.references import EllipseReference, SinusoidReference
 from twin.sensing import sensing_stages
 from twin.stages import TickStage
 from twin.supervisor import fault_stages
 
-if TYPE_CHECKING:  # pragma: no cover
-    from twin.loop import ClosedLoop
-
 __all__ = [
     "Assembly",
     "ControllerBuilder",
+    "JointOf",
     "assemble",
     "build_controller",
     "build_plant",
+    "build_reference",
     "compliance_layer",
     "mount_ts_model",
     "parts",
     "tick_stages",
+    "two_joint_reference",
 ]
 
 #: ``f(*, plant, reference, told) -> controller``: a controller the registry does not name, for
@@ -105,6 +109,60 @@ class Assembly:
     stages: list[TickStage]
     specs: tuple[RunSpec, ...]
     single: bool
+
+
+# ------------------------------------------------------------------------------ the reference
+@dataclass(frozen=True)
+class JointOf:
+    """Column ``column`` (selected by NAME) of a multi-joint reference, as a one-joint reference.
+
+    Attributes
+    ----------
+    reference : object
+        A reference with ``joint_names`` and ``joint(t)`` (rad).
+    column : str
+        The joint whose angles this reference gives; it is also its only joint name, so the loop
+        refuses it for a plant carrying another joint's name.
+    """
+
+    reference: Any
+    column: str
+
+    def __post_init__(self) -> None:
+        if self.column not in tuple(self.reference.joint_names):
+            raise SpecError(
+                f"reference has joints {tuple(self.reference.joint_names)}, not {self.column!r}"
+            )
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The one joint."""
+        return (self.column,)
+
+    def joint(self, t: ArrayLike) -> NDArray[np.float64]:
+        """Angles (rad) of the named joint, shape (n, 1)."""
+        j = tuple(self.reference.joint_names).index(self.column)
+        return np.asarray(self.reference.joint(t), dtype=float)[:, j : j + 1]
+
+
+def two_joint_reference(reference: Mapping[str, Any]) -> Any:
+    """The two-joint reference object ``(q1, q12)`` of a normalised reference dict
+    (:attr:`RunSpec.reference`)."""
+
+    params = {k: v for k, v in reference.items() if k != "kind"}
+    try:
+        if reference["kind"] == "ellipse":
+            return EllipseReference(**params)
+        return SinusoidReference(**params, joint_names=JOINTS)
+    except ValueError as exc:
+        raise SpecError(f"reference {dict(reference)}: {exc}") from exc
+
+
+def build_reference(spec: RunSpec) -> Any:
+    """The reference the plant of ``spec`` tracks (one named column, :class:`JointOf`, for a
+    single-joint plant)."""
+    ref = two_joint_reference(spec.reference)
+    return JointOf(ref, spec.joint) if spec.joint is not None else ref
 
 
 def _group(specs: RunSpec | Sequence[RunSpec]) -> tuple[RunSpec, ...]:
@@ -347,7 +405,7 @@ def parts(
     if plant is None:
         plant = build_plant(specs, nthread=nthread)
     if reference is None:
-        reference = group[0].build_reference()
+        reference = build_reference(group[0])
     controller = build_controller(specs, plant=plant, reference=reference, builder=controller)
     # --- a reading of the article's law that mirrors a joint mounts the TS model that way
     mount_ts_model(plant, controller)

@@ -164,7 +164,7 @@ def run_ellipse(out: Path, spec: Any) -> Any:
     import time
 
     from experiments.assemble import assemble
-    from experiments.spec import drive
+    from experiments.scoring import drive
     from experiments.store import RunFolder
 
     t0 = time.perf_counter()

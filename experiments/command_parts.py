@@ -206,7 +206,7 @@ def shares(
 
 
 def decompose(spec: RunSpec, result: Any = None) -> dict[str, Any]:
-    """Run ``spec`` (or take its :class:`~experiments.spec.RunResult` ``result``) and return the
+    """Run ``spec`` (or take its :class:`~experiments.scoring.RunResult` ``result``) and return the
     shares of its command over the run's scoring window (:func:`shares`), with ``window_s``.
 
     Raises

@@ -49,7 +49,8 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from typing import Any
 
 from experiments.assemble import assemble
-from experiments.spec import FAILURES, RunResult, RunSpec, drive, evaluate, failed_result
+from experiments.scoring import FAILURES, RunResult, drive, evaluate, failed_result
+from experiments.spec import RunSpec
 from twin.batch import split_record
 from twin.config import ConfigError
 from twin.errors import RehabTwinError

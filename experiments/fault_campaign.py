@@ -303,7 +303,7 @@ def case_row(
 ) -> dict:
     """One campaign row from a finished run's record (module docstring).
 
-    ``status`` is the run's (:data:`experiments.spec.STATUSES`): a run that is not ``"ok"``
+    ``status`` is the run's (:data:`experiments.scoring.STATUSES`): a run that is not ``"ok"``
     (``"failed"``, or ``"invalid"``: a physics-validity bound was violated, e.g. the hand
     connection opened) gets no metric (NaN, not detected, not within limits).
     """

@@ -44,7 +44,7 @@ def safety_outcome(result: Any) -> tuple[str, int]:
 
     Parameters
     ----------
-    result : experiments.spec.RunResult
+    result : experiments.scoring.RunResult
         A run with status ``ok`` (its record, spec and windowed ``safety``).
 
     Returns

@@ -55,7 +55,8 @@ from experiments.assemble import assemble
 from experiments.execute import execute
 from experiments.plots import _figure, _save, _style
 from experiments.reports import markdown_table
-from experiments.spec import RunSpec, drive
+from experiments.scoring import drive
+from experiments.spec import RunSpec
 from identification.reconstruction import load_printed
 from identification.ts_model import TSModel
 from twin import constants as C

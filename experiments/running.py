@@ -1,15 +1,15 @@
 """Building and running one :class:`~experiments.spec.RunSpec`: the spec is a value, this module
 turns it into parts, a loop and a result through the one assembly (:mod:`experiments.assemble`).
 
-* :func:`run_spec`: build, run the one loop, score (a :class:`~experiments.spec.RunResult`;
+* :func:`run_spec`: build, run the one loop, score (a :class:`~experiments.scoring.RunResult`;
   failures while running keep their record);
 * :func:`build_parts`: ``(plant, controller, reference)`` of the spec;
 * :func:`build_stages`: its tick stages (faults and supervisor, sensing, the command path);
 * the loop itself is :func:`experiments.assemble.assemble` (``assemble(spec)``), a built loop
-  is scored by :func:`experiments.spec.drive`.
+  is scored by :func:`experiments.scoring.drive`.
 
-The layering (``tests/test_layers.py``): ``running`` -> ``assemble`` -> ``spec``; the spec never
-imports the assembly.
+The layering (``tests/test_layers.py``): ``running`` -> ``assemble`` / ``scoring`` -> ``spec``; the
+spec imports neither.
 """
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ import time
 from typing import Any
 
 from experiments.assemble import assemble, parts, tick_stages
-from experiments.spec import RunResult, RunSpec, drive
+from experiments.scoring import RunResult, drive
+from experiments.spec import RunSpec
 from twin.stages import TickStage
 
 __all__ = ["build_parts", "build_stages", "run_spec"]
@@ -43,7 +44,7 @@ def build_stages(spec: RunSpec) -> list[TickStage]:
 
 
 def run_spec(spec: RunSpec) -> RunResult:
-    """Build, run the one loop, score: a :class:`~experiments.spec.RunResult`.
+    """Build, run the one loop, score: a :class:`~experiments.scoring.RunResult`.
 
     Raises
     ------

@@ -1,14 +1,14 @@
-"""A run is a value: :class:`RunSpec` says everything a closed-loop run needs, :class:`RunResult`
-is what came of it.
+"""A run is a value: :class:`RunSpec` says everything a closed-loop run needs.
 
 A spec is frozen, round-trips through JSON (:meth:`RunSpec.to_dict` / :meth:`RunSpec.from_dict`)
 and has a content hash (:attr:`RunSpec.hash`, 16 hex digits of SHA-256 of its canonical JSON), so
-a results store can key rows by it and skip what it already computed.
-:func:`experiments.assemble.assemble` turns it into a :class:`twin.loop.ClosedLoop` (the
-registries of :mod:`experiments.registry`);
-:func:`drive` runs that loop and scores the record over ONE window (every metric and every
-safety check); :func:`experiments.running.run_spec` does both.  The spec is only a value: it
-neither builds nor runs itself (this module does not import the assembly).
+a results store can key rows by it and skip what it already computed.  This module holds the
+value, its validation, hash, (de)serialisation and accessors, nothing else: it neither builds,
+runs nor scores a run.  :func:`experiments.assemble.assemble` turns a spec into a
+:class:`twin.loop.ClosedLoop` (the registries of :mod:`experiments.registry`),
+:func:`experiments.scoring.drive` runs that loop and scores the record over ONE window (every
+metric and every safety check) into a :class:`experiments.scoring.RunResult`, and
+:func:`experiments.running.run_spec` does both.
 
 Truth and belief
 ----------------
@@ -26,8 +26,8 @@ Joint of a single-joint plant
 -----------------------------
 The ``ts`` and ``bench`` plants are one actuator; ``joint`` (``"q1"`` or ``"q12"``) says which
 joint of the two-joint reference it tracks.  The plant is built carrying that joint's name and the
-reference column is selected BY NAME (:class:`JointOf`), so tracking q1's reference on the q12
-drive cannot happen by accident: the loop refuses mismatched names.
+reference column is selected BY NAME (:class:`experiments.assemble.JointOf`), so tracking q1's
+reference on the q12 drive cannot happen by accident: the loop refuses mismatched names.
 
 Scoring window
 --------------
@@ -44,14 +44,12 @@ import importlib
 import json
 import math
 import os
-import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, ClassVar
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
 
 from controllers.admittance import Compliance
 from controllers.export.pil import read_pil_manifest
@@ -75,32 +73,21 @@ from experiments.run_configs import (
 )
 from twin import constants as C
 from twin.config import ConfigError, TwinConfig
-from twin.errors import PhysicsInvalidError, RehabTwinError
+from twin.errors import RehabTwinError
 from twin.faults import parse_faults
 from twin.loop import steps_per_tick
-from twin.metrics import summary
-from twin.record import RunRecord
-from twin.references import EllipseReference, SinusoidReference
-from twin.safety import SafetyLimits, assess
+from twin.safety import SafetyLimits
 from twin.supervisor import SupervisorConfig, schedule
 
 __all__ = [
     "REFERENCE_DEFAULTS",
-    "STATUSES",
-    "JointOf",
-    "RunResult",
     "RunSpec",
     "SpecError",
+    "canonical_json",
+    "check_memory",
     "default_score_start",
-    "drive",
-    "evaluate",
-    "failed_result",
     "thaw",
 ]
-
-#: Outcomes of a run: ``ok`` (metrics valid), ``failed`` (the run raised; partial record kept),
-#: ``invalid`` (it ran but violated a physics-validity bound: no metric is reported).
-STATUSES: tuple[str, ...] = ("ok", "failed", "invalid")
 
 #: Default parameters of each reference kind (the article's values; SI units), from the typed
 #: sections :mod:`experiments.run_configs`.
@@ -167,52 +154,6 @@ def _reference(data: Mapping[str, Any] | None) -> dict[str, Any]:
     """The normalised reference mapping (every key, floats) of the typed section
     (:func:`experiments.run_configs.reference_config`)."""
     return reference_dict(reference_config(data))
-
-
-# ------------------------------------------------------------------------------ references
-@dataclass(frozen=True)
-class JointOf:
-    """Column ``column`` (selected by NAME) of a multi-joint reference, as a one-joint reference.
-
-    Attributes
-    ----------
-    reference : object
-        A reference with ``joint_names`` and ``joint(t)`` (rad).
-    column : str
-        The joint whose angles this reference gives; it is also its only joint name, so the loop
-        refuses it for a plant carrying another joint's name.
-    """
-
-    reference: Any
-    column: str
-
-    def __post_init__(self) -> None:
-        if self.column not in tuple(self.reference.joint_names):
-            raise SpecError(
-                f"reference has joints {tuple(self.reference.joint_names)}, not {self.column!r}"
-            )
-
-    @property
-    def joint_names(self) -> tuple[str, ...]:
-        """The one joint."""
-        return (self.column,)
-
-    def joint(self, t: ArrayLike) -> NDArray[np.float64]:
-        """Angles (rad) of the named joint, shape (n, 1)."""
-        j = tuple(self.reference.joint_names).index(self.column)
-        return np.asarray(self.reference.joint(t), dtype=float)[:, j : j + 1]
-
-
-def build_reference(reference: Mapping[str, Any]) -> Any:
-    """The two-joint reference object ``(q1, q12)`` of a normalised reference dict."""
-
-    params = {k: v for k, v in reference.items() if k != "kind"}
-    try:
-        if reference["kind"] == "ellipse":
-            return EllipseReference(**params)
-        return SinusoidReference(**params, joint_names=JOINTS)
-    except ValueError as exc:
-        raise SpecError(f"reference {dict(reference)}: {exc}") from exc
 
 
 # ------------------------------------------------------------------------------ the spec
@@ -687,12 +628,7 @@ class RunSpec:
             self.pil,
         )
 
-    # -------------------------------------------------------------- running
-    def build_reference(self) -> Any:
-        """The reference the plant tracks (one named column for a single-joint plant)."""
-        ref = build_reference(self.reference)
-        return JointOf(ref, self.joint) if self.joint is not None else ref
-
+    # -------------------------------------------------------------- the record's meta
     def record_meta(self) -> dict[str, Any]:
         """What a record of this spec carries in its meta."""
         start, stop = self.window()
@@ -891,176 +827,6 @@ def _normalise_limits(limits: Any) -> dict[str, Any]:
 
 def _structure_key(cfg: TwinConfig) -> Any:
     return cfg.structure_key()
-
-
-# ------------------------------------------------------------------------------ results
-#: What a run may raise while running and still be a result (``failed`` / ``invalid``).
-FAILURES: tuple[type[BaseException], ...] = (RehabTwinError, FloatingPointError)
-
-
-@dataclass(kw_only=True)
-class RunResult:
-    """What came of a run.
-
-    Attributes
-    ----------
-    spec : RunSpec
-    status : {"ok", "failed", "invalid"}
-    reason : str or None
-        Why it failed or is invalid.
-    record : RunRecord or None
-        The ticks recorded (partial for a failed run; None if it failed before the first tick).
-    metrics : dict or None
-        :func:`twin.metrics.summary` over :meth:`RunSpec.window` (None unless ``ok``).
-    safety : dict or None
-        :func:`twin.safety.assess` over the same window.
-    window : tuple of float
-        Scoring window (s).
-    wall_s : float
-        Wall time of build + run + scoring (s).
-    """
-
-    spec: RunSpec
-    status: str
-    reason: str | None
-    record: RunRecord | None
-    metrics: dict[str, Any] | None
-    safety: dict[str, Any] | None
-    window: tuple[float, float]
-    wall_s: float = 0.0
-
-    @property
-    def ok(self) -> bool:
-        """True when the run is scored."""
-        return self.status == "ok"
-
-    def row(self, *, case: Mapping[str, Any] | None = None, record: str | None = None) -> dict:
-        """One results-store row (see :mod:`experiments.store`)."""
-        return {
-            "hash": self.spec.hash,
-            "status": self.status,
-            "error": self.reason,
-            "case": dict(case) if case is not None else default_case(self.spec),
-            "spec": self.spec.to_dict(),
-            "window_s": list(self.window),
-            "metrics": self.metrics,
-            "safety": self.safety,
-            "record": record,
-            "wall_s": self.wall_s,
-        }
-
-
-def default_case(spec: RunSpec) -> dict[str, Any]:
-    """The identifying columns of a spec: controller, plant, joint."""
-    return {"controller": spec.controller, "plant": spec.plant, "joint": spec.joint}
-
-
-def failed_result(spec: RunSpec, exc: BaseException, wall_s: float) -> RunResult:
-    """A ``failed`` (or ``invalid``, for a physics-validity error) result keeping the record."""
-    record = getattr(exc, "record", None)
-    if record is not None:
-        record.meta.update(spec.record_meta())
-    invalid = isinstance(exc, PhysicsInvalidError)
-    return RunResult(
-        spec=spec,
-        status="invalid" if invalid else "failed",
-        reason=f"{type(exc).__name__}: {exc}",
-        record=record,
-        metrics=None,
-        safety=None,
-        window=spec.window(),
-        wall_s=wall_s,
-    )
-
-
-def _summary(record: RunRecord, start: float, stop: float) -> dict[str, Any]:
-
-    return summary(record, start=start, stop=stop)
-
-
-def _assess(record: RunRecord, limits: SafetyLimits, start: float, stop: float) -> dict[str, Any]:
-    return assess(record, limits, start=start, stop=stop)
-
-
-def _finite(obj: Any) -> bool:
-    if isinstance(obj, dict):
-        return all(_finite(v) for v in obj.values())
-    if isinstance(obj, list | tuple):
-        return all(_finite(v) for v in obj)
-    if isinstance(obj, float):
-        return math.isfinite(obj)
-    return True
-
-
-def evaluate(spec: RunSpec, record: RunRecord, *, wall_s: float = 0.0) -> RunResult:
-    """Score a finished record of ``spec``: metrics and safety over one window, and the status."""
-    record.meta.update(spec.record_meta())
-    start, stop = spec.window()
-    safety = _assess(record, spec.safety_limits(), start, stop)
-    metrics: dict[str, Any] | None = _summary(record, start, stop)
-    status, reason = "ok", None
-    if not safety["valid"]:
-        bad = [v for v in safety["violations"] if v["name"] in ("loop_gap", "hand_gap")]
-        names = ", ".join(
-            f"{v['name']} {v['worst']:.4g} > {v['limit']:.4g} {v.get('unit', '')}".strip()
-            for v in bad
-        )
-        reason = f"physics-validity bound violated: {names}"
-        if any(v["name"] == "hand_gap" for v in bad):  # twin.patient.cuff_solref: e h^2 / 2
-            reason += (
-                " (the hand-handle connect's gap is e h^2/2 for the sites' velocity-product "
-                "acceleration e: the arm or the robot moved faster than the physics step "
-                "certifies; a smaller physics.timestep keeps it closed)"
-            )
-        status, metrics = "invalid", None
-    elif not _finite(metrics):
-        status, reason, metrics = "failed", "non-finite metric", None
-    if metrics is not None and spec.calibrate:  # the start-up calibration's own metrics
-        metrics["calibration"] = _calibration(spec).metrics()
-    return RunResult(
-        spec=spec,
-        status=status,
-        reason=reason,
-        record=record,
-        metrics=metrics,
-        safety=safety,
-        window=(start, stop),
-        wall_s=wall_s,
-    )
-
-
-def drive(
-    spec: RunSpec, loop: Any, t0: float, *, on_tick: Callable[[int], None] | None = None
-) -> RunResult:
-    """Run a built loop of ``spec`` (:func:`experiments.assemble.assemble`) to its end and score
-    it; a run that fails while running is a ``failed`` result keeping its record.
-
-    Parameters
-    ----------
-    spec : RunSpec
-    loop : twin.loop.ClosedLoop
-        The spec's loop, reset by its ``run``.
-    t0 : float
-        ``time.perf_counter()`` when building began (the result's ``wall_s`` counts from it).
-    on_tick : callable, optional
-        The loop's progress report (:meth:`twin.loop.ClosedLoop.run`).
-    """
-    try:
-        record = loop.run(on_tick=on_tick)
-    except FAILURES as exc:
-        return failed_result(spec, exc, time.perf_counter() - t0)
-    return _with_pil(spec, loop, evaluate(spec, record, wall_s=time.perf_counter() - t0))
-
-
-def _with_pil(spec: RunSpec, loop: Any, result: RunResult) -> RunResult:
-    """A PIL run's result with the target's per-tick cycles in ``metrics["pil"]`` (and its
-    emulator stopped); any other result as it is."""
-    stats = getattr(loop.controller, "statistics", None)
-    if spec.pil is not None and stats is not None:
-        if result.metrics is not None:
-            result.metrics["pil"] = stats()  # per-tick cycles on the emulated target
-        loop.controller.close()
-    return result
 
 
 def _calibration(spec: RunSpec) -> Any:

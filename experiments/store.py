@@ -628,7 +628,7 @@ class ResultStore:
 
     # -------------------------------------------------------------- writing
     def add(self, result: Any, *, case: Mapping[str, Any] | None = None) -> dict[str, Any]:
-        """Append the row of a :class:`experiments.spec.RunResult` (and its record) durably."""
+        """Append the row of a :class:`experiments.scoring.RunResult` (and its record) durably."""
         return self.add_many([result], [case])[0]
 
     def add_many(

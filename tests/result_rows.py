@@ -8,7 +8,7 @@ from typing import Any
 
 
 def rows_by_hash(results: Iterable[Any]) -> dict[str, dict[str, Any]]:
-    """``{hash: row}`` of :class:`experiments.spec.RunResult` objects, ``wall_s`` removed."""
+    """``{hash: row}`` of :class:`experiments.scoring.RunResult` objects, ``wall_s`` removed."""
     out = {}
     for r in results:
         row = r.row()

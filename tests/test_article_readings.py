@@ -232,7 +232,7 @@ def test_former_reading_equals_the_former_article_pdc() -> None:
 )
 def test_kernel_equals_controller_on_a_mounted_ts_plant(name: str) -> None:
     """The study's compiled kernel = ReadingPDC on TSPlant(direction = the reading's mount)."""
-    from experiments.spec import JointOf
+    from experiments.assemble import JointOf
     from identification.ts_plant import TSPlant
     from twin.loop import run_closed_loop
     from twin.metrics import joint_rmse_deg

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from experiments.assemble import build_reference
 from experiments.command_parts import (
     PARTS,
     CommandPartsError,
@@ -36,7 +37,7 @@ def test_pid_parts_are_its_feedforward_and_compensation_terms():
     np.testing.assert_allclose(total, rec["u_ctrl"], atol=1e-9)
     ctrl = assembly_parts(spec).controller
     Ts = spec.Ts
-    ref = spec.build_reference()
+    ref = build_reference(spec)
     rdot = (ref.joint(rec.t + Ts) - ref.joint(rec.t - Ts)) / (2 * Ts)
     # feed-forward = kv ṙ (unsaturated: the counterfactual is clipped at 255 counts like u)
     np.testing.assert_allclose(p["feedforward"], ctrl.kv * rdot, rtol=1e-9, atol=1e-9)
@@ -58,7 +59,7 @@ def test_pdc_feedforward_puts_the_ts_model_on_the_next_reference():
     p = command_parts(spec, rec)
     ctrl = assembly_parts(spec).controller
     th = rad_to_deg(rec["q_meas"])
-    ref = spec.build_reference()
+    ref = build_reference(spec)
     rn = rad_to_deg(ref.joint(rec.t + spec.Ts))
     u = p["feedforward"] / ctrl.ff_scale
     inside = np.all(np.abs(p["feedforward"]) < 254, axis=1)

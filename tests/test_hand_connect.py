@@ -86,7 +86,8 @@ def test_the_scene_ties_the_hand_with_the_cuff_solref(timestep: float) -> None:
 def test_an_open_hand_connect_is_invalid_and_says_what_keeps_it_closed() -> None:
     """A record whose hand gap exceeds 1e-5 m in the window is invalid; the reason names the
     hand_gap and the remedy (a smaller physics.timestep: the gap goes as h^2)."""
-    from experiments.spec import RunSpec, evaluate
+    from experiments.scoring import evaluate
+    from experiments.spec import RunSpec
 
     spec = RunSpec(
         twin={"patient": {"profile": "relaxed"}}, controller="pid", duration=0.4, score_start=0.2

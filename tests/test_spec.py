@@ -9,9 +9,11 @@ import math
 import numpy as np
 import pytest
 
+from experiments.assemble import JointOf
 from experiments.registry import RegistryError
 from experiments.running import build_parts, run_spec
-from experiments.spec import JointOf, RunSpec, SpecError, drive
+from experiments.scoring import drive
+from experiments.spec import RunSpec, SpecError
 from twin.errors import RehabTwinError
 from twin.references import EllipseReference
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from experiments.assemble import build_reference
 from experiments.execute import execute
 from experiments.running import run_spec
 from experiments.spec import RunSpec
@@ -50,7 +51,7 @@ def _run(faults, supervisor, *, duration: float = 0.8, controller: str = "pid"):
 
 
 def _q1_range() -> tuple[float, float]:
-    ref = RunSpec(controller="pid", duration=0.8).build_reference()
+    ref = build_reference(RunSpec(controller="pid", duration=0.8))
     q1 = ref.joint(np.arange(0, 0.8, TS))[:, 0]
     return float(q1.min()) - 0.05, float(q1.max()) + 0.05
 
