@@ -236,16 +236,9 @@ def calibrate_article_twin(
         values, held, intervals, §4.4), ``preset_config``.
     """
     from experiments.identification_runs import excite
-    from identification.calibration import FITTABLE, PHYSICAL_BOUNDS
+    from identification.calibration import PHYSICAL_BOUNDS
 
-    for name, grid in (("friction.coulomb", coulomb_grid), ("driver.deadzone", deadzone_grid)):
-        lo, hi = PHYSICAL_BOUNDS[name]
-        bad = [g for g in grid if not (lo <= g <= hi)]
-        if bad or not grid:
-            raise ConfigError(
-                f"{name} grid value {bad[0] if bad else 'none'} is outside its "
-                f"physical bounds [{lo:g}, {hi:g}]"
-            )
+    _check_grids(coulomb_grid, deadzone_grid)
     t0 = time.perf_counter()
     out = Path(out)
     u = staircase(n, Ts, seed=seed)
@@ -259,16 +252,7 @@ def calibrate_article_twin(
         "max_iters": max_iters,
         "fit": list(FIT),
     }
-    jobs = [
-        {**base_job, "held": {"friction.coulomb": c, "driver.deadzone": d}}
-        for c in coulomb_grid
-        for d in deadzone_grid
-    ]
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            points = list(ex.map(_fit_point, jobs))
-    else:
-        points = [_fit_point(j) for j in jobs]
+    points = _grid_fits(base_job, coulomb_grid, deadzone_grid, workers)
     log(f"[article twin] {len(points)} grid fits [{time.perf_counter() - t0:.0f} s]")
     k, front = select(points)
     n_res = _n_residuals(len(data), chunk)
@@ -277,76 +261,18 @@ def calibrate_article_twin(
     )
     chosen = points[k]
     # the fitted parameters at the chosen point: Wald intervals; unidentifiable ones held
-    nominal = TwinConfig()
-    status: dict[str, dict[str, Any]] = {}
-    held = dict(chosen["held"])
-    refit = []
-    for name in FIT:
-        v, ci = chosen["values"][name], chosen["ci95"][name]
-        lo, hi = PHYSICAL_BOUNDS.get(name, FITTABLE[name])
-        at_bound = min(abs(v - lo), abs(v - hi)) <= 1e-3 * (hi - lo)
-        if at_bound or not (math.isfinite(ci) and ci < abs(v)):
-            sec, fld = name.split(".")
-            nom = float(getattr(getattr(nominal, sec), fld))
-            hold = (lo if abs(v - lo) < abs(v - hi) else hi) if at_bound else nom
-            held[name] = hold
-            status[name] = {
-                "identifiable": False,
-                "fitted": v,
-                "ci95": ci,
-                "held": hold,
-                "why": "at its bound" if at_bound else "interval wider than value",
-            }
-        else:
-            refit.append(name)
-            status[name] = {"identifiable": True}
+    status, held, refit = _wald_status(chosen)
     final = chosen
     if len(refit) < len(FIT):
-        final = (
-            _fit_point({**base_job, "held": held, "fit": refit})
-            if refit
-            else {**chosen, "values": {}, "ci95": {}}
-        )
-        if not refit:  # nothing left to fit: the twin is the held values
-            from identification.calibration import config_with
-
-            cfg = config_with(TwinConfig(), held).to_dict()
-            final = {
-                "held": held,
-                "values": {},
-                "ci95": {},
-                "rmse_w": float("nan"),
-                "fit_w": float("nan"),
-                "s44": _s44(cfg, Ts),
-                "config": cfg,
-            }
+        final = _refit_with_held(chosen, base_job, held, refit, Ts)
         log(
             f"[article twin] re-fitted {refit} with {sorted(set(held) - set(chosen['held']))} "
             f"held [{time.perf_counter() - t0:.0f} s]"
         )
     for name in refit:
         status[name].update(value=final["values"][name], ci95=final["ci95"][name])
-    # the identifiable fitted parameters: profile-likelihood 95 % intervals as well (the others
-    # of the re-fit re-fitted at each value; the Wald half-width is the first step)
     if refit:
-        from identification.calibration import config_with, profile_likelihood
-
-        at = config_with(config_with(TwinConfig(), held), final["values"])
-        for name in refit:
-            v, ci = final["values"][name], final["ci95"][name]
-            prof = profile_likelihood(
-                data,
-                name,
-                v,
-                base_config=at,
-                fit=tuple(refit),
-                Ts=Ts,
-                chunk=chunk,
-                bounds={k2: b for k2, b in PHYSICAL_BOUNDS.items() if k2 in refit},
-                scale=ci if math.isfinite(ci) and ci > 0 else 0.01 * abs(v),
-                max_iters=max_iters,
-            )
-            status[name]["profile95"] = list(prof["interval"])
+        _add_profile_intervals(status, data, final, held, refit, Ts, chunk, max_iters)
         log(f"[article twin] profile intervals of {refit} [{time.perf_counter() - t0:.0f} s]")
     for name in ("friction.coulomb", "driver.deadzone"):
         p = ident[name]
@@ -374,13 +300,152 @@ def calibrate_article_twin(
         "bounds": {k2: list(v2) for k2, v2 in PHYSICAL_BOUNDS.items()},
         "wall_s": time.perf_counter() - t0,
     }
+    _write_article_twin(out, result, log)
+    return result
+
+
+def _check_grids(coulomb_grid: tuple[float, ...], deadzone_grid: tuple[float, ...]) -> None:
+    """Each grid is non-empty and inside its parameter's physical bounds.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first value outside (or an empty grid) and the bounds.
+    """
+    from identification.calibration import PHYSICAL_BOUNDS
+
+    for name, grid in (("friction.coulomb", coulomb_grid), ("driver.deadzone", deadzone_grid)):
+        lo, hi = PHYSICAL_BOUNDS[name]
+        bad = [g for g in grid if not (lo <= g <= hi)]
+        if bad or not grid:
+            raise ConfigError(
+                f"{name} grid value {bad[0] if bad else 'none'} is outside its "
+                f"physical bounds [{lo:g}, {hi:g}]"
+            )
+
+
+def _grid_fits(
+    base_job: dict[str, Any],
+    coulomb_grid: tuple[float, ...],
+    deadzone_grid: tuple[float, ...],
+    workers: int,
+) -> list[dict[str, Any]]:
+    """One fit (:func:`_fit_point`) per grid point (Coulomb friction N·m x dead zone counts
+    held), on ``workers`` processes (1: in this one)."""
+    jobs = [
+        {**base_job, "held": {"friction.coulomb": c, "driver.deadzone": d}}
+        for c in coulomb_grid
+        for d in deadzone_grid
+    ]
+    if workers > 1:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            return list(ex.map(_fit_point, jobs))
+    return [_fit_point(j) for j in jobs]
+
+
+def _wald_status(
+    chosen: dict[str, Any],
+) -> tuple[dict[str, dict[str, Any]], dict[str, float], list[str]]:
+    """Which fitted parameters of the chosen point are identifiable (Wald interval narrower
+    than the value, not at a bound): ``(status per parameter, held values, parameters to
+    re-fit)``; an unidentifiable one is held at its bound, or at the nominal twin's value."""
+    from identification.calibration import FITTABLE, PHYSICAL_BOUNDS
+
+    nominal = TwinConfig()
+    status: dict[str, dict[str, Any]] = {}
+    held = dict(chosen["held"])
+    refit = []
+    for name in FIT:
+        v, ci = chosen["values"][name], chosen["ci95"][name]
+        lo, hi = PHYSICAL_BOUNDS.get(name, FITTABLE[name])
+        at_bound = min(abs(v - lo), abs(v - hi)) <= 1e-3 * (hi - lo)
+        if at_bound or not (math.isfinite(ci) and ci < abs(v)):
+            sec, fld = name.split(".")
+            nom = float(getattr(getattr(nominal, sec), fld))
+            hold = (lo if abs(v - lo) < abs(v - hi) else hi) if at_bound else nom
+            held[name] = hold
+            status[name] = {
+                "identifiable": False,
+                "fitted": v,
+                "ci95": ci,
+                "held": hold,
+                "why": "at its bound" if at_bound else "interval wider than value",
+            }
+        else:
+            refit.append(name)
+            status[name] = {"identifiable": True}
+    return status, held, refit
+
+
+def _refit_with_held(
+    chosen: dict[str, Any],
+    base_job: dict[str, Any],
+    held: dict[str, float],
+    refit: list[str],
+    Ts: float,
+) -> dict[str, Any]:
+    """The twin's point with the unidentifiable parameters held: the identifiable ones
+    re-fitted, or (none left) the held values themselves with their §4.4 replay."""
+    if refit:
+        return _fit_point({**base_job, "held": held, "fit": refit})
+    from identification.calibration import config_with
+
+    cfg = config_with(TwinConfig(), held).to_dict()
+    return {
+        "held": held,
+        "values": {},
+        "ci95": {},
+        "rmse_w": float("nan"),
+        "fit_w": float("nan"),
+        "s44": _s44(cfg, Ts),
+        "config": cfg,
+    }
+
+
+def _add_profile_intervals(
+    status: dict[str, dict[str, Any]],
+    data: Any,
+    final: dict[str, Any],
+    held: dict[str, float],
+    refit: list[str],
+    Ts: float,
+    chunk: int,
+    max_iters: int,
+) -> None:
+    """The identifiable fitted parameters' profile-likelihood 95 % intervals (the others of
+    the re-fit re-fitted at each value; the Wald half-width is the first step), into
+    ``status[name]["profile95"]``."""
+    from identification.calibration import PHYSICAL_BOUNDS, config_with, profile_likelihood
+
+    at = config_with(config_with(TwinConfig(), held), final["values"])
+    for name in refit:
+        v, ci = final["values"][name], final["ci95"][name]
+        prof = profile_likelihood(
+            data,
+            name,
+            v,
+            base_config=at,
+            fit=tuple(refit),
+            Ts=Ts,
+            chunk=chunk,
+            bounds={k2: b for k2, b in PHYSICAL_BOUNDS.items() if k2 in refit},
+            scale=ci if math.isfinite(ci) and ci > 0 else 0.01 * abs(v),
+            max_iters=max_iters,
+        )
+        status[name]["profile95"] = list(prof["interval"])
+
+
+def _write_article_twin(out: Path, result: dict[str, Any], log: Callable[[str], None]) -> None:
+    """``article_twin.json``, ``front.csv`` and ``article_twin.md`` into ``out`` (atomically),
+    the Markdown logged too."""
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "article_twin.json", json.dumps(result, indent=1, default=float) + "\n")
-    atomic_write_text(out / "front.csv", _front_csv(points, front, k))
+    atomic_write_text(
+        out / "front.csv", _front_csv(result["points"], result["front"], result["chosen"])
+    )
     md = article_twin_markdown(result)
     atomic_write_text(out / "article_twin.md", md)
     log(md)
-    return result
 
 
 def _front_csv(points: list[dict[str, Any]], front: list[bool], k: int) -> str:

@@ -28,7 +28,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("identify", help="ANFIS identification (Table 3) and calibration")
     sub = p.add_subparsers(dest="stage", metavar="STAGE")
     sub.required = True
+    _add_table3(sub)
+    _add_calibrate(sub)
 
+    from experiments.robot_ts_runs import register_cli as _ts_model  # rehabtwin identify ts-model
+    from experiments.self_calibration import register_cli as _startup  # identify startup
+
+    _ts_model(sub)
+    _startup(sub)
+    _add_ts(sub)
+
+
+def _add_table3(sub: argparse._SubParsersAction) -> None:
+    """``identify table3``: the article's Table 3 re-run on a plant."""
     t3 = sub.add_parser("table3", help="re-run the article's Table 3 on a plant")
     t3.add_argument("--out", type=Path, required=True, help="output folder")
     t3.add_argument(
@@ -62,6 +74,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
 
+
+def _add_calibrate(sub: argparse._SubParsersAction) -> None:
+    """``identify calibrate``: the bench twin fitted to a record (a CSV log, or the article's
+    TS model: the article twin)."""
     cal = sub.add_parser("calibrate", help="fit the bench twin to a recorded response")
     src = cal.add_mutually_exclusive_group(required=True)
     src.add_argument("--csv", type=Path, help="log with columns t, pwm, angle_deg|angle_rad")
@@ -97,6 +113,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="staircase length (--from-article; default 1275 with --ts-search, 640 for the "
         "article twin's grid fits)",
     )
+    _add_calibration_fit_arguments(cal)
+    cal.set_defaults(func=_calibrate, outputs=_calibrate_outputs)
+
+
+def _add_calibration_fit_arguments(cal: argparse.ArgumentParser) -> None:
+    """The fit's options of ``identify calibrate``: the article twin's grids, the staircase's
+    seed, the least-squares budget, the shooting window, the preset file."""
     cal.add_argument(
         "--coulomb-grid",
         type=float,
@@ -134,14 +157,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="also write the result as a twin preset file (twin/presets/<name>.json layout)",
     )
-    cal.set_defaults(func=_calibrate, outputs=_calibrate_outputs)
 
-    from experiments.robot_ts_runs import register_cli as _ts_model  # rehabtwin identify ts-model
-    from experiments.self_calibration import register_cli as _startup  # identify startup
 
-    _ts_model(sub)
-    _startup(sub)
-
+def _add_ts(sub: argparse._SubParsersAction) -> None:
+    """``identify ts``: the evidence for the article's sampling period."""
     tsp = sub.add_parser("ts", help="the evidence for the article's sampling period")
     tsp.add_argument("--out", type=Path, default=None, help="write sampling_period.{md,json} here")
     tsp.add_argument(

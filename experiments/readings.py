@@ -43,7 +43,7 @@ import io
 import json
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -103,6 +103,8 @@ RUNS: dict[str, tuple[str, str]] = {
     "tw_ell1": ("coupled twin (preset), ellipse, q1", "twin"),
     "tw_ell12": ("coupled twin (preset), ellipse, q12", "twin"),
 }
+#: The TS-model runs (every law runs them), in :data:`RUNS` order.
+_TS_RUNS: tuple[str, ...] = tuple(k for k, v in RUNS.items() if v[1] == "ts")
 #: Hypothesis -> claim -> run.  ``t5s`` needs Table 6 single gains (eq38 readings: left out).
 HYPOTHESES: dict[str, dict[str, str]] = {
     "ts": {
@@ -530,28 +532,16 @@ def run_readings(
         ``hyp`` (per hypothesis: ``rows`` ranked, ``best``, ``best_placing``), ``ts``,
         ``shipped_name``, ``wall_s``, ...
     """
-    from controllers.article_readings import (
-        BEST_READING,
-        check_dz_width,
-        enumerate_readings,
-        parse_reading,
-    )
+    from controllers.article_readings import BEST_READING, parse_reading
 
     t0 = time.perf_counter()
-    grid = tuple(check_dz_width(w, "a dead-zone width of the fit") for w in dz_grid)
-    readings = [r for r in enumerate_readings(second_pass=True, dz_widths=grid) if r.error == 1]
-    if not any(r.name == BEST_READING for r in readings):  # its width is not on this grid
-        readings.append(parse_reading(BEST_READING))
+    grid, readings = _laws(dz_grid)
     res = ts_model_runs(readings, Ts, sine_s=sine_s, ellipse_s=ellipse_s)
     log(
         f"[readings] {len(readings)} laws (with every dead-zone width) on the TS model at "
         f"Ts = {Ts} s [{time.perf_counter() - t0:.1f} s]"
     )
-    ts_runs = [k for k, v in RUNS.items() if v[1] == "ts"]
-    values = [
-        {k: float(res[k][i]) for k in ts_runs if not (k == "ts_sine6" and r.single == "t6")}
-        for i, r in enumerate(readings)
-    ]
+    values = [_ts_values(res, i, r) for i, r in enumerate(readings)]
     result: dict[str, Any] = {
         "Ts": Ts,
         "preset": preset,
@@ -564,60 +554,14 @@ def run_readings(
         "hyp": {},
     }
     shipped = parse_reading(BEST_READING)
-    idx_shipped = next(i for i, r in enumerate(readings) if r.name == shipped.name)
+    shipped_values = values[next(i for i, r in enumerate(readings) if r.name == shipped.name)]
     stage1: dict[str, list[dict[str, Any]]] = {}
     pick: dict[tuple, Any] = {}
     for hyp in HYPOTHESES:
-        # stage 1: the TS-model terms; the width fitted within each family
-        fam: dict[tuple, dict[str, Any]] = {}
-        for r, v in zip(readings, values, strict=True):
-            terms = run_terms(v, hyp, r)
-            d = distance_of(terms)
-            k = _family_key(r)
-            cur = fam.get(k)
-            if cur is None or d < cur["d_ts"] - 1e-12:
-                fam[k] = {"reading": r, "values": v, "terms": terms, "d_ts": d}
-        rows = sorted(fam.values(), key=lambda x: (x["d_ts"], x["reading"].name))
-        _refine_widths(rows[:REFINE_TOP], hyp, Ts, sine_s, ellipse_s, grid)
-        rows.sort(key=lambda x: (x["d_ts"], x["reading"].name))
-        for row in rows:
-            row["name"] = row["reading"].name
-            row["fitted"] = row["reading"].drive_kind == "dz"
-        # the shipped reading as it ships (its width not refitted), when the fit moved it
-        if not any(x["name"] == shipped.name for x in rows):
-            v = values[idx_shipped]
-            t = run_terms(v, hyp, shipped)
-            rows.append(
-                {
-                    "reading": shipped,
-                    "values": dict(v),
-                    "terms": t,
-                    "d_ts": distance_of(t),
-                    "name": shipped.name,
-                    "fitted": False,
-                }
-            )
+        rows = _stage1_rows(readings, values, hyp, Ts, sine_s, ellipse_s, grid)
+        _append_shipped(rows, hyp, shipped, shipped_values)
         stage1[hyp] = rows
-        # stage 2 candidates: the best twin-distinct laws (and the shipped, the plain, the
-        # best whose rules place the printed poles, the best a controller can be: init 'ir')
-        mine: dict[tuple, Any] = {}
-        for row in rows:
-            if len(mine) >= twin_top:
-                break
-            mine.setdefault(_twin_key(row["reading"]), row["reading"])
-        extra: list[dict[str, Any] | None] = [
-            next((x for x in rows if _places_printed(x["reading"])), None),
-        ]
-        # the best a controller can be, with every law tied with it on the TS runs (a run whose
-        # value lies between two printed numbers of one claim has a constant term): the twin
-        # runs break the tie
-        ir = [x for x in rows if _controller_can_be(x["reading"])]
-        extra += [x for x in ir if x["d_ts"] <= ir[0]["d_ts"] + TIE_TOL][:TIE_MAX] if ir else []
-        extra += [next((x for x in rows if x["name"] == n), None) for n in (shipped.name, PLAIN)]
-        for xrow in extra:
-            if xrow is not None:
-                mine.setdefault(_twin_key(xrow["reading"]), xrow["reading"])
-        for key, rd in mine.items():
+        for key, rd in _twin_candidates(rows, twin_top, shipped.name).items():
             pick.setdefault(key, rd)
     twin_cache: dict[tuple, dict[str, float]] = {}
     if twin_top > 0 and pick:
@@ -635,54 +579,194 @@ def run_readings(
             f"[{time.perf_counter() - t0:.1f} s]"
         )
     for hyp, rows in stage1.items():
-        by_twin = twin_cache
-        for row in rows:
-            tw_v = by_twin.get(_twin_key(row["reading"]))
-            if tw_v is not None:
-                allv = {**row["values"], **tw_v}
-                row["values"] = allv
-                row["terms"] = run_terms(allv, hyp, row["reading"])
-                row["d_all"] = distance_of(row["terms"])
-            else:
-                row["d_all"] = None
-            row["claims"] = claim_values(row["values"], hyp, row["reading"])
-        ranked = sorted(
-            rows, key=lambda x: (x["d_all"] is None, x["d_all"] or 0.0, x["d_ts"], x["name"])
-        )
-        for rank, row in enumerate(ranked, start=1):
-            row["rank"] = rank
-        best = ranked[0]
-        placing = next(x for x in ranked if _places_printed(x["reading"]))
-        controller = next((x for x in ranked if _controller_can_be(x["reading"])), None)
-        with_twin = [x for x in ranked if x["d_all"] is not None]
-        spread: dict[str, list[float]] = {}
-        for run in ("tw_sine", "tw_ell1", "tw_ell12"):
-            tv = [x["terms"][run] for x in with_twin if run in x["terms"]]
-            if tv:
-                spread[run] = [float(min(tv)), float(max(tv))]
-        ship_row = next((x for x in ranked if x["name"] == shipped.name), None)
-        result["hyp"][hyp] = {
-            "label": HYPOTHESIS_LABEL[hyp],
-            "rows": [_row_json(x) for x in ranked],
-            "best": _row_json(best),
-            "best_placing": _row_json(placing),
-            "best_stability": rule_stability(best["name"]),
-            "placing_stability": rule_stability(placing["name"]),
-            "best_controller": None if controller is None else _row_json(controller),
-            "controller_stability": None
-            if controller is None
-            else rule_stability(controller["name"]),
-            "shipped": None if ship_row is None else _row_json(ship_row),
-            "twin_term_spread": spread,
+        _add_twin_values(rows, hyp, twin_cache)
+        result["hyp"][hyp] = _hypothesis_ranking(rows, hyp, shipped.name)
+    _add_headline(result)
+    result["ts"] = _ts_sensitivity(result, shipped, ts_grid, sine_s, ellipse_s)
+    result["ts_grid"] = list(ts_grid)
+    log(f"[readings] Ts sensitivity over {len(ts_grid)} periods [{time.perf_counter() - t0:.1f} s]")
+    result["wall_s"] = time.perf_counter() - t0
+    if out is not None:
+        _write(Path(out), result)
+    _log_winners(result, log)
+    return result
+
+
+def _laws(dz_grid: tuple[float, ...]) -> tuple[tuple[float, ...], list[Any]]:
+    """The dead-zone widths of the fit (checked) and the laws of the study: every reading with
+    error sign +1 at every width, and the shipped reading (its width may be off the grid)."""
+    from controllers.article_readings import (
+        BEST_READING,
+        check_dz_width,
+        enumerate_readings,
+        parse_reading,
+    )
+
+    grid = tuple(check_dz_width(w, "a dead-zone width of the fit") for w in dz_grid)
+    readings = [r for r in enumerate_readings(second_pass=True, dz_widths=grid) if r.error == 1]
+    if not any(r.name == BEST_READING for r in readings):  # its width is not on this grid
+        readings.append(parse_reading(BEST_READING))
+    return grid, readings
+
+
+def _ts_values(res: Mapping[str, Any], i: int, reading: Any) -> dict[str, float]:
+    """Law ``i``'s values of the TS-model runs (``res``: :func:`ts_model_runs`; the Eq. 38
+    single-gain law has no ``ts_sine6``)."""
+    return {
+        k: float(res[k][i]) for k in _TS_RUNS if not (k == "ts_sine6" and reading.single == "t6")
+    }
+
+
+def _stage1_rows(
+    readings: Sequence[Any],
+    values: Sequence[dict[str, float]],
+    hyp: str,
+    Ts: float,
+    sine_s: float,
+    ellipse_s: float,
+    grid: tuple[float, ...],
+) -> list[dict[str, Any]]:
+    """Stage 1 under hypothesis ``hyp``: the TS-model terms of every law, the best width of
+    each family (the top ones refined), ranked by the TS-model distance."""
+    fam: dict[tuple, dict[str, Any]] = {}
+    for r, v in zip(readings, values, strict=True):
+        terms = run_terms(v, hyp, r)
+        d = distance_of(terms)
+        k = _family_key(r)
+        cur = fam.get(k)
+        if cur is None or d < cur["d_ts"] - 1e-12:
+            fam[k] = {"reading": r, "values": v, "terms": terms, "d_ts": d}
+    rows = sorted(fam.values(), key=lambda x: (x["d_ts"], x["reading"].name))
+    _refine_widths(rows[:REFINE_TOP], hyp, Ts, sine_s, ellipse_s, grid)
+    rows.sort(key=lambda x: (x["d_ts"], x["reading"].name))
+    for row in rows:
+        row["name"] = row["reading"].name
+        row["fitted"] = row["reading"].drive_kind == "dz"
+    return rows
+
+
+def _append_shipped(
+    rows: list[dict[str, Any]], hyp: str, shipped: Any, values: dict[str, float]
+) -> None:
+    """The shipped reading as it ships (its width not refitted), appended to ``rows`` when the
+    fit moved it."""
+    if any(x["name"] == shipped.name for x in rows):
+        return
+    t = run_terms(values, hyp, shipped)
+    rows.append(
+        {
+            "reading": shipped,
+            "values": dict(values),
+            "terms": t,
+            "d_ts": distance_of(t),
+            "name": shipped.name,
+            "fitted": False,
         }
+    )
+
+
+def _twin_candidates(
+    rows: Sequence[dict[str, Any]], twin_top: int, shipped_name: str
+) -> dict[tuple, Any]:
+    """Stage 2's candidates of one hypothesis, by twin key: the best ``twin_top`` twin-distinct
+    laws, and the shipped, the plain, the best whose rules place the printed poles and the best
+    a controller can be (init ``ir``)."""
+    mine: dict[tuple, Any] = {}
+    for row in rows:
+        if len(mine) >= twin_top:
+            break
+        mine.setdefault(_twin_key(row["reading"]), row["reading"])
+    extra: list[dict[str, Any] | None] = [
+        next((x for x in rows if _places_printed(x["reading"])), None),
+    ]
+    # the best a controller can be, with every law tied with it on the TS runs (a run whose
+    # value lies between two printed numbers of one claim has a constant term): the twin
+    # runs break the tie
+    ir = [x for x in rows if _controller_can_be(x["reading"])]
+    extra += [x for x in ir if x["d_ts"] <= ir[0]["d_ts"] + TIE_TOL][:TIE_MAX] if ir else []
+    extra += [next((x for x in rows if x["name"] == n), None) for n in (shipped_name, PLAIN)]
+    for xrow in extra:
+        if xrow is not None:
+            mine.setdefault(_twin_key(xrow["reading"]), xrow["reading"])
+    return mine
+
+
+def _add_twin_values(
+    rows: Sequence[dict[str, Any]], hyp: str, twin_cache: Mapping[tuple, dict[str, float]]
+) -> None:
+    """Each row with its twin runs' values (where stage 2 ran it): the terms and the distance
+    over every run (``d_all``, None without twin values), and the claims' values."""
+    for row in rows:
+        tw_v = twin_cache.get(_twin_key(row["reading"]))
+        if tw_v is not None:
+            allv = {**row["values"], **tw_v}
+            row["values"] = allv
+            row["terms"] = run_terms(allv, hyp, row["reading"])
+            row["d_all"] = distance_of(row["terms"])
+        else:
+            row["d_all"] = None
+        row["claims"] = claim_values(row["values"], hyp, row["reading"])
+
+
+def _hypothesis_ranking(
+    rows: Sequence[dict[str, Any]], hyp: str, shipped_name: str
+) -> dict[str, Any]:
+    """One hypothesis's section of the result: its rows ranked (by the distance over every run,
+    then the TS-model one), the best, the best placing the printed poles, the best controller,
+    their rule loops' stability, the shipped reading and the twin terms' spread."""
+    ranked = sorted(
+        rows, key=lambda x: (x["d_all"] is None, x["d_all"] or 0.0, x["d_ts"], x["name"])
+    )
+    for rank, row in enumerate(ranked, start=1):
+        row["rank"] = rank
+    best = ranked[0]
+    placing = next(x for x in ranked if _places_printed(x["reading"]))
+    controller = next((x for x in ranked if _controller_can_be(x["reading"])), None)
+    with_twin = [x for x in ranked if x["d_all"] is not None]
+    spread: dict[str, list[float]] = {}
+    for run in ("tw_sine", "tw_ell1", "tw_ell12"):
+        tv = [x["terms"][run] for x in with_twin if run in x["terms"]]
+        if tv:
+            spread[run] = [float(min(tv)), float(max(tv))]
+    ship_row = next((x for x in ranked if x["name"] == shipped_name), None)
+    return {
+        "label": HYPOTHESIS_LABEL[hyp],
+        "rows": [_row_json(x) for x in ranked],
+        "best": _row_json(best),
+        "best_placing": _row_json(placing),
+        "best_stability": rule_stability(best["name"]),
+        "placing_stability": rule_stability(placing["name"]),
+        "best_controller": None if controller is None else _row_json(controller),
+        "controller_stability": None if controller is None else rule_stability(controller["name"]),
+        "shipped": None if ship_row is None else _row_json(ship_row),
+        "twin_term_spread": spread,
+    }
+
+
+def _add_headline(result: dict[str, Any]) -> None:
+    """The paper's summary: the shipped reading's rule stability, the first hypothesis's winner
+    and the plain reading with their claims as values."""
+    from controllers.article_readings import BEST_READING
+
     result["shipped_stability"] = rule_stability(BEST_READING)
-    # the paper's summary reads the first hypothesis's winner with its claims as values
     b = result["hyp"]["ts"]["best"]
     result["best"] = {**b, "values": b["claims"]}
     plain = next(x for x in result["hyp"]["ts"]["rows"] if x["name"] == PLAIN)
     result["former"] = {**plain, "values": plain["claims"]}
     result["closest"] = {}
-    # Ts sensitivity of the winners (TS-model distance of each hypothesis)
+
+
+def _ts_sensitivity(
+    result: Mapping[str, Any],
+    shipped: Any,
+    ts_grid: tuple[float, ...],
+    sine_s: float,
+    ellipse_s: float,
+) -> list[dict[str, Any]]:
+    """The Ts sensitivity of the winners: each hypothesis's top :data:`TS_TOP`, the shipped and
+    the plain reading, their TS-model distance under every hypothesis at every period."""
+    from controllers.article_readings import BEST_READING, parse_reading
+
     top: dict[str, Any] = {}
     for h in result["hyp"].values():
         for row in h["rows"][:TS_TOP]:
@@ -694,11 +778,7 @@ def run_readings(
     for T in ts_grid:
         rr = ts_model_runs([top[n] for n in names], T, sine_s=sine_s, ellipse_s=ellipse_s)
         for i, n in enumerate(names):
-            v = {
-                k: float(rr[k][i])
-                for k in ts_runs
-                if not (k == "ts_sine6" and top[n].single == "t6")
-            }
+            v = _ts_values(rr, i, top[n])
             sens.append(
                 {
                     "Ts": T,
@@ -706,12 +786,11 @@ def run_readings(
                     **{f"d_{hyp}": distance_of(run_terms(v, hyp, top[n])) for hyp in HYPOTHESES},
                 }
             )
-    result["ts"] = sens
-    result["ts_grid"] = list(ts_grid)
-    log(f"[readings] Ts sensitivity over {len(ts_grid)} periods [{time.perf_counter() - t0:.1f} s]")
-    result["wall_s"] = time.perf_counter() - t0
-    if out is not None:
-        _write(Path(out), result)
+    return sens
+
+
+def _log_winners(result: Mapping[str, Any], log: Callable[[str], None]) -> None:
+    """Log each hypothesis's best reading and best placing the printed poles."""
     for hyp, h in result["hyp"].items():
         b = h["best"]
         log(
@@ -723,7 +802,6 @@ def run_readings(
             f"[readings] {hyp}: best placing the printed poles {p['name']} (distance "
             f"{_fmt(p['d_all'] or p['d_ts'])})"
         )
-    return result
 
 
 def _row_json(row: dict[str, Any]) -> dict[str, Any]:

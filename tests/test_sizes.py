@@ -51,12 +51,8 @@ MAX_CODE_LINES = 80
 
 #: Functions still longer than :data:`MAX_CODE_LINES`: ``path::qualified name`` -> owner/reason.
 LONG: dict[str, str] = {
-    "twin/batch.py::BatchedPlant.__init__": "i23c (one plant class, issue 23 item 1)",
-    "experiments/readings.py::run_readings": "i22c (reading study, being re-tuned)",
     "experiments/cmd_tune.py::register": "i26 (tuning registration, in flight)",
-    "experiments/cmd_identify.py::register": "i26 (identification registration, in flight)",
     "experiments/tuning/coupled.py::tune_coupled": "i26 / i22c (tuning, in flight)",
-    "experiments/article_twin.py::calibrate_article_twin": "i22c (article preset, in flight)",
 }
 
 #: Files with ``# fmt: skip`` markers not yet cleaned: path -> count of unaligned markers.

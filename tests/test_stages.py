@@ -144,16 +144,18 @@ def test_no_stages_no_u_ctrl_channel():
 
 
 def test_a_plant_of_one_twin_is_a_batch_of_one_row() -> None:
-    """rows / as_plant / twin_axes: one twin's (n,) is one row (1, n) and comes back as (n,);
-    a batch's (nsim, n) rows are its own; per-twin values (nsim,) come back as a number."""
+    """rows / twin_axes: a plant's twin axis is its nsim (one twin: a batch of one); an (n,)
+    array is one row (1, n), a batch's (nsim, n) rows are its own (a view); a plant without
+    twins has no twin axis."""
     from types import SimpleNamespace
 
-    from twin.stages import as_plant, rows, twin_axes
+    from twin.stages import rows, twin_axes
 
-    one, batch = SimpleNamespace(), SimpleNamespace(nsim=3)
-    assert twin_axes(one) == () and twin_axes(batch) == (3,)
+    one, batch = SimpleNamespace(nsim=1), SimpleNamespace(nsim=3)
+    assert twin_axes(one) == (1,) and twin_axes(batch) == (3,)
+    with pytest.raises(AttributeError):
+        twin_axes(SimpleNamespace())
     y = np.array([0.1, -0.2])
-    assert rows(y, 1).shape == (1, 2) and np.array_equal(as_plant(rows(y, 1), ()), y)
-    assert as_plant(np.array([7.0]), ()).shape == ()
+    assert rows(y, 1).shape == (1, 2) and np.array_equal(rows(y, 1)[0], y)
     yb = np.arange(6.0).reshape(3, 2)
-    assert np.shares_memory(rows(yb, 3), yb) and as_plant(rows(yb, 3), (3,)).shape == (3, 2)
+    assert np.shares_memory(rows(yb, 3), yb) and rows(yb, 3).shape == (3, 2)

@@ -237,6 +237,81 @@ def _twin_model(
     return model, changed
 
 
+def _check_one_structure(configs: Sequence[TwinConfig]) -> None:
+    """Every config of a batch has the first one's model structure (a batch differs in values
+    only).
+
+    Raises
+    ------
+    ConfigError
+        Naming the first config that changes the structure.
+    """
+    key0 = configs[0].structure_key()
+    for k, c in enumerate(configs[1:], start=1):
+        if c.structure_key() != key0:
+            raise ConfigError(
+                f"config {k} changes the model structure ({c.structure_key()} vs {key0}); "
+                "a batch needs configs that differ only in values (e.g. payload, "
+                "friction values with friction enabled in all, one physics timestep)"
+            )
+
+
+def _twin_models(
+    scene: str, configs: Sequence[TwinConfig], dicts: Sequence[dict[str, Any]], tpl: Any
+) -> tuple[list[mujoco.MjModel], int]:
+    """Each twin's model: the template's copy with the twin's values written in, checked once
+    per set of changed keys against a full compilation (compiled in full where the transfer
+    does not know a field); returns the models and how many were compiled in full."""
+    base = _flat(tpl.layout.config)
+    models: list[mujoco.MjModel] = []
+    compiled = 0
+    for c, cd in zip(configs, dicts, strict=True):
+        try:
+            model, changed = _twin_model(scene, c, tpl)
+        except _Untransferable:
+            models.append(_physics_spec(scene, c).compile())
+            compiled += 1
+            continue
+        flat = _flat(cd)
+        vkey = (changed, frozenset(k for k, v in flat.items() if base.get(k) != v))
+        if vkey in tpl.compile_needed:
+            model = _physics_spec(scene, c).compile()
+            compiled += 1
+        elif vkey[1] and vkey not in tpl.verified:
+            ref = _physics_spec(scene, c).compile()
+            if _differences(model, ref):
+                tpl.compile_needed.add(vkey)
+                model = ref
+                compiled += 1
+            else:
+                tpl.verified.add(vkey)
+        models.append(model)
+    if len(models) == 1 and models[0] is tpl.layout.model:
+        # one twin: its own copy, so that an edit through .model (a renderer's or a
+        # benchmark's option) never reaches the template later plants are built from
+        models[0] = copy.copy(models[0])
+    return models, compiled
+
+
+def _twin_hash(xml_hash: str, config_dict: dict[str, Any]) -> str:
+    """16 hex digits of SHA-256 of the template's physics MJCF hash and one twin's config."""
+    text = xml_hash + json.dumps(config_dict, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _integrator_after_forward(model: mujoco.MjModel) -> Any:
+    """The integrator of a step whose forward pass :meth:`BatchedPlant.readouts` already ran
+    (one twin), or None where the step must run in full (forward-inverse comparison on, or an
+    integrator without a separate entry point)."""
+    integrators = {
+        mujoco.mjtIntegrator.mjINT_EULER: mujoco.mj_Euler,
+        mujoco.mjtIntegrator.mjINT_IMPLICIT: mujoco.mj_implicit,
+        mujoco.mjtIntegrator.mjINT_IMPLICITFAST: mujoco.mj_implicit,
+    }
+    fwdinv = model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_FWDINV
+    return None if fwdinv else integrators.get(model.opt.integrator)
+
+
 class BatchedPlant:
     """N twins of one scene, stepped together by ``mujoco.batch``.
 
@@ -290,47 +365,15 @@ class BatchedPlant:
         if len(configs) == 0:
             raise ConfigError("BatchedPlant needs at least one TwinConfig")
         configs = list(configs)
-        key0 = configs[0].structure_key()
-        for k, c in enumerate(configs[1:], start=1):
-            if c.structure_key() != key0:
-                raise ConfigError(
-                    f"config {k} changes the model structure ({c.structure_key()} vs {key0}); "
-                    "a batch needs configs that differ only in values (e.g. payload, "
-                    "friction values with friction enabled in all, one physics timestep)"
-                )
+        _check_one_structure(configs)
         tpl = _template(scene, configs[0], textures)
         first = tpl.layout
-        base = _flat(first.config)
-        self.models: list[mujoco.MjModel] = []
+        dicts = [c.to_dict() for c in configs]  # once per twin (flat values, hashes)
+        models, compiled = _twin_models(scene, configs, dicts, tpl)
+        self.models: list[mujoco.MjModel] = models
         #: Twins whose model had to be compiled in full (a section edits a field the transfer
         #: does not know); 0 for the shipped sections.
-        self.compiled = 0
-        dicts = [c.to_dict() for c in configs]  # once per twin (flat values, hashes)
-        for c, cd in zip(configs, dicts, strict=True):
-            try:
-                model, changed = _twin_model(scene, c, tpl)
-            except _Untransferable:
-                self.models.append(_physics_spec(scene, c).compile())
-                self.compiled += 1
-                continue
-            flat = _flat(cd)
-            vkey = (changed, frozenset(k for k, v in flat.items() if base.get(k) != v))
-            if vkey in tpl.compile_needed:
-                model = _physics_spec(scene, c).compile()
-                self.compiled += 1
-            elif vkey[1] and vkey not in tpl.verified:
-                ref = _physics_spec(scene, c).compile()
-                if _differences(model, ref):
-                    tpl.compile_needed.add(vkey)
-                    model = ref
-                    self.compiled += 1
-                else:
-                    tpl.verified.add(vkey)
-            self.models.append(model)
-        if len(self.models) == 1 and self.models[0] is tpl.layout.model:
-            # one twin: its own copy, so that an edit through .model (a renderer's or a
-            # benchmark's option) never reaches the template later plants are built from
-            self.models[0] = copy.copy(self.models[0])
+        self.compiled = compiled
         self._template = tpl
         self.scene = scene
         self.configs = configs
@@ -339,12 +382,27 @@ class BatchedPlant:
         self.config_dicts: list[dict[str, Any]] = dicts
         self.nsim = len(configs)
         self.joint_names = first.joint_names
-        self.model_hash = ",".join(
-            hashlib.sha256((tpl.xml_hash + json.dumps(cd, sort_keys=True)).encode()).hexdigest()[
-                :16
-            ]
-            for cd in dicts
-        )
+        self.model_hash = ",".join(_twin_hash(tpl.xml_hash, cd) for cd in dicts)
+        self._bind_state(nthread)
+        self._integrate: Any = _integrator_after_forward(first.model)
+        #: True while the one twin's MjData holds mj_forward of the current state and command
+        #: (readouts() just ran): the next advance() then skips mj_step's repeat of it.
+        self._forward_done = False
+        self._per_twin_drive()
+        self._handle_body = mujoco.mj_name2id(first.model, mujoco.mjtObj.mjOBJ_BODY, "handle")
+        #: The patient's arm (None without one); per-twin shoulder position and heading.
+        self.patient_index = first.patient_index
+        if self.patient_index is not None:
+            self._bind_patient(first.act_of)
+        self._nwarn = len(tpl.scratch.warning.number)
+        self._seen = np.zeros(self.nsim * self._nwarn, dtype=np.int64)
+        self._key = mujoco.mj_name2id(first.model, mujoco.mjtObj.mjOBJ_KEY, "home")
+        self._healthy = True  # no drive fault set: the driver law alone (see _latch)
+        self.reset()
+
+    def _bind_state(self, nthread: int) -> None:
+        """The state arrays, as rows (nsim, ...): one twin's ``MjData`` viewed as a row of one
+        (stepped by ``mj_step``, no batch machinery), or many twins' ``mujoco.batch.Batch``."""
         #: One twin: a single MjData stepped by ``mj_step`` (no batch machinery); many: one
         #: ``mujoco.batch.Batch``.  Either way the state is read and written as rows (nsim, ...).
         self._single = self.nsim == 1
@@ -364,7 +422,8 @@ class BatchedPlant:
                 d.site_xpos[None],
             )
         else:
-            b = self._batch = mjbatch.Batch(first.model, nsim=self.nsim, nthread=nthread)
+            model = self._template.layout.model
+            b = self._batch = mjbatch.Batch(model, nsim=self.nsim, nthread=nthread)
             b.set_models(self.models)
             self._qpos, self._qvel, self._act, self._ctrl = (
                 b.bind("qpos"),
@@ -379,17 +438,11 @@ class BatchedPlant:
                 b.bind("site_xpos"),
             )
         self._site_xpos = self._site_xpos.reshape(self.nsim, -1, 3)
-        # the integrator of a step whose forward pass readouts() already ran (one twin)
-        integrators = {
-            mujoco.mjtIntegrator.mjINT_EULER: mujoco.mj_Euler,
-            mujoco.mjtIntegrator.mjINT_IMPLICIT: mujoco.mj_implicit,
-            mujoco.mjtIntegrator.mjINT_IMPLICITFAST: mujoco.mj_implicit,
-        }
-        fwdinv = first.model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_FWDINV
-        self._integrate: Any = None if fwdinv else integrators.get(first.model.opt.integrator)
-        #: True while the one twin's MjData holds mj_forward of the current state and command
-        #: (readouts() just ran): the next advance() then skips mj_step's repeat of it.
-        self._forward_done = False
+
+    def _per_twin_drive(self) -> None:
+        """The drive's values per twin: gear and joint inertia, motor, encoder, driver, the
+        mountings, and the drive's state (faults and a supervisor's stop; see set_drive)."""
+        first = self._template.layout
         # gear and joint inertia are values: per twin, shape (nsim, n_motors)
         scratch = mujoco.MjData(first.model)  # same structure: one scratch data for all twins
         self.index = dataclasses.replace(
@@ -414,26 +467,21 @@ class BatchedPlant:
         self._stuck = np.full_like(self._pwm, np.nan)
         self._supply = np.ones_like(self._pwm)
         self._mode = np.zeros(self._pwm.shape, dtype=np.int64)
-        self._handle_body = mujoco.mj_name2id(first.model, mujoco.mjtObj.mjOBJ_BODY, "handle")
-        #: The patient's arm (None without one); per-twin shoulder position and heading.
-        self.patient_index = first.patient_index
-        if self.patient_index is not None:
-            pats = [c.patient for c in self.configs]
-            self._shoulder = np.array([[p.shoulder_x, p.shoulder_y] for p in pats])
-            self._heading = np.array([p.heading for p in pats])
-            self._act_of: NDArray[np.intp] = first.act_of  # type: ignore[assignment]
-            if self._single:
-                self._sensordata = self.data.sensordata[None]
-                self._site_xmat = self.data.site_xmat[None]
-            else:
-                b = self._batch
-                self._sensordata, self._site_xmat = b.bind("sensordata"), b.bind("site_xmat")
-            self._site_xmat = self._site_xmat.reshape(self.nsim, -1, 9)
-        self._nwarn = len(tpl.scratch.warning.number)
-        self._seen = np.zeros(self.nsim * self._nwarn, dtype=np.int64)
-        self._key = mujoco.mj_name2id(first.model, mujoco.mjtObj.mjOBJ_KEY, "home")
-        self._healthy = True  # no drive fault set: the driver law alone (see _latch)
-        self.reset()
+
+    def _bind_patient(self, act_of: Any) -> None:
+        """The patient's arm per twin: shoulder position and heading, and the arrays its
+        channels read (sensor data, site frames)."""
+        pats = [c.patient for c in self.configs]
+        self._shoulder = np.array([[p.shoulder_x, p.shoulder_y] for p in pats])
+        self._heading = np.array([p.heading for p in pats])
+        self._act_of: NDArray[np.intp] = act_of
+        if self._single:
+            self._sensordata = self.data.sensordata[None]
+            self._site_xmat = self.data.site_xmat[None]
+        else:
+            b = self._batch
+            self._sensordata, self._site_xmat = b.bind("sensordata"), b.bind("site_xmat")
+        self._site_xmat = self._site_xmat.reshape(self.nsim, -1, 9)
 
     @classmethod
     def from_scene(

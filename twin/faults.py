@@ -74,7 +74,7 @@ from twin.errors import ConfigError as _CE
 from twin.kinematics import forward, jacobian
 from twin.patient import MuscleDrive, hand_jacobian, hand_position
 from twin.protocols import twin_plant
-from twin.stages import LoopView, TickStage, as_plant, rows, twin_axes
+from twin.stages import LoopView, TickStage, rows, twin_axes
 
 if TYPE_CHECKING:  # pragma: no cover
     from twin.protocols import Plant
@@ -390,7 +390,6 @@ class FaultInjector(TickStage):
         self._flat = [
             (i, e_i, ev) for i, evs in enumerate(self.events) for e_i, ev in enumerate(evs)
         ]
-        self._axes: tuple[int, ...] = ()  # the plant's twin axes (twin.stages.twin_axes)
 
     # -------------------------------------------------------------- helpers
     def _cols(self, ev: Mapping[str, Any]) -> list[int] | slice:
@@ -406,14 +405,10 @@ class FaultInjector(TickStage):
     def _2d(self, a: NDArray[np.float64]) -> NDArray[np.float64]:
         return rows(a, self.nsim)
 
-    def _out(self, a: NDArray[Any]) -> NDArray[Any]:
-        return as_plant(a, self._axes)
-
     # -------------------------------------------------------------- TickStage
     def reset(self, loop: LoopView) -> None:
         """Start of a run: healthy drive, fresh noise generators, no captured encoder values."""
-        self._axes = twin_axes(loop.plant)
-        nsim = self._axes[0] if self._axes else 1
+        (nsim,) = twin_axes(loop.plant)
         if nsim != self.nsim:
             raise ValueError(f"fault events for {self.nsim} twin(s), the plant has {nsim}")
         self.Ts, self.dt, self.nstep = loop.Ts, loop.plant.timestep, loop.nstep
@@ -470,7 +465,7 @@ class FaultInjector(TickStage):
                 n = len(self.joint_names) if isinstance(cols, slice) else len(cols)
                 draw = np.rint(self._rng[(i, e)].normal(0.0, ev["counts"], n))
                 out[i, cols] += draw * self.res[i]
-        return self._out(out)
+        return out
 
     def measure(self, k: int, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """What the controller sees: :meth:`sense` at ``t_k``."""
@@ -495,7 +490,7 @@ class FaultInjector(TickStage):
                 if self._u_sent is not None:
                     u2[i] = self._u_sent[i]
         self._u_sent = u2.copy()
-        return self._out(u2)
+        return u2
 
     def _substep(self, t_fault: float, tk: float) -> int | None:
         """The substep of the tick at ``tk`` in which time ``t_fault`` falls (None: another)."""
@@ -585,9 +580,9 @@ class FaultInjector(TickStage):
         state = (mode.tobytes(), stuck.tobytes(), supply.tobytes())
         if state != self._plant_state:
             self._plant_state = state
-            ds.fault_mode[:] = self._out(mode)
-            ds.stuck[:] = self._out(stuck)
-            ds.supply[:] = self._out(supply)
+            ds.fault_mode[:] = mode
+            ds.stuck[:] = stuck
+            ds.supply[:] = supply
             ds.push(plant)
         if (drop != self._payload_dropped).any():
             mass = np.where(drop & ~self._payload_dropped, 0.0, np.nan)
@@ -597,7 +592,7 @@ class FaultInjector(TickStage):
                 configs = getattr(plant, "configs", None) or [plant.config]  # type: ignore[attr-defined]
                 mass = np.where(back, [float(c.payload.mass) for c in configs], mass)
             self._payload_dropped = drop
-            plant.set_payload(self._out(mass))  # type: ignore[attr-defined]
+            plant.set_payload(mass)  # type: ignore[attr-defined]
 
     def active_bits(self, t: float) -> NDArray[np.int64]:
         """``fault_active`` at time ``t``: per twin and joint, the bits of the active kinds."""
@@ -623,8 +618,8 @@ class FaultInjector(TickStage):
         self._travel = np.zeros(self.nsim)
         self._peak_hand = np.zeros(self.nsim)
         return {
-            "fault_active": self._out(self.active_bits(k * self.Ts)),
-            **{name: self._out(v).copy() for name, v in out.items()},
+            "fault_active": self.active_bits(k * self.Ts),
+            **{name: v.copy() for name, v in out.items()},
         }
 
     def meta(self) -> dict[str, Any]:
@@ -693,7 +688,6 @@ class PatientFaults(TickStage):
     def reset(self, loop: LoopView) -> None:
         """Find the muscle drive and the arm; nothing in spasm or pulling."""
 
-        self._axes = twin_axes(loop.plant)
         ix = getattr(loop.plant, "patient_index", None)
         if ix is None:
             raise _CE("faults: a patient fault needs the patient's arm (patient.profile)")
@@ -719,7 +713,7 @@ class PatientFaults(TickStage):
     @staticmethod
     def _configs(loop: LoopView) -> list[Any]:
         plant = loop.plant
-        return list(plant.configs) if twin_axes(plant) else [plant.config]  # type: ignore[attr-defined]
+        return list(plant.configs)  # type: ignore[attr-defined]
 
     def _spasm(self, t: float) -> NDArray[np.float64]:
         """Per twin and muscle, the spasm's excitation floor at ``t`` (0: none)."""
@@ -831,7 +825,7 @@ class PatientFaults(TickStage):
             base[:] = np.asarray(self.drive.last_excitation, dtype=float).reshape(self.nsim, 6)
         e = np.minimum(np.maximum(base + pull, level), 1.0)
         self._in_fault = now
-        plant.apply_muscles(as_plant(e, self._axes))  # type: ignore[attr-defined]
+        plant.apply_muscles(e)  # type: ignore[attr-defined]
 
     def meta(self) -> dict[str, Any]:
         """The patient's fault events (per twin)."""

@@ -19,10 +19,10 @@ defaults; it overrides only what it does.  The loop calls, per tick ``k`` at ``t
    read-outs and every stage's :meth:`TickStage.readouts` are recorded and the loop-closure gap
    checked; then the physics advances segment by segment to ``t_{k+1}``.
 
-Arrays have the plant's shape: ``(n_joints,)`` for one plant, ``(nsim, n_joints)`` for a batched
-plant.  A stage is written once, over rows of twins: it reads a plant's arrays as rows with
-:func:`rows` (a plant of one twin is a batch of one) and gives its results back in the plant's
-shape with :func:`as_plant`, the twin axes :func:`twin_axes` names.
+Arrays are rows of twins, ``(nsim, n_joints)``: every MuJoCo plant is a batch (a single run a
+batch of one, :class:`twin.batch.BatchedPlant`).  A stage is written once, over those rows: it
+reads an array as rows with :func:`rows` (an ``(n,)`` array of a test's stand-in is one row) and
+gives its results back as rows, the twin axis :func:`twin_axes` names.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from twin.protocols import Plant
 
-__all__ = ["LoopView", "TickStage", "as_plant", "overrides", "rows", "segments", "twin_axes"]
+__all__ = ["LoopView", "TickStage", "overrides", "rows", "segments", "twin_axes"]
 
 
 class LoopView(Protocol):
@@ -125,23 +125,16 @@ class TickStage:
         return {}
 
 
-def twin_axes(plant: Any) -> tuple[int, ...]:
-    """The leading twin axes of a plant's per-twin arrays: ``()`` for a plant of one twin,
-    ``(nsim,)`` for a batch (the one place a stage asks which it has)."""
-    nsim = getattr(plant, "nsim", None)
-    return () if nsim is None else (int(nsim),)
+def twin_axes(plant: Any) -> tuple[int]:
+    """The leading twin axis of a plant's per-twin arrays, ``(nsim,)``: every plant a stage
+    runs on is a batch (:class:`twin.batch.BatchedPlant`; a single run a batch of one)."""
+    return (int(plant.nsim),)
 
 
 def rows(a: ArrayLike, nsim: int) -> NDArray[Any]:
     """``a`` (a plant's ``(n,)`` or ``(nsim, n)`` array) as rows of twins, ``(nsim, n)``: a view
     where the array allows it."""
     return np.reshape(np.asarray(a), (nsim, -1))
-
-
-def as_plant(a: NDArray[Any], axes: tuple[int, ...]) -> NDArray[Any]:
-    """Rows of twins ``(nsim, ...)`` in the plant's shape: ``axes + (...)`` (:func:`twin_axes`);
-    the row itself for a plant of one twin."""
-    return a.reshape(axes + a.shape[1:])
 
 
 def overrides(stage: TickStage, method: str) -> bool:

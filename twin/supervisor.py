@@ -78,7 +78,7 @@ from twin.driver import DRIVE_NORMAL, DRIVE_OPEN, DRIVE_SHORT, pwm_to_voltage
 from twin.errors import ConfigError
 from twin.faults import FaultInjector, drive_state_of
 from twin.kinematics import DEFAULT_GEOMETRY, forward, jacobian
-from twin.stages import LoopView, TickStage, as_plant, rows, twin_axes
+from twin.stages import LoopView, TickStage, rows, twin_axes
 from twin.supervision.cause import CAUSES, classify, current_force, yield_command
 from twin.supervision.commanded import CommandedMotion
 from twin.supervision.sensing import CurrentSensing
@@ -378,8 +378,7 @@ class Supervisor(TickStage):
         c = self.config
         self.loop = loop
         self.names = tuple(loop.plant.joint_names)
-        self._axes = twin_axes(loop.plant)  # () for one twin, (nsim,) for a batch
-        self.nsim = self._axes[0] if self._axes else 1
+        (self.nsim,) = twin_axes(loop.plant)  # every plant is a batch (a single run of one)
         nj = len(self.names)
         self.Ts, self.dt, self.nstep = loop.Ts, loop.plant.timestep, loop.nstep
         # the wiring the firmware knows: encoder signs and motor mountings of its calibration
@@ -449,7 +448,7 @@ class Supervisor(TickStage):
         return rows(np.asarray(a, dtype=float), self.nsim)
 
     def _out(self, a: NDArray[Any]) -> NDArray[Any]:
-        return as_plant(a, self._axes)
+        return a  # rows of twins are the plant's shape (every plant is a batch)
 
     # -------------------------------------------------------------- TickStage
     def command(
@@ -852,7 +851,7 @@ class Supervisor(TickStage):
         """``supervisor_state``, ``supervisor_reason``, ``supervisor_trip_t`` at ``t_k``."""
 
         def out(a: NDArray[Any]) -> NDArray[Any]:
-            return as_plant(a, self._axes).copy()
+            return a.copy()
 
         return {
             "supervisor_state": out(self.state),
