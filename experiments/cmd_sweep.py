@@ -740,7 +740,7 @@ def run_sweep(
     default :data:`experiments.execute.BATCH_CHUNK`; a group's first plants are smaller,
     :data:`experiments.execute.FIRST_CHUNK`, so the first rows come in seconds), with
     ``status.json`` updated then; the progress bar moves within a chunk too (ticks done, on
-    the batch and inline backends); records are kept only with ``records``.  What the sweep
+    every backend); records are kept only with ``records``.  What the sweep
     holds is bounded whatever the number of cases: the cases are built one at a time (twice:
     once to check and hash them all before ``out`` changes, then as the executor takes them),
     the executor holds a few chunks (:func:`experiments.execute.execute_chunks`), the store
@@ -982,13 +982,16 @@ def _execute(
         dynamic_ncols=True,
     )
     computed = 0
-    shown = [0]  # cases of the running task the bar shows already (whole cases)
+    partial = [0.0]  # cases' worth done in the tasks not finished yet (the executor's report)
 
-    def within(cases: float) -> None:  # the bar moves within a chunk, a case at a time
-        whole = int(cases)
-        if whole > shown[0]:
-            bar.update(whole - shown[0])
-            shown[0] = whole
+    def show() -> None:  # the bar moves forward only, a whole case at a time, never past done
+        at = skipped + computed + int(partial[0])
+        if at > bar.n:
+            bar.update(at - bar.n)
+
+    def within(cases: float) -> None:  # the bar moves within a chunk
+        partial[0] = cases
+        show()
 
     extra: dict[str, Any] = {"worker_timeout": worker_timeout} if backend == "dask" else {}
     results = execute_chunks(
@@ -1009,8 +1012,8 @@ def _execute(
             cases = [pending.pop(r.spec.hash) for r in chunk_results]
             store.add_many(chunk_results, cases)
             computed += len(chunk_results)
-            bar.update(len(chunk_results) - shown[0])
-            shown[0] = 0
+            partial[0] = 0.0  # until the executor reports the tasks still running
+            show()
             store.write_status(
                 "running", total=len(order), done=skipped + computed, started=started
             )

@@ -27,7 +27,8 @@ Chunks bound the memory whatever the number of cases: the specs are read from th
 as the run goes (a generator is never listed; what waits is a few chunks: :func:`_tasks`), a
 chunk's plant, controller and records live only while it runs, and the chunks set how often
 results arrive (a group's first chunk is small, :data:`FIRST_CHUNK`, the next ones ``chunk``,
-so the first rows come in seconds): :func:`execute_chunks` yields
+so the first rows come in seconds; on every backend a progress report moves within a chunk, from
+the ticks done, :data:`Progress`): :func:`execute_chunks` yields
 the results of each finished task together (a sweep writes them to its store in one write),
 and :func:`execute` one by one.  With
 ``records=False`` the records are dropped as soon as a task is scored (in the worker, for the
@@ -43,7 +44,10 @@ import itertools
 import math
 import multiprocessing
 import os
+import queue
+import threading
 import time
+import uuid
 from collections.abc import Callable, Iterable, Iterator, Sized
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any
@@ -60,6 +64,7 @@ __all__ = [
     "BATCH_CHUNK",
     "DASK_WORKER_TIMEOUT_S",
     "DaskWorkerError",
+    "TaskTicks",
     "execute",
     "execute_chunks",
     "run_one",
@@ -97,9 +102,17 @@ HELD_CHUNKS: int = 4
 TASKS_IN_FLIGHT: int = 2
 
 
-#: A progress report: called with the cases' worth of work done so far in the task that is
-#: running (from 0 to its number of specs, a float: ticks done / ticks of the run x twins).
+#: A progress report: called with the cases' worth of work done so far in the tasks whose
+#: results are not yielded yet (a float: ticks done / ticks of the run x twins, summed over
+#: those tasks; one task at a time on the inline and batch backends, every task in flight on the
+#: pool and Dask backends).
 Progress = Callable[[float], None]
+
+#: Seconds between two progress reports of a task running in another process (a pool or Dask
+#: worker): the bar moves within a chunk without a message per tick.
+REPORT_EVERY_S: float = 0.25
+#: Least seconds between two looks of the pool and Dask backends at their workers' reports.
+POLL_S: float = 0.1
 
 
 def run_one(spec: RunSpec, progress: Progress | None = None) -> RunResult:
@@ -205,10 +218,12 @@ def execute_chunks(
     """As :func:`execute`, yielding the results of each finished task together (one list per
     batched chunk, per group of inline specs of a Dask task, or per single spec).
 
-    ``progress`` (inline and batch backends: the tasks that run in this process) is called
-    after every control tick of the task that is running with the cases' worth of it done
-    (:data:`Progress`), so a progress bar moves within a chunk; the pool and Dask backends
-    report finished tasks only (their first tasks are small: ``first_chunk``).
+    ``progress`` is called with the cases' worth done in the tasks not yielded yet
+    (:data:`Progress`), so a progress bar moves within a chunk: on the inline and batch
+    backends after every control tick of the task that is running, on the pool and Dask
+    backends as their workers report the ticks of the tasks in flight (every
+    :data:`REPORT_EVERY_S` s, :class:`TaskTicks`); each backend's first tasks are small
+    (``first_chunk``), so the first results come early too.
 
     ``specs`` is read as the run goes: the specs of a batch group wait until ``chunk`` of them
     are in (one batched plant), at most :data:`HELD_CHUNKS` chunks' worth in all groups still
@@ -239,7 +254,7 @@ def execute_chunks(
     if backend == "inline":
         return ([_keep(run_one(s, progress), records)] for s in specs)
     if backend == "processes":
-        return _processes(specs, workers, chunk, records, total, first_chunk)
+        return _processes(specs, workers, chunk, records, total, first_chunk, progress)
     if backend == "batch":
         return _batched(specs, nthread, chunk, records, first_chunk, progress)
     if scheduler is None:
@@ -254,6 +269,7 @@ def execute_chunks(
         DASK_WORKER_TIMEOUT_S if worker_timeout is None else worker_timeout,
         total,
         first_chunk,
+        progress,
     )
 
 
@@ -339,12 +355,16 @@ def run_task(
 
 
 def run_task_detached(
-    task: tuple[bool, list[RunSpec]], nthread: int = 1, records: bool = True
+    task: tuple[bool, list[RunSpec]],
+    nthread: int = 1,
+    records: bool = True,
+    ticks: Progress | None = None,
 ) -> list[RunResult]:
     """:func:`run_task` for another process: the results without their specs (the caller holds
     them; a spec travels as its dict and is validated again on arrival, about 1 ms each), to
-    be put back with :func:`_attach`."""
-    results = run_task(task, nthread, records)
+    be put back with :func:`_attach`.  ``ticks``: the task's progress report back to the caller
+    (:class:`TaskTicks`), None: none."""
+    results = run_task(task, nthread, records, ticks)
     for r in results:
         r.spec = None
     return results
@@ -358,6 +378,100 @@ def _attach(results: list[RunResult], task: tuple[bool, list[RunSpec]]) -> list[
     for r, s in zip(results, specs, strict=True):
         r.spec = s
     return results
+
+
+# ------------------------------------------------------------------ ticks of other processes
+#: The pool worker's channel back to the parent (set by :func:`_init_pool_worker`), None
+#: elsewhere.
+_POOL_TICKS: Any = None
+
+
+def _init_pool_worker(channel: Any) -> None:
+    """Pool initializer: the queue a worker's :class:`TaskTicks` report on (None: no report)."""
+    global _POOL_TICKS
+    _POOL_TICKS = channel
+
+
+class TaskTicks:
+    """A task's progress report from a worker (picklable; :data:`Progress`): ``(task, cases
+    done)`` back to the process that submitted it, at most every :data:`REPORT_EVERY_S` s.
+
+    Parameters
+    ----------
+    task : int
+        The task's number in its run.
+    topic : str or None
+        None: a process-pool worker, reporting on the queue its initializer was handed; else a
+        Dask worker, reporting as an event of this topic (``Worker.log_event``), which the
+        client is subscribed to.
+    every : float
+        Least seconds between two reports (default :data:`REPORT_EVERY_S` of the submitting
+        process).
+    """
+
+    def __init__(self, task: int, topic: str | None = None, every: float | None = None) -> None:
+        self.task = task
+        self.topic = topic
+        self.every = REPORT_EVERY_S if every is None else every
+        self._last = -math.inf
+
+    def __call__(self, cases: float) -> None:
+        now = time.monotonic()
+        if now - self._last < self.every:
+            return
+        self._last = now
+        if self.topic is None:
+            if _POOL_TICKS is not None:
+                _POOL_TICKS.put((self.task, float(cases)))
+            return
+        from distributed import get_worker
+
+        get_worker().log_event(self.topic, (self.task, float(cases)))
+
+
+class _InFlight:
+    """The cases' worth done in each task in flight, as its worker reports it (from any thread:
+    a Dask client's event handler), summed into one :data:`Progress` report by the thread that
+    runs the backend's loop."""
+
+    def __init__(self, progress: Progress) -> None:
+        self.progress = progress
+        self._done: dict[int, float] = {}
+        self._lock = threading.Lock()
+        self._shown = 0.0
+
+    def tick(self, task: int, cases: float) -> None:
+        """Task ``task`` has ``cases`` cases' worth done (a report of its worker)."""
+        with self._lock:
+            if task in self._done:
+                self._done[task] = max(self._done[task], cases)
+
+    def start(self, task: int) -> None:
+        """Task ``task`` was submitted."""
+        with self._lock:
+            self._done[task] = 0.0
+
+    def finish(self, task: int) -> None:
+        """Task ``task``'s results are in (its reports no longer count)."""
+        with self._lock:
+            self._done.pop(task, None)
+
+    def drain(self, channel: Any) -> None:
+        """Take every report waiting on a pool's queue."""
+        while True:
+            try:
+                task, cases = channel.get_nowait()
+            except (queue.Empty, OSError, ValueError):
+                return
+            self.tick(task, cases)
+
+    def report(self) -> None:
+        """Call the progress report with the sum, when it changed."""
+        with self._lock:
+            total = sum(self._done.values())
+        if total != self._shown:
+            self._shown = total
+            self.progress(total)
 
 
 # ------------------------------------------------------------------------------ processes
@@ -389,6 +503,7 @@ def _processes(
     records: bool,
     total: int | None,
     first_chunk: int,
+    progress: Progress | None = None,
 ) -> Iterator[list[RunResult]]:
 
     stream = iter(specs)
@@ -399,22 +514,44 @@ def _processes(
     if total is not None:
         n = max(1, min(n, total))
     tasks = _chunks(itertools.chain([first], stream), n, chunk, total=total, first=first_chunk)
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
-    inflight: dict[Future[list[RunResult]], tuple[bool, list[RunSpec]]] = {}
+    context = multiprocessing.get_context("spawn")
+    channel = None if progress is None else context.Queue()
+    flight = None if progress is None else _InFlight(progress)
+    pool = ProcessPoolExecutor(
+        max_workers=n,
+        mp_context=context,
+        initializer=_init_pool_worker,
+        initargs=(channel,),
+    )
+    inflight: dict[Future[list[RunResult]], tuple[int, tuple[bool, list[RunSpec]]]] = {}
+    numbers = itertools.count()
     try:
         while True:
             while len(inflight) < TASKS_IN_FLIGHT * n:  # the next tasks, as workers free up
                 task = next(tasks, None)
                 if task is None:
                     break
-                inflight[pool.submit(run_task_detached, task, 1, records)] = task
+                number = next(numbers)
+                ticks = None if flight is None else TaskTicks(number)
+                if flight is not None:
+                    flight.start(number)
+                inflight[pool.submit(run_task_detached, task, 1, records, ticks)] = (number, task)
             if not inflight:
                 return
-            done, _ = wait(inflight, return_when=FIRST_COMPLETED)
+            poll = None if flight is None else max(REPORT_EVERY_S, POLL_S)
+            done, _ = wait(inflight, timeout=poll, return_when=FIRST_COMPLETED)
+            if flight is not None:
+                flight.drain(channel)
+                for fut in done:
+                    flight.finish(inflight[fut][0])
+                flight.report()
             for fut in done:
-                yield _attach(fut.result(), inflight.pop(fut))
+                yield _attach(fut.result(), inflight.pop(fut)[1])
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+        if channel is not None:
+            channel.close()
+            channel.cancel_join_thread()
 
 
 # ------------------------------------------------------------------------------ batch
@@ -481,12 +618,17 @@ def _dask(
     worker_timeout: float,
     total: int | None,
     first_chunk: int,
+    progress: Progress | None = None,
 ) -> Iterator[list[RunResult]]:
     from distributed import Client, wait
 
     own = not isinstance(scheduler, Client)
     client = Client(scheduler, timeout=worker_timeout) if own else scheduler
     address = getattr(client.scheduler, "address", scheduler)
+    flight = None if progress is None else _InFlight(progress)
+    topic = f"rehabtwin-ticks-{uuid.uuid4().hex}"  # this run's progress events
+    if flight is not None:
+        client.subscribe_topic(topic, lambda event: flight.tick(*event[1]))
 
     def no_workers(since: float) -> DaskWorkerError:
         return DaskWorkerError(
@@ -495,7 +637,8 @@ def _dask(
             f"{address}) and re-run: finished cases are kept"
         )
 
-    task_of: dict[Any, tuple[bool, list[RunSpec]]] = {}
+    task_of: dict[Any, tuple[int, tuple[bool, list[RunSpec]]]] = {}
+    numbers = itertools.count()
     try:
         stream = iter(specs)
         first = next(stream, None)
@@ -522,18 +665,27 @@ def _dask(
                 if task is None:
                     more = False
                     break
-                fut = client.submit(run_task_detached, task, nthread=1, records=records, pure=False)
-                task_of[fut] = task
+                number = next(numbers)
+                ticks = None if flight is None else TaskTicks(number, topic)
+                if flight is not None:
+                    flight.start(number)
+                fut = client.submit(
+                    run_task_detached, task, nthread=1, records=records, ticks=ticks, pure=False
+                )
+                task_of[fut] = (number, task)
             if not task_of:
                 return
+            poll = min(1.0 if flight is None else max(REPORT_EVERY_S, POLL_S), worker_timeout)
             try:  # distributed.wait raises on its timeout when nothing finished
-                done, _ = wait(
-                    list(task_of), timeout=min(1.0, worker_timeout), return_when="FIRST_COMPLETED"
-                )
+                done, _ = wait(list(task_of), timeout=poll, return_when="FIRST_COMPLETED")
             except TimeoutError:
                 done = set()
+            if flight is not None:
+                for fut in done:
+                    flight.finish(task_of[fut][0])
+                flight.report()
             for fut in done:
-                yield _attach(fut.result(), task_of.pop(fut))
+                yield _attach(fut.result(), task_of.pop(fut)[1])
             workers_now = _n_workers(client)
             n_workers = max(1, workers_now)  # workers that join get tasks too
             if done or workers_now > 0:
@@ -545,5 +697,7 @@ def _dask(
     finally:
         for fut in task_of:
             fut.cancel()
+        if flight is not None:
+            client.unsubscribe_topic(topic)
         if own:
             client.close()

@@ -139,6 +139,35 @@ def test_progress_moves_within_a_chunk() -> None:
     assert seen == [3 * k / n for k in range(1, n + 1)]
 
 
+@pytest.mark.parametrize("backend", ["processes", "dask"])
+def test_pool_and_dask_progress_moves_within_a_chunk(backend, monkeypatch) -> None:
+    """One task of 3 twins on one worker (another process, or a Dask worker): its ticks come
+    back while it runs (reports strictly between 0 and 3 cases before its results), not only
+    when it is done."""
+    monkeypatch.setattr(ex, "REPORT_EVERY_S", 0.0)  # every tick reports (taken at submit)
+    seen: list[float] = []
+    kw = {"chunk": 3, "first_chunk": 3, "progress": seen.append}
+    specs = _specs(3, duration=6.0)  # 240 ticks: the task outlasts a look at the reports
+    if backend == "processes":
+        chunks = execute_chunks(specs, backend="processes", workers=1, **kw)
+        first, before = next(iter(chunks)), list(seen)
+        chunks.close()  # type: ignore[attr-defined]
+    else:
+        distributed = pytest.importorskip("distributed")
+        with distributed.LocalCluster(
+            n_workers=1,
+            processes=False,
+            threads_per_worker=1,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+        ) as cluster:
+            chunks = execute_chunks(specs, backend="dask", scheduler=cluster, **kw)
+            first, before = next(iter(chunks)), list(seen)
+            chunks.close()  # type: ignore[attr-defined]
+    assert len(first) == 3
+    assert any(0.0 < x < 3.0 for x in before), before
+
+
 def test_first_rows_written_before_the_big_chunks_and_kept_on_interrupt(
     tmp_path, monkeypatch
 ) -> None:
