@@ -158,8 +158,7 @@ def test_pool_and_dask_progress_moves_within_a_chunk(backend, monkeypatch) -> No
             n_workers=1,
             processes=False,
             threads_per_worker=1,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
+            dashboard_address="127.0.0.1:0",  # in-process (inproc://): the HTTP server local
         ) as cluster:
             chunks = execute_chunks(specs, backend="dask", scheduler=cluster, **kw)
             first, before = next(iter(chunks)), list(seen)
