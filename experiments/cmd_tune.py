@@ -226,6 +226,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("tune", help="GWO pole tuning of the fuzzy PDC (Tables 5-8)")
     sub = p.add_subparsers(dest="tune_command", metavar="WHAT")
     sub.required = True
+    _add_article_campaigns(sub)
+    _add_coupled(sub)
+    _add_validate(sub)
+    _add_lmi_and_stability(sub)
+
+
+def _add_article_campaigns(sub: argparse._SubParsersAction) -> None:
+    """``tune table5 / table7 / campaign / article-poles / baselines``: the article's GWO
+    campaigns and their runs, one set of options."""
     for name, func, help_ in (
         ("table5", _table5, "E1: 16 shared poles, RMS_SIMU on the bench twin (Table 5)"),
         ("table7", _table7, "E2: 32 per-actuator poles, RMS_SIMU on the coupled twin (Table 7)"),
@@ -272,6 +281,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             help="GWO budgets instead of the article's five, e.g. 5x10,15x15",
         )
         q.set_defaults(func=func, outputs=_tune_outputs(name))
+
+
+def _add_coupled(sub: argparse._SubParsersAction) -> None:
+    """``tune coupled``: one GWO budget for every design on batched coupled twins."""
     q = sub.add_parser(
         "coupled",
         help="GWO of pdc, pdc-rules and pid on batched coupled twins, the same runs, agents and "
@@ -334,6 +347,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             clean=False,
         ),
     )
+
+
+def _add_validate(sub: argparse._SubParsersAction) -> None:
+    """``tune validate``: the shipped controllers on the nominal and held-out twins."""
     q = sub.add_parser(
         "validate",
         help="the shipped pdc, pdc-article and pid on the nominal and held-out coupled twins",
@@ -357,6 +374,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     q.set_defaults(
         func=_validate, outputs=declare("validation.md", "validation.json", command="tune validate")
     )
+
+
+def _add_lmi_and_stability(sub: argparse._SubParsersAction) -> None:
+    """``tune lmi`` (:mod:`experiments.lmi_runs`) and ``tune stability`` (the region-restricted
+    Lyapunov check of the shipped gains)."""
     from experiments.lmi_runs import register_cli as _lmi  # rehabtwin tune lmi (i26)
 
     _lmi(sub)

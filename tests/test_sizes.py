@@ -51,7 +51,6 @@ MAX_CODE_LINES = 80
 
 #: Functions still longer than :data:`MAX_CODE_LINES`: ``path::qualified name`` -> owner/reason.
 LONG: dict[str, str] = {
-    "experiments/cmd_tune.py::register": "i26 (tuning registration, in flight)",
     "experiments/tuning/coupled.py::tune_coupled": "i26 / i22c (tuning, in flight)",
 }
 
