@@ -4,10 +4,10 @@
   ``controllers``, ``experiments``, ``models``, ``benchmarks``, ``scripts``) runs over
   :data:`MAX_CODE_LINES` lines of code.  A *code line* is a non-blank line of the function's
   source, from its first statement after the docstring to its last line, that is not a comment
-  alone (a nested function's lines count in its parent too).  The functions still above the
-  limit are named in :data:`LONG` with their owner or reason; the list only shrinks: a listed
-  function that is no longer long (or no longer exists) fails the test too, so the list stays
-  true.
+  alone (a nested function's lines count in its parent too).  :data:`LONG` would name a
+  function still above the limit with its owner or reason; it is empty (every function is
+  within the limit).  A listed function that is no longer long (or no longer exists) fails the
+  test too, so the list stays true.
 * **``# fmt: skip``.**  The formatter is switched off only where a table's column alignment
   carries meaning.  Precisely: a ``# fmt: skip`` comment must end a logical line (one statement,
   or a compound statement's header) that spans at least two physical lines and is *aligned*: on
@@ -50,9 +50,7 @@ SKIP_DIRS: tuple[str, ...] = (*CODE_DIRS, "tests")
 MAX_CODE_LINES = 80
 
 #: Functions still longer than :data:`MAX_CODE_LINES`: ``path::qualified name`` -> owner/reason.
-LONG: dict[str, str] = {
-    "experiments/tuning/coupled.py::tune_coupled": "i26 / i22c (tuning, in flight)",
-}
+LONG: dict[str, str] = {}
 
 #: Files with ``# fmt: skip`` markers not yet cleaned: path -> count of unaligned markers.
 SKIP_FILES: dict[str, int] = {}

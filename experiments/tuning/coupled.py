@@ -781,6 +781,90 @@ def tuned_data(
     return {"format": "rehabtwin.tuned_pid/1", **common, "params": params}
 
 
+def _stored_runs(
+    designs: tuple[str, ...],
+    seeds: tuple[int, ...],
+    budget: CoupledBudget,
+    Ts: float,
+    run_dir: Path | None,
+) -> tuple[dict[tuple[str, int], dict[str, Any]], list[tuple[str, int]]]:
+    """The GWO runs ``run_dir`` holds already (written by the same design, seed, budget and Ts;
+    None: none reused), by ``(design, seed)``, and the ``(design, seed)`` runs still to do."""
+    results: dict[tuple[str, int], dict[str, Any]] = {}
+    todo = []
+    for name in designs:
+        for seed in seeds:
+            key = _run_key(name, seed, budget, Ts)
+            f = None if run_dir is None else run_dir / f"{name}_{seed}.json"
+            if f is not None and f.exists():
+                try:
+                    old = json.loads(f.read_text(encoding="utf-8"))
+                except (OSError, ValueError):
+                    old = {}
+                if old.get("key") == key:
+                    results[(name, seed)] = old["result"]
+                    continue
+            todo.append((name, seed))
+    return results, todo
+
+
+def _run_gwo_jobs(
+    todo: list[tuple[str, int]],
+    budget: CoupledBudget,
+    Ts: float,
+    nthread: int,
+    progress: bool,
+    workers: int,
+    keep: Callable[[dict[str, Any]], None],
+) -> None:
+    """Run the GWO run of each ``(design, seed)`` of ``todo`` (``workers`` at a time, in
+    processes), each result handed to ``keep`` as it finishes."""
+    jobs = [
+        (
+            n,
+            s,
+            budget.iterations,
+            budget.agents,
+            budget.leaders,
+            Ts,
+            nthread,
+            progress and workers == 1,
+        )
+        for n, s in todo
+    ]
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+            for fut in as_completed([ex.submit(_gwo_job, j) for j in jobs]):
+                keep(fut.result())
+    else:
+        for j in jobs:
+            keep(_gwo_job(j))
+
+
+def _selected_per_design(
+    designs: tuple[str, ...],
+    seeds: tuple[int, ...],
+    results: dict[tuple[str, int], dict[str, Any]],
+    Ts: float,
+    budget: CoupledBudget,
+    command: str,
+) -> dict[str, dict[str, Any]]:
+    """Per design: its runs, the one with the lowest tuning cost (``best``) and the tuned file's
+    data (:func:`tuned_data`)."""
+    per: dict[str, dict[str, Any]] = {}
+    for name in designs:
+        d = DESIGNS[name]
+        runs = [results[(name, s)] for s in seeds]
+        best = min(runs, key=lambda r: r["cost"])
+        per[name] = {
+            "design": d,
+            "best": best,
+            "runs": runs,
+            "data": tuned_data(d, best, Ts=Ts, budget=budget, command=command, runs=runs),
+        }
+    return per
+
+
 def _gwo_job(job: tuple[str, int, int, int, str, float, int, bool]) -> dict[str, Any]:
     """One GWO run of a design (a process-pool task): ``(design, seed, iterations, agents,
     leaders, Ts, nthread, progress)``."""
@@ -879,21 +963,7 @@ def tune_coupled(
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
     run_dir = None if out is None else Path(out) / "runs"
-    results: dict[tuple[str, int], dict[str, Any]] = {}
-    todo = []
-    for name in designs:
-        for seed in seeds:
-            key = _run_key(name, seed, budget, Ts)
-            f = None if run_dir is None else run_dir / f"{name}_{seed}.json"
-            if resume and f is not None and f.exists():
-                try:
-                    old = json.loads(f.read_text(encoding="utf-8"))
-                except (OSError, ValueError):
-                    old = {}
-                if old.get("key") == key:
-                    results[(name, seed)] = old["result"]
-                    continue
-            todo.append((name, seed))
+    results, todo = _stored_runs(designs, seeds, budget, Ts, run_dir if resume else None)
 
     def keep(res: dict[str, Any]) -> None:
         name, seed = res["design"], int(res["seed"])
@@ -905,40 +975,10 @@ def tune_coupled(
                 run_dir / f"{name}_{seed}.json", json.dumps(doc, indent=2, default=_jsonable) + "\n"
             )
 
-    jobs = [
-        (
-            n,
-            s,
-            budget.iterations,
-            budget.agents,
-            budget.leaders,
-            Ts,
-            nthread,
-            progress and workers == 1,
-        )
-        for n, s in todo
-    ]
-    if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-            for fut in as_completed([ex.submit(_gwo_job, j) for j in jobs]):
-                keep(fut.result())
-    else:
-        for j in jobs:
-            keep(_gwo_job(j))
-
+    _run_gwo_jobs(todo, budget, Ts, nthread, progress, workers, keep)
     model = TSModel.article()
     ref = EllipseReference()
-    per: dict[str, dict[str, Any]] = {}
-    for name in designs:
-        d = DESIGNS[name]
-        runs = [results[(name, s)] for s in seeds]
-        best = min(runs, key=lambda r: r["cost"])
-        per[name] = {
-            "design": d,
-            "best": best,
-            "runs": runs,
-            "data": tuned_data(d, best, Ts=Ts, budget=budget, command=command, runs=runs),
-        }
+    per = _selected_per_design(designs, seeds, results, Ts, budget, command)
     if out is not None:  # the tuned parameters first: the validation below takes a while
         Path(out).mkdir(parents=True, exist_ok=True)
         for v in per.values():
