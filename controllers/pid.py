@@ -61,10 +61,10 @@ from numpy.typing import ArrayLike, NDArray
 from controllers.compensation import (
     COMPENSATION_REFERENCE,
     compensation_scale,
-    deadzone_inverse,
     scale_compensation,
 )
 from controllers.feedforward import chain_map
+from controllers.pid_kernel import GAINS, pid_tick
 from controllers.preview import BlockPreview
 from controllers.shipped import check_period, joint_columns, load_shipped
 from twin.units import PWM_MAX
@@ -378,11 +378,32 @@ def best_omega(model: MotorModel, *, Ts: float, tf_ratio: float = 0.5, n: int = 
 #: The shipped tuned gains of :class:`PID` (``controllers/data/tuned_pid.json``).
 TUNED_PID_FILE = "data/tuned_pid.json"
 
+_EMPTY = np.empty(0)  # the last measurement before the first tick (not read)
+
 
 class _Preview(Protocol):
     joint_names: tuple[str, ...]
 
     def joint(self, t: NDArray[np.float64]) -> NDArray[np.float64]: ...
+
+
+class _Gain:
+    """A gain of :class:`PID` (a read-only float array): setting it drops the controller's cached
+    gain rows (an edit in place, which would not reach them, raises)."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.attr = "_" + name
+
+    def __get__(self, obj: Any, objtype: Any = None) -> NDArray[np.float64]:
+        if obj is None:  # the class's attribute: the descriptor itself
+            return self  # type: ignore[return-value]
+        return getattr(obj, self.attr)
+
+    def __set__(self, obj: Any, value: ArrayLike) -> None:
+        a = np.array(value, dtype=float)
+        a.setflags(write=False)
+        setattr(obj, self.attr, a)
+        obj._gains = None
 
 
 class PID:
@@ -415,6 +436,15 @@ class PID:
     joint : sequence of int, optional
         Columns of the preview reference that are this controller's joints.
     """
+
+    # the gains, one row each of the compiled tick's gain array (controllers.pid_kernel.GAINS)
+    kp = _Gain()
+    ki = _Gain()
+    kd = _Gain()
+    kv = _Gain()
+    kc = _Gain()
+    deadzone = _Gain()
+    kaw = _Gain()
 
     def __init__(
         self,
@@ -460,6 +490,7 @@ class PID:
         if np.any(arrs["deadzone"] >= u_max):
             raise ValueError(f"deadzone compensation must be below u_max = {u_max} counts")
         self.Ts = float(Ts)
+        self._gains: tuple[tuple[int, ...], tuple[int, ...], NDArray[np.float64]] | None = None
         self.kp, self.ki, self.kd = arrs["kp"], arrs["ki"], arrs["kd"]
         self.kv, self.kc, self.deadzone = arrs["kv"], arrs["kc"], arrs["deadzone"]
         self.tf = 0.5 * self.Ts if tf is None else float(tf)
@@ -488,36 +519,106 @@ class PID:
         """Zero the integrator and the derivative filter; forget the past samples (and any
         outer loop's preview)."""
         self._preview = None  # the reference's preview (use_preview, or made at the first tick)
+        # the state per element of the command's shape, flat (a float: the same for every one)
         self._i: NDArray[np.float64] | float = 0.0
         self._d: NDArray[np.float64] | float = 0.0
         self._y1: NDArray[np.float64] | None = None
         self._r1: NDArray[np.float64] | None = None
+        self._shape: tuple[int, ...] | None = None  # the command's shape at the last tick
+        # the preview block last read, its ṙ and tanh(ṙ / v_c) (rows: ticks)
+        self._block: tuple[NDArray[np.float64], ...] | None = None
 
     def compute(
         self, t: float, measurement: NDArray[np.float64], reference: NDArray[np.float64]
     ) -> NDArray[np.float64]:
-        """PWM counts, shape of ``measurement`` ``(..., n_joints)``; angles in rad."""
+        """PWM counts, shape of ``measurement`` ``(..., n_joints)`` broadcast with the gains';
+        angles in rad.  One compiled pass over the elements (:func:`controllers.pid_kernel.
+        pid_tick`, the module doc's law, bit-identical to its numpy formulas)."""
         y = np.asarray(measurement, dtype=float)
         if y.shape[-1] != self.n_joints:
             raise ValueError(f"measurement must end with {self.n_joints} joints, got {y.shape}")
-        r = np.broadcast_to(np.asarray(reference, dtype=float), y.shape)
+        r = np.asarray(reference, dtype=float)
+        if r.shape != y.shape:
+            np.broadcast_to(r, y.shape)  # raises where the reference does not fit
         if self.reference is not None:
-            if self._preview is None or self._preview.reference is not self.reference:
-                self._preview = BlockPreview(self.reference, self.Ts, self.joint)
-            q0, q1 = self._preview.around(t)
-            rdot = np.broadcast_to((q1 - q0) / (2 * self.Ts), y.shape)
+            rdot, th = self._rates(t)
+            if rdot.shape != y.shape:
+                np.broadcast_to(rdot, y.shape)
         else:
-            rdot = np.zeros_like(y) if self._r1 is None else (r - self._r1) / self.Ts
-        e = r - y
-        dy = np.zeros_like(y) if self._y1 is None else y - self._y1
-        self._y1, self._r1 = y.copy(), np.array(r)
-        self._d = (self.tf * self._d - self.kd * dy) / (self.tf + self.Ts)
-        v = self.kp * e + self._i + self._d
-        v = v + self.kv * rdot + self.kc * np.tanh(rdot / self.coulomb_velocity)
-        v = deadzone_inverse(v, self.deadzone, self.deadzone_width, self.u_max)
-        u = np.clip(v, -self.u_max, self.u_max)
-        self._i = self._i + self.Ts * (self.ki * e + self.kaw * (u - v))
-        return u
+            rb = np.broadcast_to(r, y.shape)
+            rdot = np.zeros(y.shape) if self._r1 is None else (rb - self._r1) / self.Ts
+            self._r1 = np.array(rb)
+            th = np.tanh(rdot / self.coulomb_velocity)
+        shape, G = self._gain_rows(y.shape)
+        out = pid_tick(
+            G,
+            self._state(self._i, shape),
+            self._state(self._d, shape),
+            _EMPTY if self._y1 is None else self._state(self._y1, shape),
+            _flat(y, shape),
+            _flat(r, shape),
+            _flat(rdot, shape),
+            _flat(th, shape),
+            self._y1 is None,
+            self.Ts,
+            self.tf,
+            self.u_max,
+            self.deadzone_width,
+        )
+        self._i, self._d, self._y1 = out[1], out[2], out[3]
+        self._shape = shape
+        return out[0].reshape(shape)
+
+    def _rates(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The preview's ``ṙ = (r(t + Ts) − r(t − Ts)) / (2 Ts)`` (rad/s) and ``tanh(ṙ / v_c)``
+        at ``t``: from the block of the controller's own preview, computed once per block (the
+        same elementwise operations), or per tick from an outer loop's preview."""
+        pv = self._preview
+        if pv is None or pv.reference is not self.reference:
+            pv = self._preview = BlockPreview(self.reference, self.Ts, self.joint)
+        at = pv.block_at(t) if isinstance(pv, BlockPreview) else None
+        if at is None:
+            q0, q1 = pv.around(t)
+            rdot = (q1 - q0) / (2 * self.Ts)
+            return rdot, np.tanh(rdot / self.coulomb_velocity)
+        q, j = at
+        if self._block is None or self._block[0] is not q:
+            rd = (q[1] - q[0]) / (2 * self.Ts)
+            self._block = (q, rd, np.tanh(rd / self.coulomb_velocity))
+        return self._block[1][j], self._block[2][j]
+
+    def _gain_rows(self, shape: tuple[int, ...]) -> tuple[tuple[int, ...], NDArray[np.float64]]:
+        """The command's shape (``shape`` broadcast with the gains') and the gains per element,
+        rows :data:`controllers.pid_kernel.GAINS` (cached until a gain is set or the shape
+        changes)."""
+        g = self._gains
+        if g is None or g[0] != shape:
+            arrs = [getattr(self, "_" + k) for k in GAINS]
+            full = np.broadcast_shapes(shape, *(a.shape for a in arrs))
+            G = np.stack([np.broadcast_to(a, full).reshape(-1) for a in arrs])
+            g = self._gains = (shape, full, G)
+        return g[1], g[2]
+
+    def _state(self, x: NDArray[np.float64] | float, shape: tuple[int, ...]) -> NDArray[np.float64]:
+        """A state (flat over the last tick's shape, or one float) over the elements of
+        ``shape``, flat and contiguous."""
+        if isinstance(x, np.ndarray) and self._shape == shape:
+            return x
+        if isinstance(x, np.ndarray) and self._shape is not None:
+            x = x.reshape(self._shape)
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), shape)).reshape(-1)
+
+
+def _flat(a: NDArray[np.float64], shape: tuple[int, ...]) -> NDArray[np.float64]:
+    """``a`` (broadcastable to ``shape``) as a flat contiguous array that element ``e`` of
+    ``shape`` reads at ``e % a.size``: ``a`` itself where its shape, leading ones dropped, ends
+    ``shape`` (a per-joint reference over the twins), else ``a`` broadcast and copied."""
+    s = a.shape
+    while s and s[0] == 1:
+        s = s[1:]
+    if s != shape[len(shape) - len(s) :]:
+        a = np.broadcast_to(a, shape)
+    return np.ascontiguousarray(a).reshape(-1)
 
 
 def load_tuned_pid(path: str | Path | None = None) -> dict[str, Any]:

@@ -47,13 +47,25 @@ class BlockPreview:
 
     def around(self, t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(r(t − Ts), r(t + Ts))``, each of shape (n_joints,)."""
+        at = self.block_at(t)
+        if at is not None:
+            q, j = at
+            return q[0, j], q[1, j]
         h = self.Ts
-        k = round(t / h)
-        if k >= 0 and k * h == t:
-            if self._q is None or not (self._k0 <= k < self._k0 + self.block):
-                tk = np.arange(k, k + self.block) * h
-                q = self._sample(np.concatenate([tk - h, tk + h]))
-                self._q, self._k0 = q.reshape(2, self.block, -1), k
-            return self._q[0, k - self._k0], self._q[1, k - self._k0]
         q = self._sample(np.array([t - h, t + h]))
         return q[0], q[1]
+
+    def block_at(self, t: float) -> tuple[NDArray[np.float64], int] | None:
+        """The block serving the tick at ``t`` (s) and the tick's row in it, ``(q, j)``:
+        ``q[0, j], q[1, j] = r(t − Ts), r(t + Ts)``, ``q`` of shape (2, block, n_joints) and a
+        new array for each block sampled (what a controller derives from a block it can keep
+        until ``q`` changes); ``None`` for a time off the tick grid."""
+        h = self.Ts
+        k = round(t / h)
+        if not (k >= 0 and k * h == t):
+            return None
+        if self._q is None or not (self._k0 <= k < self._k0 + self.block):
+            tk = np.arange(k, k + self.block) * h
+            q = self._sample(np.concatenate([tk - h, tk + h]))
+            self._q, self._k0 = q.reshape(2, self.block, -1), k
+        return self._q, k - self._k0
