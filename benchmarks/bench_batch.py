@@ -3,7 +3,8 @@
 Run: ``.venv/bin/python benchmarks/bench_batch.py [--nsim 8] [--repeats 3] [--build 256]``.
 
 In one process, for ``nsim`` coupled twins of different payloads along the article's ellipse with
-the joint PID (12 s at Ts = 0.05 s):
+the shipped joint PID (``pid``, :func:`controllers.pid.tuned_pid`; 12 s at the assumed Ts =
+0.025 s, ``twin.constants.ARTICLE_TS_ASSUMED_S``):
 
 * ``raw``: the best alternative, ``mujoco.batch`` stepping the same models with the voltages the
   loop computed (replayed, ``ctrl`` set and ``step(nstep)`` per tick, nothing else); its build is
@@ -13,7 +14,8 @@ the joint PID (12 s at Ts = 0.05 s):
   excluded;
 * ``sequential``: one single run (a batch of one) after another (for reference).
 
-Medians over ``repeats``; ratios batched / raw (1.0 = no overhead).  With ``--build N`` it also
+Medians over ``repeats``; ratios batched / raw (1.0 = no overhead), in wall time and in this
+process's CPU time (all threads; fairer on a shared machine).  With ``--build N`` it also
 measures, each in a fresh subprocess (so memory is not shared), building N twins by one compile
 per twin (parse + compile one model per twin, then the ``Batch``) and by
 ``BatchedPlant`` (one compile per structure, model copies): wall time and resident memory added.
@@ -32,15 +34,18 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
-from controllers.pid import JointPID
+from controllers.pid import tuned_pid
 from models import scene_path
 from twin.batch import BatchedPlant
 from twin.config import TwinConfig
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 from twin.loop import run_closed_loop
 from twin.references import EllipseReference
 
 DURATION = 12.0
-TS = 0.05
+#: CPU s (this process, all its threads) of each raw stepping and each BatchedPlant loop.
+RAW_CPU: list[float] = []
+LOOP_CPU: list[float] = []
 
 _BUILD = r"""
 import sys, time
@@ -102,10 +107,11 @@ def raw_batch(
     qpos, ctrl = b.bind("qpos"), b.bind("ctrl")
     qpos[:] = q_start
     b.forward()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for v in volts:
         ctrl[:] = v
         b.step(nstep=per_tick)
+    RAW_CPU.append(time.process_time() - c0)
     return build, time.perf_counter() - t0
 
 
@@ -125,9 +131,11 @@ def main() -> None:
         plant = BatchedPlant("coupled", configs, nthread=args.nthread)
         tb_build.append(time.perf_counter() - t0)
         per_tick = round(TS / plant.timestep)
-        t0 = time.perf_counter()
-        rec = run_closed_loop(plant, JointPID(Ts=TS), ref, duration=DURATION, Ts=TS)
+        pid = tuned_pid(Ts=TS, reference=ref)
+        t0, c0 = time.perf_counter(), time.process_time()
+        rec = run_closed_loop(plant, pid, ref, duration=DURATION, Ts=TS)
         tb_loop.append(time.perf_counter() - t0)
+        LOOP_CPU.append(time.process_time() - c0)
         plant.reset(rec["q"][0])
         q_start = plant._qpos.copy()
         volts = np.zeros((len(rec), args.nsim, plant.models[0].nu))
@@ -137,16 +145,18 @@ def main() -> None:
         traw_step.append(s)
         if not args.no_sequential:
             plants = [BatchedPlant.from_scene("coupled", c) for c in configs]
+            pids = [tuned_pid(Ts=TS, reference=ref) for _ in configs]
             t0 = time.perf_counter()
-            for p in plants:  # one single run after another: batches of one
-                run_closed_loop(p, JointPID(Ts=TS), ref, duration=DURATION, Ts=TS, single=True)
+            for p, pid in zip(plants, pids, strict=True):  # single runs: batches of one
+                run_closed_loop(p, pid, ref, duration=DURATION, Ts=TS, single=True)
             tsq.append(time.perf_counter() - t0)
     med = statistics.median
     bb, bl, rb, rs = med(tb_build), med(tb_loop), med(traw_build), med(traw_step)
     steps = args.nsim * round(DURATION / TS) * per_tick
     print(
         f"{args.nsim} coupled twins x {DURATION:.0f} s at Ts = {TS} s ({steps} physics steps), "
-        f"{os.cpu_count()} CPUs, nthread {args.nthread}, {args.repeats} repeats (medians)"
+        f"{os.cpu_count()} CPUs, nthread {args.nthread}, {args.repeats} repeats (medians); load "
+        "average (1, 5, 15 min) " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
     )
     print(
         f"  raw mujoco.batch  build {rb:7.3f} s  stepping {rs:7.3f} s "
@@ -157,6 +167,11 @@ def main() -> None:
         f"({steps / bl / 1e3:8.1f} k steps/s)"
     )
     print(f"  ratio batched / raw, stepping only : {bl / rs:5.2f}x  (throughput {rs / bl:5.1%})")
+    lc, rc = med(LOOP_CPU), med(RAW_CPU)
+    print(
+        f"  the same in CPU time (all threads) : {lc / rc:5.2f}x  (loop {lc:7.3f} s, raw "
+        f"{rc:7.3f} s; a loaded machine stalls the threads' waits in wall time, not in CPU)"
+    )
     print(
         f"  ratio batched / raw, build included: {(bb + bl) / (rb + rs):5.2f}x  "
         f"(throughput {(rb + rs) / (bb + bl):5.1%})"

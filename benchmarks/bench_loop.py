@@ -7,13 +7,14 @@ shipped tracking PDC (TS-map inverse feed-forward, integral PDC feedback, compen
 article's ellipse, built by :func:`experiments.running.build_parts` with the twin's sensing stages
 (:func:`~experiments.running.build_stages`: encoder noise, integer duty, computation delay at
 their defaults) and driven by :func:`twin.loop.run_closed_loop` (measure, stages, controller,
-driver, read-outs, record, validity check, 40 physics steps per tick). The best alternative is the
-physics alone: the same compiled model replaying the voltages the loop applied, ``d.ctrl`` set and
-``mj_step(m, d, 40)`` per tick and nothing else. The same comparison is made for the main job
-without the sensing stages (what they cost) and for the joint PID (``pid``) for reference. All
-variants run in this process, interleaved, so machine load hits them alike; times are this
-process's CPU time (``time.process_time``: fairer than wall time on a shared machine), medians over
-``--repeats``; the load average is printed beside them. The ratio loop / raw is the cost of
+driver, read-outs, record, validity check, 50 physics steps per tick at Ts = 0.025 s). The best
+alternative is the physics alone: the same compiled model replaying the voltages the loop
+applied, ``d.ctrl`` set and ``mj_step(m, d, 50)`` per tick and nothing else. The same
+comparison is made for the main job without the sensing stages (what they cost) and for the
+joint PID (``pid``) for reference. All variants run in this process, interleaved, so machine
+load hits them alike; times are this process's CPU time (``time.process_time``: fairer than
+wall time on a shared machine), medians over ``--repeats``; the load average is printed beside
+them. The ratio loop / raw is the cost of
 everything that is not physics (aim <= 1.3x for the main job and pid, issue 23); the
 controller's own cost per tick is printed beside it.
 """
@@ -35,9 +36,31 @@ from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 from twin.loop import run_closed_loop
 
 
-def bench_run(spec: RunSpec, stages: bool = True) -> tuple[float, np.ndarray, np.ndarray, object]:
-    """(CPU s of run_closed_loop, voltages applied per tick, q at t = 0, plant)."""
+def numpy_tick(controller: object) -> object:
+    """``controller`` (a :class:`controllers.pid.PID`) ticked by the numpy formulas it ran before
+    the compiled tick (frozen in ``tests/pid_reference.py``, bit-identical): the code before,
+    timed in the same run."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from pid_reference import ReferencePID
+
+    controller.__class__ = ReferencePID
+    return controller
+
+
+def parts(spec: RunSpec, before: bool = False) -> tuple:
+    """(plant, controller, reference) of ``spec``; ``before``: the PID's numpy tick."""
     plant, controller, reference = build_parts(spec)
+    return plant, numpy_tick(controller) if before else controller, reference
+
+
+def bench_run(
+    spec: RunSpec, stages: bool = True, before: bool = False
+) -> tuple[float, np.ndarray, np.ndarray, object]:
+    """(CPU s of run_closed_loop, voltages applied per tick, q at t = 0, plant)."""
+    plant, controller, reference = parts(spec, before)
     stages = build_stages(spec) if stages else []
     t0 = time.process_time()
     rec = run_closed_loop(
@@ -46,9 +69,11 @@ def bench_run(spec: RunSpec, stages: bool = True) -> tuple[float, np.ndarray, np
     return time.process_time() - t0, rec["voltage"], rec["q"][0], plant
 
 
-def bench_controller(spec: RunSpec, q: np.ndarray, q_ref: np.ndarray) -> float:
+def bench_controller(
+    spec: RunSpec, q: np.ndarray, q_ref: np.ndarray, before: bool = False
+) -> float:
     """CPU s of the controller alone over the recorded measurements."""
-    _, controller, _ = build_parts(spec)
+    _, controller, _ = parts(spec, before)
     controller.reset()
     t0 = time.process_time()
     for k in range(len(q)):
@@ -153,19 +178,30 @@ def bench_build(n: int = 20) -> tuple[float, float, float]:
     return hit, (time.perf_counter() - t0) / n * 1e3, uncached
 
 
+#: The loop variants: the main job, without its sensing stages, the joint PID, and the joint PID
+#: ticked by its numpy formulas of before the compiled tick (the code before, same run).
+JOBS: tuple[str, ...] = ("pdc", "pdc, no stages", "pid", "pid, numpy tick (before)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--duration", type=float, default=60.0, help="s per run (default 60)")
+    parser.add_argument(
+        "--only",
+        nargs="+",
+        choices=JOBS,
+        help="these loop variants only, and not the single run, read-outs and build parts",
+    )
     args = parser.parse_args()
     jobs = {
-        "pdc": RunSpec(plant="coupled", controller="pdc", Ts=TS, duration=args.duration),
-        "pdc, no stages": RunSpec(plant="coupled", controller="pdc", Ts=TS, duration=args.duration),
-        "pid": RunSpec(plant="coupled", controller="pid", Ts=TS, duration=args.duration),
+        name: RunSpec(plant="coupled", controller=name.split(",")[0], Ts=TS, duration=args.duration)
+        for name in (args.only or JOBS)
     }
-    for spec in jobs.values():  # warm: compiled kernels, TS model, caches
-        bench_run(spec.replace(duration=0.2))
-    bench_single(jobs["pid"].replace(duration=0.2))  # the batch's template and kernels too
+    for name, spec in jobs.items():  # warm: compiled kernels, TS model, caches
+        bench_run(spec.replace(duration=0.2), before="before" in name)
+    if not args.only:
+        bench_single(jobs["pid"].replace(duration=0.2))  # the batch's template and kernels too
     walls: dict[str, dict[str, list[float]]] = {
         k: {"loop": [], "raw": [], "ctrl": []} for k in jobs
     }
@@ -173,12 +209,14 @@ def main() -> None:
     single: dict[str, list[float]] = {"batch1": [], "raw": []}
     identical = True
     for _ in range(args.repeats):
-        t_batch1, t_raw, same = bench_single(jobs["pid"])
-        single["batch1"].append(t_batch1)
-        single["raw"].append(t_raw)
-        identical &= same
+        if not args.only:
+            t_batch1, t_raw, same = bench_single(jobs["pid"])
+            single["batch1"].append(t_batch1)
+            single["raw"].append(t_raw)
+            identical &= same
         for name, spec in jobs.items():
-            wall, volts, q0, plant = bench_run(spec, stages="no stages" not in name)
+            before = "before" in name
+            wall, volts, q0, plant = bench_run(spec, "no stages" not in name, before)
             per_tick = round(spec.Ts / plant.timestep)
             nsteps = len(volts) * per_tick
             walls[name]["loop"].append(wall)
@@ -186,7 +224,7 @@ def main() -> None:
             rec = run_closed_loop(
                 *build_parts(spec), duration=spec.duration, Ts=spec.Ts, stages=build_stages(spec)
             )
-            walls[name]["ctrl"].append(bench_controller(spec, rec["q_meas"], rec["q_ref"]))
+            walls[name]["ctrl"].append(bench_controller(spec, rec["q_meas"], rec["q_ref"], before))
     ticks = round(args.duration / TS)
     print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     print(
@@ -197,11 +235,14 @@ def main() -> None:
         loop, raw, ctrl = (statistics.median(w[k]) for k in ("loop", "raw", "ctrl"))
         label = {"pdc": "main job (pdc)", "pid": "joint PID (pid)"}.get(name, name)
         print(
-            f"  {label:16s} run_closed_loop {loop:7.3f} s  raw mj_step {raw:7.3f} s  "
+            f"  {label:24s} run_closed_loop {loop:7.3f} s  raw mj_step {raw:7.3f} s  "
             f"ratio loop / raw = {loop / raw:5.2f}x  (controller {ctrl / ticks * 1e6:6.1f} us "
             f"per tick, physics {raw / ticks * 1e6:6.1f} us per tick)"
         )
 
+    print("load average (1, 5, 15 min) after: " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
+    if args.only:
+        return
     t_batch1, t_raw = (statistics.median(single[k]) for k in ("batch1", "raw"))
     print(
         f"  single run (pid, stages; CPU s): the one assembly's batch of one {t_batch1:7.3f} s, "

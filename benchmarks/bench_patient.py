@@ -2,15 +2,17 @@
 
 Run: ``.venv/bin/python benchmarks/bench_patient.py [--repeats 5] [--nsim 16]``.
 
-Variants, all ``pid`` on the coupled twin along the article's ellipse at Ts = 0.02 s with the
-twin's sensing stages, the closed loop alone timed (plant and controller built before), in this
-process, interleaved, medians over the repeats:
+Variants, all ``pid`` on the coupled twin along the article's ellipse at the assumed Ts
+(``twin.constants.ARTICLE_TS_ASSUMED_S`` = 0.025 s) with the twin's sensing stages, the closed
+loop alone timed (plant and controller built before), in this process, interleaved, medians
+over the repeats:
 
 * ``no arm``: the main job's loop (no patient);
-* ``arm, relaxed``: the arm attached, the muscle drive stage at its default 1 ms period (20
-  substep interrupts per tick);
-* ``arm, drive at Ts``: the arm with ``patient.drive_period = Ts`` (one update per tick), which
-  separates the arm's physics from the interrupt segmentation;
+* ``arm, relaxed``: the arm attached, the muscle drive stage at its default 1 ms period (25
+  substep interrupts per tick at Ts = 0.025 s);
+* ``arm, drive at Ts/2``: the arm with ``patient.drive_period = Ts / 2`` (two updates per tick;
+  the drive period is at most 0.02 s), which separates the arm's physics from the interrupt
+  segmentation;
 * ``arm, spastic + admittance``: the full therapy mode (reflex drive, force sensing, admittance);
 * batched: ``nsim`` arms of mixed profiles as ONE :class:`twin.batch.BatchedPlant` vs the same
   ``nsim`` runs inline, stiff and in the compliant mode (admittance K = 600 N/m from the force
@@ -22,6 +24,7 @@ Prints per-tick times (ms) and the ratios to ``no arm`` (and batch / inline).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -31,18 +34,19 @@ from experiments.assemble import assemble
 from experiments.execute import execute
 from experiments.running import run_spec
 from experiments.spec import RunSpec
+from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 
 DURATION = 2.0
 
 
 def _spec(twin: dict, compliance: dict | None = None) -> RunSpec:
-    return RunSpec(twin=twin, controller="pid", duration=DURATION, compliance=compliance)
+    return RunSpec(twin=twin, controller="pid", Ts=TS, duration=DURATION, compliance=compliance)
 
 
 VARIANTS: dict[str, RunSpec] = {
     "no arm": _spec({}),
     "arm, relaxed": _spec({"patient": {"profile": "relaxed"}}),
-    "arm, drive at Ts": _spec({"patient": {"profile": "relaxed", "drive_period": 0.02}}),
+    "arm, drive at Ts/2": _spec({"patient": {"profile": "relaxed", "drive_period": TS / 2}}),
     "arm, spastic + admittance": _spec(
         {"patient": {"profile": "spastic"}}, {"stiffness": 600.0, "damping": 60.0}
     ),
@@ -64,6 +68,11 @@ def _time(spec: RunSpec) -> float:
     return dt / round(spec.duration / spec.Ts)
 
 
+def load() -> str:
+    """The load average (1, 5, 15 min), printed beside the timings."""
+    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=5)
@@ -83,10 +92,11 @@ def main() -> None:
     base = statistics.median(times["no arm"])
     clock = "process CPU time" if args.cpu else "wall clock"
     print(
-        f"closed-loop tick ({clock}), pid, coupled, Ts 0.02 s ({args.repeats} repeats, median; the"
+        f"closed-loop tick ({clock}), pid, coupled, Ts {TS:g} s ({args.repeats} repeats, median; "
+        "the"
     )
     print("paired ratio is the median over the repeats of each repeat's own ratio, robust to the")
-    print("machine's load changing between repeats):")
+    print("machine's load changing between repeats); load average (1, 5, 15 min) " + load() + ":")
     for name, ts in times.items():
         med = statistics.median(ts)
         paired = statistics.median(a / b for a, b in zip(ts, times["no arm"], strict=True))

@@ -2,11 +2,11 @@
 
 Run: ``python benchmarks/bench_physics.py [--duration S] [--repeat N] [--md]``
 
-The excitation is fixed: the PWM commands (counts, one per 20 ms tick) of the main job
+The excitation is fixed: the PWM commands (counts, one per 25 ms tick) of the main job
 (``RunSpec(plant="coupled", controller="pdc", duration=4 pi)``, today's settings), replayed open
 loop on the coupled twin with each setting.  For every setting it prints
 
-* ``us/step``: the physics alone (the replay's actuator inputs set per tick, then
+* ``us/step``: the physics alone in CPU time (the replay's actuator inputs set per tick, then
   ``mj_step(m, d, nstep)``, as ``benchmarks/bench_loop.py``'s raw alternative), median over
   ``--repeat`` rounds that time every setting once each (round-robin: a change of load on a
   shared machine hits every setting alike), and the ratio to today's settings in the same run
@@ -30,6 +30,7 @@ import argparse
 import copy
 import dataclasses
 import math
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -132,7 +133,8 @@ def replay(setting: Setting, pwm: NDArray[np.float64]) -> Replay:
 
 
 def physics_seconds(r: Replay) -> float:
-    """Wall time (s) of the physics alone: the replay's actuator inputs set per tick and
+    """CPU time (s, this process: ``mj_step`` runs in its one thread, so a shared machine's other
+    jobs do not count) of the physics alone: the replay's actuator inputs set per tick and
     ``mj_step(m, d, nstep)``, on a fresh copy of its model (nothing else in the loop)."""
     m = copy.copy(r.plant.model)
     d = mujoco.MjData(m)
@@ -141,11 +143,11 @@ def physics_seconds(r: Replay) -> float:
     d.qvel[:] = r.plant.data.qvel
     d.act[:] = r.plant.data.act
     mujoco.mj_forward(m, d)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for c in r.ctrl:
         d.ctrl[:] = c
         mujoco.mj_step(m, d, r.nstep)
-    return time.perf_counter() - t0
+    return time.process_time() - t0
 
 
 def main() -> None:
@@ -185,8 +187,9 @@ def main() -> None:
             }
         )
     print(
-        f"physics alone, median of {args.repeat} round-robin replays of {len(pwm)} ticks "
-        f"({args.duration:.3f} s); accuracy against today's settings"
+        f"physics alone (CPU time), median of {args.repeat} round-robin replays of {len(pwm)} "
+        f"ticks ({args.duration:.3f} s at Ts = {TS_S} s); accuracy against today's settings; load "
+        "average (1, 5, 15 min) " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
     )
     if args.md:
         print(

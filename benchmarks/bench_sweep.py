@@ -5,7 +5,7 @@ Run: ``python benchmarks/bench_sweep.py [--cases 256] [--repeats 3] [--duration 
 ``REHABTWIN_BENCH_10K=1`` adds 10 000 cases (one repeat: minutes on 2 cores).
 
 For each number of cases N (a payload sweep of the coupled twin, 0-3 kg, with ``--controller``
-along the article's ellipse at Ts = 0.02 s, sensing stages at their defaults), in the same run:
+along the article's ellipse at Ts = 0.025 s, sensing stages at their defaults), in the same run:
 
 * sweep    what ``rehabtwin sweep`` does: :func:`experiments.execute.execute_chunks` on the
            batch backend (BatchedPlants of at most 256 twins, the one loop, metrics and safety
@@ -69,6 +69,10 @@ from twin.loop import steps_per_tick
 
 TS = 0.025  # twin.constants.ARTICLE_TS_ASSUMED_S (the shipped gains hold only there)
 
+#: CPU s (this process, all threads) of the last :func:`sweep` and :func:`raw` calls.
+SWEEP_CPU = [0.0]
+RAW_CPU = [0.0]
+
 
 def specs(n: int, duration: float, controller: str) -> list[RunSpec]:
     """A payload sweep of ``n`` cases (0 .. 3 kg) on the coupled twin."""
@@ -102,15 +106,16 @@ def sweep(
     """(wall s, specs per chunk, voltages per chunk (ticks, nsim, nj), q0 per chunk) of a sweep
     into a store (the chunks as the sweep cut them: a small first one, then full ones).
 
-    ``on_chunk(specs, volts, q0)``, if given, runs after each chunk is stored (the raw replay of
-    that chunk, interleaved) and its time is not counted in the sweep's wall.
+    ``on_chunk(specs, volts, q0, wall, cpu)``, if given, runs after each chunk is stored (the raw
+    replay of that chunk, interleaved; ``wall`` and ``cpu``: the sweep's so far, s) and its time
+    is not counted in the sweep's wall (nor in :data:`SWEEP_CPU`, the sweep's CPU s, all threads).
     """
     parts: list[list[RunSpec]] = []
     volts, q0 = [], []
     with tempfile.TemporaryDirectory() as tmp:
         store = ResultStore(tmp)
-        t0 = time.perf_counter()
-        excluded = 0.0
+        t0, c0 = time.perf_counter(), time.process_time()
+        excluded = excluded_cpu = 0.0
         for results in execute_chunks(cases, **kw):
             bad = [r for r in results if r.status != "ok"]
             if bad:
@@ -123,10 +128,13 @@ def sweep(
                 for r in results:
                     r.record = None
                 if on_chunk is not None:
-                    t1 = time.perf_counter()
-                    on_chunk(parts.pop(), volts.pop(), q0.pop())
+                    t1, c1 = time.perf_counter(), time.process_time()
+                    so_far = (t1 - t0 - excluded, c1 - c0 - excluded_cpu)
+                    on_chunk(parts.pop(), volts.pop(), q0.pop(), *so_far)
                     excluded += time.perf_counter() - t1
+                    excluded_cpu += time.process_time() - c1
         wall = time.perf_counter() - t0 - excluded
+        SWEEP_CPU[0] = time.process_time() - c0 - excluded_cpu
     return wall, parts, volts, q0
 
 
@@ -148,7 +156,7 @@ def raw(
         parts = [flat[i : i + BATCH_CHUNK] for i in cuts]
         volts = [v_all[:, i : i + BATCH_CHUNK] for i in cuts]
         q0 = [q_all[i : i + BATCH_CHUNK] for i in cuts]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if base is None:
         base = _physics_spec("coupled", TwinConfig()).compile()
     nstep = steps_per_tick(TS, base.opt.timestep)
@@ -176,6 +184,7 @@ def raw(
         for vt in v:
             ctrl[:, act] = vt
             b.step(nstep=nstep)
+    RAW_CPU[0] = time.process_time() - c0
     return time.perf_counter() - t0
 
 
@@ -368,13 +377,14 @@ def main() -> None:
     print(
         f"sweep throughput: coupled twin, {args.controller}, ellipse, {args.duration:g} s per case "
         f"({ticks} ticks at Ts = {TS} s), chunks of <= {BATCH_CHUNK}, {cpus} CPUs, builds and "
-        "store included, medians"
+        f"store included, medians; load {load()}"
     )
     sweep(specs(2, 0.1, args.controller), backend="batch")  # warm caches (kernels, TS model)
     for n in cases_list:
         reps = 1 if n > 1000 else args.repeats
         walls = _time_streamed(n, args) if n > 1000 else _time_cases(n, reps, args)
         _print_walls(n, reps, walls, steps=n * ticks * nstep)
+    print(f"  load after: {load()}")
     _print_overheads(args)
 
 
@@ -382,12 +392,22 @@ def _time_streamed(n: int, args: argparse.Namespace) -> dict[str, list[float]]:
     """One repeat of ``n`` cases built as the sweep takes them, interleaved chunk by chunk
     with each chunk's raw replay; prints the peak resident memory.  Returns the walls, s."""
     walls: dict[str, list[float]] = {"raw": [], "sweep": [], "processes": []}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     base = _physics_spec("coupled", TwinConfig()).compile()
     raw_walls = [time.perf_counter() - t0]  # raw's one compile
+    raw_cpu = [time.process_time() - c0]
+    done = [0]
 
-    def replay(part, v, q, out=raw_walls, base=base):
-        out.append(raw([part], [v], [q], base=base))
+    def replay(part, v, q, wall, cpu, base=base):
+        raw_walls.append(raw([part], [v], [q], base=base))
+        raw_cpu.append(RAW_CPU[0])
+        done[0] += len(part)
+        print(  # running totals: a run cut short still says where it stood
+            f"    {done[0]:6d} of {n} cases: sweep {wall:8.1f} s wall {cpu:8.1f} s CPU, raw "
+            f"{sum(raw_walls):8.1f} s wall {sum(raw_cpu):8.1f} s CPU: {sum(raw_walls) / wall:6.1%} "
+            f"of raw wall, {sum(raw_cpu) / cpu:6.1%} of raw CPU; load {load()}",
+            flush=True,
+        )
 
     stream = iter_specs(n, args.duration, args.controller)  # built as taken
     rss0 = peak_rss_mb()
@@ -395,9 +415,15 @@ def _time_streamed(n: int, args: argparse.Namespace) -> dict[str, list[float]]:
     walls["raw"].append(sum(raw_walls))
     print(
         f"  {n} cases: peak resident {peak_rss_mb():.0f} MB (before them "
-        f"{rss0:.0f} MB; specs built as the sweep takes them)"
+        f"{rss0:.0f} MB; specs built as the sweep takes them); CPU s (all threads): sweep "
+        f"{SWEEP_CPU[0]:.1f}, raw {sum(raw_cpu):.1f} ({sum(raw_cpu) / SWEEP_CPU[0]:.1%} of raw CPU)"
     )
     return walls
+
+
+def load() -> str:
+    """The load average (1, 5, 15 min)."""
+    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def _time_cases(n: int, reps: int, args: argparse.Namespace) -> dict[str, list[float]]:
@@ -405,11 +431,19 @@ def _time_cases(n: int, reps: int, args: argparse.Namespace) -> dict[str, list[f
     alike: the batch sweep, its raw ``mujoco.batch`` replay, the processes sweep (one repeat
     fewer).  Returns the walls, s."""
     cases = specs(n, args.duration, args.controller)
-    walls: dict[str, list[float]] = {"raw": [], "sweep": [], "processes": []}
+    walls: dict[str, list[float]] = {
+        "raw": [],
+        "sweep": [],
+        "processes": [],
+        "raw_cpu": [],
+        "sweep_cpu": [],
+    }
     for rep in range(reps):
         wall, parts, volts, q0 = sweep(cases, backend="batch")
         walls["sweep"].append(wall)
+        walls["sweep_cpu"].append(SWEEP_CPU[0])
         walls["raw"].append(raw(parts, volts, q0, rechunk=True))
+        walls["raw_cpu"].append(RAW_CPU[0])
         if rep < max(1, reps - 1):
             walls["processes"].append(
                 sweep(cases, backend="processes", workers=args.workers, records=False)[0]
@@ -430,9 +464,13 @@ def _print_walls(n: int, reps: int, walls: dict[str, list[float]], *, steps: int
         if not walls[key]:
             continue
         wall = statistics.median(walls[key])
+        cpu = ""
+        if walls.get(key + "_cpu"):
+            c, c_raw = statistics.median(walls[key + "_cpu"]), statistics.median(walls["raw_cpu"])
+            cpu = f"  CPU {c:8.3f} s ({c_raw / c:6.1%} of raw CPU)"
         print(
             f"    {name:17s} {wall:8.3f} s  {n / wall:9.1f} cases/s  "
-            f"{steps / wall / 1e6:7.3f} M steps/s  {t_raw / wall:6.1%} of raw"
+            f"{steps / wall / 1e6:7.3f} M steps/s  {t_raw / wall:6.1%} of raw{cpu}"
         )
 
 
