@@ -10,6 +10,7 @@
     rehabtwin tune coupled --out reports/coupled    # pdc, pdc-rules, pid on batched coupled twins
     rehabtwin tune validate --out reports/validate  # the shipped controllers on held-out twins
     rehabtwin tune stability --out reports/stab     # region-restricted Lyapunov check (cvxpy)
+    rehabtwin tune verdict --runs reports/fair5 --out reports/verdict  # seeds, MC, bootstrap
 
 The protocol (Ts, horizons, initial state, law) is :class:`experiments.tuning.TuningProtocol`.
 """
@@ -360,6 +361,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     from experiments.lmi_runs import register_cli as _lmi  # rehabtwin tune lmi (i26)
 
     _lmi(sub)
+    from experiments.cli_verdict import register_cli as _verdict  # rehabtwin tune verdict (i26)
+
+    _verdict(sub)
     q = sub.add_parser(
         "stability",
         help="region-restricted Lyapunov check: a common P over the frozen TS loops of each "

@@ -46,6 +46,7 @@ INPUTS: dict[tuple[str, ...], list[str]] = {
     ("patient-stretch",): ["--grade", "1", "--speed", "3"],
     ("identify", "ts-model"): ["--joint", "q1"],
     ("tune", "lmi"): ["--joint", "q1", "--decay", "0.2"],
+    ("tune", "verdict"): ["--runs", "{out}"],
 }
 # Where a command's output goes, when it is not ``--out FOLDER``.
 TARGET: dict[tuple[str, ...], list[str]] = {

@@ -1,0 +1,49 @@
+"""The fair verdict's runs (experiments/verdict_runs.py): the Monte-Carlo driver against the
+registry's own path, and the per-draw calibration cache against calibrating per run."""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from experiments.assemble import assemble
+from experiments.verdict_runs import believing, calibration_beliefs, mc_rmse, preset_specs
+
+_KEYS = ("kp", "ki", "kd", "kv", "kc")
+
+
+def _shipped_pid_x() -> list[float]:
+    """The shipped pid's decision vector (experiments.tuning.coupled.PID_SPACE order)."""
+    f = resources.files("controllers").joinpath("data", "tuned_pid.json")
+    g = json.loads(f.read_text(encoding="utf-8"))["params"]
+    return [g[k][0] for k in _KEYS] + [g[k][1] for k in _KEYS] + [g["deadzone"][0]]
+
+
+def test_driver_matches_the_registry_and_calibration_cache(tmp_path: Path) -> None:
+    specs = preset_specs(2)
+    x = _shipped_pid_x()
+    # not told: the registry's pid (its shipped file, its own compensation scaling) on draw 0,
+    # second lap of the record, against the driver's batch of the design's vector
+    rec = assemble(specs[0].replace(controller="pid")).run()
+    sel = rec.t >= specs[0].duration / 2
+    err = np.degrees(rec["q_meas"][sel] - rec["q_ref"][sel])
+    expected = np.sqrt(np.mean(err**2, axis=0))
+    got, failed = mc_rmse("pid", x, specs, chunk=2)
+    assert not failed
+    np.testing.assert_allclose(got[0], expected, rtol=1e-12)
+    # self-calibrated: each draw calibrated once, cached, told to the design; the same numbers
+    # as the run that calibrates itself (RunSpec.calibrate)
+    cache = tmp_path / "calibration.json"
+    cal, cpu = calibration_beliefs(specs, cache)
+    assert cpu > 0 and cache.exists()
+    again, cpu2 = calibration_beliefs(specs, cache)
+    assert cpu2 == 0.0 and [c["belief"] for c in again] == [c["belief"] for c in cal]
+    cached, _ = mc_rmse("pid", x, believing(specs, "self-calibrated", cal), chunk=2)
+    per_run, _ = mc_rmse(
+        "pid", x, [s.replace(controller_twin=None, calibrate=True) for s in specs], chunk=2
+    )
+    np.testing.assert_array_equal(cached, per_run)
+    assert not np.array_equal(cached, got)  # the belief matters
