@@ -411,17 +411,18 @@ def _seed_table(
     chosen: dict[str, int],
 ) -> str:
     rows = [
-        "| design | seed | tuning cost (deg) | GWO wall (s) | held-out worst, told (deg) | on | "
-        "selected |",
-        "|---|---|---|---|---|---|---|",
+        "| design | seed | tuning cost (deg) | GWO wall (s) | GWO CPU (s) | held-out worst, told "
+        "(deg) | on | selected |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name in _order(runs):
         for seed, r in sorted(runs[name].items()):
             h = held[name][seed]
             mark = "**selected**" if chosen[name] == seed else ""
+            cpu = f"{float(r['cpu_s']):.0f}" if "cpu_s" in r else "—"  # older run files: none
             rows.append(
                 f"| `{name}` | {seed} | {float(r['cost']):.4f} | {float(r['wall_s']):.0f} | "
-                f"{h['worst_deg']:.4f} | {h['worst_twin']} | {mark} |"
+                f"{cpu} | {h['worst_deg']:.4f} | {h['worst_twin']} | {mark} |"
             )
     return "\n".join(rows) + "\n"
 
@@ -629,6 +630,7 @@ def _run_summary(r: dict[str, Any]) -> dict[str, Any]:
     return {
         "cost_deg": float(r["cost"]),
         "wall_s": float(r["wall_s"]),
+        "cpu_s": float(r["cpu_s"]) if "cpu_s" in r else None,
         "n_evals": int(r["n_evals"]),
         "file": r["file"],
         "code": r["key"].get("produced_by", {}),

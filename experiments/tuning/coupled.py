@@ -622,7 +622,7 @@ def _gwo(
         model=model,
         ff_state=ff_state,
     )
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = grey_wolf(
         scorer,
         dim=space.dim,
@@ -641,6 +641,7 @@ def _gwo(
         "cost": res.cost,
         "history": res.history.tolist(),
         "wall_s": wall,
+        "cpu_s": time.process_time() - c0,  # this process's CPU (its batch threads included)
         "n_evals": res.n_evals,
         "params": space.as_dict(res.x),
         "ff_state": ff_state,
