@@ -11,7 +11,7 @@ R=${REHABTWIN:-.venv/bin/rehabtwin}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 step() { [ $# -eq 0 ] || [[ " $STEPS " == *" $1 "* ]]; }
 STEPS=" ${*:-all} "
-[ "$STEPS" = " all " ] && STEPS=" article_twin readings fair main compare deferred tune table3 validate stability stretch patient faults faults_patient supervision sweep paper figures gif viewer mc export fuzzy "
+[ "$STEPS" = " all " ] && STEPS=" article_twin readings fair main compare deferred tune table3 validate stability stretch patient faults faults_patient supervision sweep paper figures gif viewer mc export fuzzy verdict "
 # the article twin first: every number on the article-matched twin (deferred, readings, tune's
 # RMS_SIMU, compare's article rows) is on the preset it writes
 # tracked files are written under reports/ and copied over (the output guard keeps a fresh
@@ -100,5 +100,9 @@ if step fuzzy; then  # i26, README "A fuzzy controller designed on this robot": 
   $R identify startup --out reports/startup --mc 50
   .venv/bin/python -m experiments.effort_table --out reports/effort.md
   $R tune validate --out reports/validate_lmi --belief all
+fi
+if step verdict; then  # i26 item 4, README "The fair verdict": 5 GWO seeds per design (no --ship), MC, bootstrap (about 2 CPU-hours)
+  $R tune coupled --Ts 0.025 --iterations 14 --agents 10 --seeds 2025 2026 2027 2028 2029 --designs pdc pdc-rules pid --out reports/fair5 --workers 2 --threads 1 --quiet
+  $R tune verdict --runs reports/fair5 reports/fair_lmi --out reports/verdict --mc 1000 --workers 2
 fi
 echo "regenerated: $STEPS"

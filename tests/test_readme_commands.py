@@ -143,6 +143,12 @@ SKIP_PATHS: dict[tuple[str, ...], str] = {
         "held-out validation (82 s on the 2-core machine under load; `tune validate`, run "
         "here, is that validation)"
     ),
+    ("tune", "verdict"): (
+        "it reads the GWO run files of `tune coupled` (skipped above) and runs each selected "
+        "gain set over 1 000 Monte-Carlo twins per belief (about 25 CPU-min); "
+        "tests/test_verdict.py and tests/test_verdict_runs.py check its bootstrap, its driver "
+        "against the registry's controller and its calibration cache against calibrating per run"
+    ),
 }
 #: Fills for the placeholders of the command tables.
 PLACEHOLDERS: dict[str, str] = {
