@@ -35,6 +35,15 @@ def register_cli(sub: Any) -> None:
         metavar="N",
         help="of them, draws self-calibrated (default all; 0: none)",
     )
+    q.add_argument(
+        "--reuse",
+        nargs="+",
+        type=Path,
+        default=[],
+        metavar="DIR",
+        help="other tune verdict folders whose Monte-Carlo results of the same gains, belief and "
+        "draws are taken instead of running them again (default: none)",
+    )
     q.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     q.add_argument("--resamples", type=int, default=2000, help="bootstrap resamples (>= 100)")
     q.add_argument("--boot-seed", type=int, default=2026, help="seed of the bootstrap")
@@ -82,6 +91,7 @@ def _cli(args: Any) -> int:
             workers=args.workers,
             resamples=args.resamples,
             boot_seed=args.boot_seed,
+            reuse=args.reuse,
         )
     print(doc["markdown"])
     return 0

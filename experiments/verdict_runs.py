@@ -292,14 +292,20 @@ def _calibrate_chunk(specs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def calibration_beliefs(
-    specs: Sequence[RunSpec], cache: Path | None, *, workers: int = 1, chunk: int = 25
+    specs: Sequence[RunSpec],
+    cache: Path | None,
+    *,
+    workers: int = 1,
+    chunk: int = 25,
+    also: Sequence[Path] = (),
 ) -> tuple[list[dict[str, Any]], float]:
     """Each draw's start-up calibration belief (a twin config dict), computed once per draw and
-    kept in ``cache`` (JSON keyed by :func:`_calibration_key`), with the CPU seconds this call
-    spent calibrating (0 when every draw was cached)."""
+    kept in ``cache`` (JSON keyed by :func:`_calibration_key`; ``also``: other such caches, read
+    only), with the CPU seconds this call spent calibrating (0 when every draw was cached)."""
     store: dict[str, dict[str, Any]] = {}
-    if cache is not None and cache.exists():
-        store = json.loads(cache.read_text(encoding="utf-8"))
+    for f in (*also, *(() if cache is None else (cache,))):
+        if f.exists():
+            store |= json.loads(f.read_text(encoding="utf-8"))
     keys = [_calibration_key(s) for s in specs]
     todo = [s.to_dict() for s, k in zip(specs, keys, strict=True) if k not in store]
     cpu = 0.0
@@ -405,6 +411,17 @@ def _mc_task(task: dict[str, Any]) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------------------ the verdict
+def _stored(f: Path, key: dict[str, Any], reuse: Sequence[Path]) -> dict[str, Any] | None:
+    """The Monte-Carlo result of ``key`` in ``f`` or in the same name under ``DIR/mc`` of a
+    ``reuse`` folder (read only), else None."""
+    for g in (f, *(Path(d) / "mc" / f.name for d in reuse)):
+        if g.exists():
+            old = json.loads(g.read_text(encoding="utf-8"))
+            if old.get("key") == key:
+                return dict(old)
+    return None
+
+
 def _seed_table(
     runs: dict[str, dict[int, dict[str, Any]]],
     held: dict[str, dict[int, dict[str, Any]]],
@@ -457,6 +474,7 @@ def run_verdict(
     boot_seed: int = 2026,
     baseline: str = "pid",
     progress: Callable[[str], None] = print,
+    reuse: Sequence[Path] = (),
 ) -> dict[str, Any]:
     """The verdict (module docstring) into ``out``; returns its JSON document.
 
@@ -477,6 +495,9 @@ def run_verdict(
         Paired bootstrap resamples and seed.
     baseline : str
         The design the p99 differences are to.
+    reuse : sequence of Path
+        Other verdict folders whose Monte-Carlo results (``mc/``, same key: same gains, belief
+        and draws) are taken instead of running them again (e.g. designs run in parallel).
     progress : callable
         Called with a line of progress text.
     """
@@ -491,9 +512,12 @@ def run_verdict(
     chosen = selected_seeds(runs)
     seeds_doc, seed_md = _seed_step(out, runs, chosen, progress)
     specs = preset_specs(n_mc)
-    cal, cal_cpu = calibration_beliefs(specs[:n_cal], out / "calibration.json", workers=workers)
+    others = [Path(d) / "calibration.json" for d in reuse]
+    cal, cal_cpu = calibration_beliefs(
+        specs[:n_cal], out / "calibration.json", workers=workers, also=others
+    )
     progress(f"calibrations: {n_cal} draws ({cal_cpu:.0f} CPU-s this call)")
-    results = _mc_step(out, runs, chosen, n_mc, cal, workers, progress)
+    results = _mc_step(out, runs, chosen, n_mc, cal, workers, progress, reuse)
     values = {
         name: {
             b: np.max(np.asarray(results[(name, b)]["rmse"], dtype=float), axis=1)
@@ -585,9 +609,11 @@ def _mc_step(
     cal: list[dict[str, Any]],
     workers: int,
     progress: Callable[[str], None],
+    reuse: Sequence[Path] = (),
 ) -> dict[tuple[str, str], dict[str, Any]]:
-    """Step 3: every design's selected gains × belief over the draws (files reused when their
-    key matches): ``{(design, belief): {"rmse", "failed", "cpu_s", "wall_s", "key"}}``."""
+    """Step 3: every design's selected gains × belief over the draws (files of ``out/mc`` or of
+    another verdict folder's ``mc/`` of ``reuse`` reused when their key matches):
+    ``{(design, belief): {"rmse", "failed", "cpu_s", "wall_s", "key"}}``."""
     mc_dir = out / "mc"
     mc_dir.mkdir(exist_ok=True)
     results: dict[tuple[str, str], dict[str, Any]] = {}
@@ -598,11 +624,12 @@ def _mc_step(
             seed = chosen[name]
             key = _mc_key(name, seed, runs[name][seed]["x"], belief, n, n_mc)
             f = mc_dir / f"{name}_{seed}_{belief.replace(' ', '-')}.json"
-            if f.exists():
-                old = json.loads(f.read_text(encoding="utf-8"))
-                if old.get("key") == key:
-                    results[(name, belief)] = old
-                    continue
+            old = _stored(f, key, reuse)
+            if old is not None:
+                results[(name, belief)] = old
+                if not f.exists():  # a result of another verdict folder: kept here too
+                    atomic_write_text(f, json.dumps(old, default=_jsonable) + "\n")
+                continue
             calibrated = cal[:n] if belief == "self-calibrated" else None
             tasks.append(key | {"file": str(f), "calibrated": calibrated})
 

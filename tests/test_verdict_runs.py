@@ -47,3 +47,16 @@ def test_driver_matches_the_registry_and_calibration_cache(tmp_path: Path) -> No
     )
     np.testing.assert_array_equal(cached, per_run)
     assert not np.array_equal(cached, got)  # the belief matters
+
+
+def test_a_result_of_another_folder_is_reused_only_for_its_key(tmp_path: Path) -> None:
+    from experiments.verdict_runs import _stored
+
+    other = tmp_path / "other"
+    (other / "mc").mkdir(parents=True)
+    key = {"design": "pid", "seed": 1, "x": [1.0], "belief": "told", "n": 2, "of": 2}
+    (other / "mc" / "pid_1_told.json").write_text(json.dumps({"key": key, "rmse": [[1, 2]]}))
+    here = tmp_path / "here" / "mc" / "pid_1_told.json"
+    assert _stored(here, key, [other]) == {"key": key, "rmse": [[1, 2]]}
+    assert _stored(here, key | {"n": 3}, [other]) is None  # other draws: run again
+    assert _stored(here, key, []) is None
