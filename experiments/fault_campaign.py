@@ -26,6 +26,17 @@ Per case (the columns of :data:`COLUMNS`)
     Largest true handle speed from the onset on, at the ticks and at every physics substep
     between them (``fault_peak_speed``): a speed peak inside a tick (a runaway stopped within
     it) is not missed.
+``peak_robot_speed_mps``
+    Largest handle speed of ROBOT-DRIVEN motion from the onset on: the true handle speed at
+    the instants (every physics substep, ``fault_peak_robot_speed``, and the ticks) at which
+    the motors deliver more than :data:`twin.safety.ROBOT_POWER_MIN` (W) into the linkage,
+    ``sum_i tau_i qd_i > ROBOT_POWER_MIN`` with ``tau`` the motor torque at the joint
+    (:func:`twin.safety.robot_driven_speed`); 0 when the robot never drives.  A stopped
+    (driver off), short-braked or damping (yielding) robot moved by the arm delivers no
+    positive power: that motion is the patient's, judged by the force at the hand, the
+    workspace and the arm's joint loads, not by the robot speed limit; a stuck driver or a
+    runaway controller pushing the handle is robot-driven.  ``peak_speed_mps`` (the true
+    speed, the patient's motion included) is reported beside it.
 ``peak_force_N``
     Without a patient: the largest static-equivalent handle force from the onset on,
     ``|J(q)^-T tau|`` with ``tau`` the motor torques at the gearbox outputs, at the ticks and at
@@ -50,12 +61,18 @@ Per case (the columns of :data:`COLUMNS`)
     The cause the supervisor gave the trip with ``reaction = "cause"``
     (:data:`twin.supervision.cause.CAUSES`; empty otherwise or without a trip).
 ``within_limits``
-    From the onset on: peak speed <= ``SafetyLimits.handle_speed_max`` (0.25 m/s), handle inside
-    the workspace annulus and coupler angle within its range (:class:`twin.safety.SafetyLimits`),
-    and the force: without a patient, peak force <= :data:`FORCE_MAX` (N); with one, the hand's
-    ISO/TS 15066 limits of :class:`twin.safety.SafetyLimits` (peak <=
-    ``interaction_force_transient_max``, 280 N; the 0.5 s sliding mean <=
-    ``interaction_force_quasi_static_max``, 140 N).
+    From the onset on: robot-driven peak speed (``peak_robot_speed_mps``) <=
+    ``SafetyLimits.handle_speed_max`` (0.25 m/s, ISO 10218-1's reduced speed, which governs
+    robot-driven motion), handle inside the workspace annulus and coupler angle within its
+    range (:class:`twin.safety.SafetyLimits`), and the force: without a patient, peak force <=
+    :data:`FORCE_MAX` (N); with one, the hand's ISO/TS 15066 limits of
+    :class:`twin.safety.SafetyLimits` (peak <= ``interaction_force_transient_max``, 280 N; the
+    0.5 s sliding mean <= ``interaction_force_quasi_static_max``, 140 N) and the arm's joint
+    loads (``|arm_interaction_torque|`` <= ``shoulder_torque_max`` / ``elbow_torque_max``,
+    16 N m, at the ticks).
+``beyond``
+    The limits the run exceeded, ``;``-joined in the order ``robot_speed``, ``force``,
+    ``workspace``, ``arm_torque`` (empty: within limits).
 """
 
 from __future__ import annotations
@@ -77,7 +94,7 @@ from twin.errors import ConfigError
 from twin.kinematics import jacobian
 from twin.patient import PROFILES, profile_overrides
 from twin.record import RunRecord
-from twin.safety import SafetyLimits, handle_speed, sliding_mean
+from twin.safety import SafetyLimits, handle_speed, robot_driven_speed, sliding_mean
 from twin.supervisor import supervisor_summary
 
 __all__ = [
@@ -107,6 +124,7 @@ COLUMNS: tuple[str, ...] = (
     "stop_ms",
     "travel_mm",
     "peak_speed_mps",
+    "peak_robot_speed_mps",
     "peak_force_N",
     "within_limits",
     "patient",
@@ -115,6 +133,7 @@ COLUMNS: tuple[str, ...] = (
     "tripped_by",
     "trip_s",
     "cause",
+    "beyond",
 )
 
 #: Controllers of the campaign.
@@ -323,9 +342,20 @@ def case_row(
     stop, seg = _stop_after(record.t, v, after, t_f)
     travel = _travel(record, seg)
     peak_v = _substep_max(record, "fault_peak_speed", after, float(v[after].max()))
-    speed_ok = peak_v <= (limits.handle_speed_max or math.inf)
+    v_robot = robot_driven_speed(v, record["motor_torque"], record["qd"])
+    peak_vr = _substep_max(record, "fault_peak_robot_speed", after, float(v_robot[after].max()))
+    speed_ok = peak_vr <= (limits.handle_speed_max or math.inf)
     peak_f, force_ok = _peak_force(record, after, limits)
-    ok = speed_ok & force_ok & _within_envelope(record, after, limits)
+    beyond = [
+        name
+        for name, good in (
+            ("robot_speed", speed_ok),
+            ("force", force_ok),
+            ("workspace", _within_envelope(record, after, limits)),
+            ("arm_torque", _arm_loads_ok(record, after, limits)),
+        )
+        if not good
+    ]
     return row | {
         "status": "ok",
         "reason": s.get("reason"),
@@ -339,8 +369,10 @@ def case_row(
         "stop_ms": stop,
         "travel_mm": travel * 1e3,
         "peak_speed_mps": peak_v,
+        "peak_robot_speed_mps": peak_vr,
         "peak_force_N": peak_f,
-        "within_limits": bool(ok),
+        "within_limits": not beyond,
+        "beyond": ";".join(beyond),
     }
 
 
@@ -360,8 +392,10 @@ def _unscored(status: str) -> dict[str, Any]:
         "stop_ms": nan,
         "travel_mm": nan,
         "peak_speed_mps": nan,
+        "peak_robot_speed_mps": nan,
         "peak_force_N": nan,
         "within_limits": False,
+        "beyond": "",
     }
 
 
@@ -449,6 +483,20 @@ def _within_envelope(record: RunRecord, after: NDArray[np.bool_], limits: Any) -
     return ok
 
 
+def _arm_loads_ok(record: RunRecord, after: NDArray[np.bool_], limits: Any) -> bool:
+    """Whether the torques the hand force imposes on the patient's shoulder and elbow
+    (``arm_interaction_torque``, N m, at the ticks) kept ``shoulder_torque_max`` /
+    ``elbow_torque_max`` from the onset on (True without the arm)."""
+    if "arm_interaction_torque" not in record:
+        return True
+    tau = np.abs(np.asarray(record["arm_interaction_torque"], dtype=float)[after])
+    ok = True
+    for j, lim in enumerate((limits.shoulder_torque_max, limits.elbow_torque_max)):
+        if lim is not None:
+            ok &= bool(tau[:, j].max() <= lim)
+    return ok
+
+
 def run_campaign(
     c: Campaign,
     *,
@@ -526,6 +574,7 @@ def summary_rows(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                 "never_stopped": sum(math.isnan(v) for v in stops),
                 "travel_max_mm": worst("travel_mm"),
                 "peak_speed_max_mps": worst("peak_speed_mps"),
+                "peak_robot_speed_max_mps": worst("peak_robot_speed_mps"),
                 "peak_force_max_N": worst("peak_force_N"),
                 "within_limits": sum(bool(r["within_limits"]) for r in live),
                 "undetected_by": sorted({r["controller"] for r in live if not r["detected"]}),

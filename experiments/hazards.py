@@ -4,9 +4,11 @@ its rows.
 Per hazard (a potential source of harm) and its cause (the fault kind injected, a robot fault or a
 patient event): the supervisor's checks that detected it (``tripped_by`` of the detected runs),
 the reaction (the supervisor's setting of the campaign, per cause with ``reaction = "cause"``),
-the worst residual after the onset (peak hand force, peak speed, travel: what remains of the
-hazardous situation once the risk control acted), the runs within every limit, and the run that
-shows the worst residual (controller, patient, fault instant: re-run it with
+the worst residual after the onset (peak hand force, peak speed of robot-driven motion, true peak
+speed, travel: what remains of the hazardous situation once the risk control acted), the runs
+within every limit and, for the others, which limit they exceeded (the ``beyond`` column of
+:func:`experiments.fault_campaign.case_row`: robot_speed, force, workspace, arm_torque), and the
+run that shows the worst residual (controller, patient, fault instant: re-run it with
 ``rehabtwin ellipse``).  A hazard whose runs are not all detected, or not all within limits, is
 marked so; the hazards no check covers are listed apart.
 
@@ -109,6 +111,7 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
                 "stop_ms",
                 "travel_mm",
                 "peak_speed_mps",
+                "peak_robot_speed_mps",
                 "peak_force_N",
                 "trip_s",
             ):
@@ -120,6 +123,16 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
 
 def _fmt(v: float, spec: str) -> str:
     return "–" if not math.isfinite(v) else format(v, spec)
+
+
+def _beyond(rows: Sequence[Mapping[str, Any]]) -> str:
+    """`` (workspace: 3, robot_speed: 1)``: per limit, the runs beyond it (the ``beyond``
+    column; empty for a campaign written before it)."""
+    count: dict[str, int] = {}
+    for r in rows:
+        for name in filter(None, str(r.get("beyond") or "").split(";")):
+            count[name] = count.get(name, 0) + 1
+    return " (" + ", ".join(f"{k}: {v}" for k, v in count.items()) + ")" if count else ""
 
 
 def hazard_table(rows: Sequence[Mapping[str, Any]], *, supervisor: Mapping[str, Any]) -> str:
@@ -136,8 +149,9 @@ def hazard_table(rows: Sequence[Mapping[str, Any]], *, supervisor: Mapping[str, 
         "cause",
         "detected by",
         "reaction",
-        "worst residual: force (N) / speed (m/s) / travel (mm)",
-        "within limits",
+        "worst residual: force (N) / robot-driven speed (m/s) / true peak speed (m/s) / "
+        "travel (mm)",
+        "within limits (beyond: runs)",
         "run that shows the worst",
     ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -170,12 +184,13 @@ def hazard_table(rows: Sequence[Mapping[str, Any]], *, supervisor: Mapping[str, 
         resid = " / ".join(
             [
                 _fmt(max(r["peak_force_N"] for r in rs), ".0f"),
+                _fmt(max(r.get("peak_robot_speed_mps", math.nan) for r in rs), ".2f"),
                 _fmt(max(r["peak_speed_mps"] for r in rs), ".2f"),
                 _fmt(max(r["travel_mm"] for r in rs), ".0f"),
             ]
         )
         n_ok = sum(bool(r["within_limits"]) for r in rs)
-        within = f"{n_ok}/{len(rs)}" + ("" if n_ok == len(rs) else " ✗")
+        within = f"{n_ok}/{len(rs)}" + ("" if n_ok == len(rs) else " ✗" + _beyond(rs))
         show = (
             f"{worst['controller']}, {worst.get('patient', 'none')}, fault at "
             f"{float(worst['t_fault_s']):.3f} s"

@@ -3,9 +3,11 @@ cause-aware.
 
 Each strategy is one supervisor setting (:data:`STRATEGIES`) on the same campaign
 (:class:`experiments.fault_campaign.Campaign`: fault kinds x controllers x seeded instants x
-patient profiles); per strategy: the valid runs, the runs within every limit (hand force, speed,
-workspace: :func:`experiments.fault_campaign.case_row`), the worst peak hand force, peak speed
-and travel after the fault, and the same over the patient events alone (spasm, pull).
+patient profiles); per strategy: the valid runs, the runs within every limit (hand force, speed
+of robot-driven motion, workspace, the arm's joint loads:
+:func:`experiments.fault_campaign.case_row`), the worst peak hand force, robot-driven and true
+peak speed and travel after the fault, and the same over the patient events alone (spasm,
+pull).
 
 Usage (the README's table)::
 
@@ -72,16 +74,18 @@ def _worst(rows: Sequence[Mapping[str, Any]], key: str) -> str:
 
 def strategy_table(by_strategy: Mapping[str, Sequence[Mapping[str, Any]]]) -> str:
     """Markdown: per strategy, runs within limits (all / patient events / robot faults) and the
-    worst peak hand force, peak speed and travel (all runs, and the patient events)."""
+    worst peak hand force, robot-driven and true peak speed and travel (all runs, and the
+    patient events)."""
     head = [
         "strategy",
         "within limits (all valid)",
         "robot faults",
         "patient events",
         "peak force max (N)",
-        "peak speed max (m/s)",
+        "robot-driven speed max (m/s)",
+        "true peak speed max (m/s)",
         "travel max (mm)",
-        "patient events: peak force / speed / travel max",
+        "patient events: peak force / robot-driven speed / true peak speed / travel max",
     ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, rows in by_strategy.items():
@@ -99,9 +103,13 @@ def strategy_table(by_strategy: Mapping[str, Sequence[Mapping[str, Any]]]) -> st
             frac(rob),
             frac(pat),
             _worst(ok, "peak_force_N"),
+            _worst(ok, "peak_robot_speed_mps"),
             _worst(ok, "peak_speed_mps"),
             _worst(ok, "travel_mm"),
-            " / ".join(_worst(pat, k) for k in ("peak_force_N", "peak_speed_mps", "travel_mm")),
+            " / ".join(
+                _worst(pat, k)
+                for k in ("peak_force_N", "peak_robot_speed_mps", "peak_speed_mps", "travel_mm")
+            ),
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -323,3 +323,75 @@ def test_the_profile_matrix_shows_the_worst_valid_case_and_says_why_a_cell_is_em
         table[2]
         == "| supply_loss | 30 mm, 0.10 m/s, 5 N, missed ✗ | 1 invalid | 1 stopped before |"
     )
+
+
+def _pushed(speed: float, force_along: float, **extra: np.ndarray) -> dict:
+    """``case_row`` of a record whose handle moves along +x at ``speed`` m/s from the fault on
+    while the motors push it with ``force_along`` N along +x (negative: against the motion):
+    by virtual work the motors deliver ``force_along * speed`` W into the linkage."""
+    from twin.kinematics import jacobian
+
+    t = np.arange(60) * 0.02
+    rec = _record(np.where(t >= 0.4 - 1e-9, speed, 0.0), trip_t=0.45)
+    tau = jacobian(0.3, 1.2).T @ np.array([force_along, 0.0])  # J^T F
+    inside = np.tile([0.2, 0.2], (60, 1))  # the workspace is judged on its own (next test)
+    ch = dict(rec.channels) | {"motor_torque": np.tile(tau, (60, 1)), "handle_xy": inside}
+    ch |= extra
+    case = {"fault": "x", "joint": "q1", "controller": "c", "t_fault_s": 0.4}
+    return case_row(case, RunRecord(t=rec.t, channels=ch, meta=dict(rec.meta)))
+
+
+def test_the_speed_limit_judges_robot_driven_motion_only() -> None:
+    """0.4 m/s with the motors pushing along the motion (1 N: 0.4 W) is robot-driven and beyond
+    0.25 m/s; the same motion against 1 N of braking (-0.4 W: the arm drives a braking robot)
+    is the patient's: within the speed limit, its true speed still reported.  The threshold
+    (twin.safety.ROBOT_POWER_MIN, 0.1 W) at 0.4 m/s is 0.25 N: strictly above it drives."""
+    driven = _pushed(0.4, 1.0)
+    assert driven["peak_robot_speed_mps"] == pytest.approx(0.4)
+    assert driven["peak_speed_mps"] == pytest.approx(0.4)
+    assert not driven["within_limits"] and driven["beyond"] == "robot_speed"
+    braked = _pushed(0.4, -1.0)
+    assert braked["peak_robot_speed_mps"] == 0.0 and braked["peak_speed_mps"] == pytest.approx(0.4)
+    assert braked["within_limits"] and braked["beyond"] == ""
+    assert _pushed(0.4, 0.2497)["within_limits"]  # 0.0999 W
+    assert not _pushed(0.4, 0.2503)["within_limits"]  # 0.1001 W
+    # a robot-driven motion at the speed limit itself is within it (<=)
+    assert _pushed(0.25, 1.0)["within_limits"] and not _pushed(0.2502, 1.0)["within_limits"]
+
+
+def test_patient_driven_motion_is_judged_by_workspace_and_the_arm_loads() -> None:
+    """Outside the workspace annulus (r > r_max), or the hand force loading the shoulder or
+    the elbow beyond 16 N m, is beyond the limits whoever drives the motion."""
+    from twin.safety import ARM_TORQUE_LIMIT, SafetyLimits
+
+    r_max = SafetyLimits().workspace_radii[1]
+    t = np.arange(60) * 0.02
+    far = np.stack([np.where(t >= 0.6, r_max + 0.001, 0.3), np.zeros(60)], axis=1)
+    out = _pushed(0.1, -1.0, handle_xy=far)
+    assert out["beyond"] == "workspace" and not out["within_limits"]
+    edge = np.stack([np.where(t >= 0.6, r_max - 1e-6, 0.3), np.zeros(60)], axis=1)
+    assert _pushed(0.1, -1.0, handle_xy=edge)["within_limits"]
+    for j in (0, 1):  # shoulder, elbow
+        load = np.zeros((60, 2))
+        load[40, j] = ARM_TORQUE_LIMIT + 0.01
+        assert _pushed(0.1, -1.0, arm_interaction_torque=load)["beyond"] == "arm_torque"
+        load[40, j] = -ARM_TORQUE_LIMIT  # |tau| at the limit: within
+        assert _pushed(0.1, -1.0, arm_interaction_torque=load)["within_limits"]
+        load[10, j] = 40.0  # before the fault: not the fault's
+        assert _pushed(0.1, -1.0, arm_interaction_torque=load)["within_limits"]
+
+
+def test_robot_driven_speed_by_the_power_sign() -> None:
+    """``robot_driven_speed``: the speed where sum(tau qd) > power_min, else 0."""
+    from twin.safety import robot_driven_speed, robot_power
+
+    tau = np.array([[2.0, -1.0], [2.0, 1.0], [0.0, 0.0], [-1.0, -1.0]])
+    qd = np.array([[1.0, 1.0], [-0.5, 1.05], [3.0, 3.0], [1.0, 1.0]])
+    np.testing.assert_allclose(robot_power(tau, qd), [1.0, 0.05, 0.0, -2.0])
+    v = np.array([0.3, 0.3, 0.3, 0.3])
+    np.testing.assert_allclose(robot_driven_speed(v, tau, qd), [0.3, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(robot_driven_speed(v, tau, qd, 0.04), [0.3, 0.3, 0.0, 0.0])
+    # at the threshold exactly (0.1 W): not robot-driven (strictly above)
+    assert (
+        robot_driven_speed(np.array([0.3]), np.array([[0.1, 0.0]]), np.array([[1.0, 0.0]]))[0] == 0
+    )

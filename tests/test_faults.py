@@ -316,7 +316,7 @@ class _SubstepRecorder(TickStage):
 def test_the_substep_probes_see_a_runaway_stopped_within_a_tick() -> None:
     """q1's bridge stuck at full reverse duty 3 ms into a tick, the supervisor opens it 2 ms
     later: the handle's speed peaks between two ticks.  The probes (fault_peak_speed,
-    fault_travel) match a finite difference of the handle path over every substep (closed-form
+    fault_peak_robot_speed, fault_travel) match a finite difference of the handle path over every substep (closed-form
     forward kinematics of the true angles); the ticks alone see a peak at least 10 % lower."""
     from experiments.assemble import parts
     from twin.kinematics import forward
@@ -355,6 +355,14 @@ def test_the_substep_probes_see_a_runaway_stopped_within_a_tick() -> None:
     assert np.all(rec["fault_peak_speed"][~after] == 0.0)
     assert float(rec["fault_travel"].sum()) == pytest.approx(step.sum(), rel=1e-6)
     assert np.isnan(rec["fault_peak_hand_force"]).all()  # no arm
+    # the runaway is robot-driven up to the open bridge (its peak, the speed's); over every
+    # tick whose whole interval follows the stop (driver off: no current, no torque, 0 W)
+    # the coasting handle is not
+    robot = rec["fault_peak_robot_speed"]
+    assert float(np.nanmax(robot[after])) == pytest.approx(v_fd.max(), rel=0.03)
+    stopped = np.concatenate([[False], rec["supervisor_state"][:-1] == 2])
+    assert stopped.sum() >= 3 and np.all(robot[stopped] == 0.0)
+    assert np.all(rec["fault_peak_speed"][stopped] > 0.0)  # while the handle still moves
 
 
 #: The arm's elbow flexor (models/arm/arm.xml, README's muscle table): peak force (N), optimal

@@ -20,6 +20,7 @@ def _row(fault, ctrl, patient, t_f, *, det, by, F, v, travel, ok, pre=False):
         "stop_ms": 100.0,
         "travel_mm": travel,
         "peak_speed_mps": v,
+        "peak_robot_speed_mps": v if by != "speed" else 0.0,
         "peak_force_N": F,
         "within_limits": ok,
         "patient": patient,
@@ -28,6 +29,7 @@ def _row(fault, ctrl, patient, t_f, *, det, by, F, v, travel, ok, pre=False):
         "tripped_by": by,
         "trip_s": t_f + 0.01,
         "cause": {"current": "driver", "pwm_runaway": "driver", "speed": "patient"}.get(by, ""),
+        "beyond": "" if ok else ("robot_speed" if v > 0.25 else "force"),
     }
 
 
@@ -91,7 +93,9 @@ def test_the_table_reads_the_rows(tmp_path) -> None:
     assert HAZARDS["driver_stuck"][0] in stuck
     assert "current, pwm_runaway (2/2)" in stuck and "driver: category 0, windings shorted" in stuck
     assert (
-        "25 / 0.60 / 250" in stuck and "1/2 ✗" in stuck and "pdc, weak, fault at 2.000 s" in stuck
+        "25 / 0.60 / 0.60 / 250" in stuck
+        and "1/2 ✗ (robot_speed: 1)" in stuck
+        and "pdc, weak, fault at 2.000 s" in stuck
     )
     spasm = next(line for line in text.splitlines() if "patient_spasm" in line)
     assert "nothing (0/1); 1 stopped before the fault" in spasm and "none (not detected)" in spasm

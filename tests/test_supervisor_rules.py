@@ -913,3 +913,67 @@ def test_force_crosscheck_counts_the_motor_mounting_and_restarts_its_counter() -
     i_ok = _consistent_current(F)
     i = lambda t: i_ok if round(t / TS) % 3 == 0 else np.zeros(2)  # noqa: E731
     assert run(settings, Script(F=lambda t: F, i=i)).trip()[0] is None
+
+
+# ------------------------------------------------- cause-aware: a patient event on a drive check
+@pytest.mark.parametrize("check", ["current", "i2t"])
+@pytest.mark.parametrize(("F", "cause"), [(20.5, "patient"), (19.5, "driver")])
+def test_a_current_trip_with_the_hand_pushing_on_a_plausible_drive_is_the_patients(
+    check: str, F: float, cause: str
+) -> None:
+    """The controller's own command fighting the arm: the current is what the command drives
+    (no runaway instant) and the grip reads more than patient_force (20 N): the patient's, a
+    yield; at 19.5 N the driver's, a shorted stop."""
+    own, script = TRIGGERS[check]
+    script = Script(i=script.i, F=lambda t: np.array([F, 0.0]))
+    tr = run(only(**own, reaction="cause"), script)
+    t, reason = tr.trip()
+    assert reason == check and _cause(tr) == cause, (check, F)
+    assert tr.state[round(t / TS), 0] == (3 if cause == "patient" else SAFE)
+
+
+def test_a_current_trip_after_a_runaway_instant_is_the_drivers_whatever_the_hand() -> None:
+    # 30 N at the grip, but the current already passed what the command drives (one instant
+    # over pwm_runaway's bound: not yet its persistence): the drive is implausible
+    check = "current"
+    own, script = TRIGGERS[check]
+    script = Script(i=script.i, F=lambda t: np.array([30.0, 0.0]))
+    tr = run(only(**own, runaway_margin=1.5, reaction="cause"), script)
+    assert tr.trip()[1] == check and _cause(tr) == "driver"
+
+
+@pytest.mark.parametrize(("w", "cause"), [(0.31, "patient"), (0.29, "sensor"), (0.0, "sensor")])
+def test_a_crosscheck_trip_is_the_patients_only_while_the_handle_moves(
+    w: float, cause: str
+) -> None:
+    """80 N at the grip that the currents do not balance: on a still handle a failed sensor;
+    with a joint moving faster than frozen_emf_speed (0.3 rad/s) the arm accelerating the
+    robot (its inertia is not in the current-based force): the patient's, a yield."""
+    own, script = TRIGGERS["force_crosscheck"]
+    tr = run(only(**own, reaction="cause"), Script(q=moving((0.0, -w)), F=script.F))
+    t, reason = tr.trip()
+    assert reason == "force_crosscheck" and _cause(tr) == cause, w
+    assert tr.state[round(t / TS), 0] == (3 if cause == "patient" else SAFE)
+
+
+@pytest.mark.parametrize("F", [30.0, 100.0])
+def test_the_yield_springs_back_to_where_it_tripped(F: float) -> None:
+    """Tripped at T0 with the handle at POSE, held there by -yield_stiffness (q - q_trip):
+    the hand 0.01 / -0.02 rad away (still) gets 800 x that back, scaled by 70 / F above 70 N."""
+    dq = np.array([0.01, -0.02])
+    script = Script(
+        q=after(T0 + 0.05, POSE + dq, POSE),
+        q_ref=after(T0, POSE + 0.2, POSE),
+        F=lambda t: np.array([F, 0.0]),
+    )
+    tr = run(only(following_error_max=0.1, reaction="cause"), script, n=60)
+    assert _cause(tr) == "patient" and tr.state[-1, 0] == 3
+    assert DEFAULT.yield_stiffness == 800.0
+    scale = min(1.0, DEFAULT.yield_force / F)
+    np.testing.assert_allclose(tr.plant.applied[-1][0], -800.0 * dq * scale, rtol=1e-9)
+    # a pure damper is a valid setting, a negative spring is not
+    assert SupervisorConfig.from_dict({"yield_stiffness": 0.0}).yield_stiffness == 0.0
+    from twin.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="yield_stiffness"):
+        SupervisorConfig.from_dict({"yield_stiffness": -1.0})

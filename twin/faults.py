@@ -52,8 +52,11 @@ handle force ``|J(q)^-T tau|`` of the motor torques at the physics substeps sinc
 tick, from the twin's first fault onset on (0 before): the control ticks alone miss a transient
 shorter than a tick (a stuck bridge stopped within it).  The same probe, at every physics
 substep from the onset on, gives ``fault_peak_speed`` (the largest true handle speed),
-``fault_travel`` (the handle's path length since the previous tick) and, with the patient's
-arm, ``fault_peak_hand_force`` (the largest force at the grip's sensor).
+``fault_travel`` (the handle's path length since the previous tick), ``fault_peak_robot_speed``
+(the largest true handle speed at the substeps where the motors deliver more than
+:data:`twin.safety.ROBOT_POWER_MIN` into the linkage: robot-driven motion,
+:func:`twin.safety.robot_driven_speed`) and, with the patient's arm, ``fault_peak_hand_force``
+(the largest force at the grip's sensor).
 """
 
 from __future__ import annotations
@@ -74,6 +77,7 @@ from twin.errors import ConfigError as _CE
 from twin.kinematics import forward, jacobian
 from twin.patient import MuscleDrive, hand_jacobian, hand_position
 from twin.protocols import twin_plant
+from twin.safety import robot_driven_speed
 from twin.stages import LoopView, TickStage, as_plant, rows, twin_axes
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -440,6 +444,7 @@ class FaultInjector(TickStage):
         self._hand = self._probe and getattr(loop.plant, "patient_index", None) is not None
         self._peak = np.zeros(self.nsim)
         self._peak_v = np.zeros(self.nsim)
+        self._peak_vr = np.zeros(self.nsim)
         self._travel = np.zeros(self.nsim)
         self._peak_hand = np.zeros(self.nsim)
         self._last_xy = np.full((self.nsim, 2), np.nan)
@@ -543,6 +548,8 @@ class FaultInjector(TickStage):
         self._peak = np.where(on, np.maximum(self._peak, F), self._peak)
         v = np.linalg.norm(J @ np.stack([qd[:, a], qd[:, b]], axis=-1)[..., None], axis=(-2, -1))
         self._peak_v = np.where(on, np.maximum(self._peak_v, v), self._peak_v)
+        vr = robot_driven_speed(v, tau, qd)
+        self._peak_vr = np.where(on, np.maximum(self._peak_vr, vr), self._peak_vr)
         xy = forward(q[:, a], q[:, b])
         seen = ~np.isnan(self._last_xy[:, 0])
         d = np.linalg.norm(xy - np.where(seen[:, None], self._last_xy, xy), axis=-1)
@@ -609,17 +616,20 @@ class FaultInjector(TickStage):
 
     def readouts(self, k: int) -> dict[str, NDArray[Any]]:
         """``fault_active`` at ``t_k``; the substep probes since the last tick:
-        ``fault_peak_force``, ``fault_peak_speed``, ``fault_travel`` and
-        ``fault_peak_hand_force`` (NaN where the twin has no handle / no arm)."""
+        ``fault_peak_force``, ``fault_peak_speed``, ``fault_peak_robot_speed``,
+        ``fault_travel`` and ``fault_peak_hand_force`` (NaN where the twin has no handle / no
+        arm)."""
         nan = np.full(self.nsim, np.nan)
         out = {
             "fault_peak_force": self._peak if self._probe else nan,
             "fault_peak_speed": self._peak_v if self._probe else nan,
+            "fault_peak_robot_speed": self._peak_vr if self._probe else nan,
             "fault_travel": self._travel if self._probe else nan,
             "fault_peak_hand_force": self._peak_hand if self._hand else nan,
         }
         self._peak = np.zeros(self.nsim)
         self._peak_v = np.zeros(self.nsim)
+        self._peak_vr = np.zeros(self.nsim)
         self._travel = np.zeros(self.nsim)
         self._peak_hand = np.zeros(self.nsim)
         return {

@@ -58,6 +58,11 @@ CHANNELS: dict[str, str] = {
         "m/s, largest true handle speed |J(q) qd| at the physics substeps of (t[k-1], t[k]], "
         "from the first fault onset on (0 before; NaN without a handle)"
     ),
+    "fault_peak_robot_speed": (
+        "m/s, largest true handle speed at the physics substeps of (t[k-1], t[k]] at which the "
+        "motors deliver more than twin.safety.ROBOT_POWER_MIN W into the linkage (robot-driven "
+        "motion), from the first fault onset on (0 before; NaN without a handle)"
+    ),
     "fault_travel": (
         "m, true handle path length over the physics substeps of (t[k-1], t[k]], from the first "
         "fault onset on (0 before; NaN without a handle)"

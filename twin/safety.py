@@ -25,7 +25,11 @@ joint_range
     limits), set it for a physical robot's end stops.
 handle_speed_max
     0.25 m/s: the "reduced speed" of ISO 10218-1:2011 §5.6 for a robot near a person (the
-    article's ellipse needs at most 0.11 m/s).
+    article's ellipse needs at most 0.11 m/s).  :func:`assess` compares the TRUE handle speed
+    with it (conservative: a tremor's own motion counts); the fault campaign
+    (``experiments.fault_campaign``) compares the speed of ROBOT-DRIVEN motion
+    (:func:`robot_driven_speed`: the instants at which the motors deliver more than
+    :data:`ROBOT_POWER_MIN` into the linkage), which is what the standard's limit governs.
 current_peak_max
     10.4 A, the rated current of the article's motor (§3.1, :data:`twin.constants.I_STALL`): the
     stall current at 24 V, the largest the supply drives through a standing motor.  Compared with
@@ -94,8 +98,11 @@ from twin.units import PWM_MAX
 __all__ = [
     "ARM_TORQUE_LIMIT",
     "PARETIC_MVC_NM",
+    "ROBOT_POWER_MIN",
     "SafetyLimits",
     "assess",
+    "robot_driven_speed",
+    "robot_power",
     "saturation_mask",
     "window_mask",
 ]
@@ -110,6 +117,34 @@ PARETIC_MVC_NM = 3.0 / 0.094
 ARM_TORQUE_FRACTION = 0.5
 #: Default ``shoulder_torque_max`` / ``elbow_torque_max`` (N m), rounded to 16 N m.
 ARM_TORQUE_LIMIT = float(round(ARM_TORQUE_FRACTION * PARETIC_MVC_NM))
+
+
+#: Mechanical power (W) the motors must deliver into the linkage, ``sum_i tau_i qd_i`` (``tau``
+#: the motor torque at the joint, after the gearbox), for the motion at that instant to count as
+#: robot-driven (:func:`robot_driven_speed`).  0.1 W is 0.4 N of push along the motion at the
+#: 0.25 m/s limit, a fifth of the linkage's 2-4 N of friction at the handle: a motion at the
+#: limit that the robot drives (friction alone takes >= 0.5 W) is never below it, while a
+#: stopped (0 W), short-braked or damping (< 0 W) robot moved by the arm always is.
+ROBOT_POWER_MIN = 0.1
+
+
+def robot_power(tau: NDArray[np.float64], qd: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Mechanical power the motors deliver into the linkage (W): ``sum_i tau_i qd_i`` over the
+    last axis (``tau`` N m at the joints after the gearbox, ``qd`` rad/s, same shape)."""
+    return np.sum(np.asarray(tau, dtype=float) * np.asarray(qd, dtype=float), axis=-1)
+
+
+def robot_driven_speed(
+    speed: NDArray[np.float64],
+    tau: NDArray[np.float64],
+    qd: NDArray[np.float64],
+    power_min: float = ROBOT_POWER_MIN,
+) -> NDArray[np.float64]:
+    """The handle speed of robot-driven motion (m/s): ``speed`` where the motors deliver more
+    than ``power_min`` W into the linkage (:func:`robot_power` of ``tau`` N m and ``qd``
+    rad/s, ``(..., n_joints)``), 0 where they do not (a stopped, braking or yielding robot
+    moved by the arm: patient-driven motion)."""
+    return np.where(robot_power(tau, qd) > power_min, np.asarray(speed, dtype=float), 0.0)
 
 
 @dataclass(kw_only=True)

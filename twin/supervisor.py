@@ -177,6 +177,7 @@ class SupervisorConfig:
     reaction: str = "category"
     patient_force: float = 20.0
     yield_gain: float = 60.0
+    yield_stiffness: float = 800.0
     yield_force: float = 70.0
     yield_time: float = 1.0
 
@@ -199,9 +200,10 @@ class SupervisorConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
                 raise ConfigError(f"supervisor.{name} must be a finite number, got {v!r}")
-            if name in ("workspace_margin", "current_offset", "current_noise") and v < 0:
+            zero_ok = ("workspace_margin", "current_offset", "current_noise", "yield_stiffness")
+            if name in zero_ok and v < 0:
                 raise ConfigError(f"supervisor.{name} must be >= 0, got {v!r}")
-            if name not in ("workspace_margin", "current_offset", "current_noise") and v <= 0:
+            if name not in zero_ok and v <= 0:
                 raise ConfigError(f"supervisor.{name} must be > 0, got {v!r}")
         if self.supply_min >= 1:
             raise ConfigError(
@@ -423,6 +425,7 @@ class Supervisor(TickStage):
         self.cross_n = np.zeros(self.nsim, dtype=np.int64)
         self.hand_force = np.zeros(self.nsim)
         self.u_yield = np.zeros((self.nsim, nj))
+        self.q_trip = np.zeros((self.nsim, nj))  # where the yield's spring holds (rad)
         self.motion = CommandedMotion(max(1, round(c.speed_filter / self.P)), self.P)
         # constants of the instant, computed once per run (the same values, not recomputed)
         names = self.names
@@ -770,12 +773,15 @@ class Supervisor(TickStage):
         self.state[persists] = STOPPING
         self.stop_t = np.where(persists, t, self.stop_t)
         yielding = self.state == YIELDING
+        q = self.last_q if self.last_q is not None else self.q_trip
         self.u_yield = yield_command(
             self.w_enc,
             self.hand_force,
             gain=c.yield_gain,
             force_limit=c.yield_force,
             pwm_max=float(self.driver.pwm_max),
+            q_offset=q - self.q_trip,
+            stiffness=c.yield_stiffness,
         )
         if yielding.any():
             u = self.u.copy()
@@ -836,11 +842,14 @@ class Supervisor(TickStage):
             hand_force=float(self.hand_force[s]),
             patient_force=self.config.patient_force,
             drive_plausible=plausible,
+            moving=bool((np.abs(self.w_enc[s]) > self.config.frozen_emf_speed).any()),
         )
         self.cause[s] = CAUSES.index(cause) + 1
         self.safe_mode[s] = DRIVE_SHORT  # every cause-aware stop ends with the windings shorted
         if cause == "patient":
             self.state[s] = YIELDING
+            if self.last_q is not None:  # the yield's spring holds the hand where it tripped
+                self.q_trip[s] = self.last_q[s]
             return False
         if cause == "timing":
             self.state[s] = STOPPING

@@ -24,14 +24,24 @@ signals at that instant (:data:`CAUSES`):
 
 * ``timing`` — ``watchdog``;
 * ``supply`` — ``supply``;
-* ``sensor`` — ``encoder_frozen``, ``emf_plausibility``, ``force_crosscheck``;
-* ``driver`` — ``pwm_runaway``, ``current``, ``i2t``;
-* ``patient`` — ``force``; and ``following_error`` / ``speed`` / ``envelope`` while the hand
-  pushes or pulls (``|F_sensor| > patient_force``) on a plausible drive (the back-EMF agrees
-  with the encoder within ``emf_tol`` / 2 and the current is within what the command drives):
-  the motion comes from the arm (a spasm, a pull, a strong resistance, a tremor);
+* ``sensor`` — ``encoder_frozen``, ``emf_plausibility``; ``force_crosscheck`` unless it is the
+  patient's (below);
+* ``driver`` — ``pwm_runaway``; ``current``, ``i2t`` unless they are the patient's (below);
+* ``patient`` — ``force``; ``following_error`` / ``speed`` / ``envelope`` while the hand
+  pushes or pulls (``|F_sensor| > patient_force``) on a plausible drive (the encoder agrees
+  with the back-EMF and no current has exceeded what the command drives, ``pwm_runaway``'s
+  bound): the motion comes from the arm (a spasm, a pull, a strong resistance, a tremor);
+  ``current`` / ``i2t`` on the same condition (the controller's own command fighting the arm:
+  the current is what the command drives, the hand pushes); ``force_crosscheck`` on the same
+  condition while the handle moves (a joint faster than ``frozen_emf_speed``, rad/s: the arm
+  accelerating the robot, whose inertia and friction the current-based force neglects; a
+  sensor that reads a force the motors do not balance on a still handle is a failed sensor);
 * ``motion`` — ``following_error`` / ``speed`` / ``envelope`` otherwise (the robot moved where
   it was not commanded: treated as a driver fault).
+
+Were a patient-classified trip in fact a failed, high-reading force sensor, the yield is still
+safe: a damped hold that gives way above ``yield_force`` pushes no one, and the controlled stop
+follows after ``yield_time`` while the sensor reads above ``patient_force``.
 
 Reactions (``reaction = "cause"``; ``"category"`` keeps the configured stop for every trip):
 
@@ -40,11 +50,13 @@ Reactions (``reaction = "cause"``; ``"category"`` keeps the configured stop for 
   sensor needed);
 * ``timing`` (the controller is late; drive and encoder healthy): category 1;
 * ``patient``: YIELD — a force-limited, damped hold: the supervisor commands the drive
-  ``u = -yield_gain w_enc`` (counts; the robot resists the arm's motion like a damper of the
-  admittance with a high damping) scaled down so that the hand force stays below
-  ``yield_force`` (``u x yield_force / |F_sensor|`` above it: the robot gives way instead of
-  pushing harder), for as long as the event lasts; if the hand force is still above
-  ``patient_force`` after ``yield_time`` s, a controlled stop (category 1, ending shorted).
+  ``u = -yield_gain w_enc - yield_stiffness (q - q_trip)`` (counts; the robot resists the
+  arm's motion like an admittance with a high damping, and a spring holds it near where it
+  tripped, so a sustained spasm below ``yield_force`` does not drag the hand to the end of the
+  robot's reach) scaled down so that the hand force stays below ``yield_force``
+  (``u x yield_force / |F_sensor|`` above it: the robot gives way instead of pushing harder),
+  for as long as the event lasts; if the hand force is still above ``patient_force`` after
+  ``yield_time`` s, a controlled stop (category 1, ending shorted).
 """
 
 from __future__ import annotations
@@ -59,6 +71,8 @@ __all__ = ["CAUSES", "classify", "current_force", "yield_command"]
 #: Causes (:func:`classify`); the ``supervisor_cause`` channel is the index + 1 (0: none).
 CAUSES: tuple[str, ...] = ("timing", "supply", "sensor", "driver", "motion", "patient")
 
+#: Checks that are the patient's on a plausible drive with the hand pushing (module docstring).
+_PATIENT_IF_PUSHED = frozenset({"current", "i2t", "force_crosscheck"})
 _BY_CHECK = {
     "watchdog": "timing",
     "supply": "supply",
@@ -91,6 +105,7 @@ def classify(
     hand_force: float,
     patient_force: float,
     drive_plausible: bool,
+    moving: bool = False,
 ) -> str:
     """The cause of a trip by ``check`` (module docstring).
 
@@ -104,7 +119,13 @@ def classify(
         The hand force above which a motion is the patient's (N).
     drive_plausible : bool
         Whether the encoder agrees with the back-EMF and the current with the command.
+    moving : bool
+        Whether the handle moves (a joint faster than ``frozen_emf_speed``), for
+        ``force_crosscheck``.
     """
+    pushed = hand_force > patient_force and drive_plausible
+    if check in _PATIENT_IF_PUSHED and pushed and (moving or check != "force_crosscheck"):
+        return "patient"
     if check in _BY_CHECK:
         return _BY_CHECK[check]
     if check in MOTION_CHECKS:
@@ -119,11 +140,16 @@ def yield_command(
     gain: float,
     force_limit: float,
     pwm_max: float,
+    q_offset: NDArray[np.float64] | None = None,
+    stiffness: float = 0.0,
 ) -> NDArray[np.float64]:
-    """The damped hold's duty (counts, ``(nsim, n_joints)``): ``-gain w_enc``, scaled by
-    ``force_limit / |F|`` where the hand force ``|F|`` (``(nsim,)``, N) is above the limit,
-    clipped at full scale."""
+    """The hold's duty (counts, ``(nsim, n_joints)``): ``-gain w_enc - stiffness q_offset``
+    (``w_enc`` rad/s, ``q_offset = q - q_trip`` rad, gains in counts per rad/s and per rad),
+    scaled by ``force_limit / |F|`` where the hand force ``|F|`` (``(nsim,)``, N) is above the
+    limit, clipped at full scale."""
     u = -gain * np.asarray(w_enc, dtype=float)
+    if q_offset is not None and stiffness:
+        u = u - stiffness * np.asarray(q_offset, dtype=float)
     F = np.asarray(hand_force, dtype=float)
     scale = np.where(F > force_limit, force_limit / np.maximum(F, 1e-12), 1.0)
     return np.clip(u * scale[:, None], -pwm_max, pwm_max)
