@@ -73,6 +73,9 @@ Per case (the columns of :data:`COLUMNS`)
 ``beyond``
     The limits the run exceeded, ``;``-joined in the order ``robot_speed``, ``force``,
     ``workspace``, ``arm_torque`` (empty: within limits).
+``beyond_s``
+    The first tick (s) at which a limit was exceeded after the onset (NaN: within limits); at
+    or before ``trip_s`` (or with no trip) no reaction could have prevented it.
 """
 
 from __future__ import annotations
@@ -134,6 +137,7 @@ COLUMNS: tuple[str, ...] = (
     "trip_s",
     "cause",
     "beyond",
+    "beyond_s",
 )
 
 #: Controllers of the campaign.
@@ -342,20 +346,21 @@ def case_row(
     stop, seg = _stop_after(record.t, v, after, t_f)
     travel = _travel(record, seg)
     peak_v = _substep_max(record, "fault_peak_speed", after, float(v[after].max()))
-    v_robot = robot_driven_speed(v, record["motor_torque"], record["qd"])
-    peak_vr = _substep_max(record, "fault_peak_robot_speed", after, float(v_robot[after].max()))
-    speed_ok = peak_vr <= (limits.handle_speed_max or math.inf)
-    peak_f, force_ok = _peak_force(record, after, limits)
-    beyond = [
-        name
-        for name, good in (
-            ("robot_speed", speed_ok),
-            ("force", force_ok),
-            ("workspace", _within_envelope(record, after, limits)),
-            ("arm_torque", _arm_loads_ok(record, after, limits)),
-        )
-        if not good
-    ]
+    v_robot = _substep_ticks(
+        record,
+        "fault_peak_robot_speed",
+        robot_driven_speed(v, record["motor_torque"], record["qd"]),
+    )
+    peak_vr = float(v_robot[after].max())
+    peak_f, force_over = _peak_force(record, after, limits)
+    over = {  # per limit, the ticks beyond it from the onset on
+        "robot_speed": after & (v_robot > (limits.handle_speed_max or math.inf)),
+        "force": after & force_over,
+        "workspace": after & _outside_envelope(record, limits),
+        "arm_torque": after & _arm_overload(record, limits),
+    }
+    beyond = [name for name, ticks in over.items() if ticks.any()]
+    first = min((float(record.t[np.argmax(over[n])]) for n in beyond), default=nan)
     return row | {
         "status": "ok",
         "reason": s.get("reason"),
@@ -373,6 +378,7 @@ def case_row(
         "peak_force_N": peak_f,
         "within_limits": not beyond,
         "beyond": ";".join(beyond),
+        "beyond_s": first,
     }
 
 
@@ -396,6 +402,7 @@ def _unscored(status: str) -> dict[str, Any]:
         "peak_force_N": nan,
         "within_limits": False,
         "beyond": "",
+        "beyond_s": nan,
     }
 
 
@@ -443,58 +450,64 @@ def _travel(record: RunRecord, seg: slice) -> float:
     return float(np.sum(np.linalg.norm(np.diff(record["handle_xy"][seg], axis=0), axis=1)))
 
 
-def _peak_force(record: RunRecord, after: NDArray[np.bool_], limits: Any) -> tuple[float, bool]:
-    """The peak force from the onset on, N, and whether it kept its limits: the interaction
-    force at the hand (transient and quasi-static) with a patient, else the motors'
-    static-equivalent handle force against :data:`FORCE_MAX`."""
-    ok = True
+def _peak_force(
+    record: RunRecord, after: NDArray[np.bool_], limits: Any
+) -> tuple[float, NDArray[np.bool_]]:
+    """The peak force from the onset on, N, and the ticks beyond its limits: the interaction
+    force at the hand (transient: the tick's or its substeps' peak; quasi-static: the sliding
+    mean) with a patient, else the motors' static-equivalent handle force against
+    :data:`FORCE_MAX` (the tick's or its substeps' peak)."""
     if "interaction_force" in record:  # the patient's hand: the force sensor at the grip
         F = np.linalg.norm(np.asarray(record["interaction_force"], dtype=float), axis=-1)
-        peak_f = _substep_max(record, "fault_peak_hand_force", after, float(F[after].max()))
+        peak = _substep_ticks(record, "fault_peak_hand_force", F)
+        over = np.zeros(len(F), dtype=bool)
         if limits.interaction_force_transient_max is not None:
-            ok &= peak_f <= limits.interaction_force_transient_max
+            over |= peak > limits.interaction_force_transient_max
         if limits.interaction_force_quasi_static_max is not None:
             n = max(1, round(limits.quasi_static_window_s / record.Ts))
-            ok &= (
-                float(sliding_mean(F, n)[after].max()) <= limits.interaction_force_quasi_static_max
-            )
+            over |= sliding_mean(F, n) > limits.interaction_force_quasi_static_max
     else:  # no hand: the static-equivalent force of the motors on a hand held still
-        peak_f = _substep_max(
-            record, "fault_peak_force", after, float(_handle_force(record)[after].max())
-        )
-        ok &= peak_f <= FORCE_MAX
-    return peak_f, ok
+        peak = _substep_ticks(record, "fault_peak_force", _handle_force(record))
+        over = peak > FORCE_MAX
+    return float(peak[after].max()), over
 
 
-def _within_envelope(record: RunRecord, after: NDArray[np.bool_], limits: Any) -> bool:
-    """Whether the handle kept the workspace radii (m) and the coupler its angle (rad) from
-    the onset on."""
-    ok = True
+def _substep_ticks(record: RunRecord, name: str, tick: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per tick, the larger of the tick's value and the substep probe ``name`` (twin.faults)
+    over the tick's substeps (the tick's alone where the probe is absent or NaN)."""
+    if name not in record:
+        return np.asarray(tick, dtype=float)
+    sub = np.asarray(record[name], dtype=float)
+    return np.fmax(np.asarray(tick, dtype=float), np.where(np.isfinite(sub), sub, -np.inf))
+
+
+def _outside_envelope(record: RunRecord, limits: Any) -> NDArray[np.bool_]:
+    """Per tick: the handle outside the workspace radii (m), or the coupler beyond its angle
+    (rad)."""
+    out = np.zeros(len(record.t), dtype=bool)
     if limits.workspace_radii is not None:
-        r = np.linalg.norm(record["handle_xy"][after], axis=-1)
-        ok &= bool(r.min() >= limits.workspace_radii[0] and r.max() <= limits.workspace_radii[1])
+        r = np.linalg.norm(record["handle_xy"], axis=-1)
+        out |= (r < limits.workspace_radii[0]) | (r > limits.workspace_radii[1])
     if limits.coupler_angle_max is not None:
         names = record.joint_names
-        q = record["q"][after]
-        ok &= bool(
-            np.abs(q[:, names.index("q12")] - q[:, names.index("q1")]).max()
-            <= limits.coupler_angle_max
-        )
-    return ok
+        q = record["q"]
+        coupler = np.abs(q[:, names.index("q12")] - q[:, names.index("q1")])
+        out |= coupler > limits.coupler_angle_max
+    return out
 
 
-def _arm_loads_ok(record: RunRecord, after: NDArray[np.bool_], limits: Any) -> bool:
-    """Whether the torques the hand force imposes on the patient's shoulder and elbow
-    (``arm_interaction_torque``, N m, at the ticks) kept ``shoulder_torque_max`` /
-    ``elbow_torque_max`` from the onset on (True without the arm)."""
+def _arm_overload(record: RunRecord, limits: Any) -> NDArray[np.bool_]:
+    """Per tick: the torque the hand force imposes on the patient's shoulder or elbow
+    (``arm_interaction_torque``, N m) beyond ``shoulder_torque_max`` / ``elbow_torque_max``
+    (never without the arm)."""
+    out = np.zeros(len(record.t), dtype=bool)
     if "arm_interaction_torque" not in record:
-        return True
-    tau = np.abs(np.asarray(record["arm_interaction_torque"], dtype=float)[after])
-    ok = True
+        return out
+    tau = np.abs(np.asarray(record["arm_interaction_torque"], dtype=float))
     for j, lim in enumerate((limits.shoulder_torque_max, limits.elbow_torque_max)):
         if lim is not None:
-            ok &= bool(tau[:, j].max() <= lim)
-    return ok
+            out |= tau[:, j] > lim
+    return out
 
 
 def run_campaign(

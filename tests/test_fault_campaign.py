@@ -350,9 +350,10 @@ def test_the_speed_limit_judges_robot_driven_motion_only() -> None:
     assert driven["peak_robot_speed_mps"] == pytest.approx(0.4)
     assert driven["peak_speed_mps"] == pytest.approx(0.4)
     assert not driven["within_limits"] and driven["beyond"] == "robot_speed"
+    assert driven["beyond_s"] == pytest.approx(0.4)  # from the onset's tick on
     braked = _pushed(0.4, -1.0)
     assert braked["peak_robot_speed_mps"] == 0.0 and braked["peak_speed_mps"] == pytest.approx(0.4)
-    assert braked["within_limits"] and braked["beyond"] == ""
+    assert braked["within_limits"] and braked["beyond"] == "" and math.isnan(braked["beyond_s"])
     assert _pushed(0.4, 0.2497)["within_limits"]  # 0.0999 W
     assert not _pushed(0.4, 0.2503)["within_limits"]  # 0.1001 W
     # a robot-driven motion at the speed limit itself is within it (<=)
@@ -369,6 +370,7 @@ def test_patient_driven_motion_is_judged_by_workspace_and_the_arm_loads() -> Non
     far = np.stack([np.where(t >= 0.6, r_max + 0.001, 0.3), np.zeros(60)], axis=1)
     out = _pushed(0.1, -1.0, handle_xy=far)
     assert out["beyond"] == "workspace" and not out["within_limits"]
+    assert out["beyond_s"] == pytest.approx(0.6)
     edge = np.stack([np.where(t >= 0.6, r_max - 1e-6, 0.3), np.zeros(60)], axis=1)
     assert _pushed(0.1, -1.0, handle_xy=edge)["within_limits"]
     for j in (0, 1):  # shoulder, elbow

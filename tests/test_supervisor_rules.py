@@ -959,7 +959,7 @@ def test_a_crosscheck_trip_is_the_patients_only_while_the_handle_moves(
 @pytest.mark.parametrize("F", [30.0, 100.0])
 def test_the_yield_springs_back_to_where_it_tripped(F: float) -> None:
     """Tripped at T0 with the handle at POSE, held there by -yield_stiffness (q - q_trip):
-    the hand 0.01 / -0.02 rad away (still) gets 800 x that back, scaled by 70 / F above 70 N."""
+    the hand 0.01 / -0.02 rad away (still) gets 300 x that back, scaled by 70 / F above 70 N."""
     dq = np.array([0.01, -0.02])
     script = Script(
         q=after(T0 + 0.05, POSE + dq, POSE),
@@ -968,9 +968,9 @@ def test_the_yield_springs_back_to_where_it_tripped(F: float) -> None:
     )
     tr = run(only(following_error_max=0.1, reaction="cause"), script, n=60)
     assert _cause(tr) == "patient" and tr.state[-1, 0] == 3
-    assert DEFAULT.yield_stiffness == 800.0
+    assert DEFAULT.yield_stiffness == 300.0
     scale = min(1.0, DEFAULT.yield_force / F)
-    np.testing.assert_allclose(tr.plant.applied[-1][0], -800.0 * dq * scale, rtol=1e-9)
+    np.testing.assert_allclose(tr.plant.applied[-1][0], -300.0 * dq * scale, rtol=1e-9)
     # a pure damper is a valid setting, a negative spring is not
     assert SupervisorConfig.from_dict({"yield_stiffness": 0.0}).yield_stiffness == 0.0
     from twin.errors import ConfigError

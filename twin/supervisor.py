@@ -177,7 +177,7 @@ class SupervisorConfig:
     reaction: str = "category"
     patient_force: float = 20.0
     yield_gain: float = 60.0
-    yield_stiffness: float = 800.0
+    yield_stiffness: float = 300.0
     yield_force: float = 70.0
     yield_time: float = 1.0
 
