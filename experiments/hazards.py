@@ -12,6 +12,11 @@ run that shows the worst residual (controller, patient, fault instant: re-run it
 ``rehabtwin ellipse``).  A hazard whose runs are not all detected, or not all within limits, is
 marked so; the hazards no check covers are listed apart.
 
+Below the table, per fault kind and exceeded limit, the runs beyond it and whether a reaction
+could have prevented it: a limit first exceeded at or before the trip (``beyond_s <= trip_s``),
+or in a run the supervisor never tripped, was exceeded before any reaction acted; the others
+after it, with the known reason where the twin offers no reaction that helps (:data:`WHY`).
+
 Usage::
 
     rehabtwin faults --out DIR ... [--reaction cause]
@@ -28,7 +33,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["HAZARDS", "hazard_table", "read_rows"]
+__all__ = ["HAZARDS", "WHY", "hazard_table", "read_rows"]
 
 #: Fault kind -> (hazard, cause class): what the fault can lead to at the patient's hand.
 HAZARDS: dict[str, tuple[str, str]] = {
@@ -96,6 +101,66 @@ UNCOVERED: tuple[tuple[str, str], ...] = (
 )
 
 
+#: (fault kind, limit) -> why no reaction the twin offers keeps that limit after the trip.
+WHY: dict[tuple[str, str], str] = {
+    ("supply_loss", "workspace"): (
+        "the lost supply opens the bridges (the twin's drive cannot short an unpowered "
+        "winding): nothing brakes the robot once the supply is gone, and an arm pushing along "
+        "the path (weak, assisting: 10 N) drives it to the end of its reach; only a "
+        "normally-closed brake (a relay shorting the windings without power) would hold it, "
+        "which the twin does not have"
+    ),
+    ("phase_open", "workspace"): (
+        "the open phase leaves the joint unbraked whatever the supervisor commands; an arm "
+        "pushing along the path drives it on"
+    ),
+    ("patient_spasm", "arm_torque"): (
+        "the spasm's own muscle torque: a flexor spasm at excitation 0.5 loads the elbow "
+        "beyond 16 N m against any hold (about 16.5 N m even at the end of the robot's reach, "
+        "more where it is held), and beyond it already before the trip"
+    ),
+}
+_BEFORE = (
+    "exceeded before any reaction (at or before the trip, or never tripped): only an earlier "
+    "detection, or another controller, could prevent it"
+)
+
+
+def _limits_section(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Per fault kind and exceeded limit: the runs beyond it, how many before the trip, why
+    no reaction helps, and a run that shows it (module docstring)."""
+    groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    for r in rows:
+        if r.get("status", "ok") != "ok" or r.get("stopped_before_fault"):
+            continue
+        for name in filter(None, str(r.get("beyond") or "").split(";")):
+            groups.setdefault((r["fault"], name), []).append(r)
+    if not groups:
+        return ["", "Every valid run within its limits."]
+    out = ["", "Runs beyond a limit, and whether a reaction could have prevented it:", ""]
+    for (kind, name), rs in groups.items():
+        before = [r for r in rs if _before_trip(r)]
+        show = max(rs, key=lambda r: float(r.get("peak_force_N", 0.0)))
+        known = WHY.get((kind, name))
+        if len(before) == len(rs):
+            why = _BEFORE + (f"; {known}" if known else "")
+        else:
+            why = known or "after the trip: the reaction did not keep it"
+        out.append(
+            f"* **{kind}, {name}**: {len(rs)} run(s), {len(before)} beyond it before the "
+            f"trip; {why} (e.g. {show['controller']}, {show.get('patient', 'none')}, fault at "
+            f"{float(show['t_fault_s']):.3f} s)."
+        )
+    return out
+
+
+def _before_trip(r: Mapping[str, Any]) -> bool:
+    """Whether the run's first limit exceedance came at or before its trip (or it never
+    tripped)."""
+    first, trip = float(r.get("beyond_s", math.nan)), float(r.get("trip_s", math.nan))
+    return not r.get("detected") or not math.isfinite(trip) or first <= trip + 1e-9
+
+
 def read_rows(path: Path) -> list[dict[str, Any]]:
     """The rows of a ``faults.csv`` (booleans and numbers parsed)."""
     out = []
@@ -114,6 +179,7 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
                 "peak_robot_speed_mps",
                 "peak_force_N",
                 "trip_s",
+                "beyond_s",
             ):
                 if k in row:
                     row[k] = float(row[k]) if row[k] not in ("", "nan") else math.nan
@@ -199,6 +265,7 @@ def hazard_table(rows: Sequence[Mapping[str, Any]], *, supervisor: Mapping[str, 
             f"| {hazard} | {kind} ({cause}) | {detected} | {reaction} | {resid} | "
             f"{within} | {show} |"
         )
+    lines += _limits_section(rows)
     lines += ["", "Hazards no check covers:", ""]
     lines += [f"* **{name}**: {why}" for name, why in UNCOVERED]
     return "\n".join(lines) + "\n"

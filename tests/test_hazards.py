@@ -30,6 +30,7 @@ def _row(fault, ctrl, patient, t_f, *, det, by, F, v, travel, ok, pre=False):
         "trip_s": t_f + 0.01,
         "cause": {"current": "driver", "pwm_runaway": "driver", "speed": "patient"}.get(by, ""),
         "beyond": "" if ok else ("robot_speed" if v > 0.25 else "force"),
+        "beyond_s": math.nan if ok else t_f + 0.005,
     }
 
 
@@ -103,3 +104,50 @@ def test_the_table_reads_the_rows(tmp_path) -> None:
     assert "payload drop" in text.split("Hazards no check covers:")[1]
     # the category-0 driver-off setting reads as such
     assert "category 0, windings open" in hazard_table(back, supervisor={"stop0": "open"})
+
+
+def test_the_runs_beyond_a_limit_say_whether_a_reaction_could_have_helped(tmp_path) -> None:
+    """A limit first exceeded at or before the trip (or never tripped) was beyond any
+    reaction; one exceeded after the trip with a known reason gives it (WHY)."""
+    from experiments.hazards import WHY
+
+    kw = {"F": 20.0, "v": 0.1, "travel": 300.0, "ok": False}
+    early = _row("supply_loss", "pid", "weak", 1.0, det=True, by="supply", **kw)
+    early |= {"beyond": "workspace", "beyond_s": 1.01, "trip_s": 1.01}
+    late = _row("supply_loss", "pid", "assist", 2.0, det=True, by="supply", **kw)
+    late |= {"beyond": "workspace", "beyond_s": 2.3, "trip_s": 2.001}
+    missed = _row(
+        "payload_drop",
+        "pid",
+        "tremor",
+        1.0,
+        det=False,
+        by="",
+        F=14.0,
+        v=0.3,
+        travel=170.0,
+        ok=False,
+    )
+    (tmp_path / "faults.csv").write_text(csv_text([early, late, missed]))
+    text = hazard_table(read_rows(tmp_path / "faults.csv"), supervisor={"reaction": "cause"})
+    loss = next(line for line in text.splitlines() if line.startswith("* **supply_loss"))
+    assert "2 run(s), 1 beyond it before the trip" in loss
+    assert WHY[("supply_loss", "workspace")] in loss and "pid, weak, fault at 1.000 s" in loss
+    drop = next(line for line in text.splitlines() if line.startswith("* **payload_drop"))
+    assert "1 run(s), 1 beyond it before the trip; exceeded before any reaction" in drop
+    # every run within limits: said so
+    ok = _row(
+        "overrun",
+        "pid",
+        "relaxed",
+        1.0,
+        det=True,
+        by="watchdog",
+        F=5.0,
+        v=0.1,
+        travel=10.0,
+        ok=True,
+    )
+    (tmp_path / "faults.csv").write_text(csv_text([ok]))
+    text = hazard_table(read_rows(tmp_path / "faults.csv"), supervisor={"reaction": "cause"})
+    assert "Every valid run within its limits." in text
