@@ -131,7 +131,9 @@ def markdown(summary: list[dict[str, Any]], rows: list[dict[str, Any]], command:
         "Per fault kind, over the cases whose robot was running at the fault (a pre-fault trip "
         "is counted apart). Latency: onset to the supervisor's trip; stop: onset to standstill "
         "(handle < 5 mm/s); travel: handle path from the onset to standstill (to the end of the "
-        "run when it never stops); peaks from the onset on, at every physics substep (force: "
+        "run when it never stops); peaks from the onset on, at every physics substep (speed: "
+        "robot-driven, where the motors deliver > 0.1 W into the linkage, and the true handle "
+        "speed, the patient's motion included; force: "
         "static-equivalent handle force of the motors without a patient, the interaction "
         "force at the hand with one). Invalid runs (a physics-validity bound, e.g. the hand "
         "connection opened) are counted apart and never scored.",
@@ -160,6 +162,7 @@ def _summary_table(summary: list[dict[str, Any]], with_patient: bool) -> str:
             f"{_f(s['latency_median_ms'])} / {_f(s['latency_max_ms'])}",
             _f(s["stop_max_ms"]) + (f" ({s['never_stopped']} never)" if s["never_stopped"] else ""),
             _f(s["travel_max_mm"], 1),
+            _f(s["peak_robot_speed_max_mps"], 3),
             _f(s["peak_speed_max_mps"], 3),
             _f(s["peak_force_max_N"], 1),
             f"{s['within_limits']}/{s['cases']}",
@@ -176,7 +179,8 @@ def _summary_table(summary: list[dict[str, Any]], with_patient: bool) -> str:
             "latency median / max (ms)",
             "stop max (ms)",
             "travel max (mm)",
-            "peak speed max (m/s)",
+            "robot-driven speed max (m/s)",
+            "true peak speed max (m/s)",
             "peak force max (N)",
             "within limits",
             "tripped by",
@@ -197,7 +201,8 @@ def _not_caught(summary: list[dict[str, Any]], with_patient: bool) -> list[str]:
         lines.append(
             f"- **{s['fault']}**{who}: {s['cases'] - s['detected']} of {s['cases']} case(s) not "
             f"detected (controllers: {', '.join(s['undetected_by'])}); worst travel "
-            f"{_f(s['travel_max_mm'], 1)} mm, peak speed {_f(s['peak_speed_max_mps'], 3)} m/s, "
+            f"{_f(s['travel_max_mm'], 1)} mm, robot-driven / true peak speed "
+            f"{_f(s['peak_robot_speed_max_mps'], 3)} / {_f(s['peak_speed_max_mps'], 3)} m/s, "
             f"peak force {_f(s['peak_force_max_N'], 1)} N, "
             f"{s['within_limits']}/{s['cases']} within limits."
         )
@@ -241,10 +246,10 @@ def _not_scored(summary: list[dict[str, Any]], with_patient: bool) -> list[str]:
 
 
 def profile_matrix(rows: list[dict[str, Any]]) -> str:
-    """Fault kind x patient profile: per cell the worst valid case (largest travel mm, peak
-    speed m/s, peak hand force N over its cases), ``missed`` if one was not detected, ``✗`` if
-    one was beyond its limits; cells without a scored case say why (invalid / failed runs,
-    stopped before the fault)."""
+    """Fault kind x patient profile: per cell the worst valid case (largest travel mm,
+    robot-driven / true peak speed m/s, peak hand force N over its cases), ``missed`` if one
+    was not detected, ``✗`` if one was beyond its limits; cells without a scored case say why
+    (invalid / failed runs, stopped before the fault)."""
     from experiments.reports import markdown_table
 
     kinds = list(dict.fromkeys(r["fault"] for r in rows))
@@ -267,8 +272,8 @@ def profile_matrix(rows: list[dict[str, Any]]) -> str:
                 return max(vals) if vals else float("nan")
 
             cell = (
-                f"{_f(worst('travel_mm'))} mm, {_f(worst('peak_speed_mps'), 2)} m/s, "
-                f"{_f(worst('peak_force_N'))} N"
+                f"{_f(worst('travel_mm'))} mm, {_f(worst('peak_robot_speed_mps'), 2)} / "
+                f"{_f(worst('peak_speed_mps'), 2)} m/s, {_f(worst('peak_force_N'))} N"
             )
             if not all(r["detected"] for r in live):
                 cell += ", missed"

@@ -306,6 +306,7 @@ def test_the_profile_matrix_shows_the_worst_valid_case_and_says_why_a_cell_is_em
             "pre_fault_trip": pre,
             "travel_mm": travel,
             "peak_speed_mps": 0.1,
+            "peak_robot_speed_mps": 0.0 if ok else 0.04,
             "peak_force_N": 5.0,
             "detected": det,
             "within_limits": ok,
@@ -321,7 +322,7 @@ def test_the_profile_matrix_shows_the_worst_valid_case_and_says_why_a_cell_is_em
     assert table[0] == "| fault | relaxed | spastic | tremor |"
     assert (
         table[2]
-        == "| supply_loss | 30 mm, 0.10 m/s, 5 N, missed ✗ | 1 invalid | 1 stopped before |"
+        == "| supply_loss | 30 mm, 0.04 / 0.10 m/s, 5 N, missed ✗ | 1 invalid | 1 stopped before |"
     )
 
 
