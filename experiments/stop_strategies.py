@@ -15,19 +15,25 @@ Usage (the README's table)::
         --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025
 
 (develop with ``--n 1 --controller pid``).  Prints the markdown table; exit 1 if a run failed.
+``--out DIR`` also writes each strategy's rows, ``DIR/<strategy>.csv`` (the campaign's columns,
+:func:`experiments.fault_campaign.csv_text`; ``python -m experiments.hazards`` reads one renamed
+``faults.csv``); ``--table-from DIR`` prints the table of the CSVs found there (strategies run
+apart, e.g. one ``--strategy`` per process), in :data:`STRATEGIES` order.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from experiments.cli import twin_from_args
-from experiments.fault_campaign import PATIENT_FAULTS, Campaign, run_campaign
+from experiments.fault_campaign import PATIENT_FAULTS, Campaign, csv_text, run_campaign
 from twin.errors import ConfigError
 
 __all__ = ["STRATEGIES", "strategy_rows", "strategy_table"]
@@ -64,6 +70,24 @@ def strategy_rows(
             supervisor=dict(STRATEGIES[name]),
         )
         out[name] = run_campaign(c, backend=backend)
+    return out
+
+
+def csv_name(strategy: str) -> str:
+    """The file name of a strategy's rows: ``driver off (category 0)`` ->
+    ``driver_off_category_0.csv``."""
+    return re.sub(r"[^a-z0-9]+", "_", strategy.lower()).strip("_") + ".csv"
+
+
+def rows_from(folder: Path) -> dict[str, list[dict[str, Any]]]:
+    """The strategies' rows from the CSVs ``--out`` wrote in ``folder`` (those present)."""
+    from experiments.hazards import read_rows
+
+    out = {}
+    for name in STRATEGIES:
+        path = folder / csv_name(name)
+        if path.is_file():
+            out[name] = read_rows(path)
     return out
 
 
@@ -124,12 +148,23 @@ def main(argv: list[str] | None = None) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("--controller", action="append", default=None, choices=("pdc", "pid"))
-    ap.add_argument("--patients", nargs="+", required=True)
     ap.add_argument("--n", type=int, default=1, help="fault instants per kind")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--strategy", action="append", default=None, choices=tuple(STRATEGIES))
+    ap.add_argument("--out", type=Path, default=None, help="write DIR/<strategy>.csv")
+    ap.add_argument("--table-from", type=Path, default=None, help="print the table of DIR's CSVs")
+    ap.add_argument("--patients", nargs="+", default=None)
     args = ap.parse_args(argv)
     args.config = args.patient = None
+    if args.table_from is not None:
+        found = rows_from(args.table_from)
+        if not found:
+            print(f"error: no strategy CSV in {args.table_from}", file=sys.stderr)
+            return 2
+        sys.stdout.write(strategy_table(found))
+        return 0
+    if not args.patients:
+        ap.error("--patients is required")
     try:
         twin = twin_from_args(args, **{"payload.mass": 1.5})
         by = strategy_rows(
@@ -142,6 +177,12 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if args.out is not None:
+        from twin.record import atomic_write_text
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        for name, rows in by.items():
+            atomic_write_text(args.out / csv_name(name), csv_text(rows))
     sys.stdout.write(strategy_table(by))
     return 1 if any(r["status"] == "failed" for rows in by.values() for r in rows) else 0
 
