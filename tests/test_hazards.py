@@ -151,3 +151,45 @@ def test_the_runs_beyond_a_limit_say_whether_a_reaction_could_have_helped(tmp_pa
     (tmp_path / "faults.csv").write_text(csv_text([ok]))
     text = hazard_table(read_rows(tmp_path / "faults.csv"), supervisor={"reaction": "cause"})
     assert "Every valid run within its limits." in text
+
+
+def test_stop_strategy_tables_from_csvs_run_apart(tmp_path, capsys) -> None:
+    """Strategies run apart (--out) give one table (--table-from): within limits per class of
+    fault, the worst robot-driven and true peak speeds side by side."""
+    from experiments.stop_strategies import csv_name, main
+
+    assert csv_name("driver off (category 0)") == "driver_off_category_0.csv"
+    rows = [
+        _row(
+            "supply_loss",
+            "pid",
+            "weak",
+            1.0,
+            det=True,
+            by="supply",
+            F=14.0,
+            v=0.59,
+            travel=270.0,
+            ok=False,
+        ),
+        _row(
+            "patient_spasm",
+            "pid",
+            "relaxed",
+            1.0,
+            det=True,
+            by="force",
+            F=70.0,
+            v=0.9,
+            travel=150.0,
+            ok=True,
+        ),
+    ]
+    rows[1]["peak_robot_speed_mps"] = 0.02
+    (tmp_path / csv_name("cause-aware")).write_text(csv_text(rows))
+    assert main(["--table-from", str(tmp_path)]) == 0
+    line = capsys.readouterr().out.splitlines()[2]
+    assert (
+        line == "| cause-aware | 1/2 | 0/1 | 1/1 | 70 | 0.59 | 0.9 | 270 | 70 / 0.02 / 0.9 / 150 |"
+    )
+    assert main(["--table-from", str(tmp_path / "none")]) == 2
