@@ -917,7 +917,7 @@ def test_force_crosscheck_counts_the_motor_mounting_and_restarts_its_counter() -
 
 # ------------------------------------------------- cause-aware: a patient event on a drive check
 @pytest.mark.parametrize("check", ["current", "i2t"])
-@pytest.mark.parametrize(("F", "cause"), [(20.5, "patient"), (19.5, "driver")])
+@pytest.mark.parametrize(("F", "cause"), [(20.5, "patient"), (20.0, "driver"), (19.5, "driver")])
 def test_a_current_trip_with_the_hand_pushing_on_a_plausible_drive_is_the_patients(
     check: str, F: float, cause: str
 ) -> None:
