@@ -13,8 +13,10 @@ run that shows the worst residual (controller, patient, fault instant: re-run it
 marked so; the hazards no check covers are listed apart.
 
 Below the table, per fault kind and exceeded limit, the runs beyond it and whether a reaction
-could have prevented it: a limit first exceeded at or before the trip (``beyond_s <= trip_s``),
-or in a run the supervisor never tripped, was exceeded before any reaction acted; the others
+could have prevented it: a limit first exceeded in or before the control tick that holds the
+trip (``beyond_s < trip_s + tick``: the substep probes resolve a tick, so a limit passed inside
+the trip's tick counts as before it), or in a run the supervisor never tripped, was exceeded
+before any reaction acted; the others
 after it, with the known reason where the twin offers no reaction that helps (:data:`WHY`).
 
 Usage::
@@ -32,6 +34,8 @@ import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+from twin import constants as C
 
 __all__ = ["HAZARDS", "WHY", "hazard_table", "read_rows"]
 
@@ -126,7 +130,7 @@ _BEFORE = (
 )
 
 
-def _limits_section(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+def _limits_section(rows: Sequence[Mapping[str, Any]], tick: float) -> list[str]:
     """Per fault kind and exceeded limit: the runs beyond it, how many before the trip, why
     no reaction helps, and a run that shows it (module docstring)."""
     groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
@@ -139,7 +143,7 @@ def _limits_section(rows: Sequence[Mapping[str, Any]]) -> list[str]:
         return ["", "Every valid run within its limits."]
     out = ["", "Runs beyond a limit, and whether a reaction could have prevented it:", ""]
     for (kind, name), rs in groups.items():
-        before = [r for r in rs if _before_trip(r)]
+        before = [r for r in rs if _before_trip(r, tick)]
         show = max(rs, key=lambda r: float(r.get("peak_force_N", 0.0)))
         known = WHY.get((kind, name))
         if len(before) == len(rs):
@@ -154,11 +158,13 @@ def _limits_section(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     return out
 
 
-def _before_trip(r: Mapping[str, Any]) -> bool:
-    """Whether the run's first limit exceedance came at or before its trip (or it never
-    tripped)."""
+def _before_trip(r: Mapping[str, Any], tick: float) -> bool:
+    """Whether the run's first limit exceedance came in or before the tick (s) that holds its
+    trip (or it never tripped)."""
     first, trip = float(r.get("beyond_s", math.nan)), float(r.get("trip_s", math.nan))
-    return not r.get("detected") or not math.isfinite(trip) or first <= trip + 1e-9
+    if not r.get("detected") or not math.isfinite(trip):
+        return True
+    return first <= trip + 1e-9 or first < trip + tick - 1e-9
 
 
 def read_rows(path: Path) -> list[dict[str, Any]]:
@@ -201,7 +207,9 @@ def _beyond(rows: Sequence[Mapping[str, Any]]) -> str:
     return " (" + ", ".join(f"{k}: {v}" for k, v in count.items()) + ")" if count else ""
 
 
-def hazard_table(rows: Sequence[Mapping[str, Any]], *, supervisor: Mapping[str, Any]) -> str:
+def hazard_table(
+    rows: Sequence[Mapping[str, Any]], *, supervisor: Mapping[str, Any], tick: float = 0.0
+) -> str:
     """Markdown hazard table of campaign rows (module docstring)."""
     cause_aware = supervisor.get("reaction") == "cause"
     windings = "shorted" if supervisor.get("stop0") == "short" else "open"
@@ -265,7 +273,7 @@ def hazard_table(rows: Sequence[Mapping[str, Any]], *, supervisor: Mapping[str, 
             f"| {hazard} | {kind} ({cause}) | {detected} | {reaction} | {resid} | "
             f"{within} | {show} |"
         )
-    lines += _limits_section(rows)
+    lines += _limits_section(rows, tick)
     lines += ["", "Hazards no check covers:", ""]
     lines += [f"* **{name}**: {why}" for name, why in UNCOVERED]
     return "\n".join(lines) + "\n"
@@ -284,7 +292,11 @@ def main(argv: list[str] | None = None) -> int:
     d = Path(args[0])
     meta = json.loads((d / "faults.json").read_text(encoding="utf-8"))
     sys.stdout.write(
-        hazard_table(read_rows(d / "faults.csv"), supervisor=meta["campaign"]["supervisor"])
+        hazard_table(
+            read_rows(d / "faults.csv"),
+            supervisor=meta["campaign"]["supervisor"],
+            tick=C.ARTICLE_TS_ASSUMED_S,  # the campaign's control period (its specs' default)
+        )
     )
     return 0
 

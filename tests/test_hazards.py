@@ -133,6 +133,11 @@ def test_the_runs_beyond_a_limit_say_whether_a_reaction_could_have_helped(tmp_pa
     loss = next(line for line in text.splitlines() if line.startswith("* **supply_loss"))
     assert "2 run(s), 1 beyond it before the trip" in loss
     assert WHY[("supply_loss", "workspace")] in loss and "pid, weak, fault at 1.000 s" in loss
+    # a limit passed inside the tick that holds the trip (the probes resolve a tick): before
+    ticked = hazard_table(
+        read_rows(tmp_path / "faults.csv"), supervisor={"reaction": "cause"}, tick=0.3
+    )
+    assert "2 run(s), 2 beyond it before the trip" in ticked
     drop = next(line for line in text.splitlines() if line.startswith("* **payload_drop"))
     assert "1 run(s), 1 beyond it before the trip; exceeded before any reaction" in drop
     # every run within limits: said so
