@@ -70,7 +70,7 @@ fi
 if step supervision; then
   .venv/bin/python -m experiments.false_alarms --duration 7 --seeds 3 > reports/false_alarms.md
   # the README's table is pid, one instant per kind (the full product: --controller pdc --controller pid --n 4)
-  .venv/bin/python -m experiments.stop_strategies --controller pid --n 1 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 > reports/stop_strategies.md
+  .venv/bin/python -m experiments.stop_strategies --controller pid --n 1 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --out reports/stop_strategies > reports/stop_strategies.md
 fi
 step sweep && $R sweep --grid payload.mass=0,0.5,1,1.5,2,3,5 --controller pid --controller pdc --out reports/sweep --fresh --no-progress
 step paper && $R paper --out reports/paper --no-progress
