@@ -157,6 +157,7 @@ def test_cli_writes_the_csv_with_exactly_its_columns(tmp_path, capsys) -> None:
             "stop_ms",
             "travel_mm",
             "peak_speed_mps",
+            "peak_robot_speed_mps",
             "peak_force_N",
             "within_limits",
             "patient",
@@ -165,14 +166,20 @@ def test_cli_writes_the_csv_with_exactly_its_columns(tmp_path, capsys) -> None:
             "tripped_by",
             "trip_s",
             "cause",
+            "beyond",
+            "beyond_s",
         )
     )
-    assert {r[11] for r in rows[1:]} == {"none"} and {r[12] for r in rows[1:]} == {"ok"}
+    pat, st = COLUMNS.index("patient"), COLUMNS.index("status")
+    assert {r[pat] for r in rows[1:]} == {"none"} and {r[st] for r in rows[1:]} == {"ok"}
     assert [r[0] for r in rows[1:]] == ["supply_loss", "payload_drop"]
     assert rows[1][4] == "true" and rows[2][4] == "false"
     # supply_loss tripped `supply` after its onset (not before it); payload_drop never tripped
-    assert rows[1][13:15] == ["false", "supply"] and float(rows[1][15]) >= float(rows[1][3])
-    assert rows[2][13:17] == ["false", "", "nan", ""]
+    sbf, trip = COLUMNS.index("stopped_before_fault"), COLUMNS.index("trip_s")
+    assert rows[1][sbf : sbf + 2] == ["false", "supply"] and float(rows[1][trip]) >= float(
+        rows[1][3]
+    )
+    assert rows[2][sbf : sbf + 4] == ["false", "", "nan", ""]
     for name in ("faults.md", "faults.png", "faults.json"):
         assert (tmp_path / name).is_file()
     assert "payload_drop" in (tmp_path / "faults.md").read_text().split("## Not caught")[1]

@@ -316,8 +316,9 @@ class _SubstepRecorder(TickStage):
 def test_the_substep_probes_see_a_runaway_stopped_within_a_tick() -> None:
     """q1's bridge stuck at full reverse duty 3 ms into a tick, the supervisor opens it 2 ms
     later: the handle's speed peaks between two ticks.  The probes (fault_peak_speed,
-    fault_peak_robot_speed, fault_travel) match a finite difference of the handle path over every substep (closed-form
-    forward kinematics of the true angles); the ticks alone see a peak at least 10 % lower."""
+    fault_peak_robot_speed, fault_travel) match a finite difference of the handle path over
+    every substep (closed-form forward kinematics of the true angles); the ticks alone see a
+    peak at least 10 % lower."""
     from experiments.assemble import parts
     from twin.kinematics import forward
     from twin.loop import ClosedLoop
