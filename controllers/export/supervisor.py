@@ -181,6 +181,7 @@ def supervisor_constants(
         "FORCE_CROSSCHECK_TOL": c.force_crosscheck_tol,
         "PATIENT_FORCE": c.patient_force,
         "YIELD_GAIN": c.yield_gain,
+        "YIELD_STIFFNESS": c.yield_stiffness,
         "YIELD_FORCE": c.yield_force,
         "YIELD_US": _us(c.yield_time, "yield_time"),
         "SAFE_MODE": DRIVE_OPEN if c.stop0 == "open" else DRIVE_SHORT,
