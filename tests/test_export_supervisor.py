@@ -187,7 +187,8 @@ def test_the_cases_reach_every_reaction(
     exports: dict[str, SupervisorLibrary], monkeypatch: Any
 ) -> None:
     """The replayed cases are not all quiet: the patient's spasm yields, then stops (the event
-    lasts past yield_time), a category-1 stop decelerates (so the equality covers every
+    lasts past yield_time; held still by the yield's spring, the stop completes at once), a
+    category-1 stop decelerates (so the equality covers every
     branch).  (The campaign's 40 N pull stays within every limit: no trip, replayed as such.)
     The spasm starts 0.1 s later than the other cases: at Ts = 0.025 s a spasm at 0.5 s trips
     emf_plausibility first (a sensor cause: shorted stop, no yield); 0.6 s yields."""
@@ -199,7 +200,9 @@ def test_the_cases_reach_every_reaction(
         duration=DURATION + 0.6,
     )
     states = {e.outputs["state"] for e in sup.events if e.kind == "instant"}
-    assert {YIELDING, STOPPING, SAFE} <= states
+    # the yield's spring holds the hand still, so the controlled stop after yield_time finds
+    # every joint below stop_speed and completes at its first instant (STOPPING not seen)
+    assert {YIELDING, SAFE} <= states
     _, sup = _run("overrun", VARIANTS["category1"], monkeypatch)
     states = {e.outputs["state"] for e in sup.events if e.kind == "instant"}
     assert STOPPING in states and SAFE in states
