@@ -26,6 +26,17 @@ Per case (the columns of :data:`COLUMNS`)
     Largest true handle speed from the onset on, at the ticks and at every physics substep
     between them (``fault_peak_speed``): a speed peak inside a tick (a runaway stopped within
     it) is not missed.
+``peak_robot_speed_mps``
+    Largest handle speed of ROBOT-DRIVEN motion from the onset on: the true handle speed at
+    the instants (every physics substep, ``fault_peak_robot_speed``, and the ticks) at which
+    the motors deliver more than :data:`twin.safety.ROBOT_POWER_MIN` (W) into the linkage,
+    ``sum_i tau_i qd_i > ROBOT_POWER_MIN`` with ``tau`` the motor torque at the joint
+    (:func:`twin.safety.robot_driven_speed`); 0 when the robot never drives.  A stopped
+    (driver off), short-braked or damping (yielding) robot moved by the arm delivers no
+    positive power: that motion is the patient's, judged by the force at the hand, the
+    workspace and the arm's joint loads, not by the robot speed limit; a stuck driver or a
+    runaway controller pushing the handle is robot-driven.  ``peak_speed_mps`` (the true
+    speed, the patient's motion included) is reported beside it.
 ``peak_force_N``
     Without a patient: the largest static-equivalent handle force from the onset on,
     ``|J(q)^-T tau|`` with ``tau`` the motor torques at the gearbox outputs, at the ticks and at
@@ -50,12 +61,21 @@ Per case (the columns of :data:`COLUMNS`)
     The cause the supervisor gave the trip with ``reaction = "cause"``
     (:data:`twin.supervision.cause.CAUSES`; empty otherwise or without a trip).
 ``within_limits``
-    From the onset on: peak speed <= ``SafetyLimits.handle_speed_max`` (0.25 m/s), handle inside
-    the workspace annulus and coupler angle within its range (:class:`twin.safety.SafetyLimits`),
-    and the force: without a patient, peak force <= :data:`FORCE_MAX` (N); with one, the hand's
-    ISO/TS 15066 limits of :class:`twin.safety.SafetyLimits` (peak <=
-    ``interaction_force_transient_max``, 280 N; the 0.5 s sliding mean <=
-    ``interaction_force_quasi_static_max``, 140 N).
+    From the onset on: robot-driven peak speed (``peak_robot_speed_mps``) <=
+    ``SafetyLimits.handle_speed_max`` (0.25 m/s, ISO 10218-1's reduced speed, which governs
+    robot-driven motion), handle inside the workspace annulus and coupler angle within its
+    range (:class:`twin.safety.SafetyLimits`), and the force: without a patient, peak force <=
+    :data:`FORCE_MAX` (N); with one, the hand's ISO/TS 15066 limits of
+    :class:`twin.safety.SafetyLimits` (peak <= ``interaction_force_transient_max``, 280 N; the
+    0.5 s sliding mean <= ``interaction_force_quasi_static_max``, 140 N) and the arm's joint
+    loads (``|arm_interaction_torque|`` <= ``shoulder_torque_max`` / ``elbow_torque_max``,
+    16 N m, at the ticks).
+``beyond``
+    The limits the run exceeded, ``;``-joined in the order ``robot_speed``, ``force``,
+    ``workspace``, ``arm_torque`` (empty: within limits).
+``beyond_s``
+    The first tick (s) at which a limit was exceeded after the onset (NaN: within limits); at
+    or before ``trip_s`` (or with no trip) no reaction could have prevented it.
 """
 
 from __future__ import annotations
@@ -77,7 +97,7 @@ from twin.errors import ConfigError
 from twin.kinematics import jacobian
 from twin.patient import PROFILES, profile_overrides
 from twin.record import RunRecord
-from twin.safety import SafetyLimits, handle_speed, sliding_mean
+from twin.safety import SafetyLimits, handle_speed, robot_driven_speed, sliding_mean
 from twin.supervisor import supervisor_summary
 
 __all__ = [
@@ -107,6 +127,7 @@ COLUMNS: tuple[str, ...] = (
     "stop_ms",
     "travel_mm",
     "peak_speed_mps",
+    "peak_robot_speed_mps",
     "peak_force_N",
     "within_limits",
     "patient",
@@ -115,6 +136,8 @@ COLUMNS: tuple[str, ...] = (
     "tripped_by",
     "trip_s",
     "cause",
+    "beyond",
+    "beyond_s",
 )
 
 #: Controllers of the campaign.
@@ -323,9 +346,21 @@ def case_row(
     stop, seg = _stop_after(record.t, v, after, t_f)
     travel = _travel(record, seg)
     peak_v = _substep_max(record, "fault_peak_speed", after, float(v[after].max()))
-    speed_ok = peak_v <= (limits.handle_speed_max or math.inf)
-    peak_f, force_ok = _peak_force(record, after, limits)
-    ok = speed_ok & force_ok & _within_envelope(record, after, limits)
+    v_robot = _substep_ticks(
+        record,
+        "fault_peak_robot_speed",
+        robot_driven_speed(v, record["motor_torque"], record["qd"]),
+    )
+    peak_vr = float(v_robot[after].max())
+    peak_f, force_over = _peak_force(record, after, limits)
+    over = {  # per limit, the ticks beyond it from the onset on
+        "robot_speed": after & (v_robot > (limits.handle_speed_max or math.inf)),
+        "force": after & force_over,
+        "workspace": after & _outside_envelope(record, limits),
+        "arm_torque": after & _arm_overload(record, limits),
+    }
+    beyond = [name for name, ticks in over.items() if ticks.any()]
+    first = min((float(record.t[np.argmax(over[n])]) for n in beyond), default=nan)
     return row | {
         "status": "ok",
         "reason": s.get("reason"),
@@ -339,8 +374,11 @@ def case_row(
         "stop_ms": stop,
         "travel_mm": travel * 1e3,
         "peak_speed_mps": peak_v,
+        "peak_robot_speed_mps": peak_vr,
         "peak_force_N": peak_f,
-        "within_limits": bool(ok),
+        "within_limits": not beyond,
+        "beyond": ";".join(beyond),
+        "beyond_s": first,
     }
 
 
@@ -360,8 +398,11 @@ def _unscored(status: str) -> dict[str, Any]:
         "stop_ms": nan,
         "travel_mm": nan,
         "peak_speed_mps": nan,
+        "peak_robot_speed_mps": nan,
         "peak_force_N": nan,
         "within_limits": False,
+        "beyond": "",
+        "beyond_s": nan,
     }
 
 
@@ -409,44 +450,64 @@ def _travel(record: RunRecord, seg: slice) -> float:
     return float(np.sum(np.linalg.norm(np.diff(record["handle_xy"][seg], axis=0), axis=1)))
 
 
-def _peak_force(record: RunRecord, after: NDArray[np.bool_], limits: Any) -> tuple[float, bool]:
-    """The peak force from the onset on, N, and whether it kept its limits: the interaction
-    force at the hand (transient and quasi-static) with a patient, else the motors'
-    static-equivalent handle force against :data:`FORCE_MAX`."""
-    ok = True
+def _peak_force(
+    record: RunRecord, after: NDArray[np.bool_], limits: Any
+) -> tuple[float, NDArray[np.bool_]]:
+    """The peak force from the onset on, N, and the ticks beyond its limits: the interaction
+    force at the hand (transient: the tick's or its substeps' peak; quasi-static: the sliding
+    mean) with a patient, else the motors' static-equivalent handle force against
+    :data:`FORCE_MAX` (the tick's or its substeps' peak)."""
     if "interaction_force" in record:  # the patient's hand: the force sensor at the grip
         F = np.linalg.norm(np.asarray(record["interaction_force"], dtype=float), axis=-1)
-        peak_f = _substep_max(record, "fault_peak_hand_force", after, float(F[after].max()))
+        peak = _substep_ticks(record, "fault_peak_hand_force", F)
+        over = np.zeros(len(F), dtype=bool)
         if limits.interaction_force_transient_max is not None:
-            ok &= peak_f <= limits.interaction_force_transient_max
+            over |= peak > limits.interaction_force_transient_max
         if limits.interaction_force_quasi_static_max is not None:
             n = max(1, round(limits.quasi_static_window_s / record.Ts))
-            ok &= (
-                float(sliding_mean(F, n)[after].max()) <= limits.interaction_force_quasi_static_max
-            )
+            over |= sliding_mean(F, n) > limits.interaction_force_quasi_static_max
     else:  # no hand: the static-equivalent force of the motors on a hand held still
-        peak_f = _substep_max(
-            record, "fault_peak_force", after, float(_handle_force(record)[after].max())
-        )
-        ok &= peak_f <= FORCE_MAX
-    return peak_f, ok
+        peak = _substep_ticks(record, "fault_peak_force", _handle_force(record))
+        over = peak > FORCE_MAX
+    return float(peak[after].max()), over
 
 
-def _within_envelope(record: RunRecord, after: NDArray[np.bool_], limits: Any) -> bool:
-    """Whether the handle kept the workspace radii (m) and the coupler its angle (rad) from
-    the onset on."""
-    ok = True
+def _substep_ticks(record: RunRecord, name: str, tick: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per tick, the larger of the tick's value and the substep probe ``name`` (twin.faults)
+    over the tick's substeps (the tick's alone where the probe is absent or NaN)."""
+    if name not in record:
+        return np.asarray(tick, dtype=float)
+    sub = np.asarray(record[name], dtype=float)
+    return np.fmax(np.asarray(tick, dtype=float), np.where(np.isfinite(sub), sub, -np.inf))
+
+
+def _outside_envelope(record: RunRecord, limits: Any) -> NDArray[np.bool_]:
+    """Per tick: the handle outside the workspace radii (m), or the coupler beyond its angle
+    (rad)."""
+    out = np.zeros(len(record.t), dtype=bool)
     if limits.workspace_radii is not None:
-        r = np.linalg.norm(record["handle_xy"][after], axis=-1)
-        ok &= bool(r.min() >= limits.workspace_radii[0] and r.max() <= limits.workspace_radii[1])
+        r = np.linalg.norm(record["handle_xy"], axis=-1)
+        out |= (r < limits.workspace_radii[0]) | (r > limits.workspace_radii[1])
     if limits.coupler_angle_max is not None:
         names = record.joint_names
-        q = record["q"][after]
-        ok &= bool(
-            np.abs(q[:, names.index("q12")] - q[:, names.index("q1")]).max()
-            <= limits.coupler_angle_max
-        )
-    return ok
+        q = record["q"]
+        coupler = np.abs(q[:, names.index("q12")] - q[:, names.index("q1")])
+        out |= coupler > limits.coupler_angle_max
+    return out
+
+
+def _arm_overload(record: RunRecord, limits: Any) -> NDArray[np.bool_]:
+    """Per tick: the torque the hand force imposes on the patient's shoulder or elbow
+    (``arm_interaction_torque``, N m) beyond ``shoulder_torque_max`` / ``elbow_torque_max``
+    (never without the arm)."""
+    out = np.zeros(len(record.t), dtype=bool)
+    if "arm_interaction_torque" not in record:
+        return out
+    tau = np.abs(np.asarray(record["arm_interaction_torque"], dtype=float))
+    for j, lim in enumerate((limits.shoulder_torque_max, limits.elbow_torque_max)):
+        if lim is not None:
+            out |= tau[:, j] > lim
+    return out
 
 
 def run_campaign(
@@ -526,6 +587,7 @@ def summary_rows(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                 "never_stopped": sum(math.isnan(v) for v in stops),
                 "travel_max_mm": worst("travel_mm"),
                 "peak_speed_max_mps": worst("peak_speed_mps"),
+                "peak_robot_speed_max_mps": worst("peak_robot_speed_mps"),
                 "peak_force_max_N": worst("peak_force_N"),
                 "within_limits": sum(bool(r["within_limits"]) for r in live),
                 "undetected_by": sorted({r["controller"] for r in live if not r["detected"]}),

@@ -59,19 +59,20 @@ from numpy.typing import NDArray
 
 from experiments.assemble import assemble
 from experiments.cli import DEFAULT_DURATION_S
+from experiments.scoring import FAILURES
 from experiments.self_calibration import calibrate_twin
-from experiments.spec import FAILURES, RunSpec
+from experiments.spec import RunSpec
 from experiments.sweep_def import SweepDefinition
 from experiments.tuning.coupled import (
     DESIGNS,
     HELD_OUT,
     SCENARIOS,
     CoupledBudget,
-    _evaluate,
-    _jsonable,
-    _second_lap_rmse,
+    evaluate_controllers,
     held_out_worst,
+    jsonable,
     make_controller,
+    second_lap_rmse,
     tuned_data,
 )
 from experiments.verdict import percentile_table
@@ -224,7 +225,7 @@ def held_out_per_seed(
                 )
 
             c0 = time.process_time()
-            v = _evaluate({name: factory}, twins, Ts)[name]
+            v = evaluate_controllers({name: factory}, twins, Ts)[name]
             worst, where = held_out_worst(v)
             out.setdefault(name, {})[seed] = {
                 "validation": v,
@@ -317,7 +318,7 @@ def calibration_beliefs(
             store[r.pop("key")] = r
             cpu += float(r["cpu_s"])
         if cache is not None:
-            atomic_write_text(cache, json.dumps(store, default=_jsonable) + "\n")
+            atomic_write_text(cache, json.dumps(store, default=jsonable) + "\n")
 
     if workers > 1 and len(parts) > 1:
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
@@ -390,7 +391,7 @@ def _rmse(design: str, x: NDArray[np.float64], specs: list[RunSpec], nthread: in
     q = np.asarray(rec["q_meas"])
     if q.ndim == 2:  # one twin
         q = q[:, None, :]
-    r = _second_lap_rmse(np.asarray(rec["q_ref"]), q, np.asarray(rec.t), period)
+    r = second_lap_rmse(np.asarray(rec["q_ref"]), q, np.asarray(rec.t), period)
     return np.where(np.isfinite(r), r, np.inf)
 
 
@@ -554,7 +555,7 @@ def run_verdict(
         "markdown": md,
     }
     atomic_write_text(out / "verdict.md", md)
-    atomic_write_text(out / "verdict.json", json.dumps(doc, indent=2, default=_jsonable) + "\n")
+    atomic_write_text(out / "verdict.json", json.dumps(doc, indent=2, default=jsonable) + "\n")
     return doc
 
 
@@ -595,7 +596,7 @@ def _seed_step(
         "determinism": shipped_check(runs),
         "held_out_cpu_s": old_cpu + time.process_time() - c0,
     }
-    atomic_write_text(seeds_json, json.dumps(doc, indent=2, default=_jsonable) + "\n")
+    atomic_write_text(seeds_json, json.dumps(doc, indent=2, default=jsonable) + "\n")
     atomic_write_text(out / "seeds.md", seed_md)
     progress(seed_md)
     return doc, seed_md
@@ -628,7 +629,7 @@ def _mc_step(
             if old is not None:
                 results[(name, belief)] = old
                 if not f.exists():  # a result of another verdict folder: kept here too
-                    atomic_write_text(f, json.dumps(old, default=_jsonable) + "\n")
+                    atomic_write_text(f, json.dumps(old, default=jsonable) + "\n")
                 continue
             calibrated = cal[:n] if belief == "self-calibrated" else None
             tasks.append(key | {"file": str(f), "calibrated": calibrated})
@@ -636,7 +637,7 @@ def _mc_step(
     def keep(res: dict[str, Any]) -> None:
         key = {k: res[k] for k in ("design", "seed", "x", "belief", "n", "of", "preset")}
         doc = {"key": key} | {k: res[k] for k in ("rmse", "failed", "cpu_s", "wall_s")}
-        atomic_write_text(Path(res["file"]), json.dumps(doc, default=_jsonable) + "\n")
+        atomic_write_text(Path(res["file"]), json.dumps(doc, default=jsonable) + "\n")
         results[(res["design"], res["belief"])] = doc
         progress(
             f"MC {res['design']} {res['belief']}: {res['n']} draws, "

@@ -423,7 +423,7 @@ def make_controller(
     raise ValueError(f"unknown controller kind {kind!r}; valid: {_KINDS}")
 
 
-def _second_lap_rmse(q_ref: NDArray, q_meas: NDArray, t: NDArray, start: float) -> NDArray:
+def second_lap_rmse(q_ref: NDArray, q_meas: NDArray, t: NDArray, start: float) -> NDArray:
     """RMSE (deg) per twin and joint over ``t >= start``: q_meas (n, nsim, nj), q_ref (n, nj)."""
     sel = t >= start
     err = np.degrees(q_meas[sel] - q_ref[sel][:, None, :])
@@ -539,7 +539,7 @@ class CoupledScorer:
             if S == 1:
                 return np.full((1, n, 2), np.inf)
             return np.concatenate([self._rmse_sub(X[i : i + 1], group) for i in range(S)])
-        r = _second_lap_rmse(rec["q_ref"], rec["q_meas"], rec.t, self.start)
+        r = second_lap_rmse(rec["q_ref"], rec["q_meas"], rec.t, self.start)
         r = np.where(np.isfinite(r), r, np.inf)
         return r.reshape(S, n, 2)
 
@@ -586,7 +586,7 @@ def score_one_at_a_time(
                 worst = np.inf
                 break
             q_meas = rec["q_meas"].reshape(len(rec.t), 1, -1)
-            worst = max(worst, float(_second_lap_rmse(rec["q_ref"], q_meas, rec.t, period).max()))
+            worst = max(worst, float(second_lap_rmse(rec["q_ref"], q_meas, rec.t, period).max()))
         out[i] = worst
     return out
 
@@ -649,7 +649,7 @@ def _gwo(
     }
 
 
-def _evaluate(
+def evaluate_controllers(
     controllers: dict[str, Callable[[TwinConfig], Any] | str],
     twins: dict[str, Scenario],
     Ts: float,
@@ -683,7 +683,7 @@ def _evaluate(
             try:
                 rec = assemble(spec, controller=builder).run()
                 q = rec["q_meas"].reshape(len(rec.t), 1, -1)
-                r = _second_lap_rmse(rec["q_ref"], q, rec.t, period)[0]
+                r = second_lap_rmse(rec["q_ref"], q, rec.t, period)[0]
                 out[cname][tname] = {
                     "q1": float(r[0]),
                     "q12": float(r[1]),
@@ -973,7 +973,7 @@ def tune_coupled(
             run_dir.mkdir(parents=True, exist_ok=True)
             doc = {"key": _run_key(name, seed, budget, Ts), "result": res}
             atomic_write_text(
-                run_dir / f"{name}_{seed}.json", json.dumps(doc, indent=2, default=_jsonable) + "\n"
+                run_dir / f"{name}_{seed}.json", json.dumps(doc, indent=2, default=jsonable) + "\n"
             )
 
     _run_gwo_jobs(todo, budget, Ts, nthread, progress, workers, keep)
@@ -998,7 +998,7 @@ def tune_coupled(
     twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
         f"held-out: {k}": v for k, v in HELD_OUT.items()
     }
-    validation = _evaluate(factories, twins, Ts)
+    validation = evaluate_controllers(factories, twins, Ts)
     worst = {c: held_out_worst(v) for c, v in validation.items()}
     label = {name: f"{v['design'].doc} ({name})" for name, v in per.items()}
     winner = min(per, key=lambda n: worst[label[n]][0])
@@ -1029,7 +1029,7 @@ def tune_coupled(
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "coupled.md", md)
-        atomic_write_text(out / "coupled.json", json.dumps(data, indent=2, default=_jsonable))
+        atomic_write_text(out / "coupled.json", json.dumps(data, indent=2, default=jsonable))
     if ship:
         root = Path(str(resources.files("controllers"))) / "data"
         root.mkdir(exist_ok=True)
@@ -1090,7 +1090,7 @@ def validation_markdown(validation: dict[str, dict[str, dict[str, float]]], Ts: 
     return "\n".join([head, sep, *rows]) + "\n" + note
 
 
-def _jsonable(o: Any) -> Any:
+def jsonable(o: Any) -> Any:
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, np.generic):
@@ -1134,7 +1134,7 @@ def validate_shipped(
     validation: dict[str, dict[str, dict[str, float]]] = {}
     per_belief: dict[str, Any] = {}
     for b in beliefs:
-        v = _evaluate(
+        v = evaluate_controllers(
             factories,
             twins,
             Ts,
@@ -1169,5 +1169,5 @@ def validate_shipped(
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "validation.md", md)
-        atomic_write_text(out / "validation.json", json.dumps(data, indent=2, default=_jsonable))
+        atomic_write_text(out / "validation.json", json.dumps(data, indent=2, default=jsonable))
     return data
