@@ -4,375 +4,451 @@ Usage::
 
     .venv/bin/python scripts/supervisor_mutants.py [--tests tests/test_supervisor_rules.py]
 
-Each mutant is one textual change of ``twin/supervisor.py`` (a threshold, a comparison, a clamp,
-an escalation-set member, a completion rule, the trip's latch or priority).  The file is changed
-in place for the test run and restored after it (also on Ctrl-C); the script refuses to start
-when ``twin/supervisor.py`` has uncommitted changes, so a restored file is the committed one.
+Each mutant is one textual change of the code that runs the rule: ``twin/supervisor_kernel.py``
+for the checks' arithmetic (thresholds, comparisons, clamps, counters, the latch: the compiled
+instant), ``twin/supervisor.py`` for the settings' windows, the escalation set, the reactions and
+the completion rules.  The file is changed in place for the test run and restored after it (also
+on Ctrl-C); a mutated kernel is compiled into a fresh numba cache of its own (the project's cache
+is never written by a mutant); the script refuses to start when either file has uncommitted
+changes, so a restored file is the committed one.
 Prints one line per mutant and a total; exit 1 when a mutant survives or does not apply.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-TARGET = ROOT / "twin" / "supervisor.py"
+SUPERVISOR = "twin/supervisor.py"
+KERNEL = "twin/supervisor_kernel.py"
 
-#: (name, old text, new text); the old text must occur exactly once.
-MUTANTS: list[tuple[str, str, str]] = [
+#: (name, file, old text, new text); the old text must occur exactly once in the file.
+MUTANTS: list[tuple[str, str, str, str]] = [
     # the three mutants that survived the suite (issue 25)
     (
         "i2t not clamped at 0",
-        "self.i2t = np.maximum(0.0, self.i2t + (i**2 - c.i2t_current**2) * self.P)",
-        "self.i2t = self.i2t + (i**2 - c.i2t_current**2) * self.P",
+        KERNEL,
+        "fj[I2T, s, j] = _max(0.0, fj[I2T, s, j] + (i**2 - i2t_current**2) * P)",
+        "fj[I2T, s, j] = fj[I2T, s, j] + (i**2 - i2t_current**2) * P",
     ),
     (
         "current dropped from the escalation set",
+        SUPERVISOR,
         '"emf_plausibility", "current"})',
         '"emf_plausibility"})',
     ),
     (
         "stop done when ANY joint is slow",
+        SUPERVISOR,
         "done = (np.abs(self.w_enc) < c.stop_speed).all(axis=1)",
         "done = (np.abs(self.w_enc) < c.stop_speed).any(axis=1)",
     ),
     # escalation set: each member removed, each non-member added
-    ("supply dropped from the escalation set", '{"supply", "encoder_frozen"', '{"encoder_frozen"'),
-    ("encoder_frozen dropped", '"supply", "encoder_frozen", ', '"supply", '),
+    (
+        "supply dropped from the escalation set",
+        SUPERVISOR,
+        '{"supply", "encoder_frozen"',
+        '{"encoder_frozen"',
+    ),
+    ("encoder_frozen dropped", SUPERVISOR, '"supply", "encoder_frozen", ', '"supply", '),
     (
         "pwm_runaway dropped",
+        SUPERVISOR,
         '"pwm_runaway", "emf_plausibility", "current"}',
         '"emf_plausibility", "current"}',
     ),
     (
         "emf_plausibility dropped",
+        SUPERVISOR,
         '"pwm_runaway", "emf_plausibility", "current"}',
         '"pwm_runaway", "current"}',
     ),
-    *[
-        (
-            f"{c} added to the escalation set",
-            '"emf_plausibility", "current"})',
-            f'"emf_plausibility", "current", "{c}"}})',
-        )
-        for c in ("watchdog", "i2t", "following_error", "speed", "envelope")
-    ],
-    ("no escalation on a back-EMF mismatch at the trip", " or bool(emf_bad[s].any())", ""),
+    (
+        "watchdog added to the escalation set",
+        SUPERVISOR,
+        '"emf_plausibility", "current"})',
+        '"emf_plausibility", "current", "watchdog"})',
+    ),
+    (
+        "i2t added to the escalation set",
+        SUPERVISOR,
+        '"emf_plausibility", "current"})',
+        '"emf_plausibility", "current", "i2t"})',
+    ),
+    (
+        "following_error added to the escalation set",
+        SUPERVISOR,
+        '"emf_plausibility", "current"})',
+        '"emf_plausibility", "current", "following_error"})',
+    ),
+    (
+        "speed added to the escalation set",
+        SUPERVISOR,
+        '"emf_plausibility", "current"})',
+        '"emf_plausibility", "current", "speed"})',
+    ),
+    (
+        "envelope added to the escalation set",
+        SUPERVISOR,
+        '"emf_plausibility", "current"})',
+        '"emf_plausibility", "current", "envelope"})',
+    ),
+    (
+        "no escalation on a back-EMF mismatch at the trip",
+        SUPERVISOR,
+        " or bool(emf_bad[s].any())",
+        "",
+    ),
     # watchdog
     (
         "watchdog >= instead of >",
-        "t - self.last_beat > c.watchdog_timeout + 1e-9",
-        "t - self.last_beat >= c.watchdog_timeout - 1e-9",
+        KERNEL,
+        "t - last_beat > watchdog_timeout + 1e-9",
+        "t - last_beat >= watchdog_timeout - 1e-9",
     ),
     (
         "watchdog timeout doubled",
-        "t - self.last_beat > c.watchdog_timeout + 1e-9",
-        "t - self.last_beat > 2 * c.watchdog_timeout + 1e-9",
+        KERNEL,
+        "t - last_beat > watchdog_timeout + 1e-9",
+        "t - last_beat > 2 * watchdog_timeout + 1e-9",
     ),
     # supply
     (
         "supply <= instead of <",
-        "tj[:, 1] = bus < c.supply_min * nominal",
-        "tj[:, 1] = bus <= 0.99 * c.supply_min * nominal",
+        KERNEL,
+        "if bus[s, j] < supply_min * nominal:",
+        "if bus[s, j] <= 0.99 * supply_min * nominal:",
     ),
     (
         "supply on all joints only",
-        "tj[:, 1] = bus < c.supply_min * nominal",
-        "tj[:, 1] = (bus < c.supply_min * nominal).all(axis=1)[:, None]",
+        KERNEL,
+        "if bus[s, j] < supply_min * nominal:\n                trip[1] = True",
+        "trip[1] = (j == 0 or trip[1]) and bus[s, j] < supply_min * nominal",
     ),
     # encoder frozen
     (
         "frozen time > instead of >=",
-        "tj[:, 2] = still >= c.frozen_time - 1e-12",
-        "tj[:, 2] = still > c.frozen_time + 1e-12",
+        KERNEL,
+        "if still >= frozen_time - 1e-12:",
+        "if still > frozen_time + 1e-12:",
     ),
-    (
-        "frozen current < instead of <=",
-        "ai <= c.frozen_current",
-        "ai < c.frozen_current",
-    ),
+    ("frozen current < instead of <=", KERNEL, "ai <= frozen_current", "ai < frozen_current"),
     (
         "frozen timer not restarted by a low current",
-        "moved | (ai <= c.frozen_current)",
+        KERNEL,
+        "moved | (ai <= frozen_current)",
         "moved",
     ),
     (
         "frozen on all joints only",
-        "tj[:, 2] = still >= c.frozen_time - 1e-12",
-        "tj[:, 2] = (still >= c.frozen_time - 1e-12).all(axis=1)[:, None]",
+        KERNEL,
+        "if still >= frozen_time - 1e-12:\n                trip[2] = True",
+        "trip[2] = (j == 0 or trip[2]) and still >= frozen_time - 1e-12",
     ),
     # pwm runaway
-    ("runaway bound without the command's voltage", "bound = (np.abs(v_cmd) + ", "bound = ("),
-    (
-        "runaway bound without the back-EMF term",
-        "+ self.KN * np.abs(self.w_enc)) / self.R",
-        ") / self.R",
-    ),
-    ("runaway margin halved", "/ self.R + c.runaway_margin", "/ self.R + 0.5 * c.runaway_margin"),
+    ("runaway bound without the command's voltage", KERNEL, "bound = (abs(v_cmd) + ", "bound = ("),
+    ("runaway bound without the back-EMF term", KERNEL, "+ kn * abs(w_enc)) / res", ") / res"),
+    ("runaway margin halved", KERNEL, "/ res + runaway_margin", "/ res + 0.5 * runaway_margin"),
     (
         "runaway counter not reset",
-        "ai > bound, self.runaway_n + 1, 0)",
-        "ai > bound, self.runaway_n + 1, self.runaway_n)",
+        KERNEL,
+        "ij[RUNAWAY_N, s, j] + 1 if ai > bound else 0",
+        "ij[RUNAWAY_N, s, j] + 1 if ai > bound else ij[RUNAWAY_N, s, j]",
     ),
     (
         "runaway persist > instead of >=",
-        "tj[:, 3] = self.runaway_n >= self.n_persist",
-        "tj[:, 3] = self.runaway_n > self.n_persist",
+        KERNEL,
+        "if ij[RUNAWAY_N, s, j] >= n_persist:",
+        "if ij[RUNAWAY_N, s, j] > n_persist:",
     ),
     # emf plausibility
-    (
-        "emf without a full window",
-        "bad = full & (emf_gap",
-        "bad = (emf_gap",
-    ),
+    ("emf without a full window", KERNEL, "bad = full & (emf_gap", "bad = (emf_gap"),
     (
         "emf tolerance x1.05",
-        "bad = full & (emf_gap > c.emf_tol)",
-        "bad = full & (emf_gap > 1.05 * c.emf_tol)",
+        KERNEL,
+        "bad = full & (emf_gap > emf_tol)",
+        "bad = full & (emf_gap > 1.05 * emf_tol)",
     ),
     (
         "emf counter not reset",
-        "np.where(bad, self.emf_n + 1, 0)",
-        "np.where(bad, self.emf_n + 1, self.emf_n)",
+        KERNEL,
+        "ij[EMF_N, s, j] + 1 if bad else 0",
+        "ij[EMF_N, s, j] + 1 if bad else ij[EMF_N, s, j]",
     ),
     (
         "emf persist > instead of >=",
-        "tj[:, 4] = self.emf_n >= self.n_persist",
-        "tj[:, 4] = self.emf_n > self.n_persist",
+        KERNEL,
+        "if ij[EMF_N, s, j] >= n_persist:",
+        "if ij[EMF_N, s, j] > n_persist:",
     ),
     (
         "persist one instant longer",
+        SUPERVISOR,
         "self.n_persist = max(1, round(c.persist / self.P))",
         "self.n_persist = max(1, round(c.persist / self.P)) + 1",
     ),
     (
         "speed window one instant longer",
+        SUPERVISOR,
         "self.W = max(1, round(c.speed_window / self.P))",
         "self.W = max(1, round(c.speed_window / self.P)) + 1",
     ),
     (
         "back-EMF sign flipped",
-        "w_emf = (v_cmd - self.R * i) / self.KN",
-        "w_emf = (v_cmd + self.R * i) / self.KN",
+        KERNEL,
+        "w_emf = (v_cmd - res * i) / kn",
+        "w_emf = (v_cmd + res * i) / kn",
     ),
     # current, i2t
-    (
-        "current x1.01",
-        "tj[:, 5] = ai > c.current_max",
-        "tj[:, 5] = ai > 1.01 * c.current_max",
-    ),
-    (
-        "current >= instead of >",
-        "tj[:, 5] = ai > c.current_max",
-        "tj[:, 5] = ai >= c.current_max",
-    ),
-    (
-        "current without abs",
-        "tj[:, 5] = ai > c.current_max",
-        "tj[:, 5] = i > c.current_max",
-    ),
-    ("i2t rating not squared", "(i**2 - c.i2t_current**2)", "(i**2 - c.i2t_current)"),
+    ("current x1.01", KERNEL, "if ai > current_max:", "if ai > 1.01 * current_max:"),
+    ("current >= instead of >", KERNEL, "if ai > current_max:", "if ai >= current_max:"),
+    ("current without abs", KERNEL, "if ai > current_max:", "if i > current_max:"),
+    ("i2t rating not squared", KERNEL, "(i**2 - i2t_current**2)", "(i**2 - i2t_current)"),
     (
         "i2t budget >= 1.1x",
-        "tj[:, 6] = self.i2t > c.i2t_budget",
-        "tj[:, 6] = self.i2t > 1.1 * c.i2t_budget",
+        KERNEL,
+        "if fj[I2T, s, j] > i2t_budget:",
+        "if fj[I2T, s, j] > 1.1 * i2t_budget:",
     ),
     # following error
     (
         "following error without abs",
-        "tj[:, 7] = follow > c.following_error_max",
-        "tj[:, 7] = (q_ref - q) > c.following_error_max",
+        KERNEL,
+        "if follow > following_error_max:",
+        "if (q_ref - q) > following_error_max:",
     ),
     (
         "following error x1.05",
-        "tj[:, 7] = follow > c.following_error_max",
-        "tj[:, 7] = follow > 1.05 * c.following_error_max",
+        KERNEL,
+        "if follow > following_error_max:",
+        "if follow > 1.05 * following_error_max:",
     ),
     (
         "following error on all joints only",
-        "tj[:, 7] = follow > c.following_error_max",
-        "tj[:, 7] = (follow > c.following_error_max).all(axis=1)[:, None]",
+        KERNEL,
+        "if follow > following_error_max:\n                trip[7] = True",
+        "trip[7] = (j == 0 or trip[7]) and follow > following_error_max",
     ),
     # speed
-    ("speed x1.05", "full_s & (v > c.speed_max)", "full_s & (v > 1.05 * c.speed_max)"),
-    (
-        "speed without a full window",
-        "tj[:, 8] = (full_s & (v > c.speed_max))[:, None]",
-        "tj[:, 8] = (v > c.speed_max)[:, None]",
-    ),
+    ("speed x1.05", KERNEL, "full_s & (v > speed_max)", "full_s & (v > 1.05 * speed_max)"),
+    ("speed without a full window", KERNEL, "if full_s & (v > speed_max):", "if v > speed_max:"),
     (
         "speed filter one instant longer",
-        "CommandedMotion(max(1, round(c.speed_filter / self.P)), self.P)",
-        "CommandedMotion(max(1, round(c.speed_filter / self.P)) + 1, self.P)",
+        SUPERVISOR,
+        "n_filter = filter_instants(c.speed_filter, self.P)",
+        "n_filter = filter_instants(c.speed_filter, self.P) + 1",
     ),
     (
         "speed filter = the 20 ms emf window",
-        "CommandedMotion(max(1, round(c.speed_filter / self.P)), self.P)",
-        "CommandedMotion(self.W, self.P)",
+        SUPERVISOR,
+        "n_filter = filter_instants(c.speed_filter, self.P)",
+        "n_filter = self.W",
     ),
     (
         "speed on the measured motion (the shift not subtracted)",
-        "w_robot = self.motion.robot_velocity()",
-        "w_robot = self.w_enc",
+        KERNEL,
+        "wa = ((qa - qr[o, s, a]) - (sr[ish, s, a] - sr[os_, s, a])) / (m * P)\n"
+        "                wb = ((qb - qr[o, s, b]) - (sr[ish, s, b] - sr[os_, s, b])) / (m * P)",
+        "wa = (qa - qr[o, s, a]) / (m * P)\n                wb = (qb - qr[o, s, b]) / (m * P)",
     ),
     (
         "following error against the path, not the commanded reference",
-        "q_ref = q_path if self.q_cmd is None else self.q_cmd",
-        "q_ref = q_path",
+        KERNEL,
+        "q_ref = q_cmd[s, j] if ipar[USE_CMD] else q_path[j]",
+        "q_ref = q_path[j]",
     ),
     (
         "frozen encoder on a stalled shaft (back-EMF speed ignored)",
-        "moved | (ai <= c.frozen_current) | ~turning",
-        "moved | (ai <= c.frozen_current)",
+        KERNEL,
+        "moved | (ai <= frozen_current) | (not turning)",
+        "moved | (ai <= frozen_current)",
     ),
     (
         "frozen back-EMF speed >= 2x",
-        "turning = np.abs(w_emf_avg) > c.frozen_emf_speed",
-        "turning = np.abs(w_emf_avg) > 2 * c.frozen_emf_speed",
+        KERNEL,
+        "turning = abs(w_emf_avg) > frozen_emf_speed",
+        "turning = abs(w_emf_avg) > 2 * frozen_emf_speed",
     ),
     # envelope
-    ("inner radius without the margin", "env = (r < lo + c.workspace_margin)", "env = (r < lo)"),
-    ("outer radius without the margin", "| (r > hi - c.workspace_margin)", "| (r > hi)"),
-    ("no inner radius", "env = (r < lo + c.workspace_margin) | ", "env = "),
+    ("inner radius without the margin", KERNEL, "(r < lo + workspace_margin) |", "(r < lo) |"),
+    ("outer radius without the margin", KERNEL, "| (r > hi - workspace_margin)", "| (r > hi)"),
+    (
+        "no inner radius",
+        KERNEL,
+        "if (r < lo + workspace_margin) | (r > hi - workspace_margin):",
+        "if r > hi - workspace_margin:",
+    ),
     (
         "coupler without abs",
-        "np.abs(q[:, b] - q[:, a]) > c.coupler_max",
-        "(q[:, b] - q[:, a]) > c.coupler_max",
+        KERNEL,
+        "if abs(qb - qa) > coupler_max:",
+        "if (qb - qa) > coupler_max:",
     ),
-    ("joint range low only", "env |= (qj < lo) | (qj > hi)", "env |= qj < lo"),
-    ("joint range high only", "env |= (qj < lo) | (qj > hi)", "env |= qj > hi"),
+    (
+        "joint range low only",
+        KERNEL,
+        "if (q < pj[JR_LO, j]) | (q > pj[JR_HI, j]):",
+        "if q < pj[JR_LO, j]:",
+    ),
+    (
+        "joint range high only",
+        KERNEL,
+        "if (q < pj[JR_LO, j]) | (q > pj[JR_HI, j]):",
+        "if q > pj[JR_HI, j]:",
+    ),
     # heartbeat counter
-    ("heartbeat counter off", "| (missed > c.heartbeat_missed_max)", ""),
+    ("heartbeat counter off", KERNEL, " | (missed > heartbeat_missed_max)", ""),
     (
         "heartbeat missed >= instead of >",
-        "(missed > c.heartbeat_missed_max)",
-        "(missed >= c.heartbeat_missed_max)",
+        KERNEL,
+        "(missed > heartbeat_missed_max)",
+        "(missed >= heartbeat_missed_max)",
     ),
     (
         "heartbeat window one tick longer",
+        SUPERVISOR,
         "maxlen=max(1, round(c.heartbeat_window / self.Ts))",
         "maxlen=max(1, round(c.heartbeat_window / self.Ts)) + 1",
     ),
     # the hand's force
-    (
-        "force x1.01",
-        "tj[:, 10] = (self.hand_force > c.force_max)[:, None]",
-        "tj[:, 10] = (self.hand_force > 1.01 * c.force_max)[:, None]",
-    ),
+    ("force x1.01", KERNEL, "if hand > force_max:", "if hand > 1.01 * force_max:"),
     (
         "force cross-check tolerance x1.5",
-        "gap > c.force_crosscheck_tol, self.cross_n + 1, 0",
-        "gap > 1.5 * c.force_crosscheck_tol, self.cross_n + 1, 0",
+        KERNEL,
+        "if gap > force_crosscheck_tol else 0",
+        "if gap > 1.5 * force_crosscheck_tol else 0",
     ),
     (
         "force cross-check counter not reset",
-        "gap > c.force_crosscheck_tol, self.cross_n + 1, 0",
-        "gap > c.force_crosscheck_tol, self.cross_n + 1, self.cross_n",
+        KERNEL,
+        "if gap > force_crosscheck_tol else 0",
+        "if gap > force_crosscheck_tol else it[CROSS_N, s]",
     ),
     (
         "force cross-check without persistence",
-        "tj[:, 11] = (self.cross_n >= self.n_persist)[:, None]",
-        "tj[:, 11] = (self.cross_n >= 1)[:, None]",
+        KERNEL,
+        "if it[CROSS_N, s] >= n_persist:",
+        "if it[CROSS_N, s] >= 1:",
     ),
     (
         "current force without the motor mounting",
-        "tau = self.drv_dir * self.KN * i",
-        "tau = self.KN * i",
+        KERNEL,
+        "tau_a = pj[DRV_DIR, a] * kn * cur[s, a]\n"
+        "            tau_b = pj[DRV_DIR, b] * kn * cur[s, b]",
+        "tau_a = kn * cur[s, a]\n            tau_b = kn * cur[s, b]",
     ),
     (
         "force above ISO allowed without override",
+        SUPERVISOR,
         "if self.force_max > ISO_HAND_QUASI_STATIC and not self.force_override:",
         "if self.force_max > 2 * ISO_HAND_QUASI_STATIC and not self.force_override:",
     ),
     # cause-aware reactions
     (
         "patient cause: YIELD replaced by a stop",
-        """        if cause == "patient":
-            self.state[s] = YIELDING
-            return False""",
-        """        if cause == "patient":
-            self.state[s] = SAFE
-            return True""",
+        SUPERVISOR,
+        '        if cause == "patient":\n'
+        "            self.state[s] = YIELDING\n"
+        "            return False",
+        '        if cause == "patient":\n            self.state[s] = SAFE\n            return True',
     ),
     (
         "timing cause stopped at once",
-        """        if cause == "timing":
-            self.state[s] = STOPPING
-            return False""",
-        """        if cause == "timing":
-            self.state[s] = SAFE
-            return True""",
+        SUPERVISOR,
+        '        if cause == "timing":\n'
+        "            self.state[s] = STOPPING\n"
+        "            return False",
+        '        if cause == "timing":\n            self.state[s] = SAFE\n            return True',
     ),
     (
         "cause-aware stop left open",
+        SUPERVISOR,
         "self.safe_mode[s] = DRIVE_SHORT",
         "self.safe_mode[s] = DRIVE_OPEN",
     ),
     (
         "yield persists without the hand force",
+        SUPERVISOR,
         "persists &= self.hand_force > c.patient_force",
         "persists &= self.hand_force >= 0",
     ),
     (
         "yield time one period longer",
+        SUPERVISOR,
         "t - self.trip_t >= c.yield_time - 1e-12",
         "t - self.trip_t >= c.yield_time + c.period - 1e-12",
     ),
-    ("yield not force-limited", "force_limit=c.yield_force,", "force_limit=1e9,"),
-    ("yield gain halved", "gain=c.yield_gain,", "gain=0.5 * c.yield_gain,"),
+    ("yield not force-limited", SUPERVISOR, "force_limit=c.yield_force,", "force_limit=1e9,"),
+    ("yield gain halved", SUPERVISOR, "gain=c.yield_gain,", "gain=0.5 * c.yield_gain,"),
     (
         "patient force ignored in the classification",
+        SUPERVISOR,
         "hand_force=float(self.hand_force[s]),",
         "hand_force=0.0,",
     ),
     (
         "the drive's plausibility ignored in the classification",
+        SUPERVISOR,
         "drive_plausible=plausible,",
         "drive_plausible=True,",
     ),
     # trip, latch, priority
     (
         "trip not latched (re-trips while stopped)",
-        "new = (self.state == ARMED) & trips.any(axis=1)",
-        "new = trips.any(axis=1)",
+        KERNEL,
+        "flags[s, nc + nj] = armed & any_trip",
+        "flags[s, nc + nj] = any_trip",
     ),
     (
         "reason = the last failing check",
+        SUPERVISOR,
         "first = np.argmax(trips, axis=1)",
         "first = trips.shape[1] - 1 - np.argmax(trips[:, ::-1], axis=1)",
     ),
     # stops
     (
         "category 0 open/short swapped",
+        SUPERVISOR,
         'DRIVE_OPEN if c.stop0 == "open" else DRIVE_SHORT',
         'DRIVE_SHORT if c.stop0 == "open" else DRIVE_OPEN',
     ),
-    ("stop done at the trip instant", "done &= stopping & ~new", "done &= stopping"),
+    ("stop done at the trip instant", SUPERVISOR, "done &= stopping & ~new", "done &= stopping"),
     (
         "decel time one period longer",
+        SUPERVISOR,
         "t - self.stop_t >= c.decel_time - 1e-12",
         "t - self.stop_t >= c.decel_time + c.period - 1e-12",
     ),
     (
         "stop speed doubled",
+        SUPERVISOR,
         "(np.abs(self.w_enc) < c.stop_speed)",
         "(np.abs(self.w_enc) < 2 * c.stop_speed)",
     ),
     (
         "brake gain halved",
+        SUPERVISOR,
         "np.clip(-self.config.decel_gain * self.w_enc",
         "np.clip(-0.5 * self.config.decel_gain * self.w_enc",
     ),
     (
         "brake not clipped",
+        SUPERVISOR,
         "return np.clip(-self.config.decel_gain * self.w_enc, -pm, pm)",
         "return -self.config.decel_gain * self.w_enc + 0 * pm",
     ),
-    ("other twins' held command overwritten", "held[stopping] = u[stopping]", "held = u"),
+    (
+        "other twins' held command overwritten",
+        SUPERVISOR,
+        "held[stopping] = u[stopping]",
+        "held = u",
+    ),
 ]
 
 #: Mutants no test can kill because they do not change behaviour, with the reason.
@@ -393,30 +469,47 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     mutants = [m for m in MUTANTS if args.only is None or any(o in m[0] for o in args.only)]
+    targets = (SUPERVISOR, KERNEL)
     dirty = (
         0
         if args.no_git_check
-        else subprocess.run(["git", "diff", "--quiet", "--", str(TARGET)], cwd=ROOT).returncode
+        else subprocess.run(["git", "diff", "--quiet", "--", *targets], cwd=ROOT).returncode
     )
     if dirty:
-        print(f"error: {TARGET.relative_to(ROOT)} has uncommitted changes; commit them first")
+        print(f"error: {' or '.join(targets)} has uncommitted changes; commit them first")
         return 2
-    original = TARGET.read_text()
+    original = {f: (ROOT / f).read_text() for f in targets}
     survived = 0
     # a kill (SIGTERM) restores the file too: it raises SystemExit, the finally below runs
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
     try:
-        for name, old, new in mutants:
-            if original.count(old) != 1:
-                print(f"NOT APPLIED  {name} (the text occurs {original.count(old)} times)")
+        for name, target, old, new in mutants:
+            text = original[target]
+            if text.count(old) != 1:
+                print(f"NOT APPLIED  {name} (the text occurs {text.count(old)} times in {target})")
                 survived += 1
                 continue
-            TARGET.write_text(original.replace(old, new))
-            rc = subprocess.run(
-                [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *args.tests],
-                cwd=ROOT,
-                capture_output=True,
-            ).returncode
+            env = dict(os.environ)
+            with tempfile.TemporaryDirectory() as cache:
+                if target == KERNEL:  # the mutated kernel compiles into a cache of its own
+                    env["NUMBA_CACHE_DIR"] = cache
+                (ROOT / target).write_text(text.replace(old, new))
+                rc = subprocess.run(
+                    [
+                        sys.executable,
+                        "-m",
+                        "pytest",
+                        "-q",
+                        "-x",
+                        "-p",
+                        "no:cacheprovider",
+                        *args.tests,
+                    ],
+                    cwd=ROOT,
+                    capture_output=True,
+                    env=env,
+                ).returncode
+                (ROOT / target).write_text(text)
             if rc == 0 and name in EQUIVALENT:
                 print(f"equivalent   {name} ({EQUIVALENT[name]})", flush=True)
                 continue
@@ -424,7 +517,9 @@ def main(argv: list[str] | None = None) -> int:
             survived += rc == 0
             print(f"{verdict}     {name}", flush=True)
     finally:
-        TARGET.write_text(original)
+        for f, text in original.items():
+            if (ROOT / f).read_text() != text:
+                (ROOT / f).write_text(text)
     n_eq = sum(m[0] in EQUIVALENT for m in mutants)
     print(
         f"{len(mutants) - survived - n_eq} of {len(mutants) - n_eq} mutants killed "

@@ -74,14 +74,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from twin.config import TwinConfig
-from twin.driver import DRIVE_NORMAL, DRIVE_OPEN, DRIVE_SHORT, pwm_to_voltage
+from twin.driver import DRIVE_NORMAL, DRIVE_OPEN, DRIVE_SHORT
 from twin.errors import ConfigError
 from twin.faults import FaultInjector, drive_state_of
-from twin.kinematics import DEFAULT_GEOMETRY, forward, jacobian
+from twin.kinematics import DEFAULT_GEOMETRY
 from twin.stages import LoopView, TickStage, as_plant, rows, twin_axes
-from twin.supervision.cause import CAUSES, classify, current_force, yield_command
-from twin.supervision.commanded import CommandedMotion
+from twin.supervision.cause import CAUSES, classify, yield_command
+from twin.supervision.commanded import filter_instants
 from twin.supervision.sensing import CurrentSensing
+from twin.supervisor_kernel import KernelState
 
 if TYPE_CHECKING:  # pragma: no cover
     from twin.protocols import Plant
@@ -123,12 +124,6 @@ ARMED, STOPPING, SAFE, YIELDING = 0, 1, 2, 3
 ISO_HAND_QUASI_STATIC = 140.0
 
 _R_MIN, _R_MAX = DEFAULT_GEOMETRY.reachable_radii()
-#: ``x.max(axis=1)`` without the method's Python wrapper (the same reduction).
-_MAX = np.maximum.reduce
-
-
-def _max1(x: NDArray[Any]) -> NDArray[Any]:
-    return _MAX(x, axis=1)
 
 
 @dataclass(kw_only=True)
@@ -389,21 +384,13 @@ class Supervisor(TickStage):
         self.P = c.period
         self.W = max(1, round(c.speed_window / self.P))
         self.n_persist = max(1, round(c.persist / self.P))
+        n_filter = filter_instants(c.speed_filter, self.P)  # twin.supervision.commanded
         self.drive = drive_state_of(loop)
         self.state = np.zeros(self.nsim, dtype=np.int64)
         self.reason = np.zeros(self.nsim, dtype=np.int64)
         self.trip_t = np.full(self.nsim, np.nan)
         self.cat = np.zeros(self.nsim, dtype=np.int64)
-        self.q_hist: list[NDArray[np.float64]] = []
-        self.emf_hist: list[NDArray[np.float64]] = []
-        self.runaway_n = np.zeros((self.nsim, nj), dtype=np.int64)
-        self.emf_n = np.zeros((self.nsim, nj), dtype=np.int64)
-        self.still_since = np.full((self.nsim, nj), np.nan)
-        self.last_q: NDArray[np.float64] | None = None
-        self.i2t = np.zeros((self.nsim, nj))
-        self.last_beat = np.zeros(self.nsim)
         self.u = np.zeros((self.nsim, nj))
-        self.w_enc = np.zeros((self.nsim, nj))
         self.k = 0
         self.q_cmd: NDArray[np.float64] | None = None
         # the heartbeat counter: the ticks of the last heartbeat_window that brought a command
@@ -420,23 +407,47 @@ class Supervisor(TickStage):
         self.cause = np.zeros(self.nsim, dtype=np.int64)
         self.stop_t = np.full(self.nsim, np.nan)
         self.safe_mode = np.full(self.nsim, DRIVE_OPEN if c.stop0 == "open" else DRIVE_SHORT)
-        self.cross_n = np.zeros(self.nsim, dtype=np.int64)
-        self.hand_force = np.zeros(self.nsim)
         self.u_yield = np.zeros((self.nsim, nj))
-        self.motion = CommandedMotion(max(1, round(c.speed_filter / self.P)), self.P)
-        # constants of the instant, computed once per run (the same values, not recomputed)
         names = self.names
         self._ab = (
             (names.index("q1"), names.index("q12")) if ("q1" in names and "q12" in names) else None
         )
-        self._jr = [
-            (names.index(jn), lo, hi) for jn, (lo, hi) in c.joint_range.items() if jn in names
-        ]
         self._nominal = float(self.driver.supply_voltage)
-        self._missed = np.zeros(self.nsim)
-        self._trip_j = np.zeros((self.nsim, len(CHECKS), nj), dtype=bool)
+        # the instant's state, preallocated for the compiled checks (twin.supervisor_kernel);
+        # the attributes below are views of it, updated in place at every instant
+        jr = np.array([[-np.inf] * nj, [np.inf] * nj])
+        for jn, (lo, hi) in c.joint_range.items():
+            if jn in names:
+                jr[:, names.index(jn)] = lo, hi
+        self._kernel = KernelState(
+            self.nsim,
+            nj,
+            {
+                **{f.name: getattr(c, f.name) for f in dataclasses.fields(c)},
+                "nominal": self._nominal,
+                "r_lo": c.workspace_radii[0],
+                "r_hi": c.workspace_radii[1],
+                "resistance": self.R,
+                "kn": self.KN,
+                "supply_voltage": self._nominal,
+                "pwm_max": float(self.driver.pwm_max),
+                "deadzone": float(self.driver.deadzone),
+                "reach": DEFAULT_GEOMETRY.reach,
+                "l1": DEFAULT_GEOMETRY.l1,
+            },
+            windows=(self.W, n_filter),
+            n_persist=self.n_persist,
+            joints=(-1, -1) if self._ab is None else self._ab,
+            has_force=self.has_force,
+            per_joint=(self.enc_dir, self.drv_dir, jr[0], jr[1]),
+        )
+        kn = self._kernel
+        self.still_since, self.i2t, self.w_enc = kn.still_since, kn.i2t, kn.w_enc
+        self.runaway_n, self.emf_n, self.cross_n = kn.runaway_n, kn.emf_n, kn.cross_n
+        self.last_beat, self._missed = kn.last_beat, kn.missed
+        self.hand_force, self._speed, self._env_ratio = kn.hand_force, kn.speed, kn.env_ratio
         #: Per twin and check (:data:`CHECKS`), the largest value / threshold seen while armed.
-        self.worst = np.zeros((self.nsim, len(CHECKS)))
+        self.worst = kn.worst
 
     def rearm(self) -> None:
         """Clear a latched trip (the drive back to normal at the next instant)."""
@@ -470,15 +481,16 @@ class Supervisor(TickStage):
             beat = np.asarray(self.heartbeat_fn(k), dtype=bool)
         else:
             beat = np.ones(self.nsim, dtype=bool)
-        self.last_beat = np.where(beat, t, self.last_beat)
+        self.last_beat[beat.reshape(self.nsim)] = t
         self.beats.append(beat)
         # the missed beats of the counter's window change only here, once per tick
         if len(self.beats) == self.beats.maxlen:
-            self._missed = self.beats.maxlen - np.sum(self.beats, axis=0)
+            self._missed[:] = self.beats.maxlen - np.sum(self.beats, axis=0)
         else:
-            self._missed = np.zeros(self.nsim)
+            self._missed[:] = 0.0
         if self.commanded is not None:
             self.q_cmd = self._2d(self.commanded())
+            self._kernel.command(self.q_cmd)
         return self._out(u2)
 
     def interrupts(self, k: int, nstep: int) -> list[int]:
@@ -492,7 +504,7 @@ class Supervisor(TickStage):
         return np.clip(-self.config.decel_gain * self.w_enc, -pm, pm)
 
     def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
-        """One supervisor instant at ``t_k + j dt``: read, check, act.
+        """One supervisor instant at ``t_k + j dt``: read, check (one compiled call), act.
 
         Parameters
         ----------
@@ -505,18 +517,19 @@ class Supervisor(TickStage):
             commands on a trip.
         """
         t = k * self.Ts + j * self.dt
-        q, i, bus, v_cmd, w_emf = self._read(plant, t)
-        w_emf_avg, full = self._speeds(q, w_emf)
-        drive_ratios, emf_bad = self._check_drive(t, q, i, bus, v_cmd, w_emf_avg, full)
-        ratios = [*drive_ratios, *self._check_motion(k, q), *self._check_force(plant, q, i)]
-        trips = np.logical_or.reduce(self._trip_j, axis=2)  # (nsim, n_checks)
-        # how close each check came to its threshold (1 = at it), for the margins in the docs
-        ratio = np.stack(ratios, axis=1)
-        self.worst = np.maximum(self.worst, np.where(self.state[:, None] == ARMED, ratio, 0.0))
-        new = (self.state == ARMED) & trips.any(axis=1)
-        changed = self._trip(t, new, trips, emf_bad) if new.any() else False
-        self._hold_yield(t, plant)
-        changed |= self._decelerate(t, new, plant)
+        y, i, bus = self._read(plant, t)
+        kn = self._kernel
+        force = (
+            self._2d(plant.interaction_force_sensor())  # type: ignore[attr-defined]
+            if self.has_force and self._ab is not None
+            else kn.no_force
+        )
+        # the checks, their ratios to the thresholds (the margins) and the twins tripping now
+        n_new = kn.instant(t, y, i, bus, self.u, self.loop.q_ref[k], force, self.state)
+        changed = self._trip(t, kn.new, kn.trips, kn.emf_bad) if n_new else False
+        if n_new or self.state.any():  # nothing to hold or stop while every twin is armed
+            self._hold_yield(t, plant)
+            changed |= self._decelerate(t, kn.new, plant)
         if changed:
             self._make_safe(plant)
 
@@ -526,202 +539,16 @@ class Supervisor(TickStage):
         Returns
         -------
         tuple of ndarray
-            ``(q, i, bus, v_cmd, w_emf)``, each ``(nsim, n_joints)``: joint angles from the
-            counts (rad), motor currents from its shunt amplifier (A), supply voltage (V), the
-            commanded voltage at the motor (V) and the speed the winding's voltage balance
-            implies (rad/s at the joint).
+            ``(y, i, bus)``, each ``(nsim, n_joints)``: the encoder's angles (rad, the counts'
+            signs: the calibration's encoder direction is applied in the checks), the motor
+            currents from its shunt amplifier (A) and the supply voltage (V).
         """
         y = plant.measure()
         if self.sensor is not None:
             y = self.sensor(t, y)
-        q = self._2d(y) * self.enc_dir  # joint angles from the counts
         sig = plant.drive_signals()  # type: ignore[attr-defined]
         i = self.current_sensing.read(self._2d(sig["current"]))  # its own shunt amplifier
-        bus = self._2d(sig["supply_voltage"])
-        v_cmd = self.drv_dir * pwm_to_voltage(self.u, self.driver) * bus / self._nominal
-        w_emf = (v_cmd - self.R * i) / self.KN
-        return q, i, bus, v_cmd, w_emf
-
-    def _speeds(
-        self, q: NDArray[np.float64], w_emf: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], bool]:
-        """Push one instant into the histories (the last W + 1) and update the encoder speed.
-
-        Returns
-        -------
-        w_emf_avg : ndarray
-            The back-EMF speed averaged over the window (trapezoid, rad/s).
-        full : bool
-            Whether the window is full (W instants).
-        """
-        self.q_hist.append(q)
-        self.emf_hist.append(w_emf)
-        if len(self.q_hist) > self.W + 1:
-            self.q_hist.pop(0)
-            self.emf_hist.pop(0)
-        n = len(self.q_hist) - 1
-        if n >= 1:
-            self.w_enc = (self.q_hist[-1] - self.q_hist[0]) / (n * self.P)
-            e = np.asarray(self.emf_hist)
-            w_emf_avg = (e[1:-1].sum(axis=0) + 0.5 * (e[0] + e[-1])) / n
-        else:
-            self.w_enc = np.zeros_like(q)
-            w_emf_avg = w_emf
-        return w_emf_avg, n >= self.W
-
-    def _check_drive(
-        self,
-        t: float,
-        q: NDArray[np.float64],
-        i: NDArray[np.float64],
-        bus: NDArray[np.float64],
-        v_cmd: NDArray[np.float64],
-        w_emf_avg: NDArray[np.float64],
-        full: bool,
-    ) -> tuple[list[NDArray[np.float64]], NDArray[np.bool_]]:
-        """The checks of the controller and the drive: columns 0 to 6 of the trip table.
-
-        Watchdog, supply, frozen encoder, PWM runaway, encoder vs back-EMF, current, I2t.
-
-        Returns
-        -------
-        ratios : list of ndarray
-            How close each check came to its threshold (1 = at it), one ``(nsim,)`` per check.
-        emf_bad : ndarray of bool
-            ``(nsim, n_joints)``: the encoder disagrees with the back-EMF this instant.
-        """
-        c = self.config
-        tj = self._trip_j
-        ai = np.abs(i)
-        nominal = self._nominal
-        # watchdog: no heartbeat for too long, or too many missed in the counter's window (a
-        # controller at half rate beats every 40 ms, inside the timeout)
-        missed = self._missed
-        tj[:, 0] = (
-            (t - self.last_beat > c.watchdog_timeout + 1e-9) | (missed > c.heartbeat_missed_max)
-        )[:, None]
-        # supply
-        tj[:, 1] = bus < c.supply_min * nominal
-        # encoder frozen under current
-        if self.last_q is None:
-            moved = np.ones_like(q, dtype=bool)
-        else:
-            moved = q != self.last_q
-        self.last_q = q
-        # ... and the winding's voltage balance says the shaft turns (a stalled shaft, held by
-        # a rigid arm, carries current with the count still: not a frozen encoder)
-        turning = np.abs(w_emf_avg) > c.frozen_emf_speed
-        self.still_since = np.where(
-            moved | (ai <= c.frozen_current) | ~turning,
-            np.nan,
-            np.where(np.isnan(self.still_since), t, self.still_since),
-        )
-        still = t - self.still_since  # nan where the count moves
-        tj[:, 2] = still >= c.frozen_time - 1e-12
-        # PWM runaway: more current than the command can drive
-        bound = (np.abs(v_cmd) + self.KN * np.abs(self.w_enc)) / self.R + c.runaway_margin
-        self.runaway_n = np.where(ai > bound, self.runaway_n + 1, 0)
-        tj[:, 3] = self.runaway_n >= self.n_persist
-        # encoder motion vs back-EMF
-        emf_gap = np.abs(self.w_enc - w_emf_avg)
-        bad = full & (emf_gap > c.emf_tol)
-        self.emf_n = np.where(bad, self.emf_n + 1, 0)
-        tj[:, 4] = self.emf_n >= self.n_persist
-        # current, I2t
-        tj[:, 5] = ai > c.current_max
-        self.i2t = np.maximum(0.0, self.i2t + (i**2 - c.i2t_current**2) * self.P)
-        tj[:, 6] = self.i2t > c.i2t_budget
-        ratios = [
-            np.maximum((t - self.last_beat) / c.watchdog_timeout, missed / c.heartbeat_missed_max),
-            _max1(c.supply_min * nominal / np.maximum(bus, 1e-12)),
-            _max1(np.where(np.isnan(still), 0.0, still)) / c.frozen_time,
-            _max1(ai - bound + c.runaway_margin) / c.runaway_margin,
-            np.where(full, _max1(emf_gap), 0.0) / c.emf_tol,
-            _max1(ai) / c.current_max,
-            _max1(self.i2t) / c.i2t_budget,
-        ]
-        return ratios, bad
-
-    def _check_motion(self, k: int, q: NDArray[np.float64]) -> list[NDArray[np.float64]]:
-        """The checks of the motion: columns 7 to 9 (following error, handle speed, envelope).
-
-        Parameters
-        ----------
-        k
-            Control tick (its commanded reference, rad).
-        q
-            ``(nsim, n_joints)`` joint angles from the counts, rad.
-
-        Returns
-        -------
-        list of ndarray
-            The three checks' ratios to their thresholds, ``(nsim,)`` each.
-        """
-        c = self.config
-        tj = self._trip_j
-        # following error, against the commanded reference (twin.supervision.commanded)
-        q_path = np.asarray(self.loop.q_ref[k], dtype=float)  # (n_joints,): one for all twins
-        q_ref = q_path if self.q_cmd is None else self.q_cmd
-        self.motion.update(q, np.broadcast_to(q_ref - q_path, q.shape))
-        follow = np.abs(q_ref - q)
-        tj[:, 7] = follow > c.following_error_max
-        # handle speed and envelope (coupled robot only)
-        ab = self._ab
-        if ab is not None:
-            a, b = ab
-            J = jacobian(q[:, a], q[:, b])
-            w_robot = self.motion.robot_velocity()  # robot-driven, tremor averaged out
-            w2 = np.stack([w_robot[:, a], w_robot[:, b]], axis=-1)[..., None]
-            v = np.linalg.norm((J @ w2)[..., 0], axis=-1)
-            full_s = self.motion.full
-            tj[:, 8] = (full_s & (v > c.speed_max))[:, None]
-            self._speed = np.where(full_s, v, 0.0)
-            r = np.linalg.norm(forward(q[:, a], q[:, b]), axis=-1)
-            lo, hi = c.workspace_radii
-            self._env_ratio = np.maximum(
-                (lo + c.workspace_margin) / r, r / (hi - c.workspace_margin)
-            )
-            env = (r < lo + c.workspace_margin) | (r > hi - c.workspace_margin)
-            env |= np.abs(q[:, b] - q[:, a]) > c.coupler_max
-        else:
-            tj[:, 8] = False
-            env = np.zeros(self.nsim, dtype=bool)
-            self._speed = self._env_ratio = np.zeros(self.nsim)
-        for jx, lo, hi in self._jr:
-            qj = q[:, jx]
-            env |= (qj < lo) | (qj > hi)
-        tj[:, 9] = env[:, None]
-        return [_max1(follow) / c.following_error_max, self._speed / c.speed_max, self._env_ratio]
-
-    def _check_force(
-        self, plant: Plant, q: NDArray[np.float64], i: NDArray[np.float64]
-    ) -> list[NDArray[np.float64]]:
-        """The checks of the force at the hand: columns 10 and 11 (limit, sensor cross-check).
-
-        The grip's sensor and the motor-current estimate (twin.supervision.cause); sets
-        :attr:`hand_force` (N).
-
-        Returns
-        -------
-        list of ndarray
-            The two checks' ratios to their thresholds, ``(nsim,)`` each.
-        """
-        c = self.config
-        tj = self._trip_j
-        ab = self._ab
-        if self.has_force and ab is not None:
-            a, b = ab
-            F_s = self._2d(plant.interaction_force_sensor())  # type: ignore[attr-defined]
-            tau = self.drv_dir * self.KN * i
-            F_c = current_force(q[:, a], q[:, b], np.stack([tau[:, a], tau[:, b]], axis=-1))
-            self.hand_force = np.linalg.norm(F_s, axis=-1)
-            gap = np.linalg.norm(F_s - F_c, axis=-1)
-        else:
-            self.hand_force = gap = np.zeros(self.nsim)
-        tj[:, 10] = (self.hand_force > c.force_max)[:, None]
-        self.cross_n = np.where(gap > c.force_crosscheck_tol, self.cross_n + 1, 0)
-        tj[:, 11] = (self.cross_n >= self.n_persist)[:, None]
-        return [self.hand_force / c.force_max, gap / c.force_crosscheck_tol]
+        return self._2d(y), i, self._2d(sig["supply_voltage"])
 
     def _trip(
         self,

@@ -16,54 +16,19 @@ not the patient's:
   long as its period (a 0.2 s mean passes 5 Hz at |sin(pi f T) / (pi f T)| = 0, 4 Hz at 0.23,
   3 Hz at 0.50), while a runaway's speed, of one sign, passes with a delay of half the window.
 
-Arrays are per twin: ``(nsim, n_joints)``.  The history holds the last ``n + 1`` supervisor
-instants of ``q_meas`` and of the shift (``n = round(speed_filter / period)``).
+The arithmetic runs in the supervisor's compiled instant (:func:`twin.supervisor_kernel.instant`):
+per twin and joint, a ring of the last ``n + 1`` supervisor instants of ``q_meas`` and of the
+shift (``n = filter_instants(speed_filter, period)``); ``w_robot = ((q_meas[-1] - q_meas[0]) -
+(s[-1] - s[0])) / (m period)`` over the ``m <= n`` periods the ring holds (zero before the second
+instant), and the ``speed`` check is armed once the ring is full (``m = n``).
 """
 
 from __future__ import annotations
 
-from collections import deque
-
-import numpy as np
-from numpy.typing import NDArray
-
-__all__ = ["CommandedMotion"]
+__all__ = ["filter_instants"]
 
 
-class CommandedMotion:
-    """Window means of the measured and the shift velocity at the supervisor's instants.
-
-    Parameters
-    ----------
-    n : int
-        Instants of the window (>= 1): the mean is over ``n`` periods.
-    period : float
-        The supervisor's period (s).
-    """
-
-    def __init__(self, n: int, period: float) -> None:
-        if n < 1 or not period > 0:
-            raise ValueError(f"CommandedMotion needs n >= 1 and period > 0, got {n}, {period}")
-        self.n = int(n)
-        self.period = float(period)
-        self.q: deque[NDArray[np.float64]] = deque(maxlen=self.n + 1)
-        self.shift: deque[NDArray[np.float64]] = deque(maxlen=self.n + 1)
-
-    def update(self, q_meas: NDArray[np.float64], shift: NDArray[np.float64]) -> None:
-        """Add one instant: the measured angles and the admittance's shift ``q_cmd - q_ref``."""
-        self.q.append(np.array(q_meas, dtype=float))
-        self.shift.append(np.array(shift, dtype=float))
-
-    @property
-    def full(self) -> bool:
-        """Whether the window holds ``n + 1`` instants."""
-        return len(self.q) == self.n + 1
-
-    def robot_velocity(self) -> NDArray[np.float64]:
-        """The window mean of ``w_enc - ds/dt`` (rad/s), zeros until two instants are in."""
-        m = len(self.q) - 1
-        if m < 1:
-            return np.zeros_like(self.q[-1])
-        dq = self.q[-1] - self.q[0]
-        ds = self.shift[-1] - self.shift[0]
-        return (dq - ds) / (m * self.period)
+def filter_instants(speed_filter: float, period: float) -> int:
+    """The speed filter's window in supervisor instants (>= 1): ``speed_filter`` (s) over the
+    supervisor's ``period`` (s), rounded."""
+    return max(1, round(speed_filter / period))

@@ -4,7 +4,10 @@ The supervisor does not read the model's current: it reads ``i_meas = i + offset
 constant offset per twin and joint drawn once per run, ``U(-current_offset, current_offset)`` A,
 and white noise ``n ~ N(0, current_noise^2)`` A at every supervisor instant, from its own
 generator (``numpy.random.default_rng([seed, 25])``: not the controller's, not the encoder's).
-The same seed gives the same readings.  (Its encoder is still the controller's, through the
+The same seed gives the same readings.  The noise is drawn :data:`BLOCK` instants at a time (one
+generator call per twin per block instead of one per instant): a generator's normal draws of a
+block are the draws of as many calls one after the other, so the readings are the same numbers.
+(Its encoder is still the controller's, through the
 same faults: a second encoder is not modelled.)
 """
 
@@ -15,7 +18,10 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["CurrentSensing"]
+__all__ = ["BLOCK", "CurrentSensing"]
+
+#: Supervisor instants of noise drawn at once.
+BLOCK = 256
 
 
 class CurrentSensing:
@@ -34,10 +40,19 @@ class CurrentSensing:
         self.rngs = [np.random.default_rng([int(s), 25]) for s in seeds]
         self.noise = float(noise)
         self.offset = np.array([r.uniform(-offset, offset, n_joints) for r in self.rngs])
+        self._block = np.zeros((0, len(self.rngs), n_joints))
+        self._next = 0
 
     def read(self, i: NDArray[np.float64]) -> NDArray[np.float64]:
         """``(nsim, n_joints)`` true currents -> what the supervisor reads (A)."""
         out = np.asarray(i, dtype=float) + self.offset
         if self.noise > 0:
-            out = out + np.array([r.normal(0.0, self.noise, i.shape[1]) for r in self.rngs])
+            if self._next == len(self._block):  # the next BLOCK instants' noise, per twin
+                nj = self.offset.shape[1]
+                self._block = np.stack(
+                    [r.normal(0.0, self.noise, (BLOCK, nj)) for r in self.rngs], axis=1
+                )
+                self._next = 0
+            out += self._block[self._next]
+            self._next += 1
         return out

@@ -1,0 +1,532 @@
+"""The supervisor's checks at one instant in one compiled call (:func:`instant`).
+
+:class:`twin.supervisor.Supervisor` reads its sensors (the plant's counts through the encoder's
+faults, its own current sensing, the bus, the grip's force sensor) and hands the readings to
+:func:`instant`, which does the rest of the instant's arithmetic on preallocated state arrays:
+the histories (the encoder angles, the back-EMF speed, the admittance's shift), the encoder and
+back-EMF window speeds, the twelve checks of :data:`twin.supervisor.CHECKS` with their counters,
+timers and integrals, their ratios to the thresholds (the margins) and which twins trip now.
+The REACTIONS (the stop, the yield, the drive's circuits) stay in Python: the kernel says which
+checks tripped and their values, the supervisor reacts.
+
+The formulas are the ones the module docstring of :mod:`twin.supervisor` states, written out per
+twin and joint in the order numpy evaluated them, so that every trip, state and margin is the
+bits of the numpy code this replaces (``tests/test_supervisor_kernel.py`` compares the helpers
+with numpy's; the campaigns and the rule tests are unchanged): ``J @ w`` as numpy's matmul
+computes a 2 x 2 product (one fused multiply-add per row, the BLAS kernel's), the quasi-static
+force ``J^-T tau`` as LAPACK's ``dgesv`` solves a 2 x 2 system (partial pivoting, the pivot's
+reciprocal for the multiplier, divisions in the back-substitution).
+
+Layouts (indices below): ``par`` the float settings, ``ipar`` the integer settings and the
+count of instants seen, ``pj`` per-joint constants ``(N_PJ, n_joints)``, ``hist`` the rings
+``(Hq + W + 1 + NM + 1, nsim, n_joints)`` (angles, back-EMF speed, shift), ``fj`` / ``ij``
+float / integer state per twin and joint ``(N_FJ | N_IJ, nsim, n_joints)``, ``ft`` float state
+per twin ``(N_FT, nsim)``, ``it`` integer state per twin ``(N_IT, nsim)``, ``worst``
+``(nsim, n_checks)``, ``flags`` booleans ``(nsim, n_checks + n_joints + 1)``: the trips per
+check, the back-EMF mismatch per joint, whether the twin trips now.
+Imported with the supervisor (numba's compiled code is cached on disk, ``cache=True``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+from numpy.typing import NDArray
+
+__all__ = ["N_CHECKS", "KernelState", "instant", "matvec2", "solve2"]
+
+#: The checks (``twin.supervisor.CHECKS``), the columns of ``worst`` and of the trip flags.
+N_CHECKS = 12
+
+# ``par``: the settings (SI units) and the calibration the checks use
+(
+    WATCHDOG_TIMEOUT,
+    HEARTBEAT_MISSED_MAX,
+    SUPPLY_MIN,
+    NOMINAL,
+    FROZEN_TIME,
+    FROZEN_CURRENT,
+    FROZEN_EMF_SPEED,
+    RUNAWAY_MARGIN,
+    EMF_TOL,
+    CURRENT_MAX,
+    I2T_CURRENT,
+    I2T_BUDGET,
+    FOLLOWING_ERROR_MAX,
+    SPEED_MAX,
+    R_LO,
+    R_HI,
+    WORKSPACE_MARGIN,
+    COUPLER_MAX,
+    FORCE_MAX,
+    FORCE_CROSSCHECK_TOL,
+    PERIOD,
+    RESISTANCE,
+    KN,
+    SUPPLY_VOLTAGE,
+    PWM_MAX,
+    DEADZONE,
+    REACH,
+    L1,
+    N_PAR,
+) = range(29)
+# ``ipar``: windows (instants), joints of the coupled robot (-1: none), switches, the count
+(W, NM, HQ, N_PERSIST, JA, JB, HAS_FORCE, USE_CMD, COUNT, N_IPAR) = range(10)
+# ``pj``: per joint
+(ENC_DIR, DRV_DIR, JR_LO, JR_HI, N_PJ) = range(5)
+# ``fj``: float state per twin and joint
+(STILL_SINCE, I2T, W_ENC, N_FJ) = range(4)
+# ``ij``: integer state per twin and joint
+(RUNAWAY_N, EMF_N, N_IJ) = range(3)
+# ``ft``: float state per twin
+(LAST_BEAT, MISSED, HAND_FORCE, SPEED, ENV_RATIO, N_FT) = range(6)
+# ``it``: integer state per twin
+(CROSS_N, N_IT) = range(2)
+#: ``state`` of an armed twin (twin.supervisor.ARMED).
+_ARMED = 0
+
+
+@intrinsic
+def _fma(typingctx: Any, a: Any, b: Any, c: Any) -> Any:  # pragma: no cover - compiled
+    """``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@numba.njit(cache=True, inline="always")
+def _max(a: float, b: float) -> float:  # pragma: no cover - compiled
+    """``np.maximum(a, b)``: a NaN wins, ``a`` on a tie."""
+    return a if (a >= b or a != a) else b
+
+
+@numba.njit(cache=True, inline="always")
+def _reduce(ratio, k, j, x):  # pragma: no cover - compiled
+    """``ratio[k] = np.maximum.reduce`` over the joints, one joint ``j`` at a time."""
+    ratio[k] = x if j == 0 else _max(ratio[k], x)
+
+
+@numba.njit(cache=True, inline="always")
+def _sign(x: float) -> float:  # pragma: no cover - compiled
+    """``np.sign(x)``: 0 for a zero of either sign, NaN for NaN."""
+    return 1.0 if x > 0 else (-1.0 if x < 0 else (0.0 if x == 0 else x))
+
+
+@numba.njit(cache=True)
+def matvec2(
+    j00: float, j01: float, j10: float, j11: float, w0: float, w1: float
+) -> tuple[float, float]:  # pragma: no cover - compiled
+    """``J @ w`` of a 2 x 2 ``J`` as numpy's matmul rounds it: ``fma(J_r0, w0, J_r1 w1)``."""
+    # (numba passes the intrinsic's typing context: mypy sees one argument missing)
+    r0 = _fma(j00, w0, j01 * w1)  # type: ignore[call-arg]
+    r1 = _fma(j10, w0, j11 * w1)  # type: ignore[call-arg]
+    return r0, r1
+
+
+@numba.njit(cache=True)
+def solve2(
+    a00: float, a01: float, a10: float, a11: float, b0: float, b1: float
+) -> tuple[float, float]:  # pragma: no cover - compiled
+    """``np.linalg.solve(A, b)`` of a 2 x 2 ``A`` as LAPACK's ``dgesv`` rounds it (LU with
+    partial pivoting, the multiplier by the pivot's reciprocal, then the triangular solves)."""
+    if abs(a10) > abs(a00):  # the first largest is the pivot
+        a00, a01, a10, a11 = a10, a11, a00, a01
+        b0, b1 = b1, b0
+    l10 = a10 * (1.0 / a00)
+    u11 = a11 - l10 * a01
+    y1 = b1 - l10 * b0
+    x1 = y1 / u11
+    x0 = (b0 - a01 * x1) / a00
+    return x0, x1
+
+
+@numba.njit(cache=True)
+def instant(
+    t,
+    y,
+    cur,
+    bus,
+    u,
+    q_path,
+    q_cmd,
+    force,
+    par,
+    ipar,
+    pj,
+    hist,
+    fj,
+    ij,
+    ft,
+    it,
+    worst,
+    flags,
+    state,
+):  # pragma: no cover - compiled
+    """One supervisor instant at ``t`` (s) after its readings: every check, every twin.
+
+    Parameters
+    ----------
+    t : float
+        The instant (s).
+    y, cur, bus, u : ndarray
+        ``(nsim, n_joints)``: the encoder's angles (rad, the counts' sign), the supervisor's
+        current readings (A), the bus voltage (V) and the command it let through (counts).
+    q_path : ndarray
+        ``(n_joints,)``: the path's reference this tick (rad).
+    q_cmd : ndarray
+        ``(nsim, n_joints)``: the controller's commanded reference (rad; read when
+        ``ipar[USE_CMD]``).
+    force : ndarray
+        ``(nsim, 2)``: the grip's force sensor (N; read when ``ipar[HAS_FORCE]``).
+    par, ipar, pj, hist, fj, ij, ft, it, worst, flags, state : ndarray
+        Settings and state (module docstring); the state is updated in place, ``state`` (the
+        supervisor's states) is read only.
+
+    Returns
+    -------
+    int
+        How many twins trip at this instant (armed, a check failing).
+    """
+    nsim, nj = y.shape
+    nc = worst.shape[1]
+    w_win, nm, hq, n_persist = ipar[W], ipar[NM], ipar[HQ], ipar[N_PERSIST]
+    a, b = ipar[JA], ipar[JB]
+    count = ipar[COUNT]  # instants before this one
+    c = count + 1  # ... and with it
+    P = par[PERIOD]
+    res, kn, nominal = par[RESISTANCE], par[KN], par[NOMINAL]
+    Vs, pm, dz = par[SUPPLY_VOLTAGE], par[PWM_MAX], par[DEADZONE]
+    watchdog_timeout, heartbeat_missed_max = par[WATCHDOG_TIMEOUT], par[HEARTBEAT_MISSED_MAX]
+    supply_min, frozen_time = par[SUPPLY_MIN], par[FROZEN_TIME]
+    frozen_current, frozen_emf_speed = par[FROZEN_CURRENT], par[FROZEN_EMF_SPEED]
+    runaway_margin, emf_tol, current_max = par[RUNAWAY_MARGIN], par[EMF_TOL], par[CURRENT_MAX]
+    i2t_current, i2t_budget = par[I2T_CURRENT], par[I2T_BUDGET]
+    following_error_max, speed_max = par[FOLLOWING_ERROR_MAX], par[SPEED_MAX]
+    lo, hi, workspace_margin = par[R_LO], par[R_HI], par[WORKSPACE_MARGIN]
+    coupler_max, force_max = par[COUPLER_MAX], par[FORCE_MAX]
+    force_crosscheck_tol = par[FORCE_CROSSCHECK_TOL]
+    # the rings: angles (hq), back-EMF speed (w_win + 1), the admittance's shift (nm + 1)
+    qr = hist[:hq]
+    er = hist[hq : hq + w_win + 1]
+    sr = hist[hq + w_win + 1 : hq + w_win + nm + 2]
+    iq, ie, ish = count % hq, count % (w_win + 1), count % (nm + 1)
+    n = min(c, w_win + 1) - 1  # the speed window's periods
+    m = min(c, nm + 1) - 1  # the speed filter's periods
+    full = n >= w_win
+    full_s = m == nm
+    ratio = np.zeros(nc)  # one twin's ratios to the thresholds (1 = at it)
+    for s in range(nsim):
+        armed = state[s] == _ARMED
+        trip = flags[s, :nc]
+        emf_bad = flags[s, nc : nc + nj]
+        for k in range(nc):
+            trip[k] = False
+        # watchdog: no heartbeat for too long, or too many missed in the counter's window
+        last_beat, missed = ft[LAST_BEAT, s], ft[MISSED, s]
+        trip[0] = (t - last_beat > watchdog_timeout + 1e-9) | (missed > heartbeat_missed_max)
+        ratio[0] = _max((t - last_beat) / watchdog_timeout, missed / heartbeat_missed_max)
+        for j in range(nj):
+            # the readings: the angles from the counts, the commanded voltage, the back-EMF
+            q = y[s, j] * pj[ENC_DIR, j]
+            i = cur[s, j]
+            ai = abs(i)
+            uj = u[s, j]
+            mag = max(min(abs(uj), pm) - dz, 0.0)
+            v_cmd = pj[DRV_DIR, j] * (Vs * _sign(uj) * (mag / (pm - dz))) * bus[s, j] / nominal
+            w_emf = (v_cmd - res * i) / kn
+            # the histories and the window speeds (trapezoid mean of the back-EMF speed)
+            moved = True if count == 0 else q != qr[(count - 1) % hq, s, j]
+            qr[iq, s, j] = q
+            er[ie, s, j] = w_emf
+            if n >= 1:
+                o = (c - 1 - n) % (w_win + 1)
+                w_enc = (q - qr[(c - 1 - n) % hq, s, j]) / (n * P)
+                acc = 0.0
+                for k in range(1, n):
+                    e = er[(c - 1 - n + k) % (w_win + 1), s, j]
+                    acc = e if k == 1 else acc + e
+                w_emf_avg = (acc + 0.5 * (er[o, s, j] + w_emf)) / n
+            else:
+                w_enc = 0.0
+                w_emf_avg = w_emf
+            fj[W_ENC, s, j] = w_enc
+            # supply
+            if bus[s, j] < supply_min * nominal:
+                trip[1] = True
+            _reduce(ratio, 1, j, supply_min * nominal / _max(bus[s, j], 1e-12))
+            # encoder frozen under current while the winding's voltage balance says it turns
+            turning = abs(w_emf_avg) > frozen_emf_speed
+            if moved | (ai <= frozen_current) | (not turning):
+                fj[STILL_SINCE, s, j] = np.nan
+            elif np.isnan(fj[STILL_SINCE, s, j]):
+                fj[STILL_SINCE, s, j] = t
+            still = t - fj[STILL_SINCE, s, j]  # nan where the count moves
+            if still >= frozen_time - 1e-12:
+                trip[2] = True
+            _reduce(ratio, 2, j, 0.0 if np.isnan(still) else still)
+            # PWM runaway: more current than the command can drive
+            bound = (abs(v_cmd) + kn * abs(w_enc)) / res + runaway_margin
+            ij[RUNAWAY_N, s, j] = ij[RUNAWAY_N, s, j] + 1 if ai > bound else 0
+            if ij[RUNAWAY_N, s, j] >= n_persist:
+                trip[3] = True
+            _reduce(ratio, 3, j, ai - bound + runaway_margin)
+            # encoder motion vs back-EMF
+            emf_gap = abs(w_enc - w_emf_avg)
+            bad = full & (emf_gap > emf_tol)
+            emf_bad[j] = bad
+            ij[EMF_N, s, j] = ij[EMF_N, s, j] + 1 if bad else 0
+            if ij[EMF_N, s, j] >= n_persist:
+                trip[4] = True
+            _reduce(ratio, 4, j, emf_gap)
+            # current, I2t (the integral held >= 0)
+            if ai > current_max:
+                trip[5] = True
+            _reduce(ratio, 5, j, ai)
+            fj[I2T, s, j] = _max(0.0, fj[I2T, s, j] + (i**2 - i2t_current**2) * P)
+            if fj[I2T, s, j] > i2t_budget:
+                trip[6] = True
+            _reduce(ratio, 6, j, fj[I2T, s, j])
+            # following error, against the commanded reference (twin.supervision.commanded)
+            q_ref = q_cmd[s, j] if ipar[USE_CMD] else q_path[j]
+            sr[ish, s, j] = q_ref - q_path[j]  # the admittance's shift
+            follow = abs(q_ref - q)
+            if follow > following_error_max:
+                trip[7] = True
+            _reduce(ratio, 7, j, follow)
+            # a joint outside its range (-inf, inf: none set)
+            if (q < pj[JR_LO, j]) | (q > pj[JR_HI, j]):
+                trip[9] = True
+        ratio[2] = ratio[2] / frozen_time
+        ratio[3] = ratio[3] / runaway_margin
+        ratio[4] = (ratio[4] if full else 0.0) / emf_tol
+        ratio[5] = ratio[5] / current_max
+        ratio[6] = ratio[6] / i2t_budget
+        ratio[7] = ratio[7] / following_error_max
+        # handle speed of the robot-driven motion and the envelope (coupled robot only)
+        if a >= 0:
+            qa = qr[iq, s, a]
+            qb = qr[iq, s, b]
+            j00, j01 = -par[L1] * math.cos(qa), -par[REACH] * math.sin(qb)
+            j10, j11 = -par[L1] * math.sin(qa), par[REACH] * math.cos(qb)
+            if m >= 1:  # the window mean of w_enc - ds/dt
+                o = (c - 1 - m) % hq
+                os_ = (c - 1 - m) % (nm + 1)
+                wa = ((qa - qr[o, s, a]) - (sr[ish, s, a] - sr[os_, s, a])) / (m * P)
+                wb = ((qb - qr[o, s, b]) - (sr[ish, s, b] - sr[os_, s, b])) / (m * P)
+            else:
+                wa = wb = 0.0
+            vx, vy = matvec2(j00, j01, j10, j11, wa, wb)
+            v = math.sqrt(vx * vx + vy * vy)
+            if full_s & (v > speed_max):
+                trip[8] = True
+            ft[SPEED, s] = v if full_s else 0.0
+            x = par[REACH] * math.cos(qb) - par[L1] * math.sin(qa)
+            yy = par[REACH] * math.sin(qb) + par[L1] * math.cos(qa)
+            r = math.sqrt(x * x + yy * yy)
+            ft[ENV_RATIO, s] = _max((lo + workspace_margin) / r, r / (hi - workspace_margin))
+            if (r < lo + workspace_margin) | (r > hi - workspace_margin):
+                trip[9] = True
+            if abs(qb - qa) > coupler_max:
+                trip[9] = True
+        else:
+            ft[SPEED, s] = 0.0
+            ft[ENV_RATIO, s] = 0.0
+        ratio[8] = ft[SPEED, s] / speed_max
+        ratio[9] = ft[ENV_RATIO, s]
+        # the force at the hand: the grip's sensor against the motor-current estimate
+        if ipar[HAS_FORCE] and a >= 0:
+            qa = qr[iq, s, a]
+            qb = qr[iq, s, b]
+            j00, j01 = -par[L1] * math.cos(qa), -par[REACH] * math.sin(qb)
+            j10, j11 = -par[L1] * math.sin(qa), par[REACH] * math.cos(qb)
+            tau_a = pj[DRV_DIR, a] * kn * cur[s, a]
+            tau_b = pj[DRV_DIR, b] * kn * cur[s, b]
+            fx, fy = solve2(j00, j10, j01, j11, tau_a, tau_b)  # J^T F = tau
+            sx, sy = force[s, 0], force[s, 1]
+            hand = math.sqrt(sx * sx + sy * sy)
+            gx, gy = sx - fx, sy - fy
+            gap = math.sqrt(gx * gx + gy * gy)
+        else:
+            hand = gap = 0.0
+        ft[HAND_FORCE, s] = hand
+        if hand > force_max:
+            trip[10] = True
+        it[CROSS_N, s] = it[CROSS_N, s] + 1 if gap > force_crosscheck_tol else 0
+        if it[CROSS_N, s] >= n_persist:
+            trip[11] = True
+        ratio[10] = hand / force_max
+        ratio[11] = gap / force_crosscheck_tol
+        # the margins while armed, and whether the twin trips now
+        any_trip = False
+        for k in range(nc):
+            worst[s, k] = _max(worst[s, k], ratio[k] if armed else 0.0)
+            any_trip |= trip[k]
+        flags[s, nc + nj] = armed & any_trip
+    ipar[COUNT] = c
+    new = 0
+    for s in range(nsim):
+        new += flags[s, nc + nj]
+    return new
+
+
+#: ``par``'s entries by name: the settings (``SupervisorConfig``'s names) and the calibration.
+_PAR_NAMES = {
+    "watchdog_timeout": WATCHDOG_TIMEOUT,
+    "heartbeat_missed_max": HEARTBEAT_MISSED_MAX,
+    "supply_min": SUPPLY_MIN,
+    "nominal": NOMINAL,
+    "frozen_time": FROZEN_TIME,
+    "frozen_current": FROZEN_CURRENT,
+    "frozen_emf_speed": FROZEN_EMF_SPEED,
+    "runaway_margin": RUNAWAY_MARGIN,
+    "emf_tol": EMF_TOL,
+    "current_max": CURRENT_MAX,
+    "i2t_current": I2T_CURRENT,
+    "i2t_budget": I2T_BUDGET,
+    "following_error_max": FOLLOWING_ERROR_MAX,
+    "speed_max": SPEED_MAX,
+    "r_lo": R_LO,
+    "r_hi": R_HI,
+    "workspace_margin": WORKSPACE_MARGIN,
+    "coupler_max": COUPLER_MAX,
+    "force_max": FORCE_MAX,
+    "force_crosscheck_tol": FORCE_CROSSCHECK_TOL,
+    "period": PERIOD,
+    "resistance": RESISTANCE,
+    "kn": KN,
+    "supply_voltage": SUPPLY_VOLTAGE,
+    "pwm_max": PWM_MAX,
+    "deadzone": DEADZONE,
+    "reach": REACH,
+    "l1": L1,
+}
+
+
+class KernelState:
+    """The preallocated arrays of :func:`instant` for ``nsim`` twins of ``n_joints`` joints.
+
+    Parameters
+    ----------
+    nsim, n_joints : int
+    settings : mapping
+        Every name of ``par`` (:data:`_PAR_NAMES`) to its value (SI units); other keys ignored.
+    windows : (int, int)
+        The speed window and the speed filter, in instants (>= 1).
+    n_persist : int
+        Instants a persistent check must fail in a row.
+    joints : (int, int)
+        The columns of ``q1`` and ``q12`` (-1, -1: not the coupled robot).
+    has_force : bool
+        Whether the grip's force sensor is read.
+    per_joint : tuple of array_like
+        Encoder signs, motor mountings, joint range low and high (rad; -inf / inf: none).
+
+    The named attributes (``w_enc``, ``i2t``, ``worst``, ``trips``, ...) are views of the
+    kernel's arrays: the supervisor reads them, the kernel updates them in place.
+    """
+
+    def __init__(
+        self,
+        nsim: int,
+        n_joints: int,
+        settings: Any,
+        *,
+        windows: tuple[int, int],
+        n_persist: int,
+        joints: tuple[int, int],
+        has_force: bool,
+        per_joint: tuple[Any, Any, Any, Any],
+    ) -> None:
+        nj = n_joints
+        w, nm = int(windows[0]), int(windows[1])
+        hq = max(w, nm) + 1
+        self.par = np.zeros(N_PAR)
+        for name, ix in _PAR_NAMES.items():
+            self.par[ix] = float(settings[name])
+        self.ipar = np.zeros(N_IPAR, dtype=np.int64)
+        self.ipar[[W, NM, HQ, N_PERSIST, JA, JB, HAS_FORCE]] = (
+            w,
+            nm,
+            hq,
+            int(n_persist),
+            *joints,
+            bool(has_force),
+        )
+        self.pj = np.ascontiguousarray(np.array(per_joint, dtype=float).reshape(N_PJ, nj))
+        self.hist = np.zeros((hq + w + 1 + nm + 1, nsim, nj))
+        self.fj = np.zeros((N_FJ, nsim, nj))
+        self.fj[STILL_SINCE] = np.nan
+        self.ij = np.zeros((N_IJ, nsim, nj), dtype=np.int64)
+        self.ft = np.zeros((N_FT, nsim))
+        self.it = np.zeros((N_IT, nsim), dtype=np.int64)
+        self.worst = np.zeros((nsim, N_CHECKS))
+        self.flags = np.zeros((nsim, N_CHECKS + nj + 1), dtype=np.bool_)
+        self.q_cmd = np.zeros((nsim, nj))
+        self.no_force = np.zeros((nsim, 2))
+        self.still_since, self.i2t, self.w_enc = self.fj[STILL_SINCE], self.fj[I2T], self.fj[W_ENC]
+        self.runaway_n, self.emf_n = self.ij[RUNAWAY_N], self.ij[EMF_N]
+        self.cross_n = self.it[CROSS_N]
+        self.last_beat, self.missed = self.ft[LAST_BEAT], self.ft[MISSED]
+        self.hand_force, self.speed, self.env_ratio = (
+            self.ft[HAND_FORCE],
+            self.ft[SPEED],
+            self.ft[ENV_RATIO],
+        )
+        #: ``(nsim, n_checks)``: the checks failing at the last instant.
+        self.trips = self.flags[:, :N_CHECKS]
+        #: ``(nsim, n_joints)``: the encoder disagreed with the back-EMF at the last instant.
+        self.emf_bad = self.flags[:, N_CHECKS : N_CHECKS + nj]
+        #: ``(nsim,)``: the twin tripped at the last instant (armed, a check failing).
+        self.new = self.flags[:, N_CHECKS + nj]
+
+    def command(self, q_cmd: Any) -> None:
+        """The controller's commanded reference this tick, ``(nsim, n_joints)`` rad."""
+        self.q_cmd[:] = q_cmd
+        self.ipar[USE_CMD] = 1
+
+    def instant(
+        self,
+        t: float,
+        y: NDArray[np.float64],
+        cur: NDArray[np.float64],
+        bus: NDArray[np.float64],
+        u: NDArray[np.float64],
+        q_path: NDArray[np.float64],
+        force: NDArray[np.float64],
+        state: NDArray[np.int64],
+    ) -> int:
+        """:func:`instant` on these arrays; the number of twins tripping now."""
+        return int(
+            instant(
+                t,
+                y,
+                cur,
+                bus,
+                u,
+                q_path,
+                self.q_cmd,
+                force,
+                self.par,
+                self.ipar,
+                self.pj,
+                self.hist,
+                self.fj,
+                self.ij,
+                self.ft,
+                self.it,
+                self.worst,
+                self.flags,
+                state,
+            )
+        )
