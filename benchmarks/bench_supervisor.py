@@ -3,15 +3,21 @@
 Run: ``python benchmarks/bench_supervisor.py [--repeats 5] [--duration 6.6]``.
 
 The main job (``RunSpec(controller="pdc")``, the coupled twin with 1.5 kg, its sensing stages)
-is run three ways, interleaved in this process so machine load hits them alike: without the
-supervisor (the best alternative: nothing watching), with the default supervisor (the category
-reaction, 5 ms period: 4 instants per 20 ms tick) and with the cause-aware one and a patient at
-the handle (the relaxed arm, so the grip's force sensor and the current-force cross-check run;
-its own baseline is the same patient run without supervisor).  Medians over ``--repeats``,
-after one untimed run of each (the compiled kernels' first call).
+is run four ways, interleaved in this process so machine load hits them alike: without the
+supervisor (the best alternative: nothing watching), with a stage that does nothing at the
+supervisor's instants (the default supervisor with its per-tick and per-instant methods
+replaced by no-ops: the Python dispatch of an interrupt and the split of the tick's physics at
+it, the floor of any supervisor the loop calls from Python), with the default supervisor (the
+category reaction, 5 ms period: 5 instants per 25 ms tick) and with the cause-aware one and a
+patient at the handle (the relaxed arm, so the grip's force sensor and the current-force
+cross-check run; its own baseline is the same patient run without supervisor).  Medians over
+``--repeats`` of the process CPU time (user + sys: the fairer figure on a shared machine) and
+of the wall time, after one untimed run of each (the compiled kernels' first call).
 The supervisor's cost per tick is ``(with - without) / ticks``; the aim is <= 5 % of the main
 job's loop per tick; the verdict is printed (exit 0 either way: ``make bench`` runs every
-benchmark to the end).
+benchmark to the end).  Then the parts of one instant and of one tick, each timed alone on the
+finished run's plant (medians of ``--calls`` calls): the plant's read-outs, the supervisor's
+current sensing, the compiled checks, the whole instant, the tick's command and read-outs.
 """
 
 from __future__ import annotations
@@ -20,60 +26,136 @@ import argparse
 import statistics
 import sys
 import time
+from collections.abc import Callable
+from typing import Any
 
 from experiments.assemble import assemble
 from experiments.spec import RunSpec
+from twin.supervisor import Supervisor
+
+TICK_S = 0.025  # twin.constants.ARTICLE_TS_ASSUMED_S
 
 
-def wall(spec: RunSpec) -> float:
-    """Wall s of one run (built before the clock starts)."""
+def _supervisor(loop: Any) -> Supervisor:
+    (sup,) = [st for st in loop.stages if isinstance(st, Supervisor)]
+    return sup
+
+
+def _idle(loop: Any) -> Any:
+    """The loop with its supervisor's work replaced by no-ops (its instants kept)."""
+    sup = _supervisor(loop)
+    sup.command = lambda k, t, y, u: u  # type: ignore[method-assign]
+    sup.on_interrupt = lambda k, j, plant: None  # type: ignore[method-assign]
+    sup.readouts = lambda k: {}  # type: ignore[method-assign]
+    return loop
+
+
+def run_once(spec: RunSpec, idle: bool = False) -> tuple[float, float, Any]:
+    """CPU s and wall s of one run (built before the clocks start), and its loop."""
     loop = assemble(spec)
-    t0 = time.perf_counter()
+    if idle:
+        _idle(loop)
+    c0, t0 = time.process_time(), time.perf_counter()
     loop.run()
-    return time.perf_counter() - t0
+    return time.process_time() - c0, time.perf_counter() - t0, loop
+
+
+def per_call(fn: Callable[[], Any], calls: int) -> float:
+    """Median µs of one call of ``fn`` over ``calls`` calls (timed in 5 batches)."""
+    batches = []
+    n = max(1, calls // 5)
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        batches.append((time.perf_counter() - t0) / n)
+    return 1e6 * statistics.median(batches)
+
+
+def parts(loop: Any, calls: int) -> dict[str, float]:
+    """µs per call of each part of a supervisor instant and tick, on the finished run."""
+    sup, plant = _supervisor(loop), loop.plant
+    k = loop.n - 1
+    t = k * sup.Ts
+    y, i, bus = sup._read(plant, t)
+    kn = sup._kernel
+    out = {
+        "plant.measure": per_call(plant.measure, calls),
+        "plant.drive_signals": per_call(plant.drive_signals, calls),
+        "current sensing": per_call(lambda: sup.current_sensing.read(i), calls),
+        "supervisor reads (all three)": per_call(lambda: sup._read(plant, t), calls),
+    }
+    force = kn.no_force
+    if sup.has_force:
+        out["grip force sensor"] = per_call(plant.interaction_force_sensor, calls)
+        force = sup._2d(plant.interaction_force_sensor())
+    q_path = loop.q_ref[k]
+    out["compiled checks (one call)"] = per_call(
+        lambda: kn.instant(t, y, i, bus, sup.u, q_path, force, sup.state), calls
+    )
+    out["whole instant (on_interrupt)"] = per_call(lambda: sup.on_interrupt(k, 0, plant), calls)
+    u = sup.u.copy()
+    out["tick: command"] = per_call(lambda: sup.command(k, t, y, u), calls)
+    out["tick: readouts"] = per_call(lambda: sup.readouts(k), calls)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--duration", type=float, default=6.6)
+    ap.add_argument("--calls", type=int, default=2000, help="calls per part timed alone")
     args = ap.parse_args(argv)
     twin = {"payload": {"mass": 1.5}}
     patient = {"payload": {"mass": 1.5}, "patient": {"profile": "relaxed"}}
-    variants = {
-        "main job, no supervisor": RunSpec(controller="pdc", duration=args.duration, twin=twin),
-        "main job, supervisor (category)": RunSpec(
-            controller="pdc", duration=args.duration, twin=twin, supervisor={}
-        ),
-        "with patient, no supervisor": RunSpec(
-            controller="pdc", duration=args.duration, twin=patient
-        ),
-        "with patient, supervisor (cause-aware, force)": RunSpec(
-            controller="pdc", duration=args.duration, twin=patient, supervisor={"reaction": "cause"}
+    d = args.duration
+    base = RunSpec(controller="pdc", duration=d, twin=twin)
+    sup = RunSpec(controller="pdc", duration=d, twin=twin, supervisor={})
+    variants: dict[str, tuple[RunSpec, bool]] = {
+        "main job, no supervisor": (base, False),
+        "main job, no-op stage at the supervisor's instants": (sup, True),
+        "main job, supervisor (category)": (sup, False),
+        "with patient, no supervisor": (RunSpec(controller="pdc", duration=d, twin=patient), False),
+        "with patient, supervisor (cause-aware, force)": (
+            RunSpec(controller="pdc", duration=d, twin=patient, supervisor={"reaction": "cause"}),
+            False,
         ),
     }
-    for spec in variants.values():  # warm-up: the compiled kernels' first call is not timed
-        wall(spec)
-    times: dict[str, list[float]] = {k: [] for k in variants}
+    loops = {}
+    for name, (spec, idle) in variants.items():  # warm-up: the compiled kernels' first call
+        loops[name] = run_once(spec, idle)[2]
+    cpu: dict[str, list[float]] = {k: [] for k in variants}
+    wall: dict[str, list[float]] = {k: [] for k in variants}
     for _ in range(args.repeats):
-        for name, spec in variants.items():
-            times[name].append(wall(spec))
-    med = {k: statistics.median(v) for k, v in times.items()}
-    ticks = round(args.duration / 0.025)  # twin.constants.ARTICLE_TS_ASSUMED_S
-    print(f"{ticks} ticks of 25 ms, medians of {args.repeats} (s per run, ms per tick):")
-    for name, t in med.items():
-        print(f"  {name:48s} {t:8.3f} s  {1e3 * t / ticks:7.3f} ms/tick")
-    for base, sup in (
+        for name, (spec, idle) in variants.items():
+            c, w, _ = run_once(spec, idle)
+            cpu[name].append(c)
+            wall[name].append(w)
+    mc = {k: statistics.median(v) for k, v in cpu.items()}
+    mw = {k: statistics.median(v) for k, v in wall.items()}
+    ticks = round(d / TICK_S)
+    print(f"{ticks} ticks of 25 ms, medians of {args.repeats} (CPU s per run, ms per tick; wall s):")
+    for name in variants:
+        print(
+            f"  {name:52s} {mc[name]:7.3f} s  {1e3 * mc[name] / ticks:7.3f} ms/tick"
+            f"   wall {mw[name]:7.3f} s"
+        )
+    for b, s in (
+        ("main job, no supervisor", "main job, no-op stage at the supervisor's instants"),
         ("main job, no supervisor", "main job, supervisor (category)"),
         ("with patient, no supervisor", "with patient, supervisor (cause-aware, force)"),
     ):
-        cost = (med[sup] - med[base]) / ticks
-        share = (med[sup] - med[base]) / med[base]
+        cost = (mc[s] - mc[b]) / ticks
+        share = (mc[s] - mc[b]) / mc[b]
         verdict = "within" if share <= 0.05 else "ABOVE"
         print(
-            f"supervisor cost: {1e3 * cost:.3f} ms/tick = {100 * share:.1f} % of the loop "
-            f"({sup} / {base} = {med[sup] / med[base]:.3f}x): {verdict} the 5 % aim"
+            f"{s}: {1e3 * cost:.3f} ms/tick = {100 * share:.1f} % of the loop "
+            f"({mc[s] / mc[b]:.3f}x CPU, {mw[s] / mw[b]:.3f}x wall): {verdict} the 5 % aim"
         )
+    for name in ("main job, supervisor (category)", "with patient, supervisor (cause-aware, force)"):
+        print(f"{name}, its parts timed alone (median µs per call of {args.calls}):")
+        for part, us in parts(loops[name], args.calls).items():
+            print(f"  {part:40s} {us:8.2f} µs")
     return 0
 
 

@@ -313,8 +313,8 @@ MUTANTS: list[tuple[str, str, str, str]] = [
     (
         "heartbeat window one tick longer",
         SUPERVISOR,
-        "maxlen=max(1, round(c.heartbeat_window / self.Ts))",
-        "maxlen=max(1, round(c.heartbeat_window / self.Ts)) + 1",
+        "(max(1, round(c.heartbeat_window / self.Ts)), self.nsim)",
+        "(max(1, round(c.heartbeat_window / self.Ts)) + 1, self.nsim)",
     ),
     # the hand's force
     ("force x1.01", KERNEL, "if hand > force_max:", "if hand > 1.01 * force_max:"),

@@ -65,7 +65,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -393,10 +392,12 @@ class Supervisor(TickStage):
         self.u = np.zeros((self.nsim, nj))
         self.k = 0
         self.q_cmd: NDArray[np.float64] | None = None
-        # the heartbeat counter: the ticks of the last heartbeat_window that brought a command
-        self.beats: deque[NDArray[np.bool_]] = deque(
-            maxlen=max(1, round(c.heartbeat_window / self.Ts))
+        # the heartbeat counter: a ring of the last heartbeat_window's ticks, 1 where a command
+        # came, and the ticks it has seen
+        self._beats = np.zeros(
+            (max(1, round(c.heartbeat_window / self.Ts)), self.nsim), dtype=np.int64
         )
+        self._n_beats = 0
         seeds = self.seeds if self.seeds is not None else [0] * self.nsim
         if len(seeds) != self.nsim:
             raise ConfigError(f"supervisor: {len(seeds)} seeds for {self.nsim} twins")
@@ -469,23 +470,26 @@ class Supervisor(TickStage):
         """The tick's command as the supervisor lets it through (a stop's command otherwise)."""
         self.k = k
         u2 = self._2d(u).copy()
-        stopping = self.state == STOPPING
-        if stopping.any():
-            u2[stopping] = self._brake()[stopping]
-        yielding = self.state == YIELDING
-        if yielding.any():
-            u2[yielding] = self.u_yield[yielding]
-        u2[self.state == SAFE] = 0.0
+        if self.state.any():  # a twin not armed (every twin armed: the command as it came)
+            stopping = self.state == STOPPING
+            if stopping.any():
+                u2[stopping] = self._brake()[stopping]
+            yielding = self.state == YIELDING
+            if yielding.any():
+                u2[yielding] = self.u_yield[yielding]
+            u2[self.state == SAFE] = 0.0
         self.u = u2
         if self.heartbeat_fn is not None:
             beat = np.asarray(self.heartbeat_fn(k), dtype=bool)
         else:
             beat = np.ones(self.nsim, dtype=bool)
         self.last_beat[beat.reshape(self.nsim)] = t
-        self.beats.append(beat)
+        ring = self._beats
+        ring[self._n_beats % len(ring)] = beat
+        self._n_beats += 1
         # the missed beats of the counter's window change only here, once per tick
-        if len(self.beats) == self.beats.maxlen:
-            self._missed[:] = self.beats.maxlen - np.sum(self.beats, axis=0)
+        if self._n_beats >= len(ring):
+            self._missed[:] = len(ring) - ring.sum(axis=0)
         else:
             self._missed[:] = 0.0
         if self.commanded is not None:
