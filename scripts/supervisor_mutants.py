@@ -128,7 +128,7 @@ MUTANTS: list[tuple[str, str, str, str]] = [
     (
         "supply on all joints only",
         KERNEL,
-        "if bus[s, j] < supply_min * nominal:\n                trip[1] = True",
+        "if bus[s, j] < supply_min * nominal:\n            trip[1] = True",
         "trip[1] = (j == 0 or trip[1]) and bus[s, j] < supply_min * nominal",
     ),
     # encoder frozen
@@ -148,11 +148,16 @@ MUTANTS: list[tuple[str, str, str, str]] = [
     (
         "frozen on all joints only",
         KERNEL,
-        "if still >= frozen_time - 1e-12:\n                trip[2] = True",
+        "if still >= frozen_time - 1e-12:\n            trip[2] = True",
         "trip[2] = (j == 0 or trip[2]) and still >= frozen_time - 1e-12",
     ),
     # pwm runaway
-    ("runaway bound without the command's voltage", KERNEL, "bound = (abs(v_cmd) + ", "bound = ("),
+    (
+        "runaway bound without the command's voltage",
+        KERNEL,
+        "bound = (abs(v_cmd[j]) + ",
+        "bound = (",
+    ),
     ("runaway bound without the back-EMF term", KERNEL, "+ kn * abs(w_enc)) / res", ") / res"),
     ("runaway margin halved", KERNEL, "/ res + runaway_margin", "/ res + 0.5 * runaway_margin"),
     (
@@ -202,8 +207,8 @@ MUTANTS: list[tuple[str, str, str, str]] = [
     (
         "back-EMF sign flipped",
         KERNEL,
-        "w_emf = (v_cmd - res * i) / kn",
-        "w_emf = (v_cmd + res * i) / kn",
+        "w_emf = (v_cmd[j] - res * i) / kn",
+        "w_emf = (v_cmd[j] + res * i) / kn",
     ),
     # current, i2t
     ("current x1.01", KERNEL, "if ai > current_max:", "if ai > 1.01 * current_max:"),
@@ -232,7 +237,7 @@ MUTANTS: list[tuple[str, str, str, str]] = [
     (
         "following error on all joints only",
         KERNEL,
-        "if follow > following_error_max:\n                trip[7] = True",
+        "if follow > following_error_max:\n            trip[7] = True",
         "trip[7] = (j == 0 or trip[7]) and follow > following_error_max",
     ),
     # speed
@@ -254,8 +259,8 @@ MUTANTS: list[tuple[str, str, str, str]] = [
         "speed on the measured motion (the shift not subtracted)",
         KERNEL,
         "wa = ((qa - qr[o, s, a]) - (sr[ish, s, a] - sr[os_, s, a])) / (m * P)\n"
-        "                wb = ((qb - qr[o, s, b]) - (sr[ish, s, b] - sr[os_, s, b])) / (m * P)",
-        "wa = (qa - qr[o, s, a]) / (m * P)\n                wb = (qb - qr[o, s, b]) / (m * P)",
+        "            wb = ((qb - qr[o, s, b]) - (sr[ish, s, b] - sr[os_, s, b])) / (m * P)",
+        "wa = (qa - qr[o, s, a]) / (m * P)\n            wb = (qb - qr[o, s, b]) / (m * P)",
     ),
     (
         "following error against the path, not the commanded reference",
@@ -272,8 +277,8 @@ MUTANTS: list[tuple[str, str, str, str]] = [
     (
         "frozen back-EMF speed >= 2x",
         KERNEL,
-        "turning = abs(w_emf_avg) > frozen_emf_speed",
-        "turning = abs(w_emf_avg) > 2 * frozen_emf_speed",
+        "turning = abs(w_emf_avg[j]) > frozen_emf_speed",
+        "turning = abs(w_emf_avg[j]) > 2 * frozen_emf_speed",
     ),
     # envelope
     ("inner radius without the margin", KERNEL, "(r < lo + workspace_margin) |", "(r < lo) |"),
@@ -287,8 +292,8 @@ MUTANTS: list[tuple[str, str, str, str]] = [
     (
         "coupler without abs",
         KERNEL,
-        "if abs(qb - qa) > coupler_max:",
-        "if (qb - qa) > coupler_max:",
+        "if abs(qb - qa) > par[COUPLER_MAX]:",
+        "if (qb - qa) > par[COUPLER_MAX]:",
     ),
     (
         "joint range low only",
@@ -333,15 +338,14 @@ MUTANTS: list[tuple[str, str, str, str]] = [
     (
         "force cross-check without persistence",
         KERNEL,
-        "if it[CROSS_N, s] >= n_persist:",
+        "if it[CROSS_N, s] >= ipar[N_PERSIST]:",
         "if it[CROSS_N, s] >= 1:",
     ),
     (
         "current force without the motor mounting",
         KERNEL,
-        "tau_a = pj[DRV_DIR, a] * kn * cur[s, a]\n"
-        "            tau_b = pj[DRV_DIR, b] * kn * cur[s, b]",
-        "tau_a = kn * cur[s, a]\n            tau_b = kn * cur[s, b]",
+        "tau_a = pj[DRV_DIR, a] * kn * cur[s, a]\n        tau_b = pj[DRV_DIR, b] * kn * cur[s, b]",
+        "tau_a = kn * cur[s, a]\n        tau_b = kn * cur[s, b]",
     ),
     (
         "force above ISO allowed without override",

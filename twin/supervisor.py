@@ -81,7 +81,6 @@ from twin.stages import LoopView, TickStage, as_plant, rows, twin_axes
 from twin.supervision.cause import CAUSES, classify, yield_command
 from twin.supervision.commanded import filter_instants
 from twin.supervision.sensing import CurrentSensing
-from twin.supervisor_kernel import KernelState
 
 if TYPE_CHECKING:  # pragma: no cover
     from twin.protocols import Plant
@@ -414,8 +413,11 @@ class Supervisor(TickStage):
             (names.index("q1"), names.index("q12")) if ("q1" in names and "q12" in names) else None
         )
         self._nominal = float(self.driver.supply_voltage)
-        # the instant's state, preallocated for the compiled checks (twin.supervisor_kernel);
+        # the instant's state, preallocated for the compiled checks (twin.supervisor_kernel,
+        # imported here: numba's import is not paid by processes that never run a supervisor);
         # the attributes below are views of it, updated in place at every instant
+        from twin.supervisor_kernel import KernelState
+
         jr = np.array([[-np.inf] * nj, [np.inf] * nj])
         for jn, (lo, hi) in c.joint_range.items():
             if jn in names:

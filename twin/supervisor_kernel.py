@@ -200,184 +200,243 @@ def instant(
     """
     nsim, nj = y.shape
     nc = worst.shape[1]
-    w_win, nm, hq, n_persist = ipar[W], ipar[NM], ipar[HQ], ipar[N_PERSIST]
-    a, b = ipar[JA], ipar[JB]
-    count = ipar[COUNT]  # instants before this one
-    c = count + 1  # ... and with it
-    P = par[PERIOD]
-    res, kn, nominal = par[RESISTANCE], par[KN], par[NOMINAL]
-    Vs, pm, dz = par[SUPPLY_VOLTAGE], par[PWM_MAX], par[DEADZONE]
-    watchdog_timeout, heartbeat_missed_max = par[WATCHDOG_TIMEOUT], par[HEARTBEAT_MISSED_MAX]
-    supply_min, frozen_time = par[SUPPLY_MIN], par[FROZEN_TIME]
-    frozen_current, frozen_emf_speed = par[FROZEN_CURRENT], par[FROZEN_EMF_SPEED]
-    runaway_margin, emf_tol, current_max = par[RUNAWAY_MARGIN], par[EMF_TOL], par[CURRENT_MAX]
-    i2t_current, i2t_budget = par[I2T_CURRENT], par[I2T_BUDGET]
-    following_error_max, speed_max = par[FOLLOWING_ERROR_MAX], par[SPEED_MAX]
-    lo, hi, workspace_margin = par[R_LO], par[R_HI], par[WORKSPACE_MARGIN]
-    coupler_max, force_max = par[COUPLER_MAX], par[FORCE_MAX]
-    force_crosscheck_tol = par[FORCE_CROSSCHECK_TOL]
-    # the rings: angles (hq), back-EMF speed (w_win + 1), the admittance's shift (nm + 1)
-    qr = hist[:hq]
-    er = hist[hq : hq + w_win + 1]
-    sr = hist[hq + w_win + 1 : hq + w_win + nm + 2]
-    iq, ie, ish = count % hq, count % (w_win + 1), count % (nm + 1)
-    n = min(c, w_win + 1) - 1  # the speed window's periods
-    m = min(c, nm + 1) - 1  # the speed filter's periods
-    full = n >= w_win
-    full_s = m == nm
     ratio = np.zeros(nc)  # one twin's ratios to the thresholds (1 = at it)
+    w_emf_avg = np.zeros(nj)  # one twin's back-EMF speed over the window (rad/s)
+    v_cmd = np.zeros(nj)  # ... and the commanded voltage at its motors (V)
+    new = 0
     for s in range(nsim):
         armed = state[s] == _ARMED
         trip = flags[s, :nc]
-        emf_bad = flags[s, nc : nc + nj]
-        for k in range(nc):
-            trip[k] = False
-        # watchdog: no heartbeat for too long, or too many missed in the counter's window
-        last_beat, missed = ft[LAST_BEAT, s], ft[MISSED, s]
-        trip[0] = (t - last_beat > watchdog_timeout + 1e-9) | (missed > heartbeat_missed_max)
-        ratio[0] = _max((t - last_beat) / watchdog_timeout, missed / heartbeat_missed_max)
-        for j in range(nj):
-            # the readings: the angles from the counts, the commanded voltage, the back-EMF
-            q = y[s, j] * pj[ENC_DIR, j]
-            i = cur[s, j]
-            ai = abs(i)
-            uj = u[s, j]
-            mag = max(min(abs(uj), pm) - dz, 0.0)
-            v_cmd = pj[DRV_DIR, j] * (Vs * _sign(uj) * (mag / (pm - dz))) * bus[s, j] / nominal
-            w_emf = (v_cmd - res * i) / kn
-            # the histories and the window speeds (trapezoid mean of the back-EMF speed)
-            moved = True if count == 0 else q != qr[(count - 1) % hq, s, j]
-            qr[iq, s, j] = q
-            er[ie, s, j] = w_emf
-            if n >= 1:
-                o = (c - 1 - n) % (w_win + 1)
-                w_enc = (q - qr[(c - 1 - n) % hq, s, j]) / (n * P)
-                acc = 0.0
-                for k in range(1, n):
-                    e = er[(c - 1 - n + k) % (w_win + 1), s, j]
-                    acc = e if k == 1 else acc + e
-                w_emf_avg = (acc + 0.5 * (er[o, s, j] + w_emf)) / n
-            else:
-                w_enc = 0.0
-                w_emf_avg = w_emf
-            fj[W_ENC, s, j] = w_enc
-            # supply
-            if bus[s, j] < supply_min * nominal:
-                trip[1] = True
-            _reduce(ratio, 1, j, supply_min * nominal / _max(bus[s, j], 1e-12))
-            # encoder frozen under current while the winding's voltage balance says it turns
-            turning = abs(w_emf_avg) > frozen_emf_speed
-            if moved | (ai <= frozen_current) | (not turning):
-                fj[STILL_SINCE, s, j] = np.nan
-            elif np.isnan(fj[STILL_SINCE, s, j]):
-                fj[STILL_SINCE, s, j] = t
-            still = t - fj[STILL_SINCE, s, j]  # nan where the count moves
-            if still >= frozen_time - 1e-12:
-                trip[2] = True
-            _reduce(ratio, 2, j, 0.0 if np.isnan(still) else still)
-            # PWM runaway: more current than the command can drive
-            bound = (abs(v_cmd) + kn * abs(w_enc)) / res + runaway_margin
-            ij[RUNAWAY_N, s, j] = ij[RUNAWAY_N, s, j] + 1 if ai > bound else 0
-            if ij[RUNAWAY_N, s, j] >= n_persist:
-                trip[3] = True
-            _reduce(ratio, 3, j, ai - bound + runaway_margin)
-            # encoder motion vs back-EMF
-            emf_gap = abs(w_enc - w_emf_avg)
-            bad = full & (emf_gap > emf_tol)
-            emf_bad[j] = bad
-            ij[EMF_N, s, j] = ij[EMF_N, s, j] + 1 if bad else 0
-            if ij[EMF_N, s, j] >= n_persist:
-                trip[4] = True
-            _reduce(ratio, 4, j, emf_gap)
-            # current, I2t (the integral held >= 0)
-            if ai > current_max:
-                trip[5] = True
-            _reduce(ratio, 5, j, ai)
-            fj[I2T, s, j] = _max(0.0, fj[I2T, s, j] + (i**2 - i2t_current**2) * P)
-            if fj[I2T, s, j] > i2t_budget:
-                trip[6] = True
-            _reduce(ratio, 6, j, fj[I2T, s, j])
-            # following error, against the commanded reference (twin.supervision.commanded)
-            q_ref = q_cmd[s, j] if ipar[USE_CMD] else q_path[j]
-            sr[ish, s, j] = q_ref - q_path[j]  # the admittance's shift
-            follow = abs(q_ref - q)
-            if follow > following_error_max:
-                trip[7] = True
-            _reduce(ratio, 7, j, follow)
-            # a joint outside its range (-inf, inf: none set)
-            if (q < pj[JR_LO, j]) | (q > pj[JR_HI, j]):
-                trip[9] = True
-        ratio[2] = ratio[2] / frozen_time
-        ratio[3] = ratio[3] / runaway_margin
-        ratio[4] = (ratio[4] if full else 0.0) / emf_tol
-        ratio[5] = ratio[5] / current_max
-        ratio[6] = ratio[6] / i2t_budget
-        ratio[7] = ratio[7] / following_error_max
-        # handle speed of the robot-driven motion and the envelope (coupled robot only)
-        if a >= 0:
-            qa = qr[iq, s, a]
-            qb = qr[iq, s, b]
-            j00, j01 = -par[L1] * math.cos(qa), -par[REACH] * math.sin(qb)
-            j10, j11 = -par[L1] * math.sin(qa), par[REACH] * math.cos(qb)
-            if m >= 1:  # the window mean of w_enc - ds/dt
-                o = (c - 1 - m) % hq
-                os_ = (c - 1 - m) % (nm + 1)
-                wa = ((qa - qr[o, s, a]) - (sr[ish, s, a] - sr[os_, s, a])) / (m * P)
-                wb = ((qb - qr[o, s, b]) - (sr[ish, s, b] - sr[os_, s, b])) / (m * P)
-            else:
-                wa = wb = 0.0
-            vx, vy = matvec2(j00, j01, j10, j11, wa, wb)
-            v = math.sqrt(vx * vx + vy * vy)
-            if full_s & (v > speed_max):
-                trip[8] = True
-            ft[SPEED, s] = v if full_s else 0.0
-            x = par[REACH] * math.cos(qb) - par[L1] * math.sin(qa)
-            yy = par[REACH] * math.sin(qb) + par[L1] * math.cos(qa)
-            r = math.sqrt(x * x + yy * yy)
-            ft[ENV_RATIO, s] = _max((lo + workspace_margin) / r, r / (hi - workspace_margin))
-            if (r < lo + workspace_margin) | (r > hi - workspace_margin):
-                trip[9] = True
-            if abs(qb - qa) > coupler_max:
-                trip[9] = True
-        else:
-            ft[SPEED, s] = 0.0
-            ft[ENV_RATIO, s] = 0.0
-        ratio[8] = ft[SPEED, s] / speed_max
-        ratio[9] = ft[ENV_RATIO, s]
-        # the force at the hand: the grip's sensor against the motor-current estimate
-        if ipar[HAS_FORCE] and a >= 0:
-            qa = qr[iq, s, a]
-            qb = qr[iq, s, b]
-            j00, j01 = -par[L1] * math.cos(qa), -par[REACH] * math.sin(qb)
-            j10, j11 = -par[L1] * math.sin(qa), par[REACH] * math.cos(qb)
-            tau_a = pj[DRV_DIR, a] * kn * cur[s, a]
-            tau_b = pj[DRV_DIR, b] * kn * cur[s, b]
-            fx, fy = solve2(j00, j10, j01, j11, tau_a, tau_b)  # J^T F = tau
-            sx, sy = force[s, 0], force[s, 1]
-            hand = math.sqrt(sx * sx + sy * sy)
-            gx, gy = sx - fx, sy - fy
-            gap = math.sqrt(gx * gx + gy * gy)
-        else:
-            hand = gap = 0.0
-        ft[HAND_FORCE, s] = hand
-        if hand > force_max:
-            trip[10] = True
-        it[CROSS_N, s] = it[CROSS_N, s] + 1 if gap > force_crosscheck_tol else 0
-        if it[CROSS_N, s] >= n_persist:
-            trip[11] = True
-        ratio[10] = hand / force_max
-        ratio[11] = gap / force_crosscheck_tol
+        trip[:] = False
+        _window(s, y, cur, bus, u, par, ipar, pj, hist, fj, w_emf_avg, v_cmd)
+        _check_drive(t, s, cur, bus, v_cmd, par, ipar, ft, fj, ij, hist, w_emf_avg, trip, ratio)
+        flags[s, nc : nc + nj] = _emf_bad(s, par, ipar, fj, ij, w_emf_avg, trip, ratio)
+        _check_motion(s, q_path, q_cmd, par, ipar, pj, hist, ft, trip, ratio)
+        _check_force(s, cur, force, par, ipar, pj, hist, ft, it, trip, ratio)
         # the margins while armed, and whether the twin trips now
         any_trip = False
         for k in range(nc):
             worst[s, k] = _max(worst[s, k], ratio[k] if armed else 0.0)
             any_trip |= trip[k]
         flags[s, nc + nj] = armed & any_trip
-    ipar[COUNT] = c
-    new = 0
-    for s in range(nsim):
         new += flags[s, nc + nj]
+    ipar[COUNT] += 1
     return new
+
+
+@numba.njit(cache=True)
+def _rings(ipar, hist):  # pragma: no cover - compiled
+    """The rings (angles, back-EMF speed, shift) and the count of instants before this one."""
+    w_win, nm, hq = ipar[W], ipar[NM], ipar[HQ]
+    qr = hist[:hq]
+    er = hist[hq : hq + w_win + 1]
+    sr = hist[hq + w_win + 1 : hq + w_win + nm + 2]
+    return qr, er, sr, ipar[COUNT]
+
+
+@numba.njit(cache=True, inline="always")
+def _v_cmd(uj, drv, bus_j, par):  # pragma: no cover - compiled
+    """The terminal voltage the command gives on the measured bus (the calibration's driver
+    characteristic, twin.driver.pwm_to_voltage, scaled by bus / nominal; V)."""
+    Vs, pm, dz = par[SUPPLY_VOLTAGE], par[PWM_MAX], par[DEADZONE]
+    mag = max(min(abs(uj), pm) - dz, 0.0)
+    return drv * (Vs * _sign(uj) * (mag / (pm - dz))) * bus_j / par[NOMINAL]
+
+
+@numba.njit(cache=True)
+def _window(s, y, cur, bus, u, par, ipar, pj, hist, fj, w_emf_avg, v_cmd):  # pragma: no cover
+    """Push twin ``s``'s angles and back-EMF speed into the rings; its encoder speed (``fj``),
+    the trapezoid mean of the back-EMF speed over the window (``w_emf_avg``) and the commanded
+    voltage (``v_cmd``)."""
+    qr, er, _, count = _rings(ipar, hist)
+    w_win, hq, P = ipar[W], ipar[HQ], par[PERIOD]
+    res, kn = par[RESISTANCE], par[KN]
+    c = count + 1  # instants with this one
+    n = min(c, w_win + 1) - 1  # the window's periods
+    for j in range(y.shape[1]):
+        q = y[s, j] * pj[ENC_DIR, j]  # the angle from the counts
+        i = cur[s, j]
+        v_cmd[j] = _v_cmd(u[s, j], pj[DRV_DIR, j], bus[s, j], par)
+        w_emf = (v_cmd[j] - res * i) / kn
+        qr[count % hq, s, j] = q
+        er[count % (w_win + 1), s, j] = w_emf
+        if n >= 1:
+            o = (count - n) % (w_win + 1)
+            fj[W_ENC, s, j] = (q - qr[(count - n) % hq, s, j]) / (n * P)
+            acc = 0.0
+            for k in range(1, n):
+                e = er[(count - n + k) % (w_win + 1), s, j]
+                acc = e if k == 1 else acc + e
+            w_emf_avg[j] = (acc + 0.5 * (er[o, s, j] + w_emf)) / n
+        else:
+            fj[W_ENC, s, j] = 0.0
+            w_emf_avg[j] = w_emf
+
+
+@numba.njit(cache=True)
+def _check_drive(
+    t, s, cur, bus, v_cmd, par, ipar, ft, fj, ij, hist, w_emf_avg, trip, ratio
+):  # pragma: no cover - compiled
+    """Watchdog, supply, frozen encoder, PWM runaway, current, I2t of twin ``s``: ``trip`` and
+    ``ratio`` columns 0 to 3, 5, 6."""
+    qr, _, _, count = _rings(ipar, hist)
+    hq, n_persist, P = ipar[HQ], ipar[N_PERSIST], par[PERIOD]
+    res, kn, nominal = par[RESISTANCE], par[KN], par[NOMINAL]
+    watchdog_timeout, heartbeat_missed_max = par[WATCHDOG_TIMEOUT], par[HEARTBEAT_MISSED_MAX]
+    supply_min, frozen_time = par[SUPPLY_MIN], par[FROZEN_TIME]
+    frozen_current, frozen_emf_speed = par[FROZEN_CURRENT], par[FROZEN_EMF_SPEED]
+    runaway_margin, current_max = par[RUNAWAY_MARGIN], par[CURRENT_MAX]
+    i2t_current, i2t_budget = par[I2T_CURRENT], par[I2T_BUDGET]
+    # watchdog: no heartbeat for too long, or too many missed in the counter's window
+    last_beat, missed = ft[LAST_BEAT, s], ft[MISSED, s]
+    trip[0] = (t - last_beat > watchdog_timeout + 1e-9) | (missed > heartbeat_missed_max)
+    ratio[0] = _max((t - last_beat) / watchdog_timeout, missed / heartbeat_missed_max)
+    for j in range(cur.shape[1]):
+        i = cur[s, j]
+        ai = abs(i)
+        w_enc = fj[W_ENC, s, j]
+        # supply
+        if bus[s, j] < supply_min * nominal:
+            trip[1] = True
+        _reduce(ratio, 1, j, supply_min * nominal / _max(bus[s, j], 1e-12))
+        # encoder frozen under current while the winding's voltage balance says it turns
+        moved = True if count == 0 else qr[count % hq, s, j] != qr[(count - 1) % hq, s, j]
+        turning = abs(w_emf_avg[j]) > frozen_emf_speed
+        if moved | (ai <= frozen_current) | (not turning):
+            fj[STILL_SINCE, s, j] = np.nan
+        elif np.isnan(fj[STILL_SINCE, s, j]):
+            fj[STILL_SINCE, s, j] = t
+        still = t - fj[STILL_SINCE, s, j]  # nan where the count moves
+        if still >= frozen_time - 1e-12:
+            trip[2] = True
+        _reduce(ratio, 2, j, 0.0 if np.isnan(still) else still)
+        # PWM runaway: more current than the command can drive
+        bound = (abs(v_cmd[j]) + kn * abs(w_enc)) / res + runaway_margin
+        ij[RUNAWAY_N, s, j] = ij[RUNAWAY_N, s, j] + 1 if ai > bound else 0
+        if ij[RUNAWAY_N, s, j] >= n_persist:
+            trip[3] = True
+        _reduce(ratio, 3, j, ai - bound + runaway_margin)
+        # current, I2t (the integral held >= 0)
+        if ai > current_max:
+            trip[5] = True
+        _reduce(ratio, 5, j, ai)
+        fj[I2T, s, j] = _max(0.0, fj[I2T, s, j] + (i**2 - i2t_current**2) * P)
+        if fj[I2T, s, j] > i2t_budget:
+            trip[6] = True
+        _reduce(ratio, 6, j, fj[I2T, s, j])
+    ratio[2] = ratio[2] / frozen_time
+    ratio[3] = ratio[3] / runaway_margin
+    ratio[5] = ratio[5] / current_max
+    ratio[6] = ratio[6] / i2t_budget
+
+
+@numba.njit(cache=True)
+def _emf_bad(s, par, ipar, fj, ij, w_emf_avg, trip, ratio):  # pragma: no cover - compiled
+    """Encoder motion against the back-EMF of twin ``s``: ``trip`` and ``ratio`` column 4;
+    per joint, whether they disagree this instant (the window full)."""
+    nj = w_emf_avg.shape[0]
+    emf_tol, n_persist = par[EMF_TOL], ipar[N_PERSIST]
+    full = min(ipar[COUNT] + 1, ipar[W] + 1) - 1 >= ipar[W]
+    out = np.zeros(nj, dtype=np.bool_)
+    for j in range(nj):
+        emf_gap = abs(fj[W_ENC, s, j] - w_emf_avg[j])
+        bad = full & (emf_gap > emf_tol)
+        out[j] = bad
+        ij[EMF_N, s, j] = ij[EMF_N, s, j] + 1 if bad else 0
+        if ij[EMF_N, s, j] >= n_persist:
+            trip[4] = True
+        _reduce(ratio, 4, j, emf_gap)
+    ratio[4] = (ratio[4] if full else 0.0) / emf_tol
+    return out
+
+
+@numba.njit(cache=True)
+def _check_motion(s, q_path, q_cmd, par, ipar, pj, hist, ft, trip, ratio):  # pragma: no cover
+    """Following error (against the commanded reference, twin.supervision.commanded), handle
+    speed of the robot-driven motion, envelope of twin ``s``: columns 7 to 9."""
+    qr, _, sr, count = _rings(ipar, hist)
+    hq, nm, P = ipar[HQ], ipar[NM], par[PERIOD]
+    a, b = ipar[JA], ipar[JB]
+    following_error_max, speed_max = par[FOLLOWING_ERROR_MAX], par[SPEED_MAX]
+    lo, hi, workspace_margin = par[R_LO], par[R_HI], par[WORKSPACE_MARGIN]
+    ish = count % (nm + 1)
+    for j in range(q_path.shape[0]):
+        q = qr[count % hq, s, j]
+        q_ref = q_cmd[s, j] if ipar[USE_CMD] else q_path[j]
+        sr[ish, s, j] = q_ref - q_path[j]  # the admittance's shift
+        follow = abs(q_ref - q)
+        if follow > following_error_max:
+            trip[7] = True
+        _reduce(ratio, 7, j, follow)
+        # a joint outside its range (-inf, inf: none set)
+        if (q < pj[JR_LO, j]) | (q > pj[JR_HI, j]):
+            trip[9] = True
+    ratio[7] = ratio[7] / following_error_max
+    ft[SPEED, s] = ft[ENV_RATIO, s] = 0.0
+    if a >= 0:  # the coupled robot
+        m = min(count + 1, nm + 1) - 1  # the speed filter's periods
+        full_s = m == nm
+        qa, qb = qr[count % hq, s, a], qr[count % hq, s, b]
+        j00, j01, j10, j11 = _jacobian(qa, qb, par)
+        wa = wb = 0.0
+        if m >= 1:  # the window mean of w_enc - ds/dt
+            o, os_ = (count - m) % hq, (count - m) % (nm + 1)
+            wa = ((qa - qr[o, s, a]) - (sr[ish, s, a] - sr[os_, s, a])) / (m * P)
+            wb = ((qb - qr[o, s, b]) - (sr[ish, s, b] - sr[os_, s, b])) / (m * P)
+        vx, vy = matvec2(j00, j01, j10, j11, wa, wb)
+        v = math.sqrt(vx * vx + vy * vy)
+        if full_s & (v > speed_max):
+            trip[8] = True
+        ft[SPEED, s] = v if full_s else 0.0
+        x = par[REACH] * math.cos(qb) - par[L1] * math.sin(qa)
+        yy = par[REACH] * math.sin(qb) + par[L1] * math.cos(qa)
+        r = math.sqrt(x * x + yy * yy)
+        ft[ENV_RATIO, s] = _max((lo + workspace_margin) / r, r / (hi - workspace_margin))
+        if (r < lo + workspace_margin) | (r > hi - workspace_margin):
+            trip[9] = True
+        if abs(qb - qa) > par[COUPLER_MAX]:
+            trip[9] = True
+    ratio[8] = ft[SPEED, s] / speed_max
+    ratio[9] = ft[ENV_RATIO, s]
+
+
+@numba.njit(cache=True, inline="always")
+def _jacobian(qa, qb, par):  # pragma: no cover - compiled
+    """twin.kinematics.jacobian of (q1, q12) = (qa, qb): J00, J01, J10, J11 (m/rad)."""
+    return (
+        -par[L1] * math.cos(qa),
+        -par[REACH] * math.sin(qb),
+        -par[L1] * math.sin(qa),
+        par[REACH] * math.cos(qb),
+    )
+
+
+@numba.njit(cache=True)
+def _check_force(s, cur, force, par, ipar, pj, hist, ft, it, trip, ratio):  # pragma: no cover
+    """The force at the hand of twin ``s``: the grip's sensor against the motor-current
+    estimate (twin.supervision.cause): columns 10 and 11; ``ft[HAND_FORCE]``."""
+    qr, _, _, count = _rings(ipar, hist)
+    a, b, kn = ipar[JA], ipar[JB], par[KN]
+    force_max, force_crosscheck_tol = par[FORCE_MAX], par[FORCE_CROSSCHECK_TOL]
+    hand = gap = 0.0
+    if ipar[HAS_FORCE] and a >= 0:
+        qa, qb = qr[count % ipar[HQ], s, a], qr[count % ipar[HQ], s, b]
+        j00, j01, j10, j11 = _jacobian(qa, qb, par)
+        tau_a = pj[DRV_DIR, a] * kn * cur[s, a]
+        tau_b = pj[DRV_DIR, b] * kn * cur[s, b]
+        fx, fy = solve2(j00, j10, j01, j11, tau_a, tau_b)  # J^T F = tau
+        sx, sy = force[s, 0], force[s, 1]
+        hand = math.sqrt(sx * sx + sy * sy)
+        gx, gy = sx - fx, sy - fy
+        gap = math.sqrt(gx * gx + gy * gy)
+    ft[HAND_FORCE, s] = hand
+    if hand > force_max:
+        trip[10] = True
+    it[CROSS_N, s] = it[CROSS_N, s] + 1 if gap > force_crosscheck_tol else 0
+    if it[CROSS_N, s] >= ipar[N_PERSIST]:
+        trip[11] = True
+    ratio[10] = hand / force_max
+    ratio[11] = gap / force_crosscheck_tol
 
 
 #: ``par``'s entries by name: the settings (``SupervisorConfig``'s names) and the calibration.
