@@ -92,8 +92,7 @@ N_CHECKS = 12
 _ARMED = 0
 
 
-@intrinsic
-def _fma(typingctx: Any, a: Any, b: Any, c: Any) -> Any:  # pragma: no cover - compiled
+def _fma_typing(typingctx: Any, a: Any, b: Any, c: Any) -> Any:  # pragma: no cover - compiled
     """``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``)."""
     sig = types.float64(types.float64, types.float64, types.float64)
 
@@ -103,6 +102,10 @@ def _fma(typingctx: Any, a: Any, b: Any, c: Any) -> Any:  # pragma: no cover - c
         return builder.call(fn, args)
 
     return sig, codegen
+
+
+#: ``_fma(a, b, c)`` in compiled code (numba passes the typing context itself).
+_fma: Any = intrinsic(_fma_typing)
 
 
 @numba.njit(cache=True, inline="always")
@@ -128,10 +131,7 @@ def matvec2(
     j00: float, j01: float, j10: float, j11: float, w0: float, w1: float
 ) -> tuple[float, float]:  # pragma: no cover - compiled
     """``J @ w`` of a 2 x 2 ``J`` as numpy's matmul rounds it: ``fma(J_r0, w0, J_r1 w1)``."""
-    # (numba passes the intrinsic's typing context: mypy sees one argument missing)
-    r0 = _fma(j00, w0, j01 * w1)  # type: ignore[call-arg]
-    r1 = _fma(j10, w0, j11 * w1)  # type: ignore[call-arg]
-    return r0, r1
+    return _fma(j00, w0, j01 * w1), _fma(j10, w0, j11 * w1)
 
 
 @numba.njit(cache=True)
