@@ -17,7 +17,8 @@ The supervisor's cost per tick is ``(with - without) / ticks``; the aim is <= 5 
 job's loop per tick; the verdict is printed (exit 0 either way: ``make bench`` runs every
 benchmark to the end).  Then the parts of one instant and of one tick, each timed alone on the
 finished run's plant (medians of ``--calls`` calls): the plant's read-outs, the supervisor's
-current sensing, the compiled checks, the whole instant, the tick's command and read-outs.
+current sensing, the compiled checks, the whole instant, the tick's command and read-outs
+(CPU time per call).
 """
 
 from __future__ import annotations
@@ -61,14 +62,15 @@ def run_once(spec: RunSpec, idle: bool = False) -> tuple[float, float, Any]:
 
 
 def per_call(fn: Callable[[], Any], calls: int) -> float:
-    """Median µs of one call of ``fn`` over ``calls`` calls (timed in 5 batches)."""
+    """Median CPU µs of one call of ``fn`` over ``calls`` calls (timed in 5 batches; CPU time:
+    a batch descheduled on a loaded machine does not count the other processes' time)."""
     batches = []
     n = max(1, calls // 5)
     for _ in range(5):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for _ in range(n):
             fn()
-        batches.append((time.perf_counter() - t0) / n)
+        batches.append((time.process_time() - t0) / n)
     return 1e6 * statistics.median(batches)
 
 
@@ -134,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     mc = {k: statistics.median(v) for k, v in cpu.items()}
     mw = {k: statistics.median(v) for k, v in wall.items()}
     ticks = round(d / TICK_S)
-    print(f"{ticks} ticks of 25 ms, medians of {args.repeats} (CPU s per run, ms per tick; wall s):")
+    print(f"{ticks} ticks of 25 ms, medians of {args.repeats} (CPU s per run, ms/tick; wall s):")
     for name in variants:
         print(
             f"  {name:52s} {mc[name]:7.3f} s  {1e3 * mc[name] / ticks:7.3f} ms/tick"
@@ -152,8 +154,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{s}: {1e3 * cost:.3f} ms/tick = {100 * share:.1f} % of the loop "
             f"({mc[s] / mc[b]:.3f}x CPU, {mw[s] / mw[b]:.3f}x wall): {verdict} the 5 % aim"
         )
-    for name in ("main job, supervisor (category)", "with patient, supervisor (cause-aware, force)"):
-        print(f"{name}, its parts timed alone (median µs per call of {args.calls}):")
+    for name in [k for k in variants if "supervisor (" in k]:
+        print(f"{name}, its parts timed alone (median CPU µs per call of {args.calls}):")
         for part, us in parts(loops[name], args.calls).items():
             print(f"  {part:40s} {us:8.2f} µs")
     return 0
