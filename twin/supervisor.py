@@ -415,7 +415,8 @@ class Supervisor(TickStage):
         self._nominal = float(self.driver.supply_voltage)
         # the instant's state, preallocated for the compiled checks (twin.supervisor_kernel,
         # imported here: numba's import is not paid by processes that never run a supervisor);
-        # the attributes below are views of it, updated in place at every instant
+        # the attributes below are views of it, updated in place at every instant (assign into
+        # them, never re-bind them: a re-bound attribute is no longer the kernel's)
         from twin.supervisor_kernel import KernelState
 
         jr = np.array([[-np.inf] * nj, [np.inf] * nj])
