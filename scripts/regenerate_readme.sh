@@ -63,6 +63,7 @@ if step faults_patient; then
   $R faults --out reports/faults_patient_full --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025
   mkdir -p docs/fault_campaign_patient_full && cp reports/faults_patient_full/faults.md docs/fault_campaign_patient_full/
   $R faults --out reports/faults_patient_full_cause --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --reaction cause
+  mkdir -p docs/fault_campaign_patient_full_cause && cp reports/faults_patient_full_cause/faults.md docs/fault_campaign_patient_full_cause/
   # docs/hazards.md: the hazard table of the cause-aware single-instant campaign (pasted there under its header)
   $R faults --out reports/faults_cause --controller pid --n 1 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --reaction cause
   .venv/bin/python -m experiments.hazards reports/faults_cause > reports/hazards_table.md
