@@ -64,7 +64,6 @@ from controllers.compensation import (
     scale_compensation,
 )
 from controllers.feedforward import chain_map
-from controllers.pid_kernel import GAINS, pid_tick
 from controllers.preview import BlockPreview
 from controllers.shipped import check_period, joint_columns, load_shipped
 from twin.units import PWM_MAX
@@ -406,6 +405,20 @@ class _Gain:
         obj._gains = None
 
 
+_TICK: Any = None  #: the compiled tick, once imported
+
+
+def _compiled_tick() -> Any:
+    """The compiled tick, :func:`controllers.pid_kernel.pid_tick` (numba: imported at the first
+    tick, not with this module, so a worker that only takes tasks stays light)."""
+    global _TICK
+    if _TICK is None:
+        from controllers.pid_kernel import pid_tick
+
+        _TICK = pid_tick
+    return _TICK
+
+
 class PID:
     """Discrete PID with anti-windup, velocity feed-forward and Coulomb compensation (module doc).
 
@@ -550,7 +563,7 @@ class PID:
             self._r1 = np.array(rb)
             th = np.tanh(rdot / self.coulomb_velocity)
         shape, G = self._gain_rows(y.shape)
-        out = pid_tick(
+        out = _compiled_tick()(
             G,
             self._state(self._i, shape),
             self._state(self._d, shape),
@@ -593,6 +606,8 @@ class PID:
         changes)."""
         g = self._gains
         if g is None or g[0] != shape:
+            from controllers.pid_kernel import GAINS
+
             arrs = [getattr(self, "_" + k) for k in GAINS]
             full = np.broadcast_shapes(shape, *(a.shape for a in arrs))
             G = np.stack([np.broadcast_to(a, full).reshape(-1) for a in arrs])

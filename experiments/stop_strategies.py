@@ -34,7 +34,9 @@ import numpy as np
 
 from experiments.cli import twin_from_args
 from experiments.fault_campaign import PATIENT_FAULTS, Campaign, csv_text, run_campaign
+from experiments.hazards import read_rows
 from twin.errors import ConfigError
+from twin.record import atomic_write_text
 
 __all__ = ["STRATEGIES", "strategy_rows", "strategy_table"]
 
@@ -81,8 +83,6 @@ def csv_name(strategy: str) -> str:
 
 def rows_from(folder: Path) -> dict[str, list[dict[str, Any]]]:
     """The strategies' rows from the CSVs ``--out`` wrote in ``folder`` (those present)."""
-    from experiments.hazards import read_rows
-
     out = {}
     for name in STRATEGIES:
         path = folder / csv_name(name)
@@ -178,8 +178,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.out is not None:
-        from twin.record import atomic_write_text
-
         args.out.mkdir(parents=True, exist_ok=True)
         for name, rows in by.items():
             atomic_write_text(args.out / csv_name(name), csv_text(rows))
