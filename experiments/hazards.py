@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from twin import constants as C
+from twin.supervision.cause import CAUSE_BY_CHECK
 
 __all__ = ["HAZARDS", "WHY", "hazard_table", "read_rows"]
 
@@ -66,18 +67,6 @@ _CAUSE_REACTION = {
     "load": "none (not detected)",
 }
 
-#: The cause a tripping check implies (twin.supervision.cause; a motion check: patient or motion).
-_CHECK_CAUSE = {
-    "watchdog": "timing",
-    "supply": "supply",
-    "encoder_frozen": "sensor",
-    "emf_plausibility": "sensor",
-    "force_crosscheck": "sensor",
-    "pwm_runaway": "driver",
-    "current": "driver",
-    "i2t": "driver",
-    "force": "patient",
-}
 _CAUSE_REACTION["motion"] = "category 0, windings shorted"
 
 #: Hazards no check of the supervisor covers, with the reason (and whether it is one at all).
@@ -245,7 +234,7 @@ def hazard_table(
             # the tripping checks imply (a campaign written before that column)
             given = sorted(
                 {
-                    r.get("cause") or _CHECK_CAUSE.get(r["tripped_by"], "patient or motion")
+                    r.get("cause") or CAUSE_BY_CHECK.get(r["tripped_by"], "patient or motion")
                     for r in det
                 }
             )

@@ -48,7 +48,7 @@ from twin.driver import DRIVE_OPEN, DRIVE_SHORT
 from twin.errors import ConfigError
 from twin.kinematics import DEFAULT_GEOMETRY
 from twin.record import atomic_write_bytes, atomic_write_text
-from twin.supervision.cause import _BY_CHECK, CAUSES
+from twin.supervision.cause import CAUSE_BY_CHECK, CAUSES
 from twin.supervisor import _ESCALATE, CHECKS, SupervisorConfig, schedule
 
 __all__ = ["PREFIX", "SUPERVISOR_KIND", "export_supervisor", "supervisor_constants"]
@@ -225,7 +225,7 @@ def _tables(k: Mapping[str, Any]) -> str:
     )
     if k["REACTION_CAUSE"]:
         codes = {name: i + 1 for i, name in enumerate(CAUSES)}
-        of = [codes[_BY_CHECK[c]] if c in _BY_CHECK else 0 for c in CHECKS]
+        of = [codes[CAUSE_BY_CHECK[c]] if c in CAUSE_BY_CHECK else 0 for c in CHECKS]
         out.append(_c_array("CAUSE_OF", "uint8_t", of, comment="cause per check (0: by motion)"))
     elif k["STOP_CATEGORY"] == 1:
         esc = [int(c in _ESCALATE) for c in CHECKS]

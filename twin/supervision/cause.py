@@ -73,7 +73,8 @@ CAUSES: tuple[str, ...] = ("timing", "supply", "sensor", "driver", "motion", "pa
 
 #: Checks that are the patient's on a plausible drive with the hand pushing (module docstring).
 _PATIENT_IF_PUSHED = frozenset({"current", "i2t", "force_crosscheck"})
-_BY_CHECK = {
+#: The cause a tripping check implies when nothing says it is the patient's.
+CAUSE_BY_CHECK: dict[str, str] = {
     "watchdog": "timing",
     "supply": "supply",
     "encoder_frozen": "sensor",
@@ -126,8 +127,8 @@ def classify(
     pushed = hand_force > patient_force and drive_plausible
     if check in _PATIENT_IF_PUSHED and pushed and (moving or check != "force_crosscheck"):
         return "patient"
-    if check in _BY_CHECK:
-        return _BY_CHECK[check]
+    if check in CAUSE_BY_CHECK:
+        return CAUSE_BY_CHECK[check]
     if check in MOTION_CHECKS:
         return "patient" if (hand_force > patient_force and drive_plausible) else "motion"
     raise ValueError(f"unknown check {check!r}")
