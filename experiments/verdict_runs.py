@@ -45,11 +45,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import multiprocessing as mp
 import time
 import tomllib
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -75,6 +73,7 @@ from experiments.tuning.coupled import (
     second_lap_rmse,
     tuned_data,
 )
+from experiments.tuning.pool import as_finished
 from experiments.verdict import percentile_table
 from identification.ts_model import TSModel
 from twin.errors import ConfigError
@@ -320,13 +319,8 @@ def calibration_beliefs(
         if cache is not None:
             atomic_write_text(cache, json.dumps(store, default=jsonable) + "\n")
 
-    if workers > 1 and len(parts) > 1:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-            for fut in as_completed([ex.submit(_calibrate_chunk, p) for p in parts]):
-                keep(fut.result())
-    else:
-        for p in parts:
-            keep(_calibrate_chunk(p))
+    for rows in as_finished(_calibrate_chunk, parts, workers):
+        keep(rows)
     return [store[k] for k in keys], cpu
 
 
@@ -644,13 +638,8 @@ def _mc_step(
             f"{res['cpu_s']:.0f} CPU-s, {len(res['failed'])} failed"
         )
 
-    if workers > 1 and len(tasks) > 1:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-            for fut in as_completed([ex.submit(_mc_task, t) for t in tasks]):
-                keep(fut.result())
-    else:
-        for t in tasks:
-            keep(_mc_task(t))
+    for res in as_finished(_mc_task, tasks, workers):
+        keep(res)
     return results
 
 

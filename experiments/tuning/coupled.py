@@ -38,10 +38,8 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -65,6 +63,7 @@ from experiments.tuning.lmi_design import (
     lmi_params,
     robot_models,
 )
+from experiments.tuning.pool import as_finished
 from identification.ts_model import TSModel
 from twin.config import TwinConfig, balancing_mass
 from twin.constants import ARTICLE_TS_ASSUMED_S, COUNTERWEIGHT_DISTANCE_M
@@ -833,13 +832,8 @@ def _run_gwo_jobs(
         )
         for n, s in todo
     ]
-    if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
-            for fut in as_completed([ex.submit(_gwo_job, j) for j in jobs]):
-                keep(fut.result())
-    else:
-        for j in jobs:
-            keep(_gwo_job(j))
+    for result in as_finished(_gwo_job, jobs, workers):
+        keep(result)
 
 
 def _selected_per_design(

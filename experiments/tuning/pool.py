@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict
 from multiprocessing import get_context
 from typing import Any
@@ -161,6 +162,19 @@ class _TwinRunner:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def as_finished(fn: Callable[[Any], Any], payloads: Sequence[Any], workers: int) -> Iterator[Any]:
+    """``fn(p)`` for each payload, yielded as each finishes: in a ``spawn`` pool of ``workers``
+    processes when there is more than one worker and one payload (completion order), else inline
+    in order.  ``fn`` is a picklable module-level function."""
+    if workers > 1 and len(payloads) > 1:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as ex:
+            for fut in as_completed([ex.submit(fn, p) for p in payloads]):
+                yield fut.result()
+    else:
+        for p in payloads:
+            yield fn(p)
 
 
 def _run_twin_jobs(jobs: list[tuple[str, Any, TuningProtocol, str | None]], workers: int):
