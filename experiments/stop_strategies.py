@@ -35,6 +35,8 @@ import numpy as np
 from experiments.cli import twin_from_args
 from experiments.fault_campaign import PATIENT_FAULTS, Campaign, csv_text, run_campaign
 from experiments.hazards import read_rows
+from experiments.outputs import FolderError, Outputs
+from experiments.store import preflight, writing
 from twin.errors import ConfigError
 from twin.record import atomic_write_text
 
@@ -165,22 +167,34 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if not args.patients:
         ap.error("--patients is required")
+    strategies = args.strategy or tuple(STRATEGIES)
+    outputs = (
+        None
+        if args.out is None
+        else Outputs(
+            args.out,
+            tuple(csv_name(n) for n in strategies),
+            command="stop_strategies",
+            clean=False,
+        )
+    )
     try:
+        preflight(outputs)  # a user's file of a strategy's name: refused before any run
         twin = twin_from_args(args, **{"payload.mass": 1.5})
         by = strategy_rows(
             controllers=args.controller or ("pid",),
             patients=args.patients,
             n_times=args.n,
             twin=twin,
-            strategies=args.strategy or tuple(STRATEGIES),
+            strategies=strategies,
         )
-    except ConfigError as exc:
+    except (ConfigError, FolderError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        for name, rows in by.items():
-            atomic_write_text(args.out / csv_name(name), csv_text(rows))
+    if outputs is not None:
+        with writing(outputs):
+            for name, rows in by.items():
+                atomic_write_text(args.out / csv_name(name), csv_text(rows))
     sys.stdout.write(strategy_table(by))
     return 1 if any(r["status"] == "failed" for rows in by.values() for r in rows) else 0
 

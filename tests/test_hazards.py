@@ -198,3 +198,16 @@ def test_stop_strategy_tables_from_csvs_run_apart(tmp_path, capsys) -> None:
         line == "| cause-aware | 1/2 | 0/1 | 1/1 | 70 | 0.59 | 0.9 | 270 | 70 / 0.02 / 0.9 / 150 |"
     )
     assert main(["--table-from", str(tmp_path / "none")]) == 2
+
+
+def test_stop_strategies_out_keeps_a_users_file(tmp_path, capsys) -> None:
+    """``--out`` into a folder holding a user's file of a strategy's CSV name: exit 2 before any
+    run, the file untouched."""
+    from experiments import stop_strategies
+
+    mine = tmp_path / "cause_aware.csv"
+    mine.write_text("mine\n")
+    argv = ["--n", "1", "--patients", "relaxed", "--strategy", "cause-aware", "--out"]
+    assert stop_strategies.main([*argv, str(tmp_path)]) == 2
+    assert mine.read_text() == "mine\n"
+    assert "cause_aware.csv" in capsys.readouterr().err
