@@ -31,7 +31,8 @@ Per case (the columns of :data:`COLUMNS`)
     the instants (every physics substep, ``fault_peak_robot_speed``, and the ticks) at which
     the motors deliver more than :data:`twin.safety.ROBOT_POWER_MIN` (W) into the linkage,
     ``sum_i tau_i qd_i > ROBOT_POWER_MIN`` with ``tau`` the motor torque at the joint
-    (:func:`twin.safety.robot_driven_speed`); 0 when the robot never drives.  A stopped
+    (:func:`twin.safety.robot_driven_handle_speed`, the quantity the run's own monitor
+    :func:`twin.safety.assess` judges too); 0 when the robot never drives.  A stopped
     (driver off), short-braked or damping (yielding) robot moved by the arm delivers no
     positive power: that motion is the patient's, judged by the force at the hand, the
     workspace and the arm's joint loads, not by the robot speed limit; a stuck driver or a
@@ -97,7 +98,7 @@ from twin.errors import ConfigError
 from twin.kinematics import jacobian
 from twin.patient import PROFILES, profile_overrides
 from twin.record import RunRecord
-from twin.safety import SafetyLimits, handle_speed, robot_driven_speed, sliding_mean
+from twin.safety import SafetyLimits, handle_speed, robot_driven_handle_speed, sliding_mean
 from twin.supervisor import supervisor_summary
 
 __all__ = [
@@ -346,11 +347,9 @@ def case_row(
     stop, seg = _stop_after(record.t, v, after, t_f)
     travel = _travel(record, seg)
     peak_v = _substep_max(record, "fault_peak_speed", after, float(v[after].max()))
-    v_robot = _substep_ticks(
-        record,
-        "fault_peak_robot_speed",
-        robot_driven_speed(v, record["motor_torque"], record["qd"]),
-    )
+    v_robot = robot_driven_handle_speed(record)
+    if v_robot is None:
+        raise ConfigError("the fault campaign needs the record's motor_torque channel")
     peak_vr = float(v_robot[after].max())
     peak_f, force_over = _peak_force(record, after, limits)
     over = {  # per limit, the ticks beyond it from the onset on

@@ -25,11 +25,19 @@ joint_range
     limits), set it for a physical robot's end stops.
 handle_speed_max
     0.25 m/s: the "reduced speed" of ISO 10218-1:2011 §5.6 for a robot near a person (the
-    article's ellipse needs at most 0.11 m/s).  :func:`assess` compares the TRUE handle speed
-    with it (conservative: a tremor's own motion counts); the fault campaign
-    (``experiments.fault_campaign``) compares the speed of ROBOT-DRIVEN motion
-    (:func:`robot_driven_speed`: the instants at which the motors deliver more than
-    :data:`ROBOT_POWER_MIN` into the linkage), which is what the standard's limit governs.
+    article's ellipse needs at most 0.11 m/s).  The limit governs the motion the ROBOT drives,
+    so :func:`assess` (check ``robot_driven_speed``) and the fault campaign
+    (``experiments.fault_campaign``) compare the same quantity with it,
+    :func:`robot_driven_handle_speed`: the true handle speed at the instants (the ticks, and
+    every physics substep where the record has the fault probe) at which the motors deliver
+    more than :data:`ROBOT_POWER_MIN` into the linkage.  A patient's own motion (a tremor, a
+    pull of the stopped robot) is judged by the hand force, the workspace and the arm's joint
+    loads instead; the TRUE handle speed stays reported, ``observed["handle_speed"]``, as an
+    observed value and not a check.  Without a patient nothing but the motors moves the handle:
+    its speed peaks while the motors push it (at a peak the acceleration is zero and the
+    motors deliver the friction's power, >= 0.5 W), so there the two peaks coincide.  A record
+    without the motor torque (no power to judge) is checked on the true speed, named
+    ``handle_speed`` (conservative).
 current_peak_max
     10.4 A, the rated current of the article's motor (§3.1, :data:`twin.constants.I_STALL`): the
     stall current at 24 V, the largest the supply drives through a standing motor.  Compared with
@@ -101,6 +109,7 @@ __all__ = [
     "ROBOT_POWER_MIN",
     "SafetyLimits",
     "assess",
+    "robot_driven_handle_speed",
     "robot_driven_speed",
     "robot_power",
     "saturation_mask",
@@ -375,6 +384,26 @@ def handle_speed(record: RunRecord) -> NDArray[np.float64] | None:
     return np.linalg.norm(v[..., 0], axis=-1)
 
 
+def robot_driven_handle_speed(record: RunRecord) -> NDArray[np.float64] | None:
+    """Handle speed of robot-driven motion (m/s) per tick (None without a handle or without the
+    ``motor_torque`` channel).
+
+    The larger of the tick's :func:`robot_driven_speed` (of :func:`handle_speed`,
+    ``motor_torque`` and ``qd``) and, where the record has it with a finite value, the substep
+    probe ``fault_peak_robot_speed`` (:class:`twin.faults.FaultInjector`: the same judgement at
+    every physics substep of the tick, from the first fault onset on).  The quantity the
+    speed limit judges, in :func:`assess` and in ``experiments.fault_campaign`` alike.
+    """
+    speed = handle_speed(record)
+    if speed is None or "motor_torque" not in record:
+        return None
+    tick = robot_driven_speed(speed, record["motor_torque"], record["qd"])
+    if "fault_peak_robot_speed" not in record:
+        return tick
+    sub = np.asarray(record["fault_peak_robot_speed"], dtype=float)
+    return np.fmax(tick, np.where(np.isfinite(sub), sub, -np.inf))
+
+
 def sliding_mean(x: NDArray[np.float64], n: int) -> NDArray[np.float64]:
     """Mean of the last ``n`` samples at each sample (fewer at the start), shape of ``x``."""
     c = np.cumsum(np.concatenate([[0.0], np.asarray(x, dtype=float)]))
@@ -527,11 +556,20 @@ def _check_geometry(
 def _check_drive(
     checks: _Checks, record: RunRecord, sel: NDArray[np.bool_], limits: SafetyLimits
 ) -> None:
-    """How hard it is driven: handle speed (m/s), peak current (A), winding temperature (degC)
-    and the fraction of ticks the PWM saturates."""
+    """How hard it is driven: the speed of robot-driven motion (m/s; the true handle speed
+    observed beside it), peak current (A), winding temperature (degC) and the fraction of
+    ticks the PWM saturates."""
     speed = handle_speed(record)
     if limits.handle_speed_max is not None and speed is not None:
-        checks.check("handle_speed", _per_tick(speed[sel], "max"), limits.handle_speed_max, "m/s")
+        v_robot = robot_driven_handle_speed(record)
+        if v_robot is None:  # no motor torque: the true speed, an upper bound of the robot's
+            checks.check(
+                "handle_speed", _per_tick(speed[sel], "max"), limits.handle_speed_max, "m/s"
+            )
+        else:
+            vr = _per_tick(v_robot[sel], "max")
+            checks.check("robot_driven_speed", vr, limits.handle_speed_max, "m/s")
+            checks.observed["handle_speed"] = float(np.nanmax(speed[sel]))
     if limits.current_peak_max is not None and "current" in record:
         i = np.abs(record["current"][sel])
         checks.check("current_peak", _per_tick(i, "max"), limits.current_peak_max, "A")
