@@ -32,7 +32,7 @@ def test_a_limit_exceeded_before_the_scoring_window_exits_3() -> None:
     res = _result(limits={"handle_speed_max": 0.001})
     text, code = safety_outcome(res)
     assert code == EXIT_LIMITS
-    assert re.search(r"safety flags over the run: [^(]*handle_speed", text)
+    assert re.search(r"safety flags over the run: [^(]*robot_driven_speed", text)
 
 
 def test_a_trip_without_a_fault_exits_4_naming_check_time_and_state() -> None:

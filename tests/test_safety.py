@@ -104,6 +104,54 @@ def test_handle_speed_from_the_jacobian():
     assert v["first_time_s"] == pytest.approx(0.4)
 
 
+# At q1 = q12 = 0 a q12 rate of 1 rad/s moves the handle at l3 + l5 = 0.30 m/s (above the
+# 0.25 m/s limit); the motors' power into the linkage is tau . qd = tau_q12 * 1 rad/s.
+_FAST_QD = _bump(np.zeros((N, 2)), 4, [0.0, 1.0])
+
+
+@pytest.mark.parametrize(
+    ("tau12", "robot_driven"),
+    [
+        (0.2, True),  # 0.2 W: the motors push the handle along its motion
+        (0.1001, True),  # just above ROBOT_POWER_MIN = 0.1 W
+        (0.1, False),  # exactly 0.1 W: not more than the threshold
+        (0.0999, False),
+        (0.0, False),  # driver off: the handle moved by something else (the patient)
+        (-0.5, False),  # braking / damping: the robot takes power out of the motion
+    ],
+)
+def test_the_speed_limit_judges_robot_driven_motion(tau12: float, robot_driven: bool) -> None:
+    """The monitor flags a 0.30 m/s handle only where the motors deliver > 0.1 W into the
+    linkage; the true speed is reported beside it as an observed value either way."""
+    tau = _bump(np.zeros((N, 2)), 4, [0.0, tau12])
+    res = assess(_record(qd=_FAST_QD, motor_torque=tau))
+    assert "robot_driven_speed" in res["checked"] and "handle_speed" not in res["checked"]
+    assert res["observed"]["handle_speed"] == pytest.approx(C.L2 + C.L5)  # true speed, observed
+    if robot_driven:
+        (v,) = res["violations"]
+        assert v["name"] == "robot_driven_speed" and v["unit"] == "m/s"
+        assert v["worst"] == pytest.approx(C.L2 + C.L5) and v["limit"] == 0.25
+        assert v["first_time_s"] == pytest.approx(0.4)
+    else:
+        assert res["violations"] == []
+        assert res["observed"]["robot_driven_speed"] == 0.0
+
+
+def test_the_robot_driven_speed_takes_the_substep_probe() -> None:
+    """A robot-driven peak inside a tick (the fault probe, NaN before its onset) counts; the
+    ticks alone are quiet (the handle at rest)."""
+    probe = np.full(N, np.nan)
+    probe[6:] = [0.0, 0.26, 0.1, 0.0]
+    res = assess(_record(motor_torque=np.zeros((N, 2)), fault_peak_robot_speed=probe))
+    (v,) = res["violations"]
+    assert v["name"] == "robot_driven_speed" and v["worst"] == pytest.approx(0.26)
+    assert v["first_time_s"] == pytest.approx(0.7)
+    probe[7] = 0.25  # at the limit: within it
+    assert assess(_record(motor_torque=np.zeros((N, 2)), fault_peak_robot_speed=probe))[
+        "violations"
+    ] == []
+
+
 def test_saturation_fraction_and_joint_range():
     sat = np.zeros((N, 2), dtype=bool)
     sat[[3, 8], 1] = True  # 2 of 10 ticks on q12
@@ -172,8 +220,11 @@ def test_nominal_ellipse_is_valid_and_quiet():
     assert res["valid"]
     # the start from rest can push the handle briefly near the 0.25 m/s speed limit (the path
     # itself needs 0.11 m/s); nothing electrical or geometric may fire
-    assert {v["name"] for v in res["violations"]} <= {"handle_speed"}
+    assert {v["name"] for v in res["violations"]} <= {"robot_driven_speed"}
     assert assess(rec, start=2 * math.pi)["violations"] == []  # the scored second lap
+    # no patient: nothing but the motors moves the handle, the speed peaks while they push it
+    obs = res["observed"]
+    assert obs["robot_driven_speed"] == obs["handle_speed"] > 0.1
 
 
 def test_5kg_payload_shows_saturation_counted_at_the_driver():
