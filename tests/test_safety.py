@@ -147,9 +147,10 @@ def test_the_robot_driven_speed_takes_the_substep_probe() -> None:
     assert v["name"] == "robot_driven_speed" and v["worst"] == pytest.approx(0.26)
     assert v["first_time_s"] == pytest.approx(0.7)
     probe[7] = 0.25  # at the limit: within it
-    assert assess(_record(motor_torque=np.zeros((N, 2)), fault_peak_robot_speed=probe))[
-        "violations"
-    ] == []
+    assert (
+        assess(_record(motor_torque=np.zeros((N, 2)), fault_peak_robot_speed=probe))["violations"]
+        == []
+    )
 
 
 def test_saturation_fraction_and_joint_range():
