@@ -377,10 +377,16 @@ MUTANTS: list[tuple[str, str, str, str]] = [
         "self.safe_mode[s] = DRIVE_OPEN",
     ),
     (
-        "yield persists without the hand force",
+        "yield ends without the hand force",
         SUPERVISOR,
-        "persists &= self.hand_force > c.patient_force",
-        "persists &= self.hand_force >= 0",
+        "over &= self.hand_force <= c.patient_force",
+        "over &= self.hand_force >= 0",
+    ),
+    (
+        "yield ends only below patient_force",
+        SUPERVISOR,
+        "over &= self.hand_force <= c.patient_force",
+        "over &= self.hand_force < c.patient_force",
     ),
     (
         "yield time one period longer",

@@ -851,9 +851,9 @@ def test_a_motion_trip_on_an_implausible_drive_is_the_robots_whatever_the_hand()
     assert tr.state[round(T0 / TS), 0] == SAFE
 
 
-def test_yield_is_a_force_limited_damped_hold_then_a_controlled_stop() -> None:
+def test_yield_is_a_force_limited_damped_hold_while_the_event_lasts() -> None:
     """The yield's duty is -yield_gain w_enc, scaled by yield_force / |F| above yield_force;
-    with the hand force still above patient_force after yield_time, a controlled stop."""
+    it holds on past yield_time while the hand force stays above patient_force."""
     w = (0.5, -0.2)
     F = 100.0  # above yield_force (70 N): the hold gives way by 70 / 100
     script = Script(q=moving(w), q_ref=after(T0, POSE + 10.0, POSE), F=lambda t: np.array([0.0, F]))
@@ -862,25 +862,50 @@ def test_yield_is_a_force_limited_damped_hold_then_a_controlled_stop() -> None:
     assert tr.state[k0, 0] == 3
     expected = -DEFAULT.yield_gain * np.asarray(w) * DEFAULT.yield_force / F
     np.testing.assert_allclose(tr.plant.applied[0][0], expected, rtol=1e-9)
-    n_yield = round(DEFAULT.yield_time / TS)
-    assert np.all(tr.state[k0 : k0 + n_yield, 0] == 3)
-    assert tr.state[k0 + n_yield, 0] == STOPPING  # the event persisted
-    n_decel = round(DEFAULT.decel_time / TS)
-    assert np.all(tr.state[k0 + n_yield + n_decel :, 0] == SAFE)
-    assert np.all(tr.plant.mode == DRIVE_SHORT)
+    assert round(DEFAULT.yield_time / TS) < 400 - k0  # the run goes past yield_time ...
+    assert np.all(tr.state[k0:, 0] == 3)  # ... and the event persisted: no stop
+    assert np.all(tr.plant.mode == DRIVE_NORMAL)
 
 
-def test_yield_holds_on_once_the_event_is_over() -> None:
-    # 30 N at the grip until T0 + 0.2 s, none after: the hold stays (power on), no stop
+@pytest.mark.parametrize(
+    ("f_after", "stops"),
+    [(0.0, True), (DEFAULT.patient_force, True), (DEFAULT.patient_force + 0.5, False)],
+)
+def test_yield_stops_once_the_event_is_over_no_sooner_than_yield_time(
+    f_after: float, stops: bool
+) -> None:
+    # 30 N at the grip until T0 + 1.5 s (past yield_time), f_after from then on: a hand back
+    # to patient_force or below ends the event, a controlled stop at once, which a still
+    # handle completes at its first instant (shorted); above it the hold goes on
+    t_end = T0 + 1.5
+    script = Script(
+        q_ref=after(T0, POSE + 0.2, POSE),
+        F=lambda t: np.array([30.0 if t < t_end - 1e-12 else f_after, 0.0]),
+    )
+    tr = run(only(following_error_max=0.1, reaction="cause"), script, n=400)
+    k0, k_end = round(T0 / TS), round(t_end / TS)
+    assert np.all(tr.state[k0:k_end, 0] == 3)  # the event lasts: the hold
+    if stops:
+        assert np.all(tr.state[k_end:, 0] == SAFE)
+        assert np.all(tr.plant.mode == DRIVE_SHORT)
+    else:
+        assert np.all(tr.state[k_end:, 0] == 3)
+        assert np.all(tr.plant.mode == DRIVE_NORMAL)
+
+
+def test_yield_over_early_stops_at_yield_time() -> None:
+    # 30 N until T0 + 0.2 s, none after: the hold (a still handle: zero duty, the plain damping
+    # law below yield_force) until yield_time after the trip, then the controlled stop
     script = Script(
         q_ref=after(T0, POSE + 0.2, POSE),
         F=lambda t: np.array([30.0 if t < T0 + 0.2 else 0.0, 0.0]),
     )
     tr = run(only(following_error_max=0.1, reaction="cause"), script, n=400)
-    assert np.all(tr.state[round(T0 / TS) :, 0] == 3)
-    assert np.all(tr.plant.mode == DRIVE_NORMAL)
-    # below yield_force the duty is the plain damping law: zero for a still handle
-    assert np.all(tr.plant.applied[-1] == 0.0)
+    k0, n_yield = round(T0 / TS), round(DEFAULT.yield_time / TS)
+    assert np.all(tr.state[k0 : k0 + n_yield, 0] == 3)
+    assert np.all(tr.state[k0 + n_yield :, 0] == SAFE)
+    assert np.all(tr.plant.mode == DRIVE_SHORT)
+    assert np.all(tr.plant.applied[0] == 0.0)
 
 
 def test_the_supervisors_own_current_sensing_has_its_offset_and_noise_seeded() -> None:

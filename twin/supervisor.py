@@ -603,16 +603,19 @@ class Supervisor(TickStage):
         return changed
 
     def _hold_yield(self, t: float, plant: Plant) -> None:
-        """The yielding twins: a force-limited damped hold, or a controlled stop past yield_time."""
+        """The yielding twins: a force-limited damped hold while the patient's event lasts; past
+        yield_time, once it is over, a controlled stop."""
         c = self.config
         yielding = self.state == YIELDING
         if not yielding.any():
             return
-        # the event persists past yield_time: a controlled stop (category 1, ending shorted)
-        persists = yielding & (t - self.trip_t >= c.yield_time - 1e-12)
-        persists &= self.hand_force > c.patient_force
-        self.state[persists] = STOPPING
-        self.stop_t = np.where(persists, t, self.stop_t)
+        # past yield_time and the event over (the hand back to patient_force or less): a
+        # controlled stop (category 1, ending shorted).  While the hand still pushes the hold
+        # goes on: a stop then would hand a still-contracting arm a shorted, back-drivable robot
+        over = yielding & (t - self.trip_t >= c.yield_time - 1e-12)
+        over &= self.hand_force <= c.patient_force
+        self.state[over] = STOPPING
+        self.stop_t = np.where(over, t, self.stop_t)
         yielding = self.state == YIELDING
         q = self.last_q if self.last_q is not None else self.q_trip
         self.u_yield = yield_command(

@@ -40,8 +40,9 @@ signals at that instant (:data:`CAUSES`):
   it was not commanded: treated as a driver fault).
 
 Were a patient-classified trip in fact a failed, high-reading force sensor, the yield is still
-safe: a damped hold that gives way above ``yield_force`` pushes no one, and the controlled stop
-follows after ``yield_time`` while the sensor reads above ``patient_force``.
+safe: a damped hold that gives way above ``yield_force`` pushes no one.  But it holds on (the
+drive powered) for as long as the sensor reads above ``patient_force``: the controlled stop
+waits for the event to be over.
 
 Reactions (``reaction = "cause"``; ``"category"`` keeps the configured stop for every trip):
 
@@ -55,8 +56,10 @@ Reactions (``reaction = "cause"``; ``"category"`` keeps the configured stop for 
   tripped, so a sustained spasm below ``yield_force`` does not drag the hand to the end of the
   robot's reach) scaled down so that the hand force stays below ``yield_force``
   (``u x yield_force / |F_sensor|`` above it: the robot gives way instead of pushing harder),
-  for as long as the event lasts; if the hand force is still above ``patient_force`` after
-  ``yield_time`` s, a controlled stop (category 1, ending shorted).
+  for as long as the event lasts (the hand force above ``patient_force``); once it is over,
+  and no sooner than ``yield_time`` s after the trip, a controlled stop (category 1, ending
+  shorted).  (A stop while the arm still contracts would leave it a shorted, back-drivable
+  robot to drag to the end of its reach.)
 """
 
 from __future__ import annotations
