@@ -58,9 +58,11 @@ def _run(
     cls: Any = None,
     start: float = T_FAULT,
     duration: float = DURATION,
+    event: dict[str, Any] | None = None,
     **kw: Any,
 ) -> tuple[Any, Any]:
-    """One run of ``kind`` with the supervisor replaced by ``cls`` (default the recording)."""
+    """One run of ``kind`` with the supervisor replaced by ``cls`` (default the recording);
+    ``event``: settings of the fault event over its defaults (:data:`FAULTS`)."""
     made: list[Supervisor] = []
     orig = assemble.fault_stages
 
@@ -83,7 +85,7 @@ def _run(
         duration=duration,
         twin=twin,
         supervisor=supervisor,
-        faults=[{"kind": kind, "start": start, **FAULTS[kind]}],
+        faults=[{"kind": kind, "start": start, **FAULTS[kind], **(event or {})}],
         seed=7,
         score_start=0.0,
     )
@@ -186,9 +188,9 @@ def test_pil_supervisor_replays_the_sil(target: str, tmp_path: Path, monkeypatch
 def test_the_cases_reach_every_reaction(
     exports: dict[str, SupervisorLibrary], monkeypatch: Any
 ) -> None:
-    """The replayed cases are not all quiet: the patient's spasm yields, then stops (the event
-    lasts past yield_time; held still by the yield's spring, the stop completes at once), a
-    category-1 stop decelerates (so the equality covers every
+    """The replayed cases are not all quiet: the patient's spasm yields while it lasts (0.5 s),
+    then stops yield_time after the trip (held still by the yield's spring, the stop completes at
+    once), a category-1 stop decelerates (so the equality covers every
     branch).  (The campaign's 40 N pull stays within every limit: no trip, replayed as such.)
     The spasm starts 0.1 s later than the other cases: at Ts = 0.025 s a spasm at 0.5 s trips
     emf_plausibility first (a sensor cause: shorted stop, no yield); 0.6 s yields."""
@@ -198,6 +200,7 @@ def test_the_cases_reach_every_reaction(
         monkeypatch,
         start=T_FAULT + 0.1,
         duration=DURATION + 0.6,
+        event={"duration": 0.5},
     )
     states = {e.outputs["state"] for e in sup.events if e.kind == "instant"}
     # the yield's spring holds the hand still, so the controlled stop after yield_time finds
