@@ -89,7 +89,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=("category", "cause"),
         help="the supervisor's reaction: the stop above for every trip (category), or per cause "
         "(cause: a robot fault stops shorted, category 1 for a late controller, a patient event "
-        "yields: a force-limited damped hold, then a controlled stop if it persists)",
+        "yields: a force-limited damped hold while it lasts, then a controlled stop)",
     )
     p.add_argument("--backend", default="batch", choices=("inline", "batch", "processes", "dask"))
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (dask backend)")

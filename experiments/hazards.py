@@ -63,7 +63,7 @@ _CAUSE_REACTION = {
     "driver": "category 0, windings shorted",
     "supply": "category 0, windings shorted",
     "timing": "category 1 (controlled stop, then shorted)",
-    "patient": "yield: force-limited damped hold, controlled stop if it persists",
+    "patient": "yield: force-limited damped hold while it lasts, then a controlled stop",
     "load": "none (not detected)",
 }
 
