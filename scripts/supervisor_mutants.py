@@ -357,10 +357,10 @@ MUTANTS: list[tuple[str, str, str, str]] = [
     (
         "patient cause: YIELD replaced by a stop",
         SUPERVISOR,
+        '        if cause == "patient":\n            self.state[s] = YIELDING\n',
         '        if cause == "patient":\n'
-        "            self.state[s] = YIELDING\n"
-        "            return False",
-        '        if cause == "patient":\n            self.state[s] = SAFE\n            return True',
+        "            self.state[s] = SAFE\n"
+        "            return True\n",
     ),
     (
         "timing cause stopped at once",
@@ -381,6 +381,30 @@ MUTANTS: list[tuple[str, str, str, str]] = [
         SUPERVISOR,
         "over &= self.hand_force <= c.patient_force",
         "over &= self.hand_force >= 0",
+    ),
+    (
+        "encoder_disagreement: >= on the tolerance",
+        SUPERVISOR,
+        "np.where(gap > c.encoder_disagreement_max,",
+        "np.where(gap >= c.encoder_disagreement_max,",
+    ),
+    (
+        "encoder_disagreement: one instant fewer",
+        SUPERVISOR,
+        "bad = self._disagree_n >= self.n_persist",
+        "bad = self._disagree_n >= self.n_persist - 1",
+    ),
+    (
+        "encoder_disagreement: the checks on the controller's encoder",
+        SUPERVISOR,
+        "            y = self.own_encoder.read(self._2d(q_true)) * self.enc_dir\n",
+        "            _ = self.own_encoder.read(self._2d(q_true)) * self.enc_dir\n",
+    ),
+    (
+        "encoder_disagreement dropped from the escalation set",
+        SUPERVISOR,
+        '_ESCALATE |= {"encoder_disagreement"}',
+        "_ESCALATE |= set()",
     ),
     (
         "yield ends only below patient_force",

@@ -508,3 +508,12 @@ def test_sanitizers_find_nothing_on_random_and_adversarial_instants(
     out = sanitizer_run(tmp_path, ticks=20000, seed=3)
     assert out["instants"] == 20000
     assert out["fault"] > 100 and out["trips"] > 100 and out["safe"] < 15000
+
+
+def test_an_export_with_the_supervisors_own_encoder_is_refused(tmp_path: Path) -> None:
+    """The C unit has no second encoder input: such a config is refused, nothing written."""
+    with pytest.raises(ExportError, match="own_encoder_counts"):
+        export_supervisor(
+            SupervisorConfig(own_encoder_counts=16384.0), tmp_path / "x", Ts=TS_RUN, measure=False
+        )
+    assert not (tmp_path / "x").exists()

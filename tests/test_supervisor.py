@@ -88,6 +88,11 @@ CASES = [
         {"speed_max": DEFAULT.speed_max},
     ),
     ("envelope", {"kind": "encoder_jump", "joint": "q1", "counts": 4000}, "q1-range"),
+    (
+        "encoder_disagreement",
+        {"kind": "encoder_frozen", "joint": "q1"},
+        {"own_encoder_counts": 16384.0},  # its own encoder, offset, noise and tolerance default
+    ),
 ]
 
 

@@ -64,7 +64,14 @@ EXACT = {"current_offset": 0.0, "current_noise": 0.0}
 
 #: The reasons after which a category-1 stop must not decelerate through the drive (the
 #: encoder or the drive implausible, an overcurrent, the bus low): docs/faults.md section 2.
-ESCALATING = {"supply", "encoder_frozen", "pwm_runaway", "emf_plausibility", "current"}
+ESCALATING = {
+    "supply",
+    "encoder_frozen",
+    "pwm_runaway",
+    "emf_plausibility",
+    "current",
+    "encoder_disagreement",
+}
 
 
 class ScriptPlant:
@@ -79,6 +86,8 @@ class ScriptPlant:
         self.patient_index = object() if grip else None
         self.F = np.zeros((nsim, 2))
         self.q = np.tile(POSE, (nsim, 1))
+        #: the true joint angles (the supervisor's own encoder reads them), rad
+        self.q_true = self.q.copy()
         self.i = np.zeros((nsim, 2))
         self.bus = np.full((nsim, 2), BUS)
         self.held = np.zeros((nsim, 2))
@@ -87,6 +96,9 @@ class ScriptPlant:
 
     def measure(self) -> np.ndarray:
         return self.q * np.asarray(CAL.encoder.direction(NAMES), dtype=float)
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.q_true.copy(), np.zeros_like(self.q_true)
 
     def drive_signals(self) -> dict[str, np.ndarray]:
         return {"current": self.i.copy(), "supply_voltage": self.bus.copy()}
@@ -129,6 +141,8 @@ class Script:
     q_ref: Callable[[float], Any] | None = None
     #: the grip sensor's force (N, xy), None: no force sensor
     F: Callable[[float], Any] | None = None
+    #: the true joint angles (rad) where they differ from the controller's encoder ``q``
+    q_true: Callable[[float], Any] | None = None
 
 
 @dataclass
@@ -175,6 +189,8 @@ def run(
     for k in range(n):
         t = k * TS
         plant.q = np.broadcast_to(np.asarray(script.q(t), dtype=float), (nsim, 2)).copy()
+        q_true = script.q if script.q_true is None else script.q_true
+        plant.q_true = np.broadcast_to(np.asarray(q_true(t), dtype=float), (nsim, 2)).copy()
         plant.i = np.broadcast_to(np.asarray(script.i(t), dtype=float), (nsim, 2)).copy()
         plant.bus = np.broadcast_to(np.asarray(script.bus(t), dtype=float), (nsim, 2)).copy()
         if script.F is not None:
@@ -589,10 +605,21 @@ def test_reason_is_the_first_failing_check_in_priority_order() -> None:
         "envelope",
         "force",
         "force_crosscheck",
+        "encoder_disagreement",
     ]
 
 
 # ------------------------------------------------------------------------------ the stops
+#: The supervisor's own encoder, exact (no offset, no noise) at a resolution far below the tests'
+#: 1 mrad steps, the disagreement at its default.
+OWN: dict[str, Any] = {
+    "own_encoder_counts": 2**24,
+    "own_encoder_offset": 0.0,
+    "own_encoder_noise": 0.0,
+    "encoder_disagreement_max": DEFAULT.encoder_disagreement_max,
+}
+
+
 #: One scripted stimulus per check that trips it (with the check at the given setting, the rest
 #: blind), the encoder's speed plausible with the back-EMF at the trip instant.
 TRIGGERS: dict[str, tuple[dict[str, Any], Script]] = {
@@ -611,6 +638,8 @@ TRIGGERS: dict[str, tuple[dict[str, Any], Script]] = {
         {"force_crosscheck_tol": 60.0},
         Script(F=after(T0, np.array([0.0, 80.0]), np.zeros(2))),
     ),
+    # the controller's encoder frozen at POSE, the joint (its own encoder) moving at 1 rad/s
+    "encoder_disagreement": ({**OWN}, Script(q_true=moving((1.0, 0.0), T0))),
 }
 
 
@@ -1002,3 +1031,54 @@ def test_the_yield_springs_back_to_where_it_tripped(F: float) -> None:
 
     with pytest.raises(ConfigError, match="yield_stiffness"):
         SupervisorConfig.from_dict({"yield_stiffness": -1.0})
+
+
+# ------------------------------------------------------------------- its own encoder
+@pytest.mark.parametrize(("d", "trips"), [(0.0201, True), (0.0199, False)])
+def test_encoder_disagreement_boundary_and_persistence(d: float, trips: bool) -> None:
+    """The controller's encoder at POSE, the joint (its own encoder) at POSE + d on q12 from T0:
+    a trip after ``persist`` (3 instants) when d > encoder_disagreement_max = 0.02 rad."""
+    script = Script(q_true=after(T0, POSE + np.array([0.0, d]), POSE))
+    tr = run(only(**OWN), script)
+    if trips:
+        n_persist = round(DEFAULT.persist / TS)
+        assert tr.trip() == (pytest.approx(T0 + (n_persist - 1) * TS), "encoder_disagreement")
+        assert _cause(run(only(**OWN, reaction="cause"), script)) == "sensor"
+    else:
+        assert tr.trip() == (None, None)
+        worst = tr.sup.worst[0, CHECKS.index("encoder_disagreement")]
+        assert worst == pytest.approx(0.0199 / 0.02, abs=1e-4)
+
+
+def test_the_checks_read_its_own_encoder_when_it_has_one() -> None:
+    # the controller's encoder reads 0.2 rad off on q1, the joint is on its reference: the
+    # following error (0.1 rad) trips on the controller's encoder, not on the supervisor's own
+    script = Script(q=lambda t: POSE + np.array([0.2, 0.0]), q_true=lambda t: POSE)
+    assert run(only(following_error_max=0.1), script).trip()[1] == "following_error"
+    own = {**OWN, "encoder_disagreement_max": 10.0}  # the disagreement blind
+    assert run(only(following_error_max=0.1, **own), script).trip() == (None, None)
+    # without its own encoder the disagreement never trips and its margin stays 0
+    tr = run(only(encoder_disagreement_max=1e-6), script)
+    assert tr.trip() == (None, None)
+    assert np.all(tr.sup.worst[:, CHECKS.index("encoder_disagreement")] == 0.0)
+
+
+def test_its_own_encoder_has_its_resolution_offset_and_noise_seeded() -> None:
+    from twin.supervision.sensing import CurrentSensing, OwnEncoder
+
+    kw = {"counts_per_rev": 16384.0, "offset": 0.002, "noise": 0.5}
+    a, b = OwnEncoder([3, 4], 2, **kw), OwnEncoder([3, 4], 2, **kw)
+    q = np.full((2, 2), 0.7)
+    reads = np.array([a.read(q) for _ in range(4000)])
+    np.testing.assert_array_equal(reads[:5], np.array([b.read(q) for _ in range(5)]))
+    res = 2 * np.pi / 16384
+    np.testing.assert_allclose(reads / res, np.round(reads / res), atol=1e-6)  # whole counts
+    assert np.all(np.abs(a.offset) <= 0.002) and not np.allclose(a.offset[0], a.offset[1])
+    # floor quantisation: the mean reads half a count low; the noise is 0.5 count std
+    np.testing.assert_allclose(reads.mean(axis=0), 0.7 + a.offset - res / 2, atol=0.05 * res)
+    np.testing.assert_allclose(reads.std(axis=0), np.sqrt(0.5**2 + 1 / 12) * res, rtol=0.06)
+    # its generator is not the current sensing's
+    cs = CurrentSensing([3, 4], 2, offset=0.002, noise=0.0)
+    assert not np.allclose(cs.offset, a.offset)
+    ideal = OwnEncoder([3], 1, counts_per_rev=16384.0, offset=0.0, noise=0.0)
+    assert ideal.read(np.array([[10.5 * res]]))[0, 0] == pytest.approx(10 * res)

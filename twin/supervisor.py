@@ -41,6 +41,18 @@ Checks (:data:`CHECKS`; on a trip the first failing one in this order is the rea
     Handle (forward kinematics of the measured angles) outside the workspace annulus
     ``workspace_radii`` shrunk by ``workspace_margin`` m, ``|q12 - q1|`` above
     ``coupler_max`` rad, or a joint outside ``joint_range``.
+``force``, ``force_crosscheck``
+    The grip's force sensor above ``force_max`` N; the sensor and the force the motor currents
+    imply disagreeing by more than ``force_crosscheck_tol`` N for ``persist`` s.
+``encoder_disagreement``
+    Only with the supervisor's own encoder (``own_encoder_counts`` > 0,
+    :class:`twin.supervision.sensing.OwnEncoder`: a joint-side encoder of its own resolution,
+    offset and noise, not the controller's): the controller's encoder and its own disagree by
+    more than ``encoder_disagreement_max`` rad on a joint for ``persist`` s.  Every other check
+    then reads the supervisor's own encoder for its angles and speeds (the motion checks, the
+    back-EMF comparison, the frozen count), so a frozen, jumped or reversed CONTROLLER encoder
+    is caught by the disagreement.  Without it (the default) the checks read the controller's
+    encoder, through its faults, and this check never trips (its margin stays 0).
 
 Stops (IEC 60204-1 categories)
 ------------------------------
@@ -80,7 +92,7 @@ from twin.kinematics import DEFAULT_GEOMETRY
 from twin.stages import LoopView, TickStage, rows, twin_axes
 from twin.supervision.cause import CAUSES, classify, yield_command
 from twin.supervision.commanded import filter_instants
-from twin.supervision.sensing import CurrentSensing
+from twin.supervision.sensing import CurrentSensing, OwnEncoder
 
 if TYPE_CHECKING:  # pragma: no cover
     from twin.protocols import Plant
@@ -110,9 +122,11 @@ CHECKS: tuple[str, ...] = (
     "envelope",
     "force",
     "force_crosscheck",
+    "encoder_disagreement",
 )
 #: Reasons after which a category-1 stop escalates to category 0 (no trustworthy deceleration).
 _ESCALATE = frozenset({"supply", "encoder_frozen", "pwm_runaway", "emf_plausibility", "current"})
+_ESCALATE |= {"encoder_disagreement"}  # its own encoder against the controller's: which is wrong?
 
 #: Supervisor states (the ``supervisor_state`` channel): 3 is the cause-aware yield (a
 #: force-limited, damped hold, :mod:`twin.supervision.cause`).
@@ -173,6 +187,10 @@ class SupervisorConfig:
     yield_stiffness: float = 300.0
     yield_force: float = 70.0
     yield_time: float = 1.0
+    own_encoder_counts: float = 0.0
+    own_encoder_offset: float = 0.002
+    own_encoder_noise: float = 0.5
+    encoder_disagreement_max: float = 0.02
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming ``supervisor.<key>`` on a value it cannot mean."""
@@ -193,7 +211,15 @@ class SupervisorConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
                 raise ConfigError(f"supervisor.{name} must be a finite number, got {v!r}")
-            zero_ok = ("workspace_margin", "current_offset", "current_noise", "yield_stiffness")
+            zero_ok = (
+                "workspace_margin",
+                "current_offset",
+                "current_noise",
+                "yield_stiffness",
+                "own_encoder_counts",
+                "own_encoder_offset",
+                "own_encoder_noise",
+            )
             if name in zero_ok and v < 0:
                 raise ConfigError(f"supervisor.{name} must be >= 0, got {v!r}")
             if name not in zero_ok and v <= 0:
@@ -404,6 +430,19 @@ class Supervisor(TickStage):
         self.current_sensing = CurrentSensing(
             seeds, nj, offset=c.current_offset, noise=c.current_noise
         )
+        #: its own joint-side encoder (None: it reads the controller's)
+        self.own_encoder = (
+            OwnEncoder(
+                seeds,
+                nj,
+                counts_per_rev=c.own_encoder_counts,
+                offset=c.own_encoder_offset,
+                noise=c.own_encoder_noise,
+            )
+            if c.own_encoder_counts > 0
+            else None
+        )
+        self._disagree_n = np.zeros(self.nsim, dtype=np.int64)
         self.has_force = getattr(loop.plant, "patient_index", None) is not None
         self.cause = np.zeros(self.nsim, dtype=np.int64)
         self.stop_t = np.full(self.nsim, np.nan)
@@ -528,6 +567,10 @@ class Supervisor(TickStage):
         """
         t = k * self.Ts + j * self.dt
         y, i, bus = self._read(plant, t)
+        y_ctrl = y
+        if self.own_encoder is not None:  # its own encoder for every check (counts' signs)
+            q_true = plant.joint_state()[0]  # type: ignore[attr-defined]
+            y = self.own_encoder.read(self._2d(q_true)) * self.enc_dir
         self._y = y  # this instant's encoder reading, for the reactions (:attr:`last_q`)
         kn = self._kernel
         force = (
@@ -537,12 +580,29 @@ class Supervisor(TickStage):
         )
         # the checks, their ratios to the thresholds (the margins) and the twins tripping now
         n_new = kn.instant(t, y, i, bus, self.u, self.loop.q_ref[k], force, self.state)
+        if self.own_encoder is not None:
+            n_new = self._check_disagreement(y_ctrl, y)
         changed = self._trip(t, kn.new, kn.trips, kn.emf_bad) if n_new else False
         if n_new or self.state.any():  # nothing to hold or stop while every twin is armed
             self._hold_yield(t, plant)
             changed |= self._decelerate(t, kn.new, plant)
         if changed:
             self._make_safe(plant)
+
+    def _check_disagreement(self, y_ctrl: NDArray[np.float64], y_own: NDArray[np.float64]) -> int:
+        """``encoder_disagreement`` after the kernel's checks (its column of the trips and the
+        margins); the number of twins tripping now."""
+        kn, c = self._kernel, self.config
+        col = CHECKS.index("encoder_disagreement")
+        gap = np.max(np.abs((y_ctrl - y_own) * self.enc_dir), axis=1)  # rad, the worst joint
+        self._disagree_n[:] = np.where(gap > c.encoder_disagreement_max, self._disagree_n + 1, 0)
+        armed = self.state == ARMED
+        bad = self._disagree_n >= self.n_persist
+        kn.trips[:, col] = bad
+        ratio = np.where(armed, gap / c.encoder_disagreement_max, 0.0)
+        kn.worst[:, col] = np.maximum(kn.worst[:, col], ratio)
+        kn.new[:] = kn.new | (armed & bad)
+        return int(kn.new.sum())
 
     @property
     def last_q(self) -> NDArray[np.float64] | None:

@@ -4,8 +4,11 @@
 faults, its own current sensing, the bus, the grip's force sensor) and hands the readings to
 :func:`instant`, which does the rest of the instant's arithmetic on preallocated state arrays:
 the histories (the encoder angles, the back-EMF speed, the admittance's shift), the encoder and
-back-EMF window speeds, the twelve checks of :data:`twin.supervisor.CHECKS` with their counters,
-timers and integrals, their ratios to the thresholds (the margins) and which twins trip now.
+back-EMF window speeds, the first twelve checks of :data:`twin.supervisor.CHECKS` with their
+counters, timers and integrals, their ratios to the thresholds (the margins) and which twins trip
+now.  (The thirteenth, ``encoder_disagreement``, compares two readings the kernel is not given:
+:class:`twin.supervisor.Supervisor` fills its columns after the kernel, and only with its own
+encoder configured; the kernel leaves them False and 0.)
 The REACTIONS (the stop, the yield, the drive's circuits) stay in Python: the kernel says which
 checks tripped and their values, the supervisor reacts.
 
@@ -42,7 +45,7 @@ from numpy.typing import NDArray
 __all__ = ["N_CHECKS", "KernelState", "instant", "matvec2", "solve2"]
 
 #: The checks (``twin.supervisor.CHECKS``), the columns of ``worst`` and of the trip flags.
-N_CHECKS = 12
+N_CHECKS = 13
 
 # ``par``: the settings (SI units) and the calibration the checks use
 (

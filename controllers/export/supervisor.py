@@ -12,7 +12,8 @@ Two entry points, as a firmware runs a supervisor:
   controller's command arrives (the heartbeat, the command it lets through);
 * ``rehab_supervisor_instant(s, now_us, in, out)`` at every one of its own instants (its
   period), with its own signals (encoder counts, its current sensing, the bus voltage, the
-  references, the grip's force sensor): the checks of :data:`twin.supervisor.CHECKS` in their
+  references, the grip's force sensor): the checks of :data:`twin.supervisor.CHECKS` (but
+  ``encoder_disagreement``, :data:`C_CHECKS`) in their
   priority order, the escalation set, stop categories 0 / 1, ``reaction = "cause"``
   (:mod:`twin.supervision.cause`), the I²t integral, the heartbeat counter.
 
@@ -57,8 +58,12 @@ __all__ = ["PREFIX", "SUPERVISOR_KIND", "export_supervisor", "supervisor_constan
 PREFIX = "rehab_supervisor"
 #: The manifest's ``kind`` of a supervisor export.
 SUPERVISOR_KIND = "supervisor"
-#: The reason code of a refused input (beyond :data:`twin.supervisor.CHECKS`).
-REASON_INPUT = len(CHECKS) + 1
+#: The checks the C unit implements, in their priority order (their reason codes are the twin's):
+#: every check but ``encoder_disagreement``, which needs the supervisor's own encoder (an export
+#: of a config with one is refused).
+C_CHECKS: tuple[str, ...] = tuple(c for c in CHECKS if c != "encoder_disagreement")
+#: The reason code of a refused input (beyond :data:`C_CHECKS`).
+REASON_INPUT = len(C_CHECKS) + 1
 #: Microseconds per second (the unit's clock).
 _US = 1_000_000
 
@@ -225,10 +230,10 @@ def _tables(k: Mapping[str, Any]) -> str:
     )
     if k["REACTION_CAUSE"]:
         codes = {name: i + 1 for i, name in enumerate(CAUSES)}
-        of = [codes[CAUSE_BY_CHECK[c]] if c in CAUSE_BY_CHECK else 0 for c in CHECKS]
+        of = [codes[CAUSE_BY_CHECK[c]] if c in CAUSE_BY_CHECK else 0 for c in C_CHECKS]
         out.append(_c_array("CAUSE_OF", "uint8_t", of, comment="cause per check (0: by motion)"))
     elif k["STOP_CATEGORY"] == 1:
-        esc = [int(c in _ESCALATE) for c in CHECKS]
+        esc = [int(c in _ESCALATE) for c in C_CHECKS]
         out.append(_c_array("ESCALATE", "uint8_t", esc, comment="1: a category-1 stop escalates"))
     return "".join(out)
 
@@ -270,7 +275,7 @@ def supervisor_sources(
         config, Ts=Ts, calibration=calibration, joint_names=joint_names, nstep=nstep
     )
     reasons = "".join(
-        f"#define REHAB_SUPERVISOR_R_{name.upper()} {i + 1}u\n" for i, name in enumerate(CHECKS)
+        f"#define REHAB_SUPERVISOR_R_{name.upper()} {i + 1}u\n" for i, name in enumerate(C_CHECKS)
     ).rstrip("\n")
     causes = "".join(
         f"#define REHAB_SUPERVISOR_C_{name.upper()} {i + 1}u\n" for i, name in enumerate(CAUSES)
@@ -339,6 +344,11 @@ def export_supervisor(
     """
     if target not in TARGET_NAMES:
         raise ExportError(f"unknown target {target!r}; valid: {', '.join(TARGET_NAMES)}")
+    if config.own_encoder_counts > 0:
+        raise ExportError(
+            "supervisor.own_encoder_counts > 0: the C supervisor has no second encoder input "
+            "(export it with own_encoder_counts = 0)"
+        )
     if target != "host":
         require(target, pil=False)
     cal = calibration if calibration is not None else TwinConfig()
@@ -364,7 +374,7 @@ def export_supervisor(
         "counts_per_rev": int(cal.encoder.counts_per_rev),
         "supervisor": config.to_dict(),
         "constants": {n: v for n, v in k.items() if n != "JOINT_RANGE"},
-        "checks": [*CHECKS, "input"],
+        "checks": [*C_CHECKS, "input"],
         "causes": list(CAUSES),
         "command": command or "rehabtwin export --supervisor",
         "host_measurement": measured,

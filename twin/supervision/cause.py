@@ -24,8 +24,8 @@ signals at that instant (:data:`CAUSES`):
 
 * ``timing`` — ``watchdog``;
 * ``supply`` — ``supply``;
-* ``sensor`` — ``encoder_frozen``, ``emf_plausibility``; ``force_crosscheck`` unless it is the
-  patient's (below);
+* ``sensor`` — ``encoder_frozen``, ``emf_plausibility``, ``encoder_disagreement``;
+  ``force_crosscheck`` unless it is the patient's (below);
 * ``driver`` — ``pwm_runaway``; ``current``, ``i2t`` unless they are the patient's (below);
 * ``patient`` — ``force``; ``following_error`` / ``speed`` / ``envelope`` while the hand
   pushes or pulls (``|F_sensor| > patient_force``) on a plausible drive (the encoder agrees
@@ -82,6 +82,7 @@ CAUSE_BY_CHECK: dict[str, str] = {
     "supply": "supply",
     "encoder_frozen": "sensor",
     "emf_plausibility": "sensor",
+    "encoder_disagreement": "sensor",
     "force_crosscheck": "sensor",
     "pwm_runaway": "driver",
     "current": "driver",

@@ -7,8 +7,12 @@ generator (``numpy.random.default_rng([seed, 25])``: not the controller's, not t
 The same seed gives the same readings.  The noise is drawn :data:`BLOCK` instants at a time (one
 generator call per twin per block instead of one per instant): a generator's normal draws of a
 block are the draws of as many calls one after the other, so the readings are the same numbers.
-(Its encoder is still the controller's, through the
-same faults: a second encoder is not modelled.)
+
+:class:`OwnEncoder` is the supervisor's own position channel when it is configured
+(``supervisor.own_encoder_counts`` > 0): a second, joint-side encoder of its own resolution,
+mounting offset and noise, read from the TRUE joint angle (not through the controller's encoder
+or its faults), with its own generator (``numpy.random.default_rng([seed, 26])``).  Without it
+the supervisor reads the controller's encoder, through the same faults.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BLOCK", "CurrentSensing"]
+__all__ = ["BLOCK", "CurrentSensing", "OwnEncoder"]
 
 #: Supervisor instants of noise drawn at once.
 BLOCK = 256
@@ -56,3 +60,51 @@ class CurrentSensing:
             out += self._block[self._next]
             self._next += 1
         return out
+
+
+class OwnEncoder:
+    """The supervisor's own joint-side encoder, per twin and joint.
+
+    It reads ``floor((q + offset_j + n) cpr / 2 pi)`` counts of the true joint angle ``q``
+    (rad), with a constant mounting offset per twin and joint drawn once per run,
+    ``U(-offset, offset)`` rad, and white noise ``n ~ N(0, (noise 2 pi / cpr)^2)`` rad (``noise``
+    in counts) at every reading, from its own generator ``default_rng([seed, 26])``: independent
+    of the controller's encoder (another device on the joint, its own counter, no fault of the
+    controller's encoder reaches it) and of the current sensing.  The twin has no gear
+    compliance or backlash between the motor-side and the joint-side shaft: with no fault, the
+    two encoders differ by their resolutions, this offset and this noise only.
+
+    Parameters
+    ----------
+    seeds : sequence of int
+        One per twin (the run seeds).
+    n_joints : int
+    counts_per_rev : float
+        Its resolution (counts per joint revolution, > 0).
+    offset : float
+        Mounting-offset bound (rad, >= 0).
+    noise : float
+        Noise standard deviation (counts, >= 0).
+    """
+
+    def __init__(
+        self,
+        seeds: Sequence[int],
+        n_joints: int,
+        *,
+        counts_per_rev: float,
+        offset: float,
+        noise: float,
+    ) -> None:
+        self.rngs = [np.random.default_rng([int(s), 26]) for s in seeds]
+        self.res = 2.0 * np.pi / float(counts_per_rev)
+        self.noise = float(noise) * self.res
+        self.offset = np.array([r.uniform(-offset, offset, n_joints) for r in self.rngs])
+
+    def read(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(nsim, n_joints)`` true joint angles (rad) -> the angles it reports (rad)."""
+        x = np.asarray(q, dtype=float) + self.offset
+        if self.noise > 0:
+            nj = self.offset.shape[1]
+            x = x + np.stack([r.normal(0.0, self.noise, nj) for r in self.rngs])
+        return np.floor(x / self.res) * self.res
