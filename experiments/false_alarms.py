@@ -8,6 +8,8 @@ The margin of a check is the largest value / threshold it saw while armed
 Usage (the README's table)::
 
     python -m experiments.false_alarms --duration 7 --seeds 3
+    python -m experiments.false_alarms --duration 7 --seeds 3 \\
+        --supervisor '{"own_encoder_counts": 16384}'
 
 prints the markdown table: per controller and mode, the trips over the profiles' runs and the
 worst margin per check with the run that shows it.
@@ -16,6 +18,7 @@ worst margin per check with the run that shows it.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -24,8 +27,9 @@ import numpy as np
 
 from experiments.execute import execute
 from experiments.spec import RunSpec
+from twin.errors import ConfigError
 from twin.patient import PROFILES
-from twin.supervisor import CHECKS, supervisor_summary
+from twin.supervisor import CHECKS, SupervisorConfig, supervisor_summary
 
 __all__ = ["MODES", "false_alarm_rows", "false_alarm_specs", "false_alarm_table"]
 
@@ -118,11 +122,24 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.false_alarms", description=__doc__)
     ap.add_argument("--duration", type=float, default=7.0, help="run length, s (default 7)")
     ap.add_argument("--seeds", type=int, default=3, help="seeds per case (default 3)")
+    ap.add_argument(
+        "--supervisor",
+        default="{}",
+        help="the supervisor's settings as JSON (default '{}': its defaults), e.g. "
+        "'{\"own_encoder_counts\": 16384}' for its own encoder",
+    )
     args = ap.parse_args(argv)
     if not (args.duration > 0 and args.seeds >= 1):
         print("error: --duration must be > 0 s and --seeds >= 1", file=sys.stderr)
         return 2
-    rows = false_alarm_rows(false_alarm_specs(duration=args.duration, seeds=range(args.seeds)))
+    try:
+        settings = json.loads(args.supervisor)
+        SupervisorConfig.from_dict(settings)
+    except (json.JSONDecodeError, ConfigError) as exc:
+        print(f"error: --supervisor: {exc}", file=sys.stderr)
+        return 2
+    specs = false_alarm_specs(duration=args.duration, seeds=range(args.seeds), supervisor=settings)
+    rows = false_alarm_rows(specs)
     sys.stdout.write(false_alarm_table(rows))
     bad = sum(r["status"] != "ok" or r["tripped"] for r in rows)
     return 0 if bad == 0 else 1
