@@ -91,6 +91,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(cause: a robot fault stops shorted, category 1 for a late controller, a patient event "
         "yields: a force-limited damped hold while it lasts, then a controlled stop)",
     )
+    p.add_argument(
+        "--own-encoder",
+        type=float,
+        default=0.0,
+        metavar="COUNTS",
+        help="give the supervisor its own joint-side encoder of COUNTS counts per revolution "
+        "(supervisor.own_encoder_counts; default 0: it reads the controller's encoder)",
+    )
     p.add_argument("--backend", default="batch", choices=("inline", "batch", "processes", "dask"))
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (dask backend)")
     p.add_argument(
@@ -362,6 +370,7 @@ def _main(args: argparse.Namespace) -> int:
             "stop_category": args.stop_category,
             "stop0": args.stop0,
             "reaction": args.reaction,
+            **({"own_encoder_counts": args.own_encoder} if args.own_encoder else {}),
         },
     )
     specs = campaign_specs(campaign)  # refuses bad input before anything is written

@@ -356,7 +356,7 @@ def _emf_bad(s, par, ipar, fj, ij, w_emf_avg, trip, ratio):  # pragma: no cover 
 @numba.njit(cache=True)
 def _check_motion(s, q_path, q_cmd, par, ipar, pj, hist, ft, trip, ratio):  # pragma: no cover
     """Following error (against the commanded reference, twin.supervision.commanded), handle
-    speed of the robot-driven motion, envelope of twin ``s``: columns 7 to 9."""
+    speed of the robot-commanded motion, envelope of twin ``s``: columns 7 to 9."""
     qr, _, sr, count = _rings(ipar, hist)
     hq, nm, P = ipar[HQ], ipar[NM], par[PERIOD]
     a, b = ipar[JA], ipar[JB]

@@ -7,7 +7,7 @@ not the patient's:
   sent with the heartbeat): in the compliant therapy mode the admittance's shifted reference
   ``q_ref + J(q_ref)^-1 dx`` (:class:`controllers.admittance.AdmittanceController`), in the stiff
   position loop the path ``q_ref`` itself.  ``following_error = |q_cmd - q_meas|``.
-* the speed of robot-driven motion is the measured joint velocity minus the velocity of the
+* the speed of robot-commanded motion is the measured joint velocity minus the velocity of the
   admittance's shift ``s = q_cmd - q_ref`` (the patient-driven part: the robot yields to the
   hand's force), ``w_robot = w_enc - ds/dt``, through the Jacobian of the measured angles,
   ``v = |J(q_meas) w_robot|``.  The velocities are window means over ``speed_filter`` s
@@ -15,6 +15,8 @@ not the patient's:
   (a zero-mean oscillation of the hand about its path, 3-12 Hz) averages out over a window as
   long as its period (a 0.2 s mean passes 5 Hz at |sin(pi f T) / (pi f T)| = 0, 4 Hz at 0.23,
   3 Hz at 0.50), while a runaway's speed, of one sign, passes with a delay of half the window.
+  (Not the run's own judgement of the speed limit, :func:`twin.safety.robot_driven_handle_speed`,
+  "robot-driven": the true speed where the motors deliver power; the supervisor sees no truth.)
 
 The arithmetic runs in the supervisor's compiled instant (:func:`twin.supervisor_kernel.instant`):
 per twin and joint, a ring of the last ``n + 1`` supervisor instants of ``q_meas`` and of the
