@@ -1034,10 +1034,11 @@ def test_the_yield_springs_back_to_where_it_tripped(F: float) -> None:
 
 
 # ------------------------------------------------------------------- its own encoder
-@pytest.mark.parametrize(("d", "trips"), [(0.0201, True), (0.0199, False)])
+@pytest.mark.parametrize(("d", "trips"), [(0.0101, True), (0.0099, False)])
 def test_encoder_disagreement_boundary_and_persistence(d: float, trips: bool) -> None:
     """The controller's encoder at POSE, the joint (its own encoder) at POSE + d on q12 from T0:
-    a trip after ``persist`` (3 instants) when d > encoder_disagreement_max = 0.02 rad."""
+    a trip after ``persist`` (3 instants) when d > encoder_disagreement_max = 0.01 rad."""
+    assert DEFAULT.encoder_disagreement_max == 0.01
     script = Script(q_true=after(T0, POSE + np.array([0.0, d]), POSE))
     tr = run(only(**OWN), script)
     if trips:
@@ -1047,7 +1048,7 @@ def test_encoder_disagreement_boundary_and_persistence(d: float, trips: bool) ->
     else:
         assert tr.trip() == (None, None)
         worst = tr.sup.worst[0, CHECKS.index("encoder_disagreement")]
-        assert worst == pytest.approx(0.0199 / 0.02, abs=1e-4)
+        assert worst == pytest.approx(0.0099 / 0.01, abs=1e-4)
 
 
 def test_the_checks_read_its_own_encoder_when_it_has_one() -> None:

@@ -190,7 +190,9 @@ class SupervisorConfig:
     own_encoder_counts: float = 0.0
     own_encoder_offset: float = 0.002
     own_encoder_noise: float = 0.5
-    encoder_disagreement_max: float = 0.02
+    #: 3 x the largest fault-free gap of the two encoders by construction: the offset bound
+    #: (2 mrad) + 4 sigma of the noise (0.77 mrad) + a count of each (0.38 + 0.10 mrad) = 3.3 mrad
+    encoder_disagreement_max: float = 0.01
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming ``supervisor.<key>`` on a value it cannot mean."""
