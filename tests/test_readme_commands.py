@@ -114,7 +114,8 @@ ONCE: set[tuple[str, ...]] = {
 #: with that status: the README says why beside each (experiments/outcome.py).
 EXPECTED_EXIT: dict[str, int] = {
     '"kind": "driver_stuck"': 3,  # the stuck bridge's full-scale PWM passes the saturation limit
-    # the README: no trip, exit 3 all the same (the tremor moves the handle past 0.25 m/s)
+    # the README: no trip, exit 3 all the same (the position loop drives the trembling hand
+    # past 0.25 m/s: robot_driven_speed)
     "--patient tremor --supervisor": 3,
     # the README: a decay rate no gain reaches is refused with its margin (i26)
     "tune lmi --joint q1 --decay 0.5 --u-max 1": 2,
