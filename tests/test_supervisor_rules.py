@@ -1083,3 +1083,14 @@ def test_its_own_encoder_has_its_resolution_offset_and_noise_seeded() -> None:
     assert not np.allclose(cs.offset, a.offset)
     ideal = OwnEncoder([3], 1, counts_per_rev=16384.0, offset=0.0, noise=0.0)
     assert ideal.read(np.array([[10.5 * res]]))[0, 0] == pytest.approx(10 * res)
+
+
+def test_encoder_disagreement_exactly_at_the_tolerance_does_not_trip() -> None:
+    """A dyadic resolution (2^-20 rad) and tolerance (2^-7 rad): the gap is exactly the
+    tolerance, not more than it; one count more trips."""
+    res, tol = 2.0**-20, 2.0**-7
+    own_q = np.floor(POSE / res) * res  # what its own encoder reads of POSE, exactly
+    settings = {**OWN, "own_encoder_counts": 2 * np.pi / res, "encoder_disagreement_max": tol}
+    for extra, check in ((0.0, None), (res, "encoder_disagreement")):
+        ctrl = after(T0, own_q + np.array([0.0, tol + extra]), own_q)
+        assert run(only(**settings), Script(q=ctrl, q_true=lambda t: POSE)).trip()[1] == check
