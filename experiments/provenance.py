@@ -10,7 +10,9 @@ shipped parameter files, and the two fingerprints here:
   A file's name is its path relative to the package root (the folder holding ``models`` and
   ``experiments``), so the same model in another clone or folder has the same fingerprint (a
   results folder moved between clones resumes).  Re-read when a file's modification time or size
-  changes (an edit inside one process is seen), otherwise cached.
+  changes (an edit inside one process is seen), otherwise cached; the folders are walked again
+  when one of their directories changes (a file added or removed), otherwise a stat per file
+  and directory is all a call costs.
 * :func:`code_fingerprint` -- the package version and SHA-256 over the package's source and data
   files (``twin``, ``controllers``, ``identification``, ``experiments``: ``.py``, ``.json``,
   ``.csv``, ``.in``, ``.toml``), computed once per process.
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import os
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -41,17 +44,47 @@ _MODEL_SUFFIXES = (".xml", ".stl", ".obj", ".msh", ".png")
 _ROOT = Path(__file__).resolve().parents[1]
 
 
-def _model_files() -> list[Path]:
-    """Every model file a plant may compile (the scene folders and the arm's), sorted."""
-
-    folders = sorted(
-        {Path(p).resolve().parent for p in models.SCENES.values()}
-        | {Path(ARM_MODEL).resolve().parent}
+@functools.cache
+def _model_folders() -> tuple[Path, ...]:
+    """The folders of the scenes and of the arm (constants of the package), sorted."""
+    return tuple(
+        sorted(
+            {Path(p).resolve().parent for p in models.SCENES.values()}
+            | {Path(ARM_MODEL).resolve().parent}
+        )
     )
-    files: list[Path] = []
-    for folder in folders:
-        files += sorted(p for p in folder.rglob("*") if p.suffix.lower() in _MODEL_SUFFIXES)
-    return files
+
+
+#: The last walk of the model folders: ``((directory, mtime_ns), ...)`` of every directory it
+#: went through, and the model files it found.
+_walk: tuple[tuple[tuple[str, int], ...], list[Path]] = ((), [])
+
+
+def _walked_dirs() -> tuple[tuple[str, int], ...] | None:
+    """The last walk's directories with their modification times now; None if one is gone."""
+    try:
+        return tuple((d, os.stat(d).st_mtime_ns) for d, _ in _walk[0])
+    except OSError:
+        return None
+
+
+def _model_files() -> list[Path]:
+    """Every model file a plant may compile (the scene folders and the arm's), sorted.
+
+    The folders are walked again only when one of their directories changed (a file added,
+    removed or renamed changes its directory's modification time), else the last walk's list
+    is returned: a stat per directory instead of a walk per call (a spec's hash asks for it)."""
+    global _walk
+    if not _walk[0] or _walked_dirs() != _walk[0]:
+        files: list[Path] = []
+        dirs: list[tuple[str, int]] = []
+        for folder in _model_folders():
+            for here, subdirs, _files in os.walk(folder):
+                subdirs.sort()
+                dirs.append((here, os.stat(here).st_mtime_ns))
+            files += sorted(p for p in folder.rglob("*") if p.suffix.lower() in _MODEL_SUFFIXES)
+        _walk = (tuple(dirs), files)
+    return list(_walk[1])
 
 
 def _name(path: Path, root: Path) -> str:

@@ -43,3 +43,29 @@ def test_the_same_model_in_another_folder_has_the_same_fingerprint(tmp_path, mon
         robot = next(c for c in copies if c.name == "robot.xml")
         robot.write_text(robot.read_text() + "<!-- edited -->\n")
         assert provenance.model_fingerprint() != real
+
+
+def test_a_model_file_added_or_edited_inside_one_process_is_seen(tmp_path, monkeypatch):
+    """The walk of the model folders is kept between calls, but a file added to a folder (or
+    to a sub-folder), edited or removed changes the fingerprint at the next call, and an
+    untouched folder keeps it: a SHA-256 built here over the files present each time."""
+    folder = tmp_path / "models" / "robot"
+    (folder / "assets").mkdir(parents=True)
+    (folder / "robot.xml").write_text("<mujoco/>")
+    monkeypatch.setattr(provenance, "_ROOT", tmp_path)
+    monkeypatch.setattr(provenance, "_model_folders", lambda: (folder,))
+    monkeypatch.setattr(provenance, "_walk", ((), []))
+
+    def expected() -> str:
+        h = hashlib.sha256()
+        for p in sorted(p for p in folder.rglob("*") if p.suffix in (".xml", ".stl")):
+            h.update(p.relative_to(tmp_path).as_posix().encode() + b"\0" + p.read_bytes() + b"\0")
+        return h.hexdigest()[:16]
+
+    first = provenance.model_fingerprint()
+    assert first == expected() and provenance.model_fingerprint() == first
+    (folder / "assets" / "part.stl").write_bytes(b"solid part")
+    second = provenance.model_fingerprint()
+    assert second == expected() != first
+    (folder / "assets" / "part.stl").unlink()
+    assert provenance.model_fingerprint() == first
