@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -40,9 +41,7 @@ from twin.driver import (
     drive_voltage,
     driver_columns,
     is_saturated,
-    pwm_to_voltage,
 )
-from twin.encoder import quantize
 from twin.errors import ConfigError, ModelError, SimulationError
 from twin.kinematics import forward, passive_angles
 from twin.patient import arm_angles, patient_channels, sensor_force, stretch_velocity
@@ -453,12 +452,20 @@ class BatchedPlant:
             ),
         )
         self._motor = MotorArrays.of(self.configs)
-        # twins grouped by encoder resolution and by driver, so each group is one numpy call
-        self._cpr_groups = _groups([int(c.encoder.counts_per_rev) for c in self.configs])
+        # the driver the fault path's law needs (one shared config, or columns per twin)
         self._driver = driver_columns([c.driver for c in self.configs])
         # per twin and joint: encoder sign and motor mounting (twin.config direction_<joint>)
         self._enc_dir = np.stack([c.encoder.direction(self.joint_names) for c in self.configs])
         self._drv_dir = np.stack([c.driver.direction(self.joint_names) for c in self.configs])
+        # the same values per twin as the compiled latch and encoder read them (twin.step_kernel)
+        drivers = [c.driver for c in self.configs]
+        self._drive_cols = tuple(
+            np.array([float(getattr(d, k)) for d in drivers])
+            for k in ("supply_voltage", "pwm_max", "deadzone")
+        )
+        self._resolution = np.array(
+            [_resolution(int(c.encoder.counts_per_rev)) for c in self.configs]
+        )
         self._pwm = np.zeros((self.nsim, len(self.joint_names)))
         self._reader: Any = None  # ChannelReader, built on the first readouts()
         # the drive's state per twin (faults and a supervisor's stop; see set_drive)
@@ -635,13 +642,9 @@ class BatchedPlant:
 
     def measure(self) -> NDArray[np.float64]:
         """Encoder angles (rad), shape (nsim, n_joints)."""
-        q = self._enc_dir * self._qpos[:, self.index.qadr]
-        if len(self._cpr_groups) == 1:  # one resolution for all twins
-            return quantize(q, self._cpr_groups[0][0])
-        out = np.empty_like(q)
-        for cpr, rows in self._cpr_groups:
-            out[rows] = quantize(q[rows], cpr)
-        return out
+        return _kernels().encoder_angles(  # quantize(direction * q), twin by twin
+            self._qpos, self.index.qadr, self._enc_dir, self._resolution
+        )
 
     def joint_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """True angles (rad) and velocities (rad/s) of the actuated joints, shape
@@ -656,6 +659,11 @@ class BatchedPlant:
     def apply(self, pwm: ArrayLike) -> None:
         """Latch PWM commands (counts), shape (nsim, n_joints) or (n_joints,) for all twins."""
         u = np.asarray(pwm, dtype=float)
+        if u.shape == self._pwm_in.shape and self._healthy:  # one compiled pass
+            self._forward_done = False
+            if not self._latch_law(u):
+                raise ValueError(f"PWM command must be finite, got {u}")
+            return
         if not math.isfinite(u.sum()) and not np.all(np.isfinite(u)):  # one sum first
             raise ValueError(f"PWM command must be finite, got {u}")
         try:
@@ -667,15 +675,30 @@ class BatchedPlant:
             ) from None
         self._latch()
 
+    def _latch_law(self, u: NDArray[np.float64]) -> bool:
+        """The healthy driver's law (:func:`twin.driver.pwm_to_voltage`, exactly) of commands
+        ``u`` (nsim, n_joints) latched into the drive and the motors' controls; False (nothing
+        written) if a command is not finite."""
+        return bool(
+            _kernels().latch(
+                u,
+                self._pwm_in,
+                self._pwm,
+                self._ctrl,
+                self.index.actuators,
+                self._drv_dir,
+                *self._drive_cols,
+            )
+        )
+
     def _latch(self) -> None:
         self._forward_done = False
         if self._healthy:  # no drive fault: the law alone (drive_voltage's result, exactly)
-            self._pwm[:] = self._pwm_in
-            volts = pwm_to_voltage(self._pwm_in, self._driver)
-        else:
-            self._pwm[:], volts = drive_voltage(
-                self._pwm_in, self._stuck, self._supply, self._mode, self._driver
-            )
+            self._latch_law(self._pwm_in)
+            return
+        self._pwm[:], volts = drive_voltage(
+            self._pwm_in, self._stuck, self._supply, self._mode, self._driver
+        )
         self._ctrl[:, self.index.actuators] = self._drv_dir * volts  # motor mounting
 
     # ------------------------------------------------------------------ faults and stops
@@ -785,6 +808,8 @@ class BatchedPlant:
             except mjbatch.SimulationError as exc:
                 raise SimulationError(f"twins {list(exc.ids)} failed: {exc}") from exc
         counts = self._warning_counts()
+        if _kernels().state_check(counts, self._seen, self._qpos, self._qvel) == 0:
+            return  # no new warning, a finite state (one compiled pass; else say which)
         if (counts != self._seen).any():
             grew = np.flatnonzero(counts > self._seen)
             self._seen[:] = counts
@@ -921,16 +946,16 @@ class BatchedPlant:
         )
 
 
-def _groups(values: list[Any]) -> list[tuple[Any, NDArray[np.intp] | slice]]:
-    """``[(value, rows)]`` of equal values (a slice over all rows when they are all equal)."""
-    if all(v == values[0] for v in values):
-        return [(values[0], slice(None))]
-    out: list[tuple[Any, list[int]]] = []
-    for i, v in enumerate(values):
-        for value, rows in out:
-            if value == v:
-                rows.append(i)
-                break
-        else:
-            out.append((v, [i]))
-    return [(v, np.array(rows)) for v, rows in out]
+@functools.cache
+def _kernels() -> Any:
+    """The compiled latch, encoder and state check (:mod:`twin.step_kernel`), imported on first
+    use: numba's import is not paid by a process that only poses a plant."""
+    from twin import step_kernel
+
+    return step_kernel
+
+
+def _resolution(counts_per_rev: int) -> float:
+    """An encoder's resolution (rad per count), as :func:`twin.encoder.quantize` computes it;
+    0 for an ideal encoder (``counts_per_rev`` 0: the angle unchanged)."""
+    return 0.0 if counts_per_rev == 0 else 2.0 * np.pi / counts_per_rev
