@@ -333,6 +333,8 @@ class TrackingPDC:
         #: per element: θ(k−1), r(k−1), u(k−1), z(k) (deg, counts, deg·ticks), updated in place
         self._state: NDArray[np.float64] | None = None
         self._previews: BlockPreview | None = None
+        #: the preview's block of ticks (rad) and its r(k+1) (deg) and r'(k) (deg/s), rows of ticks
+        self._block: tuple[NDArray[np.float64], ...] | None = None
         self.fallback = 0  # ticks x joints x twins where the TS map was not invertible
         self.ticks = 0
 
@@ -350,9 +352,17 @@ class TrackingPDC:
         pv = self._previews
         if pv is None or pv.reference is not self.reference:
             pv = self._previews = BlockPreview(self.reference, self.Ts, self.joint)
-        q0, q1 = pv.around(t)
-        q0, q1 = rad_to_deg(q0), rad_to_deg(q1)
-        return q1, (q1 - q0) / (2 * self.Ts)  # r(k+1) (deg), r'(k) (deg/s)
+        block_at = getattr(pv, "block_at", None)
+        at = block_at(t) if block_at is not None else None
+        if at is None:  # off the tick grid, or a preview without blocks (a shifted one)
+            q0, q1 = pv.around(t)
+            q0, q1 = rad_to_deg(q0), rad_to_deg(q1)
+            return q1, (q1 - q0) / (2 * self.Ts)  # r(k+1) (deg), r'(k) (deg/s)
+        q, j = at  # the same element-wise formulas, once per block of ticks
+        if self._block is None or self._block[0] is not q:
+            q0, q1 = rad_to_deg(q[0]), rad_to_deg(q[1])
+            self._block = (q, q1, (q1 - q0) / (2 * self.Ts))
+        return self._block[1][j], self._block[2][j]
 
     def compute(
         self, t: float, measurement: NDArray[np.float64], reference: NDArray[np.float64]

@@ -259,13 +259,15 @@ class ClosedLoop:
                 self._q_meas = np.empty((self.n, *np.shape(y)))
             self._q_meas[k] = y
             u = self.controller.compute(tk, y, self.q_ref[k])
-            if not math.isfinite(np.sum(u)) and not np.all(np.isfinite(u)):  # one sum first
+            plain = type(u) is np.ndarray and u.dtype == np.float64  # the usual: no conversion
+            total = u.sum() if plain else np.sum(u)
+            if not math.isfinite(total) and not np.all(np.isfinite(u)):  # one sum first
                 raise SimulationError(f"controller returned a non-finite command {u} at t = {tk} s")
             if not stages:
                 plant.apply(u)
                 values: Mapping[str, ArrayLike] = plant.readouts()
             else:
-                u_ctrl = np.array(u, dtype=float)
+                u_ctrl = u.copy() if plain else np.array(u, dtype=float)
                 for st in self._commanding:
                     u = st.command(k, tk, y, u)
                 latch, marks = segments(self._timed, k, self.nstep)

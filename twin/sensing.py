@@ -90,7 +90,8 @@ class EncoderNoise(TickStage):
     def measure(self, k: int, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """The measured angles with this sample's extra counts (rad), in ``y``'s shape."""
         assert self._offsets is not None, "reset() first"
-        return y + self._offsets[k].reshape(np.shape(y))
+        off = self._offsets[k]
+        return y + (off if off.shape == np.shape(y) else off.reshape(np.shape(y)))
 
     def meta(self) -> Mapping[str, Any]:
         """Standard deviations (counts) and seeds."""
@@ -200,10 +201,10 @@ class ComputeDelay(TickStage):
     def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
         """Latch the new duty of the twins whose delay ends at substep ``j``."""
         assert self._latch is not None and self._new is not None
-        due = self._latch[k] == j
-        if due.all():  # every twin now (always so for one twin)
+        if len(self._marks[k]) == 1:  # every twin latches at this one substep (one twin: always)
             plant.apply(self._new)
             return
+        due = self._latch[k] == j
         # the others keep what their driver holds (a stage may have latched a twin since t_k)
         held = plant.latched_command()  # type: ignore[attr-defined]
         rows = _rows(held, len(due)).copy()
