@@ -17,9 +17,15 @@ along the article's ellipse at Ts = 0.025 s, sensing stages at their defaults), 
            (the scene compiled once without textures, per case a model copy with its payload
            written and ``mj_setConst``), in full chunks of 256 (the sweep's first chunks of a
            group is smaller, :data:`experiments.execute.FIRST_CHUNK`; 10 000 cases: in
-           the sweep's own chunks, interleaved), replaying the voltages the
-           sweep applied (one write of ``ctrl`` and ``step(nstep)`` per tick): no controller, no
-           read-outs, no metrics, no store.  Build included.
+           the sweep's own chunks, interleaved), replaying the sweep's physics: the voltages
+           it applied, each tick's new command latched at the substep its computation delay
+           ends, twin by twin (``step`` up to each distinct latch substep, ``ctrl`` written,
+           ``step`` on: what any ``mujoco.batch`` replay of this physics must do); no
+           controller, no read-outs, no metrics, no store.  Build included.  Checked: the replay
+           reproduces the sweep's recorded joint angles bit for bit at every tick.  Printed
+           beside it, ``tick-start V``: one ``step(nstep)`` per tick with the tick's first
+           voltage (the same number of steps, not the same trajectory: what the delayed latch
+           costs the stepping).
 * processes the same cases on the process backend (``--workers``, pool start included).
 
 Throughput in cases/s and physics steps/s, each variant as a fraction of raw (raw wall / wall);
@@ -29,10 +35,11 @@ right after the sweep's chunk, so a change of the machine's load hits both alike
 ``--mc N`` (``rehabtwin sweep --preset robustness --mc N``'s cases: N drawn twins x pid, pdc,
 two ellipse laps, every drawn value different per twin, sensing and delay included): the batch
 backend against the physics floor, the raw ``mujoco.batch`` replay of the same twins' models (as
-``BatchedPlant`` builds them) and tick-start voltages (one ``step(nstep)`` per tick, no delayed
-latch: the same number of steps).  Printed per case: wall and CPU (all threads, less sensitive
-to a shared machine) ms, and the extrapolation to the preset's 10 000 draws x 2 controllers on
-this machine's CPUs from the CPU time (cases x CPU per case / CPUs: perfect use of every core).
+``BatchedPlant`` builds them) and of the sweep's physics (its voltages, latched at each twin's
+delay substep; checked bit for bit against the recorded angles).  Printed per case: wall and
+CPU (all threads, less sensitive to a shared machine) ms, and the extrapolation to the preset's
+10 000 draws x 2 controllers on this machine's CPUs from the CPU time (cases x CPU per case /
+CPUs: perfect use of every core).
 
 Worker start-up: a fresh interpreter (``python -c``) until it can run a task (``import
 experiments.execute``), and until its first case is done (a pdc case: the compiled kernels load
@@ -68,10 +75,65 @@ from twin.kinematics import passive_angles
 from twin.loop import steps_per_tick
 
 TS = 0.025  # twin.constants.ARTICLE_TS_ASSUMED_S (the shipped gains hold only there)
+DT = TwinConfig().physics.timestep  # the cases' physics step (the default twin)
 
 #: CPU s (this process, all threads) of the last :func:`sweep` and :func:`raw` calls.
 SWEEP_CPU = [0.0]
 RAW_CPU = [0.0]
+#: The joint angles (rad) the last :func:`sweep` recorded per chunk, (ticks, nsim, n_joints),
+#: and whether the last :func:`raw` replay reproduced them bit for bit at every tick.
+QREC: list[np.ndarray] = []
+RAW_SAME = [True]
+
+
+def latch_substeps(part: list[RunSpec], ticks: int, nstep: int, timestep: float) -> Any:
+    """(ticks, nsim) physics substeps at which each twin's new command latches: the sweep's
+    own :class:`twin.sensing.ComputeDelay` stage of these specs, drawn from their seeds (None
+    when they have no computation delay: each command latches at the tick)."""
+    from types import SimpleNamespace
+
+    from experiments.assemble import tick_stages
+    from twin.sensing import ComputeDelay
+
+    for stage in tick_stages(part):
+        if isinstance(stage, ComputeDelay):
+            view = SimpleNamespace(
+                plant=SimpleNamespace(timestep=timestep), nstep=nstep, n=ticks, Ts=part[0].Ts
+            )
+            stage.reset(view)
+            return stage.latch_substeps
+    return None
+
+
+def replay(
+    b: Any, act: Any, qadr: Any, v: np.ndarray, latch: Any, nstep: int, same: bool
+) -> np.ndarray:
+    """Step the batch ``b`` through the voltages ``v`` (ticks, nsim, n_motors) the sweep
+    recorded at each tick's start; returns the joint angles at each tick's start.
+
+    ``same`` (and ``latch`` given): the same physics as the sweep's, the command computed at
+    tick ``k`` latched at its substep ``latch[k]`` (the voltage recorded at ``k + 1``), twin by
+    twin, as the sweep's delay stage does (``mujoco.batch`` steps every twin alike, so the tick is
+    cut at each distinct latch substep); else one ``step(nstep)`` per tick with the tick-start
+    voltage (no delayed latch: the same number of steps, not the same trajectory)."""
+    qpos, ctrl = b.bind("qpos"), b.bind("ctrl")
+    q = np.empty((len(v), *qpos[:, qadr].shape))
+    cols = np.asarray(act)
+    for k, vt in enumerate(v):
+        q[k] = qpos[:, qadr]
+        ctrl[:, cols] = vt
+        if not same or latch is None or k + 1 == len(v):
+            b.step(nstep=nstep)
+            continue
+        done = 0
+        for j in np.unique(latch[k]):
+            if j > done:
+                b.step(nstep=int(j) - done)
+                done = int(j)
+            rows = np.flatnonzero(latch[k] == j)
+            ctrl[np.ix_(rows, cols)] = v[k + 1][rows]
+        b.step(nstep=nstep - done)
+    return q
 
 
 def specs(n: int, duration: float, controller: str) -> list[RunSpec]:
@@ -112,6 +174,7 @@ def sweep(
     """
     parts: list[list[RunSpec]] = []
     volts, q0 = [], []
+    QREC.clear()
     with tempfile.TemporaryDirectory() as tmp:
         store = ResultStore(tmp)
         t0, c0 = time.perf_counter(), time.process_time()
@@ -125,12 +188,14 @@ def sweep(
                 parts.append([r.spec for r in results])
                 volts.append(np.stack([r.record["voltage"] for r in results], axis=1))
                 q0.append(np.stack([r.record["q"][0] for r in results]))
+                QREC.append(np.stack([r.record["q"] for r in results], axis=1))
                 for r in results:
                     r.record = None
                 if on_chunk is not None:
                     t1, c1 = time.perf_counter(), time.process_time()
                     so_far = (t1 - t0 - excluded, c1 - c0 - excluded_cpu)
                     on_chunk(parts.pop(), volts.pop(), q0.pop(), *so_far)
+                    QREC.pop()
                     excluded += time.perf_counter() - t1
                     excluded_cpu += time.process_time() - c1
         wall = time.perf_counter() - t0 - excluded
@@ -144,11 +209,15 @@ def raw(
     q0: list[np.ndarray],
     base: mujoco.MjModel | None = None,
     rechunk: bool = False,
+    same: bool = True,
+    qrec: list[np.ndarray] | None = None,
 ) -> float:
     """Wall s of the physics of the same cases, built and stepped the cheapest raw way (the
     scene compiled here, or ``base``: compiled once before, as the sweep's template is), in
     the sweep's chunks (``parts``), or with ``rechunk`` in full chunks of ``BATCH_CHUNK`` (the
-    best alternative: no small first chunks)."""
+    best alternative: no small first chunks).  ``same``: the same physics, each command
+    latched at the sweep's substep (:func:`replay`); ``qrec`` (the sweep's recorded angles per
+    chunk): :data:`RAW_SAME` says whether the replay reproduced them bit for bit."""
     if rechunk:
         flat = [s for part in parts for s in part]
         v_all, q_all = np.concatenate(volts, axis=1), np.concatenate(q0)
@@ -156,6 +225,14 @@ def raw(
         parts = [flat[i : i + BATCH_CHUNK] for i in cuts]
         volts = [v_all[:, i : i + BATCH_CHUNK] for i in cuts]
         q0 = [q_all[i : i + BATCH_CHUNK] for i in cuts]
+        if qrec is not None:
+            qr_all = np.concatenate(qrec, axis=1)
+            qrec = [qr_all[:, i : i + BATCH_CHUNK] for i in cuts]
+    latches = [
+        latch_substeps(part, len(v), steps_per_tick(TS, DT), DT)
+        for part, v in zip(parts, volts, strict=True)
+    ]
+    replayed = []
     t0, c0 = time.perf_counter(), time.process_time()
     if base is None:
         base = _physics_spec("coupled", TwinConfig()).compile()
@@ -167,7 +244,7 @@ def raw(
     qadr = [base.jnt_qposadr[base.joint(n).id] for n in ("q1", "q12")]
     pins = [base.jnt_qposadr[base.joint(n).id] for n in ("coupler_pin", "closing_pin")]
     act = [base.actuator(i).id for i in range(base.nu)]
-    for part, v, q in zip(parts, volts, q0, strict=True):
+    for part, v, q, latch in zip(parts, volts, q0, latches, strict=True):
         models = []
         for s in part:
             m = copy.copy(base)
@@ -177,15 +254,16 @@ def raw(
         b = mjbatch.Batch(base, nsim=len(part), nthread=0)
         b.set_models(models)
         b.reset(keyframe=key)
-        qpos, ctrl = b.bind("qpos"), b.bind("ctrl")
+        qpos = b.bind("qpos")
         qpos[:, qadr] = q
         qpos[:, pins] = passive_angles(q[:, 0], q[:, 1])  # the chain closed, as the twin starts
         b.forward()
-        for vt in v:
-            ctrl[:, act] = vt
-            b.step(nstep=nstep)
+        replayed.append(replay(b, act, qadr, v, latch, nstep, same))
     RAW_CPU[0] = time.process_time() - c0
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    if qrec is not None:
+        RAW_SAME[0] = all(np.array_equal(a, r) for a, r in zip(replayed, qrec, strict=True))
+    return wall
 
 
 def mc_cases(n: int) -> list[RunSpec]:
@@ -219,36 +297,36 @@ def mc_floor(n: int) -> dict[str, float]:
                 (
                     [r.spec for r in results],
                     np.stack([r.record["voltage"] for r in results], axis=1),
-                    np.stack([r.record["q"][0] for r in results]),
+                    np.stack([r.record["q"] for r in results], axis=1),
                 )
             )
             for r in results:
                 r.record = None
         t_sweep, c_sweep = time.perf_counter() - t0, time.process_time() - c0
     t_raw = c_raw = 0.0
-    for part, v, q in runs:
+    same = True
+    for part, v, qr in runs:
+        dt = part[0].twin_config().physics.timestep
+        latch = latch_substeps(part, len(v), steps_per_tick(TS, dt), dt)
         t0, c0 = time.perf_counter(), time.process_time()
         plant = build_plant(part)  # the twins' models, built as the sweep builds them
-        tpl = plant._template.layout
-        base, models = tpl.model, plant.models
-        nstep = steps_per_tick(TS, base.opt.timestep)
+        base, models = plant.template_model, plant.models
+        nstep = steps_per_tick(TS, plant.timestep)
         b = mjbatch.Batch(base, nsim=len(part), nthread=0)
         b.set_models(models)
         b.reset(keyframe=mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_KEY, "home"))
-        qpos, ctrl = b.bind("qpos"), b.bind("ctrl")
+        qpos = b.bind("qpos")
+        q = qr[0]
         qpos[:, plant.index.qadr] = q
         pins = passive_angles(q[:, 0], q[:, 1])
-        qpos[:, tpl.pins["coupler_pin"]], qpos[:, tpl.pins["closing_pin"]] = (
-            pins[:, 0],
-            pins[:, 1],
-        )
+        qpos[:, base.joint("coupler_pin").qposadr[0]] = pins[:, 0]
+        qpos[:, base.joint("closing_pin").qposadr[0]] = pins[:, 1]
         b.forward()
-        act = plant.index.actuators
-        for vt in v:
-            ctrl[:, act] = vt
-            b.step(nstep=nstep)
+        q_raw = replay(b, plant.index.actuators, plant.index.qadr, v, latch, nstep, True)
         t_raw += time.perf_counter() - t0
         c_raw += time.process_time() - c0
+        same &= bool(np.array_equal(q_raw, qr))
+    RAW_SAME[0] = same
     steps = sum(len(part) * len(v) * steps_per_tick(TS, 0.0005) for part, v, _ in runs)
     return {
         "cases": len(cases),
@@ -340,6 +418,7 @@ def print_mc(n: int) -> None:
             f"{r['raw_wall'] / wall:6.1%} of raw wall, {r['raw_cpu'] / cpu:6.1%} of raw CPU"
         )
     print(f"    specs of the cases  {r['specs_cpu'] / cases * 1e3:7.2f} ms CPU per case")
+    print(f"    the replay reproduced the sweep's joint angles bit for bit: {RAW_SAME[0]}")
     per = (r["sweep_cpu"] + r["specs_cpu"]) / cases
     floor = full * r["raw_cpu"] / cases / cpus / 60
     print(
@@ -398,9 +477,12 @@ def _time_streamed(n: int, args: argparse.Namespace) -> dict[str, list[float]]:
     raw_cpu = [time.process_time() - c0]
     done = [0]
 
-    def replay(part, v, q, wall, cpu, base=base):
-        raw_walls.append(raw([part], [v], [q], base=base))
+    same = [True]
+
+    def replay_chunk(part, v, q, wall, cpu, base=base):
+        raw_walls.append(raw([part], [v], [q], base=base, qrec=[QREC[-1]]))
         raw_cpu.append(RAW_CPU[0])
+        same[0] &= RAW_SAME[0]
         done[0] += len(part)
         print(  # running totals: a run cut short still says where it stood
             f"    {done[0]:6d} of {n} cases: sweep {wall:8.1f} s wall {cpu:8.1f} s CPU, raw "
@@ -411,8 +493,9 @@ def _time_streamed(n: int, args: argparse.Namespace) -> dict[str, list[float]]:
 
     stream = iter_specs(n, args.duration, args.controller)  # built as taken
     rss0 = peak_rss_mb()
-    walls["sweep"].append(sweep(stream, backend="batch", on_chunk=replay, total=n)[0])
+    walls["sweep"].append(sweep(stream, backend="batch", on_chunk=replay_chunk, total=n)[0])
     walls["raw"].append(sum(raw_walls))
+    walls["same"] = [float(same[0])]
     print(
         f"  {n} cases: peak resident {peak_rss_mb():.0f} MB (before them "
         f"{rss0:.0f} MB; specs built as the sweep takes them); CPU s (all threads): sweep "
@@ -433,17 +516,23 @@ def _time_cases(n: int, reps: int, args: argparse.Namespace) -> dict[str, list[f
     cases = specs(n, args.duration, args.controller)
     walls: dict[str, list[float]] = {
         "raw": [],
+        "tick_start": [],
         "sweep": [],
         "processes": [],
         "raw_cpu": [],
+        "tick_start_cpu": [],
         "sweep_cpu": [],
+        "same": [],
     }
     for rep in range(reps):
         wall, parts, volts, q0 = sweep(cases, backend="batch")
         walls["sweep"].append(wall)
         walls["sweep_cpu"].append(SWEEP_CPU[0])
-        walls["raw"].append(raw(parts, volts, q0, rechunk=True))
+        walls["raw"].append(raw(parts, volts, q0, rechunk=True, qrec=list(QREC)))
         walls["raw_cpu"].append(RAW_CPU[0])
+        walls["same"].append(float(RAW_SAME[0]))
+        walls["tick_start"].append(raw(parts, volts, q0, rechunk=True, same=False))
+        walls["tick_start_cpu"].append(RAW_CPU[0])
         if rep < max(1, reps - 1):
             walls["processes"].append(
                 sweep(cases, backend="processes", workers=args.workers, records=False)[0]
@@ -457,6 +546,7 @@ def _print_walls(n: int, reps: int, walls: dict[str, list[float]], *, steps: int
     print(f"  {n} cases ({reps} repeats; processes {len(walls['processes'])}):")
     ways = (
         ("raw mujoco.batch", "raw"),
+        ("raw, tick-start V", "tick_start"),
         ("sweep, batch", "sweep"),
         ("sweep, processes", "processes"),
     )
@@ -471,6 +561,13 @@ def _print_walls(n: int, reps: int, walls: dict[str, list[float]], *, steps: int
         print(
             f"    {name:17s} {wall:8.3f} s  {n / wall:9.1f} cases/s  "
             f"{steps / wall / 1e6:7.3f} M steps/s  {t_raw / wall:6.1%} of raw{cpu}"
+        )
+    if walls.get("same"):
+        print(
+            "    raw replays the sweep's physics (each command latched at its delay substep): "
+            f"the recorded joint angles reproduced bit for bit at every tick: "
+            f"{all(walls['same'])}; 'tick-start V': one step(nstep) per tick with the tick's "
+            "first voltage (the same steps, not the same trajectory: no delayed latch)"
         )
 
 

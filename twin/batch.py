@@ -537,6 +537,12 @@ class BatchedPlant:
 
     # ------------------------------------------------------------------ Plant protocol
     @property
+    def template_model(self) -> mujoco.MjModel:
+        """The compiled model every twin's model is a copy of (one structure: what a
+        ``mujoco.batch.Batch`` of these twins is built on)."""
+        return self._template.layout.model
+
+    @property
     def timestep(self) -> float:
         """Physics step (s)."""
         return float(self._template.layout.model.opt.timestep)

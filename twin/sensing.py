@@ -185,6 +185,14 @@ class ComputeDelay(TickStage):
         self._marks = [sorted(set(row)) for row in self._latch.tolist()]
         self._new = None
 
+    @property
+    def latch_substeps(self) -> NDArray[np.int64]:
+        """The physics substep at which each tick's new duty latches, per twin, shape
+        (ticks, nsim) (drawn at :meth:`reset`; a copy)."""
+        if self._latch is None:
+            raise RuntimeError("the latch substeps are drawn at reset(): reset the loop first")
+        return self._latch.copy()
+
     def command(
         self, k: int, t: float, y: NDArray[np.float64], u: NDArray[np.float64]
     ) -> NDArray[np.float64]:
