@@ -8,14 +8,18 @@ article's ellipse, built by :func:`experiments.running.build_parts` with the twi
 (:func:`~experiments.running.build_stages`: encoder noise, integer duty, computation delay at
 their defaults) and driven by :func:`twin.loop.run_closed_loop` (measure, stages, controller,
 driver, read-outs, record, validity check, 50 physics steps per tick at Ts = 0.025 s). The best
-alternative is the physics alone: the same compiled model replaying the voltages the loop
-applied, ``d.ctrl`` set and ``mj_step(m, d, 50)`` per tick and nothing else. The same
-comparison is made for the main job without the sensing stages (what they cost) and for the
-joint PID (``pid``) for reference. All variants run in this process, interleaved, so machine
-load hits them alike; times are this process's CPU time (``time.process_time``: fairer than
-wall time on a shared machine), medians over ``--repeats``; the load average is printed beside
-them. The ratio loop / raw is the cost of
-everything that is not physics (aim <= 1.3x for the main job and pid, issue 23); the
+alternative is the physics alone: the same compiled model replaying the loop's physics, the
+voltages it applied with each tick's new command latched at the substep its computation delay
+ended (``d.ctrl`` set, ``mj_step`` to the latch, ``d.ctrl`` set, ``mj_step`` on: 50 physics steps
+per tick) and nothing else; checked: the replay reproduces the loop's recorded joint angles bit
+for bit at every tick. The same comparison is made for the main job without the sensing stages
+(what they cost) and for the joint PID (``pid``) for reference. All variants run in this
+process, interleaved, so machine load hits them alike; times are this process's CPU time
+(``time.process_time``: fairer than wall time on a shared machine); the ratio printed is the
+median over ``--repeats`` of each repeat's loop / raw (a loop and its replay run back to back,
+so a change of the machine's speed between repeats cancels), with its quartiles; the load
+average is printed beside them. The ratio loop / raw is the cost of everything that is not
+physics (aim <= 1.3x for the main job and pid, issue 23); the
 controller's own cost per tick is printed beside it.
 """
 
@@ -34,6 +38,7 @@ from experiments.spec import RunSpec
 from twin.batch import BatchedPlant
 from twin.constants import ARTICLE_TS_ASSUMED_S as TS
 from twin.loop import run_closed_loop
+from twin.sensing import ComputeDelay
 
 
 def numpy_tick(controller: object) -> object:
@@ -56,17 +61,26 @@ def parts(spec: RunSpec, before: bool = False) -> tuple:
     return plant, numpy_tick(controller) if before else controller, reference
 
 
+def latches(stages: list) -> np.ndarray | None:
+    """The substeps at which each tick's command latched (the run's delay stage; (ticks,)),
+    or None without a computation delay (each command latches at its tick)."""
+    for st in stages:
+        if isinstance(st, ComputeDelay):
+            return st.latch_substeps[:, 0]
+    return None
+
+
 def bench_run(
     spec: RunSpec, stages: bool = True, before: bool = False
 ) -> tuple[float, np.ndarray, np.ndarray, object]:
-    """(CPU s of run_closed_loop, voltages applied per tick, q at t = 0, plant)."""
+    """(CPU s of run_closed_loop, its record, the latch substeps (or None), plant)."""
     plant, controller, reference = parts(spec, before)
     stages = build_stages(spec) if stages else []
     t0 = time.process_time()
     rec = run_closed_loop(
         plant, controller, reference, duration=spec.duration, Ts=spec.Ts, stages=stages
     )
-    return time.process_time() - t0, rec["voltage"], rec["q"][0], plant
+    return time.process_time() - t0, rec, latches(stages), plant
 
 
 def bench_controller(
@@ -81,16 +95,32 @@ def bench_controller(
     return time.process_time() - t0
 
 
-def bench_raw(plant, volts: np.ndarray, q0: np.ndarray, per_tick: int) -> float:
-    """The same physics: the loop's voltages replayed, ``mj_step(m, d, per_tick)`` per tick."""
+def bench_raw(plant, rec, latch: np.ndarray | None, per_tick: int) -> tuple[float, bool]:
+    """The same physics: the loop's voltages replayed (``rec["voltage"]``, at each tick's
+    start), each tick's new command latched at the substep its computation delay ended
+    (``latch``; the voltage recorded at the next tick): ``mj_step`` up to the latch, ``ctrl``
+    written, ``mj_step`` on (without a delay one ``mj_step(m, d, per_tick)`` per tick).  Returns
+    (CPU s, whether the replay reproduced the recorded joint angles bit for bit at every
+    tick: the same trajectory)."""
     m, d = plant.model, plant.data
-    plant.reset(q0)
-    act = plant.index.actuators
+    volts, q_rec = rec["voltage"], rec["q"]
+    plant.reset(q_rec[0])
+    act, qadr = plant.index.actuators, plant.index.qadr
+    q = np.empty_like(q_rec)
+    last = len(volts) - 1
     t0 = time.process_time()
-    for v in volts:
+    for k, v in enumerate(volts):
+        q[k] = d.qpos[qadr]
         d.ctrl[act] = v
-        mujoco.mj_step(m, d, per_tick)
-    return time.process_time() - t0
+        if latch is None or k == last:
+            mujoco.mj_step(m, d, per_tick)
+            continue
+        j = int(latch[k])
+        if j:
+            mujoco.mj_step(m, d, j)
+        d.ctrl[act] = volts[k + 1]
+        mujoco.mj_step(m, d, per_tick - j)
+    return time.process_time() - t0, bool(np.array_equal(q, q_rec))
 
 
 def bench_single(spec: RunSpec) -> tuple[float, float, bool]:
@@ -106,8 +136,8 @@ def bench_single(spec: RunSpec) -> tuple[float, float, bool]:
     again = assemble(spec).run()
     same = all(np.array_equal(rec[c], again[c], equal_nan=True) for c in rec.channels)
     per_tick = round(spec.Ts / loop.plant.timestep)
-    raw = bench_raw(loop.plant, rec["voltage"], rec["q"][0], per_tick)
-    return t_loop, raw, same
+    raw, replayed = bench_raw(loop.plant, rec, latches(list(loop.stages)), per_tick)
+    return t_loop, raw, same and replayed
 
 
 def bench_readouts(n: int = 2000) -> tuple[float, float]:
@@ -203,8 +233,9 @@ def main() -> None:
     if not args.only:
         bench_single(jobs["pid"].replace(duration=0.2))  # the batch's template and kernels too
     walls: dict[str, dict[str, list[float]]] = {
-        k: {"loop": [], "raw": [], "ctrl": []} for k in jobs
+        k: {"loop": [], "raw": [], "ctrl": [], "ratio": []} for k in jobs
     }
+    replayed = True
     nsteps = 0
     single: dict[str, list[float]] = {"batch1": [], "raw": []}
     identical = True
@@ -216,11 +247,14 @@ def main() -> None:
             identical &= same
         for name, spec in jobs.items():
             before = "before" in name
-            wall, volts, q0, plant = bench_run(spec, "no stages" not in name, before)
+            wall, rec, latch, plant = bench_run(spec, "no stages" not in name, before)
             per_tick = round(spec.Ts / plant.timestep)
-            nsteps = len(volts) * per_tick
+            nsteps = len(rec["voltage"]) * per_tick
+            raw, same = bench_raw(plant, rec, latch, per_tick)
+            replayed &= same
             walls[name]["loop"].append(wall)
-            walls[name]["raw"].append(bench_raw(plant, volts, q0, per_tick))
+            walls[name]["raw"].append(raw)
+            walls[name]["ratio"].append(wall / raw)
             rec = run_closed_loop(
                 *build_parts(spec), duration=spec.duration, Ts=spec.Ts, stages=build_stages(spec)
             )
@@ -233,12 +267,17 @@ def main() -> None:
     )
     for name, w in walls.items():
         loop, raw, ctrl = (statistics.median(w[k]) for k in ("loop", "raw", "ctrl"))
+        q1, q2, q3 = statistics.quantiles(w["ratio"], n=4) if len(w["ratio"]) > 1 else [0.0] * 3
         label = {"pdc": "main job (pdc)", "pid": "joint PID (pid)"}.get(name, name)
         print(
             f"  {label:24s} run_closed_loop {loop:7.3f} s  raw mj_step {raw:7.3f} s  "
-            f"ratio loop / raw = {loop / raw:5.2f}x  (controller {ctrl / ticks * 1e6:6.1f} us "
-            f"per tick, physics {raw / ticks * 1e6:6.1f} us per tick)"
+            f"ratio loop / raw = {q2:5.2f}x (quartiles {q1:4.2f}-{q3:4.2f}x)  (controller "
+            f"{ctrl / ticks * 1e6:6.1f} us per tick, physics {raw / ticks * 1e6:6.1f} us per tick)"
         )
+    print(
+        "  raw: the loop's voltages replayed, each command latched at its delay substep; the "
+        f"recorded joint angles reproduced bit for bit at every tick: {replayed}"
+    )
 
     print("load average (1, 5, 15 min) after: " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     if args.only:
