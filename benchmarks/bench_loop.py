@@ -28,6 +28,9 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 
 import mujoco
@@ -123,10 +126,85 @@ def bench_raw(plant, rec, latch: np.ndarray | None, per_tick: int) -> tuple[floa
     return time.process_time() - t0, bool(np.array_equal(q, q_rec))
 
 
-def bench_single(spec: RunSpec) -> tuple[float, float, bool]:
+#: The last commit with the former single-run plant, ``twin.plant.MujocoPlant`` (deleted by
+#: 7946875, when a single run became a batch of one): the single run "before", same run.
+BEFORE = "7946875^"
+
+#: The single run on the former plant, run by a fresh interpreter in that commit's tree: one warm
+#: run, one timed; prints its CPU s and saves the joint angles (argv: spec JSON, .npy path).
+BEFORE_RUN = """
+import sys, time
+import numpy as np
+from experiments.assemble import build_controller, tick_stages
+from experiments.spec import RunSpec
+from twin.loop import ClosedLoop
+from twin.plant import MujocoPlant
+
+spec = RunSpec.from_json(sys.argv[1])
+
+
+def run():
+    plant = MujocoPlant.from_scene("coupled", spec.shared_config())
+    ref = spec.build_reference()
+    loop = ClosedLoop(plant, build_controller(spec, plant=plant, reference=ref), ref,
+                      Ts=spec.Ts, duration=spec.duration, stages=tick_stages((spec,)),
+                      limits=spec.safety_limits())
+    t0 = time.process_time()
+    rec = loop.run()
+    return time.process_time() - t0, rec
+
+
+run()
+t, rec = run()
+np.save(sys.argv[2], rec["q"])
+print(t)
+"""
+
+
+def before_tree(rev: str, into: str) -> str | None:
+    """``rev``'s files extracted into the folder ``into`` (``git archive``), with today's
+    shipped gains files copied in (the gains are data: the same controller runs on the former
+    plant path); None, with a message, where git or the commit is not at hand."""
+    import shutil
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        tar = subprocess.run(
+            ["git", "-C", str(root), "archive", rev], check=True, capture_output=True
+        ).stdout
+        subprocess.run(["tar", "-x", "-C", into], input=tar, check=True)
+    except (OSError, subprocess.CalledProcessError) as exc:
+        print(f"  (the single run before, {rev}, skipped: {exc})")
+        return None
+    for f in (root / "controllers" / "data").glob("tuned_*.json"):
+        shutil.copy2(f, Path(into) / "controllers" / "data" / f.name)
+    return into
+
+
+def bench_before(tree: str, spec: RunSpec) -> tuple[float, np.ndarray]:
+    """(CPU s, joint angles) of ``spec``'s single run on the former plant, in ``tree``."""
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = str(Path(tmp) / "q.npy")
+        env = dict(os.environ, PYTHONPATH=tree)
+        done = subprocess.run(
+            [sys.executable, "-c", BEFORE_RUN, spec.to_json(), out],
+            check=True,
+            capture_output=True,
+            text=True,
+            env=env,
+            cwd=tree,
+        )
+        return float(done.stdout.split()[-1]), np.load(out)
+
+
+def bench_single(spec: RunSpec) -> tuple[float, float, bool, np.ndarray]:
     """A single run, built by the one assembly (a batch of one :class:`twin.batch.BatchedPlant`),
     and its physics alone: (CPU s of the loop, CPU s of raw ``mj_step`` replaying its voltages,
-    whether a second build of the same spec gives a bit-identical record)."""
+    whether a second build of the same spec gives a bit-identical record, its joint angles)."""
     from experiments.assemble import assemble
 
     loop = assemble(spec)
@@ -137,7 +215,7 @@ def bench_single(spec: RunSpec) -> tuple[float, float, bool]:
     same = all(np.array_equal(rec[c], again[c], equal_nan=True) for c in rec.channels)
     per_tick = round(spec.Ts / loop.plant.timestep)
     raw, replayed = bench_raw(loop.plant, rec, latches(list(loop.stages)), per_tick)
-    return t_loop, raw, same and replayed
+    return t_loop, raw, same and replayed, rec["q"]
 
 
 def bench_readouts(n: int = 2000) -> tuple[float, float]:
@@ -223,7 +301,13 @@ def main() -> None:
         choices=JOBS,
         help="these loop variants only, and not the single run, read-outs and build parts",
     )
+    parser.add_argument(
+        "--before",
+        default=BEFORE,
+        help=f"commit of the former single-run plant to time beside (default {BEFORE}; '' none)",
+    )
     args = parser.parse_args()
+    scratch = tempfile.TemporaryDirectory()
     jobs = {
         name: RunSpec(plant="coupled", controller=name.split(",")[0], Ts=TS, duration=args.duration)
         for name in (args.only or JOBS)
@@ -237,14 +321,24 @@ def main() -> None:
     }
     replayed = True
     nsteps = 0
-    single: dict[str, list[float]] = {"batch1": [], "raw": []}
-    identical = True
+    single: dict[str, list[float]] = {"batch1": [], "raw": [], "before": [], "ratio": []}
+    identical = same_before = True
+    tree = None
+    if not args.only and args.before:
+        tree = before_tree(args.before, scratch.name)
+        if tree is not None:
+            bench_before(tree, jobs["pid"].replace(duration=0.2))  # its kernels compiled once
     for _ in range(args.repeats):
         if not args.only:
-            t_batch1, t_raw, same = bench_single(jobs["pid"])
+            t_batch1, t_raw, same, q = bench_single(jobs["pid"])
             single["batch1"].append(t_batch1)
             single["raw"].append(t_raw)
             identical &= same
+            if tree is not None:
+                t_before, q_before = bench_before(tree, jobs["pid"])
+                single["before"].append(t_before)
+                single["ratio"].append(t_batch1 / t_before)
+                same_before &= bool(np.array_equal(q, q_before))
         for name, spec in jobs.items():
             before = "before" in name
             wall, rec, latch, plant = bench_run(spec, "no stages" not in name, before)
@@ -288,6 +382,14 @@ def main() -> None:
         f"raw mj_step {t_raw:7.3f} s, ratio {t_batch1 / t_raw:5.2f}x; a rebuild's record "
         f"bit-identical: {identical}"
     )
+    if single["before"]:
+        r = statistics.median(single["ratio"])
+        print(
+            f"  single run before ({args.before}: twin.plant.MujocoPlant, today's gains files; a "
+            f"fresh interpreter per repeat, CPU s of its loop): "
+            f"{statistics.median(single['before']):7.3f} s; batch of one / before = {r:5.2f}x "
+            f"(median of the repeats' pairs); joint angles bit-identical: {same_before}"
+        )
     rd, rd_np = bench_readouts()
     print(
         f"  read-outs per tick (mj_forward included): compiled {rd:6.1f} us, numpy formulas "
