@@ -2,7 +2,8 @@
 
 MuJoCo's ``dcmotor`` takes a terminal voltage; the article's controller outputs PWM counts.  The
 driver sits between them, in Python, because MuJoCo has no native PWM dead zone.  This module is
-the one driver law: :func:`pwm_to_voltage` (a healthy bridge) and :func:`drive_voltage` (the
+the one driver law: :func:`bridge_voltage` (one command), :func:`pwm_to_voltage` (a healthy
+bridge, element by element) and :func:`drive_voltage` (the
 same with a drive fault or a supervisor's stop layered on it) serve every plant, one twin or a
 batch of many, through :func:`driver_columns` (one driver, or one per twin as columns).
 """
@@ -24,6 +25,7 @@ __all__ = [
     "DRIVE_SHORT",
     "DriverColumns",
     "DriverLike",
+    "bridge_voltage",
     "drive_voltage",
     "driver_columns",
     "is_saturated",
@@ -76,12 +78,27 @@ def driver_columns(drivers: Sequence[DriverConfig]) -> DriverLike:
     return DriverColumns(col("supply_voltage"), col("pwm_max"), col("deadzone"))
 
 
-def pwm_to_voltage(pwm: ArrayLike, driver: DriverLike) -> NDArray[np.float64]:
-    """Terminal voltage for a PWM command.
+def bridge_voltage(u: float, supply: float, pwm_max: float, deadzone: float) -> float:
+    """The driver law for one command: the terminal voltage (V) of a PWM command ``u`` (counts).
 
     ``u`` is clipped to ``[-pwm_max, pwm_max]`` (saturation); inside ``|u| <= deadzone`` the bridge
-    stays off; above it the voltage rises linearly to the full supply at ``|u| = pwm_max``:
-    ``V = V_s sign(u) max(min(|u|, pwm_max) - deadzone, 0) / (pwm_max - deadzone)``.
+    stays off; above it the voltage rises linearly to the full ``supply`` (V) at ``|u| = pwm_max``:
+    ``V = supply sign(u) max(min(|u|, pwm_max) - deadzone, 0) / (pwm_max - deadzone)``.
+
+    Plain arithmetic on floats, the law's one definition: :func:`pwm_to_voltage` applies it
+    element by element, and the plant's compiled latch (:mod:`twin.step_kernel`) compiles it.
+    """
+    mag = max(min(abs(u), pwm_max) - deadzone, 0.0)  # min(|u|, pwm_max) = |clip(u, ±pwm_max)|
+    sign = 1.0 if u > 0.0 else (-1.0 if u < 0.0 else 0.0)
+    return supply * sign * (mag / (pwm_max - deadzone))
+
+
+#: :func:`bridge_voltage` over arrays (numpy broadcasting, element by element).
+_BRIDGE = np.frompyfunc(bridge_voltage, 4, 1)
+
+
+def pwm_to_voltage(pwm: ArrayLike, driver: DriverLike) -> NDArray[np.float64]:
+    """Terminal voltage for PWM commands: :func:`bridge_voltage` of each.
 
     Parameters
     ----------
@@ -97,9 +114,11 @@ def pwm_to_voltage(pwm: ArrayLike, driver: DriverLike) -> NDArray[np.float64]:
         Voltage in V, same shape as ``pwm``.
     """
     u = np.asarray(pwm, dtype=float)
-    # min(|u|, pwm_max) is |clip(u, -pwm_max, pwm_max)| exactly, and the sign is u's
-    mag = np.maximum(np.minimum(np.abs(u), driver.pwm_max) - driver.deadzone, 0.0)
-    return driver.supply_voltage * np.sign(u) * (mag / (driver.pwm_max - driver.deadzone))
+    with np.errstate(invalid="ignore"):  # a NaN command gives NaN, as the formula does
+        volts = np.asarray(
+            _BRIDGE(u, driver.supply_voltage, driver.pwm_max, driver.deadzone), dtype=float
+        )
+    return volts[()] if volts.ndim == 0 else volts  # a number for a number, as numpy's ufuncs
 
 
 def drive_voltage(

@@ -4,8 +4,9 @@ count, and the state check after stepping.
 Each function is the numpy formula it replaces written element by element in the same order of
 operations (IEEE arithmetic gives the same bits; tested equal in ``tests/test_step_kernel.py``):
 
-* :func:`latch` -- :func:`twin.driver.pwm_to_voltage` of the commands (no drive fault), written
-  into the motors' controls with their mounting sign: ``ctrl = dir * V``;
+* :func:`latch` -- the driver law of the commands (no drive fault; :func:`twin.driver.
+  bridge_voltage` compiled: the law's one definition), written into the motors' controls with
+  their mounting sign: ``ctrl = dir * V``;
 * :func:`encoder_angles` -- :func:`twin.encoder.quantize` of ``dir * qpos``;
 * :func:`state_check` -- MuJoCo's warning counters unchanged and every position and velocity
   finite (what :meth:`twin.batch.BatchedPlant.advance` checks after stepping).
@@ -22,7 +23,12 @@ import math
 import numba
 import numpy as np
 
+from twin.driver import bridge_voltage
+
 __all__ = ["encoder_angles", "latch", "state_check"]
+
+#: The driver law (:func:`twin.driver.bridge_voltage`, its one definition) compiled.
+_bridge = numba.njit(cache=True, inline="always")(bridge_voltage)
 
 
 @numba.njit(cache=True)
@@ -41,14 +47,12 @@ def latch(u, pwm_in, pwm, ctrl, actuators, direction, supply, pwm_max, deadzone)
             if not math.isfinite(u[i, j]):
                 return False
     for i in range(nsim):
-        full = pwm_max[i] - deadzone[i]
         for j in range(nj):
             x = u[i, j]
             pwm_in[i, j] = x
             pwm[i, j] = x
-            mag = max(min(abs(x), pwm_max[i]) - deadzone[i], 0.0)
-            sign = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
-            ctrl[i, actuators[j]] = direction[i, j] * (supply[i] * sign * (mag / full))
+            volts = _bridge(x, supply[i], pwm_max[i], deadzone[i])
+            ctrl[i, actuators[j]] = direction[i, j] * volts
     return True
 
 
