@@ -291,7 +291,7 @@ def bench_build(n: int = 20) -> tuple[float, float, float]:
 JOBS: tuple[str, ...] = ("pdc", "pdc, no stages", "pid", "pid, numpy tick (before)")
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--duration", type=float, default=60.0, help="s per run (default 60)")
@@ -306,53 +306,45 @@ def main() -> None:
         default=BEFORE,
         help=f"commit of the former single-run plant to time beside (default {BEFORE}; '' none)",
     )
-    args = parser.parse_args()
-    scratch = tempfile.TemporaryDirectory()
-    jobs = {
-        name: RunSpec(plant="coupled", controller=name.split(",")[0], Ts=TS, duration=args.duration)
-        for name in (args.only or JOBS)
-    }
-    for name, spec in jobs.items():  # warm: compiled kernels, TS model, caches
-        bench_run(spec.replace(duration=0.2), before="before" in name)
-    if not args.only:
-        bench_single(jobs["pid"].replace(duration=0.2))  # the batch's template and kernels too
-    walls: dict[str, dict[str, list[float]]] = {
-        k: {"loop": [], "raw": [], "ctrl": [], "ratio": []} for k in jobs
-    }
+    return parser.parse_args()
+
+
+def time_loops(jobs: dict[str, RunSpec]) -> tuple[dict[str, dict[str, float | list[float]]], bool]:
+    """One repeat of every loop variant, each run then replayed: appends to the variants'
+    CPU s (loop, raw, ratio, controller); returns whether every replay was bit-identical."""
     replayed = True
-    nsteps = 0
-    single: dict[str, list[float]] = {"batch1": [], "raw": [], "before": [], "ratio": []}
-    identical = same_before = True
-    tree = None
-    if not args.only and args.before:
-        tree = before_tree(args.before, scratch.name)
-        if tree is not None:
-            bench_before(tree, jobs["pid"].replace(duration=0.2))  # its kernels compiled once
-    for _ in range(args.repeats):
-        if not args.only:
-            t_batch1, t_raw, same, q = bench_single(jobs["pid"])
-            single["batch1"].append(t_batch1)
-            single["raw"].append(t_raw)
-            identical &= same
-            if tree is not None:
-                t_before, q_before = bench_before(tree, jobs["pid"])
-                single["before"].append(t_before)
-                single["ratio"].append(t_batch1 / t_before)
-                same_before &= bool(np.array_equal(q, q_before))
-        for name, spec in jobs.items():
-            before = "before" in name
-            wall, rec, latch, plant = bench_run(spec, "no stages" not in name, before)
-            per_tick = round(spec.Ts / plant.timestep)
-            nsteps = len(rec["voltage"]) * per_tick
-            raw, same = bench_raw(plant, rec, latch, per_tick)
-            replayed &= same
-            walls[name]["loop"].append(wall)
-            walls[name]["raw"].append(raw)
-            walls[name]["ratio"].append(wall / raw)
-            rec = run_closed_loop(
-                *build_parts(spec), duration=spec.duration, Ts=spec.Ts, stages=build_stages(spec)
-            )
-            walls[name]["ctrl"].append(bench_controller(spec, rec["q_meas"], rec["q_ref"], before))
+    out: dict[str, dict[str, float | list[float]]] = {}
+    for name, spec in jobs.items():
+        before = "before" in name
+        wall, rec, latch, plant = bench_run(spec, "no stages" not in name, before)
+        per_tick = round(spec.Ts / plant.timestep)
+        raw, same = bench_raw(plant, rec, latch, per_tick)
+        replayed &= same
+        rec = run_closed_loop(
+            *build_parts(spec), duration=spec.duration, Ts=spec.Ts, stages=build_stages(spec)
+        )
+        ctrl = bench_controller(spec, rec["q_meas"], rec["q_ref"], before)
+        out[name] = {"loop": wall, "raw": raw, "ratio": wall / raw, "ctrl": ctrl}
+        out[name]["steps"] = len(rec["voltage"]) * per_tick
+    return out, replayed
+
+
+def time_single(tree: str | None, spec: RunSpec, single: dict[str, list[float]]) -> bool:
+    """One repeat of the single run (and of the one before, in ``tree``): appends to
+    ``single``; returns whether a rebuild and the run before gave bit-identical records."""
+    t_batch1, t_raw, same, q = bench_single(spec)
+    single["batch1"].append(t_batch1)
+    single["raw"].append(t_raw)
+    if tree is not None:
+        t_before, q_before = bench_before(tree, spec)
+        single["before"].append(t_before)
+        single["ratio"].append(t_batch1 / t_before)
+        same &= bool(np.array_equal(q, q_before))
+    return same
+
+
+def print_loops(args: argparse.Namespace, walls: dict, nsteps: int, replayed: bool) -> None:
+    """The loop variants' medians and ratio quartiles."""
     ticks = round(args.duration / TS)
     print("load average (1, 5, 15 min): " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
     print(
@@ -372,15 +364,16 @@ def main() -> None:
         "  raw: the loop's voltages replayed, each command latched at its delay substep; the "
         f"recorded joint angles reproduced bit for bit at every tick: {replayed}"
     )
-
     print("load average (1, 5, 15 min) after: " + ", ".join(f"{x:.2f}" for x in os.getloadavg()))
-    if args.only:
-        return
+
+
+def print_single(args: argparse.Namespace, single: dict[str, list[float]], same: bool) -> None:
+    """The single run, the one before, the read-outs and the plant build."""
     t_batch1, t_raw = (statistics.median(single[k]) for k in ("batch1", "raw"))
     print(
         f"  single run (pid, stages; CPU s): the one assembly's batch of one {t_batch1:7.3f} s, "
         f"raw mj_step {t_raw:7.3f} s, ratio {t_batch1 / t_raw:5.2f}x; a rebuild's record "
-        f"bit-identical: {identical}"
+        f"and the run before bit-identical: {same}"
     )
     if single["before"]:
         r = statistics.median(single["ratio"])
@@ -388,7 +381,7 @@ def main() -> None:
             f"  single run before ({args.before}: twin.plant.MujocoPlant, today's gains files; a "
             f"fresh interpreter per repeat, CPU s of its loop): "
             f"{statistics.median(single['before']):7.3f} s; batch of one / before = {r:5.2f}x "
-            f"(median of the repeats' pairs); joint angles bit-identical: {same_before}"
+            f"(median of the repeats' pairs; joint angles compared bit for bit)"
         )
     rd, rd_np = bench_readouts()
     print(
@@ -400,6 +393,42 @@ def main() -> None:
         f"  plant build: config built before {hit:6.1f} ms, new config {miss:6.1f} ms; uncached "
         f"build (parse, compile, XML hash) {uncached:6.1f} ms"
     )
+
+
+def main() -> None:
+    args = parse_args()
+    scratch = tempfile.TemporaryDirectory()
+    jobs = {
+        name: RunSpec(plant="coupled", controller=name.split(",")[0], Ts=TS, duration=args.duration)
+        for name in (args.only or JOBS)
+    }
+    for name, spec in jobs.items():  # warm: compiled kernels, TS model, caches
+        bench_run(spec.replace(duration=0.2), before="before" in name)
+    if not args.only:
+        bench_single(jobs["pid"].replace(duration=0.2))  # the batch's template and kernels too
+    walls: dict[str, dict[str, list[float]]] = {
+        k: {"loop": [], "raw": [], "ctrl": [], "ratio": []} for k in jobs
+    }
+    single: dict[str, list[float]] = {"batch1": [], "raw": [], "before": [], "ratio": []}
+    replayed = identical = True
+    nsteps = 0
+    tree = None
+    if not args.only and args.before:
+        tree = before_tree(args.before, scratch.name)
+        if tree is not None:
+            bench_before(tree, jobs["pid"].replace(duration=0.2))  # its kernels compiled once
+    for _ in range(args.repeats):
+        if not args.only:
+            identical &= time_single(tree, jobs["pid"], single)
+        times, same = time_loops(jobs)
+        replayed &= same
+        for name, t in times.items():
+            nsteps = int(t.pop("steps"))  # type: ignore[call-overload]
+            for key, value in t.items():
+                walls[name][key].append(float(value))  # type: ignore[arg-type]
+    print_loops(args, walls, nsteps, replayed)
+    if not args.only:
+        print_single(args, single, identical)
 
 
 if __name__ == "__main__":
