@@ -783,18 +783,26 @@ class BatchedPlant:
     def drive_signals(self) -> dict[str, NDArray[np.float64]]:
         """Current (A), bus voltage (V) and output torque (N·m) per twin and motor, shape
         (nsim, n_motors) (:meth:`twin.batch.BatchedPlant.drive_signals`)."""
+        ix = self.index
+        bus = self._supply * self._drive_cols[0][:, None]  # the nominal supply of each twin
+        if ix.current is not None:  # the winding's current is a state: read it (no formulas)
+            current = self._act[:, ix.current]
+            return {
+                "current": current,
+                "supply_voltage": bus,
+                "motor_torque": self._motor.motor_constant * ix.gear * current,
+            }
         mc = motor_channels(
-            self.index,
+            ix,
             self._motor,
             qvel=self._qvel,
             act=self._act,
             ctrl=self._ctrl,
             open_=self._mode == DRIVE_OPEN,
         )
-        bus = np.array([float(c.driver.supply_voltage) for c in self.configs])[:, None]
         return {
             "current": mc["current"],
-            "supply_voltage": self._supply * bus,
+            "supply_voltage": bus,
             "motor_torque": mc["motor_torque"],
         }
 
