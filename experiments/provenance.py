@@ -44,26 +44,28 @@ _MODEL_SUFFIXES = (".xml", ".stl", ".obj", ".msh", ".png")
 _ROOT = Path(__file__).resolve().parents[1]
 
 
-@functools.cache
 def _model_folders() -> tuple[Path, ...]:
-    """The folders of the scenes and of the arm (constants of the package), sorted."""
-    return tuple(
-        sorted(
-            {Path(p).resolve().parent for p in models.SCENES.values()}
-            | {Path(ARM_MODEL).resolve().parent}
-        )
-    )
+    """The folders of the scenes and of the arm, sorted (:data:`models.SCENES` and
+    ``twin.config.ARM_MODEL`` read at each call: a caller may point a scene elsewhere)."""
+    return _resolved_folders((*map(str, models.SCENES.values()), str(ARM_MODEL)))
 
 
-#: The last walk of the model folders: ``((directory, mtime_ns), ...)`` of every directory it
-#: went through, and the model files it found.
-_walk: tuple[tuple[tuple[str, int], ...], list[Path]] = ((), [])
+@functools.lru_cache(maxsize=8)
+def _resolved_folders(paths: tuple[str, ...]) -> tuple[Path, ...]:
+    """The resolved parent folders of ``paths``, sorted (resolving costs a system call per part
+    of a path: once per set of paths)."""
+    return tuple(sorted({Path(p).resolve().parent for p in paths}))
+
+
+#: The last walk of the model folders: the folders, ``((directory, mtime_ns), ...)`` of every
+#: directory it went through, and the model files it found.
+_walk: tuple[tuple[Path, ...], tuple[tuple[str, int], ...], list[Path]] = ((), (), [])
 
 
 def _walked_dirs() -> tuple[tuple[str, int], ...] | None:
     """The last walk's directories with their modification times now; None if one is gone."""
     try:
-        return tuple((d, os.stat(d).st_mtime_ns) for d, _ in _walk[0])
+        return tuple((d, os.stat(d).st_mtime_ns) for d, _ in _walk[1])
     except OSError:
         return None
 
@@ -71,20 +73,22 @@ def _walked_dirs() -> tuple[tuple[str, int], ...] | None:
 def _model_files() -> list[Path]:
     """Every model file a plant may compile (the scene folders and the arm's), sorted.
 
-    The folders are walked again only when one of their directories changed (a file added,
-    removed or renamed changes its directory's modification time), else the last walk's list
-    is returned: a stat per directory instead of a walk per call (a spec's hash asks for it)."""
+    The folders are walked again only when they are other folders or one of their directories
+    changed (a file added, removed or renamed changes its directory's modification time), else
+    the last walk's list is returned: a stat per directory instead of a walk per call (a spec's
+    hash asks for it)."""
     global _walk
-    if not _walk[0] or _walked_dirs() != _walk[0]:
+    folders = _model_folders()
+    if folders != _walk[0] or not _walk[1] or _walked_dirs() != _walk[1]:
         files: list[Path] = []
         dirs: list[tuple[str, int]] = []
-        for folder in _model_folders():
+        for folder in folders:
             for here, subdirs, _files in os.walk(folder):
                 subdirs.sort()
                 dirs.append((here, os.stat(here).st_mtime_ns))
             files += sorted(p for p in folder.rglob("*") if p.suffix.lower() in _MODEL_SUFFIXES)
-        _walk = (tuple(dirs), files)
-    return list(_walk[1])
+        _walk = (folders, tuple(dirs), files)
+    return list(_walk[2])
 
 
 def _name(path: Path, root: Path) -> str:

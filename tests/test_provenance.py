@@ -54,7 +54,7 @@ def test_a_model_file_added_or_edited_inside_one_process_is_seen(tmp_path, monke
     (folder / "robot.xml").write_text("<mujoco/>")
     monkeypatch.setattr(provenance, "_ROOT", tmp_path)
     monkeypatch.setattr(provenance, "_model_folders", lambda: (folder,))
-    monkeypatch.setattr(provenance, "_walk", ((), []))
+    monkeypatch.setattr(provenance, "_walk", ((), (), []))
 
     def expected() -> str:
         h = hashlib.sha256()
