@@ -422,7 +422,9 @@ class BatchedPlant:
             )
         else:
             model = self._template.layout.model
-            b = self._batch = mjbatch.Batch(model, nsim=self.nsim, nthread=nthread)
+            # persistent: one MjData per twin (no state copied in and out at each call; 3-10 %
+            # cheaper on the sweep's tick of a forward and three steps, bit-identical)
+            b = self._batch = mjbatch.Batch(model, nsim=self.nsim, nthread=nthread, persistent=True)
             b.set_models(self.models)
             self._qpos, self._qvel, self._act, self._ctrl = (
                 b.bind("qpos"),
