@@ -90,7 +90,8 @@ class EncoderNoise(TickStage):
     def measure(self, k: int, t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """The measured angles with this sample's extra counts (rad), in ``y``'s shape."""
         assert self._offsets is not None, "reset() first"
-        return y + self._offsets[k].reshape(np.shape(y))
+        off = self._offsets[k]
+        return y + (off if off.shape == np.shape(y) else off.reshape(np.shape(y)))
 
     def meta(self) -> Mapping[str, Any]:
         """Standard deviations (counts) and seeds."""
@@ -184,6 +185,14 @@ class ComputeDelay(TickStage):
         self._marks = [sorted(set(row)) for row in self._latch.tolist()]
         self._new = None
 
+    @property
+    def latch_substeps(self) -> NDArray[np.int64]:
+        """The physics substep at which each tick's new duty latches, per twin, shape
+        (ticks, nsim) (drawn at :meth:`reset`; a copy)."""
+        if self._latch is None:
+            raise RuntimeError("the latch substeps are drawn at reset(): reset the loop first")
+        return self._latch.copy()
+
     def command(
         self, k: int, t: float, y: NDArray[np.float64], u: NDArray[np.float64]
     ) -> NDArray[np.float64]:
@@ -200,10 +209,10 @@ class ComputeDelay(TickStage):
     def on_interrupt(self, k: int, j: int, plant: Plant) -> None:
         """Latch the new duty of the twins whose delay ends at substep ``j``."""
         assert self._latch is not None and self._new is not None
-        due = self._latch[k] == j
-        if due.all():  # every twin now (always so for one twin)
+        if len(self._marks[k]) == 1:  # every twin latches at this one substep (one twin: always)
             plant.apply(self._new)
             return
+        due = self._latch[k] == j
         # the others keep what their driver holds (a stage may have latched a twin since t_k)
         held = plant.latched_command()  # type: ignore[attr-defined]
         rows = _rows(held, len(due)).copy()
