@@ -70,6 +70,11 @@ if step faults_patient; then
 fi
 if step supervision; then
   .venv/bin/python -m experiments.false_alarms --duration 7 --seeds 3 > reports/false_alarms.md
+  # the supervisor's own encoder: its false-alarm table (docs/faults.md §2) and the frozen
+  # controller encoder caught without / with it (the README's and docs/faults.md's numbers)
+  .venv/bin/python -m experiments.false_alarms --duration 7 --seeds 3 --supervisor '{"own_encoder_counts": 16384}' > reports/false_alarms_own.md
+  $R faults --out reports/frozen_0 --fault encoder_frozen --controller pdc --controller pid --n 8
+  $R faults --out reports/frozen_16384 --fault encoder_frozen --controller pdc --controller pid --n 8 --own-encoder 16384
   # the README's table is pid, one instant per kind (the full product: --controller pdc --controller pid --n 4)
   .venv/bin/python -m experiments.stop_strategies --controller pid --n 1 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --out reports/stop_strategies > reports/stop_strategies.md
 fi
