@@ -62,8 +62,9 @@ SUPERVISOR_KIND = "supervisor"
 #: every check but ``encoder_disagreement``, which needs the supervisor's own encoder (an export
 #: of a config with one is refused).
 C_CHECKS: tuple[str, ...] = tuple(c for c in CHECKS if c != "encoder_disagreement")
-#: The reason code of a refused input (beyond :data:`C_CHECKS`).
-REASON_INPUT = len(C_CHECKS) + 1
+#: The reason code of a refused input: beyond every check of :data:`twin.supervisor.CHECKS` (also
+#: the ones the C unit lacks), so that no code of the unit reads as another check.
+REASON_INPUT = len(CHECKS) + 1
 #: Microseconds per second (the unit's clock).
 _US = 1_000_000
 
@@ -294,6 +295,7 @@ def supervisor_sources(
         "NF": str(k["NF"]),
         "HB": str(k["HB"]),
         "REASONS": reasons,
+        "R_INPUT": f"{REASON_INPUT}u",
         "CAUSES": causes,
         "TABLES": _tables(k),
         "JOINT_RANGE": _joint_range_code(k),
@@ -374,7 +376,7 @@ def export_supervisor(
         "counts_per_rev": int(cal.encoder.counts_per_rev),
         "supervisor": config.to_dict(),
         "constants": {n: v for n, v in k.items() if n != "JOINT_RANGE"},
-        "checks": [*C_CHECKS, "input"],
+        "checks": [*CHECKS, "input"],  # the reason codes (encoder_disagreement: never here)
         "causes": list(CAUSES),
         "command": command or "rehabtwin export --supervisor",
         "host_measurement": measured,

@@ -95,8 +95,9 @@ def supervisor_readme(m: Mapping[str, Any]) -> str:
         + ".",
         "- Defined on every input: a count beyond +-2^24-1, a NaN / inf / out-of-range current, "
         "bus, reference or grip force, or a non-finite controller command, gives `out.fault` "
-        "bits and a latched category-0 stop with reason 13 `input` (the windings open, or "
-        "shorted under reaction `cause`).",
+        f"bits and a latched category-0 stop with reason {len(m['checks'])} `input` (the windings "
+        "open, or shorted under reaction `cause`). (`encoder_disagreement` needs the "
+        "supervisor's own encoder, which this unit has no input for: it never trips it.)",
         "",
         "## Settings (compile-time constants)",
         "",
