@@ -7,6 +7,8 @@ The README's table is the same function over 7 s runs (``python -m experiments.f
 
 from __future__ import annotations
 
+import pytest
+
 from experiments.false_alarms import (
     PATIENTS,
     false_alarm_rows,
@@ -42,3 +44,14 @@ def test_the_old_speed_window_trips_on_a_tremor() -> None:
     old = run({"speed_filter": 0.02})
     assert old["tripped"] and old["reason"] == "speed"
     assert not run({})["tripped"]
+
+
+@pytest.mark.parametrize("bad", ['{"own_encoder_counts": -1}', "{x", '{"nope": 1}'])
+def test_bad_supervisor_settings_are_one_line_exit_2(
+    bad: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from experiments.false_alarms import main
+
+    assert main(["--supervisor", bad]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --supervisor:") and "\n" not in err
