@@ -119,3 +119,38 @@ def test_the_assembly_refuses_a_group_that_cannot_share_a_batch():
     loop = assemble([a, a.replace(twin={"driver": {"deadzone": 0.0}})])
     assert loop.plant.nsim == 2  # one batched plant, one controller holding both twins' values
     assert np.shape(loop.controller.deadzone) == (2, 2)
+
+
+def _channels_after_forward(plant: BatchedPlant) -> dict[str, np.ndarray]:
+    """The read-out channels with mj_forward run here at the current state (the reference)."""
+    plant._batch.forward()
+    return {k: np.array(v) for k, v in plant._robot_channels().items()}
+
+
+@pytest.mark.parametrize("commands_change", [False, True])
+def test_a_batch_reads_out_the_forward_of_its_tick_s_last_step(commands_change: bool) -> None:
+    """Once the tick's length is learnt, the tick's last step leaves mj_forward computed at the
+    new state (one call) and readouts() use it; the values equal a forward run here, and a
+    command latched before the read-outs (a loop latching at the tick) gets a forward of its
+    own (the readouts then stop asking the step for it)."""
+    cfgs = [TwinConfig(), TwinConfig(payload=PayloadConfig(mass=1.2))]
+    plant = BatchedPlant("coupled", cfgs)
+    plant.reset([0.7, 0.5])
+    u = np.array([[120.0, -80.0], [60.0, 90.0]])
+    for k in range(3):  # the loop's pattern with a delayed latch: read, step, latch, step
+        plant.readouts()
+        plant.advance(2)
+        plant.apply(u * (1 + 0.1 * k))
+        plant.advance(48)
+    assert plant._fresh  # the last step computed the forward stages
+    if commands_change:
+        plant.apply(-u)
+        assert not plant._fresh
+    got = {k: np.array(v) for k, v in plant.readouts().items()}
+    want = _channels_after_forward(plant)
+    assert got.keys() == want.keys()
+    for name in got:
+        np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+    plant.advance(2)
+    plant.advance(48)
+    assert plant._fresh is (not commands_change)

@@ -386,11 +386,23 @@ class BatchedPlant:
         self._integrate: Any = _integrator_after_forward(first.model)
         #: True while the one twin's MjData holds mj_forward of the current state and command
         #: (readouts() just ran): the next advance() then skips mj_step's repeat of it.
-        self._forward_done = False
+        #: Many twins: True while the batch's derived fields are mj_forward of the current state
+        #: and commands (the tick's last step computed them: readouts() needs no forward).
+        self._forward_done = self._fresh = False
+        #: Substeps advanced since the last readouts(), and between the last two (the tick's
+        #: length as the loop steps it; 0 until learnt): the tick's last step of a batch then
+        #: leaves the forward stages computed (Batch.step's stage), which readouts() reads ...
+        self._since_read = self._tick_len = 0
+        #: ... unless the commands change before the read-outs (a loop latching at the tick):
+        #: then that forward would be wasted, and is not asked for again.  Not with a patient:
+        #: the arm's stages read derived fields (grip sensor, sites) between the ticks, one
+        #: substep behind the state after a step, as mj_step leaves them.
+        self._acc_ok = self._acc_last = False  # set once the patient is known (below)
         self._per_twin_drive()
         self._handle_body = mujoco.mj_name2id(first.model, mujoco.mjtObj.mjOBJ_BODY, "handle")
         #: The patient's arm (None without one); per-twin shoulder position and heading.
         self.patient_index = first.patient_index
+        self._acc_ok = self.patient_index is None
         if self.patient_index is not None:
             self._bind_patient(first.act_of)
         self._nwarn = len(tpl.scratch.warning.number)
@@ -535,7 +547,7 @@ class BatchedPlant:
     def invalidate_forward(self) -> None:
         """Forget that the one twin's MjData holds the forward pass of the current state (call
         after writing :attr:`data` directly between :meth:`readouts` and :meth:`advance`)."""
-        self._forward_done = False
+        self._forward_done = self._fresh = False
 
     # ------------------------------------------------------------------ Plant protocol
     @property
@@ -571,7 +583,8 @@ class BatchedPlant:
         if q0 is not None:
             self._pose(q0)
         self._forward()
-        self._forward_done = False
+        self._forward_done = self._fresh = self._acc_last = False
+        self._since_read = 0
         self._seen[:] = self._warning_counts()
 
     def _pose(self, q0: ArrayLike) -> None:
@@ -606,7 +619,7 @@ class BatchedPlant:
         (posing for a renderer or a viewer, replaying recorded angles)."""
         self._pose(q)
         self._forward()
-        self._forward_done = False
+        self._forward_done = self._fresh = False
 
     # ------------------------------------------------------------------ read-outs of the state
     def handle_xy(self) -> NDArray[np.float64]:
@@ -644,7 +657,7 @@ class BatchedPlant:
 
     def _set_models(self) -> None:
         """Hand the twins' (edited) models to the stepper (one twin: stepped with models[0])."""
-        self._forward_done = False
+        self._forward_done = self._fresh = False
         if not self._single:
             self._batch.set_models(self.models)
 
@@ -668,7 +681,7 @@ class BatchedPlant:
         """Latch PWM commands (counts), shape (nsim, n_joints) or (n_joints,) for all twins."""
         u = np.asarray(pwm, dtype=float)
         if u.shape == self._pwm_in.shape and self._healthy:  # one compiled pass
-            self._forward_done = False
+            self._forward_done = self._fresh = False
             if not self._latch_law(u):
                 raise ValueError(f"PWM command must be finite, got {u}")
             return
@@ -700,7 +713,7 @@ class BatchedPlant:
         )
 
     def _latch(self) -> None:
-        self._forward_done = False
+        self._forward_done = self._fresh = False
         if self._healthy:  # no drive fault: the law alone (drive_voltage's result, exactly)
             self._latch_law(self._pwm_in)
             return
@@ -720,7 +733,7 @@ class BatchedPlant:
         self._supply[:] = 1.0
         self._mode[:] = DRIVE_NORMAL
         self._healthy = True
-        self._forward_done = False
+        self._forward_done = self._fresh = False
 
     def _own_model(self, i: int) -> mujoco.MjModel:
         if self.models[i] is self._pristine[i]:
@@ -819,10 +832,14 @@ class BatchedPlant:
         if self._single:
             self._step_one(nstep)
         else:
-            try:
-                self._batch.step(nstep=nstep)
+            self._since_read += nstep
+            last = self._acc_ok and self._since_read == self._tick_len  # readouts() next
+            self._fresh = self._acc_last = False
+            try:  # the tick's last: forward at the new state, in the same call (bit-identical)
+                self._batch.step(nstep=nstep, stage=_ACC if last else _NONE)
             except mjbatch.SimulationError as exc:
                 raise SimulationError(f"twins {list(exc.ids)} failed: {exc}") from exc
+            self._fresh = self._acc_last = last
         counts = self._warning_counts()
         if _kernels().state_check(counts, self._seen, self._qpos, self._qvel) == 0:
             return  # no new warning, a finite state (one compiled pass; else say which)
@@ -850,7 +867,7 @@ class BatchedPlant:
             mujoco.mj_checkAcc(m, d)
             self._integrate(m, d)
             nstep -= 1
-        self._forward_done = False
+        self._forward_done = self._fresh = False
         if nstep:
             mujoco.mj_step(m, d, nstep)
 
@@ -885,7 +902,7 @@ class BatchedPlant:
     def apply_muscles(self, excitation: ArrayLike) -> None:
         """Set the muscles' excitations, shape (nsim, 6) or (6,) for all twins."""
         ix = self._need_patient()
-        self._forward_done = False
+        self._forward_done = self._fresh = False
         self._ctrl[:, ix.muscles] = np.broadcast_to(
             np.asarray(excitation, dtype=float), (self.nsim, 6)
         )
@@ -898,8 +915,14 @@ class BatchedPlant:
     def readouts(self) -> dict[str, NDArray[np.float64]]:
         """Record channels of every twin, shape (nsim, ...), at the current state (one compiled
         pass, :class:`twin.readout_kernel.ChannelReader`)."""
-        self._forward()
+        if self._single or not self._fresh:
+            self._forward()
+            if self._acc_last:  # the commands changed since the tick's last step computed it
+                self._acc_ok = False
         self._forward_done = self._single and self._integrate is not None
+        self._acc_last = False
+        if self._since_read:
+            self._tick_len, self._since_read = self._since_read, 0
         out = self._robot_channels()
         ix = self.patient_index
         if ix is not None:
@@ -969,6 +992,10 @@ def _kernels() -> Any:
     from twin import step_kernel
 
     return step_kernel
+
+
+#: Batch.step's stages: none, or mj_forward at the new state (mjSTAGE_ACC).
+_NONE, _ACC = int(mujoco.mjtStage.mjSTAGE_NONE), int(mujoco.mjtStage.mjSTAGE_ACC)
 
 
 def _resolution(counts_per_rev: int) -> float:
