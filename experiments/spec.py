@@ -106,10 +106,18 @@ def _freeze(value: Any) -> Any:
     return value
 
 
+#: Leaf types :func:`thaw` returns as they are without asking further (the usual ones).
+_LEAVES = frozenset({float, int, str, bool, type(None)})
+
+
 def thaw(value: Any) -> Any:
-    if isinstance(value, Mapping):
+    """A frozen value (read-only mappings, tuples) as plain dicts and lists, recursively."""
+    kind = type(value)
+    if kind in _LEAVES:
+        return value
+    if kind is MappingProxyType or kind is dict or isinstance(value, Mapping):
         return {k: thaw(v) for k, v in value.items()}
-    if isinstance(value, tuple):
+    if kind is tuple or isinstance(value, tuple):
         return [thaw(v) for v in value]
     return value
 
