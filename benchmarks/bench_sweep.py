@@ -17,7 +17,8 @@ along the article's ellipse at Ts = 0.025 s, sensing stages at their defaults), 
            (the scene compiled once without textures, per case a model copy with its payload
            written and ``mj_setConst``), in full chunks of 256 (the sweep's first chunks of a
            group is smaller, :data:`experiments.execute.FIRST_CHUNK`; 10 000 cases: in
-           the sweep's own chunks, interleaved), replaying the sweep's physics: the voltages
+           the sweep's own chunks, interleaved; a persistent ``Batch``, as the sweep's, the
+           cheaper kind here), replaying the sweep's physics: the voltages
            it applied, each tick's new command latched at the substep its computation delay
            ends, twin by twin (``step`` up to each distinct latch substep, ``ctrl`` written,
            ``step`` on: what any ``mujoco.batch`` replay of this physics must do); no
@@ -251,7 +252,7 @@ def raw(
             m.body_mass[handle] = m0 + s.twin["payload"]["mass"]
             mujoco.mj_setConst(m, scratch)
             models.append(m)
-        b = mjbatch.Batch(base, nsim=len(part), nthread=0)
+        b = mjbatch.Batch(base, nsim=len(part), nthread=0, persistent=True)
         b.set_models(models)
         b.reset(keyframe=key)
         qpos = b.bind("qpos")
@@ -312,7 +313,7 @@ def mc_floor(n: int) -> dict[str, float]:
         plant = build_plant(part)  # the twins' models, built as the sweep builds them
         base, models = plant.template_model, plant.models
         nstep = steps_per_tick(TS, plant.timestep)
-        b = mjbatch.Batch(base, nsim=len(part), nthread=0)
+        b = mjbatch.Batch(base, nsim=len(part), nthread=0, persistent=True)
         b.set_models(models)
         b.reset(keyframe=mujoco.mj_name2id(base, mujoco.mjtObj.mjOBJ_KEY, "home"))
         qpos = b.bind("qpos")
