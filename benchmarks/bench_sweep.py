@@ -552,7 +552,7 @@ def _print_walls(n: int, reps: int, walls: dict[str, list[float]], *, steps: int
         ("sweep, processes", "processes"),
     )
     for name, key in ways:
-        if not walls[key]:
+        if not walls.get(key):
             continue
         wall = statistics.median(walls[key])
         cpu = ""
