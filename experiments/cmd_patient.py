@@ -310,11 +310,11 @@ def tables(rows: list[dict[str, Any]]) -> str:
 def tradeoff_figure(rows: list[dict[str, Any]], path: Path) -> None:
     """Handle RMS error (mm) vs peak interaction force (N): one line per controller x profile
     through its stiffnesses (stiff loop: filled marker), colour per controller."""
-    from experiments.plots import _figure, _save, _style, controller_color
+    from experiments.plots import controller_color, new_figure, plot_style, save_figure
 
     markers = dict(zip(DEFAULT_PROFILES, "osD^v<>", strict=True))
-    with _style():
-        fig = _figure((7.5, 5.0))
+    with plot_style():
+        fig = new_figure((7.5, 5.0))
         ax = fig.add_subplot()
         groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
         for r in rows:
@@ -339,7 +339,7 @@ def tradeoff_figure(rows: list[dict[str, Any]], path: Path) -> None:
         ax.margins(0.08)
         ax.set_title("stiff (filled) → compliant (open, K decreasing): tracking vs force")
         ax.legend(fontsize=7, ncol=2)
-        _save(fig, path)
+        save_figure(fig, path)
 
 
 def _main(args: argparse.Namespace) -> int:

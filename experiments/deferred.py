@@ -37,7 +37,13 @@ from typing import Any
 import numpy as np
 
 from experiments.execute import execute
-from experiments.plots import _figure, _save, _style, controller_color, plot_coupled_vs_decoupled
+from experiments.plots import (
+    controller_color,
+    new_figure,
+    plot_coupled_vs_decoupled,
+    plot_style,
+    save_figure,
+)
 from experiments.reports import markdown_table
 from experiments.spec import RunSpec
 from twin.config import balancing_mass, off_diagonal_coefficient
@@ -473,8 +479,8 @@ def _figures(out: Path, result: dict[str, Any]) -> list[Path]:
             )
             paths.append(p)
     # coupling torque against the coupled error: where coupling degrades the controller
-    with _style():
-        fig = _figure((11, 4.5))
+    with plot_style():
+        fig = new_figure((11, 4.5))
         for j, joint in enumerate(("q1", "q12")):
             ax = fig.add_subplot(1, 2, j + 1)
             for ctrl in CONTROLLERS:
@@ -515,6 +521,6 @@ def _figures(out: Path, result: dict[str, Any]) -> list[Path]:
             fontsize=9,
         )
         p = out / "deferred_coupling.png"
-        _save(fig, p)
+        save_figure(fig, p)
         paths.append(p)
     return paths

@@ -53,7 +53,7 @@ import numpy as np
 from controllers.ackermann import rule_gains
 from experiments.assemble import assemble
 from experiments.execute import execute
-from experiments.plots import _figure, _save, _style
+from experiments.plots import new_figure, plot_style, save_figure
 from experiments.reports import markdown_table
 from experiments.scoring import drive
 from experiments.spec import RunSpec
@@ -1049,8 +1049,8 @@ def plot_distances(result: dict[str, Any], path: Path, n: int = 30) -> None:
     """Distance of the best ``n`` families of each hypothesis (TS runs: bars; with the twin:
     dots), saved atomically."""
 
-    with _style():
-        fig = _figure((12, 0.2 * n + 1.8))
+    with plot_style():
+        fig = new_figure((12, 0.2 * n + 1.8))
         for i, (hyp, h) in enumerate(result["hyp"].items()):
             ax = fig.add_subplot(1, len(result["hyp"]), i + 1)
             rows = sorted(h["rows"], key=lambda r: (r["d_ts"], r["name"]))[:n]
@@ -1072,7 +1072,7 @@ def plot_distances(result: dict[str, Any], path: Path, n: int = 30) -> None:
             ax.set_xlabel("distance, mean |ln(ours / printed)| per run")
             ax.set_title(f"hypothesis {hyp}", fontsize=9)
             ax.legend(fontsize=6, loc="lower right")
-        _save(fig, path)
+        save_figure(fig, path)
 
 
 def plot_ts(result: dict[str, Any], path: Path) -> None:
@@ -1080,8 +1080,8 @@ def plot_ts(result: dict[str, Any], path: Path) -> None:
     atomically."""
 
     names = list(dict.fromkeys(s["name"] for s in result["ts"]))
-    with _style():
-        fig = _figure((11, 4.5))
+    with plot_style():
+        fig = new_figure((11, 4.5))
         for i, hyp in enumerate(HYPOTHESES):
             ax = fig.add_subplot(1, len(HYPOTHESES), i + 1)
             for n in names:
@@ -1091,4 +1091,4 @@ def plot_ts(result: dict[str, Any], path: Path) -> None:
             ax.set_xlabel("Ts (s)")
             ax.set_ylabel(f"TS-run distance, hypothesis {hyp}")
             ax.legend(fontsize=5)
-        _save(fig, path)
+        save_figure(fig, path)

@@ -298,8 +298,8 @@ def plot_columns(
 
     ctrls = sorted(columns)
     shown = [m for m in metrics if any(m in cols for cols in columns.values())]
-    with plots._style():
-        fig = plots._figure((3.2 * max(1, len(shown)), 3.4))
+    with plots.plot_style():
+        fig = plots.new_figure((3.2 * max(1, len(shown)), 3.4))
         axes = fig.subplots(1, max(1, len(shown)), squeeze=False)[0]
         for ax, m in zip(axes, shown, strict=False):
             data = [np.asarray(columns[c].get(m, np.empty(0)), dtype=float) for c in ctrls]
@@ -321,7 +321,7 @@ def plot_columns(
         fig.suptitle(
             title or f"Monte-Carlo robustness: {n_ok} ok runs (box p25-p75, whiskers p1-p99)"
         )
-    return plots._save(fig, path)
+    return plots.save_figure(fig, path)
 
 
 def write_report(

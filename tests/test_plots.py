@@ -496,13 +496,13 @@ def test_level_joints_by_meta_own_name_or_position():
     def one(name, meta=None):
         return _record((name,), handle=False, meta_extra=meta or {})
 
-    by_meta = plots._level_joints(
+    by_meta = plots.level_joints(
         [one("q1", {"joint": "q12"}), one("q1", {"joint": "q1"})], ["q1", "q12"]
     )
     assert list(by_meta) == ["q12", "q1"]
-    by_name = plots._level_joints([one("q12"), one("q1")], ["q1", "q12"])
+    by_name = plots.level_joints([one("q12"), one("q1")], ["q1", "q12"])
     assert list(by_name) == ["q12", "q1"]
-    by_position = plots._level_joints([one("q1"), one("q1")], ["q1", "q12"])  # both say q1
+    by_position = plots.level_joints([one("q1"), one("q1")], ["q1", "q12"])  # both say q1
     assert list(by_position) == ["q1", "q12"]
 
 
@@ -528,5 +528,12 @@ def test_each_plots_module_imports_alone_light_and_without_a_cycle():
     code = "import sys, experiments.reports; print('experiments.plots' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
-    used = {"_figure", "_save", "_style", "_level_joints", "tracking_figure", "JOINT_COLORS"}
+    used = {
+        "new_figure",
+        "save_figure",
+        "plot_style",
+        "level_joints",
+        "tracking_figure",
+        "JOINT_COLORS",
+    }
     assert all(hasattr(pkg, name) for name in used | set(pkg.__all__))

@@ -34,8 +34,9 @@ Modules
 
 The figures of one experiment (readings, deferred validation, Monte-Carlo distributions,
 patient, faults) live beside that experiment, which holds their data, and draw with this
-package's figure factory, atomic save and rc context (``_figure``, ``_save``, ``_style``,
-importable from here).  Every public name is importable from ``experiments.plots``.
+package's figure factory, atomic save and rc context (:func:`new_figure`, :func:`save_figure`,
+:func:`plot_style`, importable from here).  Every public name is importable from
+``experiments.plots``.
 """
 
 from __future__ import annotations
@@ -46,9 +47,9 @@ from experiments.plots.identification import (
     plot_memberships,
     plot_surfaces,
 )
-from experiments.plots.records import _level_joints as _level_joints
 from experiments.plots.records import (
     join_joint_records,
+    level_joints,
     record_level,
     run_caption,
     scoring_window,
@@ -68,10 +69,10 @@ from experiments.plots.style import (
     WINDOW_STYLE,
     axis_label,
     controller_color,
+    new_figure,
+    plot_style,
+    save_figure,
 )
-from experiments.plots.style import _figure as _figure
-from experiments.plots.style import _save as _save
-from experiments.plots.style import _style as _style
 from experiments.plots.sweeps import plot_heatmap, plot_sweep
 from experiments.plots.tracking import (
     plot_coupled_vs_decoupled,
@@ -97,6 +98,8 @@ __all__ = [
     "axis_label",
     "controller_color",
     "join_joint_records",
+    "level_joints",
+    "new_figure",
     "plot_calibration_fit",
     "plot_convergence",
     "plot_coupled_vs_decoupled",
@@ -104,11 +107,13 @@ __all__ = [
     "plot_learning_data",
     "plot_levels",
     "plot_memberships",
+    "plot_style",
     "plot_surfaces",
     "plot_sweep",
     "plot_tracking",
     "record_level",
     "run_caption",
+    "save_figure",
     "scoring_window",
     "tracking_figure",
 ]

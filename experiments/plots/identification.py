@@ -11,14 +11,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from experiments.plots.style import (
-    _SPARE_COLORS,
     LEVEL_COLORS,
     MEASURED_STYLE,
     REFERENCE_STYLE,
-    _figure,
-    _save,
-    _style,
-    _two_lines,
+    SPARE_COLORS,
+    new_figure,
+    plot_style,
+    save_figure,
+    two_lines,
 )
 from identification.ts_model import parse_regressor
 
@@ -95,8 +95,8 @@ def plot_memberships(
     n_mf = model.n_mf
     names = model.mf_names
     assert n_mf is not None and names is not None
-    with _style():
-        fig = _figure((3.6 * model.n_inputs + 0.4, 3.3))
+    with plot_style():
+        fig = new_figure((3.6 * model.n_inputs + 0.4, 3.3))
         axes = [fig.add_subplot(1, model.n_inputs, i + 1) for i in range(model.n_inputs)]
         for i, name in enumerate(model.input_names):
             ax = axes[i]
@@ -121,7 +121,7 @@ def plot_memberships(
                 ax.plot(
                     xs,
                     mu,
-                    color=_SPARE_COLORS[j] if j >= 3 else _MF_COLORS[j],
+                    color=SPARE_COLORS[j] if j >= 3 else _MF_COLORS[j],
                     lw=1.5,
                     label=f"{names[i][j]}: c = {c[j]:.4g}, σ = {s[j]:.4g}",
                 )
@@ -136,8 +136,8 @@ def plot_memberships(
         cap = f"{model.name or 'TS model'}: {model.n_rules} rules, Gaussian MFs"
         if X is not None:
             cap += f", range of {len(X)} data samples (histogram)"
-        fig.suptitle(_two_lines(title, cap))
-        return _save(fig, path)
+        fig.suptitle(two_lines(title, cap))
+        return save_figure(fig, path)
 
 
 _MF_COLORS = ("#0072b2", "#009e73", "#d55e00")
@@ -231,10 +231,10 @@ def plot_surfaces(
     zlo, zhi = zlo - pad, zhi + pad
     held = np.median(X, axis=0)
     pairs = _surface_pairs(model)
-    with _style():
+    with plot_style():
         import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3-D projection)
 
-        fig = _figure((5.4 * len(pairs) + 0.3, 4.9))
+        fig = new_figure((5.4 * len(pairs) + 0.3, 4.9))
         for k, (a, b) in enumerate(pairs):
             ga = np.linspace(X[:, a].min(), X[:, a].max(), n_grid)
             gb = np.linspace(X[:, b].min(), X[:, b].max(), n_grid)
@@ -299,14 +299,14 @@ def plot_surfaces(
             f"{model.name or 'TS model'} surfaces (cf. Fig. 14) over the range of {len(X)} data "
             f"samples; z fitted to the data, surface clipped outside"
         )
-        fig.suptitle(_two_lines(title, cap))
-        return _save(fig, path)
+        fig.suptitle(two_lines(title, cap))
+        return save_figure(fig, path)
 
 
 def plot_learning_data(data: IOData, path: str | Path, *, title: str | None = None) -> Figure:
     """Input and output learning data of an identification run (cf. Fig. 12), PNG."""
-    with _style():
-        fig = _figure((8.4, 4.6))
+    with plot_style():
+        fig = new_figure((8.4, 4.6))
         ax0 = fig.add_subplot(2, 1, 1)
         ax1 = fig.add_subplot(2, 1, 2, sharex=ax0)
         ax0.step(data.t, data.u, where="post", color=_MF_COLORS[0], lw=0.9)
@@ -318,8 +318,8 @@ def plot_learning_data(data: IOData, path: str | Path, *, title: str | None = No
         ax1.set_title("output: joint angle")
         dt = float(np.median(np.diff(data.t)))
         cap = f"{data.name or 'identification data'}: {len(data.t)} samples at Ts = {dt:.3g} s"
-        fig.suptitle(_two_lines(title or "Input and output learning data (cf. Fig. 12)", cap))
-        return _save(fig, path)
+        fig.suptitle(two_lines(title or "Input and output learning data (cf. Fig. 12)", cap))
+        return save_figure(fig, path)
 
 
 def plot_calibration_fit(
@@ -345,8 +345,8 @@ def plot_calibration_fit(
         Sampling period (s) the calibration used.
     """
     t = np.arange(len(data.u)) * Ts
-    with _style():
-        fig = _figure((8.4, 4.6))
+    with plot_style():
+        fig = new_figure((8.4, 4.6))
         ax0 = fig.add_subplot(2, 1, 1)
         ax1 = fig.add_subplot(2, 1, 2, sharex=ax0)
         ax0.step(t, data.u, where="post", color=_MF_COLORS[0], lw=0.9)
@@ -365,9 +365,9 @@ def plot_calibration_fit(
         ax1.set_title("output: joint angle")
         ax1.legend(loc="best")
         fig.suptitle(
-            _two_lines(
+            two_lines(
                 title or "Calibration of the bench twin",
                 f"{data.name or 'record'}: {len(data.u)} samples at Ts = {Ts:.4g} s",
             )
         )
-        return _save(fig, path)
+        return save_figure(fig, path)

@@ -39,14 +39,17 @@ def record_level(record: RunRecord) -> str | None:
     return None
 
 
-def _controller_name(meta: Mapping[str, Any]) -> str | None:
+def controller_name(meta: Mapping[str, Any]) -> str | None:
+    """The controller's registry name a record's ``meta`` names (its spec, job or own key),
+    or None."""
     name = _spec(meta).get("controller")
     if name is None and isinstance(meta.get("job"), Mapping):
         name = meta["job"].get("controller")
     return str(name) if name is not None else meta.get("controller")
 
 
-def _payload_kg(meta: Mapping[str, Any]) -> float | None:
+def payload_kg(meta: Mapping[str, Any]) -> float | None:
+    """The payload mass (kg) of the twin a record's ``meta`` describes, or None."""
     for cfg in (
         _spec(meta).get("twin"),
         meta.get("plant_config"),
@@ -59,7 +62,8 @@ def _payload_kg(meta: Mapping[str, Any]) -> float | None:
     return None
 
 
-def _Ts(meta: Mapping[str, Any]) -> float | None:
+def meta_Ts(meta: Mapping[str, Any]) -> float | None:
+    """The control period (s) a record's ``meta`` names, or None."""
     ts = _spec(meta).get("Ts", meta.get("Ts"))
     return float(ts) if ts is not None else None
 
@@ -81,7 +85,9 @@ def scoring_window(record: RunRecord) -> tuple[float, float | None] | None:
     return None
 
 
-def _window_text(window: tuple[float, float | None] | None, end: float | None = None) -> str:
+def window_text(window: tuple[float, float | None] | None, end: float | None = None) -> str:
+    """The caption's phrase for a scoring window ``(start, stop)`` in s (``stop`` None: to
+    ``end``, or to the end); empty for no window."""
     if window is None:
         return ""
     start, stop = window
@@ -103,29 +109,29 @@ def run_caption(
     """
     meta = record.meta
     parts = []
-    name = _controller_name(meta)
+    name = controller_name(meta)
     if controller and name:
         parts.append(f"controller {name}")
     lvl = record_level(record)
     if level and lvl:
         parts.append(LEVEL_LABELS[lvl])
-    mass = _payload_kg(meta)
+    mass = payload_kg(meta)
     if mass is not None and lvl != "ts":
         parts.append(f"payload {mass:g} kg")
-    ts = _Ts(meta)
+    ts = meta_Ts(meta)
     if ts is not None:
         parts.append(f"Ts = {ts:g} s")
     win = window if window is not None else scoring_window(record)
     end = float(record.t[-1] + (ts or 0.0)) if len(record.t) else None
     if win is not None:
-        parts.append(_window_text(win, end))
+        parts.append(window_text(win, end))
     if meta.get("failed"):
         parts.append(f"ABORTED at t = {end:.3g} s" if end is not None else "ABORTED")
     return " · ".join(parts)
 
 
 # ------------------------------------------------------------------------------ joint series
-class _JointSeries:
+class JointSeries:
     """One joint of one run: time (s), reference and measured angle (deg), PWM (counts)."""
 
     def __init__(self, t: NDArray, ref: NDArray, meas: NDArray, pwm: NDArray | None) -> None:
@@ -136,7 +142,13 @@ class _JointSeries:
         return self.ref - self.meas
 
 
-def _series(record: RunRecord, j: int) -> _JointSeries:
+def joint_series(record: RunRecord, j: int) -> JointSeries:
+    """Joint ``j`` of a single run's record as a :class:`JointSeries` (angles in deg).
+
+    Raises
+    ------
+    ValueError
+        Without ``q_ref`` / ``q_meas`` channels, or for a batched (3-D) record."""
     if "q_meas" not in record or "q_ref" not in record:
         raise ValueError(
             f"record needs channels 'q_ref' and 'q_meas' to plot tracking; it has "
@@ -149,7 +161,7 @@ def _series(record: RunRecord, j: int) -> _JointSeries:
             "with twin.batch.split_record)"
         )
     pwm = np.asarray(record["pwm"])[:, j] if "pwm" in record else None
-    return _JointSeries(record.t, rad_to_deg(q_ref[:, j]), rad_to_deg(q_meas[:, j]), pwm)
+    return JointSeries(record.t, rad_to_deg(q_ref[:, j]), rad_to_deg(q_meas[:, j]), pwm)
 
 
 def _single_joint_name(record: RunRecord, fallback: str) -> str:
@@ -163,7 +175,7 @@ def _single_joint_name(record: RunRecord, fallback: str) -> str:
     return fallback
 
 
-def _level_joints(value: Any, joint_names: Sequence[str]) -> dict[str, tuple[RunRecord, int]]:
+def level_joints(value: Any, joint_names: Sequence[str]) -> dict[str, tuple[RunRecord, int]]:
     """Normalise one level's value to ``{joint name: (record, column)}``.
 
     A level is a two-joint record (coupled twin), or one single-joint record per joint (the
@@ -221,7 +233,13 @@ def join_joint_records(records: Mapping[str, RunRecord]) -> RunRecord:
     return RunRecord(t=t.copy(), channels=channels, meta=meta)
 
 
-def _levels_in_order(records_by_level: Mapping[str, Any]) -> list[str]:
+def levels_in_order(records_by_level: Mapping[str, Any]) -> list[str]:
+    """The plant levels of ``records_by_level`` in the order of :data:`LEVELS`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown level or none."""
     unknown = [k for k in records_by_level if k not in LEVELS]
     if unknown:
         raise ValueError(f"unknown plant level(s) {unknown}; valid levels: {list(LEVELS)}")
@@ -230,7 +248,8 @@ def _levels_in_order(records_by_level: Mapping[str, Any]) -> list[str]:
     return [lvl for lvl in LEVELS if lvl in records_by_level]
 
 
-def _first_record(value: Any) -> RunRecord:
+def first_record(value: Any) -> RunRecord:
+    """The first :class:`twin.record.RunRecord` of a record, a mapping of records or a sequence."""
     if isinstance(value, RunRecord):
         return value
     if isinstance(value, Mapping):

@@ -35,14 +35,14 @@ LEVEL_COLORS: dict[str, str] = {"ts": "#009e73", "bench": "#e69f00", "coupled": 
 #: How the plant levels are written on figures.
 LEVEL_LABELS: dict[str, str] = {"ts": "TS model", "bench": "bench twin", "coupled": "coupled twin"}
 LEVEL_SHORT: dict[str, str] = {"ts": "TS", "bench": "bench", "coupled": "coupled"}
-#: Fixed colours of the registered controllers; other names get one of :data:`_SPARE_COLORS`.
+#: Fixed colours of the registered controllers; other names get one of :data:`SPARE_COLORS`.
 CONTROLLER_COLORS: dict[str, str] = {
     "pid": "#4477aa",
     "pdc": "#ee6677",
     "pdc-article": "#228833",
     "pdc-ff": "#aa3377",
 }
-_SPARE_COLORS: tuple[str, ...] = ("#ccbb44", "#66ccee", "#997700", "#bb5566", "#004488", "#777777")
+SPARE_COLORS: tuple[str, ...] = ("#ccbb44", "#66ccee", "#997700", "#bb5566", "#004488", "#777777")
 #: The reference (desired) signal: thin black dashes, drawn over the measured lines.
 REFERENCE_STYLE: dict[str, Any] = {"color": "black", "ls": "--", "lw": 1.0, "zorder": 3}
 #: A measured (plant) signal: solid, a little heavier than the reference.
@@ -125,7 +125,7 @@ def controller_color(name: str) -> str:
     name = str(name)
     if name in CONTROLLER_COLORS:
         return CONTROLLER_COLORS[name]
-    return _SPARE_COLORS[zlib.crc32(name.encode()) % len(_SPARE_COLORS)]
+    return SPARE_COLORS[zlib.crc32(name.encode()) % len(SPARE_COLORS)]
 
 
 def axis_label(key: str) -> str:
@@ -158,33 +158,41 @@ def axis_label(key: str) -> str:
 
 
 @contextmanager
-def _style():
+def plot_style():
+    """Context manager: Matplotlib's rc settings of every figure of the project (:data:`RC`)."""
     import matplotlib
 
     with matplotlib.rc_context(RC):
         yield
 
 
-def _figure(figsize: tuple[float, float]) -> Figure:
+def new_figure(figsize: tuple[float, float]) -> Figure:
+    """A new constrained-layout :class:`matplotlib.figure.Figure` of ``figsize`` (in), without
+    ``pyplot``."""
     from matplotlib.figure import Figure
 
     return Figure(figsize=figsize, layout="constrained")
 
 
-def _save(fig: Figure, path: str | Path) -> Figure:
+def save_figure(fig: Figure, path: str | Path) -> Figure:
+    """Save ``fig`` as a PNG at :data:`DPI`, atomically (:func:`experiments.reports.save_png`);
+    returns ``fig``."""
     save_png(fig, Path(path), dpi=DPI)
     return fig
 
 
 # ---------------------------------------------------------------------------- panel helpers
-def _shade_window(ax: Axes, window: tuple[float, float | None] | None, t: NDArray) -> None:
+def shade_window(ax: Axes, window: tuple[float, float | None] | None, t: NDArray) -> None:
+    """Shade the scoring window ``(start, stop)`` in s on a time axis (``stop`` None: to
+    ``t[-1]``)."""
     if window is None or not len(t):
         return
     start, stop = window
     ax.axvspan(start, t[-1] if stop is None else stop, **WINDOW_STYLE)
 
 
-def _in_window(t: NDArray, window: tuple[float, float | None] | None) -> NDArray[np.bool_]:
+def in_window(t: NDArray, window: tuple[float, float | None] | None) -> NDArray[np.bool_]:
+    """Mask of the times ``t`` (s) inside the scoring window (all of them for no window)."""
     if window is None:
         return np.ones(t.shape, dtype=bool)
     start, stop = window
@@ -194,22 +202,25 @@ def _in_window(t: NDArray, window: tuple[float, float | None] | None) -> NDArray
     return sel
 
 
-def _rms(x: NDArray) -> float:
+def rms(x: NDArray) -> float:
+    """Root mean square of ``x`` (its unit); NaN for an empty array."""
     x = np.asarray(x, dtype=float)
     return float(np.sqrt(np.mean(x * x))) if x.size else float("nan")
 
 
-def _joint_label(name: str) -> str:
+def joint_label(name: str) -> str:
+    """The axis label of joint ``name`` (:data:`JOINT_LABELS`, else the name)."""
     return JOINT_LABELS.get(name, name)
 
 
-def _joint_color(name: str, j: int) -> str:
+def joint_color(name: str, j: int) -> str:
+    """The colour of joint ``name`` (:data:`JOINT_COLORS`), else spare colour ``j``."""
     if name in JOINT_COLORS:
         return JOINT_COLORS[name]
-    return _SPARE_COLORS[j % len(_SPARE_COLORS)]
+    return SPARE_COLORS[j % len(SPARE_COLORS)]
 
 
-def _fig_legend(
+def figure_legend(
     fig: Figure, lines: Sequence[tuple[str, dict[str, Any]]], window: Any, ncol: int | None = None
 ) -> None:
     """One legend for the whole figure, under the caption: proxies for the given line styles."""
@@ -231,7 +242,7 @@ def _fig_legend(
     )
 
 
-def _rms_title(head: str, items: Sequence[tuple[str, float]], unit: str) -> str:
+def rms_title(head: str, items: Sequence[tuple[str, float]], unit: str) -> str:
     """Panel title with the scored RMS of each line on a second line."""
     if not items:
         return head
@@ -239,11 +250,13 @@ def _rms_title(head: str, items: Sequence[tuple[str, float]], unit: str) -> str:
     return f"{head}\nRMS (scored): {body} {unit}"
 
 
-def _two_lines(title: str | None, caption: str) -> str:
+def two_lines(title: str | None, caption: str) -> str:
+    """``title`` and ``caption`` on two lines (the caption alone without a title)."""
     return f"{title}\n{caption}" if title else caption
 
 
-def _handle_axes(ax: Axes) -> None:
+def handle_axes(ax: Axes) -> None:
+    """Equal-aspect axes of the handle's path, labelled in mm."""
     ax.set_aspect("equal", adjustable="box")
     ax.margins(0.05)
     ax.set_xlabel("handle x (mm)")

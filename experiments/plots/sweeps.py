@@ -10,16 +10,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from experiments.plots.records import _window_text
+from experiments.plots.records import window_text
 from experiments.plots.style import (
     LEVEL_COLORS,
     LEVEL_LABELS,
-    _figure,
-    _save,
-    _style,
-    _two_lines,
     axis_label,
     controller_color,
+    new_figure,
+    plot_style,
+    save_figure,
+    two_lines,
 )
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -116,8 +116,8 @@ def plot_sweep(
     if not groups:
         raise ValueError(f"no row has a numeric {y!r} with status 'ok'")
     _refuse_repeated_x(rows, x, group)
-    with _style():
-        fig = _figure((6.4, 4.2))
+    with plot_style():
+        fig = new_figure((6.4, 4.2))
         ax = fig.add_subplot()
         for g in sorted(set(groups) | set(bad)):
             color = _group_color(group, g)
@@ -158,8 +158,8 @@ def plot_sweep(
         ax.set_xlabel(xlabel or axis_label(x))
         ax.set_ylabel(ylabel or axis_label(y))
         ax.legend(loc="best")
-        fig.suptitle(_two_lines(title, _rows_caption(rows, exclude=(x, group))))
-        return _save(fig, path)
+        fig.suptitle(two_lines(title, _rows_caption(rows, exclude=(x, group))))
+        return save_figure(fig, path)
 
 
 def _violations(row: Mapping[str, Any]) -> list[str]:
@@ -216,7 +216,7 @@ def _rows_caption(rows: Sequence[Mapping[str, Any]], exclude: Iterable[str]) -> 
     if len(wins) == 1:
         start, stop = wins.pop()
         if start is not None:
-            parts.append(_window_text((float(start), stop)))
+            parts.append(window_text((float(start), stop)))
     parts.append(f"{len(rows)} cases")
     return " · ".join(parts)
 
@@ -260,8 +260,8 @@ def plot_heatmap(
             Z[ys.index(yv), xs.index(xv)] = zv
     if not np.isfinite(Z).any():
         raise ValueError(f"no row has a numeric {z!r} with status 'ok'")
-    with _style():
-        fig = _figure((1.1 * len(xs) + 3.2, 0.7 * len(ys) + 2.4))
+    with plot_style():
+        fig = new_figure((1.1 * len(xs) + 3.2, 0.7 * len(ys) + 2.4))
         ax = fig.add_subplot()
         ax.grid(False)
         masked = np.ma.masked_invalid(Z)
@@ -290,8 +290,8 @@ def plot_heatmap(
         ax.set_xlabel(axis_label(x))
         ax.set_ylabel(axis_label(y))
         fig.colorbar(im, ax=ax, label=zlabel or axis_label(z))
-        fig.suptitle(_two_lines(title, _rows_caption(rows, exclude=(x, y))))
-        return _save(fig, path)
+        fig.suptitle(two_lines(title, _rows_caption(rows, exclude=(x, y))))
+        return save_figure(fig, path)
 
 
 def _hatch(k: int, i: int):

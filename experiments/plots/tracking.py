@@ -11,16 +11,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from experiments.plots.records import (
-    _controller_name,
-    _first_record,
-    _level_joints,
-    _levels_in_order,
-    _payload_kg,
-    _series,
-    _Ts,
-    _window_text,
+    controller_name,
+    first_record,
+    joint_series,
+    level_joints,
+    levels_in_order,
+    meta_Ts,
+    payload_kg,
     run_caption,
     scoring_window,
+    window_text,
 )
 from experiments.plots.style import (
     LEVEL_COLORS,
@@ -28,18 +28,18 @@ from experiments.plots.style import (
     LEVEL_SHORT,
     MEASURED_STYLE,
     REFERENCE_STYLE,
-    _fig_legend,
-    _figure,
-    _handle_axes,
-    _in_window,
-    _joint_color,
-    _joint_label,
-    _rms,
-    _rms_title,
-    _save,
-    _shade_window,
-    _style,
-    _two_lines,
+    figure_legend,
+    handle_axes,
+    in_window,
+    joint_color,
+    joint_label,
+    new_figure,
+    plot_style,
+    rms,
+    rms_title,
+    save_figure,
+    shade_window,
+    two_lines,
 )
 from twin.kinematics import DEFAULT_GEOMETRY, Geometry, forward
 from twin.record import RunRecord
@@ -78,32 +78,32 @@ def plot_tracking(
     window = window if window is not None else scoring_window(record)
     has_xy = "handle_xy" in record and "handle_ref_xy" in record
     ncols = len(names) + (1 if has_xy else 0)
-    with _style():
-        fig = _figure((3.6 * ncols + 0.4, 7.2))
+    with plot_style():
+        fig = new_figure((3.6 * ncols + 0.4, 7.2))
         grid = fig.add_gridspec(3, ncols)
         legend: list[tuple[str, dict[str, Any]]] = [("reference", REFERENCE_STYLE)]
         for j, name in enumerate(names):
-            s = _series(record, j)
-            color = _joint_color(name, j)
-            lab = _joint_label(name)
-            sel = _in_window(s.t, window)
+            s = joint_series(record, j)
+            color = joint_color(name, j)
+            lab = joint_label(name)
+            sel = in_window(s.t, window)
             ax = fig.add_subplot(grid[0, j])
-            _shade_window(ax, window, s.t)
+            shade_window(ax, window, s.t)
             ax.plot(s.t, s.ref, **REFERENCE_STYLE, label=f"{lab} reference")
             ax.plot(s.t, s.meas, color=color, **MEASURED_STYLE, label=f"{lab} measured")
             ax.set_ylabel(f"{lab} angle (deg)")
             ax.set_title(f"{lab}: position vs reference")
             legend.append((f"{lab} measured", {"color": color, **MEASURED_STYLE}))
             ax = fig.add_subplot(grid[1, j])
-            _shade_window(ax, window, s.t)
+            shade_window(ax, window, s.t)
             ax.axhline(0.0, color="0.5", lw=0.6)
             ax.plot(s.t, s.err, color=color, **MEASURED_STYLE, label=f"{lab} error")
             ax.set_ylabel(f"{lab} error (deg)")
             ax.set_title(
-                _rms_title(f"{lab}: error (reference − measured)", [(lab, _rms(s.err[sel]))], "deg")
+                rms_title(f"{lab}: error (reference − measured)", [(lab, rms(s.err[sel]))], "deg")
             )
             ax = fig.add_subplot(grid[2, j])
-            _shade_window(ax, window, s.t)
+            shade_window(ax, window, s.t)
             if s.pwm is not None:
                 ax.step(s.t, s.pwm, where="post", color=color, lw=1.0, label=f"{lab} PWM")
             ax.set_ylabel(f"{lab} command (PWM counts)")
@@ -112,24 +112,22 @@ def plot_tracking(
         force = "interaction_force" in record
         if has_xy:
             ax = fig.add_subplot(grid[:2, -1] if force else grid[:, -1])
-            _handle_axes(ax)
+            handle_axes(ax)
             ax.plot(*(record["handle_ref_xy"].T * 1e3), **REFERENCE_STYLE, label="reference")
             xy = np.asarray(record["handle_xy"]) * 1e3
             ax.plot(
                 xy[:, 0], xy[:, 1], color=LEVEL_COLORS["coupled"], **MEASURED_STYLE, label="handle"
             )
             ax.plot(*xy[0], "o", color=LEVEL_COLORS["coupled"], ms=4, label="start")
-            sel = _in_window(record.t, window)
+            sel = in_window(record.t, window)
             e = np.linalg.norm(xy - np.asarray(record["handle_ref_xy"]) * 1e3, axis=1)
             ax.set_title(
-                _rms_title(
-                    "handle path (whole run, start ●)", [("|p − p_ref|", _rms(e[sel]))], "mm"
-                )
+                rms_title("handle path (whole run, start ●)", [("|p − p_ref|", rms(e[sel]))], "mm")
             )
             legend.append(("handle", {"color": LEVEL_COLORS["coupled"], **MEASURED_STYLE}))
         if has_xy and force:  # a patient at the handle: what the hand felt
             ax = fig.add_subplot(grid[2, -1])
-            _shade_window(ax, window, record.t)
+            shade_window(ax, window, record.t)
             F = np.asarray(record["interaction_force"])
             mag = np.linalg.norm(F, axis=1)
             ax.plot(record.t, mag, color="#d6336c", **MEASURED_STYLE, label="|F|")
@@ -137,13 +135,13 @@ def plot_tracking(
             ax.plot(record.t, F[:, 1], color="#d6336c", lw=0.7, ls=":", label="Fy")
             ax.set_ylabel("force on the hand (N)")
             ax.set_xlabel("time (s)")
-            sel = _in_window(record.t, window)
+            sel = in_window(record.t, window)
             ax.set_title(
-                _rms_title("interaction force |F| (--- x, ··· y)", [("|F|", _rms(mag[sel]))], "N")
+                rms_title("interaction force |F| (--- x, ··· y)", [("|F|", rms(mag[sel]))], "N")
             )
-        fig.suptitle(_two_lines(title, run_caption(record, window=window)))
-        _fig_legend(fig, legend, window)
-        return _save(fig, path)
+        fig.suptitle(two_lines(title, run_caption(record, window=window)))
+        figure_legend(fig, legend, window)
+        return save_figure(fig, path)
 
 
 def tracking_figure(record: RunRecord, path: Path, *, title: str = "") -> None:
@@ -161,31 +159,31 @@ def _level_legend(levels: Sequence[str]) -> list[tuple[str, dict[str, Any]]]:
 
 
 def _levels_caption(records_by_level: Mapping[str, Any], window) -> str:
-    first = _first_record(records_by_level[_levels_in_order(records_by_level)[0]])
+    first = first_record(records_by_level[levels_in_order(records_by_level)[0]])
     parts = []
-    name = _controller_name(first.meta)
+    name = controller_name(first.meta)
     if name:
         parts.append(f"controller {name}")
-    parts.append(" / ".join(LEVEL_LABELS[lvl] for lvl in _levels_in_order(records_by_level)))
+    parts.append(" / ".join(LEVEL_LABELS[lvl] for lvl in levels_in_order(records_by_level)))
     if "coupled" in records_by_level:
-        mass = _payload_kg(_first_record(records_by_level["coupled"]).meta)
+        mass = payload_kg(first_record(records_by_level["coupled"]).meta)
         if mass is not None:
             parts.append(f"payload {mass:g} kg (coupled)")
-    ts = _Ts(first.meta)
+    ts = meta_Ts(first.meta)
     if ts is not None:
         parts.append(f"Ts = {ts:g} s")
     if window is not None:
-        parts.append(_window_text(window, float(first.t[-1] + (ts or 0.0))))
+        parts.append(window_text(window, float(first.t[-1] + (ts or 0.0))))
     return " · ".join(parts)
 
 
 def _collect_levels(records_by_level: Mapping[str, Any], joint_names: Sequence[str] | None):
-    levels = _levels_in_order(records_by_level)
+    levels = levels_in_order(records_by_level)
     if joint_names is None:
         joint_names = ["q1", "q12"]
         if "coupled" in records_by_level and isinstance(records_by_level["coupled"], RunRecord):
             joint_names = list(records_by_level["coupled"].joint_names) or joint_names
-    per_level = {lvl: _level_joints(records_by_level[lvl], joint_names) for lvl in levels}
+    per_level = {lvl: level_joints(records_by_level[lvl], joint_names) for lvl in levels}
     window = None
     for lvl in levels:
         for rec, _ in per_level[lvl].values():
@@ -221,11 +219,11 @@ def plot_levels(
     """
     levels, names, per_level, win = _collect_levels(records_by_level, joint_names)
     window = window if window is not None else win
-    with _style():
-        fig = _figure((4.2 * len(names) + 0.4, 7.6))
+    with plot_style():
+        fig = new_figure((4.2 * len(names) + 0.4, 7.6))
         grid = fig.add_gridspec(3, len(names))
         for j, name in enumerate(names):
-            lab = _joint_label(name)
+            lab = joint_label(name)
             axes = [fig.add_subplot(grid[r, j]) for r in range(3)]
             ref_done = False
             rms_items = []
@@ -233,13 +231,13 @@ def plot_levels(
                 if name not in per_level[lvl]:
                     continue
                 rec, col = per_level[lvl][name]
-                s = _series(rec, col)
+                s = joint_series(rec, col)
                 color = LEVEL_COLORS[lvl]
-                sel = _in_window(s.t, window)
-                rms_items.append((LEVEL_SHORT[lvl], _rms(s.err[sel])))
+                sel = in_window(s.t, window)
+                rms_items.append((LEVEL_SHORT[lvl], rms(s.err[sel])))
                 if not ref_done:
                     for ax in axes:
-                        _shade_window(ax, window, s.t)
+                        shade_window(ax, window, s.t)
                     axes[0].plot(s.t, s.ref, **REFERENCE_STYLE, label="reference")
                     axes[1].axhline(0.0, color="0.5", lw=0.6)
                     ref_done = True
@@ -252,13 +250,13 @@ def plot_levels(
             axes[0].set_ylabel(f"{lab} angle (deg)")
             axes[0].set_title(f"{lab}: position vs reference")
             axes[1].set_ylabel(f"{lab} error (deg)")
-            axes[1].set_title(_rms_title(f"{lab}: error (reference − measured)", rms_items, "deg"))
+            axes[1].set_title(rms_title(f"{lab}: error (reference − measured)", rms_items, "deg"))
             axes[2].set_ylabel(f"{lab} command (PWM counts)")
             axes[2].set_title(f"{lab}: controller output")
             axes[2].set_xlabel("time (s)")
-        fig.suptitle(_two_lines(title, _levels_caption(records_by_level, window)))
-        _fig_legend(fig, _level_legend(levels), window)
-        return _save(fig, path)
+        fig.suptitle(two_lines(title, _levels_caption(records_by_level, window)))
+        figure_legend(fig, _level_legend(levels), window)
+        return save_figure(fig, path)
 
 
 def _level_handle_xy(
@@ -298,19 +296,19 @@ def plot_coupled_vs_decoupled(
     """
     levels, names, per_level, win = _collect_levels(records_by_level, None)
     window = window if window is not None else win
-    with _style():
-        fig = _figure((11.5, 8.2))
+    with plot_style():
+        fig = new_figure((11.5, 8.2))
         grid = fig.add_gridspec(len(names) + 1, 2, width_ratios=(1.6, 1.0))
         for j, name in enumerate(names):
             _plot_joint_error(fig.add_subplot(grid[j, 0]), name, levels, per_level, window)
         ax_xy = fig.add_subplot(grid[:, 1])
         ax_e = fig.add_subplot(grid[len(names), 0])
-        _handle_axes(ax_xy)
+        handle_axes(ax_xy)
         ref_xy, ref_t = _reference_handle(records_by_level, levels, per_level, geometry)
         if ref_xy is not None:
             ax_xy.plot(*(ref_xy.T * 1e3), **REFERENCE_STYLE, label="reference")
             ax_e.axhline(0.0, color="0.5", lw=0.6)
-            _shade_window(ax_e, window, ref_t)
+            shade_window(ax_e, window, ref_t)
         handle_rms, hows = _plot_level_handles(
             ax_xy, ax_e, records_by_level, levels, names, per_level, window, geometry, ref_xy
         )
@@ -318,12 +316,12 @@ def plot_coupled_vs_decoupled(
         ax_xy.set_title(head + "\n" + _how_caption(hows), fontsize=8)
         ax_e.set_xlabel("time (s)")
         ax_e.set_ylabel("handle error (mm)")
-        ax_e.set_title(_rms_title("handle error |p − p_ref|", handle_rms, "mm"))
+        ax_e.set_title(rms_title("handle error |p − p_ref|", handle_rms, "mm"))
         fig.suptitle(
-            _two_lines(title or "Coupled vs decoupled", _levels_caption(records_by_level, window))
+            two_lines(title or "Coupled vs decoupled", _levels_caption(records_by_level, window))
         )
-        _fig_legend(fig, _level_legend(levels), window)
-        return _save(fig, path)
+        figure_legend(fig, _level_legend(levels), window)
+        return save_figure(fig, path)
 
 
 def _plot_joint_error(
@@ -335,23 +333,23 @@ def _plot_joint_error(
 ) -> None:
     """One joint's error (deg) over time for every level that has it, each level's RMS over the
     scoring window in the title."""
-    lab = _joint_label(name)
+    lab = joint_label(name)
     ref_done = False
     rms_items = []
     for lvl in levels:
         if name not in per_level[lvl]:
             continue
         rec, col = per_level[lvl][name]
-        s = _series(rec, col)
-        sel = _in_window(s.t, window)
-        rms_items.append((LEVEL_SHORT[lvl], _rms(s.err[sel])))
+        s = joint_series(rec, col)
+        sel = in_window(s.t, window)
+        rms_items.append((LEVEL_SHORT[lvl], rms(s.err[sel])))
         if not ref_done:
-            _shade_window(ax, window, s.t)
+            shade_window(ax, window, s.t)
             ax.axhline(0.0, color="0.5", lw=0.6)
             ref_done = True
         ax.plot(s.t, s.err, color=LEVEL_COLORS[lvl], **MEASURED_STYLE, label=LEVEL_LABELS[lvl])
     ax.set_ylabel(f"{lab} error (deg)")
-    ax.set_title(_rms_title(f"{lab}: joint error (reference − measured)", rms_items, "deg"))
+    ax.set_title(rms_title(f"{lab}: joint error (reference − measured)", rms_items, "deg"))
 
 
 def _reference_handle(
@@ -410,7 +408,7 @@ def _plot_level_handles(
             continue
         hows.append(f"{LEVEL_SHORT[lvl]}: {how}")
         t = (rec if rec is not None else per_level[lvl][names[0]][0]).t[: len(xy)]
-        sel = _in_window(t, window)
+        sel = in_window(t, window)
         color = LEVEL_COLORS[lvl]
         ax_xy.plot(
             *(xy[sel].T * 1e3),
@@ -422,7 +420,7 @@ def _plot_level_handles(
             n = min(len(xy), len(ref_xy))
             e = np.linalg.norm(xy[:n] - ref_xy[:n], axis=1) * 1e3
             ax_e.plot(t[:n], e, color=color, **MEASURED_STYLE, label=LEVEL_LABELS[lvl])
-            handle_rms.append((LEVEL_SHORT[lvl], _rms(e[sel[:n]])))
+            handle_rms.append((LEVEL_SHORT[lvl], rms(e[sel[:n]])))
     return handle_rms, hows
 
 

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from experiments.plots.style import _SPARE_COLORS, _figure, _save, _style
+from experiments.plots.style import SPARE_COLORS, new_figure, plot_style, save_figure
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -28,8 +28,8 @@ def plot_convergence(rows: Sequence[Mapping[str, Any]], path: str | Path, *, tit
     title : str
         Caption (tuning experiment, plant, Ts).
     """
-    with _style():
-        fig = _figure((6.6, 4.2))
+    with plot_style():
+        fig = new_figure((6.6, 4.2))
         ax = fig.add_subplot()
         for k, r in enumerate(rows):
             h = np.asarray(r["history"], dtype=float)
@@ -38,7 +38,7 @@ def plot_convergence(rows: Sequence[Mapping[str, Any]], path: str | Path, *, tit
                 h,
                 marker="." if h.size < 20 else None,
                 lw=1.4,
-                color=_SPARE_COLORS[k % len(_SPARE_COLORS)] if k >= 4 else _GWO_COLORS[k],
+                color=SPARE_COLORS[k % len(SPARE_COLORS)] if k >= 4 else _GWO_COLORS[k],
                 label=f"test {r['test']}: {r['iterations']} it × {r['agents']} agents",
             )
         ax.set_xscale("log")
@@ -47,7 +47,7 @@ def plot_convergence(rows: Sequence[Mapping[str, Any]], path: str | Path, *, tit
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(loc="best")
         fig.suptitle(title)
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 _GWO_COLORS = ("#4477aa", "#ee6677", "#228833", "#ccbb44")
