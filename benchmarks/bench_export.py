@@ -609,13 +609,13 @@ SUPERVISOR_CASES: tuple[tuple[str, dict[str, Any]], ...] = (
 def _supervisor_recording(fields: dict[str, Any]) -> tuple[RunSpec, Any]:
     """Run the Python supervisor recording (controllers.export.sil_supervisor) on a case."""
     from controllers.export.sil_supervisor import RecordingSupervisor
-    from experiments.fault_campaign import _with_patient
+    from experiments.fault_campaign import with_patient
     from twin.supervisor import Supervisor
 
     f = dict(fields)
     twin: dict[str, Any] = {"payload": {"mass": 1.5}}
     if f.pop("patient", False):
-        twin = _with_patient(twin, "relaxed")
+        twin = with_patient(twin, "relaxed")
     spec = RunSpec(controller="pdc", twin=twin, seed=7, **f)
     plant, ctrl, ref = build_parts(spec)
     stages = [

@@ -17,7 +17,7 @@ from controllers.export import (
     controller_kind,
     export_object,
 )
-from controllers.export.provenance import _data_files, _provenance
+from controllers.export.provenance import data_files, file_provenance
 from controllers.export.targets import TARGET_NAMES, require
 from experiments.registry import RegistryError, controller_entry, make_controller
 from twin.config import TwinConfig
@@ -118,7 +118,7 @@ def export_controller(
             name, Ts=Ts, joint_names=tuple(joint_names), reference=None, twin_config=cfg, **params
         )
     kind = controller_kind(ctrl)
-    files = _data_files(name, kind, data_file)
+    files = data_files(name, kind, data_file)
     calibration = {
         "driver.deadzone_counts": float(cfg.driver.deadzone),
         "friction.coulomb_Nm": float(cfg.friction.coulomb) if cfg.friction.enabled else 0.0,
@@ -137,7 +137,7 @@ def export_controller(
         name=name,
         counts_per_rev=int(cfg.encoder.counts_per_rev),
         joint_names=joint_names,
-        provenance=_provenance(files),
+        provenance=file_provenance(files),
         calibration=calibration,
         command=command,
         measure=measure,

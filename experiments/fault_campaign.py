@@ -114,6 +114,7 @@ __all__ = [
     "csv_text",
     "run_campaign",
     "summary_rows",
+    "with_patient",
 ]
 
 #: The CSV's columns, in order.
@@ -250,7 +251,7 @@ def campaign_specs(c: Campaign) -> list[tuple[dict[str, Any], RunSpec]]:
     twins = (
         {"none": dict(c.twin)}
         if not c.patients
-        else {p: _with_patient(c.twin, p) for p in c.patients}
+        else {p: with_patient(c.twin, p) for p in c.patients}
     )
     out = []
     n = 0
@@ -280,7 +281,7 @@ def campaign_specs(c: Campaign) -> list[tuple[dict[str, Any], RunSpec]]:
     return out
 
 
-def _with_patient(twin: Mapping[str, Any], profile: str) -> dict[str, Any]:
+def with_patient(twin: Mapping[str, Any], profile: str) -> dict[str, Any]:
     """The twin dict with the patient's arm of ``profile`` attached (its preset drive)."""
 
     cfg = TwinConfig.from_dict(dict(twin)).with_overrides(profile_overrides(profile))

@@ -32,7 +32,7 @@ from controllers.export.sil_supervisor import (
     replay,
 )
 from controllers.export.supervisor import REASON_INPUT, export_supervisor
-from experiments.fault_campaign import FAULTS, PATIENT_FAULTS, _with_patient
+from experiments.fault_campaign import FAULTS, PATIENT_FAULTS, with_patient
 from experiments.running import run_spec
 from experiments.spec import RunSpec
 from twin.config import TwinConfig
@@ -77,7 +77,7 @@ def _run(
         return out
 
     monkeypatch.setattr(assemble, "fault_stages", stages)
-    twin = _with_patient(TWIN, "relaxed") if kind in PATIENT_FAULTS else TWIN
+    twin = with_patient(TWIN, "relaxed") if kind in PATIENT_FAULTS else TWIN
     spec = RunSpec(
         controller="pdc",
         duration=duration,

@@ -88,6 +88,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "ARMED",
     "CHECKS",
+    "ESCALATING_CHECKS",
     "SAFE",
     "STOPPING",
     "Supervisor",
@@ -112,7 +113,9 @@ CHECKS: tuple[str, ...] = (
     "force_crosscheck",
 )
 #: Reasons after which a category-1 stop escalates to category 0 (no trustworthy deceleration).
-_ESCALATE = frozenset({"supply", "encoder_frozen", "pwm_runaway", "emf_plausibility", "current"})
+ESCALATING_CHECKS = frozenset(
+    {"supply", "encoder_frozen", "pwm_runaway", "emf_plausibility", "current"}
+)
 
 #: Supervisor states (the ``supervisor_state`` channel): 3 is the cause-aware yield (a
 #: force-limited, damped hold, :mod:`twin.supervision.cause`).
@@ -591,7 +594,7 @@ class Supervisor(TickStage):
         for s in np.flatnonzero(new):
             # a deceleration brakes on the encoder's speed: only with a plausible encoder
             check = CHECKS[int(first[s])]
-            escalate = check in _ESCALATE or bool(emf_bad[s].any())
+            escalate = check in ESCALATING_CHECKS or bool(emf_bad[s].any())
             if c.reaction == "cause":
                 plausible = not (bool(emf_bad[s].any()) or bool(self.runaway_n[s].any()))
                 changed |= self._react(int(s), check, plausible=plausible)

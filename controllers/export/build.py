@@ -103,7 +103,7 @@ def worst_stack(ci_file: str | Path, root: str) -> int:
     return depth(roots[0], ())
 
 
-def _measure(
+def measure_object(
     header: str, source: str, prefix: str, *, entry: str | None = None
 ) -> dict[str, Any] | None:
     """Compile on the host (strict flags, -O2 and -Os): sizes and worst-case stack of ``entry``

@@ -12,18 +12,18 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from controllers.export.build import _measure
+from controllers.export.build import measure_object
 from controllers.export.check import cppcheck_source
 from controllers.export.common import ENC_LIMIT, FORMAT, MANIFEST, ExportError, ExportResult
-from controllers.export.literals import _c_scalar, _define, _f32
-from controllers.export.readme import _readme
+from controllers.export.literals import c_define, c_float, c_scalar
+from controllers.export.readme import readme_text
 from controllers.export.tables import (
     REF_ONE,
-    _pdc_tables,
-    _pid_fixed_tables,
-    _pid_tables,
-    _reading_tables,
     controller_kind,
+    pdc_tables,
+    pid_fixed_tables,
+    pid_tables,
+    reading_tables,
 )
 from controllers.export.targets import TARGET_NAMES, build_target, require
 from twin.record import atomic_write_bytes, atomic_write_text
@@ -100,19 +100,19 @@ def _law(
 ) -> tuple[str, str, dict[str, Any], str, float]:
     """``(tables, state fields, facts, template body, PWM limit)`` of the controller's law."""
     if kind == "pdc":
-        tables, fields, facts = _pdc_tables(controller, cpr, inverse)
+        tables, fields, facts = pdc_tables(controller, cpr, inverse)
         body = _template("pdc.c.in")
         pwm_max = controller.pwm_limit
     elif kind == "reading":
-        tables, fields, facts = _reading_tables(controller, cpr)
+        tables, fields, facts = reading_tables(controller, cpr)
         body = _template("reading.c.in")
         pwm_max = controller.pwm_limit
     elif fixed_point:
-        tables, fields, facts = _pid_fixed_tables(controller, cpr)
+        tables, fields, facts = pid_fixed_tables(controller, cpr)
         body = _template("pid_fixed.c.in")
         pwm_max = controller.u_max
     else:
-        tables, fields, facts = _pid_tables(controller, cpr)
+        tables, fields, facts = pid_tables(controller, cpr)
         body = _template("pid.c.in")
         pwm_max = controller.u_max
     if float(pwm_max) != int(pwm_max) or not 0 < pwm_max <= 65535:
@@ -164,18 +164,18 @@ def _values(
         "NJ": str(nj),
         "JOINTS": ", ".join(joint_names),
         "TS": f"{controller.Ts:g}",
-        "TS_F": _f32(controller.Ts),
+        "TS_F": c_float(controller.Ts),
         "PWM_MAX": str(int(pwm_max)),
         "GENERATOR": "controllers/export",
         "COMMAND": command or f"rehabtwin export --controller {name}",
         "PROVENANCE": prov_line or "(none recorded)",
         "STATE_FIELDS": fields.replace("NJ_", f"{prefix.upper()}_NJ"),
         "TABLES": (
-            _define("DUTY_STEP", f"{duty_step}LL", comment="counts per duty step")
+            c_define("DUTY_STEP", f"{duty_step}LL", comment="counts per duty step")
             if fixed_point
-            else _define("DUTY_STEP", f"{duty_step}u", comment="counts per duty step")
-            + _c_scalar("DUTY_STEP_INV", 1.0 / duty_step)
-            + _c_scalar(
+            else c_define("DUTY_STEP", f"{duty_step}u", comment="counts per duty step")
+            + c_scalar("DUTY_STEP_INV", 1.0 / duty_step)
+            + c_scalar(
                 "DUTY_STEPS_MAX",
                 float(int(pwm_max) // duty_step),
                 comment="whole duty steps at full scale",
@@ -184,7 +184,7 @@ def _values(
         + tables,
         "REF_T": "int32_t" if fixed_point else "float",
         "REF_UNIT": f"1/{REF_ONE} encoder count" if fixed_point else "deg",
-        "REF_LIMIT": _f32(ENC_LIMIT * 360.0 / cpr),
+        "REF_LIMIT": c_float(ENC_LIMIT * 360.0 / cpr),
         "ARITH": "integer arithmetic only (int32 state, int64 products)"
         if fixed_point
         else "float32, the only libm calls are expf and fabsf",
@@ -202,7 +202,7 @@ def _write(
     digest: str,
 ) -> ExportResult:
     """Write the export's files (atomically; the manifest last)."""
-    readme = _readme(manifest)
+    readme = readme_text(manifest)
 
     paths = {
         k: out / f
@@ -316,7 +316,7 @@ def export_object(
     digest = hashlib.sha256((header + "\0" + source).encode()).hexdigest()
     measured: dict[str, Any] | None = None
     if measure:
-        measured = _measure(header, source, prefix)
+        measured = measure_object(header, source, prefix)
 
         if measured is not None and shutil.which("cppcheck") is not None:
             measured["cppcheck"] = cppcheck_source(header, source, prefix, misra=True)

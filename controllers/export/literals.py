@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike
 from controllers.export.common import ExportError
 
 
-def _f32(v: float) -> str:
+def c_float(v: float) -> str:
     """A float32 C literal that is exactly ``float32(v)`` (9 significant digits round-trip)."""
     x = float(np.float32(v))
     if not math.isfinite(x):
@@ -21,11 +21,11 @@ def _f32(v: float) -> str:
     return text + "f"
 
 
-def _c_array(name: str, ctype: str, values: ArrayLike, *, comment: str = "") -> str:
+def c_array(name: str, ctype: str, values: ArrayLike, *, comment: str = "") -> str:
     """``static const ctype name[..][..] = {...};`` of an array (float32 or integer)."""
     a = np.asarray(values)
     if ctype == "float":
-        fmt = _f32
+        fmt = c_float
     elif ctype == "int64_t":
         fmt = lambda v: f"{int(v)}LL"  # noqa: E731
     else:
@@ -43,11 +43,14 @@ def _c_array(name: str, ctype: str, values: ArrayLike, *, comment: str = "") -> 
     return f"{lead}static const {ctype} {name}{dims} = {body(a, 0)};\n"
 
 
-def _c_scalar(name: str, value: float, *, comment: str = "") -> str:
+def c_scalar(name: str, value: float, *, comment: str = "") -> str:
+    """``#define name (float literal)`` of a float32 constant (:func:`c_float`), with an
+    optional C comment."""
     tail = f" /* {comment} */" if comment else ""
-    return f"#define {name} ({_f32(value)}){tail}\n"
+    return f"#define {name} ({c_float(value)}){tail}\n"
 
 
-def _define(name: str, value: int | str, *, comment: str = "") -> str:
+def c_define(name: str, value: int | str, *, comment: str = "") -> str:
+    """``#define name value`` of an integer or a verbatim C token, with an optional C comment."""
     tail = f" /* {comment} */" if comment else ""
     return f"#define {name} {value}{tail}\n"

@@ -45,7 +45,7 @@ def _package_file(package: str, name: str) -> Path:
     return Path(str(resources.files(package).joinpath(name)))
 
 
-def _data_files(name: str, kind: str, data_file: Path | None) -> list[Path]:
+def data_files(name: str, kind: str, data_file: Path | None) -> list[Path]:
     """The data files the controller of registry name ``name`` was built from: its tuning file
     (``TUNED_<NAME>_FILE`` of :mod:`controllers.tracking_pdc` or :mod:`controllers.pid`, e.g.
     ``TUNED_PDC_FILE`` for ``pdc``) or ``data_file``, and the TS model of a PDC; the article's
@@ -68,7 +68,9 @@ def _data_files(name: str, kind: str, data_file: Path | None) -> list[Path]:
     return [*data, *tail]
 
 
-def _provenance(files: Sequence[Path]) -> list[dict[str, Any]]:
+def file_provenance(files: Sequence[Path]) -> list[dict[str, Any]]:
+    """One provenance entry per file: its resolved path, SHA-256, git state and the
+    ``format``, ``Ts``, ``command``, ``seed`` and ``cost_deg`` a JSON data file records."""
     out = []
     for f in files:
         f = Path(f).resolve()

@@ -10,7 +10,8 @@ from typing import Any
 from controllers.export.check import MISRA_RULES
 
 
-def _readme(m: Mapping[str, Any]) -> str:
+def readme_text(m: Mapping[str, Any]) -> str:
+    """The exported controller's README (Markdown) from the export's manifest ``m``."""
     lines = _api_lines(m) + _fixed_lines(m) + _provenance_lines(m) + _tradeoff_lines(m)
     lines += _static_lines(m) + _target_lines(m) + _host_lines(m)
     return "\n".join(lines)

@@ -37,10 +37,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from controllers.export.build import _measure
+from controllers.export.build import measure_object
 from controllers.export.check import cppcheck_source
 from controllers.export.common import FORMAT, MANIFEST, ExportError, ExportResult
-from controllers.export.literals import _c_array, _c_scalar, _define, _f32
+from controllers.export.literals import c_array, c_define, c_float, c_scalar
 from controllers.export.supervisor_readme import supervisor_readme
 from controllers.export.targets import TARGET_NAMES, build_target, require
 from twin.config import TwinConfig
@@ -49,7 +49,7 @@ from twin.errors import ConfigError
 from twin.kinematics import DEFAULT_GEOMETRY
 from twin.record import atomic_write_bytes, atomic_write_text
 from twin.supervision.cause import CAUSE_BY_CHECK, CAUSES
-from twin.supervisor import _ESCALATE, CHECKS, SupervisorConfig, schedule
+from twin.supervisor import CHECKS, ESCALATING_CHECKS, SupervisorConfig, schedule
 
 __all__ = ["PREFIX", "SUPERVISOR_KIND", "export_supervisor", "supervisor_constants"]
 
@@ -209,14 +209,14 @@ def _tables(k: Mapping[str, Any]) -> str:
         if name in _SKIP:
             continue
         if name in _INTS:
-            out.append(_define(name, f"{int(v)}u"))
+            out.append(c_define(name, f"{int(v)}u"))
         elif name in _PP:
-            out.append(_define(name, str(int(v)) + ("u" if name == "N_PERSIST" else "")))
+            out.append(c_define(name, str(int(v)) + ("u" if name == "N_PERSIST" else "")))
         else:
-            out.append(_c_scalar(name, float(v)))
-    out.append(_c_array("DRV_DIR", "float", k["DRV_DIR"], comment="motor mountings (+1 / -1)"))
+            out.append(c_scalar(name, float(v)))
+    out.append(c_array("DRV_DIR", "float", k["DRV_DIR"], comment="motor mountings (+1 / -1)"))
     out.append(
-        _c_array(
+        c_array(
             "RAD_PER_COUNT",
             "float",
             k["RAD_PER_COUNT"],
@@ -226,10 +226,10 @@ def _tables(k: Mapping[str, Any]) -> str:
     if k["REACTION_CAUSE"]:
         codes = {name: i + 1 for i, name in enumerate(CAUSES)}
         of = [codes[CAUSE_BY_CHECK[c]] if c in CAUSE_BY_CHECK else 0 for c in CHECKS]
-        out.append(_c_array("CAUSE_OF", "uint8_t", of, comment="cause per check (0: by motion)"))
+        out.append(c_array("CAUSE_OF", "uint8_t", of, comment="cause per check (0: by motion)"))
     elif k["STOP_CATEGORY"] == 1:
-        esc = [int(c in _ESCALATE) for c in CHECKS]
-        out.append(_c_array("ESCALATE", "uint8_t", esc, comment="1: a category-1 stop escalates"))
+        esc = [int(c in ESCALATING_CHECKS) for c in CHECKS]
+        out.append(c_array("ESCALATE", "uint8_t", esc, comment="1: a category-1 stop escalates"))
     return "".join(out)
 
 
@@ -237,7 +237,7 @@ def _joint_range_code(k: Mapping[str, Any]) -> str:
     lines = []
     for jx, lo, hi in k["JOINT_RANGE"]:
         lines.append(
-            f"    if ((q[{jx}] < {_f32(lo)}) || (q[{jx}] > {_f32(hi)})) {{\n"
+            f"    if ((q[{jx}] < {c_float(lo)}) || (q[{jx}] > {c_float(hi)})) {{\n"
             "        t |= TRIP(9);\n    }\n"
         )
     return "".join(lines).rstrip("\n") or "    /* no joint_range */"
@@ -348,7 +348,7 @@ def export_supervisor(
     digest = hashlib.sha256((header + "\0" + source).encode()).hexdigest()
     measured: dict[str, Any] | None = None
     if measure:
-        measured = _measure(header, source, PREFIX, entry=f"{PREFIX}_instant")
+        measured = measure_object(header, source, PREFIX, entry=f"{PREFIX}_instant")
         if measured is not None and shutil.which("cppcheck") is not None:
             measured["cppcheck"] = cppcheck_source(header, source, PREFIX, misra=True)
     manifest: dict[str, Any] = {

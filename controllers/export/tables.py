@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from controllers.export.common import ExportError
-from controllers.export.literals import _c_array, _c_scalar, _define
+from controllers.export.literals import c_array, c_define, c_scalar
 from controllers.pid import PID
 
 _FF = {"none": 0, "inverse": 1, "reference": 2, "measured": 3}
@@ -86,27 +86,27 @@ def _pdc_defines(
 ) -> list[str]:
     """The PDC's macros: sizes, switches, the inverse's counts, the scalar constants."""
     t: list[str] = []
-    t.append(_define("NR", nr, comment="rules"))
+    t.append(c_define("NR", nr, comment="rules"))
     for v, label in enumerate(("theta(k)", "theta(k-1)", "u(k)")):
-        t.append(_define(f"NMF{v}", n_mf[v], comment=f"membership functions on {label}"))
-    t.append(_define("MAXMF", max(n_mf)))
-    t.append(_define("NK", nk, comment="gains per rule: e(k), e(k-1)" + (", z(k)" * (nk == 3))))
-    t.append(_define("INTEGRAL", int(ctrl.integral)))
-    t.append(_define("FF_NONE", 0) + _define("FF_INVERSE", 1))
-    t.append(_define("FF_REFERENCE", 2) + _define("FF_MEASURED", 3))
-    t.append(_define("FF_STATE", _FF[ctrl.ff_state], comment=f"ff_state = {ctrl.ff_state}"))
-    t.append(_define("NEEDS_INVERSE", int(ctrl.ff_state != "none")))
-    t.append(_define("BLEND_INPUT", 0) + _define("BLEND_PDC", 1))
-    t.append(_define("BLEND", _BLEND[ctrl.blend], comment=f"blend = {ctrl.blend}"))
+        t.append(c_define(f"NMF{v}", n_mf[v], comment=f"membership functions on {label}"))
+    t.append(c_define("MAXMF", max(n_mf)))
+    t.append(c_define("NK", nk, comment="gains per rule: e(k), e(k-1)" + (", z(k)" * (nk == 3))))
+    t.append(c_define("INTEGRAL", int(ctrl.integral)))
+    t.append(c_define("FF_NONE", 0) + c_define("FF_INVERSE", 1))
+    t.append(c_define("FF_REFERENCE", 2) + c_define("FF_MEASURED", 3))
+    t.append(c_define("FF_STATE", _FF[ctrl.ff_state], comment=f"ff_state = {ctrl.ff_state}"))
+    t.append(c_define("NEEDS_INVERSE", int(ctrl.ff_state != "none")))
+    t.append(c_define("BLEND_INPUT", 0) + c_define("BLEND_PDC", 1))
+    t.append(c_define("BLEND", _BLEND[ctrl.blend], comment=f"blend = {ctrl.blend}"))
     for key in ("n_grid", "n_bisect", "n_newton", "n_golden"):
-        t.append(_define(key.upper(), inv[key], comment="controllers.ts_inverse.invert_input"))
-    t.append(_c_scalar("GOLDEN", _GOLDEN, comment="(sqrt 5 - 1) / 2"))
-    t.append(_c_scalar("DEG_PER_COUNT", 360.0 / cpr, comment=f"encoder: {cpr} counts/rev"))
-    t.append(_c_scalar("RDOT_SCALE", 1.0 / (2.0 * ctrl.Ts), comment="1 / (2 Ts), 1/s"))
-    t.append(_c_scalar("PWM_LIMIT", pwm, comment="saturation, counts"))
-    t.append(_c_scalar("B_MIN", ctrl.b_min, comment="smallest |blended b|, deg/count"))
-    t.append(_c_scalar("DZ_WIDTH_INV", 1.0 / ctrl.deadzone_width, comment="1/counts"))
-    t.append(_c_scalar("CV_INV", 1.0 / ctrl.coulomb_velocity, comment="1 / (deg/s)"))
+        t.append(c_define(key.upper(), inv[key], comment="controllers.ts_inverse.invert_input"))
+    t.append(c_scalar("GOLDEN", _GOLDEN, comment="(sqrt 5 - 1) / 2"))
+    t.append(c_scalar("DEG_PER_COUNT", 360.0 / cpr, comment=f"encoder: {cpr} counts/rev"))
+    t.append(c_scalar("RDOT_SCALE", 1.0 / (2.0 * ctrl.Ts), comment="1 / (2 Ts), 1/s"))
+    t.append(c_scalar("PWM_LIMIT", pwm, comment="saturation, counts"))
+    t.append(c_scalar("B_MIN", ctrl.b_min, comment="smallest |blended b|, deg/count"))
+    t.append(c_scalar("DZ_WIDTH_INV", 1.0 / ctrl.deadzone_width, comment="1/counts"))
+    t.append(c_scalar("CV_INV", 1.0 / ctrl.coulomb_velocity, comment="1 / (deg/s)"))
     return t
 
 
@@ -126,14 +126,14 @@ def _pdc_arrays(
     tm = ctrl.tsmap
     t: list[str] = []
     for v, label in enumerate(("theta(k), deg", "theta(k-1), deg", "u(k), counts")):
-        t.append(_c_array(f"CEN{v}", "float", cen[v], comment=f"MF centres on {label}"))
-        t.append(_c_array(f"IV{v}", "float", iv[v], comment=f"1/sigma^2 on {label}"))
-    t.append(_c_array("RULE", "uint8_t", tm.rules, comment="MF index per premise input, per rule"))
-    t.append(_c_array("COEF", "float", tm.coef, comment="consequents a1, a2 (-), b (deg/count), c"))
-    t.append(_c_array("SUM12", "float", tm.coef[..., 0] + tm.coef[..., 1], comment="a1 + a2"))
+        t.append(c_array(f"CEN{v}", "float", cen[v], comment=f"MF centres on {label}"))
+        t.append(c_array(f"IV{v}", "float", iv[v], comment=f"1/sigma^2 on {label}"))
+    t.append(c_array("RULE", "uint8_t", tm.rules, comment="MF index per premise input, per rule"))
+    t.append(c_array("COEF", "float", tm.coef, comment="consequents a1, a2 (-), b (deg/count), c"))
+    t.append(c_array("SUM12", "float", tm.coef[..., 0] + tm.coef[..., 1], comment="a1 + a2"))
     if ctrl.ff_state == "inverse":  # the law needs the designed closed loops' first rows only
         t.append(
-            _c_array(
+            c_array(
                 "ROW",
                 "float",
                 rows,
@@ -142,16 +142,16 @@ def _pdc_arrays(
         )
     else:
         t.append(
-            _c_array("K", "float", K, comment="PDC gains per rule (counts/deg; z: per deg.tick)")
+            c_array("K", "float", K, comment="PDC gains per rule (counts/deg; z: per deg.tick)")
         )
-    t.append(_c_array("FF_SCALE", "float", ff_scale, comment="feed-forward scale"))
-    t.append(_c_array("DZ", "float", dz, comment="dead-zone compensation, counts"))
-    t.append(_c_array("DZ_SCALE", "float", 1.0 - dz / pwm, comment="1 - deadzone / pwm_limit"))
-    t.append(_c_array("COULOMB", "float", coulomb, comment="Coulomb compensation, counts"))
+    t.append(c_array("FF_SCALE", "float", ff_scale, comment="feed-forward scale"))
+    t.append(c_array("DZ", "float", dz, comment="dead-zone compensation, counts"))
+    t.append(c_array("DZ_SCALE", "float", 1.0 - dz / pwm, comment="1 - deadzone / pwm_limit"))
+    t.append(c_array("COULOMB", "float", coulomb, comment="Coulomb compensation, counts"))
     return t
 
 
-def _pdc_tables(
+def pdc_tables(
     ctrl: Any, cpr: int, inverse: Mapping[str, int] | None = None
 ) -> tuple[str, str, dict[str, Any]]:
     """C tables and state fields of a TrackingPDC (every number from the object's arrays)."""
@@ -209,7 +209,7 @@ _AFFINE = {"A0": 0, "Ac": 1, "Ae": 2, "Af": 3}
 _DRIVE = {"clip": 0, "free": 1, "dz6": 2}
 
 
-def _reading_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
+def reading_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
     """C tables and state of the article's PDC under one reading (``ReadingPDC``)."""
     from controllers import article_readings as ar
 
@@ -227,32 +227,32 @@ def _reading_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
         raise ExportError(f"reading gains of shape {K.shape}, expected {(nj, nr, 2)}")
     m = int(tm.centers.shape[-1])
     pwm = float(ctrl.pwm_limit)
-    t = [_define("NR", nr, comment="rules")]
+    t = [c_define("NR", nr, comment="rules")]
     for v in range(3):
-        t.append(_define(f"NMF{v}", m))
-    t.append(_define("MAXMF", m))
+        t.append(c_define(f"NMF{v}", m))
+    t.append(c_define("MAXMF", m))
     for name, code in _AFFINE.items():
-        t.append(_define(f"AFFINE_{name.upper()}", code))
-    t.append(_define("AFFINE", _AFFINE[rd.affine], comment=f"affine = {rd.affine}"))
+        t.append(c_define(f"AFFINE_{name.upper()}", code))
+    t.append(c_define("AFFINE", _AFFINE[rd.affine], comment=f"affine = {rd.affine}"))
     for name, code in _DRIVE.items():
-        t.append(_define(f"DRIVE_{name.upper()}", code))
-    t.append(_define("DRIVE", _DRIVE[drive], comment=f"drive = {rd.drive}"))
+        t.append(c_define(f"DRIVE_{name.upper()}", code))
+    t.append(c_define("DRIVE", _DRIVE[drive], comment=f"drive = {rd.drive}"))
     iters = int(ar.N_FIXED_POINT) if rd.premise == "u0" else 1
-    t.append(_define("PREMISE_ITERS", iters, comment=f"premise = {rd.premise}"))
-    t.append(_c_scalar("DEG_PER_COUNT", 360.0 / cpr, comment=f"encoder: {cpr} counts/rev"))
-    t.append(_c_scalar("PWM_LIMIT", pwm, comment="saturation, counts"))
-    t.append(_c_scalar("B_MIN", ar.B_MIN, comment="smallest |blended b|, deg/count"))
-    t.append(_c_scalar("DZ_COUNTS", dzw, comment="dz drive: dead zone, counts"))
-    t.append(_c_scalar("DZ_SCALE", 1.0 - dzw / pwm, comment="1 - DZ / pwm_limit"))
+    t.append(c_define("PREMISE_ITERS", iters, comment=f"premise = {rd.premise}"))
+    t.append(c_scalar("DEG_PER_COUNT", 360.0 / cpr, comment=f"encoder: {cpr} counts/rev"))
+    t.append(c_scalar("PWM_LIMIT", pwm, comment="saturation, counts"))
+    t.append(c_scalar("B_MIN", ar.B_MIN, comment="smallest |blended b|, deg/count"))
+    t.append(c_scalar("DZ_COUNTS", dzw, comment="dz drive: dead zone, counts"))
+    t.append(c_scalar("DZ_SCALE", 1.0 - dzw / pwm, comment="1 - DZ / pwm_limit"))
     for v, label in enumerate(("theta(k), deg", "theta(k-1), deg", "u(k), counts")):
-        t.append(_c_array(f"CEN{v}", "float", tm.centers[:, v, :], comment=f"MF centres, {label}"))
-        t.append(_c_array(f"IV{v}", "float", tm.inv_var[:, v, :], comment=f"1/sigma^2, {label}"))
-    t.append(_c_array("RULE", "uint8_t", tm.rules, comment="MF index per premise input, per rule"))
+        t.append(c_array(f"CEN{v}", "float", tm.centers[:, v, :], comment=f"MF centres, {label}"))
+        t.append(c_array(f"IV{v}", "float", tm.inv_var[:, v, :], comment=f"1/sigma^2, {label}"))
+    t.append(c_array("RULE", "uint8_t", tm.rules, comment="MF index per premise input, per rule"))
     if rd.affine != "A0":  # the affine terms read the consequents
-        t.append(_c_array("COEF", "float", tm.coef, comment="consequents a1, a2, b, c"))
-    t.append(_c_array("K", "float", K, comment="signed gains per rule (counts/deg)"))
-    t.append(_c_array("MOUNT", "float", ctrl.mount, comment="actuator mounting per joint"))
-    t.append(_c_array("SIGMA", "float", ctrl.sigma, comment="feedback sign (gain x error)"))
+        t.append(c_array("COEF", "float", tm.coef, comment="consequents a1, a2, b, c"))
+    t.append(c_array("K", "float", K, comment="signed gains per rule (counts/deg)"))
+    t.append(c_array("MOUNT", "float", ctrl.mount, comment="actuator mounting per joint"))
+    t.append(c_array("SIGMA", "float", ctrl.sigma, comment="feedback sign (gain x error)"))
     fields = (
         "    float th1[NJ_]; /* theta(k-1), motor frame, deg */\n"
         "    float r1[NJ_];  /* r(k-1), motor frame, deg */\n"
@@ -274,30 +274,30 @@ def _reading_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
     return "".join(t), fields, facts
 
 
-def _pid_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
+def pid_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
     """C tables and state fields of a PID."""
     nj, Ts = ctrl.n_joints, ctrl.Ts
     g = {k: _per_joint(getattr(ctrl, k), nj, k) for k in ("kp", "ki", "kd", "kv", "kc", "kaw")}
     dz = _per_joint(ctrl.deadzone, nj, "deadzone")
     tf, umax = float(ctrl.tf), float(ctrl.u_max)
     t = []
-    t.append(_c_scalar("DEG_PER_COUNT", 360.0 / cpr, comment=f"encoder: {cpr} counts/rev"))
-    t.append(_c_scalar("RAD_PER_COUNT", 2.0 * math.pi / cpr, comment="rad per count"))
-    t.append(_c_scalar("RAD_PER_DEG", math.pi / 180.0))
-    t.append(_c_scalar("RDOT_SCALE", (math.pi / 180.0) / (2.0 * Ts), comment="rad/deg / (2 Ts)"))
-    t.append(_c_scalar("TS", Ts, comment="control period, s"))
-    t.append(_c_scalar("D_A", tf / (tf + Ts), comment=f"Tf / (Tf + Ts), Tf = {tf:g} s"))
-    t.append(_c_scalar("U_MAX", umax, comment="saturation, counts"))
-    t.append(_c_scalar("DZ_WIDTH_INV", 1.0 / ctrl.deadzone_width, comment="1/counts"))
-    t.append(_c_scalar("CV_INV", 1.0 / ctrl.coulomb_velocity, comment="1 / (rad/s)"))
-    t.append(_c_array("KP", "float", g["kp"], comment="counts/rad"))
-    t.append(_c_array("KI", "float", g["ki"], comment="counts/(rad s)"))
-    t.append(_c_array("D_B", "float", g["kd"] / (tf + Ts), comment="kd / (Tf + Ts), counts/rad"))
-    t.append(_c_array("KV", "float", g["kv"], comment="velocity feed-forward, counts/(rad/s)"))
-    t.append(_c_array("KC", "float", g["kc"], comment="Coulomb compensation, counts"))
-    t.append(_c_array("KAW", "float", g["kaw"], comment="back-calculation gain, 1/s"))
-    t.append(_c_array("DZ", "float", dz, comment="dead-zone compensation, counts"))
-    t.append(_c_array("DZ_SCALE", "float", 1.0 - dz / umax, comment="1 - deadzone / u_max"))
+    t.append(c_scalar("DEG_PER_COUNT", 360.0 / cpr, comment=f"encoder: {cpr} counts/rev"))
+    t.append(c_scalar("RAD_PER_COUNT", 2.0 * math.pi / cpr, comment="rad per count"))
+    t.append(c_scalar("RAD_PER_DEG", math.pi / 180.0))
+    t.append(c_scalar("RDOT_SCALE", (math.pi / 180.0) / (2.0 * Ts), comment="rad/deg / (2 Ts)"))
+    t.append(c_scalar("TS", Ts, comment="control period, s"))
+    t.append(c_scalar("D_A", tf / (tf + Ts), comment=f"Tf / (Tf + Ts), Tf = {tf:g} s"))
+    t.append(c_scalar("U_MAX", umax, comment="saturation, counts"))
+    t.append(c_scalar("DZ_WIDTH_INV", 1.0 / ctrl.deadzone_width, comment="1/counts"))
+    t.append(c_scalar("CV_INV", 1.0 / ctrl.coulomb_velocity, comment="1 / (rad/s)"))
+    t.append(c_array("KP", "float", g["kp"], comment="counts/rad"))
+    t.append(c_array("KI", "float", g["ki"], comment="counts/(rad s)"))
+    t.append(c_array("D_B", "float", g["kd"] / (tf + Ts), comment="kd / (Tf + Ts), counts/rad"))
+    t.append(c_array("KV", "float", g["kv"], comment="velocity feed-forward, counts/(rad/s)"))
+    t.append(c_array("KC", "float", g["kc"], comment="Coulomb compensation, counts"))
+    t.append(c_array("KAW", "float", g["kaw"], comment="back-calculation gain, 1/s"))
+    t.append(c_array("DZ", "float", dz, comment="dead-zone compensation, counts"))
+    t.append(c_array("DZ_SCALE", "float", 1.0 - dz / umax, comment="1 - deadzone / u_max"))
     fields = (
         "    float i[NJ_];      /* integrator, counts */\n"
         "    float d[NJ_];      /* filtered derivative, counts */\n"
@@ -327,7 +327,7 @@ def _q(v: Any, scale: float) -> np.ndarray:
     return a.astype(np.int64)
 
 
-def _pid_fixed_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
+def pid_fixed_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
     """Integer tables and state of the fixed-point PID (module docstring of pid_fixed.c.in)."""
     nj, Ts = ctrl.n_joints, ctrl.Ts
     g = {k: _per_joint(getattr(ctrl, k), nj, k) for k in ("kp", "ki", "kd", "kv", "kc", "kaw")}
@@ -338,34 +338,34 @@ def _pid_fixed_tables(ctrl: Any, cpr: int) -> tuple[str, str, dict[str, Any]]:
     rdot = ref_rad / (2.0 * Ts)  # rad/s per reference-unit difference r(k+1) - r(k-1)
     xs = np.arange(TANH_PER_UNIT * TANH_X_MAX + 1) / TANH_PER_UNIT
     t = []
-    t.append(_define("REF_ONE", f"{REF_ONE}LL", comment="reference units per encoder count"))
-    t.append(_define("TANH_PER_UNIT", f"{TANH_PER_UNIT}LL") + _define("TANH_N", len(xs)))
-    t.append(_c_array("TANH_Q16", "int32_t", _q(np.tanh(xs), _Q16), comment="tanh on the grid"))
-    t.append(_define("D_A_Q32", f"{int(_q(tf / (tf + Ts), _Q32))}LL", comment="Tf / (Tf + Ts)"))
+    t.append(c_define("REF_ONE", f"{REF_ONE}LL", comment="reference units per encoder count"))
+    t.append(c_define("TANH_PER_UNIT", f"{TANH_PER_UNIT}LL") + c_define("TANH_N", len(xs)))
+    t.append(c_array("TANH_Q16", "int32_t", _q(np.tanh(xs), _Q16), comment="tanh on the grid"))
+    t.append(c_define("D_A_Q32", f"{int(_q(tf / (tf + Ts), _Q32))}LL", comment="Tf / (Tf + Ts)"))
     t.append(
-        _define(
+        c_define(
             "X_Q32",
             f"{int(_q(rdot / ctrl.coulomb_velocity, _Q32))}LL",
             comment="rdot / v_c per reference unit",
         )
     )
-    t.append(_define("U_MAX_Q16", f"{int(_q(umax, _Q16))}LL", comment="saturation"))
-    t.append(_define("DZ_WIDTH_INV_Q16", f"{int(_q(1.0 / ctrl.deadzone_width, _Q16))}LL"))
-    t.append(_c_array("KP_Q32", "int64_t", _q(g["kp"] * ref_rad, _Q32), comment="kp"))
-    t.append(_c_array("KI_Q32", "int64_t", _q(Ts * g["ki"] * ref_rad, _Q32), comment="Ts ki"))
+    t.append(c_define("U_MAX_Q16", f"{int(_q(umax, _Q16))}LL", comment="saturation"))
+    t.append(c_define("DZ_WIDTH_INV_Q16", f"{int(_q(1.0 / ctrl.deadzone_width, _Q16))}LL"))
+    t.append(c_array("KP_Q32", "int64_t", _q(g["kp"] * ref_rad, _Q32), comment="kp"))
+    t.append(c_array("KI_Q32", "int64_t", _q(Ts * g["ki"] * ref_rad, _Q32), comment="Ts ki"))
     t.append(
-        _c_array(
+        c_array(
             "D_B_Q32",
             "int64_t",
             _q(g["kd"] / (tf + Ts) * res, _Q32),
             comment="kd / (Tf + Ts) per count",
         )
     )
-    t.append(_c_array("KV_Q32", "int64_t", _q(g["kv"] * rdot, _Q32), comment="kv"))
-    t.append(_c_array("KC_Q16", "int64_t", _q(g["kc"], _Q16), comment="Coulomb, counts"))
-    t.append(_c_array("KAW_Q32", "int64_t", _q(Ts * g["kaw"], _Q32), comment="Ts kaw"))
-    t.append(_c_array("DZ_Q16", "int64_t", _q(dz, _Q16), comment="dead zone, counts"))
-    t.append(_c_array("DZ_SCALE_Q16", "int64_t", _q(1.0 - dz / umax, _Q16)))
+    t.append(c_array("KV_Q32", "int64_t", _q(g["kv"] * rdot, _Q32), comment="kv"))
+    t.append(c_array("KC_Q16", "int64_t", _q(g["kc"], _Q16), comment="Coulomb, counts"))
+    t.append(c_array("KAW_Q32", "int64_t", _q(Ts * g["kaw"], _Q32), comment="Ts kaw"))
+    t.append(c_array("DZ_Q16", "int64_t", _q(dz, _Q16), comment="dead zone, counts"))
+    t.append(c_array("DZ_SCALE_Q16", "int64_t", _q(1.0 - dz / umax, _Q16)))
     fields = (
         "    int32_t i[NJ_];    /* integrator, Q16 counts */\n"
         "    int32_t d[NJ_];    /* filtered derivative, Q16 counts */\n"
