@@ -15,9 +15,9 @@ from controllers.pdc import ts_arrays
 from controllers.stability import common_lyapunov, pair_eigenvalues, pdc_synthesis
 from experiments.reports import csv_table, jsonable, markdown_table
 from experiments.tuning.costs import e1_cost, e2_cost
-from experiments.tuning.pool import _run_twin_jobs, _workers
+from experiments.tuning.pool import run_twin_jobs, worker_count
 from experiments.tuning.protocol import TuningProtocol
-from experiments.tuning.report import _fmt, _protocol_text, _simu
+from experiments.tuning.report import format_number, protocol_text, simulation_text
 from identification.reconstruction import load_printed
 from identification.ts_model import TSModel
 from twin.record import atomic_write_text
@@ -47,7 +47,7 @@ def run_article_poles(
     """
     protocol = TuningProtocol() if protocol is None else protocol
     model = TSModel.article() if model is None else model
-    workers = _workers(workers)
+    workers = worker_count(workers)
     ts = ts_arrays(model)
     printed = load_printed()
     poles = {k: np.asarray(printed["poles"][k], dtype=float) for k in POLE_SETS}
@@ -89,7 +89,7 @@ def run_article_poles(
         out.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "article_poles_gains.csv", csv_table(gh, gain_rows))
         atomic_write_text(out / "article_poles_runs.csv", csv_table(rh, run_rows))
-        atomic_write_text(out / "article_poles.md", _protocol_text(protocol) + "\n" + md)
+        atomic_write_text(out / "article_poles.md", protocol_text(protocol) + "\n" + md)
         atomic_write_text(out / "article_poles.json", json.dumps(data, indent=2, default=jsonable))
     data["markdown"] = md
     return data
@@ -157,7 +157,7 @@ def _pole_runs(
     for law in laws:
         jobs.append(("bench", K6, protocol, law))
         jobs.extend(("coupled", K2[k], protocol, law) for k in e2_sets)
-    sims = iter(_run_twin_jobs(jobs, workers))
+    sims = iter(run_twin_jobs(jobs, workers))
     for law in laws:
         lp = TuningProtocol(**{**asdict(protocol), "law": law})
         x6 = poles["table6"].reshape(1, -1)
@@ -167,8 +167,8 @@ def _pole_runs(
             [
                 "Table 6 (E1)",
                 law,
-                _fmt(gwo6),
-                _simu(s6, "q1"),
+                format_number(gwo6),
+                simulation_text(s6, "q1"),
                 "",
                 "",
                 "0.7578 (sim.) / 0.3979 (hardware)",
@@ -183,10 +183,10 @@ def _pole_runs(
                 [
                     label,
                     law,
-                    _fmt(g1),
-                    _simu(s2, "q1"),
-                    _fmt(g2),
-                    _simu(s2, "q12"),
+                    format_number(g1),
+                    simulation_text(s2, "q1"),
+                    format_number(g2),
+                    simulation_text(s2, "q12"),
                     "2.7817 / 5.1978",
                 ]
             )

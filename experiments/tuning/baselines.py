@@ -12,9 +12,9 @@ from controllers.ackermann import rule_gains
 from controllers.feedforward import CouplingFeedforward
 from controllers.pdc import PDCController, ts_arrays
 from controllers.pid import DiscretePID, motor_model_of_plant, tune_pid, tuned_pid
-from experiments.tuning.pool import _measured_run, _run_jobs, _workers, protocol_spec
+from experiments.tuning.pool import measured_run, protocol_spec, run_jobs, worker_count
 from experiments.tuning.protocol import TuningProtocol
-from experiments.tuning.report import _simu, _write
+from experiments.tuning.report import simulation_text, write_table
 from identification.reconstruction import load_printed
 from identification.ts_model import TSModel
 
@@ -81,7 +81,7 @@ def _baseline_job(args: tuple[str, str, dict]) -> dict[str, Any]:
         return baseline_controller(name, plant, reference, protocol)
 
     spec = protocol_spec(scene, protocol)
-    return {"controller": name, "scene": scene} | _measured_run(spec, baseline)
+    return {"controller": name, "scene": scene} | measured_run(spec, baseline)
 
 
 def run_baselines(
@@ -93,10 +93,10 @@ def run_baselines(
     """PID, PDC (both laws) and PDC + coupling feed-forward on the bench (E1) and coupled (E2)
     protocols; writes ``baselines.{md,csv,json}``."""
     protocol = TuningProtocol() if protocol is None else protocol
-    workers = _workers(workers)
+    workers = worker_count(workers)
     jobs = [(b, "bench", asdict(protocol)) for b in BASELINES if "+" not in b]
     jobs += [(b, "coupled", asdict(protocol)) for b in BASELINES]
-    results = _run_jobs(_baseline_job, jobs, workers)
+    results = run_jobs(_baseline_job, jobs, workers)
     header = [
         "Scene (protocol)",
         "Controller",
@@ -107,16 +107,16 @@ def run_baselines(
     rows = []
     for r in results:
         proto = "bench, E1 sinusoid" if r["scene"] == "bench" else "coupled, E2 ellipse"
-        q12 = _simu(r, "q12") if r["scene"] == "coupled" else ""
+        q12 = simulation_text(r, "q12") if r["scene"] == "coupled" else ""
         rows.append(
             [
                 proto,
                 r["controller"],
-                _simu(r, "q1"),
+                simulation_text(r, "q1"),
                 q12,
                 "n/a" if r["failed"] else f"{r['peak_pwm']:.0f}",
             ]
         )
     data = {"protocol": asdict(protocol), "results": results}
-    data["markdown"] = _write(out, "baselines", header, rows, data)
+    data["markdown"] = write_table(out, "baselines", header, rows, data)
     return data

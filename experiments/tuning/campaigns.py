@@ -16,16 +16,16 @@ from controllers.pdc import ts_arrays
 from controllers.stability import common_lyapunov
 from experiments.plots import plot_convergence
 from experiments.tuning.costs import e1_cost, e2_cost
-from experiments.tuning.pool import _TwinRunner, _workers
+from experiments.tuning.pool import TwinRunner, worker_count
 from experiments.tuning.protocol import ARTICLE_TABLE5, ARTICLE_TABLE7, TuningProtocol
 from experiments.tuning.report import (
-    _article_row,
-    _fmt,
-    _lyap_detail,
-    _lyap_text,
-    _protocol_text,
-    _simu,
-    _write,
+    article_row,
+    format_number,
+    lyap_detail,
+    lyap_text,
+    protocol_text,
+    simulation_text,
+    write_table,
 )
 from identification.ts_model import TSModel
 from twin.record import atomic_write_text
@@ -63,11 +63,11 @@ def run_table5(
 
     Returns the rows (and writes ``table5.{md,csv,json}`` into ``out`` when given).
     """
-    with _TwinRunner(_workers(workers)) as runner:
+    with TwinRunner(worker_count(workers)) as runner:
         return _table5(out, protocol, model, progress, runner)()
 
 
-def _table5(out, protocol, model, progress, runner: _TwinRunner):
+def _table5(out, protocol, model, progress, runner: TwinRunner):
     """Run E1's GWO, submitting each twin run as its gains appear; return ``finish()``."""
     protocol = TuningProtocol() if protocol is None else protocol
     model = TSModel.article() if model is None else model
@@ -100,7 +100,7 @@ def _table5_finish(out, protocol, ts, runs, t_all, t_gwo) -> dict[str, Any]:
     ]
     rows, detail = [], []
     for (i, iters, agents, res, wall, _), sim in zip(runs, sims, strict=True):
-        art = _article_row(ARTICLE_TABLE5, i, 2)
+        art = article_row(ARTICLE_TABLE5, i, 2)
         simu = sim["rmse_deg"]["q1"]
         K = rule_gains(ts.A, ts.B, res.x)
         lyap = common_lyapunov(ts.A, ts.B, K)
@@ -110,16 +110,16 @@ def _table5_finish(out, protocol, ts, runs, t_all, t_gwo) -> dict[str, Any]:
                 iters,
                 agents,
                 f"[{protocol.bounds[0]}, {protocol.bounds[1]}]",
-                _fmt(res.cost),
-                _simu(sim, "q1"),
-                _fmt(art[0]),
-                _fmt(art[1]),
-                _lyap_text(lyap),
+                format_number(res.cost),
+                simulation_text(sim, "q1"),
+                format_number(art[0]),
+                format_number(art[1]),
+                lyap_text(lyap),
             ]
         )
         detail.append(
             {
-                "lyapunov": _lyap_detail(lyap),
+                "lyapunov": lyap_detail(lyap),
                 "test": i,
                 "iterations": iters,
                 "agents": agents,
@@ -155,10 +155,10 @@ def _campaign_output(out, stem, protocol, header, rows, detail, t_all, t_gwo, *,
         "gwo_wall_s": t_gwo,
         "total_wall_s": time.perf_counter() - t_all,
     }
-    md = _write(out, stem, header, rows, data)
+    md = write_table(out, stem, header, rows, data)
     if out is not None:
         plot_convergence(detail, Path(out) / f"{stem}_convergence.png", title=title)
-        atomic_write_text(Path(out) / f"{stem}_protocol.txt", _protocol_text(protocol))
+        atomic_write_text(Path(out) / f"{stem}_protocol.txt", protocol_text(protocol))
     data["markdown"] = md
     return data
 
@@ -172,11 +172,11 @@ def run_table7(
     workers: int | None = None,
 ) -> dict[str, Any]:
     """E2: GWO over 32 per-actuator poles, then RMS_SIMU on the coupled twin (Table 7)."""
-    with _TwinRunner(_workers(workers)) as runner:
+    with TwinRunner(worker_count(workers)) as runner:
         return _table7(out, protocol, model, progress, runner)()
 
 
-def _table7(out, protocol, model, progress, runner: _TwinRunner):
+def _table7(out, protocol, model, progress, runner: TwinRunner):
     """Run E2's GWO, submitting each twin run as its gains appear; return ``finish()``."""
     protocol = TuningProtocol() if protocol is None else protocol
     model = TSModel.article() if model is None else model
@@ -220,7 +220,7 @@ def _table7_finish(out, protocol, model, ts, gains, runs, t_all, t_gwo) -> dict[
     ]
     rows, detail = [], []
     for (i, iters, agents, res, wall, _), sim in zip(runs, sims, strict=True):
-        art = _article_row(ARTICLE_TABLE7, i, 4)
+        art = article_row(ARTICLE_TABLE7, i, 4)
         g1, g2 = per_joint(res.x[None])[0]
         s1, s2 = sim["rmse_deg"]["q1"], sim["rmse_deg"]["q12"]
         G = gains(res.x)
@@ -231,17 +231,17 @@ def _table7_finish(out, protocol, model, ts, gains, runs, t_all, t_gwo) -> dict[
                 iters,
                 agents,
                 f"[{protocol.bounds[0]}, {protocol.bounds[1]}]",
-                _fmt(g1),
-                _simu(sim, "q1"),
-                _fmt(g2),
-                _simu(sim, "q12"),
-                *map(_fmt, art),
-                "; ".join(_lyap_text(x) for x in lyaps),
+                format_number(g1),
+                simulation_text(sim, "q1"),
+                format_number(g2),
+                simulation_text(sim, "q12"),
+                *map(format_number, art),
+                "; ".join(lyap_text(x) for x in lyaps),
             ]
         )
         detail.append(
             {
-                "lyapunov": [_lyap_detail(x) for x in lyaps],
+                "lyapunov": [lyap_detail(x) for x in lyaps],
                 "test": i,
                 "iterations": iters,
                 "agents": agents,
@@ -286,7 +286,7 @@ def run_campaign(
     Returns ``{"table5": ..., "table7": ..., "wall_s": ...}``.
     """
     t0 = time.perf_counter()
-    with _TwinRunner(_workers(workers)) as runner:
+    with TwinRunner(worker_count(workers)) as runner:
         f5 = _table5(out, protocol, model, progress, runner)
         f7 = _table7(out, protocol, model, progress, runner)
         d5, d7 = f5(), f7()

@@ -70,7 +70,7 @@ def simulate_on_twin(
 
     # a TS model identified elsewhere is a plant the registry cannot name: handed in
     plant = TSPlant(given) if scene == "ts" and given is not None else None
-    return {"scene": scene, "law": law} | _measured_run(spec, pdc, plant=plant)
+    return {"scene": scene, "law": law} | measured_run(spec, pdc, plant=plant)
 
 
 def protocol_spec(scene: str, protocol: TuningProtocol) -> Any:
@@ -92,7 +92,7 @@ def protocol_spec(scene: str, protocol: TuningProtocol) -> Any:
     )
 
 
-def _measured_run(spec: Any, builder: Any, *, plant: Any = None) -> dict[str, Any]:
+def measured_run(spec: Any, builder: Any, *, plant: Any = None) -> dict[str, Any]:
     """The run of ``spec`` with the controller ``builder`` makes (:func:`experiments.assemble.
     assemble`): per-joint RMSE (deg), peak |PWM|, failure, wall time.
 
@@ -128,7 +128,7 @@ def _payload(job: tuple[str, Any, TuningProtocol, str | None]) -> tuple[str, lis
     return scene, np.asarray(gains).tolist(), asdict(protocol), law
 
 
-class _TwinRunner:
+class TwinRunner:
     """Runs twin jobs in a process pool started at once (``workers > 1``), else inline.
 
     The pool uses the ``spawn`` start method: numba's worker threads may already run in this
@@ -157,7 +157,7 @@ class _TwinRunner:
         if self.pool is not None:
             self.pool.shutdown()
 
-    def __enter__(self) -> _TwinRunner:
+    def __enter__(self) -> TwinRunner:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -177,18 +177,26 @@ def as_finished(fn: Callable[[Any], Any], payloads: Sequence[Any], workers: int)
             yield fn(p)
 
 
-def _run_twin_jobs(jobs: list[tuple[str, Any, TuningProtocol, str | None]], workers: int):
-    return _run_jobs(_twin_job, [_payload(j) for j in jobs], workers)
+def run_twin_jobs(jobs: list[tuple[str, Any, TuningProtocol, str | None]], workers: int):
+    """Run twin-evaluation jobs ``(name, gains, protocol, twin)`` in a :class:`TwinRunner`
+    pool of ``workers`` processes (:func:`run_jobs`); their results in job order."""
+    return run_jobs(_twin_job, [_payload(j) for j in jobs], workers)
 
 
-def _run_jobs(fn, payloads: list, workers: int) -> list:
-    """``[fn(p) for p in payloads]``, in a :class:`_TwinRunner` pool when worth it."""
-    with _TwinRunner(workers if len(payloads) > 1 else 1) as runner:
+def run_jobs(fn, payloads: list, workers: int) -> list:
+    """``[fn(p) for p in payloads]``, in a :class:`TwinRunner` pool when worth it."""
+    with TwinRunner(workers if len(payloads) > 1 else 1) as runner:
         pending = [runner.call(fn, p) for p in payloads]
         return [p() for p in pending]
 
 
-def _workers(workers: int | None) -> int:
+def worker_count(workers: int | None) -> int:
+    """The number of worker processes: ``workers``, or by default ``min(2, CPUs)``.
+
+    Raises
+    ------
+    ValueError
+        For a worker count that is not a positive integer."""
     if workers is None:
         return max(1, min(2, os.cpu_count() or 1))
     if int(workers) != workers or workers < 1:

@@ -14,31 +14,38 @@ from twin.record import atomic_write_text
 
 
 # ---------------------------------------------------------------------------- output
-def _article_row(table: tuple[tuple[float, ...], ...], i: int, n: int) -> tuple[float, ...]:
+def article_row(table: tuple[tuple[float, ...], ...], i: int, n: int) -> tuple[float, ...]:
+    """Row ``i`` (1-based) of an article table, or ``n`` NaNs where the table has no such row."""
     return table[i - 1] if 1 <= i <= len(table) else (float("nan"),) * n
 
 
-def _lyap_text(res: Any) -> str:
+def lyap_text(res: Any) -> str:
+    """A table cell of an LMI stability result: ``proven``, or the largest pair radius."""
     if res.proven:
         return "proven"
     return f"none (max radius G_ij {res.max_pair_radius:.3g})"
 
 
-def _simu(sim: dict[str, Any], joint: str) -> str:
+def simulation_text(sim: dict[str, Any], joint: str) -> str:
+    """A table cell of a twin run: its RMSE (deg) on ``joint``, or why it failed."""
     if sim.get("failed"):
         return "twin run failed"
-    return _fmt(sim["rmse_deg"][joint])
+    return format_number(sim["rmse_deg"][joint])
 
 
-def _lyap_detail(res: Any) -> dict[str, Any]:
+def lyap_detail(res: Any) -> dict[str, Any]:
+    """The JSON record of an LMI stability result (proven, solver status, max pair radius)."""
     return {"proven": res.proven, "status": res.status, "max_pair_radius": res.max_pair_radius}
 
 
-def _fmt(x: float) -> str:
+def format_number(x: float) -> str:
+    """A table cell of a number with 4 decimals; ``n/a`` for None or non-finite."""
     return "n/a" if x is None or not np.isfinite(x) else f"{x:.4f}"
 
 
-def _write(out: Path | None, stem: str, header: list[str], rows: list[list], data: dict) -> str:
+def write_table(
+    out: Path | None, stem: str, header: list[str], rows: list[list], data: dict
+) -> str:
     """The table as Markdown; written with its CSV and ``data`` as JSON into ``out`` if given."""
     md = markdown_table(header, rows)
     if out is None:
@@ -51,7 +58,9 @@ def _write(out: Path | None, stem: str, header: list[str], rows: list[list], dat
     return md
 
 
-def _protocol_text(p: TuningProtocol) -> str:
+def protocol_text(p: TuningProtocol) -> str:
+    """The tuning protocol in one paragraph (period, excitations, law, bounds, seeds,
+    twin preset), for a report's header."""
     return (
         f"Protocol: Ts = {p.Ts} s; E1 sinusoid 45 deg / 0.005 Hz, N = {p.n_e1} ticks "
         f"({p.n_e1 * p.Ts:g} s); E2 ellipse Eq. 40 via IK, N = {p.n_e2} ticks "
