@@ -62,7 +62,7 @@ from mujoco import batch as mjbatch
 from experiments.execute import BATCH_CHUNK, execute, execute_chunks
 from experiments.spec import RunSpec
 from experiments.store import ResultStore
-from twin.batch import _physics_spec
+from twin.batch import physics_spec
 from twin.config import TwinConfig
 from twin.kinematics import passive_angles
 from twin.loop import steps_per_tick
@@ -158,7 +158,7 @@ def raw(
         q0 = [q_all[i : i + BATCH_CHUNK] for i in cuts]
     t0, c0 = time.perf_counter(), time.process_time()
     if base is None:
-        base = _physics_spec("coupled", TwinConfig()).compile()
+        base = physics_spec("coupled", TwinConfig()).compile()
     nstep = steps_per_tick(TS, base.opt.timestep)
     handle = base.body("handle").id
     m0 = float(base.body_mass[handle])
@@ -393,7 +393,7 @@ def _time_streamed(n: int, args: argparse.Namespace) -> dict[str, list[float]]:
     with each chunk's raw replay; prints the peak resident memory.  Returns the walls, s."""
     walls: dict[str, list[float]] = {"raw": [], "sweep": [], "processes": []}
     t0, c0 = time.perf_counter(), time.process_time()
-    base = _physics_spec("coupled", TwinConfig()).compile()
+    base = physics_spec("coupled", TwinConfig()).compile()
     raw_walls = [time.perf_counter() - t0]  # raw's one compile
     raw_cpu = [time.process_time() - c0]
     done = [0]

@@ -79,9 +79,9 @@ S44_DURATION_S: float = 100.0
 
 
 def _n_residuals(n: int, chunk: int) -> int:
-    from identification.calibration import _windows
+    from identification.calibration import tick_windows
 
-    w = _windows(n, chunk)
+    w = tick_windows(n, chunk)
     burn = 1 if len(w) > 1 else 0
     return sum(s1 - s0 - 1 - burn for s0, s1 in w)
 

@@ -131,14 +131,14 @@ def _outputs(args: argparse.Namespace) -> Any:
 
 def _params(items: list[str]) -> dict[str, object]:
     from experiments.spec import SpecError
-    from experiments.sweep_def import _value
+    from experiments.sweep_def import parse_value
 
     out: dict[str, object] = {}
     for text in items:
         key, sep, raw = text.partition("=")
         if not sep or not key.strip():
             raise SpecError(f"--param is KEY=VALUE, got {text!r}")
-        values = [_value(v) for v in raw.split(",")]
+        values = [parse_value(v) for v in raw.split(",")]
         out[key.strip()] = values[0] if len(values) == 1 else values
     return out
 

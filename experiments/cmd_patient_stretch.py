@@ -98,7 +98,7 @@ def _grade_report(grade: float, cfg: Any, speeds: tuple[float, ...], relaxed: di
     from twin import stretch as S
     from twin.patient import ashworth_data
 
-    model = S._arm(cfg)
+    model = S.arm_model(cfg)
     trials = [S.stretch_trial(cfg, s, model=model) for s in speeds]
     fit = S.spring_damper_fit(trials)
     data, zero = ashworth_data(grade), ashworth_data(0.0)

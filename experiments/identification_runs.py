@@ -115,8 +115,8 @@ def run_table3(
             f"  {row.label:<22} MF {rec['mf_per_input']:<8} rules {m.n_rules:>2}  "
             f"RMSE {rec['rmse_train_deg']:.4f} deg (article {row.article_rmse})  "
             f"check {rec['rmse_check_deg']:.4f}  {K_STEP}-step fit "
-            f"{_pct(rec[f'fit_{K_STEP}step_check_pct'])}  "
-            f"free run {_pct(rec['free_run_fit_check_pct'])}  [{rec['train_s']:.1f} s]"
+            f"{percent_text(rec[f'fit_{K_STEP}step_check_pct'])}  "
+            f"free run {percent_text(rec['free_run_fit_check_pct'])}  [{rec['train_s']:.1f} s]"
         )
     summary = {
         "plant": plant,
@@ -245,8 +245,8 @@ def table3_markdown(summary: dict[str, Any]) -> str:
             f"{r['rmse_train_deg']:.4f}",
             r["article_rmse_deg"],
             f"{r['rmse_check_deg']:.4f}",
-            _pct(r[f"fit_{K_STEP}step_check_pct"]),
-            _pct(r["free_run_fit_check_pct"]),
+            percent_text(r[f"fit_{K_STEP}step_check_pct"]),
+            percent_text(r["free_run_fit_check_pct"]),
         ]
         for r in summary["rows"]
     ]
@@ -261,12 +261,13 @@ def table3_markdown(summary: dict[str, Any]) -> str:
         lines += [
             "",
             f"Linear baseline {arx['model']} (Eq. 25) on the same data: one-step checking RMSE "
-            f"{arx['rmse_check_deg']:.4f} deg, free-run fit {_pct(arx['free_run_fit_check_pct'])}.",
+            f"{arx['rmse_check_deg']:.4f} deg, free-run fit "
+            f"{percent_text(arx['free_run_fit_check_pct'])}.",
         ]
     return "\n".join(lines) + "\n"
 
 
-def _pct(v: float | None) -> str:
+def percent_text(v: float | None) -> str:
     if v is None:
         return "diverged"
     return "< −100 %" if v < -100 else f"{v:.1f} %"

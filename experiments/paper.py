@@ -225,7 +225,7 @@ def _rel(ctx: PaperContext, path: Path) -> str:
 # ------------------------------------------------------------------------------ table 3
 def section_table3(ctx: PaperContext) -> dict[str, Any]:
     """Table 3 on the bench twin (the article's own actuator is not available)."""
-    from experiments.identification_runs import K_STEP, _pct, run_table3
+    from experiments.identification_runs import K_STEP, percent_text, run_table3
 
     folder = ctx.out / "table3"
     summary = run_table3(
@@ -253,7 +253,7 @@ def section_table3(ctx: PaperContext) -> dict[str, Any]:
             r["article_rmse_deg"],
             _f(r["rmse_train_deg"]),
             _f(r["rmse_check_deg"]),
-            _pct(r[f"fit_{K_STEP}step_check_pct"]),
+            percent_text(r[f"fit_{K_STEP}step_check_pct"]),
         ]
         for r in summary["rows"]
     ]

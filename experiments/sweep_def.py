@@ -50,7 +50,14 @@ from experiments.spec import RunSpec, SpecError
 from twin.config import ConfigError, TwinConfig
 from twin.errors import RehabTwinError
 
-__all__ = ["DISTRIBUTIONS", "SweepDefinition", "draw_values", "parse_distribution", "parse_grid"]
+__all__ = [
+    "DISTRIBUTIONS",
+    "SweepDefinition",
+    "draw_values",
+    "parse_distribution",
+    "parse_grid",
+    "parse_value",
+]
 
 #: Distributions of the Monte-Carlo draws and their two parameters.
 DISTRIBUTIONS: dict[str, tuple[str, str]] = {
@@ -61,7 +68,9 @@ DISTRIBUTIONS: dict[str, tuple[str, str]] = {
 _REFERENCE_KEYS = ("a", "b", "xc", "yc", "omega")
 
 
-def _value(text: str) -> Any:
+def parse_value(text: str) -> Any:
+    """A command-line value as JSON-like data: a bool (``true`` / ``false``), an int, a
+    float, else the stripped text."""
     text = text.strip()
     low = text.lower()
     if low in ("true", "false"):
@@ -80,7 +89,7 @@ def _value(text: str) -> Any:
 def parse_grid(text: str) -> tuple[str, list[Any]]:
     """``"payload.mass=0,1.5,3"`` -> ``("payload.mass", [0, 1.5, 3])``."""
     key, sep, raw = text.partition("=")
-    values = [_value(v) for v in raw.split(",") if v.strip()]
+    values = [parse_value(v) for v in raw.split(",") if v.strip()]
     if not sep or not key.strip() or not values:
         raise SpecError(
             f"a grid dimension is KEY=V1,V2,... (e.g. payload.mass=0,1.5,3), got {text!r}"

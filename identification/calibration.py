@@ -77,6 +77,7 @@ __all__ = [
     "profile_interval",
     "profile_likelihood",
     "simulate_bench",
+    "tick_windows",
 ]
 
 #: χ²₁ 95 % quantile: the likelihood-ratio threshold of a 95 % profile interval.
@@ -322,7 +323,7 @@ def load_calibrated_config(path: str | os.PathLike[str]) -> TwinConfig:
     return TwinConfig.from_dict(json.loads(path.read_text(encoding="utf-8")))
 
 
-def _windows(n: int, chunk: int | None) -> list[tuple[int, int]]:
+def tick_windows(n: int, chunk: int | None) -> list[tuple[int, int]]:
     """Equal-length tick windows ``[s0, s1)`` covering ``0 .. n-1`` (the last one overlaps)."""
     if chunk is None or chunk <= 0 or chunk >= n:
         return [(0, n)]
@@ -358,7 +359,7 @@ class _BenchProblem:
         self.dt = dt
         spec = self._spec(base)
         model = spec.compile()
-        self.windows = _windows(len(data), chunk)
+        self.windows = tick_windows(len(data), chunk)
         self.burn_in = 1 if len(self.windows) > 1 else 0
         controls, meas, inits, names = [], [], [], []
         y = data.y

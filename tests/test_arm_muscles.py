@@ -283,7 +283,7 @@ def test_reflex_threshold_is_feldmans_lambda_minus_mu_w() -> None:
         reflex_mu=0.25,
         reflex_delay=0.02,
     )
-    model = S._arm(cfg)
+    model = S.arm_model(cfg)
     for w in (0.05, 1.0, 2.0):
         tr = S.stretch_trial(cfg, w, model=model, start=2.4 if w > 0.1 else 2.0)
         on = tr.excitation.max(axis=1) > 0

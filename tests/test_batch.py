@@ -64,7 +64,7 @@ def test_twin_models_equal_a_full_compilation_of_their_config(scene):
     configs = [TwinConfig().with_overrides(v) for v in VARIANTS]
     plant = BatchedPlant(scene, configs)
     for cfg, model in zip(configs, plant.models, strict=True):
-        ref = batch_module._physics_spec(scene, cfg).compile()
+        ref = batch_module.physics_spec(scene, cfg).compile()
         assert batch_module._differences(model, ref) == [], cfg
     assert plant.models[0] is not plant.models[2]  # values written on copies
     assert len(set(plant.model_hash.split(","))) == len(configs)
@@ -83,7 +83,7 @@ def test_a_section_editing_an_untransferred_field_is_compiled_in_full(monkeypatc
     plant = BatchedPlant("coupled", configs)
     assert plant.compiled == 2  # the verification found the copy wrong: both twins compiled
     for cfg, model in zip(configs, plant.models, strict=True):
-        ref = batch_module._physics_spec("coupled", cfg).compile()
+        ref = batch_module.physics_spec("coupled", cfg).compile()
         assert batch_module._differences(model, ref) == []
     assert BatchedPlant("coupled", configs[:2]).compiled == 1  # remembered: no second check
     assert (

@@ -75,10 +75,10 @@ def test_bad_requests():
 
 
 def test_multiple_shooting_windows():
-    from identification.calibration import _windows
+    from identification.calibration import tick_windows
 
-    assert _windows(10, None) == [(0, 10)]
-    assert _windows(10, 4) == [(0, 4), (4, 8), (6, 10)]  # equal lengths, the last overlaps
-    assert _windows(8, 4) == [(0, 4), (4, 8)]
+    assert tick_windows(10, None) == [(0, 10)]
+    assert tick_windows(10, 4) == [(0, 4), (4, 8), (6, 10)]  # equal lengths, the last overlaps
+    assert tick_windows(8, 4) == [(0, 4), (4, 8)]
     with pytest.raises(CalibrationError, match=">= 3"):
-        _windows(10, 2)
+        tick_windows(10, 2)

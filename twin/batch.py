@@ -59,7 +59,7 @@ from twin.plant import (
 )
 from twin.record import split_record
 
-__all__ = ["BatchedPlant", "split_record"]
+__all__ = ["BatchedPlant", "physics_spec", "split_record"]
 
 # Spec fields a config section may write, and the model arrays the compiler copies them to
 # verbatim (spec element attribute, model array, how the element is found in the model).  Each
@@ -102,7 +102,7 @@ _OBJ = {
 }
 
 
-def _physics_spec(scene: str, config: TwinConfig, *, strip: bool = True) -> mujoco.MjSpec:
+def physics_spec(scene: str, config: TwinConfig, *, strip: bool = True) -> mujoco.MjSpec:
     """The scene's spec with ``config`` applied and its textures removed.
 
     Textures are visual only (a batched twin is never rendered) but dominate both the compile
@@ -203,7 +203,7 @@ def _template(scene: str, config: TwinConfig, textures: bool = False) -> _Templa
     key = (scene, scene_versions(scene_path(scene)), config.structure_key(), textures)
     tpl = _TEMPLATES.get(key)
     if tpl is None:
-        spec = _physics_spec(scene, config, strip=not textures)
+        spec = physics_spec(scene, config, strip=not textures)
         try:
             model = spec.compile()
         except Exception as exc:
@@ -226,7 +226,7 @@ def _twin_model(
     scene: str, config: TwinConfig, tpl: _Template
 ) -> tuple[mujoco.MjModel, frozenset[tuple[str, str, str]]]:
     """The template's model with ``config``'s values written in (no compilation)."""
-    values = _spec_values(_physics_spec(scene, config, strip=False))  # textures: no values
+    values = _spec_values(physics_spec(scene, config, strip=False))  # textures: no values
     changed = frozenset(k for k, v in values.items() if v.tobytes() != tpl.values[k].tobytes())
     if not changed:
         return tpl.layout.model, changed
@@ -269,16 +269,16 @@ def _twin_models(
         try:
             model, changed = _twin_model(scene, c, tpl)
         except _Untransferable:
-            models.append(_physics_spec(scene, c).compile())
+            models.append(physics_spec(scene, c).compile())
             compiled += 1
             continue
         flat = _flat(cd)
         vkey = (changed, frozenset(k for k, v in flat.items() if base.get(k) != v))
         if vkey in tpl.compile_needed:
-            model = _physics_spec(scene, c).compile()
+            model = physics_spec(scene, c).compile()
             compiled += 1
         elif vkey[1] and vkey not in tpl.verified:
-            ref = _physics_spec(scene, c).compile()
+            ref = physics_spec(scene, c).compile()
             if _differences(model, ref):
                 tpl.compile_needed.add(vkey)
                 model = ref

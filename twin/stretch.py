@@ -49,6 +49,7 @@ from twin.patient import (
 __all__ = [
     "SPEEDS",
     "StretchTrial",
+    "arm_model",
     "calibrate",
     "grade_config",
     "spring_damper_fit",
@@ -79,7 +80,9 @@ class StretchTrial:
     ramp: NDArray[np.bool_]
 
 
-def _arm(pcfg: PatientConfig) -> tuple[mujoco.MjModel, PatientIndex]:
+def arm_model(pcfg: PatientConfig) -> tuple[mujoco.MjModel, PatientIndex]:
+    """The patient arm alone (compiled at :data:`TIMESTEP`, with a force sensor at the hand)
+    and its index."""
     spec = pcfg.arm_spec()
     spec.option.timestep = TIMESTEP
     # the bench's own force sensor site for PatientIndex (the arm alone has no grip)
@@ -139,7 +142,7 @@ def stretch_trial(
         raise ConfigError(
             f"stretch from {start} to {stop} rad: need {ELBOW_RANGE} and stop < start"
         )
-    m, ix = model if model is not None else _arm(pcfg)
+    m, ix = model if model is not None else arm_model(pcfg)
     d = mujoco.MjData(m)
     h = m.opt.timestep
     ramp_t = (start - stop) / speed
@@ -206,7 +209,7 @@ def grade_config(grade: object, base: PatientConfig | None = None) -> PatientCon
 
 
 def _bench_fit(pcfg: PatientConfig, speeds: Sequence[float]) -> dict[str, float]:
-    model = _arm(pcfg)
+    model = arm_model(pcfg)
     return spring_damper_fit([stretch_trial(pcfg, s, model=model) for s in speeds])
 
 
