@@ -165,11 +165,13 @@ def run_ellipse(out: Path, spec: Any) -> Any:
 
     from experiments.assemble import assemble
     from experiments.scoring import drive
+    from experiments.self_calibration import calibrate_specs
     from experiments.store import RunFolder
 
     t0 = time.perf_counter()
     # built first: a spec that cannot be built (a controller refusing the period, a timing
     # error) is refused before anything in OUT changes
+    calibrate_specs(spec)  # --calibrate: the start-up calibration, told to the controller
     loop = assemble(spec)
     folder = RunFolder(out)
     folder.begin(spec, figures=("tracking.png",))

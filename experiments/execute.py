@@ -54,6 +54,7 @@ from typing import Any
 
 from experiments.assemble import assemble
 from experiments.scoring import FAILURES, RunResult, drive, evaluate, failed_result
+from experiments.self_calibration import calibrate_specs
 from experiments.spec import RunSpec
 from twin.batch import split_record
 from twin.config import ConfigError
@@ -120,6 +121,7 @@ def run_one(spec: RunSpec, progress: Progress | None = None) -> RunResult:
     ``progress`` is called after every tick (:data:`Progress`)."""
     t0 = time.perf_counter()
     try:
+        calibrate_specs(spec)  # a calibrate spec: its start-up calibration, told to it
         loop = assemble(spec)
     except (RehabTwinError, FloatingPointError) as exc:
         return failed_result(spec, exc, time.perf_counter() - t0)
@@ -568,6 +570,7 @@ def run_batch(
 
     t0 = time.perf_counter()
     try:
+        calibrate_specs(specs)  # calibrate specs: their start-up calibrations, told to them
         loop = assemble(specs, nthread=nthread)
         if progress is None:
             record = loop.run()

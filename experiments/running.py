@@ -8,8 +8,11 @@ turns it into parts, a loop and a result through the one assembly (:mod:`experim
 * the loop itself is :func:`experiments.assemble.assemble` (``assemble(spec)``), a built loop
   is scored by :func:`experiments.scoring.drive`.
 
-The layering (``tests/test_layers.py``): ``running`` -> ``assemble`` / ``scoring`` -> ``spec``; the
-spec imports neither.
+A ``calibrate`` spec is told its start-up calibration first
+(:func:`experiments.self_calibration.calibrate_specs`, which runs a closed loop of its own).
+
+The layering (``tests/test_layers.py``): ``running`` -> ``self_calibration`` / ``scoring`` ->
+``assemble`` -> ``spec``; the spec imports none of them.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from typing import Any
 
 from experiments.assemble import assemble, parts, tick_stages
 from experiments.scoring import RunResult, drive
+from experiments.self_calibration import calibrate_specs
 from experiments.spec import RunSpec
 from twin.stages import TickStage
 
@@ -33,6 +37,7 @@ def build_parts(spec: RunSpec) -> tuple[Any, Any, Any]:
     RehabTwinError
         A config, model or timing error (Ts not a whole multiple of the plant's step).
     """
+    calibrate_specs(spec)
     a = parts(spec)
     return a.plant, a.controller, a.reference
 
@@ -40,6 +45,7 @@ def build_parts(spec: RunSpec) -> tuple[Any, Any, Any]:
 def build_stages(spec: RunSpec) -> list[TickStage]:
     """The tick stages of ``spec`` (:func:`experiments.assemble.tick_stages`: faults and
     supervisor, sensing and the command path of its twin); none for the TS model."""
+    calibrate_specs(spec)
     return tick_stages((spec,))
 
 
@@ -53,4 +59,5 @@ def run_spec(spec: RunSpec) -> RunResult:
         ``failed`` result instead.
     """
     t0 = time.perf_counter()
+    calibrate_specs(spec)  # a calibrate spec: its start-up calibration first, told to it
     return drive(spec, assemble(spec), t0)

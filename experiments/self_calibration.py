@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,6 +48,7 @@ __all__ = [
     "AMPLITUDE_DEG",
     "CURRENT_NOISE_A",
     "CalibrationOutcome",
+    "calibrate_specs",
     "calibrate_twin",
     "calibration_study",
     "motion_duration",
@@ -253,8 +255,9 @@ _CACHE: dict[str, CalibrationOutcome] = {}
 def calibrated(spec: Any) -> CalibrationOutcome:
     """The start-up calibration of a spec's twin (its seed and Ts; computed once per process).
 
-    :attr:`experiments.spec.RunSpec.calibrate` reads its ``belief`` as the told config and
-    puts its :meth:`CalibrationOutcome.metrics` into the run's ``metrics["calibration"]``.
+    A :attr:`experiments.spec.RunSpec.calibrate` spec is told its ``belief``
+    (:func:`calibrate_specs`) and the run's ``metrics["calibration"]`` holds its
+    :meth:`CalibrationOutcome.metrics`.
     """
     key = json.dumps(
         [spec.twin_config().to_dict(), int(spec.seed), float(spec.Ts)], sort_keys=True, default=str
@@ -265,6 +268,17 @@ def calibrated(spec: Any) -> CalibrationOutcome:
             _CACHE.clear()
         out = _CACHE[key] = calibrate_twin(spec.twin_config(), Ts=spec.Ts, seed=int(spec.seed))
     return out
+
+
+def calibrate_specs(specs: RunSpec | Iterable[RunSpec]) -> None:
+    """Tell each ``calibrate`` spec of ``specs`` (one spec or several) not yet told its
+    start-up calibration's belief (:func:`calibrated`, run once per twin, seed and Ts in a
+    process; :meth:`experiments.spec.RunSpec.tell_calibration`); other specs are left as they
+    are.  Every runner calls it before it assembles a spec's loop (the spec, a value, runs
+    nothing; the calibration runs a closed loop of its own through the assembly)."""
+    for spec in (specs,) if isinstance(specs, RunSpec) else specs:
+        if not spec.calibration_told:
+            spec.tell_calibration(calibrated(spec).belief)
 
 
 # ---------------------------------------------------------------------------- the study

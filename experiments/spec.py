@@ -40,7 +40,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
-import importlib
 import json
 import math
 import os
@@ -536,12 +535,48 @@ class RunSpec:
 
     def shared_told_config(self) -> TwinConfig | None:
         """The validated config the controller is told, itself (READ ONLY), or None when it is
-        told the truth (:meth:`told_config` for a copy that is never None on a twin plant)."""
+        told the truth (:meth:`told_config` for a copy that is never None on a twin plant).
+
+        Raises
+        ------
+        SpecError
+            On a ``calibrate`` spec not yet told its calibration (:meth:`tell_calibration`).
+        """
         told: TwinConfig | None = self.__dict__["_told"]
-        if told is None and self.calibrate:  # the start-up calibration's estimate, run once
-            told = _calibration(self).belief
-            object.__setattr__(self, "_told", told)
+        if told is None and self.calibrate:
+            raise SpecError(
+                "this spec's controller is told its start-up calibration (calibrate), which has "
+                "not run for it: experiments.self_calibration.calibrate_specs runs it and tells "
+                "the spec (the runners do, before they assemble)"
+            )
         return told
+
+    def tell_calibration(self, belief: TwinConfig) -> None:
+        """Tell a ``calibrate`` spec its start-up calibration's estimate ``belief``: from now on
+        the controller's told config (:meth:`told_config`).
+
+        The belief is derived data kept on the spec like its hash (it is not part of the value:
+        :meth:`to_dict`, :attr:`hash` and equality are unchanged); it travels with the spec to
+        a worker process.  The calibration itself runs a closed loop, so it lives above this
+        module (:func:`experiments.self_calibration.calibrate_specs`).
+
+        Raises
+        ------
+        SpecError
+            For a spec without ``calibrate`` (its controller is told ``controller_twin`` or the
+            truth), or a belief that is not a :class:`twin.config.TwinConfig`.
+        """
+        if not self.calibrate:
+            raise SpecError("tell_calibration: this spec has calibrate false (nothing to tell)")
+        if not isinstance(belief, TwinConfig):
+            raise SpecError(f"tell_calibration needs a TwinConfig, got {type(belief).__name__}")
+        object.__setattr__(self, "_told", belief)
+
+    @property
+    def calibration_told(self) -> bool:
+        """True when the controller's told config is known: a spec without ``calibrate``, or one
+        told its start-up calibration (:meth:`tell_calibration`)."""
+        return not self.calibrate or self.__dict__["_told"] is not None
 
     def safety_limits(self) -> SafetyLimits:
         """The run's :class:`twin.safety.SafetyLimits` (``limits``; None: the defaults)."""
@@ -827,13 +862,6 @@ def _normalise_limits(limits: Any) -> dict[str, Any]:
 
 def _structure_key(cfg: TwinConfig) -> Any:
     return cfg.structure_key()
-
-
-def _calibration(spec: RunSpec) -> Any:
-    """The start-up calibration of ``spec``'s twin (:func:`experiments.self_calibration.calibrated`,
-    cached there), loaded by name when first needed, as the registry loads its factories: the
-    calibration runs a spec of its own, so this module cannot import it."""
-    return importlib.import_module("experiments.self_calibration").calibrated(spec)
 
 
 def _check_calibrate(spec: RunSpec, entry: Any) -> bool:

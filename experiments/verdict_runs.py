@@ -58,7 +58,7 @@ from numpy.typing import NDArray
 from experiments.assemble import assemble
 from experiments.cli import DEFAULT_DURATION_S
 from experiments.scoring import FAILURES
-from experiments.self_calibration import calibrate_twin
+from experiments.self_calibration import calibrate_specs, calibrate_twin
 from experiments.spec import RunSpec
 from experiments.sweep_def import SweepDefinition
 from experiments.tuning.coupled import (
@@ -380,6 +380,7 @@ def mc_rmse(
 def _rmse(design: str, x: NDArray[np.float64], specs: list[RunSpec], nthread: int) -> NDArray:
     s0 = specs[0]
     period = s0.duration / 2.0
+    calibrate_specs(specs)  # calibrate specs: their start-up calibrations, told to them
     loop = assemble(specs, nthread=nthread, controller=_builder(design, x, len(specs), s0.Ts))
     rec = loop.run()
     q = np.asarray(rec["q_meas"])

@@ -175,3 +175,34 @@ def test_a_scoring_window_without_a_tick_is_refused_before_anything_runs():
     with pytest.raises(SpecError, match="holds no control tick"):
         RunSpec(duration=1.0, Ts=0.02, score_start=0.981, score_stop=0.999)
     assert RunSpec(duration=0.04, Ts=0.02).window() == (0.02, 0.04)  # tick 1 at 0.02 s
+
+
+def test_a_calibrate_spec_runs_nothing_it_is_told_its_calibration_by_the_runner():
+    """The spec is a value: a ``calibrate`` spec refuses to name its controller's told twin
+    until a runner tells it the start-up calibration's belief (which runs a closed loop above
+    the spec, experiments.self_calibration.calibrate_specs); the telling changes neither the
+    value nor the hash, and travels with the spec to a worker."""
+    import pickle
+
+    from twin.config import TwinConfig
+
+    spec = RunSpec(plant="coupled", controller="pid", Ts=0.02, duration=1.0, calibrate=True)
+    assert not spec.calibration_told
+    with pytest.raises(SpecError, match="start-up calibration"):
+        spec.told_config()
+    value, digest = spec.to_dict(), spec.hash
+    d = TwinConfig().to_dict()
+    d["driver"]["deadzone"] = 3.25  # any belief: the spec keeps what it is told
+    belief = TwinConfig.from_dict(d)
+    spec.tell_calibration(belief)
+    assert spec.calibration_told
+    assert spec.told_twin_config().driver.deadzone == 3.25
+    assert spec.twin_config().driver.deadzone == TwinConfig().driver.deadzone  # the truth stays
+    assert spec.to_dict() == value and spec.hash == digest
+    assert pickle.loads(pickle.dumps(spec)).told_twin_config().driver.deadzone == 3.25
+    plain = RunSpec(plant="coupled", controller="pid", Ts=0.02, duration=1.0)
+    assert plain.calibration_told
+    with pytest.raises(SpecError, match="calibrate false"):
+        plain.tell_calibration(belief)
+    with pytest.raises(SpecError, match="TwinConfig"):
+        RunSpec.from_dict(value).tell_calibration(d)  # type: ignore[arg-type]

@@ -55,6 +55,7 @@ from controllers.pid import PID
 from controllers.tracking_pdc import TrackingPDC
 from experiments.assemble import assemble, build_plant
 from experiments.provenance import produced_by
+from experiments.self_calibration import calibrate_specs
 from experiments.spec import RunSpec
 from experiments.tuning.lmi_design import (
     LMI_FIXED,
@@ -680,6 +681,7 @@ def evaluate_controllers(
                     return f(told)
 
             try:
+                calibrate_specs(spec)  # calibrate: the start-up calibration, told to the spec
                 rec = assemble(spec, controller=builder).run()
                 q = rec["q_meas"].reshape(len(rec.t), 1, -1)
                 r = second_lap_rmse(rec["q_ref"], q, rec.t, period)[0]
