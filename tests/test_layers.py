@@ -15,7 +15,18 @@ one).  The rules (``/work/shared/design.md``, COMMON standards):
   ``experiments/cmd_*.py``: ``rehabtwin --help`` imports no command, a command imports what it
   runs), and elsewhere only where they defer something heavy: a third party of :data:`LAZY`
   (its import costs a process a noticeable time, measured below, or it is optional), or a
-  project module whose module-level imports reach one (:func:`heavy_modules`).
+  project module whose module-level imports reach one (:func:`heavy_modules`);
+* an import by name, ``importlib.import_module("a.literal")``, is an import like any other (an
+  edge of the graph, in a function a function-level import).  A name computed at run time is
+  not seen: the one place that does it is the command-line registry of ``experiments/cli.py``
+  (``rehabtwin X`` imports ``experiments.cmd_X`` by its file name: the command-line edge, above
+  every module it loads), and the registry's controller factories (``experiments.registry``
+  loads ``controllers.*`` when a run asks for one: a downward edge);
+* no module reads another's privates: no ``from X import _name`` of another module of the
+  project's packages (``benchmarks/`` and ``scripts/`` included) and no ``alias._name`` on an
+  imported project module; what another module needs is public, with a docstring
+  (:func:`private_reads`).  Tests may read the privates of the code they test (a white-box
+  test checks an internal table or helper directly), so ``tests/`` is outside this rule.
 
 Each rule is also run against a small tree written here that breaks it (the checker must see
 each break), so a checker that silently finds nothing fails too.
@@ -24,6 +35,7 @@ each break), so a checker that silently finds nothing fails too.
 from __future__ import annotations
 
 import ast
+import functools
 import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -35,6 +47,8 @@ ROOT = Path(__file__).resolve().parents[1]
 #: The project's packages, lowest layer first (``models``: data, outside the order).
 LAYERS: tuple[str, ...] = ("twin", "identification", "controllers", "experiments")
 PACKAGES: tuple[str, ...] = (*LAYERS, "models")
+#: Where no module may read another's privates: the packages, the benchmarks and the scripts.
+PRIVATE_SCOPE: tuple[str, ...] = (*PACKAGES, "benchmarks", "scripts")
 
 #: Third parties a function may import lazily (outside the command-line edge), with why: import
 #: time measured in a process that already holds numpy (``python -c "import numpy, time; t =
@@ -96,10 +110,28 @@ def _resolve(module: str, is_package: bool, node: ast.ImportFrom) -> str:
     return ".".join([*base, *([node.module] if node.module else [])])
 
 
+@functools.cache
+def _parse(path: Path) -> ast.Module:
+    """The module's syntax tree (parsed once per test session: every checker reads it)."""
+    return ast.parse(path.read_text(encoding="utf-8"), str(path))
+
+
+def _imported_by_name(node: ast.AST) -> str | None:
+    """The module an ``importlib.import_module("literal")`` (or ``import_module("literal")``)
+    call names, else None (a name computed at run time is not seen: module docstring)."""
+    if not isinstance(node, ast.Call) or not node.args:
+        return None
+    func = ast.unparse(node.func)
+    arg = node.args[0]
+    if func in ("importlib.import_module", "import_module") and isinstance(arg, ast.Constant):
+        return arg.value if isinstance(arg.value, str) else None
+    return None
+
+
 def imports_of(module: str, path: Path) -> list[Import]:
     """Every import statement of one module, each target as a dotted name (a ``from X import
     y`` counts as ``X.y`` when that is a module of the tree, else ``X``; see :func:`graph`)."""
-    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    tree = _parse(path)
     found: list[Import] = []
 
     def visit(node: ast.AST, in_function: bool, type_checking: bool) -> None:
@@ -115,6 +147,8 @@ def imports_of(module: str, path: Path) -> list[Import]:
                 base = _resolve(module, path.name == "__init__.py", child)
                 for alias in child.names:
                     found.append(Import(module, f"{base}.{alias.name}", child.lineno, func, tc))
+            elif (name := _imported_by_name(child)) is not None:
+                found.append(Import(module, name, child.lineno, func, tc))
             visit(child, func, tc)
 
     visit(tree, False, False)
@@ -229,6 +263,48 @@ def hidden_imports(imports: Iterable[Import]) -> list[str]:
     return bad
 
 
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def private_reads(root: Path, packages: Iterable[str] = PRIVATE_SCOPE) -> list[str]:
+    """Reads of another module's privates: ``from X import _name`` where ``X`` is another
+    module of the tree (absolute or relative), and ``alias._name`` where ``alias`` is a project
+    module this module imports (``import a.b as alias``, ``from a import b``, ``import a.b``
+    read as ``a.b._name``).  Attribute reads on objects (``other._x``) are not judged here."""
+    packages = tuple(packages)
+    mods = modules_of(root, packages)
+    bad = []
+    for m, path in mods.items():
+        tree = _parse(path)
+        aliases: dict[str, str] = {}  # a name bound to a project module -> that module
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                base = _resolve(m, path.name == "__init__.py", node)
+                if base.split(".")[0] not in packages:
+                    continue
+                for a in node.names:
+                    if f"{base}.{a.name}" in mods:
+                        aliases[a.asname or a.name] = f"{base}.{a.name}"
+                    elif _private(a.name) and base != m:
+                        bad.append(f"{m}:{node.lineno} imports {a.name} from {base}")
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name.split(".")[0] in packages:
+                        aliases[a.asname or a.name] = a.name
+        imported_roots = {v.split(".")[0] for k, v in aliases.items() if k == v.split(".")[0]}
+        for node in ast.walk(tree):
+            if not (isinstance(node, ast.Attribute) and _private(node.attr)):
+                continue
+            dotted = ast.unparse(node.value)
+            target = aliases.get(dotted)
+            if target is None and dotted in mods and dotted.split(".")[0] in imported_roots:
+                target = dotted  # import a.b, read as a.b._name
+            if target is not None and target != m:
+                bad.append(f"{m}:{node.lineno} reads {target}.{node.attr}")
+    return sorted(set(bad))
+
+
 # ------------------------------------------------------------------------------ the project
 @pytest.fixture(scope="module")
 def project() -> tuple[dict[str, set[str]], list[Import]]:
@@ -255,6 +331,10 @@ def test_no_import_cycles(project) -> None:
 def test_function_level_imports_only_at_the_command_line_edge(project) -> None:
     _, imports = project
     assert hidden_imports(imports) == []
+
+
+def test_no_module_reads_another_modules_privates() -> None:
+    assert private_reads(ROOT) == []
 
 
 # ------------------------------------------------------------------------------ the checker
@@ -324,4 +404,71 @@ def test_the_checker_sees_a_hidden_import_away_from_the_edge(tmp_path: Path) -> 
     assert hidden_imports(imports) == [
         "experiments.spec:2 imports json inside a function",
         "experiments.spec:7 imports twin.plant inside a function",
+    ]
+
+
+def test_the_checker_sees_an_import_by_name(tmp_path: Path) -> None:
+    root = _tree(
+        tmp_path,
+        {
+            "experiments/spec.py": (
+                "import importlib\n"
+                "def calibration(spec):\n"
+                '    return importlib.import_module("experiments.calibration").run(spec)\n'
+            ),
+            "experiments/calibration.py": "from importlib import import_module\n"
+            'assemble = import_module("experiments.assemble")\n',
+            "experiments/assemble.py": "from experiments import spec\n",
+            "experiments/cli.py": (
+                "import importlib\n"
+                "def main(name):\n"
+                '    return importlib.import_module(f"experiments.cmd_{name}")\n'
+            ),
+            "experiments/cmd_run.py": "from experiments import cli\n",
+        },
+    )
+    edges, imports = graph(root)
+    assert "experiments.calibration" in edges["experiments.spec"]  # in a function
+    assert "experiments.assemble" in edges["experiments.calibration"]  # at module level
+    assert cycles(edges) == [
+        ["experiments.assemble", "experiments.calibration", "experiments.spec"]
+    ]  # the run-time name of the command-line registry is not an edge: no cli <-> cmd_run
+    assert hidden_imports(imports) == [
+        "experiments.spec:3 imports experiments.calibration inside a function"
+    ]
+
+
+def test_the_checker_sees_a_private_read_across_modules(tmp_path: Path) -> None:
+    root = _tree(
+        tmp_path,
+        {
+            "twin/a.py": "_hidden = 1\ndef _f():\n    return _hidden\n",
+            "twin/b.py": (
+                "from twin.a import _f\n"
+                "from .a import _hidden as h\n"
+                "from twin import a\n"
+                "import twin.a\n"
+                "import twin.a as A\n"
+                "x = a._hidden + twin.a._hidden + A._f()\n"
+            ),
+            "twin/ok.py": (
+                "from twin.a import *\n"
+                "from numpy import _globals\n"
+                "from twin import a\n"
+                "_own = a.__doc__\n"
+                "class K:\n"
+                "    def __init__(self):\n"
+                "        self._x = _own\n"
+                "    def same(self, other):\n"
+                "        return self._x, other._x\n"
+            ),
+            "benchmarks/bench.py": "from twin.a import _f\n",
+        },
+    )
+    assert private_reads(root) == [
+        "benchmarks.bench:1 imports _f from twin.a",
+        "twin.b:1 imports _f from twin.a",
+        "twin.b:2 imports _hidden from twin.a",
+        "twin.b:6 reads twin.a._f",
+        "twin.b:6 reads twin.a._hidden",
     ]
