@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -336,14 +337,20 @@ class DriveState:
         plant.set_drive(stuck=self.stuck, supply=self.supply, mode=self.mode())  # type: ignore[attr-defined]
 
 
+#: Each loop's one :class:`DriveState`, shared by its fault injector and supervisor stages: kept
+#: here (the stages' state is this module's, not an attribute put on the loop), gone with the
+#: loop.
+_DRIVE_STATES: weakref.WeakKeyDictionary[LoopView, DriveState] = weakref.WeakKeyDictionary()
+
+
 def drive_state_of(loop: LoopView) -> DriveState:
     """The loop's one :class:`DriveState` (created on first use, shaped like its commands)."""
-    ds = getattr(loop, "_drive_state", None)
+    ds = _DRIVE_STATES.get(loop)
     nj = len(loop.plant.joint_names)
     shape = (*twin_axes(loop.plant), nj)
     if ds is None or ds.shape != shape:
         ds = DriveState(shape)
-        loop._drive_state = ds  # type: ignore[attr-defined]
+        _DRIVE_STATES[loop] = ds
     return ds
 
 
