@@ -49,6 +49,7 @@ For the twin's bench joint at ``Ts`` = 0.05 s that is ω ≈ 12 rad/s (radius �
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -540,6 +541,23 @@ class PID:
         self._shape: tuple[int, ...] | None = None  # the command's shape at the last tick
         # the preview block last read, its ṙ and tanh(ṙ / v_c) (rows: ticks)
         self._block: tuple[NDArray[np.float64], ...] | None = None
+
+    def counterfactual(self, *, compensation: bool, feedback: bool) -> PID:
+        """A shallow copy in the same state with the compensations (``kc``, ``deadzone``) and /
+        or the feedback (``kp``, ``ki``, ``kd``, the integrator and the derivative filter)
+        switched off (the command decomposition of :mod:`experiments.command_parts`)."""
+        cp = copy.copy(self)
+        if not compensation:
+            cp.kc = np.zeros_like(self.kc)
+            cp.deadzone = np.zeros_like(self.deadzone)
+        if not feedback:
+            cp.kp, cp.ki, cp.kd = (
+                np.zeros_like(self.kp),
+                np.zeros_like(self.ki),
+                np.zeros_like(self.kd),
+            )
+            cp._i, cp._d = 0.0, 0.0
+        return cp
 
     def compute(
         self, t: float, measurement: NDArray[np.float64], reference: NDArray[np.float64]

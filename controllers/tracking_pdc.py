@@ -65,6 +65,7 @@ consequents are per-sample coefficients).
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -322,6 +323,30 @@ class TrackingPDC:
             dtype=float,
         )
         self.reset()
+
+    @property
+    def closed_loop_rows(self) -> NDArray[np.float64]:
+        """First rows of the rules' designed closed loops ``A_a - B_a K``, per joint and rule
+        (what ``ff_state="inverse"`` inverts): READ ONLY."""
+        return self._rows
+
+    def counterfactual(self, *, compensation: bool, feedback: bool) -> TrackingPDC:
+        """A shallow copy in the same state with the compensations (dead zone, Coulomb) and / or
+        the feedback (the PDC gains, the error term of the inverse's target, the integrator)
+        switched off; its state arrays are copied, so a tick computed on it leaves this one as
+        is (the command decomposition of :mod:`experiments.command_parts`)."""
+        cp = copy.copy(self)
+        cp._state = None if self._state is None else self._state.copy()
+        cp._flat_cache = None
+        if not compensation:
+            cp.deadzone = np.zeros_like(self.deadzone)
+            cp.coulomb = np.zeros_like(self.coulomb)
+        if not feedback:
+            cp.K = np.zeros_like(self.K)
+            cp._rows = np.zeros_like(self._rows)
+            if cp._state is not None:
+                cp._state[3] = 0.0
+        return cp
 
     # ------------------------------------------------------------------ protocol
     def reset(self) -> None:

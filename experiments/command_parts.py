@@ -73,33 +73,13 @@ def _counterfactual(ctrl: Any, *, compensation: bool, feedback: bool) -> Any:
     from controllers.article_readings import ReadingPDC
     from controllers.tracking_pdc import TrackingPDC
 
-    cp = copy.copy(ctrl)
     if isinstance(ctrl, TrackingPDC):
         if ctrl.ff_state not in ("inverse", "reference", "measured"):
             raise CommandPartsError(f"TrackingPDC ff_state {ctrl.ff_state!r}: no feed-forward")
-        cp._state = None if ctrl._state is None else ctrl._state.copy()
-        cp._flat_cache = None
-        if not compensation:
-            cp.deadzone = np.zeros_like(ctrl.deadzone)
-            cp.coulomb = np.zeros_like(ctrl.coulomb)
-        if not feedback:  # no error term in the inverse's target, no PDC gains, no integrator
-            cp.K = np.zeros_like(ctrl.K)
-            cp._rows = np.zeros_like(ctrl._rows)
-            if cp._state is not None:
-                cp._state[3] = 0.0
-        return cp
+        return ctrl.counterfactual(compensation=compensation, feedback=feedback)
     if isinstance(ctrl, PID):
-        if not compensation:
-            cp.kc = np.zeros_like(ctrl.kc)
-            cp.deadzone = np.zeros_like(ctrl.deadzone)
-        if not feedback:
-            cp.kp, cp.ki, cp.kd = (
-                np.zeros_like(ctrl.kp),
-                np.zeros_like(ctrl.ki),
-                np.zeros_like(ctrl.kd),
-            )
-            cp._i, cp._d = 0.0, 0.0
-        return cp
+        return ctrl.counterfactual(compensation=compensation, feedback=feedback)
+    cp = copy.copy(ctrl)
     if isinstance(ctrl, ReadingPDC):
         if not compensation:
             limit, free = ctrl.pwm_limit, ctrl.reading.drive == "free"

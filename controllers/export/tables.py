@@ -164,7 +164,7 @@ def pdc_tables(
             "one robot); export a controller built for one twin"
         )
     nk = K.shape[-1]
-    rows = np.broadcast_to(np.asarray(ctrl._rows, dtype=float), K.shape)
+    rows = np.broadcast_to(np.asarray(ctrl.closed_loop_rows, dtype=float), K.shape)
     n_mf = [int(tm.centers.shape[-1])] * 3
     cen = [tm.centers[:, v, :] for v in range(3)]
     iv = [tm.inv_var[:, v, :] for v in range(3)]
