@@ -23,8 +23,9 @@ one).  The rules (``/work/shared/design.md``, COMMON standards):
   every module it loads), and the registry's controller factories (``experiments.registry``
   loads ``controllers.*`` when a run asks for one: a downward edge);
 * no module reads another's privates: no ``from X import _name`` of another module of the
-  project's packages (``benchmarks/`` and ``scripts/`` included) and no ``alias._name`` on an
-  imported project module; what another module needs is public, with a docstring
+  project's packages (``benchmarks/`` and ``scripts/`` included), no ``alias._name`` on an
+  imported project module, no private attribute reached by name (``getattr(other, "_x")``) on
+  another object; what another module needs is public, with a docstring
   (:func:`private_reads`).  Tests may read the privates of the code they test (a white-box
   test checks an internal table or helper directly), so ``tests/`` is outside this rule.
 
@@ -271,7 +272,10 @@ def private_reads(root: Path, packages: Iterable[str] = PRIVATE_SCOPE) -> list[s
     """Reads of another module's privates: ``from X import _name`` where ``X`` is another
     module of the tree (absolute or relative), and ``alias._name`` where ``alias`` is a project
     module this module imports (``import a.b as alias``, ``from a import b``, ``import a.b``
-    read as ``a.b._name``).  Attribute reads on objects (``other._x``) are not judged here."""
+    read as ``a.b._name``), and a private attribute reached by name on an object other than
+    ``self`` / ``cls`` (``getattr(loop, "_x")``, ``other.__dict__["_x"]``: state put on an object
+    of another class).  Plain attribute reads on objects (``other._x``) are not judged here: which
+    class an object is of is not in the syntax."""
     packages = tuple(packages)
     mods = modules_of(root, packages)
     bad = []
@@ -302,7 +306,36 @@ def private_reads(root: Path, packages: Iterable[str] = PRIVATE_SCOPE) -> list[s
                 target = dotted  # import a.b, read as a.b._name
             if target is not None and target != m:
                 bad.append(f"{m}:{node.lineno} reads {target}.{node.attr}")
+        for node in ast.walk(tree):
+            name = _private_by_name(node)
+            if name is not None:
+                bad.append(f"{m}:{node.lineno} reaches {name} by name")
     return sorted(set(bad))
+
+
+#: Built-ins that reach an attribute by a name given as a string.
+_BY_NAME = ("getattr", "setattr", "hasattr", "delattr", "object.__setattr__")
+
+
+def _private_by_name(node: ast.AST) -> str | None:
+    """``getattr(obj, "_x")`` (``setattr``, ``hasattr``, ``delattr``, ``object.__setattr__``)
+    or ``obj.__dict__["_x"]`` on an object other than ``self`` / ``cls`` (an attribute put on,
+    or read from, an object of another class by name): ``obj._x``, else None."""
+    if isinstance(node, ast.Call) and ast.unparse(node.func) in _BY_NAME and len(node.args) > 1:
+        obj, key = node.args[0], node.args[1]
+    elif (
+        isinstance(node, ast.Subscript)
+        and isinstance(node.value, ast.Attribute)
+        and node.value.attr == "__dict__"
+    ):
+        obj, key = node.value.value, node.slice
+    else:
+        return None
+    if not (isinstance(key, ast.Constant) and isinstance(key.value, str) and _private(key.value)):
+        return None
+    if isinstance(obj, ast.Name) and obj.id in ("self", "cls"):
+        return None
+    return f"{ast.unparse(obj)}.{key.value}"
 
 
 # ------------------------------------------------------------------------------ the project
@@ -451,6 +484,12 @@ def test_the_checker_sees_a_private_read_across_modules(tmp_path: Path) -> None:
                 "import twin.a as A\n"
                 "x = a._hidden + twin.a._hidden + A._f()\n"
             ),
+            "twin/c.py": (
+                "def f(loop, spec):\n"
+                '    loop._drive = getattr(loop, "_drive", None)\n'
+                '    object.__setattr__(spec, "_told", 1)\n'
+                '    return spec.__dict__["_config"]\n'
+            ),
             "twin/ok.py": (
                 "from twin.a import *\n"
                 "from numpy import _globals\n"
@@ -460,7 +499,8 @@ def test_the_checker_sees_a_private_read_across_modules(tmp_path: Path) -> None:
                 "    def __init__(self):\n"
                 "        self._x = _own\n"
                 "    def same(self, other):\n"
-                "        return self._x, other._x\n"
+                '        object.__setattr__(self, "_y", getattr(self, "_x"))\n'
+                '        return self._x, other._x, self.__dict__["_y"], getattr(other, "x")\n'
             ),
             "benchmarks/bench.py": "from twin.a import _f\n",
         },
@@ -471,4 +511,7 @@ def test_the_checker_sees_a_private_read_across_modules(tmp_path: Path) -> None:
         "twin.b:2 imports _hidden from twin.a",
         "twin.b:6 reads twin.a._f",
         "twin.b:6 reads twin.a._hidden",
+        "twin.c:2 reaches loop._drive by name",
+        "twin.c:3 reaches spec._told by name",
+        "twin.c:4 reaches spec._config by name",
     ]
