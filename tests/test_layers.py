@@ -118,13 +118,15 @@ def _parse(path: Path) -> ast.Module:
 
 
 def _imported_by_name(node: ast.AST) -> str | None:
-    """The module an ``importlib.import_module("literal")`` (or ``import_module("literal")``)
-    call names, else None (a name computed at run time is not seen: module docstring)."""
+    """The module an ``importlib.import_module("literal")`` (``import_module("literal")``,
+    ``__import__("literal")``) call names, else None (a name computed at run time is not seen:
+    module docstring)."""
     if not isinstance(node, ast.Call) or not node.args:
         return None
     func = ast.unparse(node.func)
     arg = node.args[0]
-    if func in ("importlib.import_module", "import_module") and isinstance(arg, ast.Constant):
+    by_name = ("importlib.import_module", "import_module", "__import__")
+    if func in by_name and isinstance(arg, ast.Constant):
         return arg.value if isinstance(arg.value, str) else None
     return None
 
@@ -452,6 +454,8 @@ def test_the_checker_sees_an_import_by_name(tmp_path: Path) -> None:
             "experiments/calibration.py": "from importlib import import_module\n"
             'assemble = import_module("experiments.assemble")\n',
             "experiments/assemble.py": "from experiments import spec\n",
+            "experiments/view.py": '__import__("twin.viewer")\n',
+            "twin/viewer.py": "",
             "experiments/cli.py": (
                 "import importlib\n"
                 "def main(name):\n"
@@ -463,6 +467,7 @@ def test_the_checker_sees_an_import_by_name(tmp_path: Path) -> None:
     edges, imports = graph(root)
     assert "experiments.calibration" in edges["experiments.spec"]  # in a function
     assert "experiments.assemble" in edges["experiments.calibration"]  # at module level
+    assert edges["experiments.view"] == {"twin.viewer"}
     assert cycles(edges) == [
         ["experiments.assemble", "experiments.calibration", "experiments.spec"]
     ]  # the run-time name of the command-line registry is not an edge: no cli <-> cmd_run
