@@ -158,7 +158,7 @@ def _inputs(seen, sil: SILController, reference: Any, shift_next_deg: float = 0.
         rp.append(q[0] * deg)
         r.append(rk * deg)
         rn.append(q[1] * deg + shift_next_deg)
-    return (np.array(enc, dtype=np.int32), *(sil._ref_samples(np.array(a)) for a in (rp, r, rn)))
+    return (np.array(enc, dtype=np.int32), *(sil.ref_samples(np.array(a)) for a in (rp, r, rn)))
 
 
 def _harness(export_dir: Path, prefix: str, tmp: Path, ref_t: str = "float") -> Path:

@@ -290,7 +290,7 @@ class SILController:
         base = ctypes.addressof(self._states)
         return sum(int(self._lib.sil_fallback(base + i * self._state_size)) for i in range(self._n))
 
-    def _ref_samples(self, deg: NDArray[np.float64]) -> NDArray[Any]:
+    def ref_samples(self, deg: NDArray[np.float64]) -> NDArray[Any]:
         """Reference samples as the step function takes them: float32 deg, or (fixed-point
         export) int32 in 1/ref_one encoder counts."""
         if self.manifest.get("arithmetic") == "fixed":
@@ -358,8 +358,7 @@ class SILController:
             rp = rn = r
         enc = np.ascontiguousarray(self.counts(y).reshape(n, self.n_joints))
         f32 = [
-            np.ascontiguousarray(self._ref_samples(a).reshape(n, self.n_joints))
-            for a in (rp, r, rn)
+            np.ascontiguousarray(self.ref_samples(a).reshape(n, self.n_joints)) for a in (rp, r, rn)
         ]
         out = np.empty((n, self.n_joints), dtype=np.int32)
         u = np.empty((n, self.n_joints), dtype=np.float32)
