@@ -282,9 +282,9 @@ def private_reads(root: Path, packages: Iterable[str] = PRIVATE_SCOPE) -> list[s
     mods = modules_of(root, packages)
     bad = []
     for m, path in mods.items():
-        tree = _parse(path)
+        nodes = list(ast.walk(_parse(path)))  # walked once, read three times
         aliases: dict[str, str] = {}  # a name bound to a project module -> that module
-        for node in ast.walk(tree):
+        for node in nodes:
             if isinstance(node, ast.ImportFrom):
                 base = _resolve(m, path.name == "__init__.py", node)
                 if base.split(".")[0] not in packages:
@@ -299,7 +299,7 @@ def private_reads(root: Path, packages: Iterable[str] = PRIVATE_SCOPE) -> list[s
                     if a.name.split(".")[0] in packages:
                         aliases[a.asname or a.name] = a.name
         imported_roots = {v.split(".")[0] for k, v in aliases.items() if k == v.split(".")[0]}
-        for node in ast.walk(tree):
+        for node in nodes:
             if not (isinstance(node, ast.Attribute) and _private(node.attr)):
                 continue
             dotted = ast.unparse(node.value)
@@ -308,7 +308,7 @@ def private_reads(root: Path, packages: Iterable[str] = PRIVATE_SCOPE) -> list[s
                 target = dotted  # import a.b, read as a.b._name
             if target is not None and target != m:
                 bad.append(f"{m}:{node.lineno} reads {target}.{node.attr}")
-        for node in ast.walk(tree):
+        for node in nodes:
             name = _private_by_name(node)
             if name is not None:
                 bad.append(f"{m}:{node.lineno} reaches {name} by name")
