@@ -274,10 +274,11 @@ def private_reads(root: Path, packages: Iterable[str] = PRIVATE_SCOPE) -> list[s
     """Reads of another module's privates: ``from X import _name`` where ``X`` is another
     module of the tree (absolute or relative), and ``alias._name`` where ``alias`` is a project
     module this module imports (``import a.b as alias``, ``from a import b``, ``import a.b``
-    read as ``a.b._name``), and a private attribute reached by name on an object other than
-    ``self`` / ``cls`` (``getattr(loop, "_x")``, ``other.__dict__["_x"]``: state put on an object
-    of another class).  Plain attribute reads on objects (``other._x``) are not judged here: which
-    class an object is of is not in the syntax."""
+    read as ``a.b._name``) or on a class or function imported from another module
+    (``from a.b import Plant``, ``Plant._name``), and a private attribute reached by name on an
+    object other than ``self`` / ``cls`` (``getattr(loop, "_x")``, ``other.__dict__["_x"]``: state
+    put on an object of another class).  Plain attribute reads on objects (``other._x``) are not
+    judged here: which class an object is of is not in the syntax."""
     packages = tuple(packages)
     mods = modules_of(root, packages)
     bad = []
@@ -294,6 +295,8 @@ def private_reads(root: Path, packages: Iterable[str] = PRIVATE_SCOPE) -> list[s
                         aliases[a.asname or a.name] = f"{base}.{a.name}"
                     elif _private(a.name) and base != m:
                         bad.append(f"{m}:{node.lineno} imports {a.name} from {base}")
+                    elif base != m:  # a class or function of another module: Name._x
+                        aliases[a.asname or a.name] = f"{base}.{a.name}"
             elif isinstance(node, ast.Import):
                 for a in node.names:
                     if a.name.split(".")[0] in packages:
@@ -480,7 +483,10 @@ def test_the_checker_sees_a_private_read_across_modules(tmp_path: Path) -> None:
     root = _tree(
         tmp_path,
         {
-            "twin/a.py": "_hidden = 1\ndef _f():\n    return _hidden\n",
+            "twin/a.py": (
+                "_hidden = 1\ndef _f():\n    return _hidden\n"
+                "class K:\n    _table = 1\n    def g(self):\n        return K._table\n"
+            ),
             "twin/b.py": (
                 "from twin.a import _f\n"
                 "from .a import _hidden as h\n"
@@ -488,6 +494,8 @@ def test_the_checker_sees_a_private_read_across_modules(tmp_path: Path) -> None:
                 "import twin.a\n"
                 "import twin.a as A\n"
                 "x = a._hidden + twin.a._hidden + A._f()\n"
+                "from twin.a import K\n"
+                "y = K._table, K.__name__\n"
             ),
             "twin/c.py": (
                 "def f(loop, spec):\n"
@@ -516,6 +524,7 @@ def test_the_checker_sees_a_private_read_across_modules(tmp_path: Path) -> None:
         "twin.b:2 imports _hidden from twin.a",
         "twin.b:6 reads twin.a._f",
         "twin.b:6 reads twin.a._hidden",
+        "twin.b:8 reads twin.a.K._table",
         "twin.c:2 reaches loop._drive by name",
         "twin.c:3 reaches spec._told by name",
         "twin.c:4 reaches spec._config by name",
