@@ -16,7 +16,9 @@ controller
     ``controller_twin``, else the truth) — per twin in a batch: a controller whose entry has
     ``per_twin`` gets one told config per twin and holds per-twin parameters (arrays over the
     twin axis); :attr:`RunSpec.batch_key` keeps specs apart whose controllers would differ
-    otherwise.
+    otherwise.  A ``calibrate`` spec must have been told its start-up calibration before
+    (:func:`experiments.self_calibration.calibrate_specs`: the runners do; the calibration runs
+    a loop of its own through this assembly, so it lives above it).
 reference
     :func:`build_reference` (one named column for a single-joint plant, :class:`JointOf`).
 stages
