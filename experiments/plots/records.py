@@ -139,6 +139,7 @@ class JointSeries:
 
     @property
     def err(self) -> NDArray:
+        """Tracking error ``ref - meas`` (deg)."""
         return self.ref - self.meas
 
 

@@ -154,6 +154,7 @@ class TwinRunner:
         return self.pool.submit(fn, payload).result
 
     def close(self) -> None:
+        """Shut the pool down (waits for the jobs started)."""
         if self.pool is not None:
             self.pool.shutdown()
 
