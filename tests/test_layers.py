@@ -371,6 +371,25 @@ def test_function_level_imports_only_at_the_command_line_edge(project) -> None:
     assert hidden_imports(imports) == []
 
 
+def test_the_spec_builds_runs_and_scores_nothing(project) -> None:
+    """A run spec is a value: nothing it imports, directly or not (by name included), builds,
+    runs or scores a run (issue 23: those moved to the assembly and the runners)."""
+    edges, _ = project
+    seen, todo = set(), ["experiments.spec"]
+    while todo:
+        for t in edges[todo.pop()] - seen:
+            seen.add(t)
+            todo.append(t)
+    doers = {
+        "experiments.assemble",
+        "experiments.scoring",
+        "experiments.running",
+        "experiments.execute",
+        "experiments.self_calibration",
+    }
+    assert not seen & doers
+
+
 def test_no_module_reads_another_modules_privates() -> None:
     assert private_reads(ROOT) == []
 
