@@ -40,8 +40,8 @@ MUTANTS: list[tuple[str, str, str, str]] = [
     (
         "current dropped from the escalation set",
         SUPERVISOR,
-        '"emf_plausibility", "current"})',
-        '"emf_plausibility"})',
+        '"emf_plausibility", "current"}\n)',
+        '"emf_plausibility"}\n)',
     ),
     (
         "stop done when ANY joint is slow",
@@ -72,32 +72,32 @@ MUTANTS: list[tuple[str, str, str, str]] = [
     (
         "watchdog added to the escalation set",
         SUPERVISOR,
-        '"emf_plausibility", "current"})',
-        '"emf_plausibility", "current", "watchdog"})',
+        '"emf_plausibility", "current"}\n)',
+        '"emf_plausibility", "current", "watchdog"}\n)',
     ),
     (
         "i2t added to the escalation set",
         SUPERVISOR,
-        '"emf_plausibility", "current"})',
-        '"emf_plausibility", "current", "i2t"})',
+        '"emf_plausibility", "current"}\n)',
+        '"emf_plausibility", "current", "i2t"}\n)',
     ),
     (
         "following_error added to the escalation set",
         SUPERVISOR,
-        '"emf_plausibility", "current"})',
-        '"emf_plausibility", "current", "following_error"})',
+        '"emf_plausibility", "current"}\n)',
+        '"emf_plausibility", "current", "following_error"}\n)',
     ),
     (
         "speed added to the escalation set",
         SUPERVISOR,
-        '"emf_plausibility", "current"})',
-        '"emf_plausibility", "current", "speed"})',
+        '"emf_plausibility", "current"}\n)',
+        '"emf_plausibility", "current", "speed"}\n)',
     ),
     (
         "envelope added to the escalation set",
         SUPERVISOR,
-        '"emf_plausibility", "current"})',
-        '"emf_plausibility", "current", "envelope"})',
+        '"emf_plausibility", "current"}\n)',
+        '"emf_plausibility", "current", "envelope"}\n)',
     ),
     (
         "no escalation on a back-EMF mismatch at the trip",
@@ -403,8 +403,8 @@ MUTANTS: list[tuple[str, str, str, str]] = [
     (
         "encoder_disagreement dropped from the escalation set",
         SUPERVISOR,
-        '_ESCALATE |= {"encoder_disagreement"}',
-        "_ESCALATE |= set()",
+        'ESCALATING_CHECKS |= {"encoder_disagreement"}',
+        "ESCALATING_CHECKS |= set()",
     ),
     (
         "yield ends only below patient_force",

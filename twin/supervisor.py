@@ -100,6 +100,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "ARMED",
     "CHECKS",
+    "ESCALATING_CHECKS",
     "SAFE",
     "STOPPING",
     "Supervisor",
@@ -125,8 +126,10 @@ CHECKS: tuple[str, ...] = (
     "encoder_disagreement",
 )
 #: Reasons after which a category-1 stop escalates to category 0 (no trustworthy deceleration).
-_ESCALATE = frozenset({"supply", "encoder_frozen", "pwm_runaway", "emf_plausibility", "current"})
-_ESCALATE |= {"encoder_disagreement"}  # its own encoder against the controller's: which is wrong?
+ESCALATING_CHECKS = frozenset(
+    {"supply", "encoder_frozen", "pwm_runaway", "emf_plausibility", "current"}
+)
+ESCALATING_CHECKS |= {"encoder_disagreement"}  # own encoder vs the controller's: which is wrong?
 
 #: Supervisor states (the ``supervisor_state`` channel): 3 is the cause-aware yield (a
 #: force-limited, damped hold, :mod:`twin.supervision.cause`).
@@ -653,7 +656,7 @@ class Supervisor(TickStage):
         for s in np.flatnonzero(new):
             # a deceleration brakes on the encoder's speed: only with a plausible encoder
             check = CHECKS[int(first[s])]
-            escalate = check in _ESCALATE or bool(emf_bad[s].any())
+            escalate = check in ESCALATING_CHECKS or bool(emf_bad[s].any())
             if c.reaction == "cause":
                 plausible = not (bool(emf_bad[s].any()) or bool(self.runaway_n[s].any()))
                 changed |= self._react(int(s), check, plausible=plausible)
