@@ -117,7 +117,7 @@ class ScriptPlant:
         self.mode = np.array(mode).reshape(self.nsim, 2)
 
 
-@dataclass
+@dataclass(eq=False)  # hashed by identity: twin.faults keeps each loop's drive state by it
 class ScriptLoop:
     plant: ScriptPlant
     n: int
