@@ -61,6 +61,7 @@ substep from the onset on, gives ``fault_peak_speed`` (the largest true handle s
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 import weakref
@@ -338,20 +339,27 @@ class DriveState:
 
 
 #: Each loop's one :class:`DriveState`, shared by its fault injector and supervisor stages: kept
-#: here (the stages' state is this module's, not an attribute put on the loop), gone with the
-#: loop.
-_DRIVE_STATES: weakref.WeakKeyDictionary[LoopView, DriveState] = weakref.WeakKeyDictionary()
+#: here (the stages' state is this module's, not an attribute put on the loop), by the loop's
+#: identity (a loop need not be hashable: a dataclass view is not), gone with the loop.
+_DRIVE_STATES: dict[int, tuple[weakref.ref[Any], DriveState]] = {}
 
 
 def drive_state_of(loop: LoopView) -> DriveState:
     """The loop's one :class:`DriveState` (created on first use, shaped like its commands)."""
-    ds = _DRIVE_STATES.get(loop)
+    key = id(loop)
+    held = _DRIVE_STATES.get(key)
+    ds = held[1] if held is not None and held[0]() is loop else None
     nj = len(loop.plant.joint_names)
     shape = (*twin_axes(loop.plant), nj)
     if ds is None or ds.shape != shape:
         ds = DriveState(shape)
-        _DRIVE_STATES[loop] = ds
+        _DRIVE_STATES[key] = (weakref.ref(loop, functools.partial(_forget, key)), ds)
     return ds
+
+
+def _forget(key: int, _ref: object) -> None:
+    """Drop a collected loop's drive state (its weak reference's callback)."""
+    _DRIVE_STATES.pop(key, None)
 
 
 # ---------------------------------------------------------------------- the stage
