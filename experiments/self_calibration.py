@@ -215,6 +215,7 @@ def calibrate_twin(
             supply_voltage=float(drv.supply_voltage),
             pwm_max=float(drv.pwm_max),
             gear_ratio=float(mot.gear_ratio),
+            compute_delay=float(base.timing.delay),
         )
     bd = base.to_dict()
     estimate, se, fallback = {}, {}, {}
