@@ -44,6 +44,13 @@ def register_cli(sub: Any) -> None:
         help="other tune verdict folders whose Monte-Carlo results of the same gains, belief and "
         "draws are taken instead of running them again (default: none)",
     )
+    q.add_argument(
+        "--beliefs",
+        nargs="+",
+        default=None,
+        metavar="BELIEF",
+        help="beliefs run: told, 'not told', self-calibrated (default all three)",
+    )
     q.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     q.add_argument("--resamples", type=int, default=2000, help="bootstrap resamples (>= 100)")
     q.add_argument("--boot-seed", type=int, default=2026, help="seed of the bootstrap")
@@ -80,7 +87,12 @@ def _cli(args: Any) -> int:
     for f in args.runs:
         if not (Path(f) / "runs").is_dir():
             raise ConfigError(f"--runs {f}: no runs/ folder (a tune coupled --out folder)")
-    from experiments.verdict_runs import run_verdict
+    from experiments.verdict_runs import BELIEFS, run_verdict
+
+    beliefs = BELIEFS if args.beliefs is None else tuple(dict.fromkeys(args.beliefs))
+    bad = [b for b in beliefs if b not in BELIEFS]
+    if bad:
+        raise ConfigError(f"--beliefs: unknown {bad}; valid: {list(BELIEFS)}")
 
     with writing(args.outputs(args)):
         doc = run_verdict(
@@ -92,6 +104,7 @@ def _cli(args: Any) -> int:
             resamples=args.resamples,
             boot_seed=args.boot_seed,
             reuse=args.reuse,
+            beliefs=beliefs,
         )
     print(doc["markdown"])
     return 0

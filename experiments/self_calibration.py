@@ -46,12 +46,17 @@ from twin.references import ArrayReference, EllipseReference
 __all__ = [
     "AMPLITUDE_DEG",
     "CURRENT_NOISE_A",
+    "ESTIMATOR_VERSION",
     "CalibrationOutcome",
     "calibrate_twin",
     "calibration_study",
     "motion_duration",
 ]
 
+#: Version of the estimator (:mod:`identification.startup_calibration`) in the keys of stored
+#: calibrations (``tune verdict``'s ``calibration.json`` and self-calibrated results): 1 = the
+#: static fit (its Coulomb estimate +0.21 N·m biased), 2 = the per-tick model of the sliding joint.
+ESTIMATOR_VERSION = 2
 #: Half-range of each joint's ramps (deg).
 AMPLITUDE_DEG = 10.0
 #: Slow and fast ramp speeds (deg/s).

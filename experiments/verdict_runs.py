@@ -58,7 +58,7 @@ from numpy.typing import NDArray
 from experiments.assemble import assemble
 from experiments.cli import DEFAULT_DURATION_S
 from experiments.scoring import FAILURES
-from experiments.self_calibration import calibrate_twin
+from experiments.self_calibration import ESTIMATOR_VERSION, calibrate_twin
 from experiments.spec import RunSpec
 from experiments.sweep_def import SweepDefinition
 from experiments.tuning.coupled import (
@@ -264,9 +264,13 @@ def preset_specs(n: int) -> list[RunSpec]:
 
 
 def _calibration_key(spec: RunSpec) -> str:
-    """The key of :func:`experiments.self_calibration.calibrated` (twin, seed, Ts), hashed."""
+    """The key of :func:`experiments.self_calibration.calibrated` (twin, seed, Ts) and the
+    estimator's version (:data:`experiments.self_calibration.ESTIMATOR_VERSION`: a cache of
+    another estimator is not read), hashed."""
     key = json.dumps(
-        [spec.twin_config().to_dict(), int(spec.seed), float(spec.Ts)], sort_keys=True, default=str
+        [spec.twin_config().to_dict(), int(spec.seed), float(spec.Ts), ESTIMATOR_VERSION],
+        sort_keys=True,
+        default=str,
     )
     return hashlib.sha256(key.encode()).hexdigest()
 
@@ -443,11 +447,21 @@ def _order(names: Any) -> list[str]:
     return [d for d in DESIGN_ORDER if d in names] + sorted(set(names) - set(DESIGN_ORDER))
 
 
-def _mc_key(design: str, seed: int, x: Any, belief: str, n: int, of: int) -> dict[str, Any]:
+def _mc_key(
+    design: str,
+    seed: int,
+    x: Any,
+    belief: str,
+    n: int,
+    of: int,
+    calibrated: Sequence[dict[str, Any]] | None = None,
+) -> dict[str, Any]:
     """What a Monte-Carlo file holds: the design's gains, the belief, the first ``n`` of ``of``
-    draws (the preset draws its columns for ``of`` draws at once: another ``of``, other draws)."""
+    draws (the preset draws its columns for ``of`` draws at once: another ``of``, other draws)
+    and, self-calibrated, the hash of the beliefs the calibrations told (another estimator's
+    result is not reused)."""
     _, preset_hash = _preset()
-    return {
+    key = {
         "design": design,
         "seed": int(seed),
         "x": [float(v) for v in x],
@@ -456,6 +470,10 @@ def _mc_key(design: str, seed: int, x: Any, belief: str, n: int, of: int) -> dic
         "of": int(of),
         "preset": preset_hash,
     }
+    if belief == "self-calibrated":
+        told = json.dumps([c["belief"] for c in calibrated or ()], sort_keys=True, default=str)
+        key["calibration"] = hashlib.sha256(told.encode()).hexdigest()
+    return key
 
 
 def run_verdict(
@@ -470,6 +488,7 @@ def run_verdict(
     baseline: str = "pid",
     progress: Callable[[str], None] = print,
     reuse: Sequence[Path] = (),
+    beliefs: Sequence[str] = BELIEFS,
 ) -> dict[str, Any]:
     """The verdict (module docstring) into ``out``; returns its JSON document.
 
@@ -493,12 +512,20 @@ def run_verdict(
     reuse : sequence of Path
         Other verdict folders whose Monte-Carlo results (``mc/``, same key: same gains, belief
         and draws) are taken instead of running them again (e.g. designs run in parallel).
+    beliefs : sequence of str
+        The beliefs run (:data:`BELIEFS`, default all; e.g. only ``self-calibrated`` after a
+        change of the calibration: the others do not read it).
     progress : callable
         Called with a line of progress text.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    bad = [b for b in beliefs if b not in BELIEFS]
+    if bad or not beliefs:
+        raise ConfigError(f"unknown belief(s) {bad}; valid: {list(BELIEFS)}")
     n_cal = n_mc if n_calibrated is None else int(n_calibrated)
+    if "self-calibrated" not in beliefs:
+        n_cal = 0
     if not 0 <= n_cal <= n_mc:
         raise ConfigError(f"--mc-calibrated must be in [0, --mc = {n_mc}], got {n_cal}")
     runs = load_runs(folders)
@@ -512,7 +539,7 @@ def run_verdict(
         specs[:n_cal], out / "calibration.json", workers=workers, also=others
     )
     progress(f"calibrations: {n_cal} draws ({cal_cpu:.0f} CPU-s this call)")
-    results = _mc_step(out, runs, chosen, n_mc, cal, workers, progress, reuse)
+    results = _mc_step(out, runs, chosen, n_mc, cal, workers, progress, reuse, beliefs)
     values = {
         name: {
             b: np.max(np.asarray(results[(name, b)]["rmse"], dtype=float), axis=1)
@@ -543,6 +570,7 @@ def run_verdict(
         "selected": chosen,
         "n_mc": n_mc,
         "n_calibrated": n_cal,
+        "beliefs": list(beliefs),
         "percentiles": numbers,
         "cpu_s": cpu,
         "determinism": seeds_doc["determinism"],
@@ -605,6 +633,7 @@ def _mc_step(
     workers: int,
     progress: Callable[[str], None],
     reuse: Sequence[Path] = (),
+    beliefs: Sequence[str] = BELIEFS,
 ) -> dict[tuple[str, str], dict[str, Any]]:
     """Step 3: every design's selected gains × belief over the draws (files of ``out/mc`` or of
     another verdict folder's ``mc/`` of ``reuse`` reused when their key matches):
@@ -613,11 +642,11 @@ def _mc_step(
     mc_dir.mkdir(exist_ok=True)
     results: dict[tuple[str, str], dict[str, Any]] = {}
     tasks = []
-    for belief in BELIEFS:
+    for belief in beliefs:
         n = len(cal) if belief == "self-calibrated" else n_mc
         for name in _order(runs) if n else ():
             seed = chosen[name]
-            key = _mc_key(name, seed, runs[name][seed]["x"], belief, n, n_mc)
+            key = _mc_key(name, seed, runs[name][seed]["x"], belief, n, n_mc, cal[:n])
             f = mc_dir / f"{name}_{seed}_{belief.replace(' ', '-')}.json"
             old = _stored(f, key, reuse)
             if old is not None:
@@ -629,7 +658,11 @@ def _mc_step(
             tasks.append(key | {"file": str(f), "calibrated": calibrated})
 
     def keep(res: dict[str, Any]) -> None:
-        key = {k: res[k] for k in ("design", "seed", "x", "belief", "n", "of", "preset")}
+        key = {
+            k: res[k]
+            for k in ("design", "seed", "x", "belief", "n", "of", "preset", "calibration")
+            if k in res
+        }
         doc = {"key": key} | {k: res[k] for k in ("rmse", "failed", "cpu_s", "wall_s")}
         atomic_write_text(Path(res["file"]), json.dumps(doc, default=jsonable) + "\n")
         results[(res["design"], res["belief"])] = doc

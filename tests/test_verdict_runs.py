@@ -60,3 +60,18 @@ def test_a_result_of_another_folder_is_reused_only_for_its_key(tmp_path: Path) -
     assert _stored(here, key, [other]) == {"key": key, "rmse": [[1, 2]]}
     assert _stored(here, key | {"n": 3}, [other]) is None  # other draws: run again
     assert _stored(here, key, []) is None
+
+
+def test_stored_calibrations_of_another_estimator_are_not_reused(monkeypatch) -> None:
+    # the calibration cache's key carries the estimator's version, a self-calibrated result's
+    # key the beliefs it was told: a result of the biased static fit is never read back
+    import experiments.verdict_runs as vr
+
+    spec = preset_specs(2)[0]
+    now = vr._calibration_key(spec)
+    monkeypatch.setattr(vr, "ESTIMATOR_VERSION", vr.ESTIMATOR_VERSION - 1)
+    assert vr._calibration_key(spec) != now
+    a = vr._mc_key("pid", 1, [1.0], "self-calibrated", 1, 2, [{"belief": {"c": 0.6}}])
+    b = vr._mc_key("pid", 1, [1.0], "self-calibrated", 1, 2, [{"belief": {"c": 0.8}}])
+    assert a != b and a["calibration"] != b["calibration"]
+    assert "calibration" not in vr._mc_key("pid", 1, [1.0], "told", 1, 2)
