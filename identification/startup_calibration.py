@@ -8,10 +8,12 @@ simulated truth.
 
 **Why the motion is not quasi-steady.**  The motor's back-EMF damps the joint with
 ``K_e²/R`` ≈ 1.4 N·m·s/rad at the output (30× the gearbox's viscous friction), so its mechanical
-time constant ``J R / K_e²`` (≈ 30–110 ms with the payload) is of the order of the control
-period: each new duty makes the velocity relax within a tick.  The encoder's difference is the
-tick's mean velocity, not the velocity at the current's sample, and the joint never slides at a
-constant speed under the tracking ``pid``.  A static fit (``u`` against ``i`` and the encoder's
+time constant ``J R / K_e²`` is 2–10 control periods (≈ 55 ms without payload to ≈ 240 ms with
+3 kg, the effective inertia the fit finds): each new duty bends the velocity within the tick, and
+under the tracking ``pid`` (whose duty changes every tick) the joint never slides at a constant
+speed.  The encoder's central difference is a mean over two ticks, not the velocity at the
+current's sample (measured on the nominal twin: 0.10–0.14 rad/s RMS apart on ramps of
+0.44–0.79 rad/s).  A static fit (``u`` against ``i`` and the encoder's
 velocity; ``K_e i`` against ``sign ω`` and an acceleration) therefore biased the motor constant
 (+4 %) and let the accelerating segments' inertia into the Coulomb friction (+0.21 N·m, growing
 with the payload) — the bias this module's first version carried.
