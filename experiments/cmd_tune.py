@@ -166,6 +166,13 @@ def _coupled(args: argparse.Namespace) -> int:
     )
     if any(s < 0 for s in seeds):
         raise ConfigError(f"--seeds must be >= 0, got {list(seeds)}")
+    if args.ship and args.belief != "truth":
+        raise ConfigError(
+            f"--ship with --belief {args.belief}: a tuning not told is compared, not shipped "
+            "(the shipped gains are tuned told)"
+        )
+    if args.belief != "truth":
+        command = command.replace(" --ship", f" --belief {args.belief}")
     from experiments.store import writing
 
     with writing(args.outputs(args)):
@@ -181,6 +188,7 @@ def _coupled(args: argparse.Namespace) -> int:
             command=command,
             workers=args.workers,
             resume=not args.fresh,
+            belief=args.belief,
         )
     print(data["markdown"])
     print(f"-> {args.out}" + (" (shipped into controllers/data/)" if args.ship else ""))
@@ -335,6 +343,14 @@ def _add_coupled(sub: argparse._SubParsersAction) -> None:
         "--ship",
         action="store_true",
         help="write the tuned parameters into controllers/data/ (shipped defaults)",
+    )
+    q.add_argument(
+        "--belief",
+        choices=("truth", "nominal"),
+        default="truth",
+        help="what the candidates are told while tuned: each scenario twin's truth (default; "
+        "how the shipped gains are tuned) or the nominal twin (tuned the way an uncalibrated "
+        "robot runs; not shipped)",
     )
     q.add_argument("--quiet", action="store_true", help="no progress bars")
     q.set_defaults(

@@ -117,6 +117,10 @@ def load_runs(folders: Sequence[Path]) -> dict[str, dict[int, dict[str, Any]]]:
             except (OSError, ValueError, KeyError, TypeError) as exc:
                 raise ConfigError(f"{f}: not a tune coupled run file ({exc})") from None
             name, seed = str(res["design"]), int(res["seed"])
+            if key.get("belief", "truth") != "truth":
+                raise ConfigError(
+                    f"{f}: tuned told {key['belief']!r}; the verdict reads runs tuned told only"
+                )
             if name not in DESIGNS:
                 raise ConfigError(f"{f}: unknown design {name!r}; valid: {list(DESIGNS)}")
             if seed in out.get(name, {}):

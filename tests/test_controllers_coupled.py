@@ -259,3 +259,28 @@ def test_held_out_worst_case_reads_only_held_out_rows() -> None:
         "held-out: b": {"q1": 0.2, "q12": 0.1},
     }
     assert held_out_worst(v) == (0.3, "held-out: a")
+
+
+def test_a_tuning_not_told_scores_candidates_told_the_nominal_twin() -> None:
+    """``belief="nominal"``: every candidate is told the nominal twin.  On a twin whose dead zone
+    and Coulomb friction are the nominal ones the cost equals the told one to the bit; on a
+    dead zone of 10 counts it differs; the run key names the belief (a told key as before)."""
+    from experiments.tuning.coupled import CoupledBudget, _run_key, tune_coupled
+
+    scen = {k: SCENARIOS[k] for k in ("payload 0 kg", "dead zone 10")}
+    X = np.array([[800.0, 4000.0, 5.0, 20.0, 5.0, 6.0]])
+    told = CoupledScorer("pid", scen, n_agents=1, Ts=TS, nthread=1)
+    nominal = CoupledScorer("pid", scen, n_agents=1, Ts=TS, nthread=1, belief="nominal")
+    assert {s.controller_twin for s in told.specs} == {None}
+    want = scenario_config(*SCENARIOS["nominal (1.5 kg)"]).to_dict()
+    assert all(s.controller_twin == want for s in nominal.specs)
+    a, b = told.rmse(X)[0], nominal.rmse(X)[0]
+    np.testing.assert_array_equal(a[0], b[0])  # payload 0 kg: dead zone 6, Coulomb nominal
+    assert not np.allclose(a[1], b[1])  # dead zone 10: the compensation differs
+    budget = CoupledBudget()
+    assert "belief" not in _run_key("pid", 1, budget, TS)
+    assert _run_key("pid", 1, budget, TS, "nominal")["belief"] == "nominal"
+    with pytest.raises(ValueError, match="not shipped"):
+        tune_coupled(None, ship=True, belief="nominal", designs=("pid",))
+    with pytest.raises(ValueError, match="tuning belief"):
+        CoupledScorer("pid", scen, n_agents=1, belief="calibrated")

@@ -75,3 +75,16 @@ def test_stored_calibrations_of_another_estimator_are_not_reused(monkeypatch) ->
     b = vr._mc_key("pid", 1, [1.0], "self-calibrated", 1, 2, [{"belief": {"c": 0.8}}])
     assert a != b and a["calibration"] != b["calibration"]
     assert "calibration" not in vr._mc_key("pid", 1, [1.0], "told", 1, 2)
+
+
+def test_a_run_tuned_not_told_is_refused(tmp_path: Path) -> None:
+    import pytest
+
+    from experiments.verdict_runs import load_runs
+    from twin.errors import ConfigError
+
+    (tmp_path / "runs").mkdir()
+    doc = {"key": {"belief": "nominal"}, "result": {"design": "pid", "seed": 1}}
+    (tmp_path / "runs" / "pid_1.json").write_text(json.dumps(doc))
+    with pytest.raises(ConfigError, match="tuned told 'nominal'"):
+        load_runs([tmp_path])

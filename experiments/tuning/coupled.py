@@ -80,6 +80,7 @@ __all__ = [
     "PID_SHARED_SPACE",
     "PID_SPACE",
     "SCENARIOS",
+    "TUNING_BELIEFS",
     "CoupledScorer",
     "Design",
     "ParamSpace",
@@ -429,6 +430,11 @@ def second_lap_rmse(q_ref: NDArray, q_meas: NDArray, t: NDArray, start: float) -
     return np.sqrt(np.mean(err**2, axis=0))
 
 
+#: What the candidates of a tuning can be told (:class:`CoupledScorer`): each scenario twin's
+#: truth, or the nominal twin (the way an uncalibrated robot runs).
+TUNING_BELIEFS: tuple[str, ...] = ("truth", "nominal")
+
+
 class CoupledScorer:
     """Scores packs of candidates on batched coupled twins (module docstring).
 
@@ -450,6 +456,11 @@ class CoupledScorer:
         Threads of the batch (0: one per CPU).
     ff_state : str
         Feed-forward structure of the PDC (:class:`~controllers.tracking_pdc.TrackingPDC`).
+    belief : str
+        What every candidate is told while it is scored (:data:`TUNING_BELIEFS`): ``truth``
+        (each scenario twin, its compensations scaled to the twin's dead zone and Coulomb
+        friction: how every shipped gain was tuned) or ``nominal`` (the nominal twin, whatever
+        twin it drives: tuned the way an uncalibrated robot runs).
     """
 
     def __init__(
@@ -464,9 +475,12 @@ class CoupledScorer:
         model: TSModel | None = None,
         nthread: int = 2,
         ff_state: str = "inverse",
+        belief: str = "truth",
     ) -> None:
         if kind not in _KINDS:
             raise ValueError(f"unknown controller kind {kind!r}; valid: {_KINDS}")
+        if belief not in TUNING_BELIEFS:
+            raise ValueError(f"unknown tuning belief {belief!r}; valid: {list(TUNING_BELIEFS)}")
         if int(n_agents) != n_agents or n_agents < 1:
             raise ValueError(f"n_agents must be a positive integer, got {n_agents}")
         if not scenarios:
@@ -488,9 +502,13 @@ class CoupledScorer:
         for i, c in enumerate(self.configs):
             groups.setdefault(c.structure_key(), []).append(i)
         self.groups = list(groups.values())
-        # one run spec per scenario twin: the one assembly builds the batches and the loops
+        # one run spec per scenario twin: the one assembly builds the batches and the loops;
+        # told: the twin itself, not told: the nominal twin, whatever twin the candidate drives
+        self.belief = belief
+        told = None if belief == "truth" else scenario_config(*SCENARIOS["nominal (1.5 kg)"])
         self.specs = [
-            scenario_spec(c, kind=kind, Ts=self.Ts, duration=self.duration) for c in self.configs
+            scenario_spec(c, kind=kind, Ts=self.Ts, duration=self.duration, controller_twin=told)
+            for c in self.configs
         ]
         self.plants = [
             build_plant([self.specs[i] for i in g] * self.n_agents, nthread=nthread)
@@ -611,6 +629,7 @@ def _gwo(
     nthread: int,
     model: TSModel | None,
     ff_state: str = "inverse",
+    belief: str = "truth",
 ) -> dict[str, Any]:
     scorer = CoupledScorer(
         kind,
@@ -620,6 +639,7 @@ def _gwo(
         nthread=nthread,
         model=model,
         ff_state=ff_state,
+        belief=belief,
     )
     t0, c0 = time.perf_counter(), time.process_time()
     res = grey_wolf(
@@ -645,7 +665,7 @@ def _gwo(
         "params": space.as_dict(res.x),
         "ff_state": ff_state,
         "candidates_per_s": res.n_evals / wall,
-    }
+    } | ({} if belief == "truth" else {"belief": belief})
 
 
 def evaluate_controllers(
@@ -787,6 +807,7 @@ def _stored_runs(
     budget: CoupledBudget,
     Ts: float,
     run_dir: Path | None,
+    belief: str = "truth",
 ) -> tuple[dict[tuple[str, int], dict[str, Any]], list[tuple[str, int]]]:
     """The GWO runs ``run_dir`` holds already (written by the same design, seed, budget and Ts;
     None: none reused), by ``(design, seed)``, and the ``(design, seed)`` runs still to do."""
@@ -794,7 +815,7 @@ def _stored_runs(
     todo = []
     for name in designs:
         for seed in seeds:
-            key = _run_key(name, seed, budget, Ts)
+            key = _run_key(name, seed, budget, Ts, belief)
             f = None if run_dir is None else run_dir / f"{name}_{seed}.json"
             if f is not None and f.exists():
                 try:
@@ -816,6 +837,7 @@ def _run_gwo_jobs(
     progress: bool,
     workers: int,
     keep: Callable[[dict[str, Any]], None],
+    belief: str = "truth",
 ) -> None:
     """Run the GWO run of each ``(design, seed)`` of ``todo`` (``workers`` at a time, in
     processes), each result handed to ``keep`` as it finishes."""
@@ -829,6 +851,7 @@ def _run_gwo_jobs(
             Ts,
             nthread,
             progress and workers == 1,
+            belief,
         )
         for n, s in todo
     ]
@@ -860,17 +883,23 @@ def _selected_per_design(
     return per
 
 
-def _gwo_job(job: tuple[str, int, int, int, str, float, int, bool]) -> dict[str, Any]:
+def _gwo_job(job: tuple[str, int, int, int, str, float, int, bool, str]) -> dict[str, Any]:
     """One GWO run of a design (a process-pool task): ``(design, seed, iterations, agents,
-    leaders, Ts, nthread, progress)``."""
-    name, seed, iterations, agents, leaders, Ts, nthread, progress = job
+    leaders, Ts, nthread, progress, belief)``."""
+    name, seed, iterations, agents, leaders, Ts, nthread, progress, belief = job
     d = DESIGNS[name]
     budget = CoupledBudget(iterations=iterations, agents=agents, seed=seed, leaders=leaders)
-    res = _gwo(d.kind, d.space, budget, Ts, progress, nthread, TSModel.article(), d.ff_state)
+    res = _gwo(
+        d.kind, d.space, budget, Ts, progress, nthread, TSModel.article(), d.ff_state, belief
+    )
     return res | {"design": name, "seed": int(seed), "x": np.asarray(res["x"]).tolist()}
 
 
-def _run_key(name: str, seed: int, budget: CoupledBudget, Ts: float) -> dict[str, Any]:
+def _run_key(
+    name: str, seed: int, budget: CoupledBudget, Ts: float, belief: str = "truth"
+) -> dict[str, Any]:
+    """What a GWO run file was produced by; the tuning belief only when not ``truth`` (a told
+    run's key, and so its stored files, as before)."""
     return {
         "design": name,
         "seed": int(seed),
@@ -880,7 +909,7 @@ def _run_key(name: str, seed: int, budget: CoupledBudget, Ts: float) -> dict[str
         "Ts": float(Ts),
         "space": list(DESIGNS[name].space.names),
         "produced_by": produced_by(),  # a model or code edit tunes again
-    }
+    } | ({} if belief == "truth" else {"belief": belief})
 
 
 def held_out_worst(validation: dict[str, dict[str, float]]) -> tuple[float, str]:
@@ -909,6 +938,7 @@ def tune_coupled(
     command: str = "rehabtwin tune coupled --ship",
     workers: int = 1,
     resume: bool = True,
+    belief: str = "truth",
 ) -> dict[str, Any]:
     """Tune every design with the same GWO runs, validate on held-out twins, ship.
 
@@ -944,6 +974,9 @@ def tune_coupled(
         GWO runs at a time (processes); the results do not depend on it.
     resume : bool
         Reuse a run file of ``out/runs`` written by the same design, seed, budget and Ts.
+    belief : str
+        What the candidates are told while tuned (:class:`CoupledScorer`, :data:`TUNING_BELIEFS`);
+        a ``nominal`` tuning is not shipped (the shipped gains are tuned told).
 
     Returns
     -------
@@ -957,20 +990,26 @@ def tune_coupled(
         raise ValueError(f"unknown design(s) {unknown}; valid: {list(DESIGNS)}")
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
+    if belief not in TUNING_BELIEFS:
+        raise ValueError(f"unknown tuning belief {belief!r}; valid: {list(TUNING_BELIEFS)}")
+    if ship and belief != "truth":
+        raise ValueError(
+            f"a tuning told {belief!r} is compared, not shipped (the shipped gains are tuned told)"
+        )
     run_dir = None if out is None else Path(out) / "runs"
-    results, todo = _stored_runs(designs, seeds, budget, Ts, run_dir if resume else None)
+    results, todo = _stored_runs(designs, seeds, budget, Ts, run_dir if resume else None, belief)
 
     def keep(res: dict[str, Any]) -> None:
         name, seed = res["design"], int(res["seed"])
         results[(name, seed)] = res
         if run_dir is not None:
             run_dir.mkdir(parents=True, exist_ok=True)
-            doc = {"key": _run_key(name, seed, budget, Ts), "result": res}
+            doc = {"key": _run_key(name, seed, budget, Ts, belief), "result": res}
             atomic_write_text(
                 run_dir / f"{name}_{seed}.json", json.dumps(doc, indent=2, default=jsonable) + "\n"
             )
 
-    _run_gwo_jobs(todo, budget, Ts, nthread, progress, workers, keep)
+    _run_gwo_jobs(todo, budget, Ts, nthread, progress, workers, keep, belief)
     model = TSModel.article()
     ref = EllipseReference()
     per = _selected_per_design(designs, seeds, results, Ts, budget, command)
