@@ -158,7 +158,7 @@ def _inputs(seen, sil: SILController, reference: Any, shift_next_deg: float = 0.
         rp.append(q[0] * deg)
         r.append(rk * deg)
         rn.append(q[1] * deg + shift_next_deg)
-    return (np.array(enc, dtype=np.int32), *(sil._ref_samples(np.array(a)) for a in (rp, r, rn)))
+    return (np.array(enc, dtype=np.int32), *(sil.ref_samples(np.array(a)) for a in (rp, r, rn)))
 
 
 def _harness(export_dir: Path, prefix: str, tmp: Path, ref_t: str = "float") -> Path:
@@ -609,13 +609,13 @@ SUPERVISOR_CASES: tuple[tuple[str, dict[str, Any]], ...] = (
 def _supervisor_recording(fields: dict[str, Any]) -> tuple[RunSpec, Any]:
     """Run the Python supervisor recording (controllers.export.sil_supervisor) on a case."""
     from controllers.export.sil_supervisor import RecordingSupervisor
-    from experiments.fault_campaign import _with_patient
+    from experiments.fault_campaign import with_patient
     from twin.supervisor import Supervisor
 
     f = dict(fields)
     twin: dict[str, Any] = {"payload": {"mass": 1.5}}
     if f.pop("patient", False):
-        twin = _with_patient(twin, "relaxed")
+        twin = with_patient(twin, "relaxed")
     spec = RunSpec(controller="pdc", twin=twin, seed=7, **f)
     plant, ctrl, ref = build_parts(spec)
     stages = [

@@ -65,6 +65,7 @@ consequents are per-sample coefficients).
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -323,6 +324,30 @@ class TrackingPDC:
         )
         self.reset()
 
+    @property
+    def closed_loop_rows(self) -> NDArray[np.float64]:
+        """First rows of the rules' designed closed loops ``A_a - B_a K``, per joint and rule
+        (what ``ff_state="inverse"`` inverts): READ ONLY."""
+        return self._rows
+
+    def counterfactual(self, *, compensation: bool, feedback: bool) -> TrackingPDC:
+        """A shallow copy in the same state with the compensations (dead zone, Coulomb) and / or
+        the feedback (the PDC gains, the error term of the inverse's target, the integrator)
+        switched off; its state arrays are copied, so a tick computed on it leaves this one as
+        is (the command decomposition of :mod:`experiments.command_parts`)."""
+        cp = copy.copy(self)
+        cp._state = None if self._state is None else self._state.copy()
+        cp._flat_cache = None
+        if not compensation:
+            cp.deadzone = np.zeros_like(self.deadzone)
+            cp.coulomb = np.zeros_like(self.coulomb)
+        if not feedback:
+            cp.K = np.zeros_like(self.K)
+            cp._rows = np.zeros_like(self._rows)
+            if cp._state is not None:
+                cp._state[3] = 0.0
+        return cp
+
     # ------------------------------------------------------------------ protocol
     def reset(self) -> None:
         """Forget the past: ``θ(k−1) = θ(k)``, ``r(k−1) = r(k)``, ``u(k−1) = 0``, ``z = 0``."""
@@ -333,6 +358,8 @@ class TrackingPDC:
         #: per element: θ(k−1), r(k−1), u(k−1), z(k) (deg, counts, deg·ticks), updated in place
         self._state: NDArray[np.float64] | None = None
         self._previews: BlockPreview | None = None
+        #: the preview's block of ticks (rad) and its r(k+1) (deg) and r'(k) (deg/s), rows of ticks
+        self._block: tuple[NDArray[np.float64], ...] | None = None
         self.fallback = 0  # ticks x joints x twins where the TS map was not invertible
         self.ticks = 0
 
@@ -350,9 +377,17 @@ class TrackingPDC:
         pv = self._previews
         if pv is None or pv.reference is not self.reference:
             pv = self._previews = BlockPreview(self.reference, self.Ts, self.joint)
-        q0, q1 = pv.around(t)
-        q0, q1 = rad_to_deg(q0), rad_to_deg(q1)
-        return q1, (q1 - q0) / (2 * self.Ts)  # r(k+1) (deg), r'(k) (deg/s)
+        block_at = getattr(pv, "block_at", None)
+        at = block_at(t) if block_at is not None else None
+        if at is None:  # off the tick grid, or a preview without blocks (a shifted one)
+            q0, q1 = pv.around(t)
+            q0, q1 = rad_to_deg(q0), rad_to_deg(q1)
+            return q1, (q1 - q0) / (2 * self.Ts)  # r(k+1) (deg), r'(k) (deg/s)
+        q, j = at  # the same element-wise formulas, once per block of ticks
+        if self._block is None or self._block[0] is not q:
+            q0, q1 = rad_to_deg(q[0]), rad_to_deg(q[1])
+            self._block = (q, q1, (q1 - q0) / (2 * self.Ts))
+        return self._block[1][j], self._block[2][j]
 
     def compute(
         self, t: float, measurement: NDArray[np.float64], reference: NDArray[np.float64]

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -40,9 +41,7 @@ from twin.driver import (
     drive_voltage,
     driver_columns,
     is_saturated,
-    pwm_to_voltage,
 )
-from twin.encoder import quantize
 from twin.errors import ConfigError, ModelError, SimulationError
 from twin.kinematics import forward, passive_angles
 from twin.patient import arm_angles, patient_channels, sensor_force, stretch_velocity
@@ -59,7 +58,7 @@ from twin.plant import (
 )
 from twin.record import split_record
 
-__all__ = ["BatchedPlant", "split_record"]
+__all__ = ["BatchedPlant", "physics_spec", "split_record"]
 
 # Spec fields a config section may write, and the model arrays the compiler copies them to
 # verbatim (spec element attribute, model array, how the element is found in the model).  Each
@@ -102,7 +101,7 @@ _OBJ = {
 }
 
 
-def _physics_spec(scene: str, config: TwinConfig, *, strip: bool = True) -> mujoco.MjSpec:
+def physics_spec(scene: str, config: TwinConfig, *, strip: bool = True) -> mujoco.MjSpec:
     """The scene's spec with ``config`` applied and its textures removed.
 
     Textures are visual only (a batched twin is never rendered) but dominate both the compile
@@ -203,7 +202,7 @@ def _template(scene: str, config: TwinConfig, textures: bool = False) -> _Templa
     key = (scene, scene_versions(scene_path(scene)), config.structure_key(), textures)
     tpl = _TEMPLATES.get(key)
     if tpl is None:
-        spec = _physics_spec(scene, config, strip=not textures)
+        spec = physics_spec(scene, config, strip=not textures)
         try:
             model = spec.compile()
         except Exception as exc:
@@ -226,7 +225,7 @@ def _twin_model(
     scene: str, config: TwinConfig, tpl: _Template
 ) -> tuple[mujoco.MjModel, frozenset[tuple[str, str, str]]]:
     """The template's model with ``config``'s values written in (no compilation)."""
-    values = _spec_values(_physics_spec(scene, config, strip=False))  # textures: no values
+    values = _spec_values(physics_spec(scene, config, strip=False))  # textures: no values
     changed = frozenset(k for k, v in values.items() if v.tobytes() != tpl.values[k].tobytes())
     if not changed:
         return tpl.layout.model, changed
@@ -269,16 +268,16 @@ def _twin_models(
         try:
             model, changed = _twin_model(scene, c, tpl)
         except _Untransferable:
-            models.append(_physics_spec(scene, c).compile())
+            models.append(physics_spec(scene, c).compile())
             compiled += 1
             continue
         flat = _flat(cd)
         vkey = (changed, frozenset(k for k, v in flat.items() if base.get(k) != v))
         if vkey in tpl.compile_needed:
-            model = _physics_spec(scene, c).compile()
+            model = physics_spec(scene, c).compile()
             compiled += 1
         elif vkey[1] and vkey not in tpl.verified:
-            ref = _physics_spec(scene, c).compile()
+            ref = physics_spec(scene, c).compile()
             if _differences(model, ref):
                 tpl.compile_needed.add(vkey)
                 model = ref
@@ -387,11 +386,23 @@ class BatchedPlant:
         self._integrate: Any = _integrator_after_forward(first.model)
         #: True while the one twin's MjData holds mj_forward of the current state and command
         #: (readouts() just ran): the next advance() then skips mj_step's repeat of it.
-        self._forward_done = False
+        #: Many twins: True while the batch's derived fields are mj_forward of the current state
+        #: and commands (the tick's last step computed them: readouts() needs no forward).
+        self._forward_done = self._fresh = False
+        #: Substeps advanced since the last readouts(), and between the last two (the tick's
+        #: length as the loop steps it; 0 until learnt): the tick's last step of a batch then
+        #: leaves the forward stages computed (Batch.step's stage), which readouts() reads ...
+        self._since_read = self._tick_len = 0
+        #: ... unless the commands change before the read-outs (a loop latching at the tick):
+        #: then that forward would be wasted, and is not asked for again.  Not with a patient:
+        #: the arm's stages read derived fields (grip sensor, sites) between the ticks, one
+        #: substep behind the state after a step, as mj_step leaves them.
+        self._acc_ok = self._acc_last = False  # set once the patient is known (below)
         self._per_twin_drive()
         self._handle_body = mujoco.mj_name2id(first.model, mujoco.mjtObj.mjOBJ_BODY, "handle")
         #: The patient's arm (None without one); per-twin shoulder position and heading.
         self.patient_index = first.patient_index
+        self._acc_ok = self.patient_index is None
         if self.patient_index is not None:
             self._bind_patient(first.act_of)
         self._nwarn = len(tpl.scratch.warning.number)
@@ -423,7 +434,9 @@ class BatchedPlant:
             )
         else:
             model = self._template.layout.model
-            b = self._batch = mjbatch.Batch(model, nsim=self.nsim, nthread=nthread)
+            # persistent: one MjData per twin (no state copied in and out at each call; 3-10 %
+            # cheaper on the sweep's tick of a forward and three steps, bit-identical)
+            b = self._batch = mjbatch.Batch(model, nsim=self.nsim, nthread=nthread, persistent=True)
             b.set_models(self.models)
             self._qpos, self._qvel, self._act, self._ctrl = (
                 b.bind("qpos"),
@@ -453,12 +466,20 @@ class BatchedPlant:
             ),
         )
         self._motor = MotorArrays.of(self.configs)
-        # twins grouped by encoder resolution and by driver, so each group is one numpy call
-        self._cpr_groups = _groups([int(c.encoder.counts_per_rev) for c in self.configs])
+        # the driver the fault path's law needs (one shared config, or columns per twin)
         self._driver = driver_columns([c.driver for c in self.configs])
         # per twin and joint: encoder sign and motor mounting (twin.config direction_<joint>)
         self._enc_dir = np.stack([c.encoder.direction(self.joint_names) for c in self.configs])
         self._drv_dir = np.stack([c.driver.direction(self.joint_names) for c in self.configs])
+        # the same values per twin as the compiled latch and encoder read them (twin.step_kernel)
+        drivers = [c.driver for c in self.configs]
+        self._drive_cols = tuple(
+            np.array([float(getattr(d, k)) for d in drivers])
+            for k in ("supply_voltage", "pwm_max", "deadzone")
+        )
+        self._resolution = np.array(
+            [_resolution(int(c.encoder.counts_per_rev)) for c in self.configs]
+        )
         self._pwm = np.zeros((self.nsim, len(self.joint_names)))
         self._reader: Any = None  # ChannelReader, built on the first readouts()
         # the drive's state per twin (faults and a supervisor's stop; see set_drive)
@@ -526,9 +547,15 @@ class BatchedPlant:
     def invalidate_forward(self) -> None:
         """Forget that the one twin's MjData holds the forward pass of the current state (call
         after writing :attr:`data` directly between :meth:`readouts` and :meth:`advance`)."""
-        self._forward_done = False
+        self._forward_done = self._fresh = False
 
     # ------------------------------------------------------------------ Plant protocol
+    @property
+    def template_model(self) -> mujoco.MjModel:
+        """The compiled model every twin's model is a copy of (one structure: what a
+        ``mujoco.batch.Batch`` of these twins is built on)."""
+        return self._template.layout.model
+
     @property
     def timestep(self) -> float:
         """Physics step (s)."""
@@ -556,7 +583,8 @@ class BatchedPlant:
         if q0 is not None:
             self._pose(q0)
         self._forward()
-        self._forward_done = False
+        self._forward_done = self._fresh = self._acc_last = False
+        self._since_read = 0
         self._seen[:] = self._warning_counts()
 
     def _pose(self, q0: ArrayLike) -> None:
@@ -591,7 +619,7 @@ class BatchedPlant:
         (posing for a renderer or a viewer, replaying recorded angles)."""
         self._pose(q)
         self._forward()
-        self._forward_done = False
+        self._forward_done = self._fresh = False
 
     # ------------------------------------------------------------------ read-outs of the state
     def handle_xy(self) -> NDArray[np.float64]:
@@ -629,19 +657,15 @@ class BatchedPlant:
 
     def _set_models(self) -> None:
         """Hand the twins' (edited) models to the stepper (one twin: stepped with models[0])."""
-        self._forward_done = False
+        self._forward_done = self._fresh = False
         if not self._single:
             self._batch.set_models(self.models)
 
     def measure(self) -> NDArray[np.float64]:
         """Encoder angles (rad), shape (nsim, n_joints)."""
-        q = self._enc_dir * self._qpos[:, self.index.qadr]
-        if len(self._cpr_groups) == 1:  # one resolution for all twins
-            return quantize(q, self._cpr_groups[0][0])
-        out = np.empty_like(q)
-        for cpr, rows in self._cpr_groups:
-            out[rows] = quantize(q[rows], cpr)
-        return out
+        return _kernels().encoder_angles(  # quantize(direction * q), twin by twin
+            self._qpos, self.index.qadr, self._enc_dir, self._resolution
+        )
 
     def joint_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """True angles (rad) and velocities (rad/s) of the actuated joints, shape
@@ -656,6 +680,11 @@ class BatchedPlant:
     def apply(self, pwm: ArrayLike) -> None:
         """Latch PWM commands (counts), shape (nsim, n_joints) or (n_joints,) for all twins."""
         u = np.asarray(pwm, dtype=float)
+        if u.shape == self._pwm_in.shape and self._healthy:  # one compiled pass
+            self._forward_done = self._fresh = False
+            if not self._latch_law(u):
+                raise ValueError(f"PWM command must be finite, got {u}")
+            return
         if not math.isfinite(u.sum()) and not np.all(np.isfinite(u)):  # one sum first
             raise ValueError(f"PWM command must be finite, got {u}")
         try:
@@ -667,15 +696,30 @@ class BatchedPlant:
             ) from None
         self._latch()
 
-    def _latch(self) -> None:
-        self._forward_done = False
-        if self._healthy:  # no drive fault: the law alone (drive_voltage's result, exactly)
-            self._pwm[:] = self._pwm_in
-            volts = pwm_to_voltage(self._pwm_in, self._driver)
-        else:
-            self._pwm[:], volts = drive_voltage(
-                self._pwm_in, self._stuck, self._supply, self._mode, self._driver
+    def _latch_law(self, u: NDArray[np.float64]) -> bool:
+        """The healthy driver's law (:func:`twin.driver.pwm_to_voltage`, exactly) of commands
+        ``u`` (nsim, n_joints) latched into the drive and the motors' controls; False (nothing
+        written) if a command is not finite."""
+        return bool(
+            _kernels().latch(
+                u,
+                self._pwm_in,
+                self._pwm,
+                self._ctrl,
+                self.index.actuators,
+                self._drv_dir,
+                *self._drive_cols,
             )
+        )
+
+    def _latch(self) -> None:
+        self._forward_done = self._fresh = False
+        if self._healthy:  # no drive fault: the law alone (drive_voltage's result, exactly)
+            self._latch_law(self._pwm_in)
+            return
+        self._pwm[:], volts = drive_voltage(
+            self._pwm_in, self._stuck, self._supply, self._mode, self._driver
+        )
         self._ctrl[:, self.index.actuators] = self._drv_dir * volts  # motor mounting
 
     # ------------------------------------------------------------------ faults and stops
@@ -689,7 +733,7 @@ class BatchedPlant:
         self._supply[:] = 1.0
         self._mode[:] = DRIVE_NORMAL
         self._healthy = True
-        self._forward_done = False
+        self._forward_done = self._fresh = False
 
     def _own_model(self, i: int) -> mujoco.MjModel:
         if self.models[i] is self._pristine[i]:
@@ -754,18 +798,26 @@ class BatchedPlant:
     def drive_signals(self) -> dict[str, NDArray[np.float64]]:
         """Current (A), bus voltage (V) and output torque (N·m) per twin and motor, shape
         (nsim, n_motors) (:meth:`twin.batch.BatchedPlant.drive_signals`)."""
+        ix = self.index
+        bus = self._supply * self._drive_cols[0][:, None]  # the nominal supply of each twin
+        if ix.current is not None:  # the winding's current is a state: read it (no formulas)
+            current = self._act[:, ix.current]
+            return {
+                "current": current,
+                "supply_voltage": bus,
+                "motor_torque": self._motor.motor_constant * ix.gear * current,
+            }
         mc = motor_channels(
-            self.index,
+            ix,
             self._motor,
             qvel=self._qvel,
             act=self._act,
             ctrl=self._ctrl,
             open_=self._mode == DRIVE_OPEN,
         )
-        bus = np.array([float(c.driver.supply_voltage) for c in self.configs])[:, None]
         return {
             "current": mc["current"],
-            "supply_voltage": self._supply * bus,
+            "supply_voltage": bus,
             "motor_torque": mc["motor_torque"],
         }
 
@@ -780,11 +832,17 @@ class BatchedPlant:
         if self._single:
             self._step_one(nstep)
         else:
-            try:
-                self._batch.step(nstep=nstep)
+            self._since_read += nstep
+            last = self._acc_ok and self._since_read == self._tick_len  # readouts() next
+            self._fresh = self._acc_last = False
+            try:  # the tick's last: forward at the new state, in the same call (bit-identical)
+                self._batch.step(nstep=nstep, stage=_ACC if last else _NONE)
             except mjbatch.SimulationError as exc:
                 raise SimulationError(f"twins {list(exc.ids)} failed: {exc}") from exc
+            self._fresh = self._acc_last = last
         counts = self._warning_counts()
+        if _kernels().state_check(counts, self._seen, self._qpos, self._qvel) == 0:
+            return  # no new warning, a finite state (one compiled pass; else say which)
         if (counts != self._seen).any():
             grew = np.flatnonzero(counts > self._seen)
             self._seen[:] = counts
@@ -809,7 +867,7 @@ class BatchedPlant:
             mujoco.mj_checkAcc(m, d)
             self._integrate(m, d)
             nstep -= 1
-        self._forward_done = False
+        self._forward_done = self._fresh = False
         if nstep:
             mujoco.mj_step(m, d, nstep)
 
@@ -844,7 +902,7 @@ class BatchedPlant:
     def apply_muscles(self, excitation: ArrayLike) -> None:
         """Set the muscles' excitations, shape (nsim, 6) or (6,) for all twins."""
         ix = self._need_patient()
-        self._forward_done = False
+        self._forward_done = self._fresh = False
         self._ctrl[:, ix.muscles] = np.broadcast_to(
             np.asarray(excitation, dtype=float), (self.nsim, 6)
         )
@@ -857,8 +915,14 @@ class BatchedPlant:
     def readouts(self) -> dict[str, NDArray[np.float64]]:
         """Record channels of every twin, shape (nsim, ...), at the current state (one compiled
         pass, :class:`twin.readout_kernel.ChannelReader`)."""
-        self._forward()
+        if self._single or not self._fresh:
+            self._forward()
+            if self._acc_last:  # the commands changed since the tick's last step computed it
+                self._acc_ok = False
         self._forward_done = self._single and self._integrate is not None
+        self._acc_last = False
+        if self._since_read:
+            self._tick_len, self._since_read = self._since_read, 0
         out = self._robot_channels()
         ix = self.patient_index
         if ix is not None:
@@ -921,16 +985,20 @@ class BatchedPlant:
         )
 
 
-def _groups(values: list[Any]) -> list[tuple[Any, NDArray[np.intp] | slice]]:
-    """``[(value, rows)]`` of equal values (a slice over all rows when they are all equal)."""
-    if all(v == values[0] for v in values):
-        return [(values[0], slice(None))]
-    out: list[tuple[Any, list[int]]] = []
-    for i, v in enumerate(values):
-        for value, rows in out:
-            if value == v:
-                rows.append(i)
-                break
-        else:
-            out.append((v, [i]))
-    return [(v, np.array(rows)) for v, rows in out]
+@functools.cache
+def _kernels() -> Any:
+    """The compiled latch, encoder and state check (:mod:`twin.step_kernel`), imported on first
+    use: numba's import is not paid by a process that only poses a plant."""
+    from twin import step_kernel
+
+    return step_kernel
+
+
+#: Batch.step's stages: none, or mj_forward at the new state (mjSTAGE_ACC).
+_NONE, _ACC = int(mujoco.mjtStage.mjSTAGE_NONE), int(mujoco.mjtStage.mjSTAGE_ACC)
+
+
+def _resolution(counts_per_rev: int) -> float:
+    """An encoder's resolution (rad per count), as :func:`twin.encoder.quantize` computes it;
+    0 for an ideal encoder (``counts_per_rev`` 0: the angle unchanged)."""
+    return 0.0 if counts_per_rev == 0 else 2.0 * np.pi / counts_per_rev
