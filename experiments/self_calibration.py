@@ -47,6 +47,7 @@ from twin.references import ArrayReference, EllipseReference
 __all__ = [
     "AMPLITUDE_DEG",
     "CURRENT_NOISE_A",
+    "ESTIMATOR_VERSION",
     "CalibrationOutcome",
     "calibrate_specs",
     "calibrate_twin",
@@ -54,6 +55,10 @@ __all__ = [
     "motion_duration",
 ]
 
+#: Version of the estimator (:mod:`identification.startup_calibration`) in the keys of stored
+#: calibrations (``tune verdict``'s ``calibration.json`` and self-calibrated results): 1 = the
+#: static fit (its Coulomb estimate +0.21 N·m biased), 2 = the per-tick model of the sliding joint.
+ESTIMATOR_VERSION = 2
 #: Half-range of each joint's ramps (deg).
 AMPLITUDE_DEG = 10.0
 #: Slow and fast ramp speeds (deg/s).
@@ -217,6 +222,7 @@ def calibrate_twin(
             supply_voltage=float(drv.supply_voltage),
             pwm_max=float(drv.pwm_max),
             gear_ratio=float(mot.gear_ratio),
+            compute_delay=float(base.timing.delay),
         )
     bd = base.to_dict()
     estimate, se, fallback = {}, {}, {}
