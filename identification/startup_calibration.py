@@ -54,7 +54,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import least_squares
 
 __all__ = [
     "CURRENT_THRESHOLD_A",
@@ -239,6 +238,8 @@ def _dynamic_fit(
             )
             return np.concatenate([(yt - pt) / w[0], (yi - pi) / w[1]])
 
+        from scipy.optimize import least_squares  # scipy: imported by the fit only
+
         fit = least_squares(res, p, bounds=(lo, hi), x_scale="jac")
         p = np.asarray(fit.x, dtype=float)
         r = np.asarray(fit.fun, dtype=float)
@@ -247,6 +248,37 @@ def _dynamic_fit(
         cov = np.linalg.pinv(Jm.T @ Jm) * float(r @ r) / max(1, r.size - p.size)
         se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     return p, se, n, True
+
+
+def _linear_only(
+    est: JointEstimate,
+    coef: NDArray[np.float64],
+    cov: NDArray[np.float64],
+    R0: float,
+    s: float,
+    *,
+    supply_voltage: float,
+    pwm_max: float,
+) -> JointEstimate:
+    """``est`` from the linear driver + winding fit alone (the joint did not slide): it still
+    places the dead zone (counts) and the resistance (ohm; its velocity regressor is the tick's
+    mean, which biases the motor constant: that one is not kept); the rest is missing.  ``s``:
+    the driver's volts per count above the fitted dead zone (V)."""
+    why = f"the joint did not slide both ways above {OMEGA_SLIDE} rad/s on {MIN_SAMPLES} ticks"
+    d = float(coef[2])
+    JR = np.array([s, 0.0, float(coef[0]) * supply_voltage / (pwm_max - d) ** 2])
+    lin = {
+        "deadzone": (d, math.sqrt(max(float(cov[2, 2]), 0.0))),
+        "resistance": (R0, math.sqrt(max(float(JR @ cov @ JR), 0.0))),
+    }
+    for name in PARAMETERS:
+        v, e = lin.get(name, (math.nan, math.nan))
+        scale = max(abs(v), 1.0) if name == "deadzone" else abs(v)
+        if math.isfinite(v) and v >= 0 and e <= MAX_REL_SE * scale:
+            est.value[name], est.se[name] = v, e
+        else:
+            est.missing[name] = why
+    return est
 
 
 def estimate_joint(
@@ -329,23 +361,7 @@ def estimate_joint(
     )
     est.samples["dynamic"] = n
     if not slid:
-        # the linear fit still places the dead zone and the resistance (its velocity regressor
-        # is the tick's mean, which biases the motor constant: that one is not kept)
-        why = f"the joint did not slide both ways above {OMEGA_SLIDE} rad/s on {MIN_SAMPLES} ticks"
-        d = float(coef[2])
-        JR = np.array([s, 0.0, float(coef[0]) * supply_voltage / (pwm_max - d) ** 2])
-        lin = {
-            "deadzone": (d, math.sqrt(max(float(cov[2, 2]), 0.0))),
-            "resistance": (R0, math.sqrt(max(float(JR @ cov @ JR), 0.0))),
-        }
-        for name in PARAMETERS:
-            v, e = lin.get(name, (math.nan, math.nan))
-            scale = max(abs(v), 1.0) if name == "deadzone" else abs(v)
-            if math.isfinite(v) and v >= 0 and e <= MAX_REL_SE * scale:
-                est.value[name], est.se[name] = v, e
-            else:
-                est.missing[name] = why
-        return est
+        return _linear_only(est, coef, cov, R0, s, supply_voltage=supply_voltage, pwm_max=pwm_max)
     vals = dict(zip(_DYN, map(float, p), strict=True))
     ses = dict(zip(_DYN, map(float, se_p), strict=True))
     at_bound = [k for k in ("inertia", "coulomb") if not vals[k] > _LOWER[k] + 2 * ses[k]]

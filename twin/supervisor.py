@@ -429,6 +429,26 @@ class Supervisor(TickStage):
             (max(1, round(c.heartbeat_window / self.Ts)), self.nsim), dtype=np.int64
         )
         self._n_beats = 0
+        self._reset_sensing(nj)
+        self._disagree_n = np.zeros(self.nsim, dtype=np.int64)
+        self.has_force = getattr(loop.plant, "patient_index", None) is not None
+        self.cause = np.zeros(self.nsim, dtype=np.int64)
+        self.stop_t = np.full(self.nsim, np.nan)
+        self.safe_mode = np.full(self.nsim, DRIVE_OPEN if c.stop0 == "open" else DRIVE_SHORT)
+        self.u_yield = np.zeros((self.nsim, nj))
+        self.q_trip = np.zeros((self.nsim, nj))  # where the yield's spring holds (rad)
+        self._y: NDArray[np.float64] | None = None
+        names = self.names
+        self._ab = (
+            (names.index("q1"), names.index("q12")) if ("q1" in names and "q12" in names) else None
+        )
+        self._nominal = float(self.driver.supply_voltage)
+        self._reset_kernel(nj, n_filter)
+
+    def _reset_sensing(self, nj: int) -> None:
+        """The supervisor's own sensing, seeded per twin: current sensing and, if configured,
+        its own joint-side encoder."""
+        c = self.config
         seeds = self.seeds if self.seeds is not None else [0] * self.nsim
         if len(seeds) != self.nsim:
             raise ConfigError(f"supervisor: {len(seeds)} seeds for {self.nsim} twins")
@@ -447,19 +467,10 @@ class Supervisor(TickStage):
             if c.own_encoder_counts > 0
             else None
         )
-        self._disagree_n = np.zeros(self.nsim, dtype=np.int64)
-        self.has_force = getattr(loop.plant, "patient_index", None) is not None
-        self.cause = np.zeros(self.nsim, dtype=np.int64)
-        self.stop_t = np.full(self.nsim, np.nan)
-        self.safe_mode = np.full(self.nsim, DRIVE_OPEN if c.stop0 == "open" else DRIVE_SHORT)
-        self.u_yield = np.zeros((self.nsim, nj))
-        self.q_trip = np.zeros((self.nsim, nj))  # where the yield's spring holds (rad)
-        self._y: NDArray[np.float64] | None = None
-        names = self.names
-        self._ab = (
-            (names.index("q1"), names.index("q12")) if ("q1" in names and "q12" in names) else None
-        )
-        self._nominal = float(self.driver.supply_voltage)
+
+    def _reset_kernel(self, nj: int, n_filter: int) -> None:
+        """The compiled checks' state and the attributes that are views of it."""
+        c, names = self.config, self.names
         # the instant's state, preallocated for the compiled checks (twin.supervisor_kernel,
         # imported here: numba's import is not paid by processes that never run a supervisor);
         # the attributes below are views of it, updated in place at every instant (assign into

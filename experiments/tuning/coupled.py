@@ -927,6 +927,24 @@ def held_out_worst(validation: dict[str, dict[str, float]]) -> tuple[float, str]
     return worst, where
 
 
+def _check_tuning(
+    designs: tuple[str, ...], seeds: tuple[int, ...], belief: str, ship: bool
+) -> None:
+    """Refuse designs, seeds or a belief :func:`tune_coupled` cannot mean (naming the valid
+    ones), and shipping a tuning that was not told the truth."""
+    unknown = [d for d in designs if d not in DESIGNS]
+    if unknown or not designs:
+        raise ValueError(f"unknown design(s) {unknown}; valid: {list(DESIGNS)}")
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
+    if belief not in TUNING_BELIEFS:
+        raise ValueError(f"unknown tuning belief {belief!r}; valid: {list(TUNING_BELIEFS)}")
+    if ship and belief != "truth":
+        raise ValueError(
+            f"a tuning told {belief!r} is compared, not shipped (the shipped gains are tuned told)"
+        )
+
+
 def tune_coupled(
     out: Path | None,
     *,
@@ -987,17 +1005,7 @@ def tune_coupled(
     """
     budget = CoupledBudget() if budget is None else budget
     seeds = (budget.seed,) if seeds is None else tuple(int(s) for s in seeds)
-    unknown = [d for d in designs if d not in DESIGNS]
-    if unknown or not designs:
-        raise ValueError(f"unknown design(s) {unknown}; valid: {list(DESIGNS)}")
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
-    if belief not in TUNING_BELIEFS:
-        raise ValueError(f"unknown tuning belief {belief!r}; valid: {list(TUNING_BELIEFS)}")
-    if ship and belief != "truth":
-        raise ValueError(
-            f"a tuning told {belief!r} is compared, not shipped (the shipped gains are tuned told)"
-        )
+    _check_tuning(designs, seeds, belief, ship)
     run_dir = None if out is None else Path(out) / "runs"
     results, todo = _stored_runs(designs, seeds, budget, Ts, run_dir if resume else None, belief)
 
