@@ -42,6 +42,8 @@ from numba import types
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
+from twin.driver import bridge_voltage
+
 __all__ = ["N_CHECKS", "KernelState", "instant", "matvec2", "solve2"]
 
 #: The checks (``twin.supervisor.CHECKS``), the columns of ``worst`` and of the trip flags.
@@ -121,12 +123,6 @@ def _max(a: float, b: float) -> float:  # pragma: no cover - compiled
 def _reduce(ratio, k, j, x):  # pragma: no cover - compiled
     """``ratio[k] = np.maximum.reduce`` over the joints, one joint ``j`` at a time."""
     ratio[k] = x if j == 0 else _max(ratio[k], x)
-
-
-@numba.njit(cache=True, inline="always")
-def _sign(x: float) -> float:  # pragma: no cover - compiled
-    """``np.sign(x)``: 0 for a zero of either sign, NaN for NaN."""
-    return 1.0 if x > 0 else (-1.0 if x < 0 else (0.0 if x == 0 else x))
 
 
 @numba.njit(cache=True)
@@ -237,13 +233,17 @@ def _rings(ipar, hist):  # pragma: no cover - compiled
     return qr, er, sr, ipar[COUNT]
 
 
+#: The driver law (:func:`twin.driver.bridge_voltage`, its one definition) compiled; here it is the
+#: calibration's driver characteristic (the firmware's belief).
+_bridge = numba.njit(cache=True, inline="always")(bridge_voltage)
+
+
 @numba.njit(cache=True, inline="always")
 def _v_cmd(uj, drv, bus_j, par):  # pragma: no cover - compiled
     """The terminal voltage the command gives on the measured bus (the calibration's driver
     characteristic, twin.driver.pwm_to_voltage, scaled by bus / nominal; V)."""
-    Vs, pm, dz = par[SUPPLY_VOLTAGE], par[PWM_MAX], par[DEADZONE]
-    mag = max(min(abs(uj), pm) - dz, 0.0)
-    return drv * (Vs * _sign(uj) * (mag / (pm - dz))) * bus_j / par[NOMINAL]
+    volts = _bridge(uj, par[SUPPLY_VOLTAGE], par[PWM_MAX], par[DEADZONE])
+    return drv * volts * bus_j / par[NOMINAL]
 
 
 @numba.njit(cache=True)
