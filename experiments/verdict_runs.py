@@ -90,10 +90,13 @@ __all__ = [
     "run_verdict",
     "selected_seeds",
     "shipped_check",
+    "tuning_belief",
 ]
 
 #: What a Monte-Carlo controller is told, by the verdict's name for it.
 BELIEFS: tuple[str, ...] = ("told", "not told", "self-calibrated")
+#: The tuning beliefs a run file may carry (``tune coupled --belief``), by the verdict's words.
+TUNED: dict[str, str] = {"truth": "tuned told", "nominal": "tuned not told (to the nominal twin)"}
 #: The order designs are reported in (the baseline last but one: the table reads as in the README).
 DESIGN_ORDER: tuple[str, ...] = ("pdc", "pdc-rules", "pdc-lmi", "pid")
 #: The shipped Monte-Carlo definition the draws come from.
@@ -117,9 +120,9 @@ def load_runs(folders: Sequence[Path]) -> dict[str, dict[int, dict[str, Any]]]:
             except (OSError, ValueError, KeyError, TypeError) as exc:
                 raise ConfigError(f"{f}: not a tune coupled run file ({exc})") from None
             name, seed = str(res["design"]), int(res["seed"])
-            if key.get("belief", "truth") != "truth":
+            if key.get("belief", "truth") not in TUNED:
                 raise ConfigError(
-                    f"{f}: tuned told {key['belief']!r}; the verdict reads runs tuned told only"
+                    f"{f}: tuned told {key['belief']!r}; valid tuning beliefs: {list(TUNED)}"
                 )
             if name not in DESIGNS:
                 raise ConfigError(f"{f}: unknown design {name!r}; valid: {list(DESIGNS)}")
@@ -127,6 +130,30 @@ def load_runs(folders: Sequence[Path]) -> dict[str, dict[int, dict[str, Any]]]:
                 raise ConfigError(f"{name} seed {seed} is in two run folders ({f})")
             out.setdefault(name, {})[seed] = res | {"key": key, "file": str(f)}
     return out
+
+
+def tuning_belief(runs: dict[str, dict[int, dict[str, Any]]]) -> str:
+    """What every run was told while tuned (``tune coupled --belief``: ``truth``, each scenario
+    twin's, or ``nominal``, the nominal twin's); runs tuned under different beliefs in one
+    verdict are refused (each is compared with the ``pid`` tuned as it was)."""
+    seen = sorted(
+        {str(r["key"].get("belief", "truth")) for per in runs.values() for r in per.values()}
+    )
+    if len(seen) != 1:
+        where = {
+            b: sorted(
+                f"{n} {s}"
+                for n, per in runs.items()
+                for s, r in per.items()
+                if r["key"].get("belief", "truth") == b
+            )
+            for b in seen
+        }
+        raise ConfigError(
+            f"the runs were tuned under different beliefs {where}: run one verdict per tuning "
+            "belief (--runs folders of one tune coupled --belief)"
+        )
+    return seen[0]
 
 
 def _budget(runs: dict[str, dict[int, dict[str, Any]]]) -> tuple[int, int, str, float]:
@@ -169,7 +196,9 @@ def shipped_check(runs: dict[str, dict[int, dict[str, Any]]]) -> list[dict[str, 
     absolute difference over every number; 0 = bit-identical)."""
     it, ag, lead, Ts = _budget(runs)
     budget = CoupledBudget(iterations=it, agents=ag, leaders=lead)
-    out = []
+    out: list[dict[str, Any]] = []
+    if tuning_belief(runs) != "truth":  # the shipped gains are tuned told: nothing to reproduce
+        return out
     for name, per in runs.items():
         f = resources.files("controllers").joinpath("data", DESIGNS[name].file)
         if not f.is_file():
@@ -460,13 +489,14 @@ def _mc_key(
     n: int,
     of: int,
     calibrated: Sequence[dict[str, Any]] | None = None,
+    tuned: str = "truth",
 ) -> dict[str, Any]:
     """What a Monte-Carlo file holds: the design's gains, the belief, the first ``n`` of ``of``
-    draws (the preset draws its columns for ``of`` draws at once: another ``of``, other draws)
-    and, self-calibrated, the hash of the beliefs the calibrations told (another estimator's
-    result is not reused)."""
+    draws (the preset draws its columns for ``of`` draws at once: another ``of``, other draws),
+    the tuning belief when not ``truth`` (:data:`TUNED`) and, self-calibrated, the hash of the
+    beliefs the calibrations told (another estimator's result is not reused)."""
     _, preset_hash = _preset()
-    key = {
+    key: dict[str, Any] = {
         "design": design,
         "seed": int(seed),
         "x": [float(v) for v in x],
@@ -475,6 +505,8 @@ def _mc_key(
         "of": int(of),
         "preset": preset_hash,
     }
+    if tuned != "truth":
+        key["tuned"] = tuned
     if belief == "self-calibrated":
         told = json.dumps([c["belief"] for c in calibrated or ()], sort_keys=True, default=str)
         key["calibration"] = hashlib.sha256(told.encode()).hexdigest()
@@ -534,6 +566,7 @@ def run_verdict(
     if not 0 <= n_cal <= n_mc:
         raise ConfigError(f"--mc-calibrated must be in [0, --mc = {n_mc}], got {n_cal}")
     runs = load_runs(folders)
+    tuned = tuning_belief(runs)
     if baseline not in runs:  # the percentiles still mean something; the differences wait
         progress(f"the baseline {baseline!r} has no runs yet: no differences to it")
     chosen = selected_seeds(runs)
@@ -544,7 +577,7 @@ def run_verdict(
         specs[:n_cal], out / "calibration.json", workers=workers, also=others
     )
     progress(f"calibrations: {n_cal} draws ({cal_cpu:.0f} CPU-s this call)")
-    results = _mc_step(out, runs, chosen, n_mc, cal, workers, progress, reuse, beliefs)
+    results = _mc_step(out, runs, chosen, n_mc, cal, workers, progress, reuse, beliefs, tuned)
     values = {
         name: {
             b: np.max(np.asarray(results[(name, b)]["rmse"], dtype=float), axis=1)
@@ -562,7 +595,7 @@ def run_verdict(
         "held_out": float(seeds_doc["held_out_cpu_s"]),
     }
     md = (
-        "## Per seed\n\n"
+        f"Every design {TUNED[tuned]}.\n\n## Per seed\n\n"
         + seed_md
         + "\n## Monte-Carlo, selected seeds (by tuning cost)\n\n"
         + table
@@ -572,6 +605,7 @@ def run_verdict(
     )
     doc = {
         "Ts": _budget(runs)[3],
+        "tuned": tuned,
         "selected": chosen,
         "n_mc": n_mc,
         "n_calibrated": n_cal,
@@ -639,6 +673,7 @@ def _mc_step(
     progress: Callable[[str], None],
     reuse: Sequence[Path] = (),
     beliefs: Sequence[str] = BELIEFS,
+    tuned: str = "truth",
 ) -> dict[tuple[str, str], dict[str, Any]]:
     """Step 3: every design's selected gains × belief over the draws (files of ``out/mc`` or of
     another verdict folder's ``mc/`` of ``reuse`` reused when their key matches):
@@ -651,8 +686,9 @@ def _mc_step(
         n = len(cal) if belief == "self-calibrated" else n_mc
         for name in _order(runs) if n else ():
             seed = chosen[name]
-            key = _mc_key(name, seed, runs[name][seed]["x"], belief, n, n_mc, cal[:n])
-            f = mc_dir / f"{name}_{seed}_{belief.replace(' ', '-')}.json"
+            key = _mc_key(name, seed, runs[name][seed]["x"], belief, n, n_mc, cal[:n], tuned)
+            tag = "" if tuned == "truth" else f"tuned-{tuned}_"
+            f = mc_dir / f"{name}_{seed}_{tag}{belief.replace(' ', '-')}.json"
             old = _stored(f, key, reuse)
             if old is not None:
                 results[(name, belief)] = old
@@ -665,7 +701,7 @@ def _mc_step(
     def keep(res: dict[str, Any]) -> None:
         key = {
             k: res[k]
-            for k in ("design", "seed", "x", "belief", "n", "of", "preset", "calibration")
+            for k in ("design", "seed", "x", "belief", "n", "of", "preset", "tuned", "calibration")
             if k in res
         }
         doc = {"key": key} | {k: res[k] for k in ("rmse", "failed", "cpu_s", "wall_s")}

@@ -77,14 +77,35 @@ def test_stored_calibrations_of_another_estimator_are_not_reused(monkeypatch) ->
     assert "calibration" not in vr._mc_key("pid", 1, [1.0], "told", 1, 2)
 
 
-def test_a_run_tuned_not_told_is_refused(tmp_path: Path) -> None:
+def test_tuning_beliefs_one_per_verdict(tmp_path: Path) -> None:
+    """Runs tuned not told are read (their own verdict, keyed apart); an unknown tuning belief
+    and a mix of tuning beliefs in one verdict are refused, naming the runs."""
     import pytest
 
-    from experiments.verdict_runs import load_runs
+    import experiments.verdict_runs as vr
     from twin.errors import ConfigError
 
-    (tmp_path / "runs").mkdir()
-    doc = {"key": {"belief": "nominal"}, "result": {"design": "pid", "seed": 1}}
-    (tmp_path / "runs" / "pid_1.json").write_text(json.dumps(doc))
-    with pytest.raises(ConfigError, match="tuned told 'nominal'"):
-        load_runs([tmp_path])
+    def write(folder: Path, design: str, seed: int, belief: str | None) -> None:
+        (folder / "runs").mkdir(parents=True, exist_ok=True)
+        key = {} if belief is None else {"belief": belief}
+        doc = {"key": key, "result": {"design": design, "seed": seed}}
+        (folder / "runs" / f"{design}_{seed}.json").write_text(json.dumps(doc))
+
+    write(tmp_path / "nt", "pid", 1, "nominal")
+    write(tmp_path / "nt", "pdc", 1, "nominal")
+    assert vr.tuning_belief(vr.load_runs([tmp_path / "nt"])) == "nominal"
+    write(tmp_path / "told", "pdc-rules", 1, None)  # older run files: no belief = told
+    assert vr.tuning_belief(vr.load_runs([tmp_path / "told"])) == "truth"
+    with pytest.raises(
+        ConfigError, match=r"'nominal': \['pdc 1', 'pid 1'\], 'truth': \['pdc-rules 1'\]"
+    ):
+        vr.tuning_belief(vr.load_runs([tmp_path / "nt", tmp_path / "told"]))
+    write(tmp_path / "odd", "pid", 2, "calibrated")
+    with pytest.raises(ConfigError, match=r"tuned told 'calibrated'; valid tuning beliefs"):
+        vr.load_runs([tmp_path / "odd"])
+    # a not-told tuning's Monte-Carlo result is never read back as the told tuning's
+    told = vr._mc_key("pid", 1, [1.0], "not told", 2, 2)
+    assert "tuned" not in told
+    assert vr._mc_key("pid", 1, [1.0], "not told", 2, 2, tuned="nominal") == told | {
+        "tuned": "nominal"
+    }
