@@ -83,6 +83,7 @@ from twin.references import EllipseReference
 __all__ = [
     "BELIEFS",
     "calibration_beliefs",
+    "controller_builder",
     "held_out_per_seed",
     "load_runs",
     "mc_rmse",
@@ -377,7 +378,11 @@ def believing(specs: Sequence[RunSpec], belief: str, calibrated: Sequence[dict] 
     raise ValueError(f"unknown belief {belief!r}; valid: {list(BELIEFS)}")
 
 
-def _builder(design: str, x: NDArray[np.float64], n: int, Ts: float) -> Callable[..., Any]:
+def controller_builder(
+    design: str, x: NDArray[np.float64], n: int, Ts: float
+) -> Callable[..., Any]:
+    """The controller factory of :func:`experiments.assemble.assemble` for ``n`` twins driven by
+    the design's gains ``x`` at the period ``Ts`` (s), told what each spec tells them."""
     d = DESIGNS[design]
     X = np.repeat(np.asarray(x, dtype=float)[None, :], n, axis=0)
     model = TSModel.article()
@@ -418,7 +423,9 @@ def _rmse(design: str, x: NDArray[np.float64], specs: list[RunSpec], nthread: in
     s0 = specs[0]
     period = s0.duration / 2.0
     calibrate_specs(specs)  # calibrate specs: their start-up calibrations, told to them
-    loop = assemble(specs, nthread=nthread, controller=_builder(design, x, len(specs), s0.Ts))
+    loop = assemble(
+        specs, nthread=nthread, controller=controller_builder(design, x, len(specs), s0.Ts)
+    )
     rec = loop.run()
     q = np.asarray(rec["q_meas"])
     if q.ndim == 2:  # one twin
