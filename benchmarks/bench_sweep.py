@@ -31,7 +31,9 @@ along the article's ellipse at Ts = 0.025 s, sensing stages at their defaults), 
 
 Throughput in cases/s and physics steps/s, each variant as a fraction of raw (raw wall / wall);
 medians over ``--repeats`` (variants interleaved; 10 000 cases once, the raw replay of each chunk
-right after the sweep's chunk, so a change of the machine's load hits both alike).
+right after the sweep's chunk, so a change of the machine's load hits both alike); with several
+repeats also the paired ratio: the median over repeats of raw / sweep, each pair run back to back
+in alternating order (the host's speed drifts between minutes: the pairs see the same host).
 
 ``--mc N`` (``rehabtwin sweep --preset robustness --mc N``'s cases: N drawn twins x pid, pdc,
 two ellipse laps, every drawn value different per twin, sensing and delay included): the batch
@@ -512,8 +514,9 @@ def load() -> str:
 
 def _time_cases(n: int, reps: int, args: argparse.Namespace) -> dict[str, list[float]]:
     """``reps`` repeats of ``n`` cases, interleaved so that a change of machine load hits all
-    alike: the batch sweep, its raw ``mujoco.batch`` replay, the processes sweep (one repeat
-    fewer).  Returns the walls, s."""
+    alike: the batch sweep and its raw ``mujoco.batch`` replay back to back (their order
+    alternated), the tick-start replay, the processes sweep (one repeat fewer).  Returns the
+    walls, s."""
     cases = specs(n, args.duration, args.controller)
     walls: dict[str, list[float]] = {
         "raw": [],
@@ -525,13 +528,26 @@ def _time_cases(n: int, reps: int, args: argparse.Namespace) -> dict[str, list[f
         "sweep_cpu": [],
         "same": [],
     }
+    # the sweep's voltages to replay: every repeat's are the same (deterministic, checked by the
+    # replay reproducing each repeat's recorded angles bit for bit)
+    _, parts, volts, q0 = sweep(cases, backend="batch")
+    qrec = list(QREC)
     for rep in range(reps):
-        wall, parts, volts, q0 = sweep(cases, backend="batch")
-        walls["sweep"].append(wall)
-        walls["sweep_cpu"].append(SWEEP_CPU[0])
-        walls["raw"].append(raw(parts, volts, q0, rechunk=True, qrec=list(QREC)))
-        walls["raw_cpu"].append(RAW_CPU[0])
-        walls["same"].append(float(RAW_SAME[0]))
+        # sweep and raw back to back, the order alternated: a drift of the host's speed within
+        # a repeat favours neither (the paired ratio, :func:`_print_walls`)
+        for what in ("sweep", "raw") if rep % 2 == 0 else ("raw", "sweep"):
+            if what == "sweep":
+                wall, parts, volts, q0 = sweep(cases, backend="batch")
+                walls["sweep"].append(wall)
+                walls["sweep_cpu"].append(SWEEP_CPU[0])
+                same = len(QREC) == len(qrec) and all(
+                    np.array_equal(a, b) for a, b in zip(QREC, qrec, strict=True)
+                )
+                walls["same"].append(float(same))
+            else:
+                walls["raw"].append(raw(parts, volts, q0, rechunk=True, qrec=qrec))
+                walls["raw_cpu"].append(RAW_CPU[0])
+                walls["same"].append(float(RAW_SAME[0]))
         walls["tick_start"].append(raw(parts, volts, q0, rechunk=True, same=False))
         walls["tick_start_cpu"].append(RAW_CPU[0])
         if rep < max(1, reps - 1):
@@ -562,6 +578,15 @@ def _print_walls(n: int, reps: int, walls: dict[str, list[float]], *, steps: int
         print(
             f"    {name:17s} {wall:8.3f} s  {n / wall:9.1f} cases/s  "
             f"{steps / wall / 1e6:7.3f} M steps/s  {t_raw / wall:6.1%} of raw{cpu}"
+        )
+    if len(walls["raw"]) == len(walls["sweep"]) > 1:
+        w = sorted(r / x for r, x in zip(walls["raw"], walls["sweep"], strict=True))
+        cpu_pairs = [r / x for r, x in zip(walls["raw_cpu"], walls["sweep_cpu"], strict=True)]
+        lo, _, hi = statistics.quantiles(w, n=4) if len(w) > 2 else (w[0], w[0], w[-1])
+        print(
+            f"    paired (sweep and raw back to back, order alternated; {len(w)} pairs): sweep "
+            f"{statistics.median(w):.1%} of raw wall (quartiles {lo:.1%}-{hi:.1%}), "
+            f"{statistics.median(cpu_pairs):.1%} of raw CPU"
         )
     if walls.get("same"):
         print(
