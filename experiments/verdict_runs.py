@@ -70,6 +70,7 @@ from experiments.tuning.coupled import (
     held_out_worst,
     jsonable,
     make_controller,
+    scenario_config,
     second_lap_rmse,
     tuned_data,
 )
@@ -238,9 +239,13 @@ def shipped_check(runs: dict[str, dict[int, dict[str, Any]]]) -> list[dict[str, 
 def held_out_per_seed(
     runs: dict[str, dict[int, dict[str, Any]]], *, Ts: float
 ) -> dict[str, dict[int, dict[str, Any]]]:
-    """Each run's own gains on the nominal and the held-out twins, told (``tune validate``'s
-    twins and runs): ``{design: {seed: {"validation": {twin: {q1, q12}}, "worst_deg",
-    "worst_twin", "cpu_s"}}}``."""
+    """Each run's own gains on the nominal and the held-out twins (``tune validate``'s twins and
+    runs), told as they were tuned (:func:`tuning_belief`: each twin's truth, or the nominal
+    twin): ``{design: {seed: {"validation": {twin: {q1, q12}}, "worst_deg", "worst_twin",
+    "cpu_s"}}}``."""
+    belief = (
+        None if tuning_belief(runs) == "truth" else scenario_config(*SCENARIOS["nominal (1.5 kg)"])
+    )
     model = TSModel.article()
     ref = EllipseReference()
     twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
@@ -258,7 +263,7 @@ def held_out_per_seed(
                 )
 
             c0 = time.process_time()
-            v = evaluate_controllers({name: factory}, twins, Ts)[name]
+            v = evaluate_controllers({name: factory}, twins, Ts, belief=belief)[name]
             worst, where = held_out_worst(v)
             out.setdefault(name, {})[seed] = {
                 "validation": v,
@@ -467,9 +472,10 @@ def _seed_table(
     held: dict[str, dict[int, dict[str, Any]]],
     chosen: dict[str, int],
 ) -> str:
+    told = "told" if tuning_belief(runs) == "truth" else "not told"
     rows = [
-        "| design | seed | tuning cost (deg) | GWO wall (s) | GWO CPU (s) | held-out worst, told "
-        "(deg) | on | selected |",
+        "| design | seed | tuning cost (deg) | GWO wall (s) | GWO CPU (s) | held-out worst, "
+        f"{told} (deg) | on | selected |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for name in _order(runs):

@@ -103,6 +103,12 @@ def test_tuning_beliefs_one_per_verdict(tmp_path: Path) -> None:
     write(tmp_path / "odd", "pid", 2, "calibrated")
     with pytest.raises(ConfigError, match=r"tuned told 'calibrated'; valid tuning beliefs"):
         vr.load_runs([tmp_path / "odd"])
+    # its seeds' table says the held-out twins ran not told, as the gains were tuned
+    runs = vr.load_runs([tmp_path / "nt"])
+    for per in runs.values():
+        per[1] |= {"cost": 0.1, "wall_s": 1.0}
+    held = {n: {1: {"worst_deg": 0.2, "worst_twin": "x"}} for n in runs}
+    assert "held-out worst, not told (deg)" in vr._seed_table(runs, held, {"pid": 1, "pdc": 1})
     # a not-told tuning's Monte-Carlo result is never read back as the told tuning's
     told = vr._mc_key("pid", 1, [1.0], "not told", 2, 2)
     assert "tuned" not in told
