@@ -1,7 +1,8 @@
 """Benchmark: sweep throughput against raw ``mujoco.batch`` stepping of the same cases; worker
 start-up; Dask's overhead per case with batched tasks.
 
-Run: ``python benchmarks/bench_sweep.py [--cases 256] [--repeats 3] [--duration 2.0]``;
+Run: ``python benchmarks/bench_sweep.py [--cases 256] [--repeats 3] [--duration 12.566]``
+(default duration: ``rehabtwin sweep``'s case, two laps of the ellipse);
 ``REHABTWIN_BENCH_10K=1`` adds 10 000 cases (one repeat: minutes on 2 cores).
 
 For each number of cases N (a payload sweep of the coupled twin, 0-3 kg, with ``--controller``
@@ -69,6 +70,7 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
+from experiments.cli import DEFAULT_DURATION_S
 from experiments.execute import BATCH_CHUNK, execute, execute_chunks
 from experiments.spec import RunSpec
 from experiments.store import ResultStore
@@ -434,7 +436,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--cases", type=int, nargs="+", default=[256])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--duration", type=float, default=2.0, help="s per case (default 2)")
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=DEFAULT_DURATION_S,
+        help="s per case (default: rehabtwin sweep's, two laps of the ellipse, 12.566 s; "
+        "--duration 2 for short cases, where the per-case costs weigh 6x more)",
+    )
     parser.add_argument("--controller", default="pid", help="registry name (default pid)")
     parser.add_argument("--workers", type=int, default=None, help="process backend workers")
     parser.add_argument("--dask-cases", type=int, default=64)
