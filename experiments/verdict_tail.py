@@ -143,10 +143,6 @@ def report(folder: Path, design: str, belief: str, split_hz: float = 1.0) -> str
     key = doc["key"]
     r = np.max(np.asarray(doc["rmse"], dtype=float), axis=1)
     specs = preset_specs(int(key["of"]))[: int(key["n"])]
-    cal = None
-    if belief == "self-calibrated":
-        cal, _ = calibration_beliefs(specs, folder / "calibration.json")
-    told = believing(specs, belief, cal)
     X = np.array([_drawn(s) for s in specs])
     coef, r2 = drivers(X, r)
     p99 = float(np.percentile(r, 99))
@@ -166,6 +162,11 @@ def report(folder: Path, design: str, belief: str, split_hz: float = 1.0) -> str
     order = np.argsort(r, kind="stable")
     picks = [(f"p{q}", int(order[round(q / 100 * (len(r) - 1))])) for q in ANATOMY_PERCENTILES]
     picks.append(("worst", int(order[-1])))
+    picked = [specs[i] for _, i in picks]
+    cal = None
+    if belief == "self-calibrated":  # the folder's calibrations read, never written
+        cal, _ = calibration_beliefs(picked, None, also=[folder / "calibration.json"])
+    told = dict(zip((i for _, i in picks), believing(picked, belief, cal), strict=True))
     x = np.asarray(key["x"], dtype=float)
     lines += [
         "",
