@@ -70,9 +70,9 @@ from experiments.tuning.coupled import (
     held_out_worst,
     jsonable,
     make_controller,
-    scenario_config,
     second_lap_rmse,
     tuned_data,
+    tuning_told,
 )
 from experiments.tuning.pool import as_finished
 from experiments.verdict import percentile_table
@@ -243,9 +243,7 @@ def held_out_per_seed(
     runs), told as they were tuned (:func:`tuning_belief`: each twin's truth, or the nominal
     twin): ``{design: {seed: {"validation": {twin: {q1, q12}}, "worst_deg", "worst_twin",
     "cpu_s"}}}``."""
-    belief = (
-        None if tuning_belief(runs) == "truth" else scenario_config(*SCENARIOS["nominal (1.5 kg)"])
-    )
+    belief = tuning_told(tuning_belief(runs))
     model = TSModel.article()
     ref = EllipseReference()
     twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {

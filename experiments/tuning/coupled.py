@@ -436,6 +436,14 @@ def second_lap_rmse(q_ref: NDArray, q_meas: NDArray, t: NDArray, start: float) -
 TUNING_BELIEFS: tuple[str, ...] = ("truth", "nominal")
 
 
+def tuning_told(belief: str) -> TwinConfig | None:
+    """The twin a controller tuned under ``belief`` (:data:`TUNING_BELIEFS`) is told: None for
+    ``truth`` (each twin its own), the nominal scenario twin for ``nominal``."""
+    if belief not in TUNING_BELIEFS:
+        raise ValueError(f"unknown tuning belief {belief!r}; valid: {list(TUNING_BELIEFS)}")
+    return None if belief == "truth" else scenario_config(*SCENARIOS["nominal (1.5 kg)"])
+
+
 class CoupledScorer:
     """Scores packs of candidates on batched coupled twins (module docstring).
 
@@ -506,7 +514,7 @@ class CoupledScorer:
         # one run spec per scenario twin: the one assembly builds the batches and the loops;
         # told: the twin itself, not told: the nominal twin, whatever twin the candidate drives
         self.belief = belief
-        told = None if belief == "truth" else scenario_config(*SCENARIOS["nominal (1.5 kg)"])
+        told = tuning_told(belief)
         self.specs = [
             scenario_spec(c, kind=kind, Ts=self.Ts, duration=self.duration, controller_twin=told)
             for c in self.configs
