@@ -146,6 +146,7 @@ def grey_wolf(
     progress: bool = False,
     desc: str = "GWO",
     leaders: str = "elitist",
+    init: ArrayLike | None = None,
 ) -> GWOResult:
     """Minimise ``cost`` over a box with the classical Grey Wolf Optimizer.
 
@@ -171,6 +172,11 @@ def grey_wolf(
     leaders : {"elitist", "reference"}
         Leader update rule (module docstring): this project's elitist best-three, or the
         authors' reference code.
+    init : array_like, shape (k, d) or (d,), optional
+        A warm start: the first ``k <= n_agents`` wolves of the initial pack (inside the box; the
+        other wolves drawn uniformly as without it).  The random numbers are drawn in the same
+        order either way, so ``init=None`` reproduces the classical run bit for bit.  With the
+        elitist rule the result's cost is at most the best cost of ``init``.
 
     Returns
     -------
@@ -188,6 +194,17 @@ def grey_wolf(
     lo, hi = _bounds(lower, upper, dim)
     rng = np.random.default_rng(seed)
     X = lo + (hi - lo) * rng.random((n_agents, dim))
+    if init is not None:
+        X0 = np.atleast_2d(np.asarray(init, dtype=float))
+        if X0.ndim != 2 or X0.shape[1] != dim or not 1 <= X0.shape[0] <= n_agents:
+            raise ValueError(
+                f"init must have shape (k, {dim}) with 1 <= k <= n_agents = {n_agents}, "
+                f"got {np.shape(init)}"
+            )
+        if not np.all(np.isfinite(X0)) or np.any(X0 < lo) or np.any(X0 > hi):
+            bad = sorted({int(j) for j in np.nonzero(~((X0 >= lo) & (X0 <= hi)))[1]})
+            raise ValueError(f"init lies outside the box in dimension(s) {bad}")
+        X[: X0.shape[0]] = X0
 
     if leaders == "elitist":
         lead_x = np.empty((0, dim))

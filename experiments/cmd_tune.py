@@ -173,6 +173,30 @@ def _coupled(args: argparse.Namespace) -> int:
         )
     if args.belief != "truth":
         command = command.replace(" --ship", f" --belief {args.belief}")
+    if args.warm_from is not None:
+        if "pdc-rules-warm" not in args.designs:
+            raise ConfigError("--warm-from is read by pdc-rules-warm only: add it to --designs")
+        if "pdc" in args.designs:
+            raise ConfigError(
+                "--warm-from with pdc in --designs: the warm start is this call's pdc runs or "
+                "the folder's, not both"
+            )
+        command += f" --warm-from {args.warm_from}"
+    if "pdc-rules-warm" in args.designs and "pdc" not in args.designs:  # its source, up front
+        from experiments.tuning.coupled import stored_source_runs, warm_start
+
+        try:
+            src = (
+                {}
+                if args.warm_from is None
+                else stored_source_runs(Path(args.warm_from), "pdc", budget, Ts, args.belief)
+            )
+            where = "this call (no pdc in --designs, no --warm-from)"
+            if args.warm_from is not None:
+                where = f"--warm-from {args.warm_from}"
+            warm_start("pdc-rules-warm", src, where)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
     from experiments.store import writing
 
     with writing(args.outputs(args)):
@@ -189,6 +213,7 @@ def _coupled(args: argparse.Namespace) -> int:
             workers=args.workers,
             resume=not args.fresh,
             belief=args.belief,
+            warm_from=None if args.warm_from is None else Path(args.warm_from),
         )
     print(data["markdown"])
     print(f"-> {args.out}" + (" (shipped into controllers/data/)" if args.ship else ""))
@@ -321,10 +346,18 @@ def _add_coupled(sub: argparse._SubParsersAction) -> None:
     q.add_argument(
         "--designs",
         nargs="+",
-        choices=("pdc", "pdc-rules", "pid", "pdc-lmi"),
+        choices=("pdc", "pdc-rules", "pid", "pdc-lmi", "pdc-rules-warm"),
         default=["pdc", "pdc-rules", "pid"],
         help="designs to tune: pdc (poles per joint), pdc-rules (poles per rule), pid (gains per "
-        "joint), pdc-lmi (LMI knobs on the robot's TS models)",
+        "joint), pdc-lmi (LMI knobs on the robot's TS models), pdc-rules-warm (poles per rule, "
+        "the search started from the best pdc run: tune pdc in the same call or --warm-from)",
+    )
+    q.add_argument(
+        "--warm-from",
+        default=None,
+        metavar="DIR",
+        help="a tune coupled folder whose runs/ hold the pdc runs (same budget, Ts and --belief) "
+        "pdc-rules-warm starts from (default: the pdc runs of this call)",
     )
     q.add_argument(
         "--leaders",

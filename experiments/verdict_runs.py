@@ -100,7 +100,7 @@ BELIEFS: tuple[str, ...] = ("told", "not told", "self-calibrated")
 #: The tuning beliefs a run file may carry (``tune coupled --belief``), by the verdict's words.
 TUNED: dict[str, str] = {"truth": "tuned told", "nominal": "tuned not told (to the nominal twin)"}
 #: The order designs are reported in (the baseline last but one: the table reads as in the README).
-DESIGN_ORDER: tuple[str, ...] = ("pdc", "pdc-rules", "pdc-lmi", "pid")
+DESIGN_ORDER: tuple[str, ...] = ("pdc", "pdc-rules", "pdc-rules-warm", "pdc-lmi", "pid")
 #: The shipped Monte-Carlo definition the draws come from.
 PRESET = "robustness"
 
@@ -404,7 +404,7 @@ def mc_rmse(
     """Second-lap RMSE (deg) per draw and joint, ``(n, 2)``, of the design's gains ``x`` on the
     specs (batched ``chunk`` draws at a time; a failing chunk is re-run draw by draw, a failing
     draw scores ``+inf``), and the failures' messages."""
-    specs = [s.replace(controller=design) for s in specs]
+    specs = [s.replace(controller=DESIGNS[design].controller) for s in specs]
     out = np.empty((len(specs), 2))
     failed: list[str] = []
     xa = np.asarray(x, dtype=float)

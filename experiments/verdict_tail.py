@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from experiments.assemble import assemble
 from experiments.self_calibration import calibrate_specs
+from experiments.tuning.coupled import DESIGNS
 from experiments.verdict_runs import (
     believing,
     calibration_beliefs,
@@ -176,7 +177,7 @@ def report(folder: Path, design: str, belief: str, split_hz: float = 1.0) -> str
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, i in picks:
-        s = told[i].replace(controller=design)
+        s = told[i].replace(controller=DESIGNS[design].controller)
         calibrate_specs([s])
         rec = assemble([s], nthread=1, controller=controller_builder(design, x, 1, s.Ts)).run()
         t = np.asarray(rec.t)

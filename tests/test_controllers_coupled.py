@@ -284,3 +284,119 @@ def test_a_tuning_not_told_scores_candidates_told_the_nominal_twin() -> None:
         tune_coupled(None, ship=True, belief="nominal", designs=("pid",))
     with pytest.raises(ValueError, match="tuning belief"):
         CoupledScorer("pid", scen, n_agents=1, belief="calibrated")
+
+
+# ---------------------------------------------------------------------------- warm start
+def test_rules_from_shared_is_the_same_controller() -> None:
+    from experiments.tuning.coupled import make_controller, rules_from_shared
+
+    shared = np.array([0.5, 0.6, 0.7, 0.3, 0.8, 0.4, 1.2, 5.0, 6.0, 8.0])
+    rules = rules_from_shared(shared)
+    want = np.concatenate([np.tile(shared[0:3], 8), np.tile(shared[3:6], 8), shared[6:]])
+    np.testing.assert_array_equal(rules, want)
+    ref = EllipseReference()
+    a = make_controller("pdc", shared, Ts=TS, reference=ref)
+    b = make_controller("pdc-rules", rules, Ts=TS, reference=ref)
+    np.testing.assert_array_equal(a.K, b.K)
+    with pytest.raises(ValueError, match="10 values"):
+        rules_from_shared(rules)
+
+
+def test_warm_start_is_the_best_source_run_and_its_pack_surrounds_it() -> None:
+    from experiments.tuning.coupled import (
+        PDC_RULES_SPACE,
+        WARM_SPREAD,
+        rules_from_shared,
+        warm_pack,
+        warm_start,
+    )
+
+    xs = {s: np.full(10, 0.1 * (s - 2020)) for s in (2025, 2026, 2027)}
+    runs = {s: {"x": x.tolist(), "cost": c} for (s, x), c in zip(xs.items(), (0.3, 0.2, 0.2))}
+    w = warm_start("pdc-rules-warm", runs, "here")
+    assert (w["seed"], w["cost"], w["design"], w["from"]) == (2026, 0.2, "pdc", "here")  # tie
+    np.testing.assert_array_equal(w["x"], rules_from_shared(xs[2026]))
+    assert warm_start("pdc-rules", runs, "here") is None  # no warm start: none
+    with pytest.raises(ValueError, match="holds none"):
+        warm_start("pdc-rules-warm", {}, "--warm-from D")
+    start = np.asarray(w["x"])
+    pack = warm_pack(start, PDC_RULES_SPACE, 10, seed=4)
+    lo, hi = np.asarray(PDC_RULES_SPACE.lower), np.asarray(PDC_RULES_SPACE.upper)
+    assert pack.shape == (10, 52)
+    np.testing.assert_array_equal(pack[0], start)
+    assert np.all(pack >= lo) and np.all(pack <= hi)
+    spread = np.std((pack[1:] - start) / (hi - lo))  # few clipped: start inside the box
+    assert 0.6 * WARM_SPREAD < spread < 1.2 * WARM_SPREAD
+    np.testing.assert_array_equal(pack, warm_pack(start, PDC_RULES_SPACE, 10, seed=4))
+    assert not np.array_equal(pack, warm_pack(start, PDC_RULES_SPACE, 10, seed=5))
+
+
+def test_tune_coupled_starts_the_warm_design_from_the_best_pdc_run(tmp_path, monkeypatch) -> None:
+    """Orchestration, with the GWO and the validation faked: pdc is tuned first, the warm
+    design's pack starts at the best pdc run (expanded to per-rule poles), its run file keys the
+    source, a re-run reuses it, and a folder named by ``warm_from`` is a source too."""
+    import json
+
+    import experiments.tuning.coupled as tc
+
+    seen: list[tuple[str, int, object]] = []
+    costs = {2025: 0.3, 2026: 0.2}
+
+    def fake_gwo(kind, space, budget, Ts, progress, nthread, model, ff_state, belief, init=None):
+        seen.append((space.dim, budget.seed, None if init is None else np.array(init)))
+        x = np.full(space.dim, 0.1 + 0.01 * (budget.seed - 2025))
+        x[-4:] = 1.0, 5.0, 6.0, 8.0
+        cost = costs[budget.seed] if init is None else 0.5 * costs[budget.seed]
+        return {"x": x, "cost": cost, "history": [cost], "wall_s": 1.0, "cpu_s": 1.0}
+
+    def fake_eval(factories, twins, Ts, belief=None, calibrate=False):
+        return {c: {t: {"q1": 0.1, "q12": 0.1} for t in twins} for c in factories}
+
+    monkeypatch.setattr(tc, "_gwo", fake_gwo)
+    monkeypatch.setattr(tc, "evaluate_controllers", fake_eval)
+    budget = tc.CoupledBudget(iterations=2, agents=4)
+    kw = dict(budget=budget, seeds=(2025, 2026), Ts=TS)
+    data = tc.tune_coupled(tmp_path / "a", designs=("pdc-rules-warm", "pdc"), **kw)
+    assert [(d, s) for d, s, _ in seen] == [(10, 2025), (10, 2026), (52, 2025), (52, 2026)]
+    best_pdc = np.full(10, 0.11)
+    best_pdc[-4:] = 1.0, 5.0, 6.0, 8.0
+    for _, _, init in seen[2:]:
+        np.testing.assert_array_equal(init[0], tc.rules_from_shared(best_pdc))
+    warm = data["designs"]["pdc-rules-warm"]["gwo"]
+    assert warm["warm_start"]["seed"] == 2026 and warm["cost"] == 0.1
+    doc = json.loads((tmp_path / "a" / "runs" / "pdc-rules-warm_2026.json").read_text())
+    assert doc["key"]["warm_start"]["seed"] == 2026
+    seen.clear()
+    tc.tune_coupled(tmp_path / "a", designs=("pdc", "pdc-rules-warm"), **kw)
+    assert seen == []  # every run reused
+    tc.tune_coupled(tmp_path / "b", designs=("pdc-rules-warm",), warm_from=tmp_path / "a", **kw)
+    assert [(d, s) for d, s, _ in seen] == [(52, 2025), (52, 2026)]
+    np.testing.assert_array_equal(seen[0][2][0], tc.rules_from_shared(best_pdc))
+    with pytest.raises(ValueError, match="holds none"):
+        tc.tune_coupled(None, designs=("pdc-rules-warm",), **kw)
+    with pytest.raises(ValueError, match="holds none"):  # another belief: not a source
+        tc.tune_coupled(
+            None, designs=("pdc-rules-warm",), warm_from=tmp_path / "a", belief="nominal", **kw
+        )
+
+
+def test_a_warm_started_search_ends_at_or_below_its_source() -> None:
+    """On the real scorer (one iteration of three wolves): a per-rule pack of three copies of a
+    shared-pole candidate scores exactly as that candidate does (the same controller on the same
+    eleven twins, to the bit), and the elitist search ends at or below it."""
+    from experiments.tuning.coupled import (
+        PDC_RULES_SPACE,
+        PDC_SPACE,
+        CoupledBudget,
+        _gwo,
+        rules_from_shared,
+    )
+    from identification.ts_model import TSModel
+
+    budget = CoupledBudget(iterations=1, agents=3, seed=3)
+    model = TSModel.article()
+    shared = _gwo("pdc", PDC_SPACE, budget, TS, False, 2, model)
+    init = np.tile(rules_from_shared(np.asarray(shared["x"])), (3, 1))
+    warm = _gwo("pdc", PDC_RULES_SPACE, budget, TS, False, 2, model, init=init)
+    assert warm["history"][0] == shared["cost"]
+    assert warm["cost"] <= shared["cost"]

@@ -161,3 +161,52 @@ def test_rules_differ_and_unknown_rule_refused() -> None:
     assert not np.array_equal(a.history, b.history)
     with pytest.raises(ValueError, match="leaders"):
         grey_wolf(sphere, leaders="best", **kw)
+
+
+# ---------------------------------------------------------------------------- warm start
+def _rastrigin(X: np.ndarray) -> np.ndarray:
+    return 10 * X.shape[1] + np.sum(X**2 - 10 * np.cos(2 * np.pi * X), axis=1)
+
+
+def test_warm_start_never_ends_worse_than_its_start() -> None:
+    """Elitist leaders keep the best position seen: starting a wolf at a point whose cost is
+    known in closed form (Rastrigin at a lattice point x = 1: f = Σ x² = d), the run ends at or
+    below it; cold runs of the same seeds on 12-D Rastrigin end above it."""
+    kw = dict(dim=12, lower=-5.12, upper=5.12, n_agents=6, n_iter=4)
+    start = np.zeros(12)
+    start[0] = 1.0  # f = 1 (a local minimum next to the global one)
+    for s in range(3):
+        cold = grey_wolf(_rastrigin, seed=s, **kw)
+        warm = grey_wolf(_rastrigin, seed=s, init=start, **kw)
+        assert cold.cost > 1.0
+        assert warm.cost <= 1.0
+        assert warm.history[0] <= 1.0  # the start was evaluated in the first pack
+
+
+def test_warm_start_fills_the_first_wolves_and_draws_the_rest_as_without_it() -> None:
+    packs: list[np.ndarray] = []
+
+    def cost(X: np.ndarray) -> np.ndarray:
+        packs.append(X.copy())
+        return sphere(X)
+
+    grey_wolf(cost, dim=3, lower=-1, upper=1, n_agents=5, n_iter=1, seed=7)
+    init = np.array([[0.1, 0.2, 0.3], [-0.5, 0.0, 0.5]])
+    grey_wolf(cost, dim=3, lower=-1, upper=1, n_agents=5, n_iter=1, seed=7, init=init)
+    cold, warm = packs
+    np.testing.assert_array_equal(warm[:2], init)
+    np.testing.assert_array_equal(warm[2:], cold[2:])
+
+
+@pytest.mark.parametrize(
+    "init, match",
+    [
+        (np.zeros((6, 2)), "1 <= k <= n_agents"),
+        (np.zeros((1, 3)), r"shape \(k, 2\)"),
+        (np.array([[0.0, 1.5]]), r"outside the box in dimension\(s\) \[1\]"),
+        (np.array([[np.nan, 0.0]]), "outside the box"),
+    ],
+)
+def test_a_warm_start_outside_the_pack_or_box_is_refused(init: np.ndarray, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        grey_wolf(sphere, dim=2, lower=-1, upper=1, n_agents=5, n_iter=2, seed=0, init=init)

@@ -291,6 +291,14 @@ class Design:
     file: str
     ff_state: str = "inverse"
     doc: str = ""
+    warm_from: str | None = None
+    family: str = ""
+
+    @property
+    def controller(self) -> str:
+        """The registry controller a run spec of this design names (its family's: a design
+        searched differently, e.g. warm-started, drives the same controller)."""
+        return self.family or self.name
 
 
 #: The designs, every one tuned with the same GWO runs (seeds), agents and iterations on the same
@@ -320,8 +328,43 @@ DESIGNS: dict[str, Design] = {
             "tuned_pdc_lmi.json",
             doc="tracking PDC, per-rule gains from LMIs on the robot's TS models",
         ),
+        Design(
+            "pdc-rules-warm",
+            "pdc",
+            PDC_RULES_SPACE,
+            "tuned_pdc_rules_warm.json",
+            doc="tracking PDC, per-rule poles searched from the best shared design",
+            warm_from="pdc",
+            family="pdc-rules",
+        ),
     )
 }
+#: Spread of a warm pack around its start (:func:`warm_pack`), a fraction of each box width.
+WARM_SPREAD = 0.03
+
+
+def rules_from_shared(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A :data:`PDC_SPACE` candidate (poles per joint) as the :data:`PDC_RULES_SPACE` candidate
+    that is the same controller: each joint's three poles given to each of its rules, the four
+    compensation terms kept."""
+    x = np.asarray(x, dtype=float).reshape(-1)
+    if x.shape != (PDC_SPACE.dim,):
+        raise ValueError(f"a shared-pole PDC candidate has {PDC_SPACE.dim} values, got {x.size}")
+    poles = np.repeat(x[:6].reshape(2, 1, 3), N_RULES, axis=1)
+    return np.concatenate([poles.reshape(-1), x[6:]])
+
+
+def warm_pack(
+    start: NDArray[np.float64], space: ParamSpace, n_agents: int, seed: int
+) -> NDArray[np.float64]:
+    """The initial pack of a warm-started search: ``start`` itself, then ``n_agents − 1`` wolves
+    around it (Gaussian, σ = :data:`WARM_SPREAD` of each box width, clipped to the box; drawn
+    from ``seed``, apart from the GWO's own generator)."""
+    lo, hi = np.asarray(space.lower), np.asarray(space.upper)
+    start = np.clip(np.asarray(start, dtype=float), lo, hi)
+    rng = np.random.default_rng([int(seed), 0x3A4D])
+    cloud = start + WARM_SPREAD * (hi - lo) * rng.standard_normal((n_agents - 1, space.dim))
+    return np.vstack([start, np.clip(cloud, lo, hi)])
 
 
 def _twin_scales(twins: Any, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -639,6 +682,7 @@ def _gwo(
     model: TSModel | None,
     ff_state: str = "inverse",
     belief: str = "truth",
+    init: NDArray[np.float64] | None = None,
 ) -> dict[str, Any]:
     scorer = CoupledScorer(
         kind,
@@ -662,6 +706,7 @@ def _gwo(
         progress=progress,
         desc=f"GWO {kind}",
         leaders=budget.leaders,
+        init=init,
     )
     wall = time.perf_counter() - t0
     return {
@@ -818,14 +863,17 @@ def _stored_runs(
     Ts: float,
     run_dir: Path | None,
     belief: str = "truth",
+    warm: dict[str, dict[str, Any] | None] | None = None,
 ) -> tuple[dict[tuple[str, int], dict[str, Any]], list[tuple[str, int]]]:
-    """The GWO runs ``run_dir`` holds already (written by the same design, seed, budget and Ts;
-    None: none reused), by ``(design, seed)``, and the ``(design, seed)`` runs still to do."""
+    """The GWO runs ``run_dir`` holds already (written by the same design, seed, budget, Ts and
+    warm start; None: none reused), by ``(design, seed)``, and the ``(design, seed)`` runs still
+    to do."""
     results: dict[tuple[str, int], dict[str, Any]] = {}
     todo = []
+    warm = {} if warm is None else warm
     for name in designs:
         for seed in seeds:
-            key = _run_key(name, seed, budget, Ts, belief)
+            key = _run_key(name, seed, budget, Ts, belief, warm.get(name))
             f = None if run_dir is None else run_dir / f"{name}_{seed}.json"
             if f is not None and f.exists():
                 try:
@@ -848,9 +896,12 @@ def _run_gwo_jobs(
     workers: int,
     keep: Callable[[dict[str, Any]], None],
     belief: str = "truth",
+    warm: dict[str, dict[str, Any] | None] | None = None,
 ) -> None:
     """Run the GWO run of each ``(design, seed)`` of ``todo`` (``workers`` at a time, in
-    processes), each result handed to ``keep`` as it finishes."""
+    processes), each result handed to ``keep`` as it finishes; ``warm`` the warm start of each
+    design that has one."""
+    warm = {} if warm is None else warm
     jobs = [
         (
             n,
@@ -862,6 +913,7 @@ def _run_gwo_jobs(
             nthread,
             progress and workers == 1,
             belief,
+            warm.get(n),
         )
         for n, s in todo
     ]
@@ -893,33 +945,108 @@ def _selected_per_design(
     return per
 
 
-def _gwo_job(job: tuple[str, int, int, int, str, float, int, bool, str]) -> dict[str, Any]:
+def _gwo_job(
+    job: tuple[str, int, int, int, str, float, int, bool, str, dict[str, Any] | None],
+) -> dict[str, Any]:
     """One GWO run of a design (a process-pool task): ``(design, seed, iterations, agents,
-    leaders, Ts, nthread, progress, belief)``."""
-    name, seed, iterations, agents, leaders, Ts, nthread, progress, belief = job
+    leaders, Ts, nthread, progress, belief, warm)``; ``warm`` the warm start of a design that
+    has one (:func:`warm_start`), else None."""
+    name, seed, iterations, agents, leaders, Ts, nthread, progress, belief, warm = job
     d = DESIGNS[name]
     budget = CoupledBudget(iterations=iterations, agents=agents, seed=seed, leaders=leaders)
+    init = None if warm is None else warm_pack(np.asarray(warm["x"]), d.space, agents, seed)
     res = _gwo(
-        d.kind, d.space, budget, Ts, progress, nthread, TSModel.article(), d.ff_state, belief
+        d.kind, d.space, budget, Ts, progress, nthread, TSModel.article(), d.ff_state, belief, init
     )
-    return res | {"design": name, "seed": int(seed), "x": np.asarray(res["x"]).tolist()}
+    return (
+        res
+        | {"design": name, "seed": int(seed), "x": np.asarray(res["x"]).tolist()}
+        | ({} if warm is None else {"warm_start": warm})
+    )
+
+
+def warm_start(
+    name: str, source_runs: dict[int, dict[str, Any]], where: str
+) -> dict[str, Any] | None:
+    """The warm start of design ``name`` (None if it has none): the source design's run with
+    the lowest tuning cost (ties: the lower seed) among ``source_runs`` (``{seed: result}``),
+    mapped into the design's space (:func:`rules_from_shared`).  ``where`` names where the runs
+    came from (recorded)."""
+    d = DESIGNS[name]
+    if d.warm_from is None:
+        return None
+    if not source_runs:
+        raise ValueError(
+            f"design {name!r} starts from the best {d.warm_from!r} run and {where} holds none "
+            "tuned with this budget, Ts and belief: tune "
+            f"{d.warm_from!r} in the same call (--designs {d.warm_from} {name}) or name a folder "
+            "that holds its runs (--warm-from DIR)"
+        )
+    seed = min(source_runs, key=lambda s: (float(source_runs[s]["cost"]), s))
+    src = source_runs[seed]
+    return {
+        "design": d.warm_from,
+        "seed": int(seed),
+        "cost": float(src["cost"]),
+        "from": where,
+        "x_source": [float(v) for v in src["x"]],
+        "x": rules_from_shared(np.asarray(src["x"])).tolist(),
+    }
+
+
+def stored_source_runs(
+    folder: Path, design: str, budget: CoupledBudget, Ts: float, belief: str
+) -> dict[int, dict[str, Any]]:
+    """The GWO runs of ``design`` in ``folder/runs`` tuned with the same budget (iterations,
+    agents, leader rule), Ts and tuning belief (any seed; the code that produced them is
+    recorded in their key, not required to be this one's), by seed."""
+    out: dict[int, dict[str, Any]] = {}
+    run_dir = Path(folder) / "runs"
+    if not run_dir.is_dir():
+        raise ValueError(f"--warm-from {folder}: no runs/ folder there")
+    for f in sorted(run_dir.glob(f"{design}_*.json")):
+        try:
+            doc = json.loads(f.read_text(encoding="utf-8"))
+            key, res = doc["key"], doc["result"]
+        except (OSError, ValueError, KeyError):
+            continue
+        if (
+            key.get("design") == design
+            and key.get("iterations") == budget.iterations
+            and key.get("agents") == budget.agents
+            and key.get("leaders") == budget.leaders
+            and float(key.get("Ts", math.nan)) == float(Ts)
+            and key.get("belief", "truth") == belief
+        ):
+            out[int(key["seed"])] = res
+    return out
 
 
 def _run_key(
-    name: str, seed: int, budget: CoupledBudget, Ts: float, belief: str = "truth"
+    name: str,
+    seed: int,
+    budget: CoupledBudget,
+    Ts: float,
+    belief: str = "truth",
+    warm: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """What a GWO run file was produced by; the tuning belief only when not ``truth`` (a told
-    run's key, and so its stored files, as before)."""
-    return {
-        "design": name,
-        "seed": int(seed),
-        "iterations": budget.iterations,
-        "agents": budget.agents,
-        "leaders": budget.leaders,
-        "Ts": float(Ts),
-        "space": list(DESIGNS[name].space.names),
-        "produced_by": produced_by(),  # a model or code edit tunes again
-    } | ({} if belief == "truth" else {"belief": belief})
+    run's key, and so its stored files, as before); the warm start's source run for a design
+    that has one."""
+    return (
+        {
+            "design": name,
+            "seed": int(seed),
+            "iterations": budget.iterations,
+            "agents": budget.agents,
+            "leaders": budget.leaders,
+            "Ts": float(Ts),
+            "space": list(DESIGNS[name].space.names),
+            "produced_by": produced_by(),  # a model or code edit tunes again
+        }
+        | ({} if belief == "truth" else {"belief": belief})
+        | ({} if warm is None else {"warm_start": {k: warm[k] for k in ("design", "seed", "x")}})
+    )
 
 
 def held_out_worst(validation: dict[str, dict[str, float]]) -> tuple[float, str]:
@@ -967,6 +1094,7 @@ def tune_coupled(
     workers: int = 1,
     resume: bool = True,
     belief: str = "truth",
+    warm_from: Path | None = None,
 ) -> dict[str, Any]:
     """Tune every design with the same GWO runs, validate on held-out twins, ship.
 
@@ -1005,6 +1133,11 @@ def tune_coupled(
     belief : str
         What the candidates are told while tuned (:class:`CoupledScorer`, :data:`TUNING_BELIEFS`);
         a ``nominal`` tuning is not shipped (the shipped gains are tuned told).
+    warm_from : path, optional
+        A folder whose ``runs/`` hold the source design's runs for a warm-started design
+        (``pdc-rules-warm`` starts from the best ``pdc`` run, :func:`warm_start`), tuned with the
+        same budget, Ts and belief; not needed when the source design is tuned in this call
+        (its runs are then the source).
 
     Returns
     -------
@@ -1015,19 +1148,41 @@ def tune_coupled(
     seeds = (budget.seed,) if seeds is None else tuple(int(s) for s in seeds)
     _check_tuning(designs, seeds, belief, ship)
     run_dir = None if out is None else Path(out) / "runs"
-    results, todo = _stored_runs(designs, seeds, budget, Ts, run_dir if resume else None, belief)
+    later = tuple(n for n in designs if DESIGNS[n].warm_from is not None)
+    first = tuple(n for n in designs if n not in later)
+    stored_sources = {  # read (and refused) before any tuning
+        n: stored_source_runs(Path(warm_from), str(DESIGNS[n].warm_from), budget, Ts, belief)
+        for n in later
+        if warm_from is not None and DESIGNS[n].warm_from not in designs
+    }
+    for n in later:
+        if DESIGNS[n].warm_from not in designs:
+            warm_start(n, stored_sources.get(n, {}), f"--warm-from {warm_from}")  # or raises
+    stored = run_dir if resume else None
+    results, todo = _stored_runs(first, seeds, budget, Ts, stored, belief)
 
     def keep(res: dict[str, Any]) -> None:
         name, seed = res["design"], int(res["seed"])
         results[(name, seed)] = res
         if run_dir is not None:
             run_dir.mkdir(parents=True, exist_ok=True)
-            doc = {"key": _run_key(name, seed, budget, Ts, belief), "result": res}
+            key = _run_key(name, seed, budget, Ts, belief, res.get("warm_start"))
+            doc = {"key": key, "result": res}
             atomic_write_text(
                 run_dir / f"{name}_{seed}.json", json.dumps(doc, indent=2, default=jsonable) + "\n"
             )
 
     _run_gwo_jobs(todo, budget, Ts, nthread, progress, workers, keep, belief)
+    warm: dict[str, dict[str, Any] | None] = {}
+    for n in later:
+        src = str(DESIGNS[n].warm_from)
+        if src in designs:
+            warm[n] = warm_start(n, {s: results[(src, s)] for s in seeds}, "this call")
+        else:
+            warm[n] = warm_start(n, stored_sources[n], f"--warm-from {warm_from}")
+    more, todo = _stored_runs(later, seeds, budget, Ts, stored, belief, warm)
+    results |= more
+    _run_gwo_jobs(todo, budget, Ts, nthread, progress, workers, keep, belief, warm)
     model = TSModel.article()
     ref = EllipseReference()
     per = _selected_per_design(designs, seeds, results, Ts, budget, command)
