@@ -6,12 +6,18 @@ that ships (``pdc``, ``pdc-rules``, ``pid``, ``pdc-article``, ``pdc-lmi``), with
 metrics of every run (:func:`twin.effort.effort_metrics`: PWM total variation, sign reversals,
 the error's dominant ripple) beside the joint RMSE, and each design's total variation over
 ``pid``'s (the issue's target for the new design: within 1.5×).
+
+``--verdict DIR``: instead, the gain sets a ``tune verdict`` folder selected (per design the
+seed of lowest tuning cost, its vector read from the GWO run file the folder names), on the
+same main job (the nominal twin: told and not told are the same twin there).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +28,7 @@ from twin.config import TwinConfig
 from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.record import atomic_write_text
 
-__all__ = ["DESIGNS", "effort_markdown", "effort_rows"]
+__all__ = ["DESIGNS", "effort_markdown", "effort_rows", "effort_rows_selected"]
 
 #: The designs of the table, in order.
 DESIGNS: tuple[str, ...] = ("pid", "pdc", "pdc-rules", "pdc-article", "pdc-lmi")
@@ -46,9 +52,42 @@ def effort_rows(
     return out
 
 
+def effort_rows_selected(verdict: Path, *, payload: float = 1.5) -> dict[str, dict[str, Any]]:
+    """``{design (seed): metrics}`` of the main job (second lap) for each gain set the
+    ``tune verdict`` folder ``verdict`` selected (its ``seeds.json``), at the runs' period."""
+    import numpy as np
+
+    from experiments.assemble import assemble
+    from experiments.scoring import drive
+    from experiments.tuning.coupled import DESIGNS as TUNED_DESIGNS
+    from experiments.verdict_runs import controller_builder
+    from twin.errors import ConfigError
+
+    try:
+        seeds = json.loads((Path(verdict) / "seeds.json").read_text(encoding="utf-8"))
+        selected = dict(seeds["selected"])
+    except (OSError, ValueError, KeyError) as exc:
+        raise ConfigError(f"--verdict {verdict}: not a tune verdict folder ({exc})") from None
+    twin = TwinConfig().to_dict()
+    twin["payload"]["mass"] = payload
+    out: dict[str, dict[str, Any]] = {}
+    order = [d for d in ("pid", *TUNED_DESIGNS) if d in selected]
+    for d in dict.fromkeys(order):
+        seed = int(selected[d])
+        run = json.loads(Path(seeds["runs"][d][str(seed)]["file"]).read_text(encoding="utf-8"))
+        x, Ts = np.asarray(run["result"]["x"], dtype=float), float(run["key"]["Ts"])
+        spec = RunSpec(plant="coupled", twin=twin, controller=TUNED_DESIGNS[d].controller, Ts=Ts)
+        t0 = time.perf_counter()
+        res = drive(spec, assemble(spec, controller=controller_builder(d, x, 1, Ts)), t0)
+        out[f"{d} ({seed})"] = {"status": res.status} | (res.metrics or {"reason": res.reason})
+    return out
+
+
 def effort_markdown(rows: dict[str, dict[str, Any]]) -> str:
-    """The table (joint columns q1 / q12)."""
-    pid = rows.get("pid", {}).get("effort")
+    """The table (joint columns q1 / q12); the total variation over the ``pid`` row's (``pid``
+    or ``pid (SEED)``)."""
+    ref = next((k for k in rows if k == "pid" or k.startswith("pid (")), None)
+    pid = None if ref is None else rows[ref].get("effort")
 
     def pair(m: dict[str, Any], key: str, fmt: str) -> str:
         v = m["effort"][key]
@@ -93,8 +132,15 @@ def main(argv: list[str] | None = None) -> int:
     """Print the table (and write it with ``--out``)."""
     p = argparse.ArgumentParser(prog="python -m experiments.effort_table", description=__doc__)
     p.add_argument("--out", type=Path, default=None, help="write the table here (.md)")
+    p.add_argument(
+        "--verdict",
+        type=Path,
+        default=None,
+        help="a tune verdict folder: its selected gain sets instead of the shipped designs",
+    )
     args = p.parse_args(argv)
-    md = effort_markdown(effort_rows())
+    rows = effort_rows() if args.verdict is None else effort_rows_selected(args.verdict)
+    md = effort_markdown(rows)
     if args.out is not None:
         atomic_write_text(args.out, md)
     sys.stdout.write(md)

@@ -56,3 +56,30 @@ def test_effort_metrics_of_a_record() -> None:
     assert m["pwm_tv_counts_per_s"]["q12"] == pytest.approx(80.0, rel=0.01)
     assert m["error_ripple_hz"]["q1"] == pytest.approx(7.0, abs=0.11)
     assert m["error_ripple_hz"]["q12"] == pytest.approx(3.0, abs=0.11)
+
+
+def test_effort_of_a_verdicts_selected_gains_is_the_registry_controllers(tmp_path) -> None:
+    """``--verdict``: the shipped ``pid``'s vector written as a GWO run file a verdict selected
+    drives the main job exactly as the registry's ``pid`` (the same RMSE and effort)."""
+    import json
+    from pathlib import Path
+
+    from experiments.effort_table import effort_rows, effort_rows_selected
+    from experiments.tuning.coupled import PID_SPACE
+
+    shipped = json.loads(Path("controllers/data/tuned_pid.json").read_text())
+    p = shipped["params"]
+    x = [p[k][j] for j in range(2) for k in ("kp", "ki", "kd", "kv", "kc")] + [p["deadzone"][0]]
+    assert len(x) == PID_SPACE.dim
+    run = tmp_path / "pid_7.json"
+    run.write_text(json.dumps({"key": {"Ts": shipped["Ts"]}, "result": {"x": x}}))
+    seeds = {"selected": {"pid": 7}, "runs": {"pid": {"7": {"file": str(run)}}}}
+    (tmp_path / "seeds.json").write_text(json.dumps(seeds))
+    got = effort_rows_selected(tmp_path)["pid (7)"]
+    want = effort_rows(("pid",))["pid"]
+    assert got["joint_rmse_deg"] == want["joint_rmse_deg"]
+    assert got["effort"] == want["effort"]
+    x[0] *= 0.5  # the run file's vector is the one driven: another vector, another run
+    run.write_text(json.dumps({"key": {"Ts": shipped["Ts"]}, "result": {"x": x}}))
+    other = effort_rows_selected(tmp_path)["pid (7)"]
+    assert other["joint_rmse_deg"]["q1"] != want["joint_rmse_deg"]["q1"]
