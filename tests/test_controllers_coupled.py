@@ -364,6 +364,7 @@ def test_tune_coupled_starts_the_warm_design_from_the_best_pdc_run(tmp_path, mon
         np.testing.assert_array_equal(init[0], tc.rules_from_shared(best_pdc))
     warm = data["designs"]["pdc-rules-warm"]["gwo"]
     assert warm["warm_start"]["seed"] == 2026 and warm["cost"] == 0.1
+    assert "`pdc-rules-warm` starts from `pdc` seed 2026 (0.2000, this call;" in data["markdown"]
     doc = json.loads((tmp_path / "a" / "runs" / "pdc-rules-warm_2026.json").read_text())
     assert doc["key"]["warm_start"]["seed"] == 2026
     seen.clear()

@@ -13,7 +13,7 @@ The candidates' dead-zone and Coulomb compensations are stated for the nominal t
 to each scenario twin (:func:`controllers.compensation.compensation_factors`), as the shipped
 factories do.  The winner is then validated on held-out twins outside the set (:data:`HELD_OUT`).
 
-Three designs (:data:`DESIGNS`) are tuned on the same set, the same way — the same number of
+The designs (:data:`DESIGNS`) are tuned on the same set, the same way — the same number of
 GWO runs (one per seed), agents and iterations for each, so the same number of cost evaluations:
 
 * ``pdc`` — :class:`controllers.tracking_pdc.TrackingPDC` (article's TS model, full-map inverse
@@ -24,6 +24,14 @@ GWO runs (one per seed), agents and iterations for each, so the same number of c
   :data:`PDC_RULES_SPACE` (52-D: 8 rules × 3 poles × 2 joints + the same 4 compensation terms).
 * ``pid`` — :class:`controllers.pid.PID` (anti-windup, velocity feed-forward, Coulomb and
   dead-zone compensation) with gains PER JOINT; decision vector :data:`PID_SPACE` (11-D).
+* ``pdc-lmi`` — per-rule gains from LMIs on the robot's own TS models, GWO over the LMI
+  design's knobs (:data:`PDC_LMI_SPACE`, 9-D; :mod:`experiments.tuning.lmi_design`).
+* ``pdc-rules-warm`` — ``pdc-rules``' controller and 52-D box, the search warm-started from the
+  best ``pdc`` run (lowest tuning cost over its seeds, of this call or of a folder named by
+  ``warm_from``): its per-joint poles given to every rule (:func:`rules_from_shared`, the same
+  controller) as the first wolf, the other wolves around it (:func:`warm_pack`).  The elitist
+  leaders keep the best position seen, so its tuning cost is at most the source's; its budget
+  is the source's search plus its own (each recorded).
 
 Per design the run with the lowest tuning cost is selected; the selected candidates are compared
 on the held-out twins (:data:`HELD_OUT`), whose worst case names the winner
@@ -1262,9 +1270,17 @@ def budget_markdown(
             f"{budget.agents * budget.iterations} | {costs} | seed {v['best']['seed']} "
             f"({v['best']['cost']:.4f}) |"
         )
+    warm = [
+        f"`{name}` starts from `{w['design']}` seed {w['seed']} ({w['cost']:.4f}, {w['from']}; "
+        "that search's evaluations come on top of its own)"
+        for name, v in per.items()
+        if (w := v["best"].get("warm_start")) is not None
+    ]
     return "\n".join(rows) + (
         f"\n\nLeader rule {budget.leaders}; cost = worst case over the {len(SCENARIOS)} scenario "
-        "twins of the larger joint RMSE over the second ellipse lap.\n"
+        "twins of the larger joint RMSE over the second ellipse lap."
+        + "".join(f" {w}." for w in warm)
+        + "\n"
     )
 
 
