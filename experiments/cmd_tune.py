@@ -156,7 +156,11 @@ def _coupled(args: argparse.Namespace) -> int:
         raise ConfigError(f"--seeds must be distinct, got {list(seeds)}")
     Ts = _period(args.Ts)
     budget = CoupledBudget(
-        iterations=args.iterations, agents=args.agents, seed=seeds[0], leaders=args.leaders
+        iterations=args.iterations,
+        agents=args.agents,
+        seed=seeds[0],
+        leaders=args.leaders,
+        scenarios=args.scenarios,
     )
     command = (
         f"rehabtwin tune coupled --Ts {Ts} --iterations {args.iterations} "
@@ -173,6 +177,13 @@ def _coupled(args: argparse.Namespace) -> int:
         )
     if args.belief != "truth":
         command = command.replace(" --ship", f" --belief {args.belief}")
+    if args.scenarios != "default":
+        if args.ship:
+            raise ConfigError(
+                f"--ship with --scenarios {args.scenarios}: a tuning on another set is "
+                "compared, not shipped (the shipped gains are tuned on the default set)"
+            )
+        command = command.replace(" --ship", "") + f" --scenarios {args.scenarios}"
     if args.warm_from is not None:
         if "pdc-rules-warm" not in args.designs:
             raise ConfigError("--warm-from is read by pdc-rules-warm only: add it to --designs")
@@ -351,6 +362,13 @@ def _add_coupled(sub: argparse._SubParsersAction) -> None:
         help="designs to tune: pdc (poles per joint), pdc-rules (poles per rule), pid (gains per "
         "joint), pdc-lmi (LMI knobs on the robot's TS models), pdc-rules-warm (poles per rule, "
         "the search started from the best pdc run: tune pdc in the same call or --warm-from)",
+    )
+    q.add_argument(
+        "--scenarios",
+        choices=("default", "corners"),
+        default="default",
+        help="the tuning twins: default (11, one factor at a time) or corners (the same and "
+        "four vertices of the robustness box: a half factorial of payload, friction, dead zone)",
     )
     q.add_argument(
         "--warm-from",

@@ -159,22 +159,25 @@ def tuning_belief(runs: dict[str, dict[int, dict[str, Any]]]) -> str:
 
 
 def _budget(runs: dict[str, dict[int, dict[str, Any]]]) -> tuple[int, int, str, float]:
-    """The one budget (iterations, agents, leaders, Ts) of every run; another one is refused."""
+    """The one budget (iterations, agents, leaders, Ts, tuning scenario set) of every run;
+    another one is refused.  Returns ``(iterations, agents, leaders, Ts)``."""
     seen = {
         (
             int(r["key"]["iterations"]),
             int(r["key"]["agents"]),
             str(r["key"]["leaders"]),
             float(r["key"]["Ts"]),
+            str(r["key"].get("scenarios", "default")),
         )
         for per in runs.values()
         for r in per.values()
     }
     if len(seen) != 1:
         raise ConfigError(
-            f"the runs have different budgets (iterations, agents, leaders, Ts): {seen}"
+            "the runs have different budgets (iterations, agents, leaders, Ts, scenario set): "
+            f"{seen}"
         )
-    it, ag, lead, Ts = next(iter(seen))
+    it, ag, lead, Ts, _ = next(iter(seen))
     return it, ag, lead, Ts
 
 

@@ -401,3 +401,54 @@ def test_a_warm_started_search_ends_at_or_below_its_source() -> None:
     warm = _gwo("pdc", PDC_RULES_SPACE, budget, TS, False, 2, model, init=init)
     assert warm["history"][0] == shared["cost"]
     assert warm["cost"] <= shared["cost"]
+
+
+# ---------------------------------------------------------------------------- scenario sets
+def test_corner_twins_are_a_half_factorial_of_the_robustness_box() -> None:
+    """Each corner sits at a vertex of the robustness preset's ranges (read from its TOML: the
+    payload, the Coulomb friction over the nominal twin's, the dead zone), the four of them the
+    half of the 2³ design with I = −ABC (every pair of factors' four level pairs once)."""
+    import itertools
+    import tomllib
+    from pathlib import Path
+
+    from experiments.tuning.coupled import CORNERS, SCENARIO_SETS
+
+    draw = tomllib.loads(Path("experiments/sweeps/robustness.toml").read_text())["mc"]["draw"]
+
+    def rng(key: str) -> tuple[float, float]:
+        lo, hi = (float(v) for v in draw[key].removeprefix("uniform:").split(","))
+        return lo, hi
+
+    c_nom = TwinConfig().friction.coulomb
+    box = {0: rng("payload.mass"), 1: rng("friction.coulomb"), 2: rng("driver.deadzone")}
+    signs = []
+    for v in CORNERS.values():
+        cfg = scenario_config(*v)
+        vals = (cfg.payload.mass, cfg.friction.coulomb, cfg.driver.deadzone)
+        row = []
+        for i, x in enumerate(vals):
+            lo, hi = box[i]
+            assert x == pytest.approx(lo) or x == pytest.approx(hi), (v, i, x)
+            row.append(1 if x == pytest.approx(hi) else -1)
+        signs.append(row)
+    assert c_nom * 0.7 == pytest.approx(box[1][0]) and c_nom * 1.3 == pytest.approx(box[1][1])
+    assert all(a * b * c == -1 for a, b, c in signs)  # I = -ABC
+    for i, j in itertools.combinations(range(3), 2):
+        assert sorted((r[i], r[j]) for r in signs) == [(-1, -1), (-1, 1), (1, -1), (1, 1)]
+    assert [1, -1, 1] in signs  # heavy, low friction, large dead zone
+    assert SCENARIO_SETS["corners"] == SCENARIOS | CORNERS
+    assert not set(HELD_OUT) & set(SCENARIO_SETS["corners"])
+
+
+def test_a_scenario_set_is_keyed_refused_when_unknown_and_not_shipped() -> None:
+    from experiments.tuning.coupled import CoupledBudget, _run_key, tune_coupled
+
+    assert "scenarios" not in _run_key("pid", 1, CoupledBudget(), TS)  # old keys as they were
+    key = _run_key("pid", 1, CoupledBudget(scenarios="corners"), TS)
+    assert key["scenarios"] == "corners"
+    assert len(CoupledBudget(scenarios="corners").twins) == len(SCENARIOS) + 4
+    with pytest.raises(ValueError, match=r"unknown scenario set 'edges'; valid: \['default'"):
+        tune_coupled(None, designs=("pid",), budget=CoupledBudget(scenarios="edges"))
+    with pytest.raises(ValueError, match="compared, not shipped"):
+        tune_coupled(None, designs=("pid",), ship=True, budget=CoupledBudget(scenarios="corners"))

@@ -115,3 +115,17 @@ def test_tuning_beliefs_one_per_verdict(tmp_path: Path) -> None:
     assert vr._mc_key("pid", 1, [1.0], "not told", 2, 2, tuned="nominal") == told | {
         "tuned": "nominal"
     }
+
+
+def test_runs_of_two_tuning_sets_are_not_one_budget() -> None:
+    import pytest
+
+    from experiments.verdict_runs import _budget
+    from twin.errors import ConfigError
+
+    key = {"iterations": 14, "agents": 10, "leaders": "elitist", "Ts": 0.025}
+    same = {"pdc": {1: {"key": dict(key)}}, "pid": {1: {"key": key | {"scenarios": "default"}}}}
+    assert _budget(same) == (14, 10, "elitist", 0.025)
+    mixed = {"pdc": {1: {"key": dict(key)}}, "pid": {1: {"key": key | {"scenarios": "corners"}}}}
+    with pytest.raises(ConfigError, match="scenario set"):
+        _budget(mixed)

@@ -124,6 +124,23 @@ SCENARIOS: dict[str, Scenario] = {
     "calibrated twin (article preset), 3 kg": (3.0, 1.0, None, "article", False),
     "counterweight balanced, 1.5 kg": (1.5, 1.0, 6.0, "nominal", True),
 }
+#: Vertices of the robustness preset's box (payload 0 / 3 kg, friction −30 / +30 %, dead zone 0 /
+#: 12 counts; ``experiments/sweeps/robustness.toml``): the half of the 2³ factorial with the
+#: defining relation I = −ABC (resolution III: each factor's two levels twice, every pair of
+#: factors' four combinations once), the half that holds the heavy, low-friction, large-dead-zone
+#: vertex where the default set's verdict found its tail (README "The fair verdict").
+CORNERS: dict[str, Scenario] = {
+    "corner: 0 kg, friction -30 %, dead zone 0": (0.0, 0.7, 0.0, "nominal", False),
+    "corner: 3 kg, friction +30 %, dead zone 0": (3.0, 1.3, 0.0, "nominal", False),
+    "corner: 3 kg, friction -30 %, dead zone 12": (3.0, 0.7, 12.0, "nominal", False),
+    "corner: 0 kg, friction +30 %, dead zone 12": (0.0, 1.3, 12.0, "nominal", False),
+}
+#: The tuning sets ``tune coupled --scenarios`` names: ``default`` (:data:`SCENARIOS`, one factor
+#: at a time) and ``corners`` (:data:`SCENARIOS` and :data:`CORNERS`).
+SCENARIO_SETS: dict[str, dict[str, Scenario]] = {
+    "default": SCENARIOS,
+    "corners": SCENARIOS | CORNERS,
+}
 #: Held-out twins, none of them in the tuning set (five inside its ranges, two outside).
 HELD_OUT: dict[str, Scenario] = {
     "2.25 kg, friction +15 %, dead zone 8": (2.25, 1.15, 8.0, "nominal", False),
@@ -678,6 +695,17 @@ class CoupledBudget:
     seed: int = 2025
     leaders: str = "elitist"
     extra: dict[str, Any] = field(default_factory=dict)
+    scenarios: str = "default"
+
+    @property
+    def twins(self) -> dict[str, Scenario]:
+        """The tuning set it scores on (:data:`SCENARIO_SETS`)."""
+        try:
+            return SCENARIO_SETS[self.scenarios]
+        except KeyError:
+            raise ValueError(
+                f"unknown scenario set {self.scenarios!r}; valid: {list(SCENARIO_SETS)}"
+            ) from None
 
 
 def _gwo(
@@ -694,7 +722,7 @@ def _gwo(
 ) -> dict[str, Any]:
     scorer = CoupledScorer(
         kind,
-        SCENARIOS,
+        budget.twins,
         n_agents=budget.agents,
         Ts=Ts,
         nthread=nthread,
@@ -829,8 +857,9 @@ def tuned_data(
                     strict=True,
                 )
             )
-            for k, v in SCENARIOS.items()
+            for k, v in budget.twins.items()
         },
+        "scenario_set": budget.scenarios,
         "cost": "worst case over the scenarios of the larger joint RMSE, second ellipse lap",
         # the compensations below are for this twin; a controller on another twin scales them
         # by its dead zone and Coulomb friction over these (controllers.compensation)
@@ -922,6 +951,7 @@ def _run_gwo_jobs(
             progress and workers == 1,
             belief,
             warm.get(n),
+            budget.scenarios,
         )
         for n, s in todo
     ]
@@ -954,14 +984,16 @@ def _selected_per_design(
 
 
 def _gwo_job(
-    job: tuple[str, int, int, int, str, float, int, bool, str, dict[str, Any] | None],
+    job: tuple[str, int, int, int, str, float, int, bool, str, dict[str, Any] | None, str],
 ) -> dict[str, Any]:
     """One GWO run of a design (a process-pool task): ``(design, seed, iterations, agents,
-    leaders, Ts, nthread, progress, belief, warm)``; ``warm`` the warm start of a design that
-    has one (:func:`warm_start`), else None."""
-    name, seed, iterations, agents, leaders, Ts, nthread, progress, belief, warm = job
+    leaders, Ts, nthread, progress, belief, warm, scenarios)``; ``warm`` the warm start of a
+    design that has one (:func:`warm_start`), else None; ``scenarios`` the tuning set's name."""
+    name, seed, iterations, agents, leaders, Ts, nthread, progress, belief, warm, sset = job
     d = DESIGNS[name]
-    budget = CoupledBudget(iterations=iterations, agents=agents, seed=seed, leaders=leaders)
+    budget = CoupledBudget(
+        iterations=iterations, agents=agents, seed=seed, leaders=leaders, scenarios=sset
+    )
     init = None if warm is None else warm_pack(np.asarray(warm["x"]), d.space, agents, seed)
     res = _gwo(
         d.kind, d.space, budget, Ts, progress, nthread, TSModel.article(), d.ff_state, belief, init
@@ -1054,6 +1086,7 @@ def _run_key(
         }
         | ({} if belief == "truth" else {"belief": belief})
         | ({} if warm is None else {"warm_start": {k: warm[k] for k in ("design", "seed", "x")}})
+        | ({} if budget.scenarios == "default" else {"scenarios": budget.scenarios})
     )
 
 
@@ -1155,6 +1188,12 @@ def tune_coupled(
     budget = CoupledBudget() if budget is None else budget
     seeds = (budget.seed,) if seeds is None else tuple(int(s) for s in seeds)
     _check_tuning(designs, seeds, belief, ship)
+    budget.twins  # noqa: B018 - an unknown scenario set is refused here, before any tuning
+    if ship and budget.scenarios != "default":
+        raise ValueError(
+            f"a tuning on the {budget.scenarios!r} scenario set is compared, not shipped (the "
+            "shipped gains are tuned on the default set)"
+        )
     run_dir = None if out is None else Path(out) / "runs"
     later = tuple(n for n in designs if DESIGNS[n].warm_from is not None)
     first = tuple(n for n in designs if n not in later)
@@ -1277,10 +1316,9 @@ def budget_markdown(
         if (w := v["best"].get("warm_start")) is not None
     ]
     return "\n".join(rows) + (
-        f"\n\nLeader rule {budget.leaders}; cost = worst case over the {len(SCENARIOS)} scenario "
-        "twins of the larger joint RMSE over the second ellipse lap."
-        + "".join(f" {w}." for w in warm)
-        + "\n"
+        f"\n\nLeader rule {budget.leaders}; cost = worst case over the {len(budget.twins)} "
+        f"scenario twins ({budget.scenarios} set) of the larger joint RMSE over the second "
+        "ellipse lap." + "".join(f" {w}." for w in warm) + "\n"
     )
 
 
