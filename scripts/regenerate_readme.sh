@@ -64,6 +64,10 @@ if step faults_patient; then
   mkdir -p docs/fault_campaign_patient_full && cp reports/faults_patient_full/faults.md docs/fault_campaign_patient_full/
   $R faults --out reports/faults_patient_full_cause --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --reaction cause
   mkdir -p docs/fault_campaign_patient_full_cause && cp reports/faults_patient_full_cause/faults.md docs/fault_campaign_patient_full_cause/
+  # the same with the supervisor's own encoder (docs/hazards_own_encoder.md: its hazard table under its header)
+  $R faults --out reports/faults_patient_full_cause_own --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --reaction cause --own-encoder 16384
+  mkdir -p docs/fault_campaign_patient_full_cause_own && cp reports/faults_patient_full_cause_own/faults.md docs/fault_campaign_patient_full_cause_own/
+  .venv/bin/python -m experiments.hazards reports/faults_patient_full_cause_own > reports/hazards_own.md
   # docs/hazards.md: the hazard table of the cause-aware single-instant campaign (pasted there under its header)
   $R faults --out reports/faults_cause --controller pid --n 1 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --reaction cause
   .venv/bin/python -m experiments.hazards reports/faults_cause > reports/hazards_table.md
