@@ -21,11 +21,18 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from experiments.assemble import assemble
 from experiments.reports import markdown_table
 from experiments.running import run_spec
+from experiments.scoring import drive
 from experiments.spec import RunSpec
+from experiments.tuning.coupled import DESIGNS as TUNED_DESIGNS
+from experiments.verdict_runs import controller_builder
 from twin.config import TwinConfig
 from twin.constants import ARTICLE_TS_ASSUMED_S
+from twin.errors import ConfigError
 from twin.record import atomic_write_text
 
 __all__ = ["DESIGNS", "effort_markdown", "effort_rows", "effort_rows_selected"]
@@ -55,14 +62,6 @@ def effort_rows(
 def effort_rows_selected(verdict: Path, *, payload: float = 1.5) -> dict[str, dict[str, Any]]:
     """``{design (seed): metrics}`` of the main job (second lap) for each gain set the
     ``tune verdict`` folder ``verdict`` selected (its ``seeds.json``), at the runs' period."""
-    import numpy as np
-
-    from experiments.assemble import assemble
-    from experiments.scoring import drive
-    from experiments.tuning.coupled import DESIGNS as TUNED_DESIGNS
-    from experiments.verdict_runs import controller_builder
-    from twin.errors import ConfigError
-
     try:
         seeds = json.loads((Path(verdict) / "seeds.json").read_text(encoding="utf-8"))
         selected = dict(seeds["selected"])
