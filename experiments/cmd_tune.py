@@ -365,10 +365,11 @@ def _add_coupled(sub: argparse._SubParsersAction) -> None:
     )
     q.add_argument(
         "--scenarios",
-        choices=("default", "corners"),
+        choices=("default", "corners", "box"),
         default="default",
-        help="the tuning twins: default (11, one factor at a time) or corners (the same and "
-        "four vertices of the robustness box: a half factorial of payload, friction, dead zone)",
+        help="the tuning twins: default (11, one factor at a time), corners (the same and four "
+        "vertices of the robustness box: a half factorial of payload, friction, dead zone) or "
+        "box (the same and all eight vertices)",
     )
     q.add_argument(
         "--warm-from",

@@ -438,6 +438,11 @@ def test_corner_twins_are_a_half_factorial_of_the_robustness_box() -> None:
         assert sorted((r[i], r[j]) for r in signs) == [(-1, -1), (-1, 1), (1, -1), (1, 1)]
     assert [1, -1, 1] in signs  # heavy, low friction, large dead zone
     assert SCENARIO_SETS["corners"] == SCENARIOS | CORNERS
+    from experiments.tuning.coupled import VERTICES
+
+    full = {(v[0], v[1], v[2]) for v in VERTICES.values()}
+    assert full == set(itertools.product((0.0, 3.0), (0.7, 1.3), (0.0, 12.0)))
+    assert set(CORNERS) < set(VERTICES) and SCENARIO_SETS["box"] == SCENARIOS | VERTICES
     assert not set(HELD_OUT) & set(SCENARIO_SETS["corners"])
 
 

@@ -124,22 +124,36 @@ SCENARIOS: dict[str, Scenario] = {
     "calibrated twin (article preset), 3 kg": (3.0, 1.0, None, "article", False),
     "counterweight balanced, 1.5 kg": (1.5, 1.0, 6.0, "nominal", True),
 }
-#: Vertices of the robustness preset's box (payload 0 / 3 kg, friction −30 / +30 %, dead zone 0 /
-#: 12 counts; ``experiments/sweeps/robustness.toml``): the half of the 2³ factorial with the
-#: defining relation I = −ABC (resolution III: each factor's two levels twice, every pair of
-#: factors' four combinations once), the half that holds the heavy, low-friction, large-dead-zone
-#: vertex where the default set's verdict found its tail (README "The fair verdict").
+#: The eight vertices of the robustness preset's box (payload 0 / 3 kg, friction −30 / +30 %, dead
+#: zone 0 / 12 counts; ``experiments/sweeps/robustness.toml``), the full 2³ factorial.
+VERTICES: dict[str, Scenario] = {
+    f"corner: {m:g} kg, friction {'-30' if f < 1 else '+30'} %, dead zone {dz:g}": (
+        m,
+        f,
+        dz,
+        "nominal",
+        False,
+    )
+    for m in (0.0, 3.0)
+    for f in (0.7, 1.3)
+    for dz in (0.0, 12.0)
+}
+#: The half of :data:`VERTICES` with the defining relation I = −ABC (resolution III: each
+#: factor's two levels twice, every pair of factors' four combinations once), the half that holds
+#: the heavy, low-friction, large-dead-zone vertex where the default set's verdict found its tail
+#: (README "The fair verdict").
 CORNERS: dict[str, Scenario] = {
-    "corner: 0 kg, friction -30 %, dead zone 0": (0.0, 0.7, 0.0, "nominal", False),
-    "corner: 3 kg, friction +30 %, dead zone 0": (3.0, 1.3, 0.0, "nominal", False),
-    "corner: 3 kg, friction -30 %, dead zone 12": (3.0, 0.7, 12.0, "nominal", False),
-    "corner: 0 kg, friction +30 %, dead zone 12": (0.0, 1.3, 12.0, "nominal", False),
+    k: v
+    for k, v in VERTICES.items()
+    if (1 if v[0] > 0 else -1) * (1 if v[1] > 1 else -1) * (1 if v[2] > 0 else -1) == -1
 }
 #: The tuning sets ``tune coupled --scenarios`` names: ``default`` (:data:`SCENARIOS`, one factor
-#: at a time) and ``corners`` (:data:`SCENARIOS` and :data:`CORNERS`).
+#: at a time), ``corners`` (:data:`SCENARIOS` and :data:`CORNERS`) and ``box`` (:data:`SCENARIOS`
+#: and all :data:`VERTICES`).
 SCENARIO_SETS: dict[str, dict[str, Scenario]] = {
     "default": SCENARIOS,
     "corners": SCENARIOS | CORNERS,
+    "box": SCENARIOS | VERTICES,
 }
 #: Held-out twins, none of them in the tuning set (five inside its ranges, two outside).
 HELD_OUT: dict[str, Scenario] = {
