@@ -457,3 +457,27 @@ def test_a_scenario_set_is_keyed_refused_when_unknown_and_not_shipped() -> None:
         tune_coupled(None, designs=("pid",), budget=CoupledBudget(scenarios="edges"))
     with pytest.raises(ValueError, match="compared, not shipped"):
         tune_coupled(None, designs=("pid",), ship=True, budget=CoupledBudget(scenarios="corners"))
+
+
+def test_a_pdc_lmi_candidate_without_any_decay_rate_scores_inf_not_a_crash(monkeypatch) -> None:
+    """A candidate whose LMIs reach no decay rate (max_decay 0: seen in a not-told GWO run,
+    where it stopped the whole run) is infeasible: LMIInfeasible naming the joint, and in a
+    pack it scores +inf while the pack's other candidate is scored."""
+    import experiments.tuning.lmi_design as ld
+    from controllers.lmi_pdc import LMIInfeasible
+
+    real = ld._alpha_max
+
+    def amax(joint: str, z: float) -> float:
+        return 0.0 if z > 50 else real(joint, 10.0)
+
+    monkeypatch.setattr(ld, "_alpha_max", amax)
+    good = np.array([0.5, 10.0, 0.5, 10.0, 1.0, 1.0, 5.0, 6.0, 8.0])
+    bad = good.copy()
+    bad[3] = 80.0  # q12's integral box
+    with pytest.raises(LMIInfeasible, match="q12: no decay rate"):
+        ld.lmi_params(bad)
+    scen = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]}
+    scorer = CoupledScorer("pdc-lmi", scen, n_agents=2, Ts=TS, nthread=1, laps=1.25)
+    r = scorer.rmse(np.stack([good, bad]))
+    assert np.all(np.isfinite(r[0])) and np.all(np.isinf(r[1]))

@@ -58,7 +58,7 @@ from numpy.typing import NDArray
 
 from controllers.compensation import COMPENSATION_REFERENCE, compensation_factors
 from controllers.gwo import grey_wolf
-from controllers.lmi_pdc import LMI_FILE, ROBOT_TS_FILES
+from controllers.lmi_pdc import LMI_FILE, ROBOT_TS_FILES, LMIInfeasible
 from controllers.pid import PID
 from controllers.tracking_pdc import TrackingPDC
 from experiments.assemble import assemble, build_plant
@@ -145,7 +145,7 @@ VERTICES: dict[str, Scenario] = {
 CORNERS: dict[str, Scenario] = {
     k: v
     for k, v in VERTICES.items()
-    if (1 if v[0] > 0 else -1) * (1 if v[1] > 1 else -1) * (1 if v[2] > 0 else -1) == -1
+    if (1 if v[0] > 0 else -1) * (1 if v[1] > 1 else -1) * (1 if (v[2] or 0.0) > 0 else -1) == -1
 }
 #: The tuning sets ``tune coupled --scenarios`` names: ``default`` (:data:`SCENARIOS`, one factor
 #: at a time), ``corners`` (:data:`SCENARIOS` and :data:`CORNERS`) and ``box`` (:data:`SCENARIOS`
@@ -643,7 +643,7 @@ class CoupledScorer:
 
         try:
             rec = assemble(specs, plant=plant, controller=candidates).run()
-        except (SimulationError, FloatingPointError):
+        except (SimulationError, FloatingPointError, LMIInfeasible):  # LMIs: a pdc-lmi row
             if S == 1:
                 return np.full((1, n, 2), np.inf)
             return np.concatenate([self._rmse_sub(X[i : i + 1], group) for i in range(S)])

@@ -74,6 +74,10 @@ def lmi_params(x: NDArray[np.float64], models: list[TSModel] | None = None) -> d
     for i, (j, m) in enumerate(zip(JOINTS, ms, strict=True)):
         z = float(x[2 * i + 1])
         amax = _alpha_max(j, z) if models is None else max_decay(m, region="rules", z_ratio=z)
+        if amax <= 0.0:  # no decay rate at all: an infeasible candidate, scored as one
+            raise LMIInfeasible(
+                f"{j}: no decay rate > 0 satisfies the LMIs at z_ratio {z:g} (largest 0)"
+            )
         a = float(x[2 * i]) * amax
         d = _design_below(m, a, z)
         gains.append(d.K)
