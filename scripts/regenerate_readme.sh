@@ -114,5 +114,17 @@ fi
 if step verdict; then  # i26 item 4, README "The fair verdict": 5 GWO seeds per design (no --ship), MC, bootstrap (about 2 CPU-hours)
   $R tune coupled --Ts 0.025 --iterations 14 --agents 10 --seeds 2025 2026 2027 2028 2029 --designs pdc pdc-rules pid --out reports/fair5 --workers 2 --threads 1 --quiet
   $R tune verdict --runs reports/fair5 reports/fair_lmi --out reports/verdict --mc 1000 --workers 2
+  # tuned not told (README "Tuned the way it will run"), the warm-started per-rule search, pdc-lmi
+  T="--Ts 0.025 --iterations 14 --agents 10 --belief nominal --workers 2 --threads 1 --quiet"
+  $R tune coupled $T --seeds 2025 2026 2027 2028 2029 --designs pdc pid --out reports/fair5_nt
+  $R tune coupled $T --seeds 2025 2026 2027 2028 2029 --designs pdc-rules --out reports/fair5_nt_rules
+  $R tune coupled $T --seeds 2025 2026 2027 2028 2029 --designs pdc-rules-warm --warm-from reports/fair5_nt --out reports/fair5_nt_warm
+  $R tune coupled $T --seeds 2025 2026 2027 --designs pdc-lmi --out reports/fair_lmi_nt
+  $R tune coupled $T --seeds 2028 2029 --designs pdc-lmi --out reports/fair_lmi_nt2
+  $R tune verdict --runs reports/fair5_nt reports/fair5_nt_rules reports/fair5_nt_warm reports/fair_lmi_nt reports/fair_lmi_nt2 --out reports/verdict_nt5 --mc 1000 --beliefs "not told" self-calibrated --reuse reports/verdict_cal --workers 2
+  .venv/bin/python -m experiments.effort_table --verdict reports/verdict_nt5 --out reports/effort_nt5.md
+  # the tuning set with the box's corners
+  $R tune coupled $T --seeds 2025 2026 2027 2028 2029 --designs pid pdc-rules-warm --warm-from reports/fair5_nt --scenarios corners --out reports/fair_corners_nt
+  $R tune verdict --runs reports/fair_corners_nt --out reports/verdict_corners --mc 1000 --beliefs "not told" self-calibrated --reuse reports/verdict_cal --workers 2
 fi
 echo "regenerated: $STEPS"
