@@ -143,6 +143,25 @@ def _baselines(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_warm_source(args: argparse.Namespace, budget: Any, Ts: float) -> None:
+    """Refuse, before any tuning, a ``pdc-rules-warm`` whose source ``pdc`` runs are neither
+    tuned in this call nor found in ``--warm-from`` (same budget, Ts and belief)."""
+    from experiments.tuning.coupled import stored_source_runs, warm_start
+    from twin.errors import ConfigError
+
+    if "pdc-rules-warm" not in args.designs or "pdc" in args.designs:
+        return
+    where = "this call (no pdc in --designs, no --warm-from)"
+    try:
+        src = {}
+        if args.warm_from is not None:
+            where = f"--warm-from {args.warm_from}"
+            src = stored_source_runs(Path(args.warm_from), "pdc", budget, Ts, args.belief)
+        warm_start("pdc-rules-warm", src, where)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
 def _coupled(args: argparse.Namespace) -> int:
     from experiments.tuning.coupled import CoupledBudget, tune_coupled
     from twin.errors import ConfigError
@@ -193,21 +212,7 @@ def _coupled(args: argparse.Namespace) -> int:
                 "the folder's, not both"
             )
         command += f" --warm-from {args.warm_from}"
-    if "pdc-rules-warm" in args.designs and "pdc" not in args.designs:  # its source, up front
-        from experiments.tuning.coupled import stored_source_runs, warm_start
-
-        try:
-            src = (
-                {}
-                if args.warm_from is None
-                else stored_source_runs(Path(args.warm_from), "pdc", budget, Ts, args.belief)
-            )
-            where = "this call (no pdc in --designs, no --warm-from)"
-            if args.warm_from is not None:
-                where = f"--warm-from {args.warm_from}"
-            warm_start("pdc-rules-warm", src, where)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
+    _check_warm_source(args, budget, Ts)
     from experiments.store import writing
 
     with writing(args.outputs(args)):
@@ -328,6 +333,34 @@ def _add_article_campaigns(sub: argparse._SubParsersAction) -> None:
         q.set_defaults(func=func, outputs=_tune_outputs(name))
 
 
+def _add_coupled_search(q: argparse.ArgumentParser) -> None:
+    """``tune coupled``'s designs, tuning set and warm start."""
+    q.add_argument(
+        "--designs",
+        nargs="+",
+        choices=("pdc", "pdc-rules", "pid", "pdc-lmi", "pdc-rules-warm"),
+        default=["pdc", "pdc-rules", "pid"],
+        help="designs to tune: pdc (poles per joint), pdc-rules (poles per rule), pid (gains per "
+        "joint), pdc-lmi (LMI knobs on the robot's TS models), pdc-rules-warm (poles per rule, "
+        "the search started from the best pdc run: tune pdc in the same call or --warm-from)",
+    )
+    q.add_argument(
+        "--scenarios",
+        choices=("default", "corners", "box"),
+        default="default",
+        help="the tuning twins: default (11, one factor at a time), corners (the same and four "
+        "vertices of the robustness box: a half factorial of payload, friction, dead zone) or "
+        "box (the same and all eight vertices)",
+    )
+    q.add_argument(
+        "--warm-from",
+        default=None,
+        metavar="DIR",
+        help="a tune coupled folder whose runs/ hold the pdc runs (same budget, Ts and --belief) "
+        "pdc-rules-warm starts from (default: the pdc runs of this call)",
+    )
+
+
 def _add_coupled(sub: argparse._SubParsersAction) -> None:
     """``tune coupled``: one GWO budget for every design on batched coupled twins."""
     q = sub.add_parser(
@@ -354,30 +387,7 @@ def _add_coupled(sub: argparse._SubParsersAction) -> None:
         help="one GWO run per seed and design (every design the same runs); the run with the "
         "lowest tuning cost is shipped",
     )
-    q.add_argument(
-        "--designs",
-        nargs="+",
-        choices=("pdc", "pdc-rules", "pid", "pdc-lmi", "pdc-rules-warm"),
-        default=["pdc", "pdc-rules", "pid"],
-        help="designs to tune: pdc (poles per joint), pdc-rules (poles per rule), pid (gains per "
-        "joint), pdc-lmi (LMI knobs on the robot's TS models), pdc-rules-warm (poles per rule, "
-        "the search started from the best pdc run: tune pdc in the same call or --warm-from)",
-    )
-    q.add_argument(
-        "--scenarios",
-        choices=("default", "corners", "box"),
-        default="default",
-        help="the tuning twins: default (11, one factor at a time), corners (the same and four "
-        "vertices of the robustness box: a half factorial of payload, friction, dead zone) or "
-        "box (the same and all eight vertices)",
-    )
-    q.add_argument(
-        "--warm-from",
-        default=None,
-        metavar="DIR",
-        help="a tune coupled folder whose runs/ hold the pdc runs (same budget, Ts and --belief) "
-        "pdc-rules-warm starts from (default: the pdc runs of this call)",
-    )
+    _add_coupled_search(q)
     q.add_argument(
         "--leaders",
         choices=("elitist", "reference"),

@@ -1135,6 +1135,56 @@ def _check_tuning(
         )
 
 
+def _validate_selected(
+    per: dict[str, dict[str, Any]], Ts: float
+) -> tuple[dict[str, Any], dict[str, tuple[float, str]], dict[str, str], str]:
+    """Every selected candidate of ``per`` and the article's PDC on the nominal and held-out
+    twins: ``(validation, held-out worst per controller, label per design, winner)``."""
+    model = TSModel.article()
+    ref = EllipseReference()
+
+    def factory(d: Design, x: Any) -> Callable[[TwinConfig], Any]:
+        return lambda cfg: make_controller(
+            d.kind, np.asarray(x), Ts=Ts, reference=ref, model=model, ff_state=d.ff_state, twins=cfg
+        )
+
+    factories: dict[str, Any] = {
+        f"{v['design'].doc} ({name})": factory(v["design"], v["best"]["x"])
+        for name, v in per.items()
+    }
+    factories["article PDC (pdc-article)"] = "pdc-article"  # the registry's, via the assembly
+    twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
+        f"held-out: {k}": v for k, v in HELD_OUT.items()
+    }
+    validation = evaluate_controllers(factories, twins, Ts)
+    worst = {c: held_out_worst(v) for c, v in validation.items()}
+    label = {name: f"{v['design'].doc} ({name})" for name, v in per.items()}
+    winner = min(per, key=lambda n: worst[label[n]][0])
+    return validation, worst, label, winner
+
+
+def _warm_sources(
+    later: tuple[str, ...],
+    designs: tuple[str, ...],
+    warm_from: Path | None,
+    budget: CoupledBudget,
+    Ts: float,
+    belief: str,
+) -> dict[str, dict[int, dict[str, Any]]]:
+    """The source runs of each warm-started design of ``later`` whose source is not tuned in
+    this call (read from ``warm_from``), by design; a design without any is refused here,
+    before any tuning (:func:`warm_start`)."""
+    stored = {
+        n: stored_source_runs(Path(warm_from), str(DESIGNS[n].warm_from), budget, Ts, belief)
+        for n in later
+        if warm_from is not None and DESIGNS[n].warm_from not in designs
+    }
+    for n in later:
+        if DESIGNS[n].warm_from not in designs:
+            warm_start(n, stored.get(n, {}), f"--warm-from {warm_from}")  # or raises
+    return stored
+
+
 def tune_coupled(
     out: Path | None,
     *,
@@ -1211,14 +1261,7 @@ def tune_coupled(
     run_dir = None if out is None else Path(out) / "runs"
     later = tuple(n for n in designs if DESIGNS[n].warm_from is not None)
     first = tuple(n for n in designs if n not in later)
-    stored_sources = {  # read (and refused) before any tuning
-        n: stored_source_runs(Path(warm_from), str(DESIGNS[n].warm_from), budget, Ts, belief)
-        for n in later
-        if warm_from is not None and DESIGNS[n].warm_from not in designs
-    }
-    for n in later:
-        if DESIGNS[n].warm_from not in designs:
-            warm_start(n, stored_sources.get(n, {}), f"--warm-from {warm_from}")  # or raises
+    stored_sources = _warm_sources(later, designs, warm_from, budget, Ts, belief)
     stored = run_dir if resume else None
     results, todo = _stored_runs(first, seeds, budget, Ts, stored, belief)
 
@@ -1235,7 +1278,7 @@ def tune_coupled(
 
     _run_gwo_jobs(todo, budget, Ts, nthread, progress, workers, keep, belief)
     warm: dict[str, dict[str, Any] | None] = {}
-    for n in later:
+    for n in later:  # the sources: this call's runs, or the folder's
         src = str(DESIGNS[n].warm_from)
         if src in designs:
             warm[n] = warm_start(n, {s: results[(src, s)] for s in seeds}, "this call")
@@ -1244,31 +1287,12 @@ def tune_coupled(
     more, todo = _stored_runs(later, seeds, budget, Ts, stored, belief, warm)
     results |= more
     _run_gwo_jobs(todo, budget, Ts, nthread, progress, workers, keep, belief, warm)
-    model = TSModel.article()
-    ref = EllipseReference()
     per = _selected_per_design(designs, seeds, results, Ts, budget, command)
     if out is not None:  # the tuned parameters first: the validation below takes a while
         Path(out).mkdir(parents=True, exist_ok=True)
         for v in per.values():
             atomic_write_text(Path(out) / v["design"].file, json.dumps(v["data"], indent=2) + "\n")
-
-    def factory(d: Design, x: Any) -> Callable[[TwinConfig], Any]:
-        return lambda cfg: make_controller(
-            d.kind, np.asarray(x), Ts=Ts, reference=ref, model=model, ff_state=d.ff_state, twins=cfg
-        )
-
-    factories: dict[str, Any] = {
-        f"{v['design'].doc} ({name})": factory(v["design"], v["best"]["x"])
-        for name, v in per.items()
-    }
-    factories["article PDC (pdc-article)"] = "pdc-article"  # the registry's, via the assembly
-    twins = {"nominal (1.5 kg)": SCENARIOS["nominal (1.5 kg)"]} | {
-        f"held-out: {k}": v for k, v in HELD_OUT.items()
-    }
-    validation = evaluate_controllers(factories, twins, Ts)
-    worst = {c: held_out_worst(v) for c, v in validation.items()}
-    label = {name: f"{v['design'].doc} ({name})" for name, v in per.items()}
-    winner = min(per, key=lambda n: worst[label[n]][0])
+    validation, worst, label, winner = _validate_selected(per, Ts)
     md = (
         budget_markdown(per, budget, seeds)
         + "\n"
