@@ -126,5 +126,7 @@ if step verdict; then  # i26 item 4, README "The fair verdict": 5 GWO seeds per 
   # the tuning set with the box's corners
   $R tune coupled $T --seeds 2025 2026 2027 2028 2029 --designs pid pdc-rules-warm --warm-from reports/fair5_nt --scenarios corners --out reports/fair_corners_nt
   $R tune verdict --runs reports/fair_corners_nt --out reports/verdict_corners --mc 1000 --beliefs "not told" self-calibrated --reuse reports/verdict_cal --workers 2
+  $R tune coupled $T --seeds 2025 2026 2027 2028 2029 --designs pid pdc-rules-warm --warm-from reports/fair5_nt --scenarios box --out reports/fair_box_nt
+  $R tune verdict --runs reports/fair_box_nt --out reports/verdict_box --mc 1000 --beliefs "not told" self-calibrated --reuse reports/verdict_cal --workers 2
 fi
 echo "regenerated: $STEPS"
