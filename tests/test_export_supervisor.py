@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 
 import experiments.assemble as assemble
 from controllers.export import ExportError
@@ -110,6 +111,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "category0": {},
     "category1": {"stop_category": 1},
     "cause": {"reaction": "cause"},
+    # its own encoder (a 14-bit joint-side one): every check reads it, encoder_disagreement on
+    "own": {"reaction": "cause", "own_encoder_counts": 16384.0},
+    "own_category1": {"stop_category": 1, "own_encoder_counts": 16384.0},
 }
 #: (fault kind, variant): every kind the campaign injects under its default settings; the
 #: stops that decelerate (category 1) and the cause-aware reactions on the kinds that reach them
@@ -119,6 +123,13 @@ CASES = [(k, "category0") for k in FAULTS if k not in PATIENT_FAULTS] + [
     ("driver_stuck", "cause"),
     ("overrun", "cause"),
     *[(k, "cause") for k in PATIENT_FAULTS],
+    # with its own encoder: the controller's encoder faults (caught by the disagreement), a
+    # driver fault and a patient's event read on it, a category-1 stop braking on it
+    *[(k, "own") for k in ("encoder_frozen", "encoder_jump", "encoder_noise", "encoder_sign")],
+    ("driver_stuck", "own"),
+    ("patient_spasm", "own"),
+    ("overrun", "own_category1"),
+    ("encoder_sign", "own_category1"),
 ]
 
 
@@ -156,8 +167,17 @@ def test_c_supervisor_replays_python_trips(
     assert not diffs, f"{kind} ({variant}): {diffs[:5]}"
 
 
-@pytest.mark.parametrize("target", ["atmega2560", "cortex-m4f"])
-def test_pil_supervisor_replays_the_sil(target: str, tmp_path: Path, monkeypatch: Any) -> None:
+@pytest.mark.parametrize(
+    ("target", "variant", "kind"),
+    [
+        ("atmega2560", "category0", "driver_stuck"),
+        ("cortex-m4f", "category0", "driver_stuck"),
+        ("atmega2560", "own", "encoder_frozen"),  # its own encoder in the frame
+    ],
+)
+def test_pil_supervisor_replays_the_sil(
+    target: str, variant: str, kind: str, tmp_path: Path, monkeypatch: Any
+) -> None:
     """The firmware on the emulated target gives the host library's outputs call for call
     (bit for bit: the same float32 code) on a recorded fault run, with cycles per instant."""
     from controllers.export.pil_supervisor import PILSupervisor
@@ -168,8 +188,9 @@ def test_pil_supervisor_replays_the_sil(target: str, tmp_path: Path, monkeypatch
     except ExportError:
         pytest.skip(f"needs the {target} toolchain: {install_hint(TARGETS[target])}")
     d = tmp_path / target
-    export_supervisor(SupervisorConfig(), d, Ts=TS_RUN, measure=False, target=target)
-    _, sup = _run("driver_stuck", {}, monkeypatch)
+    cfg = SupervisorConfig.from_dict(VARIANTS[variant])
+    export_supervisor(cfg, d, Ts=TS_RUN, measure=False, target=target)
+    _, sup = _run(kind, VARIANTS[variant], monkeypatch)
     sil = replay(sup.events, SupervisorLibrary(d))
     pil = PILSupervisor(d)
     try:
@@ -510,10 +531,82 @@ def test_sanitizers_find_nothing_on_random_and_adversarial_instants(
     assert out["fault"] > 100 and out["trips"] > 100 and out["safe"] < 15000
 
 
-def test_an_export_with_the_supervisors_own_encoder_is_refused(tmp_path: Path) -> None:
-    """The C unit has no second encoder input: such a config is refused, nothing written."""
-    with pytest.raises(ExportError, match="own_encoder_counts"):
-        export_supervisor(
-            SupervisorConfig(own_encoder_counts=16384.0), tmp_path / "x", Ts=TS_RUN, measure=False
-        )
-    assert not (tmp_path / "x").exists()
+def test_the_own_encoder_cases_trip_on_the_disagreement(
+    exports: dict[str, SupervisorLibrary], monkeypatch: Any
+) -> None:
+    """The replayed own-encoder cases exercise the unit's second channel: a frozen and a
+    sign-flipped controller encoder trip ``encoder_disagreement`` (reason 13, the twin's code),
+    the C unit with it at the same instant (the replay's equality, above)."""
+    for kind in ("encoder_frozen", "encoder_sign"):
+        _, sup = _run(kind, VARIANTS["own"], monkeypatch)
+        last = [e for e in sup.events if e.kind == "instant"][-1]
+        c = replay(sup.events, exports["own"])[-1]
+        assert CHECKS[last.outputs["reason"] - 1] == "encoder_disagreement", kind
+        assert c["reason"] == CHECKS.index("encoder_disagreement") + 1
+        assert last.inputs["y_own"] is not None
+
+
+def test_disagreement_trips_after_persist_instants_of_a_gap_above(tmp_path: Path) -> None:
+    """encoder_disagreement_max = 0.01 rad, persist = 15 ms (3 instants of 5 ms): the
+    controller's encoder 0.0099 rad off its own holds for ever; 0.0101 rad trips at the third
+    instant of the gap (reason 13, category 0: the windings opened).  The gap is formed in
+    counts: 4096 counts per rev on the controller's encoder (1.534 mrad per count), 16384 on
+    its own (0.3835 mrad); the angles compared are count x rad per count."""
+    lib = _lib(tmp_path, own_encoder_counts=16384.0, persist=0.015)
+    res_own = 2 * math.pi / 16384.0
+    q = np.array([0.8, 0.6])
+    enc = np.rint(q / RES).astype(np.int32)
+    q_ctrl = enc * RES
+
+    def own_for(gap: float) -> NDArray[np.int32]:
+        # the own encoder's count whose angle is q_ctrl - gap on q1 (the nearest count)
+        own = np.rint(q_ctrl / res_own).astype(np.int32)
+        own[0] = np.int32(np.rint((q_ctrl[0] - gap) / res_own))
+        return own
+
+    small, big = own_for(0.0095), own_for(0.0104)
+    g_small = abs(q_ctrl[0] - small[0] * res_own)
+    g_big = abs(q_ctrl[0] - big[0] * res_own)
+    assert g_small < 0.01 < g_big  # the counts' gaps straddle the threshold
+    lib.init(0)
+    t = 0
+    for _ in range(10):
+        lib.command(t, True, np.zeros(NJ))
+        assert lib.instant(t, **_quiet(enc=enc, enc_own=small))["reason"] == 0, t
+        t += 5000
+    for n in range(1, 4):
+        lib.command(t, True, np.zeros(NJ))
+        out = lib.instant(t, **_quiet(enc=enc, enc_own=big))
+        if n < 3:
+            assert out["reason"] == 0, n
+        t += 5000
+    assert CHECKS[out["reason"] - 1] == "encoder_disagreement"
+    assert (out["state"], out["trip_us"]) == (SAFE, t - 5000)
+
+
+def test_an_own_encoder_unit_reads_only_its_own_for_the_checks(tmp_path: Path) -> None:
+    """With its own encoder the motion checks read it, not the controller's: a controller's
+    encoder that stands still while its own moves 0.2 rad from the reference trips
+    following_error (0.1 rad: reason 8) at once, before the disagreement's persistence (it
+    trips first in priority order anyway: following_error is check 8, the disagreement 13)."""
+    lib = _lib(tmp_path, own_encoder_counts=16384.0)
+    res_own = 2 * math.pi / 16384.0
+    q = np.array([0.8, 0.6])
+    lib.init(0)
+    lib.command(0, True, np.zeros(NJ))
+    far = np.rint((q + np.array([0.2, 0.0])) / res_own).astype(np.int32)
+    out = lib.instant(0, **_quiet(enc_own=far))
+    assert CHECKS[out["reason"] - 1] == "following_error"
+
+
+def test_own_encoder_inputs_must_match_the_unit(tmp_path: Path) -> None:
+    """A unit with its own encoder given none, or one without it given one: refused by name."""
+    from controllers.export.sil_supervisor import own_counts
+
+    with pytest.raises(ExportError, match="has own encoder"):
+        own_counts(None, 16384.0, NJ)
+    with pytest.raises(ExportError, match="has no own encoder"):
+        own_counts(np.zeros(NJ), 0.0, NJ)
+    assert np.array_equal(own_counts(None, 0.0, NJ), np.zeros(NJ, dtype=np.int32))
+    assert np.array_equal(own_counts(np.array([res := 2 * math.pi / 16384, -2 * res]), 16384, NJ),
+                          np.array([1, -2], dtype=np.int32))  # fmt: skip

@@ -24,7 +24,7 @@ from controllers.export.common import ExportError
 from controllers.export.pil import M4F_CPI, M4F_CPI_RANGE, QEMU_SHIFT, PILController
 from controllers.export.pil import read_pil_manifest as _read_pil_manifest
 from controllers.export.sil import read_manifest
-from controllers.export.sil_supervisor import CODES, instant_inputs
+from controllers.export.sil_supervisor import CODES, instant_inputs, own_counts
 from controllers.export.targets import require
 
 __all__ = ["PILSupervisor", "read_supervisor_pil_manifest"]
@@ -74,6 +74,7 @@ class PILSupervisor(PILController):
         self.n_joints = nj = len(self.joint_names)
         self.counts_per_rev = int(m["counts_per_rev"])
         self._res = 2.0 * np.pi / self.counts_per_rev
+        self.own_counts_per_rev = float(m["supervisor"].get("own_encoder_counts", 0))
         self._fixed = False
         self.reference = None
         self._reply = 1 + 4 * nj + 4 + len(CODES) + 2  # the firmware's 'T' frame
@@ -86,6 +87,11 @@ class PILSupervisor(PILController):
         self.faults = 0
         self.wall_s = 0.0
         self._preview = None
+
+    def own_counts(self, y: NDArray[np.float64] | None) -> NDArray[np.int32]:
+        """Its own encoder's counts of its angles (rad); zeros without one (as the host
+        library's :meth:`~controllers.export.sil_supervisor.SupervisorLibrary.own_counts`)."""
+        return own_counts(y, self.own_counts_per_rev, self.n_joints)
 
     def init(self, now: int) -> None:
         """``rehab_supervisor_init`` at timestamp ``now`` (us); the records restart."""
@@ -134,10 +140,11 @@ class PILSupervisor(PILController):
         q_ref: NDArray[np.float64],
         q_cmd: NDArray[np.float64],
         force: NDArray[np.float64] | None,
+        enc_own: NDArray[np.int32] | None = None,
     ) -> dict[str, Any]:
         """``rehab_supervisor_instant`` on the target (as the host library's)."""
         nj = self.n_joints
-        arrays = instant_inputs(nj, enc, current, bus, q_ref, q_cmd, force)
+        arrays = instant_inputs(nj, enc, current, bus, q_ref, q_cmd, force, enc_own)
         frame = (
             b"SV"
             + struct.pack("<I", now % 2**32)

@@ -46,15 +46,17 @@ void sv_command(void *s, uint32_t now, uint8_t beat, const float *u, float *u_ou
     rehab_supervisor_command((rehab_supervisor_state *)s, now, beat, u, u_out);
 }
 /* codes: state, reason, cause, drive, drive_changed, override, fault */
-void sv_instant(void *s, uint32_t now, const int32_t *enc, const float *cur, const float *bus,
-                const float *qref, const float *qcmd, const float *force, uint8_t force_valid,
-                float *u_out, uint8_t *codes, uint32_t *trip_us)
+void sv_instant(void *s, uint32_t now, const int32_t *enc, const int32_t *enc_own,
+                const float *cur, const float *bus, const float *qref, const float *qcmd,
+                const float *force, uint8_t force_valid, float *u_out, uint8_t *codes,
+                uint32_t *trip_us)
 {
     rehab_supervisor_inputs in;
     rehab_supervisor_output out;
     int j;
     for (j = 0; j < REHAB_SUPERVISOR_NJ; ++j) {
         in.enc[j] = enc[j];
+        in.enc_own[j] = enc_own[j];
         in.current[j] = cur[j];
         in.bus[j] = bus[j];
         in.q_ref[j] = qref[j];
@@ -107,6 +109,8 @@ class SupervisorLibrary:
             )
         self.n_joints = len(self.manifest["joint_names"])
         self.counts_per_rev = int(self.manifest["counts_per_rev"])
+        #: Its own encoder's counts per revolution (0: none, the unit reads the controller's)
+        self.own_counts_per_rev = float(self.manifest["supervisor"].get("own_encoder_counts", 0))
         self.library = build_library(self.directory, shim=_SHIM)
         lib = ctypes.CDLL(str(self.library))
         p, u8, u32 = ctypes.c_void_p, ctypes.c_uint8, ctypes.c_uint32
@@ -115,7 +119,7 @@ class SupervisorLibrary:
         lib.sv_faults.argtypes = [p]
         lib.sv_init.argtypes = [p, u32]
         lib.sv_command.argtypes = [p, u32, u8, p, p]
-        lib.sv_instant.argtypes = [p, u32, p, p, p, p, p, p, u8, p, p, p]
+        lib.sv_instant.argtypes = [p, u32, p, p, p, p, p, p, p, u8, p, p, p]
         if lib.sv_n_joints() != self.n_joints:
             raise ExportError("sil: the library's joint count differs from the manifest's")
         self._lib = lib
@@ -134,9 +138,11 @@ class SupervisorLibrary:
     def counts(self, y: NDArray[np.float64]) -> NDArray[np.int32]:
         """Encoder counts of measured angles (rad); not finite or beyond int32: INT32_MAX (the
         unit refuses it with its encoder fault)."""
-        c = np.rint(np.asarray(y, dtype=float) / (2.0 * np.pi / self.counts_per_rev))
-        big = float(np.iinfo(np.int32).max)
-        return np.where(np.isfinite(c) & (np.abs(c) <= big), c, big).astype(np.int32)
+        return to_counts(y, self.counts_per_rev)
+
+    def own_counts(self, y: NDArray[np.float64] | None) -> NDArray[np.int32]:
+        """Its own encoder's counts of its angles (rad); zeros without one (``y`` None)."""
+        return own_counts(y, self.own_counts_per_rev, self.n_joints)
 
     def command(self, now: int, beat: bool, u: NDArray[np.float64]) -> NDArray[np.float32]:
         """``rehab_supervisor_command``: the command let through (counts)."""
@@ -161,10 +167,14 @@ class SupervisorLibrary:
         q_ref: NDArray[np.float64],
         q_cmd: NDArray[np.float64],
         force: NDArray[np.float64] | None,
+        enc_own: NDArray[np.int32] | None = None,
     ) -> dict[str, Any]:
-        """``rehab_supervisor_instant``: ``{"u", "trip_us", *CODES}``."""
+        """``rehab_supervisor_instant``: ``{"u", "trip_us", *CODES}`` (``enc_own``: its own
+        encoder's counts, zeros when None)."""
         nj = self.n_joints
-        e, cur, vb, qr, qc, fv = instant_inputs(nj, enc, current, bus, q_ref, q_cmd, force)
+        e, eo, cur, vb, qr, qc, fv = instant_inputs(
+            nj, enc, current, bus, q_ref, q_cmd, force, enc_own
+        )
         u = np.zeros(nj, dtype=np.float32)
         codes = np.zeros(len(CODES), dtype=np.uint8)
         trip = ctypes.c_uint32(0)
@@ -172,6 +182,7 @@ class SupervisorLibrary:
             ctypes.addressof(self._state),
             now % 2**32,
             e.ctypes.data,
+            eo.ctypes.data,
             cur.ctypes.data,
             vb.ctypes.data,
             qr.ctypes.data,
@@ -190,6 +201,37 @@ class SupervisorLibrary:
 
 #: One float32 input array of an instant.
 F32 = NDArray[np.float32]
+#: One int32 input array of an instant.
+I32 = NDArray[np.int32]
+
+
+def to_counts(y: ArrayLike, counts_per_rev: float) -> NDArray[np.int32]:
+    """Encoder counts of angles ``y`` (rad) at ``counts_per_rev``; not finite or beyond int32:
+    INT32_MAX (the unit refuses it with its encoder fault)."""
+    c = np.rint(np.asarray(y, dtype=float) / (2.0 * np.pi / counts_per_rev))
+    big = float(np.iinfo(np.int32).max)
+    return np.where(np.isfinite(c) & (np.abs(c) <= big), c, big).astype(np.int32)
+
+
+def own_counts(y: ArrayLike | None, counts_per_rev: float, n_joints: int) -> NDArray[np.int32]:
+    """The supervisor's own encoder's counts of its angles ``y`` (rad) at ``counts_per_rev``;
+    zeros when it has none (``y`` None; the unit then does not read them).
+
+    Raises
+    ------
+    ExportError
+        Angles of an own encoder for a unit exported without one, or the reverse.
+    """
+    if (y is None) != (counts_per_rev <= 0):
+        have = "has no" if counts_per_rev <= 0 else "has"
+        raise ExportError(
+            f"the supervisor unit {have} own encoder (own_encoder_counts = {counts_per_rev:g}) "
+            f"and was given {'no ' if y is None else ''}own-encoder angles; re-export it with the "
+            "run's supervisor settings"
+        )
+    if y is None:
+        return np.zeros(n_joints, dtype=np.int32)
+    return to_counts(y, counts_per_rev)
 
 
 def instant_inputs(
@@ -200,10 +242,12 @@ def instant_inputs(
     q_ref: ArrayLike,
     q_cmd: ArrayLike,
     force: ArrayLike | None,
-) -> tuple[NDArray[np.int32], F32, F32, F32, F32, F32]:
+    enc_own: ArrayLike | None = None,
+) -> tuple[I32, I32, F32, F32, F32, F32, F32]:
     """An instant's inputs as ``rehab_supervisor_instant`` takes them, host or target.
 
-    Returns contiguous little-endian arrays: the encoder counts (int32, one per joint), then
+    Returns contiguous little-endian arrays: the encoder counts and its own encoder's (int32,
+    one per joint; zeros without one), then
     current (A), bus voltage (V), reference and commanded angles (rad), one float32 per joint,
     and the grip force (N, two float32; zeros when the spec has no force sensor).
     """
@@ -213,8 +257,10 @@ def instant_inputs(
         return np.ascontiguousarray(np.asarray(a, dtype="<f4").reshape(n))
 
     e = np.ascontiguousarray(np.asarray(enc, dtype="<i4").reshape(nj))
+    own = np.zeros(nj) if enc_own is None else enc_own
+    eo = np.ascontiguousarray(np.asarray(own, dtype="<i4").reshape(nj))
     fv = f32(np.zeros(2) if force is None else force, 2)
-    return e, f32(current), f32(bus), f32(q_ref), f32(q_cmd), fv
+    return e, eo, f32(current), f32(bus), f32(q_ref), f32(q_cmd), fv
 
 
 @dataclass
@@ -282,7 +328,7 @@ class RecordingSupervisor(Supervisor):
         if self.nsim != 1:
             raise ExportError("the supervisor's recording runs one twin, not a batch")
         self.events: list[Event] = []
-        self._y: NDArray[np.float64] | None = None
+        self._sensed: NDArray[np.float64] | None = None
         read = self.current_sensing.read
 
         def reading(i: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -296,7 +342,7 @@ class RecordingSupervisor(Supervisor):
 
             def sensing(t: float, y: NDArray[np.float64]) -> NDArray[np.float64]:
                 out = sensor(t, y)
-                self._y = np.array(out, dtype=float).reshape(-1)
+                self._sensed = np.array(out, dtype=float).reshape(-1)
                 return out
 
             self._sensor_fn = sensing
@@ -329,7 +375,7 @@ class RecordingSupervisor(Supervisor):
         saved = self.sensor
         if saved is not None:
             self.sensor = self._sensor_fn
-        self._y = None
+        self._sensed = None
         try:
             changed_calls = [0]
             push = self.drive.push
@@ -345,7 +391,11 @@ class RecordingSupervisor(Supervisor):
                 self.drive.push = push  # type: ignore[method-assign]
         finally:
             self.sensor = saved
-        y = probe.reads["measure"].reshape(-1) if self._y is None else self._y
+        # the controller's encoder as the supervisor read it, and its own (what the checks read)
+        y = probe.reads["measure"].reshape(-1) if self._sensed is None else self._sensed
+        y_own = None
+        if self.own_encoder is not None and self._y is not None:
+            y_own = np.array(self._y, dtype=float).reshape(-1)
         q_path = np.asarray(self.loop.q_ref[k], dtype=float).reshape(-1)
         q_cmd = q_path if self.q_cmd is None else np.asarray(self.q_cmd).reshape(-1)
         force = probe.reads.get("force")
@@ -355,6 +405,7 @@ class RecordingSupervisor(Supervisor):
                 k * self.Ts + j * self.dt,
                 {
                     "y": y,
+                    "y_own": y_own,
                     "current": self._current,
                     "bus": probe.reads["bus"].reshape(-1),
                     "q_ref": q_path,
@@ -397,6 +448,7 @@ def replay(events: Sequence[Event], lib: Any) -> list[dict[str, Any]]:
                     q_ref=i["q_ref"],
                     q_cmd=i["q_cmd"],
                     force=i["force"],
+                    enc_own=lib.own_counts(i.get("y_own")),
                 )
             )
     return out
@@ -458,6 +510,10 @@ class CSupervisor(Supervisor):
         force = None
         if self.has_force and self._ab is not None:
             force = self._2d(plant.interaction_force_sensor())[0]
+        y_own = None
+        if self.own_encoder is not None:  # its own encoder, read as the Python supervisor does
+            q_true = plant.joint_state()[0]
+            y_own = (self.own_encoder.read(self._2d(q_true)) * self.enc_dir)[0]
         q_path = np.asarray(self.loop.q_ref[k], dtype=float)
         q_cmd = q_path if self.q_cmd is None else np.asarray(self.q_cmd).reshape(-1)
         out = self.lib.instant(
@@ -468,6 +524,7 @@ class CSupervisor(Supervisor):
             q_ref=q_path,
             q_cmd=q_cmd,
             force=force,
+            enc_own=self.lib.own_counts(y_own),
         )
         if out["reason"] and not self.reason[0]:
             self.trip_t[0] = t

@@ -12,10 +12,12 @@ Two entry points, as a firmware runs a supervisor:
   controller's command arrives (the heartbeat, the command it lets through);
 * ``rehab_supervisor_instant(s, now_us, in, out)`` at every one of its own instants (its
   period), with its own signals (encoder counts, its current sensing, the bus voltage, the
-  references, the grip's force sensor): the checks of :data:`twin.supervisor.CHECKS` (but
-  ``encoder_disagreement``, :data:`C_CHECKS`) in their
-  priority order, the escalation set, stop categories 0 / 1, ``reaction = "cause"``
-  (:mod:`twin.supervision.cause`), the I²t integral, the heartbeat counter.
+  references, the grip's force sensor, and its own encoder's counts when it has one): the checks
+  of :data:`twin.supervisor.CHECKS` in their priority order (``encoder_disagreement`` only with
+  its own encoder, ``own_encoder_counts`` > 0: then every check reads that encoder and the
+  controller's is compared with it, as in the twin), the escalation set, stop categories 0 / 1,
+  ``reaction = "cause"`` (:mod:`twin.supervision.cause`), the I²t integral, the heartbeat
+  counter.
 
 The settings are compile-time constants of the source (the firmware's settings are fixed when it
 is flashed; a changed setting is a re-export, its SHA-256 in the manifest).  Times are a
@@ -58,10 +60,19 @@ __all__ = ["PREFIX", "SUPERVISOR_KIND", "export_supervisor", "supervisor_constan
 PREFIX = "rehab_supervisor"
 #: The manifest's ``kind`` of a supervisor export.
 SUPERVISOR_KIND = "supervisor"
-#: The checks the C unit implements, in their priority order (their reason codes are the twin's):
-#: every check but ``encoder_disagreement``, which needs the supervisor's own encoder (an export
-#: of a config with one is refused).
+#: The checks the C unit implements without its own encoder, in their priority order (their
+#: reason codes are the twin's): every check but ``encoder_disagreement``, the last of
+#: :data:`twin.supervisor.CHECKS`, which needs a second encoder (:func:`unit_checks`).
 C_CHECKS: tuple[str, ...] = tuple(c for c in CHECKS if c != "encoder_disagreement")
+
+
+def unit_checks(config: SupervisorConfig) -> tuple[str, ...]:
+    """The checks a unit of these settings implements: :data:`C_CHECKS`, and
+    ``encoder_disagreement`` with the supervisor's own encoder (its reason code, the last, is the
+    twin's)."""
+    return CHECKS if config.own_encoder_counts > 0 else C_CHECKS
+
+
 #: The reason code of a refused input: beyond every check of :data:`twin.supervisor.CHECKS` (also
 #: the ones the C unit lacks), so that no code of the unit reads as another check.
 REASON_INPUT = len(CHECKS) + 1
@@ -146,6 +157,7 @@ def supervisor_constants(
         (names.index(j), float(a), float(b)) for j, (a, b) in c.joint_range.items() if j in names
     ]
     has_handle = "q1" in names and "q12" in names
+    own = float(c.own_encoder_counts)
     return {
         "NJ": len(names),
         "W": W,
@@ -159,6 +171,9 @@ def supervisor_constants(
         "VGAIN_INV": 1.0 / (pm - dz),
         "DRV_DIR": drv_dir,
         "RAD_PER_COUNT": [d * 2.0 * math.pi / cpr for d in enc_dir],
+        "OWN_ENCODER": int(own > 0),
+        "OWN_RAD_PER_COUNT": [d * 2.0 * math.pi / own for d in enc_dir] if own > 0 else [],
+        "DISAGREE_MAX": c.encoder_disagreement_max,
         "R_OHM": float(calibration.motor.resistance),
         "R_INV": 1.0 / float(calibration.motor.resistance),
         "KN": float(calibration.motor.output_constant),
@@ -205,11 +220,14 @@ def supervisor_constants(
 #: Integer constants (``#define N``), the rest are float32 (``#define N (x.f)``) or tables.
 _INTS = ("PERIOD_US", "TS_US", "DECEL_US", "WATCHDOG_US", "FROZEN_US", "YIELD_US")
 _PP = ("SAFE_MODE", "STOP_CATEGORY", "REACTION_CAUSE", "HAS_HANDLE", "JA", "JB", "N_PERSIST")
-_SKIP = ("NJ", "W", "NF", "HB", "PERIOD_US", "TS_US", "DRV_DIR", "RAD_PER_COUNT", "JOINT_RANGE")
+_SKIP = (
+    "NJ", "W", "NF", "HB", "PERIOD_US", "TS_US", "DRV_DIR", "RAD_PER_COUNT", "JOINT_RANGE",
+    "OWN_ENCODER", "OWN_RAD_PER_COUNT",
+)  # fmt: skip
 
 
-def _tables(k: Mapping[str, Any]) -> str:
-    """The constants block of the source."""
+def _tables(k: Mapping[str, Any], checks: Sequence[str]) -> str:
+    """The constants block of the source (``checks``: the unit's, :func:`unit_checks`)."""
     out = []
     for name, v in k.items():
         if name in _SKIP:
@@ -229,12 +247,21 @@ def _tables(k: Mapping[str, Any]) -> str:
             comment="rad per encoder count, the encoder's sign included",
         )
     )
+    if k["OWN_ENCODER"]:
+        out.append(
+            c_array(
+                "OWN_RAD_PER_COUNT",
+                "float",
+                k["OWN_RAD_PER_COUNT"],
+                comment="rad per count of its own encoder, the encoder's sign included",
+            )
+        )
     if k["REACTION_CAUSE"]:
         codes = {name: i + 1 for i, name in enumerate(CAUSES)}
-        of = [codes[CAUSE_BY_CHECK[c]] if c in CAUSE_BY_CHECK else 0 for c in C_CHECKS]
+        of = [codes[CAUSE_BY_CHECK[c]] if c in CAUSE_BY_CHECK else 0 for c in checks]
         out.append(c_array("CAUSE_OF", "uint8_t", of, comment="cause per check (0: by motion)"))
     elif k["STOP_CATEGORY"] == 1:
-        esc = [int(c in ESCALATING_CHECKS) for c in C_CHECKS]
+        esc = [int(c in ESCALATING_CHECKS) for c in checks]
         out.append(c_array("ESCALATE", "uint8_t", esc, comment="1: a category-1 stop escalates"))
     return "".join(out)
 
@@ -275,8 +302,9 @@ def supervisor_sources(
     k = supervisor_constants(
         config, Ts=Ts, calibration=calibration, joint_names=joint_names, nstep=nstep
     )
+    checks = unit_checks(config)
     reasons = "".join(
-        f"#define REHAB_SUPERVISOR_R_{name.upper()} {i + 1}u\n" for i, name in enumerate(C_CHECKS)
+        f"#define REHAB_SUPERVISOR_R_{name.upper()} {i + 1}u\n" for i, name in enumerate(checks)
     ).rstrip("\n")
     causes = "".join(
         f"#define REHAB_SUPERVISOR_C_{name.upper()} {i + 1}u\n" for i, name in enumerate(CAUSES)
@@ -294,10 +322,11 @@ def supervisor_sources(
         "W": str(k["W"]),
         "NF": str(k["NF"]),
         "HB": str(k["HB"]),
+        "OWN_ENCODER": str(k["OWN_ENCODER"]),
         "REASONS": reasons,
         "R_INPUT": f"{REASON_INPUT}u",
         "CAUSES": causes,
-        "TABLES": _tables(k),
+        "TABLES": _tables(k, checks),
         "JOINT_RANGE": _joint_range_code(k),
         "SETTINGS_LINE": (
             f"reaction {settings['reaction']}, stop_category {settings['stop_category']}, "
@@ -346,11 +375,6 @@ def export_supervisor(
     """
     if target not in TARGET_NAMES:
         raise ExportError(f"unknown target {target!r}; valid: {', '.join(TARGET_NAMES)}")
-    if config.own_encoder_counts > 0:
-        raise ExportError(
-            "supervisor.own_encoder_counts > 0: the C supervisor has no second encoder input "
-            "(export it with own_encoder_counts = 0)"
-        )
     if target != "host":
         require(target, pil=False)
     cal = calibration if calibration is not None else TwinConfig()
@@ -376,7 +400,7 @@ def export_supervisor(
         "counts_per_rev": int(cal.encoder.counts_per_rev),
         "supervisor": config.to_dict(),
         "constants": {n: v for n, v in k.items() if n != "JOINT_RANGE"},
-        "checks": [*CHECKS, "input"],  # the reason codes (encoder_disagreement: never here)
+        "checks": [*CHECKS, "input"],  # the reason codes (encoder_disagreement: own encoder only)
         "causes": list(CAUSES),
         "command": command or "rehabtwin export --supervisor",
         "host_measurement": measured,

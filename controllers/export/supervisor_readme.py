@@ -50,6 +50,24 @@ def _sizes(m: Mapping[str, Any]) -> list[str]:
     return out
 
 
+def _own_line(m: dict[str, Any]) -> str:
+    """The README's line on the second encoder input."""
+    own = float(m["supervisor"].get("own_encoder_counts", 0.0))
+    if own > 0:
+        return (
+            f"- `in.enc_own`: its own joint-side encoder's counts ({own:g} per revolution, the "
+            "same sign and zero as `in.enc`): every check reads it; `encoder_disagreement` "
+            "trips when the controller's encoder (`in.enc`) differs from it by more than "
+            f"{m['constants']['DISAGREE_MAX']:g} rad on a joint for the persistence "
+            "(REHAB_SUPERVISOR_OWN_ENCODER 1)."
+        )
+    return (
+        "- `in.enc_own`: not read (REHAB_SUPERVISOR_OWN_ENCODER 0: exported without its own "
+        "encoder, every check reads `in.enc`; `encoder_disagreement` never trips). Export with "
+        "`own_encoder_counts` > 0 for the second channel."
+    )
+
+
 def supervisor_readme(m: Mapping[str, Any]) -> str:
     """The export's README.md text."""
     k = m["constants"]
@@ -83,6 +101,7 @@ def supervisor_readme(m: Mapping[str, Any]) -> str:
         f"{m['counts_per_rev']} counts per output revolution); `in.current` A from the "
         "supervisor's own current sensing; `in.bus` V per bridge; `in.q_ref`, `in.q_cmd` rad; "
         "`in.force` N (the grip sensor, `force_valid = 1` when fitted).",
+        _own_line(m),
         "- `out.state` 0 armed, 1 stopping (category 1), 2 safe (latched; `out.drive` the "
         "circuits: 0 normal, 1 open, 2 shorted), 3 yielding (the patient's event); "
         "`out.override = 1`: `out.u` replaces the duty the driver holds now; "
@@ -96,8 +115,7 @@ def supervisor_readme(m: Mapping[str, Any]) -> str:
         "- Defined on every input: a count beyond +-2^24-1, a NaN / inf / out-of-range current, "
         "bus, reference or grip force, or a non-finite controller command, gives `out.fault` "
         f"bits and a latched category-0 stop with reason {len(m['checks'])} `input` (the windings "
-        "open, or shorted under reaction `cause`). (`encoder_disagreement` needs the "
-        "supervisor's own encoder, which this unit has no input for: it never trips it.)",
+        "open, or shorted under reaction `cause`).",
         "",
         "## Settings (compile-time constants)",
         "",
