@@ -282,11 +282,17 @@ def _preset() -> tuple[dict[str, Any], str]:
     return tomllib.loads(text), hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def preset_specs(n: int) -> list[RunSpec]:
+def preset_seed() -> int:
+    """The robustness preset's own Monte-Carlo seed (its draws are the verdict's)."""
+    return int(_preset()[0]["mc"]["seed"])
+
+
+def preset_specs(n: int, seed: int | None = None) -> list[RunSpec]:
     """The ``n`` draws of the robustness preset, NOT told (the sweep's cases of
     ``rehabtwin sweep --preset robustness --mc n``: its seed, draws, Ts, two laps), one spec per
     draw.  The draws depend on ``n`` (each parameter's column is drawn ``n`` long): a subset of
-    them is ``preset_specs(n)[:m]``, not ``preset_specs(m)``."""
+    them is ``preset_specs(n)[:m]``, not ``preset_specs(m)``.  ``seed``: another draw of the same
+    distribution (default the preset's own seed, the verdict's draws)."""
     data, _ = _preset()
     mc = data["mc"]
     if n < 1:
@@ -295,7 +301,7 @@ def preset_specs(n: int) -> list[RunSpec]:
         controllers=["pid"],
         plants=list(data.get("plants", ["coupled"])),
         mc=int(n),
-        seed=int(mc["seed"]),
+        seed=int(mc["seed"]) if seed is None else int(seed),
         draws=dict(mc["draw"]),
         Ts=float(data["Ts"]),
         duration=float(data.get("duration", DEFAULT_DURATION_S)),

@@ -126,7 +126,7 @@ def _drawn(spec: Any) -> list[float]:
     return [float(spec.twin[k.split(".")[0]][k.split(".")[1]]) for k in DRAWN]
 
 
-def _mc_file(folder: Path, design: str, belief: str) -> Path:
+def mc_file(folder: Path, design: str, belief: str) -> Path:
     hits = sorted((folder / "mc").glob(f"{design}_[0-9]*_{belief.replace(' ', '-')}.json"))
     if len(hits) != 1:
         names = sorted(p.name for p in (folder / "mc").glob("*.json"))
@@ -140,7 +140,7 @@ def _mc_file(folder: Path, design: str, belief: str) -> Path:
 def report(folder: Path, design: str, belief: str, split_hz: float = 1.0) -> str:
     """The Markdown of the module docstring for ``design`` under ``belief`` in the verdict
     folder ``folder``."""
-    doc = json.loads(_mc_file(folder, design, belief).read_text(encoding="utf-8"))
+    doc = json.loads(mc_file(folder, design, belief).read_text(encoding="utf-8"))
     key = doc["key"]
     r = np.max(np.asarray(doc["rmse"], dtype=float), axis=1)
     specs = preset_specs(int(key["of"]))[: int(key["n"])]

@@ -608,5 +608,7 @@ def test_own_encoder_inputs_must_match_the_unit(tmp_path: Path) -> None:
     with pytest.raises(ExportError, match="has no own encoder"):
         own_counts(np.zeros(NJ), 0.0, NJ)
     assert np.array_equal(own_counts(None, 0.0, NJ), np.zeros(NJ, dtype=np.int32))
-    assert np.array_equal(own_counts(np.array([res := 2 * math.pi / 16384, -2 * res]), 16384, NJ),
-                          np.array([1, -2], dtype=np.int32))  # fmt: skip
+    assert np.array_equal(
+        own_counts(np.array([res := 2 * math.pi / 16384, -2 * res]), 16384, NJ),
+        np.array([1, -2], dtype=np.int32),
+    )

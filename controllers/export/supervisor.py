@@ -221,9 +221,18 @@ def supervisor_constants(
 _INTS = ("PERIOD_US", "TS_US", "DECEL_US", "WATCHDOG_US", "FROZEN_US", "YIELD_US")
 _PP = ("SAFE_MODE", "STOP_CATEGORY", "REACTION_CAUSE", "HAS_HANDLE", "JA", "JB", "N_PERSIST")
 _SKIP = (
-    "NJ", "W", "NF", "HB", "PERIOD_US", "TS_US", "DRV_DIR", "RAD_PER_COUNT", "JOINT_RANGE",
-    "OWN_ENCODER", "OWN_RAD_PER_COUNT",
-)  # fmt: skip
+    "NJ",
+    "W",
+    "NF",
+    "HB",
+    "PERIOD_US",
+    "TS_US",
+    "DRV_DIR",
+    "RAD_PER_COUNT",
+    "JOINT_RANGE",
+    "OWN_ENCODER",
+    "OWN_RAD_PER_COUNT",
+)
 
 
 def _tables(k: Mapping[str, Any], checks: Sequence[str]) -> str:

@@ -50,7 +50,7 @@ def _sizes(m: Mapping[str, Any]) -> list[str]:
     return out
 
 
-def _own_line(m: dict[str, Any]) -> str:
+def _own_line(m: Mapping[str, Any]) -> str:
     """The README's line on the second encoder input."""
     own = float(m["supervisor"].get("own_encoder_counts", 0.0))
     if own > 0:
