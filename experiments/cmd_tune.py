@@ -144,20 +144,15 @@ def _baselines(args: argparse.Namespace) -> int:
 
 
 def _check_warm_source(args: argparse.Namespace, budget: Any, Ts: float) -> None:
-    """Refuse, before any tuning, a ``pdc-rules-warm`` whose source ``pdc`` runs are neither
-    tuned in this call nor found in ``--warm-from`` (same budget, Ts and belief)."""
-    from experiments.tuning.coupled import stored_source_runs, warm_start
+    """Refuse, before anything is written, a warm-started design (``pdc-rules-warm``) whose
+    source runs are neither tuned in this call nor found in ``--warm-from`` (same budget, Ts
+    and belief): the check :func:`~experiments.tuning.coupled.tune_coupled` makes itself."""
+    from experiments.tuning.coupled import warm_sources
     from twin.errors import ConfigError
 
-    if "pdc-rules-warm" not in args.designs or "pdc" in args.designs:
-        return
-    where = "this call (no pdc in --designs, no --warm-from)"
+    warm_from = None if args.warm_from is None else Path(args.warm_from)
     try:
-        src = {}
-        if args.warm_from is not None:
-            where = f"--warm-from {args.warm_from}"
-            src = stored_source_runs(Path(args.warm_from), "pdc", budget, Ts, args.belief)
-        warm_start("pdc-rules-warm", src, where)
+        warm_sources(tuple(args.designs), warm_from, budget, Ts, args.belief)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -410,7 +412,6 @@ def test_corner_twins_are_a_half_factorial_of_the_robustness_box() -> None:
     half of the 2³ design with I = −ABC (every pair of factors' four level pairs once)."""
     import itertools
     import tomllib
-    from pathlib import Path
 
     from experiments.tuning.coupled import CORNERS, SCENARIO_SETS
 
@@ -481,3 +482,24 @@ def test_a_pdc_lmi_candidate_without_any_decay_rate_scores_inf_not_a_crash(monke
     scorer = CoupledScorer("pdc-lmi", scen, n_agents=2, Ts=TS, nthread=1, laps=1.25)
     r = scorer.rmse(np.stack([good, bad]))
     assert np.all(np.isfinite(r[0])) and np.all(np.isinf(r[1]))
+
+
+def test_cli_refuses_a_warm_start_without_a_source_before_writing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``tune coupled --designs pdc-rules-warm`` with no pdc in the call and no --warm-from, or a
+    --warm-from folder with no pdc run of this budget: one line naming it, exit 2, no folder."""
+    from experiments.cli import main
+
+    out = tmp_path / "t"
+    base = ["tune", "coupled", "--designs", "pdc-rules-warm", "--out", str(out)]
+    assert main([*base, "--iterations", "1", "--agents", "3"]) == 2
+    err = capsys.readouterr().err
+    assert "this call (its source not in --designs, no --warm-from)" in err
+    (tmp_path / "empty").mkdir()
+    assert (
+        main([*base, "--iterations", "1", "--agents", "3", "--warm-from", str(tmp_path / "empty")])
+        == 2
+    )
+    assert f"--warm-from {tmp_path / 'empty'}" in capsys.readouterr().err
+    assert not out.exists()

@@ -711,15 +711,18 @@ class CoupledBudget:
     extra: dict[str, Any] = field(default_factory=dict)
     scenarios: str = "default"
 
+    def validate(self) -> None:
+        """Refuse a scenario set :data:`SCENARIO_SETS` does not name (listing the valid ones)."""
+        if self.scenarios not in SCENARIO_SETS:
+            raise ValueError(
+                f"unknown scenario set {self.scenarios!r}; valid: {list(SCENARIO_SETS)}"
+            )
+
     @property
     def twins(self) -> dict[str, Scenario]:
         """The tuning set it scores on (:data:`SCENARIO_SETS`)."""
-        try:
-            return SCENARIO_SETS[self.scenarios]
-        except KeyError:
-            raise ValueError(
-                f"unknown scenario set {self.scenarios!r}; valid: {list(SCENARIO_SETS)}"
-            ) from None
+        self.validate()
+        return SCENARIO_SETS[self.scenarios]
 
 
 def _gwo(
@@ -1163,25 +1166,28 @@ def _validate_selected(
     return validation, worst, label, winner
 
 
-def _warm_sources(
-    later: tuple[str, ...],
+def warm_sources(
     designs: tuple[str, ...],
     warm_from: Path | None,
     budget: CoupledBudget,
     Ts: float,
     belief: str,
 ) -> dict[str, dict[int, dict[str, Any]]]:
-    """The source runs of each warm-started design of ``later`` whose source is not tuned in
+    """The source runs of each warm-started design of ``designs`` whose source is not tuned in
     this call (read from ``warm_from``), by design; a design without any is refused here,
-    before any tuning (:func:`warm_start`)."""
+    before any tuning (:func:`warm_start`; the CLI calls it before it writes anything)."""
+    later = tuple(n for n in designs if DESIGNS[n].warm_from is not None)
     stored = {
         n: stored_source_runs(Path(warm_from), str(DESIGNS[n].warm_from), budget, Ts, belief)
         for n in later
         if warm_from is not None and DESIGNS[n].warm_from not in designs
     }
+    where = "this call (its source not in --designs, no --warm-from)"
+    if warm_from is not None:
+        where = f"--warm-from {warm_from}"
     for n in later:
         if DESIGNS[n].warm_from not in designs:
-            warm_start(n, stored.get(n, {}), f"--warm-from {warm_from}")  # or raises
+            warm_start(n, stored.get(n, {}), where)  # or raises
     return stored
 
 
@@ -1252,7 +1258,7 @@ def tune_coupled(
     budget = CoupledBudget() if budget is None else budget
     seeds = (budget.seed,) if seeds is None else tuple(int(s) for s in seeds)
     _check_tuning(designs, seeds, belief, ship)
-    budget.twins  # noqa: B018 - an unknown scenario set is refused here, before any tuning
+    budget.validate()  # an unknown scenario set is refused here, before any tuning
     if ship and budget.scenarios != "default":
         raise ValueError(
             f"a tuning on the {budget.scenarios!r} scenario set is compared, not shipped (the "
@@ -1261,7 +1267,7 @@ def tune_coupled(
     run_dir = None if out is None else Path(out) / "runs"
     later = tuple(n for n in designs if DESIGNS[n].warm_from is not None)
     first = tuple(n for n in designs if n not in later)
-    stored_sources = _warm_sources(later, designs, warm_from, budget, Ts, belief)
+    stored_sources = warm_sources(designs, warm_from, budget, Ts, belief)
     stored = run_dir if resume else None
     results, todo = _stored_runs(first, seeds, budget, Ts, stored, belief)
 
