@@ -99,6 +99,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="give the supervisor its own joint-side encoder of COUNTS counts per revolution "
         "(supervisor.own_encoder_counts; default 0: it reads the controller's encoder)",
     )
+    p.add_argument(
+        "--runaway-persist",
+        type=float,
+        default=None,
+        metavar="S",
+        help="pwm_runaway's own persistence, s (supervisor.runaway_persist; default: persist, "
+        "15 ms; one supervisor period, 0.005, catches a stuck driver 10 ms sooner)",
+    )
     p.add_argument("--backend", default="batch", choices=("inline", "batch", "processes", "dask"))
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (dask backend)")
     p.add_argument(
@@ -371,6 +379,11 @@ def _main(args: argparse.Namespace) -> int:
             "stop0": args.stop0,
             "reaction": args.reaction,
             **({"own_encoder_counts": args.own_encoder} if args.own_encoder else {}),
+            **(
+                {"runaway_persist": args.runaway_persist}
+                if args.runaway_persist is not None
+                else {}
+            ),
         },
     )
     specs = campaign_specs(campaign)  # refuses bad input before anything is written

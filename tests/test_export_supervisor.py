@@ -612,3 +612,22 @@ def test_own_encoder_inputs_must_match_the_unit(tmp_path: Path) -> None:
         own_counts(np.array([res := 2 * math.pi / 16384, -2 * res]), 16384, NJ),
         np.array([1, -2], dtype=np.int32),
     )
+
+
+@pytest.mark.parametrize(("runaway_persist", "n"), [(None, 3), (0.005, 1), (0.01, 2)])
+def test_pwm_runaway_trips_after_its_own_persistence(
+    runaway_persist: float | None, n: int, tmp_path: Path
+) -> None:
+    """At rest with no command the runaway bound is runaway_margin (1.5 A): 3 A on q1 trips
+    pwm_runaway (reason 4) at the n-th instant, n = runaway_persist / 5 ms (None: persist,
+    15 ms, 3 instants); the back-EMF check is out of reach (emf_tol 1e3)."""
+    lib = _lib(tmp_path, runaway_persist=runaway_persist, emf_tol=1e3)
+    lib.init(0)
+    for k in range(1, 6):
+        lib.command((k - 1) * 5000, True, np.zeros(NJ))
+        out = lib.instant((k - 1) * 5000, **_quiet(current=np.array([3.0, 0.0])))
+        if k < n:
+            assert out["reason"] == 0, k
+        else:
+            assert (CHECKS[out["reason"] - 1], out["trip_us"]) == ("pwm_runaway", (n - 1) * 5000)
+            break

@@ -193,6 +193,7 @@ def test_cli_writes_the_csv_with_exactly_its_columns(tmp_path, capsys) -> None:
         (["--horizon", "-1"], "--horizon must be a positive number"),
         (["--set", "friction.coulomb=-1"], "friction.coulomb"),
         (["--own-encoder", "-1"], "supervisor.own_encoder_counts must be >= 0"),
+        (["--runaway-persist", "0"], "supervisor.runaway_persist must be > 0"),
     ],
 )
 def test_cli_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, argv, needle):

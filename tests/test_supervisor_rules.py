@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from twin.config import TwinConfig
+from twin.errors import ConfigError
 from twin.kinematics import forward
 from twin.plant import DRIVE_NORMAL, DRIVE_OPEN, DRIVE_SHORT
 from twin.supervisor import ARMED, CHECKS, SAFE, STOPPING, Supervisor, SupervisorConfig
@@ -361,6 +362,26 @@ def test_pwm_runaway_bound_and_persistence(u: float, w: float, side: float) -> N
     else:  # the persist time is 3 instants: the third consecutive one trips
         n_persist = round(DEFAULT.persist / TS)
         assert reason == "pwm_runaway" and close(t, T0 + (n_persist - 1) * TS)
+
+
+@pytest.mark.parametrize(("runaway_persist", "n"), [(None, 3), (0.005, 1), (0.01, 2), (0.02, 4)])
+def test_pwm_runaway_has_its_own_persistence(runaway_persist: float | None, n: int) -> None:
+    """runaway_persist (None: persist, 15 ms) in instants of 5 ms: the n-th consecutive instant
+    above the bound trips; the other persistent checks keep persist (here the back-EMF check is
+    out of reach)."""
+    settings = only(
+        runaway_margin=DEFAULT.runaway_margin, persist=0.015, runaway_persist=runaway_persist
+    )
+    high = _runaway_bound(0.0, 0.0) * 1.1
+    t, reason = run(settings, Script(i=after(T0, np.array([high, 0.0])))).trip()
+    assert reason == "pwm_runaway" and close(t, T0 + (n - 1) * TS)
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.005, float("nan"), "5 ms"])
+def test_runaway_persist_must_be_a_positive_time_or_none(bad: Any) -> None:
+    with pytest.raises(ConfigError, match=r"supervisor\.runaway_persist"):
+        SupervisorConfig.from_dict({"runaway_persist": bad})
+    assert SupervisorConfig.from_dict({"runaway_persist": None}).runaway_persist is None
 
 
 def test_pwm_runaway_counter_restarts_after_one_plausible_instant() -> None:

@@ -20,9 +20,9 @@ Checks (:data:`CHECKS`; on a trip the first failing one in this order is the rea
     more than ``frozen_current`` A.
 ``pwm_runaway``
     A measured current larger than the commanded PWM can drive at the measured speed,
-    ``|i| > (|V_cmd| + K N |w_enc|) / R + runaway_margin`` for ``persist`` s (``V_cmd`` the
-    terminal voltage the commanded PWM gives on the measured bus, from the calibration's
-    driver characteristic).
+    ``|i| > (|V_cmd| + K N |w_enc|) / R + runaway_margin`` for ``runaway_persist`` s
+    (default ``persist``; ``V_cmd`` the terminal voltage the commanded PWM gives on the
+    measured bus, from the calibration's driver characteristic).
 ``emf_plausibility``
     Encoder motion against the back-EMF: ``w_emf = (V_cmd - R i) / (K N)`` (the speed the
     winding's voltage balance implies) averaged over ``speed_window`` s differs from the
@@ -169,6 +169,9 @@ class SupervisorConfig:
     emf_tol: float = 1.5
     speed_window: float = 0.02
     persist: float = 0.015
+    #: ``pwm_runaway``'s own persistence (s; None: ``persist``): a stuck driver drives the
+    #: handle past the speed limit within about 20 ms, so its check may need fewer instants
+    runaway_persist: float | None = None
     current_max: float = 10.4
     current_offset: float = 0.05
     current_noise: float = 0.02
@@ -202,7 +205,8 @@ class SupervisorConfig:
         floats = [
             f.name
             for f in dataclasses.fields(self)
-            if f.name
+            if not (f.name == "runaway_persist" and self.runaway_persist is None)
+            and f.name
             not in (
                 "stop_category",
                 "stop0",
@@ -414,6 +418,8 @@ class Supervisor(TickStage):
         self.P = c.period
         self.W = max(1, round(c.speed_window / self.P))
         self.n_persist = max(1, round(c.persist / self.P))
+        runaway = c.persist if c.runaway_persist is None else c.runaway_persist
+        self.n_persist_runaway = max(1, round(runaway / self.P))
         n_filter = filter_instants(c.speed_filter, self.P)  # twin.supervision.commanded
         self.drive = drive_state_of(loop)
         self.state = np.zeros(self.nsim, dtype=np.int64)
@@ -499,6 +505,7 @@ class Supervisor(TickStage):
             },
             windows=(self.W, n_filter),
             n_persist=self.n_persist,
+            n_persist_runaway=self.n_persist_runaway,
             joints=(-1, -1) if self._ab is None else self._ab,
             has_force=self.has_force,
             per_joint=(self.enc_dir, self.drv_dir, jr[0], jr[1]),

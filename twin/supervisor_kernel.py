@@ -82,7 +82,7 @@ N_CHECKS = 13
     N_PAR,
 ) = range(29)
 # ``ipar``: windows (instants), joints of the coupled robot (-1: none), switches, the count
-(W, NM, HQ, N_PERSIST, JA, JB, HAS_FORCE, USE_CMD, COUNT, N_IPAR) = range(10)
+(W, NM, HQ, N_PERSIST, JA, JB, HAS_FORCE, USE_CMD, COUNT, N_PERSIST_RUNAWAY, N_IPAR) = range(11)
 # ``pj``: per joint
 (ENC_DIR, DRV_DIR, JR_LO, JR_HI, N_PJ) = range(5)
 # ``fj``: float state per twin and joint
@@ -283,7 +283,7 @@ def _check_drive(
     """Watchdog, supply, frozen encoder, PWM runaway, current, I2t of twin ``s``: ``trip`` and
     ``ratio`` columns 0 to 3, 5, 6."""
     qr, _, _, count = _rings(ipar, hist)
-    hq, n_persist, P = ipar[HQ], ipar[N_PERSIST], par[PERIOD]
+    hq, n_runaway, P = ipar[HQ], ipar[N_PERSIST_RUNAWAY], par[PERIOD]
     res, kn, nominal = par[RESISTANCE], par[KN], par[NOMINAL]
     watchdog_timeout, heartbeat_missed_max = par[WATCHDOG_TIMEOUT], par[HEARTBEAT_MISSED_MAX]
     supply_min, frozen_time = par[SUPPLY_MIN], par[FROZEN_TIME]
@@ -316,7 +316,7 @@ def _check_drive(
         # PWM runaway: more current than the command can drive
         bound = (abs(v_cmd[j]) + kn * abs(w_enc)) / res + runaway_margin
         ij[RUNAWAY_N, s, j] = ij[RUNAWAY_N, s, j] + 1 if ai > bound else 0
-        if ij[RUNAWAY_N, s, j] >= n_persist:
+        if ij[RUNAWAY_N, s, j] >= n_runaway:  # its own persistence (runaway_persist)
             trip[3] = True
         _reduce(ratio, 3, j, ai - bound + runaway_margin)
         # current, I2t (the integral held >= 0)
@@ -487,6 +487,8 @@ class KernelState:
         The speed window and the speed filter, in instants (>= 1).
     n_persist : int
         Instants a persistent check must fail in a row.
+    n_persist_runaway : int, optional
+        The same for ``pwm_runaway`` (default ``n_persist``).
     joints : (int, int)
         The columns of ``q1`` and ``q12`` (-1, -1: not the coupled robot).
     has_force : bool
@@ -506,6 +508,7 @@ class KernelState:
         *,
         windows: tuple[int, int],
         n_persist: int,
+        n_persist_runaway: int | None = None,
         joints: tuple[int, int],
         has_force: bool,
         per_joint: tuple[Any, Any, Any, Any],
@@ -524,6 +527,9 @@ class KernelState:
             int(n_persist),
             *joints,
             bool(has_force),
+        )
+        self.ipar[N_PERSIST_RUNAWAY] = int(
+            n_persist if n_persist_runaway is None else n_persist_runaway
         )
         self.pj = np.ascontiguousarray(np.array(per_joint, dtype=float).reshape(N_PJ, nj))
         self.hist = np.zeros((hq + w + 1 + nm + 1, nsim, nj))

@@ -190,6 +190,9 @@ def supervisor_constants(
         "RUNAWAY_MARGIN": c.runaway_margin,
         "EMF_TOL": c.emf_tol,
         "N_PERSIST": max(1, round(c.persist / P)),
+        "N_PERSIST_RUNAWAY": max(
+            1, round((c.persist if c.runaway_persist is None else c.runaway_persist) / P)
+        ),
         "CURRENT_MAX": c.current_max,
         "I2T_CURRENT_SQ": c.i2t_current**2,
         "I2T_BUDGET": c.i2t_budget,
@@ -219,7 +222,16 @@ def supervisor_constants(
 
 #: Integer constants (``#define N``), the rest are float32 (``#define N (x.f)``) or tables.
 _INTS = ("PERIOD_US", "TS_US", "DECEL_US", "WATCHDOG_US", "FROZEN_US", "YIELD_US")
-_PP = ("SAFE_MODE", "STOP_CATEGORY", "REACTION_CAUSE", "HAS_HANDLE", "JA", "JB", "N_PERSIST")
+_PP = (
+    "SAFE_MODE",
+    "STOP_CATEGORY",
+    "REACTION_CAUSE",
+    "HAS_HANDLE",
+    "JA",
+    "JB",
+    "N_PERSIST",
+    "N_PERSIST_RUNAWAY",
+)
 _SKIP = (
     "NJ",
     "W",
@@ -244,7 +256,8 @@ def _tables(k: Mapping[str, Any], checks: Sequence[str]) -> str:
         if name in _INTS:
             out.append(c_define(name, f"{int(v)}u"))
         elif name in _PP:
-            out.append(c_define(name, str(int(v)) + ("u" if name == "N_PERSIST" else "")))
+            unsigned = name in ("N_PERSIST", "N_PERSIST_RUNAWAY")
+            out.append(c_define(name, str(int(v)) + ("u" if unsigned else "")))
         else:
             out.append(c_scalar(name, float(v)))
     out.append(c_array("DRV_DIR", "float", k["DRV_DIR"], comment="motor mountings (+1 / -1)"))

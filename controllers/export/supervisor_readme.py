@@ -124,7 +124,8 @@ def supervisor_readme(m: Mapping[str, Any]) -> str:
         *_settings(m),
         "",
         f"Windows: the speed window {k['W']} instants, the speed filter {k['NF']} instants, the "
-        f"heartbeat counter {k['HB']} ticks, persistence {k['N_PERSIST']} instants.",
+        f"heartbeat counter {k['HB']} ticks, persistence {k['N_PERSIST']} instants "
+        f"(`pwm_runaway`: {k['N_PERSIST_RUNAWAY']}).",
         "",
         "## Sizes and static analysis",
         "",
