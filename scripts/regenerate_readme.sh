@@ -68,6 +68,10 @@ if step faults_patient; then
   $R faults --out reports/faults_patient_full_cause_own --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --reaction cause --own-encoder 16384
   mkdir -p docs/fault_campaign_patient_full_cause_own && cp reports/faults_patient_full_cause_own/faults.md docs/fault_campaign_patient_full_cause_own/
   .venv/bin/python -m experiments.hazards reports/faults_patient_full_cause_own > reports/hazards_own.md
+  # and with pwm_runaway's persistence one supervisor period (docs/hazards_own_rp.md)
+  $R faults --out reports/faults_patient_full_cause_own_rp --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --reaction cause --own-encoder 16384 --runaway-persist 0.005
+  mkdir -p docs/fault_campaign_patient_full_cause_own_rp && cp reports/faults_patient_full_cause_own_rp/faults.md docs/fault_campaign_patient_full_cause_own_rp/
+  .venv/bin/python -m experiments.hazards reports/faults_patient_full_cause_own_rp > reports/hazards_own_rp.md
   # docs/hazards.md: the hazard table of the cause-aware single-instant campaign (pasted there under its header)
   $R faults --out reports/faults_cause --controller pid --n 1 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --reaction cause
   .venv/bin/python -m experiments.hazards reports/faults_cause > reports/hazards_table.md
@@ -77,6 +81,7 @@ if step supervision; then
   # the supervisor's own encoder: its false-alarm table (docs/faults.md §2) and the frozen
   # controller encoder caught without / with it (the README's and docs/faults.md's numbers)
   .venv/bin/python -m experiments.false_alarms --duration 7 --seeds 3 --supervisor '{"own_encoder_counts": 16384}' > reports/false_alarms_own.md
+  .venv/bin/python -m experiments.false_alarms --duration 7 --seeds 3 --supervisor '{"own_encoder_counts": 16384, "runaway_persist": 0.005}' > reports/false_alarms_own_rp.md
   $R faults --out reports/frozen_0 --fault encoder_frozen --controller pdc --controller pid --n 8
   $R faults --out reports/frozen_16384 --fault encoder_frozen --controller pdc --controller pid --n 8 --own-encoder 16384
   # the README's table is pid, one instant per kind (the full product: --controller pdc --controller pid --n 4)
