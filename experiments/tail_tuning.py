@@ -134,8 +134,13 @@ def tail_tune(
     agents: int = 10,
     iterations: int = 14,
     seed: int = 2026,
+    resume: dict[str, Any] | None = None,
+    against: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The study of the module docstring; its record as a dict."""
+    """The study of the module docstring; its record as a dict.  ``resume``: an earlier record
+    of the same study (design, belief, mining, budget) whose rounds this one continues with
+    ``rounds`` more; ``against``: another design's record on the same held-out draws (its p99
+    compared, paired by draw)."""
     if belief == "self-calibrated":
         raise ValueError("tail tuning runs 'not told' or 'told' (no calibrations of mined draws)")
     for name, v, lo in (("--mine", mine_n, 1), ("--rounds", rounds, 1), ("--add", add, 1)):
@@ -151,8 +156,14 @@ def tail_tune(
     x = np.asarray(key["x"], dtype=float)
     budget = {"agents": agents, "iterations": iterations, "seed": seed, "add": add}
     mining = believing(preset_specs(int(mine_n), seed=int(mine_seed)), belief)
-    t0, train, log = time.perf_counter(), [], []  # type: ignore[var-annotated]
-    for r in range(int(rounds)):
+    t0 = time.perf_counter()
+    train: list[int] = []
+    log: list[dict[str, Any]] = []
+    if resume is not None:
+        _check_resume(resume, design, belief, int(mine_n), int(mine_seed), budget)
+        log = list(resume["rounds"])
+        x, train = np.asarray(resume["x"], dtype=float), list(log[-1]["train"])
+    for r in range(len(log), len(log) + int(rounds)):
         x, rec = _round(design, x, mining, train, budget, r)
         log.append(rec)
     held = believing(preset_specs(int(key["of"]))[: int(key["n"])], belief)
@@ -177,9 +188,27 @@ def tail_tune(
         pid = _worst(np.asarray(json.loads(pid_file.read_text(encoding="utf-8"))["rmse"]))
         out["held_out"]["vs_pid_file"] = _interval(new, pid)
         out["held_out"]["pid_file"] = pid_file.name
+    if against is not None:
+        other = _worst(np.asarray(against["rmse"], dtype=float))
+        if len(other) != len(new) or against.get("verdict") != str(folder):
+            raise ValueError("--against: a record on another verdict folder's draws")
+        out["held_out"]["vs_against"] = _interval(new, other) | {"design": against["design"]}
     out["wall_s"] = time.perf_counter() - t0
     out["cpu_s"] = sum(rec["cpu_s"] for rec in log)
     return out
+
+
+def _check_resume(
+    rec: dict[str, Any], design: str, belief: str, n: int, seed: int, budget: dict[str, int]
+) -> None:
+    """Refuse to continue a record of another study (naming what differs)."""
+    mine = {"design": design, "belief": belief, "mining": {"n": n, "seed": seed}, "budget": budget}
+    bad = [k for k, v in mine.items() if rec.get(k) != v]
+    if rec.get("kind") != KIND or bad or not rec.get("rounds"):
+        raise ValueError(
+            f"--resume: not a record of this study (differs in {bad or ['kind / rounds']}); "
+            "resume with the same design, belief, --mine, --mine-seed, --add and budget"
+        )
 
 
 def _pid_file(folder: Path, belief: str) -> Path | None:
@@ -206,6 +235,9 @@ def markdown(rep: dict[str, Any]) -> str:
             f"{r['train_cost_before']:.3f} | {r['train_cost']:.3f} |"
         )
     s, t = h["selected"], h["tail_tuned"]
+    vs_other = ""
+    if "vs_against" in h:
+        vs_other = f"; to `{h['vs_against']['design']}` tail-tuned {_fmt(h['vs_against'])}"
     vs_pid = (
         f"; to `pid`'s file ({h['pid_file']}) {_fmt(h['vs_pid_file'])}" if "pid_file" in h else ""
     )
@@ -216,6 +248,7 @@ def markdown(rep: dict[str, Any]) -> str:
         f"{t['p50']:.3f} / {t['p95']:.3f} / {t['p99']:.3f} deg; p99 difference "
         f"{_fmt(h['vs_selected'])}"
         + vs_pid
+        + vs_other
         + f". {rep['cpu_s']:.0f} CPU-s of rounds, {rep['wall_s']:.0f} s wall.",
     ]
     return "\n".join(lines) + "\n"
@@ -238,6 +271,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--agents", type=int, default=10)
     ap.add_argument("--iterations", type=int, default=14)
     ap.add_argument("--seed", type=int, default=2026, help="the searches' seed (+ round)")
+    ap.add_argument("--resume", type=Path, default=None, help="a record to continue")
+    ap.add_argument("--against", type=Path, default=None, help="another design's record")
     ap.add_argument("--out", type=Path, default=None, help="also write the record as JSON")
     a = ap.parse_args(argv)
     if a.design not in DESIGNS:
@@ -247,6 +282,10 @@ def main(argv: list[str] | None = None) -> int:
         if a.out is not None and a.out.exists():
             if json.loads(a.out.read_text(encoding="utf-8")).get("kind") != KIND:
                 raise ValueError(f"--out {a.out} exists and is not a file this module wrote")
+        records = [
+            None if f is None else json.loads(f.read_text(encoding="utf-8"))
+            for f in (a.resume, a.against)
+        ]
         rep = tail_tune(
             Path(a.verdict),
             a.design,
@@ -258,6 +297,8 @@ def main(argv: list[str] | None = None) -> int:
             agents=a.agents,
             iterations=a.iterations,
             seed=a.seed,
+            resume=records[0],
+            against=records[1],
         )
         if a.out is not None:
             atomic_write_text(a.out, json.dumps(rep, indent=1) + "\n")

@@ -118,3 +118,10 @@ def test_mining_takes_the_worst_draws_not_yet_taken(monkeypatch: Any) -> None:
 def test_tail_tuning_refuses_what_it_cannot_mean(kw: dict[str, Any], match: str) -> None:
     with pytest.raises(ValueError, match=match):
         tail_tune(Path("nowhere"), "pid", **kw)
+
+
+def test_a_resume_of_another_study_is_refused(tmp_path: Path) -> None:
+    d = _verdict(tmp_path, n=1)
+    other = {"kind": "tail-tuning", "design": "pdc", "belief": "not told", "rounds": [{}]}
+    with pytest.raises(ValueError, match=r"--resume: not a record of this study .*'design'"):
+        tail_tune(d, "pid", resume=other, mine_n=5)
