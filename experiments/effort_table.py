@@ -10,6 +10,9 @@ the error's dominant ripple) beside the joint RMSE, and each design's total vari
 ``--verdict DIR``: instead, the gain sets a ``tune verdict`` folder selected (per design the
 seed of lowest tuning cost, its vector read from the GWO run file the folder names), on the
 same main job (the nominal twin: told and not told are the same twin there).
+
+``--tail FILE …``: the gain sets of ``python -m experiments.tail_tuning`` records, at the
+robustness preset's period.
 """
 
 from __future__ import annotations
@@ -29,13 +32,13 @@ from experiments.running import run_spec
 from experiments.scoring import drive
 from experiments.spec import RunSpec
 from experiments.tuning.coupled import DESIGNS as TUNED_DESIGNS
-from experiments.verdict_runs import controller_builder
+from experiments.verdict_runs import controller_builder, preset_specs
 from twin.config import TwinConfig
 from twin.constants import ARTICLE_TS_ASSUMED_S
 from twin.errors import ConfigError
 from twin.record import atomic_write_text
 
-__all__ = ["DESIGNS", "effort_markdown", "effort_rows", "effort_rows_selected"]
+__all__ = ["DESIGNS", "effort_markdown", "effort_rows", "effort_rows_selected", "effort_rows_tail"]
 
 #: The designs of the table, in order.
 DESIGNS: tuple[str, ...] = ("pid", "pdc", "pdc-rules", "pdc-article", "pdc-lmi")
@@ -79,6 +82,28 @@ def effort_rows_selected(verdict: Path, *, payload: float = 1.5) -> dict[str, di
         t0 = time.perf_counter()
         res = drive(spec, assemble(spec, controller=controller_builder(d, x, 1, Ts)), t0)
         out[f"{d} ({seed})"] = {"status": res.status} | (res.metrics or {"reason": res.reason})
+    return out
+
+
+def effort_rows_tail(files: list[Path], *, payload: float = 1.5) -> dict[str, dict[str, Any]]:
+    """``{design (tail-tuned): metrics}`` of the main job (second lap) for each
+    :mod:`experiments.tail_tuning` record in ``files``, at the robustness preset's period."""
+    twin = TwinConfig().to_dict()
+    twin["payload"]["mass"] = payload
+    Ts = preset_specs(1)[0].Ts
+    out: dict[str, dict[str, Any]] = {}
+    for f in files:
+        try:
+            rec = json.loads(Path(f).read_text(encoding="utf-8"))
+            d, x = str(rec["design"]), np.asarray(rec["x"], dtype=float)
+        except (OSError, ValueError, KeyError) as exc:
+            raise ConfigError(f"--tail {f}: not a tail-tuning record ({exc})") from None
+        if rec.get("kind") != "tail-tuning" or d not in TUNED_DESIGNS:
+            raise ConfigError(f"--tail {f}: not a tail-tuning record of a tuned design")
+        spec = RunSpec(plant="coupled", twin=twin, controller=TUNED_DESIGNS[d].controller, Ts=Ts)
+        t0 = time.perf_counter()
+        res = drive(spec, assemble(spec, controller=controller_builder(d, x, 1, Ts)), t0)
+        out[f"{d} (tail-tuned)"] = {"status": res.status} | (res.metrics or {"reason": res.reason})
     return out
 
 
@@ -137,8 +162,24 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="a tune verdict folder: its selected gain sets instead of the shipped designs",
     )
+    p.add_argument(
+        "--tail",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="tail-tuning records (python -m experiments.tail_tuning --out): their gain sets",
+    )
     args = p.parse_args(argv)
-    rows = effort_rows() if args.verdict is None else effort_rows_selected(args.verdict)
+    try:
+        if args.tail is not None:
+            rows = effort_rows_tail(list(args.tail))
+        elif args.verdict is not None:
+            rows = effort_rows_selected(args.verdict)
+        else:
+            rows = effort_rows()
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     md = effort_markdown(rows)
     if args.out is not None:
         atomic_write_text(args.out, md)

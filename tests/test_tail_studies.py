@@ -125,3 +125,19 @@ def test_a_resume_of_another_study_is_refused(tmp_path: Path) -> None:
     other = {"kind": "tail-tuning", "design": "pdc", "belief": "not told", "rounds": [{}]}
     with pytest.raises(ValueError, match=r"--resume: not a record of this study .*'design'"):
         tail_tune(d, "pid", resume=other, mine_n=5)
+
+
+def test_the_effort_table_reads_tail_tuning_records(tmp_path: Path, capsys: Any) -> None:
+    """A record's gains run on the main job (an ok run, with its effort metrics); a file of
+    another kind: one line, exit 2."""
+    from experiments.effort_table import effort_rows_tail
+    from experiments.effort_table import main as effort_main
+
+    f = tmp_path / "t.json"
+    f.write_text(json.dumps({"kind": "tail-tuning", "design": "pid", "x": PID_X}))
+    rows = effort_rows_tail([f])
+    m = rows["pid (tail-tuned)"]
+    assert m["status"] == "ok" and m["effort"]["pwm_tv_counts_per_s"]["q1"] > 0
+    (tmp_path / "bad.json").write_text('{"kind": "other"}')
+    assert effort_main(["--tail", str(tmp_path / "bad.json")]) == 2
+    assert "not a tail-tuning record" in capsys.readouterr().err
