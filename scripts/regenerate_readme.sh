@@ -133,5 +133,14 @@ if step verdict; then  # i26 item 4, README "The fair verdict": 5 GWO seeds per 
   $R tune verdict --runs reports/fair_corners_nt --out reports/verdict_corners --mc 1000 --beliefs "not told" self-calibrated --reuse reports/verdict_cal --workers 2
   $R tune coupled $T --seeds 2025 2026 2027 2028 2029 --designs pid pdc-rules-warm --warm-from reports/fair5_nt --scenarios box --out reports/fair_box_nt
   $R tune verdict --runs reports/fair_box_nt --out reports/verdict_box --mc 1000 --beliefs "not told" self-calibrated --reuse reports/verdict_cal --workers 2
+  # why the tail stays (docs/verdict_tail_study.md): each tail draw tuned alone; one gain set on the tail
+  for d in pdc-rules pdc pid; do
+    .venv/bin/python -m experiments.verdict_oracle --verdict reports/verdict_nt5 --design $d --belief "not told" --top 12 --workers 2 --out reports/oracle_nt5_$d.json
+  done
+  for d in pdc-rules pid; do
+    .venv/bin/python -m experiments.tail_tuning --verdict reports/verdict_nt5 --design $d --belief "not told" --mine 300 --rounds 2 --add 12 --out reports/tail_nt5_$d.json
+    .venv/bin/python -m experiments.tail_tuning --verdict reports/verdict_nt5 --design $d --belief "not told" --mine 300 --rounds 1 --add 12 --resume reports/tail_nt5_$d.json --out reports/tail_nt5_${d}_r3.json
+  done
+  .venv/bin/python -m experiments.effort_table --tail reports/tail_nt5_pid_r3.json reports/tail_nt5_pdc-rules_r3.json
 fi
 echo "regenerated: $STEPS"
