@@ -8,7 +8,9 @@ supervisor (the best alternative: nothing watching), with a stage that does noth
 supervisor's instants (the default supervisor with its per-tick and per-instant methods
 replaced by no-ops: the Python dispatch of an interrupt and the split of the tick's physics at
 it, the floor of any supervisor the loop calls from Python), with the default supervisor (the
-category reaction, 5 ms period: 5 instants per 25 ms tick) and with the cause-aware one and a
+category reaction, 5 ms period: 5 instants per 25 ms tick), with its own encoder and a
+one-instant runaway check (``own_encoder_counts`` 16384, ``runaway_persist`` 5 ms: the second
+channel read at every instant) and with the cause-aware one and a
 patient at the handle (the relaxed arm, so the grip's force sensor and the current-force
 cross-check run; its own baseline is the same patient run without supervisor).  Medians over
 ``--repeats`` of the process CPU time (user + sys: the fairer figure on a shared machine) and
@@ -87,6 +89,10 @@ def parts(loop: Any, calls: int) -> dict[str, float]:
         "current sensing": per_call(lambda: sup.current_sensing.read(i), calls),
         "supervisor reads (all three)": per_call(lambda: sup._read(plant, t), calls),
     }
+    own = sup.own_encoder
+    if own is not None:  # the second channel: its read and the comparison with the first
+        out["own encoder read"] = per_call(lambda: own.read(sup._2d(plant.joint_state()[0])), calls)
+        out["encoder_disagreement"] = per_call(lambda: sup._check_disagreement(y, y), calls)
     force = kn.no_force
     if sup.has_force:
         out["grip force sensor"] = per_call(plant.interaction_force_sensor, calls)
@@ -117,6 +123,15 @@ def main(argv: list[str] | None = None) -> int:
         "main job, no supervisor": (base, False),
         "main job, no-op stage at the supervisor's instants": (sup, True),
         "main job, supervisor (category)": (sup, False),
+        "main job, supervisor (own encoder, 5-ms runaway)": (
+            RunSpec(
+                controller="pdc",
+                duration=d,
+                twin=twin,
+                supervisor={"own_encoder_counts": 16384.0, "runaway_persist": 0.005},
+            ),
+            False,
+        ),
         "with patient, no supervisor": (RunSpec(controller="pdc", duration=d, twin=patient), False),
         "with patient, supervisor (cause-aware, force)": (
             RunSpec(controller="pdc", duration=d, twin=patient, supervisor={"reaction": "cause"}),
@@ -145,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     for b, s in (
         ("main job, no supervisor", "main job, no-op stage at the supervisor's instants"),
         ("main job, no supervisor", "main job, supervisor (category)"),
+        ("main job, no supervisor", "main job, supervisor (own encoder, 5-ms runaway)"),
         ("with patient, no supervisor", "with patient, supervisor (cause-aware, force)"),
     ):
         cost = (mc[s] - mc[b]) / ticks

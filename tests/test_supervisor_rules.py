@@ -1104,6 +1104,13 @@ def test_its_own_encoder_has_its_resolution_offset_and_noise_seeded() -> None:
     assert not np.allclose(cs.offset, a.offset)
     ideal = OwnEncoder([3], 1, counts_per_rev=16384.0, offset=0.0, noise=0.0)
     assert ideal.read(np.array([[10.5 * res]]))[0, 0] == pytest.approx(10 * res)
+    # its readings are one draw per reading of its generator, whatever its block (300 readings
+    # cross the 256-reading block): rebuilt here from the generator itself
+    rng = np.random.default_rng([3, 26])
+    off = rng.uniform(-0.002, 0.002, 2)
+    want = [np.floor((q[0] + off + rng.normal(0.0, 0.5 * res, 2)) / res) * res for _ in range(300)]
+    c = OwnEncoder([3], 2, **kw)
+    np.testing.assert_array_equal(np.array([c.read(q[:1])[0] for _ in range(300)]), want)
 
 
 def test_encoder_disagreement_exactly_at_the_tolerance_does_not_trip() -> None:

@@ -615,17 +615,17 @@ class Supervisor(TickStage):
     def _check_disagreement(self, y_ctrl: NDArray[np.float64], y_own: NDArray[np.float64]) -> int:
         """``encoder_disagreement`` after the kernel's checks (its column of the trips and the
         margins); the number of twins tripping now."""
-        kn, c = self._kernel, self.config
-        col = CHECKS.index("encoder_disagreement")
-        gap = np.max(np.abs((y_ctrl - y_own) * self.enc_dir), axis=1)  # rad, the worst joint
-        self._disagree_n[:] = np.where(gap > c.encoder_disagreement_max, self._disagree_n + 1, 0)
-        armed = self.state == ARMED
-        bad = self._disagree_n >= self.n_persist
-        kn.trips[:, col] = bad
-        ratio = np.where(armed, gap / c.encoder_disagreement_max, 0.0)
-        kn.worst[:, col] = np.maximum(kn.worst[:, col], ratio)
-        kn.new[:] = kn.new | (armed & bad)
-        return int(kn.new.sum())
+        # compiled (twin.supervisor_kernel.disagreement): the worst joint's |q_ctrl - q_own|
+        # (rad) against encoder_disagreement_max for n_persist instants, its ratio while armed
+        return self._kernel.disagreement(
+            y_ctrl,
+            y_own,
+            self.enc_dir,
+            self.config.encoder_disagreement_max,
+            self.n_persist,
+            self._disagree_n,
+            self.state,
+        )
 
     @property
     def last_q(self) -> NDArray[np.float64] | None:

@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 
 from twin.driver import bridge_voltage
 
-__all__ = ["N_CHECKS", "KernelState", "instant", "matvec2", "solve2"]
+__all__ = ["N_CHECKS", "KernelState", "disagreement", "instant", "matvec2", "solve2"]
 
 #: The checks (``twin.supervisor.CHECKS``), the columns of ``worst`` and of the trip flags.
 N_CHECKS = 13
@@ -475,6 +475,43 @@ _PAR_NAMES = {
 }
 
 
+@numba.njit(cache=True)
+def disagreement(
+    y_ctrl, y_own, enc_dir, tol, n_persist, count, state, worst, flags, col
+):  # pragma: no cover - compiled
+    """``encoder_disagreement`` after :func:`instant` (its numpy formula element by element):
+    per twin the worst joint's ``|(y_ctrl - y_own) enc_dir|`` (rad; NaN if any is), its run of
+    instants above ``tol`` (``count``, reset at or below), the check failing after
+    ``n_persist``, its ratio to ``tol`` into ``worst[:, col]`` while armed (``state`` 0), a new
+    trip of an armed twin into the trip flags; the number of twins tripping now (the kernel's
+    and this check's)."""
+    nsim, nj = y_ctrl.shape
+    new_col = flags.shape[1] - 1
+    n_new = 0
+    for s in range(nsim):
+        gap = 0.0
+        for j in range(nj):
+            g = abs((y_ctrl[s, j] - y_own[s, j]) * enc_dir[j])
+            if g != g:
+                gap = g
+                break
+            if g > gap:
+                gap = g
+        count[s] = count[s] + 1 if gap > tol else 0
+        armed = state[s] == 0
+        bad = count[s] >= n_persist
+        flags[s, col] = bad
+        ratio = gap / tol if armed else 0.0
+        w = worst[s, col]
+        if ratio > w or ratio != ratio:
+            worst[s, col] = ratio
+        if armed and bad:
+            flags[s, new_col] = True
+        if flags[s, new_col]:
+            n_new += 1
+    return n_new
+
+
 class KernelState:
     """The preallocated arrays of :func:`instant` for ``nsim`` twins of ``n_joints`` joints.
 
@@ -557,6 +594,24 @@ class KernelState:
         self.emf_bad = self.flags[:, N_CHECKS : N_CHECKS + nj]
         #: ``(nsim,)``: the twin tripped at the last instant (armed, a check failing).
         self.new = self.flags[:, N_CHECKS + nj]
+
+    def disagreement(
+        self,
+        y_ctrl: NDArray[np.float64],
+        y_own: NDArray[np.float64],
+        enc_dir: NDArray[np.float64],
+        tol: float,
+        n_persist: int,
+        count: NDArray[np.int64],
+        state: NDArray[np.int64],
+    ) -> int:
+        """:func:`disagreement` on these arrays and the kernel's (after :meth:`instant`)."""
+        col = N_CHECKS - 1  # encoder_disagreement, the last check
+        return int(
+            disagreement(
+                y_ctrl, y_own, enc_dir, tol, n_persist, count, state, self.worst, self.flags, col
+            )
+        )
 
     def command(self, q_cmd: Any) -> None:
         """The controller's commanded reference this tick, ``(nsim, n_joints)`` rad."""

@@ -100,11 +100,21 @@ class OwnEncoder:
         self.res = 2.0 * np.pi / float(counts_per_rev)
         self.noise = float(noise) * self.res
         self.offset = np.array([r.uniform(-offset, offset, n_joints) for r in self.rngs])
+        self._block = np.zeros((0, len(self.rngs), n_joints))
+        self._next = 0
 
     def read(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``(nsim, n_joints)`` true joint angles (rad) -> the angles it reports (rad)."""
+        """``(nsim, n_joints)`` true joint angles (rad) -> the angles it reports (rad).  The
+        noise is drawn :data:`BLOCK` readings at a time per twin, the same numbers as one draw
+        per reading (as :class:`CurrentSensing`)."""
         x = np.asarray(q, dtype=float) + self.offset
         if self.noise > 0:
-            nj = self.offset.shape[1]
-            x = x + np.stack([r.normal(0.0, self.noise, nj) for r in self.rngs])
+            if self._next == len(self._block):
+                nj = self.offset.shape[1]
+                self._block = np.stack(
+                    [r.normal(0.0, self.noise, (BLOCK, nj)) for r in self.rngs], axis=1
+                )
+                self._next = 0
+            x = x + self._block[self._next]
+            self._next += 1
         return np.floor(x / self.res) * self.res
