@@ -1,5 +1,5 @@
 """Stop strategies compared over the patient fault campaign: driver off, short brake, category 1,
-cause-aware.
+cause-aware, and cause-aware with its own encoder and a one-instant runaway check.
 
 Each strategy is one supervisor setting (:data:`STRATEGIES`) on the same campaign
 (:class:`experiments.fault_campaign.Campaign`: fault kinds x controllers x seeded instants x
@@ -48,6 +48,12 @@ STRATEGIES: dict[str, dict[str, Any]] = {
     "short brake (category 0)": {"stop_category": 0, "stop0": "short"},
     "category 1": {"stop_category": 1, "stop0": "open"},
     "cause-aware": {"reaction": "cause"},
+    # the same with its own encoder and pwm_runaway on one instant (runaway_persist 5 ms)
+    "cause-aware, own encoder, 5-ms runaway": {
+        "reaction": "cause",
+        "own_encoder_counts": 16384.0,
+        "runaway_persist": 0.005,
+    },
 }
 _PATIENT_EVENTS = ("patient_spasm", "patient_pull")
 
