@@ -28,6 +28,27 @@ __all__ = ["BLOCK", "CurrentSensing", "OwnEncoder"]
 BLOCK = 256
 
 
+class _NoiseBlocks:
+    """White noise per twin and joint drawn :data:`BLOCK` readings at a time, one generator
+    call per twin per block: a generator's normal draws of a block are the draws of as many
+    calls one after the other, so the readings are the same numbers."""
+
+    def __init__(self, rngs: Sequence[np.random.Generator], n_joints: int, sigma: float) -> None:
+        self.rngs, self.nj, self.sigma = rngs, n_joints, sigma
+        self._block = np.zeros((0, len(rngs), n_joints))
+        self._next = 0
+
+    def next(self) -> NDArray[np.float64]:
+        """The next reading's noise, ``(nsim, n_joints)``."""
+        if self._next == len(self._block):
+            self._block = np.stack(
+                [r.normal(0.0, self.sigma, (BLOCK, self.nj)) for r in self.rngs], axis=1
+            )
+            self._next = 0
+        self._next += 1
+        return self._block[self._next - 1]
+
+
 class CurrentSensing:
     """Offset and noise of the supervisor's current reading, per twin and joint.
 
@@ -44,21 +65,13 @@ class CurrentSensing:
         self.rngs = [np.random.default_rng([int(s), 25]) for s in seeds]
         self.noise = float(noise)
         self.offset = np.array([r.uniform(-offset, offset, n_joints) for r in self.rngs])
-        self._block = np.zeros((0, len(self.rngs), n_joints))
-        self._next = 0
+        self._noise = _NoiseBlocks(self.rngs, n_joints, self.noise)
 
     def read(self, i: NDArray[np.float64]) -> NDArray[np.float64]:
         """``(nsim, n_joints)`` true currents -> what the supervisor reads (A)."""
         out = np.asarray(i, dtype=float) + self.offset
         if self.noise > 0:
-            if self._next == len(self._block):  # the next BLOCK instants' noise, per twin
-                nj = self.offset.shape[1]
-                self._block = np.stack(
-                    [r.normal(0.0, self.noise, (BLOCK, nj)) for r in self.rngs], axis=1
-                )
-                self._next = 0
-            out += self._block[self._next]
-            self._next += 1
+            out += self._noise.next()
         return out
 
 
@@ -100,21 +113,13 @@ class OwnEncoder:
         self.res = 2.0 * np.pi / float(counts_per_rev)
         self.noise = float(noise) * self.res
         self.offset = np.array([r.uniform(-offset, offset, n_joints) for r in self.rngs])
-        self._block = np.zeros((0, len(self.rngs), n_joints))
-        self._next = 0
+        self._noise = _NoiseBlocks(self.rngs, n_joints, self.noise)
 
     def read(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
         """``(nsim, n_joints)`` true joint angles (rad) -> the angles it reports (rad).  The
-        noise is drawn :data:`BLOCK` readings at a time per twin, the same numbers as one draw
-        per reading (as :class:`CurrentSensing`)."""
+        noise is drawn in blocks, the same numbers as one draw per reading (:class:`_NoiseBlocks`,
+        as :class:`CurrentSensing`)."""
         x = np.asarray(q, dtype=float) + self.offset
         if self.noise > 0:
-            if self._next == len(self._block):
-                nj = self.offset.shape[1]
-                self._block = np.stack(
-                    [r.normal(0.0, self.noise, (BLOCK, nj)) for r in self.rngs], axis=1
-                )
-                self._next = 0
-            x = x + self._block[self._next]
-            self._next += 1
+            x = x + self._noise.next()
         return np.floor(x / self.res) * self.res
