@@ -47,10 +47,9 @@ from numpy.typing import NDArray
 from controllers.gwo import grey_wolf
 from experiments.tuning.coupled import DESIGNS, warm_pack
 from experiments.verdict import paired_bootstrap
-from experiments.verdict_oracle import DrawScorer
+from experiments.verdict_oracle import DrawScorer, check_record_out, write_record
 from experiments.verdict_runs import believing, mc_rmse, preset_seed, preset_specs
 from experiments.verdict_tail import mc_file
-from twin.record import atomic_write_text
 
 __all__ = ["KIND", "mine", "tail_tune"]
 
@@ -114,7 +113,7 @@ def _round(
         "mined": new,
         "mining_p99_before": float(np.percentile(worst, 99)),
         "train": list(train),
-        "train_cost_before": float(scorer(x[None, :])[0]),
+        "train_cost_before": float(worst[train].max()),  # x on the set: mined just now
         "train_cost": float(res.cost),
         "x": x_new.tolist(),
         "n_evals": int(res.n_evals),
@@ -279,9 +278,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"unknown design {a.design!r}; valid: {sorted(DESIGNS)}", file=sys.stderr)
         return 2
     try:
-        if a.out is not None and a.out.exists():
-            if json.loads(a.out.read_text(encoding="utf-8")).get("kind") != KIND:
-                raise ValueError(f"--out {a.out} exists and is not a file this module wrote")
+        check_record_out(a.out, KIND)
         records = [
             None if f is None else json.loads(f.read_text(encoding="utf-8"))
             for f in (a.resume, a.against)
@@ -301,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
             against=records[1],
         )
         if a.out is not None:
-            atomic_write_text(a.out, json.dumps(rep, indent=1) + "\n")
+            write_record(a.out, rep)
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

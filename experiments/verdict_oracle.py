@@ -55,7 +55,14 @@ from experiments.verdict_tail import mc_file
 from identification.ts_model import TSModel
 from twin.record import atomic_write_text
 
-__all__ = ["DrawScorer", "oracle_report", "p99_rank", "tune_draw"]
+__all__ = [
+    "DrawScorer",
+    "check_record_out",
+    "oracle_report",
+    "p99_rank",
+    "tune_draw",
+    "write_record",
+]
 
 #: The ``kind`` of the JSON this module writes (an ``--out`` file of another kind is refused).
 KIND = "verdict-oracle"
@@ -278,14 +285,22 @@ def markdown(rep: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write(path: Path, rep: dict[str, Any]) -> None:
-    if path.exists():
-        try:
-            ours = json.loads(path.read_text(encoding="utf-8")).get("kind") == KIND
-        except (OSError, ValueError, AttributeError):
-            ours = False
-        if not ours:
-            raise ValueError(f"--out {path} exists and is not a file this module wrote (untouched)")
+def check_record_out(path: Path | None, kind: str) -> None:
+    """Refuse an ``--out`` that holds a file other than a JSON record of ``kind`` (checked
+    before the study runs; the file untouched)."""
+    if path is None or not path.exists():
+        return
+    try:
+        ours = json.loads(path.read_text(encoding="utf-8")).get("kind") == kind
+    except (OSError, ValueError, AttributeError):
+        ours = False
+    if not ours:
+        raise ValueError(f"--out {path} exists and is not a file this module wrote (untouched)")
+
+
+def write_record(path: Path, rep: dict[str, Any]) -> None:
+    """Write a study's record as JSON, atomically (after :func:`check_record_out`)."""
+    check_record_out(path, str(rep["kind"]))
     atomic_write_text(path, json.dumps(rep, indent=1) + "\n")
 
 
@@ -307,6 +322,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"unknown design {a.design!r}; valid: {sorted(DESIGNS)}", file=sys.stderr)
         return 2
     try:
+        check_record_out(a.out, KIND)
         rep = oracle_report(
             Path(a.verdict),
             a.design,
@@ -319,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
             workers=a.workers,
         )
         if a.out is not None:
-            _write(a.out, rep)
+            write_record(a.out, rep)
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

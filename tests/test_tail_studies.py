@@ -141,3 +141,14 @@ def test_the_effort_table_reads_tail_tuning_records(tmp_path: Path, capsys: Any)
     (tmp_path / "bad.json").write_text('{"kind": "other"}')
     assert effort_main(["--tail", str(tmp_path / "bad.json")]) == 2
     assert "not a tail-tuning record" in capsys.readouterr().err
+
+
+def test_tail_tuning_refuses_a_foreign_out_file_before_it_runs(tmp_path: Path, capsys: Any) -> None:
+    """A user's file (not JSON) at --out: one line, exit 2, untouched, nothing run (the verdict
+    folder does not even exist)."""
+    mine_file = tmp_path / "mine.json"
+    mine_file.write_text("my notes\n")
+    argv = ["--verdict", str(tmp_path / "nowhere"), "--design", "pid", "--out", str(mine_file)]
+    assert tail_tuning.main(argv) == 2
+    assert "not a file this module wrote" in capsys.readouterr().err
+    assert mine_file.read_text() == "my notes\n"
