@@ -3,29 +3,31 @@
 Run: ``python benchmarks/bench_supervisor.py [--repeats 5] [--duration 6.6]``.
 
 The main job (``RunSpec(controller="pdc")``, the coupled twin with 1.5 kg, its sensing stages)
-is run four ways, interleaved in this process so machine load hits them alike: without the
-supervisor (the best alternative: nothing watching), with a stage that does nothing at the
-supervisor's instants (the default supervisor with its per-tick and per-instant methods
-replaced by no-ops: the Python dispatch of an interrupt and the split of the tick's physics at
-it, the floor of any supervisor the loop calls from Python), with the default supervisor (the
-category reaction, 5 ms period: 5 instants per 25 ms tick), with its own encoder and a
-one-instant runaway check (``own_encoder_counts`` 16384, ``runaway_persist`` 5 ms: the second
-channel read at every instant) and with the cause-aware one and a
-patient at the handle (the relaxed arm, so the grip's force sensor and the current-force
-cross-check run; its own baseline is the same patient run without supervisor).  Medians over
-``--repeats`` of the process CPU time (user + sys: the fairer figure on a shared machine) and
-of the wall time, after one untimed run of each (the compiled kernels' first call).
-The supervisor's cost per tick is ``(with - without) / ticks``; the aim is <= 5 % of the main
-job's loop per tick; the verdict is printed (exit 0 either way: ``make bench`` runs every
-benchmark to the end).  Then the parts of one instant and of one tick, each timed alone on the
-finished run's plant (medians of ``--calls`` calls): the plant's read-outs, the supervisor's
-current sensing, the compiled checks, the whole instant, the tick's command and read-outs
-(CPU time per call).
+is run these ways, interleaved in this process so machine load hits them alike: without the
+supervisor (the best alternative: nothing watching; fused ticks, :mod:`twin.fused`, the loop's
+fastest), with the default supervisor (the category reaction, 5 ms period: 5 instants per 25 ms
+tick, compiled inside the tick's stepping), with its own encoder and a one-instant runaway check
+(``own_encoder_counts`` 16384, ``runaway_persist`` 5 ms: the second channel read at every
+instant); then the Python ticks (``REHABTWIN_FUSED=0``: the loop's segments and the
+supervisor's ``on_interrupt`` called from Python at each instant) without and with the
+supervisor, and with a stage that does nothing at the supervisor's instants (its per-tick and
+per-instant methods replaced by no-ops: the floor of any supervisor called from Python); and
+the cause-aware one with a patient at the handle (the relaxed arm: the grip's force sensor is
+read in Python, so its instants are Python's; its own baseline is the same patient run without
+supervisor).  Medians over ``--repeats`` of the process CPU time (user + sys: the fairer figure
+on a shared machine) and of the wall time, after one untimed run of each (the compiled kernels'
+first call).  The supervisor's cost per tick is ``(with - without) / ticks`` against the fused
+loop without it; the aim is <= 5 % of the main job's loop per tick; the verdict is printed
+(exit 0 either way: ``make bench`` runs every benchmark to the end).  Then the parts of one
+Python instant and of one tick, each timed alone on the finished run's plant (medians of
+``--calls`` calls): the plant's read-outs, the supervisor's current sensing, the compiled
+checks, the whole instant, the tick's command and read-outs (CPU time per call).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -53,14 +55,23 @@ def _idle(loop: Any) -> Any:
     return loop
 
 
-def run_once(spec: RunSpec, idle: bool = False) -> tuple[float, float, Any]:
-    """CPU s and wall s of one run (built before the clocks start), and its loop."""
+def run_once(spec: RunSpec, idle: bool = False, fused: bool = True) -> tuple[float, float, Any]:
+    """CPU s and wall s of one run (built before the clocks start), and its loop; ``fused``
+    False: every tick the Python way (``REHABTWIN_FUSED=0``, read at the loop's reset)."""
     loop = assemble(spec)
     if idle:
         _idle(loop)
-    c0, t0 = time.process_time(), time.perf_counter()
-    loop.run()
-    return time.process_time() - c0, time.perf_counter() - t0, loop
+    before = os.environ.get("REHABTWIN_FUSED")
+    os.environ["REHABTWIN_FUSED"] = "1" if fused else "0"
+    try:
+        c0, t0 = time.process_time(), time.perf_counter()
+        loop.run()
+        return time.process_time() - c0, time.perf_counter() - t0, loop
+    finally:
+        if before is None:
+            del os.environ["REHABTWIN_FUSED"]
+        else:
+            os.environ["REHABTWIN_FUSED"] = before
 
 
 def per_call(fn: Callable[[], Any], calls: int) -> float:
@@ -119,33 +130,37 @@ def main(argv: list[str] | None = None) -> int:
     d = args.duration
     base = RunSpec(controller="pdc", duration=d, twin=twin)
     sup = RunSpec(controller="pdc", duration=d, twin=twin, supervisor={})
-    variants: dict[str, tuple[RunSpec, bool]] = {
-        "main job, no supervisor": (base, False),
-        "main job, no-op stage at the supervisor's instants": (sup, True),
-        "main job, supervisor (category)": (sup, False),
+    own = {"own_encoder_counts": 16384.0, "runaway_persist": 0.005}
+    variants: dict[str, tuple[RunSpec, bool, bool]] = {
+        "main job, no supervisor": (base, False, True),
+        "main job, supervisor (category)": (sup, False, True),
         "main job, supervisor (own encoder, 5-ms runaway)": (
-            RunSpec(
-                controller="pdc",
-                duration=d,
-                twin=twin,
-                supervisor={"own_encoder_counts": 16384.0, "runaway_persist": 0.005},
-            ),
+            RunSpec(controller="pdc", duration=d, twin=twin, supervisor=own),
             False,
+            True,
         ),
-        "with patient, no supervisor": (RunSpec(controller="pdc", duration=d, twin=patient), False),
+        "main job, no supervisor, Python ticks": (base, False, False),
+        "main job, supervisor (category), Python ticks": (sup, False, False),
+        "main job, no-op stage at the supervisor's instants, Python ticks": (sup, True, False),
+        "with patient, no supervisor": (
+            RunSpec(controller="pdc", duration=d, twin=patient),
+            False,
+            True,
+        ),
         "with patient, supervisor (cause-aware, force)": (
             RunSpec(controller="pdc", duration=d, twin=patient, supervisor={"reaction": "cause"}),
             False,
+            True,
         ),
     }
     loops = {}
-    for name, (spec, idle) in variants.items():  # warm-up: the compiled kernels' first call
-        loops[name] = run_once(spec, idle)[2]
+    for name, (spec, idle, fused) in variants.items():  # warm-up: the kernels' first call
+        loops[name] = run_once(spec, idle, fused)[2]
     cpu: dict[str, list[float]] = {k: [] for k in variants}
     wall: dict[str, list[float]] = {k: [] for k in variants}
     for _ in range(args.repeats):
-        for name, (spec, idle) in variants.items():
-            c, w, _ = run_once(spec, idle)
+        for name, (spec, idle, fused) in variants.items():
+            c, w, _ = run_once(spec, idle, fused)
             cpu[name].append(c)
             wall[name].append(w)
     mc = {k: statistics.median(v) for k, v in cpu.items()}
@@ -157,10 +172,12 @@ def main(argv: list[str] | None = None) -> int:
             f"  {name:52s} {mc[name]:7.3f} s  {1e3 * mc[name] / ticks:7.3f} ms/tick"
             f"   wall {mw[name]:7.3f} s"
         )
+    best = "main job, no supervisor"  # the fastest loop without one (fused ticks)
     for b, s in (
-        ("main job, no supervisor", "main job, no-op stage at the supervisor's instants"),
-        ("main job, no supervisor", "main job, supervisor (category)"),
-        ("main job, no supervisor", "main job, supervisor (own encoder, 5-ms runaway)"),
+        (best, "main job, supervisor (category)"),
+        (best, "main job, supervisor (own encoder, 5-ms runaway)"),
+        (best, "main job, supervisor (category), Python ticks"),
+        (best, "main job, no-op stage at the supervisor's instants, Python ticks"),
         ("with patient, no supervisor", "with patient, supervisor (cause-aware, force)"),
     ):
         cost = (mc[s] - mc[b]) / ticks
@@ -170,7 +187,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{s}: {1e3 * cost:.3f} ms/tick = {100 * share:.1f} % of the loop "
             f"({mc[s] / mc[b]:.3f}x CPU, {mw[s] / mw[b]:.3f}x wall): {verdict} the 5 % aim"
         )
-    for name in [k for k in variants if "supervisor (" in k]:
+    py, fz = "main job, no supervisor, Python ticks", best
+    print(f"the loop without supervisor, Python ticks / fused ticks: {mc[py] / mc[fz]:.3f}x CPU")
+    for name in [
+        k for k in variants if ("supervisor (" in k and "Python" in k) or "patient, s" in k
+    ]:
         print(f"{name}, its parts timed alone (median CPU µs per call of {args.calls}):")
         for part, us in parts(loops[name], args.calls).items():
             print(f"  {part:40s} {us:8.2f} µs")

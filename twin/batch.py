@@ -840,6 +840,11 @@ class BatchedPlant:
             except mjbatch.SimulationError as exc:
                 raise SimulationError(f"twins {list(exc.ids)} failed: {exc}") from exc
             self._fresh = self._acc_last = last
+        self.check_state()
+
+    def check_state(self) -> None:
+        """Raise :class:`SimulationError` on a new MuJoCo warning (naming the twins and the
+        warnings) or a non-finite state; otherwise nothing (the check after every advance)."""
         counts = self._warning_counts()
         if _kernels().state_check(counts, self._seen, self._qpos, self._qvel) == 0:
             return  # no new warning, a finite state (one compiled pass; else say which)
@@ -854,6 +859,66 @@ class BatchedPlant:
             np.all(np.isfinite(self._qpos)) and np.all(np.isfinite(self._qvel))
         ):  # the sums are finite unless a value is not (or they overflow: then look closer)
             raise SimulationError("non-finite state")
+
+    def fused_stepping(self) -> dict[str, Any] | None:
+        """What the fused tick (:mod:`twin.fused`) steps and latches with, in place: the one
+        twin's state views, encoder, driver law and warning counters by slot name
+        (:data:`twin.fused_kernel.SLOT`), the model's and data's addresses and the integrator
+        of a first step after the read-outs' forward pass (its C name, or None); None for many
+        twins (``mujoco.batch`` steps them in its threads), a drive fault (its law is Python's)
+        or currents that are not a state (no winding inductance: read by formulas).
+
+        The arrays are the plant's own and stay bound for its life (the driver's latch and the
+        state check write and read them in place)."""
+        ix = self.index
+        if not self._single or not self._healthy or ix.current is None:
+            return None
+        names = {
+            mujoco.mj_Euler: "mj_Euler",
+            mujoco.mj_implicit: "mj_implicit",
+        }
+        w = self.data.warning
+        return {
+            "arrays": {
+                "qpos": self._qpos,
+                "qvel": self._qvel,
+                "act": self._act,
+                "ctrl": self._ctrl,
+                "pwm_in": self._pwm_in,
+                "pwm": self._pwm,
+                "seen": self._seen,
+                "qadr": ix.qadr,
+                "enc_dir": self._enc_dir,
+                "resolution": self._resolution,
+                "actuators": ix.actuators,
+                "drv_dir": self._drv_dir,
+                "supply": self._supply,
+                "nominal": self._drive_cols[0],
+                "pwm_max": self._drive_cols[1],
+                "deadzone": self._drive_cols[2],
+                "cur_idx": ix.current,
+            },
+            "warnings": (w.lastinfo.ctypes.data, len(w.number)),
+            "data": self.data._address,
+            "integrate": None if self._integrate is None else names[self._integrate],
+        }
+
+    @property
+    def healthy(self) -> bool:
+        """No drive fault and no stop mode set (the driver's law alone latches)."""
+        return self._healthy
+
+    def fused_stepped(self, forward_done: bool) -> None:
+        """After the fused tick stepped or latched (``forward_done``: whether the read-outs'
+        forward pass still stands, i.e. it did neither)."""
+        self._forward_done = self._forward_done and forward_done
+        self._fresh = self._fresh and forward_done
+
+    @property
+    def forward_done(self) -> bool:
+        """Whether the one twin's data holds the forward pass of its state and command (the
+        read-outs ran it; the next step skips its repeat)."""
+        return self._forward_done
 
     def _step_one(self, nstep: int) -> None:
         """``mj_step(m, d, nstep)`` of the one twin, less the forward pass readouts() just ran."""

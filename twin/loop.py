@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from twin.errors import PhysicsInvalidError, SimulationError, TimingError
+from twin.fused import FusedTick, fused_enabled
 from twin.protocols import Controller, Plant
 from twin.record import RunRecord, split_record
 from twin.safety import SafetyLimits
@@ -97,6 +98,10 @@ class ClosedLoop:
         :class:`twin.batch.BatchedPlant` with ``nsim == 1``): :meth:`record` and :meth:`step`
         give that twin's values without the twin axis, as :meth:`records` ``[0]``.  Default
         False: the record as the plant gives it (a batch's twin axis at 1).
+    fused : bool
+        Run the ticks that can be in compiled calls (:mod:`twin.fused`: one twin's physics,
+        delayed latch and supervisor instants; the same bits).  Default True; False (or the
+        environment's ``REHABTWIN_FUSED=0``): every tick the Python way.
 
     Raises
     ------
@@ -127,7 +132,10 @@ class ClosedLoop:
         limits: SafetyLimits | None = None,
         stages: tuple[TickStage, ...] | list[TickStage] = (),
         single: bool = False,
+        fused: bool = True,
     ) -> None:
+        self._fuse = fused
+        self._fused: FusedTick | None = None
         if single and getattr(plant, "nsim", None) != 1:
             raise ValueError(
                 f"single=True needs a plant of one twin (nsim 1), got nsim "
@@ -232,6 +240,12 @@ class ClosedLoop:
         self.controller.reset()
         for st in self.stages:
             st.reset(self)
+        # the ticks that can run compiled (twin.fused): built on the stages' fresh arrays
+        self._fused = FusedTick.build(self) if self._fuse and fused_enabled() else None
+        # the tick's marks and fused programs, cached on what the timed stages say of a tick
+        self._latching = tuple(st for st in self._timed if overrides(st, "latch_step"))
+        self._interrupting = tuple(st for st in self._timed if overrides(st, "interrupts"))
+        self._segment_cache: dict[Any, tuple[int, Any, Any]] = {}
         self._k = 0
         self._buffers = {}
         self._q_meas = None
@@ -270,11 +284,10 @@ class ClosedLoop:
                 u_ctrl = u.copy() if plain else np.array(u, dtype=float)
                 for st in self._commanding:
                     u = st.command(k, tk, y, u)
-                latch, marks = segments(self._timed, k, self.nstep)
-                if latch == 0 and self._loop_latches:
-                    plant.apply(u)
-                for st in marks[0][1]:
-                    st.on_interrupt(k, 0, plant)
+                latch, marks, prog = self._segments(k)
+                fused = self._fused
+                lo = 0 if prog is None else fused.run(k, prog, marks, 0, 1, False, u)  # type: ignore[union-attr]
+                self._python_marks(k, marks, lo, 1, u, latch, final=False)
                 staged: dict[str, ArrayLike] = dict(plant.readouts())
                 staged["u_ctrl"] = u_ctrl
                 for st in self._reading:
@@ -293,14 +306,10 @@ class ClosedLoop:
             if not stages:
                 plant.advance(self.nstep)
             else:
-                ends = [j for j, _ in marks[1:]] + [self.nstep]
-                plant.advance(ends[0])
-                for (j, due), end in zip(marks[1:], ends[1:], strict=True):
-                    if j == latch and self._loop_latches:
-                        plant.apply(u)
-                    for st in due:
-                        st.on_interrupt(k, j, plant)
-                    plant.advance(end - j)
+                hi = len(marks)
+                lo = 1 if prog is None else fused.run(k, prog, marks, 1, hi, True, u)  # type: ignore[union-attr]
+                if lo <= hi:  # not all done compiled (hi + 1: the steps to the end too)
+                    self._python_marks(k, marks, lo, hi, u, latch, final=True)
         except SimulationError as exc:
             self._failed = str(exc)
             self._k = stored
@@ -312,6 +321,51 @@ class ClosedLoop:
             raise
         self._k = k + 1
         return k
+
+    def _segments(self, k: int) -> tuple[int, Any, Any]:
+        """Tick ``k``'s latch substep and marks (:func:`twin.stages.segments`) and their fused
+        program (None: the Python way), cached on what the stages say of the tick (their
+        latch substeps and interrupts: a run's ticks have few distinct ones)."""
+        nstep = self.nstep
+        key = (
+            tuple([st.latch_step(k, nstep) for st in self._latching]),
+            tuple([tuple(st.interrupts(k, nstep)) for st in self._interrupting]),
+        )
+        hit = self._segment_cache.get(key)
+        if hit is None:
+            latch, marks = segments(self._timed, k, nstep)
+            fused = self._fused
+            prog = None if fused is None else fused.program(marks, latch, self._loop_latches)
+            if len(self._segment_cache) >= 256:  # many distinct ticks (a timed fault's): bound it
+                self._segment_cache.clear()
+            hit = self._segment_cache[key] = (latch, marks, prog)
+        return hit
+
+    def _python_marks(
+        self,
+        k: int,
+        marks: list[tuple[int, list[TickStage]]],
+        lo: int,
+        hi: int,
+        u: Any,
+        latch: int,
+        *,
+        final: bool,
+    ) -> None:
+        """Marks ``lo`` .. ``hi - 1`` of tick ``k`` the Python way, each after the physics up to
+        it (none before mark 0): the loop's latch there, then the stages' interrupts, in stage
+        order; then the physics to the tick's end if ``final``."""
+        plant = self.plant
+        for m in range(lo, hi):
+            j, due = marks[m]
+            if m > 0:
+                plant.advance(j - marks[m - 1][0])
+            if j == latch and self._loop_latches:
+                plant.apply(u)
+            for st in due:
+                st.on_interrupt(k, j, plant)
+        if final:
+            plant.advance(self.nstep - marks[-1][0])
 
     def step(self) -> dict[str, NDArray[Any]]:
         """Run one control tick and return its recorded values (channel -> value at ``t_k``).

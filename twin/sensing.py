@@ -182,7 +182,7 @@ class ComputeDelay(TickStage):
             latch = np.minimum(np.rint((delay + jitter * np.asarray(v)) / dt), nstep - 1)
             cols.append(np.broadcast_to(latch, (loop.n,)))
         self._latch = np.stack(cols, axis=1).astype(np.int64)
-        self._marks = [sorted(set(row)) for row in self._latch.tolist()]
+        self._marks = [tuple(sorted(set(row))) for row in self._latch.tolist()]
         self._new = None
 
     @property
@@ -218,6 +218,14 @@ class ComputeDelay(TickStage):
         rows = _rows(held, len(due)).copy()
         rows[due] = _rows(self._new, len(due))[due]
         plant.apply(rows.reshape(np.shape(held)))  # the plant copies what it latches
+
+    def fused_command(self, k: int) -> NDArray[np.float64] | None:
+        """The duty the fused tick (:mod:`twin.fused`) latches at this stage's mark of tick
+        ``k``: the new duty when every twin latches at one substep (as :meth:`on_interrupt`
+        does then), else None (the Python way)."""
+        if self._new is None or len(self._marks[k]) != 1:
+            return None
+        return self._new
 
     def meta(self) -> Mapping[str, Any]:
         """Delays and jitters (s) and seeds."""

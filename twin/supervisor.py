@@ -444,6 +444,7 @@ class Supervisor(TickStage):
         self.u_yield = np.zeros((self.nsim, nj))
         self.q_trip = np.zeros((self.nsim, nj))  # where the yield's spring holds (rad)
         self._y: NDArray[np.float64] | None = None
+        self._instants: tuple[int, tuple[int, ...]] | None = None
         names = self.names
         self._ab = (
             (names.index("q1"), names.index("q12")) if ("q1" in names and "q12" in names) else None
@@ -537,7 +538,8 @@ class Supervisor(TickStage):
     ) -> NDArray[np.float64]:
         """The tick's command as the supervisor lets it through (a stop's command otherwise)."""
         self.k = k
-        u2 = self._2d(u).copy()
+        plain = type(u) is np.ndarray and u.shape == self.u.shape and u.dtype == np.float64
+        u2 = u.copy() if plain else self._2d(u).copy()
         if self.state.any():  # a twin not armed (every twin armed: the command as it came)
             stopping = self.state == STOPPING
             if stopping.any():
@@ -546,11 +548,21 @@ class Supervisor(TickStage):
             if yielding.any():
                 u2[yielding] = self.u_yield[yielding]
             u2[self.state == SAFE] = 0.0
-        self.u = u2
-        if self.heartbeat_fn is not None:
-            beat = np.asarray(self.heartbeat_fn(k), dtype=bool)
+        self.u[:] = u2  # in place (its address is the fused tick's); the loop gets u2
+        if self.heartbeat_fn is None:  # every command comes: no beat missed, ever
+            self.last_beat[:] = t
+            self._n_beats += 1
         else:
-            beat = np.ones(self.nsim, dtype=bool)
+            self._count_beat(k, t)
+        if self.commanded is not None:
+            self.q_cmd = self._2d(self.commanded())
+            self._kernel.command(self.q_cmd)
+        return self._out(u2)
+
+    def _count_beat(self, k: int, t: float) -> None:
+        """The heartbeat counter at tick ``k`` (``t``, s): whether the command came, the
+        missed beats of the counter's window."""
+        beat = np.asarray(self.heartbeat_fn(k), dtype=bool)
         self.last_beat[beat.reshape(self.nsim)] = t
         ring = self._beats
         ring[self._n_beats % len(ring)] = beat
@@ -560,16 +572,14 @@ class Supervisor(TickStage):
             self._missed[:] = len(ring) - ring.sum(axis=0)
         else:
             self._missed[:] = 0.0
-        if self.commanded is not None:
-            self.q_cmd = self._2d(self.commanded())
-            self._kernel.command(self.q_cmd)
-        return self._out(u2)
 
-    def interrupts(self, k: int, nstep: int) -> list[int]:
+    def interrupts(self, k: int, nstep: int) -> Sequence[int]:
         """Its instants in tick ``k``."""
         if self.per_tick > 1:
-            return list(range(0, nstep, nstep // self.per_tick))
-        return [0] if k % self.every == 0 else []
+            if self._instants is None or self._instants[0] != nstep:
+                self._instants = (nstep, tuple(range(0, nstep, nstep // self.per_tick)))
+            return self._instants[1]
+        return (0,) if k % self.every == 0 else ()
 
     def _brake(self) -> NDArray[np.float64]:
         pm = float(self.driver.pwm_max)
@@ -605,12 +615,96 @@ class Supervisor(TickStage):
         n_new = kn.instant(t, y, i, bus, self.u, self.loop.q_ref[k], force, self.state)
         if self.own_encoder is not None:
             n_new = self._check_disagreement(y_ctrl, y)
+        self.react(t, n_new, plant)
+
+    def react(self, t: float, n_new: int, plant: Plant) -> None:
+        """The instant's reactions after its checks (:meth:`on_interrupt`, or the fused tick's
+        compiled instant, :mod:`twin.fused`): the new trips, the holds and the stops.
+
+        Parameters
+        ----------
+        t
+            The instant (s).
+        n_new
+            How many twins tripped at it.
+        plant
+            The plant whose driver it commands.
+        """
+        kn = self._kernel
         changed = self._trip(t, kn.new, kn.trips, kn.emf_bad) if n_new else False
         if n_new or self.state.any():  # nothing to hold or stop while every twin is armed
             self._hold_yield(t, plant)
             changed |= self._decelerate(t, kn.new, plant)
         if changed:
             self._make_safe(plant)
+
+    # -------------------------------------------------------------- the fused tick
+    def fused_instant(self) -> dict[str, Any] | None:
+        """What the fused tick's compiled instant (:func:`twin.fused_kernel.run`) reads and
+        updates in place: its arrays by slot name and its scalars; None where its instant reads
+        what the compiled one does not (a fault's encoder, the grip's force sensor)."""
+        if self.sensor is not None or (self.has_force and self._ab is not None):
+            return None
+        kn, cs, own = self._kernel, self.current_sensing, self.own_encoder
+        self._y_buf = np.zeros_like(self.u)
+        arrays: dict[str, Any] = {
+            "cur_off": cs.offset,
+            "cur_noise": cs.noise_blocks.buffer,
+            "cur_next": cs.noise_blocks.cursor,
+            "par": kn.par,
+            "ipar": kn.ipar,
+            "pj": kn.pj,
+            "hist": kn.hist,
+            "fj": kn.fj,
+            "ij": kn.ij,
+            "ft": kn.ft,
+            "it": kn.it,
+            "worst": kn.worst,
+            "flags": kn.flags,
+            "state": self.state,
+            "u_sup": self.u,
+            "q_ref": self.loop.q_ref,
+            "q_cmd": kn.q_cmd,
+            "force": kn.no_force,
+            "y_last": self._y_buf,
+            "sup_enc_dir": self.enc_dir,
+            "disagree_n": self._disagree_n,
+        }
+        scalars: dict[str, float] = {
+            "cur_noise_on": float(cs.noise > 0),
+            "own": 0.0,
+            "own_noise_on": 0.0,
+            "own_res": 1.0,
+            "disagree_max": float(self.config.encoder_disagreement_max),
+            "n_persist_disagree": float(self.n_persist),
+        }
+        if own is not None:
+            arrays.update(
+                own_off=own.offset,
+                own_noise=own.noise_blocks.buffer,
+                own_next=own.noise_blocks.cursor,
+            )
+            scalars.update(own=1.0, own_noise_on=float(own.noise > 0), own_res=own.res)
+        return {"arrays": arrays, "scalars": scalars}
+
+    def fused_ready(self, instants: int) -> bool:
+        """Whether the compiled instant may run the next ``instants`` instants: every twin
+        armed (a hold or a stop is Python's); its noise for them drawn."""
+        if self.state.any():
+            return False
+        self.current_sensing.noise_blocks.reserve(instants)
+        if self.own_encoder is not None:
+            self.own_encoder.noise_blocks.reserve(instants)
+        return True
+
+    def tripping_now(self) -> int:
+        """How many twins tripped at the last instant (armed, a check failing)."""
+        return int(self._kernel.new.sum())
+
+    def fused_done(self, instants: int) -> None:
+        """After the compiled instants: the last one's encoder reading (:attr:`last_q`)."""
+        if instants:  # the buffer itself: the next compiled instant writes the next reading
+            self._y = self._y_buf
 
     def _check_disagreement(self, y_ctrl: NDArray[np.float64], y_own: NDArray[np.float64]) -> int:
         """``encoder_disagreement`` after the kernel's checks (its column of the trips and the
@@ -711,9 +805,8 @@ class Supervisor(TickStage):
             stiffness=c.yield_stiffness,
         )
         if yielding.any():
-            u = self.u.copy()
+            u = self.u  # in place: the fused tick holds its address (twin.fused)
             u[yielding] = self.u_yield[yielding]
-            self.u = u
             held = self._2d(plant.latched_command())  # type: ignore[attr-defined]
             held[yielding] = u[yielding]
             plant.apply(self._out(held))
@@ -740,9 +833,8 @@ class Supervisor(TickStage):
             changed = True
         stopping = self.state == STOPPING
         if stopping.any():
-            u = self.u.copy()
+            u = self.u
             u[stopping] = self._brake()[stopping]
-            self.u = u
             # only the stopping twins' commands change: the others keep the duty their
             # driver holds (latched through the sensing and delay stages at their instant)
             held = self._2d(plant.latched_command())  # type: ignore[attr-defined]
@@ -756,9 +848,7 @@ class Supervisor(TickStage):
         sup = self.drive.sup_mode.reshape(self.nsim, -1)
         sup[safe] = self.safe_mode[safe][:, None]
         self.drive.sup_mode[:] = self._out(sup)
-        u = self.u.copy()
-        u[safe] = 0.0
-        self.u = u
+        self.u[safe] = 0.0
         self.drive.push(plant)
 
     def _react(self, s: int, check: str, *, plausible: bool) -> bool:

@@ -22,31 +22,52 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BLOCK", "CurrentSensing", "OwnEncoder"]
+__all__ = ["BLOCK", "CurrentSensing", "NoiseBlocks", "OwnEncoder"]
 
 #: Supervisor instants of noise drawn at once.
 BLOCK = 256
 
 
-class _NoiseBlocks:
+class NoiseBlocks:
     """White noise per twin and joint drawn :data:`BLOCK` readings at a time, one generator
     call per twin per block: a generator's normal draws of a block are the draws of as many
-    calls one after the other, so the readings are the same numbers."""
+    calls one after the other, so the readings are the same numbers.
+
+    The readings live in one buffer of ``2 BLOCK`` rows (:attr:`buffer`, never re-bound) from
+    row :attr:`cursor` on (``cursor[0]``, the next reading; :attr:`filled` rows are drawn): the
+    fused tick's compiled instant (:mod:`twin.fused_kernel`) reads them at the cursor and
+    moves it, as :meth:`next` does, after a :meth:`reserve` of its instants.
+    """
 
     def __init__(self, rngs: Sequence[np.random.Generator], n_joints: int, sigma: float) -> None:
         self.rngs, self.nj, self.sigma = rngs, n_joints, sigma
-        self._block = np.zeros((0, len(rngs), n_joints))
-        self._next = 0
+        #: ``(2 BLOCK, nsim, n_joints)``: the drawn readings (rows cursor .. filled - 1 unread).
+        self.buffer = np.zeros((2 * BLOCK, len(rngs), n_joints))
+        #: ``(1,)`` int64: the next reading's row.
+        self.cursor = np.zeros(1, dtype=np.int64)
+        self.filled = 0
+
+    def _draw(self) -> None:
+        """The unread readings moved to the front, a new block after them."""
+        left = self.filled - int(self.cursor[0])
+        self.buffer[:left] = self.buffer[self.cursor[0] : self.filled]
+        self.buffer[left : left + BLOCK] = np.stack(
+            [r.normal(0.0, self.sigma, (BLOCK, self.nj)) for r in self.rngs], axis=1
+        )
+        self.filled, self.cursor[0] = left + BLOCK, 0
 
     def next(self) -> NDArray[np.float64]:
-        """The next reading's noise, ``(nsim, n_joints)``."""
-        if self._next == len(self._block):
-            self._block = np.stack(
-                [r.normal(0.0, self.sigma, (BLOCK, self.nj)) for r in self.rngs], axis=1
-            )
-            self._next = 0
-        self._next += 1
-        return self._block[self._next - 1]
+        """The next reading's noise, ``(nsim, n_joints)`` (a view, valid until the next call)."""
+        if self.cursor[0] == self.filled:
+            self._draw()
+        self.cursor[0] += 1
+        return self.buffer[self.cursor[0] - 1]
+
+    def reserve(self, n: int) -> None:
+        """At least ``n`` (<= BLOCK) readings drawn from the cursor on (the same numbers: the
+        unread ones first, then the generator's next)."""
+        if self.filled - int(self.cursor[0]) < n:
+            self._draw()
 
 
 class CurrentSensing:
@@ -65,13 +86,13 @@ class CurrentSensing:
         self.rngs = [np.random.default_rng([int(s), 25]) for s in seeds]
         self.noise = float(noise)
         self.offset = np.array([r.uniform(-offset, offset, n_joints) for r in self.rngs])
-        self._noise = _NoiseBlocks(self.rngs, n_joints, self.noise)
+        self.noise_blocks = NoiseBlocks(self.rngs, n_joints, self.noise)
 
     def read(self, i: NDArray[np.float64]) -> NDArray[np.float64]:
         """``(nsim, n_joints)`` true currents -> what the supervisor reads (A)."""
         out = np.asarray(i, dtype=float) + self.offset
         if self.noise > 0:
-            out += self._noise.next()
+            out += self.noise_blocks.next()
         return out
 
 
@@ -113,13 +134,13 @@ class OwnEncoder:
         self.res = 2.0 * np.pi / float(counts_per_rev)
         self.noise = float(noise) * self.res
         self.offset = np.array([r.uniform(-offset, offset, n_joints) for r in self.rngs])
-        self._noise = _NoiseBlocks(self.rngs, n_joints, self.noise)
+        self.noise_blocks = NoiseBlocks(self.rngs, n_joints, self.noise)
 
     def read(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
         """``(nsim, n_joints)`` true joint angles (rad) -> the angles it reports (rad).  The
-        noise is drawn in blocks, the same numbers as one draw per reading (:class:`_NoiseBlocks`,
+        noise is drawn in blocks, the same numbers as one draw per reading (:class:`NoiseBlocks`,
         as :class:`CurrentSensing`)."""
         x = np.asarray(q, dtype=float) + self.offset
         if self.noise > 0:
-            x = x + self._noise.next()
+            x = x + self.noise_blocks.next()
         return np.floor(x / self.res) * self.res

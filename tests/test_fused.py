@@ -1,0 +1,92 @@
+"""The fused tick (:mod:`twin.fused`) gives the Python ticks' bits.
+
+Each run below is made twice, fused and with ``REHABTWIN_FUSED=0`` (every tick the Python way:
+the loop's segments, the supervisor's ``on_interrupt``), and every recorded channel is compared
+bit for bit: the main job without and with the supervisor, its own encoder with a one-instant
+runaway check, a supervisor that trips mid-tick (its reaction, then the Python way), the
+cause-aware one with the PID, a stuck driver (a fault's encoder and instants: Python ticks).
+The fused runs are checked to have run compiled ticks (not a vacuous comparison).  The noise
+blocks the compiled instant reads are the generator's own draws, across a reserve.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from experiments.assemble import assemble
+from experiments.spec import RunSpec
+from twin.supervision.sensing import BLOCK, NoiseBlocks
+from twin.supervisor_kernel import COUNT
+
+TWIN = {"payload": {"mass": 1.5}}
+CASES: dict[str, dict[str, Any]] = {
+    "main job": {},
+    "supervisor": {"supervisor": {}},
+    "own encoder, 5-ms runaway": {
+        "supervisor": {"own_encoder_counts": 16384.0, "runaway_persist": 0.005}
+    },
+    "trips at a tick's start": {"supervisor": {"speed_max": 0.08}},
+    "trips mid-tick": {"supervisor": {"following_error_max": 0.01}},
+    "cause-aware, pid": {"controller": "pid", "supervisor": {"reaction": "cause"}},
+    "stuck driver": {
+        "supervisor": {},
+        "faults": [{"kind": "driver_stuck", "joint": "q1", "start": 0.5}],
+    },
+}
+
+
+def _run(case: dict[str, Any], fused: bool, monkeypatch: pytest.MonkeyPatch) -> Any:
+    monkeypatch.setenv("REHABTWIN_FUSED", "1" if fused else "0")
+    spec = RunSpec(**{"controller": "pdc", "duration": 1.5, "twin": TWIN, **case})
+    loop = assemble(spec)
+    record = loop.run()
+    return record, loop
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_fused_ticks_are_the_python_ticks_bit_for_bit(
+    name: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ref, loop_ref = _run(CASES[name], False, monkeypatch)
+    got, loop = _run(CASES[name], True, monkeypatch)
+    assert loop_ref._fused is None
+    assert loop._fused is not None
+    # a fault's sensor and instants are Python's: those runs keep the Python ticks throughout
+    assert (loop._fused.compiled_ticks > 0) == ("faults" not in CASES[name])
+    assert sorted(got.channels) == sorted(ref.channels)
+    for ch in ref.channels:
+        np.testing.assert_array_equal(got.channels[ch], ref.channels[ch], err_msg=ch)
+    if "supervisor_state" in ref.channels:
+        tripped = ref.channels["supervisor_state"].max() > 0
+        assert tripped == (name.startswith("trips") or name == "stuck driver")
+    if name.startswith("trips"):  # at the mark the case names: t_k's (0.2 s), or inside a tick
+        t_trip = float(np.nanmax(ref.channels["supervisor_trip_t"]))
+        inside = (t_trip / 0.025) % 1.0
+        assert (0.1 < inside < 0.9) == (name == "trips mid-tick"), t_trip
+
+
+def test_fused_supervisor_reads_its_instants_at_every_instant(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The compiled instants count as the supervisor's (5 a tick, none lost or doubled)."""
+    _, loop = _run(CASES["supervisor"], True, monkeypatch)
+    (sup,) = [st for st in loop.stages if st.name == "supervisor"]
+    assert int(sup._kernel.ipar[COUNT]) == 5 * loop.n  # one per 5-ms instant
+
+
+def test_noise_blocks_across_reserves_are_the_generators_draws() -> None:
+    sigma, nj = 0.3, 2
+    blocks = NoiseBlocks([np.random.default_rng(5), np.random.default_rng(6)], nj, sigma)
+    got = []
+    for i in range(3 * BLOCK):
+        if i % 7 == 0:
+            blocks.reserve(5)  # the fused tick's reserve: never skips a reading
+        got.append(blocks.next().copy())
+    out = np.array(got)
+    for s, seed in enumerate((5, 6)):
+        rng = np.random.default_rng(seed)
+        expected = np.concatenate([rng.normal(0.0, sigma, (BLOCK, nj)) for _ in range(4)])
+        np.testing.assert_array_equal(out[:, s], expected[: 3 * BLOCK])

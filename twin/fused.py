@@ -1,0 +1,341 @@
+"""The fused tick: one twin's physics, delayed latch and supervisor instants in compiled calls.
+
+:class:`twin.loop.ClosedLoop` runs a tick's physics in segments between its marks (a latch, a
+supervisor instant; :func:`twin.stages.segments`).  For one twin whose marks are only these
+(the stages offering :meth:`~twin.supervisor.Supervisor.fused_instant` and
+:meth:`~twin.sensing.ComputeDelay.fused_command`), a healthy drive and every twin armed,
+:class:`FusedTick` runs them in two compiled calls a tick (:func:`twin.fused_kernel.run`: the
+marks at ``t_k`` before the read-outs, then the rest with the steps between) instead of a Python
+call per segment and per instant: the same operations in the same order on the same arrays, so
+the same bits (``tests/test_fused.py``).  Any other tick runs the Python way: a tick with a mark
+of another stage (a fault's instant), a drive fault, a twin not armed (the hold, the stop:
+Python's reactions), many twins (``mujoco.batch`` steps them in its threads).  A trip at a
+compiled instant stops the call there; the supervisor's reaction (:meth:`~twin.supervisor.
+Supervisor.react`) and the rest of the tick run the Python way.
+
+``ClosedLoop(..., fused=False)`` (or the environment's ``REHABTWIN_FUSED=0``) turns it off:
+the benchmark's and the tests' Python reference.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from twin.protocols import Plant
+from twin.stages import TickStage
+
+__all__ = ["FusedTick", "fused_enabled"]
+
+# the slots' element types and ranks (twin.fused_kernel.SLOT); "b" bool
+_KIND = {
+    **dict.fromkeys(("qpos", "qvel", "act", "ctrl", "pwm_in", "pwm", "enc_dir"), ("f", 2)),
+    **dict.fromkeys(("drv_dir", "supply", "cur_off", "pj", "ft", "worst", "u_sup"), ("f", 2)),
+    **dict.fromkeys(("q_ref", "q_cmd", "force", "y_last", "own_off"), ("f", 2)),
+    **dict.fromkeys(("resolution", "nominal", "pwm_max", "deadzone", "par"), ("f", 1)),
+    **dict.fromkeys(("sup_enc_dir",), ("f", 1)),
+    **dict.fromkeys(("cur_noise", "own_noise", "hist", "fj"), ("f", 3)),
+    **dict.fromkeys(("seen", "qadr", "actuators", "cur_idx", "cur_next", "ipar"), ("i", 1)),
+    **dict.fromkeys(("state", "own_next", "disagree_n"), ("i", 1)),
+    **dict.fromkeys(("it",), ("i", 2)),
+    **dict.fromkeys(("ij",), ("i", 3)),
+    **dict.fromkeys(("flags",), ("b", 2)),
+}
+_DTYPE = {"f": np.dtype(np.float64), "i": np.dtype(np.int64), "b": np.dtype(np.bool_)}
+# arrays the kernel writes, or the owner updates after the table is made: the owner's own, never
+# a copy (the others, constants of the run, may be copied to the kernel's layout)
+_IN_PLACE = frozenset(
+    (
+        "qpos",
+        "qvel",
+        "act",
+        "ctrl",
+        "pwm_in",
+        "pwm",
+        "seen",
+        "supply",
+        "cur_noise",
+        "cur_next",
+        "ipar",
+        "hist",
+        "fj",
+        "ij",
+        "ft",
+        "it",
+        "worst",
+        "flags",
+        "state",
+        "u_sup",
+        "q_cmd",
+        "y_last",
+        "own_noise",
+        "own_next",
+        "disagree_n",
+    )
+)
+
+
+def fused_enabled() -> bool:
+    """Whether the environment allows the fused tick (``REHABTWIN_FUSED`` not ``0``)."""
+    return os.environ.get("REHABTWIN_FUSED", "1") != "0"
+
+
+@functools.cache
+def _mujoco_functions() -> dict[str, int]:
+    """Addresses of the C functions the kernel calls, in the ``libmujoco`` the bindings load."""
+    path = os.path.join(os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}")
+    lib = ctypes.CDLL(path)
+    names = ("mj_step", "mj_checkPos", "mj_checkVel", "mj_checkAcc", "mj_Euler", "mj_implicit")
+    return {n: ctypes.cast(getattr(lib, n), ctypes.c_void_p).value or 0 for n in names}
+
+
+def _kernel() -> Any:
+    from twin import fused_kernel  # numba's import is paid where a loop fuses (cached on disk)
+
+    return fused_kernel
+
+
+class FusedTick:
+    """A loop's ticks in compiled calls where they can be (module docstring).
+
+    Built by :meth:`build` from a loop after its stages' reset (their arrays bound then).
+
+    Parameters
+    ----------
+    plant : Plant
+        The one twin's plant (:meth:`twin.batch.BatchedPlant.fused_stepping`).
+    stepping : dict
+        Its stepping arrays and addresses.
+    ops : dict
+        Each fusable stage (by ``id``) to its operation code.
+    supervisor, delay : TickStage or None
+        The supervisor stage whose instants are compiled, the delayed latch.
+    instant : dict or None
+        The supervisor's arrays and scalars (:meth:`twin.supervisor.Supervisor.fused_instant`).
+    nstep : int
+        Physics steps per tick.
+    Ts : float
+        Control period (s).
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        stepping: dict[str, Any],
+        ops: dict[int, int],
+        supervisor: Any,
+        delay: Any,
+        instant: dict[str, Any] | None,
+        *,
+        nstep: int,
+        Ts: float,
+    ) -> None:
+        kn = _kernel()
+        self.kn, self.plant, self.ops = kn, plant, ops
+        self.supervisor, self.delay, self.Ts = supervisor, delay, Ts
+        arrays = dict(stepping["arrays"])
+        scalars = {
+            "cur_noise_on": 0.0,
+            "own": 0.0,
+            "own_noise_on": 0.0,
+            "own_res": 1.0,
+            "disagree_max": 1.0,
+            "n_persist_disagree": 1.0,
+        }
+        if instant is not None:
+            arrays.update(instant["arrays"])
+            scalars.update(instant["scalars"])
+        self._keep: list[NDArray[Any]] = []  # the copies the table points to
+        tab = np.zeros((kn.N_SLOTS, 4), dtype=np.int64)
+        for name, a in arrays.items():
+            tab[kn.SLOT[name]] = self._slot(name, a)
+        tab[kn.SLOT["warnings"]] = (*stepping["warnings"], 2, 1)
+        self.tab = tab
+        ip = np.zeros(len(kn.IP), dtype=np.int64)
+        fns = _mujoco_functions()
+        ip[kn.IP["data"]] = stepping["data"]
+        for name in ("mj_step", "mj_checkPos", "mj_checkVel", "mj_checkAcc"):
+            ip[kn.IP[name]] = fns[name]
+        integ = stepping["integrate"]
+        ip[kn.IP["integrate"]] = 0 if integ is None else fns[integ]
+        ip[kn.IP["nstep"]] = nstep
+        for name in ("cur_noise_on", "own", "own_noise_on", "n_persist_disagree"):
+            ip[kn.IP[name]] = int(scalars[name])
+        self.ip = ip
+        self._i_model, self._i_fwd = kn.IP["model"], kn.IP["forward_done"]
+        self._i_k, self._i_inst = kn.IP["k"], kn.IP["instants"]
+        self._run = kn.run
+        self.fp = np.zeros(kn.N_FP)
+        self.fp[kn.FP_DT] = float(plant.timestep)
+        self.fp[kn.FP_OWN_RES] = scalars["own_res"]
+        self.fp[kn.FP_DISAGREE_MAX] = scalars["disagree_max"]
+        #: Ticks whose steps after the read-outs all ran compiled.
+        self.compiled_ticks = 0
+        self._model: Any = None
+        self._programs: dict[Any, NDArray[np.int64] | None] = {}
+        #: per program and first mark: its instants, whether the delayed latch is among its
+        #: operations, and per mark whether one latches
+        self._parts: dict[tuple[int, int], tuple[int, bool, list[bool]]] = {}
+        models = getattr(plant, "models", None)
+        self._models = models if isinstance(models, list) else None
+        self._shape = np.shape(arrays["pwm_in"])
+
+    def _slot(self, name: str, a: Any) -> tuple[int, int, int, int]:
+        """The table's row of one array: its address and shape (a copy in the kernel's layout
+        for a constant of the run; the owner's own array for one updated in place)."""
+        kind, ndim = _KIND[name]
+        arr = np.asarray(a)
+        if arr.ndim != ndim:
+            raise ValueError(f"fused tick: {name} has {arr.ndim} dimensions, not {ndim}")
+        if arr.dtype != _DTYPE[kind] or not arr.flags.c_contiguous:
+            if name in _IN_PLACE:
+                raise ValueError(f"fused tick: {name} is not a C-contiguous {_DTYPE[kind]} array")
+            arr = np.ascontiguousarray(arr, dtype=_DTYPE[kind])
+            self._keep.append(arr)
+        shape = (*arr.shape, 1, 1, 1)[:3]
+        return int(arr.ctypes.data), int(shape[0]), int(shape[1]), int(shape[2])
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def build(cls, loop: Any) -> FusedTick | None:
+        """The fused tick of ``loop`` (a :class:`twin.loop.ClosedLoop` just reset), or None
+        where none of its ticks can be fused (many twins, a drive fault, a supervisor whose
+        instant reads what the compiled one does not, two supervisors)."""
+        plant = loop.plant
+        fn = getattr(plant, "fused_stepping", None)
+        stepping = fn() if fn is not None else None
+        if stepping is None:
+            return None
+        ops: dict[int, int] = {}
+        sup = delay = instant = None
+        kn = _kernel()
+        for st in loop.stages:
+            if callable(getattr(st, "fused_instant", None)):
+                inst = st.fused_instant()
+                if inst is None or sup is not None:
+                    continue  # its instants stay Python's (the ticks with them)
+                sup, instant = st, inst
+                ops[id(st)] = kn.OP_INSTANT
+            elif callable(getattr(st, "fused_command", None)) and delay is None:
+                delay = st
+                ops[id(st)] = kn.OP_DELAY_LATCH
+        return cls(plant, stepping, ops, sup, delay, instant, nstep=loop.nstep, Ts=loop.Ts)
+
+    def program(
+        self, marks: Sequence[tuple[int, Sequence[TickStage]]], latch: int, loop_latches: bool
+    ) -> NDArray[np.int64] | None:
+        """The tick's marks as the kernel's ``(n_marks, 4)`` operations, or None where a mark
+        has a stage it does not compile (cached: a run's ticks have few distinct ones)."""
+        key = (latch if loop_latches else -1, *((j, *map(id, due)) for j, due in marks))
+        prog = self._programs.get(key, False)
+        if prog is not False:
+            return prog  # type: ignore[return-value]
+        rows = []
+        for j, due in marks:
+            ops = [self.kn.OP_LOOP_LATCH] if (loop_latches and j == latch) else []
+            for st in due:
+                op = self.ops.get(id(st))
+                if op is None:
+                    self._programs[key] = None
+                    return None
+                ops.append(op)
+            if len(ops) > 3:
+                self._programs[key] = None
+                return None
+            rows.append([j, *ops, *[0] * (3 - len(ops))])
+        out = np.array(rows, dtype=np.int64)
+        out.setflags(write=False)
+        self._programs[key] = out
+        n = len(rows)  # per part of the tick (mark 0; the rest): instants, delayed latch, latches
+        for lo, hi in ((0, 1), (1, n)):
+            part = out[lo:hi, 1:]
+            latches = (part == self.kn.OP_LOOP_LATCH) | (part == self.kn.OP_DELAY_LATCH)
+            self._parts[(id(out), lo)] = (
+                int((part == self.kn.OP_INSTANT).sum()),
+                bool((part == self.kn.OP_DELAY_LATCH).any()),
+                latches.any(axis=1).tolist(),
+            )
+        return out
+
+    # ------------------------------------------------------------------ running
+    def run(
+        self,
+        k: int,
+        prog: NDArray[np.int64],
+        marks: Sequence[tuple[int, Sequence[TickStage]]],
+        lo: int,
+        hi: int,
+        final: bool,
+        u: Any,
+    ) -> int:
+        """Marks ``lo`` .. ``hi - 1`` of tick ``k`` (and the steps to its end if ``final``)
+        compiled where it can; returns the first mark left to the Python way (``lo``: none
+        done; ``hi``: all marks; ``hi + 1``: all, with the final steps)."""
+        kn, plant, ip = self.kn, self.plant, self.ip
+        if not plant.healthy:  # type: ignore[attr-defined]
+            return lo
+        n_inst, has_delay, latches = self._parts[(id(prog), lo)]
+        if hi == 1 and not final and not n_inst and not latches[0]:
+            return hi  # mark 0 with nothing to do
+        sup = self.supervisor
+        if n_inst and not sup.fused_ready(n_inst):
+            return lo
+        u_delay = u_loop = u if self._fits(u) else self._rows(u)
+        if has_delay:
+            held = self.delay.fused_command(k)
+            if held is None:
+                return lo
+            u_delay = held if self._fits(held) else self._rows(held)
+        if self._models is not None and self._models[0] is not self._model:
+            self._model = self._models[0]
+            ip[self._i_model] = self._model._address
+        ip[self._i_fwd] = plant.forward_done  # type: ignore[attr-defined]
+        ip[self._i_k] = k
+        ip[self._i_inst] = 0
+        self.fp[0] = k * self.Ts  # FP_T0
+        code = self._run(self.tab, self.fp, ip, prog, lo, hi, final, u_loop, u_delay)
+        m, status = divmod(int(code), 4)
+        touched = lo > 0 or any(latches[: m - lo + 1])  # stepped, or latched
+        plant.fused_stepped(forward_done=not touched)  # type: ignore[attr-defined]
+        if n_inst:
+            sup.fused_done(int(ip[self._i_inst]))
+        if status == kn.DONE:
+            if final:
+                self.compiled_ticks += 1
+                return hi + 1
+            return hi
+        if status == kn.BAD_STATE:
+            plant.check_state()  # type: ignore[attr-defined]
+            raise RuntimeError("fused tick: a bad state the plant's check does not see")
+        if status == kn.BAD_COMMAND:
+            raise ValueError(f"PWM command must be finite, got {u_loop}, {u_delay}")
+        # a trip at mark m's instant: its reaction, then the stages after it at that mark
+        j, due = marks[m]
+        t = k * self.Ts + j * plant.timestep
+        sup.react(t, sup.tripping_now(), plant)
+        after = list(due)
+        for st in after[after.index(sup) + 1 :]:
+            st.on_interrupt(k, j, plant)
+        return m + 1
+
+    def _fits(self, u: Any) -> bool:
+        """Whether ``u`` is already the kernel's ``(nsim, n_joints)`` float64 C array."""
+        return (
+            type(u) is np.ndarray
+            and u.shape == self._shape
+            and u.dtype == np.float64
+            and u.flags.c_contiguous
+        )
+
+    def _rows(self, u: Any) -> NDArray[np.float64]:
+        a = np.asarray(u, dtype=np.float64)
+        if a.shape != self._shape or not a.flags.c_contiguous:
+            a = np.ascontiguousarray(np.broadcast_to(a, self._shape))
+        return a

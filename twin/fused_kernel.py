@@ -1,0 +1,423 @@
+"""One twin's tick in one compiled call: the physics steps, the latches and the supervisor's
+instants between them (:func:`run`), for :class:`twin.fused.FusedTick`.
+
+The loop (:class:`twin.loop.ClosedLoop`) steps a tick in segments: ``mj_step`` up to the next
+mark, the stages due there (a delayed latch, a supervisor instant), the next segment.  Called from
+Python, each segment and each instant costs a dispatch (2-14 us), more than the supervisor's
+arithmetic: :func:`run` does the same sequence in compiled code, calling MuJoCo's C functions
+(``mj_step``, and ``mj_checkPos`` / ``mj_checkVel`` / ``mj_checkAcc`` and the integrator for a
+first step whose forward pass the read-outs already ran, as
+:meth:`twin.batch.BatchedPlant.advance` does) by their addresses in ``libmujoco``, the
+functions the Python bindings call, on the same ``mjModel`` and ``mjData``.  The latches are
+:func:`twin.step_kernel.latch`, the supervisor's readings the formulas of
+:meth:`twin.supervisor.Supervisor.on_interrupt` (the plant's encoder count, its current
+sensing's offset and noise, the bus, its own encoder) in the same order of operations and its
+checks :func:`twin.supervisor_kernel.instant` and :func:`~twin.supervisor_kernel.disagreement`:
+the same bits (``tests/test_fused.py`` compares whole runs).  A trip stops the call right after
+the instant's checks: the reaction (Python) follows, and the tick goes on the Python way.
+
+The arrays are passed as one table of addresses and shapes (:data:`N_SLOTS` rows ``(address,
+d0, d1, d2)``): a numba call of 40 arrays costs about 4 us to unbox, of two 0.5 us.  The owners
+(plant, supervisor, sensing) keep the arrays alive and never re-bind them while a
+:class:`twin.fused.FusedTick` holds their addresses.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+
+from twin.step_kernel import encoder_angles, latch, state_check
+from twin.supervisor_kernel import N_CHECKS, disagreement, instant
+
+__all__ = ["IP", "N_SLOTS", "OP_DELAY_LATCH", "OP_INSTANT", "OP_LOOP_LATCH", "SLOT", "run"]
+
+#: The table's rows (arrays), by name.
+SLOT = {
+    name: i
+    for i, name in enumerate(
+        (
+            # the plant: state views, the encoder, the driver law, the warning counters
+            "qpos",
+            "qvel",
+            "act",
+            "ctrl",
+            "pwm_in",
+            "pwm",
+            "warnings",  # mjData.warning as int32 (n_warnings, 2): lastinfo, number
+            "seen",
+            "qadr",
+            "enc_dir",
+            "resolution",
+            "actuators",
+            "drv_dir",
+            "supply",
+            "nominal",
+            "pwm_max",
+            "deadzone",
+            # the supervisor: its current sensing, its checks' state, its own encoder
+            "cur_idx",
+            "cur_off",
+            "cur_noise",
+            "cur_next",
+            "par",
+            "ipar",
+            "pj",
+            "hist",
+            "fj",
+            "ij",
+            "ft",
+            "it",
+            "worst",
+            "flags",
+            "state",
+            "u_sup",
+            "q_ref",
+            "q_cmd",
+            "force",
+            "y_last",
+            "own_off",
+            "own_noise",
+            "own_next",
+            "sup_enc_dir",
+            "disagree_n",
+        )
+    )
+}
+N_SLOTS = len(SLOT)
+
+#: ``ip``'s entries (int64): MuJoCo's pointers and functions, switches, settings.
+IP = {
+    name: i
+    for i, name in enumerate(
+        (
+            "model",
+            "data",
+            "mj_step",
+            "mj_checkPos",
+            "mj_checkVel",
+            "mj_checkAcc",
+            "integrate",  # 0: none (a first step runs in full)
+            "forward_done",
+            "nstep",
+            "k",
+            "cur_noise_on",
+            "own",
+            "own_noise_on",
+            "n_persist_disagree",
+            "instants",  # out: the supervisor instants done in this call
+        )
+    )
+}
+N_IP = len(IP)
+#: ``fp``'s entries (float64).
+FP_T0, FP_DT, FP_OWN_RES, FP_DISAGREE_MAX, N_FP = range(5)
+
+#: Operations at a mark (``marks[m, 1:]``, in order; 0 none): the loop's own latch of the
+#: tick's command, a supervisor instant, a delayed latch of the held duty.
+OP_LOOP_LATCH, OP_INSTANT, OP_DELAY_LATCH = 1, 2, 3
+#: :func:`run`'s statuses (``code % 4``; the mark is ``code // 4``).
+DONE, TRIPPED, BAD_STATE, BAD_COMMAND = range(4)
+
+# the table's slots as compile-time constants
+(
+    _QPOS,
+    _QVEL,
+    _ACT,
+    _CTRL,
+    _PWM_IN,
+    _PWM,
+    _WARN,
+    _SEEN,
+    _QADR,
+    _ENC_DIR,
+    _RES,
+    _ACTS,
+    _DRV_DIR,
+    _SUPPLY,
+    _NOMINAL,
+    _PWM_MAX,
+    _DEADZONE,
+    _CUR_IDX,
+    _CUR_OFF,
+    _CUR_NOISE,
+    _CUR_NEXT,
+    _PAR,
+    _IPAR,
+    _PJ,
+    _HIST,
+    _FJ,
+    _IJ,
+    _FT,
+    _IT,
+    _WORST,
+    _FLAGS,
+    _STATE,
+    _U_SUP,
+    _Q_REF,
+    _Q_CMD,
+    _FORCE,
+    _Y_LAST,
+    _OWN_OFF,
+    _OWN_NOISE,
+    _OWN_NEXT,
+    _SUP_ENC_DIR,
+    _DIS_N,
+) = range(42)
+(
+    _M,
+    _D,
+    _STEP,
+    _CPOS,
+    _CVEL,
+    _CACC,
+    _INTEG,
+    _FWD_DONE,
+    _NSTEP,
+    _K,
+    _CUR_NOISE_ON,
+    _OWN,
+    _OWN_NOISE_ON,
+    _N_PERSIST_DIS,
+    _INSTANTS,
+) = range(15)
+
+
+def _pointer(dtype: Any) -> Any:
+    """An intrinsic ``(int64 address) -> CPointer(dtype)``."""
+
+    def typing(typingctx: Any, addr: Any) -> Any:  # pragma: no cover - compiled
+        ptr = types.CPointer(dtype)
+        sig = ptr(types.int64)
+
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            return builder.inttoptr(args[0], context.get_value_type(ptr))
+
+        return sig, codegen
+
+    return intrinsic(typing)
+
+
+_f64p: Any = _pointer(types.float64)
+_i64p: Any = _pointer(types.int64)
+_i32p: Any = _pointer(types.int32)
+_boolp: Any = _pointer(types.boolean)
+
+
+def _call_typing(typingctx: Any, fn: Any, m: Any, d: Any) -> Any:  # pragma: no cover - compiled
+    """``fn(m, d)`` for a C function ``void fn(const mjModel*, mjData*)`` at address ``fn``."""
+    sig = types.void(types.int64, types.int64, types.int64)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        vp = ir.IntType(8).as_pointer()
+        fnty = ir.FunctionType(ir.VoidType(), [vp, vp])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        builder.call(f, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+_call: Any = intrinsic(_call_typing)
+
+
+@numba.njit(cache=True, inline="always")
+def _f1(tab, s):  # pragma: no cover - compiled
+    return numba.carray(_f64p(tab[s, 0]), (tab[s, 1],))
+
+
+@numba.njit(cache=True, inline="always")
+def _f2(tab, s):  # pragma: no cover - compiled
+    return numba.carray(_f64p(tab[s, 0]), (tab[s, 1], tab[s, 2]))
+
+
+@numba.njit(cache=True, inline="always")
+def _f3(tab, s):  # pragma: no cover - compiled
+    return numba.carray(_f64p(tab[s, 0]), (tab[s, 1], tab[s, 2], tab[s, 3]))
+
+
+@numba.njit(cache=True, inline="always")
+def _i1(tab, s):  # pragma: no cover - compiled
+    return numba.carray(_i64p(tab[s, 0]), (tab[s, 1],))
+
+
+@numba.njit(cache=True, inline="always")
+def _i2(tab, s):  # pragma: no cover - compiled
+    return numba.carray(_i64p(tab[s, 0]), (tab[s, 1], tab[s, 2]))
+
+
+@numba.njit(cache=True, inline="always")
+def _i3(tab, s):  # pragma: no cover - compiled
+    return numba.carray(_i64p(tab[s, 0]), (tab[s, 1], tab[s, 2], tab[s, 3]))
+
+
+@numba.njit(cache=True)
+def _advance(tab, ip, n, first):  # pragma: no cover - compiled
+    """``n`` physics steps (the first without its forward pass when the read-outs ran it and
+    ``first``); then the plant's state check (0: no new warning, a finite state)."""
+    m, d = ip[_M], ip[_D]
+    if first and ip[_FWD_DONE] and ip[_INTEG] != 0 and n >= 1:
+        _call(ip[_CPOS], m, d)
+        _call(ip[_CVEL], m, d)
+        _call(ip[_CACC], m, d)
+        _call(ip[_INTEG], m, d)
+        n -= 1
+    for _ in range(n):
+        _call(ip[_STEP], m, d)
+    warn = numba.carray(_i32p(tab[_WARN, 0]), (tab[_WARN, 1], 2))
+    counts = np.empty(tab[_WARN, 1], dtype=np.int64)
+    for i in range(counts.shape[0]):
+        counts[i] = warn[i, 1]
+    return state_check(counts, _i1(tab, _SEEN), _f2(tab, _QPOS), _f2(tab, _QVEL))
+
+
+@numba.njit(cache=True)
+def _latch(tab, u):  # pragma: no cover - compiled
+    """The healthy driver's latch of ``u`` (counts, (nsim, n_joints)); False if not finite."""
+    return latch(
+        u,
+        _f2(tab, _PWM_IN),
+        _f2(tab, _PWM),
+        _f2(tab, _CTRL),
+        _i1(tab, _ACTS),
+        _f2(tab, _DRV_DIR),
+        _f1(tab, _NOMINAL),
+        _f1(tab, _PWM_MAX),
+        _f1(tab, _DEADZONE),
+    )
+
+
+@numba.njit(cache=True)
+def _instant(tab, fp, ip, t):  # pragma: no cover - compiled
+    """One supervisor instant at ``t`` (s): its readings (the formulas of
+    ``Supervisor.on_interrupt``, in their order) and its checks; the twins tripping now."""
+    qpos, qadr = _f2(tab, _QPOS), _i1(tab, _QADR)
+    y = encoder_angles(qpos, qadr, _f2(tab, _ENC_DIR), _f1(tab, _RES))
+    nsim, nj = y.shape
+    act, cidx, coff = _f2(tab, _ACT), _i1(tab, _CUR_IDX), _f2(tab, _CUR_OFF)
+    supply, nominal = _f2(tab, _SUPPLY), _f1(tab, _NOMINAL)
+    cur = np.empty((nsim, nj))
+    bus = np.empty((nsim, nj))
+    cnext = _i1(tab, _CUR_NEXT)
+    noise = _f3(tab, _CUR_NOISE)
+    for s in range(nsim):
+        for j in range(nj):
+            cur[s, j] = act[s, cidx[j]] + coff[s, j]
+            if ip[_CUR_NOISE_ON]:
+                cur[s, j] += noise[cnext[0], s, j]
+            bus[s, j] = supply[s, j] * nominal[s]
+    if ip[_CUR_NOISE_ON]:
+        cnext[0] += 1
+    state = _i1(tab, _STATE)
+    y_used = y
+    if ip[_OWN]:  # its own encoder, from the true angle (OwnEncoder.read, then the signs)
+        res, off, enc = fp[FP_OWN_RES], _f2(tab, _OWN_OFF), _f1(tab, _SUP_ENC_DIR)
+        onext, onoise = _i1(tab, _OWN_NEXT), _f3(tab, _OWN_NOISE)
+        y_used = np.empty((nsim, nj))
+        for s in range(nsim):
+            for j in range(nj):
+                x = qpos[s, qadr[j]] + off[s, j]
+                if ip[_OWN_NOISE_ON]:
+                    x = x + onoise[onext[0], s, j]
+                y_used[s, j] = math.floor(x / res) * res * enc[j]
+        if ip[_OWN_NOISE_ON]:
+            onext[0] += 1
+    worst = _f2(tab, _WORST)
+    flags = numba.carray(_boolp(tab[_FLAGS, 0]), (tab[_FLAGS, 1], tab[_FLAGS, 2]))
+    n_new = instant(
+        t,
+        y_used,
+        cur,
+        bus,
+        _f2(tab, _U_SUP),
+        _f2(tab, _Q_REF)[ip[_K]],
+        _f2(tab, _Q_CMD),
+        _f2(tab, _FORCE),
+        _f1(tab, _PAR),
+        _i1(tab, _IPAR),
+        _f2(tab, _PJ),
+        _f3(tab, _HIST),
+        _f3(tab, _FJ),
+        _i3(tab, _IJ),
+        _f2(tab, _FT),
+        _i2(tab, _IT),
+        worst,
+        flags,
+        state,
+    )
+    if ip[_OWN]:
+        n_new = disagreement(
+            y,
+            y_used,
+            _f1(tab, _SUP_ENC_DIR),
+            fp[FP_DISAGREE_MAX],
+            ip[_N_PERSIST_DIS],
+            _i1(tab, _DIS_N),
+            state,
+            worst,
+            flags,
+            N_CHECKS - 1,
+        )
+    _f2(tab, _Y_LAST)[:, :] = y_used
+    ip[_INSTANTS] += 1
+    return n_new
+
+
+@numba.njit(cache=True)
+def run(tab, fp, ip, marks, lo, hi, final, u_loop, u_delay):  # pragma: no cover - compiled
+    """Marks ``lo`` .. ``hi - 1`` of one tick, each after the physics steps up to it (none
+    before mark 0), then the steps to the tick's end if ``final``.
+
+    Parameters
+    ----------
+    tab : ndarray
+        ``(N_SLOTS, 4)`` int64: each array's address and shape (:data:`SLOT`).
+    fp, ip : ndarray
+        The float and integer scalars (``FP_*``, :data:`IP`); ``ip["instants"]`` counts the
+        supervisor instants done.
+    marks : ndarray
+        ``(n_marks, 4)`` int64: the substep of each mark and its operations in order
+        (``OP_*``, 0 none).
+    lo, hi : int
+        The first mark to do and the one after the last.
+    final : bool
+        Step from the last mark to the tick's end (``ip["nstep"]``; with ``hi`` the number of
+        marks).
+    u_loop, u_delay : ndarray
+        ``(nsim, n_joints)``: the commands the loop and the delayed latch latch (counts).
+
+    Returns
+    -------
+    int
+        ``4 m + status``: ``DONE`` (m = the number of marks), ``TRIPPED`` (a twin tripped at
+        mark m's instant; its later operations not done), ``BAD_STATE`` (a new warning or a
+        non-finite state after the steps up to mark m; m = n_marks: to the tick's end),
+        ``BAD_COMMAND`` (a latch of a non-finite command at mark m, nothing latched); DONE
+        with m = ``hi``.
+    """
+    n_marks = marks.shape[0]
+    first = True
+    for mk in range(lo, hi):
+        if mk > 0:
+            if _advance(tab, ip, marks[mk, 0] - marks[mk - 1, 0], first) != 0:
+                return 4 * mk + BAD_STATE
+            first = False
+        for c in range(1, 4):
+            op = marks[mk, c]
+            if op == OP_LOOP_LATCH or op == OP_DELAY_LATCH:
+                if not _latch(tab, u_loop if op == OP_LOOP_LATCH else u_delay):
+                    return 4 * mk + BAD_COMMAND
+            elif op == OP_INSTANT:
+                t = fp[FP_T0] + marks[mk, 0] * fp[FP_DT]
+                if _instant(tab, fp, ip, t) != 0:
+                    return 4 * mk + TRIPPED
+    if final:
+        if _advance(tab, ip, ip[_NSTEP] - marks[n_marks - 1, 0], first) != 0:
+            return 4 * n_marks + BAD_STATE
+    return 4 * hi + DONE
