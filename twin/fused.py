@@ -41,9 +41,9 @@ _KIND = {
     **dict.fromkeys(("q_ref", "q_cmd", "force", "y_last", "own_off"), ("f", 2)),
     **dict.fromkeys(("resolution", "nominal", "pwm_max", "deadzone", "par"), ("f", 1)),
     **dict.fromkeys(("sup_enc_dir",), ("f", 1)),
-    **dict.fromkeys(("cur_noise", "own_noise", "hist", "fj"), ("f", 3)),
+    **dict.fromkeys(("cur_noise", "own_noise", "hist", "fj", "scratch"), ("f", 3)),
     **dict.fromkeys(("seen", "qadr", "actuators", "cur_idx", "cur_next", "ipar"), ("i", 1)),
-    **dict.fromkeys(("state", "own_next", "disagree_n"), ("i", 1)),
+    **dict.fromkeys(("state", "own_next", "disagree_n", "cur_filled", "own_filled"), ("i", 1)),
     **dict.fromkeys(("it",), ("i", 2)),
     **dict.fromkeys(("ij",), ("i", 3)),
     **dict.fromkeys(("flags",), ("b", 2)),
@@ -78,6 +78,9 @@ _IN_PLACE = frozenset(
         "own_noise",
         "own_next",
         "disagree_n",
+        "cur_filled",
+        "own_filled",
+        "scratch",
     )
 )
 
@@ -152,7 +155,7 @@ class FusedTick:
         if instant is not None:
             arrays.update(instant["arrays"])
             scalars.update(instant["scalars"])
-        self._keep: list[NDArray[Any]] = []  # the copies the table points to
+        self._keep: list[NDArray[Any]] = []  # every array the table points to
         tab = np.zeros((kn.N_SLOTS, 4), dtype=np.int64)
         for name, a in arrays.items():
             tab[kn.SLOT[name]] = self._slot(name, a)
@@ -198,7 +201,7 @@ class FusedTick:
             if name in _IN_PLACE:
                 raise ValueError(f"fused tick: {name} is not a C-contiguous {_DTYPE[kind]} array")
             arr = np.ascontiguousarray(arr, dtype=_DTYPE[kind])
-            self._keep.append(arr)
+        self._keep.append(arr)  # alive while the table holds its address
         shape = (*arr.shape, 1, 1, 1)[:3]
         return int(arr.ctypes.data), int(shape[0]), int(shape[1]), int(shape[2])
 
@@ -285,8 +288,6 @@ class FusedTick:
         if hi == 1 and not final and not n_inst and not latches[0]:
             return hi  # mark 0 with nothing to do
         sup = self.supervisor
-        if n_inst and not sup.fused_ready(n_inst):
-            return lo
         u_delay = u_loop = u if self._fits(u) else self._rows(u)
         if has_delay:
             held = self.delay.fused_command(k)
@@ -301,7 +302,12 @@ class FusedTick:
         ip[self._i_inst] = 0
         self.fp[0] = k * self.Ts  # FP_T0
         code = self._run(self.tab, self.fp, ip, prog, lo, hi, final, u_loop, u_delay)
-        m, status = divmod(int(code), 4)
+        m, status = divmod(int(code), 8)
+        if status == kn.NOT_READY:  # a twin not armed, or the noise to draw: Python's to say
+            if not sup.fused_ready(n_inst):
+                return lo
+            code = self._run(self.tab, self.fp, ip, prog, lo, hi, final, u_loop, u_delay)
+            m, status = divmod(int(code), 8)
         touched = lo > 0 or any(latches[: m - lo + 1])  # stepped, or latched
         plant.fused_stepped(forward_done=not touched)  # type: ignore[attr-defined]
         if n_inst:

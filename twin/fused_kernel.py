@@ -33,7 +33,7 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-from twin.step_kernel import encoder_angles, latch, state_check
+from twin.step_kernel import latch, state_check
 from twin.supervisor_kernel import N_CHECKS, disagreement, instant
 
 __all__ = ["IP", "N_SLOTS", "OP_DELAY_LATCH", "OP_INSTANT", "OP_LOOP_LATCH", "SLOT", "run"]
@@ -87,6 +87,9 @@ SLOT = {
             "own_next",
             "sup_enc_dir",
             "disagree_n",
+            "cur_filled",
+            "own_filled",
+            "scratch",  # (3, nsim, n_joints): the encoder's angles, the currents, the bus
         )
     )
 }
@@ -122,8 +125,8 @@ FP_T0, FP_DT, FP_OWN_RES, FP_DISAGREE_MAX, N_FP = range(5)
 #: Operations at a mark (``marks[m, 1:]``, in order; 0 none): the loop's own latch of the
 #: tick's command, a supervisor instant, a delayed latch of the held duty.
 OP_LOOP_LATCH, OP_INSTANT, OP_DELAY_LATCH = 1, 2, 3
-#: :func:`run`'s statuses (``code % 4``; the mark is ``code // 4``).
-DONE, TRIPPED, BAD_STATE, BAD_COMMAND = range(4)
+#: :func:`run`'s statuses (``code % 8``; the mark is ``code // 8``).
+DONE, TRIPPED, BAD_STATE, BAD_COMMAND, NOT_READY = range(5)
 
 # the table's slots as compile-time constants
 (
@@ -169,7 +172,10 @@ DONE, TRIPPED, BAD_STATE, BAD_COMMAND = range(4)
     _OWN_NEXT,
     _SUP_ENC_DIR,
     _DIS_N,
-) = range(42)
+    _CUR_FILLED,
+    _OWN_FILLED,
+    _SCRATCH,
+) = range(45)
 (
     _M,
     _D,
@@ -298,16 +304,20 @@ def _instant(tab, fp, ip, t):  # pragma: no cover - compiled
     """One supervisor instant at ``t`` (s): its readings (the formulas of
     ``Supervisor.on_interrupt``, in their order) and its checks; the twins tripping now."""
     qpos, qadr = _f2(tab, _QPOS), _i1(tab, _QADR)
-    y = encoder_angles(qpos, qadr, _f2(tab, _ENC_DIR), _f1(tab, _RES))
+    scratch = _f3(tab, _SCRATCH)
+    y, cur, bus = scratch[0], scratch[1], scratch[2]
     nsim, nj = y.shape
+    enc_p, res_p = _f2(tab, _ENC_DIR), _f1(tab, _RES)
     act, cidx, coff = _f2(tab, _ACT), _i1(tab, _CUR_IDX), _f2(tab, _CUR_OFF)
     supply, nominal = _f2(tab, _SUPPLY), _f1(tab, _NOMINAL)
-    cur = np.empty((nsim, nj))
-    bus = np.empty((nsim, nj))
     cnext = _i1(tab, _CUR_NEXT)
     noise = _f3(tab, _CUR_NOISE)
     for s in range(nsim):
+        r = res_p[s]
         for j in range(nj):
+            # the plant's encoder (twin.step_kernel.encoder_angles, the same formula)
+            a = enc_p[s, j] * qpos[s, qadr[j]]
+            y[s, j] = a if r == 0.0 else math.floor(a / r + 1e-9) * r
             cur[s, j] = act[s, cidx[j]] + coff[s, j]
             if ip[_CUR_NOISE_ON]:
                 cur[s, j] += noise[cnext[0], s, j]
@@ -370,6 +380,28 @@ def _instant(tab, fp, ip, t):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
+def _ready(tab, ip, marks, lo, hi):  # pragma: no cover - compiled
+    """Whether marks ``lo`` .. ``hi - 1`` can run compiled: with instants among them, every
+    twin armed and their noise readings drawn (``Supervisor.fused_ready`` otherwise)."""
+    n = 0
+    for mk in range(lo, hi):
+        for c in range(1, 4):
+            if marks[mk, c] == OP_INSTANT:
+                n += 1
+    if n == 0:
+        return True
+    state = _i1(tab, _STATE)
+    for s in range(state.shape[0]):
+        if state[s] != 0:
+            return False
+    if ip[_CUR_NOISE_ON] and _i1(tab, _CUR_FILLED)[0] - _i1(tab, _CUR_NEXT)[0] < n:
+        return False
+    if ip[_OWN_NOISE_ON] and _i1(tab, _OWN_FILLED)[0] - _i1(tab, _OWN_NEXT)[0] < n:
+        return False
+    return True
+
+
+@numba.njit(cache=True)
 def run(tab, fp, ip, marks, lo, hi, final, u_loop, u_delay):  # pragma: no cover - compiled
     """Marks ``lo`` .. ``hi - 1`` of one tick, each after the physics steps up to it (none
     before mark 0), then the steps to the tick's end if ``final``.
@@ -395,29 +427,32 @@ def run(tab, fp, ip, marks, lo, hi, final, u_loop, u_delay):  # pragma: no cover
     Returns
     -------
     int
-        ``4 m + status``: ``DONE`` (m = the number of marks), ``TRIPPED`` (a twin tripped at
+        ``8 m + status``: ``NOT_READY`` (nothing done, m = ``lo``: a twin not armed, or too
+        few noise readings drawn for the instants), ``DONE`` (m = the number of marks), ``TRIPPED`` (a twin tripped at
         mark m's instant; its later operations not done), ``BAD_STATE`` (a new warning or a
         non-finite state after the steps up to mark m; m = n_marks: to the tick's end),
         ``BAD_COMMAND`` (a latch of a non-finite command at mark m, nothing latched); DONE
         with m = ``hi``.
     """
     n_marks = marks.shape[0]
+    if not _ready(tab, ip, marks, lo, hi):
+        return 8 * lo + NOT_READY
     first = True
     for mk in range(lo, hi):
         if mk > 0:
             if _advance(tab, ip, marks[mk, 0] - marks[mk - 1, 0], first) != 0:
-                return 4 * mk + BAD_STATE
+                return 8 * mk + BAD_STATE
             first = False
         for c in range(1, 4):
             op = marks[mk, c]
             if op == OP_LOOP_LATCH or op == OP_DELAY_LATCH:
                 if not _latch(tab, u_loop if op == OP_LOOP_LATCH else u_delay):
-                    return 4 * mk + BAD_COMMAND
+                    return 8 * mk + BAD_COMMAND
             elif op == OP_INSTANT:
                 t = fp[FP_T0] + marks[mk, 0] * fp[FP_DT]
                 if _instant(tab, fp, ip, t) != 0:
-                    return 4 * mk + TRIPPED
+                    return 8 * mk + TRIPPED
     if final:
         if _advance(tab, ip, ip[_NSTEP] - marks[n_marks - 1, 0], first) != 0:
-            return 4 * n_marks + BAD_STATE
-    return 4 * hi + DONE
+            return 8 * n_marks + BAD_STATE
+    return 8 * hi + DONE

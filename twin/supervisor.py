@@ -651,6 +651,8 @@ class Supervisor(TickStage):
             "cur_off": cs.offset,
             "cur_noise": cs.noise_blocks.buffer,
             "cur_next": cs.noise_blocks.cursor,
+            "cur_filled": cs.noise_blocks.fill,
+            "scratch": np.zeros((3, *self.u.shape)),
             "par": kn.par,
             "ipar": kn.ipar,
             "pj": kn.pj,
@@ -683,6 +685,7 @@ class Supervisor(TickStage):
                 own_off=own.offset,
                 own_noise=own.noise_blocks.buffer,
                 own_next=own.noise_blocks.cursor,
+                own_filled=own.noise_blocks.fill,
             )
             scalars.update(own=1.0, own_noise_on=float(own.noise > 0), own_res=own.res)
         return {"arrays": arrays, "scalars": scalars}

@@ -223,7 +223,7 @@ def instant(
     return new
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _rings(ipar, hist):  # pragma: no cover - compiled
     """The rings (angles, back-EMF speed, shift) and the count of instants before this one."""
     w_win, nm, hq = ipar[W], ipar[NM], ipar[HQ]
@@ -246,7 +246,7 @@ def _v_cmd(uj, drv, bus_j, par):  # pragma: no cover - compiled
     return drv * volts * bus_j / par[NOMINAL]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _window(s, y, cur, bus, u, par, ipar, pj, hist, fj, w_emf_avg, v_cmd):  # pragma: no cover
     """Push twin ``s``'s angles and back-EMF speed into the rings; its encoder speed (``fj``),
     the trapezoid mean of the back-EMF speed over the window (``w_emf_avg``) and the commanded
@@ -276,7 +276,7 @@ def _window(s, y, cur, bus, u, par, ipar, pj, hist, fj, w_emf_avg, v_cmd):  # pr
             w_emf_avg[j] = w_emf
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _check_drive(
     t, s, cur, bus, v_cmd, par, ipar, ft, fj, ij, hist, w_emf_avg, trip, ratio
 ):  # pragma: no cover - compiled
@@ -333,7 +333,7 @@ def _check_drive(
     ratio[6] = ratio[6] / i2t_budget
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _emf_bad(s, par, ipar, fj, ij, w_emf_avg, trip, ratio):  # pragma: no cover - compiled
     """Encoder motion against the back-EMF of twin ``s``: ``trip`` and ``ratio`` column 4;
     per joint, whether they disagree this instant (the window full)."""
@@ -353,7 +353,7 @@ def _emf_bad(s, par, ipar, fj, ij, w_emf_avg, trip, ratio):  # pragma: no cover 
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _check_motion(s, q_path, q_cmd, par, ipar, pj, hist, ft, trip, ratio):  # pragma: no cover
     """Following error (against the commanded reference, twin.supervision.commanded), handle
     speed of the robot-commanded motion, envelope of twin ``s``: columns 7 to 9."""
@@ -414,7 +414,7 @@ def _jacobian(qa, qb, par):  # pragma: no cover - compiled
     )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _check_force(s, cur, force, par, ipar, pj, hist, ft, it, trip, ratio):  # pragma: no cover
     """The force at the hand of twin ``s``: the grip's sensor against the motor-current
     estimate (twin.supervision.cause): columns 10 and 11; ``ft[HAND_FORCE]``."""

@@ -43,9 +43,14 @@ class NoiseBlocks:
         self.rngs, self.nj, self.sigma = rngs, n_joints, sigma
         #: ``(2 BLOCK, nsim, n_joints)``: the drawn readings (rows cursor .. filled - 1 unread).
         self.buffer = np.zeros((2 * BLOCK, len(rngs), n_joints))
-        #: ``(1,)`` int64: the next reading's row.
+        #: ``(1,)`` int64 each: the next reading's row, and the rows drawn.
         self.cursor = np.zeros(1, dtype=np.int64)
-        self.filled = 0
+        self.fill = np.zeros(1, dtype=np.int64)
+
+    @property
+    def filled(self) -> int:
+        """The rows of :attr:`buffer` drawn."""
+        return int(self.fill[0])
 
     def _draw(self) -> None:
         """The unread readings moved to the front, a new block after them."""
@@ -54,11 +59,11 @@ class NoiseBlocks:
         self.buffer[left : left + BLOCK] = np.stack(
             [r.normal(0.0, self.sigma, (BLOCK, self.nj)) for r in self.rngs], axis=1
         )
-        self.filled, self.cursor[0] = left + BLOCK, 0
+        self.fill[0], self.cursor[0] = left + BLOCK, 0
 
     def next(self) -> NDArray[np.float64]:
         """The next reading's noise, ``(nsim, n_joints)`` (a view, valid until the next call)."""
-        if self.cursor[0] == self.filled:
+        if self.cursor[0] == self.fill[0]:
             self._draw()
         self.cursor[0] += 1
         return self.buffer[self.cursor[0] - 1]
