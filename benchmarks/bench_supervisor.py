@@ -1,6 +1,7 @@
 """Benchmark: the safety supervisor's cost per control tick against the main job's loop.
 
-Run: ``python benchmarks/bench_supervisor.py [--repeats 5] [--duration 6.6]``.
+Run: ``python benchmarks/bench_supervisor.py [--repeats 5] [--duration S]`` (default the main
+job's own duration, two laps: 4 pi s, 502 ticks).
 
 The main job (``RunSpec(controller="pdc")``, the coupled twin with 1.5 kg, its sensing stages)
 is run these ways, interleaved in this process so machine load hits them alike: without the
@@ -119,10 +120,35 @@ def parts(loop: Any, calls: int) -> dict[str, float]:
     return out
 
 
+def measure(
+    variants: dict[str, tuple[RunSpec, bool, bool]],
+    pairs: tuple[tuple[str, str], ...],
+    repeats: int,
+) -> tuple[dict[str, list[float]], dict[str, list[float]], dict[tuple[str, str], list[float]]]:
+    """CPU and wall s of every run per variant, and per pair the ratios of its runs (each pair
+    run back to back, its baseline first: a load change hits both alike)."""
+    cpu: dict[str, list[float]] = {k: [] for k in variants}
+    wall: dict[str, list[float]] = {k: [] for k in variants}
+    ratio: dict[tuple[str, str], list[float]] = {p: [] for p in pairs}
+    for _ in range(repeats):
+        for b, s in pairs:
+            for name in (b, s):
+                c, w, _ = run_once(*variants[name])
+                cpu[name].append(c)
+                wall[name].append(w)
+            ratio[(b, s)].append(cpu[s][-1] / cpu[b][-1])
+    return cpu, wall, ratio
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--duration", type=float, default=6.6)
+    ap.add_argument(
+        "--duration",
+        type=float,
+        default=RunSpec().duration,
+        help="s (default: the main job's own, two laps of the ellipse, 4 pi s)",
+    )
     ap.add_argument("--calls", type=int, default=2000, help="calls per part timed alone")
     args = ap.parse_args(argv)
     twin = {"payload": {"mass": 1.5}}
@@ -156,13 +182,16 @@ def main(argv: list[str] | None = None) -> int:
     loops = {}
     for name, (spec, idle, fused) in variants.items():  # warm-up: the kernels' first call
         loops[name] = run_once(spec, idle, fused)[2]
-    cpu: dict[str, list[float]] = {k: [] for k in variants}
-    wall: dict[str, list[float]] = {k: [] for k in variants}
-    for _ in range(args.repeats):
-        for name, (spec, idle, fused) in variants.items():
-            c, w, _ = run_once(spec, idle, fused)
-            cpu[name].append(c)
-            wall[name].append(w)
+    best = "main job, no supervisor"  # the fastest loop without one (fused ticks)
+    pairs = (
+        (best, "main job, supervisor (category)"),
+        (best, "main job, supervisor (own encoder, 5-ms runaway)"),
+        (best, "main job, supervisor (category), Python ticks"),
+        (best, "main job, no-op stage at the supervisor's instants, Python ticks"),
+        ("with patient, no supervisor", "with patient, supervisor (cause-aware, force)"),
+        (best, "main job, no supervisor, Python ticks"),
+    )
+    cpu, wall, ratio = measure(variants, pairs, args.repeats)
     mc = {k: statistics.median(v) for k, v in cpu.items()}
     mw = {k: statistics.median(v) for k, v in wall.items()}
     ticks = round(d / TICK_S)
@@ -172,23 +201,19 @@ def main(argv: list[str] | None = None) -> int:
             f"  {name:52s} {mc[name]:7.3f} s  {1e3 * mc[name] / ticks:7.3f} ms/tick"
             f"   wall {mw[name]:7.3f} s"
         )
-    best = "main job, no supervisor"  # the fastest loop without one (fused ticks)
-    for b, s in (
-        (best, "main job, supervisor (category)"),
-        (best, "main job, supervisor (own encoder, 5-ms runaway)"),
-        (best, "main job, supervisor (category), Python ticks"),
-        (best, "main job, no-op stage at the supervisor's instants, Python ticks"),
-        ("with patient, no supervisor", "with patient, supervisor (cause-aware, force)"),
-    ):
-        cost = (mc[s] - mc[b]) / ticks
-        share = (mc[s] - mc[b]) / mc[b]
-        verdict = "within" if share <= 0.05 else "ABOVE"
+    print("paired with its baseline run just before it (the median of the repeats' ratios):")
+    for b, s in pairs[:-1]:
+        r = statistics.median(ratio[(b, s)])
+        q1, _, q3 = statistics.quantiles(ratio[(b, s)], n=4)
+        cost = (r - 1.0) * mc[b] / ticks
+        verdict = "within" if r <= 1.05 else "ABOVE"
         print(
-            f"{s}: {1e3 * cost:.3f} ms/tick = {100 * share:.1f} % of the loop "
-            f"({mc[s] / mc[b]:.3f}x CPU, {mw[s] / mw[b]:.3f}x wall): {verdict} the 5 % aim"
+            f"{s}: {r:.3f}x the loop (quartiles {q1:.3f}-{q3:.3f}; {1e3 * cost:.3f} ms/tick = "
+            f"{100 * (r - 1.0):.1f} %): {verdict} the 5 % aim"
         )
-    py, fz = "main job, no supervisor, Python ticks", best
-    print(f"the loop without supervisor, Python ticks / fused ticks: {mc[py] / mc[fz]:.3f}x CPU")
+    py = "main job, no supervisor, Python ticks"
+    r = statistics.median(ratio[(best, py)])
+    print(f"the loop without supervisor, Python ticks / fused ticks: {r:.3f}x CPU (paired)")
     for name in [
         k for k in variants if ("supervisor (" in k and "Python" in k) or "patient, s" in k
     ]:

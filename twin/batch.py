@@ -388,7 +388,10 @@ class BatchedPlant:
         #: (readouts() just ran): the next advance() then skips mj_step's repeat of it.
         #: Many twins: True while the batch's derived fields are mj_forward of the current state
         #: and commands (the tick's last step computed them: readouts() needs no forward).
-        self._forward_done = self._fresh = False
+        self._forward_done = self._fresh = self._fused_forward = False
+        #: True when the fused tick (twin.fused) ran mj_forward at the current state and
+        #: command, for the read-outs that follow it
+        self._fused_forward = False
         #: Substeps advanced since the last readouts(), and between the last two (the tick's
         #: length as the loop steps it; 0 until learnt): the tick's last step of a batch then
         #: leaves the forward stages computed (Batch.step's stage), which readouts() reads ...
@@ -547,7 +550,7 @@ class BatchedPlant:
     def invalidate_forward(self) -> None:
         """Forget that the one twin's MjData holds the forward pass of the current state (call
         after writing :attr:`data` directly between :meth:`readouts` and :meth:`advance`)."""
-        self._forward_done = self._fresh = False
+        self._forward_done = self._fresh = self._fused_forward = False
 
     # ------------------------------------------------------------------ Plant protocol
     @property
@@ -583,7 +586,7 @@ class BatchedPlant:
         if q0 is not None:
             self._pose(q0)
         self._forward()
-        self._forward_done = self._fresh = self._acc_last = False
+        self._forward_done = self._fresh = self._acc_last = self._fused_forward = False
         self._since_read = 0
         self._seen[:] = self._warning_counts()
 
@@ -619,7 +622,7 @@ class BatchedPlant:
         (posing for a renderer or a viewer, replaying recorded angles)."""
         self._pose(q)
         self._forward()
-        self._forward_done = self._fresh = False
+        self._forward_done = self._fresh = self._fused_forward = False
 
     # ------------------------------------------------------------------ read-outs of the state
     def handle_xy(self) -> NDArray[np.float64]:
@@ -657,7 +660,7 @@ class BatchedPlant:
 
     def _set_models(self) -> None:
         """Hand the twins' (edited) models to the stepper (one twin: stepped with models[0])."""
-        self._forward_done = self._fresh = False
+        self._forward_done = self._fresh = self._fused_forward = False
         if not self._single:
             self._batch.set_models(self.models)
 
@@ -681,7 +684,7 @@ class BatchedPlant:
         """Latch PWM commands (counts), shape (nsim, n_joints) or (n_joints,) for all twins."""
         u = np.asarray(pwm, dtype=float)
         if u.shape == self._pwm_in.shape and self._healthy:  # one compiled pass
-            self._forward_done = self._fresh = False
+            self._forward_done = self._fresh = self._fused_forward = False
             if not self._latch_law(u):
                 raise ValueError(f"PWM command must be finite, got {u}")
             return
@@ -713,7 +716,7 @@ class BatchedPlant:
         )
 
     def _latch(self) -> None:
-        self._forward_done = self._fresh = False
+        self._forward_done = self._fresh = self._fused_forward = False
         if self._healthy:  # no drive fault: the law alone (drive_voltage's result, exactly)
             self._latch_law(self._pwm_in)
             return
@@ -733,7 +736,7 @@ class BatchedPlant:
         self._supply[:] = 1.0
         self._mode[:] = DRIVE_NORMAL
         self._healthy = True
-        self._forward_done = self._fresh = False
+        self._forward_done = self._fresh = self._fused_forward = False
 
     def _own_model(self, i: int) -> mujoco.MjModel:
         if self.models[i] is self._pristine[i]:
@@ -908,11 +911,13 @@ class BatchedPlant:
         """No drive fault and no stop mode set (the driver's law alone latches)."""
         return self._healthy
 
-    def fused_stepped(self, forward_done: bool) -> None:
+    def fused_stepped(self, forward_done: bool, forwarded: bool) -> None:
         """After the fused tick stepped or latched (``forward_done``: whether the read-outs'
-        forward pass still stands, i.e. it did neither)."""
+        forward pass still stands, i.e. it did neither); ``forwarded``: it ran ``mj_forward``
+        at the state and command it left (the next :meth:`readouts` does not repeat it)."""
         self._forward_done = self._forward_done and forward_done
         self._fresh = self._fresh and forward_done
+        self._fused_forward = forwarded
 
     @property
     def forward_done(self) -> bool:
@@ -932,7 +937,7 @@ class BatchedPlant:
             mujoco.mj_checkAcc(m, d)
             self._integrate(m, d)
             nstep -= 1
-        self._forward_done = self._fresh = False
+        self._forward_done = self._fresh = self._fused_forward = False
         if nstep:
             mujoco.mj_step(m, d, nstep)
 
@@ -967,7 +972,7 @@ class BatchedPlant:
     def apply_muscles(self, excitation: ArrayLike) -> None:
         """Set the muscles' excitations, shape (nsim, 6) or (6,) for all twins."""
         ix = self._need_patient()
-        self._forward_done = self._fresh = False
+        self._forward_done = self._fresh = self._fused_forward = False
         self._ctrl[:, ix.muscles] = np.broadcast_to(
             np.asarray(excitation, dtype=float), (self.nsim, 6)
         )
@@ -980,7 +985,9 @@ class BatchedPlant:
     def readouts(self) -> dict[str, NDArray[np.float64]]:
         """Record channels of every twin, shape (nsim, ...), at the current state (one compiled
         pass, :class:`twin.readout_kernel.ChannelReader`)."""
-        if self._single or not self._fresh:
+        if self._fused_forward:  # the fused tick ran mj_forward at this state and command
+            self._fused_forward = False
+        elif self._single or not self._fresh:
             self._forward()
             if self._acc_last:  # the commands changed since the tick's last step computed it
                 self._acc_ok = False

@@ -38,12 +38,14 @@ __all__ = ["FusedTick", "fused_enabled"]
 _KIND = {
     **dict.fromkeys(("qpos", "qvel", "act", "ctrl", "pwm_in", "pwm", "enc_dir"), ("f", 2)),
     **dict.fromkeys(("drv_dir", "supply", "cur_off", "pj", "ft", "worst", "u_sup"), ("f", 2)),
-    **dict.fromkeys(("q_ref", "q_cmd", "force", "y_last", "own_off"), ("f", 2)),
+    **dict.fromkeys(("q_ref", "q_cmd", "force", "y_last", "own_off", "rec_trip_t"), ("f", 2)),
     **dict.fromkeys(("resolution", "nominal", "pwm_max", "deadzone", "par"), ("f", 1)),
-    **dict.fromkeys(("sup_enc_dir",), ("f", 1)),
-    **dict.fromkeys(("cur_noise", "own_noise", "hist", "fj", "scratch"), ("f", 3)),
+    **dict.fromkeys(("sup_enc_dir", "work", "trip_t"), ("f", 1)),
+    **dict.fromkeys(("cur_noise", "own_noise", "hist", "fj", "scratch", "rec_worst"), ("f", 3)),
     **dict.fromkeys(("seen", "qadr", "actuators", "cur_idx", "cur_next", "ipar"), ("i", 1)),
     **dict.fromkeys(("state", "own_next", "disagree_n", "cur_filled", "own_filled"), ("i", 1)),
+    **dict.fromkeys(("reason", "cause", "row_k"), ("i", 1)),
+    **dict.fromkeys(("rec_state", "rec_reason", "rec_cause"), ("i", 2)),
     **dict.fromkeys(("it",), ("i", 2)),
     **dict.fromkeys(("ij",), ("i", 3)),
     **dict.fromkeys(("flags",), ("b", 2)),
@@ -81,6 +83,16 @@ _IN_PLACE = frozenset(
         "cur_filled",
         "own_filled",
         "scratch",
+        "work",
+        "reason",
+        "trip_t",
+        "cause",
+        "rec_state",
+        "rec_reason",
+        "rec_trip_t",
+        "rec_worst",
+        "rec_cause",
+        "row_k",
     )
 )
 
@@ -95,7 +107,15 @@ def _mujoco_functions() -> dict[str, int]:
     """Addresses of the C functions the kernel calls, in the ``libmujoco`` the bindings load."""
     path = os.path.join(os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}")
     lib = ctypes.CDLL(path)
-    names = ("mj_step", "mj_checkPos", "mj_checkVel", "mj_checkAcc", "mj_Euler", "mj_implicit")
+    names = (
+        "mj_step",
+        "mj_forward",
+        "mj_checkPos",
+        "mj_checkVel",
+        "mj_checkAcc",
+        "mj_Euler",
+        "mj_implicit",
+    )
     return {n: ctypes.cast(getattr(lib, n), ctypes.c_void_p).value or 0 for n in names}
 
 
@@ -164,13 +184,14 @@ class FusedTick:
         ip = np.zeros(len(kn.IP), dtype=np.int64)
         fns = _mujoco_functions()
         ip[kn.IP["data"]] = stepping["data"]
-        for name in ("mj_step", "mj_checkPos", "mj_checkVel", "mj_checkAcc"):
+        for name in ("mj_step", "mj_forward", "mj_checkPos", "mj_checkVel", "mj_checkAcc"):
             ip[kn.IP[name]] = fns[name]
         integ = stepping["integrate"]
         ip[kn.IP["integrate"]] = 0 if integ is None else fns[integ]
         ip[kn.IP["nstep"]] = nstep
         for name in ("cur_noise_on", "own", "own_noise_on", "n_persist_disagree"):
             ip[kn.IP[name]] = int(scalars[name])
+        ip[kn.IP["rows"]] = int(instant is not None)
         self.ip = ip
         self._i_model, self._i_fwd = kn.IP["model"], kn.IP["forward_done"]
         self._i_k, self._i_inst = kn.IP["k"], kn.IP["instants"]
@@ -184,8 +205,8 @@ class FusedTick:
         self._model: Any = None
         self._programs: dict[Any, NDArray[np.int64] | None] = {}
         #: per program and first mark: its instants, whether the delayed latch is among its
-        #: operations, and per mark whether one latches
-        self._parts: dict[tuple[int, int], tuple[int, bool, list[bool]]] = {}
+        #: operations, per mark whether one latches, whether the part steps or latches
+        self._parts: dict[tuple[int, int], tuple[int, bool, list[bool], bool]] = {}
         models = getattr(plant, "models", None)
         self._models = models if isinstance(models, list) else None
         self._shape = np.shape(arrays["pwm_in"])
@@ -260,10 +281,12 @@ class FusedTick:
         for lo, hi in ((0, 1), (1, n)):
             part = out[lo:hi, 1:]
             latches = (part == self.kn.OP_LOOP_LATCH) | (part == self.kn.OP_DELAY_LATCH)
+            per_mark = latches.any(axis=1).tolist()
             self._parts[(id(out), lo)] = (
                 int((part == self.kn.OP_INSTANT).sum()),
                 bool((part == self.kn.OP_DELAY_LATCH).any()),
-                latches.any(axis=1).tolist(),
+                per_mark,
+                lo > 0 or any(per_mark),  # all done: stepped, or latched
             )
         return out
 
@@ -278,15 +301,14 @@ class FusedTick:
         final: bool,
         u: Any,
     ) -> int:
-        """Marks ``lo`` .. ``hi - 1`` of tick ``k`` (and the steps to its end if ``final``)
-        compiled where it can; returns the first mark left to the Python way (``lo``: none
-        done; ``hi``: all marks; ``hi + 1``: all, with the final steps)."""
+        """Marks ``lo`` .. ``hi - 1`` of tick ``k`` (and the steps to its end if ``final``;
+        else ``mj_forward`` after them, the read-outs' forward pass) compiled where it can;
+        returns the first mark left to the Python way (``lo``: none done; ``hi``: all marks;
+        ``hi + 1``: all, with the final steps)."""
         kn, plant, ip = self.kn, self.plant, self.ip
         if not plant.healthy:  # type: ignore[attr-defined]
             return lo
-        n_inst, has_delay, latches = self._parts[(id(prog), lo)]
-        if hi == 1 and not final and not n_inst and not latches[0]:
-            return hi  # mark 0 with nothing to do
+        n_inst, has_delay, latches, touched_all = self._parts[(id(prog), lo)]
         sup = self.supervisor
         u_delay = u_loop = u if self._fits(u) else self._rows(u)
         if has_delay:
@@ -308,15 +330,18 @@ class FusedTick:
                 return lo
             code = self._run(self.tab, self.fp, ip, prog, lo, hi, final, u_loop, u_delay)
             m, status = divmod(int(code), 8)
-        touched = lo > 0 or any(latches[: m - lo + 1])  # stepped, or latched
-        plant.fused_stepped(forward_done=not touched)  # type: ignore[attr-defined]
-        if n_inst:
-            sup.fused_done(int(ip[self._i_inst]))
-        if status == kn.DONE:
+        if status == kn.DONE:  # stepped or latched; without the final steps mj_forward ran last
+            plant.fused_stepped(not touched_all, not final)  # type: ignore[attr-defined]
+            if n_inst:
+                sup.fused_done(n_inst)
             if final:
                 self.compiled_ticks += 1
                 return hi + 1
             return hi
+        touched = lo > 0 or any(latches[: m - lo + 1])
+        plant.fused_stepped(not touched, False)  # type: ignore[attr-defined]
+        if n_inst:
+            sup.fused_done(int(ip[self._i_inst]))
         if status == kn.BAD_STATE:
             plant.check_state()  # type: ignore[attr-defined]
             raise RuntimeError("fused tick: a bad state the plant's check does not see")

@@ -90,6 +90,17 @@ SLOT = {
             "cur_filled",
             "own_filled",
             "scratch",  # (3, nsim, n_joints): the encoder's angles, the currents, the bus
+            "work",  # the checks' scratch (KernelState.work)
+            # the supervisor's record channels (Supervisor.recorded) and their sources
+            "reason",
+            "trip_t",
+            "cause",
+            "rec_state",
+            "rec_reason",
+            "rec_trip_t",
+            "rec_worst",
+            "rec_cause",
+            "row_k",
         )
     )
 }
@@ -107,6 +118,7 @@ IP = {
             "mj_checkVel",
             "mj_checkAcc",
             "integrate",  # 0: none (a first step runs in full)
+            "mj_forward",
             "forward_done",
             "nstep",
             "k",
@@ -115,6 +127,7 @@ IP = {
             "own_noise_on",
             "n_persist_disagree",
             "instants",  # out: the supervisor instants done in this call
+            "rows",  # write the supervisor's record row after the marks at t_k
         )
     )
 }
@@ -175,7 +188,17 @@ DONE, TRIPPED, BAD_STATE, BAD_COMMAND, NOT_READY = range(5)
     _CUR_FILLED,
     _OWN_FILLED,
     _SCRATCH,
-) = range(45)
+    _WORK,
+    _REASON,
+    _TRIP_T,
+    _CAUSE,
+    _REC_STATE,
+    _REC_REASON,
+    _REC_TRIP_T,
+    _REC_WORST,
+    _REC_CAUSE,
+    _ROW_K,
+) = range(55)
 (
     _M,
     _D,
@@ -184,6 +207,7 @@ DONE, TRIPPED, BAD_STATE, BAD_COMMAND, NOT_READY = range(5)
     _CVEL,
     _CACC,
     _INTEG,
+    _FORWARD,
     _FWD_DONE,
     _NSTEP,
     _K,
@@ -192,7 +216,8 @@ DONE, TRIPPED, BAD_STATE, BAD_COMMAND, NOT_READY = range(5)
     _OWN_NOISE_ON,
     _N_PERSIST_DIS,
     _INSTANTS,
-) = range(15)
+    _ROWS,
+) = range(17)
 
 
 def _pointer(dtype: Any) -> Any:
@@ -276,11 +301,12 @@ def _advance(tab, ip, n, first):  # pragma: no cover - compiled
         n -= 1
     for _ in range(n):
         _call(ip[_STEP], m, d)
-    warn = numba.carray(_i32p(tab[_WARN, 0]), (tab[_WARN, 1], 2))
-    counts = np.empty(tab[_WARN, 1], dtype=np.int64)
-    for i in range(counts.shape[0]):
-        counts[i] = warn[i, 1]
-    return state_check(counts, _i1(tab, _SEEN), _f2(tab, _QPOS), _f2(tab, _QVEL))
+    # the plant's state check (twin.step_kernel.state_check) on mjData.warning's counters
+    warn, seen = numba.carray(_i32p(tab[_WARN, 0]), (tab[_WARN, 1], 2)), _i1(tab, _SEEN)
+    for i in range(seen.shape[0]):
+        if warn[i, 1] != seen[i]:
+            return 1
+    return state_check(seen[:0], seen[:0], _f2(tab, _QPOS), _f2(tab, _QVEL))
 
 
 @numba.njit(cache=True)
@@ -360,6 +386,7 @@ def _instant(tab, fp, ip, t):  # pragma: no cover - compiled
         worst,
         flags,
         state,
+        _f1(tab, _WORK),
     )
     if ip[_OWN]:
         n_new = disagreement(
@@ -377,6 +404,17 @@ def _instant(tab, fp, ip, t):  # pragma: no cover - compiled
     _f2(tab, _Y_LAST)[:, :] = y_used
     ip[_INSTANTS] += 1
     return n_new
+
+
+@numba.njit(cache=True)
+def _record_row(tab, k):  # pragma: no cover - compiled
+    """Row ``k`` of the supervisor's record channels (``Supervisor.readouts``' copies)."""
+    _i2(tab, _REC_STATE)[k] = _i1(tab, _STATE)
+    _i2(tab, _REC_REASON)[k] = _i1(tab, _REASON)
+    _f2(tab, _REC_TRIP_T)[k] = _f1(tab, _TRIP_T)
+    _f3(tab, _REC_WORST)[k] = _f2(tab, _WORST)
+    _i2(tab, _REC_CAUSE)[k] = _i1(tab, _CAUSE)
+    _i1(tab, _ROW_K)[0] = k
 
 
 @numba.njit(cache=True)
@@ -404,7 +442,9 @@ def _ready(tab, ip, marks, lo, hi):  # pragma: no cover - compiled
 @numba.njit(cache=True)
 def run(tab, fp, ip, marks, lo, hi, final, u_loop, u_delay):  # pragma: no cover - compiled
     """Marks ``lo`` .. ``hi - 1`` of one tick, each after the physics steps up to it (none
-    before mark 0), then the steps to the tick's end if ``final``.
+    before mark 0), then the steps to the tick's end if ``final``, else ``mj_forward`` at the
+    state and command the marks leave (the read-outs' forward pass, :meth:`twin.batch.
+    BatchedPlant.readouts`).
 
     Parameters
     ----------
@@ -428,11 +468,10 @@ def run(tab, fp, ip, marks, lo, hi, final, u_loop, u_delay):  # pragma: no cover
     -------
     int
         ``8 m + status``: ``NOT_READY`` (nothing done, m = ``lo``: a twin not armed, or too
-        few noise readings drawn for the instants), ``DONE`` (m = the number of marks), ``TRIPPED`` (a twin tripped at
-        mark m's instant; its later operations not done), ``BAD_STATE`` (a new warning or a
-        non-finite state after the steps up to mark m; m = n_marks: to the tick's end),
-        ``BAD_COMMAND`` (a latch of a non-finite command at mark m, nothing latched); DONE
-        with m = ``hi``.
+        few noise readings drawn for the instants), ``DONE`` (m = ``hi``), ``TRIPPED`` (a twin
+        tripped at mark m's instant; its later operations not done), ``BAD_STATE`` (a new
+        warning or a non-finite state after the steps up to mark m; m = n_marks: to the tick's
+        end), ``BAD_COMMAND`` (a latch of a non-finite command at mark m, nothing latched).
     """
     n_marks = marks.shape[0]
     if not _ready(tab, ip, marks, lo, hi):
@@ -455,4 +494,8 @@ def run(tab, fp, ip, marks, lo, hi, final, u_loop, u_delay):  # pragma: no cover
     if final:
         if _advance(tab, ip, ip[_NSTEP] - marks[n_marks - 1, 0], first) != 0:
             return 8 * n_marks + BAD_STATE
+    else:
+        if ip[_ROWS]:
+            _record_row(tab, ip[_K])
+        _call(ip[_FORWARD], ip[_M], ip[_D])
     return 8 * hi + DONE

@@ -240,6 +240,11 @@ class ClosedLoop:
         self.controller.reset()
         for st in self.stages:
             st.reset(self)
+        # the channels the stages record themselves (row k written during tick k)
+        self._own_rows: dict[str, NDArray[Any]] = {}
+        for st in self.stages:
+            if overrides(st, "recorded"):
+                self._own_rows.update(st.recorded(self.n))
         # the ticks that can run compiled (twin.fused): built on the stages' fresh arrays
         self._fused = FusedTick.build(self) if self._fuse and fused_enabled() else None
         # the tick's marks and fused programs, cached on what the timed stages say of a tick
@@ -383,6 +388,7 @@ class ClosedLoop:
         """
         k = self._tick()
         out = {name: buf[k] for name, buf in self._buffers.items()}
+        out.update({name: rows[k] for name, rows in self._own_rows.items()})
         if self._q_meas is not None:  # recorded at every tick from the first on
             out["q_meas"] = self._q_meas[k]
         if self.single:
@@ -458,6 +464,7 @@ class ClosedLoop:
         if self._q_meas is not None and self._buffers:
             channels["q_meas"] = self._q_meas
             channels.update(self._buffers)
+            channels.update(self._own_rows)
         n = self._k
         return RunRecord(
             t=self.times[:n].copy(),

@@ -120,6 +120,12 @@ class TickStage:
         """Extra record channels at tick ``k`` (the same names and shapes every tick)."""
         return {}
 
+    def recorded(self, n: int) -> Mapping[str, NDArray[Any]]:
+        """Record channels the layer keeps itself, ``(n, ...)`` arrays for a run of ``n``
+        ticks, row ``k`` written during tick ``k`` (by its :meth:`readouts`, which then gives
+        the loop nothing for them); asked once, after :meth:`reset`.  Default none."""
+        return {}
+
     def meta(self) -> Mapping[str, Any]:
         """What the record's metadata says of this layer (its configuration)."""
         return {}

@@ -540,7 +540,7 @@ class Supervisor(TickStage):
         self.k = k
         plain = type(u) is np.ndarray and u.shape == self.u.shape and u.dtype == np.float64
         u2 = u.copy() if plain else self._2d(u).copy()
-        if self.state.any():  # a twin not armed (every twin armed: the command as it came)
+        if np.count_nonzero(self.state):  # a twin not armed (all armed: the command as it came)
             stopping = self.state == STOPPING
             if stopping.any():
                 u2[stopping] = self._brake()[stopping]
@@ -548,16 +548,16 @@ class Supervisor(TickStage):
             if yielding.any():
                 u2[yielding] = self.u_yield[yielding]
             u2[self.state == SAFE] = 0.0
-        self.u[:] = u2  # in place (its address is the fused tick's); the loop gets u2
+        np.copyto(self.u, u2)  # in place (its address is the fused tick's); the loop gets u2
         if self.heartbeat_fn is None:  # every command comes: no beat missed, ever
-            self.last_beat[:] = t
+            self.last_beat.fill(t)
             self._n_beats += 1
         else:
             self._count_beat(k, t)
         if self.commanded is not None:
             self.q_cmd = self._2d(self.commanded())
             self._kernel.command(self.q_cmd)
-        return self._out(u2)
+        return u2  # rows of twins: the plant's shape (every plant is a batch)
 
     def _count_beat(self, k: int, t: float) -> None:
         """The heartbeat counter at tick ``k`` (``t``, s): whether the command came, the
@@ -632,7 +632,7 @@ class Supervisor(TickStage):
         """
         kn = self._kernel
         changed = self._trip(t, kn.new, kn.trips, kn.emf_bad) if n_new else False
-        if n_new or self.state.any():  # nothing to hold or stop while every twin is armed
+        if n_new or np.count_nonzero(self.state):  # nothing to hold or stop while all are armed
             self._hold_yield(t, plant)
             changed |= self._decelerate(t, kn.new, plant)
         if changed:
@@ -652,6 +652,16 @@ class Supervisor(TickStage):
             "cur_noise": cs.noise_blocks.buffer,
             "cur_next": cs.noise_blocks.cursor,
             "cur_filled": cs.noise_blocks.fill,
+            "work": kn.work,
+            "reason": self.reason,
+            "trip_t": self.trip_t,
+            "cause": self.cause,
+            "rec_state": self._rows["supervisor_state"],
+            "rec_reason": self._rows["supervisor_reason"],
+            "rec_trip_t": self._rows["supervisor_trip_t"],
+            "rec_worst": self._rows["supervisor_worst"],
+            "rec_cause": self._rows["supervisor_cause"],
+            "row_k": self._row_k,
             "scratch": np.zeros((3, *self.u.shape)),
             "par": kn.par,
             "ipar": kn.ipar,
@@ -693,7 +703,7 @@ class Supervisor(TickStage):
     def fused_ready(self, instants: int) -> bool:
         """Whether the compiled instant may run the next ``instants`` instants: every twin
         armed (a hold or a stop is Python's); its noise for them drawn."""
-        if self.state.any():
+        if np.count_nonzero(self.state):
             return False
         self.current_sensing.noise_blocks.reserve(instants)
         if self.own_encoder is not None:
@@ -764,8 +774,8 @@ class Supervisor(TickStage):
         c = self.config
         changed = False
         first = np.argmax(trips, axis=1)
-        self.reason = np.where(new, first + 1, self.reason)
-        self.trip_t = np.where(new, t, self.trip_t)
+        self.reason[:] = np.where(new, first + 1, self.reason)  # in place: the fused tick's
+        self.trip_t[:] = np.where(new, t, self.trip_t)
         self.stop_t = np.where(new, t, self.stop_t)
         cat1 = c.stop_category == 1
         for s in np.flatnonzero(new):
@@ -877,20 +887,35 @@ class Supervisor(TickStage):
         self.state[s] = SAFE
         return True
 
-    def readouts(self, k: int) -> dict[str, NDArray[Any]]:
-        """``supervisor_state``, ``supervisor_reason``, ``supervisor_trip_t`` at ``t_k``."""
-
-        def out(a: NDArray[Any]) -> NDArray[Any]:
-            return a.copy()
-
-        return {
-            "supervisor_state": out(self.state),
-            "supervisor_reason": out(self.reason),
-            "supervisor_trip_t": out(self.trip_t),
-            # per check (CHECKS), the largest value / threshold so far while armed: the margins
-            "supervisor_worst": out(self.worst),
-            "supervisor_cause": out(self.cause),
+    def recorded(self, n: int) -> dict[str, NDArray[Any]]:
+        """Its record channels, ``(n, nsim, ...)``, row ``k`` filled at tick ``k`` after the
+        instants at ``t_k`` (by :meth:`readouts`, or by the fused tick's compiled call):
+        ``supervisor_state``, ``supervisor_reason``, ``supervisor_trip_t``, ``supervisor_worst``
+        (per check, :data:`CHECKS`, the largest value / threshold so far while armed: the
+        margins) and ``supervisor_cause``."""
+        self._rows = {
+            "supervisor_state": np.zeros((n, *self.state.shape), dtype=self.state.dtype),
+            "supervisor_reason": np.zeros((n, *self.reason.shape), dtype=self.reason.dtype),
+            "supervisor_trip_t": np.zeros((n, *self.trip_t.shape), dtype=self.trip_t.dtype),
+            "supervisor_worst": np.zeros((n, *self.worst.shape), dtype=self.worst.dtype),
+            "supervisor_cause": np.zeros((n, *self.cause.shape), dtype=self.cause.dtype),
         }
+        #: ``(1,)`` int64: the last tick whose row is written (-1: none yet).
+        self._row_k = np.full(1, -1, dtype=np.int64)
+        return self._rows
+
+    def readouts(self, k: int) -> dict[str, NDArray[Any]]:
+        """Its channels at ``t_k`` into row ``k`` of :meth:`recorded`'s arrays (unless the
+        fused tick wrote it); nothing for the loop's buffers."""
+        if self._row_k[0] != k:
+            rows = self._rows
+            rows["supervisor_state"][k] = self.state
+            rows["supervisor_reason"][k] = self.reason
+            rows["supervisor_trip_t"][k] = self.trip_t
+            rows["supervisor_worst"][k] = self.worst
+            rows["supervisor_cause"][k] = self.cause
+            self._row_k[0] = k
+        return {}
 
     def meta(self) -> dict[str, Any]:
         """Its settings and the check names of the reason codes."""

@@ -171,6 +171,7 @@ def instant(
     worst,
     flags,
     state,
+    work,
 ):  # pragma: no cover - compiled
     """One supervisor instant at ``t`` (s) after its readings: every check, every twin.
 
@@ -191,6 +192,8 @@ def instant(
     par, ipar, pj, hist, fj, ij, ft, it, worst, flags, state : ndarray
         Settings and state (module docstring); the state is updated in place, ``state`` (the
         supervisor's states) is read only.
+    work : ndarray
+        ``(n_checks + 2 n_joints,)`` scratch (zeroed here: no allocation per instant).
 
     Returns
     -------
@@ -199,9 +202,10 @@ def instant(
     """
     nsim, nj = y.shape
     nc = worst.shape[1]
-    ratio = np.zeros(nc)  # one twin's ratios to the thresholds (1 = at it)
-    w_emf_avg = np.zeros(nj)  # one twin's back-EMF speed over the window (rad/s)
-    v_cmd = np.zeros(nj)  # ... and the commanded voltage at its motors (V)
+    work[:] = 0.0
+    ratio = work[:nc]  # one twin's ratios to the thresholds (1 = at it)
+    w_emf_avg = work[nc : nc + nj]  # one twin's back-EMF speed over the window (rad/s)
+    v_cmd = work[nc + nj : nc + 2 * nj]  # ... and the commanded voltage at its motors (V)
     new = 0
     for s in range(nsim):
         armed = state[s] == _ARMED
@@ -209,7 +213,7 @@ def instant(
         trip[:] = False
         _window(s, y, cur, bus, u, par, ipar, pj, hist, fj, w_emf_avg, v_cmd)
         _check_drive(t, s, cur, bus, v_cmd, par, ipar, ft, fj, ij, hist, w_emf_avg, trip, ratio)
-        flags[s, nc : nc + nj] = _emf_bad(s, par, ipar, fj, ij, w_emf_avg, trip, ratio)
+        _emf_bad(s, par, ipar, fj, ij, w_emf_avg, trip, ratio, flags[s, nc : nc + nj])
         _check_motion(s, q_path, q_cmd, par, ipar, pj, hist, ft, trip, ratio)
         _check_force(s, cur, force, par, ipar, pj, hist, ft, it, trip, ratio)
         # the margins while armed, and whether the twin trips now
@@ -334,13 +338,12 @@ def _check_drive(
 
 
 @numba.njit(cache=True, inline="always")
-def _emf_bad(s, par, ipar, fj, ij, w_emf_avg, trip, ratio):  # pragma: no cover - compiled
+def _emf_bad(s, par, ipar, fj, ij, w_emf_avg, trip, ratio, out):  # pragma: no cover - compiled
     """Encoder motion against the back-EMF of twin ``s``: ``trip`` and ``ratio`` column 4;
-    per joint, whether they disagree this instant (the window full)."""
+    per joint, whether they disagree this instant (the window full), into ``out``."""
     nj = w_emf_avg.shape[0]
     emf_tol, n_persist = par[EMF_TOL], ipar[N_PERSIST]
     full = min(ipar[COUNT] + 1, ipar[W] + 1) - 1 >= ipar[W]
-    out = np.zeros(nj, dtype=np.bool_)
     for j in range(nj):
         emf_gap = abs(fj[W_ENC, s, j] - w_emf_avg[j])
         bad = full & (emf_gap > emf_tol)
@@ -350,7 +353,6 @@ def _emf_bad(s, par, ipar, fj, ij, w_emf_avg, trip, ratio):  # pragma: no cover 
             trip[4] = True
         _reduce(ratio, 4, j, emf_gap)
     ratio[4] = (ratio[4] if full else 0.0) / emf_tol
-    return out
 
 
 @numba.njit(cache=True, inline="always")
@@ -579,6 +581,7 @@ class KernelState:
         self.flags = np.zeros((nsim, N_CHECKS + nj + 1), dtype=np.bool_)
         self.q_cmd = np.zeros((nsim, nj))
         self.no_force = np.zeros((nsim, 2))
+        self.work = np.zeros(N_CHECKS + 2 * nj)  # the instant's scratch
         self.still_since, self.i2t, self.w_enc = self.fj[STILL_SINCE], self.fj[I2T], self.fj[W_ENC]
         self.runaway_n, self.emf_n = self.ij[RUNAWAY_N], self.ij[EMF_N]
         self.cross_n = self.it[CROSS_N]
@@ -651,5 +654,6 @@ class KernelState:
                 self.worst,
                 self.flags,
                 state,
+                self.work,
             )
         )
