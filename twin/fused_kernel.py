@@ -89,7 +89,7 @@ SLOT = {
             "disagree_n",
             "cur_filled",
             "own_filled",
-            "scratch",  # (3, nsim, n_joints): the encoder's angles, the currents, the bus
+            "scratch",  # (4, nsim, n_joints): the encoders' angles (plant, own), currents, bus
             "work",  # the checks' scratch (KernelState.work)
             # the supervisor's record channels (Supervisor.recorded) and their sources
             "reason",
@@ -331,7 +331,7 @@ def _instant(tab, fp, ip, t):  # pragma: no cover - compiled
     ``Supervisor.on_interrupt``, in their order) and its checks; the twins tripping now."""
     qpos, qadr = _f2(tab, _QPOS), _i1(tab, _QADR)
     scratch = _f3(tab, _SCRATCH)
-    y, cur, bus = scratch[0], scratch[1], scratch[2]
+    y, cur, bus = scratch[0], scratch[1], scratch[2]  # scratch[3]: its own encoder's
     nsim, nj = y.shape
     enc_p, res_p = _f2(tab, _ENC_DIR), _f1(tab, _RES)
     act, cidx, coff = _f2(tab, _ACT), _i1(tab, _CUR_IDX), _f2(tab, _CUR_OFF)
@@ -355,7 +355,7 @@ def _instant(tab, fp, ip, t):  # pragma: no cover - compiled
     if ip[_OWN]:  # its own encoder, from the true angle (OwnEncoder.read, then the signs)
         res, off, enc = fp[FP_OWN_RES], _f2(tab, _OWN_OFF), _f1(tab, _SUP_ENC_DIR)
         onext, onoise = _i1(tab, _OWN_NEXT), _f3(tab, _OWN_NOISE)
-        y_used = np.empty((nsim, nj))
+        y_used = scratch[3]
         for s in range(nsim):
             for j in range(nj):
                 x = qpos[s, qadr[j]] + off[s, j]

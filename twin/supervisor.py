@@ -662,7 +662,7 @@ class Supervisor(TickStage):
             "rec_worst": self._rows["supervisor_worst"],
             "rec_cause": self._rows["supervisor_cause"],
             "row_k": self._row_k,
-            "scratch": np.zeros((3, *self.u.shape)),
+            "scratch": np.zeros((4, *self.u.shape)),
             "par": kn.par,
             "ipar": kn.ipar,
             "pj": kn.pj,

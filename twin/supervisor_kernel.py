@@ -477,7 +477,7 @@ _PAR_NAMES = {
 }
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def disagreement(
     y_ctrl, y_own, enc_dir, tol, n_persist, count, state, worst, flags, col
 ):  # pragma: no cover - compiled
