@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import glob
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -103,20 +104,27 @@ def fused_enabled() -> bool:
 
 
 @functools.cache
-def _mujoco_functions() -> dict[str, int]:
-    """Addresses of the C functions the kernel calls, in the ``libmujoco`` the bindings load."""
-    path = os.path.join(os.path.dirname(mujoco.__file__), f"libmujoco.so.{mujoco.__version__}")
-    lib = ctypes.CDLL(path)
-    names = (
-        "mj_step",
-        "mj_forward",
-        "mj_checkPos",
-        "mj_checkVel",
-        "mj_checkAcc",
-        "mj_Euler",
-        "mj_implicit",
-    )
-    return {n: ctypes.cast(getattr(lib, n), ctypes.c_void_p).value or 0 for n in names}
+def _mujoco_functions() -> dict[str, int] | None:
+    """Addresses of the C functions the kernel calls, in the ``libmujoco`` the bindings load
+    (the shared library next to the package); None where it is not found (then no tick fuses)."""
+    here = os.path.dirname(mujoco.__file__)
+    found = sorted(glob.glob(os.path.join(here, "libmujoco*")))
+    if not found:
+        return None
+    try:
+        lib = ctypes.CDLL(found[0])
+        names = (
+            "mj_step",
+            "mj_forward",
+            "mj_checkPos",
+            "mj_checkVel",
+            "mj_checkAcc",
+            "mj_Euler",
+            "mj_implicit",
+        )
+        return {n: ctypes.cast(getattr(lib, n), ctypes.c_void_p).value or 0 for n in names}
+    except (OSError, AttributeError):
+        return None
 
 
 def _kernel() -> Any:
@@ -183,6 +191,7 @@ class FusedTick:
         self.tab = tab
         ip = np.zeros(len(kn.IP), dtype=np.int64)
         fns = _mujoco_functions()
+        assert fns is not None  # build() checked
         ip[kn.IP["data"]] = stepping["data"]
         for name in ("mj_step", "mj_forward", "mj_checkPos", "mj_checkVel", "mj_checkAcc"):
             ip[kn.IP[name]] = fns[name]
@@ -235,7 +244,7 @@ class FusedTick:
         plant = loop.plant
         fn = getattr(plant, "fused_stepping", None)
         stepping = fn() if fn is not None else None
-        if stepping is None:
+        if stepping is None or _mujoco_functions() is None:
             return None
         ops: dict[int, int] = {}
         sup = delay = instant = None
