@@ -90,3 +90,20 @@ def test_noise_blocks_across_reserves_are_the_generators_draws() -> None:
         rng = np.random.default_rng(seed)
         expected = np.concatenate([rng.normal(0.0, sigma, (BLOCK, nj)) for _ in range(4)])
         np.testing.assert_array_equal(out[:, s], expected[: 3 * BLOCK])
+
+
+def test_kernel_constants_name_the_slots_they_index() -> None:
+    """The kernel's compile-time indices (``_QPOS`` ...) are the layout's rows and ``ip``'s."""
+    from twin import fused_kernel as fk
+
+    slot_alias = {"warnings": "WARN", "resolution": "RES", "actuators": "ACTS"}
+    slot_alias["disagree_n"] = "DIS_N"
+    for name, i in fk.SLOT.items():
+        assert getattr(fk, "_" + slot_alias.get(name, name.upper())) == i, name
+    ip_alias = {"model": "M", "data": "D", "mj_step": "STEP", "mj_checkPos": "CPOS"}
+    ip_alias.update(mj_checkVel="CVEL", mj_checkAcc="CACC", integrate="INTEG")
+    ip_alias.update(mj_forward="FORWARD", forward_done="FWD_DONE")
+    ip_alias.update(n_persist_disagree="N_PERSIST_DIS")
+    for name, i in fk.IP.items():
+        assert getattr(fk, "_" + ip_alias.get(name, name.upper())) == i, name
+    assert len(fk.SLOT) == fk.N_SLOTS and set(fk.SLOT_KIND) == set(fk.SLOT)

@@ -35,67 +35,12 @@ from twin.stages import TickStage
 
 __all__ = ["FusedTick", "fused_enabled"]
 
-# the slots' element types and ranks (twin.fused_kernel.SLOT); "b" bool
-_KIND = {
-    **dict.fromkeys(("qpos", "qvel", "act", "ctrl", "pwm_in", "pwm", "enc_dir"), ("f", 2)),
-    **dict.fromkeys(("drv_dir", "supply", "cur_off", "pj", "ft", "worst", "u_sup"), ("f", 2)),
-    **dict.fromkeys(("q_ref", "q_cmd", "force", "y_last", "own_off", "rec_trip_t"), ("f", 2)),
-    **dict.fromkeys(("resolution", "nominal", "pwm_max", "deadzone", "par"), ("f", 1)),
-    **dict.fromkeys(("sup_enc_dir", "work", "trip_t"), ("f", 1)),
-    **dict.fromkeys(("cur_noise", "own_noise", "hist", "fj", "scratch", "rec_worst"), ("f", 3)),
-    **dict.fromkeys(("seen", "qadr", "actuators", "cur_idx", "cur_next", "ipar"), ("i", 1)),
-    **dict.fromkeys(("state", "own_next", "disagree_n", "cur_filled", "own_filled"), ("i", 1)),
-    **dict.fromkeys(("reason", "cause", "row_k"), ("i", 1)),
-    **dict.fromkeys(("rec_state", "rec_reason", "rec_cause"), ("i", 2)),
-    **dict.fromkeys(("it",), ("i", 2)),
-    **dict.fromkeys(("ij",), ("i", 3)),
-    **dict.fromkeys(("flags",), ("b", 2)),
+_DTYPE = {
+    "f": np.dtype(np.float64),
+    "i": np.dtype(np.int64),
+    "b": np.dtype(np.bool_),
+    "w": np.dtype(np.int32),
 }
-_DTYPE = {"f": np.dtype(np.float64), "i": np.dtype(np.int64), "b": np.dtype(np.bool_)}
-# arrays the kernel writes, or the owner updates after the table is made: the owner's own, never
-# a copy (the others, constants of the run, may be copied to the kernel's layout)
-_IN_PLACE = frozenset(
-    (
-        "qpos",
-        "qvel",
-        "act",
-        "ctrl",
-        "pwm_in",
-        "pwm",
-        "seen",
-        "supply",
-        "cur_noise",
-        "cur_next",
-        "ipar",
-        "hist",
-        "fj",
-        "ij",
-        "ft",
-        "it",
-        "worst",
-        "flags",
-        "state",
-        "u_sup",
-        "q_cmd",
-        "y_last",
-        "own_noise",
-        "own_next",
-        "disagree_n",
-        "cur_filled",
-        "own_filled",
-        "scratch",
-        "work",
-        "reason",
-        "trip_t",
-        "cause",
-        "rec_state",
-        "rec_reason",
-        "rec_trip_t",
-        "rec_worst",
-        "rec_cause",
-        "row_k",
-    )
-)
 
 
 def fused_enabled() -> bool:
@@ -223,12 +168,12 @@ class FusedTick:
     def _slot(self, name: str, a: Any) -> tuple[int, int, int, int]:
         """The table's row of one array: its address and shape (a copy in the kernel's layout
         for a constant of the run; the owner's own array for one updated in place)."""
-        kind, ndim = _KIND[name]
+        kind, ndim = self.kn.SLOT_KIND[name]
         arr = np.asarray(a)
         if arr.ndim != ndim:
             raise ValueError(f"fused tick: {name} has {arr.ndim} dimensions, not {ndim}")
         if arr.dtype != _DTYPE[kind] or not arr.flags.c_contiguous:
-            if name in _IN_PLACE:
+            if name in self.kn.SLOT_IN_PLACE:
                 raise ValueError(f"fused tick: {name} is not a C-contiguous {_DTYPE[kind]} array")
             arr = np.ascontiguousarray(arr, dtype=_DTYPE[kind])
         self._keep.append(arr)  # alive while the table holds its address

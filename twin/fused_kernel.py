@@ -35,74 +35,88 @@ from numba.extending import intrinsic
 from twin.step_kernel import latch, state_check
 from twin.supervisor_kernel import N_CHECKS, disagreement, instant
 
-__all__ = ["IP", "N_SLOTS", "OP_DELAY_LATCH", "OP_INSTANT", "OP_LOOP_LATCH", "SLOT", "run"]
+__all__ = [
+    "IP",
+    "N_SLOTS",
+    "OP_DELAY_LATCH",
+    "OP_INSTANT",
+    "OP_LOOP_LATCH",
+    "SLOT",
+    "SLOT_IN_PLACE",
+    "SLOT_KIND",
+    "run",
+]
 
+# The table's rows: name, element type (f float64, i int64, b bool, w int32), rank, and "w"
+# where the kernel writes it or its owner updates it after the table is made (then the owner's
+# own array, never a copy; the others are constants of the run and may be copied to the layout).
+_LAYOUT = """
+# the plant: state views, the encoder, the driver law, the warning counters
+qpos f 2 w
+qvel f 2 w
+act f 2 w
+ctrl f 2 w
+pwm_in f 2 w
+pwm f 2 w
+warnings w 2 w   # mjData.warning as int32 (n_warnings, 2): lastinfo, number
+seen i 1 w
+qadr i 1 -
+enc_dir f 2 -
+resolution f 1 -
+actuators i 1 -
+drv_dir f 2 -
+supply f 2 w
+nominal f 1 -
+pwm_max f 1 -
+deadzone f 1 -
+# the supervisor: its current sensing, its checks' state, its own encoder
+cur_idx i 1 -
+cur_off f 2 -
+cur_noise f 3 w
+cur_next i 1 w
+par f 1 -
+ipar i 1 w
+pj f 2 -
+hist f 3 w
+fj f 3 w
+ij i 3 w
+ft f 2 w
+it i 2 w
+worst f 2 w
+flags b 2 w
+state i 1 w
+u_sup f 2 w
+q_ref f 2 -
+q_cmd f 2 w
+force f 2 -
+y_last f 2 w
+own_off f 2 -
+own_noise f 3 w
+own_next i 1 w
+sup_enc_dir f 1 -
+disagree_n i 1 w
+cur_filled i 1 w
+own_filled i 1 w
+scratch f 3 w   # (4, nsim, n_joints): the encoders' angles (plant, own), currents, bus
+work f 1 w      # the checks' scratch (KernelState.work)
+# the supervisor's record channels (Supervisor.recorded) and their sources
+reason i 1 w
+trip_t f 1 w
+cause i 1 w
+rec_state i 2 w
+rec_reason i 2 w
+rec_trip_t f 2 w
+rec_worst f 3 w
+rec_cause i 2 w
+row_k i 1 w
+"""
+_LAYOUT_ROWS = [r for r in (ln.split("#")[0].split() for ln in _LAYOUT.splitlines()) if r]
 #: The table's rows (arrays), by name.
-SLOT = {
-    name: i
-    for i, name in enumerate(
-        (
-            # the plant: state views, the encoder, the driver law, the warning counters
-            "qpos",
-            "qvel",
-            "act",
-            "ctrl",
-            "pwm_in",
-            "pwm",
-            "warnings",  # mjData.warning as int32 (n_warnings, 2): lastinfo, number
-            "seen",
-            "qadr",
-            "enc_dir",
-            "resolution",
-            "actuators",
-            "drv_dir",
-            "supply",
-            "nominal",
-            "pwm_max",
-            "deadzone",
-            # the supervisor: its current sensing, its checks' state, its own encoder
-            "cur_idx",
-            "cur_off",
-            "cur_noise",
-            "cur_next",
-            "par",
-            "ipar",
-            "pj",
-            "hist",
-            "fj",
-            "ij",
-            "ft",
-            "it",
-            "worst",
-            "flags",
-            "state",
-            "u_sup",
-            "q_ref",
-            "q_cmd",
-            "force",
-            "y_last",
-            "own_off",
-            "own_noise",
-            "own_next",
-            "sup_enc_dir",
-            "disagree_n",
-            "cur_filled",
-            "own_filled",
-            "scratch",  # (4, nsim, n_joints): the encoders' angles (plant, own), currents, bus
-            "work",  # the checks' scratch (KernelState.work)
-            # the supervisor's record channels (Supervisor.recorded) and their sources
-            "reason",
-            "trip_t",
-            "cause",
-            "rec_state",
-            "rec_reason",
-            "rec_trip_t",
-            "rec_worst",
-            "rec_cause",
-            "row_k",
-        )
-    )
-}
+SLOT = {r[0]: i for i, r in enumerate(_LAYOUT_ROWS)}
+#: Each slot's element type (``f`` float64, ``i`` int64, ``b`` bool, ``w`` int32) and rank.
+SLOT_KIND = {r[0]: (r[1], int(r[2])) for r in _LAYOUT_ROWS}
+#: The slots written in place (the owner's own arrays).
+SLOT_IN_PLACE = frozenset(r[0] for r in _LAYOUT_ROWS if r[3] == "w")
 N_SLOTS = len(SLOT)
 
 #: ``ip``'s entries (int64): MuJoCo's pointers and functions, switches, settings.
