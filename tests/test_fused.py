@@ -19,7 +19,7 @@ import pytest
 from experiments.assemble import assemble
 from experiments.spec import RunSpec
 from twin.supervision.sensing import BLOCK, NoiseBlocks
-from twin.supervisor_kernel import COUNT
+from twin.supervisor_kernel import COUNT, EMF_TOL, FOLLOWING_ERROR_MAX
 
 TWIN = {"payload": {"mass": 1.5}}
 CASES: dict[str, dict[str, Any]] = {
@@ -107,3 +107,32 @@ def test_kernel_constants_name_the_slots_they_index() -> None:
     for name, i in fk.IP.items():
         assert getattr(fk, "_" + ip_alias.get(name, name.upper())) == i, name
     assert len(fk.SLOT) == fk.N_SLOTS and set(fk.SLOT_KIND) == set(fk.SLOT)
+
+
+def _stepped_with_rearm(fused: bool, monkeypatch: pytest.MonkeyPatch) -> Any:
+    monkeypatch.setenv("REHABTWIN_FUSED", "1" if fused else "0")
+    spec = RunSpec(
+        controller="pdc", duration=1.5, twin=TWIN, supervisor={"following_error_max": 0.01}
+    )
+    loop = assemble(spec)
+    loop.reset()
+    (sup,) = [st for st in loop.stages if st.name == "supervisor"]
+    while not loop.done:
+        loop.step()
+        if loop.k == 10:  # after its trip: armed again, looser bounds, the fused ticks resume
+            sup.rearm()
+            sup._kernel.par[FOLLOWING_ERROR_MAX] = sup._kernel.par[EMF_TOL] = 1.0
+    return loop.record(), loop
+
+
+def test_fused_ticks_after_a_rearm_are_the_python_ticks(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A trip's reaction and a re-arm write the supervisor's arrays in place: the fused ticks
+    that follow read the same arrays (no stale copy), bit for bit."""
+    ref, _ = _stepped_with_rearm(False, monkeypatch)
+    got, loop = _stepped_with_rearm(True, monkeypatch)
+    assert loop._fused is not None and loop._fused.compiled_ticks > 0
+    trip_t = np.ravel(ref.channels["supervisor_trip_t"])
+    assert trip_t[9] == 0.115 and np.isnan(trip_t[10:]).all()  # tripped, then re-armed
+    assert loop._fused.compiled_ticks > loop.n - 15  # the ticks after the re-arm fused again
+    for ch in ref.channels:
+        np.testing.assert_array_equal(got.channels[ch], ref.channels[ch], err_msg=ch)

@@ -711,6 +711,7 @@ def test_category_0_is_latched_after_the_stimulus_ends() -> None:
     assert np.all(tr.state[round(T0 / TS) :] == SAFE)
     tr.sup.rearm()
     assert np.all(tr.sup.state == ARMED) and np.all(tr.sup.drive.sup_mode == DRIVE_NORMAL)
+    assert np.all(tr.plant.mode == DRIVE_NORMAL)  # pushed to the drive, not left shorted
 
 
 def _cat1(script: Script, n: int = 200, **extra: Any) -> Trace:

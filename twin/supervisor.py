@@ -520,11 +520,13 @@ class Supervisor(TickStage):
         self.worst = kn.worst
 
     def rearm(self) -> None:
-        """Clear a latched trip (the drive back to normal at the next instant)."""
+        """Clear a latched trip: armed, the drive back to normal now (a fault's own circuit
+        stays as the fault has it)."""
         self.state[:] = ARMED
         self.reason[:] = 0
         self.trip_t[:] = np.nan
         self.drive.sup_mode[:] = DRIVE_NORMAL
+        self.drive.push(self.loop.plant)  # else the stop's mode stays set until something pushes
 
     def _2d(self, a: Any) -> NDArray[np.float64]:
         return rows(np.asarray(a, dtype=float), self.nsim)
