@@ -5,9 +5,11 @@ supervisor instant; :func:`twin.stages.segments`).  For one twin whose marks are
 (the stages offering :meth:`~twin.supervisor.Supervisor.fused_instant` and
 :meth:`~twin.sensing.ComputeDelay.fused_command`), a healthy drive and every twin armed,
 :class:`FusedTick` runs them in two compiled calls a tick (:func:`twin.fused_kernel.run`: the
-marks at ``t_k`` before the read-outs, then the rest with the steps between) instead of a Python
-call per segment and per instant: the same operations in the same order on the same arrays, so
-the same bits (``tests/test_fused.py``).  Any other tick runs the Python way: a tick with a mark
+marks at ``t_k``, the supervisor's record row and the read-outs' ``mj_forward``; then the rest
+with the steps between) instead of a Python call per segment and per instant: the same
+operations in the same order on the same arrays, so the same bits (``tests/test_fused.py``).
+The compiled calls hold the GIL for their tick (about 0.3 ms; the bindings' ``mj_step``
+releases it).  Any other tick runs the Python way: a tick with a mark
 of another stage (a fault's instant), a drive fault, a twin not armed (the hold, the stop:
 Python's reactions), many twins (``mujoco.batch`` steps them in its threads).  A trip at a
 compiled instant stops the call there; the supervisor's reaction (:meth:`~twin.supervisor.
