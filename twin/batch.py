@@ -388,7 +388,7 @@ class BatchedPlant:
         #: (readouts() just ran): the next advance() then skips mj_step's repeat of it.
         #: Many twins: True while the batch's derived fields are mj_forward of the current state
         #: and commands (the tick's last step computed them: readouts() needs no forward).
-        self._forward_done = self._fresh = self._fused_forward = False
+        self._forward_done = self._fresh = False
         #: True when the fused tick (twin.fused) ran mj_forward at the current state and
         #: command, for the read-outs that follow it
         self._fused_forward = False

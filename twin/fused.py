@@ -26,7 +26,7 @@ import functools
 import glob
 import os
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from twin.protocols import Plant
 from twin.stages import TickStage
 
-__all__ = ["FusedTick", "fused_enabled"]
+__all__ = ["FusedTick", "Program", "fused_enabled"]
 
 _DTYPE = {
     "f": np.dtype(np.float64),
@@ -43,6 +43,17 @@ _DTYPE = {
     "b": np.dtype(np.bool_),
     "w": np.dtype(np.int32),
 }
+
+
+class Program(NamedTuple):
+    """One tick's marks as the kernel runs them, and what each part of the tick (the marks at
+    ``t_k``: ``lo`` 0; the rest: ``lo`` 1) holds."""
+
+    #: ``(n_marks, 4)`` int64, read only: each mark's substep and its operations in order.
+    ops: NDArray[np.int64]
+    #: per part (by ``lo``): its supervisor instants, whether the delayed latch is among its
+    #: operations, per mark whether one latches, and whether the part steps or latches
+    parts: dict[int, tuple[int, bool, list[bool], bool]]
 
 
 def fused_enabled() -> bool:
@@ -159,10 +170,6 @@ class FusedTick:
         #: Ticks whose steps after the read-outs all ran compiled.
         self.compiled_ticks = 0
         self._model: Any = None
-        self._programs: dict[Any, NDArray[np.int64] | None] = {}
-        #: per program and first mark: its instants, whether the delayed latch is among its
-        #: operations, per mark whether one latches, whether the part steps or latches
-        self._parts: dict[tuple[int, int], tuple[int, bool, list[bool], bool]] = {}
         models = getattr(plant, "models", None)
         self._models = models if isinstance(models, list) else None
         self._shape = np.shape(arrays["pwm_in"])
@@ -210,47 +217,40 @@ class FusedTick:
 
     def program(
         self, marks: Sequence[tuple[int, Sequence[TickStage]]], latch: int, loop_latches: bool
-    ) -> NDArray[np.int64] | None:
-        """The tick's marks as the kernel's ``(n_marks, 4)`` operations, or None where a mark
-        has a stage it does not compile (cached: a run's ticks have few distinct ones)."""
-        key = (latch if loop_latches else -1, *((j, *map(id, due)) for j, due in marks))
-        prog = self._programs.get(key, False)
-        if prog is not False:
-            return prog  # type: ignore[return-value]
+    ) -> Program | None:
+        """The tick's marks as the kernel's operations, or None where a mark has a stage it
+        does not compile (the loop caches it per distinct tick, :meth:`ClosedLoop._segments`)."""
         rows = []
         for j, due in marks:
             ops = [self.kn.OP_LOOP_LATCH] if (loop_latches and j == latch) else []
             for st in due:
                 op = self.ops.get(id(st))
                 if op is None:
-                    self._programs[key] = None
                     return None
                 ops.append(op)
             if len(ops) > 3:
-                self._programs[key] = None
                 return None
             rows.append([j, *ops, *[0] * (3 - len(ops))])
         out = np.array(rows, dtype=np.int64)
         out.setflags(write=False)
-        self._programs[key] = out
-        n = len(rows)  # per part of the tick (mark 0; the rest): instants, delayed latch, latches
-        for lo, hi in ((0, 1), (1, n)):
+        parts = {}
+        for lo, hi in ((0, 1), (1, len(rows))):
             part = out[lo:hi, 1:]
             latches = (part == self.kn.OP_LOOP_LATCH) | (part == self.kn.OP_DELAY_LATCH)
             per_mark = latches.any(axis=1).tolist()
-            self._parts[(id(out), lo)] = (
+            parts[lo] = (
                 int((part == self.kn.OP_INSTANT).sum()),
                 bool((part == self.kn.OP_DELAY_LATCH).any()),
                 per_mark,
-                lo > 0 or any(per_mark),  # all done: stepped, or latched
+                lo > 0 or any(per_mark),
             )
-        return out
+        return Program(out, parts)
 
     # ------------------------------------------------------------------ running
     def run(
         self,
         k: int,
-        prog: NDArray[np.int64],
+        prog: Program,
         marks: Sequence[tuple[int, Sequence[TickStage]]],
         lo: int,
         hi: int,
@@ -264,7 +264,7 @@ class FusedTick:
         kn, plant, ip = self.kn, self.plant, self.ip
         if not plant.healthy:  # type: ignore[attr-defined]
             return lo
-        n_inst, has_delay, latches, touched_all = self._parts[(id(prog), lo)]
+        n_inst, has_delay, latches, touched_all = prog.parts[lo]
         sup = self.supervisor
         u_delay = u_loop = u if self._fits(u) else self._rows(u)
         if has_delay:
@@ -279,12 +279,12 @@ class FusedTick:
         ip[self._i_k] = k
         ip[self._i_inst] = 0
         self.fp[0] = k * self.Ts  # FP_T0
-        code = self._run(self.tab, self.fp, ip, prog, lo, hi, final, u_loop, u_delay)
+        code = self._run(self.tab, self.fp, ip, prog.ops, lo, hi, final, u_loop, u_delay)
         m, status = divmod(int(code), 8)
         if status == kn.NOT_READY:  # a twin not armed, or the noise to draw: Python's to say
             if not sup.fused_ready(n_inst):
                 return lo
-            code = self._run(self.tab, self.fp, ip, prog, lo, hi, final, u_loop, u_delay)
+            code = self._run(self.tab, self.fp, ip, prog.ops, lo, hi, final, u_loop, u_delay)
             m, status = divmod(int(code), 8)
         if status == kn.DONE:  # stepped or latched; without the final steps mj_forward ran last
             plant.fused_stepped(not touched_all, not final)  # type: ignore[attr-defined]
