@@ -136,3 +136,39 @@ def test_fused_ticks_after_a_rearm_are_the_python_ticks(monkeypatch: pytest.Monk
     assert loop._fused.compiled_ticks > loop.n - 15  # the ticks after the re-arm fused again
     for ch in ref.channels:
         np.testing.assert_array_equal(got.channels[ch], ref.channels[ch], err_msg=ch)
+
+
+def test_fused_single_runs_equal_the_batched_plants_rows(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The inline backend (each spec a fused single run) and the batch backend (one batched
+    plant of three twins, never fused) give equal rows on specs that differ in payload, delay
+    jitter, viscous friction and seed, one of them tripping its supervisor."""
+    from experiments.execute import execute
+    from twin import fused
+
+    built = fused.FusedTick.build.__func__  # type: ignore[attr-defined]
+    plants: list[int] = []
+
+    def counting(cls: Any, loop: Any) -> Any:
+        plants.append(loop.plant.nsim)
+        return built(cls, loop)
+
+    monkeypatch.setattr(fused.FusedTick, "build", classmethod(counting))
+    specs = [
+        RunSpec(
+            controller="pdc",
+            duration=2.0,
+            twin={"payload": {"mass": m}, "timing": {"jitter": j}, "friction": {"viscous": v}},
+            supervisor={"following_error_max": 0.02},
+            seed=s,
+        )
+        for m, j, v, s in ((1.2, 0.002, 0.012, 3), (2.0, 0.0, 0.008, 11), (0.8, 0.001, 0.01, 5))
+    ]
+    rows = {
+        be: sorted(execute(specs, backend=be), key=lambda r: r.spec.seed)
+        for be in ("inline", "batch")
+    }
+    assert plants == [1, 1, 1, 3]  # three fused single runs, then one plant of three twins
+    trips = [r.metrics["supervisor"]["tripped"] for r in rows["inline"]]
+    assert trips.count(True) == 1  # the 2 kg twin trips on following error
+    for a, b in zip(rows["inline"], rows["batch"], strict=True):
+        assert a.metrics == b.metrics
