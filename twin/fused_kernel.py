@@ -98,7 +98,6 @@ disagree_n i 1 w
 cur_filled i 1 w
 own_filled i 1 w
 scratch f 3 w   # (4, nsim, n_joints): the encoders' angles (plant, own), currents, bus
-work f 1 w      # the checks' scratch (KernelState.work)
 # the supervisor's record channels (Supervisor.recorded) and their sources
 reason i 1 w
 trip_t f 1 w
@@ -201,7 +200,6 @@ DONE, TRIPPED, BAD_STATE, BAD_COMMAND, NOT_READY = range(5)
     _CUR_FILLED,
     _OWN_FILLED,
     _SCRATCH,
-    _WORK,
     _REASON,
     _TRIP_T,
     _CAUSE,
@@ -211,7 +209,7 @@ DONE, TRIPPED, BAD_STATE, BAD_COMMAND, NOT_READY = range(5)
     _REC_WORST,
     _REC_CAUSE,
     _ROW_K,
-) = range(55)
+) = range(54)
 (
     _M,
     _D,
@@ -399,7 +397,6 @@ def _instant(tab, fp, ip, t):  # pragma: no cover - compiled
         worst,
         flags,
         state,
-        _f1(tab, _WORK),
     )
     if ip[_OWN]:
         n_new = disagreement(

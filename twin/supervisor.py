@@ -654,7 +654,6 @@ class Supervisor(TickStage):
             "cur_noise": cs.noise_blocks.buffer,
             "cur_next": cs.noise_blocks.cursor,
             "cur_filled": cs.noise_blocks.fill,
-            "work": kn.work,
             "reason": self.reason,
             "trip_t": self.trip_t,
             "cause": self.cause,

@@ -171,7 +171,6 @@ def instant(
     worst,
     flags,
     state,
-    work,
 ):  # pragma: no cover - compiled
     """One supervisor instant at ``t`` (s) after its readings: every check, every twin.
 
@@ -192,8 +191,6 @@ def instant(
     par, ipar, pj, hist, fj, ij, ft, it, worst, flags, state : ndarray
         Settings and state (module docstring); the state is updated in place, ``state`` (the
         supervisor's states) is read only.
-    work : ndarray
-        ``(n_checks + 2 n_joints,)`` scratch (zeroed here: no allocation per instant).
 
     Returns
     -------
@@ -202,10 +199,9 @@ def instant(
     """
     nsim, nj = y.shape
     nc = worst.shape[1]
-    work[:] = 0.0
-    ratio = work[:nc]  # one twin's ratios to the thresholds (1 = at it)
-    w_emf_avg = work[nc : nc + nj]  # one twin's back-EMF speed over the window (rad/s)
-    v_cmd = work[nc + nj : nc + 2 * nj]  # ... and the commanded voltage at its motors (V)
+    ratio = np.zeros(nc)  # one twin's ratios to the thresholds (1 = at it)
+    w_emf_avg = np.zeros(nj)  # one twin's back-EMF speed over the window (rad/s)
+    v_cmd = np.zeros(nj)  # ... and the commanded voltage at its motors (V)
     new = 0
     for s in range(nsim):
         armed = state[s] == _ARMED
@@ -581,7 +577,6 @@ class KernelState:
         self.flags = np.zeros((nsim, N_CHECKS + nj + 1), dtype=np.bool_)
         self.q_cmd = np.zeros((nsim, nj))
         self.no_force = np.zeros((nsim, 2))
-        self.work = np.zeros(N_CHECKS + 2 * nj)  # the instant's scratch
         self.still_since, self.i2t, self.w_enc = self.fj[STILL_SINCE], self.fj[I2T], self.fj[W_ENC]
         self.runaway_n, self.emf_n = self.ij[RUNAWAY_N], self.ij[EMF_N]
         self.cross_n = self.it[CROSS_N]
@@ -654,6 +649,5 @@ class KernelState:
                 self.worst,
                 self.flags,
                 state,
-                self.work,
             )
         )
