@@ -75,37 +75,44 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--settle", type=float, default=0.5, help="time before a fault may come, s")
     p.add_argument("--horizon", type=float, default=1.0, help="run length after the fault, s")
     p.add_argument(
-        "--stop-category", type=int, default=0, choices=(0, 1), help="supervisor stop category"
+        "--stop-category",
+        type=int,
+        default=None,
+        choices=(0, 1),
+        help="the stop of every trip with --reaction category (IEC 60204-1; default 0)",
     )
     p.add_argument(
         "--stop0",
-        default="open",
+        default=None,
         choices=("open", "short"),
-        help="a category-0 stop: open the windings (driver off) or short them (braking)",
+        help="a category-0 stop with --reaction category: open the windings (driver off, the "
+        "default) or short them (braking)",
     )
     p.add_argument(
         "--reaction",
-        default="category",
+        default=None,
         choices=("category", "cause"),
-        help="the supervisor's reaction: the stop above for every trip (category), or per cause "
-        "(cause: a robot fault stops shorted, category 1 for a late controller, a patient event "
-        "yields: a force-limited damped hold while it lasts, then a controlled stop)",
+        help="the supervisor's reaction (supervisor.reaction; default cause): per cause (a robot "
+        "fault stops shorted, category 1 for a late controller, a patient event yields: a "
+        "force-limited damped hold while it lasts, then a controlled stop), or the stop of "
+        "--stop-category / --stop0 for every trip (category)",
     )
     p.add_argument(
         "--own-encoder",
         type=float,
-        default=0.0,
+        default=None,
         metavar="COUNTS",
-        help="give the supervisor its own joint-side encoder of COUNTS counts per revolution "
-        "(supervisor.own_encoder_counts; default 0: it reads the controller's encoder)",
+        help="the supervisor's own joint-side encoder, COUNTS counts per revolution "
+        "(supervisor.own_encoder_counts; default 16384; 0: none, it reads the controller's "
+        "encoder)",
     )
     p.add_argument(
         "--runaway-persist",
         type=float,
         default=None,
         metavar="S",
-        help="pwm_runaway's own persistence, s (supervisor.runaway_persist; default: persist, "
-        "15 ms; one supervisor period, 0.005, catches a stuck driver 10 ms sooner)",
+        help="pwm_runaway's own persistence, s (supervisor.runaway_persist; default 0.005, one "
+        "supervisor period: a single reading above the bound trips; 0.015 = persist)",
     )
     p.add_argument("--backend", default="batch", choices=("inline", "batch", "processes", "dask"))
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (dask backend)")
@@ -375,15 +382,15 @@ def _main(args: argparse.Namespace) -> int:
         horizon=args.horizon,
         twin=twin,
         supervisor={
-            "stop_category": args.stop_category,
-            "stop0": args.stop0,
-            "reaction": args.reaction,
-            **({"own_encoder_counts": args.own_encoder} if args.own_encoder else {}),
-            **(
-                {"runaway_persist": args.runaway_persist}
-                if args.runaway_persist is not None
-                else {}
-            ),
+            key: value
+            for key, value in (
+                ("stop_category", args.stop_category),
+                ("stop0", args.stop0),
+                ("reaction", args.reaction),
+                ("own_encoder_counts", args.own_encoder),
+                ("runaway_persist", args.runaway_persist),
+            )
+            if value is not None  # not given: the supervisor's default
         },
     )
     specs = campaign_specs(campaign)  # refuses bad input before anything is written

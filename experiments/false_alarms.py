@@ -9,7 +9,7 @@ Usage (the README's table)::
 
     python -m experiments.false_alarms --duration 7 --seeds 3
     python -m experiments.false_alarms --duration 7 --seeds 3 \\
-        --supervisor '{"own_encoder_counts": 16384}'
+        --supervisor '{"own_encoder_counts": 0, "runaway_persist": null, "reaction": "category"}'
 
 prints the markdown table: per controller and mode, the trips over the profiles' runs and the
 worst margin per check with the run that shows it.
@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         "--supervisor",
         default="{}",
         help="the supervisor's settings as JSON (default '{}': its defaults), e.g. "
-        "'{\"own_encoder_counts\": 16384}' for its own encoder",
+        "'{\"own_encoder_counts\": 0}' for the one-channel supervisor",
     )
     args = ap.parse_args(argv)
     if not (args.duration > 0 and args.seeds >= 1):

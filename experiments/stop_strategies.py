@@ -1,5 +1,5 @@
 """Stop strategies compared over the patient fault campaign: driver off, short brake, category 1,
-cause-aware, and cause-aware with its own encoder and a one-instant runaway check.
+cause-aware (the default), each on the supervisor's two channels, and cause-aware on one.
 
 Each strategy is one supervisor setting (:data:`STRATEGIES`) on the same campaign
 (:class:`experiments.fault_campaign.Campaign`: fault kinds x controllers x seeded instants x
@@ -42,17 +42,18 @@ from twin.record import atomic_write_text
 
 __all__ = ["STRATEGIES", "strategy_rows", "strategy_table"]
 
-#: Strategy -> the supervisor's settings.
+#: Strategy -> the supervisor's settings (over its defaults: its own encoder, pwm_runaway on
+#: one instant); the last row is the one-channel supervisor (the controller's encoder,
+#: pwm_runaway over ``persist``), cause-aware.
 STRATEGIES: dict[str, dict[str, Any]] = {
-    "driver off (category 0)": {"stop_category": 0, "stop0": "open"},
-    "short brake (category 0)": {"stop_category": 0, "stop0": "short"},
-    "category 1": {"stop_category": 1, "stop0": "open"},
-    "cause-aware": {"reaction": "cause"},
-    # the same with its own encoder and pwm_runaway on one instant (runaway_persist 5 ms)
-    "cause-aware, own encoder, 5-ms runaway": {
+    "driver off (category 0)": {"reaction": "category", "stop_category": 0, "stop0": "open"},
+    "short brake (category 0)": {"reaction": "category", "stop_category": 0, "stop0": "short"},
+    "category 1": {"reaction": "category", "stop_category": 1, "stop0": "open"},
+    "cause-aware": {"reaction": "cause"},  # the default
+    "cause-aware, one channel": {
         "reaction": "cause",
-        "own_encoder_counts": 16384.0,
-        "runaway_persist": 0.005,
+        "own_encoder_counts": 0.0,
+        "runaway_persist": None,
     },
 }
 _PATIENT_EVENTS = ("patient_spasm", "patient_pull")

@@ -55,35 +55,37 @@ if step faults; then
   $R faults --out reports/faults
   mkdir -p docs/fault_campaign && cp reports/faults/faults.md docs/fault_campaign/
   cp reports/faults/faults.png docs/img/faults.png
+  # the former default: one channel, driver off for every trip (the README's comparison)
+  $R faults --out reports/faults_one_channel_driver_off --reaction category --own-encoder 0 --runaway-persist 0.015
 fi
 if step faults_patient; then
+  # the single-instant matrix (pid), the default supervisor: its own encoder, a one-instant
+  # runaway check, cause-aware reactions
   $R faults --out reports/faults_patient --controller pid --n 1 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025
   mkdir -p docs/fault_campaign_patient && cp reports/faults_patient/faults.md docs/fault_campaign_patient/
   cp reports/faults_patient/faults.png docs/img/faults_patient.png
+  # the full product (the must-show) and its hazard table (docs/hazards.md, under its header)
   $R faults --out reports/faults_patient_full --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025
   mkdir -p docs/fault_campaign_patient_full && cp reports/faults_patient_full/faults.md docs/fault_campaign_patient_full/
-  $R faults --out reports/faults_patient_full_cause --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --reaction cause
-  mkdir -p docs/fault_campaign_patient_full_cause && cp reports/faults_patient_full_cause/faults.md docs/fault_campaign_patient_full_cause/
-  # the same with the supervisor's own encoder (docs/hazards_own_encoder.md: its hazard table under its header)
-  $R faults --out reports/faults_patient_full_cause_own --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --reaction cause --own-encoder 16384
-  mkdir -p docs/fault_campaign_patient_full_cause_own && cp reports/faults_patient_full_cause_own/faults.md docs/fault_campaign_patient_full_cause_own/
-  .venv/bin/python -m experiments.hazards reports/faults_patient_full_cause_own > reports/hazards_own.md
-  # and with pwm_runaway's persistence one supervisor period (docs/hazards_own_rp.md)
-  $R faults --out reports/faults_patient_full_cause_own_rp --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --reaction cause --own-encoder 16384 --runaway-persist 0.005
-  mkdir -p docs/fault_campaign_patient_full_cause_own_rp && cp reports/faults_patient_full_cause_own_rp/faults.md docs/fault_campaign_patient_full_cause_own_rp/
-  .venv/bin/python -m experiments.hazards reports/faults_patient_full_cause_own_rp > reports/hazards_own_rp.md
-  # docs/hazards.md: the hazard table of the cause-aware single-instant campaign (pasted there under its header)
-  $R faults --out reports/faults_cause --controller pid --n 1 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --reaction cause
-  .venv/bin/python -m experiments.hazards reports/faults_cause > reports/hazards_table.md
+  .venv/bin/python -m experiments.hazards reports/faults_patient_full > reports/hazards_table.md
+  # the same with one stop for every trip (driver off), and with one channel (the supervisor
+  # reading the controller's encoder, pwm_runaway over 15 ms: docs/hazards_one_channel.md)
+  $R faults --out reports/faults_patient_full_driver_off --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --reaction category
+  mkdir -p docs/fault_campaign_patient_full_driver_off && cp reports/faults_patient_full_driver_off/faults.md docs/fault_campaign_patient_full_driver_off/
+  $R faults --out reports/faults_patient_full_one_channel --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --own-encoder 0 --runaway-persist 0.015
+  mkdir -p docs/fault_campaign_patient_full_one_channel && cp reports/faults_patient_full_one_channel/faults.md docs/fault_campaign_patient_full_one_channel/
+  .venv/bin/python -m experiments.hazards reports/faults_patient_full_one_channel > reports/hazards_one_channel.md
+  # each channel alone (the README's numbers only)
+  $R faults --out reports/faults_patient_full_15ms --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --runaway-persist 0.015
+  $R faults --out reports/faults_patient_full_no_own --controller pdc --controller pid --n 4 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --own-encoder 0
 fi
 if step supervision; then
   .venv/bin/python -m experiments.false_alarms --duration 7 --seeds 3 > reports/false_alarms.md
-  # the supervisor's own encoder: its false-alarm table (docs/faults.md §2) and the frozen
-  # controller encoder caught without / with it (the README's and docs/faults.md's numbers)
-  .venv/bin/python -m experiments.false_alarms --duration 7 --seeds 3 --supervisor '{"own_encoder_counts": 16384}' > reports/false_alarms_own.md
-  .venv/bin/python -m experiments.false_alarms --duration 7 --seeds 3 --supervisor '{"own_encoder_counts": 16384, "runaway_persist": 0.005}' > reports/false_alarms_own_rp.md
-  $R faults --out reports/frozen_0 --fault encoder_frozen --controller pdc --controller pid --n 8
-  $R faults --out reports/frozen_16384 --fault encoder_frozen --controller pdc --controller pid --n 8 --own-encoder 16384
+  # one channel, one stop for every trip (docs/faults.md section 2)
+  .venv/bin/python -m experiments.false_alarms --duration 7 --seeds 3 --supervisor '{"own_encoder_counts": 0, "runaway_persist": null, "reaction": "category"}' > reports/false_alarms_one_channel.md
+  # a frozen controller encoder caught with / without the supervisor's own encoder
+  $R faults --out reports/frozen_16384 --fault encoder_frozen --controller pdc --controller pid --n 8
+  $R faults --out reports/frozen_0 --fault encoder_frozen --controller pdc --controller pid --n 8 --own-encoder 0
   # the README's table is pid, one instant per kind (the full product: --controller pdc --controller pid --n 4)
   .venv/bin/python -m experiments.stop_strategies --controller pid --n 1 --patients relaxed spastic rigid weak assist resist tremor --set physics.timestep=0.00025 --out reports/stop_strategies > reports/stop_strategies.md
 fi

@@ -121,7 +121,7 @@ def _specs() -> dict[str, list[RunSpec]]:
         "supervisor": [  # a category-1 stop: its brake latches between delayed duty latches
             RunSpec(
                 **pid,
-                supervisor={"stop_category": 1},
+                supervisor={"reaction": "category", "stop_category": 1},
                 seed=n,
                 faults=[_faults(n, kind, ROBOT_FAULTS[kind])],
             )

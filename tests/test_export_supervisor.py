@@ -106,14 +106,18 @@ def exports(tmp_path_factory: pytest.TempPathFactory) -> dict[str, SupervisorLib
     return out
 
 
-#: settings variants: the campaign's default (category 0, open), category 1, reaction cause
+#: The one-channel supervisor (the controller's encoder, pwm_runaway over persist).
+ONE_CHANNEL: dict[str, Any] = {"own_encoder_counts": 0.0, "runaway_persist": None}
+#: settings variants: one channel with category 0 (open), category 1, the cause-aware reaction;
+#: the defaults (its own encoder, pwm_runaway on one instant, cause-aware) and category 1 on them
 VARIANTS: dict[str, dict[str, Any]] = {
-    "category0": {},
-    "category1": {"stop_category": 1},
-    "cause": {"reaction": "cause"},
-    # its own encoder (a 14-bit joint-side one): every check reads it, encoder_disagreement on
-    "own": {"reaction": "cause", "own_encoder_counts": 16384.0},
-    "own_category1": {"stop_category": 1, "own_encoder_counts": 16384.0},
+    "category0": {**ONE_CHANNEL, "reaction": "category"},
+    "category1": {**ONE_CHANNEL, "reaction": "category", "stop_category": 1},
+    "cause": {**ONE_CHANNEL, "reaction": "cause"},
+    # the defaults: its own encoder (a 14-bit joint-side one): every check reads it,
+    # encoder_disagreement on; pwm_runaway on one instant; cause-aware
+    "own": {},
+    "own_category1": {"reaction": "category", "stop_category": 1},
 }
 #: (fault kind, variant): every kind the campaign injects under its default settings; the
 #: stops that decelerate (category 1) and the cause-aware reactions on the kinds that reach them
@@ -279,7 +283,12 @@ RES = 2 * math.pi / CAL.encoder.counts_per_rev
 def _lib(tmp_path: Path, **settings: Any) -> SupervisorLibrary:
     # the hand-worked numbers are at Ts = 20 ms and a 5-ms period, whatever the defaults
     export_supervisor(
-        SupervisorConfig(**{"period": 0.005, **settings}), tmp_path, Ts=0.02, measure=False
+        SupervisorConfig.from_dict(
+            {"period": 0.005, **ONE_CHANNEL, "reaction": "category", **settings}
+        ),
+        tmp_path,
+        Ts=0.02,
+        measure=False,
     )
     return SupervisorLibrary(tmp_path)
 

@@ -32,7 +32,10 @@ QUICK = Campaign(
 
 @pytest.mark.parametrize(
     ("stop", "faults"),
-    [({}, QUICK.faults), ({"stop_category": 1}, ("overrun", "payload_drop", "driver_stuck"))],
+    [
+        ({"reaction": "category"}, QUICK.faults),
+        ({"reaction": "category", "stop_category": 1}, ("overrun", "payload_drop", "driver_stuck")),
+    ],
     ids=["cat0", "cat1"],
 )
 def test_campaign_rows_of_the_quick_kinds(stop: dict, faults: tuple[str, ...]) -> None:
@@ -43,7 +46,7 @@ def test_campaign_rows_of_the_quick_kinds(stop: dict, faults: tuple[str, ...]) -
     one = Campaign(**{**QUICK.__dict__, "n_times": 1, "supervisor": stop, "faults": faults})
     inline = run_campaign(one, backend="batch")  # every backend's records: test_determinism.py
     assert len(inline) == 2 * 3
-    if not stop:
+    if "stop_category" not in stop:
         assert all(r["detected"] for r in inline)  # these three kinds are caught
         assert all(0 <= r["latency_ms"] < 300 for r in inline)
     else:  # the overruns decelerate under category 1 (no escalation), the payload drop runs on

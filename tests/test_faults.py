@@ -244,7 +244,7 @@ def test_the_peak_force_probe_sees_a_transient_shorter_than_a_tick() -> None:
 
     spec = _spec(
         {"kind": "driver_stuck", "joint": "q1", "start": T_FAULT + 0.003, "pwm": 255.0},
-        supervisor={},
+        supervisor={"reaction": "category"},  # driver off (cause-aware: shorted, braking)
     )
     rec = run_spec(spec).record
     after = slice(K_FAULT + 1, None)

@@ -40,15 +40,16 @@ def test_a_trip_without_a_fault_exits_4_naming_check_time_and_state() -> None:
     text, code = safety_outcome(res)
     trip = res.metrics["supervisor"]["trip_time_s"]
     assert code == EXIT_STOPPED
-    assert f"supervisor: tripped following_error at {trip:.3f} s (stopped, no fault injected)" in (
-        text
-    )
+    # cause-aware (the default): the cause named with the state
+    needle = f"supervisor: tripped following_error at {trip:.3f} s (stopped, no fault injected"
+    assert f"{needle}, cause motion)" in text
 
 
 def test_a_trip_after_the_fault_within_limits_exits_0() -> None:
     res = _result(faults=[{"kind": "overrun", "start": 0.2}], supervisor={})
     text, code = safety_outcome(res)
-    assert re.search(r"tripped watchdog at 0\.2\d\d s \(stopped, \d+ ms after the fault\)", text)
+    pattern = r"tripped watchdog at 0\.2\d\d s \(stopped, \d+ ms after the fault, cause timing\)"
+    assert re.search(pattern, text)
     assert code == EXIT_OK, text
 
 

@@ -33,8 +33,14 @@ BLIND = {
     "force_max": 1e4,
     "force_override": True,
     "force_crosscheck_tol": 1e6,
+    # one channel (the controller's encoder, pwm_runaway over persist), one stop for every trip
+    "own_encoder_counts": 0.0,
+    "runaway_persist": None,
+    "reaction": "category",
 }
 DEFAULT = SupervisorConfig()
+#: the stop tests' supervisor: the defaults with one stop (category 0, driver off) for every trip
+CATEGORY = {"reaction": "category"}
 
 
 def _run(faults, supervisor, *, duration: float = 0.8, controller: str = "pid"):
@@ -124,7 +130,7 @@ def test_the_blind_supervisor_does_not_trip_on_these_faults() -> None:
 
 
 def test_category_0_open_removes_motor_torque_within_one_tick() -> None:
-    rec = _run([{"kind": "driver_stuck", "joint": "q1", "start": T_FAULT}], {})
+    rec = _run([{"kind": "driver_stuck", "joint": "q1", "start": T_FAULT}], CATEGORY)
     s = supervisor_summary(rec)
     t_trip = s["trip_time_s"]
     assert s["tripped"] and t_trip < T_FAULT + TS
@@ -137,7 +143,9 @@ def test_category_0_open_removes_motor_torque_within_one_tick() -> None:
 
 
 def test_category_0_short_brakes_every_winding() -> None:
-    rec = _run([{"kind": "driver_stuck", "joint": "q1", "start": T_FAULT}], {"stop0": "short"})
+    rec = _run(
+        [{"kind": "driver_stuck", "joint": "q1", "start": T_FAULT}], {**CATEGORY, "stop0": "short"}
+    )
     k = int(np.ceil(supervisor_summary(rec)["trip_time_s"] / TS - 1e-9)) + 1
     assert np.all(rec["voltage"][k:] == 0.0)
     moving = np.abs(rec["qd"][k:]) > 1e-3
@@ -150,7 +158,7 @@ def test_category_1_decelerates_then_switches_off() -> None:
     # within one supervisor tick, which leaves no braking window to check
     rec = _run(
         [{"kind": "overrun", "start": T_FAULT}],
-        {"stop_category": 1},
+        {**CATEGORY, "stop_category": 1},
         duration=1.4,
         controller="pdc",
     )
@@ -174,7 +182,7 @@ def test_category_1_decelerates_then_switches_off() -> None:
     ],
 )
 def test_category_1_escalates_to_0_when_drive_or_encoder_is_implausible(fault) -> None:
-    rec = _run([{**fault, "start": T_FAULT}], {"stop_category": 1})
+    rec = _run([{**fault, "start": T_FAULT}], {**CATEGORY, "stop_category": 1})
     assert supervisor_summary(rec)["tripped"]
     assert STOPPING not in rec["supervisor_state"] and rec["supervisor_state"][-1] == SAFE
 
@@ -284,7 +292,7 @@ def test_trip_time_and_reason_are_in_the_metrics() -> None:
 def test_the_fault_and_the_trip_are_events_of_the_record_and_the_readout() -> None:
     from twin.visual.overlay import STOP_RGB, fault_lines, record_events
 
-    rec = _run([{"kind": "overrun", "start": T_FAULT}], {})
+    rec = _run([{"kind": "overrun", "start": T_FAULT}], CATEGORY)
     events = record_events(rec)
     assert [e.kind for e in events] == ["fault", "trip"]
     assert events[0].name == "overrun [all]" and events[0].time_s == pytest.approx(T_FAULT)
@@ -296,6 +304,11 @@ def test_the_fault_and_the_trip_are_events_of_the_record_and_the_readout() -> No
     assert after[0].text.startswith("FAULT overrun [all] from 0.400 s")
     assert after[1].text == f"supervisor: STOPPED, watchdog at {trip:.3f} s"
     assert after[1].rgb == STOP_RGB
+    # cause-aware (the default): a late controller's stop is category 1, decelerating first
+    rec = _run([{"kind": "overrun", "start": T_FAULT}], {})
+    assert fault_lines(rec, trip + 0.05)[1].text == (
+        f"supervisor: STOPPING (cat. 1), watchdog at {trip:.3f} s"
+    )
     assert fault_lines(_run([], None), 0.5) == []  # nothing for a run without either
 
 

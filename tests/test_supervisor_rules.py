@@ -60,6 +60,10 @@ BLIND: dict[str, Any] = {
     "force_crosscheck_tol": 1e6,
 }
 DEFAULT = SupervisorConfig()
+#: The rules are stated on the one-channel supervisor (the controller's encoder, pwm_runaway over
+#: ``persist``) with one stop for every trip; the tests of its own encoder, of the one-instant
+#: runaway check and of the cause-aware reactions set them (and the defaults' own tests below).
+ONE_CHANNEL = {"own_encoder_counts": 0.0, "runaway_persist": None, "reaction": "category"}
 #: The supervisor's current sensing without offset and noise (the rules on exact signals).
 EXACT = {"current_offset": 0.0, "current_noise": 0.0}
 
@@ -177,7 +181,7 @@ def run(
     sensing stage's delay after the supervisor), 0 or 1.
     """
     # exact current readings unless a test asks for the supervisor's own sensing
-    cfg = SupervisorConfig.from_dict({"period": TS, **EXACT, **settings})
+    cfg = SupervisorConfig.from_dict({"period": TS, **ONE_CHANNEL, **EXACT, **settings})
     plant = ScriptPlant(nsim, grip=script.F is not None)
     loop = ScriptLoop(plant, n)
     if script.q_ref is not None:
@@ -556,7 +560,7 @@ def test_speed_and_following_error_judge_the_commanded_reference() -> None:
     q = moving(tuple(w), T0)  # the handle yields from T0 on at 2 x the speed limit
     settings = only(speed_max=DEFAULT.speed_max, following_error_max=0.1)
     n = 120
-    cfg = SupervisorConfig.from_dict({"period": TS, **EXACT, **settings})
+    cfg = SupervisorConfig.from_dict({"period": TS, **ONE_CHANNEL, **EXACT, **settings})
     for commanded, trips in ((True, False), (False, True)):
         plant = ScriptPlant(1)
         loop = ScriptLoop(plant, n)
@@ -1123,3 +1127,37 @@ def test_encoder_disagreement_exactly_at_the_tolerance_does_not_trip() -> None:
     for extra, check in ((0.0, None), (res, "encoder_disagreement")):
         ctrl = after(T0, own_q + np.array([0.0, tol + extra]), own_q)
         assert run(only(**settings), Script(q=ctrl, q_true=lambda t: POSE)).trip()[1] == check
+
+
+# ------------------------------------------------------------------- the defaults
+def test_the_defaults_are_two_channels_a_one_instant_runaway_and_cause_aware() -> None:
+    """The shipped supervisor: its own 16384-count encoder, pwm_runaway on one 5-ms instant, the
+    cause-aware reaction; each of the three shown by what it does, at the defaults."""
+    assert (DEFAULT.own_encoder_counts, DEFAULT.runaway_persist, DEFAULT.reaction) == (
+        16384.0,
+        0.005,
+        "cause",
+    )
+    defaults = {k: getattr(DEFAULT, k) for k in ONE_CHANNEL}  # run() starts from one channel
+    # one reading above the runaway bound trips at once, a driver cause: windings shorted
+    high = _runaway_bound(0.0, 0.0) * 1.1
+    tr = run(
+        only(runaway_margin=DEFAULT.runaway_margin, **defaults), Script(i=after(T0, [high, 0.0]))
+    )
+    assert tr.trip() == (pytest.approx(T0), "pwm_runaway") and _cause(tr) == "driver"
+    assert np.all(tr.plant.mode == DRIVE_SHORT)
+    # a controller encoder 0.05 rad off the joint: the own encoder's disagreement (offset 2 mrad,
+    # noise 0.5 count: far below 0.05 rad) after persist, a sensor cause
+    script = Script(q=after(T0, POSE + np.array([0.05, 0.0]), POSE), q_true=lambda t: POSE)
+    tr = run(only(**defaults), script)
+    n_persist = round(DEFAULT.persist / TS)
+    assert tr.trip() == (pytest.approx(T0 + (n_persist - 1) * TS), "encoder_disagreement")
+    assert _cause(tr) == "sensor" and np.all(tr.plant.mode == DRIVE_SHORT)
+
+
+@pytest.mark.parametrize("key", ["stop_category", "stop0"])
+def test_a_stop_setting_without_the_category_reaction_is_refused(key: str) -> None:
+    value = {"stop_category": 1, "stop0": "short"}[key]
+    with pytest.raises(ConfigError, match=rf"supervisor\.{key} = .*reaction = 'category'"):
+        SupervisorConfig.from_dict({key: value})
+    assert getattr(SupervisorConfig.from_dict({key: value, "reaction": "category"}), key) == value

@@ -21,8 +21,10 @@ Checks (:data:`CHECKS`; on a trip the first failing one in this order is the rea
 ``pwm_runaway``
     A measured current larger than the commanded PWM can drive at the measured speed,
     ``|i| > (|V_cmd| + K N |w_enc|) / R + runaway_margin`` for ``runaway_persist`` s
-    (default ``persist``; ``V_cmd`` the terminal voltage the commanded PWM gives on the
-    measured bus, from the calibration's driver characteristic).
+    (default one period, 5 ms: a single reading above the bound trips, since a stuck driver
+    drives the handle past the speed limit within about 20 ms; None: ``persist``; ``V_cmd`` the
+    terminal voltage the commanded PWM gives on the measured bus, from the calibration's driver
+    characteristic).
 ``emf_plausibility``
     Encoder motion against the back-EMF: ``w_emf = (V_cmd - R i) / (K N)`` (the speed the
     winding's voltage balance implies) averaged over ``speed_window`` s differs from the
@@ -45,14 +47,24 @@ Checks (:data:`CHECKS`; on a trip the first failing one in this order is the rea
     The grip's force sensor above ``force_max`` N; the sensor and the force the motor currents
     imply disagreeing by more than ``force_crosscheck_tol`` N for ``persist`` s.
 ``encoder_disagreement``
-    Only with the supervisor's own encoder (``own_encoder_counts`` > 0,
-    :class:`twin.supervision.sensing.OwnEncoder`: a joint-side encoder of its own resolution,
-    offset and noise, not the controller's): the controller's encoder and its own disagree by
-    more than ``encoder_disagreement_max`` rad on a joint for ``persist`` s.  Every other check
-    then reads the supervisor's own encoder for its angles and speeds (the motion checks, the
-    back-EMF comparison, the frozen count), so a frozen, jumped or reversed CONTROLLER encoder
-    is caught by the disagreement.  Without it (the default) the checks read the controller's
-    encoder, through its faults, and this check never trips (its margin stays 0).
+    With the supervisor's own encoder (``own_encoder_counts`` > 0, by default 16384 counts per
+    turn; :class:`twin.supervision.sensing.OwnEncoder`: a joint-side encoder of its own
+    resolution, offset and noise, not the controller's): the controller's encoder and its own
+    disagree by more than ``encoder_disagreement_max`` rad on a joint for ``persist`` s.  Every
+    other check then reads the supervisor's own encoder for its angles and speeds (the motion
+    checks, the back-EMF comparison, the frozen count), so a frozen, jumped or reversed
+    CONTROLLER encoder is caught by the disagreement.  Without it (``own_encoder_counts = 0``:
+    one channel) the checks read the controller's encoder, through its faults, and this check
+    never trips (its margin stays 0).
+
+Reactions
+---------
+``reaction = "cause"`` (the default): each trip is classified (:mod:`twin.supervision.cause`)
+and reacted to per cause: a robot fault (sensor, driver, supply) stops in category 0 with the
+windings shorted, a late controller (timing) in category 1, a patient event yields (a
+force-limited, damped, sprung hold while it lasts, then a controlled stop).
+``reaction = "category"``: every trip stops as ``stop_category`` / ``stop0`` say (below; these
+two keys are refused with the cause-aware reaction, which never reads them).
 
 Stops (IEC 60204-1 categories)
 ------------------------------
@@ -145,6 +157,10 @@ _R_MIN, _R_MAX = DEFAULT_GEOMETRY.reachable_radii()
 class SupervisorConfig:
     """The supervisor's settings (SI units; section ``supervisor``).  See the module docstring.
 
+    The defaults are the two-channel, cause-aware supervisor: its own encoder
+    (``own_encoder_counts`` 16384), ``pwm_runaway`` on one instant (``runaway_persist`` 5 ms),
+    ``reaction = "cause"``; ``own_encoder_counts = 0``, ``runaway_persist = None`` and
+    ``reaction = "category"`` give the one-channel supervisor with one stop for every trip.
     The defaults hold 20 fault-free runs of ``pdc`` and ``pid`` on twins drawn over the held-out
     range (payload 0.75-4 kg, friction x0.85-1.45, dead zone 2-12 counts, the nominal and the
     article-calibrated presets) without a trip (``tests/test_supervisor.py``), with the margins
@@ -171,7 +187,7 @@ class SupervisorConfig:
     persist: float = 0.015
     #: ``pwm_runaway``'s own persistence (s; None: ``persist``): a stuck driver drives the
     #: handle past the speed limit within about 20 ms, so its check may need fewer instants
-    runaway_persist: float | None = None
+    runaway_persist: float | None = 0.005
     current_max: float = 10.4
     current_offset: float = 0.05
     current_noise: float = 0.02
@@ -187,13 +203,13 @@ class SupervisorConfig:
     force_max: float = ISO_HAND_QUASI_STATIC
     force_override: bool = False
     force_crosscheck_tol: float = 60.0
-    reaction: str = "category"
+    reaction: str = "cause"
     patient_force: float = 20.0
     yield_gain: float = 60.0
     yield_stiffness: float = 300.0
     yield_force: float = 70.0
     yield_time: float = 1.0
-    own_encoder_counts: float = 0.0
+    own_encoder_counts: float = 16384.0
     own_encoder_offset: float = 0.002
     own_encoder_noise: float = 0.5
     #: 3 x the largest fault-free gap of the two encoders by construction: the offset bound
@@ -265,6 +281,17 @@ class SupervisorConfig:
             raise ConfigError(
                 f"supervisor.stop0 must be 'open' (driver off) or 'short' (windings shorted), "
                 f"got {self.stop0!r}"
+            )
+        stops = [
+            f"supervisor.{key} = {getattr(self, key)!r}"
+            for key, neutral in (("stop_category", 0), ("stop0", "open"))
+            if getattr(self, key) != neutral
+        ]
+        if stops and self.reaction != "category":
+            raise ConfigError(
+                f"{' and '.join(stops)}: the stop of every trip is set with reaction = "
+                f"'category'; with reaction = {self.reaction!r} (the default) the stop is chosen "
+                "per cause: set reaction = 'category' (faults: --reaction category)"
             )
         r = tuple(self.workspace_radii)
         if len(r) != 2 or not all(isinstance(v, numbers.Real) for v in r) or not 0 <= r[0] < r[1]:
