@@ -29,7 +29,7 @@ Run: ``.venv/bin/python benchmarks/bench_export.py [--repeats 20]``.  For ``pdc`
    ``--no-pil`` skips 5 (no toolchains).
 6. ``--supervisor-only``: the safety supervisor's C unit (``rehabtwin export --supervisor``) on
    both targets: the Python supervisor records what it reads on one lap of ``pdc`` (armed: every
-   check every instant) and on a patient's spasm under ``reaction = "cause"`` (the grip sensor,
+   check every instant) and on a patient's spasm (the defaults: cause-aware, the grip sensor,
    the yield, the stop); its inputs are replayed into each target's firmware; cycles per instant
    (median / max) and per tick's command, their share of the supervisor's period and of Ts (the
    instants of one tick plus its command), the trips against the Python supervisor's, sizes.
@@ -587,9 +587,9 @@ def _print_variants(base: tuple[float, float], variants: list[Any]) -> None:
 SUPERVISOR_CASES: tuple[tuple[str, dict[str, Any]], ...] = (
     ("one lap, armed (no fault)", {"supervisor": {}, "duration": LAP_S}),
     (
-        "patient spasm, reaction cause (yield, stop)",
+        "patient spasm, the default supervisor (cause-aware: yield, stop)",
         {
-            "supervisor": {"reaction": "cause"},
+            "supervisor": {},
             "duration": 2.5,
             "faults": [
                 {

@@ -37,6 +37,7 @@ from typing import Any
 
 from twin import constants as C
 from twin.supervision.cause import CAUSE_BY_CHECK
+from twin.supervisor import SupervisorConfig
 
 __all__ = ["HAZARDS", "WHY", "hazard_table", "read_rows"]
 
@@ -200,12 +201,12 @@ def hazard_table(
     rows: Sequence[Mapping[str, Any]], *, supervisor: Mapping[str, Any], tick: float = 0.0
 ) -> str:
     """Markdown hazard table of campaign rows (module docstring)."""
-    cause_aware = supervisor.get("reaction") == "cause"
-    windings = "shorted" if supervisor.get("stop0") == "short" else "open"
+    cfg = SupervisorConfig.from_dict(supervisor)  # the settings the campaign gave, over defaults
+    cause_aware = cfg.reaction == "cause"
     stop = (
         "category 1 (controlled stop)"
-        if supervisor.get("stop_category") == 1
-        else f"category 0, windings {windings}"
+        if cfg.stop_category == 1
+        else f"category 0, windings {'shorted' if cfg.stop0 == 'short' else 'open'}"
     )
     head = [
         "hazard",

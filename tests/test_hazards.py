@@ -102,8 +102,10 @@ def test_the_table_reads_the_rows(tmp_path) -> None:
     assert "nothing (0/1); 1 stopped before the fault" in spasm and "none (not detected)" in spasm
     assert "pid, relaxed" in spasm
     assert "payload drop" in text.split("Hazards no check covers:")[1]
-    # the category-0 driver-off setting reads as such
-    assert "category 0, windings open" in hazard_table(back, supervisor={"stop0": "open"})
+    # the category-0 driver-off setting reads as such; a campaign at the defaults (its JSON
+    # names no reaction) is cause-aware
+    assert "category 0, windings open" in hazard_table(back, supervisor={"reaction": "category"})
+    assert hazard_table(back, supervisor={}) == text
 
 
 def test_the_runs_beyond_a_limit_say_whether_a_reaction_could_have_helped(tmp_path) -> None:
