@@ -640,3 +640,24 @@ def test_pwm_runaway_trips_after_its_own_persistence(
         else:
             assert (CHECKS[out["reason"] - 1], out["trip_us"]) == ("pwm_runaway", (n - 1) * 5000)
             break
+
+
+def test_a_recording_records_every_instant_of_a_fault_free_run() -> None:
+    """A fault-free run's ticks are fused (twin.fused) unless a stage says otherwise: the
+    recording supervisor keeps its instants Python's, so it records all of them (5 a tick)."""
+    from experiments.running import build_parts, build_stages
+    from twin.loop import ClosedLoop
+
+    spec = RunSpec(controller="pdc", duration=0.5, twin=TWIN, supervisor={}, seed=7)
+    plant, ctrl, ref = build_parts(spec)
+    stages = [
+        RecordingSupervisor.like(s) if type(s) is Supervisor else s for s in build_stages(spec)
+    ]
+    loop = ClosedLoop(plant, ctrl, ref, Ts=spec.Ts, duration=spec.duration, stages=stages)
+    loop.reset()
+    while not loop.done:
+        loop.step()
+    rec = next(s for s in stages if isinstance(s, RecordingSupervisor))
+    n_ticks = round(spec.duration / spec.Ts)
+    n_instants = sum(1 for e in rec.events if e.kind == "instant")
+    assert n_instants == n_ticks * round(spec.Ts / 0.005)

@@ -323,6 +323,11 @@ class RecordingSupervisor(Supervisor):
             seeds=sup.seeds,
         )
 
+    def fused_instant(self) -> None:
+        """None: the recording's instants run the Python way, every call recorded (a compiled
+        instant, :mod:`twin.fused`, would skip :meth:`on_interrupt`)."""
+        return None
+
     def reset(self, loop: Any) -> None:
         super().reset(loop)
         if self.nsim != 1:
