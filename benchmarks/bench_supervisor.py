@@ -6,13 +6,14 @@ job's own duration, two laps: 4 pi s, 502 ticks).
 The main job (``RunSpec(controller="pdc")``, the coupled twin with 1.5 kg, its sensing stages)
 is run these ways, interleaved in this process so machine load hits them alike: without the
 supervisor (the best alternative: nothing watching; fused ticks, :mod:`twin.fused`, the loop's
-fastest), with the default supervisor (the category reaction, 5 ms period: 5 instants per 25 ms
-tick, compiled inside the tick's stepping), with its own encoder and a one-instant runaway check
-(``own_encoder_counts`` 16384, ``runaway_persist`` 5 ms: the second channel read at every
-instant); then the Python ticks (``REHABTWIN_FUSED=0``: the loop's segments and the
-supervisor's ``on_interrupt`` called from Python at each instant) without and with the
-supervisor, and with a stage that does nothing at the supervisor's instants (its per-tick and
-per-instant methods replaced by no-ops: the floor of any supervisor called from Python); and
+fastest), with the default supervisor (5 ms period: 5 instants per 25 ms tick, compiled inside
+the tick's stepping; its own encoder read at every instant, the one-instant runaway check, the
+cause-aware reaction), with the one-channel supervisor (``own_encoder_counts`` 0,
+``runaway_persist`` None: the controller's encoder only); then the Python ticks
+(``REHABTWIN_FUSED=0``: the loop's segments and the supervisor's ``on_interrupt`` called from
+Python at each instant) without and with the supervisor, and with a stage that does nothing at
+the supervisor's instants (its per-tick and per-instant methods replaced by no-ops: the floor of
+any supervisor called from Python); and
 the cause-aware one with a patient at the handle (the relaxed arm: the grip's force sensor is
 read in Python, so its instants are Python's; its own baseline is the same patient run without
 supervisor).  Medians over ``--repeats`` of the process CPU time (user + sys: the fairer figure
@@ -156,17 +157,17 @@ def main(argv: list[str] | None = None) -> int:
     d = args.duration
     base = RunSpec(controller="pdc", duration=d, twin=twin)
     sup = RunSpec(controller="pdc", duration=d, twin=twin, supervisor={})
-    own = {"own_encoder_counts": 16384.0, "runaway_persist": 0.005}
+    one = {"own_encoder_counts": 0.0, "runaway_persist": None}
     variants: dict[str, tuple[RunSpec, bool, bool]] = {
         "main job, no supervisor": (base, False, True),
-        "main job, supervisor (category)": (sup, False, True),
-        "main job, supervisor (own encoder, 5-ms runaway)": (
-            RunSpec(controller="pdc", duration=d, twin=twin, supervisor=own),
+        "main job, supervisor (default)": (sup, False, True),
+        "main job, supervisor (one channel)": (
+            RunSpec(controller="pdc", duration=d, twin=twin, supervisor=one),
             False,
             True,
         ),
         "main job, no supervisor, Python ticks": (base, False, False),
-        "main job, supervisor (category), Python ticks": (sup, False, False),
+        "main job, supervisor (default), Python ticks": (sup, False, False),
         "main job, no-op stage at the supervisor's instants, Python ticks": (sup, True, False),
         "with patient, no supervisor": (
             RunSpec(controller="pdc", duration=d, twin=patient),
@@ -174,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
             True,
         ),
         "with patient, supervisor (cause-aware, force)": (
-            RunSpec(controller="pdc", duration=d, twin=patient, supervisor={"reaction": "cause"}),
+            RunSpec(controller="pdc", duration=d, twin=patient, supervisor={}),
             False,
             True,
         ),
@@ -184,9 +185,9 @@ def main(argv: list[str] | None = None) -> int:
         loops[name] = run_once(spec, idle, fused)[2]
     best = "main job, no supervisor"  # the fastest loop without one (fused ticks)
     pairs = (
-        (best, "main job, supervisor (category)"),
-        (best, "main job, supervisor (own encoder, 5-ms runaway)"),
-        (best, "main job, supervisor (category), Python ticks"),
+        (best, "main job, supervisor (default)"),
+        (best, "main job, supervisor (one channel)"),
+        (best, "main job, supervisor (default), Python ticks"),
         (best, "main job, no-op stage at the supervisor's instants, Python ticks"),
         ("with patient, no supervisor", "with patient, supervisor (cause-aware, force)"),
         (best, "main job, no supervisor, Python ticks"),

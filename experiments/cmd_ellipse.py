@@ -116,7 +116,7 @@ def _add_fault_and_loop_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="JSON",
         help="run the safety supervisor with these settings (twin.supervisor; '{}' for its "
-        "defaults: 5 ms, category-0 stop, driver off)",
+        "defaults: 5 ms, its own encoder, cause-aware reactions)",
     )
     p.add_argument(
         "--sil",

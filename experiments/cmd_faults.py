@@ -20,7 +20,7 @@ from experiments.outputs import declare
 DESCRIPTION = """\
 Fault campaign.  Injects each fault kind (twin.faults) into the coupled twin running the
 article's ellipse with the safety supervisor on (twin.supervisor, its defaults unless set here:
-5 ms period, category-0 stop = driver off), for each controller, at N fault instants drawn
+5 ms period, its own encoder, cause-aware reactions), for each controller, at N fault instants drawn
 (seeded) along one lap of the ellipse after a settling time, the same instants for every kind
 and controller; each run lasts the instant + the horizon.  Per case: detected (the supervisor
 tripped at or after the onset), latency_ms, stop_ms (onset to standstill, handle < 5 mm/s),

@@ -195,7 +195,7 @@ class Campaign:
     twin : mapping
         The robot (default: the nominal twin with the main job's 1.5 kg payload).
     supervisor : mapping
-        The supervisor's settings (default: its defaults, category 0, driver off).
+        The supervisor's settings over its defaults (its own encoder, cause-aware reactions).
     patients : tuple of str
         Patient profiles (:data:`twin.patient.PROFILES`) attached to the twin, one campaign
         each; empty (default): no patient (the robot alone, ``patient`` column ``"none"``).
