@@ -197,6 +197,9 @@ def test_cli_writes_the_csv_with_exactly_its_columns(tmp_path, capsys) -> None:
         (["--set", "friction.coulomb=-1"], "friction.coulomb"),
         (["--own-encoder", "-1"], "supervisor.own_encoder_counts must be >= 0"),
         (["--runaway-persist", "0"], "supervisor.runaway_persist must be > 0"),
+        # a stop setting the cause-aware reaction (the default) would never read
+        (["--stop0", "short"], "supervisor.stop0 = 'short': the stop of every trip is set"),
+        (["--stop-category", "1"], "supervisor.stop_category = 1: the stop of every trip"),
     ],
 )
 def test_cli_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, argv, needle):
