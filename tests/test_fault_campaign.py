@@ -210,6 +210,33 @@ def test_cli_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, a
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    ("flags", "settings", "tripped_by"),
+    [
+        ([], {}, {"encoder_disagreement"}),  # the defaults: its own encoder
+        (
+            ["--own-encoder", "0", "--runaway-persist", "0.015", "--reaction", "category"],
+            {"own_encoder_counts": 0.0, "runaway_persist": 0.015, "reaction": "category"},
+            {"encoder_frozen", "emf_plausibility"},
+        ),
+    ],
+)
+def test_the_faults_flags_reach_the_supervisor(tmp_path, flags, settings, tripped_by) -> None:
+    """--own-encoder 0 (falsy) is passed, not dropped for the default 16384; the flags not given
+    leave the supervisor's defaults; a frozen controller encoder is caught by the disagreement
+    with its own encoder, by the frozen count or the back-EMF without."""
+    import json
+
+    out = tmp_path / "camp"
+    argv = ["faults", "--out", str(out), "--n", "1", "--controller", "pid"]
+    argv += ["--fault", "encoder_frozen", "--horizon", "0.6", "--settle", "0.2", *flags]
+    assert main(argv) == 0
+    meta = json.loads((out / "faults.json").read_text())
+    assert meta["campaign"]["supervisor"] == settings
+    (row,) = list(csv.DictReader((out / "faults.csv").open()))
+    assert row["tripped_by"] in tripped_by
+
+
 def test_ellipse_takes_faults_and_the_supervisor(tmp_path, capsys) -> None:
     import json
 
