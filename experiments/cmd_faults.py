@@ -74,6 +74,35 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=2026, help="seed of the fault instants")
     p.add_argument("--settle", type=float, default=0.5, help="time before a fault may come, s")
     p.add_argument("--horizon", type=float, default=1.0, help="run length after the fault, s")
+    _supervisor_args(p)
+    p.add_argument("--backend", default="batch", choices=("inline", "batch", "processes", "dask"))
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address (dask backend)")
+    p.add_argument(
+        "--payload",
+        type=float,
+        default=1.5,
+        metavar="KG",
+        help="handle payload, kg (the main job's 1.5 kg; payload_drop drops it)",
+    )
+    add_twin_args(p)
+    profiles = [n for n in PROFILES if n != "none"]
+    p.add_argument(
+        "--patients",
+        nargs="+",
+        default=None,
+        metavar="NAME",
+        help="patient profiles, one campaign each with the arm at the handle "
+        f"({', '.join(profiles)}); --patient NAME adds one more",
+    )
+    p.set_defaults(func=_main, outputs=declare(*OUTPUTS, command="faults"))
+
+
+#: The files ``faults`` writes in its ``--out`` (experiments.store.writing).
+OUTPUTS: tuple[str, ...] = ("faults.csv", "faults.md", "faults.png", "faults.json")
+
+
+def _supervisor_args(p: argparse.ArgumentParser) -> None:
+    """The supervisor's options (each left out: the supervisor's default, twin.supervisor)."""
     p.add_argument(
         "--stop-category",
         type=int,
@@ -114,30 +143,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="pwm_runaway's own persistence, s (supervisor.runaway_persist; default 0.005, one "
         "supervisor period: a single reading above the bound trips; 0.015 = persist)",
     )
-    p.add_argument("--backend", default="batch", choices=("inline", "batch", "processes", "dask"))
-    p.add_argument("--scheduler", default=None, help="Dask scheduler address (dask backend)")
-    p.add_argument(
-        "--payload",
-        type=float,
-        default=1.5,
-        metavar="KG",
-        help="handle payload, kg (the main job's 1.5 kg; payload_drop drops it)",
-    )
-    add_twin_args(p)
-    profiles = [n for n in PROFILES if n != "none"]
-    p.add_argument(
-        "--patients",
-        nargs="+",
-        default=None,
-        metavar="NAME",
-        help="patient profiles, one campaign each with the arm at the handle "
-        f"({', '.join(profiles)}); --patient NAME adds one more",
-    )
-    p.set_defaults(func=_main, outputs=declare(*OUTPUTS, command="faults"))
-
-
-#: The files ``faults`` writes in its ``--out`` (experiments.store.writing).
-OUTPUTS: tuple[str, ...] = ("faults.csv", "faults.md", "faults.png", "faults.json")
 
 
 def _f(v: float, digits: int = 0) -> str:

@@ -253,10 +253,6 @@ class SupervisorConfig:
             raise ConfigError(
                 f"supervisor.supply_min (fraction of nominal) must be < 1, got {self.supply_min}"
             )
-        if self.stop_category not in (0, 1) or isinstance(self.stop_category, bool):
-            raise ConfigError(
-                f"supervisor.stop_category must be 0 or 1 (IEC 60204-1), got {self.stop_category!r}"
-            )
         if not isinstance(self.force_override, bool):
             raise ConfigError(
                 f"supervisor.force_override must be true or false, got {self.force_override!r}"
@@ -271,6 +267,29 @@ class SupervisorConfig:
             raise ConfigError(
                 f"supervisor.yield_force = {self.yield_force} N must be <= force_max = "
                 f"{self.force_max} N (the hold keeps the hand below the limit)"
+            )
+        self._validate_reaction()
+        r = tuple(self.workspace_radii)
+        if len(r) != 2 or not all(isinstance(v, numbers.Real) for v in r) or not 0 <= r[0] < r[1]:
+            raise ConfigError(
+                f"supervisor.workspace_radii must be (r_min, r_max) m with 0 <= r_min < r_max, "
+                f"got {self.workspace_radii!r}"
+            )
+        if not isinstance(self.joint_range, Mapping):
+            raise ConfigError("supervisor.joint_range must map joint -> (low, high) rad")
+        for j, rng in self.joint_range.items():
+            lo_hi = tuple(rng)
+            if len(lo_hi) != 2 or not lo_hi[0] < lo_hi[1]:
+                raise ConfigError(
+                    f"supervisor.joint_range[{j!r}] must be (low, high) rad, low < high; "
+                    f"got {rng!r}"
+                )
+
+    def _validate_reaction(self) -> None:
+        """The reaction and the stop settings (:meth:`validate`'s part)."""
+        if self.stop_category not in (0, 1) or isinstance(self.stop_category, bool):
+            raise ConfigError(
+                f"supervisor.stop_category must be 0 or 1 (IEC 60204-1), got {self.stop_category!r}"
             )
         if self.reaction not in ("category", "cause"):
             raise ConfigError(
@@ -293,21 +312,6 @@ class SupervisorConfig:
                 f"'category'; with reaction = {self.reaction!r} (the default) the stop is chosen "
                 "per cause: set reaction = 'category' (faults: --reaction category)"
             )
-        r = tuple(self.workspace_radii)
-        if len(r) != 2 or not all(isinstance(v, numbers.Real) for v in r) or not 0 <= r[0] < r[1]:
-            raise ConfigError(
-                f"supervisor.workspace_radii must be (r_min, r_max) m with 0 <= r_min < r_max, "
-                f"got {self.workspace_radii!r}"
-            )
-        if not isinstance(self.joint_range, Mapping):
-            raise ConfigError("supervisor.joint_range must map joint -> (low, high) rad")
-        for j, rng in self.joint_range.items():
-            lo_hi = tuple(rng)
-            if len(lo_hi) != 2 or not lo_hi[0] < lo_hi[1]:
-                raise ConfigError(
-                    f"supervisor.joint_range[{j!r}] must be (low, high) rad, low < high; "
-                    f"got {rng!r}"
-                )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (tuples as lists, numbers as floats)."""
@@ -567,9 +571,12 @@ class Supervisor(TickStage):
     ) -> NDArray[np.float64]:
         """The tick's command as the supervisor lets it through (a stop's command otherwise)."""
         self.k = k
-        plain = type(u) is np.ndarray and u.shape == self.u.shape and u.dtype == np.float64
+        own = self.u
+        plain = type(u) is np.ndarray and u.shape == own.shape and u.dtype == np.float64
         u2 = u.copy() if plain else self._2d(u).copy()
-        if np.count_nonzero(self.state):  # a twin not armed (all armed: the command as it came)
+        state = self.state
+        # a twin not armed (all armed: the command as it came); one twin read as a scalar
+        if (state[0] != 0) if self.nsim == 1 else np.count_nonzero(state):
             stopping = self.state == STOPPING
             if stopping.any():
                 u2[stopping] = self._brake()[stopping]
@@ -577,7 +584,7 @@ class Supervisor(TickStage):
             if yielding.any():
                 u2[yielding] = self.u_yield[yielding]
             u2[self.state == SAFE] = 0.0
-        np.copyto(self.u, u2)  # in place (its address is the fused tick's); the loop gets u2
+        own[...] = u2  # in place (its address is the fused tick's); the loop gets u2
         if self.heartbeat_fn is None:  # every command comes: no beat missed, ever
             self.last_beat.fill(t)
             self._n_beats += 1
