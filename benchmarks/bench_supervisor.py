@@ -36,6 +36,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from experiments.assemble import assemble
 from experiments.spec import RunSpec
 from twin.supervisor import Supervisor
@@ -119,6 +121,42 @@ def parts(loop: Any, calls: int) -> dict[str, float]:
     out["tick: command"] = per_call(lambda: sup.command(k, t, y, u), calls)
     out["tick: readouts"] = per_call(lambda: sup.readouts(k), calls)
     return out
+
+
+def kernel_parts(loop: Any, repeats: int, ticks: int = 50) -> dict[str, float]:
+    """The compiled tick alone (both of its calls, on the finished fused run's state, zero
+    command), CPU µs per tick over ``repeats`` batches of ``ticks``: without instants (the
+    stepping split at the same substeps; the median), and the extra of the tick's program as
+    the run has it (the supervisor's instants at t_k and every 5 ms) and of its instant at t_k
+    only (the median of each batch's difference to the batch without, run just before)."""
+    ft = loop._fused
+    sup, kn = ft.supervisor, ft.kn
+    ops = next(v[2] for v in loop._segment_cache.values() if v[2] is not None).ops
+    inst = ops[:, 1:] == kn.OP_INSTANT
+    variants = {"none": ops.copy(), "at t_k only": ops.copy(), "every 5 ms (the run's)": ops}
+    variants["none"][:, 1:][inst] = 0
+    variants["at t_k only"][1:, 1:][inst[1:]] = 0
+    u = np.zeros(ft._shape)
+    times: dict[str, list[float]] = {k: [] for k in variants}
+    for _ in range(repeats):
+        for name, o in variants.items():
+            hi = o.shape[0]
+            t0 = time.process_time()
+            for _ in range(ticks):
+                sup.fused_ready(5)  # its noise drawn (every variant alike)
+                ft.ip[ft._i_inst] = 0
+                a = ft._run(ft.tab, ft.fp, ft.ip, o, 1, hi, True, u, u)
+                b = ft._run(ft.tab, ft.fp, ft.ip, o, 0, 1, False, u, u)
+                if a % 8 or b % 8:
+                    raise RuntimeError(f"the compiled tick did not run ({a}, {b})")
+            times[name].append(1e6 * (time.process_time() - t0) / ticks)
+    none = times["none"]  # paired: each batch against the batch without instants just before
+    return {
+        k: statistics.median(none)
+        if k == "none"
+        else statistics.median([t - b for t, b in zip(v, none, strict=True)])
+        for k, v in times.items()
+    }
 
 
 def measure(
@@ -215,6 +253,10 @@ def main(argv: list[str] | None = None) -> int:
     py = "main job, no supervisor, Python ticks"
     r = statistics.median(ratio[(best, py)])
     print(f"the loop without supervisor, Python ticks / fused ticks: {r:.3f}x CPU (paired)")
+    kt = kernel_parts(loops["main job, supervisor (default)"], args.repeats)
+    print("main job, supervisor (default), its compiled tick alone (median CPU µs per tick):")
+    for part, us in kt.items():
+        print(f"  instants {part:31s} {'' if part == 'none' else '+'}{us:.1f} µs")
     for name in [
         k for k in variants if ("supervisor (" in k and "Python" in k) or "patient, s" in k
     ]:
