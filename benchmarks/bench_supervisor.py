@@ -179,6 +179,23 @@ def measure(
     return cpu, wall, ratio
 
 
+def report_parts(
+    variants: dict[str, tuple[RunSpec, bool, bool]], loops: dict[str, Any], repeats: int, calls: int
+) -> None:
+    """Print the compiled tick's instants alone (:func:`kernel_parts`) and the parts of the
+    Python instants and ticks (:func:`parts`) of the finished runs."""
+    kt = kernel_parts(loops["main job, supervisor (default)"], repeats)
+    print("main job, supervisor (default), its compiled tick alone (median CPU µs per tick):")
+    for part, us in kt.items():
+        print(f"  instants {part:31s} {'' if part == 'none' else '+'}{us:.1f} µs")
+    for name in [
+        k for k in variants if ("supervisor (" in k and "Python" in k) or "patient, s" in k
+    ]:
+        print(f"{name}, its parts timed alone (median CPU µs per call of {calls}):")
+        for part, us in parts(loops[name], calls).items():
+            print(f"  {part:40s} {us:8.2f} µs")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -253,16 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     py = "main job, no supervisor, Python ticks"
     r = statistics.median(ratio[(best, py)])
     print(f"the loop without supervisor, Python ticks / fused ticks: {r:.3f}x CPU (paired)")
-    kt = kernel_parts(loops["main job, supervisor (default)"], args.repeats)
-    print("main job, supervisor (default), its compiled tick alone (median CPU µs per tick):")
-    for part, us in kt.items():
-        print(f"  instants {part:31s} {'' if part == 'none' else '+'}{us:.1f} µs")
-    for name in [
-        k for k in variants if ("supervisor (" in k and "Python" in k) or "patient, s" in k
-    ]:
-        print(f"{name}, its parts timed alone (median CPU µs per call of {args.calls}):")
-        for part, us in parts(loops[name], args.calls).items():
-            print(f"  {part:40s} {us:8.2f} µs")
+    report_parts(variants, loops, args.repeats, args.calls)
     return 0
 
 
