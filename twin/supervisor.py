@@ -63,8 +63,9 @@ Reactions
 and reacted to per cause: a robot fault (sensor, driver, supply) stops in category 0 with the
 windings shorted, a late controller (timing) in category 1, a patient event yields (a
 force-limited, damped, sprung hold while it lasts, then a controlled stop).
-``reaction = "category"``: every trip stops as ``stop_category`` / ``stop0`` say (below; these
-two keys are refused with the cause-aware reaction, which never reads them).
+``reaction = "category"``: every trip stops as ``stop_category`` / ``stop0`` say (below; a
+value of either other than its default, 0 / ``"open"``, is refused with the cause-aware reaction,
+which never reads them).
 
 Stops (IEC 60204-1 categories)
 ------------------------------
@@ -185,8 +186,8 @@ class SupervisorConfig:
     emf_tol: float = 1.5
     speed_window: float = 0.02
     persist: float = 0.015
-    #: ``pwm_runaway``'s own persistence (s; None: ``persist``): a stuck driver drives the
-    #: handle past the speed limit within about 20 ms, so its check may need fewer instants
+    #: ``pwm_runaway``'s own persistence (s; None: ``persist``; default one period): a stuck
+    #: driver drives the handle past the speed limit within about 20 ms
     runaway_persist: float | None = 0.005
     current_max: float = 10.4
     current_offset: float = 0.05
