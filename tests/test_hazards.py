@@ -213,3 +213,15 @@ def test_stop_strategies_out_keeps_a_users_file(tmp_path, capsys) -> None:
     assert stop_strategies.main([*argv, str(tmp_path)]) == 2
     assert mine.read_text() == "mine\n"
     assert "cause_aware.csv" in capsys.readouterr().err
+
+
+def test_the_stop_strategies_are_distinct_supervisors() -> None:
+    """Each strategy's settings give a supervisor of its own (over the defaults: a strategy
+    missing its ``reaction`` would silently be the cause-aware default)."""
+    from experiments.stop_strategies import STRATEGIES
+    from twin.supervisor import SupervisorConfig
+
+    configs = {n: SupervisorConfig.from_dict(s) for n, s in STRATEGIES.items()}
+    assert len({repr(c.to_dict()) for c in configs.values()}) == len(STRATEGIES)
+    assert configs["driver off (category 0)"].reaction == "category"
+    assert configs["cause-aware"] == SupervisorConfig()  # the default
